@@ -1,0 +1,52 @@
+cmake_minimum_required(VERSION 3.25)
+project(softservo VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(SOFTSERVO_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(SOFTSERVO_BUILD_BENCH "Build the Google Benchmark programs" ON)
+option(SOFTSERVO_WITH_RIG "Build the ViSP hardware backend (needs ViSP with Viper850 + RealSense2)" ON)
+option(SOFTSERVO_SANITIZE "Build with address + undefined sanitizers" OFF)
+
+# Reproducible floating point everywhere: no FMA contraction, no fast-math.
+# No -march=native: Debian's PCL is built without it and Eigen's alignment must match.
+add_compile_options(-Wall -Wextra -Wpedantic -ffp-contract=off -fno-fast-math)
+if(SOFTSERVO_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(Threads REQUIRED)
+
+# Version string recorded in every run summary.
+execute_process(COMMAND git describe --always --dirty --tags
+                WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+                OUTPUT_VARIABLE SOFTSERVO_GIT_DESCRIBE OUTPUT_STRIP_TRAILING_WHITESPACE
+                ERROR_QUIET)
+if(NOT SOFTSERVO_GIT_DESCRIBE)
+  set(SOFTSERVO_GIT_DESCRIBE "nogit")
+endif()
+set(SOFTSERVO_VERSION_STRING "${PROJECT_VERSION}+${SOFTSERVO_GIT_DESCRIBE}")
+
+add_subdirectory(core)
+add_subdirectory(sim)
+add_subdirectory(render)
+add_subdirectory(rig)
+add_subdirectory(tools)
+
+if(SOFTSERVO_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(SOFTSERVO_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,71 @@
+// Controllers of the indirect positioning task. Each is a pure function of what it is
+// given (the PID and Broyden baselines take their memory as an explicit state).
+// All velocities are of the manipulated point, in the frame the error is expressed in.
+#pragma once
+
+#include <Eigen/Core>
+
+namespace softservo {
+
+// SVD pseudo-inverse; singular values below rel_tol * sigma_max (or below abs 1e-300)
+// are treated as zero. `rank` (optional) receives the number kept. Never NaN.
+Eigen::Matrix3d PseudoInverse(const Eigen::Matrix3d& a, double rel_tol, int* rank = nullptr);
+
+// Scales v down (direction kept) so that |v| <= v_max. v_max <= 0: no limit.
+Eigen::Vector3d SaturateNorm(const Eigen::Vector3d& v, double v_max);
+
+struct PaGains {
+  double gp = 0.7;          // [1/s] G_p of (9)
+  double rank_tol = 1e-3;   // relative singular-value tolerance of gamma_f^+
+  double v_max = 0.05;      // [m/s] velocity saturation
+};
+
+// Law (9): xdot_m = -gamma_f^+ (G_p e + ^ind r_f / Delta t).
+// error e = x_f - x_f^des [m]; ind_r_f [m]; frame_dt = Delta t [s].
+Eigen::Vector3d ComputePaVelocity(const Eigen::Matrix3d& gamma_f, const Eigen::Vector3d& ind_r_f,
+                                  const Eigen::Vector3d& error, double frame_dt, const PaGains& gains,
+                                  int* rank = nullptr);
+
+// Law (6), static manipulation: Delta_m = -(gamma^inf_f)^+ e, applied once per
+// equilibrium. Returns the displacement [m].
+Eigen::Vector3d ComputeStaticDisplacement(const Eigen::Matrix3d& gamma_inf_f, const Eigen::Vector3d& error,
+                                          double rank_tol = 1e-3);
+
+// PID of Wada / Shibata: xdot_m = -(G_p e + G_d de/dt + G_i int e).
+struct PidGains {
+  double gp = 0.7;            // [1/s]
+  double gi = 0.0;            // [1/s^2]
+  double gd = 0.0;            // [-]
+  double integral_limit = 0.05;  // [m s] per component clamp of int e (anti-windup)
+  double v_max = 0.05;        // [m/s]
+};
+struct PidState {
+  Eigen::Vector3d integral = Eigen::Vector3d::Zero();    // [m s]
+  Eigen::Vector3d prev_error = Eigen::Vector3d::Zero();  // [m]
+  bool has_prev = false;
+};
+// Anti-windup: the integral is clamped and is not advanced in a frame whose command
+// saturates (conditional integration).
+Eigen::Vector3d ComputePidVelocity(const PidGains& gains, PidState& state, const Eigen::Vector3d& error,
+                                   double frame_dt);
+
+// Model-free baseline (refs [5]-[7]): deformation Jacobian J_hat (dx_f = J_hat dx_m)
+// estimated online with Broyden's rank-one update, xdot_m = -J_hat^+ G_p e.
+struct BroydenGains {
+  double gp = 0.7;           // [1/s]
+  double alpha = 0.5;        // Broyden step in (0, 1]
+  double min_motion = 1e-5;  // [m] no update below this manipulated motion
+  double rank_tol = 1e-3;
+  double v_max = 0.05;       // [m/s]
+};
+struct BroydenState {
+  Eigen::Matrix3d jacobian = Eigen::Matrix3d::Identity();  // initial guess
+  Eigen::Vector3d prev_x_f = Eigen::Vector3d::Zero(), prev_x_m = Eigen::Vector3d::Zero();
+  bool has_prev = false;
+};
+// x_f, x_m: current measured feature and manipulated positions [m].
+Eigen::Vector3d ComputeBroydenVelocity(const BroydenGains& gains, BroydenState& state,
+                                       const Eigen::Vector3d& x_f, const Eigen::Vector3d& x_m,
+                                       const Eigen::Vector3d& error);
+
+}  // namespace softservo

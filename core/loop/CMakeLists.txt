@@ -1,0 +1,1 @@
+# core/loop: the closed loop (added with the controller issue)

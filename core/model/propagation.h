@@ -1,0 +1,103 @@
+// Frame propagation: the propagation matrix gamma and the drift ^ind r of the paper
+// (Section III-B and Appendix, equations (7), (14)-(22)).
+//
+// Over camera frame b (S = Delta t / dt substeps) the model is advanced with the
+// manipulated node held still (Delta_m = 0): this is ^ind x. Alongside, the 3x3
+// propagation matrix of every node, gamma_i = d x_i / d Delta_m, is carried as the
+// forward-mode tangent of the very same semi-implicit Euler step:
+//
+//   Gv_i^{k+1} = Gv_i^k + dt/m_i ( sum_j J_ij (gamma_j^k - gamma_i^k) - D_i Gv_i^k
+//                                   + C_i gamma_i^k )
+//   gamma_i^{k+1} = gamma_i^k + dt Gv_i^{k+1}
+//
+// with J_ij = d f_s,ij / d x_j from (12) evaluated on ^ind x^k:
+//   J_ij = K_ij [ (1 - l0/|d|) I + l0 d d^T / |d|^3 ],  d = x_j - x_i,
+// C_i = -k_table e_z e_z^T when node i presses on the table (0 otherwise), gamma = 0
+// on fixed nodes, and gamma_m^k = s_k I on the manipulated node. Eliminating Gv with
+// dt Gv_i^k = gamma_i^k - gamma_i^{k-1} gives exactly the paper's recursion (19):
+//   gamma^{k+1} = gamma^k + dt^2/m gamma_s^k + (1 - dt D/m)(gamma^k - gamma^{k-1}),
+// we keep Gv because it is the tangent of what the code computes, bit for bit in
+// structure. Then (20)-(22):
+//   gamma_f = gamma_f^S,   ^ind r_f = ^ind x_f^S - x_f^0,
+//   x_f^S ~= x_f^0 + gamma_f Delta_m + ^ind r_f                                (7)
+//
+// Manipulation profile (how the commanded Delta_m enters the frame):
+//   kStep: x_m = x_m^0 + Delta_m from the first substep on, s_k = 1 (the paper's
+//          gamma_m = I, Appendix (13)).
+//   kRamp: x_m^k = x_m^0 + (k/S) Delta_m, s_k = k/S: the tool moves at constant
+//          velocity over the frame, as a robot does. Default in scenarios.
+// Either way gamma is the exact derivative at Delta_m = 0 of the one-frame map, so it
+// matches finite differences of AdvanceFrame to truncation and rounding.
+#pragma once
+
+#include <Eigen/Core>
+#include <array>
+#include <vector>
+
+#include "core/model/msm.h"
+
+namespace softservo {
+
+enum class ManipulationProfile { kStep, kRamp };
+
+// A point embedded in the model by barycentric weights on (up to) three nodes.
+struct EmbeddedPoint {
+  std::array<int32_t, 3> nodes{0, 0, 0};
+  Eigen::Vector3d weights{1.0, 0.0, 0.0};
+  Eigen::Vector3d Position(const Eigen::Matrix3Xd& x) const {
+    return weights[0] * x.col(nodes[0]) + weights[1] * x.col(nodes[1]) + weights[2] * x.col(nodes[2]);
+  }
+};
+
+struct FrameSpec {
+  int substeps = 20;                                   // S = Delta t / dt
+  ManipulationProfile profile = ManipulationProfile::kRamp;
+  const Eigen::Matrix3Xd* constraint_force = nullptr;  // f_c, held over the frame
+};
+
+struct Propagation {
+  Eigen::Matrix3d gamma_f = Eigen::Matrix3d::Zero();  // (21), [-]
+  Eigen::Vector3d ind_r_f = Eigen::Vector3d::Zero();  // (22), [m]
+  Eigen::Vector3d x_f_start = Eigen::Vector3d::Zero();  // [m]
+  Fault fault;                                         // of the Delta_m = 0 prediction
+};
+
+using GammaField = Eigen::Matrix<double, 9, Eigen::Dynamic>;  // column i = vec(gamma_i)
+
+struct PropagationScratch {
+  MsmState ind;        // ^ind x trajectory
+  MsmScratch msm;
+  GammaField gamma, gamma_v, gamma_s;
+  std::vector<int32_t> hop;         // graph distance of each node from the manipulated node
+  std::vector<int32_t> spring_hop;  // min hop of a spring's two nodes
+  explicit PropagationScratch(const MsmModel& model);
+};
+
+// Plain reference implementation: separate force pass (ComputeForces) and gamma pass.
+Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start,
+                                    const EmbeddedPoint& feature, const FrameSpec& frame,
+                                    PropagationScratch& scratch);
+
+// Fused, front-limited implementation (the one the loop uses): one pass over the
+// springs computes forces and J (gamma_b - gamma_a) together, and skips springs the
+// front has not reached (gamma is zero beyond k hops at substep k). Tested against
+// the reference.
+Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
+                           const FrameSpec& frame, PropagationScratch& scratch);
+
+// Advances the model over one frame with the commanded displacement `delta` (3 x M)
+// applied per the profile (exact nonlinear steps). Returns false on a fault.
+bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
+                  const FrameSpec& frame, MsmScratch& scratch);
+
+// Static case (III-A): gamma^inf of every node at equilibrium, by solving the linear
+// static problem  sum_j J_ij (gamma_j - gamma_i) + C_i gamma_i = 0  on free nodes with
+// gamma_m = I, gamma = 0 on fixed nodes (sparse LU, Eigen). J at the given state.
+GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x);
+
+// Static case by running the tangent recursion with a step profile until it converges
+// (max change < tol) or max_substeps; model held still. Returns gamma of every node.
+GammaField StaticGammaByRecursion(const MsmModel& model, const MsmState& state, double tol,
+                                  int64_t max_substeps, int64_t* substeps_taken = nullptr);
+
+}  // namespace softservo

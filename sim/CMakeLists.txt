@@ -1,0 +1,1 @@
+# sim/: truth model, virtual robot, force sensor, oracle sensing (controller issue)

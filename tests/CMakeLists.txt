@@ -1,0 +1,16 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+function(softservo_test name)
+  cmake_parse_arguments(T "" "LABEL" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gmock GTest::gtest_main)
+  if(NOT T_LABEL)
+    set(T_LABEL unit)
+  endif()
+  gtest_discover_tests(${name} PROPERTIES LABELS ${T_LABEL} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+softservo_test(msm_test SOURCES core/msm_test.cc LIBS softservo::model)
+softservo_test(propagation_test SOURCES core/propagation_test.cc LIBS softservo::model)
+softservo_test(controllers_test SOURCES core/controllers_test.cc LIBS softservo::control softservo::model)

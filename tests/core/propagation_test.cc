@@ -1,0 +1,183 @@
+#include "core/model/propagation.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "tests/support/lattice.h"
+
+namespace softservo {
+namespace {
+
+struct LatticeSetup {
+  MsmModel model;
+  EmbeddedPoint feature;
+};
+
+// 6 x 4 x 3 lattice, x < eps fixed, manipulated at the far end, feature in between.
+// Unweighted, the lattice floats 0.5 mm above the table: nodes resting exactly on it
+// would make the one-frame map non-differentiable (contact switches on for -h only).
+LatticeSetup MakeSetup(bool with_weight) {
+  auto l = testing::MakeLattice(6, 4, 3, 0.01);
+  if (!with_weight) l.nodes.row(2).array() += 5e-4;
+  MsmParams p;  // paper's K = diag(30, 10, 30), D = 0.35
+  p.table = true;
+  p.weight_density = with_weight ? 200 : 0;
+  LatticeSetup s{BuildMsmModelFromSprings(l.nodes, l.springs, l.volume, p, NodesBelow(l.nodes, 0, 1e-9),
+                                   {l.Index(5, 2, 2)}),
+          {}};
+  s.feature.nodes = {l.Index(3, 1, 2), l.Index(3, 2, 2), l.Index(2, 1, 1)};
+  s.feature.weights = Eigen::Vector3d(0.5, 0.3, 0.2);
+  return s;
+}
+
+Eigen::Vector3d FrameMap(const LatticeSetup& s, const MsmState& start, const Eigen::Vector3d& delta,
+                         const FrameSpec& frame) {
+  MsmState st = start;
+  MsmScratch scratch(s.model);
+  Eigen::Matrix3Xd d(3, 1);
+  d.col(0) = delta;
+  EXPECT_TRUE(AdvanceFrame(s.model, st, d, frame, scratch));
+  return s.feature.Position(st.x);
+}
+
+Eigen::Matrix3d FiniteDifferenceGamma(const LatticeSetup& s, const MsmState& start, const FrameSpec& frame, double h) {
+  Eigen::Matrix3d J;
+  for (int c = 0; c < 3; ++c) {
+    const Eigen::Vector3d e = Eigen::Vector3d::Unit(c) * h;
+    J.col(c) = (FrameMap(s, start, e, frame) - FrameMap(s, start, -e, frame)) / (2 * h);
+  }
+  return J;
+}
+
+// at rest: settled (bottom nodes press on the table when weighted)
+MsmState AtRest(const LatticeSetup& s) {
+  MsmState st = MakeRestState(s.model);
+  MsmScratch scratch(s.model);
+  EXPECT_GT(Settle(s.model, st, 1e-10, 1000000, scratch), 0);
+  return st;
+}
+
+// mid-motion: at rest, then three frames of motion of the manipulated node
+MsmState MidMotion(const LatticeSetup& s) {
+  MsmState st = AtRest(s);
+  MsmScratch scratch(s.model);
+  Eigen::Matrix3Xd d(3, 1);
+  d.col(0) = Eigen::Vector3d(-0.002, 0.001, -0.0015);
+  FrameSpec frame;
+  for (int f = 0; f < 3; ++f) AdvanceFrame(s.model, st, d, frame, scratch);
+  return st;
+}
+
+class GammaVsFiniteDifferences : public ::testing::TestWithParam<std::tuple<ManipulationProfile, bool, bool>> {};
+
+TEST_P(GammaVsFiniteDifferences, MatchesCentralDifferenceOfTheOneFrameMap) {
+  const auto [profile, with_weight, mid_motion] = GetParam();
+  const LatticeSetup s = MakeSetup(with_weight);
+  const MsmState start = mid_motion ? MidMotion(s) : AtRest(s);
+  if (with_weight) {  // the table tangent must be exercised
+    int pressing = 0;
+    for (int i = 0; i < s.model.num_nodes; ++i) pressing += start.x(2, i) < 0;
+    ASSERT_GT(pressing, 0);
+  }
+  FrameSpec frame;
+  frame.profile = profile;
+  PropagationScratch scratch(s.model);
+  const Propagation p = PropagateFrame(s.model, start, s.feature, frame, scratch);
+  const Eigen::Matrix3d fd = FiniteDifferenceGamma(s, start, frame, 1e-6);
+  ASSERT_GT(p.gamma_f.norm(), 1e-4) << "feature must be reached within the frame";
+  EXPECT_LT((p.gamma_f - fd).norm(), 1e-5 * fd.norm()) << "gamma_f\n" << p.gamma_f << "\nfd\n" << fd;
+  // ^ind r_f is the free drift: exactly the Delta_m = 0 frame
+  const Eigen::Vector3d drift = FrameMap(s, start, Eigen::Vector3d::Zero(), frame) - s.feature.Position(start.x);
+  EXPECT_EQ(p.ind_r_f, drift);
+  // and (7) predicts a commanded move up to a remainder quadratic in Delta_m
+  auto remainder = [&](const Eigen::Vector3d& delta) {
+    return (FrameMap(s, start, delta, frame) - (p.x_f_start + p.gamma_f * delta + p.ind_r_f)).norm();
+  };
+  const Eigen::Vector3d delta(0.0005, -0.0003, 0.0004);
+  const double ratio = remainder(delta) / remainder(delta / 4);
+  EXPECT_GT(ratio, 14.0);
+  EXPECT_LT(ratio, 18.0);
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    AllCases, GammaVsFiniteDifferences,
+    ::testing::Combine(::testing::Values(ManipulationProfile::kStep, ManipulationProfile::kRamp),
+                       ::testing::Bool(), ::testing::Bool()));
+
+TEST(Propagation, FusedFrontLimitedEqualsReference) {
+  const LatticeSetup s = MakeSetup(true);
+  const MsmState start = MidMotion(s);
+  for (auto profile : {ManipulationProfile::kStep, ManipulationProfile::kRamp}) {
+    FrameSpec frame;
+    frame.profile = profile;
+    Eigen::Matrix3Xd fc = Eigen::Matrix3Xd::Constant(3, s.model.num_nodes, 1e-4);
+    frame.constraint_force = &fc;
+    PropagationScratch a(s.model), b(s.model);
+    const Propagation ref = PropagateFrameReference(s.model, start, s.feature, frame, a);
+    const Propagation fast = PropagateFrame(s.model, start, s.feature, frame, b);
+    EXPECT_EQ(ref.ind_r_f, fast.ind_r_f);  // same arithmetic on positions: bit-identical
+    EXPECT_EQ(a.ind.x, b.ind.x);
+    EXPECT_LT((ref.gamma_f - fast.gamma_f).norm(), 1e-13 * ref.gamma_f.norm());
+    for (int i = 0; i < s.model.num_nodes; ++i)
+      EXPECT_LT((a.gamma.col(i) - b.gamma.col(i)).norm(), 1e-13 * (1 + a.gamma.col(i).norm())) << i;
+  }
+}
+
+TEST(Propagation, FourNodeChainGammaFollowsSectionIII) {
+  MsmParams p;
+  p.table = false;
+  Eigen::Matrix3Xd x(3, 4);
+  for (int i = 0; i < 4; ++i) x.col(i) = Eigen::Vector3d(0.01 * i, 0, 0);
+  const MsmModel model =
+      BuildMsmModelFromSprings(x, {{0, 1}, {1, 2}, {2, 3}}, Eigen::VectorXd::Ones(4) * 1e-6, p, {3}, {0});
+  const double c = p.stiffness[0] * p.dt * p.dt / model.mass[1], damp = 1 - p.dt * model.damping[1] / model.mass[1];
+  double g2 = 0, g2p = 0, g3 = 0, g3p = 0;
+  PropagationScratch scratch(model);
+  for (int steps = 1; steps <= 60; ++steps) {
+    const double n2 = g2 - c * (g2 - g3) + c * (1 - g2) + damp * (g2 - g2p);
+    const double n3 = g3 - c * g3 + c * (g2 - g3) + damp * (g3 - g3p);
+    g2p = g2, g3p = g3, g2 = n2, g3 = n3;
+    FrameSpec frame;
+    frame.substeps = steps;
+    frame.profile = ManipulationProfile::kStep;
+    EmbeddedPoint f2{{1, 1, 1}, {1, 0, 0}}, f3{{2, 2, 2}, {1, 0, 0}};
+    const Propagation p2 = PropagateFrame(model, MakeRestState(model), f2, frame, scratch);
+    const Propagation p3 = PropagateFrame(model, MakeRestState(model), f3, frame, scratch);
+    EXPECT_NEAR(p2.gamma_f(0, 0), g2, 1e-13) << steps;
+    EXPECT_NEAR(p3.gamma_f(0, 0), g3, 1e-13) << steps;
+    // at rest the chain has no transverse stiffness: only the x-x entry propagates
+    EXPECT_EQ(p2.gamma_f(1, 1), 0.0);
+    EXPECT_EQ(p2.gamma_f(0, 1), 0.0);
+  }
+}
+
+TEST(StaticGamma, RecursionConvergesToTheStaticSolve) {
+  // chain: closed form 2/3, 1/3
+  MsmParams p;
+  p.table = false;
+  Eigen::Matrix3Xd x(3, 4);
+  for (int i = 0; i < 4; ++i) x.col(i) = Eigen::Vector3d(0.01 * i, 0, 0);
+  const MsmModel chain =
+      BuildMsmModelFromSprings(x, {{0, 1}, {1, 2}, {2, 3}}, Eigen::VectorXd::Ones(4) * 1e-6, p, {3}, {0});
+  // (a collinear chain at rest has no transverse stiffness, so the full 3-D static
+  // problem is singular; its x-x part is the paper's scalar case)
+  const GammaField g = StaticGammaByRecursion(chain, MakeRestState(chain), 1e-15, 10000000);
+  EXPECT_NEAR(g(0, 1), 2.0 / 3, 1e-9);
+  EXPECT_NEAR(g(0, 2), 1.0 / 3, 1e-9);
+  EXPECT_THROW(StaticGamma(chain, chain.rest_position), std::runtime_error);
+  // 3-D lattice, weighted and settled so that the table contact enters
+  const LatticeSetup s = MakeSetup(true);
+  MsmState st = MakeRestState(s.model);
+  MsmScratch scratch(s.model);
+  ASSERT_GT(Settle(s.model, st, 1e-9, 200000, scratch), 0);
+  const GammaField direct = StaticGamma(s.model, st.x);
+  int64_t taken = 0;
+  const GammaField recursion = StaticGammaByRecursion(s.model, st, 1e-15, 2000000, &taken);
+  EXPECT_LT(taken, 2000000);
+  EXPECT_LT((direct - recursion).cwiseAbs().maxCoeff(), 1e-8) << "after " << taken << " substeps";
+  EXPECT_GT(direct.col(s.feature.nodes[0]).norm(), 0.05);
+}
+
+}  // namespace
+}  // namespace softservo
