@@ -156,9 +156,16 @@ Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const E
                            const FrameSpec& frame, PropagationScratch& s) {
   const int m = SingleManipulated(model);
   s.ind = start;
-  s.gamma.setZero();
-  s.gamma_v.setZero();
-  SetManipulatedGamma(s.gamma, m, ProfileScale(frame.profile, 0, frame.substeps));
+  const bool reset = frame.reset_gamma || !s.accumulated_valid;
+  if (reset) {
+    s.gamma.setZero();
+    s.gamma_v.setZero();
+  }
+  s.accumulated_valid = !frame.reset_gamma;
+  // accumulated: gamma is nonzero everywhere, the front does not limit anything
+  const int front = frame.reset_gamma ? 0 : std::numeric_limits<int32_t>::max() / 4;
+  const double scale0 = frame.reset_gamma ? ProfileScale(frame.profile, 0, frame.substeps) : 1.0;
+  SetManipulatedGamma(s.gamma, m, scale0);
   const Eigen::Vector3d x_f_start = feature.Position(start.x);
   Eigen::Matrix3Xd& f = s.msm.force;
   for (int k = 0; k < frame.substeps; ++k) {
@@ -179,7 +186,7 @@ Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const E
       }
     // fused spring pass: force (2) and tangent (12) on the same d, |d|
     for (int i = 0; i < model.num_nodes; ++i)
-      if (s.hop[i] <= k + 1) s.gamma_s.col(i).setZero();
+      if (s.hop[i] <= front + k + 1) s.gamma_s.col(i).setZero();
     const double* kp = model.spring_k.data();
     double* gp = s.gamma.data();
     double* gsp = s.gamma_s.data();
@@ -206,7 +213,7 @@ Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const E
       fp[3 * b] -= fx;
       fp[3 * b + 1] -= fy;
       fp[3 * b + 2] -= fz;
-      if (s.spring_hop[sp] <= k)
+      if (s.spring_hop[sp] <= front + k)
         AccumulateSpringTangent(ks, l0, dx, dy, dz, len, gp + 9 * a, gp + 9 * b, gsp + 9 * a, gsp + 9 * b);
     }
     if (degenerate >= 0) {
@@ -215,8 +222,8 @@ Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const E
     }
     AccumulateTableTangent(model, s.ind.x, s);
     if (!IntegrateStep(model, s.ind, f, nullptr)) break;
-    IntegrateTangent(model, s, k + 1);
-    SetManipulatedGamma(s.gamma, m, ProfileScale(frame.profile, k + 1, frame.substeps));
+    IntegrateTangent(model, s, front + k + 1);
+    SetManipulatedGamma(s.gamma, m, frame.reset_gamma ? ProfileScale(frame.profile, k + 1, frame.substeps) : 1.0);
   }
   return Finish(s.ind, feature, s.gamma, x_f_start);
 }

@@ -53,6 +53,11 @@ struct FrameSpec {
   int substeps = 20;                                   // S = Delta t / dt
   ManipulationProfile profile = ManipulationProfile::kRamp;
   const Eigen::Matrix3Xd* constraint_force = nullptr;  // f_c, held over the frame
+  // true (the paper, Appendix): gamma = 0 at the frame start, gamma_m = s_k I.
+  // false ("accumulated"): gamma and its rate carry over from the previous call on the
+  // same scratch, gamma_m = I: gamma_f then tracks the eventual response to a step of
+  // x_m and tends to the static gamma^inf of III-A as the model settles.
+  bool reset_gamma = true;
 };
 
 struct Propagation {
@@ -70,6 +75,7 @@ struct PropagationScratch {
   GammaField gamma, gamma_v, gamma_s;
   std::vector<int32_t> hop;         // graph distance of each node from the manipulated node
   std::vector<int32_t> spring_hop;  // min hop of a spring's two nodes
+  bool accumulated_valid = false;   // gamma holds an accumulated field from the last call
   explicit PropagationScratch(const MsmModel& model);
 };
 

@@ -1,0 +1,125 @@
+// The closed loop of Fig. 1, one camera frame at a time, against a backend.
+//
+// Frame b (at t = b Delta t):
+//   1. sense: the backend returns the measured feature x_f and, for correction, the
+//      observed positions p_hat of (some of) the coarse model's surface nodes;
+//   2. correct (IV-B): f_c,s = K (p_hat_s - x_s) on observed surface nodes, 0 elsewhere,
+//      held constant over the frame;
+//   3. propagate (III-B): ^ind x, gamma_f, ^ind r_f over the frame with Delta_m = 0;
+//   4. control: velocity of the manipulated point from the chosen law;
+//   5. act: the backend executes the velocity for one frame (with its own limits) and
+//      reports the displacement its tool really made;
+//   6. advance the coarse model over the frame with that displacement (exact steps).
+// The loop stops on convergence (optional), divergence, force limit, a model fault,
+// lost sensing, or the time limit; its result always says which.
+//
+// Pure computation: time comes from an injected clock (for the profile only).
+#pragma once
+
+#include <Eigen/Core>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "core/control/controllers.h"
+#include "core/model/msm.h"
+#include "core/model/propagation.h"
+
+namespace softservo {
+
+// What a backend sees at the start of a frame. Positions in the control frame [m].
+struct Observation {
+  bool valid = false;                 // false: no usable measurement this frame
+  std::string invalid_reason;         // why (when !valid)
+  Eigen::Vector3d feature = Eigen::Vector3d::Zero();  // measured x_f
+  std::vector<int32_t> observed_nodes;                // coarse surface nodes with a target
+  Eigen::Matrix3Xd targets;                           // p_hat (3 x observed_nodes)
+  double force_n = 0.0;                               // |F| measured at the tool [N]
+};
+
+// A backend: the simulated world (sim/) or the rig (rig/). One virtual call per frame.
+class Backend {
+ public:
+  virtual ~Backend() = default;
+  virtual Observation Sense() = 0;
+  // Executes the manipulated point's commanded velocity [m/s] for one frame of
+  // frame_dt [s]; returns the tool's actual displacement [m] over that frame.
+  virtual Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) = 0;
+  // Non-empty if the backend itself failed (e.g. the truth model went unstable).
+  virtual std::string Fault() const { return {}; }
+  // Per-stage times of the last frame [ms], name -> value (for the profile).
+  virtual std::vector<std::pair<std::string, double>> StageTimes() const { return {}; }
+};
+
+enum class ControllerKind { kPa, kStatic, kPid, kJacobian };
+ControllerKind ParseControllerKind(const std::string& name);  // "pa", "static", "pid", "jacobian"
+const char* ControllerName(ControllerKind kind);
+
+struct LoopConfig {
+  double frame_dt = 1.0 / 30;       // [s] Delta t
+  double duration = 30.0;           // [s] time limit
+  ControllerKind controller = ControllerKind::kPa;
+  PaGains pa;
+  PidGains pid;
+  BroydenGains jacobian;
+  double static_settle_speed = 1e-4;  // [m/s] feature speed below which the static law re-applies
+  ManipulationProfile profile = ManipulationProfile::kRamp;
+  bool reset_gamma = true;           // PA: gamma per frame (paper) or accumulated (see FrameSpec)
+  bool correction = true;            // apply f_c from the observations
+  Eigen::Vector3d correction_gain = Eigen::Vector3d(30, 10, 30);  // [N/m] K of f_c = K (p - x)
+  double band = 1e-3;                // [m] convergence band
+  double hold = 1.0;                 // [s] |e| < band this long = converged
+  bool stop_when_converged = true;   // stop after hold + final window once converged
+  double final_window = 1.0;         // [s] final error = mean |e| over this window
+  double force_limit = 40.0;         // [N] stop (force_limit) above this
+  double divergence_error = 0.15;    // [m] stop (diverged) when |e| exceeds this
+  double max_invalid_time = 1.0;     // [s] stop (sensing_lost) after this long without data
+};
+
+// The coarse model the controller uses, and where the task lives on it.
+struct CoarseSetup {
+  const MsmModel* model = nullptr;
+  MsmState state;                 // initial state (settled)
+  EmbeddedPoint feature;          // the feature point on the coarse model
+  Eigen::Vector3d desired = Eigen::Vector3d::Zero();  // x_f^des [m]
+};
+
+struct FrameRecord {
+  double t = 0;                        // [s] at frame start
+  Eigen::Vector3d error = Eigen::Vector3d::Zero();  // e = x_f - x_f^des [m]
+  double force_n = 0;
+  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();  // commanded [m/s]
+  Eigen::Vector3d tool_displacement = Eigen::Vector3d::Zero();  // [m] actually made
+  double model_drift = 0;              // [m] RMS |p_hat - x_s| over observed nodes
+  double model_feature_error = 0;      // [m] |coarse x_f - measured x_f|
+  Eigen::Matrix3d gamma_f = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d ind_r_f = Eigen::Vector3d::Zero();  // [m]
+  int gamma_rank = 0;
+  bool sensing_valid = true;
+};
+
+enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError };
+const char* RunStatusName(RunStatus status);
+
+struct LoopResult {
+  RunStatus status = RunStatus::kError;
+  std::string reason;                  // human-readable detail
+  std::vector<FrameRecord> frames;
+  double final_error = 0;              // [m] mean |e| over the final window
+  double time_to_band = -1;            // [s] first time |e| < band and stays for hold; -1 none
+  double max_force_n = 0;
+  std::vector<std::pair<std::string, double>> profile_ms;  // mean per frame [ms]
+};
+
+using Clock = std::function<double()>;  // seconds, monotonic; may be empty
+using FrameCallback = std::function<bool(const FrameRecord&)>;  // return false to stop
+
+LoopResult RunClosedLoop(const LoopConfig& config, CoarseSetup coarse, Backend& backend,
+                         const Clock& clock = {}, const FrameCallback& on_frame = {});
+
+// Correction forces f_c = K (p_hat - x) on the observed nodes, zero elsewhere (IV-B).
+// Returns the RMS |p_hat - x| [m] over the observed nodes.
+double CorrectionForces(const MsmModel& model, const MsmState& state, const Observation& obs,
+                        const Eigen::Vector3d& gain, Eigen::Matrix3Xd& force);
+
+}  // namespace softservo

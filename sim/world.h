@@ -1,0 +1,79 @@
+// The simulated world: a finer "truth" MSM of the object, a virtual robot whose stick
+// tip holds the truth's manipulated node, a force sensor at the tip, and oracle sensing
+// (feature and surface read from the truth, noise-free). It is a softservo::Backend.
+#pragma once
+
+#include <Eigen/Core>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "core/loop/closed_loop.h"
+#include "core/mesh/tet_mesh.h"
+#include "core/model/msm.h"
+#include "core/model/propagation.h"
+
+namespace softservo::sim {
+
+// Closest point of the mesh's boundary surface (at positions x) to p, as barycentric
+// weights on one boundary triangle. `min_z` excludes triangles whose three nodes lie
+// below it (e.g. the face on the table). Brute force over triangles.
+EmbeddedPoint EmbedOnSurface(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eigen::Vector3d& p,
+                             double min_z = -1e300);
+
+// Boundary node of `mesh` nearest to p.
+int NearestBoundaryNode(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eigen::Vector3d& p);
+
+// Oracle correspondences: every coarse boundary node above `min_z` (at rest) gets the
+// closest point of the truth's rest surface; p_hat is that point on the moving truth.
+struct OracleMap {
+  std::vector<int32_t> coarse_nodes;
+  std::vector<EmbeddedPoint> truth_points;
+};
+OracleMap BuildOracleMap(const TetMesh& coarse, const TetMesh& truth, const Eigen::Matrix3Xd& truth_x,
+                         double min_z);
+
+struct RobotLimits {
+  double v_max = 0.05;  // [m/s] tool speed limit
+  double a_max = 1.0;   // [m/s^2] tool acceleration limit
+};
+
+struct ForceSensor {
+  double noise_n = 0.0;  // [N] std of white noise per axis, from the run's generator
+};
+
+class SimWorld final : public Backend {
+ public:
+  // `truth` must have exactly one manipulated node (the tool tip); `state` is its
+  // settled initial state; truth.dt must divide the frame time.
+  SimWorld(const MsmModel& truth, MsmState state, const EmbeddedPoint& feature, OracleMap oracle,
+           RobotLimits robot, ForceSensor force_sensor, uint64_t seed);
+
+  Observation Sense() override;
+  Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
+  std::string Fault() const override { return fault_; }
+  std::vector<std::pair<std::string, double>> StageTimes() const override { return stage_times_; }
+
+  const MsmState& truth_state() const { return state_; }
+  Eigen::Vector3d ToolForce() const;  // [N] force the tool applies to the object, tared
+
+ private:
+  Eigen::Vector3d SpringForceOnTip() const;
+
+  const MsmModel& truth_;
+  MsmState state_;
+  MsmScratch scratch_;
+  EmbeddedPoint feature_;
+  OracleMap oracle_;
+  RobotLimits robot_;
+  ForceSensor force_sensor_;
+  std::mt19937_64 rng_;
+  int tip_;
+  std::vector<int32_t> tip_springs_;
+  Eigen::Vector3d tool_velocity_ = Eigen::Vector3d::Zero();
+  Eigen::Vector3d force_tare_ = Eigen::Vector3d::Zero();
+  std::string fault_;
+  std::vector<std::pair<std::string, double>> stage_times_;
+};
+
+}  // namespace softservo::sim

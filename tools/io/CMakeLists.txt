@@ -1,0 +1,17 @@
+# tools/io: file formats (Gmsh .msh, VTK .vtu) and Gmsh-based mesh generation.
+find_path(GMSH_INCLUDE_DIR gmsh.h)
+find_library(GMSH_LIB gmsh)
+if(NOT GMSH_INCLUDE_DIR OR NOT GMSH_LIB)
+  message(FATAL_ERROR "Gmsh C++ API not found (gmsh.h: ${GMSH_INCLUDE_DIR}, libgmsh: ${GMSH_LIB}). "
+                      "On Debian/Ubuntu install the package libgmsh-dev.")
+endif()
+
+add_library(softservo_io gmsh_io.cc vtu_writer.cc)
+add_library(softservo::io ALIAS softservo_io)
+target_include_directories(softservo_io PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(softservo_io SYSTEM PRIVATE ${GMSH_INCLUDE_DIR})
+target_link_libraries(softservo_io PUBLIC softservo::mesh Eigen3::Eigen PRIVATE ${GMSH_LIB})
+
+# scenario files and run outputs
+target_sources(softservo_io PRIVATE json_reader.cc sha256.cc run_output.cc)
+target_link_libraries(softservo_io PUBLIC nlohmann_json::nlohmann_json softservo::loop)

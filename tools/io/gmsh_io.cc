@@ -1,0 +1,550 @@
+#include "tools/io/gmsh_io.h"
+
+#include <gmsh.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <exception>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <numbers>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace softservo::io {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr int kGmshTet4 = 4;           // MSH element type: 4-node tetrahedron
+constexpr double kAimTolerance = 0.015;  // stop searching inside +-1.5%
+constexpr double kAcceptTolerance = 0.03;  // requirement: +-3%
+constexpr int kMaxMeshingAttempts = 12;
+constexpr int kMinTargetNodes = 50;
+constexpr int kMaxTargetNodes = 5000000;
+
+std::string Fmt(const char* format, double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), format, v);
+  return buf;
+}
+
+// Gmsh keeps global state: one mutex for every call, initialised once per process.
+std::mutex& GmshMutex() {
+  static std::mutex mutex;
+  return mutex;
+}
+bool gmsh_initialized = false;   // guarded by GmshMutex()
+bool gmsh_needs_restart = false;  // guarded by GmshMutex()
+
+// Holds the Gmsh lock for its lifetime and leaves Gmsh with an empty model.
+class GmshSession {
+ public:
+  GmshSession() : lock_(GmshMutex()) {
+    if (gmsh_initialized && gmsh_needs_restart) {
+      // An exception escaped from inside Gmsh, which can leave its global "busy" lock
+      // set (later calls then silently do nothing): start again from a clean state.
+      try {
+        gmsh::finalize();
+      } catch (...) {
+      }
+      gmsh_initialized = false;
+    }
+    gmsh_needs_restart = false;
+    if (!gmsh_initialized) {
+      // No argv, no gmshrc/gmsh-options: the result must not depend on user files.
+      gmsh::initialize(0, nullptr, /*readConfigFiles=*/false);
+      gmsh_initialized = true;
+    }
+    gmsh::option::setNumber("General.Terminal", 0);
+    // Errors are detected from the log (Check), not from exceptions: an exception thrown
+    // through Gmsh's internals leaves it locked. 0 = neither throw nor exit.
+    gmsh::option::setNumber("General.AbortOnError", 0);
+    gmsh::option::setNumber("General.NumThreads", 1);
+    gmsh::option::setNumber("Mesh.RandomSeed", 1);
+    gmsh::clear();
+    gmsh::logger::start();
+  }
+  ~GmshSession() {
+    try {
+      gmsh::logger::stop();
+      gmsh::clear();
+    } catch (...) {
+    }
+  }
+  GmshSession(const GmshSession&) = delete;
+  GmshSession& operator=(const GmshSession&) = delete;
+
+  // Logged lines since the last call, filtered to warnings and errors. Gmsh's "I'm
+  // busy" (its global lock is stuck) is reported as an error.
+  std::vector<std::string> TakeProblems() {
+    std::vector<std::string> lines, problems;
+    gmsh::logger::get(lines);
+    for (size_t i = consumed_; i < lines.size(); ++i) {
+      if (lines[i].rfind("Warning", 0) == 0 || lines[i].rfind("Error", 0) == 0) {
+        problems.push_back(lines[i]);
+      } else if (lines[i].find("I'm busy") != std::string::npos) {
+        problems.push_back("Error: Gmsh is locked (" + lines[i] + ")");
+        gmsh_needs_restart = true;
+      }
+    }
+    consumed_ = lines.size();
+    return problems;
+  }
+
+  // Throws std::runtime_error "<context>: Gmsh Error: ..." if Gmsh logged an error since
+  // the last TakeProblems/Check; warnings are appended to `warnings` if given.
+  void Check(const std::string& context, std::vector<std::string>* warnings = nullptr) {
+    std::string first_error;
+    for (const auto& line : TakeProblems()) {
+      if (line.rfind("Error", 0) == 0) {
+        if (first_error.empty()) first_error = line;
+      } else if (warnings) {
+        warnings->push_back(line);
+      }
+    }
+    if (!first_error.empty()) throw std::runtime_error(context + ": Gmsh " + first_error);
+  }
+
+ private:
+  std::lock_guard<std::mutex> lock_;
+  size_t consumed_ = 0;
+};
+
+// Runs `body` and turns what Gmsh throws (std::string in 4.8; anything that is not a
+// std::exception) into a std::runtime_error prefixed with `context`. std::exceptions
+// (ours, already carrying context) pass through unchanged.
+template <typename F>
+auto CallGmsh(const std::string& context, F&& body) -> decltype(body()) {
+  std::string what;
+  try {
+    return body();
+  } catch (const std::exception&) {
+    throw;
+  } catch (const std::string& e) {
+    what = e;
+  } catch (const char* e) {
+    what = e;
+  } catch (...) {
+    what = "";
+  }
+  gmsh_needs_restart = true;
+  if (what.empty()) {
+    std::string last;
+    try {
+      gmsh::logger::getLastError(last);
+    } catch (...) {
+    }
+    what = last.empty() ? "unknown error" : last;
+  }
+  throw std::runtime_error(context + ": Gmsh error: " + what);
+}
+
+// Reads the current Gmsh model's 4-node tets into a validated TetMesh.
+TetMesh ExtractTetMesh(const std::string& context) {
+  std::vector<std::size_t> element_tags, element_nodes;
+  gmsh::model::mesh::getElementsByType(kGmshTet4, element_tags, element_nodes);
+  if (element_tags.empty()) {
+    std::vector<int> types;
+    gmsh::model::mesh::getElementTypes(types);
+    std::string found;
+    for (int t : types) {
+      std::string name;
+      int dim = 0, order = 0, num_nodes = 0, num_primary = 0;
+      std::vector<double> local;
+      gmsh::model::mesh::getElementProperties(t, name, dim, order, num_nodes, local, num_primary);
+      found += (found.empty() ? "" : ", ") + name + " (type " + std::to_string(t) + ")";
+    }
+    throw std::runtime_error(context + ": no 4-node tetrahedra (Gmsh element type 4), found " +
+                             (found.empty() ? std::string("no elements") : found));
+  }
+  if (element_nodes.size() != 4 * element_tags.size())
+    throw std::runtime_error(context + ": inconsistent tet connectivity from Gmsh");
+
+  std::vector<std::size_t> node_tags;
+  std::vector<double> coords, parametric;
+  gmsh::model::mesh::getNodes(node_tags, coords, parametric, -1, -1, false, false);
+  // Position of each node tag in `coords`, sorted by tag for lookup.
+  std::vector<std::pair<std::size_t, std::size_t>> tag_pos(node_tags.size());
+  for (size_t i = 0; i < node_tags.size(); ++i) tag_pos[i] = {node_tags[i], i};
+  std::sort(tag_pos.begin(), tag_pos.end());
+  // Used node tags, in increasing order -> compact indices.
+  std::vector<std::size_t> used(element_nodes);
+  std::sort(used.begin(), used.end());
+  used.erase(std::unique(used.begin(), used.end()), used.end());
+  Eigen::Matrix3Xd nodes(3, static_cast<Eigen::Index>(used.size()));
+  for (size_t i = 0; i < used.size(); ++i) {
+    auto it = std::lower_bound(tag_pos.begin(), tag_pos.end(), std::make_pair(used[i], std::size_t{0}));
+    if (it == tag_pos.end() || it->first != used[i])
+      throw std::runtime_error(context + ": a tet references node tag " + std::to_string(used[i]) +
+                               ", which has no coordinates");
+    for (int d = 0; d < 3; ++d) nodes(d, static_cast<Eigen::Index>(i)) = coords[3 * it->second + d];
+  }
+  auto index_of = [&](std::size_t tag) {
+    return static_cast<int32_t>(std::lower_bound(used.begin(), used.end(), tag) - used.begin());
+  };
+  // Tets in increasing element tag order.
+  std::vector<size_t> order(element_tags.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::sort(order.begin(), order.end(),
+            [&](size_t a, size_t b) { return element_tags[a] < element_tags[b]; });
+  std::vector<std::array<int32_t, 4>> tets(element_tags.size());
+  for (size_t t = 0; t < order.size(); ++t)
+    for (int k = 0; k < 4; ++k) tets[t][k] = index_of(element_nodes[4 * order[t] + k]);
+  try {
+    return BuildTetMesh(std::move(nodes), std::move(tets));
+  } catch (const MeshError& e) {
+    throw MeshError(context + ": " + e.what());
+  }
+}
+
+std::string CountText(double v) { return Fmt("%.10g", v); }
+
+// Mesh size limits: at least 3 nodes through the thinnest extent.
+double ThinnestExtent(const ShapeSpec& spec) {
+  const Eigen::Vector3d& s = spec.size;
+  if (spec.shape == "half-ellipsoid") return std::min({2.0 * s[0], 2.0 * s[1], s[2]});
+  return s.minCoeff();
+}
+
+// Surface area [m^2]; the ellipsoid part uses Knud Thomsen's formula (about 1%).
+double ShapeSurfaceArea(const ShapeSpec& spec) {
+  const double a = spec.size[0], b = spec.size[1], c = spec.size[2];
+  if (spec.shape == "half-ellipsoid") {
+    const double p = 1.6075;
+    const double mean = (std::pow(a * b, p) + std::pow(a * c, p) + std::pow(b * c, p)) / 3.0;
+    return 2.0 * std::numbers::pi * std::pow(mean, 1.0 / p) + std::numbers::pi * a * b;
+  }
+  return 2.0 * (a * b + a * c + b * c);
+}
+
+// Node count model of Gmsh's uniform-size Delaunay mesh, fitted on the half-ellipsoid
+// (2000..20000 nodes, within ~3% there and for the slab): N(h) = 0.685 V/h^3 + 0.867 S/h^2.
+struct NodeCountModel {
+  double volume_term, surface_term;
+  double Nodes(double h) const { return volume_term / (h * h * h) + surface_term / (h * h); }
+  // d log N / d log h
+  double Slope(double h) const {
+    const double v = volume_term / (h * h * h), s = surface_term / (h * h);
+    return -(3.0 * v + 2.0 * s) / (v + s);
+  }
+  double SizeFor(double nodes) const {  // N(h) is decreasing: bisection on log h
+    double lo = std::log(1e-9), hi = std::log(1e3);
+    for (int i = 0; i < 200; ++i) {
+      const double mid = 0.5 * (lo + hi);
+      (Nodes(std::exp(mid)) > nodes ? lo : hi) = mid;
+    }
+    return std::exp(0.5 * (lo + hi));
+  }
+};
+
+std::string SpecText(const ShapeSpec& spec) {
+  return spec.shape + " " + CountText(spec.size[0] * 1e3) + "x" + CountText(spec.size[1] * 1e3) + "x" +
+         CountText(spec.size[2] * 1e3) + " mm";
+}
+
+// Builds the OCC geometry of the spec in the current (empty) model.
+void BuildGeometry(const ShapeSpec& spec) {
+  const double a = spec.size[0], b = spec.size[1], c = spec.size[2];
+  if (spec.shape == "half-ellipsoid") {
+    const int sphere = gmsh::model::occ::addSphere(0, 0, 0, 1);
+    gmsh::model::occ::dilate({{3, sphere}}, 0, 0, 0, a, b, c);
+    // Remove z < 0 with a box twice the ellipsoid's size.
+    const int box = gmsh::model::occ::addBox(-2 * a, -2 * b, -2 * c, 4 * a, 4 * b, 2 * c);
+    gmsh::vectorpair out;
+    std::vector<gmsh::vectorpair> out_map;
+    gmsh::model::occ::cut({{3, sphere}}, {{3, box}}, out, out_map);
+    if (out.size() != 1 || out[0].first != 3)
+      throw std::runtime_error("half-ellipsoid boolean cut gave " + std::to_string(out.size()) +
+                               " entities, expected 1 volume");
+  } else {
+    gmsh::model::occ::addBox(-a / 2, -b / 2, 0, a, b, c);
+  }
+  gmsh::model::occ::synchronize();
+}
+
+// One meshing attempt at uniform size h: returns the extracted (not yet reordered) mesh.
+TetMesh MeshAtSize(const ShapeSpec& spec, double h, GmshSession& session,
+                   std::vector<std::string>* warnings) {
+  const std::string context = SpecText(spec) + " at mesh size " + Fmt("%.4g", h * 1e3) + " mm";
+  gmsh::clear();
+  BuildGeometry(spec);
+  session.Check(context + ": building the geometry", warnings);
+  gmsh::option::setNumber("Mesh.MeshSizeMin", h);
+  gmsh::option::setNumber("Mesh.MeshSizeMax", h);
+  gmsh::option::setNumber("Mesh.MeshSizeFromCurvature", 0);
+  gmsh::option::setNumber("Mesh.MeshSizeFromPoints", 0);
+  gmsh::option::setNumber("Mesh.MeshSizeExtendFromBoundary", 1);
+  gmsh::option::setNumber("Mesh.Algorithm", 6);    // Frontal-Delaunay 2D
+  gmsh::option::setNumber("Mesh.Algorithm3D", 1);  // Delaunay: deterministic (HXT is not)
+  gmsh::option::setNumber("Mesh.Optimize", 1);
+  gmsh::option::setNumber("Mesh.OptimizeNetgen", 0);
+  gmsh::option::setNumber("Mesh.ElementOrder", 1);
+  gmsh::model::mesh::generate(3);
+  session.Check(context, warnings);
+  return ExtractTetMesh(context);
+}
+
+void AppendLog(std::string* log, const std::string& line) {
+  if (log) *log += line + "\n";
+}
+
+fs::path TempPathFor(const fs::path& target) {
+  static std::atomic<int> counter{0};
+  // Keep the real extension last: Gmsh chooses the writer from it.
+  const std::string name = "." + target.stem().string() + ".tmp" + std::to_string(::getpid()) + "-" +
+                           std::to_string(counter++) + target.extension().string();
+  return target.parent_path() / name;
+}
+
+}  // namespace
+
+Eigen::Vector3d DefaultShapeSize(const std::string& shape) {
+  if (shape == "half-ellipsoid") return {0.10, 0.07, 0.06};
+  if (shape == "slab") return {0.20, 0.15, 0.01};
+  throw std::invalid_argument("unknown shape '" + shape + "', expected 'half-ellipsoid' or 'slab'");
+}
+
+ShapeSpec ResolveShapeSpec(const ShapeSpec& spec) {
+  ShapeSpec out = spec;
+  const Eigen::Vector3d defaults = DefaultShapeSize(spec.shape);
+  if (out.size.isZero(0.0)) out.size = defaults;
+  for (int d = 0; d < 3; ++d) {
+    if (!std::isfinite(out.size[d]) || out.size[d] <= 0.0)
+      throw std::invalid_argument("shape size component " + std::to_string(d) + " is " +
+                                  CountText(out.size[d]) + " m, expected a positive finite length");
+  }
+  if (out.target_nodes < kMinTargetNodes || out.target_nodes > kMaxTargetNodes)
+    throw std::invalid_argument("target_nodes is " + std::to_string(out.target_nodes) + ", expected " +
+                                std::to_string(kMinTargetNodes) + ".." + std::to_string(kMaxTargetNodes));
+  return out;
+}
+
+double ShapeVolume(const ShapeSpec& spec) {
+  const Eigen::Vector3d defaults = DefaultShapeSize(spec.shape);  // throws for an unknown shape
+  const Eigen::Vector3d s = spec.size.isZero(0.0) ? defaults : spec.size;
+  if (spec.shape == "half-ellipsoid") return 2.0 / 3.0 * std::numbers::pi * s[0] * s[1] * s[2];
+  return s[0] * s[1] * s[2];
+}
+
+TetMesh LoadGmshMesh(const std::string& path) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) throw std::runtime_error("mesh file '" + path + "' does not exist");
+  if (!fs::is_regular_file(path, ec))
+    throw std::runtime_error("mesh file '" + path + "' is not a regular file");
+  {
+    // Gmsh would run a non-mesh file as a .geo script (which can execute commands):
+    // only hand it files that start like a .msh file.
+    std::ifstream in(path, std::ios::binary);
+    if (!in) throw std::runtime_error("cannot open mesh file '" + path + "' for reading");
+    std::string head(64, '\0');
+    in.read(head.data(), static_cast<std::streamsize>(head.size()));
+    head.resize(static_cast<size_t>(in.gcount()));
+    const size_t start = head.find_first_not_of(" \t\r\n");
+    if (start == std::string::npos || head.compare(start, 11, "$MeshFormat") != 0) {
+      std::string shown = head.substr(0, std::min<size_t>(head.find('\n'), 32));
+      for (char& ch : shown)
+        if (static_cast<unsigned char>(ch) < 32 || static_cast<unsigned char>(ch) > 126) ch = '?';
+      throw std::runtime_error("mesh file '" + path + "' is not a Gmsh .msh file: expected it to start with "
+                               "'$MeshFormat', got '" + shown + "'");
+    }
+  }
+  GmshSession session;
+  const std::string context = "mesh file '" + path + "'";
+  return CallGmsh(context, [&] {
+    gmsh::open(path);
+    session.Check(context);
+    return ExtractTetMesh(context);
+  });
+}
+
+TetMesh GenerateMesh(const ShapeSpec& spec_in, std::string* log) {
+  const ShapeSpec spec = ResolveShapeSpec(spec_in);
+  const double target = spec.target_nodes;
+  const double volume = ShapeVolume(spec);
+  const double h_max = ThinnestExtent(spec) / 2.0;  // >= 3 nodes through the thickness
+  const double h_min = h_max * 1e-3;
+  const std::string what = SpecText(spec) + " with " + std::to_string(spec.target_nodes) + " nodes";
+
+  GmshSession session;
+  struct Attempt {
+    double log_h;
+    double error;  // log(nodes / target)
+    int nodes;
+  };
+  std::vector<Attempt> attempts;
+  std::optional<TetMesh> best;
+  double best_error = 0.0;
+  double best_h = 0.0;
+  auto relative = [](double e) { return std::exp(e) - 1.0; };
+
+  auto mesh_at = [&](double h) {
+    const auto t0 = std::chrono::steady_clock::now();
+    TetMesh mesh;
+    std::vector<std::string> warnings;
+    try {
+      mesh = CallGmsh("meshing " + what, [&] { return MeshAtSize(spec, h, session, &warnings); });
+    } catch (const std::exception& e) {
+      // Retry once at a slightly different size: Delaunay failures are local accidents.
+      AppendLog(log, std::string("  meshing failed: ") + e.what());
+      if (gmsh_needs_restart) throw;  // Gmsh is unusable until the next session
+      h *= 1.003;
+      mesh = CallGmsh("meshing " + what, [&] { return MeshAtSize(spec, h, session, &warnings); });
+    }
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    for (const auto& line : warnings) AppendLog(log, "  gmsh: " + line);
+    const double error = std::log(mesh.num_nodes() / target);
+    AppendLog(log, "mesh size " + Fmt("%.6g", h * 1e3) + " mm -> " + std::to_string(mesh.num_nodes()) +
+                       " nodes (" + Fmt("%+.2f", 100.0 * relative(error)) + "% of target " +
+                       std::to_string(spec.target_nodes) + "), " + std::to_string(mesh.num_tets()) +
+                       " tets, " + Fmt("%.2f", seconds) + " s");
+    attempts.push_back({std::log(h), error, mesh.num_nodes()});
+    if (!best || std::abs(error) < std::abs(best_error)) {
+      best = std::move(mesh);
+      best_error = error;
+      best_h = h;
+    }
+    return error;
+  };
+
+  const NodeCountModel model{0.685 * volume, 0.867 * ShapeSurfaceArea(spec)};
+  double h = std::clamp(model.SizeFor(target), h_min, h_max);
+  for (int i = 0; i < kMaxMeshingAttempts; ++i) {
+    const double error = mesh_at(h);
+    if (std::abs(error) <= std::log1p(kAimTolerance)) break;
+    const double log_h = attempts.back().log_h;
+    if (error > 0 && h >= h_max * (1 - 1e-12)) {
+      const int coarsest_nodes = attempts.back().nodes;
+      throw std::runtime_error(
+          "cannot mesh " + what + ": the coarsest allowed mesh (size " + Fmt("%.4g", h_max * 1e3) +
+          " mm = half the " + Fmt("%.4g", ThinnestExtent(spec) * 1e3) +
+          " mm thickness, for at least 3 nodes through it) already has " + std::to_string(coarsest_nodes) +
+          " nodes; ask for at least " +
+          std::to_string(static_cast<int>(std::ceil(coarsest_nodes / (1 + kAcceptTolerance)))) +
+          " nodes or a thicker shape");
+    }
+    if (error < 0 && h <= h_min * (1 + 1e-12))
+      throw std::runtime_error("cannot mesh " + what + ": too many nodes for the size");
+    // Bracket from all attempts: largest log_h with too many nodes, smallest with too few.
+    double lo = -INFINITY, hi = INFINITY;  // lo: error > 0 (too fine), hi: error < 0
+    for (const auto& a : attempts) {
+      if (a.error > 0) lo = std::max(lo, a.log_h);
+      if (a.error < 0) hi = std::min(hi, a.log_h);
+    }
+    // Secant through the two most recent attempts, else the model's slope.
+    double slope = model.Slope(std::exp(log_h));
+    if (attempts.size() >= 2) {
+      const Attempt& p = attempts[attempts.size() - 2];
+      const Attempt& q = attempts.back();
+      if (q.log_h != p.log_h) {
+        const double s = (q.error - p.error) / (q.log_h - p.log_h);
+        if (s < -0.5 && s > -10.0) slope = s;  // reject noise-dominated slopes
+      }
+    }
+    double next = log_h - error / slope;
+    if (std::isfinite(lo) && std::isfinite(hi)) {
+      // Inside the bracket, and not hugging one end (guards against noisy secants).
+      const double margin = 0.1 * (hi - lo);
+      if (!(next > lo + margin && next < hi - margin)) next = 0.5 * (lo + hi);
+    }
+    double next_h = std::clamp(std::exp(next), h_min, h_max);
+    for (const auto& a : attempts) {
+      if (std::abs(std::log(next_h) - a.log_h) < 1e-9) next_h *= 1.0005;  // never repeat a size
+    }
+    h = next_h;
+  }
+  if (std::abs(best_error) > std::log1p(kAcceptTolerance)) {
+    throw std::runtime_error("cannot mesh " + what + ": best of " + std::to_string(attempts.size()) +
+                             " attempts has " + std::to_string(best->num_nodes()) + " nodes (" +
+                             Fmt("%+.2f", 100.0 * relative(best_error)) + "%), expected within " +
+                             Fmt("%.1f", 100.0 * kAcceptTolerance) + "%");
+  }
+  AppendLog(log, "chose mesh size " + Fmt("%.6g", best_h * 1e3) + " mm: " + std::to_string(best->num_nodes()) +
+                     " nodes, " + std::to_string(best->num_tets()) + " tets");
+  return ReorderNodesForLocality(*best);
+}
+
+void SaveGmshMesh(const TetMesh& mesh, const std::string& path, double version, bool binary) {
+  if (version != 4.1 && version != 2.2)
+    throw std::invalid_argument("cannot write mesh file '" + path + "': MSH version " +
+                                Fmt("%g", version) + " requested, expected 4.1 or 2.2");
+  if (fs::path(path).extension() != ".msh")
+    throw std::invalid_argument("cannot write mesh file '" + path + "': expected a .msh extension");
+  if (mesh.num_nodes() == 0 || mesh.num_tets() == 0)
+    throw std::invalid_argument("cannot write mesh file '" + path + "': the mesh is empty");
+  const fs::path target(path);
+  const fs::path temp = TempPathFor(target);
+  GmshSession session;
+  const std::string context = "writing mesh file '" + path + "'";
+  try {
+    CallGmsh(context, [&] {
+      gmsh::model::add("softservo");
+      const int volume = gmsh::model::addDiscreteEntity(3);
+      std::vector<std::size_t> node_tags(static_cast<size_t>(mesh.num_nodes()));
+      std::vector<double> coords(3 * node_tags.size());
+      for (int i = 0; i < mesh.num_nodes(); ++i) {
+        node_tags[i] = static_cast<std::size_t>(i) + 1;
+        for (int d = 0; d < 3; ++d) coords[3 * i + d] = mesh.nodes(d, i);
+      }
+      gmsh::model::mesh::addNodes(3, volume, node_tags, coords);
+      std::vector<std::size_t> element_tags(static_cast<size_t>(mesh.num_tets()));
+      std::vector<std::size_t> connectivity(4 * element_tags.size());
+      for (int t = 0; t < mesh.num_tets(); ++t) {
+        element_tags[t] = static_cast<std::size_t>(t) + 1;
+        for (int k = 0; k < 4; ++k) connectivity[4 * t + k] = static_cast<std::size_t>(mesh.tets[t][k]) + 1;
+      }
+      gmsh::model::mesh::addElementsByType(volume, kGmshTet4, element_tags, connectivity);
+      gmsh::option::setNumber("Mesh.MshFileVersion", version);
+      gmsh::option::setNumber("Mesh.Binary", binary ? 1 : 0);
+      gmsh::option::setNumber("Mesh.SaveAll", 1);
+      gmsh::write(temp.string());
+      gmsh::option::setNumber("Mesh.Binary", 0);
+      session.Check(context);
+    });
+    std::error_code ec;
+    if (!fs::exists(temp, ec)) throw std::runtime_error(context + ": Gmsh wrote no file");
+    fs::rename(temp, target, ec);
+    if (ec) throw std::runtime_error(context + ": cannot rename temporary file: " + ec.message());
+  } catch (...) {
+    std::error_code ec;
+    fs::remove(temp, ec);
+    throw;
+  }
+}
+
+std::string MeshCacheFileName(const ShapeSpec& spec_in) {
+  const ShapeSpec spec = ResolveShapeSpec(spec_in);
+  return spec.shape + "-" + CountText(spec.size[0] * 1e3) + "x" + CountText(spec.size[1] * 1e3) + "x" +
+         CountText(spec.size[2] * 1e3) + "mm-" + std::to_string(spec.target_nodes) + ".msh";
+}
+
+TetMesh GenerateMeshCached(const ShapeSpec& spec, const std::string& cache_dir) {
+  if (cache_dir.empty()) return GenerateMesh(spec);
+  const fs::path file = fs::path(cache_dir) / MeshCacheFileName(spec);
+  std::error_code ec;
+  if (fs::exists(file, ec)) {
+    try {
+      TetMesh mesh = LoadGmshMesh(file.string());
+      const double error = std::abs(mesh.num_nodes() / static_cast<double>(spec.target_nodes) - 1.0);
+      if (error <= kAcceptTolerance) return mesh;
+    } catch (const std::exception&) {
+      // Unreadable or stale cache entry: regenerate and overwrite below.
+    }
+  }
+  TetMesh mesh = GenerateMesh(spec);
+  fs::create_directories(cache_dir, ec);
+  if (ec)
+    throw std::runtime_error("cannot create mesh cache directory '" + cache_dir + "': " + ec.message());
+  SaveGmshMesh(mesh, file.string(), 4.1, /*binary=*/true);
+  return mesh;
+}
+
+}  // namespace softservo::io

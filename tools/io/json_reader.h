@@ -1,0 +1,69 @@
+// Strict JSON reading for scenario files: every value is read through a JSON pointer
+// with its type, range and unit; every problem is collected (file, pointer, expected,
+// got) and reported at once; keys never read are errors ("unknown key"). The values
+// actually used, defaults included, are collected into `resolved()`.
+#pragma once
+
+#include <Eigen/Core>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace softservo::io {
+
+class ScenarioError : public std::runtime_error {
+ public:
+  explicit ScenarioError(const std::vector<std::string>& errors);
+  const std::vector<std::string>& errors() const { return errors_; }
+
+ private:
+  std::vector<std::string> errors_;
+};
+
+class JsonReader {
+ public:
+  JsonReader(nlohmann::json root, std::string file);
+
+  bool Has(const std::string& pointer) const;
+  // Numbers: optional (default) or required; range inclusive [lo, hi]; unit for messages.
+  double Number(const std::string& pointer, double fallback, double lo, double hi, const std::string& unit);
+  double RequiredNumber(const std::string& pointer, double lo, double hi, const std::string& unit);
+  int Integer(const std::string& pointer, int fallback, int lo, int hi);
+  bool Bool(const std::string& pointer, bool fallback);
+  std::string String(const std::string& pointer, const std::string& fallback,
+                     const std::vector<std::string>& allowed = {});
+  // Fixed-size arrays of numbers, each in [lo, hi].
+  Eigen::VectorXd Vector(const std::string& pointer, const Eigen::VectorXd& fallback, double lo, double hi,
+                         const std::string& unit, bool required = false);
+  // Marks an object as known without reading its keys (free-form, e.g. "notes").
+  void Ignore(const std::string& pointer);
+
+  void Error(const std::string& pointer, const std::string& message);
+  // Adds an "unknown key" error for every key never read, then throws if any error.
+  void Finish();
+  const nlohmann::json& resolved() const { return resolved_; }
+  const std::string& file() const { return file_; }
+
+ private:
+  const nlohmann::json* Find(const std::string& pointer);
+  void CollectUnknown(const nlohmann::json& node, const std::string& pointer);
+
+  nlohmann::json root_;
+  nlohmann::json resolved_ = nlohmann::json::object();
+  std::string file_;
+  std::vector<std::string> errors_;
+  std::vector<std::string> read_;     // pointers read (leaves)
+  std::vector<std::string> ignored_;  // subtrees accepted as they are
+};
+
+// Loads a JSON file with includes: "base": "other.json" (relative to the file) is
+// loaded first and this file is merged over it (RFC 7386 merge patch). Parse errors
+// name the file, line and column. Throws ScenarioError.
+nlohmann::json LoadJsonWithBase(const std::string& path, int depth = 0);
+
+// Applies "--set /json/pointer=value" overrides; value is parsed as JSON, or taken as
+// a string if it is not valid JSON. Throws ScenarioError naming the override.
+void ApplyOverrides(nlohmann::json& doc, const std::vector<std::string>& overrides);
+
+}  // namespace softservo::io

@@ -1,0 +1,72 @@
+#include "tools/io/run_output.h"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+namespace softservo::io {
+
+void WriteFileAtomic(const std::string& path, const std::string& text) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw std::runtime_error(path + ": cannot open for writing");
+    out << text;
+    out.flush();
+    if (!out) throw std::runtime_error(path + ": write failed");
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) throw std::runtime_error(path + ": cannot rename into place: " + ec.message());
+}
+
+std::string TimeseriesCsv(const LoopResult& r) {
+  std::string out =
+      "t_s,err_x_mm,err_y_mm,err_z_mm,err_norm_mm,force_n,vel_x_mps,vel_y_mps,vel_z_mps,"
+      "tool_dx_mm,tool_dy_mm,tool_dz_mm,model_drift_mm,model_feature_error_mm,sensing_valid,gamma_rank,"
+      "gamma_f_00,gamma_f_01,gamma_f_02,gamma_f_10,gamma_f_11,gamma_f_12,gamma_f_20,gamma_f_21,gamma_f_22,"
+      "ind_r_f_x_mm,ind_r_f_y_mm,ind_r_f_z_mm\n";
+  char buf[64];
+  auto put = [&](double v, bool last = false) {
+    std::snprintf(buf, sizeof buf, last ? "%.9g\n" : "%.9g,", v);
+    out += buf;
+  };
+  for (const FrameRecord& f : r.frames) {
+    put(f.t);
+    for (int c = 0; c < 3; ++c) put(1e3 * f.error[c]);
+    put(1e3 * f.error.norm());
+    put(f.force_n);
+    for (int c = 0; c < 3; ++c) put(f.velocity[c]);
+    for (int c = 0; c < 3; ++c) put(1e3 * f.tool_displacement[c]);
+    put(1e3 * f.model_drift);
+    put(1e3 * f.model_feature_error);
+    put(f.sensing_valid ? 1 : 0);
+    put(f.gamma_rank);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) put(f.gamma_f(i, j));
+    for (int c = 0; c < 3; ++c) put(1e3 * f.ind_r_f[c], c == 2);
+  }
+  return out;
+}
+
+nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_s, uint64_t seed,
+                           const std::string& config_sha256, const std::string& version) {
+  nlohmann::json profile = nlohmann::json::object();
+  for (const auto& [name, ms] : r.profile_ms) profile[name] = ms;
+  return {{"status", RunStatusName(r.status)},
+          {"reason", r.reason},
+          {"final_error_mm", 1e3 * r.final_error},
+          {"time_to_1mm_s", r.time_to_band >= 0 ? nlohmann::json(r.time_to_band) : nlohmann::json(nullptr)},
+          {"max_force_n", r.max_force_n},
+          {"frames", r.frames.size()},
+          {"simulated_s", simulated_s},
+          {"wall_s", wall_s},
+          {"realtime_factor", wall_s > 0 ? simulated_s / wall_s : 0.0},
+          {"seed", seed},
+          {"config_sha256", config_sha256},
+          {"version", version},
+          {"profile_ms", profile}};
+}
+
+}  // namespace softservo::io

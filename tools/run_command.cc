@@ -1,0 +1,148 @@
+#include "tools/run_command.h"
+
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <iostream>
+
+#include "tools/io/json_reader.h"
+#include "tools/io/run_output.h"
+#include "tools/io/sha256.h"
+#include "tools/scenario.h"
+
+#ifndef SOFTSERVO_VERSION
+#define SOFTSERVO_VERSION "unknown"
+#endif
+
+namespace softservo {
+namespace {
+
+std::atomic<bool> g_interrupted{false};
+extern "C" void OnSigint(int) { g_interrupted = true; }
+
+double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+}  // namespace
+
+std::string DefaultCacheDir() {
+  if (const char* c = std::getenv("SOFTSERVO_CACHE"); c && *c) return c;
+  if (const char* x = std::getenv("XDG_CACHE_HOME"); x && *x) return std::string(x) + "/softservo";
+  if (const char* h = std::getenv("HOME"); h && *h) return std::string(h) + "/.cache/softservo";
+  return ".softservo-cache";
+}
+
+int RunScenario(const RunOptions& opt) {
+  namespace fs = std::filesystem;
+  // 1. read and validate everything before anything is written
+  nlohmann::json doc, resolved;
+  Scenario scenario;
+  try {
+    doc = io::LoadJsonWithBase(opt.scenario);
+    io::ApplyOverrides(doc, opt.overrides);
+    scenario = ParseScenario(doc, opt.scenario, &resolved);
+  } catch (const io::ScenarioError& e) {
+    std::cerr << "softservo run: invalid scenario (nothing written):\n" << e.what() << "\n";
+    return 2;
+  }
+  const fs::path out(opt.out);
+  if (fs::exists(out / "summary.json") && !opt.overwrite) {
+    std::cerr << "softservo run: " << out.string() << " already holds a run (summary.json); use --overwrite or another --out\n";
+    return 2;
+  }
+  std::error_code ec;
+  fs::create_directories(out, ec);
+  if (ec) {
+    std::cerr << "softservo run: cannot create " << out.string() << ": " << ec.message() << "\n";
+    return 3;
+  }
+  const std::string config_text = resolved.dump(2) + "\n";
+  const std::string config_sha = io::Sha256Hex(resolved.dump());
+  const std::string version = SOFTSERVO_VERSION;
+  auto log = [&](const std::string& line) {
+    if (!opt.quiet) std::cerr << "[" << scenario.name << "] " << line << "\n";
+  };
+  const double wall_start = Now();
+  auto fail = [&](const std::string& reason) {
+    LoopResult r;
+    r.status = RunStatus::kError;
+    r.reason = reason;
+    nlohmann::json s = io::SummaryJson(r, Now() - wall_start, 0.0, scenario.seed, config_sha, version);
+    s["scenario"] = scenario.name;
+    io::WriteFileAtomic((out / "summary.json").string(), s.dump(2) + "\n");
+    std::cerr << "softservo run: " << reason << "\n";
+    return 3;
+  };
+  try {
+    io::WriteFileAtomic((out / "config.json").string(), config_text);
+    const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
+    Experiment exp = BuildExperiment(scenario, cache, log);
+    log("coarse " + std::to_string(exp.coarse_mesh.num_nodes()) + " nodes, truth " +
+        std::to_string(exp.truth_mesh.num_nodes()) + " nodes (sag " +
+        std::to_string(exp.info["truth"]["sag_percent"].get<double>()) + " % of height), running " +
+        ControllerName(scenario.loop.controller) + " for up to " + std::to_string(scenario.loop.duration) + " s");
+    g_interrupted = false;
+    auto previous = std::signal(SIGINT, OnSigint);
+    const bool tty = isatty(STDERR_FILENO);
+    int frame_count = 0;
+    auto on_frame = [&](const FrameRecord& f) {
+      ++frame_count;
+      const int every = tty ? 3 : 150;
+      if (!opt.quiet && frame_count % every == 0) {
+        char line[160];
+        std::snprintf(line, sizeof line, "t = %6.2f s  |e| = %7.2f mm  |F| = %6.2f N  |v| = %5.1f mm/s", f.t,
+                      1e3 * f.error.norm(), f.force_n, 1e3 * f.velocity.norm());
+        if (tty) std::cerr << "\r" << line << std::flush;
+        else std::cerr << "[" << scenario.name << "] " << line << "\n";
+      }
+      return !g_interrupted.load();
+    };
+    const double loop_start = Now();
+    LoopResult result = RunClosedLoop(scenario.loop, exp.setup, *exp.world, Now, on_frame);
+    const double loop_wall = Now() - loop_start;
+    std::signal(SIGINT, previous);
+    if (tty && !opt.quiet) std::cerr << "\n";
+    if (g_interrupted) result.reason = "interrupted by SIGINT";
+    const double simulated = result.frames.size() * scenario.loop.frame_dt;
+    nlohmann::json summary = io::SummaryJson(result, loop_wall, simulated, scenario.seed, config_sha, version);
+    summary["scenario"] = scenario.name;
+    summary["controller"] = ControllerName(scenario.loop.controller);
+    summary["setup_wall_s"] = loop_start - wall_start;
+    summary["model"] = exp.info;
+    io::WriteFileAtomic((out / "timeseries.csv").string(), io::TimeseriesCsv(result));
+    io::WriteFileAtomic((out / "summary.json").string(), summary.dump(2) + "\n");
+    if (!opt.quiet) {
+      std::printf("%-22s %-10s final |e| %7.3f mm  time to 1 mm %s  max |F| %6.2f N  (%zu frames, %.2fx real time)\n",
+                  scenario.name.c_str(), RunStatusName(result.status), 1e3 * result.final_error,
+                  result.time_to_band >= 0 ? (std::to_string(result.time_to_band).substr(0, 5) + " s").c_str() : "never",
+                  result.max_force_n, result.frames.size(), loop_wall > 0 ? simulated / loop_wall : 0.0);
+      std::printf("  %s\n", result.reason.c_str());
+    }
+    return g_interrupted ? 130 : 0;
+  } catch (const std::exception& e) {
+    return fail(e.what());
+  }
+}
+
+void AddRunCommand(CLI::App& app) {
+  auto opt = std::make_shared<RunOptions>();
+  CLI::App* run = app.add_subcommand("run", "Run one scenario and write config.json, timeseries.csv, summary.json");
+  run->add_option("scenario", opt->scenario, "Scenario file (JSON)")->required()->check(CLI::ExistingFile);
+  run->add_option("--out,-o", opt->out, "Output folder")->required();
+  run->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
+  run->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
+  run->add_flag("--overwrite", opt->overwrite, "Replace a run already in --out");
+  run->add_flag("--quiet,-q", opt->quiet, "No progress output");
+  run->callback([opt] {
+    const int code = RunScenario(*opt);
+    if (code != 0) throw CLI::RuntimeError(code);
+  });
+}
+
+}  // namespace softservo

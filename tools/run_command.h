@@ -1,0 +1,30 @@
+// `softservo run SCENARIO.json --out DIR [--set /pointer=value ...]`
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <string>
+#include <vector>
+
+namespace softservo {
+
+struct RunOptions {
+  std::string scenario;
+  std::string out;
+  std::vector<std::string> overrides;
+  std::string cache_dir;
+  bool overwrite = false;
+  bool quiet = false;
+};
+
+// Exit codes: 0 run done (whatever its status), 2 bad input (nothing written),
+// 3 the run could not be set up or written (a summary with status "error" is left
+// when the folder could be made), 130 interrupted (summary written).
+int RunScenario(const RunOptions& options);
+
+void AddRunCommand(CLI::App& app);
+
+// The default mesh cache: $SOFTSERVO_CACHE, else $XDG_CACHE_HOME/softservo, else
+// ~/.cache/softservo.
+std::string DefaultCacheDir();
+
+}  // namespace softservo

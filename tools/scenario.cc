@@ -1,0 +1,248 @@
+#include "tools/scenario.h"
+
+#include <cmath>
+#include <random>
+
+#include "tools/io/gmsh_io.h"
+#include "tools/io/json_reader.h"
+
+namespace softservo {
+namespace {
+
+Eigen::VectorXd V(std::initializer_list<double> values) {
+  Eigen::VectorXd v(values.size());
+  int i = 0;
+  for (double x : values) v[i++] = x;
+  return v;
+}
+
+}  // namespace
+
+Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohmann::json* resolved) {
+  io::JsonReader r(doc, file);
+  Scenario s;
+  s.name = r.String("/name", "unnamed");
+  r.Ignore("/description");
+  r.Ignore("/notes");
+  s.seed = static_cast<uint64_t>(r.Integer("/seed", 1, 0, 2147483647));
+  // object
+  s.shape = r.String("/object/shape", "half-ellipsoid", {"half-ellipsoid", "slab"});
+  const Eigen::Vector3d default_size = (s.shape == "slab" ? Eigen::Vector3d(200, 150, 10) : Eigen::Vector3d(100, 70, 60));
+  s.size = 1e-3 * r.Vector("/object/size_mm", default_size, 5, 2000, "mm");
+  s.fixed_below_x = 1e-3 * r.Number("/object/fixed_below_x_mm", -85, -2000, 2000, "mm");
+  // coarse model
+  s.coarse_nodes = r.Integer("/coarse/nodes", 7103, 50, 2000000);
+  s.coarse_stiffness = r.Vector("/coarse/stiffness_n_per_m", V({30, 10, 30}), 1e-6, 1e9, "N/m");
+  s.coarse_damping = r.Number("/coarse/damping_ns_per_m", 0.35, 0, 1e6, "N s/m");
+  s.coarse_node_mass = 1e-3 * r.Number("/coarse/node_mass_g", 0, 0, 1e6, "g (0 = D^2/(4 k_max))");
+  s.coarse_rate = r.Number("/coarse/rate_hz", 600, 1, 1e6, "Hz");
+  s.coarse_weight_density = r.Number("/coarse/weight_density_kg_per_m3", 0, 0, 1e5, "kg/m^3");
+  // truth
+  s.truth_nodes = r.Integer("/truth/nodes", 20000, 50, 5000000);
+  s.truth_stiffness_scale = r.Number("/truth/stiffness_scale", 1.0, 1e-3, 1e3, "");
+  s.truth_stiffness_variation = r.Number("/truth/stiffness_variation", 0.0, 0, 2, "");
+  s.truth_damping_scale = r.Number("/truth/damping_scale", 1.0, 1e-3, 1e3, "");
+  s.truth_density = r.Number("/truth/density_kg_per_m3", 1000, 0, 1e5, "kg/m^3");
+  s.truth_settle_speed = 1e-3 * r.Number("/truth/settle_speed_mm_per_s", 0.2, 1e-6, 1e3, "mm/s");
+  // task
+  s.feature_xy = 1e-3 * r.Vector("/task/feature_xy_mm", V({-20, 0}), -2000, 2000, "mm").head<2>();
+  s.manipulated_xy = 1e-3 * r.Vector("/task/manipulated_xy_mm", V({55, 0}), -2000, 2000, "mm").head<2>();
+  s.initial_error = 1e-3 * r.Vector("/task/initial_error_mm", V({0, 0, 0}), -1000, 1000, "mm", true).head<3>();
+  // controller
+  LoopConfig& loop = s.loop;
+  loop.controller = ParseControllerKind(r.String("/controller/type", "pa", {"pa", "static", "pid", "jacobian"}));
+  const double gp = r.Number("/controller/gp", 0.7, 0, 100, "1/s");
+  loop.pa.gp = loop.pid.gp = loop.jacobian.gp = gp;
+  loop.pid.gi = r.Number("/controller/gi", 0.0, 0, 100, "1/s^2");
+  loop.pid.gd = r.Number("/controller/gd", 0.0, 0, 100, "");
+  loop.pid.integral_limit = 1e-3 * r.Number("/controller/integral_limit_mm_s", 50, 0, 1e6, "mm s");
+  const double rank_tol = r.Number("/controller/rank_tol", 1e-3, 0, 1, "");
+  loop.pa.rank_tol = loop.jacobian.rank_tol = rank_tol;
+  const double v_max = 1e-3 * r.Number("/controller/v_max_mm_per_s", 50, 0, 1e4, "mm/s");
+  loop.pa.v_max = loop.pid.v_max = loop.jacobian.v_max = v_max;
+  loop.reset_gamma = r.String("/controller/gamma", "frame", {"frame", "accumulated"}) == "frame";
+  loop.jacobian.alpha = r.Number("/controller/broyden_alpha", 0.5, 1e-6, 1, "");
+  // loop
+  s.frame_rate = r.Number("/frame_rate_hz", 30, 1, 1000, "Hz");
+  loop.frame_dt = 1.0 / s.frame_rate;
+  loop.duration = r.Number("/loop/duration_s", 30, 0.01, 1e5, "s");
+  loop.profile = r.String("/loop/profile", "step", {"step", "ramp"}) == "ramp" ? ManipulationProfile::kRamp
+                                                                              : ManipulationProfile::kStep;
+  loop.correction = r.Bool("/loop/correction", true);
+  loop.correction_gain = s.coarse_stiffness * r.Number("/loop/correction_gain_scale", 1.0, 0, 1e3, "");
+  loop.band = 1e-3 * r.Number("/loop/band_mm", 1.0, 1e-6, 1e3, "mm");
+  loop.hold = r.Number("/loop/hold_s", 1.0, 0, 1e4, "s");
+  loop.final_window = r.Number("/loop/final_window_s", 1.0, 0.01, 1e4, "s");
+  loop.stop_when_converged = r.Bool("/loop/stop_when_converged", true);
+  loop.force_limit = r.Number("/loop/force_limit_n", 40, 0, 1e6, "N");
+  loop.divergence_error = 1e-3 * r.Number("/loop/divergence_mm", 150, 0, 1e5, "mm");
+  loop.max_invalid_time = r.Number("/loop/max_invalid_s", 1.0, 0, 1e4, "s");
+  // robot and sensors
+  s.robot.v_max = 1e-3 * r.Number("/robot/v_max_mm_per_s", 50, 0, 1e4, "mm/s");
+  s.robot.a_max = 1e-3 * r.Number("/robot/a_max_mm_per_s2", 1000, 0, 1e6, "mm/s^2");
+  s.force_sensor.noise_n = r.Number("/sensors/force_noise_n", 0.0, 0, 1e3, "N");
+  s.sensing = r.String("/sensing", "oracle", {"oracle", "camera"});
+  if (s.sensing == "camera") r.Error("/sensing", "\"camera\" is not implemented yet (the RGB-D camera is issue 4); use \"oracle\"");
+  // cross-field checks
+  const double substeps = s.coarse_rate / s.frame_rate;
+  if (std::abs(substeps - std::round(substeps)) > 1e-9)
+    r.Error("/coarse/rate_hz", "expected a multiple of /frame_rate_hz (" + std::to_string(s.frame_rate) + " Hz), got " +
+                                   std::to_string(s.coarse_rate));
+  if ((s.feature_xy - s.manipulated_xy).norm() < 1e-3)
+    r.Error("/task/manipulated_xy_mm", "the manipulated point must differ from the feature point");
+  r.Finish();
+  if (resolved) *resolved = r.resolved();
+  return s;
+}
+
+std::vector<std::string> ScenarioKeys() {
+  // parse an empty-ish scenario and list what the reader resolved
+  nlohmann::json resolved;
+  ParseScenario(nlohmann::json{{"task", {{"initial_error_mm", {0, 0, 0}}}}}, "<keys>", &resolved);
+  std::vector<std::string> keys;
+  std::function<void(const nlohmann::json&, const std::string&)> walk = [&](const nlohmann::json& j, const std::string& p) {
+    if (j.is_object()) {
+      for (const auto& [k, v] : j.items()) walk(v, p + "/" + k);
+    } else {
+      keys.push_back(p);
+    }
+  };
+  walk(resolved, "");
+  keys.push_back("/description");
+  keys.push_back("/notes");
+  keys.push_back("/base");
+  return keys;
+}
+
+Eigen::Vector3d SurfacePoint(const Scenario& s, const Eigen::Vector2d& xy) {
+  if (s.shape == "slab") return {xy.x(), xy.y(), s.size.z()};
+  const double q = 1.0 - std::pow(xy.x() / s.size.x(), 2) - std::pow(xy.y() / s.size.y(), 2);
+  return {xy.x(), xy.y(), s.size.z() * std::sqrt(std::max(0.0, q))};
+}
+
+Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
+                           const std::function<void(const std::string&)>& log_fn) {
+  auto log = [&](const std::string& line) {
+    if (log_fn) log_fn(line);
+  };
+  Experiment e;
+  io::ShapeSpec spec;
+  spec.shape = s.shape;
+  spec.size = s.size;
+  spec.target_nodes = s.coarse_nodes;
+  log("meshing coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
+  e.coarse_mesh = io::GenerateMeshCached(spec, cache_dir);
+  spec.target_nodes = s.truth_nodes;
+  log("meshing truth model (" + std::to_string(s.truth_nodes) + " nodes)");
+  e.truth_mesh = io::GenerateMeshCached(spec, cache_dir);
+  const double frame_dt = s.loop.frame_dt;
+  const double table_clearance = 1e-3;  // [m] surface above this is "seen" (not on the table)
+
+  // coarse model: the controller's, with the paper's numerical mass; no weight by default
+  // (its rest shape is the object as seen lying on the table, already carrying its weight)
+  MsmParams cp;
+  cp.stiffness = s.coarse_stiffness;
+  cp.damping = s.coarse_damping;
+  cp.node_mass = s.coarse_node_mass;
+  cp.weight_density = s.coarse_weight_density;
+  cp.dt = 1.0 / s.coarse_rate;
+  const Eigen::Vector3d manip_point = SurfacePoint(s, s.manipulated_xy);
+  const Eigen::Vector3d feature_point = SurfacePoint(s, s.feature_xy);
+  const std::vector<int32_t> coarse_fixed = NodesBelow(e.coarse_mesh.nodes, 0, s.fixed_below_x);
+  const int coarse_manip = sim::NearestBoundaryNode(e.coarse_mesh, e.coarse_mesh.nodes, manip_point);
+  if (e.coarse_mesh.nodes(0, coarse_manip) < s.fixed_below_x)
+    throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
+  e.coarse = std::make_unique<MsmModel>(BuildMsmModel(e.coarse_mesh, cp, coarse_fixed, {coarse_manip}));
+
+  // truth: the continuum equivalent of the coarse parameters on its own mesh (an MSM's
+  // effective Young's modulus ~ k / h with h ~ N^-1/3, damping and inertia per volume),
+  // times the scenario's "true" factors; physical weight.
+  const double ratio = static_cast<double>(e.coarse_mesh.num_nodes()) / e.truth_mesh.num_nodes();
+  MsmParams tp;
+  tp.stiffness = s.coarse_stiffness * std::cbrt(ratio) * s.truth_stiffness_scale;
+  tp.damping = e.coarse->damping[0] * ratio * s.truth_damping_scale;
+  tp.node_mass = e.coarse->mass[0] * ratio;
+  tp.weight_density = s.truth_density;
+  if (s.truth_stiffness_variation > 0) {
+    std::mt19937_64 rng(s.seed * 0x9E3779B97F4A7C15ull + 17);
+    std::normal_distribution<double> normal(0.0, 1.0);
+    tp.spring_stiffness_scale.resize(e.truth_mesh.num_edges());
+    for (double& f : tp.spring_stiffness_scale) f = std::exp(s.truth_stiffness_variation * normal(rng));
+  }
+  const std::vector<int32_t> truth_fixed = NodesBelow(e.truth_mesh.nodes, 0, s.fixed_below_x);
+  const int truth_tip = sim::NearestBoundaryNode(e.truth_mesh, e.truth_mesh.nodes, manip_point);
+  // its own time step: the largest dt = frame_dt / n within 80 % of its stability limit
+  tp.dt = frame_dt;
+  const StabilityReport probe = BuildMsmModel(e.truth_mesh, tp, truth_fixed, {}, true).stability;
+  const int truth_substeps = std::max(1, static_cast<int>(std::ceil(frame_dt / (0.8 * probe.max_stable_dt))));
+  tp.dt = frame_dt / truth_substeps;
+  const MsmModel settling = BuildMsmModel(e.truth_mesh, tp, truth_fixed, {});
+  e.truth = std::make_unique<MsmModel>(BuildMsmModel(e.truth_mesh, tp, truth_fixed, {truth_tip}));
+  log("settling truth under gravity (" + std::to_string(e.truth_mesh.num_nodes()) + " nodes, " +
+      std::to_string(truth_substeps) + " substeps per frame)");
+  MsmState truth_state = MakeRestState(settling);
+  MsmScratch settle_scratch(settling);
+  const int64_t settle_steps =
+      Settle(settling, truth_state, s.truth_settle_speed, static_cast<int64_t>(60.0 / tp.dt), settle_scratch);
+  if (settle_steps < 0)
+    throw std::runtime_error("truth model did not settle under gravity within 60 s (" + truth_state.fault.Describe() +
+                             "); stiffen it (/truth/stiffness_scale) or lower /truth/density_kg_per_m3");
+  truth_state.v.setZero();
+  truth_state.t = 0;
+  truth_state.step = 0;
+  const double height_rest = e.truth_mesh.nodes.row(2).maxCoeff();
+  const double height_settled = truth_state.x.row(2).maxCoeff();
+
+  // feature: a point of each surface (the marker on the truth; its image in the model)
+  const EmbeddedPoint truth_feature = sim::EmbedOnSurface(e.truth_mesh, e.truth_mesh.nodes, feature_point, table_clearance);
+  e.setup.model = e.coarse.get();
+  e.setup.state = MakeRestState(*e.coarse);
+  e.setup.feature = sim::EmbedOnSurface(e.coarse_mesh, e.coarse_mesh.nodes, feature_point, table_clearance);
+  e.setup.desired = truth_feature.Position(truth_state.x) - s.initial_error;
+  sim::OracleMap oracle = sim::BuildOracleMap(e.coarse_mesh, e.truth_mesh, e.truth_mesh.nodes, table_clearance);
+  const size_t observed = oracle.coarse_nodes.size();
+  e.world = std::make_unique<sim::SimWorld>(*e.truth, truth_state, truth_feature, std::move(oracle), s.robot,
+                                            s.force_sensor, s.seed);
+
+  auto stability = [](const StabilityReport& r) {
+    return nlohmann::json{{"ok", r.ok},
+                          {"per_node_margin", r.worst_margin},
+                          {"per_node_ok", r.per_node_ok},
+                          {"spectral_margin", r.spectral_margin},
+                          {"spectral_ok", r.spectral_ok},
+                          {"max_stable_dt_s", r.max_stable_dt},
+                          {"paper_k_limit_n_per_m", r.paper_k_limit},
+                          {"paper_criterion_ok", r.paper_criterion_ok}};
+  };
+  e.info = {
+      {"coarse",
+       {{"nodes", e.coarse_mesh.num_nodes()},
+        {"tets", e.coarse_mesh.num_tets()},
+        {"springs", e.coarse_mesh.num_edges()},
+        {"node_mass_g", 1e3 * e.coarse->mass[0]},
+        {"damping_ns_per_m", e.coarse->damping[0]},
+        {"dt_s", e.coarse->dt},
+        {"fixed_nodes", e.coarse->fixed.size()},
+        {"observed_surface_nodes", observed},
+        {"manipulated_node", coarse_manip},
+        {"stability", stability(e.coarse->stability)}}},
+      {"truth",
+       {{"nodes", e.truth_mesh.num_nodes()},
+        {"tets", e.truth_mesh.num_tets()},
+        {"springs", e.truth_mesh.num_edges()},
+        {"stiffness_n_per_m", {tp.stiffness[0], tp.stiffness[1], tp.stiffness[2]}},
+        {"node_mass_g", 1e3 * tp.node_mass},
+        {"damping_ns_per_m", tp.damping},
+        {"dt_s", tp.dt},
+        {"substeps_per_frame", truth_substeps},
+        {"fixed_nodes", e.truth->fixed.size()},
+        {"settle_steps", settle_steps},
+        {"sag_mm", 1e3 * (height_rest - height_settled)},
+        {"sag_percent", 100.0 * (height_rest - height_settled) / height_rest},
+        {"stability", stability(e.truth->stability)}}},
+      {"feature_distance_mm", 1e3 * (manip_point - feature_point).norm()},
+      {"initial_error_mm", 1e3 * s.initial_error.norm()}};
+  return e;
+}
+
+}  // namespace softservo

@@ -1,0 +1,75 @@
+// Scenario files: every setting of one run, validated strictly (tools/io/json_reader.h),
+// and the construction of the simulated experiment they describe. Field reference:
+// docs/scenario.md (checked against ScenarioKeys() by a test).
+#pragma once
+
+#include <Eigen/Core>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "core/loop/closed_loop.h"
+#include "core/mesh/tet_mesh.h"
+#include "core/model/msm.h"
+#include "sim/world.h"
+
+namespace softservo {
+
+struct Scenario {
+  std::string name;
+  uint64_t seed = 1;
+  // object
+  std::string shape = "half-ellipsoid";
+  Eigen::Vector3d size = Eigen::Vector3d(0.10, 0.07, 0.06);  // [m]
+  double fixed_below_x = -0.085;   // [m] nodes with x < this are fixed (the restricted side)
+  // coarse model (the controller's)
+  int coarse_nodes = 7103;
+  Eigen::Vector3d coarse_stiffness = Eigen::Vector3d(30, 10, 30);  // [N/m]
+  double coarse_damping = 0.35;    // [N s/m]
+  double coarse_node_mass = 0.0;   // [kg]; 0 = D^2 / (4 k_max)
+  double coarse_rate = 600.0;      // [Hz]
+  double coarse_weight_density = 0.0;  // [kg/m^3]; 0: the rest shape already carries the weight
+  // truth
+  int truth_nodes = 20000;
+  double truth_stiffness_scale = 1.0;   // true K / continuum-equivalent of the coarse K
+  double truth_stiffness_variation = 0.0;  // relative std of a per-spring factor (seeded)
+  double truth_damping_scale = 1.0;
+  double truth_density = 1000.0;   // [kg/m^3] physical, for the weight
+  double truth_settle_speed = 2e-4;  // [m/s]
+  // task
+  Eigen::Vector2d feature_xy = Eigen::Vector2d(-0.02, 0.0);      // [m] on the top surface
+  Eigen::Vector2d manipulated_xy = Eigen::Vector2d(0.055, 0.0);  // [m]
+  Eigen::Vector3d initial_error = Eigen::Vector3d(0.035, -0.030, 0.010);  // [m] e(0) = x_f - x_des
+  // loop
+  LoopConfig loop;
+  sim::RobotLimits robot;
+  sim::ForceSensor force_sensor;
+  std::string sensing = "oracle";
+  double frame_rate = 30.0;  // [Hz]
+};
+
+// Parses and validates; throws io::ScenarioError listing every problem. `resolved`
+// receives the complete scenario with every default filled in.
+Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohmann::json* resolved);
+
+// Every key a scenario may hold, as JSON pointers (for the docs check).
+std::vector<std::string> ScenarioKeys();
+
+// A built experiment: meshes, both models, the world and the controller's setup.
+struct Experiment {
+  TetMesh coarse_mesh, truth_mesh;
+  std::unique_ptr<MsmModel> coarse, truth;
+  std::unique_ptr<sim::SimWorld> world;
+  CoarseSetup setup;
+  nlohmann::json info;  // what was built: node counts, stability, truth dt, sag, ...
+};
+
+// Builds the experiment (meshes through the cache). `log` receives progress lines.
+Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
+                           const std::function<void(const std::string&)>& log = {});
+
+// Top-surface point above (x, y) of the shape at rest [m].
+Eigen::Vector3d SurfacePoint(const Scenario& s, const Eigen::Vector2d& xy);
+
+}  // namespace softservo

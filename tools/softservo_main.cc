@@ -1,0 +1,31 @@
+// softservo: the one entry point for users.
+#include <malloc.h>
+
+#include <CLI/CLI.hpp>
+#include <iostream>
+
+#include "tools/mesh_command.h"
+#include "tools/run_command.h"
+
+#ifndef SOFTSERVO_VERSION
+#define SOFTSERVO_VERSION "unknown"
+#endif
+
+int main(int argc, char** argv) {
+  // keep freed memory in the process (large per-frame buffers; OSMesa later)
+  mallopt(M_MMAP_THRESHOLD, 256 * 1024 * 1024);
+  mallopt(M_TRIM_THRESHOLD, 512 * 1024 * 1024);
+  CLI::App app{"softservo: indirect positioning of a point on a soft object (MSM + visual servoing)"};
+  app.set_version_flag("--version", SOFTSERVO_VERSION);
+  app.require_subcommand(1);
+  softservo::AddMeshCommand(app);
+  softservo::AddRunCommand(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int code = app.exit(e);
+    // CLI11's own usage errors (codes >= 100) are bad input: exit 2 like every other
+    return code >= 100 ? 2 : code;
+  }
+  return 0;
+}
