@@ -16,3 +16,4 @@ softservo_test(propagation_test SOURCES core/propagation_test.cc LIBS softservo:
 softservo_test(controllers_test SOURCES core/controllers_test.cc LIBS softservo::control softservo::model)
 softservo_test(mesh_test SOURCES core/mesh_test.cc LIBS softservo::mesh)
 softservo_test(gmsh_io_test SOURCES tools/gmsh_io_test.cc LIBS softservo::io LABEL gmsh)
+softservo_test(msm_fast_test SOURCES core/msm_fast_test.cc LIBS softservo::model)

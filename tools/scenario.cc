@@ -60,7 +60,11 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   loop.pa.rank_tol = loop.jacobian.rank_tol = rank_tol;
   const double v_max = 1e-3 * r.Number("/controller/v_max_mm_per_s", 50, 0, 1e4, "mm/s");
   loop.pa.v_max = loop.pid.v_max = loop.jacobian.v_max = v_max;
-  loop.reset_gamma = r.String("/controller/gamma", "frame", {"frame", "accumulated"}) == "frame";
+  const std::string gamma_mode = r.String("/controller/gamma", "frame", {"frame", "accumulated", "static"});
+  loop.gamma_mode = gamma_mode == "frame"         ? LoopConfig::GammaMode::kFrame
+                    : gamma_mode == "accumulated" ? LoopConfig::GammaMode::kAccumulated
+                                                  : LoopConfig::GammaMode::kStatic;
+  loop.static_gamma_every = r.Integer("/controller/static_gamma_every", 1, 1, 100000);
   loop.jacobian.alpha = r.Number("/controller/broyden_alpha", 0.5, 1e-6, 1, "");
   // loop
   s.frame_rate = r.Number("/frame_rate_hz", 30, 1, 1000, "Hz");
@@ -154,14 +158,16 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
     throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
   e.coarse = std::make_unique<MsmModel>(BuildMsmModel(e.coarse_mesh, cp, coarse_fixed, {coarse_manip}));
 
-  // truth: the continuum equivalent of the coarse parameters on its own mesh (an MSM's
-  // effective Young's modulus ~ k / h with h ~ N^-1/3, damping and inertia per volume),
-  // times the scenario's "true" factors; physical weight.
+  // truth: the continuum equivalent of the coarse stiffness on its own mesh (an MSM's
+  // effective Young's modulus ~ k / h with h ~ N^-1/3), times the scenario's "true"
+  // factor and an optional seeded per-spring variation.
   const double ratio = static_cast<double>(e.coarse_mesh.num_nodes()) / e.truth_mesh.num_nodes();
   MsmParams tp;
   tp.stiffness = s.coarse_stiffness * std::cbrt(ratio) * s.truth_stiffness_scale;
-  tp.damping = e.coarse->damping[0] * ratio * s.truth_damping_scale;
-  tp.node_mass = e.coarse->mass[0] * ratio;
+  // inertia and weight are physical (rho V / N per node); damping follows the paper's
+  // rule D = 2 sqrt(m k_max) (II-B) on the truth's own m and k, times a scenario factor
+  tp.node_mass = s.truth_density * e.truth_mesh.volume() / e.truth_mesh.num_nodes();
+  tp.damping = 2.0 * std::sqrt(tp.node_mass * tp.stiffness.maxCoeff()) * s.truth_damping_scale;
   tp.weight_density = s.truth_density;
   if (s.truth_stiffness_variation > 0) {
     std::mt19937_64 rng(s.seed * 0x9E3779B97F4A7C15ull + 17);

@@ -1,5 +1,7 @@
 #include "core/loop/closed_loop.h"
 
+#include "core/model/static_gamma.h"
+
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -92,6 +94,18 @@ class StageTimer {
   std::map<std::string, double> sums_;  // ordered: deterministic output
 };
 
+// gamma^inf_f at x by warm-started CG (the LU reference StaticGamma is far too slow
+// for 7103 nodes every frame); keeps the previous solution if CG fails.
+Eigen::Matrix3d FeatureStaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, const EmbeddedPoint& feature,
+                                   StaticGammaSolver& solver) {
+  SolveStaticGammaCg(model, x, solver, 1e-6, 500);
+  const GammaField& g = solver.gamma;
+  Eigen::Matrix3d gamma = Eigen::Matrix3d::Zero();
+  for (int a = 0; a < 3; ++a)
+    gamma += feature.weights[a] * Eigen::Map<const Eigen::Matrix3d>(g.col(feature.nodes[a]).data());
+  return gamma;
+}
+
 }  // namespace
 
 LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& backend, const Clock& clock,
@@ -113,6 +127,8 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
   PidState pid;
   BroydenState broyden;
   Eigen::Vector3d static_remaining = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d static_gamma_f = Eigen::Matrix3d::Zero();
+  StaticGammaSolver static_solver;
   bool static_waiting = true;
   int static_still_frames = 0;
   Eigen::Vector3d prev_feature = Eigen::Vector3d::Zero();
@@ -136,7 +152,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
     FrameSpec frame;
     frame.substeps = substeps;
     frame.profile = cfg.profile;
-    frame.reset_gamma = cfg.reset_gamma;
+    frame.reset_gamma = cfg.gamma_mode != LoopConfig::GammaMode::kAccumulated;
     Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
 
     if (!obs.valid) {
@@ -161,8 +177,13 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
       }
       timer.Lap("correction");
       // 3. propagation (III-B)
-      const Propagation p = PropagateFrame(model, state, coarse.feature, frame, prop_scratch);
+      Propagation p = PropagateFrame(model, state, coarse.feature, frame, prop_scratch);
       timer.Lap("propagation");
+      if (cfg.gamma_mode == LoopConfig::GammaMode::kStatic && cfg.controller == ControllerKind::kPa) {
+        if (b % std::max(1, cfg.static_gamma_every) == 0) static_gamma_f = FeatureStaticGamma(model, state.x, coarse.feature, static_solver);
+        p.gamma_f = static_gamma_f;
+        timer.Lap("static_gamma");
+      }
       rec.gamma_f = p.gamma_f;
       rec.ind_r_f = p.ind_r_f;
       rec.model_feature_error = (p.x_f_start - obs.feature).norm();
@@ -188,11 +209,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
           if (static_waiting) {
             static_still_frames = feature_speed < cfg.static_settle_speed ? static_still_frames + 1 : 0;
             if (static_still_frames >= 3 && rec.error.norm() >= cfg.band) {
-              const GammaField g = StaticGamma(model, state.x);
-              Eigen::Matrix3d gamma_inf = Eigen::Matrix3d::Zero();
-              for (int a = 0; a < 3; ++a)
-                gamma_inf += coarse.feature.weights[a] *
-                             Eigen::Map<const Eigen::Matrix3d>(g.col(coarse.feature.nodes[a]).data());
+              const Eigen::Matrix3d gamma_inf = FeatureStaticGamma(model, state.x, coarse.feature, static_solver);
               static_remaining = ComputeStaticDisplacement(gamma_inf, rec.error, cfg.pa.rank_tol);
               static_waiting = false;
             }

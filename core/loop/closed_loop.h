@@ -64,7 +64,15 @@ struct LoopConfig {
   BroydenGains jacobian;
   double static_settle_speed = 1e-4;  // [m/s] feature speed below which the static law re-applies
   ManipulationProfile profile = ManipulationProfile::kRamp;
-  bool reset_gamma = true;           // PA: gamma per frame (paper) or accumulated (see FrameSpec)
+  // PA's propagation matrix gamma_f:
+  //   kFrame: the paper's, over one frame with gamma = 0 at the frame start (Appendix);
+  //   kAccumulated: the same recursion never reset (FrameSpec::reset_gamma = false);
+  //   kStatic: gamma^inf_f of III-A at the current model state (sparse solve, every
+  //            static_gamma_every frames), i.e. the paper's assumption that a
+  //            displacement propagates to all points within the frame.
+  // ^ind r_f always comes from the one-frame Delta_m = 0 prediction.
+  enum class GammaMode { kFrame, kAccumulated, kStatic } gamma_mode = GammaMode::kFrame;
+  int static_gamma_every = 1;
   bool correction = true;            // apply f_c from the observations
   Eigen::Vector3d correction_gain = Eigen::Vector3d(30, 10, 30);  // [N/m] K of f_c = K (p - x)
   double band = 1e-3;                // [m] convergence band

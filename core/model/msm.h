@@ -163,6 +163,14 @@ struct MsmScratch {
 int ComputeForces(const MsmModel& model, const Eigen::Matrix3Xd& x, const Eigen::Matrix3Xd& v,
                   const Eigen::Matrix3Xd* constraint_force, Eigen::Matrix3Xd& force);
 
+// Same, and also writes alpha_s = (|d_s| - l0_s) / |d_s| of every spring to
+// `spring_alpha` (resized to num_springs if needed; not meaningful for a zero-length
+// spring). The forces are bit-identical to the overload above (one kernel). Used by
+// PropagateFrame so that its tangent pass needs no sqrt or division.
+int ComputeForces(const MsmModel& model, const Eigen::Matrix3Xd& x, const Eigen::Matrix3Xd& v,
+                  const Eigen::Matrix3Xd* constraint_force, Eigen::Matrix3Xd& force,
+                  Eigen::VectorXd& spring_alpha);
+
 // One semi-implicit Euler substep (3)-(4). Manipulated nodes are kinematic: their
 // positions during this substep are those in state.x; `manipulated_next` (3 x M, may
 // be null = stay) gives their positions at t + dt. Fixed nodes never move.

@@ -121,6 +121,26 @@ PropagationScratch::PropagationScratch(const MsmModel& model)
   }
   for (int s = 0; s < model.num_springs; ++s)
     spring_hop[s] = std::min(hop[model.spring_a[s]], hop[model.spring_b[s]]);
+  // front lists: reachable nodes / springs by (hop, index), and level ends
+  const int32_t unreachable = std::numeric_limits<int32_t>::max() / 2;
+  auto build = [unreachable](const std::vector<int32_t>& level, std::vector<int32_t>& order,
+                             std::vector<int32_t>& level_end) {
+    int32_t max_level = -1;
+    for (int32_t h : level)
+      if (h < unreachable) max_level = std::max(max_level, h);
+    level_end.assign(max_level + 1, 0);
+    for (int32_t h : level)
+      if (h < unreachable) ++level_end[h];
+    for (int32_t h = 1; h <= max_level; ++h) level_end[h] += level_end[h - 1];
+    order.resize(max_level >= 0 ? level_end[max_level] : 0);
+    std::vector<int32_t> next(max_level + 1, 0);
+    for (int32_t h = 1; h <= max_level; ++h) next[h] = level_end[h - 1];
+    for (int32_t i = 0; i < static_cast<int32_t>(level.size()); ++i)
+      if (level[i] < unreachable) order[next[level[i]]++] = i;
+  };
+  build(hop, front_nodes, node_level_end);
+  spring_alpha.resize(model.num_springs);
+  spring_inv_rest_length = model.rest_length.cwiseInverse();
 }
 
 Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start,
@@ -152,6 +172,73 @@ Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start
   return Finish(s.ind, feature, s.gamma, x_f_start);
 }
 
+namespace {
+
+// how many entries of a front list have level <= lim
+inline int FrontCount(const std::vector<int32_t>& level_end, int64_t lim) {
+  if (level_end.empty() || lim < 0) return 0;
+  return level_end[static_cast<size_t>(std::min<int64_t>(lim, static_cast<int64_t>(level_end.size()) - 1))];
+}
+
+// Tangent (12) of the springs with spring_hop <= lim at x, from the alpha of the force
+// pass: c1 = 1 - l0/|d| = alpha, 1/|d| = (1 - alpha)/l0, c2 = l0/|d|^3: no sqrt, no
+// division. Same formula as AccumulateSpringTangent up to rounding (~1e-16 relative).
+// While consecutive springs share node a (meshes: sorted by (a, b)), its 9 entries of
+// gamma_s are accumulated in registers (a != b, so exact). Springs in index order.
+void FrontTangent(const MsmModel& model, const double* __restrict xp, PropagationScratch& s, int64_t lim) {
+  const int32_t* hop = s.spring_hop.data();
+  const int32_t* A = model.spring_a.data();
+  const int32_t* B = model.spring_b.data();
+  const double* L0 = model.rest_length.data();
+  const double* IL0 = s.spring_inv_rest_length.data();
+  const double* AL = s.spring_alpha.data();
+  const double* K = model.spring_k.data();
+  const double* __restrict gp = s.gamma.data();
+  double* __restrict gsp = s.gamma_s.data();
+  int cur = -1;
+  double acc[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+  for (int sp = 0; sp < model.num_springs; ++sp) {
+    if (hop[sp] > lim) continue;
+    const int a = A[sp], b = B[sp];
+    if (a != cur) {
+      if (cur >= 0)
+        for (int e = 0; e < 9; ++e) gsp[9 * cur + e] = acc[e];
+      cur = a;
+      for (int e = 0; e < 9; ++e) acc[e] = gsp[9 * a + e];
+    }
+    const double dx = xp[3 * b] - xp[3 * a];
+    const double dy = xp[3 * b + 1] - xp[3 * a + 1];
+    const double dz = xp[3 * b + 2] - xp[3 * a + 2];
+    const double l0 = L0[sp];
+    const double c1 = AL[sp];
+    const double inv_len = (1.0 - c1) * IL0[sp];
+    const double c2 = l0 * inv_len * inv_len * inv_len;
+    const double k0 = K[3 * sp], k1 = K[3 * sp + 1], k2 = K[3 * sp + 2];
+    const double* ga = gp + 9 * a;
+    const double* gb = gp + 9 * b;
+    double* gsb = gsp + 9 * b;  // b != a: not the node held in acc
+    for (int c = 0; c < 3; ++c) {
+      const double g0 = gb[3 * c] - ga[3 * c];
+      const double g1 = gb[3 * c + 1] - ga[3 * c + 1];
+      const double g2 = gb[3 * c + 2] - ga[3 * c + 2];
+      const double dg = c2 * (dx * g0 + dy * g1 + dz * g2);
+      const double r0 = k0 * (c1 * g0 + dx * dg);
+      const double r1 = k1 * (c1 * g1 + dy * dg);
+      const double r2 = k2 * (c1 * g2 + dz * dg);
+      acc[3 * c] += r0;
+      acc[3 * c + 1] += r1;
+      acc[3 * c + 2] += r2;
+      gsb[3 * c] -= r0;
+      gsb[3 * c + 1] -= r1;
+      gsb[3 * c + 2] -= r2;
+    }
+  }
+  if (cur >= 0)
+    for (int e = 0; e < 9; ++e) gsp[9 * cur + e] = acc[e];
+}
+
+}  // namespace
+
 Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
                            const FrameSpec& frame, PropagationScratch& s) {
   const int m = SingleManipulated(model);
@@ -163,66 +250,47 @@ Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const E
   }
   s.accumulated_valid = !frame.reset_gamma;
   // accumulated: gamma is nonzero everywhere, the front does not limit anything
-  const int front = frame.reset_gamma ? 0 : std::numeric_limits<int32_t>::max() / 4;
+  const int64_t front = frame.reset_gamma ? 0 : std::numeric_limits<int32_t>::max() / 4;
   const double scale0 = frame.reset_gamma ? ProfileScale(frame.profile, 0, frame.substeps) : 1.0;
   SetManipulatedGamma(s.gamma, m, scale0);
   const Eigen::Vector3d x_f_start = feature.Position(start.x);
   Eigen::Matrix3Xd& f = s.msm.force;
+  const double dt = model.dt;
   for (int k = 0; k < frame.substeps; ++k) {
-    // external forces, exactly as ComputeForces orders them (bit-identical ^ind x)
-    const double* xp = s.ind.x.data();
-    const double* vp = s.ind.v.data();
-    double* fp = f.data();
-    const double* wp = model.weight.data();
-    for (int i = 0; i < model.num_nodes; ++i) {
-      const double d = model.damping[i];
-      for (int c = 0; c < 3; ++c) fp[3 * i + c] = wp[3 * i + c] - d * vp[3 * i + c];
-    }
-    if (frame.constraint_force) f += *frame.constraint_force;
-    if (model.table)
-      for (int i = 0; i < model.num_nodes; ++i) {
-        const double pen = model.table_z - xp[3 * i + 2];
-        if (pen > 0) fp[3 * i + 2] += model.table_stiffness * pen;
-      }
-    // fused spring pass: force (2) and tangent (12) on the same d, |d|
-    for (int i = 0; i < model.num_nodes; ++i)
-      if (s.hop[i] <= front + k + 1) s.gamma_s.col(i).setZero();
-    const double* kp = model.spring_k.data();
-    double* gp = s.gamma.data();
-    double* gsp = s.gamma_s.data();
-    int degenerate = -1;
-    for (int sp = 0; sp < model.num_springs; ++sp) {
-      const int a = model.spring_a[sp], b = model.spring_b[sp];
-      const double dx = xp[3 * b] - xp[3 * a];
-      const double dy = xp[3 * b + 1] - xp[3 * a + 1];
-      const double dz = xp[3 * b + 2] - xp[3 * a + 2];
-      const double len = std::sqrt(dx * dx + dy * dy + dz * dz);
-      if (!(len > 0)) {
-        degenerate = sp;
-        continue;
-      }
-      const double l0 = model.rest_length[sp];
-      const double alpha = (len - l0) / len;
-      const double* ks = kp + 3 * sp;
-      const double fx = ks[0] * alpha * dx;
-      const double fy = ks[1] * alpha * dy;
-      const double fz = ks[2] * alpha * dz;
-      fp[3 * a] += fx;
-      fp[3 * a + 1] += fy;
-      fp[3 * a + 2] += fz;
-      fp[3 * b] -= fx;
-      fp[3 * b + 1] -= fy;
-      fp[3 * b + 2] -= fz;
-      if (s.spring_hop[sp] <= front + k)
-        AccumulateSpringTangent(ks, l0, dx, dy, dz, len, gp + 9 * a, gp + 9 * b, gsp + 9 * a, gsp + 9 * b);
-    }
+    // ^ind x: the same force kernel as StepMsm (bit-identical), also giving alpha
+    const int degenerate = ComputeForces(model, s.ind.x, s.ind.v, frame.constraint_force, f, s.spring_alpha);
     if (degenerate >= 0) {
       s.ind.fault = {FaultKind::kDegenerateSpring, s.ind.step, degenerate};
       break;
     }
-    AccumulateTableTangent(model, s.ind.x, s);
+    // gamma_s on the front: springs with hop <= front + k, nodes with hop <= front + k + 1
+    const int num_nodes = FrontCount(s.node_level_end, front + k + 1);
+    const int32_t* nodes = s.front_nodes.data();
+    double* gsp = s.gamma_s.data();
+    for (int q = 0; q < num_nodes; ++q) std::fill_n(gsp + 9 * nodes[q], 9, 0.0);
+    FrontTangent(model, s.ind.x.data(), s, front + k);
+    const double* xp = s.ind.x.data();
+    const double* gp = s.gamma.data();
+    if (model.table)  // table contact tangent (only front nodes are integrated)
+      for (int q = 0; q < num_nodes; ++q) {
+        const int i = nodes[q];
+        if (model.table_z - xp[3 * i + 2] <= 0) continue;
+        for (int c = 0; c < 3; ++c) gsp[9 * i + 3 * c + 2] -= model.table_stiffness * gp[9 * i + 3 * c + 2];
+      }
     if (!IntegrateStep(model, s.ind, f, nullptr)) break;
-    IntegrateTangent(model, s, front + k + 1);
+    // tangent of the integration on the front nodes
+    double* g = s.gamma.data();
+    double* gv = s.gamma_v.data();
+    for (int q = 0; q < num_nodes; ++q) {
+      const int i = nodes[q];
+      const double im = model.inv_mass[i];
+      if (im == 0.0) continue;
+      const double d = model.damping[i];
+      for (int e = 0; e < 9; ++e) {
+        gv[9 * i + e] += dt * (gsp[9 * i + e] - d * gv[9 * i + e]) * im;
+        g[9 * i + e] += dt * gv[9 * i + e];
+      }
+    }
     SetManipulatedGamma(s.gamma, m, frame.reset_gamma ? ProfileScale(frame.profile, k + 1, frame.substeps) : 1.0);
   }
   return Finish(s.ind, feature, s.gamma, x_f_start);

@@ -76,6 +76,11 @@ struct PropagationScratch {
   std::vector<int32_t> hop;         // graph distance of each node from the manipulated node
   std::vector<int32_t> spring_hop;  // min hop of a spring's two nodes
   bool accumulated_valid = false;   // gamma holds an accumulated field from the last call
+  // Used by PropagateFrame (built with hop): front_nodes = nodes reachable from the
+  // manipulated node sorted by (hop, index), node_level_end[h] = how many have hop <= h;
+  // spring_alpha = per-substep (|d| - l0)/|d| from ComputeForces; spring_inv_rest_length = 1/l0.
+  std::vector<int32_t> front_nodes, node_level_end;
+  Eigen::VectorXd spring_alpha, spring_inv_rest_length;
   explicit PropagationScratch(const MsmModel& model);
 };
 

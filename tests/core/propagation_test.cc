@@ -1,5 +1,7 @@
 #include "core/model/propagation.h"
 
+#include "core/model/static_gamma.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -177,6 +179,13 @@ TEST(StaticGamma, RecursionConvergesToTheStaticSolve) {
   EXPECT_LT(taken, 2000000);
   EXPECT_LT((direct - recursion).cwiseAbs().maxCoeff(), 1e-8) << "after " << taken << " substeps";
   EXPECT_GT(direct.col(s.feature.nodes[0]).norm(), 0.05);
+  // the fast matrix-free CG (used by the loop) against the sparse LU
+  StaticGammaSolver cg;
+  ASSERT_TRUE(SolveStaticGammaCg(s.model, st.x, cg, 1e-12, 5000));
+  EXPECT_LT((cg.gamma - direct).cwiseAbs().maxCoeff(), 1e-9);
+  // warm start: a re-solve at the same state is immediate
+  ASSERT_TRUE(SolveStaticGammaCg(s.model, st.x, cg, 1e-12, 5000));
+  EXPECT_LE(cg.last_iterations, 1);
 }
 
 }  // namespace

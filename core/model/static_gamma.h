@@ -1,0 +1,37 @@
+// Matrix-free conjugate gradients for the static propagation matrix gamma^inf (III-A),
+// fast enough to be re-solved every frame with a warm start.
+//
+// The static problem (propagation.h, StaticGamma) is, for every free node i,
+//   sum_j K S_ij (gamma_j - gamma_i) + C_i gamma_i = 0,  gamma_m = I, gamma_fixed = 0,
+// with S_ij = (1 - l0/|d|) I + l0 d d^T / |d|^3 (symmetric) and C_i = -k_table e_z e_z^T
+// on nodes pressing on the table. When every spring has the same K (the coarse model),
+// multiplying by K^-1 gives a symmetric system, one per column c of gamma:
+//   (A u)_i = sum_j S_ij u_i - sum_{j free} S_ij u_j + (k_table / k_z) P_z u_i
+//   b_i     = S_im e_c  (i a neighbour of the manipulated node m)
+// A is positive definite while the springs are not compressed past buckling, so CG
+// applies (block-Jacobi preconditioned). A negative curvature p^T A p <= 0 stops the
+// solve and reports it (the model is past a buckling point; gamma^inf is not defined).
+#pragma once
+
+#include "core/model/propagation.h"
+
+namespace softservo {
+
+struct StaticGammaSolver {
+  GammaField gamma;        // current solution (warm start), 9 x num_nodes
+  bool has_solution = false;
+  int last_iterations = 0;
+  double last_residual = 0;  // relative residual reached
+  bool last_ok = false;
+  // scratch
+  Eigen::Matrix3Xd r, z, p, q;
+  std::vector<Eigen::Matrix3d> block_inverse;
+};
+
+// Solves to relative residual `tol` (or max_iter). Returns false if it did not converge
+// or met negative curvature; the previous solution is then kept. Throws if the springs
+// do not share one K (use StaticGamma, the sparse-LU reference).
+bool SolveStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
+                        double tol = 1e-8, int max_iter = 2000);
+
+}  // namespace softservo

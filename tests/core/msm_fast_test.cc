@@ -1,0 +1,208 @@
+// The fast paths of core/model (packed SSE2 spring kernel of ComputeForces / StepMsm,
+// the alpha-exporting overload, PropagateFrame's front lists and division-free tangent)
+// against plain loops written here.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+
+#include "core/model/msm.h"
+#include "core/model/propagation.h"
+#include "tests/support/lattice.h"
+
+namespace softservo {
+namespace {
+
+// plain (2) + external forces, the original loop
+int PlainForces(const MsmModel& m, const Eigen::Matrix3Xd& x, const Eigen::Matrix3Xd& v,
+                const Eigen::Matrix3Xd* fc, Eigen::Matrix3Xd& f) {
+  for (int i = 0; i < m.num_nodes; ++i)
+    for (int c = 0; c < 3; ++c) f(c, i) = m.weight(c, i) - m.damping[i] * v(c, i);
+  if (fc) f += *fc;
+  if (m.table)
+    for (int i = 0; i < m.num_nodes; ++i) {
+      const double pen = m.table_z - x(2, i);
+      if (pen > 0) f(2, i) += m.table_stiffness * pen;
+    }
+  int degenerate = -1;
+  for (int s = 0; s < m.num_springs; ++s) {
+    const int a = m.spring_a[s], b = m.spring_b[s];
+    const double dx = x(0, b) - x(0, a), dy = x(1, b) - x(1, a), dz = x(2, b) - x(2, a);
+    const double len = std::sqrt(dx * dx + dy * dy + dz * dz);
+    if (!(len > 0)) {
+      degenerate = s;
+      continue;
+    }
+    const double alpha = (len - m.rest_length[s]) / len;
+    const double fs[3] = {m.spring_k(0, s) * alpha * dx, m.spring_k(1, s) * alpha * dy, m.spring_k(2, s) * alpha * dz};
+    for (int c = 0; c < 3; ++c) {
+      f(c, a) += fs[c];
+      f(c, b) -= fs[c];
+    }
+  }
+  return degenerate;
+}
+
+// a plain semi-implicit Euler step (3)-(4), manipulated nodes to `next`
+void PlainStep(const MsmModel& m, Eigen::Matrix3Xd& x, Eigen::Matrix3Xd& v, const Eigen::Matrix3Xd& next,
+               const Eigen::Matrix3Xd* fc) {
+  Eigen::Matrix3Xd f(3, m.num_nodes);
+  ASSERT_LT(PlainForces(m, x, v, fc, f), 0);
+  for (int i = 0; i < m.num_nodes; ++i) {
+    if (m.inv_mass[i] == 0.0) continue;
+    for (int c = 0; c < 3; ++c) {
+      v(c, i) += m.dt * f(c, i) * m.inv_mass[i];
+      x(c, i) += m.dt * v(c, i);
+    }
+  }
+  for (size_t k = 0; k < m.manipulated.size(); ++k) {
+    const int i = m.manipulated[k];
+    v.col(i) = (next.col(k) - x.col(i)) / m.dt;
+    x.col(i) = next.col(k);
+  }
+}
+
+struct RandomSetup {
+  MsmModel model;
+  Eigen::Matrix3Xd x, v, fc;
+};
+
+// lattice with random spring order (and random a/b orientation, so runs of equal a and
+// b == a of a neighbouring spring both occur), an odd spring count, non-uniform K,
+// weight, table contact, random positions and velocities
+RandomSetup MakeRandomSetup(uint32_t seed, bool shuffle) {
+  auto l = testing::MakeLattice(7, 5, 4, 0.01);
+  std::mt19937 rng(seed);
+  if (shuffle) {
+    std::shuffle(l.springs.begin(), l.springs.end(), rng);
+    for (auto& s : l.springs)
+      if (rng() & 1) std::swap(s[0], s[1]);
+  }
+  if (l.springs.size() % 2 == 0) l.springs.pop_back();
+  std::uniform_real_distribution<double> u(-1.0, 1.0), scale(0.5, 2.0);
+  MsmParams p;
+  p.table = true;
+  p.weight_density = 300;
+  for (size_t s = 0; s < l.springs.size(); ++s) p.spring_stiffness_scale.push_back(scale(rng));
+  RandomSetup st{BuildMsmModelFromSprings(l.nodes, l.springs, l.volume, p, NodesBelow(l.nodes, 0, 1e-9),
+                                    {l.Index(6, 2, 3)}),
+           {}, {}, {}};
+  st.x = st.model.rest_position;
+  st.v.resize(3, st.model.num_nodes);
+  st.fc.resize(3, st.model.num_nodes);
+  for (int i = 0; i < st.model.num_nodes; ++i)
+    for (int c = 0; c < 3; ++c) {
+      st.x(c, i) += 0.002 * u(rng);
+      st.v(c, i) = 0.05 * u(rng);
+      st.fc(c, i) = 1e-3 * u(rng);
+    }
+  return st;
+}
+
+TEST(FastForces, BitIdenticalToThePlainLoop) {
+  for (uint32_t seed : {1u, 2u, 3u})
+    for (bool shuffle : {false, true}) {
+      const RandomSetup s = MakeRandomSetup(seed, shuffle);
+      ASSERT_EQ(s.model.num_springs % 2, 1);
+      int pressing = 0;
+      for (int i = 0; i < s.model.num_nodes; ++i) pressing += s.x(2, i) < 0;
+      ASSERT_GT(pressing, 0);
+      for (const Eigen::Matrix3Xd* fc : {static_cast<const Eigen::Matrix3Xd*>(nullptr), &s.fc}) {
+        Eigen::Matrix3Xd plain(3, s.model.num_nodes), fast(3, s.model.num_nodes), fast2(3, s.model.num_nodes);
+        EXPECT_EQ(PlainForces(s.model, s.x, s.v, fc, plain), -1);
+        EXPECT_EQ(ComputeForces(s.model, s.x, s.v, fc, fast), -1);
+        Eigen::VectorXd alpha;
+        EXPECT_EQ(ComputeForces(s.model, s.x, s.v, fc, fast2, alpha), -1);
+        EXPECT_EQ(plain, fast) << "seed " << seed << " shuffle " << shuffle;  // bit for bit
+        EXPECT_EQ(plain, fast2);
+        ASSERT_EQ(alpha.size(), s.model.num_springs);
+        for (int sp = 0; sp < s.model.num_springs; ++sp) {
+          const Eigen::Vector3d d = s.x.col(s.model.spring_b[sp]) - s.x.col(s.model.spring_a[sp]);
+          const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+          EXPECT_EQ(alpha[sp], (len - s.model.rest_length[sp]) / len) << sp;
+        }
+      }
+    }
+}
+
+TEST(FastForces, ZeroLengthSpringIsReportedAndSkippedLikeThePlainLoop) {
+  RandomSetup s = MakeRandomSetup(4, true);
+  // collapse spring 5 and the last spring (the scalar tail)
+  for (int sp : {5, s.model.num_springs - 1}) s.x.col(s.model.spring_b[sp]) = s.x.col(s.model.spring_a[sp]);
+  Eigen::Matrix3Xd plain(3, s.model.num_nodes), fast(3, s.model.num_nodes);
+  const int want = PlainForces(s.model, s.x, s.v, &s.fc, plain);
+  ASSERT_GE(want, 0);
+  EXPECT_EQ(ComputeForces(s.model, s.x, s.v, &s.fc, fast), want);
+  // every spring sharing no node with a collapsed one contributes identically
+  for (int i = 0; i < s.model.num_nodes; ++i)
+    if (plain.col(i).allFinite()) EXPECT_EQ(plain.col(i), fast.col(i)) << i;
+  MsmState st = MakeRestState(s.model);
+  st.x = s.x;
+  MsmScratch scratch(s.model);
+  EXPECT_FALSE(StepMsm(s.model, st, nullptr, nullptr, scratch));
+  EXPECT_EQ(st.fault.kind, FaultKind::kDegenerateSpring);
+}
+
+TEST(FastStep, HundredStepsBitIdenticalToAStraightforwardReimplementation) {
+  for (bool shuffle : {false, true}) {
+    const RandomSetup s = MakeRandomSetup(7, shuffle);
+    MsmState st = MakeRestState(s.model);
+    st.x = s.x;
+    st.v = s.v;
+    for (int i = 0; i < s.model.num_nodes; ++i)
+      if (s.model.kind[i] == NodeKind::kFixed) st.x.col(i) = s.model.rest_position.col(i), st.v.col(i).setZero();
+    Eigen::Matrix3Xd x = st.x, v = st.v;
+    MsmScratch scratch(s.model);
+    const int m = s.model.manipulated[0];
+    for (int k = 0; k < 100; ++k) {
+      Eigen::Matrix3Xd next(3, 1);
+      next.col(0) = s.model.rest_position.col(m) + Eigen::Vector3d(-1e-4, 5e-5, -8e-5) * (k + 1);
+      ASSERT_TRUE(StepMsm(s.model, st, &next, &s.fc, scratch)) << st.fault.Describe();
+      PlainStep(s.model, x, v, next, &s.fc);
+      ASSERT_EQ(st.x, x) << "step " << k;
+      ASSERT_EQ(st.v, v) << "step " << k;
+    }
+  }
+}
+
+// the reference tangent, written out: gamma_s = sum_j J_ij (gamma_j - gamma_i) + C gamma
+TEST(FastPropagation, FrontListsAndDivisionFreeTangentMatchTheReference) {
+  for (bool shuffle : {false, true})
+    for (auto profile : {ManipulationProfile::kStep, ManipulationProfile::kRamp}) {
+      const RandomSetup s = MakeRandomSetup(11, shuffle);
+      MsmState start = MakeRestState(s.model);
+      start.x = s.x;
+      start.v = s.v;
+      for (int i = 0; i < s.model.num_nodes; ++i)
+        if (s.model.kind[i] == NodeKind::kFixed) start.x.col(i) = s.model.rest_position.col(i), start.v.col(i).setZero();
+      EmbeddedPoint feature;
+      feature.nodes = {3, 40, 77};
+      feature.weights = Eigen::Vector3d(0.2, 0.5, 0.3);
+      FrameSpec frame;
+      frame.profile = profile;
+      frame.substeps = 12;
+      frame.constraint_force = &s.fc;
+      PropagationScratch a(s.model), b(s.model);
+      // front list: every reachable node once, sorted by level
+      ASSERT_EQ(static_cast<int>(b.front_nodes.size()), s.model.num_nodes);
+      for (size_t q = 1; q < b.front_nodes.size(); ++q)
+        ASSERT_LE(b.hop[b.front_nodes[q - 1]], b.hop[b.front_nodes[q]]);
+      ASSERT_EQ(b.node_level_end.back(), s.model.num_nodes);
+      const Propagation ref = PropagateFrameReference(s.model, start, feature, frame, a);
+      const Propagation fast = PropagateFrame(s.model, start, feature, frame, b);
+      EXPECT_EQ(ref.ind_r_f, fast.ind_r_f);
+      EXPECT_EQ(a.ind.x, b.ind.x);
+      EXPECT_EQ(a.ind.v, b.ind.v);
+      ASSERT_GT(ref.gamma_f.norm(), 0.0);
+      EXPECT_LT((ref.gamma_f - fast.gamma_f).norm(), 1e-13 * ref.gamma_f.norm());
+      for (int i = 0; i < s.model.num_nodes; ++i)
+        EXPECT_LT((a.gamma.col(i) - b.gamma.col(i)).norm(), 1e-13 * (1 + a.gamma.col(i).norm())) << i;
+      // deterministic: a second call on the same scratch gives the same bits
+      const Propagation again = PropagateFrame(s.model, start, feature, frame, b);
+      EXPECT_EQ(again.gamma_f, fast.gamma_f);
+    }
+}
+
+}  // namespace
+}  // namespace softservo
