@@ -69,9 +69,9 @@ int RunScenario(const RunOptions& opt) {
     if (!opt.quiet) std::cerr << "[" << scenario.name << "] " << line << "\n";
   };
   const double wall_start = Now();
-  auto fail = [&](const std::string& reason) {
+  auto fail = [&](const std::string& reason, RunStatus status = RunStatus::kError) {
     LoopResult r;
-    r.status = RunStatus::kError;
+    r.status = status;
     r.reason = reason;
     nlohmann::json s = io::SummaryJson(r, Now() - wall_start, 0.0, scenario.seed, config_sha, version);
     s["scenario"] = scenario.name;
@@ -125,6 +125,10 @@ int RunScenario(const RunOptions& opt) {
       std::printf("  %s\n", result.reason.c_str());
     }
     return g_interrupted ? 130 : 0;
+  } catch (const MsmBuildError& e) {
+    // a model refused by its stability check: the run is "unstable", not an error
+    fail(e.what(), RunStatus::kUnstable);
+    return 0;
   } catch (const std::exception& e) {
     return fail(e.what());
   }

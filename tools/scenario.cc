@@ -39,6 +39,7 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   s.coarse_weight_density = r.Number("/coarse/weight_density_kg_per_m3", 0, 0, 1e5, "kg/m^3");
   // truth
   s.truth_nodes = r.Integer("/truth/nodes", 20000, 50, 5000000);
+  s.truth_reference_stiffness = r.Vector("/truth/reference_stiffness_n_per_m", V({30, 10, 30}), 1e-6, 1e9, "N/m");
   s.truth_stiffness_scale = r.Number("/truth/stiffness_scale", 1.0, 1e-3, 1e3, "");
   s.truth_stiffness_variation = r.Number("/truth/stiffness_variation", 0.0, 0, 2, "");
   s.truth_damping_scale = r.Number("/truth/damping_scale", 1.0, 1e-3, 1e3, "");
@@ -50,7 +51,11 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   s.initial_error = 1e-3 * r.Vector("/task/initial_error_mm", V({0, 0, 0}), -1000, 1000, "mm", true).head<3>();
   // controller
   LoopConfig& loop = s.loop;
-  loop.controller = ParseControllerKind(r.String("/controller/type", "pa", {"pa", "static", "pid", "jacobian"}));
+  const std::string controller = r.String("/controller/type", "pa", {"pa", "static", "pid", "jacobian"});
+  loop.controller = controller == "static" ? ControllerKind::kStatic
+                    : controller == "pid"  ? ControllerKind::kPid
+                    : controller == "jacobian" ? ControllerKind::kJacobian
+                                               : ControllerKind::kPa;  // (an invalid name is already an error)
   const double gp = r.Number("/controller/gp", 0.7, 0, 100, "1/s");
   loop.pa.gp = loop.pid.gp = loop.jacobian.gp = gp;
   loop.pid.gi = r.Number("/controller/gi", 0.0, 0, 100, "1/s^2");
@@ -158,12 +163,15 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
     throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
   e.coarse = std::make_unique<MsmModel>(BuildMsmModel(e.coarse_mesh, cp, coarse_fixed, {coarse_manip}));
 
-  // truth: the continuum equivalent of the coarse stiffness on its own mesh (an MSM's
-  // effective Young's modulus ~ k / h with h ~ N^-1/3), times the scenario's "true"
-  // factor and an optional seeded per-spring variation.
-  const double ratio = static_cast<double>(e.coarse_mesh.num_nodes()) / e.truth_mesh.num_nodes();
+  // truth: the continuum equivalent on its own mesh of a reference MSM (the paper's
+  // identified K on 7103 nodes; an MSM's effective Young's modulus ~ k / h with
+  // h ~ N^-1/3), times the scenario's "true" factor and an optional seeded per-spring
+  // variation.
   MsmParams tp;
-  tp.stiffness = s.coarse_stiffness * std::cbrt(ratio) * s.truth_stiffness_scale;
+  // (independent of the coarse model: the object is the same whatever model we use)
+  tp.stiffness = s.truth_reference_stiffness *
+                 std::cbrt(static_cast<double>(Scenario::kTruthReferenceNodes) / e.truth_mesh.num_nodes()) *
+                 s.truth_stiffness_scale;
   // inertia and weight are physical (rho V / N per node); damping follows the paper's
   // rule D = 2 sqrt(m k_max) (II-B) on the truth's own m and k, times a scenario factor
   tp.node_mass = s.truth_density * e.truth_mesh.volume() / e.truth_mesh.num_nodes();

@@ -32,6 +32,10 @@ struct Scenario {
   double coarse_weight_density = 0.0;  // [kg/m^3]; 0: the rest shape already carries the weight
   // truth
   int truth_nodes = 20000;
+  // the truth's K is that of a reference MSM of kTruthReferenceNodes nodes [N/m],
+  // rescaled to the truth's own resolution
+  static constexpr int kTruthReferenceNodes = 7103;
+  Eigen::Vector3d truth_reference_stiffness = Eigen::Vector3d(30, 10, 30);
   double truth_stiffness_scale = 1.0;   // true K / continuum-equivalent of the coarse K
   double truth_stiffness_variation = 0.0;  // relative std of a per-spring factor (seeded)
   double truth_damping_scale = 1.0;

@@ -51,7 +51,9 @@ TEST(FourNodeChain, MotionFollowsClosedFormRecursionsOfSectionIII) {
       EXPECT_NEAR(g2, c, 1e-15);
       EXPECT_EQ(g3, 0.0);
     }
-    if (step == 2) EXPECT_NEAR(g3, c * c, 1e-15);  // gamma_3^{t0+2dt} = K dt^2/m gamma_2^{t0+dt}
+    if (step == 2) {  // gamma_3^{t0+2dt} = K dt^2/m gamma_2^{t0+dt}
+      EXPECT_NEAR(g3, c * c, 1e-15);
+    }
     EXPECT_NEAR(s.x(0, 1) - 0.01, g2 * delta, 1e-12) << "step " << step;
     EXPECT_NEAR(s.x(0, 2) - 0.02, g3 * delta, 1e-12) << "step " << step;
     EXPECT_EQ(s.x(0, 3), 0.03);

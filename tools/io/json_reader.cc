@@ -170,6 +170,13 @@ void JsonReader::CollectUnknown(const nlohmann::json& node, const std::string& p
   for (const auto& prefix : ignored_)
     if (IsPrefix(prefix, pointer)) return;
   if (node.is_object()) {
+    bool known_section = pointer.empty();
+    for (const auto& r : read_)
+      if (IsPrefix(pointer, r)) known_section = true;
+    if (!known_section) {  // a whole section nobody reads (e.g. a misspelt "objcet")
+      Error(pointer, "unknown key (see docs/scenario.md)");
+      return;
+    }
     for (const auto& [key, child] : node.items()) {
       std::string escaped;
       for (char c : key) escaped += c == '~' ? "~0" : c == '/' ? "~1" : std::string(1, c);

@@ -1,0 +1,141 @@
+#include "tools/scenario.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "tools/io/json_reader.h"
+#include "tools/io/sha256.h"
+
+namespace softservo {
+namespace {
+
+using ::testing::HasSubstr;
+
+std::string ErrorsOf(const nlohmann::json& doc) {
+  try {
+    ParseScenario(doc, "bad.json", nullptr);
+  } catch (const io::ScenarioError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(Scenario, EveryClassOfBadInputIsNamedWithItsPathAllAtOnce) {
+  const nlohmann::json doc = nlohmann::json::parse(R"({
+    "objcet": {},
+    "coarse": {"nodes": "many", "stiffness_n_per_m": [30, 10], "damping_ns_per_m": -1, "rate_hz": 601},
+    "truth": {"density_kg_per_m3": 1e9},
+    "controller": {"type": "magic", "gp": 0.7, "gain": 3},
+    "object": {"size_mm": [0.1, 0.07, 0.06]}
+  })");
+  const std::string text = ErrorsOf(doc);
+  EXPECT_THAT(text, HasSubstr("bad.json: /objcet: unknown key"));
+  EXPECT_THAT(text, HasSubstr("bad.json: /controller/gain: unknown key"));
+  EXPECT_THAT(text, HasSubstr("bad.json: /coarse/nodes: expected an integer, got string \"many\""));
+  EXPECT_THAT(text, HasSubstr("bad.json: /coarse/stiffness_n_per_m: expected an array of 3 numbers [N/m]"));
+  EXPECT_THAT(text, HasSubstr("bad.json: /coarse/damping_ns_per_m: expected a value in [0, 1e+06] N s/m, got -1"));
+  EXPECT_THAT(text, HasSubstr("bad.json: /truth/density_kg_per_m3: expected a value in [0, 100000] kg/m^3, got 1e+09"));
+  EXPECT_THAT(text, HasSubstr("bad.json: /controller/type: expected one of \"pa\", \"static\", \"pid\", \"jacobian\", got \"magic\""));
+  EXPECT_THAT(text, HasSubstr("bad.json: /task/initial_error_mm: required key missing"));
+  // a unit mistake: metres given where millimetres are expected
+  EXPECT_THAT(text, HasSubstr("bad.json: /object/size_mm/0: expected a value in [5, 2000] mm, got 0.1"));
+  EXPECT_THAT(text, HasSubstr("bad.json: /coarse/rate_hz: expected a multiple of /frame_rate_hz"));
+}
+
+TEST(Scenario, NonFiniteAndCameraAreRejected) {
+  nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}}, {"sensing", "camera"}};
+  EXPECT_THAT(ErrorsOf(doc), HasSubstr("/sensing: \"camera\" is not implemented yet"));
+  // nlohmann cannot hold NaN from text; overrides can: "--set /loop/duration_s=NaN" is a string
+  doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}}};
+  io::ApplyOverrides(doc, {"/loop/duration_s=NaN"});
+  EXPECT_THAT(ErrorsOf(doc), HasSubstr("/loop/duration_s: expected a number [s], got string \"NaN\""));
+  doc["loop"]["duration_s"] = std::numeric_limits<double>::infinity();
+  EXPECT_THAT(ErrorsOf(doc), HasSubstr("/loop/duration_s: expected a finite number"));
+}
+
+TEST(Scenario, OverridesAndBaseMerge) {
+  const std::string dir = ::testing::TempDir();
+  std::ofstream(dir + "/b.json") << R"({"seed": 7, "coarse": {"nodes": 2059}, "task": {"initial_error_mm": [1, 2, 3]}})";
+  std::ofstream(dir + "/c.json") << R"({"base": "b.json", "coarse": {"rate_hz": 1200}})";
+  nlohmann::json doc = io::LoadJsonWithBase(dir + "/c.json");
+  io::ApplyOverrides(doc, {"/controller/type=pid", "/seed=9"});
+  nlohmann::json resolved;
+  const Scenario s = ParseScenario(doc, "c.json", &resolved);
+  EXPECT_EQ(s.coarse_nodes, 2059);
+  EXPECT_EQ(s.coarse_rate, 1200);
+  EXPECT_EQ(s.seed, 9u);
+  EXPECT_EQ(s.loop.controller, ControllerKind::kPid);
+  EXPECT_EQ(resolved["controller"]["gp"], 0.7);  // defaults are resolved
+  EXPECT_THROW(io::ApplyOverrides(doc, {"controller/type=pid"}), io::ScenarioError);
+}
+
+TEST(ScenarioDocs, EveryKeyIsDocumented) {
+  std::ifstream in(std::string(SOFTSERVO_SOURCE_DIR) + "/docs/scenario.md");
+  ASSERT_TRUE(in) << "docs/scenario.md missing";
+  std::stringstream text;
+  text << in.rdbuf();
+  for (const std::string& key : ScenarioKeys()) EXPECT_THAT(text.str(), HasSubstr("`" + key + "`")) << key;
+}
+
+TEST(Sha256, KnownVectors) {
+  EXPECT_EQ(io::Sha256Hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+  EXPECT_EQ(io::Sha256Hex(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+}
+
+Scenario SmallScenario() {
+  nlohmann::json doc = {{"coarse", {{"nodes", 2059}}},
+                        {"truth", {{"nodes", 4000}, {"stiffness_variation", 0.1}}},
+                        {"task", {{"initial_error_mm", {15, 10, -5}}, {"feature_xy_mm", {10, 0}}, {"manipulated_xy_mm", {40, 0}}}},
+                        {"loop", {{"duration_s", 1.0}}}};
+  return ParseScenario(doc, "small", nullptr);
+}
+
+TEST(Experiment, TruthSettlesUnderGravityWithLessThanFivePercentSag) {
+  Scenario s = SmallScenario();
+  s.truth_nodes = 7103;  // the paper's resolution; the default truth (20000) is finer still
+  const Experiment e = BuildExperiment(s, ::testing::TempDir() + "/cache");
+  const double sag = e.info["truth"]["sag_percent"];
+  EXPECT_GT(sag, 0.1) << "gravity must act on the truth";
+  EXPECT_LT(sag, 5.0);
+  EXPECT_TRUE(e.coarse->stability.ok);
+  EXPECT_TRUE(e.truth->stability.ok);
+  // the truth is finer than the coarse model and has its own mesh
+  EXPECT_GT(e.truth_mesh.num_nodes(), e.coarse_mesh.num_nodes());
+}
+
+uint64_t RunAndHash() {
+  Experiment e = BuildExperiment(SmallScenario(), ::testing::TempDir() + "/cache");
+  LoopConfig cfg = SmallScenario().loop;
+  const LoopResult r = RunClosedLoop(cfg, e.setup, *e.world);
+  uint64_t h = HashState(e.world->truth_state());
+  for (const FrameRecord& f : r.frames) h = h * 1099511628211ull ^ std::hash<double>{}(f.error.norm());
+  return h;
+}
+
+TEST(Determinism, SameScenarioSameSeedGivesIdenticalRunsAlsoInParallel) {
+  const uint64_t first = RunAndHash();
+  EXPECT_EQ(RunAndHash(), first);
+  uint64_t a = 0, b = 0;
+  std::thread t1([&] { a = RunAndHash(); });
+  std::thread t2([&] { b = RunAndHash(); });
+  t1.join();
+  t2.join();
+  EXPECT_EQ(a, first) << std::hex << a;
+  EXPECT_EQ(b, first) << std::hex << b;
+}
+
+// Golden regression: the hash of a fixed small closed-loop run (truth state + |e| per
+// frame). Change kGolden only on purpose, when the physics or the loop changes; the
+// new value is printed on mismatch.
+TEST(Regression, GoldenRunHash) {
+  constexpr uint64_t kGolden = 0xd730464812e8b2a3ull;
+  const uint64_t h = RunAndHash();
+  EXPECT_EQ(h, kGolden) << "new golden hash: 0x" << std::hex << h << "ull";
+}
+
+}  // namespace
+}  // namespace softservo
