@@ -21,3 +21,5 @@ softservo_test(scenario_test SOURCES tools/scenario_test.cc LIBS softservo::expe
 target_compile_definitions(scenario_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(cli_test PROPERTIES LABELS "unit" TIMEOUT 300)
+add_test(NAME outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(outcome_test PROPERTIES LABELS "regression" TIMEOUT 900)

@@ -13,6 +13,7 @@
 #include "tools/io/json_reader.h"
 #include "tools/io/run_output.h"
 #include "tools/io/sha256.h"
+#include "tools/io/vtu_writer.h"
 #include "tools/scenario.h"
 
 #ifndef SOFTSERVO_VERSION
@@ -116,6 +117,11 @@ int RunScenario(const RunOptions& opt) {
     summary["setup_wall_s"] = loop_start - wall_start;
     summary["model"] = exp.info;
     io::WriteFileAtomic((out / "timeseries.csv").string(), io::TimeseriesCsv(result));
+    if (opt.vtu) {  // for ParaView: both models at the start and at the end
+      io::WriteVtu((out / "coarse_start.vtu").string(), exp.coarse_mesh, &exp.setup.state.x);
+      io::WriteVtu((out / "coarse_end.vtu").string(), exp.coarse_mesh, &result.final_coarse_x);
+      io::WriteVtu((out / "truth_end.vtu").string(), exp.truth_mesh, &exp.world->truth_state().x);
+    }
     io::WriteFileAtomic((out / "summary.json").string(), summary.dump(2) + "\n");
     if (!opt.quiet) {
       std::printf("%-22s %-10s final |e| %7.3f mm  time to 1 mm %s  max |F| %6.2f N  (%zu frames, %.2fx real time)\n",
@@ -143,6 +149,7 @@ void AddRunCommand(CLI::App& app) {
   run->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
   run->add_flag("--overwrite", opt->overwrite, "Replace a run already in --out");
   run->add_flag("--quiet,-q", opt->quiet, "No progress output");
+  run->add_flag("--vtu", opt->vtu, "Also write coarse_start/coarse_end/truth_end.vtu (ParaView)");
   run->callback([opt] {
     const int code = RunScenario(*opt);
     if (code != 0) throw CLI::RuntimeError(code);

@@ -14,6 +14,7 @@ struct RunOptions {
   std::string cache_dir;
   bool overwrite = false;
   bool quiet = false;
+  bool vtu = false;  // also write the meshes' start and end states as .vtu
 };
 
 // Exit codes: 0 run done (whatever its status), 2 bad input (nothing written),

@@ -69,6 +69,7 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   loop.gamma_mode = gamma_mode == "frame"         ? LoopConfig::GammaMode::kFrame
                     : gamma_mode == "accumulated" ? LoopConfig::GammaMode::kAccumulated
                                                   : LoopConfig::GammaMode::kStatic;
+  loop.pa.feedforward = r.Bool("/controller/feedforward", true);
   loop.static_gamma_every = r.Integer("/controller/static_gamma_every", 1, 1, 100000);
   loop.jacobian.alpha = r.Number("/controller/broyden_alpha", 0.5, 1e-6, 1, "");
   // loop

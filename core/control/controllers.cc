@@ -33,7 +33,8 @@ Eigen::Vector3d ComputePaVelocity(const Eigen::Matrix3d& gamma_f, const Eigen::V
                                   int* rank) {
   // (9)
   const Eigen::Vector3d v =
-      -PseudoInverse(gamma_f, gains.rank_tol, rank) * (gains.gp * error + ind_r_f / frame_dt);
+      -PseudoInverse(gamma_f, gains.rank_tol, rank) *
+      (gains.gp * error + (gains.feedforward ? Eigen::Vector3d(ind_r_f / frame_dt) : Eigen::Vector3d::Zero()));
   return SaturateNorm(v, gains.v_max);
 }
 

@@ -18,6 +18,7 @@ struct PaGains {
   double gp = 0.7;          // [1/s] G_p of (9)
   double rank_tol = 1e-3;   // relative singular-value tolerance of gamma_f^+
   double v_max = 0.05;      // [m/s] velocity saturation
+  bool feedforward = true;  // include ^ind r_f / Delta t (false: the feedback term only)
 };
 
 // Law (9): xdot_m = -gamma_f^+ (G_p e + ^ind r_f / Delta t).

@@ -290,6 +290,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
     result.reason = ok ? "inside the band at the time limit" : "time limit reached outside the band";
   }
   result.profile_ms = timer.Mean(result.frames.size());
+  result.final_coarse_x = state.x;
   return result;
 }
 

@@ -117,6 +117,7 @@ struct LoopResult {
   double time_to_band = -1;            // [s] first time |e| < band and stays for hold; -1 none
   double max_force_n = 0;
   std::vector<std::pair<std::string, double>> profile_ms;  // mean per frame [ms]
+  Eigen::Matrix3Xd final_coarse_x;     // [m] the coarse model's positions at the end
 };
 
 using Clock = std::function<double()>;  // seconds, monotonic; may be empty

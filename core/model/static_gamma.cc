@@ -13,15 +13,16 @@ inline Eigen::Matrix3d SpringS(const MsmModel& m, const Eigen::Matrix3Xd& x, int
   return (1.0 - l0 / len) * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();
 }
 
-// y = A u for one column field u (3 x N; entries of non-free nodes ignored)
-void Apply(const MsmModel& m, const Eigen::Matrix3Xd& x, const Eigen::Matrix3Xd& u, double table_ratio,
-           Eigen::Matrix3Xd& y) {
+// y = A u for one column field u (3 x N; entries of non-free nodes ignored);
+// S holds SpringS of every spring (precomputed once per solve)
+void Apply(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vector<Eigen::Matrix3d>& springs_s,
+           const Eigen::Matrix3Xd& u, double table_ratio, Eigen::Matrix3Xd& y) {
   y.setZero(3, m.num_nodes);
   for (int s = 0; s < m.num_springs; ++s) {
     const int a = m.spring_a[s], b = m.spring_b[s];
     const bool fa = m.kind[a] == NodeKind::kFree, fb = m.kind[b] == NodeKind::kFree;
     if (!fa && !fb) continue;
-    const Eigen::Matrix3d S = SpringS(m, x, s);
+    const Eigen::Matrix3d& S = springs_s[s];
     const Eigen::Vector3d ua = fa ? Eigen::Vector3d(u.col(a)) : Eigen::Vector3d::Zero();
     const Eigen::Vector3d ub = fb ? Eigen::Vector3d(u.col(b)) : Eigen::Vector3d::Zero();
     const Eigen::Vector3d Sd = S * (ua - ub);
@@ -48,8 +49,10 @@ bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGamm
   // block-Jacobi preconditioner
   solver.block_inverse.assign(n, Eigen::Matrix3d::Zero());
   std::vector<Eigen::Matrix3d> diag(n, Eigen::Matrix3d::Zero());
+  std::vector<Eigen::Matrix3d> springs_s(m.num_springs);
   for (int s = 0; s < m.num_springs; ++s) {
-    const Eigen::Matrix3d S = SpringS(m, x, s);
+    springs_s[s] = SpringS(m, x, s);
+    const Eigen::Matrix3d& S = springs_s[s];
     diag[m.spring_a[s]] += S;
     diag[m.spring_b[s]] += S;
   }
@@ -70,13 +73,13 @@ bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGamm
     b.setZero();
     for (int s = 0; s < m.num_springs; ++s) {
       const int a = m.spring_a[s], bb = m.spring_b[s];
-      if (a == man && m.kind[bb] == NodeKind::kFree) b.col(bb) += SpringS(m, x, s) * known.col(man);
-      if (bb == man && m.kind[a] == NodeKind::kFree) b.col(a) += SpringS(m, x, s) * known.col(man);
+      if (a == man && m.kind[bb] == NodeKind::kFree) b.col(bb) += springs_s[s] * known.col(man);
+      if (bb == man && m.kind[a] == NodeKind::kFree) b.col(a) += springs_s[s] * known.col(man);
     }
     for (int i = 0; i < n; ++i) u.col(i) = solver.gamma.col(i).segment<3>(3 * c);
     for (int i = 0; i < n; ++i)
       if (m.kind[i] != NodeKind::kFree) u.col(i).setZero();
-    Apply(m, x, u, table_ratio, Au);
+    Apply(m, x, springs_s, u, table_ratio, Au);
     solver.r = b - Au;
     for (int i = 0; i < n; ++i)
       if (m.kind[i] != NodeKind::kFree) solver.r.col(i).setZero();
@@ -88,7 +91,7 @@ bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGamm
     int it = 0;
     double res = solver.r.norm() / bnorm;
     for (; it < max_iter && res > tol; ++it) {
-      Apply(m, x, solver.p, table_ratio, solver.q);
+      Apply(m, x, springs_s, solver.p, table_ratio, solver.q);
       const double pq = (solver.p.array() * solver.q.array()).sum();
       if (!(pq > 0)) {  // negative curvature: past buckling
         ok = false;

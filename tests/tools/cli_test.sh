@@ -38,8 +38,8 @@ cat > "$tmp/tiny.json" <<JSON
  "task": {"initial_error_mm": [2, 1, 0], "feature_xy_mm": [10, 0], "manipulated_xy_mm": [40, 0]},
  "loop": {"duration_s": 0.5}}
 JSON
-"$bin" run "$tmp/tiny.json" --out "$tmp/run" --cache "$tmp/cache" -q >"$tmp/err" 2>&1 || fail "tiny run failed: $(cat "$tmp/err")"
-for f in config.json timeseries.csv summary.json; do [[ -s "$tmp/run/$f" ]] || fail "tiny run: $f missing"; done
+"$bin" run "$tmp/tiny.json" --out "$tmp/run" --cache "$tmp/cache" -q --vtu >"$tmp/err" 2>&1 || fail "tiny run failed: $(cat "$tmp/err")"
+for f in config.json timeseries.csv summary.json coarse_start.vtu coarse_end.vtu truth_end.vtu; do [[ -s "$tmp/run/$f" ]] || fail "tiny run: $f missing"; done
 grep -q '"status": "timeout"' "$tmp/run/summary.json" || fail "tiny run status: $(cat "$tmp/run/summary.json")"
 [[ $(wc -l < "$tmp/run/timeseries.csv") -eq 16 ]] || fail "tiny run: expected 15 frames + header"
 "$bin" run "$tmp/tiny.json" --out "$tmp/run" --cache "$tmp/cache" -q >"$tmp/err" 2>&1; code=$?
