@@ -22,6 +22,7 @@ PACKAGES=(
   libgtest-dev          # GoogleTest: the CTest suite (tests/)
   libgmock-dev          # GoogleMock: matchers/mocks in the test suite
   libbenchmark-dev      # Google Benchmark: bench/ (SOFTSERVO_BUILD_BENCH=ON)
+  python3               # /usr/bin/python3: plots and the outcome test
   python3-matplotlib    # tools/plot_run.py, run with /usr/bin/python3 (Debian's python)
   # Later (perception / rendering), one line each when needed:
   # libpcl-dev          # point clouds (sensing from depth)
