@@ -1,5 +1,6 @@
 #include "tools/scenario.h"
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -51,11 +52,11 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   s.initial_error = 1e-3 * r.Vector("/task/initial_error_mm", V({0, 0, 0}), -1000, 1000, "mm", true).head<3>();
   // controller
   LoopConfig& loop = s.loop;
-  const std::string controller = r.String("/controller/type", "pa", {"pa", "static", "pid", "jacobian"});
-  loop.controller = controller == "static" ? ControllerKind::kStatic
-                    : controller == "pid"  ? ControllerKind::kPid
-                    : controller == "jacobian" ? ControllerKind::kJacobian
-                                               : ControllerKind::kPa;  // (an invalid name is already an error)
+  const std::vector<std::string> controllers = {"pa", "static", "pid", "jacobian"};
+  const std::string controller = r.String("/controller/type", "pa", controllers);
+  // (an invalid name is already recorded as an error; parse a valid stand-in meanwhile)
+  loop.controller = ParseControllerKind(
+      std::find(controllers.begin(), controllers.end(), controller) != controllers.end() ? controller : "pa");
   const double gp = r.Number("/controller/gp", 0.7, 0, 100, "1/s");
   loop.pa.gp = loop.pid.gp = loop.jacobian.gp = gp;
   loop.pid.gi = r.Number("/controller/gi", 0.0, 0, 100, "1/s^2");

@@ -180,7 +180,10 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
       Propagation p = PropagateFrame(model, state, coarse.feature, frame, prop_scratch);
       timer.Lap("propagation");
       if (cfg.gamma_mode == LoopConfig::GammaMode::kStatic && cfg.controller == ControllerKind::kPa) {
-        if (b % std::max(1, cfg.static_gamma_every) == 0) static_gamma_f = FeatureStaticGamma(model, state.x, coarse.feature, static_solver);
+        if (b % std::max(1, cfg.static_gamma_every) == 0) {
+          static_gamma_f = FeatureStaticGamma(model, state.x, coarse.feature, static_solver);
+          rec.static_gamma_ok = static_solver.last_ok ? 1 : 0;
+        }
         p.gamma_f = static_gamma_f;
         timer.Lap("static_gamma");
       }

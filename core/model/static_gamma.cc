@@ -66,7 +66,8 @@ bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGamm
   int worst_iter = 0;
   double worst_res = 0;
   Eigen::Matrix3Xd u(3, n), b(3, n), known(3, n), Au(3, n);
-  for (int c = 0; c < 3; ++c) {
+  GammaField next = solver.gamma;  // committed only if all three columns converge
+  for (int c = 0; c < 3 && ok; ++c) {
     // right-hand side: -A_(free, m) e_c = S_im e_c on neighbours of m
     known.setZero();
     known.col(man) = Eigen::Vector3d::Unit(c);
@@ -109,9 +110,9 @@ bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGamm
     if (res > tol) ok = false;
     worst_iter = std::max(worst_iter, it);
     worst_res = std::max(worst_res, res);
-    if (ok)
-      for (int i = 0; i < n; ++i) solver.gamma.col(i).segment<3>(3 * c) = u.col(i);
+    for (int i = 0; i < n; ++i) next.col(i).segment<3>(3 * c) = u.col(i);
   }
+  if (ok) solver.gamma = next;
   // known values
   for (int i = 0; i < n; ++i)
     if (m.kind[i] == NodeKind::kFixed) solver.gamma.col(i).setZero();

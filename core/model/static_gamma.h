@@ -29,7 +29,7 @@ struct StaticGammaSolver {
 };
 
 // Solves to relative residual `tol` (or max_iter). Returns false if it did not converge
-// or met negative curvature; the previous solution is then kept. Throws if the springs
+// or met negative curvature; the previous solution is then kept whole. Throws if the springs
 // do not share one K (use StaticGamma, the sparse-LU reference).
 bool SolveStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
                         double tol = 1e-8, int max_iter = 2000);

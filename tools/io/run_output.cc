@@ -24,7 +24,7 @@ void WriteFileAtomic(const std::string& path, const std::string& text) {
 std::string TimeseriesCsv(const LoopResult& r) {
   std::string out =
       "t_s,err_x_mm,err_y_mm,err_z_mm,err_norm_mm,force_n,vel_x_mps,vel_y_mps,vel_z_mps,"
-      "tool_dx_mm,tool_dy_mm,tool_dz_mm,model_drift_mm,model_feature_error_mm,sensing_valid,gamma_rank,"
+      "tool_dx_mm,tool_dy_mm,tool_dz_mm,model_drift_mm,model_feature_error_mm,sensing_valid,gamma_rank,static_gamma_ok,"
       "gamma_f_00,gamma_f_01,gamma_f_02,gamma_f_10,gamma_f_11,gamma_f_12,gamma_f_20,gamma_f_21,gamma_f_22,"
       "ind_r_f_x_mm,ind_r_f_y_mm,ind_r_f_z_mm\n";
   char buf[64];
@@ -43,6 +43,7 @@ std::string TimeseriesCsv(const LoopResult& r) {
     put(1e3 * f.model_feature_error);
     put(f.sensing_valid ? 1 : 0);
     put(f.gamma_rank);
+    put(f.static_gamma_ok);
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) put(f.gamma_f(i, j));
     for (int c = 0; c < 3; ++c) put(1e3 * f.ind_r_f[c], c == 2);
