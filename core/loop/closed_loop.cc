@@ -98,7 +98,7 @@ class StageTimer {
 // for 7103 nodes every frame); keeps the previous solution if CG fails.
 Eigen::Matrix3d FeatureStaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, const EmbeddedPoint& feature,
                                    StaticGammaSolver& solver) {
-  SolveStaticGammaCg(model, x, solver, 1e-6, 500);
+  SolveStaticGammaCg(model, x, solver, 1e-4, 1500, /*clamp_on_negative_curvature=*/true);
   const GammaField& g = solver.gamma;
   Eigen::Matrix3d gamma = Eigen::Matrix3d::Zero();
   for (int a = 0; a < 3; ++a)
@@ -182,7 +182,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
       if (cfg.gamma_mode == LoopConfig::GammaMode::kStatic && cfg.controller == ControllerKind::kPa) {
         if (b % std::max(1, cfg.static_gamma_every) == 0) {
           static_gamma_f = FeatureStaticGamma(model, state.x, coarse.feature, static_solver);
-          rec.static_gamma_ok = static_solver.last_ok ? 1 : 0;
+          rec.static_gamma_ok = static_solver.last_ok ? (static_solver.last_clamped ? 2 : 1) : 0;
         }
         p.gamma_f = static_gamma_f;
         timer.Lap("static_gamma");

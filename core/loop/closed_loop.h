@@ -103,7 +103,7 @@ struct FrameRecord {
   Eigen::Matrix3d gamma_f = Eigen::Matrix3d::Zero();
   Eigen::Vector3d ind_r_f = Eigen::Vector3d::Zero();  // [m]
   int gamma_rank = 0;
-  int static_gamma_ok = -1;            // gamma^inf solve this frame: 1 ok, 0 failed (previous kept), -1 none
+  int static_gamma_ok = -1;  // gamma^inf solve this frame: 1 ok, 2 ok with clamped compression, 0 failed (previous kept), -1 none
   bool sensing_valid = true;
 };
 

@@ -7,10 +7,13 @@
 namespace softservo {
 namespace {
 
-inline Eigen::Matrix3d SpringS(const MsmModel& m, const Eigen::Matrix3Xd& x, int s) {
+// S_ij of (12) without K; `clamp`: the transverse coefficient 1 - l0/|d| of a compressed
+// spring (negative) is replaced by 0, which keeps S positive semi-definite
+inline Eigen::Matrix3d SpringS(const MsmModel& m, const Eigen::Matrix3Xd& x, int s, bool clamp) {
   const Eigen::Vector3d d = x.col(m.spring_b[s]) - x.col(m.spring_a[s]);
   const double len = d.norm(), l0 = m.rest_length[s];
-  return (1.0 - l0 / len) * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();
+  const double c1 = 1.0 - l0 / len;
+  return (clamp ? std::max(0.0, c1) : c1) * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();
 }
 
 // y = A u for one column field u (3 x N; entries of non-free nodes ignored);
@@ -36,8 +39,10 @@ void Apply(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vector<Eigen
 
 }  // namespace
 
-bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
-                        int max_iter) {
+namespace {
+
+bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
+           bool clamp) {
   if (m.manipulated.size() != 1) throw std::invalid_argument("SolveStaticGammaCg: expected one manipulated node");
   for (int s = 1; s < m.num_springs; ++s)
     if (m.spring_k.col(s) != m.spring_k.col(0))
@@ -51,7 +56,7 @@ bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGamm
   std::vector<Eigen::Matrix3d> diag(n, Eigen::Matrix3d::Zero());
   std::vector<Eigen::Matrix3d> springs_s(m.num_springs);
   for (int s = 0; s < m.num_springs; ++s) {
-    springs_s[s] = SpringS(m, x, s);
+    springs_s[s] = SpringS(m, x, s, clamp);
     const Eigen::Matrix3d& S = springs_s[s];
     diag[m.spring_a[s]] += S;
     diag[m.spring_b[s]] += S;
@@ -63,6 +68,7 @@ bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGamm
     solver.block_inverse[i] = inv.allFinite() ? inv : Eigen::Matrix3d::Identity();
   }
   bool ok = true;
+  solver.last_negative_curvature = false;
   int worst_iter = 0;
   double worst_res = 0;
   Eigen::Matrix3Xd u(3, n), b(3, n), known(3, n), Au(3, n);
@@ -94,8 +100,9 @@ bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGamm
     for (; it < max_iter && res > tol; ++it) {
       Apply(m, x, springs_s, solver.p, table_ratio, solver.q);
       const double pq = (solver.p.array() * solver.q.array()).sum();
-      if (!(pq > 0)) {  // negative curvature: past buckling
+      if (!(pq > 0)) {  // negative curvature: compressed springs make A indefinite
         ok = false;
+        solver.last_negative_curvature = true;
         break;
       }
       const double alpha = rz / pq;
@@ -123,6 +130,17 @@ bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGamm
   solver.last_ok = ok;
   solver.has_solution = solver.has_solution || ok;
   return ok;
+}
+
+}  // namespace
+
+bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
+                        int max_iter, bool clamp_on_negative_curvature) {
+  solver.last_clamped = false;
+  if (Solve(m, x, solver, tol, max_iter, false)) return true;
+  if (!clamp_on_negative_curvature || !solver.last_negative_curvature) return false;
+  solver.last_clamped = true;
+  return Solve(m, x, solver, tol, max_iter, true);
 }
 
 }  // namespace softservo

@@ -8,9 +8,12 @@
 // multiplying by K^-1 gives a symmetric system, one per column c of gamma:
 //   (A u)_i = sum_j S_ij u_i - sum_{j free} S_ij u_j + (k_table / k_z) P_z u_i
 //   b_i     = S_im e_c  (i a neighbour of the manipulated node m)
-// A is positive definite while the springs are not compressed past buckling, so CG
-// applies (block-Jacobi preconditioned). A negative curvature p^T A p <= 0 stops the
-// solve and reports it (the model is past a buckling point; gamma^inf is not defined).
+// Each compressed spring contributes a negative transverse stiffness (1 - l0/|d| < 0), so
+// A may become indefinite under the tool, and CG (block-Jacobi preconditioned) meets a
+// negative curvature p^T A p <= 0. The solve is then repeated, if asked, with that
+// coefficient clamped at 0 - the usual positive semi-definite projection of spring
+// Hessians (Choi & Ko 2002) - an approximation of gamma^inf that the loop uses rather
+// than keeping a stale gamma; `last_clamped` says when it happened.
 #pragma once
 
 #include "core/model/propagation.h"
@@ -23,6 +26,8 @@ struct StaticGammaSolver {
   int last_iterations = 0;
   double last_residual = 0;  // relative residual reached
   bool last_ok = false;
+  bool last_negative_curvature = false;
+  bool last_clamped = false;  // the last solution used the clamped (PSD) operator
   // scratch
   Eigen::Matrix3Xd r, z, p, q;
   std::vector<Eigen::Matrix3d> block_inverse;
@@ -32,6 +37,6 @@ struct StaticGammaSolver {
 // or met negative curvature; the previous solution is then kept whole. Throws if the springs
 // do not share one K (use StaticGamma, the sparse-LU reference).
 bool SolveStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
-                        double tol = 1e-8, int max_iter = 2000);
+                        double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false);
 
 }  // namespace softservo

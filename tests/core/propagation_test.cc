@@ -188,5 +188,29 @@ TEST(StaticGamma, RecursionConvergesToTheStaticSolve) {
   EXPECT_LE(cg.last_iterations, 1);
 }
 
+TEST(StaticGamma, CompressedStateIsSolvedWithClampedCompressionWhenIndefinite) {
+  // push the manipulated node 6 mm into the lattice (60 % of a spacing) and settle
+  const LatticeSetup s = MakeSetup(true);
+  MsmState st = MakeRestState(s.model);
+  MsmScratch scratch(s.model);
+  Eigen::Matrix3Xd pushed(3, 1);
+  pushed.col(0) = st.x.col(s.model.manipulated[0]) + Eigen::Vector3d(-0.006, 0.0, -0.004);
+  SetManipulatedPositions(s.model, st, pushed);
+  ASSERT_GT(Settle(s.model, st, 1e-9, 400000, scratch), 0);
+  int compressed = 0;
+  for (int sp = 0; sp < s.model.num_springs; ++sp)
+    compressed += (st.x.col(s.model.spring_b[sp]) - st.x.col(s.model.spring_a[sp])).norm() < s.model.rest_length[sp];
+  ASSERT_GT(compressed, 10);
+  StaticGammaSolver cg;
+  ASSERT_TRUE(SolveStaticGammaCg(s.model, st.x, cg, 1e-10, 5000, true));
+  EXPECT_TRUE(cg.gamma.allFinite());
+  if (!cg.last_clamped) {  // the exact operator was definite: it must equal the LU
+    EXPECT_LT((cg.gamma - StaticGamma(s.model, st.x)).cwiseAbs().maxCoeff(), 1e-7);
+  } else {  // clamping only drops the (small) negative transverse stiffness
+    const GammaField exact = StaticGamma(s.model, st.x);
+    EXPECT_LT((cg.gamma - exact).cwiseAbs().maxCoeff(), 0.2 * exact.cwiseAbs().maxCoeff());
+  }
+}
+
 }  // namespace
 }  // namespace softservo
