@@ -20,3 +20,19 @@ print("outcome_test: %s PA converged, final |e| = %.2f mm, max |F| = %.2f N, tim
       % (case, s["final_error_mm"], s["max_force_n"], s["time_to_1mm_s"]))
 PY
 done
+
+# the static law (6), applied once per equilibrium: two moves in 30 s bring S-N from
+# 18.7 mm to ~4 mm (the first overshoots: the coarse gamma^inf is not the truth's)
+"$bin" run "$src/scenarios/paper/S-N-pa.json" --out "$tmp/static" --set /controller/type=static "${small[@]}" \
+  || { echo "FAIL: static run failed"; exit 1; }
+/usr/bin/python3 - "$tmp/static/summary.json" "$tmp/static/timeseries.csv" <<'PY' || exit 1
+import csv, json, sys
+s = json.load(open(sys.argv[1]))
+rows = list(csv.DictReader(open(sys.argv[2])))
+moving = [float(r["vel_x_mps"])**2 + float(r["vel_y_mps"])**2 + float(r["vel_z_mps"])**2 > 0 for r in rows]
+moves = sum(1 for i in range(1, len(moving)) if moving[i] and not moving[i - 1]) + (1 if moving[0] else 0)
+e0 = float(rows[0]["err_norm_mm"])
+assert moves >= 2, ("static law applied only", moves, "times")
+assert s["final_error_mm"] < 0.5 * e0, (s["final_error_mm"], e0)
+print("outcome_test: static law applied %d times, |e| %.1f -> %.2f mm" % (moves, e0, s["final_error_mm"]))
+PY
