@@ -23,6 +23,7 @@ const char* ControllerName(ControllerKind kind) {
     case ControllerKind::kStatic: return "static";
     case ControllerKind::kPid: return "pid";
     case ControllerKind::kJacobian: return "jacobian";
+    case ControllerKind::kNone: return "none";
   }
   return "?";
 }
@@ -176,9 +177,13 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
         frame.constraint_force = &no_force;
       }
       timer.Lap("correction");
-      // 3. propagation (III-B)
-      Propagation p = PropagateFrame(model, state, coarse.feature, frame, prop_scratch);
-      timer.Lap("propagation");
+      // 3. propagation (III-B): only the PA law uses gamma_f and ^ind r_f
+      Propagation p;
+      p.x_f_start = coarse.feature.Position(state.x);
+      if (cfg.controller == ControllerKind::kPa) {
+        p = PropagateFrame(model, state, coarse.feature, frame, prop_scratch);
+        timer.Lap("propagation");
+      }
       if (cfg.gamma_mode == LoopConfig::GammaMode::kStatic && cfg.controller == ControllerKind::kPa) {
         if (b % std::max(1, cfg.static_gamma_every) == 0) {
           static_gamma_f = FeatureStaticGamma(model, state.x, coarse.feature, static_solver);
@@ -195,8 +200,10 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
         result.reason = "coarse model prediction: " + p.fault.Describe();
         stopped = true;
       }
-      // 4. control
-      switch (cfg.controller) {
+      // 4. control (none once the run is stopping: the last command is zero)
+      switch (stopped ? ControllerKind::kNone : cfg.controller) {
+        case ControllerKind::kNone:
+          break;
         case ControllerKind::kPa:
           velocity = ComputePaVelocity(p.gamma_f, p.ind_r_f, rec.error, cfg.frame_dt, cfg.pa, &rec.gamma_rank);
           break;

@@ -51,7 +51,7 @@ class Backend {
   virtual std::vector<std::pair<std::string, double>> StageTimes() const { return {}; }
 };
 
-enum class ControllerKind { kPa, kStatic, kPid, kJacobian };
+enum class ControllerKind { kPa, kStatic, kPid, kJacobian, kNone /* no command (internal) */ };
 ControllerKind ParseControllerKind(const std::string& name);  // "pa", "static", "pid", "jacobian"
 const char* ControllerName(ControllerKind kind);
 
