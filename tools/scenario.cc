@@ -50,6 +50,11 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   s.feature_xy = 1e-3 * r.Vector("/task/feature_xy_mm", V({-20, 0}), -2000, 2000, "mm").head<2>();
   s.manipulated_xy = 1e-3 * r.Vector("/task/manipulated_xy_mm", V({55, 0}), -2000, 2000, "mm").head<2>();
   s.initial_error = 1e-3 * r.Vector("/task/initial_error_mm", V({0, 0, 0}), -1000, 1000, "mm", true).head<3>();
+  // the paper does not say in which frame Table I's errors are; "camera-down" reads them
+  // in the frame of a camera above the table looking straight down (x right, y and z
+  // opposite to the table's: R = diag(1, -1, -1)), the frame the controller works in
+  if (r.String("/task/error_frame", "table", {"table", "camera-down"}) == "camera-down")
+    s.initial_error = Eigen::Vector3d(s.initial_error.x(), -s.initial_error.y(), -s.initial_error.z());
   // controller
   LoopConfig& loop = s.loop;
   const std::vector<std::string> controllers = {"pa", "static", "pid", "jacobian"};
