@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Closed-loop outcomes (oracle sensing) on reduced models (coarse 2059 nodes, truth 4000),
-# asserted as outcomes, not floats: PA (gamma^inf) converges within 1 mm on S-N and L-N.
-# (S-F and L-F do not meet the bar on these models: README, Table I.)
+# asserted as outcomes, not floats: PA (gamma^inf) converges within 1 mm on S-N, L-N and L-F.
+# (S-F does not on these models: 3.1 mm at 30 s, README, Table I.)
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
 small=(--set /coarse/nodes=2059 --set /truth/nodes=4000 --cache "$tmp/cache" -q)
-for case in S-N L-N; do
+for case in S-N L-N L-F; do
   "$bin" run "$src/scenarios/paper/$case-pa.json" --out "$tmp/$case" "${small[@]}" || { echo "FAIL: $case run failed"; exit 1; }
   /usr/bin/python3 - "$tmp/$case/summary.json" "$case" <<'PY' || exit 1
 import json, sys
