@@ -80,9 +80,12 @@ struct PropagationScratch {
   // manipulated node sorted by (hop, index), node_level_end[h] = how many have hop <= h;
   // spring_alpha = per-substep (|d| - l0)/|d| from ComputeForces; spring_inv_rest_length = 1/l0.
   std::vector<int32_t> front_nodes, node_level_end;
-  // front_springs = reachable springs sorted by (spring_hop, index), spring_level_end[h] =
-  // how many have spring_hop <= h: the springs of the front at substep k are a prefix.
-  std::vector<int32_t> front_springs, spring_level_end;
+  // spring_level_end[h] = how many springs have spring_hop <= h; front_springs = the
+  // springs of the current front in index order (rebuilt per substep, sized once).
+  std::vector<int32_t> spring_level_end, front_springs;
+  // for level h: the springs with spring_hop <= h as index runs [begin, end), stored as
+  // pairs in spring_runs[2 spring_run_start[h] .. 2 spring_run_start[h + 1])
+  std::vector<int32_t> spring_runs, spring_run_start;
   Eigen::VectorXd spring_alpha, spring_inv_rest_length;
   explicit PropagationScratch(const MsmModel& model);
 };

@@ -135,8 +135,11 @@ TEST(FastForces, ZeroLengthSpringIsReportedAndSkippedLikeThePlainLoop) {
   ASSERT_GE(want, 0);
   EXPECT_EQ(ComputeForces(s.model, s.x, s.v, &s.fc, fast), want);
   // every spring sharing no node with a collapsed one contributes identically
-  for (int i = 0; i < s.model.num_nodes; ++i)
-    if (plain.col(i).allFinite()) EXPECT_EQ(plain.col(i), fast.col(i)) << i;
+  for (int i = 0; i < s.model.num_nodes; ++i) {
+    if (plain.col(i).allFinite()) {
+      EXPECT_EQ(plain.col(i), fast.col(i)) << i;
+    }
+  }
   MsmState st = MakeRestState(s.model);
   st.x = s.x;
   MsmScratch scratch(s.model);

@@ -21,9 +21,12 @@ print("outcome_test: %s PA converged, final |e| = %.2f mm, max |F| = %.2f N, tim
 PY
 done
 
-# the static law (6), applied once per equilibrium: two moves in 30 s bring S-N from
-# 18.7 mm to ~4 mm (the first overshoots: the coarse gamma^inf is not the truth's)
-"$bin" run "$src/scenarios/paper/S-N-pa.json" --out "$tmp/static" --set /controller/type=static "${small[@]}" \
+# the static law (6), applied once per equilibrium: in the table frame two moves in 30 s
+# bring S-N from 18.7 mm to ~4 mm (the first overshoots: the coarse gamma^inf is not the
+# truth's). In the camera-down frame its first move overshoots to ~80 mm: law (6) is a
+# one-shot inversion of the model and as good as the model's gamma^inf.
+"$bin" run "$src/scenarios/paper/S-N-pa.json" --out "$tmp/static" --set /controller/type=static \
+  --set /task/error_frame=table "${small[@]}" \
   || { echo "FAIL: static run failed"; exit 1; }
 /usr/bin/python3 - "$tmp/static/summary.json" "$tmp/static/timeseries.csv" <<'PY' || exit 1
 import csv, json, sys
