@@ -100,11 +100,7 @@ class StageTimer {
 Eigen::Matrix3d FeatureStaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, const EmbeddedPoint& feature,
                                    StaticGammaSolver& solver) {
   SolveStaticGammaCg(model, x, solver, 1e-4, 1500, /*clamp_on_negative_curvature=*/true);
-  const GammaField& g = solver.gamma;
-  Eigen::Matrix3d gamma = Eigen::Matrix3d::Zero();
-  for (int a = 0; a < 3; ++a)
-    gamma += feature.weights[a] * Eigen::Map<const Eigen::Matrix3d>(g.col(feature.nodes[a]).data());
-  return gamma;
+  return feature.Gamma(solver.gamma);
 }
 
 }  // namespace

@@ -89,8 +89,7 @@ void AccumulateTableTangent(const MsmModel& model, const Eigen::Matrix3Xd& x, Pr
 Propagation Finish(const MsmState& ind, const EmbeddedPoint& feature, const GammaField& gamma,
                    const Eigen::Vector3d& x_f_start) {
   Propagation p;
-  for (int a = 0; a < 3; ++a)
-    p.gamma_f += feature.weights[a] * Eigen::Map<const Eigen::Matrix3d>(gamma.col(feature.nodes[a]).data());
+  p.gamma_f = feature.Gamma(gamma);
   p.x_f_start = x_f_start;
   p.ind_r_f = feature.Position(ind.x) - x_f_start;  // (22) summed = difference of ^ind x_f
   p.fault = ind.fault;

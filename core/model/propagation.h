@@ -40,12 +40,20 @@ namespace softservo {
 
 enum class ManipulationProfile { kStep, kRamp };
 
+using GammaField = Eigen::Matrix<double, 9, Eigen::Dynamic>;  // column i = vec(gamma_i)
+
 // A point embedded in the model by barycentric weights on (up to) three nodes.
 struct EmbeddedPoint {
   std::array<int32_t, 3> nodes{0, 0, 0};
   Eigen::Vector3d weights{1.0, 0.0, 0.0};
   Eigen::Vector3d Position(const Eigen::Matrix3Xd& x) const {
     return weights[0] * x.col(nodes[0]) + weights[1] * x.col(nodes[1]) + weights[2] * x.col(nodes[2]);
+  }
+  // the point's propagation matrix: the same weights on the nodes' gamma
+  Eigen::Matrix3d Gamma(const GammaField& gamma) const {
+    Eigen::Matrix3d g = Eigen::Matrix3d::Zero();
+    for (int a = 0; a < 3; ++a) g += weights[a] * Eigen::Map<const Eigen::Matrix3d>(gamma.col(nodes[a]).data());
+    return g;
   }
 };
 
@@ -66,8 +74,6 @@ struct Propagation {
   Eigen::Vector3d x_f_start = Eigen::Vector3d::Zero();  // [m]
   Fault fault;                                         // of the Delta_m = 0 prediction
 };
-
-using GammaField = Eigen::Matrix<double, 9, Eigen::Dynamic>;  // column i = vec(gamma_i)
 
 struct PropagationScratch {
   MsmState ind;        // ^ind x trajectory
