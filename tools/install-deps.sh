@@ -24,10 +24,12 @@ PACKAGES=(
   libbenchmark-dev      # Google Benchmark: bench/ (SOFTSERVO_BUILD_BENCH=ON)
   python3               # /usr/bin/python3: plots and the outcome test
   python3-matplotlib    # tools/plot_run.py, run with /usr/bin/python3 (Debian's python)
-  # Later (perception / rendering), one line each when needed:
-  # libpcl-dev          # point clouds (sensing from depth)
-  # libopencv-dev       # image processing (sensing from RGB)
-  # libosmesa6-dev      # off-screen OpenGL rendering of the simulated camera
+  libpcl-dev            # PCL: point clouds, RANSAC plane, prism, ICP (core/perception)
+  libopencv-dev         # OpenCV: marker detection, background subtraction, video (core/perception, tools)
+  libosmesa6-dev        # OSMesa: off-screen OpenGL rendering of the virtual camera (render/)
+  libnanoflann-dev      # nanoflann: kd-trees for the correction's ICP and correspondences
+  slurm-wlm             # Slurm: the sweep's cluster backend, tested on a localhost cluster
+  munge                 # MUNGE: Slurm's authentication daemon
 )
 
 quiet=0
