@@ -123,6 +123,7 @@ Observation SimWorld::Sense() {
   }
   obs.valid = true;
   obs.feature = feature_.Position(state_.x);
+  obs.truth_feature = obs.feature;
   obs.observed_nodes = oracle_.coarse_nodes;
   obs.targets.resize(3, oracle_.truth_points.size());
   for (size_t k = 0; k < oracle_.truth_points.size(); ++k) obs.targets.col(k) = oracle_.truth_points[k].Position(state_.x);

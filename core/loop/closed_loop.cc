@@ -140,10 +140,12 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
     FrameRecord rec;
     rec.t = b * cfg.frame_dt;
     timer.Start();
-    const Observation obs = backend.Sense();
+    Observation obs = backend.Sense();
     timer.Lap("sense");
     for (const auto& [name, ms] : backend.StageTimes()) timer.Add("backend_" + name, ms);
     rec.sensing_valid = obs.valid;
+    if (!obs.valid) rec.sensing_note = obs.invalid_reason;
+    rec.true_error = obs.truth_feature - coarse.desired;
     rec.force_n = obs.force_n;
     result.max_force_n = std::max(result.max_force_n, obs.force_n);
     FrameSpec frame;
@@ -166,6 +168,15 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
       invalid_time = 0;
       rec.error = obs.feature - coarse.desired;
       // 2. correction (IV-B)
+      if (cfg.correction && coarse.correspond && obs.observed_nodes.empty() && obs.cloud.cols() > 0) {
+        std::string why;
+        if (!coarse.correspond(state.x, obs, &why)) {
+          obs.observed_nodes.clear();
+          obs.targets.resize(3, 0);
+          rec.sensing_note = "no correction: " + why;
+        }
+      }
+      rec.observed_nodes = static_cast<int>(obs.observed_nodes.size());
       if (cfg.correction) {
         rec.model_drift = CorrectionForces(model, state, obs, cfg.correction_gain, fc);
         frame.constraint_force = &fc;

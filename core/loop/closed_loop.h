@@ -18,6 +18,7 @@
 
 #include <Eigen/Core>
 #include <functional>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -34,6 +35,12 @@ struct Observation {
   Eigen::Vector3d feature = Eigen::Vector3d::Zero();  // measured x_f
   std::vector<int32_t> observed_nodes;                // coarse surface nodes with a target
   Eigen::Matrix3Xd targets;                           // p_hat (3 x observed_nodes)
+  // Camera sensing: the object's points as seen (stick and table removed), control frame
+  // [m] (3 x n). When non-empty and no targets are given, CoarseSetup::correspond turns
+  // them into observed_nodes/targets against the model's current shape (IV-B).
+  Eigen::Matrix3Xd cloud;
+  // Simulation only: where the feature really is (control frame) [m]; NaN on the rig.
+  Eigen::Vector3d truth_feature = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   double force_n = 0.0;                               // |F| measured at the tool [N]
 };
 
@@ -90,6 +97,11 @@ struct CoarseSetup {
   MsmState state;                 // initial state (settled)
   EmbeddedPoint feature;          // the feature point on the coarse model
   Eigen::Vector3d desired = Eigen::Vector3d::Zero();  // x_f^des [m]
+  // Camera sensing (IV-B): fills obs.observed_nodes / obs.targets from obs.cloud at the
+  // model's positions x (rigid ICP of the visible model surface, then two-way nearest
+  // neighbours). Returns false with a reason when no correspondence can be made (the
+  // frame then corrects nothing). Empty: observations carry their targets (oracle).
+  std::function<bool(const Eigen::Matrix3Xd& x, Observation& obs, std::string* why)> correspond;
 };
 
 struct FrameRecord {
@@ -105,6 +117,10 @@ struct FrameRecord {
   int gamma_rank = 0;
   int static_gamma_ok = -1;  // gamma^inf solve this frame: 1 ok, 2 ok with clamped compression, 0 failed (previous kept), -1 none
   bool sensing_valid = true;
+  std::string sensing_note;  // why the frame was invalid, or why it corrected nothing
+  int observed_nodes = 0;    // surface nodes with a correction target this frame
+  // simulation only: x_f(true) - x_f^des [m], NaN on the rig (measurement error = error - true_error)
+  Eigen::Vector3d true_error = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
 };
 
 enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError };

@@ -21,12 +21,25 @@ void WriteFileAtomic(const std::string& path, const std::string& text) {
   if (ec) throw std::runtime_error(path + ": cannot rename into place: " + ec.message());
 }
 
+namespace {
+// RFC 4180 field: quoted when it holds a comma, a quote or a line break.
+std::string CsvQuote(const std::string& text) {
+  if (text.find_first_of(",\"\n\r") == std::string::npos) return text;
+  std::string q = "\"";
+  for (char c : text) {
+    if (c == '"') q += '"';
+    q += (c == '\n' || c == '\r') ? ' ' : c;
+  }
+  return q + "\"";
+}
+}  // namespace
+
 std::string TimeseriesCsv(const LoopResult& r) {
   std::string out =
       "t_s,err_x_mm,err_y_mm,err_z_mm,err_norm_mm,force_n,vel_x_mps,vel_y_mps,vel_z_mps,"
       "tool_dx_mm,tool_dy_mm,tool_dz_mm,model_drift_mm,model_feature_error_mm,sensing_valid,gamma_rank,static_gamma_ok,"
       "gamma_f_00,gamma_f_01,gamma_f_02,gamma_f_10,gamma_f_11,gamma_f_12,gamma_f_20,gamma_f_21,gamma_f_22,"
-      "ind_r_f_x_mm,ind_r_f_y_mm,ind_r_f_z_mm\n";
+      "ind_r_f_x_mm,ind_r_f_y_mm,ind_r_f_z_mm,true_err_norm_mm,observed_nodes,sensing_note\n";
   char buf[64];
   auto put = [&](double v, bool last = false) {
     std::snprintf(buf, sizeof buf, last ? "%.9g\n" : "%.9g,", v);
@@ -46,7 +59,11 @@ std::string TimeseriesCsv(const LoopResult& r) {
     put(f.static_gamma_ok);
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) put(f.gamma_f(i, j));
-    for (int c = 0; c < 3; ++c) put(1e3 * f.ind_r_f[c], c == 2);
+    for (int c = 0; c < 3; ++c) put(1e3 * f.ind_r_f[c]);
+    put(1e3 * f.true_error.norm());
+    put(f.observed_nodes);
+    out += CsvQuote(f.sensing_note);
+    out += '\n';
   }
   return out;
 }
