@@ -98,7 +98,61 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   s.robot.a_max = 1e-3 * r.Number("/robot/a_max_mm_per_s2", 1000, 0, 1e6, "mm/s^2");
   s.force_sensor.noise_n = r.Number("/sensors/force_noise_n", 0.0, 0, 1e3, "N");
   s.sensing = r.String("/sensing", "oracle", {"oracle", "camera"});
-  if (s.sensing == "camera") r.Error("/sensing", "\"camera\" is not implemented yet (the RGB-D camera is issue 4); use \"oracle\"");
+  // camera (read whatever the sensing, so every scenario resolves the same keys)
+  CameraScenario& cam = s.camera;
+  CameraIntrinsics& in = cam.intrinsics;
+  in.width = r.Integer("/camera/width_px", 640, 16, 8192);
+  in.height = r.Integer("/camera/height_px", 480, 16, 8192);
+  in.fx = r.Number("/camera/fx_px", 615.0, 1, 1e6, "px");
+  in.fy = r.Number("/camera/fy_px", 615.0, 1, 1e6, "px");
+  in.cx = r.Number("/camera/cx_px", 0.5 * in.width - 0.5, -1e5, 1e5, "px");
+  in.cy = r.Number("/camera/cy_px", 0.5 * in.height - 0.5, -1e5, 1e5, "px");
+  cam.eye = 1e-3 * r.Vector("/camera/eye_mm", V({0, -250, 450}), -1e5, 1e5, "mm");
+  cam.target = 1e-3 * r.Vector("/camera/target_mm", V({0, 0, 20}), -1e5, 1e5, "mm");
+  if ((cam.eye - cam.target).norm() < 1e-3) r.Error("/camera/target_mm", "must differ from /camera/eye_mm");
+  cam.calibration_rotation_deg = r.Vector("/camera/calibration_error/rotation_deg", V({0, 0, 0}), -30, 30, "deg");
+  cam.calibration_translation =
+      1e-3 * r.Vector("/camera/calibration_error/translation_mm", V({0, 0, 0}), -200, 200, "mm");
+  cam.noise = r.Bool("/camera/noise/enabled", true);
+  cam.depth_std_at_half_m = 1e-3 * r.Number("/camera/noise/depth_std_mm_at_0_5m", 1.5, 0, 100, "mm");
+  cam.depth_quantisation = 1e-3 * r.Number("/camera/noise/depth_quantisation_mm", 1.0, 0, 100, "mm");
+  cam.grazing_deg = r.Number("/camera/noise/grazing_deg", 75, 1, 90, "deg");
+  cam.color_std = r.Number("/camera/noise/color_std", 2.0, 0, 255, "8-bit levels");
+  cam.drop_probability = r.Number("/camera/noise/drop_probability", 0.0, 0, 1, "");
+  cam.latency_frames = r.Integer("/camera/noise/latency_frames", 0, 0, 100);
+  cam.marker_radius = 1e-3 * r.Number("/camera/marker_radius_mm", 6, 0.5, 100, "mm");
+  r.Ignore("/camera/faults");
+  if (doc.contains("camera") && doc["camera"].is_object() && doc["camera"].contains("faults")) {
+    const nlohmann::json& faults = doc["camera"]["faults"];
+    const std::vector<std::string> kinds = {"occlude_marker", "no_object", "nan_depth", "repeat_frame"};
+    if (!faults.is_array()) {
+      r.Error("/camera/faults", "expected an array of {\"kind\", \"from_s\", \"to_s\"}, got " + faults.dump());
+    } else {
+      for (size_t k = 0; k < faults.size(); ++k) {
+        const std::string at = "/camera/faults/" + std::to_string(k);
+        const nlohmann::json& f = faults[k];
+        SensingFault fault;
+        const bool shape_ok = f.is_object() && f.size() == 3 && f.contains("kind") && f["kind"].is_string() &&
+                              f.contains("from_s") && f["from_s"].is_number() && f.contains("to_s") &&
+                              f["to_s"].is_number();
+        if (!shape_ok) {
+          r.Error(at, "expected {\"kind\": string, \"from_s\": number, \"to_s\": number}, got " + f.dump());
+          continue;
+        }
+        fault.kind = f["kind"].get<std::string>();
+        fault.from_s = f["from_s"].get<double>();
+        fault.to_s = f["to_s"].get<double>();
+        if (std::find(kinds.begin(), kinds.end(), fault.kind) == kinds.end())
+          r.Error(at + "/kind", "expected one of occlude_marker, no_object, nan_depth, repeat_frame, got \"" +
+                                    fault.kind + "\"");
+        else if (!(std::isfinite(fault.from_s) && std::isfinite(fault.to_s) && fault.from_s >= 0 &&
+                   fault.to_s > fault.from_s))
+          r.Error(at, "expected 0 <= from_s < to_s (seconds), got " + f.dump());
+        else
+          cam.faults.push_back(fault);
+      }
+    }
+  }
   // cross-field checks
   const double substeps = s.coarse_rate / s.frame_rate;
   if (std::abs(substeps - std::round(substeps)) > 1e-9)
@@ -141,6 +195,8 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
+  if (s.sensing == "camera")
+    throw std::runtime_error("/sensing = \"camera\": the virtual camera is not wired into the experiment yet; use \"oracle\"");
   Experiment e;
   io::ShapeSpec spec;
   spec.shape = s.shape;

@@ -12,9 +12,37 @@
 #include "core/loop/closed_loop.h"
 #include "core/mesh/tet_mesh.h"
 #include "core/model/msm.h"
+#include "core/perception/rgbd.h"
 #include "sim/world.h"
 
 namespace softservo {
+
+// A window of simulated sensing faults (camera sensing), for robustness tests.
+struct SensingFault {
+  std::string kind;    // "occlude_marker" | "no_object" | "nan_depth" | "repeat_frame"
+  double from_s = 0;   // [s] simulation time the fault starts
+  double to_s = 0;     // [s] ... and ends (exclusive)
+};
+
+// The virtual RGB-D camera (sensing = "camera"); all in the world (table) frame.
+struct CameraScenario {
+  CameraIntrinsics intrinsics;                                  // D435-like 640x480 by default
+  Eigen::Vector3d eye = Eigen::Vector3d(0.0, -0.25, 0.45);       // [m] true optical centre
+  Eigen::Vector3d target = Eigen::Vector3d(0.0, 0.0, 0.02);      // [m] point on the optical axis
+  // eye-to-hand calibration error: the pose perception uses is the true one times
+  // this error (rotation about the camera's own axes, then translation in them)
+  Eigen::Vector3d calibration_rotation_deg = Eigen::Vector3d::Zero();  // [deg] (x, y, z)
+  Eigen::Vector3d calibration_translation = Eigen::Vector3d::Zero();   // [m]
+  bool noise = true;                       // false: a perfect depth and colour sensor
+  double depth_std_at_half_m = 0.0015;     // [m] depth noise std at z = 0.5 m (grows with z^2)
+  double depth_quantisation = 0.001;       // [m]
+  double grazing_deg = 75.0;               // [deg] no depth where the view ray is this oblique
+  double color_std = 2.0;                  // [8-bit levels] colour noise std
+  double drop_probability = 0.0;           // per frame: the previous frame is delivered again
+  int latency_frames = 0;                  // frames between acquisition and delivery
+  double marker_radius = 0.006;            // [m] the green marker disc at the feature point
+  std::vector<SensingFault> faults;
+};
 
 struct Scenario {
   std::string name;
@@ -50,6 +78,7 @@ struct Scenario {
   sim::RobotLimits robot;
   sim::ForceSensor force_sensor;
   std::string sensing = "oracle";
+  CameraScenario camera;
   double frame_rate = 30.0;  // [Hz]
 };
 

@@ -46,9 +46,27 @@ TEST(Scenario, EveryClassOfBadInputIsNamedWithItsPathAllAtOnce) {
   EXPECT_THAT(text, HasSubstr("bad.json: /coarse/rate_hz: expected a multiple of /frame_rate_hz"));
 }
 
-TEST(Scenario, NonFiniteAndCameraAreRejected) {
-  nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}}, {"sensing", "camera"}};
-  EXPECT_THAT(ErrorsOf(doc), HasSubstr("/sensing: \"camera\" is not implemented yet"));
+TEST(Scenario, BadCameraKeysAreRejected) {
+  nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}},
+                        {"sensing", "camera"},
+                        {"camera",
+                         {{"eye_mm", {0, 0, 20}},
+                          {"noise", {{"drop_probability", 1.5}, {"grazing", 70}}},
+                          {"faults", {{{"kind", "blind"}, {"from_s", 1}, {"to_s", 2}},
+                                      {{"kind", "nan_depth"}, {"from_s", 3}, {"to_s", 2}},
+                                      {{"kind", "nan_depth"}}}}}}};
+  const std::string text = ErrorsOf(doc);
+  EXPECT_THAT(text, HasSubstr("/camera/target_mm: must differ from /camera/eye_mm"));
+  EXPECT_THAT(text, HasSubstr("/camera/noise/drop_probability: expected a value in [0, 1], got 1.5"));
+  EXPECT_THAT(text, HasSubstr("/camera/noise/grazing: unknown key"));
+  EXPECT_THAT(text, HasSubstr("/camera/faults/0/kind: expected one of occlude_marker, no_object, nan_depth, "
+                              "repeat_frame, got \"blind\""));
+  EXPECT_THAT(text, HasSubstr("/camera/faults/1: expected 0 <= from_s < to_s"));
+  EXPECT_THAT(text, HasSubstr("/camera/faults/2: expected {\"kind\": string"));
+}
+
+TEST(Scenario, NonFiniteIsRejected) {
+  nlohmann::json doc;
   // nlohmann cannot hold NaN from text; overrides can: "--set /loop/duration_s=NaN" is a string
   doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}}};
   io::ApplyOverrides(doc, {"/loop/duration_s=NaN"});

@@ -67,7 +67,7 @@ double JsonReader::Number(const std::string& pointer, double fallback, double lo
       value = v->get<double>();
       if (!std::isfinite(value)) Error(pointer, "expected a finite number, got " + FormatNumber(value));
       else if (value < lo || value > hi)
-        Error(pointer, "expected a value in [" + FormatNumber(lo) + ", " + FormatNumber(hi) + "] " + unit + ", got " +
+        Error(pointer, "expected a value in [" + FormatNumber(lo) + ", " + FormatNumber(hi) + "]" + (unit.empty() ? "" : " " + unit) + ", got " +
                            FormatNumber(value));
     }
   }
@@ -149,7 +149,7 @@ Eigen::VectorXd JsonReader::Vector(const std::string& pointer, const Eigen::Vect
         }
         const double x = e.get<double>();
         if (!std::isfinite(x) || x < lo || x > hi)
-          Error(at, "expected a value in [" + FormatNumber(lo) + ", " + FormatNumber(hi) + "] " + unit + ", got " +
+          Error(at, "expected a value in [" + FormatNumber(lo) + ", " + FormatNumber(hi) + "]" + (unit.empty() ? "" : " " + unit) + ", got " +
                         FormatNumber(x));
         value[i] = x;
       }
