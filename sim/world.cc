@@ -101,6 +101,8 @@ SimWorld::SimWorld(const MsmModel& truth, MsmState state, const EmbeddedPoint& f
   force_tare_ = SpringForceOnTip();  // the F/T sensor is biased with the tool in contact at rest
 }
 
+void SimWorld::SetCamera(std::unique_ptr<WorldCamera> camera) { camera_ = std::move(camera); }
+
 Eigen::Vector3d SimWorld::SpringForceOnTip() const {
   // (2) on the tip node: the force the object exerts on the tool
   Eigen::Vector3d f = Eigen::Vector3d::Zero();
@@ -121,12 +123,18 @@ Observation SimWorld::Sense() {
     obs.invalid_reason = "truth model faulted";
     return obs;
   }
-  obs.valid = true;
-  obs.feature = feature_.Position(state_.x);
-  obs.truth_feature = obs.feature;
-  obs.observed_nodes = oracle_.coarse_nodes;
-  obs.targets.resize(3, oracle_.truth_points.size());
-  for (size_t k = 0; k < oracle_.truth_points.size(); ++k) obs.targets.col(k) = oracle_.truth_points[k].Position(state_.x);
+  if (camera_) {
+    obs = camera_->Observe(state_.x, state_.x.col(tip_), state_.t);
+    stage_times_ = camera_->StageTimes();
+  } else {
+    obs.valid = true;
+    obs.feature = feature_.Position(state_.x);
+    obs.truth_feature = obs.feature;
+    obs.observed_nodes = oracle_.coarse_nodes;
+    obs.targets.resize(3, oracle_.truth_points.size());
+    for (size_t k = 0; k < oracle_.truth_points.size(); ++k)
+      obs.targets.col(k) = oracle_.truth_points[k].Position(state_.x);
+  }
   Eigen::Vector3d force = ToolForce();
   if (force_sensor_.noise_n > 0) {
     std::normal_distribution<double> noise(0.0, force_sensor_.noise_n);
@@ -155,7 +163,10 @@ Eigen::Vector3d SimWorld::Act(const Eigen::Vector3d& velocity, double frame_dt) 
     next.col(0) = tip0 + delta * (static_cast<double>(k + 1) / substeps);  // the tool ramps
     if (!StepMsm(truth_, state_, &next, nullptr, scratch_)) fault_ = "truth model: " + state_.fault.Describe();
   }
-  stage_times_ = {{"truth", std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count()}};
+  // (the camera's stages from Sense, then the truth's from this frame)
+  std::erase_if(stage_times_, [](const auto& st) { return st.first == "truth"; });
+  stage_times_.emplace_back("truth",
+                            std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
   return delta;
 }
 

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <memory>
 #include <random>
 #include <string>
 #include <vector>
@@ -42,12 +43,28 @@ struct ForceSensor {
   double noise_n = 0.0;  // [N] std of white noise per axis, from the run's generator
 };
 
+// What the world asks of a camera (sensing = "camera"): an observation of the truth as it
+// is now — rendered, perceived and mapped into the control frame by the implementation
+// (sim/camera_sensing.h). Oracle sensing is used when the world has none.
+class WorldCamera {
+ public:
+  virtual ~WorldCamera() = default;
+  // `truth_x`: the truth's positions [m] (world frame); `tool_tip`: the stick's tip [m].
+  virtual Observation Observe(const Eigen::Matrix3Xd& truth_x, const Eigen::Vector3d& tool_tip, double t_s) = 0;
+  // Per-stage times of the last Observe [ms] ("render", "perception", ...).
+  virtual std::vector<std::pair<std::string, double>> StageTimes() const { return {}; }
+};
+
 class SimWorld final : public Backend {
  public:
   // `truth` must have exactly one manipulated node (the tool tip); `state` is its
   // settled initial state; truth.dt must divide the frame time.
   SimWorld(const MsmModel& truth, MsmState state, const EmbeddedPoint& feature, OracleMap oracle,
            RobotLimits robot, ForceSensor force_sensor, uint64_t seed);
+
+  // Camera sensing instead of the oracle from now on (the camera reports positions in
+  // the control frame, i.e. through its own calibrated pose, truth_feature included).
+  void SetCamera(std::unique_ptr<WorldCamera> camera);
 
   Observation Sense() override;
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
@@ -74,6 +91,7 @@ class SimWorld final : public Backend {
   Eigen::Vector3d force_tare_ = Eigen::Vector3d::Zero();
   std::string fault_;
   std::vector<std::pair<std::string, double>> stage_times_;
+  std::unique_ptr<WorldCamera> camera_;
 };
 
 }  // namespace softservo::sim
