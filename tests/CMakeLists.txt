@@ -25,3 +25,5 @@ add_test(NAME outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/outcom
 set_tests_properties(outcome_test PROPERTIES LABELS "regression" TIMEOUT 900)
 softservo_test(offscreen_renderer_test SOURCES render/offscreen_renderer_test.cc LIBS softservo::render LABEL render)
 target_compile_definitions(offscreen_renderer_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+softservo_test(fast_random_test SOURCES sim/fast_random_test.cc LIBS softservo::sim)
+softservo_test(virtual_camera_test SOURCES sim/virtual_camera_test.cc LIBS softservo::sim LABEL render)
