@@ -1,0 +1,540 @@
+// Perception of one RGB-D frame: cloud, table plane, prism, stick, voxel (stages 1-5
+// of perception.h); the marker (stage 6) is in marker.cc.
+#include "core/perception/perception.h"
+
+#include <pcl/ModelCoefficients.h>
+#include <pcl/filters/voxel_grid.h>
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
+#include <pcl/sample_consensus/method_types.h>
+#include <pcl/sample_consensus/model_types.h>
+#include <pcl/segmentation/extract_polygonal_prism_data.h>
+#include <pcl/segmentation/sac_segmentation.h>
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <numeric>
+#include <stdexcept>
+
+#include "core/perception/marker.h"
+
+namespace softservo {
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+std::string Fmt(const char* format, double a, double b = 0, double c = 0, double d = 0) {
+  char buffer[256];
+  std::snprintf(buffer, sizeof(buffer), format, a, b, c, d);
+  return buffer;
+}
+
+void AddReason(std::string& reason, const std::string& what) {
+  if (!reason.empty()) reason += "; ";
+  reason += what;
+}
+
+std::string ValidateConfig(const CameraIntrinsics& K, const PerceptionConfig& c) {
+  std::string errors;
+  auto check = [&](bool ok, const std::string& what) {
+    if (!ok) AddReason(errors, what);
+  };
+  check(K.width > 0 && K.height > 0,
+        Fmt("intrinsics: expected width, height > 0, got %.0f x %.0f", K.width, K.height));
+  check(K.fx > 0 && K.fy > 0 && std::isfinite(K.fx) && std::isfinite(K.fy),
+        Fmt("intrinsics: expected fx, fy > 0, got %g, %g", K.fx, K.fy));
+  check(std::isfinite(K.cx) && std::isfinite(K.cy), "intrinsics: cx, cy must be finite");
+  check(c.min_depth_m >= 0 && c.max_depth_m > c.min_depth_m,
+        Fmt("min_depth_m, max_depth_m: expected 0 <= min < max, got %g, %g", c.min_depth_m,
+            c.max_depth_m));
+  check(c.plane_subsample >= 1, Fmt("plane_subsample: expected >= 1, got %.0f", c.plane_subsample));
+  check(c.plane_threshold_m > 0,
+        Fmt("plane_threshold_m: expected > 0 m, got %g", c.plane_threshold_m));
+  check(c.plane_max_iterations >= 1,
+        Fmt("plane_max_iterations: expected >= 1, got %.0f", c.plane_max_iterations));
+  check(c.plane_probability > 0 && c.plane_probability < 1,
+        Fmt("plane_probability: expected in (0, 1), got %g", c.plane_probability));
+  check(c.plane_refine_iterations >= 0,
+        Fmt("plane_refine_iterations: expected >= 0, got %.0f", c.plane_refine_iterations));
+  check(c.plane_refine_sigma > 0 && c.plane_refine_min_gate_m > 0,
+        Fmt("plane_refine_sigma, plane_refine_min_gate_m: expected > 0, got %g, %g",
+            c.plane_refine_sigma, c.plane_refine_min_gate_m));
+  check(c.plane_min_inlier_fraction >= 0 && c.plane_min_inlier_fraction <= 1,
+        Fmt("plane_min_inlier_fraction: expected in [0, 1], got %g", c.plane_min_inlier_fraction));
+  check(c.plane_min_inliers >= 3,
+        Fmt("plane_min_inliers: expected >= 3, got %.0f", c.plane_min_inliers));
+  check(c.object_min_height_m >= 0 && c.object_max_height_m > c.object_min_height_m,
+        Fmt("object_min_height_m, object_max_height_m: expected 0 <= min < max, got %g, %g",
+            c.object_min_height_m, c.object_max_height_m));
+  check(c.object_min_points >= 1,
+        Fmt("object_min_points: expected >= 1, got %.0f", c.object_min_points));
+  check(c.voxel_leaf_m >= 0, Fmt("voxel_leaf_m: expected >= 0 m, got %g", c.voxel_leaf_m));
+  check(c.stick_margin_m >= 0 && c.stick_tip_margin_m >= 0 && c.stick_length_m > 0,
+        Fmt("stick_margin_m, stick_tip_margin_m >= 0 and stick_length_m > 0 expected, got %g, %g, %g",
+            c.stick_margin_m, c.stick_tip_margin_m, c.stick_length_m));
+  check(c.marker_h_min >= 0 && c.marker_h_min <= 180 && c.marker_h_max >= 0 && c.marker_h_max <= 180,
+        Fmt("marker_h_min, marker_h_max: expected in [0, 180], got %.0f, %.0f", c.marker_h_min,
+            c.marker_h_max));
+  check(c.marker_s_min >= 0 && c.marker_s_min <= c.marker_s_max && c.marker_s_max <= 255,
+        Fmt("marker_s_min, marker_s_max: expected 0 <= min <= max <= 255, got %.0f, %.0f",
+            c.marker_s_min, c.marker_s_max));
+  check(c.marker_v_min >= 0 && c.marker_v_min <= c.marker_v_max && c.marker_v_max <= 255,
+        Fmt("marker_v_min, marker_v_max: expected 0 <= min <= max <= 255, got %.0f, %.0f",
+            c.marker_v_min, c.marker_v_max));
+  check(c.marker_min_area_px >= 1,
+        Fmt("marker_min_area_px: expected >= 1, got %.0f", c.marker_min_area_px));
+  check(c.marker_min_area_ratio >= 0 && c.marker_min_area_ratio <= 1,
+        Fmt("marker_min_area_ratio: expected in [0, 1], got %g", c.marker_min_area_ratio));
+  check(c.marker_max_jump_px > 0,
+        Fmt("marker_max_jump_px: expected > 0 px, got %g", c.marker_max_jump_px));
+  check(c.marker_reacquire_frames >= 1,
+        Fmt("marker_reacquire_frames: expected >= 1, got %.0f", c.marker_reacquire_frames));
+  check(c.marker_min_depth_points >= 1,
+        Fmt("marker_min_depth_points: expected >= 1, got %.0f", c.marker_min_depth_points));
+  check(c.marker_depth_outlier_m > 0,
+        Fmt("marker_depth_outlier_m: expected > 0 m, got %g", c.marker_depth_outlier_m));
+  return errors;
+}
+
+// Orthonormal basis (e1, e2) of the plane with normal n.
+void PlaneBasis(const Eigen::Vector3d& n, Eigen::Vector3d& e1, Eigen::Vector3d& e2) {
+  Eigen::Index axis;
+  n.cwiseAbs().minCoeff(&axis);
+  e1 = n.cross(Eigen::Vector3d::Unit(axis)).normalized();
+  e2 = n.cross(e1);
+}
+
+}  // namespace
+
+Eigen::Vector4d FitPlaneLeastSquares(const Eigen::Matrix3Xd& points) {
+  const Eigen::Index n = points.cols();
+  if (n < 3) return Eigen::Vector4d::Zero();
+  const Eigen::Vector3d centroid = points.rowwise().sum() / static_cast<double>(n);
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const Eigen::Vector3d q = points.col(i) - centroid;
+    cov += q * q.transpose();
+  }
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  Eigen::Vector3d normal = eig.eigenvectors().col(0);  // smallest eigenvalue first
+  double d = -normal.dot(centroid);
+  if (d < 0) {
+    normal = -normal;
+    d = -d;
+  }
+  return {normal.x(), normal.y(), normal.z(), d};
+}
+
+std::vector<int> ConvexHull2d(const Eigen::Matrix2Xd& points) {
+  const int n = static_cast<int>(points.cols());
+  std::vector<int> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](int a, int b) {
+    if (points(0, a) != points(0, b)) return points(0, a) < points(0, b);
+    if (points(1, a) != points(1, b)) return points(1, a) < points(1, b);
+    return a < b;
+  });
+  // drop exact duplicates
+  order.erase(std::unique(order.begin(), order.end(),
+                          [&](int a, int b) { return points.col(a) == points.col(b); }),
+              order.end());
+  if (order.size() < 3) return order;
+  auto cross = [&](int o, int a, int b) {
+    return (points(0, a) - points(0, o)) * (points(1, b) - points(1, o)) -
+           (points(1, a) - points(1, o)) * (points(0, b) - points(0, o));
+  };
+  std::vector<int> hull(2 * order.size());
+  size_t k = 0;
+  for (int i : order) {  // lower chain
+    while (k >= 2 && cross(hull[k - 2], hull[k - 1], i) <= 0) --k;
+    hull[k++] = i;
+  }
+  for (size_t j = order.size() - 1, lower = k + 1; j-- > 0;) {  // upper chain
+    const int i = order[j];
+    while (k >= lower && cross(hull[k - 2], hull[k - 1], i) <= 0) --k;
+    hull[k++] = i;
+  }
+  hull.resize(k - 1);  // the last point repeats the first
+  return hull;
+}
+
+struct Perception::Impl {
+  CameraIntrinsics intrinsics;
+  PerceptionConfig config;
+
+  // tracking state
+  bool has_plane = false;
+  Eigen::Vector4d last_plane = Eigen::Vector4d::Zero();
+  internal::MarkerTrack track;
+
+  // scratch
+  std::vector<double> ray_x, ray_y;  // (u - cx)/fx per column, (v - cy)/fy per row
+  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud{new pcl::PointCloud<pcl::PointXYZ>};
+  pcl::IndicesPtr subsampled{new pcl::Indices};
+  pcl::IndicesPtr candidates{new pcl::Indices};
+  pcl::PointCloud<pcl::PointXYZ>::Ptr hull{new pcl::PointCloud<pcl::PointXYZ>};
+  std::vector<int> row_min_u, row_max_u;
+  internal::MarkerDetector marker;
+
+  PerceptionResult Process(const RgbdFrame& frame, const StickHint& stick,
+                           const PerceptionClock& clock);
+  // stages; each returns false with a reason in `result`
+  int BuildCloud(const RgbdFrame& frame);
+  bool FitPlane(PerceptionResult& result);
+  bool ExtractObject(PerceptionResult& result, pcl::Indices& object);
+  bool RemoveStick(const StickHint& stick, pcl::Indices& object, PerceptionResult& result);
+};
+
+// Stage 1: organized cloud; returns the number of valid pixels.
+int Perception::Impl::BuildCloud(const RgbdFrame& frame) {
+  const int w = intrinsics.width, h = intrinsics.height;
+  const bool metres = !frame.depth_m.empty();
+  const float min_z = static_cast<float>(config.min_depth_m);
+  const float max_z = static_cast<float>(config.max_depth_m);
+  constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+  int valid = 0;
+  for (int v = 0; v < h; ++v) {
+    for (int u = 0; u < w; ++u) {
+      const size_t i = static_cast<size_t>(v) * w + u;
+      const float z = metres ? frame.depth_m[i]
+                             : (frame.depth_mm[i] == 0 ? kNaN : 0.001f * frame.depth_mm[i]);
+      pcl::PointXYZ& p = (*cloud)[i];
+      if (z >= min_z && z <= max_z) {  // false for NaN
+        p.x = static_cast<float>(ray_x[u] * z);
+        p.y = static_cast<float>(ray_y[v] * z);
+        p.z = z;
+        ++valid;
+      } else {
+        p.x = p.y = p.z = kNaN;
+      }
+    }
+  }
+  return valid;
+}
+
+// Stage 2: RANSAC on the subsampled cloud, least-squares refinement, jump check.
+bool Perception::Impl::FitPlane(PerceptionResult& result) {
+  const int w = intrinsics.width, h = intrinsics.height, s = config.plane_subsample;
+  subsampled->clear();
+  for (int v = s / 2; v < h; v += s) {
+    for (int u = s / 2; u < w; u += s) {
+      const int i = v * w + u;
+      if (std::isfinite((*cloud)[i].z)) subsampled->push_back(i);
+    }
+  }
+  const int n_sub = static_cast<int>(subsampled->size());
+  if (n_sub < config.plane_min_inliers) {
+    AddReason(result.reason, Fmt("no plane: %.0f valid depths in the subsampled cloud (need >= %.0f)",
+                                 n_sub, config.plane_min_inliers));
+    return false;
+  }
+  // a fresh segmenter per frame: its plane model seeds its generator with 12345
+  pcl::SACSegmentation<pcl::PointXYZ> seg(/*random=*/false);
+  seg.setOptimizeCoefficients(false);  // refined below, in double
+  seg.setModelType(pcl::SACMODEL_PLANE);
+  seg.setMethodType(pcl::SAC_RANSAC);
+  seg.setDistanceThreshold(config.plane_threshold_m);
+  seg.setMaxIterations(config.plane_max_iterations);
+  seg.setProbability(config.plane_probability);
+  seg.setNumberOfThreads(-1);  // no OpenMP: deterministic
+  seg.setInputCloud(cloud);
+  seg.setIndices(subsampled);
+  pcl::PointIndices inliers;
+  pcl::ModelCoefficients coefficients;
+  seg.segment(inliers, coefficients);
+  if (coefficients.values.size() != 4 ||
+      static_cast<int>(inliers.indices.size()) < config.plane_min_inliers) {
+    AddReason(result.reason, Fmt("no plane: RANSAC found %.0f inliers of %.0f points (need >= %.0f)",
+                                 inliers.indices.size(), n_sub, config.plane_min_inliers));
+    return false;
+  }
+  Eigen::Vector4d plane(coefficients.values[0], coefficients.values[1], coefficients.values[2],
+                        coefficients.values[3]);
+  plane /= plane.head<3>().norm();
+  if (plane(3) < 0) plane = -plane;
+
+  // least-squares refits on the inliers of the current plane
+  Eigen::Matrix3Xd points(3, n_sub);
+  int n_in = 0;
+  // (gate: plane_threshold_m at first, then refine_sigma x the inliers' RMS distance,
+  // so the refit does not lean on the object's foot, the points just above the table)
+  double sum_sq = 0;
+  auto gather = [&](const Eigen::Vector4d& pl, double gate) {
+    n_in = 0;
+    sum_sq = 0;
+    for (int i : *subsampled) {
+      const Eigen::Vector3d p = (*cloud)[i].getVector3fMap().cast<double>();
+      const double dist = pl.head<3>().dot(p) + pl(3);
+      if (std::abs(dist) < gate) {
+        points.col(n_in++) = p;
+        sum_sq += dist * dist;
+      }
+    }
+  };
+  gather(plane, config.plane_threshold_m);
+  for (int it = 0; it < config.plane_refine_iterations && n_in >= 3; ++it) {
+    const double rms = std::sqrt(sum_sq / n_in);
+    plane = FitPlaneLeastSquares(points.leftCols(n_in));
+    gather(plane, std::clamp(config.plane_refine_sigma * rms, config.plane_refine_min_gate_m,
+                             config.plane_threshold_m));
+  }
+  result.plane_inliers = n_in;
+  if (n_in < config.plane_min_inliers || n_in < config.plane_min_inlier_fraction * n_sub) {
+    AddReason(result.reason,
+              Fmt("no plane: %.0f inliers of %.0f valid subsampled points (need >= %.0f and >= %.2f of them)",
+                  n_in, n_sub, config.plane_min_inliers, config.plane_min_inlier_fraction));
+    return false;
+  }
+  if (has_plane) {
+    const double cos_angle = std::clamp(plane.head<3>().dot(last_plane.head<3>()), -1.0, 1.0);
+    const double angle_deg = std::acos(cos_angle) * 180.0 / kPi;
+    const double offset_m = std::abs(plane(3) - last_plane(3));
+    if ((config.max_plane_jump_deg > 0 && angle_deg > config.max_plane_jump_deg) ||
+        (config.max_plane_jump_m > 0 && offset_m > config.max_plane_jump_m)) {
+      AddReason(result.reason,
+                Fmt("plane jumped %.2f deg, %.1f mm from the last frame's (limits %.2f deg, %.1f mm)",
+                    angle_deg, 1e3 * offset_m, config.max_plane_jump_deg, 1e3 * config.max_plane_jump_m));
+      return false;
+    }
+  }
+  result.plane_cam = plane;
+  result.plane_found = true;
+  return true;
+}
+
+// Stage 3: candidates above the plane (full resolution), the table hull, the prism.
+bool Perception::Impl::ExtractObject(PerceptionResult& result, pcl::Indices& object) {
+  const int w = intrinsics.width, h = intrinsics.height;
+  const Eigen::Vector3d n = result.plane_cam.head<3>();
+  const double d = result.plane_cam(3);
+  const double thr = config.plane_threshold_m;
+  const double h_min = config.object_min_height_m, h_max = config.object_max_height_m;
+  candidates->clear();
+  row_min_u.assign(h, -1);
+  row_max_u.assign(h, -1);
+  for (int v = 0; v < h; ++v) {
+    for (int u = 0; u < w; ++u) {
+      const int i = v * w + u;
+      const pcl::PointXYZ& p = (*cloud)[i];
+      if (!std::isfinite(p.z)) continue;
+      const double height = n.x() * p.x + n.y() * p.y + n.z() * p.z + d;  // toward the camera
+      if (std::abs(height) < thr) {
+        if (row_min_u[v] < 0) row_min_u[v] = u;
+        row_max_u[v] = u;
+      }
+      if (height > h_min && height < h_max) candidates->push_back(i);
+    }
+  }
+  // row extremes of the table inliers, on the plane, in plane coordinates
+  Eigen::Vector3d e1, e2;
+  PlaneBasis(n, e1, e2);
+  std::vector<Eigen::Vector3d> extremes;
+  for (int v = 0; v < h; ++v) {
+    if (row_min_u[v] < 0) continue;
+    for (int u : {row_min_u[v], row_max_u[v]}) {
+      const Eigen::Vector3d p = (*cloud)[v * w + u].getVector3fMap().cast<double>();
+      extremes.push_back(p - (n.dot(p) + d) * n);
+      if (row_min_u[v] == row_max_u[v]) break;
+    }
+  }
+  Eigen::Matrix2Xd flat(2, extremes.size());
+  for (size_t k = 0; k < extremes.size(); ++k) flat.col(k) << e1.dot(extremes[k]), e2.dot(extremes[k]);
+  const std::vector<int> hull_index = ConvexHull2d(flat);
+  result.table_hull_vertices = static_cast<int>(hull_index.size());
+  if (hull_index.size() < 3) {
+    AddReason(result.reason, Fmt("no table hull: %.0f hull vertices from the plane's inliers",
+                                 hull_index.size()));
+    return false;
+  }
+  hull->resize(hull_index.size());
+  for (size_t k = 0; k < hull_index.size(); ++k) {
+    const Eigen::Vector3d& p = extremes[hull_index[k]];
+    (*hull)[k] = pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()),
+                               static_cast<float>(p.z()));
+  }
+  object.clear();
+  if (!candidates->empty()) {
+    pcl::ExtractPolygonalPrismData<pcl::PointXYZ> prism;
+    prism.setInputCloud(cloud);
+    prism.setIndices(candidates);
+    prism.setInputPlanarHull(hull);
+    prism.setHeightLimits(h_min, h_max);
+    prism.setViewPoint(0.0f, 0.0f, 0.0f);  // the camera: heights positive toward it
+    pcl::PointIndices inside;
+    prism.segment(inside);
+    object = std::move(inside.indices);
+  }
+  return true;
+}
+
+// Stage 4: geometric removal of the stick (capped cylinder around its axis).
+bool Perception::Impl::RemoveStick(const StickHint& stick, pcl::Indices& object,
+                                   PerceptionResult& result) {
+  if (!stick.valid) return true;
+  const double dir_norm = stick.direction_cam.norm();
+  if (!stick.tip_cam.allFinite() || !std::isfinite(dir_norm) || dir_norm < 1e-9 ||
+      !(stick.radius >= 0)) {
+    AddReason(result.reason, Fmt("stick hint: expected a finite tip, a non-zero direction and "
+                                 "radius >= 0, got |direction| = %g, radius = %g m",
+                                 dir_norm, stick.radius));
+    return false;
+  }
+  const Eigen::Vector3d a = stick.direction_cam / dir_norm;
+  const double r = stick.radius + config.stick_margin_m;
+  const double t_min = -config.stick_tip_margin_m, t_max = config.stick_length_m;
+  size_t kept = 0;
+  for (size_t k = 0; k < object.size(); ++k) {
+    const Eigen::Vector3d q = (*cloud)[object[k]].getVector3fMap().cast<double>() - stick.tip_cam;
+    const double t = q.dot(a);
+    const bool on_stick = t >= t_min && t <= t_max && (q - t * a).squaredNorm() < r * r;
+    if (!on_stick) object[kept++] = object[k];
+  }
+  result.stick_points_removed = static_cast<int>(object.size() - kept);
+  object.resize(kept);
+  return true;
+}
+
+PerceptionResult Perception::Impl::Process(const RgbdFrame& frame, const StickHint& stick,
+                                           const PerceptionClock& clock) {
+  PerceptionResult result;
+  const int w = intrinsics.width, h = intrinsics.height;
+  const size_t num_pixels = static_cast<size_t>(w) * h;
+  double t_start = clock ? clock() : 0, t_last = t_start;
+  auto lap = [&](const char* stage) {
+    if (!clock) return;
+    const double t = clock();
+    result.stage_ms.emplace_back(stage, 1e3 * (t - t_last));
+    t_last = t;
+  };
+
+  // the frame must match the intrinsics
+  std::string frame_error;
+  if (frame.width != w || frame.height != h) {
+    frame_error = Fmt("frame is %.0f x %.0f, the intrinsics expect %.0f x %.0f", frame.width,
+                      frame.height, w, h);
+  } else if (frame.rgb.size() != 3 * num_pixels) {
+    frame_error = Fmt("frame.rgb has %.0f bytes, expected 3 x %.0f", frame.rgb.size(), num_pixels);
+  } else if (!(frame.depth_m.size() == num_pixels ||
+               (frame.depth_m.empty() && frame.depth_mm.size() == num_pixels))) {
+    frame_error = Fmt("frame depth has %.0f (depth_m) and %.0f (depth_mm) values, expected %.0f in one",
+                      frame.depth_m.size(), frame.depth_mm.size(), num_pixels);
+  }
+  if (!frame_error.empty()) {
+    result.reason = frame_error;
+    result.marker_reason = "no frame";
+    return result;
+  }
+
+  const int valid = BuildCloud(frame);
+  lap("cloud");
+  pcl::Indices object;
+  bool ok = true;
+  if (valid == 0) {
+    AddReason(result.reason, Fmt("no valid depth (all %.0f pixels missing or outside [%g, %g] m)",
+                                 num_pixels, config.min_depth_m, config.max_depth_m));
+    ok = false;
+  } else {
+    ok = FitPlane(result);
+    lap("plane");
+    if (ok) {
+      has_plane = true;
+      last_plane = result.plane_cam;
+      ok = ExtractObject(result, object);
+      lap("prism");
+    }
+    if (ok) {
+      ok = RemoveStick(stick, object, result);
+      lap("stick");
+    }
+    if (ok && static_cast<int>(object.size()) < config.object_min_points) {
+      AddReason(result.reason,
+                Fmt("no object: %.0f points above the table inside its hull (need >= %.0f)",
+                    object.size(), config.object_min_points));
+      ok = false;
+    }
+  }
+  if (ok) {
+    result.object_found = true;
+    if (config.voxel_leaf_m > 0) {
+      pcl::PointCloud<pcl::PointXYZ>::Ptr points(new pcl::PointCloud<pcl::PointXYZ>);
+      points->reserve(object.size());
+      for (int i : object) points->push_back((*cloud)[i]);
+      pcl::VoxelGrid<pcl::PointXYZ> grid;
+      const float leaf = static_cast<float>(config.voxel_leaf_m);
+      grid.setLeafSize(leaf, leaf, leaf);
+      grid.setInputCloud(points);
+      pcl::PointCloud<pcl::PointXYZ> filtered;
+      grid.filter(filtered);
+      result.object_cam.resize(3, static_cast<Eigen::Index>(filtered.size()));
+      for (size_t k = 0; k < filtered.size(); ++k) {
+        result.object_cam.col(k) = filtered[k].getVector3fMap().cast<double>();
+      }
+      lap("voxel");
+    } else {
+      result.object_cam.resize(3, static_cast<Eigen::Index>(object.size()));
+      result.object_pixel.assign(object.begin(), object.end());
+      for (size_t k = 0; k < object.size(); ++k) {
+        result.object_cam.col(k) = (*cloud)[object[k]].getVector3fMap().cast<double>();
+      }
+    }
+  }
+
+  // the marker does not depend on the plane: always looked for
+  const internal::MarkerDetection marker = this->marker.Detect(
+      frame, &(*cloud)[0].z, static_cast<int>(sizeof(pcl::PointXYZ) / sizeof(float)), intrinsics,
+      config, track);
+  lap("marker");
+  result.marker_found = marker.found;
+  result.marker_reason = marker.reason;
+  result.marker_px = marker.px;
+  result.marker_cam = marker.cam;
+  result.marker_area_px = marker.area_px;
+  result.marker_depth_points = marker.depth_points;
+  if (!marker.found) AddReason(result.reason, marker.reason);
+
+  result.valid = ok && marker.found;
+  if (clock) result.stage_ms.emplace_back("total", 1e3 * (clock() - t_start));
+  return result;
+}
+
+Perception::Perception(const CameraIntrinsics& intrinsics, PerceptionConfig config)
+    : impl_(std::make_unique<Impl>()) {
+  const std::string errors = ValidateConfig(intrinsics, config);
+  if (!errors.empty()) throw std::invalid_argument("Perception: " + errors);
+  impl_->intrinsics = intrinsics;
+  impl_->config = config;
+  impl_->ray_x.resize(intrinsics.width);
+  impl_->ray_y.resize(intrinsics.height);
+  for (int u = 0; u < intrinsics.width; ++u) impl_->ray_x[u] = (u - intrinsics.cx) / intrinsics.fx;
+  for (int v = 0; v < intrinsics.height; ++v) impl_->ray_y[v] = (v - intrinsics.cy) / intrinsics.fy;
+  impl_->cloud->width = static_cast<uint32_t>(intrinsics.width);
+  impl_->cloud->height = static_cast<uint32_t>(intrinsics.height);
+  impl_->cloud->is_dense = false;
+  impl_->cloud->resize(static_cast<size_t>(intrinsics.width) * intrinsics.height);
+  impl_->cloud->width = static_cast<uint32_t>(intrinsics.width);
+  impl_->cloud->height = static_cast<uint32_t>(intrinsics.height);
+}
+
+Perception::~Perception() = default;
+Perception::Perception(Perception&&) noexcept = default;
+Perception& Perception::operator=(Perception&&) noexcept = default;
+
+PerceptionResult Perception::Process(const RgbdFrame& frame, const StickHint& stick,
+                                     const PerceptionClock& clock) {
+  return impl_->Process(frame, stick, clock);
+}
+
+void Perception::Reset() {
+  impl_->has_plane = false;
+  impl_->last_plane.setZero();
+  impl_->track = {};
+}
+
+const CameraIntrinsics& Perception::intrinsics() const { return impl_->intrinsics; }
+const PerceptionConfig& Perception::config() const { return impl_->config; }
+
+}  // namespace softservo
