@@ -1,0 +1,448 @@
+#include "core/correction/correction.h"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <nanoflann.hpp>
+#include <stdexcept>
+
+namespace softservo {
+namespace {
+
+// ---------------------------------------------------------------------------------------
+// kd-tree over a 3 x n point matrix (nanoflann, single-threaded build)
+// ---------------------------------------------------------------------------------------
+
+struct PointMatrixAdaptor {
+  const Eigen::Matrix3Xd* points = nullptr;
+  size_t kdtree_get_point_count() const { return static_cast<size_t>(points->cols()); }
+  double kdtree_get_pt(uint32_t i, size_t d) const { return (*points)(static_cast<Eigen::Index>(d), i); }
+  template <class BBox>
+  bool kdtree_get_bbox(BBox&) const { return false; }
+};
+
+using KdTree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, PointMatrixAdaptor>,
+                                                    PointMatrixAdaptor, 3, uint32_t>;
+
+// Owns its points (so the tree's reference stays valid) and the tree.
+class PointTree {
+ public:
+  // Copies the finite columns of `points` and builds the tree on them.
+  void BuildFinite(const Eigen::Matrix3Xd& points) {
+    points_.resize(3, points.cols());
+    Eigen::Index n = 0;
+    for (Eigen::Index j = 0; j < points.cols(); ++j)
+      if (points.col(j).allFinite()) points_.col(n++) = points.col(j);
+    points_.conservativeResize(3, n);
+    Rebuild();
+  }
+  // Uses `points` as they are (all finite by construction).
+  void Build(const Eigen::Matrix3Xd& points) {
+    points_ = points;
+    Rebuild();
+  }
+  const Eigen::Matrix3Xd& points() const { return points_; }
+  Eigen::Index size() const { return points_.cols(); }
+  // Nearest point to q: its index and squared distance [m^2]. The tree must be non-empty.
+  void Nearest(const Eigen::Vector3d& q, uint32_t& index, double& dist2) const {
+    tree_->knnSearch(q.data(), 1, &index, &dist2);
+  }
+
+ private:
+  void Rebuild() {
+    adaptor_.points = &points_;
+    tree_ = std::make_unique<KdTree>(3, adaptor_, nanoflann::KDTreeSingleIndexAdaptorParams(10));
+  }
+  Eigen::Matrix3Xd points_;
+  PointMatrixAdaptor adaptor_;
+  std::unique_ptr<KdTree> tree_;
+};
+
+// Rotation angle of R [rad], accurate near 0 (atan2 of sin and cos, not acos).
+double RotationAngle(const Eigen::Matrix3d& R) {
+  const Eigen::Vector3d s(R(2, 1) - R(1, 2), R(0, 2) - R(2, 0), R(1, 0) - R(0, 1));
+  return std::atan2(0.5 * s.norm(), 0.5 * (R.trace() - 1.0));
+}
+
+struct IcpScratch {
+  Eigen::Matrix3Xd src, dst;      // kept pairs (3 x capacity)
+  std::vector<uint32_t> nearest;  // per source point
+  std::vector<double> dist2;      // per source point [m^2]
+  std::vector<double> sorted;     // for the median
+};
+
+IcpResult RigidIcpOnTree(const Eigen::Matrix3Xd& source, const PointTree& target, const IcpParams& p,
+                         IcpScratch& s) {
+  IcpResult r;
+  r.T = p.initial;
+  const Eigen::Index n = source.cols();
+  if (target.size() == 0) {
+    r.reason = "ICP: no finite target point";
+    return r;
+  }
+  s.src.resize(3, n);
+  s.dst.resize(3, n);
+  s.nearest.resize(n);
+  s.dist2.resize(n);
+  const double max2 = p.max_correspondence_distance > 0
+                          ? p.max_correspondence_distance * p.max_correspondence_distance
+                          : std::numeric_limits<double>::infinity();
+  Eigen::Index kept = 0;
+  for (int it = 0; it < p.max_iterations; ++it) {
+    // correspondences under the current T
+    for (Eigen::Index i = 0; i < n; ++i) target.Nearest(r.T * source.col(i), s.nearest[i], s.dist2[i]);
+    double limit2 = max2;
+    if (p.median_factor > 0) {
+      s.sorted.clear();
+      for (Eigen::Index i = 0; i < n; ++i)
+        if (s.dist2[i] <= max2) s.sorted.push_back(s.dist2[i]);
+      if (!s.sorted.empty()) {
+        auto mid = s.sorted.begin() + s.sorted.size() / 2;
+        std::nth_element(s.sorted.begin(), mid, s.sorted.end());
+        // squared distances: (f median)^2 = f^2 median(d^2)
+        limit2 = std::min(limit2, p.median_factor * p.median_factor * *mid);
+      }
+    }
+    kept = 0;
+    for (Eigen::Index i = 0; i < n; ++i) {
+      if (s.dist2[i] > limit2) continue;
+      s.src.col(kept) = source.col(i);
+      s.dst.col(kept) = target.points().col(s.nearest[i]);
+      ++kept;
+    }
+    r.num_correspondences = static_cast<int>(kept);
+    if (kept < std::max(3, p.min_correspondences)) {
+      r.reason = "ICP: " + std::to_string(kept) + " correspondences within the rejection distance at iteration " +
+                 std::to_string(it + 1) + ", need at least " + std::to_string(std::max(3, p.min_correspondences));
+      break;
+    }
+    // T from the original source points onto their pairs (Umeyama, no scaling)
+    const Eigen::Matrix4d m = Eigen::umeyama(s.src.leftCols(kept), s.dst.leftCols(kept), false);
+    if (!m.allFinite()) {
+      r.reason = "ICP: non-finite Umeyama solution at iteration " + std::to_string(it + 1);
+      break;
+    }
+    Eigen::Isometry3d next = Eigen::Isometry3d::Identity();
+    next.linear() = m.topLeftCorner<3, 3>();
+    next.translation() = m.topRightCorner<3, 1>();
+    const Eigen::Isometry3d increment = next * r.T.inverse();
+    r.T = next;
+    r.iterations = it + 1;
+    if (increment.translation().norm() < p.translation_tolerance &&
+        RotationAngle(increment.linear()) < p.rotation_tolerance) {
+      r.converged = true;
+      break;
+    }
+  }
+  if (!r.converged && r.reason.empty())
+    r.reason = "ICP: increment still above tolerance after " + std::to_string(p.max_iterations) + " iterations";
+  // RMS of the last pairs under the final T
+  double sum2 = 0;
+  for (Eigen::Index k = 0; k < kept; ++k) sum2 += (r.T * s.src.col(k) - s.dst.col(k)).squaredNorm();
+  r.rms = kept > 0 ? std::sqrt(sum2 / kept) : 0.0;
+  return r;
+}
+
+// The correspondences of TwoWayCorrespondences on a tree already built over the cloud.
+void TwoWayOnTree(const Eigen::Matrix3Xd& model, const PointTree& cloud, double max_distance, double w,
+                  PointTree& model_tree, Eigen::Matrix3Xd& b_sum, std::vector<int32_t>& b_count,
+                  std::vector<int32_t>& kept, Eigen::Matrix3Xd& p_hat) {
+  if (!(w >= 0 && w <= 1))
+    throw std::invalid_argument("TwoWayCorrespondences: cloud_to_model_weight must be in [0, 1], got " +
+                                std::to_string(w));
+  const Eigen::Index n = model.cols();
+  kept.clear();
+  p_hat.resize(3, n);
+  if (n == 0 || cloud.size() == 0) {
+    p_hat.resize(3, 0);
+    return;
+  }
+  const double max2 =
+      max_distance > 0 ? max_distance * max_distance : std::numeric_limits<double>::infinity();
+  // (b) cloud -> model: every cloud point votes for its nearest node (j ascending)
+  model_tree.Build(model);
+  b_sum.setZero(3, n);
+  b_count.assign(n, 0);
+  for (Eigen::Index j = 0; j < cloud.size(); ++j) {
+    uint32_t i;
+    double d2;
+    model_tree.Nearest(cloud.points().col(j), i, d2);
+    if (d2 > max2) continue;
+    b_sum.col(i) += cloud.points().col(j);
+    ++b_count[i];
+  }
+  // (a) model -> cloud, and the trade-off
+  for (Eigen::Index i = 0; i < n; ++i) {
+    uint32_t j;
+    double d2;
+    cloud.Nearest(model.col(i), j, d2);
+    if (d2 > max2) continue;
+    const Eigen::Vector3d a = cloud.points().col(j);
+    Eigen::Vector3d target = a;
+    if (b_count[i] > 0) target = (1.0 - w) * a + w * (b_sum.col(i) / b_count[i]);
+    p_hat.col(static_cast<Eigen::Index>(kept.size())) = target;
+    kept.push_back(static_cast<int32_t>(i));
+  }
+  p_hat.conservativeResize(3, static_cast<Eigen::Index>(kept.size()));
+}
+
+}  // namespace
+
+struct CorrectionWorkspace::Impl {
+  // visibility
+  Eigen::Matrix3Xd x_cam;       // [m] node positions in the camera frame (3 x num_nodes)
+  Eigen::Matrix3Xd normal;      // area-weighted vertex normals, world (3 x num_nodes)
+  Eigen::Matrix2Xd uv;          // reduced-image coordinates (2 x num_nodes)
+  std::vector<float> zbuf;      // [m] (W x H), +inf = empty
+  std::vector<int32_t> visible;
+  // ICP and correspondences
+  PointTree cloud_tree, model_tree;
+  IcpScratch icp;
+  Eigen::Matrix3Xd source, aligned, b_sum, p_hat;
+  std::vector<int32_t> b_count, kept;
+};
+
+CorrectionWorkspace::CorrectionWorkspace() : impl(std::make_unique<Impl>()) {}
+CorrectionWorkspace::~CorrectionWorkspace() = default;
+
+namespace {
+
+// VisibleSurfaceNodes into ws.visible.
+void ComputeVisibility(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eigen::Isometry3d& T_world_cam,
+                       const CameraIntrinsics& K, double depth_tolerance, int downsample, double min_facing_cos,
+                       CorrectionWorkspace::Impl& ws) {
+  if (x.cols() != mesh.num_nodes())
+    throw std::invalid_argument("VisibleSurfaceNodes: x has " + std::to_string(x.cols()) +
+                                " columns, the mesh has " + std::to_string(mesh.num_nodes()) + " nodes");
+  if (downsample < 1)
+    throw std::invalid_argument("VisibleSurfaceNodes: downsample must be >= 1, got " + std::to_string(downsample));
+  const int W = K.width / downsample, H = K.height / downsample;
+  if (W < 1 || H < 1)
+    throw std::invalid_argument("VisibleSurfaceNodes: reduced image " + std::to_string(W) + " x " +
+                                std::to_string(H) + " is empty (image " + std::to_string(K.width) + " x " +
+                                std::to_string(K.height) + ", downsample " + std::to_string(downsample) + ")");
+  // intrinsics of the reduced grid: reduced pixel j covers full pixels [j ds, (j+1) ds),
+  // its centre is at full-resolution u = j ds + (ds - 1)/2, so u' = (u + 1/2)/ds - 1/2
+  const double ds = downsample;
+  const double fx = K.fx / ds, fy = K.fy / ds;
+  const double cx = (K.cx + 0.5) / ds - 0.5, cy = (K.cy + 0.5) / ds - 0.5;
+  const Eigen::Isometry3d T_cam_world = T_world_cam.inverse();
+  const int n = mesh.num_nodes();
+
+  // camera coordinates and projections of every node
+  ws.x_cam.resize(3, n);
+  ws.uv.resize(2, n);
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d pc = T_cam_world * x.col(i);
+    ws.x_cam.col(i) = pc;
+    ws.uv.col(i) = Eigen::Vector2d(fx * pc.x() / pc.z() + cx, fy * pc.y() / pc.z() + cy);
+  }
+
+  // z-buffer of the boundary triangles: 1/z is affine in the image for a planar
+  // triangle, so it is interpolated with the screen-space barycentric weights
+  ws.zbuf.assign(static_cast<size_t>(W) * H, std::numeric_limits<float>::infinity());
+  for (const auto& tri : mesh.boundary_triangles) {
+    const int a = tri[0], b = tri[1], c = tri[2];
+    const double za = ws.x_cam(2, a), zb = ws.x_cam(2, b), zc = ws.x_cam(2, c);
+    if (!(za > K.z_near && zb > K.z_near && zc > K.z_near)) continue;  // no clipping: skipped
+    const Eigen::Vector2d pa = ws.uv.col(a), pb = ws.uv.col(b), pc = ws.uv.col(c);
+    const double area = (pb.x() - pa.x()) * (pc.y() - pa.y()) - (pb.y() - pa.y()) * (pc.x() - pa.x());
+    if (!(std::abs(area) > 1e-12)) continue;  // edge-on (or non-finite)
+    const int u0 = std::max(0, static_cast<int>(std::ceil(std::min({pa.x(), pb.x(), pc.x()}))));
+    const int u1 = std::min(W - 1, static_cast<int>(std::floor(std::max({pa.x(), pb.x(), pc.x()}))));
+    const int v0 = std::max(0, static_cast<int>(std::ceil(std::min({pa.y(), pb.y(), pc.y()}))));
+    const int v1 = std::min(H - 1, static_cast<int>(std::floor(std::max({pa.y(), pb.y(), pc.y()}))));
+    const double inv_area = 1.0 / area;
+    const double iza = 1.0 / za, izb = 1.0 / zb, izc = 1.0 / zc;
+    for (int v = v0; v <= v1; ++v) {
+      for (int u = u0; u <= u1; ++u) {
+        // barycentric weights of the pixel centre (u, v); tiny negative slack so that
+        // pixel centres on shared edges are covered by at least one triangle
+        const double wa = ((pb.x() - u) * (pc.y() - v) - (pb.y() - v) * (pc.x() - u)) * inv_area;
+        const double wb = ((pc.x() - u) * (pa.y() - v) - (pc.y() - v) * (pa.x() - u)) * inv_area;
+        const double wc = 1.0 - wa - wb;
+        if (wa < -1e-9 || wb < -1e-9 || wc < -1e-9) continue;
+        const double z = 1.0 / (wa * iza + wb * izb + wc * izc);
+        float& cell = ws.zbuf[static_cast<size_t>(v) * W + u];
+        cell = std::min(cell, static_cast<float>(z));
+      }
+    }
+  }
+
+  // area-weighted vertex normals (outward: boundary triangles are outward-oriented)
+  const bool test_normal = min_facing_cos > -1.0;
+  if (test_normal) {
+    ws.normal.setZero(3, n);
+    for (const auto& tri : mesh.boundary_triangles) {
+      const Eigen::Vector3d nt = (x.col(tri[1]) - x.col(tri[0])).cross(x.col(tri[2]) - x.col(tri[0]));
+      for (int k = 0; k < 3; ++k) ws.normal.col(tri[k]) += nt;
+    }
+  }
+  const Eigen::Vector3d camera_centre = T_world_cam.translation();
+
+  // the visibility test of every boundary node
+  ws.visible.clear();
+  for (const int32_t i : mesh.boundary_nodes) {
+    const double z = ws.x_cam(2, i);
+    if (!(z > K.z_near && z < K.z_far)) continue;
+    const int u = static_cast<int>(std::lround(ws.uv(0, i))), v = static_cast<int>(std::lround(ws.uv(1, i)));
+    if (u < 0 || u >= W || v < 0 || v >= H) continue;
+    if (z > static_cast<double>(ws.zbuf[static_cast<size_t>(v) * W + u]) + depth_tolerance) continue;
+    if (test_normal) {
+      const Eigen::Vector3d to_camera = camera_centre - x.col(i);
+      const Eigen::Vector3d nrm = ws.normal.col(i);
+      if (!(nrm.dot(to_camera) > min_facing_cos * nrm.norm() * to_camera.norm())) continue;
+    }
+    ws.visible.push_back(i);
+  }
+}
+
+}  // namespace
+
+std::vector<int32_t> VisibleSurfaceNodes(const TetMesh& mesh, const Eigen::Matrix3Xd& x,
+                                         const Eigen::Isometry3d& T_world_cam, const CameraIntrinsics& K,
+                                         double depth_tolerance, int downsample, double min_facing_cos) {
+  CorrectionWorkspace ws;
+  ComputeVisibility(mesh, x, T_world_cam, K, depth_tolerance, downsample, min_facing_cos, *ws.impl);
+  return ws.impl->visible;
+}
+
+IcpResult RigidIcp(const Eigen::Matrix3Xd& source, const Eigen::Matrix3Xd& target, const IcpParams& params) {
+  if (source.cols() == 0 || target.cols() == 0)
+    throw std::invalid_argument("RigidIcp: need non-empty point sets, got " + std::to_string(source.cols()) +
+                                " source and " + std::to_string(target.cols()) + " target points");
+  PointTree tree;
+  tree.BuildFinite(target);
+  IcpScratch scratch;
+  return RigidIcpOnTree(source, tree, params, scratch);
+}
+
+void TwoWayCorrespondences(const Eigen::Matrix3Xd& model, const Eigen::Matrix3Xd& cloud, double max_distance,
+                           double cloud_to_model_weight, std::vector<int32_t>& kept, Eigen::Matrix3Xd& p_hat) {
+  PointTree cloud_tree, model_tree;
+  cloud_tree.BuildFinite(cloud);
+  Eigen::Matrix3Xd b_sum;
+  std::vector<int32_t> b_count;
+  TwoWayOnTree(model, cloud_tree, max_distance, cloud_to_model_weight, model_tree, b_sum, b_count, kept, p_hat);
+}
+
+// Derivation: in which frame are the targets p_hat?
+//
+// ICP gives T with T x^s ~ p^s: the rigid motion that superimposes the model's visible
+// surface x^s on the object's cloud p^s (IV-B: "the model is adjusted by rigidly
+// aligning x^s on p^s"). Two ways to use it:
+//   (i)  targets in the model's own frame, p_hat = T^-1 q (q the matched cloud point):
+//        f_c = K (T^-1 q - x) only corrects the non-rigid residual, and a rigid drift
+//        of the model (the table, the tool and the feature live in the world frame)
+//        would never be removed;
+//   (ii) targets = the cloud points themselves, p_hat = q in the world frame:
+//        f_c = K (q - x) = K (T x - x) + K (q - T x), the rigid drift plus the
+//        non-rigid residual, i.e. the force pulls the model toward where the object
+//        really is.
+// We use (ii): T only decides the correspondences. Matching the aligned T x^s (rather
+// than x^s) to p^s keeps them right when the model has drifted by more than the
+// spacing of the surface (a node 5 mm off would otherwise match a neighbour's point,
+// and tangential drift would be invisible to nearest-neighbour forces).
+//
+// The trade-off between the two nearest-neighbour sets ([10], Petit et al. 2015), for a
+// visible node i with aligned position y_i = T x_i:
+//   a_i = argmin_q |q - y_i|                       (model -> cloud, always defined)
+//   b_i = mean { q : argmin_j |q - y_j| = i }      (cloud -> model, where some q chose i)
+//   p_hat_i = (1 - w) a_i + w b_i  (w = cloud_to_model_weight, 0.5: the plain average),
+//             a_i where no cloud point chose i;
+// pairs longer than max_correspondence_distance are rejected in both sets.
+// model -> cloud alone pulls nodes onto the nearest sampled point (biased toward the
+// surface's sampling, and blind to cloud regions the model does not cover: a dent gets
+// few nodes pulled into it); cloud -> model alone leaves nodes that no point chose
+// without a target and, on a sparse cloud, pulls a node onto one noisy point. The
+// average of the two follows dense data (b, the mean of several points, also averages
+// the depth noise) and falls back to a where there is none.
+CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Matrix3Xd& x,
+                                           const Eigen::Matrix3Xd& cloud_world, const Eigen::Isometry3d& T_world_cam,
+                                           const CameraIntrinsics& K, const CorrectionParams& p,
+                                           CorrectionWorkspace& workspace) {
+  if (x.cols() != mesh.num_nodes())
+    throw std::invalid_argument("ComputeCorrectionTargets: x has " + std::to_string(x.cols()) +
+                                " columns, the mesh has " + std::to_string(mesh.num_nodes()) + " nodes");
+  CorrectionWorkspace::Impl& ws = *workspace.impl;
+  CorrectionTargets out;
+  out.targets.resize(3, 0);
+
+  // the cloud (finite points only) and its kd-tree, built once for ICP and matching
+  ws.cloud_tree.BuildFinite(cloud_world);
+  out.num_cloud_points = static_cast<size_t>(ws.cloud_tree.size());
+  if (ws.cloud_tree.size() < std::max(1, p.min_cloud_points)) {
+    out.reason = "correction: " + std::to_string(ws.cloud_tree.size()) + " finite cloud points, need at least " +
+                 std::to_string(std::max(1, p.min_cloud_points));
+    return out;
+  }
+
+  // 1. visibility of the model at x from the camera
+  ComputeVisibility(mesh, x, T_world_cam, K, p.depth_tolerance, p.downsample, p.min_facing_cos, ws);
+  out.num_visible = ws.visible.size();
+  if (static_cast<int>(ws.visible.size()) < std::max(1, p.min_visible_nodes)) {
+    out.reason = "correction: " + std::to_string(ws.visible.size()) +
+                 " model nodes visible from the camera, need at least " + std::to_string(std::max(1, p.min_visible_nodes));
+    return out;
+  }
+  const Eigen::Index nv = static_cast<Eigen::Index>(ws.visible.size());
+  ws.source.resize(3, nv);
+  for (Eigen::Index k = 0; k < nv; ++k) ws.source.col(k) = x.col(ws.visible[k]);
+
+  // how far the model (as it is) is from the cloud
+  double sum2 = 0;
+  for (Eigen::Index k = 0; k < nv; ++k) {
+    uint32_t j;
+    double d2;
+    ws.cloud_tree.Nearest(ws.source.col(k), j, d2);
+    sum2 += d2;
+  }
+  out.rms_model_to_cloud = std::sqrt(sum2 / nv);
+
+  // 2. rigid alignment x^s -> p^s
+  const IcpResult icp = RigidIcpOnTree(ws.source, ws.cloud_tree, p.icp, ws.icp);
+  out.icp = icp.T;
+  out.icp_iterations = icp.iterations;
+  out.icp_rms = icp.rms;
+  out.icp_converged = icp.converged;
+  if (icp.iterations == 0) {
+    out.reason = "correction: " + icp.reason;
+    return out;
+  }
+  // the motion of the visible surface: rotation angle and the centroid's displacement
+  const Eigen::Vector3d centroid = ws.source.rowwise().mean();
+  const double moved = (icp.T * centroid - centroid).norm();
+  const double turned = RotationAngle(icp.T.linear());
+  if (moved > p.max_icp_translation || turned > p.max_icp_rotation) {
+    out.reason = "correction: ICP moves the visible surface by " + std::to_string(moved * 1e3) + " mm and " +
+                 std::to_string(turned * 180 / std::numbers::pi) + " deg, limits " + std::to_string(p.max_icp_translation * 1e3) +
+                 " mm and " + std::to_string(p.max_icp_rotation * 180 / std::numbers::pi) + " deg";
+    return out;
+  }
+
+  // 3. two-way correspondences between T x^s and p^s; targets are the cloud points
+  ws.aligned = icp.T * ws.source;
+  TwoWayOnTree(ws.aligned, ws.cloud_tree, p.max_correspondence_distance, p.cloud_to_model_weight, ws.model_tree,
+               ws.b_sum, ws.b_count, ws.kept, ws.p_hat);
+  if (ws.kept.empty()) {
+    out.reason = "correction: no correspondence within " + std::to_string(p.max_correspondence_distance * 1e3) +
+                 " mm after alignment";
+    return out;
+  }
+  out.nodes.resize(ws.kept.size());
+  for (size_t k = 0; k < ws.kept.size(); ++k) out.nodes[k] = ws.visible[ws.kept[k]];
+  out.targets = ws.p_hat;
+  out.ok = true;
+  return out;
+}
+
+CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Matrix3Xd& x,
+                                           const Eigen::Matrix3Xd& cloud_world, const Eigen::Isometry3d& T_world_cam,
+                                           const CameraIntrinsics& K, const CorrectionParams& p) {
+  CorrectionWorkspace ws;
+  return ComputeCorrectionTargets(mesh, x, cloud_world, T_world_cam, K, p, ws);
+}
+
+}  // namespace softservo

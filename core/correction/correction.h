@@ -1,0 +1,186 @@
+// Correction of the coarse model from the object's point cloud (paper, Section IV-B).
+//
+// Each camera frame:
+//   1. visibility: which boundary nodes of the model, at its current positions x, the
+//      camera sees (software z-buffer of the model's own boundary triangles, so
+//      self-occlusion and the hidden table side come out of the geometry);
+//   2. rigid ICP of those visible nodes x^s onto the object cloud p^s (point-to-point,
+//      kd-tree on the cloud, distance + median rejection, Umeyama without scaling);
+//   3. two-way nearest-neighbour correspondences between the aligned x^s and p^s
+//      (model -> cloud and cloud -> model, combined as a trade-off in the manner of
+//      Petit et al. 2015 [10]), giving p_hat_s for each matched visible node;
+//   4. the loop applies f_c,s = K (p_hat_s - x_s), zero on other nodes, held over the
+//      frame (core/loop CorrectionForces).
+// The result is what core/loop's Observation needs: observed_nodes + targets.
+//
+// Frames: every input here (x, the cloud, T_world_cam) and every output (targets) is in
+// the control (world) frame, metres. The perception transforms the camera's cloud with
+// the camera pose before calling this.
+//
+// Pure computation (Eigen + nanoflann inside the .cc; this header: Eigen + std only).
+// Deterministic: no threads, no randomness; nearest-neighbour ties are resolved by
+// nanoflann's fixed traversal order.
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/mesh/tet_mesh.h"
+#include "core/perception/rgbd.h"
+
+namespace softservo {
+
+// ---------------------------------------------------------------------------------------
+// 1. Visibility
+// ---------------------------------------------------------------------------------------
+
+// Boundary nodes of `mesh` at positions `x` (3 x num_nodes, world [m]) that the camera
+// (pose T_world_cam, intrinsics K) sees. Sorted ascending.
+//
+// The model's boundary triangles are rasterised into a depth buffer of
+// (K.width / downsample) x (K.height / downsample) pixels (downsample = 4: 160 x 120
+// for the D435's 640 x 480), with the intrinsics scaled to that grid; 1/z is
+// interpolated linearly in the image (exact for planar triangles); triangles with a
+// corner closer than K.z_near are skipped. A boundary node is visible if
+//   * it is in front of the camera (K.z_near < z < K.z_far),
+//   * it projects inside the (reduced) image,
+//   * its depth is within `depth_tolerance` [m] of the z-buffer at its pixel
+//     (z <= zbuf + depth_tolerance: nothing else of the model lies in front of it), and
+//   * its area-weighted vertex normal n faces the camera: n . (c - x) / |c - x| >
+//     min_facing_cos (c = camera centre); min_facing_cos <= -1 disables this test.
+// depth_tolerance must cover the depth change across half a reduced pixel on the
+// steepest surface that should count as visible (at 0.5 m a 160 x 120 pixel is ~3.3 mm
+// wide: ~3 mm at 60 deg slope) and stay below the thickness of occluding parts.
+// Throws std::invalid_argument if x does not have mesh.num_nodes() columns, downsample
+// < 1, or the reduced image is empty.
+std::vector<int32_t> VisibleSurfaceNodes(const TetMesh& mesh, const Eigen::Matrix3Xd& x,
+                                         const Eigen::Isometry3d& T_world_cam,
+                                         const CameraIntrinsics& K, double depth_tolerance,
+                                         int downsample, double min_facing_cos = 0.0);
+
+// ---------------------------------------------------------------------------------------
+// 2. Rigid ICP
+// ---------------------------------------------------------------------------------------
+
+struct IcpParams {
+  int max_iterations = 30;
+  // [m] pairs (T s_i, nearest target) farther apart are rejected; <= 0: no limit.
+  double max_correspondence_distance = 0.02;
+  // > 0: also reject pairs farther than median_factor x the median pair distance (of
+  // the pairs within max_correspondence_distance); 0: off.
+  double median_factor = 3.0;
+  // stop (converged) when one iteration changes T by less than both of these
+  double translation_tolerance = 1e-7;  // [m]
+  double rotation_tolerance = 1e-7;     // [rad]
+  int min_correspondences = 6;          // fewer kept pairs: stop, converged = false
+  Eigen::Isometry3d initial = Eigen::Isometry3d::Identity();  // starting guess of T
+};
+
+struct IcpResult {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();  // maps source onto target (T s ~ t)
+  int iterations = 0;          // Umeyama updates made
+  double rms = 0.0;            // [m] RMS distance of the last iteration's pairs under the final T
+  int num_correspondences = 0; // pairs kept in the last iteration
+  bool converged = false;      // the increment fell below the tolerances
+  std::string reason;          // why not converged (empty when converged)
+};
+
+// Point-to-point ICP of `source` (3 x n, e.g. visible model nodes) onto `target`
+// (3 x m, e.g. the object cloud): a nanoflann kd-tree on target built once; per
+// iteration, the nearest target point of every transformed source point, rejection by
+// distance (IcpParams), then T = Umeyama(source pairs -> target pairs) without scaling
+// (computed from the original source points, so nothing accumulates). Non-finite
+// target points are ignored. Throws std::invalid_argument for empty inputs.
+IcpResult RigidIcp(const Eigen::Matrix3Xd& source, const Eigen::Matrix3Xd& target,
+                   const IcpParams& params = {});
+
+// ---------------------------------------------------------------------------------------
+// 3. Two-way correspondences and the correction targets
+// ---------------------------------------------------------------------------------------
+
+// Two-way nearest neighbours between `model` (3 x n, the ICP-aligned visible nodes
+// T x^s) and `cloud` (3 x m): for node i,
+//   a_i = nearest cloud point to model_i                    (model -> cloud)
+//   b_i = mean of the cloud points whose nearest node is i  (cloud -> model)
+// each pair kept only if its distance is <= max_distance [m] (<= 0: no limit), and
+//   p_hat_i = (1 - w) a_i + w b_i   if some cloud point chose i,   else a_i,
+// w = cloud_to_model_weight in [0, 1]. (b exists => a exists: a cloud point within
+// max_distance of node i bounds i's nearest-point distance.) Writes the indices i (into
+// model's columns, ascending) that got a p_hat and the p_hat themselves (3 x kept) in
+// the cloud's frame. Non-finite cloud points are ignored.
+void TwoWayCorrespondences(const Eigen::Matrix3Xd& model, const Eigen::Matrix3Xd& cloud,
+                           double max_distance, double cloud_to_model_weight,
+                           std::vector<int32_t>& kept, Eigen::Matrix3Xd& p_hat);
+
+struct CorrectionParams {
+  // visibility (VisibleSurfaceNodes)
+  double depth_tolerance = 0.004;  // [m]
+  int downsample = 4;              // z-buffer of K.width/4 x K.height/4 (160 x 120)
+  double min_facing_cos = 0.0;     // vertex normal test; <= -1: off
+  // rigid alignment of the visible nodes onto the cloud
+  IcpParams icp;
+  // an alignment moving the visible surface more than this is refused (ok = false):
+  // a frame with a wrong segmentation must not yank the model
+  double max_icp_translation = 0.05;  // [m]
+  double max_icp_rotation = 0.35;     // [rad] (~20 deg)
+  // correspondences after alignment (TwoWayCorrespondences)
+  double max_correspondence_distance = 0.01;  // [m]
+  double cloud_to_model_weight = 0.5;         // w: 0 = model->cloud only, 1 = cloud->model where it exists
+  // minimum data for a usable frame
+  int min_visible_nodes = 10;
+  int min_cloud_points = 10;
+};
+
+struct CorrectionTargets {
+  std::vector<int32_t> nodes;    // mesh node indices with a target, ascending (-> Observation::observed_nodes)
+  Eigen::Matrix3Xd targets;      // [m] p_hat per node, world frame (3 x nodes.size()) (-> Observation::targets)
+  Eigen::Isometry3d icp = Eigen::Isometry3d::Identity();  // world -> world, T x^s ~ p^s
+  int icp_iterations = 0;
+  double icp_rms = 0.0;             // [m] IcpResult::rms
+  bool icp_converged = false;
+  // [m] RMS over the visible nodes of the distance from x_s (unaligned, as the model
+  // is) to its nearest cloud point: how far the model's visible surface is from the
+  // cloud, independent of the correspondence choices
+  double rms_model_to_cloud = 0.0;
+  size_t num_visible = 0;           // visible boundary nodes
+  size_t num_cloud_points = 0;      // finite cloud points used
+  bool ok = false;                  // false: apply no correction this frame (nodes empty)
+  std::string reason;               // why not ok
+};
+
+// Scratch kept across frames (kd-trees, z-buffer, copies of the point sets), so that a
+// frame allocates (almost) nothing once sizes are stable. Not thread-safe: one per loop.
+struct CorrectionWorkspace {
+  CorrectionWorkspace();
+  ~CorrectionWorkspace();
+  CorrectionWorkspace(const CorrectionWorkspace&) = delete;
+  CorrectionWorkspace& operator=(const CorrectionWorkspace&) = delete;
+  struct Impl;
+  std::unique_ptr<Impl> impl;
+};
+
+// Steps 1-3 above for the model at positions x (3 x mesh.num_nodes(), world) and the
+// object's cloud (3 x m, world; non-finite points ignored). See the derivation above
+// ComputeCorrectionTargets in correction.cc for why the targets are the cloud points
+// themselves (world frame) and the ICP transform only chooses the correspondences.
+// Returns ok = false with a reason (and no nodes) on too few visible nodes or cloud
+// points, an ICP that failed or moved implausibly, or no correspondences. Throws
+// std::invalid_argument on a size mismatch of x.
+CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Matrix3Xd& x,
+                                           const Eigen::Matrix3Xd& cloud_world,
+                                           const Eigen::Isometry3d& T_world_cam,
+                                           const CameraIntrinsics& K, const CorrectionParams& p,
+                                           CorrectionWorkspace& workspace);
+
+// Same with a temporary workspace.
+CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Matrix3Xd& x,
+                                           const Eigen::Matrix3Xd& cloud_world,
+                                           const Eigen::Isometry3d& T_world_cam,
+                                           const CameraIntrinsics& K, const CorrectionParams& p);
+
+}  // namespace softservo
