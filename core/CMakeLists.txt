@@ -2,5 +2,6 @@
 add_subdirectory(mesh)
 add_subdirectory(model)
 add_subdirectory(control)
-add_subdirectory(loop)
 add_subdirectory(perception)
+add_subdirectory(correction)
+add_subdirectory(loop)
