@@ -320,6 +320,8 @@ const RgbdFrame& VirtualCamera::Capture(const Eigen::Matrix3Xd& truth_x, const E
   const double drop_draw = UniformOpen01(rng_());
 
   UpdateScene(truth_x, tool_tip, stick_direction);
+  for (size_t m = 0; m < hidden_.size(); ++m)  // hidden: moved far below the table (no layout change)
+    if (hidden_[m]) scene_.meshes[m].vertices.setConstant(-10.0f);
   renderer_.Render(scene_, T_world_cam_, ideal_);
   ideal_.index = captures_;
   ideal_.stamp_s = t_s;

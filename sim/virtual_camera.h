@@ -46,6 +46,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <random>
@@ -163,6 +164,9 @@ class VirtualCamera {
   const CameraIntrinsics& intrinsics() const { return intrinsics_; }
   const Eigen::Isometry3d& pose() const { return T_world_cam_; }  // T_world_cam
   void set_pose(const Eigen::Isometry3d& T_world_cam) { T_world_cam_ = T_world_cam; }
+  // Hides (or shows again) one of the scene's meshes (kObjectMesh, kMarkerMesh, ...) from
+  // the next Capture on: scripted sensing faults (an occluded marker, an empty view).
+  void set_hidden(int mesh, bool hidden) { hidden_.at(static_cast<size_t>(mesh)) = hidden; }
   const SensorNoise& noise() const { return sensor_.noise(); }
   const render::Scene& scene() const { return scene_; }  // as last rendered
   // Mesh indices in scene().meshes.
@@ -189,6 +193,7 @@ class VirtualCamera {
   RgbdFrame delivered_;
   int64_t captures_ = 0;
   bool delivered_any_ = false, last_dropped_ = false;
+  std::array<bool, 4> hidden_{};  // per scene mesh
 };
 
 }  // namespace softservo::sim

@@ -4,6 +4,9 @@
 #include <cmath>
 #include <random>
 
+#include "core/loop/camera_sensing.h"
+#include "sim/camera_world.h"
+#include "sim/virtual_camera.h"
 #include "tools/io/gmsh_io.h"
 #include "tools/io/json_reader.h"
 
@@ -195,8 +198,6 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
-  if (s.sensing == "camera")
-    throw std::runtime_error("/sensing = \"camera\": the virtual camera is not wired into the experiment yet; use \"oracle\"");
   Experiment e;
   io::ShapeSpec spec;
   spec.shape = s.shape;
@@ -281,6 +282,60 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
   e.world = std::make_unique<sim::SimWorld>(*e.truth, truth_state, truth_feature, std::move(oracle), s.robot,
                                             s.force_sensor, s.seed);
 
+  // camera sensing (IV-B): the virtual camera renders the truth from the true pose;
+  // perception and the correction use the calibrated pose X_bc_est = X_bc E
+  nlohmann::json camera_info = nullptr;
+  if (s.sensing == "camera") {
+    const CameraScenario& cam = s.camera;
+    const Eigen::Isometry3d X_bc = sim::CameraLookAt(cam.eye, cam.target);
+    const Eigen::Vector3d r = cam.calibration_rotation_deg * (M_PI / 180.0);
+    Eigen::Isometry3d E = Eigen::Isometry3d::Identity();
+    E.linear() = (Eigen::AngleAxisd(r.x(), Eigen::Vector3d::UnitX()) * Eigen::AngleAxisd(r.y(), Eigen::Vector3d::UnitY()) *
+                  Eigen::AngleAxisd(r.z(), Eigen::Vector3d::UnitZ()))
+                     .toRotationMatrix();
+    E.translation() = cam.calibration_translation;
+    const Eigen::Isometry3d X_bc_est = X_bc * E;
+    const Eigen::Isometry3d world_to_control = X_bc_est * X_bc.inverse();
+    sim::SensorNoise noise = sim::SensorNoise::None();
+    if (cam.noise) {
+      noise = sim::SensorNoise{};
+      noise.depth_noise_per_m = cam.depth_std_at_half_m / (0.5 * 0.5);
+      noise.depth_quantum_m = cam.depth_quantisation;
+      noise.max_view_angle_deg = cam.grazing_deg;
+      noise.color_noise = cam.color_std;
+    }
+    noise.drop_probability = cam.drop_probability;
+    noise.latency_frames = cam.latency_frames;
+    e.camera_truth_mesh = std::make_unique<TetMesh>(e.truth_mesh);
+    sim::CameraSceneStyle style;
+    auto virtual_camera = std::make_unique<sim::VirtualCamera>(
+        cam.intrinsics, X_bc, noise, s.seed * 0x9E3779B97F4A7C15ull + 101, *e.camera_truth_mesh, truth_state.x,
+        truth_feature.Position(truth_state.x), cam.marker_radius, style);
+    PerceptionConfig pc;
+    pc.voxel_leaf_m = 0.003;  // ~5k object points: the correction's ICP and matching stay cheap
+    auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, pc, style.stick_radius_m);
+    std::vector<sim::SensingFaultWindow> faults;
+    for (const SensingFault& f : cam.faults) {
+      using K = sim::SensingFaultWindow::Kind;
+      const K kind = f.kind == "occlude_marker" ? K::kOccludeMarker
+                     : f.kind == "no_object"    ? K::kNoObject
+                     : f.kind == "nan_depth"    ? K::kNanDepth
+                                                : K::kRepeatFrame;
+      faults.push_back({kind, f.from_s, f.to_s});
+    }
+    // the stick comes down to the tip from the robot, which stands on the +x side
+    const Eigen::Vector3d stick_direction = Eigen::Vector3d(0.3, 0.0, 1.0).normalized();
+    e.world->SetCamera(std::make_unique<sim::SimCamera>(std::move(virtual_camera), std::move(sensing), truth_feature,
+                                                        world_to_control, stick_direction, std::move(faults)));
+    e.setup.correspond = MakeCameraCorrection(e.coarse_mesh, X_bc_est, cam.intrinsics, CorrectionParams{});
+    // the desired point is where the camera should see the feature: mapped like it
+    e.setup.desired = world_to_control * e.setup.desired;
+    const Eigen::Vector3d eye_est = X_bc_est.translation();
+    camera_info = {{"eye_mm", {1e3 * cam.eye.x(), 1e3 * cam.eye.y(), 1e3 * cam.eye.z()}},
+                   {"calibrated_eye_mm", {1e3 * eye_est.x(), 1e3 * eye_est.y(), 1e3 * eye_est.z()}},
+                   {"distance_to_feature_mm", 1e3 * (cam.eye - feature_point).norm()}};
+  }
+
   auto stability = [](const StabilityReport& r) {
     return nlohmann::json{{"ok", r.ok},
                           {"per_node_margin", r.worst_margin},
@@ -317,6 +372,7 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
         {"sag_mm", 1e3 * (height_rest - height_settled)},
         {"sag_percent", 100.0 * (height_rest - height_settled) / height_rest},
         {"stability", stability(e.truth->stability)}}},
+      {"camera", camera_info},
       {"feature_distance_mm", 1e3 * (manip_point - feature_point).norm()},
       {"initial_error_mm", 1e3 * s.initial_error.norm()}};
   return e;

@@ -95,6 +95,7 @@ struct Experiment {
   std::unique_ptr<MsmModel> coarse, truth;
   std::unique_ptr<sim::SimWorld> world;
   CoarseSetup setup;
+  std::unique_ptr<TetMesh> camera_truth_mesh;  // the mesh the virtual camera draws (stable address)
   nlohmann::json info;  // what was built: node counts, stability, truth dt, sag, ...
 };
 

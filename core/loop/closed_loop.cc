@@ -142,7 +142,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
     timer.Start();
     Observation obs = backend.Sense();
     timer.Lap("sense");
-    for (const auto& [name, ms] : backend.StageTimes()) timer.Add("backend_" + name, ms);
+    for (const auto& [name, ms] : backend.StageTimes()) timer.Add(name, ms);  // truth, render, perception
     rec.sensing_valid = obs.valid;
     if (!obs.valid) rec.sensing_note = obs.invalid_reason;
     rec.true_error = obs.truth_feature - coarse.desired;

@@ -1,0 +1,56 @@
+#include "core/loop/camera_sensing.h"
+
+namespace softservo {
+
+CameraSensing::CameraSensing(const CameraIntrinsics& intrinsics, const Eigen::Isometry3d& X_bc_est,
+                             PerceptionConfig config, double stick_radius)
+    : perception_(intrinsics, config), X_bc_est_(X_bc_est), stick_radius_(stick_radius) {}
+
+Observation CameraSensing::Observe(const RgbdFrame& frame, const Eigen::Vector3d& tool_tip_b,
+                                   const Eigen::Vector3d& stick_direction_b, const PerceptionClock& clock) {
+  Observation obs;
+  // a frame seen before carries no new information: never act on it
+  if (frame.index >= 0 && frame.index == last_index_) {
+    obs.invalid_reason = "stale frame (index " + std::to_string(frame.index) + " repeated)";
+    return obs;
+  }
+  last_index_ = frame.index;
+  // the stick in the camera frame, through the calibrated pose
+  StickHint stick;
+  if (tool_tip_b.allFinite() && stick_direction_b.norm() > 0) {
+    const Eigen::Isometry3d X_cb = X_bc_est_.inverse();
+    stick.valid = true;
+    stick.tip_cam = X_cb * tool_tip_b;
+    stick.direction_cam = (X_cb.linear() * stick_direction_b).normalized();
+    stick.radius = stick_radius_;
+  }
+  last_ = perception_.Process(frame, stick, clock);
+  if (!last_.valid) {
+    obs.invalid_reason = last_.reason.empty() ? "perception failed" : last_.reason;
+    return obs;
+  }
+  obs.valid = true;
+  obs.feature = X_bc_est_ * last_.marker_cam;
+  obs.cloud = X_bc_est_ * last_.object_cam;  // (3 x n), applied column-wise
+  return obs;
+}
+
+std::function<bool(const Eigen::Matrix3Xd&, Observation&, std::string*)> MakeCameraCorrection(
+    TetMesh mesh, const Eigen::Isometry3d& X_bc_est, const CameraIntrinsics& intrinsics,
+    const CorrectionParams& params) {
+  auto workspace = std::make_shared<CorrectionWorkspace>();
+  auto shared_mesh = std::make_shared<const TetMesh>(std::move(mesh));
+  return [shared_mesh, X_bc_est, intrinsics, params, workspace](const Eigen::Matrix3Xd& x, Observation& obs,
+                                                               std::string* why) {
+    CorrectionTargets t = ComputeCorrectionTargets(*shared_mesh, x, obs.cloud, X_bc_est, intrinsics, params, *workspace);
+    if (!t.ok) {
+      if (why) *why = t.reason;
+      return false;
+    }
+    obs.observed_nodes = std::move(t.nodes);
+    obs.targets = std::move(t.targets);
+    return true;
+  };
+}
+
+}  // namespace softservo
