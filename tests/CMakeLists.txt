@@ -23,3 +23,21 @@ add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_test.s
 set_tests_properties(cli_test PROPERTIES LABELS "unit" TIMEOUT 300)
 add_test(NAME outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(outcome_test PROPERTIES LABELS "regression" TIMEOUT 900)
+
+# core/correction; PCL only here, to compare the ICP with pcl::IterativeClosestPoint.
+# PCL's CMake config pulls in VTK (through pcl_2d), whose MPI target needs the C
+# language; this test needs only four PCL libraries, found directly.
+# Label gmsh: the convergence test meshes the half ellipsoid with Gmsh.
+find_path(PCL_REGISTRATION_INCLUDE_DIR pcl/registration/icp.h PATH_SUFFIXES pcl-1.13 pcl-1.12 pcl-1.11 pcl-1.10)
+find_library(PCL_COMMON_LIB pcl_common)
+find_library(PCL_REGISTRATION_LIB pcl_registration)
+find_library(PCL_KDTREE_LIB pcl_kdtree)
+find_library(PCL_SEARCH_LIB pcl_search)
+if(NOT PCL_REGISTRATION_INCLUDE_DIR OR NOT PCL_COMMON_LIB OR NOT PCL_REGISTRATION_LIB)
+  message(FATAL_ERROR "PCL not found (pcl/registration/icp.h: ${PCL_REGISTRATION_INCLUDE_DIR}, "
+                      "pcl_registration: ${PCL_REGISTRATION_LIB}). On Debian install libpcl-dev.")
+endif()
+softservo_test(correction_test SOURCES core/correction_test.cc
+               LIBS softservo::correction softservo::loop softservo::model softservo::io
+                    ${PCL_REGISTRATION_LIB} ${PCL_SEARCH_LIB} ${PCL_KDTREE_LIB} ${PCL_COMMON_LIB} LABEL gmsh)
+target_include_directories(correction_test SYSTEM PRIVATE ${PCL_REGISTRATION_INCLUDE_DIR})

@@ -195,7 +195,8 @@ struct CorrectionWorkspace::Impl {
   Eigen::Matrix3Xd x_cam;       // [m] node positions in the camera frame (3 x num_nodes)
   Eigen::Matrix3Xd normal;      // area-weighted vertex normals, world (3 x num_nodes)
   Eigen::Matrix2Xd uv;          // reduced-image coordinates (2 x num_nodes)
-  std::vector<float> zbuf;      // [m] (W x H), +inf = empty
+  std::vector<double> zbuf;     // [m] depth at the pixel centres (W x H), +inf = empty
+  std::vector<int32_t> winner;  // boundary triangle nearest at each pixel centre (W x H), -1 = empty
   std::vector<int32_t> visible;
   // ICP and correspondences
   PointTree cloud_tree, model_tree;
@@ -241,9 +242,13 @@ void ComputeVisibility(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eig
   }
 
   // z-buffer of the boundary triangles: 1/z is affine in the image for a planar
-  // triangle, so it is interpolated with the screen-space barycentric weights
-  ws.zbuf.assign(static_cast<size_t>(W) * H, std::numeric_limits<float>::infinity());
-  for (const auto& tri : mesh.boundary_triangles) {
+  // triangle, so it is interpolated with the screen-space barycentric weights; each
+  // pixel keeps its nearest depth and the triangle that gave it
+  ws.zbuf.assign(static_cast<size_t>(W) * H, std::numeric_limits<double>::infinity());
+  ws.winner.assign(static_cast<size_t>(W) * H, -1);
+  const int num_tris = static_cast<int>(mesh.boundary_triangles.size());
+  for (int t = 0; t < num_tris; ++t) {
+    const auto& tri = mesh.boundary_triangles[t];
     const int a = tri[0], b = tri[1], c = tri[2];
     const double za = ws.x_cam(2, a), zb = ws.x_cam(2, b), zc = ws.x_cam(2, c);
     if (!(za > K.z_near && zb > K.z_near && zc > K.z_near)) continue;  // no clipping: skipped
@@ -265,8 +270,8 @@ void ComputeVisibility(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eig
         const double wc = 1.0 - wa - wb;
         if (wa < -1e-9 || wb < -1e-9 || wc < -1e-9) continue;
         const double z = 1.0 / (wa * iza + wb * izb + wc * izc);
-        float& cell = ws.zbuf[static_cast<size_t>(v) * W + u];
-        cell = std::min(cell, static_cast<float>(z));
+        const size_t cell = static_cast<size_t>(v) * W + u;
+        if (z < ws.zbuf[cell]) ws.zbuf[cell] = z, ws.winner[cell] = t;  // ties: lower index kept
       }
     }
   }
@@ -282,14 +287,44 @@ void ComputeVisibility(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eig
   }
   const Eigen::Vector3d camera_centre = T_world_cam.translation();
 
-  // the visibility test of every boundary node
+  // The depth test of a node. Comparing its depth with the z-buffer at the nearest
+  // pixel centre is off by (offset to the centre) x (surface slope), up to ~0.7 pixel
+  // x tan(slope), and a node just inside an occluding edge can round to an empty pixel.
+  // Instead, the node's own ray r (camera centre -> node, scaled to depth 1) is
+  // intersected with the plane of the triangle that won each of the (up to) 4 pixel
+  // centres around its projection: with n the plane normal and q a corner (camera
+  // frame), the ray meets the plane at depth z_t = (n . q) / (n . r). The node is hidden
+  // if some 0 < z_t < z_node - depth_tolerance. On the node's own smooth surface the
+  // neighbouring planes pass within the curvature gap (~ pixel^2 / 2R) of the node; a
+  // nearer part of the model in front of the node is seen at one of the 4 centres. A
+  // plane crossed outside its triangle can hide a node within about one reduced pixel
+  // of an occluding edge (conservative).
   ws.visible.clear();
   for (const int32_t i : mesh.boundary_nodes) {
     const double z = ws.x_cam(2, i);
     if (!(z > K.z_near && z < K.z_far)) continue;
-    const int u = static_cast<int>(std::lround(ws.uv(0, i))), v = static_cast<int>(std::lround(ws.uv(1, i)));
-    if (u < 0 || u >= W || v < 0 || v >= H) continue;
-    if (z > static_cast<double>(ws.zbuf[static_cast<size_t>(v) * W + u]) + depth_tolerance) continue;
+    const double uf = ws.uv(0, i), vf = ws.uv(1, i);
+    if (!(uf >= -0.5 && uf < W - 0.5 && vf >= -0.5 && vf < H - 0.5)) continue;
+    const Eigen::Vector3d ray = ws.x_cam.col(i) / z;
+    const int ub = static_cast<int>(std::floor(uf)), vb = static_cast<int>(std::floor(vf));
+    bool hidden = false;
+    for (int dv = 0; dv < 2 && !hidden; ++dv) {
+      for (int du = 0; du < 2 && !hidden; ++du) {
+        const int u = ub + du, v = vb + dv;
+        if (u < 0 || u >= W || v < 0 || v >= H) continue;
+        const int t = ws.winner[static_cast<size_t>(v) * W + u];
+        if (t < 0) continue;
+        const auto& tri = mesh.boundary_triangles[t];
+        if (tri[0] == i || tri[1] == i || tri[2] == i) continue;  // the node's own triangle
+        const Eigen::Vector3d qa = ws.x_cam.col(tri[0]);
+        const Eigen::Vector3d nt = (ws.x_cam.col(tri[1]) - qa).cross(ws.x_cam.col(tri[2]) - qa);
+        const double denom = nt.dot(ray);
+        if (std::abs(denom) <= 1e-15 * nt.norm()) continue;  // ray parallel to the plane
+        const double z_t = nt.dot(qa) / denom;
+        hidden = z_t > 0 && z_t < z - depth_tolerance;
+      }
+    }
+    if (hidden) continue;
     if (test_normal) {
       const Eigen::Vector3d to_camera = camera_centre - x.col(i);
       const Eigen::Vector3d nrm = ws.normal.col(i);

@@ -45,17 +45,22 @@ namespace softservo {
 // The model's boundary triangles are rasterised into a depth buffer of
 // (K.width / downsample) x (K.height / downsample) pixels (downsample = 4: 160 x 120
 // for the D435's 640 x 480), with the intrinsics scaled to that grid; 1/z is
-// interpolated linearly in the image (exact for planar triangles); triangles with a
-// corner closer than K.z_near are skipped. A boundary node is visible if
+// interpolated linearly in the image (exact for planar triangles); each pixel keeps the
+// nearest triangle; triangles with a corner closer than K.z_near are skipped (no
+// clipping). A boundary node is visible if
 //   * it is in front of the camera (K.z_near < z < K.z_far),
 //   * it projects inside the (reduced) image,
-//   * its depth is within `depth_tolerance` [m] of the z-buffer at its pixel
-//     (z <= zbuf + depth_tolerance: nothing else of the model lies in front of it), and
+//   * nothing of the model lies in front of it: its own ray meets the plane of none of
+//     the triangles nearest at the 4 pixel centres around its projection more than
+//     `depth_tolerance` [m] before the node (the exact depth along the node's ray, so
+//     the test does not depend on where the node falls inside its pixel; see the .cc),
 //   * its area-weighted vertex normal n faces the camera: n . (c - x) / |c - x| >
 //     min_facing_cos (c = camera centre); min_facing_cos <= -1 disables this test.
-// depth_tolerance must cover the depth change across half a reduced pixel on the
-// steepest surface that should count as visible (at 0.5 m a 160 x 120 pixel is ~3.3 mm
-// wide: ~3 mm at 60 deg slope) and stay below the thickness of occluding parts.
+// depth_tolerance covers the curvature gap between neighbouring triangles' planes and
+// the surface (well under 1 mm for this object at 160 x 120) and must stay below the
+// thickness of occluding parts; 2-5 mm is a good range. The reduced resolution sets how
+// close to an occluding edge a node can be and still be found visible (~1 pixel:
+// ~3.3 mm at 0.5 m for 160 x 120).
 // Throws std::invalid_argument if x does not have mesh.num_nodes() columns, downsample
 // < 1, or the reduced image is empty.
 std::vector<int32_t> VisibleSurfaceNodes(const TetMesh& mesh, const Eigen::Matrix3Xd& x,
@@ -96,6 +101,11 @@ struct IcpResult {
 // distance (IcpParams), then T = Umeyama(source pairs -> target pairs) without scaling
 // (computed from the original source points, so nothing accumulates). Non-finite
 // target points are ignored. Throws std::invalid_argument for empty inputs.
+// Accuracy: point-to-point ICP onto a sampled surface stalls within about one target
+// spacing along directions in which the surface nearly slides over itself (every source
+// point pairs with the neighbour of its true partner: a fixed point). With the model's
+// nodes (~3-4 mm apart) onto a camera cloud (~1.5-2.5 mm) expect ~1 mm; that is enough
+// here, where T only chooses the correspondences (see ComputeCorrectionTargets).
 IcpResult RigidIcp(const Eigen::Matrix3Xd& source, const Eigen::Matrix3Xd& target,
                    const IcpParams& params = {});
 

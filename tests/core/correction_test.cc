@@ -1,0 +1,626 @@
+// Tests of core/correction: visibility from the camera, rigid ICP (against a known
+// transform and against pcl::IterativeClosestPoint), the two-way correspondences, and
+// the correction of an offset, undeformed coarse MSM onto a pressed truth through its
+// camera-visible surface (issue 4).
+#include "core/correction/correction.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
+#include <pcl/registration/icp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <numbers>
+#include <random>
+#include <set>
+
+#include "core/loop/closed_loop.h"
+#include "core/model/msm.h"
+#include "core/model/propagation.h"
+#include "tools/io/gmsh_io.h"
+
+namespace softservo {
+namespace {
+
+using ::testing::HasSubstr;
+constexpr double kDeg = std::numbers::pi / 180;
+
+// ---------------------------------------------------------------------------------------
+// helpers
+// ---------------------------------------------------------------------------------------
+
+// A solid made of axis-aligned cubes of side h on an nx x ny x nz grid (cube (i, j, k)
+// spans origin + h [i, i+1] x [j, j+1] x [k, k+1]) where `keep(i, j, k)`; each cube is
+// split into the 6 Kuhn tets along its main diagonal (conforming across cubes).
+template <class Keep>
+TetMesh CubeSolid(int nx, int ny, int nz, double h, const Eigen::Vector3d& origin, Keep keep) {
+  std::map<std::array<int, 3>, int32_t> index;
+  std::vector<Eigen::Vector3d> nodes;
+  auto node = [&](int i, int j, int k) {
+    auto [it, inserted] = index.try_emplace({i, j, k}, static_cast<int32_t>(nodes.size()));
+    if (inserted) nodes.push_back(origin + h * Eigen::Vector3d(i, j, k));
+    return it->second;
+  };
+  std::vector<std::array<int32_t, 4>> tets;
+  const int perms[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
+  for (int k = 0; k < nz; ++k)
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i) {
+        if (!keep(i, j, k)) continue;
+        for (const auto& p : perms) {
+          std::array<int, 3> c{i, j, k};
+          std::array<int32_t, 4> tet;
+          tet[0] = node(c[0], c[1], c[2]);
+          for (int s = 0; s < 3; ++s) {
+            ++c[p[s]];
+            tet[s + 1] = node(c[0], c[1], c[2]);
+          }
+          tets.push_back(tet);
+        }
+      }
+  Eigen::Matrix3Xd x(3, static_cast<Eigen::Index>(nodes.size()));
+  for (size_t n = 0; n < nodes.size(); ++n) x.col(static_cast<Eigen::Index>(n)) = nodes[n];
+  return BuildTetMesh(std::move(x), std::move(tets));
+}
+
+// Camera at `eye` looking at `target` (OpenCV axes: z forward, x right, y down);
+// `up` is a world direction that appears up in the image.
+Eigen::Isometry3d LookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, const Eigen::Vector3d& up) {
+  const Eigen::Vector3d z = (target - eye).normalized();
+  const Eigen::Vector3d x = z.cross(up).normalized();
+  const Eigen::Vector3d y = z.cross(x);
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear().col(0) = x, T.linear().col(1) = y, T.linear().col(2) = z;
+  T.translation() = eye;
+  return T;
+}
+
+Eigen::Isometry3d TopDownCamera(double height) {
+  return LookAt(Eigen::Vector3d(0, 0, height), Eigen::Vector3d::Zero(), Eigen::Vector3d::UnitY());
+}
+
+// Does the segment p -> q cross the open box (lo, hi)? (slab method)
+bool SegmentHitsBox(const Eigen::Vector3d& p, const Eigen::Vector3d& q, const Eigen::Vector3d& lo,
+                    const Eigen::Vector3d& hi) {
+  double t0 = 0, t1 = 1;
+  const Eigen::Vector3d d = q - p;
+  for (int a = 0; a < 3; ++a) {
+    if (std::abs(d[a]) < 1e-15) {
+      if (p[a] <= lo[a] || p[a] >= hi[a]) return false;
+      continue;
+    }
+    double ta = (lo[a] - p[a]) / d[a], tb = (hi[a] - p[a]) / d[a];
+    if (ta > tb) std::swap(ta, tb);
+    t0 = std::max(t0, ta), t1 = std::min(t1, tb);
+    if (t0 >= t1) return false;
+  }
+  return true;
+}
+
+// Independent reference for the camera: ray-casts the boundary triangles at every
+// `stride`-th full-resolution pixel (Moeller-Trumbore, nearest hit). Returns the hit
+// points in the world frame, optionally the triangles hit.
+Eigen::Matrix3Xd RayCast(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eigen::Isometry3d& T_world_cam,
+                         const CameraIntrinsics& K, int stride, std::set<int>* hit_triangles = nullptr) {
+  const Eigen::Isometry3d T_cam_world = T_world_cam.inverse();
+  const Eigen::Matrix3Xd xc = T_cam_world * x;
+  const int W = K.width, H = K.height;
+  std::vector<double> best(static_cast<size_t>(W) * H, std::numeric_limits<double>::infinity());
+  std::vector<int> best_tri(best.size(), -1);
+  for (int t = 0; t < static_cast<int>(mesh.boundary_triangles.size()); ++t) {
+    const auto& tri = mesh.boundary_triangles[t];
+    const Eigen::Vector3d a = xc.col(tri[0]), b = xc.col(tri[1]), c = xc.col(tri[2]);
+    if (a.z() <= K.z_near || b.z() <= K.z_near || c.z() <= K.z_near) continue;
+    double umin = 1e9, umax = -1e9, vmin = 1e9, vmax = -1e9;
+    for (const Eigen::Vector3d* p : {&a, &b, &c}) {
+      const Eigen::Vector2d uv = K.Project(*p);
+      umin = std::min(umin, uv.x()), umax = std::max(umax, uv.x());
+      vmin = std::min(vmin, uv.y()), vmax = std::max(vmax, uv.y());
+    }
+    const Eigen::Vector3d e1 = b - a, e2 = c - a;
+    for (int v = std::max(0, static_cast<int>(std::ceil(vmin))); v <= std::min(H - 1, static_cast<int>(vmax)); ++v) {
+      if (v % stride) continue;
+      for (int u = std::max(0, static_cast<int>(std::ceil(umin))); u <= std::min(W - 1, static_cast<int>(umax)); ++u) {
+        if (u % stride) continue;
+        const Eigen::Vector3d dir = K.Unproject(u, v, 1.0);  // ray point at depth 1
+        const Eigen::Vector3d pv = dir.cross(e2);
+        const double det = e1.dot(pv);
+        if (std::abs(det) < 1e-18) continue;
+        const Eigen::Vector3d tv = -a;
+        const double bu = tv.dot(pv) / det;
+        if (bu < 0 || bu > 1) continue;
+        const Eigen::Vector3d qv = tv.cross(e1);
+        const double bv = dir.dot(qv) / det;
+        if (bv < 0 || bu + bv > 1) continue;
+        const double depth = e2.dot(qv) / det;  // ray parameter = depth (dir has z = 1)
+        const size_t cell = static_cast<size_t>(v) * W + u;
+        if (depth > K.z_near && depth < best[cell]) best[cell] = depth, best_tri[cell] = t;
+      }
+    }
+  }
+  std::vector<Eigen::Vector3d> pts;
+  for (int v = 0; v < H; ++v)
+    for (int u = 0; u < W; ++u) {
+      const size_t cell = static_cast<size_t>(v) * W + u;
+      if (best_tri[cell] < 0) continue;
+      pts.push_back(T_world_cam * K.Unproject(u, v, best[cell]));
+      if (hit_triangles) hit_triangles->insert(best_tri[cell]);
+    }
+  Eigen::Matrix3Xd out(3, static_cast<Eigen::Index>(pts.size()));
+  for (size_t k = 0; k < pts.size(); ++k) out.col(static_cast<Eigen::Index>(k)) = pts[k];
+  return out;
+}
+
+// Closest point on triangle abc to p (Ericson, Real-Time Collision Detection 5.1.5).
+Eigen::Vector3d ClosestPointOnTriangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                                       const Eigen::Vector3d& c) {
+  const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return a;
+  const Eigen::Vector3d bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return b;
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + d1 / (d1 - d3) * ab;
+  const Eigen::Vector3d cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return c;
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + d2 / (d2 - d6) * ac;
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) return b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b);
+  const double denom = 1 / (va + vb + vc);
+  return a + ab * (vb * denom) + ac * (vc * denom);
+}
+
+// RMS over `nodes` of the distance from x_model to the triangles `tris` of the truth.
+double RmsToSurface(const Eigen::Matrix3Xd& x_model, const std::vector<int32_t>& nodes, const TetMesh& truth_mesh,
+                    const Eigen::Matrix3Xd& x_truth, const std::set<int>& tris) {
+  double sum2 = 0;
+  for (const int32_t i : nodes) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const int t : tris) {
+      const auto& tri = truth_mesh.boundary_triangles[t];
+      const Eigen::Vector3d q =
+          ClosestPointOnTriangle(x_model.col(i), x_truth.col(tri[0]), x_truth.col(tri[1]), x_truth.col(tri[2]));
+      best = std::min(best, (q - x_model.col(i)).squaredNorm());
+    }
+    sum2 += best;
+  }
+  return std::sqrt(sum2 / nodes.size());
+}
+
+double AngleBetween(const Eigen::Isometry3d& A, const Eigen::Isometry3d& B) {
+  return Eigen::AngleAxisd(A.linear().transpose() * B.linear()).angle();
+}
+
+// An egg-crate surface z = f(x, y) on an s-spaced grid over |x| < 0.08, |y| < 0.05 [m]
+// (bumps of 8 mm, wavelengths 60 and 50 mm, on a saddle): no direction in which it
+// slides over itself, so ICP is well posed. (A dome is a poor test: rotating a sphere
+// about its centre slides it over itself, and point-to-point ICP stalls along such
+// directions.)
+Eigen::Matrix3Xd EggCrate(double s, double offset = 0) {
+  std::vector<Eigen::Vector3d> pts;
+  const double two_pi = 2 * std::numbers::pi;
+  const int nx = static_cast<int>(std::floor((0.16 - offset) / s + 1e-9));
+  const int ny = static_cast<int>(std::floor((0.10 - offset) / s + 1e-9));
+  for (int j = 0; j <= ny; ++j)
+    for (int i = 0; i <= nx; ++i) {
+      const double x = -0.08 + offset + i * s, y = -0.05 + offset + j * s;
+      pts.emplace_back(x, y, 0.03 + 0.008 * std::sin(two_pi * x / 0.06 + 1) * std::cos(two_pi * y / 0.05 + 0.5) +
+                                 0.5 * x * x - 0.8 * y * y);
+    }
+  Eigen::Matrix3Xd out(3, static_cast<Eigen::Index>(pts.size()));
+  for (size_t k = 0; k < pts.size(); ++k) out.col(static_cast<Eigen::Index>(k)) = pts[k];
+  return out;
+}
+
+Eigen::Isometry3d KnownMotion() {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = Eigen::AngleAxisd(3 * kDeg, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  T.translation() = Eigen::Vector3d(0.004, -0.003, 0.002);
+  return T;
+}
+
+// ---------------------------------------------------------------------------------------
+// (i) visibility
+// ---------------------------------------------------------------------------------------
+
+// 100 x 80 x 40 mm box on the table, camera 0.5 m above its centre looking down: the
+// top face is seen, the vertical sides are not (perspective from above the centre shows
+// none of them), nor the bottom on the table. Exact, with and without the normal test,
+// at 160 x 120 and at full resolution.
+TEST(Visibility, BoxFromAboveSeesExactlyTheTopFace) {
+  const TetMesh box = CubeSolid(10, 8, 4, 0.01, Eigen::Vector3d(-0.05, -0.04, 0), [](int, int, int) { return true; });
+  const CameraIntrinsics K;
+  std::vector<int32_t> top, bottom;
+  for (int32_t i : box.boundary_nodes) {
+    if (box.nodes(2, i) > 0.04 - 1e-9) top.push_back(i);
+    if (box.nodes(2, i) < 1e-9) bottom.push_back(i);
+  }
+  ASSERT_EQ(top.size(), 11u * 9u);
+  for (const int downsample : {4, 1})
+    for (const double min_cos : {0.0, -2.0}) {
+      const auto visible = VisibleSurfaceNodes(box, box.nodes, TopDownCamera(0.5), K, 0.004, downsample, min_cos);
+      EXPECT_EQ(visible, top) << "downsample " << downsample << ", min_facing_cos " << min_cos;
+    }
+}
+
+// An L-shaped solid (base 150 x 60 x 10 mm, tower 30 x 60 x 50 mm at its -x end) seen
+// obliquely from the -x side: the base's top face just behind the tower faces the
+// camera but is hidden by the tower (self-occlusion through the z-buffer, not the
+// normal test). Reference: the segment node -> camera against the tower box, shrunk by
+// a margin for "surely hidden" and grown by it for "surely visible". Only the interior
+// of the base's top face is checked: at the solid's sharp edges the vertex normal mixes
+// the two faces (a limitation of the normal test, irrelevant on a smooth object).
+TEST(Visibility, TowerHidesThePartOfTheBaseBehindIt) {
+  const double h = 0.01;
+  const TetMesh solid = CubeSolid(15, 6, 5, h, Eigen::Vector3d(-0.06, -0.03, 0),
+                                  [](int i, int, int k) { return k == 0 || i < 3; });
+  const Eigen::Vector3d tower_lo(-0.06, -0.03, 0), tower_hi(-0.03, 0.03, 0.05);
+  const Eigen::Vector3d eye(-0.35, 0.0, 0.25);
+  const Eigen::Isometry3d T_world_cam = LookAt(eye, Eigen::Vector3d(0, 0, 0), Eigen::Vector3d::UnitZ());
+  const CameraIntrinsics K;
+  for (const double min_cos : {0.0, -2.0}) {
+    const auto visible = VisibleSurfaceNodes(solid, solid.nodes, T_world_cam, K, 0.003, 4, min_cos);
+    const std::set<int32_t> vis(visible.begin(), visible.end());
+    const double margin = 0.004;
+    const Eigen::Vector3d m = Eigen::Vector3d::Constant(margin);
+    int sure_hidden = 0, sure_visible = 0;
+    for (int32_t i : solid.boundary_nodes) {
+      const Eigen::Vector3d p = solid.nodes.col(i);
+      // the interior of the base's exposed top face
+      if (std::abs(p.z() - h) > 1e-9 || p.x() < -0.03 + 1e-9 || p.x() > 0.09 - 1e-9 || std::abs(p.y()) > 0.03 - 1e-9)
+        continue;
+      if (SegmentHitsBox(p, eye, tower_lo + m, tower_hi - m)) {
+        ++sure_hidden;
+        EXPECT_FALSE(vis.count(i)) << "node " << i << " at " << p.transpose() << " is behind the tower";
+      } else if (!SegmentHitsBox(p, eye, tower_lo - m, tower_hi + m)) {
+        ++sure_visible;
+        EXPECT_TRUE(vis.count(i)) << "node " << i << " at " << p.transpose() << " is in plain view";
+      }
+    }
+    EXPECT_GE(sure_hidden, 20) << "the scene must actually hide part of the base";
+    EXPECT_GE(sure_visible, 15);
+    // the tower's top (but its back edge, see above) is seen; its back face (+x, above
+    // the base) and the bottom are not
+    for (int32_t i : solid.boundary_nodes) {
+      const Eigen::Vector3d p = solid.nodes.col(i);
+      if (p.z() > 0.05 - 1e-9 && p.x() < -0.03 - 1e-9) {
+        EXPECT_TRUE(vis.count(i)) << "tower top node " << i;
+      }
+      if (p.z() < 1e-9 && p.x() > -0.06 + 1e-9) {  // (the front face's bottom edge is seen)
+        EXPECT_FALSE(vis.count(i)) << "bottom node " << i;
+      }
+      if (std::abs(p.x() + 0.03) < 1e-9 && p.z() > h + 1e-9 && p.z() < 0.05 - 1e-9) {
+        EXPECT_FALSE(vis.count(i)) << "tower back node " << i;
+      }
+    }
+  }
+}
+
+TEST(Visibility, NothingBehindOrOutsideTheCamera) {
+  const TetMesh box = CubeSolid(3, 3, 3, 0.01, Eigen::Vector3d(-0.015, -0.015, 0), [](int, int, int) { return true; });
+  const CameraIntrinsics K;
+  // looking up from below the table, away from the box
+  const Eigen::Isometry3d away = LookAt(Eigen::Vector3d(0, 0, 0.5), Eigen::Vector3d(0, 0, 1), Eigen::Vector3d::UnitY());
+  EXPECT_TRUE(VisibleSurfaceNodes(box, box.nodes, away, K, 0.004, 4).empty());
+  // looking down, but 1 m to the side: out of the image
+  const Eigen::Isometry3d aside = LookAt(Eigen::Vector3d(1, 0, 0.5), Eigen::Vector3d(1, 0, 0), Eigen::Vector3d::UnitY());
+  EXPECT_TRUE(VisibleSurfaceNodes(box, box.nodes, aside, K, 0.004, 4).empty());
+}
+
+TEST(Visibility, RejectsBadArguments) {
+  const TetMesh box = CubeSolid(2, 2, 2, 0.01, Eigen::Vector3d::Zero(), [](int, int, int) { return true; });
+  const CameraIntrinsics K;
+  try {
+    VisibleSurfaceNodes(box, Eigen::Matrix3Xd::Zero(3, 5), TopDownCamera(0.5), K, 0.004, 4);
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("x has 5 columns, the mesh has 27 nodes"));
+  }
+  try {
+    VisibleSurfaceNodes(box, box.nodes, TopDownCamera(0.5), K, 0.004, 0);
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("downsample must be >= 1, got 0"));
+  }
+}
+
+// ---------------------------------------------------------------------------------------
+// (ii) rigid ICP
+// ---------------------------------------------------------------------------------------
+
+// Noise-free: the target is the moved surface on an 8x denser grid that contains the
+// source's points (so the exact answer has zero residual). With a target only 1-2x
+// denser than the source, point-to-point ICP (PCL's too) stalls one target spacing
+// short of the answer (a fixed point where every source point pairs with the
+// neighbour of its true partner: 1 mm off at 4 / 1 mm, 0.5 mm at 4 / 0.5 mm).
+TEST(RigidIcp, RecoversAKnownRigidMotion) {
+  const Eigen::Matrix3Xd source = EggCrate(0.008);
+  const Eigen::Isometry3d T_true = KnownMotion();
+  const Eigen::Matrix3Xd target = T_true * EggCrate(0.001);
+  IcpParams p;
+  p.max_iterations = 100;
+  const IcpResult r = RigidIcp(source, target, p);
+  EXPECT_TRUE(r.converged) << r.reason;
+  EXPECT_LT(AngleBetween(r.T, T_true), 0.1 * kDeg);
+  EXPECT_LT((r.T.translation() - T_true.translation()).norm(), 1e-4);
+  // on this data the exact solution has zero residual: much tighter in fact
+  EXPECT_LT(AngleBetween(r.T, T_true), 1e-6);
+  EXPECT_LT((r.T.translation() - T_true.translation()).norm(), 1e-8);
+  EXPECT_LT(r.rms, 1e-8);
+  EXPECT_EQ(r.num_correspondences, source.cols());
+}
+
+// Against PCL on the same data: the target a different (offset) sampling with seeded
+// noise, same distance rejection, both run to tight convergence.
+TEST(RigidIcp, AgreesWithPclIterativeClosestPoint) {
+  const Eigen::Matrix3Xd source = EggCrate(0.004);
+  Eigen::Matrix3Xd target = KnownMotion() * EggCrate(0.002, 0.001);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, 0.0005);
+  for (Eigen::Index j = 0; j < target.cols(); ++j)
+    for (int a = 0; a < 3; ++a) target(a, j) += noise(rng);
+
+  IcpParams p;
+  p.max_iterations = 200;
+  p.max_correspondence_distance = 0.01;
+  p.median_factor = 0;  // PCL's default ICP rejects by distance only
+  p.translation_tolerance = 1e-10;
+  p.rotation_tolerance = 1e-10;
+  const IcpResult mine = RigidIcp(source, target, p);
+  ASSERT_TRUE(mine.converged) << mine.reason;
+
+  auto to_pcl = [](const Eigen::Matrix3Xd& m) {
+    auto c = std::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
+    for (Eigen::Index j = 0; j < m.cols(); ++j)
+      c->push_back(pcl::PointXYZ(static_cast<float>(m(0, j)), static_cast<float>(m(1, j)), static_cast<float>(m(2, j))));
+    return c;
+  };
+  pcl::IterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ, double> icp;
+  icp.setInputSource(to_pcl(source));
+  icp.setInputTarget(to_pcl(target));
+  icp.setMaxCorrespondenceDistance(0.01);
+  icp.setMaximumIterations(200);
+  icp.setTransformationEpsilon(1e-20);
+  icp.setTransformationRotationEpsilon(1 - 1e-15);
+  icp.setEuclideanFitnessEpsilon(1e-20);
+  pcl::PointCloud<pcl::PointXYZ> aligned;
+  icp.align(aligned);
+  ASSERT_TRUE(icp.hasConverged());
+  Eigen::Isometry3d T_pcl(icp.getFinalTransformation());
+
+  EXPECT_LT(AngleBetween(mine.T, T_pcl), 0.01 * kDeg) << "PCL:\n" << T_pcl.matrix() << "\nmine:\n" << mine.T.matrix();
+  EXPECT_LT((mine.T.translation() - T_pcl.translation()).norm(), 1e-5);
+  // and both near the truth: point-to-point ICP onto a surface sampled every 2 mm stops
+  // within about one spacing along the dome's near-sliding directions (nearest points
+  // lock), whatever the implementation
+  EXPECT_LT(AngleBetween(mine.T, KnownMotion()), 0.1 * kDeg);
+  EXPECT_LT((mine.T.translation() - KnownMotion().translation()).norm(), 2e-3);
+}
+
+TEST(RigidIcp, FailsCleanlyWithoutCorrespondences) {
+  const Eigen::Matrix3Xd source = EggCrate(0.01);
+  Eigen::Matrix3Xd target = source;
+  target.row(2).array() += 1.0;  // 1 m away, beyond the 2 cm rejection distance
+  const IcpResult r = RigidIcp(source, target);
+  EXPECT_FALSE(r.converged);
+  EXPECT_EQ(r.iterations, 0);
+  EXPECT_THAT(r.reason, HasSubstr("0 correspondences within the rejection distance at iteration 1"));
+  EXPECT_THROW(RigidIcp(Eigen::Matrix3Xd(3, 0), target), std::invalid_argument);
+}
+
+// ---------------------------------------------------------------------------------------
+// two-way correspondences
+// ---------------------------------------------------------------------------------------
+
+// Two nodes on the x axis, four cloud points: worked by hand.
+//   a_0 = 0.1, a_1 = 0.9 (nearest cloud points);
+//   points 0.1, 0.2 choose node 0; 0.9 chooses node 1; 5.0 chooses node 1 at distance 4
+//   > max 1 (rejected): b_0 = 0.15, b_1 = 0.9;
+//   w = 0.5: p_0 = 0.125, p_1 = 0.9; w = 0: a; w = 1: b.
+// A third node at x = 10 has its nearest point 5 away: no target.
+TEST(TwoWayCorrespondences, TradeOffBetweenModelToCloudAndCloudToModel) {
+  Eigen::Matrix3Xd model = Eigen::Matrix3Xd::Zero(3, 3), cloud = Eigen::Matrix3Xd::Zero(3, 5);
+  model(0, 1) = 1.0, model(0, 2) = 10.0;
+  cloud(0, 0) = 0.1, cloud(0, 1) = 0.2, cloud(0, 2) = 0.9, cloud(0, 3) = 5.0;
+  cloud.col(4).setConstant(std::numeric_limits<double>::quiet_NaN());  // ignored
+  std::vector<int32_t> kept;
+  Eigen::Matrix3Xd p;
+  const double expected[3][2] = {{0.1, 0.9}, {0.125, 0.9}, {0.15, 0.9}};
+  const double weights[3] = {0.0, 0.5, 1.0};
+  for (int c = 0; c < 3; ++c) {
+    TwoWayCorrespondences(model, cloud, 1.0, weights[c], kept, p);
+    ASSERT_EQ(kept, (std::vector<int32_t>{0, 1})) << "w = " << weights[c];
+    EXPECT_NEAR(p(0, 0), expected[c][0], 1e-15);
+    EXPECT_NEAR(p(0, 1), expected[c][1], 1e-15);
+    EXPECT_EQ(p.row(1).norm() + p.row(2).norm(), 0.0);
+  }
+  EXPECT_THROW(TwoWayCorrespondences(model, cloud, 1.0, 1.5, kept, p), std::invalid_argument);
+}
+
+// The targets are the cloud points in the world frame, not the cloud brought back into
+// the model's frame: a box whose top is seen 3 mm higher than the model's gets targets
+// 3 mm above its top nodes (the ICP finds the 3 mm and only pairs the points).
+TEST(ComputeCorrectionTargets, TargetsAreTheCloudInTheWorldFrame) {
+  const TetMesh box = CubeSolid(10, 8, 4, 0.01, Eigen::Vector3d(-0.05, -0.04, 0), [](int, int, int) { return true; });
+  const CameraIntrinsics K;
+  const Eigen::Isometry3d cam = TopDownCamera(0.5);
+  Eigen::Matrix3Xd x = box.nodes;
+  Eigen::Matrix3Xd truth = box.nodes;
+  truth.row(2).array() *= 1.075;  // top at 43 mm instead of 40
+  const Eigen::Matrix3Xd cloud = RayCast(box, truth, cam, K, 2);
+  CorrectionWorkspace ws;
+  const CorrectionTargets c = ComputeCorrectionTargets(box, x, cloud, cam, K, CorrectionParams{}, ws);
+  ASSERT_TRUE(c.ok) << c.reason;
+  EXPECT_EQ(c.num_visible, 99u);
+  EXPECT_EQ(c.nodes.size(), 99u);
+  EXPECT_NEAR(c.icp.translation().z(), 0.003, 1e-4);
+  EXPECT_GE(c.rms_model_to_cloud, 0.003 - 1e-9);  // 3 mm up, plus the cloud's lateral spacing
+  EXPECT_LT(c.rms_model_to_cloud, 0.0032);
+  for (size_t k = 0; k < c.nodes.size(); ++k) {
+    const Eigen::Vector3d gap = c.targets.col(static_cast<Eigen::Index>(k)) - x.col(c.nodes[k]);
+    EXPECT_NEAR(gap.z(), 0.003, 1e-9) << "node " << c.nodes[k];
+    // laterally within the cloud's spacing (~1.5 mm) plus, on the face's border, the
+    // cloud -> model mean of a half Voronoi cell (a quarter of the 10 mm node spacing)
+    EXPECT_LT(gap.head<2>().norm(), 0.0035) << "node " << c.nodes[k];
+  }
+  // the same workspace again gives the same answer, bit for bit
+  const CorrectionTargets again = ComputeCorrectionTargets(box, x, cloud, cam, K, CorrectionParams{}, ws);
+  EXPECT_EQ(again.nodes, c.nodes);
+  EXPECT_EQ(again.targets, c.targets);
+}
+
+TEST(ComputeCorrectionTargets, RefusesFramesWithoutData) {
+  const TetMesh box = CubeSolid(4, 4, 2, 0.01, Eigen::Vector3d(-0.02, -0.02, 0), [](int, int, int) { return true; });
+  const CameraIntrinsics K;
+  const Eigen::Isometry3d cam = TopDownCamera(0.5);
+  Eigen::Matrix3Xd nan_cloud = Eigen::Matrix3Xd::Constant(3, 100, std::numeric_limits<double>::quiet_NaN());
+  CorrectionTargets c = ComputeCorrectionTargets(box, box.nodes, nan_cloud, cam, K, CorrectionParams{});
+  EXPECT_FALSE(c.ok);
+  EXPECT_TRUE(c.nodes.empty());
+  EXPECT_THAT(c.reason, HasSubstr("0 finite cloud points, need at least 10"));
+  // the cloud 30 cm away from the model: ICP finds nobody within its 2 cm
+  Eigen::Matrix3Xd far = RayCast(box, box.nodes, cam, K, 2);
+  far.row(0).array() += 0.3;
+  c = ComputeCorrectionTargets(box, box.nodes, far, cam, K, CorrectionParams{});
+  EXPECT_FALSE(c.ok);
+  EXPECT_THAT(c.reason, HasSubstr("correspondences within the rejection distance"));
+  // an alignment larger than the plausible motion is refused
+  Eigen::Matrix3Xd shifted = RayCast(box, box.nodes, cam, K, 2);
+  shifted.row(2).array() += 0.015;
+  CorrectionParams strict;
+  strict.max_icp_translation = 0.005;
+  c = ComputeCorrectionTargets(box, box.nodes, shifted, cam, K, strict);
+  EXPECT_FALSE(c.ok);
+  EXPECT_THAT(c.reason, HasSubstr("ICP moves the visible surface by"));
+}
+
+// ---------------------------------------------------------------------------------------
+// (iii) correction of an offset, undeformed coarse model onto a pressed truth
+// ---------------------------------------------------------------------------------------
+
+struct Scene {
+  TetMesh mesh;
+  MsmModel truth_model, coarse_model;
+  MsmState truth, coarse;
+  Eigen::Isometry3d camera;
+  CameraIntrinsics K;
+};
+
+// Half ellipsoid 100 x 70 x 60 mm (the paper's ball), ~1500 nodes. Truth: the MSM of
+// that mesh with the paper's K and D, pressed 10 mm down at a dome node 40 mm off-centre
+// and settled. Coarse: the same mesh, unpressed, moved rigidly by 2 deg about the y axis
+// through its -x edge (lifting the +x end 7 mm) and by (4, 3, 1.5) mm.
+Scene MakeScene() {
+  Scene s;
+  io::ShapeSpec spec;
+  spec.target_nodes = 1500;
+  s.mesh = io::GenerateMesh(spec);
+  const Eigen::Vector3d press_point(0.04, 0.0, 0.06 * std::sqrt(1 - 0.16));
+  int press = -1;
+  double best = 1e9;
+  for (int32_t i : s.mesh.boundary_nodes)
+    if (const double d = (s.mesh.nodes.col(i) - press_point).norm(); d < best) best = d, press = i;
+  MsmParams params;  // K = diag(30, 10, 30) N/m, D_v = 0.35 N s/m, 600 Hz, table, no weight
+  s.truth_model = BuildMsmModel(s.mesh, params, {}, {press});
+  s.truth = MakeRestState(s.truth_model);
+  MsmScratch scratch(s.truth_model);
+  FrameSpec ramp;
+  ramp.profile = ManipulationProfile::kRamp;
+  const Eigen::Matrix3Xd step = Eigen::Vector3d(0, 0, -0.001);
+  for (int f = 0; f < 10; ++f) EXPECT_TRUE(AdvanceFrame(s.truth_model, s.truth, step, ramp, scratch));
+  EXPECT_GE(Settle(s.truth_model, s.truth, 2e-4, 30000, scratch), 0);  // ~0.01 mm per frame
+
+  s.coarse_model = BuildMsmModel(s.mesh, params, {}, {});
+  s.coarse = MakeRestState(s.coarse_model);
+  Eigen::Isometry3d offset = Eigen::Isometry3d::Identity();
+  offset.translate(Eigen::Vector3d(0.004, 0.003, 0.0015) + Eigen::Vector3d(-0.1, 0, 0));
+  offset.rotate(Eigen::AngleAxisd(-2 * kDeg, Eigen::Vector3d::UnitY()));
+  offset.translate(Eigen::Vector3d(0.1, 0, 0));
+  s.coarse.x = offset * s.coarse.x;
+  // an oblique camera 0.5 m above the table, looking at the ball from -y
+  s.camera = LookAt(Eigen::Vector3d(0.0, -0.2, 0.45), Eigen::Vector3d(0, 0, 0.02), Eigen::Vector3d::UnitZ());
+  return s;
+}
+
+// Built once for the tests below (meshing and settling the truth take most of the time).
+const Scene& SharedScene() {
+  static const Scene scene = MakeScene();
+  return scene;
+}
+
+// Runs the coarse model under the correction: each 1/30 s frame, targets from the
+// truth's ray-cast cloud, f_c = K_c (p_hat - x_s) held over the 20 substeps
+// (CorrectionForces + AdvanceFrame, as core/loop does), K_c = 0.3 diag(30, 10, 30) N/m
+// (scenarios/paper/base.json). Returns the RMS distance of the coarse model's visible
+// nodes to the truth surface the camera sees, every 5 frames (index 0 = before correction).
+std::vector<double> RunCorrection(Scene& s, const Eigen::Matrix3Xd& cloud, int frames) {
+  std::set<int> seen;
+  RayCast(s.mesh, s.truth.x, s.camera, s.K, 1, &seen);
+  const Eigen::Vector3d gain = 0.3 * Eigen::Vector3d(30, 10, 30);
+  CorrectionParams params;
+  CorrectionWorkspace ws;
+  MsmScratch scratch(s.coarse_model);
+  Eigen::Matrix3Xd fc;
+  FrameSpec frame;
+  frame.substeps = 20;
+  frame.profile = ManipulationProfile::kStep;
+  frame.constraint_force = &fc;
+  const Eigen::Matrix3Xd no_motion(3, 0);
+  std::vector<double> rms;
+  for (int f = 0; f <= frames; ++f) {
+    if (f % 5 == 0) {
+      const auto visible = VisibleSurfaceNodes(s.mesh, s.coarse.x, s.camera, s.K, params.depth_tolerance,
+                                               params.downsample, params.min_facing_cos);
+      rms.push_back(RmsToSurface(s.coarse.x, visible, s.mesh, s.truth.x, seen));
+    }
+    if (f == frames) break;
+    const CorrectionTargets c = ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, params, ws);
+    EXPECT_TRUE(c.ok) << "frame " << f << ": " << c.reason;
+    Observation obs;
+    obs.valid = true;
+    obs.observed_nodes = c.nodes;
+    obs.targets = c.targets;
+    CorrectionForces(s.coarse_model, s.coarse, obs, gain, fc);
+    EXPECT_TRUE(AdvanceFrame(s.coarse_model, s.coarse, no_motion, frame, scratch)) << s.coarse.fault.Describe();
+  }
+  return rms;
+}
+
+void ExpectConverges(const std::vector<double>& rms, const char* what) {
+  EXPECT_GT(rms.front(), 0.004) << what << ": the test must start far from the truth";
+  EXPECT_LT(rms.back(), 0.002) << what;
+  // decreasing, up to 0.2 mm wiggles, over every 10 frames
+  for (size_t k = 2; k < rms.size(); k += 2) EXPECT_LT(rms[k], rms[k - 2] + 2e-4) << what << ", frame " << 5 * k;
+  for (size_t k = 0; k < rms.size(); k += 3) std::printf("%s frame %3zu: RMS %.3f mm\n", what, 5 * k, rms[k] * 1e3);
+}
+
+TEST(Correction, BringsAnOffsetModelWithin2MmOfThePressedTruthSurface) {
+  Scene s = SharedScene();
+  const Eigen::Matrix3Xd cloud = RayCast(s.mesh, s.truth.x, s.camera, s.K, 2);
+  ASSERT_GT(cloud.cols(), 3000);
+  ExpectConverges(RunCorrection(s, cloud, 150), "noise-free");
+}
+
+// Same with depth noise: sigma 1.5 mm along the viewing ray (the D435 at ~0.5 m), seeded.
+TEST(Correction, BringsTheModelWithin2MmWithDepthNoise) {
+  Scene s = SharedScene();
+  Eigen::Matrix3Xd cloud = RayCast(s.mesh, s.truth.x, s.camera, s.K, 2);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> noise(0.0, 0.0015);
+  const Eigen::Vector3d eye = s.camera.translation();
+  for (Eigen::Index j = 0; j < cloud.cols(); ++j) {
+    const Eigen::Vector3d ray = (cloud.col(j) - eye).normalized();
+    cloud.col(j) += noise(rng) * ray;
+  }
+  ExpectConverges(RunCorrection(s, cloud, 150), "noisy");
+}
+
+}  // namespace
+}  // namespace softservo
