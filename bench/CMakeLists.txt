@@ -4,3 +4,6 @@ find_package(benchmark REQUIRED)
 
 add_executable(bench_msm bench_msm.cc)
 target_link_libraries(bench_msm PRIVATE softservo::model softservo::io benchmark::benchmark_main)
+
+add_executable(bench_correction bench_correction.cc)
+target_link_libraries(bench_correction PRIVATE softservo::correction softservo::io benchmark::benchmark_main)
