@@ -7,3 +7,5 @@ target_link_libraries(bench_msm PRIVATE softservo::model softservo::io benchmark
 
 add_executable(bench_perception bench_perception.cc)
 target_link_libraries(bench_perception PRIVATE softservo::perception benchmark::benchmark_main)
+add_executable(bench_correction bench_correction.cc)
+target_link_libraries(bench_correction PRIVATE softservo::correction softservo::io benchmark::benchmark_main)

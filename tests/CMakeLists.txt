@@ -28,3 +28,21 @@ target_compile_definitions(offscreen_renderer_test PRIVATE SOFTSERVO_SOURCE_DIR=
 softservo_test(fast_random_test SOURCES sim/fast_random_test.cc LIBS softservo::sim)
 softservo_test(virtual_camera_test SOURCES sim/virtual_camera_test.cc LIBS softservo::sim LABEL render)
 softservo_test(perception_test SOURCES core/perception_test.cc LIBS softservo::perception)
+
+# core/correction; PCL only here, to compare the ICP with pcl::IterativeClosestPoint.
+# PCL's CMake config pulls in VTK (through pcl_2d), whose MPI target needs the C
+# language; this test needs only four PCL libraries, found directly.
+# Label gmsh: the convergence test meshes the half ellipsoid with Gmsh.
+find_path(PCL_REGISTRATION_INCLUDE_DIR pcl/registration/icp.h PATH_SUFFIXES pcl-1.13 pcl-1.12 pcl-1.11 pcl-1.10)
+find_library(PCL_COMMON_LIB pcl_common)
+find_library(PCL_REGISTRATION_LIB pcl_registration)
+find_library(PCL_KDTREE_LIB pcl_kdtree)
+find_library(PCL_SEARCH_LIB pcl_search)
+if(NOT PCL_REGISTRATION_INCLUDE_DIR OR NOT PCL_COMMON_LIB OR NOT PCL_REGISTRATION_LIB)
+  message(FATAL_ERROR "PCL not found (pcl/registration/icp.h: ${PCL_REGISTRATION_INCLUDE_DIR}, "
+                      "pcl_registration: ${PCL_REGISTRATION_LIB}). On Debian install libpcl-dev.")
+endif()
+softservo_test(correction_test SOURCES core/correction_test.cc
+               LIBS softservo::correction softservo::loop softservo::model softservo::io
+                    ${PCL_REGISTRATION_LIB} ${PCL_SEARCH_LIB} ${PCL_KDTREE_LIB} ${PCL_COMMON_LIB} LABEL gmsh)
+target_include_directories(correction_test SYSTEM PRIVATE ${PCL_REGISTRATION_INCLUDE_DIR})
