@@ -22,8 +22,10 @@ SimCamera::SimCamera(std::unique_ptr<VirtualCamera> camera, std::unique_ptr<Came
       faults_(std::move(faults)) {}
 
 bool SimCamera::Active(SensingFaultWindow::Kind kind, double t) const {
+  // (t accumulates substeps of the truth: compare with a tolerance far below a frame)
+  constexpr double kEps = 1e-6;
   for (const auto& f : faults_)
-    if (f.kind == kind && t >= f.from_s && t < f.to_s) return true;
+    if (f.kind == kind && t >= f.from_s - kEps && t < f.to_s - kEps) return true;
   return false;
 }
 

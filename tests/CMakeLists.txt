@@ -46,3 +46,5 @@ softservo_test(correction_test SOURCES core/correction_test.cc
                LIBS softservo::correction softservo::loop softservo::model softservo::io
                     ${PCL_REGISTRATION_LIB} ${PCL_SEARCH_LIB} ${PCL_KDTREE_LIB} ${PCL_COMMON_LIB} LABEL gmsh)
 target_include_directories(correction_test SYSTEM PRIVATE ${PCL_REGISTRATION_INCLUDE_DIR})
+add_test(NAME sensing_fault_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/sensing_fault_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(sensing_fault_test PROPERTIES LABELS "camera" TIMEOUT 600)

@@ -313,6 +313,9 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
         truth_feature.Position(truth_state.x), cam.marker_radius, style);
     PerceptionConfig pc;
     pc.voxel_leaf_m = 0.003;  // ~5k object points: the correction's ICP and matching stay cheap
+    // the half ball covers ~40k pixels at 0.5 m; a few hundred points above the table are
+    // the far table's depth-noise tail (std ~3 mm at 0.7 m), not an object
+    pc.object_min_points = 1000;
     auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, pc, style.stick_radius_m);
     std::vector<sim::SensingFaultWindow> faults;
     for (const SensingFault& f : cam.faults) {
