@@ -4,3 +4,6 @@ find_package(benchmark REQUIRED)
 
 add_executable(bench_msm bench_msm.cc)
 target_link_libraries(bench_msm PRIVATE softservo::model softservo::io benchmark::benchmark_main)
+
+add_executable(bench_render bench_render.cc)
+target_link_libraries(bench_render PRIVATE softservo::render softservo::sim softservo::io benchmark::benchmark)

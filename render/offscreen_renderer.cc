@@ -405,8 +405,9 @@ void OffscreenRenderer::Render(const Scene& scene, const Eigen::Isometry3d& T_wo
     const float z = dc[2 * p];
     if (z > 0) {
       frame.depth_m[p] = z;
-      const double mm = std::nearbyint(1000.0 * z);
-      frame.depth_mm[p] = static_cast<uint16_t>(std::clamp(mm, 1.0, 65535.0));
+      // round half up by truncation (z > 0; std::nearbyint is a slow libm call here)
+      const double mm = std::min(1000.0 * static_cast<double>(z) + 0.5, 65535.0);
+      frame.depth_mm[p] = static_cast<uint16_t>(std::max(1, static_cast<int>(mm)));
       view_cosine_[p] = dc[2 * p + 1];
     } else {
       frame.depth_m[p] = nan;

@@ -84,7 +84,7 @@ class OffscreenRenderer {
 
   // Renders `scene` seen from the camera at T_world_cam (p_world = T_world_cam p_cam)
   // into frame.rgb, frame.depth_m, frame.depth_mm (resized if needed; width/height
-  // set), depth_mm = round(1000 z) clamped to [1, 65535], 0 where none. frame.index
+  // set), depth_mm = floor(1000 z + 1/2) clamped to [1, 65535], 0 where none. frame.index
   // and frame.stamp_s are left untouched. Makes this renderer's context current on
   // the calling thread. Throws RenderError for an index out of range or colours of
   // the wrong size (naming the mesh and triangle).

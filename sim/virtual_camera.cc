@@ -108,7 +108,7 @@ void SensorModel::Apply(const RgbdFrame& ideal, const std::vector<float>& view_c
   const float nan = std::numeric_limits<float>::quiet_NaN();
   const double min_cos = noise.max_view_angle_deg >= 90 ? -1.0 : std::cos(noise.max_view_angle_deg * kPi / 180.0);
   const double jump = noise.edge_jump_m;
-  const double k = noise.depth_noise_per_m, q = noise.depth_quantum_m;
+  const double k = noise.depth_noise_per_m, q = noise.depth_quantum_m, inv_q = q > 0 ? 1.0 / q : 0.0;
   const float* z_ideal = ideal.depth_m.data();
   for (int v = 0; v < h; ++v) {
     for (int u = 0; u < w; ++u) {
@@ -131,10 +131,11 @@ void SensorModel::Apply(const RgbdFrame& ideal, const std::vector<float>& view_c
         out.depth_mm[p] = 0;
         continue;
       }
-      const double zn = z + k * static_cast<double>(z) * z * n;
-      const double mm = std::clamp(std::nearbyint(1000.0 * zn), 1.0, 65535.0);
-      out.depth_mm[p] = static_cast<uint16_t>(mm);
-      out.depth_m[p] = static_cast<float>(q > 0 ? std::nearbyint(zn / q) * q : zn);
+      // rounding half up by truncation of positive values (std::nearbyint is a slow libm call)
+      const double zn = std::max(z + k * static_cast<double>(z) * z * n, 0.0);
+      const double mm = std::min(1000.0 * zn + 0.5, 65535.0);
+      out.depth_mm[p] = static_cast<uint16_t>(std::max(1, static_cast<int>(mm)));
+      out.depth_m[p] = static_cast<float>(q > 0 ? static_cast<double>(static_cast<int64_t>(zn * inv_q + 0.5)) * q : zn);
     }
   }
   // colour: four 16-bit table lookups per draw

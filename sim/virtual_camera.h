@@ -25,6 +25,7 @@
 //      white), k = depth_noise_per_m (1.5 mm at 0.5 m by default);
 //   3. quantisation: depth_mm = round(1000 z') (the D435's 1 mm unit), depth_m =
 //      round(z' / q) q with q = depth_quantum_m (1 mm: depth_m = depth_mm / 1000);
+//      round = half up; z' is clamped at 0 (never reached: it would take ~300 sigma);
 //   4. colour noise: each 8-bit channel + round(sigma n), clamped to [0, 255].
 // Randomness: the camera owns a std::mt19937_64 seeded by the caller; each capture
 // takes two draws from it (a seed for the frame's per-pixel stream, xoshiro256++, and

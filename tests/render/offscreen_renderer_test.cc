@@ -77,7 +77,7 @@ TEST(OffscreenRenderer, DepthOfATiltedPlaneMatchesTheAnalyticDepth) {
       const double z_true = n_c.dot(a) / n_c.dot(PixelRay(k, u, v));
       max_error = std::max(max_error, std::abs(z - z_true));
       const uint16_t mm = frame.depth_mm[v * k.width + u];
-      ASSERT_EQ(mm, static_cast<uint16_t>(std::nearbyint(1000.0 * z))) << u << "," << v;
+      ASSERT_EQ(mm, static_cast<uint16_t>(std::floor(1000.0 * z + 0.5))) << u << "," << v;
     }
   EXPECT_EQ(missing, 0);
   RecordProperty("plane_max_depth_error_m", std::to_string(max_error));
