@@ -55,8 +55,8 @@ render::Scene BenchScene() {
   table.vertices << -1, 1, 1, -1, -1, -1, 1, 1, 0, 0, 0, 0;
   table.triangles = {{0, 1, 2}, {0, 2, 3}};
   table.color = {0.42f, 0.42f, 0.44f};
-  scene.meshes.push_back(table);
   scene.meshes.push_back(HalfEllipsoidSurface(62, 122));  // 15006 triangles
+  scene.meshes.push_back(table);  // last: early depth tests skip its hidden fragments
   return scene;
 }
 
@@ -67,22 +67,22 @@ void BM_Render(benchmark::State& st) {
   RgbdFrame frame;
   const Eigen::Isometry3d pose = sim::DefaultCameraPose();
   renderer.Render(scene, pose, frame);  // first frame: buffers, shader JIT
-  const Eigen::Matrix3Xf rest = scene.meshes[1].vertices;
+  const Eigen::Matrix3Xf rest = scene.meshes[0].vertices;
   int64_t i = 0;
   for (auto _ : st) {
     // a small deformation every frame, so positions really change
     const float s = 1.0f + 0.01f * static_cast<float>(i++ % 7);
-    scene.meshes[1].vertices = rest;
-    scene.meshes[1].vertices.row(2) *= s;
+    scene.meshes[0].vertices = rest;
+    scene.meshes[0].vertices.row(2) *= s;
     renderer.Render(scene, pose, frame);
     benchmark::DoNotOptimize(frame.depth_m.data());
   }
-  st.counters["triangles"] = static_cast<double>(scene.meshes[1].triangles.size());
+  st.counters["triangles"] = static_cast<double>(scene.meshes[0].triangles.size());
 }
-BENCHMARK(BM_Render)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_Render)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
 
 // arg: 0 everything (default noise), 1 depth noise + quantisation only, 2 masks only,
-// 3 colour noise only, 4 nothing (SensorNoise::None)
+// 3 colour noise only, 4 nothing (SensorNoise::None), 4 nothing (SensorNoise::None)
 void BM_SensorModel(benchmark::State& st) {
   render::Scene scene = BenchScene();
   render::OffscreenRenderer renderer(CameraIntrinsics{});
@@ -137,7 +137,7 @@ void BM_CaptureTruth(benchmark::State& st) {
   st.counters["triangles"] = static_cast<double>(camera.scene().meshes[sim::VirtualCamera::kObjectMesh].triangles.size());
   st.counters["nodes"] = truth.mesh.num_nodes();
 }
-BENCHMARK(BM_CaptureTruth)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_CaptureTruth)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
 
 }  // namespace
 }  // namespace softservo

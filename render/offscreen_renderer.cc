@@ -36,20 +36,22 @@ void main() {
 // Fragment shader: flat normal from the screen-space derivatives of the camera-frame
 // position (exact on a planar triangle, helper pixels extrapolate on its plane),
 // |cos| of its angle to the viewing ray (the camera is at the origin), Lambert with
-// the light at the camera. Attachment 1 holds (z, |cos|) as 32-bit floats.
+// the light at the camera. Attachment 0 holds the colour and |cos| (8-bit alpha: the
+// grazing-angle threshold is then known to 0.25 deg at 75 deg), attachment 1 the
+// camera z as a 32-bit float.
 constexpr const char* kFragmentShader = R"(#version 330 core
 in vec3 v_pcam;
 in vec3 v_color;
 uniform float u_ambient;
 layout(location = 0) out vec4 o_color;
-layout(location = 1) out vec2 o_depth_cos;
+layout(location = 1) out float o_depth;
 void main() {
   vec3 n = cross(dFdx(v_pcam), dFdy(v_pcam));
   float n_len = length(n);
   float r_len = length(v_pcam);
   float c = (n_len > 0.0 && r_len > 0.0) ? clamp(abs(dot(n, v_pcam)) / (n_len * r_len), 0.0, 1.0) : 0.0;
-  o_color = vec4(v_color * (u_ambient + (1.0 - u_ambient) * c), 1.0);
-  o_depth_cos = vec2(v_pcam.z, c);
+  o_color = vec4(v_color * (u_ambient + (1.0 - u_ambient) * c), c);
+  o_depth = v_pcam.z;
 }
 )";
 
@@ -90,12 +92,12 @@ struct OffscreenRenderer::Impl {
 
   OSMesaContext context = nullptr;
   std::vector<uint8_t> default_buffer;  // OSMesa's (unused) default framebuffer, 4x4 RGBA
-  GLuint fbo = 0, rb_color = 0, rb_depth_cos = 0, rb_depth = 0;
+  GLuint fbo = 0, rb_color = 0, rb_z = 0, rb_depth = 0;
   GLuint program = 0, vao = 0, vbo_position = 0, vbo_color = 0, ebo = 0;
   GLint u_cam_from_world = -1, u_clip_from_cam = -1, u_ambient = -1;
   size_t vertex_capacity = 0, index_capacity = 0;  // in vertices / indices
   std::vector<MeshSlot> slots;
-  std::vector<float> depth_cos;  // readback (2 x width x height)
+
   std::vector<uint8_t> rgba;     // readback (4 x width x height)
   std::string description;
 
@@ -158,7 +160,7 @@ OffscreenRenderer::OffscreenRenderer(const CameraIntrinsics& intrinsics, RenderO
   g.MakeCurrent();
   g.description = "OpenGL " + GlString(GL_VERSION) + ", " + GlString(GL_RENDERER);
 
-  // framebuffer: RGBA8 colour, RG32F (z, |cos|), 32-bit float depth for visibility
+  // framebuffer: RGBA8 (colour, |cos|), R32F z, 32-bit float depth for visibility
   const int w = k.width, h = k.height;
   glGenFramebuffers(1, &g.fbo);
   glBindFramebuffer(GL_FRAMEBUFFER, g.fbo);
@@ -166,10 +168,10 @@ OffscreenRenderer::OffscreenRenderer(const CameraIntrinsics& intrinsics, RenderO
   glBindRenderbuffer(GL_RENDERBUFFER, g.rb_color);
   glRenderbufferStorage(GL_RENDERBUFFER, GL_RGBA8, w, h);
   glFramebufferRenderbuffer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_RENDERBUFFER, g.rb_color);
-  glGenRenderbuffers(1, &g.rb_depth_cos);
-  glBindRenderbuffer(GL_RENDERBUFFER, g.rb_depth_cos);
-  glRenderbufferStorage(GL_RENDERBUFFER, GL_RG32F, w, h);
-  glFramebufferRenderbuffer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT1, GL_RENDERBUFFER, g.rb_depth_cos);
+  glGenRenderbuffers(1, &g.rb_z);
+  glBindRenderbuffer(GL_RENDERBUFFER, g.rb_z);
+  glRenderbufferStorage(GL_RENDERBUFFER, GL_R32F, w, h);
+  glFramebufferRenderbuffer(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT1, GL_RENDERBUFFER, g.rb_z);
   glGenRenderbuffers(1, &g.rb_depth);
   glBindRenderbuffer(GL_RENDERBUFFER, g.rb_depth);
   glRenderbufferStorage(GL_RENDERBUFFER, GL_DEPTH_COMPONENT32F, w, h);
@@ -177,7 +179,7 @@ OffscreenRenderer::OffscreenRenderer(const CameraIntrinsics& intrinsics, RenderO
   const GLenum status = glCheckFramebufferStatus(GL_FRAMEBUFFER);
   if (status != GL_FRAMEBUFFER_COMPLETE) {
     std::ostringstream os;
-    os << "OffscreenRenderer: framebuffer (RGBA8 + RG32F + DEPTH32F, " << w << " x " << h
+    os << "OffscreenRenderer: framebuffer (RGBA8 + R32F + DEPTH32F, " << w << " x " << h
        << ") incomplete, status 0x" << std::hex << status;
     throw RenderError(os.str());
   }
@@ -226,7 +228,6 @@ OffscreenRenderer::OffscreenRenderer(const CameraIntrinsics& intrinsics, RenderO
   glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
 
   const size_t num_pixels = static_cast<size_t>(w) * h;
-  g.depth_cos.resize(2 * num_pixels);
   g.rgba.resize(4 * num_pixels);
   view_cosine_.assign(num_pixels, 0.0f);
   if (glGetError() != GL_NO_ERROR) throw RenderError("OffscreenRenderer: OpenGL error while setting up the context");
@@ -242,7 +243,7 @@ OffscreenRenderer::~OffscreenRenderer() {
     glDeleteVertexArrays(1, &g.vao);
     glDeleteProgram(g.program);
     glDeleteRenderbuffers(1, &g.rb_color);
-    glDeleteRenderbuffers(1, &g.rb_depth_cos);
+    glDeleteRenderbuffers(1, &g.rb_z);
     glDeleteRenderbuffers(1, &g.rb_depth);
     glDeleteFramebuffers(1, &g.fbo);
   }
@@ -373,13 +374,18 @@ void OffscreenRenderer::Render(const Scene& scene, const Eigen::Isometry3d& T_wo
                              reinterpret_cast<const void*>(sizeof(int32_t) * s.index_offset), s.vertex_offset);
   }
 
-  // read back (GL row r = image row r, see the header)
+  // read back (GL row r = image row r, see the header); z straight into depth_m
   const int w = intrinsics_.width, h = intrinsics_.height;
   const size_t num_pixels = static_cast<size_t>(w) * h;
+  frame.width = w;
+  frame.height = h;
+  frame.rgb.resize(3 * num_pixels);
+  frame.depth_m.resize(num_pixels);
+  frame.depth_mm.resize(num_pixels);
   glReadBuffer(GL_COLOR_ATTACHMENT0);
   glReadPixels(0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, g.rgba.data());
   glReadBuffer(GL_COLOR_ATTACHMENT1);
-  glReadPixels(0, 0, w, h, GL_RG, GL_FLOAT, g.depth_cos.data());
+  glReadPixels(0, 0, w, h, GL_RED, GL_FLOAT, frame.depth_m.data());
   const GLenum error = glGetError();
   if (error != GL_NO_ERROR) {
     std::ostringstream os;
@@ -387,32 +393,27 @@ void OffscreenRenderer::Render(const Scene& scene, const Eigen::Isometry3d& T_wo
     throw RenderError(os.str());
   }
 
-  frame.width = w;
-  frame.height = h;
-  frame.rgb.resize(3 * num_pixels);
-  frame.depth_m.resize(num_pixels);
-  frame.depth_mm.resize(num_pixels);
+  // split colour and |cos|; z = 0 (cleared) -> no surface
+  const float nan = std::numeric_limits<float>::quiet_NaN();
   const uint8_t* rgba = g.rgba.data();
   uint8_t* rgb = frame.rgb.data();
+  float* depth_m = frame.depth_m.data();
+  uint16_t* depth_mm = frame.depth_mm.data();
+  float* cosine = view_cosine_.data();
   for (size_t p = 0; p < num_pixels; ++p) {
     rgb[3 * p + 0] = rgba[4 * p + 0];
     rgb[3 * p + 1] = rgba[4 * p + 1];
     rgb[3 * p + 2] = rgba[4 * p + 2];
-  }
-  const float nan = std::numeric_limits<float>::quiet_NaN();
-  const float* dc = g.depth_cos.data();
-  for (size_t p = 0; p < num_pixels; ++p) {
-    const float z = dc[2 * p];
+    const float z = depth_m[p];
     if (z > 0) {
-      frame.depth_m[p] = z;
       // round half up by truncation (z > 0; std::nearbyint is a slow libm call here)
       const double mm = std::min(1000.0 * static_cast<double>(z) + 0.5, 65535.0);
-      frame.depth_mm[p] = static_cast<uint16_t>(std::max(1, static_cast<int>(mm)));
-      view_cosine_[p] = dc[2 * p + 1];
+      depth_mm[p] = static_cast<uint16_t>(std::max(1, static_cast<int>(mm)));
+      cosine[p] = rgba[4 * p + 3] * (1.0f / 255.0f);
     } else {
-      frame.depth_m[p] = nan;
-      frame.depth_mm[p] = 0;
-      view_cosine_[p] = 0;
+      depth_m[p] = nan;
+      depth_mm[p] = 0;
+      cosine[p] = 0;
     }
   }
 }

@@ -14,7 +14,8 @@
 //     correct interpolation is the exact z of the ray/triangle intersection up to float
 //     rounding (~1e-7 relative: 0.05 um at 0.5 m). The depth buffer (32-bit float)
 //     only resolves visibility. NaN (depth_m) / 0 (depth_mm) where no surface.
-//   * |cos theta| of the same angle (ViewCosine()), 0 where no surface: the sensor
+//   * |cos theta| of the same angle (ViewCosine()), 0 where no surface, in steps of
+//     1/255 (it rides in the colour attachment's alpha; 0.25 deg at 75 deg): the sensor
 //     model uses it for the grazing-angle dropout.
 //
 // Projection. With w_clip = Z (camera z forward) and GL window coordinates

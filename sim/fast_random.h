@@ -54,6 +54,8 @@ inline double UniformOpen01(uint64_t bits) { return (static_cast<double>(bits >>
 // ~98.8 % of cases: the low 7 bits pick the layer, the high 32 bits the abscissa
 // (separate bits, avoiding the layer/value correlation Doornik (2005) pointed out in
 // the original). Exact in distribution (tail by Marsaglia's exponential method).
+// Exact, untruncated alternative to QuantileNormalTable (which the camera uses: ~4x
+// cheaper); ~6 ns a sample on the 2-core CI machine.
 class ZigguratNormal {
  public:
   ZigguratNormal() {
@@ -102,6 +104,35 @@ class ZigguratNormal {
   static constexpr double kR = 3.442619855899;  // start of the tail
   std::array<uint32_t, 128> kn_{};
   std::array<double, 128> wn_{}, fn_{};
+};
+
+// Standard normal by inversion, four samples per 64-bit draw: entry u of the table is
+// the quantile Phi^-1((u + 1/2) / 2^16), so a uniform 16-bit index gives the normal
+// distribution exactly to 2^-16 in probability, with the tails beyond the extreme
+// entries (|z| > 4.33) cut. About 4x cheaper than the
+// ziggurat (one random draw per four samples, one L2-resident lookup each); used for
+// the per-pixel depth noise. Built once (Newton on erfc, ~10 ms), then immutable.
+class QuantileNormalTable {
+ public:
+  QuantileNormalTable() {
+    const double sqrt2 = std::sqrt(2.0), inv_sqrt_2pi = 0.3989422804014327;
+    double x = 0;
+    for (int u = 32768; u < 65536; ++u) {  // upper half; the lower half by symmetry
+      const double p = (u + 0.5) / 65536.0;
+      for (int it = 0; it < 50; ++it) {  // Newton from the previous quantile: monotone, fast
+        const double cdf = 0.5 * std::erfc(-x / sqrt2);
+        const double step = (cdf - p) / (inv_sqrt_2pi * std::exp(-0.5 * x * x));
+        x -= step;
+        if (std::abs(step) < 1e-13) break;
+      }
+      table_[u] = static_cast<float>(x);
+      table_[65535 - u] = static_cast<float>(-x);
+    }
+  }
+  float operator[](uint32_t bits16) const { return table_[bits16 & 0xFFFFu]; }
+
+ private:
+  std::array<float, 65536> table_{};
 };
 
 // round(sigma Z), Z standard normal, as a lookup of 16 random bits: entry u is the

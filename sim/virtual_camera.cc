@@ -1,6 +1,7 @@
 #include "sim/virtual_camera.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <sstream>
@@ -13,6 +14,7 @@ namespace softservo::sim {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
+constexpr int kMaxWidth = 8192;  // widest image the sensor model takes (the renderer's limit)
 
 // Any unit vector perpendicular to unit d (deterministic choice).
 Eigen::Vector3d Perpendicular(const Eigen::Vector3d& d) {
@@ -81,6 +83,7 @@ void ValidateSensorNoise(const SensorNoise& n) {
 SensorModel::SensorModel(const SensorNoise& noise) : noise_(noise) {
   ValidateSensorNoise(noise_);
   color_table_ = std::make_unique<RoundedGaussianTable>(noise_.color_noise);
+  normal_ = std::make_unique<QuantileNormalTable>();
 }
 
 void SensorModel::Apply(const RgbdFrame& ideal, const std::vector<float>& view_cosine, uint64_t frame_seed,
@@ -95,8 +98,9 @@ void SensorModel::Apply(const RgbdFrame& ideal, const std::vector<float>& view_c
        << " rgb pixels, " << view_cosine.size() << " cosines";
     throw std::invalid_argument(os.str());
   }
+  if (w > kMaxWidth) throw std::invalid_argument("SensorModel::Apply: image width expected <= 8192, got " + std::to_string(w));
   const RoundedGaussianTable& table = *color_table_;
-  const ZigguratNormal& normal = normal_;
+  const QuantileNormalTable& normal = *normal_;
   Xoshiro256 rng(frame_seed);
 
   out.width = w;
@@ -106,36 +110,55 @@ void SensorModel::Apply(const RgbdFrame& ideal, const std::vector<float>& view_c
   out.depth_mm.resize(num_pixels);
 
   const float nan = std::numeric_limits<float>::quiet_NaN();
-  const double min_cos = noise.max_view_angle_deg >= 90 ? -1.0 : std::cos(noise.max_view_angle_deg * kPi / 180.0);
-  const double jump = noise.edge_jump_m;
+  const float min_cos =
+      noise.max_view_angle_deg >= 90 ? -1.0f : static_cast<float>(std::cos(noise.max_view_angle_deg * kPi / 180.0));
+  const float jump = static_cast<float>(noise.edge_jump_m);
   const double k = noise.depth_noise_per_m, q = noise.depth_quantum_m, inv_q = q > 0 ? 1.0 / q : 0.0;
-  const float* z_ideal = ideal.depth_m.data();
+  std::array<uint8_t, kMaxWidth> valid;  // of the current row
+  std::array<float, kMaxWidth> normal_draws;
   for (int v = 0; v < h; ++v) {
+    const size_t row = static_cast<size_t>(v) * w;
+    // 1. masks (branch-free, vectorisable): a surface, not grazing, no depth edge to a
+    // 4-neighbour (NaN compares false, so a neighbour without surface is an edge;
+    // outside the image a pixel is compared with itself)
+    const float* zc = ideal.depth_m.data() + row;
+    const float* zu = v > 0 ? zc - w : zc;
+    const float* zd = v + 1 < h ? zc + w : zc;
+    const float* cs = view_cosine.data() + row;
+    for (int u = 0; u < w; ++u) valid[u] = (zc[u] > 0) & (cs[u] >= min_cos);
+    if (jump > 0) {
+      for (int u = 0; u < w; ++u)
+        valid[u] &= (std::abs(zu[u] - zc[u]) <= jump) & (std::abs(zd[u] - zc[u]) <= jump);
+      for (int u = 1; u + 1 < w; ++u)
+        valid[u] &= (std::abs(zc[u - 1] - zc[u]) <= jump) & (std::abs(zc[u + 1] - zc[u]) <= jump);
+      if (w > 1) {
+        valid[0] &= std::abs(zc[1] - zc[0]) <= jump;
+        valid[w - 1] &= std::abs(zc[w - 2] - zc[w - 1]) <= jump;
+      }
+    }
+    // 2. one normal sample per pixel, missing or not, so masks never shift the stream
+    if (k > 0) {
+      int u = 0;
+      for (; u + 4 <= w; u += 4) {
+        const uint64_t bits = rng();
+        for (int j = 0; j < 4; ++j) normal_draws[u + j] = normal[static_cast<uint32_t>(bits >> (16 * j))];
+      }
+      const uint64_t bits = rng();
+      for (int j = 0; u < w; ++u, ++j) normal_draws[u] = normal[static_cast<uint32_t>(bits >> (16 * j))];
+    } else {
+      std::fill(normal_draws.begin(), normal_draws.begin() + w, 0.0f);
+    }
+    // 3. noise and quantisation; rounding half up by truncation of positive values
+    // (std::nearbyint is a slow libm call)
+    float* depth_m = out.depth_m.data() + row;
+    uint16_t* depth_mm = out.depth_mm.data() + row;
     for (int u = 0; u < w; ++u) {
-      const size_t p = static_cast<size_t>(v) * w + u;
-      // draw first: the stream position of a pixel does not depend on the masks
-      const double n = k > 0 ? normal(rng) : 0.0;
-      const float z = z_ideal[p];
-      bool missing = !(z > 0) || view_cosine[p] < min_cos;
-      if (!missing && jump > 0) {
-        // depth edge: a 4-neighbour without surface or with a large jump
-        auto edge = [&](size_t pq) {
-          const float zq = z_ideal[pq];
-          return !(zq > 0) || std::abs(zq - z) > jump;
-        };
-        missing = (u > 0 && edge(p - 1)) || (u + 1 < w && edge(p + 1)) || (v > 0 && edge(p - w)) ||
-                  (v + 1 < h && edge(p + w));
-      }
-      if (missing) {
-        out.depth_m[p] = nan;
-        out.depth_mm[p] = 0;
-        continue;
-      }
-      // rounding half up by truncation of positive values (std::nearbyint is a slow libm call)
-      const double zn = std::max(z + k * static_cast<double>(z) * z * n, 0.0);
-      const double mm = std::min(1000.0 * zn + 0.5, 65535.0);
-      out.depth_mm[p] = static_cast<uint16_t>(std::max(1, static_cast<int>(mm)));
-      out.depth_m[p] = static_cast<float>(q > 0 ? static_cast<double>(static_cast<int64_t>(zn * inv_q + 0.5)) * q : zn);
+      const double z = zc[u];
+      const double zn = std::max(z + k * z * z * normal_draws[u], 0.0);
+      const int mm = std::max(1, static_cast<int>(std::min(1000.0 * zn + 0.5, 65535.0)));
+      const float zq = static_cast<float>(q > 0 ? static_cast<double>(static_cast<int64_t>(zn * inv_q + 0.5)) * q : zn);
+      depth_mm[u] = valid[u] ? static_cast<uint16_t>(mm) : uint16_t{0};
+      depth_m[u] = valid[u] ? zq : nan;
     }
   }
   // colour: four 16-bit table lookups per draw

@@ -22,7 +22,8 @@
 //        more than edge_jump_m (both sides of a discontinuity are lost, as a stereo
 //        camera loses them to occlusion and matching windows);
 //   2. depth noise: z' = z + k z^2 n, n ~ N(0, 1) independent per pixel (spatially
-//      white), k = depth_noise_per_m (1.5 mm at 0.5 m by default);
+//      white), k = depth_noise_per_m (1.5 mm at 0.5 m by default); n by inversion of
+//      16 random bits (QuantileNormalTable: exact to 2^-16, tails beyond 4.33 cut);
 //   3. quantisation: depth_mm = round(1000 z') (the D435's 1 mm unit), depth_m =
 //      round(z' / q) q with q = depth_quantum_m (1 mm: depth_m = depth_mm / 1000);
 //      round = half up; z' is clamped at 0 (never reached: it would take ~300 sigma);
@@ -111,7 +112,7 @@ class SensorModel {
 
  private:
   SensorNoise noise_;
-  ZigguratNormal normal_;
+  std::unique_ptr<QuantileNormalTable> normal_;
   std::unique_ptr<RoundedGaussianTable> color_table_;
 };
 
@@ -167,7 +168,8 @@ class VirtualCamera {
   const SensorNoise& noise() const { return sensor_.noise(); }
   const render::Scene& scene() const { return scene_; }  // as last rendered
   // Mesh indices in scene().meshes.
-  static constexpr int kTableMesh = 0, kObjectMesh = 1, kStickMesh = 2, kMarkerMesh = 3;
+  // (the table last: it is behind everything, so early depth tests skip its hidden fragments)
+  static constexpr int kObjectMesh = 0, kMarkerMesh = 1, kStickMesh = 2, kTableMesh = 3;
 
  private:
   void UpdateScene(const Eigen::Matrix3Xd& truth_x, const Eigen::Vector3d& tool_tip,

@@ -202,7 +202,7 @@ TEST(OffscreenRenderer, LambertShadingAndBackground) {
   renderer.Render(scene, T_world_cam, frame);
   for (const auto& [u, v] : std::vector<std::pair<int, int>>{{320, 240}, {250, 200}, {400, 300}, {200, 360}}) {
     const double cos_view = 1.0 / PixelRay(k, u, v).norm();  // plane normal = optical axis
-    EXPECT_NEAR(renderer.ViewCosine()[v * k.width + u], cos_view, 1e-5);
+    EXPECT_NEAR(renderer.ViewCosine()[v * k.width + u], cos_view, 0.5 / 255 + 1e-6);  // 8-bit
     for (int ch = 0; ch < 3; ++ch)
       EXPECT_NEAR(frame.Rgb(u, v)[ch], 255.0 * albedo[ch] * (0.2 + 0.8 * cos_view), 1.0) << u << "," << v;
   }

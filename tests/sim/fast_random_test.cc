@@ -50,6 +50,26 @@ TEST(ZigguratNormal, MomentsAndTailsOfAStandardNormal) {
   EXPECT_NEAR(beyond3_5 / double(n), p35, 0.1 * p35);
 }
 
+// The quantile table: entry u is Phi^-1((u + 1/2) / 2^16): Phi(entry) within 1e-7 of
+// that probability; symmetric; moments over all entries: mean 0, variance 1 - 6e-4
+// (tails beyond 4.33 cut), fourth moment 3 - 0.02.
+TEST(QuantileNormalTable, EntriesAreNormalQuantiles) {
+  const QuantileNormalTable table;
+  double s2 = 0, s4 = 0;
+  for (uint32_t u = 0; u < 65536; ++u) {
+    const double x = table[u];
+    const double p = 0.5 * std::erfc(-x / std::sqrt(2.0));
+    ASSERT_NEAR(p, (u + 0.5) / 65536, 1e-7 + 1e-6 * p) << u;  // float rounding of x
+    ASSERT_EQ(table[u], -table[65535 - u]);
+    s2 += x * x;
+    s4 += x * x * x * x;
+  }
+  EXPECT_NEAR(s2 / 65536, 1.0, 1e-3);
+  EXPECT_NEAR(s4 / 65536, 3.0, 0.05);
+  EXPECT_GT(table[65535], 4.3f);  // Phi^-1(1 - 2^-17) = 4.325
+  EXPECT_LT(table[65535], 4.35f);
+}
+
 // The table's distribution is that of round(sigma Z): compare its probabilities with
 // Phi((k + 1/2)/sigma) - Phi((k - 1/2)/sigma) to 2^-16 (one entry) each.
 TEST(RoundedGaussianTable, HoldsTheDistributionOfRoundedGaussian) {
