@@ -27,3 +27,4 @@ softservo_test(offscreen_renderer_test SOURCES render/offscreen_renderer_test.cc
 target_compile_definitions(offscreen_renderer_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 softservo_test(fast_random_test SOURCES sim/fast_random_test.cc LIBS softservo::sim)
 softservo_test(virtual_camera_test SOURCES sim/virtual_camera_test.cc LIBS softservo::sim LABEL render)
+softservo_test(virtual_camera_ball_test SOURCES sim/virtual_camera_ball_test.cc LIBS softservo::sim softservo::io LABEL gmsh)
