@@ -15,6 +15,8 @@
 
 #include "tests/sim/box_mesh.h"
 
+#include "tests/support/count_allocations.h"
+
 namespace softservo::sim {
 namespace {
 
@@ -414,6 +416,38 @@ TEST(VirtualCamera, RejectsWrongSizes) {
   VirtualCamera camera = MakeCamera(w, SensorNoise{});
   EXPECT_THAT([&] { camera.Capture(Eigen::Matrix3Xd(3, 2), w.tip, w.stick_up, 0); },
               ::testing::ThrowsMessage<std::invalid_argument>(HasSubstr("truth_x expected 3 x")));
+}
+
+}  // namespace
+}  // namespace softservo::sim
+
+namespace softservo::sim {
+namespace {
+
+void* volatile benchmark_sink = nullptr;
+
+// Once running, a capture (scene update, render, sensor model, delivery with latency)
+// makes no C++ heap allocation.
+TEST(VirtualCamera, CaptureAllocatesNothingOnceRunning) {
+  const BoxWorld w;
+  SensorNoise noise;
+  noise.latency_frames = 2;
+  noise.drop_probability = 0.3;
+  VirtualCamera camera = MakeCamera(w, noise);
+  Eigen::Matrix3Xd x = w.mesh.nodes;
+  for (int i = 0; i < 4; ++i) camera.Capture(x, w.tip, w.stick_up, i / 30.0);  // fills the latency ring
+  {  // the counter sees allocations
+    testing::AllocationCounter self_check;
+    std::vector<double> v(1000);
+    benchmark_sink = v.data();
+    EXPECT_EQ(self_check.count(), 1);
+  }
+  testing::AllocationCounter counter;
+  for (int i = 4; i < 8; ++i) {
+    x.row(0).array() += 1e-4;
+    camera.Capture(x, w.tip, w.stick_up, i / 30.0);
+  }
+  EXPECT_EQ(counter.count(), 0);
 }
 
 }  // namespace
