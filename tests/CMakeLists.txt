@@ -26,7 +26,8 @@ set_tests_properties(outcome_test PROPERTIES LABELS "regression" TIMEOUT 900)
 softservo_test(offscreen_renderer_test SOURCES render/offscreen_renderer_test.cc LIBS softservo::render LABEL render)
 target_compile_definitions(offscreen_renderer_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 softservo_test(fast_random_test SOURCES sim/fast_random_test.cc LIBS softservo::sim)
-softservo_test(virtual_camera_test SOURCES sim/virtual_camera_test.cc LIBS softservo::sim LABEL render)
+softservo_test(virtual_camera_test SOURCES sim/virtual_camera_test.cc support/count_allocations.cc LIBS softservo::sim LABEL render)
+softservo_test(virtual_camera_ball_test SOURCES sim/virtual_camera_ball_test.cc LIBS softservo::sim softservo::io LABEL gmsh)
 softservo_test(perception_test SOURCES core/perception_test.cc LIBS softservo::perception)
 
 # core/correction; PCL only here, to compare the ICP with pcl::IterativeClosestPoint.
