@@ -23,13 +23,17 @@ layout(location = 0) in vec3 a_position;  // world [m]
 layout(location = 1) in vec3 a_color;     // albedo RGB
 uniform mat4 u_cam_from_world;
 uniform mat4 u_clip_from_cam;
+uniform float u_depth_bias;  // [m] toward the camera along the ray, for the depth test only
 out vec3 v_pcam;
 out vec3 v_color;
 void main() {
   vec4 p = u_cam_from_world * vec4(a_position, 1.0);
   v_pcam = p.xyz;
   v_color = a_color;
-  gl_Position = u_clip_from_cam * p;
+  // a point moved along its own ray projects to the same pixel: only visibility changes
+  float r = length(p.xyz);
+  vec3 q = r > 0.0 ? p.xyz * max(0.0, 1.0 - u_depth_bias / r) : p.xyz;
+  gl_Position = u_clip_from_cam * vec4(q, 1.0);
 }
 )";
 
@@ -94,7 +98,7 @@ struct OffscreenRenderer::Impl {
   std::vector<uint8_t> default_buffer;  // OSMesa's (unused) default framebuffer, 4x4 RGBA
   GLuint fbo = 0, rb_color = 0, rb_z = 0, rb_depth = 0;
   GLuint program = 0, vao = 0, vbo_position = 0, vbo_color = 0, ebo = 0;
-  GLint u_cam_from_world = -1, u_clip_from_cam = -1, u_ambient = -1;
+  GLint u_cam_from_world = -1, u_clip_from_cam = -1, u_ambient = -1, u_depth_bias = -1;
   size_t vertex_capacity = 0, index_capacity = 0;  // in vertices / indices
   std::vector<MeshSlot> slots;
 
@@ -205,6 +209,7 @@ OffscreenRenderer::OffscreenRenderer(const CameraIntrinsics& intrinsics, RenderO
   g.u_cam_from_world = glGetUniformLocation(g.program, "u_cam_from_world");
   g.u_clip_from_cam = glGetUniformLocation(g.program, "u_clip_from_cam");
   g.u_ambient = glGetUniformLocation(g.program, "u_ambient");
+  g.u_depth_bias = glGetUniformLocation(g.program, "u_depth_bias");
   glUseProgram(g.program);
   const Eigen::Matrix4f clip = ClipFromCamera(k);
   glUniformMatrix4fv(g.u_clip_from_cam, 1, GL_FALSE, clip.data());
@@ -370,6 +375,7 @@ void OffscreenRenderer::Render(const Scene& scene, const Eigen::Isometry3d& T_wo
       glDisableVertexAttribArray(1);
       glVertexAttrib3f(1, m.color.x(), m.color.y(), m.color.z());
     }
+    glUniform1f(g.u_depth_bias, m.depth_bias_m);
     glDrawElementsBaseVertex(GL_TRIANGLES, 3 * s.num_triangles, GL_UNSIGNED_INT,
                              reinterpret_cast<const void*>(sizeof(int32_t) * s.index_offset), s.vertex_offset);
   }

@@ -55,6 +55,9 @@ struct SceneMesh {
   std::vector<std::array<int32_t, 3>> triangles;  // vertex indices (outward CCW; both sides drawn)
   Eigen::Matrix3Xf colors;                        // per-vertex albedo RGB in [0,1] (3 x n), or empty -> `color`
   Eigen::Vector3f color{0.8f, 0.8f, 0.8f};        // albedo RGB in [0,1] when `colors` is empty
+  // [m] the mesh wins the depth test against surfaces up to this far in front of it
+  // (a decal on a deforming surface: a marker); its depth and colour are unchanged
+  float depth_bias_m = 0.0f;
 };
 
 struct Scene {

@@ -276,16 +276,20 @@ VirtualCamera::VirtualCamera(const CameraIntrinsics& intrinsics, const Eigen::Is
     const Eigen::Vector3d c = marker_center_.Position(truth_rest);
     const Eigen::Vector3d n = TriangleNormal(marker_center_, truth_rest);
     const Eigen::Vector3d t1 = Perpendicular(n), t2 = n.cross(t1);
+    marker_normal_ = n, marker_t1_ = t1, marker_t2_ = t2;
     const int rings = 4, sectors = 24;
     marker_points_.push_back(marker_center_);
+    marker_disc_.setZero(2, 1 + rings * sectors);
     for (int r = 1; r <= rings; ++r)
       for (int s = 0; s < sectors; ++s) {
         const double angle = 2 * kPi * s / sectors, radius = marker_radius * r / rings;
         const Eigen::Vector3d p = c + radius * (std::cos(angle) * t1 + std::sin(angle) * t2);
+        marker_disc_.col(static_cast<int>(marker_points_.size())) = radius * Eigen::Vector2d(std::cos(angle), std::sin(angle));
         marker_points_.push_back(EmbedOnSurface(truth_mesh, truth_rest, p, style.bottom_z_m));
       }
     render::SceneMesh& m = scene_.meshes[kMarkerMesh];
     m.color = style.marker_color;
+    m.depth_bias_m = static_cast<float>(style.marker_depth_bias_m);
     m.vertices.resize(3, static_cast<int>(marker_points_.size()));
     auto ring_vertex = [&](int r, int s) { return 1 + (r - 1) * sectors + (s % sectors); };
     for (int s = 0; s < sectors; ++s) m.triangles.push_back({0, ring_vertex(1, s), ring_vertex(1, s + 1)});
@@ -306,9 +310,22 @@ void VirtualCamera::UpdateScene(const Eigen::Matrix3Xd& truth_x, const Eigen::Ve
   for (size_t j = 0; j < surface_nodes_.size(); ++j) object.vertices.col(j) = truth_x.col(surface_nodes_[j]).cast<float>();
   // marker, lifted along its triangles' current normals
   render::SceneMesh& marker = scene_.meshes[kMarkerMesh];
-  for (size_t j = 0; j < marker_points_.size(); ++j) {
-    const EmbeddedPoint& e = marker_points_[j];
-    marker.vertices.col(j) = (e.Position(truth_x) + style_.marker_lift_m * TriangleNormal(e, truth_x)).cast<float>();
+  if (style_.marker_rigid) {
+    // a rigid disc carried by the feature point, keeping its rest orientation: the
+    // mass-spring truth creases under the tool (no volume stiffness) and the surface
+    // under the marker can turn edge-on to the camera within a few seconds; the marker
+    // stands for the point (what perception measures), not for the surface's tilt
+    const Eigen::Vector3d c = marker_center_.Position(truth_x);
+    for (size_t j = 0; j < marker_points_.size(); ++j) {
+      const Eigen::Vector2d q = marker_disc_.col(static_cast<int>(j));
+      marker.vertices.col(static_cast<int>(j)) =
+          (c + style_.marker_lift_m * marker_normal_ + q.x() * marker_t1_ + q.y() * marker_t2_).cast<float>();
+    }
+  } else {
+    for (size_t j = 0; j < marker_points_.size(); ++j) {
+      const EmbeddedPoint& e = marker_points_[j];
+      marker.vertices.col(j) = (e.Position(truth_x) + style_.marker_lift_m * TriangleNormal(e, truth_x)).cast<float>();
+    }
   }
   // stick (collapsed to a point when hidden: no layout change, nothing drawn)
   render::SceneMesh& stick = scene_.meshes[kStickMesh];

@@ -128,6 +128,18 @@ struct CameraSceneStyle {
   double stick_length_m = 0.25;                       // [m]
   Eigen::Vector3f marker_color{0.05f, 0.85f, 0.10f};  // saturated green
   double marker_lift_m = 3e-4;                        // [m] along the surface normal (no z-fighting)
+  // [m] the marker wins the depth test against the object up to this far in front of it:
+  // its flat triangles span several of the truth's surface triangles and, where the
+  // surface bends under the tool, cut below it (the marker then vanished after a few
+  // seconds of S-N); a real marker is a sticker on the surface
+  double marker_depth_bias_m = 5e-3;
+  // true: the marker is a rigid disc (the paper's marker is "rigidly attached to the
+  // object at that point") carried by the feature point with its rest orientation;
+  // false: a decal whose every vertex follows the surface. The mass-spring truth creases
+  // under the tool (it has no volume stiffness): a decal folds into the crease and its
+  // image centroid leaves the feature point by millimetres, and a disc turned with the
+  // surface ends edge-on to the camera (both seen on S-N)
+  bool marker_rigid = true;
   double bottom_z_m = 1e-4;                           // [m] truth faces with all nodes below this at rest are not drawn
   Eigen::Vector3f background{0.0f, 0.0f, 0.0f};
   float ambient = 0.25f;                              // ambient fraction of the shading
@@ -189,6 +201,8 @@ class VirtualCamera {
   render::Scene scene_;
   std::vector<int32_t> surface_nodes_;      // truth node of each object-mesh vertex
   std::vector<EmbeddedPoint> marker_points_;  // embedding of each marker vertex
+  Eigen::Matrix2Xd marker_disc_;              // rigid marker: each vertex in the disc's plane (2 x n) [m]
+  Eigen::Vector3d marker_normal_, marker_t1_, marker_t2_;  // rigid marker: its frame at rest
   EmbeddedPoint marker_center_;
   int stick_sectors_ = 16;
   RgbdFrame ideal_;
