@@ -4,7 +4,7 @@
 //   taskset -c 1 ./bench/bench_perception --benchmark_min_time=2
 #include <benchmark/benchmark.h>
 
-#include <chrono>
+#include <ctime>
 #include <map>
 #include <random>
 
@@ -35,8 +35,11 @@ struct Fixture {
   }
 };
 
+// this thread's CPU time [s]: the machine is shared, wall time would count other jobs
 double Now() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+  timespec t;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
 }
 
 void RunProcess(benchmark::State& state, softservo::PerceptionConfig config) {
@@ -49,6 +52,8 @@ void RunProcess(benchmark::State& state, softservo::PerceptionConfig config) {
     softservo::PerceptionResult r = perception.Process(fixture.frame, fixture.hint, Now);
     valid = valid && r.valid;
     for (const auto& [stage, ms] : r.stage_ms) sum_ms[stage] += ms;
+    state.counters["hull_vertices"] = r.table_hull_vertices;
+    state.counters["object_points"] = static_cast<double>(r.object_cam.cols());
     ++frames;
     benchmark::DoNotOptimize(r);
   }
@@ -61,13 +66,13 @@ void RunProcess(benchmark::State& state, softservo::PerceptionConfig config) {
 void BM_Process(benchmark::State& state) { RunProcess(state, {}); }
 BENCHMARK(BM_Process)->Unit(benchmark::kMillisecond);
 
-// RANSAC on every 8th pixel instead of every 4th
-void BM_ProcessSubsample8(benchmark::State& state) {
+// RANSAC on every 4th pixel instead of every 8th
+void BM_ProcessSubsample4(benchmark::State& state) {
   softservo::PerceptionConfig config;
-  config.plane_subsample = 8;
+  config.plane_subsample = 4;
   RunProcess(state, config);
 }
-BENCHMARK(BM_ProcessSubsample8)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_ProcessSubsample4)->Unit(benchmark::kMillisecond);
 
 // marker searched in the whole image every frame (no tracking window)
 void BM_ProcessFullImageMarker(benchmark::State& state) {

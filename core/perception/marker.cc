@@ -187,7 +187,7 @@ MarkerDetection MarkerDetector::Detect(const RgbdFrame& frame, const float* dept
 
   // search the window around the track first, the whole image if nothing acceptable there
   std::vector<Component> comps;
-  bool searched_full = true;
+  bool searched_full = false;
   if (track.tracking && c.marker_search_radius_px > 0) {
     const int r = c.marker_search_radius_px;
     const int u0 = static_cast<int>(std::lround(track.px.x())) - r;

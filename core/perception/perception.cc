@@ -70,6 +70,7 @@ std::string ValidateConfig(const CameraIntrinsics& K, const PerceptionConfig& c)
   check(c.object_min_height_m >= 0 && c.object_max_height_m > c.object_min_height_m,
         Fmt("object_min_height_m, object_max_height_m: expected 0 <= min < max, got %g, %g",
             c.object_min_height_m, c.object_max_height_m));
+  check(c.hull_simplify_m >= 0, Fmt("hull_simplify_m: expected >= 0 m, got %g", c.hull_simplify_m));
   check(c.object_min_points >= 1,
         Fmt("object_min_points: expected >= 1, got %.0f", c.object_min_points));
   check(c.voxel_leaf_m >= 0, Fmt("voxel_leaf_m: expected >= 0 m, got %g", c.voxel_leaf_m));
@@ -172,11 +173,13 @@ struct Perception::Impl {
   internal::MarkerTrack track;
 
   // scratch
-  std::vector<double> ray_x, ray_y;  // (u - cx)/fx per column, (v - cy)/fy per row
+  std::vector<float> ray_x, ray_y;  // (u - cx)/fx per column, (v - cy)/fy per row
   pcl::PointCloud<pcl::PointXYZ>::Ptr cloud{new pcl::PointCloud<pcl::PointXYZ>};
-  pcl::IndicesPtr subsampled{new pcl::Indices};
+  std::vector<float> depth_z;        // (width * height) [m] valid depth, NaN otherwise
+  pcl::PointCloud<pcl::PointXYZ>::Ptr subsampled{new pcl::PointCloud<pcl::PointXYZ>};  // RANSAC input
   pcl::IndicesPtr candidates{new pcl::Indices};
   pcl::PointCloud<pcl::PointXYZ>::Ptr hull{new pcl::PointCloud<pcl::PointXYZ>};
+  pcl::PointCloud<pcl::PointXYZ>::Ptr compact{new pcl::PointCloud<pcl::PointXYZ>};  // prism input
   std::vector<int> row_min_u, row_max_u;
   internal::MarkerDetector marker;
 
@@ -185,7 +188,8 @@ struct Perception::Impl {
   // stages; each returns false with a reason in `result`
   int BuildCloud(const RgbdFrame& frame);
   bool FitPlane(PerceptionResult& result);
-  bool ExtractObject(PerceptionResult& result, pcl::Indices& object);
+  bool FindCandidatesAndHull(PerceptionResult& result);
+  void RunPrism(pcl::Indices& object);
   bool RemoveStick(const StickHint& stick, pcl::Indices& object, PerceptionResult& result);
 };
 
@@ -204,12 +208,14 @@ int Perception::Impl::BuildCloud(const RgbdFrame& frame) {
                              : (frame.depth_mm[i] == 0 ? kNaN : 0.001f * frame.depth_mm[i]);
       pcl::PointXYZ& p = (*cloud)[i];
       if (z >= min_z && z <= max_z) {  // false for NaN
-        p.x = static_cast<float>(ray_x[u] * z);
-        p.y = static_cast<float>(ray_y[v] * z);
+        p.x = ray_x[u] * z;
+        p.y = ray_y[v] * z;
         p.z = z;
+        depth_z[i] = z;
         ++valid;
       } else {
         p.x = p.y = p.z = kNaN;
+        depth_z[i] = kNaN;
       }
     }
   }
@@ -219,11 +225,12 @@ int Perception::Impl::BuildCloud(const RgbdFrame& frame) {
 // Stage 2: RANSAC on the subsampled cloud, least-squares refinement, jump check.
 bool Perception::Impl::FitPlane(PerceptionResult& result) {
   const int w = intrinsics.width, h = intrinsics.height, s = config.plane_subsample;
+  // a compact copy: RANSAC visits every point once per trial, cache-friendly this way
   subsampled->clear();
   for (int v = s / 2; v < h; v += s) {
     for (int u = s / 2; u < w; u += s) {
-      const int i = v * w + u;
-      if (std::isfinite((*cloud)[i].z)) subsampled->push_back(i);
+      const pcl::PointXYZ& p = (*cloud)[static_cast<size_t>(v) * w + u];
+      if (std::isfinite(p.z)) subsampled->push_back(p);
     }
   }
   const int n_sub = static_cast<int>(subsampled->size());
@@ -241,8 +248,7 @@ bool Perception::Impl::FitPlane(PerceptionResult& result) {
   seg.setMaxIterations(config.plane_max_iterations);
   seg.setProbability(config.plane_probability);
   seg.setNumberOfThreads(-1);  // no OpenMP: deterministic
-  seg.setInputCloud(cloud);
-  seg.setIndices(subsampled);
+  seg.setInputCloud(subsampled);
   pcl::PointIndices inliers;
   pcl::ModelCoefficients coefficients;
   seg.segment(inliers, coefficients);
@@ -266,8 +272,8 @@ bool Perception::Impl::FitPlane(PerceptionResult& result) {
   auto gather = [&](const Eigen::Vector4d& pl, double gate) {
     n_in = 0;
     sum_sq = 0;
-    for (int i : *subsampled) {
-      const Eigen::Vector3d p = (*cloud)[i].getVector3fMap().cast<double>();
+    for (const pcl::PointXYZ& q : *subsampled) {
+      const Eigen::Vector3d p = q.getVector3fMap().cast<double>();
       const double dist = pl.head<3>().dot(p) + pl(3);
       if (std::abs(dist) < gate) {
         points.col(n_in++) = p;
@@ -306,8 +312,8 @@ bool Perception::Impl::FitPlane(PerceptionResult& result) {
   return true;
 }
 
-// Stage 3: candidates above the plane (full resolution), the table hull, the prism.
-bool Perception::Impl::ExtractObject(PerceptionResult& result, pcl::Indices& object) {
+// Stage 3a: candidates above the plane (full resolution) and the table hull.
+bool Perception::Impl::FindCandidatesAndHull(PerceptionResult& result) {
   const int w = intrinsics.width, h = intrinsics.height;
   const Eigen::Vector3d n = result.plane_cam.head<3>();
   const double d = result.plane_cam(3);
@@ -316,18 +322,27 @@ bool Perception::Impl::ExtractObject(PerceptionResult& result, pcl::Indices& obj
   candidates->clear();
   row_min_u.assign(h, -1);
   row_max_u.assign(h, -1);
+  // heights in float (the cloud's precision); NaN points fail every comparison
+  const float nx = static_cast<float>(n.x()), ny = static_cast<float>(n.y()),
+              nz = static_cast<float>(n.z()), df = static_cast<float>(d);
+  const float thr_f = static_cast<float>(thr), h_min_f = static_cast<float>(h_min),
+              h_max_f = static_cast<float>(h_max);
+  // height = n . (z ray(u, v)) + d = z (nx rx(u) + ny ry(v) + nz) + d, from the depth
+  // image (a quarter of the cloud's bytes)
   for (int v = 0; v < h; ++v) {
+    const float* row = &depth_z[static_cast<size_t>(v) * w];
+    const float row_term = ny * ray_y[v] + nz;
+    int first = -1, last = -1;
     for (int u = 0; u < w; ++u) {
-      const int i = v * w + u;
-      const pcl::PointXYZ& p = (*cloud)[i];
-      if (!std::isfinite(p.z)) continue;
-      const double height = n.x() * p.x + n.y() * p.y + n.z() * p.z + d;  // toward the camera
-      if (std::abs(height) < thr) {
-        if (row_min_u[v] < 0) row_min_u[v] = u;
-        row_max_u[v] = u;
+      const float height = row[u] * (nx * ray_x[u] + row_term) + df;  // toward the camera
+      if (height < thr_f && height > -thr_f) {
+        if (first < 0) first = u;
+        last = u;
       }
-      if (height > h_min && height < h_max) candidates->push_back(i);
+      if (height > h_min_f && height < h_max_f) candidates->push_back(v * w + u);
     }
+    row_min_u[v] = first;
+    row_max_u[v] = last;
   }
   // row extremes of the table inliers, on the plane, in plane coordinates
   Eigen::Vector3d e1, e2;
@@ -343,7 +358,24 @@ bool Perception::Impl::ExtractObject(PerceptionResult& result, pcl::Indices& obj
   }
   Eigen::Matrix2Xd flat(2, extremes.size());
   for (size_t k = 0; k < extremes.size(); ++k) flat.col(k) << e1.dot(extremes[k]), e2.dot(extremes[k]);
-  const std::vector<int> hull_index = ConvexHull2d(flat);
+  std::vector<int> hull_index = ConvexHull2d(flat);
+  // drop vertices within hull_simplify_m of the chord of their neighbours: the polygon
+  // loses slivers that thin, and the prism's point-in-polygon test gets cheaper
+  for (bool changed = true; changed && hull_index.size() > 3;) {
+    changed = false;
+    for (size_t k = 0; k < hull_index.size() && hull_index.size() > 3; ++k) {
+      const Eigen::Vector2d a = flat.col(hull_index[(k + hull_index.size() - 1) % hull_index.size()]);
+      const Eigen::Vector2d b = flat.col(hull_index[k]);
+      const Eigen::Vector2d c = flat.col(hull_index[(k + 1) % hull_index.size()]);
+      const Eigen::Vector2d ac = c - a, ab = b - a;
+      const double chord = ac.norm();
+      if (chord > 0 && std::abs(ac.x() * ab.y() - ac.y() * ab.x()) / chord < config.hull_simplify_m) {
+        hull_index.erase(hull_index.begin() + static_cast<std::ptrdiff_t>(k));
+        changed = true;
+        --k;
+      }
+    }
+  }
   result.table_hull_vertices = static_cast<int>(hull_index.size());
   if (hull_index.size() < 3) {
     AddReason(result.reason, Fmt("no table hull: %.0f hull vertices from the plane's inliers",
@@ -356,19 +388,27 @@ bool Perception::Impl::ExtractObject(PerceptionResult& result, pcl::Indices& obj
     (*hull)[k] = pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()),
                                static_cast<float>(p.z()));
   }
-  object.clear();
-  if (!candidates->empty()) {
-    pcl::ExtractPolygonalPrismData<pcl::PointXYZ> prism;
-    prism.setInputCloud(cloud);
-    prism.setIndices(candidates);
-    prism.setInputPlanarHull(hull);
-    prism.setHeightLimits(h_min, h_max);
-    prism.setViewPoint(0.0f, 0.0f, 0.0f);  // the camera: heights positive toward it
-    pcl::PointIndices inside;
-    prism.segment(inside);
-    object = std::move(inside.indices);
-  }
   return true;
+}
+
+// Stage 3b: the prism over the candidates.
+void Perception::Impl::RunPrism(pcl::Indices& object) {
+  const double h_min = config.object_min_height_m, h_max = config.object_max_height_m;
+  object.clear();
+  if (candidates->empty()) return;
+  // the prism gets the candidates as a compact cloud: it builds a plane model over its
+  // whole input, which on the organized cloud would cost an index per pixel
+  compact->resize(candidates->size());
+  for (size_t k = 0; k < candidates->size(); ++k) (*compact)[k] = (*cloud)[(*candidates)[k]];
+  pcl::ExtractPolygonalPrismData<pcl::PointXYZ> prism;
+  prism.setInputCloud(compact);
+  prism.setInputPlanarHull(hull);
+  prism.setHeightLimits(h_min, h_max);
+  prism.setViewPoint(0.0f, 0.0f, 0.0f);  // the camera: heights positive toward it
+  pcl::PointIndices inside;
+  prism.segment(inside);
+  object.resize(inside.indices.size());
+  for (size_t k = 0; k < inside.indices.size(); ++k) object[k] = (*candidates)[inside.indices[k]];
 }
 
 // Stage 4: geometric removal of the stick (capped cylinder around its axis).
@@ -443,7 +483,11 @@ PerceptionResult Perception::Impl::Process(const RgbdFrame& frame, const StickHi
     if (ok) {
       has_plane = true;
       last_plane = result.plane_cam;
-      ok = ExtractObject(result, object);
+      ok = FindCandidatesAndHull(result);
+      lap("heights");
+    }
+    if (ok) {
+      RunPrism(object);
       lap("prism");
     }
     if (ok) {
@@ -485,7 +529,7 @@ PerceptionResult Perception::Impl::Process(const RgbdFrame& frame, const StickHi
 
   // the marker does not depend on the plane: always looked for
   const internal::MarkerDetection marker = this->marker.Detect(
-      frame, &(*cloud)[0].z, static_cast<int>(sizeof(pcl::PointXYZ) / sizeof(float)), intrinsics,
+      frame, depth_z.data(), 1, intrinsics,
       config, track);
   lap("marker");
   result.marker_found = marker.found;
@@ -509,12 +553,17 @@ Perception::Perception(const CameraIntrinsics& intrinsics, PerceptionConfig conf
   impl_->config = config;
   impl_->ray_x.resize(intrinsics.width);
   impl_->ray_y.resize(intrinsics.height);
-  for (int u = 0; u < intrinsics.width; ++u) impl_->ray_x[u] = (u - intrinsics.cx) / intrinsics.fx;
-  for (int v = 0; v < intrinsics.height; ++v) impl_->ray_y[v] = (v - intrinsics.cy) / intrinsics.fy;
+  for (int u = 0; u < intrinsics.width; ++u) {
+    impl_->ray_x[u] = static_cast<float>((u - intrinsics.cx) / intrinsics.fx);
+  }
+  for (int v = 0; v < intrinsics.height; ++v) {
+    impl_->ray_y[v] = static_cast<float>((v - intrinsics.cy) / intrinsics.fy);
+  }
   impl_->cloud->width = static_cast<uint32_t>(intrinsics.width);
   impl_->cloud->height = static_cast<uint32_t>(intrinsics.height);
   impl_->cloud->is_dense = false;
   impl_->cloud->resize(static_cast<size_t>(intrinsics.width) * intrinsics.height);
+  impl_->depth_z.resize(static_cast<size_t>(intrinsics.width) * intrinsics.height);
   impl_->cloud->width = static_cast<uint32_t>(intrinsics.width);
   impl_->cloud->height = static_cast<uint32_t>(intrinsics.height);
 }

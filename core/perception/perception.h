@@ -78,7 +78,7 @@ struct PerceptionConfig {
   double max_depth_m = 3.0;   // [m]
 
   // --- table plane
-  int plane_subsample = 4;             // [px] stride in u and v of the RANSAC cloud (>= 1)
+  int plane_subsample = 8;             // [px] stride in u and v of the RANSAC and refit cloud (>= 1)
   double plane_threshold_m = 0.006;    // [m] inlier distance of RANSAC and of the LS refit;
                                        // > 2 x depth noise at the far table (D435 ~3 mm at 0.8 m)
   int plane_max_iterations = 200;      // RANSAC trials (PCL stops earlier at plane_probability)
@@ -95,6 +95,8 @@ struct PerceptionConfig {
   double object_min_height_m = 0.005;  // [m] h_min: >= ~2 x depth noise, cuts the object's foot
   double object_max_height_m = 0.4;    // [m] h_max: ignores what is near the camera
   int object_min_points = 200;         // fewer object points -> "no object"
+  double hull_simplify_m = 0.002;      // [m] table-hull vertices this close to their neighbours'
+                                       // chord are dropped (the hull shrinks by at most this)
   double voxel_leaf_m = 0.0;           // [m] VoxelGrid leaf; 0: off (then object_pixel is filled)
 
   // --- robot stick (geometric removal with StickHint)
@@ -150,7 +152,7 @@ struct PerceptionResult {
   int marker_area_px = 0;        // pixels of the chosen component (0 if none)
   int marker_depth_points = 0;   // valid depths kept for the marker's depth
 
-  // [ms] per stage (cloud, plane, prism, stick, voxel, marker, total), in order; filled
+  // [ms] per stage (cloud, plane, heights, prism, stick, voxel, marker, total), in order; filled
   // only when Process is given a clock.
   std::vector<std::pair<std::string, double>> stage_ms;
 };

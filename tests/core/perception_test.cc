@@ -230,10 +230,15 @@ TEST(Perception, OccludedMarkerIsNotFound) {
   EXPECT_EQ(r.marker_reason, r.reason);
 }
 
-TEST(Perception, TrackingDetectsOcclusionAndJumpsAndReacquires) {
+class PerceptionTracking : public ::testing::TestWithParam<int> {};
+
+// with the search window around the track (80 px) and with the whole image every frame (0)
+TEST_P(PerceptionTracking, DetectsOcclusionAndJumpsAndReacquires) {
   SyntheticScene s = Scene();
   const StickHint hint = HintFor(s);
-  Perception perception(s.intrinsics, {});
+  PerceptionConfig config;
+  config.marker_search_radius_px = GetParam();
+  Perception perception(s.intrinsics, config);
   ASSERT_TRUE(perception.Process(RenderScene(s), hint).marker_found);
 
   // three quarters of the disc hidden: the centroid would be biased
@@ -268,6 +273,8 @@ TEST(Perception, TrackingDetectsOcclusionAndJumpsAndReacquires) {
   perception.Reset();
   EXPECT_TRUE(perception.Process(RenderScene(s), hint).marker_found);
 }
+
+INSTANTIATE_TEST_SUITE_P(SearchRadius, PerceptionTracking, ::testing::Values(80, 0));
 
 TEST(Perception, FreshInstancesGiveBitIdenticalResults) {
   SyntheticScene s = Scene();
