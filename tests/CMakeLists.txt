@@ -23,4 +23,6 @@ add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_test.s
 set_tests_properties(cli_test PROPERTIES LABELS "unit" TIMEOUT 300)
 add_test(NAME outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(outcome_test PROPERTIES LABELS "regression" TIMEOUT 900)
-softservo_test(perception_test SOURCES core/perception_test.cc LIBS softservo::perception)
+# perception_test sets OpenCV's thread count to show the results do not depend on it
+find_package(OpenCV 4 REQUIRED COMPONENTS core)
+softservo_test(perception_test SOURCES core/perception_test.cc LIBS softservo::perception opencv_core)

@@ -11,14 +11,18 @@
 //              built per frame, so the plane depends on this frame only. Refined by
 //              least squares (smallest eigenvector of the inliers' covariance, double),
 //              the inlier gate shrinking to 2.5 x the inliers' RMS distance so that the
-//              object's foot does not tilt it, and oriented toward the camera (d > 0). Compared to the last frame's
-//              plane: a jump is a failure (the table does not move for an eye-to-hand
-//              camera; a jump means RANSAC locked onto something else).
+//              object's foot does not tilt it, and oriented toward the camera (d > 0).
+//              Compared to the last accepted plane: a jump is a failure (the table does
+//              not move for an eye-to-hand camera; a jump means RANSAC locked onto
+//              something else; Reset() after moving the camera).
 //   3. prism   the table region's convex hull: for every image row the leftmost and
 //              rightmost table inliers (a row of pixels sees a straight line on the
 //              plane, so these two bound the row's inliers on it; the hull of all row
 //              extremes is the hull of all inliers), projected onto the plane, hull by
-//              Andrew's monotone chain. pcl::ExtractPolygonalPrismData keeps the points
+//              Andrew's monotone chain, vertices closer than hull_simplify_m to their
+//              neighbours' chord dropped. Candidates: full-resolution pixels with height
+//              z (n . K^-1 [u v 1]) + d in (h_min, h_max), from the depth image. Given as a
+//              compact cloud to pcl::ExtractPolygonalPrismData, which keeps the points
 //              between object_min_height_m and object_max_height_m above the plane whose
 //              projection falls inside that hull: what stands on the table, not what is
 //              beside it (floor, walls, the robot's base off the table).
@@ -33,7 +37,7 @@
 //   6. marker  colour image: HSV threshold (OpenCV), morphological opening, connected
 //              components; the largest component near the previous track (or anywhere
 //              when not tracking); sub-pixel centre = centroid of the component's pixels
-//              (first image moments). Lifted to 3D with a robust depth: inverse depths of
+//              in the opened mask (first image moments). Lifted to 3D with a robust depth: inverse depths of
 //              the component's valid pixels, outliers beyond max(3 * 1.4826 MAD,
 //              marker_depth_outlier_m) from the median rejected, then 1/z fitted as an
 //              affine function of (u, v) (exact for a plane: 1/z = -(n . K^-1 [u v 1]) / d)

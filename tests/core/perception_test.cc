@@ -9,6 +9,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <opencv2/core/utility.hpp>
 #include <random>
 
 #include "tests/support/rgbd_scene.h"
@@ -165,7 +166,7 @@ TEST(Perception, MarkerWithin2mmRmsAndPlaneWithNoise) {
   Perception perception(s.intrinsics, {});
   const Eigen::Vector3d truth = MarkerCam(s);
   const StickHint hint = HintFor(s);
-  double sum_sq = 0;
+  double sum_sq = 0, max_angle_deg = 0, max_offset_m = 0;
   const int frames = 30;
   for (int k = 0; k < frames; ++k) {
     const PerceptionResult r = perception.Process(RenderScene(s, &rng), hint);
@@ -174,10 +175,14 @@ TEST(Perception, MarkerWithin2mmRmsAndPlaneWithNoise) {
     const auto [angle_deg, offset_m] = PlaneError(r.plane_cam, s.PlaneCam());
     EXPECT_LT(angle_deg, 1.0) << "frame " << k;
     EXPECT_LT(offset_m, 1e-3) << "frame " << k;
+    max_angle_deg = std::max(max_angle_deg, angle_deg);
+    max_offset_m = std::max(max_offset_m, offset_m);
   }
   const double rms = std::sqrt(sum_sq / frames);
   EXPECT_LT(rms, 2e-3) << "RMS " << 1e3 * rms << " mm";
   RecordProperty("marker_rms_um", static_cast<int>(1e6 * rms));
+  RecordProperty("plane_max_angle_mdeg", static_cast<int>(1e3 * max_angle_deg));
+  RecordProperty("plane_max_offset_um", static_cast<int>(1e6 * max_offset_m));
 }
 
 TEST(Perception, DepthInMillimetresGivesTheSameMeasurements) {
@@ -300,6 +305,30 @@ TEST(Perception, FreshInstancesGiveBitIdenticalResults) {
   EXPECT_EQ(std::memcmp(ra.plane_cam.data(), ra2.plane_cam.data(), sizeof(double) * 4), 0);
   EXPECT_EQ(std::memcmp(ra.marker_cam.data(), ra2.marker_cam.data(), sizeof(double) * 3), 0);
   EXPECT_EQ(ra.object_pixel, ra2.object_pixel);
+}
+
+TEST(Perception, ResultsDoNotDependOnOpenCvThreadCount) {
+  SyntheticScene s = Scene();
+  s.depth_noise_k = 0.006;
+  s.quantize_mm = true;
+  s.colour_noise = 4.0;
+  std::mt19937_64 rng(11);
+  const RgbdFrame frame = RenderScene(s, &rng);
+  PerceptionConfig config;
+  config.marker_search_radius_px = 0;  // the whole image through OpenCV
+  const int default_threads = cv::getNumThreads();
+  std::vector<PerceptionResult> results;
+  for (int threads : {1, 4}) {
+    cv::setNumThreads(threads);
+    Perception perception(s.intrinsics, config);
+    results.push_back(perception.Process(frame, HintFor(s)));
+  }
+  cv::setNumThreads(default_threads);
+  ASSERT_TRUE(results[0].valid) << results[0].reason;
+  EXPECT_EQ(std::memcmp(results[0].marker_cam.data(), results[1].marker_cam.data(), sizeof(double) * 3), 0);
+  EXPECT_EQ(std::memcmp(results[0].marker_px.data(), results[1].marker_px.data(), sizeof(double) * 2), 0);
+  EXPECT_EQ(results[0].marker_area_px, results[1].marker_area_px);
+  EXPECT_EQ(results[0].object_pixel, results[1].object_pixel);
 }
 
 TEST(Perception, PlaneJumpIsRefused) {
