@@ -28,7 +28,9 @@ target_compile_definitions(offscreen_renderer_test PRIVATE SOFTSERVO_SOURCE_DIR=
 softservo_test(fast_random_test SOURCES sim/fast_random_test.cc LIBS softservo::sim)
 softservo_test(virtual_camera_test SOURCES sim/virtual_camera_test.cc support/count_allocations.cc LIBS softservo::sim LABEL render)
 softservo_test(virtual_camera_ball_test SOURCES sim/virtual_camera_ball_test.cc LIBS softservo::sim softservo::io LABEL gmsh)
-softservo_test(perception_test SOURCES core/perception_test.cc LIBS softservo::perception)
+# perception_test sets OpenCV's thread count to show the results do not depend on it
+find_package(OpenCV 4 REQUIRED COMPONENTS core)
+softservo_test(perception_test SOURCES core/perception_test.cc LIBS softservo::perception opencv_core)
 
 # core/correction; PCL only here, to compare the ICP with pcl::IterativeClosestPoint.
 # PCL's CMake config pulls in VTK (through pcl_2d), whose MPI target needs the C

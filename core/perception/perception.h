@@ -11,14 +11,18 @@
 //              built per frame, so the plane depends on this frame only. Refined by
 //              least squares (smallest eigenvector of the inliers' covariance, double),
 //              the inlier gate shrinking to 2.5 x the inliers' RMS distance so that the
-//              object's foot does not tilt it, and oriented toward the camera (d > 0). Compared to the last frame's
-//              plane: a jump is a failure (the table does not move for an eye-to-hand
-//              camera; a jump means RANSAC locked onto something else).
+//              object's foot does not tilt it, and oriented toward the camera (d > 0).
+//              Compared to the last accepted plane: a jump is a failure (the table does
+//              not move for an eye-to-hand camera; a jump means RANSAC locked onto
+//              something else; Reset() after moving the camera).
 //   3. prism   the table region's convex hull: for every image row the leftmost and
 //              rightmost table inliers (a row of pixels sees a straight line on the
 //              plane, so these two bound the row's inliers on it; the hull of all row
 //              extremes is the hull of all inliers), projected onto the plane, hull by
-//              Andrew's monotone chain. pcl::ExtractPolygonalPrismData keeps the points
+//              Andrew's monotone chain, vertices closer than hull_simplify_m to their
+//              neighbours' chord dropped. Candidates: full-resolution pixels with height
+//              z (n . K^-1 [u v 1]) + d in (h_min, h_max), from the depth image. Given as a
+//              compact cloud to pcl::ExtractPolygonalPrismData, which keeps the points
 //              between object_min_height_m and object_max_height_m above the plane whose
 //              projection falls inside that hull: what stands on the table, not what is
 //              beside it (floor, walls, the robot's base off the table).
@@ -33,7 +37,7 @@
 //   6. marker  colour image: HSV threshold (OpenCV), morphological opening, connected
 //              components; the largest component near the previous track (or anywhere
 //              when not tracking); sub-pixel centre = centroid of the component's pixels
-//              (first image moments). Lifted to 3D with a robust depth: inverse depths of
+//              in the opened mask (first image moments). Lifted to 3D with a robust depth: inverse depths of
 //              the component's valid pixels, outliers beyond max(3 * 1.4826 MAD,
 //              marker_depth_outlier_m) from the median rejected, then 1/z fitted as an
 //              affine function of (u, v) (exact for a plane: 1/z = -(n . K^-1 [u v 1]) / d)
@@ -78,7 +82,7 @@ struct PerceptionConfig {
   double max_depth_m = 3.0;   // [m]
 
   // --- table plane
-  int plane_subsample = 4;             // [px] stride in u and v of the RANSAC cloud (>= 1)
+  int plane_subsample = 8;             // [px] stride in u and v of the RANSAC and refit cloud (>= 1)
   double plane_threshold_m = 0.006;    // [m] inlier distance of RANSAC and of the LS refit;
                                        // > 2 x depth noise at the far table (D435 ~3 mm at 0.8 m)
   int plane_max_iterations = 200;      // RANSAC trials (PCL stops earlier at plane_probability)
@@ -95,6 +99,8 @@ struct PerceptionConfig {
   double object_min_height_m = 0.005;  // [m] h_min: >= ~2 x depth noise, cuts the object's foot
   double object_max_height_m = 0.4;    // [m] h_max: ignores what is near the camera
   int object_min_points = 200;         // fewer object points -> "no object"
+  double hull_simplify_m = 0.002;      // [m] table-hull vertices this close to their neighbours'
+                                       // chord are dropped (the hull shrinks by at most this)
   double voxel_leaf_m = 0.0;           // [m] VoxelGrid leaf; 0: off (then object_pixel is filled)
 
   // --- robot stick (geometric removal with StickHint)
@@ -150,7 +156,7 @@ struct PerceptionResult {
   int marker_area_px = 0;        // pixels of the chosen component (0 if none)
   int marker_depth_points = 0;   // valid depths kept for the marker's depth
 
-  // [ms] per stage (cloud, plane, prism, stick, voxel, marker, total), in order; filled
+  // [ms] per stage (cloud, plane, heights, prism, stick, voxel, marker, total), in order; filled
   // only when Process is given a clock.
   std::vector<std::pair<std::string, double>> stage_ms;
 };
