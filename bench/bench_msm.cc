@@ -218,6 +218,11 @@ void BM_Propagate(benchmark::State& st) {
     benchmark::DoNotOptimize(p);
   }
   SetCounters(st, s.model, frame.substeps, PropagateFlops(s, frame, !kReference));
+  // share of the 20 x num_springs spring tangents the front-limited pass computes
+  double front = 0;
+  for (int k = 0; k < frame.substeps; ++k)
+    for (int sp = 0; sp < s.model.num_springs; ++sp) front += scratch.spring_hop[sp] <= k;
+  st.counters["front_share"] = front / (static_cast<double>(frame.substeps) * s.model.num_springs);
   st.counters["ms_per_frame"] =
       benchmark::Counter(1e-3, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }

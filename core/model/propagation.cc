@@ -1,5 +1,7 @@
 #include "core/model/propagation.h"
 
+#include "core/model/propagation_packed.h"
+
 #include <Eigen/Sparse>
 #include <Eigen/SparseLU>
 #include <algorithm>
@@ -165,6 +167,7 @@ PropagationScratch::PropagationScratch(const MsmModel& model)
   }
   spring_alpha.resize(model.num_springs);
   spring_inv_rest_length = model.rest_length.cwiseInverse();
+  detail::BuildPackedPropagationData(model, *this);
 }
 
 Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start,
@@ -489,6 +492,17 @@ void FrontTangent(const MsmModel& model, const double* xp, PropagationScratch& s
 Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
                            const FrameSpec& frame, PropagationScratch& s) {
   const int m = SingleManipulated(model);
+  // the packed AVX2 path (propagation_packed.cc), bit-identical to the two-pass path,
+  // which runs without AVX2 and reproduces a fault of the prediction exactly
+  if (detail::PropagateFramePacked(model, start, frame, m, s))
+    return Finish(s.ind, feature, s.gamma, feature.Position(start.x));
+  return PropagateFrameTwoPass(model, start, feature, frame, s);
+}
+
+Propagation PropagateFrameTwoPass(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
+                                  const FrameSpec& frame, PropagationScratch& s) {
+  const int m = SingleManipulated(model);
+  const Eigen::Vector3d x_f_start = feature.Position(start.x);
   s.ind = start;
   const bool reset = frame.reset_gamma || !s.accumulated_valid;
   if (reset) {
@@ -500,7 +514,6 @@ Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const E
   const int64_t front = frame.reset_gamma ? 0 : std::numeric_limits<int32_t>::max() / 4;
   const double scale0 = frame.reset_gamma ? ProfileScale(frame.profile, 0, frame.substeps) : 1.0;
   SetManipulatedGamma(s.gamma, m, scale0);
-  const Eigen::Vector3d x_f_start = feature.Position(start.x);
   Eigen::Matrix3Xd& f = s.msm.force;
   const double dt = model.dt;
   for (int k = 0; k < frame.substeps; ++k) {

@@ -32,6 +32,8 @@
 
 #include <Eigen/Core>
 #include <array>
+#include <cstddef>
+#include <new>
 #include <vector>
 
 #include "core/model/msm.h"
@@ -75,6 +77,39 @@ struct Propagation {
   Fault fault;                                         // of the Delta_m = 0 prediction
 };
 
+// Minimal 64-byte aligned allocator (cache-line aligned node arrays of the packed path).
+template <class T>
+struct CacheAlignedAllocator {
+  using value_type = T;
+  CacheAlignedAllocator() = default;
+  template <class U>
+  CacheAlignedAllocator(const CacheAlignedAllocator<U>&) {}
+  T* allocate(std::size_t n) { return static_cast<T*>(::operator new(n * sizeof(T), std::align_val_t(64))); }
+  void deallocate(T* p, std::size_t) { ::operator delete(p, std::align_val_t(64)); }
+  template <class U>
+  bool operator==(const CacheAlignedAllocator<U>&) const { return true; }
+};
+
+// Data of PropagateFrame's packed AVX2 path (core/model/propagation_packed.cc), built
+// once with the scratch. Node vectors are padded to 4 doubles (x, y, z, 0) and gamma to
+// three padded columns (12 doubles per node), so every gather and scatter is one aligned
+// 32-byte access; spring arrays are padded to a multiple of 4 springs (the padding
+// repeats the last spring and is never in the front nor scattered).
+struct PackedPropagationData {
+  using AlignedVector = std::vector<double, CacheAlignedAllocator<double>>;
+  int num_springs4 = 0;               // num_springs rounded up to a multiple of 4
+  std::vector<int32_t> a, b;          // spring end nodes (num_springs4)
+  std::vector<int32_t> spring_hop;    // min hop of the ends (num_springs4); padding: unreachable
+  AlignedVector l0, inv_l0;           // [m], [1/m] rest length and its inverse (num_springs4)
+  AlignedVector k;                    // [N/m] kx (num_springs4) | ky | kz: K of every spring, SoA
+  bool uniform_k = false;             // every spring has the K of spring 0 (then k is unused)
+  // node arrays, 4 doubles per node: x [m], v [m/s], f [N], weight [N], rest [m], f_c [N]
+  AlignedVector x, v, f, weight, rest, fc;
+  // 12 doubles per node, column c of gamma_i in [12 i + 4 c, 12 i + 4 c + 3): gamma [-],
+  // its rate gamma_v [1/s] and the spring sum gamma_s [N/m]
+  AlignedVector g, gv, gs;
+};
+
 struct PropagationScratch {
   MsmState ind;        // ^ind x trajectory
   MsmScratch msm;
@@ -93,6 +128,7 @@ struct PropagationScratch {
   // pairs in spring_runs[2 spring_run_start[h] .. 2 spring_run_start[h + 1])
   std::vector<int32_t> spring_runs, spring_run_start;
   Eigen::VectorXd spring_alpha, spring_inv_rest_length;
+  PackedPropagationData packed;
   explicit PropagationScratch(const MsmModel& model);
 };
 
@@ -105,8 +141,19 @@ Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start
 // springs computes forces and J (gamma_b - gamma_a) together, and skips springs the
 // front has not reached (gamma is zero beyond k hops at substep k). Tested against
 // the reference.
+//
+// Where the CPU has AVX2 it runs on a packed layout (core/model/propagation_packed.cc:
+// one spring pass and one node pass per substep), bit-identical to
+// PropagateFrameTwoPass below; otherwise, and to reproduce a fault of the prediction,
+// it runs PropagateFrameTwoPass.
 Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
                            const FrameSpec& frame, PropagationScratch& scratch);
+
+// The same fused, front-limited arithmetic as two passes per substep (ComputeForces +
+// IntegrateStep, and the gamma tangent over the front lists). Same results as
+// PropagateFrame, bit for bit (tests compare them); kept as its portable form.
+Propagation PropagateFrameTwoPass(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
+                                  const FrameSpec& frame, PropagationScratch& scratch);
 
 // Advances the model over one frame with the commanded displacement `delta` (3 x M)
 // applied per the profile (exact nonlinear steps). Returns false on a fault.

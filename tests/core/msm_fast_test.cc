@@ -5,10 +5,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <random>
 
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
+#include "core/model/propagation_packed.h"
 #include "tests/support/lattice.h"
 
 namespace softservo {
@@ -205,6 +207,102 @@ TEST(FastPropagation, FrontListsAndDivisionFreeTangentMatchTheReference) {
       const Propagation again = PropagateFrame(s.model, start, feature, frame, b);
       EXPECT_EQ(again.gamma_f, fast.gamma_f);
     }
+}
+
+// bitwise equality (distinguishes -0.0 from +0.0 and compares NaN payloads)
+template <class A, class B>
+bool SameBits(const A& a, const B& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), sizeof(double) * a.size()) == 0;
+}
+
+MsmState StartOf(const RandomSetup& s) {
+  MsmState start = MakeRestState(s.model);
+  start.x = s.x;
+  start.v = s.v;
+  for (int i = 0; i < s.model.num_nodes; ++i)
+    if (s.model.kind[i] == NodeKind::kFixed) start.x.col(i) = s.model.rest_position.col(i), start.v.col(i).setZero();
+  return start;
+}
+
+// The packed AVX2 path (propagation_packed.cc) against the two-pass path, bit for bit:
+// spring orders with runs broken and b < a, an odd spring count (a partial last group
+// of four), non-uniform and uniform K, with and without f_c, both profiles, a front
+// that grows over the frame, and gamma carried over several accumulated frames.
+TEST(PackedPropagation, BitIdenticalToTheTwoPassPath) {
+  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "no AVX2: PropagateFrame runs the two-pass path";
+  for (bool shuffle : {false, true})
+    for (bool uniform_k : {false, true})
+      for (bool with_fc : {false, true})
+        for (auto profile : {ManipulationProfile::kStep, ManipulationProfile::kRamp}) {
+          RandomSetup s = MakeRandomSetup(21, shuffle);
+          if (uniform_k) s.model.spring_k.colwise() = s.model.spring_k.col(0);
+          ASSERT_NE(s.model.num_springs % 4, 0);
+          const MsmState start = StartOf(s);
+          EmbeddedPoint feature;
+          feature.nodes = {3, 40, 77};
+          feature.weights = Eigen::Vector3d(0.2, 0.5, 0.3);
+          FrameSpec frame;
+          frame.profile = profile;
+          frame.substeps = 12;
+          frame.constraint_force = with_fc ? &s.fc : nullptr;
+          PropagationScratch a(s.model), b(s.model);
+          EXPECT_EQ(b.packed.uniform_k, uniform_k);
+          const std::string where = "shuffle " + std::to_string(shuffle) + " uniform_k " + std::to_string(uniform_k) +
+                                    " fc " + std::to_string(with_fc) + " profile " + std::to_string(int(profile));
+          const Propagation two = PropagateFrameTwoPass(s.model, start, feature, frame, a);
+          ASSERT_TRUE(detail::PropagateFramePacked(s.model, start, frame, s.model.manipulated[0], b)) << where;
+          EXPECT_TRUE(SameBits(a.ind.x, b.ind.x)) << where;
+          EXPECT_TRUE(SameBits(a.ind.v, b.ind.v)) << where;
+          EXPECT_EQ(a.ind.t, b.ind.t);
+          EXPECT_EQ(a.ind.step, b.ind.step);
+          EXPECT_TRUE(SameBits(a.gamma, b.gamma)) << where;
+          EXPECT_TRUE(SameBits(a.gamma_v, b.gamma_v)) << where;
+          const Propagation packed = PropagateFrame(s.model, start, feature, frame, b);
+          EXPECT_TRUE(SameBits(two.gamma_f, packed.gamma_f)) << where;
+          EXPECT_TRUE(SameBits(two.ind_r_f, packed.ind_r_f)) << where;
+          // accumulated gamma: three frames on each scratch, gamma carried over
+          frame.reset_gamma = false;
+          MsmState sa = start, sb = start;
+          for (int f = 0; f < 3; ++f) {
+            const Propagation pa = PropagateFrameTwoPass(s.model, sa, feature, frame, a);
+            const Propagation pb = PropagateFrame(s.model, sb, feature, frame, b);
+            ASSERT_FALSE(pa.fault) << pa.fault.Describe();
+            EXPECT_TRUE(SameBits(pa.gamma_f, pb.gamma_f)) << where << " accumulated frame " << f;
+            EXPECT_TRUE(SameBits(a.gamma, b.gamma)) << where << " accumulated frame " << f;
+            EXPECT_TRUE(SameBits(a.gamma_v, b.gamma_v)) << where << " accumulated frame " << f;
+            sa = a.ind;
+            sb = b.ind;
+          }
+        }
+}
+
+// A fault of the prediction inside the frame: the packed path gives up and
+// PropagateFrame reruns the two-pass path, so the fault and the state are the same.
+TEST(PackedPropagation, FaultsAreReportedLikeTheTwoPassPath) {
+  for (int kind : {0, 1}) {
+    const RandomSetup s = MakeRandomSetup(5, false);
+    MsmState start = StartOf(s);
+    if (kind == 0) {  // a zero-length spring
+      const int sp = 17;
+      start.x.col(s.model.spring_b[sp]) = start.x.col(s.model.spring_a[sp]);
+    } else {  // a node flung far away: divergence within the frame
+      int node = s.model.num_nodes / 2;
+      while (s.model.kind[node] != NodeKind::kFree) ++node;
+      start.v.col(node) = Eigen::Vector3d(0.0, 2000.0, 0.0);
+    }
+    EmbeddedPoint feature;
+    FrameSpec frame;
+    PropagationScratch a(s.model), b(s.model);
+    EXPECT_FALSE(detail::PropagateFramePacked(s.model, start, frame, s.model.manipulated[0], b));
+    const Propagation two = PropagateFrameTwoPass(s.model, start, feature, frame, a);
+    const Propagation fast = PropagateFrame(s.model, start, feature, frame, b);
+    ASSERT_TRUE(two.fault);
+    EXPECT_EQ(fast.fault.kind, two.fault.kind);
+    EXPECT_EQ(fast.fault.step, two.fault.step);
+    EXPECT_EQ(fast.fault.node, two.fault.node);
+    EXPECT_TRUE(SameBits(a.ind.x, b.ind.x));
+    EXPECT_TRUE(SameBits(a.gamma, b.gamma));
+  }
 }
 
 }  // namespace

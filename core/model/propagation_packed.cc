@@ -1,0 +1,408 @@
+// The packed AVX2 path of PropagateFrame: the same arithmetic as the two-pass path
+// (ComputeForces + IntegrateStep for ^ind x, FrontTangent + the tangent integration for
+// gamma, see propagation.h and propagation.cc), reorganised so that one frame costs
+// about a third of the instructions. Bit-identical to the two-pass path on x, v and
+// gamma (tests/core/propagation_test.cc, msm_fast_test.cc).
+//
+// Why it is faster (callgrind, 7103-node half ball, 20 substeps, one frame):
+//  - one pass over the springs per substep computes the spring force (2) and, for the
+//    springs in the gamma front, the tangent J (gamma_b - gamma_a) of (12) together:
+//    d = x_b - x_a, |d| and alpha = (|d| - l0)/|d| are formed once and the tangent
+//    takes c1 = alpha and 1/|d| = (1 - alpha)/l0 from registers instead of memory;
+//  - one pass over the nodes per substep does what four passes did: the table tangent
+//    (at x^k), the tangent integration, the position integration with the fault
+//    checks, and the external forces (weight, damping, f_c, table) of the next
+//    substep at x^{k+1}, v^{k+1};
+//  - node vectors are padded to (x, y, z, 0) and gamma to three padded columns, so a
+//    gather or scatter is one aligned 32-byte load/store, and four springs are
+//    transposed into lanes with 7-8 shuffles instead of scalar gathers;
+//  - a uniform K (every spring the same, the paper's coarse model) is broadcast,
+//    which removes 24 bytes per spring from the stream.
+//
+// Why it is bit-identical: no FMA can be formed (target "avx2" only, -ffp-contract=off;
+// vsqrtpd / vdivpd are correctly rounded), every lane computes exactly the expression
+// of the scalar code in the same order (written next to each line below), and every
+// accumulated element (f_i, gamma_s,i) receives its spring terms in spring index
+// order, as in the plain loop "f_a += f_s; f_b -= f_s for s = 0 .. num_springs-1":
+// node a's running sum is held in a register over a run of springs with the same a
+// and written back before any other spring could touch it (b != a within a spring).
+// Padding lanes are 0 and stay 0 (0 - d*0 = 0, 0 + 0 = 0), so a full-width update of
+// a node never changes another node's value. The per-node updates are independent of
+// one another, so doing them in one pass instead of four changes no bits. The signed
+// zeros are preserved too because the front limit is the same: the tangent is
+// computed and scattered only for springs with hop <= k at substep k (four springs at
+// a time, the lanes outside the front masked out of the scatter), and nodes with hop
+// <= k + 1 are integrated, as in the two-pass path.
+//
+// Faults are not handled here: on a zero-length spring or a non-finite / diverging
+// node the frame is abandoned (scratch.ind / gamma untouched) and PropagateFrame
+// reruns it with the two-pass path, which records the fault exactly as before.
+#include "core/model/propagation_packed.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <limits>
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#define SOFTSERVO_PACKED_AVX2 1
+#define SOFTSERVO_TARGET_AVX2 __attribute__((target("avx2")))
+#endif
+
+namespace softservo::detail {
+
+void BuildPackedPropagationData(const MsmModel& model, PropagationScratch& s) {
+  PackedPropagationData& p = s.packed;
+  const int ns = model.num_springs, n = model.num_nodes;
+  const int ns4 = (ns + 3) / 4 * 4;
+  p.num_springs4 = ns4;
+  p.a.assign(ns4, 0);
+  p.b.assign(ns4, 0);
+  p.spring_hop.assign(ns4, std::numeric_limits<int32_t>::max());
+  p.l0.assign(ns4, 1.0);
+  p.inv_l0.assign(ns4, 1.0);
+  p.k.assign(3 * static_cast<size_t>(ns4), 0.0);
+  for (int sp = 0; sp < ns4; ++sp) {
+    const int src = std::min(sp, ns - 1);  // padding repeats the last spring (finite |d| > 0)
+    p.a[sp] = model.spring_a[src];
+    p.b[sp] = model.spring_b[src];
+    if (sp < ns) p.spring_hop[sp] = s.spring_hop[sp];
+    p.l0[sp] = model.rest_length[src];
+    p.inv_l0[sp] = s.spring_inv_rest_length[src];
+    for (int c = 0; c < 3; ++c) p.k[static_cast<size_t>(c) * ns4 + sp] = model.spring_k(c, src);
+  }
+  p.uniform_k = ns > 0;
+  for (int sp = 1; sp < ns && p.uniform_k; ++sp)
+    p.uniform_k = model.spring_k.col(sp) == model.spring_k.col(0);
+  const size_t n4 = 4 * static_cast<size_t>(n), n12 = 12 * static_cast<size_t>(n);
+  for (auto* a : {&p.x, &p.v, &p.f, &p.weight, &p.rest, &p.fc}) a->assign(n4, 0.0);
+  for (auto* a : {&p.g, &p.gv, &p.gs}) a->assign(n12, 0.0);
+  for (int i = 0; i < n; ++i)
+    for (int c = 0; c < 3; ++c) {
+      p.weight[4 * i + c] = model.weight(c, i);
+      p.rest[4 * i + c] = model.rest_position(c, i);
+    }
+}
+
+#if defined(SOFTSERVO_PACKED_AVX2)
+namespace {
+
+// (x, y, z, *) of springs 0..3 -> lanes x = (x0, x1, x2, x3), y, z
+SOFTSERVO_TARGET_AVX2 inline void ToLanes(__m256d r0, __m256d r1, __m256d r2, __m256d r3, __m256d& x,
+                                          __m256d& y, __m256d& z) {
+  const __m256d t0 = _mm256_unpacklo_pd(r0, r1);  // x0 x1 z0 z1
+  const __m256d t1 = _mm256_unpackhi_pd(r0, r1);  // y0 y1 *0 *1
+  const __m256d t2 = _mm256_unpacklo_pd(r2, r3);  // x2 x3 z2 z3
+  const __m256d t3 = _mm256_unpackhi_pd(r2, r3);  // y2 y3 *2 *3
+  x = _mm256_permute2f128_pd(t0, t2, 0x20);
+  y = _mm256_permute2f128_pd(t1, t3, 0x20);
+  z = _mm256_permute2f128_pd(t0, t2, 0x31);
+}
+
+// lanes x, y, z -> r[j] = (x_j, y_j, z_j, 0)
+SOFTSERVO_TARGET_AVX2 inline void FromLanes(__m256d x, __m256d y, __m256d z, __m256d* r) {
+  const __m256d zero = _mm256_setzero_pd();
+  const __m256d t0 = _mm256_unpacklo_pd(x, y);     // x0 y0 x2 y2
+  const __m256d t1 = _mm256_unpackhi_pd(x, y);     // x1 y1 x3 y3
+  const __m256d t2 = _mm256_unpacklo_pd(z, zero);  // z0 0 z2 0
+  const __m256d t3 = _mm256_unpackhi_pd(z, zero);  // z1 0 z3 0
+  r[0] = _mm256_permute2f128_pd(t0, t2, 0x20);
+  r[1] = _mm256_permute2f128_pd(t1, t3, 0x20);
+  r[2] = _mm256_permute2f128_pd(t0, t2, 0x31);
+  r[3] = _mm256_permute2f128_pd(t1, t3, 0x31);
+}
+
+// One pass over the springs at substep k: f += spring forces (2) of every spring, and
+// gamma_s += J (gamma_b - gamma_a) (12) of the springs with hop <= lim. The scalar
+// expressions each lane reproduces (two-pass path: SpringForces in msm.cc and
+// FrontTangentRange / FrontTangentAvx2 in propagation.cc):
+//   d = x_b - x_a;  len = sqrt((dx*dx + dy*dy) + dz*dz);  alpha = (len - l0) / len
+//   f_s = ((k0*alpha)*dx, (k1*alpha)*dy, (k2*alpha)*dz);  f_a += f_s;  f_b -= f_s
+//   c1 = alpha;  inv_len = (1 - c1) * (1/l0);  c2 = ((l0*inv_len)*inv_len)*inv_len
+//   per column c of G = gamma_b - gamma_a:  dg = c2 * ((dx*g0 + dy*g1) + dz*g2)
+//     r_r = k_r * (c1*g_r + d_r*dg);  gamma_s,a += r;  gamma_s,b -= r
+// Returns false (state partly updated, to be discarded) on a spring with !(len > 0).
+SOFTSERVO_TARGET_AVX2 bool SpringPass(const PackedPropagationData& p, int num_springs, int32_t lim,
+                                      const double* __restrict X, double* __restrict F,
+                                      const double* __restrict G, double* __restrict GS) {
+  const int ns4 = p.num_springs4;
+  const int32_t* A = p.a.data();
+  const int32_t* B = p.b.data();
+  const int32_t* H = p.spring_hop.data();
+  const double* L0 = p.l0.data();
+  const double* IL0 = p.inv_l0.data();
+  const double* KX = p.k.data();
+  const double* KY = KX + ns4;
+  const double* KZ = KY + ns4;
+  const bool uniform = p.uniform_k;
+  const __m256d kx_u = _mm256_set1_pd(ns4 ? KX[0] : 0.0);
+  const __m256d ky_u = _mm256_set1_pd(ns4 ? KY[0] : 0.0);
+  const __m256d kz_u = _mm256_set1_pd(ns4 ? KZ[0] : 0.0);
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0);
+  const __m128i lim1 = _mm_set1_epi32(lim + 1);  // hop <= lim  <=>  lim + 1 > hop
+  int cur_f = -1, cur_g = -1;  // node held in acc_f / acc_g (its running sums)
+  __m256d acc_f = zero, acc_g0 = zero, acc_g1 = zero, acc_g2 = zero;
+  for (int q = 0; q < ns4; q += 4) {
+    const int valid = num_springs - q >= 4 ? 0xF : (1 << (num_springs - q)) - 1;
+    const int a[4] = {A[q], A[q + 1], A[q + 2], A[q + 3]};
+    const int b[4] = {B[q], B[q + 1], B[q + 2], B[q + 3]};
+    __m256d dx, dy, dz;
+    ToLanes(_mm256_sub_pd(_mm256_load_pd(X + 4 * b[0]), _mm256_load_pd(X + 4 * a[0])),
+            _mm256_sub_pd(_mm256_load_pd(X + 4 * b[1]), _mm256_load_pd(X + 4 * a[1])),
+            _mm256_sub_pd(_mm256_load_pd(X + 4 * b[2]), _mm256_load_pd(X + 4 * a[2])),
+            _mm256_sub_pd(_mm256_load_pd(X + 4 * b[3]), _mm256_load_pd(X + 4 * a[3])), dx, dy, dz);
+    const __m256d len2 =
+        _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+    const __m256d len = _mm256_sqrt_pd(len2);
+    const __m256d l0 = _mm256_load_pd(L0 + q);
+    const __m256d alpha = _mm256_div_pd(_mm256_sub_pd(len, l0), len);
+    if ((_mm256_movemask_pd(_mm256_cmp_pd(len, zero, _CMP_GT_OQ)) & valid) != valid) return false;
+    const __m256d kx = uniform ? kx_u : _mm256_load_pd(KX + q);
+    const __m256d ky = uniform ? ky_u : _mm256_load_pd(KY + q);
+    const __m256d kz = uniform ? kz_u : _mm256_load_pd(KZ + q);
+    __m256d fs[4];
+    FromLanes(_mm256_mul_pd(_mm256_mul_pd(kx, alpha), dx), _mm256_mul_pd(_mm256_mul_pd(ky, alpha), dy),
+              _mm256_mul_pd(_mm256_mul_pd(kz, alpha), dz), fs);
+    for (int j = 0; j < 4 && (valid >> j & 1); ++j) {
+      if (a[j] != cur_f) {
+        if (cur_f >= 0) _mm256_store_pd(F + 4 * cur_f, acc_f);
+        cur_f = a[j];
+        acc_f = _mm256_load_pd(F + 4 * cur_f);
+      }
+      acc_f = _mm256_add_pd(acc_f, fs[j]);
+      double* fb = F + 4 * b[j];  // b != a: not the node held in acc_f
+      _mm256_store_pd(fb, _mm256_sub_pd(_mm256_load_pd(fb), fs[j]));
+    }
+    const int front =
+        _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(lim1, _mm_loadu_si128(reinterpret_cast<const __m128i*>(H + q))))) &
+        valid;
+    if (!front) continue;
+    const __m256d c1 = alpha;
+    const __m256d inv_len = _mm256_mul_pd(_mm256_sub_pd(one, c1), _mm256_load_pd(IL0 + q));
+    const __m256d c2 = _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(l0, inv_len), inv_len), inv_len);
+    __m256d r[3][4];  // r[c][j]: column c of J G of spring j, (r0, r1, r2, 0)
+    for (int c = 0; c < 3; ++c) {
+      __m256d g0, g1, g2;
+      ToLanes(_mm256_sub_pd(_mm256_load_pd(G + 12 * b[0] + 4 * c), _mm256_load_pd(G + 12 * a[0] + 4 * c)),
+              _mm256_sub_pd(_mm256_load_pd(G + 12 * b[1] + 4 * c), _mm256_load_pd(G + 12 * a[1] + 4 * c)),
+              _mm256_sub_pd(_mm256_load_pd(G + 12 * b[2] + 4 * c), _mm256_load_pd(G + 12 * a[2] + 4 * c)),
+              _mm256_sub_pd(_mm256_load_pd(G + 12 * b[3] + 4 * c), _mm256_load_pd(G + 12 * a[3] + 4 * c)), g0, g1,
+              g2);
+      const __m256d dg = _mm256_mul_pd(
+          c2, _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, g0), _mm256_mul_pd(dy, g1)), _mm256_mul_pd(dz, g2)));
+      FromLanes(_mm256_mul_pd(kx, _mm256_add_pd(_mm256_mul_pd(c1, g0), _mm256_mul_pd(dx, dg))),
+                _mm256_mul_pd(ky, _mm256_add_pd(_mm256_mul_pd(c1, g1), _mm256_mul_pd(dy, dg))),
+                _mm256_mul_pd(kz, _mm256_add_pd(_mm256_mul_pd(c1, g2), _mm256_mul_pd(dz, dg))), r[c]);
+    }
+    for (int j = 0; j < 4; ++j) {
+      if (!(front >> j & 1)) continue;
+      if (a[j] != cur_g) {
+        if (cur_g >= 0) {
+          double* ga = GS + 12 * cur_g;
+          _mm256_store_pd(ga, acc_g0);
+          _mm256_store_pd(ga + 4, acc_g1);
+          _mm256_store_pd(ga + 8, acc_g2);
+        }
+        cur_g = a[j];
+        const double* ga = GS + 12 * cur_g;
+        acc_g0 = _mm256_load_pd(ga);
+        acc_g1 = _mm256_load_pd(ga + 4);
+        acc_g2 = _mm256_load_pd(ga + 8);
+      }
+      acc_g0 = _mm256_add_pd(acc_g0, r[0][j]);
+      acc_g1 = _mm256_add_pd(acc_g1, r[1][j]);
+      acc_g2 = _mm256_add_pd(acc_g2, r[2][j]);
+      double* gb = GS + 12 * b[j];  // b != a: not the node held in acc_g
+      _mm256_store_pd(gb, _mm256_sub_pd(_mm256_load_pd(gb), r[0][j]));
+      _mm256_store_pd(gb + 4, _mm256_sub_pd(_mm256_load_pd(gb + 4), r[1][j]));
+      _mm256_store_pd(gb + 8, _mm256_sub_pd(_mm256_load_pd(gb + 8), r[2][j]));
+    }
+  }
+  if (cur_f >= 0) _mm256_store_pd(F + 4 * cur_f, acc_f);
+  if (cur_g >= 0) {
+    double* ga = GS + 12 * cur_g;
+    _mm256_store_pd(ga, acc_g0);
+    _mm256_store_pd(ga + 4, acc_g1);
+    _mm256_store_pd(ga + 8, acc_g2);
+  }
+  return true;
+}
+
+// External forces at (x, v) into f, per element as ExternalForces in msm.cc:
+//   f = w - D v;  f = f + f_c;  pen = table_z - x_z;  if (pen > 0) f_z += k_table pen
+SOFTSERVO_TARGET_AVX2 inline void NodeExternalForce(const MsmModel& m, int i, const double* __restrict x,
+                                                    const __m256d v, const __m256d vd, const double* __restrict W,
+                                                    const double* __restrict FC, double* __restrict f) {
+  __m256d fi = _mm256_sub_pd(_mm256_load_pd(W + 4 * i), _mm256_mul_pd(vd, v));
+  if (FC) fi = _mm256_add_pd(fi, _mm256_load_pd(FC + 4 * i));
+  _mm256_store_pd(f, fi);
+  if (m.table) {
+    const double pen = m.table_z - x[2];
+    if (pen > 0) f[2] += m.table_stiffness * pen;
+  }
+}
+
+// One pass over the nodes closing substep k (two-pass path: the table tangent and the
+// tangent integration in PropagateFrame, IntegrateStep in msm.cc), per node i:
+//   if hop_i <= node_lim:  gamma_s,z -= k_table gamma_z  if pressing at x^k,
+//                          Gv += ((dt (gamma_s - D Gv)) / m);  gamma += dt Gv  (free i),
+//                          gamma_s = 0 (ready for the next substep)
+//   if free:               v += (dt f) / m;  x += dt v;  fault checks
+//   f = external forces at x^{k+1}, v^{k+1} (the next substep's start)
+// ("/ m" is "* inv_mass" everywhere.) Returns false on a non-finite or diverging node.
+SOFTSERVO_TARGET_AVX2 bool NodePass(const MsmModel& m, const int32_t* __restrict hop, int32_t node_lim,
+                                    PackedPropagationData& p, const double* __restrict FC) {
+  const int n = m.num_nodes;
+  const double dt = m.dt;
+  const double r2 = m.divergence_radius * m.divergence_radius;
+  double* __restrict X = p.x.data();
+  double* __restrict V = p.v.data();
+  double* __restrict F = p.f.data();
+  double* __restrict G = p.g.data();
+  double* __restrict GV = p.gv.data();
+  double* __restrict GS = p.gs.data();
+  const double* __restrict W = p.weight.data();
+  const double* __restrict R = p.rest.data();
+  const double* inv_mass = m.inv_mass.data();
+  const double* damping = m.damping.data();
+  const __m256d vdt = _mm256_set1_pd(dt), zero = _mm256_setzero_pd();
+  const __m256d abs_mask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
+  const __m256d inf = _mm256_set1_pd(std::numeric_limits<double>::infinity());
+  bool ok = true;
+  for (int i = 0; i < n; ++i) {
+    double* x = X + 4 * i;
+    const double im = inv_mass[i];
+    const __m256d vd = _mm256_set1_pd(damping[i]), vim = _mm256_set1_pd(im);
+    if (hop[i] <= node_lim) {
+      double* gs = GS + 12 * i;
+      double* g = G + 12 * i;
+      double* gv = GV + 12 * i;
+      if (m.table && !(m.table_z - x[2] <= 0))
+        for (int c = 0; c < 3; ++c) gs[4 * c + 2] -= m.table_stiffness * g[4 * c + 2];
+      if (im != 0.0)
+        for (int c = 0; c < 12; c += 4) {
+          const __m256d v0 = _mm256_load_pd(gv + c);
+          const __m256d v1 = _mm256_add_pd(
+              v0, _mm256_mul_pd(_mm256_mul_pd(vdt, _mm256_sub_pd(_mm256_load_pd(gs + c), _mm256_mul_pd(vd, v0))), vim));
+          _mm256_store_pd(gv + c, v1);
+          _mm256_store_pd(g + c, _mm256_add_pd(_mm256_load_pd(g + c), _mm256_mul_pd(vdt, v1)));
+        }
+      _mm256_store_pd(gs, zero);
+      _mm256_store_pd(gs + 4, zero);
+      _mm256_store_pd(gs + 8, zero);
+    }
+    __m256d v = _mm256_load_pd(V + 4 * i);
+    if (im != 0.0) {
+      v = _mm256_add_pd(v, _mm256_mul_pd(_mm256_mul_pd(vdt, _mm256_load_pd(F + 4 * i)), vim));
+      const __m256d xn = _mm256_add_pd(_mm256_load_pd(x), _mm256_mul_pd(vdt, v));
+      _mm256_store_pd(V + 4 * i, v);
+      _mm256_store_pd(x, xn);
+      // dist2 = ((0 + d0 d0) + d1 d1) + d2 d2, 0 + d0 d0 = d0 d0 exactly
+      const __m256d dd = _mm256_sub_pd(xn, _mm256_load_pd(R + 4 * i));
+      alignas(32) double sq[4];
+      _mm256_store_pd(sq, _mm256_mul_pd(dd, dd));
+      const double dist2 = sq[0] + sq[1] + sq[2];
+      const bool v_finite = (_mm256_movemask_pd(_mm256_cmp_pd(_mm256_and_pd(v, abs_mask), inf, _CMP_LT_OQ)) & 7) == 7;
+      if (!v_finite || !std::isfinite(dist2) || dist2 > r2) ok = false;
+    }
+    NodeExternalForce(m, i, x, v, vd, W, FC, F + 4 * i);
+  }
+  return ok;
+}
+
+SOFTSERVO_TARGET_AVX2 void SetManipulatedGamma(double* G, int m, double scale) {
+  double* g = G + 12 * m;
+  for (int e = 0; e < 12; ++e) g[e] = 0.0;
+  g[0] = g[5] = g[10] = scale;
+}
+
+SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, const FrameSpec& frame, int m,
+                               PropagationScratch& s) {
+  PackedPropagationData& p = s.packed;
+  const int n = model.num_nodes;
+  if (static_cast<int>(p.x.size()) != 4 * n || static_cast<int>(p.a.size()) != p.num_springs4) return false;
+  // start state into the padded layout
+  for (int i = 0; i < n; ++i)
+    for (int c = 0; c < 3; ++c) {
+      p.x[4 * i + c] = start.x(c, i);
+      p.v[4 * i + c] = start.v(c, i);
+    }
+  const double* FC = nullptr;
+  if (frame.constraint_force) {
+    for (int i = 0; i < n; ++i)
+      for (int c = 0; c < 3; ++c) p.fc[4 * i + c] = (*frame.constraint_force)(c, i);
+    FC = p.fc.data();
+  }
+  const bool reset = frame.reset_gamma || !s.accumulated_valid;
+  if (reset) {
+    std::fill(p.g.begin(), p.g.end(), 0.0);
+    std::fill(p.gv.begin(), p.gv.end(), 0.0);
+  } else {
+    for (int i = 0; i < n; ++i)
+      for (int c = 0; c < 3; ++c)
+        for (int r = 0; r < 3; ++r) {
+          p.g[12 * i + 4 * c + r] = s.gamma(3 * c + r, i);
+          p.gv[12 * i + 4 * c + r] = s.gamma_v(3 * c + r, i);
+        }
+  }
+  std::fill(p.gs.begin(), p.gs.end(), 0.0);
+  auto scale = [&](int k) {
+    if (!frame.reset_gamma) return 1.0;
+    return frame.profile == ManipulationProfile::kStep ? 1.0 : static_cast<double>(k) / frame.substeps;
+  };
+  SetManipulatedGamma(p.g.data(), m, scale(0));
+  // external forces of substep 0
+  for (int i = 0; i < n; ++i)
+    NodeExternalForce(model, i, p.x.data() + 4 * i, _mm256_load_pd(p.v.data() + 4 * i),
+                      _mm256_set1_pd(model.damping[i]), p.weight.data(), FC, p.f.data() + 4 * i);
+  // accumulated: gamma is nonzero everywhere, the front does not limit anything
+  const int32_t front = frame.reset_gamma ? 0 : std::numeric_limits<int32_t>::max() / 4;
+  double t = start.t;
+  int64_t step = start.step;
+  for (int k = 0; k < frame.substeps; ++k) {
+    if (!SpringPass(p, model.num_springs, front + k, p.x.data(), p.f.data(), p.g.data(), p.gs.data())) return false;
+    for (int c = 0; c < 3; ++c) p.v[4 * m + c] = 0.0;  // the manipulated node is held still (its v after the step)
+    if (!NodePass(model, s.hop.data(), front + k + 1, p, FC)) return false;
+    t += model.dt;
+    ++step;
+    SetManipulatedGamma(p.g.data(), m, scale(k + 1));
+  }
+  // back to the public layout
+  s.ind.x.resize(3, n);
+  s.ind.v.resize(3, n);
+  for (int i = 0; i < n; ++i)
+    for (int c = 0; c < 3; ++c) {
+      s.ind.x(c, i) = p.x[4 * i + c];
+      s.ind.v(c, i) = p.v[4 * i + c];
+    }
+  s.ind.t = t;
+  s.ind.step = step;
+  s.ind.fault = Fault{};
+  for (int i = 0; i < n; ++i)
+    for (int c = 0; c < 3; ++c)
+      for (int r = 0; r < 3; ++r) {
+        s.gamma(3 * c + r, i) = p.g[12 * i + 4 * c + r];
+        s.gamma_v(3 * c + r, i) = p.gv[12 * i + 4 * c + r];
+      }
+  s.accumulated_valid = !frame.reset_gamma;
+  return true;
+}
+
+}  // namespace
+#endif
+
+bool PropagateFramePacked(const MsmModel& model, const MsmState& start, const FrameSpec& frame,
+                          int manipulated, PropagationScratch& scratch) {
+#if defined(SOFTSERVO_PACKED_AVX2)
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  if (!avx2 || start.fault) return false;
+  return Run(model, start, frame, manipulated, scratch);
+#else
+  (void)model, (void)start, (void)frame, (void)manipulated, (void)scratch;
+  return false;
+#endif
+}
+
+}  // namespace softservo::detail
