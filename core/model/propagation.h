@@ -33,6 +33,7 @@
 #include <Eigen/Core>
 #include <array>
 #include <cstddef>
+#include <cstdint>
 #include <new>
 #include <vector>
 
@@ -98,7 +99,7 @@ struct CacheAlignedAllocator {
 struct PackedPropagationData {
   using AlignedVector = std::vector<double, CacheAlignedAllocator<double>>;
   int num_springs4 = 0;               // num_springs rounded up to a multiple of 4
-  std::vector<int32_t> a, b;          // spring end nodes (num_springs4)
+  std::vector<uint32_t> a4, b4;       // 4 x the spring end nodes (offsets of x_a, x_b in x) (num_springs4)
   std::vector<int32_t> spring_hop;    // min hop of the ends (num_springs4); padding: unreachable
   AlignedVector l0, inv_l0;           // [m], [1/m] rest length and its inverse (num_springs4)
   AlignedVector k;                    // [N/m] kx (num_springs4) | ky | kz: K of every spring, SoA

@@ -58,16 +58,16 @@ void BuildPackedPropagationData(const MsmModel& model, PropagationScratch& s) {
   const int ns = model.num_springs, n = model.num_nodes;
   const int ns4 = (ns + 3) / 4 * 4;
   p.num_springs4 = ns4;
-  p.a.assign(ns4, 0);
-  p.b.assign(ns4, 0);
+  p.a4.assign(ns4, 0);
+  p.b4.assign(ns4, 0);
   p.spring_hop.assign(ns4, std::numeric_limits<int32_t>::max());
   p.l0.assign(ns4, 1.0);
   p.inv_l0.assign(ns4, 1.0);
   p.k.assign(3 * static_cast<size_t>(ns4), 0.0);
   for (int sp = 0; sp < ns4; ++sp) {
     const int src = std::min(sp, ns - 1);  // padding repeats the last spring (finite |d| > 0)
-    p.a[sp] = model.spring_a[src];
-    p.b[sp] = model.spring_b[src];
+    p.a4[sp] = 4u * static_cast<uint32_t>(model.spring_a[src]);
+    p.b4[sp] = 4u * static_cast<uint32_t>(model.spring_b[src]);
     if (sp < ns) p.spring_hop[sp] = s.spring_hop[sp];
     p.l0[sp] = model.rest_length[src];
     p.inv_l0[sp] = s.spring_inv_rest_length[src];
@@ -123,111 +123,156 @@ SOFTSERVO_TARGET_AVX2 inline void FromLanes(__m256d x, __m256d y, __m256d z, __m
 //   c1 = alpha;  inv_len = (1 - c1) * (1/l0);  c2 = ((l0*inv_len)*inv_len)*inv_len
 //   per column c of G = gamma_b - gamma_a:  dg = c2 * ((dx*g0 + dy*g1) + dz*g2)
 //     r_r = k_r * (c1*g_r + d_r*dg);  gamma_s,a += r;  gamma_s,b -= r
+// Springs go four at a time (one per lane); `valid` masks the lanes of the last,
+// partial group. The running sums of node a (f and the three gamma_s columns) stay in
+// registers over a run of springs with the same a; gamma_s is scattered column by
+// column (each element belongs to one column, so its order of additions is unchanged).
+struct SpringPassState {
+  uint32_t cur_f = ~0u;  // offset (4 x node) of the node held in acc_f
+  uint32_t cur_g = ~0u;  // offset (12 x node) of the node held in acc_g
+  __m256d acc_f, acc_g[3];
+};
+
+// The lanes of a group of four springs that the tangent reuses from the force part.
+struct SpringLanes {
+  __m256d dx, dy, dz, alpha, l0;
+};
+
+// Tangent (12) of the front lanes of group q, scattered into gamma_s. Kept out of line
+// so that the force loop (every spring, every substep) keeps its registers.
+template <bool kUniformK>
+SOFTSERVO_TARGET_AVX2 __attribute__((noinline)) void TangentGroup(const PackedPropagationData& p, int q, int front,
+                                                                  const SpringLanes& lanes,
+                                                                  const double* __restrict G, double* __restrict GS,
+                                                                  SpringPassState& st) {
+  const int ns4 = p.num_springs4;
+  const uint32_t* A = p.a4.data() + q;
+  const uint32_t* B = p.b4.data() + q;
+  // gamma offsets: 12 doubles per node = 3 x the x offset
+  const uint32_t a[4] = {3 * A[0], 3 * A[1], 3 * A[2], 3 * A[3]};
+  const uint32_t b[4] = {3 * B[0], 3 * B[1], 3 * B[2], 3 * B[3]};
+  const double* K = p.k.data();
+  const __m256d kx = kUniformK ? _mm256_broadcast_sd(K) : _mm256_load_pd(K + q);
+  const __m256d ky = kUniformK ? _mm256_broadcast_sd(K + ns4) : _mm256_load_pd(K + ns4 + q);
+  const __m256d kz = kUniformK ? _mm256_broadcast_sd(K + 2 * ns4) : _mm256_load_pd(K + 2 * ns4 + q);
+  const __m256d dx = lanes.dx, dy = lanes.dy, dz = lanes.dz, l0 = lanes.l0;
+  const __m256d c1 = lanes.alpha;
+  const __m256d inv_len = _mm256_mul_pd(_mm256_sub_pd(_mm256_set1_pd(1.0), c1), _mm256_load_pd(p.inv_l0.data() + q));
+  const __m256d c2 = _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(l0, inv_len), inv_len), inv_len);
+  __m256d r[3][4];  // r[c][j]: column c of J G of spring j, (r0, r1, r2, 0)
+#pragma GCC unroll 3
+  for (int c = 0; c < 3; ++c) {
+    const int o = 4 * c;
+    __m256d g0, g1, g2;
+    ToLanes(_mm256_sub_pd(_mm256_load_pd(G + b[0] + o), _mm256_load_pd(G + a[0] + o)),
+            _mm256_sub_pd(_mm256_load_pd(G + b[1] + o), _mm256_load_pd(G + a[1] + o)),
+            _mm256_sub_pd(_mm256_load_pd(G + b[2] + o), _mm256_load_pd(G + a[2] + o)),
+            _mm256_sub_pd(_mm256_load_pd(G + b[3] + o), _mm256_load_pd(G + a[3] + o)), g0, g1, g2);
+    const __m256d dg = _mm256_mul_pd(
+        c2, _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, g0), _mm256_mul_pd(dy, g1)), _mm256_mul_pd(dz, g2)));
+    FromLanes(_mm256_mul_pd(kx, _mm256_add_pd(_mm256_mul_pd(c1, g0), _mm256_mul_pd(dx, dg))),
+              _mm256_mul_pd(ky, _mm256_add_pd(_mm256_mul_pd(c1, g1), _mm256_mul_pd(dy, dg))),
+              _mm256_mul_pd(kz, _mm256_add_pd(_mm256_mul_pd(c1, g2), _mm256_mul_pd(dz, dg))), r[c]);
+  }
+  for (int j = 0; j < 4; ++j) {
+    if (!(front >> j & 1)) continue;
+    if (a[j] != st.cur_g) {
+      if (st.cur_g != ~0u) {
+        double* ga = GS + st.cur_g;
+        _mm256_store_pd(ga, st.acc_g[0]);
+        _mm256_store_pd(ga + 4, st.acc_g[1]);
+        _mm256_store_pd(ga + 8, st.acc_g[2]);
+      }
+      st.cur_g = a[j];
+      const double* ga = GS + a[j];
+      st.acc_g[0] = _mm256_load_pd(ga);
+      st.acc_g[1] = _mm256_load_pd(ga + 4);
+      st.acc_g[2] = _mm256_load_pd(ga + 8);
+    }
+    st.acc_g[0] = _mm256_add_pd(st.acc_g[0], r[0][j]);
+    st.acc_g[1] = _mm256_add_pd(st.acc_g[1], r[1][j]);
+    st.acc_g[2] = _mm256_add_pd(st.acc_g[2], r[2][j]);
+    double* gb = GS + b[j];  // b != a: not the node held in acc_g
+    _mm256_store_pd(gb, _mm256_sub_pd(_mm256_load_pd(gb), r[0][j]));
+    _mm256_store_pd(gb + 4, _mm256_sub_pd(_mm256_load_pd(gb + 4), r[1][j]));
+    _mm256_store_pd(gb + 8, _mm256_sub_pd(_mm256_load_pd(gb + 8), r[2][j]));
+  }
+}
+
+template <bool kUniformK, bool kTail>
+SOFTSERVO_TARGET_AVX2 inline bool SpringGroup(const PackedPropagationData& p, int q, int valid, __m128i lim1,
+                                              const double* __restrict X, double* __restrict F,
+                                              const double* __restrict G, double* __restrict GS,
+                                              SpringPassState& st) {
+  const int ns4 = p.num_springs4;
+  const uint32_t* A = p.a4.data() + q;
+  const uint32_t* B = p.b4.data() + q;
+  const __m256d zero = _mm256_setzero_pd();
+  SpringLanes lanes;
+  ToLanes(_mm256_sub_pd(_mm256_load_pd(X + B[0]), _mm256_load_pd(X + A[0])),
+          _mm256_sub_pd(_mm256_load_pd(X + B[1]), _mm256_load_pd(X + A[1])),
+          _mm256_sub_pd(_mm256_load_pd(X + B[2]), _mm256_load_pd(X + A[2])),
+          _mm256_sub_pd(_mm256_load_pd(X + B[3]), _mm256_load_pd(X + A[3])), lanes.dx, lanes.dy, lanes.dz);
+  const __m256d dx = lanes.dx, dy = lanes.dy, dz = lanes.dz;
+  const __m256d len2 =
+      _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+  const __m256d len = _mm256_sqrt_pd(len2);
+  lanes.l0 = _mm256_load_pd(p.l0.data() + q);
+  lanes.alpha = _mm256_div_pd(_mm256_sub_pd(len, lanes.l0), len);
+  const __m256d alpha = lanes.alpha;
+  const int positive = _mm256_movemask_pd(_mm256_cmp_pd(len, zero, _CMP_GT_OQ));
+  if (kTail ? (positive & valid) != valid : positive != 0xF) return false;
+  const double* K = p.k.data();
+  const __m256d kx = kUniformK ? _mm256_broadcast_sd(K) : _mm256_load_pd(K + q);
+  const __m256d ky = kUniformK ? _mm256_broadcast_sd(K + ns4) : _mm256_load_pd(K + ns4 + q);
+  const __m256d kz = kUniformK ? _mm256_broadcast_sd(K + 2 * ns4) : _mm256_load_pd(K + 2 * ns4 + q);
+  __m256d fs[4];
+  FromLanes(_mm256_mul_pd(_mm256_mul_pd(kx, alpha), dx), _mm256_mul_pd(_mm256_mul_pd(ky, alpha), dy),
+            _mm256_mul_pd(_mm256_mul_pd(kz, alpha), dz), fs);
+  for (int j = 0; j < 4; ++j) {
+    if (kTail && !(valid >> j & 1)) break;
+    const uint32_t a = A[j], b = B[j];
+    if (a != st.cur_f) {
+      if (st.cur_f != ~0u) _mm256_store_pd(F + st.cur_f, st.acc_f);
+      st.cur_f = a;
+      st.acc_f = _mm256_load_pd(F + a);
+    }
+    st.acc_f = _mm256_add_pd(st.acc_f, fs[j]);
+    double* fb = F + b;  // b != a: not the node held in acc_f
+    _mm256_store_pd(fb, _mm256_sub_pd(_mm256_load_pd(fb), fs[j]));
+  }
+  const int front =
+      _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(lim1, _mm_loadu_si128(reinterpret_cast<const __m128i*>(p.spring_hop.data() + q))))) &
+      valid;
+  if (front) TangentGroup<kUniformK>(p, q, front, lanes, G, GS, st);
+  return true;
+}
+
 // Returns false (state partly updated, to be discarded) on a spring with !(len > 0).
+template <bool kUniformK>
+SOFTSERVO_TARGET_AVX2 bool SpringPassT(const PackedPropagationData& p, int num_springs, int32_t lim,
+                                       const double* __restrict X, double* __restrict F,
+                                       const double* __restrict G, double* __restrict GS) {
+  const __m128i lim1 = _mm_set1_epi32(lim + 1);  // hop <= lim  <=>  lim + 1 > hop
+  SpringPassState st;
+  st.acc_f = st.acc_g[0] = st.acc_g[1] = st.acc_g[2] = _mm256_setzero_pd();
+  const int full = num_springs / 4 * 4;
+  for (int q = 0; q < full; q += 4)
+    if (!SpringGroup<kUniformK, false>(p, q, 0xF, lim1, X, F, G, GS, st)) return false;
+  if (full < num_springs &&
+      !SpringGroup<kUniformK, true>(p, full, (1 << (num_springs - full)) - 1, lim1, X, F, G, GS, st))
+    return false;
+  if (st.cur_f != ~0u) _mm256_store_pd(F + st.cur_f, st.acc_f);
+  if (st.cur_g != ~0u)
+    for (int c = 0; c < 3; ++c) _mm256_store_pd(GS + st.cur_g + 4 * c, st.acc_g[c]);
+  return true;
+}
+
 SOFTSERVO_TARGET_AVX2 bool SpringPass(const PackedPropagationData& p, int num_springs, int32_t lim,
                                       const double* __restrict X, double* __restrict F,
                                       const double* __restrict G, double* __restrict GS) {
-  const int ns4 = p.num_springs4;
-  const int32_t* A = p.a.data();
-  const int32_t* B = p.b.data();
-  const int32_t* H = p.spring_hop.data();
-  const double* L0 = p.l0.data();
-  const double* IL0 = p.inv_l0.data();
-  const double* KX = p.k.data();
-  const double* KY = KX + ns4;
-  const double* KZ = KY + ns4;
-  const bool uniform = p.uniform_k;
-  const __m256d kx_u = _mm256_set1_pd(ns4 ? KX[0] : 0.0);
-  const __m256d ky_u = _mm256_set1_pd(ns4 ? KY[0] : 0.0);
-  const __m256d kz_u = _mm256_set1_pd(ns4 ? KZ[0] : 0.0);
-  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0);
-  const __m128i lim1 = _mm_set1_epi32(lim + 1);  // hop <= lim  <=>  lim + 1 > hop
-  int cur_f = -1, cur_g = -1;  // node held in acc_f / acc_g (its running sums)
-  __m256d acc_f = zero, acc_g0 = zero, acc_g1 = zero, acc_g2 = zero;
-  for (int q = 0; q < ns4; q += 4) {
-    const int valid = num_springs - q >= 4 ? 0xF : (1 << (num_springs - q)) - 1;
-    const int a[4] = {A[q], A[q + 1], A[q + 2], A[q + 3]};
-    const int b[4] = {B[q], B[q + 1], B[q + 2], B[q + 3]};
-    __m256d dx, dy, dz;
-    ToLanes(_mm256_sub_pd(_mm256_load_pd(X + 4 * b[0]), _mm256_load_pd(X + 4 * a[0])),
-            _mm256_sub_pd(_mm256_load_pd(X + 4 * b[1]), _mm256_load_pd(X + 4 * a[1])),
-            _mm256_sub_pd(_mm256_load_pd(X + 4 * b[2]), _mm256_load_pd(X + 4 * a[2])),
-            _mm256_sub_pd(_mm256_load_pd(X + 4 * b[3]), _mm256_load_pd(X + 4 * a[3])), dx, dy, dz);
-    const __m256d len2 =
-        _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
-    const __m256d len = _mm256_sqrt_pd(len2);
-    const __m256d l0 = _mm256_load_pd(L0 + q);
-    const __m256d alpha = _mm256_div_pd(_mm256_sub_pd(len, l0), len);
-    if ((_mm256_movemask_pd(_mm256_cmp_pd(len, zero, _CMP_GT_OQ)) & valid) != valid) return false;
-    const __m256d kx = uniform ? kx_u : _mm256_load_pd(KX + q);
-    const __m256d ky = uniform ? ky_u : _mm256_load_pd(KY + q);
-    const __m256d kz = uniform ? kz_u : _mm256_load_pd(KZ + q);
-    __m256d fs[4];
-    FromLanes(_mm256_mul_pd(_mm256_mul_pd(kx, alpha), dx), _mm256_mul_pd(_mm256_mul_pd(ky, alpha), dy),
-              _mm256_mul_pd(_mm256_mul_pd(kz, alpha), dz), fs);
-    for (int j = 0; j < 4 && (valid >> j & 1); ++j) {
-      if (a[j] != cur_f) {
-        if (cur_f >= 0) _mm256_store_pd(F + 4 * cur_f, acc_f);
-        cur_f = a[j];
-        acc_f = _mm256_load_pd(F + 4 * cur_f);
-      }
-      acc_f = _mm256_add_pd(acc_f, fs[j]);
-      double* fb = F + 4 * b[j];  // b != a: not the node held in acc_f
-      _mm256_store_pd(fb, _mm256_sub_pd(_mm256_load_pd(fb), fs[j]));
-    }
-    const int front =
-        _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(lim1, _mm_loadu_si128(reinterpret_cast<const __m128i*>(H + q))))) &
-        valid;
-    if (!front) continue;
-    const __m256d c1 = alpha;
-    const __m256d inv_len = _mm256_mul_pd(_mm256_sub_pd(one, c1), _mm256_load_pd(IL0 + q));
-    const __m256d c2 = _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(l0, inv_len), inv_len), inv_len);
-    __m256d r[3][4];  // r[c][j]: column c of J G of spring j, (r0, r1, r2, 0)
-    for (int c = 0; c < 3; ++c) {
-      __m256d g0, g1, g2;
-      ToLanes(_mm256_sub_pd(_mm256_load_pd(G + 12 * b[0] + 4 * c), _mm256_load_pd(G + 12 * a[0] + 4 * c)),
-              _mm256_sub_pd(_mm256_load_pd(G + 12 * b[1] + 4 * c), _mm256_load_pd(G + 12 * a[1] + 4 * c)),
-              _mm256_sub_pd(_mm256_load_pd(G + 12 * b[2] + 4 * c), _mm256_load_pd(G + 12 * a[2] + 4 * c)),
-              _mm256_sub_pd(_mm256_load_pd(G + 12 * b[3] + 4 * c), _mm256_load_pd(G + 12 * a[3] + 4 * c)), g0, g1,
-              g2);
-      const __m256d dg = _mm256_mul_pd(
-          c2, _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, g0), _mm256_mul_pd(dy, g1)), _mm256_mul_pd(dz, g2)));
-      FromLanes(_mm256_mul_pd(kx, _mm256_add_pd(_mm256_mul_pd(c1, g0), _mm256_mul_pd(dx, dg))),
-                _mm256_mul_pd(ky, _mm256_add_pd(_mm256_mul_pd(c1, g1), _mm256_mul_pd(dy, dg))),
-                _mm256_mul_pd(kz, _mm256_add_pd(_mm256_mul_pd(c1, g2), _mm256_mul_pd(dz, dg))), r[c]);
-    }
-    for (int j = 0; j < 4; ++j) {
-      if (!(front >> j & 1)) continue;
-      if (a[j] != cur_g) {
-        if (cur_g >= 0) {
-          double* ga = GS + 12 * cur_g;
-          _mm256_store_pd(ga, acc_g0);
-          _mm256_store_pd(ga + 4, acc_g1);
-          _mm256_store_pd(ga + 8, acc_g2);
-        }
-        cur_g = a[j];
-        const double* ga = GS + 12 * cur_g;
-        acc_g0 = _mm256_load_pd(ga);
-        acc_g1 = _mm256_load_pd(ga + 4);
-        acc_g2 = _mm256_load_pd(ga + 8);
-      }
-      acc_g0 = _mm256_add_pd(acc_g0, r[0][j]);
-      acc_g1 = _mm256_add_pd(acc_g1, r[1][j]);
-      acc_g2 = _mm256_add_pd(acc_g2, r[2][j]);
-      double* gb = GS + 12 * b[j];  // b != a: not the node held in acc_g
-      _mm256_store_pd(gb, _mm256_sub_pd(_mm256_load_pd(gb), r[0][j]));
-      _mm256_store_pd(gb + 4, _mm256_sub_pd(_mm256_load_pd(gb + 4), r[1][j]));
-      _mm256_store_pd(gb + 8, _mm256_sub_pd(_mm256_load_pd(gb + 8), r[2][j]));
-    }
-  }
-  if (cur_f >= 0) _mm256_store_pd(F + 4 * cur_f, acc_f);
-  if (cur_g >= 0) {
-    double* ga = GS + 12 * cur_g;
-    _mm256_store_pd(ga, acc_g0);
-    _mm256_store_pd(ga + 4, acc_g1);
-    _mm256_store_pd(ga + 8, acc_g2);
-  }
-  return true;
+  return p.uniform_k ? SpringPassT<true>(p, num_springs, lim, X, F, G, GS)
+                     : SpringPassT<false>(p, num_springs, lim, X, F, G, GS);
 }
 
 // External forces at (x, v) into f, per element as ExternalForces in msm.cc:
@@ -322,7 +367,7 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
                                PropagationScratch& s) {
   PackedPropagationData& p = s.packed;
   const int n = model.num_nodes;
-  if (static_cast<int>(p.x.size()) != 4 * n || static_cast<int>(p.a.size()) != p.num_springs4) return false;
+  if (static_cast<int>(p.x.size()) != 4 * n || static_cast<int>(p.a4.size()) != p.num_springs4) return false;
   // start state into the padded layout
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) {
