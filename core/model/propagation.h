@@ -109,6 +109,7 @@ struct PackedPropagationData {
   // 12 doubles per node, column c of gamma_i in [12 i + 4 c, 12 i + 4 c + 3): gamma [-],
   // its rate gamma_v [1/s] and the spring sum gamma_s [N/m]
   AlignedVector g, gv, gs;
+  bool gs_zero = true;  // gs is all zero (every completed frame leaves it so)
 };
 
 struct PropagationScratch {

@@ -275,17 +275,31 @@ SOFTSERVO_TARGET_AVX2 bool SpringPass(const PackedPropagationData& p, int num_sp
                      : SpringPassT<false>(p, num_springs, lim, X, F, G, GS);
 }
 
+// Constants of the node pass, hoisted out of the model.
+struct NodeConstants {
+  bool table;
+  double table_z, table_stiffness;  // [m], [N/m]
+  double dt, r2;                     // [s], divergence radius^2 [m^2]
+  explicit NodeConstants(const MsmModel& m)
+      : table(m.table),
+        table_z(m.table_z),
+        table_stiffness(m.table_stiffness),
+        dt(m.dt),
+        r2(m.divergence_radius * m.divergence_radius) {}
+};
+
 // External forces at (x, v) into f, per element as ExternalForces in msm.cc:
 //   f = w - D v;  f = f + f_c;  pen = table_z - x_z;  if (pen > 0) f_z += k_table pen
-SOFTSERVO_TARGET_AVX2 inline void NodeExternalForce(const MsmModel& m, int i, const double* __restrict x,
+template <bool kFc>
+SOFTSERVO_TARGET_AVX2 inline void NodeExternalForce(const NodeConstants& nc, int i, const double* __restrict x,
                                                     const __m256d v, const __m256d vd, const double* __restrict W,
                                                     const double* __restrict FC, double* __restrict f) {
   __m256d fi = _mm256_sub_pd(_mm256_load_pd(W + 4 * i), _mm256_mul_pd(vd, v));
-  if (FC) fi = _mm256_add_pd(fi, _mm256_load_pd(FC + 4 * i));
+  if (kFc) fi = _mm256_add_pd(fi, _mm256_load_pd(FC + 4 * i));
   _mm256_store_pd(f, fi);
-  if (m.table) {
-    const double pen = m.table_z - x[2];
-    if (pen > 0) f[2] += m.table_stiffness * pen;
+  if (nc.table) {
+    const double pen = nc.table_z - x[2];
+    if (pen > 0) f[2] += nc.table_stiffness * pen;
   }
 }
 
@@ -296,12 +310,16 @@ SOFTSERVO_TARGET_AVX2 inline void NodeExternalForce(const MsmModel& m, int i, co
 //                          gamma_s = 0 (ready for the next substep)
 //   if free:               v += (dt f) / m;  x += dt v;  fault checks
 //   f = external forces at x^{k+1}, v^{k+1} (the next substep's start)
-// ("/ m" is "* inv_mass" everywhere.) Returns false on a non-finite or diverging node.
-SOFTSERVO_TARGET_AVX2 bool NodePass(const MsmModel& m, const int32_t* __restrict hop, int32_t node_lim,
-                                    PackedPropagationData& p, const double* __restrict FC) {
+// ("/ m" is "* inv_mass" everywhere.) Fault checks: IntegrateStep faults when v is not
+// finite, dist2 = |x - rest|^2 is not finite or dist2 > r^2. With x^k finite (it was
+// checked, or dist2 at the start would not be), a non-finite v makes x^{k+1} and dist2
+// non-finite, so "dist2 < inf and dist2 <= r^2" (false for NaN) is the same test.
+// Returns false on a fault.
+template <bool kFc, bool kTangent>
+SOFTSERVO_TARGET_AVX2 bool NodePassT(const MsmModel& m, const int32_t* __restrict hop, int32_t node_lim,
+                                     PackedPropagationData& p, const double* __restrict FC) {
   const int n = m.num_nodes;
-  const double dt = m.dt;
-  const double r2 = m.divergence_radius * m.divergence_radius;
+  const NodeConstants nc(m);
   double* __restrict X = p.x.data();
   double* __restrict V = p.v.data();
   double* __restrict F = p.f.data();
@@ -310,22 +328,21 @@ SOFTSERVO_TARGET_AVX2 bool NodePass(const MsmModel& m, const int32_t* __restrict
   double* __restrict GS = p.gs.data();
   const double* __restrict W = p.weight.data();
   const double* __restrict R = p.rest.data();
-  const double* inv_mass = m.inv_mass.data();
-  const double* damping = m.damping.data();
-  const __m256d vdt = _mm256_set1_pd(dt), zero = _mm256_setzero_pd();
-  const __m256d abs_mask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffffLL));
-  const __m256d inf = _mm256_set1_pd(std::numeric_limits<double>::infinity());
+  const double* __restrict inv_mass = m.inv_mass.data();
+  const double* __restrict damping = m.damping.data();
+  const __m256d vdt = _mm256_set1_pd(nc.dt), zero = _mm256_setzero_pd();
+  const double inf = std::numeric_limits<double>::infinity();
   bool ok = true;
   for (int i = 0; i < n; ++i) {
     double* x = X + 4 * i;
     const double im = inv_mass[i];
     const __m256d vd = _mm256_set1_pd(damping[i]), vim = _mm256_set1_pd(im);
-    if (hop[i] <= node_lim) {
+    if (kTangent && hop[i] <= node_lim) {
       double* gs = GS + 12 * i;
       double* g = G + 12 * i;
       double* gv = GV + 12 * i;
-      if (m.table && !(m.table_z - x[2] <= 0))
-        for (int c = 0; c < 3; ++c) gs[4 * c + 2] -= m.table_stiffness * g[4 * c + 2];
+      if (nc.table && !(nc.table_z - x[2] <= 0))
+        for (int c = 0; c < 3; ++c) gs[4 * c + 2] -= nc.table_stiffness * g[4 * c + 2];
       if (im != 0.0)
         for (int c = 0; c < 12; c += 4) {
           const __m256d v0 = _mm256_load_pd(gv + c);
@@ -344,17 +361,24 @@ SOFTSERVO_TARGET_AVX2 bool NodePass(const MsmModel& m, const int32_t* __restrict
       const __m256d xn = _mm256_add_pd(_mm256_load_pd(x), _mm256_mul_pd(vdt, v));
       _mm256_store_pd(V + 4 * i, v);
       _mm256_store_pd(x, xn);
-      // dist2 = ((0 + d0 d0) + d1 d1) + d2 d2, 0 + d0 d0 = d0 d0 exactly
+      // dist2 = ((0 + d0 d0) + d1 d1) + d2 d2, and 0 + d0 d0 = d0 d0 exactly
       const __m256d dd = _mm256_sub_pd(xn, _mm256_load_pd(R + 4 * i));
-      alignas(32) double sq[4];
-      _mm256_store_pd(sq, _mm256_mul_pd(dd, dd));
-      const double dist2 = sq[0] + sq[1] + sq[2];
-      const bool v_finite = (_mm256_movemask_pd(_mm256_cmp_pd(_mm256_and_pd(v, abs_mask), inf, _CMP_LT_OQ)) & 7) == 7;
-      if (!v_finite || !std::isfinite(dist2) || dist2 > r2) ok = false;
+      const __m256d sq = _mm256_mul_pd(dd, dd);
+      const __m128d lo = _mm256_castpd256_pd128(sq);
+      const __m128d s01 = _mm_add_sd(lo, _mm_unpackhi_pd(lo, lo));
+      const double dist2 = _mm_cvtsd_f64(_mm_add_sd(s01, _mm256_extractf128_pd(sq, 1)));
+      ok = ok && dist2 < inf && dist2 <= nc.r2;
     }
-    NodeExternalForce(m, i, x, v, vd, W, FC, F + 4 * i);
+    NodeExternalForce<kFc>(nc, i, x, v, vd, W, FC, F + 4 * i);
   }
   return ok;
+}
+
+SOFTSERVO_TARGET_AVX2 bool NodePass(const MsmModel& m, const int32_t* hop, int32_t node_lim,
+                                    PackedPropagationData& p, const double* FC, bool tangent) {
+  if (tangent)
+    return FC ? NodePassT<true, true>(m, hop, node_lim, p, FC) : NodePassT<false, true>(m, hop, node_lim, p, FC);
+  return FC ? NodePassT<true, false>(m, hop, node_lim, p, FC) : NodePassT<false, false>(m, hop, node_lim, p, FC);
 }
 
 SOFTSERVO_TARGET_AVX2 void SetManipulatedGamma(double* G, int m, double scale) {
@@ -392,16 +416,22 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
           p.gv[12 * i + 4 * c + r] = s.gamma_v(3 * c + r, i);
         }
   }
-  std::fill(p.gs.begin(), p.gs.end(), 0.0);
+  if (!p.gs_zero) std::fill(p.gs.begin(), p.gs.end(), 0.0);
+  p.gs_zero = false;  // until this frame completes (the node pass zeroes what the springs scattered to)
   auto scale = [&](int k) {
     if (!frame.reset_gamma) return 1.0;
     return frame.profile == ManipulationProfile::kStep ? 1.0 : static_cast<double>(k) / frame.substeps;
   };
   SetManipulatedGamma(p.g.data(), m, scale(0));
   // external forces of substep 0
-  for (int i = 0; i < n; ++i)
-    NodeExternalForce(model, i, p.x.data() + 4 * i, _mm256_load_pd(p.v.data() + 4 * i),
-                      _mm256_set1_pd(model.damping[i]), p.weight.data(), FC, p.f.data() + 4 * i);
+  const NodeConstants nc(model);
+  for (int i = 0; i < n; ++i) {
+    const __m256d v = _mm256_load_pd(p.v.data() + 4 * i), vd = _mm256_set1_pd(model.damping[i]);
+    if (FC)
+      NodeExternalForce<true>(nc, i, p.x.data() + 4 * i, v, vd, p.weight.data(), FC, p.f.data() + 4 * i);
+    else
+      NodeExternalForce<false>(nc, i, p.x.data() + 4 * i, v, vd, p.weight.data(), FC, p.f.data() + 4 * i);
+  }
   // accumulated: gamma is nonzero everywhere, the front does not limit anything
   const int32_t front = frame.reset_gamma ? 0 : std::numeric_limits<int32_t>::max() / 4;
   double t = start.t;
@@ -409,7 +439,7 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
   for (int k = 0; k < frame.substeps; ++k) {
     if (!SpringPass(p, model.num_springs, front + k, p.x.data(), p.f.data(), p.g.data(), p.gs.data())) return false;
     for (int c = 0; c < 3; ++c) p.v[4 * m + c] = 0.0;  // the manipulated node is held still (its v after the step)
-    if (!NodePass(model, s.hop.data(), front + k + 1, p, FC)) return false;
+    if (!NodePass(model, s.hop.data(), front + k + 1, p, FC, true)) return false;
     t += model.dt;
     ++step;
     SetManipulatedGamma(p.g.data(), m, scale(k + 1));
@@ -432,6 +462,7 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
         s.gamma_v(3 * c + r, i) = p.gv[12 * i + 4 * c + r];
       }
   s.accumulated_valid = !frame.reset_gamma;
+  p.gs_zero = true;
   return true;
 }
 
