@@ -104,6 +104,7 @@ struct PackedPropagationData {
   AlignedVector l0, inv_l0;           // [m], [1/m] rest length and its inverse (num_springs4)
   AlignedVector k;                    // [N/m] kx (num_springs4) | ky | kz: K of every spring, SoA
   bool uniform_k = false;             // every spring has the K of spring 0 (then k is unused)
+  bool uniform_weight = false;        // every node's weight has the bits of node 0's (then only it is read)
   // node arrays, 4 doubles per node: x [m], v [m/s], f [N], weight [N], rest [m], f_c [N]
   AlignedVector x, v, f, weight, rest, fc;
   // 12 doubles per node, column c of gamma_i in [12 i + 4 c, 12 i + 4 c + 3): gamma [-],

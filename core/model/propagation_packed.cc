@@ -76,6 +76,9 @@ void BuildPackedPropagationData(const MsmModel& model, PropagationScratch& s) {
   p.uniform_k = ns > 0;
   for (int sp = 1; sp < ns && p.uniform_k; ++sp)
     p.uniform_k = model.spring_k.col(sp) == model.spring_k.col(0);
+  p.uniform_weight = n > 0;
+  for (int i = 1; i < n && p.uniform_weight; ++i)
+    p.uniform_weight = std::memcmp(model.weight.col(i).data(), model.weight.col(0).data(), 3 * sizeof(double)) == 0;
   const size_t n4 = 4 * static_cast<size_t>(n), n12 = 12 * static_cast<size_t>(n);
   for (auto* a : {&p.x, &p.v, &p.f, &p.weight, &p.rest, &p.fc}) a->assign(n4, 0.0);
   for (auto* a : {&p.g, &p.gv, &p.gs}) a->assign(n12, 0.0);
@@ -290,11 +293,13 @@ struct NodeConstants {
 
 // External forces at (x, v) into f, per element as ExternalForces in msm.cc:
 //   f = w - D v;  f = f + f_c;  pen = table_z - x_z;  if (pen > 0) f_z += k_table pen
+// (uniform weight: W points to node 0's, read for every node.)
 template <bool kFc>
 SOFTSERVO_TARGET_AVX2 inline void NodeExternalForce(const NodeConstants& nc, int i, const double* __restrict x,
                                                     const __m256d v, const __m256d vd, const double* __restrict W,
-                                                    const double* __restrict FC, double* __restrict f) {
-  __m256d fi = _mm256_sub_pd(_mm256_load_pd(W + 4 * i), _mm256_mul_pd(vd, v));
+                                                    int w_stride, const double* __restrict FC, double* __restrict f) {
+  const __m256d w = _mm256_load_pd(W + w_stride * i);
+  __m256d fi = _mm256_sub_pd(w, _mm256_mul_pd(vd, v));
   if (kFc) fi = _mm256_add_pd(fi, _mm256_load_pd(FC + 4 * i));
   _mm256_store_pd(f, fi);
   if (nc.table) {
@@ -327,6 +332,7 @@ SOFTSERVO_TARGET_AVX2 bool NodePassT(const MsmModel& m, const int32_t* __restric
   double* __restrict GV = p.gv.data();
   double* __restrict GS = p.gs.data();
   const double* __restrict W = p.weight.data();
+  const int w_stride = p.uniform_weight ? 0 : 4;
   const double* __restrict R = p.rest.data();
   const double* __restrict inv_mass = m.inv_mass.data();
   const double* __restrict damping = m.damping.data();
@@ -369,7 +375,7 @@ SOFTSERVO_TARGET_AVX2 bool NodePassT(const MsmModel& m, const int32_t* __restric
       const double dist2 = _mm_cvtsd_f64(_mm_add_sd(s01, _mm256_extractf128_pd(sq, 1)));
       ok = ok && dist2 < inf && dist2 <= nc.r2;
     }
-    NodeExternalForce<kFc>(nc, i, x, v, vd, W, FC, F + 4 * i);
+    NodeExternalForce<kFc>(nc, i, x, v, vd, W, w_stride, FC, F + 4 * i);
   }
   return ok;
 }
@@ -425,12 +431,14 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
   SetManipulatedGamma(p.g.data(), m, scale(0));
   // external forces of substep 0
   const NodeConstants nc(model);
+  const double* W = p.weight.data();
+  const int w_stride = p.uniform_weight ? 0 : 4;
   for (int i = 0; i < n; ++i) {
     const __m256d v = _mm256_load_pd(p.v.data() + 4 * i), vd = _mm256_set1_pd(model.damping[i]);
     if (FC)
-      NodeExternalForce<true>(nc, i, p.x.data() + 4 * i, v, vd, p.weight.data(), FC, p.f.data() + 4 * i);
+      NodeExternalForce<true>(nc, i, p.x.data() + 4 * i, v, vd, W, w_stride, FC, p.f.data() + 4 * i);
     else
-      NodeExternalForce<false>(nc, i, p.x.data() + 4 * i, v, vd, p.weight.data(), FC, p.f.data() + 4 * i);
+      NodeExternalForce<false>(nc, i, p.x.data() + 4 * i, v, vd, W, w_stride, FC, p.f.data() + 4 * i);
   }
   // accumulated: gamma is nonzero everywhere, the front does not limit anything
   const int32_t front = frame.reset_gamma ? 0 : std::numeric_limits<int32_t>::max() / 4;

@@ -236,6 +236,11 @@ TEST(PackedPropagation, BitIdenticalToTheTwoPassPath) {
         for (auto profile : {ManipulationProfile::kStep, ManipulationProfile::kRamp}) {
           RandomSetup s = MakeRandomSetup(21, shuffle);
           if (uniform_k) s.model.spring_k.colwise() = s.model.spring_k.col(0);
+          // both weight cases with each K case; uniform: the bits of a weightless model, (0, 0, -0)
+          const bool uniform_weight = uniform_k == with_fc;
+          if (uniform_weight) s.model.weight.colwise() = 0.0 * Eigen::Vector3d(0.0, 0.0, -9.81);
+          else
+            for (int i = 0; i < s.model.num_nodes; ++i) s.model.weight(2, i) *= 1.0 + 0.01 * (i % 7);
           ASSERT_NE(s.model.num_springs % 4, 0);
           const MsmState start = StartOf(s);
           EmbeddedPoint feature;
@@ -247,8 +252,9 @@ TEST(PackedPropagation, BitIdenticalToTheTwoPassPath) {
           frame.constraint_force = with_fc ? &s.fc : nullptr;
           PropagationScratch a(s.model), b(s.model);
           EXPECT_EQ(b.packed.uniform_k, uniform_k);
+          EXPECT_EQ(b.packed.uniform_weight, uniform_weight);
           const std::string where = "shuffle " + std::to_string(shuffle) + " uniform_k " + std::to_string(uniform_k) +
-                                    " fc " + std::to_string(with_fc) + " profile " + std::to_string(int(profile));
+                                    " fc " + std::to_string(with_fc) + " uniform_weight " + std::to_string(uniform_weight) + " profile " + std::to_string(int(profile));
           const Propagation two = PropagateFrameTwoPass(s.model, start, feature, frame, a);
           ASSERT_TRUE(detail::PropagateFramePacked(s.model, start, frame, s.model.manipulated[0], b)) << where;
           EXPECT_TRUE(SameBits(a.ind.x, b.ind.x)) << where;
