@@ -251,5 +251,25 @@ void BM_AdvanceFrame(benchmark::State& st) {
 }
 BENCHMARK(BM_AdvanceFrame)->Arg(7103)->Unit(benchmark::kMillisecond)->ComputeStatistics("min", Min);
 
+// The same frames through the PropagationScratch overload (packed AVX2 path, same bits).
+void BM_AdvanceFramePacked(benchmark::State& st) {
+  const Setup& s = GetSetup(static_cast<int>(st.range(0)));
+  FrameSpec frame;  // ramp, 20 substeps
+  MsmState state = s.mid;
+  PropagationScratch scratch(s.model);
+  Eigen::Matrix3Xd d(3, 1);
+  int64_t frames = 0;
+  for (auto _ : st) {
+    d.col(0) = ((frames++ & 1) ? -1.0 : 1.0) * Eigen::Vector3d(0.002, 0.0, -0.001);
+    if (!AdvanceFrame(s.model, state, d, frame, scratch)) st.SkipWithError("fault");
+    benchmark::DoNotOptimize(state.x.data());
+  }
+  SetCounters(st, s.model, frame.substeps,
+              frame.substeps * (kFlopsPerSpringStep * s.model.num_springs + kFlopsPerNodeStep * s.model.num_nodes));
+  st.counters["ms_per_frame"] =
+      benchmark::Counter(1e-3, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_AdvanceFramePacked)->Arg(7103)->Unit(benchmark::kMillisecond)->ComputeStatistics("min", Min);
+
 }  // namespace
 }  // namespace softservo

@@ -118,7 +118,6 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
   LoopResult result;
   MsmState& state = coarse.state;
   PropagationScratch prop_scratch(model);
-  MsmScratch msm_scratch(model);
   Eigen::Matrix3Xd fc = Eigen::Matrix3Xd::Zero(3, model.num_nodes);
   const Eigen::Matrix3Xd no_force = Eigen::Matrix3Xd::Zero(3, model.num_nodes);
   PidState pid;
@@ -242,7 +241,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
     if (cfg.controller == ControllerKind::kStatic && !static_waiting) static_remaining -= moved;
     Eigen::Matrix3Xd delta(3, 1);
     delta.col(0) = moved;
-    if (!stopped && !AdvanceFrame(model, state, delta, frame, msm_scratch)) {
+    if (!stopped && !AdvanceFrame(model, state, delta, frame, prop_scratch)) {  // packed path, same bits
       result.status = RunStatus::kUnstable;
       result.reason = "coarse model: " + state.fault.Describe();
       stopped = true;

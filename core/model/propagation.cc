@@ -603,6 +603,14 @@ bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd
   return true;
 }
 
+bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
+                  const FrameSpec& frame, PropagationScratch& scratch) {
+  if (delta.cols() == static_cast<int>(model.manipulated.size()) &&
+      detail::AdvanceFramePacked(model, state, delta, frame, scratch))
+    return true;
+  return AdvanceFrame(model, state, delta, frame, scratch.msm);
+}
+
 GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x) {
   const int m = SingleManipulated(model);
   // unknowns: gamma of free nodes, one 3x3 block each; solve A G = B for 3 columns

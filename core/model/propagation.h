@@ -163,6 +163,12 @@ Propagation PropagateFrameTwoPass(const MsmModel& model, const MsmState& start, 
 bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
                   const FrameSpec& frame, MsmScratch& scratch);
 
+// The same, bit for bit, on the packed layout of PropagateFrame where the CPU has AVX2
+// (about half the instructions of the StepMsm loop); otherwise, and to reproduce a fault
+// exactly, the overload above with scratch.msm.
+bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
+                  const FrameSpec& frame, PropagationScratch& scratch);
+
 // Static case (III-A): gamma^inf of every node at equilibrium, by solving the linear
 // static problem  sum_j J_ij (gamma_j - gamma_i) + C_i gamma_i = 0  on free nodes with
 // gamma_m = I, gamma = 0 on fixed nodes (sparse LU, Eigen). J at the given state.

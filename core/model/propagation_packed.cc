@@ -474,8 +474,88 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
   return true;
 }
 
+// AdvanceFrame on the packed layout: the substeps of StepMsm (the spring pass with no
+// tangent, the node pass without gamma), the manipulated nodes moved after each one as
+// IntegrateStep does: v_m = (next - x_m) / dt, x_m = next.
+SOFTSERVO_TARGET_AVX2 bool RunAdvance(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
+                                      const FrameSpec& frame, PropagationScratch& s) {
+  PackedPropagationData& p = s.packed;
+  const int n = model.num_nodes;
+  if (static_cast<int>(p.x.size()) != 4 * n || static_cast<int>(p.a4.size()) != p.num_springs4) return false;
+  for (int i = 0; i < n; ++i)
+    for (int c = 0; c < 3; ++c) {
+      p.x[4 * i + c] = state.x(c, i);
+      p.v[4 * i + c] = state.v(c, i);
+    }
+  const double* FC = nullptr;
+  if (frame.constraint_force) {
+    for (int i = 0; i < n; ++i)
+      for (int c = 0; c < 3; ++c) p.fc[4 * i + c] = (*frame.constraint_force)(c, i);
+    FC = p.fc.data();
+  }
+  // the manipulated positions, computed as AdvanceFrame computes them
+  const int num_m = static_cast<int>(model.manipulated.size());
+  Eigen::Matrix3Xd start(3, num_m), next(3, num_m);
+  for (int k = 0; k < num_m; ++k) start.col(k) = state.x.col(model.manipulated[k]);
+  auto place = [&]() {  // SetManipulatedPositions
+    for (int k = 0; k < num_m; ++k)
+      for (int c = 0; c < 3; ++c) p.x[4 * model.manipulated[k] + c] = next(c, k);
+  };
+  if (frame.profile == ManipulationProfile::kStep) {
+    next = start + delta;
+    place();
+  }
+  const NodeConstants nc(model);
+  const double* W = p.weight.data();
+  const int w_stride = p.uniform_weight ? 0 : 4;
+  for (int i = 0; i < n; ++i) {
+    const __m256d v = _mm256_load_pd(p.v.data() + 4 * i), vd = _mm256_set1_pd(model.damping[i]);
+    if (FC)
+      NodeExternalForce<true>(nc, i, p.x.data() + 4 * i, v, vd, W, w_stride, FC, p.f.data() + 4 * i);
+    else
+      NodeExternalForce<false>(nc, i, p.x.data() + 4 * i, v, vd, W, w_stride, FC, p.f.data() + 4 * i);
+  }
+  const double dt = model.dt;
+  double t = state.t;
+  int64_t step = state.step;
+  for (int k = 0; k < frame.substeps; ++k) {
+    if (frame.profile == ManipulationProfile::kRamp) next = start + delta * (static_cast<double>(k + 1) / frame.substeps);
+    if (!SpringPass(p, model.num_springs, -1, p.x.data(), p.f.data(), p.g.data(), p.gs.data())) return false;
+    if (!NodePass(model, s.hop.data(), -1, p, FC, false)) return false;
+    for (int km = 0; km < num_m; ++km) {
+      const int i = model.manipulated[km];
+      for (int c = 0; c < 3; ++c) {
+        p.v[4 * i + c] = (next(c, km) - p.x[4 * i + c]) / dt;
+        p.x[4 * i + c] = next(c, km);
+      }
+    }
+    t += dt;
+    ++step;
+  }
+  for (int i = 0; i < n; ++i)
+    for (int c = 0; c < 3; ++c) {
+      state.x(c, i) = p.x[4 * i + c];
+      state.v(c, i) = p.v[4 * i + c];
+    }
+  state.t = t;
+  state.step = step;
+  return true;
+}
+
 }  // namespace
 #endif
+
+bool AdvanceFramePacked(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
+                        const FrameSpec& frame, PropagationScratch& scratch) {
+#if defined(SOFTSERVO_PACKED_AVX2)
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  if (!avx2 || state.fault || state.x.cols() != model.num_nodes) return false;
+  return RunAdvance(model, state, delta, frame, scratch);
+#else
+  (void)model, (void)state, (void)delta, (void)frame, (void)scratch;
+  return false;
+#endif
+}
 
 bool PropagateFramePacked(const MsmModel& model, const MsmState& start, const FrameSpec& frame,
                           int manipulated, PropagationScratch& scratch) {

@@ -19,4 +19,10 @@ void BuildPackedPropagationData(const MsmModel& model, PropagationScratch& scrat
 bool PropagateFramePacked(const MsmModel& model, const MsmState& start, const FrameSpec& frame,
                           int manipulated, PropagationScratch& scratch);
 
+// AdvanceFrame on the packed layout, bit-identical to the StepMsm loop. Returns false
+// without touching `state` when it cannot (no AVX2, a faulted state, or a fault within
+// the frame); the caller then runs the StepMsm loop, which reproduces the fault.
+bool AdvanceFramePacked(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
+                        const FrameSpec& frame, PropagationScratch& scratch);
+
 }  // namespace softservo::detail

@@ -311,5 +311,55 @@ TEST(PackedPropagation, FaultsAreReportedLikeTheTwoPassPath) {
   }
 }
 
+// AdvanceFrame on the packed layout against the StepMsm loop, bit for bit, over several
+// frames of both profiles (with f_c and without), and a frame that faults.
+TEST(PackedAdvance, BitIdenticalToTheStepMsmLoop) {
+  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "no AVX2: AdvanceFrame runs the StepMsm loop";
+  for (bool shuffle : {false, true})
+    for (bool with_fc : {false, true})
+      for (auto profile : {ManipulationProfile::kStep, ManipulationProfile::kRamp}) {
+        const RandomSetup s = MakeRandomSetup(31, shuffle);
+        MsmState a = StartOf(s), b = StartOf(s);
+        MsmScratch msm(s.model);
+        PropagationScratch packed(s.model);
+        FrameSpec frame;
+        frame.profile = profile;
+        frame.substeps = 7;
+        frame.constraint_force = with_fc ? &s.fc : nullptr;
+        for (int f = 0; f < 4; ++f) {
+          Eigen::Matrix3Xd d(3, 1);
+          d.col(0) = Eigen::Vector3d(-4e-4, 1e-4 * f, 2e-4);
+          ASSERT_TRUE(AdvanceFrame(s.model, a, d, frame, msm)) << a.fault.Describe();
+          MsmState before = b;
+          ASSERT_TRUE(detail::AdvanceFramePacked(s.model, b, d, frame, packed));
+          EXPECT_TRUE(SameBits(a.x, b.x)) << "frame " << f;
+          EXPECT_TRUE(SameBits(a.v, b.v)) << "frame " << f;
+          EXPECT_EQ(a.t, b.t);
+          EXPECT_EQ(a.step, b.step);
+          ASSERT_TRUE(AdvanceFrame(s.model, before, d, frame, packed));  // the public overload
+          EXPECT_TRUE(SameBits(before.x, b.x));
+        }
+      }
+  // a diverging node: the packed path gives up, the overload reproduces the fault
+  const RandomSetup s = MakeRandomSetup(5, false);
+  MsmState a = StartOf(s);
+  int node = s.model.num_nodes / 2;
+  while (s.model.kind[node] != NodeKind::kFree) ++node;
+  a.v.col(node) = Eigen::Vector3d(0.0, 2000.0, 0.0);
+  MsmState b = a;
+  MsmScratch msm(s.model);
+  PropagationScratch packed(s.model);
+  const Eigen::Matrix3Xd d = Eigen::Matrix3Xd::Zero(3, 1);
+  FrameSpec frame;
+  EXPECT_FALSE(detail::AdvanceFramePacked(s.model, b, d, frame, packed));
+  EXPECT_TRUE(SameBits(a.x, b.x));  // untouched
+  EXPECT_FALSE(AdvanceFrame(s.model, a, d, frame, msm));
+  EXPECT_FALSE(AdvanceFrame(s.model, b, d, frame, packed));
+  EXPECT_EQ(a.fault.kind, b.fault.kind);
+  EXPECT_EQ(a.fault.step, b.fault.step);
+  EXPECT_EQ(a.fault.node, b.fault.node);
+  EXPECT_TRUE(SameBits(a.x, b.x));
+}
+
 }  // namespace
 }  // namespace softservo
