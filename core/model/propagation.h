@@ -99,14 +99,17 @@ struct CacheAlignedAllocator {
 struct PackedPropagationData {
   using AlignedVector = std::vector<double, CacheAlignedAllocator<double>>;
   int num_springs4 = 0;               // num_springs rounded up to a multiple of 4
-  std::vector<uint32_t> a4, b4;       // 4 x the spring end nodes (offsets of x_a, x_b in x) (num_springs4)
+  std::vector<uint32_t> a4, b4;       // 8 x the spring end nodes (offsets of x_a, x_b in xf) (num_springs4)
   std::vector<int32_t> spring_hop;    // min hop of the ends (num_springs4); padding: unreachable
   AlignedVector l0, inv_l0;           // [m], [1/m] rest length and its inverse (num_springs4)
   AlignedVector k;                    // [N/m] kx (num_springs4) | ky | kz: K of every spring, SoA
   bool uniform_k = false;             // every spring has the K of spring 0 (then k is unused)
   bool uniform_weight = false;        // every node's weight has the bits of node 0's (then only it is read)
-  // node arrays, 4 doubles per node: x [m], v [m/s], f [N], weight [N], rest [m], f_c [N]
-  AlignedVector x, v, f, weight, rest, fc;
+  // x [m] and f [N] interleaved, 8 doubles per node (x, y, z, 0, fx, fy, fz, 0): the
+  // spring pass reads x_b and updates f_b in one cache line
+  AlignedVector xf;
+  // node arrays, 4 doubles per node: v [m/s], weight [N], rest [m], f_c [N]
+  AlignedVector v, weight, rest, fc;
   // 12 doubles per node, column c of gamma_i in [12 i + 4 c, 12 i + 4 c + 3): gamma [-],
   // its rate gamma_v [1/s] and the spring sum gamma_s [N/m]
   AlignedVector g, gv, gs;

@@ -66,8 +66,8 @@ void BuildPackedPropagationData(const MsmModel& model, PropagationScratch& s) {
   p.k.assign(3 * static_cast<size_t>(ns4), 0.0);
   for (int sp = 0; sp < ns4; ++sp) {
     const int src = std::min(sp, ns - 1);  // padding repeats the last spring (finite |d| > 0)
-    p.a4[sp] = 4u * static_cast<uint32_t>(model.spring_a[src]);
-    p.b4[sp] = 4u * static_cast<uint32_t>(model.spring_b[src]);
+    p.a4[sp] = 8u * static_cast<uint32_t>(model.spring_a[src]);
+    p.b4[sp] = 8u * static_cast<uint32_t>(model.spring_b[src]);
     if (sp < ns) p.spring_hop[sp] = s.spring_hop[sp];
     p.l0[sp] = model.rest_length[src];
     p.inv_l0[sp] = s.spring_inv_rest_length[src];
@@ -80,7 +80,8 @@ void BuildPackedPropagationData(const MsmModel& model, PropagationScratch& s) {
   for (int i = 1; i < n && p.uniform_weight; ++i)
     p.uniform_weight = std::memcmp(model.weight.col(i).data(), model.weight.col(0).data(), 3 * sizeof(double)) == 0;
   const size_t n4 = 4 * static_cast<size_t>(n), n12 = 12 * static_cast<size_t>(n);
-  for (auto* a : {&p.x, &p.v, &p.f, &p.weight, &p.rest, &p.fc}) a->assign(n4, 0.0);
+  p.xf.assign(2 * n4, 0.0);
+  for (auto* a : {&p.v, &p.weight, &p.rest, &p.fc}) a->assign(n4, 0.0);
   for (auto* a : {&p.g, &p.gv, &p.gs}) a->assign(n12, 0.0);
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) {
@@ -152,8 +153,8 @@ SOFTSERVO_TARGET_AVX2 __attribute__((noinline)) void TangentGroup(const PackedPr
   const uint32_t* A = p.a4.data() + q;
   const uint32_t* B = p.b4.data() + q;
   // gamma offsets: 12 doubles per node = 3 x the x offset
-  const uint32_t a[4] = {3 * A[0], 3 * A[1], 3 * A[2], 3 * A[3]};
-  const uint32_t b[4] = {3 * B[0], 3 * B[1], 3 * B[2], 3 * B[3]};
+  const uint32_t a[4] = {(3 * A[0]) >> 1, (3 * A[1]) >> 1, (3 * A[2]) >> 1, (3 * A[3]) >> 1};
+  const uint32_t b[4] = {(3 * B[0]) >> 1, (3 * B[1]) >> 1, (3 * B[2]) >> 1, (3 * B[3]) >> 1};
   const double* K = p.k.data();
   const __m256d kx = kUniformK ? _mm256_broadcast_sd(K) : _mm256_load_pd(K + q);
   const __m256d ky = kUniformK ? _mm256_broadcast_sd(K + ns4) : _mm256_load_pd(K + ns4 + q);
@@ -325,9 +326,9 @@ SOFTSERVO_TARGET_AVX2 bool NodePassT(const MsmModel& m, const int32_t* __restric
                                      PackedPropagationData& p, const double* __restrict FC) {
   const int n = m.num_nodes;
   const NodeConstants nc(m);
-  double* __restrict X = p.x.data();
+  double* __restrict X = p.xf.data();
   double* __restrict V = p.v.data();
-  double* __restrict F = p.f.data();
+  double* __restrict F = p.xf.data() + 4;
   double* __restrict G = p.g.data();
   double* __restrict GV = p.gv.data();
   double* __restrict GS = p.gs.data();
@@ -340,7 +341,7 @@ SOFTSERVO_TARGET_AVX2 bool NodePassT(const MsmModel& m, const int32_t* __restric
   const double inf = std::numeric_limits<double>::infinity();
   bool ok = true;
   for (int i = 0; i < n; ++i) {
-    double* x = X + 4 * i;
+    double* x = X + 8 * i;
     const double im = inv_mass[i];
     const __m256d vd = _mm256_set1_pd(damping[i]), vim = _mm256_set1_pd(im);
     if (kTangent && hop[i] <= node_lim) {
@@ -363,7 +364,7 @@ SOFTSERVO_TARGET_AVX2 bool NodePassT(const MsmModel& m, const int32_t* __restric
     }
     __m256d v = _mm256_load_pd(V + 4 * i);
     if (im != 0.0) {
-      v = _mm256_add_pd(v, _mm256_mul_pd(_mm256_mul_pd(vdt, _mm256_load_pd(F + 4 * i)), vim));
+      v = _mm256_add_pd(v, _mm256_mul_pd(_mm256_mul_pd(vdt, _mm256_load_pd(F + 8 * i)), vim));
       const __m256d xn = _mm256_add_pd(_mm256_load_pd(x), _mm256_mul_pd(vdt, v));
       _mm256_store_pd(V + 4 * i, v);
       _mm256_store_pd(x, xn);
@@ -375,7 +376,7 @@ SOFTSERVO_TARGET_AVX2 bool NodePassT(const MsmModel& m, const int32_t* __restric
       const double dist2 = _mm_cvtsd_f64(_mm_add_sd(s01, _mm256_extractf128_pd(sq, 1)));
       ok = ok && dist2 < inf && dist2 <= nc.r2;
     }
-    NodeExternalForce<kFc>(nc, i, x, v, vd, W, w_stride, FC, F + 4 * i);
+    NodeExternalForce<kFc>(nc, i, x, v, vd, W, w_stride, FC, F + 8 * i);
   }
   return ok;
 }
@@ -397,11 +398,11 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
                                PropagationScratch& s) {
   PackedPropagationData& p = s.packed;
   const int n = model.num_nodes;
-  if (static_cast<int>(p.x.size()) != 4 * n || static_cast<int>(p.a4.size()) != p.num_springs4) return false;
+  if (static_cast<int>(p.xf.size()) != 8 * n || static_cast<int>(p.a4.size()) != p.num_springs4) return false;
   // start state into the padded layout
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) {
-      p.x[4 * i + c] = start.x(c, i);
+      p.xf[8 * i + c] = start.x(c, i);
       p.v[4 * i + c] = start.v(c, i);
     }
   const double* FC = nullptr;
@@ -436,16 +437,16 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
   for (int i = 0; i < n; ++i) {
     const __m256d v = _mm256_load_pd(p.v.data() + 4 * i), vd = _mm256_set1_pd(model.damping[i]);
     if (FC)
-      NodeExternalForce<true>(nc, i, p.x.data() + 4 * i, v, vd, W, w_stride, FC, p.f.data() + 4 * i);
+      NodeExternalForce<true>(nc, i, p.xf.data() + 8 * i, v, vd, W, w_stride, FC, p.xf.data() + 8 * i + 4);
     else
-      NodeExternalForce<false>(nc, i, p.x.data() + 4 * i, v, vd, W, w_stride, FC, p.f.data() + 4 * i);
+      NodeExternalForce<false>(nc, i, p.xf.data() + 8 * i, v, vd, W, w_stride, FC, p.xf.data() + 8 * i + 4);
   }
   // accumulated: gamma is nonzero everywhere, the front does not limit anything
   const int32_t front = frame.reset_gamma ? 0 : std::numeric_limits<int32_t>::max() / 4;
   double t = start.t;
   int64_t step = start.step;
   for (int k = 0; k < frame.substeps; ++k) {
-    if (!SpringPass(p, model.num_springs, front + k, p.x.data(), p.f.data(), p.g.data(), p.gs.data())) return false;
+    if (!SpringPass(p, model.num_springs, front + k, p.xf.data(), p.xf.data() + 4, p.g.data(), p.gs.data())) return false;
     for (int c = 0; c < 3; ++c) p.v[4 * m + c] = 0.0;  // the manipulated node is held still (its v after the step)
     if (!NodePass(model, s.hop.data(), front + k + 1, p, FC, true)) return false;
     t += model.dt;
@@ -457,7 +458,7 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
   s.ind.v.resize(3, n);
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) {
-      s.ind.x(c, i) = p.x[4 * i + c];
+      s.ind.x(c, i) = p.xf[8 * i + c];
       s.ind.v(c, i) = p.v[4 * i + c];
     }
   s.ind.t = t;
@@ -481,10 +482,10 @@ SOFTSERVO_TARGET_AVX2 bool RunAdvance(const MsmModel& model, MsmState& state, co
                                       const FrameSpec& frame, PropagationScratch& s) {
   PackedPropagationData& p = s.packed;
   const int n = model.num_nodes;
-  if (static_cast<int>(p.x.size()) != 4 * n || static_cast<int>(p.a4.size()) != p.num_springs4) return false;
+  if (static_cast<int>(p.xf.size()) != 8 * n || static_cast<int>(p.a4.size()) != p.num_springs4) return false;
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) {
-      p.x[4 * i + c] = state.x(c, i);
+      p.xf[8 * i + c] = state.x(c, i);
       p.v[4 * i + c] = state.v(c, i);
     }
   const double* FC = nullptr;
@@ -499,7 +500,7 @@ SOFTSERVO_TARGET_AVX2 bool RunAdvance(const MsmModel& model, MsmState& state, co
   for (int k = 0; k < num_m; ++k) start.col(k) = state.x.col(model.manipulated[k]);
   auto place = [&]() {  // SetManipulatedPositions
     for (int k = 0; k < num_m; ++k)
-      for (int c = 0; c < 3; ++c) p.x[4 * model.manipulated[k] + c] = next(c, k);
+      for (int c = 0; c < 3; ++c) p.xf[8 * model.manipulated[k] + c] = next(c, k);
   };
   if (frame.profile == ManipulationProfile::kStep) {
     next = start + delta;
@@ -511,22 +512,22 @@ SOFTSERVO_TARGET_AVX2 bool RunAdvance(const MsmModel& model, MsmState& state, co
   for (int i = 0; i < n; ++i) {
     const __m256d v = _mm256_load_pd(p.v.data() + 4 * i), vd = _mm256_set1_pd(model.damping[i]);
     if (FC)
-      NodeExternalForce<true>(nc, i, p.x.data() + 4 * i, v, vd, W, w_stride, FC, p.f.data() + 4 * i);
+      NodeExternalForce<true>(nc, i, p.xf.data() + 8 * i, v, vd, W, w_stride, FC, p.xf.data() + 8 * i + 4);
     else
-      NodeExternalForce<false>(nc, i, p.x.data() + 4 * i, v, vd, W, w_stride, FC, p.f.data() + 4 * i);
+      NodeExternalForce<false>(nc, i, p.xf.data() + 8 * i, v, vd, W, w_stride, FC, p.xf.data() + 8 * i + 4);
   }
   const double dt = model.dt;
   double t = state.t;
   int64_t step = state.step;
   for (int k = 0; k < frame.substeps; ++k) {
     if (frame.profile == ManipulationProfile::kRamp) next = start + delta * (static_cast<double>(k + 1) / frame.substeps);
-    if (!SpringPass(p, model.num_springs, -1, p.x.data(), p.f.data(), p.g.data(), p.gs.data())) return false;
+    if (!SpringPass(p, model.num_springs, -1, p.xf.data(), p.xf.data() + 4, p.g.data(), p.gs.data())) return false;
     if (!NodePass(model, s.hop.data(), -1, p, FC, false)) return false;
     for (int km = 0; km < num_m; ++km) {
       const int i = model.manipulated[km];
       for (int c = 0; c < 3; ++c) {
-        p.v[4 * i + c] = (next(c, km) - p.x[4 * i + c]) / dt;
-        p.x[4 * i + c] = next(c, km);
+        p.v[4 * i + c] = (next(c, km) - p.xf[8 * i + c]) / dt;
+        p.xf[8 * i + c] = next(c, km);
       }
     }
     t += dt;
@@ -534,7 +535,7 @@ SOFTSERVO_TARGET_AVX2 bool RunAdvance(const MsmModel& model, MsmState& state, co
   }
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) {
-      state.x(c, i) = p.x[4 * i + c];
+      state.x(c, i) = p.xf[8 * i + c];
       state.v(c, i) = p.v[4 * i + c];
     }
   state.t = t;
