@@ -1,10 +1,14 @@
-// The packed AVX2 path of PropagateFrame: the same arithmetic as the two-pass path
-// (ComputeForces + IntegrateStep for ^ind x, FrontTangent + the tangent integration for
-// gamma, see propagation.h and propagation.cc), reorganised so that one frame costs
-// about a third of the instructions. Bit-identical to the two-pass path on x, v and
-// gamma (tests/core/propagation_test.cc, msm_fast_test.cc).
+// The packed AVX2 path of PropagateFrame (and of AdvanceFrame's PropagationScratch
+// overload): the same arithmetic as the two-pass path (ComputeForces + IntegrateStep for
+// ^ind x, FrontTangent + the tangent integration for gamma, see propagation.h and
+// propagation.cc), reorganised. Bit-identical to the two-pass path on x, v and gamma
+// (tests/core/msm_fast_test.cc PackedPropagation.*, PackedAdvance.*).
 //
-// Why it is faster (callgrind, 7103-node half ball, 20 substeps, one frame):
+// Measured (bench/bench_msm, 7103-node half ball, 20 substeps, one frame, callgrind):
+// PropagateFrame 116.5 M -> 74.0 M instructions, simulated 2 MB-L2 misses 1.56 M ->
+// 0.97 M; AdvanceFrame 70.0 M -> 34.4 M instructions.
+//
+// Why it is faster:
 //  - one pass over the springs per substep computes the spring force (2) and, for the
 //    springs in the gamma front, the tangent J (gamma_b - gamma_a) of (12) together:
 //    d = x_b - x_a, |d| and alpha = (|d| - l0)/|d| are formed once and the tangent
