@@ -82,6 +82,11 @@ int RunScenario(const RunOptions& opt) {
   };
   try {
     io::WriteFileAtomic((out / "config.json").string(), config_text);
+    // test hook (tests/tools/sweep_test.sh): a run whose --out folder is named
+    // $SOFTSERVO_TEST_CRASH_RUN aborts here, as a crash would (SIGABRT, no summary)
+    if (const char* crash = std::getenv("SOFTSERVO_TEST_CRASH_RUN");
+        crash && *crash && out.lexically_normal().filename() == crash)
+      std::abort();
     const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
     Experiment exp = BuildExperiment(scenario, cache, log);
     log("coarse " + std::to_string(exp.coarse_mesh.num_nodes()) + " nodes, truth " +

@@ -1,0 +1,584 @@
+#include "tools/sweep_spec.h"
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <stdexcept>
+
+#include "tools/io/json_reader.h"
+#include "tools/io/sha256.h"
+#include "tools/scenario.h"
+
+namespace softservo {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+// The keys of each object of a sweep file (SweepKeys() and the unknown-key check use
+// the same lists).
+const std::vector<std::string> kTopKeys = {"name", "description", "notes", "base", "set",
+                                           "axes", "variants",    "runs",  "seeds"};
+const std::vector<std::string> kAxisKeys = {"name", "path", "values", "labels", "description"};
+const std::vector<std::string> kValueKeys = {"label", "set", "axes", "description"};
+const std::vector<std::string> kVariantKeys = {"name", "set", "description"};
+const std::vector<std::string> kRunKeys = {"name", "set", "labels", "description"};
+// label names that would clash with runs.csv's own columns or the generated labels
+const std::set<std::string> kReservedLabels = {"run_id", "seed",  "status",        "final_error_mm", "time_to_1mm_s",
+                                               "max_force_n", "frames", "wall_s", "config_sha256", "exit",
+                                               "variant", "run"};
+
+std::string Describe(const json& v) {
+  std::string text = v.dump();
+  if (text.size() > 60) text = text.substr(0, 57) + "...";
+  return std::string(v.type_name()) + " " + text;
+}
+
+bool IsPrefix(const std::string& prefix, const std::string& path) {
+  return path.size() > prefix.size() && path.compare(0, prefix.size(), prefix) == 0 && path[prefix.size()] == '/';
+}
+bool Related(const std::string& a, const std::string& b) { return a == b || IsPrefix(a, b) || IsPrefix(b, a); }
+
+bool ValidName(const std::string& name) {
+  return !name.empty() && std::all_of(name.begin(), name.end(), [](char c) {
+    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' || c == '-';
+  });
+}
+
+// A run-id part: [A-Za-z0-9.+-] kept, anything else (the '_' separator included) -> '-'
+std::string Sanitize(const std::string& label) {
+  std::string out;
+  for (char c : label) {
+    const bool keep = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '.' ||
+                      c == '+' || c == '-';
+    out += keep ? c : '-';
+  }
+  if (!out.empty() && out[0] == '.') out[0] = '-';  // never "." / ".." / a hidden folder
+  return out;
+}
+
+// A label, its overrides: one point of an axis (or of a product of axes)
+struct Combo {
+  std::vector<std::pair<std::string, std::string>> labels;
+  std::vector<SweepSet> sets;
+};
+
+Combo Join(const Combo& a, const Combo& b) {
+  Combo c = a;
+  c.labels.insert(c.labels.end(), b.labels.begin(), b.labels.end());
+  c.sets.insert(c.sets.end(), b.sets.begin(), b.sets.end());
+  return c;
+}
+
+class SweepParser {
+ public:
+  explicit SweepParser(std::string file) : file_(std::move(file)) {}
+
+  void Error(const std::string& pointer, const std::string& message) {
+    errors_.push_back(file_ + ": " + (pointer.empty() ? "" : pointer + ": ") + message);
+  }
+  const std::vector<std::string>& errors() const { return errors_; }
+
+  // An object with only `keys`; unknown keys are errors. False when not an object.
+  bool Object(const json& v, const std::string& pointer, const std::vector<std::string>& keys,
+              const std::string& what) {
+    if (!v.is_object()) {
+      Error(pointer.empty() ? "/" : pointer, "expected " + what + " (a JSON object), got " + Describe(v));
+      return false;
+    }
+    for (const auto& [key, child] : v.items()) {
+      if (std::find(keys.begin(), keys.end(), key) != keys.end()) continue;
+      std::string list;
+      for (const auto& k : keys) list += (list.empty() ? "\"" : ", \"") + k + "\"";
+      Error(pointer + "/" + key, "unknown key (expected one of " + list + "; see docs/sweep.md)");
+    }
+    return true;
+  }
+
+  // A non-empty string at obj[key]; "" when absent (error if required) or wrong.
+  std::string String(const json& obj, const std::string& pointer, const std::string& key, bool required) {
+    if (!obj.contains(key)) {
+      if (required) Error(pointer + "/" + key, "required key missing (expected a string)");
+      return "";
+    }
+    const json& v = obj[key];
+    if (!v.is_string() || v.get<std::string>().empty()) {
+      Error(pointer + "/" + key, "expected a non-empty string, got " + Describe(v));
+      return "";
+    }
+    return v.get<std::string>();
+  }
+
+  // A label name (axis name, explicit run's label key).
+  void CheckName(const std::string& name, const std::string& pointer) {
+    if (!ValidName(name))
+      Error(pointer, "expected a name of letters, digits, '_' and '-', got \"" + name + "\"");
+    else if (kReservedLabels.count(name))
+      Error(pointer, "\"" + name + "\" is reserved (a runs.csv column or a generated label); choose another name");
+  }
+
+  // A scenario pointer key of a "set" object.
+  bool CheckPointer(const std::string& pointer, const std::string& at) {
+    if (pointer.size() < 2 || pointer[0] != '/') {
+      Error(at, "expected a scenario JSON pointer such as \"/controller/type\", got \"" + pointer + "\"");
+      return false;
+    }
+    try {
+      const json::json_pointer p(pointer);
+    } catch (const json::exception& e) {
+      Error(at, "invalid JSON pointer \"" + pointer + "\": " + e.what());
+      return false;
+    }
+    return true;
+  }
+
+  // {"/pointer": value, ...} at `pointer`
+  std::vector<SweepSet> Sets(const json& v, const std::string& pointer) {
+    std::vector<SweepSet> out;
+    if (!v.is_object()) {
+      Error(pointer, "expected an object of scenario keys {\"/json/pointer\": value, ...}, got " + Describe(v));
+      return out;
+    }
+    for (const auto& [key, value] : v.items())
+      if (CheckPointer(key, pointer)) out.push_back({key, value, pointer});
+    return out;
+  }
+
+  // A list of axes crossed with one another; `scope`: axis names already in use above.
+  std::vector<Combo> Axes(const json& axes, const std::string& pointer, std::set<std::string> scope) {
+    std::vector<Combo> product = {Combo{}};
+    if (!axes.is_array() || axes.empty()) {
+      Error(pointer, "expected a non-empty array of axes, got " + Describe(axes));
+      return product;
+    }
+    std::vector<std::string> names;
+    for (size_t i = 0; i < axes.size(); ++i) {
+      const std::string at = pointer + "/" + std::to_string(i);
+      if (!Object(axes[i], at, kAxisKeys, "an axis {\"name\", \"values\", ...}")) continue;
+      const std::string name = String(axes[i], at, "name", true);
+      if (!name.empty()) {
+        CheckName(name, at + "/name");
+        if (scope.count(name)) Error(at + "/name", "axis \"" + name + "\" is already an axis of this sweep");
+        scope.insert(name);
+      }
+      names.push_back(name);
+    }
+    for (size_t i = 0; i < axes.size(); ++i) {
+      if (!axes[i].is_object()) continue;
+      const std::vector<Combo> points = Axis(axes[i], pointer + "/" + std::to_string(i), names[i], scope);
+      std::vector<Combo> next;
+      for (const Combo& a : product)
+        for (const Combo& b : points) next.push_back(Join(a, b));
+      product = std::move(next);
+    }
+    return product;
+  }
+
+  // One axis: either "path" + plain "values" (+ "labels"), or values {"label", "set", "axes"}.
+  std::vector<Combo> Axis(const json& axis, const std::string& at, const std::string& name,
+                          const std::set<std::string>& scope) {
+    std::vector<Combo> points;
+    if (!axis.contains("values")) {
+      Error(at + "/values", "required key missing (expected a non-empty array)");
+      return points;
+    }
+    const json& values = axis["values"];
+    if (!values.is_array() || values.empty()) {
+      Error(at + "/values", "expected a non-empty array, got " + Describe(values));
+      return points;
+    }
+    std::set<std::string> seen;
+    auto label_once = [&](const std::string& label, const std::string& where) {
+      if (!seen.insert(label).second) Error(where, "label \"" + label + "\" appears twice in this axis");
+    };
+    if (axis.contains("path")) {
+      const std::string path = String(axis, at, "path", true);
+      if (!path.empty()) CheckPointer(path, at + "/path");
+      std::vector<std::string> labels;
+      if (axis.contains("labels")) {
+        const json& l = axis["labels"];
+        if (!l.is_array() || l.size() != values.size()) {
+          Error(at + "/labels", "expected an array of " + std::to_string(values.size()) +
+                                    " strings (one per value), got " + Describe(l));
+        } else {
+          for (size_t j = 0; j < l.size(); ++j) {
+            if (!l[j].is_string() || l[j].get<std::string>().empty())
+              Error(at + "/labels/" + std::to_string(j), "expected a non-empty string, got " + Describe(l[j]));
+            labels.push_back(l[j].is_string() ? l[j].get<std::string>() : "?");
+          }
+        }
+      }
+      for (size_t j = 0; j < values.size(); ++j) {
+        const json& v = values[j];
+        const std::string label = !labels.empty() ? labels[j] : v.is_string() ? v.get<std::string>() : v.dump();
+        label_once(label, at + (labels.empty() ? "/values/" : "/labels/") + std::to_string(j));
+        points.push_back(Combo{{{name, label}}, {{path, v, at + "/values/" + std::to_string(j)}}});
+      }
+      return points;
+    }
+    if (axis.contains("labels"))
+      Error(at + "/labels", "\"labels\" goes with \"path\"; values that are {\"label\", \"set\"} blocks carry their own label");
+    std::set<std::string> inner_scope = scope;
+    for (size_t j = 0; j < values.size(); ++j) {
+      const std::string vat = at + "/values/" + std::to_string(j);
+      if (!Object(values[j], vat, kValueKeys,
+                  "a value {\"label\": ..., \"set\": {\"/pointer\": value, ...}} (or give the axis a \"path\")"))
+        continue;
+      const std::string label = String(values[j], vat, "label", true);
+      if (!label.empty()) label_once(label, vat + "/label");
+      Combo own{{{name, label}}, {}};
+      if (values[j].contains("set")) own.sets = Sets(values[j]["set"], vat + "/set");
+      if (!values[j].contains("axes")) {
+        points.push_back(own);
+        continue;
+      }
+      for (const Combo& inner : Axes(values[j]["axes"], vat + "/axes", inner_scope)) points.push_back(Join(own, inner));
+    }
+    return points;
+  }
+
+ private:
+  std::string file_;
+  std::vector<std::string> errors_;
+};
+
+// Adds one override to a run's list. The sweep's "set" gives defaults: a later key equal
+// to or above one of them replaces it. Two other sources setting related keys (the same,
+// or one inside the other) are an error, returned as text.
+std::string AddSet(std::vector<SweepSet>& sets, const SweepSet& s) {
+  for (auto it = sets.begin(); it != sets.end();) {
+    if (!Related(it->pointer, s.pointer) || it->source == s.source) {
+      ++it;
+      continue;
+    }
+    if (it->source == "/set") {
+      if (it->pointer == s.pointer || IsPrefix(s.pointer, it->pointer)) {
+        it = sets.erase(it);
+        continue;
+      }
+      ++it;  // a default block that s refines: applied first, kept
+      continue;
+    }
+    return s.source + ": " + s.pointer + ": also set by " + it->source +
+           (it->pointer == s.pointer ? "" : " (" + it->pointer + ")") + "; a run must get each key from one place";
+  }
+  sets.push_back(s);
+  return "";
+}
+
+// Errors common to many runs are reported once, with the runs they concern.
+class GroupedErrors {
+ public:
+  void Add(const std::string& message, const std::string& run_id) {
+    auto [it, fresh] = index_.emplace(message, order_.size());
+    if (fresh) order_.push_back({message, {}});
+    auto& runs = order_[it->second].second;
+    if (runs.empty() || runs.back() != run_id) runs.push_back(run_id);
+  }
+  std::vector<std::string> Lines(size_t total_runs) const {
+    std::vector<std::string> out;
+    for (const auto& [message, runs] : order_) {
+      std::string note;
+      if (runs.size() == 1 && total_runs == 1) note = "";
+      else if (runs.size() == total_runs) note = " [all " + std::to_string(total_runs) + " runs]";
+      else if (runs.size() == 1) note = " [run " + runs[0] + "]";
+      else {
+        note = " [runs ";
+        for (size_t i = 0; i < std::min<size_t>(3, runs.size()); ++i) note += (i ? ", " : "") + runs[i];
+        if (runs.size() > 3) note += " and " + std::to_string(runs.size() - 3) + " more";
+        note += "]";
+      }
+      out.push_back(message + note);
+    }
+    return out;
+  }
+  bool empty() const { return order_.empty(); }
+
+ private:
+  std::map<std::string, size_t> index_;
+  std::vector<std::pair<std::string, std::vector<std::string>>> order_;
+};
+
+nlohmann::ordered_json Ordered(const json& v) { return nlohmann::ordered_json::parse(v.dump()); }
+
+}  // namespace
+
+Sweep LoadSweep(const std::string& path) {
+  const std::string file = path;
+  json doc;
+  {
+    // the same reader as scenarios (parse errors with line and column), without "base"
+    // handling: a sweep's "base" names its scenario
+    std::ifstream in(path);
+    if (!in) throw io::ScenarioError({path + ": cannot open file"});
+    try {
+      doc = json::parse(in);
+    } catch (const json::parse_error& e) {
+      throw io::ScenarioError({path + ": invalid JSON: " + e.what()});
+    }
+  }
+  SweepParser p(file);
+  Sweep sweep;
+  sweep.file = fs::absolute(path).lexically_normal().string();
+  if (!p.Object(doc, "", kTopKeys, "a sweep")) throw io::ScenarioError(p.errors());
+  sweep.name = doc.contains("name") ? p.String(doc, "", "name", false) : fs::path(path).stem().string();
+  const std::string base = p.String(doc, "", "base", true);
+  std::vector<SweepSet> defaults;
+  if (doc.contains("set")) defaults = p.Sets(doc["set"], "/set");
+
+  // the runs: axes x variants, then explicit runs; each x seeds
+  std::vector<Combo> combos;
+  std::vector<bool> explicit_run;
+  const bool product = doc.contains("axes") || doc.contains("variants") || !doc.contains("runs");
+  if (product) {
+    std::vector<Combo> points = doc.contains("axes") ? p.Axes(doc["axes"], "/axes", {}) : std::vector<Combo>{Combo{}};
+    if (doc.contains("variants")) {
+      const json& variants = doc["variants"];
+      std::vector<Combo> named;
+      std::set<std::string> seen;
+      if (!variants.is_array() || variants.empty())
+        p.Error("/variants", "expected a non-empty array of {\"name\", \"set\"}, got " + Describe(variants));
+      else
+        for (size_t i = 0; i < variants.size(); ++i) {
+          const std::string at = "/variants/" + std::to_string(i);
+          if (!p.Object(variants[i], at, kVariantKeys, "a variant {\"name\", \"set\"}")) continue;
+          const std::string name = p.String(variants[i], at, "name", true);
+          if (!name.empty() && !seen.insert(name).second) p.Error(at + "/name", "variant \"" + name + "\" appears twice");
+          Combo c{{{"variant", name}}, {}};
+          if (variants[i].contains("set")) c.sets = p.Sets(variants[i]["set"], at + "/set");
+          named.push_back(c);
+        }
+      std::vector<Combo> crossed;
+      for (const Combo& a : points)
+        for (const Combo& b : named) crossed.push_back(Join(a, b));
+      points = std::move(crossed);
+    }
+    combos = points;
+    explicit_run.assign(combos.size(), false);
+  }
+  if (doc.contains("runs")) {
+    const json& runs = doc["runs"];
+    std::set<std::string> seen;
+    if (!runs.is_array() || runs.empty())
+      p.Error("/runs", "expected a non-empty array of {\"name\", \"set\", \"labels\"}, got " + Describe(runs));
+    else
+      for (size_t i = 0; i < runs.size(); ++i) {
+        const std::string at = "/runs/" + std::to_string(i);
+        if (!p.Object(runs[i], at, kRunKeys, "a run {\"name\", \"set\", \"labels\"}")) continue;
+        const std::string name = p.String(runs[i], at, "name", true);
+        if (!name.empty() && !seen.insert(name).second) p.Error(at + "/name", "run \"" + name + "\" appears twice");
+        Combo c{{{"run", name}}, {}};
+        if (runs[i].contains("labels")) {
+          const json& labels = runs[i]["labels"];
+          if (!labels.is_object()) {
+            p.Error(at + "/labels", "expected an object {\"label name\": \"label\", ...}, got " + Describe(labels));
+          } else {
+            for (const auto& [key, value] : labels.items()) {
+              p.CheckName(key, at + "/labels/" + key);
+              if (!value.is_string() || value.get<std::string>().empty())
+                p.Error(at + "/labels/" + key, "expected a non-empty string, got " + Describe(value));
+              else
+                c.labels.push_back({key, value.get<std::string>()});
+            }
+          }
+        }
+        if (runs[i].contains("set")) c.sets = p.Sets(runs[i]["set"], at + "/set");
+        combos.push_back(c);
+        explicit_run.push_back(true);
+      }
+  }
+  std::vector<int64_t> seeds;
+  if (doc.contains("seeds")) {
+    const json& s = doc["seeds"];
+    if (!s.is_array() || s.empty()) {
+      p.Error("/seeds", "expected a non-empty array of integers, got " + Describe(s));
+    } else {
+      std::set<int64_t> seen;
+      for (size_t i = 0; i < s.size(); ++i) {
+        const std::string at = "/seeds/" + std::to_string(i);
+        if (!s[i].is_number_integer() || s[i].get<int64_t>() < 0 || s[i].get<int64_t>() > 2147483647)
+          p.Error(at, "expected an integer in [0, 2147483647], got " + Describe(s[i]));
+        else if (!seen.insert(s[i].get<int64_t>()).second)
+          p.Error(at, "seed " + s[i].dump() + " appears twice");
+        else
+          seeds.push_back(s[i].get<int64_t>());
+      }
+    }
+  }
+  if (!p.errors().empty()) throw io::ScenarioError(p.errors());
+
+  // the base scenario, loaded once
+  const fs::path base_path = (fs::path(path).parent_path() / base).lexically_normal();
+  sweep.base = fs::absolute(base_path).lexically_normal().string();
+  json base_doc;
+  try {
+    base_doc = io::LoadJsonWithBase(base_path.string());
+  } catch (const io::ScenarioError& e) {
+    std::vector<std::string> errors;
+    for (const auto& line : e.errors()) errors.push_back(file + ": /base: " + line);
+    throw io::ScenarioError(errors);
+  }
+
+  // expand, then validate each run's scenario as `softservo run` will
+  GroupedErrors errors;
+  std::map<std::string, int> ids;
+  const std::vector<int64_t> seed_list = seeds.empty() ? std::vector<int64_t>{-1} : seeds;
+  for (size_t c = 0; c < combos.size(); ++c) {
+    for (size_t k = 0; k < seed_list.size(); ++k) {
+      SweepRun run;
+      run.index = static_cast<int>(sweep.runs.size());
+      run.labels = combos[c].labels;
+      std::vector<std::string> parts;
+      if (explicit_run[c]) parts.push_back(Sanitize(combos[c].labels[0].second));
+      else
+        for (const auto& [name, label] : run.labels) parts.push_back(Sanitize(label));
+      if (seed_list[k] >= 0) parts.push_back("s" + std::to_string(seed_list[k]));
+      for (const auto& part : parts) run.run_id += (run.run_id.empty() ? "" : "_") + part;
+      if (run.run_id.empty()) run.run_id = "run";
+      std::vector<std::string> conflicts;
+      for (const SweepSet& s : defaults) run.sets.push_back(s);
+      for (const SweepSet& s : combos[c].sets)
+        if (auto e = AddSet(run.sets, s); !e.empty()) conflicts.push_back(e);
+      if (seed_list[k] >= 0)
+        if (auto e = AddSet(run.sets, {"/seed", seed_list[k], "/seeds/" + std::to_string(k)}); !e.empty())
+          conflicts.push_back(e);
+      // a run is named after its id, unless the sweep names it
+      if (std::none_of(run.sets.begin(), run.sets.end(), [](const SweepSet& s) { return Related(s.pointer, "/name"); }))
+        run.sets.insert(run.sets.begin(), SweepSet{"/name", run.run_id, "(run id)"});
+      for (const auto& e : conflicts) errors.Add(file + ": " + e, run.run_id);
+      if (auto [it, fresh] = ids.emplace(run.run_id, run.index); !fresh)
+        errors.Add(file + ": two runs get the id \"" + run.run_id + "\" (runs " + std::to_string(it->second + 1) +
+                       " and " + std::to_string(run.index + 1) + "); give the axes' values distinct labels",
+                   run.run_id);
+      for (const auto& [name, label] : run.labels)
+        if (std::find(sweep.label_names.begin(), sweep.label_names.end(), name) == sweep.label_names.end())
+          sweep.label_names.push_back(name);
+      // the scenario of this run
+      json scenario = base_doc;
+      bool applied = true;
+      for (const SweepSet& s : run.sets) {
+        try {
+          scenario[json::json_pointer(s.pointer)] = s.value;
+        } catch (const json::exception& e) {
+          errors.Add(file + ": " + s.source + ": " + s.pointer + ": cannot set it in the scenario: " + e.what(),
+                     run.run_id);
+          applied = false;
+        }
+      }
+      if (applied && conflicts.empty()) {
+        try {
+          json resolved;
+          ParseScenario(scenario, base_path.string(), &resolved);
+          run.config_sha256 = io::Sha256Hex(resolved.dump());
+          run.seed = resolved["seed"].get<int64_t>();
+        } catch (const io::ScenarioError& e) {
+          // an error at a key the sweep set is reported where the sweep set it
+          const std::string prefix = base_path.string() + ": ";
+          for (const std::string& line : e.errors()) {
+            std::string message = file + ": /base: " + line;
+            if (line.compare(0, prefix.size(), prefix) == 0 && line.size() > prefix.size() &&
+                line[prefix.size()] == '/') {
+              const std::string rest = line.substr(prefix.size());
+              const size_t colon = rest.find(": ");
+              const std::string key = rest.substr(0, colon), text = colon == std::string::npos ? "" : rest.substr(colon + 2);
+              for (auto s = run.sets.rbegin(); s != run.sets.rend(); ++s) {
+                if (!Related(s->pointer, key)) continue;
+                message = file + ": " + s->source + ": " + s->pointer + ": " +
+                          (key == s->pointer ? "" : "(scenario key " + key + ") ") + text;
+                break;
+              }
+            }
+            errors.Add(message, run.run_id);
+          }
+        }
+      }
+      sweep.runs.push_back(std::move(run));
+    }
+  }
+  if (!errors.empty()) throw io::ScenarioError(errors.Lines(sweep.runs.size()));
+  return sweep;
+}
+
+nlohmann::ordered_json RunJson(const SweepRun& run) {
+  nlohmann::ordered_json labels = nlohmann::ordered_json::object(), overrides = nlohmann::ordered_json::object();
+  for (const auto& [name, label] : run.labels) labels[name] = label;
+  for (const SweepSet& s : run.sets) overrides[s.pointer] = Ordered(s.value);
+  nlohmann::ordered_json j;
+  j["run_id"] = run.run_id;
+  j["labels"] = labels;
+  j["overrides"] = overrides;
+  j["seed"] = run.seed;
+  return j;
+}
+
+nlohmann::ordered_json SweepJson(const Sweep& sweep) {
+  nlohmann::ordered_json j;
+  j["format"] = "softservo-sweep/1";
+  j["sweep_file"] = sweep.file;
+  j["name"] = sweep.name;
+  j["base"] = sweep.base;
+  j["label_names"] = sweep.label_names;
+  j["runs"] = nlohmann::ordered_json::array();
+  for (const SweepRun& run : sweep.runs) {
+    nlohmann::ordered_json r = RunJson(run);
+    r["index"] = run.index;
+    r["config_sha256"] = run.config_sha256;
+    j["runs"].push_back(r);
+  }
+  return j;
+}
+
+Sweep SweepFromJson(const nlohmann::ordered_json& j) {
+  try {
+    if (j.value("format", "") != "softservo-sweep/1")
+      throw std::runtime_error("not a resolved sweep (\"format\": \"softservo-sweep/1\" missing)");
+    Sweep sweep;
+    sweep.file = j.at("sweep_file").get<std::string>();
+    sweep.name = j.at("name").get<std::string>();
+    sweep.base = j.at("base").get<std::string>();
+    sweep.label_names = j.at("label_names").get<std::vector<std::string>>();
+    for (const auto& r : j.at("runs")) {
+      SweepRun run;
+      run.index = r.at("index").get<int>();
+      run.run_id = r.at("run_id").get<std::string>();
+      for (const auto& [name, label] : r.at("labels").items()) run.labels.push_back({name, label.get<std::string>()});
+      for (const auto& [pointer, value] : r.at("overrides").items())
+        run.sets.push_back({pointer, json::parse(value.dump()), "sweep.json"});
+      run.seed = r.at("seed").get<int64_t>();
+      run.config_sha256 = r.at("config_sha256").get<std::string>();
+      sweep.runs.push_back(std::move(run));
+    }
+    return sweep;
+  } catch (const nlohmann::ordered_json::exception& e) {
+    throw std::runtime_error(std::string("sweep.json: ") + e.what());
+  }
+}
+
+std::string Label(const SweepRun& run, const std::string& name) {
+  for (const auto& [n, label] : run.labels)
+    if (n == name) return label;
+  return "";
+}
+
+std::vector<std::string> SetArguments(const SweepRun& run) {
+  std::vector<std::string> args;
+  for (const SweepSet& s : run.sets) {
+    args.push_back("--set");
+    args.push_back(s.pointer + "=" + s.value.dump());
+  }
+  return args;
+}
+
+std::vector<std::string> SweepKeys() {
+  std::vector<std::string> keys;
+  for (const auto& k : kTopKeys) keys.push_back("/" + k);
+  for (const auto& k : kAxisKeys) keys.push_back("/axes/*/" + k);
+  for (const auto& k : kValueKeys) keys.push_back("/axes/*/values/*/" + k);
+  for (const auto& k : kVariantKeys) keys.push_back("/variants/*/" + k);
+  for (const auto& k : kRunKeys) keys.push_back("/runs/*/" + k);
+  return keys;
+}
+
+}  // namespace softservo
