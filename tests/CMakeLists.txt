@@ -25,3 +25,5 @@ add_test(NAME outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/outcom
 set_tests_properties(outcome_test PROPERTIES LABELS "regression" TIMEOUT 900)
 softservo_test(sweep_spec_test SOURCES tools/sweep_spec_test.cc LIBS softservo::sweep)
 target_compile_definitions(sweep_spec_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_test(NAME sweep_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/sweep_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(sweep_test PROPERTIES LABELS "unit" TIMEOUT 600)
