@@ -27,3 +27,5 @@ softservo_test(sweep_spec_test SOURCES tools/sweep_spec_test.cc LIBS softservo::
 target_compile_definitions(sweep_spec_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_test(NAME sweep_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/sweep_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(sweep_test PROPERTIES LABELS "unit" TIMEOUT 600)
+add_test(NAME slurm_cluster_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/slurm_cluster.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(slurm_cluster_test PROPERTIES LABELS "cluster" TIMEOUT 600)

@@ -157,7 +157,7 @@ int RunSweep(const SweepOptions& opt) {
     return 128 + sig;
   }
   if (complete < total) {
-    std::cerr << "softservo sweep: " << total - complete << " runs did not complete (see runs.csv, runs/<id>/log.txt);"
+    std::cerr << "softservo sweep: " << Plural(total - complete, "run") << " did not complete (see runs.csv, runs/<id>/log.txt);"
               << " re-run them with:\n  " << ResumeCommand(opt) << "\n";
     return 1;
   }

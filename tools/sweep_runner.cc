@@ -79,6 +79,10 @@ std::string SignalName(int sig) {
   return (abbrev ? std::string("SIG") + abbrev : "signal") + " (" + std::to_string(sig) + ")";
 }
 
+std::string Plural(size_t n, const std::string& word) {
+  return std::to_string(n) + " " + word + (n == 1 ? "" : "s");
+}
+
 double NowSeconds() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
@@ -272,6 +276,11 @@ Progress::Progress(int total, int already_complete, bool tty)
     : total_(total), complete_(already_complete), tty_(tty), start_(NowSeconds()) {}
 
 void Progress::SetRunning(int running) { running_ = running; }
+
+void Progress::Recount(int complete) {
+  complete_ = complete;
+  failed_ = 0;
+}
 
 void Progress::Finished(const SweepRun& run, const RunRecord& record, double seconds) {
   ++finished_now_;

@@ -86,6 +86,8 @@ class Progress {
   void Finished(const SweepRun& run, const RunRecord& record, double seconds);  // seconds < 0: unknown
   void Tick();   // redraws the bar (at most every 0.2 s)
   void Close();  // ends the bar's line
+  // counts afresh: `complete` runs complete, none failed (runs re-submitted after a wait)
+  void Recount(int complete);
   int finished_now() const { return finished_now_; }
 
  private:
@@ -106,6 +108,9 @@ std::string SelfExecutable();
 
 // "SIGABRT (6)"
 std::string SignalName(int sig);
+
+// "1 run", "8 runs"
+std::string Plural(size_t n, const std::string& word);
 
 // Wall-clock seconds (steady clock).
 double NowSeconds();

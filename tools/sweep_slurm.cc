@@ -285,8 +285,8 @@ int RunSlurm(const RunContext& ctx, const Sweep& sweep, std::vector<int> todo, c
         WriteRunsCsv(ctx.out, sweep);
         return 0;
       }
-      std::cerr << "softservo sweep: waiting for Slurm job " << job << " (an earlier submission, " << runs.size()
-                << " runs)\n";
+      std::cerr << "softservo sweep: waiting for Slurm job " << job << " (an earlier submission, "
+                << Plural(runs.size(), "run") << ")\n";
       const int sig = WaitJob(ctx, sweep, job, runs, progress);
       MarkUnrecorded(ctx, sweep, job, tasks);
       if (sig != 0) return sig;
@@ -295,6 +295,7 @@ int RunSlurm(const RunContext& ctx, const Sweep& sweep, std::vector<int> todo, c
       for (int index : todo)
         if (!ReadRunFolder(RunDir(ctx.out, sweep.runs[index]), sweep.runs[index]).Complete()) left.push_back(index);
       todo = left;
+      progress.Recount(static_cast<int>(sweep.runs.size() - todo.size()));
     }
   }
   if (todo.empty()) {
@@ -338,8 +339,8 @@ int RunSlurm(const RunContext& ctx, const Sweep& sweep, std::vector<int> todo, c
                  {"tasks", tasks.size()}, {"runs", todo.size()}};
   io::WriteFileAtomic(last.string(), record.dump(2) + "\n");
   std::ofstream(slurm / "jobs.txt", std::ios::app) << job << " " << script_file << "\n";
-  std::cerr << "softservo sweep: submitted Slurm job " << job << ": " << todo.size() << " runs in " << tasks.size()
-            << " array tasks (" << script_file << "; task logs " << (slurm / (job + "_*.out")).string() << ")\n";
+  std::cerr << "softservo sweep: submitted Slurm job " << job << ": " << Plural(todo.size(), "run") << " in "
+            << Plural(tasks.size(), "array task") << " (" << script_file << "; task logs " << (slurm / (job + "_*.out")).string() << ")\n";
   if (!opt.wait) return 0;
   std::vector<int> runs = todo;
   const int sig = WaitJob(ctx, sweep, job, runs, progress);
