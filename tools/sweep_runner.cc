@@ -149,7 +149,10 @@ std::string ShellQuote(const std::string& word) {
 
 std::string CommandLine(const std::vector<std::string>& argv) {
   std::string line;
-  for (const auto& a : argv) line += (line.empty() ? "" : " ") + ShellQuote(a);
+  for (const auto& a : argv) {
+    if (!line.empty()) line += ' ';
+    line += ShellQuote(a);
+  }
   return line;
 }
 
@@ -243,16 +246,16 @@ void RecordExit(const RunContext& ctx, const SweepRun& run, int wait_status) {
 
 void WriteRunsCsv(const std::string& out, const Sweep& sweep) {
   std::string csv = "run_id";
-  for (const auto& name : sweep.label_names) csv += "," + CsvField(name);
+  for (const auto& name : sweep.label_names) csv.append(",").append(CsvField(name));
   csv += ",seed,status,final_error_mm,time_to_1mm_s,max_force_n,frames,wall_s,config_sha256,exit\n";
   for (const SweepRun& run : sweep.runs) {
     const RunRecord r = ReadRunFolder(RunDir(out, run), run);
     csv += CsvField(run.run_id);
-    for (const auto& name : sweep.label_names) csv += "," + CsvField(Label(run, name));
-    csv += "," + std::to_string(run.seed) + "," + CsvField(r.Status());
+    for (const auto& name : sweep.label_names) csv.append(",").append(CsvField(Label(run, name)));
+    csv.append(",").append(std::to_string(run.seed)).append(",").append(CsvField(r.Status()));
     for (const char* key : {"final_error_mm", "time_to_1mm_s", "max_force_n", "frames", "wall_s"})
-      csv += "," + (r.has_summary ? CsvValue(r.summary, key) : "");
-    csv += "," + run.config_sha256 + "," + CsvField(r.ExitText()) + "\n";
+      csv.append(",").append(r.has_summary ? CsvValue(r.summary, key) : std::string());
+    csv.append(",").append(run.config_sha256).append(",").append(CsvField(r.ExitText())).append("\n");
   }
   io::WriteFileAtomic((fs::path(out) / "runs.csv").string(), csv);
 }
@@ -311,7 +314,8 @@ void Progress::Draw() {
   last_draw_ = NowSeconds();
   const int width = 30, done = complete_ + failed_;
   const int filled = total_ > 0 ? width * done / total_ : width;
-  std::string bar = "[" + std::string(filled, '#') + std::string(width - filled, '-') + "]";
+  std::string bar = "[";
+  bar.append(filled, '#').append(width - filled, '-').append("]");
   const double elapsed = NowSeconds() - start_;
   const int remaining = total_ - done;
   std::string eta = "ETA --";

@@ -239,8 +239,9 @@ std::string SlurmJobScript(const RunContext& ctx, const Sweep& sweep, const Slur
   s += "# softservo sweep " + sweep.name + ": one array task per line of " + tasks_file + "\n";
   s += "# (written by softservo sweep; results in " + ctx.out + "/runs, index " + ctx.out + "/runs.csv)\n";
   s += "#SBATCH --job-name=" + JobName(sweep.name) + "\n";
-  s += "#SBATCH --array=0-" + std::to_string(tasks - 1) +
-       (opt.max_running > 0 ? "%" + std::to_string(opt.max_running) : "") + "\n";
+  s += "#SBATCH --array=0-" + std::to_string(tasks - 1);
+  if (opt.max_running > 0) s.append("%").append(std::to_string(opt.max_running));
+  s += "\n";
   s += "#SBATCH --output=" + log_pattern + "\n";
   s += "#SBATCH --chdir=" + ctx.out + "\n";
   s += "#SBATCH --cpus-per-task=1\n";
