@@ -38,6 +38,7 @@ std::string ResumeCommand(const SweepOptions& opt) {
     cmd += " --backend slurm";
     if (!opt.partition.empty()) cmd += " --partition " + ShellQuote(opt.partition);
   }
+  for (const auto& o : opt.overrides) cmd += " --set " + ShellQuote(o);
   if (opt.jobs > 0) cmd += " --jobs " + std::to_string(opt.jobs);
   if (!opt.cache.empty()) cmd += " --cache " + ShellQuote(opt.cache);
   return cmd;
@@ -76,7 +77,7 @@ int RunSweep(const SweepOptions& opt) {
   }
   Sweep sweep;
   try {
-    sweep = LoadSweep(opt.sweep);
+    sweep = LoadSweep(opt.sweep, opt.overrides);
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo sweep: invalid sweep (nothing written):\n" << e.what() << "\n";
     return 2;
@@ -170,6 +171,9 @@ void AddSweepCommand(CLI::App& app) {
       "sweep", "Run every run of a sweep file (one softservo run process each), here or as a Slurm job array");
   sweep->add_option("sweep", opt->sweep, "Sweep file (JSON, docs/sweep.md)")->required()->check(CLI::ExistingFile);
   sweep->add_option("--out,-o", opt->out, "Sweep folder: sweep.json, runs.csv, runs/<run_id>/")->required();
+  sweep->add_option("--set", opt->overrides,
+                    "Override a scenario key in every run: /json/pointer=value (repeatable; wins over the sweep file)")
+      ->allow_extra_args(false);
   sweep->add_option("--jobs,-j", opt->jobs,
                     "Runs at a time (local: default the number of cores; slurm: the array's %limit, default none)")
       ->check(CLI::PositiveNumber);

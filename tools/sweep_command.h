@@ -21,6 +21,7 @@ struct SweepOptions {
   std::string cache;            // mesh cache for the runs ("" = their default)
   int chunk = 1;                // slurm: runs per array task
   std::vector<std::string> sbatch_args;  // slurm: extra sbatch arguments
+  std::vector<std::string> overrides;    // --set /pointer=value, applied to every run, last
 };
 
 // Exit codes: 0 every run complete (whatever its status: converged, timeout, ...) or,

@@ -248,12 +248,13 @@ class SweepParser {
 // to or above one of them replaces it. Two other sources setting related keys (the same,
 // or one inside the other) are an error, returned as text.
 std::string AddSet(std::vector<SweepSet>& sets, const SweepSet& s) {
+  const bool command_line = s.source.rfind("--set", 0) == 0;  // wins over the file
   for (auto it = sets.begin(); it != sets.end();) {
     if (!Related(it->pointer, s.pointer) || it->source == s.source) {
       ++it;
       continue;
     }
-    if (it->source == "/set") {
+    if (it->source == "/set" || command_line) {
       if (it->pointer == s.pointer || IsPrefix(s.pointer, it->pointer)) {
         it = sets.erase(it);
         continue;
@@ -305,8 +306,37 @@ nlohmann::ordered_json Ordered(const json& v) { return nlohmann::ordered_json::p
 
 }  // namespace
 
-Sweep LoadSweep(const std::string& path) {
+Sweep LoadSweep(const std::string& path, const std::vector<std::string>& overrides) {
   const std::string file = path;
+  // command-line overrides
+  std::vector<SweepSet> forced;
+  {
+    std::vector<std::string> errors;
+    for (const std::string& o : overrides) {
+      const auto eq = o.find('=');
+      const std::string pointer = o.substr(0, eq);
+      bool valid = eq != std::string::npos && pointer.size() >= 2 && pointer[0] == '/';
+      if (valid) {
+        try {
+          const json::json_pointer p(pointer);
+        } catch (const json::exception&) {
+          valid = false;
+        }
+      }
+      if (!valid) {
+        errors.push_back("--set " + o + ": expected /json/pointer=value");
+        continue;
+      }
+      json value;
+      try {
+        value = json::parse(o.substr(eq + 1));
+      } catch (const json::parse_error&) {
+        value = o.substr(eq + 1);  // a bare word: a string
+      }
+      forced.push_back({pointer, value, "--set " + o});
+    }
+    if (!errors.empty()) throw io::ScenarioError(errors);
+  }
   json doc;
   {
     // the same reader as scenarios (parse errors with line and column), without "base"
@@ -444,6 +474,7 @@ Sweep LoadSweep(const std::string& path) {
       if (seed_list[k] >= 0)
         if (auto e = AddSet(run.sets, {"/seed", seed_list[k], "/seeds/" + std::to_string(k)}); !e.empty())
           conflicts.push_back(e);
+      for (const SweepSet& s : forced) AddSet(run.sets, s);
       // a run is named after its id, unless the sweep names it
       if (std::none_of(run.sets.begin(), run.sets.end(), [](const SweepSet& s) { return Related(s.pointer, "/name"); }))
         run.sets.insert(run.sets.begin(), SweepSet{"/name", run.run_id, "(run id)"});

@@ -42,8 +42,9 @@ struct Sweep {
 
 // Reads, expands and validates a sweep file and every run's scenario; throws
 // io::ScenarioError listing every problem (file, JSON pointer, expected, got; the runs
-// concerned).
-Sweep LoadSweep(const std::string& path);
+// concerned). `overrides` ("/pointer=value", as `softservo run --set`; the value is JSON,
+// else a string) are applied to every run, last: they win over the file's settings.
+Sweep LoadSweep(const std::string& path, const std::vector<std::string>& overrides = {});
 
 // DIR/sweep.json: the resolved sweep (every run with its id, labels, overrides, seed,
 // config hash). SweepFromJson reads it back (the Slurm tasks do); throws std::runtime_error.

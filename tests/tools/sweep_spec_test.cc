@@ -72,6 +72,30 @@ TEST(SweepSpec, AxesAreACartesianProductFirstAxisOutermostSeedsInnermost) {
   EXPECT_TRUE(std::filesystem::path(s.base).is_absolute());
 }
 
+TEST(SweepSpec, CommandLineOverridesWinOverTheFile) {
+  const std::string path = Write("cli", R"({
+    "base": "base.json",
+    "axes": [{"name": "gain", "path": "/controller/gp", "values": [0.5, 1], "labels": ["low", "high"]}]
+  })");
+  const Sweep s = LoadSweep(path, {"/coarse/nodes=700", "/controller/gp=0.9", "/controller/type=pid"});
+  ASSERT_EQ(s.runs.size(), 2u);
+  EXPECT_EQ(Overrides(s.runs[1]), "/name=\"high\" /coarse/nodes=700 /controller/gp=0.9 /controller/type=\"pid\"");
+  EXPECT_EQ(Overrides(s.runs[0]), "/name=\"low\" /coarse/nodes=700 /controller/gp=0.9 /controller/type=\"pid\"");
+  try {
+    LoadSweep(path, {"coarse/nodes=7"});
+    ADD_FAILURE() << "a bad --set was accepted";
+  } catch (const io::ScenarioError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("--set coarse/nodes=7: expected /json/pointer=value"));
+  }
+  try {
+    LoadSweep(path, {"/coarse/nodes=many"});
+    ADD_FAILURE() << "a bad --set value was accepted";
+  } catch (const io::ScenarioError& e) {
+    EXPECT_THAT(e.what(), HasSubstr(path + ": --set /coarse/nodes=many: /coarse/nodes: expected an integer, got string "
+                                           "\"many\" [all 2 runs]"));
+  }
+}
+
 TEST(SweepSpec, BlockValuesNestedAxesVariantsAndExplicitRuns) {
   const std::string path = Write("blocks", R"({
     "base": "base.json",
