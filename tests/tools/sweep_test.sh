@@ -86,7 +86,12 @@ recorded=$(count_recorded "$tmp/B")
 [[ $recorded -ge 3 && $recorded -lt 8 ]] || fail "B: $recorded runs recorded when killed (expected 3..7)"
 sleep 0.5
 # its runs died with it (PR_SET_PDEATHSIG): nothing is left writing into B
-ps -eo args | grep -v grep | grep -qF -- "--out $tmp/B/runs/" && fail "B: runs survived the sweep: $(ps -eo pid,args | grep -F "$tmp/B/runs/")"
+survivors=""
+for f in /proc/[0-9]*/cmdline; do
+  cmd="$(tr '\0' ' ' <"$f" 2>/dev/null)"
+  [[ "$cmd" == *" run "*"--out $tmp/B/runs/"* ]] && survivors+="$cmd"$'\n'
+done
+[[ -z "$survivors" ]] || fail "B: runs survived the sweep: $survivors"
 "$bin" sweep "$tmp/small.json" --out "$tmp/B" --jobs 2 "${cache[@]}" >"$tmp/B2.out" 2>&1; code=$?
 [[ $code -eq 2 ]] || fail "B: a second sweep into the same folder without --resume: exit $code"
 grep -q "already holds a sweep" "$tmp/B2.out" || fail "B: refusal message: $(cat "$tmp/B2.out")"
@@ -108,7 +113,7 @@ grep -qF -- "--resume" "$tmp/C1.out" || fail "C: no resume hint: $(cat "$tmp/C1.
 import csv, sys
 rows = list(csv.DictReader(open(sys.argv[1])))
 st = [r["status"] for r in rows]
-assert len(rows) == 8 and "pending" in st + ["killed"], st
+assert len(rows) == 8 and any(x in ("pending", "killed") for x in st), st
 killed = [r for r in rows if r["status"] == "killed"]
 assert all(r["exit"] == "SIGTERM (15)" for r in killed), killed
 print("sweep_test: C: interrupted with", st.count("killed"), "runs killed,", st.count("pending"), "pending")
