@@ -6,6 +6,7 @@
 
 #include "tools/mesh_command.h"
 #include "tools/run_command.h"
+#include "tools/sweep_command.h"
 
 #ifndef SOFTSERVO_VERSION
 #define SOFTSERVO_VERSION "unknown"
@@ -20,8 +21,12 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   softservo::AddMeshCommand(app);
   softservo::AddRunCommand(app);
+  softservo::AddSweepCommand(app);
   try {
     app.parse(argc, argv);
+  } catch (const CLI::RuntimeError& e) {
+    // a command's own exit code (thrown by its callback), passed through as it is
+    return e.get_exit_code();
   } catch (const CLI::ParseError& e) {
     const int code = app.exit(e);
     // CLI11's own usage errors (codes >= 100) are bad input: exit 2 like every other
