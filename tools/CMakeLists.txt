@@ -7,6 +7,13 @@ add_library(softservo::experiment ALIAS softservo_experiment)
 target_include_directories(softservo_experiment PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(softservo_experiment PUBLIC softservo::sim softservo::io)
 
+# `softservo report`: Table I / Fig. 7 numbers (tested), plots via tools/report_plots.py
+add_library(softservo_report report_command.cc)
+add_library(softservo::report ALIAS softservo_report)
+target_include_directories(softservo_report PUBLIC ${PROJECT_SOURCE_DIR})
+target_compile_definitions(softservo_report PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11::CLI11 PRIVATE softservo::io)
+
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc)
 target_compile_definitions(softservo PRIVATE SOFTSERVO_VERSION="${SOFTSERVO_VERSION_STRING}")
-target_link_libraries(softservo PRIVATE softservo::experiment softservo::io CLI11::CLI11)
+target_link_libraries(softservo PRIVATE softservo::experiment softservo::io softservo::report CLI11::CLI11)

@@ -5,6 +5,7 @@
 #include <iostream>
 
 #include "tools/mesh_command.h"
+#include "tools/report_command.h"
 #include "tools/run_command.h"
 
 #ifndef SOFTSERVO_VERSION
@@ -20,6 +21,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   softservo::AddMeshCommand(app);
   softservo::AddRunCommand(app);
+  softservo::AddReportCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
