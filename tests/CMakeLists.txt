@@ -23,3 +23,8 @@ add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_test.s
 set_tests_properties(cli_test PROPERTIES LABELS "unit" TIMEOUT 300)
 add_test(NAME outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(outcome_test PROPERTIES LABELS "regression" TIMEOUT 900)
+
+# softservo report: Table I numbers from fake run folders; the command on a fixture (with plots)
+softservo_test(report_test SOURCES tools/report_test.cc LIBS softservo::report)
+add_test(NAME report_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/report_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(report_cli_test PROPERTIES LABELS "unit" TIMEOUT 120)

@@ -260,7 +260,10 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
   std::optional<json> summary;
   if (fs::is_regular_file(folder / "summary.json", ec)) {
     summary = ReadJsonObject(folder / "summary.json", rel("summary.json"), problems);
-    if (!summary) return std::nullopt;
+    if (!summary) {
+      problems.back().message += " (run skipped)";
+      return std::nullopt;
+    }
     const json& s = *summary;
     std::vector<std::string> bad;
     auto number = [&](const char* key, bool allow_null) -> std::optional<double> {
@@ -833,8 +836,10 @@ std::string ReportMarkdown(const Report& rep, const MarkdownContext& ctx) {
   } else {
     md << "Error norm on a log scale (the errors span 0.1–60 mm and the band is 1 mm), the 1 mm band "
           "shaded and its edge dashed as in the paper's Fig. 5c; one line per run, coloured by controller "
-          "(PA blue, PID red dashed, Jacobian green dash-dot). Fig. 7: mean over the seeds of each "
-          "configuration (the range shaded when there are several), in the paper's colours.\n\n";
+          "(PA blue, PID red dashed, Jacobian green dash-dot), ending in a dot if the run converged and a "
+          "cross otherwise. Force on a linear scale with the paper's max ‖F‖ of PA and PID dotted. Fig. 7: "
+          "mean over the runs (seeds) of each configuration, in the paper's colours, the min–max range "
+          "shaded; thin where some runs have already stopped.\n\n";
     for (const auto& p : ctx.plots) {
       const std::string name = fs::path(p).stem().string();
       md << "![" << name << "](" << p << ")\n\n";
@@ -913,6 +918,7 @@ json PlotManifest(const Report& rep, const std::string& manifest_dir, const std:
       {"jacobian", {{"label", "Jacobian (model-free)"}, {"color", "#2ca02c"}, {"style", "-."}}},
       {"other", {{"label", "other"}, {"color", "#7f7f7f"}, {"style", ":"}}},
   };
+  m["group_order"] = {"pa", "pid", "jacobian", "other"};  // legend order (JSON objects are sorted)
   m["plots"] = json::array();
   std::map<std::string, const RunRecord*> by_key;
   for (const auto& r : rep.set.runs) by_key[r.key] = &r;

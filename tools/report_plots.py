@@ -173,7 +173,7 @@ def plot_by_case(plt, m, p, base):
             values.extend(v for v in y if math.isfinite(v))
             t_max = max(t_max, t[-1])
         handles = []
-        for name in list(groups):
+        for name in m.get("group_order", list(groups)):
             if name in counts:
                 g = groups[name]
                 c = counts[name]
@@ -213,18 +213,18 @@ def plot_by_case(plt, m, p, base):
     if t_max > 0:
         for row in axes:
             for ax in row:
-                ax.set_xlim(0.0, t_max)
+                ax.set_xlim(0.0, 1.02 * t_max)  # room for the end markers
     fig.suptitle(p["title"], fontsize=12)
     fig.tight_layout()
     return fig
 
 
 def mean_curve(runs):
-    """Mean, min and max over runs on the time grid of the longest run (linear
+    """Mean, min, max and count over runs on the time grid of the longest run (linear
     interpolation; each run counts only within its own time range)."""
     ref = max(runs, key=lambda r: len(r[0]))[0]
     same_grid = all(r[0] == ref[: len(r[0])] for r in runs)
-    mean, lo, hi = [], [], []
+    mean, lo, hi, count = [], [], [], []
     for i, t in enumerate(ref):
         vals = []
         for rt, ry in runs:
@@ -237,6 +237,7 @@ def mean_curve(runs):
                 w = 0.0 if t1 == t0 else (t - t0) / (t1 - t0)
                 vals.append(ry[j - 1] + w * (ry[j] - ry[j - 1]))
         vals = [v for v in vals if math.isfinite(v)]
+        count.append(len(vals))
         if not vals:
             mean.append(float("nan"))
             lo.append(float("nan"))
@@ -245,7 +246,7 @@ def mean_curve(runs):
         mean.append(sum(vals) / len(vals))
         lo.append(min(vals))
         hi.append(max(vals))
-    return ref, mean, lo, hi
+    return ref, mean, lo, hi, count
 
 
 def plot_fig7(plt, m, p, base):
@@ -263,11 +264,18 @@ def plot_fig7(plt, m, p, base):
             note = c.get("note") or "no time series"
             handles.append(Line2D([], [], color=c["color"], lw=2.0, ls=":", label=f"{c['label']}: {note}"))
             continue
-        t, mean, lo, hi = mean_curve(runs)
+        t, mean, lo, hi, count = mean_curve(runs)
         if logy:
             mean = [v if v > 0 else float("nan") for v in mean]
             lo = [v if v > 0 else float("nan") for v in lo]
-        (line,) = ax.plot(t, mean, color=c["color"], lw=1.8)
+        # solid while every run contributes; thin once some have stopped (the mean of the rest)
+        nan = float("nan")
+        full = [v if k == len(runs) else nan for v, k in zip(mean, count)]
+        part = [v if k < len(runs) or (i + 1 < len(count) and count[i + 1] < len(runs)) else nan
+                for i, (v, k) in enumerate(zip(mean, count))]
+        (line,) = ax.plot(t, full, color=c["color"], lw=1.8)
+        if any(math.isfinite(v) for v in part) and len(runs) > 1:
+            ax.plot(t, part, color=c["color"], lw=0.9, alpha=0.7)
         if len(runs) > 1:
             ax.fill_between(t, lo, hi, color=c["color"], alpha=0.15, lw=0)
         line.set_label(c["label"] + (f", mean of {len(runs)} runs" if len(runs) > 1 else ""))

@@ -1,0 +1,410 @@
+// `softservo report`: the Table I numbers from a fixed set of fake run folders, checked
+// against values computed by hand; label fallbacks; empty and corrupt inputs.
+#include "tools/report_command.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace softservo::report {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+using ::testing::Not;
+
+void Write(const fs::path& path, const std::string& text) {
+  fs::create_directories(path.parent_path());
+  std::ofstream(path, std::ios::binary) << text;
+}
+
+std::string Read(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// A summary.json as `softservo run` writes it (the keys the report reads).
+std::string Summary(const std::string& status, double final_mm, double force_n, const std::string& t1mm,
+                    int frames, const std::string& reason = "") {
+  std::ostringstream s;
+  s.precision(17);
+  s << "{\"status\": \"" << status << "\", \"final_error_mm\": " << final_mm << ", \"max_force_n\": " << force_n
+    << ", \"time_to_1mm_s\": " << t1mm << ", \"frames\": " << frames
+    << ", \"wall_s\": 1.5, \"seed\": 1, \"config_sha256\": \"abc\", \"version\": \"0.1.0+test\", \"reason\": \"" << reason
+    << "\"}\n";
+  return s.str();
+}
+
+std::string RunJson(const std::string& id, const std::string& case_name, const std::string& controller,
+                    const std::string& extra_labels = "") {
+  return "{\"run_id\": \"" + id + "\", \"labels\": {\"case\": \"" + case_name + "\", \"controller\": \"" + controller +
+         "\"" + extra_labels + "}, \"overrides\": {}, \"seed\": 1}\n";
+}
+
+// Two frames: |e| from 10 mm to final, force rising to max.
+std::string Timeseries(double final_mm, double force_n) {
+  std::ostringstream s;
+  s << "t_s,err_x_mm,err_y_mm,err_z_mm,err_norm_mm,force_n\n"
+    << "0,10,0,0,10,0\n"
+    << "0.0333333333," << final_mm << ",0,0," << final_mm << "," << force_n << "\n";
+  return s.str();
+}
+
+class ReportTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    root_ = fs::temp_directory_path() /
+            ("softservo_report_test_" + std::to_string(::getpid()) + "_" +
+             ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(root_);
+    fs::create_directories(root_);
+  }
+  void TearDown() override { fs::remove_all(root_); }
+
+  // A sweep folder as `softservo sweep` lays it out. Numbers chosen so the statistics
+  // are easy by hand (see the tests).
+  fs::path MakeSweep() {
+    const fs::path d = root_ / "sweep";
+    auto run = [&](const std::string& id, const std::string& run_json, const std::string& summary, bool series = true,
+                   double final_mm = 1.0, double force = 1.0) {
+      const fs::path f = d / "runs" / id;
+      fs::create_directories(f);
+      if (!run_json.empty()) Write(f / "run.json", run_json);
+      if (!summary.empty()) Write(f / "summary.json", summary);
+      if (series) Write(f / "timeseries.csv", Timeseries(final_mm, force));
+    };
+    // S-N PA: three seeds, two converged
+    run("S-N-pa-s1", RunJson("S-N-pa-s1", "S-N", "pa"), Summary("converged", 0.5, 2.0, "8.0", 300), true, 0.5, 2.0);
+    run("S-N-pa-s2", RunJson("S-N-pa-s2", "S-N", "pa"), Summary("converged", 0.7, 3.0, "10.0", 300), true, 0.7, 3.0);
+    run("S-N-pa-s3", RunJson("S-N-pa-s3", "S-N", "pa"), Summary("timeout", 1.5, 4.0, "null", 900, "time limit"), true,
+        1.5, 4.0);
+    // S-N PID: one run
+    run("S-N-pid-s1", RunJson("S-N-pid-s1", "S-N", "pid"), Summary("converged", 0.8, 4.0, "12.0", 400));
+    // L-F PID: one diverged, one that crashed (run.json only; runs.csv says crashed)
+    run("L-F-pid-s1", RunJson("L-F-pid-s1", "L-F", "pid"), Summary("diverged", 30.0, 35.0, "null", 200, "error grew"));
+    run("L-F-pid-s2", RunJson("L-F-pid-s2", "L-F", "pid"), "", false);
+    // L-F PA: force limit
+    run("L-F-pa-s1", RunJson("L-F-pa-s1", "L-F", "pa"), Summary("force_limit", 48.0, 40.5, "null", 150, "force 40.5 N"));
+    // Fig. 7: pa converged, pa-6k refused as unstable (no frames, no time series)
+    run("fig7-pa-s1", RunJson("fig7-pa-s1", "L-F", "pa", ", \"config\": \"pa\""),
+        Summary("converged", 0.6, 12.0, "14.0", 900));
+    run("fig7-pa-6k-s1", RunJson("fig7-pa-6k-s1", "L-F", "pa", ", \"config\": \"pa-6k\""),
+        Summary("unstable", 0.0, 0.0, "null", 0, "MSM is numerically unstable"), false);
+    Write(d / "runs.csv",
+          "run_id,case,controller,status,final_error_mm,time_to_1mm_s,max_force_n,frames,wall_s,config_sha256,exit\n"
+          "L-F-pid-s2,L-F,pid,crashed,,,,,,,signal 9\n");
+    Write(d / "sweep.json", "{\"runs\": [{\"run_id\": \"S-N-pa-s1\"}]}\n");
+    return d;
+  }
+
+  static const CellStats& CellOf(const Report& r, const std::string& c, const std::string& ctl) {
+    for (const auto& cell : r.table1)
+      if (cell.case_name == c && cell.controller == ctl) return cell;
+    throw std::runtime_error("no cell " + c + " " + ctl);
+  }
+
+  fs::path root_;
+};
+
+TEST(ReportStats, MeanSampleStdMinMax) {
+  const Stats s = ComputeStats({1.0, 2.0, 6.0});
+  EXPECT_EQ(s.n, 3);
+  EXPECT_DOUBLE_EQ(s.mean, 3.0);
+  EXPECT_DOUBLE_EQ(s.std, std::sqrt(7.0));  // ((-2)^2 + (-1)^2 + 3^2) / (3 - 1) = 7
+  EXPECT_DOUBLE_EQ(s.min, 1.0);
+  EXPECT_DOUBLE_EQ(s.max, 6.0);
+  const Stats one = ComputeStats({4.0});
+  EXPECT_DOUBLE_EQ(one.mean, 4.0);
+  EXPECT_TRUE(std::isnan(one.std));  // no spread from one value
+  EXPECT_EQ(ComputeStats({}).n, 0);
+  EXPECT_TRUE(std::isnan(ComputeStats({}).mean));
+}
+
+TEST(ReportPaper, Table1TranscribedFromThePaper) {
+  // Table I of the paper, as printed
+  ASSERT_EQ(PaperTable1().size(), 8u);
+  const PaperEntry* sn_pa = FindPaperEntry("S-N", "pa");
+  ASSERT_NE(sn_pa, nullptr);
+  EXPECT_EQ(sn_pa->initial_error_mm, "(15,10,-5)");
+  EXPECT_DOUBLE_EQ(*sn_pa->final_error_mm, 0.7);
+  EXPECT_DOUBLE_EQ(sn_pa->max_force_n, 2.0);
+  const PaperEntry* sf_pid = FindPaperEntry("S-F", "pid");
+  ASSERT_NE(sf_pid, nullptr);
+  EXPECT_EQ(sf_pid->final_error_text, "Diverged");
+  EXPECT_FALSE(sf_pid->final_error_mm.has_value());
+  EXPECT_EQ(sf_pid->max_force_text, "> 33");
+  EXPECT_DOUBLE_EQ(FindPaperEntry("L-N", "pid")->max_force_n, 12.25);
+  EXPECT_DOUBLE_EQ(*FindPaperEntry("L-F", "pa")->final_error_mm, 1.1);
+  EXPECT_EQ(FindPaperEntry("L-F", "pa")->initial_error_mm, "(35,-30,10)");
+  EXPECT_EQ(FindPaperEntry("S-N", "jacobian"), nullptr);  // no model-free baseline in the paper
+}
+
+TEST_F(ReportTest, Table1NumbersMatchHandComputation) {
+  const Report r = ComputeReport(CollectRuns(MakeSweep().string()));
+  EXPECT_EQ(r.set.layout, "sweep");
+  EXPECT_TRUE(r.set.problems.empty());
+  ASSERT_EQ(r.set.runs.size(), 9u);
+  // the paper's grid: 4 cases x PA, PID, Jacobian, whether run or not
+  EXPECT_EQ(r.table1.size(), 12u);
+
+  // S-N PA: final 0.5, 0.7, 1.5 -> mean 0.9, deviations -0.4, -0.2, 0.6,
+  // std = sqrt((0.16 + 0.04 + 0.36) / 2) = sqrt(0.28); force 2, 3, 4 -> 3 ± 1, max 4;
+  // time to 1 mm over the two that reached it: 8, 10 -> 9 ± sqrt(2)
+  const CellStats& sn = CellOf(r, "S-N", "pa");
+  EXPECT_EQ(sn.n, 3);
+  EXPECT_EQ(sn.ran, 3);
+  EXPECT_EQ(sn.converged, 2);
+  EXPECT_DOUBLE_EQ(sn.convergence_rate, 2.0 / 3.0);
+  EXPECT_NEAR(sn.final_error_mm.mean, 0.9, 1e-12);
+  EXPECT_NEAR(sn.final_error_mm.std, std::sqrt(0.28), 1e-12);
+  EXPECT_NEAR(sn.max_force_n.mean, 3.0, 1e-12);
+  EXPECT_NEAR(sn.max_force_n.std, 1.0, 1e-12);
+  EXPECT_DOUBLE_EQ(sn.max_force_n.max, 4.0);
+  EXPECT_EQ(sn.time_to_1mm_s.n, 2);
+  EXPECT_NEAR(sn.time_to_1mm_s.mean, 9.0, 1e-12);
+  EXPECT_NEAR(sn.time_to_1mm_s.std, std::sqrt(2.0), 1e-12);
+  EXPECT_EQ(sn.status_counts.at("converged"), 2);
+  EXPECT_EQ(sn.status_counts.at("timeout"), 1);
+
+  // S-N PID: one run, no spread
+  const CellStats& snp = CellOf(r, "S-N", "pid");
+  EXPECT_EQ(snp.n, 1);
+  EXPECT_DOUBLE_EQ(snp.convergence_rate, 1.0);
+  EXPECT_DOUBLE_EQ(snp.final_error_mm.mean, 0.8);
+  EXPECT_TRUE(std::isnan(snp.final_error_mm.std));
+
+  // L-F PID: the crashed run counts in n and the rate, not in the error statistics
+  const CellStats& lfp = CellOf(r, "L-F", "pid");
+  EXPECT_EQ(lfp.n, 2);
+  EXPECT_EQ(lfp.ran, 1);
+  EXPECT_EQ(lfp.converged, 0);
+  EXPECT_DOUBLE_EQ(lfp.convergence_rate, 0.0);
+  EXPECT_DOUBLE_EQ(lfp.final_error_mm.mean, 30.0);
+  EXPECT_EQ(lfp.final_error_mm.n, 1);
+  EXPECT_EQ(lfp.time_to_1mm_s.n, 0);
+  EXPECT_EQ(lfp.status_counts.at("crashed"), 1);
+  EXPECT_EQ(lfp.status_counts.at("diverged"), 1);
+
+  // Fig. 7 runs are not in Table I: L-F PA holds only its force-limit run
+  const CellStats& lfa = CellOf(r, "L-F", "pa");
+  EXPECT_EQ(lfa.n, 1);
+  EXPECT_EQ(lfa.status_counts.at("force_limit"), 1);
+  // cells never run are there with n = 0
+  EXPECT_EQ(CellOf(r, "L-N", "jacobian").n, 0);
+  EXPECT_TRUE(std::isnan(CellOf(r, "L-N", "jacobian").convergence_rate));
+
+  // status breakdown over all runs
+  EXPECT_EQ(r.status_counts.at("converged"), 4);
+  EXPECT_EQ(r.status_counts.at("timeout"), 1);
+  EXPECT_EQ(r.status_counts.at("diverged"), 1);
+  EXPECT_EQ(r.status_counts.at("force_limit"), 1);
+  EXPECT_EQ(r.status_counts.at("unstable"), 1);
+  EXPECT_EQ(r.status_counts.at("crashed"), 1);
+  EXPECT_EQ(r.versions, std::vector<std::string>{"0.1.0+test"});
+}
+
+TEST_F(ReportTest, Fig7RowsInThePapersOrder) {
+  const Report r = ComputeReport(CollectRuns(MakeSweep().string()));
+  ASSERT_EQ(r.fig7.size(), 5u);  // the paper's five, whether run or not
+  EXPECT_EQ(r.fig7[0].fig7_config, "pid");
+  EXPECT_EQ(r.fig7[0].n, 0);
+  EXPECT_EQ(r.fig7[1].fig7_config, "pa");
+  EXPECT_EQ(r.fig7[1].converged, 1);
+  EXPECT_DOUBLE_EQ(r.fig7[1].final_error_mm.mean, 0.6);
+  EXPECT_DOUBLE_EQ(r.fig7[1].time_to_1mm_s.mean, 14.0);
+  EXPECT_EQ(r.fig7[3].fig7_config, "pa-6k");
+  EXPECT_EQ(r.fig7[3].n, 1);
+  EXPECT_EQ(r.fig7[3].ran, 0);  // refused as unstable: no frames, no error statistics
+  EXPECT_EQ(r.fig7[3].final_error_mm.n, 0);
+  EXPECT_EQ(r.fig7[4].fig7_config, "pa-2059");
+}
+
+TEST_F(ReportTest, MarkdownHasTableIBesideThePaperAndIsDeterministic) {
+  const fs::path d = MakeSweep();
+  const Report r = ComputeReport(CollectRuns(d.string()));
+  MarkdownContext ctx;
+  ctx.command = "softservo report sweep";
+  ctx.plots = {"plots/error_vs_time.png"};
+  const std::string md = ReportMarkdown(r, ctx);
+  EXPECT_EQ(md, ReportMarkdown(ComputeReport(CollectRuns(d.string())), ctx));
+  EXPECT_THAT(md, HasSubstr("`softservo report sweep`"));
+  EXPECT_THAT(md, HasSubstr("`0.1.0+test`"));
+  // S-N PA row: n, rate, 0.90 ± 0.53 mm, 3.0 ± 1.0 N, max 4.0, 9.0 ± 1.4 s, 2/3 reached; paper 0.7, 2
+  EXPECT_THAT(md, HasSubstr("| S-N | PA | 3 | 2/3 (67 %) | 0.90 ± 0.53 | 3.0 ± 1.0 | 4.0 | 9.0 ± 1.4 | 2/3 | 0.7 | 2 |"));
+  EXPECT_THAT(md, HasSubstr("| S-F | PID | 0 | no runs | | | | | | Diverged | > 33 |"));
+  EXPECT_THAT(md, HasSubstr("| L-N | Jacobian (model-free) | 0 | no runs | | | | | | not in the paper |"));
+  EXPECT_THAT(md, HasSubstr("## Fig. 7"));
+  EXPECT_THAT(md, HasSubstr("the system failed in a local minimum"));
+  // failed runs with their reasons
+  EXPECT_THAT(md, HasSubstr("| L-F-pid-s1 | L-F | PID | diverged | 30.00 | 35.0 | error grew |"));
+  EXPECT_THAT(md, HasSubstr("| L-F-pid-s2 | L-F | PID | crashed | – | – | no summary.json; runs.csv says crashed (exit signal 9) |"));
+  EXPECT_THAT(md, HasSubstr("![error_vs_time](plots/error_vs_time.png)"));
+  EXPECT_THAT(md, Not(HasSubstr(root_.string())));  // no absolute paths
+  const nlohmann::json j = ReportJson(r, ctx);
+  EXPECT_EQ(j["table1"][0]["case"], "S-N");
+  EXPECT_EQ(j["table1"][0]["controller"], "pa");
+  EXPECT_NEAR(j["table1"][0]["final_error_mm"]["std"].get<double>(), std::sqrt(0.28), 1e-12);
+  EXPECT_EQ(j["table1"][0]["paper"]["max_force_text"], "2");
+  EXPECT_TRUE(j["table1"][2]["final_error_mm"]["mean"].is_null());  // S-N Jacobian: no runs
+}
+
+TEST_F(ReportTest, WithoutRunJsonLabelsComeFromConfigAndNames) {
+  // a folder of run folders as `softservo run` leaves them (e.g. results/quickstart)
+  const fs::path d = root_ / "quick";
+  Write(d / "L-F-pa" / "config.json", "{\"name\": \"L-F-pa\", \"controller\": {\"type\": \"pa\"}}");
+  Write(d / "L-F-pa" / "summary.json", Summary("timeout", 5.96, 17.4, "null", 900));
+  Write(d / "L-F-pa" / "timeseries.csv", Timeseries(5.96, 17.4));
+  Write(d / "L-F-pid" / "config.json", "{\"name\": \"L-F-pid\", \"controller\": {\"type\": \"pid\"}}");
+  Write(d / "L-F-pid" / "summary.json", Summary("timeout", 10.3, 18.8, "null", 900));
+  // the case from the scenario name when the folder does not say it
+  Write(d / "run3" / "config.json", "{\"name\": \"S-F-jacobian\", \"controller\": {\"type\": \"jacobian\"}}");
+  Write(d / "run3" / "summary.json", Summary("timeout", 40.0, 9.0, "null", 900));
+  // neither: case unknown
+  Write(d / "mystery" / "config.json", "{\"name\": \"custom\", \"controller\": {\"type\": \"pid\"}}");
+  Write(d / "mystery" / "summary.json", Summary("converged", 0.9, 3.0, "5.0", 900));
+  // a Fig. 7 scenario without labels
+  Write(d / "f7" / "config.json", "{\"name\": \"fig7-pa-2059\", \"controller\": {\"type\": \"pa\"}}");
+  Write(d / "f7" / "summary.json", Summary("timeout", 46.0, 40.0, "null", 900));
+
+  const RunSet set = CollectRuns(d.string());
+  EXPECT_EQ(set.layout, "folder of runs");
+  ASSERT_EQ(set.runs.size(), 5u);
+  std::map<std::string, const RunRecord*> by;
+  for (const auto& r : set.runs) by[r.key] = &r;
+  EXPECT_EQ(by.at("L-F-pa")->case_name, "L-F");
+  EXPECT_EQ(by.at("L-F-pa")->controller, "pa");
+  EXPECT_FALSE(by.at("L-F-pa")->labels_from_run_json);
+  EXPECT_TRUE(by.at("L-F-pa")->has_timeseries);
+  EXPECT_EQ(by.at("L-F-pid")->controller, "pid");
+  EXPECT_FALSE(by.at("L-F-pid")->has_timeseries);
+  EXPECT_EQ(by.at("run3")->case_name, "S-F");
+  EXPECT_EQ(by.at("run3")->controller, "jacobian");
+  EXPECT_EQ(by.at("mystery")->case_name, "unknown");
+  EXPECT_EQ(by.at("f7")->fig7_config, "pa-2059");
+  EXPECT_EQ(by.at("f7")->case_name, "L-F");
+
+  const Report r = ComputeReport(set);
+  const CellStats& unknown = CellOf(r, "unknown", "pid");
+  EXPECT_EQ(unknown.n, 1);
+  EXPECT_EQ(CellOf(r, "L-F", "pa").n, 1);  // the Fig. 7 run stays out of Table I
+  EXPECT_EQ(r.table1.size(), 15u);        // the 12 of the paper's grid + unknown x 3 controllers
+}
+
+TEST_F(ReportTest, SingleRunFolder) {
+  const fs::path d = root_ / "S-N-pa";
+  Write(d / "config.json", "{\"name\": \"S-N-pa\", \"controller\": {\"type\": \"pa\"}}");
+  Write(d / "summary.json", Summary("converged", 0.69, 6.3, "28.6", 900));
+  const Report r = ComputeReport(CollectRuns(d.string()));
+  EXPECT_EQ(r.set.layout, "single run");
+  ASSERT_EQ(r.set.runs.size(), 1u);
+  EXPECT_EQ(r.set.runs[0].key, ".");
+  EXPECT_EQ(r.set.runs[0].run_id, "S-N-pa");
+  EXPECT_EQ(CellOf(r, "S-N", "pa").converged, 1);
+  EXPECT_DOUBLE_EQ(CellOf(r, "S-N", "pa").time_to_1mm_s.mean, 28.6);
+}
+
+TEST_F(ReportTest, EmptyFolderIsAClearErrorAndExitCode2) {
+  const fs::path d = root_ / "empty";
+  fs::create_directories(d / "sub");
+  try {
+    CollectRuns(d.string());
+    FAIL() << "expected ReportError";
+  } catch (const ReportError& e) {
+    EXPECT_THAT(e.what(), HasSubstr(d.string() + ": no run found"));
+    EXPECT_THAT(e.what(), HasSubstr("summary.json or run.json"));
+  }
+  ReportOptions o;
+  o.dir = d.string();
+  o.no_plots = true;
+  o.quiet = true;
+  EXPECT_EQ(RunReport(o), 2);
+  EXPECT_FALSE(fs::exists(d / "report.md"));
+  o.dir = (root_ / "does-not-exist").string();
+  EXPECT_EQ(RunReport(o), 2);
+  EXPECT_THROW(CollectRuns(o.dir), ReportError);
+}
+
+TEST_F(ReportTest, CorruptSummaryIsReportedWithItsPathAndSkipped) {
+  const fs::path d = MakeSweep();
+  Write(d / "runs" / "S-N-pa-bad" / "run.json", RunJson("S-N-pa-bad", "S-N", "pa"));
+  Write(d / "runs" / "S-N-pa-bad" / "summary.json", "{\"status\": \"converged\", \"final_error_mm\": ");
+  Write(d / "runs" / "S-N-pa-typed" / "summary.json",
+        "{\"status\": \"converged\", \"final_error_mm\": \"0.5\", \"max_force_n\": 1, \"time_to_1mm_s\": null, "
+        "\"frames\": 3}");
+  const RunSet set = CollectRuns(d.string());
+  ASSERT_EQ(set.problems.size(), 2u);
+  EXPECT_EQ(set.problems[0].path, "runs/S-N-pa-bad/summary.json");
+  EXPECT_THAT(set.problems[0].message, HasSubstr("invalid JSON"));
+  EXPECT_EQ(set.problems[1].path, "runs/S-N-pa-typed/summary.json");
+  EXPECT_THAT(set.problems[1].message, HasSubstr("final_error_mm: expected a finite number, got \"0.5\""));
+  EXPECT_THAT(set.problems[1].message, HasSubstr("run skipped"));
+  // skipped: the S-N PA cell is as without them
+  const Report r = ComputeReport(set);
+  EXPECT_EQ(CellOf(r, "S-N", "pa").n, 3);
+  const std::string md = ReportMarkdown(r, {"softservo report sweep", {}, "--no-plots"});
+  EXPECT_THAT(md, HasSubstr("- `runs/S-N-pa-bad/summary.json`: invalid JSON"));
+  EXPECT_THAT(md, HasSubstr("2 files could not be used"));
+
+  // the command: skipped with a warning (exit 0), or refused with --strict (exit 2, nothing written)
+  ReportOptions o;
+  o.dir = d.string();
+  o.no_plots = true;
+  o.quiet = true;
+  o.strict = true;
+  EXPECT_EQ(RunReport(o), 2);
+  EXPECT_FALSE(fs::exists(d / "report.md"));
+  o.strict = false;
+  EXPECT_EQ(RunReport(o), 0);
+  EXPECT_THAT(Read(d / "report.md"), HasSubstr("runs/S-N-pa-bad/summary.json"));
+  const nlohmann::json j = nlohmann::json::parse(Read(d / "report.json"));
+  EXPECT_EQ(j["problems"].size(), 2u);
+  EXPECT_EQ(j["num_runs"], 9);
+}
+
+TEST_F(ReportTest, CommandWritesReportWithoutPlotsWhenAsked) {
+  const fs::path d = MakeSweep();
+  ReportOptions o;
+  o.dir = d.string();
+  o.out = (root_ / "out").string();
+  o.no_plots = true;
+  o.quiet = true;
+  ASSERT_EQ(RunReport(o), 0);
+  const std::string md = Read(root_ / "out" / "report.md");
+  EXPECT_THAT(md, HasSubstr("No plots: --no-plots."));
+  EXPECT_FALSE(fs::exists(root_ / "out" / "plots"));
+  EXPECT_TRUE(fs::exists(root_ / "out" / "report.json"));
+  ASSERT_EQ(RunReport(o), 0);  // rerun: same bytes
+  EXPECT_EQ(Read(root_ / "out" / "report.md"), md);
+}
+
+TEST_F(ReportTest, PlotManifestListsRunsWithTimeSeries) {
+  const fs::path d = MakeSweep();
+  const Report r = ComputeReport(CollectRuns(d.string()));
+  const nlohmann::json m = PlotManifest(r, (d / "plots").string(), (d / "plots").string());
+  ASSERT_EQ(m["plots"].size(), 3u);  // error and force by case, Fig. 7
+  EXPECT_EQ(m["dpi"], 150);
+  const auto& err = m["plots"][0];
+  EXPECT_EQ(err["file"], "error_vs_time.png");
+  ASSERT_EQ(err["panels"].size(), 2u);  // S-N and L-F have runs
+  EXPECT_THAT(err["panels"][0]["title"].get<std::string>(), HasSubstr("S-N"));
+  EXPECT_EQ(err["panels"][0]["series"].size(), 4u);  // 3 PA + 1 PID
+  EXPECT_EQ(err["panels"][0]["series"][0]["path"], "../runs/S-N-pa-s1");
+  EXPECT_EQ(err["panels"][1]["series"].size(), 2u);  // L-F PID s1 and PA; the crashed PID run has no series
+  const auto& fig7 = m["plots"][2];
+  EXPECT_EQ(fig7["kind"], "fig7");
+  ASSERT_EQ(fig7["curves"].size(), 5u);
+  EXPECT_EQ(fig7["curves"][1]["color"], "blue");
+  EXPECT_EQ(fig7["curves"][1]["paths"].size(), 1u);
+  EXPECT_EQ(fig7["curves"][3]["paths"].size(), 0u);
+  EXPECT_THAT(fig7["curves"][3]["note"].get<std::string>(), HasSubstr("unstable"));
+}
+
+}  // namespace
+}  // namespace softservo::report
