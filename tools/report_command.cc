@@ -266,9 +266,18 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
     }
     const json& s = *summary;
     std::vector<std::string> bad;
+    // A run that ran its loop (converged, timeout, diverged, force_limit, sensing_lost)
+    // has all four result keys, as `softservo run` writes them; a run that never ran
+    // (unstable, error, or a record the sweep wrote for a crash) may lack them. A key
+    // that is there must have its type whatever the status.
+    if (!s.contains("status") || !s["status"].is_string() || s["status"].get<std::string>().empty())
+      bad.push_back("status: expected a non-empty string, got " + (s.contains("status") ? s["status"].dump() : "nothing"));
+    const std::string status = bad.empty() ? s["status"].get<std::string>() : "";
+    const bool loop_ran = status == "converged" || status == "timeout" || status == "diverged" ||
+                          status == "force_limit" || status == "sensing_lost";
     auto number = [&](const char* key, bool allow_null) -> std::optional<double> {
       if (!s.contains(key)) {
-        bad.push_back(std::string(key) + ": missing");
+        if (loop_ran) bad.push_back(std::string(key) + ": missing (status " + status + " needs it)");
         return std::nullopt;
       }
       const json& v = s[key];
@@ -280,12 +289,10 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
       }
       return v.get<double>();
     };
-    if (!s.contains("status") || !s["status"].is_string() || s["status"].get<std::string>().empty())
-      bad.push_back("status: expected a non-empty string, got " + (s.contains("status") ? s["status"].dump() : "nothing"));
     const auto fe = number("final_error_mm", false);
     const auto mf = number("max_force_n", false);
     const auto tt = number("time_to_1mm_s", true);
-    if (!s.contains("frames") || !s["frames"].is_number_integer() || s["frames"].get<int64_t>() < 0)
+    if (s.contains("frames") ? !s["frames"].is_number_integer() || s["frames"].get<int64_t>() < 0 : loop_ran)
       bad.push_back("frames: expected an integer >= 0, got " + (s.contains("frames") ? s["frames"].dump() : "nothing"));
     if (!bad.empty()) {
       std::string msg;
@@ -294,11 +301,11 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
       return std::nullopt;
     }
     r.has_summary = true;
-    r.status = s["status"].get<std::string>();
-    r.final_error_mm = *fe;
-    r.max_force_n = *mf;
+    r.status = status;
+    r.final_error_mm = fe.value_or(kNaN);
+    r.max_force_n = mf.value_or(kNaN);
     r.time_to_1mm_s = tt;
-    r.frames = static_cast<int>(s["frames"].get<int64_t>());
+    r.frames = s.contains("frames") ? static_cast<int>(s["frames"].get<int64_t>()) : 0;
     if (s.contains("reason") && s["reason"].is_string()) r.reason = s["reason"].get<std::string>();
     if (s.contains("wall_s") && s["wall_s"].is_number()) r.wall_s = s["wall_s"].get<double>();
     if (s.contains("version") && s["version"].is_string()) r.version = s["version"].get<std::string>();
@@ -494,7 +501,7 @@ CellStats Cell(const std::vector<const RunRecord*>& runs) {
     c.run_keys.push_back(r->key);
     ++c.status_counts[r->status];
     if (r->status == "converged") ++c.converged;
-    if (r->has_summary && r->frames > 0) {
+    if (r->has_summary && r->frames > 0 && std::isfinite(r->final_error_mm) && std::isfinite(r->max_force_n)) {
       ++c.ran;
       fe.push_back(r->final_error_mm);
       mf.push_back(r->max_force_n);

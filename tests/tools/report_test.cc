@@ -368,6 +368,30 @@ TEST_F(ReportTest, CorruptSummaryIsReportedWithItsPathAndSkipped) {
   EXPECT_EQ(j["num_runs"], 9);
 }
 
+TEST_F(ReportTest, SummaryOfARunThatNeverRanMayLackResults) {
+  // a record the sweep writes for a crashed run: status and reason only -> counted, no numbers
+  const fs::path d = root_ / "sweep";
+  Write(d / "runs" / "S-N-pa-s1" / "run.json", RunJson("S-N-pa-s1", "S-N", "pa"));
+  Write(d / "runs" / "S-N-pa-s1" / "summary.json", "{\"status\": \"crashed\", \"reason\": \"killed by signal 9\"}");
+  Write(d / "runs" / "S-N-pa-s2" / "run.json", RunJson("S-N-pa-s2", "S-N", "pa"));
+  Write(d / "runs" / "S-N-pa-s2" / "summary.json", Summary("converged", 0.4, 2.5, "6.0", 300));
+  // but a run whose loop ran must have its results
+  Write(d / "runs" / "S-N-pa-s3" / "summary.json", "{\"status\": \"timeout\", \"frames\": 900}");
+  const RunSet set = CollectRuns(d.string());
+  ASSERT_EQ(set.problems.size(), 1u);
+  EXPECT_EQ(set.problems[0].path, "runs/S-N-pa-s3/summary.json");
+  EXPECT_THAT(set.problems[0].message, HasSubstr("final_error_mm: missing (status timeout needs it)"));
+  const Report r = ComputeReport(set);
+  const CellStats& sn = CellOf(r, "S-N", "pa");
+  EXPECT_EQ(sn.n, 2);
+  EXPECT_EQ(sn.ran, 1);
+  EXPECT_DOUBLE_EQ(sn.convergence_rate, 0.5);
+  EXPECT_DOUBLE_EQ(sn.final_error_mm.mean, 0.4);
+  EXPECT_EQ(sn.status_counts.at("crashed"), 1);
+  EXPECT_THAT(ReportMarkdown(r, {"softservo report sweep", {}, ""}),
+              HasSubstr("| S-N-pa-s1 | S-N | PA | crashed | – | – | killed by signal 9 |"));
+}
+
 TEST_F(ReportTest, CommandWritesReportWithoutPlotsWhenAsked) {
   const fs::path d = MakeSweep();
   ReportOptions o;
@@ -382,6 +406,18 @@ TEST_F(ReportTest, CommandWritesReportWithoutPlotsWhenAsked) {
   EXPECT_TRUE(fs::exists(root_ / "out" / "report.json"));
   ASSERT_EQ(RunReport(o), 0);  // rerun: same bytes
   EXPECT_EQ(Read(root_ / "out" / "report.md"), md);
+}
+
+TEST_F(ReportTest, MissingPlotScriptIsExit3WithTheReportSayingSo) {
+  const fs::path d = MakeSweep();
+  ReportOptions o;
+  o.dir = d.string();
+  o.quiet = true;
+  o.plot_script = (root_ / "no_such_script.py").string();
+  EXPECT_EQ(RunReport(o), 3);
+  const std::string md = Read(d / "report.md");
+  EXPECT_THAT(md, HasSubstr("No plots: the plotting script " + o.plot_script + " is missing."));
+  EXPECT_TRUE(fs::exists(d / "plots" / "plots.json"));  // the manifest, to draw them later
 }
 
 TEST_F(ReportTest, PlotManifestListsRunsWithTimeSeries) {
