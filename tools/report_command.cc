@@ -84,8 +84,10 @@ const std::vector<Fig7Paper> kFig7Paper = {
 
 const std::vector<std::string> kCases = {"S-N", "S-F", "L-N", "L-F"};
 const std::vector<std::string> kControllers = {"pa", "pid", "jacobian"};
-const std::vector<std::string> kStatuses = {"converged", "timeout",      "force_limit", "diverged",
-                                            "unstable",  "sensing_lost", "error",       "crashed"};
+// run statuses (docs/outputs.md), then the sweep's records of runs that left no summary
+// (docs/sweep.md: crashed, killed); others present (pending, missing) are shown after them
+const std::vector<std::string> kStatuses = {"converged",    "timeout", "force_limit", "diverged", "unstable",
+                                            "sensing_lost", "error",   "crashed",     "killed"};
 
 std::string ControllerTitle(const std::string& c) {
   if (c == "pa") return "PA";
@@ -281,7 +283,7 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
         return std::nullopt;
       }
       const json& v = s[key];
-      if (v.is_null() && allow_null) return std::nullopt;
+      if (v.is_null() && (allow_null || !loop_ran)) return std::nullopt;
       if (!v.is_number() || !std::isfinite(v.get<double>())) {
         bad.push_back(std::string(key) + ": expected a finite number" + (allow_null ? " or null" : "") + ", got " +
                       v.dump());
@@ -292,7 +294,8 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
     const auto fe = number("final_error_mm", false);
     const auto mf = number("max_force_n", false);
     const auto tt = number("time_to_1mm_s", true);
-    if (s.contains("frames") ? !s["frames"].is_number_integer() || s["frames"].get<int64_t>() < 0 : loop_ran)
+    const bool frames_absent = !s.contains("frames") || (s["frames"].is_null() && !loop_ran);
+    if (frames_absent ? loop_ran : !s["frames"].is_number_integer() || s["frames"].get<int64_t>() < 0)
       bad.push_back("frames: expected an integer >= 0, got " + (s.contains("frames") ? s["frames"].dump() : "nothing"));
     if (!bad.empty()) {
       std::string msg;
@@ -305,10 +308,12 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
     r.final_error_mm = fe.value_or(kNaN);
     r.max_force_n = mf.value_or(kNaN);
     r.time_to_1mm_s = tt;
-    r.frames = s.contains("frames") ? static_cast<int>(s["frames"].get<int64_t>()) : 0;
+    r.frames = frames_absent ? 0 : static_cast<int>(s["frames"].get<int64_t>());
     if (s.contains("reason") && s["reason"].is_string()) r.reason = s["reason"].get<std::string>();
     if (s.contains("wall_s") && s["wall_s"].is_number()) r.wall_s = s["wall_s"].get<double>();
     if (s.contains("version") && s["version"].is_string()) r.version = s["version"].get<std::string>();
+    if (s.contains("config_sha256") && s["config_sha256"].is_string())
+      r.config_sha256 = s["config_sha256"].get<std::string>();
     if (s.contains("seed") && s["seed"].is_number_unsigned()) r.seed = s["seed"].get<uint64_t>();
   } else {
     r.status = "missing";
@@ -384,15 +389,25 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
   }
   if (r.case_name.empty() && !r.fig7_config.empty()) r.case_name = "L-F";  // Fig. 7 is an L-F case
   if (r.case_name.empty()) r.case_name = "unknown";
-  r.variant = label("variant");
+  // the other labels (manipulated point, variant, ...) split a cell in "By other labels"
+  for (const auto& [k, v] : r.labels)
+    if (k != "case" && k != "controller" && k != "config" && k != "run")
+      r.variant += (r.variant.empty() ? "" : ", ") + k + "=" + v;
 
   const fs::path ts = folder / "timeseries.csv";
   r.has_timeseries = fs::is_regular_file(ts, ec) && fs::file_size(ts, ec) > 0;
   return r;
 }
 
-void Walk(const fs::path& root, const fs::path& folder, int depth, RunSet& set,
-          std::vector<std::pair<fs::path, std::map<std::string, IndexRow>>>& indexes, bool& sweep_seen) {
+// What the walk found besides the runs: each sweep's runs.csv and sweep.json.
+struct SweepIndexes {
+  std::vector<std::pair<fs::path, std::map<std::string, IndexRow>>> runs_csv;     // folder -> run_id -> row
+  std::vector<std::pair<fs::path, std::map<std::string, std::string>>> sweep_sha;  // folder -> run_id -> config_sha256
+  std::map<std::string, size_t> order;  // run key -> position in its sweep.json (the sweep's run order)
+  bool sweep_seen = false;
+};
+
+void Walk(const fs::path& root, const fs::path& folder, int depth, RunSet& set, SweepIndexes& idx) {
   std::error_code ec;
   if (IsRunFolder(folder)) {
     if (auto r = ReadRun(root, folder, set.problems)) set.runs.push_back(std::move(*r));
@@ -400,10 +415,25 @@ void Walk(const fs::path& root, const fs::path& folder, int depth, RunSet& set,
   }
   if (fs::is_regular_file(folder / "runs.csv", ec)) {
     const std::string rel = Rel(folder / "runs.csv", root);
-    indexes.emplace_back(folder, ReadRunsCsv(folder / "runs.csv", rel, set.problems));
-    sweep_seen = true;
+    idx.runs_csv.emplace_back(folder, ReadRunsCsv(folder / "runs.csv", rel, set.problems));
+    idx.sweep_seen = true;
   }
-  if (fs::is_regular_file(folder / "sweep.json", ec)) sweep_seen = true;
+  if (fs::is_regular_file(folder / "sweep.json", ec)) {
+    idx.sweep_seen = true;
+    // the configuration each run must have: a summary of another one is stale
+    if (auto sj = ReadJsonObject(folder / "sweep.json", Rel(folder / "sweep.json", root), set.problems)) {
+      std::map<std::string, std::string> sha;
+      if (sj->contains("runs") && (*sj)["runs"].is_array())
+        for (const auto& run : (*sj)["runs"]) {
+          if (!run.is_object() || !run.contains("run_id") || !run["run_id"].is_string()) continue;
+          const std::string id = run["run_id"].get<std::string>();
+          idx.order.emplace(Rel(folder / "runs" / id, root), idx.order.size());
+          if (run.contains("config_sha256") && run["config_sha256"].is_string())
+            sha[id] = run["config_sha256"].get<std::string>();
+        }
+      idx.sweep_sha.emplace_back(folder, std::move(sha));
+    }
+  }
   if (depth >= 6) return;
   std::vector<fs::path> subs;
   for (const auto& e : fs::directory_iterator(folder, ec)) {
@@ -412,7 +442,7 @@ void Walk(const fs::path& root, const fs::path& folder, int depth, RunSet& set,
     if (e.is_directory(ec)) subs.push_back(e.path());
   }
   std::sort(subs.begin(), subs.end());
-  for (const auto& s : subs) Walk(root, s, depth + 1, set, indexes, sweep_seen);
+  for (const auto& s : subs) Walk(root, s, depth + 1, set, idx);
 }
 
 }  // namespace
@@ -431,12 +461,26 @@ RunSet CollectRuns(const std::string& dir) {
   if (!fs::exists(root, ec)) throw ReportError(dir + ": no such folder");
   if (!fs::is_directory(root, ec)) throw ReportError(dir + ": not a folder (expected a sweep or run folder)");
   RunSet set;
-  std::vector<std::pair<fs::path, std::map<std::string, IndexRow>>> indexes;
-  bool sweep_seen = false;
-  Walk(root, root, 0, set, indexes, sweep_seen);
+  SweepIndexes idx;
+  Walk(root, root, 0, set, idx);
+
+  // a summary of another configuration than sweep.json's is stale: the run is pending
+  for (const auto& [folder, sha] : idx.sweep_sha)
+    for (auto& r : set.runs) {
+      if (!r.has_summary || r.config_sha256.empty()) continue;
+      const auto it = sha.find(r.run_id);
+      if (it == sha.end() || Rel(folder / "runs" / r.run_id, root) != r.key || it->second == r.config_sha256) continue;
+      r.has_summary = false;
+      r.status = "pending";
+      r.reason = "summary.json is of another configuration (config_sha256 " + r.config_sha256.substr(0, 12) +
+                 "..., sweep.json expects " + it->second.substr(0, 12) + "...): not counted";
+      r.final_error_mm = r.max_force_n = kNaN;
+      r.time_to_1mm_s.reset();
+      r.frames = 0;
+    }
 
   // runs.csv rows with no summary: the run's record comes from the index
-  for (const auto& [folder, index] : indexes) {
+  for (const auto& [folder, index] : idx.runs_csv) {
     for (const auto& [run_id, row] : index) {
       const std::string key = Rel(folder / "runs" / run_id, root);
       auto it = std::find_if(set.runs.begin(), set.runs.end(), [&](const RunRecord& r) { return r.key == key; });
@@ -460,7 +504,15 @@ RunSet CollectRuns(const std::string& dir) {
       }
     }
   }
-  std::sort(set.runs.begin(), set.runs.end(), [](const RunRecord& a, const RunRecord& b) { return a.key < b.key; });
+  // the sweeps' run order (sweep.json), then the others by folder
+  auto rank = [&](const RunRecord& r) {
+    const auto it = idx.order.find(r.key);
+    return it == idx.order.end() ? idx.order.size() : it->second;
+  };
+  std::sort(set.runs.begin(), set.runs.end(), [&](const RunRecord& a, const RunRecord& b) {
+    const size_t ra = rank(a), rb = rank(b);
+    return ra != rb ? ra < rb : a.key < b.key;
+  });
   if (set.runs.empty()) {
     std::string msg = dir + ": no run found (expected run folders holding summary.json or run.json: a sweep's "
                             "runs/<run_id>/, a folder of run folders, or one run folder)";
@@ -470,7 +522,7 @@ RunSet CollectRuns(const std::string& dir) {
     }
     throw ReportError(msg);
   }
-  set.layout = set.runs.size() == 1 && set.runs[0].key == "." ? "single run" : sweep_seen ? "sweep" : "folder of runs";
+  set.layout = set.runs.size() == 1 && set.runs[0].key == "." ? "single run" : idx.sweep_seen ? "sweep" : "folder of runs";
   return set;
 }
 
@@ -679,7 +731,7 @@ std::string StatusSummary(const CellStats& c) {
 }
 
 void Table1Rows(std::ostringstream& md, const std::vector<CellStats>& cells, bool with_variant) {
-  md << "| case | controller |" << (with_variant ? " variant |" : "")
+  md << "| case | controller |" << (with_variant ? " other labels |" : "")
      << " n | converged | final ‖e‖ (mm) | max ‖F‖ (N) | max of max ‖F‖ (N) | time to 1 mm (s) | reached 1 mm |"
      << (with_variant ? "" : " paper ‖ē‖ (mm) | paper max ‖F‖ (N) |") << "\n";
   md << "|---|---|" << (with_variant ? "---|" : "") << "---:|---:|---:|---:|---:|---:|---:|"
@@ -730,8 +782,8 @@ std::string ReportMarkdown(const Report& rep, const MarkdownContext& ctx) {
   // Table I
   if (!rep.table1.empty()) {
     md << "## Table I reproduced\n\n";
-    md << "Per case and controller, all runs of the cell pooled (seeds, manipulated positions and other "
-          "variants); Fig. 7 runs are not included.\n\n";
+    md << "Per case and controller, all runs of the cell pooled (seeds, manipulated points and any other "
+          "label); Fig. 7 runs are not included.\n\n";
     Table1Rows(md, rep.table1, false);
     md << "\n**What the paper reports.** " << kPaperTable1Text << "\n\n";
     md << "Initial errors of Table I (mm): ";
@@ -745,7 +797,8 @@ std::string ReportMarkdown(const Report& rep, const MarkdownContext& ctx) {
       }
     md << ". The paper's PID entries \"> 33\" and \"> 30\" are lower bounds (the run diverged).\n\n";
     if (!rep.table1_by_variant.empty()) {
-      md << "### By variant\n\n";
+      md << "### By other labels\n\nThe cells above split by the runs' other labels (manipulated point, "
+            "variant, ...), seeds pooled.\n\n";
       std::vector<CellStats> nonempty;
       for (const auto& c : rep.table1_by_variant)
         if (c.n > 0) nonempty.push_back(c);
@@ -920,10 +973,10 @@ json PlotManifest(const Report& rep, const std::string& manifest_dir, const std:
   m["band_mm"] = 1.0;
   m["dpi"] = 150;
   m["groups"] = {
-      {"pa", {{"label", "PA (proposed)"}, {"color", "#1f77b4"}, {"style", "-"}}},
-      {"pid", {{"label", "PID"}, {"color", "#d62728"}, {"style", "--"}}},
-      {"jacobian", {{"label", "Jacobian (model-free)"}, {"color", "#2ca02c"}, {"style", "-."}}},
-      {"other", {{"label", "other"}, {"color", "#7f7f7f"}, {"style", ":"}}},
+      {"pa", {{"label", "PA (proposed)"}, {"short", "PA"}, {"color", "#1f77b4"}, {"style", "-"}}},
+      {"pid", {{"label", "PID"}, {"short", "PID"}, {"color", "#d62728"}, {"style", "--"}}},
+      {"jacobian", {{"label", "Jacobian (model-free)"}, {"short", "Jacobian"}, {"color", "#2ca02c"}, {"style", "-."}}},
+      {"other", {{"label", "other controller"}, {"short", "other"}, {"color", "#7f7f7f"}, {"style", ":"}}},
   };
   m["group_order"] = {"pa", "pid", "jacobian", "other"};  // legend order (JSON objects are sorted)
   m["plots"] = json::array();
@@ -957,7 +1010,7 @@ json PlotManifest(const Report& rep, const std::string& manifest_dir, const std:
       if (const PaperEntry* p = FindPaperEntry(cs, ct))
         refs.push_back({{"value", p->max_force_n},
                         {"group", ct},
-                        {"label", std::string("paper ") + ControllerTitle(ct) + " max ‖F‖ " + p->max_force_text + " N"}});
+                        {"label", std::string("paper ") + ControllerTitle(ct) + " " + p->max_force_text + " N"}});
     panels.push_back({{"title", title}, {"series", series}, {"refs", refs}});
   }
   if (!panels.empty()) {

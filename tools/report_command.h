@@ -38,7 +38,7 @@ struct RunRecord {
   std::string case_name;    // "S-N", "S-F", "L-N", "L-F" or "unknown"
   std::string controller;   // "pa", "pid", "jacobian", another controller type, or "unknown"
   std::string fig7_config;  // Fig. 7 configuration ("pid", "pa", "pa-2k-halfD", "pa-6k", "pa-2059", ...) or ""
-  std::string variant;      // labels.variant, or ""
+  std::string variant;      // the other labels (not case/controller/config/run), "name=value, ..." by name; or ""
   bool has_summary = false;  // summary.json was read
   std::string status;        // summary's status; without a summary runs.csv's status, else "missing"
   std::string reason;        // summary's reason (why it stopped), or why there is no summary
@@ -48,6 +48,7 @@ struct RunRecord {
   int frames = 0;                       // camera frames run (0: the run never started, e.g. unstable)
   double wall_s = kNaN;                 // [s] loop wall time
   std::string version;                  // softservo version that made the run
+  std::string config_sha256;            // the summary's hash of the resolved scenario (checked against sweep.json)
   std::optional<uint64_t> seed;
   bool has_timeseries = false;  // timeseries.csv exists and is not empty
 };
@@ -59,7 +60,7 @@ struct Problem {
 };
 
 struct RunSet {
-  std::vector<RunRecord> runs;  // sorted by key
+  std::vector<RunRecord> runs;  // in sweep.json's run order where there is one, else by key
   std::vector<Problem> problems;
   std::string layout;  // "single run", "sweep" (runs/ + runs.csv or sweep.json) or "folder of runs"
 };
@@ -95,7 +96,7 @@ const PaperEntry* FindPaperEntry(const std::string& case_name, const std::string
 
 // One cell of Table I (or of Fig. 7): every run of one (case, controller[, variant]).
 struct CellStats {
-  std::string case_name, controller, variant;  // variant "" when pooled
+  std::string case_name, controller, variant;  // variant: the other labels ("manip=m1"), "" when pooled
   std::string fig7_config;                     // Fig. 7 rows only
   int n = 0;          // runs in the cell, whatever their status
   int ran = 0;        // runs with a summary and frames > 0 (what error and force stats cover)
@@ -111,7 +112,7 @@ struct CellStats {
 struct Report {
   RunSet set;
   std::vector<CellStats> table1;             // (case, controller), Fig. 7 runs excluded; paper order
-  std::vector<CellStats> table1_by_variant;  // (case, controller, variant); empty if no cell has > 1 variant
+  std::vector<CellStats> table1_by_variant;  // (case, controller, other labels); empty if no cell has > 1 such value
   std::vector<CellStats> fig7;               // per Fig. 7 configuration, paper order
   std::map<std::string, int> status_counts;  // over all runs
   std::vector<std::string> statuses;         // the known statuses, then any other present

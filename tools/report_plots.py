@@ -134,25 +134,31 @@ def draw_band(ax, band, logy):
 
 
 def plot_by_case(plt, m, p, base):
+    """One panel per case; one shared legend below the panels (the controllers with their
+    run counts, the end markers, the band or the paper's force lines)."""
     from matplotlib.lines import Line2D
+    from matplotlib.transforms import blended_transform_factory
 
     column = "err_norm_mm" if p["quantity"] == "error" else "force_n"
     logy = bool(p.get("logy")) and p["quantity"] == "error"
     band = float(m.get("band_mm", 1.0))
     groups = m["groups"]
+    order = m.get("group_order", list(groups))
     panels = p["panels"]
     n = len(panels)
     ncols = 1 if n == 1 else 2
     nrows = (n + ncols - 1) // ncols
-    fig, axes = plt.subplots(nrows, ncols, figsize=(6.4 * ncols, 3.9 * nrows + 0.6), squeeze=False)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(6.4 * ncols, 3.7 * nrows + 1.0), squeeze=False)
     t_max = 0.0
+    total = {}      # group -> runs drawn, over all panels
+    ends = set()    # end markers used: True converged, False otherwise
+    refs_used = {}  # group -> True when a paper force line of that group is drawn
     for k, panel in enumerate(panels):
         ax = axes[k // ncols][k % ncols]
         series = panel["series"]
         alpha = 0.9 if len(series) <= 6 else max(0.25, 0.9 * math.sqrt(6.0 / len(series)))
         counts = {}
         values = []
-        ends = set()
         for s in series:
             data = load_series(base, s["path"], column)
             if data is None:
@@ -172,22 +178,8 @@ def plot_by_case(plt, m, p, base):
             counts[s["group"]] = counts.get(s["group"], 0) + 1
             values.extend(v for v in y if math.isfinite(v))
             t_max = max(t_max, t[-1])
-        handles = []
-        for name in m.get("group_order", list(groups)):
-            if name in counts:
-                g = groups[name]
-                c = counts[name]
-                handles.append(Line2D([], [], color=g["color"], ls=g["style"], lw=1.6,
-                                      label=f"{g['label']} ({c} run{'s' if c != 1 else ''})"))
-        for ref in panel.get("refs", []) if p["quantity"] == "force" else []:
-            g = groups.get(ref["group"], groups["other"])
-            ax.axhline(ref["value"], color=g["color"], ls=":", lw=1.2, alpha=0.8)
-            handles.append(Line2D([], [], color=g["color"], ls=":", lw=1.2, label=ref["label"]))
-        if True in ends:
-            handles.append(Line2D([], [], color="black", ls="none", marker="o", ms=5, label="end: converged"))
-        if False in ends:
-            handles.append(Line2D([], [], color="black", ls="none", marker="x", ms=6, mew=1.5,
-                                  label="end: stopped otherwise"))
+        for name, c in counts.items():
+            total[name] = total.get(name, 0) + c
         if p["quantity"] == "error":
             if logy:
                 ax.set_yscale("log")
@@ -196,26 +188,56 @@ def plot_by_case(plt, m, p, base):
             else:
                 ax.set_ylim(bottom=min(0.0, min(values, default=0.0)))
             draw_band(ax, band, logy)
-            handles.append(Line2D([], [], color="magenta", ls="--", lw=1.2, label=f"{band:g} mm band"))
-        else:  # headroom above the curves and reference lines for the legend
-            top = max(values + [r["value"] for r in panel.get("refs", [])], default=1.0)
-            ax.set_ylim(0.0, 1.45 * top if top > 0 else 1.0)
-        ax.set_title(panel["title"], loc="left", fontsize=10)
+        else:
+            refs = panel.get("refs", [])
+            top = max(values + [r["value"] for r in refs], default=1.0)
+            ax.set_ylim(0.0, 1.12 * top if top > 0 else 1.0)
+            # the paper's max |F| for this case, labelled at the right end of the line
+            tr = blended_transform_factory(ax.transAxes, ax.transData)
+            for ref in refs:
+                g = groups.get(ref["group"], groups["other"])
+                ax.axhline(ref["value"], color=g["color"], ls=":", lw=1.3, alpha=0.9)
+                ax.text(0.99, ref["value"], ref["label"], transform=tr, ha="right", va="bottom", fontsize=7.5,
+                        color=g["color"])
+                refs_used[ref["group"]] = True
+        run_text = ", ".join(f"{groups.get(g, groups['other'])['short']} {counts[g]}" for g in order if g in counts)
+        ax.set_title(panel["title"] + (f"  [{run_text}]" if run_text else ""), loc="left", fontsize=10)
         ax.set_ylabel(p["ylabel"])
         ax.set_xlabel("time (s)")
         ax.grid(True, which="major", alpha=0.3)
         if logy:
             ax.grid(True, which="minor", alpha=0.1)
-        if handles:
-            ax.legend(handles=handles, fontsize=8, loc="upper right", framealpha=0.85)
     for k in range(n, nrows * ncols):
         axes[k // ncols][k % ncols].set_visible(False)
     if t_max > 0:
         for row in axes:
             for ax in row:
                 ax.set_xlim(0.0, 1.02 * t_max)  # room for the end markers
+
+    handles = []
+    for name in order:
+        if name in total:
+            g = groups[name]
+            c = total[name]
+            handles.append(Line2D([], [], color=g["color"], ls=g["style"], lw=1.6,
+                                  label=f"{g['label']} ({c} run{'s' if c != 1 else ''})"))
+    if True in ends:
+        handles.append(Line2D([], [], color="black", ls="none", marker="o", ms=5, label="end: converged"))
+    if False in ends:
+        handles.append(Line2D([], [], color="black", ls="none", marker="x", ms=6, mew=1.5,
+                              label="end: stopped otherwise"))
+    if p["quantity"] == "error":
+        handles.append(Line2D([], [], color="magenta", ls="--", lw=1.2, label=f"{band:g} mm band"))
+    for name in order:
+        if name in refs_used:
+            g = groups[name]
+            handles.append(Line2D([], [], color=g["color"], ls=":", lw=1.3, label=f"paper: {g['short']} max ‖F‖"))
     fig.suptitle(p["title"], fontsize=12)
-    fig.tight_layout()
+    legend_rows = (len(handles) + 3) // 4
+    legend_h = (0.15 + 0.25 * legend_rows) / fig.get_figheight()  # inches -> figure fraction
+    if handles:
+        fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 4), fontsize=9, frameon=False)
+    fig.tight_layout(rect=(0, legend_h, 1, 1))
     return fig
 
 

@@ -373,6 +373,12 @@ TEST_F(ReportTest, SummaryOfARunThatNeverRanMayLackResults) {
   const fs::path d = root_ / "sweep";
   Write(d / "runs" / "S-N-pa-s1" / "run.json", RunJson("S-N-pa-s1", "S-N", "pa"));
   Write(d / "runs" / "S-N-pa-s1" / "summary.json", "{\"status\": \"crashed\", \"reason\": \"killed by signal 9\"}");
+  // ... and as docs/sweep.md gives it: the result keys null
+  Write(d / "runs" / "S-N-pa-s4" / "run.json", RunJson("S-N-pa-s4", "S-N", "pa"));
+  Write(d / "runs" / "S-N-pa-s4" / "summary.json",
+        "{\"status\": \"killed\", \"reason\": \"softservo run was ended by signal SIGKILL (9)\", \"written_by\": "
+        "\"softservo sweep\", \"exit_code\": null, \"signal\": 9, \"final_error_mm\": null, \"time_to_1mm_s\": null, "
+        "\"max_force_n\": null, \"frames\": null, \"seed\": 4, \"config_sha256\": \"abc\", \"version\": \"v\"}");
   Write(d / "runs" / "S-N-pa-s2" / "run.json", RunJson("S-N-pa-s2", "S-N", "pa"));
   Write(d / "runs" / "S-N-pa-s2" / "summary.json", Summary("converged", 0.4, 2.5, "6.0", 300));
   // but a run whose loop ran must have its results
@@ -383,13 +389,56 @@ TEST_F(ReportTest, SummaryOfARunThatNeverRanMayLackResults) {
   EXPECT_THAT(set.problems[0].message, HasSubstr("final_error_mm: missing (status timeout needs it)"));
   const Report r = ComputeReport(set);
   const CellStats& sn = CellOf(r, "S-N", "pa");
-  EXPECT_EQ(sn.n, 2);
+  EXPECT_EQ(sn.n, 3);
   EXPECT_EQ(sn.ran, 1);
-  EXPECT_DOUBLE_EQ(sn.convergence_rate, 0.5);
+  EXPECT_DOUBLE_EQ(sn.convergence_rate, 1.0 / 3.0);
   EXPECT_DOUBLE_EQ(sn.final_error_mm.mean, 0.4);
   EXPECT_EQ(sn.status_counts.at("crashed"), 1);
+  EXPECT_EQ(sn.status_counts.at("killed"), 1);
   EXPECT_THAT(ReportMarkdown(r, {"softservo report sweep", {}, ""}),
               HasSubstr("| S-N-pa-s1 | S-N | PA | crashed | – | – | killed by signal 9 |"));
+}
+
+TEST_F(ReportTest, SummaryOfAnotherConfigurationThanSweepJsonIsPending) {
+  const fs::path d = root_ / "sweep";
+  Write(d / "runs" / "S-N-pa-s1" / "run.json", RunJson("S-N-pa-s1", "S-N", "pa"));
+  Write(d / "runs" / "S-N-pa-s1" / "summary.json", Summary("converged", 0.5, 2.0, "8.0", 300));  // sha "abc"
+  Write(d / "runs" / "S-N-pa-s2" / "run.json", RunJson("S-N-pa-s2", "S-N", "pa"));
+  Write(d / "runs" / "S-N-pa-s2" / "summary.json", Summary("converged", 0.7, 3.0, "9.0", 300));
+  Write(d / "sweep.json",
+        "{\"runs\": [{\"run_id\": \"S-N-pa-s1\", \"config_sha256\": \"abc\"}, "
+        "{\"run_id\": \"S-N-pa-s2\", \"config_sha256\": \"0123456789abcdef\"}]}");
+  const Report r = ComputeReport(CollectRuns(d.string()));
+  const CellStats& sn = CellOf(r, "S-N", "pa");
+  EXPECT_EQ(sn.n, 2);
+  EXPECT_EQ(sn.ran, 1);
+  EXPECT_DOUBLE_EQ(sn.final_error_mm.mean, 0.5);
+  EXPECT_EQ(sn.status_counts.at("pending"), 1);
+  EXPECT_THAT(r.set.runs[1].reason, HasSubstr("another configuration"));
+}
+
+TEST_F(ReportTest, OtherLabelsSplitTheCellsInASecondTable) {
+  const fs::path d = root_ / "sweep";
+  auto run = [&](const std::string& id, const std::string& manip, double final_mm) {
+    Write(d / "runs" / id / "run.json", RunJson(id, "L-N", "pa", ", \"manip\": \"" + manip + "\""));
+    Write(d / "runs" / id / "summary.json", Summary("converged", final_mm, 5.0, "10.0", 300));
+  };
+  run("L-N_m1_pa_s1", "m1", 0.2);
+  run("L-N_m1_pa_s2", "m1", 0.4);
+  run("L-N_m2_pa_s1", "m2", 0.9);
+  const Report r = ComputeReport(CollectRuns(d.string()));
+  EXPECT_NEAR(CellOf(r, "L-N", "pa").final_error_mm.mean, 0.5, 1e-12);  // pooled: (0.2 + 0.4 + 0.9) / 3
+  std::vector<const CellStats*> ln;
+  for (const auto& c : r.table1_by_variant)
+    if (c.case_name == "L-N" && c.controller == "pa") ln.push_back(&c);
+  ASSERT_EQ(ln.size(), 2u);
+  EXPECT_EQ(ln[0]->variant, "manip=m1");
+  EXPECT_EQ(ln[0]->n, 2);
+  EXPECT_NEAR(ln[0]->final_error_mm.mean, 0.3, 1e-12);
+  EXPECT_EQ(ln[1]->variant, "manip=m2");
+  EXPECT_DOUBLE_EQ(ln[1]->final_error_mm.mean, 0.9);
+  EXPECT_THAT(ReportMarkdown(r, {"softservo report sweep", {}, ""}),
+              HasSubstr("| L-N | PA | manip=m1 | 2 | 2/2 (100 %) | 0.30 ± 0.14 |"));
 }
 
 TEST_F(ReportTest, CommandWritesReportWithoutPlotsWhenAsked) {
