@@ -1158,7 +1158,8 @@ int RunReport(const ReportOptions& opt) {
   if (!opt.quiet) {
     int converged = 0;
     for (const auto& r : rep.set.runs) converged += r.status == "converged";
-    std::printf("%zu runs (%d converged), %zu problem(s); wrote %s/report.md, report.json%s\n", rep.set.runs.size(),
+    std::printf("%zu run%s (%d converged), %zu problem(s); wrote %s/report.md, report.json%s\n", rep.set.runs.size(),
+                rep.set.runs.size() == 1 ? "" : "s",
                 converged, rep.set.problems.size(), out.generic_string().c_str(),
                 ctx.plots.empty() ? "" : (" and " + std::to_string(ctx.plots.size()) + " plot(s)").c_str());
   }
