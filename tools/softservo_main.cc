@@ -5,6 +5,7 @@
 #include <iostream>
 
 #include "tools/mesh_command.h"
+#include "tools/report_command.h"
 #include "tools/run_command.h"
 #include "tools/sweep_command.h"
 
@@ -22,6 +23,7 @@ int main(int argc, char** argv) {
   softservo::AddMeshCommand(app);
   softservo::AddRunCommand(app);
   softservo::AddSweepCommand(app);
+  softservo::AddReportCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {
