@@ -19,6 +19,9 @@ option(SOFTSERVO_SANITIZE "Build with address + undefined sanitizers" OFF)
 add_compile_options(-Wall -Wextra -Wpedantic -ffp-contract=off -fno-fast-math)
 if(SOFTSERVO_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  # under ASan Eigen switches to its own aligned malloc, Debian's PCL does not: without
+  # this PCL's RANSAC frees Eigen memory with the wrong allocator
+  add_compile_definitions(EIGEN_MALLOC_ALREADY_ALIGNED=1)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
