@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Closed loop through the virtual RGB-D camera (issue 4): PA converges with
+# final_error_mm <= 1.1 (the paper's worst case) on the four Table I cases. Reduced
+# models as in outcome_test.sh (coarse 2059 nodes, truth 4000; S-F with the 7103-node
+# truth); camera noise on (1.5 mm at 0.5 m, 1 mm quantisation). Outcomes, not floats.
+set -u
+bin="$1"; src="$2"
+tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
+cam=(--set /sensing=camera --cache "$tmp/cache" -q)
+small=(--set /coarse/nodes=2059 --set /truth/nodes=4000 "${cam[@]}")
+full=(--set /truth/nodes=7103 "${cam[@]}")
+fail=0
+for case in ${CAMERA_CASES:-S-N L-N L-F S-F}; do
+  if [[ $case == S-F ]]; then sizes=("${full[@]}"); else sizes=("${small[@]}"); fi
+  "$bin" run "$src/scenarios/paper/$case-pa.json" --out "$tmp/$case" "${sizes[@]}" || { echo "FAIL: $case run failed"; exit 1; }
+  /usr/bin/python3 - "$tmp/$case" "$case" <<'PY' || fail=1
+import csv, json, sys
+d, case = sys.argv[1], sys.argv[2]
+s = json.load(open(d + "/summary.json"))
+rows = list(csv.DictReader(open(d + "/timeseries.csv")))
+true_final = [float(r["true_err_norm_mm"]) for r in rows[-30:]]
+print("camera_outcome_test: %s PA %s, final |e| = %.2f mm (truth: %.2f mm), max |F| = %.2f N, time to 1 mm %s, %.2fx real time"
+      % (case, s["status"], s["final_error_mm"], sum(true_final) / len(true_final), s["max_force_n"],
+         s["time_to_1mm_s"], s["realtime_factor"]))
+assert s["status"] == "converged", case + ": " + s["status"] + ": " + s["reason"]
+assert s["final_error_mm"] <= 1.1, (case, s["final_error_mm"])
+PY
+done
+exit $fail
