@@ -13,7 +13,7 @@
 #                        QUICKSTART_SET="/run/duration_s=5 /controller/gain=2"
 #
 # Outputs (replaced on every run): results/quickstart/L-F-pa/, results/quickstart/L-F-pid/,
-# results/quickstart/L-F.png.
+# results/quickstart/L-F.png, results/quickstart/report.md (+ plots/).
 set -euo pipefail
 
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -80,6 +80,8 @@ trap 'rm -f "$table"' EXIT
 run "$py" tools/plot_run.py "$out_root/L-F-pa" "$out_root/L-F-pid" --out "$png" \
   --title "L-F: PA vs PID (simulated, oracle sensing)" --table >"$table" \
   || die "plot_run.py failed"
+# the same two runs as the harness reports a sweep: Table I rows beside the paper's
+run "$exe" report "$out_root" -q || die "softservo report $out_root failed"
 [[ $dry -eq 1 ]] && exit 0
 
 echo
@@ -90,3 +92,4 @@ for c in "${cases[@]}"; do
   echo "  $repo/$out_root/$c/  (config.json, timeseries.csv, summary.json)"
 done
 echo "  $repo/$png"
+echo "  $repo/$out_root/report.md  (softservo report: the L-F row of Table I beside the paper's, plots in plots/)"
