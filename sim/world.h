@@ -65,6 +65,7 @@ class SimWorld final : public Backend {
   // Camera sensing instead of the oracle from now on (the camera reports positions in
   // the control frame, i.e. through its own calibrated pose, truth_feature included).
   void SetCamera(std::unique_ptr<WorldCamera> camera);
+  const WorldCamera* camera() const { return camera_.get(); }  // null: oracle sensing
 
   Observation Sense() override;
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;

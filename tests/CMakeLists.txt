@@ -48,3 +48,13 @@ softservo_test(correction_test SOURCES core/correction_test.cc
 target_include_directories(correction_test SYSTEM PRIVATE ${PCL_REGISTRATION_INCLUDE_DIR})
 add_test(NAME sensing_fault_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/sensing_fault_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(sensing_fault_test PROPERTIES LABELS "camera" TIMEOUT 600)
+
+# tools/video_writer (video.mp4 of camera runs); OpenCV's videoio reads the videos back
+find_package(OpenCV 4 REQUIRED COMPONENTS core videoio)
+softservo_test(video_writer_test SOURCES tools/video_writer_test.cc LIBS softservo::video opencv_core opencv_videoio LABEL camera)
+target_include_directories(video_writer_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+add_executable(video_probe tools/video_probe.cc)
+target_include_directories(video_probe SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(video_probe PRIVATE opencv_core opencv_videoio)
+add_test(NAME video_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/video_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR} $<TARGET_FILE:video_probe>)
+set_tests_properties(video_test PROPERTIES LABELS "camera" TIMEOUT 600)

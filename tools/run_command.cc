@@ -9,12 +9,16 @@
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
+#include <memory>
+#include <optional>
 
+#include "sim/camera_world.h"
 #include "tools/io/json_reader.h"
 #include "tools/io/run_output.h"
 #include "tools/io/sha256.h"
 #include "tools/io/vtu_writer.h"
 #include "tools/scenario.h"
+#include "tools/video_writer.h"
 
 #ifndef SOFTSERVO_VERSION
 #define SOFTSERVO_VERSION "unknown"
@@ -50,6 +54,11 @@ int RunScenario(const RunOptions& opt) {
     scenario = ParseScenario(doc, opt.scenario, &resolved);
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo run: invalid scenario (nothing written):\n" << e.what() << "\n";
+    return 2;
+  }
+  if (opt.video && scenario.sensing != "camera") {
+    std::cerr << "softservo run: --video needs /sensing = camera (the scenario has /sensing = " << scenario.sensing
+              << "; add --set /sensing=camera); nothing written\n";
     return 2;
   }
   const fs::path out(opt.out);
@@ -88,12 +97,46 @@ int RunScenario(const RunOptions& opt) {
         std::to_string(exp.truth_mesh.num_nodes()) + " nodes (sag " +
         std::to_string(exp.info["truth"]["sag_percent"].get<double>()) + " % of height), running " +
         ControllerName(scenario.loop.controller) + " for up to " + std::to_string(scenario.loop.duration) + " s");
+    // --video: the camera's view with what perception and the controller made of it
+    std::unique_ptr<VideoWriter> video;
+    const sim::SimCamera* camera = nullptr;
+    std::optional<Eigen::Vector2d> desired_px;
+    double video_s = 0;  // [s] wall time spent composing and encoding
+    if (opt.video) {
+      camera = dynamic_cast<const sim::SimCamera*>(exp.world->camera());
+      if (!camera) throw std::runtime_error("--video: the world has no simulated camera");
+      const CameraIntrinsics& in = camera->camera().intrinsics();
+      video = std::make_unique<VideoWriter>((out / "video.mp4").string(), in.width, in.height,
+                                            1.0 / scenario.loop.frame_dt);
+      desired_px = ProjectToPixel(in, camera->sensing().X_bc_est(), exp.setup.desired);
+      log("video.mp4: " + video->codec() + ", " + std::to_string(video->video_width()) + " x " +
+          std::to_string(video->video_height()));
+      if (!video->h264()) std::cerr << "softservo run: no H.264 (avc1) encoder available; video.mp4 is " << video->codec() << "\n";
+    } else if (opt.overwrite) {
+      fs::remove(out / "video.mp4", ec);  // not from an earlier run
+    }
     g_interrupted = false;
     auto previous = std::signal(SIGINT, OnSigint);
     const bool tty = isatty(STDERR_FILENO);
     int frame_count = 0;
     auto on_frame = [&](const FrameRecord& f) {
       ++frame_count;
+      if (video) {
+        const double v0 = Now();
+        const PerceptionResult& seen = camera->sensing().last();
+        VideoOverlay o;
+        o.title = scenario.name;
+        o.t_s = f.t;
+        o.error_mm = 1e3 * f.error.norm();
+        o.force_n = f.force_n;
+        o.marker_found = seen.marker_found;
+        o.marker_px = seen.marker_px;
+        o.desired_px = desired_px;
+        o.sensing_valid = f.sensing_valid;
+        o.note = f.sensing_note;
+        video->AddFrame(camera->last_frame(), o);
+        video_s += Now() - v0;
+      }
       const int every = tty ? 3 : 150;
       if (!opt.quiet && frame_count % every == 0) {
         char line[160];
@@ -116,6 +159,16 @@ int RunScenario(const RunOptions& opt) {
     summary["controller"] = ControllerName(scenario.loop.controller);
     summary["setup_wall_s"] = loop_start - wall_start;
     summary["model"] = exp.info;
+    if (video) {
+      const double v0 = Now();
+      video->Close();
+      video_s += Now() - v0;
+      const int n = video->frames();
+      summary["video"] = {{"file", n > 0 ? "video.mp4" : ""}, {"codec", video->codec()}, {"frames", n},
+                          {"width", video->video_width()}, {"height", video->video_height()},
+                          {"bytes", n > 0 ? static_cast<int64_t>(fs::file_size(out / "video.mp4")) : 0}};
+      if (n > 0) summary["profile_ms"]["video"] = 1e3 * video_s / n;
+    }
     io::WriteFileAtomic((out / "timeseries.csv").string(), io::TimeseriesCsv(result));
     if (opt.vtu) {  // for ParaView: both models at the start and at the end
       io::WriteVtu((out / "coarse_start.vtu").string(), exp.coarse_mesh, &exp.setup.state.x);
@@ -150,6 +203,9 @@ void AddRunCommand(CLI::App& app) {
   run->add_flag("--overwrite", opt->overwrite, "Replace a run already in --out");
   run->add_flag("--quiet,-q", opt->quiet, "No progress output");
   run->add_flag("--vtu", opt->vtu, "Also write coarse_start/coarse_end/truth_end.vtu (ParaView)");
+  run->add_flag("--video", opt->video,
+                "Also write video.mp4 (H.264): the camera's colour view with the measured marker, the desired point "
+                "and the error, beside the depth (needs /sensing = camera)");
   run->callback([opt] {
     const int code = RunScenario(*opt);
     if (code != 0) throw CLI::RuntimeError(code);

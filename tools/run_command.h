@@ -15,6 +15,7 @@ struct RunOptions {
   bool overwrite = false;
   bool quiet = false;
   bool vtu = false;  // also write the meshes' start and end states as .vtu
+  bool video = false;  // also write video.mp4 of the camera's view (needs /sensing = camera)
 };
 
 // Exit codes: 0 run done (whatever its status), 2 bad input (nothing written),

@@ -1,0 +1,198 @@
+#include "tools/video_writer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+#include <stdexcept>
+
+namespace softservo {
+namespace {
+
+// BGR colours (OpenCV's order)
+const cv::Scalar kGreen(60, 230, 40), kWhite(255, 255, 255), kYellow(0, 230, 255), kRed(60, 60, 255),
+    kGrey(200, 200, 200), kBlack(0, 0, 0);
+constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
+
+// Darkens a band of the image (text background) by half.
+void ShadeRows(cv::Mat& image, int y0, int y1) {
+  y0 = std::clamp(y0, 0, image.rows);
+  y1 = std::clamp(y1, 0, image.rows);
+  if (y1 <= y0) return;
+  cv::Mat band = image.rowRange(y0, y1);
+  band *= 0.45;
+}
+
+void Text(cv::Mat& image, const std::string& text, int x, int y, const cv::Scalar& color, double scale = 0.5) {
+  cv::putText(image, text, cv::Point(x, y), kFont, scale, color, 1, cv::LINE_AA);
+}
+
+// Rounds a sub-pixel position for drawing with 4 fractional bits (cv::circle's shift).
+constexpr int kShift = 4;
+cv::Point Fixed(const Eigen::Vector2d& px) {
+  return {static_cast<int>(std::lround(px.x() * (1 << kShift))), static_cast<int>(std::lround(px.y() * (1 << kShift)))};
+}
+
+void MarkerCross(cv::Mat& image, const Eigen::Vector2d& px, const cv::Scalar& color, int radius) {
+  const cv::Point c = Fixed(px);
+  const int r = radius << kShift, arm = (radius + 6) << kShift;
+  cv::circle(image, c, r, color, 2, cv::LINE_AA, kShift);
+  cv::line(image, c - cv::Point(arm, 0), c + cv::Point(arm, 0), color, 1, cv::LINE_AA, kShift);
+  cv::line(image, c - cv::Point(0, arm), c + cv::Point(0, arm), color, 1, cv::LINE_AA, kShift);
+}
+
+// Cuts a note to what fits the panel's width.
+std::string Fit(const std::string& s, size_t max_chars) {
+  return s.size() <= max_chars ? s : s.substr(0, max_chars - 3) + "...";
+}
+
+}  // namespace
+
+std::optional<Eigen::Vector2d> ProjectToPixel(const CameraIntrinsics& intrinsics, const Eigen::Isometry3d& X_bc_est,
+                                              const Eigen::Vector3d& p_control) {
+  const Eigen::Vector3d p_c = X_bc_est.inverse() * p_control;
+  if (!(p_c.z() > 0)) return std::nullopt;
+  return intrinsics.Project(p_c);
+}
+
+struct VideoWriter::Impl {
+  cv::VideoWriter writer;
+  cv::Mat canvas;     // video_height x video_width, BGR
+  cv::Mat depth8;     // height x width, depth mapped to [0, 255]
+  cv::Mat depth_bgr;  // its colour map
+  cv::Mat colorbar;   // 256 x 1 Turbo ramp, top = far
+};
+
+VideoWriter::VideoWriter(const std::string& path, int width, int height, double fps)
+    : impl_(std::make_unique<Impl>()), path_(path), width_(width), height_(height) {
+  if (width < 16 || height < 16 || !(fps > 0))
+    throw std::invalid_argument("VideoWriter: expected an image of at least 16 x 16 px and fps > 0, got " +
+                                std::to_string(width) + " x " + std::to_string(height) + " at " +
+                                std::to_string(fps) + " fps");
+  video_width_ = 2 * width;
+  video_height_ = height + (height & 1);  // H.264 (4:2:0) needs even dimensions
+  const std::filesystem::path p(path);
+  temp_path_ = (p.parent_path() / ("." + p.stem().string() + ".partial" + p.extension().string())).string();
+  const cv::Size size(video_width_, video_height_);
+  // H.264 first; Debian's OpenCV goes through FFmpeg, whose libx264 encodes it
+  if (impl_->writer.open(temp_path_, cv::CAP_FFMPEG, cv::VideoWriter::fourcc('a', 'v', 'c', '1'), fps, size)) {
+    codec_ = "avc1 (H.264)";
+    h264_ = true;
+  } else if (impl_->writer.open(temp_path_, cv::CAP_FFMPEG, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps, size)) {
+    codec_ = "mp4v (MPEG-4 Part 2)";
+  } else {
+    std::error_code ec;
+    std::filesystem::remove(temp_path_, ec);
+    throw std::runtime_error("VideoWriter: cannot open " + temp_path_ + " for " + std::to_string(video_width_) + " x " +
+                             std::to_string(video_height_) +
+                             " video: neither avc1 (H.264) nor mp4v encodes through OpenCV's FFmpeg backend");
+  }
+  impl_->canvas = cv::Mat(video_height_, video_width_, CV_8UC3, cv::Scalar::all(0));
+  impl_->depth8 = cv::Mat(height, width, CV_8UC1);
+  cv::Mat ramp(256, 1, CV_8UC1);
+  for (int i = 0; i < 256; ++i) ramp.at<uint8_t>(i, 0) = static_cast<uint8_t>(255 - i);
+  cv::applyColorMap(ramp, impl_->colorbar, cv::COLORMAP_TURBO);
+}
+
+VideoWriter::~VideoWriter() {
+  try {
+    Close();
+  } catch (...) {
+  }
+}
+
+void VideoWriter::AddFrame(const RgbdFrame& frame, const VideoOverlay& o) {
+  if (closed_) throw std::logic_error("VideoWriter::AddFrame after Close (" + path_ + ")");
+  const size_t n = static_cast<size_t>(width_) * height_;
+  if (frame.width != width_ || frame.height != height_ || frame.rgb.size() != 3 * n || frame.depth_m.size() != n)
+    throw std::invalid_argument("VideoWriter::AddFrame: expected a " + std::to_string(width_) + " x " +
+                                std::to_string(height_) + " frame with rgb and depth_m, got " +
+                                std::to_string(frame.width) + " x " + std::to_string(frame.height) + " (" +
+                                std::to_string(frame.rgb.size()) + " rgb bytes, " +
+                                std::to_string(frame.depth_m.size()) + " depths)");
+  Impl& m = *impl_;
+  cv::Mat left = m.canvas(cv::Rect(0, 0, width_, height_));
+  cv::Mat right = m.canvas(cv::Rect(width_, 0, width_, height_));
+
+  // left: colour (RGB -> BGR)
+  const cv::Mat rgb(height_, width_, CV_8UC3, const_cast<uint8_t*>(frame.rgb.data()));
+  cv::cvtColor(rgb, left, cv::COLOR_RGB2BGR);
+
+  // right: depth, linear over [kDepthMinM, kDepthMaxM] -> Turbo, missing black
+  const float scale = static_cast<float>(255.0 / (kDepthMaxM - kDepthMinM));
+  const float z0 = static_cast<float>(kDepthMinM);
+  for (int v = 0; v < height_; ++v) {
+    const float* z = frame.depth_m.data() + static_cast<size_t>(v) * width_;
+    uint8_t* d = m.depth8.ptr<uint8_t>(v);
+    for (int u = 0; u < width_; ++u) d[u] = cv::saturate_cast<uint8_t>((z[u] - z0) * scale);  // NaN -> 0, fixed below
+  }
+  cv::applyColorMap(m.depth8, m.depth_bgr, cv::COLORMAP_TURBO);
+  for (int v = 0; v < height_; ++v) {
+    const float* z = frame.depth_m.data() + static_cast<size_t>(v) * width_;
+    cv::Vec3b* d = m.depth_bgr.ptr<cv::Vec3b>(v);
+    for (int u = 0; u < width_; ++u)
+      if (!std::isfinite(z[u]) || z[u] <= 0) d[u] = cv::Vec3b(0, 0, 0);
+  }
+  m.depth_bgr.copyTo(right);
+
+  // overlays on the colour image: desired point, marker, the error between them
+  const int r = std::max(6, width_ / 80);
+  if (o.desired_px) {
+    const cv::Point c = Fixed(*o.desired_px);
+    cv::circle(left, c, r << kShift, kBlack, 4, cv::LINE_AA, kShift);  // dark rim: visible on the beige object
+    cv::circle(left, c, r << kShift, kWhite, 2, cv::LINE_AA, kShift);
+  }
+  if (o.marker_found) {
+    if (o.desired_px) cv::line(left, Fixed(o.marker_px), Fixed(*o.desired_px), kYellow, 1, cv::LINE_AA, kShift);
+    MarkerCross(left, o.marker_px, kGreen, r);
+    MarkerCross(right, o.marker_px, kWhite, r);
+  }
+
+  // text: a shaded band at the top of both panels, the note at the bottom of the colour one
+  ShadeRows(m.canvas, 0, 44);
+  Text(left, o.title, 8, 17, kWhite);
+  char line[160];
+  std::snprintf(line, sizeof line, "t = %6.2f s   |e| = %6.2f mm   |F| = %5.2f N", o.t_s, o.error_mm, o.force_n);
+  Text(left, line, 8, 37, kWhite);
+  if (width_ >= 600) Text(left, "green: measured marker   white: desired", width_ - 300, 17, kGrey, 0.4);
+  std::snprintf(line, sizeof line, "depth %.1f - %.1f m (black: missing)", kDepthMinM, kDepthMaxM);
+  Text(right, line, 8, 17, kWhite);
+  const size_t fit = static_cast<size_t>(std::max(10, (width_ - 16) / 9));
+  if (!o.note.empty() || !o.sensing_valid) {
+    ShadeRows(left, height_ - 26, height_);
+    const std::string note = o.sensing_valid ? o.note : "NO COMMAND: " + (o.note.empty() ? "invalid frame" : o.note);
+    Text(left, Fit(note, fit), 8, height_ - 9, o.sensing_valid ? kGrey : kRed);
+  }
+  // colour bar of the depth panel, right edge (far at the top)
+  if (width_ >= 200 && height_ >= 120) {
+  const int bar_h = std::min(256, height_ / 2), bar_w = 12;
+  const cv::Rect bar(width_ - bar_w - 46, height_ - bar_h - 16, bar_w, bar_h);
+  cv::resize(m.colorbar, right(bar), bar.size(), 0, 0, cv::INTER_NEAREST);
+  cv::rectangle(right, bar, kWhite, 1);
+  std::snprintf(line, sizeof line, "%.1f m", kDepthMaxM);
+  Text(right, line, bar.x + bar_w + 4, bar.y + 8, kWhite, 0.4);
+  std::snprintf(line, sizeof line, "%.1f m", kDepthMinM);
+  Text(right, line, bar.x + bar_w + 4, bar.y + bar_h, kWhite, 0.4);
+  }
+
+  m.writer.write(m.canvas);
+  ++frames_;
+}
+
+void VideoWriter::Close() {
+  if (closed_) return;
+  closed_ = true;
+  impl_->writer.release();  // writes the trailer (moov)
+  std::error_code ec;
+  if (frames_ == 0) {
+    std::filesystem::remove(temp_path_, ec);
+    return;
+  }
+  std::filesystem::rename(temp_path_, path_, ec);
+  if (ec) throw std::runtime_error("VideoWriter: cannot rename " + temp_path_ + " to " + path_ + ": " + ec.message());
+}
+
+}  // namespace softservo
