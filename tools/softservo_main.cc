@@ -22,6 +22,9 @@ int main(int argc, char** argv) {
   softservo::AddRunCommand(app);
   try {
     app.parse(argc, argv);
+  } catch (const CLI::RuntimeError& e) {
+    // a command's own exit code (RunScenario: 2, 3, 130 when interrupted)
+    return e.get_exit_code();
   } catch (const CLI::ParseError& e) {
     const int code = app.exit(e);
     // CLI11's own usage errors (codes >= 100) are bad input: exit 2 like every other

@@ -169,7 +169,7 @@ void VideoWriter::AddFrame(const RgbdFrame& frame, const VideoOverlay& o) {
   // colour bar of the depth panel, right edge (far at the top)
   if (width_ >= 200 && height_ >= 120) {
   const int bar_h = std::min(256, height_ / 2), bar_w = 12;
-  const cv::Rect bar(width_ - bar_w - 46, height_ - bar_h - 16, bar_w, bar_h);
+  const cv::Rect bar(width_ - bar_w - 50, height_ - bar_h - 16, bar_w, bar_h);
   cv::resize(m.colorbar, right(bar), bar.size(), 0, 0, cv::INTER_NEAREST);
   cv::rectangle(right, bar, kWhite, 1);
   std::snprintf(line, sizeof line, "%.1f m", kDepthMaxM);
