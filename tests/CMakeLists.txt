@@ -50,8 +50,8 @@ add_test(NAME sensing_fault_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/
 set_tests_properties(sensing_fault_test PROPERTIES LABELS "camera" TIMEOUT 600)
 
 # tools/video_writer (video.mp4 of camera runs); OpenCV's videoio reads the videos back
-find_package(OpenCV 4 REQUIRED COMPONENTS core videoio)
-softservo_test(video_writer_test SOURCES tools/video_writer_test.cc LIBS softservo::video opencv_core opencv_videoio LABEL camera)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc videoio)
+softservo_test(video_writer_test SOURCES tools/video_writer_test.cc LIBS softservo::video opencv_core opencv_imgproc opencv_videoio LABEL camera)
 target_include_directories(video_writer_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 add_executable(video_probe tools/video_probe.cc)
 target_include_directories(video_probe SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})

@@ -58,12 +58,95 @@ std::optional<Eigen::Vector2d> ProjectToPixel(const CameraIntrinsics& intrinsics
   return intrinsics.Project(p_c);
 }
 
+void ComposeVideoFrame(const RgbdFrame& frame, const VideoOverlay& o, VideoImage& out) {
+  const int W = frame.width, H = frame.height;
+  const size_t n = static_cast<size_t>(std::max(W, 0)) * std::max(H, 0);
+  if (W < 1 || H < 1 || frame.rgb.size() != 3 * n || frame.depth_m.size() != n)
+    throw std::invalid_argument("ComposeVideoFrame: expected a frame with 3 * width * height rgb bytes and width * "
+                                "height depths, got " + std::to_string(W) + " x " + std::to_string(H) + " with " +
+                                std::to_string(frame.rgb.size()) + " rgb bytes and " +
+                                std::to_string(frame.depth_m.size()) + " depths");
+  out.width = 2 * W;
+  out.height = H + (H & 1);  // H.264 (4:2:0) needs even dimensions
+  out.bgr.resize(3 * static_cast<size_t>(out.width) * out.height);
+  cv::Mat canvas(out.height, out.width, CV_8UC3, out.bgr.data());
+  if (out.height != H) canvas.row(H).setTo(cv::Scalar::all(0));
+  cv::Mat left = canvas(cv::Rect(0, 0, W, H));
+  cv::Mat right = canvas(cv::Rect(W, 0, W, H));
+
+  // left: colour (RGB -> BGR)
+  const cv::Mat rgb(H, W, CV_8UC3, const_cast<uint8_t*>(frame.rgb.data()));
+  cv::cvtColor(rgb, left, cv::COLOR_RGB2BGR);
+
+  // right: depth, linear over [min, max] -> Turbo (through its 256-entry table), missing black
+  static const cv::Mat turbo = [] {
+    cv::Mat ramp(1, 256, CV_8UC1), lut;
+    for (int i = 0; i < 256; ++i) ramp.at<uint8_t>(0, i) = static_cast<uint8_t>(i);
+    cv::applyColorMap(ramp, lut, cv::COLORMAP_TURBO);
+    return lut;
+  }();
+  const cv::Vec3b* lut = turbo.ptr<cv::Vec3b>(0);
+  const float scale = static_cast<float>(255.0 / (kVideoDepthMaxM - kVideoDepthMinM));
+  const float z0 = static_cast<float>(kVideoDepthMinM);
+  for (int v = 0; v < H; ++v) {
+    const float* z = frame.depth_m.data() + static_cast<size_t>(v) * W;
+    cv::Vec3b* d = right.ptr<cv::Vec3b>(v);
+    for (int u = 0; u < W; ++u) {
+      if (!(z[u] > 0) || !std::isfinite(z[u])) {  // NaN, 0, inf: missing
+        d[u] = cv::Vec3b(0, 0, 0);
+        continue;
+      }
+      const float level = std::clamp((z[u] - z0) * scale, 0.0f, 255.0f);
+      d[u] = lut[static_cast<int>(level + 0.5f)];
+    }
+  }
+
+  // overlays on the colour image: desired point, marker, the error between them
+  const int r = std::max(6, W / 80);
+  if (o.desired_px) {
+    const cv::Point c = Fixed(*o.desired_px);
+    cv::circle(left, c, r << kShift, kBlack, 4, cv::LINE_AA, kShift);  // dark rim: visible on the beige object
+    cv::circle(left, c, r << kShift, kWhite, 2, cv::LINE_AA, kShift);
+  }
+  if (o.marker_found) {
+    if (o.desired_px) cv::line(left, Fixed(o.marker_px), Fixed(*o.desired_px), kYellow, 1, cv::LINE_AA, kShift);
+    MarkerCross(left, o.marker_px, kGreen, r);
+    MarkerCross(right, o.marker_px, kWhite, r);
+  }
+
+  // text: a shaded band at the top of both panels, the note at the bottom of the colour one
+  ShadeRows(canvas, 0, std::min(44, H));
+  Text(left, o.title, 8, 17, kWhite);
+  char line[160];
+  std::snprintf(line, sizeof line, "t = %6.2f s   |e| = %6.2f mm   |F| = %5.2f N", o.t_s, o.error_mm, o.force_n);
+  Text(left, line, 8, 37, kWhite);
+  if (W >= 600) Text(left, "green: measured marker   white: desired", W - 300, 17, kGrey, 0.4);
+  std::snprintf(line, sizeof line, "depth %.1f - %.1f m (black: missing)", kVideoDepthMinM, kVideoDepthMaxM);
+  Text(right, line, 8, 17, kWhite);
+  if (!o.note.empty() || !o.sensing_valid) {
+    ShadeRows(left, H - 26, H);
+    const std::string note = o.sensing_valid ? o.note : "NO COMMAND: " + (o.note.empty() ? "invalid frame" : o.note);
+    Text(left, Fit(note, static_cast<size_t>(std::max(10, (W - 16) / 9))), 8, H - 9, o.sensing_valid ? kGrey : kRed);
+  }
+  // colour bar of the depth panel, right edge (far at the top)
+  if (W >= 200 && H >= 120) {
+    const int bar_h = std::min(256, H / 2), bar_w = 12;
+    const cv::Rect bar(W - bar_w - 50, H - bar_h - 16, bar_w, bar_h);
+    for (int y = 0; y < bar_h; ++y) {
+      const cv::Vec3b c = lut[255 - (255 * y) / std::max(1, bar_h - 1)];
+      right(bar).row(y).setTo(cv::Scalar(c[0], c[1], c[2]));
+    }
+    cv::rectangle(right, bar, kWhite, 1);
+    std::snprintf(line, sizeof line, "%.1f m", kVideoDepthMaxM);
+    Text(right, line, bar.x + bar_w + 4, bar.y + 8, kWhite, 0.4);
+    std::snprintf(line, sizeof line, "%.1f m", kVideoDepthMinM);
+    Text(right, line, bar.x + bar_w + 4, bar.y + bar_h, kWhite, 0.4);
+  }
+}
+
 struct VideoWriter::Impl {
   cv::VideoWriter writer;
-  cv::Mat canvas;     // video_height x video_width, BGR
-  cv::Mat depth8;     // height x width, depth mapped to [0, 255]
-  cv::Mat depth_bgr;  // its colour map
-  cv::Mat colorbar;   // 256 x 1 Turbo ramp, top = far
+  VideoImage image;  // the frame being written (reused)
 };
 
 VideoWriter::VideoWriter(const std::string& path, int width, int height, double fps)
@@ -73,7 +156,7 @@ VideoWriter::VideoWriter(const std::string& path, int width, int height, double 
                                 std::to_string(width) + " x " + std::to_string(height) + " at " +
                                 std::to_string(fps) + " fps");
   video_width_ = 2 * width;
-  video_height_ = height + (height & 1);  // H.264 (4:2:0) needs even dimensions
+  video_height_ = height + (height & 1);
   const std::filesystem::path p(path);
   temp_path_ = (p.parent_path() / ("." + p.stem().string() + ".partial" + p.extension().string())).string();
   const cv::Size size(video_width_, video_height_);
@@ -90,11 +173,6 @@ VideoWriter::VideoWriter(const std::string& path, int width, int height, double 
                              std::to_string(video_height_) +
                              " video: neither avc1 (H.264) nor mp4v encodes through OpenCV's FFmpeg backend");
   }
-  impl_->canvas = cv::Mat(video_height_, video_width_, CV_8UC3, cv::Scalar::all(0));
-  impl_->depth8 = cv::Mat(height, width, CV_8UC1);
-  cv::Mat ramp(256, 1, CV_8UC1);
-  for (int i = 0; i < 256; ++i) ramp.at<uint8_t>(i, 0) = static_cast<uint8_t>(255 - i);
-  cv::applyColorMap(ramp, impl_->colorbar, cv::COLORMAP_TURBO);
 }
 
 VideoWriter::~VideoWriter() {
@@ -104,81 +182,15 @@ VideoWriter::~VideoWriter() {
   }
 }
 
-void VideoWriter::AddFrame(const RgbdFrame& frame, const VideoOverlay& o) {
+void VideoWriter::AddFrame(const RgbdFrame& frame, const VideoOverlay& overlay) {
   if (closed_) throw std::logic_error("VideoWriter::AddFrame after Close (" + path_ + ")");
-  const size_t n = static_cast<size_t>(width_) * height_;
-  if (frame.width != width_ || frame.height != height_ || frame.rgb.size() != 3 * n || frame.depth_m.size() != n)
+  if (frame.width != width_ || frame.height != height_)
     throw std::invalid_argument("VideoWriter::AddFrame: expected a " + std::to_string(width_) + " x " +
-                                std::to_string(height_) + " frame with rgb and depth_m, got " +
-                                std::to_string(frame.width) + " x " + std::to_string(frame.height) + " (" +
-                                std::to_string(frame.rgb.size()) + " rgb bytes, " +
-                                std::to_string(frame.depth_m.size()) + " depths)");
-  Impl& m = *impl_;
-  cv::Mat left = m.canvas(cv::Rect(0, 0, width_, height_));
-  cv::Mat right = m.canvas(cv::Rect(width_, 0, width_, height_));
-
-  // left: colour (RGB -> BGR)
-  const cv::Mat rgb(height_, width_, CV_8UC3, const_cast<uint8_t*>(frame.rgb.data()));
-  cv::cvtColor(rgb, left, cv::COLOR_RGB2BGR);
-
-  // right: depth, linear over [kDepthMinM, kDepthMaxM] -> Turbo, missing black
-  const float scale = static_cast<float>(255.0 / (kDepthMaxM - kDepthMinM));
-  const float z0 = static_cast<float>(kDepthMinM);
-  for (int v = 0; v < height_; ++v) {
-    const float* z = frame.depth_m.data() + static_cast<size_t>(v) * width_;
-    uint8_t* d = m.depth8.ptr<uint8_t>(v);
-    for (int u = 0; u < width_; ++u) d[u] = cv::saturate_cast<uint8_t>((z[u] - z0) * scale);  // NaN -> 0, fixed below
-  }
-  cv::applyColorMap(m.depth8, m.depth_bgr, cv::COLORMAP_TURBO);
-  for (int v = 0; v < height_; ++v) {
-    const float* z = frame.depth_m.data() + static_cast<size_t>(v) * width_;
-    cv::Vec3b* d = m.depth_bgr.ptr<cv::Vec3b>(v);
-    for (int u = 0; u < width_; ++u)
-      if (!std::isfinite(z[u]) || z[u] <= 0) d[u] = cv::Vec3b(0, 0, 0);
-  }
-  m.depth_bgr.copyTo(right);
-
-  // overlays on the colour image: desired point, marker, the error between them
-  const int r = std::max(6, width_ / 80);
-  if (o.desired_px) {
-    const cv::Point c = Fixed(*o.desired_px);
-    cv::circle(left, c, r << kShift, kBlack, 4, cv::LINE_AA, kShift);  // dark rim: visible on the beige object
-    cv::circle(left, c, r << kShift, kWhite, 2, cv::LINE_AA, kShift);
-  }
-  if (o.marker_found) {
-    if (o.desired_px) cv::line(left, Fixed(o.marker_px), Fixed(*o.desired_px), kYellow, 1, cv::LINE_AA, kShift);
-    MarkerCross(left, o.marker_px, kGreen, r);
-    MarkerCross(right, o.marker_px, kWhite, r);
-  }
-
-  // text: a shaded band at the top of both panels, the note at the bottom of the colour one
-  ShadeRows(m.canvas, 0, 44);
-  Text(left, o.title, 8, 17, kWhite);
-  char line[160];
-  std::snprintf(line, sizeof line, "t = %6.2f s   |e| = %6.2f mm   |F| = %5.2f N", o.t_s, o.error_mm, o.force_n);
-  Text(left, line, 8, 37, kWhite);
-  if (width_ >= 600) Text(left, "green: measured marker   white: desired", width_ - 300, 17, kGrey, 0.4);
-  std::snprintf(line, sizeof line, "depth %.1f - %.1f m (black: missing)", kDepthMinM, kDepthMaxM);
-  Text(right, line, 8, 17, kWhite);
-  const size_t fit = static_cast<size_t>(std::max(10, (width_ - 16) / 9));
-  if (!o.note.empty() || !o.sensing_valid) {
-    ShadeRows(left, height_ - 26, height_);
-    const std::string note = o.sensing_valid ? o.note : "NO COMMAND: " + (o.note.empty() ? "invalid frame" : o.note);
-    Text(left, Fit(note, fit), 8, height_ - 9, o.sensing_valid ? kGrey : kRed);
-  }
-  // colour bar of the depth panel, right edge (far at the top)
-  if (width_ >= 200 && height_ >= 120) {
-  const int bar_h = std::min(256, height_ / 2), bar_w = 12;
-  const cv::Rect bar(width_ - bar_w - 50, height_ - bar_h - 16, bar_w, bar_h);
-  cv::resize(m.colorbar, right(bar), bar.size(), 0, 0, cv::INTER_NEAREST);
-  cv::rectangle(right, bar, kWhite, 1);
-  std::snprintf(line, sizeof line, "%.1f m", kDepthMaxM);
-  Text(right, line, bar.x + bar_w + 4, bar.y + 8, kWhite, 0.4);
-  std::snprintf(line, sizeof line, "%.1f m", kDepthMinM);
-  Text(right, line, bar.x + bar_w + 4, bar.y + bar_h, kWhite, 0.4);
-  }
-
-  m.writer.write(m.canvas);
+                                std::to_string(height_) + " frame, got " + std::to_string(frame.width) + " x " +
+                                std::to_string(frame.height));
+  VideoImage& image = impl_->image;
+  ComposeVideoFrame(frame, overlay, image);
+  impl_->writer.write(cv::Mat(image.height, image.width, CV_8UC3, image.bgr.data()));
   ++frames_;
 }
 

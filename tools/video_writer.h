@@ -9,8 +9,8 @@
 //            as the image shows it);
 //          * text: title, t, |e| [mm], |F| [N]; the sensing note, red when the frame was
 //            invalid (no command was sent), grey when it only corrected nothing;
-//   right: the depth image, Turbo colour map over a fixed range [kDepthMinM,
-//          kDepthMaxM] (clamped outside it), missing pixels black, with the marker
+//   right: the depth image, Turbo colour map over a fixed range [kVideoDepthMinM,
+//          kVideoDepthMaxM] (clamped outside it), missing pixels black, with the marker
 //          cross and a colour bar with its range.
 // Content is a function of the frame and the overlay only (no wall clock), and the
 // encoder (x264 through FFmpeg) is deterministic, so a run's video is reproducible.
@@ -22,9 +22,11 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <cstdint>
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "core/perception/rgbd.h"
 
@@ -49,6 +51,20 @@ struct VideoOverlay {
 std::optional<Eigen::Vector2d> ProjectToPixel(const CameraIntrinsics& intrinsics, const Eigen::Isometry3d& X_bc_est,
                                               const Eigen::Vector3d& p_control);
 
+// One frame of the video (layout above): 8-bit BGR interleaved, row-major, top row
+// first, width = 2 W and height = H rounded up to even for a W x H camera frame.
+struct VideoImage {
+  int width = 0, height = 0;
+  std::vector<uint8_t> bgr;  // 3 * width * height
+};
+
+// Composes the video frame of `frame` with `overlay` into `out` (resized as needed, so
+// no allocation of it when reused). Depth range [kVideoDepthMinM, kVideoDepthMaxM].
+// Throws std::invalid_argument if the frame's buffers do not match its size.
+constexpr double kVideoDepthMinM = 0.3;  // [m] depth shown blue (nearer: clamped)
+constexpr double kVideoDepthMaxM = 0.9;  // [m] depth shown red (farther: clamped)
+void ComposeVideoFrame(const RgbdFrame& frame, const VideoOverlay& overlay, VideoImage& out);
+
 class VideoWriter {
  public:
   // `width` x `height`: the camera image's size (the video is 2 width x height, even);
@@ -71,9 +87,6 @@ class VideoWriter {
   int frames() const { return frames_; }
   int video_width() const { return video_width_; }
   int video_height() const { return video_height_; }
-
-  static constexpr double kDepthMinM = 0.3;  // [m] colour map range of the depth panel (blue)
-  static constexpr double kDepthMaxM = 0.9;  // [m] ... (red)
 
  private:
   struct Impl;

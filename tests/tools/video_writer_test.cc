@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <limits>
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
 namespace softservo {
@@ -56,6 +57,81 @@ RgbdFrame TestFrame() {
       f.depth_mm[v * 640 + u] = 0;
     }
   return f;
+}
+
+cv::Vec3b At(const VideoImage& im, int x, int y) {
+  const uint8_t* p = &im.bgr[3 * (static_cast<size_t>(y) * im.width + x)];
+  return {p[0], p[1], p[2]};
+}
+
+// The colour map the depth panel should use: OpenCV's Turbo at level round(255 (z - 0.3) / 0.6).
+cv::Vec3b Turbo(int level) {
+  cv::Mat one(1, 1, CV_8UC1, cv::Scalar(level)), bgr;
+  cv::applyColorMap(one, bgr, cv::COLORMAP_TURBO);
+  return bgr.at<cv::Vec3b>(0, 0);
+}
+
+TEST(ComposeVideoFrame, LayoutColourDepthAndOverlays) {
+  RgbdFrame f = TestFrame();
+  for (size_t k = 0; k < f.rgb.size(); k += 3) f.rgb[k] = 10, f.rgb[k + 1] = 20, f.rgb[k + 2] = 30;
+  f.depth_m[200 * 640 + 300] = 0.3f;   // nearest of the range
+  f.depth_m[200 * 640 + 301] = 0.9f;   // farthest
+  f.depth_m[200 * 640 + 302] = 2.0f;   // beyond: clamped to the farthest
+  f.depth_m[200 * 640 + 303] = 0.0f;   // zero: missing
+  VideoOverlay o;
+  o.marker_found = true;
+  o.marker_px = Eigen::Vector2d(200, 150);
+  o.desired_px = Eigen::Vector2d(400, 300);
+  VideoImage im;
+  ComposeVideoFrame(f, o, im);
+  ASSERT_EQ(im.width, 1280);
+  ASSERT_EQ(im.height, 480);
+  ASSERT_EQ(im.bgr.size(), 3u * 1280 * 480);
+  EXPECT_EQ(At(im, 500, 100), cv::Vec3b(30, 20, 10)) << "colour copied RGB -> BGR away from the overlays";
+  EXPECT_EQ(At(im, 640 + 500, 100), Turbo(128)) << "0.6 m is the middle of the map";
+  EXPECT_EQ(At(im, 640 + 300, 200), Turbo(0));
+  EXPECT_EQ(At(im, 640 + 301, 200), Turbo(255));
+  EXPECT_EQ(At(im, 640 + 302, 200), Turbo(255));
+  EXPECT_EQ(At(im, 640 + 303, 200), cv::Vec3b(0, 0, 0));
+  EXPECT_EQ(At(im, 640 + 100, 350), cv::Vec3b(0, 0, 0)) << "NaN depth is black";
+  const cv::Vec3b c = At(im, 200, 150);  // the marker's cross, green (60, 230, 40)
+  EXPECT_GT(c[1], 200) << c;
+  EXPECT_LT(c[0], 80) << c;
+  EXPECT_LT(c[2], 80) << c;
+  const cv::Vec3b w = At(im, 408, 300);  // the desired point's white ring, radius 8 px
+  EXPECT_GT(std::min({w[0], w[1], w[2]}), 200) << w;
+  // no note on a valid frame: the bottom band is the image
+  for (int x = 0; x < 640; x += 7) ASSERT_EQ(At(im, x, 470), cv::Vec3b(30, 20, 10)) << x;
+  // an invalid frame says so in red at the bottom
+  o.sensing_valid = false;
+  o.note = "marker not found";
+  ComposeVideoFrame(f, o, im);
+  int red = 0;
+  for (int y = 454; y < 480; ++y)
+    for (int x = 0; x < 640; ++x) {
+      const cv::Vec3b p = At(im, x, y);
+      red += p[2] > 200 && p[1] < 100 && p[0] < 100;
+    }
+  EXPECT_GT(red, 100) << "red text expected in the bottom band";
+  // the same input composes the same image (no clock, no state)
+  VideoImage again;
+  ComposeVideoFrame(f, o, again);
+  EXPECT_EQ(again.bgr, im.bgr);
+}
+
+TEST(ComposeVideoFrame, OddHeightPadsABlackRowAndBadBuffersThrow) {
+  RgbdFrame f;
+  f.width = 64;
+  f.height = 33;
+  f.rgb.assign(3 * 64 * 33, 200);
+  f.depth_m.assign(64 * 33, 0.5f);
+  VideoImage im;
+  ComposeVideoFrame(f, VideoOverlay{}, im);
+  EXPECT_EQ(im.width, 128);
+  EXPECT_EQ(im.height, 34);
+  for (int x = 0; x < 128; ++x) ASSERT_EQ(At(im, x, 33), cv::Vec3b(0, 0, 0));
+  f.depth_m.pop_back();
+  EXPECT_THROW(ComposeVideoFrame(f, VideoOverlay{}, im), std::invalid_argument);
 }
 
 class VideoWriterTest : public ::testing::Test {
