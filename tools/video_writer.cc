@@ -158,7 +158,11 @@ VideoWriter::VideoWriter(const std::string& path, int width, int height, double 
   video_width_ = 2 * width;
   video_height_ = height + (height & 1);
   const std::filesystem::path p(path);
-  temp_path_ = (p.parent_path() / ("." + p.stem().string() + ".partial" + p.extension().string())).string();
+  std::string temp_name = ".";  // (built piecewise: GCC 12 warns falsely on "." + string)
+  temp_name += p.stem().string();
+  temp_name += ".partial";
+  temp_name += p.extension().string();
+  temp_path_ = (p.parent_path() / temp_name).string();
   const cv::Size size(video_width_, video_height_);
   // H.264 first; Debian's OpenCV goes through FFmpeg, whose libx264 encodes it
   if (impl_->writer.open(temp_path_, cv::CAP_FFMPEG, cv::VideoWriter::fourcc('a', 'v', 'c', '1'), fps, size)) {
