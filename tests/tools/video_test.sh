@@ -2,6 +2,7 @@
 # `softservo run ... --video` (issue 4, item 7): a short camera run writes video.mp4 that
 # reads back (cv::VideoCapture through tests/tools/video_probe) with one frame per loop
 # frame, 1280 x 480 (colour | depth), the marker drawn green where the camera sees it;
+# the same run writes the same bytes and --video does not change the results;
 # a run stopped by SIGINT still leaves a complete, readable video; --video with oracle
 # sensing is refused (exit 2, nothing written).
 set -u
@@ -52,6 +53,17 @@ assert s["profile_ms"]["video"] > 0, s["profile_ms"]
 print("video_test: %s, %d bytes for %d frames, %.1f ms per frame to write" % (v["codec"], v["bytes"], frames,
       s["profile_ms"]["video"]))
 PY
+
+# the same run again: the same bytes (content from the simulation only, x264 deterministic),
+# and the same time series as without --video
+"$bin" run "$src/scenarios/paper/S-N-pa.json" --out "$tmp/cam2" "${small[@]}" --set /sensing=camera \
+  --set /loop/duration_s=1.5 --video || fail "second camera run failed"
+cmp -s "$tmp/cam/video.mp4" "$tmp/cam2/video.mp4" || fail "the same run wrote a different video.mp4"
+"$bin" run "$src/scenarios/paper/S-N-pa.json" --out "$tmp/novideo" "${small[@]}" --set /sensing=camera \
+  --set /loop/duration_s=1.5 || fail "camera run without --video failed"
+cmp -s "$tmp/cam/timeseries.csv" "$tmp/novideo/timeseries.csv" || fail "--video changed the time series"
+[[ ! -e "$tmp/novideo/video.mp4" ]] || fail "video.mp4 written without --video"
+echo "video_test: same run, same video bytes; time series unchanged by --video"
 
 # stopped by SIGINT mid-run: exit 130, and the video holds every frame the summary counts
 "$bin" run "$src/scenarios/paper/S-N-pa.json" --out "$tmp/int" "${small[@]}" --set /sensing=camera \
