@@ -14,7 +14,8 @@
 //     correct interpolation is the exact z of the ray/triangle intersection up to float
 //     rounding (~1e-7 relative: 0.05 um at 0.5 m). The depth buffer (32-bit float)
 //     only resolves visibility. NaN (depth_m) / 0 (depth_mm) where no surface.
-//   * |cos theta| of the same angle (ViewCosine()), 0 where no surface: the sensor
+//   * |cos theta| of the same angle (ViewCosine()), 0 where no surface, in steps of
+//     1/255 (it rides in the colour attachment's alpha; 0.25 deg at 75 deg): the sensor
 //     model uses it for the grazing-angle dropout.
 //
 // Projection. With w_clip = Z (camera z forward) and GL window coordinates
@@ -54,6 +55,9 @@ struct SceneMesh {
   std::vector<std::array<int32_t, 3>> triangles;  // vertex indices (outward CCW; both sides drawn)
   Eigen::Matrix3Xf colors;                        // per-vertex albedo RGB in [0,1] (3 x n), or empty -> `color`
   Eigen::Vector3f color{0.8f, 0.8f, 0.8f};        // albedo RGB in [0,1] when `colors` is empty
+  // [m] the mesh wins the depth test against surfaces up to this far in front of it
+  // (a decal on a deforming surface: a marker); its depth and colour are unchanged
+  float depth_bias_m = 0.0f;
 };
 
 struct Scene {
@@ -84,7 +88,7 @@ class OffscreenRenderer {
 
   // Renders `scene` seen from the camera at T_world_cam (p_world = T_world_cam p_cam)
   // into frame.rgb, frame.depth_m, frame.depth_mm (resized if needed; width/height
-  // set), depth_mm = round(1000 z) clamped to [1, 65535], 0 where none. frame.index
+  // set), depth_mm = floor(1000 z + 1/2) clamped to [1, 65535], 0 where none. frame.index
   // and frame.stamp_s are left untouched. Makes this renderer's context current on
   // the calling thread. Throws RenderError for an index out of range or colours of
   // the wrong size (naming the mesh and triangle).

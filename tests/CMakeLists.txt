@@ -26,8 +26,11 @@ set_tests_properties(outcome_test PROPERTIES LABELS "regression" TIMEOUT 900)
 softservo_test(offscreen_renderer_test SOURCES render/offscreen_renderer_test.cc LIBS softservo::render LABEL render)
 target_compile_definitions(offscreen_renderer_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 softservo_test(fast_random_test SOURCES sim/fast_random_test.cc LIBS softservo::sim)
-softservo_test(virtual_camera_test SOURCES sim/virtual_camera_test.cc LIBS softservo::sim LABEL render)
-softservo_test(perception_test SOURCES core/perception_test.cc LIBS softservo::perception)
+softservo_test(virtual_camera_test SOURCES sim/virtual_camera_test.cc support/count_allocations.cc LIBS softservo::sim LABEL render)
+softservo_test(virtual_camera_ball_test SOURCES sim/virtual_camera_ball_test.cc LIBS softservo::sim softservo::io LABEL gmsh)
+# perception_test sets OpenCV's thread count to show the results do not depend on it
+find_package(OpenCV 4 REQUIRED COMPONENTS core)
+softservo_test(perception_test SOURCES core/perception_test.cc LIBS softservo::perception opencv_core)
 
 # core/correction; PCL only here, to compare the ICP with pcl::IterativeClosestPoint.
 # PCL's CMake config pulls in VTK (through pcl_2d), whose MPI target needs the C
@@ -48,6 +51,19 @@ softservo_test(correction_test SOURCES core/correction_test.cc
 target_include_directories(correction_test SYSTEM PRIVATE ${PCL_REGISTRATION_INCLUDE_DIR})
 add_test(NAME sensing_fault_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/sensing_fault_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(sensing_fault_test PROPERTIES LABELS "camera" TIMEOUT 600)
+softservo_test(sweep_spec_test SOURCES tools/sweep_spec_test.cc LIBS softservo::sweep)
+target_compile_definitions(sweep_spec_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_test(NAME sweep_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/sweep_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(sweep_test PROPERTIES LABELS "unit" TIMEOUT 600)
+add_test(NAME slurm_cluster_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/slurm_cluster.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(slurm_cluster_test PROPERTIES LABELS "cluster" TIMEOUT 600)
+
+# softservo report: Table I numbers from fake run folders; the command on a fixture (with plots)
+softservo_test(report_test SOURCES tools/report_test.cc LIBS softservo::report)
+add_test(NAME report_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/report_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(report_cli_test PROPERTIES LABELS "unit" TIMEOUT 120)
+add_test(NAME camera_outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/camera_outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(camera_outcome_test PROPERTIES LABELS "camera;regression" TIMEOUT 1500)
 
 # tools/video_writer (video.mp4 of camera runs); OpenCV's videoio reads the videos back
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc videoio)

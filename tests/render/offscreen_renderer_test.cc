@@ -77,7 +77,7 @@ TEST(OffscreenRenderer, DepthOfATiltedPlaneMatchesTheAnalyticDepth) {
       const double z_true = n_c.dot(a) / n_c.dot(PixelRay(k, u, v));
       max_error = std::max(max_error, std::abs(z - z_true));
       const uint16_t mm = frame.depth_mm[v * k.width + u];
-      ASSERT_EQ(mm, static_cast<uint16_t>(std::nearbyint(1000.0 * z))) << u << "," << v;
+      ASSERT_EQ(mm, static_cast<uint16_t>(std::floor(1000.0 * z + 0.5))) << u << "," << v;
     }
   EXPECT_EQ(missing, 0);
   RecordProperty("plane_max_depth_error_m", std::to_string(max_error));
@@ -202,7 +202,7 @@ TEST(OffscreenRenderer, LambertShadingAndBackground) {
   renderer.Render(scene, T_world_cam, frame);
   for (const auto& [u, v] : std::vector<std::pair<int, int>>{{320, 240}, {250, 200}, {400, 300}, {200, 360}}) {
     const double cos_view = 1.0 / PixelRay(k, u, v).norm();  // plane normal = optical axis
-    EXPECT_NEAR(renderer.ViewCosine()[v * k.width + u], cos_view, 1e-5);
+    EXPECT_NEAR(renderer.ViewCosine()[v * k.width + u], cos_view, 0.5 / 255 + 1e-6);  // 8-bit
     for (int ch = 0; ch < 3; ++ch)
       EXPECT_NEAR(frame.Rgb(u, v)[ch], 255.0 * albedo[ch] * (0.2 + 0.8 * cos_view), 1.0) << u << "," << v;
   }
