@@ -116,7 +116,8 @@ int RunScenario(const RunOptions& opt) {
       desired_px = ProjectToPixel(in, camera->sensing().X_bc_est(), exp.setup.desired);
       log("video.mp4: " + video->codec() + ", " + std::to_string(video->video_width()) + " x " +
           std::to_string(video->video_height()));
-      if (!video->h264()) std::cerr << "softservo run: no H.264 (avc1) encoder available; video.mp4 is " << video->codec() << "\n";
+      if (!video->h264())
+        std::cerr << "softservo run: no H.264 (avc1) encoder available; video.mp4 is " << video->codec() << "\n";
     } else if (opt.overwrite) {
       fs::remove(out / "video.mp4", ec);  // not from an earlier run
     }
