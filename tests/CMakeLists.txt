@@ -64,3 +64,13 @@ add_test(NAME report_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rep
 set_tests_properties(report_cli_test PROPERTIES LABELS "unit" TIMEOUT 120)
 add_test(NAME camera_outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/camera_outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(camera_outcome_test PROPERTIES LABELS "camera;regression" TIMEOUT 1500)
+
+# tools/video_writer (video.mp4 of camera runs); OpenCV's videoio reads the videos back
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc videoio)
+softservo_test(video_writer_test SOURCES tools/video_writer_test.cc LIBS softservo::video opencv_core opencv_imgproc opencv_videoio LABEL camera)
+target_include_directories(video_writer_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+add_executable(video_probe tools/video_probe.cc)
+target_include_directories(video_probe SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(video_probe PRIVATE opencv_core opencv_videoio)
+add_test(NAME video_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/video_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR} $<TARGET_FILE:video_probe>)
+set_tests_properties(video_test PROPERTIES LABELS "camera" TIMEOUT 600)

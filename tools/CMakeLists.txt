@@ -7,6 +7,14 @@ add_library(softservo::experiment ALIAS softservo_experiment)
 target_include_directories(softservo_experiment PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(softservo_experiment PUBLIC softservo::sim softservo::io)
 
+# video.mp4 of camera runs (OpenCV only inside video_writer.cc)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc videoio)
+add_library(softservo_video video_writer.cc)
+add_library(softservo::video ALIAS softservo_video)
+target_include_directories(softservo_video PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(softservo_video SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(softservo_video PUBLIC Eigen3::Eigen PRIVATE opencv_core opencv_imgproc opencv_videoio)
+
 # sweep files: expansion + validation of every run (used by the command and its tests)
 add_library(softservo_sweep sweep_spec.cc)
 add_library(softservo::sweep ALIAS softservo_sweep)
@@ -21,4 +29,4 @@ target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11
 
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc)
 target_compile_definitions(softservo PRIVATE SOFTSERVO_VERSION="${SOFTSERVO_VERSION_STRING}")
-target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report CLI11::CLI11)
+target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::video CLI11::CLI11)
