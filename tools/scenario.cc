@@ -326,8 +326,10 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
                                                 : K::kRepeatFrame;
       faults.push_back({kind, f.from_s, f.to_s});
     }
-    // the stick comes down to the tip from the robot, which stands on the +x side
-    const Eigen::Vector3d stick_direction = Eigen::Vector3d(0.3, 0.0, 1.0).normalized();
+    // the stick comes down to the tip from the robot, which stands beyond the object on
+    // the +x side, away from the camera (y < 0): leaning toward the camera, the stick
+    // crossed the object in the image and hid the marker on L-F
+    const Eigen::Vector3d stick_direction = Eigen::Vector3d(0.2, 0.4, 1.0).normalized();
     e.world->SetCamera(std::make_unique<sim::SimCamera>(std::move(virtual_camera), std::move(sensing), truth_feature,
                                                         world_to_control, stick_direction, std::move(faults)));
     e.setup.correspond = MakeCameraCorrection(e.coarse_mesh, X_bc_est, cam.intrinsics, CorrectionParams{});
