@@ -23,6 +23,18 @@ print("outcome_test: %s PA converged, final |e| = %.2f mm, max |F| = %.2f N, tim
 PY
 done
 
+# the PID baseline with the gains chosen on S-N (results/pid-gains: gp 3, gi 0.3)
+# converges on S-N (the same gains on S-F and L-F: README, Table I)
+"$bin" run "$src/scenarios/paper/S-N-pid.json" --out "$tmp/S-N-pid" "${small[@]}" || { echo "FAIL: S-N-pid run failed"; exit 1; }
+/usr/bin/python3 - "$tmp/S-N-pid/summary.json" <<'PY' || exit 1
+import json, sys
+s = json.load(open(sys.argv[1]))
+assert s["status"] == "converged", "S-N PID: " + s["status"] + ": " + s["reason"]
+assert s["final_error_mm"] <= 1.0, s["final_error_mm"]
+print("outcome_test: S-N PID converged, final |e| = %.2f mm, max |F| = %.2f N, time to 1 mm %.1f s"
+      % (s["final_error_mm"], s["max_force_n"], s["time_to_1mm_s"]))
+PY
+
 # the static law (6), applied once per equilibrium: in the table frame two moves in 30 s
 # bring S-N from 18.7 mm to ~4 mm (the first overshoots: the coarse gamma^inf is not the
 # truth's). In the camera-down frame its first move overshoots to ~80 mm: law (6) is a
