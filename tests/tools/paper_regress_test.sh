@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Reduced rerun of the paper sweeps (issue 5, results/paper): results/paper/regress.json
+# through `softservo sweep` and `softservo report`; the Table I cells it covers must
+# still converge (rate 1, final error <= 1 mm), as in results/paper/report.md.
+set -u
+bin="$1"; src="$2"
+tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
+"$bin" sweep "$src/results/paper/regress.json" --out "$tmp/sweep" --jobs 2 --cache "$tmp/cache" > "$tmp/sweep.log" 2>&1 \
+  || { cat "$tmp/sweep.log"; echo "FAIL: sweep"; exit 1; }
+"$bin" report "$tmp/sweep" --no-plots -q || { echo "FAIL: report"; exit 1; }
+/usr/bin/python3 - "$tmp/sweep/report.json" <<'PY' || exit 1
+import json, sys
+r = json.load(open(sys.argv[1]))
+cells = {(c["case"], c["controller"]): c for c in r["table1"] if c["n"] > 0}
+assert set(cells) == {("S-N", "pa"), ("S-N", "pid"), ("L-F", "pa")}, sorted(cells)
+for key, c in sorted(cells.items()):
+    print("paper_regress_test: %s %s: rate %.2f, final %.2f mm, max |F| %.1f N" % (key[0], key[1], c["convergence_rate"],
+          c["final_error_mm"]["mean"], c["max_force_n"]["mean"]))
+    assert c["convergence_rate"] == 1.0, (key, c["status_counts"])
+    assert c["final_error_mm"]["mean"] <= 1.0, (key, c["final_error_mm"])
+PY
+echo "paper_regress_test: OK"
