@@ -1,6 +1,7 @@
 #include "tools/io/gmsh_io.h"
 
 #include <gmsh.h>
+#include <Eigen/Geometry>
 #include <unistd.h>
 
 #include <algorithm>
@@ -10,6 +11,7 @@
 #include <cstdio>
 #include <exception>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <mutex>
 #include <numbers>
@@ -305,6 +307,128 @@ fs::path TempPathFor(const fs::path& target) {
   return target.parent_path() / name;
 }
 
+// The mesh-size search shared by every generator: `mesh_at(h, warnings)` meshes at
+// uniform size h (one Gmsh attempt in the caller's session). Starts from the node
+// count model's size, then secant steps on log h vs log(nodes / target) (slope from the
+// two latest attempts, the model's slope when that is noise-dominated), kept inside the
+// bracket of sizes known to give too many / too few nodes; stops inside
+// +-kAimTolerance, accepts up to kAcceptTolerance after kMaxMeshingAttempts or once the
+// bracket is narrower than 1% (the count jumps there: no size is closer). A failed
+// attempt is retried once at h * 1.003 (Delaunay failures are local accidents).
+// `thinnest` [m] is only quoted in the "too coarse" error (h_max is half of it).
+// Returns the best mesh, renumbered with ReorderNodesForLocality.
+TetMesh SearchMeshSize(const std::string& what, int target_nodes, const NodeCountModel& model, double h_max,
+                       double thinnest,
+                       const std::function<TetMesh(double, std::vector<std::string>*)>& mesh_at_size,
+                       std::string* log) {
+  const double target = target_nodes;
+  const double h_min = h_max * 1e-3;
+  struct Attempt {
+    double log_h;
+    double error;  // log(nodes / target)
+    int nodes;
+  };
+  std::vector<Attempt> attempts;
+  std::optional<TetMesh> best;
+  double best_error = 0.0;
+  double best_h = 0.0;
+  auto relative = [](double e) { return std::exp(e) - 1.0; };
+
+  auto mesh_at = [&](double h) {
+    const auto t0 = std::chrono::steady_clock::now();
+    TetMesh mesh;
+    std::vector<std::string> warnings;
+    try {
+      mesh = CallGmsh("meshing " + what, [&] { return mesh_at_size(h, &warnings); });
+    } catch (const std::exception& e) {
+      // Retry once at a slightly different size: Delaunay failures are local accidents.
+      AppendLog(log, std::string("  meshing failed: ") + e.what());
+      if (gmsh_needs_restart) throw;  // Gmsh is unusable until the next session
+      h *= 1.003;
+      mesh = CallGmsh("meshing " + what, [&] { return mesh_at_size(h, &warnings); });
+    }
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    for (const auto& line : warnings) AppendLog(log, "  gmsh: " + line);
+    const double error = std::log(mesh.num_nodes() / target);
+    AppendLog(log, "mesh size " + Fmt("%.6g", h * 1e3) + " mm -> " + std::to_string(mesh.num_nodes()) +
+                       " nodes (" + Fmt("%+.2f", 100.0 * relative(error)) + "% of target " +
+                       std::to_string(target_nodes) + "), " + std::to_string(mesh.num_tets()) +
+                       " tets, " + Fmt("%.2f", seconds) + " s");
+    attempts.push_back({std::log(h), error, mesh.num_nodes()});
+    if (!best || std::abs(error) < std::abs(best_error)) {
+      best = std::move(mesh);
+      best_error = error;
+      best_h = h;
+    }
+    return error;
+  };
+
+  double h = std::clamp(model.SizeFor(target), h_min, h_max);
+  for (int i = 0; i < kMaxMeshingAttempts; ++i) {
+    const double error = mesh_at(h);
+    if (std::abs(error) <= std::log1p(kAimTolerance)) break;
+    const double log_h = attempts.back().log_h;
+    if (error > 0 && h >= h_max * (1 - 1e-12)) {
+      const int coarsest_nodes = attempts.back().nodes;
+      throw std::runtime_error(
+          "cannot mesh " + what + ": the coarsest allowed mesh (size " + Fmt("%.4g", h_max * 1e3) +
+          " mm = half the " + Fmt("%.4g", thinnest * 1e3) +
+          " mm thickness, for at least 3 nodes through it) already has " + std::to_string(coarsest_nodes) +
+          " nodes; ask for at least " +
+          std::to_string(static_cast<int>(std::ceil(coarsest_nodes / (1 + kAcceptTolerance)))) +
+          " nodes or a thicker shape");
+    }
+    if (error < 0 && h <= h_min * (1 + 1e-12))
+      throw std::runtime_error("cannot mesh " + what + ": too many nodes for the size");
+    // Bracket from all attempts: largest log_h with too many nodes, smallest with too few.
+    double lo = -INFINITY, hi = INFINITY;  // lo: error > 0 (too fine), hi: error < 0
+    for (const auto& a : attempts) {
+      if (a.error > 0) lo = std::max(lo, a.log_h);
+      if (a.error < 0) hi = std::min(hi, a.log_h);
+    }
+    // A bracket narrower than 1% of h whose ends are both outside the aim straddles a
+    // jump of the node count (a smooth count changes by ~2.7% there: one end would be
+    // inside): a row of nodes appears along a feature about as thin as h. No size in
+    // between does better.
+    if (std::isfinite(lo) && std::isfinite(hi) && hi - lo < 1e-2 &&
+        std::abs(best_error) <= std::log1p(kAcceptTolerance)) {
+      AppendLog(log, "node count jumps across mesh size " + Fmt("%.6g", std::exp(lo) * 1e3) + ".." +
+                         Fmt("%.6g", std::exp(hi) * 1e3) + " mm: stopping");
+      break;
+    }
+    // Secant through the two most recent attempts, else the model's slope.
+    double slope = model.Slope(std::exp(log_h));
+    if (attempts.size() >= 2) {
+      const Attempt& p = attempts[attempts.size() - 2];
+      const Attempt& q = attempts.back();
+      if (q.log_h != p.log_h) {
+        const double s = (q.error - p.error) / (q.log_h - p.log_h);
+        if (s < -0.5 && s > -10.0) slope = s;  // reject noise-dominated slopes
+      }
+    }
+    double next = log_h - error / slope;
+    if (std::isfinite(lo) && std::isfinite(hi)) {
+      // Inside the bracket, and not hugging one end (guards against noisy secants).
+      const double margin = 0.1 * (hi - lo);
+      if (!(next > lo + margin && next < hi - margin)) next = 0.5 * (lo + hi);
+    }
+    double next_h = std::clamp(std::exp(next), h_min, h_max);
+    for (const auto& a : attempts) {
+      if (std::abs(std::log(next_h) - a.log_h) < 1e-9) next_h *= 1.0005;  // never repeat a size
+    }
+    h = next_h;
+  }
+  if (std::abs(best_error) > std::log1p(kAcceptTolerance)) {
+    throw std::runtime_error("cannot mesh " + what + ": best of " + std::to_string(attempts.size()) +
+                             " attempts has " + std::to_string(best->num_nodes()) + " nodes (" +
+                             Fmt("%+.2f", 100.0 * relative(best_error)) + "%), expected within " +
+                             Fmt("%.1f", 100.0 * kAcceptTolerance) + "%");
+  }
+  AppendLog(log, "chose mesh size " + Fmt("%.6g", best_h * 1e3) + " mm: " + std::to_string(best->num_nodes()) +
+                     " nodes, " + std::to_string(best->num_tets()) + " tets");
+  return ReorderNodesForLocality(*best);
+}
+
 }  // namespace
 
 Eigen::Vector3d DefaultShapeSize(const std::string& shape) {
@@ -368,108 +492,166 @@ TetMesh LoadGmshMesh(const std::string& path) {
 
 TetMesh GenerateMesh(const ShapeSpec& spec_in, std::string* log) {
   const ShapeSpec spec = ResolveShapeSpec(spec_in);
-  const double target = spec.target_nodes;
-  const double volume = ShapeVolume(spec);
   const double h_max = ThinnestExtent(spec) / 2.0;  // >= 3 nodes through the thickness
-  const double h_min = h_max * 1e-3;
   const std::string what = SpecText(spec) + " with " + std::to_string(spec.target_nodes) + " nodes";
-
   GmshSession session;
-  struct Attempt {
-    double log_h;
-    double error;  // log(nodes / target)
-    int nodes;
-  };
-  std::vector<Attempt> attempts;
-  std::optional<TetMesh> best;
-  double best_error = 0.0;
-  double best_h = 0.0;
-  auto relative = [](double e) { return std::exp(e) - 1.0; };
+  const NodeCountModel model{0.685 * ShapeVolume(spec), 0.867 * ShapeSurfaceArea(spec)};
+  return SearchMeshSize(
+      what, spec.target_nodes, model, h_max, ThinnestExtent(spec),
+      [&](double h, std::vector<std::string>* warnings) { return MeshAtSize(spec, h, session, warnings); }, log);
+}
 
-  auto mesh_at = [&](double h) {
-    const auto t0 = std::chrono::steady_clock::now();
-    TetMesh mesh;
-    std::vector<std::string> warnings;
-    try {
-      mesh = CallGmsh("meshing " + what, [&] { return MeshAtSize(spec, h, session, &warnings); });
-    } catch (const std::exception& e) {
-      // Retry once at a slightly different size: Delaunay failures are local accidents.
-      AppendLog(log, std::string("  meshing failed: ") + e.what());
-      if (gmsh_needs_restart) throw;  // Gmsh is unusable until the next session
-      h *= 1.003;
-      mesh = CallGmsh("meshing " + what, [&] { return MeshAtSize(spec, h, session, &warnings); });
-    }
-    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    for (const auto& line : warnings) AppendLog(log, "  gmsh: " + line);
-    const double error = std::log(mesh.num_nodes() / target);
-    AppendLog(log, "mesh size " + Fmt("%.6g", h * 1e3) + " mm -> " + std::to_string(mesh.num_nodes()) +
-                       " nodes (" + Fmt("%+.2f", 100.0 * relative(error)) + "% of target " +
-                       std::to_string(spec.target_nodes) + "), " + std::to_string(mesh.num_tets()) +
-                       " tets, " + Fmt("%.2f", seconds) + " s");
-    attempts.push_back({std::log(h), error, mesh.num_nodes()});
-    if (!best || std::abs(error) < std::abs(best_error)) {
-      best = std::move(mesh);
-      best_error = error;
-      best_h = h;
-    }
-    return error;
-  };
+double ClosedSurfaceVolume(const ClosedSurface& surface) {
+  double six_v = 0.0;
+  for (const auto& t : surface.triangles) {
+    const Eigen::Vector3d a = surface.vertices.col(t[0]), b = surface.vertices.col(t[1]),
+                          c = surface.vertices.col(t[2]);
+    six_v += a.dot(b.cross(c));
+  }
+  return six_v / 6.0;
+}
 
-  const NodeCountModel model{0.685 * volume, 0.867 * ShapeSurfaceArea(spec)};
-  double h = std::clamp(model.SizeFor(target), h_min, h_max);
-  for (int i = 0; i < kMaxMeshingAttempts; ++i) {
-    const double error = mesh_at(h);
-    if (std::abs(error) <= std::log1p(kAimTolerance)) break;
-    const double log_h = attempts.back().log_h;
-    if (error > 0 && h >= h_max * (1 - 1e-12)) {
-      const int coarsest_nodes = attempts.back().nodes;
-      throw std::runtime_error(
-          "cannot mesh " + what + ": the coarsest allowed mesh (size " + Fmt("%.4g", h_max * 1e3) +
-          " mm = half the " + Fmt("%.4g", ThinnestExtent(spec) * 1e3) +
-          " mm thickness, for at least 3 nodes through it) already has " + std::to_string(coarsest_nodes) +
-          " nodes; ask for at least " +
-          std::to_string(static_cast<int>(std::ceil(coarsest_nodes / (1 + kAcceptTolerance)))) +
-          " nodes or a thicker shape");
-    }
-    if (error < 0 && h <= h_min * (1 + 1e-12))
-      throw std::runtime_error("cannot mesh " + what + ": too many nodes for the size");
-    // Bracket from all attempts: largest log_h with too many nodes, smallest with too few.
-    double lo = -INFINITY, hi = INFINITY;  // lo: error > 0 (too fine), hi: error < 0
-    for (const auto& a : attempts) {
-      if (a.error > 0) lo = std::max(lo, a.log_h);
-      if (a.error < 0) hi = std::min(hi, a.log_h);
-    }
-    // Secant through the two most recent attempts, else the model's slope.
-    double slope = model.Slope(std::exp(log_h));
-    if (attempts.size() >= 2) {
-      const Attempt& p = attempts[attempts.size() - 2];
-      const Attempt& q = attempts.back();
-      if (q.log_h != p.log_h) {
-        const double s = (q.error - p.error) / (q.log_h - p.log_h);
-        if (s < -0.5 && s > -10.0) slope = s;  // reject noise-dominated slopes
-      }
-    }
-    double next = log_h - error / slope;
-    if (std::isfinite(lo) && std::isfinite(hi)) {
-      // Inside the bracket, and not hugging one end (guards against noisy secants).
-      const double margin = 0.1 * (hi - lo);
-      if (!(next > lo + margin && next < hi - margin)) next = 0.5 * (lo + hi);
-    }
-    double next_h = std::clamp(std::exp(next), h_min, h_max);
-    for (const auto& a : attempts) {
-      if (std::abs(std::log(next_h) - a.log_h) < 1e-9) next_h *= 1.0005;  // never repeat a size
-    }
-    h = next_h;
+double ClosedSurfaceArea(const ClosedSurface& surface) {
+  double twice_area = 0.0;
+  for (const auto& t : surface.triangles) {
+    const Eigen::Vector3d a = surface.vertices.col(t[0]), b = surface.vertices.col(t[1]),
+                          c = surface.vertices.col(t[2]);
+    twice_area += (b - a).cross(c - a).norm();
   }
-  if (std::abs(best_error) > std::log1p(kAcceptTolerance)) {
-    throw std::runtime_error("cannot mesh " + what + ": best of " + std::to_string(attempts.size()) +
-                             " attempts has " + std::to_string(best->num_nodes()) + " nodes (" +
-                             Fmt("%+.2f", 100.0 * relative(best_error)) + "%), expected within " +
-                             Fmt("%.1f", 100.0 * kAcceptTolerance) + "%");
+  return 0.5 * twice_area;
+}
+
+void ValidateClosedSurface(const ClosedSurface& surface) {
+  const int64_t n = surface.vertices.cols();
+  if (surface.triangles.size() < 4)
+    throw std::invalid_argument("closed surface: expected at least 4 triangles, got " +
+                                std::to_string(surface.triangles.size()));
+  if (!surface.vertices.allFinite()) throw std::invalid_argument("closed surface: a vertex is not finite");
+  // directed edges (a, b), sorted: a closed consistently oriented 2-manifold has each
+  // directed edge once and its reverse once
+  std::vector<std::pair<int32_t, int32_t>> directed;
+  directed.reserve(3 * surface.triangles.size());
+  for (size_t k = 0; k < surface.triangles.size(); ++k) {
+    const auto& t = surface.triangles[k];
+    for (int i = 0; i < 3; ++i) {
+      if (t[i] < 0 || t[i] >= n)
+        throw std::invalid_argument("closed surface: triangle " + std::to_string(k) + " has vertex index " +
+                                    std::to_string(t[i]) + ", expected 0.." + std::to_string(n - 1));
+    }
+    if (t[0] == t[1] || t[1] == t[2] || t[0] == t[2])
+      throw std::invalid_argument("closed surface: triangle " + std::to_string(k) + " repeats a vertex");
+    for (int i = 0; i < 3; ++i) directed.emplace_back(t[i], t[(i + 1) % 3]);
   }
-  AppendLog(log, "chose mesh size " + Fmt("%.6g", best_h * 1e3) + " mm: " + std::to_string(best->num_nodes()) +
-                     " nodes, " + std::to_string(best->num_tets()) + " tets");
-  return ReorderNodesForLocality(*best);
+  std::sort(directed.begin(), directed.end());
+  for (size_t i = 0; i < directed.size(); ++i) {
+    const auto& [a, b] = directed[i];
+    auto edge_text = [&] { return "edge (" + std::to_string(a) + ", " + std::to_string(b) + ")"; };
+    if (i + 1 < directed.size() && directed[i + 1] == directed[i])
+      throw std::invalid_argument("closed surface: " + edge_text() +
+                                  " is traversed twice in the same direction (non-manifold or inconsistently "
+                                  "oriented)");
+    if (!std::binary_search(directed.begin(), directed.end(), std::make_pair(b, a)))
+      throw std::invalid_argument("closed surface: " + edge_text() +
+                                  " has no opposite triangle (the surface is open there)");
+  }
+  const double volume = ClosedSurfaceVolume(surface);
+  if (!(volume > 0.0))
+    throw std::invalid_argument("closed surface: enclosed volume is " + Fmt("%.6g", volume * 1e6) +
+                                " cm^3, expected > 0 (normals must point outward)");
+}
+
+namespace {
+
+// Loads the closed surface into the current (empty) model as one discrete surface,
+// splits it into reparametrisable patches at creases sharper than the feature angle
+// (classifySurfaces, then createGeometry: Gmsh tutorial t13) and closes the volume.
+// Returns a description ("N patches, M curves").
+std::string BuildSurfaceGeometry(const ClosedSurface& surface, double feature_angle_deg, GmshSession& session,
+                                 const std::string& context, std::vector<std::string>* warnings) {
+  gmsh::clear();
+  gmsh::model::add("surface");
+  const int entity = gmsh::model::addDiscreteEntity(2);
+  std::vector<std::size_t> node_tags(static_cast<size_t>(surface.vertices.cols()));
+  std::vector<double> coords(3 * node_tags.size());
+  for (size_t i = 0; i < node_tags.size(); ++i) {
+    node_tags[i] = i + 1;
+    for (int d = 0; d < 3; ++d) coords[3 * i + d] = surface.vertices(d, static_cast<Eigen::Index>(i));
+  }
+  gmsh::model::mesh::addNodes(2, entity, node_tags, coords);
+  std::vector<std::size_t> element_tags(surface.triangles.size()), connectivity(3 * surface.triangles.size());
+  for (size_t k = 0; k < surface.triangles.size(); ++k) {
+    element_tags[k] = k + 1;
+    for (int i = 0; i < 3; ++i) connectivity[3 * k + i] = static_cast<std::size_t>(surface.triangles[k][i]) + 1;
+  }
+  constexpr int kGmshTriangle3 = 2;
+  gmsh::model::mesh::addElementsByType(entity, kGmshTriangle3, element_tags, connectivity);
+  session.Check(context + ": loading the surface", warnings);
+  gmsh::model::mesh::classifySurfaces(feature_angle_deg * std::numbers::pi / 180.0, /*boundary=*/true,
+                                      /*forReparametrization=*/true, /*curveAngle=*/std::numbers::pi);
+  gmsh::model::mesh::createGeometry();
+  session.Check(context + ": classifying and parametrising the surface", warnings);
+  gmsh::vectorpair surfaces, curves;
+  gmsh::model::getEntities(surfaces, 2);
+  gmsh::model::getEntities(curves, 1);
+  std::vector<int> surface_tags;
+  for (const auto& [dim, tag] : surfaces) surface_tags.push_back(tag);
+  const int loop = gmsh::model::geo::addSurfaceLoop(surface_tags);
+  gmsh::model::geo::addVolume({loop});
+  gmsh::model::geo::synchronize();
+  session.Check(context + ": building the volume", warnings);
+  return std::to_string(surfaces.size()) + " patches, " + std::to_string(curves.size()) + " curves";
+}
+
+// One meshing attempt at uniform size h: the geometry built again from the surface
+// (Gmsh 4.8 cannot remesh discrete patches after mesh::clear: "unable to recover the
+// edge"), the patches remeshed and the volume filled.
+TetMesh MeshSurfaceAtSize(const ClosedSurface& surface, double feature_angle_deg, double h, GmshSession& session,
+                          const std::string& what, std::vector<std::string>* warnings, std::string* patches) {
+  const std::string context = what + " at mesh size " + Fmt("%.4g", h * 1e3) + " mm";
+  *patches = BuildSurfaceGeometry(surface, feature_angle_deg, session, context, warnings);
+  gmsh::option::setNumber("Mesh.MeshSizeMin", h);
+  gmsh::option::setNumber("Mesh.MeshSizeMax", h);
+  gmsh::option::setNumber("Mesh.MeshSizeFromCurvature", 0);
+  gmsh::option::setNumber("Mesh.MeshSizeFromPoints", 0);
+  gmsh::option::setNumber("Mesh.MeshSizeExtendFromBoundary", 1);
+  gmsh::option::setNumber("Mesh.Algorithm", 6);    // Frontal-Delaunay 2D
+  gmsh::option::setNumber("Mesh.Algorithm3D", 1);  // Delaunay: deterministic (HXT is not)
+  gmsh::option::setNumber("Mesh.Optimize", 1);
+  gmsh::option::setNumber("Mesh.OptimizeNetgen", 0);
+  gmsh::option::setNumber("Mesh.ElementOrder", 1);
+  gmsh::model::mesh::generate(3);
+  session.Check(context, warnings);
+  return ExtractTetMesh(context);
+}
+
+}  // namespace
+
+TetMesh GenerateMeshFromSurface(const ClosedSurface& surface, int target_nodes, std::string* log,
+                                double feature_angle_deg) {
+  ValidateClosedSurface(surface);
+  if (target_nodes < kMinTargetNodes || target_nodes > kMaxTargetNodes)
+    throw std::invalid_argument("target_nodes is " + std::to_string(target_nodes) + ", expected " +
+                                std::to_string(kMinTargetNodes) + ".." + std::to_string(kMaxTargetNodes));
+  if (!(feature_angle_deg > 0.0 && feature_angle_deg < 180.0))
+    throw std::invalid_argument("feature_angle_deg is " + Fmt("%g", feature_angle_deg) + ", expected in (0, 180)");
+  const Eigen::Vector3d extent = surface.vertices.rowwise().maxCoeff() - surface.vertices.rowwise().minCoeff();
+  const double thinnest = extent.minCoeff();
+  const double volume = ClosedSurfaceVolume(surface);
+  const std::string what = "closed surface (" + CountText(extent[0] * 1e3) + "x" + CountText(extent[1] * 1e3) + "x" +
+                           CountText(extent[2] * 1e3) + " mm, " + Fmt("%.6g", volume * 1e6) + " cm^3) with " +
+                           std::to_string(target_nodes) + " nodes";
+  GmshSession session;
+  const NodeCountModel model{0.685 * volume, 0.867 * ClosedSurfaceArea(surface)};
+  std::string patches;
+  TetMesh mesh = SearchMeshSize(
+      what, target_nodes, model, thinnest / 2.0, thinnest,
+      [&](double h, std::vector<std::string>* attempt_warnings) {
+        return MeshSurfaceAtSize(surface, feature_angle_deg, h, session, "meshing " + what, attempt_warnings,
+                                 &patches);
+      },
+      log);
+  AppendLog(log, "surface of " + std::to_string(surface.triangles.size()) + " triangles in " + patches);
+  return mesh;
 }
 
 void SaveGmshMesh(const TetMesh& mesh, const std::string& path, double version, bool binary) {

@@ -7,7 +7,10 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <array>
+#include <cstdint>
 #include <string>
+#include <vector>
 
 #include "core/mesh/tet_mesh.h"
 
@@ -52,6 +55,37 @@ TetMesh LoadGmshMesh(const std::string& path);
 // same mesh bit for bit. The result is renumbered with ReorderNodesForLocality.
 // If `log` is given, one line per meshing attempt plus Gmsh warnings are appended.
 TetMesh GenerateMesh(const ShapeSpec& spec, std::string* log = nullptr);
+
+// A closed triangulated surface [m]: every edge shared by exactly two triangles that
+// traverse it in opposite directions (2-manifold, consistently oriented), right-hand
+// normals pointing out of the enclosed volume. E.g. a scan closed by the table plane
+// (tools/io/scan_mesh.h).
+struct ClosedSurface {
+  Eigen::Matrix3Xd vertices;                      // [m] (3 x num_vertices)
+  std::vector<std::array<int32_t, 3>> triangles;  // vertex indices (num_triangles), outward
+};
+
+// Enclosed volume [m^3] (divergence theorem: sum of det(a, b, c) / 6 over triangles)
+// and area [m^2] of a closed surface.
+double ClosedSurfaceVolume(const ClosedSurface& surface);
+double ClosedSurfaceArea(const ClosedSurface& surface);
+
+// Throws std::invalid_argument naming the first problem: an index out of range, a
+// repeated index in a triangle, a non-finite vertex, an edge used by other than two
+// triangles or twice in the same direction (open, non-manifold or inconsistently
+// oriented), a non-positive enclosed volume (inward normals).
+void ValidateClosedSurface(const ClosedSurface& surface);
+
+// Tetrahedralises the volume inside a closed surface at a target node count: the
+// surface is handed to Gmsh as one discrete surface, split into patches at creases
+// sharper than feature_angle_deg (classifySurfaces with reparametrisable patches, then
+// createGeometry), remeshed at uniform size h (Frontal-Delaunay 2D) and filled (3D
+// Delaunay, as GenerateMesh), the size found by GenerateMesh's search (within 1.5% of
+// target_nodes, 3% accepted; h at most half the thinnest bounding-box extent).
+// Validated (ValidateClosedSurface first, BuildTetMesh on the result), renumbered with
+// ReorderNodesForLocality, deterministic. `log` as in GenerateMesh.
+TetMesh GenerateMeshFromSurface(const ClosedSurface& surface, int target_nodes, std::string* log = nullptr,
+                                double feature_angle_deg = 40.0);
 
 // Writes nodes (tags 1..N) and tets (tags 1..T) as one discrete volume. version must be
 // 4.1 or 2.2. binary = false writes ASCII (Gmsh prints 16 significant digits, which may
