@@ -48,3 +48,8 @@ softservo_test(correction_test SOURCES core/correction_test.cc
 target_include_directories(correction_test SYSTEM PRIVATE ${PCL_REGISTRATION_INCLUDE_DIR})
 add_test(NAME sensing_fault_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/sensing_fault_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(sensing_fault_test PROPERTIES LABELS "camera" TIMEOUT 600)
+# the coarse model from the camera (issue 4 item 5): height field + Gmsh on synthetic
+# clouds, and the whole scan of a settled truth through the virtual camera
+softservo_test(scan_mesh_test SOURCES tools/scan_mesh_test.cc LIBS softservo::io LABEL gmsh)
+softservo_test(scan_test SOURCES tools/scan_test.cc LIBS softservo::experiment LABEL camera)
+target_compile_definitions(scan_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

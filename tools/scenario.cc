@@ -9,6 +9,7 @@
 #include "sim/virtual_camera.h"
 #include "tools/io/gmsh_io.h"
 #include "tools/io/json_reader.h"
+#include "tools/scan.h"
 
 namespace softservo {
 namespace {
@@ -41,6 +42,10 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   s.coarse_node_mass = 1e-3 * r.Number("/coarse/node_mass_g", 0, 0, 1e6, "g (0 = D^2/(4 k_max))");
   s.coarse_rate = r.Number("/coarse/rate_hz", 600, 1, 1e6, "Hz");
   s.coarse_weight_density = r.Number("/coarse/weight_density_kg_per_m3", 0, 0, 1e5, "kg/m^3");
+  // --- coarse model from the scan (tools/scan.h) ---
+  s.coarse_source = r.String("/coarse/source", "geometry", {"geometry", "scan"});
+  s.coarse_scan_views = r.Integer("/coarse/scan_views", 4, 1, 64);
+  // --- end coarse model from the scan ---
   // truth
   s.truth_nodes = r.Integer("/truth/nodes", 20000, 50, 5000000);
   s.truth_reference_stiffness = r.Vector("/truth/reference_stiffness_n_per_m", V({30, 10, 30}), 1e-6, 1e9, "N/m");
@@ -203,8 +208,16 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
   spec.shape = s.shape;
   spec.size = s.size;
   spec.target_nodes = s.coarse_nodes;
-  log("meshing coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
-  e.coarse_mesh = io::GenerateMeshCached(spec, cache_dir);
+  // --- coarse model from the scan (/coarse/source, tools/scan.h) ---
+  if (s.coarse_source == "scan") {
+    log("coarse model from the scan of the settled truth (" + std::to_string(s.coarse_nodes) + " nodes, " +
+        std::to_string(s.coarse_scan_views) + " views)");
+    e.coarse_mesh = ScanCoarseMeshCached(s, cache_dir, log);
+  } else {
+    log("meshing coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
+    e.coarse_mesh = io::GenerateMeshCached(spec, cache_dir);
+  }
+  // --- end coarse model from the scan ---
   spec.target_nodes = s.truth_nodes;
   log("meshing truth model (" + std::to_string(s.truth_nodes) + " nodes)");
   e.truth_mesh = io::GenerateMeshCached(spec, cache_dir);

@@ -58,6 +58,11 @@ struct Scenario {
   double coarse_node_mass = 0.0;   // [kg]; 0 = D^2 / (4 k_max)
   double coarse_rate = 600.0;      // [Hz]
   double coarse_weight_density = 0.0;  // [kg/m^3]; 0: the rest shape already carries the weight
+  // where the coarse mesh comes from: "geometry" (the shape meshed by Gmsh) or "scan"
+  // (the settled truth scanned by the virtual camera from coarse_scan_views views and
+  // meshed, tools/scan.h)
+  std::string coarse_source = "geometry";
+  int coarse_scan_views = 4;
   // truth
   int truth_nodes = 20000;
   // the truth's K is that of a reference MSM of kTruthReferenceNodes nodes [N/m],

@@ -6,6 +6,7 @@
 
 #include "tools/mesh_command.h"
 #include "tools/run_command.h"
+#include "tools/scan_command.h"
 
 #ifndef SOFTSERVO_VERSION
 #define SOFTSERVO_VERSION "unknown"
@@ -20,6 +21,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   softservo::AddMeshCommand(app);
   softservo::AddRunCommand(app);
+  softservo::AddScanCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,0 +1,215 @@
+#include "tools/scan.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <numbers>
+#include <stdexcept>
+
+#include "sim/virtual_camera.h"
+#include "sim/world.h"
+#include "tools/io/gmsh_io.h"
+#include "tools/io/sha256.h"
+
+namespace softservo {
+namespace {
+
+// Bump when a change here or in the reconstruction changes the scanned mesh: old cache
+// entries then miss instead of being reused.
+constexpr const char* kScanVersion = "scan-v1";
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+// The scenario's sensor noise, as BuildExperiment gives it to the run's camera.
+sim::SensorNoise NoiseOf(const CameraScenario& cam) {
+  sim::SensorNoise noise = sim::SensorNoise::None();
+  if (cam.noise) {
+    noise = sim::SensorNoise{};
+    noise.depth_noise_per_m = cam.depth_std_at_half_m / (0.5 * 0.5);
+    noise.depth_quantum_m = cam.depth_quantisation;
+    noise.max_view_angle_deg = cam.grazing_deg;
+    noise.color_noise = cam.color_std;
+  }
+  return noise;  // (no drops or latency: the object is at rest, every view is kept)
+}
+
+nlohmann::json Vec(const Eigen::VectorXd& v) {
+  nlohmann::json j = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < v.size(); ++i) j.push_back(v[i]);
+  return j;
+}
+
+int TargetNodes(const Scenario& s, const ScanOptions& o) { return o.target_nodes > 0 ? o.target_nodes : s.coarse_nodes; }
+
+}  // namespace
+
+std::vector<Eigen::Isometry3d> ScanViewPoses(const CameraScenario& camera, int views) {
+  if (views < 1 || views > 64)
+    throw std::invalid_argument("scan views: expected 1..64, got " + std::to_string(views));
+  std::vector<Eigen::Isometry3d> poses;
+  const Eigen::Vector3d offset = camera.eye - camera.target;
+  for (int k = 0; k < views; ++k) {
+    const double angle = 2.0 * std::numbers::pi * k / views;
+    const Eigen::Vector3d eye = camera.target + Eigen::AngleAxisd(angle, Eigen::Vector3d::UnitZ()) * offset;
+    poses.push_back(sim::CameraLookAt(eye, camera.target));
+  }
+  return poses;
+}
+
+ScanResult ScanSettledTruth(const Scenario& s_in, const std::string& cache_dir, const ScanOptions& options,
+                            const std::function<void(const std::string&)>& log_fn) {
+  auto log = [&](const std::string& line) {
+    if (log_fn) log_fn(line);
+  };
+  const std::vector<Eigen::Isometry3d> poses = ScanViewPoses(s_in.camera, options.views);
+  ScanResult result;
+
+  // 1. the settled truth: the experiment as built from the shape's geometry, with oracle
+  // sensing (no camera of its own); only its truth is used
+  auto t0 = std::chrono::steady_clock::now();
+  Scenario s = s_in;
+  s.coarse_source = "geometry";
+  s.sensing = "oracle";
+  const Experiment e = BuildExperiment(s, cache_dir, log);
+  const TetMesh& truth_mesh = e.truth_mesh;
+  const Eigen::Matrix3Xd& x = e.world->truth_state().x;
+  for (const auto& tet : truth_mesh.tets) {
+    result.truth_volume_m3 += TetSignedVolume(x, tet);
+    result.truth_rest_volume_m3 += TetSignedVolume(truth_mesh.nodes, tet);
+  }
+  result.settle_s = Seconds(t0);
+
+  // 2. views: render (stick hidden), perceive, map the object's points to the world
+  t0 = std::chrono::steady_clock::now();
+  const Eigen::Vector3d feature = sim::EmbedOnSurface(truth_mesh, x, SurfacePoint(s, s.feature_xy), 1e-3).Position(x);
+  std::vector<Eigen::Matrix3Xd> clouds;
+  std::string failures;
+  for (size_t k = 0; k < poses.size(); ++k) {
+    ScanView view;
+    view.T_world_cam = poses[k];
+    sim::VirtualCamera camera(s.camera.intrinsics, poses[k], NoiseOf(s.camera),
+                              s.seed * 0x9E3779B97F4A7C15ull + 211 + k, truth_mesh, x, feature,
+                              s.camera.marker_radius);
+    const RgbdFrame& frame = camera.Capture(x, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), 0.0);
+    Perception perception(s.camera.intrinsics, options.perception);  // fresh: no plane from another view
+    const PerceptionResult seen = perception.Process(frame);
+    view.object_found = seen.plane_found && seen.object_found;
+    if (seen.plane_found) {
+      const Eigen::Vector3d n_world = poses[k].linear() * seen.plane_cam.head<3>();
+      view.plane_tilt_deg = std::acos(std::min(1.0, std::abs(n_world.z()))) * 180.0 / std::numbers::pi;
+      // the plane n.p + d = 0 in world: n_w . p_w + (d - n_w . t) = 0, height at the foot (t_x, t_y)
+      const Eigen::Vector3d t = poses[k].translation();
+      const double d_world = seen.plane_cam[3] - n_world.dot(t);
+      view.plane_offset_m = -(d_world + n_world.x() * t.x() + n_world.y() * t.y()) / n_world.z();
+    }
+    if (view.object_found) {
+      view.object_points = static_cast<int>(seen.object_cam.cols());
+      clouds.push_back(poses[k] * seen.object_cam);
+    } else {
+      view.reason = seen.reason;
+      failures += "\n  view " + std::to_string(k) + ": " + seen.reason;
+    }
+    char line[200];
+    std::snprintf(line, sizeof line, "scan view %zu: eye (%.0f, %.0f, %.0f) mm, %d object points, table tilt %.2f deg, "
+                  "height %+.2f mm%s", k, 1e3 * poses[k].translation().x(), 1e3 * poses[k].translation().y(),
+                  1e3 * poses[k].translation().z(), view.object_points, view.plane_tilt_deg, 1e3 * view.plane_offset_m,
+                  view.object_found ? "" : " (object not found)");
+    log(line);
+    result.views.push_back(view);
+  }
+  result.capture_s = Seconds(t0);
+  if (clouds.empty())
+    throw std::runtime_error("scan: no view found the object (" + std::to_string(poses.size()) + " views):" + failures);
+
+  // 3. the closed surface and its tetrahedra
+  t0 = std::chrono::steady_clock::now();
+  result.surface = io::ReconstructHeightField(clouds, options.height_field, &result.height_field);
+  result.reconstruct_s = Seconds(t0);
+  {
+    const io::HeightFieldStats& h = result.height_field;
+    char line[240];
+    std::snprintf(line, sizeof line, "scan surface: %d points, footprint %d cells (%d added, %d dropped), %.1f cm^2, "
+                  "height %.1f mm, volume %.2f cm^3 (settled truth %.2f cm^3), %zu triangles",
+                  h.points_used, h.cells_footprint, h.cells_added, h.cells_dropped, 1e4 * h.footprint_area_m2,
+                  1e3 * h.max_height_m, 1e6 * h.volume_m3, 1e6 * result.truth_volume_m3, result.surface.triangles.size());
+    log(line);
+  }
+  t0 = std::chrono::steady_clock::now();
+  result.mesh = io::GenerateMeshFromSurface(result.surface, TargetNodes(s, options), &result.mesh_log);
+  result.mesh_s = Seconds(t0);
+  return result;
+}
+
+std::string ScanCacheFileName(const Scenario& s, const ScanOptions& o) {
+  const CameraScenario& c = s.camera;
+  const CameraIntrinsics& in = c.intrinsics;
+  const io::HeightFieldParams& h = o.height_field;
+  const PerceptionConfig& p = o.perception;
+  // everything that reaches the scanned mesh (the truth as BuildExperiment settles it)
+  const nlohmann::json key = {
+      {"version", kScanVersion},
+      {"seed", s.seed},
+      {"object", {{"shape", s.shape}, {"size", Vec(s.size)}, {"fixed_below_x", s.fixed_below_x}}},
+      {"truth",
+       {{"nodes", s.truth_nodes},
+        {"reference_stiffness", Vec(s.truth_reference_stiffness)},
+        {"stiffness_scale", s.truth_stiffness_scale},
+        {"stiffness_variation", s.truth_stiffness_variation},
+        {"damping_scale", s.truth_damping_scale},
+        {"density", s.truth_density},
+        {"settle_speed", s.truth_settle_speed},
+        {"frame_dt", s.loop.frame_dt}}},
+      {"feature_xy", Vec(s.feature_xy)},
+      {"manipulated_xy", Vec(s.manipulated_xy)},
+      {"camera",
+       {{"intrinsics", {in.width, in.height, in.fx, in.fy, in.cx, in.cy, in.z_near, in.z_far}},
+        {"eye", Vec(c.eye)},
+        {"target", Vec(c.target)},
+        {"noise", c.noise},
+        {"depth_std", c.depth_std_at_half_m},
+        {"quantisation", c.depth_quantisation},
+        {"grazing", c.grazing_deg},
+        {"color_std", c.color_std},
+        {"marker_radius", c.marker_radius}}},
+      {"views", o.views},
+      {"target_nodes", TargetNodes(s, o)},
+      {"height_field",
+       {h.cell_m, h.height_quantile, h.min_points_per_cell, h.min_height_m, h.max_height_m, h.closing_cells,
+        h.smooth_iterations, h.boundary_smooth_iterations, h.outline_inset_cells, h.wall_rows, h.max_cells}},
+      {"perception",
+       {p.min_depth_m, p.max_depth_m, p.plane_subsample, p.plane_threshold_m, p.plane_max_iterations,
+        p.plane_probability, p.plane_refine_iterations, p.plane_refine_sigma, p.plane_refine_min_gate_m,
+        p.plane_min_inlier_fraction, p.plane_min_inliers, p.object_min_height_m, p.object_max_height_m,
+        p.object_min_points, p.voxel_leaf_m}}};
+  return "scan-" + s.shape + "-" + std::to_string(TargetNodes(s, o)) + "-" + io::Sha256Hex(key.dump()).substr(0, 16) +
+         ".msh";
+}
+
+TetMesh ScanCoarseMeshCached(const Scenario& s, const std::string& cache_dir,
+                             const std::function<void(const std::string&)>& log) {
+  namespace fs = std::filesystem;
+  ScanOptions options;
+  options.views = s.coarse_scan_views;
+  if (cache_dir.empty()) return ScanSettledTruth(s, cache_dir, options, log).mesh;
+  const fs::path file = fs::path(cache_dir) / ScanCacheFileName(s, options);
+  std::error_code ec;
+  if (fs::exists(file, ec)) {
+    try {
+      TetMesh mesh = io::LoadGmshMesh(file.string());
+      if (log) log("scanned coarse mesh from the cache: " + file.string());
+      return mesh;
+    } catch (const std::exception&) {
+      // unreadable cache entry: scan again and overwrite below
+    }
+  }
+  TetMesh mesh = ScanSettledTruth(s, cache_dir, options, log).mesh;
+  fs::create_directories(cache_dir, ec);
+  if (ec) throw std::runtime_error("cannot create mesh cache directory '" + cache_dir + "': " + ec.message());
+  io::SaveGmshMesh(mesh, file.string(), 4.1, /*binary=*/true);
+  return mesh;
+}
+
+}  // namespace softservo
