@@ -51,4 +51,12 @@ grep -q "already holds a run" "$tmp/err" || fail "rerun message: $(cat "$tmp/err
   --set /coarse/stiffness_n_per_m='[3000,1000,3000]' --set /coarse/node_mass_g=1.02 >"$tmp/err" 2>&1
 grep -q '"status": "unstable"' "$tmp/unstable/summary.json" || fail "unstable model: $(cat "$tmp/unstable/summary.json")"
 grep -q 'largest stable dt' "$tmp/unstable/summary.json" || fail "unstable model: no bound in the reason"
+# scan: an unsupported output and an invalid scenario are refused before any work
+"$bin" scan "$tmp/tiny.json" --out "$tmp/scan.stl" >"$tmp/err" 2>&1; code=$?
+[[ $code -eq 2 ]] || fail "scan to .stl: exit $code"
+grep -q "expected .msh (Gmsh MSH 4.1) or .vtu" "$tmp/err" || fail "scan to .stl message: $(cat "$tmp/err")"
+"$bin" scan "$tmp/tiny.json" --out "$tmp/scan.msh" --set /coarse/source=lidar >"$tmp/err" 2>&1; code=$?
+[[ $code -eq 2 ]] || fail "scan, bad scenario: exit $code"
+grep -q "/coarse/source: expected one of" "$tmp/err" || fail "scan, bad scenario message: $(cat "$tmp/err")"
+[[ ! -e "$tmp/scan.msh" ]] || fail "scan, bad scenario: a mesh was written"
 echo "cli_test: all checks passed"
