@@ -152,7 +152,7 @@ TEST(ClosedSurface, ValidationNamesTheProblem) {
   }
 }
 
-TEST(GenerateMeshFromSurface, HitsTheTargetKeepsTheVolumeAndIsDeterministic) {
+TEST(GenerateMeshFromSurface, HitsTheTargetAndKeepsTheVolume) {
   const ClosedSurface surface = ReconstructHeightField({DomeCloud(0.0, 1)});
   std::string log;
   const TetMesh mesh = GenerateMeshFromSurface(surface, 2059, &log);
@@ -163,10 +163,16 @@ TEST(GenerateMeshFromSurface, HitsTheTargetKeepsTheVolumeAndIsDeterministic) {
   // a valid simulation mesh (rebuilt from scratch: BuildTetMesh's checks)
   EXPECT_NO_THROW(BuildTetMesh(mesh.nodes, mesh.tets));
   EXPECT_EQ(mesh.nodes.row(2).minCoeff(), 0.0) << "the bottom stays on the table";
-  const TetMesh again = GenerateMeshFromSurface(surface, 2059);
-  ASSERT_EQ(again.num_nodes(), mesh.num_nodes());
-  EXPECT_TRUE((again.nodes.array() == mesh.nodes.array()).all());
-  EXPECT_EQ(again.tets, mesh.tets);
+}
+
+TEST(GenerateMeshFromSurface, Deterministic) {
+  const ClosedSurface surface = ReconstructHeightField({DomeCloud(0.0015, 5)});
+  const TetMesh a = GenerateMeshFromSurface(surface, 800);
+  const TetMesh b = GenerateMeshFromSurface(surface, 800);
+  EXPECT_NEAR(a.num_nodes() / 800.0, 1.0, 0.03);
+  ASSERT_EQ(a.num_nodes(), b.num_nodes());
+  EXPECT_TRUE((a.nodes.array() == b.nodes.array()).all());
+  EXPECT_EQ(a.tets, b.tets);
 }
 
 TEST(GenerateMeshFromSurface, RejectsBadInput) {
