@@ -17,7 +17,7 @@ namespace {
 
 // Bump when a change here or in the reconstruction changes the scanned mesh: old cache
 // entries then miss instead of being reused.
-constexpr const char* kScanVersion = "scan-v1";
+constexpr const char* kScanVersion = "scan-v2";
 
 double Seconds(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
@@ -60,7 +60,7 @@ std::vector<Eigen::Isometry3d> ScanViewPoses(const CameraScenario& camera, int v
 }
 
 ScanResult ScanSettledTruth(const Scenario& s_in, const std::string& cache_dir, const ScanOptions& options,
-                            const std::function<void(const std::string&)>& log_fn) {
+                            const std::function<void(const std::string&)>& log_fn, io::ClosedSurface* surface_out) {
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
@@ -128,13 +128,16 @@ ScanResult ScanSettledTruth(const Scenario& s_in, const std::string& cache_dir, 
   t0 = std::chrono::steady_clock::now();
   result.surface = io::ReconstructHeightField(clouds, options.height_field, &result.height_field);
   result.reconstruct_s = Seconds(t0);
+  if (surface_out) *surface_out = result.surface;
   {
     const io::HeightFieldStats& h = result.height_field;
-    char line[240];
-    std::snprintf(line, sizeof line, "scan surface: %d points, footprint %d cells (%d added, %d dropped), %.1f cm^2, "
-                  "height %.1f mm, volume %.2f cm^3 (settled truth %.2f cm^3), %zu triangles",
-                  h.points_used, h.cells_footprint, h.cells_added, h.cells_dropped, 1e4 * h.footprint_area_m2,
-                  1e3 * h.max_height_m, 1e6 * h.volume_m3, 1e6 * result.truth_volume_m3, result.surface.triangles.size());
+    char line[400];
+    std::snprintf(line, sizeof line, "scan surface: %d points, footprint %d cells (%d added, %d removed, %d dropped), "
+                  "%.1f cm^2, height %.1f mm, outline smoothed %d passes, inset %.2f mm, volume %.2f cm^3 (settled "
+                  "truth %.2f cm^3), %zu triangles",
+                  h.points_used, h.cells_footprint, h.cells_added, h.cells_removed, h.cells_dropped,
+                  1e4 * h.footprint_area_m2, 1e3 * h.max_height_m, h.outline_smooth_iterations, 1e3 * h.outline_inset_m,
+                  1e6 * h.volume_m3, 1e6 * result.truth_volume_m3, result.surface.triangles.size());
     log(line);
   }
   t0 = std::chrono::steady_clock::now();
@@ -177,7 +180,7 @@ std::string ScanCacheFileName(const Scenario& s, const ScanOptions& o) {
       {"views", o.views},
       {"target_nodes", TargetNodes(s, o)},
       {"height_field",
-       {h.cell_m, h.height_quantile, h.min_points_per_cell, h.min_height_m, h.max_height_m, h.closing_cells,
+       {h.cell_m, h.height_quantile, h.min_points_per_cell, h.min_height_m, h.max_height_m, h.closing_cells, h.opening_cells,
         h.smooth_iterations, h.boundary_smooth_iterations, h.outline_inset_cells, h.wall_rows, h.max_cells}},
       {"perception",
        {p.min_depth_m, p.max_depth_m, p.plane_subsample, p.plane_threshold_m, p.plane_max_iterations,

@@ -61,9 +61,11 @@ std::vector<Eigen::Isometry3d> ScanViewPoses(const CameraScenario& camera, int v
 // Settles the scenario's truth (BuildExperiment with the shape's geometry and oracle
 // sensing), scans and meshes it as above. Throws std::runtime_error when no view sees
 // the object or the reconstruction/meshing fails (the message says which). `log`
-// receives progress lines.
+// receives progress lines; `surface_out`, if given, the closed surface as soon as it
+// is built (also when the meshing then fails).
 ScanResult ScanSettledTruth(const Scenario& s, const std::string& cache_dir, const ScanOptions& options = {},
-                            const std::function<void(const std::string&)>& log = {});
+                            const std::function<void(const std::string&)>& log = {},
+                            io::ClosedSurface* surface_out = nullptr);
 
 // The cache file name of a scan: "scan-<shape>-<N>-<16 hex digits>.msh", the digits a
 // SHA-256 over everything that determines the scanned mesh (object, truth, seed, camera,

@@ -25,6 +25,7 @@ struct ScanCommandOptions {
   int views = 4;
   std::vector<std::string> overrides;
   std::string cache_dir;
+  std::string surface;  // optional .stl of the closed surface
   bool quiet = false;
 };
 
@@ -55,7 +56,18 @@ int RunScan(const ScanCommandOptions& opt) {
     ScanOptions options;
     options.views = opt.views;
     const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
-    const ScanResult r = ScanSettledTruth(scenario, cache, options, log);
+    ScanResult r;
+    io::ClosedSurface surface;  // kept when the meshing fails, for --surface
+    try {
+      r = ScanSettledTruth(scenario, cache, options, log, &surface);
+    } catch (...) {
+      if (!opt.surface.empty() && !surface.triangles.empty()) {
+        io::WriteStl(opt.surface, surface);
+        std::cerr << "softservo scan: wrote the surface to " << opt.surface << "\n";
+      }
+      throw;
+    }
+    if (!opt.surface.empty()) io::WriteStl(opt.surface, r.surface);
     if (!opt.quiet) std::fputs(r.mesh_log.c_str(), stderr);
     if (ext == ".msh") {
       io::SaveGmshMesh(r.mesh, opt.out, 4.1);
@@ -102,6 +114,7 @@ void AddScanCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
   cmd->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
+  cmd->add_option("--surface", opt->surface, "Also write the closed surface before meshing (.stl, metres)");
   cmd->add_flag("--quiet,-q", opt->quiet, "No progress output");
   cmd->callback([opt] {
     const int code = RunScan(*opt);

@@ -88,6 +88,20 @@ TEST(HeightField, NoisyViewsIslandsAndAnUnseenHoleAreHandled) {
   EXPECT_LT(surface.vertices.row(0).maxCoeff(), kA + 0.005) << "the island left a trace";
 }
 
+TEST(HeightField, ThinSpursAreOpenedAwaySoTheOutlineIsFullySmoothed) {
+  // a 1-cell-wide, 20 mm long spur of 10 mm height off the rim (a cable, a seam of
+  // mixed pixels): the opening removes it instead of the outline folding around it
+  Eigen::Matrix3Xd spur(3, 2000);
+  for (int k = 0; k < 2000; ++k) spur.col(k) = Eigen::Vector3d(kA - 0.002 + 4e-5 * (k / 4), 0.0011 + 1e-4 * (k % 4), 0.01);
+  HeightFieldStats stats;
+  const ClosedSurface surface = ReconstructHeightField({DomeCloud(0.0, 1), spur}, {}, &stats);
+  EXPECT_NO_THROW(ValidateClosedSurface(surface));
+  EXPECT_GE(stats.cells_removed, 6);
+  EXPECT_EQ(stats.outline_smooth_iterations, HeightFieldParams{}.boundary_smooth_iterations);
+  EXPECT_GT(stats.outline_inset_m, 0.0);
+  EXPECT_LT(surface.vertices.row(0).maxCoeff(), kA + 0.003) << "the spur is still there";
+}
+
 TEST(HeightField, DeterministicAndIndependentOfPointOrder) {
   const Eigen::Matrix3Xd cloud = DomeCloud(0.001, 4);
   const Eigen::Matrix3Xd reversed = cloud.rowwise().reverse();

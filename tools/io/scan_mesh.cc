@@ -1,9 +1,14 @@
 #include "tools/io/scan_mesh.h"
 
+#include <Eigen/Geometry>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -168,6 +173,7 @@ void ValidateHeightFieldParams(const HeightFieldParams& p) {
   check(std::isfinite(p.max_height_m) && p.max_height_m > p.min_height_m, "max_height_m", "> min_height_m",
         p.max_height_m);
   check(p.closing_cells >= 0 && p.closing_cells <= 10, "closing_cells", "[0, 10]", p.closing_cells);
+  check(p.opening_cells >= 0 && p.opening_cells <= 10, "opening_cells", "[0, 10]", p.opening_cells);
   check(p.smooth_iterations >= 0 && p.smooth_iterations <= 100, "smooth_iterations", "[0, 100]", p.smooth_iterations);
   check(p.boundary_smooth_iterations >= 0 && p.boundary_smooth_iterations <= 1000, "boundary_smooth_iterations",
         "[0, 1000]", p.boundary_smooth_iterations);
@@ -266,9 +272,16 @@ ClosedSurface ReconstructHeightField(const std::vector<Eigen::Matrix3Xd>& clouds
   int kept = 0;
   for (uint8_t v : foot) kept += v;
   stats.cells_dropped = stats.cells_object - kept;
-  if (p.closing_cells > 0) {
-    foot = Morph(g, Morph(g, foot, p.closing_cells, true), p.closing_cells, false);
-    foot = LargestComponent(g, foot);  // (closing never splits; kept for safety)
+  if (p.closing_cells > 0) foot = Morph(g, Morph(g, foot, p.closing_cells, true), p.closing_cells, false);
+  if (p.opening_cells > 0) {
+    foot = Morph(g, Morph(g, foot, p.opening_cells, false), p.opening_cells, true);
+    foot = LargestComponent(g, foot);  // (opening can split off a thin part)
+    bool any = false;
+    for (uint8_t v : foot) any = any || v;
+    if (!any)
+      throw std::runtime_error("height field: the object's footprint is thinner than " +
+                               std::to_string(2 * p.opening_cells + 1) + " cells of " + Num(c * 1e3) +
+                               " mm everywhere (" + std::to_string(kept) + " cells before the opening)");
   }
   FillHoles(g, foot);
   RemovePinches(g, foot);
@@ -276,6 +289,7 @@ ClosedSurface ReconstructHeightField(const std::vector<Eigen::Matrix3Xd>& clouds
   for (int64_t k = 0; k < g.size(); ++k) {
     stats.cells_footprint += foot[k];
     if (foot[k] && !object[k]) ++stats.cells_added;
+    if (!foot[k] && object[k]) ++stats.cells_removed;
   }
 
   // --- 3. heights: harmonic fill of the footprint's unknown cells, then smoothing
@@ -550,6 +564,37 @@ ClosedSurface ReconstructHeightField(const std::vector<Eigen::Matrix3Xd>& clouds
   stats.volume_m3 = ClosedSurfaceVolume(surface);
   if (stats_out) *stats_out = stats;
   return surface;
+}
+
+void WriteStl(const std::string& path, const ClosedSurface& surface) {
+  const std::string temp = path + ".tmp";
+  {
+    std::ofstream out(temp, std::ios::binary);
+    if (!out) throw std::runtime_error("cannot write STL file '" + path + "'");
+    char header[80] = {};
+    std::snprintf(header, sizeof header, "softservo closed surface, metres");
+    out.write(header, 80);
+    const uint32_t count = static_cast<uint32_t>(surface.triangles.size());
+    out.write(reinterpret_cast<const char*>(&count), 4);
+    for (const auto& t : surface.triangles) {
+      const Eigen::Vector3d a = surface.vertices.col(t[0]), b = surface.vertices.col(t[1]), c = surface.vertices.col(t[2]);
+      const Eigen::Vector3d n = (b - a).cross(c - a).normalized();
+      float record[12];
+      for (int d = 0; d < 3; ++d) {
+        record[d] = static_cast<float>(n[d]);
+        record[3 + d] = static_cast<float>(a[d]);
+        record[6 + d] = static_cast<float>(b[d]);
+        record[9 + d] = static_cast<float>(c[d]);
+      }
+      out.write(reinterpret_cast<const char*>(record), sizeof record);
+      const uint16_t attribute = 0;
+      out.write(reinterpret_cast<const char*>(&attribute), 2);
+    }
+    if (!out) throw std::runtime_error("cannot write STL file '" + path + "'");
+  }
+  std::error_code ec;
+  std::filesystem::rename(temp, path, ec);
+  if (ec) throw std::runtime_error("cannot write STL file '" + path + "': " + ec.message());
 }
 
 }  // namespace softservo::io

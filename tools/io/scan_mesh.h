@@ -22,7 +22,10 @@
 //      print   below its own h_min, so the table itself leaves the cells empty); the
 //              largest 4-connected component (the depth noise tail above the far table
 //              makes small islands); a morphological closing of closing_cells (gaps
-//              between views, a notch of missing pixels); every hole not connected to
+//              between views, a notch of missing pixels), then an opening of
+//              opening_cells (with 1: every cell then lies in a full 3x3 block, so no
+//              cell has two opposite or three sides on the outline - spurs and
+//              one-cell corridors, which the outline's smoothing would fold); every hole not connected to
 //              the grid's border filled (the object sits on the table: what is enclosed
 //              and unseen is object); corner pinches (two cells touching only at a
 //              corner, a non-manifold vertex) removed by adding the two other cells.
@@ -60,6 +63,7 @@ struct HeightFieldParams {
   double min_height_m = 0.005;         // [m] h_min: cells at or below are not object (>= 0)
   double max_height_m = 1.0;           // [m] points higher are ignored (> min_height_m)
   int closing_cells = 1;               // [cells] radius of the footprint's closing, in [0, 10]
+  int opening_cells = 1;               // [cells] radius of its opening (after the closing), in [0, 10]
   int smooth_iterations = 1;           // 3x3 binomial passes on the heights, in [0, 100]
   int boundary_smooth_iterations = 10;  // Taubin passes on the outline (xy), in [0, 1000]
   double outline_inset_cells = 0.5;    // [cells] outline moved inward by this, in [0, 2]: a cell the
@@ -80,6 +84,7 @@ struct HeightFieldStats {
   int cells_object = 0;         // measured cells above h_min
   int cells_dropped = 0;        // object cells outside the largest component
   int cells_added = 0;          // footprint cells added by closing, hole filling, pinch removal
+  int cells_removed = 0;        // object cells of the largest component removed by the opening
   int cells_footprint = 0;      // final footprint
   int outline_vertices = 0;     // vertices of the outline loop
   int wall_rows = 0;
@@ -95,5 +100,9 @@ struct HeightFieldStats {
 // rises above h_min ("no object in the clouds") or the points span too many cells.
 ClosedSurface ReconstructHeightField(const std::vector<Eigen::Matrix3Xd>& clouds_world,
                                      const HeightFieldParams& params = {}, HeightFieldStats* stats = nullptr);
+
+// Writes the surface as binary STL [m] (for viewing; temp file + rename). Throws
+// std::runtime_error naming the path if it cannot be written.
+void WriteStl(const std::string& path, const ClosedSurface& surface);
 
 }  // namespace softservo::io
