@@ -314,7 +314,8 @@ fs::path TempPathFor(const fs::path& target) {
 // bracket of sizes known to give too many / too few nodes; stops inside
 // +-kAimTolerance, accepts up to kAcceptTolerance after kMaxMeshingAttempts or once the
 // bracket is narrower than 1% (the count jumps there: no size is closer). A failed
-// attempt is retried once at h * 1.003 (Delaunay failures are local accidents).
+// attempt is retried at h * 1.003, then 0.99, then 1.01 (Delaunay failures are local
+// accidents).
 // `thinnest` [m] is only quoted in the "too coarse" error (h_max is half of it).
 // Returns the best mesh, renumbered with ReorderNodesForLocality.
 TetMesh SearchMeshSize(const std::string& what, int target_nodes, const NodeCountModel& model, double h_max,
@@ -338,14 +339,18 @@ TetMesh SearchMeshSize(const std::string& what, int target_nodes, const NodeCoun
     const auto t0 = std::chrono::steady_clock::now();
     TetMesh mesh;
     std::vector<std::string> warnings;
-    try {
-      mesh = CallGmsh("meshing " + what, [&] { return mesh_at_size(h, &warnings); });
-    } catch (const std::exception& e) {
-      // Retry once at a slightly different size: Delaunay failures are local accidents.
-      AppendLog(log, std::string("  meshing failed: ") + e.what());
-      if (gmsh_needs_restart) throw;  // Gmsh is unusable until the next session
-      h *= 1.003;
-      mesh = CallGmsh("meshing " + what, [&] { return mesh_at_size(h, &warnings); });
+    // Retry at slightly different sizes: Delaunay failures are local accidents.
+    const double h0 = h;
+    const double retry_factors[] = {1.003, 0.99, 1.01};
+    for (int retry = 0;; ++retry) {
+      try {
+        mesh = CallGmsh("meshing " + what, [&] { return mesh_at_size(h, &warnings); });
+        break;
+      } catch (const std::exception& e) {
+        AppendLog(log, std::string("  meshing failed: ") + e.what());
+        if (gmsh_needs_restart || retry == 3) throw;  // (Gmsh is unusable until the next session)
+        h = h0 * retry_factors[retry];
+      }
     }
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     for (const auto& line : warnings) AppendLog(log, "  gmsh: " + line);

@@ -25,8 +25,8 @@
 //              between views, a notch of missing pixels), then an opening of
 //              opening_cells (with 1: every cell then lies in a full 3x3 block, so no
 //              cell has two opposite or three sides on the outline - spurs and
-//              one-cell corridors, which the outline's smoothing would fold); every hole not connected to
-//              the grid's border filled (the object sits on the table: what is enclosed
+//              one-cell corridors, which the outline's smoothing would fold); every
+//              hole not connected to the grid's border filled (the object sits on the table: what is enclosed
 //              and unseen is object); corner pinches (two cells touching only at a
 //              corner, a non-manifold vertex) removed by adding the two other cells.
 //   3. heights cells of the footprint without a measured height (filled, closed) get the
@@ -34,7 +34,8 @@
 //              then smooth_iterations passes of the 3x3 binomial kernel over footprint
 //              cells only.
 //   4. surface vertices at cell corners. Top: corner height = mean of its footprint
-//              cells, two triangles per footprint cell (alternating diagonals).
+//              cells, two triangles per footprint cell (diagonals alternating, except
+//              in a cell with two outline sides: through their shared corner).
 //              Outline: the footprint's boundary edges chained into one loop with the
 //              footprint on its left, the staircase smoothed in xy by
 //              boundary_smooth_iterations Taubin passes (lambda 0.5, mu -0.53: smooths
@@ -42,8 +43,8 @@
 //              that the rim crosses is in the footprint whole: the staircase is on
 //              average half a cell too far out). Should either fold a top triangle
 //              over, the smoothing passes are halved, and at last the inset dropped.
-//              Walls: vertical strips from each outline vertex's top
-//              height down to z = 0, wall_rows rows. Bottom: the top's triangulation
+//              Walls: vertical strips from each outline vertex's top height down to
+//              z = 0, wall_rows rows. Bottom: the top's triangulation
 //              flattened onto z = 0, reversed. All normals outward.
 // Deterministic: fixed iteration orders, sorts with total orders, no threads.
 #pragma once
