@@ -22,9 +22,11 @@
 //        more than edge_jump_m (both sides of a discontinuity are lost, as a stereo
 //        camera loses them to occlusion and matching windows);
 //   2. depth noise: z' = z + k z^2 n, n ~ N(0, 1) independent per pixel (spatially
-//      white), k = depth_noise_per_m (1.5 mm at 0.5 m by default);
+//      white), k = depth_noise_per_m (1.5 mm at 0.5 m by default); n by inversion of
+//      16 random bits (QuantileNormalTable: exact to 2^-16, tails beyond 4.33 cut);
 //   3. quantisation: depth_mm = round(1000 z') (the D435's 1 mm unit), depth_m =
 //      round(z' / q) q with q = depth_quantum_m (1 mm: depth_m = depth_mm / 1000);
+//      round = half up; z' is clamped at 0 (never reached: it would take ~300 sigma);
 //   4. colour noise: each 8-bit channel + round(sigma n), clamped to [0, 255].
 // Randomness: the camera owns a std::mt19937_64 seeded by the caller; each capture
 // takes two draws from it (a seed for the frame's per-pixel stream, xoshiro256++, and
@@ -111,7 +113,7 @@ class SensorModel {
 
  private:
   SensorNoise noise_;
-  ZigguratNormal normal_;
+  std::unique_ptr<QuantileNormalTable> normal_;
   std::unique_ptr<RoundedGaussianTable> color_table_;
 };
 
@@ -126,6 +128,18 @@ struct CameraSceneStyle {
   double stick_length_m = 0.25;                       // [m]
   Eigen::Vector3f marker_color{0.05f, 0.85f, 0.10f};  // saturated green
   double marker_lift_m = 3e-4;                        // [m] along the surface normal (no z-fighting)
+  // [m] the marker wins the depth test against the object up to this far in front of it:
+  // its flat triangles span several of the truth's surface triangles and, where the
+  // surface bends under the tool, cut below it (the marker then vanished after a few
+  // seconds of S-N); a real marker is a sticker on the surface
+  double marker_depth_bias_m = 5e-3;
+  // true: the marker is a rigid disc (the paper's marker is "rigidly attached to the
+  // object at that point") carried by the feature point with its rest orientation;
+  // false: a decal whose every vertex follows the surface. The mass-spring truth creases
+  // under the tool (it has no volume stiffness): a decal folds into the crease and its
+  // image centroid leaves the feature point by millimetres, and a disc turned with the
+  // surface ends edge-on to the camera (both seen on S-N)
+  bool marker_rigid = true;
   double bottom_z_m = 1e-4;                           // [m] truth faces with all nodes below this at rest are not drawn
   Eigen::Vector3f background{0.0f, 0.0f, 0.0f};
   float ambient = 0.25f;                              // ambient fraction of the shading
@@ -170,7 +184,8 @@ class VirtualCamera {
   const SensorNoise& noise() const { return sensor_.noise(); }
   const render::Scene& scene() const { return scene_; }  // as last rendered
   // Mesh indices in scene().meshes.
-  static constexpr int kTableMesh = 0, kObjectMesh = 1, kStickMesh = 2, kMarkerMesh = 3;
+  // (the table last: it is behind everything, so early depth tests skip its hidden fragments)
+  static constexpr int kObjectMesh = 0, kMarkerMesh = 1, kStickMesh = 2, kTableMesh = 3;
 
  private:
   void UpdateScene(const Eigen::Matrix3Xd& truth_x, const Eigen::Vector3d& tool_tip,
@@ -186,6 +201,8 @@ class VirtualCamera {
   render::Scene scene_;
   std::vector<int32_t> surface_nodes_;      // truth node of each object-mesh vertex
   std::vector<EmbeddedPoint> marker_points_;  // embedding of each marker vertex
+  Eigen::Matrix2Xd marker_disc_;              // rigid marker: each vertex in the disc's plane (2 x n) [m]
+  Eigen::Vector3d marker_normal_, marker_t1_, marker_t2_;  // rigid marker: its frame at rest
   EmbeddedPoint marker_center_;
   int stick_sectors_ = 16;
   RgbdFrame ideal_;

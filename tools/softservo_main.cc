@@ -5,8 +5,10 @@
 #include <iostream>
 
 #include "tools/mesh_command.h"
+#include "tools/report_command.h"
 #include "tools/run_command.h"
 #include "tools/scan_command.h"
+#include "tools/sweep_command.h"
 
 #ifndef SOFTSERVO_VERSION
 #define SOFTSERVO_VERSION "unknown"
@@ -22,8 +24,13 @@ int main(int argc, char** argv) {
   softservo::AddMeshCommand(app);
   softservo::AddRunCommand(app);
   softservo::AddScanCommand(app);
+  softservo::AddSweepCommand(app);
+  softservo::AddReportCommand(app);
   try {
     app.parse(argc, argv);
+  } catch (const CLI::RuntimeError& e) {
+    // a command's own exit code (thrown by its callback), passed through as it is
+    return e.get_exit_code();
   } catch (const CLI::ParseError& e) {
     const int code = app.exit(e);
     // CLI11's own usage errors (codes >= 100) are bad input: exit 2 like every other
