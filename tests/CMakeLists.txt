@@ -76,3 +76,9 @@ add_test(NAME video_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/video_te
 set_tests_properties(video_test PROPERTIES LABELS "camera" TIMEOUT 600)
 add_test(NAME paper_regress_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/paper_regress_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(paper_regress_test PROPERTIES LABELS "regression" TIMEOUT 900)
+
+# the coarse model from the camera (issue 4 item 5): height field + Gmsh on synthetic
+# clouds, and the whole scan of a settled truth through the virtual camera
+softservo_test(scan_mesh_test SOURCES tools/scan_mesh_test.cc LIBS softservo::io LABEL gmsh)
+softservo_test(scan_test SOURCES tools/scan_test.cc LIBS softservo::experiment LABEL camera)
+target_compile_definitions(scan_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

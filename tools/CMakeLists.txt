@@ -2,7 +2,7 @@
 add_subdirectory(io)
 
 # the experiment: scenario -> models + simulated world
-add_library(softservo_experiment scenario.cc)
+add_library(softservo_experiment scenario.cc scan.cc)
 add_library(softservo::experiment ALIAS softservo_experiment)
 target_include_directories(softservo_experiment PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(softservo_experiment PUBLIC softservo::sim softservo::io)
@@ -27,6 +27,6 @@ target_include_directories(softservo_report PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(softservo_report PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11::CLI11 PRIVATE softservo::io)
 
-add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc)
+add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc)
 target_compile_definitions(softservo PRIVATE SOFTSERVO_VERSION="${SOFTSERVO_VERSION_STRING}")
 target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::video CLI11::CLI11)

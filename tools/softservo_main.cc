@@ -7,6 +7,7 @@
 #include "tools/mesh_command.h"
 #include "tools/report_command.h"
 #include "tools/run_command.h"
+#include "tools/scan_command.h"
 #include "tools/sweep_command.h"
 
 #ifndef SOFTSERVO_VERSION
@@ -22,6 +23,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   softservo::AddMeshCommand(app);
   softservo::AddRunCommand(app);
+  softservo::AddScanCommand(app);
   softservo::AddSweepCommand(app);
   softservo::AddReportCommand(app);
   try {
