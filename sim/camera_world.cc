@@ -46,7 +46,6 @@ Observation SimCamera::Observe(const Eigen::Matrix3Xd& truth_x, const Eigen::Vec
     frame = &faulted_;
   }
   if (frame != &previous_) previous_ = *frame;
-  last_frame_ = &previous_;
   const double t1 = NowS();
   // perception, with the tool pose as the robot's kinematics give it (base frame: the
   // control frame's coordinates; only the camera's pose is uncertain)

@@ -37,7 +37,7 @@ class SimCamera final : public WorldCamera {
   const VirtualCamera& camera() const { return *camera_; }
   const CameraSensing& sensing() const { return *sensing_; }
   // The frame perception saw last (after any scripted fault).
-  const RgbdFrame& last_frame() const { return *last_frame_; }
+  const RgbdFrame& last_frame() const { return previous_; }
 
  private:
   bool Active(SensingFaultWindow::Kind kind, double t) const;
@@ -50,7 +50,6 @@ class SimCamera final : public WorldCamera {
   std::vector<SensingFaultWindow> faults_;
   RgbdFrame faulted_;        // copy of a frame broken by a fault
   RgbdFrame previous_;       // the frame delivered last (for repeat_frame)
-  const RgbdFrame* last_frame_ = nullptr;
   std::vector<std::pair<std::string, double>> stage_times_;
 };
 

@@ -52,6 +52,7 @@
 #include <cstdint>
 #include <memory>
 #include <random>
+#include <stdexcept>
 #include <vector>
 
 #include "core/mesh/tet_mesh.h"
@@ -180,7 +181,11 @@ class VirtualCamera {
   void set_pose(const Eigen::Isometry3d& T_world_cam) { T_world_cam_ = T_world_cam; }
   // Hides (or shows again) one of the scene's meshes (kObjectMesh, kMarkerMesh, ...) from
   // the next Capture on: scripted sensing faults (an occluded marker, an empty view).
-  void set_hidden(int mesh, bool hidden) { hidden_.at(static_cast<size_t>(mesh)) = hidden; }
+  // Only the meshes rebuilt every frame (object, marker, stick) can be hidden.
+  void set_hidden(int mesh, bool hidden) {
+    if (mesh == kTableMesh) throw std::invalid_argument("VirtualCamera::set_hidden: the table cannot be hidden");
+    hidden_.at(static_cast<size_t>(mesh)) = hidden;
+  }
   const SensorNoise& noise() const { return sensor_.noise(); }
   const render::Scene& scene() const { return scene_; }  // as last rendered
   // Mesh indices in scene().meshes.

@@ -125,7 +125,9 @@ Observation SimWorld::Sense() {
   }
   if (camera_) {
     obs = camera_->Observe(state_.x, state_.x.col(tip_), state_.t);
-    stage_times_ = camera_->StageTimes();
+    // the camera's stages of this frame, beside the truth's of the last Act
+    std::erase_if(stage_times_, [](const auto& st) { return st.first != "truth"; });
+    for (const auto& st : camera_->StageTimes()) stage_times_.push_back(st);
   } else {
     obs.valid = true;
     obs.feature = feature_.Position(state_.x);

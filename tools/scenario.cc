@@ -125,8 +125,8 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   cam.depth_std_at_half_m = 1e-3 * r.Number("/camera/noise/depth_std_mm_at_0_5m", 1.5, 0, 100, "mm");
   cam.depth_quantisation = 1e-3 * r.Number("/camera/noise/depth_quantisation_mm", 1.0, 0, 100, "mm");
   cam.grazing_deg = r.Number("/camera/noise/grazing_deg", 75, 1, 90, "deg");
-  cam.color_std = r.Number("/camera/noise/color_std", 2.0, 0, 255, "8-bit levels");
-  cam.drop_probability = r.Number("/camera/noise/drop_probability", 0.0, 0, 1, "");
+  cam.color_std = r.Number("/camera/noise/color_std", 2.0, 0, 25, "8-bit levels");
+  cam.drop_probability = r.Number("/camera/noise/drop_probability", 0.0, 0, 0.99, "");
   cam.latency_frames = r.Integer("/camera/noise/latency_frames", 0, 0, 100);
   cam.marker_radius = 1e-3 * r.Number("/camera/marker_radius_mm", 6, 0.5, 100, "mm");
   r.Ignore("/camera/faults");

@@ -88,28 +88,45 @@ done
 echo "slurm_cluster: cluster up in $(( ($(date +%s%N) - start) / 1000000 )) ms ($cpus CPUs, ports $ctld_port/$slurmd_port)"
 }
 
+# slurm_local_stop PID...: stops the daemons (last started first) with SIGTERM, then
+# SIGKILL after 5 s; a PID that is no longer one of munged, slurmctld, slurmd is skipped
+# (it may have been reused after a crash or a reboot).
+slurm_local_stop() {
+  local pids=("$@") i pid comm
+  for ((i = ${#pids[@]} - 1; i >= 0; i--)); do
+    pid="${pids[$i]}"
+    comm="$(cat "/proc/$pid/comm" 2>/dev/null)" || continue
+    [[ "$comm" == munged || "$comm" == slurmctld || "$comm" == slurmd ]] || continue
+    kill -TERM "$pid" 2>/dev/null
+    for _ in $(seq 100); do kill -0 "$pid" 2>/dev/null || break; sleep 0.05; done
+    kill -0 "$pid" 2>/dev/null && kill -KILL "$pid" 2>/dev/null
+  done
+}
+
 if [[ "${BASH_SOURCE[0]}" == "$0" ]]; then
   set -u
   cmd="${1:-}"; tmp="${2:-}"
   [[ -n "$cmd" && -n "$tmp" ]] || { echo "usage: $0 start|stop DIR" >&2; exit 2; }
-  fail() { echo "slurm-local: FAIL: $*" >&2; for f in "$tmp"/log/*.log; do [[ -f "$f" ]] && { echo "---- $f"; tail -n 20 "$f"; }; done >&2; exit 1; }
+  daemons=()
+  # a failed start stops what it started, so that nothing is left without a pids file
+  fail() {
+    echo "slurm-local: FAIL: $*" >&2
+    for f in "$tmp"/log/*.log; do [[ -f "$f" ]] && { echo "---- $f"; tail -n 20 "$f"; }; done >&2
+    [[ ${#daemons[@]} -gt 0 ]] && slurm_local_stop "${daemons[@]}"
+    exit 1
+  }
   case "$cmd" in
     start)
       mkdir -p "$tmp"; tmp="$(cd "$tmp" && pwd)"; chmod 755 "$tmp"
       [[ -f "$tmp/pids" ]] && fail "$tmp/pids exists: a cluster may already run there (stop it first)"
-      daemons=()
       slurm_local_start
       printf '%s\n' "${daemons[@]}" > "$tmp/pids"
       echo "export SLURM_CONF=$SLURM_CONF   # then: softservo sweep ... --backend slurm --partition test"
       ;;
     stop)
       [[ -f "$tmp/pids" ]] || fail "no $tmp/pids: nothing to stop"
-      mapfile -t daemons < "$tmp/pids"
-      for ((i = ${#daemons[@]} - 1; i >= 0; i--)); do
-        kill -TERM "${daemons[$i]}" 2>/dev/null
-        for _ in $(seq 100); do kill -0 "${daemons[$i]}" 2>/dev/null || break; sleep 0.05; done
-        kill -KILL "${daemons[$i]}" 2>/dev/null
-      done
+      mapfile -t pids < "$tmp/pids"
+      slurm_local_stop "${pids[@]}"
       rm -f "$tmp/pids"; echo "slurm-local: stopped"
       ;;
     *) echo "usage: $0 start|stop DIR" >&2; exit 2 ;;

@@ -8,8 +8,10 @@
 // control frame: p_control = X_bc_est * p_c. The robot executes velocities in b, so
 // with a calibration error E (X_bc_est = X_bc E) the loop sees the feature respond to a
 // command through the rotation of X_bc_est X_bc^-1 — the effect of a bad calibration on
-// a real rig. The coarse model lives in the control frame too; the correction pulls it
-// onto the cloud as measured.
+// a real rig. The coarse model starts where its geometry puts it (frame b, fixed nodes
+// included) and the correction pulls its free surface onto the cloud as measured, so a
+// calibration error also shows as model-to-cloud drift — as on a rig whose model was
+// built in the base frame.
 //
 // A stale frame (same index as the previous one: dropped or repeated), an invalid
 // perception (no plane, no object, marker lost, no depth) or a size mismatch gives

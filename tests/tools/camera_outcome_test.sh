@@ -26,6 +26,8 @@ print("camera_outcome_test: %s PA %s, final |e| = %.2f mm (truth: %.2f mm), max 
          s["time_to_1mm_s"], s["realtime_factor"]))
 assert s["status"] == "converged", case + ": " + s["status"] + ": " + s["reason"]
 assert s["final_error_mm"] <= 1.1, (case, s["final_error_mm"])
+# and the truth agrees: a perception bias must not pass as convergence
+assert sum(true_final) / len(true_final) <= 2.0, (case, "true error", sum(true_final) / len(true_final))
 PY
 done
 exit $fail

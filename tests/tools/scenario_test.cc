@@ -57,7 +57,7 @@ TEST(Scenario, BadCameraKeysAreRejected) {
                                       {{"kind", "nan_depth"}}}}}}};
   const std::string text = ErrorsOf(doc);
   EXPECT_THAT(text, HasSubstr("/camera/target_mm: must differ from /camera/eye_mm"));
-  EXPECT_THAT(text, HasSubstr("/camera/noise/drop_probability: expected a value in [0, 1], got 1.5"));
+  EXPECT_THAT(text, HasSubstr("/camera/noise/drop_probability: expected a value in [0, 0.99], got 1.5"));
   EXPECT_THAT(text, HasSubstr("/camera/noise/grazing: unknown key"));
   EXPECT_THAT(text, HasSubstr("/camera/faults/0/kind: expected one of occlude_marker, no_object, nan_depth, "
                               "repeat_frame, got \"blind\""));

@@ -20,18 +20,14 @@ logs() {
 }
 stop_all() {
   # slurmd and slurmctld first (SIGTERM), then munged; each by its PID
-  for ((i = ${#daemons[@]} - 1; i >= 0; i--)); do
-    kill -TERM "${daemons[$i]}" 2>/dev/null
-    for _ in $(seq 100); do kill -0 "${daemons[$i]}" 2>/dev/null || break; sleep 0.05; done
-    kill -KILL "${daemons[$i]}" 2>/dev/null
-    wait "${daemons[$i]}" 2>/dev/null
-  done
+  [[ ${#daemons[@]} -gt 0 ]] && slurm_local_stop "${daemons[@]}"
+  for p in "${daemons[@]}"; do wait "$p" 2>/dev/null; done
   rm -rf "$tmp"
 }
+source "$src/tools/slurm-local.sh"
 trap stop_all EXIT
 fail() { echo "FAIL: $*"; logs; exit 1; }
 
-source "$src/tools/slurm-local.sh"
 slurm_local_start
 
 # --- the sweep, locally and on the cluster
