@@ -28,6 +28,9 @@ REQUIRED_COLUMNS = ("t_s", "err_x_mm", "err_y_mm", "err_z_mm", "err_norm_mm", "f
 BAND_MM = 1.0
 
 
+# time-series columns that hold text (why a frame was invalid), skipped here
+TEXT_COLUMNS = {"sensing_note"}
+
 class RunError(Exception):
     """A problem with an input run folder; the message names the file (and line)."""
 
@@ -83,6 +86,8 @@ def read_timeseries(path):
                 if len(row) != len(header):
                     raise RunError(f"{path}:{line}: expected {len(header)} fields, got {len(row)}")
                 for h, v in zip(header, row):
+                    if h in TEXT_COLUMNS:
+                        continue  # words, not numbers (docs/outputs.md)
                     try:
                         data[h].append(float(v))
                     except ValueError:

@@ -33,6 +33,11 @@ assert all(r["sensing_valid"] == "1" for r in valid), [r["t_s"] for r in valid i
 moving = [r for r in valid if float(r["vel_x_mps"]) != 0.0]
 assert len(moving) > 0.8 * len(valid), ("valid frames should command", len(moving), len(valid))
 PY
+# the quick-start plotter reads a time series whose sensing_note holds text (commas quoted)
+/usr/bin/python3 "$src/tools/plot_run.py" "$tmp/faults" --out "$tmp/faults.png" --table > "$tmp/table.md" \
+  || { echo "FAIL: plot_run.py on a camera run"; exit 1; }
+[[ -s "$tmp/faults.png" ]] && grep -q "| S-N-pa | pa |" "$tmp/table.md" || { echo "FAIL: plot_run.py output"; cat "$tmp/table.md"; exit 1; }
+
 # a fault that lasts: sensing_lost after max_invalid_s, and the summary says why
 "$bin" run "$src/scenarios/paper/S-N-pa.json" --out "$tmp/lost" "${small[@]}" --set /loop/duration_s=5 \
   --set /loop/max_invalid_s=1.0 --set '/camera/faults=[{"kind":"occlude_marker","from_s":1.0,"to_s":10}]' \
