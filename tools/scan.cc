@@ -23,19 +23,6 @@ double Seconds(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
-// The scenario's sensor noise, as BuildExperiment gives it to the run's camera.
-sim::SensorNoise NoiseOf(const CameraScenario& cam) {
-  sim::SensorNoise noise = sim::SensorNoise::None();
-  if (cam.noise) {
-    noise = sim::SensorNoise{};
-    noise.depth_noise_per_m = cam.depth_std_at_half_m / (0.5 * 0.5);
-    noise.depth_quantum_m = cam.depth_quantisation;
-    noise.max_view_angle_deg = cam.grazing_deg;
-    noise.color_noise = cam.color_std;
-  }
-  return noise;  // (no drops or latency: the object is at rest, every view is kept)
-}
-
 nlohmann::json Vec(const Eigen::VectorXd& v) {
   nlohmann::json j = nlohmann::json::array();
   for (Eigen::Index i = 0; i < v.size(); ++i) j.push_back(v[i]);
@@ -90,7 +77,7 @@ ScanResult ScanSettledTruth(const Scenario& s_in, const std::string& cache_dir, 
   for (size_t k = 0; k < poses.size(); ++k) {
     ScanView view;
     view.T_world_cam = poses[k];
-    sim::VirtualCamera camera(s.camera.intrinsics, poses[k], NoiseOf(s.camera),
+    sim::VirtualCamera camera(s.camera.intrinsics, poses[k], CameraImageNoise(s.camera) /* no drops or latency: the object is at rest, every view is kept */,
                               s.seed * 0x9E3779B97F4A7C15ull + 211 + k, truth_mesh, x, feature,
                               s.camera.marker_radius);
     const RgbdFrame& frame = camera.Capture(x, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), 0.0);

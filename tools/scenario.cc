@@ -192,6 +192,16 @@ std::vector<std::string> ScenarioKeys() {
   return keys;
 }
 
+sim::SensorNoise CameraImageNoise(const CameraScenario& cam) {
+  if (!cam.noise) return sim::SensorNoise::None();
+  sim::SensorNoise noise;
+  noise.depth_noise_per_m = cam.depth_std_at_half_m / (0.5 * 0.5);  // std = k z^2
+  noise.depth_quantum_m = cam.depth_quantisation;
+  noise.max_view_angle_deg = cam.grazing_deg;
+  noise.color_noise = cam.color_std;
+  return noise;
+}
+
 Eigen::Vector3d SurfacePoint(const Scenario& s, const Eigen::Vector2d& xy) {
   if (s.shape == "slab") return {xy.x(), xy.y(), s.size.z()};
   const double q = 1.0 - std::pow(xy.x() / s.size.x(), 2) - std::pow(xy.y() / s.size.y(), 2);
@@ -309,14 +319,7 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
     E.translation() = cam.calibration_translation;
     const Eigen::Isometry3d X_bc_est = X_bc * E;
     const Eigen::Isometry3d world_to_control = X_bc_est * X_bc.inverse();
-    sim::SensorNoise noise = sim::SensorNoise::None();
-    if (cam.noise) {
-      noise = sim::SensorNoise{};
-      noise.depth_noise_per_m = cam.depth_std_at_half_m / (0.5 * 0.5);
-      noise.depth_quantum_m = cam.depth_quantisation;
-      noise.max_view_angle_deg = cam.grazing_deg;
-      noise.color_noise = cam.color_std;
-    }
+    sim::SensorNoise noise = CameraImageNoise(cam);
     noise.drop_probability = cam.drop_probability;
     noise.latency_frames = cam.latency_frames;
     e.camera_truth_mesh = std::make_unique<TetMesh>(e.truth_mesh);

@@ -13,6 +13,7 @@
 #include "core/mesh/tet_mesh.h"
 #include "core/model/msm.h"
 #include "core/perception/rgbd.h"
+#include "sim/virtual_camera.h"
 #include "sim/world.h"
 
 namespace softservo {
@@ -107,6 +108,10 @@ struct Experiment {
 // Builds the experiment (meshes through the cache). `log` receives progress lines.
 Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
                            const std::function<void(const std::string&)>& log = {});
+
+// The per-image sensor noise of the scenario's camera (/camera/noise/...), without
+// frame drops or latency (the caller adds those where frames are delivered in time).
+sim::SensorNoise CameraImageNoise(const CameraScenario& cam);
 
 // Top-surface point above (x, y) of the shape at rest [m].
 Eigen::Vector3d SurfacePoint(const Scenario& s, const Eigen::Vector2d& xy);

@@ -273,13 +273,10 @@ void BuildGeometry(const ShapeSpec& spec) {
   gmsh::model::occ::synchronize();
 }
 
-// One meshing attempt at uniform size h: returns the extracted (not yet reordered) mesh.
-TetMesh MeshAtSize(const ShapeSpec& spec, double h, GmshSession& session,
-                   std::vector<std::string>* warnings) {
-  const std::string context = SpecText(spec) + " at mesh size " + Fmt("%.4g", h * 1e3) + " mm";
-  gmsh::clear();
-  BuildGeometry(spec);
-  session.Check(context + ": building the geometry", warnings);
+// The meshing step both shapes and scanned surfaces share: uniform size h, classic
+// (deterministic) Delaunay, first order; then the tets as a validated TetMesh.
+TetMesh MeshVolumeAtSize(double h, GmshSession& session, const std::string& context,
+                         std::vector<std::string>* warnings) {
   gmsh::option::setNumber("Mesh.MeshSizeMin", h);
   gmsh::option::setNumber("Mesh.MeshSizeMax", h);
   gmsh::option::setNumber("Mesh.MeshSizeFromCurvature", 0);
@@ -293,6 +290,16 @@ TetMesh MeshAtSize(const ShapeSpec& spec, double h, GmshSession& session,
   gmsh::model::mesh::generate(3);
   session.Check(context, warnings);
   return ExtractTetMesh(context);
+}
+
+// One meshing attempt at uniform size h: returns the extracted (not yet reordered) mesh.
+TetMesh MeshAtSize(const ShapeSpec& spec, double h, GmshSession& session,
+                   std::vector<std::string>* warnings) {
+  const std::string context = SpecText(spec) + " at mesh size " + Fmt("%.4g", h * 1e3) + " mm";
+  gmsh::clear();
+  BuildGeometry(spec);
+  session.Check(context + ": building the geometry", warnings);
+  return MeshVolumeAtSize(h, session, context, warnings);
 }
 
 void AppendLog(std::string* log, const std::string& line) {
@@ -614,19 +621,7 @@ TetMesh MeshSurfaceAtSize(const ClosedSurface& surface, double feature_angle_deg
                           const std::string& what, std::vector<std::string>* warnings, std::string* patches) {
   const std::string context = what + " at mesh size " + Fmt("%.4g", h * 1e3) + " mm";
   *patches = BuildSurfaceGeometry(surface, feature_angle_deg, session, context, warnings);
-  gmsh::option::setNumber("Mesh.MeshSizeMin", h);
-  gmsh::option::setNumber("Mesh.MeshSizeMax", h);
-  gmsh::option::setNumber("Mesh.MeshSizeFromCurvature", 0);
-  gmsh::option::setNumber("Mesh.MeshSizeFromPoints", 0);
-  gmsh::option::setNumber("Mesh.MeshSizeExtendFromBoundary", 1);
-  gmsh::option::setNumber("Mesh.Algorithm", 6);    // Frontal-Delaunay 2D
-  gmsh::option::setNumber("Mesh.Algorithm3D", 1);  // Delaunay: deterministic (HXT is not)
-  gmsh::option::setNumber("Mesh.Optimize", 1);
-  gmsh::option::setNumber("Mesh.OptimizeNetgen", 0);
-  gmsh::option::setNumber("Mesh.ElementOrder", 1);
-  gmsh::model::mesh::generate(3);
-  session.Check(context, warnings);
-  return ExtractTetMesh(context);
+  return MeshVolumeAtSize(h, session, context, warnings);
 }
 
 }  // namespace
