@@ -1,5 +1,6 @@
 #include "sim/world.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -154,12 +155,18 @@ Eigen::Vector3d SimWorld::Act(const Eigen::Vector3d& velocity, double frame_dt) 
   const double dv_max = robot_.a_max * frame_dt;
   if (dv.norm() > dv_max) dv *= dv_max / dv.norm();
   tool_velocity_ += dv;
-  const Eigen::Vector3d delta = tool_velocity_ * frame_dt;
+  Eigen::Vector3d delta = tool_velocity_ * frame_dt;
+  const Eigen::Vector3d tip0 = state_.x.col(tip_);
+  // workspace floor: the tip stops at min_tip_z (a tip already below it is not pushed up)
+  const double floor_z = std::min(tip0.z(), robot_.min_tip_z);
+  if (tip0.z() + delta.z() < floor_z) {
+    delta.z() = floor_z - tip0.z();
+    tool_velocity_.z() = delta.z() / frame_dt;
+  }
   const double ratio = frame_dt / truth_.dt;
   const int substeps = static_cast<int>(std::lround(ratio));
   if (std::abs(ratio - substeps) > 1e-9 || substeps < 1)
     throw std::invalid_argument("SimWorld: frame time / truth dt = " + std::to_string(ratio) + " is not an integer");
-  const Eigen::Vector3d tip0 = state_.x.col(tip_);
   Eigen::Matrix3Xd next(3, 1);
   for (int k = 0; k < substeps && fault_.empty(); ++k) {
     next.col(0) = tip0 + delta * (static_cast<double>(k + 1) / substeps);  // the tool ramps

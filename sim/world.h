@@ -4,6 +4,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <limits>
 #include <memory>
 #include <random>
 #include <string>
@@ -37,6 +38,10 @@ OracleMap BuildOracleMap(const TetMesh& coarse, const TetMesh& truth, const Eige
 struct RobotLimits {
   double v_max = 0.05;  // [m/s] tool speed limit
   double a_max = 1.0;   // [m/s^2] tool acceleration limit
+  // [m] workspace floor: the tool tip never goes below this height (z, table frame).
+  // A rigid stick cannot pass through the table; without it a near-singular gamma can
+  // command the tip 100 mm below the table top (S-F, README finding 8). -inf: no floor.
+  double min_tip_z = -std::numeric_limits<double>::infinity();
 };
 
 struct ForceSensor {

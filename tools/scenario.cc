@@ -77,6 +77,7 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   loop.pid.integral_limit = 1e-3 * r.Number("/controller/integral_limit_mm_s", 50, 0, 1e6, "mm s");
   const double rank_tol = r.Number("/controller/rank_tol", 1e-3, 0, 1, "");
   loop.pa.rank_tol = loop.jacobian.rank_tol = rank_tol;
+  loop.pa.damping = r.Number("/controller/damping", 0.0, 0, 10, "");
   const double v_max = 1e-3 * r.Number("/controller/v_max_mm_per_s", 50, 0, 1e4, "mm/s");
   loop.pa.v_max = loop.pid.v_max = loop.jacobian.v_max = v_max;
   const std::string gamma_mode = r.String("/controller/gamma", "frame", {"frame", "accumulated", "static"});
@@ -104,6 +105,7 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   // robot and sensors
   s.robot.v_max = 1e-3 * r.Number("/robot/v_max_mm_per_s", 50, 0, 1e4, "mm/s");
   s.robot.a_max = 1e-3 * r.Number("/robot/a_max_mm_per_s2", 1000, 0, 1e6, "mm/s^2");
+  s.robot.min_tip_z = 1e-3 * r.Number("/robot/min_tip_height_mm", 5, -1e4, 1e4, "mm");
   s.force_sensor.noise_n = r.Number("/sensors/force_noise_n", 0.0, 0, 1e3, "N");
   s.sensing = r.String("/sensing", "oracle", {"oracle", "camera"});
   // camera (read whatever the sensing, so every scenario resolves the same keys)
