@@ -167,10 +167,14 @@ Eigen::Vector3d SimWorld::Act(const Eigen::Vector3d& velocity, double frame_dt) 
   const int substeps = static_cast<int>(std::lround(ratio));
   if (std::abs(ratio - substeps) > 1e-9 || substeps < 1)
     throw std::invalid_argument("SimWorld: frame time / truth dt = " + std::to_string(ratio) + " is not an integer");
-  Eigen::Matrix3Xd next(3, 1);
-  for (int k = 0; k < substeps && fault_.empty(); ++k) {
-    next.col(0) = tip0 + delta * (static_cast<double>(k + 1) / substeps);  // the tool ramps
-    if (!StepMsm(truth_, state_, &next, nullptr, scratch_)) fault_ = "truth model: " + state_.fault.Describe();
+  // the tool ramps over the frame's substeps: tip0 + delta (k + 1) / S, exact nonlinear
+  // steps (AdvanceFrame: the packed path, bit-identical to a StepMsm loop)
+  if (fault_.empty()) {
+    FrameSpec frame;
+    frame.substeps = substeps;
+    frame.profile = ManipulationProfile::kRamp;
+    if (!AdvanceFrame(truth_, state_, Eigen::Matrix3Xd(delta), frame, scratch_))
+      fault_ = "truth model: " + state_.fault.Describe();
   }
   // (the camera's stages from Sense, then the truth's from this frame)
   std::erase_if(stage_times_, [](const auto& st) { return st.first == "truth"; });

@@ -85,7 +85,7 @@ class SimWorld final : public Backend {
 
   const MsmModel& truth_;
   MsmState state_;
-  MsmScratch scratch_;
+  PropagationScratch scratch_;  // for AdvanceFrame (the packed layout of the truth)
   EmbeddedPoint feature_;
   OracleMap oracle_;
   RobotLimits robot_;

@@ -9,10 +9,7 @@ namespace softservo {
 
 // SVD pseudo-inverse; singular values below rel_tol * sigma_max (or below abs 1e-300)
 // are treated as zero. `rank` (optional) receives the number kept. Never NaN.
-// damping lambda > 0: the damped least-squares inverse a^T (a a^T + lambda^2 I)^-1 of the
-// kept part, i.e. 1/sigma -> sigma / (sigma^2 + lambda^2); lambda = 0 is the plain one.
-Eigen::Matrix3d PseudoInverse(const Eigen::Matrix3d& a, double rel_tol, int* rank = nullptr,
-                              double damping = 0.0);
+Eigen::Matrix3d PseudoInverse(const Eigen::Matrix3d& a, double rel_tol, int* rank = nullptr);
 
 // Scales v down (direction kept) so that |v| <= v_max. v_max <= 0: no limit.
 Eigen::Vector3d SaturateNorm(const Eigen::Vector3d& v, double v_max);
@@ -20,7 +17,6 @@ Eigen::Vector3d SaturateNorm(const Eigen::Vector3d& v, double v_max);
 struct PaGains {
   double gp = 0.7;          // [1/s] G_p of (9)
   double rank_tol = 1e-3;   // relative singular-value tolerance of gamma_f^+
-  double damping = 0.0;     // lambda of a damped least-squares gamma_f^+ (0: the paper's)
   double v_max = 0.05;      // [m/s] velocity saturation
   bool feedforward = true;  // include ^ind r_f / Delta t (false: the feedback term only)
 };
