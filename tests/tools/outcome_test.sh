@@ -1,15 +1,14 @@
 #!/usr/bin/env bash
 # Closed-loop outcomes (oracle sensing) on reduced models (coarse 2059 nodes, truth 4000),
-# asserted as outcomes, not floats: PA (gamma^inf) converges within 1 mm on S-N, L-N and L-F.
-# S-F does not on these models (3.1 mm at 30 s), so it runs at the paper's 7103 nodes.
+# asserted as outcomes, not floats: PA (gamma^inf) converges within 1 mm on the four cases,
+# under 15 N (S-F under 10 N: before the robot's workspace floor its tool went through
+# the table and it needed 30-40 N; README finding 8).
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
 small=(--set /coarse/nodes=2059 --set /truth/nodes=4000 --cache "$tmp/cache" -q)
-full=(--set /truth/nodes=7103 --cache "$tmp/cache" -q)
 for case in S-N L-N L-F S-F; do
-  if [[ $case == S-F ]]; then sizes=("${full[@]}"); else sizes=("${small[@]}"); fi
-  "$bin" run "$src/scenarios/paper/$case-pa.json" --out "$tmp/$case" "${sizes[@]}" || { echo "FAIL: $case run failed"; exit 1; }
+  "$bin" run "$src/scenarios/paper/$case-pa.json" --out "$tmp/$case" "${small[@]}" || { echo "FAIL: $case run failed"; exit 1; }
   /usr/bin/python3 - "$tmp/$case/summary.json" "$case" <<'PY' || exit 1
 import json, sys
 s = json.load(open(sys.argv[1]))
@@ -17,7 +16,7 @@ case = sys.argv[2]
 assert s["status"] == "converged", case + ": " + s["status"] + ": " + s["reason"]
 assert s["final_error_mm"] <= 1.0, (case, s["final_error_mm"])
 assert s["time_to_1mm_s"] is not None and s["time_to_1mm_s"] < 29, (case, s["time_to_1mm_s"])
-assert s["max_force_n"] < (41 if case == "S-F" else 15), (case, s["max_force_n"])
+assert s["max_force_n"] < (10 if case == "S-F" else 15), (case, s["max_force_n"])
 print("outcome_test: %s PA converged, final |e| = %.2f mm, max |F| = %.2f N, time to 1 mm %.1f s"
       % (case, s["final_error_mm"], s["max_force_n"], s["time_to_1mm_s"]))
 PY

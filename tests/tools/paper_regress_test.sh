@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Reduced rerun of the paper sweeps (issue 5, results/paper): results/paper/regress.json
 # through `softservo sweep` and `softservo report`; the Table I cells it covers must
-# still converge (rate 1, final error <= 1 mm), as in results/paper/report.md.
+# still converge (rate 1, final error <= 1 mm), as in results/paper/report.md, and S-F
+# stays under 10 N.
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
@@ -12,11 +13,14 @@ tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
 import json, sys
 r = json.load(open(sys.argv[1]))
 cells = {(c["case"], c["controller"]): c for c in r["table1"] if c["n"] > 0}
-assert set(cells) == {("S-N", "pa"), ("S-N", "pid"), ("L-F", "pa")}, sorted(cells)
+assert set(cells) == {("S-N", "pa"), ("S-N", "pid"), ("S-F", "pa"), ("L-F", "pa")}, sorted(cells)
 for key, c in sorted(cells.items()):
     print("paper_regress_test: %s %s: rate %.2f, final %.2f mm, max |F| %.1f N" % (key[0], key[1], c["convergence_rate"],
           c["final_error_mm"]["mean"], c["max_force_n"]["mean"]))
     assert c["convergence_rate"] == 1.0, (key, c["status_counts"])
     assert c["final_error_mm"]["mean"] <= 1.0, (key, c["final_error_mm"])
+# S-F: the tool stops at the table (virtual robot's workspace floor) instead of
+# stretching the object through it (30.6 N without the floor; the paper: 5 N)
+assert cells[("S-F", "pa")]["max_force_n"]["mean"] <= 10.0, cells[("S-F", "pa")]["max_force_n"]
 PY
 echo "paper_regress_test: OK"

@@ -1,0 +1,88 @@
+// The whole simulated closed-loop frame (issue 4's benchmark): the paper's L-F case with
+// PA, default coarse model (7103 nodes), oracle or camera sensing, a 4000- or
+// 20000-node truth. Each iteration builds the experiment (not timed: meshing from the
+// cache, the truth's settling), then runs 90 frames (3 s of simulated time; the first static gamma solves are cold) of the loop:
+// truth, render, perception, correction, static gamma, propagation, control.
+//   ms_per_frame      wall time per frame (the loop's own stages only)
+//   realtime_factor   simulated time / wall time (>= 1: as fast as real time)
+//   <stage>_ms        the loop's per-stage profile (summary.json's profile_ms)
+// Run on one core with `taskset -c 1 build/bench/bench_loop`, on both without taskset;
+// SOFTSERVO_CACHE (default ~/.cache/softservo) keeps the meshes between runs.
+#include <benchmark/benchmark.h>
+#include <malloc.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <string>
+
+#include "tools/io/json_reader.h"
+#include "tools/scenario.h"
+
+namespace softservo {
+namespace {
+
+double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+std::string CacheDir() {
+  if (const char* c = std::getenv("SOFTSERVO_CACHE"); c && *c) return c;
+  if (const char* h = std::getenv("HOME"); h && *h) return std::string(h) + "/.cache/softservo";
+  return ".softservo-cache";
+}
+
+void BM_ClosedLoopFrame(benchmark::State& state) {
+  const bool camera = state.range(0) != 0;
+  const int truth_nodes = static_cast<int>(state.range(1));
+  const std::string file = std::string(SOFTSERVO_SOURCE_DIR) + "/scenarios/paper/L-F-pa.json";
+  nlohmann::json doc = io::LoadJsonWithBase(file);
+  io::ApplyOverrides(doc, {"/sensing=" + std::string(camera ? "camera" : "oracle"),
+                           "/truth/nodes=" + std::to_string(truth_nodes), "/loop/duration_s=3",
+                           "/loop/stop_when_converged=false"});
+  const Scenario scenario = ParseScenario(doc, file, nullptr);
+  int frames = 0;
+  double wall = 0;
+  LoopResult last;
+  for (auto _ : state) {
+    state.PauseTiming();
+    Experiment exp = BuildExperiment(scenario, CacheDir());
+    state.ResumeTiming();
+    const double t0 = Now();
+    last = RunClosedLoop(scenario.loop, exp.setup, *exp.world, Now, {});
+    wall += Now() - t0;
+    frames += static_cast<int>(last.frames.size());
+    state.PauseTiming();  // the experiment's destruction is not a frame either
+    exp = Experiment{};
+    state.ResumeTiming();
+  }
+  if (frames == 0) {
+    state.SkipWithError(("no frame ran: " + last.reason).c_str());
+    return;
+  }
+  state.counters["ms_per_frame"] = 1e3 * wall / frames;
+  state.counters["realtime_factor"] = frames * scenario.loop.frame_dt / wall;
+  for (const auto& [stage, ms] : last.profile_ms) state.counters[stage + "_ms"] = ms;
+  state.SetItemsProcessed(frames);
+}
+BENCHMARK(BM_ClosedLoopFrame)
+    ->ArgNames({"camera", "truth_nodes"})
+    ->Args({0, 4000})
+    ->Args({0, 20000})
+    ->Args({1, 4000})
+    ->Args({1, 20000})
+    ->Iterations(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+}  // namespace
+}  // namespace softservo
+
+int main(int argc, char** argv) {
+  mallopt(M_MMAP_THRESHOLD, 256 * 1024 * 1024);  // as softservo_main.cc
+  mallopt(M_TRIM_THRESHOLD, 512 * 1024 * 1024);
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
