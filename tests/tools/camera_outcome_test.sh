@@ -3,8 +3,9 @@
 # final_error_mm <= 1.1 (the paper's worst case) on S-N, L-N and L-F. Reduced models as
 # in outcome_test.sh (coarse 2059 nodes, truth 4000); camera noise on (1.5 mm at 0.5 m,
 # 1 mm quantisation). Outcomes, not floats. S-F is not asserted: through the camera it
-# stops at the 40 N force limit (8.7 mm left; with oracle sensing it converges at 39.9 N,
-# README) — run it with CAMERA_CASES=S-F.
+# ends at 1.37 mm after 30 s, 4.6 N (the depth noise on its weak vertical direction keeps
+# the tool bobbing; with oracle sensing it converges at 0.75 mm, 4.8 N; README finding 8)
+# — run it with CAMERA_CASES=S-F.
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
