@@ -144,6 +144,7 @@ Observation SimWorld::Sense() {
     for (int c = 0; c < 3; ++c) force[c] += noise(rng_);
   }
   obs.force_n = force.norm();
+  obs.tool_at_floor = state_.x(2, tip_) <= robot_.min_tip_z + 1e-9;
   return obs;
 }
 

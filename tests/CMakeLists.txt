@@ -83,3 +83,5 @@ set_tests_properties(paper_regress_test PROPERTIES LABELS "regression" TIMEOUT 9
 softservo_test(scan_mesh_test SOURCES tools/scan_mesh_test.cc LIBS softservo::io LABEL gmsh)
 softservo_test(scan_test SOURCES tools/scan_test.cc LIBS softservo::experiment LABEL camera)
 target_compile_definitions(scan_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+softservo_test(truth_response_test SOURCES tools/truth_response_test.cc LIBS softservo::experiment LABEL gmsh)
+target_compile_definitions(truth_response_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -148,6 +148,7 @@ std::string ScanCacheFileName(const Scenario& s, const ScanOptions& o) {
         {"reference_stiffness", Vec(s.truth_reference_stiffness)},
         {"stiffness_scale", s.truth_stiffness_scale},
         {"stiffness_variation", s.truth_stiffness_variation},
+        {"damping_per_s", s.truth_damping_per_s},
         {"damping_scale", s.truth_damping_scale},
         {"density", s.truth_density},
         {"settle_speed", s.truth_settle_speed},

@@ -51,6 +51,7 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   s.truth_reference_stiffness = r.Vector("/truth/reference_stiffness_n_per_m", V({30, 10, 30}), 1e-6, 1e9, "N/m");
   s.truth_stiffness_scale = r.Number("/truth/stiffness_scale", 1.0, 1e-3, 1e3, "");
   s.truth_stiffness_variation = r.Number("/truth/stiffness_variation", 0.0, 0, 2, "");
+  s.truth_damping_per_s = r.Number("/truth/damping_per_s", 10.0, 0, 1e4, "1/s");
   s.truth_damping_scale = r.Number("/truth/damping_scale", 1.0, 1e-3, 1e3, "");
   s.truth_density = r.Number("/truth/density_kg_per_m3", 1000, 0, 1e5, "kg/m^3");
   s.truth_settle_speed = 1e-3 * r.Number("/truth/settle_speed_mm_per_s", 0.2, 1e-6, 1e3, "mm/s");
@@ -263,7 +264,15 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
   // inertia and weight are physical (rho V / N per node); damping follows the paper's
   // rule D = 2 sqrt(m k_max) (II-B) on the truth's own m and k, times a scenario factor
   tp.node_mass = s.truth_density * e.truth_mesh.volume() / e.truth_mesh.num_nodes();
-  tp.damping = 2.0 * std::sqrt(tp.node_mass * tp.stiffness.maxCoeff()) * s.truth_damping_scale;
+  // Mass-proportional damping D_i = alpha m_i (README "Model decisions"): every mode decays
+  // at alpha / 2 whatever the mesh resolution; alpha = 10 /s critically damps the object's
+  // slowest mode (omega_1 ~ 5 rad/s, tests/tools/truth_response_test.cc). alpha = 0: the
+  // paper's per-node rule 2 sqrt(m k_max) on the truth's own m and k, which overdamps the
+  // slow modes by ~ sqrt(k/m) / omega_1 (50-140x here): the truth then creeps for tens of
+  // seconds after the tool stops.
+  tp.damping = (s.truth_damping_per_s > 0 ? s.truth_damping_per_s * tp.node_mass
+                                          : 2.0 * std::sqrt(tp.node_mass * tp.stiffness.maxCoeff())) *
+               s.truth_damping_scale;
   tp.weight_density = s.truth_density;
   if (s.truth_stiffness_variation > 0) {
     std::mt19937_64 rng(s.seed * 0x9E3779B97F4A7C15ull + 17);

@@ -72,6 +72,7 @@ struct Scenario {
   Eigen::Vector3d truth_reference_stiffness = Eigen::Vector3d(30, 10, 30);
   double truth_stiffness_scale = 1.0;   // true K / continuum-equivalent of the coarse K
   double truth_stiffness_variation = 0.0;  // relative std of a per-spring factor (seeded)
+  double truth_damping_per_s = 10.0;  // [1/s] alpha of D_i = alpha m_i; 0: 2 sqrt(m k_max)
   double truth_damping_scale = 1.0;
   double truth_density = 1000.0;   // [kg/m^3] physical, for the weight
   double truth_settle_speed = 2e-4;  // [m/s]

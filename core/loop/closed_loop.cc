@@ -146,6 +146,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
     if (!obs.valid) rec.sensing_note = obs.invalid_reason;
     rec.true_error = obs.truth_feature - coarse.desired;
     rec.force_n = obs.force_n;
+    rec.tool_at_floor = obs.tool_at_floor;
     result.max_force_n = std::max(result.max_force_n, obs.force_n);
     FrameSpec frame;
     frame.substeps = substeps;

@@ -42,6 +42,9 @@ struct Observation {
   // Simulation only: where the feature really is (control frame) [m]; NaN on the rig.
   Eigen::Vector3d truth_feature = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   double force_n = 0.0;                               // |F| measured at the tool [N]
+  // The tool rests on its workspace floor (the table, robot limits): it cannot move in
+  // -z this frame (recorded; the controllers do not use it).
+  bool tool_at_floor = false;
 };
 
 // A backend: the simulated world (sim/) or the rig (rig/). One virtual call per frame.
@@ -119,6 +122,7 @@ struct FrameRecord {
   bool sensing_valid = true;
   std::string sensing_note;  // why the frame was invalid, or why it corrected nothing
   int observed_nodes = 0;    // surface nodes with a correction target this frame
+  bool tool_at_floor = false;  // the tool rested on its workspace floor when commanded
   // simulation only: x_f(true) - x_f^des [m], NaN on the rig (measurement error = error - true_error)
   Eigen::Vector3d true_error = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
 };

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Closed-loop outcomes (oracle sensing) on reduced models (coarse 2059 nodes, truth 4000),
-# asserted as outcomes, not floats: PA (gamma^inf) converges within 1 mm on the four cases,
-# under 15 N (S-F under 10 N: before the robot's workspace floor its tool went through
-# the table and it needed 30-40 N; README finding 8).
+# asserted as outcomes, not floats: PA (gamma^inf) converges within 1 mm on S-N, L-N and
+# L-F, under 15 N. S-F does not converge (README finding 8: the tool rests on the table
+# and the saturated command is all the unreachable downward part); asserted: it stays
+# under 10 N (30-40 N when the tool could go through the table) and makes progress.
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
@@ -13,10 +14,16 @@ for case in S-N L-N L-F S-F; do
 import json, sys
 s = json.load(open(sys.argv[1]))
 case = sys.argv[2]
+if case == "S-F":
+    print("outcome_test: S-F PA %s, final |e| = %.2f mm (from 14.1), max |F| = %.2f N" % (s["status"], s["final_error_mm"], s["max_force_n"]))
+    assert s["status"] in ("timeout", "converged"), s["status"] + ": " + s["reason"]
+    assert s["final_error_mm"] < 5.0, s["final_error_mm"]
+    assert s["max_force_n"] < 10, s["max_force_n"]
+    sys.exit(0)
 assert s["status"] == "converged", case + ": " + s["status"] + ": " + s["reason"]
 assert s["final_error_mm"] <= 1.0, (case, s["final_error_mm"])
 assert s["time_to_1mm_s"] is not None and s["time_to_1mm_s"] < 29, (case, s["time_to_1mm_s"])
-assert s["max_force_n"] < (10 if case == "S-F" else 15), (case, s["max_force_n"])
+assert s["max_force_n"] < 15, (case, s["max_force_n"])
 print("outcome_test: %s PA converged, final |e| = %.2f mm, max |F| = %.2f N, time to 1 mm %.1f s"
       % (case, s["final_error_mm"], s["max_force_n"], s["time_to_1mm_s"]))
 PY

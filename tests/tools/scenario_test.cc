@@ -150,7 +150,9 @@ TEST(Determinism, SameScenarioSameSeedGivesIdenticalRunsAlsoInParallel) {
 // frame). Change kGolden only on purpose, when the physics or the loop changes; the
 // new value is printed on mismatch.
 TEST(Regression, GoldenRunHash) {
-  constexpr uint64_t kGolden = 0xd730464812e8b2a3ull;
+  // 0xd730464812e8b2a3 until the truth's damping became mass-proportional (README finding 9;
+  // with /truth/damping_per_s = 0 this run still gives that hash)
+  constexpr uint64_t kGolden = 0x760d1078c1a520c3ull;
   const uint64_t h = RunAndHash();
   EXPECT_EQ(h, kGolden) << "new golden hash: 0x" << std::hex << h << "ull";
 }
