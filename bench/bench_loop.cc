@@ -9,12 +9,12 @@
 // Run on one core with `taskset -c 1 build/bench/bench_loop`, on both without taskset;
 // SOFTSERVO_CACHE (default ~/.cache/softservo) keeps the meshes between runs.
 #include <benchmark/benchmark.h>
-#include <malloc.h>
 
 #include <chrono>
 #include <cstdlib>
 #include <string>
 
+#include "bench/bench_main.h"
 #include "tools/io/json_reader.h"
 #include "tools/scenario.h"
 
@@ -77,12 +77,4 @@ BENCHMARK(BM_ClosedLoopFrame)
 }  // namespace
 }  // namespace softservo
 
-int main(int argc, char** argv) {
-  mallopt(M_MMAP_THRESHOLD, 256 * 1024 * 1024);  // as softservo_main.cc
-  mallopt(M_TRIM_THRESHOLD, 512 * 1024 * 1024);
-  benchmark::Initialize(&argc, argv);
-  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  return 0;
-}
+int main(int argc, char** argv) { return SoftservoBenchMain(argc, argv); }

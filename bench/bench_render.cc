@@ -12,11 +12,11 @@
 // llvmpipe rasterises with LP_NUM_THREADS threads (default: all CPUs); the one-core
 // figure is LP_NUM_THREADS=0 (rasterisation in the calling thread).
 #include <benchmark/benchmark.h>
-#include <malloc.h>
 
 #include <cmath>
 #include <memory>
 
+#include "bench/bench_main.h"
 #include "render/offscreen_renderer.h"
 #include "sim/virtual_camera.h"
 #include "tools/io/gmsh_io.h"
@@ -142,12 +142,4 @@ BENCHMARK(BM_CaptureTruth)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRe
 }  // namespace
 }  // namespace softservo
 
-int main(int argc, char** argv) {
-  mallopt(M_MMAP_THRESHOLD, 256 * 1024 * 1024);  // as softservo_main.cc
-  mallopt(M_TRIM_THRESHOLD, 512 * 1024 * 1024);
-  benchmark::Initialize(&argc, argv);
-  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  return 0;
-}
+int main(int argc, char** argv) { return SoftservoBenchMain(argc, argv); }
