@@ -261,14 +261,13 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
   tp.stiffness = s.truth_reference_stiffness *
                  std::cbrt(static_cast<double>(Scenario::kTruthReferenceNodes) / e.truth_mesh.num_nodes()) *
                  s.truth_stiffness_scale;
-  // inertia and weight are physical (rho V / N per node); damping follows the paper's
-  // rule D = 2 sqrt(m k_max) (II-B) on the truth's own m and k, times a scenario factor
+  // inertia and weight are physical (rho V / N per node)
   tp.node_mass = s.truth_density * e.truth_mesh.volume() / e.truth_mesh.num_nodes();
   // Mass-proportional damping D_i = alpha m_i (README "Model decisions"): every mode decays
   // at alpha / 2 whatever the mesh resolution; alpha = 10 /s critically damps the object's
   // slowest mode (omega_1 ~ 5 rad/s, tests/tools/truth_response_test.cc). alpha = 0: the
   // paper's per-node rule 2 sqrt(m k_max) on the truth's own m and k, which overdamps the
-  // slow modes by ~ sqrt(k/m) / omega_1 (50-140x here): the truth then creeps for tens of
+  // slow modes by ~ sqrt(k/m) / omega_1 (~80x at 4000 nodes, ~140x at 20 000): the truth then creeps for tens of
   // seconds after the tool stops.
   tp.damping = (s.truth_damping_per_s > 0 ? s.truth_damping_per_s * tp.node_mass
                                           : 2.0 * std::sqrt(tp.node_mass * tp.stiffness.maxCoeff())) *

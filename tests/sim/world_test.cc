@@ -27,7 +27,7 @@ struct Rig {
   SimWorld World(double min_tip_z) const {
     RobotLimits limits;
     limits.v_max = 0.05;
-    limits.a_max = 10.0;
+    limits.a_max = 1.0;  // a_max dt = 33 mm/s per frame
     limits.min_tip_z = min_tip_z;
     EmbeddedPoint feature;
     feature.nodes = {tip, tip, tip};
@@ -39,31 +39,35 @@ TEST(SimWorldFloor, TipStopsAtTheFloorAndMovesSidewaysOnIt) {
   const Rig rig;
   SimWorld world = rig.World(0.01);
   const double dt = 1.0 / 30;
-  double lowest = 1.0;
+  EXPECT_FALSE(world.Sense().tool_at_floor);
   for (int b = 0; b < 60; ++b) {  // 2 s straight down at 50 mm/s: 100 mm asked for, 30 mm possible
     const Eigen::Vector3d delta = world.Act(Eigen::Vector3d(0, 0, -0.05), dt);
     const double z = world.truth_state().x(2, rig.tip);
-    lowest = std::min(lowest, z);
     EXPECT_GE(z, 0.01 - 1e-12) << "frame " << b;
     EXPECT_LE(delta.z(), 0.0);
   }
   EXPECT_NEAR(world.truth_state().x(2, rig.tip), 0.01, 1e-12);
-  // on the floor: a downward command does not move the tip down, the sideways part still moves it
+  EXPECT_TRUE(world.Sense().tool_at_floor);
+  // on the floor: a downward command does not move the tip down; the sideways part moves
+  // it with the whole acceleration budget (a_max dt = 33 mm/s: the full 30 mm/s at once;
+  // 20 mm/s if the blocked 40 mm/s down shared the budget)
   const Eigen::Vector3d before = world.truth_state().x.col(rig.tip);
   const Eigen::Vector3d delta = world.Act(Eigen::Vector3d(0.03, 0, -0.04), dt);
   EXPECT_EQ(delta.z(), 0.0);
-  EXPECT_GT(delta.x(), 0.0);
+  EXPECT_NEAR(delta.x(), 0.03 * dt, 1e-15);
   EXPECT_NEAR(world.truth_state().x(0, rig.tip) - before.x(), delta.x(), 1e-12);
   EXPECT_NEAR(world.truth_state().x(2, rig.tip), 0.01, 1e-12);
+  EXPECT_TRUE(world.Sense().tool_at_floor);
   // and it lifts off freely
   EXPECT_GT(world.Act(Eigen::Vector3d(0, 0, 0.05), dt).z(), 0.0);
+  EXPECT_FALSE(world.Sense().tool_at_floor);
 }
 
 TEST(SimWorldFloor, WithoutAFloorTheTipGoesWhereverItIsSent) {
   const Rig rig;
   SimWorld world = rig.World(-std::numeric_limits<double>::infinity());
   for (int b = 0; b < 60; ++b) world.Act(Eigen::Vector3d(0, 0, -0.05), 1.0 / 30);
-  // the whole 2 s at 50 mm/s less the acceleration ramp (10 m/s^2: 5 ms to full speed)
+  // the whole 2 s at 50 mm/s less the acceleration ramp (1 m/s^2: 50 ms to full speed)
   EXPECT_LT(world.truth_state().x(2, rig.tip), 0.04 - 0.095);
 }
 

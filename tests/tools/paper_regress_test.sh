@@ -23,6 +23,9 @@ for key, c in sorted(cells.items()):
     assert c["final_error_mm"]["mean"] <= 1.0, (key, c["final_error_mm"])
 # S-F: the tool stops at the table (virtual robot's workspace floor) instead of
 # stretching the object through it (30.6 N without the floor; the paper: 5 N)
-assert cells[("S-F", "pa")]["max_force_n"]["mean"] <= 10.0, cells[("S-F", "pa")]["max_force_n"]
+sf = cells[("S-F", "pa")]
+assert set(sf["status_counts"]) <= {"timeout", "converged"}, sf["status_counts"]
+assert sf["final_error_mm"]["mean"] < 5.0, sf["final_error_mm"]
+assert sf["max_force_n"]["mean"] <= 10.0, sf["max_force_n"]
 PY
 echo "paper_regress_test: OK"

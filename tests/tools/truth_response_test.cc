@@ -4,11 +4,11 @@
 // settles like an elastic object (r near 1) from one that creeps (r well below 1).
 // With the paper's per-node damping rule D = 2 sqrt(m k_max) applied to the truth's own
 // small masses (/truth/damping_per_s = 0), every one of its N nodes carries that absolute
-// damping: the slow global modes are overdamped by about sqrt(k/m)/omega_1 (~50 at 4000
+// damping: the slow global modes are overdamped by about sqrt(k/m)/omega_1 (~80 at 4000
 // nodes, ~140 at 20 000) and the feature creeps for tens of seconds after the tool stops
 // (after 10 s it has made 50 % of its motion at 4000 nodes, 25 % at 20 000). The default,
-// mass-proportional D = alpha m with alpha = 10 /s, settles in about 0.4 s without ringing
-// at either size (README finding 9).
+// mass-proportional D = alpha m with alpha = 10 /s, settles in 0.3 s at 4000 nodes (4 %
+// overshoot) and 0.5 s at 20 000 (0.3 %) (README finding 9).
 //
 // SOFTSERVO_TRUTH_STEP_NODES=20000 (and optionally SOFTSERVO_TRUTH_STEP_SCALES="1 0.1",
 // factors on the paper's rule, and SOFTSERVO_TRUTH_STEP_ALPHAS="20 10 5") prints the table
