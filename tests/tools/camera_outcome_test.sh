@@ -2,10 +2,9 @@
 # Closed loop through the virtual RGB-D camera (issue 4): PA converges with
 # final_error_mm <= 1.1 (the paper's worst case) on S-N, L-N and L-F. Reduced models as
 # in outcome_test.sh (coarse 2059 nodes, truth 4000); camera noise on (1.5 mm at 0.5 m,
-# 1 mm quantisation). Outcomes, not floats. S-F is not asserted: through the camera it
-# ends at 1.37 mm after 30 s, 4.6 N (the depth noise on its weak vertical direction keeps
-# the tool bobbing; with oracle sensing it converges at 0.75 mm, 4.8 N; README finding 8)
-# — run it with CAMERA_CASES=S-F.
+# 1 mm quantisation). Outcomes, not floats. S-F is not asserted: it does not converge
+# (1.50 mm after 30 s, 3.0 N: the tool rests on the table and the saturated command is
+# mostly the unreachable downward part; README finding 8) — run it with CAMERA_CASES=S-F.
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
