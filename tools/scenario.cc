@@ -267,8 +267,8 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
   // at alpha / 2 whatever the mesh resolution; alpha = 10 /s critically damps the object's
   // slowest mode (omega_1 ~ 5 rad/s, tests/tools/truth_response_test.cc). alpha = 0: the
   // paper's per-node rule 2 sqrt(m k_max) on the truth's own m and k, which overdamps the
-  // slow modes by ~ sqrt(k/m) / omega_1 (~80x at 4000 nodes, ~140x at 20 000): the truth then creeps for tens of
-  // seconds after the tool stops.
+  // slow modes by ~ sqrt(k/m) / omega_1 (~80x at 4000 nodes, ~140x at 20 000): the truth
+  // then creeps for tens of seconds after the tool stops.
   tp.damping = (s.truth_damping_per_s > 0 ? s.truth_damping_per_s * tp.node_mass
                                           : 2.0 * std::sqrt(tp.node_mass * tp.stiffness.maxCoeff())) *
                s.truth_damping_scale;
