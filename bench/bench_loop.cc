@@ -7,11 +7,10 @@
 //   realtime_factor   simulated time / wall time (>= 1: as fast as real time)
 //   <stage>_ms        the loop's per-stage profile (summary.json's profile_ms)
 // Run on one core with `taskset -c 1 build/bench/bench_loop`, on both without taskset;
-// SOFTSERVO_CACHE (default ~/.cache/softservo) keeps the meshes between runs.
+// the mesh cache of `softservo run` (DefaultCacheDir) keeps the meshes between runs.
 #include <benchmark/benchmark.h>
 
 #include <chrono>
-#include <cstdlib>
 #include <string>
 
 #include "bench/bench_main.h"
@@ -23,12 +22,6 @@ namespace {
 
 double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-std::string CacheDir() {
-  if (const char* c = std::getenv("SOFTSERVO_CACHE"); c && *c) return c;
-  if (const char* h = std::getenv("HOME"); h && *h) return std::string(h) + "/.cache/softservo";
-  return ".softservo-cache";
 }
 
 void BM_ClosedLoopFrame(benchmark::State& state) {
@@ -45,7 +38,7 @@ void BM_ClosedLoopFrame(benchmark::State& state) {
   LoopResult last;
   for (auto _ : state) {
     state.PauseTiming();
-    Experiment exp = BuildExperiment(scenario, CacheDir());
+    Experiment exp = BuildExperiment(scenario, DefaultCacheDir());
     state.ResumeTiming();
     const double t0 = Now();
     last = RunClosedLoop(scenario.loop, exp.setup, *exp.world, Now, {});

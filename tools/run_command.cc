@@ -36,13 +36,6 @@ double Now() {
 
 }  // namespace
 
-std::string DefaultCacheDir() {
-  if (const char* c = std::getenv("SOFTSERVO_CACHE"); c && *c) return c;
-  if (const char* x = std::getenv("XDG_CACHE_HOME"); x && *x) return std::string(x) + "/softservo";
-  if (const char* h = std::getenv("HOME"); h && *h) return std::string(h) + "/.cache/softservo";
-  return ".softservo-cache";
-}
-
 int RunScenario(const RunOptions& opt) {
   namespace fs = std::filesystem;
   // 1. read and validate everything before anything is written

@@ -25,8 +25,4 @@ int RunScenario(const RunOptions& options);
 
 void AddRunCommand(CLI::App& app);
 
-// The default mesh cache: $SOFTSERVO_CACHE, else $XDG_CACHE_HOME/softservo, else
-// ~/.cache/softservo.
-std::string DefaultCacheDir();
-
 }  // namespace softservo

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <random>
 
 #include "core/loop/camera_sensing.h"
@@ -208,6 +209,13 @@ Eigen::Vector3d SurfacePoint(const Scenario& s, const Eigen::Vector2d& xy) {
   if (s.shape == "slab") return {xy.x(), xy.y(), s.size.z()};
   const double q = 1.0 - std::pow(xy.x() / s.size.x(), 2) - std::pow(xy.y() / s.size.y(), 2);
   return {xy.x(), xy.y(), s.size.z() * std::sqrt(std::max(0.0, q))};
+}
+
+std::string DefaultCacheDir() {
+  if (const char* c = std::getenv("SOFTSERVO_CACHE"); c && *c) return c;
+  if (const char* x = std::getenv("XDG_CACHE_HOME"); x && *x) return std::string(x) + "/softservo";
+  if (const char* h = std::getenv("HOME"); h && *h) return std::string(h) + "/.cache/softservo";
+  return ".softservo-cache";
 }
 
 Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,

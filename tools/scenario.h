@@ -106,6 +106,10 @@ struct Experiment {
   nlohmann::json info;  // what was built: node counts, stability, truth dt, sag, ...
 };
 
+// The default mesh cache: $SOFTSERVO_CACHE, else $XDG_CACHE_HOME/softservo, else
+// ~/.cache/softservo.
+std::string DefaultCacheDir();
+
 // Builds the experiment (meshes through the cache). `log` receives progress lines.
 Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
                            const std::function<void(const std::string&)>& log = {});
