@@ -79,6 +79,7 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   loop.pid.integral_limit = 1e-3 * r.Number("/controller/integral_limit_mm_s", 50, 0, 1e6, "mm s");
   const double rank_tol = r.Number("/controller/rank_tol", 1e-3, 0, 1, "");
   loop.pa.rank_tol = loop.jacobian.rank_tol = rank_tol;
+  loop.pa.damping = r.Number("/controller/dls_damping", 0.0, 0, 10, "");
   const double v_max = 1e-3 * r.Number("/controller/v_max_mm_per_s", 50, 0, 1e4, "mm/s");
   loop.pa.v_max = loop.pid.v_max = loop.jacobian.v_max = v_max;
   const std::string gamma_mode = r.String("/controller/gamma", "frame", {"frame", "accumulated", "static"});

@@ -7,14 +7,19 @@
 namespace softservo {
 
 Eigen::Matrix3d PseudoInverse(const Eigen::Matrix3d& a, double rel_tol, int* rank) {
+  return DampedPseudoInverse(a, rel_tol, 0.0, rank);
+}
+
+Eigen::Matrix3d DampedPseudoInverse(const Eigen::Matrix3d& a, double rel_tol, double rel_damping, int* rank) {
   Eigen::JacobiSVD<Eigen::Matrix3d> svd(a, Eigen::ComputeFullU | Eigen::ComputeFullV);
   const Eigen::Vector3d sigma = svd.singularValues();
   const double cutoff = std::max(rel_tol * sigma[0], 1e-300);
+  const double lambda = rel_damping * sigma[0];
   Eigen::Vector3d inv = Eigen::Vector3d::Zero();
   int kept = 0;
   for (int i = 0; i < 3; ++i)
     if (std::isfinite(sigma[i]) && sigma[i] > cutoff) {
-      inv[i] = 1.0 / sigma[i];
+      inv[i] = lambda > 0 ? sigma[i] / (sigma[i] * sigma[i] + lambda * lambda) : 1.0 / sigma[i];
       ++kept;
     }
   if (rank) *rank = kept;
@@ -33,7 +38,7 @@ Eigen::Vector3d ComputePaVelocity(const Eigen::Matrix3d& gamma_f, const Eigen::V
                                   int* rank) {
   // (9)
   const Eigen::Vector3d v =
-      -PseudoInverse(gamma_f, gains.rank_tol, rank) *
+      -DampedPseudoInverse(gamma_f, gains.rank_tol, gains.damping, rank) *
       (gains.gp * error + (gains.feedforward ? Eigen::Vector3d(ind_r_f / frame_dt) : Eigen::Vector3d::Zero()));
   return SaturateNorm(v, gains.v_max);
 }

@@ -11,6 +11,13 @@ namespace softservo {
 // are treated as zero. `rank` (optional) receives the number kept. Never NaN.
 Eigen::Matrix3d PseudoInverse(const Eigen::Matrix3d& a, double rel_tol, int* rank = nullptr);
 
+// Damped least-squares inverse (Nakamura & Hanafusa 1986; Wampler 1986):
+//   a^# = V diag(sigma_i / (sigma_i^2 + lambda^2)) U^T,  lambda = rel_damping * sigma_max,
+// the minimiser of |a v - y|^2 + lambda^2 |v|^2. Its gain along a direction is at most
+// 1 / (2 lambda), where a^+ has 1 / sigma_min. rel_damping = 0 is PseudoInverse exactly.
+Eigen::Matrix3d DampedPseudoInverse(const Eigen::Matrix3d& a, double rel_tol, double rel_damping,
+                                    int* rank = nullptr);
+
 // Scales v down (direction kept) so that |v| <= v_max. v_max <= 0: no limit.
 Eigen::Vector3d SaturateNorm(const Eigen::Vector3d& v, double v_max);
 
@@ -19,9 +26,11 @@ struct PaGains {
   double rank_tol = 1e-3;   // relative singular-value tolerance of gamma_f^+
   double v_max = 0.05;      // [m/s] velocity saturation
   bool feedforward = true;  // include ^ind r_f / Delta t (false: the feedback term only)
+  double damping = 0.0;     // lambda / sigma_max of the damped inverse (0: the paper's gamma_f^+)
 };
 
-// Law (9): xdot_m = -gamma_f^+ (G_p e + ^ind r_f / Delta t).
+// Law (9): xdot_m = -gamma_f^+ (G_p e + ^ind r_f / Delta t); with gains.damping > 0 the
+// damped inverse gamma_f^# replaces gamma_f^+ (an option beyond the paper).
 // error e = x_f - x_f^des [m]; ind_r_f [m]; frame_dt = Delta t [s].
 Eigen::Vector3d ComputePaVelocity(const Eigen::Matrix3d& gamma_f, const Eigen::Vector3d& ind_r_f,
                                   const Eigen::Vector3d& error, double frame_dt, const PaGains& gains,

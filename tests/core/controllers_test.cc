@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/SVD>
 #include <cmath>
 #include <vector>
 
@@ -32,6 +33,34 @@ TEST(PseudoInverse, RankDeficientGivesNoNaN) {
   const Eigen::Vector3d v = ComputePaVelocity(Eigen::Matrix3d::Zero(), Eigen::Vector3d(1, 1, 1) * 1e-3,
                                               Eigen::Vector3d(0.01, 0, 0), 1.0 / 30, PaGains{});
   EXPECT_TRUE(v.allFinite());
+}
+
+// Damped least squares: the closed form on a diagonal (sigma / (sigma^2 + lambda^2)), the
+// minimiser of |a v - y|^2 + lambda^2 |v|^2 on a full matrix (normal equations), the gain
+// bound 1 / (2 lambda), and rel_damping = 0 is the pseudo-inverse bit for bit.
+TEST(DampedPseudoInverse, ClosedFormAndBound) {
+  const Eigen::Matrix3d a = Eigen::Vector3d(2.0, 0.5, 0.02).asDiagonal();
+  const double lambda = 0.1 * 2.0;
+  const Eigen::Matrix3d d = DampedPseudoInverse(a, 1e-3, 0.1);
+  for (int i = 0; i < 3; ++i) EXPECT_NEAR(d(i, i), a(i, i) / (a(i, i) * a(i, i) + lambda * lambda), 1e-14);
+  EXPECT_NEAR((d - Eigen::Matrix3d(d.diagonal().asDiagonal())).norm(), 0.0, 1e-14);
+  EXPECT_LE(d.diagonal().maxCoeff(), 1.0 / (2 * lambda) + 1e-12);
+  EXPECT_GT(PseudoInverse(a, 1e-3)(2, 2), 49.0);  // the undamped inverse: 1 / 0.02
+  Eigen::Matrix3d b;
+  b << 1, 2, 3, 4, 5, 6, 7, 8, 10;
+  const double lb = 0.3 * Eigen::JacobiSVD<Eigen::Matrix3d>(b).singularValues()[0];
+  const Eigen::Vector3d y(0.3, -1.0, 2.0);
+  const Eigen::Vector3d v = DampedPseudoInverse(b, 1e-10, 0.3) * y;
+  const Eigen::Vector3d normal = (b.transpose() * b + lb * lb * Eigen::Matrix3d::Identity()).ldlt().solve(b.transpose() * y);
+  EXPECT_LT((v - normal).norm(), 1e-12 * normal.norm());
+  for (const Eigen::Matrix3d& m : {a, b})
+    EXPECT_EQ(DampedPseudoInverse(m, 1e-3, 0.0), PseudoInverse(m, 1e-3));
+  PaGains g;
+  g.damping = 0.1;
+  g.v_max = 0;
+  const Eigen::Vector3d e(0, 0, 0.01);
+  const Eigen::Vector3d damped = ComputePaVelocity(a, Eigen::Vector3d::Zero(), e, 1.0 / 30, g);
+  EXPECT_NEAR(damped.z(), -g.gp * 0.01 * 0.02 / (0.02 * 0.02 + lambda * lambda), 1e-15);
 }
 
 struct OwnTruthRun {
