@@ -147,6 +147,7 @@ int RunScenario(const RunOptions& opt) {
       return !g_interrupted.load();
     };
     const double loop_start = Now();
+    scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
     LoopResult result = RunClosedLoop(scenario.loop, exp.setup, *exp.world, Now, on_frame);
     const double loop_wall = Now() - loop_start;
     std::signal(SIGINT, previous);
@@ -157,6 +158,7 @@ int RunScenario(const RunOptions& opt) {
     summary["scenario"] = scenario.name;
     summary["controller"] = ControllerName(scenario.loop.controller);
     summary["setup_wall_s"] = loop_start - wall_start;
+    summary["threads"] = scenario.loop.threads;
     summary["model"] = exp.info;
     if (video) {
       const double v0 = Now();
@@ -202,6 +204,10 @@ void AddRunCommand(CLI::App& app) {
   run->add_flag("--overwrite", opt->overwrite, "Replace a run already in --out");
   run->add_flag("--quiet,-q", opt->quiet, "No progress output");
   run->add_flag("--vtu", opt->vtu, "Also write coarse_start/coarse_end/truth_end.vtu (ParaView)");
+  run->add_option("--threads", opt->threads,
+                  "Worker threads inside a frame (0 = the CPUs this process may use); results are identical "
+                  "whatever the count")
+      ->check(CLI::Range(0, 256));
   run->add_flag("--video", opt->video,
                 "Also write video.mp4 (H.264): the camera's colour view with the measured marker, the desired point "
                 "and the error, beside the depth (needs /sensing = camera)");

@@ -1,5 +1,8 @@
 #include "tools/scenario.h"
 
+#include <sched.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
@@ -217,6 +220,13 @@ std::string DefaultCacheDir() {
   if (const char* x = std::getenv("XDG_CACHE_HOME"); x && *x) return std::string(x) + "/softservo";
   if (const char* h = std::getenv("HOME"); h && *h) return std::string(h) + "/.cache/softservo";
   return ".softservo-cache";
+}
+
+int AvailableCpus() {
+  cpu_set_t set;
+  if (sched_getaffinity(0, sizeof set, &set) == 0 && CPU_COUNT(&set) > 0) return CPU_COUNT(&set);
+  const long n = sysconf(_SC_NPROCESSORS_ONLN);
+  return n > 0 ? static_cast<int>(n) : 1;
 }
 
 Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,

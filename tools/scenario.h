@@ -110,6 +110,9 @@ struct Experiment {
 // ~/.cache/softservo.
 std::string DefaultCacheDir();
 
+// The CPUs this process may run on (its affinity mask: taskset, a Slurm allocation).
+int AvailableCpus();
+
 // Builds the experiment (meshes through the cache). `log` receives progress lines.
 Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
                            const std::function<void(const std::string&)>& log = {});

@@ -1,14 +1,13 @@
 #include "tools/sweep_command.h"
 
-#include <sched.h>
-#include <unistd.h>
-
+#include <algorithm>
 #include <csignal>
 #include <filesystem>
 #include <iostream>
 #include <map>
 
 #include "tools/io/json_reader.h"
+#include "tools/scenario.h"
 #include "tools/sweep_runner.h"
 #include "tools/sweep_slurm.h"
 #include "tools/sweep_spec.h"
@@ -17,13 +16,6 @@ namespace softservo {
 namespace {
 
 namespace fs = std::filesystem;
-
-int AvailableCores() {
-  cpu_set_t set;
-  if (sched_getaffinity(0, sizeof set, &set) == 0 && CPU_COUNT(&set) > 0) return CPU_COUNT(&set);
-  const long n = sysconf(_SC_NPROCESSORS_ONLN);
-  return n > 0 ? static_cast<int>(n) : 1;
-}
 
 std::string Seconds(double s) {
   char buf[32];
@@ -90,6 +82,8 @@ int RunSweep(const SweepOptions& opt) {
   }
   RunContext ctx{SelfExecutable(), out.string(), sweep.base,
                  opt.cache.empty() ? "" : fs::absolute(opt.cache).lexically_normal().string()};
+  // local runs share the CPUs: each gets its part of them (Slurm runs use their allocation)
+  if (!slurm_backend) ctx.threads = std::max(1, AvailableCpus() / std::max(1, opt.jobs > 0 ? opt.jobs : AvailableCpus()));
   SlurmOptions slurm{opt.partition, opt.jobs, opt.chunk, !opt.no_wait, opt.sbatch_args};
   if (opt.dry_run) {
     PrintDryRun(ctx, sweep, opt, slurm);
@@ -105,7 +99,7 @@ int RunSweep(const SweepOptions& opt) {
   for (const SweepRun& run : sweep.runs)
     if (!opt.resume || !ReadRunFolder(RunDir(ctx.out, run), run).Complete()) todo.push_back(run.index);
   const int already = static_cast<int>(sweep.runs.size() - todo.size());
-  const int jobs = opt.jobs > 0 ? opt.jobs : AvailableCores();
+  const int jobs = opt.jobs > 0 ? opt.jobs : AvailableCpus();
   std::cerr << "softservo sweep: " << sweep.name << ": " << sweep.runs.size() << " runs";
   if (already > 0) std::cerr << " (" << already << " complete already)";
   if (slurm_backend) std::cerr << " on Slurm";

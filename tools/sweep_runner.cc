@@ -134,6 +134,10 @@ std::vector<std::string> RunArguments(const RunContext& ctx, const SweepRun& run
     argv.push_back("--cache");
     argv.push_back(ctx.cache);
   }
+  if (ctx.threads > 0) {
+    argv.push_back("--threads");
+    argv.push_back(std::to_string(ctx.threads));
+  }
   for (const std::string& a : SetArguments(run)) argv.push_back(a);
   return argv;
 }

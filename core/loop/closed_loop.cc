@@ -98,8 +98,8 @@ class StageTimer {
 // gamma^inf_f at x by warm-started CG (the LU reference StaticGamma is far too slow
 // for 7103 nodes every frame); keeps the previous solution if CG fails.
 Eigen::Matrix3d FeatureStaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, const EmbeddedPoint& feature,
-                                   StaticGammaSolver& solver) {
-  SolveStaticGammaCg(model, x, solver, 1e-4, 1500, /*clamp_on_negative_curvature=*/true);
+                                   StaticGammaSolver& solver, int threads) {
+  SolveStaticGammaCg(model, x, solver, 1e-4, 1500, /*clamp_on_negative_curvature=*/true, threads);
   return feature.Gamma(solver.gamma);
 }
 
@@ -193,7 +193,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
       }
       if (cfg.gamma_mode == LoopConfig::GammaMode::kStatic && cfg.controller == ControllerKind::kPa) {
         if (b % std::max(1, cfg.static_gamma_every) == 0) {
-          static_gamma_f = FeatureStaticGamma(model, state.x, coarse.feature, static_solver);
+          static_gamma_f = FeatureStaticGamma(model, state.x, coarse.feature, static_solver, cfg.threads);
           rec.static_gamma_ok = static_solver.last_ok ? (static_solver.last_clamped ? 2 : 1) : 0;
         }
         p.gamma_f = static_gamma_f;
@@ -226,7 +226,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
           if (static_waiting) {
             static_still_frames = feature_speed < cfg.static_settle_speed ? static_still_frames + 1 : 0;
             if (static_still_frames >= 3 && rec.error.norm() >= cfg.band) {
-              const Eigen::Matrix3d gamma_inf = FeatureStaticGamma(model, state.x, coarse.feature, static_solver);
+              const Eigen::Matrix3d gamma_inf = FeatureStaticGamma(model, state.x, coarse.feature, static_solver, cfg.threads);
               static_remaining = ComputeStaticDisplacement(gamma_inf, rec.error, cfg.pa.rank_tol);
               static_waiting = false;
             }

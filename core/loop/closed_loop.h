@@ -83,6 +83,9 @@ struct LoopConfig {
   // ^ind r_f always comes from the one-frame Delta_m = 0 prediction.
   enum class GammaMode { kFrame, kAccumulated, kStatic } gamma_mode = GammaMode::kFrame;
   int static_gamma_every = 1;
+  // worker threads inside a frame's steps (the static gamma solve, the truth's springs);
+  // a run's results are bit-identical whatever the count
+  int threads = 1;
   bool correction = true;            // apply f_c from the observations
   Eigen::Vector3d correction_gain = Eigen::Vector3d(30, 10, 30);  // [N/m] K of f_c = K (p - x)
   double band = 1e-3;                // [m] convergence band

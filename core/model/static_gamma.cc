@@ -1,6 +1,9 @@
 #include "core/model/static_gamma.h"
 
 #include <Eigen/Dense>
+#include <array>
+#include <functional>
+#include <thread>
 #include <cmath>
 #include <stdexcept>
 
@@ -16,33 +19,100 @@ inline Eigen::Matrix3d SpringS(const MsmModel& m, const Eigen::Matrix3Xd& x, int
   return (clamp ? std::max(0.0, c1) : c1) * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();
 }
 
-// y = A u for one column field u (3 x N; entries of non-free nodes ignored);
-// S holds SpringS of every spring (precomputed once per solve)
-void Apply(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vector<Eigen::Matrix3d>& springs_s,
-           const Eigen::Matrix3Xd& u, double table_ratio, Eigen::Matrix3Xd& y) {
-  y.setZero(3, m.num_nodes);
-  for (int s = 0; s < m.num_springs; ++s) {
-    const int a = m.spring_a[s], b = m.spring_b[s];
-    const bool fa = m.kind[a] == NodeKind::kFree, fb = m.kind[b] == NodeKind::kFree;
-    if (!fa && !fb) continue;
-    const Eigen::Matrix3d& S = springs_s[s];
-    const Eigen::Vector3d ua = fa ? Eigen::Vector3d(u.col(a)) : Eigen::Vector3d::Zero();
-    const Eigen::Vector3d ub = fb ? Eigen::Vector3d(u.col(b)) : Eigen::Vector3d::Zero();
-    const Eigen::Vector3d Sd = S * (ua - ub);
-    if (fa) y.col(a) += Sd;
-    if (fb) y.col(b) -= Sd;
-  }
-  if (m.table)
-    for (int i = 0; i < m.num_nodes; ++i)
-      if (m.kind[i] == NodeKind::kFree && m.table_z - x(2, i) > 0) y(2, i) += table_ratio * u(2, i);
+// One column's CG (the right-hand side of column c of gamma, its iterate and residuals).
+struct ColumnCg {
+  int c = 0;
+  Eigen::Matrix3Xd u, b, r, z, p, q;
+  double rz = 0, res = 0, bnorm = 1;
+  int it = 0;
+  bool running = true, negative_curvature = false;
+};
+
+// Block-Jacobi preconditioning z = D^-1 r.
+void Precondition(const std::vector<Eigen::Matrix3d>& block_inverse, const Eigen::Matrix3Xd& r, Eigen::Matrix3Xd& z) {
+  for (int i = 0; i < static_cast<int>(block_inverse.size()); ++i) z.col(i) = block_inverse[i] * r.col(i);
 }
 
-}  // namespace
-
-namespace {
+// CG on the given columns together: one pass over the springs applies A to every running
+// column (y_c += S (u_c,a - u_c,b) spring by spring, the same arithmetic in the same order
+// as Apply on one column), so that each column's iterates are those of its own solve,
+// bit for bit, whichever columns share the pass. Stops every column at the first
+// negative curvature (the solve is then repeated, or fails, as a whole).
+void SolveColumns(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vector<Eigen::Matrix3d>& springs_s,
+                  const std::vector<Eigen::Matrix3d>& block_inverse, double table_ratio, double tol, int max_iter,
+                  std::vector<ColumnCg*> cols) {
+  const int n = m.num_nodes;
+  std::vector<ColumnCg*> live;
+  auto apply_live = [&](bool to_q) {
+    for (ColumnCg* k : live) (to_q ? k->q : k->r).setZero(3, n);
+    for (int s = 0; s < m.num_springs; ++s) {
+      const int a = m.spring_a[s], b = m.spring_b[s];
+      const bool fa = m.kind[a] == NodeKind::kFree, fb = m.kind[b] == NodeKind::kFree;
+      if (!fa && !fb) continue;
+      const Eigen::Matrix3d& S = springs_s[s];
+      for (ColumnCg* k : live) {
+        const Eigen::Matrix3Xd& u = to_q ? k->p : k->u;
+        Eigen::Matrix3Xd& y = to_q ? k->q : k->r;
+        const Eigen::Vector3d ua = fa ? Eigen::Vector3d(u.col(a)) : Eigen::Vector3d::Zero();
+        const Eigen::Vector3d ub = fb ? Eigen::Vector3d(u.col(b)) : Eigen::Vector3d::Zero();
+        const Eigen::Vector3d Sd = S * (ua - ub);
+        if (fa) y.col(a) += Sd;
+        if (fb) y.col(b) -= Sd;
+      }
+    }
+    if (m.table)
+      for (int i = 0; i < n; ++i)
+        if (m.kind[i] == NodeKind::kFree && m.table_z - x(2, i) > 0)
+          for (ColumnCg* k : live) (to_q ? k->q : k->r)(2, i) += table_ratio * (to_q ? k->p : k->u)(2, i);
+  };
+  // r = b - A u (A u is formed in r first)
+  live = cols;
+  apply_live(false);
+  for (ColumnCg* k : cols) {
+    k->r = k->b - k->r;
+    for (int i = 0; i < n; ++i)
+      if (m.kind[i] != NodeKind::kFree) k->r.col(i).setZero();
+    k->bnorm = std::max(k->b.norm(), 1e-300);
+    k->z.resize(3, n);
+    Precondition(block_inverse, k->r, k->z);
+    k->p = k->z;
+    k->rz = (k->r.array() * k->z.array()).sum();
+    k->it = 0;
+    k->res = k->r.norm() / k->bnorm;
+    k->running = k->res > tol && max_iter > 0;
+  }
+  for (;;) {
+    live.clear();
+    for (ColumnCg* k : cols)
+      if (k->running) live.push_back(k);
+    if (live.empty()) break;
+    apply_live(true);
+    bool stop_all = false;
+    for (ColumnCg* k : live) {
+      const double pq = (k->p.array() * k->q.array()).sum();
+      if (!(pq > 0)) {  // negative curvature: compressed springs make A indefinite
+        k->negative_curvature = true;
+        stop_all = true;
+        continue;
+      }
+      const double alpha = k->rz / pq;
+      k->u += alpha * k->p;
+      k->r -= alpha * k->q;
+      Precondition(block_inverse, k->r, k->z);
+      const double rz_new = (k->r.array() * k->z.array()).sum();
+      k->p = k->z + (rz_new / k->rz) * k->p;
+      k->rz = rz_new;
+      k->res = k->r.norm() / k->bnorm;
+      ++k->it;
+      k->running = k->it < max_iter && k->res > tol;
+    }
+    if (stop_all)
+      for (ColumnCg* k : cols) k->running = false;
+  }
+}
 
 bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
-           bool clamp) {
+           bool clamp, int threads) {
   if (m.manipulated.size() != 1) throw std::invalid_argument("SolveStaticGammaCg: expected one manipulated node");
   for (int s = 1; s < m.num_springs; ++s)
     if (m.spring_k.col(s) != m.spring_k.col(0))
@@ -67,59 +137,47 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
     const Eigen::Matrix3d inv = diag[i].inverse();
     solver.block_inverse[i] = inv.allFinite() ? inv : Eigen::Matrix3d::Identity();
   }
-  bool ok = true;
   solver.last_negative_curvature = false;
-  int worst_iter = 0;
-  double worst_res = 0;
-  Eigen::Matrix3Xd u(3, n), b(3, n), known(3, n), Au(3, n);
-  GammaField next = solver.gamma;  // committed only if all three columns converge
-  for (int c = 0; c < 3 && ok; ++c) {
+  std::array<ColumnCg, 3> cols;
+  for (int c = 0; c < 3; ++c) {
+    ColumnCg& col = cols[c];
+    col.c = c;
     // right-hand side: -A_(free, m) e_c = S_im e_c on neighbours of m
-    known.setZero();
-    known.col(man) = Eigen::Vector3d::Unit(c);
-    b.setZero();
+    col.b = Eigen::Matrix3Xd::Zero(3, n);
+    const Eigen::Vector3d e = Eigen::Vector3d::Unit(c);
     for (int s = 0; s < m.num_springs; ++s) {
       const int a = m.spring_a[s], bb = m.spring_b[s];
-      if (a == man && m.kind[bb] == NodeKind::kFree) b.col(bb) += springs_s[s] * known.col(man);
-      if (bb == man && m.kind[a] == NodeKind::kFree) b.col(a) += springs_s[s] * known.col(man);
+      if (a == man && m.kind[bb] == NodeKind::kFree) col.b.col(bb) += springs_s[s] * e;
+      if (bb == man && m.kind[a] == NodeKind::kFree) col.b.col(a) += springs_s[s] * e;
     }
-    for (int i = 0; i < n; ++i) u.col(i) = solver.gamma.col(i).segment<3>(3 * c);
+    col.u.resize(3, n);
+    for (int i = 0; i < n; ++i) col.u.col(i) = solver.gamma.col(i).segment<3>(3 * c);
     for (int i = 0; i < n; ++i)
-      if (m.kind[i] != NodeKind::kFree) u.col(i).setZero();
-    Apply(m, x, springs_s, u, table_ratio, Au);
-    solver.r = b - Au;
-    for (int i = 0; i < n; ++i)
-      if (m.kind[i] != NodeKind::kFree) solver.r.col(i).setZero();
-    const double bnorm = std::max(b.norm(), 1e-300);
-    solver.z.resize(3, n);
-    for (int i = 0; i < n; ++i) solver.z.col(i) = solver.block_inverse[i] * solver.r.col(i);
-    solver.p = solver.z;
-    double rz = (solver.r.array() * solver.z.array()).sum();
-    int it = 0;
-    double res = solver.r.norm() / bnorm;
-    for (; it < max_iter && res > tol; ++it) {
-      Apply(m, x, springs_s, solver.p, table_ratio, solver.q);
-      const double pq = (solver.p.array() * solver.q.array()).sum();
-      if (!(pq > 0)) {  // negative curvature: compressed springs make A indefinite
-        ok = false;
-        solver.last_negative_curvature = true;
-        break;
-      }
-      const double alpha = rz / pq;
-      u += alpha * solver.p;
-      solver.r -= alpha * solver.q;
-      for (int i = 0; i < n; ++i) solver.z.col(i) = solver.block_inverse[i] * solver.r.col(i);
-      const double rz_new = (solver.r.array() * solver.z.array()).sum();
-      solver.p = solver.z + (rz_new / rz) * solver.p;
-      rz = rz_new;
-      res = solver.r.norm() / bnorm;
-    }
-    if (res > tol) ok = false;
-    worst_iter = std::max(worst_iter, it);
-    worst_res = std::max(worst_res, res);
-    for (int i = 0; i < n; ++i) next.col(i).segment<3>(3 * c) = u.col(i);
+      if (m.kind[i] != NodeKind::kFree) col.u.col(i).setZero();
   }
-  if (ok) solver.gamma = next;
+  // the columns are independent: one thread solves {0, 1} (sharing the spring pass), a
+  // second {2}; or one thread all three. Each column's arithmetic is the same either way.
+  if (threads >= 2) {
+    std::thread second(SolveColumns, std::cref(m), std::cref(x), std::cref(springs_s), std::cref(solver.block_inverse),
+                       table_ratio, tol, max_iter, std::vector<ColumnCg*>{&cols[2]});
+    SolveColumns(m, x, springs_s, solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1]});
+    second.join();
+    // a negative curvature in one group stops the solve as a whole
+  } else {
+    SolveColumns(m, x, springs_s, solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1], &cols[2]});
+  }
+  bool ok = true;
+  int worst_iter = 0;
+  double worst_res = 0;
+  for (const ColumnCg& col : cols) {
+    if (col.negative_curvature) solver.last_negative_curvature = true;
+    if (col.negative_curvature || col.res > tol) ok = false;
+    worst_iter = std::max(worst_iter, col.it);
+    worst_res = std::max(worst_res, col.res);
+  }
+  if (ok)  // committed only if all three columns converge
+    for (int c = 0; c < 3; ++c)
+      for (int i = 0; i < n; ++i) solver.gamma.col(i).segment<3>(3 * c) = cols[c].u.col(i);
   // known values
   for (int i = 0; i < n; ++i)
     if (m.kind[i] == NodeKind::kFixed) solver.gamma.col(i).setZero();
@@ -135,12 +193,12 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
 }  // namespace
 
 bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
-                        int max_iter, bool clamp_on_negative_curvature) {
+                        int max_iter, bool clamp_on_negative_curvature, int threads) {
   solver.last_clamped = false;
-  if (Solve(m, x, solver, tol, max_iter, false)) return true;
+  if (Solve(m, x, solver, tol, max_iter, false, threads)) return true;
   if (!clamp_on_negative_curvature || !solver.last_negative_curvature) return false;
   solver.last_clamped = true;
-  return Solve(m, x, solver, tol, max_iter, true);
+  return Solve(m, x, solver, tol, max_iter, true, threads);
 }
 
 }  // namespace softservo

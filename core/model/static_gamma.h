@@ -29,14 +29,16 @@ struct StaticGammaSolver {
   bool last_negative_curvature = false;
   bool last_clamped = false;  // the last solution used the clamped (PSD) operator
   // scratch
-  Eigen::Matrix3Xd r, z, p, q;
   std::vector<Eigen::Matrix3d> block_inverse;
 };
 
 // Solves to relative residual `tol` (or max_iter). Returns false if it did not converge
-// or met negative curvature; the previous solution is then kept whole. Throws if the springs
+// or met negative curvature; the previous solution is then kept whole. The three columns
+// are independent CGs; `threads` >= 2 runs one of them on a second thread. The result is
+// bit-identical whatever `threads` (each column's arithmetic does not depend on it). Throws if the springs
 // do not share one K (use StaticGamma, the sparse-LU reference).
 bool SolveStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
-                        double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false);
+                        double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
+                        int threads = 1);
 
 }  // namespace softservo
