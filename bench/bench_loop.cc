@@ -32,7 +32,8 @@ void BM_ClosedLoopFrame(benchmark::State& state) {
   io::ApplyOverrides(doc, {"/sensing=" + std::string(camera ? "camera" : "oracle"),
                            "/truth/nodes=" + std::to_string(truth_nodes), "/loop/duration_s=3",
                            "/loop/stop_when_converged=false"});
-  const Scenario scenario = ParseScenario(doc, file, nullptr);
+  Scenario scenario = ParseScenario(doc, file, nullptr);
+  scenario.loop.threads = AvailableCpus();  // as `softservo run` (taskset -c 1: one)
   int frames = 0;
   double wall = 0;
   LoopResult last;
@@ -52,6 +53,7 @@ void BM_ClosedLoopFrame(benchmark::State& state) {
     state.SkipWithError(("no frame ran: " + last.reason).c_str());
     return;
   }
+  state.counters["threads"] = scenario.loop.threads;
   state.counters["ms_per_frame"] = 1e3 * wall / frames;
   state.counters["realtime_factor"] = frames * scenario.loop.frame_dt / wall;
   for (const auto& [stage, ms] : last.profile_ms) state.counters[stage + "_ms"] = ms;
