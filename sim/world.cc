@@ -177,6 +177,7 @@ Eigen::Vector3d SimWorld::Act(const Eigen::Vector3d& velocity, double frame_dt) 
     FrameSpec frame;
     frame.substeps = substeps;
     frame.profile = ManipulationProfile::kRamp;
+    frame.threads = threads_;
     if (!AdvanceFrame(truth_, state_, Eigen::Matrix3Xd(delta), frame, scratch_))
       fault_ = "truth model: " + state_.fault.Describe();
   }

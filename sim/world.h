@@ -76,6 +76,7 @@ class SimWorld final : public Backend {
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
   std::string Fault() const override { return fault_; }
   std::vector<std::pair<std::string, double>> StageTimes() const override { return stage_times_; }
+  void SetThreads(int threads) override { threads_ = threads; }  // the truth's advance: 1 or 2
 
   const MsmState& truth_state() const { return state_; }
   Eigen::Vector3d ToolForce() const;  // [N] force the tool applies to the object, tared
@@ -98,6 +99,7 @@ class SimWorld final : public Backend {
   std::string fault_;
   std::vector<std::pair<std::string, double>> stage_times_;
   std::unique_ptr<WorldCamera> camera_;
+  int threads_ = 1;
 };
 
 }  // namespace softservo::sim

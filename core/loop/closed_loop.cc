@@ -116,6 +116,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
     throw std::invalid_argument("closed loop: frame_dt / model dt = " + std::to_string(model_frame) +
                                 " must be a positive integer");
   LoopResult result;
+  backend.SetThreads(cfg.threads);
   MsmState& state = coarse.state;
   PropagationScratch prop_scratch(model);
   Eigen::Matrix3Xd fc = Eigen::Matrix3Xd::Zero(3, model.num_nodes);

@@ -59,6 +59,9 @@ class Backend {
   virtual std::string Fault() const { return {}; }
   // Per-stage times of the last frame [ms], name -> value (for the profile).
   virtual std::vector<std::pair<std::string, double>> StageTimes() const { return {}; }
+  // Threads the backend may use inside Sense / Act (LoopConfig::threads); a simulated
+  // world's results must not depend on it.
+  virtual void SetThreads(int /*threads*/) {}
 };
 
 enum class ControllerKind { kPa, kStatic, kPid, kJacobian, kNone /* no command (internal) */ };

@@ -69,6 +69,9 @@ struct FrameSpec {
   // same scratch, gamma_m = I: gamma_f then tracks the eventual response to a step of
   // x_m and tends to the static gamma^inf of III-A as the model settles.
   bool reset_gamma = true;
+  // AdvanceFrame only: threads of its packed path (1 or 2); the result is bit-identical
+  // whatever the count (each node's force terms are summed in the same order)
+  int threads = 1;
 };
 
 struct Propagation {
@@ -114,6 +117,20 @@ struct PackedPropagationData {
   // its rate gamma_v [1/s] and the spring sum gamma_s [N/m]
   AlignedVector g, gv, gs;
   bool gs_zero = true;  // gs is all zero (every completed frame leaves it so)
+  // The two parts of a two-thread AdvanceFrame (built on its first call): part P owns
+  // the nodes [part_begin[P], part_begin[P + 1]) and its list holds, in spring index
+  // order, every spring with an end in P. The force offsets fa4 / fb4 of an end outside
+  // P point to a scratch slot (node num_nodes + P of xf), so that each part writes only
+  // its own nodes' forces, each receiving its terms in the order of the one-thread pass.
+  struct SpringList {
+    int count = 0;                            // springs in the list (arrays padded to 4)
+    std::vector<uint32_t> a4, b4, fa4, fb4;   // position / force offsets in xf
+    std::vector<int32_t> hop;                 // unreachable (the advance has no gamma front)
+    AlignedVector l0, k;                      // as l0 and k above (k: stride count rounded up to 4)
+  };
+  SpringList parts[2];
+  int part_begin[3] = {0, 0, 0};
+  bool parts_built = false;
 };
 
 struct PropagationScratch {

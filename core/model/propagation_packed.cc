@@ -47,7 +47,9 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <atomic>
 #include <limits>
+#include <thread>
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>
@@ -84,7 +86,7 @@ void BuildPackedPropagationData(const MsmModel& model, PropagationScratch& s) {
   for (int i = 1; i < n && p.uniform_weight; ++i)
     p.uniform_weight = std::memcmp(model.weight.col(i).data(), model.weight.col(0).data(), 3 * sizeof(double)) == 0;
   const size_t n4 = 4 * static_cast<size_t>(n), n12 = 12 * static_cast<size_t>(n);
-  p.xf.assign(2 * n4, 0.0);
+  p.xf.assign(2 * n4 + 16, 0.0);  // + the scratch slots (nodes n, n + 1) of the two-part advance
   for (auto* a : {&p.v, &p.weight, &p.rest, &p.fc}) a->assign(n4, 0.0);
   for (auto* a : {&p.g, &p.gv, &p.gs}) a->assign(n12, 0.0);
   for (int i = 0; i < n; ++i)
@@ -207,14 +209,39 @@ SOFTSERVO_TARGET_AVX2 __attribute__((noinline)) void TangentGroup(const PackedPr
   }
 }
 
-template <bool kUniformK, bool kTail>
-SOFTSERVO_TARGET_AVX2 inline bool SpringGroup(const PackedPropagationData& p, int q, int valid, __m128i lim1,
-                                              const double* __restrict X, double* __restrict F,
+// The springs a pass goes over, padded to a multiple of 4: the offsets in xf of the ends'
+// positions (A, B) and forces (FA, FB: the same as A, B except in a part list of the
+// two-part advance), rest lengths, K (SoA, kx | ky | kz with stride k_stride) and hops.
+struct SpringStream {
+  const uint32_t *A, *B, *FA, *FB;
+  const double *L0, *K;
+  int k_stride;
+  const int32_t* hop;
+};
+
+SpringStream AllSprings(const PackedPropagationData& p) {
+  return {p.a4.data(), p.b4.data(), p.a4.data(), p.b4.data(), p.l0.data(), p.k.data(), p.num_springs4,
+          p.spring_hop.data()};
+}
+
+SpringStream PartSprings(const PackedPropagationData& p, int part) {
+  const PackedPropagationData::SpringList& l = p.parts[part];
+  return {l.a4.data(), l.b4.data(), l.fa4.data(), l.fb4.data(), l.l0.data(),
+          p.uniform_k ? p.k.data() : l.k.data(), p.uniform_k ? p.num_springs4 : (l.count + 3) / 4 * 4, l.hop.data()};
+}
+
+// kTangent = false: the force part only (lim < 0: no spring is in the front), for a
+// stream that is not the full one (TangentGroup indexes the full arrays).
+template <bool kUniformK, bool kTail, bool kTangent = true>
+SOFTSERVO_TARGET_AVX2 inline bool SpringGroup(const PackedPropagationData& p, const SpringStream& ss, int q, int valid,
+                                              __m128i lim1, const double* __restrict X, double* __restrict F,
                                               const double* __restrict G, double* __restrict GS,
                                               SpringPassState& st) {
-  const int ns4 = p.num_springs4;
-  const uint32_t* A = p.a4.data() + q;
-  const uint32_t* B = p.b4.data() + q;
+  const int ns4 = ss.k_stride;
+  const uint32_t* A = ss.A + q;
+  const uint32_t* B = ss.B + q;
+  const uint32_t* FA = ss.FA + q;
+  const uint32_t* FB = ss.FB + q;
   const __m256d zero = _mm256_setzero_pd();
   SpringLanes lanes;
   ToLanes(_mm256_sub_pd(_mm256_load_pd(X + B[0]), _mm256_load_pd(X + A[0])),
@@ -225,12 +252,12 @@ SOFTSERVO_TARGET_AVX2 inline bool SpringGroup(const PackedPropagationData& p, in
   const __m256d len2 =
       _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
   const __m256d len = _mm256_sqrt_pd(len2);
-  lanes.l0 = _mm256_load_pd(p.l0.data() + q);
+  lanes.l0 = _mm256_load_pd(ss.L0 + q);
   lanes.alpha = _mm256_div_pd(_mm256_sub_pd(len, lanes.l0), len);
   const __m256d alpha = lanes.alpha;
   const int positive = _mm256_movemask_pd(_mm256_cmp_pd(len, zero, _CMP_GT_OQ));
   if (kTail ? (positive & valid) != valid : positive != 0xF) return false;
-  const double* K = p.k.data();
+  const double* K = ss.K;
   const __m256d kx = kUniformK ? _mm256_broadcast_sd(K) : _mm256_load_pd(K + q);
   const __m256d ky = kUniformK ? _mm256_broadcast_sd(K + ns4) : _mm256_load_pd(K + ns4 + q);
   const __m256d kz = kUniformK ? _mm256_broadcast_sd(K + 2 * ns4) : _mm256_load_pd(K + 2 * ns4 + q);
@@ -239,36 +266,39 @@ SOFTSERVO_TARGET_AVX2 inline bool SpringGroup(const PackedPropagationData& p, in
             _mm256_mul_pd(_mm256_mul_pd(kz, alpha), dz), fs);
   for (int j = 0; j < 4; ++j) {
     if (kTail && !(valid >> j & 1)) break;
-    const uint32_t a = A[j], b = B[j];
+    const uint32_t a = FA[j], b = FB[j];
     if (a != st.cur_f) {
       if (st.cur_f != ~0u) _mm256_store_pd(F + st.cur_f, st.acc_f);
       st.cur_f = a;
       st.acc_f = _mm256_load_pd(F + a);
     }
     st.acc_f = _mm256_add_pd(st.acc_f, fs[j]);
-    double* fb = F + b;  // b != a: not the node held in acc_f
+    double* fb = F + b;  // b != a: not the node held in acc_f (in a part list, at most one
+                         // end is the scratch slot)
     _mm256_store_pd(fb, _mm256_sub_pd(_mm256_load_pd(fb), fs[j]));
   }
-  const int front =
-      _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(lim1, _mm_loadu_si128(reinterpret_cast<const __m128i*>(p.spring_hop.data() + q))))) &
-      valid;
-  if (front) TangentGroup<kUniformK>(p, q, front, lanes, G, GS, st);
+  if constexpr (kTangent) {
+    const int front =
+        _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(lim1, _mm_loadu_si128(reinterpret_cast<const __m128i*>(ss.hop + q))))) &
+        valid;
+    if (front) TangentGroup<kUniformK>(p, q, front, lanes, G, GS, st);
+  }
   return true;
 }
 
 // Returns false (state partly updated, to be discarded) on a spring with !(len > 0).
-template <bool kUniformK>
-SOFTSERVO_TARGET_AVX2 bool SpringPassT(const PackedPropagationData& p, int num_springs, int32_t lim,
-                                       const double* __restrict X, double* __restrict F,
+template <bool kUniformK, bool kTangent = true>
+SOFTSERVO_TARGET_AVX2 bool SpringPassT(const PackedPropagationData& p, const SpringStream& ss, int num_springs,
+                                       int32_t lim, const double* __restrict X, double* __restrict F,
                                        const double* __restrict G, double* __restrict GS) {
   const __m128i lim1 = _mm_set1_epi32(lim + 1);  // hop <= lim  <=>  lim + 1 > hop
   SpringPassState st;
   st.acc_f = st.acc_g[0] = st.acc_g[1] = st.acc_g[2] = _mm256_setzero_pd();
   const int full = num_springs / 4 * 4;
   for (int q = 0; q < full; q += 4)
-    if (!SpringGroup<kUniformK, false>(p, q, 0xF, lim1, X, F, G, GS, st)) return false;
+    if (!SpringGroup<kUniformK, false, kTangent>(p, ss, q, 0xF, lim1, X, F, G, GS, st)) return false;
   if (full < num_springs &&
-      !SpringGroup<kUniformK, true>(p, full, (1 << (num_springs - full)) - 1, lim1, X, F, G, GS, st))
+      !SpringGroup<kUniformK, true, kTangent>(p, ss, full, (1 << (num_springs - full)) - 1, lim1, X, F, G, GS, st))
     return false;
   if (st.cur_f != ~0u) _mm256_store_pd(F + st.cur_f, st.acc_f);
   if (st.cur_g != ~0u)
@@ -279,8 +309,17 @@ SOFTSERVO_TARGET_AVX2 bool SpringPassT(const PackedPropagationData& p, int num_s
 SOFTSERVO_TARGET_AVX2 bool SpringPass(const PackedPropagationData& p, int num_springs, int32_t lim,
                                       const double* __restrict X, double* __restrict F,
                                       const double* __restrict G, double* __restrict GS) {
-  return p.uniform_k ? SpringPassT<true>(p, num_springs, lim, X, F, G, GS)
-                     : SpringPassT<false>(p, num_springs, lim, X, F, G, GS);
+  const SpringStream ss = AllSprings(p);
+  return p.uniform_k ? SpringPassT<true>(p, ss, num_springs, lim, X, F, G, GS)
+                     : SpringPassT<false>(p, ss, num_springs, lim, X, F, G, GS);
+}
+
+// The force pass of part `part` of the two-part advance (no tangent).
+SOFTSERVO_TARGET_AVX2 bool SpringPassPart(const PackedPropagationData& p, int part, double* X) {
+  const SpringStream ss = PartSprings(p, part);
+  const int count = p.parts[part].count;
+  return p.uniform_k ? SpringPassT<true, false>(p, ss, count, -1, X, X + 4, nullptr, nullptr)
+                     : SpringPassT<false, false>(p, ss, count, -1, X, X + 4, nullptr, nullptr);
 }
 
 // Constants of the node pass, hoisted out of the model.
@@ -327,8 +366,7 @@ SOFTSERVO_TARGET_AVX2 inline void NodeExternalForce(const NodeConstants& nc, int
 // Returns false on a fault.
 template <bool kFc, bool kTangent>
 SOFTSERVO_TARGET_AVX2 bool NodePassT(const MsmModel& m, const int32_t* __restrict hop, int32_t node_lim,
-                                     PackedPropagationData& p, const double* __restrict FC) {
-  const int n = m.num_nodes;
+                                     PackedPropagationData& p, const double* __restrict FC, int begin, int end) {
   const NodeConstants nc(m);
   double* __restrict X = p.xf.data();
   double* __restrict V = p.v.data();
@@ -344,7 +382,7 @@ SOFTSERVO_TARGET_AVX2 bool NodePassT(const MsmModel& m, const int32_t* __restric
   const __m256d vdt = _mm256_set1_pd(nc.dt), zero = _mm256_setzero_pd();
   const double inf = std::numeric_limits<double>::infinity();
   bool ok = true;
-  for (int i = 0; i < n; ++i) {
+  for (int i = begin; i < end; ++i) {
     double* x = X + 8 * i;
     const double im = inv_mass[i];
     const __m256d vd = _mm256_set1_pd(damping[i]), vim = _mm256_set1_pd(im);
@@ -386,10 +424,14 @@ SOFTSERVO_TARGET_AVX2 bool NodePassT(const MsmModel& m, const int32_t* __restric
 }
 
 SOFTSERVO_TARGET_AVX2 bool NodePass(const MsmModel& m, const int32_t* hop, int32_t node_lim,
-                                    PackedPropagationData& p, const double* FC, bool tangent) {
+                                    PackedPropagationData& p, const double* FC, bool tangent, int begin = 0,
+                                    int end = -1) {
+  if (end < 0) end = m.num_nodes;
   if (tangent)
-    return FC ? NodePassT<true, true>(m, hop, node_lim, p, FC) : NodePassT<false, true>(m, hop, node_lim, p, FC);
-  return FC ? NodePassT<true, false>(m, hop, node_lim, p, FC) : NodePassT<false, false>(m, hop, node_lim, p, FC);
+    return FC ? NodePassT<true, true>(m, hop, node_lim, p, FC, begin, end)
+              : NodePassT<false, true>(m, hop, node_lim, p, FC, begin, end);
+  return FC ? NodePassT<true, false>(m, hop, node_lim, p, FC, begin, end)
+            : NodePassT<false, false>(m, hop, node_lim, p, FC, begin, end);
 }
 
 SOFTSERVO_TARGET_AVX2 void SetManipulatedGamma(double* G, int m, double scale) {
@@ -402,7 +444,7 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
                                PropagationScratch& s) {
   PackedPropagationData& p = s.packed;
   const int n = model.num_nodes;
-  if (static_cast<int>(p.xf.size()) != 8 * n || static_cast<int>(p.a4.size()) != p.num_springs4) return false;
+  if (static_cast<int>(p.xf.size()) != 8 * (n + 2) || static_cast<int>(p.a4.size()) != p.num_springs4) return false;
   // start state into the padded layout
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) {
@@ -479,6 +521,62 @@ SOFTSERVO_TARGET_AVX2 bool Run(const MsmModel& model, const MsmState& start, con
   return true;
 }
 
+// The two parts of the two-thread advance (PackedPropagationData::parts): nodes split in
+// half by index (the meshes are renumbered for locality, so few springs cross the cut).
+void BuildAdvanceParts(const MsmModel& m, PackedPropagationData& p) {
+  const int n = m.num_nodes, ns = m.num_springs;
+  p.part_begin[0] = 0;
+  p.part_begin[1] = n / 2;
+  p.part_begin[2] = n;
+  auto owner = [&](int i) { return i < p.part_begin[1] ? 0 : 1; };
+  for (int part = 0; part < 2; ++part) {
+    PackedPropagationData::SpringList& l = p.parts[part];
+    std::vector<int> springs;
+    for (int s = 0; s < ns; ++s)
+      if (owner(m.spring_a[s]) == part || owner(m.spring_b[s]) == part) springs.push_back(s);
+    l.count = static_cast<int>(springs.size());
+    const int c4 = (l.count + 3) / 4 * 4;
+    l.a4.assign(c4, 0);
+    l.b4.assign(c4, 0);
+    l.fa4.assign(c4, 8u * static_cast<uint32_t>(n + part));
+    l.fb4.assign(c4, 8u * static_cast<uint32_t>(n + part));
+    l.hop.assign(c4, std::numeric_limits<int32_t>::max());
+    l.l0.assign(c4, 1.0);
+    l.k.assign(3 * static_cast<size_t>(c4), 0.0);
+    for (int j = 0; j < c4 && l.count > 0; ++j) {
+      const int s = springs[std::min(j, l.count - 1)];  // padding repeats the last spring
+      const int a = m.spring_a[s], b = m.spring_b[s];
+      l.a4[j] = 8u * static_cast<uint32_t>(a);
+      l.b4[j] = 8u * static_cast<uint32_t>(b);
+      if (owner(a) == part) l.fa4[j] = l.a4[j];
+      if (owner(b) == part) l.fb4[j] = l.b4[j];
+      l.l0[j] = m.rest_length[s];
+      for (int c = 0; c < 3; ++c) l.k[static_cast<size_t>(c) * c4 + j] = m.spring_k(c, s);
+    }
+  }
+  p.parts_built = true;
+}
+
+// A barrier of two threads that spins (then yields): the two-part advance meets it twice
+// per substep, ~100 times a frame, where a futex wake-up would cost more than a pass.
+class SpinBarrier {
+ public:
+  void Wait() {
+    const int phase = phase_.load(std::memory_order_acquire);
+    if (arrived_.fetch_add(1, std::memory_order_acq_rel) == 1) {
+      arrived_.store(0, std::memory_order_relaxed);
+      phase_.store(phase + 1, std::memory_order_release);
+      return;
+    }
+    for (int spins = 0; phase_.load(std::memory_order_acquire) == phase; ++spins)
+      if (spins > 2000) std::this_thread::yield();
+      else _mm_pause();
+  }
+
+ private:
+  std::atomic<int> arrived_{0}, phase_{0};
+};
+
 // AdvanceFrame on the packed layout: the substeps of StepMsm (the spring pass with no
 // tangent, the node pass without gamma), the manipulated nodes moved after each one as
 // IntegrateStep does: v_m = (next - x_m) / dt, x_m = next.
@@ -486,7 +584,7 @@ SOFTSERVO_TARGET_AVX2 bool RunAdvance(const MsmModel& model, MsmState& state, co
                                       const FrameSpec& frame, PropagationScratch& s) {
   PackedPropagationData& p = s.packed;
   const int n = model.num_nodes;
-  if (static_cast<int>(p.xf.size()) != 8 * n || static_cast<int>(p.a4.size()) != p.num_springs4) return false;
+  if (static_cast<int>(p.xf.size()) != 8 * (n + 2) || static_cast<int>(p.a4.size()) != p.num_springs4) return false;
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) {
       p.xf[8 * i + c] = state.x(c, i);
@@ -523,19 +621,58 @@ SOFTSERVO_TARGET_AVX2 bool RunAdvance(const MsmModel& model, MsmState& state, co
   const double dt = model.dt;
   double t = state.t;
   int64_t step = state.step;
-  for (int k = 0; k < frame.substeps; ++k) {
-    if (frame.profile == ManipulationProfile::kRamp) next = start + delta * (static_cast<double>(k + 1) / frame.substeps);
-    if (!SpringPass(p, model.num_springs, -1, p.xf.data(), p.xf.data() + 4, p.g.data(), p.gs.data())) return false;
-    if (!NodePass(model, s.hop.data(), -1, p, FC, false)) return false;
+  // the manipulated nodes in [begin, end) moved after a substep's node pass
+  auto move_manipulated = [&](const Eigen::Matrix3Xd& to, int begin, int end) {
     for (int km = 0; km < num_m; ++km) {
       const int i = model.manipulated[km];
+      if (i < begin || i >= end) continue;
       for (int c = 0; c < 3; ++c) {
-        p.v[4 * i + c] = (next(c, km) - p.xf[8 * i + c]) / dt;
-        p.xf[8 * i + c] = next(c, km);
+        p.v[4 * i + c] = (to(c, km) - p.xf[8 * i + c]) / dt;
+        p.xf[8 * i + c] = to(c, km);
       }
     }
-    t += dt;
-    ++step;
+  };
+  if (frame.threads >= 2 && n >= 2) {
+    // two parts, one thread each: part P's spring pass writes the forces of P's nodes
+    // only (reading the positions of both), then P's node pass moves P's nodes; the
+    // barriers keep a pass from reading what the other part is still writing
+    if (!p.parts_built) BuildAdvanceParts(model, p);
+    // A fault flag per pass: a flag is read after the barrier that closes its pass, and
+    // the other thread cannot set it again before passing the next barrier, so both
+    // threads read the same value and stop at the same barrier.
+    SpinBarrier barrier;
+    std::atomic<bool> spring_fault{false}, node_fault{false};
+    auto work = [&](int part) {
+      Eigen::Matrix3Xd to = next;
+      const int begin = p.part_begin[part], end = p.part_begin[part + 1];
+      for (int k = 0; k < frame.substeps; ++k) {
+        if (frame.profile == ManipulationProfile::kRamp) to = start + delta * (static_cast<double>(k + 1) / frame.substeps);
+        if (!SpringPassPart(p, part, p.xf.data())) spring_fault.store(true, std::memory_order_relaxed);
+        barrier.Wait();
+        if (spring_fault.load(std::memory_order_relaxed)) return;
+        if (!NodePass(model, s.hop.data(), -1, p, FC, false, begin, end)) node_fault.store(true, std::memory_order_relaxed);
+        move_manipulated(to, begin, end);
+        barrier.Wait();
+        if (node_fault.load(std::memory_order_relaxed)) return;
+      }
+    };
+    std::thread second(work, 1);
+    work(0);
+    second.join();
+    if (spring_fault.load() || node_fault.load()) return false;
+    for (int k = 0; k < frame.substeps; ++k) {  // t and step as the one-thread loop advances them
+      t += dt;
+      ++step;
+    }
+  } else {
+    for (int k = 0; k < frame.substeps; ++k) {
+      if (frame.profile == ManipulationProfile::kRamp) next = start + delta * (static_cast<double>(k + 1) / frame.substeps);
+      if (!SpringPass(p, model.num_springs, -1, p.xf.data(), p.xf.data() + 4, p.g.data(), p.gs.data())) return false;
+      if (!NodePass(model, s.hop.data(), -1, p, FC, false)) return false;
+      move_manipulated(next, 0, n);
+      t += dt;
+      ++step;
+    }
   }
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) {

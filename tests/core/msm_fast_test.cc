@@ -73,7 +73,7 @@ struct RandomSetup {
 // lattice with random spring order (and random a/b orientation, so runs of equal a and
 // b == a of a neighbouring spring both occur), an odd spring count, non-uniform K,
 // weight, table contact, random positions and velocities
-RandomSetup MakeRandomSetup(uint32_t seed, bool shuffle) {
+RandomSetup MakeRandomSetup(uint32_t seed, bool shuffle, bool uniform_k = false) {
   auto l = testing::MakeLattice(7, 5, 4, 0.01);
   std::mt19937 rng(seed);
   if (shuffle) {
@@ -86,7 +86,10 @@ RandomSetup MakeRandomSetup(uint32_t seed, bool shuffle) {
   MsmParams p;
   p.table = true;
   p.weight_density = 300;
-  for (size_t s = 0; s < l.springs.size(); ++s) p.spring_stiffness_scale.push_back(scale(rng));
+  for (size_t s = 0; s < l.springs.size(); ++s) {
+    const double k = scale(rng);
+    if (!uniform_k) p.spring_stiffness_scale.push_back(k);
+  }
   RandomSetup st{BuildMsmModelFromSprings(l.nodes, l.springs, l.volume, p, NodesBelow(l.nodes, 0, 1e-9),
                                     {l.Index(6, 2, 3)}),
            {}, {}, {}};
@@ -313,18 +316,26 @@ TEST(PackedPropagation, FaultsAreReportedLikeTheTwoPassPath) {
 
 // AdvanceFrame on the packed layout against the StepMsm loop, bit for bit, over several
 // frames of both profiles (with f_c and without), and a frame that faults.
+// One thread or two (the two-part advance: each part writes its own nodes' forces), with
+// springs in mesh order or shuffled (then about half of them cross the parts' cut), a
+// uniform K or not: the same bits as the StepMsm loop.
 TEST(PackedAdvance, BitIdenticalToTheStepMsmLoop) {
   if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "no AVX2: AdvanceFrame runs the StepMsm loop";
+  for (int threads : {1, 2})
+  for (bool uniform_k : {false, true})
   for (bool shuffle : {false, true})
     for (bool with_fc : {false, true})
       for (auto profile : {ManipulationProfile::kStep, ManipulationProfile::kRamp}) {
-        const RandomSetup s = MakeRandomSetup(31, shuffle);
+        const RandomSetup s = MakeRandomSetup(31, shuffle, uniform_k);
+        SCOPED_TRACE(::testing::Message() << "threads " << threads << " uniform_k " << uniform_k << " shuffle "
+                                          << shuffle << " fc " << with_fc);
         MsmState a = StartOf(s), b = StartOf(s);
         MsmScratch msm(s.model);
         PropagationScratch packed(s.model);
         FrameSpec frame;
         frame.profile = profile;
         frame.substeps = 7;
+        frame.threads = threads;
         frame.constraint_force = with_fc ? &s.fc : nullptr;
         for (int f = 0; f < 4; ++f) {
           Eigen::Matrix3Xd d(3, 1);
@@ -353,6 +364,10 @@ TEST(PackedAdvance, BitIdenticalToTheStepMsmLoop) {
   FrameSpec frame;
   EXPECT_FALSE(detail::AdvanceFramePacked(s.model, b, d, frame, packed));
   EXPECT_TRUE(SameBits(a.x, b.x));  // untouched
+  frame.threads = 2;  // both parts stop at the fault
+  EXPECT_FALSE(detail::AdvanceFramePacked(s.model, b, d, frame, packed));
+  EXPECT_TRUE(SameBits(a.x, b.x));
+  frame.threads = 1;
   EXPECT_FALSE(AdvanceFrame(s.model, a, d, frame, msm));
   EXPECT_FALSE(AdvanceFrame(s.model, b, d, frame, packed));
   EXPECT_EQ(a.fault.kind, b.fault.kind);
