@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cstring>
+
 #include <cmath>
 
 #include "tests/support/lattice.h"
@@ -209,6 +211,32 @@ TEST(StaticGamma, CompressedStateIsSolvedWithClampedCompressionWhenIndefinite) {
   } else {  // clamping only drops the (small) negative transverse stiffness
     const GammaField exact = StaticGamma(s.model, st.x);
     EXPECT_LT((cg.gamma - exact).cwiseAbs().maxCoeff(), 0.2 * exact.cwiseAbs().maxCoeff());
+  }
+}
+
+// The three columns are independent CGs: solving them on one thread (one shared spring
+// pass) or two gives the same bits, cold and warm-started, on a definite and on a
+// compressed (clamped) state, and the same iteration counts.
+TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreads) {
+  const LatticeSetup s = MakeSetup(true);
+  MsmState st = MakeRestState(s.model);
+  MsmScratch scratch(s.model);
+  ASSERT_GT(Settle(s.model, st, 1e-9, 200000, scratch), 0);
+  MsmState pushed = st;
+  Eigen::Matrix3Xd tip(3, 1);
+  tip.col(0) = st.x.col(s.model.manipulated[0]) + Eigen::Vector3d(-0.006, 0.0, -0.004);
+  SetManipulatedPositions(s.model, pushed, tip);
+  ASSERT_GT(Settle(s.model, pushed, 1e-9, 400000, scratch), 0);
+  StaticGammaSolver one, two;
+  for (const MsmState* state : {&st, &pushed, &st}) {
+    const bool ok1 = SolveStaticGammaCg(s.model, state->x, one, 1e-8, 5000, true, 1);
+    const bool ok2 = SolveStaticGammaCg(s.model, state->x, two, 1e-8, 5000, true, 2);
+    ASSERT_TRUE(ok1);
+    EXPECT_EQ(ok1, ok2);
+    EXPECT_EQ(one.last_clamped, two.last_clamped);
+    EXPECT_EQ(one.last_iterations, two.last_iterations);
+    EXPECT_GT(one.last_iterations, 1);
+    EXPECT_EQ(0, std::memcmp(one.gamma.data(), two.gamma.data(), sizeof(double) * one.gamma.size()));
   }
 }
 

@@ -104,10 +104,11 @@ TEST(Sha256, KnownVectors) {
   EXPECT_EQ(io::Sha256Hex(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
 }
 
-Scenario SmallScenario() {
+Scenario SmallScenario(const std::string& gamma = "frame") {
   nlohmann::json doc = {{"coarse", {{"nodes", 2059}}},
                         {"truth", {{"nodes", 4000}, {"stiffness_variation", 0.1}}},
                         {"task", {{"initial_error_mm", {15, 10, -5}}, {"feature_xy_mm", {10, 0}}, {"manipulated_xy_mm", {40, 0}}}},
+                        {"controller", {{"gamma", gamma}}},
                         {"loop", {{"duration_s", 1.0}}}};
   return ParseScenario(doc, "small", nullptr);
 }
@@ -125,9 +126,10 @@ TEST(Experiment, TruthSettlesUnderGravityWithLessThanFivePercentSag) {
   EXPECT_GT(e.truth_mesh.num_nodes(), e.coarse_mesh.num_nodes());
 }
 
-uint64_t RunAndHash() {
-  Experiment e = BuildExperiment(SmallScenario(), ::testing::TempDir() + "/cache");
-  LoopConfig cfg = SmallScenario().loop;
+uint64_t RunAndHash(int threads = 1, const std::string& gamma = "frame") {
+  Experiment e = BuildExperiment(SmallScenario(gamma), ::testing::TempDir() + "/cache");
+  LoopConfig cfg = SmallScenario(gamma).loop;
+  cfg.threads = threads;
   const LoopResult r = RunClosedLoop(cfg, e.setup, *e.world);
   uint64_t h = HashState(e.world->truth_state());
   for (const FrameRecord& f : r.frames) h = h * 1099511628211ull ^ std::hash<double>{}(f.error.norm());
@@ -144,6 +146,15 @@ TEST(Determinism, SameScenarioSameSeedGivesIdenticalRunsAlsoInParallel) {
   t2.join();
   EXPECT_EQ(a, first) << std::hex << a;
   EXPECT_EQ(b, first) << std::hex << b;
+}
+
+// --threads 2 (the truth's two-part advance, gamma^inf's columns on two threads) changes
+// no bit of a run.
+TEST(Determinism, ThreadCountDoesNotChangeARun) {
+  for (const std::string gamma : {"frame", "static"}) {
+    const uint64_t one = RunAndHash(1, gamma);
+    EXPECT_EQ(RunAndHash(2, gamma), one) << gamma;
+  }
 }
 
 // Golden regression: the hash of a fixed small closed-loop run (truth state + |e| per
