@@ -30,15 +30,14 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Threads REQUIRED)
 
-# Version string recorded in every run summary.
-execute_process(COMMAND git describe --always --dirty --tags
-                WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
-                OUTPUT_VARIABLE SOFTSERVO_GIT_DESCRIBE OUTPUT_STRIP_TRAILING_WHITESPACE
-                ERROR_QUIET)
-if(NOT SOFTSERVO_GIT_DESCRIBE)
-  set(SOFTSERVO_GIT_DESCRIBE "nogit")
-endif()
-set(SOFTSERVO_VERSION_STRING "${PROJECT_VERSION}+${SOFTSERVO_GIT_DESCRIBE}")
+# Version string recorded in every run summary: regenerated at every build (not only at
+# configure time), see cmake/version.cmake and tools/version.h.
+set(SOFTSERVO_VERSION_HEADER ${CMAKE_BINARY_DIR}/generated/softservo_version.h)
+add_custom_target(softservo_version
+                  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_SOURCE_DIR} -DOUT=${SOFTSERVO_VERSION_HEADER}
+                          -DVERSION=${PROJECT_VERSION} -P ${CMAKE_SOURCE_DIR}/cmake/version.cmake
+                  BYPRODUCTS ${SOFTSERVO_VERSION_HEADER}
+                  COMMENT "softservo version")
 
 add_subdirectory(core)
 add_subdirectory(sim)

@@ -27,6 +27,8 @@ target_include_directories(softservo_report PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(softservo_report PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11::CLI11 PRIVATE softservo::io)
 
-add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc)
-target_compile_definitions(softservo PRIVATE SOFTSERVO_VERSION="${SOFTSERVO_VERSION_STRING}")
+add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
+                         version.cc)
+add_dependencies(softservo softservo_version)
+target_include_directories(softservo PRIVATE ${CMAKE_BINARY_DIR}/generated)
 target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::video CLI11::CLI11)

@@ -19,10 +19,8 @@
 #include "tools/io/vtu_writer.h"
 #include "tools/scenario.h"
 #include "tools/video_writer.h"
+#include "tools/version.h"
 
-#ifndef SOFTSERVO_VERSION
-#define SOFTSERVO_VERSION "unknown"
-#endif
 
 namespace softservo {
 namespace {
@@ -67,7 +65,7 @@ int RunScenario(const RunOptions& opt) {
   }
   const std::string config_text = resolved.dump(2) + "\n";
   const std::string config_sha = io::Sha256Hex(resolved.dump());
-  const std::string version = SOFTSERVO_VERSION;
+  const std::string version = SoftservoVersion();
   auto log = [&](const std::string& line) {
     if (!opt.quiet) std::cerr << "[" << scenario.name << "] " << line << "\n";
   };

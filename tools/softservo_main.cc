@@ -9,17 +9,15 @@
 #include "tools/run_command.h"
 #include "tools/scan_command.h"
 #include "tools/sweep_command.h"
+#include "tools/version.h"
 
-#ifndef SOFTSERVO_VERSION
-#define SOFTSERVO_VERSION "unknown"
-#endif
 
 int main(int argc, char** argv) {
   // keep freed memory in the process (large per-frame buffers; OSMesa later)
   mallopt(M_MMAP_THRESHOLD, 256 * 1024 * 1024);
   mallopt(M_TRIM_THRESHOLD, 512 * 1024 * 1024);
   CLI::App app{"softservo: indirect positioning of a point on a soft object (MSM + visual servoing)"};
-  app.set_version_flag("--version", SOFTSERVO_VERSION);
+  app.set_version_flag("--version", softservo::SoftservoVersion());
   app.require_subcommand(1);
   softservo::AddMeshCommand(app);
   softservo::AddRunCommand(app);

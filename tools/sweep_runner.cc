@@ -16,10 +16,8 @@
 #include <stdexcept>
 
 #include "tools/io/run_output.h"
+#include "tools/version.h"
 
-#ifndef SOFTSERVO_VERSION
-#define SOFTSERVO_VERSION "unknown"
-#endif
 
 namespace softservo {
 namespace {
@@ -87,7 +85,7 @@ double NowSeconds() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-std::string SweepVersion() { return SOFTSERVO_VERSION; }
+std::string SweepVersion() { return SoftservoVersion(); }
 
 std::string SelfExecutable() {
   std::error_code ec;
