@@ -2,9 +2,13 @@
 # Closed loop through the virtual RGB-D camera (issue 4): PA converges with
 # final_error_mm <= 1.1 (the paper's worst case) on S-N, L-N and L-F. Reduced models as
 # in outcome_test.sh (coarse 2059 nodes, truth 4000); camera noise on (1.5 mm at 0.5 m,
-# 1 mm quantisation). Outcomes, not floats. S-F is not asserted: it does not converge
-# (1.50 mm after 30 s, 3.0 N: the tool rests on the table and the saturated command is
-# mostly the unreachable downward part; README finding 8) — run it with CAMERA_CASES=S-F.
+# 1 mm quantisation). Outcomes, not floats. S-F with the paper's gamma^+ does not
+# converge (1.37 mm after 30 s at the default sizes, 1.50 mm with a 7103-node truth: the
+# tool rests on the table and the saturated command is mostly the unreachable downward
+# part; README finding 8) — run it with CAMERA_CASES=S-F. S-F-dls is S-F with the damped
+# inverse (/controller/dls_damping = 0.1) at the default sizes (coarse 7103, truth
+# 20000 nodes: 0.79 mm, converged at 8.8 s); on a 7103-node truth it ends at 0.98 mm
+# without staying 1 s in the band, so the default sizes are used (about 2 min here).
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
@@ -12,9 +16,14 @@ cam=(--set /sensing=camera --cache "$tmp/cache" -q)
 small=(--set /coarse/nodes=2059 --set /truth/nodes=4000 "${cam[@]}")
 full=(--set /truth/nodes=7103 "${cam[@]}")
 fail=0
-for case in ${CAMERA_CASES:-S-N L-N L-F}; do
-  if [[ $case == S-F ]]; then sizes=("${full[@]}"); else sizes=("${small[@]}"); fi
-  "$bin" run "$src/scenarios/paper/$case-pa.json" --out "$tmp/$case" "${sizes[@]}" || { echo "FAIL: $case run failed"; exit 1; }
+for case in ${CAMERA_CASES:-S-N L-N L-F S-F-dls}; do
+  file=$case
+  case $case in
+    S-F) sizes=("${full[@]}") ;;
+    S-F-dls) sizes=(--set /controller/dls_damping=0.1 "${cam[@]}"); file=S-F ;;
+    *) sizes=("${small[@]}") ;;
+  esac
+  "$bin" run "$src/scenarios/paper/$file-pa.json" --out "$tmp/$case" "${sizes[@]}" || { echo "FAIL: $case run failed"; exit 1; }
   /usr/bin/python3 - "$tmp/$case" "$case" <<'PY' || fail=1
 import csv, json, sys
 d, case = sys.argv[1], sys.argv[2]

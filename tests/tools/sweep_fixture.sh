@@ -23,12 +23,14 @@ JSON
 
 # same_sweep A B: the two sweep folders hold the same results: sweep.json, runs.csv
 # (without wall_s), and for every run run.json, exit.json, config.json, timeseries.csv
-# byte for byte and summary.json without its wall-clock fields.
+# byte for byte and summary.json without its wall-clock fields and its thread count (a
+# local sweep gives each run its share of the CPUs, a Slurm task all of its allocation;
+# the results must not depend on it).
 same_sweep() {
   /usr/bin/python3 - "$1" "$2" <<'PY'
 import csv, io, json, os, sys
 a, b = sys.argv[1], sys.argv[2]
-WALL = {"wall_s", "realtime_factor", "setup_wall_s", "profile_ms"}
+WALL = {"wall_s", "realtime_factor", "setup_wall_s", "profile_ms", "threads"}
 def read(p):
     with open(p, "rb") as f:
         return f.read()
