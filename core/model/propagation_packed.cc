@@ -557,8 +557,10 @@ void BuildAdvanceParts(const MsmModel& m, PackedPropagationData& p) {
   p.parts_built = true;
 }
 
-// A barrier of two threads that spins (then yields): the two-part advance meets it twice
-// per substep, ~100 times a frame, where a futex wake-up would cost more than a pass.
+// A barrier of two threads: the two-part advance meets it twice per substep, ~100 times
+// a frame. It spins first (the other thread is usually a few microseconds away, less
+// than a futex wake-up), then sleeps on the phase (std::atomic::wait), so that a
+// machine with more runnable threads than cores does not lose whole time slices to it.
 class SpinBarrier {
  public:
   void Wait() {
@@ -566,11 +568,14 @@ class SpinBarrier {
     if (arrived_.fetch_add(1, std::memory_order_acq_rel) == 1) {
       arrived_.store(0, std::memory_order_relaxed);
       phase_.store(phase + 1, std::memory_order_release);
+      phase_.notify_one();
       return;
     }
-    for (int spins = 0; phase_.load(std::memory_order_acquire) == phase; ++spins)
-      if (spins > 2000) std::this_thread::yield();
-      else _mm_pause();
+    for (int spins = 0; spins < 4000; ++spins) {
+      if (phase_.load(std::memory_order_acquire) != phase) return;
+      _mm_pause();
+    }
+    phase_.wait(phase, std::memory_order_acquire);
   }
 
  private:
