@@ -32,12 +32,13 @@ find_package(Threads REQUIRED)
 
 # Version string recorded in every run summary: regenerated at every build (not only at
 # configure time), see cmake/version.cmake and tools/version.h.
-set(SOFTSERVO_VERSION_HEADER ${CMAKE_BINARY_DIR}/generated/softservo_version.h)
+set(SOFTSERVO_VERSION_HEADER ${PROJECT_BINARY_DIR}/generated/softservo_version.h)
 add_custom_target(softservo_version
-                  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_SOURCE_DIR} -DOUT=${SOFTSERVO_VERSION_HEADER}
-                          -DVERSION=${PROJECT_VERSION} -P ${CMAKE_SOURCE_DIR}/cmake/version.cmake
+                  COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DOUT=${SOFTSERVO_VERSION_HEADER}
+                          -DVERSION=${PROJECT_VERSION} -P ${PROJECT_SOURCE_DIR}/cmake/version.cmake
                   BYPRODUCTS ${SOFTSERVO_VERSION_HEADER}
-                  COMMENT "softservo version")
+                  COMMENT "softservo version"
+                  VERBATIM)
 
 add_subdirectory(core)
 add_subdirectory(sim)

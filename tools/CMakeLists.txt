@@ -30,5 +30,5 @@ target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
                          version.cc)
 add_dependencies(softservo softservo_version)
-target_include_directories(softservo PRIVATE ${CMAKE_BINARY_DIR}/generated)
+target_include_directories(softservo PRIVATE ${PROJECT_BINARY_DIR}/generated)
 target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::video CLI11::CLI11)

@@ -64,6 +64,7 @@ void BuildPackedPropagationData(const MsmModel& model, PropagationScratch& s) {
   const int ns = model.num_springs, n = model.num_nodes;
   const int ns4 = (ns + 3) / 4 * 4;
   p.num_springs4 = ns4;
+  p.parts_built = false;  // the two-part lists are rebuilt from this model on first use
   p.a4.assign(ns4, 0);
   p.b4.assign(ns4, 0);
   p.spring_hop.assign(ns4, std::numeric_limits<int32_t>::max());

@@ -2,6 +2,7 @@
 
 #include <Eigen/Dense>
 #include <array>
+#include <atomic>
 #include <functional>
 #include <thread>
 #include <cmath>
@@ -26,6 +27,7 @@ struct ColumnCg {
   double rz = 0, res = 0, bnorm = 1;
   int it = 0;
   bool running = true, negative_curvature = false;
+  bool abandoned = false;  // stopped because a column before it failed (its result is not used)
 };
 
 // Block-Jacobi preconditioning z = D^-1 r.
@@ -36,11 +38,19 @@ void Precondition(const std::vector<Eigen::Matrix3d>& block_inverse, const Eigen
 // CG on the given columns together: one pass over the springs applies A to every running
 // column (y_c += S (u_c,a - u_c,b) spring by spring, the same arithmetic in the same order
 // as Apply on one column), so that each column's iterates are those of its own solve,
-// bit for bit, whichever columns share the pass. Stops every column at the first
-// negative curvature (the solve is then repeated, or fails, as a whole).
+// bit for bit, whichever columns share the pass. A column ends converged, at max_iter or
+// at a negative curvature (failed); the solve's outcome is that of the columns in order
+// up to the first failed one, as if they were solved one after the other, so a failed
+// column abandons the columns after it (in any group: `first_failed` is shared) and the
+// columns before it run to their own end.
 void SolveColumns(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vector<Eigen::Matrix3d>& springs_s,
                   const std::vector<Eigen::Matrix3d>& block_inverse, double table_ratio, double tol, int max_iter,
-                  std::vector<ColumnCg*> cols) {
+                  std::vector<ColumnCg*> cols, std::atomic<int>& first_failed) {
+  auto fail = [&](const ColumnCg* k) {
+    int cur = first_failed.load();
+    while (k->c < cur && !first_failed.compare_exchange_weak(cur, k->c)) {
+    }
+  };
   const int n = m.num_nodes;
   std::vector<ColumnCg*> live;
   auto apply_live = [&](bool to_q) {
@@ -80,19 +90,26 @@ void SolveColumns(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vecto
     k->it = 0;
     k->res = k->r.norm() / k->bnorm;
     k->running = k->res > tol && max_iter > 0;
+    if (k->res > tol && max_iter <= 0) fail(k);
   }
   for (;;) {
     live.clear();
-    for (ColumnCg* k : cols)
+    const int failed = first_failed.load();
+    for (ColumnCg* k : cols) {
+      if (k->running && k->c > failed) {
+        k->running = false;
+        k->abandoned = true;
+      }
       if (k->running) live.push_back(k);
+    }
     if (live.empty()) break;
     apply_live(true);
-    bool stop_all = false;
     for (ColumnCg* k : live) {
       const double pq = (k->p.array() * k->q.array()).sum();
       if (!(pq > 0)) {  // negative curvature: compressed springs make A indefinite
         k->negative_curvature = true;
-        stop_all = true;
+        k->running = false;
+        fail(k);
         continue;
       }
       const double alpha = k->rz / pq;
@@ -105,9 +122,8 @@ void SolveColumns(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vecto
       k->res = k->r.norm() / k->bnorm;
       ++k->it;
       k->running = k->it < max_iter && k->res > tol;
+      if (!k->running && k->res > tol) fail(k);
     }
-    if (stop_all)
-      for (ColumnCg* k : cols) k->running = false;
   }
 }
 
@@ -156,24 +172,30 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
       if (m.kind[i] != NodeKind::kFree) col.u.col(i).setZero();
   }
   // the columns are independent: one thread solves {0, 1} (sharing the spring pass), a
-  // second {2}; or one thread all three. Each column's arithmetic is the same either way.
+  // second {2}; or one thread all three. Each column's arithmetic is the same either way,
+  // and so is the outcome (below: the columns in order up to the first failed one).
+  std::atomic<int> first_failed{3};
   if (threads >= 2) {
     std::thread second(SolveColumns, std::cref(m), std::cref(x), std::cref(springs_s), std::cref(solver.block_inverse),
-                       table_ratio, tol, max_iter, std::vector<ColumnCg*>{&cols[2]});
-    SolveColumns(m, x, springs_s, solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1]});
+                       table_ratio, tol, max_iter, std::vector<ColumnCg*>{&cols[2]}, std::ref(first_failed));
+    SolveColumns(m, x, springs_s, solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1]},
+                 first_failed);
     second.join();
-    // a negative curvature in one group stops the solve as a whole
   } else {
-    SolveColumns(m, x, springs_s, solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1], &cols[2]});
+    SolveColumns(m, x, springs_s, solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1], &cols[2]},
+                 first_failed);
   }
   bool ok = true;
   int worst_iter = 0;
   double worst_res = 0;
-  for (const ColumnCg& col : cols) {
-    if (col.negative_curvature) solver.last_negative_curvature = true;
-    if (col.negative_curvature || col.res > tol) ok = false;
+  for (const ColumnCg& col : cols) {  // as the columns one after the other would end
     worst_iter = std::max(worst_iter, col.it);
     worst_res = std::max(worst_res, col.res);
+    if (col.negative_curvature || col.res > tol) {
+      ok = false;
+      solver.last_negative_curvature = col.negative_curvature;
+      break;
+    }
   }
   if (ok)  // committed only if all three columns converge
     for (int c = 0; c < 3; ++c)

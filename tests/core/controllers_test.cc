@@ -53,8 +53,9 @@ TEST(DampedPseudoInverse, ClosedFormAndBound) {
   const Eigen::Vector3d v = DampedPseudoInverse(b, 1e-10, 0.3) * y;
   const Eigen::Vector3d normal = (b.transpose() * b + lb * lb * Eigen::Matrix3d::Identity()).ldlt().solve(b.transpose() * y);
   EXPECT_LT((v - normal).norm(), 1e-12 * normal.norm());
-  for (const Eigen::Matrix3d& m : {a, b})
-    EXPECT_EQ(DampedPseudoInverse(m, 1e-3, 0.0), PseudoInverse(m, 1e-3));
+  // rel_damping = 0: the inverse of an invertible matrix, 1/sigma on a diagonal
+  EXPECT_LT((DampedPseudoInverse(b, 1e-10, 0.0) * b - Eigen::Matrix3d::Identity()).norm(), 1e-12);
+  EXPECT_EQ(DampedPseudoInverse(a, 1e-3, 0.0)(2, 2), 1.0 / 0.02);
   PaGains g;
   g.damping = 0.1;
   g.v_max = 0;

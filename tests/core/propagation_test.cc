@@ -222,21 +222,44 @@ TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreads) {
   MsmState st = MakeRestState(s.model);
   MsmScratch scratch(s.model);
   ASSERT_GT(Settle(s.model, st, 1e-9, 200000, scratch), 0);
+  // every spring compressed to 60 % (the lattice shrunk about its centre): each spring's
+  // S has the eigenvalue 1 - l0/|d| = -2/3 twice, the exact operator is indefinite and
+  // CG meets it, so the clamped path runs
   MsmState pushed = st;
-  Eigen::Matrix3Xd tip(3, 1);
-  tip.col(0) = st.x.col(s.model.manipulated[0]) + Eigen::Vector3d(-0.006, 0.0, -0.004);
-  SetManipulatedPositions(s.model, pushed, tip);
-  ASSERT_GT(Settle(s.model, pushed, 1e-9, 400000, scratch), 0);
+  const Eigen::Vector3d centre = st.x.rowwise().mean();
+  pushed.x = (0.6 * (st.x.colwise() - centre)).colwise() + centre;
   StaticGammaSolver one, two;
+  int clamped = 0;
   for (const MsmState* state : {&st, &pushed, &st}) {
     const bool ok1 = SolveStaticGammaCg(s.model, state->x, one, 1e-8, 5000, true, 1);
     const bool ok2 = SolveStaticGammaCg(s.model, state->x, two, 1e-8, 5000, true, 2);
     ASSERT_TRUE(ok1);
     EXPECT_EQ(ok1, ok2);
     EXPECT_EQ(one.last_clamped, two.last_clamped);
+    clamped += one.last_clamped;
     EXPECT_EQ(one.last_iterations, two.last_iterations);
     EXPECT_GT(one.last_iterations, 1);
     EXPECT_EQ(0, std::memcmp(one.gamma.data(), two.gamma.data(), sizeof(double) * one.gamma.size()));
+  }
+  EXPECT_GE(clamped, 1) << "the pushed state must take the clamped path";
+  // failed solves (too few iterations; the compressed state, where the unclamped operator
+  // also meets negative curvature): the same outcome, diagnostics and kept solution
+  for (int max_iter : {0, 3, 20}) {
+    StaticGammaSolver a, b;
+    a.gamma = b.gamma = GammaField::Constant(9, s.model.num_nodes, 0.25);
+    a.has_solution = b.has_solution = true;
+    for (const MsmState* state : {&pushed, &st}) {
+      const bool ok1 = SolveStaticGammaCg(s.model, state->x, a, 1e-12, max_iter, true, 1);
+      const bool ok2 = SolveStaticGammaCg(s.model, state->x, b, 1e-12, max_iter, true, 2);
+      EXPECT_FALSE(ok1) << max_iter;
+      EXPECT_EQ(ok1, ok2);
+      EXPECT_EQ(a.last_clamped, b.last_clamped);
+      EXPECT_EQ(a.last_negative_curvature, b.last_negative_curvature);
+      EXPECT_EQ(a.last_iterations, b.last_iterations);
+      EXPECT_EQ(a.last_residual, b.last_residual);
+      EXPECT_EQ(0, std::memcmp(a.gamma.data(), b.gamma.data(), sizeof(double) * a.gamma.size()));
+      EXPECT_EQ(a.gamma(0, s.feature.nodes[0]), 0.25) << "a failed solve keeps the previous solution";
+    }
   }
 }
 

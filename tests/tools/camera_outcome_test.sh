@@ -8,7 +8,7 @@
 # part; README finding 8) — run it with CAMERA_CASES=S-F. S-F-dls is S-F with the damped
 # inverse (/controller/dls_damping = 0.1) at the default sizes (coarse 7103, truth
 # 20000 nodes: 0.79 mm, converged at 8.8 s); on a 7103-node truth it ends at 0.98 mm
-# without staying 1 s in the band, so the default sizes are used (about 2 min here).
+# without staying 1 s in the band, so the default sizes are used (1.5-2 min here).
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
