@@ -1,5 +1,7 @@
 #include "tools/sweep_command.h"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <csignal>
 #include <filesystem>
@@ -82,8 +84,9 @@ int RunSweep(const SweepOptions& opt) {
   }
   RunContext ctx{SelfExecutable(), out.string(), sweep.base,
                  opt.cache.empty() ? "" : fs::absolute(opt.cache).lexically_normal().string()};
+  const int jobs = opt.jobs > 0 ? opt.jobs : AvailableCpus();
   // local runs share the CPUs: each gets its part of them (Slurm runs use their allocation)
-  if (!slurm_backend) ctx.threads = std::max(1, AvailableCpus() / std::max(1, opt.jobs > 0 ? opt.jobs : AvailableCpus()));
+  if (!slurm_backend) ctx.threads = std::max(1, AvailableCpus() / jobs);
   SlurmOptions slurm{opt.partition, opt.jobs, opt.chunk, !opt.no_wait, opt.sbatch_args};
   if (opt.dry_run) {
     PrintDryRun(ctx, sweep, opt, slurm);
@@ -99,7 +102,6 @@ int RunSweep(const SweepOptions& opt) {
   for (const SweepRun& run : sweep.runs)
     if (!opt.resume || !ReadRunFolder(RunDir(ctx.out, run), run).Complete()) todo.push_back(run.index);
   const int already = static_cast<int>(sweep.runs.size() - todo.size());
-  const int jobs = opt.jobs > 0 ? opt.jobs : AvailableCpus();
   std::cerr << "softservo sweep: " << sweep.name << ": " << sweep.runs.size() << " runs";
   if (already > 0) std::cerr << " (" << already << " complete already)";
   if (slurm_backend) std::cerr << " on Slurm";

@@ -666,19 +666,17 @@ SOFTSERVO_TARGET_AVX2 bool RunAdvance(const MsmModel& model, MsmState& state, co
     work(0);
     second.join();
     if (spring_fault.load() || node_fault.load()) return false;
-    for (int k = 0; k < frame.substeps; ++k) {  // t and step as the one-thread loop advances them
-      t += dt;
-      ++step;
-    }
   } else {
     for (int k = 0; k < frame.substeps; ++k) {
       if (frame.profile == ManipulationProfile::kRamp) next = start + delta * (static_cast<double>(k + 1) / frame.substeps);
       if (!SpringPass(p, model.num_springs, -1, p.xf.data(), p.xf.data() + 4, p.g.data(), p.gs.data())) return false;
       if (!NodePass(model, s.hop.data(), -1, p, FC, false)) return false;
       move_manipulated(next, 0, n);
-      t += dt;
-      ++step;
     }
+  }
+  for (int k = 0; k < frame.substeps; ++k) {  // substep by substep, as StepMsm advances them
+    t += dt;
+    ++step;
   }
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) {
