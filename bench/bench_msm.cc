@@ -31,6 +31,7 @@
 
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
+#include "core/model/static_gamma.h"
 #include "tools/io/gmsh_io.h"
 
 namespace softservo {
@@ -270,6 +271,54 @@ void BM_AdvanceFramePacked(benchmark::State& st) {
       benchmark::Counter(1e-3, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
 BENCHMARK(BM_AdvanceFramePacked)->Arg(7103)->Unit(benchmark::kMillisecond)->ComputeStatistics("min", Min);
+
+// The drift alone (the loop with gamma = static): PropagateFrame's ^ind x without the tangent.
+void BM_PropagateDrift(benchmark::State& st) {
+  const Setup& s = GetSetup(static_cast<int>(st.range(0)));
+  FrameSpec frame;
+  frame.substeps = 20;
+  frame.profile = ManipulationProfile::kStep;
+  PropagationScratch scratch(s.model);
+  for (auto _ : st) {
+    const Propagation p = PropagateDrift(s.model, s.mid, s.feature, frame, scratch);
+    if (p.fault) st.SkipWithError("fault");
+    benchmark::DoNotOptimize(p);
+  }
+  st.counters["ms_per_frame"] =
+      benchmark::Counter(1e-3, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_PropagateDrift)->Arg(7103)->Unit(benchmark::kMillisecond)->ComputeStatistics("min", Min);
+
+// gamma^inf by CG as the loop re-solves it (tol 1e-4, clamped retry): warm-started from
+// the solution 5 frames (3 mm of tool motion) earlier. Args: nodes, threads.
+//   iterations     CG iterations of the solve (the worst column)
+//   us_per_iter    time / iterations (one pass over the springs for the three columns)
+void BM_StaticGammaCgWarm(benchmark::State& st) {
+  const Setup& s = GetSetup(static_cast<int>(st.range(0)));
+  const int threads = static_cast<int>(st.range(1));
+  StaticGammaSolver before;
+  if (!SolveStaticGammaCg(s.model, s.mid.x, before, 1e-4, 1500, true, 1)) st.SkipWithError("cold solve failed");
+  MsmState later = s.mid;
+  MsmScratch msm(s.model);
+  Eigen::Matrix3Xd d(3, 1);
+  d.col(0) = Eigen::Vector3d(-0.0006, 0.0002, -0.0004);
+  FrameSpec frame;
+  for (int f = 0; f < 5; ++f)
+    if (!AdvanceFrame(s.model, later, d, frame, msm)) st.SkipWithError("setup faulted");
+  int iterations = 0;
+  for (auto _ : st) {
+    st.PauseTiming();
+    StaticGammaSolver solver = before;
+    st.ResumeTiming();
+    if (!SolveStaticGammaCg(s.model, later.x, solver, 1e-4, 1500, true, threads)) st.SkipWithError("solve failed");
+    iterations = solver.last_iterations;
+    benchmark::DoNotOptimize(solver.gamma.data());
+  }
+  st.counters["iterations"] = iterations;
+  st.counters["us_per_iter"] = benchmark::Counter(
+      iterations * 1e-6, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_StaticGammaCgWarm)->Args({7103, 1})->Args({7103, 2})->Unit(benchmark::kMillisecond)->UseRealTime()->ComputeStatistics("min", Min);
 
 }  // namespace
 }  // namespace softservo

@@ -185,14 +185,17 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
         frame.constraint_force = &no_force;
       }
       timer.Lap("correction");
-      // 3. propagation (III-B): only the PA law uses gamma_f and ^ind r_f
+      // 3. propagation (III-B): only the PA law uses gamma_f and ^ind r_f; with the
+      // static gamma^inf only the drift ^ind r_f is needed (the same bits, no tangent)
       Propagation p;
       p.x_f_start = coarse.feature.Position(state.x);
+      const bool static_gamma = cfg.gamma_mode == LoopConfig::GammaMode::kStatic;
       if (cfg.controller == ControllerKind::kPa) {
-        p = PropagateFrame(model, state, coarse.feature, frame, prop_scratch);
+        p = static_gamma ? PropagateDrift(model, state, coarse.feature, frame, prop_scratch)
+                         : PropagateFrame(model, state, coarse.feature, frame, prop_scratch);
         timer.Lap("propagation");
       }
-      if (cfg.gamma_mode == LoopConfig::GammaMode::kStatic && cfg.controller == ControllerKind::kPa) {
+      if (static_gamma && cfg.controller == ControllerKind::kPa) {
         if (b % std::max(1, cfg.static_gamma_every) == 0) {
           static_gamma_f = FeatureStaticGamma(model, state.x, coarse.feature, static_solver, cfg.threads);
           rec.static_gamma_ok = static_solver.last_ok ? (static_solver.last_clamped ? 2 : 1) : 0;

@@ -499,6 +499,18 @@ Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const E
   return PropagateFrameTwoPass(model, start, feature, frame, s);
 }
 
+Propagation PropagateDrift(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
+                           const FrameSpec& frame, PropagationScratch& s) {
+  SingleManipulated(model);
+  s.ind = start;
+  // x_m + 0 = x_m: the manipulated node stays where it is, as in ^ind x
+  AdvanceFrame(model, s.ind, Eigen::Matrix3Xd::Zero(3, 1), frame, s);
+  Propagation p;
+  p.x_f_start = feature.Position(start.x);
+  p.ind_r_f = feature.Position(s.ind.x) - p.x_f_start;
+  p.fault = s.ind.fault;
+  return p;
+}
 Propagation PropagateFrameTwoPass(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
                                   const FrameSpec& frame, PropagationScratch& s) {
   const int m = SingleManipulated(model);

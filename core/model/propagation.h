@@ -178,6 +178,15 @@ Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const E
 Propagation PropagateFrameTwoPass(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
                                   const FrameSpec& frame, PropagationScratch& scratch);
 
+// Only the drift ^ind r_f of (22) (and x_f_start, the fault): the ^ind x trajectory of
+// PropagateFrame - the manipulated node held still, f_c held - without the tangent,
+// run as AdvanceFrame with a zero displacement on scratch.ind. The same bits as
+// PropagateFrame's ind_r_f and fault (tests compare them); gamma_f is left zero. For
+// the loop with gamma = static, where the one-frame gamma_f is not used (it replaces
+// PropagateFrame there: ~3 of its ~10 ms per frame at 7103 nodes).
+Propagation PropagateDrift(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
+                           const FrameSpec& frame, PropagationScratch& scratch);
+
 // Advances the model over one frame with the commanded displacement `delta` (3 x M)
 // applied per the profile (exact nonlinear steps). Returns false on a fault.
 bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,

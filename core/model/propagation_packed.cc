@@ -558,31 +558,6 @@ void BuildAdvanceParts(const MsmModel& m, PackedPropagationData& p) {
   p.parts_built = true;
 }
 
-// A barrier of two threads: the two-part advance meets it twice per substep, ~100 times
-// a frame. It spins first (the other thread is usually a few microseconds away, less
-// than a futex wake-up), then sleeps on the phase (std::atomic::wait), so that a
-// machine with more runnable threads than cores does not lose whole time slices to it.
-class SpinBarrier {
- public:
-  void Wait() {
-    const int phase = phase_.load(std::memory_order_acquire);
-    if (arrived_.fetch_add(1, std::memory_order_acq_rel) == 1) {
-      arrived_.store(0, std::memory_order_relaxed);
-      phase_.store(phase + 1, std::memory_order_release);
-      phase_.notify_one();
-      return;
-    }
-    for (int spins = 0; spins < 4000; ++spins) {
-      if (phase_.load(std::memory_order_acquire) != phase) return;
-      _mm_pause();
-    }
-    phase_.wait(phase, std::memory_order_acquire);
-  }
-
- private:
-  std::atomic<int> arrived_{0}, phase_{0};
-};
-
 // AdvanceFrame on the packed layout: the substeps of StepMsm (the spring pass with no
 // tangent, the node pass without gamma), the manipulated nodes moved after each one as
 // IntegrateStep does: v_m = (next - x_m) / dt, x_m = next.

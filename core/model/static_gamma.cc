@@ -1,5 +1,7 @@
 #include "core/model/static_gamma.h"
 
+#include "core/model/propagation_packed.h"  // detail::SpinBarrier
+
 #include <Eigen/Dense>
 #include <array>
 #include <atomic>
@@ -7,6 +9,11 @@
 #include <thread>
 #include <cmath>
 #include <stdexcept>
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#define SOFTSERVO_TARGET_AVX2 __attribute__((target("avx2")))
+#endif
 
 namespace softservo {
 namespace {
@@ -35,6 +42,111 @@ void Precondition(const std::vector<Eigen::Matrix3d>& block_inverse, const Eigen
   for (int i = 0; i < static_cast<int>(block_inverse.size()); ++i) z.col(i) = block_inverse[i] * r.col(i);
 }
 
+// The 4-lane spring pass (AVX2): the three columns side by side, lane c = column c, 12
+// doubles per node ((x, y, z) x 4 lanes, lane 3 unused). Each part P (one, or two for
+// two threads) lists, in spring index order, the springs with an end in its nodes
+// [part_begin[P], part_begin[P + 1]), with S row-major and the offsets 12 i of their ends:
+// read offsets point a non-free end to the zero node n (u = 0 there); write offsets point
+// an end that is not free, or not in P, to P's scratch node n + 1 + P. So every node
+// receives its terms from its own part only, in spring order, as in the plain pass.
+struct LanePass {
+  struct Part {
+    int count = 0;
+    std::vector<int32_t> read4, write4;  // a, b per spring
+    std::vector<double> s;               // 9 per spring
+    int begin = 0, end = 0;              // its nodes
+  };
+  std::vector<Part> parts;
+  std::vector<double, CacheAlignedAllocator<double>> w, y;  // 12 (n + 3): lanes of u and of A u
+};
+
+bool LanesAvailable() {
+#if defined(__x86_64__)
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  return avx2;
+#else
+  return false;
+#endif
+}
+
+LanePass BuildLanePass(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs_s, int num_parts) {
+  LanePass pass;
+  const int n = m.num_nodes;
+  pass.parts.resize(num_parts);
+  for (int P = 0; P < num_parts; ++P) {
+    LanePass::Part& part = pass.parts[P];
+    part.begin = static_cast<int>(static_cast<int64_t>(n) * P / num_parts);
+    part.end = static_cast<int>(static_cast<int64_t>(n) * (P + 1) / num_parts);
+    for (int s = 0; s < m.num_springs; ++s) {
+      const int ends[2] = {m.spring_a[s], m.spring_b[s]};
+      bool free[2], mine[2];
+      for (int e = 0; e < 2; ++e) {
+        free[e] = m.kind[ends[e]] == NodeKind::kFree;
+        mine[e] = free[e] && ends[e] >= part.begin && ends[e] < part.end;
+      }
+      if (!mine[0] && !mine[1]) continue;  // (also every spring with no free end)
+      for (int e = 0; e < 2; ++e) {
+        part.read4.push_back(12 * (free[e] ? ends[e] : n));
+        part.write4.push_back(12 * (mine[e] ? ends[e] : n + 1 + P));
+      }
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) part.s.push_back(springs_s[s](r, c));
+      ++part.count;
+    }
+  }
+  pass.w.assign(12 * (n + 3), 0.0);
+  pass.y.assign(12 * (n + 3), 0.0);
+  return pass;
+}
+
+#if defined(__x86_64__)
+// y += / -= S (w_a - w_b) over one part's springs, all lanes: every lane does the plain
+// pass's operations in its order (no FMA), so each column gets the plain pass's bits. The
+// sums of S d are those of Eigen's 3x3 * 3 product in this build, which the plain pass
+// uses: (S_r0 d0 + S_r1 d1) + S_r2 d2 for rows 0 and 1, S_20 d0 + (S_21 d1 + S_22 d2)
+// for row 2 (a test holds the two passes to the same bits).
+SOFTSERVO_TARGET_AVX2 void LanePassPart(const LanePass::Part& part, const double* w, double* y) {
+  const int32_t* rd = part.read4.data();
+  const int32_t* wr = part.write4.data();
+  const double* S = part.s.data();
+  for (int t = 0; t < part.count; ++t, S += 9) {
+    const double* wa = w + rd[2 * t];
+    const double* wb = w + rd[2 * t + 1];
+    const __m256d d0 = _mm256_sub_pd(_mm256_load_pd(wa), _mm256_load_pd(wb));
+    const __m256d d1 = _mm256_sub_pd(_mm256_load_pd(wa + 4), _mm256_load_pd(wb + 4));
+    const __m256d d2 = _mm256_sub_pd(_mm256_load_pd(wa + 8), _mm256_load_pd(wb + 8));
+    const __m256d r0 = _mm256_add_pd(
+        _mm256_add_pd(_mm256_mul_pd(_mm256_broadcast_sd(S + 0), d0), _mm256_mul_pd(_mm256_broadcast_sd(S + 1), d1)),
+        _mm256_mul_pd(_mm256_broadcast_sd(S + 2), d2));
+    const __m256d r1 = _mm256_add_pd(
+        _mm256_add_pd(_mm256_mul_pd(_mm256_broadcast_sd(S + 3), d0), _mm256_mul_pd(_mm256_broadcast_sd(S + 4), d1)),
+        _mm256_mul_pd(_mm256_broadcast_sd(S + 5), d2));
+    const __m256d r2 = _mm256_add_pd(
+        _mm256_mul_pd(_mm256_broadcast_sd(S + 6), d0),
+        _mm256_add_pd(_mm256_mul_pd(_mm256_broadcast_sd(S + 7), d1), _mm256_mul_pd(_mm256_broadcast_sd(S + 8), d2)));
+    double* ya = y + wr[2 * t];
+    double* yb = y + wr[2 * t + 1];
+    _mm256_store_pd(ya, _mm256_add_pd(_mm256_load_pd(ya), r0));
+    _mm256_store_pd(ya + 4, _mm256_add_pd(_mm256_load_pd(ya + 4), r1));
+    _mm256_store_pd(ya + 8, _mm256_add_pd(_mm256_load_pd(ya + 8), r2));
+    _mm256_store_pd(yb, _mm256_sub_pd(_mm256_load_pd(yb), r0));
+    _mm256_store_pd(yb + 4, _mm256_sub_pd(_mm256_load_pd(yb + 4), r1));
+    _mm256_store_pd(yb + 8, _mm256_sub_pd(_mm256_load_pd(yb + 8), r2));
+  }
+}
+#else
+void LanePassPart(const LanePass::Part&, const double*, double*) {}
+#endif
+
+// What SolveColumns shares with the other thread in the lane mode.
+struct LaneShare {
+  LanePass* pass = nullptr;
+  int part = 0;
+  detail::SpinBarrier* sync = nullptr;           // null: one thread
+  const std::array<ColumnCg, 3>* all = nullptr;  // every column
+  const std::vector<int>* pressing = nullptr;    // free nodes below the table top, in order
+};
+
 // CG on the given columns together: one pass over the springs applies A to every running
 // column (y_c += S (u_c,a - u_c,b) spring by spring, the same arithmetic in the same order
 // as Apply on one column), so that each column's iterates are those of its own solve,
@@ -43,18 +155,26 @@ void Precondition(const std::vector<Eigen::Matrix3d>& block_inverse, const Eigen
 // up to the first failed one, as if they were solved one after the other, so a failed
 // column abandons the columns after it (in any group: `first_failed` is shared) and the
 // columns before it run to their own end.
+//
+// The pass is the plain one (Eigen, per spring and column; `lanes` null) or the 4-lane
+// one. With lanes and two threads, each thread runs SolveColumns on its own columns and
+// its own part of the pass; the threads meet at three barriers an iteration: after the
+// columns' states are set (then both see whether any column runs), after each thread has
+// put its columns into their lanes, and after the pass (then each reads its columns' A u).
 void SolveColumns(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vector<Eigen::Matrix3d>& springs_s,
-                  const std::vector<Eigen::Matrix3d>& block_inverse, double table_ratio, double tol, int max_iter,
-                  std::vector<ColumnCg*> cols, std::atomic<int>& first_failed) {
+                  const LaneShare& lanes, const std::vector<Eigen::Matrix3d>& block_inverse, double table_ratio,
+                  double tol, int max_iter, std::vector<ColumnCg*> cols, std::atomic<int>& first_failed) {
   auto fail = [&](const ColumnCg* k) {
     int cur = first_failed.load();
     while (k->c < cur && !first_failed.compare_exchange_weak(cur, k->c)) {
     }
   };
+  auto sync = [&] {
+    if (lanes.sync) lanes.sync->Wait();
+  };
   const int n = m.num_nodes;
   std::vector<ColumnCg*> live;
-  auto apply_live = [&](bool to_q) {
-    for (ColumnCg* k : live) (to_q ? k->q : k->r).setZero(3, n);
+  auto plain_pass = [&](bool to_q) {
     for (int s = 0; s < m.num_springs; ++s) {
       const int a = m.spring_a[s], b = m.spring_b[s];
       const bool fa = m.kind[a] == NodeKind::kFree, fb = m.kind[b] == NodeKind::kFree;
@@ -70,13 +190,53 @@ void SolveColumns(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vecto
         if (fb) y.col(b) -= Sd;
       }
     }
-    if (m.table)
-      for (int i = 0; i < n; ++i)
-        if (m.kind[i] == NodeKind::kFree && m.table_z - x(2, i) > 0)
-          for (ColumnCg* k : live) (to_q ? k->q : k->r)(2, i) += table_ratio * (to_q ? k->p : k->u)(2, i);
   };
-  // r = b - A u (A u is formed in r first)
+  // The running columns into their lanes (each thread: its part's nodes), the pass (y
+  // from 0), A u out of the lanes (each thread: its own columns); lanes of columns that do
+  // not run keep stale values, which no running column reads.
+  auto lane_pass = [&](bool to_q) {
+    LanePass& pass = *lanes.pass;
+    const LanePass::Part& part = pass.parts[lanes.part];
+    for (const ColumnCg& k : *lanes.all) {
+      if (!k.running) continue;
+      const double* u = (to_q ? k.p : k.u).data();
+      double* w = pass.w.data() + k.c;
+      for (int i = part.begin; i < part.end; ++i) {
+        w[12 * i] = u[3 * i];
+        w[12 * i + 4] = u[3 * i + 1];
+        w[12 * i + 8] = u[3 * i + 2];
+      }
+    }
+    sync();
+    std::fill(pass.y.begin() + 12 * part.begin, pass.y.begin() + 12 * part.end, 0.0);
+    LanePassPart(part, pass.w.data(), pass.y.data());
+    sync();
+    for (ColumnCg* k : live) {
+      Eigen::Matrix3Xd& out = to_q ? k->q : k->r;
+      out.resize(3, n);
+      double* y = out.data();
+      const double* yy = pass.y.data() + k->c;
+      for (int i = 0; i < n; ++i) {
+        y[3 * i] = yy[12 * i];
+        y[3 * i + 1] = yy[12 * i + 4];
+        y[3 * i + 2] = yy[12 * i + 8];
+      }
+    }
+  };
+  auto apply_live = [&](bool to_q) {
+    if (lanes.pass) {
+      lane_pass(to_q);
+    } else {
+      for (ColumnCg* k : live) (to_q ? k->q : k->r).setZero(3, n);
+      plain_pass(to_q);
+    }
+    for (int i : *lanes.pressing)
+      for (ColumnCg* k : live) (to_q ? k->q : k->r)(2, i) += table_ratio * (to_q ? k->p : k->u)(2, i);
+  };
+  // r = b - A u (A u is formed in r first); every column runs until its start is known
   live = cols;
+  for (ColumnCg* k : cols) k->running = true;
+  sync();
   apply_live(false);
   for (ColumnCg* k : cols) {
     k->r = k->b - k->r;
@@ -102,7 +262,14 @@ void SolveColumns(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vecto
       }
       if (k->running) live.push_back(k);
     }
-    if (live.empty()) break;
+    if (lanes.sync) {  // both threads run the pass while any column runs
+      sync();
+      bool any = false;
+      for (const ColumnCg& k : *lanes.all) any = any || k.running;
+      if (!any) break;
+    } else if (live.empty()) {
+      break;
+    }
     apply_live(true);
     for (ColumnCg* k : live) {
       const double pq = (k->p.array() * k->q.array()).sum();
@@ -128,7 +295,7 @@ void SolveColumns(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vecto
 }
 
 bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
-           bool clamp, int threads) {
+           bool clamp, int threads, bool plain) {
   if (m.manipulated.size() != 1) throw std::invalid_argument("SolveStaticGammaCg: expected one manipulated node");
   for (int s = 1; s < m.num_springs; ++s)
     if (m.spring_k.col(s) != m.spring_k.col(0))
@@ -175,15 +342,33 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
   // second {2}; or one thread all three. Each column's arithmetic is the same either way,
   // and so is the outcome (below: the columns in order up to the first failed one).
   std::atomic<int> first_failed{3};
-  if (threads >= 2) {
-    std::thread second(SolveColumns, std::cref(m), std::cref(x), std::cref(springs_s), std::cref(solver.block_inverse),
-                       table_ratio, tol, max_iter, std::vector<ColumnCg*>{&cols[2]}, std::ref(first_failed));
-    SolveColumns(m, x, springs_s, solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1]},
+  const bool use_lanes = !plain && LanesAvailable();
+  const int num_threads = threads >= 2 ? 2 : 1;
+  LanePass pass;
+  if (use_lanes) pass = BuildLanePass(m, springs_s, num_threads);
+  std::vector<int> pressing;  // the table term's nodes, in index order
+  if (m.table)
+    for (int i = 0; i < n; ++i)
+      if (m.kind[i] == NodeKind::kFree && m.table_z - x(2, i) > 0) pressing.push_back(i);
+  detail::SpinBarrier barrier;
+  LaneShare share[2];
+  for (int t = 0; t < 2; ++t) {
+    share[t].pass = use_lanes ? &pass : nullptr;
+    share[t].part = t;
+    share[t].sync = use_lanes && num_threads == 2 ? &barrier : nullptr;
+    share[t].all = &cols;
+    share[t].pressing = &pressing;
+  }
+  if (num_threads == 2) {
+    std::thread second(SolveColumns, std::cref(m), std::cref(x), std::cref(springs_s), std::cref(share[1]),
+                       std::cref(solver.block_inverse), table_ratio, tol, max_iter, std::vector<ColumnCg*>{&cols[2]},
+                       std::ref(first_failed));
+    SolveColumns(m, x, springs_s, share[0], solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1]},
                  first_failed);
     second.join();
   } else {
-    SolveColumns(m, x, springs_s, solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1], &cols[2]},
-                 first_failed);
+    SolveColumns(m, x, springs_s, share[0], solver.block_inverse, table_ratio, tol, max_iter,
+                 {&cols[0], &cols[1], &cols[2]}, first_failed);
   }
   bool ok = true;
   int worst_iter = 0;
@@ -212,15 +397,25 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
   return ok;
 }
 
+bool SolveCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
+             bool clamp_on_negative_curvature, int threads, bool plain) {
+  solver.last_clamped = false;
+  if (Solve(m, x, solver, tol, max_iter, false, threads, plain)) return true;
+  if (!clamp_on_negative_curvature || !solver.last_negative_curvature) return false;
+  solver.last_clamped = true;
+  return Solve(m, x, solver, tol, max_iter, true, threads, plain);
+}
+
 }  // namespace
 
 bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
                         int max_iter, bool clamp_on_negative_curvature, int threads) {
-  solver.last_clamped = false;
-  if (Solve(m, x, solver, tol, max_iter, false, threads)) return true;
-  if (!clamp_on_negative_curvature || !solver.last_negative_curvature) return false;
-  solver.last_clamped = true;
-  return Solve(m, x, solver, tol, max_iter, true, threads);
+  return SolveCg(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, false);
+}
+
+bool SolveStaticGammaCgReference(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
+                                 int max_iter, bool clamp_on_negative_curvature, int threads) {
+  return SolveCg(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, true);
 }
 
 }  // namespace softservo

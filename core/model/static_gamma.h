@@ -41,4 +41,10 @@ bool SolveStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, Static
                         double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
                         int threads = 1);
 
+// The same CG with the plain spring pass (an Eigen 3x3 product per spring and column):
+// the reference that SolveStaticGammaCg's written-out pass is tested against, bit for bit.
+bool SolveStaticGammaCgReference(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
+                                 double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
+                                 int threads = 1);
+
 }  // namespace softservo

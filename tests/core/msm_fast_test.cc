@@ -376,5 +376,65 @@ TEST(PackedAdvance, BitIdenticalToTheStepMsmLoop) {
   EXPECT_TRUE(SameBits(a.x, b.x));
 }
 
+// PropagateDrift (the loop's drift with gamma = static) against PropagateFrame's ^ind x:
+// the same ind_r_f, x_f_start and ^ind x positions, bit for bit, over frames of both
+// profiles with f_c and without (the start has a moving manipulated node), on the
+// packed and the two-pass paths alike; and the same fault.
+TEST(PropagateDrift, SameBitsAsPropagateFrame) {
+  for (bool shuffle : {false, true})
+    for (bool with_fc : {false, true})
+      for (auto profile : {ManipulationProfile::kStep, ManipulationProfile::kRamp}) {
+        const RandomSetup s = MakeRandomSetup(41, shuffle);
+        SCOPED_TRACE(::testing::Message() << "shuffle " << shuffle << " fc " << with_fc << " profile " << int(profile));
+        EmbeddedPoint feature;
+        feature.nodes = {3, 40, 77};
+        feature.weights = Eigen::Vector3d(0.2, 0.5, 0.3);
+        FrameSpec frame;
+        frame.profile = profile;
+        frame.substeps = 12;
+        frame.constraint_force = with_fc ? &s.fc : nullptr;
+        PropagationScratch a(s.model), b(s.model), c(s.model);
+        MsmState state = StartOf(s);
+        ASSERT_NE(state.v.col(s.model.manipulated[0]).norm(), 0.0);
+        for (int f = 0; f < 4; ++f) {
+          const Propagation full = PropagateFrame(s.model, state, feature, frame, a);
+          const Propagation two = PropagateFrameTwoPass(s.model, state, feature, frame, c);
+          const Propagation drift = PropagateDrift(s.model, state, feature, frame, b);
+          ASSERT_FALSE(full.fault);
+          EXPECT_FALSE(drift.fault);
+          EXPECT_TRUE(SameBits(full.ind_r_f, drift.ind_r_f)) << "frame " << f;
+          EXPECT_TRUE(SameBits(two.ind_r_f, drift.ind_r_f)) << "frame " << f;
+          EXPECT_TRUE(SameBits(full.x_f_start, drift.x_f_start)) << "frame " << f;
+          EXPECT_TRUE(SameBits(a.ind.x, b.ind.x)) << "frame " << f;
+          EXPECT_EQ(drift.gamma_f, Eigen::Matrix3d::Zero());
+          EXPECT_NE(drift.ind_r_f.norm(), 0.0);
+          // the next frame starts from a moved state
+          Eigen::Matrix3Xd d(3, 1);
+          d.col(0) = Eigen::Vector3d(-4e-4, 1e-4 * f, 2e-4);
+          ASSERT_TRUE(AdvanceFrame(s.model, state, d, frame, b));
+        }
+      }
+  for (int kind : {0, 1}) {  // a zero-length spring; a node flung away
+    const RandomSetup s = MakeRandomSetup(5, false);
+    MsmState start = StartOf(s);
+    if (kind == 0) {
+      start.x.col(s.model.spring_b[17]) = start.x.col(s.model.spring_a[17]);
+    } else {
+      int node = s.model.num_nodes / 2;
+      while (s.model.kind[node] != NodeKind::kFree) ++node;
+      start.v.col(node) = Eigen::Vector3d(0.0, 2000.0, 0.0);
+    }
+    EmbeddedPoint feature;
+    FrameSpec frame;
+    PropagationScratch a(s.model), b(s.model);
+    const Propagation full = PropagateFrame(s.model, start, feature, frame, a);
+    const Propagation drift = PropagateDrift(s.model, start, feature, frame, b);
+    ASSERT_TRUE(full.fault) << kind;
+    EXPECT_EQ(drift.fault.kind, full.fault.kind) << kind;
+    EXPECT_EQ(drift.fault.step, full.fault.step) << kind;
+    EXPECT_EQ(drift.fault.node, full.fault.node) << kind;
+  }
+}
+
 }  // namespace
 }  // namespace softservo

@@ -216,8 +216,10 @@ TEST(StaticGamma, CompressedStateIsSolvedWithClampedCompressionWhenIndefinite) {
 
 // The three columns are independent CGs: solving them on one thread (one shared spring
 // pass) or two gives the same bits, cold and warm-started, on a definite and on a
-// compressed (clamped) state, and the same iteration counts.
-TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreads) {
+// compressed (clamped) state, and the same iteration counts; and the fast solve (the
+// 4-lane spring pass where the CPU has AVX2, its two threads splitting the pass by
+// nodes) gives the bits of the reference (an Eigen product per spring and column).
+TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
   const LatticeSetup s = MakeSetup(true);
   MsmState st = MakeRestState(s.model);
   MsmScratch scratch(s.model);
@@ -228,37 +230,53 @@ TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreads) {
   MsmState pushed = st;
   const Eigen::Vector3d centre = st.x.rowwise().mean();
   pushed.x = (0.6 * (st.x.colwise() - centre)).colwise() + centre;
-  StaticGammaSolver one, two;
+  // a state in motion: nodes moved by different amounts (no symmetry left)
+  MsmState moved = st;
+  for (int i = 0; i < s.model.num_nodes; ++i)
+    moved.x.col(i) += 1e-4 * Eigen::Vector3d(std::sin(1.3 * i), std::cos(0.7 * i), std::sin(0.3 * i + 1));
+  using SolveFn = bool (*)(const MsmModel&, const Eigen::Matrix3Xd&, StaticGammaSolver&, double, int, bool, int);
+  struct Variant {
+    const char* name;
+    SolveFn solve;
+    int threads;
+  };
+  const Variant variants[] = {{"reference, 1 thread", SolveStaticGammaCgReference, 1},
+                              {"reference, 2 threads", SolveStaticGammaCgReference, 2},
+                              {"fast, 1 thread", SolveStaticGammaCg, 1},
+                              {"fast, 2 threads", SolveStaticGammaCg, 2}};
+  auto same = [](const StaticGammaSolver& a, const StaticGammaSolver& b) {
+    return a.last_clamped == b.last_clamped && a.last_negative_curvature == b.last_negative_curvature &&
+           a.last_iterations == b.last_iterations && a.last_residual == b.last_residual &&
+           a.last_ok == b.last_ok &&
+           0 == std::memcmp(a.gamma.data(), b.gamma.data(), sizeof(double) * a.gamma.size());
+  };
+  StaticGammaSolver solvers[4];
   int clamped = 0;
-  for (const MsmState* state : {&st, &pushed, &st}) {
-    const bool ok1 = SolveStaticGammaCg(s.model, state->x, one, 1e-8, 5000, true, 1);
-    const bool ok2 = SolveStaticGammaCg(s.model, state->x, two, 1e-8, 5000, true, 2);
-    ASSERT_TRUE(ok1);
-    EXPECT_EQ(ok1, ok2);
-    EXPECT_EQ(one.last_clamped, two.last_clamped);
-    clamped += one.last_clamped;
-    EXPECT_EQ(one.last_iterations, two.last_iterations);
-    EXPECT_GT(one.last_iterations, 1);
-    EXPECT_EQ(0, std::memcmp(one.gamma.data(), two.gamma.data(), sizeof(double) * one.gamma.size()));
+  for (const MsmState* state : {&st, &pushed, &moved, &st}) {
+    for (int v = 0; v < 4; ++v) {
+      ASSERT_TRUE(variants[v].solve(s.model, state->x, solvers[v], 1e-8, 5000, true, variants[v].threads))
+          << variants[v].name;
+      EXPECT_TRUE(same(solvers[0], solvers[v])) << variants[v].name;
+    }
+    clamped += solvers[0].last_clamped;
+    EXPECT_GT(solvers[0].last_iterations, 1);
   }
   EXPECT_GE(clamped, 1) << "the pushed state must take the clamped path";
   // failed solves (too few iterations; the compressed state, where the unclamped operator
   // also meets negative curvature): the same outcome, diagnostics and kept solution
   for (int max_iter : {0, 3, 20}) {
-    StaticGammaSolver a, b;
-    a.gamma = b.gamma = GammaField::Constant(9, s.model.num_nodes, 0.25);
-    a.has_solution = b.has_solution = true;
+    StaticGammaSolver failed[4];
+    for (StaticGammaSolver& f : failed) {
+      f.gamma = GammaField::Constant(9, s.model.num_nodes, 0.25);
+      f.has_solution = true;
+    }
     for (const MsmState* state : {&pushed, &st}) {
-      const bool ok1 = SolveStaticGammaCg(s.model, state->x, a, 1e-12, max_iter, true, 1);
-      const bool ok2 = SolveStaticGammaCg(s.model, state->x, b, 1e-12, max_iter, true, 2);
-      EXPECT_FALSE(ok1) << max_iter;
-      EXPECT_EQ(ok1, ok2);
-      EXPECT_EQ(a.last_clamped, b.last_clamped);
-      EXPECT_EQ(a.last_negative_curvature, b.last_negative_curvature);
-      EXPECT_EQ(a.last_iterations, b.last_iterations);
-      EXPECT_EQ(a.last_residual, b.last_residual);
-      EXPECT_EQ(0, std::memcmp(a.gamma.data(), b.gamma.data(), sizeof(double) * a.gamma.size()));
-      EXPECT_EQ(a.gamma(0, s.feature.nodes[0]), 0.25) << "a failed solve keeps the previous solution";
+      for (int v = 0; v < 4; ++v) {
+        EXPECT_FALSE(variants[v].solve(s.model, state->x, failed[v], 1e-12, max_iter, true, variants[v].threads))
+            << max_iter << " " << variants[v].name;
+        EXPECT_TRUE(same(failed[0], failed[v])) << max_iter << " " << variants[v].name;
+      }
+      EXPECT_EQ(failed[0].gamma(0, s.feature.nodes[0]), 0.25) << "a failed solve keeps the previous solution";
     }
   }
 }
