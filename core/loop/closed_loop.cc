@@ -153,6 +153,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
     frame.substeps = substeps;
     frame.profile = cfg.profile;
     frame.reset_gamma = cfg.gamma_mode != LoopConfig::GammaMode::kAccumulated;
+    frame.threads = cfg.threads;  // the coarse model's advance and drift (same bits whatever the count)
     Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
 
     if (!obs.valid) {

@@ -86,7 +86,8 @@ struct LoopConfig {
   // ^ind r_f always comes from the one-frame Delta_m = 0 prediction.
   enum class GammaMode { kFrame, kAccumulated, kStatic } gamma_mode = GammaMode::kFrame;
   int static_gamma_every = 1;
-  // worker threads inside a frame's steps (the static gamma solve, the truth's springs);
+  // worker threads inside a frame's steps (the static gamma solve, the truth's and the
+  // coarse model's advance);
   // a run's results are bit-identical whatever the count
   int threads = 1;
   bool correction = true;            // apply f_c from the observations
