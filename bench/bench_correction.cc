@@ -103,7 +103,8 @@ BENCHMARK(BM_RigidIcp10)->Arg(7103)->Arg(20000)->Unit(benchmark::kMillisecond);
 
 void BM_ComputeCorrectionTargets(benchmark::State& state) {
   const Setup& s = GetSetup(static_cast<int>(state.range(0)));
-  const CorrectionParams p = TenIterations();
+  CorrectionParams p = TenIterations();
+  p.threads = static_cast<int>(state.range(1));
   CorrectionWorkspace ws;
   CorrectionTargets c;
   for (auto _ : state) {
@@ -116,7 +117,14 @@ void BM_ComputeCorrectionTargets(benchmark::State& state) {
   state.counters["pairs"] = static_cast<double>(c.nodes.size());
   state.counters["icp_rms_mm"] = c.icp_rms * 1e3;
 }
-BENCHMARK(BM_ComputeCorrectionTargets)->Arg(7103)->Arg(20000)->Unit(benchmark::kMillisecond);
+// Args: model nodes, threads (CorrectionParams::threads; the same result on 1 and 2)
+BENCHMARK(BM_ComputeCorrectionTargets)
+    ->Args({7103, 1})
+    ->Args({7103, 2})
+    ->Args({20000, 1})
+    ->Args({20000, 2})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 }  // namespace
 }  // namespace softservo

@@ -376,7 +376,9 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
     const Eigen::Vector3d stick_direction = Eigen::Vector3d(0.2, 0.4, 1.0).normalized();
     e.world->SetCamera(std::make_unique<sim::SimCamera>(std::move(virtual_camera), std::move(sensing), truth_feature,
                                                         world_to_control, stick_direction, std::move(faults)));
-    e.setup.correspond = MakeCameraCorrection(e.coarse_mesh, X_bc_est, cam.intrinsics, CorrectionParams{});
+    CorrectionParams correction;
+    correction.threads = s.loop.threads;
+    e.setup.correspond = MakeCameraCorrection(e.coarse_mesh, X_bc_est, cam.intrinsics, correction);
     // the desired point is where the camera should see the feature: mapped like it
     e.setup.desired = world_to_control * e.setup.desired;
     const Eigen::Vector3d eye_est = X_bc_est.translation();

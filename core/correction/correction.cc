@@ -1,11 +1,14 @@
 #include "core/correction/correction.h"
 
+#include "core/util/two_threads.h"
+
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <numbers>
 #include <nanoflann.hpp>
+#include <functional>
 #include <stdexcept>
 
 namespace softservo {
@@ -60,6 +63,16 @@ class PointTree {
   std::unique_ptr<KdTree> tree_;
 };
 
+// fn(begin, end) over [0, n): on this thread, or in two halves, the second on `pair`.
+void SplitQueries(WorkerPair* pair, Eigen::Index n, const std::function<void(Eigen::Index, Eigen::Index)>& fn) {
+  if (!pair || n < 256) {
+    fn(0, n);
+    return;
+  }
+  const Eigen::Index mid = n / 2;
+  pair->Run([&](int half) { half == 0 ? fn(0, mid) : fn(mid, n); });
+}
+
 // Rotation angle of R [rad], accurate near 0 (atan2 of sin and cos, not acos).
 double RotationAngle(const Eigen::Matrix3d& R) {
   const Eigen::Vector3d s(R(2, 1) - R(1, 2), R(0, 2) - R(2, 0), R(1, 0) - R(0, 1));
@@ -74,7 +87,7 @@ struct IcpScratch {
 };
 
 IcpResult RigidIcpOnTree(const Eigen::Matrix3Xd& source, const PointTree& target, const IcpParams& p,
-                         IcpScratch& s) {
+                         IcpScratch& s, WorkerPair* pair) {
   IcpResult r;
   r.T = p.initial;
   const Eigen::Index n = source.cols();
@@ -92,7 +105,9 @@ IcpResult RigidIcpOnTree(const Eigen::Matrix3Xd& source, const PointTree& target
   Eigen::Index kept = 0;
   for (int it = 0; it < p.max_iterations; ++it) {
     // correspondences under the current T
-    for (Eigen::Index i = 0; i < n; ++i) target.Nearest(r.T * source.col(i), s.nearest[i], s.dist2[i]);
+    SplitQueries(pair, n, [&](Eigen::Index begin, Eigen::Index end) {
+      for (Eigen::Index i = begin; i < end; ++i) target.Nearest(r.T * source.col(i), s.nearest[i], s.dist2[i]);
+    });
     double limit2 = max2;
     if (p.median_factor > 0) {
       s.sorted.clear();
@@ -148,7 +163,7 @@ IcpResult RigidIcpOnTree(const Eigen::Matrix3Xd& source, const PointTree& target
 // The correspondences of TwoWayCorrespondences on a tree already built over the cloud.
 void TwoWayOnTree(const Eigen::Matrix3Xd& model, const PointTree& cloud, double max_distance, double w,
                   PointTree& model_tree, Eigen::Matrix3Xd& b_sum, std::vector<int32_t>& b_count,
-                  std::vector<int32_t>& kept, Eigen::Matrix3Xd& p_hat) {
+                  std::vector<int32_t>& kept, Eigen::Matrix3Xd& p_hat, IcpScratch& q, WorkerPair* pair) {
   if (!(w >= 0 && w <= 1))
     throw std::invalid_argument("TwoWayCorrespondences: cloud_to_model_weight must be in [0, 1], got " +
                                 std::to_string(w));
@@ -165,20 +180,25 @@ void TwoWayOnTree(const Eigen::Matrix3Xd& model, const PointTree& cloud, double 
   model_tree.Build(model);
   b_sum.setZero(3, n);
   b_count.assign(n, 0);
-  for (Eigen::Index j = 0; j < cloud.size(); ++j) {
-    uint32_t i;
-    double d2;
-    model_tree.Nearest(cloud.points().col(j), i, d2);
-    if (d2 > max2) continue;
+  const Eigen::Index m = cloud.size();
+  q.nearest.resize(std::max(m, n));
+  q.dist2.resize(std::max(m, n));
+  SplitQueries(pair, m, [&](Eigen::Index begin, Eigen::Index end) {
+    for (Eigen::Index j = begin; j < end; ++j) model_tree.Nearest(cloud.points().col(j), q.nearest[j], q.dist2[j]);
+  });
+  for (Eigen::Index j = 0; j < m; ++j) {
+    const uint32_t i = q.nearest[j];
+    if (q.dist2[j] > max2) continue;
     b_sum.col(i) += cloud.points().col(j);
     ++b_count[i];
   }
   // (a) model -> cloud, and the trade-off
+  SplitQueries(pair, n, [&](Eigen::Index begin, Eigen::Index end) {
+    for (Eigen::Index i = begin; i < end; ++i) cloud.Nearest(model.col(i), q.nearest[i], q.dist2[i]);
+  });
   for (Eigen::Index i = 0; i < n; ++i) {
-    uint32_t j;
-    double d2;
-    cloud.Nearest(model.col(i), j, d2);
-    if (d2 > max2) continue;
+    const uint32_t j = q.nearest[i];
+    if (q.dist2[i] > max2) continue;
     const Eigen::Vector3d a = cloud.points().col(j);
     Eigen::Vector3d target = a;
     if (b_count[i] > 0) target = (1.0 - w) * a + w * (b_sum.col(i) / b_count[i]);
@@ -203,6 +223,7 @@ struct CorrectionWorkspace::Impl {
   IcpScratch icp;
   Eigen::Matrix3Xd source, aligned, b_sum, p_hat;
   std::vector<int32_t> b_count, kept;
+  std::unique_ptr<WorkerPair> pair;  // the second query thread (CorrectionParams::threads >= 2)
 };
 
 CorrectionWorkspace::CorrectionWorkspace() : impl(std::make_unique<Impl>()) {}
@@ -351,7 +372,7 @@ IcpResult RigidIcp(const Eigen::Matrix3Xd& source, const Eigen::Matrix3Xd& targe
   PointTree tree;
   tree.BuildFinite(target);
   IcpScratch scratch;
-  return RigidIcpOnTree(source, tree, params, scratch);
+  return RigidIcpOnTree(source, tree, params, scratch, nullptr);
 }
 
 void TwoWayCorrespondences(const Eigen::Matrix3Xd& model, const Eigen::Matrix3Xd& cloud, double max_distance,
@@ -360,7 +381,9 @@ void TwoWayCorrespondences(const Eigen::Matrix3Xd& model, const Eigen::Matrix3Xd
   cloud_tree.BuildFinite(cloud);
   Eigen::Matrix3Xd b_sum;
   std::vector<int32_t> b_count;
-  TwoWayOnTree(model, cloud_tree, max_distance, cloud_to_model_weight, model_tree, b_sum, b_count, kept, p_hat);
+  IcpScratch queries;
+  TwoWayOnTree(model, cloud_tree, max_distance, cloud_to_model_weight, model_tree, b_sum, b_count, kept, p_hat,
+               queries, nullptr);
 }
 
 // Derivation: in which frame are the targets p_hat?
@@ -426,18 +449,23 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
   ws.source.resize(3, nv);
   for (Eigen::Index k = 0; k < nv; ++k) ws.source.col(k) = x.col(ws.visible[k]);
 
-  // how far the model (as it is) is from the cloud
-  double sum2 = 0;
-  for (Eigen::Index k = 0; k < nv; ++k) {
-    uint32_t j;
-    double d2;
-    ws.cloud_tree.Nearest(ws.source.col(k), j, d2);
-    sum2 += d2;
+  WorkerPair* pair = nullptr;
+  if (p.threads >= 2) {
+    if (!ws.pair) ws.pair = std::make_unique<WorkerPair>();
+    pair = ws.pair.get();
   }
+  // how far the model (as it is) is from the cloud
+  ws.icp.nearest.resize(nv);
+  ws.icp.dist2.resize(nv);
+  SplitQueries(pair, nv, [&](Eigen::Index begin, Eigen::Index end) {
+    for (Eigen::Index k = begin; k < end; ++k) ws.cloud_tree.Nearest(ws.source.col(k), ws.icp.nearest[k], ws.icp.dist2[k]);
+  });
+  double sum2 = 0;
+  for (Eigen::Index k = 0; k < nv; ++k) sum2 += ws.icp.dist2[k];
   out.rms_model_to_cloud = std::sqrt(sum2 / nv);
 
   // 2. rigid alignment x^s -> p^s
-  const IcpResult icp = RigidIcpOnTree(ws.source, ws.cloud_tree, p.icp, ws.icp);
+  const IcpResult icp = RigidIcpOnTree(ws.source, ws.cloud_tree, p.icp, ws.icp, pair);
   out.icp = icp.T;
   out.icp_iterations = icp.iterations;
   out.icp_rms = icp.rms;
@@ -460,7 +488,7 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
   // 3. two-way correspondences between T x^s and p^s; targets are the cloud points
   ws.aligned = icp.T * ws.source;
   TwoWayOnTree(ws.aligned, ws.cloud_tree, p.max_correspondence_distance, p.cloud_to_model_weight, ws.model_tree,
-               ws.b_sum, ws.b_count, ws.kept, ws.p_hat);
+               ws.b_sum, ws.b_count, ws.kept, ws.p_hat, ws.icp, pair);
   if (ws.kept.empty()) {
     out.reason = "correction: no correspondence within " + std::to_string(p.max_correspondence_distance * 1e3) +
                  " mm after alignment";

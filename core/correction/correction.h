@@ -18,7 +18,8 @@
 // the camera pose before calling this.
 //
 // Pure computation (Eigen + nanoflann inside the .cc; this header: Eigen + std only).
-// Deterministic: no threads, no randomness; nearest-neighbour ties are resolved by
+// Deterministic: no randomness; the same bits on 1 or 2 threads (CorrectionParams::
+// threads); nearest-neighbour ties are resolved by
 // nanoflann's fixed traversal order.
 #pragma once
 
@@ -144,6 +145,10 @@ struct CorrectionParams {
   // minimum data for a usable frame
   int min_visible_nodes = 10;
   int min_cloud_points = 10;
+  // threads of the nearest-neighbour queries (1 or 2: the queries split in halves on a
+  // second thread the workspace keeps); every result is the same bit for bit, since each
+  // query writes its own slot and every sum runs on one thread in index order
+  int threads = 1;
 };
 
 struct CorrectionTargets {

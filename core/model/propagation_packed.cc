@@ -42,6 +42,7 @@
 // node the frame is abandoned (scratch.ind / gamma untouched) and PropagateFrame
 // reruns it with the two-pass path, which records the fault exactly as before.
 #include "core/model/propagation_packed.h"
+#include "core/util/two_threads.h"
 
 #include <algorithm>
 #include <cmath>

@@ -1,12 +1,6 @@
 // Internal to core/model: the packed AVX2 path of PropagateFrame (propagation_packed.cc).
 #pragma once
 
-#include <atomic>
-
-#if defined(__x86_64__)
-#include <immintrin.h>
-#endif
-
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
 
@@ -30,32 +24,5 @@ bool PropagateFramePacked(const MsmModel& model, const MsmState& start, const Fr
 // the frame); the caller then runs the StepMsm loop, which reproduces the fault.
 bool AdvanceFramePacked(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
                         const FrameSpec& frame, PropagationScratch& scratch);
-
-// A barrier of two threads: the two-part advance meets it twice per substep, ~100 times
-// a frame. It spins first (the other thread is usually a few microseconds away, less
-// than a futex wake-up), then sleeps on the phase (std::atomic::wait), so that a
-// machine with more runnable threads than cores does not lose whole time slices to it.
-class SpinBarrier {
- public:
-  void Wait() {
-    const int phase = phase_.load(std::memory_order_acquire);
-    if (arrived_.fetch_add(1, std::memory_order_acq_rel) == 1) {
-      arrived_.store(0, std::memory_order_relaxed);
-      phase_.store(phase + 1, std::memory_order_release);
-      phase_.notify_one();
-      return;
-    }
-    for (int spins = 0; spins < 4000; ++spins) {
-      if (phase_.load(std::memory_order_acquire) != phase) return;
-#if defined(__x86_64__)
-      _mm_pause();
-#endif
-    }
-    phase_.wait(phase, std::memory_order_acquire);
-  }
-
- private:
-  std::atomic<int> arrived_{0}, phase_{0};
-};
 
 }  // namespace softservo::detail

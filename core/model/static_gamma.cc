@@ -1,6 +1,6 @@
 #include "core/model/static_gamma.h"
 
-#include "core/model/propagation_packed.h"  // detail::SpinBarrier
+#include "core/util/two_threads.h"
 
 #include <Eigen/Dense>
 #include <array>
@@ -142,7 +142,7 @@ void LanePassPart(const LanePass::Part&, const double*, double*) {}
 struct LaneShare {
   LanePass* pass = nullptr;
   int part = 0;
-  detail::SpinBarrier* sync = nullptr;           // null: one thread
+  SpinBarrier* sync = nullptr;                   // null: one thread
   const std::array<ColumnCg, 3>* all = nullptr;  // every column
   const std::vector<int>* pressing = nullptr;    // free nodes below the table top, in order
 };
@@ -350,7 +350,7 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
   if (m.table)
     for (int i = 0; i < n; ++i)
       if (m.kind[i] == NodeKind::kFree && m.table_z - x(2, i) > 0) pressing.push_back(i);
-  detail::SpinBarrier barrier;
+  SpinBarrier barrier;
   LaneShare share[2];
   for (int t = 0; t < 2; ++t) {
     share[t].pass = use_lanes ? &pass : nullptr;

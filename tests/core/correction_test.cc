@@ -6,6 +6,8 @@
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
+#include <cstring>
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
 #include <pcl/registration/icp.h>
@@ -623,4 +625,47 @@ TEST(Correction, BringsTheModelWithin2MmWithDepthNoise) {
 }
 
 }  // namespace
+// The nearest-neighbour queries on two threads (CorrectionParams::threads = 2) give
+// the one-thread result bit for bit, frame after frame of a correction run: nodes,
+// targets, the ICP's T, iterations and residuals.
+TEST(Correction, SameBitsOnOneOrTwoThreads) {
+  Scene one = SharedScene(), two = SharedScene();
+  Eigen::Matrix3Xd cloud = RayCast(one.mesh, one.truth.x, one.camera, one.K, 2);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.0015);
+  for (Eigen::Index j = 0; j < cloud.cols(); ++j) cloud.col(j) += noise(rng) * (cloud.col(j) - one.camera.translation()).normalized();
+  CorrectionParams p1, p2;
+  p2.threads = 2;
+  CorrectionWorkspace w1, w2;
+  MsmScratch scratch(one.coarse_model);
+  const Eigen::Vector3d gain = 0.3 * Eigen::Vector3d(30, 10, 30);
+  Eigen::Matrix3Xd fc;
+  FrameSpec frame;
+  frame.substeps = 20;
+  frame.constraint_force = &fc;
+  auto bits = [](const auto& a, const auto& b) {
+    return a.size() == b.size() && 0 == std::memcmp(a.data(), b.data(), sizeof(*a.data()) * a.size());
+  };
+  for (int f = 0; f < 8; ++f) {
+    const CorrectionTargets a = ComputeCorrectionTargets(one.mesh, one.coarse.x, cloud, one.camera, one.K, p1, w1);
+    const CorrectionTargets b = ComputeCorrectionTargets(two.mesh, two.coarse.x, cloud, two.camera, two.K, p2, w2);
+    ASSERT_TRUE(a.ok) << a.reason;
+    ASSERT_TRUE(b.ok) << b.reason;
+    ASSERT_GE(a.num_visible, 256u) << "the model -> cloud queries must be split too";
+    EXPECT_EQ(a.nodes, b.nodes) << "frame " << f;
+    EXPECT_TRUE(bits(a.targets, b.targets)) << "frame " << f;
+    EXPECT_TRUE(bits(a.icp.matrix(), b.icp.matrix())) << "frame " << f;
+    EXPECT_EQ(a.icp_iterations, b.icp_iterations);
+    EXPECT_EQ(a.icp_rms, b.icp_rms);
+    EXPECT_EQ(a.rms_model_to_cloud, b.rms_model_to_cloud);
+    Observation obs;
+    obs.valid = true;
+    obs.observed_nodes = a.nodes;
+    obs.targets = a.targets;
+    CorrectionForces(one.coarse_model, one.coarse, obs, gain, fc);
+    ASSERT_TRUE(AdvanceFrame(one.coarse_model, one.coarse, Eigen::Matrix3Xd(3, 0), frame, scratch));
+    two.coarse = one.coarse;
+  }
+}
+
 }  // namespace softservo
