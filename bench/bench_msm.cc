@@ -290,12 +290,15 @@ void BM_PropagateDrift(benchmark::State& st) {
 BENCHMARK(BM_PropagateDrift)->Arg(7103)->Unit(benchmark::kMillisecond)->ComputeStatistics("min", Min);
 
 // gamma^inf by CG as the loop re-solves it (tol 1e-4, clamped retry): warm-started from
-// the solution 5 frames (3 mm of tool motion) earlier. Args: nodes, threads.
+// the solution 5 frames (3 mm of tool motion) earlier. Args: nodes, threads, setup only
+// (1: a tolerance met at the start, so the time is the solve's setup: S per spring, the
+// preconditioner, the pass's layout).
 //   iterations     CG iterations of the solve (the worst column)
 //   us_per_iter    time / iterations (one pass over the springs for the three columns)
 void BM_StaticGammaCgWarm(benchmark::State& st) {
   const Setup& s = GetSetup(static_cast<int>(st.range(0)));
   const int threads = static_cast<int>(st.range(1));
+  const double tol = st.range(2) ? 1e9 : 1e-4;  // 1e9: no iteration (the solve's setup alone)
   StaticGammaSolver before;
   if (!SolveStaticGammaCg(s.model, s.mid.x, before, 1e-4, 1500, true, 1)) st.SkipWithError("cold solve failed");
   MsmState later = s.mid;
@@ -310,15 +313,15 @@ void BM_StaticGammaCgWarm(benchmark::State& st) {
     st.PauseTiming();
     StaticGammaSolver solver = before;
     st.ResumeTiming();
-    if (!SolveStaticGammaCg(s.model, later.x, solver, 1e-4, 1500, true, threads)) st.SkipWithError("solve failed");
+    if (!SolveStaticGammaCg(s.model, later.x, solver, tol, 1500, true, threads)) st.SkipWithError("solve failed");
     iterations = solver.last_iterations;
     benchmark::DoNotOptimize(solver.gamma.data());
   }
   st.counters["iterations"] = iterations;
   st.counters["us_per_iter"] = benchmark::Counter(
-      iterations * 1e-6, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+      std::max(iterations, 1) * 1e-6, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
-BENCHMARK(BM_StaticGammaCgWarm)->Args({7103, 1})->Args({7103, 2})->Unit(benchmark::kMillisecond)->UseRealTime()->ComputeStatistics("min", Min);
+BENCHMARK(BM_StaticGammaCgWarm)->Args({7103, 1, 0})->Args({7103, 2, 0})->Args({7103, 1, 1})->Args({7103, 2, 1})->Unit(benchmark::kMillisecond)->UseRealTime()->ComputeStatistics("min", Min);
 
 }  // namespace
 }  // namespace softservo
