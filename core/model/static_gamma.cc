@@ -161,7 +161,7 @@ struct LaneShare {
 // its own part of the pass; the threads meet at three barriers an iteration: after the
 // columns' states are set (then both see whether any column runs), after each thread has
 // put its columns into their lanes, and after the pass (then each reads its columns' A u).
-void SolveColumns(const MsmModel& m, const Eigen::Matrix3Xd& x, const std::vector<Eigen::Matrix3d>& springs_s,
+void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs_s,
                   const LaneShare& lanes, const std::vector<Eigen::Matrix3d>& block_inverse, double table_ratio,
                   double tol, int max_iter, std::vector<ColumnCg*> cols, std::atomic<int>& first_failed) {
   auto fail = [&](const ColumnCg* k) {
@@ -360,14 +360,14 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
     share[t].pressing = &pressing;
   }
   if (num_threads == 2) {
-    std::thread second(SolveColumns, std::cref(m), std::cref(x), std::cref(springs_s), std::cref(share[1]),
+    std::thread second(SolveColumns, std::cref(m), std::cref(springs_s), std::cref(share[1]),
                        std::cref(solver.block_inverse), table_ratio, tol, max_iter, std::vector<ColumnCg*>{&cols[2]},
                        std::ref(first_failed));
-    SolveColumns(m, x, springs_s, share[0], solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1]},
+    SolveColumns(m, springs_s, share[0], solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1]},
                  first_failed);
     second.join();
   } else {
-    SolveColumns(m, x, springs_s, share[0], solver.block_inverse, table_ratio, tol, max_iter,
+    SolveColumns(m, springs_s, share[0], solver.block_inverse, table_ratio, tol, max_iter,
                  {&cols[0], &cols[1], &cols[2]}, first_failed);
   }
   bool ok = true;
