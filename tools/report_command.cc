@@ -978,7 +978,20 @@ json PlotManifest(const Report& rep, const std::string& manifest_dir, const std:
       {"jacobian", {{"label", "Jacobian (model-free)"}, {"short", "Jacobian"}, {"color", "#2ca02c"}, {"style", "-."}}},
       {"other", {{"label", "other controller"}, {"short", "other"}, {"color", "#7f7f7f"}, {"style", ":"}}},
   };
-  m["group_order"] = {"pa", "pid", "jacobian", "other"};  // legend order (JSON objects are sorted)
+  m["group_order"] = {"pa", "pid", "jacobian"};  // legend order (JSON objects are sorted)
+  // a controller label beyond the three (a variant such as "pa-dls") gets its own group,
+  // colour and legend entry, in the order of the table; "other" stays as the fallback
+  const char* palette[] = {"#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#ff7f0e"};
+  std::set<std::string> extra;
+  for (const auto& c : rep.table1) {
+    const std::string& ct = c.controller;
+    if (RankIn(kControllers, ct) < kControllers.size() || ct.empty() || extra.count(ct)) continue;
+    const std::string colour = palette[extra.size() % std::size(palette)];
+    m["groups"][ct] = {{"label", ct}, {"short", ct}, {"color", colour}, {"style", "-"}};
+    m["group_order"].push_back(ct);
+    extra.insert(ct);
+  }
+  m["group_order"].push_back("other");
   m["plots"] = json::array();
   std::map<std::string, const RunRecord*> by_key;
   for (const auto& r : rep.set.runs) by_key[r.key] = &r;
@@ -997,7 +1010,9 @@ json PlotManifest(const Report& rep, const std::string& manifest_dir, const std:
       for (const auto& k : c.run_keys) {
         const RunRecord* r = by_key[k];
         if (!r->has_timeseries) continue;
-        const std::string group = RankIn(kControllers, r->controller) < kControllers.size() ? r->controller : "other";
+        const std::string group =
+            RankIn(kControllers, r->controller) < kControllers.size() || extra.count(r->controller) ? r->controller
+                                                                                                     : "other";
         series.push_back({{"path", rel(r->folder)}, {"label", r->run_id}, {"group", group}, {"status", r->status}});
       }
     }

@@ -491,5 +491,26 @@ TEST_F(ReportTest, PlotManifestListsRunsWithTimeSeries) {
   EXPECT_THAT(fig7["curves"][3]["note"].get<std::string>(), HasSubstr("unstable"));
 }
 
+// A controller label beyond pa / pid / jacobian (a variant such as "pa-dls") gets a group
+// of its own in the plots, with its name in the legend, not the grey "other controller".
+TEST_F(ReportTest, PlotManifestGivesAVariantControllerItsOwnGroup) {
+  const fs::path d = MakeSweep();
+  const fs::path f = d / "runs" / "S-N-pa-dls-s1";
+  fs::create_directories(f);
+  Write(f / "run.json", RunJson("S-N-pa-dls-s1", "S-N", "pa-dls"));
+  Write(f / "summary.json", Summary("converged", 0.6, 2.5, "9.0", 300));
+  Write(f / "timeseries.csv", Timeseries(0.6, 2.5));
+  const Report r = ComputeReport(CollectRuns(d.string()));
+  const nlohmann::json m = PlotManifest(r, (d / "plots").string(), (d / "plots").string());
+  ASSERT_TRUE(m["groups"].contains("pa-dls"));
+  EXPECT_EQ(m["groups"]["pa-dls"]["label"], "pa-dls");
+  EXPECT_NE(m["groups"]["pa-dls"]["color"], m["groups"]["other"]["color"]);
+  const std::vector<std::string> order = m["group_order"];
+  EXPECT_EQ(order, (std::vector<std::string>{"pa", "pid", "jacobian", "pa-dls", "other"}));
+  int dls = 0;
+  for (const auto& s : m["plots"][0]["panels"][0]["series"]) dls += s["group"] == "pa-dls";
+  EXPECT_EQ(dls, 1);
+}
+
 }  // namespace
 }  // namespace softservo::report
