@@ -83,6 +83,9 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   const double rank_tol = r.Number("/controller/rank_tol", 1e-3, 0, 1, "");
   loop.pa.rank_tol = loop.jacobian.rank_tol = rank_tol;
   loop.pa.damping = r.Number("/controller/dls_damping", 0.0, 0, 10, "");
+  if (loop.pa.damping != 0 && controller != "pa")
+    r.Error("/controller/dls_damping", "only the PA controller uses it; expected 0 (or no key) with /controller/type \"" +
+                                           controller + "\", got " + std::to_string(loop.pa.damping));
   const double v_max = 1e-3 * r.Number("/controller/v_max_mm_per_s", 50, 0, 1e4, "mm/s");
   loop.pa.v_max = loop.pid.v_max = loop.jacobian.v_max = v_max;
   const std::string gamma_mode = r.String("/controller/gamma", "frame", {"frame", "accumulated", "static"});

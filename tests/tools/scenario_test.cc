@@ -65,6 +65,16 @@ TEST(Scenario, BadCameraKeysAreRejected) {
   EXPECT_THAT(text, HasSubstr("/camera/faults/2: expected {\"kind\": string"));
 }
 
+// The damped inverse is PA's: with another controller it would be silently ignored.
+TEST(Scenario, DampedInverseOnlyWithPa) {
+  nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}},
+                        {"controller", {{"type", "pid"}, {"dls_damping", 0.1}}}};
+  EXPECT_THAT(ErrorsOf(doc), HasSubstr("bad.json: /controller/dls_damping: only the PA controller uses it; expected 0 "
+                                       "(or no key) with /controller/type \"pid\", got 0.1"));
+  doc["controller"]["type"] = "pa";
+  EXPECT_EQ(ErrorsOf(doc), "");
+}
+
 TEST(Scenario, NonFiniteIsRejected) {
   nlohmann::json doc;
   // nlohmann cannot hold NaN from text; overrides can: "--set /loop/duration_s=NaN" is a string
