@@ -17,6 +17,8 @@ softservo_test(controllers_test SOURCES core/controllers_test.cc LIBS softservo:
 softservo_test(mesh_test SOURCES core/mesh_test.cc LIBS softservo::mesh)
 softservo_test(gmsh_io_test SOURCES tools/gmsh_io_test.cc LIBS softservo::io LABEL gmsh)
 softservo_test(msm_fast_test SOURCES core/msm_fast_test.cc LIBS softservo::model)
+softservo_test(two_threads_test SOURCES core/two_threads_test.cc LIBS Threads::Threads)
+target_include_directories(two_threads_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(scenario_test SOURCES tools/scenario_test.cc LIBS softservo::experiment LABEL regression)
 target_compile_definitions(scenario_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})

@@ -985,7 +985,7 @@ json PlotManifest(const Report& rep, const std::string& manifest_dir, const std:
   std::set<std::string> extra;
   for (const auto& c : rep.table1) {
     const std::string& ct = c.controller;
-    if (RankIn(kControllers, ct) < kControllers.size() || ct.empty() || extra.count(ct)) continue;
+    if (RankIn(kControllers, ct) < kControllers.size() || ct.empty() || ct == "other" || extra.count(ct)) continue;
     const std::string colour = palette[extra.size() % std::size(palette)];
     m["groups"][ct] = {{"label", ct}, {"short", ct}, {"color", colour}, {"style", "-"}};
     m["group_order"].push_back(ct);

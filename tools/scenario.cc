@@ -85,7 +85,7 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   loop.pa.damping = r.Number("/controller/dls_damping", 0.0, 0, 10, "");
   if (loop.pa.damping != 0 && controller != "pa")
     r.Error("/controller/dls_damping", "only the PA controller uses it; expected 0 (or no key) with /controller/type \"" +
-                                           controller + "\", got " + std::to_string(loop.pa.damping));
+                                           controller + "\", got " + nlohmann::json(loop.pa.damping).dump());
   const double v_max = 1e-3 * r.Number("/controller/v_max_mm_per_s", 50, 0, 1e4, "mm/s");
   loop.pa.v_max = loop.pid.v_max = loop.jacobian.v_max = v_max;
   const std::string gamma_mode = r.String("/controller/gamma", "frame", {"frame", "accumulated", "static"});
@@ -379,9 +379,7 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
     const Eigen::Vector3d stick_direction = Eigen::Vector3d(0.2, 0.4, 1.0).normalized();
     e.world->SetCamera(std::make_unique<sim::SimCamera>(std::move(virtual_camera), std::move(sensing), truth_feature,
                                                         world_to_control, stick_direction, std::move(faults)));
-    CorrectionParams correction;
-    correction.threads = s.loop.threads;
-    e.setup.correspond = MakeCameraCorrection(e.coarse_mesh, X_bc_est, cam.intrinsics, correction);
+    e.setup.correspond = MakeCameraCorrection(e.coarse_mesh, X_bc_est, cam.intrinsics, CorrectionParams{});
     // the desired point is where the camera should see the feature: mapped like it
     e.setup.desired = world_to_control * e.setup.desired;
     const Eigen::Vector3d eye_est = X_bc_est.translation();

@@ -35,14 +35,16 @@ Observation CameraSensing::Observe(const RgbdFrame& frame, const Eigen::Vector3d
   return obs;
 }
 
-std::function<bool(const Eigen::Matrix3Xd&, Observation&, std::string*)> MakeCameraCorrection(
+std::function<bool(const Eigen::Matrix3Xd&, Observation&, int, std::string*)> MakeCameraCorrection(
     TetMesh mesh, const Eigen::Isometry3d& X_bc_est, const CameraIntrinsics& intrinsics,
     const CorrectionParams& params) {
   auto workspace = std::make_shared<CorrectionWorkspace>();
   auto shared_mesh = std::make_shared<const TetMesh>(std::move(mesh));
   return [shared_mesh, X_bc_est, intrinsics, params, workspace](const Eigen::Matrix3Xd& x, Observation& obs,
-                                                               std::string* why) {
-    CorrectionTargets t = ComputeCorrectionTargets(*shared_mesh, x, obs.cloud, X_bc_est, intrinsics, params, *workspace);
+                                                               int threads, std::string* why) {
+    CorrectionParams p = params;
+    p.threads = threads;
+    CorrectionTargets t = ComputeCorrectionTargets(*shared_mesh, x, obs.cloud, X_bc_est, intrinsics, p, *workspace);
     if (!t.ok) {
       if (why) *why = t.reason;
       return false;

@@ -56,8 +56,10 @@ class CameraSensing {
 
 // The hook for CoarseSetup::correspond: visible surface of the model at x (from the
 // calibrated camera pose), rigid ICP onto obs.cloud, two-way correspondences -> the
-// observation's observed_nodes and targets. The hook keeps its own copy of the mesh.
-std::function<bool(const Eigen::Matrix3Xd&, Observation&, std::string*)> MakeCameraCorrection(
+// observation's observed_nodes and targets. The hook keeps its own copy of the mesh; its
+// nearest-neighbour queries run on the loop's threads (CorrectionParams::threads; the
+// same bits whatever the count).
+std::function<bool(const Eigen::Matrix3Xd&, Observation&, int, std::string*)> MakeCameraCorrection(
     TetMesh mesh, const Eigen::Isometry3d& X_bc_est, const CameraIntrinsics& intrinsics,
     const CorrectionParams& params);
 

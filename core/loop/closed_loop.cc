@@ -172,7 +172,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
       // 2. correction (IV-B)
       if (cfg.correction && coarse.correspond && obs.observed_nodes.empty() && obs.cloud.cols() > 0) {
         std::string why;
-        if (!coarse.correspond(state.x, obs, &why)) {
+        if (!coarse.correspond(state.x, obs, cfg.threads, &why)) {
           obs.observed_nodes.clear();
           obs.targets.resize(3, 0);
           rec.sensing_note = "no correction: " + why;

@@ -110,8 +110,10 @@ struct CoarseSetup {
   // Camera sensing (IV-B): fills obs.observed_nodes / obs.targets from obs.cloud at the
   // model's positions x (rigid ICP of the visible model surface, then two-way nearest
   // neighbours). Returns false with a reason when no correspondence can be made (the
-  // frame then corrects nothing). Empty: observations carry their targets (oracle).
-  std::function<bool(const Eigen::Matrix3Xd& x, Observation& obs, std::string* why)> correspond;
+  // frame then corrects nothing). `threads`: the loop's (LoopConfig::threads), which the
+  // hook may use; its result must not depend on them. Empty: observations carry their
+  // targets (oracle).
+  std::function<bool(const Eigen::Matrix3Xd& x, Observation& obs, int threads, std::string* why)> correspond;
 };
 
 struct FrameRecord {

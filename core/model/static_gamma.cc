@@ -156,8 +156,8 @@ struct LaneShare {
 // column abandons the columns after it (in any group: `first_failed` is shared) and the
 // columns before it run to their own end.
 //
-// The pass is the plain one (Eigen, per spring and column; `lanes` null) or the 4-lane
-// one. With lanes and two threads, each thread runs SolveColumns on its own columns and
+// The pass is the plain one (Eigen, per spring and column; `lanes.pass` null) or the
+// 4-lane one. With lanes and two threads, each thread runs SolveColumns on its own columns and
 // its own part of the pass; the threads meet at three barriers an iteration: after the
 // columns' states are set (then both see whether any column runs), after each thread has
 // put its columns into their lanes, and after the pass (then each reads its columns' A u).
@@ -338,9 +338,11 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
     for (int i = 0; i < n; ++i)
       if (m.kind[i] != NodeKind::kFree) col.u.col(i).setZero();
   }
-  // the columns are independent: one thread solves {0, 1} (sharing the spring pass), a
-  // second {2}; or one thread all three. Each column's arithmetic is the same either way,
-  // and so is the outcome (below: the columns in order up to the first failed one).
+  // the columns are independent: one thread solves {0, 1}, a second {2} (with lanes, the
+  // two also split the shared spring pass by nodes); or one thread all three. Each
+  // column's arithmetic is the same either way, and so is the outcome (below: the columns
+  // in order up to the first failed one). Nothing in the solve throws once the threads
+  // run but an allocation failure, which would end the program (std::terminate).
   std::atomic<int> first_failed{3};
   const bool use_lanes = !plain && LanesAvailable();
   const int num_threads = threads >= 2 ? 2 : 1;

@@ -34,9 +34,11 @@ struct StaticGammaSolver {
 
 // Solves to relative residual `tol` (or max_iter). Returns false if it did not converge
 // or met negative curvature; the previous solution is then kept whole. The three columns
-// are independent CGs; `threads` >= 2 runs one of them on a second thread. The result is
-// bit-identical whatever `threads` (each column's arithmetic does not depend on it). Throws if the springs
-// do not share one K (use StaticGamma, the sparse-LU reference).
+// are independent CGs; where the CPU has AVX2 one spring pass serves all three (in
+// lanes), and `threads` >= 2 runs column 2 and half of that pass (by nodes) on a second
+// thread; without AVX2, column 2 alone. The result is bit-identical whatever `threads`
+// (each column's arithmetic does not depend on it). Throws if the springs do not share
+// one K (use StaticGamma, the sparse-LU reference).
 bool SolveStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
                         double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
                         int threads = 1);

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <atomic>
+#include <exception>
 #include <functional>
 #include <thread>
 
@@ -14,8 +15,9 @@
 
 namespace softservo {
 
-// A barrier of two threads: the two-part advance meets it twice per substep, ~100 times
-// a frame. It spins first (the other thread is usually a few microseconds away, less
+// A barrier of two threads (the two-part advance meets it twice per substep, ~100 times
+// a frame; the static gamma solve twice per CG iteration; WorkerPair twice per job). It
+// spins first (the other thread is usually a few microseconds away, less
 // than a futex wake-up), then sleeps on the phase (std::atomic::wait), so that a
 // machine with more runnable threads than cores does not lose whole time slices to it.
 class SpinBarrier {
@@ -43,7 +45,8 @@ class SpinBarrier {
 
 // Run(fn) calls fn(0) on the calling thread and fn(1) on a second thread (started on the
 // first call, kept until destruction, asleep between jobs), and returns when both are
-// done; what fn(1) wrote is then visible to the caller. Not reentrant; one caller.
+// done; what fn(1) wrote is then visible to the caller. An exception from either half is
+// rethrown by Run once both are done (fn(0)'s first). Not reentrant; one caller.
 class WorkerPair {
  public:
   WorkerPair() = default;
@@ -61,18 +64,31 @@ class WorkerPair {
         for (;;) {
           go_.Wait();
           if (!job_) return;
-          (*job_)(1);
+          try {
+            (*job_)(1);
+          } catch (...) {
+            worker_error_ = std::current_exception();
+          }
           done_.Wait();
         }
       });
     job_ = &fn;
+    worker_error_ = nullptr;
     go_.Wait();
-    fn(0);
+    std::exception_ptr error;
+    try {
+      fn(0);
+    } catch (...) {
+      error = std::current_exception();
+    }
     done_.Wait();
+    if (!error) error = worker_error_;
+    if (error) std::rethrow_exception(error);
   }
 
  private:
   const std::function<void(int)>* job_ = nullptr;
+  std::exception_ptr worker_error_;
   SpinBarrier go_, done_;
   std::thread thread_;
 };

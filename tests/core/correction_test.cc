@@ -624,7 +624,6 @@ TEST(Correction, BringsTheModelWithin2MmWithDepthNoise) {
   ExpectConverges(RunCorrection(s, cloud, 150), "noisy");
 }
 
-}  // namespace
 // The nearest-neighbour queries on two threads (CorrectionParams::threads = 2) give
 // the one-thread result bit for bit, frame after frame of a correction run: nodes,
 // targets, the ICP's T, iterations and residuals.
@@ -668,4 +667,5 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
   }
 }
 
+}  // namespace
 }  // namespace softservo

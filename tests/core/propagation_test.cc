@@ -7,6 +7,7 @@
 #include <cstring>
 
 #include <cmath>
+#include <cstdio>
 
 #include "tests/support/lattice.h"
 
@@ -220,6 +221,8 @@ TEST(StaticGamma, CompressedStateIsSolvedWithClampedCompressionWhenIndefinite) {
 // 4-lane spring pass where the CPU has AVX2, its two threads splitting the pass by
 // nodes) gives the bits of the reference (an Eigen product per spring and column).
 TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
+  if (!__builtin_cpu_supports("avx2"))
+    std::printf("no AVX2 on this CPU: the fast solve runs the reference pass here, so only the threads are compared\n");
   const LatticeSetup s = MakeSetup(true);
   MsmState st = MakeRestState(s.model);
   MsmScratch scratch(s.model);

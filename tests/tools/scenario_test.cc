@@ -69,8 +69,10 @@ TEST(Scenario, BadCameraKeysAreRejected) {
 TEST(Scenario, DampedInverseOnlyWithPa) {
   nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}},
                         {"controller", {{"type", "pid"}, {"dls_damping", 0.1}}}};
-  EXPECT_THAT(ErrorsOf(doc), HasSubstr("bad.json: /controller/dls_damping: only the PA controller uses it; expected 0 "
-                                       "(or no key) with /controller/type \"pid\", got 0.1"));
+  EXPECT_EQ(ErrorsOf(doc), "bad.json: /controller/dls_damping: only the PA controller uses it; expected 0 "
+                           "(or no key) with /controller/type \"pid\", got 0.1");
+  doc["controller"]["dls_damping"] = 1e-7;
+  EXPECT_THAT(ErrorsOf(doc), ::testing::EndsWith("got 1e-07"));
   doc["controller"]["type"] = "pa";
   EXPECT_EQ(ErrorsOf(doc), "");
 }
@@ -114,8 +116,9 @@ TEST(Sha256, KnownVectors) {
   EXPECT_EQ(io::Sha256Hex(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
 }
 
-Scenario SmallScenario(const std::string& gamma = "frame") {
-  nlohmann::json doc = {{"coarse", {{"nodes", 2059}}},
+Scenario SmallScenario(const std::string& gamma = "frame", const std::string& sensing = "oracle") {
+  nlohmann::json doc = {{"sensing", sensing},
+                        {"coarse", {{"nodes", 2059}}},
                         {"truth", {{"nodes", 4000}, {"stiffness_variation", 0.1}}},
                         {"task", {{"initial_error_mm", {15, 10, -5}}, {"feature_xy_mm", {10, 0}}, {"manipulated_xy_mm", {40, 0}}}},
                         {"controller", {{"gamma", gamma}}},
@@ -136,9 +139,9 @@ TEST(Experiment, TruthSettlesUnderGravityWithLessThanFivePercentSag) {
   EXPECT_GT(e.truth_mesh.num_nodes(), e.coarse_mesh.num_nodes());
 }
 
-uint64_t RunAndHash(int threads = 1, const std::string& gamma = "frame") {
-  Experiment e = BuildExperiment(SmallScenario(gamma), ::testing::TempDir() + "/cache");
-  LoopConfig cfg = SmallScenario(gamma).loop;
+uint64_t RunAndHash(int threads = 1, const std::string& gamma = "frame", const std::string& sensing = "oracle") {
+  Experiment e = BuildExperiment(SmallScenario(gamma, sensing), ::testing::TempDir() + "/cache");
+  LoopConfig cfg = SmallScenario(gamma, sensing).loop;
   cfg.threads = threads;
   const LoopResult r = RunClosedLoop(cfg, e.setup, *e.world);
   uint64_t h = HashState(e.world->truth_state());
@@ -158,13 +161,15 @@ TEST(Determinism, SameScenarioSameSeedGivesIdenticalRunsAlsoInParallel) {
   EXPECT_EQ(b, first) << std::hex << b;
 }
 
-// --threads 2 (the truth's two-part advance, gamma^inf's columns on two threads) changes
-// no bit of a run.
+// --threads 2 (the truth's and the coarse model's two-part advance, gamma^inf's lane
+// pass and columns, the correction's queries through the camera) changes no bit of a run.
 TEST(Determinism, ThreadCountDoesNotChangeARun) {
   for (const std::string gamma : {"frame", "static"}) {
     const uint64_t one = RunAndHash(1, gamma);
     EXPECT_EQ(RunAndHash(2, gamma), one) << gamma;
   }
+  const uint64_t camera = RunAndHash(1, "static", "camera");
+  EXPECT_EQ(RunAndHash(2, "static", "camera"), camera) << "camera";
 }
 
 // Golden regression: the hash of a fixed small closed-loop run (truth state + |e| per
