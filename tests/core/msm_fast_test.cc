@@ -227,6 +227,21 @@ MsmState StartOf(const RandomSetup& s) {
   return start;
 }
 
+// the feature and the 12-substep frame of the propagation tests
+EmbeddedPoint TestFeature() {
+  EmbeddedPoint feature;
+  feature.nodes = {3, 40, 77};
+  feature.weights = Eigen::Vector3d(0.2, 0.5, 0.3);
+  return feature;
+}
+FrameSpec TestFrame(ManipulationProfile profile, const Eigen::Matrix3Xd* fc) {
+  FrameSpec frame;
+  frame.profile = profile;
+  frame.substeps = 12;
+  frame.constraint_force = fc;
+  return frame;
+}
+
 // The packed AVX2 path (propagation_packed.cc) against the two-pass path, bit for bit:
 // spring orders with runs broken and b < a, an odd spring count (a partial last group
 // of four), non-uniform and uniform K, with and without f_c, both profiles, a front
@@ -246,13 +261,8 @@ TEST(PackedPropagation, BitIdenticalToTheTwoPassPath) {
             for (int i = 0; i < s.model.num_nodes; ++i) s.model.weight(2, i) *= 1.0 + 0.01 * (i % 7);
           ASSERT_NE(s.model.num_springs % 4, 0);
           const MsmState start = StartOf(s);
-          EmbeddedPoint feature;
-          feature.nodes = {3, 40, 77};
-          feature.weights = Eigen::Vector3d(0.2, 0.5, 0.3);
-          FrameSpec frame;
-          frame.profile = profile;
-          frame.substeps = 12;
-          frame.constraint_force = with_fc ? &s.fc : nullptr;
+          const EmbeddedPoint feature = TestFeature();
+          FrameSpec frame = TestFrame(profile, with_fc ? &s.fc : nullptr);
           PropagationScratch a(s.model), b(s.model);
           EXPECT_EQ(b.packed.uniform_k, uniform_k);
           EXPECT_EQ(b.packed.uniform_weight, uniform_weight);
@@ -386,13 +396,8 @@ TEST(PropagateDrift, SameBitsAsPropagateFrame) {
       for (auto profile : {ManipulationProfile::kStep, ManipulationProfile::kRamp}) {
         const RandomSetup s = MakeRandomSetup(41, shuffle);
         SCOPED_TRACE(::testing::Message() << "shuffle " << shuffle << " fc " << with_fc << " profile " << int(profile));
-        EmbeddedPoint feature;
-        feature.nodes = {3, 40, 77};
-        feature.weights = Eigen::Vector3d(0.2, 0.5, 0.3);
-        FrameSpec frame;
-        frame.profile = profile;
-        frame.substeps = 12;
-        frame.constraint_force = with_fc ? &s.fc : nullptr;
+        const EmbeddedPoint feature = TestFeature();
+        const FrameSpec frame = TestFrame(profile, with_fc ? &s.fc : nullptr);
         PropagationScratch a(s.model), b(s.model), c(s.model);
         MsmState state = StartOf(s);
         ASSERT_NE(state.v.col(s.model.manipulated[0]).norm(), 0.0);
