@@ -19,8 +19,7 @@
 //
 // Pure computation (Eigen + nanoflann inside the .cc; this header: Eigen + std only).
 // Deterministic: no randomness; the same bits on 1 or 2 threads (CorrectionParams::
-// threads); nearest-neighbour ties are resolved by
-// nanoflann's fixed traversal order.
+// threads); nearest-neighbour ties are resolved by nanoflann's fixed traversal order.
 #pragma once
 
 #include <Eigen/Core>

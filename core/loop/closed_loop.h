@@ -87,8 +87,8 @@ struct LoopConfig {
   enum class GammaMode { kFrame, kAccumulated, kStatic } gamma_mode = GammaMode::kFrame;
   int static_gamma_every = 1;
   // worker threads inside a frame's steps (the static gamma solve, the truth's and the
-  // coarse model's advance);
-  // a run's results are bit-identical whatever the count
+  // coarse model's advance, the correction's queries); a run's results are
+  // bit-identical whatever the count
   int threads = 1;
   bool correction = true;            // apply f_c from the observations
   Eigen::Vector3d correction_gain = Eigen::Vector3d(30, 10, 30);  // [N/m] K of f_c = K (p - x)
