@@ -88,6 +88,8 @@ int RunScenario(const RunOptions& opt) {
         crash && *crash && out.lexically_normal().filename() == crash)
       std::abort();
     const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
+    // the worker threads (no result depends on them): the truth's settling, then the loop
+    scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
     Experiment exp = BuildExperiment(scenario, cache, log);
     log("coarse " + std::to_string(exp.coarse_mesh.num_nodes()) + " nodes, truth " +
         std::to_string(exp.truth_mesh.num_nodes()) + " nodes (sag " +
@@ -145,7 +147,6 @@ int RunScenario(const RunOptions& opt) {
       return !g_interrupted.load();
     };
     const double loop_start = Now();
-    scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
     LoopResult result = RunClosedLoop(scenario.loop, exp.setup, *exp.world, Now, on_frame);
     const double loop_wall = Now() - loop_start;
     std::signal(SIGINT, previous);

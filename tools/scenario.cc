@@ -313,9 +313,9 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
   log("settling truth under gravity (" + std::to_string(e.truth_mesh.num_nodes()) + " nodes, " +
       std::to_string(truth_substeps) + " substeps per frame)");
   MsmState truth_state = MakeRestState(settling);
-  MsmScratch settle_scratch(settling);
-  const int64_t settle_steps =
-      Settle(settling, truth_state, s.truth_settle_speed, static_cast<int64_t>(60.0 / tp.dt), settle_scratch);
+  PropagationScratch settle_scratch(settling);  // the packed path: the StepMsm loop's bits
+  const int64_t settle_steps = Settle(settling, truth_state, s.truth_settle_speed, static_cast<int64_t>(60.0 / tp.dt),
+                                      settle_scratch, s.loop.threads);
   if (settle_steps < 0)
     throw std::runtime_error("truth model did not settle under gravity within 60 s (" + truth_state.fault.Describe() +
                              "); stiffen it (/truth/stiffness_scale) or lower /truth/density_kg_per_m3");

@@ -623,6 +623,29 @@ bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd
   return AdvanceFrame(model, state, delta, frame, scratch.msm);
 }
 
+int64_t Settle(const MsmModel& model, MsmState& state, double v_tol, int64_t max_steps,
+               PropagationScratch& scratch, int threads) {
+  // as Settle (msm.cc): the speed is checked after every 50th step
+  constexpr int kChunk = 50;
+  FrameSpec chunk;
+  chunk.substeps = kChunk;
+  chunk.profile = ManipulationProfile::kStep;
+  chunk.threads = threads;
+  const Eigen::Matrix3Xd hold = Eigen::Matrix3Xd::Zero(3, static_cast<Eigen::Index>(model.manipulated.size()));
+  int64_t done = 0;
+  for (; done + kChunk <= max_steps; done += kChunk) {
+    if (!AdvanceFrame(model, state, hold, chunk, scratch)) return -1;
+    double vmax2 = 0;
+    for (int i = 0; i < model.num_nodes; ++i) vmax2 = std::max(vmax2, state.v.col(i).squaredNorm());
+    if (vmax2 < v_tol * v_tol) return done + kChunk;
+  }
+  if (done < max_steps) {  // the last steps: no check falls in them
+    chunk.substeps = static_cast<int>(max_steps - done);
+    if (!AdvanceFrame(model, state, hold, chunk, scratch)) return -1;
+  }
+  return -1;
+}
+
 GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x) {
   const int m = SingleManipulated(model);
   // unknowns: gamma of free nodes, one 3x3 block each; solve A G = B for 3 columns

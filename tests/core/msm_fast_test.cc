@@ -441,5 +441,28 @@ TEST(PropagateDrift, SameBitsAsPropagateFrame) {
   }
 }
 
+// Settle on the packed path (50 substeps at a time, 1 or 2 threads) against Settle's
+// StepMsm loop: the same step count and bits when it settles, and when it runs out of
+// steps (173: not a multiple of the 50-step check); with a manipulated node held still.
+TEST(PackedSettle, SameStepsAndBitsAsTheStepMsmLoop) {
+  for (int threads : {1, 2})
+    for (int64_t max_steps : {int64_t{200000}, int64_t{173}}) {
+      RandomSetup s = MakeRandomSetup(51, true);
+      SCOPED_TRACE(::testing::Message() << "threads " << threads << " max_steps " << max_steps);
+      MsmState a = StartOf(s), b = a;
+      MsmScratch msm(s.model);
+      PropagationScratch packed(s.model);
+      const double v_tol = max_steps > 1000 ? 1e-6 : 0.0;
+      const int64_t na = Settle(s.model, a, v_tol, max_steps, msm);
+      const int64_t nb = Settle(s.model, b, v_tol, max_steps, packed, threads);
+      EXPECT_EQ(na, nb);
+      if (max_steps > 1000) EXPECT_GT(na, 0) << "the lattice must settle";
+      else EXPECT_EQ(na, -1);
+      EXPECT_TRUE(SameBits(a.x, b.x));
+      EXPECT_TRUE(SameBits(a.v, b.v));
+      EXPECT_EQ(a.step, b.step);
+    }
+}
+
 }  // namespace
 }  // namespace softservo
