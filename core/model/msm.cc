@@ -461,14 +461,16 @@ Energy ComputeEnergy(const MsmModel& m, const MsmState& s) {
   return e;
 }
 
+bool SettledAt(const MsmState& s, double v_tol) {
+  double vmax2 = 0;
+  for (Eigen::Index i = 0; i < s.v.cols(); ++i) vmax2 = std::max(vmax2, s.v.col(i).squaredNorm());
+  return vmax2 < v_tol * v_tol;
+}
+
 int64_t Settle(const MsmModel& m, MsmState& s, double v_tol, int64_t max_steps, MsmScratch& scratch) {
   for (int64_t k = 0; k < max_steps; ++k) {
     if (!StepMsm(m, s, nullptr, nullptr, scratch)) return -1;
-    if ((k + 1) % 50 == 0) {
-      double vmax2 = 0;
-      for (int i = 0; i < m.num_nodes; ++i) vmax2 = std::max(vmax2, s.v.col(i).squaredNorm());
-      if (vmax2 < v_tol * v_tol) return k + 1;
-    }
+    if ((k + 1) % kSettleCheckSteps == 0 && SettledAt(s, v_tol)) return k + 1;
   }
   return -1;
 }

@@ -195,7 +195,11 @@ struct Energy {
 Energy ComputeEnergy(const MsmModel& model, const MsmState& state);
 
 // Brings the model to rest: steps (manipulated nodes held) until max |v| < v_tol
-// [m/s] or max_steps. Returns steps taken, or -1 if it did not settle (or faulted).
+// [m/s] or max_steps, the speed checked after every kSettleCheckSteps steps
+// (SettledAt). Returns steps taken, or -1 if it did not settle (or faulted).
+constexpr int kSettleCheckSteps = 50;
+// Settle's test: every node's speed below v_tol.
+bool SettledAt(const MsmState& state, double v_tol);
 int64_t Settle(const MsmModel& model, MsmState& state, double v_tol, int64_t max_steps,
                MsmScratch& scratch);
 

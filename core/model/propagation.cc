@@ -625,8 +625,8 @@ bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd
 
 int64_t Settle(const MsmModel& model, MsmState& state, double v_tol, int64_t max_steps,
                PropagationScratch& scratch, int threads) {
-  // as Settle (msm.cc): the speed is checked after every 50th step
-  constexpr int kChunk = 50;
+  // as Settle (msm.cc): the speed is checked after every kSettleCheckSteps-th step
+  constexpr int kChunk = kSettleCheckSteps;
   FrameSpec chunk;
   chunk.substeps = kChunk;
   chunk.profile = ManipulationProfile::kStep;
@@ -635,9 +635,7 @@ int64_t Settle(const MsmModel& model, MsmState& state, double v_tol, int64_t max
   int64_t done = 0;
   for (; done + kChunk <= max_steps; done += kChunk) {
     if (!AdvanceFrame(model, state, hold, chunk, scratch)) return -1;
-    double vmax2 = 0;
-    for (int i = 0; i < model.num_nodes; ++i) vmax2 = std::max(vmax2, state.v.col(i).squaredNorm());
-    if (vmax2 < v_tol * v_tol) return done + kChunk;
+    if (SettledAt(state, v_tol)) return done + kChunk;
   }
   if (done < max_steps) {  // the last steps: no check falls in them
     chunk.substeps = static_cast<int>(max_steps - done);

@@ -198,8 +198,8 @@ bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd
 bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
                   const FrameSpec& frame, PropagationScratch& scratch);
 
-// Settle (msm.h) on the packed path: the same steps, checks every 50 steps and result,
-// bit for bit, advanced 50 substeps at a time by AdvanceFrame (on `threads` threads, 1
+// Settle (msm.h) on the packed path: the same steps, checks and result, bit for bit,
+// advanced kSettleCheckSteps substeps at a time by AdvanceFrame (on `threads` threads, 1
 // or 2); every manipulated node is held where it is. A test compares the two.
 int64_t Settle(const MsmModel& model, MsmState& state, double v_tol, int64_t max_steps,
                PropagationScratch& scratch, int threads = 1);

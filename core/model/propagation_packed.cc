@@ -667,11 +667,19 @@ SOFTSERVO_TARGET_AVX2 bool RunAdvance(const MsmModel& model, MsmState& state, co
 }  // namespace
 #endif
 
+bool CpuHasAvx2() {
+#if defined(SOFTSERVO_PACKED_AVX2)
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  return avx2;
+#else
+  return false;
+#endif
+}
+
 bool AdvanceFramePacked(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
                         const FrameSpec& frame, PropagationScratch& scratch) {
 #if defined(SOFTSERVO_PACKED_AVX2)
-  static const bool avx2 = __builtin_cpu_supports("avx2");
-  if (!avx2 || state.fault || state.x.cols() != model.num_nodes) return false;
+  if (!CpuHasAvx2() || state.fault || state.x.cols() != model.num_nodes) return false;
   return RunAdvance(model, state, delta, frame, scratch);
 #else
   (void)model, (void)state, (void)delta, (void)frame, (void)scratch;
@@ -682,8 +690,7 @@ bool AdvanceFramePacked(const MsmModel& model, MsmState& state, const Eigen::Mat
 bool PropagateFramePacked(const MsmModel& model, const MsmState& start, const FrameSpec& frame,
                           int manipulated, PropagationScratch& scratch) {
 #if defined(SOFTSERVO_PACKED_AVX2)
-  static const bool avx2 = __builtin_cpu_supports("avx2");
-  if (!avx2 || start.fault) return false;
+  if (!CpuHasAvx2() || start.fault) return false;
   return Run(model, start, frame, manipulated, scratch);
 #else
   (void)model, (void)start, (void)frame, (void)manipulated, (void)scratch;

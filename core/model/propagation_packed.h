@@ -6,6 +6,9 @@
 
 namespace softservo::detail {
 
+// Whether this CPU runs the AVX2 paths of core/model (probed once).
+bool CpuHasAvx2();
+
 // Fills scratch.packed from the model (called by the PropagationScratch constructor,
 // after hop / spring_hop / spring_inv_rest_length are set).
 void BuildPackedPropagationData(const MsmModel& model, PropagationScratch& scratch);

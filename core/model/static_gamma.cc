@@ -1,5 +1,6 @@
 #include "core/model/static_gamma.h"
 
+#include "core/model/propagation_packed.h"  // detail::CpuHasAvx2
 #include "core/util/two_threads.h"
 
 #include <Eigen/Dense>
@@ -44,8 +45,8 @@ void Precondition(const std::vector<Eigen::Matrix3d>& block_inverse, const Eigen
 
 // The 4-lane spring pass (AVX2): the three columns side by side, lane c = column c, 12
 // doubles per node ((x, y, z) x 4 lanes, lane 3 unused). Each part P (one, or two for
-// two threads) lists, in spring index order, the springs with an end in its nodes
-// [part_begin[P], part_begin[P + 1]), with S row-major and the offsets 12 i of their ends:
+// two threads) lists, in spring index order, the springs with a free end in its nodes
+// [begin, end), with S row-major and the offsets 12 i of their ends:
 // read offsets point a non-free end to the zero node n (u = 0 there); write offsets point
 // an end that is not free, or not in P, to P's scratch node n + 1 + P. So every node
 // receives its terms from its own part only, in spring order, as in the plain pass.
@@ -59,15 +60,6 @@ struct LanePass {
   std::vector<Part> parts;
   std::vector<double, CacheAlignedAllocator<double>> w, y;  // 12 (n + 3): lanes of u and of A u
 };
-
-bool LanesAvailable() {
-#if defined(__x86_64__)
-  static const bool avx2 = __builtin_cpu_supports("avx2");
-  return avx2;
-#else
-  return false;
-#endif
-}
 
 LanePass BuildLanePass(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs_s, int num_parts) {
   LanePass pass;
@@ -314,9 +306,13 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
     diag[m.spring_a[s]] += S;
     diag[m.spring_b[s]] += S;
   }
+  std::vector<int> pressing;  // free nodes below the table top (the table term), in index order
+  if (m.table)
+    for (int i = 0; i < n; ++i)
+      if (m.kind[i] == NodeKind::kFree && m.table_z - x(2, i) > 0) pressing.push_back(i);
+  for (int i : pressing) diag[i](2, 2) += table_ratio;
   for (int i = 0; i < n; ++i) {
     if (m.kind[i] != NodeKind::kFree) continue;
-    if (m.table && m.table_z - x(2, i) > 0) diag[i](2, 2) += table_ratio;
     const Eigen::Matrix3d inv = diag[i].inverse();
     solver.block_inverse[i] = inv.allFinite() ? inv : Eigen::Matrix3d::Identity();
   }
@@ -344,14 +340,10 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
   // in order up to the first failed one). Nothing in the solve throws once the threads
   // run but an allocation failure, which would end the program (std::terminate).
   std::atomic<int> first_failed{3};
-  const bool use_lanes = !plain && LanesAvailable();
+  const bool use_lanes = !plain && detail::CpuHasAvx2();
   const int num_threads = threads >= 2 ? 2 : 1;
   LanePass pass;
   if (use_lanes) pass = BuildLanePass(m, springs_s, num_threads);
-  std::vector<int> pressing;  // the table term's nodes, in index order
-  if (m.table)
-    for (int i = 0; i < n; ++i)
-      if (m.kind[i] == NodeKind::kFree && m.table_z - x(2, i) > 0) pressing.push_back(i);
   SpinBarrier barrier;
   LaneShare share[2];
   for (int t = 0; t < 2; ++t) {

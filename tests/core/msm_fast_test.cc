@@ -227,6 +227,20 @@ MsmState StartOf(const RandomSetup& s) {
   return start;
 }
 
+// A start that faults within a frame: kind 0 a zero-length spring (spring 17), kind 1 a
+// free node flung away (divergence).
+MsmState FaultedStart(const RandomSetup& s, int kind) {
+  MsmState start = StartOf(s);
+  if (kind == 0) {
+    start.x.col(s.model.spring_b[17]) = start.x.col(s.model.spring_a[17]);
+  } else {
+    int node = s.model.num_nodes / 2;
+    while (s.model.kind[node] != NodeKind::kFree) ++node;
+    start.v.col(node) = Eigen::Vector3d(0.0, 2000.0, 0.0);
+  }
+  return start;
+}
+
 // the feature and the 12-substep frame of the propagation tests
 EmbeddedPoint TestFeature() {
   EmbeddedPoint feature;
@@ -298,17 +312,9 @@ TEST(PackedPropagation, BitIdenticalToTheTwoPassPath) {
 // A fault of the prediction inside the frame: the packed path gives up and
 // PropagateFrame reruns the two-pass path, so the fault and the state are the same.
 TEST(PackedPropagation, FaultsAreReportedLikeTheTwoPassPath) {
-  for (int kind : {0, 1}) {
+  for (int kind : {0, 1}) {  // a zero-length spring; a node flung away
     const RandomSetup s = MakeRandomSetup(5, false);
-    MsmState start = StartOf(s);
-    if (kind == 0) {  // a zero-length spring
-      const int sp = 17;
-      start.x.col(s.model.spring_b[sp]) = start.x.col(s.model.spring_a[sp]);
-    } else {  // a node flung far away: divergence within the frame
-      int node = s.model.num_nodes / 2;
-      while (s.model.kind[node] != NodeKind::kFree) ++node;
-      start.v.col(node) = Eigen::Vector3d(0.0, 2000.0, 0.0);
-    }
+    const MsmState start = FaultedStart(s, kind);
     EmbeddedPoint feature;
     FrameSpec frame;
     PropagationScratch a(s.model), b(s.model);
@@ -363,10 +369,7 @@ TEST(PackedAdvance, BitIdenticalToTheStepMsmLoop) {
       }
   // a diverging node: the packed path gives up, the overload reproduces the fault
   const RandomSetup s = MakeRandomSetup(5, false);
-  MsmState a = StartOf(s);
-  int node = s.model.num_nodes / 2;
-  while (s.model.kind[node] != NodeKind::kFree) ++node;
-  a.v.col(node) = Eigen::Vector3d(0.0, 2000.0, 0.0);
+  MsmState a = FaultedStart(s, 1);
   MsmState b = a;
   MsmScratch msm(s.model);
   PropagationScratch packed(s.model);
@@ -421,14 +424,7 @@ TEST(PropagateDrift, SameBitsAsPropagateFrame) {
       }
   for (int kind : {0, 1}) {  // a zero-length spring; a node flung away
     const RandomSetup s = MakeRandomSetup(5, false);
-    MsmState start = StartOf(s);
-    if (kind == 0) {
-      start.x.col(s.model.spring_b[17]) = start.x.col(s.model.spring_a[17]);
-    } else {
-      int node = s.model.num_nodes / 2;
-      while (s.model.kind[node] != NodeKind::kFree) ++node;
-      start.v.col(node) = Eigen::Vector3d(0.0, 2000.0, 0.0);
-    }
+    const MsmState start = FaultedStart(s, kind);
     EmbeddedPoint feature;
     FrameSpec frame;
     PropagationScratch a(s.model), b(s.model);
