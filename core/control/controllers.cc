@@ -49,6 +49,32 @@ Eigen::Vector3d ComputeStaticDisplacement(const Eigen::Matrix3d& gamma_inf_f, co
   return -PseudoInverse(gamma_inf_f, rank_tol) * error;
 }
 
+Eigen::Vector3d StaticLawVelocity(const StaticLawGains& gains, const PaGains& pa, double band,
+                                  StaticLawState& s, const Eigen::Vector3d& x_f, const Eigen::Vector3d& error,
+                                  double frame_dt, bool first_frame,
+                                  const std::function<Eigen::Matrix3d()>& gamma_inf) {
+  const double feature_speed = first_frame ? 0.0 : (x_f - s.prev_feature).norm() / frame_dt;
+  s.prev_feature = x_f;
+  if (s.waiting) {
+    s.still_frames = feature_speed < gains.settle_speed ? s.still_frames + 1 : 0;
+    if (s.still_frames >= gains.still_frames && error.norm() >= band) {
+      s.remaining = ComputeStaticDisplacement(gamma_inf(), error, pa.rank_tol);  // (6)
+      s.waiting = false;
+    }
+  }
+  if (s.waiting) return Eigen::Vector3d::Zero();
+  const Eigen::Vector3d velocity = SaturateNorm(s.remaining / frame_dt, pa.v_max);
+  if (s.remaining.norm() < gains.done_displacement) {
+    s.waiting = true;
+    s.still_frames = 0;
+  }
+  return velocity;
+}
+
+void StaticLawMoved(StaticLawState& s, const Eigen::Vector3d& moved) {
+  if (!s.waiting) s.remaining -= moved;
+}
+
 Eigen::Vector3d ComputePidVelocity(const PidGains& g, PidState& s, const Eigen::Vector3d& error,
                                    double frame_dt) {
   const Eigen::Vector3d derivative =

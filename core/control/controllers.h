@@ -1,9 +1,10 @@
 // Controllers of the indirect positioning task. Each is a pure function of what it is
-// given (the PID and Broyden baselines take their memory as an explicit state).
+// given; a law with memory (static, PID, Broyden) takes it as an explicit state struct.
 // All velocities are of the manipulated point, in the frame the error is expressed in.
 #pragma once
 
 #include <Eigen/Core>
+#include <functional>
 
 namespace softservo {
 
@@ -40,6 +41,35 @@ Eigen::Vector3d ComputePaVelocity(const Eigen::Matrix3d& gamma_f, const Eigen::V
 // equilibrium. Returns the displacement [m].
 Eigen::Vector3d ComputeStaticDisplacement(const Eigen::Matrix3d& gamma_inf_f, const Eigen::Vector3d& error,
                                           double rank_tol = 1e-3);
+
+// Law (6) run as a sequence of static steps (III-A): wait until the feature is still (an
+// equilibrium), then move the manipulated point by Delta_m = -(gamma^inf_f)^+ e at up to
+// v_max, then wait again. Two pure functions on an explicit state: StaticLawVelocity
+// (the control step of a valid frame) and StaticLawMoved (after the act step of every
+// frame).
+struct StaticLawGains {
+  double settle_speed = 1e-4;       // [m/s] a frame is still when |dx_f/dt| is below this
+  int still_frames = 3;             // still frames in a row that make an equilibrium
+  double done_displacement = 1e-7;  // [m] a move is over once less than this remains
+};
+struct StaticLawState {
+  bool waiting = true;                                     // false: moving
+  int still_frames = 0;                                    // still frames in a row so far
+  Eigen::Vector3d remaining = Eigen::Vector3d::Zero();     // [m] Delta_m still to make
+  Eigen::Vector3d prev_feature = Eigen::Vector3d::Zero();  // [m] x_f of the last call
+};
+// x_f: the measured feature [m]; error e = x_f - x_f^des [m]. In a wait, a frame is still
+// when |x_f - prev_feature| / frame_dt < settle_speed (first_frame: the run's first frame,
+// speed 0); after still_frames still frames with |e| >= band, gamma_inf() (gamma^inf_f at
+// the current model state, asked for only then) gives the move -(gamma^inf_f)^+ e
+// (pa.rank_tol). Moving: returns remaining / frame_dt saturated at pa.v_max (the law
+// shares PA's rank_tol and v_max), and waits again once |remaining| < done_displacement.
+Eigen::Vector3d StaticLawVelocity(const StaticLawGains& gains, const PaGains& pa, double band,
+                                  StaticLawState& state, const Eigen::Vector3d& x_f,
+                                  const Eigen::Vector3d& error, double frame_dt, bool first_frame,
+                                  const std::function<Eigen::Matrix3d()>& gamma_inf);
+// The tool really moved by `moved` [m] this frame: while moving, remaining -= moved.
+void StaticLawMoved(StaticLawState& state, const Eigen::Vector3d& moved);
 
 // PID of Wada / Shibata: xdot_m = -(G_p e + G_d de/dt + G_i int e).
 struct PidGains {

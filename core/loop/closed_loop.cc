@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <array>
 #include <map>
 #include <stdexcept>
 
@@ -23,7 +24,6 @@ const char* ControllerName(ControllerKind kind) {
     case ControllerKind::kStatic: return "static";
     case ControllerKind::kPid: return "pid";
     case ControllerKind::kJacobian: return "jacobian";
-    case ControllerKind::kNone: return "none";
   }
   return "?";
 }
@@ -54,6 +54,35 @@ double CorrectionForces(const MsmModel& model, const MsmState& state, const Obse
   return obs.observed_nodes.empty() ? 0.0 : std::sqrt(sum2 / obs.observed_nodes.size());
 }
 
+const char* LoopStageName(LoopStage stage) {
+  // one name table: the profile_ms keys of summary.json
+  static constexpr std::array<const char*, kNumLoopStages> kNames = {
+      "sense", "correction", "propagation", "static_gamma", "control", "act", "model"};
+  return kNames[static_cast<int>(stage)];
+}
+
+std::optional<LoopStop> StopRule(const FrameFacts& f, const LoopConfig& cfg) {
+  using S = RunStatus;
+  if (f.interrupted) return LoopStop{S::kError, "interrupted"};
+  if (!f.sensing_valid && f.invalid_time > cfg.max_invalid_time)
+    return LoopStop{S::kSensingLost,
+                    "no valid observation for " + std::to_string(f.invalid_time) + " s: " + f.invalid_reason};
+  if (f.prediction_fault) return LoopStop{S::kUnstable, "coarse model prediction: " + f.prediction_fault.Describe()};
+  if (f.model_fault) return LoopStop{S::kUnstable, "coarse model: " + f.model_fault.Describe()};
+  if (!f.at_frame_end) return std::nullopt;
+  if (!f.backend_fault.empty()) return LoopStop{S::kUnstable, f.backend_fault};
+  if (!f.error.allFinite()) return LoopStop{S::kUnstable, "non-finite error at t = " + std::to_string(f.t)};
+  if (f.force_n > cfg.force_limit)
+    return LoopStop{S::kForceLimit, "force " + std::to_string(f.force_n) + " N > limit " +
+                                        std::to_string(cfg.force_limit) + " N"};
+  if (f.error.norm() > cfg.divergence_error)
+    return LoopStop{S::kDiverged, "|e| = " + std::to_string(1e3 * f.error.norm()) + " mm > " +
+                                      std::to_string(1e3 * cfg.divergence_error) + " mm"};
+  if (cfg.stop_when_converged && f.streak >= cfg.hold + cfg.final_window + LoopConfig::kTimeSlack)
+    return LoopStop{S::kConverged, "inside the band for " + std::to_string(f.streak) + " s"};
+  return std::nullopt;
+}
+
 namespace {
 
 // Post-hoc: first frame from which |e| stays below the band for `hold` seconds.
@@ -70,235 +99,249 @@ double TimeToBand(const std::vector<FrameRecord>& frames, double band, double ho
   return -1;
 }
 
+// Per-stage wall time: the loop's stages by LoopStage, the backend's by its names.
 class StageTimer {
  public:
   explicit StageTimer(const Clock& clock) : clock_(clock) {}
   void Start() {
     if (clock_) last_ = clock_();
   }
-  void Lap(const std::string& stage) {
+  void Lap(LoopStage stage) {
     if (!clock_) return;
     const double now = clock_();
-    sums_[stage] += 1e3 * (now - last_);
+    const int i = static_cast<int>(stage);
+    sums_[i] += 1e3 * (now - last_);
+    lapped_[i] = true;
     last_ = now;
   }
-  void Add(const std::string& stage, double ms) { sums_[stage] += ms; }
+  void AddBackendTimes(const Backend& backend) {
+    for (const auto& [name, ms] : backend.StageTimes()) backend_sums_[name] += ms;  // truth, render, perception
+  }
+  // Mean per frame [ms] of every stage timed at least once, ordered by name.
   std::vector<std::pair<std::string, double>> Mean(size_t frames) const {
+    std::map<std::string, double> sums = backend_sums_;
+    for (int i = 0; i < kNumLoopStages; ++i)
+      if (lapped_[i]) sums[LoopStageName(static_cast<LoopStage>(i))] += sums_[i];
     std::vector<std::pair<std::string, double>> out;
-    for (const auto& [name, sum] : sums_) out.emplace_back(name, frames ? sum / frames : 0.0);
+    for (const auto& [name, sum] : sums) out.emplace_back(name, frames ? sum / frames : 0.0);
     return out;
   }
 
  private:
   const Clock& clock_;
   double last_ = 0;
-  std::map<std::string, double> sums_;  // ordered: deterministic output
+  std::array<double, kNumLoopStages> sums_{};
+  std::array<bool, kNumLoopStages> lapped_{};
+  std::map<std::string, double> backend_sums_;
 };
 
-// gamma^inf_f at x by warm-started CG (the LU reference StaticGamma is far too slow
-// for 7103 nodes every frame); keeps the previous solution if CG fails.
-Eigen::Matrix3d FeatureStaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, const EmbeddedPoint& feature,
-                                   StaticGammaSolver& solver, int threads) {
-  SolveStaticGammaCg(model, x, solver, 1e-4, 1500, /*clamp_on_negative_curvature=*/true, threads);
-  return feature.Gamma(solver.gamma);
-}
+// ---- The coarse model's side of the loop: the only calls into core/model -----------
 
-}  // namespace
-
-LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& backend, const Clock& clock,
-                         const FrameCallback& on_frame) {
-  const MsmModel& model = *coarse.model;
-  if (model.manipulated.size() != 1)
-    throw std::invalid_argument("closed loop: the coarse model needs exactly one manipulated node");
-  const double model_frame = cfg.frame_dt / model.dt;
-  const int substeps = static_cast<int>(std::lround(model_frame));
-  if (substeps < 1 || std::abs(model_frame - substeps) > 1e-9)
-    throw std::invalid_argument("closed loop: frame_dt / model dt = " + std::to_string(model_frame) +
-                                " must be a positive integer");
-  LoopResult result;
-  backend.SetThreads(cfg.threads);
-  MsmState& state = coarse.state;
-  PropagationScratch prop_scratch(model);
-  Eigen::Matrix3Xd fc = Eigen::Matrix3Xd::Zero(3, model.num_nodes);
-  const Eigen::Matrix3Xd no_force = Eigen::Matrix3Xd::Zero(3, model.num_nodes);
-  PidState pid;
-  BroydenState broyden;
-  Eigen::Vector3d static_remaining = Eigen::Vector3d::Zero();
-  Eigen::Matrix3d static_gamma_f = Eigen::Matrix3d::Zero();
-  StaticGammaSolver static_solver;
-  bool static_waiting = true;
-  int static_still_frames = 0;
-  Eigen::Vector3d prev_feature = Eigen::Vector3d::Zero();
-  Eigen::Vector3d tool_position = Eigen::Vector3d::Zero();  // relative to start [m]
-  double invalid_time = 0;
-  double streak = 0;  // [s] time |e| has been inside the band
-  StageTimer timer(clock);
-  const int max_frames = static_cast<int>(std::ceil(cfg.duration / cfg.frame_dt - 1e-9));
-  bool stopped = false;
-
-  for (int b = 0; b < max_frames && !stopped; ++b) {
-    FrameRecord rec;
-    rec.t = b * cfg.frame_dt;
-    timer.Start();
-    Observation obs = backend.Sense();
-    timer.Lap("sense");
-    for (const auto& [name, ms] : backend.StageTimes()) timer.Add(name, ms);  // truth, render, perception
-    rec.sensing_valid = obs.valid;
-    if (!obs.valid) rec.sensing_note = obs.invalid_reason;
-    rec.true_error = obs.truth_feature - coarse.desired;
-    rec.force_n = obs.force_n;
-    rec.tool_at_floor = obs.tool_at_floor;
-    result.max_force_n = std::max(result.max_force_n, obs.force_n);
-    FrameSpec frame;
+// The coarse model as the loop drives it: its state, the feature on it, and the
+// propagation's and the gamma^inf solver's objects kept between frames.
+struct CoarseLink {
+  CoarseLink(const LoopConfig& cfg, CoarseSetup& setup, int substeps)
+      : model(*setup.model), state(std::move(setup.state)), feature(setup.feature),
+        desired(setup.desired), correspond(std::move(setup.correspond)), scratch(model),
+        fc(Eigen::Matrix3Xd::Zero(3, model.num_nodes)), no_force(Eigen::Matrix3Xd::Zero(3, model.num_nodes)) {
     frame.substeps = substeps;
     frame.profile = cfg.profile;
     frame.reset_gamma = cfg.gamma_mode != LoopConfig::GammaMode::kAccumulated;
     frame.threads = cfg.threads;  // the coarse model's advance and drift (same bits whatever the count)
-    Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
+  }
+  const MsmModel& model;
+  MsmState state;
+  EmbeddedPoint feature;
+  Eigen::Vector3d desired;
+  decltype(CoarseSetup::correspond) correspond;
+  PropagationScratch scratch;     // the prediction's and the advance's (incl. the accumulated gamma)
+  StaticGammaSolver solver;       // gamma^inf, warm-started from frame to frame
+  FrameSpec frame;                // constraint_force: fc or no_force, set by the correct step
+  Eigen::Matrix3Xd fc, no_force;  // [N] f_c (IV-B)
+};
 
-    if (!obs.valid) {
-      // a stale or invalid frame never produces a command: hold still
-      invalid_time += cfg.frame_dt;
-      rec.error = result.frames.empty() ? Eigen::Vector3d::Zero() : result.frames.back().error;
-      frame.constraint_force = &no_force;
-      if (invalid_time > cfg.max_invalid_time) {
-        result.status = RunStatus::kSensingLost;
-        result.reason = "no valid observation for " + std::to_string(invalid_time) + " s: " + obs.invalid_reason;
-        stopped = true;
-      }
-    } else {
-      invalid_time = 0;
-      rec.error = obs.feature - coarse.desired;
-      // 2. correction (IV-B)
-      if (cfg.correction && coarse.correspond && obs.observed_nodes.empty() && obs.cloud.cols() > 0) {
-        std::string why;
-        if (!coarse.correspond(state.x, obs, cfg.threads, &why)) {
-          obs.observed_nodes.clear();
-          obs.targets.resize(3, 0);
-          rec.sensing_note = "no correction: " + why;
-        }
-      }
-      rec.observed_nodes = static_cast<int>(obs.observed_nodes.size());
-      if (cfg.correction) {
-        rec.model_drift = CorrectionForces(model, state, obs, cfg.correction_gain, fc);
-        frame.constraint_force = &fc;
-      } else {
-        frame.constraint_force = &no_force;
-      }
-      timer.Lap("correction");
-      // 3. propagation (III-B): only the PA law uses gamma_f and ^ind r_f; with the
-      // static gamma^inf only the drift ^ind r_f is needed (the same bits, no tangent)
-      Propagation p;
-      p.x_f_start = coarse.feature.Position(state.x);
-      const bool static_gamma = cfg.gamma_mode == LoopConfig::GammaMode::kStatic;
-      if (cfg.controller == ControllerKind::kPa) {
-        p = static_gamma ? PropagateDrift(model, state, coarse.feature, frame, prop_scratch)
-                         : PropagateFrame(model, state, coarse.feature, frame, prop_scratch);
-        timer.Lap("propagation");
-      }
-      if (static_gamma && cfg.controller == ControllerKind::kPa) {
-        if (b % std::max(1, cfg.static_gamma_every) == 0) {
-          static_gamma_f = FeatureStaticGamma(model, state.x, coarse.feature, static_solver, cfg.threads);
-          rec.static_gamma_ok = static_solver.last_ok ? (static_solver.last_clamped ? 2 : 1) : 0;
-        }
-        p.gamma_f = static_gamma_f;
-        timer.Lap("static_gamma");
-      }
-      rec.gamma_f = p.gamma_f;
-      rec.ind_r_f = p.ind_r_f;
-      rec.model_feature_error = (p.x_f_start - obs.feature).norm();
-      if (p.fault) {
-        result.status = RunStatus::kUnstable;
-        result.reason = "coarse model prediction: " + p.fault.Describe();
-        stopped = true;
-      }
-      // 4. control (none once the run is stopping: the last command is zero)
-      switch (stopped ? ControllerKind::kNone : cfg.controller) {
-        case ControllerKind::kNone:
-          break;
-        case ControllerKind::kPa:
-          velocity = ComputePaVelocity(p.gamma_f, p.ind_r_f, rec.error, cfg.frame_dt, cfg.pa, &rec.gamma_rank);
-          break;
-        case ControllerKind::kPid:
-          velocity = ComputePidVelocity(cfg.pid, pid, rec.error, cfg.frame_dt);
-          break;
-        case ControllerKind::kJacobian:
-          velocity = ComputeBroydenVelocity(cfg.jacobian, broyden, obs.feature, tool_position, rec.error);
-          break;
-        case ControllerKind::kStatic: {
-          // law (6), once per equilibrium: move by -(gamma^inf_f)^+ e, then wait
-          const double feature_speed = b > 0 ? (obs.feature - prev_feature).norm() / cfg.frame_dt : 0.0;
-          if (static_waiting) {
-            static_still_frames = feature_speed < cfg.static_settle_speed ? static_still_frames + 1 : 0;
-            if (static_still_frames >= 3 && rec.error.norm() >= cfg.band) {
-              const Eigen::Matrix3d gamma_inf = FeatureStaticGamma(model, state.x, coarse.feature, static_solver, cfg.threads);
-              static_remaining = ComputeStaticDisplacement(gamma_inf, rec.error, cfg.pa.rank_tol);
-              static_waiting = false;
-            }
-          }
-          if (!static_waiting) {
-            velocity = SaturateNorm(static_remaining / cfg.frame_dt, cfg.pa.v_max);
-            if (static_remaining.norm() < 1e-7) {
-              static_waiting = true;
-              static_still_frames = 0;
-            }
-          }
-          break;
-        }
-      }
-      prev_feature = obs.feature;
-      timer.Lap("control");
-    }
-    rec.velocity = velocity;
-    // 5. act, 6. advance the coarse model with what the tool really did
-    const Eigen::Vector3d moved = backend.Act(velocity, cfg.frame_dt);
-    timer.Lap("act");
-    rec.tool_displacement = moved;
-    tool_position += moved;
-    if (cfg.controller == ControllerKind::kStatic && !static_waiting) static_remaining -= moved;
-    Eigen::Matrix3Xd delta(3, 1);
-    delta.col(0) = moved;
-    if (!stopped && !AdvanceFrame(model, state, delta, frame, prop_scratch)) {  // packed path, same bits
-      result.status = RunStatus::kUnstable;
-      result.reason = "coarse model: " + state.fault.Describe();
-      stopped = true;
-    }
-    timer.Lap("model");
-    if (!stopped && !backend.Fault().empty()) {
-      result.status = RunStatus::kUnstable;
-      result.reason = backend.Fault();
-      stopped = true;
-    }
-    if (!stopped && !rec.error.allFinite()) {
-      result.status = RunStatus::kUnstable;
-      result.reason = "non-finite error at t = " + std::to_string(rec.t);
-      stopped = true;
-    }
-    if (!stopped && obs.force_n > cfg.force_limit) {
-      result.status = RunStatus::kForceLimit;
-      result.reason = "force " + std::to_string(obs.force_n) + " N > limit " + std::to_string(cfg.force_limit) + " N";
-      stopped = true;
-    }
-    if (!stopped && rec.error.norm() > cfg.divergence_error) {
-      result.status = RunStatus::kDiverged;
-      result.reason = "|e| = " + std::to_string(1e3 * rec.error.norm()) + " mm > " +
-                      std::to_string(1e3 * cfg.divergence_error) + " mm";
-      stopped = true;
-    }
-    streak = (obs.valid && rec.error.norm() < cfg.band) ? streak + cfg.frame_dt : 0.0;
-    result.frames.push_back(rec);
-    if (on_frame && !on_frame(rec)) {
-      result.status = RunStatus::kError;
-      result.reason = "interrupted";
-      stopped = true;
-    }
-    if (!stopped && cfg.stop_when_converged && streak >= cfg.hold + cfg.final_window + 1e-9) {
-      result.status = RunStatus::kConverged;
-      result.reason = "inside the band for " + std::to_string(streak) + " s";
-      stopped = true;
+// Step 3 (III-B): the one-frame Delta_m = 0 prediction, gamma_f and ^ind r_f, or only
+// the drift ^ind r_f (the same bits, no tangent; gamma_f left zero).
+Propagation Predict(CoarseLink& c, bool drift_only) {
+  return drift_only ? PropagateDrift(c.model, c.state, c.feature, c.frame, c.scratch)
+                    : PropagateFrame(c.model, c.state, c.feature, c.frame, c.scratch);
+}
+
+// gamma^inf_f at the current state by warm-started CG (the LU reference StaticGamma is
+// far too slow for 7103 nodes every frame); keeps the previous solution if CG fails.
+Eigen::Matrix3d FeatureStaticGamma(CoarseLink& c, const LoopConfig& cfg) {
+  const LoopConfig::StaticGammaCg& cg = cfg.static_gamma_cg;
+  SolveStaticGammaCg(c.model, c.state.x, c.solver, cg.tolerance, cg.max_iterations, cg.clamp_on_negative_curvature,
+                     cfg.threads);
+  return c.feature.Gamma(c.solver.gamma);
+}
+
+// Step 6: the coarse model over the frame with the tool's real displacement (exact
+// steps, packed path, same bits). Returns its fault (none when it advanced).
+Fault AdvanceCoarseModel(CoarseLink& c, const Eigen::Vector3d& moved) {
+  Eigen::Matrix3Xd delta(3, 1);
+  delta.col(0) = moved;
+  return AdvanceFrame(c.model, c.state, delta, c.frame, c.scratch) ? Fault{} : c.state.fault;
+}
+
+// ---- The steps of Fig. 1 ------------------------------------------------------------
+
+// What the loop carries from frame to frame besides the coarse model.
+struct LoopState {
+  double invalid_time = 0;  // [s] without a valid observation
+  double streak = 0;        // [s] |e| inside the band on valid frames
+  Eigen::Vector3d tool_position = Eigen::Vector3d::Zero();  // [m] relative to the start
+  Eigen::Matrix3d static_gamma_f = Eigen::Matrix3d::Zero();  // PA's held gamma^inf_f (GammaMode::kStatic)
+  PidState pid;
+  BroydenState broyden;
+  StaticLawState static_law;
+};
+
+// Step 1: the backend's observation, recorded; the run's sensing clock advanced.
+Observation Sense(Backend& backend, StageTimer& timer, const Eigen::Vector3d& desired, double frame_dt,
+                  LoopState& s, FrameRecord& rec, FrameFacts& facts) {
+  Observation obs = backend.Sense();
+  timer.Lap(LoopStage::kSense);
+  timer.AddBackendTimes(backend);
+  rec.sensing_valid = obs.valid;
+  if (!obs.valid) rec.sensing_note = obs.invalid_reason;
+  rec.true_error = obs.truth_feature - desired;
+  rec.force_n = obs.force_n;
+  rec.tool_at_floor = obs.tool_at_floor;
+  s.invalid_time = obs.valid ? 0.0 : s.invalid_time + frame_dt;
+  facts.sensing_valid = obs.valid;
+  facts.invalid_time = s.invalid_time;
+  if (!obs.valid) facts.invalid_reason = obs.invalid_reason;
+  return obs;
+}
+
+// Step 2 (IV-B): correspondences from a camera cloud (when the observation has no
+// targets), then f_c = K (p_hat_s - x_s) on the observed nodes, held over the frame.
+void Correct(const LoopConfig& cfg, CoarseLink& c, Observation& obs, FrameRecord& rec) {
+  if (cfg.correction && c.correspond && obs.observed_nodes.empty() && obs.cloud.cols() > 0) {
+    std::string why;
+    if (!c.correspond(c.state.x, obs, cfg.threads, &why)) {
+      obs.observed_nodes.clear();
+      obs.targets.resize(3, 0);
+      rec.sensing_note = "no correction: " + why;
     }
   }
-  // summary
+  rec.observed_nodes = static_cast<int>(obs.observed_nodes.size());
+  c.frame.constraint_force = &c.no_force;
+  if (cfg.correction) {
+    rec.model_drift = CorrectionForces(c.model, c.state, obs, cfg.correction_gain, c.fc);
+    c.frame.constraint_force = &c.fc;
+  }
+}
+
+// Step 3: only the PA law uses gamma_f and ^ind r_f; with GammaMode::kStatic gamma_f is
+// gamma^inf_f, solved every static_gamma_every frames and held in between.
+Propagation Propagate(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& s, const Observation& obs,
+                      StageTimer& timer, FrameRecord& rec) {
+  Propagation p;
+  p.x_f_start = c.feature.Position(c.state.x);
+  if (cfg.controller == ControllerKind::kPa) {
+    const bool static_gamma = cfg.gamma_mode == LoopConfig::GammaMode::kStatic;
+    p = Predict(c, /*drift_only=*/static_gamma);
+    timer.Lap(LoopStage::kPropagation);
+    if (static_gamma) {
+      if (b % std::max(1, cfg.static_gamma_every) == 0) {
+        s.static_gamma_f = FeatureStaticGamma(c, cfg);
+        rec.static_gamma_ok = c.solver.last_ok ? (c.solver.last_clamped ? 2 : 1) : 0;
+      }
+      p.gamma_f = s.static_gamma_f;
+      timer.Lap(LoopStage::kStaticGamma);
+    }
+  }
+  rec.gamma_f = p.gamma_f;
+  rec.ind_r_f = p.ind_r_f;
+  rec.model_feature_error = (p.x_f_start - obs.feature).norm();
+  return p;
+}
+
+// Step 4: the chosen law's velocity of the manipulated point [m/s].
+Eigen::Vector3d Control(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& s, const Propagation& p,
+                        const Observation& obs, FrameRecord& rec) {
+  switch (cfg.controller) {
+    case ControllerKind::kPa:
+      return ComputePaVelocity(p.gamma_f, p.ind_r_f, rec.error, cfg.frame_dt, cfg.pa, &rec.gamma_rank);
+    case ControllerKind::kPid:
+      return ComputePidVelocity(cfg.pid, s.pid, rec.error, cfg.frame_dt);
+    case ControllerKind::kJacobian:
+      return ComputeBroydenVelocity(cfg.jacobian, s.broyden, obs.feature, s.tool_position, rec.error);
+    case ControllerKind::kStatic:
+      return StaticLawVelocity(cfg.static_law, cfg.pa, cfg.band, s.static_law, obs.feature, rec.error,
+                               cfg.frame_dt, b == 0, [&c, &cfg] { return FeatureStaticGamma(c, cfg); });
+  }
+  return Eigen::Vector3d::Zero();
+}
+
+struct LoopRun {  // what one frame needs besides the config and its index
+  CoarseLink& coarse;
+  LoopState& state;
+  Backend& backend;
+  StageTimer& timer;
+  const FrameCallback& on_frame;
+  std::vector<FrameRecord>& frames;
+};
+
+// One frame of Fig. 1, then the stop rules. An invalid frame corrects, predicts and
+// commands nothing (zero velocity); a stopping frame commands zero and leaves the
+// coarse model where it is.
+std::optional<LoopStop> RunFrame(const LoopConfig& cfg, int b, LoopRun& run) {
+  CoarseLink& c = run.coarse;
+  FrameRecord rec;
+  rec.t = b * cfg.frame_dt;
+  FrameFacts facts;
+  facts.t = rec.t;
+  run.timer.Start();
+  Observation obs = Sense(run.backend, run.timer, c.desired, cfg.frame_dt, run.state, rec, facts);  // 1
+  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
+  if (!obs.valid) {
+    rec.error = run.frames.empty() ? Eigen::Vector3d::Zero() : run.frames.back().error;
+    c.frame.constraint_force = &c.no_force;
+  } else {
+    rec.error = obs.feature - c.desired;
+    Correct(cfg, c, obs, rec);  // 2
+    run.timer.Lap(LoopStage::kCorrection);
+    const Propagation p = Propagate(cfg, b, c, run.state, obs, run.timer, rec);  // 3
+    facts.prediction_fault = p.fault;
+    if (!StopRule(facts, cfg)) velocity = Control(cfg, b, c, run.state, p, obs, rec);  // 4
+    run.timer.Lap(LoopStage::kControl);
+  }
+  rec.velocity = velocity;
+  rec.tool_displacement = run.backend.Act(velocity, cfg.frame_dt);  // 5
+  run.timer.Lap(LoopStage::kAct);
+  run.state.tool_position += rec.tool_displacement;
+  if (cfg.controller == ControllerKind::kStatic) StaticLawMoved(run.state.static_law, rec.tool_displacement);
+  if (!StopRule(facts, cfg)) facts.model_fault = AdvanceCoarseModel(c, rec.tool_displacement);  // 6
+  run.timer.Lap(LoopStage::kModel);
+  facts.at_frame_end = true;
+  facts.backend_fault = run.backend.Fault();
+  facts.error = rec.error;
+  facts.force_n = obs.force_n;
+  run.state.streak = (obs.valid && rec.error.norm() < cfg.band) ? run.state.streak + cfg.frame_dt : 0.0;
+  facts.streak = run.state.streak;
+  run.frames.push_back(rec);
+  facts.interrupted = run.on_frame && !run.on_frame(run.frames.back());
+  return StopRule(facts, cfg);
+}
+
+// frame_dt / model dt substeps per frame, which must be a positive integer.
+int SubstepsPerFrame(const LoopConfig& cfg, const MsmModel& model) {
+  if (model.manipulated.size() != 1)
+    throw std::invalid_argument("closed loop: the coarse model needs exactly one manipulated node");
+  const double model_frame = cfg.frame_dt / model.dt;
+  const int substeps = static_cast<int>(std::lround(model_frame));
+  if (substeps < 1 || std::abs(model_frame - substeps) > LoopConfig::kTimeSlack)
+    throw std::invalid_argument("closed loop: frame_dt / model dt = " + std::to_string(model_frame) +
+                                " must be a positive integer");
+  return substeps;
+}
+
+// The run's numbers from its frames; a run that ran to the time limit is converged when
+// it reached the band and ended inside it, else timeout.
+void Summarize(const LoopConfig& cfg, const std::optional<LoopStop>& stop, LoopResult& result) {
   const int window = std::max(1, static_cast<int>(std::lround(cfg.final_window / cfg.frame_dt)));
   const int n = static_cast<int>(result.frames.size());
   double sum = 0;
@@ -306,13 +349,34 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
   for (int i = std::max(0, n - window); i < n; ++i, ++count) sum += result.frames[i].error.norm();
   result.final_error = count ? sum / count : 0.0;
   result.time_to_band = TimeToBand(result.frames, cfg.band, cfg.hold);
-  if (!stopped) {
+  for (const FrameRecord& rec : result.frames) result.max_force_n = std::max(result.max_force_n, rec.force_n);
+  if (stop) {
+    result.status = stop->status;
+    result.reason = stop->reason;
+  } else {
     const bool ok = result.time_to_band >= 0 && result.final_error <= cfg.band;
     result.status = ok ? RunStatus::kConverged : RunStatus::kTimeout;
     result.reason = ok ? "inside the band at the time limit" : "time limit reached outside the band";
   }
+}
+
+}  // namespace
+
+LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup setup, Backend& backend, const Clock& clock,
+                         const FrameCallback& on_frame) {
+  const int substeps = SubstepsPerFrame(cfg, *setup.model);
+  backend.SetThreads(cfg.threads);
+  CoarseLink coarse(cfg, setup, substeps);
+  LoopState state;
+  StageTimer timer(clock);
+  LoopResult result;
+  LoopRun run{coarse, state, backend, timer, on_frame, result.frames};
+  const int max_frames = static_cast<int>(std::ceil(cfg.duration / cfg.frame_dt - LoopConfig::kTimeSlack));
+  std::optional<LoopStop> stop;
+  for (int b = 0; b < max_frames && !stop; ++b) stop = RunFrame(cfg, b, run);
+  Summarize(cfg, stop, result);
   result.profile_ms = timer.Mean(result.frames.size());
-  result.final_coarse_x = state.x;
+  result.final_coarse_x = coarse.state.x;
   return result;
 }
 

@@ -19,6 +19,7 @@
 #include <Eigen/Core>
 #include <functional>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -64,7 +65,7 @@ class Backend {
   virtual void SetThreads(int /*threads*/) {}
 };
 
-enum class ControllerKind { kPa, kStatic, kPid, kJacobian, kNone /* no command (internal) */ };
+enum class ControllerKind { kPa, kStatic, kPid, kJacobian };
 ControllerKind ParseControllerKind(const std::string& name);  // "pa", "static", "pid", "jacobian"
 const char* ControllerName(ControllerKind kind);
 
@@ -75,8 +76,8 @@ struct LoopConfig {
   PaGains pa;
   PidGains pid;
   BroydenGains jacobian;
-  double static_settle_speed = 1e-4;  // [m/s] feature speed below which the static law re-applies
-  ManipulationProfile profile = ManipulationProfile::kRamp;
+  StaticLawGains static_law;        // its wait/move state machine (rank_tol, v_max: pa's)
+  ManipulationProfile profile = ManipulationProfile::kStep;  // of x_m within a frame
   // PA's propagation matrix gamma_f:
   //   kFrame: the paper's, over one frame with gamma = 0 at the frame start (Appendix);
   //   kAccumulated: the same recursion never reset (FrameSpec::reset_gamma = false);
@@ -86,19 +87,30 @@ struct LoopConfig {
   // ^ind r_f always comes from the one-frame Delta_m = 0 prediction.
   enum class GammaMode { kFrame, kAccumulated, kStatic } gamma_mode = GammaMode::kFrame;
   int static_gamma_every = 1;
+  // The gamma^inf solve (warm-started block-Jacobi CG) of GammaMode::kStatic and of the
+  // static law; a failed solve keeps the previous solution.
+  struct StaticGammaCg {
+    double tolerance = 1e-4;                 // [-] relative residual
+    int max_iterations = 1500;
+    bool clamp_on_negative_curvature = true;  // retry on the clamped (PSD) operator
+  } static_gamma_cg;
   // worker threads inside a frame's steps (the static gamma solve, the truth's and the
   // coarse model's advance, the correction's queries); a run's results are
   // bit-identical whatever the count
   int threads = 1;
   bool correction = true;            // apply f_c from the observations
   Eigen::Vector3d correction_gain = Eigen::Vector3d(30, 10, 30);  // [N/m] K of f_c = K (p - x)
-  double band = 1e-3;                // [m] convergence band
+  double band = 1e-3;                // [m] convergence band (and the static law's: no move inside it)
   double hold = 1.0;                 // [s] |e| < band this long = converged
   bool stop_when_converged = true;   // stop after hold + final window once converged
   double final_window = 1.0;         // [s] final error = mean |e| over this window
   double force_limit = 40.0;         // [N] stop (force_limit) above this
   double divergence_error = 0.15;    // [m] stop (diverged) when |e| exceeds this
   double max_invalid_time = 1.0;     // [s] stop (sensing_lost) after this long without data
+  // rounding slack of time comparisons: frame_dt / model dt must be within it of an
+  // integer, the frame count is ceil(duration / frame_dt - it), and the
+  // convergence stop needs streak >= hold + final_window + it
+  static constexpr double kTimeSlack = 1e-9;
 };
 
 // The coarse model the controller uses, and where the task lives on it.
@@ -139,6 +151,13 @@ struct FrameRecord {
 enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError };
 const char* RunStatusName(RunStatus status);
 
+// The loop's own stages, in frame order; LoopStageName gives the keys of
+// LoopResult::profile_ms (and of summary.json's profile_ms). A backend adds its own
+// (Backend::StageTimes: "truth", "render", "perception").
+enum class LoopStage { kSense, kCorrection, kPropagation, kStaticGamma, kControl, kAct, kModel };
+inline constexpr int kNumLoopStages = 7;
+const char* LoopStageName(LoopStage stage);
+
 struct LoopResult {
   RunStatus status = RunStatus::kError;
   std::string reason;                  // human-readable detail
@@ -146,9 +165,48 @@ struct LoopResult {
   double final_error = 0;              // [m] mean |e| over the final window
   double time_to_band = -1;            // [s] first time |e| < band and stays for hold; -1 none
   double max_force_n = 0;
-  std::vector<std::pair<std::string, double>> profile_ms;  // mean per frame [ms]
+  std::vector<std::pair<std::string, double>> profile_ms;  // mean per frame [ms], by name
   Eigen::Matrix3Xd final_coarse_x;     // [m] the coarse model's positions at the end
 };
+
+// What a frame established, for the stop rules, gathered in frame order: sensing at
+// sense, the prediction's fault after propagate, the advance's after advance, the rest
+// (at_frame_end) once the frame is recorded. A fact not yet established keeps its
+// default (no reason to stop), so the rules can be asked mid-frame.
+struct FrameFacts {
+  double t = 0;                        // [s] the frame's start
+  bool sensing_valid = true;           // Observation::valid
+  double invalid_time = 0;             // [s] without a valid observation, this frame included
+  std::string invalid_reason;          // Observation::invalid_reason
+  Fault prediction_fault;              // of the coarse model's Delta_m = 0 prediction (PA)
+  Fault model_fault;                   // of the coarse model's advance over the frame
+  bool at_frame_end = false;           // the facts below are set (else rules 5-9 are not asked)
+  std::string backend_fault;           // Backend::Fault()
+  Eigen::Vector3d error = Eigen::Vector3d::Zero();  // e [m]
+  double force_n = 0;                  // [N]
+  double streak = 0;                   // [s] |e| inside the band on valid frames, in a row
+  bool interrupted = false;            // the frame callback returned false
+};
+struct LoopStop {
+  RunStatus status = RunStatus::kError;
+  std::string reason;
+};
+
+// The stop rules, the first that holds wins:
+//   1. interrupted (the frame callback)          -> error
+//   2. sensing lost: invalid for > max_invalid_time -> sensing_lost
+//   3. the coarse model's prediction faulted      -> unstable
+//   4. the coarse model's advance faulted         -> unstable
+//   5. the backend reports a fault                -> unstable
+//   6. the error is not finite                    -> unstable
+//   7. |F| > force_limit                          -> force_limit
+//   8. |e| > divergence_error                     -> diverged
+//   9. stop_when_converged and the streak covers hold + final_window -> converged
+// The loop asks after propagate (2, 3: a stopping frame commands zero), before advance
+// (2, 3: a stopping frame leaves the coarse model where it is) and at the frame's end,
+// after the frame callback (all). A run that reaches the time limit without a stop is
+// converged or timeout (RunClosedLoop's summary).
+std::optional<LoopStop> StopRule(const FrameFacts& facts, const LoopConfig& config);
 
 using Clock = std::function<double()>;  // seconds, monotonic; may be empty
 using FrameCallback = std::function<bool(const FrameRecord&)>;  // return false to stop
