@@ -1,0 +1,481 @@
+// The closed loop (core/loop/closed_loop.h) against a scripted backend: a fake Backend
+// whose observations, displacements and faults the test sets frame by frame, on a tiny
+// real coarse model (a spring lattice, no mocks of core/model).
+#include "core/loop/closed_loop.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "tests/support/lattice.h"
+
+namespace softservo {
+namespace {
+
+constexpr double kFrameDt = 1.0 / 30;
+
+// What the backend does in one frame; unset frames repeat ScriptedBackend::fallback.
+struct ScriptedFrame {
+  Observation obs;
+  bool ideal_robot = true;                                 // moved = velocity * frame_dt
+  Eigen::Vector3d moved = Eigen::Vector3d::Zero();         // else this [m]
+  std::string fault = {};                                  // Fault() after this frame's Act
+};
+
+class ScriptedBackend final : public Backend {
+ public:
+  std::vector<ScriptedFrame> script;
+  ScriptedFrame fallback;
+  std::vector<std::string>* log = nullptr;  // events in order, shared with the hooks
+  std::vector<Eigen::Vector3d> commands;    // velocities given to Act [m/s]
+  int threads = 0;
+
+  Observation Sense() override {
+    Log("sense");
+    return Current().obs;
+  }
+  Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override {
+    Log("act");
+    commands.push_back(velocity);
+    const ScriptedFrame& f = Current();
+    ++acted_;
+    return f.ideal_robot ? Eigen::Vector3d(velocity * frame_dt) : f.moved;
+  }
+  std::string Fault() const override { return acted_ > 0 ? At(acted_ - 1).fault : std::string(); }
+  std::vector<std::pair<std::string, double>> StageTimes() const override { return {{"truth", 2.0}}; }
+  void SetThreads(int t) override { threads = t; }
+
+ private:
+  const ScriptedFrame& At(int b) const { return b < static_cast<int>(script.size()) ? script[b] : fallback; }
+  const ScriptedFrame& Current() const { return At(acted_); }
+  void Log(const char* event) {
+    if (log) log->push_back(event);
+  }
+  int acted_ = 0;
+};
+
+// A 4 x 3 x 3 lattice of 1 cm, fixed at z = 0, manipulated at a top corner, the feature
+// on the top face; the paper's K, D and 600 Hz (20 substeps per frame of 1/30 s).
+struct TinyModel {
+  TinyModel() {
+    const auto l = testing::MakeLattice(4, 3, 3, 0.01);
+    MsmParams params;
+    params.table = false;
+    model = BuildMsmModelFromSprings(l.nodes, l.springs, l.volume, params, NodesBelow(l.nodes, 2, 1e-9),
+                                     {l.Index(3, 2, 2)});
+    setup.model = &model;
+    setup.state = MakeRestState(model);
+    setup.feature = EmbeddedPoint{{l.Index(1, 1, 2), l.Index(2, 1, 2), l.Index(1, 2, 2)}, {0.5, 0.3, 0.2}};
+    feature_at_rest = setup.feature.Position(setup.state.x);
+    setup.desired = feature_at_rest;
+    top_node = l.Index(1, 1, 2);
+  }
+  MsmModel model;
+  CoarseSetup setup;
+  Eigen::Vector3d feature_at_rest;
+  int top_node = 0;
+};
+
+Observation Seen(const Eigen::Vector3d& feature) {
+  Observation obs;
+  obs.valid = true;
+  obs.feature = feature;
+  return obs;
+}
+
+Observation Unseen(const std::string& why) {
+  Observation obs;
+  obs.valid = false;
+  obs.invalid_reason = why;
+  return obs;
+}
+
+LoopConfig Config(ControllerKind controller, double duration = 1.0) {
+  LoopConfig cfg;
+  cfg.frame_dt = kFrameDt;
+  cfg.duration = duration;
+  cfg.controller = controller;
+  return cfg;
+}
+
+const Eigen::Vector3d kOff(0.005, 0, 0);  // [m] an error outside the 1 mm band
+
+// ---- each stop status ---------------------------------------------------------------
+
+TEST(ClosedLoop, ConvergedOnceTheStreakCoversHoldAndFinalWindow) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.fallback.obs = Seen(m.feature_at_rest);  // e = 0 every frame
+  LoopConfig cfg = Config(ControllerKind::kPid);
+  cfg.hold = 0.1;
+  cfg.final_window = 0.1;
+  cfg.threads = 2;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  EXPECT_EQ(r.status, RunStatus::kConverged);
+  EXPECT_EQ(r.reason.rfind("inside the band for", 0), 0u) << r.reason;
+  EXPECT_EQ(r.frames.size(), 7u);  // 6 frames make 0.2 s to rounding, 0.2 + kTimeSlack needs 7
+  EXPECT_EQ(r.time_to_band, 0.0);
+  EXPECT_EQ(r.final_error, 0.0);
+  EXPECT_EQ(backend.threads, 2);  // the loop passes its threads on
+}
+
+TEST(ClosedLoop, TimeoutOrConvergedAtTheTimeLimit) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+  const LoopResult out = RunClosedLoop(Config(ControllerKind::kPid, 0.5), m.setup, backend);
+  EXPECT_EQ(out.status, RunStatus::kTimeout);
+  EXPECT_EQ(out.reason, "time limit reached outside the band");
+  EXPECT_EQ(out.frames.size(), 15u);  // ceil(0.5 s * 30 - slack)
+  EXPECT_NEAR(out.final_error, 0.005, 1e-15);
+  EXPECT_EQ(out.time_to_band, -1);
+
+  ScriptedBackend inside;
+  inside.fallback.obs = Seen(m.feature_at_rest);
+  LoopConfig cfg = Config(ControllerKind::kPid, 0.5);
+  cfg.stop_when_converged = false;
+  cfg.hold = 0.2;
+  const LoopResult in = RunClosedLoop(cfg, m.setup, inside);
+  EXPECT_EQ(in.status, RunStatus::kConverged);
+  EXPECT_EQ(in.reason, "inside the band at the time limit");
+  EXPECT_EQ(in.frames.size(), 15u);
+}
+
+TEST(ClosedLoop, DivergedAboveTheDivergenceError) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.script.assign(2, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+  backend.fallback.obs = Seen(m.feature_at_rest + Eigen::Vector3d(0, 0.2, 0));
+  const LoopResult r = RunClosedLoop(Config(ControllerKind::kPid), m.setup, backend);
+  EXPECT_EQ(r.status, RunStatus::kDiverged);
+  EXPECT_EQ(r.frames.size(), 3u);
+  EXPECT_NE(r.reason.find("mm > 150"), std::string::npos) << r.reason;
+}
+
+TEST(ClosedLoop, ForceLimit) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.script.assign(3, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+  backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+  backend.fallback.obs.force_n = 41;
+  const LoopResult r = RunClosedLoop(Config(ControllerKind::kPid), m.setup, backend);
+  EXPECT_EQ(r.status, RunStatus::kForceLimit);
+  EXPECT_EQ(r.frames.size(), 4u);
+  EXPECT_EQ(r.max_force_n, 41);
+  EXPECT_NE(r.reason.find("> limit 40"), std::string::npos) << r.reason;
+}
+
+TEST(ClosedLoop, UnstableWhenTheBackendFaults) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+  backend.script.assign(3, backend.fallback);
+  backend.script[2].fault = "truth model: non-finite";
+  // the same frame also exceeds the force limit: the backend's fault comes first
+  backend.script[2].obs.force_n = 100;
+  const LoopResult r = RunClosedLoop(Config(ControllerKind::kPid), m.setup, backend);
+  EXPECT_EQ(r.status, RunStatus::kUnstable);
+  EXPECT_EQ(r.reason, "truth model: non-finite");
+  EXPECT_EQ(r.frames.size(), 3u);
+}
+
+TEST(ClosedLoop, UnstableOnANonFiniteError) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.script.assign(2, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+  backend.fallback.obs = Seen(Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN()));
+  backend.fallback.ideal_robot = false;  // a NaN command would make the coarse model's advance fault first
+  const LoopResult r = RunClosedLoop(Config(ControllerKind::kPid), m.setup, backend);
+  EXPECT_EQ(r.status, RunStatus::kUnstable);
+  EXPECT_EQ(r.reason.rfind("non-finite error at t = ", 0), 0u) << r.reason;
+  EXPECT_EQ(r.frames.size(), 3u);
+}
+
+TEST(ClosedLoop, UnstableWhenTheCoarseModelsAdvanceFaults) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+  backend.fallback.ideal_robot = false;
+  backend.fallback.moved = Eigen::Vector3d(5, 0, 0);  // 5 m in a frame: past divergence_radius
+  const LoopResult r = RunClosedLoop(Config(ControllerKind::kPid), m.setup, backend);
+  EXPECT_EQ(r.status, RunStatus::kUnstable);
+  EXPECT_EQ(r.reason.rfind("coarse model: ", 0), 0u) << r.reason;
+  EXPECT_EQ(r.frames.size(), 1u);
+}
+
+// A correction target 100 m away pulls a node with 3 kN: the Delta_m = 0 prediction
+// diverges. The frame then commands zero and the coarse model is not advanced.
+TEST(ClosedLoop, UnstableWhenTheCoarseModelsPredictionFaults) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.script.assign(2, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+  backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+  backend.fallback.obs.observed_nodes = {m.top_node};
+  backend.fallback.obs.targets = m.setup.state.x.col(m.top_node) + Eigen::Vector3d(0, 0, 100.0);
+  const LoopResult r = RunClosedLoop(Config(ControllerKind::kPa), m.setup, backend);
+  ASSERT_EQ(r.status, RunStatus::kUnstable) << r.reason;
+  EXPECT_EQ(r.reason.rfind("coarse model prediction: ", 0), 0u) << r.reason;
+  ASSERT_EQ(r.frames.size(), 3u);
+  EXPECT_FALSE(backend.commands[1].isZero());
+  EXPECT_TRUE(backend.commands[2].isZero());
+  EXPECT_EQ(r.frames[2].gamma_rank, 0);  // the law was not asked
+  // the two good frames advanced the coarse model; the faulted one left it
+  ScriptedBackend two;
+  two.script = backend.script;
+  two.fallback = two.script[0];
+  LoopConfig cfg = Config(ControllerKind::kPa, 2 * kFrameDt);
+  const LoopResult first_two = RunClosedLoop(cfg, m.setup, two);
+  ASSERT_EQ(first_two.frames.size(), 2u);
+  EXPECT_EQ(r.final_coarse_x, first_two.final_coarse_x);
+}
+
+TEST(ClosedLoop, SensingLostAfterMaxInvalidTime) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.script.assign(2, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+  backend.fallback.obs = Unseen("marker not found");
+  LoopConfig cfg = Config(ControllerKind::kPid);
+  cfg.max_invalid_time = 0.12;  // 4 invalid frames
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  EXPECT_EQ(r.status, RunStatus::kSensingLost);
+  EXPECT_NE(r.reason.find("marker not found"), std::string::npos) << r.reason;
+  ASSERT_EQ(r.frames.size(), 6u);
+  for (int b = 2; b < 6; ++b) {
+    EXPECT_TRUE(backend.commands[b].isZero()) << b;
+    EXPECT_FALSE(r.frames[b].sensing_valid);
+    EXPECT_EQ(r.frames[b].sensing_note, "marker not found");
+  }
+}
+
+TEST(ClosedLoop, ErrorWhenTheCallbackStopsItEvenOnAStoppingFrame) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+  int calls = 0;
+  const LoopResult r = RunClosedLoop(Config(ControllerKind::kPid), m.setup, backend, {},
+                                     [&](const FrameRecord&) { return ++calls < 3; });
+  EXPECT_EQ(r.status, RunStatus::kError);
+  EXPECT_EQ(r.reason, "interrupted");
+  EXPECT_EQ(r.frames.size(), 3u);
+  // the callback sees every frame, a stopping one too, and its stop comes first
+  ScriptedBackend diverging;
+  diverging.fallback.obs = Seen(m.feature_at_rest + Eigen::Vector3d(0.2, 0, 0));
+  calls = 0;
+  const LoopResult d = RunClosedLoop(Config(ControllerKind::kPid), m.setup, diverging, {},
+                                     [&](const FrameRecord&) { return ++calls > 1; });
+  EXPECT_EQ(calls, 1);
+  EXPECT_EQ(d.status, RunStatus::kError);
+}
+
+TEST(StopRule, OrderOfTheRules) {
+  LoopConfig cfg;
+  FrameFacts f;
+  EXPECT_FALSE(StopRule(f, cfg));
+  f.at_frame_end = true;
+  f.streak = 10;  // converged, unless anything above it holds
+  EXPECT_EQ(StopRule(f, cfg)->status, RunStatus::kConverged);
+  f.error = Eigen::Vector3d(1, 0, 0);
+  EXPECT_EQ(StopRule(f, cfg)->status, RunStatus::kDiverged);
+  f.force_n = 1e3;
+  EXPECT_EQ(StopRule(f, cfg)->status, RunStatus::kForceLimit);
+  f.error.x() = std::numeric_limits<double>::infinity();
+  EXPECT_EQ(StopRule(f, cfg)->reason.rfind("non-finite", 0), 0u);
+  f.backend_fault = "backend";
+  EXPECT_EQ(StopRule(f, cfg)->reason, "backend");
+  f.model_fault.kind = FaultKind::kDivergence;
+  EXPECT_EQ(StopRule(f, cfg)->reason.rfind("coarse model: ", 0), 0u);
+  f.prediction_fault.kind = FaultKind::kNonFinite;
+  EXPECT_EQ(StopRule(f, cfg)->reason.rfind("coarse model prediction: ", 0), 0u);
+  f.sensing_valid = false;
+  f.invalid_time = 2;
+  EXPECT_EQ(StopRule(f, cfg)->status, RunStatus::kSensingLost);
+  f.interrupted = true;
+  EXPECT_EQ(StopRule(f, cfg)->status, RunStatus::kError);
+  // mid-frame (before the frame's end) only the rules known by then are asked
+  FrameFacts mid;
+  mid.error = Eigen::Vector3d(1, 0, 0);
+  mid.force_n = 1e3;
+  mid.backend_fault = "backend";
+  EXPECT_FALSE(StopRule(mid, cfg));
+  mid.prediction_fault.kind = FaultKind::kNonFinite;
+  EXPECT_EQ(StopRule(mid, cfg)->status, RunStatus::kUnstable);
+}
+
+// ---- what the loop does within a frame ----------------------------------------------
+
+TEST(ClosedLoop, InvalidFramesSendNoCommand) {
+  TinyModel m;
+  ScriptedBackend backend;
+  for (int b = 0; b < 12; ++b)
+    backend.script.push_back(ScriptedFrame{b % 3 == 1 ? Unseen("stale") : Seen(m.feature_at_rest + kOff)});
+  for (auto controller : {ControllerKind::kPa, ControllerKind::kPid, ControllerKind::kJacobian}) {
+    ScriptedBackend run = backend;
+    const LoopResult r = RunClosedLoop(Config(controller, 12 * kFrameDt), m.setup, run);
+    ASSERT_EQ(r.frames.size(), 12u) << ControllerName(controller);
+    for (int b = 0; b < 12; ++b) {
+      const bool valid = b % 3 != 1;
+      EXPECT_EQ(run.commands[b].isZero(), !valid) << ControllerName(controller) << " frame " << b;
+      EXPECT_EQ(r.frames[b].velocity, run.commands[b]);
+      EXPECT_EQ(r.frames[b].sensing_valid, valid);
+      if (valid) {
+        EXPECT_LT((r.frames[b].error - kOff).norm(), 1e-15);
+      } else {
+        EXPECT_EQ(r.frames[b].error, r.frames[b - 1].error);  // an invalid frame keeps the last error
+      }
+    }
+  }
+}
+
+// Per frame: sense, then correct (the correspond hook, on the model before this frame's
+// advance), then propagate (its drift uses this frame's correction), then act, then
+// advance. The profile has one key per stage timed, with the backend's merged in.
+TEST(ClosedLoop, OrderOfSenseCorrectPropagateActAdvance) {
+  TinyModel m;
+  std::vector<std::string> log;
+  std::vector<Eigen::Matrix3Xd> hook_x;
+  ScriptedBackend backend;
+  backend.log = &log;
+  backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+  backend.fallback.obs.cloud = Eigen::Matrix3Xd::Zero(3, 1);  // the hook makes the targets
+  const int node = m.top_node;
+  const Eigen::Vector3d target = m.setup.state.x.col(node) + Eigen::Vector3d(0, 0, 0.002);
+  m.setup.correspond = [&](const Eigen::Matrix3Xd& x, Observation& obs, int, std::string*) {
+    log.push_back("correct");
+    hook_x.push_back(x);
+    obs.observed_nodes = {node};
+    obs.targets = target;
+    return true;
+  };
+  double now = 0;
+  const Clock clock = [&] { return now += 1e-3; };
+  const LoopResult r = RunClosedLoop(Config(ControllerKind::kPa, 3 * kFrameDt), m.setup, backend, clock);
+  ASSERT_EQ(r.frames.size(), 3u);
+  const std::vector<std::string> frame = {"sense", "correct", "act"};
+  std::vector<std::string> expected;
+  for (int b = 0; b < 3; ++b) expected.insert(expected.end(), frame.begin(), frame.end());
+  EXPECT_EQ(log, expected);
+  // correct sees the model before the frame's advance: the rest state, then moved states
+  EXPECT_EQ(hook_x[0], m.setup.state.x);
+  EXPECT_NE(hook_x[1], hook_x[0]);
+  EXPECT_NE(r.final_coarse_x, hook_x[2]);
+  // the prediction of frame 0 (from rest) drifts only through this frame's f_c
+  EXPECT_GT(r.frames[0].ind_r_f.norm(), 0);
+  EXPECT_EQ(r.frames[0].observed_nodes, 1);
+  EXPECT_NEAR(r.frames[0].model_drift, 0.002, 1e-15);
+  std::set<std::string> keys;
+  for (const auto& [name, ms] : r.profile_ms) keys.insert(name);
+  EXPECT_EQ(keys, (std::set<std::string>{"sense", "correction", "propagation", "control", "act", "model", "truth"}));
+  EXPECT_DOUBLE_EQ(r.profile_ms.back().second, 2.0);  // "truth": the backend's, mean per frame
+  for (const auto& [name, ms] : r.profile_ms) {
+    if (name == "truth") continue;
+    EXPECT_NEAR(ms, 1.0, 1e-9) << name;  // one clock tick each
+  }
+}
+
+TEST(ClosedLoop, StageNamesAreTheProfileKeys) {
+  const std::vector<std::string> names = {"sense", "correction", "propagation", "static_gamma",
+                                          "control", "act", "model"};
+  for (int i = 0; i < kNumLoopStages; ++i) EXPECT_EQ(LoopStageName(static_cast<LoopStage>(i)), names[i]);
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+  LoopConfig cfg = Config(ControllerKind::kPa, 2 * kFrameDt);
+  cfg.gamma_mode = LoopConfig::GammaMode::kStatic;
+  double now = 0;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend, [&] { return now += 1e-3; });
+  std::vector<std::string> keys;
+  for (const auto& [name, ms] : r.profile_ms) keys.push_back(name);
+  EXPECT_EQ(keys, (std::vector<std::string>{"act", "control", "correction", "model", "propagation", "sense",
+                                            "static_gamma", "truth"}));  // by name
+  EXPECT_EQ(r.frames[0].static_gamma_ok, 1);
+  EXPECT_EQ(r.frames[0].gamma_rank, 3);
+}
+
+// ---- the static law (6): its wait / move state machine ------------------------------
+
+TEST(StaticLaw, WaitsForStillFramesMovesOnceThenWaitsAgain) {
+  StaticLawGains gains;
+  PaGains pa;
+  pa.v_max = 0.03;  // [m/s] 1 mm per frame
+  StaticLawState s;
+  int solves = 0;
+  const auto gamma_inf = [&] {
+    ++solves;
+    return Eigen::Matrix3d(0.5 * Eigen::Matrix3d::Identity());
+  };
+  const Eigen::Vector3d x_f(0.1, 0.2, 0.3), e(0.0025, 0, 0);  // the move: -e / 0.5 = -5 mm
+  const auto step = [&](bool first) {
+    const Eigen::Vector3d v = StaticLawVelocity(gains, pa, 1e-3, s, x_f, e, kFrameDt, first, gamma_inf);
+    StaticLawMoved(s, v * kFrameDt);  // an ideal robot
+    return v;
+  };
+  EXPECT_TRUE(step(true).isZero());  // still frames 1 and 2 of 3
+  EXPECT_TRUE(step(false).isZero());
+  EXPECT_EQ(solves, 0);
+  double moved = 0;
+  for (int b = 0; b < 5; ++b) {  // 5 frames of 1 mm
+    const Eigen::Vector3d v = step(false);
+    EXPECT_NEAR(v.norm(), 0.03, 1e-12) << b;
+    EXPECT_LT(v.x(), 0);
+    moved += v.norm() * kFrameDt;
+  }
+  EXPECT_EQ(solves, 1);  // gamma^inf asked once per equilibrium
+  EXPECT_NEAR(moved, 0.005, 1e-12);
+  EXPECT_LT(step(false).norm(), 1e-9);  // arrived: back to waiting
+  EXPECT_TRUE(s.waiting);
+  EXPECT_EQ(s.still_frames, 0);
+  EXPECT_TRUE(step(false).isZero());
+  EXPECT_TRUE(step(false).isZero());
+  EXPECT_GT(step(false).norm(), 0);  // the third still frame: the next move
+  EXPECT_EQ(solves, 2);
+}
+
+TEST(StaticLaw, AMovingFeatureOrAnErrorInsideTheBandHoldsStill) {
+  StaticLawGains gains;
+  PaGains pa;
+  StaticLawState s;
+  int solves = 0;
+  const auto gamma_inf = [&] {
+    ++solves;
+    return Eigen::Matrix3d(Eigen::Matrix3d::Identity());
+  };
+  const Eigen::Vector3d e(0.005, 0, 0);
+  Eigen::Vector3d x_f(0, 0, 0);
+  for (int b = 0; b < 20; ++b) {  // 2e-4 m/s > settle_speed: never still beyond the first frame
+    x_f.x() += 2e-4 * kFrameDt;
+    EXPECT_TRUE(StaticLawVelocity(gains, pa, 1e-3, s, x_f, e, kFrameDt, b == 0, gamma_inf).isZero());
+    EXPECT_LE(s.still_frames, 1);
+  }
+  for (int b = 0; b < 10; ++b)  // still, but |e| < band
+    EXPECT_TRUE(StaticLawVelocity(gains, pa, 1e-3, s, x_f, Eigen::Vector3d(5e-4, 0, 0), kFrameDt, false,
+                                  gamma_inf).isZero());
+  EXPECT_EQ(solves, 0);
+  EXPECT_EQ(s.still_frames, 10);
+  // StaticLawMoved only counts while moving
+  StaticLawMoved(s, Eigen::Vector3d(1, 1, 1));
+  EXPECT_TRUE(s.remaining.isZero());
+}
+
+// Through the loop: the static controller asks the coarse model's gamma^inf on the third
+// still frame and then moves against the error, the tool's real displacement counted.
+TEST(ClosedLoop, StaticLawThroughTheLoop) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.fallback.obs = Seen(m.feature_at_rest + Eigen::Vector3d(0.002, 0, 0));
+  LoopConfig cfg = Config(ControllerKind::kStatic, 10 * kFrameDt);
+  cfg.correction = false;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  ASSERT_EQ(r.frames.size(), 10u);
+  EXPECT_TRUE(backend.commands[0].isZero());
+  EXPECT_TRUE(backend.commands[1].isZero());
+  EXPECT_LT(backend.commands[2].x(), 0);  // against e_x > 0
+  EXPECT_EQ(r.frames[2].static_gamma_ok, -1);  // the law's solve is not a PA gamma^inf frame
+  EXPECT_EQ(r.profile_ms.size(), 1u);           // no clock: only the backend's stage
+}
+
+}  // namespace
+}  // namespace softservo
