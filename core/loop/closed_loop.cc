@@ -197,14 +197,17 @@ struct LoopState {
   StaticLawState static_law;
 };
 
-// Step 1: the backend's observation, recorded; the run's sensing clock advanced.
+// Step 1: the backend's observation, recorded with the error e = x_f - x_f^des (an
+// invalid frame keeps the last frame's); the run's sensing clock advanced.
 Observation Sense(Backend& backend, StageTimer& timer, const Eigen::Vector3d& desired, double frame_dt,
-                  LoopState& s, FrameRecord& rec, FrameFacts& facts) {
+                  const std::vector<FrameRecord>& frames, LoopState& s, FrameRecord& rec, FrameFacts& facts) {
   Observation obs = backend.Sense();
   timer.Lap(LoopStage::kSense);
   timer.AddBackendTimes(backend);
   rec.sensing_valid = obs.valid;
   if (!obs.valid) rec.sensing_note = obs.invalid_reason;
+  if (obs.valid) rec.error = obs.feature - desired;
+  else if (!frames.empty()) rec.error = frames.back().error;
   rec.true_error = obs.truth_feature - desired;
   rec.force_n = obs.force_n;
   rec.tool_at_floor = obs.tool_at_floor;
@@ -217,7 +220,10 @@ Observation Sense(Backend& backend, StageTimer& timer, const Eigen::Vector3d& de
 
 // Step 2 (IV-B): correspondences from a camera cloud (when the observation has no
 // targets), then f_c = K (p_hat_s - x_s) on the observed nodes, held over the frame.
-void Correct(const LoopConfig& cfg, CoarseLink& c, Observation& obs, FrameRecord& rec) {
+// An invalid frame (obs.valid false) corrects nothing: f_c = 0.
+void Correct(const LoopConfig& cfg, CoarseLink& c, StageTimer& timer, Observation& obs, FrameRecord& rec) {
+  c.frame.constraint_force = &c.no_force;
+  if (!obs.valid) return;
   if (cfg.correction && c.correspond && obs.observed_nodes.empty() && obs.cloud.cols() > 0) {
     std::string why;
     if (!c.correspond(c.state.x, obs, cfg.threads, &why)) {
@@ -227,11 +233,11 @@ void Correct(const LoopConfig& cfg, CoarseLink& c, Observation& obs, FrameRecord
     }
   }
   rec.observed_nodes = static_cast<int>(obs.observed_nodes.size());
-  c.frame.constraint_force = &c.no_force;
   if (cfg.correction) {
     rec.model_drift = CorrectionForces(c.model, c.state, obs, cfg.correction_gain, c.fc);
     c.frame.constraint_force = &c.fc;
   }
+  timer.Lap(LoopStage::kCorrection);
 }
 
 // Step 3: only the PA law uses gamma_f and ^ind r_f; with GammaMode::kStatic gamma_f is
@@ -276,6 +282,18 @@ Eigen::Vector3d Control(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& 
   return Eigen::Vector3d::Zero();
 }
 
+// Step 5: the backend executes the command for one frame; what the tool really did is
+// recorded and counted (the tool's position, the static law's remaining move).
+Eigen::Vector3d Act(const LoopConfig& cfg, const Eigen::Vector3d& velocity, Backend& backend, StageTimer& timer,
+                    LoopState& s, FrameRecord& rec) {
+  rec.velocity = velocity;
+  rec.tool_displacement = backend.Act(velocity, cfg.frame_dt);
+  timer.Lap(LoopStage::kAct);
+  s.tool_position += rec.tool_displacement;
+  if (cfg.controller == ControllerKind::kStatic) StaticLawMoved(s.static_law, rec.tool_displacement);
+  return rec.tool_displacement;
+}
+
 struct LoopRun {  // what one frame needs besides the config and its index
   CoarseLink& coarse;
   LoopState& state;
@@ -284,6 +302,21 @@ struct LoopRun {  // what one frame needs besides the config and its index
   const FrameCallback& on_frame;
   std::vector<FrameRecord>& frames;
 };
+
+// The frame's end: its last facts (the backend's fault, e, |F|, the band streak), its
+// record kept and shown to the callback, then all the stop rules.
+std::optional<LoopStop> EndFrame(const LoopConfig& cfg, const Observation& obs, LoopRun& run, const FrameRecord& rec,
+                                 FrameFacts& facts) {
+  facts.at_frame_end = true;
+  facts.backend_fault = run.backend.Fault();
+  facts.error = rec.error;
+  facts.force_n = obs.force_n;
+  run.state.streak = (obs.valid && rec.error.norm() < cfg.band) ? run.state.streak + cfg.frame_dt : 0.0;
+  facts.streak = run.state.streak;
+  run.frames.push_back(rec);
+  facts.interrupted = run.on_frame && !run.on_frame(run.frames.back());
+  return StopRule(facts, cfg);
+}
 
 // One frame of Fig. 1, then the stop rules. An invalid frame corrects, predicts and
 // commands nothing (zero velocity); a stopping frame commands zero and leaves the
@@ -295,36 +328,19 @@ std::optional<LoopStop> RunFrame(const LoopConfig& cfg, int b, LoopRun& run) {
   FrameFacts facts;
   facts.t = rec.t;
   run.timer.Start();
-  Observation obs = Sense(run.backend, run.timer, c.desired, cfg.frame_dt, run.state, rec, facts);  // 1
+  Observation obs = Sense(run.backend, run.timer, c.desired, cfg.frame_dt, run.frames, run.state, rec, facts);
+  Correct(cfg, c, run.timer, obs, rec);
   Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
-  if (!obs.valid) {
-    rec.error = run.frames.empty() ? Eigen::Vector3d::Zero() : run.frames.back().error;
-    c.frame.constraint_force = &c.no_force;
-  } else {
-    rec.error = obs.feature - c.desired;
-    Correct(cfg, c, obs, rec);  // 2
-    run.timer.Lap(LoopStage::kCorrection);
-    const Propagation p = Propagate(cfg, b, c, run.state, obs, run.timer, rec);  // 3
+  if (obs.valid) {
+    const Propagation p = Propagate(cfg, b, c, run.state, obs, run.timer, rec);
     facts.prediction_fault = p.fault;
-    if (!StopRule(facts, cfg)) velocity = Control(cfg, b, c, run.state, p, obs, rec);  // 4
+    if (!StopRule(facts, cfg)) velocity = Control(cfg, b, c, run.state, p, obs, rec);
     run.timer.Lap(LoopStage::kControl);
   }
-  rec.velocity = velocity;
-  rec.tool_displacement = run.backend.Act(velocity, cfg.frame_dt);  // 5
-  run.timer.Lap(LoopStage::kAct);
-  run.state.tool_position += rec.tool_displacement;
-  if (cfg.controller == ControllerKind::kStatic) StaticLawMoved(run.state.static_law, rec.tool_displacement);
-  if (!StopRule(facts, cfg)) facts.model_fault = AdvanceCoarseModel(c, rec.tool_displacement);  // 6
+  const Eigen::Vector3d moved = Act(cfg, velocity, run.backend, run.timer, run.state, rec);
+  if (!StopRule(facts, cfg)) facts.model_fault = AdvanceCoarseModel(c, moved);
   run.timer.Lap(LoopStage::kModel);
-  facts.at_frame_end = true;
-  facts.backend_fault = run.backend.Fault();
-  facts.error = rec.error;
-  facts.force_n = obs.force_n;
-  run.state.streak = (obs.valid && rec.error.norm() < cfg.band) ? run.state.streak + cfg.frame_dt : 0.0;
-  facts.streak = run.state.streak;
-  run.frames.push_back(rec);
-  facts.interrupted = run.on_frame && !run.on_frame(run.frames.back());
-  return StopRule(facts, cfg);
+  return EndFrame(cfg, obs, run, rec, facts);
 }
 
 // frame_dt / model dt substeps per frame, which must be a positive integer.

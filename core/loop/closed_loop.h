@@ -11,7 +11,9 @@
 //      reports the displacement its tool really made;
 //   6. advance the coarse model over the frame with that displacement (exact steps).
 // The loop stops on convergence (optional), divergence, force limit, a model fault,
-// lost sensing, or the time limit; its result always says which.
+// lost sensing, or the time limit; its result always says which (StopRule below).
+// In closed_loop.cc, RunFrame is this list, one named call per step: Sense, Correct,
+// Propagate, Control, Act, AdvanceCoarseModel, then the stop rules.
 //
 // Pure computation: time comes from an injected clock (for the profile only).
 #pragma once
