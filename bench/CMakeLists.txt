@@ -3,7 +3,7 @@
 find_package(benchmark REQUIRED)
 
 add_executable(bench_msm bench_msm.cc)
-target_link_libraries(bench_msm PRIVATE softservo::model softservo::io benchmark::benchmark_main)
+target_link_libraries(bench_msm PRIVATE softservo::test_support softservo::io benchmark::benchmark_main)
 
 add_executable(bench_perception bench_perception.cc)
 target_link_libraries(bench_perception PRIVATE softservo::perception benchmark::benchmark_main)

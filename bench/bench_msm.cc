@@ -31,7 +31,9 @@
 
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
+#include "core/model/propagation_detail.h"
 #include "core/model/static_gamma.h"
+#include "tests/support/model_oracles.h"
 #include "tools/io/gmsh_io.h"
 
 namespace softservo {
@@ -77,10 +79,11 @@ const Setup& GetSetup(int target_nodes) {
   s->model = BuildMsmModel(s->mesh, p, NodesBelow(s->mesh.nodes, 0, -0.085), {s->manipulated});
   // mid-motion: three ramp frames of a few mm
   s->mid = MakeRestState(s->model);
-  MsmScratch scratch(s->model);
+  PropagationState scratch(s->model);
   Eigen::Matrix3Xd d(3, 1);
   d.col(0) = Eigen::Vector3d(-0.003, 0.001, -0.002);
   FrameSpec frame;
+  frame.profile = ManipulationProfile::kRamp;
   for (int f = 0; f < 3; ++f)
     if (!AdvanceFrame(s->model, s->mid, d, frame, scratch)) throw std::runtime_error("setup faulted");
   // feature: nearest boundary node to a point 1.5 cm from the manipulated node
@@ -123,75 +126,10 @@ void BM_MsmSubstep(benchmark::State& st) {
 }
 BENCHMARK(BM_MsmSubstep)->Arg(7103)->Arg(2059)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", Min);
 
-// The plain force loop (the original ComputeForces, kept here verbatim) + IntegrateStep:
-// the baseline, measured in the same run as the library (the machine may be shared).
-int PlainComputeForces(const MsmModel& m, const Eigen::Matrix3Xd& x, const Eigen::Matrix3Xd& v,
-                       const Eigen::Matrix3Xd* constraint_force, Eigen::Matrix3Xd& f) {
-  const int n = m.num_nodes;
-  double* fp = f.data();
-  const double* xp = x.data();
-  const double* vp = v.data();
-  const double* wp = m.weight.data();
-  for (int i = 0; i < n; ++i) {
-    const double d = m.damping[i];
-    for (int c = 0; c < 3; ++c) fp[3 * i + c] = wp[3 * i + c] - d * vp[3 * i + c];
-  }
-  if (constraint_force) f += *constraint_force;
-  if (m.table) {
-    for (int i = 0; i < n; ++i) {
-      const double pen = m.table_z - xp[3 * i + 2];
-      if (pen > 0) fp[3 * i + 2] += m.table_stiffness * pen;
-    }
-  }
-  int degenerate = -1;
-  const double* kp = m.spring_k.data();
-  for (int s = 0; s < m.num_springs; ++s) {
-    const int a = m.spring_a[s], b = m.spring_b[s];
-    const double dx = xp[3 * b] - xp[3 * a];
-    const double dy = xp[3 * b + 1] - xp[3 * a + 1];
-    const double dz = xp[3 * b + 2] - xp[3 * a + 2];
-    const double len = std::sqrt(dx * dx + dy * dy + dz * dz);
-    if (!(len > 0)) {
-      degenerate = s;
-      continue;
-    }
-    const double alpha = (len - m.rest_length[s]) / len;
-    const double fx = kp[3 * s] * alpha * dx;
-    const double fy = kp[3 * s + 1] * alpha * dy;
-    const double fz = kp[3 * s + 2] * alpha * dz;
-    fp[3 * a] += fx;
-    fp[3 * a + 1] += fy;
-    fp[3 * a + 2] += fz;
-    fp[3 * b] -= fx;
-    fp[3 * b + 1] -= fy;
-    fp[3 * b + 2] -= fz;
-  }
-  return degenerate;
-}
-
-void BM_MsmSubstepPlain(benchmark::State& st) {
-  const Setup& s = GetSetup(static_cast<int>(st.range(0)));
-  MsmState state = s.mid;
-  MsmScratch scratch(s.model);
-  int64_t since_reset = 0;
-  for (auto _ : st) {
-    if (++since_reset == 6000) {
-      state = s.mid;
-      since_reset = 0;
-    }
-    if (PlainComputeForces(s.model, state.x, state.v, nullptr, scratch.force) >= 0 ||
-        !IntegrateStep(s.model, state, scratch.force, nullptr))
-      st.SkipWithError("fault");
-    benchmark::DoNotOptimize(state.x.data());
-    benchmark::ClobberMemory();
-  }
-  SetCounters(st, s.model, 1, kFlopsPerSpringStep * s.model.num_springs + kFlopsPerNodeStep * s.model.num_nodes);
-}
-BENCHMARK(BM_MsmSubstepPlain)->Arg(7103)->Arg(2059)->Unit(benchmark::kMicrosecond)->ComputeStatistics("min", Min);
-
 // gamma work is front-limited: count only the springs / nodes the front reached
 double PropagateFlops(const Setup& s, const FrameSpec& frame, bool front_limited) {
-  PropagationScratch scratch(s.model);
+  const PropagationState state(s.model);
+  const detail::PropagationPlan& scratch = state.plan();
   double flops = 0;
   for (int k = 0; k < frame.substeps; ++k) {
     int springs = 0, nodes = 0;
@@ -210,11 +148,10 @@ void BM_Propagate(benchmark::State& st) {
   FrameSpec frame;
   frame.substeps = 20;
   frame.profile = ManipulationProfile::kStep;
-  frame.reset_gamma = true;
-  PropagationScratch scratch(s.model);
+  PropagationState scratch(s.model);
   for (auto _ : st) {
-    const Propagation p = kReference ? PropagateFrameReference(s.model, s.mid, s.feature, frame, scratch)
-                                     : PropagateFrame(s.model, s.mid, s.feature, frame, scratch);
+    const Propagation p = kReference ? testing::PropagateFrameReference(s.model, s.mid, s.feature, frame, scratch)
+                                     : PropagateFrame(s.model, s.mid, s.feature, frame, PropagationMode::kFrame, scratch);
     if (p.fault) st.SkipWithError("fault");
     benchmark::DoNotOptimize(p);
   }
@@ -222,7 +159,7 @@ void BM_Propagate(benchmark::State& st) {
   // share of the 20 x num_springs spring tangents the front-limited pass computes
   double front = 0;
   for (int k = 0; k < frame.substeps; ++k)
-    for (int sp = 0; sp < s.model.num_springs; ++sp) front += scratch.spring_hop[sp] <= k;
+    for (int sp = 0; sp < s.model.num_springs; ++sp) front += scratch.plan().spring_hop[sp] <= k;
   st.counters["front_share"] = front / (static_cast<double>(frame.substeps) * s.model.num_springs);
   st.counters["ms_per_frame"] =
       benchmark::Counter(1e-3, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
@@ -232,9 +169,11 @@ void BM_PropagateFrameReference(benchmark::State& st) { BM_Propagate<true>(st); 
 BENCHMARK(BM_PropagateFrame)->Arg(7103)->Unit(benchmark::kMillisecond)->ComputeStatistics("min", Min);
 BENCHMARK(BM_PropagateFrameReference)->Arg(7103)->Unit(benchmark::kMillisecond)->ComputeStatistics("min", Min);
 
+// AdvanceFrame's StepMsm loop (the plain kernel; what production runs without AVX2).
 void BM_AdvanceFrame(benchmark::State& st) {
   const Setup& s = GetSetup(static_cast<int>(st.range(0)));
-  FrameSpec frame;  // ramp, 20 substeps
+  FrameSpec frame;  // 20 substeps
+  frame.profile = ManipulationProfile::kRamp;
   MsmState state = s.mid;
   MsmScratch scratch(s.model);
   Eigen::Matrix3Xd d(3, 1);
@@ -242,7 +181,7 @@ void BM_AdvanceFrame(benchmark::State& st) {
   for (auto _ : st) {
     // back and forth by 2 mm so the state stays bounded
     d.col(0) = ((frames++ & 1) ? -1.0 : 1.0) * Eigen::Vector3d(0.002, 0.0, -0.001);
-    if (!AdvanceFrame(s.model, state, d, frame, scratch)) st.SkipWithError("fault");
+    if (!testing::AdvanceFrameByStepMsm(s.model, state, d, frame, scratch)) st.SkipWithError("fault");
     benchmark::DoNotOptimize(state.x.data());
   }
   SetCounters(st, s.model, frame.substeps,
@@ -252,12 +191,13 @@ void BM_AdvanceFrame(benchmark::State& st) {
 }
 BENCHMARK(BM_AdvanceFrame)->Arg(7103)->Unit(benchmark::kMillisecond)->ComputeStatistics("min", Min);
 
-// The same frames through the PropagationScratch overload (packed AVX2 path, same bits).
+// The same frames through AdvanceFrame (the packed AVX2 path, same bits).
 void BM_AdvanceFramePacked(benchmark::State& st) {
   const Setup& s = GetSetup(static_cast<int>(st.range(0)));
-  FrameSpec frame;  // ramp, 20 substeps
+  FrameSpec frame;  // 20 substeps
+  frame.profile = ManipulationProfile::kRamp;
   MsmState state = s.mid;
-  PropagationScratch scratch(s.model);
+  PropagationState scratch(s.model);
   Eigen::Matrix3Xd d(3, 1);
   int64_t frames = 0;
   for (auto _ : st) {
@@ -278,9 +218,9 @@ void BM_PropagateDrift(benchmark::State& st) {
   FrameSpec frame;
   frame.substeps = 20;
   frame.profile = ManipulationProfile::kStep;
-  PropagationScratch scratch(s.model);
+  PropagationState scratch(s.model);
   for (auto _ : st) {
-    const Propagation p = PropagateDrift(s.model, s.mid, s.feature, frame, scratch);
+    const Propagation p = PropagateFrame(s.model, s.mid, s.feature, frame, PropagationMode::kDrift, scratch);
     if (p.fault) st.SkipWithError("fault");
     benchmark::DoNotOptimize(p);
   }
@@ -302,16 +242,18 @@ void BM_StaticGammaCgWarm(benchmark::State& st) {
   StaticGammaSolver before;
   if (!SolveStaticGammaCg(s.model, s.mid.x, before, 1e-4, 1500, true, 1)) st.SkipWithError("cold solve failed");
   MsmState later = s.mid;
-  MsmScratch msm(s.model);
+  PropagationState advance(s.model);
   Eigen::Matrix3Xd d(3, 1);
   d.col(0) = Eigen::Vector3d(-0.0006, 0.0002, -0.0004);
   FrameSpec frame;
+  frame.profile = ManipulationProfile::kRamp;
   for (int f = 0; f < 5; ++f)
-    if (!AdvanceFrame(s.model, later, d, frame, msm)) st.SkipWithError("setup faulted");
+    if (!AdvanceFrame(s.model, later, d, frame, advance)) st.SkipWithError("setup faulted");
   int iterations = 0;
+  StaticGammaSolver solver;  // its workspace (and second thread) kept, as in the loop
   for (auto _ : st) {
     st.PauseTiming();
-    StaticGammaSolver solver = before;
+    solver = before;  // the warm start (the assignment keeps the workspace)
     st.ResumeTiming();
     if (!SolveStaticGammaCg(s.model, later.x, solver, tol, 1500, true, threads)) st.SkipWithError("solve failed");
     iterations = solver.last_iterations;

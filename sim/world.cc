@@ -106,14 +106,7 @@ void SimWorld::SetCamera(std::unique_ptr<WorldCamera> camera) { camera_ = std::m
 
 Eigen::Vector3d SimWorld::SpringForceOnTip() const {
   // (2) on the tip node: the force the object exerts on the tool
-  Eigen::Vector3d f = Eigen::Vector3d::Zero();
-  for (int s : tip_springs_) {
-    const int other = truth_.spring_a[s] == tip_ ? truth_.spring_b[s] : truth_.spring_a[s];
-    const Eigen::Vector3d d = state_.x.col(other) - state_.x.col(tip_);
-    const double len = d.norm();
-    f += truth_.spring_k.col(s).cwiseProduct(d * ((len - truth_.rest_length[s]) / len));
-  }
-  return f;
+  return SpringForceOnNode(truth_, state_.x, tip_, tip_springs_);
 }
 
 Eigen::Vector3d SimWorld::ToolForce() const { return -(SpringForceOnTip() - force_tare_); }

@@ -86,7 +86,7 @@ class SimWorld final : public Backend {
 
   const MsmModel& truth_;
   MsmState state_;
-  PropagationScratch scratch_;  // for AdvanceFrame (the packed layout of the truth)
+  PropagationState scratch_;  // for AdvanceFrame (the packed layout of the truth, its second thread)
   EmbeddedPoint feature_;
   OracleMap oracle_;
   RobotLimits robot_;

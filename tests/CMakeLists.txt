@@ -11,12 +11,14 @@ function(softservo_test name)
   gtest_discover_tests(${name} PROPERTIES LABELS ${T_LABEL} DISCOVERY_TIMEOUT 60)
 endfunction()
 
-softservo_test(msm_test SOURCES core/msm_test.cc LIBS softservo::model)
-softservo_test(propagation_test SOURCES core/propagation_test.cc LIBS softservo::model)
-softservo_test(controllers_test SOURCES core/controllers_test.cc LIBS softservo::control softservo::model)
+softservo_test(msm_test SOURCES core/msm_test.cc LIBS softservo::test_support)
+softservo_test(propagation_test SOURCES core/propagation_test.cc LIBS softservo::test_support)
+softservo_test(controllers_test SOURCES core/controllers_test.cc LIBS softservo::control softservo::test_support)
 softservo_test(mesh_test SOURCES core/mesh_test.cc LIBS softservo::mesh)
 softservo_test(gmsh_io_test SOURCES tools/gmsh_io_test.cc LIBS softservo::io LABEL gmsh)
-softservo_test(msm_fast_test SOURCES core/msm_fast_test.cc LIBS softservo::model)
+softservo_test(msm_fast_test SOURCES core/msm_fast_test.cc LIBS softservo::test_support)
+# core/model allocates nothing inside a frame (counts operator new after a warm-up call)
+softservo_test(model_allocation_test SOURCES core/model_allocation_test.cc support/count_allocations.cc LIBS softservo::test_support)
 softservo_test(two_threads_test SOURCES core/two_threads_test.cc LIBS Threads::Threads)
 target_include_directories(two_threads_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(scenario_test SOURCES tools/scenario_test.cc LIBS softservo::experiment LABEL regression)
@@ -49,7 +51,7 @@ if(NOT PCL_REGISTRATION_INCLUDE_DIR OR NOT PCL_COMMON_LIB OR NOT PCL_REGISTRATIO
                       "pcl_registration: ${PCL_REGISTRATION_LIB}). On Debian install libpcl-dev.")
 endif()
 softservo_test(correction_test SOURCES core/correction_test.cc
-               LIBS softservo::correction softservo::loop softservo::model softservo::io
+               LIBS softservo::correction softservo::loop softservo::test_support softservo::io
                     ${PCL_REGISTRATION_LIB} ${PCL_SEARCH_LIB} ${PCL_KDTREE_LIB} ${PCL_COMMON_LIB} LABEL gmsh)
 target_include_directories(correction_test SYSTEM PRIVATE ${PCL_REGISTRATION_INCLUDE_DIR})
 add_test(NAME sensing_fault_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/sensing_fault_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})

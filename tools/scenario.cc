@@ -313,7 +313,7 @@ Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
   log("settling truth under gravity (" + std::to_string(e.truth_mesh.num_nodes()) + " nodes, " +
       std::to_string(truth_substeps) + " substeps per frame)");
   MsmState truth_state = MakeRestState(settling);
-  PropagationScratch settle_scratch(settling);  // the packed path: the StepMsm loop's bits
+  PropagationState settle_scratch(settling);  // the packed path: the StepMsm loop's bits
   const int64_t settle_steps = Settle(settling, truth_state, s.truth_settle_speed, static_cast<int64_t>(60.0 / tp.dt),
                                       settle_scratch, s.loop.threads);
   if (settle_steps < 0)

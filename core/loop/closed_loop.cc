@@ -95,8 +95,8 @@ class StageTimer {
   std::map<std::string, double> sums_;  // ordered: deterministic output
 };
 
-// gamma^inf_f at x by warm-started CG (the LU reference StaticGamma is far too slow
-// for 7103 nodes every frame); keeps the previous solution if CG fails.
+// gamma^inf_f at x by warm-started CG (the LU oracle is far too slow for 7103 nodes
+// every frame); keeps the previous solution if CG fails.
 Eigen::Matrix3d FeatureStaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, const EmbeddedPoint& feature,
                                    StaticGammaSolver& solver, int threads) {
   SolveStaticGammaCg(model, x, solver, 1e-4, 1500, /*clamp_on_negative_curvature=*/true, threads);
@@ -118,7 +118,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
   LoopResult result;
   backend.SetThreads(cfg.threads);
   MsmState& state = coarse.state;
-  PropagationScratch prop_scratch(model);
+  PropagationState prop_scratch(model);
   Eigen::Matrix3Xd fc = Eigen::Matrix3Xd::Zero(3, model.num_nodes);
   const Eigen::Matrix3Xd no_force = Eigen::Matrix3Xd::Zero(3, model.num_nodes);
   PidState pid;
@@ -152,7 +152,6 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
     FrameSpec frame;
     frame.substeps = substeps;
     frame.profile = cfg.profile;
-    frame.reset_gamma = cfg.gamma_mode != LoopConfig::GammaMode::kAccumulated;
     frame.threads = cfg.threads;  // the coarse model's advance and drift (same bits whatever the count)
     Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
 
@@ -192,8 +191,10 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup coarse, Backend& bac
       p.x_f_start = coarse.feature.Position(state.x);
       const bool static_gamma = cfg.gamma_mode == LoopConfig::GammaMode::kStatic;
       if (cfg.controller == ControllerKind::kPa) {
-        p = static_gamma ? PropagateDrift(model, state, coarse.feature, frame, prop_scratch)
-                         : PropagateFrame(model, state, coarse.feature, frame, prop_scratch);
+        const PropagationMode mode = static_gamma ? PropagationMode::kDrift
+                                     : cfg.gamma_mode == LoopConfig::GammaMode::kAccumulated ? PropagationMode::kAccumulated
+                                                                                             : PropagationMode::kFrame;
+        p = PropagateFrame(model, state, coarse.feature, frame, mode, prop_scratch);
         timer.Lap("propagation");
       }
       if (static_gamma && cfg.controller == ControllerKind::kPa) {

@@ -79,7 +79,7 @@ struct LoopConfig {
   ManipulationProfile profile = ManipulationProfile::kRamp;
   // PA's propagation matrix gamma_f:
   //   kFrame: the paper's, over one frame with gamma = 0 at the frame start (Appendix);
-  //   kAccumulated: the same recursion never reset (FrameSpec::reset_gamma = false);
+  //   kAccumulated: the same recursion never reset (PropagationMode::kAccumulated);
   //   kStatic: gamma^inf_f of III-A at the current model state (sparse solve, every
   //            static_gamma_every frames), i.e. the paper's assumption that a
   //            displacement propagates to all points within the frame.

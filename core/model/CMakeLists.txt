@@ -1,4 +1,5 @@
-add_library(softservo_model msm.cc propagation.cc propagation_packed.cc static_gamma.cc)
+add_library(softservo_model msm.cc spring_kernel.cc propagation.cc propagation_packed.cc static_gamma.cc)
 add_library(softservo::model ALIAS softservo_model)
 target_include_directories(softservo_model PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(softservo_model PUBLIC softservo::mesh Eigen3::Eigen)
+find_package(Threads REQUIRED)
+target_link_libraries(softservo_model PUBLIC softservo::mesh Eigen3::Eigen Threads::Threads)

@@ -1,14 +1,13 @@
 #include "core/model/msm.h"
 
+#include "core/model/spring_kernel.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <numbers>
 #include <sstream>
 
-#if defined(__SSE2__)
-#include <emmintrin.h>
-#endif
 
 namespace softservo {
 namespace {
@@ -237,14 +236,6 @@ MsmState MakeRestState(const MsmModel& model) {
 
 namespace {
 
-// Spring forces two springs at a time in SSE2 registers (baseline x86-64, no -march):
-// sqrt and division are correctly rounded and no FMA is formed (-ffp-contract=off), so
-// the packed arithmetic gives exactly the bits of the scalar expressions. The scatter
-// then runs strictly in spring order (spring s, then s + 1; f_a before f_b), every
-// element of f receiving the same additions in the same order as the plain loop
-//   f_a += f_s; f_b -= f_s   for s = 0 .. num_springs-1,
-// so the result is bit-identical to it (tests/core/msm_fast_test.cc).
-
 // External forces in the plain order per element: f = w - D v; f += f_c; f_z += k_t pen.
 inline void ExternalForces(const MsmModel& m, const double* __restrict xp, const double* __restrict vp,
                            const double* __restrict cp, double* __restrict fp) {
@@ -273,107 +264,13 @@ inline void ExternalForces(const MsmModel& m, const double* __restrict xp, const
   }
 }
 
-// the plain per-spring step: f_a += f_s, f_b -= f_s; returns false (nothing added) for a
-// zero-length spring
-inline bool ScalarSpring(const MsmModel& m, const double* __restrict xp, double* __restrict fp,
-                         double* __restrict alpha_out, int s) {
-  const int a = m.spring_a[s], b = m.spring_b[s];
-  const double dx = xp[3 * b] - xp[3 * a];
-  const double dy = xp[3 * b + 1] - xp[3 * a + 1];
-  const double dz = xp[3 * b + 2] - xp[3 * a + 2];
-  const double len = std::sqrt(dx * dx + dy * dy + dz * dz);
-  const double alpha = (len - m.rest_length[s]) / len;
-  if (alpha_out) alpha_out[s] = alpha;
-  if (!(len > 0)) return false;
-  const double* k = m.spring_k.data() + 3 * s;
-  const double fx = k[0] * alpha * dx;
-  const double fy = k[1] * alpha * dy;
-  const double fz = k[2] * alpha * dz;
-  fp[3 * a] += fx;
-  fp[3 * a + 1] += fy;
-  fp[3 * a + 2] += fz;
-  fp[3 * b] -= fx;
-  fp[3 * b + 1] -= fy;
-  fp[3 * b + 2] -= fz;
-  return true;
-}
-
-// (2) for every spring, added to fp (which holds the external forces). Returns the
-// index of the last zero-length spring (skipped), or -1.
-int SpringForces(const MsmModel& m, const double* __restrict xp, double* __restrict fp,
-                 double* __restrict alpha_out) {
-  const int ns = m.num_springs;
-  int degenerate = -1;
-  int s = 0;
-#if defined(__SSE2__)
-  const int32_t* A = m.spring_a.data();
-  const int32_t* B = m.spring_b.data();
-  const double* L0 = m.rest_length.data();
-  const double* K = m.spring_k.data();
-  const __m128d zero = _mm_setzero_pd();
-  // two springs per iteration: d of each as an (x, y) pair + z, transposed to
-  // (spring 0, spring 1) lanes for |d|, alpha and K alpha d, transposed back to pairs
-  // for the scatter, which runs spring s then s + 1, each f_a then f_b.
-  for (; s + 1 < ns; s += 2) {
-    const int a0 = 3 * A[s], b0 = 3 * B[s], a1 = 3 * A[s + 1], b1 = 3 * B[s + 1];
-    const __m128d dxy0 = _mm_sub_pd(_mm_loadu_pd(xp + b0), _mm_loadu_pd(xp + a0));
-    const __m128d dxy1 = _mm_sub_pd(_mm_loadu_pd(xp + b1), _mm_loadu_pd(xp + a1));
-    const __m128d dz0 = _mm_sub_sd(_mm_load_sd(xp + b0 + 2), _mm_load_sd(xp + a0 + 2));
-    const __m128d dz1 = _mm_sub_sd(_mm_load_sd(xp + b1 + 2), _mm_load_sd(xp + a1 + 2));
-    const __m128d dx = _mm_unpacklo_pd(dxy0, dxy1);
-    const __m128d dy = _mm_unpackhi_pd(dxy0, dxy1);
-    const __m128d dz = _mm_unpacklo_pd(dz0, dz1);
-    const __m128d len2 = _mm_add_pd(_mm_add_pd(_mm_mul_pd(dx, dx), _mm_mul_pd(dy, dy)), _mm_mul_pd(dz, dz));
-    const __m128d len = _mm_sqrt_pd(len2);
-    const __m128d alpha = _mm_div_pd(_mm_sub_pd(len, _mm_loadu_pd(L0 + s)), len);
-    if (alpha_out) _mm_storeu_pd(alpha_out + s, alpha);
-    if (_mm_movemask_pd(_mm_cmpgt_pd(len, zero)) != 3) {  // a zero-length spring: plain path
-      if (!ScalarSpring(m, xp, fp, nullptr, s)) degenerate = s;
-      if (!ScalarSpring(m, xp, fp, nullptr, s + 1)) degenerate = s + 1;
-      continue;
-    }
-    // K of springs s, s+1: k0 k1 | k2 k0' | k1' k2'
-    const __m128d k01 = _mm_loadu_pd(K + 3 * s);
-    const __m128d k20 = _mm_loadu_pd(K + 3 * s + 2);
-    const __m128d k12 = _mm_loadu_pd(K + 3 * s + 4);
-    const __m128d kx = _mm_shuffle_pd(k01, k20, 2);  // (k01[0], k20[1])
-    const __m128d ky = _mm_shuffle_pd(k01, k12, 1);  // (k01[1], k12[0])
-    const __m128d kz = _mm_shuffle_pd(k20, k12, 2);  // (k20[0], k12[1])
-    const __m128d fx = _mm_mul_pd(_mm_mul_pd(kx, alpha), dx);
-    const __m128d fy = _mm_mul_pd(_mm_mul_pd(ky, alpha), dy);
-    const __m128d fz = _mm_mul_pd(_mm_mul_pd(kz, alpha), dz);
-    const __m128d fxy0 = _mm_unpacklo_pd(fx, fy);
-    const __m128d fxy1 = _mm_unpackhi_pd(fx, fy);
-    const __m128d fz1 = _mm_unpackhi_pd(fz, fz);
-    _mm_storeu_pd(fp + a0, _mm_add_pd(_mm_loadu_pd(fp + a0), fxy0));
-    _mm_store_sd(fp + a0 + 2, _mm_add_sd(_mm_load_sd(fp + a0 + 2), fz));
-    _mm_storeu_pd(fp + b0, _mm_sub_pd(_mm_loadu_pd(fp + b0), fxy0));
-    _mm_store_sd(fp + b0 + 2, _mm_sub_sd(_mm_load_sd(fp + b0 + 2), fz));
-    _mm_storeu_pd(fp + a1, _mm_add_pd(_mm_loadu_pd(fp + a1), fxy1));
-    _mm_store_sd(fp + a1 + 2, _mm_add_sd(_mm_load_sd(fp + a1 + 2), fz1));
-    _mm_storeu_pd(fp + b1, _mm_sub_pd(_mm_loadu_pd(fp + b1), fxy1));
-    _mm_store_sd(fp + b1 + 2, _mm_sub_sd(_mm_load_sd(fp + b1 + 2), fz1));
-  }
-#endif
-  for (; s < ns; ++s)
-    if (!ScalarSpring(m, xp, fp, alpha_out, s)) degenerate = s;
-  return degenerate;
-}
-
 }  // namespace
 
 int ComputeForces(const MsmModel& m, const Eigen::Matrix3Xd& x, const Eigen::Matrix3Xd& v,
-                  const Eigen::Matrix3Xd* constraint_force, Eigen::Matrix3Xd& f) {
+                  const Eigen::Matrix3Xd* constraint_force, Eigen::Matrix3Xd& f, Eigen::VectorXd* spring_alpha) {
+  if (spring_alpha && spring_alpha->size() != m.num_springs) spring_alpha->resize(m.num_springs);
   ExternalForces(m, x.data(), v.data(), constraint_force ? constraint_force->data() : nullptr, f.data());
-  return SpringForces(m, x.data(), f.data(), nullptr);
-}
-
-int ComputeForces(const MsmModel& m, const Eigen::Matrix3Xd& x, const Eigen::Matrix3Xd& v,
-                  const Eigen::Matrix3Xd* constraint_force, Eigen::Matrix3Xd& f,
-                  Eigen::VectorXd& spring_alpha) {
-  if (spring_alpha.size() != m.num_springs) spring_alpha.resize(m.num_springs);
-  ExternalForces(m, x.data(), v.data(), constraint_force ? constraint_force->data() : nullptr, f.data());
-  return SpringForces(m, x.data(), f.data(), spring_alpha.data());
+  return detail::AddSpringForces(m, x.data(), f.data(), spring_alpha ? spring_alpha->data() : nullptr);
 }
 
 bool StepMsm(const MsmModel& m, MsmState& s, const Eigen::Matrix3Xd* manipulated_next,
@@ -465,14 +362,6 @@ bool SettledAt(const MsmState& s, double v_tol) {
   double vmax2 = 0;
   for (Eigen::Index i = 0; i < s.v.cols(); ++i) vmax2 = std::max(vmax2, s.v.col(i).squaredNorm());
   return vmax2 < v_tol * v_tol;
-}
-
-int64_t Settle(const MsmModel& m, MsmState& s, double v_tol, int64_t max_steps, MsmScratch& scratch) {
-  for (int64_t k = 0; k < max_steps; ++k) {
-    if (!StepMsm(m, s, nullptr, nullptr, scratch)) return -1;
-    if ((k + 1) % kSettleCheckSteps == 0 && SettledAt(s, v_tol)) return k + 1;
-  }
-  return -1;
 }
 
 uint64_t HashState(const MsmState& s) {

@@ -19,7 +19,8 @@
 // set from a physical density (weight_i = rho V_i g, lumped volumes) or off.
 //
 // Immutable model + mutable state + free step functions; scratch allocated up front,
-// nothing allocated inside a step.
+// nothing allocated inside a step. The spring force (2) and its tangent (12) are written
+// once, in core/model/spring_kernel.{h,cc}.
 #pragma once
 
 #include <Eigen/Core>
@@ -157,19 +158,20 @@ struct MsmScratch {
   explicit MsmScratch(const MsmModel& model) : force(3, model.num_nodes) {}
 };
 
-// Total force on every node at `x`, `v` (springs, damping, weight, table, constraint).
-// `constraint_force` may be null. Writes scratch.force. Returns the index of a
-// zero-length spring, or -1.
-int ComputeForces(const MsmModel& model, const Eigen::Matrix3Xd& x, const Eigen::Matrix3Xd& v,
-                  const Eigen::Matrix3Xd* constraint_force, Eigen::Matrix3Xd& force);
-
-// Same, and also writes alpha_s = (|d_s| - l0_s) / |d_s| of every spring to
-// `spring_alpha` (resized to num_springs if needed; not meaningful for a zero-length
-// spring). The forces are bit-identical to the overload above (one kernel). Used by
-// PropagateFrame so that its tangent pass needs no sqrt or division.
+// Total force on every node at `x`, `v` (springs (2), damping, weight, table,
+// constraint) into `force`. `constraint_force` may be null. `spring_alpha` (may be null;
+// resized to num_springs if needed) receives alpha_s = (|d_s| - l0_s) / |d_s| of every
+// spring (not meaningful for a zero-length spring): the propagation's tangent pass
+// takes it instead of a sqrt and a division. The springs are the plain reference of
+// core/model/spring_kernel.h. Returns the index of a zero-length spring, or -1.
 int ComputeForces(const MsmModel& model, const Eigen::Matrix3Xd& x, const Eigen::Matrix3Xd& v,
                   const Eigen::Matrix3Xd* constraint_force, Eigen::Matrix3Xd& force,
-                  Eigen::VectorXd& spring_alpha);
+                  Eigen::VectorXd* spring_alpha = nullptr);
+
+// (2) summed over `springs` (springs of `node`) at x: the force the springs exert on the
+// node [N] (the truth's force sensor: the force on the tool tip).
+Eigen::Vector3d SpringForceOnNode(const MsmModel& model, const Eigen::Matrix3Xd& x, int node,
+                                  const std::vector<int32_t>& springs);
 
 // One semi-implicit Euler substep (3)-(4). Manipulated nodes are kinematic: their
 // positions during this substep are those in state.x; `manipulated_next` (3 x M, may
@@ -194,14 +196,10 @@ struct Energy {
 };
 Energy ComputeEnergy(const MsmModel& model, const MsmState& state);
 
-// Brings the model to rest: steps (manipulated nodes held) until max |v| < v_tol
-// [m/s] or max_steps, the speed checked after every kSettleCheckSteps steps
-// (SettledAt). Returns steps taken, or -1 if it did not settle (or faulted).
+// The settling test of Settle (propagation.h): every node's speed below v_tol [m/s],
+// checked after every kSettleCheckSteps steps.
 constexpr int kSettleCheckSteps = 50;
-// Settle's test: every node's speed below v_tol.
 bool SettledAt(const MsmState& state, double v_tol);
-int64_t Settle(const MsmModel& model, MsmState& state, double v_tol, int64_t max_steps,
-               MsmScratch& scratch);
 
 // FNV-1a hash of the bytes of t, x, v: bit-identical states give equal hashes.
 uint64_t HashState(const MsmState& state);

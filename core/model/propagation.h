@@ -25,17 +25,17 @@
 //   kStep: x_m = x_m^0 + Delta_m from the first substep on, s_k = 1 (the paper's
 //          gamma_m = I, Appendix (13)).
 //   kRamp: x_m^k = x_m^0 + (k/S) Delta_m, s_k = k/S: the tool moves at constant
-//          velocity over the frame, as a robot does. Default in scenarios.
+//          velocity over the frame, as a robot does (the truth's advance always).
+// FrameSpec's default is kStep, the scenarios' default; the loop sets it from its
+// LoopConfig on every frame.
 // Either way gamma is the exact derivative at Delta_m = 0 of the one-frame map, so it
 // matches finite differences of AdvanceFrame to truncation and rounding.
 #pragma once
 
 #include <Eigen/Core>
 #include <array>
-#include <cstddef>
 #include <cstdint>
-#include <new>
-#include <vector>
+#include <memory>
 
 #include "core/model/msm.h"
 
@@ -62,16 +62,29 @@ struct EmbeddedPoint {
 
 struct FrameSpec {
   int substeps = 20;                                   // S = Delta t / dt
-  ManipulationProfile profile = ManipulationProfile::kRamp;
-  const Eigen::Matrix3Xd* constraint_force = nullptr;  // f_c, held over the frame
-  // true (the paper, Appendix): gamma = 0 at the frame start, gamma_m = s_k I.
-  // false ("accumulated"): gamma and its rate carry over from the previous call on the
-  // same scratch, gamma_m = I: gamma_f then tracks the eventual response to a step of
-  // x_m and tends to the static gamma^inf of III-A as the model settles.
-  bool reset_gamma = true;
-  // AdvanceFrame only: threads of its packed path (1 or 2); the result is bit-identical
-  // whatever the count (each node's force terms are summed in the same order)
+  ManipulationProfile profile = ManipulationProfile::kStep;  // as the scenarios; the loop sets it
+  const Eigen::Matrix3Xd* constraint_force = nullptr;  // [N] f_c, held over the frame (may be null)
+  // threads of the advance (AdvanceFrame, Settle, PropagateFrame's kDrift): 1 or 2; the
+  // result is bit-identical whatever the count (each node's force terms are summed in
+  // the same order)
   int threads = 1;
+};
+
+// What PropagateFrame computes.
+enum class PropagationMode {
+  // gamma_f (21) and ^ind r_f (22): gamma = 0 at the frame start, gamma_m = s_k I (the
+  // paper, Appendix)
+  kFrame,
+  // the same recursion never reset: gamma and its rate carry over from the state's last
+  // kAccumulated frame (PropagationState::gamma_accumulated), gamma_m = I; gamma_f then
+  // tracks the eventual response to a step of x_m and tends to the static gamma^inf of
+  // III-A as the model settles
+  kAccumulated,
+  // ^ind r_f only (and x_f_start, the fault; gamma_f = 0): the ^ind x trajectory without
+  // the tangent, run as AdvanceFrame with a zero displacement; the same bits as kFrame's
+  // ind_r_f and fault. For the loop with gamma = static (~3 of ~10 ms per frame at 7103
+  // nodes).
+  kDrift,
 };
 
 struct Propagation {
@@ -81,137 +94,62 @@ struct Propagation {
   Fault fault;                                         // of the Delta_m = 0 prediction
 };
 
-// Minimal 64-byte aligned allocator (cache-line aligned node arrays of the packed path).
-template <class T>
-struct CacheAlignedAllocator {
-  using value_type = T;
-  CacheAlignedAllocator() = default;
-  template <class U>
-  CacheAlignedAllocator(const CacheAlignedAllocator<U>&) {}
-  T* allocate(std::size_t n) { return static_cast<T*>(::operator new(n * sizeof(T), std::align_val_t(64))); }
-  void deallocate(T* p, std::size_t) { ::operator delete(p, std::align_val_t(64)); }
-  template <class U>
-  bool operator==(const CacheAlignedAllocator<U>&) const { return true; }
+namespace detail {
+struct PropagationPlan;     // constant topology of a model (propagation_detail.h)
+struct PropagationBuffers;  // packed layout and scratch (propagation_detail.h)
+}  // namespace detail
+
+// The mutable state of the propagation and advance of one model, owned by its user (the
+// loop for the coarse model, the world for the truth). Built once from the model: the
+// constant topology (hop levels from the manipulated node, front lists, the springs in
+// the packed layout) and every buffer, so that nothing is allocated inside a frame; the
+// second thread of a two-thread advance is started on first use and kept.
+class PropagationState {
+ public:
+  explicit PropagationState(const MsmModel& model);
+  ~PropagationState();
+  PropagationState(PropagationState&&) noexcept;
+  PropagationState& operator=(PropagationState&&) noexcept;
+
+  MsmState ind;              // ^ind x at the end of the last PropagateFrame
+  GammaField gamma;          // [-] gamma of every node at the end of the last PropagateFrame
+  GammaField gamma_v;        // [1/s] its rate
+  // gamma and gamma_v hold an accumulated field, carried on by the next kAccumulated
+  // frame (set by kAccumulated frames, cleared by kFrame ones; false: start from 0)
+  bool gamma_accumulated = false;
+
+  const detail::PropagationPlan& plan() const { return *plan_; }
+  detail::PropagationBuffers& buffers() { return *buffers_; }
+
+ private:
+  std::unique_ptr<const detail::PropagationPlan> plan_;
+  std::unique_ptr<detail::PropagationBuffers> buffers_;
 };
 
-// Data of PropagateFrame's packed AVX2 path (core/model/propagation_packed.cc), built
-// once with the scratch. Node vectors are padded to 4 doubles (x, y, z, 0) and gamma to
-// three padded columns (12 doubles per node), so every gather and scatter is one aligned
-// 32-byte access; spring arrays are padded to a multiple of 4 springs (the padding
-// repeats the last spring and is never in the front nor scattered).
-struct PackedPropagationData {
-  using AlignedVector = std::vector<double, CacheAlignedAllocator<double>>;
-  int num_springs4 = 0;               // num_springs rounded up to a multiple of 4
-  std::vector<uint32_t> a4, b4;       // 8 x the spring end nodes (offsets of x_a, x_b in xf) (num_springs4)
-  std::vector<int32_t> spring_hop;    // min hop of the ends (num_springs4); padding: unreachable
-  AlignedVector l0, inv_l0;           // [m], [1/m] rest length and its inverse (num_springs4)
-  AlignedVector k;                    // [N/m] kx (num_springs4) | ky | kz: K of every spring, SoA
-  bool uniform_k = false;             // every spring has the K of spring 0 (then k is unused)
-  bool uniform_weight = false;        // every node's weight has the bits of node 0's (then only it is read)
-  // x [m] and f [N] interleaved, 8 doubles per node (x, y, z, 0, fx, fy, fz, 0): the
-  // spring pass reads x_b and updates f_b in one cache line
-  AlignedVector xf;
-  // node arrays, 4 doubles per node: v [m/s], weight [N], rest [m], f_c [N]
-  AlignedVector v, weight, rest, fc;
-  // 12 doubles per node, column c of gamma_i in [12 i + 4 c, 12 i + 4 c + 3): gamma [-],
-  // its rate gamma_v [1/s] and the spring sum gamma_s [N/m]
-  AlignedVector g, gv, gs;
-  bool gs_zero = true;  // gs is all zero (every completed frame leaves it so)
-  // The two parts of a two-thread AdvanceFrame (built on its first call): part P owns
-  // the nodes [part_begin[P], part_begin[P + 1]) and its list holds, in spring index
-  // order, every spring with an end in P. The force offsets fa4 / fb4 of an end outside
-  // P point to a scratch slot (node num_nodes + P of xf), so that each part writes only
-  // its own nodes' forces, each receiving its terms in the order of the one-thread pass.
-  struct SpringList {
-    int count = 0;                            // springs in the list (arrays padded to 4)
-    std::vector<uint32_t> a4, b4, fa4, fb4;   // position / force offsets in xf
-    std::vector<int32_t> hop;                 // unreachable (the advance has no gamma front)
-    AlignedVector l0, k;                      // as l0 and k above (k: stride count rounded up to 4)
-  };
-  SpringList parts[2];
-  int part_begin[3] = {0, 0, 0};
-  bool parts_built = false;
-};
-
-struct PropagationScratch {
-  MsmState ind;        // ^ind x trajectory
-  MsmScratch msm;
-  GammaField gamma, gamma_v, gamma_s;
-  std::vector<int32_t> hop;         // graph distance of each node from the manipulated node
-  std::vector<int32_t> spring_hop;  // min hop of a spring's two nodes
-  bool accumulated_valid = false;   // gamma holds an accumulated field from the last call
-  // Used by PropagateFrame (built with hop): front_nodes = nodes reachable from the
-  // manipulated node sorted by (hop, index), node_level_end[h] = how many have hop <= h;
-  // spring_alpha = per-substep (|d| - l0)/|d| from ComputeForces; spring_inv_rest_length = 1/l0.
-  std::vector<int32_t> front_nodes, node_level_end;
-  // spring_level_end[h] = how many springs have spring_hop <= h; front_springs = the
-  // springs of the current front in index order (rebuilt per substep, sized once).
-  std::vector<int32_t> spring_level_end, front_springs;
-  // for level h: the springs with spring_hop <= h as index runs [begin, end), stored as
-  // pairs in spring_runs[2 spring_run_start[h] .. 2 spring_run_start[h + 1])
-  std::vector<int32_t> spring_runs, spring_run_start;
-  Eigen::VectorXd spring_alpha, spring_inv_rest_length;
-  PackedPropagationData packed;
-  explicit PropagationScratch(const MsmModel& model);
-};
-
-// Plain reference implementation: separate force pass (ComputeForces) and gamma pass.
-Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start,
-                                    const EmbeddedPoint& feature, const FrameSpec& frame,
-                                    PropagationScratch& scratch);
-
-// Fused, front-limited implementation (the one the loop uses): one pass over the
-// springs computes forces and J (gamma_b - gamma_a) together, and skips springs the
-// front has not reached (gamma is zero beyond k hops at substep k). Tested against
-// the reference.
-//
-// Where the CPU has AVX2 it runs on a packed layout (core/model/propagation_packed.cc:
-// one spring pass and one node pass per substep), bit-identical to
-// PropagateFrameTwoPass below; otherwise, and to reproduce a fault of the prediction,
-// it runs PropagateFrameTwoPass.
+// One camera frame of the Delta_m = 0 prediction from `start` (the model's single
+// manipulated node held still, f_c held): gamma_f and ^ind r_f of `feature` per `mode`.
+// Writes state.ind (and, but for kDrift, state.gamma, state.gamma_v). Where the CPU has
+// AVX2 it runs on the packed layout (one spring pass and one node pass per substep);
+// otherwise, and to reproduce a fault of the prediction exactly, the plain two-pass path
+// (ComputeForces + IntegrateStep, and the tangent over the front lists), bit for bit the
+// same (tests/core/msm_fast_test.cc). The front: gamma is zero beyond k hops at substep
+// k, so springs and nodes the front has not reached are skipped.
 Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
-                           const FrameSpec& frame, PropagationScratch& scratch);
-
-// The same fused, front-limited arithmetic as two passes per substep (ComputeForces +
-// IntegrateStep, and the gamma tangent over the front lists). Same results as
-// PropagateFrame, bit for bit (tests compare them); kept as its portable form.
-Propagation PropagateFrameTwoPass(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
-                                  const FrameSpec& frame, PropagationScratch& scratch);
-
-// Only the drift ^ind r_f of (22) (and x_f_start, the fault): the ^ind x trajectory of
-// PropagateFrame - the manipulated node held still, f_c held - without the tangent,
-// run as AdvanceFrame with a zero displacement on scratch.ind. The same bits as
-// PropagateFrame's ind_r_f and fault (tests compare them); gamma_f is left zero. For
-// the loop with gamma = static, where the one-frame gamma_f is not used (it replaces
-// PropagateFrame there: ~3 of its ~10 ms per frame at 7103 nodes).
-Propagation PropagateDrift(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
-                           const FrameSpec& frame, PropagationScratch& scratch);
+                           const FrameSpec& frame, PropagationMode mode, PropagationState& state);
 
 // Advances the model over one frame with the commanded displacement `delta` (3 x M)
-// applied per the profile (exact nonlinear steps). Returns false on a fault.
+// applied per the profile (exact nonlinear steps, bit for bit a StepMsm loop: on the
+// packed layout where the CPU has AVX2, on frame.threads threads). Returns false (and
+// records state.fault, as the StepMsm loop would) on a fault.
 bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
-                  const FrameSpec& frame, MsmScratch& scratch);
+                  const FrameSpec& frame, PropagationState& scratch);
 
-// The same, bit for bit, on the packed layout of PropagateFrame where the CPU has AVX2
-// (about half the instructions of the StepMsm loop); otherwise, and to reproduce a fault
-// exactly, the overload above with scratch.msm.
-bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
-                  const FrameSpec& frame, PropagationScratch& scratch);
-
-// Settle (msm.h) on the packed path: the same steps, checks and result, bit for bit,
-// advanced kSettleCheckSteps substeps at a time by AdvanceFrame (on `threads` threads, 1
-// or 2); every manipulated node is held where it is. A test compares the two.
+// Brings the model to rest: substeps (every manipulated node held where it is) until
+// every speed is below v_tol [m/s] (SettledAt, checked after every kSettleCheckSteps-th
+// substep) or max_steps, advanced kSettleCheckSteps substeps at a time by AdvanceFrame
+// (on `threads` threads, 1 or 2): the steps, checks and bits of a StepMsm loop. Returns
+// the substeps taken, or -1 if it did not settle (or faulted).
 int64_t Settle(const MsmModel& model, MsmState& state, double v_tol, int64_t max_steps,
-               PropagationScratch& scratch, int threads = 1);
-
-// Static case (III-A): gamma^inf of every node at equilibrium, by solving the linear
-// static problem  sum_j J_ij (gamma_j - gamma_i) + C_i gamma_i = 0  on free nodes with
-// gamma_m = I, gamma = 0 on fixed nodes (sparse LU, Eigen). J at the given state.
-GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x);
-
-// Static case by running the tangent recursion with a step profile until it converges
-// (max change < tol) or max_substeps; model held still. Returns gamma of every node.
-GammaField StaticGammaByRecursion(const MsmModel& model, const MsmState& state, double tol,
-                                  int64_t max_substeps, int64_t* substeps_taken = nullptr);
+               PropagationState& scratch, int threads = 1);
 
 }  // namespace softservo

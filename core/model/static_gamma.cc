@@ -1,13 +1,13 @@
 #include "core/model/static_gamma.h"
 
-#include "core/model/propagation_packed.h"  // detail::CpuHasAvx2
+#include "core/model/spring_kernel.h"  // SpringS, CacheAlignedAllocator
+#include "core/model/static_gamma_detail.h"
+#include "core/util/cpu.h"
 #include "core/util/two_threads.h"
 
 #include <Eigen/Dense>
 #include <array>
 #include <atomic>
-#include <functional>
-#include <thread>
 #include <cmath>
 #include <stdexcept>
 
@@ -18,15 +18,6 @@
 
 namespace softservo {
 namespace {
-
-// S_ij of (12) without K; `clamp`: the transverse coefficient 1 - l0/|d| of a compressed
-// spring (negative) is replaced by 0, which keeps S positive semi-definite
-inline Eigen::Matrix3d SpringS(const MsmModel& m, const Eigen::Matrix3Xd& x, int s, bool clamp) {
-  const Eigen::Vector3d d = x.col(m.spring_b[s]) - x.col(m.spring_a[s]);
-  const double len = d.norm(), l0 = m.rest_length[s];
-  const double c1 = 1.0 - l0 / len;
-  return (clamp ? std::max(0.0, c1) : c1) * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();
-}
 
 // One column's CG (the right-hand side of column c of gamma, its iterate and residuals).
 struct ColumnCg {
@@ -54,14 +45,16 @@ struct LanePass {
   struct Part {
     int count = 0;
     std::vector<int32_t> read4, write4;  // a, b per spring
+    std::vector<int32_t> spring;         // the spring of each entry
     std::vector<double> s;               // 9 per spring
     int begin = 0, end = 0;              // its nodes
   };
   std::vector<Part> parts;
-  std::vector<double, CacheAlignedAllocator<double>> w, y;  // 12 (n + 3): lanes of u and of A u
+  std::vector<double, detail::CacheAlignedAllocator<double>> w, y;  // 12 (n + 3): lanes of u and of A u
 };
 
-LanePass BuildLanePass(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs_s, int num_parts) {
+// The parts' lists (they depend on the model only), S left to FillLanePass.
+LanePass BuildLanePass(const MsmModel& m, int num_parts) {
   LanePass pass;
   const int n = m.num_nodes;
   pass.parts.resize(num_parts);
@@ -81,14 +74,24 @@ LanePass BuildLanePass(const MsmModel& m, const std::vector<Eigen::Matrix3d>& sp
         part.read4.push_back(12 * (free[e] ? ends[e] : n));
         part.write4.push_back(12 * (mine[e] ? ends[e] : n + 1 + P));
       }
-      for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) part.s.push_back(springs_s[s](r, c));
+      part.spring.push_back(s);
       ++part.count;
     }
+    part.s.resize(9 * static_cast<size_t>(part.count));
   }
   pass.w.assign(12 * (n + 3), 0.0);
   pass.y.assign(12 * (n + 3), 0.0);
   return pass;
+}
+
+// S of every spring of the parts at this solve's x (row-major), and the lanes from 0.
+void FillLanePass(const std::vector<Eigen::Matrix3d>& springs_s, LanePass& pass) {
+  for (LanePass::Part& part : pass.parts)
+    for (int t = 0; t < part.count; ++t)
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) part.s[9 * static_cast<size_t>(t) + 3 * r + c] = springs_s[part.spring[t]](r, c);
+  std::fill(pass.w.begin(), pass.w.end(), 0.0);
+  std::fill(pass.y.begin(), pass.y.end(), 0.0);
 }
 
 #if defined(__x86_64__)
@@ -130,6 +133,21 @@ SOFTSERVO_TARGET_AVX2 void LanePassPart(const LanePass::Part& part, const double
 void LanePassPart(const LanePass::Part&, const double*, double*) {}
 #endif
 
+// A list of up to three columns (no allocation).
+struct ColumnList {
+  std::array<ColumnCg*, 3> k{};
+  int size = 0;
+  ColumnList() = default;
+  ColumnList(std::initializer_list<ColumnCg*> l) {
+    for (ColumnCg* c : l) push_back(c);
+  }
+  void push_back(ColumnCg* c) { k[size++] = c; }
+  void clear() { size = 0; }
+  bool empty() const { return size == 0; }
+  ColumnCg* const* begin() const { return k.data(); }
+  ColumnCg* const* end() const { return k.data() + size; }
+};
+
 // What SolveColumns shares with the other thread in the lane mode.
 struct LaneShare {
   LanePass* pass = nullptr;
@@ -155,7 +173,7 @@ struct LaneShare {
 // put its columns into their lanes, and after the pass (then each reads its columns' A u).
 void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs_s,
                   const LaneShare& lanes, const std::vector<Eigen::Matrix3d>& block_inverse, double table_ratio,
-                  double tol, int max_iter, std::vector<ColumnCg*> cols, std::atomic<int>& first_failed) {
+                  double tol, int max_iter, ColumnList cols, std::atomic<int>& first_failed) {
   auto fail = [&](const ColumnCg* k) {
     int cur = first_failed.load();
     while (k->c < cur && !first_failed.compare_exchange_weak(cur, k->c)) {
@@ -165,7 +183,7 @@ void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs
     if (lanes.sync) lanes.sync->Wait();
   };
   const int n = m.num_nodes;
-  std::vector<ColumnCg*> live;
+  ColumnList live;
   auto plain_pass = [&](bool to_q) {
     for (int s = 0; s < m.num_springs; ++s) {
       const int a = m.spring_a[s], b = m.spring_b[s];
@@ -286,64 +304,128 @@ void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs
   }
 }
 
+}  // namespace
+
+// The buffers of a solve (StaticGammaSolver::Workspace), sized by the first solve of a
+// model and reused: nothing is allocated and no thread started by later solves.
+struct detail::CgWorkspace {
+  const MsmModel* model = nullptr;  // the model they are sized for
+  std::vector<Eigen::Matrix3d> block_inverse, diag, springs_s;
+  std::vector<int> pressing;  // free nodes below the table top (the table term), in index order
+  std::array<ColumnCg, 3> cols;
+  LanePass pass[2];  // the lane pass of one and of two threads (built on first use)
+  WorkerPair worker;
+};
+
+StaticGammaSolver::Workspace::Workspace() = default;
+StaticGammaSolver::Workspace::Workspace(const Workspace&) {}
+StaticGammaSolver::Workspace& StaticGammaSolver::Workspace::operator=(const Workspace&) { return *this; }
+StaticGammaSolver::Workspace::~Workspace() = default;
+
+namespace {
+
+detail::CgWorkspace& WorkspaceFor(const MsmModel& m, StaticGammaSolver& solver) {
+  auto& w = solver.workspace.p;
+  if (!w || w->model != &m) {
+    w = std::make_unique<detail::CgWorkspace>();
+    w->model = &m;
+    w->diag.resize(m.num_nodes);
+    w->springs_s.resize(m.num_springs);
+    w->pressing.reserve(m.num_nodes);
+  }
+  return *w;
+}
+
+// The block-Jacobi preconditioner and S of every spring at x (into the workspace).
+void Prepare(const MsmModel& m, const Eigen::Matrix3Xd& x, bool clamp, double table_ratio, detail::CgWorkspace& w) {
+  const int n = m.num_nodes;
+  w.block_inverse.assign(n, Eigen::Matrix3d::Zero());
+  std::fill(w.diag.begin(), w.diag.end(), Eigen::Matrix3d::Zero());
+  for (int s = 0; s < m.num_springs; ++s) {
+    w.springs_s[s] = detail::SpringS(m, x, s, clamp);
+    const Eigen::Matrix3d& S = w.springs_s[s];
+    w.diag[m.spring_a[s]] += S;
+    w.diag[m.spring_b[s]] += S;
+  }
+  w.pressing.clear();
+  if (m.table)
+    for (int i = 0; i < n; ++i)
+      if (m.kind[i] == NodeKind::kFree && m.table_z - x(2, i) > 0) w.pressing.push_back(i);
+  for (int i : w.pressing) w.diag[i](2, 2) += table_ratio;
+  for (int i = 0; i < n; ++i) {
+    if (m.kind[i] != NodeKind::kFree) continue;
+    const Eigen::Matrix3d inv = w.diag[i].inverse();
+    w.block_inverse[i] = inv.allFinite() ? inv : Eigen::Matrix3d::Identity();
+  }
+}
+
+// Column c's right-hand side -A_(free, m) e_c = S_im e_c on neighbours of m, and its
+// start: the warm start on free nodes, 0 elsewhere.
+void StartColumn(const MsmModel& m, const StaticGammaSolver& solver, const detail::CgWorkspace& w, int c,
+                 ColumnCg& col) {
+  const int n = m.num_nodes, man = m.manipulated[0];
+  col.c = c;
+  col.rz = col.res = 0;
+  col.bnorm = 1;
+  col.it = 0;
+  col.running = true;
+  col.negative_curvature = col.abandoned = false;
+  col.b.setZero(3, n);
+  const Eigen::Vector3d e = Eigen::Vector3d::Unit(c);
+  for (int s = 0; s < m.num_springs; ++s) {
+    const int a = m.spring_a[s], bb = m.spring_b[s];
+    if (a == man && m.kind[bb] == NodeKind::kFree) col.b.col(bb) += w.springs_s[s] * e;
+    if (bb == man && m.kind[a] == NodeKind::kFree) col.b.col(a) += w.springs_s[s] * e;
+  }
+  col.u.resize(3, n);
+  for (int i = 0; i < n; ++i) col.u.col(i) = solver.gamma.col(i).segment<3>(3 * c);
+  for (int i = 0; i < n; ++i)
+    if (m.kind[i] != NodeKind::kFree) col.u.col(i).setZero();
+}
+
+// Everything SolveColumns needs, for the worker's half.
+struct ColumnsJob {
+  const MsmModel* m;
+  const detail::CgWorkspace* w;
+  const LaneShare* share;  // [2]
+  double table_ratio, tol;
+  int max_iter;
+  ColumnList cols[2];
+  std::atomic<int>* first_failed;
+};
+
+void RunColumns(const ColumnsJob& j, int t) {
+  SolveColumns(*j.m, j.w->springs_s, j.share[t], j.w->block_inverse, j.table_ratio, j.tol, j.max_iter, j.cols[t],
+               *j.first_failed);
+}
+
 bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
            bool clamp, int threads, bool plain) {
   if (m.manipulated.size() != 1) throw std::invalid_argument("SolveStaticGammaCg: expected one manipulated node");
   for (int s = 1; s < m.num_springs; ++s)
     if (m.spring_k.col(s) != m.spring_k.col(0))
-      throw std::invalid_argument("SolveStaticGammaCg: springs must share one K (use StaticGamma)");
+      throw std::invalid_argument("SolveStaticGammaCg: springs must share one K (the LU oracle has no such limit)");
   const int n = m.num_nodes, man = m.manipulated[0];
   const Eigen::Vector3d k = m.spring_k.col(0);
   const double table_ratio = m.table_stiffness / k.z();
   if (!solver.has_solution) solver.gamma = GammaField::Zero(9, n);
-  // block-Jacobi preconditioner
-  solver.block_inverse.assign(n, Eigen::Matrix3d::Zero());
-  std::vector<Eigen::Matrix3d> diag(n, Eigen::Matrix3d::Zero());
-  std::vector<Eigen::Matrix3d> springs_s(m.num_springs);
-  for (int s = 0; s < m.num_springs; ++s) {
-    springs_s[s] = SpringS(m, x, s, clamp);
-    const Eigen::Matrix3d& S = springs_s[s];
-    diag[m.spring_a[s]] += S;
-    diag[m.spring_b[s]] += S;
-  }
-  std::vector<int> pressing;  // free nodes below the table top (the table term), in index order
-  if (m.table)
-    for (int i = 0; i < n; ++i)
-      if (m.kind[i] == NodeKind::kFree && m.table_z - x(2, i) > 0) pressing.push_back(i);
-  for (int i : pressing) diag[i](2, 2) += table_ratio;
-  for (int i = 0; i < n; ++i) {
-    if (m.kind[i] != NodeKind::kFree) continue;
-    const Eigen::Matrix3d inv = diag[i].inverse();
-    solver.block_inverse[i] = inv.allFinite() ? inv : Eigen::Matrix3d::Identity();
-  }
+  detail::CgWorkspace& w = WorkspaceFor(m, solver);
+  Prepare(m, x, clamp, table_ratio, w);
   solver.last_negative_curvature = false;
-  std::array<ColumnCg, 3> cols;
-  for (int c = 0; c < 3; ++c) {
-    ColumnCg& col = cols[c];
-    col.c = c;
-    // right-hand side: -A_(free, m) e_c = S_im e_c on neighbours of m
-    col.b = Eigen::Matrix3Xd::Zero(3, n);
-    const Eigen::Vector3d e = Eigen::Vector3d::Unit(c);
-    for (int s = 0; s < m.num_springs; ++s) {
-      const int a = m.spring_a[s], bb = m.spring_b[s];
-      if (a == man && m.kind[bb] == NodeKind::kFree) col.b.col(bb) += springs_s[s] * e;
-      if (bb == man && m.kind[a] == NodeKind::kFree) col.b.col(a) += springs_s[s] * e;
-    }
-    col.u.resize(3, n);
-    for (int i = 0; i < n; ++i) col.u.col(i) = solver.gamma.col(i).segment<3>(3 * c);
-    for (int i = 0; i < n; ++i)
-      if (m.kind[i] != NodeKind::kFree) col.u.col(i).setZero();
-  }
-  // the columns are independent: one thread solves {0, 1}, a second {2} (with lanes, the
-  // two also split the shared spring pass by nodes); or one thread all three. Each
+  std::array<ColumnCg, 3>& cols = w.cols;
+  for (int c = 0; c < 3; ++c) StartColumn(m, solver, w, c, cols[c]);
+  // the columns are independent: one thread solves {0, 1}, the second {2} (with lanes,
+  // the two also split the shared spring pass by nodes); or one thread all three. Each
   // column's arithmetic is the same either way, and so is the outcome (below: the columns
-  // in order up to the first failed one). Nothing in the solve throws once the threads
-  // run but an allocation failure, which would end the program (std::terminate).
+  // in order up to the first failed one). Nothing in the solve allocates or throws.
   std::atomic<int> first_failed{3};
-  const bool use_lanes = !plain && detail::CpuHasAvx2();
+  const bool use_lanes = !plain && CpuHasAvx2();
   const int num_threads = threads >= 2 ? 2 : 1;
-  LanePass pass;
-  if (use_lanes) pass = BuildLanePass(m, springs_s, num_threads);
+  LanePass& pass = w.pass[num_threads - 1];
+  if (use_lanes) {
+    if (pass.parts.empty()) pass = BuildLanePass(m, num_threads);
+    FillLanePass(w.springs_s, pass);
+  }
   SpinBarrier barrier;
   LaneShare share[2];
   for (int t = 0; t < 2; ++t) {
@@ -351,18 +433,17 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
     share[t].part = t;
     share[t].sync = use_lanes && num_threads == 2 ? &barrier : nullptr;
     share[t].all = &cols;
-    share[t].pressing = &pressing;
+    share[t].pressing = &w.pressing;
   }
+  ColumnsJob job{&m, &w, share, table_ratio, tol, max_iter, {}, &first_failed};
   if (num_threads == 2) {
-    std::thread second(SolveColumns, std::cref(m), std::cref(springs_s), std::cref(share[1]),
-                       std::cref(solver.block_inverse), table_ratio, tol, max_iter, std::vector<ColumnCg*>{&cols[2]},
-                       std::ref(first_failed));
-    SolveColumns(m, springs_s, share[0], solver.block_inverse, table_ratio, tol, max_iter, {&cols[0], &cols[1]},
-                 first_failed);
-    second.join();
+    job.cols[0] = {&cols[0], &cols[1]};
+    job.cols[1] = {&cols[2]};
+    const ColumnsJob* ctx = &job;
+    w.worker.Run([ctx](int t) { RunColumns(*ctx, t); });
   } else {
-    SolveColumns(m, springs_s, share[0], solver.block_inverse, table_ratio, tol, max_iter,
-                 {&cols[0], &cols[1], &cols[2]}, first_failed);
+    job.cols[0] = {&cols[0], &cols[1], &cols[2]};
+    RunColumns(job, 0);
   }
   bool ok = true;
   int worst_iter = 0;
@@ -407,8 +488,8 @@ bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGamm
   return SolveCg(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, false);
 }
 
-bool SolveStaticGammaCgReference(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
-                                 int max_iter, bool clamp_on_negative_curvature, int threads) {
+bool detail::SolveStaticGammaCgPlain(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
+                                     double tol, int max_iter, bool clamp_on_negative_curvature, int threads) {
   return SolveCg(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, true);
 }
 

@@ -1,7 +1,7 @@
 // Matrix-free conjugate gradients for the static propagation matrix gamma^inf (III-A),
 // fast enough to be re-solved every frame with a warm start.
 //
-// The static problem (propagation.h, StaticGamma) is, for every free node i,
+// The static problem (the oracle is the sparse LU of tests/support/model_oracles.h) is, for every free node i,
 //   sum_j K S_ij (gamma_j - gamma_i) + C_i gamma_i = 0,  gamma_m = I, gamma_fixed = 0,
 // with S_ij = (1 - l0/|d|) I + l0 d d^T / |d|^3 (symmetric) and C_i = -k_table e_z e_z^T
 // on nodes pressing on the table. When every spring has the same K (the coarse model),
@@ -16,9 +16,15 @@
 // than keeping a stale gamma; `last_clamped` says when it happened.
 #pragma once
 
+#include <memory>
+
 #include "core/model/propagation.h"
 
 namespace softservo {
+
+namespace detail {
+struct CgWorkspace;  // static_gamma.cc
+}
 
 struct StaticGammaSolver {
   GammaField gamma;        // current solution (warm start), 9 x num_nodes
@@ -28,25 +34,26 @@ struct StaticGammaSolver {
   bool last_ok = false;
   bool last_negative_curvature = false;
   bool last_clamped = false;  // the last solution used the clamped (PSD) operator
-  // scratch
-  std::vector<Eigen::Matrix3d> block_inverse;
+  // The solve's buffers and its second thread, made by the first solve of a model and
+  // kept: later solves allocate nothing and start no thread. A copy starts without.
+  struct Workspace {
+    std::unique_ptr<detail::CgWorkspace> p;
+    Workspace();
+    Workspace(const Workspace&);
+    Workspace& operator=(const Workspace&);
+    ~Workspace();
+  } workspace;
 };
 
 // Solves to relative residual `tol` (or max_iter). Returns false if it did not converge
 // or met negative curvature; the previous solution is then kept whole. The three columns
 // are independent CGs; where the CPU has AVX2 one spring pass serves all three (in
-// lanes), and `threads` >= 2 runs column 2 and half of that pass (by nodes) on a second
-// thread; without AVX2, column 2 alone. The result is bit-identical whatever `threads`
-// (each column's arithmetic does not depend on it). Throws if the springs do not share
-// one K (use StaticGamma, the sparse-LU reference).
+// lanes), and `threads` >= 2 runs column 2 and half of that pass (by nodes) on the
+// solver's second thread; without AVX2, column 2 alone. The result is bit-identical
+// whatever `threads` (each column's arithmetic does not depend on it). Throws if the
+// springs do not share one K (the sparse-LU oracle has no such limit).
 bool SolveStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
                         double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
                         int threads = 1);
-
-// The same CG with the plain spring pass (an Eigen 3x3 product per spring and column):
-// the reference that SolveStaticGammaCg's written-out pass is tested against, bit for bit.
-bool SolveStaticGammaCgReference(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
-                                 double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
-                                 int threads = 1);
 
 }  // namespace softservo

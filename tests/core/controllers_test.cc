@@ -8,6 +8,7 @@
 
 #include "core/model/propagation.h"
 #include "tests/support/lattice.h"
+#include "tests/support/model_oracles.h"
 
 namespace softservo {
 namespace {
@@ -80,7 +81,7 @@ OwnTruthRun RunOwnTruth(const MsmParams& params, int substeps, ManipulationProfi
                               ? EmbeddedPoint{{l.Index(3, 1, 2), l.Index(3, 2, 2), l.Index(2, 2, 2)}, {0.4, 0.4, 0.2}}
                               : EmbeddedPoint{{l.Index(4, 1, 2), l.Index(4, 2, 2), l.Index(4, 2, 1)}, {0.4, 0.4, 0.2}};
   MsmState state = MakeRestState(model);
-  PropagationScratch scratch(model);
+  PropagationState scratch(model);
   MsmScratch msm(model);
   FrameSpec frame;
   frame.substeps = substeps;
@@ -92,14 +93,14 @@ OwnTruthRun RunOwnTruth(const MsmParams& params, int substeps, ManipulationProfi
   const Eigen::Vector3d desired = feature.Position(state.x) + Eigen::Vector3d(0.002, -0.001, 0.0015) * error_scale;
   OwnTruthRun run;
   for (int b = 0; b < frames; ++b) {
-    const Propagation p = PropagateFrame(model, state, feature, frame, scratch);
+    const Propagation p = PropagateFrame(model, state, feature, frame, PropagationMode::kFrame, scratch);
     const Eigen::Vector3d error = feature.Position(state.x) - desired;
     const Eigen::Vector3d v = ComputePaVelocity(p.gamma_f, p.ind_r_f, error, frame_dt, gains);
     run.error.push_back(error.norm());
     run.speed.push_back(v.norm());
     Eigen::Matrix3Xd delta(3, 1);
     delta.col(0) = v * frame_dt;
-    if (!AdvanceFrame(model, state, delta, frame, msm)) break;
+    if (!testing::AdvanceFrameByStepMsm(model, state, delta, frame, msm)) break;
   }
   return run;
 }

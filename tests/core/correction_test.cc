@@ -21,6 +21,7 @@
 #include <set>
 
 #include "core/loop/closed_loop.h"
+#include "tests/support/model_oracles.h"
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
 #include "tools/io/gmsh_io.h"
@@ -536,8 +537,8 @@ Scene MakeScene() {
   FrameSpec ramp;
   ramp.profile = ManipulationProfile::kRamp;
   const Eigen::Matrix3Xd step = Eigen::Vector3d(0, 0, -0.001);
-  for (int f = 0; f < 10; ++f) EXPECT_TRUE(AdvanceFrame(s.truth_model, s.truth, step, ramp, scratch));
-  EXPECT_GE(Settle(s.truth_model, s.truth, 2e-4, 30000, scratch), 0);  // ~0.01 mm per frame
+  for (int f = 0; f < 10; ++f) EXPECT_TRUE(testing::AdvanceFrameByStepMsm(s.truth_model, s.truth, step, ramp, scratch));
+  EXPECT_GE(testing::SettleByStepMsm(s.truth_model, s.truth, 2e-4, 30000, scratch), 0);  // ~0.01 mm per frame
 
   s.coarse_model = BuildMsmModel(s.mesh, params, {}, {});
   s.coarse = MakeRestState(s.coarse_model);
@@ -590,7 +591,7 @@ std::vector<double> RunCorrection(Scene& s, const Eigen::Matrix3Xd& cloud, int f
     obs.observed_nodes = c.nodes;
     obs.targets = c.targets;
     CorrectionForces(s.coarse_model, s.coarse, obs, gain, fc);
-    EXPECT_TRUE(AdvanceFrame(s.coarse_model, s.coarse, no_motion, frame, scratch)) << s.coarse.fault.Describe();
+    EXPECT_TRUE(testing::AdvanceFrameByStepMsm(s.coarse_model, s.coarse, no_motion, frame, scratch)) << s.coarse.fault.Describe();
   }
   return rms;
 }
@@ -641,6 +642,7 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
   Eigen::Matrix3Xd fc;
   FrameSpec frame;
   frame.substeps = 20;
+  frame.profile = ManipulationProfile::kRamp;
   frame.constraint_force = &fc;
   auto bits = [](const auto& a, const auto& b) {
     return a.size() == b.size() && 0 == std::memcmp(a.data(), b.data(), sizeof(*a.data()) * a.size());
@@ -662,7 +664,7 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
     obs.observed_nodes = a.nodes;
     obs.targets = a.targets;
     CorrectionForces(one.coarse_model, one.coarse, obs, gain, fc);
-    ASSERT_TRUE(AdvanceFrame(one.coarse_model, one.coarse, Eigen::Matrix3Xd(3, 0), frame, scratch));
+    ASSERT_TRUE(testing::AdvanceFrameByStepMsm(one.coarse_model, one.coarse, Eigen::Matrix3Xd(3, 0), frame, scratch));
     two.coarse = one.coarse;
   }
 }

@@ -1,6 +1,7 @@
-// The fast paths of core/model (packed SSE2 spring kernel of ComputeForces / StepMsm,
-// the alpha-exporting overload, PropagateFrame's front lists and division-free tangent)
-// against plain loops written here.
+// The paths of core/model against plain loops written here and against each other: the
+// spring kernel of ComputeForces / StepMsm (and its alpha output), PropagateFrame's front
+// lists and division-free tangent, the packed AVX2 paths against the plain two-pass /
+// StepMsm paths, bit for bit.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -10,8 +11,10 @@
 
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
-#include "core/model/propagation_packed.h"
+#include "core/model/propagation_detail.h"
+#include "core/util/cpu.h"
 #include "tests/support/lattice.h"
+#include "tests/support/model_oracles.h"
 
 namespace softservo {
 namespace {
@@ -118,7 +121,7 @@ TEST(FastForces, BitIdenticalToThePlainLoop) {
         EXPECT_EQ(PlainForces(s.model, s.x, s.v, fc, plain), -1);
         EXPECT_EQ(ComputeForces(s.model, s.x, s.v, fc, fast), -1);
         Eigen::VectorXd alpha;
-        EXPECT_EQ(ComputeForces(s.model, s.x, s.v, fc, fast2, alpha), -1);
+        EXPECT_EQ(ComputeForces(s.model, s.x, s.v, fc, fast2, &alpha), -1);
         EXPECT_EQ(plain, fast) << "seed " << seed << " shuffle " << shuffle;  // bit for bit
         EXPECT_EQ(plain, fast2);
         ASSERT_EQ(alpha.size(), s.model.num_springs);
@@ -191,14 +194,14 @@ TEST(FastPropagation, FrontListsAndDivisionFreeTangentMatchTheReference) {
       frame.profile = profile;
       frame.substeps = 12;
       frame.constraint_force = &s.fc;
-      PropagationScratch a(s.model), b(s.model);
+      PropagationState a(s.model), b(s.model);
       // front list: every reachable node once, sorted by level
-      ASSERT_EQ(static_cast<int>(b.front_nodes.size()), s.model.num_nodes);
-      for (size_t q = 1; q < b.front_nodes.size(); ++q)
-        ASSERT_LE(b.hop[b.front_nodes[q - 1]], b.hop[b.front_nodes[q]]);
-      ASSERT_EQ(b.node_level_end.back(), s.model.num_nodes);
-      const Propagation ref = PropagateFrameReference(s.model, start, feature, frame, a);
-      const Propagation fast = PropagateFrame(s.model, start, feature, frame, b);
+      ASSERT_EQ(static_cast<int>(b.plan().front_nodes.size()), s.model.num_nodes);
+      for (size_t q = 1; q < b.plan().front_nodes.size(); ++q)
+        ASSERT_LE(b.plan().hop[b.plan().front_nodes[q - 1]], b.plan().hop[b.plan().front_nodes[q]]);
+      ASSERT_EQ(b.plan().node_level_end.back(), s.model.num_nodes);
+      const Propagation ref = testing::PropagateFrameReference(s.model, start, feature, frame, a);
+      const Propagation fast = PropagateFrame(s.model, start, feature, frame, PropagationMode::kFrame, b);
       EXPECT_EQ(ref.ind_r_f, fast.ind_r_f);
       EXPECT_EQ(a.ind.x, b.ind.x);
       EXPECT_EQ(a.ind.v, b.ind.v);
@@ -207,7 +210,7 @@ TEST(FastPropagation, FrontListsAndDivisionFreeTangentMatchTheReference) {
       for (int i = 0; i < s.model.num_nodes; ++i)
         EXPECT_LT((a.gamma.col(i) - b.gamma.col(i)).norm(), 1e-13 * (1 + a.gamma.col(i).norm())) << i;
       // deterministic: a second call on the same scratch gives the same bits
-      const Propagation again = PropagateFrame(s.model, start, feature, frame, b);
+      const Propagation again = PropagateFrame(s.model, start, feature, frame, PropagationMode::kFrame, b);
       EXPECT_EQ(again.gamma_f, fast.gamma_f);
     }
 }
@@ -261,7 +264,7 @@ FrameSpec TestFrame(ManipulationProfile profile, const Eigen::Matrix3Xd* fc) {
 // of four), non-uniform and uniform K, with and without f_c, both profiles, a front
 // that grows over the frame, and gamma carried over several accumulated frames.
 TEST(PackedPropagation, BitIdenticalToTheTwoPassPath) {
-  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "no AVX2: PropagateFrame runs the two-pass path";
+  if (!CpuHasAvx2()) GTEST_SKIP() << "no AVX2: PropagateFrame runs the two-pass path";
   for (bool shuffle : {false, true})
     for (bool uniform_k : {false, true})
       for (bool with_fc : {false, true})
@@ -277,28 +280,28 @@ TEST(PackedPropagation, BitIdenticalToTheTwoPassPath) {
           const MsmState start = StartOf(s);
           const EmbeddedPoint feature = TestFeature();
           FrameSpec frame = TestFrame(profile, with_fc ? &s.fc : nullptr);
-          PropagationScratch a(s.model), b(s.model);
-          EXPECT_EQ(b.packed.uniform_k, uniform_k);
-          EXPECT_EQ(b.packed.uniform_weight, uniform_weight);
+          PropagationState a(s.model), b(s.model);
+          EXPECT_EQ(b.plan().springs.uniform_k, uniform_k);
+          EXPECT_EQ(b.plan().uniform_weight, uniform_weight);
           const std::string where = "shuffle " + std::to_string(shuffle) + " uniform_k " + std::to_string(uniform_k) +
                                     " fc " + std::to_string(with_fc) + " uniform_weight " + std::to_string(uniform_weight) + " profile " + std::to_string(int(profile));
-          const Propagation two = PropagateFrameTwoPass(s.model, start, feature, frame, a);
-          ASSERT_TRUE(detail::PropagateFramePacked(s.model, start, frame, s.model.manipulated[0], b)) << where;
+          const Propagation two = detail::PropagateFrameTwoPass(s.model, start, feature, frame, PropagationMode::kFrame, a);
+          ASSERT_TRUE(detail::PropagateFramePacked(s.model, start, frame, PropagationMode::kFrame, b)) << where;
           EXPECT_TRUE(SameBits(a.ind.x, b.ind.x)) << where;
           EXPECT_TRUE(SameBits(a.ind.v, b.ind.v)) << where;
           EXPECT_EQ(a.ind.t, b.ind.t);
           EXPECT_EQ(a.ind.step, b.ind.step);
           EXPECT_TRUE(SameBits(a.gamma, b.gamma)) << where;
           EXPECT_TRUE(SameBits(a.gamma_v, b.gamma_v)) << where;
-          const Propagation packed = PropagateFrame(s.model, start, feature, frame, b);
+          const Propagation packed = PropagateFrame(s.model, start, feature, frame, PropagationMode::kFrame, b);
           EXPECT_TRUE(SameBits(two.gamma_f, packed.gamma_f)) << where;
           EXPECT_TRUE(SameBits(two.ind_r_f, packed.ind_r_f)) << where;
-          // accumulated gamma: three frames on each scratch, gamma carried over
-          frame.reset_gamma = false;
+          // accumulated gamma: three frames on each state, gamma carried over
+          const PropagationMode accumulated = PropagationMode::kAccumulated;
           MsmState sa = start, sb = start;
           for (int f = 0; f < 3; ++f) {
-            const Propagation pa = PropagateFrameTwoPass(s.model, sa, feature, frame, a);
-            const Propagation pb = PropagateFrame(s.model, sb, feature, frame, b);
+            const Propagation pa = detail::PropagateFrameTwoPass(s.model, sa, feature, frame, accumulated, a);
+            const Propagation pb = PropagateFrame(s.model, sb, feature, frame, accumulated, b);
             ASSERT_FALSE(pa.fault) << pa.fault.Describe();
             EXPECT_TRUE(SameBits(pa.gamma_f, pb.gamma_f)) << where << " accumulated frame " << f;
             EXPECT_TRUE(SameBits(a.gamma, b.gamma)) << where << " accumulated frame " << f;
@@ -317,10 +320,11 @@ TEST(PackedPropagation, FaultsAreReportedLikeTheTwoPassPath) {
     const MsmState start = FaultedStart(s, kind);
     EmbeddedPoint feature;
     FrameSpec frame;
-    PropagationScratch a(s.model), b(s.model);
-    EXPECT_FALSE(detail::PropagateFramePacked(s.model, start, frame, s.model.manipulated[0], b));
-    const Propagation two = PropagateFrameTwoPass(s.model, start, feature, frame, a);
-    const Propagation fast = PropagateFrame(s.model, start, feature, frame, b);
+    frame.profile = ManipulationProfile::kRamp;
+    PropagationState a(s.model), b(s.model);
+    EXPECT_FALSE(detail::PropagateFramePacked(s.model, start, frame, PropagationMode::kFrame, b));
+    const Propagation two = detail::PropagateFrameTwoPass(s.model, start, feature, frame, PropagationMode::kFrame, a);
+    const Propagation fast = PropagateFrame(s.model, start, feature, frame, PropagationMode::kFrame, b);
     ASSERT_TRUE(two.fault);
     EXPECT_EQ(fast.fault.kind, two.fault.kind);
     EXPECT_EQ(fast.fault.step, two.fault.step);
@@ -336,7 +340,7 @@ TEST(PackedPropagation, FaultsAreReportedLikeTheTwoPassPath) {
 // springs in mesh order or shuffled (then about half of them cross the parts' cut), a
 // uniform K or not: the same bits as the StepMsm loop.
 TEST(PackedAdvance, BitIdenticalToTheStepMsmLoop) {
-  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "no AVX2: AdvanceFrame runs the StepMsm loop";
+  if (!CpuHasAvx2()) GTEST_SKIP() << "no AVX2: AdvanceFrame runs the StepMsm loop";
   for (int threads : {1, 2})
   for (bool uniform_k : {false, true})
   for (bool shuffle : {false, true})
@@ -347,7 +351,7 @@ TEST(PackedAdvance, BitIdenticalToTheStepMsmLoop) {
                                           << shuffle << " fc " << with_fc);
         MsmState a = StartOf(s), b = StartOf(s);
         MsmScratch msm(s.model);
-        PropagationScratch packed(s.model);
+        PropagationState packed(s.model);
         FrameSpec frame;
         frame.profile = profile;
         frame.substeps = 7;
@@ -356,7 +360,7 @@ TEST(PackedAdvance, BitIdenticalToTheStepMsmLoop) {
         for (int f = 0; f < 4; ++f) {
           Eigen::Matrix3Xd d(3, 1);
           d.col(0) = Eigen::Vector3d(-4e-4, 1e-4 * f, 2e-4);
-          ASSERT_TRUE(AdvanceFrame(s.model, a, d, frame, msm)) << a.fault.Describe();
+          ASSERT_TRUE(testing::AdvanceFrameByStepMsm(s.model, a, d, frame, msm)) << a.fault.Describe();
           MsmState before = b;
           ASSERT_TRUE(detail::AdvanceFramePacked(s.model, b, d, frame, packed));
           EXPECT_TRUE(SameBits(a.x, b.x)) << "frame " << f;
@@ -372,16 +376,17 @@ TEST(PackedAdvance, BitIdenticalToTheStepMsmLoop) {
   MsmState a = FaultedStart(s, 1);
   MsmState b = a;
   MsmScratch msm(s.model);
-  PropagationScratch packed(s.model);
+  PropagationState packed(s.model);
   const Eigen::Matrix3Xd d = Eigen::Matrix3Xd::Zero(3, 1);
   FrameSpec frame;
+  frame.profile = ManipulationProfile::kRamp;
   EXPECT_FALSE(detail::AdvanceFramePacked(s.model, b, d, frame, packed));
   EXPECT_TRUE(SameBits(a.x, b.x));  // untouched
   frame.threads = 2;  // both parts stop at the fault
   EXPECT_FALSE(detail::AdvanceFramePacked(s.model, b, d, frame, packed));
   EXPECT_TRUE(SameBits(a.x, b.x));
   frame.threads = 1;
-  EXPECT_FALSE(AdvanceFrame(s.model, a, d, frame, msm));
+  EXPECT_FALSE(testing::AdvanceFrameByStepMsm(s.model, a, d, frame, msm));
   EXPECT_FALSE(AdvanceFrame(s.model, b, d, frame, packed));
   EXPECT_EQ(a.fault.kind, b.fault.kind);
   EXPECT_EQ(a.fault.step, b.fault.step);
@@ -389,7 +394,7 @@ TEST(PackedAdvance, BitIdenticalToTheStepMsmLoop) {
   EXPECT_TRUE(SameBits(a.x, b.x));
 }
 
-// PropagateDrift (the loop's drift with gamma = static) against PropagateFrame's ^ind x:
+// PropagateFrame's kDrift (the loop's drift with gamma = static) against PropagateFrame's ^ind x:
 // the same ind_r_f, x_f_start and ^ind x positions, bit for bit, over frames of both
 // profiles with f_c and without (the start has a moving manipulated node), on the
 // packed and the two-pass paths alike; and the same fault.
@@ -401,13 +406,13 @@ TEST(PropagateDrift, SameBitsAsPropagateFrame) {
         SCOPED_TRACE(::testing::Message() << "shuffle " << shuffle << " fc " << with_fc << " profile " << int(profile));
         const EmbeddedPoint feature = TestFeature();
         const FrameSpec frame = TestFrame(profile, with_fc ? &s.fc : nullptr);
-        PropagationScratch a(s.model), b(s.model), c(s.model);
+        PropagationState a(s.model), b(s.model), c(s.model);
         MsmState state = StartOf(s);
         ASSERT_NE(state.v.col(s.model.manipulated[0]).norm(), 0.0);
         for (int f = 0; f < 4; ++f) {
-          const Propagation full = PropagateFrame(s.model, state, feature, frame, a);
-          const Propagation two = PropagateFrameTwoPass(s.model, state, feature, frame, c);
-          const Propagation drift = PropagateDrift(s.model, state, feature, frame, b);
+          const Propagation full = PropagateFrame(s.model, state, feature, frame, PropagationMode::kFrame, a);
+          const Propagation two = detail::PropagateFrameTwoPass(s.model, state, feature, frame, PropagationMode::kFrame, c);
+          const Propagation drift = PropagateFrame(s.model, state, feature, frame, PropagationMode::kDrift, b);
           ASSERT_FALSE(full.fault);
           EXPECT_FALSE(drift.fault);
           EXPECT_TRUE(SameBits(full.ind_r_f, drift.ind_r_f)) << "frame " << f;
@@ -427,9 +432,10 @@ TEST(PropagateDrift, SameBitsAsPropagateFrame) {
     const MsmState start = FaultedStart(s, kind);
     EmbeddedPoint feature;
     FrameSpec frame;
-    PropagationScratch a(s.model), b(s.model);
-    const Propagation full = PropagateFrame(s.model, start, feature, frame, a);
-    const Propagation drift = PropagateDrift(s.model, start, feature, frame, b);
+    frame.profile = ManipulationProfile::kRamp;
+    PropagationState a(s.model), b(s.model);
+    const Propagation full = PropagateFrame(s.model, start, feature, frame, PropagationMode::kFrame, a);
+    const Propagation drift = PropagateFrame(s.model, start, feature, frame, PropagationMode::kDrift, b);
     ASSERT_TRUE(full.fault) << kind;
     EXPECT_EQ(drift.fault.kind, full.fault.kind) << kind;
     EXPECT_EQ(drift.fault.step, full.fault.step) << kind;
@@ -447,9 +453,9 @@ TEST(PackedSettle, SameStepsAndBitsAsTheStepMsmLoop) {
       SCOPED_TRACE(::testing::Message() << "threads " << threads << " max_steps " << max_steps);
       MsmState a = StartOf(s), b = a;
       MsmScratch msm(s.model);
-      PropagationScratch packed(s.model);
+      PropagationState packed(s.model);
       const double v_tol = max_steps > 1000 ? 1e-6 : 0.0;
-      const int64_t na = Settle(s.model, a, v_tol, max_steps, msm);
+      const int64_t na = testing::SettleByStepMsm(s.model, a, v_tol, max_steps, msm);
       const int64_t nb = Settle(s.model, b, v_tol, max_steps, packed, threads);
       EXPECT_EQ(na, nb);
       if (max_steps > 1000) EXPECT_GT(na, 0) << "the lattice must settle";

@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "tests/support/lattice.h"
+#include "tests/support/model_oracles.h"
 
 namespace softservo {
 namespace {
@@ -67,7 +68,7 @@ TEST(FourNodeChain, EquilibriumMatchesStaticSolution) {
   Eigen::Matrix3Xd target(3, 1);
   target.col(0) = Eigen::Vector3d(0.003, 0, 0);
   SetManipulatedPositions(model, s, target);
-  ASSERT_GT(Settle(model, s, 1e-12, 2000000, scratch), 0);
+  ASSERT_GT(testing::SettleByStepMsm(model, s, 1e-12, 2000000, scratch), 0);
   // equal springs in series: the displacement interpolates linearly, gamma^inf = 2/3, 1/3
   EXPECT_NEAR(s.x(0, 1) - 0.01, 2.0 / 3.0 * 0.003, 1e-11);
   EXPECT_NEAR(s.x(0, 2) - 0.02, 1.0 / 3.0 * 0.003, 1e-11);

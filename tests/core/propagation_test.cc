@@ -9,7 +9,9 @@
 #include <cmath>
 #include <cstdio>
 
+#include "core/util/cpu.h"
 #include "tests/support/lattice.h"
+#include "tests/support/model_oracles.h"
 
 namespace softservo {
 namespace {
@@ -42,7 +44,7 @@ Eigen::Vector3d FrameMap(const LatticeSetup& s, const MsmState& start, const Eig
   MsmScratch scratch(s.model);
   Eigen::Matrix3Xd d(3, 1);
   d.col(0) = delta;
-  EXPECT_TRUE(AdvanceFrame(s.model, st, d, frame, scratch));
+  EXPECT_TRUE(testing::AdvanceFrameByStepMsm(s.model, st, d, frame, scratch));
   return s.feature.Position(st.x);
 }
 
@@ -59,7 +61,7 @@ Eigen::Matrix3d FiniteDifferenceGamma(const LatticeSetup& s, const MsmState& sta
 MsmState AtRest(const LatticeSetup& s) {
   MsmState st = MakeRestState(s.model);
   MsmScratch scratch(s.model);
-  EXPECT_GT(Settle(s.model, st, 1e-10, 1000000, scratch), 0);
+  EXPECT_GT(testing::SettleByStepMsm(s.model, st, 1e-10, 1000000, scratch), 0);
   return st;
 }
 
@@ -70,7 +72,8 @@ MsmState MidMotion(const LatticeSetup& s) {
   Eigen::Matrix3Xd d(3, 1);
   d.col(0) = Eigen::Vector3d(-0.002, 0.001, -0.0015);
   FrameSpec frame;
-  for (int f = 0; f < 3; ++f) AdvanceFrame(s.model, st, d, frame, scratch);
+  frame.profile = ManipulationProfile::kRamp;
+  for (int f = 0; f < 3; ++f) testing::AdvanceFrameByStepMsm(s.model, st, d, frame, scratch);
   return st;
 }
 
@@ -87,8 +90,8 @@ TEST_P(GammaVsFiniteDifferences, MatchesCentralDifferenceOfTheOneFrameMap) {
   }
   FrameSpec frame;
   frame.profile = profile;
-  PropagationScratch scratch(s.model);
-  const Propagation p = PropagateFrame(s.model, start, s.feature, frame, scratch);
+  PropagationState scratch(s.model);
+  const Propagation p = PropagateFrame(s.model, start, s.feature, frame, PropagationMode::kFrame, scratch);
   const Eigen::Matrix3d fd = FiniteDifferenceGamma(s, start, frame, 1e-6);
   ASSERT_GT(p.gamma_f.norm(), 1e-4) << "feature must be reached within the frame";
   EXPECT_LT((p.gamma_f - fd).norm(), 1e-5 * fd.norm()) << "gamma_f\n" << p.gamma_f << "\nfd\n" << fd;
@@ -118,9 +121,9 @@ TEST(Propagation, FusedFrontLimitedEqualsReference) {
     frame.profile = profile;
     Eigen::Matrix3Xd fc = Eigen::Matrix3Xd::Constant(3, s.model.num_nodes, 1e-4);
     frame.constraint_force = &fc;
-    PropagationScratch a(s.model), b(s.model);
-    const Propagation ref = PropagateFrameReference(s.model, start, s.feature, frame, a);
-    const Propagation fast = PropagateFrame(s.model, start, s.feature, frame, b);
+    PropagationState a(s.model), b(s.model);
+    const Propagation ref = testing::PropagateFrameReference(s.model, start, s.feature, frame, a);
+    const Propagation fast = PropagateFrame(s.model, start, s.feature, frame, PropagationMode::kFrame, b);
     EXPECT_EQ(ref.ind_r_f, fast.ind_r_f);  // same arithmetic on positions: bit-identical
     EXPECT_EQ(a.ind.x, b.ind.x);
     EXPECT_LT((ref.gamma_f - fast.gamma_f).norm(), 1e-13 * ref.gamma_f.norm());
@@ -138,7 +141,7 @@ TEST(Propagation, FourNodeChainGammaFollowsSectionIII) {
       BuildMsmModelFromSprings(x, {{0, 1}, {1, 2}, {2, 3}}, Eigen::VectorXd::Ones(4) * 1e-6, p, {3}, {0});
   const double c = p.stiffness[0] * p.dt * p.dt / model.mass[1], damp = 1 - p.dt * model.damping[1] / model.mass[1];
   double g2 = 0, g2p = 0, g3 = 0, g3p = 0;
-  PropagationScratch scratch(model);
+  PropagationState scratch(model);
   for (int steps = 1; steps <= 60; ++steps) {
     const double n2 = g2 - c * (g2 - g3) + c * (1 - g2) + damp * (g2 - g2p);
     const double n3 = g3 - c * g3 + c * (g2 - g3) + damp * (g3 - g3p);
@@ -147,8 +150,8 @@ TEST(Propagation, FourNodeChainGammaFollowsSectionIII) {
     frame.substeps = steps;
     frame.profile = ManipulationProfile::kStep;
     EmbeddedPoint f2{{1, 1, 1}, {1, 0, 0}}, f3{{2, 2, 2}, {1, 0, 0}};
-    const Propagation p2 = PropagateFrame(model, MakeRestState(model), f2, frame, scratch);
-    const Propagation p3 = PropagateFrame(model, MakeRestState(model), f3, frame, scratch);
+    const Propagation p2 = PropagateFrame(model, MakeRestState(model), f2, frame, PropagationMode::kFrame, scratch);
+    const Propagation p3 = PropagateFrame(model, MakeRestState(model), f3, frame, PropagationMode::kFrame, scratch);
     EXPECT_NEAR(p2.gamma_f(0, 0), g2, 1e-13) << steps;
     EXPECT_NEAR(p3.gamma_f(0, 0), g3, 1e-13) << steps;
     // at rest the chain has no transverse stiffness: only the x-x entry propagates
@@ -167,18 +170,18 @@ TEST(StaticGamma, RecursionConvergesToTheStaticSolve) {
       BuildMsmModelFromSprings(x, {{0, 1}, {1, 2}, {2, 3}}, Eigen::VectorXd::Ones(4) * 1e-6, p, {3}, {0});
   // (a collinear chain at rest has no transverse stiffness, so the full 3-D static
   // problem is singular; its x-x part is the paper's scalar case)
-  const GammaField g = StaticGammaByRecursion(chain, MakeRestState(chain), 1e-15, 10000000);
+  const GammaField g = testing::StaticGammaByRecursion(chain, MakeRestState(chain), 1e-15, 10000000);
   EXPECT_NEAR(g(0, 1), 2.0 / 3, 1e-9);
   EXPECT_NEAR(g(0, 2), 1.0 / 3, 1e-9);
-  EXPECT_THROW(StaticGamma(chain, chain.rest_position), std::runtime_error);
+  EXPECT_THROW(testing::StaticGamma(chain, chain.rest_position), std::runtime_error);
   // 3-D lattice, weighted and settled so that the table contact enters
   const LatticeSetup s = MakeSetup(true);
   MsmState st = MakeRestState(s.model);
   MsmScratch scratch(s.model);
-  ASSERT_GT(Settle(s.model, st, 1e-9, 200000, scratch), 0);
-  const GammaField direct = StaticGamma(s.model, st.x);
+  ASSERT_GT(testing::SettleByStepMsm(s.model, st, 1e-9, 200000, scratch), 0);
+  const GammaField direct = testing::StaticGamma(s.model, st.x);
   int64_t taken = 0;
-  const GammaField recursion = StaticGammaByRecursion(s.model, st, 1e-15, 2000000, &taken);
+  const GammaField recursion = testing::StaticGammaByRecursion(s.model, st, 1e-15, 2000000, &taken);
   EXPECT_LT(taken, 2000000);
   EXPECT_LT((direct - recursion).cwiseAbs().maxCoeff(), 1e-8) << "after " << taken << " substeps";
   EXPECT_GT(direct.col(s.feature.nodes[0]).norm(), 0.05);
@@ -199,7 +202,7 @@ TEST(StaticGamma, CompressedStateIsSolvedWithClampedCompressionWhenIndefinite) {
   Eigen::Matrix3Xd pushed(3, 1);
   pushed.col(0) = st.x.col(s.model.manipulated[0]) + Eigen::Vector3d(-0.006, 0.0, -0.004);
   SetManipulatedPositions(s.model, st, pushed);
-  ASSERT_GT(Settle(s.model, st, 1e-9, 400000, scratch), 0);
+  ASSERT_GT(testing::SettleByStepMsm(s.model, st, 1e-9, 400000, scratch), 0);
   int compressed = 0;
   for (int sp = 0; sp < s.model.num_springs; ++sp)
     compressed += (st.x.col(s.model.spring_b[sp]) - st.x.col(s.model.spring_a[sp])).norm() < s.model.rest_length[sp];
@@ -208,9 +211,9 @@ TEST(StaticGamma, CompressedStateIsSolvedWithClampedCompressionWhenIndefinite) {
   ASSERT_TRUE(SolveStaticGammaCg(s.model, st.x, cg, 1e-10, 5000, true));
   EXPECT_TRUE(cg.gamma.allFinite());
   if (!cg.last_clamped) {  // the exact operator was definite: it must equal the LU
-    EXPECT_LT((cg.gamma - StaticGamma(s.model, st.x)).cwiseAbs().maxCoeff(), 1e-7);
+    EXPECT_LT((cg.gamma - testing::StaticGamma(s.model, st.x)).cwiseAbs().maxCoeff(), 1e-7);
   } else {  // clamping only drops the (small) negative transverse stiffness
-    const GammaField exact = StaticGamma(s.model, st.x);
+    const GammaField exact = testing::StaticGamma(s.model, st.x);
     EXPECT_LT((cg.gamma - exact).cwiseAbs().maxCoeff(), 0.2 * exact.cwiseAbs().maxCoeff());
   }
 }
@@ -221,12 +224,12 @@ TEST(StaticGamma, CompressedStateIsSolvedWithClampedCompressionWhenIndefinite) {
 // 4-lane spring pass where the CPU has AVX2, its two threads splitting the pass by
 // nodes) gives the bits of the reference (an Eigen product per spring and column).
 TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
-  if (!__builtin_cpu_supports("avx2"))
+  if (!CpuHasAvx2())
     std::printf("no AVX2 on this CPU: the fast solve runs the reference pass here, so only the threads are compared\n");
   const LatticeSetup s = MakeSetup(true);
   MsmState st = MakeRestState(s.model);
   MsmScratch scratch(s.model);
-  ASSERT_GT(Settle(s.model, st, 1e-9, 200000, scratch), 0);
+  ASSERT_GT(testing::SettleByStepMsm(s.model, st, 1e-9, 200000, scratch), 0);
   // every spring compressed to 60 % (the lattice shrunk about its centre): each spring's
   // S has the eigenvalue 1 - l0/|d| = -2/3 twice, the exact operator is indefinite and
   // CG meets it, so the clamped path runs
@@ -243,8 +246,8 @@ TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
     SolveFn solve;
     int threads;
   };
-  const Variant variants[] = {{"reference, 1 thread", SolveStaticGammaCgReference, 1},
-                              {"reference, 2 threads", SolveStaticGammaCgReference, 2},
+  const Variant variants[] = {{"reference, 1 thread", testing::SolveStaticGammaCgReference, 1},
+                              {"reference, 2 threads", testing::SolveStaticGammaCgReference, 2},
                               {"fast, 1 thread", SolveStaticGammaCg, 1},
                               {"fast, 2 threads", SolveStaticGammaCg, 2}};
   auto same = [](const StaticGammaSolver& a, const StaticGammaSolver& b) {

@@ -1,0 +1,44 @@
+// The oracles of core/model that the tests (and benches) hold its paths to: plain,
+// independent forms of PropagateFrame, of gamma^inf and of the advance. Not production
+// code (tests/support, library softservo::test_support).
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+
+#include "core/model/msm.h"
+#include "core/model/propagation.h"
+#include "core/model/static_gamma.h"
+
+namespace softservo::testing {
+
+// PropagateFrame's kFrame by the plain recursion: every spring and node every substep
+// (no front), the tangent pass separate from StepMsm. Writes state.ind and state.gamma.
+Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
+                                    const FrameSpec& frame, PropagationState& state);
+
+// Static case (III-A): gamma^inf of every node at equilibrium, by solving the linear
+// static problem  sum_j J_ij (gamma_j - gamma_i) + C_i gamma_i = 0  on free nodes with
+// gamma_m = I, gamma = 0 on fixed nodes (sparse LU, Eigen). J at x. Throws when singular.
+GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x);
+
+// Static case by running the tangent recursion with a step profile until it converges
+// (max change < tol) or max_substeps; model held still. Returns gamma of every node.
+GammaField StaticGammaByRecursion(const MsmModel& model, const MsmState& state, double tol,
+                                  int64_t max_substeps, int64_t* substeps_taken = nullptr);
+
+// SolveStaticGammaCg with the plain spring pass (Eigen, per spring and column).
+bool SolveStaticGammaCgReference(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
+                                 double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
+                                 int threads = 1);
+
+// AdvanceFrame as the plain StepMsm loop (what the packed path reproduces bit for bit).
+bool AdvanceFrameByStepMsm(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
+                           const FrameSpec& frame, MsmScratch& scratch);
+
+// Settle as the plain StepMsm loop: steps (manipulated nodes held) until SettledAt or
+// max_steps, checked after every kSettleCheckSteps steps. Returns steps taken, or -1.
+int64_t SettleByStepMsm(const MsmModel& model, MsmState& state, double v_tol, int64_t max_steps,
+                        MsmScratch& scratch);
+
+}  // namespace softservo::testing
