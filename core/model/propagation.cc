@@ -155,6 +155,62 @@ PropagationPlan BuildPropagationPlan(const MsmModel& model) {
   return plan;
 }
 
+namespace {
+
+// gamma_s = sum_j J_ij (gamma_j - gamma_i) + C_i gamma_i on the front at x: springs with
+// hop <= lim in index order (the order of the reference sums), the first num_nodes front
+// nodes (the table contact tangent d f_z / d z = -k_table where a node presses on it).
+void FrontSpringSum(const MsmModel& model, const PropagationPlan& plan, PropagationBuffers& buf,
+                    const Eigen::Matrix3Xd& x, const GammaField& gamma, int64_t lim, int num_nodes) {
+  const int32_t* nodes = plan.front_nodes.data();
+  double* gsp = buf.gamma_s.data();
+  for (int q = 0; q < num_nodes; ++q) std::fill_n(gsp + 9 * nodes[q], 9, 0.0);
+  const double* alpha = buf.spring_alpha.data();
+  const double* inv_l0 = plan.spring_inv_rest_length.data();
+  if (FrontCount(plan.spring_level_end, lim) == model.num_springs) {  // all: no list
+    AddSpringTangents(model, x.data(), alpha, inv_l0, gamma.data(), gsp, nullptr, model.num_springs);
+  } else {
+    // expand the precomputed index runs of this level into the list
+    const int levels = static_cast<int>(plan.spring_level_end.size());
+    const int h = static_cast<int>(std::min<int64_t>(lim, levels - 1));
+    int32_t* list = buf.front_springs.data();
+    int count = 0;
+    for (int r = plan.spring_run_start[h]; r < plan.spring_run_start[h + 1]; ++r)
+      for (int32_t sp = plan.spring_runs[2 * r]; sp < plan.spring_runs[2 * r + 1]; ++sp) list[count++] = sp;
+    AddSpringTangents(model, x.data(), alpha, inv_l0, gamma.data(), gsp, list, count);
+  }
+  if (!model.table) return;
+  const double* xp = x.data();
+  const double* gp = gamma.data();
+  for (int q = 0; q < num_nodes; ++q) {
+    const int i = nodes[q];
+    if (model.table_z - xp[3 * i + 2] <= 0) continue;
+    for (int c = 0; c < 3; ++c) gsp[9 * i + 3 * c + 2] -= model.table_stiffness * gp[9 * i + 3 * c + 2];
+  }
+}
+
+// Tangent of the integration (3)-(4) on the free front nodes: Gv += dt (gamma_s - D Gv) / m;
+// gamma += dt Gv.
+void IntegrateFrontTangent(const MsmModel& model, const int32_t* nodes, int num_nodes, const GammaField& gamma_s,
+                           GammaField& gamma, GammaField& gamma_v) {
+  const double dt = model.dt;
+  const double* gsp = gamma_s.data();
+  double* g = gamma.data();
+  double* gv = gamma_v.data();
+  for (int q = 0; q < num_nodes; ++q) {
+    const int i = nodes[q];
+    const double im = model.inv_mass[i];
+    if (im == 0.0) continue;
+    const double d = model.damping[i];
+    for (int e = 0; e < 9; ++e) {
+      gv[9 * i + e] += dt * (gsp[9 * i + e] - d * gv[9 * i + e]) * im;
+      g[9 * i + e] += dt * gv[9 * i + e];
+    }
+  }
+}
+
+}  // namespace
+
 Propagation PropagateFrameTwoPass(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
                                   const FrameSpec& frame, PropagationMode mode, PropagationState& s) {
   const PropagationPlan& plan = s.plan();
@@ -174,7 +230,6 @@ Propagation PropagateFrameTwoPass(const MsmModel& model, const MsmState& start, 
   const double scale0 = reset_gamma ? ProfileScale(frame.profile, 0, frame.substeps) : 1.0;
   SetManipulatedGamma(s.gamma, m, scale0);
   Eigen::Matrix3Xd& f = buf.msm.force;
-  const double dt = model.dt;
   for (int k = 0; k < frame.substeps; ++k) {
     // ^ind x: the same force kernel as StepMsm (bit-identical), also giving alpha
     const int degenerate = ComputeForces(model, s.ind.x, s.ind.v, frame.constraint_force, f, &buf.spring_alpha);
@@ -184,46 +239,9 @@ Propagation PropagateFrameTwoPass(const MsmModel& model, const MsmState& start, 
     }
     // gamma_s on the front: springs with hop <= front + k, nodes with hop <= front + k + 1
     const int num_nodes = FrontCount(plan.node_level_end, front + k + 1);
-    const int32_t* nodes = plan.front_nodes.data();
-    double* gsp = buf.gamma_s.data();
-    for (int q = 0; q < num_nodes; ++q) std::fill_n(gsp + 9 * nodes[q], 9, 0.0);
-    // springs with hop <= front + k, in index order (the order of the reference sums)
-    if (FrontCount(plan.spring_level_end, front + k) == model.num_springs) {  // all: no list
-      AddSpringTangents(model, s.ind.x.data(), buf.spring_alpha.data(), plan.spring_inv_rest_length.data(),
-                        s.gamma.data(), gsp, nullptr, model.num_springs);
-    } else {
-      // expand the precomputed index runs of this level into the list
-      const int levels = static_cast<int>(plan.spring_level_end.size());
-      const int h = static_cast<int>(std::min<int64_t>(front + k, levels - 1));
-      int32_t* list = buf.front_springs.data();
-      int count = 0;
-      for (int r = plan.spring_run_start[h]; r < plan.spring_run_start[h + 1]; ++r)
-        for (int32_t sp = plan.spring_runs[2 * r]; sp < plan.spring_runs[2 * r + 1]; ++sp) list[count++] = sp;
-      AddSpringTangents(model, s.ind.x.data(), buf.spring_alpha.data(), plan.spring_inv_rest_length.data(),
-                        s.gamma.data(), gsp, list, count);
-    }
-    const double* xp = s.ind.x.data();
-    const double* gp = s.gamma.data();
-    if (model.table)  // table contact tangent (only front nodes are integrated)
-      for (int q = 0; q < num_nodes; ++q) {
-        const int i = nodes[q];
-        if (model.table_z - xp[3 * i + 2] <= 0) continue;
-        for (int c = 0; c < 3; ++c) gsp[9 * i + 3 * c + 2] -= model.table_stiffness * gp[9 * i + 3 * c + 2];
-      }
+    FrontSpringSum(model, plan, buf, s.ind.x, s.gamma, front + k, num_nodes);
     if (!IntegrateStep(model, s.ind, f, nullptr)) break;
-    // tangent of the integration on the front nodes
-    double* g = s.gamma.data();
-    double* gv = s.gamma_v.data();
-    for (int q = 0; q < num_nodes; ++q) {
-      const int i = nodes[q];
-      const double im = model.inv_mass[i];
-      if (im == 0.0) continue;
-      const double d = model.damping[i];
-      for (int e = 0; e < 9; ++e) {
-        gv[9 * i + e] += dt * (gsp[9 * i + e] - d * gv[9 * i + e]) * im;
-        g[9 * i + e] += dt * gv[9 * i + e];
-      }
-    }
+    IntegrateFrontTangent(model, plan.front_nodes.data(), num_nodes, buf.gamma_s, s.gamma, s.gamma_v);
     SetManipulatedGamma(s.gamma, m, reset_gamma ? ProfileScale(frame.profile, k + 1, frame.substeps) : 1.0);
   }
   return Finish(s.ind, feature, s.gamma, x_f_start);
