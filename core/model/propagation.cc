@@ -45,18 +45,12 @@ inline int FrontCount(const std::vector<int32_t>& level_end, int64_t lim) {
   return level_end[static_cast<size_t>(std::min<int64_t>(lim, static_cast<int64_t>(level_end.size()) - 1))];
 }
 
-// The hop levels and front lists of the plan.
-void BuildFronts(const MsmModel& model, detail::PropagationPlan& plan) {
-  std::vector<int32_t>& hop = plan.hop;
-  std::vector<int32_t>& spring_hop = plan.spring_hop;
-  std::vector<int32_t>& front_nodes = plan.front_nodes;
-  std::vector<int32_t>& node_level_end = plan.node_level_end;
-  std::vector<int32_t>& spring_level_end = plan.spring_level_end;
-  std::vector<int32_t>& spring_runs = plan.spring_runs;
-  std::vector<int32_t>& spring_run_start = plan.spring_run_start;
-  hop.assign(model.num_nodes, std::numeric_limits<int32_t>::max() / 2);
-  spring_hop.resize(model.num_springs);
-  // breadth-first hop distance from the manipulated node(s): gamma_i^k = 0 for hop_i > k
+constexpr int32_t kUnreachable = std::numeric_limits<int32_t>::max() / 2;
+
+// Breadth-first hop distance of every node from the manipulated node(s) (kUnreachable
+// where none reaches): gamma_i^k = 0 for hop_i > k.
+std::vector<int32_t> HopLevels(const MsmModel& model) {
+  std::vector<int32_t> hop(model.num_nodes, kUnreachable);
   std::vector<std::vector<int32_t>> adjacency(model.num_nodes);
   for (int s = 0; s < model.num_springs; ++s) {
     adjacency[model.spring_a[s]].push_back(model.spring_b[s]);
@@ -76,42 +70,50 @@ void BuildFronts(const MsmModel& model, detail::PropagationPlan& plan) {
         queue.push_back(j);
       }
   }
+  return hop;
+}
+
+// The reachable entries of `level` sorted by (level, index) into `order`, and
+// level_end[h] = how many have level <= h.
+void LevelOrder(const std::vector<int32_t>& level, std::vector<int32_t>& order, std::vector<int32_t>& level_end) {
+  int32_t max_level = -1;
+  for (int32_t h : level)
+    if (h < kUnreachable) max_level = std::max(max_level, h);
+  level_end.assign(max_level + 1, 0);
+  for (int32_t h : level)
+    if (h < kUnreachable) ++level_end[h];
+  for (int32_t h = 1; h <= max_level; ++h) level_end[h] += level_end[h - 1];
+  order.resize(max_level >= 0 ? level_end[max_level] : 0);
+  std::vector<int32_t> next(max_level + 1, 0);
+  for (int32_t h = 1; h <= max_level; ++h) next[h] = level_end[h - 1];
+  for (int32_t i = 0; i < static_cast<int32_t>(level.size()); ++i)
+    if (level[i] < kUnreachable) order[next[level[i]]++] = i;
+}
+
+// The hop levels and front lists of the plan.
+void BuildFronts(const MsmModel& model, detail::PropagationPlan& plan) {
+  plan.hop = HopLevels(model);
+  plan.spring_hop.resize(model.num_springs);
   for (int s = 0; s < model.num_springs; ++s)
-    spring_hop[s] = std::min(hop[model.spring_a[s]], hop[model.spring_b[s]]);
-  // front lists: reachable nodes / springs by (hop, index), and level ends
-  const int32_t unreachable = std::numeric_limits<int32_t>::max() / 2;
-  auto build = [unreachable](const std::vector<int32_t>& level, std::vector<int32_t>& order,
-                             std::vector<int32_t>& level_end) {
-    int32_t max_level = -1;
-    for (int32_t h : level)
-      if (h < unreachable) max_level = std::max(max_level, h);
-    level_end.assign(max_level + 1, 0);
-    for (int32_t h : level)
-      if (h < unreachable) ++level_end[h];
-    for (int32_t h = 1; h <= max_level; ++h) level_end[h] += level_end[h - 1];
-    order.resize(max_level >= 0 ? level_end[max_level] : 0);
-    std::vector<int32_t> next(max_level + 1, 0);
-    for (int32_t h = 1; h <= max_level; ++h) next[h] = level_end[h - 1];
-    for (int32_t i = 0; i < static_cast<int32_t>(level.size()); ++i)
-      if (level[i] < unreachable) order[next[level[i]]++] = i;
-  };
-  build(hop, front_nodes, node_level_end);
+    plan.spring_hop[s] = std::min(plan.hop[model.spring_a[s]], plan.hop[model.spring_b[s]]);
+  LevelOrder(plan.hop, plan.front_nodes, plan.node_level_end);
   std::vector<int32_t> spring_order;
-  build(spring_hop, spring_order, spring_level_end);
-  const int num_levels = static_cast<int>(spring_level_end.size());
-  spring_run_start.assign(1, 0);
+  LevelOrder(plan.spring_hop, spring_order, plan.spring_level_end);
+  // for each level h, the springs with spring_hop <= h as index runs
+  const int num_levels = static_cast<int>(plan.spring_level_end.size());
+  plan.spring_run_start.assign(1, 0);
   for (int h = 0; h < num_levels; ++h) {
     for (int sp = 0; sp < model.num_springs;) {
-      if (spring_hop[sp] > h) {
+      if (plan.spring_hop[sp] > h) {
         ++sp;
         continue;
       }
       const int begin = sp;
-      while (sp < model.num_springs && spring_hop[sp] <= h) ++sp;
-      spring_runs.push_back(begin);
-      spring_runs.push_back(sp);
+      while (sp < model.num_springs && plan.spring_hop[sp] <= h) ++sp;
+      plan.spring_runs.push_back(begin);
+      plan.spring_runs.push_back(sp);
     }
-    spring_run_start.push_back(static_cast<int32_t>(spring_runs.size() / 2));
+    plan.spring_run_start.push_back(static_cast<int32_t>(plan.spring_runs.size() / 2));
   }
 }
 

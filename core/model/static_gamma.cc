@@ -171,26 +171,44 @@ struct LaneShare {
 // its own part of the pass; the threads meet at three barriers an iteration: after the
 // columns' states are set (then both see whether any column runs), after each thread has
 // put its columns into their lanes, and after the pass (then each reads its columns' A u).
-void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs_s,
-                  const LaneShare& lanes, const std::vector<Eigen::Matrix3d>& block_inverse, double table_ratio,
-                  double tol, int max_iter, ColumnList cols, std::atomic<int>& first_failed) {
-  auto fail = [&](const ColumnCg* k) {
-    int cur = first_failed.load();
-    while (k->c < cur && !first_failed.compare_exchange_weak(cur, k->c)) {
+class ColumnSolve {
+ public:
+  ColumnSolve(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs_s, const LaneShare& lanes,
+              const std::vector<Eigen::Matrix3d>& block_inverse, double table_ratio, double tol, int max_iter,
+              ColumnList cols, std::atomic<int>& first_failed)
+      : m_(m),
+        springs_s_(springs_s),
+        lanes_(lanes),
+        block_inverse_(block_inverse),
+        table_ratio_(table_ratio),
+        tol_(tol),
+        max_iter_(max_iter),
+        cols_(cols),
+        first_failed_(first_failed) {}
+
+  void Run() {
+    Start();
+    while (SelectLive()) Iterate();
+  }
+
+ private:
+  void Fail(const ColumnCg* k) {
+    int cur = first_failed_.load();
+    while (k->c < cur && !first_failed_.compare_exchange_weak(cur, k->c)) {
     }
-  };
-  auto sync = [&] {
-    if (lanes.sync) lanes.sync->Wait();
-  };
-  const int n = m.num_nodes;
-  ColumnList live;
-  auto plain_pass = [&](bool to_q) {
-    for (int s = 0; s < m.num_springs; ++s) {
-      const int a = m.spring_a[s], b = m.spring_b[s];
-      const bool fa = m.kind[a] == NodeKind::kFree, fb = m.kind[b] == NodeKind::kFree;
+  }
+  void Sync() {
+    if (lanes_.sync) lanes_.sync->Wait();
+  }
+
+  // y += / -= S (u_a - u_b) spring by spring, for every live column (y: r or q, u: u or p)
+  void PlainPass(bool to_q) {
+    for (int s = 0; s < m_.num_springs; ++s) {
+      const int a = m_.spring_a[s], b = m_.spring_b[s];
+      const bool fa = m_.kind[a] == NodeKind::kFree, fb = m_.kind[b] == NodeKind::kFree;
       if (!fa && !fb) continue;
-      const Eigen::Matrix3d& S = springs_s[s];
-      for (ColumnCg* k : live) {
+      const Eigen::Matrix3d& S = springs_s_[s];
+      for (ColumnCg* k : live_) {
         const Eigen::Matrix3Xd& u = to_q ? k->p : k->u;
         Eigen::Matrix3Xd& y = to_q ? k->q : k->r;
         const Eigen::Vector3d ua = fa ? Eigen::Vector3d(u.col(a)) : Eigen::Vector3d::Zero();
@@ -200,14 +218,15 @@ void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs
         if (fb) y.col(b) -= Sd;
       }
     }
-  };
+  }
+
   // The running columns into their lanes (each thread: its part's nodes), the pass (y
   // from 0), A u out of the lanes (each thread: its own columns); lanes of columns that do
   // not run keep stale values, which no running column reads.
-  auto lane_pass = [&](bool to_q) {
-    LanePass& pass = *lanes.pass;
-    const LanePass::Part& part = pass.parts[lanes.part];
-    for (const ColumnCg& k : *lanes.all) {
+  void LaneApply(bool to_q) {
+    LanePass& pass = *lanes_.pass;
+    const LanePass::Part& part = pass.parts[lanes_.part];
+    for (const ColumnCg& k : *lanes_.all) {
       if (!k.running) continue;
       const double* u = (to_q ? k.p : k.u).data();
       double* w = pass.w.data() + k.c;
@@ -217,11 +236,12 @@ void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs
         w[12 * i + 8] = u[3 * i + 2];
       }
     }
-    sync();
+    Sync();
     std::fill(pass.y.begin() + 12 * part.begin, pass.y.begin() + 12 * part.end, 0.0);
     LanePassPart(part, pass.w.data(), pass.y.data());
-    sync();
-    for (ColumnCg* k : live) {
+    Sync();
+    const int n = m_.num_nodes;
+    for (ColumnCg* k : live_) {
       Eigen::Matrix3Xd& out = to_q ? k->q : k->r;
       out.resize(3, n);
       double* y = out.data();
@@ -232,76 +252,102 @@ void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs
         y[3 * i + 2] = yy[12 * i + 8];
       }
     }
-  };
-  auto apply_live = [&](bool to_q) {
-    if (lanes.pass) {
-      lane_pass(to_q);
-    } else {
-      for (ColumnCg* k : live) (to_q ? k->q : k->r).setZero(3, n);
-      plain_pass(to_q);
-    }
-    for (int i : *lanes.pressing)
-      for (ColumnCg* k : live) (to_q ? k->q : k->r)(2, i) += table_ratio * (to_q ? k->p : k->u)(2, i);
-  };
-  // r = b - A u (A u is formed in r first); every column runs until its start is known
-  live = cols;
-  for (ColumnCg* k : cols) k->running = true;
-  sync();
-  apply_live(false);
-  for (ColumnCg* k : cols) {
-    k->r = k->b - k->r;
-    for (int i = 0; i < n; ++i)
-      if (m.kind[i] != NodeKind::kFree) k->r.col(i).setZero();
-    k->bnorm = std::max(k->b.norm(), 1e-300);
-    k->z.resize(3, n);
-    Precondition(block_inverse, k->r, k->z);
-    k->p = k->z;
-    k->rz = (k->r.array() * k->z.array()).sum();
-    k->it = 0;
-    k->res = k->r.norm() / k->bnorm;
-    k->running = k->res > tol && max_iter > 0;
-    if (k->res > tol && max_iter <= 0) fail(k);
   }
-  for (;;) {
-    live.clear();
-    const int failed = first_failed.load();
-    for (ColumnCg* k : cols) {
+
+  // A u of every live column into r (to_q false: u) or q (to_q true: p)
+  void ApplyLive(bool to_q) {
+    if (lanes_.pass) {
+      LaneApply(to_q);
+    } else {
+      for (ColumnCg* k : live_) (to_q ? k->q : k->r).setZero(3, m_.num_nodes);
+      PlainPass(to_q);
+    }
+    for (int i : *lanes_.pressing)
+      for (ColumnCg* k : live_) (to_q ? k->q : k->r)(2, i) += table_ratio_ * (to_q ? k->p : k->u)(2, i);
+  }
+
+  // r = b - A u (A u is formed in r first); every column runs until its start is known
+  void Start() {
+    const int n = m_.num_nodes;
+    live_ = cols_;
+    for (ColumnCg* k : cols_) k->running = true;
+    Sync();
+    ApplyLive(false);
+    for (ColumnCg* k : cols_) {
+      k->r = k->b - k->r;
+      for (int i = 0; i < n; ++i)
+        if (m_.kind[i] != NodeKind::kFree) k->r.col(i).setZero();
+      k->bnorm = std::max(k->b.norm(), 1e-300);
+      k->z.resize(3, n);
+      Precondition(block_inverse_, k->r, k->z);
+      k->p = k->z;
+      k->rz = (k->r.array() * k->z.array()).sum();
+      k->it = 0;
+      k->res = k->r.norm() / k->bnorm;
+      k->running = k->res > tol_ && max_iter_ > 0;
+      if (k->res > tol_ && max_iter_ <= 0) Fail(k);
+    }
+  }
+
+  // The columns that run this iteration (those after a failed one are abandoned); false
+  // when the solve is over (with two threads: when no column of either thread runs).
+  bool SelectLive() {
+    live_.clear();
+    const int failed = first_failed_.load();
+    for (ColumnCg* k : cols_) {
       if (k->running && k->c > failed) {
         k->running = false;
         k->abandoned = true;
       }
-      if (k->running) live.push_back(k);
+      if (k->running) live_.push_back(k);
     }
-    if (lanes.sync) {  // both threads run the pass while any column runs
-      sync();
-      bool any = false;
-      for (const ColumnCg& k : *lanes.all) any = any || k.running;
-      if (!any) break;
-    } else if (live.empty()) {
-      break;
-    }
-    apply_live(true);
-    for (ColumnCg* k : live) {
+    if (!lanes_.sync) return !live_.empty();
+    Sync();  // both threads run the pass while any column runs
+    bool any = false;
+    for (const ColumnCg& k : *lanes_.all) any = any || k.running;
+    return any;
+  }
+
+  // One CG iteration of the live columns.
+  void Iterate() {
+    ApplyLive(true);
+    for (ColumnCg* k : live_) {
       const double pq = (k->p.array() * k->q.array()).sum();
       if (!(pq > 0)) {  // negative curvature: compressed springs make A indefinite
         k->negative_curvature = true;
         k->running = false;
-        fail(k);
+        Fail(k);
         continue;
       }
       const double alpha = k->rz / pq;
       k->u += alpha * k->p;
       k->r -= alpha * k->q;
-      Precondition(block_inverse, k->r, k->z);
+      Precondition(block_inverse_, k->r, k->z);
       const double rz_new = (k->r.array() * k->z.array()).sum();
       k->p = k->z + (rz_new / k->rz) * k->p;
       k->rz = rz_new;
       k->res = k->r.norm() / k->bnorm;
       ++k->it;
-      k->running = k->it < max_iter && k->res > tol;
-      if (!k->running && k->res > tol) fail(k);
+      k->running = k->it < max_iter_ && k->res > tol_;
+      if (!k->running && k->res > tol_) Fail(k);
     }
   }
+
+  const MsmModel& m_;
+  const std::vector<Eigen::Matrix3d>& springs_s_;
+  const LaneShare& lanes_;
+  const std::vector<Eigen::Matrix3d>& block_inverse_;
+  const double table_ratio_, tol_;
+  const int max_iter_;
+  const ColumnList cols_;
+  std::atomic<int>& first_failed_;
+  ColumnList live_;
+};
+
+void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs_s,
+                  const LaneShare& lanes, const std::vector<Eigen::Matrix3d>& block_inverse, double table_ratio,
+                  double tol, int max_iter, ColumnList cols, std::atomic<int>& first_failed) {
+  ColumnSolve(m, springs_s, lanes, block_inverse, table_ratio, tol, max_iter, cols, first_failed).Run();
 }
 
 }  // namespace
@@ -399,13 +445,45 @@ void RunColumns(const ColumnsJob& j, int t) {
                *j.first_failed);
 }
 
+// The solve's outcome, as the columns one after the other would end: the solution is
+// committed only if all three columns converge; the known values (fixed nodes 0, the
+// manipulated node I) are set either way.
+bool Commit(const MsmModel& m, const std::array<ColumnCg, 3>& cols, double tol, StaticGammaSolver& solver) {
+  const int n = m.num_nodes, man = m.manipulated[0];
+  bool ok = true;
+  int worst_iter = 0;
+  double worst_res = 0;
+  for (const ColumnCg& col : cols) {  // as the columns one after the other would end
+    worst_iter = std::max(worst_iter, col.it);
+    worst_res = std::max(worst_res, col.res);
+    if (col.negative_curvature || col.res > tol) {
+      ok = false;
+      solver.last_negative_curvature = col.negative_curvature;
+      break;
+    }
+  }
+  if (ok)  // committed only if all three columns converge
+    for (int c = 0; c < 3; ++c)
+      for (int i = 0; i < n; ++i) solver.gamma.col(i).segment<3>(3 * c) = cols[c].u.col(i);
+  // known values
+  for (int i = 0; i < n; ++i)
+    if (m.kind[i] == NodeKind::kFixed) solver.gamma.col(i).setZero();
+  solver.gamma.col(man).setZero();
+  solver.gamma(0, man) = solver.gamma(4, man) = solver.gamma(8, man) = 1.0;
+  solver.last_iterations = worst_iter;
+  solver.last_residual = worst_res;
+  solver.last_ok = ok;
+  solver.has_solution = solver.has_solution || ok;
+  return ok;
+}
+
 bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
            bool clamp, int threads, bool plain) {
   if (m.manipulated.size() != 1) throw std::invalid_argument("SolveStaticGammaCg: expected one manipulated node");
   for (int s = 1; s < m.num_springs; ++s)
     if (m.spring_k.col(s) != m.spring_k.col(0))
       throw std::invalid_argument("SolveStaticGammaCg: springs must share one K (the LU oracle has no such limit)");
-  const int n = m.num_nodes, man = m.manipulated[0];
+  const int n = m.num_nodes;
   const Eigen::Vector3d k = m.spring_k.col(0);
   const double table_ratio = m.table_stiffness / k.z();
   if (!solver.has_solution) solver.gamma = GammaField::Zero(9, n);
@@ -445,31 +523,7 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
     job.cols[0] = {&cols[0], &cols[1], &cols[2]};
     RunColumns(job, 0);
   }
-  bool ok = true;
-  int worst_iter = 0;
-  double worst_res = 0;
-  for (const ColumnCg& col : cols) {  // as the columns one after the other would end
-    worst_iter = std::max(worst_iter, col.it);
-    worst_res = std::max(worst_res, col.res);
-    if (col.negative_curvature || col.res > tol) {
-      ok = false;
-      solver.last_negative_curvature = col.negative_curvature;
-      break;
-    }
-  }
-  if (ok)  // committed only if all three columns converge
-    for (int c = 0; c < 3; ++c)
-      for (int i = 0; i < n; ++i) solver.gamma.col(i).segment<3>(3 * c) = cols[c].u.col(i);
-  // known values
-  for (int i = 0; i < n; ++i)
-    if (m.kind[i] == NodeKind::kFixed) solver.gamma.col(i).setZero();
-  solver.gamma.col(man).setZero();
-  solver.gamma(0, man) = solver.gamma(4, man) = solver.gamma(8, man) = 1.0;
-  solver.last_iterations = worst_iter;
-  solver.last_residual = worst_res;
-  solver.last_ok = ok;
-  solver.has_solution = solver.has_solution || ok;
-  return ok;
+  return Commit(m, cols, tol, solver);
 }
 
 bool SolveCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
