@@ -1,11 +1,8 @@
-// The packed AVX2 paths of PropagateFrame and AdvanceFrame: the same arithmetic as the two-pass path (ComputeForces + IntegrateStep for
-// ^ind x, the plain tangent AddSpringTangents + the tangent integration for
-// gamma, see propagation.h and propagation.cc), reorganised. Bit-identical to the two-pass path on x, v and gamma
-// (tests/core/msm_fast_test.cc PackedPropagation.*, PackedAdvance.*).
-//
-// Measured (bench/bench_msm, 7103-node half ball, 20 substeps, one frame, callgrind):
-// PropagateFrame 116.5 M -> 74.0 M instructions, simulated 2 MB-L2 misses 1.56 M ->
-// 0.97 M; AdvanceFrame 70.0 M -> 34.4 M instructions.
+// The packed AVX2 paths of PropagateFrame and AdvanceFrame: the arithmetic of the plain
+// two-pass path (ComputeForces + IntegrateStep for ^ind x, AddSpringTangents + the
+// tangent integration for gamma; propagation.h, propagation.cc), reorganised, and
+// bit-identical to it on x, v and gamma (tests/core/msm_fast_test.cc
+// PackedPropagation.*, PackedAdvance.*).
 //
 // Why it is faster:
 //  - one pass over the springs per substep computes the spring force (2) and, for the
@@ -24,7 +21,7 @@
 //
 // Why it is bit-identical: no FMA can be formed (target "avx2" only, -ffp-contract=off;
 // vsqrtpd / vdivpd are correctly rounded), every lane computes exactly the expression
-// of the scalar code in the same order (written next to each line below), and every
+// of the scalar code in the same order (spring_kernel.h lists them), and every
 // accumulated element (f_i, gamma_s,i) receives its spring terms in spring index
 // order, as in the plain loop "f_a += f_s; f_b -= f_s for s = 0 .. num_springs-1":
 // node a's running sum is held in a register over a run of springs with the same a

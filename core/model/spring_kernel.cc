@@ -206,15 +206,9 @@ SOFTSERVO_TARGET_AVX2 inline void FromLanes(__m256d x, __m256d y, __m256d z, __m
 }
 
 // One pass over the springs at substep k: f += spring forces (2) of every spring, and
-// gamma_s += J (gamma_b - gamma_a) (12) of the springs with hop <= lim. The scalar
-// expressions each lane reproduces (two-pass path: SpringForces in msm.cc and
-// FrontTangentRange / FrontTangentAvx2 in propagation.cc):
-//   d = x_b - x_a;  len = sqrt((dx*dx + dy*dy) + dz*dz);  alpha = (len - l0) / len
-//   f_s = ((k0*alpha)*dx, (k1*alpha)*dy, (k2*alpha)*dz);  f_a += f_s;  f_b -= f_s
-//   c1 = alpha;  inv_len = (1 - c1) * (1/l0);  c2 = ((l0*inv_len)*inv_len)*inv_len
-//   per column c of G = gamma_b - gamma_a:  dg = c2 * ((dx*g0 + dy*g1) + dz*g2)
-//     r_r = k_r * (c1*g_r + d_r*dg);  gamma_s,a += r;  gamma_s,b -= r
-// Springs go four at a time (one per lane); `valid` masks the lanes of the last,
+// gamma_s += J (gamma_b - gamma_a) (12) of the springs with hop <= lim. Each lane
+// reproduces the scalar expressions of the plain reference above (AddSpringForce,
+// AddSpringTangents), listed in spring_kernel.h. Springs go four at a time (one per lane); `valid` masks the lanes of the last,
 // partial group. The running sums of node a (f and the three gamma_s columns) stay in
 // registers over a run of springs with the same a; gamma_s is scattered column by
 // column (each element belongs to one column, so its order of additions is unchanged).
