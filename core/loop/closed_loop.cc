@@ -142,11 +142,10 @@ class StageTimer {
 struct CoarseLink {
   CoarseLink(const LoopConfig& cfg, CoarseSetup& setup, int substeps)
       : model(*setup.model), state(std::move(setup.state)), feature(setup.feature),
-        desired(setup.desired), correspond(std::move(setup.correspond)), scratch(model),
+        desired(setup.desired), correspond(std::move(setup.correspond)), propagation(model),
         fc(Eigen::Matrix3Xd::Zero(3, model.num_nodes)), no_force(Eigen::Matrix3Xd::Zero(3, model.num_nodes)) {
     frame.substeps = substeps;
     frame.profile = cfg.profile;
-    frame.reset_gamma = cfg.gamma_mode != LoopConfig::GammaMode::kAccumulated;
     frame.threads = cfg.threads;  // the coarse model's advance and drift (same bits whatever the count)
   }
   const MsmModel& model;
@@ -154,20 +153,23 @@ struct CoarseLink {
   EmbeddedPoint feature;
   Eigen::Vector3d desired;
   decltype(CoarseSetup::correspond) correspond;
-  PropagationScratch scratch;     // the prediction's and the advance's (incl. the accumulated gamma)
+  PropagationState propagation;   // the prediction's and the advance's (incl. the accumulated gamma)
   StaticGammaSolver solver;       // gamma^inf, warm-started from frame to frame
   FrameSpec frame;                // constraint_force: fc or no_force, set by the correct step
   Eigen::Matrix3Xd fc, no_force;  // [N] f_c (IV-B)
 };
 
-// Step 3 (III-B): the one-frame Delta_m = 0 prediction, gamma_f and ^ind r_f, or only
-// the drift ^ind r_f (the same bits, no tangent; gamma_f left zero).
-Propagation Predict(CoarseLink& c, bool drift_only) {
-  return drift_only ? PropagateDrift(c.model, c.state, c.feature, c.frame, c.scratch)
-                    : PropagateFrame(c.model, c.state, c.feature, c.frame, c.scratch);
+// Step 3 (III-B): the one-frame Delta_m = 0 prediction: gamma_f and ^ind r_f (the
+// paper's one-frame gamma, or the accumulated one), or only the drift ^ind r_f for
+// GammaMode::kStatic (the same bits, no tangent; gamma_f left zero).
+Propagation Predict(CoarseLink& c, LoopConfig::GammaMode gamma_mode) {
+  const PropagationMode mode = gamma_mode == LoopConfig::GammaMode::kStatic        ? PropagationMode::kDrift
+                               : gamma_mode == LoopConfig::GammaMode::kAccumulated ? PropagationMode::kAccumulated
+                                                                                   : PropagationMode::kFrame;
+  return PropagateFrame(c.model, c.state, c.feature, c.frame, mode, c.propagation);
 }
 
-// gamma^inf_f at the current state by warm-started CG (the LU reference StaticGamma is
+// gamma^inf_f at the current state by warm-started CG (the LU oracle of tests/support is
 // far too slow for 7103 nodes every frame); keeps the previous solution if CG fails.
 Eigen::Matrix3d FeatureStaticGamma(CoarseLink& c, const LoopConfig& cfg) {
   const LoopConfig::StaticGammaCg& cg = cfg.static_gamma_cg;
@@ -181,7 +183,7 @@ Eigen::Matrix3d FeatureStaticGamma(CoarseLink& c, const LoopConfig& cfg) {
 Fault AdvanceCoarseModel(CoarseLink& c, const Eigen::Vector3d& moved) {
   Eigen::Matrix3Xd delta(3, 1);
   delta.col(0) = moved;
-  return AdvanceFrame(c.model, c.state, delta, c.frame, c.scratch) ? Fault{} : c.state.fault;
+  return AdvanceFrame(c.model, c.state, delta, c.frame, c.propagation) ? Fault{} : c.state.fault;
 }
 
 // ---- The steps of Fig. 1 ------------------------------------------------------------
@@ -248,7 +250,7 @@ Propagation Propagate(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& s,
   p.x_f_start = c.feature.Position(c.state.x);
   if (cfg.controller == ControllerKind::kPa) {
     const bool static_gamma = cfg.gamma_mode == LoopConfig::GammaMode::kStatic;
-    p = Predict(c, /*drift_only=*/static_gamma);
+    p = Predict(c, cfg.gamma_mode);
     timer.Lap(LoopStage::kPropagation);
     if (static_gamma) {
       if (b % std::max(1, cfg.static_gamma_every) == 0) {
