@@ -75,13 +75,19 @@ TEST(ModelAllocations, NoneInsideAFrameAfterAWarmUp) {
         frame.constraint_force = &fc;
         for (auto mode : {PropagationMode::kFrame, PropagationMode::kAccumulated, PropagationMode::kDrift}) {
           const int64_t n = CountAllocations([&] { EXPECT_FALSE(PropagateFrame(model, state, feature, frame, mode, prop).fault); });
-          if (pass == 1) EXPECT_EQ(n, 0) << "PropagateFrame, mode " << int(mode);
+          if (pass == 1) {
+            EXPECT_EQ(n, 0) << "PropagateFrame, mode " << int(mode);
+          }
         }
         const int64_t advance = CountAllocations([&] { EXPECT_TRUE(AdvanceFrame(model, state, delta, frame, prop)); });
-        if (pass == 1) EXPECT_EQ(advance, 0) << "AdvanceFrame";
+        if (pass == 1) {
+          EXPECT_EQ(advance, 0) << "AdvanceFrame";
+        }
         const int64_t solve =
             CountAllocations([&] { EXPECT_TRUE(SolveStaticGammaCg(model, state.x, solver, 1e-4, 1500, true, threads)); });
-        if (pass == 1) EXPECT_EQ(solve, 0) << "SolveStaticGammaCg";
+        if (pass == 1) {
+          EXPECT_EQ(solve, 0) << "SolveStaticGammaCg";
+        }
       }
   // the counter sees allocations
   EXPECT_GT(CountAllocations([] {
