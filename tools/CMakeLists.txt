@@ -1,8 +1,9 @@
 # tools/: adapters at the edge (file formats, scenarios, the softservo command).
 add_subdirectory(io)
 
-# the experiment: scenario -> models + simulated world
-add_library(softservo_experiment scenario.cc scan.cc)
+# scenario files (the key table, the parser) and the experiment's meshes through the cache;
+# the wiring of the experiment itself is sim/experiment.h
+add_library(softservo_experiment scenario_keys.cc scenario.cc scan.cc)
 add_library(softservo::experiment ALIAS softservo_experiment)
 target_include_directories(softservo_experiment PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(softservo_experiment PUBLIC softservo::sim softservo::io)
@@ -21,13 +22,15 @@ add_library(softservo::sweep ALIAS softservo_sweep)
 target_link_libraries(softservo_sweep PUBLIC softservo::experiment softservo::io)
 
 # `softservo report`: Table I / Fig. 7 numbers (tested), plots via tools/report_plots.py
-add_library(softservo_report report_command.cc)
+add_library(softservo_report report_command.cc report/records.cc report/paper.cc report/collect.cc
+                             report/statistics.cc report/render.cc report/plots.cc)
 add_library(softservo::report ALIAS softservo_report)
 target_include_directories(softservo_report PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(softservo_report PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11::CLI11 PRIVATE softservo::io)
+target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11::CLI11 softservo::loop PRIVATE softservo::io)
 
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
+                         scenario_keys_command.cc test_seams.cc
                          version.cc)
 add_dependencies(softservo softservo_version)
 target_include_directories(softservo PRIVATE ${PROJECT_BINARY_DIR}/generated)

@@ -17,19 +17,17 @@ Needs Debian's matplotlib (python3-matplotlib): run it with /usr/bin/python3.
 """
 
 import argparse
-import csv
 import json
 import math
 import os
 import sys
 import tempfile
 
+import softservo_csv  # tools/softservo_csv.py: the timeseries.csv reader
+
 REQUIRED_COLUMNS = ("t_s", "err_x_mm", "err_y_mm", "err_z_mm", "err_norm_mm", "force_n")
 BAND_MM = 1.0
 
-
-# time-series columns that hold text (why a frame was invalid), skipped here
-TEXT_COLUMNS = {"sensing_note"}
 
 class RunError(Exception):
     """A problem with an input run folder; the message names the file (and line)."""
@@ -60,41 +58,9 @@ def read_summary(path):
 def read_timeseries(path):
     """Returns ({column: [float, ...]}, number of data rows). Every value must parse."""
     try:
-        f = open(path, newline="", encoding="utf-8")
-    except OSError as e:
-        raise RunError(f"{path}: cannot read: {e.strerror}") from None
-    with f:
-        reader = csv.reader(f)
-        try:
-            header = next(reader)
-        except StopIteration:
-            raise RunError(f"{path}:1: empty file (expected a header line)") from None
-        except csv.Error as e:
-            raise RunError(f"{path}:1: malformed CSV: {e}") from None
-        header = [h.strip() for h in header]
-        missing = [c for c in REQUIRED_COLUMNS if c not in header]
-        if missing:
-            raise RunError(f"{path}:1: header lacks column(s) {', '.join(missing)} "
-                           f"(got: {','.join(header[:8])}{',...' if len(header) > 8 else ''})")
-        data = {h: [] for h in header}
-        rows = 0
-        try:
-            for row in reader:
-                line = reader.line_num
-                if not row or (len(row) == 1 and not row[0].strip()):
-                    continue  # blank line
-                if len(row) != len(header):
-                    raise RunError(f"{path}:{line}: expected {len(header)} fields, got {len(row)}")
-                for h, v in zip(header, row):
-                    if h in TEXT_COLUMNS:
-                        continue  # words, not numbers (docs/outputs.md)
-                    try:
-                        data[h].append(float(v))
-                    except ValueError:
-                        raise RunError(f"{path}:{line}: column {h}: not a number: {v!r}") from None
-                rows += 1
-        except csv.Error as e:
-            raise RunError(f"{path}:{reader.line_num}: malformed CSV: {e}") from None
+        data, rows = softservo_csv.read_timeseries(path, REQUIRED_COLUMNS, show_header=True)
+    except softservo_csv.TimeseriesError as e:
+        raise RunError(str(e)) from None
     t = data["t_s"]
     for i in range(1, len(t)):
         if not t[i] >= t[i - 1]:

@@ -29,6 +29,8 @@ import os
 import sys
 import tempfile
 
+import softservo_csv  # tools/softservo_csv.py: the timeseries.csv reader
+
 
 class PlotError(Exception):
     """A problem with one input file; the message names the file (and line)."""
@@ -41,36 +43,9 @@ def warn(msg):
 def read_columns(path, columns):
     """Returns {column: [float]} for the requested columns of a run's timeseries.csv."""
     try:
-        f = open(path, newline="", encoding="utf-8")
-    except OSError as e:
-        raise PlotError(f"{path}: cannot read: {e.strerror}") from None
-    with f:
-        reader = csv.reader(f)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise PlotError(f"{path}:1: empty file (expected a header line)") from None
-        except csv.Error as e:
-            raise PlotError(f"{path}:1: malformed CSV: {e}") from None
-        missing = [c for c in columns if c not in header]
-        if missing:
-            raise PlotError(f"{path}:1: header lacks column(s) {', '.join(missing)}")
-        index = [header.index(c) for c in columns]
-        data = {c: [] for c in columns}
-        try:
-            for row in reader:
-                if not row or (len(row) == 1 and not row[0].strip()):
-                    continue
-                if len(row) != len(header):
-                    raise PlotError(f"{path}:{reader.line_num}: expected {len(header)} fields, got {len(row)}")
-                for c, i in zip(columns, index):
-                    try:
-                        data[c].append(float(row[i]))
-                    except ValueError:
-                        raise PlotError(f"{path}:{reader.line_num}: column {c}: not a number: {row[i]!r}") from None
-        except csv.Error as e:
-            raise PlotError(f"{path}:{reader.line_num}: malformed CSV: {e}") from None
-    return data
+        return softservo_csv.read_timeseries(path, columns, columns)[0]
+    except softservo_csv.TimeseriesError as e:
+        raise PlotError(str(e)) from None
 
 
 def load_series(base, rel_folder, column):

@@ -14,10 +14,11 @@
 
 #include "sim/camera_world.h"
 #include "tools/io/json_reader.h"
+#include "tools/io/digest.h"
 #include "tools/io/run_output.h"
-#include "tools/io/sha256.h"
 #include "tools/io/vtu_writer.h"
 #include "tools/scenario.h"
+#include "tools/test_seams.h"
 #include "tools/video_writer.h"
 #include "tools/version.h"
 
@@ -47,8 +48,8 @@ int RunScenario(const RunOptions& opt) {
     std::cerr << "softservo run: invalid scenario (nothing written):\n" << e.what() << "\n";
     return 2;
   }
-  if (opt.video && scenario.sensing != "camera") {
-    std::cerr << "softservo run: --video needs /sensing = camera (the scenario has /sensing = " << scenario.sensing
+  if (opt.video && scenario.sensing != Sensing::kCamera) {
+    std::cerr << "softservo run: --video needs /sensing = camera (the scenario has /sensing = " << SensingName(scenario.sensing)
               << "; add --set /sensing=camera); nothing written\n";
     return 2;
   }
@@ -82,11 +83,7 @@ int RunScenario(const RunOptions& opt) {
   };
   try {
     io::WriteFileAtomic((out / "config.json").string(), config_text);
-    // test hook (tests/tools/sweep_test.sh): a run whose --out folder is named
-    // $SOFTSERVO_TEST_CRASH_RUN aborts here, as a crash would (SIGABRT, no summary)
-    if (const char* crash = std::getenv("SOFTSERVO_TEST_CRASH_RUN");
-        crash && *crash && out.lexically_normal().filename() == crash)
-      std::abort();
+    test_seams::CrashRunIfRequested(out);
     const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
     // the worker threads (no result depends on them): the truth's settling, then the loop
     scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();

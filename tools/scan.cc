@@ -10,7 +10,7 @@
 #include "sim/virtual_camera.h"
 #include "sim/world.h"
 #include "tools/io/gmsh_io.h"
-#include "tools/io/sha256.h"
+#include "tools/io/digest.h"
 
 namespace softservo {
 namespace {
@@ -58,8 +58,8 @@ ScanResult ScanSettledTruth(const Scenario& s_in, const std::string& cache_dir, 
   // sensing (no camera of its own); only its truth is used
   auto t0 = std::chrono::steady_clock::now();
   Scenario s = s_in;
-  s.coarse_source = "geometry";
-  s.sensing = "oracle";
+  s.coarse_source = CoarseSource::kGeometry;
+  s.sensing = Sensing::kOracle;
   const Experiment e = BuildExperiment(s, cache_dir, log);
   const TetMesh& truth_mesh = e.truth_mesh;
   const Eigen::Matrix3Xd& x = e.world->truth_state().x;
@@ -142,7 +142,7 @@ std::string ScanCacheFileName(const Scenario& s, const ScanOptions& o) {
   const nlohmann::json key = {
       {"version", kScanVersion},
       {"seed", s.seed},
-      {"object", {{"shape", s.shape}, {"size", Vec(s.size)}, {"fixed_below_x", s.fixed_below_x}}},
+      {"object", {{"shape", ObjectShapeName(s.shape)}, {"size", Vec(s.size)}, {"fixed_below_x", s.fixed_below_x}}},
       {"truth",
        {{"nodes", s.truth_nodes},
         {"reference_stiffness", Vec(s.truth_reference_stiffness)},
@@ -175,7 +175,7 @@ std::string ScanCacheFileName(const Scenario& s, const ScanOptions& o) {
         p.plane_probability, p.plane_refine_iterations, p.plane_refine_sigma, p.plane_refine_min_gate_m,
         p.plane_min_inlier_fraction, p.plane_min_inliers, p.object_min_height_m, p.object_max_height_m,
         p.object_min_points, p.voxel_leaf_m}}};
-  return "scan-" + s.shape + "-" + std::to_string(TargetNodes(s, o)) + "-" + io::Sha256Hex(key.dump()).substr(0, 16) +
+  return std::string("scan-") + ObjectShapeName(s.shape) + "-" + std::to_string(TargetNodes(s, o)) + "-" + io::Sha256Hex(key.dump()).substr(0, 16) +
          ".msh";
 }
 

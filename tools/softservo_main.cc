@@ -8,6 +8,7 @@
 #include "tools/report_command.h"
 #include "tools/run_command.h"
 #include "tools/scan_command.h"
+#include "tools/scenario_keys_command.h"
 #include "tools/sweep_command.h"
 #include "tools/version.h"
 
@@ -24,6 +25,7 @@ int main(int argc, char** argv) {
   softservo::AddScanCommand(app);
   softservo::AddSweepCommand(app);
   softservo::AddReportCommand(app);
+  softservo::AddScenarioKeysCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

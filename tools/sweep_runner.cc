@@ -15,6 +15,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "tools/io/csv.h"
 #include "tools/io/run_output.h"
 #include "tools/version.h"
 
@@ -43,13 +44,6 @@ bool ReadJson(const fs::path& path, json& out) {
   } catch (const json::exception&) {
     return false;
   }
-}
-
-std::string CsvField(const std::string& text) {
-  if (text.find_first_of(",\"\n\r") == std::string::npos) return text;
-  std::string out = "\"";
-  for (char c : text) out += c == '"' ? std::string("\"\"") : std::string(1, c);
-  return out + "\"";
 }
 
 std::string CsvValue(const json& summary, const char* key) {
@@ -248,16 +242,16 @@ void RecordExit(const RunContext& ctx, const SweepRun& run, int wait_status) {
 
 void WriteRunsCsv(const std::string& out, const Sweep& sweep) {
   std::string csv = "run_id";
-  for (const auto& name : sweep.label_names) csv.append(",").append(CsvField(name));
+  for (const auto& name : sweep.label_names) csv.append(",").append(io::CsvField(name));
   csv += ",seed,status,final_error_mm,time_to_1mm_s,max_force_n,frames,wall_s,config_sha256,exit\n";
   for (const SweepRun& run : sweep.runs) {
     const RunRecord r = ReadRunFolder(RunDir(out, run), run);
-    csv += CsvField(run.run_id);
-    for (const auto& name : sweep.label_names) csv.append(",").append(CsvField(Label(run, name)));
-    csv.append(",").append(std::to_string(run.seed)).append(",").append(CsvField(r.Status()));
+    csv += io::CsvField(run.run_id);
+    for (const auto& name : sweep.label_names) csv.append(",").append(io::CsvField(Label(run, name)));
+    csv.append(",").append(std::to_string(run.seed)).append(",").append(io::CsvField(r.Status()));
     for (const char* key : {"final_error_mm", "time_to_1mm_s", "max_force_n", "frames", "wall_s"})
       csv.append(",").append(r.has_summary ? CsvValue(r.summary, key) : std::string());
-    csv.append(",").append(run.config_sha256).append(",").append(CsvField(r.ExitText())).append("\n");
+    csv.append(",").append(run.config_sha256).append(",").append(io::CsvField(r.ExitText())).append("\n");
   }
   io::WriteFileAtomic((fs::path(out) / "runs.csv").string(), csv);
 }

@@ -8,7 +8,7 @@
 #include <stdexcept>
 
 #include "tools/io/json_reader.h"
-#include "tools/io/sha256.h"
+#include "tools/io/digest.h"
 #include "tools/scenario.h"
 
 namespace softservo {

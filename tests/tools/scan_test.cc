@@ -145,7 +145,7 @@ TEST(Scan, ScenarioOptionIsValidated) {
 // A closed loop on the scanned coarse model: it is built through the cache and runs.
 TEST(Scan, ClosedLoopOnTheScannedCoarseModelRuns) {
   Scenario s = PaperBall(2059);
-  s.coarse_source = "scan";
+  s.coarse_source = CoarseSource::kScan;
   std::vector<std::string> lines;
   Experiment e = BuildExperiment(s, Cache(), [&](const std::string& l) { lines.push_back(l); });
   Experiment again = BuildExperiment(s, Cache(), [&](const std::string& l) { lines.push_back(l); });

@@ -4,11 +4,14 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <functional>
+#include <set>
 #include <sstream>
 #include <thread>
 
+#include "tools/io/digest.h"
 #include "tools/io/json_reader.h"
-#include "tools/io/sha256.h"
+#include "tools/scenario_keys.h"
 
 namespace softservo {
 namespace {
@@ -109,6 +112,54 @@ TEST(ScenarioDocs, EveryKeyIsDocumented) {
   std::stringstream text;
   text << in.rdbuf();
   for (const std::string& key : ScenarioKeys()) EXPECT_THAT(text.str(), HasSubstr("`" + key + "`")) << key;
+}
+
+TEST(ScenarioDocs, KeyTableIsTheGeneratedOne) {
+  std::ifstream in(std::string(SOFTSERVO_SOURCE_DIR) + "/docs/scenario.md");
+  ASSERT_TRUE(in) << "docs/scenario.md missing";
+  std::stringstream text;
+  text << in.rdbuf();
+  EXPECT_EQ(text.str(), WithScenarioKeysTable(text.str()))
+      << "docs/scenario.md's key table is not tools/scenario_keys.cc's: run softservo scenario-keys --docs docs/scenario.md";
+}
+
+TEST(ScenarioKeys, TheTableIsWhatTheParserReads) {
+  // every key the parser resolves is in the table, and every table key with a value is resolved
+  nlohmann::json resolved;
+  ParseScenario(nlohmann::json{{"task", {{"initial_error_mm", {0, 0, 0}}}}}, "<keys>", &resolved);
+  std::set<std::string> leaves;
+  std::function<void(const nlohmann::json&, const std::string&)> walk = [&](const nlohmann::json& j,
+                                                                            const std::string& p) {
+    if (!j.is_object()) return void(leaves.insert(p));
+    for (const auto& [k, v] : j.items()) walk(v, p + "/" + k);
+  };
+  walk(resolved, "");
+  for (const std::string& p : leaves) EXPECT_NO_THROW(FindScenarioKey(p)) << p;
+  for (const ScenarioKey& k : ScenarioKeyTable()) {
+    const bool free_form = k.type == KeyType::kAny || k.type == KeyType::kFaults || std::string(k.pointer) == "/base";
+    EXPECT_EQ(leaves.count(k.pointer), free_form ? 0u : 1u) << k.pointer;
+    if (!k.default_value.is_null()) EXPECT_EQ(resolved[nlohmann::json::json_pointer(k.pointer)], k.default_value) << k.pointer;
+  }
+  EXPECT_THROW(FindScenarioKey("/controler/gp"), std::out_of_range);
+}
+
+TEST(ScenarioKeys, EnumsAfterParsing) {
+  nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}},
+                        {"object", {{"shape", "slab"}}},
+                        {"coarse", {{"source", "scan"}}},
+                        {"sensing", "camera"},
+                        {"camera", {{"faults", {{{"kind", "nan_depth"}, {"from_s", 1}, {"to_s", 2}}}}}}};
+  const Scenario s = ParseScenario(doc, "enums.json", nullptr);
+  EXPECT_EQ(s.shape, ObjectShape::kSlab);
+  EXPECT_EQ(s.coarse_source, CoarseSource::kScan);
+  EXPECT_EQ(s.sensing, Sensing::kCamera);
+  ASSERT_EQ(s.camera.faults.size(), 1u);
+  EXPECT_EQ(s.camera.faults[0].kind, SensingFault::Kind::kNanDepth);
+  EXPECT_STREQ(ObjectShapeName(s.shape), "slab");
+  EXPECT_STREQ(CoarseSourceName(s.coarse_source), "scan");
+  EXPECT_STREQ(SensingName(s.sensing), "camera");
+  EXPECT_DOUBLE_EQ(s.size.x(), 0.2);  // the slab's default size
+  EXPECT_DOUBLE_EQ(s.initial_error.z(), 0.003);
 }
 
 TEST(Sha256, KnownVectors) {

@@ -1,0 +1,240 @@
+#include "sim/experiment.h"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <stdexcept>
+
+#include "core/loop/camera_sensing.h"
+#include "sim/camera_world.h"
+#include "sim/virtual_camera.h"
+
+namespace softservo {
+namespace {
+
+constexpr double kTableClearance = 1e-3;  // [m] surface above this is "seen" (not on the table)
+
+// The coarse model: the controller's, with the paper's numerical mass; no weight by default
+// (its rest shape is the object as seen lying on the table, already carrying its weight).
+// Returns the manipulated node.
+int BuildCoarseModel(const Scenario& s, const Eigen::Vector3d& manip_point, Experiment& e) {
+  MsmParams cp;
+  cp.stiffness = s.coarse_stiffness;
+  cp.damping = s.coarse_damping;
+  cp.node_mass = s.coarse_node_mass;
+  cp.weight_density = s.coarse_weight_density;
+  cp.dt = 1.0 / s.coarse_rate;
+  const std::vector<int32_t> coarse_fixed = NodesBelow(e.coarse_mesh.nodes, 0, s.fixed_below_x);
+  const int coarse_manip = sim::NearestBoundaryNode(e.coarse_mesh, e.coarse_mesh.nodes, manip_point);
+  if (e.coarse_mesh.nodes(0, coarse_manip) < s.fixed_below_x)
+    throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
+  e.coarse = std::make_unique<MsmModel>(BuildMsmModel(e.coarse_mesh, cp, coarse_fixed, {coarse_manip}));
+  return coarse_manip;
+}
+
+// The truth's parameters but its time step: the continuum equivalent on its own mesh of a
+// reference MSM (the paper's identified K on 7103 nodes; an MSM's effective Young's
+// modulus ~ k / h with h ~ N^-1/3), times the scenario's "true" factor and an optional
+// seeded per-spring variation; independent of the coarse model (the object is the same
+// whatever model we use).
+MsmParams TruthParams(const Scenario& s, const TetMesh& truth_mesh) {
+  MsmParams tp;
+  tp.stiffness = s.truth_reference_stiffness *
+                 std::cbrt(static_cast<double>(Scenario::kTruthReferenceNodes) / truth_mesh.num_nodes()) *
+                 s.truth_stiffness_scale;
+  // inertia and weight are physical (rho V / N per node)
+  tp.node_mass = s.truth_density * truth_mesh.volume() / truth_mesh.num_nodes();
+  // Mass-proportional damping D_i = alpha m_i (README "Model decisions"): every mode decays
+  // at alpha / 2 whatever the mesh resolution; alpha = 10 /s critically damps the object's
+  // slowest mode (omega_1 ~ 5 rad/s, tests/tools/truth_response_test.cc). alpha = 0: the
+  // paper's per-node rule 2 sqrt(m k_max) on the truth's own m and k, which overdamps the
+  // slow modes by ~ sqrt(k/m) / omega_1 (~80x at 4000 nodes, ~140x at 20 000): the truth
+  // then creeps for tens of seconds after the tool stops.
+  tp.damping = (s.truth_damping_per_s > 0 ? s.truth_damping_per_s * tp.node_mass
+                                          : 2.0 * std::sqrt(tp.node_mass * tp.stiffness.maxCoeff())) *
+               s.truth_damping_scale;
+  tp.weight_density = s.truth_density;
+  if (s.truth_stiffness_variation > 0) {
+    std::mt19937_64 rng(s.seed * 0x9E3779B97F4A7C15ull + 17);
+    std::normal_distribution<double> normal(0.0, 1.0);
+    tp.spring_stiffness_scale.resize(truth_mesh.num_edges());
+    for (double& f : tp.spring_stiffness_scale) f = std::exp(s.truth_stiffness_variation * normal(rng));
+  }
+  return tp;
+}
+
+// The truth, settled under gravity: its model (tp.dt set to the largest frame_dt / n
+// within 80 % of its stability limit) and its settled state.
+struct SettledTruth {
+  MsmParams params;
+  int substeps = 1;
+  int64_t settle_steps = 0;
+  MsmState state;
+};
+
+SettledTruth BuildAndSettleTruth(const Scenario& s, const Eigen::Vector3d& manip_point, Experiment& e,
+                                 const ExperimentLog& log) {
+  SettledTruth t;
+  t.params = TruthParams(s, e.truth_mesh);
+  MsmParams& tp = t.params;
+  const double frame_dt = s.loop.frame_dt;
+  const std::vector<int32_t> truth_fixed = NodesBelow(e.truth_mesh.nodes, 0, s.fixed_below_x);
+  const int truth_tip = sim::NearestBoundaryNode(e.truth_mesh, e.truth_mesh.nodes, manip_point);
+  tp.dt = frame_dt;
+  const StabilityReport probe = BuildMsmModel(e.truth_mesh, tp, truth_fixed, {}, true).stability;
+  t.substeps = std::max(1, static_cast<int>(std::ceil(frame_dt / (0.8 * probe.max_stable_dt))));
+  tp.dt = frame_dt / t.substeps;
+  const MsmModel settling = BuildMsmModel(e.truth_mesh, tp, truth_fixed, {});
+  e.truth = std::make_unique<MsmModel>(BuildMsmModel(e.truth_mesh, tp, truth_fixed, {truth_tip}));
+  log("settling truth under gravity (" + std::to_string(e.truth_mesh.num_nodes()) + " nodes, " +
+      std::to_string(t.substeps) + " substeps per frame)");
+  t.state = MakeRestState(settling);
+  PropagationScratch settle_scratch(settling);  // the packed path: the StepMsm loop's bits
+  t.settle_steps = Settle(settling, t.state, s.truth_settle_speed, static_cast<int64_t>(60.0 / tp.dt), settle_scratch,
+                          s.loop.threads);
+  if (t.settle_steps < 0)
+    throw std::runtime_error("truth model did not settle under gravity within 60 s (" + t.state.fault.Describe() +
+                             "); stiffen it (/truth/stiffness_scale) or lower /truth/density_kg_per_m3");
+  t.state.v.setZero();
+  t.state.t = 0;
+  t.state.step = 0;
+  return t;
+}
+
+// The eye-to-hand calibration error E: rotation about the camera's own axes, then
+// translation in them.
+Eigen::Isometry3d CalibrationError(const CameraScenario& cam) {
+  const Eigen::Vector3d r = cam.calibration_rotation_deg * (M_PI / 180.0);
+  Eigen::Isometry3d E = Eigen::Isometry3d::Identity();
+  E.linear() = (Eigen::AngleAxisd(r.x(), Eigen::Vector3d::UnitX()) * Eigen::AngleAxisd(r.y(), Eigen::Vector3d::UnitY()) *
+                Eigen::AngleAxisd(r.z(), Eigen::Vector3d::UnitZ()))
+                   .toRotationMatrix();
+  E.translation() = cam.calibration_translation;
+  return E;
+}
+
+// Camera sensing (IV-B): the virtual camera renders the truth from the true pose;
+// perception and the correction use the calibrated pose X_bc_est = X_bc E. Returns what
+// the run's info says about the camera.
+nlohmann::json AttachCamera(const Scenario& s, const MsmState& truth_state, const EmbeddedPoint& truth_feature,
+                            const Eigen::Vector3d& feature_point, Experiment& e) {
+  const CameraScenario& cam = s.camera;
+  const Eigen::Isometry3d X_bc = sim::CameraLookAt(cam.eye, cam.target);
+  const Eigen::Isometry3d X_bc_est = X_bc * CalibrationError(cam);
+  const Eigen::Isometry3d world_to_control = X_bc_est * X_bc.inverse();
+  sim::SensorNoise noise = CameraImageNoise(cam);
+  noise.drop_probability = cam.drop_probability;
+  noise.latency_frames = cam.latency_frames;
+  e.camera_truth_mesh = std::make_unique<TetMesh>(e.truth_mesh);
+  sim::CameraSceneStyle style;
+  auto virtual_camera = std::make_unique<sim::VirtualCamera>(
+      cam.intrinsics, X_bc, noise, s.seed * 0x9E3779B97F4A7C15ull + 101, *e.camera_truth_mesh, truth_state.x,
+      truth_feature.Position(truth_state.x), cam.marker_radius, style);
+  PerceptionConfig pc;
+  pc.voxel_leaf_m = 0.003;  // ~5k object points: the correction's ICP and matching stay cheap
+  // the half ball covers ~40k pixels at 0.5 m; a few hundred points above the table are
+  // the far table's depth-noise tail (std ~3 mm at 0.7 m), not an object
+  pc.object_min_points = 1000;
+  auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, pc, style.stick_radius_m);
+  // the stick comes down to the tip from the robot, which stands beyond the object on
+  // the +x side, away from the camera (y < 0): leaning toward the camera, the stick
+  // crossed the object in the image and hid the marker on L-F
+  const Eigen::Vector3d stick_direction = Eigen::Vector3d(0.2, 0.4, 1.0).normalized();
+  e.world->SetCamera(std::make_unique<sim::SimCamera>(std::move(virtual_camera), std::move(sensing), truth_feature,
+                                                      world_to_control, stick_direction, cam.faults));
+  e.setup.correspond = MakeCameraCorrection(e.coarse_mesh, X_bc_est, cam.intrinsics, CorrectionParams{});
+  // the desired point is where the camera should see the feature: mapped like it
+  e.setup.desired = world_to_control * e.setup.desired;
+  const Eigen::Vector3d eye_est = X_bc_est.translation();
+  return {{"eye_mm", {1e3 * cam.eye.x(), 1e3 * cam.eye.y(), 1e3 * cam.eye.z()}},
+          {"calibrated_eye_mm", {1e3 * eye_est.x(), 1e3 * eye_est.y(), 1e3 * eye_est.z()}},
+          {"distance_to_feature_mm", 1e3 * (cam.eye - feature_point).norm()}};
+}
+
+nlohmann::json StabilityJson(const StabilityReport& r) {
+  return {{"ok", r.ok},
+          {"per_node_margin", r.worst_margin},
+          {"per_node_ok", r.per_node_ok},
+          {"spectral_margin", r.spectral_margin},
+          {"spectral_ok", r.spectral_ok},
+          {"max_stable_dt_s", r.max_stable_dt},
+          {"paper_k_limit_n_per_m", r.paper_k_limit},
+          {"paper_criterion_ok", r.paper_criterion_ok}};
+}
+
+// What was built (the run's info): node counts, stability, the truth's dt and sag, ...
+struct BuiltFacts {
+  size_t observed = 0;  // coarse surface nodes the oracle observes
+  int coarse_manip = 0;
+  double height_rest = 0, height_settled = 0;  // [m] the truth's top before and after settling
+  nlohmann::json camera = nullptr;
+};
+
+nlohmann::json ExperimentInfo(const Scenario& s, const Experiment& e, const SettledTruth& t, const BuiltFacts& f,
+                              const Eigen::Vector3d& manip_point, const Eigen::Vector3d& feature_point) {
+  const MsmParams& tp = t.params;
+  return {{"coarse",
+           {{"nodes", e.coarse_mesh.num_nodes()},
+            {"tets", e.coarse_mesh.num_tets()},
+            {"springs", e.coarse_mesh.num_edges()},
+            {"node_mass_g", 1e3 * e.coarse->mass[0]},
+            {"damping_ns_per_m", e.coarse->damping[0]},
+            {"dt_s", e.coarse->dt},
+            {"fixed_nodes", e.coarse->fixed.size()},
+            {"observed_surface_nodes", f.observed},
+            {"manipulated_node", f.coarse_manip},
+            {"stability", StabilityJson(e.coarse->stability)}}},
+          {"truth",
+           {{"nodes", e.truth_mesh.num_nodes()},
+            {"tets", e.truth_mesh.num_tets()},
+            {"springs", e.truth_mesh.num_edges()},
+            {"stiffness_n_per_m", {tp.stiffness[0], tp.stiffness[1], tp.stiffness[2]}},
+            {"node_mass_g", 1e3 * tp.node_mass},
+            {"damping_ns_per_m", tp.damping},
+            {"dt_s", tp.dt},
+            {"substeps_per_frame", t.substeps},
+            {"fixed_nodes", e.truth->fixed.size()},
+            {"settle_steps", t.settle_steps},
+            {"sag_mm", 1e3 * (f.height_rest - f.height_settled)},
+            {"sag_percent", 100.0 * (f.height_rest - f.height_settled) / f.height_rest},
+            {"stability", StabilityJson(e.truth->stability)}}},
+          {"camera", f.camera},
+          {"feature_distance_mm", 1e3 * (manip_point - feature_point).norm()},
+          {"initial_error_mm", 1e3 * s.initial_error.norm()}};
+}
+
+}  // namespace
+
+Experiment BuildExperiment(const Scenario& s, ExperimentMeshes meshes, const ExperimentLog& log_fn) {
+  auto log = [&](const std::string& line) {
+    if (log_fn) log_fn(line);
+  };
+  Experiment e;
+  e.coarse_mesh = std::move(meshes.coarse);
+  e.truth_mesh = std::move(meshes.truth);
+  const Eigen::Vector3d manip_point = SurfacePoint(s, s.manipulated_xy);
+  const Eigen::Vector3d feature_point = SurfacePoint(s, s.feature_xy);
+  BuiltFacts facts;
+  facts.coarse_manip = BuildCoarseModel(s, manip_point, e);
+  SettledTruth truth = BuildAndSettleTruth(s, manip_point, e, log);
+  facts.height_rest = e.truth_mesh.nodes.row(2).maxCoeff();
+  facts.height_settled = truth.state.x.row(2).maxCoeff();
+
+  // feature: a point of each surface (the marker on the truth; its image in the model)
+  const EmbeddedPoint truth_feature =
+      sim::EmbedOnSurface(e.truth_mesh, e.truth_mesh.nodes, feature_point, kTableClearance);
+  e.setup.model = e.coarse.get();
+  e.setup.state = MakeRestState(*e.coarse);
+  e.setup.feature = sim::EmbedOnSurface(e.coarse_mesh, e.coarse_mesh.nodes, feature_point, kTableClearance);
+  e.setup.desired = truth_feature.Position(truth.state.x) - s.initial_error;
+  sim::OracleMap oracle = sim::BuildOracleMap(e.coarse_mesh, e.truth_mesh, e.truth_mesh.nodes, kTableClearance);
+  facts.observed = oracle.coarse_nodes.size();
+  e.world = std::make_unique<sim::SimWorld>(*e.truth, truth.state, truth_feature, std::move(oracle), s.robot,
+                                            s.force_sensor, s.seed);
+  if (s.sensing == Sensing::kCamera) facts.camera = AttachCamera(s, truth.state, truth_feature, feature_point, e);
+  e.info = ExperimentInfo(s, e, truth, facts, manip_point, feature_point);
+  return e;
+}
+
+}  // namespace softservo

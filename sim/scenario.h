@@ -1,0 +1,108 @@
+// The description of one simulated experiment: the object, both models, the task, the
+// loop, the robot, the sensors and the virtual camera, in SI units. Filled from a scenario
+// file by tools/scenario.h (ParseScenario, the key table: docs/scenario.md); built into
+// models and a world by sim/experiment.h.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "core/loop/closed_loop.h"
+#include "core/perception/rgbd.h"
+#include "sim/camera_world.h"
+#include "sim/virtual_camera.h"
+#include "sim/world.h"
+
+namespace softservo {
+
+// The scenario's choices, as enums once parsed (their names in files: the *Name functions).
+enum class ObjectShape { kHalfEllipsoid, kSlab };  // "half-ellipsoid" | "slab"
+enum class CoarseSource { kGeometry, kScan };      // "geometry" | "scan"
+enum class Sensing { kOracle, kCamera };           // "oracle" | "camera"
+const char* ObjectShapeName(ObjectShape shape);
+const char* CoarseSourceName(CoarseSource source);
+const char* SensingName(Sensing sensing);
+
+// A window of simulated sensing faults (camera sensing), for robustness tests: kind
+// "occlude_marker" | "no_object" | "nan_depth" | "repeat_frame", from_s <= t < to_s [s].
+using SensingFault = sim::SensingFaultWindow;
+
+// Every field below is set by ParseScenario (tools/scenario.h) from the scenario file,
+// with the defaults of the key table (tools/scenario_keys.cc, docs/scenario.md): the
+// initialisers here are zeros, not defaults.
+
+// The virtual RGB-D camera (sensing = camera); all in the world (table) frame.
+struct CameraScenario {
+  CameraIntrinsics intrinsics;
+  Eigen::Vector3d eye = Eigen::Vector3d::Zero();     // [m] true optical centre
+  Eigen::Vector3d target = Eigen::Vector3d::Zero();  // [m] point on the optical axis
+  // eye-to-hand calibration error: the pose perception uses is the true one times
+  // this error (rotation about the camera's own axes, then translation in them)
+  Eigen::Vector3d calibration_rotation_deg = Eigen::Vector3d::Zero();  // [deg] (x, y, z)
+  Eigen::Vector3d calibration_translation = Eigen::Vector3d::Zero();   // [m]
+  bool noise = false;                  // false: a perfect depth and colour sensor
+  double depth_std_at_half_m = 0;      // [m] depth noise std at z = 0.5 m (grows with z^2)
+  double depth_quantisation = 0;       // [m]
+  double grazing_deg = 0;              // [deg] no depth where the view ray is this oblique
+  double color_std = 0;                // [8-bit levels] colour noise std
+  double drop_probability = 0;         // per frame: the previous frame is delivered again
+  int latency_frames = 0;              // frames between acquisition and delivery
+  double marker_radius = 0;            // [m] the green marker disc at the feature point
+  std::vector<SensingFault> faults;
+};
+
+struct Scenario {
+  std::string name;
+  uint64_t seed = 0;
+  // object
+  ObjectShape shape = ObjectShape::kHalfEllipsoid;
+  Eigen::Vector3d size = Eigen::Vector3d::Zero();  // [m]
+  double fixed_below_x = 0;        // [m] nodes with x < this are fixed (the restricted side)
+  // coarse model (the controller's)
+  int coarse_nodes = 0;
+  Eigen::Vector3d coarse_stiffness = Eigen::Vector3d::Zero();  // [N/m]
+  double coarse_damping = 0;       // [N s/m]
+  double coarse_node_mass = 0;     // [kg]; 0 = D^2 / (4 k_max)
+  double coarse_rate = 0;          // [Hz]
+  double coarse_weight_density = 0;  // [kg/m^3]; 0: the rest shape already carries the weight
+  // where the coarse mesh comes from: the shape meshed by Gmsh, or the settled truth
+  // scanned by the virtual camera from coarse_scan_views views and meshed (tools/scan.h)
+  CoarseSource coarse_source = CoarseSource::kGeometry;
+  int coarse_scan_views = 0;
+  // truth
+  int truth_nodes = 0;
+  // the truth's K is that of a reference MSM of kTruthReferenceNodes nodes [N/m],
+  // rescaled to the truth's own resolution
+  static constexpr int kTruthReferenceNodes = 7103;
+  Eigen::Vector3d truth_reference_stiffness = Eigen::Vector3d::Zero();
+  double truth_stiffness_scale = 0;      // true K / continuum-equivalent of the coarse K
+  double truth_stiffness_variation = 0;  // relative std of a per-spring factor (seeded)
+  double truth_damping_per_s = 0;        // [1/s] alpha of D_i = alpha m_i; 0: 2 sqrt(m k_max)
+  double truth_damping_scale = 0;
+  double truth_density = 0;        // [kg/m^3] physical, for the weight
+  double truth_settle_speed = 0;   // [m/s]
+  // task
+  Eigen::Vector2d feature_xy = Eigen::Vector2d::Zero();      // [m] on the top surface
+  Eigen::Vector2d manipulated_xy = Eigen::Vector2d::Zero();  // [m]
+  // [m] e(0) = x_f - x_des; required (/task/initial_error_mm): NaN until set
+  Eigen::Vector3d initial_error = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+  // loop
+  LoopConfig loop;
+  sim::RobotLimits robot;
+  sim::ForceSensor force_sensor;
+  Sensing sensing = Sensing::kOracle;
+  CameraScenario camera;
+  double frame_rate = 0;  // [Hz]
+};
+
+// The per-image sensor noise of the scenario's camera (/camera/noise/...), without
+// frame drops or latency (the caller adds those where frames are delivered in time).
+sim::SensorNoise CameraImageNoise(const CameraScenario& cam);
+
+// Top-surface point above (x, y) of the shape at rest [m].
+Eigen::Vector3d SurfacePoint(const Scenario& s, const Eigen::Vector2d& xy);
+
+}  // namespace softservo

@@ -1,0 +1,114 @@
+// The data of `softservo report`, shared by its parts (tools/report/): the runs as the
+// report sees them (collect.h fills them), the statistics (statistics.h), and the orders
+// the tables follow. No I/O here.
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <map>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "core/loop/closed_loop.h"
+
+namespace softservo::report {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+// Bad input for the report as a whole (DIR missing, no run found): exit code 2.
+class ReportError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// One run as the report sees it.
+struct RunRecord {
+  std::string key;     // folder path relative to DIR ("." for DIR itself); unique, the sort key
+  std::string run_id;  // run.json's run_id, else the key
+  std::string folder;  // path of the run folder (DIR joined with key)
+  std::map<std::string, std::string> labels;  // run.json's labels (non-strings dumped as JSON), or derived
+  bool labels_from_run_json = false;          // false: case/controller derived (config.json, names)
+  std::string case_name;    // "S-N", "S-F", "L-N", "L-F" or "unknown"
+  std::string controller;   // "pa", "pid", "jacobian", another controller type, or "unknown"
+  std::string fig7_config;  // Fig. 7 configuration ("pid", "pa", "pa-2k-halfD", "pa-6k", "pa-2059", ...) or ""
+  std::string variant;      // the other labels (not case/controller/config/run), "name=value, ..." by name; or ""
+  bool has_summary = false;  // summary.json was read
+  std::string status;        // summary's status; without a summary runs.csv's status, else "missing"
+  // status parsed: the loop's RunStatus; none for the records of runs without a usable
+  // summary (crashed, killed, pending, missing) and for any other word
+  std::optional<RunStatus> run_status;
+  std::string reason;        // summary's reason (why it stopped), or why there is no summary
+  double final_error_mm = kNaN;        // [mm] mean |e| over the final window
+  double max_force_n = kNaN;           // [N] largest |F|
+  std::optional<double> time_to_1mm_s;  // [s] first time in the band for good; none if never
+  int frames = 0;                       // camera frames run (0: the run never started, e.g. unstable)
+  double wall_s = kNaN;                 // [s] loop wall time
+  std::string version;                  // softservo version that made the run
+  std::string config_sha256;            // the summary's hash of the resolved scenario (checked against sweep.json)
+  std::optional<uint64_t> seed;
+  bool has_timeseries = false;  // timeseries.csv exists and is not empty
+};
+
+// A file that could not be used, with its path and what was wrong.
+struct Problem {
+  std::string path;     // relative to DIR
+  std::string message;  // what was expected and what came
+};
+
+struct RunSet {
+  std::vector<RunRecord> runs;  // in sweep.json's run order where there is one, else by key
+  std::vector<Problem> problems;
+  std::string layout;  // "single run", "sweep" (runs/ + runs.csv or sweep.json) or "folder of runs"
+};
+
+// Sample statistics: std with n - 1 (NaN for n < 2); all NaN for n == 0.
+struct Stats {
+  int n = 0;
+  double mean = kNaN, std = kNaN, min = kNaN, max = kNaN;
+};
+
+// One cell of Table I (or of Fig. 7): every run of one (case, controller[, variant]).
+struct CellStats {
+  std::string case_name, controller, variant;  // variant: the other labels ("manip=m1"), "" when pooled
+  std::string fig7_config;                     // Fig. 7 rows only
+  int n = 0;          // runs in the cell, whatever their status
+  int ran = 0;        // runs with a summary and frames > 0 (what error and force stats cover)
+  int converged = 0;  // status == "converged"
+  double convergence_rate = kNaN;  // converged / n
+  Stats final_error_mm;  // over the runs that ran
+  Stats max_force_n;     // over the runs that ran
+  Stats time_to_1mm_s;   // over the runs that reached the band (n = how many did)
+  std::map<std::string, int> status_counts;
+  std::vector<std::string> run_keys;  // the runs, in key order
+};
+
+struct Report {
+  RunSet set;
+  std::vector<CellStats> table1;             // (case, controller), Fig. 7 runs excluded; paper order
+  std::vector<CellStats> table1_by_variant;  // (case, controller, other labels); empty if no cell has > 1 such value
+  std::vector<CellStats> fig7;               // per Fig. 7 configuration, paper order
+  std::map<std::string, int> status_counts;  // over all runs
+  std::vector<std::string> statuses;         // the known statuses, then any other present
+  std::vector<std::string> versions;         // distinct summary versions, sorted
+};
+
+// Run statuses (docs/outputs.md), then the sweep's records of runs that left no summary
+// (docs/sweep.md: crashed, killed); others present (pending, missing) are shown after them.
+const std::vector<std::string>& KnownStatuses();
+
+// The loop's status of that name (RunStatusName), or none.
+std::optional<RunStatus> ParseRunStatus(const std::string& name);
+
+// The statuses of runs whose loop ran (they have all four result numbers): converged,
+// timeout, diverged, force_limit, sensing_lost; not unstable or error.
+bool LoopRan(std::optional<RunStatus> status);
+
+// Index of value in order, else order.size() (then sorted by value).
+size_t RankIn(const std::vector<std::string>& order, const std::string& value);
+
+// a before b: by their rank in order, then (both absent or equal rank) by value.
+bool OrderedLess(const std::vector<std::string>& order, const std::string& a, const std::string& b);
+
+}  // namespace softservo::report

@@ -1,0 +1,155 @@
+#include "tools/report/statistics.h"
+
+#include <algorithm>
+#include <cmath>
+#include <set>
+
+#include "tools/report/paper.h"
+
+namespace softservo::report {
+
+Stats ComputeStats(const std::vector<double>& v) {
+  Stats s;
+  s.n = static_cast<int>(v.size());
+  if (v.empty()) return s;
+  double sum = 0.0;
+  for (double x : v) sum += x;
+  s.mean = sum / s.n;
+  s.min = *std::min_element(v.begin(), v.end());
+  s.max = *std::max_element(v.begin(), v.end());
+  if (s.n >= 2) {
+    double ss = 0.0;
+    for (double x : v) ss += (x - s.mean) * (x - s.mean);
+    s.std = std::sqrt(ss / (s.n - 1));
+  }
+  return s;
+}
+
+namespace {
+
+CellStats Cell(const std::vector<const RunRecord*>& runs) {
+  CellStats c;
+  std::vector<double> fe, mf, tt;
+  for (const RunRecord* r : runs) {
+    ++c.n;
+    c.run_keys.push_back(r->key);
+    ++c.status_counts[r->status];
+    if (r->run_status == RunStatus::kConverged) ++c.converged;
+    if (r->has_summary && r->frames > 0 && std::isfinite(r->final_error_mm) && std::isfinite(r->max_force_n)) {
+      ++c.ran;
+      fe.push_back(r->final_error_mm);
+      mf.push_back(r->max_force_n);
+    }
+    if (r->time_to_1mm_s) tt.push_back(*r->time_to_1mm_s);
+  }
+  if (c.n > 0) c.convergence_rate = static_cast<double>(c.converged) / c.n;
+  c.final_error_mm = ComputeStats(fe);
+  c.max_force_n = ComputeStats(mf);
+  c.time_to_1mm_s = ComputeStats(tt);
+  return c;
+}
+
+// The paper's order, then any other value present (sorted).
+std::vector<std::string> PaperOrderPlus(const std::vector<std::string>& paper, const std::set<std::string>& present) {
+  std::vector<std::string> list = paper;
+  for (const auto& c : present)
+    if (RankIn(paper, c) == paper.size()) list.push_back(c);
+  std::sort(list.begin(), list.end(), [&](auto& a, auto& b) { return OrderedLess(paper, a, b); });
+  return list;
+}
+
+bool InTableCell(const RunRecord& r, const std::string& case_name, const std::string& controller) {
+  return r.fig7_config.empty() && r.case_name == case_name && r.controller == controller;
+}
+
+// Table I: the paper's grid (4 cases x PA, PID, Jacobian) always, plus any other present;
+// split by the other labels when some cell holds more than one such value.
+void TableOne(const std::set<std::string>& cases, const std::set<std::string>& controllers, Report& rep) {
+  const auto& runs = rep.set.runs;
+  const std::vector<std::string> case_list = PaperOrderPlus(PaperCases(), cases);
+  const std::vector<std::string> ctrl_list = PaperOrderPlus(PaperControllers(), controllers);
+  bool any_multi_variant = false;
+  for (const auto& cs : case_list)
+    for (const auto& ct : ctrl_list) {
+      std::vector<const RunRecord*> in;
+      std::set<std::string> variants;
+      for (const auto& r : runs)
+        if (InTableCell(r, cs, ct)) {
+          in.push_back(&r);
+          variants.insert(r.variant);
+        }
+      CellStats c = Cell(in);
+      c.case_name = cs;
+      c.controller = ct;
+      rep.table1.push_back(std::move(c));
+      if (variants.size() > 1) any_multi_variant = true;
+    }
+  if (!any_multi_variant) return;
+  for (const auto& cs : case_list)
+    for (const auto& ct : ctrl_list) {
+      std::map<std::string, std::vector<const RunRecord*>> by;
+      for (const auto& r : runs)
+        if (InTableCell(r, cs, ct)) by[r.variant].push_back(&r);
+      for (const auto& [v, in] : by) {
+        CellStats c = Cell(in);
+        c.case_name = cs;
+        c.controller = ct;
+        c.variant = v;
+        rep.table1_by_variant.push_back(std::move(c));
+      }
+    }
+}
+
+// Fig. 7: the paper's five configurations always (when any Fig. 7 run exists), then others.
+void FigSeven(const std::set<std::string>& fig7_configs, Report& rep) {
+  std::vector<std::string> order;
+  for (const auto& f : PaperFig7()) order.push_back(f.config);
+  std::vector<std::string> list = order;
+  for (const auto& c : fig7_configs)
+    if (RankIn(order, c) == order.size()) list.push_back(c);
+  for (const auto& cfg : list) {
+    std::vector<const RunRecord*> in;
+    for (const auto& r : rep.set.runs)
+      if (r.fig7_config == cfg) in.push_back(&r);
+    CellStats c = Cell(in);
+    c.fig7_config = cfg;
+    c.case_name = "L-F";
+    for (const RunRecord* r : in) {
+      c.case_name = r->case_name;
+      c.controller = r->controller;
+      break;
+    }
+    rep.fig7.push_back(std::move(c));
+  }
+}
+
+}  // namespace
+
+Report ComputeReport(RunSet set) {
+  Report rep;
+  rep.set = std::move(set);
+  const auto& statuses = KnownStatuses();
+  std::set<std::string> versions, extra_statuses;
+  std::set<std::string> cases, controllers, fig7_configs;
+  bool any_table = false;
+  for (const auto& r : rep.set.runs) {
+    ++rep.status_counts[r.status];
+    if (RankIn(statuses, r.status) == statuses.size()) extra_statuses.insert(r.status);
+    if (!r.version.empty()) versions.insert(r.version);
+    if (r.fig7_config.empty()) {
+      any_table = true;
+      cases.insert(r.case_name);
+      controllers.insert(r.controller);
+    } else {
+      fig7_configs.insert(r.fig7_config);
+    }
+  }
+  rep.versions.assign(versions.begin(), versions.end());
+  rep.statuses = statuses;
+  rep.statuses.insert(rep.statuses.end(), extra_statuses.begin(), extra_statuses.end());
+  if (any_table) TableOne(cases, controllers, rep);
+  if (!fig7_configs.empty()) FigSeven(fig7_configs, rep);
+  return rep;
+}
+
+}  // namespace softservo::report

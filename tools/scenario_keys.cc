@@ -1,0 +1,318 @@
+#include "tools/scenario_keys.h"
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <stdexcept>
+
+#include "core/loop/closed_loop.h"
+#include "core/perception/rgbd.h"
+#include "sim/world.h"
+
+namespace softservo {
+namespace {
+
+using nlohmann::json;
+using K = KeyType;
+
+// Defaults that are also a core struct's (same quantity, same unit) are taken from it.
+const LoopConfig kLoop{};
+const CameraIntrinsics kIntrinsics{};
+
+// /controller/gamma's values, in the order of LoopConfig::GammaMode.
+std::vector<std::string> GammaModeNames() { return {"frame", "accumulated", "static"}; }
+
+std::vector<ScenarioKey> MakeTable() {
+  return {
+      {.pointer = "/name", .type = K::kString, .default_value = "unnamed", .doc = "run name, used in summaries and plots"},
+      {.pointer = "/description", .type = K::kAny, .doc = "free text, copied to `config.json`"},
+      {.pointer = "/notes", .type = K::kAny, .doc = "free-form, copied to `config.json`"},
+      {.pointer = "/base", .type = K::kString, .doc = "scenario to merge over (see above)"},
+      {.pointer = "/seed", .type = K::kInteger, .default_value = 1, .lo = 0, .hi = 2147483647,
+       .doc = "seed of every random choice of the run (truth stiffness variation, sensor noise)"},
+      // object
+      {.pointer = "/object/shape", .type = K::kString, .default_value = "half-ellipsoid",
+       .choices = {"half-ellipsoid", "slab"}, .doc = "object geometry, meshed with Gmsh"},
+      {.pointer = "/object/size_mm", .type = K::kVector, .unit = "mm", .default_value = {100, 70, 60}, .lo = 5,
+       .hi = 2000, .size = 3, .default_note = "(slab: [200, 150, 10])",
+       .doc = "half-ellipsoid semi-axes (flat face on the table), or slab extents"},
+      {.pointer = "/object/fixed_below_x_mm", .type = K::kNumber, .unit = "mm", .default_value = -85, .lo = -2000,
+       .hi = 2000, .doc = "nodes with x below this are fixed: the \"restricted side\" of the paper"},
+      // coarse model
+      {.pointer = "/coarse/nodes", .type = K::kInteger, .default_value = 7103, .lo = 50, .hi = 2000000,
+       .doc = "node count of the controller's model (the paper: 7103 or 2059)"},
+      {.pointer = "/coarse/stiffness_n_per_m", .type = K::kVector, .unit = "N/m", .default_value = {30, 10, 30},
+       .lo = 1e-6, .hi = 1e9, .size = 3, .doc = "K = diag(kx, ky, kz) of every spring (paper IV-C)"},
+      {.pointer = "/coarse/damping_ns_per_m", .type = K::kNumber, .unit = "N s/m", .default_value = 0.35, .lo = 0,
+       .hi = 1e6, .doc = "D_v (paper IV-C)"},
+      {.pointer = "/coarse/node_mass_g", .type = K::kNumber, .unit = "g (0 = D^2/(4 k_max))", .default_value = 0,
+       .lo = 0, .hi = 1e6,
+       .doc = "inertial mass m_1 per node; 0 = D_v²/(4 k_max), the paper's rule D_v = 2√(m_1 k_max) (1.02 g)"},
+      {.pointer = "/coarse/rate_hz", .type = K::kNumber, .unit = "Hz", .default_value = 600, .lo = 1, .hi = 1e6,
+       .doc = "model rate 1/dt; must be a multiple of `/frame_rate_hz`"},
+      {.pointer = "/coarse/weight_density_kg_per_m3", .type = K::kNumber, .unit = "kg/m^3", .default_value = 0,
+       .lo = 0, .hi = 1e5,
+       .doc = "weight of the coarse model; 0 = none (its rest shape is the object as seen on the table, already "
+              "carrying its weight)"},
+      {.pointer = "/coarse/source", .type = K::kString, .default_value = "geometry", .choices = {"geometry", "scan"},
+       .doc = "where the coarse mesh comes from. geometry: `/object/shape` meshed by Gmsh at `/coarse/nodes`. scan: "
+              "the paper's IV-B — the truth is settled on the table, the virtual RGB-D camera (`/camera/*` pose, "
+              "intrinsics and noise) views it from `/coarse/scan_views` poses (the scenario's camera and the others "
+              "around the object at the same distance and elevation, stick hidden), perception keeps the object's "
+              "points, they are merged into a height field over the table, closed by the table plane and filled "
+              "with Gmsh tetrahedra at `/coarse/nodes` (`softservo scan` runs the same and prints the volumes). The "
+              "scanned mesh is cached in the mesh cache under a hash of everything that shapes it (object, truth, "
+              "seed, camera, views, node count)"},
+      {.pointer = "/coarse/scan_views", .type = K::kInteger, .default_value = 4, .lo = 1, .hi = 64,
+       .doc = "with `source = scan`: number of camera poses of the scan"},
+      // truth
+      {.pointer = "/truth/nodes", .type = K::kInteger, .default_value = 20000, .lo = 50, .hi = 5000000,
+       .doc = "node count of the finer \"truth\" MSM (its own Gmsh mesh)"},
+      {.pointer = "/truth/reference_stiffness_n_per_m", .type = K::kVector, .unit = "N/m",
+       .default_value = {30, 10, 30}, .lo = 1e-6, .hi = 1e9, .size = 3,
+       .doc = "the object's stiffness, as the K of a 7103-node MSM (the paper's identified model); the truth uses "
+              "K_ref (7103/N_t)^(1/3) on its own mesh, whatever the coarse model is"},
+      {.pointer = "/truth/stiffness_scale", .type = K::kNumber, .default_value = 1.0, .lo = 1e-3, .hi = 1e3,
+       .doc = "factor on that K (a \"true\" object stiffer or softer than identified)"},
+      {.pointer = "/truth/stiffness_variation", .type = K::kNumber, .default_value = 0.0, .lo = 0, .hi = 2,
+       .doc = "relative std of a seeded log-normal per-spring stiffness factor (non-uniform object)"},
+      {.pointer = "/truth/damping_per_s", .type = K::kNumber, .unit = "1/s", .default_value = 10.0, .lo = 0,
+       .hi = 1e4,
+       .doc = "truth damping D = α m_t per node (mass-proportional: every mode decays at α/2; 10 /s critically "
+              "damps the object's slowest mode); 0: the paper's rule D = 2√(m_t k_t,max), which makes the truth "
+              "creep (README, finding 9)"},
+      {.pointer = "/truth/damping_scale", .type = K::kNumber, .default_value = 1.0, .lo = 1e-3, .hi = 1e3,
+       .doc = "multiplies the truth's D (either rule)"},
+      {.pointer = "/truth/density_kg_per_m3", .type = K::kNumber, .unit = "kg/m^3", .default_value = 1000, .lo = 0,
+       .hi = 1e5, .doc = "physical density: the truth's inertia and weight"},
+      {.pointer = "/truth/settle_speed_mm_per_s", .type = K::kNumber, .unit = "mm/s", .default_value = 0.2,
+       .lo = 1e-6, .hi = 1e3, .doc = "the truth is settled under gravity until every node is slower than this"},
+      // task
+      {.pointer = "/task/feature_xy_mm", .type = K::kVector, .unit = "mm", .default_value = {-20, 0}, .lo = -2000,
+       .hi = 2000, .size = 2, .doc = "the feature point: the top-surface point above (x, y)"},
+      {.pointer = "/task/manipulated_xy_mm", .type = K::kVector, .unit = "mm", .default_value = {55, 0},
+       .lo = -2000, .hi = 2000, .size = 2,
+       .doc = "the manipulated point (the stick tip): the surface node nearest the top point above (x, y)"},
+      {.pointer = "/task/initial_error_mm", .type = K::kVector, .unit = "mm", .lo = -1000, .hi = 1000, .size = 3,
+       .required = true,
+       .doc = "e(0) = x_f − x_f^des at the feature point (Table I's \"initial error\"), in `/task/error_frame`"},
+      {.pointer = "/task/error_frame", .type = K::kString, .default_value = "table",
+       .choices = {"table", "camera-down"},
+       .doc = "frame of the initial error: the table's (z up), or a camera above the table looking down (R = "
+              "diag(1, −1, −1)); the paper does not say which"},
+      // controller
+      {.pointer = "/controller/type", .type = K::kString, .default_value = ControllerName(kLoop.controller),
+       .choices = {"pa", "static", "pid", "jacobian"},
+       .doc = "law (9), law (6), the PID of Wada/Shibata, the Broyden Jacobian baseline"},
+      {.pointer = "/controller/gp", .type = K::kNumber, .unit = "1/s", .default_value = kLoop.pa.gp, .lo = 0,
+       .hi = 100, .doc = "G_p (all controllers)"},
+      {.pointer = "/controller/gi", .type = K::kNumber, .unit = "1/s^2", .default_value = kLoop.pid.gi, .lo = 0,
+       .hi = 100, .doc = "PID integral gain"},
+      {.pointer = "/controller/gd", .type = K::kNumber, .default_value = kLoop.pid.gd, .lo = 0, .hi = 100,
+       .doc = "PID derivative gain"},
+      {.pointer = "/controller/integral_limit_mm_s", .type = K::kNumber, .unit = "mm s", .default_value = 50,
+       .lo = 0, .hi = 1e6, .doc = "PID anti-windup clamp of ∫e per axis"},
+      {.pointer = "/controller/rank_tol", .type = K::kNumber, .default_value = kLoop.pa.rank_tol, .lo = 0, .hi = 1,
+       .doc = "relative singular-value cut of the pseudo-inverses"},
+      {.pointer = "/controller/dls_damping", .type = K::kNumber, .default_value = kLoop.pa.damping, .lo = 0,
+       .hi = 10,
+       .doc = "PA only: λ/σ_max of a damped least-squares inverse γ_f^# = V diag(σ/(σ²+λ²)) Uᵀ in place of the "
+              "paper's γ_f^+ (0: the paper's law); a non-zero value with another controller is an error"},
+      {.pointer = "/controller/v_max_mm_per_s", .type = K::kNumber, .unit = "mm/s", .default_value = 50, .lo = 0,
+       .hi = 1e4, .doc = "controller velocity saturation"},
+      {.pointer = "/controller/gamma", .type = K::kString,
+       .default_value = GammaModeNames()[static_cast<int>(kLoop.gamma_mode)], .choices = GammaModeNames(),
+       .doc = "PA's γ_f: the paper's one-frame γ (Appendix), the same recursion never reset, or γ^∞ of III-A "
+              "(warm-started CG)"},
+      {.pointer = "/controller/feedforward", .type = K::kBool, .default_value = kLoop.pa.feedforward,
+       .doc = "PA: include the drift term ^ind r_f/Δt of (9); false keeps the feedback term only (an ablation)"},
+      {.pointer = "/controller/static_gamma_every", .type = K::kInteger, .default_value = kLoop.static_gamma_every,
+       .lo = 1, .hi = 100000, .doc = "with `gamma = static`, re-solve γ^∞ every this many frames"},
+      {.pointer = "/controller/broyden_alpha", .type = K::kNumber, .default_value = kLoop.jacobian.alpha, .lo = 1e-6,
+       .hi = 1, .doc = "Broyden update step of the Jacobian baseline"},
+      // loop
+      {.pointer = "/frame_rate_hz", .type = K::kNumber, .unit = "Hz", .default_value = 30, .lo = 1, .hi = 1000,
+       .doc = "camera and control rate 1/Δt"},
+      {.pointer = "/loop/duration_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.duration, .lo = 0.01,
+       .hi = 1e5, .doc = "time limit"},
+      // (LoopConfig's profile default is kRamp on main 477b971; the parser has always said step)
+      {.pointer = "/loop/profile", .type = K::kString, .default_value = "step", .choices = {"step", "ramp"},
+       .doc = "how Δ_m enters the coarse model over a frame: at once (the paper's γ_m = I) or at constant speed"},
+      {.pointer = "/loop/correction", .type = K::kBool, .default_value = kLoop.correction,
+       .doc = "apply the correction forces f_c of IV-B"},
+      {.pointer = "/loop/correction_gain_scale", .type = K::kNumber, .default_value = 1.0, .lo = 0, .hi = 1e3,
+       .default_note = "(paper scenarios: 0.3)", .doc = "K_c = this × the coarse K in f_c = K_c (p̂ − x_s)"},
+      {.pointer = "/loop/band_mm", .type = K::kNumber, .unit = "mm", .default_value = 1.0, .lo = 1e-6, .hi = 1e3,
+       .doc = "convergence band"},
+      {.pointer = "/loop/hold_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.hold, .lo = 0, .hi = 1e4,
+       .doc = "time inside the band that counts as converged (`time_to_1mm_s`)"},
+      {.pointer = "/loop/final_window_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.final_window,
+       .lo = 0.01, .hi = 1e4, .doc = "`final_error_mm` = mean \\|e\\| over the last this-many seconds"},
+      {.pointer = "/loop/stop_when_converged", .type = K::kBool, .default_value = kLoop.stop_when_converged,
+       .doc = "stop once converged for hold + final window"},
+      {.pointer = "/loop/force_limit_n", .type = K::kNumber, .unit = "N", .default_value = kLoop.force_limit, .lo = 0,
+       .hi = 1e6, .doc = "stop with `force_limit` above this tool force"},
+      {.pointer = "/loop/divergence_mm", .type = K::kNumber, .unit = "mm", .default_value = 150, .lo = 0, .hi = 1e5,
+       .doc = "stop with `diverged` when \\|e\\| exceeds this"},
+      {.pointer = "/loop/max_invalid_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.max_invalid_time,
+       .lo = 0, .hi = 1e4, .doc = "stop with `sensing_lost` after this long without a valid observation"},
+      // robot and sensors
+      {.pointer = "/robot/v_max_mm_per_s", .type = K::kNumber, .unit = "mm/s", .default_value = 50, .lo = 0,
+       .hi = 1e4, .doc = "tool speed limit of the virtual robot"},
+      {.pointer = "/robot/a_max_mm_per_s2", .type = K::kNumber, .unit = "mm/s^2", .default_value = 1000, .lo = 0,
+       .hi = 1e6, .doc = "tool acceleration limit"},
+      {.pointer = "/robot/min_tip_height_mm", .type = K::kNumber, .unit = "mm", .default_value = 5, .lo = -1e4,
+       .hi = 1e4,
+       .doc = "workspace floor: the tool tip never goes below this height above the table (a stick cannot pass "
+              "through it); a very negative value turns it off"},
+      {.pointer = "/sensors/force_noise_n", .type = K::kNumber, .unit = "N", .default_value = sim::ForceSensor{}.noise_n,
+       .lo = 0, .hi = 1e3, .doc = "white noise per axis on the force sensor"},
+      {.pointer = "/sensing", .type = K::kString, .default_value = "oracle", .choices = {"oracle", "camera"},
+       .doc = "oracle: feature and surface read from the truth (noise-free); camera: the virtual RGB-D camera "
+              "renders the truth, perception measures the marker and the object's cloud, the correction matches "
+              "the model to it"},
+      // camera
+      {.pointer = "/camera/width_px", .type = K::kInteger, .default_value = kIntrinsics.width, .lo = 16, .hi = 8192,
+       .doc = "image width (colour and depth aligned, one pinhole model)"},
+      {.pointer = "/camera/height_px", .type = K::kInteger, .default_value = kIntrinsics.height, .lo = 16,
+       .hi = 8192, .doc = "image height"},
+      {.pointer = "/camera/fx_px", .type = K::kNumber, .unit = "px", .default_value = kIntrinsics.fx, .lo = 1,
+       .hi = 1e6, .doc = "focal length along x (D435 colour stream at 640×480)"},
+      {.pointer = "/camera/fy_px", .type = K::kNumber, .unit = "px", .default_value = kIntrinsics.fy, .lo = 1,
+       .hi = 1e6, .doc = "focal length along y"},
+      {.pointer = "/camera/cx_px", .type = K::kNumber, .unit = "px", .lo = -1e5, .hi = 1e5,
+       .default_note = "(w−1)/2",
+       .doc = "principal point, x (pixel-centre convention, docs in core/perception/rgbd.h)"},
+      {.pointer = "/camera/cy_px", .type = K::kNumber, .unit = "px", .lo = -1e5, .hi = 1e5,
+       .default_note = "(h−1)/2", .doc = "principal point, y"},
+      {.pointer = "/camera/eye_mm", .type = K::kVector, .unit = "mm", .default_value = {0, -250, 450}, .lo = -1e5,
+       .hi = 1e5, .size = 3, .doc = "true optical centre, world frame (table top z = 0)"},
+      {.pointer = "/camera/target_mm", .type = K::kVector, .unit = "mm", .default_value = {0, 0, 20}, .lo = -1e5,
+       .hi = 1e5, .size = 3,
+       .doc = "a point on the optical axis (look-at; image \"up\" is world +y as far as possible)"},
+      {.pointer = "/camera/calibration_error/rotation_deg", .type = K::kVector, .unit = "deg",
+       .default_value = {0, 0, 0}, .lo = -30, .hi = 30, .size = 3,
+       .doc = "eye-to-hand calibration error: rotation about the camera's x, y, z axes of the pose perception "
+              "believes"},
+      {.pointer = "/camera/calibration_error/translation_mm", .type = K::kVector, .unit = "mm",
+       .default_value = {0, 0, 0}, .lo = -200, .hi = 200, .size = 3, .doc = "... and its translation, in the camera frame"},
+      {.pointer = "/camera/noise/enabled", .type = K::kBool, .default_value = true,
+       .doc = "false: perfect depth and colour"},
+      {.pointer = "/camera/noise/depth_std_mm_at_0_5m", .type = K::kNumber, .unit = "mm", .default_value = 1.5,
+       .lo = 0, .hi = 100, .doc = "depth noise std at z = 0.5 m; std = this × (z / 0.5 m)²"},
+      {.pointer = "/camera/noise/depth_quantisation_mm", .type = K::kNumber, .unit = "mm", .default_value = 1.0,
+       .lo = 0, .hi = 100, .doc = "depth step (the 16-bit image is in mm)"},
+      {.pointer = "/camera/noise/grazing_deg", .type = K::kNumber, .unit = "deg", .default_value = 75, .lo = 1,
+       .hi = 90, .doc = "no depth where the angle between the surface normal and the view ray exceeds this"},
+      {.pointer = "/camera/noise/color_std", .type = K::kNumber, .unit = "8-bit levels", .default_value = 2.0,
+       .lo = 0, .hi = 25, .doc = "colour noise std per channel"},
+      {.pointer = "/camera/noise/drop_probability", .type = K::kNumber, .default_value = 0.0, .lo = 0, .hi = 0.99,
+       .doc = "probability per frame that the previous frame is delivered again (same index: stale, no command)"},
+      {.pointer = "/camera/noise/latency_frames", .type = K::kInteger, .default_value = 0, .lo = 0, .hi = 100,
+       .doc = "delay between acquisition and delivery, in frames"},
+      {.pointer = "/camera/marker_radius_mm", .type = K::kNumber, .unit = "mm", .default_value = 6, .lo = 0.5,
+       .hi = 100, .doc = "radius of the green marker disc at the feature point"},
+      {.pointer = "/camera/faults", .type = K::kFaults,
+       .choices = {"occlude_marker", "no_object", "nan_depth", "repeat_frame"}, .default_note = "[]",
+       .doc = "simulated sensing faults, each `{\"kind\", \"from_s\", \"to_s\"}`; kind `occlude_marker`, "
+              "`no_object`, `nan_depth` or `repeat_frame`"},
+  };
+}
+
+// A number as the docs print it: integers below 1e7 in full, others in the shortest
+// form that reads back exactly, exponents plain (1e9, 1e-6).
+std::string NumberText(double v) {
+  char buf[64];
+  if (std::abs(v) < 1e7 && v == std::floor(v)) {
+    std::snprintf(buf, sizeof buf, "%.0f", v);
+    return buf;
+  }
+  for (int digits = 1; digits <= 17; ++digits) {
+    std::snprintf(buf, sizeof buf, "%.*g", digits, v);
+    if (std::strtod(buf, nullptr) == v) break;
+  }
+  std::string text = buf;
+  const size_t e = text.find('e');
+  if (e == std::string::npos) return text;
+  std::string exponent = text.substr(e + 1);
+  const bool negative = exponent[0] == '-';
+  exponent.erase(0, exponent.find_first_not_of("+-0"));
+  return text.substr(0, e) + "e" + (negative ? "-" : "") + exponent;
+}
+
+std::string ValueText(const json& v) {
+  if (v.is_string()) return v.get<std::string>();
+  if (v.is_boolean()) return v.get<bool>() ? "true" : "false";
+  if (v.is_number()) return NumberText(v.get<double>());
+  std::string out = "[";
+  for (size_t i = 0; i < v.size(); ++i) out += (i ? ", " : "") + ValueText(v[i]);
+  return out + "]";
+}
+
+std::string TypeText(const ScenarioKey& k) {
+  switch (k.type) {
+    case K::kString: {
+      if (k.choices.empty()) return "string";
+      std::string out;
+      for (const auto& c : k.choices) out += (out.empty() ? "" : " \\| ") + ("`\"" + c + "\"`");
+      return out;
+    }
+    case K::kInteger: return "integer";
+    case K::kNumber: return "number";
+    case K::kBool: return "bool";
+    case K::kVector: return "[" + std::to_string(k.size) + "] numbers";
+    case K::kAny: return "any";
+    case K::kFaults: return "array";
+  }
+  return "";
+}
+
+std::string DefaultText(const ScenarioKey& k) {
+  if (k.required) return "**required**";
+  if (k.default_value.is_null()) return *k.default_note ? k.default_note : "—";
+  return ValueText(k.default_value) + (*k.default_note ? std::string(" ") + k.default_note : "");
+}
+
+std::string RangeText(const ScenarioKey& k) {
+  if (k.type != K::kInteger && k.type != K::kNumber && k.type != K::kVector) return "";
+  return "[" + NumberText(k.lo) + ", " + NumberText(k.hi) + "]" + (k.type == K::kVector ? " each" : "");
+}
+
+constexpr const char* kBeginMarker =
+    "<!-- scenario keys: generated from tools/scenario_keys.cc by `softservo scenario-keys --docs docs/scenario.md`; "
+    "do not edit by hand -->\n";
+constexpr const char* kEndMarker = "<!-- end of scenario keys -->\n";
+
+}  // namespace
+
+const std::vector<ScenarioKey>& ScenarioKeyTable() {
+  static const std::vector<ScenarioKey> table = MakeTable();
+  return table;
+}
+
+const ScenarioKey& FindScenarioKey(const std::string& pointer) {
+  for (const auto& k : ScenarioKeyTable())
+    if (pointer == k.pointer) return k;
+  throw std::out_of_range("not a scenario key: " + pointer);
+}
+
+Eigen::Vector3d SlabSizeMm() { return Eigen::Vector3d(200, 150, 10); }
+
+std::string ScenarioKeysMarkdown() {
+  std::string md = "| key | type | unit | default | range | meaning |\n|---|---|---|---|---|---|\n";
+  for (const auto& k : ScenarioKeyTable())
+    md += std::string("| `") + k.pointer + "` | " + TypeText(k) + " | " + (*k.unit ? k.unit : "–") + " | " +
+          DefaultText(k) + " | " + RangeText(k) + " | " + k.doc + " |\n";
+  return md;
+}
+
+std::string WithScenarioKeysTable(const std::string& text) {
+  const size_t begin = text.find(kBeginMarker), end = text.find(kEndMarker);
+  if (begin == std::string::npos || end == std::string::npos || end < begin)
+    throw std::runtime_error("the scenario-keys markers are missing (expected " + std::string(kBeginMarker) +
+                             "... " + kEndMarker + ")");
+  const size_t from = begin + std::string(kBeginMarker).size();
+  return text.substr(0, from) + ScenarioKeysMarkdown() + text.substr(end);
+}
+
+}  // namespace softservo
