@@ -45,7 +45,7 @@ MsmParams TruthParams(const Scenario& s, const TetMesh& truth_mesh) {
                  s.truth_stiffness_scale;
   // inertia and weight are physical (rho V / N per node)
   tp.node_mass = s.truth_density * truth_mesh.volume() / truth_mesh.num_nodes();
-  // Mass-proportional damping D_i = alpha m_i (README "Model decisions"): every mode decays
+  // Mass-proportional damping D_i = alpha m_i (docs/findings.md#f9): every mode decays
   // at alpha / 2 whatever the mesh resolution; alpha = 10 /s critically damps the object's
   // slowest mode (omega_1 ~ 5 rad/s, tests/tools/truth_response_test.cc). alpha = 0: the
   // paper's per-node rule 2 sqrt(m k_max) on the truth's own m and k, which overdamps the

@@ -8,6 +8,7 @@
 #include "core/loop/closed_loop.h"
 #include "core/perception/rgbd.h"
 #include "sim/world.h"
+#include "tools/io/gmsh_io.h"
 
 namespace softservo {
 namespace {
@@ -19,8 +20,76 @@ using K = KeyType;
 const LoopConfig kLoop{};
 const CameraIntrinsics kIntrinsics{};
 
+json VectorJson(const Eigen::VectorXd& v) {
+  json a = json::array();
+  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v[i]);
+  return a;
+}
+
 // /controller/gamma's values, in the order of LoopConfig::GammaMode.
 std::vector<std::string> GammaModeNames() { return {"frame", "accumulated", "static"}; }
+
+// A number as the docs print it: integers below 1e7 in full, others in the shortest
+// form that reads back exactly, exponents plain (1e9, 1e-6).
+std::string NumberText(double v) {
+  char buf[64];
+  if (std::abs(v) < 1e7 && v == std::floor(v)) {
+    std::snprintf(buf, sizeof buf, "%.0f", v);
+    return buf;
+  }
+  for (int digits = 1; digits <= 17; ++digits) {
+    std::snprintf(buf, sizeof buf, "%.*g", digits, v);
+    if (std::strtod(buf, nullptr) == v) break;
+  }
+  std::string text = buf;
+  const size_t e = text.find('e');
+  if (e == std::string::npos) return text;
+  std::string exponent = text.substr(e + 1);
+  const bool negative = exponent[0] == '-';
+  exponent.erase(0, exponent.find_first_not_of("+-0"));
+  return text.substr(0, e) + "e" + (negative ? "-" : "") + exponent;
+}
+
+std::string ValueText(const json& v) {
+  if (v.is_string()) return v.get<std::string>();
+  if (v.is_boolean()) return v.get<bool>() ? "true" : "false";
+  if (v.is_number()) return NumberText(v.get<double>());
+  std::string out = "[";
+  for (size_t i = 0; i < v.size(); ++i) out += (i ? ", " : "") + ValueText(v[i]);
+  return out + "]";
+}
+
+std::string TypeText(const ScenarioKey& k) {
+  switch (k.type) {
+    case K::kString: {
+      if (k.choices.empty()) return "string";
+      std::string out;
+      for (const auto& c : k.choices) out += (out.empty() ? "" : " \\| ") + ("`\"" + c + "\"`");
+      return out;
+    }
+    case K::kInteger: return "integer";
+    case K::kNumber: return "number";
+    case K::kBool: return "bool";
+    case K::kVector: return std::string("[").append(std::to_string(k.size)).append("] numbers");
+    case K::kAny: return "any";
+    case K::kFaults: return "array";
+  }
+  return "";
+}
+
+std::string DefaultText(const ScenarioKey& k) {
+  if (k.required) return "**required**";
+  if (k.default_value.is_null()) return k.default_note.empty() ? "—" : k.default_note;
+  std::string text = ValueText(k.default_value);
+  if (!k.default_note.empty()) text.append(" ").append(k.default_note);
+  return text;
+}
+
+std::string RangeText(const ScenarioKey& k) {
+  if (k.type != K::kInteger && k.type != K::kNumber && k.type != K::kVector) return "";
+  return std::string("[").append(NumberText(k.lo)).append(", ").append(NumberText(k.hi)).append("]").append(
+      k.type == K::kVector ? " each" : "");
+}
 
 std::vector<ScenarioKey> MakeTable() {
   return {
@@ -33,13 +102,14 @@ std::vector<ScenarioKey> MakeTable() {
       // object
       {.pointer = "/object/shape", .type = K::kString, .default_value = "half-ellipsoid",
        .choices = {"half-ellipsoid", "slab"}, .doc = "object geometry, meshed with Gmsh"},
-      {.pointer = "/object/size_mm", .type = K::kVector, .unit = "mm", .default_value = {100, 70, 60}, .lo = 5,
-       .hi = 2000, .size = 3, .default_note = "(slab: [200, 150, 10])",
+      {.pointer = "/object/size_mm", .type = K::kVector, .unit = "mm",
+       .default_value = VectorJson(io::DefaultShapeSizeMm("half-ellipsoid")), .lo = 5, .hi = 2000, .size = 3,
+       .default_note = std::string("(slab: ").append(ValueText(VectorJson(io::DefaultShapeSizeMm("slab")))).append(")"),
        .doc = "half-ellipsoid semi-axes (flat face on the table), or slab extents"},
       {.pointer = "/object/fixed_below_x_mm", .type = K::kNumber, .unit = "mm", .default_value = -85, .lo = -2000,
        .hi = 2000, .doc = "nodes with x below this are fixed: the \"restricted side\" of the paper"},
       // coarse model
-      {.pointer = "/coarse/nodes", .type = K::kInteger, .default_value = 7103, .lo = 50, .hi = 2000000,
+      {.pointer = "/coarse/nodes", .type = K::kInteger, .default_value = io::ShapeSpec{}.target_nodes, .lo = 50, .hi = 2000000,
        .doc = "node count of the controller's model (the paper: 7103 or 2059)"},
       {.pointer = "/coarse/stiffness_n_per_m", .type = K::kVector, .unit = "N/m", .default_value = {30, 10, 30},
        .lo = 1e-6, .hi = 1e9, .size = 3, .doc = "K = diag(kx, ky, kz) of every spring (paper IV-C)"},
@@ -80,7 +150,7 @@ std::vector<ScenarioKey> MakeTable() {
        .hi = 1e4,
        .doc = "truth damping D = α m_t per node (mass-proportional: every mode decays at α/2; 10 /s critically "
               "damps the object's slowest mode); 0: the paper's rule D = 2√(m_t k_t,max), which makes the truth "
-              "creep (README, finding 9)"},
+              "creep ([findings F9](findings.md#f9))"},
       {.pointer = "/truth/damping_scale", .type = K::kNumber, .default_value = 1.0, .lo = 1e-3, .hi = 1e3,
        .doc = "multiplies the truth's D (either rule)"},
       {.pointer = "/truth/density_kg_per_m3", .type = K::kNumber, .unit = "kg/m^3", .default_value = 1000, .lo = 0,
@@ -219,65 +289,6 @@ std::vector<ScenarioKey> MakeTable() {
   };
 }
 
-// A number as the docs print it: integers below 1e7 in full, others in the shortest
-// form that reads back exactly, exponents plain (1e9, 1e-6).
-std::string NumberText(double v) {
-  char buf[64];
-  if (std::abs(v) < 1e7 && v == std::floor(v)) {
-    std::snprintf(buf, sizeof buf, "%.0f", v);
-    return buf;
-  }
-  for (int digits = 1; digits <= 17; ++digits) {
-    std::snprintf(buf, sizeof buf, "%.*g", digits, v);
-    if (std::strtod(buf, nullptr) == v) break;
-  }
-  std::string text = buf;
-  const size_t e = text.find('e');
-  if (e == std::string::npos) return text;
-  std::string exponent = text.substr(e + 1);
-  const bool negative = exponent[0] == '-';
-  exponent.erase(0, exponent.find_first_not_of("+-0"));
-  return text.substr(0, e) + "e" + (negative ? "-" : "") + exponent;
-}
-
-std::string ValueText(const json& v) {
-  if (v.is_string()) return v.get<std::string>();
-  if (v.is_boolean()) return v.get<bool>() ? "true" : "false";
-  if (v.is_number()) return NumberText(v.get<double>());
-  std::string out = "[";
-  for (size_t i = 0; i < v.size(); ++i) out += (i ? ", " : "") + ValueText(v[i]);
-  return out + "]";
-}
-
-std::string TypeText(const ScenarioKey& k) {
-  switch (k.type) {
-    case K::kString: {
-      if (k.choices.empty()) return "string";
-      std::string out;
-      for (const auto& c : k.choices) out += (out.empty() ? "" : " \\| ") + ("`\"" + c + "\"`");
-      return out;
-    }
-    case K::kInteger: return "integer";
-    case K::kNumber: return "number";
-    case K::kBool: return "bool";
-    case K::kVector: return "[" + std::to_string(k.size) + "] numbers";
-    case K::kAny: return "any";
-    case K::kFaults: return "array";
-  }
-  return "";
-}
-
-std::string DefaultText(const ScenarioKey& k) {
-  if (k.required) return "**required**";
-  if (k.default_value.is_null()) return *k.default_note ? k.default_note : "—";
-  return ValueText(k.default_value) + (*k.default_note ? std::string(" ") + k.default_note : "");
-}
-
-std::string RangeText(const ScenarioKey& k) {
-  if (k.type != K::kInteger && k.type != K::kNumber && k.type != K::kVector) return "";
-  return "[" + NumberText(k.lo) + ", " + NumberText(k.hi) + "]" + (k.type == K::kVector ? " each" : "");
-}
-
 constexpr const char* kBeginMarker =
     "<!-- scenario keys: generated from tools/scenario_keys.cc by `softservo scenario-keys --docs docs/scenario.md`; "
     "do not edit by hand -->\n";
@@ -296,7 +307,7 @@ const ScenarioKey& FindScenarioKey(const std::string& pointer) {
   throw std::out_of_range("not a scenario key: " + pointer);
 }
 
-Eigen::Vector3d SlabSizeMm() { return Eigen::Vector3d(200, 150, 10); }
+Eigen::Vector3d SlabSizeMm() { return io::DefaultShapeSizeMm("slab"); }
 
 std::string ScenarioKeysMarkdown() {
   std::string md = "| key | type | unit | default | range | meaning |\n|---|---|---|---|---|---|\n";

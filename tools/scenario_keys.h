@@ -26,12 +26,12 @@ struct ScenarioKey {
   const char* pointer;
   KeyType type;
   const char* unit = "";         // in the key's name and in error messages ("" = none)
-  nlohmann::json default_value;  // null: required, computed (default_note) or none
+  nlohmann::json default_value = nullptr;  // null: required, computed (default_note) or none
   double lo = 0, hi = 0;         // inclusive range (numbers, integers, vector elements)
-  std::vector<std::string> choices;  // strings: the allowed values, the default's first
+  std::vector<std::string> choices = {};  // strings: the allowed values, the default's first
   int size = 0;                  // vectors: number of elements
   bool required = false;         // a scenario must give it
-  const char* default_note = "";  // what the docs add to the default (a computed or other default)
+  std::string default_note = "";  // what the docs add to the default (a computed or other default)
   const char* doc = "";          // what it means
 };
 
@@ -41,7 +41,8 @@ const std::vector<ScenarioKey>& ScenarioKeyTable();
 // The table's entry for pointer; throws std::out_of_range for a pointer not in the table.
 const ScenarioKey& FindScenarioKey(const std::string& pointer);
 
-// /object/size_mm of a slab (the table's default is the half-ellipsoid's) [mm].
+// /object/size_mm of a slab (the table's default is the half-ellipsoid's) [mm]:
+// io::DefaultShapeSizeMm("slab").
 Eigen::Vector3d SlabSizeMm();
 
 // The key table of docs/scenario.md (Markdown, one row per key), and that file's text

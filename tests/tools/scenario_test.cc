@@ -138,7 +138,9 @@ TEST(ScenarioKeys, TheTableIsWhatTheParserReads) {
   for (const ScenarioKey& k : ScenarioKeyTable()) {
     const bool free_form = k.type == KeyType::kAny || k.type == KeyType::kFaults || std::string(k.pointer) == "/base";
     EXPECT_EQ(leaves.count(k.pointer), free_form ? 0u : 1u) << k.pointer;
-    if (!k.default_value.is_null()) EXPECT_EQ(resolved[nlohmann::json::json_pointer(k.pointer)], k.default_value) << k.pointer;
+    if (!k.default_value.is_null()) {
+      EXPECT_EQ(resolved[nlohmann::json::json_pointer(k.pointer)], k.default_value) << k.pointer;
+    }
   }
   EXPECT_THROW(FindScenarioKey("/controler/gp"), std::out_of_range);
 }

@@ -443,11 +443,13 @@ TetMesh SearchMeshSize(const std::string& what, int target_nodes, const NodeCoun
 
 }  // namespace
 
-Eigen::Vector3d DefaultShapeSize(const std::string& shape) {
-  if (shape == "half-ellipsoid") return {0.10, 0.07, 0.06};
-  if (shape == "slab") return {0.20, 0.15, 0.01};
+Eigen::Vector3d DefaultShapeSizeMm(const std::string& shape) {
+  if (shape == "half-ellipsoid") return {100, 70, 60};
+  if (shape == "slab") return {200, 150, 10};
   throw std::invalid_argument("unknown shape '" + shape + "', expected 'half-ellipsoid' or 'slab'");
 }
+
+Eigen::Vector3d DefaultShapeSize(const std::string& shape) { return 1e-3 * DefaultShapeSizeMm(shape); }
 
 ShapeSpec ResolveShapeSpec(const ShapeSpec& spec) {
   ShapeSpec out = spec;

@@ -25,8 +25,11 @@ struct ShapeSpec {
   int target_nodes = 7103;
 };
 
-// (0.10, 0.07, 0.06) m for "half-ellipsoid", (0.20, 0.15, 0.01) m for "slab".
-// Throws std::invalid_argument for an unknown shape.
+// The shapes' default sizes, the one home of these numbers (the scenario key
+// /object/size_mm takes its defaults from here): (100, 70, 60) mm for "half-ellipsoid",
+// (200, 150, 10) mm for "slab". Throws std::invalid_argument for an unknown shape.
+Eigen::Vector3d DefaultShapeSizeMm(const std::string& shape);
+// The same in metres (1e-3 times the above: 0.1, 0.07, 0.06 and 0.2, 0.15, 0.01 exactly).
 Eigen::Vector3d DefaultShapeSize(const std::string& shape);
 
 // The spec with the default size filled in; throws std::invalid_argument for an unknown
