@@ -83,6 +83,14 @@ void RunMesh(const MeshOptions& options) {
   std::printf("wrote %s\n", options.out.c_str());
 }
 
+// "100,70,60": a shape's default size in mm (io::DefaultShapeSizeMm), for the help text.
+std::string DefaultSizeText(const std::string& shape) {
+  const Eigen::Vector3d mm = io::DefaultShapeSizeMm(shape);
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "%g,%g,%g", mm.x(), mm.y(), mm.z());
+  return buf;
+}
+
 }  // namespace
 
 void AddMeshCommand(CLI::App& app) {
@@ -93,8 +101,9 @@ void AddMeshCommand(CLI::App& app) {
                            ->capture_default_str();
   CLI::Option* nodes = cmd->add_option("--nodes", options->nodes, "Target node count (within 1.5%)");
   CLI::Option* size = cmd->add_option("--size", options->size_mm,
-                                      "Size in mm: half-ellipsoid semi-axes a,b,c (default 100,70,60); "
-                                      "slab extents x,y,z (default 200,150,10)")
+                                      "Size in mm: half-ellipsoid semi-axes a,b,c (default " +
+                                          DefaultSizeText("half-ellipsoid") + "); slab extents x,y,z (default " +
+                                          DefaultSizeText("slab") + ")")
                           ->delimiter(',')
                           ->expected(3);
   CLI::Option* cache = cmd->add_option("--cache", options->cache_dir, "Mesh cache directory");
