@@ -130,7 +130,7 @@ TEST(Pa, OwnTruthDrivesErrorToMachinePrecisionAtRateGp) {
 }
 
 TEST(Pa, ZeroDynamicsOfLaw9AreUnstableWithThePapersParametersOnALattice) {
-  // Finding (README "What the simulation shows"): law (9) inverts the one-frame map
+  // Finding F2 (docs/findings.md#f2): law (9) inverts the one-frame map
   // exactly, so e decays at (1 - G_p dt) while the commands obey the inverse of the
   // multi-frame response H(z) = sum_j h_j z^-j. With the paper's K, D, m and 600 Hz the
   // feature's response is mostly delayed beyond the frame, H has zeros outside the unit

@@ -5,7 +5,7 @@
 # 1 mm quantisation). Outcomes, not floats. S-F with the paper's gamma^+ does not
 # converge (1.37 mm after 30 s at the default sizes, 1.50 mm with a 7103-node truth: the
 # tool rests on the table and the saturated command is mostly the unreachable downward
-# part; README finding 8) — run it with CAMERA_CASES=S-F. S-F-dls is S-F with the damped
+# part; docs/findings.md#f8) — run it with CAMERA_CASES=S-F. S-F-dls is S-F with the damped
 # inverse (/controller/dls_damping = 0.1) at the default sizes (coarse 7103, truth
 # 20000 nodes: 0.79 mm, converged at 8.8 s); on a 7103-node truth it ends at 0.98 mm
 # without staying 1 s in the band, so the default sizes are used (1.5-2 min here).

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Closed-loop outcomes (oracle sensing) on reduced models (coarse 2059 nodes, truth 4000),
 # asserted as outcomes, not floats: PA (gamma^inf) converges within 1 mm on S-N, L-N and
-# L-F, under 15 N. S-F does not converge (README finding 8: the tool rests on the table
+# L-F, under 15 N. S-F does not converge (docs/findings.md#f8: the tool rests on the table
 # and the saturated command is all the unreachable downward part); asserted: it stays
 # under 10 N (30-40 N when the tool could go through the table) and makes progress.
 set -u
@@ -30,7 +30,7 @@ PY
 done
 
 # the PID baseline with the gains chosen on S-N (results/pid-gains: gp 3, gi 0.3)
-# converges on S-N (the same gains on S-F and L-F: README, Table I)
+# converges on S-N (the same gains on S-F and L-F: docs/findings.md#table1)
 "$bin" run "$src/scenarios/paper/S-N-pid.json" --out "$tmp/S-N-pid" "${small[@]}" || { echo "FAIL: S-N-pid run failed"; exit 1; }
 /usr/bin/python3 - "$tmp/S-N-pid/summary.json" <<'PY' || exit 1
 import json, sys

@@ -2,7 +2,7 @@
 # Reduced rerun of the paper sweeps (issue 5, results/paper): results/paper/regress.json
 # through `softservo sweep` and `softservo report`; the Table I cells it covers must
 # still converge (rate 1, final error <= 1 mm), as in results/paper/report.md, and S-F
-# (which does not converge: README finding 8) stays under 10 N.
+# (which does not converge: docs/findings.md#f8) stays under 10 N.
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
@@ -16,7 +16,7 @@ cells = {(c["case"], c["controller"]): c for c in r["table1"] if c["n"] > 0}
 assert set(cells) == {("S-N", "pa"), ("S-N", "pid"), ("S-F", "pa"), ("L-F", "pa")}, sorted(cells)
 for key, c in sorted(cells.items()):
     if key == ("S-F", "pa"):
-        continue  # does not converge (README finding 8); its force is checked below
+        continue  # does not converge (docs/findings.md#f8); its force is checked below
     print("paper_regress_test: %s %s: rate %.2f, final %.2f mm, max |F| %.1f N" % (key[0], key[1], c["convergence_rate"],
           c["final_error_mm"]["mean"], c["max_force_n"]["mean"]))
     assert c["convergence_rate"] == 1.0, (key, c["status_counts"])

@@ -229,7 +229,7 @@ TEST(Determinism, ThreadCountDoesNotChangeARun) {
 // frame). Change kGolden only on purpose, when the physics or the loop changes; the
 // new value is printed on mismatch.
 TEST(Regression, GoldenRunHash) {
-  // 0xd730464812e8b2a3 until the truth's damping became mass-proportional (README finding 9;
+  // 0xd730464812e8b2a3 until the truth's damping became mass-proportional (docs/findings.md#f9;
   // with /truth/damping_per_s = 0 this run still gives that hash)
   constexpr uint64_t kGolden = 0x760d1078c1a520c3ull;
   const uint64_t h = RunAndHash();

@@ -1,4 +1,4 @@
-// The truth's response to a step of the tool (README "Model decisions", truth damping):
+// The truth's response to a step of the tool (docs/findings.md#truth, truth damping):
 // the tool moves 5 mm sideways (+y) in 3 frames and stops; the feature point's y motion
 // d(t) is followed for 10 s. r = d(0.5 s after the stop) / d(10 s) tells a truth that
 // settles like an elastic object (r near 1) from one that creeps (r well below 1).
@@ -8,7 +8,7 @@
 // nodes, ~140 at 20 000) and the feature creeps for tens of seconds after the tool stops
 // (after 10 s it has made 50 % of its motion at 4000 nodes, 25 % at 20 000). The default,
 // mass-proportional D = alpha m with alpha = 10 /s, settles in 0.3 s at 4000 nodes (4 %
-// overshoot) and 0.5 s at 20 000 (0.3 %) (README finding 9).
+// overshoot) and 0.5 s at 20 000 (0.3 %) (docs/findings.md#f9).
 //
 // SOFTSERVO_TRUTH_STEP_NODES=20000 (and optionally SOFTSERVO_TRUTH_STEP_SCALES="1 0.1",
 // factors on the paper's rule, and SOFTSERVO_TRUTH_STEP_ALPHAS="20 10 5") prints the table
