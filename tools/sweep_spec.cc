@@ -239,6 +239,82 @@ class SweepParser {
     return points;
   }
 
+  // /variants: named blocks of keys, crossed with the axes.
+  std::vector<Combo> Variants(const json& variants) {
+    std::vector<Combo> named;
+    std::set<std::string> seen;
+    if (!variants.is_array() || variants.empty()) {
+      Error("/variants", "expected a non-empty array of {\"name\", \"set\"}, got " + Describe(variants));
+      return named;
+    }
+    for (size_t i = 0; i < variants.size(); ++i) {
+      const std::string at = "/variants/" + std::to_string(i);
+      if (!Object(variants[i], at, kVariantKeys, "a variant {\"name\", \"set\"}")) continue;
+      const std::string name = String(variants[i], at, "name", true);
+      if (!name.empty() && !seen.insert(name).second) Error(at + "/name", "variant \"" + name + "\" appears twice");
+      Combo c{{{"variant", name}}, {}};
+      if (variants[i].contains("set")) c.sets = Sets(variants[i]["set"], at + "/set");
+      named.push_back(c);
+    }
+    return named;
+  }
+
+  // /runs: explicit runs, each with its own name, keys and labels.
+  std::vector<Combo> Runs(const json& runs) {
+    std::vector<Combo> out;
+    std::set<std::string> seen;
+    if (!runs.is_array() || runs.empty()) {
+      Error("/runs", "expected a non-empty array of {\"name\", \"set\", \"labels\"}, got " + Describe(runs));
+      return out;
+    }
+    for (size_t i = 0; i < runs.size(); ++i) {
+      const std::string at = "/runs/" + std::to_string(i);
+      if (!Object(runs[i], at, kRunKeys, "a run {\"name\", \"set\", \"labels\"}")) continue;
+      const std::string name = String(runs[i], at, "name", true);
+      if (!name.empty() && !seen.insert(name).second) Error(at + "/name", "run \"" + name + "\" appears twice");
+      Combo c{{{"run", name}}, {}};
+      if (runs[i].contains("labels")) RunLabels(runs[i]["labels"], at + "/labels", c);
+      if (runs[i].contains("set")) c.sets = Sets(runs[i]["set"], at + "/set");
+      out.push_back(c);
+    }
+    return out;
+  }
+
+  // An explicit run's {"label name": "label", ...} at `at`, appended to c's labels.
+  void RunLabels(const json& labels, const std::string& at, Combo& c) {
+    if (!labels.is_object()) {
+      Error(at, "expected an object {\"label name\": \"label\", ...}, got " + Describe(labels));
+      return;
+    }
+    for (const auto& [key, value] : labels.items()) {
+      CheckName(key, at + "/" + key);
+      if (!value.is_string() || value.get<std::string>().empty())
+        Error(at + "/" + key, "expected a non-empty string, got " + Describe(value));
+      else
+        c.labels.push_back({key, value.get<std::string>()});
+    }
+  }
+
+  // /seeds: distinct integers in [0, 2^31 - 1].
+  std::vector<int64_t> Seeds(const json& s) {
+    std::vector<int64_t> seeds;
+    if (!s.is_array() || s.empty()) {
+      Error("/seeds", "expected a non-empty array of integers, got " + Describe(s));
+      return seeds;
+    }
+    std::set<int64_t> seen;
+    for (size_t i = 0; i < s.size(); ++i) {
+      const std::string at = "/seeds/" + std::to_string(i);
+      if (!s[i].is_number_integer() || s[i].get<int64_t>() < 0 || s[i].get<int64_t>() > 2147483647)
+        Error(at, "expected an integer in [0, 2147483647], got " + Describe(s[i]));
+      else if (!seen.insert(s[i].get<int64_t>()).second)
+        Error(at, "seed " + s[i].dump() + " appears twice");
+      else
+        seeds.push_back(s[i].get<int64_t>());
+    }
+    return seeds;
+  }
+
  private:
   std::string file_;
   std::vector<std::string> errors_;
@@ -304,230 +380,217 @@ class GroupedErrors {
 
 nlohmann::ordered_json Ordered(const json& v) { return nlohmann::ordered_json::parse(v.dump()); }
 
-}  // namespace
+// What LoadSweep's steps share: the sweep file read and checked, its runs before expansion.
+struct SweepSource {
+  std::string file;                  // the sweep file as given (the messages' prefix)
+  std::vector<SweepSet> forced;      // --set overrides, applied last
+  std::vector<SweepSet> defaults;    // the sweep's "set"
+  std::vector<Combo> combos;         // axes x variants, then explicit runs
+  std::vector<bool> explicit_run;    // per combo
+  std::vector<int64_t> seeds;        // empty: the scenario's seed
+  fs::path base_path;                // the base scenario, relative to the sweep file
+  json base_doc;                     // ... loaded once
+};
 
-Sweep LoadSweep(const std::string& path, const std::vector<std::string>& overrides) {
-  const std::string file = path;
-  // command-line overrides
+// The command-line overrides "/pointer=value" (the value JSON, else a string).
+std::vector<SweepSet> ParseOverrides(const std::vector<std::string>& overrides) {
   std::vector<SweepSet> forced;
-  {
-    std::vector<std::string> errors;
-    for (const std::string& o : overrides) {
-      const auto eq = o.find('=');
-      const std::string pointer = o.substr(0, eq);
-      bool valid = eq != std::string::npos && pointer.size() >= 2 && pointer[0] == '/';
-      if (valid) {
-        try {
-          const json::json_pointer p(pointer);
-        } catch (const json::exception&) {
-          valid = false;
-        }
-      }
-      if (!valid) {
-        errors.push_back("--set " + o + ": expected /json/pointer=value");
-        continue;
-      }
-      json value;
+  std::vector<std::string> errors;
+  for (const std::string& o : overrides) {
+    const auto eq = o.find('=');
+    const std::string pointer = o.substr(0, eq);
+    bool valid = eq != std::string::npos && pointer.size() >= 2 && pointer[0] == '/';
+    if (valid) {
       try {
-        value = json::parse(o.substr(eq + 1));
-      } catch (const json::parse_error&) {
-        value = o.substr(eq + 1);  // a bare word: a string
+        const json::json_pointer p(pointer);
+      } catch (const json::exception&) {
+        valid = false;
       }
-      forced.push_back({pointer, value, "--set " + o});
     }
-    if (!errors.empty()) throw io::ScenarioError(errors);
-  }
-  json doc;
-  {
-    // the same reader as scenarios (parse errors with line and column), without "base"
-    // handling: a sweep's "base" names its scenario
-    std::ifstream in(path);
-    if (!in) throw io::ScenarioError({path + ": cannot open file"});
+    if (!valid) {
+      errors.push_back("--set " + o + ": expected /json/pointer=value");
+      continue;
+    }
+    json value;
     try {
-      doc = json::parse(in);
-    } catch (const json::parse_error& e) {
-      throw io::ScenarioError({path + ": invalid JSON: " + e.what()});
+      value = json::parse(o.substr(eq + 1));
+    } catch (const json::parse_error&) {
+      value = o.substr(eq + 1);  // a bare word: a string
     }
+    forced.push_back({pointer, value, "--set " + o});
   }
-  SweepParser p(file);
-  Sweep sweep;
-  sweep.file = fs::absolute(path).lexically_normal().string();
-  if (!p.Object(doc, "", kTopKeys, "a sweep")) throw io::ScenarioError(p.errors());
-  sweep.name = doc.contains("name") ? p.String(doc, "", "name", false) : fs::path(path).stem().string();
-  const std::string base = p.String(doc, "", "base", true);
-  std::vector<SweepSet> defaults;
-  if (doc.contains("set")) defaults = p.Sets(doc["set"], "/set");
+  if (!errors.empty()) throw io::ScenarioError(errors);
+  return forced;
+}
 
-  // the runs: axes x variants, then explicit runs; each x seeds
-  std::vector<Combo> combos;
-  std::vector<bool> explicit_run;
+// The same reader as scenarios (parse errors with line and column), without "base"
+// handling: a sweep's "base" names its scenario.
+json ReadSweepFile(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw io::ScenarioError({path + ": cannot open file"});
+  try {
+    return json::parse(in);
+  } catch (const json::parse_error& e) {
+    throw io::ScenarioError({path + ": invalid JSON: " + e.what()});
+  }
+}
+
+// The runs of the file: axes x variants, then explicit runs (each later x seeds).
+void ReadCombos(SweepParser& p, const json& doc, SweepSource& src) {
   const bool product = doc.contains("axes") || doc.contains("variants") || !doc.contains("runs");
   if (product) {
     std::vector<Combo> points = doc.contains("axes") ? p.Axes(doc["axes"], "/axes", {}) : std::vector<Combo>{Combo{}};
     if (doc.contains("variants")) {
-      const json& variants = doc["variants"];
-      std::vector<Combo> named;
-      std::set<std::string> seen;
-      if (!variants.is_array() || variants.empty())
-        p.Error("/variants", "expected a non-empty array of {\"name\", \"set\"}, got " + Describe(variants));
-      else
-        for (size_t i = 0; i < variants.size(); ++i) {
-          const std::string at = "/variants/" + std::to_string(i);
-          if (!p.Object(variants[i], at, kVariantKeys, "a variant {\"name\", \"set\"}")) continue;
-          const std::string name = p.String(variants[i], at, "name", true);
-          if (!name.empty() && !seen.insert(name).second) p.Error(at + "/name", "variant \"" + name + "\" appears twice");
-          Combo c{{{"variant", name}}, {}};
-          if (variants[i].contains("set")) c.sets = p.Sets(variants[i]["set"], at + "/set");
-          named.push_back(c);
-        }
+      const std::vector<Combo> named = p.Variants(doc["variants"]);
       std::vector<Combo> crossed;
       for (const Combo& a : points)
         for (const Combo& b : named) crossed.push_back(Join(a, b));
       points = std::move(crossed);
     }
-    combos = points;
-    explicit_run.assign(combos.size(), false);
+    src.combos = points;
+    src.explicit_run.assign(src.combos.size(), false);
   }
   if (doc.contains("runs")) {
-    const json& runs = doc["runs"];
-    std::set<std::string> seen;
-    if (!runs.is_array() || runs.empty())
-      p.Error("/runs", "expected a non-empty array of {\"name\", \"set\", \"labels\"}, got " + Describe(runs));
-    else
-      for (size_t i = 0; i < runs.size(); ++i) {
-        const std::string at = "/runs/" + std::to_string(i);
-        if (!p.Object(runs[i], at, kRunKeys, "a run {\"name\", \"set\", \"labels\"}")) continue;
-        const std::string name = p.String(runs[i], at, "name", true);
-        if (!name.empty() && !seen.insert(name).second) p.Error(at + "/name", "run \"" + name + "\" appears twice");
-        Combo c{{{"run", name}}, {}};
-        if (runs[i].contains("labels")) {
-          const json& labels = runs[i]["labels"];
-          if (!labels.is_object()) {
-            p.Error(at + "/labels", "expected an object {\"label name\": \"label\", ...}, got " + Describe(labels));
-          } else {
-            for (const auto& [key, value] : labels.items()) {
-              p.CheckName(key, at + "/labels/" + key);
-              if (!value.is_string() || value.get<std::string>().empty())
-                p.Error(at + "/labels/" + key, "expected a non-empty string, got " + Describe(value));
-              else
-                c.labels.push_back({key, value.get<std::string>()});
-            }
-          }
-        }
-        if (runs[i].contains("set")) c.sets = p.Sets(runs[i]["set"], at + "/set");
-        combos.push_back(c);
-        explicit_run.push_back(true);
-      }
-  }
-  std::vector<int64_t> seeds;
-  if (doc.contains("seeds")) {
-    const json& s = doc["seeds"];
-    if (!s.is_array() || s.empty()) {
-      p.Error("/seeds", "expected a non-empty array of integers, got " + Describe(s));
-    } else {
-      std::set<int64_t> seen;
-      for (size_t i = 0; i < s.size(); ++i) {
-        const std::string at = "/seeds/" + std::to_string(i);
-        if (!s[i].is_number_integer() || s[i].get<int64_t>() < 0 || s[i].get<int64_t>() > 2147483647)
-          p.Error(at, "expected an integer in [0, 2147483647], got " + Describe(s[i]));
-        else if (!seen.insert(s[i].get<int64_t>()).second)
-          p.Error(at, "seed " + s[i].dump() + " appears twice");
-        else
-          seeds.push_back(s[i].get<int64_t>());
-      }
+    for (const Combo& c : p.Runs(doc["runs"])) {
+      src.combos.push_back(c);
+      src.explicit_run.push_back(true);
     }
   }
-  if (!p.errors().empty()) throw io::ScenarioError(p.errors());
+}
 
-  // the base scenario, loaded once
-  const fs::path base_path = (fs::path(path).parent_path() / base).lexically_normal();
-  sweep.base = fs::absolute(base_path).lexically_normal().string();
-  json base_doc;
+// The base scenario (its errors prefixed with the sweep file's /base).
+json LoadBase(const SweepSource& src) {
   try {
-    base_doc = io::LoadJsonWithBase(base_path.string());
+    return io::LoadJsonWithBase(src.base_path.string());
   } catch (const io::ScenarioError& e) {
     std::vector<std::string> errors;
-    for (const auto& line : e.errors()) errors.push_back(file + ": /base: " + line);
+    for (const auto& line : e.errors()) errors.push_back(src.file + ": /base: " + line);
     throw io::ScenarioError(errors);
   }
+}
 
-  // expand, then validate each run's scenario as `softservo run` will
-  GroupedErrors errors;
+// A run's id: its labels (an explicit run: its name) and its seed, sanitised, joined by '_'.
+std::string RunId(const Combo& combo, bool explicit_run, int64_t seed) {
+  std::vector<std::string> parts;
+  if (explicit_run) parts.push_back(Sanitize(combo.labels[0].second));
+  else
+    for (const auto& [name, label] : combo.labels) parts.push_back(Sanitize(label));
+  if (seed >= 0) parts.push_back("s" + std::to_string(seed));
+  std::string id;
+  for (const auto& part : parts) id += (id.empty() ? "" : "_") + part;
+  return id.empty() ? "run" : id;
+}
+
+// A run's overrides in the order they apply: the sweep's "set", the combo's, the seed
+// (k-th of /seeds), the command line's, and /name unless the sweep names the run.
+// Returns the conflicts.
+std::vector<std::string> RunSets(const SweepSource& src, const Combo& combo, int64_t seed, size_t k, SweepRun& run) {
+  std::vector<std::string> conflicts;
+  for (const SweepSet& s : src.defaults) run.sets.push_back(s);
+  for (const SweepSet& s : combo.sets)
+    if (auto e = AddSet(run.sets, s); !e.empty()) conflicts.push_back(e);
+  if (seed >= 0)
+    if (auto e = AddSet(run.sets, {"/seed", seed, "/seeds/" + std::to_string(k)}); !e.empty())
+      conflicts.push_back(e);
+  for (const SweepSet& s : src.forced) AddSet(run.sets, s);
+  // a run is named after its id, unless the sweep names it
+  if (std::none_of(run.sets.begin(), run.sets.end(), [](const SweepSet& s) { return Related(s.pointer, "/name"); }))
+    run.sets.insert(run.sets.begin(), SweepSet{"/name", run.run_id, "(run id)"});
+  return conflicts;
+}
+
+// A scenario error of a run: where the sweep set the key when it did, else at /base.
+std::string LocateScenarioError(const SweepSource& src, const SweepRun& run, const std::string& line) {
+  const std::string prefix = src.base_path.string() + ": ";
+  std::string message = src.file + ": /base: " + line;
+  if (line.compare(0, prefix.size(), prefix) == 0 && line.size() > prefix.size() && line[prefix.size()] == '/') {
+    const std::string rest = line.substr(prefix.size());
+    const size_t colon = rest.find(": ");
+    const std::string key = rest.substr(0, colon), text = colon == std::string::npos ? "" : rest.substr(colon + 2);
+    for (auto s = run.sets.rbegin(); s != run.sets.rend(); ++s) {
+      if (!Related(s->pointer, key)) continue;
+      message = src.file + ": " + s->source + ": " + s->pointer + ": " +
+                (key == s->pointer ? "" : "(scenario key " + key + ") ") + text;
+      break;
+    }
+  }
+  return message;
+}
+
+// The run's scenario: the base with its overrides, validated as `softservo run` will
+// (unless `validate` is false: its overrides conflict); sets its seed and config hash.
+void CheckRunScenario(const SweepSource& src, bool validate, SweepRun& run, GroupedErrors& errors) {
+  json scenario = src.base_doc;
+  bool applied = true;
+  for (const SweepSet& s : run.sets) {
+    try {
+      scenario[json::json_pointer(s.pointer)] = s.value;
+    } catch (const json::exception& e) {
+      errors.Add(src.file + ": " + s.source + ": " + s.pointer + ": cannot set it in the scenario: " + e.what(),
+                 run.run_id);
+      applied = false;
+    }
+  }
+  if (!applied || !validate) return;
+  try {
+    json resolved;
+    ParseScenario(scenario, src.base_path.string(), &resolved);
+    run.config_sha256 = io::Sha256Hex(resolved.dump());
+    run.seed = resolved["seed"].get<int64_t>();
+  } catch (const io::ScenarioError& e) {
+    // an error at a key the sweep set is reported where the sweep set it
+    for (const std::string& line : e.errors()) errors.Add(LocateScenarioError(src, run, line), run.run_id);
+  }
+}
+
+// Every combo x every seed: the runs, each with its id, overrides and validated scenario.
+void ExpandRuns(const SweepSource& src, Sweep& sweep, GroupedErrors& errors) {
   std::map<std::string, int> ids;
-  const std::vector<int64_t> seed_list = seeds.empty() ? std::vector<int64_t>{-1} : seeds;
-  for (size_t c = 0; c < combos.size(); ++c) {
+  const std::vector<int64_t> seed_list = src.seeds.empty() ? std::vector<int64_t>{-1} : src.seeds;
+  for (size_t c = 0; c < src.combos.size(); ++c) {
     for (size_t k = 0; k < seed_list.size(); ++k) {
       SweepRun run;
       run.index = static_cast<int>(sweep.runs.size());
-      run.labels = combos[c].labels;
-      std::vector<std::string> parts;
-      if (explicit_run[c]) parts.push_back(Sanitize(combos[c].labels[0].second));
-      else
-        for (const auto& [name, label] : run.labels) parts.push_back(Sanitize(label));
-      if (seed_list[k] >= 0) parts.push_back("s" + std::to_string(seed_list[k]));
-      for (const auto& part : parts) run.run_id += (run.run_id.empty() ? "" : "_") + part;
-      if (run.run_id.empty()) run.run_id = "run";
-      std::vector<std::string> conflicts;
-      for (const SweepSet& s : defaults) run.sets.push_back(s);
-      for (const SweepSet& s : combos[c].sets)
-        if (auto e = AddSet(run.sets, s); !e.empty()) conflicts.push_back(e);
-      if (seed_list[k] >= 0)
-        if (auto e = AddSet(run.sets, {"/seed", seed_list[k], "/seeds/" + std::to_string(k)}); !e.empty())
-          conflicts.push_back(e);
-      for (const SweepSet& s : forced) AddSet(run.sets, s);
-      // a run is named after its id, unless the sweep names it
-      if (std::none_of(run.sets.begin(), run.sets.end(), [](const SweepSet& s) { return Related(s.pointer, "/name"); }))
-        run.sets.insert(run.sets.begin(), SweepSet{"/name", run.run_id, "(run id)"});
-      for (const auto& e : conflicts) errors.Add(file + ": " + e, run.run_id);
+      run.labels = src.combos[c].labels;
+      run.run_id = RunId(src.combos[c], src.explicit_run[c], seed_list[k]);
+      const std::vector<std::string> conflicts = RunSets(src, src.combos[c], seed_list[k], k, run);
+      for (const auto& e : conflicts) errors.Add(src.file + ": " + e, run.run_id);
       if (auto [it, fresh] = ids.emplace(run.run_id, run.index); !fresh)
-        errors.Add(file + ": two runs get the id \"" + run.run_id + "\" (runs " + std::to_string(it->second + 1) +
+        errors.Add(src.file + ": two runs get the id \"" + run.run_id + "\" (runs " + std::to_string(it->second + 1) +
                        " and " + std::to_string(run.index + 1) + "); give the axes' values distinct labels",
                    run.run_id);
       for (const auto& [name, label] : run.labels)
         if (std::find(sweep.label_names.begin(), sweep.label_names.end(), name) == sweep.label_names.end())
           sweep.label_names.push_back(name);
-      // the scenario of this run
-      json scenario = base_doc;
-      bool applied = true;
-      for (const SweepSet& s : run.sets) {
-        try {
-          scenario[json::json_pointer(s.pointer)] = s.value;
-        } catch (const json::exception& e) {
-          errors.Add(file + ": " + s.source + ": " + s.pointer + ": cannot set it in the scenario: " + e.what(),
-                     run.run_id);
-          applied = false;
-        }
-      }
-      if (applied && conflicts.empty()) {
-        try {
-          json resolved;
-          ParseScenario(scenario, base_path.string(), &resolved);
-          run.config_sha256 = io::Sha256Hex(resolved.dump());
-          run.seed = resolved["seed"].get<int64_t>();
-        } catch (const io::ScenarioError& e) {
-          // an error at a key the sweep set is reported where the sweep set it
-          const std::string prefix = base_path.string() + ": ";
-          for (const std::string& line : e.errors()) {
-            std::string message = file + ": /base: " + line;
-            if (line.compare(0, prefix.size(), prefix) == 0 && line.size() > prefix.size() &&
-                line[prefix.size()] == '/') {
-              const std::string rest = line.substr(prefix.size());
-              const size_t colon = rest.find(": ");
-              const std::string key = rest.substr(0, colon), text = colon == std::string::npos ? "" : rest.substr(colon + 2);
-              for (auto s = run.sets.rbegin(); s != run.sets.rend(); ++s) {
-                if (!Related(s->pointer, key)) continue;
-                message = file + ": " + s->source + ": " + s->pointer + ": " +
-                          (key == s->pointer ? "" : "(scenario key " + key + ") ") + text;
-                break;
-              }
-            }
-            errors.Add(message, run.run_id);
-          }
-        }
-      }
+      CheckRunScenario(src, conflicts.empty(), run, errors);
       sweep.runs.push_back(std::move(run));
     }
   }
+}
+
+}  // namespace
+
+Sweep LoadSweep(const std::string& path, const std::vector<std::string>& overrides) {
+  SweepSource src;
+  src.file = path;
+  src.forced = ParseOverrides(overrides);
+  const json doc = ReadSweepFile(path);
+  SweepParser p(src.file);
+  Sweep sweep;
+  sweep.file = fs::absolute(path).lexically_normal().string();
+  if (!p.Object(doc, "", kTopKeys, "a sweep")) throw io::ScenarioError(p.errors());
+  sweep.name = doc.contains("name") ? p.String(doc, "", "name", false) : fs::path(path).stem().string();
+  const std::string base = p.String(doc, "", "base", true);
+  if (doc.contains("set")) src.defaults = p.Sets(doc["set"], "/set");
+  ReadCombos(p, doc, src);
+  if (doc.contains("seeds")) src.seeds = p.Seeds(doc["seeds"]);
+  if (!p.errors().empty()) throw io::ScenarioError(p.errors());
+
+  src.base_path = (fs::path(path).parent_path() / base).lexically_normal();
+  sweep.base = fs::absolute(src.base_path).lexically_normal().string();
+  src.base_doc = LoadBase(src);
+  GroupedErrors errors;
+  ExpandRuns(src, sweep, errors);
   if (!errors.empty()) throw io::ScenarioError(errors.Lines(sweep.runs.size()));
   return sweep;
 }
