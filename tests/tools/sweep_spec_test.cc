@@ -227,6 +227,27 @@ nlohmann::json RunScenario(const Sweep& s, const std::string& run_id) {
   return Resolved(doc);
 }
 
+TEST(SweepSpec, RunIdsAreSanitisedLabelsAndRunWhenThereAreNone) {
+  // no axes, variants, runs or seeds: one run, id "run", named so
+  const Sweep one = LoadSweep(Write("single", R"({"base": "base.json", "set": {"/controller/gp": 0.5}})"));
+  ASSERT_EQ(one.runs.size(), 1u);
+  EXPECT_EQ(one.runs[0].run_id, "run");
+  EXPECT_EQ(Overrides(one.runs[0]), "/name=\"run\" /controller/gp=0.5");
+  EXPECT_TRUE(one.label_names.empty());
+  // [A-Za-z0-9.+-] kept, anything else (the '_' separator too) -> '-', never a leading '.';
+  // an explicit run's id is its name alone (its labels do not enter it), then the seed
+  const Sweep s = LoadSweep(Write("sanitise", R"({
+    "base": "base.json",
+    "axes": [{"name": "gain", "path": "/controller/gp", "values": [0.5, 1, 2], "labels": ["a b_c", ".hidden", "1e+0.5"]}],
+    "runs": [{"name": "x/y", "labels": {"gain": "other"}, "set": {"/controller/gp": 3}}],
+    "seeds": [3]
+  })"));
+  std::vector<std::string> ids;
+  for (const auto& r : s.runs) ids.push_back(r.run_id);
+  EXPECT_THAT(ids, ElementsAre("a-b-c_s3", "-hidden_s3", "1e+0.5_s3", "x-y_s3"));
+  EXPECT_EQ(Overrides(s.runs[3]), "/name=\"x-y_s3\" /controller/gp=3 /seed=3");
+}
+
 TEST(PaperSweeps, Table1AndFig7MatchTheSingleCaseScenarioFiles) {
   const std::string dir = std::string(SOFTSERVO_SOURCE_DIR) + "/scenarios/paper/";
   const Sweep t1 = LoadSweep(dir + "table1.json");
