@@ -7,7 +7,6 @@
 #include <vector>
 
 #include "core/model/propagation_detail.h"
-#include "core/model/spring_kernel.h"
 #include "core/model/static_gamma_detail.h"
 
 namespace softservo::testing {
@@ -23,12 +22,35 @@ void SetManipulatedGamma(GammaField& gamma, int m, double scale) {
   gamma(0, m) = gamma(4, m) = gamma(8, m) = scale;
 }
 
+// r = J (g_b - g_a) for one spring, J = K [(1 - l0/l) I + l0 d d^T / l^3]   (12), added
+// to gs_a, subtracted from gs_b (J_ba = J_ab). The plain written-out form with 1/|d| from
+// the norm (not the production kernel's alpha / 1/l0 form): an independent oracle.
+void AccumulateSpringTangent(const double* k, double l0, const Eigen::Vector3d& d, const double* ga,
+                             const double* gb, double* gsa, double* gsb) {
+  const double inv_len = 1.0 / d.norm();
+  const double c1 = 1.0 - l0 * inv_len;
+  const double c2 = l0 * inv_len * inv_len * inv_len;
+  for (int c = 0; c < 3; ++c) {
+    const double g0 = gb[3 * c] - ga[3 * c];
+    const double g1 = gb[3 * c + 1] - ga[3 * c + 1];
+    const double g2 = gb[3 * c + 2] - ga[3 * c + 2];
+    const double dg = c2 * (d[0] * g0 + d[1] * g1 + d[2] * g2);
+    const double r[3] = {k[0] * (c1 * g0 + d[0] * dg), k[1] * (c1 * g1 + d[1] * dg), k[2] * (c1 * g2 + d[2] * dg)};
+    for (int e = 0; e < 3; ++e) {
+      gsa[3 * c + e] += r[e];
+      gsb[3 * c + e] -= r[e];
+    }
+  }
+}
+
 // gamma_s = sum_j J_ij(x) (gamma_j - gamma_i) + C_i gamma_i over every spring and node
-void SpringSum(const MsmModel& model, const Eigen::Matrix3Xd& x, const Eigen::VectorXd& alpha,
-               const Eigen::VectorXd& inv_l0, const GammaField& gamma, GammaField& gamma_s) {
+void SpringSum(const MsmModel& model, const Eigen::Matrix3Xd& x, const GammaField& gamma, GammaField& gamma_s) {
   gamma_s.setZero();
-  detail::AddSpringTangents(model, x.data(), alpha.data(), inv_l0.data(), gamma.data(), gamma_s.data(), nullptr,
-                            model.num_springs);
+  for (int sp = 0; sp < model.num_springs; ++sp) {
+    const int a = model.spring_a[sp], b = model.spring_b[sp];
+    AccumulateSpringTangent(model.spring_k.col(sp).data(), model.rest_length[sp], x.col(b) - x.col(a),
+                            gamma.col(a).data(), gamma.col(b).data(), gamma_s.col(a).data(), gamma_s.col(b).data());
+  }
   if (!model.table) return;
   for (int i = 0; i < model.num_nodes; ++i) {
     if (model.table_z - x(2, i) <= 0) continue;
@@ -67,11 +89,8 @@ Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start
   const Eigen::Vector3d x_f_start = feature.Position(start.x);
   MsmScratch msm(model);
   GammaField gamma_s(9, model.num_nodes);
-  Eigen::VectorXd alpha(model.num_springs);
-  const Eigen::VectorXd inv_l0 = model.rest_length.cwiseInverse();
   for (int k = 0; k < frame.substeps; ++k) {
-    ComputeForces(model, s.ind.x, s.ind.v, frame.constraint_force, msm.force, &alpha);
-    SpringSum(model, s.ind.x, alpha, inv_l0, s.gamma, gamma_s);
+    SpringSum(model, s.ind.x, s.gamma, gamma_s);
     // ^ind x: manipulated node held still
     if (!StepMsm(model, s.ind, nullptr, frame.constraint_force, msm)) break;
     IntegrateTangent(model, gamma_s, s.gamma, s.gamma_v);
@@ -99,7 +118,12 @@ GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x) {
       for (int c = 0; c < 3; ++c) triplets.emplace_back(3 * row + r, 3 * col + c, block(r, c));
   };
   for (int sp = 0; sp < model.num_springs; ++sp) {
-    const Eigen::Matrix3d J = model.spring_k.col(sp).asDiagonal() * detail::SpringS(model, x, sp, false);
+    // J = K S of (12), written out here (not detail::SpringS): an independent oracle
+    const Eigen::Vector3d d = x.col(model.spring_b[sp]) - x.col(model.spring_a[sp]);
+    const double len = d.norm(), l0 = model.rest_length[sp];
+    const Eigen::Matrix3d S =
+        (1.0 - l0 / len) * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();
+    const Eigen::Matrix3d J = model.spring_k.col(sp).asDiagonal() * S;
     const int ends[2] = {model.spring_a[sp], model.spring_b[sp]};
     for (int e = 0; e < 2; ++e) {
       const int i = ends[e], j = ends[1 - e];
@@ -133,13 +157,9 @@ GammaField StaticGammaByRecursion(const MsmModel& model, const MsmState& state, 
   GammaField gamma = GammaField::Zero(9, model.num_nodes), gamma_v = gamma, gamma_s = gamma;
   SetManipulatedGamma(gamma, m, 1.0);
   // J at the (fixed) state: the model is at equilibrium and held still
-  MsmScratch msm(model);
-  Eigen::VectorXd alpha(model.num_springs);
-  const Eigen::VectorXd inv_l0 = model.rest_length.cwiseInverse();
-  ComputeForces(model, state.x, state.v, nullptr, msm.force, &alpha);
   int64_t k = 0;
   for (; k < max_substeps; ++k) {
-    SpringSum(model, state.x, alpha, inv_l0, gamma, gamma_s);
+    SpringSum(model, state.x, gamma, gamma_s);
     const GammaField before = gamma;
     IntegrateTangent(model, gamma_s, gamma, gamma_v);
     if ((gamma - before).cwiseAbs().maxCoeff() < tol && k > 10) {

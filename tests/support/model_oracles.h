@@ -1,6 +1,11 @@
-// The oracles of core/model that the tests (and benches) hold its paths to: plain,
-// independent forms of PropagateFrame, of gamma^inf and of the advance. Not production
-// code (tests/support, library softservo::test_support).
+// The oracles of core/model that the tests (and benches) hold its paths to. Not
+// production code (tests/support, library softservo::test_support).
+//  - Independent forms (no core/model kernel inside, the spring tangent (12) and S
+//    written out here with 1/|d| from the norm): PropagateFrameReference, StaticGamma
+//    (sparse LU), StaticGammaByRecursion.
+//  - Entry points to core's plain (scalar) paths, which the fast paths must reproduce
+//    bit for bit: SolveStaticGammaCgReference (detail::SolveStaticGammaCgPlain),
+//    AdvanceFrameByStepMsm (StepMsm loop), SettleByStepMsm (StepMsm loop).
 #pragma once
 
 #include <Eigen/Core>
