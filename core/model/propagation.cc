@@ -2,6 +2,7 @@
 
 #include "core/model/propagation_detail.h"
 #include "core/model/spring_kernel.h"
+#include "core/util/cpu.h"
 
 #include <algorithm>
 #include <cmath>
@@ -138,6 +139,8 @@ PropagationBuffers::PropagationBuffers(const MsmModel& model)
 
 PropagationPlan BuildPropagationPlan(const MsmModel& model) {
   PropagationPlan plan;
+  plan.num_nodes = model.num_nodes;
+  plan.num_springs = model.num_springs;
   plan.manipulated = model.manipulated.size() == 1 ? model.manipulated[0] : -1;
   BuildFronts(model, plan);
   plan.spring_inv_rest_length = model.rest_length.cwiseInverse();
@@ -268,12 +271,32 @@ bool AdvanceFrameStepMsm(const MsmModel& model, MsmState& state, const Eigen::Ma
 
 }  // namespace detail
 
-PropagationState::PropagationState(const MsmModel& model)
+PropagationState::PropagationState(const MsmModel& model, int threads)
     : gamma(9, model.num_nodes),
       gamma_v(9, model.num_nodes),
       plan_(std::make_unique<const detail::PropagationPlan>(detail::BuildPropagationPlan(model))),
       buffers_(std::make_unique<detail::PropagationBuffers>(model)) {
   ind = MakeRestState(model);
+  Reserve(threads);
+}
+
+void PropagationState::CheckMoved(const PropagationState& s) {
+  if (!s.plan_) throw std::invalid_argument("PropagationState: used after it was moved from");
+}
+
+void PropagationState::Reserve(int threads) {
+  CheckMoved(*this);
+  // the two-thread advance runs on the packed layout only (AVX2, two nodes or more)
+  if (threads >= 2 && CpuHasAvx2() && plan_->num_nodes >= 2) buffers_->worker.Start();
+}
+
+void PropagationState::CheckModel(const MsmModel& model, const char* caller) const {
+  CheckMoved(*this);
+  if (plan_->num_nodes != model.num_nodes || plan_->num_springs != model.num_springs)
+    throw std::invalid_argument(std::string(caller) + ": the PropagationState was built for a model of " +
+                                std::to_string(plan_->num_nodes) + " nodes and " + std::to_string(plan_->num_springs) +
+                                " springs, not " + std::to_string(model.num_nodes) + " and " +
+                                std::to_string(model.num_springs));
 }
 PropagationState::~PropagationState() = default;
 PropagationState::PropagationState(PropagationState&&) noexcept = default;
@@ -281,6 +304,7 @@ PropagationState& PropagationState::operator=(PropagationState&&) noexcept = def
 
 Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const EmbeddedPoint& feature,
                            const FrameSpec& frame, PropagationMode mode, PropagationState& s) {
+  s.CheckModel(model, "PropagateFrame");
   SingleManipulated(model);
   if (mode == PropagationMode::kDrift) {
     s.ind = start;
@@ -301,6 +325,7 @@ Propagation PropagateFrame(const MsmModel& model, const MsmState& start, const E
 
 bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,
                   const FrameSpec& frame, PropagationState& scratch) {
+  scratch.CheckModel(model, "AdvanceFrame");
   const int num_m = static_cast<int>(model.manipulated.size());
   if (delta.cols() != num_m)
     throw std::invalid_argument("AdvanceFrame: delta has " + std::to_string(delta.cols()) +
@@ -312,6 +337,7 @@ bool AdvanceFrame(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd
 
 int64_t Settle(const MsmModel& model, MsmState& state, double v_tol, int64_t max_steps,
                PropagationState& scratch, int threads) {
+  scratch.CheckModel(model, "Settle");
   // the speed is checked after every kSettleCheckSteps-th step
   constexpr int kChunk = kSettleCheckSteps;
   FrameSpec chunk;

@@ -27,7 +27,7 @@
 //   kRamp: x_m^k = x_m^0 + (k/S) Delta_m, s_k = k/S: the tool moves at constant
 //          velocity over the frame, as a robot does (the truth's advance always).
 // FrameSpec's default is kStep, the scenarios' default; the loop sets it from its
-// LoopConfig on every frame.
+// LoopConfig once, in CoarseLink's constructor (core/loop/closed_loop.cc).
 // Either way gamma is the exact derivative at Delta_m = 0 of the one-frame map, so it
 // matches finite differences of AdvanceFrame to truncation and rounding.
 #pragma once
@@ -103,13 +103,24 @@ struct PropagationBuffers;  // packed layout and scratch (propagation_detail.h)
 // loop for the coarse model, the world for the truth). Built once from the model: the
 // constant topology (hop levels from the manipulated node, front lists, the springs in
 // the packed layout) and every buffer, so that nothing is allocated inside a frame; the
-// second thread of a two-thread advance is started on first use and kept.
+// second thread of a two-thread advance is started by the constructor or Reserve with
+// threads >= 2 (else by the first two-thread advance) and kept. PropagateFrame,
+// AdvanceFrame and Settle throw std::invalid_argument if the model passed in does not
+// have the node and spring counts of the one it was built from, or if it was moved from
+// (a moved-from state may only be destroyed or assigned to).
 class PropagationState {
  public:
-  explicit PropagationState(const MsmModel& model);
+  explicit PropagationState(const MsmModel& model, int threads = 1);
   ~PropagationState();
   PropagationState(PropagationState&&) noexcept;
   PropagationState& operator=(PropagationState&&) noexcept;
+
+  // Starts the second thread of a two-thread advance now (threads >= 2, where the
+  // packed layout runs), so that no frame starts one.
+  void Reserve(int threads);
+  // Throws std::invalid_argument (naming `caller`) unless built for a model with the
+  // node and spring counts of `model`, and not moved from.
+  void CheckModel(const MsmModel& model, const char* caller) const;
 
   MsmState ind;              // ^ind x at the end of the last PropagateFrame
   GammaField gamma;          // [-] gamma of every node at the end of the last PropagateFrame
@@ -122,6 +133,7 @@ class PropagationState {
   detail::PropagationBuffers& buffers() { return *buffers_; }
 
  private:
+  static void CheckMoved(const PropagationState& s);  // throws if s was moved from
   std::unique_ptr<const detail::PropagationPlan> plan_;
   std::unique_ptr<detail::PropagationBuffers> buffers_;
 };

@@ -16,6 +16,7 @@ namespace softservo::detail {
 
 // The constant topology of a model, built once (PropagationState's constructor).
 struct PropagationPlan {
+  int num_nodes = 0, num_springs = 0;  // of the model it was built from (checked by every call)
   int manipulated = -1;             // the single manipulated node, or -1 (none or several)
   std::vector<int32_t> hop;         // graph distance of each node from the manipulated node(s)
   std::vector<int32_t> spring_hop;  // min hop of a spring's two nodes
@@ -50,7 +51,7 @@ struct PropagationBuffers {
   // [N/m], 12 per node (column c of gamma_i in [12 i + 4 c, 12 i + 4 c + 3))
   AlignedVector xf, v, fc, g, gv, gs;
   bool gs_zero = true;  // gs is all zero (every completed frame leaves it so)
-  WorkerPair worker;    // the second thread of a two-thread advance
+  WorkerPair worker;    // the second thread of a two-thread advance (PropagationState::Reserve)
 };
 
 // ---- the plain paths (no AVX2; and to reproduce a fault exactly)

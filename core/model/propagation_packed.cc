@@ -360,7 +360,10 @@ SOFTSERVO_TARGET_AVX2 bool RunAdvance(const MsmModel& model, MsmState& state, co
   if (frame.threads >= 2 && n >= 2) {
     TwoPartAdvance job{&model, &plan, &p, &delta, &frame, FC, {}, {false}, {false}};
     TwoPartAdvance* ctx = &job;
-    p.worker.Run([ctx](int part) { AdvancePart(*ctx, part); });
+    // the halves meet at barriers: noexcept, so that a throw terminates rather than
+    // leaving the other half waiting (nothing in AdvancePart allocates: the buffers are
+    // sized by PropagationBuffers)
+    p.worker.Run([ctx](int part) noexcept { AdvancePart(*ctx, part); });
     if (job.spring_fault.load() || job.node_fault.load()) return false;
   } else {
     for (int k = 0; k < frame.substeps; ++k) {

@@ -242,9 +242,7 @@ class ColumnSolve {
     Sync();
     const int n = m_.num_nodes;
     for (ColumnCg* k : live_) {
-      Eigen::Matrix3Xd& out = to_q ? k->q : k->r;
-      out.resize(3, n);
-      double* y = out.data();
+      double* y = (to_q ? k->q : k->r).data();  // 3 x n (StartColumn)
       const double* yy = pass.y.data() + k->c;
       for (int i = 0; i < n; ++i) {
         y[3 * i] = yy[12 * i];
@@ -259,7 +257,7 @@ class ColumnSolve {
     if (lanes_.pass) {
       LaneApply(to_q);
     } else {
-      for (ColumnCg* k : live_) (to_q ? k->q : k->r).setZero(3, m_.num_nodes);
+      for (ColumnCg* k : live_) (to_q ? k->q : k->r).setZero();  // 3 x n (StartColumn)
       PlainPass(to_q);
     }
     for (int i : *lanes_.pressing)
@@ -278,7 +276,6 @@ class ColumnSolve {
       for (int i = 0; i < n; ++i)
         if (m_.kind[i] != NodeKind::kFree) k->r.col(i).setZero();
       k->bnorm = std::max(k->b.norm(), 1e-300);
-      k->z.resize(3, n);
       Precondition(block_inverse_, k->r, k->z);
       k->p = k->z;
       k->rz = (k->r.array() * k->z.array()).sum();
@@ -352,10 +349,9 @@ void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs
 
 }  // namespace
 
-// The buffers of a solve (StaticGammaSolver::Workspace), sized by the first solve of a
-// model and reused: nothing is allocated and no thread started by later solves.
+// The buffers of a solve (StaticGammaSolver::Workspace), sized by Reserve or the first
+// solve of a model and reused: nothing is allocated and no thread started by later solves.
 struct detail::CgWorkspace {
-  const MsmModel* model = nullptr;  // the model they are sized for
   std::vector<Eigen::Matrix3d> block_inverse, diag, springs_s;
   std::vector<int> pressing;  // free nodes below the table top (the table term), in index order
   std::array<ColumnCg, 3> cols;
@@ -364,17 +360,42 @@ struct detail::CgWorkspace {
 };
 
 StaticGammaSolver::Workspace::Workspace() = default;
-StaticGammaSolver::Workspace::Workspace(const Workspace&) {}
-StaticGammaSolver::Workspace& StaticGammaSolver::Workspace::operator=(const Workspace&) { return *this; }
+StaticGammaSolver::Workspace::Workspace(const Workspace& o)
+    : model(o.model), num_nodes(o.num_nodes), num_springs(o.num_springs) {}
+StaticGammaSolver::Workspace& StaticGammaSolver::Workspace::operator=(const Workspace& o) {
+  if (this != &o) {
+    p.reset();
+    model = o.model;
+    num_nodes = o.num_nodes;
+    num_springs = o.num_springs;
+  }
+  return *this;
+}
+StaticGammaSolver::Workspace::Workspace(Workspace&&) noexcept = default;
+StaticGammaSolver::Workspace& StaticGammaSolver::Workspace::operator=(Workspace&&) noexcept = default;
 StaticGammaSolver::Workspace::~Workspace() = default;
 
 namespace {
 
+// The solver's workspace for m: kept if it was made for m (same address, node and spring
+// counts); otherwise made anew, and the warm start of another model dropped (a warm
+// start of the wrong size is dropped too).
 detail::CgWorkspace& WorkspaceFor(const MsmModel& m, StaticGammaSolver& solver) {
-  auto& w = solver.workspace.p;
-  if (!w || w->model != &m) {
+  StaticGammaSolver::Workspace& ws = solver.workspace;
+  if (ws.model != &m || ws.num_nodes != m.num_nodes || ws.num_springs != m.num_springs) {
+    if (ws.model) solver.has_solution = false;  // another model's (a solver's first model keeps a set warm start)
+    ws.p.reset();
+    ws.model = &m;
+    ws.num_nodes = m.num_nodes;
+    ws.num_springs = m.num_springs;
+  }
+  if (!solver.has_solution || solver.gamma.rows() != 9 || solver.gamma.cols() != m.num_nodes) {
+    solver.has_solution = false;  // (also a moved-from solver's)
+    solver.gamma = GammaField::Zero(9, m.num_nodes);
+  }
+  auto& w = ws.p;
+  if (!w) {
     w = std::make_unique<detail::CgWorkspace>();
-    w->model = &m;
     w->diag.resize(m.num_nodes);
     w->springs_s.resize(m.num_springs);
     w->pressing.reserve(m.num_nodes);
@@ -406,7 +427,8 @@ void Prepare(const MsmModel& m, const Eigen::Matrix3Xd& x, bool clamp, double ta
 }
 
 // Column c's right-hand side -A_(free, m) e_c = S_im e_c on neighbours of m, and its
-// start: the warm start on free nodes, 0 elsewhere.
+// start: the warm start on free nodes, 0 elsewhere. Sizes every buffer of the column
+// (3 x n: a no-op after the first solve), so that ColumnSolve allocates nothing.
 void StartColumn(const MsmModel& m, const StaticGammaSolver& solver, const detail::CgWorkspace& w, int c,
                  ColumnCg& col) {
   const int n = m.num_nodes, man = m.manipulated[0];
@@ -424,6 +446,10 @@ void StartColumn(const MsmModel& m, const StaticGammaSolver& solver, const detai
     if (bb == man && m.kind[a] == NodeKind::kFree) col.b.col(a) += w.springs_s[s] * e;
   }
   col.u.resize(3, n);
+  col.r.resize(3, n);
+  col.z.resize(3, n);
+  col.p.resize(3, n);
+  col.q.resize(3, n);
   for (int i = 0; i < n; ++i) col.u.col(i) = solver.gamma.col(i).segment<3>(3 * c);
   for (int i = 0; i < n; ++i)
     if (m.kind[i] != NodeKind::kFree) col.u.col(i).setZero();
@@ -483,11 +509,9 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
   for (int s = 1; s < m.num_springs; ++s)
     if (m.spring_k.col(s) != m.spring_k.col(0))
       throw std::invalid_argument("SolveStaticGammaCg: springs must share one K (the LU oracle has no such limit)");
-  const int n = m.num_nodes;
   const Eigen::Vector3d k = m.spring_k.col(0);
   const double table_ratio = m.table_stiffness / k.z();
-  if (!solver.has_solution) solver.gamma = GammaField::Zero(9, n);
-  detail::CgWorkspace& w = WorkspaceFor(m, solver);
+  detail::CgWorkspace& w = WorkspaceFor(m, solver);  // (and a zero start without a solution)
   Prepare(m, x, clamp, table_ratio, w);
   solver.last_negative_curvature = false;
   std::array<ColumnCg, 3>& cols = w.cols;
@@ -495,7 +519,10 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
   // the columns are independent: one thread solves {0, 1}, the second {2} (with lanes,
   // the two also split the shared spring pass by nodes); or one thread all three. Each
   // column's arithmetic is the same either way, and so is the outcome (below: the columns
-  // in order up to the first failed one). Nothing in the solve allocates or throws.
+  // in order up to the first failed one). StartColumn sized every buffer and the lane
+  // pass is built here, so nothing in the threaded part allocates; its halves wait on
+  // each other at a barrier, so the job is noexcept (a throw terminates rather than
+  // leaving the other half waiting forever).
   std::atomic<int> first_failed{3};
   const bool use_lanes = !plain && CpuHasAvx2();
   const int num_threads = threads >= 2 ? 2 : 1;
@@ -518,7 +545,7 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
     job.cols[0] = {&cols[0], &cols[1]};
     job.cols[1] = {&cols[2]};
     const ColumnsJob* ctx = &job;
-    w.worker.Run([ctx](int t) { RunColumns(*ctx, t); });
+    w.worker.Run([ctx](int t) noexcept { RunColumns(*ctx, t); });
   } else {
     job.cols[0] = {&cols[0], &cols[1], &cols[2]};
     RunColumns(job, 0);
@@ -536,6 +563,11 @@ bool SolveCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& so
 }
 
 }  // namespace
+
+void StaticGammaSolver::Reserve(const MsmModel& model, int threads) {
+  detail::CgWorkspace& w = WorkspaceFor(model, *this);
+  if (threads >= 2) w.worker.Start();
+}
 
 bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
                         int max_iter, bool clamp_on_negative_curvature, int threads) {

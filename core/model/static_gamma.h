@@ -34,15 +34,29 @@ struct StaticGammaSolver {
   bool last_ok = false;
   bool last_negative_curvature = false;
   bool last_clamped = false;  // the last solution used the clamped (PSD) operator
-  // The solve's buffers and its second thread, made by the first solve of a model and
-  // kept: later solves allocate nothing and start no thread. A copy starts without.
+  // The solve's buffers and its second thread, kept for one model (the key: its address,
+  // node and spring counts). A solve on another model than the last makes them anew and
+  // drops the warm start; a gamma set before the first solve is used. Made by Reserve,
+  // else by the first solve; the second thread is started by Reserve(model, threads >= 2),
+  // else by the first two-thread solve. Later solves of the same model allocate nothing
+  // and start no thread. A copy keeps the warm start and the key but not the buffers nor
+  // the thread (its next solve makes them); a move takes them along (the moved-from
+  // solver has none and drops its warm start at its next solve).
   struct Workspace {
     std::unique_ptr<detail::CgWorkspace> p;
+    const MsmModel* model = nullptr;  // the key: the model the warm start and p belong to
+    int num_nodes = -1, num_springs = -1;
     Workspace();
     Workspace(const Workspace&);
     Workspace& operator=(const Workspace&);
+    Workspace(Workspace&&) noexcept;
+    Workspace& operator=(Workspace&&) noexcept;
     ~Workspace();
   } workspace;
+
+  // Makes the workspace for `model` and, with threads >= 2, starts the second thread, so
+  // that no solve starts one (the loop calls it before its first frame).
+  void Reserve(const MsmModel& model, int threads);
 };
 
 // Solves to relative residual `tol` (or max_iter). Returns false if it did not converge

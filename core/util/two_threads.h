@@ -43,10 +43,13 @@ class SpinBarrier {
   std::atomic<int> arrived_{0}, phase_{0};
 };
 
-// Run(fn) calls fn(0) on the calling thread and fn(1) on a second thread (started on the
-// first call, kept until destruction, asleep between jobs), and returns when both are
+// Run(fn) calls fn(0) on the calling thread and fn(1) on a second thread (started by
+// Start or else on the first call, kept until destruction, asleep between jobs), and returns when both are
 // done; what fn(1) wrote is then visible to the caller. An exception from either half is
-// rethrown by Run once both are done (fn(0)'s first). Not reentrant; one caller.
+// rethrown by Run once both are done (fn(0)'s first) - but only if the halves do not wait
+// on each other: a job whose halves meet at a SpinBarrier must not throw (the other half
+// would wait forever), so such a job is noexcept and a throw terminates, as an exception
+// in a std::thread does. Not reentrant; one caller.
 class WorkerPair {
  public:
   WorkerPair() = default;
@@ -58,7 +61,8 @@ class WorkerPair {
     go_.Wait();
     thread_.join();
   }
-  void Run(const std::function<void(int)>& fn) {
+  // Starts the second thread if it is not running (Run does on its first call).
+  void Start() {
     if (!thread_.joinable())
       thread_ = std::thread([this] {
         for (;;) {
@@ -72,6 +76,10 @@ class WorkerPair {
           done_.Wait();
         }
       });
+  }
+  bool started() const { return thread_.joinable(); }
+  void Run(const std::function<void(int)>& fn) {
+    Start();
     job_ = &fn;
     worker_error_ = nullptr;
     go_.Wait();
