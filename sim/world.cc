@@ -84,6 +84,11 @@ OracleMap BuildOracleMap(const TetMesh& coarse, const TetMesh& truth, const Eige
   return map;
 }
 
+void SimWorld::SetThreads(int threads) {
+  threads_ = threads;
+  scratch_.Reserve(threads);
+}
+
 SimWorld::SimWorld(const MsmModel& truth, MsmState state, const EmbeddedPoint& feature, OracleMap oracle,
                    RobotLimits robot, ForceSensor force_sensor, uint64_t seed)
     : truth_(truth),
@@ -171,7 +176,8 @@ Eigen::Vector3d SimWorld::Act(const Eigen::Vector3d& velocity, double frame_dt) 
     frame.substeps = substeps;
     frame.profile = ManipulationProfile::kRamp;
     frame.threads = threads_;
-    if (!AdvanceFrame(truth_, state_, Eigen::Matrix3Xd(delta), frame, scratch_))
+    delta_.col(0) = delta;
+    if (!AdvanceFrame(truth_, state_, delta_, frame, scratch_))
       fault_ = "truth model: " + state_.fault.Describe();
   }
   // (the camera's stages from Sense, then the truth's from this frame)

@@ -76,7 +76,8 @@ class SimWorld final : public Backend {
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
   std::string Fault() const override { return fault_; }
   std::vector<std::pair<std::string, double>> StageTimes() const override { return stage_times_; }
-  void SetThreads(int threads) override { threads_ = threads; }  // the truth's advance: 1 or 2
+  // the truth's advance: 1 or 2 threads (the second one is started here, not in a frame)
+  void SetThreads(int threads) override;
 
   const MsmState& truth_state() const { return state_; }
   Eigen::Vector3d ToolForce() const;  // [N] force the tool applies to the object, tared
@@ -100,6 +101,7 @@ class SimWorld final : public Backend {
   std::vector<std::pair<std::string, double>> stage_times_;
   std::unique_ptr<WorldCamera> camera_;
   int threads_ = 1;
+  Eigen::Matrix3Xd delta_ = Eigen::Matrix3Xd::Zero(3, 1);  // [m] the tip's displacement of a frame
 };
 
 }  // namespace softservo::sim

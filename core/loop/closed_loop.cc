@@ -142,11 +142,16 @@ class StageTimer {
 struct CoarseLink {
   CoarseLink(const LoopConfig& cfg, CoarseSetup& setup, int substeps)
       : model(*setup.model), state(std::move(setup.state)), feature(setup.feature),
-        desired(setup.desired), correspond(std::move(setup.correspond)), propagation(model),
-        fc(Eigen::Matrix3Xd::Zero(3, model.num_nodes)), no_force(Eigen::Matrix3Xd::Zero(3, model.num_nodes)) {
+        desired(setup.desired), correspond(std::move(setup.correspond)), propagation(model, cfg.threads),
+        fc(Eigen::Matrix3Xd::Zero(3, model.num_nodes)), no_force(Eigen::Matrix3Xd::Zero(3, model.num_nodes)),
+        delta(3, 1) {
     frame.substeps = substeps;
     frame.profile = cfg.profile;
     frame.threads = cfg.threads;  // the coarse model's advance and drift (same bits whatever the count)
+    // the second threads start here, not in a frame (propagation's: its constructor)
+    const bool uses_static_gamma = cfg.controller == ControllerKind::kStatic ||
+                                   (cfg.controller == ControllerKind::kPa && cfg.gamma_mode == LoopConfig::GammaMode::kStatic);
+    if (uses_static_gamma) solver.Reserve(model, cfg.threads);
   }
   const MsmModel& model;
   MsmState state;
@@ -157,6 +162,7 @@ struct CoarseLink {
   StaticGammaSolver solver;       // gamma^inf, warm-started from frame to frame
   FrameSpec frame;                // constraint_force: fc or no_force, set by the correct step
   Eigen::Matrix3Xd fc, no_force;  // [N] f_c (IV-B)
+  Eigen::Matrix3Xd delta;         // [m] the advance's displacement of the manipulated node (3 x 1)
 };
 
 // Step 3 (III-B): the one-frame Delta_m = 0 prediction: gamma_f and ^ind r_f (the
@@ -181,9 +187,8 @@ Eigen::Matrix3d FeatureStaticGamma(CoarseLink& c, const LoopConfig& cfg) {
 // Step 6: the coarse model over the frame with the tool's real displacement (exact
 // steps, packed path, same bits). Returns its fault (none when it advanced).
 Fault AdvanceCoarseModel(CoarseLink& c, const Eigen::Vector3d& moved) {
-  Eigen::Matrix3Xd delta(3, 1);
-  delta.col(0) = moved;
-  return AdvanceFrame(c.model, c.state, delta, c.frame, c.propagation) ? Fault{} : c.state.fault;
+  c.delta.col(0) = moved;
+  return AdvanceFrame(c.model, c.state, c.delta, c.frame, c.propagation) ? Fault{} : c.state.fault;
 }
 
 // ---- The steps of Fig. 1 ------------------------------------------------------------
