@@ -6,11 +6,14 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
+#include <iterator>
 #include <limits>
 #include <set>
 #include <string>
 #include <vector>
 
+#include "core/model/propagation.h"
 #include "tests/support/lattice.h"
 
 namespace softservo {
@@ -33,9 +36,12 @@ class ScriptedBackend final : public Backend {
   std::vector<std::string>* log = nullptr;  // events in order, shared with the hooks
   std::vector<Eigen::Vector3d> commands;    // velocities given to Act [m/s]
   int threads = 0;
+  std::vector<int> thread_counts;  // the process's threads at each Sense (a frame's start)
 
   Observation Sense() override {
     Log("sense");
+    const std::filesystem::directory_iterator tasks("/proc/self/task");
+    thread_counts.push_back(static_cast<int>(std::distance(begin(tasks), end(tasks))));
     return Current().obs;
   }
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override {
@@ -475,6 +481,100 @@ TEST(ClosedLoop, StaticLawThroughTheLoop) {
   EXPECT_LT(backend.commands[2].x(), 0);  // against e_x > 0
   EXPECT_EQ(r.frames[2].static_gamma_ok, -1);  // the law's solve is not a PA gamma^inf frame
   EXPECT_EQ(r.profile_ms.size(), 1u);           // no clock: only the backend's stage
+}
+
+// ---- the gamma modes through the loop ------------------------------------------------
+
+// GammaMode::kAccumulated: Predict runs PropagateFrame(kAccumulated) and the accumulated
+// gamma is carried across the frame's AdvanceFrame on the same PropagationState. The
+// loop's records equal that sequence run by hand, bit for bit, and differ from kFrame's.
+TEST(ClosedLoop, AccumulatedGammaIsThePropagationCarriedAcrossTheAdvance) {
+  constexpr int kFrames = 5;
+  auto run = [](LoopConfig::GammaMode mode, TinyModel& m, ScriptedBackend& backend) {
+    backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+    LoopConfig cfg = Config(ControllerKind::kPa, kFrames * kFrameDt);
+    cfg.gamma_mode = mode;
+    cfg.correction = false;
+    double now = 0;
+    return RunClosedLoop(cfg, m.setup, backend, [&] { return now += 1e-3; });
+  };
+  TinyModel m, m_frame;
+  const MsmState rest = m.setup.state;
+  ScriptedBackend backend, backend_frame;
+  const LoopResult acc = run(LoopConfig::GammaMode::kAccumulated, m, backend);
+  const LoopResult one = run(LoopConfig::GammaMode::kFrame, m_frame, backend_frame);
+  ASSERT_EQ(acc.frames.size(), static_cast<size_t>(kFrames));
+  ASSERT_EQ(one.frames.size(), static_cast<size_t>(kFrames));
+  ASSERT_EQ(backend.commands.size(), static_cast<size_t>(kFrames));
+  // by hand: the loop's frame spec (no correction: f_c = 0), one state for both steps
+  const Eigen::Matrix3Xd no_force = Eigen::Matrix3Xd::Zero(3, m.model.num_nodes);
+  FrameSpec frame;
+  frame.substeps = static_cast<int>(std::lround(kFrameDt / m.model.dt));
+  frame.profile = LoopConfig().profile;
+  frame.threads = LoopConfig().threads;
+  frame.constraint_force = &no_force;
+  MsmState state = rest;
+  PropagationState prop(m.model);
+  Eigen::Matrix3Xd delta(3, 1);
+  for (int b = 0; b < kFrames; ++b) {
+    SCOPED_TRACE(::testing::Message() << "frame " << b);
+    const Propagation p = PropagateFrame(m.model, state, m.setup.feature, frame, PropagationMode::kAccumulated, prop);
+    EXPECT_EQ(acc.frames[b].gamma_f, p.gamma_f);
+    EXPECT_EQ(acc.frames[b].ind_r_f, p.ind_r_f);
+    EXPECT_TRUE(prop.gamma_accumulated);
+    delta.col(0) = Eigen::Vector3d(backend.commands[b] * kFrameDt);  // the ideal robot's move
+    ASSERT_TRUE(AdvanceFrame(m.model, state, delta, frame, prop));
+    if (b >= 1) {
+      EXPECT_NE(acc.frames[b].gamma_f, one.frames[b].gamma_f) << "kAccumulated is not kFrame";
+    }
+  }
+  EXPECT_EQ(acc.final_coarse_x, state.x);
+  EXPECT_EQ(acc.frames[0].gamma_f, one.frames[0].gamma_f);  // both start from gamma = 0
+}
+
+// GammaMode::kStatic with static_gamma_every = k: gamma^inf_f is solved on frames 0, k,
+// 2k, ... and held in between (no solve recorded there).
+TEST(ClosedLoop, StaticGammaIsSolvedEveryKFramesAndHeldBetween) {
+  constexpr int kEvery = 3, kFrames = 7;
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+  LoopConfig cfg = Config(ControllerKind::kPa, kFrames * kFrameDt);
+  cfg.gamma_mode = LoopConfig::GammaMode::kStatic;
+  cfg.static_gamma_every = kEvery;
+  double now = 0;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend, [&] { return now += 1e-3; });
+  ASSERT_EQ(r.frames.size(), static_cast<size_t>(kFrames));
+  for (int b = 0; b < kFrames; ++b) {
+    SCOPED_TRACE(::testing::Message() << "frame " << b);
+    if (b % kEvery == 0) {
+      EXPECT_GE(r.frames[b].static_gamma_ok, 1) << "solved";
+      EXPECT_GT(r.frames[b].gamma_f.norm(), 0);
+    } else {
+      EXPECT_EQ(r.frames[b].static_gamma_ok, -1) << "held";
+      EXPECT_EQ(r.frames[b].gamma_f, r.frames[b - b % kEvery].gamma_f) << "the last solve's gamma_f";
+    }
+  }
+  EXPECT_NE(r.frames[kEvery].gamma_f, r.frames[0].gamma_f) << "re-solved at the moved state";
+}
+
+// threads = 2: the loop starts the coarse model's second threads (the advance's and the
+// gamma^inf solver's) before its first frame, so no frame starts one.
+TEST(ClosedLoop, NoThreadStartedInsideAFrame) {
+  for (auto controller : {ControllerKind::kPa, ControllerKind::kStatic}) {
+    SCOPED_TRACE(::testing::Message() << "controller " << int(controller));
+    TinyModel m;
+    ScriptedBackend backend;
+    backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+    LoopConfig cfg = Config(controller, 4 * kFrameDt);
+    cfg.gamma_mode = LoopConfig::GammaMode::kStatic;
+    cfg.threads = 2;
+    double now = 0;
+    const LoopResult r = RunClosedLoop(cfg, m.setup, backend, [&] { return now += 1e-3; });
+    ASSERT_EQ(backend.thread_counts.size(), 4u);
+    for (int count : backend.thread_counts) EXPECT_EQ(count, backend.thread_counts[0]);
+    EXPECT_EQ(r.frames.size(), 4u);
+  }
 }
 
 }  // namespace
