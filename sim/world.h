@@ -40,7 +40,7 @@ struct RobotLimits {
   double a_max = 1.0;   // [m/s^2] tool acceleration limit
   // [m] workspace floor: the tool tip never goes below this height (z, table frame).
   // A rigid stick cannot pass through the table; without it a near-singular gamma can
-  // command the tip 100 mm below the table top (S-F, README finding 8). -inf: no floor.
+  // command the tip 100 mm below the table top (S-F, docs/findings.md#f8). -inf: no floor.
   double min_tip_z = -std::numeric_limits<double>::infinity();
 };
 

@@ -11,7 +11,7 @@
 // only a property of the isotropic model; the anisotropic one is still dissipative
 // through D_v in practice.
 //
-// Mass and gravity (see README "Mass and gravity"): each node carries an inertial
+// Mass and gravity (see docs/findings.md#mass-and-gravity): each node carries an inertial
 // mass m_i (what (3) divides by) and, separately, a weight w_i (the gravity force).
 // The paper's coarse model uses a numerical mass m_1 = D_v^2/(4 k_max) ~ 1.02 g per
 // node - chosen for numerical stability, not the object's mass (7103 nodes x 1 g =
