@@ -239,45 +239,45 @@ class SweepParser {
     return points;
   }
 
+  // A non-empty array of named blocks at `path` (/variants, /runs): each an object with
+  // `keys` and a unique "name", which labels its Combo as `kind`; `fields` (the keys as
+  // the messages show them) and `fill` (the rest of one block into its Combo) differ.
+  template <class Fill>
+  std::vector<Combo> NamedBlocks(const json& blocks, const std::string& path, const std::vector<std::string>& keys,
+                                 const std::string& kind, const std::string& fields, Fill fill) {
+    std::vector<Combo> out;
+    std::set<std::string> seen;
+    if (!blocks.is_array() || blocks.empty()) {
+      Error(path, "expected a non-empty array of " + fields + ", got " + Describe(blocks));
+      return out;
+    }
+    for (size_t i = 0; i < blocks.size(); ++i) {
+      const std::string at = path + "/" + std::to_string(i);
+      if (!Object(blocks[i], at, keys, "a " + kind + " " + fields)) continue;
+      const std::string name = String(blocks[i], at, "name", true);
+      if (!name.empty() && !seen.insert(name).second) Error(at + "/name", kind + " \"" + name + "\" appears twice");
+      Combo c{{{kind, name}}, {}};
+      fill(blocks[i], at, c);
+      out.push_back(c);
+    }
+    return out;
+  }
+
   // /variants: named blocks of keys, crossed with the axes.
   std::vector<Combo> Variants(const json& variants) {
-    std::vector<Combo> named;
-    std::set<std::string> seen;
-    if (!variants.is_array() || variants.empty()) {
-      Error("/variants", "expected a non-empty array of {\"name\", \"set\"}, got " + Describe(variants));
-      return named;
-    }
-    for (size_t i = 0; i < variants.size(); ++i) {
-      const std::string at = "/variants/" + std::to_string(i);
-      if (!Object(variants[i], at, kVariantKeys, "a variant {\"name\", \"set\"}")) continue;
-      const std::string name = String(variants[i], at, "name", true);
-      if (!name.empty() && !seen.insert(name).second) Error(at + "/name", "variant \"" + name + "\" appears twice");
-      Combo c{{{"variant", name}}, {}};
-      if (variants[i].contains("set")) c.sets = Sets(variants[i]["set"], at + "/set");
-      named.push_back(c);
-    }
-    return named;
+    return NamedBlocks(variants, "/variants", kVariantKeys, "variant", "{\"name\", \"set\"}",
+                       [this](const json& v, const std::string& at, Combo& c) {
+                         if (v.contains("set")) c.sets = Sets(v["set"], at + "/set");
+                       });
   }
 
   // /runs: explicit runs, each with its own name, keys and labels.
   std::vector<Combo> Runs(const json& runs) {
-    std::vector<Combo> out;
-    std::set<std::string> seen;
-    if (!runs.is_array() || runs.empty()) {
-      Error("/runs", "expected a non-empty array of {\"name\", \"set\", \"labels\"}, got " + Describe(runs));
-      return out;
-    }
-    for (size_t i = 0; i < runs.size(); ++i) {
-      const std::string at = "/runs/" + std::to_string(i);
-      if (!Object(runs[i], at, kRunKeys, "a run {\"name\", \"set\", \"labels\"}")) continue;
-      const std::string name = String(runs[i], at, "name", true);
-      if (!name.empty() && !seen.insert(name).second) Error(at + "/name", "run \"" + name + "\" appears twice");
-      Combo c{{{"run", name}}, {}};
-      if (runs[i].contains("labels")) RunLabels(runs[i]["labels"], at + "/labels", c);
-      if (runs[i].contains("set")) c.sets = Sets(runs[i]["set"], at + "/set");
-      out.push_back(c);
-    }
-    return out;
+    return NamedBlocks(runs, "/runs", kRunKeys, "run", "{\"name\", \"set\", \"labels\"}",
+                       [this](const json& r, const std::string& at, Combo& c) {
+                         if (r.contains("labels")) RunLabels(r["labels"], at + "/labels", c);
+                         if (r.contains("set")) c.sets = Sets(r["set"], at + "/set");
+                       });
   }
 
   // An explicit run's {"label name": "label", ...} at `at`, appended to c's labels.
