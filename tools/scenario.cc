@@ -142,7 +142,7 @@ void ReadLoop(KeyReader& k, Scenario& s) {
   s.frame_rate = k.Number("/frame_rate_hz");
   loop.frame_dt = 1.0 / s.frame_rate;
   loop.duration = k.Number("/loop/duration_s");
-  loop.profile = k.String("/loop/profile") == "ramp" ? ManipulationProfile::kRamp : ManipulationProfile::kStep;
+  loop.profile = k.Choice<ManipulationProfile>("/loop/profile");
   loop.correction = k.Bool("/loop/correction");
   loop.correction_gain = s.coarse_stiffness * k.Number("/loop/correction_gain_scale");
   loop.band = 1e-3 * k.Number("/loop/band_mm");
