@@ -6,6 +6,10 @@
 //   ms_per_frame      wall time per frame (the loop's own stages only)
 //   realtime_factor   simulated time / wall time (>= 1: as fast as real time)
 //   <stage>_ms        the loop's per-stage profile (summary.json's profile_ms)
+//   controller_mean_ms, controller_max_ms
+//                     the controller's share of a frame, mean and worst (summary.json's
+//                     controller_frame_ms: perception, correction, propagation, static_gamma,
+//                     control, model - what a rig runs), over the last iteration's frames
 // Run on one core with `taskset -c 1 build/bench/bench_loop`, on both without taskset;
 // the mesh cache of `softservo run` (DefaultCacheDir) keeps the meshes between runs.
 #include <benchmark/benchmark.h>
@@ -57,6 +61,8 @@ void BM_ClosedLoopFrame(benchmark::State& state) {
   state.counters["ms_per_frame"] = 1e3 * wall / frames;
   state.counters["realtime_factor"] = frames * scenario.loop.frame_dt / wall;
   for (const auto& [stage, ms] : last.profile_ms) state.counters[stage + "_ms"] = ms;
+  state.counters["controller_mean_ms"] = last.controller_frame_ms.mean;
+  state.counters["controller_max_ms"] = last.controller_frame_ms.max;
   state.SetItemsProcessed(frames);
 }
 BENCHMARK(BM_ClosedLoopFrame)

@@ -134,6 +134,7 @@ void ReadController(KeyReader& k, LoopConfig& loop) {
   loop.gamma_mode = k.Choice<LoopConfig::GammaMode>("/controller/gamma");
   loop.pa.feedforward = k.Bool("/controller/feedforward");
   loop.static_gamma_every = k.Integer("/controller/static_gamma_every");
+  loop.static_gamma_cg.iterations_per_frame = k.Integer("/controller/static_gamma_iterations_per_frame");
   loop.jacobian.alpha = k.Number("/controller/broyden_alpha");
 }
 

@@ -201,6 +201,10 @@ std::vector<ScenarioKey> MakeTable() {
        .doc = "PA: include the drift term ^ind r_f/Δt of (9); false keeps the feedback term only (an ablation)"},
       {.pointer = "/controller/static_gamma_every", .type = K::kInteger, .default_value = kLoop.static_gamma_every,
        .lo = 1, .hi = 100000, .doc = "with `gamma = static`, re-solve γ^∞ every this many frames"},
+      {.pointer = "/controller/static_gamma_iterations_per_frame", .type = K::kInteger,
+       .default_value = kLoop.static_gamma_cg.iterations_per_frame, .lo = 0, .hi = 100000,
+       .doc = "PA with `gamma = static`: spread each γ^∞ solve over frames, this many CG iterations a frame, "
+              "its γ^∞ used from the frame it ends (0: solved whole in its frame)"},
       {.pointer = "/controller/broyden_alpha", .type = K::kNumber, .default_value = kLoop.jacobian.alpha, .lo = 1e-6,
        .hi = 1, .doc = "Broyden update step of the Jacobian baseline"},
       // loop

@@ -112,10 +112,27 @@ class StageTimer {
     const int i = static_cast<int>(stage);
     sums_[i] += 1e3 * (now - last_);
     lapped_[i] = true;
+    if (stage != LoopStage::kSense && stage != LoopStage::kAct) frame_controller_ += 1e3 * (now - last_);
     last_ = now;
   }
   void AddBackendTimes(const Backend& backend) {
-    for (const auto& [name, ms] : backend.StageTimes()) backend_sums_[name] += ms;  // truth, render, perception
+    for (const auto& [name, ms] : backend.StageTimes()) {
+      backend_sums_[name] += ms;  // truth, render, perception
+      if (name == "perception") frame_controller_ += ms;
+    }
+  }
+  // The frame's controller share (LoopResult::controller_frame_ms) into the mean and max.
+  void EndFrame() {
+    if (!clock_) return;
+    controller_.max = std::max(controller_.max, frame_controller_);
+    controller_sum_ += frame_controller_;
+    ++controller_frames_;
+    frame_controller_ = 0;
+  }
+  LoopResult::FrameTime ControllerFrame() const {
+    LoopResult::FrameTime t = controller_;
+    t.mean = controller_frames_ ? controller_sum_ / controller_frames_ : 0.0;
+    return t;
   }
   // Mean per frame [ms] of every stage timed at least once, ordered by name.
   std::vector<std::pair<std::string, double>> Mean(size_t frames) const {
@@ -133,6 +150,9 @@ class StageTimer {
   std::array<double, kNumLoopStages> sums_{};
   std::array<bool, kNumLoopStages> lapped_{};
   std::map<std::string, double> backend_sums_;
+  double frame_controller_ = 0, controller_sum_ = 0;
+  int controller_frames_ = 0;
+  LoopResult::FrameTime controller_;
 };
 
 // ---- The coarse model's side of the loop: the only calls into core/model -----------
@@ -247,6 +267,41 @@ void Correct(const LoopConfig& cfg, CoarseLink& c, StageTimer& timer, Observatio
   timer.Lap(LoopStage::kCorrection);
 }
 
+int StaticGammaOutcome(const StaticGammaSolver& solver) { return solver.last_ok ? (solver.last_clamped ? 2 : 1) : 0; }
+
+bool SpreadsStaticGamma(const LoopConfig& cfg) {
+  return cfg.controller == ControllerKind::kPa && cfg.gamma_mode == LoopConfig::GammaMode::kStatic &&
+         cfg.static_gamma_cg.iterations_per_frame > 0;
+}
+
+// PA's held gamma^inf_f. Whole: solved at frame b from x_b every static_gamma_every frames.
+// Spread (iterations_per_frame > 0): a solve begins at frame b from x_b when b is a
+// multiple of static_gamma_every and none is in flight, runs iterations_per_frame CG
+// iterations a frame and is used from the frame it ends on - a frame fixed by the
+// iteration counts, whatever the threads; frame 0's was solved whole before the loop
+// (RunClosedLoop, the same x_0).
+void UpdateStaticGamma(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& s, FrameRecord& rec) {
+  const LoopConfig::StaticGammaCg& cg = cfg.static_gamma_cg;
+  const bool due = b % std::max(1, cfg.static_gamma_every) == 0;
+  if (!SpreadsStaticGamma(cfg)) {
+    if (!due) return;
+    s.static_gamma_f = FeatureStaticGamma(c, cfg);
+    rec.static_gamma_ok = StaticGammaOutcome(c.solver);
+    return;
+  }
+  if (b == 0) {
+    rec.static_gamma_ok = StaticGammaOutcome(c.solver);
+    return;
+  }
+  if (due && !c.solver.solving())
+    BeginStaticGammaCg(c.model, c.state.x, c.solver, cg.tolerance, cg.max_iterations, cg.clamp_on_negative_curvature,
+                       cfg.threads);
+  if (c.solver.solving() && ContinueStaticGammaCg(c.model, c.solver, cg.iterations_per_frame)) {
+    s.static_gamma_f = c.feature.Gamma(c.solver.gamma);
+    rec.static_gamma_ok = StaticGammaOutcome(c.solver);
+  }
+}
+
 // Step 3: only the PA law uses gamma_f and ^ind r_f; with GammaMode::kStatic gamma_f is
 // gamma^inf_f, solved every static_gamma_every frames and held in between.
 Propagation Propagate(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& s, const Observation& obs,
@@ -258,10 +313,7 @@ Propagation Propagate(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& s,
     p = Predict(c, cfg.gamma_mode);
     timer.Lap(LoopStage::kPropagation);
     if (static_gamma) {
-      if (b % std::max(1, cfg.static_gamma_every) == 0) {
-        s.static_gamma_f = FeatureStaticGamma(c, cfg);
-        rec.static_gamma_ok = c.solver.last_ok ? (c.solver.last_clamped ? 2 : 1) : 0;
-      }
+      UpdateStaticGamma(cfg, b, c, s, rec);
       p.gamma_f = s.static_gamma_f;
       timer.Lap(LoopStage::kStaticGamma);
     }
@@ -347,6 +399,7 @@ std::optional<LoopStop> RunFrame(const LoopConfig& cfg, int b, LoopRun& run) {
   const Eigen::Vector3d moved = Act(cfg, velocity, run.backend, run.timer, run.state, rec);
   if (!StopRule(facts, cfg)) facts.model_fault = AdvanceCoarseModel(c, moved);
   run.timer.Lap(LoopStage::kModel);
+  run.timer.EndFrame();
   return EndFrame(cfg, obs, run, rec, facts);
 }
 
@@ -394,11 +447,13 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup setup, Backend& back
   StageTimer timer(clock);
   LoopResult result;
   LoopRun run{coarse, state, backend, timer, on_frame, result.frames};
+  if (SpreadsStaticGamma(cfg)) state.static_gamma_f = FeatureStaticGamma(coarse, cfg);  // frame 0's, before it
   const int max_frames = static_cast<int>(std::ceil(cfg.duration / cfg.frame_dt - LoopConfig::kTimeSlack));
   std::optional<LoopStop> stop;
   for (int b = 0; b < max_frames && !stop; ++b) stop = RunFrame(cfg, b, run);
   Summarize(cfg, stop, result);
   result.profile_ms = timer.Mean(result.frames.size());
+  result.controller_frame_ms = timer.ControllerFrame();
   result.final_coarse_x = coarse.state.x;
   return result;
 }

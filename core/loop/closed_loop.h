@@ -95,6 +95,10 @@ struct LoopConfig {
     double tolerance = 1e-4;                 // [-] relative residual
     int max_iterations = 1500;
     bool clamp_on_negative_curvature = true;  // retry on the clamped (PSD) operator
+    // PA with gamma = static: > 0 spreads each solve over frames, this many CG iterations
+    // a frame (the worst frame bounded; RunClosedLoop's UpdateStaticGamma); 0 solves it
+    // whole in its frame
+    int iterations_per_frame = 20;
   } static_gamma_cg;
   // worker threads inside a frame's steps (the static gamma solve, the truth's and the
   // coarse model's advance, the correction's queries); a run's results are
@@ -168,6 +172,11 @@ struct LoopResult {
   double time_to_band = -1;            // [s] first time |e| < band and stays for hold; -1 none
   double max_force_n = 0;
   std::vector<std::pair<std::string, double>> profile_ms;  // mean per frame [ms], by name
+  // [ms] wall time of the controller's share of a frame (what a rig runs: perception,
+  // correction, propagation, static_gamma, control, model; not the truth nor the render)
+  struct FrameTime {
+    double mean = 0, max = 0;
+  } controller_frame_ms;
   Eigen::Matrix3Xd final_coarse_x;     // [m] the coarse model's positions at the end
 };
 

@@ -9,6 +9,7 @@
 #include <array>
 #include <atomic>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 #if defined(__x86_64__)
@@ -186,9 +187,11 @@ class ColumnSolve {
         cols_(cols),
         first_failed_(first_failed) {}
 
-  void Run() {
-    Start();
-    while (SelectLive()) Iterate();
+  // The start (r = b - A u) on a solve's first call, then up to `budget` iterations
+  // (every thread of a two-thread solve runs the same number of passes).
+  void Run(bool start, int budget) {
+    if (start) Start();
+    for (int i = 0; i < budget && SelectLive(); ++i) Iterate();
   }
 
  private:
@@ -343,8 +346,9 @@ class ColumnSolve {
 
 void SolveColumns(const MsmModel& m, const std::vector<Eigen::Matrix3d>& springs_s,
                   const LaneShare& lanes, const std::vector<Eigen::Matrix3d>& block_inverse, double table_ratio,
-                  double tol, int max_iter, ColumnList cols, std::atomic<int>& first_failed) {
-  ColumnSolve(m, springs_s, lanes, block_inverse, table_ratio, tol, max_iter, cols, first_failed).Run();
+                  double tol, int max_iter, ColumnList cols, std::atomic<int>& first_failed, bool start,
+                  int budget) {
+  ColumnSolve(m, springs_s, lanes, block_inverse, table_ratio, tol, max_iter, cols, first_failed).Run(start, budget);
 }
 
 }  // namespace
@@ -357,6 +361,14 @@ struct detail::CgWorkspace {
   std::array<ColumnCg, 3> cols;
   LanePass pass[2];  // the lane pass of one and of two threads (built on first use)
   WorkerPair worker;
+  // The solve in flight (Begin / Continue): its state x (copied), its settings, whether
+  // its start ran, whether it is the clamped retry, and its first failed column.
+  Eigen::Matrix3Xd x;
+  double tol = 0, table_ratio = 0;
+  int max_iter = 0, threads = 1;
+  bool plain = false, clamp_on_negative_curvature = false;
+  bool in_flight = false, started = false, clamped = false;
+  std::atomic<int> first_failed{3};
 };
 
 StaticGammaSolver::Workspace::Workspace() = default;
@@ -458,17 +470,16 @@ void StartColumn(const MsmModel& m, const StaticGammaSolver& solver, const detai
 // Everything SolveColumns needs, for the worker's half.
 struct ColumnsJob {
   const MsmModel* m;
-  const detail::CgWorkspace* w;
+  detail::CgWorkspace* w;
   const LaneShare* share;  // [2]
-  double table_ratio, tol;
-  int max_iter;
   ColumnList cols[2];
-  std::atomic<int>* first_failed;
+  bool start;
+  int budget;
 };
 
 void RunColumns(const ColumnsJob& j, int t) {
-  SolveColumns(*j.m, j.w->springs_s, j.share[t], j.w->block_inverse, j.table_ratio, j.tol, j.max_iter, j.cols[t],
-               *j.first_failed);
+  SolveColumns(*j.m, j.w->springs_s, j.share[t], j.w->block_inverse, j.w->table_ratio, j.w->tol, j.w->max_iter,
+               j.cols[t], j.w->first_failed, j.start, j.budget);
 }
 
 // The solve's outcome, as the columns one after the other would end: the solution is
@@ -503,44 +514,54 @@ bool Commit(const MsmModel& m, const std::array<ColumnCg, 3>& cols, double tol, 
   return ok;
 }
 
-bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
-           bool clamp, int threads, bool plain) {
-  if (m.manipulated.size() != 1) throw std::invalid_argument("SolveStaticGammaCg: expected one manipulated node");
-  for (int s = 1; s < m.num_springs; ++s)
-    if (m.spring_k.col(s) != m.spring_k.col(0))
-      throw std::invalid_argument("SolveStaticGammaCg: springs must share one K (the LU oracle has no such limit)");
-  const Eigen::Vector3d k = m.spring_k.col(0);
-  const double table_ratio = m.table_stiffness / k.z();
-  detail::CgWorkspace& w = WorkspaceFor(m, solver);  // (and a zero start without a solution)
-  Prepare(m, x, clamp, table_ratio, w);
+// Whether the columns' outcome is known: every column converged, or one failed and all
+// before it converged. It depends on each column's own iterations only (not on which
+// columns shared a thread, nor on when a thread saw another's failure), so a solve
+// spread over calls ends at the same call whatever the thread count.
+bool Decided(const std::array<ColumnCg, 3>& cols, double tol) {
+  for (const ColumnCg& col : cols) {
+    if (col.negative_curvature || (!col.running && col.res > tol)) return true;  // failed
+    if (col.running) return false;
+  }
+  return true;
+}
+
+// A pass of the solve in flight (the operator, clamped or not, at w.x): the preconditioner,
+// S, the right-hand sides and the warm start; its start runs in its first chunk.
+void BeginPass(const MsmModel& m, bool clamp, StaticGammaSolver& solver, detail::CgWorkspace& w) {
+  Prepare(m, w.x, clamp, w.table_ratio, w);
   solver.last_negative_curvature = false;
-  std::array<ColumnCg, 3>& cols = w.cols;
-  for (int c = 0; c < 3; ++c) StartColumn(m, solver, w, c, cols[c]);
-  // the columns are independent: one thread solves {0, 1}, the second {2} (with lanes,
-  // the two also split the shared spring pass by nodes); or one thread all three. Each
-  // column's arithmetic is the same either way, and so is the outcome (below: the columns
-  // in order up to the first failed one). StartColumn sized every buffer and the lane
-  // pass is built here, so nothing in the threaded part allocates; its halves wait on
-  // each other at a barrier, so the job is noexcept (a throw terminates rather than
-  // leaving the other half waiting forever).
-  std::atomic<int> first_failed{3};
-  const bool use_lanes = !plain && CpuHasAvx2();
-  const int num_threads = threads >= 2 ? 2 : 1;
-  LanePass& pass = w.pass[num_threads - 1];
-  if (use_lanes) {
-    if (pass.parts.empty()) pass = BuildLanePass(m, num_threads);
+  for (int c = 0; c < 3; ++c) StartColumn(m, solver, w, c, w.cols[c]);
+  w.first_failed.store(3);
+  w.clamped = clamp;
+  w.started = false;
+  if (!w.plain && CpuHasAvx2()) {
+    LanePass& pass = w.pass[(w.threads >= 2 ? 2 : 1) - 1];
+    if (pass.parts.empty()) pass = BuildLanePass(m, w.threads >= 2 ? 2 : 1);
     FillLanePass(w.springs_s, pass);
   }
+}
+
+// Up to `budget` iterations of the pass in flight (its start first, on its first chunk).
+// The columns are independent: one thread solves {0, 1}, the second {2} (with lanes,
+// the two also split the shared spring pass by nodes); or one thread all three. Each
+// column's arithmetic is the same either way. BeginPass sized every buffer and built the
+// lane pass, so nothing here allocates; the halves wait on each other at a barrier, so
+// the job is noexcept (a throw terminates rather than leaving the other half waiting).
+void RunChunk(const MsmModel& m, int budget, detail::CgWorkspace& w) {
+  std::array<ColumnCg, 3>& cols = w.cols;
+  const bool use_lanes = !w.plain && CpuHasAvx2();
+  const int num_threads = w.threads >= 2 ? 2 : 1;
   SpinBarrier barrier;
   LaneShare share[2];
   for (int t = 0; t < 2; ++t) {
-    share[t].pass = use_lanes ? &pass : nullptr;
+    share[t].pass = use_lanes ? &w.pass[num_threads - 1] : nullptr;
     share[t].part = t;
     share[t].sync = use_lanes && num_threads == 2 ? &barrier : nullptr;
     share[t].all = &cols;
     share[t].pressing = &w.pressing;
   }
-  ColumnsJob job{&m, &w, share, table_ratio, tol, max_iter, {}, &first_failed};
+  ColumnsJob job{&m, &w, share, {}, !w.started, budget};
   if (num_threads == 2) {
     job.cols[0] = {&cols[0], &cols[1]};
     job.cols[1] = {&cols[2]};
@@ -550,33 +571,79 @@ bool Solve(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
     job.cols[0] = {&cols[0], &cols[1], &cols[2]};
     RunColumns(job, 0);
   }
-  return Commit(m, cols, tol, solver);
+  w.started = true;
 }
 
-bool SolveCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
-             bool clamp_on_negative_curvature, int threads, bool plain) {
+void Begin(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
+           bool clamp_on_negative_curvature, int threads, bool plain) {
+  if (m.manipulated.size() != 1) throw std::invalid_argument("SolveStaticGammaCg: expected one manipulated node");
+  for (int s = 1; s < m.num_springs; ++s)
+    if (m.spring_k.col(s) != m.spring_k.col(0))
+      throw std::invalid_argument("SolveStaticGammaCg: springs must share one K (the LU oracle has no such limit)");
+  detail::CgWorkspace& w = WorkspaceFor(m, solver);  // (and a zero start without a solution)
+  w.x = x;  // (3 x n: no allocation after the first solve)
+  w.tol = tol;
+  w.max_iter = max_iter;
+  w.threads = threads;
+  w.plain = plain;
+  w.clamp_on_negative_curvature = clamp_on_negative_curvature;
+  w.table_ratio = m.table_stiffness / m.spring_k(2, 0);
   solver.last_clamped = false;
-  if (Solve(m, x, solver, tol, max_iter, false, threads, plain)) return true;
-  if (!clamp_on_negative_curvature || !solver.last_negative_curvature) return false;
-  solver.last_clamped = true;
-  return Solve(m, x, solver, tol, max_iter, true, threads, plain);
+  BeginPass(m, false, solver, w);
+  w.in_flight = true;
+}
+
+// Runs the solve in flight for up to `budget` iterations (INT_MAX: to its end, the
+// clamped retry included); true when it has ended (outcome committed).
+bool Continue(const MsmModel& m, StaticGammaSolver& solver, int budget) {
+  StaticGammaSolver::Workspace& ws = solver.workspace;
+  if (!ws.p || !ws.p->in_flight || ws.model != &m) return true;
+  detail::CgWorkspace& w = *ws.p;
+  for (;;) {
+    RunChunk(m, budget, w);
+    if (!Decided(w.cols, w.tol)) return false;
+    const bool ok = Commit(m, w.cols, w.tol, solver);
+    const bool retry = !ok && w.clamp_on_negative_curvature && solver.last_negative_curvature && !w.clamped;
+    if (!retry) break;
+    solver.last_clamped = true;
+    BeginPass(m, true, solver, w);  // the clamped (PSD) operator at the same x
+    if (budget != std::numeric_limits<int>::max()) return false;  // (its chunks from the next call)
+  }
+  w.in_flight = false;
+  return true;
 }
 
 }  // namespace
 
 void StaticGammaSolver::Reserve(const MsmModel& model, int threads) {
   detail::CgWorkspace& w = WorkspaceFor(model, *this);
+  w.x.resize(3, model.num_nodes);
   if (threads >= 2) w.worker.Start();
 }
 
+bool StaticGammaSolver::solving() const { return workspace.p && workspace.p->in_flight; }
+
 bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
                         int max_iter, bool clamp_on_negative_curvature, int threads) {
-  return SolveCg(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, false);
+  Begin(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, false);
+  Continue(m, solver, std::numeric_limits<int>::max());
+  return solver.last_ok;
+}
+
+void BeginStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
+                        int max_iter, bool clamp_on_negative_curvature, int threads) {
+  Begin(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, false);
+}
+
+bool ContinueStaticGammaCg(const MsmModel& m, StaticGammaSolver& solver, int iterations) {
+  return Continue(m, solver, std::max(0, iterations));
 }
 
 bool detail::SolveStaticGammaCgPlain(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
                                      double tol, int max_iter, bool clamp_on_negative_curvature, int threads) {
-  return SolveCg(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, true);
+  Begin(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, true);
+  Continue(m, solver, std::numeric_limits<int>::max());
+  return solver.last_ok;
 }
 
 }  // namespace softservo

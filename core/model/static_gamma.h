@@ -57,6 +57,8 @@ struct StaticGammaSolver {
   // Makes the workspace for `model` and, with threads >= 2, starts the second thread, so
   // that no solve starts one (the loop calls it before its first frame).
   void Reserve(const MsmModel& model, int threads);
+  // A solve begun by BeginStaticGammaCg has not ended yet.
+  bool solving() const;
 };
 
 // Solves to relative residual `tol` (or max_iter). Returns false if it did not converge
@@ -69,5 +71,21 @@ struct StaticGammaSolver {
 bool SolveStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
                         double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
                         int threads = 1);
+
+// The same solve spread over calls (the loop: over frames), so that no call runs more
+// than a fixed number of iterations. BeginStaticGammaCg takes the operator, the right-hand
+// sides and the warm start at x (copied: later changes of x do not matter) and runs no
+// iteration; each ContinueStaticGammaCg runs up to `iterations` CG iterations (the first
+// call also the start r = b - A u, one more pass) and returns true on the call where the
+// solve ends, its outcome then set as SolveStaticGammaCg sets it (gamma committed if it
+// converged, last_*). A clamped retry (negative curvature and clamp_on_negative_curvature)
+// begins at that call and runs from the next one. The call at which the solve ends and its
+// bits depend on the iteration counts only: whatever `threads`, and the same as
+// SolveStaticGammaCg from the same x and warm start. Beginning a solve drops one in
+// flight; Continue without one in flight (or for another model) returns true at once.
+void BeginStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
+                        double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
+                        int threads = 1);
+bool ContinueStaticGammaCg(const MsmModel& model, StaticGammaSolver& solver, int iterations);
 
 }  // namespace softservo

@@ -532,6 +532,14 @@ TEST(ClosedLoop, AccumulatedGammaIsThePropagationCarriedAcrossTheAdvance) {
   EXPECT_EQ(acc.frames[0].gamma_f, one.frames[0].gamma_f);  // both start from gamma = 0
 }
 
+// PA with gamma^inf_f re-solved every `every` frames, for `frames` frames.
+LoopConfig StaticGammaConfig(int frames, int every) {
+  LoopConfig cfg = Config(ControllerKind::kPa, frames * kFrameDt);
+  cfg.gamma_mode = LoopConfig::GammaMode::kStatic;
+  cfg.static_gamma_every = every;
+  return cfg;
+}
+
 // GammaMode::kStatic with static_gamma_every = k: gamma^inf_f is solved on frames 0, k,
 // 2k, ... and held in between (no solve recorded there).
 TEST(ClosedLoop, StaticGammaIsSolvedEveryKFramesAndHeldBetween) {
@@ -539,9 +547,8 @@ TEST(ClosedLoop, StaticGammaIsSolvedEveryKFramesAndHeldBetween) {
   TinyModel m;
   ScriptedBackend backend;
   backend.fallback.obs = Seen(m.feature_at_rest + kOff);
-  LoopConfig cfg = Config(ControllerKind::kPa, kFrames * kFrameDt);
-  cfg.gamma_mode = LoopConfig::GammaMode::kStatic;
-  cfg.static_gamma_every = kEvery;
+  LoopConfig cfg = StaticGammaConfig(kFrames, kEvery);
+  cfg.static_gamma_cg.iterations_per_frame = 0;  // whole solves
   double now = 0;
   const LoopResult r = RunClosedLoop(cfg, m.setup, backend, [&] { return now += 1e-3; });
   ASSERT_EQ(r.frames.size(), static_cast<size_t>(kFrames));
@@ -556,6 +563,43 @@ TEST(ClosedLoop, StaticGammaIsSolvedEveryKFramesAndHeldBetween) {
     }
   }
   EXPECT_NE(r.frames[kEvery].gamma_f, r.frames[0].gamma_f) << "re-solved at the moved state";
+}
+
+// Spread solves (iterations_per_frame > 0): frame 0's gamma^inf_f is solved before the
+// loop; a solve begins on a multiple of static_gamma_every with none in flight, ends on a
+// later frame fixed by its iterations (recorded there), and its gamma^inf_f is held until
+// the next ends; 1 and 2 threads give the same frames.
+TEST(ClosedLoop, SpreadStaticGammaEndsOnAFixedFrameWhateverTheThreads) {
+  constexpr int kEvery = 2, kFrames = 30;
+  std::vector<FrameRecord> runs[2];
+  for (int threads : {1, 2}) {
+    TinyModel m;
+    ScriptedBackend backend;
+    backend.fallback.obs = Seen(m.feature_at_rest + kOff);
+    LoopConfig cfg = StaticGammaConfig(kFrames, kEvery);
+    cfg.static_gamma_cg.iterations_per_frame = 3;
+    cfg.static_gamma_cg.tolerance = 1e-10;
+    cfg.threads = threads;
+    double now = 0;
+    const LoopResult r = RunClosedLoop(cfg, m.setup, backend, [&] { return now += 1e-3; });
+    ASSERT_EQ(r.frames.size(), static_cast<size_t>(kFrames));
+    EXPECT_GE(r.frames[0].static_gamma_ok, 1) << "frame 0's, solved before the loop";
+    int ended = 0;
+    for (int b = 1; b < kFrames; ++b) {
+      if (r.frames[b].static_gamma_ok >= 1) ++ended;
+      else EXPECT_EQ(r.frames[b].gamma_f, r.frames[b - 1].gamma_f) << "held, frame " << b;
+    }
+    EXPECT_GE(ended, 1);
+    EXPECT_LT(ended, (kFrames - 1) / kEvery) << "the solves took more than one frame";
+    EXPECT_GT(r.controller_frame_ms.max, 0);
+    EXPECT_GE(r.controller_frame_ms.max, r.controller_frame_ms.mean);
+    runs[threads - 1] = r.frames;
+  }
+  for (int b = 0; b < kFrames; ++b) {
+    EXPECT_EQ(runs[0][b].gamma_f, runs[1][b].gamma_f) << b;
+    EXPECT_EQ(runs[0][b].static_gamma_ok, runs[1][b].static_gamma_ok) << b;
+    EXPECT_EQ(runs[0][b].velocity, runs[1][b].velocity) << b;
+  }
 }
 
 // threads = 2: the loop starts the coarse model's second threads (the advance's and the

@@ -135,6 +135,15 @@ TEST(ModelAllocations, NoneInsideAFrameAfterAWarmUp) {
         if (pass == 1) {
           EXPECT_EQ(solve, 0) << "SolveStaticGammaCg";
         }
+        const int64_t spread = CountAllocations([&] {
+          BeginStaticGammaCg(model, state.x, solver, 1e-6, 1500, true, threads);
+          for (int call = 0; call < 10000 && !ContinueStaticGammaCg(model, solver, 3); ++call) {
+          }
+          EXPECT_TRUE(solver.last_ok);
+        });
+        if (pass == 1) {
+          EXPECT_EQ(spread, 0) << "BeginStaticGammaCg, ContinueStaticGammaCg";
+        }
       }
   // the counter sees allocations
   EXPECT_GT(CountAllocations([] {
@@ -176,6 +185,9 @@ TEST(ModelThreads, NoneStartedInsideAFrameAfterConstruction) {
         EXPECT_FALSE(PropagateFrame(model, state, feature, frame, mode, prop).fault) << int(mode);
       EXPECT_TRUE(AdvanceFrame(model, state, delta, frame, prop));
       EXPECT_TRUE(SolveStaticGammaCg(model, state.x, solver, 1e-4, 1500, true, 2));
+      BeginStaticGammaCg(model, state.x, solver, 1e-6, 1500, true, 2);
+      for (int call = 0; call < 10000 && !ContinueStaticGammaCg(model, solver, 3); ++call) {
+      }
       EXPECT_EQ(Settle(model, state, 1e-12, 2 * kSettleCheckSteps, prop, 2), -1);
     });
     EXPECT_EQ(other, 0) << "allocations on the second threads";
@@ -183,8 +195,12 @@ TEST(ModelThreads, NoneStartedInsideAFrameAfterConstruction) {
   }
   // the check sees threads
   {
-    std::thread t([] {});
+    std::atomic<bool> counted{false};  // (the thread must not end before it is counted)
+    std::thread t([&counted] {
+      while (!counted.load()) std::this_thread::yield();
+    });
     EXPECT_EQ(CountThreads(), after + 1);
+    counted.store(true);
     t.join();
   }
 }

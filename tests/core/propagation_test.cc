@@ -218,6 +218,34 @@ TEST(StaticGamma, CompressedStateIsSolvedWithClampedCompressionWhenIndefinite) {
   }
 }
 
+// The CG tests' states: settled (definite), every spring compressed to 60 % (the
+// lattice shrunk about its centre: each spring's S has the eigenvalue 1 - l0/|d| = -2/3
+// twice, the exact operator is indefinite and CG meets it, so the clamped path runs), and
+// in motion (nodes moved by different amounts: no symmetry left).
+struct CgStates {
+  MsmState st, pushed, moved;
+};
+CgStates MakeCgStates(const LatticeSetup& s) {
+  CgStates c;
+  c.st = MakeRestState(s.model);
+  MsmScratch scratch(s.model);
+  EXPECT_GT(testing::SettleByStepMsm(s.model, c.st, 1e-9, 200000, scratch), 0);
+  c.pushed = c.st;
+  const Eigen::Vector3d centre = c.st.x.rowwise().mean();
+  c.pushed.x = (0.6 * (c.st.x.colwise() - centre)).colwise() + centre;
+  c.moved = c.st;
+  for (int i = 0; i < s.model.num_nodes; ++i)
+    c.moved.x.col(i) += 1e-4 * Eigen::Vector3d(std::sin(1.3 * i), std::cos(0.7 * i), std::sin(0.3 * i + 1));
+  return c;
+}
+
+// Two solvers' outcomes, diagnostics and solutions are the same bits.
+bool SameSolve(const StaticGammaSolver& a, const StaticGammaSolver& b) {
+  return a.last_clamped == b.last_clamped && a.last_negative_curvature == b.last_negative_curvature &&
+         a.last_iterations == b.last_iterations && a.last_residual == b.last_residual && a.last_ok == b.last_ok &&
+         0 == std::memcmp(a.gamma.data(), b.gamma.data(), sizeof(double) * a.gamma.size());
+}
+
 // The three columns are independent CGs: solving them on one thread (one shared spring
 // pass) or two gives the same bits, cold and warm-started, on a definite and on a
 // compressed (clamped) state, and the same iteration counts; and the fast solve (the
@@ -227,19 +255,7 @@ TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
   if (!CpuHasAvx2())
     std::printf("no AVX2 on this CPU: the fast solve runs the reference pass here, so only the threads are compared\n");
   const LatticeSetup s = MakeSetup(true);
-  MsmState st = MakeRestState(s.model);
-  MsmScratch scratch(s.model);
-  ASSERT_GT(testing::SettleByStepMsm(s.model, st, 1e-9, 200000, scratch), 0);
-  // every spring compressed to 60 % (the lattice shrunk about its centre): each spring's
-  // S has the eigenvalue 1 - l0/|d| = -2/3 twice, the exact operator is indefinite and
-  // CG meets it, so the clamped path runs
-  MsmState pushed = st;
-  const Eigen::Vector3d centre = st.x.rowwise().mean();
-  pushed.x = (0.6 * (st.x.colwise() - centre)).colwise() + centre;
-  // a state in motion: nodes moved by different amounts (no symmetry left)
-  MsmState moved = st;
-  for (int i = 0; i < s.model.num_nodes; ++i)
-    moved.x.col(i) += 1e-4 * Eigen::Vector3d(std::sin(1.3 * i), std::cos(0.7 * i), std::sin(0.3 * i + 1));
+  const auto [st, pushed, moved] = MakeCgStates(s);
   using SolveFn = bool (*)(const MsmModel&, const Eigen::Matrix3Xd&, StaticGammaSolver&, double, int, bool, int);
   struct Variant {
     const char* name;
@@ -250,12 +266,7 @@ TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
                               {"reference, 2 threads", testing::SolveStaticGammaCgReference, 2},
                               {"fast, 1 thread", SolveStaticGammaCg, 1},
                               {"fast, 2 threads", SolveStaticGammaCg, 2}};
-  auto same = [](const StaticGammaSolver& a, const StaticGammaSolver& b) {
-    return a.last_clamped == b.last_clamped && a.last_negative_curvature == b.last_negative_curvature &&
-           a.last_iterations == b.last_iterations && a.last_residual == b.last_residual &&
-           a.last_ok == b.last_ok &&
-           0 == std::memcmp(a.gamma.data(), b.gamma.data(), sizeof(double) * a.gamma.size());
-  };
+  const auto same = SameSolve;
   StaticGammaSolver solvers[4];
   int clamped = 0;
   for (const MsmState* state : {&st, &pushed, &moved, &st}) {
@@ -285,6 +296,43 @@ TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
       EXPECT_EQ(failed[0].gamma(0, s.feature.nodes[0]), 0.25) << "a failed solve keeps the previous solution";
     }
   }
+}
+
+// A solve spread over calls (BeginStaticGammaCg, then ContinueStaticGammaCg with a
+// budget of iterations per call) gives the bits of the whole solve (the reference pass,
+// one thread) from the same x and warm start, on a definite, a compressed (clamped) and a
+// moved state, and when it fails; it ends at the same call whatever the threads, and that
+// call is fixed by the iteration counts; x is copied at the start.
+TEST(StaticGamma, SpreadSolveGivesTheWholeSolvesBitsAtAFixedCall) {
+  const LatticeSetup s = MakeSetup(true);
+  const auto [st, pushed, moved] = MakeCgStates(s);
+  const auto same = SameSolve;
+  for (int max_iter : {5000, 20}) {
+    for (const int budget : {1, 7, 1000000}) {
+      StaticGammaSolver whole, spread[2];  // the reference; 1 and 2 threads
+      for (const MsmState* state : {&st, &pushed, &moved, &st}) {
+        const bool ok = testing::SolveStaticGammaCgReference(s.model, state->x, whole, 1e-8, max_iter, true, 1);
+        int calls[2] = {0, 0};
+        for (int t = 0; t < 2; ++t) {
+          Eigen::Matrix3Xd x = state->x;
+          BeginStaticGammaCg(s.model, x, spread[t], 1e-8, max_iter, true, t + 1);
+          x.setZero();  // copied
+          EXPECT_TRUE(spread[t].solving());
+          while (!ContinueStaticGammaCg(s.model, spread[t], budget)) ASSERT_LT(++calls[t], 100000);
+          ++calls[t];
+          EXPECT_FALSE(spread[t].solving());
+          EXPECT_EQ(spread[t].last_ok, ok) << "budget " << budget << " max_iter " << max_iter;
+          EXPECT_TRUE(same(whole, spread[t])) << "budget " << budget << " threads " << t + 1;
+        }
+        EXPECT_EQ(calls[0], calls[1]) << "the call the solve ends on";
+        if (ok && !whole.last_clamped) {
+          EXPECT_EQ(calls[0], std::max(1, (whole.last_iterations + budget - 1) / budget)) << budget;
+        }
+      }
+    }
+  }
+  StaticGammaSolver idle;
+  EXPECT_TRUE(ContinueStaticGammaCg(s.model, idle, 5)) << "nothing in flight";
 }
 
 }  // namespace

@@ -85,7 +85,8 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
           {"seed", seed},
           {"config_sha256", config_sha256},
           {"version", version},
-          {"profile_ms", profile}};
+          {"profile_ms", profile},
+          {"controller_frame_ms", {{"mean", r.controller_frame_ms.mean}, {"max", r.controller_frame_ms.max}}}};
 }
 
 }  // namespace softservo::io
