@@ -30,7 +30,7 @@ same_sweep() {
   /usr/bin/python3 - "$1" "$2" <<'PY'
 import csv, io, json, os, sys
 a, b = sys.argv[1], sys.argv[2]
-WALL = {"wall_s", "realtime_factor", "setup_wall_s", "profile_ms", "threads"}
+WALL = {"wall_s", "realtime_factor", "setup_wall_s", "profile_ms", "controller_frame_ms", "threads"}
 def read(p):
     with open(p, "rb") as f:
         return f.read()
