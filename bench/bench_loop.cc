@@ -69,6 +69,41 @@ BENCHMARK(BM_ClosedLoopFrame)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
+// The truth alone (SimWorld::Act): 60 frames of a tool moving at 30 mm/s, turning every
+// 20 frames, from the settled L-F truth; integrator 0 = explicit (the reference), 1 =
+// implicit (backward Euler, /truth/implicit_* defaults). truth_ms = wall per frame.
+void BM_TruthFrame(benchmark::State& state) {
+  const bool implicit = state.range(0) != 0;
+  const std::string file = std::string(SOFTSERVO_SOURCE_DIR) + "/scenarios/paper/L-F-pa.json";
+  nlohmann::json doc = io::LoadJsonWithBase(file);
+  io::ApplyOverrides(doc, {"/truth/nodes=" + std::to_string(state.range(1)),
+                           "/truth/integrator=" + std::string(implicit ? "implicit" : "explicit")});
+  Scenario scenario = ParseScenario(doc, file, nullptr);
+  scenario.loop.threads = AvailableCpus();
+  Experiment exp = BuildExperiment(scenario, DefaultCacheDir());
+  exp.world->SetThreads(scenario.loop.threads);
+  const Eigen::Vector3d dirs[3] = {{0.03, 0, 0}, {0, 0.03, 0}, {-0.02, 0, -0.02}};
+  int frames = 0;
+  double wall = 0;
+  for (auto _ : state) {
+    const double t0 = Now();
+    for (int b = 0; b < 60; ++b) exp.world->Act(dirs[(frames + b) / 20 % 3], scenario.loop.frame_dt);
+    wall += Now() - t0;
+    frames += 60;
+  }
+  state.counters["threads"] = scenario.loop.threads;
+  state.counters["truth_ms"] = 1e3 * wall / frames;
+  if (const sim::ImplicitTruth* be = exp.world->implicit_truth())
+    state.counters["cg_per_step"] = static_cast<double>(be->stats().cg_iterations) / be->stats().steps;
+}
+BENCHMARK(BM_TruthFrame)
+    ->ArgNames({"implicit", "truth_nodes"})
+    ->Args({0, 20000})
+    ->Args({1, 20000})
+    ->Iterations(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
 }  // namespace
 }  // namespace softservo
 

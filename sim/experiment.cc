@@ -193,7 +193,9 @@ nlohmann::json ExperimentInfo(const Scenario& s, const Experiment& e, const Sett
             {"node_mass_g", 1e3 * tp.node_mass},
             {"damping_ns_per_m", tp.damping},
             {"dt_s", tp.dt},
-            {"substeps_per_frame", t.substeps},
+            {"substeps_per_frame", t.substeps},  // explicit (the settling's, and the run's if explicit)
+            {"integrator", s.truth_integrator == TruthIntegrator::kImplicit ? "implicit" : "explicit"},
+            {"implicit_substeps_per_frame", s.truth_implicit_substeps},
             {"fixed_nodes", e.truth->fixed.size()},
             {"settle_steps", t.settle_steps},
             {"sag_mm", 1e3 * (f.height_rest - f.height_settled)},
@@ -232,6 +234,8 @@ Experiment BuildExperiment(const Scenario& s, ExperimentMeshes meshes, const Exp
   facts.observed = oracle.coarse_nodes.size();
   e.world = std::make_unique<sim::SimWorld>(*e.truth, truth.state, truth_feature, std::move(oracle), s.robot,
                                             s.force_sensor, s.seed);
+  if (s.truth_integrator == TruthIntegrator::kImplicit)
+    e.world->SetImplicitTruth({.substeps = s.truth_implicit_substeps, .tolerance = s.truth_implicit_tolerance});
   if (s.sensing == Sensing::kCamera) facts.camera = AttachCamera(s, truth.state, truth_feature, feature_point, e);
   e.info = ExperimentInfo(s, e, truth, facts, manip_point, feature_point);
   return e;

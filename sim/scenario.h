@@ -22,6 +22,7 @@ namespace softservo {
 enum class ObjectShape { kHalfEllipsoid, kSlab };  // "half-ellipsoid" | "slab"
 enum class CoarseSource { kGeometry, kScan };      // "geometry" | "scan"
 enum class Sensing { kOracle, kCamera };           // "oracle" | "camera"
+enum class TruthIntegrator { kExplicit, kImplicit };  // "explicit" | "implicit" (sim/truth_implicit.h)
 const char* ObjectShapeName(ObjectShape shape);
 const char* CoarseSourceName(CoarseSource source);
 const char* SensingName(Sensing sensing);
@@ -84,6 +85,9 @@ struct Scenario {
   double truth_damping_scale = 0;
   double truth_density = 0;        // [kg/m^3] physical, for the weight
   double truth_settle_speed = 0;   // [m/s]
+  TruthIntegrator truth_integrator = TruthIntegrator::kExplicit;
+  int truth_implicit_substeps = 1;       // backward-Euler steps per frame
+  double truth_implicit_tolerance = 0;   // CG tolerance (sim::ImplicitTruthOptions)
   // task
   Eigen::Vector2d feature_xy = Eigen::Vector2d::Zero();      // [m] on the top surface
   Eigen::Vector2d manipulated_xy = Eigen::Vector2d::Zero();  // [m]

@@ -87,6 +87,12 @@ OracleMap BuildOracleMap(const TetMesh& coarse, const TetMesh& truth, const Eige
 void SimWorld::SetThreads(int threads) {
   threads_ = threads;
   scratch_.Reserve(threads);
+  if (implicit_) implicit_->Reserve(threads);
+}
+
+void SimWorld::SetImplicitTruth(ImplicitTruthOptions options) {
+  implicit_ = std::make_unique<ImplicitTruth>(truth_, options);
+  implicit_->Reserve(threads_);
 }
 
 SimWorld::SimWorld(const MsmModel& truth, MsmState state, const EmbeddedPoint& feature, OracleMap oracle,
@@ -146,6 +152,25 @@ Observation SimWorld::Sense() {
   return obs;
 }
 
+// The reference: the explicit substeps of truth.dt (AdvanceFrame, the packed path).
+void SimWorld::AdvanceExplicit(const Eigen::Vector3d& delta, double frame_dt) {
+  const double ratio = frame_dt / truth_.dt;
+  const int substeps = static_cast<int>(std::lround(ratio));
+  if (std::abs(ratio - substeps) > 1e-9 || substeps < 1)
+    throw std::invalid_argument("SimWorld: frame time / truth dt = " + std::to_string(ratio) + " is not an integer");
+  // the tool ramps over the frame's substeps: tip0 + delta (k + 1) / S, exact nonlinear
+  // steps (AdvanceFrame: the packed path, bit-identical to a StepMsm loop)
+  if (fault_.empty()) {
+    FrameSpec frame;
+    frame.substeps = substeps;
+    frame.profile = ManipulationProfile::kRamp;
+    frame.threads = threads_;
+    delta_.col(0) = delta;
+    if (!AdvanceFrame(truth_, state_, delta_, frame, scratch_))
+      fault_ = "truth model: " + state_.fault.Describe();
+  }
+}
+
 Eigen::Vector3d SimWorld::Act(const Eigen::Vector3d& velocity, double frame_dt) {
   const auto start = std::chrono::steady_clock::now();
   // robot: speed limit, workspace floor, then acceleration limit; constant velocity over
@@ -165,20 +190,11 @@ Eigen::Vector3d SimWorld::Act(const Eigen::Vector3d& velocity, double frame_dt) 
     delta.z() = floor_z - tip0.z();
     tool_velocity_.z() = 0;
   }
-  const double ratio = frame_dt / truth_.dt;
-  const int substeps = static_cast<int>(std::lround(ratio));
-  if (std::abs(ratio - substeps) > 1e-9 || substeps < 1)
-    throw std::invalid_argument("SimWorld: frame time / truth dt = " + std::to_string(ratio) + " is not an integer");
-  // the tool ramps over the frame's substeps: tip0 + delta (k + 1) / S, exact nonlinear
-  // steps (AdvanceFrame: the packed path, bit-identical to a StepMsm loop)
-  if (fault_.empty()) {
-    FrameSpec frame;
-    frame.substeps = substeps;
-    frame.profile = ManipulationProfile::kRamp;
-    frame.threads = threads_;
-    delta_.col(0) = delta;
-    if (!AdvanceFrame(truth_, state_, delta_, frame, scratch_))
+  if (implicit_) {
+    if (fault_.empty() && !implicit_->AdvanceFrame(state_, delta, frame_dt, threads_))
       fault_ = "truth model: " + state_.fault.Describe();
+  } else {
+    AdvanceExplicit(delta, frame_dt);
   }
   // (the camera's stages from Sense, then the truth's from this frame)
   std::erase_if(stage_times_, [](const auto& st) { return st.first == "truth"; });

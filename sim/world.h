@@ -14,6 +14,7 @@
 #include "core/mesh/tet_mesh.h"
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
+#include "sim/truth_implicit.h"
 
 namespace softservo::sim {
 
@@ -72,6 +73,11 @@ class SimWorld final : public Backend {
   void SetCamera(std::unique_ptr<WorldCamera> camera);
   const WorldCamera* camera() const { return camera_.get(); }  // null with oracle sensing
 
+  // The truth advanced by backward Euler (sim/truth_implicit.h) instead of the explicit
+  // substeps of truth.dt (the reference) from now on.
+  void SetImplicitTruth(ImplicitTruthOptions options);
+  const ImplicitTruth* implicit_truth() const { return implicit_.get(); }  // null: explicit
+
   Observation Sense() override;
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
   std::string Fault() const override { return fault_; }
@@ -84,6 +90,7 @@ class SimWorld final : public Backend {
 
  private:
   Eigen::Vector3d SpringForceOnTip() const;
+  void AdvanceExplicit(const Eigen::Vector3d& delta, double frame_dt);
 
   const MsmModel& truth_;
   MsmState state_;
@@ -100,6 +107,7 @@ class SimWorld final : public Backend {
   std::string fault_;
   std::vector<std::pair<std::string, double>> stage_times_;
   std::unique_ptr<WorldCamera> camera_;
+  std::unique_ptr<ImplicitTruth> implicit_;
   int threads_ = 1;
   Eigen::Matrix3Xd delta_ = Eigen::Matrix3Xd::Zero(3, 1);  // [m] the tip's displacement of a frame
 };

@@ -98,6 +98,9 @@ void ReadModels(KeyReader& k, Scenario& s) {
   s.truth_damping_scale = k.Number("/truth/damping_scale");
   s.truth_density = k.Number("/truth/density_kg_per_m3");
   s.truth_settle_speed = 1e-3 * k.Number("/truth/settle_speed_mm_per_s");
+  s.truth_integrator = k.Choice<TruthIntegrator>("/truth/integrator");
+  s.truth_implicit_substeps = k.Integer("/truth/implicit_substeps");
+  s.truth_implicit_tolerance = k.Number("/truth/implicit_tolerance");
 }
 
 void ReadTask(KeyReader& k, Scenario& s) {

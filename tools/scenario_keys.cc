@@ -160,6 +160,15 @@ std::vector<ScenarioKey> MakeTable() {
        .hi = 1e5, .doc = "physical density: the truth's inertia and weight"},
       {.pointer = "/truth/settle_speed_mm_per_s", .type = K::kNumber, .unit = "mm/s", .default_value = 0.2,
        .lo = 1e-6, .hi = 1e3, .doc = "the truth is settled under gravity until every node is slower than this"},
+      {.pointer = "/truth/integrator", .type = K::kString, .default_value = "explicit",
+       .choices = {"explicit", "implicit"},
+       .doc = "how the truth is advanced over a frame: explicit (semi-implicit Euler substeps held to its stability "
+              "limit, the reference) or implicit (backward Euler, /truth/implicit_substeps steps a frame, "
+              "warm-started CG; [findings](findings.md#truth)); the settling under gravity is explicit either way"},
+      {.pointer = "/truth/implicit_substeps", .type = K::kInteger, .default_value = 1, .lo = 1, .hi = 1000,
+       .doc = "with `integrator = implicit`: backward-Euler steps per frame"},
+      {.pointer = "/truth/implicit_tolerance", .type = K::kNumber, .default_value = 1e-4, .lo = 1e-14, .hi = 1,
+       .doc = "with `integrator = implicit`: CG stops at |residual| <= this x (|weight| + |rhs|) (forces)"},
       // task
       {.pointer = "/task/feature_xy_mm", .type = K::kVector, .unit = "mm", .default_value = {-20, 0}, .lo = -2000,
        .hi = 2000, .size = 2, .doc = "the feature point: the top-surface point above (x, y)"},
