@@ -71,13 +71,14 @@ BENCHMARK(BM_ClosedLoopFrame)
 
 // The truth alone (SimWorld::Act): 60 frames of a tool moving at 30 mm/s, turning every
 // 20 frames, from the settled L-F truth; integrator 0 = explicit (the reference), 1 =
-// implicit (backward Euler, /truth/implicit_* defaults). truth_ms = wall per frame.
+// implicit (backward Euler, CG tolerance 10^-tol_exp). truth_ms = wall per frame.
 void BM_TruthFrame(benchmark::State& state) {
   const bool implicit = state.range(0) != 0;
   const std::string file = std::string(SOFTSERVO_SOURCE_DIR) + "/scenarios/paper/L-F-pa.json";
   nlohmann::json doc = io::LoadJsonWithBase(file);
   io::ApplyOverrides(doc, {"/truth/nodes=" + std::to_string(state.range(1)),
-                           "/truth/integrator=" + std::string(implicit ? "implicit" : "explicit")});
+                           "/truth/integrator=" + std::string(implicit ? "implicit" : "explicit"),
+                           "/truth/implicit_tolerance=1e-" + std::to_string(state.range(2))});
   Scenario scenario = ParseScenario(doc, file, nullptr);
   scenario.loop.threads = AvailableCpus();
   Experiment exp = BuildExperiment(scenario, DefaultCacheDir());
@@ -97,9 +98,10 @@ void BM_TruthFrame(benchmark::State& state) {
     state.counters["cg_per_step"] = static_cast<double>(be->stats().cg_iterations) / be->stats().steps;
 }
 BENCHMARK(BM_TruthFrame)
-    ->ArgNames({"implicit", "truth_nodes"})
-    ->Args({0, 20000})
-    ->Args({1, 20000})
+    ->ArgNames({"implicit", "truth_nodes", "tol_exp"})
+    ->Args({0, 20000, 4})
+    ->Args({1, 20000, 4})
+    ->Args({1, 20000, 2})
     ->Iterations(1)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();

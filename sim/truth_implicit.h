@@ -16,7 +16,8 @@
 // fixed halves, each half sums its springs in index order into its own buffer, a node adds
 // the two in order, every dot product is the sum
 // of the two halves' partial sums in that order; the second thread is a persistent
-// WorkerPair (core/util/two_threads.h).
+// WorkerPair (core/util/two_threads.h). With SOFTSERVO_TRUTH_STATS set in the environment
+// the destructor prints the CG statistics to stderr (steps, iterations a step).
 #pragma once
 
 #include <Eigen/Core>
