@@ -82,6 +82,23 @@ void BM_ProcessFullImageMarker(benchmark::State& state) {
 }
 BENCHMARK(BM_ProcessFullImageMarker)->Unit(benchmark::kMillisecond);
 
+// every frame from scratch (RANSAC each frame: the reference of the tracked plane)
+void BM_ProcessFromScratch(benchmark::State& state) {
+  softservo::PerceptionConfig config;
+  config.plane_tracking = false;
+  RunProcess(state, config);
+}
+BENCHMARK(BM_ProcessFromScratch)->Unit(benchmark::kMillisecond);
+
+// what the simulated camera loop runs (sim/experiment.cc AttachCamera): 3 mm voxels
+void BM_ProcessLoopConfig(benchmark::State& state) {
+  softservo::PerceptionConfig config;
+  config.voxel_leaf_m = 0.003;
+  config.object_min_points = 1000;
+  RunProcess(state, config);
+}
+BENCHMARK(BM_ProcessLoopConfig)->Unit(benchmark::kMillisecond);
+
 void BM_ProcessVoxel4mm(benchmark::State& state) {
   softservo::PerceptionConfig config;
   config.voxel_leaf_m = 0.004;

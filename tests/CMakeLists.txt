@@ -36,7 +36,12 @@ softservo_test(virtual_camera_test SOURCES sim/virtual_camera_test.cc support/co
 softservo_test(virtual_camera_ball_test SOURCES sim/virtual_camera_ball_test.cc LIBS softservo::sim softservo::io LABEL gmsh)
 # perception_test sets OpenCV's thread count to show the results do not depend on it
 find_package(OpenCV 4 REQUIRED COMPONENTS core)
-softservo_test(perception_test SOURCES core/perception_test.cc LIBS softservo::perception opencv_core)
+# and compares the voxel filter with pcl::VoxelGrid (PCL's filters, found as below)
+find_path(PCL_FILTERS_INCLUDE_DIR pcl/filters/voxel_grid.h PATH_SUFFIXES pcl-1.13 pcl-1.12 pcl-1.11 pcl-1.10)
+find_library(PCL_FILTERS_LIB pcl_filters)
+softservo_test(perception_test SOURCES core/perception_test.cc
+               LIBS softservo::perception opencv_core ${PCL_FILTERS_LIB} pcl_common)
+target_include_directories(perception_test SYSTEM PRIVATE ${PCL_FILTERS_INCLUDE_DIR} /usr/include/eigen3)
 
 # core/correction; PCL only here, to compare the ICP with pcl::IterativeClosestPoint.
 # PCL's CMake config pulls in VTK (through pcl_2d), whose MPI target needs the C

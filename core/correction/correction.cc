@@ -224,6 +224,9 @@ struct CorrectionWorkspace::Impl {
   Eigen::Matrix3Xd source, aligned, b_sum, p_hat;
   std::vector<int32_t> b_count, kept;
   std::unique_ptr<WorkerPair> pair;  // the second query thread (CorrectionParams::threads >= 2)
+  // tracking: the last accepted frame's ICP transform (CorrectionParams::warm_start)
+  bool has_last_icp = false;
+  Eigen::Isometry3d last_icp = Eigen::Isometry3d::Identity();
 };
 
 CorrectionWorkspace::CorrectionWorkspace() : impl(std::make_unique<Impl>()) {}
@@ -355,6 +358,18 @@ void ComputeVisibility(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eig
   }
 }
 
+// Empty if T moves the visible surface `source` plausibly (rotation angle and the
+// centroid's displacement within CorrectionParams' limits), else what it does.
+std::string IcpMotionProblem(const Eigen::Matrix3Xd& source, const Eigen::Isometry3d& T, const CorrectionParams& p) {
+  const Eigen::Vector3d centroid = source.rowwise().mean();
+  const double moved = (T * centroid - centroid).norm();
+  const double turned = RotationAngle(T.linear());
+  if (moved <= p.max_icp_translation && turned <= p.max_icp_rotation) return {};
+  return "ICP moves the visible surface by " + std::to_string(moved * 1e3) + " mm and " +
+         std::to_string(turned * 180 / std::numbers::pi) + " deg, limits " + std::to_string(p.max_icp_translation * 1e3) +
+         " mm and " + std::to_string(p.max_icp_rotation * 180 / std::numbers::pi) + " deg";
+}
+
 }  // namespace
 
 std::vector<int32_t> VisibleSurfaceNodes(const TetMesh& mesh, const Eigen::Matrix3Xd& x,
@@ -464,8 +479,20 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
   for (Eigen::Index k = 0; k < nv; ++k) sum2 += ws.icp.dist2[k];
   out.rms_model_to_cloud = std::sqrt(sum2 / nv);
 
-  // 2. rigid alignment x^s -> p^s
-  const IcpResult icp = RigidIcpOnTree(ws.source, ws.cloud_tree, p.icp, ws.icp, pair);
+  // 2. rigid alignment x^s -> p^s: warm-started from the last frame's T if tracking,
+  // from icp.initial if not or if the warm start fails
+  const bool warm = p.warm_start && ws.has_last_icp;
+  ws.has_last_icp = false;  // set again below if this frame is accepted
+  IcpResult icp;
+  if (warm) {
+    IcpParams wp = p.icp;
+    wp.initial = ws.last_icp;
+    wp.max_iterations = p.warm_max_iterations;
+    wp.translation_tolerance = wp.rotation_tolerance = p.warm_tolerance;
+    icp = RigidIcpOnTree(ws.source, ws.cloud_tree, wp, ws.icp, pair);
+    out.icp_warm = icp.iterations > 0 && IcpMotionProblem(ws.source, icp.T, p).empty();
+  }
+  if (!out.icp_warm) icp = RigidIcpOnTree(ws.source, ws.cloud_tree, p.icp, ws.icp, pair);
   out.icp = icp.T;
   out.icp_iterations = icp.iterations;
   out.icp_rms = icp.rms;
@@ -474,14 +501,8 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
     out.reason = "correction: " + icp.reason;
     return out;
   }
-  // the motion of the visible surface: rotation angle and the centroid's displacement
-  const Eigen::Vector3d centroid = ws.source.rowwise().mean();
-  const double moved = (icp.T * centroid - centroid).norm();
-  const double turned = RotationAngle(icp.T.linear());
-  if (moved > p.max_icp_translation || turned > p.max_icp_rotation) {
-    out.reason = "correction: ICP moves the visible surface by " + std::to_string(moved * 1e3) + " mm and " +
-                 std::to_string(turned * 180 / std::numbers::pi) + " deg, limits " + std::to_string(p.max_icp_translation * 1e3) +
-                 " mm and " + std::to_string(p.max_icp_rotation * 180 / std::numbers::pi) + " deg";
+  if (const std::string problem = IcpMotionProblem(ws.source, icp.T, p); !problem.empty()) {
+    out.reason = "correction: " + problem;
     return out;
   }
 
@@ -498,6 +519,8 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
   for (size_t k = 0; k < ws.kept.size(); ++k) out.nodes[k] = ws.visible[ws.kept[k]];
   out.targets = ws.p_hat;
   out.ok = true;
+  ws.has_last_icp = true;
+  ws.last_icp = icp.T;
   return out;
 }
 

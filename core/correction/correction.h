@@ -134,6 +134,18 @@ struct CorrectionParams {
   double min_facing_cos = 0.0;     // vertex normal test; <= -1: off
   // rigid alignment of the visible nodes onto the cloud
   IcpParams icp;
+  // Tracking across frames (with a CorrectionWorkspace; the temporary-workspace overload
+  // always starts from icp.initial): ICP starts from the last accepted frame's T, with at
+  // most warm_max_iterations and an early stop when an increment is below warm_tolerance
+  // [m] and [rad]. T changes little from one frame to the next (the model and the object
+  // move a few mm/s), so a few iterations continue the last frame's alignment instead of
+  // redoing ~30 from the identity. A warm start that fails (too few pairs, or a
+  // refused motion) is retried from icp.initial with `icp`; a frame that is not ok forgets
+  // the track (frames refused before ICP keep it). false: every frame from icp.initial
+  // (the reference).
+  bool warm_start = true;
+  int warm_max_iterations = 5;
+  double warm_tolerance = 1e-5;
   // an alignment moving the visible surface more than this is refused (ok = false):
   // a frame with a wrong segmentation must not yank the model
   double max_icp_translation = 0.05;  // [m]
@@ -155,6 +167,7 @@ struct CorrectionTargets {
   Eigen::Matrix3Xd targets;      // [m] p_hat per node, world frame (3 x nodes.size()) (-> Observation::targets)
   Eigen::Isometry3d icp = Eigen::Isometry3d::Identity();  // world -> world, T x^s ~ p^s
   int icp_iterations = 0;
+  bool icp_warm = false;            // ICP started from the last frame's T (and was kept)
   double icp_rms = 0.0;             // [m] IcpResult::rms
   bool icp_converged = false;
   // [m] RMS over the visible nodes of the distance from x_s (unaligned, as the model

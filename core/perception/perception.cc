@@ -3,16 +3,15 @@
 #include "core/perception/perception.h"
 
 #include <pcl/ModelCoefficients.h>
-#include <pcl/filters/voxel_grid.h>
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
 #include <pcl/sample_consensus/method_types.h>
 #include <pcl/sample_consensus/model_types.h>
-#include <pcl/segmentation/extract_polygonal_prism_data.h>
 #include <pcl/segmentation/sac_segmentation.h>
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -178,8 +177,13 @@ struct Perception::Impl {
   std::vector<float> depth_z;        // (width * height) [m] valid depth, NaN otherwise
   pcl::PointCloud<pcl::PointXYZ>::Ptr subsampled{new pcl::PointCloud<pcl::PointXYZ>};  // RANSAC input
   pcl::IndicesPtr candidates{new pcl::Indices};
-  pcl::PointCloud<pcl::PointXYZ>::Ptr hull{new pcl::PointCloud<pcl::PointXYZ>};
-  pcl::PointCloud<pcl::PointXYZ>::Ptr compact{new pcl::PointCloud<pcl::PointXYZ>};  // prism input
+  Eigen::Matrix3Xd refit_points;     // plane refit inliers
+  Eigen::Vector3d hull_e1, hull_e2;  // the plane's basis of the hull's coordinates
+  Eigen::Matrix2Xd hull_flat;        // table hull, counter-clockwise, plane coordinates
+  std::vector<uint64_t> voxel_keys;  // open-addressing table of the voxel filter (kEmpty: free)
+  std::vector<int32_t> voxel_slot;   // voxel index of each used key
+  std::vector<size_t> voxel_used;    // table positions used this frame
+  std::vector<Eigen::Vector4d> voxel_sum;  // per voxel: sum of x, y, z and the count
   std::vector<int> row_min_u, row_max_u;
   internal::MarkerDetector marker;
 
@@ -188,6 +192,10 @@ struct Perception::Impl {
   // stages; each returns false with a reason in `result`
   int BuildCloud(const RgbdFrame& frame);
   bool FitPlane(PerceptionResult& result);
+  bool RansacPlane(Eigen::Vector4d& plane, PerceptionResult& result);
+  int RefinePlane(Eigen::Vector4d& plane);
+  std::string PlaneJump(const Eigen::Vector4d& plane) const;
+  void VoxelCentroids(const pcl::Indices& object, Eigen::Matrix3Xd& centroids);
   bool FindCandidatesAndHull(PerceptionResult& result);
   void RunPrism(pcl::Indices& object);
   bool RemoveStick(const StickHint& stick, pcl::Indices& object, PerceptionResult& result);
@@ -222,23 +230,8 @@ int Perception::Impl::BuildCloud(const RgbdFrame& frame) {
   return valid;
 }
 
-// Stage 2: RANSAC on the subsampled cloud, least-squares refinement, jump check.
-bool Perception::Impl::FitPlane(PerceptionResult& result) {
-  const int w = intrinsics.width, h = intrinsics.height, s = config.plane_subsample;
-  // a compact copy: RANSAC visits every point once per trial, cache-friendly this way
-  subsampled->clear();
-  for (int v = s / 2; v < h; v += s) {
-    for (int u = s / 2; u < w; u += s) {
-      const pcl::PointXYZ& p = (*cloud)[static_cast<size_t>(v) * w + u];
-      if (std::isfinite(p.z)) subsampled->push_back(p);
-    }
-  }
-  const int n_sub = static_cast<int>(subsampled->size());
-  if (n_sub < config.plane_min_inliers) {
-    AddReason(result.reason, Fmt("no plane: %.0f valid depths in the subsampled cloud (need >= %.0f)",
-                                 n_sub, config.plane_min_inliers));
-    return false;
-  }
+// Stage 2a: RANSAC on the subsampled cloud; false (with the reason) if it finds no plane.
+bool Perception::Impl::RansacPlane(Eigen::Vector4d& plane, PerceptionResult& result) {
   // a fresh segmenter per frame: its plane model seeds its generator with 12345
   pcl::SACSegmentation<pcl::PointXYZ> seg(/*random=*/false);
   seg.setOptimizeCoefficients(false);  // refined below, in double
@@ -255,19 +248,23 @@ bool Perception::Impl::FitPlane(PerceptionResult& result) {
   if (coefficients.values.size() != 4 ||
       static_cast<int>(inliers.indices.size()) < config.plane_min_inliers) {
     AddReason(result.reason, Fmt("no plane: RANSAC found %.0f inliers of %.0f points (need >= %.0f)",
-                                 inliers.indices.size(), n_sub, config.plane_min_inliers));
+                                 inliers.indices.size(), subsampled->size(), config.plane_min_inliers));
     return false;
   }
-  Eigen::Vector4d plane(coefficients.values[0], coefficients.values[1], coefficients.values[2],
-                        coefficients.values[3]);
+  plane = Eigen::Vector4d(coefficients.values[0], coefficients.values[1], coefficients.values[2],
+                          coefficients.values[3]);
   plane /= plane.head<3>().norm();
   if (plane(3) < 0) plane = -plane;
+  return true;
+}
 
-  // least-squares refits on the inliers of the current plane
-  Eigen::Matrix3Xd points(3, n_sub);
+// Stage 2b: least-squares refits of `plane` on the subsampled points within the gate
+// (plane_threshold_m at first, then refine_sigma x the inliers' RMS distance, so the
+// refit does not lean on the object's foot, the points just above the table). Returns
+// the final inlier count.
+int Perception::Impl::RefinePlane(Eigen::Vector4d& plane) {
+  refit_points.resize(3, static_cast<Eigen::Index>(subsampled->size()));
   int n_in = 0;
-  // (gate: plane_threshold_m at first, then refine_sigma x the inliers' RMS distance,
-  // so the refit does not lean on the object's foot, the points just above the table)
   double sum_sq = 0;
   auto gather = [&](const Eigen::Vector4d& pl, double gate) {
     n_in = 0;
@@ -276,7 +273,7 @@ bool Perception::Impl::FitPlane(PerceptionResult& result) {
       const Eigen::Vector3d p = q.getVector3fMap().cast<double>();
       const double dist = pl.head<3>().dot(p) + pl(3);
       if (std::abs(dist) < gate) {
-        points.col(n_in++) = p;
+        refit_points.col(n_in++) = p;
         sum_sq += dist * dist;
       }
     }
@@ -284,28 +281,70 @@ bool Perception::Impl::FitPlane(PerceptionResult& result) {
   gather(plane, config.plane_threshold_m);
   for (int it = 0; it < config.plane_refine_iterations && n_in >= 3; ++it) {
     const double rms = std::sqrt(sum_sq / n_in);
-    plane = FitPlaneLeastSquares(points.leftCols(n_in));
+    plane = FitPlaneLeastSquares(refit_points.leftCols(n_in));
     gather(plane, std::clamp(config.plane_refine_sigma * rms, config.plane_refine_min_gate_m,
                              config.plane_threshold_m));
   }
+  return n_in;
+}
+
+// Empty if `plane` is within the jump limits of the last accepted plane (or there is
+// none), else by how much it jumped.
+std::string Perception::Impl::PlaneJump(const Eigen::Vector4d& plane) const {
+  if (!has_plane) return {};
+  const double cos_angle = std::clamp(plane.head<3>().dot(last_plane.head<3>()), -1.0, 1.0);
+  const double angle_deg = std::acos(cos_angle) * 180.0 / kPi;
+  const double offset_m = std::abs(plane(3) - last_plane(3));
+  if ((config.max_plane_jump_deg > 0 && angle_deg > config.max_plane_jump_deg) ||
+      (config.max_plane_jump_m > 0 && offset_m > config.max_plane_jump_m)) {
+    return Fmt("plane jumped %.2f deg, %.1f mm from the last frame's (limits %.2f deg, %.1f mm)", angle_deg,
+               1e3 * offset_m, config.max_plane_jump_deg, 1e3 * config.max_plane_jump_m);
+  }
+  return {};
+}
+
+// Stage 2: the plane tracked from the last accepted one (refits from it, accepted if
+// supported and not jumped), else found by RANSAC and refined; jump check.
+bool Perception::Impl::FitPlane(PerceptionResult& result) {
+  const int w = intrinsics.width, h = intrinsics.height, s = config.plane_subsample;
+  // a compact copy: RANSAC visits every point once per trial, cache-friendly this way
+  subsampled->clear();
+  for (int v = s / 2; v < h; v += s) {
+    for (int u = s / 2; u < w; u += s) {
+      const pcl::PointXYZ& p = (*cloud)[static_cast<size_t>(v) * w + u];
+      if (std::isfinite(p.z)) subsampled->push_back(p);
+    }
+  }
+  const int n_sub = static_cast<int>(subsampled->size());
+  if (n_sub < config.plane_min_inliers) {
+    AddReason(result.reason, Fmt("no plane: %.0f valid depths in the subsampled cloud (need >= %.0f)",
+                                 n_sub, config.plane_min_inliers));
+    return false;
+  }
+  auto supported = [&](int n_in) {
+    return n_in >= config.plane_min_inliers && n_in >= config.plane_min_inlier_fraction * n_sub;
+  };
+  Eigen::Vector4d plane = last_plane;
+  int n_in = 0;
+  result.plane_tracked = config.plane_tracking && has_plane;
+  if (result.plane_tracked) {
+    n_in = RefinePlane(plane);
+    result.plane_tracked = supported(n_in) && PlaneJump(plane).empty();
+  }
+  if (!result.plane_tracked) {  // (re-)found from this frame alone
+    if (!RansacPlane(plane, result)) return false;
+    n_in = RefinePlane(plane);
+  }
   result.plane_inliers = n_in;
-  if (n_in < config.plane_min_inliers || n_in < config.plane_min_inlier_fraction * n_sub) {
+  if (!supported(n_in)) {
     AddReason(result.reason,
               Fmt("no plane: %.0f inliers of %.0f valid subsampled points (need >= %.0f and >= %.2f of them)",
                   n_in, n_sub, config.plane_min_inliers, config.plane_min_inlier_fraction));
     return false;
   }
-  if (has_plane) {
-    const double cos_angle = std::clamp(plane.head<3>().dot(last_plane.head<3>()), -1.0, 1.0);
-    const double angle_deg = std::acos(cos_angle) * 180.0 / kPi;
-    const double offset_m = std::abs(plane(3) - last_plane(3));
-    if ((config.max_plane_jump_deg > 0 && angle_deg > config.max_plane_jump_deg) ||
-        (config.max_plane_jump_m > 0 && offset_m > config.max_plane_jump_m)) {
-      AddReason(result.reason,
-                Fmt("plane jumped %.2f deg, %.1f mm from the last frame's (limits %.2f deg, %.1f mm)",
-                    angle_deg, 1e3 * offset_m, config.max_plane_jump_deg, 1e3 * config.max_plane_jump_m));
-      return false;
-    }
+  if (const std::string jump = PlaneJump(plane); !jump.empty()) {
+    AddReason(result.reason, jump);
+    return false;
   }
   result.plane_cam = plane;
   result.plane_found = true;
@@ -382,33 +421,69 @@ bool Perception::Impl::FindCandidatesAndHull(PerceptionResult& result) {
                                  hull_index.size()));
     return false;
   }
-  hull->resize(hull_index.size());
-  for (size_t k = 0; k < hull_index.size(); ++k) {
-    const Eigen::Vector3d& p = extremes[hull_index[k]];
-    (*hull)[k] = pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()),
-                               static_cast<float>(p.z()));
-  }
+  hull_e1 = e1;
+  hull_e2 = e2;
+  hull_flat.resize(2, static_cast<Eigen::Index>(hull_index.size()));
+  for (size_t k = 0; k < hull_index.size(); ++k) hull_flat.col(static_cast<Eigen::Index>(k)) = flat.col(hull_index[k]);
   return true;
 }
 
-// Stage 3b: the prism over the candidates.
+// Stage 3b: the prism over the candidates (whose heights are in (h_min, h_max)): those
+// whose projection onto the plane falls inside the table hull (on or left of every
+// counter-clockwise edge).
 void Perception::Impl::RunPrism(pcl::Indices& object) {
-  const double h_min = config.object_min_height_m, h_max = config.object_max_height_m;
   object.clear();
-  if (candidates->empty()) return;
-  // the prism gets the candidates as a compact cloud: it builds a plane model over its
-  // whole input, which on the organized cloud would cost an index per pixel
-  compact->resize(candidates->size());
-  for (size_t k = 0; k < candidates->size(); ++k) (*compact)[k] = (*cloud)[(*candidates)[k]];
-  pcl::ExtractPolygonalPrismData<pcl::PointXYZ> prism;
-  prism.setInputCloud(compact);
-  prism.setInputPlanarHull(hull);
-  prism.setHeightLimits(h_min, h_max);
-  prism.setViewPoint(0.0f, 0.0f, 0.0f);  // the camera: heights positive toward it
-  pcl::PointIndices inside;
-  prism.segment(inside);
-  object.resize(inside.indices.size());
-  for (size_t k = 0; k < inside.indices.size(); ++k) object[k] = (*candidates)[inside.indices[k]];
+  const Eigen::Index m = hull_flat.cols();
+  for (const int index : *candidates) {
+    const Eigen::Vector3d p = (*cloud)[index].getVector3fMap().cast<double>();
+    const double a = hull_e1.dot(p), b = hull_e2.dot(p);  // e1, e2 _|_ n: the projection's coordinates
+    bool inside = true;
+    for (Eigen::Index k = 0; k < m && inside; ++k) {
+      const Eigen::Vector2d p0 = hull_flat.col(k), p1 = hull_flat.col((k + 1) % m);
+      inside = (p1.x() - p0.x()) * (b - p0.y()) - (p1.y() - p0.y()) * (a - p0.x()) >= 0;
+    }
+    if (inside) object.push_back(index);
+  }
+}
+
+// Stage 5: the centroids of the object's points per voxel_leaf_m cube (the cubes of
+// pcl::VoxelGrid: index floor(x / leaf) per axis, in float), in the order the voxels are
+// first met (raster order), sums in double in that order. An open-addressing hash table
+// (kept across frames, cleared by the positions used) finds a point's voxel in O(1).
+void Perception::Impl::VoxelCentroids(const pcl::Indices& object, Eigen::Matrix3Xd& centroids) {
+  constexpr uint64_t kEmpty = ~uint64_t{0};
+  size_t capacity = 1024;
+  while (capacity < 2 * object.size()) capacity *= 2;
+  if (voxel_keys.size() < capacity) {
+    voxel_keys.assign(capacity, kEmpty);
+    voxel_slot.assign(capacity, -1);
+  }
+  const size_t mask = voxel_keys.size() - 1;
+  const int shift = 64 - std::countr_zero(voxel_keys.size());
+  const float inverse_leaf = 1.0f / static_cast<float>(config.voxel_leaf_m);
+  voxel_sum.clear();
+  voxel_used.clear();
+  for (const int index : object) {
+    const pcl::PointXYZ& q = (*cloud)[index];
+    uint64_t key = 0;
+    for (const float c : {q.x, q.y, q.z}) {  // 21 bits per axis: +-2^20 voxels
+      key = (key << 21) | static_cast<uint64_t>(static_cast<int64_t>(std::floor(c * inverse_leaf)) + (1 << 20));
+    }
+    size_t at = static_cast<size_t>((key * 0x9E3779B97F4A7C15ull) >> shift);
+    while (voxel_keys[at] != kEmpty && voxel_keys[at] != key) at = (at + 1) & mask;
+    if (voxel_keys[at] == kEmpty) {
+      voxel_keys[at] = key;
+      voxel_slot[at] = static_cast<int32_t>(voxel_sum.size());
+      voxel_used.push_back(at);
+      voxel_sum.emplace_back(Eigen::Vector4d::Zero());
+    }
+    voxel_sum[voxel_slot[at]] += Eigen::Vector4d(q.x, q.y, q.z, 1.0);
+  }
+  centroids.resize(3, static_cast<Eigen::Index>(voxel_sum.size()));
+  for (size_t k = 0; k < voxel_sum.size(); ++k) {
+    centroids.col(static_cast<Eigen::Index>(k)) = voxel_sum[k].head<3>() / voxel_sum[k](3);
+  }
+  for (const size_t at : voxel_used) voxel_keys[at] = kEmpty;
 }
 
 // Stage 4: geometric removal of the stick (capped cylinder around its axis).
@@ -504,19 +579,7 @@ PerceptionResult Perception::Impl::Process(const RgbdFrame& frame, const StickHi
   if (ok) {
     result.object_found = true;
     if (config.voxel_leaf_m > 0) {
-      pcl::PointCloud<pcl::PointXYZ>::Ptr points(new pcl::PointCloud<pcl::PointXYZ>);
-      points->reserve(object.size());
-      for (int i : object) points->push_back((*cloud)[i]);
-      pcl::VoxelGrid<pcl::PointXYZ> grid;
-      const float leaf = static_cast<float>(config.voxel_leaf_m);
-      grid.setLeafSize(leaf, leaf, leaf);
-      grid.setInputCloud(points);
-      pcl::PointCloud<pcl::PointXYZ> filtered;
-      grid.filter(filtered);
-      result.object_cam.resize(3, static_cast<Eigen::Index>(filtered.size()));
-      for (size_t k = 0; k < filtered.size(); ++k) {
-        result.object_cam.col(k) = filtered[k].getVector3fMap().cast<double>();
-      }
+      VoxelCentroids(object, result.object_cam);
       lap("voxel");
     } else {
       result.object_cam.resize(3, static_cast<Eigen::Index>(object.size()));

@@ -5,27 +5,30 @@
 //   1. cloud   depth -> organized pcl::PointCloud<PointXYZ> (width x height, NaN where
 //              depth is missing or outside [min_depth_m, max_depth_m]) with the pinhole
 //              intrinsics of rgbd.h.
-//   2. plane   RANSAC (pcl::SACSegmentation, SACMODEL_PLANE) on every
-//              plane_subsample-th pixel in u and v; PCL's plane model seeds its
-//              generator with 12345 when built non-random, and a fresh segmenter is
-//              built per frame, so the plane depends on this frame only. Refined by
-//              least squares (smallest eigenvector of the inliers' covariance, double),
-//              the inlier gate shrinking to 2.5 x the inliers' RMS distance so that the
-//              object's foot does not tilt it, and oriented toward the camera (d > 0).
-//              Compared to the last accepted plane: a jump is a failure (the table does
-//              not move for an eye-to-hand camera; a jump means RANSAC locked onto
-//              something else; Reset() after moving the camera).
+//   2. plane   tracked: the last accepted plane refined on this frame's every
+//              plane_subsample-th pixel in u and v (below) and accepted if it keeps enough
+//              inliers and does not jump; re-verifying it costs ~0.2 ms where RANSAC costs
+//              ~2. Else (first frame, after Reset, lost track, plane_tracking = false)
+//              found: RANSAC (pcl::SACSegmentation, SACMODEL_PLANE) on those pixels; PCL's
+//              plane model seeds its generator with 12345 when built non-random, and a
+//              fresh segmenter is built per frame, so the found plane depends on this
+//              frame only. Refined by least squares (smallest eigenvector of the inliers'
+//              covariance, double), the inlier gate shrinking to 2.5 x the inliers' RMS
+//              distance so that the object's foot does not tilt it, and oriented toward
+//              the camera (d > 0). Compared to the last accepted plane: a jump is a
+//              failure (the table does not move for an eye-to-hand camera; a jump means
+//              RANSAC locked onto something else; Reset() after moving the camera).
 //   3. prism   the table region's convex hull: for every image row the leftmost and
 //              rightmost table inliers (a row of pixels sees a straight line on the
 //              plane, so these two bound the row's inliers on it; the hull of all row
 //              extremes is the hull of all inliers), projected onto the plane, hull by
 //              Andrew's monotone chain, vertices closer than hull_simplify_m to their
 //              neighbours' chord dropped. Candidates: full-resolution pixels with height
-//              z (n . K^-1 [u v 1]) + d in (h_min, h_max), from the depth image. Given as a
-//              compact cloud to pcl::ExtractPolygonalPrismData, which keeps the points
-//              between object_min_height_m and object_max_height_m above the plane whose
-//              projection falls inside that hull: what stands on the table, not what is
-//              beside it (floor, walls, the robot's base off the table).
+//              z (n . K^-1 [u v 1]) + d in (h_min, h_max) = (object_min_height_m,
+//              object_max_height_m), from the depth image; kept if their projection onto
+//              the plane falls inside that hull (the test of pcl::ExtractPolygonalPrismData,
+//              done here on the candidates: ~20x cheaper): what stands on the table, not
+//              what is beside it (floor, walls, the robot's base off the table).
 //   4. stick   geometric removal with the StickHint: points within stick radius +
 //              stick_margin_m of the stick's axis, from stick_tip_margin_m below the tip
 //              to stick_length_m above it. Geometry rather than colour because the tool
@@ -33,7 +36,9 @@
 //              simulation, it does not depend on the stick's colour or the lighting, and
 //              it removes the stick's mixed depth pixels at its silhouette, which have no
 //              reliable colour. Without a valid hint nothing is removed.
-//   5. voxel   optional pcl::VoxelGrid (voxel_leaf_m > 0).
+//   5. voxel   optional (voxel_leaf_m > 0): the centroid of the points in each of
+//              pcl::VoxelGrid's cubes (floor(x / leaf) per axis), found by a hash table
+//              kept across frames, in the order the cubes are first met.
 //   6. marker  colour image: HSV threshold (OpenCV), morphological opening, connected
 //              components; the largest component near the previous track (or anywhere
 //              when not tracking); sub-pixel centre = centroid of the component's pixels
@@ -55,6 +60,7 @@
 //              consecutive frames.
 //
 // Deterministic: no threads of our own, PCL's RANSAC single-threaded with a fixed seed,
+// the plane track a function of the frame sequence,
 // OpenCV used per pixel (identical whatever its thread count), components ranked by
 // (area, centroid) not by label, sums in a fixed order. Same frame sequence -> bit-
 // identical results.
@@ -94,6 +100,8 @@ struct PerceptionConfig {
   int plane_min_inliers = 300;         // inliers in the subsampled cloud, else "no plane"
   double max_plane_jump_deg = 5.0;     // [deg] normal change vs the last accepted plane; <= 0: off
   double max_plane_jump_m = 0.02;      // [m] change of d vs the last accepted plane; <= 0: off
+  bool plane_tracking = true;          // refit from the last accepted plane, RANSAC only when
+                                       // that fails; false: RANSAC every frame (the reference)
 
   // --- object (points above the table, inside the table's hull)
   double object_min_height_m = 0.005;  // [m] h_min: >= ~2 x depth noise, cuts the object's foot
@@ -140,6 +148,7 @@ struct PerceptionResult {
   Eigen::Vector4d plane_cam = Eigen::Vector4d::Zero();  // (n, d): n . p + d = 0, |n| = 1, d > 0
                                                         // (n toward the camera), camera frame
   int plane_inliers = 0;        // inliers in the subsampled cloud after refinement
+  bool plane_tracked = false;   // refit from the last plane (no RANSAC this frame)
   int table_hull_vertices = 0;  // vertices of the table hull used by the prism
 
   bool object_found = false;

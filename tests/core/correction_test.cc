@@ -669,5 +669,89 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
   }
 }
 
+// ICP warm-started from the last frame's T (CorrectionParams::warm_start, at most 5
+// iterations, early stop at 1e-5) against ICP from the identity with up to 30 iterations
+// (warm_start = false, the reference), frame after frame of a correction run on the
+// noisy cloud: the two T move the visible surface within 1.5 mm of each other (ICP's own
+// accuracy here is ~1 mm, see RigidIcp; measured: up to 1.05 mm on the frame after the
+// first correction, < 0.5 mm later), and the targets of the nodes both keep are within
+// 1.5 mm RMS (measured: up to 0.93 mm; T only chooses the correspondences, the targets
+// are cloud points 1.5 mm noisy).
+TEST(Correction, WarmStartedIcpAgreesWithIcpFromScratch) {
+  Scene s = SharedScene();
+  Eigen::Matrix3Xd cloud = RayCast(s.mesh, s.truth.x, s.camera, s.K, 2);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.0015);
+  for (Eigen::Index j = 0; j < cloud.cols(); ++j) cloud.col(j) += noise(rng) * (cloud.col(j) - s.camera.translation()).normalized();
+  CorrectionParams warm, scratch;
+  scratch.warm_start = false;
+  CorrectionWorkspace ws_warm, ws_scratch;
+  MsmScratch msm(s.coarse_model);
+  const Eigen::Vector3d gain = 0.3 * Eigen::Vector3d(30, 10, 30);
+  Eigen::Matrix3Xd fc;
+  FrameSpec frame;
+  frame.substeps = 20;
+  frame.profile = ManipulationProfile::kStep;
+  frame.constraint_force = &fc;
+  int warm_frames = 0;
+  double worst_t = 0, worst_rms = 0;
+  for (int f = 0; f < 30; ++f) {
+    const CorrectionTargets a = ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, warm, ws_warm);
+    const CorrectionTargets b = ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, scratch, ws_scratch);
+    ASSERT_TRUE(a.ok && b.ok) << a.reason << " / " << b.reason;
+    EXPECT_FALSE(b.icp_warm);
+    warm_frames += a.icp_warm;
+    EXPECT_LE(a.icp_iterations, a.icp_warm ? warm.warm_max_iterations : warm.icp.max_iterations);
+    double worst = 0;  // how far apart the two T put a visible node
+    for (int32_t i : a.nodes) worst = std::max(worst, (a.icp * s.coarse.x.col(i) - b.icp * s.coarse.x.col(i)).norm());
+    EXPECT_LT(worst, 1.5e-3) << "frame " << f;
+    worst_t = std::max(worst_t, worst);
+    double sum2 = 0;
+    int common = 0;
+    for (size_t k = 0, l = 0; k < a.nodes.size() && l < b.nodes.size();) {
+      if (a.nodes[k] < b.nodes[l]) { ++k; continue; }
+      if (b.nodes[l] < a.nodes[k]) { ++l; continue; }
+      sum2 += (a.targets.col(k) - b.targets.col(l)).squaredNorm();
+      ++common, ++k, ++l;
+    }
+    EXPECT_GT(common, 0.95 * b.nodes.size()) << "frame " << f;
+    EXPECT_LT(std::sqrt(sum2 / common), 1.5e-3) << "frame " << f;
+    worst_rms = std::max(worst_rms, std::sqrt(sum2 / common));
+    Observation obs;
+    obs.valid = true;
+    obs.observed_nodes = a.nodes;
+    obs.targets = a.targets;
+    CorrectionForces(s.coarse_model, s.coarse, obs, gain, fc);
+    ASSERT_TRUE(testing::AdvanceFrameByStepMsm(s.coarse_model, s.coarse, Eigen::Matrix3Xd(3, 0), frame, msm));
+  }
+  EXPECT_EQ(warm_frames, 29) << "every frame after the first continues the track";
+  std::printf("warm vs scratch: T within %.3f mm, targets %.3f mm RMS\n", 1e3 * worst_t, 1e3 * worst_rms);
+}
+
+// A frame whose ICP is refused (the cloud 8 cm away: the alignment would move the surface
+// more than max_icp_translation) forgets the track; the next good frame starts from
+// icp.initial again and gives exactly what a fresh workspace gives.
+TEST(Correction, LostIcpTrackRecoversFromScratch) {
+  const Scene& s = SharedScene();
+  const Eigen::Matrix3Xd cloud = RayCast(s.mesh, s.truth.x, s.camera, s.K, 2);
+  const Eigen::Matrix3Xd far = cloud.colwise() + Eigen::Vector3d(0.08, 0, 0);
+  CorrectionParams p;
+  p.icp.max_correspondence_distance = 0.2;  // so that ICP does align onto the far cloud
+  CorrectionWorkspace ws;
+  ASSERT_TRUE(ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, p, ws).ok);
+  ASSERT_TRUE(ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, p, ws).icp_warm);
+  const CorrectionTargets lost = ComputeCorrectionTargets(s.mesh, s.coarse.x, far, s.camera, s.K, p, ws);
+  EXPECT_FALSE(lost.ok);
+  EXPECT_THAT(lost.reason, HasSubstr("ICP moves the visible surface by"));
+  const CorrectionTargets back = ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, p, ws);
+  CorrectionWorkspace fresh;
+  const CorrectionTargets reference = ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, p, fresh);
+  ASSERT_TRUE(back.ok) << back.reason;
+  EXPECT_FALSE(back.icp_warm);
+  EXPECT_EQ(back.nodes, reference.nodes);
+  EXPECT_EQ(back.targets, reference.targets);
+  EXPECT_TRUE(back.icp.matrix() == reference.icp.matrix());
+}
+
 }  // namespace
 }  // namespace softservo

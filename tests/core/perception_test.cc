@@ -10,6 +10,9 @@
 #include <cmath>
 #include <cstring>
 #include <opencv2/core/utility.hpp>
+#include <pcl/filters/voxel_grid.h>
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
 #include <random>
 
 #include "tests/support/rgbd_scene.h"
@@ -288,7 +291,9 @@ TEST(Perception, FreshInstancesGiveBitIdenticalResults) {
   s.colour_noise = 4.0;
   std::mt19937_64 rng(7);
   const RgbdFrame frame = RenderScene(s, &rng);
-  Perception a(s.intrinsics, {}), b(s.intrinsics, {});
+  PerceptionConfig config;
+  config.plane_tracking = false;  // every frame from scratch: the same answer again
+  Perception a(s.intrinsics, config), b(s.intrinsics, config);
   const PerceptionResult ra = a.Process(frame, HintFor(s));
   const PerceptionResult rb = b.Process(frame, HintFor(s));
   ASSERT_TRUE(ra.valid) << ra.reason;
@@ -305,6 +310,63 @@ TEST(Perception, FreshInstancesGiveBitIdenticalResults) {
   EXPECT_EQ(std::memcmp(ra.plane_cam.data(), ra2.plane_cam.data(), sizeof(double) * 4), 0);
   EXPECT_EQ(std::memcmp(ra.marker_cam.data(), ra2.marker_cam.data(), sizeof(double) * 3), 0);
   EXPECT_EQ(ra.object_pixel, ra2.object_pixel);
+}
+
+// The plane tracked from frame to frame (the default) against every frame from scratch
+// (RANSAC + refits, plane_tracking = false) on a sequence of noisy frames: the planes
+// agree within 0.02 deg and 0.2 mm (both are least-squares refits on the same pixels,
+// from different starting inlier sets), the object clouds within 0.5 % of their points,
+// the marker bit for bit (it does not depend on the plane).
+TEST(Perception, TrackedPlaneAgreesWithThePlaneFoundFromScratch) {
+  SyntheticScene s = Scene();
+  s.depth_noise_k = 0.006;
+  s.quantize_mm = true;
+  s.colour_noise = 4.0;
+  PerceptionConfig scratch_config;
+  scratch_config.plane_tracking = false;
+  Perception tracked(s.intrinsics, {}), scratch(s.intrinsics, scratch_config);
+  std::mt19937_64 rng(21);
+  for (int f = 0; f < 6; ++f) {
+    const RgbdFrame frame = RenderScene(s, &rng);
+    const PerceptionResult a = tracked.Process(frame, HintFor(s));
+    const PerceptionResult b = scratch.Process(frame, HintFor(s));
+    ASSERT_TRUE(a.valid && b.valid) << a.reason << " / " << b.reason;
+    EXPECT_EQ(a.plane_tracked, f > 0) << "frame " << f;
+    EXPECT_FALSE(b.plane_tracked);
+    const auto [angle_deg, offset_m] = PlaneError(a.plane_cam, b.plane_cam);
+    EXPECT_LT(angle_deg, 0.02) << "frame " << f;
+    EXPECT_LT(offset_m, 2e-4) << "frame " << f;
+    EXPECT_NEAR(a.object_cam.cols(), b.object_cam.cols(), 0.005 * b.object_cam.cols()) << "frame " << f;
+    EXPECT_EQ(a.marker_cam, b.marker_cam);
+  }
+}
+
+// A frame the tracked plane does not fit (the camera moved 5 cm: refits from the last
+// plane keep no inliers, RANSAC finds the table 50 mm away, refused as a jump) loses
+// nothing: the next frame from the old view is tracked again, and after Reset() the new
+// view's plane is found from scratch, exactly as a fresh instance finds it.
+TEST(Perception, LostPlaneTrackRecovers) {
+  const SyntheticScene s = Scene();
+  Perception perception(s.intrinsics, {});
+  ASSERT_TRUE(perception.Process(CleanFrame(), HintFor(s)).plane_found);
+  SyntheticScene lifted = s;
+  lifted.T_world_cam.translation().z() += 0.05;
+  const RgbdFrame lifted_frame = RenderScene(lifted);
+  const PerceptionResult lost = perception.Process(lifted_frame);
+  EXPECT_FALSE(lost.plane_found);
+  EXPECT_FALSE(lost.plane_tracked);
+  EXPECT_THAT(lost.reason, HasSubstr("plane jumped"));
+  const PerceptionResult back = perception.Process(CleanFrame(), HintFor(s));
+  EXPECT_TRUE(back.valid) << back.reason;
+  EXPECT_TRUE(back.plane_tracked);
+  perception.Reset();
+  const PerceptionResult found = perception.Process(lifted_frame);
+  Perception fresh(s.intrinsics, {});
+  const PerceptionResult reference = fresh.Process(lifted_frame);
+  ASSERT_TRUE(found.plane_found) << found.reason;
+  EXPECT_FALSE(found.plane_tracked);
+  EXPECT_EQ(found.plane_cam, reference.plane_cam);
+  EXPECT_EQ(found.object_pixel, reference.object_pixel);
 }
 
 TEST(Perception, ResultsDoNotDependOnOpenCvThreadCount) {
@@ -357,6 +419,46 @@ TEST(Perception, VoxelFilterThinsTheObject) {
   EXPECT_LT(r.object_cam.cols(), full.object_cam.cols() / 4);
   EXPECT_GT(r.object_cam.cols(), 500);
   EXPECT_TRUE(r.object_pixel.empty());
+}
+
+// The voxel filter against pcl::VoxelGrid on the same object points: the same cubes
+// (both index a point by floor(x / leaf) in float) and centroids within 1e-6 m (PCL sums
+// in float, we in double).
+TEST(Perception, VoxelFilterAgreesWithPclVoxelGrid) {
+  SyntheticScene s = Scene();
+  s.depth_noise_k = 0.006;
+  std::mt19937_64 rng(3);
+  const RgbdFrame frame = RenderScene(s, &rng);
+  PerceptionConfig config;
+  config.voxel_leaf_m = 0.003;
+  const PerceptionResult r = Perception(s.intrinsics, config).Process(frame, HintFor(s));
+  const PerceptionResult full = Perception(s.intrinsics, {}).Process(frame, HintFor(s));
+  ASSERT_TRUE(r.object_found && full.object_found) << r.reason;
+  pcl::PointCloud<pcl::PointXYZ>::Ptr points(new pcl::PointCloud<pcl::PointXYZ>);
+  for (Eigen::Index k = 0; k < full.object_cam.cols(); ++k) {
+    const Eigen::Vector3f p = full.object_cam.col(k).cast<float>();  // exact: float points
+    points->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+  }
+  pcl::VoxelGrid<pcl::PointXYZ> grid;
+  grid.setLeafSize(0.003f, 0.003f, 0.003f);
+  grid.setInputCloud(points);
+  pcl::PointCloud<pcl::PointXYZ> reference;
+  grid.filter(reference);
+  ASSERT_EQ(static_cast<size_t>(r.object_cam.cols()), reference.size());
+  auto sorted = [](std::vector<Eigen::Vector3d> v) {
+    std::sort(v.begin(), v.end(), [](const auto& a, const auto& b) {
+      return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
+    });
+    return v;
+  };
+  std::vector<Eigen::Vector3d> ours, theirs;
+  for (Eigen::Index k = 0; k < r.object_cam.cols(); ++k) ours.push_back(r.object_cam.col(k));
+  for (const auto& p : reference) theirs.emplace_back(p.x, p.y, p.z);
+  ours = sorted(ours);
+  theirs = sorted(theirs);
+  double worst = 0;
+  for (size_t k = 0; k < ours.size(); ++k) worst = std::max(worst, (ours[k] - theirs[k]).norm());
+  EXPECT_LT(worst, 1e-6);
 }
 
 TEST(Perception, BadFrameAndBadConfigSayWhat) {
