@@ -126,5 +126,30 @@ BENCHMARK(BM_ComputeCorrectionTargets)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
+// What the loop runs (default CorrectionParams: ICP warm-started from the last frame's T,
+// <= 5 iterations, early stop at 1e-5), frames alternating between the model as above and
+// the model moved 0.3 mm further (~10 mm/s at 30 Hz), so that each warm start has work to
+// do. Compare with the 30-iteration budget from the identity (warm_start = false, the
+// reference; arg 0 below).
+void BM_CorrectionTracked(benchmark::State& state) {
+  const Setup& s = GetSetup(7103);
+  CorrectionParams p;
+  p.warm_start = state.range(0) != 0;
+  const Eigen::Matrix3Xd moved = s.x.colwise() + Eigen::Vector3d(0.0003, 0, 0);
+  CorrectionWorkspace ws;
+  CorrectionTargets c;
+  int64_t frames = 0, iterations = 0;
+  for (auto _ : state) {
+    c = ComputeCorrectionTargets(s.mesh, frames % 2 ? moved : s.x, s.cloud, s.camera, s.K, p, ws);
+    iterations += c.icp_iterations;
+    ++frames;
+    benchmark::DoNotOptimize(c.targets.data());
+  }
+  if (!c.ok) state.SkipWithError(c.reason.c_str());
+  state.counters["icp_iterations"] = static_cast<double>(iterations) / static_cast<double>(frames);
+  state.counters["pairs"] = static_cast<double>(c.nodes.size());
+}
+BENCHMARK(BM_CorrectionTracked)->Arg(1)->Arg(0)->Unit(benchmark::kMillisecond);
+
 }  // namespace
 }  // namespace softservo
