@@ -432,6 +432,29 @@ void TwoWayCorrespondences(const Eigen::Matrix3Xd& model, const Eigen::Matrix3Xd
 // without a target and, on a sparse cloud, pulls a node onto one noisy point. The
 // average of the two follows dense data (b, the mean of several points, also averages
 // the depth noise) and falls back to a where there is none.
+namespace {
+
+// ICP of ws.source onto ws.cloud_tree: from the last accepted frame's T when tracking
+// (CorrectionParams::warm_start; `warm` = that start was kept), else or when it fails
+// from p.icp.initial. Forgets the track: the caller sets it again if the frame is accepted.
+IcpResult TrackedIcp(const CorrectionParams& p, CorrectionWorkspace::Impl& ws, WorkerPair* pair, bool& warm) {
+  warm = false;
+  IcpResult icp;
+  if (p.warm_start && ws.has_last_icp) {
+    IcpParams wp = p.icp;
+    wp.initial = ws.last_icp;
+    wp.max_iterations = p.warm_max_iterations;
+    wp.translation_tolerance = wp.rotation_tolerance = p.warm_tolerance;
+    icp = RigidIcpOnTree(ws.source, ws.cloud_tree, wp, ws.icp, pair);
+    warm = icp.iterations > 0 && IcpMotionProblem(ws.source, icp.T, p).empty();
+  }
+  ws.has_last_icp = false;
+  if (!warm) icp = RigidIcpOnTree(ws.source, ws.cloud_tree, p.icp, ws.icp, pair);
+  return icp;
+}
+
+}  // namespace
+
 CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Matrix3Xd& x,
                                            const Eigen::Matrix3Xd& cloud_world, const Eigen::Isometry3d& T_world_cam,
                                            const CameraIntrinsics& K, const CorrectionParams& p,
@@ -481,18 +504,7 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
 
   // 2. rigid alignment x^s -> p^s: warm-started from the last frame's T if tracking,
   // from icp.initial if not or if the warm start fails
-  const bool warm = p.warm_start && ws.has_last_icp;
-  ws.has_last_icp = false;  // set again below if this frame is accepted
-  IcpResult icp;
-  if (warm) {
-    IcpParams wp = p.icp;
-    wp.initial = ws.last_icp;
-    wp.max_iterations = p.warm_max_iterations;
-    wp.translation_tolerance = wp.rotation_tolerance = p.warm_tolerance;
-    icp = RigidIcpOnTree(ws.source, ws.cloud_tree, wp, ws.icp, pair);
-    out.icp_warm = icp.iterations > 0 && IcpMotionProblem(ws.source, icp.T, p).empty();
-  }
-  if (!out.icp_warm) icp = RigidIcpOnTree(ws.source, ws.cloud_tree, p.icp, ws.icp, pair);
+  const IcpResult icp = TrackedIcp(p, ws, pair, out.icp_warm);
   out.icp = icp.T;
   out.icp_iterations = icp.iterations;
   out.icp_rms = icp.rms;
