@@ -19,9 +19,7 @@ SimCamera::SimCamera(std::unique_ptr<VirtualCamera> camera, std::unique_ptr<Came
       truth_feature_(truth_feature),
       world_to_control_(world_to_control),
       stick_direction_(stick_direction),
-      faults_(std::move(faults)) {
-  for (const auto& f : faults_) repeat_scripted_ = repeat_scripted_ || f.kind == SensingFaultWindow::Kind::kRepeatFrame;
-}
+      faults_(std::move(faults)) {}
 
 bool SimCamera::Active(SensingFaultWindow::Kind kind, double t) const {
   // (t accumulates substeps of the truth: compare with a tolerance far below a frame)
@@ -47,9 +45,7 @@ Observation SimCamera::Observe(const Eigen::Matrix3Xd& truth_x, const Eigen::Vec
     std::fill(faulted_.depth_mm.begin(), faulted_.depth_mm.end(), uint16_t{0});
     frame = &faulted_;
   }
-  // the copy for repeat_frame only when one is scripted (a 640 x 480 frame is 3 MB)
-  if (repeat_scripted_ && frame != &previous_) previous_ = *frame;
-  delivered_ = frame;  // valid until the next Capture
+  if (frame != &previous_) previous_ = *frame;
   const double t1 = NowS();
   // perception, with the tool pose as the robot's kinematics give it (base frame: the
   // control frame's coordinates; only the camera's pose is uncertain)

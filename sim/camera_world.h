@@ -37,7 +37,7 @@ class SimCamera final : public WorldCamera {
   const VirtualCamera& camera() const { return *camera_; }
   const CameraSensing& sensing() const { return *sensing_; }
   // The frame perception saw last (after any scripted fault).
-  const RgbdFrame& last_frame() const { return delivered_ ? *delivered_ : previous_; }
+  const RgbdFrame& last_frame() const { return previous_; }
 
  private:
   bool Active(SensingFaultWindow::Kind kind, double t) const;
@@ -49,9 +49,7 @@ class SimCamera final : public WorldCamera {
   Eigen::Vector3d stick_direction_;
   std::vector<SensingFaultWindow> faults_;
   RgbdFrame faulted_;        // copy of a frame broken by a fault
-  RgbdFrame previous_;       // copy of the frame delivered last (for repeat_frame, if scripted)
-  bool repeat_scripted_ = false;
-  const RgbdFrame* delivered_ = nullptr;  // the frame delivered last (the camera's, faulted_ or previous_)
+  RgbdFrame previous_;       // the frame delivered last (for repeat_frame)
   std::vector<std::pair<std::string, double>> stage_times_;
 };
 
