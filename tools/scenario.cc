@@ -152,6 +152,7 @@ void ReadLoop(KeyReader& k, Scenario& s) {
   loop.force_limit = k.Number("/loop/force_limit_n");
   loop.divergence_error = 1e-3 * k.Number("/loop/divergence_mm");
   loop.max_invalid_time = k.Number("/loop/max_invalid_s");
+  loop.stall.time = k.Number("/loop/stall_time_s");
   s.robot.v_max = 1e-3 * k.Number("/robot/v_max_mm_per_s");
   s.robot.a_max = 1e-3 * k.Number("/robot/a_max_mm_per_s2");
   s.robot.min_tip_z = 1e-3 * k.Number("/robot/min_tip_height_mm");

@@ -229,6 +229,11 @@ std::vector<ScenarioKey> MakeTable() {
        .doc = "stop with `diverged` when \\|e\\| exceeds this"},
       {.pointer = "/loop/max_invalid_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.max_invalid_time,
        .lo = 0, .hi = 1e4, .doc = "stop with `sensing_lost` after this long without a valid observation"},
+      {.pointer = "/loop/stall_time_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.stall.time, .lo = 0,
+       .hi = 1e5,
+       .doc = "stop with `stalled` when \\|e\\| has stayed above twice the band and not fallen by 10 % for this "
+              "long; the reason names the causes (tool on the floor or held at a limit, command saturated along "
+              "γ_f's weak direction); 0: never"},
       // robot and sensors
       {.pointer = "/robot/v_max_mm_per_s", .type = K::kNumber, .unit = "mm/s", .default_value = 50, .lo = 0,
        .hi = 1e4, .doc = "tool speed limit of the virtual robot"},
@@ -240,10 +245,13 @@ std::vector<ScenarioKey> MakeTable() {
               "through it); a very negative value turns it off"},
       {.pointer = "/sensors/force_noise_n", .type = K::kNumber, .unit = "N", .default_value = sim::ForceSensor{}.noise_n,
        .lo = 0, .hi = 1e3, .doc = "white noise per axis on the force sensor"},
-      {.pointer = "/sensing", .type = K::kString, .default_value = "oracle", .choices = {"oracle", "camera"},
-       .doc = "oracle: feature and surface read from the truth (noise-free); camera: the virtual RGB-D camera "
-              "renders the truth, perception measures the marker and the object's cloud, the correction matches "
-              "the model to it"},
+      {.pointer = "/sensing", .type = K::kString, .default_value = "oracle",
+       .choices = {"oracle", "camera", "oracle_visible"},
+       .doc = "oracle: feature and surface read from the truth (noise-free), every coarse surface node above the "
+              "table corrected through its material correspondence; camera: the virtual RGB-D camera renders the "
+              "truth, perception measures the marker and the object's cloud, the correction matches the model to "
+              "it; oracle_visible: the oracle, correcting only the surface nodes the camera (/camera/eye_mm, "
+              "target_mm) would see (the camera correction's visibility test on the truth's shape)"},
       // camera
       {.pointer = "/camera/width_px", .type = K::kInteger, .default_value = kIntrinsics.width, .lo = 16, .hi = 8192,
        .doc = "image width (colour and depth aligned, one pinhole model)"},

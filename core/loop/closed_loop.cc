@@ -2,9 +2,11 @@
 
 #include "core/model/static_gamma.h"
 
+#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <array>
+#include <cstdio>
 #include <map>
 #include <stdexcept>
 
@@ -37,6 +39,7 @@ const char* RunStatusName(RunStatus status) {
     case RunStatus::kUnstable: return "unstable";
     case RunStatus::kSensingLost: return "sensing_lost";
     case RunStatus::kError: return "error";
+    case RunStatus::kStalled: return "stalled";
   }
   return "?";
 }
@@ -61,6 +64,91 @@ const char* LoopStageName(LoopStage stage) {
   return kNames[static_cast<int>(stage)];
 }
 
+namespace {
+
+// ---- Rule 10: the stall watch and its reason ----------------------------------------
+
+// The chosen law's velocity saturation [m/s] (the static law shares PA's).
+double LawVMax(const LoopConfig& cfg) {
+  switch (cfg.controller) {
+    case ControllerKind::kPid: return cfg.pid.v_max;
+    case ControllerKind::kJacobian: return cfg.jacobian.v_max;
+    case ControllerKind::kPa:
+    case ControllerKind::kStatic: return cfg.pa.v_max;
+  }
+  return cfg.pa.v_max;
+}
+
+// Counts the causes a valid frame shows: the tool on its floor; the tool blocked (it made
+// less than Stall::blocked of the commanded motion); the law idle (|v| < Stall::idle x
+// v_max); the command saturated along gamma_f's weak direction (the right singular
+// vector of sigma_min, when sigma_min / sigma_max < Stall::weak_ratio; PA only: the other
+// laws record no gamma_f).
+void CountStallCauses(const LoopConfig& cfg, const FrameRecord& rec, StallWatch& w) {
+  const LoopConfig::Stall& st = cfg.stall;
+  const double speed = rec.velocity.norm(), v_max = LawVMax(cfg);
+  w.at_floor += rec.tool_at_floor;
+  w.blocked += speed > 0 && rec.tool_displacement.norm() < st.blocked * speed * cfg.frame_dt;
+  w.idle += speed < st.idle * v_max;
+  if (v_max <= 0 || speed < st.saturated * v_max || !rec.gamma_f.allFinite()) return;
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(rec.gamma_f, Eigen::ComputeFullV);
+  const Eigen::Vector3d sigma = svd.singularValues();
+  if (!(sigma[0] > 0) || sigma[2] >= st.weak_ratio * sigma[0]) return;
+  if (std::abs(svd.matrixV().col(2).dot(rec.velocity)) < st.weak_alignment * speed) return;
+  ++w.weak_saturated;
+  w.sigma_min = sigma[2];
+  w.sigma_max = sigma[0];
+}
+
+std::string Percent(int count, int frames) { return std::to_string(frames ? 100 * count / frames : 0) + " %"; }
+
+// Rule 10's reason: the causes that held in at least Stall::cause_fraction of the frames
+// without progress, then the numbers of the missing progress.
+std::string StallReason(const StallWatch& w, const LoopConfig& cfg) {
+  const double share = cfg.stall.cause_fraction * w.frames;
+  std::string causes;
+  auto add = [&causes](const std::string& cause) { causes += (causes.empty() ? "" : "; ") + cause; };
+  if (w.frames > 0 && w.at_floor >= share)
+    add("the tool rested on its workspace floor in " + Percent(w.at_floor, w.frames) + " of the frames");
+  if (w.frames > 0 && w.blocked >= share)
+    add("the tool was held at a limit (made < " + std::to_string(static_cast<int>(100 * cfg.stall.blocked)) +
+        " % of the commanded motion) in " + Percent(w.blocked, w.frames) + " of the frames");
+  if (w.frames > 0 && w.weak_saturated >= share) {
+    char sigma[96];
+    std::snprintf(sigma, sizeof sigma, "sigma_min/sigma_max = %.3g/%.3g = %.3g", w.sigma_min, w.sigma_max,
+                  w.sigma_min / w.sigma_max);
+    add("the command was saturated along gamma_f's weak direction in " + Percent(w.weak_saturated, w.frames) +
+        " of the frames (" + sigma + ")");
+  }
+  if (w.frames > 0 && w.idle >= share)
+    add("the law commanded less than " + std::to_string(static_cast<int>(100 * cfg.stall.idle)) +
+        " % of its v_max in " + Percent(w.idle, w.frames) + " of the frames");
+  if (causes.empty()) causes = "no cause identified (floor, limits, weak direction, idle law)";
+  char progress[160];
+  std::snprintf(progress, sizeof progress, "no progress for %.1f s: |e| stayed above %.2f mm (%.0f %% of %.2f mm at t = %.2f s)",
+                w.time, 1e3 * (1 - cfg.stall.progress) * w.error_ref, 100 * (1 - cfg.stall.progress),
+                1e3 * w.error_ref, w.since_t);
+  return std::string(progress) + "; " + causes;
+}
+
+}  // namespace
+
+void UpdateStallWatch(const LoopConfig& cfg, const FrameRecord& rec, StallWatch& w) {
+  const LoopConfig::Stall& st = cfg.stall;
+  const double e = rec.error.norm();
+  const bool progress = w.error_ref < 0 || e < st.near_band * cfg.band || e <= (1 - st.progress) * w.error_ref;
+  if (rec.sensing_valid && progress) {
+    w = StallWatch{};
+    w.since_t = rec.t;
+    w.error_ref = e;
+    return;
+  }
+  w.time = rec.t - w.since_t;
+  if (!rec.sensing_valid) return;
+  ++w.frames;
+  CountStallCauses(cfg, rec, w);
+}
+
 std::optional<LoopStop> StopRule(const FrameFacts& f, const LoopConfig& cfg) {
   using S = RunStatus;
   if (f.interrupted) return LoopStop{S::kError, "interrupted"};
@@ -80,6 +168,8 @@ std::optional<LoopStop> StopRule(const FrameFacts& f, const LoopConfig& cfg) {
                                       std::to_string(1e3 * cfg.divergence_error) + " mm"};
   if (cfg.stop_when_converged && f.streak >= cfg.hold + cfg.final_window + LoopConfig::kTimeSlack)
     return LoopStop{S::kConverged, "inside the band for " + std::to_string(f.streak) + " s"};
+  if (cfg.stall.time > 0 && f.stall.time >= cfg.stall.time - LoopConfig::kTimeSlack)
+    return LoopStop{S::kStalled, StallReason(f.stall, cfg)};
   return std::nullopt;
 }
 
@@ -202,6 +292,7 @@ struct LoopState {
   PidState pid;
   BroydenState broyden;
   StaticLawState static_law;
+  StallWatch stall;         // rule 10's
 };
 
 // Step 1: the backend's observation, recorded with the error e = x_f - x_f^des (an
@@ -320,6 +411,8 @@ std::optional<LoopStop> EndFrame(const LoopConfig& cfg, const Observation& obs, 
   facts.force_n = obs.force_n;
   run.state.streak = (obs.valid && rec.error.norm() < cfg.band) ? run.state.streak + cfg.frame_dt : 0.0;
   facts.streak = run.state.streak;
+  UpdateStallWatch(cfg, rec, run.state.stall);
+  facts.stall = run.state.stall;
   run.frames.push_back(rec);
   facts.interrupted = run.on_frame && !run.on_frame(run.frames.back());
   return StopRule(facts, cfg);

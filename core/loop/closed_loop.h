@@ -109,6 +109,20 @@ struct LoopConfig {
   double force_limit = 40.0;         // [N] stop (force_limit) above this
   double divergence_error = 0.15;    // [m] stop (diverged) when |e| exceeds this
   double max_invalid_time = 1.0;     // [s] stop (sensing_lost) after this long without data
+  // Stall (no progress): |e| has stayed above near_band x band and has not fallen below
+  // (1 - progress) times its value at the last progress for `time` seconds -> stalled,
+  // with the causes that held over that time (StallWatch). time = 0 turns the rule off.
+  struct Stall {
+    double time = 10.0;            // [s] T
+    double progress = 0.1;         // [-] relative decrease of |e| that counts as progress
+    double near_band = 2.0;        // [-] |e| below this x band counts as progress (near the band)
+    double cause_fraction = 0.5;   // [-] a cause is named when it held in this share of the frames
+    double saturated = 0.999;      // [-] |v| >= this x the law's v_max: the command is saturated
+    double weak_ratio = 0.1;       // [-] sigma_min / sigma_max of gamma_f below this: a weak direction
+    double weak_alignment = 0.9;   // [-] |cos(v, weak right singular vector)| above this: along it
+    double blocked = 0.5;          // [-] the tool made less than this share of the commanded motion
+    double idle = 0.05;            // [-] |v| below this x the law's v_max: the law asks for ~nothing
+  } stall;
   // rounding slack of time comparisons: frame_dt / model dt must be within it of an
   // integer, the frame count is ceil(duration / frame_dt - it), and the
   // convergence stop needs streak >= hold + final_window + it
@@ -150,7 +164,7 @@ struct FrameRecord {
   Eigen::Vector3d true_error = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
 };
 
-enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError };
+enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError, kStalled };
 const char* RunStatusName(RunStatus status);
 
 // The loop's own stages, in frame order; LoopStageName gives the keys of
@@ -171,6 +185,20 @@ struct LoopResult {
   Eigen::Matrix3Xd final_coarse_x;     // [m] the coarse model's positions at the end
 };
 
+// The stall rule's watch (LoopConfig::Stall): since the last progress of |e| (or the last
+// frame inside the band), how long, and in how many of the frames each cause held.
+struct StallWatch {
+  double since_t = 0;           // [s] time of the last progress
+  double error_ref = -1;        // [m] |e| then (-1: not started)
+  double time = 0;              // [s] without progress, up to this frame's start
+  int frames = 0;               // valid frames since then
+  int at_floor = 0;             // the tool rested on its workspace floor
+  int blocked = 0;              // the tool made less than Stall::blocked of the commanded motion
+  int weak_saturated = 0;       // the command saturated along gamma_f's weak direction
+  int idle = 0;                 // the law commanded less than Stall::idle x its v_max
+  double sigma_min = 0, sigma_max = 0;  // gamma_f's extreme singular values, last such frame
+};
+
 // What a frame established, for the stop rules, gathered in frame order: sensing at
 // sense, the prediction's fault after propagate, the advance's after advance, the rest
 // (at_frame_end) once the frame is recorded. A fact not yet established keeps its
@@ -188,6 +216,7 @@ struct FrameFacts {
   double force_n = 0;                  // [N]
   double streak = 0;                   // [s] |e| inside the band on valid frames, in a row
   bool interrupted = false;            // the frame callback returned false
+  StallWatch stall;                    // the stall rule's watch, this frame included
 };
 struct LoopStop {
   RunStatus status = RunStatus::kError;
@@ -204,11 +233,15 @@ struct LoopStop {
 //   7. |F| > force_limit                          -> force_limit
 //   8. |e| > divergence_error                     -> diverged
 //   9. stop_when_converged and the streak covers hold + final_window -> converged
+//  10. no progress of |e| for Stall::time outside the band -> stalled (reason: the causes)
 // The loop asks after propagate (2, 3: a stopping frame commands zero), before advance
 // (2, 3: a stopping frame leaves the coarse model where it is) and at the frame's end,
 // after the frame callback (all). A run that reaches the time limit without a stop is
 // converged or timeout (RunClosedLoop's summary).
 std::optional<LoopStop> StopRule(const FrameFacts& facts, const LoopConfig& config);
+
+// Rule 10's watch after one more frame (valid or not).
+void UpdateStallWatch(const LoopConfig& config, const FrameRecord& frame, StallWatch& watch);
 
 using Clock = std::function<double()>;  // seconds, monotonic; may be empty
 using FrameCallback = std::function<bool(const FrameRecord&)>;  // return false to stop

@@ -311,6 +311,134 @@ TEST(StopRule, OrderOfTheRules) {
   EXPECT_EQ(StopRule(mid, cfg)->status, RunStatus::kUnstable);
 }
 
+// ---- rule 10: stalled ----------------------------------------------------------------
+
+const Eigen::Vector3d kFar(0.02, 0, 0);  // [m] 20 mm: outside near_band x band
+
+// The tool rests on its floor and does not move whatever the command: no progress for
+// stall.time, then stalled with both causes named.
+TEST(ClosedLoop, StalledWhenTheToolIsHeldAtTheFloor) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.fallback.obs = Seen(m.feature_at_rest + kFar);
+  backend.fallback.obs.tool_at_floor = true;
+  backend.fallback.ideal_robot = false;  // moved = 0
+  LoopConfig cfg = Config(ControllerKind::kPid, 2.0);
+  cfg.stall.time = 0.5;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  ASSERT_EQ(r.status, RunStatus::kStalled) << r.reason;
+  EXPECT_EQ(r.frames.size(), 16u);  // frame 0 is the reference, frame 15 starts 0.5 s later
+  EXPECT_NE(r.reason.find("no progress for 0.5 s: |e| stayed above 18.00 mm (90 % of 20.00 mm at t = 0.00 s)"),
+            std::string::npos) << r.reason;
+  EXPECT_NE(r.reason.find("the tool rested on its workspace floor in 100 % of the frames"), std::string::npos)
+      << r.reason;
+  EXPECT_NE(r.reason.find("the tool was held at a limit (made < 50 % of the commanded motion) in 100 %"),
+            std::string::npos) << r.reason;
+  EXPECT_EQ(r.reason.find("weak direction in"), std::string::npos) << "PID records no gamma_f: " << r.reason;
+  EXPECT_EQ(std::string(RunStatusName(r.status)), "stalled");
+  // 0 turns the rule off: the same run goes to the time limit
+  cfg.stall.time = 0;
+  EXPECT_EQ(RunClosedLoop(cfg, m.setup, backend).status, RunStatus::kTimeout);
+}
+
+// A command saturated along gamma_f's weak direction: counted, with sigma_min/sigma_max.
+TEST(StallWatch, CountsACommandSaturatedAlongTheWeakDirection) {
+  LoopConfig cfg;
+  cfg.stall.time = 1.0;
+  StallWatch w;
+  FrameRecord rec;
+  rec.error = kFar;
+  rec.gamma_f = Eigen::Vector3d(0.5, 0.4, 0.002).asDiagonal();  // weak along z
+  UpdateStallWatch(cfg, rec, w);  // the reference frame
+  EXPECT_EQ(w.frames, 0);
+  for (int b = 1; b <= 30; ++b) {
+    rec.t = b * kFrameDt;
+    const bool along_z = b % 3 != 0;  // 20 of 30 frames along z, 10 along x
+    rec.velocity = along_z ? Eigen::Vector3d(0, 0.003, -cfg.pa.v_max) : Eigen::Vector3d(cfg.pa.v_max, 0, 0);
+    rec.tool_displacement = rec.velocity * kFrameDt;  // the tool follows: not blocked
+    UpdateStallWatch(cfg, rec, w);
+  }
+  EXPECT_EQ(w.frames, 30);
+  EXPECT_EQ(w.weak_saturated, 20);
+  EXPECT_EQ(w.at_floor, 0);
+  EXPECT_EQ(w.blocked, 0);
+  EXPECT_NEAR(w.time, 1.0, 1e-12);
+  FrameFacts f;
+  f.at_frame_end = true;
+  f.error = kFar;
+  f.stall = w;
+  const auto stop = StopRule(f, cfg);
+  ASSERT_TRUE(stop);
+  EXPECT_EQ(stop->status, RunStatus::kStalled);
+  EXPECT_NE(stop->reason.find("the command was saturated along gamma_f's weak direction in 66 % of the frames "
+                              "(sigma_min/sigma_max = 0.002/0.5 = 0.004)"),
+            std::string::npos) << stop->reason;
+  EXPECT_EQ(stop->reason.find("floor"), std::string::npos) << stop->reason;
+  // below saturation, or a well-conditioned gamma_f: not counted
+  StallWatch v = w;
+  rec.velocity = Eigen::Vector3d(0, 0, -0.9 * cfg.pa.v_max);
+  UpdateStallWatch(cfg, rec, v);
+  EXPECT_EQ(v.weak_saturated, w.weak_saturated);
+  rec.velocity.z() = -cfg.pa.v_max;
+  rec.gamma_f = Eigen::Vector3d(0.5, 0.4, 0.2).asDiagonal();
+  UpdateStallWatch(cfg, rec, v);
+  EXPECT_EQ(v.weak_saturated, w.weak_saturated);
+  EXPECT_EQ(v.frames, w.frames + 2);
+}
+
+// Progress resets the watch: a 10 % decrease, an error near the band, a valid frame
+// after invalid ones; invalid frames let time pass but are not counted.
+TEST(StallWatch, ProgressResetsIt) {
+  LoopConfig cfg;
+  StallWatch w;
+  FrameRecord rec;
+  rec.error = kFar;
+  UpdateStallWatch(cfg, rec, w);
+  rec.t = 1.0;
+  rec.error = 0.91 * kFar;  // 9 %: no progress
+  UpdateStallWatch(cfg, rec, w);
+  EXPECT_EQ(w.since_t, 0.0);
+  EXPECT_EQ(w.time, 1.0);
+  rec.t = 2.0;
+  rec.sensing_valid = false;
+  rec.error = 0.5 * kFar;  // an invalid frame's error does not count as progress
+  UpdateStallWatch(cfg, rec, w);
+  EXPECT_EQ(w.time, 2.0);
+  EXPECT_EQ(w.frames, 1);
+  rec.t = 3.0;
+  rec.sensing_valid = true;
+  rec.error = 0.9 * kFar;  // 10 %: progress
+  UpdateStallWatch(cfg, rec, w);
+  EXPECT_EQ(w.since_t, 3.0);
+  EXPECT_EQ(w.time, 0.0);
+  EXPECT_EQ(w.frames, 0);
+  EXPECT_NEAR(w.error_ref, 0.018, 1e-15);
+  // near the band (|e| < near_band x band = 2 mm) every frame is progress: never stalled
+  for (int b = 4; b < 100; ++b) {
+    rec.t = b;
+    rec.error = Eigen::Vector3d(0.0019, 0, 0);
+    UpdateStallWatch(cfg, rec, w);
+    EXPECT_EQ(w.time, 0.0);
+  }
+}
+
+// Rule 10 comes last: any other stop, convergence included, wins over it.
+TEST(StopRule, StalledComesLast) {
+  LoopConfig cfg;
+  FrameFacts f;
+  f.stall.time = cfg.stall.time;
+  f.stall.error_ref = 0.02;
+  EXPECT_FALSE(StopRule(f, cfg)) << "asked before the frame's end";
+  f.at_frame_end = true;
+  EXPECT_EQ(StopRule(f, cfg)->status, RunStatus::kStalled);
+  EXPECT_NE(StopRule(f, cfg)->reason.find("no cause identified"), std::string::npos);
+  f.streak = 10;
+  EXPECT_EQ(StopRule(f, cfg)->status, RunStatus::kConverged);
+  f.stall.time = cfg.stall.time - 0.01;
+  f.streak = 0;
+  EXPECT_FALSE(StopRule(f, cfg));
+}
+
 // ---- what the loop does within a frame ----------------------------------------------
 
 TEST(ClosedLoop, InvalidFramesSendNoCommand) {

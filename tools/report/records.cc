@@ -7,7 +7,8 @@ namespace softservo::report {
 namespace {
 
 // Every RunStatus, in the order of the report's tables.
-constexpr RunStatus kRunStatuses[] = {RunStatus::kConverged, RunStatus::kTimeout,     RunStatus::kForceLimit,
+constexpr RunStatus kRunStatuses[] = {RunStatus::kConverged, RunStatus::kTimeout,     RunStatus::kStalled,
+                                      RunStatus::kForceLimit,
                                       RunStatus::kDiverged,  RunStatus::kUnstable,    RunStatus::kSensingLost,
                                       RunStatus::kError};
 
@@ -32,7 +33,7 @@ std::optional<RunStatus> ParseRunStatus(const std::string& name) {
 
 bool LoopRan(std::optional<RunStatus> s) {
   return s == RunStatus::kConverged || s == RunStatus::kTimeout || s == RunStatus::kDiverged ||
-         s == RunStatus::kForceLimit || s == RunStatus::kSensingLost;
+         s == RunStatus::kForceLimit || s == RunStatus::kSensingLost || s == RunStatus::kStalled;
 }
 
 size_t RankIn(const std::vector<std::string>& order, const std::string& value) {
