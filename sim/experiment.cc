@@ -6,6 +6,7 @@
 #include <random>
 #include <stdexcept>
 
+#include "core/correction/correction.h"
 #include "core/loop/camera_sensing.h"
 #include "sim/camera_world.h"
 #include "sim/virtual_camera.h"
@@ -152,6 +153,33 @@ nlohmann::json AttachCamera(const Scenario& s, const MsmState& truth_state, cons
           {"distance_to_feature_mm", 1e3 * (cam.eye - feature_point).norm()}};
 }
 
+// Oracle sensing of what the camera would see (sensing = oracle_visible): each frame, the
+// oracle's coarse nodes placed at their targets on the truth are kept where the camera
+// correction's visibility test (VisibleSurfaceNodes with CorrectionParams' tolerance,
+// raster and facing test) finds them visible from the camera's true pose. The stick's
+// occlusion is not modelled. Returns the run's info about it.
+nlohmann::json AttachOracleVisibility(const Scenario& s, Experiment& e) {
+  auto mesh = std::make_shared<const TetMesh>(e.coarse_mesh);  // e (and its mesh) may move
+  const Eigen::Isometry3d X_bc = sim::CameraLookAt(s.camera.eye, s.camera.target);
+  const CameraIntrinsics K = s.camera.intrinsics;
+  const CorrectionParams cp;
+  e.world->SetOracleFilter([mesh, X_bc, K, cp, shape = mesh->nodes](Observation& obs) mutable {
+    for (size_t k = 0; k < obs.observed_nodes.size(); ++k) shape.col(obs.observed_nodes[k]) = obs.targets.col(k);
+    const std::vector<int32_t> visible =
+        VisibleSurfaceNodes(*mesh, shape, X_bc, K, cp.depth_tolerance, cp.downsample, cp.min_facing_cos);
+    size_t kept = 0;
+    for (size_t k = 0; k < obs.observed_nodes.size(); ++k) {
+      if (!std::binary_search(visible.begin(), visible.end(), obs.observed_nodes[k])) continue;
+      obs.observed_nodes[kept] = obs.observed_nodes[k];
+      obs.targets.col(kept++) = obs.targets.col(k);
+    }
+    obs.observed_nodes.resize(kept);
+    obs.targets.conservativeResize(3, static_cast<Eigen::Index>(kept));
+  });
+  return {{"visibility", "VisibleSurfaceNodes from the camera's true pose"},
+          {"eye_mm", {1e3 * s.camera.eye.x(), 1e3 * s.camera.eye.y(), 1e3 * s.camera.eye.z()}}};
+}
+
 nlohmann::json StabilityJson(const StabilityReport& r) {
   return {{"ok", r.ok},
           {"per_node_margin", r.worst_margin},
@@ -233,6 +261,7 @@ Experiment BuildExperiment(const Scenario& s, ExperimentMeshes meshes, const Exp
   e.world = std::make_unique<sim::SimWorld>(*e.truth, truth.state, truth_feature, std::move(oracle), s.robot,
                                             s.force_sensor, s.seed);
   if (s.sensing == Sensing::kCamera) facts.camera = AttachCamera(s, truth.state, truth_feature, feature_point, e);
+  if (s.sensing == Sensing::kOracleVisible) facts.camera = AttachOracleVisibility(s, e);
   e.info = ExperimentInfo(s, e, truth, facts, manip_point, feature_point);
   return e;
 }

@@ -11,7 +11,14 @@ const char* ObjectShapeName(ObjectShape shape) {
 
 const char* CoarseSourceName(CoarseSource source) { return source == CoarseSource::kScan ? "scan" : "geometry"; }
 
-const char* SensingName(Sensing sensing) { return sensing == Sensing::kCamera ? "camera" : "oracle"; }
+const char* SensingName(Sensing sensing) {
+  switch (sensing) {
+    case Sensing::kOracle: return "oracle";
+    case Sensing::kCamera: return "camera";
+    case Sensing::kOracleVisible: return "oracle_visible";
+  }
+  return "?";
+}
 
 sim::SensorNoise CameraImageNoise(const CameraScenario& cam) {
   if (!cam.noise) return sim::SensorNoise::None();

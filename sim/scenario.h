@@ -21,7 +21,9 @@ namespace softservo {
 // The scenario's choices, as enums once parsed (their names in files: the *Name functions).
 enum class ObjectShape { kHalfEllipsoid, kSlab };  // "half-ellipsoid" | "slab"
 enum class CoarseSource { kGeometry, kScan };      // "geometry" | "scan"
-enum class Sensing { kOracle, kCamera };           // "oracle" | "camera"
+// oracle: every coarse surface node above the table corrected from the truth;
+// oracle_visible: only those the camera would see (its visibility test, true pose)
+enum class Sensing { kOracle, kCamera, kOracleVisible };  // "oracle" | "camera" | "oracle_visible"
 const char* ObjectShapeName(ObjectShape shape);
 const char* CoarseSourceName(CoarseSource source);
 const char* SensingName(Sensing sensing);

@@ -135,6 +135,7 @@ Observation SimWorld::Sense() {
     obs.targets.resize(3, oracle_.truth_points.size());
     for (size_t k = 0; k < oracle_.truth_points.size(); ++k)
       obs.targets.col(k) = oracle_.truth_points[k].Position(state_.x);
+    if (oracle_filter_) oracle_filter_(obs);
   }
   Eigen::Vector3d force = ToolForce();
   if (force_sensor_.noise_n > 0) {

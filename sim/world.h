@@ -4,6 +4,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <random>
@@ -72,6 +73,11 @@ class SimWorld final : public Backend {
   void SetCamera(std::unique_ptr<WorldCamera> camera);
   const WorldCamera* camera() const { return camera_.get(); }  // null with oracle sensing
 
+  // Oracle sensing: a filter of each frame's correspondences (observed_nodes, targets),
+  // e.g. to the nodes a camera would see (sensing = oracle_visible); none: every one.
+  using OracleFilter = std::function<void(Observation& obs)>;
+  void SetOracleFilter(OracleFilter filter) { oracle_filter_ = std::move(filter); }
+
   Observation Sense() override;
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
   std::string Fault() const override { return fault_; }
@@ -100,6 +106,7 @@ class SimWorld final : public Backend {
   std::string fault_;
   std::vector<std::pair<std::string, double>> stage_times_;
   std::unique_ptr<WorldCamera> camera_;
+  OracleFilter oracle_filter_;
   int threads_ = 1;
   Eigen::Matrix3Xd delta_ = Eigen::Matrix3Xd::Zero(3, 1);  // [m] the tip's displacement of a frame
 };

@@ -113,7 +113,7 @@ std::string Rel(const fs::path& p, const fs::path& root) {
 // typed; false (with a problem naming the file, the run skipped) if not.
 bool ApplySummary(const json& s, const std::string& rel, RunRecord& r, std::vector<Problem>& problems) {
   std::vector<std::string> bad;
-  // A run that ran its loop (converged, timeout, diverged, force_limit, sensing_lost)
+  // A run that ran its loop (converged, timeout, stalled, diverged, force_limit, sensing_lost)
   // has all four result keys, as `softservo run` writes them; a run that never ran
   // (unstable, error, or a record the sweep wrote for a crash) may lack them. A key
   // that is there must have its type whatever the status.
@@ -274,6 +274,8 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
   if (fs::is_regular_file(folder / "config.json", ec))
     config = ReadJsonObject(folder / "config.json", rel("config.json"), problems);
   DeriveLabels(ReadNameSources(config, summary), r);
+  r.sensing = config ? StringAt(*config, "sensing") : std::string();
+  if (r.sensing.empty()) r.sensing = "unknown";
   const fs::path ts = folder / "timeseries.csv";
   r.has_timeseries = fs::is_regular_file(ts, ec) && fs::file_size(ts, ec) > 0;
   return r;

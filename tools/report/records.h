@@ -49,6 +49,7 @@ struct RunRecord {
   std::string config_sha256;            // the summary's hash of the resolved scenario (checked against sweep.json)
   std::optional<uint64_t> seed;
   bool has_timeseries = false;  // timeseries.csv exists and is not empty
+  std::string sensing;          // config.json's /sensing ("oracle", "oracle_visible", "camera"), or "unknown"
 };
 
 // A file that could not be used, with its path and what was wrong.
@@ -81,6 +82,7 @@ struct CellStats {
   Stats max_force_n;     // over the runs that ran
   Stats time_to_1mm_s;   // over the runs that reached the band (n = how many did)
   std::map<std::string, int> status_counts;
+  std::map<std::string, int> sensing_counts;  // runs per RunRecord::sensing
   std::vector<std::string> run_keys;  // the runs, in key order
 };
 
@@ -102,7 +104,7 @@ const std::vector<std::string>& KnownStatuses();
 std::optional<RunStatus> ParseRunStatus(const std::string& name);
 
 // The statuses of runs whose loop ran (they have all four result numbers): converged,
-// timeout, diverged, force_limit, sensing_lost; not unstable or error.
+// timeout, stalled, diverged, force_limit, sensing_lost; not unstable or error.
 bool LoopRan(std::optional<RunStatus> status);
 
 // Index of value in order, else order.size() (then sorted by value).

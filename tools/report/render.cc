@@ -61,6 +61,7 @@ json CellJson(const CellStats& c) {
             {"max_force_n", StatsJson(c.max_force_n)},
             {"time_to_1mm_s", StatsJson(c.time_to_1mm_s)},
             {"status_counts", c.status_counts},
+            {"sensing_counts", c.sensing_counts},
             {"runs", c.run_keys}};
   if (!c.variant.empty()) j["variant"] = c.variant;
   if (!c.fig7_config.empty()) j["config"] = c.fig7_config;
@@ -116,11 +117,27 @@ void Preamble(std::ostringstream& md, const Report& rep, const MarkdownContext& 
         "Convergence = status `converged`. See docs/report.md.\n\n";
 }
 
+// Which sensing the cells' runs used (config.json's /sensing), one sentence.
+void SensingSentence(std::ostringstream& md, const std::vector<CellStats>& cells) {
+  std::map<std::string, int> counts;
+  for (const auto& c : cells)
+    for (const auto& [sensing, n] : c.sensing_counts) counts[sensing] += n;
+  md << "Sensing (`/sensing`): ";
+  bool first = true;
+  for (const auto& [sensing, n] : counts) {
+    md << (first ? "" : ", ") << "`" << sensing << "` " << n << " run" << (n == 1 ? "" : "s");
+    first = false;
+  }
+  md << " (oracle: every surface node above the table corrected from the truth; oracle_visible: only those the "
+        "camera would see; camera: the virtual RGB-D camera and perception).\n\n";
+}
+
 void TableOneSection(std::ostringstream& md, const Report& rep) {
   if (rep.table1.empty()) return;
   md << "## Table I reproduced\n\n";
   md << "Per case and controller, all runs of the cell pooled (seeds, manipulated points and any other "
         "label); Fig. 7 runs are not included.\n\n";
+  SensingSentence(md, rep.table1);
   Table1Rows(md, rep.table1, false);
   md << "\n**What the paper reports.** " << PaperTable1Text() << "\n\n";
   md << "Initial errors of Table I (mm): ";
@@ -176,6 +193,7 @@ void FigSevenSection(std::ostringstream& md, const Report& rep) {
   md << "## Fig. 7: five controller configurations on L-F\n\n";
   md << "The paper gives Fig. 7 as curves only (no numbers); its words for each curve (Section IV) are in "
         "the last column.\n\n";
+  SensingSentence(md, rep.fig7);
   md << "| configuration | paper colour | n | status | final ‖e‖ (mm) | time to 1 mm (s) | max ‖F‖ (N) | "
         "the paper says |\n";
   md << "|---|---|---:|---|---:|---:|---:|---|\n";

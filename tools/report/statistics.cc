@@ -34,6 +34,7 @@ CellStats Cell(const std::vector<const RunRecord*>& runs) {
     ++c.n;
     c.run_keys.push_back(r->key);
     ++c.status_counts[r->status];
+    ++c.sensing_counts[r->sensing];
     if (r->run_status == RunStatus::kConverged) ++c.converged;
     if (r->has_summary && r->frames > 0 && std::isfinite(r->final_error_mm) && std::isfinite(r->max_force_n)) {
       ++c.ran;
