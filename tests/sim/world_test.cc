@@ -6,6 +6,7 @@
 
 #include <limits>
 
+#include "core/model/propagation.h"
 #include "tests/sim/box_mesh.h"
 
 namespace softservo::sim {
@@ -78,6 +79,75 @@ TEST(SimWorldFloor, ATipBelowTheFloorIsNotPushedUp) {
   EXPECT_EQ(d.z(), 0.0);
   EXPECT_NEAR(world.truth_state().x(2, rig.tip), 0.04, 1e-12);
   EXPECT_GT(d.x(), 0.0);
+}
+
+// ---- SimWorld::ToolForce (the max |F| of Table I) against the balance of the body --
+
+// At rest the forces on the object balance: the tool's (at the tip), the supports' (on
+// the fixed nodes: minus the springs' pull on them), the table's and gravity. So, from
+// the free nodes' equilibrium and the pairwise cancellation of (2), the tool pushes
+//   F_tool = sum_fixed f_s,i - sum_free (w_i + f_table,i)
+// with f_s,i of (2) written out here from the positions (not core's kernel). ToolForce is
+// tared at the world's start (its own rest); the test tares the same way.
+Eigen::Vector3d ToolForceFromBalance(const MsmModel& m, const Eigen::Matrix3Xd& x) {
+  Eigen::Vector3d f = Eigen::Vector3d::Zero();
+  for (int sp = 0; sp < m.num_springs; ++sp) {
+    const int a = m.spring_a[sp], b = m.spring_b[sp];
+    const Eigen::Vector3d d = x.col(b) - x.col(a);
+    const Eigen::Vector3d on_a = m.spring_k.col(sp).cwiseProduct((d.norm() - m.rest_length[sp]) * d / d.norm());
+    if (m.kind[a] == NodeKind::kFixed) f += on_a;
+    if (m.kind[b] == NodeKind::kFixed) f -= on_a;
+  }
+  for (int i = 0; i < m.num_nodes; ++i) {
+    if (m.kind[i] != NodeKind::kFree) continue;
+    f -= m.weight.col(i);
+    if (m.table && x(2, i) < m.table_z) f.z() -= m.table_stiffness * (m.table_z - x(2, i));
+  }
+  return f;
+}
+
+TEST(SimWorldToolForce, BalancesTheSupportsTheTableAndGravityAtRest) {
+  const TetMesh mesh = testing::MakeBoxMesh(0.04, 0.03, 0.03, 4, 3, 3);
+  MsmParams p;
+  p.node_mass = 0.005;
+  p.damping = -1;  // 2 sqrt(m k_max)
+  p.dt = 1.0 / 600.0;
+  p.weight_density = 300;  // [kg/m^3]: the box sags onto the table
+  const int tip = NearestBoundaryNode(mesh, mesh.nodes, Eigen::Vector3d(0.02, 0, 0.03));
+  const MsmModel model = BuildMsmModel(mesh, p, NodesBelow(mesh.nodes, 0, -0.035), {tip});
+  MsmState rest = MakeRestState(model);
+  PropagationState scratch(model);
+  ASSERT_GT(Settle(model, rest, 1e-9, 2000000, scratch), 0);
+  int pressing = 0;
+  for (int i = 0; i < model.num_nodes; ++i) pressing += model.kind[i] == NodeKind::kFree && rest.x(2, i) < 0;
+  ASSERT_GT(pressing, 0) << "the table must carry part of the weight";
+  EmbeddedPoint feature;
+  feature.nodes = {tip, tip, tip};
+  RobotLimits limits;
+  SimWorld world(model, rest, feature, {}, limits, {}, 1);
+  EXPECT_EQ(world.ToolForce(), Eigen::Vector3d::Zero()) << "tared at its start";
+  // press 6 mm down and 4 mm sideways (10 frames at 30 mm/s and 20 mm/s), then hold
+  // still until the object is at rest again
+  const double dt = 1.0 / 30;
+  for (int b = 0; b < 6; ++b) world.Act(Eigen::Vector3d(0.02, 0, -0.03), dt);
+  Eigen::Vector3d last = Eigen::Vector3d::Zero();
+  int frames = 0;
+  double speed = 1;
+  for (; frames < 3000 && speed > 1e-8; ++frames) {
+    last = world.Act(Eigen::Vector3d::Zero(), dt);
+    speed = world.truth_state().v.colwise().norm().maxCoeff();
+  }
+  ASSERT_LT(speed, 1e-8) << "not at rest after " << frames << " frames";
+  EXPECT_EQ(last, Eigen::Vector3d::Zero());
+  const Eigen::Vector3d F = world.ToolForce();
+  const Eigen::Vector3d expected =
+      ToolForceFromBalance(model, world.truth_state().x) - ToolForceFromBalance(model, rest.x);
+  EXPECT_GT(F.norm(), 0.05) << F.transpose();
+  EXPECT_LT(F.z(), 0.0) << "the tool presses down";
+  // residual of the free nodes' equilibrium at speeds below 1e-8 m/s: ~D v per node
+  EXPECT_LT((F - expected).norm(), 1e-5 * F.norm())
+      << "ToolForce " << F.transpose() << " balance " << expected.transpose();
+  EXPECT_DOUBLE_EQ(world.Sense().force_n, F.norm());  // the sensor without noise reads it
 }
 
 }  // namespace
