@@ -38,6 +38,13 @@ LatticeSetup MakeSetup(bool with_weight) {
   return s;
 }
 
+// The weighted lattice in a compressed, shaken state (defined below the static tests).
+struct IndefiniteState {
+  IndefiniteState();
+  LatticeSetup s;
+  MsmState st;
+};
+
 Eigen::Vector3d FrameMap(const LatticeSetup& s, const MsmState& start, const Eigen::Vector3d& delta,
                          const FrameSpec& frame) {
   MsmState st = start;
@@ -194,28 +201,58 @@ TEST(StaticGamma, RecursionConvergesToTheStaticSolve) {
   EXPECT_LE(cg.last_iterations, 1);
 }
 
-TEST(StaticGamma, CompressedStateIsSolvedWithClampedCompressionWhenIndefinite) {
-  // push the manipulated node 6 mm into the lattice (60 % of a spacing) and settle
-  const LatticeSetup s = MakeSetup(true);
-  MsmState st = MakeRestState(s.model);
-  MsmScratch scratch(s.model);
-  Eigen::Matrix3Xd pushed(3, 1);
-  pushed.col(0) = st.x.col(s.model.manipulated[0]) + Eigen::Vector3d(-0.006, 0.0, -0.004);
-  SetManipulatedPositions(s.model, st, pushed);
-  ASSERT_GT(testing::SettleByStepMsm(s.model, st, 1e-9, 400000, scratch), 0);
+// A state where the exact operator is indefinite (CG without the clamp meets negative
+// curvature and fails): the lattice shrunk to 60 % about its centre (as in the next test)
+// and shaken by up to 1 mm, so the springs are compressed (1 - l0/|d| < 0) by different
+// amounts. The clamped retry runs, and its gamma equals the sparse LU of the operator
+// with every spring's 1 - l0/|d| clamped at 0, written out independently in the oracle;
+// it differs from the exact operator's LU by far more than that tolerance.
+IndefiniteState::IndefiniteState() : s(MakeSetup(true)), st(MakeRestState(s.model)) {
+  const Eigen::Vector3d centre = st.x.rowwise().mean();
+  st.x = (0.6 * (st.x.colwise() - centre)).colwise() + centre;
+  for (int i = 0; i < s.model.num_nodes; ++i)
+    if (s.model.kind[i] == NodeKind::kFree)
+      st.x.col(i) += 1e-3 * Eigen::Vector3d(std::sin(1.3 * i), std::cos(0.7 * i), std::sin(0.3 * i + 1));
+}
+
+TEST(StaticGamma, ClampedSolveOfAnIndefiniteStateIsTheClampedOperatorsSolution) {
+  const IndefiniteState in;
+  const MsmModel& model = in.s.model;
   int compressed = 0;
-  for (int sp = 0; sp < s.model.num_springs; ++sp)
-    compressed += (st.x.col(s.model.spring_b[sp]) - st.x.col(s.model.spring_a[sp])).norm() < s.model.rest_length[sp];
-  ASSERT_GT(compressed, 10);
+  for (int sp = 0; sp < model.num_springs; ++sp)
+    compressed += (in.st.x.col(model.spring_b[sp]) - in.st.x.col(model.spring_a[sp])).norm() < model.rest_length[sp];
+  ASSERT_GT(compressed, model.num_springs / 2);
+  StaticGammaSolver plain;
+  EXPECT_FALSE(SolveStaticGammaCg(model, in.st.x, plain, 1e-12, 5000, false));
+  ASSERT_TRUE(plain.last_negative_curvature) << "the exact operator must be indefinite here";
   StaticGammaSolver cg;
-  ASSERT_TRUE(SolveStaticGammaCg(s.model, st.x, cg, 1e-10, 5000, true));
-  EXPECT_TRUE(cg.gamma.allFinite());
-  if (!cg.last_clamped) {  // the exact operator was definite: it must equal the LU
-    EXPECT_LT((cg.gamma - testing::StaticGamma(s.model, st.x)).cwiseAbs().maxCoeff(), 1e-7);
-  } else {  // clamping only drops the (small) negative transverse stiffness
-    const GammaField exact = testing::StaticGamma(s.model, st.x);
-    EXPECT_LT((cg.gamma - exact).cwiseAbs().maxCoeff(), 0.2 * exact.cwiseAbs().maxCoeff());
-  }
+  ASSERT_TRUE(SolveStaticGammaCg(model, in.st.x, cg, 1e-12, 5000, true));
+  ASSERT_TRUE(cg.last_clamped) << "the clamped branch must run";
+  const GammaField clamped = testing::StaticGamma(model, in.st.x, testing::SpringOperator::kClampedCoefficient);
+  const GammaField exact = testing::StaticGamma(model, in.st.x);
+  const double scale = clamped.cwiseAbs().maxCoeff();
+  EXPECT_LT((cg.gamma - clamped).cwiseAbs().maxCoeff(), 1e-8 * scale);
+  EXPECT_GT((exact - clamped).cwiseAbs().maxCoeff(), 1e-3 * scale) << "the clamp must matter in this state";
+  // the reference pass takes the same branch and gives the same bits
+  StaticGammaSolver ref;
+  ASSERT_TRUE(testing::SolveStaticGammaCgReference(model, in.st.x, ref, 1e-12, 5000, true));
+  EXPECT_TRUE(ref.last_clamped);
+  EXPECT_EQ(ref.gamma, cg.gamma);
+}
+
+// The header (and docs) call the clamp the PSD projection of each spring's S (Choi & Ko
+// 2002). It is not: S's eigenvalues are 1 along the spring and 1 - l0/|d| across it, and
+// clamping the coefficient leaves l0/|d| (1.7 at 60 %) along a compressed spring where
+// the projection keeps 1. Measured on this state: 0.039 x max |gamma| apart. Disabled
+// until the clamp is made the projection (S = d d^T / |d|^2 on a compressed spring; it
+// moves the bits of every PA gamma^inf run that clamps): then enable it.
+TEST(StaticGamma, DISABLED_ClampedSolveIsTheDenseEigenProjection) {
+  const IndefiniteState in;
+  StaticGammaSolver cg;
+  ASSERT_TRUE(SolveStaticGammaCg(in.s.model, in.st.x, cg, 1e-12, 5000, true));
+  ASSERT_TRUE(cg.last_clamped);
+  const GammaField projected = testing::StaticGamma(in.s.model, in.st.x, testing::SpringOperator::kPsdProjection);
+  EXPECT_LT((cg.gamma - projected).cwiseAbs().maxCoeff(), 1e-8 * projected.cwiseAbs().maxCoeff());
 }
 
 // The three columns are independent CGs: solving them on one thread (one shared spring

@@ -1,7 +1,9 @@
 #include "tests/support/model_oracles.h"
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/Sparse>
 #include <Eigen/SparseLU>
+#include <algorithm>
 #include <limits>
 #include <stdexcept>
 #include <vector>
@@ -104,7 +106,7 @@ Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start
   return p;
 }
 
-GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x) {
+GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op) {
   const int m = SingleManipulated(model);
   // unknowns: gamma of free nodes, one 3x3 block each; solve A G = B for 3 columns
   std::vector<int> index(model.num_nodes, -1);
@@ -121,8 +123,12 @@ GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x) {
     // J = K S of (12), written out here (not detail::SpringS): an independent oracle
     const Eigen::Vector3d d = x.col(model.spring_b[sp]) - x.col(model.spring_a[sp]);
     const double len = d.norm(), l0 = model.rest_length[sp];
-    const Eigen::Matrix3d S =
-        (1.0 - l0 / len) * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();
+    const double c1 = op == SpringOperator::kClampedCoefficient ? std::max(0.0, 1.0 - l0 / len) : 1.0 - l0 / len;
+    Eigen::Matrix3d S = c1 * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();
+    if (op == SpringOperator::kPsdProjection) {
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(S);
+      S = eig.eigenvectors() * eig.eigenvalues().cwiseMax(0.0).asDiagonal() * eig.eigenvectors().transpose();
+    }
     const Eigen::Matrix3d J = model.spring_k.col(sp).asDiagonal() * S;
     const int ends[2] = {model.spring_a[sp], model.spring_b[sp]};
     for (int e = 0; e < 2; ++e) {

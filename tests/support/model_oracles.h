@@ -25,7 +25,14 @@ Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start
 // Static case (III-A): gamma^inf of every node at equilibrium, by solving the linear
 // static problem  sum_j J_ij (gamma_j - gamma_i) + C_i gamma_i = 0  on free nodes with
 // gamma_m = I, gamma = 0 on fixed nodes (sparse LU, Eigen). J at x. Throws when singular.
-GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x);
+// `op` chooses each spring's S = (1 - l0/|d|) I + l0 d d^T/|d|^3:
+//   kExact: as it is;
+//   kClampedCoefficient: with 1 - l0/|d| clamped at 0 (what SolveStaticGammaCg's clamped
+//     retry does; on a compressed spring it keeps l0/|d| > 1 along the spring);
+//   kPsdProjection: its positive semi-definite projection, by a dense eigendecomposition
+//     with the negative eigenvalues set to 0 (1 along the spring, 0 across it).
+enum class SpringOperator { kExact, kClampedCoefficient, kPsdProjection };
+GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op = SpringOperator::kExact);
 
 // Static case by running the tangent recursion with a step profile until it converges
 // (max change < tol) or max_substeps; model held still. Returns gamma of every node.
