@@ -297,6 +297,34 @@ TEST_F(ReportTest, WithoutRunJsonLabelsComeFromConfigAndNames) {
   EXPECT_EQ(r.table1.size(), 15u);        // the 12 of the paper's grid + unknown x 3 controllers
 }
 
+// Which sensing each table used: config.json's /sensing, counted per cell and said above
+// each table (a run without it: "unknown").
+TEST_F(ReportTest, EachTableSaysWhichSensingItsRunsUsed) {
+  const fs::path d = root_ / "sensing";
+  auto run = [&](const std::string& name, const std::string& sensing) {
+    const std::string config = "{\"name\": \"" + name + "\", \"controller\": {\"type\": \"pa\"}" +
+                               (sensing.empty() ? "" : ", \"sensing\": \"" + sensing + "\"") + "}";
+    Write(d / name / "config.json", config);
+    Write(d / name / "summary.json", Summary("converged", 0.6, 5.0, "10.0", 300));
+  };
+  run("S-N-pa-a", "oracle");
+  run("S-N-pa-b", "oracle_visible");
+  run("L-F-pa", "oracle_visible");
+  run("fig7-pa", "camera");
+  run("S-F-pa", "");
+  const Report r = ComputeReport(CollectRuns(d.string()));
+  EXPECT_EQ(CellOf(r, "S-N", "pa").sensing_counts, (std::map<std::string, int>{{"oracle", 1}, {"oracle_visible", 1}}));
+  EXPECT_EQ(CellOf(r, "S-F", "pa").sensing_counts, (std::map<std::string, int>{{"unknown", 1}}));
+  MarkdownContext ctx;
+  ctx.command = "softservo report sensing";
+  const std::string md = ReportMarkdown(r, ctx);
+  EXPECT_THAT(md, HasSubstr("## Table I reproduced\n\nPer case and controller, all runs of the cell pooled (seeds, "
+                            "manipulated points and any other label); Fig. 7 runs are not included.\n\nSensing "
+                            "(`/sensing`): `oracle` 1 run, `oracle_visible` 2 runs, `unknown` 1 run (oracle:"));
+  EXPECT_THAT(md, HasSubstr("in the last column.\n\nSensing (`/sensing`): `camera` 1 run (oracle:"));
+  EXPECT_EQ(ReportJson(r, ctx)["table1"][0]["sensing_counts"]["oracle_visible"], 1);
+}
+
 TEST_F(ReportTest, SingleRunFolder) {
   const fs::path d = root_ / "S-N-pa";
   Write(d / "config.json", "{\"name\": \"S-N-pa\", \"controller\": {\"type\": \"pa\"}}");
