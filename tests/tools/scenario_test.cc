@@ -5,6 +5,7 @@
 
 #include <fstream>
 #include <functional>
+#include <map>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -192,36 +193,89 @@ TEST(Experiment, TruthSettlesUnderGravityWithLessThanFivePercentSag) {
   EXPECT_GT(e.truth_mesh.num_nodes(), e.coarse_mesh.num_nodes());
 }
 
-uint64_t RunAndHash(int threads = 1, const std::string& gamma = "frame", const std::string& sensing = "oracle") {
+// SHA-256 of the run's bytes: the truth's final state (t, x, v) and every frame's t, e and
+// |F| as the doubles' bytes (not std::hash<double>, whose value the standard leaves to
+// the library).
+// sensing = oracle_visible: the oracle's correspondences, only on the coarse surface
+// nodes the camera sees. With the default camera (at y = -250 mm, 450 mm up, looking at
+// the ball) the top and the camera's side are kept (78 % of the oracle's nodes), the far
+// side's lower belt is not;
+// the kept targets are the oracle's own.
+TEST(Experiment, OracleVisibleCorrectsOnlyWhatTheCameraWouldSee) {
+  Experiment all = BuildExperiment(SmallScenario("frame", "oracle"), ::testing::TempDir() + "/cache");
+  Experiment seen = BuildExperiment(SmallScenario("frame", "oracle_visible"), ::testing::TempDir() + "/cache");
+  EXPECT_STREQ(SensingName(SmallScenario("frame", "oracle_visible").sensing), "oracle_visible");
+  const Observation a = all.world->Sense(), v = seen.world->Sense();
+  ASSERT_TRUE(v.valid);
+  EXPECT_EQ(v.feature, a.feature);
+  const size_t n_all = a.observed_nodes.size(), n_seen = v.observed_nodes.size();
+  EXPECT_GT(n_seen, n_all / 4) << n_seen << " of " << n_all;
+  EXPECT_LT(n_seen, 0.85 * n_all) << n_seen << " of " << n_all;  // 554 of 710 when written
+  ASSERT_EQ(v.targets.cols(), static_cast<Eigen::Index>(n_seen));
+  std::map<int32_t, Eigen::Vector3d> oracle;
+  for (size_t k = 0; k < n_all; ++k) oracle[a.observed_nodes[k]] = a.targets.col(k);
+  for (size_t k = 0; k < n_seen; ++k) {
+    ASSERT_TRUE(oracle.count(v.observed_nodes[k])) << "node " << v.observed_nodes[k] << " is not the oracle's";
+    EXPECT_EQ(v.targets.col(k), oracle[v.observed_nodes[k]]);
+  }
+  const std::set<int32_t> kept(v.observed_nodes.begin(), v.observed_nodes.end());
+  const Eigen::Matrix3Xd& x = seen.coarse_mesh.nodes;
+  int top = a.observed_nodes[0], far_low = 0, far_low_kept = 0;
+  for (int32_t i : a.observed_nodes) {
+    if (x(2, i) > x(2, top)) top = i;
+    if (x(1, i) > 0.03 && x(2, i) < 0.02) {  // the far side's lower belt, facing away from the camera
+      ++far_low;
+      far_low_kept += kept.count(i);
+    }
+  }
+  EXPECT_TRUE(kept.count(top)) << "the top is in view";
+  EXPECT_GT(far_low, 10);
+  EXPECT_EQ(far_low_kept, 0);
+  EXPECT_EQ(seen.info["camera"]["visibility"], "VisibleSurfaceNodes from the camera's true pose");
+}
+
+std::string RunAndHash(int threads = 1, const std::string& gamma = "frame", const std::string& sensing = "oracle") {
   Experiment e = BuildExperiment(SmallScenario(gamma, sensing), ::testing::TempDir() + "/cache");
   LoopConfig cfg = SmallScenario(gamma, sensing).loop;
   cfg.threads = threads;
   const LoopResult r = RunClosedLoop(cfg, e.setup, *e.world);
-  uint64_t h = HashState(e.world->truth_state());
-  for (const FrameRecord& f : r.frames) h = h * 1099511628211ull ^ std::hash<double>{}(f.error.norm());
-  return h;
+  std::string bytes;
+  auto add = [&bytes](const double* p, size_t n) { bytes.append(reinterpret_cast<const char*>(p), n * sizeof(double)); };
+  const MsmState& truth = e.world->truth_state();
+  add(&truth.t, 1);
+  add(truth.x.data(), truth.x.size());
+  add(truth.v.data(), truth.v.size());
+  for (const FrameRecord& f : r.frames) {
+    add(&f.t, 1);
+    add(f.error.data(), 3);
+    add(&f.force_n, 1);
+  }
+  return io::Sha256Hex(bytes);
 }
 
 TEST(Determinism, SameScenarioSameSeedGivesIdenticalRunsAlsoInParallel) {
-  const uint64_t first = RunAndHash();
+  const std::string first = RunAndHash();
   EXPECT_EQ(RunAndHash(), first);
-  uint64_t a = 0, b = 0;
+  std::string a, b;
   std::thread t1([&] { a = RunAndHash(); });
   std::thread t2([&] { b = RunAndHash(); });
   t1.join();
   t2.join();
-  EXPECT_EQ(a, first) << std::hex << a;
-  EXPECT_EQ(b, first) << std::hex << b;
+  EXPECT_EQ(a, first);
+  EXPECT_EQ(b, first);
 }
 
 // --threads 2 (the truth's and the coarse model's two-part advance, gamma^inf's lane
 // pass and columns, the correction's queries through the camera) changes no bit of a run.
 TEST(Determinism, ThreadCountDoesNotChangeARun) {
   for (const std::string gamma : {"frame", "static"}) {
-    const uint64_t one = RunAndHash(1, gamma);
+    const std::string one = RunAndHash(1, gamma);
     EXPECT_EQ(RunAndHash(2, gamma), one) << gamma;
   }
-  const uint64_t camera = RunAndHash(1, "static", "camera");
+  const std::string visible = RunAndHash(1, "static", "oracle_visible");
+  EXPECT_EQ(RunAndHash(2, "static", "oracle_visible"), visible) << "oracle_visible";
+  EXPECT_NE(visible, RunAndHash(1, "static", "oracle")) << "fewer corrected nodes, another run";
+  const std::string camera = RunAndHash(1, "static", "camera");
   EXPECT_EQ(RunAndHash(2, "static", "camera"), camera) << "camera";
 }
 
@@ -229,11 +283,11 @@ TEST(Determinism, ThreadCountDoesNotChangeARun) {
 // frame). Change kGolden only on purpose, when the physics or the loop changes; the
 // new value is printed on mismatch.
 TEST(Regression, GoldenRunHash) {
-  // 0xd730464812e8b2a3 until the truth's damping became mass-proportional (docs/findings.md#f9;
-  // with /truth/damping_per_s = 0 this run still gives that hash)
-  constexpr uint64_t kGolden = 0x760d1078c1a520c3ull;
-  const uint64_t h = RunAndHash();
-  EXPECT_EQ(h, kGolden) << "new golden hash: 0x" << std::hex << h << "ull";
+  // (until 2026-12: a 64-bit FNV mix of HashState and std::hash<double> of |e|,
+  // 0x760d1078c1a520c3 for this run: the same run, hashed by its bytes now)
+  const std::string kGolden = "d2ed7b37825ad67d2dd22f3a9b720619939531da98c4ccd0802f5b47f8c593e8";
+  const std::string h = RunAndHash();
+  EXPECT_EQ(h, kGolden) << "new golden hash: \"" << h << "\"";
 }
 
 }  // namespace
