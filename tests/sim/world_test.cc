@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <limits>
 
 #include "core/model/propagation.h"
@@ -79,6 +80,52 @@ TEST(SimWorldFloor, ATipBelowTheFloorIsNotPushedUp) {
   EXPECT_EQ(d.z(), 0.0);
   EXPECT_NEAR(world.truth_state().x(2, rig.tip), 0.04, 1e-12);
   EXPECT_GT(d.x(), 0.0);
+}
+
+// ---- EmbedOnSurface and the oracle's correspondence map, against the box's geometry ---
+
+// Outside a box the closest point of its surface is the point clamped into the box.
+TEST(EmbedOnSurface, IsTheClosestPointOfTheSurfaceAboveMinZ) {
+  const TetMesh mesh = testing::MakeBoxMesh(0.04, 0.03, 0.02, 4, 3, 2);
+  const Eigen::Vector3d lo(-0.04, -0.03, 0), hi(0.04, 0.03, 0.02);
+  int checked = 0;
+  for (int k = 0; k < 200; ++k) {  // points around the box, deterministic
+    const Eigen::Vector3d p(0.07 * std::sin(1.7 * k), 0.05 * std::cos(2.3 * k), 0.01 + 0.03 * std::sin(0.9 * k + 1));
+    const Eigen::Vector3d inside = p.cwiseMax(lo).cwiseMin(hi);
+    // inside the box the surface's closest point is not a clamp; below min_z the bottom
+    // face it would clamp onto is excluded (checked on its own below)
+    if (inside == p || p.z() < 1e-3) continue;
+    const EmbeddedPoint e = EmbedOnSurface(mesh, mesh.nodes, p, 1e-3);
+    EXPECT_NEAR(e.weights.sum(), 1.0, 1e-12) << k;
+    EXPECT_GE(e.weights.minCoeff(), -1e-12) << k;
+    EXPECT_LT((e.Position(mesh.nodes) - inside).norm(), 1e-12) << k << ": " << p.transpose();
+    ++checked;
+  }
+  EXPECT_GT(checked, 50);
+  // min_z: below the box the bottom face (z = 0) is excluded, the nearest side is found
+  const EmbeddedPoint under = EmbedOnSurface(mesh, mesh.nodes, Eigen::Vector3d(0.035, 0, -0.01), 1e-3);
+  EXPECT_LT((under.Position(mesh.nodes) - Eigen::Vector3d(0.04, 0, 0)).norm(), 1e-12);
+}
+
+// Coarse and truth meshes of one box: every coarse boundary node above min_z maps onto
+// the truth's surface at its own position; the nodes on the table are left out.
+TEST(OracleMap, MapsEveryCoarseSurfaceNodeAboveMinZOntoTheTruthSurface) {
+  const TetMesh coarse = testing::MakeBoxMesh(0.04, 0.03, 0.02, 4, 3, 2);
+  const TetMesh truth = testing::MakeBoxMesh(0.04, 0.03, 0.02, 8, 6, 5);
+  const OracleMap map = BuildOracleMap(coarse, truth, truth.nodes, 1e-3);
+  int above = 0;
+  for (int i : coarse.boundary_nodes) above += coarse.nodes(2, i) >= 1e-3;
+  ASSERT_EQ(static_cast<int>(map.coarse_nodes.size()), above);
+  ASSERT_EQ(map.truth_points.size(), map.coarse_nodes.size());
+  for (size_t k = 0; k < map.coarse_nodes.size(); ++k) {
+    const int i = map.coarse_nodes[k];
+    EXPECT_GE(coarse.nodes(2, i), 1e-3);
+    EXPECT_LT((map.truth_points[k].Position(truth.nodes) - coarse.nodes.col(i)).norm(), 1e-12) << "node " << i;
+  }
+  // moved truth: the target moves with the truth's material point
+  const Eigen::Matrix3Xd shifted = truth.nodes.colwise() + Eigen::Vector3d(0.001, -0.002, 0.003);
+  EXPECT_LT((map.truth_points[0].Position(shifted) - coarse.nodes.col(map.coarse_nodes[0]) -
+             Eigen::Vector3d(0.001, -0.002, 0.003)).norm(), 1e-12);
 }
 
 // ---- SimWorld::ToolForce (the max |F| of Table I) against the balance of the body --
