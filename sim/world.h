@@ -4,6 +4,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <random>
@@ -77,6 +78,10 @@ class SimWorld final : public Backend {
   // substeps of truth.dt (the reference) from now on.
   void SetImplicitTruth(ImplicitTruthOptions options);
   const ImplicitTruth* implicit_truth() const { return implicit_.get(); }  // null: explicit
+  // Oracle sensing: a filter of each frame's correspondences (observed_nodes, targets),
+  // e.g. to the nodes a camera would see (sensing = oracle_visible); none: every one.
+  using OracleFilter = std::function<void(Observation& obs)>;
+  void SetOracleFilter(OracleFilter filter) { oracle_filter_ = std::move(filter); }
 
   Observation Sense() override;
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
@@ -108,6 +113,7 @@ class SimWorld final : public Backend {
   std::vector<std::pair<std::string, double>> stage_times_;
   std::unique_ptr<WorldCamera> camera_;
   std::unique_ptr<ImplicitTruth> implicit_;
+  OracleFilter oracle_filter_;
   int threads_ = 1;
   Eigen::Matrix3Xd delta_ = Eigen::Matrix3Xd::Zero(3, 1);  // [m] the tip's displacement of a frame
 };
