@@ -11,7 +11,10 @@
 
 #include "core/mesh/tet_mesh.h"
 #include "tools/io/gmsh_io.h"
+#include "tools/io/atomic_file.h"
 #include "tools/io/vtu_writer.h"
+#include "tools/scenario_keys.h"
+#include "tools/signals.h"
 
 namespace softservo {
 namespace {
@@ -60,8 +63,15 @@ void RunMesh(const MeshOptions& options) {
       if (options.size_mm.size() != 3)
         throw std::invalid_argument("--size expects 3 values a,b,c in mm, got " +
                                     std::to_string(options.size_mm.size()));
-      for (int d = 0; d < 3; ++d) spec.size[d] = options.size_mm[d] * 1e-3;
-      if (spec.size.isZero(0.0)) throw std::invalid_argument("--size 0,0,0 is not a shape");
+      // the scenarios' range (/object/size_mm): a size far outside it meshes for ever
+      const ScenarioKey& key = FindScenarioKey("/object/size_mm");
+      for (int d = 0; d < 3; ++d) {
+        if (!(options.size_mm[d] >= key.lo && options.size_mm[d] <= key.hi))
+          throw std::invalid_argument("--size: expected 3 values in [" + std::to_string(static_cast<int>(key.lo)) + ", " +
+                                      std::to_string(static_cast<int>(key.hi)) + "] mm (as /object/size_mm), got " +
+                                      std::to_string(options.size_mm[d]) + " for value " + std::to_string(d + 1));
+        spec.size[d] = options.size_mm[d] * 1e-3;
+      }
     }
     spec = io::ResolveShapeSpec(spec);
     std::string log;
@@ -111,8 +121,16 @@ void AddMeshCommand(CLI::App& app) {
   in->excludes(shape)->excludes(nodes)->excludes(size)->excludes(cache);
   cmd->add_option("--out", options->out, "Output file: .msh (MSH 4.1) or .vtu")->required();
   cmd->callback([options] {
+    // SIGXFSZ ignored (a write over a file size limit fails: exit 3); SIGINT, SIGTERM
+    // end the command at once, its temporary files removed
+    signals::StartStopWatcher();
+    signals::SetStopAction([](int sig) { std::cerr << "\nsoftservo mesh: stopped by " << signals::StopSignalName(sig) << "\n"; });
     try {
       RunMesh(*options);
+    } catch (const io::IoError& e) {
+      std::fflush(stdout);
+      std::cerr << "softservo mesh: error: " << e.what() << std::endl;
+      throw CLI::RuntimeError(3);
     } catch (const std::exception& e) {
       std::fflush(stdout);
       std::cerr << "softservo mesh: error: " << e.what() << std::endl;

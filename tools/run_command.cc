@@ -2,9 +2,9 @@
 
 #include <unistd.h>
 
-#include <atomic>
+#include <cerrno>
 #include <chrono>
-#include <csignal>
+#include <cstring>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -14,11 +14,13 @@
 #include <optional>
 
 #include "sim/camera_world.h"
+#include "tools/io/json_file.h"
 #include "tools/io/json_reader.h"
 #include "tools/io/digest.h"
 #include "tools/io/run_output.h"
 #include "tools/io/vtu_writer.h"
 #include "tools/scenario.h"
+#include "tools/signals.h"
 #include "tools/test_seams.h"
 #include "tools/video_writer.h"
 #include "tools/version.h"
@@ -26,9 +28,6 @@
 
 namespace softservo {
 namespace {
-
-std::atomic<bool> g_interrupted{false};
-extern "C" void OnSigint(int) { g_interrupted = true; }
 
 double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -41,13 +40,28 @@ using Log = std::function<void(const std::string&)>;
 // exit 2) if the scenario is invalid.
 std::optional<Scenario> LoadScenario(const RunOptions& opt, nlohmann::json& resolved) {
   try {
-    nlohmann::json doc = io::LoadJsonWithBase(opt.scenario);
-    io::ApplyOverrides(doc, opt.overrides);
-    return ParseScenario(doc, opt.scenario, &resolved);
+    io::LoadedJson loaded = io::LoadJsonChain(opt.scenario);
+    io::ApplyOverrides(loaded, opt.overrides);
+    return ParseScenario(loaded.doc, opt.scenario, &resolved, &loaded.origins);
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo run: invalid scenario (nothing written):\n" << e.what() << "\n";
     return std::nullopt;
   }
+}
+
+// --overwrite: the old run's files go before anything new is written, its summary.json
+// first (a folder without one is not a finished run, whatever else it holds).
+int ClearOldRun(const fs::path& out) {
+  for (const char* name : {"summary.json", "timeseries.csv", "config.json", "video.mp4", "coarse_start.vtu",
+                           "coarse_end.vtu", "truth_end.vtu"}) {
+    std::error_code ec;
+    fs::remove(out / name, ec);
+    if (ec) {
+      std::cerr << "softservo run: --overwrite: cannot remove " << (out / name).string() << ": " << ec.message() << "\n";
+      return 3;
+    }
+  }
+  return 0;
 }
 
 // The checks before the run folder is made, then the folder: 0, or the exit code (message printed).
@@ -67,6 +81,12 @@ int PrepareOut(const RunOptions& opt, const Scenario& scenario, const fs::path& 
     std::cerr << "softservo run: cannot create " << out.string() << ": " << ec.message() << "\n";
     return 3;
   }
+  if (::access(out.c_str(), W_OK | X_OK) != 0) {
+    std::cerr << "softservo run: cannot write into " << out.string() << ": " << std::strerror(errno)
+              << "; nothing written\n";
+    return 3;
+  }
+  if (opt.overwrite) return ClearOldRun(out);
   return 0;
 }
 
@@ -124,10 +144,8 @@ void CloseVideo(RunVideo& video, const fs::path& out, nlohmann::json& summary) {
 }
 
 // The loop with the progress line (every 3 frames on a terminal, else every 150) and
-// the video frames; SIGINT stops it after the frame.
+// the video frames; SIGINT or SIGTERM stops it after the frame (tools/signals.h).
 LoopResult RunLoop(const RunOptions& opt, const Scenario& scenario, Experiment& exp, RunVideo* video) {
-  g_interrupted = false;
-  auto previous = std::signal(SIGINT, OnSigint);
   const bool tty = isatty(STDERR_FILENO);
   int frame_count = 0;
   auto on_frame = [&](const FrameRecord& f) {
@@ -141,12 +159,13 @@ LoopResult RunLoop(const RunOptions& opt, const Scenario& scenario, Experiment& 
       if (tty) std::cerr << "\r" << line << std::flush;
       else std::cerr << "[" << scenario.name << "] " << line << "\n";
     }
-    return !g_interrupted.load();
+    return signals::StopSignal() == 0;
   };
+  signals::ClearStopAction();  // from here a signal ends the loop after its frame
   LoopResult result = RunClosedLoop(scenario.loop, exp.setup, *exp.world, Now, on_frame);
-  std::signal(SIGINT, previous);
   if (tty && !opt.quiet) std::cerr << "\n";
-  if (g_interrupted) result.reason = "interrupted by SIGINT";
+  if (const int sig = signals::StopSignal(); sig != 0)
+    result.reason = std::string("interrupted by ") + signals::StopSignalName(sig);
   return result;
 }
 
@@ -166,7 +185,7 @@ struct RunIdentity {
 };
 
 // Builds the experiment, runs the loop, writes timeseries.csv, the .vtu files and
-// summary.json. Returns the exit code (0, or 130 when interrupted).
+// summary.json. Returns the exit code (0, or 128 + the signal when interrupted).
 int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out, const RunIdentity& id,
                   const Log& log) {
   const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
@@ -200,12 +219,29 @@ int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out
   }
   io::WriteFileAtomic((out / "summary.json").string(), summary.dump(2) + "\n");
   if (!opt.quiet) PrintResult(scenario, result, simulated, loop_wall);
-  return g_interrupted ? 130 : 0;
+  return signals::StopSignal() != 0 ? 128 + signals::StopSignal() : 0;
+}
+
+// summary.json of a run that ends without its loop's result (an error, a signal during
+// setup); never throws (a failure to write it is printed).
+void WriteEndSummary(const fs::path& out, const Scenario& scenario, const RunIdentity& id, RunStatus status,
+                     const std::string& reason) {
+  LoopResult r;
+  r.status = status;
+  r.reason = reason;
+  try {
+    nlohmann::json s = io::SummaryJson(r, Now() - id.wall_start, 0.0, scenario.seed, id.config_sha, id.version);
+    s["scenario"] = scenario.name;
+    io::WriteFileAtomic((out / "summary.json").string(), s.dump(2) + "\n");
+  } catch (const std::exception& e) {
+    std::cerr << "softservo run: " << e.what() << "\n";
+  }
 }
 
 }  // namespace
 
 int RunScenario(const RunOptions& opt) {
+  signals::StartStopWatcher();  // before any thread starts
   nlohmann::json resolved;
   std::optional<Scenario> loaded = LoadScenario(opt, resolved);
   if (!loaded) return 2;
@@ -217,27 +253,30 @@ int RunScenario(const RunOptions& opt) {
   auto log = [&](const std::string& line) {
     if (!opt.quiet) std::cerr << "[" << scenario.name << "] " << line << "\n";
   };
-  auto fail = [&](const std::string& reason, RunStatus status = RunStatus::kError) {
-    LoopResult r;
-    r.status = status;
-    r.reason = reason;
-    nlohmann::json s = io::SummaryJson(r, Now() - id.wall_start, 0.0, scenario.seed, id.config_sha, id.version);
-    s["scenario"] = scenario.name;
-    io::WriteFileAtomic((out / "summary.json").string(), s.dump(2) + "\n");
-    std::cerr << "softservo run: " << reason << "\n";
-    return 3;
-  };
+  // a signal during setup (meshing, settling): the summary says so, the process ends
+  signals::SetStopAction([&](int sig) {
+    const std::string reason = std::string("interrupted by ") + signals::StopSignalName(sig) + " during setup";
+    WriteEndSummary(out, scenario, id, RunStatus::kError, reason);
+    std::cerr << "\nsoftservo run: " << reason << "\n";
+  });
+  int code = 0;
   try {
     io::WriteFileAtomic((out / "config.json").string(), config_text);
     test_seams::CrashRunIfRequested(out);
-    return RunExperiment(opt, scenario, out, id, log);
+    code = RunExperiment(opt, scenario, out, id, log);
   } catch (const MsmBuildError& e) {
     // a model refused by its stability check: the run is "unstable", not an error
-    fail(e.what(), RunStatus::kUnstable);
-    return 0;
+    signals::ClearStopAction();
+    WriteEndSummary(out, scenario, id, RunStatus::kUnstable, e.what());
+    std::cerr << "softservo run: " << e.what() << "\n";
   } catch (const std::exception& e) {
-    return fail(e.what());
+    signals::ClearStopAction();
+    WriteEndSummary(out, scenario, id, RunStatus::kError, e.what());
+    std::cerr << "softservo run: " << e.what() << "\n";
+    code = 3;
   }
+  signals::ClearStopAction();
+  return code;
 }
 
 void AddRunCommand(CLI::App& app) {

@@ -211,20 +211,15 @@ TetMesh ScanCoarseMeshCached(const Scenario& s, const std::string& cache_dir,
   options.views = s.coarse_scan_views;
   if (cache_dir.empty()) return ScanSettledTruth(s, cache_dir, options, log).mesh;
   const fs::path file = fs::path(cache_dir) / ScanCacheFileName(s, options);
-  std::error_code ec;
-  if (fs::exists(file, ec)) {
-    try {
-      TetMesh mesh = io::LoadGmshMesh(file.string());
-      if (log) log("scanned coarse mesh from the cache: " + file.string());
-      return mesh;
-    } catch (const std::exception&) {
-      // unreadable cache entry: scan again and overwrite below
-    }
-  }
-  TetMesh mesh = ScanSettledTruth(s, cache_dir, options, log).mesh;
-  fs::create_directories(cache_dir, ec);
-  if (ec) throw std::runtime_error("cannot create mesh cache directory '" + cache_dir + "': " + ec.message());
-  io::SaveGmshMesh(mesh, file.string(), 4.1, /*binary=*/true);
+  bool made = false;
+  TetMesh mesh = io::CachedMesh(
+      file.string(),
+      [&] {
+        made = true;
+        return ScanSettledTruth(s, cache_dir, options, log).mesh;
+      },
+      {}, log);
+  if (!made && log) log("scanned coarse mesh from the cache: " + file.string());
   return mesh;
 }
 

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "tools/io/gmsh_io.h"
+#include "tools/io/json_file.h"
 #include "tools/io/json_reader.h"
 #include "tools/io/vtu_writer.h"
 #include "tools/run_command.h"
@@ -38,12 +39,13 @@ int RunScan(const ScanCommandOptions& opt) {
   }
   Scenario scenario;
   try {
-    nlohmann::json doc = io::LoadJsonWithBase(opt.scenario);
-    io::ApplyOverrides(doc, opt.overrides);
+    io::LoadedJson loaded = io::LoadJsonChain(opt.scenario);
+    io::ApplyOverrides(loaded, opt.overrides);
+    nlohmann::json& doc = loaded.doc;
     // the task does not reach the scan: a base scenario without one can be scanned
     if (doc.is_object() && !(doc.contains("task") && doc["task"].is_object() && doc["task"].contains("initial_error_mm")))
       doc["task"]["initial_error_mm"] = {0, 0, 0};
-    scenario = ParseScenario(doc, opt.scenario, nullptr);
+    scenario = ParseScenario(doc, opt.scenario, nullptr, &loaded.origins);
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo scan: invalid scenario (nothing written):\n" << e.what() << "\n";
     return 2;

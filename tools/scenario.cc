@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 
 #include "tools/io/gmsh_io.h"
@@ -224,6 +225,50 @@ void CrossChecks(io::JsonReader& r, const Scenario& s) {
     r.Error("/task/manipulated_xy_mm", "the manipulated point must differ from the feature point");
 }
 
+// Where a task's point is: "" on the object's top and outside the fixed region, else why not.
+std::string PointProblem(const Scenario& s, const Eigen::Vector2d& xy) {
+  char buf[200];
+  const Eigen::Vector3d top = SurfacePoint(s, xy);
+  const bool on = s.shape == ObjectShape::kSlab ? std::abs(xy.x()) < 0.5 * s.size.x() && std::abs(xy.y()) < 0.5 * s.size.y()
+                                                : top.z() >= 1e-3;  // (the dome at least 1 mm above the table)
+  if (!on) {
+    std::snprintf(buf, sizeof buf, "expected a point on the object's top (%s %g x %g x %g mm), got (%g, %g) mm: off it",
+                  ObjectShapeName(s.shape), 1e3 * s.size.x(), 1e3 * s.size.y(), 1e3 * s.size.z(), 1e3 * xy.x(),
+                  1e3 * xy.y());
+    return buf;
+  }
+  if (xy.x() <= s.fixed_below_x) {
+    std::snprintf(buf, sizeof buf, "expected a point outside the fixed region (x > /object/fixed_below_x_mm = %g mm), got x = %g mm",
+                  1e3 * s.fixed_below_x, 1e3 * xy.x());
+    return buf;
+  }
+  return "";
+}
+
+// Physical sense, where the values are read (the model builder checks again): the
+// points on the object, the desired point above the table and within reach.
+void PhysicalChecks(io::JsonReader& r, const Scenario& s) {
+  if (const std::string p = PointProblem(s, s.feature_xy); !p.empty()) r.Error("/task/feature_xy_mm", p);
+  if (const std::string p = PointProblem(s, s.manipulated_xy); !p.empty()) r.Error("/task/manipulated_xy_mm", p);
+  // the desired point, from the feature's rest position (the settled one is a little lower)
+  const double desired_z = SurfacePoint(s, s.feature_xy).z() - s.initial_error.z();
+  char buf[260];
+  if (desired_z <= 0) {
+    std::snprintf(buf, sizeof buf,
+                  "expected a desired point x_f - e(0) above the table (z > 0; the feature is at z = %.4g mm, so e_z < %.4g "
+                  "mm in the table frame), got e_z = %.4g mm: the desired point %.4g mm below the table top",
+                  1e3 * (desired_z + s.initial_error.z()), 1e3 * (desired_z + s.initial_error.z()), 1e3 * s.initial_error.z(),
+                  -1e3 * desired_z);
+    r.Error("/task/initial_error_mm", buf);
+  }
+  if (s.initial_error.norm() >= s.loop.divergence_error) {
+    std::snprintf(buf, sizeof buf,
+                  "expected |e(0)| below /loop/divergence_mm (%.4g mm: the run would end diverged at once), got %.4g mm",
+                  1e3 * s.loop.divergence_error, 1e3 * s.initial_error.norm());
+    r.Error("/task/initial_error_mm", buf);
+  }
+}
+
 // The meshes through the cache: the coarse one from the shape's geometry or the scan.
 ExperimentMeshes MeshesThroughCache(const Scenario& s, const std::string& cache_dir,
                                     const std::function<void(const std::string&)>& log) {
@@ -238,18 +283,20 @@ ExperimentMeshes MeshesThroughCache(const Scenario& s, const std::string& cache_
     meshes.coarse = ScanCoarseMeshCached(s, cache_dir, log);
   } else {
     log("meshing coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
-    meshes.coarse = io::GenerateMeshCached(spec, cache_dir);
+    meshes.coarse = io::GenerateMeshCached(spec, cache_dir, log);
   }
   spec.target_nodes = s.truth_nodes;
   log("meshing truth model (" + std::to_string(s.truth_nodes) + " nodes)");
-  meshes.truth = io::GenerateMeshCached(spec, cache_dir);
+  meshes.truth = io::GenerateMeshCached(spec, cache_dir, log);
   return meshes;
 }
 
 }  // namespace
 
-Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohmann::json* resolved) {
+Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohmann::json* resolved,
+                       const io::JsonOrigins* origins) {
   io::JsonReader r(doc, file);
+  r.SetOrigins(origins);
   KeyReader k(r);
   Scenario s;
   ReadObject(k, s);
@@ -260,6 +307,7 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   ReadCamera(k, s.camera);
   ReadFaults(k, doc, s.camera);
   CrossChecks(r, s);
+  if (r.ErrorCount() == 0) PhysicalChecks(r, s);  // (on values that are each valid)
   r.Finish();
   if (resolved) *resolved = r.resolved();
   return s;

@@ -13,10 +13,15 @@
 #include "sim/scenario.h"
 
 namespace softservo {
+namespace io {
+class JsonOrigins;  // tools/io/json_file.h
+}
 
 // Parses and validates; throws io::ScenarioError listing every problem. `resolved`
-// receives the complete scenario with every default filled in.
-Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohmann::json* resolved);
+// receives the complete scenario with every default filled in. With `origins`
+// (io::LoadJsonChain), each message names the file or --set that holds the value.
+Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohmann::json* resolved,
+                       const io::JsonOrigins* origins = nullptr);
 
 // Every key a scenario may hold, as JSON pointers (for the docs check).
 std::vector<std::string> ScenarioKeys();

@@ -126,12 +126,21 @@ int RunSweep(const SweepOptions& opt) {
     }
   } catch (const std::exception& e) {
     progress.Close();
-    WriteRunsCsv(ctx.out, sweep);
+    try {
+      WriteRunsCsv(ctx.out, sweep);
+    } catch (const std::exception&) {
+      // (the disk that failed may fail again: the first failure is the one to report)
+    }
     std::cerr << "softservo sweep: " << e.what() << "\n";
     return 3;
   }
   progress.Close();
-  WriteRunsCsv(ctx.out, sweep);
+  try {
+    WriteRunsCsv(ctx.out, sweep);
+  } catch (const std::exception& e) {
+    std::cerr << "softservo sweep: " << e.what() << "\n";
+    return 3;
+  }
   // the sweep as it stands
   std::map<std::string, int> by_status;
   std::vector<std::string> order;
@@ -172,7 +181,7 @@ void AddSweepCommand(CLI::App& app) {
       ->allow_extra_args(false);
   sweep->add_option("--jobs,-j", opt->jobs,
                     "Runs at a time (local: default the number of cores; slurm: the array's %limit, default none)")
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(1, 4096));
   sweep->add_flag("--resume", opt->resume,
                   "Keep the runs already complete with the same config hash; run the others (crashed, killed, missing)");
   sweep->add_option("--backend", opt->backend, "local (default) or slurm")->check(CLI::IsMember({"local", "slurm"}));
@@ -180,7 +189,7 @@ void AddSweepCommand(CLI::App& app) {
   sweep->add_flag("--no-wait", opt->no_wait, "Slurm: return once submitted (collect later with --resume)");
   sweep->add_flag("--dry-run", opt->dry_run, "Validate and list the runs (and the Slurm job script); write nothing");
   sweep->add_option("--cache", opt->cache, "Mesh cache folder for the runs (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
-  sweep->add_option("--chunk", opt->chunk, "Slurm: runs per array task (default 1)")->check(CLI::PositiveNumber);
+  sweep->add_option("--chunk", opt->chunk, "Slurm: runs per array task (default 1)")->check(CLI::Range(1, 1000000));
   sweep->add_option("--sbatch", opt->sbatch_args, "Slurm: an extra sbatch argument, e.g. --sbatch=--time=2:00:00 (repeatable)")
       ->allow_extra_args(false);
   sweep->callback([opt] {

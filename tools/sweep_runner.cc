@@ -93,7 +93,7 @@ bool RunRecord::Complete() const { return has_exit && exit_code == 0 && has_summ
 std::string RunRecord::Status() const {
   if (!has_summary) return "pending";
   if (!by_sweep && has_exit && signal != 0) return IsKillSignal(signal) ? "killed" : "crashed";
-  if (!by_sweep && has_exit && exit_code == 130) return "killed";  // the run caught SIGINT
+  if (!by_sweep && has_exit && (exit_code == 130 || exit_code == 143)) return "killed";  // the run caught SIGINT, SIGTERM
   return summary.value("status", "unknown");
 }
 

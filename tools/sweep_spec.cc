@@ -7,6 +7,7 @@
 #include <set>
 #include <stdexcept>
 
+#include "tools/io/json_file.h"
 #include "tools/io/json_reader.h"
 #include "tools/io/digest.h"
 #include "tools/scenario.h"
@@ -411,29 +412,19 @@ std::vector<SweepSet> ParseOverrides(const std::vector<std::string>& overrides) 
       errors.push_back("--set " + o + ": expected /json/pointer=value");
       continue;
     }
-    json value;
     try {
-      value = json::parse(o.substr(eq + 1));
-    } catch (const json::parse_error&) {
-      value = o.substr(eq + 1);  // a bare word: a string
+      forced.push_back({pointer, io::ParseSetValue(o.substr(eq + 1), "--set " + o + ": " + pointer), "--set " + o});
+    } catch (const io::ScenarioError& e) {
+      errors.push_back(e.what());
     }
-    forced.push_back({pointer, value, "--set " + o});
   }
   if (!errors.empty()) throw io::ScenarioError(errors);
   return forced;
 }
 
-// The same reader as scenarios (parse errors with line and column), without "base"
+// The same reader as scenarios (limits, parse errors with line and column), without "base"
 // handling: a sweep's "base" names its scenario.
-json ReadSweepFile(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw io::ScenarioError({path + ": cannot open file"});
-  try {
-    return json::parse(in);
-  } catch (const json::parse_error& e) {
-    throw io::ScenarioError({path + ": invalid JSON: " + e.what()});
-  }
-}
+json ReadSweepFile(const std::string& path) { return io::ReadJsonFile(path); }
 
 // The runs of the file: axes x variants, then explicit runs (each later x seeds).
 void ReadCombos(SweepParser& p, const json& doc, SweepSource& src) {

@@ -24,7 +24,7 @@ echo '{"task": {"initial_error_mm": [1, 2, 3]}, "contoller": {}}' > "$tmp/bad.js
 "$bin" run "$tmp/bad.json" --out "$tmp/o3" --set /loop/duration_s=-1 >"$tmp/err" 2>&1; code=$?
 [[ $code -eq 2 ]] || fail "bad keys: exit $code"
 grep -q "bad.json: /contoller: unknown key" "$tmp/err" || fail "unknown key not named: $(cat "$tmp/err")"
-grep -q "bad.json: /loop/duration_s: expected a value in" "$tmp/err" || fail "override not validated: $(cat "$tmp/err")"
+grep -q -- "--set /loop/duration_s=-1: /loop/duration_s: expected a value in" "$tmp/err" || fail "override not validated: $(cat "$tmp/err")"
 [[ ! -e "$tmp/o3" ]] || fail "bad keys: output folder was created"
 
 # usage error

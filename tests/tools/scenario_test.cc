@@ -40,8 +40,8 @@ TEST(Scenario, EveryClassOfBadInputIsNamedWithItsPathAllAtOnce) {
   EXPECT_THAT(text, HasSubstr("bad.json: /controller/gain: unknown key"));
   EXPECT_THAT(text, HasSubstr("bad.json: /coarse/nodes: expected an integer, got string \"many\""));
   EXPECT_THAT(text, HasSubstr("bad.json: /coarse/stiffness_n_per_m: expected an array of 3 numbers [N/m]"));
-  EXPECT_THAT(text, HasSubstr("bad.json: /coarse/damping_ns_per_m: expected a value in [0, 1e+06] N s/m, got -1"));
-  EXPECT_THAT(text, HasSubstr("bad.json: /truth/density_kg_per_m3: expected a value in [0, 100000] kg/m^3, got 1e+09"));
+  EXPECT_THAT(text, HasSubstr("bad.json: /coarse/damping_ns_per_m: expected a value in [1e-06, 1e+06] N s/m, got -1"));
+  EXPECT_THAT(text, HasSubstr("bad.json: /truth/density_kg_per_m3: expected a value in [1, 100000] kg/m^3, got 1e+09"));
   EXPECT_THAT(text, HasSubstr("bad.json: /controller/type: expected one of \"pa\", \"static\", \"pid\", \"jacobian\", got \"magic\""));
   EXPECT_THAT(text, HasSubstr("bad.json: /task/initial_error_mm: required key missing"));
   // a unit mistake: metres given where millimetres are expected

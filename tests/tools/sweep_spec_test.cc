@@ -189,7 +189,7 @@ TEST(SweepSpec, BaseErrorsConflictsAndDuplicateIds) {
   EXPECT_THAT(ErrorsOf(Write("nobase", R"({"seeds": [1]})")), HasSubstr("sweep.json: /base: required key missing"));
   const std::string missing = Write("missingbase", R"({"base": "nope.json"})");
   EXPECT_THAT(ErrorsOf(missing), HasSubstr("sweep.json: /base: "));
-  EXPECT_THAT(ErrorsOf(missing), HasSubstr("nope.json: cannot open file"));
+  EXPECT_THAT(ErrorsOf(missing), HasSubstr("nope.json: cannot open: No such file"));
   // an error of the base scenario itself concerns every run
   const std::string bad_base = ErrorsOf(Write("badbase", R"({"base": "base.json", "seeds": [1, 2]})", R"({"task": {}})"));
   EXPECT_THAT(bad_base, HasSubstr("sweep.json: /base: "));

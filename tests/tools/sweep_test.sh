@@ -42,7 +42,7 @@ bad bad_type '{"base": "tiny.json", "axes": [{"name": "gp", "path": "/controller
   "$tmp/bad_type.json: /axes/0/values/1: /controller/gp: expected a number [1/s], got string \"fast\" [runs fast_s1, fast_s2]"
 bad missing_base '{"axes": [{"name": "c", "path": "/controller/type", "values": ["pa"]}]}' \
   "$tmp/missing_base.json: /base: required key missing"
-bad base_not_found '{"base": "nope.json"}' "$tmp/base_not_found.json: /base: " "nope.json: cannot open file"
+bad base_not_found '{"base": "nope.json"}' "$tmp/base_not_found.json: /base: " "nope.json: cannot open: No such file"
 # --dry-run lists the runs and writes nothing
 "$bin" sweep "$tmp/small.json" --out "$tmp/dry" --dry-run >"$tmp/dry.txt" 2>&1 || fail "dry run: $(cat "$tmp/dry.txt")"
 [[ $(grep -c "softservo run " "$tmp/dry.txt") -eq 8 ]] || fail "dry run: expected 8 commands: $(cat "$tmp/dry.txt")"

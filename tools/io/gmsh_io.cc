@@ -2,17 +2,21 @@
 
 #include <gmsh.h>
 #include <Eigen/Geometry>
+#include <sys/resource.h>
+#include <sys/statvfs.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <exception>
 #include <filesystem>
 #include <functional>
 #include <fstream>
+#include <iterator>
 #include <mutex>
 #include <numbers>
 #include <optional>
@@ -20,6 +24,9 @@
 #include <string>
 #include <utility>
 #include <vector>
+
+#include "tools/io/atomic_file.h"
+#include "tools/io/digest.h"
 
 namespace softservo::io {
 namespace {
@@ -306,13 +313,6 @@ void AppendLog(std::string* log, const std::string& line) {
   if (log) *log += line + "\n";
 }
 
-fs::path TempPathFor(const fs::path& target) {
-  static std::atomic<int> counter{0};
-  // Keep the real extension last: Gmsh chooses the writer from it.
-  const std::string name = "." + target.stem().string() + ".tmp" + std::to_string(::getpid()) + "-" +
-                           std::to_string(counter++) + target.extension().string();
-  return target.parent_path() / name;
-}
 
 // The mesh-size search shared by every generator: `mesh_at(h, warnings)` meshes at
 // uniform size h (one Gmsh attempt in the caller's session). Starts from the node
@@ -656,6 +656,72 @@ TetMesh GenerateMeshFromSurface(const ClosedSurface& surface, int target_nodes, 
   return mesh;
 }
 
+namespace {
+
+// Gmsh writes the mesh to `file` (it does not check its own writes: VerifyWritten does).
+void WriteWithGmsh(const TetMesh& mesh, const std::string& file, double version, bool binary,
+                   const std::string& context) {
+  GmshSession session;
+  CallGmsh(context, [&] {
+    gmsh::model::add("softservo");
+    const int volume = gmsh::model::addDiscreteEntity(3);
+    std::vector<std::size_t> node_tags(static_cast<size_t>(mesh.num_nodes()));
+    std::vector<double> coords(3 * node_tags.size());
+    for (int i = 0; i < mesh.num_nodes(); ++i) {
+      node_tags[i] = static_cast<std::size_t>(i) + 1;
+      for (int d = 0; d < 3; ++d) coords[3 * i + d] = mesh.nodes(d, i);
+    }
+    gmsh::model::mesh::addNodes(3, volume, node_tags, coords);
+    std::vector<std::size_t> element_tags(static_cast<size_t>(mesh.num_tets()));
+    std::vector<std::size_t> connectivity(4 * element_tags.size());
+    for (int t = 0; t < mesh.num_tets(); ++t) {
+      element_tags[t] = static_cast<std::size_t>(t) + 1;
+      for (int k = 0; k < 4; ++k) connectivity[4 * t + k] = static_cast<std::size_t>(mesh.tets[t][k]) + 1;
+    }
+    gmsh::model::mesh::addElementsByType(volume, kGmshTet4, element_tags, connectivity);
+    gmsh::option::setNumber("Mesh.MshFileVersion", version);
+    gmsh::option::setNumber("Mesh.Binary", binary ? 1 : 0);
+    gmsh::option::setNumber("Mesh.SaveAll", 1);
+    gmsh::write(file);
+    gmsh::option::setNumber("Mesh.Binary", 0);
+    session.Check(context);
+  });
+}
+
+// Why a write in `dir` may have come out short: a full disk, a file size limit.
+std::string WriteFailureCause(const fs::path& file) {
+  struct statvfs vfs {};
+  if (::statvfs(file.parent_path().empty() ? "." : file.parent_path().c_str(), &vfs) == 0 && vfs.f_bavail == 0)
+    return "No space left on device";
+  struct rlimit limit {};
+  std::error_code ec;
+  const auto size = fs::file_size(file, ec);
+  if (::getrlimit(RLIMIT_FSIZE, &limit) == 0 && limit.rlim_cur != RLIM_INFINITY && !ec && size >= limit.rlim_cur)
+    return "File too large (the file size limit)";
+  return "a write failed";
+}
+
+// Reads back what Gmsh wrote: the same nodes (exactly in binary; ASCII keeps 16 digits)
+// and tets, or IoError naming `path` (Gmsh ignores failed writes: a full disk would leave
+// a truncated file).
+void VerifyWritten(const TetMesh& mesh, const std::string& temp, const std::string& path) {
+  std::string problem;
+  try {
+    const TetMesh back = LoadGmshMesh(temp);
+    if (back.num_nodes() != mesh.num_nodes() || back.tets != mesh.tets)
+      problem = "reads back with " + std::to_string(back.num_nodes()) + " nodes and " + std::to_string(back.num_tets()) +
+                " tets";
+    else if (!back.nodes.isApprox(mesh.nodes, 1e-12))
+      problem = "reads back with other node positions";
+  } catch (const std::exception& e) {
+    problem = std::string("does not read back (") + e.what() + ")";
+  }
+  if (!problem.empty())
+    throw IoError(path + ": cannot write: " + WriteFailureCause(temp) + " (the file Gmsh wrote " + problem + ")");
+}
+
+}  // namespace
+
 void SaveGmshMesh(const TetMesh& mesh, const std::string& path, double version, bool binary) {
   if (version != 4.1 && version != 2.2)
     throw std::invalid_argument("cannot write mesh file '" + path + "': MSH version " +
@@ -664,44 +730,61 @@ void SaveGmshMesh(const TetMesh& mesh, const std::string& path, double version, 
     throw std::invalid_argument("cannot write mesh file '" + path + "': expected a .msh extension");
   if (mesh.num_nodes() == 0 || mesh.num_tets() == 0)
     throw std::invalid_argument("cannot write mesh file '" + path + "': the mesh is empty");
-  const fs::path target(path);
-  const fs::path temp = TempPathFor(target);
-  GmshSession session;
-  const std::string context = "writing mesh file '" + path + "'";
+  TemporaryFile temp(TemporaryPathFor(path));
   try {
-    CallGmsh(context, [&] {
-      gmsh::model::add("softservo");
-      const int volume = gmsh::model::addDiscreteEntity(3);
-      std::vector<std::size_t> node_tags(static_cast<size_t>(mesh.num_nodes()));
-      std::vector<double> coords(3 * node_tags.size());
-      for (int i = 0; i < mesh.num_nodes(); ++i) {
-        node_tags[i] = static_cast<std::size_t>(i) + 1;
-        for (int d = 0; d < 3; ++d) coords[3 * i + d] = mesh.nodes(d, i);
-      }
-      gmsh::model::mesh::addNodes(3, volume, node_tags, coords);
-      std::vector<std::size_t> element_tags(static_cast<size_t>(mesh.num_tets()));
-      std::vector<std::size_t> connectivity(4 * element_tags.size());
-      for (int t = 0; t < mesh.num_tets(); ++t) {
-        element_tags[t] = static_cast<std::size_t>(t) + 1;
-        for (int k = 0; k < 4; ++k) connectivity[4 * t + k] = static_cast<std::size_t>(mesh.tets[t][k]) + 1;
-      }
-      gmsh::model::mesh::addElementsByType(volume, kGmshTet4, element_tags, connectivity);
-      gmsh::option::setNumber("Mesh.MshFileVersion", version);
-      gmsh::option::setNumber("Mesh.Binary", binary ? 1 : 0);
-      gmsh::option::setNumber("Mesh.SaveAll", 1);
-      gmsh::write(temp.string());
-      gmsh::option::setNumber("Mesh.Binary", 0);
-      session.Check(context);
-    });
-    std::error_code ec;
-    if (!fs::exists(temp, ec)) throw std::runtime_error(context + ": Gmsh wrote no file");
-    fs::rename(temp, target, ec);
-    if (ec) throw std::runtime_error(context + ": cannot rename temporary file: " + ec.message());
-  } catch (...) {
-    std::error_code ec;
-    fs::remove(temp, ec);
-    throw;
+    WriteWithGmsh(mesh, temp.path(), version, binary, "writing mesh file '" + path + "'");
+  } catch (const std::exception& e) {
+    throw IoError(e.what());
   }
+  std::error_code ec;
+  if (!fs::exists(temp.path(), ec)) throw IoError(path + ": cannot write: Gmsh wrote no file");
+  VerifyWritten(mesh, temp.path(), path);
+  if (::rename(temp.path().c_str(), path.c_str()) != 0) throw IoErrorFromErrno(path, "cannot rename into place", errno);
+  temp.Release();
+}
+
+namespace {
+
+// What is wrong with a cache entry ("" if nothing): its checksum file, then the mesh.
+std::string CacheEntryProblem(const fs::path& file, const std::function<bool(const TetMesh&)>& accept, TetMesh& mesh) {
+  std::ifstream in(file, std::ios::binary), sum_in(file.string() + ".sha256");
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>()), sum;
+  if (!in.eof() && in.fail()) return "cannot read it";
+  if (!(sum_in >> sum)) return "it has no checksum (" + file.filename().string() + ".sha256)";
+  if (sum != Sha256Hex(bytes)) return "its content does not match its checksum (changed since it was written)";
+  try {
+    mesh = LoadGmshMesh(file.string());
+  } catch (const std::exception& e) {
+    return std::string("it does not load: ") + e.what();
+  }
+  if (accept && !accept(mesh)) return "it does not match what was asked";
+  return "";
+}
+
+}  // namespace
+
+TetMesh CachedMesh(const std::string& path, const std::function<TetMesh()>& make,
+                   const std::function<bool(const TetMesh&)>& accept,
+                   const std::function<void(const std::string&)>& log) {
+  const fs::path file(path);
+  std::error_code ec;
+  if (fs::exists(file, ec)) {
+    TetMesh mesh;
+    const std::string problem = CacheEntryProblem(file, accept, mesh);
+    if (problem.empty()) return mesh;
+    const std::string line = "mesh cache: " + path + ": " + problem + "; making it again";
+    if (log) log(line);
+    else std::fprintf(stderr, "%s\n", line.c_str());
+  }
+  TetMesh mesh = make();
+  fs::create_directories(file.parent_path(), ec);
+  if (ec) throw IoError("cannot create mesh cache directory '" + file.parent_path().string() + "': " + ec.message());
+  SaveGmshMesh(mesh, path, 4.1, /*binary=*/true);
+  std::ifstream in(file, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw IoError(path + ": cannot read back the entry just written");
+  WriteFileAtomic(path + ".sha256", Sha256Hex(bytes) + "  " + file.filename().string() + "\n");
+  return mesh;
 }
 
 std::string MeshCacheFileName(const ShapeSpec& spec_in) {
@@ -710,25 +793,15 @@ std::string MeshCacheFileName(const ShapeSpec& spec_in) {
          CountText(spec.size[2] * 1e3) + "mm-" + std::to_string(spec.target_nodes) + ".msh";
 }
 
-TetMesh GenerateMeshCached(const ShapeSpec& spec, const std::string& cache_dir) {
+TetMesh GenerateMeshCached(const ShapeSpec& spec, const std::string& cache_dir,
+                           const std::function<void(const std::string&)>& log) {
   if (cache_dir.empty()) return GenerateMesh(spec);
-  const fs::path file = fs::path(cache_dir) / MeshCacheFileName(spec);
-  std::error_code ec;
-  if (fs::exists(file, ec)) {
-    try {
-      TetMesh mesh = LoadGmshMesh(file.string());
-      const double error = std::abs(mesh.num_nodes() / static_cast<double>(spec.target_nodes) - 1.0);
-      if (error <= kAcceptTolerance) return mesh;
-    } catch (const std::exception&) {
-      // Unreadable or stale cache entry: regenerate and overwrite below.
-    }
-  }
-  TetMesh mesh = GenerateMesh(spec);
-  fs::create_directories(cache_dir, ec);
-  if (ec)
-    throw std::runtime_error("cannot create mesh cache directory '" + cache_dir + "': " + ec.message());
-  SaveGmshMesh(mesh, file.string(), 4.1, /*binary=*/true);
-  return mesh;
+  return CachedMesh(
+      (fs::path(cache_dir) / MeshCacheFileName(spec)).string(), [&] { return GenerateMesh(spec); },
+      [&](const TetMesh& mesh) {
+        return std::abs(mesh.num_nodes() / static_cast<double>(spec.target_nodes) - 1.0) <= kAcceptTolerance;
+      },
+      log);
 }
 
 }  // namespace softservo::io

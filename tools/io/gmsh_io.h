@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -93,16 +94,26 @@ TetMesh GenerateMeshFromSurface(const ClosedSurface& surface, int target_nodes, 
 // Writes nodes (tags 1..N) and tets (tags 1..T) as one discrete volume. version must be
 // 4.1 or 2.2. binary = false writes ASCII (Gmsh prints 16 significant digits, which may
 // change the last bit of a coordinate); binary = true round-trips exactly. The file is
-// written to a temporary name in the same directory, then renamed over `path`.
+// written to a temporary name in the same directory, read back (Gmsh does not check its
+// writes: a full disk would give a truncated file), then renamed over `path`; a failure
+// throws IoError (tools/io/atomic_file.h) naming `path`.
 void SaveGmshMesh(const TetMesh& mesh, const std::string& path, double version,
                   bool binary = false);
 
 // The cache file name for a spec: "<shape>-<a>x<b>x<c>mm-<N>.msh" (size in mm).
 std::string MeshCacheFileName(const ShapeSpec& spec);
 
-// GenerateMesh with a file cache: reads <cache_dir>/MeshCacheFileName(spec) if it exists
-// and loads, otherwise generates and writes it (binary v4.1, atomically: temp + rename).
-// An unreadable cache file is regenerated. Empty cache_dir = no cache.
-TetMesh GenerateMeshCached(const ShapeSpec& spec, const std::string& cache_dir);
+// A mesh cache entry: the mesh in `path` (binary MSH 4.1) if its checksum file
+// `path`.sha256 (SHA-256 of the bytes, sha256sum's format) matches, it loads and
+// accept(mesh) holds; otherwise (reported through `log`, else on stderr) make() written
+// there (SaveGmshMesh, then the checksum, each atomically). Throws IoError for a failed write.
+TetMesh CachedMesh(const std::string& path, const std::function<TetMesh()>& make,
+                   const std::function<bool(const TetMesh&)>& accept,
+                   const std::function<void(const std::string&)>& log = {});
+
+// GenerateMesh through CachedMesh at <cache_dir>/MeshCacheFileName(spec), an entry within
+// 3 % of the target node count accepted. Empty cache_dir = no cache.
+TetMesh GenerateMeshCached(const ShapeSpec& spec, const std::string& cache_dir,
+                           const std::function<void(const std::string&)>& log = {});
 
 }  // namespace softservo::io

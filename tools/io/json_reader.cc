@@ -1,9 +1,9 @@
 #include "tools/io/json_reader.h"
 
+#include "tools/io/json_file.h"
+
 #include <algorithm>
 #include <cmath>
-#include <filesystem>
-#include <fstream>
 #include <sstream>
 
 namespace softservo::io {
@@ -16,6 +16,7 @@ std::string Join(const std::vector<std::string>& errors) {
 }
 
 std::string Describe(const nlohmann::json& v) {
+  if (v.is_null()) return "null";
   std::string text = v.dump();
   if (text.size() > 60) text = text.substr(0, 57) + "...";
   return std::string(v.type_name()) + " " + text;
@@ -54,7 +55,7 @@ bool JsonReader::Has(const std::string& pointer) const {
 }
 
 void JsonReader::Error(const std::string& pointer, const std::string& message) {
-  errors_.push_back(file_ + ": " + pointer + ": " + message);
+  errors_.push_back((origins_ ? origins_->Of(pointer) : file_) + ": " + pointer + ": " + message);
 }
 
 double JsonReader::Number(const std::string& pointer, double fallback, double lo, double hi, const std::string& unit) {
@@ -200,50 +201,18 @@ void JsonReader::Finish() {
   if (!errors_.empty()) throw ScenarioError(errors_);
 }
 
-nlohmann::json LoadJsonWithBase(const std::string& path, int depth) {
-  if (depth > 8) throw ScenarioError({path + ": \"base\" includes nest deeper than 8 (a cycle?)"});
-  std::ifstream in(path);
-  if (!in) throw ScenarioError({path + ": cannot open file"});
-  nlohmann::json doc;
-  try {
-    doc = nlohmann::json::parse(in);
-  } catch (const nlohmann::json::parse_error& e) {
-    throw ScenarioError({path + ": invalid JSON: " + e.what()});
-  }
-  if (doc.is_object() && doc.contains("base")) {
-    if (!doc["base"].is_string())
-      throw ScenarioError({path + ": /base: expected a file name (string), got " + Describe(doc["base"])});
-    const auto base_path = (std::filesystem::path(path).parent_path() / doc["base"].get<std::string>()).string();
-    nlohmann::json base = LoadJsonWithBase(base_path, depth + 1);
-    doc.erase("base");
-    base.merge_patch(doc);
-    return base;
-  }
-  return doc;
-}
+nlohmann::json LoadJsonWithBase(const std::string& path) { return LoadJsonChain(path).doc; }
 
 void ApplyOverrides(nlohmann::json& doc, const std::vector<std::string>& overrides) {
-  std::vector<std::string> errors;
-  for (const auto& o : overrides) {
-    const auto eq = o.find('=');
-    if (eq == std::string::npos || o.empty() || o[0] != '/') {
-      errors.push_back("--set " + o + ": expected /json/pointer=value");
-      continue;
-    }
-    const std::string pointer = o.substr(0, eq), text = o.substr(eq + 1);
-    nlohmann::json value;
-    try {
-      value = nlohmann::json::parse(text);
-    } catch (const nlohmann::json::parse_error&) {
-      value = text;  // a bare word: a string
-    }
-    try {
-      doc[nlohmann::json::json_pointer(pointer)] = value;
-    } catch (const nlohmann::json::exception& e) {
-      errors.push_back("--set " + o + ": " + e.what());
-    }
+  LoadedJson loaded;
+  loaded.doc.swap(doc);
+  try {
+    ApplyOverrides(loaded, overrides);
+  } catch (...) {
+    doc.swap(loaded.doc);
+    throw;
   }
-  if (!errors.empty()) throw ScenarioError(errors);
+  doc.swap(loaded.doc);
 }
 
 }  // namespace softservo::io

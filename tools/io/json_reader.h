@@ -21,9 +21,14 @@ class ScenarioError : public std::runtime_error {
   std::vector<std::string> errors_;
 };
 
+class JsonOrigins;  // tools/io/json_file.h
+
 class JsonReader {
  public:
   JsonReader(nlohmann::json root, std::string file);
+  // Messages name the source of each value (its file in a "base" chain, its --set)
+  // instead of `file`; origins must outlive the reader.
+  void SetOrigins(const JsonOrigins* origins) { origins_ = origins; }
 
   bool Has(const std::string& pointer) const;
   // Numbers: optional (default) or required; range inclusive [lo, hi]; unit for messages.
@@ -40,6 +45,7 @@ class JsonReader {
   void Ignore(const std::string& pointer);
 
   void Error(const std::string& pointer, const std::string& message);
+  size_t ErrorCount() const { return errors_.size(); }
   // Adds an "unknown key" error for every key never read, then throws if any error.
   void Finish();
   const nlohmann::json& resolved() const { return resolved_; }
@@ -52,18 +58,19 @@ class JsonReader {
   nlohmann::json root_;
   nlohmann::json resolved_ = nlohmann::json::object();
   std::string file_;
+  const JsonOrigins* origins_ = nullptr;
   std::vector<std::string> errors_;
   std::vector<std::string> read_;     // pointers read (leaves)
   std::vector<std::string> ignored_;  // subtrees accepted as they are
 };
 
 // Loads a JSON file with includes: "base": "other.json" (relative to the file) is
-// loaded first and this file is merged over it (RFC 7386 merge patch). Parse errors
-// name the file, line and column. Throws ScenarioError.
-nlohmann::json LoadJsonWithBase(const std::string& path, int depth = 0);
+// loaded first and this file is merged over it (RFC 7386 merge patch): LoadJsonChain
+// (tools/io/json_file.h) without the origins. Throws ScenarioError.
+nlohmann::json LoadJsonWithBase(const std::string& path);
 
-// Applies "--set /json/pointer=value" overrides; value is parsed as JSON, or taken as
-// a string if it is not valid JSON. Throws ScenarioError naming the override.
+// Applies "--set /json/pointer=value" overrides (tools/io/json_file.h's ApplyOverrides
+// without the origins). Throws ScenarioError naming the override.
 void ApplyOverrides(nlohmann::json& doc, const std::vector<std::string>& overrides);
 
 }  // namespace softservo::io

@@ -6,11 +6,9 @@
 #include <string>
 
 #include "core/loop/closed_loop.h"
+#include "tools/io/atomic_file.h"  // WriteFileAtomic
 
 namespace softservo::io {
-
-// Writes `text` to path via path + ".tmp" + rename. Throws naming the path.
-void WriteFileAtomic(const std::string& path, const std::string& text);
 
 // One row per camera frame; columns documented in docs/outputs.md.
 std::string TimeseriesCsv(const LoopResult& result);

@@ -1,10 +1,12 @@
 #include "tools/io/vtu_writer.h"
 
+#include "tools/io/atomic_file.h"
+
 #include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <system_error>
@@ -62,10 +64,8 @@ void WriteVtu(const std::string& path, const TetMesh& mesh, const Eigen::Matrix3
                                   "' has 0 components, expected at least 1");
   }
 
-  const std::string temp = path + ".tmp";
   {
-    std::ofstream out(temp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error("cannot open '" + temp + "' for writing");
+    std::ostringstream out;
     out << "<?xml version=\"1.0\"?>\n"
         << "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" "
            "header_type=\"UInt64\">\n"
@@ -115,20 +115,7 @@ void WriteVtu(const std::string& path, const TetMesh& mesh, const Eigen::Matrix3
         << "    </Piece>\n"
         << "  </UnstructuredGrid>\n"
         << "</VTKFile>\n";
-    out.flush();
-    if (!out) {
-      out.close();
-      std::error_code ec;
-      std::filesystem::remove(temp, ec);
-      throw std::runtime_error("error writing '" + temp + "'");
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(temp, path, ec);
-  if (ec) {
-    std::error_code ignored;
-    std::filesystem::remove(temp, ignored);
-    throw std::runtime_error("cannot rename '" + temp + "' to '" + path + "': " + ec.message());
+    WriteFileAtomic(path, out.str());  // (IoError naming path)
   }
 }
 
