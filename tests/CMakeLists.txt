@@ -90,3 +90,11 @@ softservo_test(scan_test SOURCES tools/scan_test.cc LIBS softservo::experiment L
 target_compile_definitions(scan_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 softservo_test(truth_response_test SOURCES tools/truth_response_test.cc LIBS softservo::experiment LABEL gmsh)
 target_compile_definitions(truth_response_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# issue 15's battery of bad inputs and faults, a CTest per category (tests/tools/reliability_battery.sh;
+# the full-disk cases mount small tmpfs and the unwritable-folder case runs as nobody: as root only, else skipped)
+foreach(category syntax numbers ranges bases sizes paths disk cache signals)
+  add_test(NAME reliability_${category}
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/reliability_battery.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR} ${category})
+  set_tests_properties(reliability_${category} PROPERTIES LABELS "unit" TIMEOUT 600)
+endforeach()
