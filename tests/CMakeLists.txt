@@ -23,6 +23,7 @@ softservo_test(model_allocation_test SOURCES core/model_allocation_test.cc suppo
 softservo_test(two_threads_test SOURCES core/two_threads_test.cc LIBS Threads::Threads)
 target_include_directories(two_threads_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(scenario_test SOURCES tools/scenario_test.cc LIBS softservo::experiment LABEL regression)
+softservo_test(json_file_test SOURCES tools/json_file_test.cc LIBS softservo::io)
 target_compile_definitions(scenario_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(cli_test PROPERTIES LABELS "unit" TIMEOUT 300)

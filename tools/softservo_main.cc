@@ -2,6 +2,7 @@
 #include <malloc.h>
 
 #include <CLI/CLI.hpp>
+#include <csignal>
 #include <iostream>
 
 #include "tools/mesh_command.h"
@@ -17,6 +18,9 @@ int main(int argc, char** argv) {
   // keep freed memory in the process (large per-frame buffers; OSMesa later)
   mallopt(M_MMAP_THRESHOLD, 256 * 1024 * 1024);
   mallopt(M_TRIM_THRESHOLD, 512 * 1024 * 1024);
+  // a write over a file size limit (ulimit -f) fails with EFBIG (exit 3, naming the file)
+  // instead of killing the process
+  std::signal(SIGXFSZ, SIG_IGN);
   CLI::App app{"softservo: indirect positioning of a point on a soft object (MSM + visual servoing)"};
   app.set_version_flag("--version", softservo::SoftservoVersion());
   app.require_subcommand(1);
