@@ -93,13 +93,18 @@ bool RunRecord::Complete() const { return has_exit && exit_code == 0 && has_summ
 std::string RunRecord::Status() const {
   if (!has_summary) return "pending";
   if (!by_sweep && has_exit && signal != 0) return IsKillSignal(signal) ? "killed" : "crashed";
-  if (!by_sweep && has_exit && (exit_code == 130 || exit_code == 143)) return "killed";  // the run caught SIGINT, SIGTERM
+  if (!by_sweep && has_exit && (exit_code == 128 + SIGINT || exit_code == 128 + SIGTERM))
+    return "killed";  // the run caught SIGINT / SIGTERM
   return summary.value("status", "unknown");
 }
 
 std::string RunRecord::ExitText() const {
   if (!has_exit) return "";
-  return signal != 0 ? SignalName(signal) : std::to_string(exit_code);
+  if (signal != 0) return SignalName(signal);
+  // a run that caught SIGINT / SIGTERM, wrote its summary and exited 128 + the signal
+  if (exit_code == 128 + SIGINT || exit_code == 128 + SIGTERM)
+    return std::to_string(exit_code) + (exit_code == 128 + SIGINT ? " (SIGINT)" : " (SIGTERM)");
+  return std::to_string(exit_code);
 }
 
 std::string RunDir(const std::string& out, const SweepRun& run) { return (fs::path(out) / "runs" / run.run_id).string(); }

@@ -115,7 +115,8 @@ rows = list(csv.DictReader(open(sys.argv[1])))
 st = [r["status"] for r in rows]
 assert len(rows) == 8 and any(x in ("pending", "killed") for x in st), st
 killed = [r for r in rows if r["status"] == "killed"]
-assert all(r["exit"] == "SIGTERM (15)" for r in killed), killed
+# (a run ended by the signal, or one that caught it and exited 143 with its summary)
+assert all(r["exit"] in ("SIGTERM (15)", "143 (SIGTERM)") for r in killed), killed
 print("sweep_test: C: interrupted with", st.count("killed"), "runs killed,", st.count("pending"), "pending")
 PY
 "$bin" sweep "$tmp/small.json" --out "$tmp/C" --resume --jobs 2 "${cache[@]}" >"$tmp/C2.out" 2>&1
