@@ -135,6 +135,7 @@ sizes() {
 }
 
 paths() {
+  mkdir -p "$T/adir"; head -c 3000 /dev/urandom > "$T/garbage.json"  # (each category stands alone)
   mkdir -p "$tmp/ro"; chmod 755 "$tmp/ro"; touch "$tmp/ro.keep"
   if [[ $(id -u) -eq 0 ]] && id nobody >/dev/null 2>&1; then
     chmod 755 "$tmp" "$T"; chmod 644 "$T/tiny.json"; mkdir -p "$SOFTSERVO_CACHE"; chmod 777 "$SOFTSERVO_CACHE"
