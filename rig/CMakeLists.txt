@@ -1,9 +1,48 @@
-# rig/: the ViSP Viper 850 + RealSense D435 backend. Built only where ViSP has both drivers.
+# rig/ (issue 14): the loop on a rig. Layers, each built when what it needs is there:
+#   softservo_rig       the interfaces (arm, force source, frame source), the safety layer,
+#                       the signals and RigBackend: Eigen + core only, always built;
+#   softservo_rig_sim   --camera virtual: the rig's sources on the simulated world (sim/);
+#   softservo_rig_visp  the ViSP adapters (kinematic arm on vpViper850, vpSimulatorViper850,
+#                       vpRobotViper850 under VISP_HAVE_VIPER850, the ATI Net F/T), when
+#                       find_package(VISP) succeeds; ViSP's headers only in its .cc files;
+#   softservo_rig_realsense  librealsense2 frames, when find_package(realsense2) succeeds.
+add_library(softservo_rig signals.cc safety.cc rig_backend.cc)
+add_library(softservo::rig ALIAS softservo_rig)
+target_include_directories(softservo_rig PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(softservo_rig PUBLIC softservo::camera_sensing softservo::control Threads::Threads)
+
+add_library(softservo_rig_sim virtual_rig.cc)
+add_library(softservo::rig_sim ALIAS softservo_rig_sim)
+target_link_libraries(softservo_rig_sim PUBLIC softservo::rig softservo::sim)
+
+set(SOFTSERVO_HAVE_VISP OFF PARENT_SCOPE)
+set(SOFTSERVO_HAVE_REALSENSE OFF PARENT_SCOPE)
 if(SOFTSERVO_WITH_RIG)
-  find_package(VISP QUIET)
-  if(VISP_FOUND AND VISP_HAVE_VIPER850 AND VISP_HAVE_REALSENSE2)
-    message(STATUS "softservo: ViSP with Viper850 + RealSense2 found, but the rig backend is not written yet")
+  find_package(VISP QUIET COMPONENTS visp_core visp_robot visp_sensor)
+  if(VISP_FOUND)
+    add_library(softservo_rig_visp visp_arms.cc netft_force.cc)
+    add_library(softservo::rig_visp ALIAS softservo_rig_visp)
+    target_link_libraries(softservo_rig_visp PUBLIC softservo::rig PRIVATE ${VISP_LIBRARIES})
+    target_include_directories(softservo_rig_visp SYSTEM PRIVATE ${VISP_INCLUDE_DIRS})
+    target_compile_definitions(softservo_rig_visp PUBLIC SOFTSERVO_HAVE_VISP=1)
+    set(SOFTSERVO_HAVE_VISP ON PARENT_SCOPE)
+    if(VISP_HAVE_VIPER850)
+      message(STATUS "softservo: rig with ViSP ${VISP_VERSION} and the Viper 850 driver")
+    else()
+      message(STATUS "softservo: rig with ViSP ${VISP_VERSION}; no Viper 850 driver (--arm viper850 refused)")
+    endif()
   else()
-    message(STATUS "softservo: rig backend off (needs ViSP built with Viper850 and RealSense2 support)")
+    message(STATUS "softservo: rig without ViSP (no arm adapters; install libvisp-dev)")
+  endif()
+  find_package(realsense2 QUIET)
+  if(realsense2_FOUND)
+    add_library(softservo_rig_realsense realsense_frames.cc)
+    add_library(softservo::rig_realsense ALIAS softservo_rig_realsense)
+    target_link_libraries(softservo_rig_realsense PUBLIC softservo::rig PRIVATE realsense2::realsense2)
+    target_compile_definitions(softservo_rig_realsense PUBLIC SOFTSERVO_HAVE_REALSENSE=1)
+    set(SOFTSERVO_HAVE_REALSENSE ON PARENT_SCOPE)
+    message(STATUS "softservo: rig with librealsense2 ${realsense2_VERSION}")
+  else()
+    message(STATUS "softservo: rig without librealsense2 (--camera realsense refused)")
   endif()
 endif()

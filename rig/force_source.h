@@ -15,7 +15,8 @@ namespace softservo::rig {
 struct ForceReading {
   bool valid = false;        // false: no reading yet, or the sensor failed (see error)
   std::string error;         // why (when !valid)
-  Eigen::Vector3d force_n = Eigen::Vector3d::Zero();    // [N], biased (tared), control frame b
+  Eigen::Vector3d force_n = Eigen::Vector3d::Zero();    // [N], biased (tared); the sensor's frame (the loop and
+                                                        // the safety layer use its norm)
   Eigen::Vector3d torque_nm = Eigen::Vector3d::Zero();  // [N m], biased, sensor frame
   double age_s = 0;          // [s] since the reading arrived (wall clock; 0 for a simulated source)
   int64_t count = 0;         // readings received so far

@@ -29,13 +29,14 @@ bool SimCamera::Active(SensingFaultWindow::Kind kind, double t) const {
   return false;
 }
 
-Observation SimCamera::Observe(const Eigen::Matrix3Xd& truth_x, const Eigen::Vector3d& tool_tip, double t_s) {
+const RgbdFrame& SimCamera::Capture(const Eigen::Matrix3Xd& truth_x, const Eigen::Vector3d& tool_tip, double t_s,
+                                   const Eigen::Vector3d& stick_direction) {
   using Kind = SensingFaultWindow::Kind;
-  const double t0 = NowS();
   // scripted faults that change what the camera sees
   camera_->set_hidden(VirtualCamera::kMarkerMesh, Active(Kind::kOccludeMarker, t_s) || Active(Kind::kNoObject, t_s));
   camera_->set_hidden(VirtualCamera::kObjectMesh, Active(Kind::kNoObject, t_s));
-  const RgbdFrame* frame = &camera_->Capture(truth_x, tool_tip, stick_direction_, t_s);
+  const Eigen::Vector3d& stick = stick_direction.isZero() ? stick_direction_ : stick_direction;
+  const RgbdFrame* frame = &camera_->Capture(truth_x, tool_tip, stick, t_s);
   // ... and faults of the sensor's output
   if (Active(Kind::kRepeatFrame, t_s) && previous_.index >= 0) {
     frame = &previous_;
@@ -46,13 +47,19 @@ Observation SimCamera::Observe(const Eigen::Matrix3Xd& truth_x, const Eigen::Vec
     frame = &faulted_;
   }
   if (frame != &previous_) previous_ = *frame;
+  return *frame;
+}
+
+Observation SimCamera::Observe(const Eigen::Matrix3Xd& truth_x, const Eigen::Vector3d& tool_tip, double t_s) {
+  const double t0 = NowS();
+  const RgbdFrame& frame = Capture(truth_x, tool_tip, t_s);
   const double t1 = NowS();
   // perception, with the tool pose as the robot's kinematics give it (base frame: the
   // control frame's coordinates; only the camera's pose is uncertain)
   PerceptionClock clock = NowS;
-  Observation obs = sensing_->Observe(*frame, tool_tip, stick_direction_, clock);
+  Observation obs = sensing_->Observe(frame, tool_tip, stick_direction_, clock);
   const double t2 = NowS();
-  obs.truth_feature = world_to_control_ * truth_feature_.Position(truth_x);
+  obs.truth_feature = TruthFeature(truth_x);
   stage_times_ = {{"render", 1e3 * (t1 - t0)}, {"perception", 1e3 * (t2 - t1)}};
   return obs;
 }

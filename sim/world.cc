@@ -147,24 +147,16 @@ Observation SimWorld::Sense() {
 }
 
 Eigen::Vector3d SimWorld::Act(const Eigen::Vector3d& velocity, double frame_dt) {
-  const auto start = std::chrono::steady_clock::now();
   // robot: speed limit, workspace floor, then acceleration limit; constant velocity over
-  // the frame. Floor: the tip stops at min_tip_z (a tip already below it is not pushed up);
-  // on the floor the downward part of the command is dropped before the acceleration
-  // limit, so it does not use up the budget of the motions the tool can make.
-  const Eigen::Vector3d tip0 = state_.x.col(tip_);
-  const double floor_z = std::min(tip0.z(), robot_.min_tip_z);
-  Eigen::Vector3d target = SaturateNorm(velocity, robot_.v_max);
-  if (tip0.z() <= floor_z && target.z() < 0) target.z() = 0;
-  Eigen::Vector3d dv = target - tool_velocity_;
-  const double dv_max = robot_.a_max * frame_dt;
-  if (dv.norm() > dv_max) dv *= dv_max / dv.norm();
-  tool_velocity_ += dv;
-  Eigen::Vector3d delta = tool_velocity_ * frame_dt;
-  if (tip0.z() + delta.z() < floor_z) {  // reaching the floor this frame: stop there
-    delta.z() = floor_z - tip0.z();
-    tool_velocity_.z() = 0;
-  }
+  // the frame (core/control/tool_limits.h)
+  const ToolMotion motion = LimitToolMotion(velocity, tool_velocity_, state_.x(2, tip_), robot_, frame_dt);
+  tool_velocity_ = motion.velocity;
+  MoveTool(motion.delta, frame_dt);
+  return motion.delta;
+}
+
+void SimWorld::MoveTool(const Eigen::Vector3d& delta, double frame_dt) {
+  const auto start = std::chrono::steady_clock::now();
   const double ratio = frame_dt / truth_.dt;
   const int substeps = static_cast<int>(std::lround(ratio));
   if (std::abs(ratio - substeps) > 1e-9 || substeps < 1)
@@ -184,7 +176,6 @@ Eigen::Vector3d SimWorld::Act(const Eigen::Vector3d& velocity, double frame_dt) 
   std::erase_if(stage_times_, [](const auto& st) { return st.first == "truth"; });
   stage_times_.emplace_back("truth",
                             std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
-  return delta;
 }
 
 }  // namespace softservo::sim

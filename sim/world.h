@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "core/control/tool_limits.h"
 #include "core/loop/closed_loop.h"
 #include "core/mesh/tet_mesh.h"
 #include "core/model/msm.h"
@@ -35,14 +36,8 @@ struct OracleMap {
 OracleMap BuildOracleMap(const TetMesh& coarse, const TetMesh& truth, const Eigen::Matrix3Xd& truth_x,
                          double min_z);
 
-struct RobotLimits {
-  double v_max = 0.05;  // [m/s] tool speed limit
-  double a_max = 1.0;   // [m/s^2] tool acceleration limit
-  // [m] workspace floor: the tool tip never goes below this height (z, table frame).
-  // A rigid stick cannot pass through the table; without it a near-singular gamma can
-  // command the tip 100 mm below the table top (S-F, docs/findings.md#f8). -inf: no floor.
-  double min_tip_z = -std::numeric_limits<double>::infinity();
-};
+// the virtual robot's limits: the tool's (one home with the rig's safety layer)
+using RobotLimits = ToolLimits;
 
 struct ForceSensor {
   double noise_n = 0.0;  // [N] std of white noise per axis, from the run's generator
@@ -71,9 +66,15 @@ class SimWorld final : public Backend {
   // the control frame, i.e. through its own calibrated pose, truth_feature included).
   void SetCamera(std::unique_ptr<WorldCamera> camera);
   const WorldCamera* camera() const { return camera_.get(); }  // null with oracle sensing
+  WorldCamera* camera() { return camera_.get(); }
 
   Observation Sense() override;
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
+  // Moves the tool by `delta` [m] over one frame of frame_dt (a ramp over the truth's
+  // substeps) without the robot's limits: Act after its limits, and the rig's virtual
+  // camera (rig/virtual_rig.h), whose arm has made `delta` itself.
+  void MoveTool(const Eigen::Vector3d& delta, double frame_dt);
+  Eigen::Vector3d ToolTip() const { return state_.x.col(tip_); }  // [m] world frame
   std::string Fault() const override { return fault_; }
   std::vector<std::pair<std::string, double>> StageTimes() const override { return stage_times_; }
   // the truth's advance: 1 or 2 threads (the second one is started here, not in a frame)

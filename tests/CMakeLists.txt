@@ -90,3 +90,15 @@ softservo_test(scan_test SOURCES tools/scan_test.cc LIBS softservo::experiment L
 target_compile_definitions(scan_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 softservo_test(truth_response_test SOURCES tools/truth_response_test.cc LIBS softservo::experiment LABEL gmsh)
 target_compile_definitions(truth_response_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# rig/ (issue 14): the safety layer and RigBackend on scripted parts; the ViSP arms and the
+# Net F/T adapter (fake RDT server on 127.0.0.1) where ViSP was found. Label `rig` is for
+# real hardware only (none here).
+softservo_test(rig_safety_test SOURCES rig/safety_test.cc LIBS softservo::rig)
+target_include_directories(rig_safety_test PRIVATE ${PROJECT_SOURCE_DIR})
+if(TARGET softservo_rig_visp)
+  softservo_test(rig_visp_test SOURCES rig/visp_arm_test.cc rig/netft_test.cc LIBS softservo::rig_visp)
+  target_include_directories(rig_visp_test PRIVATE ${PROJECT_SOURCE_DIR})
+endif()
+add_test(NAME rig_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(rig_cli_test PROPERTIES LABELS "camera" TIMEOUT 900)

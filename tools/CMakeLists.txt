@@ -30,8 +30,15 @@ target_compile_definitions(softservo_report PRIVATE SOFTSERVO_SOURCE_DIR="${PROJ
 target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11::CLI11 softservo::loop PRIVATE softservo::io)
 
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
-                         scenario_keys_command.cc test_seams.cc
+                         scenario_keys_command.cc test_seams.cc rig_command.cc
                          version.cc)
 add_dependencies(softservo softservo_version)
 target_include_directories(softservo PRIVATE ${PROJECT_BINARY_DIR}/generated)
 target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::video CLI11::CLI11)
+# `softservo rig` (rig/): the ViSP adapters and librealsense2 frames where they were built
+target_link_libraries(softservo PRIVATE softservo::rig_sim)
+foreach(part softservo_rig_visp softservo_rig_realsense)
+  if(TARGET ${part})
+    target_link_libraries(softservo PRIVATE ${part})
+  endif()
+endforeach()

@@ -30,7 +30,11 @@ struct RigOptions {
   // safety (rig/safety.h's SafetyLimits; the scenario's /robot and /loop give the rest)
   int watchdog_frames = 10;          // stop when no command arrives within this many frames
   double force_cutoff_n = 0;         // [N] hard stop above this; 0: the scenario's /loop/force_limit_n
+  double force_timeout_s = 0.25;     // [s] a force reading older than this stops the arm
+  double joint_margin_deg = 5;       // [deg] a joint this close to a limit stops the arm
+  std::vector<std::string> joint_limits;  // J:MIN:MAX [deg]: narrower limits (the operator's)
   std::vector<double> workspace;     // [m] x0 y0 z0 x1 y1 z1 of the tip's box in b; empty: around the start
+  double workspace_margin_m = 0.15;  // [m] without --workspace: the box is the start +- this (z: down to the floor)
 };
 
 // Exit codes as `softservo run` (0, 2 bad input, 3 setup failed, 130 interrupted),

@@ -6,6 +6,7 @@
 
 #include "tools/mesh_command.h"
 #include "tools/report_command.h"
+#include "tools/rig_command.h"
 #include "tools/run_command.h"
 #include "tools/scan_command.h"
 #include "tools/scenario_keys_command.h"
@@ -25,6 +26,7 @@ int main(int argc, char** argv) {
   softservo::AddScanCommand(app);
   softservo::AddSweepCommand(app);
   softservo::AddReportCommand(app);
+  softservo::AddRigCommand(app);
   softservo::AddScenarioKeysCommand(app);
   try {
     app.parse(argc, argv);

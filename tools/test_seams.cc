@@ -1,6 +1,10 @@
 #include "tools/test_seams.h"
 
+#include <chrono>
+#include <csignal>
 #include <cstdlib>
+#include <string>
+#include <thread>
 
 namespace softservo::test_seams {
 
@@ -8,6 +12,63 @@ void CrashRunIfRequested(const std::filesystem::path& run_out) {
   if (const char* crash = std::getenv("SOFTSERVO_TEST_CRASH_RUN");
       crash && *crash && run_out.lexically_normal().filename() == crash)
     std::abort();
+}
+
+namespace {
+
+struct RigFault {
+  std::string kind;
+  int frame = -1;
+};
+
+RigFault RigFaultRequested() {
+  RigFault f;
+  const char* spec = std::getenv("SOFTSERVO_TEST_RIG_FAULT");
+  if (!spec || !*spec) return f;
+  const std::string s(spec);
+  const size_t at = s.find('@');
+  if (at == std::string::npos) return f;
+  f.kind = s.substr(0, at);
+  f.frame = std::atoi(s.c_str() + at + 1);
+  return f;
+}
+
+// An arm whose driver fails from the Nth command on.
+class FailingArm final : public rig::Arm {
+ public:
+  FailingArm(std::unique_ptr<rig::Arm> arm, int from) : arm_(std::move(arm)), from_(from) {}
+  std::string Name() const override { return arm_->Name(); }
+  void SetTipVelocity(const Eigen::Vector3d& v) override {
+    if (++commands_ > from_) throw rig::ArmError("test seam: the arm's driver lost its link");
+    arm_->SetTipVelocity(v);
+  }
+  void Wait(double dt) override { arm_->Wait(dt); }
+  bool RealTime() const override { return arm_->RealTime(); }
+  Eigen::Vector3d TipPosition() override { return arm_->TipPosition(); }
+  Eigen::Vector3d StickDirection() override { return arm_->StickDirection(); }
+  rig::ArmJoints Joints() override { return arm_->Joints(); }
+  void Stop() noexcept override { arm_->Stop(); }
+  Eigen::Vector3d LastCommand() const override { return arm_->LastCommand(); }
+
+ private:
+  std::unique_ptr<rig::Arm> arm_;
+  int from_, commands_ = 0;
+};
+
+}  // namespace
+
+std::unique_ptr<rig::Arm> WrapArmForRigTestFault(std::unique_ptr<rig::Arm> arm) {
+  const RigFault f = RigFaultRequested();
+  if (f.kind != "driver") return arm;
+  return std::make_unique<FailingArm>(std::move(arm), f.frame);
+}
+
+void RigFrameTestFault(int frames_done) {
+  const RigFault f = RigFaultRequested();
+  if (f.frame != frames_done) return;
+  if (f.kind == "stall") std::this_thread::sleep_for(std::chrono::seconds(3));
+  if (f.kind == "sigint") std::raise(SIGINT);
+  if (f.kind == "sigterm") std::raise(SIGTERM);
 }
 
 }  // namespace softservo::test_seams

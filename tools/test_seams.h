@@ -3,6 +3,9 @@
 #pragma once
 
 #include <filesystem>
+#include <memory>
+
+#include "rig/arm.h"
 
 namespace softservo::test_seams {
 
@@ -11,5 +14,14 @@ namespace softservo::test_seams {
 // config.json is written. Used by tests/tools/sweep_test.sh and slurm_cluster.sh to check
 // that a sweep records a crashed run as such and goes on (docs/sweep.md, "Test hook").
 void CrashRunIfRequested(const std::filesystem::path& run_out);
+
+// $SOFTSERVO_TEST_RIG_FAULT=<kind>@<frame> (`softservo rig` only; tests/tools/rig_test.sh):
+//   stall@N    the loop stalls for 3 s after frame N (the watchdog must stop the arm);
+//   driver@N   the arm's driver throws from frame N on (SetTipVelocity, as a lost link);
+//   sigint@N, sigterm@N   the process sends itself that signal after frame N.
+// WrapArmForRigTestFault wraps the arm for `driver`; RigFrameTestFault is called after
+// every frame with its count.
+std::unique_ptr<rig::Arm> WrapArmForRigTestFault(std::unique_ptr<rig::Arm> arm);
+void RigFrameTestFault(int frames_done);
 
 }  // namespace softservo::test_seams

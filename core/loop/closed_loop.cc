@@ -37,6 +37,7 @@ const char* RunStatusName(RunStatus status) {
     case RunStatus::kUnstable: return "unstable";
     case RunStatus::kSensingLost: return "sensing_lost";
     case RunStatus::kError: return "error";
+    case RunStatus::kSafetyStop: return "safety_stop";
   }
   return "?";
 }
@@ -70,7 +71,8 @@ std::optional<LoopStop> StopRule(const FrameFacts& f, const LoopConfig& cfg) {
   if (f.prediction_fault) return LoopStop{S::kUnstable, "coarse model prediction: " + f.prediction_fault.Describe()};
   if (f.model_fault) return LoopStop{S::kUnstable, "coarse model: " + f.model_fault.Describe()};
   if (!f.at_frame_end) return std::nullopt;
-  if (!f.backend_fault.empty()) return LoopStop{S::kUnstable, f.backend_fault};
+  if (!f.backend_fault.empty())
+    return LoopStop{f.backend_safety_stop ? S::kSafetyStop : S::kUnstable, f.backend_fault};
   if (!f.error.allFinite()) return LoopStop{S::kUnstable, "non-finite error at t = " + std::to_string(f.t)};
   if (f.force_n > cfg.force_limit)
     return LoopStop{S::kForceLimit, "force " + std::to_string(f.force_n) + " N > limit " +
@@ -316,6 +318,7 @@ std::optional<LoopStop> EndFrame(const LoopConfig& cfg, const Observation& obs, 
                                  FrameFacts& facts) {
   facts.at_frame_end = true;
   facts.backend_fault = run.backend.Fault();
+  facts.backend_safety_stop = run.backend.SafetyStopped();
   facts.error = rec.error;
   facts.force_n = obs.force_n;
   run.state.streak = (obs.valid && rec.error.norm() < cfg.band) ? run.state.streak + cfg.frame_dt : 0.0;

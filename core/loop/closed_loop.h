@@ -60,6 +60,9 @@ class Backend {
   virtual Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) = 0;
   // Non-empty if the backend itself failed (e.g. the truth model went unstable).
   virtual std::string Fault() const { return {}; }
+  // True if Fault() is a safety stop (the rig's safety layer, rig/safety.h): the run
+  // ends `safety_stop` rather than `unstable`.
+  virtual bool SafetyStopped() const { return false; }
   // Per-stage times of the last frame [ms], name -> value (for the profile).
   virtual std::vector<std::pair<std::string, double>> StageTimes() const { return {}; }
   // Threads the backend may use inside Sense / Act (LoopConfig::threads); a simulated
@@ -150,7 +153,7 @@ struct FrameRecord {
   Eigen::Vector3d true_error = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
 };
 
-enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError };
+enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError, kSafetyStop };
 const char* RunStatusName(RunStatus status);
 
 // The loop's own stages, in frame order; LoopStageName gives the keys of
@@ -184,6 +187,7 @@ struct FrameFacts {
   Fault model_fault;                   // of the coarse model's advance over the frame
   bool at_frame_end = false;           // the facts below are set (else rules 5-9 are not asked)
   std::string backend_fault;           // Backend::Fault()
+  bool backend_safety_stop = false;    // Backend::SafetyStopped()
   Eigen::Vector3d error = Eigen::Vector3d::Zero();  // e [m]
   double force_n = 0;                  // [N]
   double streak = 0;                   // [s] |e| inside the band on valid frames, in a row
@@ -199,7 +203,7 @@ struct LoopStop {
 //   2. sensing lost: invalid for > max_invalid_time -> sensing_lost
 //   3. the coarse model's prediction faulted      -> unstable
 //   4. the coarse model's advance faulted         -> unstable
-//   5. the backend reports a fault                -> unstable
+//   5. the backend reports a fault                -> unstable (safety_stop if it is one)
 //   6. the error is not finite                    -> unstable
 //   7. |F| > force_limit                          -> force_limit
 //   8. |e| > divergence_error                     -> diverged

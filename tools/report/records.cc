@@ -9,7 +9,7 @@ namespace {
 // Every RunStatus, in the order of the report's tables.
 constexpr RunStatus kRunStatuses[] = {RunStatus::kConverged, RunStatus::kTimeout,     RunStatus::kForceLimit,
                                       RunStatus::kDiverged,  RunStatus::kUnstable,    RunStatus::kSensingLost,
-                                      RunStatus::kError};
+                                      RunStatus::kError,     RunStatus::kSafetyStop};
 
 }  // namespace
 

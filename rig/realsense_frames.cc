@@ -1,0 +1,76 @@
+// librealsense2 frames (rig/realsense_frames.h). Compiled only with librealsense2.
+#include "rig/realsense_frames.h"
+
+#include <cmath>
+#include <cstring>
+#include <librealsense2/rs.hpp>
+#include <limits>
+#include <stdexcept>
+
+namespace softservo::rig {
+namespace {
+
+class RealSenseFrames final : public FrameSource {
+ public:
+  explicit RealSenseFrames(const RealSenseOptions& o) : align_(RS2_STREAM_COLOR) {
+    rs2::config config;
+    config.enable_stream(RS2_STREAM_COLOR, o.width, o.height, RS2_FORMAT_RGB8, o.fps);
+    config.enable_stream(RS2_STREAM_DEPTH, o.width, o.height, RS2_FORMAT_Z16, o.fps);
+    const rs2::pipeline_profile profile = pipe_.start(config);
+    depth_scale_ = profile.get_device().first<rs2::depth_sensor>().get_depth_scale();
+    const rs2_intrinsics in =
+        profile.get_stream(RS2_STREAM_COLOR).as<rs2::video_stream_profile>().get_intrinsics();
+    intrinsics_.width = in.width;
+    intrinsics_.height = in.height;
+    intrinsics_.fx = in.fx, intrinsics_.fy = in.fy, intrinsics_.cx = in.ppx, intrinsics_.cy = in.ppy;
+  }
+  ~RealSenseFrames() override { pipe_.stop(); }
+  std::string Name() const override { return "realsense"; }
+  CameraIntrinsics Intrinsics() const override { return intrinsics_; }
+  bool Paced() const override { return true; }
+  GrabStatus Grab(RgbdFrame& frame, double timeout_s, std::string* why) override {
+    rs2::frameset set;
+    if (!pipe_.try_wait_for_frames(&set, static_cast<unsigned>(1e3 * timeout_s))) return GrabStatus::kTimeout;
+    set = align_.process(set);
+    const rs2::video_frame color = set.get_color_frame();
+    const rs2::depth_frame depth = set.get_depth_frame();
+    if (!color || !depth) {
+      if (why) *why = "a frameset without colour or depth";
+      return GrabStatus::kError;
+    }
+    const int w = color.get_width(), h = color.get_height();
+    frame.width = w, frame.height = h;
+    frame.rgb.resize(static_cast<size_t>(3) * w * h);
+    std::memcpy(frame.rgb.data(), color.get_data(), frame.rgb.size());
+    frame.depth_mm.resize(static_cast<size_t>(w) * h);
+    frame.depth_m.resize(frame.depth_mm.size());
+    const auto* z = static_cast<const uint16_t*>(depth.get_data());
+    const double to_mm = 1e3 * depth_scale_;
+    for (size_t i = 0; i < frame.depth_mm.size(); ++i) {
+      const double m = z[i] * static_cast<double>(depth_scale_);
+      frame.depth_mm[i] = static_cast<uint16_t>(std::lround(z[i] * to_mm));
+      frame.depth_m[i] = z[i] == 0 ? std::numeric_limits<float>::quiet_NaN() : static_cast<float>(m);
+    }
+    frame.index = static_cast<int64_t>(color.get_frame_number());
+    frame.stamp_s = 1e-3 * color.get_timestamp();
+    return GrabStatus::kOk;
+  }
+
+ private:
+  rs2::pipeline pipe_;
+  rs2::align align_;
+  float depth_scale_ = 0.001f;
+  CameraIntrinsics intrinsics_;
+};
+
+}  // namespace
+
+std::unique_ptr<FrameSource> MakeRealSenseFrames(const RealSenseOptions& options) {
+  try {
+    return std::make_unique<RealSenseFrames>(options);
+  } catch (const rs2::error& e) {
+    throw std::runtime_error(std::string("realsense: ") + e.what());
+  }
+}
+
+}  // namespace softservo::rig

@@ -1,0 +1,129 @@
+#include "rig/rig_backend.h"
+
+#include <chrono>
+#include <limits>
+
+namespace softservo::rig {
+namespace {
+
+double NowS() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+SafetyStop DriverStop(const char* what, const std::string& message) {
+  return {SafetyStopKind::kDriverError, std::string(what) + ": " + message};
+}
+
+}  // namespace
+
+RigBackend::RigBackend(RigParts parts, SafetyLimits limits, double frame_dt, RigHooks hooks, double grab_timeout_s)
+    : parts_(parts), safety_(std::move(limits)), hooks_(std::move(hooks)), grab_timeout_s_(grab_timeout_s) {
+  tip_at_act_ = parts_.arm->TipPosition();
+  watchdog_ = std::make_unique<Watchdog>(*parts_.arm, safety_.limits().watchdog_frames * frame_dt,
+                                         [this](const SafetyStop& s) { Latch(s); });
+}
+
+RigBackend::~RigBackend() { Shutdown(); }
+
+void RigBackend::Shutdown() noexcept {
+  watchdog_.reset();
+  parts_.arm->Stop();
+}
+
+void RigBackend::Latch(const SafetyStop& stop) noexcept {
+  parts_.arm->Stop();
+  safety_.Stopped();
+  std::lock_guard<std::mutex> lock(stop_mutex_);
+  if (!stop_) stop_ = stop;
+}
+
+SafetyStop RigBackend::stop() const {
+  std::lock_guard<std::mutex> lock(stop_mutex_);
+  return stop_;
+}
+
+std::string RigBackend::Fault() const { return stop().reason; }
+bool RigBackend::SafetyStopped() const { return static_cast<bool>(stop()); }
+
+Observation RigBackend::Sense() {
+  Observation obs;
+  const double t0 = NowS();
+  double t1 = t0;
+  try {
+    std::string why;
+    const GrabStatus status = parts_.frames->Grab(frame_, grab_timeout_s_, &why);
+    t1 = NowS();
+    if (status == GrabStatus::kTimeout) ++stats_.grab_timeouts;
+    if (status != GrabStatus::kOk) {
+      obs.invalid_reason = std::string("camera: ") + GrabStatusName(status) + (why.empty() ? "" : ": " + why);
+      if (status == GrabStatus::kError) Latch(DriverStop("camera", why));
+    } else {
+      ++stats_.frames_grabbed;
+      const PerceptionClock clock = NowS;
+      obs = parts_.sensing->Observe(frame_, parts_.arm->TipPosition(), parts_.arm->StickDirection(), clock);
+    }
+    const ForceReading force = parts_.force->Latest();
+    if (force.valid) obs.force_n = force.force_n.norm();
+    obs.tool_at_floor = parts_.arm->TipPosition().z() <= safety_.limits().tool.min_tip_z + 1e-9;
+    if (hooks_.truth_feature) obs.truth_feature = hooks_.truth_feature();
+  } catch (const std::exception& e) {
+    Latch(DriverStop("sense", e.what()));
+    obs = Observation{};
+    obs.invalid_reason = std::string("driver error: ") + e.what();
+  }
+  const double t2 = NowS();
+  std::erase_if(stage_times_, [](const auto& st) { return st.first != "truth"; });
+  stage_times_.emplace_back("grab", 1e3 * (t1 - t0));
+  stage_times_.emplace_back("perception", 1e3 * (t2 - t1));
+  return obs;
+}
+
+Eigen::Vector3d RigBackend::ActSafely(const Eigen::Vector3d& velocity, double frame_dt) {
+  Arm& arm = *parts_.arm;
+  if (!SafetyStopped()) {
+    const Eigen::Vector3d tip = arm.TipPosition();
+    SafetyStop stop = safety_.Check(tip, arm.Joints(), parts_.force->Latest());
+    Eigen::Vector3d sent = Eigen::Vector3d::Zero();
+    if (!stop) sent = safety_.Command(velocity, tip, frame_dt, &stop);
+    if (stop) {
+      Latch(stop);
+    } else {
+      arm.SetTipVelocity(sent);
+      watchdog_->Kick();
+      ++stats_.commands_sent;
+      stats_.max_speed_sent = std::max(stats_.max_speed_sent, sent.norm());
+    }
+  }
+  // time passes under the held command (the kinematic arm integrates it; a real-time
+  // arm is paced here unless the camera paces the loop)
+  if (!arm.RealTime() || !parts_.frames->Paced()) arm.Wait(frame_dt);
+  const Eigen::Vector3d tip = arm.TipPosition();
+  const Eigen::Vector3d delta = tip - tip_at_act_;
+  tip_at_act_ = tip;
+  return delta;
+}
+
+Eigen::Vector3d RigBackend::Act(const Eigen::Vector3d& velocity, double frame_dt) {
+  Eigen::Vector3d delta = Eigen::Vector3d::Zero();
+  try {
+    delta = ActSafely(velocity, frame_dt);
+  } catch (const std::exception& e) {
+    Latch(DriverStop("arm", e.what()));
+    try {  // what the tool really made, if the arm still answers
+      const Eigen::Vector3d tip = parts_.arm->TipPosition();
+      delta = tip - tip_at_act_;
+      tip_at_act_ = tip;
+    } catch (...) {
+    }
+  }
+  // (the stages of Sense, then the simulated world's of this frame)
+  std::erase_if(stage_times_, [](const auto& st) { return st.first == "truth"; });
+  if (hooks_.on_moved) {
+    const double t0 = NowS();
+    hooks_.on_moved(delta, frame_dt);
+    stage_times_.emplace_back("truth", 1e3 * (NowS() - t0));
+  }
+  return delta;
+}
+
+}  // namespace softservo::rig

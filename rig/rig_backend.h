@@ -1,0 +1,82 @@
+// The loop's Backend on a rig (issue 14): Sense grabs a frame from the FrameSource and
+// runs the same camera sensing as the simulated camera (core/loop/camera_sensing.h) with
+// the stick where the arm's kinematics put it, and the force source's latest reading;
+// Act passes the command through the SafetyLayer to the Arm and returns the tip's
+// MEASURED displacement over the frame. Every exception of a driver (arm, camera,
+// sensor) is caught here: the arm is stopped and the run ends `safety_stop`
+// (driver_error). Eigen and core only; the devices come in through rig/arm.h,
+// rig/frame_source.h and rig/force_source.h.
+#pragma once
+
+#include <Eigen/Core>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "core/loop/camera_sensing.h"
+#include "core/loop/closed_loop.h"
+#include "rig/arm.h"
+#include "rig/force_source.h"
+#include "rig/frame_source.h"
+#include "rig/safety.h"
+
+namespace softservo::rig {
+
+struct RigParts {
+  Arm* arm = nullptr;
+  FrameSource* frames = nullptr;
+  ForceSource* force = nullptr;
+  CameraSensing* sensing = nullptr;  // with the calibrated camera pose
+};
+
+// What a simulated part of the rig needs (--camera virtual): the world follows the
+// arm's measured tip, and the truth's feature for the records (NaN when empty).
+struct RigHooks {
+  std::function<void(const Eigen::Vector3d& delta, double dt)> on_moved;
+  std::function<Eigen::Vector3d()> truth_feature;
+};
+
+// The rig's own counts, for summary.json.
+struct RigStats {
+  int64_t frames_grabbed = 0, grab_timeouts = 0, commands_sent = 0;
+  double max_speed_sent = 0;  // [m/s]
+};
+
+class RigBackend final : public Backend {
+ public:
+  // Starts the watchdog (armed by the first command). `frame_dt`: the loop's.
+  RigBackend(RigParts parts, SafetyLimits limits, double frame_dt, RigHooks hooks = {}, double grab_timeout_s = 1.0);
+  ~RigBackend() override;
+
+  Observation Sense() override;
+  Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
+  std::string Fault() const override;
+  bool SafetyStopped() const override;
+  std::vector<std::pair<std::string, double>> StageTimes() const override { return stage_times_; }
+
+  // The run's end, whatever its status: the watchdog ends, the arm is stopped (zero
+  // velocity, STATE_STOP). Never throws; idempotent.
+  void Shutdown() noexcept;
+  SafetyStop stop() const;  // the first stop, if any
+  const RigStats& stats() const { return stats_; }
+
+ private:
+  void Latch(const SafetyStop& stop) noexcept;  // the first stop wins; stops the arm
+  Eigen::Vector3d ActSafely(const Eigen::Vector3d& velocity, double frame_dt);
+
+  RigParts parts_;
+  SafetyLayer safety_;
+  RigHooks hooks_;
+  double grab_timeout_s_;
+  mutable std::mutex stop_mutex_;
+  SafetyStop stop_;
+  std::unique_ptr<Watchdog> watchdog_;
+  RgbdFrame frame_;
+  Eigen::Vector3d tip_at_act_ = Eigen::Vector3d::Zero();  // [m] measured at the last Act's end
+  RigStats stats_;
+  std::vector<std::pair<std::string, double>> stage_times_;
+};
+
+}  // namespace softservo::rig

@@ -1,0 +1,111 @@
+// The rig's safety layer, shared by every arm (kinematic, the ViSP simulator, the real
+// Viper 850): what is sent to the arm and when the arm is stopped.
+//
+//   * every command: the tool's speed and acceleration limits and the workspace floor
+//     (core/control/tool_limits.h, the simulated robot's own), zero in a dry run;
+//   * stops, checked before a command is sent (the first that holds wins): the force
+//     sensor's reading too old or missing, the force above the cutoff, the tip leaving
+//     its workspace box (now or within the frame), a joint within its margin of a limit
+//     of the kinematic model;
+//   * the Watchdog (a thread): no command within k frames (ViSP holds the last velocity,
+//     so a stalled loop would keep the arm moving), or SIGINT / SIGTERM (rig/signals.h):
+//     the arm is stopped at once, from that thread;
+//   * the RigBackend adds the driver's exceptions (caught at its edge).
+// A stop is latched: the arm is stopped (zero velocity, STATE_STOP) and stays so; the
+// run ends `safety_stop` with the stop's kind and reason (summary.json).
+#pragma once
+
+#include <Eigen/Core>
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <functional>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+
+#include "core/control/tool_limits.h"
+#include "rig/arm.h"
+#include "rig/force_source.h"
+
+namespace softservo::rig {
+
+enum class SafetyStopKind {
+  kNone,
+  kForceCutoff,   // |F| above the cutoff
+  kForceSensor,   // no reading, a failed sensor or one silent for longer than its timeout
+  kWorkspace,     // the tip left (or was about to leave) its box
+  kJointLimit,    // a joint within its margin of a limit
+  kWatchdog,      // no command within k frames
+  kDriverError,   // the arm's, the camera's or the sensor's driver threw
+  kSignal,        // SIGINT or SIGTERM
+};
+const char* SafetyStopName(SafetyStopKind kind);  // "force_cutoff", ..., "signal"
+
+struct SafetyStop {
+  SafetyStopKind kind = SafetyStopKind::kNone;
+  std::string reason;
+  explicit operator bool() const { return kind != SafetyStopKind::kNone; }
+};
+
+struct SafetyLimits {
+  ToolLimits tool;                    // speed, acceleration, floor (the scenario's /robot)
+  Eigen::Vector3d box_min = Eigen::Vector3d::Constant(-1e9);  // [m] the tip's workspace box, b
+  Eigen::Vector3d box_max = Eigen::Vector3d::Constant(1e9);
+  double joint_margin_rad = 5.0 * 3.14159265358979323846 / 180;  // [rad]
+  double force_cutoff_n = 40;         // [N]
+  double force_timeout_s = 0.25;      // [s] a reading older than this stops the arm
+  int watchdog_frames = 10;           // k
+  bool dry_run = false;               // every command is zero
+};
+
+class SafetyLayer {
+ public:
+  explicit SafetyLayer(SafetyLimits limits) : limits_(std::move(limits)) {}
+
+  // The stop rules on what the rig measures now, before a command is sent.
+  SafetyStop Check(const Eigen::Vector3d& tip, const ArmJoints& joints, const ForceReading& force) const;
+  // The velocity to send for a frame of dt from `wanted` (the controller's) at `tip`:
+  // the tool limits from the last velocity sent (reaching the floor: the part of the
+  // frame's motion down to it), zero in a dry run. A stop when the frame's motion would
+  // leave the box (then nothing is sent).
+  Eigen::Vector3d Command(const Eigen::Vector3d& wanted, const Eigen::Vector3d& tip, double dt, SafetyStop* stop);
+  // The arm was stopped: the next command starts from rest.
+  void Stopped() { sent_.setZero(); }
+
+  const SafetyLimits& limits() const { return limits_; }
+
+ private:
+  SafetyLimits limits_;
+  Eigen::Vector3d sent_ = Eigen::Vector3d::Zero();  // [m/s] the last velocity sent
+};
+
+// A thread that stops the arm when no command arrives within `period` of the previous one
+// (armed by the first Kick) or when a stop signal is pending (rig/signals.h). It calls
+// arm.Stop() and then `on_stop` (from its thread) once, and then ends.
+class Watchdog {
+ public:
+  Watchdog(Arm& arm, double period_s, std::function<void(const SafetyStop&)> on_stop);
+  ~Watchdog();  // ends the thread (never stops the arm)
+  Watchdog(const Watchdog&) = delete;
+  Watchdog& operator=(const Watchdog&) = delete;
+
+  void Kick();  // a command was sent now
+  double period_s() const { return period_s_; }
+
+ private:
+  void Run();
+
+  Arm& arm_;
+  const double period_s_;
+  std::function<void(const SafetyStop&)> on_stop_;
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  bool quit_ = false;
+  bool armed_ = false;
+  std::chrono::steady_clock::time_point last_kick_;
+  std::thread thread_;
+};
+
+}  // namespace softservo::rig

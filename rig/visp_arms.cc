@@ -1,0 +1,288 @@
+// The ViSP arms of rig/visp_arms.h. ViSP's headers stay in this file.
+#include "rig/visp_arms.h"
+
+#include <chrono>
+#include <cmath>
+#include <mutex>
+#include <thread>
+#include <visp3/core/vpConfig.h>
+#include <visp3/core/vpException.h>
+#include <visp3/robot/vpSimulatorViper850.h>
+#include <visp3/robot/vpViper850.h>
+#ifdef VISP_HAVE_VIPER850
+#include <visp3/robot/vpRobotViper850.h>
+
+#include "rig/signals.h"
+#endif
+
+namespace softservo::rig {
+namespace {
+
+vpHomogeneousMatrix ToVisp(const Eigen::Isometry3d& X) {
+  vpHomogeneousMatrix M;
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) M[i][j] = X.matrix()(i, j);
+  return M;
+}
+
+vpColVector ToVisp(const Eigen::VectorXd& v) {
+  vpColVector c(static_cast<unsigned>(v.size()));
+  for (int i = 0; i < v.size(); ++i) c[i] = v[i];
+  return c;
+}
+
+Eigen::VectorXd FromVisp(const vpColVector& c) {
+  Eigen::VectorXd v(c.size());
+  for (unsigned i = 0; i < c.size(); ++i) v[i] = c[i];
+  return v;
+}
+
+Eigen::Vector3d Translation(const vpHomogeneousMatrix& M) { return {M[0][3], M[1][3], M[2][3]}; }
+
+// The kinematics the three arms share: the model (with the stick as eMc), the mount in
+// b, the joint limits (the model's, narrowed by the mount's).
+class ViperKinematics {
+ public:
+  ViperKinematics(const ArmMount& mount, const vpViper& limits_from) : mount_(mount) {
+    model_.set_eMc(ToVisp(mount.eMc));
+    q_min_ = FromVisp(limits_from.getJointMin());
+    q_max_ = FromVisp(limits_from.getJointMax());
+    for (const JointRange& r : mount.joint_limits) {
+      if (r.joint < 0 || r.joint >= q_min_.size()) throw ArmError("joint limit for joint " + std::to_string(r.joint + 1) + ": the Viper 850 has 6");
+      q_min_[r.joint] = std::max(q_min_[r.joint], r.min_rad);
+      q_max_[r.joint] = std::min(q_max_[r.joint], r.max_rad);
+    }
+  }
+  Eigen::Vector3d Tip(const vpColVector& q) const { return mount_.X_b_ref * Translation(model_.get_fMc(q)); }
+  Eigen::Vector3d Stick(const vpColVector& q) const {
+    vpHomogeneousMatrix fMe;
+    model_.get_fMe(q, fMe);
+    const Eigen::Vector3d d = Translation(fMe) - Translation(model_.get_fMc(q));
+    return (mount_.X_b_ref.linear() * d).normalized();
+  }
+  ArmJoints Joints(const vpColVector& q) const { return {FromVisp(q), q_min_, q_max_}; }
+  // [v; 0] in the arm's reference frame
+  vpColVector Twist(const Eigen::Vector3d& v_b) const {
+    const Eigen::Vector3d v = mount_.X_b_ref.linear().transpose() * v_b;
+    vpColVector t(6, 0.0);
+    for (int i = 0; i < 3; ++i) t[i] = v[i];
+    return t;
+  }
+  void Clamp(vpColVector& q) const {
+    for (unsigned i = 0; i < q.size(); ++i) q[i] = std::clamp(q[i], q_min_[i], q_max_[i]);
+  }
+  const vpViper850& model() const { return model_; }
+
+ private:
+  ArmMount mount_;
+  vpViper850 model_;
+  Eigen::VectorXd q_min_, q_max_;
+};
+
+class KinematicArm final : public Arm {
+ public:
+  explicit KinematicArm(const ArmMount& mount) : kin_(mount, vpViper850()), q_(ToVisp(mount.q_home)) {}
+  std::string Name() const override { return "kinematic"; }
+  void SetTipVelocity(const Eigen::Vector3d& v_b) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) throw ArmError("kinematic arm: stopped");
+    v_ = v_b;
+  }
+  void Wait(double dt) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (v_.isZero()) return;
+    const int n = std::max(1, static_cast<int>(std::ceil(dt / kMaxSubstep - 1e-9)));
+    const double h = dt / n;
+    const vpColVector twist = kin_.Twist(v_);
+    vpMatrix J;
+    for (int k = 0; k < n; ++k) {
+      kin_.model().get_fJe(q_, J);
+      q_ += h * (J.pseudoInverse() * twist);
+      kin_.Clamp(q_);
+    }
+  }
+  bool RealTime() const override { return false; }
+  Eigen::Vector3d TipPosition() override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return kin_.Tip(q_);
+  }
+  Eigen::Vector3d StickDirection() override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return kin_.Stick(q_);
+  }
+  ArmJoints Joints() override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return kin_.Joints(q_);
+  }
+  void Stop() noexcept override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    v_.setZero();
+    stopped_ = true;
+  }
+  Eigen::Vector3d LastCommand() const override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return v_;
+  }
+
+ private:
+  static constexpr double kMaxSubstep = 1e-3;  // [s]
+  ViperKinematics kin_;
+  mutable std::mutex mutex_;
+  vpColVector q_;
+  Eigen::Vector3d v_ = Eigen::Vector3d::Zero();
+  bool stopped_ = false;
+};
+
+// vpSimulatorViper850 without a display, its joints set directly (positioning never
+// returned here: docs/architecture.md, rig/).
+class HeadlessViper850 : public vpSimulatorViper850 {
+ public:
+  HeadlessViper850() : vpSimulatorViper850(false) {}
+  using vpRobotWireFrameSimulator::set_artCoord;
+};
+
+// Paces an arm in wall time: Wait(dt) returns dt after the previous Wait returned.
+class WallPacer {
+ public:
+  void Wait(double dt) {
+    const auto now = std::chrono::steady_clock::now();
+    if (!started_) last_ = now, started_ = true;
+    const auto deadline = last_ + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(dt));
+    if (deadline > now) std::this_thread::sleep_until(deadline);
+    last_ = std::max(deadline, now);
+  }
+
+ private:
+  bool started_ = false;
+  std::chrono::steady_clock::time_point last_;
+};
+
+// What the simulator and the real robot share: velocity in REFERENCE_FRAME, joints read
+// back, STATE_STOP. `Robot` is vpSimulatorViper850 or vpRobotViper850.
+template <class Robot>
+class ViperRobotArm final : public Arm {
+ public:
+  ViperRobotArm(std::unique_ptr<Robot> robot, const ArmMount& mount, std::string name)
+      : robot_(std::move(robot)), kin_(mount, *robot_), name_(std::move(name)) {
+    robot_->setRobotState(vpRobot::STATE_VELOCITY_CONTROL);
+  }
+  ~ViperRobotArm() override { Stop(); }
+  std::string Name() const override { return name_; }
+  void SetTipVelocity(const Eigen::Vector3d& v_b) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) throw ArmError(name_ + ": stopped");
+    robot_->setVelocity(vpRobot::REFERENCE_FRAME, kin_.Twist(v_b));
+    v_ = v_b;
+  }
+  void Wait(double dt) override { pacer_.Wait(dt); }
+  bool RealTime() const override { return true; }
+  Eigen::Vector3d TipPosition() override { return kin_.Tip(Joints_()); }
+  Eigen::Vector3d StickDirection() override { return kin_.Stick(Joints_()); }
+  ArmJoints Joints() override { return kin_.Joints(Joints_()); }
+  void Stop() noexcept override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    v_.setZero();
+    if (stopped_) return;
+    stopped_ = true;
+    try {
+      robot_->setVelocity(vpRobot::REFERENCE_FRAME, vpColVector(6, 0.0));
+      robot_->setRobotState(vpRobot::STATE_STOP);
+    } catch (...) {  // the driver's own stop is all that is left
+    }
+  }
+  Eigen::Vector3d LastCommand() const override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return v_;
+  }
+
+ private:
+  vpColVector Joints_() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    vpColVector q;
+    robot_->getPosition(vpRobot::ARTICULAR_FRAME, q);
+    return q;
+  }
+
+  std::unique_ptr<Robot> robot_;
+  ViperKinematics kin_;
+  std::string name_;
+  mutable std::mutex mutex_;
+  Eigen::Vector3d v_ = Eigen::Vector3d::Zero();
+  bool stopped_ = false;
+  WallPacer pacer_;
+};
+
+}  // namespace
+
+Eigen::VectorXd Viper850HomeJoints() {
+  Eigen::VectorXd q(6);
+  q << 0, -1.45, 3.35, 0, 1.45, 0;
+  return q;
+}
+
+ArmMount PlaceViper850(const Eigen::Vector3d& tip_b, const Eigen::Vector3d& stick_direction_b, double stick_length_m,
+                       Eigen::VectorXd q_home) {
+  ArmMount mount;
+  mount.q_home = std::move(q_home);
+  const Eigen::Vector3d d = stick_direction_b.normalized();
+  // the base faces the tip: its x axis along the stick's horizontal part, toward the tip
+  const double yaw = std::atan2(-d.y(), -d.x());
+  const Eigen::Matrix3d R_b_ref = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  vpViper850 model;
+  vpHomogeneousMatrix fMe;
+  model.get_fMe(ToVisp(mount.q_home), fMe);
+  Eigen::Matrix3d R_ref_e;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) R_ref_e(i, j) = fMe[i][j];
+  // tip = flange - L d (in b); eMc's translation in the flange's frame, its rotation none
+  const Eigen::Vector3d t_e = -(R_b_ref * R_ref_e).transpose() * (stick_length_m * d);
+  mount.eMc = Eigen::Isometry3d::Identity();
+  mount.eMc.translation() = t_e;
+  const Eigen::Vector3d flange_b = R_b_ref * Translation(fMe);
+  mount.X_b_ref = Eigen::Isometry3d::Identity();
+  mount.X_b_ref.linear() = R_b_ref;
+  mount.X_b_ref.translation() = tip_b + stick_length_m * d - flange_b;
+  return mount;
+}
+
+std::unique_ptr<Arm> MakeKinematicArm(const ArmMount& mount) { return std::make_unique<KinematicArm>(mount); }
+
+std::unique_ptr<Arm> MakeViperSimArm(const ArmMount& mount) {
+  try {
+    auto robot = std::make_unique<HeadlessViper850>();
+    robot->setVerbose(false);
+    robot->set_eMc(ToVisp(mount.eMc));
+    robot->set_artCoord(ToVisp(mount.q_home));
+    return std::make_unique<ViperRobotArm<HeadlessViper850>>(std::move(robot), mount, "viper850-sim");
+  } catch (const vpException& e) {
+    throw ArmError(std::string("viper850-sim: ") + e.what());
+  }
+}
+
+bool Viper850DriverBuilt() {
+#ifdef VISP_HAVE_VIPER850
+  return true;
+#else
+  return false;
+#endif
+}
+
+std::unique_ptr<Arm> MakeViper850Arm(const ArmMount& mount) {
+#ifdef VISP_HAVE_VIPER850
+  try {
+    auto robot = std::make_unique<vpRobotViper850>();
+    InstallStopSignals();  // vpRobotViper850 installed its own (they SIGKILL the process)
+    robot->init(vpViper850::TOOL_CUSTOM, ToVisp(mount.eMc));
+    return std::make_unique<ViperRobotArm<vpRobotViper850>>(std::move(robot), mount, "viper850");
+  } catch (const vpException& e) {
+    throw ArmError(std::string("viper850: ") + e.what());
+  }
+#else
+  (void)mount;
+  throw ArmError(
+      "viper850: this build has no vpRobotViper850 (ViSP without VISP_HAVE_VIPER850: it needs Inria's Viper 850 "
+      "controller library; see README.md, \"On a real rig\")");
+#endif
+}
+
+}  // namespace softservo::rig

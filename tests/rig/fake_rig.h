@@ -1,0 +1,90 @@
+// Scripted rig parts for the rig's tests: an arm that moves exactly as commanded (or
+// throws), a frame source of blank frames, a force source with a settable reading.
+#pragma once
+
+#include <atomic>
+#include <mutex>
+
+#include "rig/arm.h"
+#include "rig/force_source.h"
+#include "rig/frame_source.h"
+
+namespace softservo::rig::testing {
+
+class ExactArm final : public Arm {
+ public:
+  std::string Name() const override { return "exact"; }
+  void SetTipVelocity(const Eigen::Vector3d& v) override {
+    std::lock_guard<std::mutex> lock(mutex);
+    if (throw_on_command) throw ArmError("scripted driver failure");
+    if (stopped) throw ArmError("stopped");
+    velocity = v;
+  }
+  void Wait(double dt) override {
+    std::lock_guard<std::mutex> lock(mutex);
+    tip += velocity * dt;
+    q += velocity * dt;  // one "joint" per axis: q follows the tip
+  }
+  bool RealTime() const override { return false; }
+  Eigen::Vector3d TipPosition() override {
+    std::lock_guard<std::mutex> lock(mutex);
+    return tip;
+  }
+  Eigen::Vector3d StickDirection() override { return Eigen::Vector3d::UnitZ(); }
+  ArmJoints Joints() override {
+    std::lock_guard<std::mutex> lock(mutex);
+    return {q, Eigen::Vector3d::Constant(-1), Eigen::Vector3d::Constant(1)};
+  }
+  void Stop() noexcept override {
+    std::lock_guard<std::mutex> lock(mutex);
+    velocity.setZero();
+    stopped = true;
+  }
+  Eigen::Vector3d LastCommand() const override {
+    std::lock_guard<std::mutex> lock(mutex);
+    return velocity;
+  }
+
+  mutable std::mutex mutex;
+  Eigen::Vector3d tip = Eigen::Vector3d::Zero(), velocity = Eigen::Vector3d::Zero();
+  Eigen::VectorXd q = Eigen::Vector3d::Zero();
+  bool stopped = false, throw_on_command = false;
+};
+
+class ScriptedForce final : public ForceSource {
+ public:
+  std::string Name() const override { return "scripted"; }
+  ForceReading Latest() override { return reading; }
+  bool Bias(std::string*) override { return true; }
+  ForceReading reading = [] {
+    ForceReading r;
+    r.valid = true;
+    r.count = 1;
+    return r;
+  }();
+};
+
+// Frames of nothing (perception then reports an invalid observation): enough for the
+// safety tests, which act whatever the observation.
+class BlankFrames final : public FrameSource {
+ public:
+  std::string Name() const override { return "blank"; }
+  CameraIntrinsics Intrinsics() const override { return {}; }
+  bool Paced() const override { return false; }
+  GrabStatus Grab(RgbdFrame& frame, double, std::string* why) override {
+    if (fail) {
+      *why = "scripted camera failure";
+      return GrabStatus::kError;
+    }
+    frame.width = 64, frame.height = 48;
+    frame.rgb.assign(3 * 64 * 48, 0);
+    frame.depth_m.assign(64 * 48, std::numeric_limits<float>::quiet_NaN());
+    frame.depth_mm.assign(64 * 48, 0);
+    frame.index = index++;
+    return GrabStatus::kOk;
+  }
+  int64_t index = 0;
+  bool fail = false;
+};
+
+}  // namespace softservo::rig::testing

@@ -1,0 +1,82 @@
+// The ViSP arms (rig/visp_arms.h): the kinematic arm follows commanded tip velocities
+// (exactly, deterministically, joints clamped at their limits); ViSP's simulator arm
+// follows them within 2 % over 1 s (real time: the test takes ~1.5 s).
+#include <gtest/gtest.h>
+
+#include <chrono>
+
+#include "rig/visp_arms.h"
+
+namespace softservo::rig {
+namespace {
+
+const Eigen::Vector3d kTip(0.01, -0.02, 0.055);
+const Eigen::Vector3d kStick = Eigen::Vector3d(0.2, 0.4, 1.0).normalized();
+
+TEST(KinematicArm, PlacedAtTheTipWithTheStick) {
+  auto arm = MakeKinematicArm(PlaceViper850(kTip, kStick, 0.25));
+  EXPECT_LT((arm->TipPosition() - kTip).norm(), 1e-12);
+  EXPECT_LT((arm->StickDirection() - kStick).norm(), 1e-12);
+}
+
+TEST(KinematicArm, FollowsTheCommandedVelocity) {
+  auto arm = MakeKinematicArm(PlaceViper850(kTip, kStick, 0.25));
+  const Eigen::Vector3d v(0.02, -0.01, 0.015);
+  arm->SetTipVelocity(v);
+  for (int k = 0; k < 30; ++k) arm->Wait(1.0 / 30);
+  EXPECT_LT((arm->TipPosition() - (kTip + v)).norm(), 1e-5);
+  EXPECT_LT((arm->StickDirection() - kStick).norm(), 1e-4);  // orientation held
+  arm->Stop();
+  EXPECT_TRUE(arm->LastCommand().isZero());
+  EXPECT_THROW(arm->SetTipVelocity(v), ArmError);
+}
+
+TEST(KinematicArm, Deterministic) {
+  Eigen::Vector3d end[2];
+  for (auto& e : end) {
+    auto arm = MakeKinematicArm(PlaceViper850(kTip, kStick, 0.25));
+    arm->SetTipVelocity(Eigen::Vector3d(0.03, 0.01, -0.02));
+    for (int k = 0; k < 20; ++k) arm->Wait(1.0 / 30);
+    e = arm->TipPosition();
+  }
+  EXPECT_EQ(end[0], end[1]);
+}
+
+TEST(KinematicArm, JointsStayWithinTheirLimits) {
+  ArmMount mount = PlaceViper850(kTip, kStick, 0.25);
+  mount.joint_limits = {{0, -0.01, 0.01}};  // the base may turn 0.57 deg
+  auto arm = MakeKinematicArm(mount);
+  const Eigen::Vector3d side = kStick.cross(Eigen::Vector3d::UnitZ()).normalized();  // turns the base
+  arm->SetTipVelocity(0.05 * side);
+  for (int k = 0; k < 30; ++k) arm->Wait(1.0 / 30);
+  const ArmJoints j = arm->Joints();
+  EXPECT_GE(j.q[0], -0.01);
+  EXPECT_LE(j.q[0], 0.01);
+  EXPECT_NEAR(std::abs(j.q[0]), 0.01, 1e-12);  // it went to the limit and stayed there
+}
+
+TEST(ViperSimArm, FollowsTheCommandedVelocityWithinTwoPercent) {
+  auto arm = MakeViperSimArm(PlaceViper850(kTip, kStick, 0.25));
+  EXPECT_TRUE(arm->RealTime());
+  const Eigen::Vector3d start = arm->TipPosition();
+  EXPECT_LT((start - kTip).norm(), 1e-6);
+  const Eigen::Vector3d v(0.02, 0, -0.01);
+  const auto t0 = std::chrono::steady_clock::now();
+  arm->SetTipVelocity(v);
+  for (int k = 0; k < 10; ++k) arm->Wait(0.1);  // 1 s of wall time
+  const Eigen::Vector3d moved = arm->TipPosition() - start;
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  arm->Stop();
+  EXPECT_TRUE(arm->LastCommand().isZero());
+  EXPECT_GE(elapsed, 1.0);
+  EXPECT_LT((moved - v * elapsed).norm(), 0.02 * (v * elapsed).norm())
+      << moved.transpose() * 1e3 << " mm in " << elapsed << " s";
+}
+
+TEST(Viper850, RefusedWithoutTheDriver) {
+  if (Viper850DriverBuilt()) GTEST_SKIP() << "the Viper 850 driver is built: this is a real-rig test";
+  EXPECT_THROW(MakeViper850Arm(PlaceViper850(kTip, kStick, 0.25)), ArmError);
+}
+
+}  // namespace
+}  // namespace softservo::rig

@@ -1,0 +1,79 @@
+#!/usr/bin/env bash
+# `softservo rig` with the kinematic arm and the virtual camera (issue 14): the rig path
+# converges on L-F like `softservo run` with the camera; each safety stop (force,
+# workspace, joint limit, watchdog on a stalled loop, divergence, driver exception,
+# SIGINT) ends the run with its own status/reason and zero velocity commanded; a dry run
+# sends zero; a real arm is refused without --calibration and --confirm-limits.
+# Reduced models (coarse 2059, truth 2059 nodes; 4000 for the convergence).
+set -u
+bin="$1"; src="$2"
+tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
+scn="$src/scenarios/paper/L-F-pa.json"
+small=(--set /coarse/nodes=2059 --set /truth/nodes=2059 --cache "$tmp/cache" -q)
+short=("${small[@]}" --set /loop/duration_s=1.5)
+fail=0
+
+check() {  # check DIR STATUS STOP: summary status, rig.safety_stop, zero last command
+  /usr/bin/python3 - "$@" <<'PY' || { echo "FAIL: $1"; fail=1; }
+import json, sys
+d, status, stop = sys.argv[1], sys.argv[2], sys.argv[3]
+s = json.load(open(d + "/summary.json"))
+r = s["rig"]
+assert s["status"] == status, (s["status"], s["reason"])
+assert r["safety_stop"] == stop, (r["safety_stop"], r["safety_reason"])
+assert r["last_command_mm_per_s"] == [0, 0, 0], r["last_command_mm_per_s"]
+print("rig_test: %-10s %-12s %-13s %s" % (d.split("/")[-1], s["status"], stop or "-", s["reason"][:90]))
+PY
+}
+
+# refusals before anything runs
+"$bin" rig "$scn" --arm viper850 --camera virtual --out "$tmp/real" -q 2>"$tmp/real.err"
+[[ $? -eq 4 && ! -e "$tmp/real/summary.json" ]] && grep -q "confirm-limits" "$tmp/real.err" \
+  || { echo "FAIL: a real arm without --calibration/--confirm-limits must be refused (exit 4)"; cat "$tmp/real.err"; fail=1; }
+"$bin" rig "$scn" --arm kinematic --camera virtual --force bogus --out "$tmp/bad" -q 2>/dev/null
+[[ $? -eq 2 ]] || { echo "FAIL: --force bogus must be bad input (exit 2)"; fail=1; }
+
+# the safety stops
+"$bin" rig "$scn" --out "$tmp/force" "${short[@]}" --force-cutoff 0.02 || fail=1
+check "$tmp/force" safety_stop force_cutoff
+"$bin" rig "$scn" --out "$tmp/workspace" "${short[@]}" --workspace-margin 0.002 || fail=1
+check "$tmp/workspace" safety_stop workspace
+"$bin" rig "$scn" --out "$tmp/joint" "${short[@]}" --joint-limit 1:-0.2:0.2 --joint-margin 0 || fail=1
+check "$tmp/joint" safety_stop joint_limit
+SOFTSERVO_TEST_RIG_FAULT=stall@5 "$bin" rig "$scn" --out "$tmp/watchdog" "${short[@]}" --watchdog-frames 10 || fail=1
+check "$tmp/watchdog" safety_stop watchdog
+"$bin" rig "$scn" --out "$tmp/diverged" "${short[@]}" --set /loop/divergence_mm=5 || fail=1
+check "$tmp/diverged" diverged ""
+SOFTSERVO_TEST_RIG_FAULT=driver@5 "$bin" rig "$scn" --out "$tmp/driver" "${short[@]}" || fail=1
+check "$tmp/driver" safety_stop driver_error
+SOFTSERVO_TEST_RIG_FAULT=sigint@5 "$bin" rig "$scn" --out "$tmp/sigint" "${short[@]}"
+code=$?
+[[ $code -eq 130 ]] || { echo "FAIL: SIGINT must exit 130, got $code"; fail=1; }
+check "$tmp/sigint" safety_stop signal
+
+# a dry run commands nothing: the tip stays where it started
+"$bin" rig "$scn" --out "$tmp/dry" "${short[@]}" --set /loop/duration_s=0.5 --dry-run || fail=1
+/usr/bin/python3 - "$tmp/dry" <<'PY' || { echo "FAIL: dry run"; fail=1; }
+import json, sys
+r = json.load(open(sys.argv[1] + "/summary.json"))["rig"]
+assert r["dry_run"] and r["commands_sent"] > 0 and r["max_speed_sent_mm_per_s"] == 0, r
+assert r["start_tip_mm"] == r["end_tip_mm"], (r["start_tip_mm"], r["end_tip_mm"])
+PY
+
+# converges like `softservo run` with the camera (same model, law, perception)
+conv=(--set /coarse/nodes=2059 --set /truth/nodes=4000 --cache "$tmp/cache" -q --set /loop/duration_s=12)
+"$bin" rig "$scn" --out "$tmp/rig" "${conv[@]}" || fail=1
+"$bin" run "$scn" --out "$tmp/run" "${conv[@]}" --set /sensing=camera || fail=1
+/usr/bin/python3 - "$tmp/rig" "$tmp/run" <<'PY' || { echo "FAIL: rig vs run"; fail=1; }
+import json, sys
+rig, run = (json.load(open(d + "/summary.json")) for d in sys.argv[1:3])
+for name, s in (("rig", rig), ("run", run)):
+    print("rig_test: %s %-10s final %.3f mm, time to band %s s, %d frames, profile %s" % (
+        name, s["status"], s["final_error_mm"], s["time_to_1mm_s"], s["frames"],
+        {k: round(v, 1) for k, v in s["profile_ms"].items()}))
+assert rig["status"] == "converged", rig["reason"]
+assert run["status"] == "converged", run["reason"]
+assert rig["final_error_mm"] <= 1.1, rig["final_error_mm"]
+assert abs(rig["time_to_1mm_s"] - run["time_to_1mm_s"]) <= 1.0, (rig["time_to_1mm_s"], run["time_to_1mm_s"])
+PY
+exit $fail
