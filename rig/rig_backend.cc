@@ -1,5 +1,6 @@
 #include "rig/rig_backend.h"
 
+#include <algorithm>
 #include <chrono>
 #include <limits>
 
@@ -16,10 +17,15 @@ SafetyStop DriverStop(const char* what, const std::string& message) {
 
 }  // namespace
 
+double WatchdogPeriod(const SafetyLimits& limits, const Arm& arm, double frame_dt) {
+  const double k = limits.watchdog_frames * frame_dt;
+  return arm.RealTime() ? k : std::max(k, limits.watchdog_floor_simulated_s);
+}
+
 RigBackend::RigBackend(RigParts parts, SafetyLimits limits, double frame_dt, RigHooks hooks, double grab_timeout_s)
     : parts_(parts), safety_(std::move(limits)), hooks_(std::move(hooks)), grab_timeout_s_(grab_timeout_s) {
   tip_at_act_ = parts_.arm->TipPosition();
-  watchdog_ = std::make_unique<Watchdog>(*parts_.arm, safety_.limits().watchdog_frames * frame_dt,
+  watchdog_ = std::make_unique<Watchdog>(*parts_.arm, WatchdogPeriod(safety_.limits(), *parts_.arm, frame_dt),
                                          [this](const SafetyStop& s) { Latch(s); });
 }
 

@@ -44,6 +44,10 @@ struct RigStats {
   double max_speed_sent = 0;  // [m/s]
 };
 
+// The watchdog's period [s]: k frames, at least limits.watchdog_floor_simulated_s for an
+// arm that does not move in wall time.
+double WatchdogPeriod(const SafetyLimits& limits, const Arm& arm, double frame_dt);
+
 class RigBackend final : public Backend {
  public:
   // Starts the watchdog (armed by the first command). `frame_dt`: the loop's.

@@ -48,7 +48,7 @@ SafetyStop SafetyLayer::Check(const Eigen::Vector3d& tip, const ArmJoints& joint
     return {K::kWorkspace, "tip at " + Mm(tip) + " outside the workspace box " + Mm(l.box_min) + " - " + Mm(l.box_max)};
   for (int j = 0; j < joints.q.size(); ++j) {
     const double q = joints.q[j];
-    if (q < joints.q_min[j] + l.joint_margin_rad || q > joints.q_max[j] - l.joint_margin_rad) {
+    if (q <= joints.q_min[j] + l.joint_margin_rad || q >= joints.q_max[j] - l.joint_margin_rad) {  // (an arm clamps at a limit)
       char s[160];
       std::snprintf(s, sizeof s, "joint %d at %.2f deg, within %.2f deg of its limits [%.2f, %.2f] deg", j + 1,
                     q * 180 / M_PI, l.joint_margin_rad * 180 / M_PI, joints.q_min[j] * 180 / M_PI,

@@ -57,6 +57,10 @@ struct SafetyLimits {
   double force_cutoff_n = 40;         // [N]
   double force_timeout_s = 0.25;      // [s] a reading older than this stops the arm
   int watchdog_frames = 10;           // k
+  // [s] an arm that does not move in wall time (the kinematic arm moves only inside
+  // Arm::Wait) has a watchdog of at least this: it guards against a hung loop, not
+  // against a loop slower than real time (a loaded machine, a debugger)
+  double watchdog_floor_simulated_s = 2.5;
   bool dry_run = false;               // every command is zero
 };
 

@@ -28,6 +28,7 @@ PACKAGES=(
   libpcl-dev            # PCL: point clouds, RANSAC plane, prism, ICP (core/perception)
   libopencv-dev         # OpenCV: marker detection, background subtraction, video (core/perception, tools)
   libosmesa6-dev        # OSMesa: off-screen OpenGL rendering of the virtual camera (render/)
+  libvisp-dev           # ViSP 3.5: the rig's Viper 850 arms (kinematics, simulator) and ATI Net F/T (rig/)
   libnanoflann-dev      # nanoflann: kd-trees for the correction's ICP and correspondences
   slurm-wlm             # Slurm: the sweep's cluster backend, tested on a localhost cluster
   munge                 # MUNGE: Slurm's authentication daemon

@@ -309,7 +309,7 @@ int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const fs::path& 
   summary["setup_wall_s"] = loop_start - wall_start;
   summary["threads"] = scenario.loop.threads;
   summary["model"] = exp.info;
-  summary["rig"] = RigSummary(opt, rig, backend, limits, limits.watchdog_frames * scenario.loop.frame_dt);
+  summary["rig"] = RigSummary(opt, rig, backend, limits, rig::WatchdogPeriod(limits, *rig.arm, scenario.loop.frame_dt));
   io::WriteFileAtomic((out / "timeseries.csv").string(), io::TimeseriesCsv(result));
   io::WriteFileAtomic((out / "summary.json").string(), summary.dump(2) + "\n");
   if (!opt.quiet)

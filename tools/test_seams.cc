@@ -66,7 +66,7 @@ std::unique_ptr<rig::Arm> WrapArmForRigTestFault(std::unique_ptr<rig::Arm> arm) 
 void RigFrameTestFault(int frames_done) {
   const RigFault f = RigFaultRequested();
   if (f.frame != frames_done) return;
-  if (f.kind == "stall") std::this_thread::sleep_for(std::chrono::seconds(3));
+  if (f.kind == "stall") std::this_thread::sleep_for(std::chrono::seconds(4));
   if (f.kind == "sigint") std::raise(SIGINT);
   if (f.kind == "sigterm") std::raise(SIGTERM);
 }

@@ -16,7 +16,7 @@ namespace softservo::test_seams {
 void CrashRunIfRequested(const std::filesystem::path& run_out);
 
 // $SOFTSERVO_TEST_RIG_FAULT=<kind>@<frame> (`softservo rig` only; tests/tools/rig_test.sh):
-//   stall@N    the loop stalls for 3 s after frame N (the watchdog must stop the arm);
+//   stall@N    the loop stalls for 4 s after frame N (the watchdog must stop the arm);
 //   driver@N   the arm's driver throws from frame N on (SetTipVelocity, as a lost link);
 //   sigint@N, sigterm@N   the process sends itself that signal after frame N.
 // WrapArmForRigTestFault wraps the arm for `driver`; RigFrameTestFault is called after

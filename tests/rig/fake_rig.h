@@ -25,7 +25,7 @@ class ExactArm final : public Arm {
     tip += velocity * dt;
     q += velocity * dt;  // one "joint" per axis: q follows the tip
   }
-  bool RealTime() const override { return false; }
+  bool RealTime() const override { return real_time; }  // (the watchdog then has no floor)
   Eigen::Vector3d TipPosition() override {
     std::lock_guard<std::mutex> lock(mutex);
     return tip;
@@ -48,7 +48,7 @@ class ExactArm final : public Arm {
   mutable std::mutex mutex;
   Eigen::Vector3d tip = Eigen::Vector3d::Zero(), velocity = Eigen::Vector3d::Zero();
   Eigen::VectorXd q = Eigen::Vector3d::Zero();
-  bool stopped = false, throw_on_command = false;
+  bool stopped = false, throw_on_command = false, real_time = true;
 };
 
 class ScriptedForce final : public ForceSource {

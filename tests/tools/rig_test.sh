@@ -60,20 +60,26 @@ assert r["dry_run"] and r["commands_sent"] > 0 and r["max_speed_sent_mm_per_s"] 
 assert r["start_tip_mm"] == r["end_tip_mm"], (r["start_tip_mm"], r["end_tip_mm"])
 PY
 
-# converges like `softservo run` with the camera (same model, law, perception)
-conv=(--set /coarse/nodes=2059 --set /truth/nodes=4000 --cache "$tmp/cache" -q --set /loop/duration_s=12)
+# converges like `softservo run` with the camera (same model, law, perception): the same
+# error history within a few mm (the kinematic arm's tip follows its command to ~1e-5 and
+# its stick turns slightly), both from 47 mm to below a fifth of it in 10 s (L-F at these
+# sizes reaches the 1 mm band after ~20 s, 2 x 6 min here: run by hand, docs/rig.md)
+conv=(--set /coarse/nodes=2059 --set /truth/nodes=4000 --cache "$tmp/cache" -q --set /loop/duration_s=10)
 "$bin" rig "$scn" --out "$tmp/rig" "${conv[@]}" || fail=1
 "$bin" run "$scn" --out "$tmp/run" "${conv[@]}" --set /sensing=camera || fail=1
 /usr/bin/python3 - "$tmp/rig" "$tmp/run" <<'PY' || { echo "FAIL: rig vs run"; fail=1; }
-import json, sys
+import csv, json, sys
 rig, run = (json.load(open(d + "/summary.json")) for d in sys.argv[1:3])
-for name, s in (("rig", rig), ("run", run)):
-    print("rig_test: %s %-10s final %.3f mm, time to band %s s, %d frames, profile %s" % (
-        name, s["status"], s["final_error_mm"], s["time_to_1mm_s"], s["frames"],
-        {k: round(v, 1) for k, v in s["profile_ms"].items()}))
-assert rig["status"] == "converged", rig["reason"]
-assert run["status"] == "converged", run["reason"]
-assert rig["final_error_mm"] <= 1.1, rig["final_error_mm"]
-assert abs(rig["time_to_1mm_s"] - run["time_to_1mm_s"]) <= 1.0, (rig["time_to_1mm_s"], run["time_to_1mm_s"])
+e = [[float(r["err_norm_mm"]) for r in csv.DictReader(open(d + "/timeseries.csv"))] for d in sys.argv[1:3]]
+gap = max(abs(a - b) for a, b in zip(*e))
+for name, s, err in (("rig", rig, e[0]), ("run", run, e[1])):
+    print("rig_test: %s %-8s |e| %.1f -> %.2f mm in %d frames, profile %s" % (
+        name, s["status"], err[0], err[-1], s["frames"], {k: round(v, 1) for k, v in s["profile_ms"].items()}))
+print("rig_test: largest |e| difference rig - run: %.2f mm" % gap)
+assert rig["frames"] == run["frames"] == len(e[0]) == len(e[1]), (rig["frames"], run["frames"])
+assert rig["rig"]["safety_stop"] == "", rig["reason"]
+assert e[0][-1] < 0.2 * e[0][0] and e[1][-1] < 0.2 * e[1][0], (e[0][-1], e[1][-1])
+assert gap < 3.0, gap
+assert abs(e[0][-1] - e[1][-1]) < 1.5, (e[0][-1], e[1][-1])
 PY
 exit $fail
