@@ -60,7 +60,7 @@ struct SafetyLimits {
   // [s] an arm that does not move in wall time (the kinematic arm moves only inside
   // Arm::Wait) has a watchdog of at least this: it guards against a hung loop, not
   // against a loop slower than real time (a loaded machine, a debugger)
-  double watchdog_floor_simulated_s = 2.5;
+  double watchdog_floor_simulated_s = 10;
   bool dry_run = false;               // every command is zero
 };
 

@@ -220,6 +220,7 @@ rig::SafetyLimits Limits(const RigOptions& opt, const Scenario& scenario, const 
   l.force_cutoff_n = opt.force_cutoff_n > 0 ? opt.force_cutoff_n : scenario.loop.force_limit;
   l.force_timeout_s = opt.force_timeout_s;
   l.watchdog_frames = opt.watchdog_frames;
+  l.watchdog_floor_simulated_s = opt.watchdog_floor_s;
   l.dry_run = opt.dry_run;
   return l;
 }
@@ -381,6 +382,9 @@ void AddRigCommand(CLI::App& app) {
   c->add_option("--watchdog-frames", opt->watchdog_frames, "Stop the arm when no command arrives within this many "
                                                            "frames")
       ->check(CLI::Range(1, 1000));
+  c->add_option("--watchdog-floor", opt->watchdog_floor_s, "With an arm that does not move in wall time (kinematic): "
+                                                           "the watchdog waits at least this long [s]")
+      ->check(CLI::Range(0.0, 3600.0));
   c->add_option("--force-cutoff", opt->force_cutoff_n, "Stop the arm above this force [N] (0: /loop/force_limit_n)")
       ->check(CLI::Range(0.0, 1e4));
   c->add_option("--force-timeout", opt->force_timeout_s, "Stop the arm when the force reading is older [s]")

@@ -29,6 +29,7 @@ struct RigOptions {
   int threads = 0;
   // safety (rig/safety.h's SafetyLimits; the scenario's /robot and /loop give the rest)
   int watchdog_frames = 10;          // stop when no command arrives within this many frames
+  double watchdog_floor_s = 10;      // [s] ... but not sooner than this with an arm that does not move in wall time
   double force_cutoff_n = 0;         // [N] hard stop above this; 0: the scenario's /loop/force_limit_n
   double force_timeout_s = 0.25;     // [s] a force reading older than this stops the arm
   double joint_margin_deg = 5;       // [deg] a joint this close to a limit stops the arm

@@ -40,7 +40,7 @@ check "$tmp/force" safety_stop force_cutoff
 check "$tmp/workspace" safety_stop workspace
 "$bin" rig "$scn" --out "$tmp/joint" "${short[@]}" --joint-limit 1:-0.2:0.2 --joint-margin 0 || fail=1
 check "$tmp/joint" safety_stop joint_limit
-SOFTSERVO_TEST_RIG_FAULT=stall@5 "$bin" rig "$scn" --out "$tmp/watchdog" "${short[@]}" --watchdog-frames 10 || fail=1
+SOFTSERVO_TEST_RIG_FAULT=stall@5 "$bin" rig "$scn" --out "$tmp/watchdog" "${short[@]}" --watchdog-floor 1 || fail=1
 check "$tmp/watchdog" safety_stop watchdog
 "$bin" rig "$scn" --out "$tmp/diverged" "${short[@]}" --set /loop/divergence_mm=5 || fail=1
 check "$tmp/diverged" diverged ""
@@ -59,6 +59,11 @@ r = json.load(open(sys.argv[1] + "/summary.json"))["rig"]
 assert r["dry_run"] and r["commands_sent"] > 0 and r["max_speed_sent_mm_per_s"] == 0, r
 assert r["start_tip_mm"] == r["end_tip_mm"], (r["start_tip_mm"], r["end_tip_mm"])
 PY
+
+# deterministic: the same time series whatever the thread count
+"$bin" rig "$scn" --out "$tmp/t1" "${small[@]}" --set /loop/duration_s=0.5 --threads 1 || fail=1
+"$bin" rig "$scn" --out "$tmp/t2" "${small[@]}" --set /loop/duration_s=0.5 --threads 2 || fail=1
+cmp -s "$tmp/t1/timeseries.csv" "$tmp/t2/timeseries.csv" || { echo "FAIL: rig runs differ between 1 and 2 threads"; fail=1; }
 
 # converges like `softservo run` with the camera (same model, law, perception): the same
 # error history within a few mm (the kinematic arm's tip follows its command to ~1e-5 and
