@@ -77,6 +77,8 @@ int CheckOptions(const RigOptions& o) {
                "--force netft:ADDR");
   if (!o.force.empty() && o.force != "virtual" && o.force.rfind("netft:", 0) != 0)
     return bad("--force: expected virtual or netft:HOST[:PORT], got '" + o.force + "'");
+  if (!o.record.empty())
+    return bad("--record " + o.record + ": recording sessions is issue 14, item 6; not in this build");
   if (!o.workspace.empty() && o.workspace.size() != 6)
     return bad("--workspace: expected 6 numbers x0 y0 z0 x1 y1 z1 [m], got " + std::to_string(o.workspace.size()));
   return 0;
