@@ -40,6 +40,7 @@ const char* RunStatusName(RunStatus status) {
     case RunStatus::kSensingLost: return "sensing_lost";
     case RunStatus::kError: return "error";
     case RunStatus::kStalled: return "stalled";
+    case RunStatus::kSafetyStop: return "safety_stop";
   }
   return "?";
 }
@@ -158,7 +159,8 @@ std::optional<LoopStop> StopRule(const FrameFacts& f, const LoopConfig& cfg) {
   if (f.prediction_fault) return LoopStop{S::kUnstable, "coarse model prediction: " + f.prediction_fault.Describe()};
   if (f.model_fault) return LoopStop{S::kUnstable, "coarse model: " + f.model_fault.Describe()};
   if (!f.at_frame_end) return std::nullopt;
-  if (!f.backend_fault.empty()) return LoopStop{S::kUnstable, f.backend_fault};
+  if (!f.backend_fault.empty())
+    return LoopStop{f.backend_safety_stop ? S::kSafetyStop : S::kUnstable, f.backend_fault};
   if (!f.error.allFinite()) return LoopStop{S::kUnstable, "non-finite error at t = " + std::to_string(f.t)};
   if (f.force_n > cfg.force_limit)
     return LoopStop{S::kForceLimit, "force " + std::to_string(f.force_n) + " N > limit " +
@@ -459,6 +461,7 @@ std::optional<LoopStop> EndFrame(const LoopConfig& cfg, const Observation& obs, 
                                  FrameFacts& facts) {
   facts.at_frame_end = true;
   facts.backend_fault = run.backend.Fault();
+  facts.backend_safety_stop = run.backend.SafetyStopped();
   facts.error = rec.error;
   facts.force_n = obs.force_n;
   run.state.streak = (obs.valid && rec.error.norm() < cfg.band) ? run.state.streak + cfg.frame_dt : 0.0;

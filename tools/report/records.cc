@@ -10,7 +10,7 @@ namespace {
 constexpr RunStatus kRunStatuses[] = {RunStatus::kConverged, RunStatus::kTimeout,     RunStatus::kStalled,
                                       RunStatus::kForceLimit,
                                       RunStatus::kDiverged,  RunStatus::kUnstable,    RunStatus::kSensingLost,
-                                      RunStatus::kError};
+                                      RunStatus::kError,     RunStatus::kSafetyStop};
 
 }  // namespace
 
