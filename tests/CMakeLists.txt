@@ -90,3 +90,10 @@ softservo_test(scan_test SOURCES tools/scan_test.cc LIBS softservo::experiment L
 target_compile_definitions(scan_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 softservo_test(truth_response_test SOURCES tools/truth_response_test.cc LIBS softservo::experiment LABEL gmsh)
 target_compile_definitions(truth_response_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# issue 14, item 5: eye-to-hand calibration (ViSP), the drawn tag; the command end to end
+if(TARGET softservo::rig_calibration)
+  softservo_test(calibration_test SOURCES rig/calibration_test.cc LIBS softservo::rig_calibration softservo::tag_image)
+  add_test(NAME calibrate_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(calibrate_cli_test PROPERTIES LABELS "camera" TIMEOUT 300)
+endif()

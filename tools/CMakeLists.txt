@@ -31,7 +31,25 @@ target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11
 
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
                          scenario_keys_command.cc test_seams.cc
-                         version.cc)
+                         version.cc calibrate_command.cc)
 add_dependencies(softservo softservo_version)
 target_include_directories(softservo PRIVATE ${PROJECT_BINARY_DIR}/generated)
 target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::video CLI11::CLI11)
+
+# issue 14, item 5: `softservo calibrate` (the tag drawn by libapriltag + OpenCV in
+# tag_image.cc; the solver in rig/calibration.cc when ViSP is found)
+find_path(APRILTAG_INCLUDE_DIR apriltag/tag36h11.h)
+find_library(APRILTAG_LIB apriltag)
+if(NOT APRILTAG_INCLUDE_DIR OR NOT APRILTAG_LIB)
+  message(FATAL_ERROR "libapriltag not found (apriltag/tag36h11.h, libapriltag); install libapriltag-dev (tools/install-deps.sh)")
+endif()
+add_library(softservo_tag_image tag_image.cc)
+add_library(softservo::tag_image ALIAS softservo_tag_image)
+target_include_directories(softservo_tag_image PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(softservo_tag_image SYSTEM PRIVATE ${APRILTAG_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(softservo_tag_image PUBLIC Eigen3::Eigen PRIVATE ${APRILTAG_LIB} opencv_core opencv_imgproc)
+target_link_libraries(softservo PRIVATE softservo::tag_image)
+if(TARGET softservo::rig_calibration)
+  target_link_libraries(softservo PRIVATE softservo::rig_calibration)
+  target_compile_definitions(softservo PRIVATE SOFTSERVO_HAVE_VISP=1)
+endif()

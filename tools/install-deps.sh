@@ -27,6 +27,7 @@ PACKAGES=(
   python3-matplotlib    # tools/plot_run.py, run with /usr/bin/python3 (Debian's python)
   libpcl-dev            # PCL: point clouds, RANSAC plane, prism, ICP (core/perception)
   libopencv-dev         # OpenCV: marker detection, background subtraction, video (core/perception, tools)
+  libapriltag-dev       # AprilTag: tag36h11 bitmaps drawn for the simulated calibration (tools/tag_image.cc)
   libosmesa6-dev        # OSMesa: off-screen OpenGL rendering of the virtual camera (render/)
   libnanoflann-dev      # nanoflann: kd-trees for the correction's ICP and correspondences
   slurm-wlm             # Slurm: the sweep's cluster backend, tested on a localhost cluster

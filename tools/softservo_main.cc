@@ -4,6 +4,7 @@
 #include <CLI/CLI.hpp>
 #include <iostream>
 
+#include "tools/calibrate_command.h"
 #include "tools/mesh_command.h"
 #include "tools/report_command.h"
 #include "tools/run_command.h"
@@ -26,6 +27,7 @@ int main(int argc, char** argv) {
   softservo::AddSweepCommand(app);
   softservo::AddReportCommand(app);
   softservo::AddScenarioKeysCommand(app);
+  softservo::AddCalibrateCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

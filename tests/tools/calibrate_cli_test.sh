@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# `softservo calibrate --simulate` end to end (issue 14, item 5): the virtual camera renders
+# a tag36h11 carried by the tool at N poses, the camera's pose is recovered within 2 mm
+# and 0.5 deg without pose noise; with pose noise the residual is reported (and larger);
+# a run reads the file through /camera/calibration_file.
+set -u
+bin="$1"; src="$2"
+tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
+small=(--set /coarse/nodes=2059 --set /truth/nodes=2059 --cache "$tmp/cache" -q)
+"$bin" calibrate --simulate "$src/scenarios/paper/L-F-pa.json" --poses 12 --out "$tmp/exact.json" "${small[@]}" \
+  || { echo "FAIL: calibrate (no pose noise)"; exit 1; }
+"$bin" calibrate --simulate "$src/scenarios/paper/L-F-pa.json" --poses 12 --pose-noise-mm 1 --pose-noise-deg 0.2 \
+  --out "$tmp/noisy.json" "${small[@]}" || { echo "FAIL: calibrate (pose noise)"; exit 1; }
+/usr/bin/python3 - "$tmp" <<'PY' || exit 1
+import json, sys
+d = sys.argv[1]
+exact, noisy = (json.load(open(d + "/%s.json" % n)) for n in ("exact", "noisy"))
+for name, c in (("no pose noise", exact), ("1 mm / 0.2 deg pose noise", noisy)):
+    print("calibrate_cli_test: %-26s %d views: error %.3f mm / %.3f deg, residual %.3f mm / %.3f deg RMS" % (
+        name, c["views"], c["translation_error_mm"], c["rotation_error_deg"],
+        c["residual_translation_mm"], c["residual_rotation_deg"]))
+assert exact["format"] == "softservo-calibration" and len(exact["X_bc"]) == 4, exact
+assert exact["views"] == 12, exact["views"]
+assert exact["translation_error_mm"] < 2.0, exact["translation_error_mm"]
+assert exact["rotation_error_deg"] < 0.5, exact["rotation_error_deg"]
+assert noisy["residual_translation_mm"] > exact["residual_translation_mm"], (noisy, exact)
+assert noisy["residual_translation_mm"] > 0.5, noisy["residual_translation_mm"]
+PY
+# bad input: exit 2, nothing written
+"$bin" calibrate --simulate "$src/scenarios/paper/L-F-pa.json" --poses 12 --out "$tmp/bad.json" "${small[@]}" \
+  --set /camera/fx_px=-3 2> "$tmp/err.txt"; code=$?
+[[ $code -eq 2 && ! -e "$tmp/bad.json" ]] && grep -q "/camera/fx_px" "$tmp/err.txt" \
+  || { echo "FAIL: bad scenario: exit $code"; cat "$tmp/err.txt"; exit 1; }
+echo "calibrate_cli_test: OK"

@@ -1,0 +1,227 @@
+#include "tools/calibrate_command.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "tools/io/calibration_file.h"
+#include "tools/io/json_reader.h"
+#include "tools/io/run_output.h"
+#include "tools/scenario.h"
+#include "tools/tag_image.h"
+#ifdef SOFTSERVO_HAVE_VISP
+#include "rig/calibration.h"
+#endif
+
+namespace softservo {
+namespace {
+
+struct CalibrateOptions {
+  std::string simulate, out, cache_dir;
+  std::vector<std::string> overrides;
+  int poses = 12;
+  double pose_noise_mm = 0, pose_noise_deg = 0;  // std of the tool pose reported to the solver
+  uint64_t seed = 1;
+  double tag_size_mm = 120;
+  int tag_id = 0;
+  bool quiet = false;
+};
+
+#ifdef SOFTSERVO_HAVE_VISP
+
+// The tag on the tool: 50 mm beyond the tool frame's origin, turned a quarter turn
+// about its x axis (any fixed pose will do: the solver does not need it).
+Eigen::Isometry3d TagOnTool() {
+  Eigen::Isometry3d X_et = Eigen::Isometry3d::Identity();
+  X_et.linear() = Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  X_et.translation() = Eigen::Vector3d(0.01, 0.02, 0.05);
+  return X_et;
+}
+
+// A small random rotation: axis uniform on the sphere, angle `deg` (or normal with std
+// `deg` when `normal`).
+Eigen::Matrix3d RandomRotation(std::mt19937_64& rng, double deg, bool normal) {
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Eigen::Vector3d axis(n01(rng), n01(rng), n01(rng));
+  const double angle = (normal ? n01(rng) : 1.0) * deg * M_PI / 180.0;
+  return Eigen::AngleAxisd(angle, axis.normalized()).toRotationMatrix();
+}
+
+// N tag poses in the base frame, facing the camera within 15-35 deg, spread 50 mm around a
+// point 0.35 m along the optical axis, each entirely in view (drawn again otherwise).
+std::vector<Eigen::Isometry3d> TagPoses(const Eigen::Isometry3d& X_bc, const CameraIntrinsics& in, double size_m,
+                                        int n, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> offset(-0.05, 0.05), angle(15.0, 35.0);
+  std::vector<Eigen::Isometry3d> poses;
+  RgbdFrame probe;
+  probe.width = in.width;
+  probe.height = in.height;
+  probe.rgb.assign(3 * static_cast<size_t>(in.width) * in.height, 0);
+  for (int tries = 0; static_cast<int>(poses.size()) < n && tries < 100 * n; ++tries) {
+    Eigen::Isometry3d X_ct = Eigen::Isometry3d::Identity();
+    // facing the camera (a half turn about x: the tag's z toward the camera), then tilted
+    X_ct.linear() = Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()) * RandomRotation(rng, angle(rng), false);
+    X_ct.translation() = Eigen::Vector3d(offset(rng), offset(rng), 0.35 + offset(rng));
+    if (DrawAprilTag(probe, in, X_ct, size_m, 0)) poses.push_back(X_bc * X_ct);
+  }
+  return poses;
+}
+
+// The pose the robot reports: the true one perturbed by its kinematic error.
+Eigen::Isometry3d Reported(const Eigen::Isometry3d& X_be, const CalibrateOptions& opt, std::mt19937_64& rng) {
+  if (opt.pose_noise_mm <= 0 && opt.pose_noise_deg <= 0) return X_be;
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Eigen::Isometry3d X = X_be;
+  X.translation() += 1e-3 * opt.pose_noise_mm * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
+  X.linear() = X_be.linear() * RandomRotation(rng, opt.pose_noise_deg, true);
+  return X;
+}
+
+// The virtual camera's image of the scene with the tool at X_be and its tag drawn before
+// the sensor model (so the tag gets the scenario's colour noise).
+const RgbdFrame& RenderView(sim::VirtualCamera& camera, const sim::SensorModel& sensor, const Experiment& exp,
+                            const Eigen::Isometry3d& X_be, const Eigen::Isometry3d& X_ct, double tag_size_m,
+                            int tag_id, uint64_t frame_seed, RgbdFrame& out) {
+  const Eigen::Vector3d stick = X_be.linear() * Eigen::Vector3d::UnitZ();
+  camera.Capture(exp.world->truth_state().x, X_be.translation(), stick, 0.0);
+  RgbdFrame ideal = camera.ideal_frame();
+  DrawAprilTag(ideal, camera.intrinsics(), X_ct, tag_size_m, tag_id);
+  sensor.Apply(ideal, camera.view_cosine(), frame_seed, out);
+  return out;
+}
+
+nlohmann::json IntrinsicsJson(const CameraIntrinsics& in) {
+  return {{"width_px", in.width}, {"height_px", in.height}, {"fx_px", in.fx},
+          {"fy_px", in.fy},       {"cx_px", in.cx},         {"cy_px", in.cy}};
+}
+
+// The file: X_bc, residuals, views, tag, intrinsics, and the error against the truth.
+nlohmann::json CalibrationJson(const rig::EyeToHandResult& r, const Eigen::Isometry3d& X_bc_true,
+                               const CameraIntrinsics& in, const CalibrateOptions& opt, int views_rendered) {
+  nlohmann::json doc = io::CalibrationDocument(r.X_bc);
+  const Eigen::Vector2d err = rig::PoseDifference(X_bc_true, r.X_bc);
+  const Eigen::Vector3d eye = r.X_bc.translation();
+  doc["camera_position_mm"] = {1e3 * eye.x(), 1e3 * eye.y(), 1e3 * eye.z()};
+  doc["views"] = r.views;
+  doc["residual_translation_mm"] = r.residual_translation_mm;
+  doc["residual_rotation_deg"] = r.residual_rotation_deg;
+  doc["max_residual_translation_mm"] = r.max_residual_translation_mm;
+  doc["max_residual_rotation_deg"] = r.max_residual_rotation_deg;
+  doc["tag"] = {{"family", "tag36h11"}, {"id", opt.tag_id}, {"size_mm", opt.tag_size_mm}};
+  doc["intrinsics"] = IntrinsicsJson(in);
+  doc["translation_error_mm"] = err(0);
+  doc["rotation_error_deg"] = err(1);
+  doc["simulated"] = {{"scenario", opt.simulate},     {"poses", opt.poses},
+                      {"views_rendered", views_rendered}, {"pose_noise_mm", opt.pose_noise_mm},
+                      {"pose_noise_deg", opt.pose_noise_deg}, {"seed", opt.seed},
+                      {"note", "translation_error_mm / rotation_error_deg: X_bc against the camera's true pose"}};
+  return doc;
+}
+
+int RunSimulatedCalibration(const CalibrateOptions& opt) {
+  Scenario scenario;
+  try {
+    nlohmann::json doc = io::LoadJsonWithBase(opt.simulate);
+    io::ApplyOverrides(doc, opt.overrides);
+    scenario = ParseScenario(doc, opt.simulate, nullptr);
+  } catch (const io::ScenarioError& e) {
+    std::cerr << "softservo calibrate: invalid scenario (nothing written):\n" << e.what() << "\n";
+    return 2;
+  }
+  auto log = [&](const std::string& line) {
+    if (!opt.quiet) std::cerr << "[calibrate] " << line << "\n";
+  };
+  const auto t0 = std::chrono::steady_clock::now();
+  scenario.sensing = Sensing::kOracle;  // the scene only: the calibration has its own camera
+  const Experiment exp = BuildExperiment(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
+  const CameraScenario& cam = scenario.camera;
+  const Eigen::Isometry3d X_bc = sim::CameraLookAt(cam.eye, cam.target);
+  const sim::SensorNoise noise = CameraImageNoise(cam);
+  sim::VirtualCamera camera(cam.intrinsics, X_bc, sim::SensorNoise::None(), opt.seed, exp.truth_mesh,
+                            exp.world->truth_state().x, SurfacePoint(scenario, scenario.feature_xy), cam.marker_radius);
+  const sim::SensorModel sensor(noise);
+  std::mt19937_64 rng(opt.seed * 0x9E3779B97F4A7C15ull + 7);
+  const double tag_size = 1e-3 * opt.tag_size_mm;
+  const std::vector<Eigen::Isometry3d> X_bt = TagPoses(X_bc, cam.intrinsics, tag_size, opt.poses, rng);
+  const Eigen::Isometry3d X_et = TagOnTool();
+  std::vector<Eigen::Isometry3d> X_be_reported, X_ct_measured;
+  RgbdFrame image;
+  for (size_t i = 0; i < X_bt.size(); ++i) {
+    const Eigen::Isometry3d X_be = X_bt[i] * X_et.inverse();
+    RenderView(camera, sensor, exp, X_be, X_bc.inverse() * X_bt[i], tag_size, opt.tag_id, rng(), image);
+    const rig::TagDetection d = rig::DetectTag(image, cam.intrinsics, {opt.tag_id, tag_size});
+    const Eigen::Isometry3d reported = Reported(X_be, opt, rng);
+    if (!d.found) {
+      log("view " + std::to_string(i) + ": " + d.reason + " (view skipped)");
+      continue;
+    }
+    X_be_reported.push_back(reported);
+    X_ct_measured.push_back(d.X_ct);
+  }
+  const rig::EyeToHandResult r = rig::SolveEyeToHand(X_be_reported, X_ct_measured);
+  if (!r.ok) {
+    std::cerr << "softservo calibrate: " << r.reason << " (" << X_ct_measured.size() << " of " << X_bt.size()
+              << " views with the tag); nothing written\n";
+    return 3;
+  }
+  const nlohmann::json doc = CalibrationJson(r, X_bc, cam.intrinsics, opt, static_cast<int>(X_bt.size()));
+  io::WriteFileAtomic(opt.out, doc.dump(2) + "\n");
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (!opt.quiet)
+    std::printf("calibrate: %d views, error %.3f mm / %.3f deg against the true pose, residual %.3f mm / %.3f deg "
+                "RMS (%.1f s) -> %s\n",
+                r.views, doc["translation_error_mm"].get<double>(), doc["rotation_error_deg"].get<double>(),
+                r.residual_translation_mm, r.residual_rotation_deg, wall, opt.out.c_str());
+  return 0;
+}
+
+#endif  // SOFTSERVO_HAVE_VISP
+
+int RunCalibrate(const CalibrateOptions& opt) {
+#ifdef SOFTSERVO_HAVE_VISP
+  try {
+    return RunSimulatedCalibration(opt);
+  } catch (const std::exception& e) {
+    std::cerr << "softservo calibrate: " << e.what() << "\n";
+    return 3;
+  }
+#else
+  (void)opt;
+  std::cerr << "softservo calibrate: built without ViSP (libvisp-dev): no AprilTag detector, no hand-eye solver\n";
+  return 4;
+#endif
+}
+
+}  // namespace
+
+void AddCalibrateCommand(CLI::App& app) {
+  auto opt = std::make_shared<CalibrateOptions>();
+  CLI::App* cmd = app.add_subcommand(
+      "calibrate", "Eye-to-hand calibration from AprilTag views of the tool (here: simulated on the virtual camera)");
+  cmd->add_option("--simulate", opt->simulate, "Scenario whose virtual camera renders the tag views (JSON)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--out,-o", opt->out, "Calibration file to write (JSON)")->required();
+  cmd->add_option("--poses", opt->poses, "Tool poses (views)")->check(CLI::Range(3, 1000));
+  cmd->add_option("--pose-noise-mm", opt->pose_noise_mm, "Std of the tool position the robot reports, per axis [mm]")
+      ->check(CLI::Range(0.0, 100.0));
+  cmd->add_option("--pose-noise-deg", opt->pose_noise_deg, "Std of the tool rotation the robot reports [deg]")
+      ->check(CLI::Range(0.0, 45.0));
+  cmd->add_option("--seed", opt->seed, "Seed of the poses, the image noise and the pose noise");
+  cmd->add_option("--tag-size-mm", opt->tag_size_mm, "Side of the tag's black square [mm]")->check(CLI::Range(5.0, 500.0));
+  cmd->add_option("--tag-id", opt->tag_id, "tag36h11 id")->check(CLI::Range(0, 586));
+  cmd->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
+  cmd->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
+  cmd->add_flag("--quiet,-q", opt->quiet, "No progress output");
+  cmd->callback([opt] {
+    const int code = RunCalibrate(*opt);
+    if (code != 0) throw CLI::RuntimeError(code);
+  });
+}
+
+}  // namespace softservo

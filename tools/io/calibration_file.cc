@@ -1,0 +1,73 @@
+#include "tools/io/calibration_file.h"
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+namespace softservo::io {
+namespace {
+
+[[noreturn]] void Fail(const std::string& path, const std::string& pointer, const std::string& message) {
+  throw std::runtime_error(path + ": " + pointer + ": " + message);
+}
+
+std::string Got(const nlohmann::json& v) {
+  std::string text = v.dump();
+  if (text.size() > 60) text = text.substr(0, 57) + "...";
+  return std::string(v.type_name()) + " " + text;
+}
+
+}  // namespace
+
+nlohmann::json CalibrationDocument(const Eigen::Isometry3d& X_bc) {
+  nlohmann::json rows = nlohmann::json::array();
+  const Eigen::Matrix4d M = X_bc.matrix();
+  for (int r = 0; r < 4; ++r) rows.push_back({M(r, 0), M(r, 1), M(r, 2), M(r, 3)});
+  return {{"format", "softservo-calibration"}, {"version", 1}, {"kind", "eye-to-hand"}, {"X_bc", rows}};
+}
+
+Eigen::Isometry3d ReadCalibrationFile(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) Fail(path, "", "cannot open the calibration file");
+  std::stringstream text;
+  text << in.rdbuf();
+  nlohmann::json doc;
+  try {
+    doc = nlohmann::json::parse(text.str());
+  } catch (const nlohmann::json::parse_error& e) {
+    Fail(path, "", std::string("not valid JSON: ") + e.what());
+  }
+  if (!doc.is_object()) Fail(path, "", "expected a JSON object, got " + Got(doc));
+  if (doc.value("format", nlohmann::json()) != "softservo-calibration")
+    Fail(path, "/format", "expected \"softservo-calibration\", got " + Got(doc.value("format", nlohmann::json())));
+  if (doc.value("version", nlohmann::json()) != 1)
+    Fail(path, "/version", "expected 1, got " + Got(doc.value("version", nlohmann::json())));
+  const nlohmann::json m = doc.value("X_bc", nlohmann::json());
+  Eigen::Matrix4d M;
+  if (!m.is_array() || m.size() != 4) Fail(path, "/X_bc", "expected 4 rows of 4 numbers, got " + Got(m));
+  for (int r = 0; r < 4; ++r) {
+    if (!m[r].is_array() || m[r].size() != 4)
+      Fail(path, "/X_bc/" + std::to_string(r), "expected 4 numbers, got " + Got(m[r]));
+    for (int c = 0; c < 4; ++c) {
+      if (!m[r][c].is_number() || !std::isfinite(m[r][c].get<double>()))
+        Fail(path, "/X_bc/" + std::to_string(r) + "/" + std::to_string(c), "expected a finite number, got " + Got(m[r][c]));
+      M(r, c) = m[r][c].get<double>();
+    }
+  }
+  if (M.row(3) != Eigen::RowVector4d(0, 0, 0, 1)) Fail(path, "/X_bc/3", "expected [0, 0, 0, 1]");
+  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+  const double orth = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+  if (orth > 1e-6 || R.determinant() < 0) {
+    std::ostringstream why;
+    why << "expected a rotation (orthonormal within 1e-6, det +1), got |R^T R - I| = " << orth << ", det "
+        << R.determinant();
+    Fail(path, "/X_bc", why.str());
+  }
+  Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+  X.linear() = Eigen::Quaterniond(R).normalized().toRotationMatrix();
+  X.translation() = M.topRightCorner<3, 1>();
+  return X;
+}
+
+}  // namespace softservo::io
