@@ -1,0 +1,42 @@
+// `softservo rig SCENARIO --arm viper850|viper850-sim|kinematic
+//                 --camera realsense|virtual|SESSION --force netft:ADDR|virtual --out DIR
+//                 [--set /pointer=value ...] [--dry-run] [--confirm-limits]
+//                 [--calibration FILE] [--record SESSION]`
+// The real-rig validation mode (issue 14): the loop of `softservo run` against the rig's
+// arm, camera and force sensor (rig/), through the safety layer (rig/safety.h).
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <string>
+#include <vector>
+
+namespace softservo {
+
+struct RigOptions {
+  std::string scenario;
+  std::string out;
+  std::vector<std::string> overrides;  // --set /pointer=value
+  std::string cache_dir;
+  std::string arm = "kinematic";     // kinematic | viper850-sim | viper850
+  std::string camera = "virtual";    // virtual | realsense | a recorded session's folder
+  std::string force;                 // netft:ADDR | virtual; empty: virtual with --camera virtual
+  std::string calibration;           // calibration file (required with a real arm)
+  std::string record;                // --record SESSION: store every frame (issue 14 item 6)
+  bool dry_run = false;              // everything runs, zero velocity is sent
+  bool confirm_limits = false;       // required with a real arm
+  bool overwrite = false;
+  bool quiet = false;
+  int threads = 0;
+  // safety (rig/safety.h's SafetyLimits; the scenario's /robot and /loop give the rest)
+  int watchdog_frames = 10;          // stop when no command arrives within this many frames
+  double force_cutoff_n = 0;         // [N] hard stop above this; 0: the scenario's /loop/force_limit_n
+  std::vector<double> workspace;     // [m] x0 y0 z0 x1 y1 z1 of the tip's box in b; empty: around the start
+};
+
+// Exit codes as `softservo run` (0, 2 bad input, 3 setup failed, 130 interrupted),
+// and 4 when the rig refuses to start (a real arm without --calibration / --confirm-limits).
+int RunRig(const RigOptions& options);
+
+void AddRigCommand(CLI::App& app);
+
+}  // namespace softservo
