@@ -21,3 +21,13 @@ if(VISP_FOUND)
 else()
   message(STATUS "softservo: no ViSP: `softservo calibrate` is built without its solver (libvisp-dev)")
 endif()
+
+# --- recorded sessions (issue 14, item 6): the recorder, the reader, the session's frame
+# source and the replay backend; OpenCV (PNG) only in session.cc
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+add_library(softservo_rig_session session.cc)
+add_library(softservo::rig_session ALIAS softservo_rig_session)
+target_include_directories(softservo_rig_session PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(softservo_rig_session SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(softservo_rig_session PUBLIC softservo::camera_sensing
+                      PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs)

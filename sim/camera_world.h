@@ -32,6 +32,7 @@ class SimCamera final : public WorldCamera {
             const Eigen::Vector3d& stick_direction, std::vector<SensingFaultWindow> faults);
 
   Observation Observe(const Eigen::Matrix3Xd& truth_x, const Eigen::Vector3d& tool_tip, double t_s) override;
+  const Eigen::Vector3d& stick_direction() const { return stick_direction_; }
   std::vector<std::pair<std::string, double>> StageTimes() const override { return stage_times_; }
 
   const VirtualCamera& camera() const { return *camera_; }

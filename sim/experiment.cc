@@ -131,12 +131,7 @@ nlohmann::json AttachCamera(const Scenario& s, const MsmState& truth_state, cons
   auto virtual_camera = std::make_unique<sim::VirtualCamera>(
       cam.intrinsics, X_bc, noise, s.seed * 0x9E3779B97F4A7C15ull + 101, *e.camera_truth_mesh, truth_state.x,
       truth_feature.Position(truth_state.x), cam.marker_radius, style);
-  PerceptionConfig pc;
-  pc.voxel_leaf_m = 0.003;  // ~5k object points: the correction's ICP and matching stay cheap
-  // the half ball covers ~40k pixels at 0.5 m; a few hundred points above the table are
-  // the far table's depth-noise tail (std ~3 mm at 0.7 m), not an object
-  pc.object_min_points = 1000;
-  auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, pc, style.stick_radius_m);
+  auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, CameraPerceptionConfig(), style.stick_radius_m);
   // the stick comes down to the tip from the robot, which stands beyond the object on
   // the +x side, away from the camera (y < 0): leaning toward the camera, the stick
   // crossed the object in the image and hid the marker on L-F
@@ -205,6 +200,15 @@ nlohmann::json ExperimentInfo(const Scenario& s, const Experiment& e, const Sett
 }
 
 }  // namespace
+
+PerceptionConfig CameraPerceptionConfig() {
+  PerceptionConfig pc;
+  pc.voxel_leaf_m = 0.003;  // ~5k object points: the correction's ICP and matching stay cheap
+  // the half ball covers ~40k pixels at 0.5 m; a few hundred points above the table are
+  // the far table's depth-noise tail (std ~3 mm at 0.7 m), not an object
+  pc.object_min_points = 1000;
+  return pc;
+}
 
 Experiment BuildExperiment(const Scenario& s, ExperimentMeshes meshes, const ExperimentLog& log_fn) {
   auto log = [&](const std::string& line) {

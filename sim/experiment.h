@@ -14,6 +14,7 @@
 
 #include "core/loop/closed_loop.h"
 #include "core/mesh/tet_mesh.h"
+#include "core/perception/perception.h"
 #include "core/model/msm.h"
 #include "sim/scenario.h"
 #include "sim/world.h"
@@ -34,6 +35,9 @@ struct Experiment {
   std::unique_ptr<TetMesh> camera_truth_mesh;  // the mesh the virtual camera draws (stable address)
   nlohmann::json info;  // what was built: node counts, stability, truth dt, sag, ...
 };
+
+// Perception's settings for camera sensing (the simulated camera's and the rig's).
+PerceptionConfig CameraPerceptionConfig();
 
 using ExperimentLog = std::function<void(const std::string&)>;
 

@@ -97,3 +97,6 @@ if(TARGET softservo::rig_calibration)
   add_test(NAME calibrate_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
   set_tests_properties(calibrate_cli_test PROPERTIES LABELS "camera" TIMEOUT 300)
 endif()
+# issue 14, item 6: record a camera run, replay it bit for bit, reject broken sessions
+add_test(NAME record_replay_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/record_replay_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(record_replay_test PROPERTIES LABELS "camera" TIMEOUT 600)

@@ -31,7 +31,7 @@ target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11
 
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
                          scenario_keys_command.cc test_seams.cc
-                         version.cc calibrate_command.cc)
+                         version.cc calibrate_command.cc run_recording.cc replay_command.cc)
 add_dependencies(softservo softservo_version)
 target_include_directories(softservo PRIVATE ${PROJECT_BINARY_DIR}/generated)
 target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::video CLI11::CLI11)
@@ -53,3 +53,5 @@ if(TARGET softservo::rig_calibration)
   target_link_libraries(softservo PRIVATE softservo::rig_calibration)
   target_compile_definitions(softservo PRIVATE SOFTSERVO_HAVE_VISP=1)
 endif()
+# issue 14, item 6: record (run_recording.cc) and replay (replay_command.cc) sessions (rig/session.h)
+target_link_libraries(softservo PRIVATE softservo::rig_session)

@@ -18,6 +18,7 @@
 #include "tools/io/digest.h"
 #include "tools/io/run_output.h"
 #include "tools/io/vtu_writer.h"
+#include "tools/run_recording.h"
 #include "tools/scenario.h"
 #include "tools/test_seams.h"
 #include "tools/video_writer.h"
@@ -56,6 +57,12 @@ int PrepareOut(const RunOptions& opt, const Scenario& scenario, const fs::path& 
     std::cerr << "softservo run: --video needs /sensing = camera (the scenario has /sensing = " << SensingName(scenario.sensing)
               << "; add --set /sensing=camera); nothing written\n";
     return 2;
+  }
+  if (!opt.record.empty()) {
+    if (const std::string why = RecordRefusal(scenario, opt.record); !why.empty()) {
+      std::cerr << "softservo run: " << why << "; nothing written\n";
+      return 2;
+    }
   }
   if (fs::exists(out / "summary.json") && !opt.overwrite) {
     std::cerr << "softservo run: " << out.string() << " already holds a run (summary.json); use --overwrite or another --out\n";
@@ -125,7 +132,7 @@ void CloseVideo(RunVideo& video, const fs::path& out, nlohmann::json& summary) {
 
 // The loop with the progress line (every 3 frames on a terminal, else every 150) and
 // the video frames; SIGINT stops it after the frame.
-LoopResult RunLoop(const RunOptions& opt, const Scenario& scenario, Experiment& exp, RunVideo* video) {
+LoopResult RunLoop(const RunOptions& opt, const Scenario& scenario, Experiment& exp, Backend& backend, RunVideo* video) {
   g_interrupted = false;
   auto previous = std::signal(SIGINT, OnSigint);
   const bool tty = isatty(STDERR_FILENO);
@@ -143,7 +150,7 @@ LoopResult RunLoop(const RunOptions& opt, const Scenario& scenario, Experiment& 
     }
     return !g_interrupted.load();
   };
-  LoopResult result = RunClosedLoop(scenario.loop, exp.setup, *exp.world, Now, on_frame);
+  LoopResult result = RunClosedLoop(scenario.loop, exp.setup, backend, Now, on_frame);
   std::signal(SIGINT, previous);
   if (tty && !opt.quiet) std::cerr << "\n";
   if (g_interrupted) result.reason = "interrupted by SIGINT";
@@ -168,7 +175,7 @@ struct RunIdentity {
 // Builds the experiment, runs the loop, writes timeseries.csv, the .vtu files and
 // summary.json. Returns the exit code (0, or 130 when interrupted).
 int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out, const RunIdentity& id,
-                  const Log& log) {
+                  const Log& log, const std::string& config_text) {
   const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
   // the worker threads (no result depends on them): the truth's settling, then the loop
   scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
@@ -181,8 +188,11 @@ int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out
   std::error_code ec;
   if (opt.video) video = OpenVideo(exp, scenario, out, log);
   else if (opt.overwrite) fs::remove(out / "video.mp4", ec);  // not from an earlier run
+  std::unique_ptr<RunRecording> recording;
+  if (!opt.record.empty()) recording = StartRunRecording(opt.record, scenario, exp, config_text);
   const double loop_start = Now();
-  LoopResult result = RunLoop(opt, scenario, exp, video.get());
+  LoopResult result = RunLoop(opt, scenario, exp, recording ? static_cast<Backend&>(*recording->backend) : *exp.world,
+                              video.get());
   const double loop_wall = Now() - loop_start;
   const double simulated = result.frames.size() * scenario.loop.frame_dt;
   nlohmann::json summary = io::SummaryJson(result, loop_wall, simulated, scenario.seed, id.config_sha, id.version);
@@ -192,6 +202,10 @@ int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out
   summary["threads"] = scenario.loop.threads;
   summary["model"] = exp.info;
   if (video) CloseVideo(*video, out, summary);
+  if (recording) {
+    recording->writer->Finish();
+    summary["record"] = recording->Summary();
+  }
   io::WriteFileAtomic((out / "timeseries.csv").string(), io::TimeseriesCsv(result));
   if (opt.vtu) {  // for ParaView: both models at the start and at the end
     io::WriteVtu((out / "coarse_start.vtu").string(), exp.coarse_mesh, &exp.setup.state.x);
@@ -230,7 +244,7 @@ int RunScenario(const RunOptions& opt) {
   try {
     io::WriteFileAtomic((out / "config.json").string(), config_text);
     test_seams::CrashRunIfRequested(out);
-    return RunExperiment(opt, scenario, out, id, log);
+    return RunExperiment(opt, scenario, out, id, log, config_text);
   } catch (const MsmBuildError& e) {
     // a model refused by its stability check: the run is "unstable", not an error
     fail(e.what(), RunStatus::kUnstable);
@@ -257,6 +271,9 @@ void AddRunCommand(CLI::App& app) {
   run->add_flag("--video", opt->video,
                 "Also write video.mp4 (H.264): the camera's colour view with the measured marker, the desired point "
                 "and the error, beside the depth (needs /sensing = camera)");
+  run->add_option("--record", opt->record,
+                  "Record every camera frame (colour, 16-bit mm depth, tool pose, force, command) into this session "
+                  "folder for `softservo replay` (needs /sensing = camera)");
   run->callback([opt] {
     const int code = RunScenario(*opt);
     if (code != 0) throw CLI::RuntimeError(code);

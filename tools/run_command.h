@@ -17,6 +17,7 @@ struct RunOptions {
   bool vtu = false;  // also write the meshes' start and end states as .vtu
   bool video = false;  // also write video.mp4 of the camera's view (needs /sensing = camera)
   int threads = 0;     // worker threads of the loop (0: the CPUs this process may use)
+  std::string record;  // --record SESSION: store every camera frame for `softservo replay` (tools/run_recording.h)
 };
 
 // Exit codes: 0 run done (whatever its status), 2 bad input (nothing written),

@@ -6,6 +6,7 @@
 
 #include "tools/calibrate_command.h"
 #include "tools/mesh_command.h"
+#include "tools/replay_command.h"
 #include "tools/report_command.h"
 #include "tools/run_command.h"
 #include "tools/scan_command.h"
@@ -28,6 +29,7 @@ int main(int argc, char** argv) {
   softservo::AddReportCommand(app);
   softservo::AddScenarioKeysCommand(app);
   softservo::AddCalibrateCommand(app);
+  softservo::AddReplayCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

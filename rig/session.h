@@ -1,0 +1,180 @@
+// Recorded sessions (issue 14, item 6): every camera frame of a run — what perception saw
+// — with what the loop needs to replay it offline, and the replay itself.
+//
+// A session folder:
+//   session.json   {"format": "softservo-session", "version": 1, "source", "intrinsics",
+//                   "X_bc_est" (4 x 4: the camera pose perception used), "desired_m",
+//                   "stick_direction", "stick_radius_m", "frame_dt_s", "depth": "png16-mm",
+//                   "frames": N (null until the recording is finished)}
+//   config.json    the resolved scenario of the run (softservo run / rig's config.json)
+//   calibration.json  a copy of the calibration file, when the run had one
+//   frames/NNNNNN.json        frame NNNNNN (loop frame b): t_s, image_index, stamp_s,
+//                             width_px, height_px, tool_tip_m, force_n, tool_at_floor,
+//                             sensing_valid, commanded_velocity_mps, tool_displacement_m
+//   frames/NNNNNN-color.png   8-bit RGB
+//   frames/NNNNNN-depth.png   16-bit grey, depth in mm, 0 = missing (as a RealSense gives it)
+// Numbers in JSON with 17 significant digits (they round-trip).
+//
+// Depth: a replayed frame's depth_m is depth_mm * 0.001 (in double, then float), the same
+// arithmetic as the virtual camera's 1 mm quantisation; a frame whose depth_m is not
+// exactly that (a simulated camera without the 1 mm quantisation) cannot be recorded
+// losslessly and is refused (SessionWriter::Add throws). So a replay perceives exactly
+// the frame the run perceived, and a replayed simulated run's commands are bit-identical.
+//
+// OpenCV (PNG) and nlohmann/json only in session.cc.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <functional>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "core/loop/camera_sensing.h"
+#include "core/loop/closed_loop.h"
+#include "core/perception/rgbd.h"
+#include "rig/frame_source.h"
+
+namespace softservo::rig {
+
+// A bad session: the message names the frame and the file.
+class SessionError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// What a session says about its camera and task (session.json).
+struct SessionInfo {
+  std::string source;                   // "run" (simulated) or "rig"
+  CameraIntrinsics intrinsics;
+  Eigen::Isometry3d X_bc_est = Eigen::Isometry3d::Identity();  // the camera pose perception used
+  Eigen::Vector3d desired = Eigen::Vector3d::Zero();           // [m] x_f^des in the control frame
+  Eigen::Vector3d stick_direction = Eigen::Vector3d::UnitZ();  // the stick's axis (b), tip -> robot
+  double stick_radius_m = 0.004;
+  double frame_dt = 1.0 / 30;           // [s]
+  int frames = -1;                      // -1: the recording was not finished
+};
+
+// One frame's record besides its images.
+struct SessionFrameMeta {
+  int frame = 0;                        // loop frame b
+  double t_s = 0;                       // [s] b * frame_dt
+  int64_t image_index = -1;             // the camera's frame index (repeats on a stale frame)
+  double stamp_s = 0;                   // the camera's time stamp [s]
+  int width = 0, height = 0;            // [px]
+  Eigen::Vector3d tool_tip = Eigen::Vector3d::Zero();      // [m] (b) when sensed
+  double force_n = 0;                   // |F| [N] when sensed
+  bool tool_at_floor = false;
+  bool sensing_valid = false;           // the run's observation was valid
+  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();      // [m/s] commanded
+  Eigen::Vector3d displacement = Eigen::Vector3d::Zero();  // [m] the tool's measured displacement
+};
+
+class SessionWriter {
+ public:
+  // Creates dir (and dir/frames), writes config.json, calibration.json (a copy of
+  // `calibration_file` when not empty) and session.json with frames = null. Throws
+  // std::runtime_error naming the path.
+  SessionWriter(const std::string& dir, const SessionInfo& info, const std::string& config_json,
+                const std::string& calibration_file = {});
+  // Writes frame `meta.frame`'s images and record. Throws (naming the frame) when the
+  // frame's depth_m is not its depth_mm * 0.001 (see the header comment).
+  void Add(const RgbdFrame& frame, const SessionFrameMeta& meta);
+  // session.json with the frame count (call once, at the run's end).
+  void Finish();
+  int frames() const { return frames_; }
+  double seconds() const { return seconds_; }  // [s] wall time spent writing
+
+ private:
+  std::string dir_;
+  SessionInfo info_;
+  int frames_ = 0;
+  double seconds_ = 0;
+};
+
+class SessionReader {
+ public:
+  // Reads session.json; throws SessionError (naming the file and the key).
+  explicit SessionReader(const std::string& dir);
+  // Reads every frame's record and decodes its images (sizes and types checked); throws
+  // SessionError naming the first bad frame and file.
+  void Validate() const;
+  const SessionInfo& info() const { return info_; }
+  const std::string& dir() const { return dir_; }
+  std::string ConfigPath() const;
+  SessionFrameMeta Meta(int frame) const;                 // throws SessionError
+  void LoadFrame(int frame, RgbdFrame& out) const;        // images + index/stamp; throws SessionError
+
+ private:
+  std::string dir_;
+  SessionInfo info_;
+};
+
+// The frames of a session, in order (`--camera SESSION`, and the replay).
+class SessionFrameSource final : public FrameSource {
+ public:
+  explicit SessionFrameSource(const SessionReader& reader) : reader_(reader) {}
+  std::string Name() const override { return reader_.dir(); }
+  CameraIntrinsics Intrinsics() const override { return reader_.info().intrinsics; }
+  bool Paced() const override { return false; }
+  GrabStatus Grab(RgbdFrame& frame, double timeout_s, std::string* why) override;
+  int next() const { return next_; }
+
+ private:
+  const SessionReader& reader_;
+  int next_ = 0;
+};
+
+// What a recording backend asks of the one it wraps after each Sense: the frame
+// perception saw (valid until the next Sense) and the tool tip it was perceived with.
+struct SensedFrame {
+  const RgbdFrame* frame = nullptr;
+  Eigen::Vector3d tool_tip = Eigen::Vector3d::Zero();  // [m] (b)
+};
+
+// A Backend that records every frame of the one it wraps (the simulated world, the rig):
+// Sense, then Act, then the frame is written with the command and the displacement.
+class RecordingBackend final : public Backend {
+ public:
+  RecordingBackend(Backend& inner, std::function<SensedFrame()> probe, SessionWriter& writer, double frame_dt);
+  Observation Sense() override;
+  Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
+  std::string Fault() const override { return inner_.Fault(); }
+  std::vector<std::pair<std::string, double>> StageTimes() const override;
+  void SetThreads(int threads) override { inner_.SetThreads(threads); }
+
+ private:
+  Backend& inner_;
+  std::function<SensedFrame()> probe_;
+  SessionWriter& writer_;
+  double frame_dt_;
+  int frame_ = 0;
+  SensedFrame sensed_;
+  Observation last_;
+  double record_ms_ = 0;
+};
+
+// The replay: frames from the session through the same camera sensing; Act returns the
+// recorded tool displacement and keeps the command. Past the session's end the
+// observation is invalid and Fault() says so.
+class ReplayBackend final : public Backend {
+ public:
+  ReplayBackend(const SessionReader& reader, PerceptionConfig perception);
+  Observation Sense() override;
+  Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
+  std::string Fault() const override { return fault_; }
+  // the command the replay sent at each frame [m/s]
+  const std::vector<Eigen::Vector3d>& commands() const { return commands_; }
+
+ private:
+  const SessionReader& reader_;
+  SessionFrameSource source_;
+  CameraSensing sensing_;
+  RgbdFrame frame_;
+  SessionFrameMeta meta_;
+  std::vector<Eigen::Vector3d> commands_;
+  std::string fault_;
+};
+
+}  // namespace softservo::rig

@@ -1,0 +1,70 @@
+#!/usr/bin/env bash
+# Record and replay (issue 14, item 6): `softservo run --record` of a camera run does not
+# change the run; `softservo replay` of the session reproduces its commands bit for bit
+# (max_command_diff_mps = 0); truncated or corrupted sessions are rejected (exit 2, nothing
+# written) with a message naming the frame and the file; runs that cannot be recorded
+# losslessly are refused.
+set -u
+bin="$1"; src="$2"
+tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
+small=(--set /coarse/nodes=2059 --set /truth/nodes=2059 --set /sensing=camera --set /loop/duration_s=1 --cache "$tmp/cache" -q)
+scenario="$src/scenarios/paper/L-F-pa.json"
+"$bin" run "$scenario" --out "$tmp/plain" "${small[@]}" || { echo "FAIL: plain run"; exit 1; }
+"$bin" run "$scenario" --out "$tmp/recorded" "${small[@]}" --record "$tmp/session" || { echo "FAIL: recorded run"; exit 1; }
+cmp -s "$tmp/plain/timeseries.csv" "$tmp/recorded/timeseries.csv" || { echo "FAIL: --record changed the run"; exit 1; }
+"$bin" replay "$tmp/session" --out "$tmp/replay" --cache "$tmp/cache" -q || { echo "FAIL: replay"; exit 1; }
+# the replay is deterministic whatever the thread count, as the run is
+"$bin" replay "$tmp/session" --out "$tmp/replay1" --cache "$tmp/cache" -q --threads 1 || { echo "FAIL: replay --threads 1"; exit 1; }
+cmp -s "$tmp/replay/commands.csv" "$tmp/replay1/commands.csv" && cmp -s "$tmp/replay/timeseries.csv" "$tmp/replay1/timeseries.csv" \
+  || { echo "FAIL: the replay depends on the thread count"; exit 1; }
+/usr/bin/python3 - "$tmp" <<'PY' || exit 1
+import csv, json, sys
+d = sys.argv[1]
+s = json.load(open(d + "/replay/summary.json"))
+run = json.load(open(d + "/recorded/summary.json"))
+rows = list(csv.DictReader(open(d + "/replay/commands.csv")))
+assert run["record"]["frames"] == run["frames"] == 30, (run["record"], run["frames"])
+assert s["replay"]["frames_recorded"] == s["replay"]["frames_replayed"] == 30, s["replay"]
+assert s["max_command_diff_mps"] == 0.0, s["max_command_diff_mps"]
+assert len(rows) == 30 and all(float(r["diff_mps"]) == 0.0 for r in rows)
+assert any(float(r["replayed_vx_mps"]) != 0.0 for r in rows), "the replay commanded nothing"
+print("record_replay_test: %d frames recorded (%.2f s writing), replayed: max_command_diff_mps = %r" % (
+    run["record"]["frames"], run["record"]["write_s"], s["max_command_diff_mps"]))
+PY
+# corrupted sessions: each is a copy of the good one with one thing broken
+broken() {  # name, then a command run inside the copy; expects exit 2, the words given after --
+  local name="$1"; shift
+  local cmd=(); while [[ "$1" != "--" ]]; do cmd+=("$1"); shift; done; shift
+  rm -rf "$tmp/bad"; cp -r "$tmp/session" "$tmp/bad"
+  (cd "$tmp/bad" && "${cmd[@]}") || { echo "FAIL: could not break the session ($name)"; exit 1; }
+  "$bin" replay "$tmp/bad" --out "$tmp/bad-out" --cache "$tmp/cache" -q 2> "$tmp/err.txt"; local code=$?
+  [[ $code -eq 2 && ! -e "$tmp/bad-out/summary.json" ]] || { echo "FAIL: $name: exit $code"; cat "$tmp/err.txt"; exit 1; }
+  for word in "$@"; do
+    grep -qF -- "$word" "$tmp/err.txt" || { echo "FAIL: $name: message lacks '$word':"; cat "$tmp/err.txt"; exit 1; }
+  done
+  echo "record_replay_test: $name -> $(head -c 160 "$tmp/err.txt")"
+}
+png4x4() {  # a valid 4 x 4 8-bit RGB PNG
+  /usr/bin/python3 -c '
+import struct, sys, zlib
+def chunk(t, d): return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d) & 0xffffffff)
+raw = b"".join(b"\0" + b"\x80" * 12 for _ in range(4))
+sys.stdout.buffer.write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 4, 4, 8, 2, 0, 0, 0))
+                        + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))' > "$1"
+}
+broken "missing frame" rm frames/000010-color.png -- "frame 10" "000010-color.png" "missing"
+broken "bad PNG" sh -c 'echo garbage > frames/000005-depth.png' -- "frame 5" "000005-depth.png" "not a readable PNG"
+broken "wrong size" png4x4 frames/000007-color.png -- "frame 7" "000007-color.png" "expected a 640 x 480"
+broken "depth as colour" cp frames/000008-depth.png frames/000008-color.png -- "frame 8" "000008-color.png" "8-bit RGB"
+broken "bad JSON" sh -c 'head -c 40 frames/000003.json > x && mv x frames/000003.json' -- "frame 3" "000003.json" "not valid JSON"
+broken "bad record" sed -i 's/"force_n"/"force"/' frames/000004.json -- "frame 4" "000004.json" "/force_n: missing"
+broken "truncated" sh -c 'rm frames/000029*' -- "frame 29" "000029" "missing"
+broken "unfinished" sed -i 's/"frames": 30/"frames": null/' session.json -- "session.json" "not finished"
+# runs that cannot be recorded: exit 2, nothing written
+for case in "oracle:--set /sensing=oracle:/sensing = camera" "no-quantisation:--set /camera/noise/enabled=false:1 mm depth"; do
+  IFS=: read -r name set word <<< "$case"
+  "$bin" run "$scenario" --out "$tmp/refused-$name" "${small[@]}" $set --record "$tmp/s-$name" 2> "$tmp/err.txt"; code=$?
+  [[ $code -eq 2 && ! -e "$tmp/refused-$name" && ! -e "$tmp/s-$name" ]] && grep -qF "$word" "$tmp/err.txt" \
+    || { echo "FAIL: --record refusal ($name): exit $code"; cat "$tmp/err.txt"; exit 1; }
+done
+echo "record_replay_test: OK"

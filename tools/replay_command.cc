@@ -1,0 +1,154 @@
+#include "tools/replay_command.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <sstream>
+#include <string>
+
+#include "core/loop/camera_sensing.h"
+#include "rig/session.h"
+#include "tools/io/digest.h"
+#include "tools/io/json_reader.h"
+#include "tools/io/run_output.h"
+#include "tools/scenario.h"
+#include "tools/version.h"
+
+namespace softservo {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct ReplayOptions {
+  std::string session, out, cache_dir;
+  int threads = 0;
+  bool overwrite = false, quiet = false;
+};
+
+double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// Per frame: the recorded and the replayed command [m/s] and the norm of their
+// difference; returns the largest difference (+inf when the replay ran a different
+// number of frames: a frame one of them never commanded).
+double CommandsCsv(const rig::SessionReader& reader, const std::vector<Eigen::Vector3d>& replayed, std::string& csv) {
+  std::ostringstream out;
+  out.precision(17);
+  out << "frame,t_s,recorded_vx_mps,recorded_vy_mps,recorded_vz_mps,replayed_vx_mps,replayed_vy_mps,replayed_vz_mps,"
+         "diff_mps\n";
+  const int recorded = reader.info().frames, n = std::max<int>(recorded, static_cast<int>(replayed.size()));
+  double max_diff = 0;
+  for (int k = 0; k < n; ++k) {
+    const bool have_rec = k < recorded, have_rep = k < static_cast<int>(replayed.size());
+    const rig::SessionFrameMeta m = have_rec ? reader.Meta(k) : rig::SessionFrameMeta{};
+    const Eigen::Vector3d r = have_rep ? replayed[k] : Eigen::Vector3d::Zero();
+    const double diff = (have_rec && have_rep) ? (m.velocity - r).norm() : std::numeric_limits<double>::infinity();
+    max_diff = std::max(max_diff, diff);
+    out << k << "," << k * reader.info().frame_dt << "," << m.velocity.x() << "," << m.velocity.y() << ","
+        << m.velocity.z() << "," << r.x() << "," << r.y() << "," << r.z() << "," << diff << "\n";
+  }
+  csv = out.str();
+  return max_diff;
+}
+
+// The replayed loop: the session's scenario for the models and the loop, the recorded
+// camera pose, desired point and intrinsics for the sensing and the correction.
+int Replay(const ReplayOptions& opt, const rig::SessionReader& reader) {
+  const double t0 = Now();
+  Scenario scenario;
+  nlohmann::json resolved;
+  try {
+    scenario = ParseScenario(io::LoadJsonWithBase(reader.ConfigPath()), reader.ConfigPath(), &resolved);
+  } catch (const io::ScenarioError& e) {
+    std::cerr << "softservo replay: the session's config.json is not a valid scenario:\n" << e.what() << "\n";
+    return 2;
+  }
+  auto log = [&](const std::string& line) {
+    if (!opt.quiet) std::cerr << "[replay] " << line << "\n";
+  };
+  scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
+  scenario.sensing = Sensing::kOracle;  // the models only: the frames come from the session
+  Experiment exp = BuildExperiment(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
+  const rig::SessionInfo& info = reader.info();
+  CoarseSetup setup = exp.setup;
+  setup.desired = info.desired;
+  setup.correspond = MakeCameraCorrection(exp.coarse_mesh, info.X_bc_est, info.intrinsics, CorrectionParams{});
+  rig::ReplayBackend backend(reader, CameraPerceptionConfig());
+  log("replaying " + std::to_string(info.frames) + " frames of " + reader.dir());
+  const double loop_start = Now();
+  const LoopResult result = RunClosedLoop(scenario.loop, setup, backend, Now);
+  const double loop_wall = Now() - loop_start;
+  std::string csv;
+  const double max_diff = CommandsCsv(reader, backend.commands(), csv);
+  nlohmann::json summary = io::SummaryJson(result, loop_wall, result.frames.size() * scenario.loop.frame_dt,
+                                           scenario.seed, io::Sha256Hex(resolved.dump()), SoftservoVersion());
+  summary["scenario"] = scenario.name;
+  summary["controller"] = ControllerName(scenario.loop.controller);
+  summary["setup_wall_s"] = loop_start - t0;
+  summary["replay"] = {{"session", reader.dir()}, {"source", info.source}, {"frames_recorded", info.frames},
+                       {"frames_replayed", result.frames.size()}};
+  summary["max_command_diff_mps"] = max_diff;
+  io::WriteFileAtomic((fs::path(opt.out) / "commands.csv").string(), csv);
+  io::WriteFileAtomic((fs::path(opt.out) / "timeseries.csv").string(), io::TimeseriesCsv(result));
+  io::WriteFileAtomic((fs::path(opt.out) / "summary.json").string(), summary.dump(2) + "\n");
+  if (!opt.quiet)
+    std::printf("replay: %zu of %d frames, %s, max |command difference| %.17g m/s -> %s\n", result.frames.size(),
+                info.frames, RunStatusName(result.status), max_diff, opt.out.c_str());
+  return 0;
+}
+
+int RunReplay(const ReplayOptions& opt) {
+  std::unique_ptr<rig::SessionReader> reader;
+  try {
+    reader = std::make_unique<rig::SessionReader>(opt.session);
+    reader->Validate();
+  } catch (const rig::SessionError& e) {
+    std::cerr << "softservo replay: bad session (nothing written): " << e.what() << "\n";
+    return 2;
+  }
+  if (fs::exists(fs::path(opt.out) / "summary.json") && !opt.overwrite) {
+    std::cerr << "softservo replay: " << opt.out << " already holds a result (summary.json); use --overwrite\n";
+    return 2;
+  }
+  std::error_code ec;
+  fs::create_directories(opt.out, ec);
+  if (ec) {
+    std::cerr << "softservo replay: cannot create " << opt.out << ": " << ec.message() << "\n";
+    return 3;
+  }
+  try {
+    return Replay(opt, *reader);
+  } catch (const rig::SessionError& e) {
+    std::cerr << "softservo replay: bad session: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "softservo replay: " << e.what() << "\n";
+    return 3;
+  }
+}
+
+}  // namespace
+
+void AddReplayCommand(CLI::App& app) {
+  auto opt = std::make_shared<ReplayOptions>();
+  CLI::App* cmd = app.add_subcommand("replay", "Run a recorded session offline and compare its commands");
+  cmd->add_option("session", opt->session, "Session folder (softservo run/rig --record)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  cmd->add_option("--out,-o", opt->out, "Output folder: commands.csv, timeseries.csv, summary.json")->required();
+  cmd->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
+  cmd->add_option("--threads", opt->threads, "Worker threads inside a frame (0 = the CPUs this process may use)")
+      ->check(CLI::Range(0, 256));
+  cmd->add_flag("--overwrite", opt->overwrite, "Replace a result already in --out");
+  cmd->add_flag("--quiet,-q", opt->quiet, "No progress output");
+  cmd->callback([opt] {
+    const int code = RunReplay(*opt);
+    if (code != 0) throw CLI::RuntimeError(code);
+  });
+}
+
+}  // namespace softservo
