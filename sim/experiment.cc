@@ -121,7 +121,7 @@ nlohmann::json AttachCamera(const Scenario& s, const MsmState& truth_state, cons
                             const Eigen::Vector3d& feature_point, Experiment& e) {
   const CameraScenario& cam = s.camera;
   const Eigen::Isometry3d X_bc = sim::CameraLookAt(cam.eye, cam.target);
-  const Eigen::Isometry3d X_bc_est = X_bc * CalibrationError(cam);
+  const Eigen::Isometry3d X_bc_est = cam.calibrated_pose.value_or(X_bc) * CalibrationError(cam);
   const Eigen::Isometry3d world_to_control = X_bc_est * X_bc.inverse();
   sim::SensorNoise noise = CameraImageNoise(cam);
   noise.drop_probability = cam.drop_probability;
@@ -144,6 +144,7 @@ nlohmann::json AttachCamera(const Scenario& s, const MsmState& truth_state, cons
   const Eigen::Vector3d eye_est = X_bc_est.translation();
   return {{"eye_mm", {1e3 * cam.eye.x(), 1e3 * cam.eye.y(), 1e3 * cam.eye.z()}},
           {"calibrated_eye_mm", {1e3 * eye_est.x(), 1e3 * eye_est.y(), 1e3 * eye_est.z()}},
+          {"calibration_file", cam.calibration_file},
           {"distance_to_feature_mm", 1e3 * (cam.eye - feature_point).norm()}};
 }
 

@@ -5,8 +5,10 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <cstdint>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -43,6 +45,10 @@ struct CameraScenario {
   // this error (rotation about the camera's own axes, then translation in them)
   Eigen::Vector3d calibration_rotation_deg = Eigen::Vector3d::Zero();  // [deg] (x, y, z)
   Eigen::Vector3d calibration_translation = Eigen::Vector3d::Zero();   // [m]
+  // /camera/calibration_file (the path as resolved; "" none) and its X_bc: the pose
+  // perception then starts from in place of the true one
+  std::string calibration_file;
+  std::optional<Eigen::Isometry3d> calibrated_pose;
   bool noise = false;                  // false: a perfect depth and colour sensor
   double depth_std_at_half_m = 0;      // [m] depth noise std at z = 0.5 m (grows with z^2)
   double depth_quantisation = 0;       // [m]

@@ -62,7 +62,10 @@ int Replay(const ReplayOptions& opt, const rig::SessionReader& reader) {
   Scenario scenario;
   nlohmann::json resolved;
   try {
-    scenario = ParseScenario(io::LoadJsonWithBase(reader.ConfigPath()), reader.ConfigPath(), &resolved);
+    // the camera pose comes from session.json (a copy of the calibration is calibration.json)
+    nlohmann::json config = io::LoadJsonWithBase(reader.ConfigPath());
+    if (config.contains("camera") && config["camera"].is_object()) config["camera"].erase("calibration_file");
+    scenario = ParseScenario(config, reader.ConfigPath(), &resolved);
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo replay: the session's config.json is not a valid scenario:\n" << e.what() << "\n";
     return 2;

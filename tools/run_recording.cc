@@ -32,7 +32,7 @@ std::unique_ptr<RunRecording> StartRunRecording(const std::string& dir, const Sc
   info.frame_dt = scenario.loop.frame_dt;
   auto rec = std::make_unique<RunRecording>();
   rec->dir = dir;
-  rec->writer = std::make_unique<rig::SessionWriter>(dir, info, config_text);
+  rec->writer = std::make_unique<rig::SessionWriter>(dir, info, config_text, scenario.camera.calibration_file);
   const sim::SimWorld* world = exp.world.get();
   const int tip = exp.truth->manipulated.at(0);
   auto probe = [camera, world, tip] {

@@ -7,6 +7,9 @@
 #include <cmath>
 #include <cstdlib>
 
+#include <filesystem>
+
+#include "tools/io/calibration_file.h"
 #include "tools/io/gmsh_io.h"
 #include "tools/io/json_reader.h"
 #include "tools/scan.h"
@@ -159,6 +162,21 @@ void ReadLoop(KeyReader& k, Scenario& s) {
   s.sensing = k.Choice<Sensing>("/sensing");
 }
 
+// /camera/calibration_file: the file is read here (sim/ reads no files), relative to the
+// scenario file's folder.
+void ReadCalibrationFile(KeyReader& k, CameraScenario& cam) {
+  const std::string name = k.String("/camera/calibration_file");
+  if (name.empty()) return;
+  std::filesystem::path path(name);
+  if (path.is_relative()) path = std::filesystem::path(k.json().file()).parent_path() / path;
+  cam.calibration_file = path.lexically_normal().string();
+  try {
+    cam.calibrated_pose = io::ReadCalibrationFile(cam.calibration_file);
+  } catch (const std::exception& e) {
+    k.json().Error("/camera/calibration_file", e.what());
+  }
+}
+
 // The camera (read whatever the sensing, so every scenario resolves the same keys).
 void ReadCamera(KeyReader& k, CameraScenario& cam) {
   CameraIntrinsics& in = cam.intrinsics;
@@ -173,6 +191,7 @@ void ReadCamera(KeyReader& k, CameraScenario& cam) {
   if ((cam.eye - cam.target).norm() < 1e-3) k.json().Error("/camera/target_mm", "must differ from /camera/eye_mm");
   cam.calibration_rotation_deg = k.Vector("/camera/calibration_error/rotation_deg");
   cam.calibration_translation = 1e-3 * k.Vector("/camera/calibration_error/translation_mm");
+  ReadCalibrationFile(k, cam);
   cam.noise = k.Bool("/camera/noise/enabled");
   cam.depth_std_at_half_m = 1e-3 * k.Number("/camera/noise/depth_std_mm_at_0_5m");
   cam.depth_quantisation = 1e-3 * k.Number("/camera/noise/depth_quantisation_mm");

@@ -269,6 +269,10 @@ std::vector<ScenarioKey> MakeTable() {
               "believes"},
       {.pointer = "/camera/calibration_error/translation_mm", .type = K::kVector, .unit = "mm",
        .default_value = {0, 0, 0}, .lo = -200, .hi = 200, .size = 3, .doc = "... and its translation, in the camera frame"},
+      {.pointer = "/camera/calibration_file", .type = K::kString, .default_value = "",
+       .doc = "eye-to-hand calibration file (`softservo calibrate`), relative to the scenario file given to the "
+              "command: perception and the correction use its camera pose X_bc (times "
+              "`/camera/calibration_error`) instead of the true one; \"\": the true pose"},
       {.pointer = "/camera/noise/enabled", .type = K::kBool, .default_value = true,
        .doc = "false: perfect depth and colour"},
       {.pointer = "/camera/noise/depth_std_mm_at_0_5m", .type = K::kNumber, .unit = "mm", .default_value = 1.5,

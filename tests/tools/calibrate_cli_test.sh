@@ -31,4 +31,24 @@ PY
   --set /camera/fx_px=-3 2> "$tmp/err.txt"; code=$?
 [[ $code -eq 2 && ! -e "$tmp/bad.json" ]] && grep -q "/camera/fx_px" "$tmp/err.txt" \
   || { echo "FAIL: bad scenario: exit $code"; cat "$tmp/err.txt"; exit 1; }
+# a camera run through the calibration: perception uses the file's camera pose
+"$bin" run "$src/scenarios/paper/L-F-pa.json" --out "$tmp/run" "${small[@]}" --set /sensing=camera \
+  --set /loop/duration_s=0.5 --set "/camera/calibration_file=$tmp/exact.json" || { echo "FAIL: run with the calibration"; exit 1; }
+/usr/bin/python3 - "$tmp" <<'PY' || exit 1
+import json, sys
+d = sys.argv[1]
+c, s = json.load(open(d + "/exact.json")), json.load(open(d + "/run/summary.json"))
+cam = s["model"]["camera"]
+assert cam["calibration_file"].endswith("exact.json"), cam
+err = max(abs(a - b) for a, b in zip(cam["calibrated_eye_mm"], c["camera_position_mm"]))
+assert err < 1e-9, (cam["calibrated_eye_mm"], c["camera_position_mm"])
+print("calibrate_cli_test: run with the calibration: calibrated eye %s mm (true %s)" % (
+    [round(v, 2) for v in cam["calibrated_eye_mm"]], cam["eye_mm"]))
+PY
+# a bad calibration file: exit 2 naming the key, the file and the pointer
+echo '{"format": "softservo-calibration", "version": 1, "X_bc": [[1, 0, 0, 0], [0, 2, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}' > "$tmp/bad-calib.json"
+"$bin" run "$src/scenarios/paper/L-F-pa.json" --out "$tmp/run-bad" "${small[@]}" --set /sensing=camera \
+  --set "/camera/calibration_file=$tmp/bad-calib.json" 2> "$tmp/err.txt"; code=$?
+[[ $code -eq 2 && ! -e "$tmp/run-bad" ]] && grep -q "/camera/calibration_file: .*bad-calib.json: /X_bc: expected a rotation" "$tmp/err.txt" \
+  || { echo "FAIL: bad calibration file: exit $code"; cat "$tmp/err.txt"; exit 1; }
 echo "calibrate_cli_test: OK"
