@@ -100,3 +100,14 @@ endif()
 # issue 14, item 6: record a camera run, replay it bit for bit, reject broken sessions
 add_test(NAME record_replay_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/record_replay_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(record_replay_test PROPERTIES LABELS "camera" TIMEOUT 600)
+# rig/ (issue 14): the safety layer and RigBackend on scripted parts; the ViSP arms and the
+# Net F/T adapter (fake RDT server on 127.0.0.1) where ViSP was found. Label `rig` is for
+# real hardware only (none here).
+softservo_test(rig_safety_test SOURCES rig/safety_test.cc LIBS softservo::rig)
+target_include_directories(rig_safety_test PRIVATE ${PROJECT_SOURCE_DIR})
+if(TARGET softservo_rig_visp)
+  softservo_test(rig_visp_test SOURCES rig/visp_arm_test.cc rig/netft_test.cc LIBS softservo::rig_visp)
+  target_include_directories(rig_visp_test PRIVATE ${PROJECT_SOURCE_DIR})
+endif()
+add_test(NAME rig_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(rig_cli_test PROPERTIES LABELS "camera" TIMEOUT 900)

@@ -30,7 +30,7 @@ target_compile_definitions(softservo_report PRIVATE SOFTSERVO_SOURCE_DIR="${PROJ
 target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11::CLI11 softservo::loop PRIVATE softservo::io)
 
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
-                         scenario_keys_command.cc test_seams.cc
+                         scenario_keys_command.cc test_seams.cc rig_command.cc
                          version.cc calibrate_command.cc run_recording.cc replay_command.cc)
 add_dependencies(softservo softservo_version)
 target_include_directories(softservo PRIVATE ${PROJECT_BINARY_DIR}/generated)
@@ -48,10 +48,18 @@ add_library(softservo::tag_image ALIAS softservo_tag_image)
 target_include_directories(softservo_tag_image PUBLIC ${PROJECT_SOURCE_DIR})
 target_include_directories(softservo_tag_image SYSTEM PRIVATE ${APRILTAG_INCLUDE_DIR} ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(softservo_tag_image PUBLIC Eigen3::Eigen PRIVATE ${APRILTAG_LIB} opencv_core opencv_imgproc)
-target_link_libraries(softservo PRIVATE softservo::tag_image)
+target_link_libraries(softservo PRIVATE softservo::tag_image opencv_imgcodecs opencv_imgproc)
+target_include_directories(softservo SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})  # calibrate_command.cc: the views' PNGs
 if(TARGET softservo::rig_calibration)
   target_link_libraries(softservo PRIVATE softservo::rig_calibration)
   target_compile_definitions(softservo PRIVATE SOFTSERVO_HAVE_VISP=1)
 endif()
 # issue 14, item 6: record (run_recording.cc) and replay (replay_command.cc) sessions (rig/session.h)
 target_link_libraries(softservo PRIVATE softservo::rig_session)
+# `softservo rig` (rig/): the ViSP adapters and librealsense2 frames where they were built
+target_link_libraries(softservo PRIVATE softservo::rig_sim)
+foreach(part softservo_rig_visp softservo_rig_realsense)
+  if(TARGET ${part})
+    target_link_libraries(softservo PRIVATE ${part})
+  endif()
+endforeach()

@@ -1,6 +1,7 @@
 #include "tools/calibrate_command.h"
 
 #include <chrono>
+#include <functional>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
@@ -8,6 +9,11 @@
 #include <random>
 #include <string>
 #include <vector>
+
+#include <filesystem>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "tools/io/calibration_file.h"
 #include "tools/io/json_reader.h"
@@ -22,7 +28,7 @@ namespace softservo {
 namespace {
 
 struct CalibrateOptions {
-  std::string simulate, out, cache_dir;
+  std::string simulate, views, save_views, out, cache_dir;
   std::vector<std::string> overrides;
   int poses = 12;
   double pose_noise_mm = 0, pose_noise_deg = 0;  // std of the tool pose reported to the solver
@@ -100,11 +106,9 @@ nlohmann::json IntrinsicsJson(const CameraIntrinsics& in) {
           {"fy_px", in.fy},       {"cx_px", in.cx},         {"cy_px", in.cy}};
 }
 
-// The file: X_bc, residuals, views, tag, intrinsics, and the error against the truth.
-nlohmann::json CalibrationJson(const rig::EyeToHandResult& r, const Eigen::Isometry3d& X_bc_true,
-                               const CameraIntrinsics& in, const CalibrateOptions& opt, int views_rendered) {
+// The file: X_bc, residuals, views, tag, intrinsics.
+nlohmann::json CalibrationJson(const rig::EyeToHandResult& r, const CameraIntrinsics& in, const rig::TagSpec& tag) {
   nlohmann::json doc = io::CalibrationDocument(r.X_bc);
-  const Eigen::Vector2d err = rig::PoseDifference(X_bc_true, r.X_bc);
   const Eigen::Vector3d eye = r.X_bc.translation();
   doc["camera_position_mm"] = {1e3 * eye.x(), 1e3 * eye.y(), 1e3 * eye.z()};
   doc["views"] = r.views;
@@ -112,15 +116,131 @@ nlohmann::json CalibrationJson(const rig::EyeToHandResult& r, const Eigen::Isome
   doc["residual_rotation_deg"] = r.residual_rotation_deg;
   doc["max_residual_translation_mm"] = r.max_residual_translation_mm;
   doc["max_residual_rotation_deg"] = r.max_residual_rotation_deg;
-  doc["tag"] = {{"family", "tag36h11"}, {"id", opt.tag_id}, {"size_mm", opt.tag_size_mm}};
+  doc["tag"] = {{"family", "tag36h11"}, {"id", tag.id}, {"size_mm", 1e3 * tag.size_m}};
   doc["intrinsics"] = IntrinsicsJson(in);
+  return doc;
+}
+
+// ... and, simulated, the error against the camera's true pose.
+void AddSimulated(nlohmann::json& doc, const rig::EyeToHandResult& r, const Eigen::Isometry3d& X_bc_true,
+                  const CalibrateOptions& opt, int views_rendered) {
+  const Eigen::Vector2d err = rig::PoseDifference(X_bc_true, r.X_bc);
   doc["translation_error_mm"] = err(0);
   doc["rotation_error_deg"] = err(1);
   doc["simulated"] = {{"scenario", opt.simulate},     {"poses", opt.poses},
                       {"views_rendered", views_rendered}, {"pose_noise_mm", opt.pose_noise_mm},
                       {"pose_noise_deg", opt.pose_noise_deg}, {"seed", opt.seed},
                       {"note", "translation_error_mm / rotation_error_deg: X_bc against the camera's true pose"}};
-  return doc;
+}
+
+// --save-views: the views as `calibrate --views DIR` reads them (the rig's procedure).
+struct SavedViews {
+  std::string dir;
+  nlohmann::json list = nlohmann::json::array();
+  void Add(const RgbdFrame& image, const Eigen::Isometry3d& X_be) {
+    if (dir.empty()) return;
+    char name[32];
+    std::snprintf(name, sizeof name, "view-%03zu.png", list.size());
+    cv::Mat rgb(image.height, image.width, CV_8UC3, const_cast<uint8_t*>(image.rgb.data())), bgr;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    if (!cv::imwrite((std::filesystem::path(dir) / name).string(), bgr))
+      throw std::runtime_error("--save-views: cannot write " + dir + "/" + name);
+    nlohmann::json rows = nlohmann::json::array();
+    for (int r = 0; r < 4; ++r)
+      rows.push_back({X_be.matrix()(r, 0), X_be.matrix()(r, 1), X_be.matrix()(r, 2), X_be.matrix()(r, 3)});
+    list.push_back({{"image", name}, {"X_be", rows}});
+  }
+  void Finish(const CameraIntrinsics& in, const rig::TagSpec& tag) const {
+    if (dir.empty()) return;
+    const nlohmann::json doc = {{"intrinsics", IntrinsicsJson(in)},
+                                {"tag", {{"id", tag.id}, {"size_mm", 1e3 * tag.size_m}}},
+                                {"views", list}};
+    io::WriteFileAtomic((std::filesystem::path(dir) / "views.json").string(), doc.dump(2) + "\n");
+  }
+};
+
+// Solves, writes the file (with `extra` keys), prints the line. 0, or 3 (too few views).
+int SolveAndWrite(const std::vector<Eigen::Isometry3d>& X_be, const std::vector<Eigen::Isometry3d>& X_ct,
+                  int views_total, const CameraIntrinsics& in, const rig::TagSpec& tag, const CalibrateOptions& opt,
+                  const std::function<void(nlohmann::json&, const rig::EyeToHandResult&)>& extra) {
+  const rig::EyeToHandResult r = rig::SolveEyeToHand(X_be, X_ct);
+  if (!r.ok) {
+    std::cerr << "softservo calibrate: " << r.reason << " (" << X_ct.size() << " of " << views_total
+              << " views with the tag); nothing written\n";
+    return 3;
+  }
+  nlohmann::json doc = CalibrationJson(r, in, tag);
+  if (extra) extra(doc, r);
+  io::WriteFileAtomic(opt.out, doc.dump(2) + "\n");
+  if (!opt.quiet) {
+    std::printf("calibrate: %d of %d views, residual %.3f mm / %.3f deg RMS", r.views, views_total,
+                r.residual_translation_mm, r.residual_rotation_deg);
+    if (doc.contains("translation_error_mm"))
+      std::printf(", error %.3f mm / %.3f deg against the true pose", doc["translation_error_mm"].get<double>(),
+                  doc["rotation_error_deg"].get<double>());
+    std::printf(" -> %s\n", opt.out.c_str());
+  }
+  return 0;
+}
+
+// --views DIR: images and the tool poses the robot reported (DIR/views.json).
+int RunViewsCalibration(const CalibrateOptions& opt) {
+  const std::string path = (std::filesystem::path(opt.views) / "views.json").string();
+  nlohmann::json doc;
+  try {
+    doc = io::LoadJsonWithBase(path);
+  } catch (const io::ScenarioError& e) {
+    std::cerr << "softservo calibrate: " << e.what() << "\n";
+    return 2;
+  }
+  CameraIntrinsics in;
+  rig::TagSpec tag;
+  std::vector<Eigen::Isometry3d> X_be, X_ct;
+  int total = 0;
+  try {
+    io::JsonReader r(doc, path);
+    in.width = r.Integer("/intrinsics/width_px", in.width, 16, 8192);
+    in.height = r.Integer("/intrinsics/height_px", in.height, 16, 8192);
+    in.fx = r.Number("/intrinsics/fx_px", in.fx, 1, 1e5, "px");
+    in.fy = r.Number("/intrinsics/fy_px", in.fy, 1, 1e5, "px");
+    in.cx = r.Number("/intrinsics/cx_px", 0.5 * in.width - 0.5, -1e5, 1e5, "px");
+    in.cy = r.Number("/intrinsics/cy_px", 0.5 * in.height - 0.5, -1e5, 1e5, "px");
+    tag.id = r.Integer("/tag/id", 0, 0, 586);
+    tag.size_m = 1e-3 * r.Number("/tag/size_mm", 1e3 * tag.size_m, 5, 500, "mm");
+    r.Ignore("/views");
+    r.Finish();
+    if (!doc.contains("views") || !doc["views"].is_array()) throw std::runtime_error(path + ": /views: expected an array");
+    total = static_cast<int>(doc["views"].size());
+    for (int i = 0; i < total; ++i) {
+      const std::string at = "/views/" + std::to_string(i);
+      const nlohmann::json& v = doc["views"][i];
+      if (!v.is_object() || !v.contains("image") || !v["image"].is_string())
+        throw std::runtime_error(path + ": " + at + "/image: expected a file name");
+      const Eigen::Isometry3d pose = io::ReadPose(doc, path, at + "/X_be");
+      const std::string image_path = (std::filesystem::path(opt.views) / v["image"].get<std::string>()).string();
+      cv::Mat bgr = cv::imread(image_path, cv::IMREAD_COLOR);
+      if (bgr.empty()) throw std::runtime_error(path + ": " + at + "/image: " + image_path + ": not a readable image");
+      RgbdFrame frame;
+      frame.width = bgr.cols;
+      frame.height = bgr.rows;
+      frame.rgb.resize(3 * static_cast<size_t>(bgr.cols) * bgr.rows);
+      cv::Mat rgb(bgr.rows, bgr.cols, CV_8UC3, frame.rgb.data());
+      cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+      const rig::TagDetection d = rig::DetectTag(frame, in, tag);
+      if (!d.found) {
+        if (!opt.quiet) std::cerr << "[calibrate] " << image_path << ": " << d.reason << " (view skipped)\n";
+        continue;
+      }
+      X_be.push_back(pose);
+      X_ct.push_back(d.X_ct);
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "softservo calibrate: " << e.what() << "\n";
+    return 2;
+  }
+  return SolveAndWrite(X_be, X_ct, total, in, tag, opt, [&](nlohmann::json& out, const rig::EyeToHandResult&) {
+    out["source"] = {{"views", opt.views}};
+  });
 }
 
 int RunSimulatedCalibration(const CalibrateOptions& opt) {
@@ -151,11 +271,14 @@ int RunSimulatedCalibration(const CalibrateOptions& opt) {
   const Eigen::Isometry3d X_et = TagOnTool();
   std::vector<Eigen::Isometry3d> X_be_reported, X_ct_measured;
   RgbdFrame image;
+  SavedViews saved{opt.save_views};
+  if (!opt.save_views.empty()) std::filesystem::create_directories(opt.save_views);
   for (size_t i = 0; i < X_bt.size(); ++i) {
     const Eigen::Isometry3d X_be = X_bt[i] * X_et.inverse();
     RenderView(camera, sensor, exp, X_be, X_bc.inverse() * X_bt[i], tag_size, opt.tag_id, rng(), image);
     const rig::TagDetection d = rig::DetectTag(image, cam.intrinsics, {opt.tag_id, tag_size});
     const Eigen::Isometry3d reported = Reported(X_be, opt, rng);
+    saved.Add(image, reported);
     if (!d.found) {
       log("view " + std::to_string(i) + ": " + d.reason + " (view skipped)");
       continue;
@@ -163,21 +286,11 @@ int RunSimulatedCalibration(const CalibrateOptions& opt) {
     X_be_reported.push_back(reported);
     X_ct_measured.push_back(d.X_ct);
   }
-  const rig::EyeToHandResult r = rig::SolveEyeToHand(X_be_reported, X_ct_measured);
-  if (!r.ok) {
-    std::cerr << "softservo calibrate: " << r.reason << " (" << X_ct_measured.size() << " of " << X_bt.size()
-              << " views with the tag); nothing written\n";
-    return 3;
-  }
-  const nlohmann::json doc = CalibrationJson(r, X_bc, cam.intrinsics, opt, static_cast<int>(X_bt.size()));
-  io::WriteFileAtomic(opt.out, doc.dump(2) + "\n");
-  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  if (!opt.quiet)
-    std::printf("calibrate: %d views, error %.3f mm / %.3f deg against the true pose, residual %.3f mm / %.3f deg "
-                "RMS (%.1f s) -> %s\n",
-                r.views, doc["translation_error_mm"].get<double>(), doc["rotation_error_deg"].get<double>(),
-                r.residual_translation_mm, r.residual_rotation_deg, wall, opt.out.c_str());
-  return 0;
+  const rig::TagSpec tag{opt.tag_id, tag_size};
+  saved.Finish(cam.intrinsics, tag);
+  const int views = static_cast<int>(X_bt.size());
+  return SolveAndWrite(X_be_reported, X_ct_measured, views, cam.intrinsics, tag, opt,
+                       [&](nlohmann::json& doc, const rig::EyeToHandResult& r) { AddSimulated(doc, r, X_bc, opt, views); });
 }
 
 #endif  // SOFTSERVO_HAVE_VISP
@@ -185,6 +298,7 @@ int RunSimulatedCalibration(const CalibrateOptions& opt) {
 int RunCalibrate(const CalibrateOptions& opt) {
 #ifdef SOFTSERVO_HAVE_VISP
   try {
+    if (!opt.views.empty()) return RunViewsCalibration(opt);
     return RunSimulatedCalibration(opt);
   } catch (const std::exception& e) {
     std::cerr << "softservo calibrate: " << e.what() << "\n";
@@ -202,10 +316,15 @@ int RunCalibrate(const CalibrateOptions& opt) {
 void AddCalibrateCommand(CLI::App& app) {
   auto opt = std::make_shared<CalibrateOptions>();
   CLI::App* cmd = app.add_subcommand(
-      "calibrate", "Eye-to-hand calibration from AprilTag views of the tool (here: simulated on the virtual camera)");
-  cmd->add_option("--simulate", opt->simulate, "Scenario whose virtual camera renders the tag views (JSON)")
-      ->required()
-      ->check(CLI::ExistingFile);
+      "calibrate", "Eye-to-hand calibration from AprilTag views of the tool (--views DIR, or --simulate on the virtual camera)");
+  auto* simulate = cmd->add_option("--simulate", opt->simulate, "Scenario whose virtual camera renders the tag views (JSON)")
+                       ->check(CLI::ExistingFile);
+  auto* views = cmd->add_option("--views", opt->views,
+                                "Folder of views.json (intrinsics, tag, views: image + the tool pose X_be) and its images")
+                    ->check(CLI::ExistingDirectory);
+  simulate->excludes(views);
+  cmd->add_option("--save-views", opt->save_views, "With --simulate: also write the views as --views reads them")
+      ->needs(simulate);
   cmd->add_option("--out,-o", opt->out, "Calibration file to write (JSON)")->required();
   cmd->add_option("--poses", opt->poses, "Tool poses (views)")->check(CLI::Range(3, 1000));
   cmd->add_option("--pose-noise-mm", opt->pose_noise_mm, "Std of the tool position the robot reports, per axis [mm]")
@@ -219,6 +338,10 @@ void AddCalibrateCommand(CLI::App& app) {
   cmd->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
   cmd->add_flag("--quiet,-q", opt->quiet, "No progress output");
   cmd->callback([opt] {
+    if (opt->simulate.empty() && opt->views.empty()) {
+      std::cerr << "softservo calibrate: give --simulate SCENARIO or --views DIR\n";
+      throw CLI::RuntimeError(2);
+    }
     const int code = RunCalibrate(*opt);
     if (code != 0) throw CLI::RuntimeError(code);
   });

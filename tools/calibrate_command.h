@@ -1,12 +1,15 @@
-// `softservo calibrate --simulate SCENARIO --poses N --out calib.json [...]`: eye-to-hand
-// calibration (issue 14, item 5; rig/calibration.h), end to end on the virtual camera.
+// `softservo calibrate --views DIR | --simulate SCENARIO --poses N --out calib.json [...]`:
+// eye-to-hand calibration (issue 14, item 5; rig/calibration.h) from saved views, or end to
+// end on the virtual camera.
 #pragma once
 
 #include <CLI/CLI.hpp>
 
 namespace softservo {
 
-// Registers the `calibrate` subcommand. With --simulate: the scenario's virtual camera
+// Registers the `calibrate` subcommand. With --views DIR: DIR/views.json (intrinsics, tag,
+// views: an image file and the tool pose X_be the robot reported) and its images. With
+// --simulate (and --save-views DIR to write such a folder): the scenario's virtual camera
 // (its true pose /camera/eye_mm -> /camera/target_mm, its intrinsics and image noise)
 // renders a tag36h11 carried by the tool at N tool poses; the tag is detected, the poses
 // (optionally perturbed: --pose-noise-mm/-deg, the robot's kinematic error) are solved for

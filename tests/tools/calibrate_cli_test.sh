@@ -10,7 +10,9 @@ small=(--set /coarse/nodes=2059 --set /truth/nodes=2059 --cache "$tmp/cache" -q)
 "$bin" calibrate --simulate "$src/scenarios/paper/L-F-pa.json" --poses 12 --out "$tmp/exact.json" "${small[@]}" \
   || { echo "FAIL: calibrate (no pose noise)"; exit 1; }
 "$bin" calibrate --simulate "$src/scenarios/paper/L-F-pa.json" --poses 12 --pose-noise-mm 1 --pose-noise-deg 0.2 \
-  --out "$tmp/noisy.json" "${small[@]}" || { echo "FAIL: calibrate (pose noise)"; exit 1; }
+  --out "$tmp/noisy.json" "${small[@]}" --save-views "$tmp/views" || { echo "FAIL: calibrate (pose noise)"; exit 1; }
+# the rig's procedure: the saved images and reported tool poses give the same calibration
+"$bin" calibrate --views "$tmp/views" --out "$tmp/from-views.json" -q || { echo "FAIL: calibrate --views"; exit 1; }
 /usr/bin/python3 - "$tmp" <<'PY' || exit 1
 import json, sys
 d = sys.argv[1]
@@ -25,6 +27,11 @@ assert exact["translation_error_mm"] < 2.0, exact["translation_error_mm"]
 assert exact["rotation_error_deg"] < 0.5, exact["rotation_error_deg"]
 assert noisy["residual_translation_mm"] > exact["residual_translation_mm"], (noisy, exact)
 assert noisy["residual_translation_mm"] > 0.5, noisy["residual_translation_mm"]
+views = json.load(open(d + "/from-views.json"))
+assert views["views"] == noisy["views"] and "translation_error_mm" not in views, views
+diff = max(abs(a - b) for ra, rb in zip(views["X_bc"], noisy["X_bc"]) for a, b in zip(ra, rb))
+assert diff < 1e-9, ("calibrate --views differs from the simulated run it saved", diff)
+print("calibrate_cli_test: --views of the saved views: same X_bc (max |diff| %.2g)" % diff)
 PY
 # bad input: exit 2, nothing written
 "$bin" calibrate --simulate "$src/scenarios/paper/L-F-pa.json" --poses 12 --out "$tmp/bad.json" "${small[@]}" \

@@ -18,6 +18,10 @@ namespace softservo::io {
 // The file's required part for X_bc; callers add their own keys.
 nlohmann::json CalibrationDocument(const Eigen::Isometry3d& X_bc);
 
+// A rigid transform at `pointer` of `doc` (4 rows of 4 numbers; checks as below). Throws
+// std::runtime_error "path: pointer: expected ..., got ...".
+Eigen::Isometry3d ReadPose(const nlohmann::json& doc, const std::string& path, const std::string& pointer);
+
 // Reads and checks a calibration file: X_bc a 4 x 4 rigid transform (rotation orthonormal
 // within 1e-6, det +1, last row 0 0 0 1). Throws std::runtime_error naming the file, the
 // JSON pointer, what was expected and what came.
