@@ -107,6 +107,15 @@ foreach(category syntax numbers ranges bases sizes paths disk cache signals)
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/reliability_battery.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR} ${category})
   set_tests_properties(reliability_${category} PROPERTIES LABELS "unit" TIMEOUT 600)
 endforeach()
+# issue 14, item 5: eye-to-hand calibration (ViSP), the drawn tag; the command end to end
+if(TARGET softservo::rig_calibration)
+  softservo_test(calibration_test SOURCES rig/calibration_test.cc LIBS softservo::rig_calibration softservo::tag_image)
+  add_test(NAME calibrate_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(calibrate_cli_test PROPERTIES LABELS "camera" TIMEOUT 300)
+endif()
+# issue 14, item 6: record a camera run, replay it bit for bit, reject broken sessions
+add_test(NAME record_replay_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/record_replay_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(record_replay_test PROPERTIES LABELS "camera" TIMEOUT 600)
 # rig/ (issue 14): the safety layer and RigBackend on scripted parts; the ViSP arms and the
 # Net F/T adapter (fake RDT server on 127.0.0.1) where ViSP was found. Label `rig` is for
 # real hardware only (none here).

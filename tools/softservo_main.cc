@@ -5,7 +5,9 @@
 #include <csignal>
 #include <iostream>
 
+#include "tools/calibrate_command.h"
 #include "tools/mesh_command.h"
+#include "tools/replay_command.h"
 #include "tools/report_command.h"
 #include "tools/rig_command.h"
 #include "tools/run_command.h"
@@ -32,6 +34,8 @@ int main(int argc, char** argv) {
   softservo::AddReportCommand(app);
   softservo::AddRigCommand(app);
   softservo::AddScenarioKeysCommand(app);
+  softservo::AddCalibrateCommand(app);
+  softservo::AddReplayCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {
