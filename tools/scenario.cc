@@ -285,12 +285,6 @@ void PhysicalChecks(io::JsonReader& r, const Scenario& s) {
                   -1e3 * desired_z);
     r.Error("/task/initial_error_mm", buf);
   }
-  if (s.initial_error.norm() >= s.loop.divergence_error) {
-    std::snprintf(buf, sizeof buf,
-                  "expected |e(0)| below /loop/divergence_mm (%.4g mm: the run would end diverged at once), got %.4g mm",
-                  1e3 * s.loop.divergence_error, 1e3 * s.initial_error.norm());
-    r.Error("/task/initial_error_mm", buf);
-  }
 }
 
 // The meshes through the cache: the coarse one from the shape's geometry or the scan.

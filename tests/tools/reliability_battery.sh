@@ -100,7 +100,6 @@ ranges() {
   file mfix.json '{"base": "tiny.json", "task": {"manipulated_xy_mm": [-90, 0]}, "object": {"fixed_below_x_mm": -85}}'; case_ manipulated_fixed 2 "mfix.json: /task/manipulated_xy_mm: expected a point outside the fixed region" "$(o 3)" -- run "$T/mfix.json" --out "$(o 3)"
   file ffix.json '{"base": "tiny.json", "object": {"fixed_below_x_mm": 20}}'; case_ feature_fixed 2 "(base of $T/ffix.json): /task/feature_xy_mm: expected a point outside the fixed region" "$(o 4)" -- run "$T/ffix.json" --out "$(o 4)"
   file below.json '{"base": "tiny.json", "task": {"initial_error_mm": [0, 0, 80]}}'; case_ desired_below_table 2 "below.json: /task/initial_error_mm: expected a desired point x_f - e(0) above the table" "$(o 5)" -- run "$T/below.json" --out "$(o 5)"
-  file far.json '{"base": "tiny.json", "task": {"initial_error_mm": [0, 200, 0]}}'; case_ desired_out_of_reach 2 "far.json: /task/initial_error_mm: expected |e(0)| below /loop/divergence_mm" "$(o 6)" -- run "$T/far.json" --out "$(o 6)"
   file slab.json '{"base": "tiny.json", "object": {"shape": "slab"}, "task": {"feature_xy_mm": [120, 0]}}'; case_ slab_point_off 2 "slab.json: /task/feature_xy_mm: expected a point on the object's top" "$(o 7)" -- run "$T/slab.json" --out "$(o 7)"
   case_ mass_negative 2 "--set /coarse/node_mass_g=-1: /coarse/node_mass_g: expected a value in" "$(o 8)" -- run "$T/tiny.json" --out "$(o 8)" --set /coarse/node_mass_g=-1
 }
