@@ -13,6 +13,7 @@
 #include "rig/session.h"
 #include "tools/io/digest.h"
 #include "tools/io/json_reader.h"
+#include "tools/io/output_folder.h"
 #include "tools/io/run_output.h"
 #include "tools/scenario.h"
 #include "tools/version.h"
@@ -113,16 +114,8 @@ int RunReplay(const ReplayOptions& opt) {
     std::cerr << "softservo replay: bad session (nothing written): " << e.what() << "\n";
     return 2;
   }
-  if (fs::exists(fs::path(opt.out) / "summary.json") && !opt.overwrite) {
-    std::cerr << "softservo replay: " << opt.out << " already holds a result (summary.json); use --overwrite\n";
-    return 2;
-  }
-  std::error_code ec;
-  fs::create_directories(opt.out, ec);
-  if (ec) {
-    std::cerr << "softservo replay: cannot create " << opt.out << ": " << ec.message() << "\n";
-    return 3;
-  }
+  const io::OutputFolder folder{"softservo replay", "result", "use --overwrite", {"commands.csv", "timeseries.csv"}};
+  if (const int code = io::PrepareOutputFolder(folder, opt.out, opt.overwrite); code != 0) return code;
   try {
     return Replay(opt, *reader);
   } catch (const rig::SessionError& e) {

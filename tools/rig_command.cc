@@ -16,6 +16,7 @@
 #include "sim/virtual_camera.h"
 #include "tools/io/digest.h"
 #include "tools/io/json_reader.h"
+#include "tools/io/output_folder.h"
 #include "tools/io/run_output.h"
 #include "tools/scenario.h"
 #include "tools/test_seams.h"
@@ -330,16 +331,8 @@ int RunRig(const RigOptions& opt) {
   std::optional<Scenario> loaded = LoadRigScenario(opt, resolved);
   if (!loaded) return 2;
   const fs::path out(opt.out);
-  if (fs::exists(out / "summary.json") && !opt.overwrite) {
-    std::cerr << "softservo rig: " << out.string() << " already holds a run (summary.json); use --overwrite\n";
-    return 2;
-  }
-  std::error_code ec;
-  fs::create_directories(out, ec);
-  if (ec) {
-    std::cerr << "softservo rig: cannot create " << out.string() << ": " << ec.message() << "\n";
-    return 3;
-  }
+  const io::OutputFolder folder{"softservo rig", "run", "use --overwrite", {"timeseries.csv", "config.json"}};
+  if (const int code = io::PrepareOutputFolder(folder, out, opt.overwrite); code != 0) return code;
   const double wall_start = Now();
   try {
     io::WriteFileAtomic((out / "config.json").string(), resolved.dump(2) + "\n");

@@ -2,9 +2,7 @@
 
 #include <unistd.h>
 
-#include <cerrno>
 #include <chrono>
-#include <cstring>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -16,6 +14,7 @@
 #include "sim/camera_world.h"
 #include "tools/io/json_file.h"
 #include "tools/io/json_reader.h"
+#include "tools/io/output_folder.h"
 #include "tools/io/digest.h"
 #include "tools/io/run_output.h"
 #include "tools/io/vtu_writer.h"
@@ -50,21 +49,6 @@ std::optional<Scenario> LoadScenario(const RunOptions& opt, nlohmann::json& reso
   }
 }
 
-// --overwrite: the old run's files go before anything new is written, its summary.json
-// first (a folder without one is not a finished run, whatever else it holds).
-int ClearOldRun(const fs::path& out) {
-  for (const char* name : {"summary.json", "timeseries.csv", "config.json", "video.mp4", "coarse_start.vtu",
-                           "coarse_end.vtu", "truth_end.vtu"}) {
-    std::error_code ec;
-    fs::remove(out / name, ec);
-    if (ec) {
-      std::cerr << "softservo run: --overwrite: cannot remove " << (out / name).string() << ": " << ec.message() << "\n";
-      return 3;
-    }
-  }
-  return 0;
-}
-
 // The checks before the run folder is made, then the folder: 0, or the exit code (message printed).
 int PrepareOut(const RunOptions& opt, const Scenario& scenario, const fs::path& out) {
   if (opt.video && scenario.sensing != Sensing::kCamera) {
@@ -78,23 +62,10 @@ int PrepareOut(const RunOptions& opt, const Scenario& scenario, const fs::path& 
       return 2;
     }
   }
-  if (fs::exists(out / "summary.json") && !opt.overwrite) {
-    std::cerr << "softservo run: " << out.string() << " already holds a run (summary.json); use --overwrite or another --out\n";
-    return 2;
-  }
-  std::error_code ec;
-  fs::create_directories(out, ec);
-  if (ec) {
-    std::cerr << "softservo run: cannot create " << out.string() << ": " << ec.message() << "\n";
-    return 3;
-  }
-  if (::access(out.c_str(), W_OK | X_OK) != 0) {
-    std::cerr << "softservo run: cannot write into " << out.string() << ": " << std::strerror(errno)
-              << "; nothing written\n";
-    return 3;
-  }
-  if (opt.overwrite) return ClearOldRun(out);
-  return 0;
+  const io::OutputFolder folder{"softservo run", "run", "use --overwrite or another --out",
+                                {"timeseries.csv", "config.json", "video.mp4", "coarse_start.vtu", "coarse_end.vtu",
+                                 "truth_end.vtu"}};
+  return io::PrepareOutputFolder(folder, out, opt.overwrite);
 }
 
 // --video: the camera's view with what perception and the controller made of it.

@@ -13,7 +13,7 @@ target_include_directories(softservo_io SYSTEM PRIVATE ${GMSH_INCLUDE_DIR})
 target_link_libraries(softservo_io PUBLIC softservo::mesh Eigen3::Eigen PRIVATE ${GMSH_LIB})
 
 # scenario files and run outputs
-target_sources(softservo_io PRIVATE json_reader.cc json_file.cc atomic_file.cc digest.cc csv.cc run_output.cc calibration_file.cc)
+target_sources(softservo_io PRIVATE json_reader.cc json_file.cc atomic_file.cc digest.cc csv.cc run_output.cc calibration_file.cc output_folder.cc)
 target_link_libraries(softservo_io PUBLIC nlohmann_json::nlohmann_json softservo::loop)
 # SHA-256 (tools/io/digest.cc) through OpenSSL's libcrypto (Debian: libssl-dev)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)
