@@ -7,6 +7,7 @@
 #include <thread>
 #include <visp3/core/vpConfig.h>
 #include <visp3/core/vpException.h>
+#include <visp3/core/vpThetaUVector.h>
 #include <visp3/robot/vpSimulatorViper850.h>
 #include <visp3/robot/vpViper850.h>
 #ifdef VISP_HAVE_VIPER850
@@ -81,25 +82,47 @@ class ViperKinematics {
 
 class KinematicArm final : public Arm {
  public:
-  explicit KinematicArm(const ArmMount& mount) : kin_(mount, vpViper850()), q_(ToVisp(mount.q_home)) {}
+  explicit KinematicArm(const ArmMount& mount) : kin_(mount, vpViper850()), q_(ToVisp(mount.q_home)) {
+    kin_.model().get_fMe(q_, target_);
+  }
   std::string Name() const override { return "kinematic"; }
   void SetTipVelocity(const Eigen::Vector3d& v_b) override {
     std::lock_guard<std::mutex> lock(mutex_);
     if (stopped_) throw ArmError("kinematic arm: stopped");
     v_ = v_b;
   }
+  // The flange's pose follows its target (the home orientation, the position moved by
+  // the commanded velocity): Euler substeps of h <= 1 ms along J+ [v; 0], then Newton
+  // steps onto the target, so that the tip makes the commanded motion to round-off
+  // (Euler alone misses it by ~3e-5 of the motion and turns the stick). A target the
+  // joint limits make unreachable is moved to the pose reached.
   void Wait(double dt) override {
     std::lock_guard<std::mutex> lock(mutex_);
     if (v_.isZero()) return;
     const int n = std::max(1, static_cast<int>(std::ceil(dt / kMaxSubstep - 1e-9)));
     const double h = dt / n;
     const vpColVector twist = kin_.Twist(v_);
+    for (int i = 0; i < 3; ++i) target_[i][3] += dt * twist[i];
     vpMatrix J;
     for (int k = 0; k < n; ++k) {
       kin_.model().get_fJe(q_, J);
       q_ += h * (J.pseudoInverse() * twist);
       kin_.Clamp(q_);
     }
+    vpHomogeneousMatrix fMe;
+    bool reached = false;
+    for (int k = 0; k < kNewtonSteps && !reached; ++k) {
+      kin_.model().get_fMe(q_, fMe);
+      const vpThetaUVector turn(target_.getRotationMatrix() * fMe.getRotationMatrix().inverse());
+      vpColVector error(6);
+      for (int i = 0; i < 3; ++i) error[i] = target_[i][3] - fMe[i][3], error[3 + i] = turn[i];
+      reached = error.frobeniusNorm() < kReached;
+      if (reached) break;
+      kin_.model().get_fJe(q_, J);
+      q_ += J.pseudoInverse() * error;
+      kin_.Clamp(q_);
+    }
+    if (!reached) kin_.model().get_fMe(q_, target_);
   }
   bool RealTime() const override { return false; }
   Eigen::Vector3d TipPosition() override {
@@ -126,9 +149,12 @@ class KinematicArm final : public Arm {
 
  private:
   static constexpr double kMaxSubstep = 1e-3;  // [s]
+  static constexpr int kNewtonSteps = 8;
+  static constexpr double kReached = 1e-13;  // [m, rad] the pose error a Newton step ends
   ViperKinematics kin_;
   mutable std::mutex mutex_;
   vpColVector q_;
+  vpHomogeneousMatrix target_;  // the flange's, in the arm's reference frame
   Eigen::Vector3d v_ = Eigen::Vector3d::Zero();
   bool stopped_ = false;
 };

@@ -1,7 +1,8 @@
 // The arms over ViSP (rig/visp_arms.cc, the only file that includes ViSP's robot headers):
 //   * kinematic: vpViper850's model stepped by the rig itself, q += h J+(q) [v; 0] in
-//     substeps h <= 1 ms, joints clamped to their limits; deterministic, no wall time
-//     (tests, sweeps, `--arm kinematic`);
+//     substeps h <= 1 ms, then Newton steps onto the commanded pose (the tip makes the
+//     commanded motion to round-off, the stick keeps its orientation), joints clamped to
+//     their limits; deterministic, no wall time (tests, sweeps, `--arm kinematic`);
 //   * viper850-sim: vpSimulatorViper850(false) (headless; its own thread integrates in
 //     real time, every 10 ms), a stand-in for the robot;
 //   * viper850: vpRobotViper850, built only where ViSP has it (VISP_HAVE_VIPER850: Inria's

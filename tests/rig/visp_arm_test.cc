@@ -1,5 +1,6 @@
 // The ViSP arms (rig/visp_arms.h): the kinematic arm follows commanded tip velocities
-// (exactly, deterministically, joints clamped at their limits); ViSP's simulator arm
+// (to round-off, its stick's orientation held, deterministically, joints clamped at their
+// limits); ViSP's simulator arm
 // follows them within 2 % over 1 s (real time: the test takes ~1.5 s).
 #include <gtest/gtest.h>
 
@@ -24,11 +25,28 @@ TEST(KinematicArm, FollowsTheCommandedVelocity) {
   const Eigen::Vector3d v(0.02, -0.01, 0.015);
   arm->SetTipVelocity(v);
   for (int k = 0; k < 30; ++k) arm->Wait(1.0 / 30);
-  EXPECT_LT((arm->TipPosition() - (kTip + v)).norm(), 1e-5);
-  EXPECT_LT((arm->StickDirection() - kStick).norm(), 1e-4);  // orientation held
+  EXPECT_LT((arm->TipPosition() - (kTip + v)).norm(), 1e-12);
+  EXPECT_LT((arm->StickDirection() - kStick).norm(), 1e-12);  // orientation held
   arm->Stop();
   EXPECT_TRUE(arm->LastCommand().isZero());
   EXPECT_THROW(arm->SetTipVelocity(v), ArmError);
+}
+
+// Every frame's displacement is the command's (the loop's model advances with it): a
+// changing command of 50 mm/s, 30 frames.
+TEST(KinematicArm, EachFrameMakesTheCommandedMotion) {
+  auto arm = MakeKinematicArm(PlaceViper850(kTip, kStick, 0.25));
+  double worst = 0;
+  for (int k = 0; k < 30; ++k) {
+    const double a = 0.4 * k;
+    const Eigen::Vector3d v = 0.05 * Eigen::Vector3d(std::cos(a), std::sin(a), 0.5 * std::cos(2 * a)).normalized();
+    const Eigen::Vector3d before = arm->TipPosition();
+    arm->SetTipVelocity(v);
+    arm->Wait(1.0 / 30);
+    worst = std::max(worst, (arm->TipPosition() - before - v / 30).norm());
+    EXPECT_LT((arm->StickDirection() - kStick).norm(), 1e-12) << "frame " << k;
+  }
+  EXPECT_LT(worst, 1e-14) << "worst frame's miss [m]";
 }
 
 TEST(KinematicArm, Deterministic) {
