@@ -14,6 +14,7 @@
 #include "rig/virtual_rig.h"
 #include "sim/experiment.h"
 #include "sim/virtual_camera.h"
+#include "tools/io/calibration_file.h"
 #include "tools/io/digest.h"
 #include "tools/io/json_reader.h"
 #include "tools/io/output_folder.h"
@@ -85,38 +86,6 @@ int CheckOptions(const RigOptions& o) {
   return 0;
 }
 
-// The calibration file: the camera's pose in the robot's reference frame (rMc, as
-// vpHandEyeCalibration returns it) and, optional, the scenario's table frame in it and
-// the stick as eMc; 4 x 4 matrices row-major, metres. Other keys are left to their
-// writers (`softservo calibrate`).
-struct RigCalibration {
-  Eigen::Isometry3d rMc = Eigen::Isometry3d::Identity();
-  Eigen::Isometry3d table_in_robot = Eigen::Isometry3d::Identity();
-  std::optional<Eigen::Isometry3d> eMc;
-};
-
-Eigen::Isometry3d Pose(io::JsonReader& r, const std::string& pointer, bool required) {
-  Eigen::VectorXd id(16);
-  id << 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1;
-  const Eigen::VectorXd m = r.Vector(pointer, id, -1e3, 1e3, "m", required);
-  Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 4; ++j) X.matrix()(i, j) = m[4 * i + j];
-  return X;
-}
-
-RigCalibration LoadCalibration(const std::string& path) {
-  io::JsonReader r(io::LoadJsonWithBase(path), path);
-  RigCalibration c;
-  c.rMc = Pose(r, "/rMc", true);
-  c.table_in_robot = Pose(r, "/table_in_robot", false);
-  if (r.Has("/eMc")) c.eMc = Pose(r, "/eMc", true);
-  for (const auto& [key, value] : io::LoadJsonWithBase(path).items())
-    if (key != "rMc" && key != "table_in_robot" && key != "eMc") r.Ignore("/" + key);
-  r.Finish();
-  return c;
-}
-
 std::optional<Scenario> LoadRigScenario(const RigOptions& opt, nlohmann::json& resolved) {
   try {
     nlohmann::json doc = io::LoadJsonWithBase(opt.scenario);
@@ -131,7 +100,7 @@ std::optional<Scenario> LoadRigScenario(const RigOptions& opt, nlohmann::json& r
 
 // The parts of one rig run and what owns them.
 struct Rig {
-  std::optional<RigCalibration> calibration;
+  std::optional<io::Calibration> calibration;
   std::unique_ptr<rig::Arm> arm;
   std::unique_ptr<rig::FrameSource> frames;
   std::unique_ptr<rig::ForceSource> force;
@@ -159,8 +128,8 @@ std::unique_ptr<rig::Arm> MakeArm(const RigOptions& opt, const Rig& rig, const E
                                   const Eigen::Vector3d& stick) {
   rig::ArmMount mount = rig::PlaceViper850(tip, stick, kStickLength);
   if (rig.calibration) {  // on a rig: the robot where the calibration puts it, its own stick
-    mount.X_b_ref = rig.calibration->table_in_robot.inverse();
-    if (rig.calibration->eMc) mount.eMc = *rig.calibration->eMc;
+    if (rig.calibration->X_b_table) mount.X_b_ref = rig.calibration->X_b_table->inverse();
+    if (rig.calibration->X_e_tip) mount.eMc = *rig.calibration->X_e_tip;
   }
   mount.joint_limits = JointRanges(opt);
   std::unique_ptr<rig::Arm> arm = opt.arm == "kinematic"      ? rig::MakeKinematicArm(mount)
@@ -172,9 +141,10 @@ std::unique_ptr<rig::Arm> MakeArm(const RigOptions& opt, const Rig& rig, const E
 
 // The arm, the camera, the force sensor and the sensing of a run (exp: the experiment
 // built for the scenario; its world is the simulated object of --camera virtual).
-Rig MakeRig(const RigOptions& opt, const Scenario& scenario, Experiment& exp) {
+Rig MakeRig(const RigOptions& opt, const Scenario& scenario, Experiment& exp,
+            const std::optional<io::Calibration>& calibration) {
   Rig rig;
-  if (!opt.calibration.empty()) rig.calibration = LoadCalibration(opt.calibration);
+  rig.calibration = calibration;
   const sim::CameraSceneStyle style;
   sim::SimCamera* camera = opt.camera == "virtual" ? &rig::WorldSimCamera(*exp.world) : nullptr;
   const Eigen::Vector3d stick = camera ? camera->stick_direction() : Eigen::Vector3d::UnitZ();
@@ -184,7 +154,7 @@ Rig MakeRig(const RigOptions& opt, const Scenario& scenario, Experiment& exp) {
   rig.start_tip = rig.arm->TipPosition();
   CameraIntrinsics intrinsics = scenario.camera.intrinsics;
   Eigen::Isometry3d X_bc_est = camera ? camera->sensing().X_bc_est() : Eigen::Isometry3d::Identity();
-  if (rig.calibration) X_bc_est = rig.calibration->table_in_robot.inverse() * rig.calibration->rMc;
+  if (rig.calibration) X_bc_est = rig.calibration->CameraInTable();
   if (camera) {
     rig.frames = std::make_unique<rig::VirtualFrames>(*exp.world, *camera, *rig.arm);
     rig.hooks = rig::VirtualRigHooks(*exp.world, *camera);
@@ -239,6 +209,8 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, const rig::RigB
           {"camera", rig.frames->Name()},
           {"force", rig.force->Name()},
           {"dry_run", opt.dry_run},
+          {"calibration_file", rig.calibration ? rig.calibration->path : ""},
+          {"camera_eye_mm", Vec(rig.sensing->X_bc_est().translation(), 1e3)},
           {"safety_stop", stop ? rig::SafetyStopName(stop.kind) : ""},
           {"safety_reason", stop.reason},
           {"last_command_mm_per_s", Vec(rig.arm->LastCommand(), 1e3)},
@@ -283,8 +255,8 @@ LoopResult RunRigLoop(const RigOptions& opt, const Scenario& scenario, Experimen
 }
 
 // Builds the experiment and the rig, runs the loop, stops the arm, writes the files.
-int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const fs::path& out, const nlohmann::json& resolved,
-                     double wall_start) {
+int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const std::optional<io::Calibration>& calibration,
+                     const fs::path& out, const nlohmann::json& resolved, double wall_start) {
   auto log = [&](const std::string& line) {
     if (!opt.quiet) std::cerr << "[" << scenario.name << " rig] " << line << "\n";
   };
@@ -293,7 +265,7 @@ int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const fs::path& 
   exp.world->SetThreads(scenario.loop.threads);
   rig::ClearStopSignal();
   rig::InstallStopSignals();
-  Rig rig = MakeRig(opt, scenario, exp);
+  Rig rig = MakeRig(opt, scenario, exp, calibration);
   const rig::SafetyLimits limits = Limits(opt, scenario, rig);
   rig::RigBackend backend({rig.arm.get(), rig.frames.get(), rig.force.get(), rig.sensing.get()}, limits,
                           scenario.loop.frame_dt, rig.hooks);
@@ -330,16 +302,22 @@ int RunRig(const RigOptions& opt) {
   nlohmann::json resolved;
   std::optional<Scenario> loaded = LoadRigScenario(opt, resolved);
   if (!loaded) return 2;
+  std::optional<io::Calibration> calibration;
+  if (!opt.calibration.empty()) {
+    try {
+      calibration = io::ReadCalibrationFile(opt.calibration);
+    } catch (const std::exception& e) {
+      std::cerr << "softservo rig: --calibration: " << e.what() << "; nothing written\n";
+      return 2;
+    }
+  }
   const fs::path out(opt.out);
   const io::OutputFolder folder{"softservo rig", "run", "use --overwrite", {"timeseries.csv", "config.json"}};
   if (const int code = io::PrepareOutputFolder(folder, out, opt.overwrite); code != 0) return code;
   const double wall_start = Now();
   try {
     io::WriteFileAtomic((out / "config.json").string(), resolved.dump(2) + "\n");
-    return RunRigExperiment(opt, *loaded, out, resolved, wall_start);
-  } catch (const io::ScenarioError& e) {
-    std::cerr << "softservo rig: invalid calibration:\n" << e.what() << "\n";
-    return 2;
+    return RunRigExperiment(opt, *loaded, calibration, out, resolved, wall_start);
   } catch (const std::exception& e) {
     LoopResult r;
     r.reason = e.what();
@@ -364,7 +342,7 @@ void AddRigCommand(CLI::App& app) {
                                          "recorded session's folder");
   c->add_option("--force", opt->force, "virtual (with --camera virtual: the default) or netft:HOST[:PORT]");
   c->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
-  c->add_option("--calibration", opt->calibration, "Calibration file (rMc; required with --arm viper850)");
+  c->add_option("--calibration", opt->calibration, "Calibration file (softservo calibrate's X_bc, with X_b_table and X_e_tip on a real arm; required with --arm viper850)");
   c->add_option("--record", opt->record, "Store every frame in this session folder (issue 14, item 6)");
   c->add_flag("--dry-run", opt->dry_run, "Run everything but send zero velocity");
   c->add_flag("--confirm-limits", opt->confirm_limits, "Confirm the safety limits (required with --arm viper850)");

@@ -177,7 +177,7 @@ void ReadCalibrationFile(KeyReader& k, CameraScenario& cam) {
   if (path.is_relative()) path = std::filesystem::path(k.json().file()).parent_path() / path;
   cam.calibration_file = path.lexically_normal().string();
   try {
-    cam.calibrated_pose = io::ReadCalibrationFile(cam.calibration_file);
+    cam.calibrated_pose = io::ReadCalibrationFile(cam.calibration_file).CameraInTable();
   } catch (const std::exception& e) {
     k.json().Error("/camera/calibration_file", e.what());
   }

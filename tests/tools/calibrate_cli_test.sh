@@ -58,4 +58,29 @@ echo '{"format": "softservo-calibration", "version": 1, "X_bc": [[1, 0, 0, 0], [
   --set "/camera/calibration_file=$tmp/bad-calib.json" 2> "$tmp/err.txt"; code=$?
 [[ $code -eq 2 && ! -e "$tmp/run-bad" ]] && grep -q "/camera/calibration_file: .*bad-calib.json: /X_bc: expected a rotation" "$tmp/err.txt" \
   || { echo "FAIL: bad calibration file: exit $code"; cat "$tmp/err.txt"; exit 1; }
+# the rig reads the file calibrate wrote: its camera pose is the file's
+"$bin" rig "$src/scenarios/paper/L-F-pa.json" --arm kinematic --camera virtual --calibration "$tmp/exact.json" \
+  --out "$tmp/rig" "${small[@]}" --set /loop/duration_s=0.3 || { echo "FAIL: rig with calibrate's file"; exit 1; }
+/usr/bin/python3 - "$tmp" <<'PY' || exit 1
+import json, sys
+d = sys.argv[1]
+c, r = json.load(open(d + "/exact.json")), json.load(open(d + "/rig/summary.json"))["rig"]
+assert r["calibration_file"].endswith("exact.json"), r["calibration_file"]
+err = max(abs(a - b) for a, b in zip(r["camera_eye_mm"], c["camera_position_mm"]))
+assert err < 1e-9, (r["camera_eye_mm"], c["camera_position_mm"])
+print("calibrate_cli_test: rig with the calibration: camera at %s mm" % [round(v, 2) for v in r["camera_eye_mm"]])
+PY
+# ... and refuses an ill-formed one before anything runs: exit 2 naming the file, the key, expected and got
+echo '{"format": "softservo-calibration", "version": 1}' > "$tmp/no-xbc.json"
+echo '{"format": "softservo-calibration", "version": 1, "X_bc": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]}' \
+  > "$tmp/flat.json"
+expect=("no-xbc.json: /X_bc: required key missing (expected 4 rows of 4 numbers"
+        "flat.json: /X_bc: expected 4 rows of 4 numbers, got array [1,0,0,0,0,1")
+for k in 0 1; do
+  f=$([[ $k -eq 0 ]] && echo no-xbc || echo flat)
+  "$bin" rig "$src/scenarios/paper/L-F-pa.json" --calibration "$tmp/$f.json" --out "$tmp/rig-$f" "${small[@]}" \
+    2> "$tmp/err.txt"; code=$?
+  [[ $code -eq 2 && ! -e "$tmp/rig-$f" ]] && grep -qF "${expect[$k]}" "$tmp/err.txt" \
+    || { echo "FAIL: rig with $f.json: exit $code"; cat "$tmp/err.txt"; exit 1; }
+done
 echo "calibrate_cli_test: OK"

@@ -30,6 +30,8 @@ nlohmann::json CalibrationDocument(const Eigen::Isometry3d& X_bc) {
 Eigen::Isometry3d ReadPose(const nlohmann::json& doc, const std::string& path, const std::string& pointer) {
   Eigen::Matrix4d M;
   const nlohmann::json m = doc.contains(nlohmann::json::json_pointer(pointer)) ? doc.at(nlohmann::json::json_pointer(pointer)) : nlohmann::json();
+  if (m.is_null() && !doc.contains(nlohmann::json::json_pointer(pointer)))
+    Fail(path, pointer, "required key missing (expected 4 rows of 4 numbers, a rigid transform)");
   if (!m.is_array() || m.size() != 4) Fail(path, pointer, "expected 4 rows of 4 numbers, got " + Got(m));
   for (int r = 0; r < 4; ++r) {
     if (!m[r].is_array() || m[r].size() != 4)
@@ -40,7 +42,7 @@ Eigen::Isometry3d ReadPose(const nlohmann::json& doc, const std::string& path, c
       M(r, c) = m[r][c].get<double>();
     }
   }
-  if (M.row(3) != Eigen::RowVector4d(0, 0, 0, 1)) Fail(path, pointer + "/3", "expected [0, 0, 0, 1]");
+  if (M.row(3) != Eigen::RowVector4d(0, 0, 0, 1)) Fail(path, pointer + "/3", "expected [0, 0, 0, 1], got " + Got(m[3]));
   const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
   const double orth = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
   if (orth > 1e-6 || R.determinant() < 0) {
@@ -55,7 +57,9 @@ Eigen::Isometry3d ReadPose(const nlohmann::json& doc, const std::string& path, c
   return X;
 }
 
-Eigen::Isometry3d ReadCalibrationFile(const std::string& path) {
+Eigen::Isometry3d Calibration::CameraInTable() const { return X_b_table ? X_b_table->inverse() * X_bc : X_bc; }
+
+Calibration ReadCalibrationFile(const std::string& path) {
   std::ifstream in(path);
   if (!in) Fail(path, "", "cannot open the calibration file");
   std::stringstream text;
@@ -71,7 +75,12 @@ Eigen::Isometry3d ReadCalibrationFile(const std::string& path) {
     Fail(path, "/format", "expected \"softservo-calibration\", got " + Got(doc.value("format", nlohmann::json())));
   if (doc.value("version", nlohmann::json()) != 1)
     Fail(path, "/version", "expected 1, got " + Got(doc.value("version", nlohmann::json())));
-  return ReadPose(doc, path, "/X_bc");
+  Calibration c;
+  c.path = path;
+  c.X_bc = ReadPose(doc, path, "/X_bc");
+  if (doc.contains("X_b_table")) c.X_b_table = ReadPose(doc, path, "/X_b_table");
+  if (doc.contains("X_e_tip")) c.X_e_tip = ReadPose(doc, path, "/X_e_tip");
+  return c;
 }
 
 }  // namespace softservo::io
