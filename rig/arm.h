@@ -63,6 +63,18 @@ class Arm {
   virtual void Stop() noexcept = 0;
   // The last velocity commanded to the driver [m/s], b (zero after Stop).
   virtual Eigen::Vector3d LastCommand() const = 0;
+
+  // The tool's twist: the tip's linear velocity v_b [m/s] and the stick's angular
+  // velocity w_b [rad/s] about the tip, both in b, held until the next command (the
+  // calibration's poses turn the tag the tool carries; the loop only translates). Arms
+  // that cannot turn the stick throw ArmError.
+  virtual void SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) {
+    if (w_b.isZero()) return SetTipVelocity(v_b);
+    throw ArmError(Name() + ": cannot turn the stick");
+  }
+  // The tip's frame in b from the measured joints: the pose the robot reports (its
+  // kinematics, the mount and eMc). Arms that cannot tell throw ArmError.
+  virtual Eigen::Isometry3d TipPose() { throw ArmError(Name() + ": no tip pose"); }
 };
 
 }  // namespace softservo::rig

@@ -61,6 +61,28 @@ class ViperKinematics {
     return (mount_.X_b_ref.linear() * d).normalized();
   }
   ArmJoints Joints(const vpColVector& q) const { return {FromVisp(q), q_min_, q_max_}; }
+  // the tip frame in b
+  Eigen::Isometry3d TipPose(const vpColVector& q) const {
+    const vpHomogeneousMatrix fMc = model_.get_fMc(q);
+    Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 4; ++j) X.matrix()(i, j) = fMc[i][j];
+    return mount_.X_b_ref * X;
+  }
+  // The joint velocities that give the tip the twist (v_b, w_b): the flange moves with
+  // v_e = v - w x (tip - flange) (in the reference frame), q' = fJe+ [v_e; w].
+  vpColVector JointVelocity(const vpColVector& q, const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) const {
+    const Eigen::Matrix3d R = mount_.X_b_ref.linear().transpose();
+    const Eigen::Vector3d w = R * w_b;
+    vpHomogeneousMatrix fMe;
+    model_.get_fMe(q, fMe);
+    const Eigen::Vector3d v_e = R * v_b - w.cross(Translation(model_.get_fMc(q)) - Translation(fMe));
+    vpColVector t(6, 0.0);
+    for (int i = 0; i < 3; ++i) t[i] = v_e[i], t[3 + i] = w[i];
+    vpMatrix J;
+    model_.get_fJe(q, J);
+    return J.pseudoInverse() * t;
+  }
   // [v; 0] in the arm's reference frame
   vpColVector Twist(const Eigen::Vector3d& v_b) const {
     const Eigen::Vector3d v = mount_.X_b_ref.linear().transpose() * v_b;
@@ -87,12 +109,26 @@ class KinematicArm final : public Arm {
     std::lock_guard<std::mutex> lock(mutex_);
     if (stopped_) throw ArmError("kinematic arm: stopped");
     v_ = v_b;
+    w_.setZero();
+  }
+  void SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) throw ArmError("kinematic arm: stopped");
+    v_ = v_b;
+    w_ = w_b;
   }
   void Wait(double dt) override {
     std::lock_guard<std::mutex> lock(mutex_);
-    if (v_.isZero()) return;
+    if (v_.isZero() && w_.isZero()) return;
     const int n = std::max(1, static_cast<int>(std::ceil(dt / kMaxSubstep - 1e-9)));
     const double h = dt / n;
+    if (!w_.isZero()) {  // turning: the tip's twist, the joints' velocity anew each substep
+      for (int k = 0; k < n; ++k) {
+        q_ += h * kin_.JointVelocity(q_, v_, w_);
+        kin_.Clamp(q_);
+      }
+      return;
+    }
     const vpColVector twist = kin_.Twist(v_);
     vpMatrix J;
     for (int k = 0; k < n; ++k) {
@@ -114,9 +150,14 @@ class KinematicArm final : public Arm {
     std::lock_guard<std::mutex> lock(mutex_);
     return kin_.Joints(q_);
   }
+  Eigen::Isometry3d TipPose() override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return kin_.TipPose(q_);
+  }
   void Stop() noexcept override {
     std::lock_guard<std::mutex> lock(mutex_);
     v_.setZero();
+    w_.setZero();
     stopped_ = true;
   }
   Eigen::Vector3d LastCommand() const override {
@@ -130,6 +171,7 @@ class KinematicArm final : public Arm {
   mutable std::mutex mutex_;
   vpColVector q_;
   Eigen::Vector3d v_ = Eigen::Vector3d::Zero();
+  Eigen::Vector3d w_ = Eigen::Vector3d::Zero();  // [rad/s] b
   bool stopped_ = false;
 };
 
@@ -174,6 +216,17 @@ class ViperRobotArm final : public Arm {
     robot_->setVelocity(vpRobot::REFERENCE_FRAME, kin_.Twist(v_b));
     v_ = v_b;
   }
+  // turning: joint velocities from the Jacobian at the measured joints (held until the
+  // next command, as the linear command is)
+  void SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) override {
+    if (w_b.isZero()) return SetTipVelocity(v_b);
+    const vpColVector q = Joints_();
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) throw ArmError(name_ + ": stopped");
+    robot_->setVelocity(vpRobot::ARTICULAR_FRAME, kin_.JointVelocity(q, v_b, w_b));
+    v_ = v_b;
+  }
+  Eigen::Isometry3d TipPose() override { return kin_.TipPose(Joints_()); }
   void Wait(double dt) override { pacer_.Wait(dt); }
   bool RealTime() const override { return true; }
   Eigen::Vector3d TipPosition() override { return kin_.Tip(Joints_()); }

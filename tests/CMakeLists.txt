@@ -125,5 +125,8 @@ if(TARGET softservo_rig_visp)
   softservo_test(rig_visp_test SOURCES rig/visp_arm_test.cc rig/netft_test.cc LIBS softservo::rig_visp)
   target_include_directories(rig_visp_test PRIVATE ${PROJECT_SOURCE_DIR})
 endif()
+# `softservo compare`: figures and differences of two run folders with known curves, bad folders
+add_test(NAME compare_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/compare_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(compare_cli_test PROPERTIES LABELS "unit" TIMEOUT 120)
 add_test(NAME rig_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(rig_cli_test PROPERTIES LABELS "camera" TIMEOUT 900)

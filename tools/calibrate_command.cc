@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <random>
 #include <string>
 #include <vector>
@@ -22,6 +23,12 @@
 #include "tools/tag_image.h"
 #ifdef SOFTSERVO_HAVE_VISP
 #include "rig/calibration.h"
+#include "rig/frame_source.h"
+#include "rig/signals.h"
+#include "rig/visp_arms.h"
+#endif
+#ifdef SOFTSERVO_HAVE_REALSENSE
+#include "rig/realsense_frames.h"
 #endif
 
 namespace softservo {
@@ -29,6 +36,10 @@ namespace {
 
 struct CalibrateOptions {
   std::string simulate, views, save_views, out, cache_dir;
+  // --capture: the arm moves the tag through `poses` poses in a box around its start
+  bool capture = false, confirm_limits = false;
+  std::string arm = "kinematic", camera = "virtual", scenario;
+  double box_mm = 50, speed_mm_s = 20, turn_deg_s = 10, tilt_deg = 20;
   std::vector<std::string> overrides;
   int poses = 12;
   double pose_noise_mm = 0, pose_noise_deg = 0;  // std of the tool pose reported to the solver
@@ -150,11 +161,12 @@ struct SavedViews {
       rows.push_back({X_be.matrix()(r, 0), X_be.matrix()(r, 1), X_be.matrix()(r, 2), X_be.matrix()(r, 3)});
     list.push_back({{"image", name}, {"X_be", rows}});
   }
-  void Finish(const CameraIntrinsics& in, const rig::TagSpec& tag) const {
+  void Finish(const CameraIntrinsics& in, const rig::TagSpec& tag, const nlohmann::json& capture = nullptr) const {
     if (dir.empty()) return;
-    const nlohmann::json doc = {{"intrinsics", IntrinsicsJson(in)},
-                                {"tag", {{"id", tag.id}, {"size_mm", 1e3 * tag.size_m}}},
-                                {"views", list}};
+    nlohmann::json doc = {{"intrinsics", IntrinsicsJson(in)},
+                          {"tag", {{"id", tag.id}, {"size_mm", 1e3 * tag.size_m}}},
+                          {"views", list}};
+    if (!capture.is_null()) doc["capture"] = capture;
     io::WriteFileAtomic((std::filesystem::path(dir) / "views.json").string(), doc.dump(2) + "\n");
   }
 };
@@ -208,6 +220,7 @@ int RunViewsCalibration(const CalibrateOptions& opt) {
     tag.id = r.Integer("/tag/id", 0, 0, 586);
     tag.size_m = 1e-3 * r.Number("/tag/size_mm", 1e3 * tag.size_m, 5, 500, "mm");
     r.Ignore("/views");
+    r.Ignore("/capture");  // how the views were taken (calibrate --capture); its X_bc_true is read below
     r.Finish();
     if (!doc.contains("views") || !doc["views"].is_array()) throw std::runtime_error(path + ": /views: expected an array");
     total = static_cast<int>(doc["views"].size());
@@ -238,8 +251,22 @@ int RunViewsCalibration(const CalibrateOptions& opt) {
     std::cerr << "softservo calibrate: " << e.what() << "\n";
     return 2;
   }
-  return SolveAndWrite(X_be, X_ct, total, in, tag, opt, [&](nlohmann::json& out, const rig::EyeToHandResult&) {
+  // views of the virtual camera (calibrate --capture) know the camera's true pose
+  std::optional<Eigen::Isometry3d> X_bc_true;
+  try {
+    if (doc.contains("capture") && doc["capture"].is_object() && doc["capture"].contains("X_bc_true"))
+      X_bc_true = io::ReadPose(doc, path, "/capture/X_bc_true");
+  } catch (const std::exception& e) {
+    std::cerr << "softservo calibrate: " << e.what() << "\n";
+    return 2;
+  }
+  return SolveAndWrite(X_be, X_ct, total, in, tag, opt, [&](nlohmann::json& out, const rig::EyeToHandResult& r) {
     out["source"] = {{"views", opt.views}};
+    if (!X_bc_true) return;
+    const Eigen::Vector2d err = rig::PoseDifference(*X_bc_true, r.X_bc);
+    out["translation_error_mm"] = err(0);
+    out["rotation_error_deg"] = err(1);
+    out["note"] = "translation_error_mm / rotation_error_deg: X_bc against the virtual camera's true pose";
   });
 }
 
@@ -293,12 +320,255 @@ int RunSimulatedCalibration(const CalibrateOptions& opt) {
                        [&](nlohmann::json& doc, const rig::EyeToHandResult& r) { AddSimulated(doc, r, X_bc, opt, views); });
 }
 
+// --capture: the arm carries the tag through N poses around its start, each image stored
+// with the tip pose the robot reports (views.json, as --views reads it).
+
+constexpr double kCaptureDt = 1.0 / 30;   // [s] the motion's command period
+constexpr double kReachedMm = 1.0;        // a pose is reached within this [mm] ...
+constexpr double kReachedDeg = 0.3;       // ... and this [deg] (the reported pose is what counts)
+constexpr double kPoseTimeout = 60;       // [s] of arm time to reach one pose
+constexpr double kCaptureGain = 2.5;      // [1/s] proportional approach
+constexpr double kCaptureLift = 0.08;     // [m] a simulated arm starts this far above the manipulated point
+constexpr double kCaptureStick = 0.25;    // [m] the simulated arms' stick
+constexpr double kJointMarginRad = 2 * M_PI / 180;
+
+// What the capture renders or grabs: the virtual camera on the scenario's scene, or a
+// RealSense.
+struct CaptureCamera {
+  std::optional<Experiment> exp;                 // the scene (virtual)
+  std::unique_ptr<sim::VirtualCamera> camera;
+  std::unique_ptr<sim::SensorModel> sensor;
+  Eigen::Isometry3d X_bc_true = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d X_et = Eigen::Isometry3d::Identity();  // the tag on the tool (virtual)
+  std::unique_ptr<rig::FrameSource> device;     // realsense
+  CameraIntrinsics intrinsics;
+};
+
+// The capture's target poses: the start moved by up to 0.6 x the box per axis and turned
+// by tilt/2 .. tilt about a random axis through the tip.
+std::vector<Eigen::Isometry3d> CapturePoses(const Eigen::Isometry3d& start, const CalibrateOptions& opt) {
+  std::mt19937_64 rng(opt.seed * 0x9E3779B97F4A7C15ull + 13);
+  std::uniform_real_distribution<double> offset(-0.6e-3 * opt.box_mm, 0.6e-3 * opt.box_mm);
+  std::uniform_real_distribution<double> tilt(0.5 * opt.tilt_deg, opt.tilt_deg);
+  std::vector<Eigen::Isometry3d> poses;
+  for (int k = 0; k < opt.poses; ++k) {
+    Eigen::Isometry3d X = start;
+    X.translation() += Eigen::Vector3d(offset(rng), offset(rng), offset(rng));
+    X.linear() = RandomRotation(rng, tilt(rng), false) * start.linear();
+    poses.push_back(X);
+  }
+  return poses;
+}
+
+// Why the arm must stop now ("" if it may go on): a signal, the tip out of the box, a joint
+// at its limit.
+std::string CaptureFault(rig::Arm& arm, const Eigen::Vector3d& tip, const Eigen::Vector3d& start, double box_m) {
+  if (const int sig = rig::PendingStopSignal(); sig != 0) return std::string("interrupted by ") + rig::StopSignalName(sig);
+  const Eigen::Vector3d d = tip - start;
+  if (d.cwiseAbs().maxCoeff() > box_m) {
+    char line[200];
+    std::snprintf(line, sizeof line, "the tip left the box of +-%.1f mm around the start (at %+.1f, %+.1f, %+.1f mm)",
+                  1e3 * box_m, 1e3 * d.x(), 1e3 * d.y(), 1e3 * d.z());
+    return line;
+  }
+  const rig::ArmJoints j = arm.Joints();
+  for (Eigen::Index i = 0; i < j.q.size(); ++i)
+    if (j.q[i] < j.q_min[i] + kJointMarginRad || j.q[i] > j.q_max[i] - kJointMarginRad)
+      return "joint " + std::to_string(i + 1) + " within 2 deg of its limit";
+  return "";
+}
+
+// Moves the tip to `target` (speed and turn rate limited), then holds still. "" or why the
+// arm was stopped.
+std::string MoveTo(rig::Arm& arm, const Eigen::Isometry3d& target, const Eigen::Vector3d& start,
+                   const CalibrateOptions& opt) {
+  const double v_max = 1e-3 * opt.speed_mm_s, w_max = opt.turn_deg_s * M_PI / 180, box = 1e-3 * opt.box_mm;
+  for (double t = 0; t < kPoseTimeout; t += kCaptureDt) {
+    const Eigen::Isometry3d X = arm.TipPose();
+    if (std::string why = CaptureFault(arm, X.translation(), start, box); !why.empty()) return why;
+    const Eigen::Vector3d e_p = target.translation() - X.translation();
+    const Eigen::AngleAxisd e_r(target.linear() * X.linear().transpose());
+    if (1e3 * e_p.norm() < kReachedMm && e_r.angle() * 180 / M_PI < kReachedDeg) {
+      arm.SetTipTwist(Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero());
+      return "";
+    }
+    Eigen::Vector3d v = kCaptureGain * e_p, w = kCaptureGain * e_r.angle() * e_r.axis();
+    if (v.norm() > v_max) v *= v_max / v.norm();
+    if (w.norm() > w_max) w *= w_max / w.norm();
+    // the command is held until the next one (or the arm's stop): the tip must stay inside over it
+    if ((X.translation() + v * kCaptureDt - start).cwiseAbs().maxCoeff() > box)
+      return "the next command would take the tip out of the box";
+    arm.SetTipTwist(v, w);
+    arm.Wait(kCaptureDt);
+  }
+  return "pose not reached within " + std::to_string(static_cast<int>(kPoseTimeout)) + " s";
+}
+
+// The image at the arm's pose X_be: rendered with the tag (virtual), or grabbed.
+void CaptureImage(CaptureCamera& cam, rig::Arm& arm, const Eigen::Isometry3d& X_be, const CalibrateOptions& opt,
+                  uint64_t frame_seed, RgbdFrame& image) {
+  if (cam.device) {
+    std::string why;
+    const rig::GrabStatus status = cam.device->Grab(image, 1.0, &why);
+    if (status != rig::GrabStatus::kOk)
+      throw std::runtime_error(cam.device->Name() + ": grab " + rig::GrabStatusName(status) + (why.empty() ? "" : ": " + why));
+    return;
+  }
+  const Eigen::Vector3d tip = X_be.translation(), stick = arm.StickDirection();
+  cam.camera->Capture(cam.exp->world->truth_state().x, tip, stick, 0.0);
+  RgbdFrame ideal = cam.camera->ideal_frame();
+  DrawAprilTag(ideal, cam.intrinsics, cam.X_bc_true.inverse() * X_be * cam.X_et, 1e-3 * opt.tag_size_mm, opt.tag_id);
+  cam.sensor->Apply(ideal, cam.camera->view_cosine(), frame_seed, image);
+}
+
+// The virtual camera on the scenario's scene, and a simulated arm above the manipulated
+// point; the tag on a bracket of the tool, facing the camera at the start 0.35 m along its
+// optical axis (in full view, as --simulate's tags are).
+std::unique_ptr<rig::Arm> VirtualCapture(const CalibrateOptions& opt, CaptureCamera& cam) {
+  nlohmann::json doc = io::LoadJsonWithBase(opt.scenario);
+  io::ApplyOverrides(doc, opt.overrides);
+  Scenario scenario = ParseScenario(doc, opt.scenario, nullptr);
+  scenario.sensing = Sensing::kOracle;  // the scene only: the capture has its own camera
+  auto log = [&](const std::string& line) {
+    if (!opt.quiet) std::cerr << "[calibrate] " << line << "\n";
+  };
+  cam.exp.emplace(BuildExperiment(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log));
+  const CameraScenario& c = scenario.camera;
+  cam.intrinsics = c.intrinsics;
+  cam.X_bc_true = sim::CameraLookAt(c.eye, c.target);
+  cam.camera = std::make_unique<sim::VirtualCamera>(c.intrinsics, cam.X_bc_true, sim::SensorNoise::None(), opt.seed,
+                                                    cam.exp->truth_mesh, cam.exp->world->truth_state().x,
+                                                    SurfacePoint(scenario, scenario.feature_xy), c.marker_radius);
+  cam.sensor = std::make_unique<sim::SensorModel>(CameraImageNoise(c));
+  const Eigen::Vector3d stick = Eigen::Vector3d(0.2, 0.4, 1.0).normalized();  // the virtual scene's stick
+  const Eigen::Vector3d tip = cam.exp->world->ToolTip() + Eigen::Vector3d(0, 0, kCaptureLift);
+  const rig::ArmMount mount = rig::PlaceViper850(tip, stick, kCaptureStick);
+  std::unique_ptr<rig::Arm> arm = opt.arm == "kinematic" ? rig::MakeKinematicArm(mount) : rig::MakeViperSimArm(mount);
+  const Eigen::Isometry3d X_be = arm->TipPose();
+  Eigen::Isometry3d X_bt = Eigen::Isometry3d::Identity();
+  X_bt.linear() = cam.X_bc_true.linear() * Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  X_bt.translation() = cam.X_bc_true * Eigen::Vector3d(0, 0, 0.35);
+  cam.X_et = X_be.inverse() * X_bt;
+  return arm;
+}
+
+nlohmann::json Rows(const Eigen::Isometry3d& X) {
+  nlohmann::json rows = nlohmann::json::array();
+  for (int r = 0; r < 4; ++r) rows.push_back({X.matrix()(r, 0), X.matrix()(r, 1), X.matrix()(r, 2), X.matrix()(r, 3)});
+  return rows;
+}
+
+int CaptureRefused(const std::string& message, int code = 2) {
+  std::cerr << "softservo calibrate --capture: " << message << "; nothing written\n";
+  return code;
+}
+
+// The arm and camera for the options, or the exit code (message printed).
+int MakeCapture(const CalibrateOptions& opt, CaptureCamera& cam, std::unique_ptr<rig::Arm>& arm) {
+  if (opt.arm != "kinematic" && opt.arm != "viper850-sim" && opt.arm != "viper850")
+    return CaptureRefused("--arm: expected kinematic, viper850-sim or viper850, got '" + opt.arm + "'");
+  if (opt.camera != "virtual" && opt.camera != "realsense")
+    return CaptureRefused("--camera: expected virtual or realsense, got '" + opt.camera + "'");
+  if (opt.camera == "virtual" && opt.arm == "viper850")
+    return CaptureRefused("--camera virtual renders a simulated scene: it needs a simulated arm (kinematic, viper850-sim)");
+  if (opt.camera == "virtual" && opt.scenario.empty())
+    return CaptureRefused("--camera virtual needs --scenario FILE (the scene and the camera it renders)");
+  if (opt.camera == "realsense" && opt.arm != "viper850")
+    return CaptureRefused("--camera realsense sees the real tag: it needs --arm viper850");
+  if (opt.arm == "viper850" && !opt.confirm_limits)
+    return CaptureRefused("--arm viper850 moves a real robot: check --box-mm, --speed-mm, --turn-deg and --tilt-deg, then "
+                          "give --confirm-limits", 4);
+#ifndef SOFTSERVO_HAVE_REALSENSE
+  if (opt.camera == "realsense") return CaptureRefused("--camera realsense: this build has no librealsense2");
+#endif
+  if (opt.camera == "virtual") {
+    try {
+      arm = VirtualCapture(opt, cam);
+    } catch (const io::ScenarioError& e) {
+      std::cerr << "softservo calibrate --capture: invalid scenario (nothing written):\n" << e.what() << "\n";
+      return 2;
+    }
+    return 0;
+  }
+#ifdef SOFTSERVO_HAVE_REALSENSE
+  cam.device = rig::MakeRealSenseFrames({});
+  cam.intrinsics = cam.device->Intrinsics();
+#endif
+  arm = rig::MakeViper850Arm(rig::ArmMount{});  // poses in the robot's base frame, the flange as the tool
+  return 0;
+}
+
+// The capture's record in views.json (and, virtual, the camera's true pose for the error).
+nlohmann::json CaptureJson(const CalibrateOptions& opt, const CaptureCamera& cam, rig::Arm& arm,
+                           const Eigen::Isometry3d& start) {
+  const Eigen::Vector3d p = 1e3 * start.translation();
+  nlohmann::json j = {{"arm", arm.Name()},
+                      {"camera", opt.camera},
+                      {"poses", opt.poses},
+                      {"box_mm", opt.box_mm},
+                      {"speed_mm_per_s", opt.speed_mm_s},
+                      {"turn_deg_per_s", opt.turn_deg_s},
+                      {"tilt_deg", opt.tilt_deg},
+                      {"seed", opt.seed},
+                      {"start_tip_mm", {p.x(), p.y(), p.z()}}};
+  if (cam.exp) {
+    j["scenario"] = opt.scenario;
+    j["X_bc_true"] = Rows(cam.X_bc_true);
+  }
+  return j;
+}
+
+int RunCaptureCalibration(const CalibrateOptions& opt) {
+  CaptureCamera cam;
+  std::unique_ptr<rig::Arm> arm;
+  if (const int code = MakeCapture(opt, cam, arm); code != 0) return code;
+  rig::ClearStopSignal();
+  rig::InstallStopSignals();
+  const Eigen::Isometry3d start = arm->TipPose();
+  const std::vector<Eigen::Isometry3d> targets = CapturePoses(start, opt);
+  std::filesystem::create_directories(opt.out);
+  SavedViews saved{opt.out};
+  std::mt19937_64 rng(opt.seed * 0x9E3779B97F4A7C15ull + 17);
+  RgbdFrame image;
+  std::string why;
+  try {
+    for (size_t k = 0; k < targets.size() && why.empty(); ++k) {
+      why = MoveTo(*arm, targets[k], start.translation(), opt);
+      if (!why.empty()) break;
+      arm->Wait(0.1);  // settle
+      const Eigen::Isometry3d reported = arm->TipPose();
+      CaptureImage(cam, *arm, reported, opt, rng(), image);
+      saved.Add(image, reported);
+      if (!opt.quiet) {
+        const Eigen::Vector3d d = 1e3 * (reported.translation() - start.translation());
+        std::fprintf(stderr, "[calibrate] pose %zu: tip %+.1f %+.1f %+.1f mm from the start, turned %.1f deg\n", k, d.x(),
+                     d.y(), d.z(), Eigen::AngleAxisd(reported.linear() * start.linear().transpose()).angle() * 180 / M_PI);
+      }
+    }
+  } catch (const std::exception& e) {
+    why = e.what();
+  }
+  arm->Stop();
+  rig::RestoreStopSignals();
+  if (!why.empty()) {
+    std::cerr << "softservo calibrate --capture: arm stopped after " << saved.list.size() << " of " << opt.poses
+              << " poses: " << why << "; views.json not written\n";
+    return 3;
+  }
+  saved.Finish(cam.intrinsics, {opt.tag_id, 1e-3 * opt.tag_size_mm}, CaptureJson(opt, cam, *arm, start));
+  if (!opt.quiet)
+    std::printf("calibrate --capture: %zu views (arm %s, camera %s) -> %s/views.json\n", saved.list.size(),
+                arm->Name().c_str(), opt.camera.c_str(), opt.out.c_str());
+  return 0;
+}
+
 #endif  // SOFTSERVO_HAVE_VISP
 
 int RunCalibrate(const CalibrateOptions& opt) {
 #ifdef SOFTSERVO_HAVE_VISP
   try {
     if (!opt.views.empty()) return RunViewsCalibration(opt);
+    if (opt.capture) return RunCaptureCalibration(opt);
     return RunSimulatedCalibration(opt);
   } catch (const std::exception& e) {
     std::cerr << "softservo calibrate: " << e.what() << "\n";
@@ -316,7 +586,7 @@ int RunCalibrate(const CalibrateOptions& opt) {
 void AddCalibrateCommand(CLI::App& app) {
   auto opt = std::make_shared<CalibrateOptions>();
   CLI::App* cmd = app.add_subcommand(
-      "calibrate", "Eye-to-hand calibration from AprilTag views of the tool (--views DIR, or --simulate on the virtual camera)");
+      "calibrate", "Eye-to-hand calibration from AprilTag views of the tool: --capture them with the arm, solve from --views DIR, or --simulate on the virtual camera");
   auto* simulate = cmd->add_option("--simulate", opt->simulate, "Scenario whose virtual camera renders the tag views (JSON)")
                        ->check(CLI::ExistingFile);
   auto* views = cmd->add_option("--views", opt->views,
@@ -325,7 +595,25 @@ void AddCalibrateCommand(CLI::App& app) {
   simulate->excludes(views);
   cmd->add_option("--save-views", opt->save_views, "With --simulate: also write the views as --views reads them")
       ->needs(simulate);
-  cmd->add_option("--out,-o", opt->out, "Calibration file to write (JSON)")->required();
+  auto* capture = cmd->add_flag("--capture", opt->capture,
+                                "Move the arm through --poses poses in a box around its start and store each image with "
+                                "the tool pose the robot reports in --out DIR (views.json, as --views reads it)");
+  capture->excludes(simulate)->excludes(views);
+  cmd->add_option("--out,-o", opt->out, "Calibration file to write (JSON); with --capture the views' folder")->required();
+  cmd->add_option("--arm", opt->arm, "With --capture: kinematic, viper850-sim or viper850")->needs(capture);
+  cmd->add_option("--camera", opt->camera, "With --capture: virtual (renders --scenario's scene) or realsense")
+      ->needs(capture);
+  cmd->add_option("--scenario", opt->scenario, "With --capture --camera virtual: the scene and camera (JSON)")
+      ->check(CLI::ExistingFile)
+      ->needs(capture);
+  cmd->add_option("--box-mm", opt->box_mm, "With --capture: the tip stays within +- this of its start, per axis [mm]")
+      ->check(CLI::Range(5.0, 300.0));
+  cmd->add_option("--speed-mm", opt->speed_mm_s, "With --capture: the tip's top speed [mm/s]")->check(CLI::Range(1.0, 100.0));
+  cmd->add_option("--turn-deg", opt->turn_deg_s, "With --capture: the tool's top turn rate [deg/s]")
+      ->check(CLI::Range(1.0, 45.0));
+  cmd->add_option("--tilt-deg", opt->tilt_deg, "With --capture: the poses turn the tool by tilt/2 .. tilt [deg]")
+      ->check(CLI::Range(2.0, 45.0));
+  cmd->add_flag("--confirm-limits", opt->confirm_limits, "With --capture --arm viper850: confirm the box and speeds");
   cmd->add_option("--poses", opt->poses, "Tool poses (views)")->check(CLI::Range(3, 1000));
   cmd->add_option("--pose-noise-mm", opt->pose_noise_mm, "Std of the tool position the robot reports, per axis [mm]")
       ->check(CLI::Range(0.0, 100.0));
@@ -338,8 +626,8 @@ void AddCalibrateCommand(CLI::App& app) {
   cmd->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
   cmd->add_flag("--quiet,-q", opt->quiet, "No progress output");
   cmd->callback([opt] {
-    if (opt->simulate.empty() && opt->views.empty()) {
-      std::cerr << "softservo calibrate: give --simulate SCENARIO or --views DIR\n";
+    if (opt->simulate.empty() && opt->views.empty() && !opt->capture) {
+      std::cerr << "softservo calibrate: give --simulate SCENARIO, --views DIR or --capture\n";
       throw CLI::RuntimeError(2);
     }
     const int code = RunCalibrate(*opt);

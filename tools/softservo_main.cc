@@ -6,6 +6,7 @@
 #include <iostream>
 
 #include "tools/calibrate_command.h"
+#include "tools/compare_command.h"
 #include "tools/mesh_command.h"
 #include "tools/replay_command.h"
 #include "tools/report_command.h"
@@ -36,6 +37,7 @@ int main(int argc, char** argv) {
   softservo::AddScenarioKeysCommand(app);
   softservo::AddCalibrateCommand(app);
   softservo::AddReplayCommand(app);
+  softservo::AddCompareCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

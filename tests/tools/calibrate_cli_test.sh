@@ -2,7 +2,8 @@
 # `softservo calibrate --simulate` end to end (issue 14, item 5): the virtual camera renders
 # a tag36h11 carried by the tool at N poses, the camera's pose is recovered within 2 mm
 # and 0.5 deg without pose noise; with pose noise the residual is reported (and larger);
-# a run reads the file through /camera/calibration_file.
+# a run reads the file through /camera/calibration_file; `--capture` with the kinematic arm and
+# the virtual camera, then `--views`, recovers it as well; a capture stops cleanly on a signal.
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
@@ -58,4 +59,40 @@ echo '{"format": "softservo-calibration", "version": 1, "X_bc": [[1, 0, 0, 0], [
   --set "/camera/calibration_file=$tmp/bad-calib.json" 2> "$tmp/err.txt"; code=$?
 [[ $code -eq 2 && ! -e "$tmp/run-bad" ]] && grep -q "/camera/calibration_file: .*bad-calib.json: /X_bc: expected a rotation" "$tmp/err.txt" \
   || { echo "FAIL: bad calibration file: exit $code"; cat "$tmp/err.txt"; exit 1; }
+# the rig's capture with stand-ins: the kinematic arm carries the tag through 12 poses in
+# front of the virtual camera, `--views` of what it stored recovers the camera's pose within
+# the same 2 mm / 0.5 deg as above
+"$bin" calibrate --capture --arm kinematic --camera virtual --scenario "$src/scenarios/paper/L-F-pa.json" --poses 12 \
+  --out "$tmp/captured" "${small[@]}" || { echo "FAIL: calibrate --capture"; exit 1; }
+"$bin" calibrate --views "$tmp/captured" --out "$tmp/captured.json" -q || { echo "FAIL: calibrate --views of the capture"; exit 1; }
+/usr/bin/python3 - "$tmp" <<'PY' || exit 1
+import json, sys
+d = sys.argv[1]
+v, c = json.load(open(d + "/captured/views.json")), json.load(open(d + "/captured.json"))
+cap = v["capture"]
+assert cap["arm"] == "kinematic" and len(v["views"]) == 12, (cap, len(v["views"]))
+start = cap["start_tip_mm"]
+for view in v["views"]:  # every reported tip inside the stated box around the start
+    tip = [1e3 * view["X_be"][r][3] for r in range(3)]
+    assert max(abs(a - b) for a, b in zip(tip, start)) <= cap["box_mm"], (tip, start)
+print("calibrate_cli_test: --capture (kinematic arm, virtual camera) then --views: %d of 12 views, error %.3f mm / "
+      "%.3f deg, residual %.3f mm RMS" % (c["views"], c["translation_error_mm"], c["rotation_error_deg"],
+                                          c["residual_translation_mm"]))
+assert c["views"] >= 8, c["views"]
+assert c["translation_error_mm"] < 2.0 and c["rotation_error_deg"] < 0.5, c
+PY
+# a capture stopped by a signal: the arm stops, exit 3, no views.json (viper850-sim moves in wall time)
+"$bin" calibrate --capture --arm viper850-sim --camera virtual --scenario "$src/scenarios/paper/L-F-pa.json" --poses 12 \
+  --out "$tmp/stopped" "${small[@]}" 2> "$tmp/err.txt" & pid=$!
+for _ in $(seq 100); do [[ -e "$tmp/stopped/view-000.png" ]] && break; sleep 0.2; done
+kill -TERM $pid; wait $pid; code=$?
+[[ $code -eq 3 && ! -e "$tmp/stopped/views.json" ]] && grep -q "arm stopped after .* poses: interrupted by SIGTERM" "$tmp/err.txt" \
+  || { echo "FAIL: capture under SIGTERM: exit $code"; cat "$tmp/err.txt"; exit 1; }
+echo "calibrate_cli_test: capture under SIGTERM -> $(grep 'arm stopped' "$tmp/err.txt")"
+# refused before anything moves
+"$bin" calibrate --capture --arm viper850 --camera realsense --out "$tmp/real" -q 2> "$tmp/err.txt"; code=$?
+[[ $code -eq 4 || $code -eq 2 ]] && [[ ! -e "$tmp/real" ]] || { echo "FAIL: real arm without --confirm-limits: exit $code"; cat "$tmp/err.txt"; exit 1; }
+"$bin" calibrate --capture --arm kinematic --camera virtual --out "$tmp/noscene" -q 2> "$tmp/err.txt"; code=$?
+[[ $code -eq 2 && ! -e "$tmp/noscene" ]] && grep -q "needs --scenario FILE" "$tmp/err.txt" \
+  || { echo "FAIL: --camera virtual without --scenario: exit $code"; cat "$tmp/err.txt"; exit 1; }
 echo "calibrate_cli_test: OK"

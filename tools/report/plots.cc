@@ -139,7 +139,14 @@ void AddFigSevenPlot(const Report& rep, RunsByKey& by_key, const RelPath& rel, c
                         {"curves", curves}});
 }
 
-// Runs argv[0] with argv (no shell); returns its exit code, or -1 if it could not start.
+std::string PlotScript(const std::string& script) {
+  if (!script.empty()) return script;
+  if (const char* e = std::getenv("SOFTSERVO_REPORT_PLOTS"); e && *e) return e;
+  return std::string(SOFTSERVO_SOURCE_DIR) + "/tools/report_plots.py";
+}
+
+}  // namespace
+
 int Spawn(const std::vector<std::string>& args) {
   std::vector<char*> argv;
   for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
@@ -152,14 +159,6 @@ int Spawn(const std::vector<std::string>& args) {
   if (WIFEXITED(status)) return WEXITSTATUS(status);
   return 128 + (WIFSIGNALED(status) ? WTERMSIG(status) : 0);
 }
-
-std::string PlotScript(const std::string& script) {
-  if (!script.empty()) return script;
-  if (const char* e = std::getenv("SOFTSERVO_REPORT_PLOTS"); e && *e) return e;
-  return std::string(SOFTSERVO_SOURCE_DIR) + "/tools/report_plots.py";
-}
-
-}  // namespace
 
 json PlotManifest(const Report& rep, const std::string& manifest_dir, const std::string& plots_dir) {
   const fs::path mdir = fs::absolute(manifest_dir).lexically_normal();

@@ -22,6 +22,10 @@ struct PlotsDrawn {
   bool failed = false;  // the script was missing, could not start or failed (exit code 3)
 };
 
+// Runs args[0] with args (no shell, the environment inherited) and waits; returns its
+// exit code, 128 + the signal that ended it, or -1 if it could not start.
+int Spawn(const std::vector<std::string>& args);
+
 // Writes REPORT_DIR/plots/plots.json and runs `python script plots.json --quiet`.
 // script "": $SOFTSERVO_REPORT_PLOTS, else the source tree's tools/report_plots.py.
 // Throws std::runtime_error if the plots folder cannot be made or the manifest written.
