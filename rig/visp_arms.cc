@@ -120,8 +120,8 @@ class KinematicArm final : public Arm {
     v_ = v_b;
     w_ = w_b;
   }
-  // The flange's pose follows its target (the home orientation, the position moved by
-  // the commanded velocity): Euler substeps of h <= 1 ms along J+ [v; 0], then Newton
+  // Without a turn, the flange's pose follows its target (the orientation where the last
+  // turn left it, the position moved by the commanded velocity): Euler substeps of h <= 1 ms along J+ [v; 0], then Newton
   // steps onto the target, so that the tip makes the commanded motion to round-off
   // (Euler alone misses it by ~3e-5 of the motion and turns the stick). A target the
   // joint limits make unreachable is moved to the pose reached.
@@ -135,6 +135,7 @@ class KinematicArm final : public Arm {
         q_ += h * kin_.JointVelocity(q_, v_, w_);
         kin_.Clamp(q_);
       }
+      kin_.model().get_fMe(q_, target_);  // the pose reached is the next target
       return;
     }
     const vpColVector twist = kin_.Twist(v_);
