@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# `softservo rig` with the kinematic arm and the virtual camera (issue 14): the rig path
-# converges on L-F like `softservo run` with the camera; each safety stop (force,
+# `softservo rig` with the kinematic arm and the virtual camera: the rig path
+# computes what `softservo run` with the camera does on L-F; each safety stop (force,
 # workspace, joint limit, watchdog on a stalled loop, divergence, driver exception,
 # SIGINT) ends the run with its own status/reason and zero velocity commanded; a dry run
 # sends zero; a real arm is refused without --calibration and --confirm-limits.
-# Reduced models (coarse 2059, truth 2059 nodes; 4000 for the convergence).
+# Reduced models (coarse 2059, truth 2059 nodes; 4000 beside `run`).
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
@@ -65,28 +65,25 @@ PY
 "$bin" rig "$scn" --out "$tmp/t2" "${small[@]}" --set /loop/duration_s=0.5 --threads 2 || fail=1
 cmp -s "$tmp/t1/timeseries.csv" "$tmp/t2/timeseries.csv" || { echo "FAIL: rig runs differ between 1 and 2 threads"; fail=1; }
 
-# converges like `softservo run` with the camera (same model, law, perception): the same
-# error history within a few mm (6.2 mm at most, at 2.6 s in the fast approach, where the
-# two runs' tiny differences — the kinematic arm follows its command to ~1e-5, its stick
-# turns slightly — have shifted them by a few frames), the same error after 10 s within
-# 1.5 mm, both from 47 mm to below a fifth of it. (At 30 s both converge: rig 21.9 s,
-# 0.31 mm; run 22.1 s, 0.40 mm; 2 x 4-6 min here, by hand.)
-conv=(--set /coarse/nodes=2059 --set /truth/nodes=4000 --cache "$tmp/cache" -q --set /loop/duration_s=10)
+# the same computation as `softservo run` with the camera (same model, law, perception,
+# correction; the kinematic arm makes the commanded motion to round-off): the first 8
+# frames' records (0.27 s: the error, the command, the tool's motion, the model's drift,
+# gamma_f) agree to 1e-6 mm. Later the loop's own sensitivity parts the two (at frame 11
+# here; a 1e-12 relative change of the run's tool motion parts it from itself at frame
+# 12); the whole 30 s of both: rig_convergence_test.sh.
+conv=(--set /coarse/nodes=2059 --set /truth/nodes=4000 --cache "$tmp/cache" -q --set /loop/duration_s=0.5)
 "$bin" rig "$scn" --out "$tmp/rig" "${conv[@]}" || fail=1
 "$bin" run "$scn" --out "$tmp/run" "${conv[@]}" --set /sensing=camera || fail=1
 /usr/bin/python3 - "$tmp/rig" "$tmp/run" <<'PY' || { echo "FAIL: rig vs run"; fail=1; }
 import csv, json, sys
 rig, run = (json.load(open(d + "/summary.json")) for d in sys.argv[1:3])
-e = [[float(r["err_norm_mm"]) for r in csv.DictReader(open(d + "/timeseries.csv"))] for d in sys.argv[1:3]]
-gap = max(abs(a - b) for a, b in zip(*e))
-for name, s, err in (("rig", rig, e[0]), ("run", run, e[1])):
-    print("rig_test: %s %-8s |e| %.1f -> %.2f mm in %d frames, profile %s" % (
-        name, s["status"], err[0], err[-1], s["frames"], {k: round(v, 1) for k, v in s["profile_ms"].items()}))
-print("rig_test: largest |e| difference rig - run: %.2f mm" % gap)
-assert rig["frames"] == run["frames"] == len(e[0]) == len(e[1]), (rig["frames"], run["frames"])
+ts = [list(csv.DictReader(open(d + "/timeseries.csv"))) for d in sys.argv[1:3]]
+assert rig["frames"] == run["frames"] == len(ts[0]) == len(ts[1]) == 15, (rig["frames"], run["frames"])
 assert rig["rig"]["safety_stop"] == "", rig["reason"]
-assert e[0][-1] < 0.2 * e[0][0] and e[1][-1] < 0.2 * e[1][0], (e[0][-1], e[1][-1])
-assert gap < 8.0, gap
-assert abs(e[0][-1] - e[1][-1]) < 1.5, (e[0][-1], e[1][-1])
+cols = [c for c in ts[0][0] if c not in ("t_s", "sensing_note")]
+bad = lambda a, b: [(c, a[c], b[c]) for c in cols if abs(float(a[c]) - float(b[c])) > 1e-6]
+part = next((i for i, (a, b) in enumerate(zip(*ts)) if bad(a, b)), None)
+print("rig_test: rig and run agree to 1e-6 mm up to frame %s" % ("14 (all)" if part is None else part - 1))
+assert part is None or part >= 8, "rig and run differ at frame %d: %s" % (part, bad(ts[0][part], ts[1][part]))
 PY
 exit $fail
