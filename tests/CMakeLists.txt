@@ -130,7 +130,8 @@ add_test(NAME compare_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/co
 set_tests_properties(compare_cli_test PROPERTIES LABELS "unit" TIMEOUT 120)
 add_test(NAME rig_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(rig_cli_test PROPERTIES LABELS "camera" TIMEOUT 900)
-# the rig path the whole 30 s on L-F (reduced models) beside `run` with the camera: 2-5 min
+# the rig path the whole 30 s on L-F (reduced models) beside `run` with the camera: 45 s of
+# CPU (10 min of wall time at a load of 25)
 add_test(NAME rig_convergence_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_convergence_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(rig_convergence_test PROPERTIES LABELS "camera;regression" TIMEOUT 1500)
 softservo_test(plan_test SOURCES core/plan_test.cc LIBS softservo::plan softservo::test_support)
