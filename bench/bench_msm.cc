@@ -229,7 +229,7 @@ void BM_PropagateDrift(benchmark::State& st) {
 }
 BENCHMARK(BM_PropagateDrift)->Arg(7103)->Unit(benchmark::kMillisecond)->ComputeStatistics("min", Min);
 
-// gamma^inf by CG as the loop re-solves it (tol 1e-4, clamped retry): warm-started from
+// gamma^inf by CG as the loop re-solves it (tol 1e-4): warm-started from
 // the solution 5 frames (3 mm of tool motion) earlier. Args: nodes, threads, setup only
 // (1: a tolerance met at the start, so the time is the solve's setup: S per spring, the
 // preconditioner, the pass's layout).
@@ -240,7 +240,7 @@ void BM_StaticGammaCgWarm(benchmark::State& st) {
   const int threads = static_cast<int>(st.range(1));
   const double tol = st.range(2) ? 1e9 : 1e-4;  // 1e9: no iteration (the solve's setup alone)
   StaticGammaSolver before;
-  if (!SolveStaticGammaCg(s.model, s.mid.x, before, 1e-4, 1500, true, 1)) st.SkipWithError("cold solve failed");
+  if (!SolveStaticGammaCg(s.model, s.mid.x, before, 1e-4, 1500, 1)) st.SkipWithError("cold solve failed");
   MsmState later = s.mid;
   PropagationState advance(s.model);
   Eigen::Matrix3Xd d(3, 1);
@@ -255,7 +255,7 @@ void BM_StaticGammaCgWarm(benchmark::State& st) {
     st.PauseTiming();
     solver = before;  // the warm start (the assignment keeps the workspace)
     st.ResumeTiming();
-    if (!SolveStaticGammaCg(s.model, later.x, solver, tol, 1500, true, threads)) st.SkipWithError("solve failed");
+    if (!SolveStaticGammaCg(s.model, later.x, solver, tol, 1500, threads)) st.SkipWithError("solve failed");
     iterations = solver.last_iterations;
     benchmark::DoNotOptimize(solver.gamma.data());
   }

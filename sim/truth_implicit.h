@@ -6,7 +6,7 @@
 //   (M/h^2 + D/h - J) u = M v/h + f(x),   v+ = u/h,
 // f the force at x without damping, J its tangent: springs K_s S_s with
 // S_s = a I + (1 - a) d^ d^T, a = max(1 - l0/|d|, 0) (the transverse term of a compressed
-// spring dropped, as SpringS(clamp) does: S stays positive semi-definite), and -k_t on z of
+// spring dropped: P(S) of SpringS (core/model/spring_kernel.h), positive semi-definite), and -k_t on z of
 // nodes below the table at x. K_s = c_s K0 with one diagonal K0 for every spring (the
 // scenarios' truth: K times a per-spring factor), so that K0^-1 (M/h^2 + D/h - J) is
 // symmetric positive definite: it is solved by conjugate gradients with the Jacobi

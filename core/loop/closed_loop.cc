@@ -291,8 +291,7 @@ Propagation Predict(CoarseLink& c, LoopConfig::GammaMode gamma_mode) {
 // far too slow for 7103 nodes every frame); keeps the previous solution if CG fails.
 Eigen::Matrix3d FeatureStaticGamma(CoarseLink& c, const LoopConfig& cfg) {
   const LoopConfig::StaticGammaCg& cg = cfg.static_gamma_cg;
-  SolveStaticGammaCg(c.model, c.state.x, c.solver, cg.tolerance, cg.max_iterations, cg.clamp_on_negative_curvature,
-                     cfg.threads);
+  SolveStaticGammaCg(c.model, c.state.x, c.solver, cg.tolerance, cg.max_iterations, cfg.threads);
   return c.feature.Gamma(c.solver.gamma);
 }
 
@@ -360,7 +359,14 @@ void Correct(const LoopConfig& cfg, CoarseLink& c, StageTimer& timer, Observatio
   timer.Lap(LoopStage::kCorrection);
 }
 
-int StaticGammaOutcome(const StaticGammaSolver& solver) { return solver.last_ok ? (solver.last_clamped ? 2 : 1) : 0; }
+// The outcome of the gamma^inf solve that ended this frame, into its record.
+void RecordStaticGamma(const StaticGammaSolver& solver, FrameRecord& rec) {
+  rec.static_gamma_ok = solver.last_ok ? 1 : 0;
+  rec.static_gamma_iterations = solver.last_iterations;
+  rec.static_gamma_lambda_min = solver.last_lambda_min;
+  rec.static_gamma_compressed = solver.last_compressed;
+  rec.static_gamma_min_stretch = solver.last_min_stretch;
+}
 
 bool SpreadsStaticGamma(const LoopConfig& cfg) {
   return cfg.controller == ControllerKind::kPa && cfg.gamma_mode == LoopConfig::GammaMode::kStatic &&
@@ -379,19 +385,18 @@ void UpdateStaticGamma(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& s
   if (!SpreadsStaticGamma(cfg)) {
     if (!due) return;
     s.static_gamma_f = FeatureStaticGamma(c, cfg);
-    rec.static_gamma_ok = StaticGammaOutcome(c.solver);
+    RecordStaticGamma(c.solver, rec);
     return;
   }
   if (b == 0) {
-    rec.static_gamma_ok = StaticGammaOutcome(c.solver);
+    RecordStaticGamma(c.solver, rec);
     return;
   }
   if (due && !c.solver.solving())
-    BeginStaticGammaCg(c.model, c.state.x, c.solver, cg.tolerance, cg.max_iterations, cg.clamp_on_negative_curvature,
-                       cfg.threads);
+    BeginStaticGammaCg(c.model, c.state.x, c.solver, cg.tolerance, cg.max_iterations, cfg.threads);
   if (c.solver.solving() && ContinueStaticGammaCg(c.model, c.solver, cg.iterations_per_frame)) {
     s.static_gamma_f = c.feature.Gamma(c.solver.gamma);
-    rec.static_gamma_ok = StaticGammaOutcome(c.solver);
+    RecordStaticGamma(c.solver, rec);
   }
 }
 

@@ -97,7 +97,6 @@ struct LoopConfig {
   struct StaticGammaCg {
     double tolerance = 1e-4;                 // [-] relative residual
     int max_iterations = 1500;
-    bool clamp_on_negative_curvature = true;  // retry on the clamped (PSD) operator
     // PA with gamma = static: > 0 spreads each solve over frames, this many CG iterations
     // a frame (the worst frame bounded; RunClosedLoop's UpdateStaticGamma); 0 solves it
     // whole in its frame. Default 0 (main's bits): 20 bounds the worst frame but moves every
@@ -164,7 +163,13 @@ struct FrameRecord {
   Eigen::Matrix3d gamma_f = Eigen::Matrix3d::Zero();
   Eigen::Vector3d ind_r_f = Eigen::Vector3d::Zero();  // [m]
   int gamma_rank = 0;
-  int static_gamma_ok = -1;  // gamma^inf solve this frame: 1 ok, 2 ok with clamped compression, 0 failed (previous kept), -1 none
+  int static_gamma_ok = -1;  // gamma^inf solve ended this frame: 1 ok, 0 failed (previous kept), -1 none
+  // of the solve that ended this frame (NaN when none): its iterations, lambda_min, the
+  // compressed springs and the smallest |d| / l0 at its state (StaticGammaSolver::last_*)
+  double static_gamma_iterations = std::numeric_limits<double>::quiet_NaN();
+  double static_gamma_lambda_min = std::numeric_limits<double>::quiet_NaN();
+  double static_gamma_compressed = std::numeric_limits<double>::quiet_NaN();
+  double static_gamma_min_stretch = std::numeric_limits<double>::quiet_NaN();
   bool sensing_valid = true;
   std::string sensing_note;  // why the frame was invalid, or why it corrected nothing
   int observed_nodes = 0;    // surface nodes with a correction target this frame

@@ -101,11 +101,12 @@ void AddSpringTangents(const MsmModel& m, const double* __restrict xp, const dou
     for (int e = 0; e < 9; ++e) gsp[9 * cur + e] = acc[e];
 }
 
-Eigen::Matrix3d SpringS(const MsmModel& m, const Eigen::Matrix3Xd& x, int s, bool clamp) {
+Eigen::Matrix3d SpringS(const MsmModel& m, const Eigen::Matrix3Xd& x, int s, bool project) {
   const Eigen::Vector3d d = x.col(m.spring_b[s]) - x.col(m.spring_a[s]);
   const double len = d.norm(), l0 = m.rest_length[s];
   const double c1 = 1.0 - l0 / len;
-  return (clamp ? std::max(0.0, c1) : c1) * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();
+  if (project && !(c1 >= 0)) return (1.0 / (len * len)) * d * d.transpose();  // (S2), compressed: n n^T
+  return c1 * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();  // (S1)
 }
 
 // ---------------------------------------------------------------- packed layout

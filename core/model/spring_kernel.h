@@ -50,9 +50,13 @@ void AddSpringTangents(const MsmModel& m, const double* __restrict x, const doub
                        const double* __restrict inv_l0, const double* __restrict gamma,
                        double* __restrict gamma_s, const int32_t* order, int count);
 
-// S of spring s at x: J = K S. `clamp`: the transverse coefficient 1 - l0/|d| of a
-// compressed spring (negative) is replaced by 0, which keeps S positive semi-definite.
-Eigen::Matrix3d SpringS(const MsmModel& m, const Eigen::Matrix3Xd& x, int s, bool clamp);
+// S of spring s at x (J = K S), with n = d/|d| and c = 1 - l0/|d|:
+//   (S1) S    = c I + (l0/|d|) n n^T = n n^T + c (I - n n^T)   eigenvalues 1 (n), c, c
+//   (S2) P(S) = n n^T + max(0, c) (I - n n^T)                  its positive semi-definite
+//        projection (negative eigenvalues set to 0): S itself on a stretched spring
+//        (c >= 0), n n^T = d d^T / |d|^2 on a compressed one.
+// `project`: P(S) (the static gamma^inf's operator), else S (the tangent (12)).
+Eigen::Matrix3d SpringS(const MsmModel& m, const Eigen::Matrix3Xd& x, int s, bool project);
 
 // ---------------------------------------------------------------- packed layout
 // Minimal 64-byte aligned allocator (cache-line aligned node arrays of the packed path).

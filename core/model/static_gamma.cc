@@ -28,7 +28,42 @@ struct ColumnCg {
   int it = 0;
   bool running = true, negative_curvature = false;
   bool abandoned = false;  // stopped because a column before it failed (its result is not used)
+  std::vector<double> alpha, beta;  // CG's step and direction coefficients of iterations 0 .. it-1 (max_iter)
 };
+
+// The smallest eigenvalue of the Lanczos matrix T of a preconditioned CG's first k
+// iterations (alpha_j, beta_j: the step and direction coefficients of iteration j):
+//   T_00 = 1/alpha_0,  T_jj = 1/alpha_j + beta_j-1/alpha_j-1,  T_j,j+1 = sqrt(beta_j)/alpha_j,
+// by bisection on Sturm counts inside Gershgorin's interval (to 1e-12 of its width).
+// 0 when k = 0.
+double SmallestRitzValue(const std::vector<double>& alpha, const std::vector<double>& beta, int k) {
+  if (k <= 0) return 0;
+  auto diag = [&](int j) { return 1.0 / alpha[j] + (j > 0 ? beta[j - 1] / alpha[j - 1] : 0.0); };
+  auto off2 = [&](int j) { return beta[j] / (alpha[j] * alpha[j]); };  // T_j,j+1^2
+  double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+  for (int j = 0; j < k; ++j) {
+    const double r = (j > 0 ? std::sqrt(off2(j - 1)) : 0.0) + (j + 1 < k ? std::sqrt(off2(j)) : 0.0);
+    lo = std::min(lo, diag(j) - r);
+    hi = std::max(hi, diag(j) + r);
+  }
+  // the number of eigenvalues below t (the signs of the LDL^T pivots of T - t I)
+  auto below = [&](double t) {
+    int count = 0;
+    double q = 1;
+    for (int j = 0; j < k; ++j) {
+      q = diag(j) - t - (j > 0 ? off2(j - 1) / q : 0.0);
+      if (q == 0) q = -1e-300;
+      count += q < 0;
+    }
+    return count;
+  };
+  const double width = hi - lo;
+  for (int step = 0; step < 200 && hi - lo > 1e-12 * width; ++step) {
+    const double mid = 0.5 * (lo + hi);
+    (below(mid) >= 1 ? hi : lo) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
 
 // Block-Jacobi preconditioning z = D^-1 r.
 void Precondition(const std::vector<Eigen::Matrix3d>& block_inverse, const Eigen::Matrix3Xd& r, Eigen::Matrix3Xd& z) {
@@ -313,7 +348,7 @@ class ColumnSolve {
     ApplyLive(true);
     for (ColumnCg* k : live_) {
       const double pq = (k->p.array() * k->q.array()).sum();
-      if (!(pq > 0)) {  // negative curvature: compressed springs make A indefinite
+      if (!(pq > 0)) {  // negative curvature: A is not positive definite (a node not held)
         k->negative_curvature = true;
         k->running = false;
         Fail(k);
@@ -324,8 +359,11 @@ class ColumnSolve {
       k->r -= alpha * k->q;
       Precondition(block_inverse_, k->r, k->z);
       const double rz_new = (k->r.array() * k->z.array()).sum();
-      k->p = k->z + (rz_new / k->rz) * k->p;
+      const double beta = rz_new / k->rz;
+      k->p = k->z + beta * k->p;
       k->rz = rz_new;
+      k->alpha[k->it] = alpha;  // (it < max_iter: sized by StartColumn)
+      k->beta[k->it] = beta;
       k->res = k->r.norm() / k->bnorm;
       ++k->it;
       k->running = k->it < max_iter_ && k->res > tol_;
@@ -362,12 +400,15 @@ struct detail::CgWorkspace {
   LanePass pass[2];  // the lane pass of one and of two threads (built on first use)
   WorkerPair worker;
   // The solve in flight (Begin / Continue): its state x (copied), its settings, whether
-  // its start ran, whether it is the clamped retry, and its first failed column.
+  // its start ran, and its first failed column; the compressed springs at x and the
+  // smallest |d| / l0.
   Eigen::Matrix3Xd x;
   double tol = 0, table_ratio = 0;
   int max_iter = 0, threads = 1;
-  bool plain = false, clamp_on_negative_curvature = false;
-  bool in_flight = false, started = false, clamped = false;
+  bool plain = false;
+  bool in_flight = false, started = false;
+  int compressed = 0;
+  double min_stretch = 0;
   std::atomic<int> first_failed{3};
 };
 
@@ -415,13 +456,19 @@ detail::CgWorkspace& WorkspaceFor(const MsmModel& m, StaticGammaSolver& solver) 
   return *w;
 }
 
-// The block-Jacobi preconditioner and S of every spring at x (into the workspace).
-void Prepare(const MsmModel& m, const Eigen::Matrix3Xd& x, bool clamp, double table_ratio, detail::CgWorkspace& w) {
+// The block-Jacobi preconditioner and P(S) (G3) of every spring at x (into the
+// workspace), with the count of compressed springs and the smallest |d| / l0.
+void Prepare(const MsmModel& m, const Eigen::Matrix3Xd& x, double table_ratio, detail::CgWorkspace& w) {
   const int n = m.num_nodes;
   w.block_inverse.assign(n, Eigen::Matrix3d::Zero());
   std::fill(w.diag.begin(), w.diag.end(), Eigen::Matrix3d::Zero());
+  w.compressed = 0;
+  w.min_stretch = std::numeric_limits<double>::infinity();
   for (int s = 0; s < m.num_springs; ++s) {
-    w.springs_s[s] = detail::SpringS(m, x, s, clamp);
+    const double stretch = (x.col(m.spring_b[s]) - x.col(m.spring_a[s])).norm() / m.rest_length[s];
+    w.compressed += stretch < 1;
+    w.min_stretch = std::min(w.min_stretch, stretch);
+    w.springs_s[s] = detail::SpringS(m, x, s, true);
     const Eigen::Matrix3d& S = w.springs_s[s];
     w.diag[m.spring_a[s]] += S;
     w.diag[m.spring_b[s]] += S;
@@ -457,6 +504,8 @@ void StartColumn(const MsmModel& m, const StaticGammaSolver& solver, const detai
     if (a == man && m.kind[bb] == NodeKind::kFree) col.b.col(bb) += w.springs_s[s] * e;
     if (bb == man && m.kind[a] == NodeKind::kFree) col.b.col(a) += w.springs_s[s] * e;
   }
+  col.alpha.resize(std::max(0, w.max_iter));
+  col.beta.resize(std::max(0, w.max_iter));
   col.u.resize(3, n);
   col.r.resize(3, n);
   col.z.resize(3, n);
@@ -490,9 +539,11 @@ bool Commit(const MsmModel& m, const std::array<ColumnCg, 3>& cols, double tol, 
   bool ok = true;
   int worst_iter = 0;
   double worst_res = 0;
+  double lambda_min = std::numeric_limits<double>::infinity();
   for (const ColumnCg& col : cols) {  // as the columns one after the other would end
     worst_iter = std::max(worst_iter, col.it);
     worst_res = std::max(worst_res, col.res);
+    if (col.it > 0) lambda_min = std::min(lambda_min, SmallestRitzValue(col.alpha, col.beta, col.it));
     if (col.negative_curvature || col.res > tol) {
       ok = false;
       solver.last_negative_curvature = col.negative_curvature;
@@ -509,6 +560,7 @@ bool Commit(const MsmModel& m, const std::array<ColumnCg, 3>& cols, double tol, 
   solver.gamma(0, man) = solver.gamma(4, man) = solver.gamma(8, man) = 1.0;
   solver.last_iterations = worst_iter;
   solver.last_residual = worst_res;
+  solver.last_lambda_min = std::isfinite(lambda_min) ? lambda_min : 0.0;
   solver.last_ok = ok;
   solver.has_solution = solver.has_solution || ok;
   return ok;
@@ -526,14 +578,15 @@ bool Decided(const std::array<ColumnCg, 3>& cols, double tol) {
   return true;
 }
 
-// A pass of the solve in flight (the operator, clamped or not, at w.x): the preconditioner,
-// S, the right-hand sides and the warm start; its start runs in its first chunk.
-void BeginPass(const MsmModel& m, bool clamp, StaticGammaSolver& solver, detail::CgWorkspace& w) {
-  Prepare(m, w.x, clamp, w.table_ratio, w);
+// The solve in flight's operator at w.x: the preconditioner, P(S), the right-hand sides
+// and the warm start; its start runs in its first chunk.
+void BeginPass(const MsmModel& m, StaticGammaSolver& solver, detail::CgWorkspace& w) {
+  Prepare(m, w.x, w.table_ratio, w);
   solver.last_negative_curvature = false;
+  solver.last_compressed = w.compressed;
+  solver.last_min_stretch = w.min_stretch;
   for (int c = 0; c < 3; ++c) StartColumn(m, solver, w, c, w.cols[c]);
   w.first_failed.store(3);
-  w.clamped = clamp;
   w.started = false;
   if (!w.plain && CpuHasAvx2()) {
     LanePass& pass = w.pass[(w.threads >= 2 ? 2 : 1) - 1];
@@ -575,7 +628,7 @@ void RunChunk(const MsmModel& m, int budget, detail::CgWorkspace& w) {
 }
 
 void Begin(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol, int max_iter,
-           bool clamp_on_negative_curvature, int threads, bool plain) {
+           int threads, bool plain) {
   if (m.manipulated.size() != 1) throw std::invalid_argument("SolveStaticGammaCg: expected one manipulated node");
   for (int s = 1; s < m.num_springs; ++s)
     if (m.spring_k.col(s) != m.spring_k.col(0))
@@ -586,29 +639,20 @@ void Begin(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solv
   w.max_iter = max_iter;
   w.threads = threads;
   w.plain = plain;
-  w.clamp_on_negative_curvature = clamp_on_negative_curvature;
   w.table_ratio = m.table_stiffness / m.spring_k(2, 0);
-  solver.last_clamped = false;
-  BeginPass(m, false, solver, w);
+  BeginPass(m, solver, w);
   w.in_flight = true;
 }
 
-// Runs the solve in flight for up to `budget` iterations (INT_MAX: to its end, the
-// clamped retry included); true when it has ended (outcome committed).
+// Runs the solve in flight for up to `budget` iterations (INT_MAX: to its end); true when
+// it has ended (outcome committed).
 bool Continue(const MsmModel& m, StaticGammaSolver& solver, int budget) {
   StaticGammaSolver::Workspace& ws = solver.workspace;
   if (!ws.p || !ws.p->in_flight || ws.model != &m) return true;
   detail::CgWorkspace& w = *ws.p;
-  for (;;) {
-    RunChunk(m, budget, w);
-    if (!Decided(w.cols, w.tol)) return false;
-    const bool ok = Commit(m, w.cols, w.tol, solver);
-    const bool retry = !ok && w.clamp_on_negative_curvature && solver.last_negative_curvature && !w.clamped;
-    if (!retry) break;
-    solver.last_clamped = true;
-    BeginPass(m, true, solver, w);  // the clamped (PSD) operator at the same x
-    if (budget != std::numeric_limits<int>::max()) return false;  // (its chunks from the next call)
-  }
+  RunChunk(m, budget, w);
+  if (!Decided(w.cols, w.tol)) return false;
+  Commit(m, w.cols, w.tol, solver);
   w.in_flight = false;
   return true;
 }
@@ -624,15 +668,15 @@ void StaticGammaSolver::Reserve(const MsmModel& model, int threads) {
 bool StaticGammaSolver::solving() const { return workspace.p && workspace.p->in_flight; }
 
 bool SolveStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
-                        int max_iter, bool clamp_on_negative_curvature, int threads) {
-  Begin(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, false);
+                        int max_iter, int threads) {
+  Begin(m, x, solver, tol, max_iter, threads, false);
   Continue(m, solver, std::numeric_limits<int>::max());
   return solver.last_ok;
 }
 
 void BeginStaticGammaCg(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver, double tol,
-                        int max_iter, bool clamp_on_negative_curvature, int threads) {
-  Begin(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, false);
+                        int max_iter, int threads) {
+  Begin(m, x, solver, tol, max_iter, threads, false);
 }
 
 bool ContinueStaticGammaCg(const MsmModel& m, StaticGammaSolver& solver, int iterations) {
@@ -640,8 +684,8 @@ bool ContinueStaticGammaCg(const MsmModel& m, StaticGammaSolver& solver, int ite
 }
 
 bool detail::SolveStaticGammaCgPlain(const MsmModel& m, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
-                                     double tol, int max_iter, bool clamp_on_negative_curvature, int threads) {
-  Begin(m, x, solver, tol, max_iter, clamp_on_negative_curvature, threads, true);
+                                     double tol, int max_iter, int threads) {
+  Begin(m, x, solver, tol, max_iter, threads, true);
   Continue(m, solver, std::numeric_limits<int>::max());
   return solver.last_ok;
 }

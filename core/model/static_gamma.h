@@ -1,19 +1,29 @@
 // Matrix-free conjugate gradients for the static propagation matrix gamma^inf (III-A),
 // fast enough to be re-solved every frame with a warm start.
 //
-// The static problem (the oracle is the sparse LU of tests/support/model_oracles.h) is, for every free node i,
-//   sum_j K S_ij (gamma_j - gamma_i) + C_i gamma_i = 0,  gamma_m = I, gamma_fixed = 0,
-// with S_ij = (1 - l0/|d|) I + l0 d d^T / |d|^3 (symmetric) and C_i = -k_table e_z e_z^T
-// on nodes pressing on the table. When every spring has the same K (the coarse model),
-// multiplying by K^-1 gives a symmetric system, one per column c of gamma:
-//   (A u)_i = sum_j S_ij u_i - sum_{j free} S_ij u_j + (k_table / k_z) P_z u_i
-//   b_i     = S_im e_c  (i a neighbour of the manipulated node m)
-// Each compressed spring contributes a negative transverse stiffness (1 - l0/|d| < 0), so
-// A may become indefinite under the tool, and CG (block-Jacobi preconditioned) meets a
-// negative curvature p^T A p <= 0. The solve is then repeated, if asked, with that
-// coefficient clamped at 0 - the usual positive semi-definite projection of spring
-// Hessians (Choi & Ko 2002) - an approximation of gamma^inf that the loop uses rather
-// than keeping a stale gamma; `last_clamped` says when it happened.
+// The static problem at x is, for every free node i (gamma_m = I, gamma_fixed = 0),
+//   (G1)  sum_j K S_ij (gamma_j - gamma_i) + C_i gamma_i = 0,   C_i = -k_table e_z e_z^T
+// on nodes pressing on the table, S_ij the spring's block of the force tangent (12):
+//   (G2)  S = n n^T + c (I - n n^T),  n = d/|d|,  c = 1 - l0/|d|.
+// A compressed spring (c < 0) has the negative eigenvalue c twice (across the spring), so
+// the operator of (G1) with (G2) can be indefinite and its gamma blows up as its smallest
+// eigenvalue crosses 0. gamma^inf is solved here with every S replaced by its positive
+// semi-definite projection (spring_kernel.h (S2)):
+//   (G3)  P(S) = n n^T + max(0, c) (I - n n^T),
+// from the first iteration, whatever the state: one operator, positive definite when every
+// free node is connected to a fixed one. When every spring has the same K (the coarse
+// model), multiplying (G1) by K^-1 gives one symmetric system per column c of gamma:
+//   (G4)  (A u)_i = sum_j P(S_ij) u_i - sum_{j free} P(S_ij) u_j + (k_table / k_z) P_z u_i
+//         b_i     = P(S_im) e_c  (i a neighbour of the manipulated node m),
+// solved by block-Jacobi preconditioned CG (the blocks sums of P(S): positive definite
+// too). The oracle is the sparse LU of tests/support/model_oracles.h
+// (SpringOperator::kPsdProjection, P(S) by a dense eigendecomposition).
+//
+// Diagnostics of each solve: the springs with c < 0 and the smallest |d|/l0 at x, and
+// lambda_min, the smallest Ritz value of the preconditioned operator D^-1/2 A D^-1/2 from
+// the CG coefficients (Lanczos: T_11 = 1/alpha_1, T_jj = 1/alpha_j + beta_j-1/alpha_j-1,
+// T_j,j+1 = sqrt(beta_j)/alpha_j), an upper bound of its smallest eigenvalue that
+// tightens with the iterations (a warm start that needs few iterations sees little).
 #pragma once
 
 #include <memory>
@@ -32,8 +42,11 @@ struct StaticGammaSolver {
   int last_iterations = 0;
   double last_residual = 0;  // relative residual reached
   bool last_ok = false;
-  bool last_negative_curvature = false;
-  bool last_clamped = false;  // the last solution used the clamped (PSD) operator
+  bool last_negative_curvature = false;  // CG met p^T A p <= 0 (a singular operator)
+  // Of the last solve's state and iterations (see above), set whether it converged or not:
+  int last_compressed = 0;        // springs with |d| < l0 at x
+  double last_min_stretch = 0;    // smallest |d| / l0 at x
+  double last_lambda_min = 0;     // smallest Ritz value over the three columns (0: no iteration)
   // The solve's buffers and its second thread, kept for one model (the key: its address,
   // node and spring counts). A solve on another model than the last makes them anew and
   // drops the warm start; a gamma set before the first solve is used. Made by Reserve,
@@ -61,16 +74,15 @@ struct StaticGammaSolver {
   bool solving() const;
 };
 
-// Solves to relative residual `tol` (or max_iter). Returns false if it did not converge
-// or met negative curvature; the previous solution is then kept whole. The three columns
+// Solves (G4) to relative residual `tol` (or max_iter). Returns false if it did not
+// converge or met negative curvature; the previous solution is then kept whole. The three columns
 // are independent CGs; where the CPU has AVX2 one spring pass serves all three (in
 // lanes), and `threads` >= 2 runs column 2 and half of that pass (by nodes) on the
 // solver's second thread; without AVX2, column 2 alone. The result is bit-identical
 // whatever `threads` (each column's arithmetic does not depend on it). Throws if the
 // springs do not share one K (the sparse-LU oracle has no such limit).
 bool SolveStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
-                        double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
-                        int threads = 1);
+                        double tol = 1e-8, int max_iter = 2000, int threads = 1);
 
 // The same solve spread over calls (the loop: over frames), so that no call runs more
 // than a fixed number of iterations. BeginStaticGammaCg takes the operator, the right-hand
@@ -78,14 +90,12 @@ bool SolveStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, Static
 // iteration; each ContinueStaticGammaCg runs up to `iterations` CG iterations (the first
 // call also the start r = b - A u, one more pass) and returns true on the call where the
 // solve ends, its outcome then set as SolveStaticGammaCg sets it (gamma committed if it
-// converged, last_*). A clamped retry (negative curvature and clamp_on_negative_curvature)
-// begins at that call and runs from the next one. The call at which the solve ends and its
+// converged, last_*). The call at which the solve ends and its
 // bits depend on the iteration counts only: whatever `threads`, and the same as
 // SolveStaticGammaCg from the same x and warm start. Beginning a solve drops one in
 // flight; Continue without one in flight (or for another model) returns true at once.
 void BeginStaticGammaCg(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
-                        double tol = 1e-8, int max_iter = 2000, bool clamp_on_negative_curvature = false,
-                        int threads = 1);
+                        double tol = 1e-8, int max_iter = 2000, int threads = 1);
 bool ContinueStaticGammaCg(const MsmModel& model, StaticGammaSolver& solver, int iterations);
 
 }  // namespace softservo

@@ -11,7 +11,7 @@ namespace detail {
 // which SolveStaticGammaCg runs without AVX2: the reference its lane pass is tested
 // against, bit for bit.
 bool SolveStaticGammaCgPlain(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
-                             double tol, int max_iter, bool clamp_on_negative_curvature, int threads);
+                             double tol, int max_iter, int threads);
 }  // namespace detail
 
 }  // namespace softservo

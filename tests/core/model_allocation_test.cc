@@ -131,12 +131,12 @@ TEST(ModelAllocations, NoneInsideAFrameAfterAWarmUp) {
           EXPECT_EQ(advance, 0) << "AdvanceFrame";
         }
         const int64_t solve =
-            CountAllocations([&] { EXPECT_TRUE(SolveStaticGammaCg(model, state.x, solver, 1e-4, 1500, true, threads)); });
+            CountAllocations([&] { EXPECT_TRUE(SolveStaticGammaCg(model, state.x, solver, 1e-4, 1500, threads)); });
         if (pass == 1) {
           EXPECT_EQ(solve, 0) << "SolveStaticGammaCg";
         }
         const int64_t spread = CountAllocations([&] {
-          BeginStaticGammaCg(model, state.x, solver, 1e-6, 1500, true, threads);
+          BeginStaticGammaCg(model, state.x, solver, 1e-6, 1500, threads);
           for (int call = 0; call < 10000 && !ContinueStaticGammaCg(model, solver, 3); ++call) {
           }
           EXPECT_TRUE(solver.last_ok);
@@ -184,8 +184,8 @@ TEST(ModelThreads, NoneStartedInsideAFrameAfterConstruction) {
       for (auto mode : {PropagationMode::kFrame, PropagationMode::kAccumulated, PropagationMode::kDrift})
         EXPECT_FALSE(PropagateFrame(model, state, feature, frame, mode, prop).fault) << int(mode);
       EXPECT_TRUE(AdvanceFrame(model, state, delta, frame, prop));
-      EXPECT_TRUE(SolveStaticGammaCg(model, state.x, solver, 1e-4, 1500, true, 2));
-      BeginStaticGammaCg(model, state.x, solver, 1e-6, 1500, true, 2);
+      EXPECT_TRUE(SolveStaticGammaCg(model, state.x, solver, 1e-4, 1500, 2));
+      BeginStaticGammaCg(model, state.x, solver, 1e-6, 1500, 2);
       for (int call = 0; call < 10000 && !ContinueStaticGammaCg(model, solver, 3); ++call) {
       }
       EXPECT_EQ(Settle(model, state, 1e-12, 2 * kSettleCheckSteps, prop, 2), -1);
@@ -218,13 +218,13 @@ TEST(StaticGammaSolverReuse, AnotherModelGivesAFreshSolversResult) {
   for (int threads : {1, 2}) {
     SCOPED_TRACE(::testing::Message() << "threads " << threads);
     StaticGammaSolver reused, fresh_a, fresh_b;
-    ASSERT_TRUE(SolveStaticGammaCg(a, sa.x, reused, 1e-8, 2000, true, threads));
-    ASSERT_TRUE(SolveStaticGammaCg(b, sb.x, reused, 1e-8, 2000, true, threads));
-    ASSERT_TRUE(SolveStaticGammaCg(b, sb.x, fresh_b, 1e-8, 2000, true, threads));
+    ASSERT_TRUE(SolveStaticGammaCg(a, sa.x, reused, 1e-8, 2000, threads));
+    ASSERT_TRUE(SolveStaticGammaCg(b, sb.x, reused, 1e-8, 2000, threads));
+    ASSERT_TRUE(SolveStaticGammaCg(b, sb.x, fresh_b, 1e-8, 2000, threads));
     EXPECT_EQ(reused.gamma.cols(), b.num_nodes);
     EXPECT_TRUE(same(reused, fresh_b));
-    ASSERT_TRUE(SolveStaticGammaCg(a, sa.x, reused, 1e-8, 2000, true, threads));  // and back
-    ASSERT_TRUE(SolveStaticGammaCg(a, sa.x, fresh_a, 1e-8, 2000, true, threads));
+    ASSERT_TRUE(SolveStaticGammaCg(a, sa.x, reused, 1e-8, 2000, threads));  // and back
+    ASSERT_TRUE(SolveStaticGammaCg(a, sa.x, fresh_a, 1e-8, 2000, threads));
     EXPECT_TRUE(same(reused, fresh_a));
   }
 }
@@ -235,21 +235,21 @@ TEST(StaticGammaSolverReuse, AMoveKeepsTheWorkspace) {
   const MsmModel model = MakeModel(6, 4, 3);
   const MsmState st = MakeRestState(model);
   StaticGammaSolver first, fresh;
-  ASSERT_TRUE(SolveStaticGammaCg(model, st.x, first, 1e-8, 2000, true, 2));
+  ASSERT_TRUE(SolveStaticGammaCg(model, st.x, first, 1e-8, 2000, 2));
   const StaticGammaSolver copy = first;  // (a copy: the warm start, no workspace)
   EXPECT_EQ(copy.gamma, first.gamma);
   EXPECT_EQ(copy.workspace.p, nullptr);
   const int threads = CountThreads();
   StaticGammaSolver moved = std::move(first);
   EXPECT_NE(moved.workspace.p, nullptr);
-  const int64_t n = CountAllocations([&] { EXPECT_TRUE(SolveStaticGammaCg(model, st.x, moved, 1e-8, 2000, true, 2)); });
+  const int64_t n = CountAllocations([&] { EXPECT_TRUE(SolveStaticGammaCg(model, st.x, moved, 1e-8, 2000, 2)); });
   EXPECT_EQ(n, 0);
   EXPECT_EQ(CountThreads(), threads);
   StaticGammaSolver assigned;
   assigned = std::move(moved);
   EXPECT_NE(assigned.workspace.p, nullptr);
-  ASSERT_TRUE(SolveStaticGammaCg(model, st.x, first, 1e-8, 2000, true, 2));  // moved from
-  ASSERT_TRUE(SolveStaticGammaCg(model, st.x, fresh, 1e-8, 2000, true, 2));
+  ASSERT_TRUE(SolveStaticGammaCg(model, st.x, first, 1e-8, 2000, 2));  // moved from
+  ASSERT_TRUE(SolveStaticGammaCg(model, st.x, fresh, 1e-8, 2000, 2));
   EXPECT_EQ(first.gamma, fresh.gamma);
   EXPECT_EQ(first.last_iterations, fresh.last_iterations);
 }

@@ -2,6 +2,7 @@
 
 #include "core/model/static_gamma.h"
 
+#include <Eigen/Eigenvalues>
 #include <gtest/gtest.h>
 
 #include <cstring>
@@ -9,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "core/model/spring_kernel.h"
 #include "core/util/cpu.h"
 #include "tests/support/lattice.h"
 #include "tests/support/model_oracles.h"
@@ -192,21 +194,23 @@ TEST(StaticGamma, RecursionConvergesToTheStaticSolve) {
   EXPECT_LT(taken, 2000000);
   EXPECT_LT((direct - recursion).cwiseAbs().maxCoeff(), 1e-8) << "after " << taken << " substeps";
   EXPECT_GT(direct.col(s.feature.nodes[0]).norm(), 0.05);
-  // the fast matrix-free CG (used by the loop) against the sparse LU
+  // the fast matrix-free CG (used by the loop) against the sparse LU of its operator, the
+  // projected one: the settled lattice has springs compressed by its weight, so it is not
+  // the exact operator's solution
   StaticGammaSolver cg;
   ASSERT_TRUE(SolveStaticGammaCg(s.model, st.x, cg, 1e-12, 5000));
-  EXPECT_LT((cg.gamma - direct).cwiseAbs().maxCoeff(), 1e-9);
+  ASSERT_GT(cg.last_compressed, 0);
+  const GammaField projected = testing::StaticGamma(s.model, st.x, testing::SpringOperator::kPsdProjection);
+  EXPECT_LT((cg.gamma - projected).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_GT((direct - projected).cwiseAbs().maxCoeff(), 1e-4);
   // warm start: a re-solve at the same state is immediate
   ASSERT_TRUE(SolveStaticGammaCg(s.model, st.x, cg, 1e-12, 5000));
   EXPECT_LE(cg.last_iterations, 1);
 }
 
-// A state where the exact operator is indefinite (CG without the clamp meets negative
-// curvature and fails): the lattice shrunk to 60 % about its centre (as in the next test)
-// and shaken by up to 1 mm, so the springs are compressed (1 - l0/|d| < 0) by different
-// amounts. The clamped retry runs, and its gamma equals the sparse LU of the operator
-// with every spring's 1 - l0/|d| clamped at 0, written out independently in the oracle;
-// it differs from the exact operator's LU by far more than that tolerance.
+// A state where the exact operator is indefinite: the lattice shrunk to 60 % about its
+// centre (as in the next tests) and shaken by up to 1 mm, so the springs are compressed
+// (1 - l0/|d| < 0) by different amounts.
 IndefiniteState::IndefiniteState() : s(MakeSetup(true)), st(MakeRestState(s.model)) {
   const Eigen::Vector3d centre = st.x.rowwise().mean();
   st.x = (0.6 * (st.x.colwise() - centre)).colwise() + centre;
@@ -215,49 +219,224 @@ IndefiniteState::IndefiniteState() : s(MakeSetup(true)), st(MakeRestState(s.mode
       st.x.col(i) += 1e-3 * Eigen::Vector3d(std::sin(1.3 * i), std::cos(0.7 * i), std::sin(0.3 * i + 1));
 }
 
-TEST(StaticGamma, ClampedSolveOfAnIndefiniteStateIsTheClampedOperatorsSolution) {
+// SpringS on random springs, stretched and compressed (|d| / l0 in [0.3, 2]): the exact S
+// has the eigenvalues {1, c, c}, c = 1 - l0/|d|, 1 along d; the projected one is Eigen's
+// eigendecomposition of S with the negative eigenvalues set to 0 (eigenvalues
+// {1, max(0, c), max(0, c)}), to 1e-14.
+TEST(StaticGamma, SpringProjectionIsTheEigenClampOfS) {
+  const int n = 400;
+  MsmModel m;
+  m.num_nodes = 2 * n;
+  m.num_springs = n;
+  m.rest_length.resize(n);
+  m.spring_k = Eigen::Matrix3Xd::Constant(3, n, 30.0);
+  Eigen::Matrix3Xd x(3, 2 * n);
+  uint64_t bits = 12345;
+  auto uniform = [&bits] {  // [0, 1), a fixed sequence
+    bits = bits * 6364136223846793005ull + 1442695040888963407ull;
+    return static_cast<double>(bits >> 11) * 0x1.0p-53;
+  };
+  int compressed = 0;
+  for (int s = 0; s < n; ++s) {
+    m.spring_a.push_back(2 * s);
+    m.spring_b.push_back(2 * s + 1);
+    const Eigen::Vector3d dir = Eigen::Vector3d(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5).normalized();
+    const double l0 = 0.002 + 0.01 * uniform(), stretch = 0.3 + 1.7 * uniform();
+    m.rest_length[s] = l0;
+    x.col(2 * s) = Eigen::Vector3d(uniform(), uniform(), uniform()) * 0.05;
+    x.col(2 * s + 1) = x.col(2 * s) + stretch * l0 * dir;
+    compressed += stretch < 1;
+  }
+  ASSERT_GT(compressed, n / 4);
+  ASSERT_LT(compressed, 3 * n / 4);
+  for (int s = 0; s < n; ++s) {
+    const Eigen::Vector3d d = x.col(2 * s + 1) - x.col(2 * s);
+    const double c = 1 - m.rest_length[s] / d.norm();
+    const Eigen::Matrix3d exact = detail::SpringS(m, x, s, false);
+    const Eigen::Matrix3d projected = detail::SpringS(m, x, s, true);
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(exact);
+    const Eigen::Matrix3d clamped =
+        eig.eigenvectors() * eig.eigenvalues().cwiseMax(0.0).asDiagonal() * eig.eigenvectors().transpose();
+    EXPECT_LT((projected - clamped).cwiseAbs().maxCoeff(), 1e-14) << "spring " << s << ", c = " << c;
+    // ascending (c < 1): {c, c, 1}, projected {max(0, c), max(0, c), 1}
+    EXPECT_LT((eig.eigenvalues() - Eigen::Vector3d(c, c, 1)).cwiseAbs().maxCoeff(), 1e-14) << "spring " << s;
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> peig(projected);
+    const double cp = std::max(0.0, c);
+    const Eigen::Vector3d pwant(cp, cp, 1);
+    EXPECT_LT((peig.eigenvalues() - pwant).cwiseAbs().maxCoeff(), 1e-14) << "spring " << s;
+    EXPECT_LT((projected * d - d).norm(), 1e-14 * d.norm()) << "1 along the spring";
+  }
+}
+
+// K S (the unprojected S) is the Jacobian of the spring force (2): dF_a / dx_b by central
+// differences of AddSpringForces, on a compressed and on a stretched state.
+TEST(StaticGamma, KTimesSIsTheJacobianOfTheSpringForce) {
+  const IndefiniteState in;
+  const MsmModel& model = in.s.model;
+  const Eigen::Vector3d centre = in.st.x.rowwise().mean();
+  const Eigen::Matrix3Xd stretched = (1.4 / 0.6 * (in.st.x.colwise() - centre)).colwise() + centre;
+  const Eigen::Matrix3Xd& compressed = in.st.x;
+  for (const Eigen::Matrix3Xd* x : {&compressed, &stretched}) {
+    int checked = 0;
+    for (int sp = 0; sp < model.num_springs; sp += 7, ++checked) {
+      const int a = model.spring_a[sp], b = model.spring_b[sp];
+      const double h = 1e-6;
+      Eigen::Matrix3d fd;
+      for (int j = 0; j < 3; ++j) {
+        Eigen::Matrix3Xd xp = *x, xm = *x;
+        xp(j, b) += h;
+        xm(j, b) -= h;
+        Eigen::Matrix3Xd fp = Eigen::Matrix3Xd::Zero(3, model.num_nodes), fm = fp;
+        detail::AddSpringForces(model, xp.data(), fp.data(), nullptr);
+        detail::AddSpringForces(model, xm.data(), fm.data(), nullptr);
+        fd.col(j) = (fp.col(a) - fm.col(a)) / (2 * h);
+      }
+      const Eigen::Matrix3d ks = model.spring_k.col(sp).asDiagonal() * detail::SpringS(model, *x, sp, false);
+      EXPECT_LT((ks - fd).cwiseAbs().maxCoeff(), 1e-6 * model.spring_k.maxCoeff()) << "spring " << sp;
+    }
+    EXPECT_GT(checked, 10);
+  }
+}
+
+// The static operator in the solve's form, K^-1 A (symmetric: one K for every spring),
+// dense (the lattice has 216 unknowns).
+Eigen::MatrixXd ScaledOperator(const MsmModel& model, const Eigen::Matrix3Xd& x, testing::SpringOperator op) {
+  const testing::StaticSystem sys = testing::StaticGammaSystem(model, x, op);
+  Eigen::MatrixXd a = Eigen::MatrixXd(sys.a);
+  for (int r = 0; r < a.rows(); ++r) a.row(r) /= model.spring_k(r % 3, 0);
+  return a;
+}
+
+// The projection only adds stiffness: A_proj - A = sum over compressed springs of
+// -c (I - n n^T) coupled between the ends, positive semi-definite, on every test state;
+// A_proj is positive definite on each, and A is indefinite on the compressed one.
+TEST(StaticGamma, ProjectedOperatorMinusExactIsPositiveSemiDefinite) {
+  const IndefiniteState in;
+  const MsmModel& model = in.s.model;
+  const MsmState rest = AtRest(in.s), moving = MidMotion(in.s);
+  for (const Eigen::Matrix3Xd* x : {&in.st.x, &rest.x, &moving.x}) {
+    const Eigen::MatrixXd exact = ScaledOperator(model, *x, testing::SpringOperator::kExact);
+    const Eigen::MatrixXd proj = ScaledOperator(model, *x, testing::SpringOperator::kPsdProjection);
+    EXPECT_LT((exact - exact.transpose()).cwiseAbs().maxCoeff(), 1e-12) << "symmetric";
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> diff(proj - exact);
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> p(proj);
+    const double scale = p.eigenvalues().maxCoeff();
+    EXPECT_GT(diff.eigenvalues().minCoeff(), -1e-12 * scale);
+    EXPECT_GT(p.eigenvalues().minCoeff(), 1e-6 * scale);
+    if (x == &in.st.x) {
+      const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> e(exact);
+      EXPECT_LT(e.eigenvalues().minCoeff(), 0) << "the exact operator is indefinite here";
+      EXPECT_GT(diff.eigenvalues().maxCoeff(), 0.1 * scale) << "the projection matters here";
+    }
+    int compressed = 0;
+    for (int sp = 0; sp < model.num_springs; ++sp)
+      compressed += (x->col(model.spring_b[sp]) - x->col(model.spring_a[sp])).norm() < model.rest_length[sp];
+    if (compressed == 0) {
+      EXPECT_EQ(proj, exact) << "no spring compressed";
+    }
+  }
+}
+
+// On the compressed state the exact operator is indefinite; the solve (one path, the
+// projected operator from the first iteration) equals the sparse LU of the operator with
+// every S projected by a dense eigendecomposition in the oracle, which differs from the
+// exact operator's LU by far more than that tolerance; the reference pass gives the same
+// bits; the diagnostics count the compressed springs and the smallest |d| / l0.
+TEST(StaticGamma, SolveIsTheDenseEigenProjection) {
   const IndefiniteState in;
   const MsmModel& model = in.s.model;
   int compressed = 0;
-  for (int sp = 0; sp < model.num_springs; ++sp)
-    compressed += (in.st.x.col(model.spring_b[sp]) - in.st.x.col(model.spring_a[sp])).norm() < model.rest_length[sp];
+  double min_stretch = 1e300;
+  for (int sp = 0; sp < model.num_springs; ++sp) {
+    const double stretch =
+        (in.st.x.col(model.spring_b[sp]) - in.st.x.col(model.spring_a[sp])).norm() / model.rest_length[sp];
+    compressed += stretch < 1;
+    min_stretch = std::min(min_stretch, stretch);
+  }
   ASSERT_GT(compressed, model.num_springs / 2);
-  StaticGammaSolver plain;
-  EXPECT_FALSE(SolveStaticGammaCg(model, in.st.x, plain, 1e-12, 5000, false));
-  ASSERT_TRUE(plain.last_negative_curvature) << "the exact operator must be indefinite here";
   StaticGammaSolver cg;
-  ASSERT_TRUE(SolveStaticGammaCg(model, in.st.x, cg, 1e-12, 5000, true));
-  ASSERT_TRUE(cg.last_clamped) << "the clamped branch must run";
-  const GammaField clamped = testing::StaticGamma(model, in.st.x, testing::SpringOperator::kClampedCoefficient);
+  ASSERT_TRUE(SolveStaticGammaCg(model, in.st.x, cg, 1e-12, 5000));
+  EXPECT_FALSE(cg.last_negative_curvature);
+  EXPECT_EQ(cg.last_compressed, compressed);
+  EXPECT_EQ(cg.last_min_stretch, min_stretch);
+  const GammaField projected = testing::StaticGamma(model, in.st.x, testing::SpringOperator::kPsdProjection);
   const GammaField exact = testing::StaticGamma(model, in.st.x);
-  const double scale = clamped.cwiseAbs().maxCoeff();
-  EXPECT_LT((cg.gamma - clamped).cwiseAbs().maxCoeff(), 1e-8 * scale);
-  EXPECT_GT((exact - clamped).cwiseAbs().maxCoeff(), 1e-3 * scale) << "the clamp must matter in this state";
-  // the reference pass takes the same branch and gives the same bits
+  const double scale = projected.cwiseAbs().maxCoeff();
+  EXPECT_LT((cg.gamma - projected).cwiseAbs().maxCoeff(), 1e-8 * scale);
+  EXPECT_GT((exact - projected).cwiseAbs().maxCoeff(), 1e-3 * scale) << "the projection must matter in this state";
   StaticGammaSolver ref;
-  ASSERT_TRUE(testing::SolveStaticGammaCgReference(model, in.st.x, ref, 1e-12, 5000, true));
-  EXPECT_TRUE(ref.last_clamped);
+  ASSERT_TRUE(testing::SolveStaticGammaCgReference(model, in.st.x, ref, 1e-12, 5000));
   EXPECT_EQ(ref.gamma, cg.gamma);
 }
 
-// The header (and docs) call the clamp the PSD projection of each spring's S (Choi & Ko
-// 2002). It is not: S's eigenvalues are 1 along the spring and 1 - l0/|d| across it, and
-// clamping the coefficient leaves l0/|d| (1.7 at 60 %) along a compressed spring where
-// the projection keeps 1. Measured on this state: 0.039 x max |gamma| apart. Disabled
-// until the clamp is made the projection (S = d d^T / |d|^2 on a compressed spring; it
-// moves the bits of every PA gamma^inf run that clamps): then enable it.
-TEST(StaticGamma, DISABLED_ClampedSolveIsTheDenseEigenProjection) {
+// Each column's residual, recomputed with the oracle's system (not the solve's column
+// code): |K^-1 (B_c - A u_c)| / |K^-1 B_c| <= tol on every column of a converged solve,
+// and the reported residual is the recomputed one's to 1e-3. A solve capped at N
+// iterations short of convergence reports N, fails, and a residual above tol.
+TEST(StaticGamma, ResidualsAndIterationCountsHoldAgainstAnIndependentSystem) {
   const IndefiniteState in;
-  StaticGammaSolver cg;
-  ASSERT_TRUE(SolveStaticGammaCg(in.s.model, in.st.x, cg, 1e-12, 5000, true));
-  ASSERT_TRUE(cg.last_clamped);
-  const GammaField projected = testing::StaticGamma(in.s.model, in.st.x, testing::SpringOperator::kPsdProjection);
-  EXPECT_LT((cg.gamma - projected).cwiseAbs().maxCoeff(), 1e-8 * projected.cwiseAbs().maxCoeff());
+  const MsmModel& model = in.s.model;
+  const MsmState rest = AtRest(in.s);
+  const double tol = 1e-8;
+  for (const Eigen::Matrix3Xd* x : {&in.st.x, &rest.x}) {
+    const testing::StaticSystem sys = testing::StaticGammaSystem(model, *x, testing::SpringOperator::kPsdProjection);
+    auto worst_residual = [&](const StaticGammaSolver& solver) {
+      double worst = 0;
+      for (int c = 0; c < 3; ++c) {
+        Eigen::VectorXd u(sys.b.rows());
+        for (int i = 0; i < model.num_nodes; ++i)
+          if (sys.index[i] >= 0) u.segment<3>(3 * sys.index[i]) = solver.gamma.col(i).segment<3>(3 * c);
+        Eigen::VectorXd r = sys.b.col(c) - sys.a * u, b = sys.b.col(c);
+        for (int k = 0; k < r.size(); ++k) {
+          r[k] /= model.spring_k(k % 3, 0);
+          b[k] /= model.spring_k(k % 3, 0);
+        }
+        worst = std::max(worst, r.norm() / b.norm());
+      }
+      return worst;
+    };
+    StaticGammaSolver full;
+    ASSERT_TRUE(SolveStaticGammaCg(model, *x, full, tol, 5000));
+    const int n = full.last_iterations;
+    ASSERT_GT(n, 5);
+    const double res = worst_residual(full);
+    EXPECT_LE(res, tol * (1 + 1e-3));
+    EXPECT_NEAR(full.last_residual, res, 1e-3 * res);
+    for (const int cap : {n - 1, n / 2, 1}) {
+      StaticGammaSolver capped;
+      capped.gamma = GammaField::Zero(9, model.num_nodes);
+      EXPECT_FALSE(SolveStaticGammaCg(model, *x, capped, tol, cap)) << cap;
+      EXPECT_EQ(capped.last_iterations, cap);
+      EXPECT_GT(capped.last_residual, tol);
+    }
+  }
+}
+
+// lambda_min, from CG's coefficients, is the smallest eigenvalue of the block-Jacobi
+// preconditioned operator (the generalised problem A v = lambda D v, D A's 3 x 3 diagonal
+// blocks) on a cold solve to 1e-12, from above; the same on the compressed state.
+TEST(StaticGamma, LambdaMinIsTheSmallestEigenvalueOfThePreconditionedOperator) {
+  const IndefiniteState in;
+  const MsmModel& model = in.s.model;
+  const MsmState rest = AtRest(in.s);
+  for (const Eigen::Matrix3Xd* x : {&in.st.x, &rest.x}) {
+    const Eigen::MatrixXd a = ScaledOperator(model, *x, testing::SpringOperator::kPsdProjection);
+    Eigen::MatrixXd d = Eigen::MatrixXd::Zero(a.rows(), a.cols());
+    for (int i = 0; i < a.rows(); i += 3) d.block<3, 3>(i, i) = a.block<3, 3>(i, i);
+    const Eigen::GeneralizedSelfAdjointEigenSolver<Eigen::MatrixXd> g(a, d);
+    const double lambda = g.eigenvalues().minCoeff();
+    StaticGammaSolver cg;
+    ASSERT_TRUE(SolveStaticGammaCg(model, *x, cg, 1e-12, 5000));
+    EXPECT_GT(cg.last_lambda_min, lambda * (1 - 1e-9));
+    EXPECT_LT(cg.last_lambda_min, lambda * (1 + 1e-4));
+    ASSERT_TRUE(SolveStaticGammaCg(model, *x, cg, 1e-12, 5000));
+    EXPECT_LE(cg.last_iterations, 1);  // warm: (almost) nothing to see
+  }
 }
 
 // The CG tests' states: settled (definite), every spring compressed to 60 % (the
 // lattice shrunk about its centre: each spring's S has the eigenvalue 1 - l0/|d| = -2/3
-// twice, the exact operator is indefinite and CG meets it, so the clamped path runs), and
+// twice, the exact operator is indefinite, the projected one is solved), and
 // in motion (nodes moved by different amounts: no symmetry left).
 struct CgStates {
   MsmState st, pushed, moved;
@@ -278,14 +457,15 @@ CgStates MakeCgStates(const LatticeSetup& s) {
 
 // Two solvers' outcomes, diagnostics and solutions are the same bits.
 bool SameSolve(const StaticGammaSolver& a, const StaticGammaSolver& b) {
-  return a.last_clamped == b.last_clamped && a.last_negative_curvature == b.last_negative_curvature &&
+  return a.last_negative_curvature == b.last_negative_curvature && a.last_lambda_min == b.last_lambda_min &&
+         a.last_compressed == b.last_compressed && a.last_min_stretch == b.last_min_stretch &&
          a.last_iterations == b.last_iterations && a.last_residual == b.last_residual && a.last_ok == b.last_ok &&
          0 == std::memcmp(a.gamma.data(), b.gamma.data(), sizeof(double) * a.gamma.size());
 }
 
 // The three columns are independent CGs: solving them on one thread (one shared spring
 // pass) or two gives the same bits, cold and warm-started, on a definite and on a
-// compressed (clamped) state, and the same iteration counts; and the fast solve (the
+// compressed state, and the same iteration counts; and the fast solve (the
 // 4-lane spring pass where the CPU has AVX2, its two threads splitting the pass by
 // nodes) gives the bits of the reference (an Eigen product per spring and column).
 TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
@@ -293,7 +473,7 @@ TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
     std::printf("no AVX2 on this CPU: the fast solve runs the reference pass here, so only the threads are compared\n");
   const LatticeSetup s = MakeSetup(true);
   const auto [st, pushed, moved] = MakeCgStates(s);
-  using SolveFn = bool (*)(const MsmModel&, const Eigen::Matrix3Xd&, StaticGammaSolver&, double, int, bool, int);
+  using SolveFn = bool (*)(const MsmModel&, const Eigen::Matrix3Xd&, StaticGammaSolver&, double, int, int);
   struct Variant {
     const char* name;
     SolveFn solve;
@@ -305,19 +485,18 @@ TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
                               {"fast, 2 threads", SolveStaticGammaCg, 2}};
   const auto same = SameSolve;
   StaticGammaSolver solvers[4];
-  int clamped = 0;
+  int compressed = 0;
   for (const MsmState* state : {&st, &pushed, &moved, &st}) {
     for (int v = 0; v < 4; ++v) {
-      ASSERT_TRUE(variants[v].solve(s.model, state->x, solvers[v], 1e-8, 5000, true, variants[v].threads))
+      ASSERT_TRUE(variants[v].solve(s.model, state->x, solvers[v], 1e-8, 5000, variants[v].threads))
           << variants[v].name;
       EXPECT_TRUE(same(solvers[0], solvers[v])) << variants[v].name;
     }
-    clamped += solvers[0].last_clamped;
+    compressed += solvers[0].last_compressed > 0;
     EXPECT_GT(solvers[0].last_iterations, 1);
   }
-  EXPECT_GE(clamped, 1) << "the pushed state must take the clamped path";
-  // failed solves (too few iterations; the compressed state, where the unclamped operator
-  // also meets negative curvature): the same outcome, diagnostics and kept solution
+  EXPECT_GE(compressed, 1) << "the pushed state has compressed springs";
+  // failed solves (too few iterations): the same outcome, diagnostics and kept solution
   for (int max_iter : {0, 3, 20}) {
     StaticGammaSolver failed[4];
     for (StaticGammaSolver& f : failed) {
@@ -326,7 +505,7 @@ TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
     }
     for (const MsmState* state : {&pushed, &st}) {
       for (int v = 0; v < 4; ++v) {
-        EXPECT_FALSE(variants[v].solve(s.model, state->x, failed[v], 1e-12, max_iter, true, variants[v].threads))
+        EXPECT_FALSE(variants[v].solve(s.model, state->x, failed[v], 1e-12, max_iter, variants[v].threads))
             << max_iter << " " << variants[v].name;
         EXPECT_TRUE(same(failed[0], failed[v])) << max_iter << " " << variants[v].name;
       }
@@ -337,7 +516,7 @@ TEST(StaticGamma, CgIsBitIdenticalWhateverTheThreadsAndToTheReference) {
 
 // A solve spread over calls (BeginStaticGammaCg, then ContinueStaticGammaCg with a
 // budget of iterations per call) gives the bits of the whole solve (the reference pass,
-// one thread) from the same x and warm start, on a definite, a compressed (clamped) and a
+// one thread) from the same x and warm start, on a settled, a compressed and a
 // moved state, and when it fails; it ends at the same call whatever the threads, and that
 // call is fixed by the iteration counts; x is copied at the start.
 TEST(StaticGamma, SpreadSolveGivesTheWholeSolvesBitsAtAFixedCall) {
@@ -348,11 +527,11 @@ TEST(StaticGamma, SpreadSolveGivesTheWholeSolvesBitsAtAFixedCall) {
     for (const int budget : {1, 7, 1000000}) {
       StaticGammaSolver whole, spread[2];  // the reference; 1 and 2 threads
       for (const MsmState* state : {&st, &pushed, &moved, &st}) {
-        const bool ok = testing::SolveStaticGammaCgReference(s.model, state->x, whole, 1e-8, max_iter, true, 1);
+        const bool ok = testing::SolveStaticGammaCgReference(s.model, state->x, whole, 1e-8, max_iter, 1);
         int calls[2] = {0, 0};
         for (int t = 0; t < 2; ++t) {
           Eigen::Matrix3Xd x = state->x;
-          BeginStaticGammaCg(s.model, x, spread[t], 1e-8, max_iter, true, t + 1);
+          BeginStaticGammaCg(s.model, x, spread[t], 1e-8, max_iter, t + 1);
           x.setZero();  // copied
           EXPECT_TRUE(spread[t].solving());
           while (!ContinueStaticGammaCg(s.model, spread[t], budget)) ASSERT_LT(++calls[t], 100000);
@@ -362,7 +541,7 @@ TEST(StaticGamma, SpreadSolveGivesTheWholeSolvesBitsAtAFixedCall) {
           EXPECT_TRUE(same(whole, spread[t])) << "budget " << budget << " threads " << t + 1;
         }
         EXPECT_EQ(calls[0], calls[1]) << "the call the solve ends on";
-        if (ok && !whole.last_clamped) {
+        if (ok) {
           EXPECT_EQ(calls[0], std::max(1, (whole.last_iterations + budget - 1) / budget)) << budget;
         }
       }

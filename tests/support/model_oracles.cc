@@ -106,15 +106,16 @@ Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start
   return p;
 }
 
-GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op) {
+StaticSystem StaticGammaSystem(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op) {
   const int m = SingleManipulated(model);
-  // unknowns: gamma of free nodes, one 3x3 block each; solve A G = B for 3 columns
-  std::vector<int> index(model.num_nodes, -1);
+  StaticSystem sys;
+  sys.index.assign(model.num_nodes, -1);
   int num_free = 0;
   for (int i = 0; i < model.num_nodes; ++i)
-    if (model.kind[i] == NodeKind::kFree) index[i] = num_free++;
+    if (model.kind[i] == NodeKind::kFree) sys.index[i] = num_free++;
+  const std::vector<int>& index = sys.index;
   std::vector<Eigen::Triplet<double>> triplets;
-  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(3 * num_free, 3);
+  sys.b = Eigen::MatrixXd::Zero(3 * num_free, 3);
   auto add_block = [&](int row, int col, const Eigen::Matrix3d& block) {
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) triplets.emplace_back(3 * row + r, 3 * col + c, block(r, c));
@@ -123,7 +124,7 @@ GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringO
     // J = K S of (12), written out here (not detail::SpringS): an independent oracle
     const Eigen::Vector3d d = x.col(model.spring_b[sp]) - x.col(model.spring_a[sp]);
     const double len = d.norm(), l0 = model.rest_length[sp];
-    const double c1 = op == SpringOperator::kClampedCoefficient ? std::max(0.0, 1.0 - l0 / len) : 1.0 - l0 / len;
+    const double c1 = 1.0 - l0 / len;
     Eigen::Matrix3d S = c1 * Eigen::Matrix3d::Identity() + (l0 / (len * len * len)) * d * d.transpose();
     if (op == SpringOperator::kPsdProjection) {
       const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(S);
@@ -134,26 +135,32 @@ GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringO
     for (int e = 0; e < 2; ++e) {
       const int i = ends[e], j = ends[1 - e];
       if (index[i] < 0) continue;
-      add_block(index[i], index[i], -J);  // -J gamma_i
-      if (index[j] >= 0) add_block(index[i], index[j], J);
-      else if (j == m) rhs.block(3 * index[i], 0, 3, 3) -= J;  // J * I moved to the right
+      add_block(index[i], index[i], J);
+      if (index[j] >= 0) add_block(index[i], index[j], -J);
+      else if (j == m) sys.b.block(3 * index[i], 0, 3, 3) += J;  // J * I moved to the right
     }
   }
   if (model.table)
     for (int i = 0; i < model.num_nodes; ++i)
       if (index[i] >= 0 && model.table_z - x(2, i) > 0)
-        triplets.emplace_back(3 * index[i] + 2, 3 * index[i] + 2, -model.table_stiffness);
-  Eigen::SparseMatrix<double> A(3 * num_free, 3 * num_free);
-  A.setFromTriplets(triplets.begin(), triplets.end());
+        triplets.emplace_back(3 * index[i] + 2, 3 * index[i] + 2, model.table_stiffness);
+  sys.a.resize(3 * num_free, 3 * num_free);
+  sys.a.setFromTriplets(triplets.begin(), triplets.end());
+  return sys;
+}
+
+GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op) {
+  const int m = SingleManipulated(model);
+  const StaticSystem sys = StaticGammaSystem(model, x, op);
   Eigen::SparseLU<Eigen::SparseMatrix<double>> lu;
-  lu.compute(A);
+  lu.compute(sys.a);
   if (lu.info() != Eigen::Success)
     throw std::runtime_error("StaticGamma: the static problem is singular (is any node fixed?)");
-  const Eigen::MatrixXd sol = lu.solve(rhs);
+  const Eigen::MatrixXd sol = lu.solve(sys.b);
   GammaField gamma = GammaField::Zero(9, model.num_nodes);
   SetManipulatedGamma(gamma, m, 1.0);
   for (int i = 0; i < model.num_nodes; ++i)
-    if (index[i] >= 0) Eigen::Map<Eigen::Matrix3d>(gamma.col(i).data()) = sol.block(3 * index[i], 0, 3, 3);
+    if (sys.index[i] >= 0) Eigen::Map<Eigen::Matrix3d>(gamma.col(i).data()) = sol.block(3 * sys.index[i], 0, 3, 3);
   return gamma;
 }
 
@@ -178,8 +185,8 @@ GammaField StaticGammaByRecursion(const MsmModel& model, const MsmState& state, 
 }
 
 bool SolveStaticGammaCgReference(const MsmModel& model, const Eigen::Matrix3Xd& x, StaticGammaSolver& solver,
-                                 double tol, int max_iter, bool clamp_on_negative_curvature, int threads) {
-  return detail::SolveStaticGammaCgPlain(model, x, solver, tol, max_iter, clamp_on_negative_curvature, threads);
+                                 double tol, int max_iter, int threads) {
+  return detail::SolveStaticGammaCgPlain(model, x, solver, tol, max_iter, threads);
 }
 
 bool AdvanceFrameByStepMsm(const MsmModel& model, MsmState& state, const Eigen::Matrix3Xd& delta,

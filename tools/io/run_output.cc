@@ -1,6 +1,8 @@
 #include "tools/io/run_output.h"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <cstdio>
 
 namespace softservo::io {
@@ -22,6 +24,7 @@ std::string TimeseriesCsv(const LoopResult& r) {
   std::string out =
       "t_s,err_x_mm,err_y_mm,err_z_mm,err_norm_mm,force_n,vel_x_mps,vel_y_mps,vel_z_mps,"
       "tool_dx_mm,tool_dy_mm,tool_dz_mm,model_drift_mm,model_feature_error_mm,sensing_valid,gamma_rank,static_gamma_ok,"
+      "static_gamma_iterations,static_gamma_lambda_min,static_gamma_compressed,static_gamma_min_stretch,"
       "gamma_f_00,gamma_f_01,gamma_f_02,gamma_f_10,gamma_f_11,gamma_f_12,gamma_f_20,gamma_f_21,gamma_f_22,"
       "ind_r_f_x_mm,ind_r_f_y_mm,ind_r_f_z_mm,true_err_norm_mm,observed_nodes,tool_at_floor,sensing_note\n";
   char buf[64];
@@ -41,6 +44,10 @@ std::string TimeseriesCsv(const LoopResult& r) {
     put(f.sensing_valid ? 1 : 0);
     put(f.gamma_rank);
     put(f.static_gamma_ok);
+    put(f.static_gamma_iterations);
+    put(f.static_gamma_lambda_min);
+    put(f.static_gamma_compressed);
+    put(f.static_gamma_min_stretch);
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) put(f.gamma_f(i, j));
     for (int c = 0; c < 3; ++c) put(1e3 * f.ind_r_f[c]);
@@ -57,6 +64,28 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
                            const std::string& config_sha256, const std::string& version) {
   nlohmann::json profile = nlohmann::json::object();
   for (const auto& [name, ms] : r.profile_ms) profile[name] = ms;
+  // the gamma^inf solves that ended (FrameRecord::static_gamma_*)
+  int solves = 0, failed = 0, compressed_max = 0;
+  double iterations = 0, iterations_max = 0;
+  double lambda_min = std::numeric_limits<double>::infinity(), stretch_min = lambda_min;
+  for (const FrameRecord& f : r.frames) {
+    if (f.static_gamma_ok < 0) continue;
+    ++solves;
+    failed += f.static_gamma_ok == 0;
+    iterations += f.static_gamma_iterations;
+    iterations_max = std::max(iterations_max, f.static_gamma_iterations);
+    compressed_max = std::max(compressed_max, static_cast<int>(f.static_gamma_compressed));
+    lambda_min = std::min(lambda_min, f.static_gamma_lambda_min);
+    stretch_min = std::min(stretch_min, f.static_gamma_min_stretch);
+  }
+  auto finite_or_null = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  const nlohmann::json static_gamma = {{"solves", solves},
+                                       {"failed", failed},
+                                       {"iterations_mean", solves > 0 ? iterations / solves : 0.0},
+                                       {"iterations_max", iterations_max},
+                                       {"lambda_min", finite_or_null(lambda_min)},
+                                       {"compressed_max", compressed_max},
+                                       {"min_stretch", finite_or_null(stretch_min)}};
   return {{"status", RunStatusName(r.status)},
           {"reason", r.reason},
           {"final_error_mm", 1e3 * r.final_error},
@@ -70,7 +99,8 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
           {"config_sha256", config_sha256},
           {"version", version},
           {"profile_ms", profile},
-          {"controller_frame_ms", {{"mean", r.controller_frame_ms.mean}, {"max", r.controller_frame_ms.max}}}};
+          {"controller_frame_ms", {{"mean", r.controller_frame_ms.mean}, {"max", r.controller_frame_ms.max}}},
+          {"static_gamma", static_gamma}};
 }
 
 }  // namespace softservo::io
