@@ -35,7 +35,7 @@ struct ColumnCg {
 // iterations (alpha_j, beta_j: the step and direction coefficients of iteration j):
 //   T_00 = 1/alpha_0,  T_jj = 1/alpha_j + beta_j-1/alpha_j-1,  T_j,j+1 = sqrt(beta_j)/alpha_j,
 // by bisection on Sturm counts inside Gershgorin's interval (to 1e-12 of its width).
-// 0 when k = 0.
+// 0 when k = 0 (not used: Commit skips a column without iterations).
 double SmallestRitzValue(const std::vector<double>& alpha, const std::vector<double>& beta, int k) {
   if (k <= 0) return 0;
   auto diag = [&](int j) { return 1.0 / alpha[j] + (j > 0 ? beta[j - 1] / alpha[j - 1] : 0.0); };
@@ -560,7 +560,7 @@ bool Commit(const MsmModel& m, const std::array<ColumnCg, 3>& cols, double tol, 
   solver.gamma(0, man) = solver.gamma(4, man) = solver.gamma(8, man) = 1.0;
   solver.last_iterations = worst_iter;
   solver.last_residual = worst_res;
-  solver.last_lambda_min = std::isfinite(lambda_min) ? lambda_min : 0.0;
+  solver.last_lambda_min = std::isfinite(lambda_min) ? lambda_min : std::numeric_limits<double>::quiet_NaN();
   solver.last_ok = ok;
   solver.has_solution = solver.has_solution || ok;
   return ok;

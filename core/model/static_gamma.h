@@ -46,7 +46,7 @@ struct StaticGammaSolver {
   // Of the last solve's state and iterations (see above), set whether it converged or not:
   int last_compressed = 0;        // springs with |d| < l0 at x
   double last_min_stretch = 0;    // smallest |d| / l0 at x
-  double last_lambda_min = 0;     // smallest Ritz value over the three columns (0: no iteration)
+  double last_lambda_min = 0;     // smallest Ritz value over the columns that iterated (NaN: none did)
   // The solve's buffers and its second thread, kept for one model (the key: its address,
   // node and spring counts). A solve on another model than the last makes them anew and
   // drops the warm start; a gamma set before the first solve is used. Made by Reserve,

@@ -457,7 +457,8 @@ CgStates MakeCgStates(const LatticeSetup& s) {
 
 // Two solvers' outcomes, diagnostics and solutions are the same bits.
 bool SameSolve(const StaticGammaSolver& a, const StaticGammaSolver& b) {
-  return a.last_negative_curvature == b.last_negative_curvature && a.last_lambda_min == b.last_lambda_min &&
+  return a.last_negative_curvature == b.last_negative_curvature && (a.last_lambda_min == b.last_lambda_min || (std::isnan(a.last_lambda_min) && std::isnan(b.last_lambda_min))) &&
+        
          a.last_compressed == b.last_compressed && a.last_min_stretch == b.last_min_stretch &&
          a.last_iterations == b.last_iterations && a.last_residual == b.last_residual && a.last_ok == b.last_ok &&
          0 == std::memcmp(a.gamma.data(), b.gamma.data(), sizeof(double) * a.gamma.size());

@@ -75,7 +75,7 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
     iterations += f.static_gamma_iterations;
     iterations_max = std::max(iterations_max, f.static_gamma_iterations);
     compressed_max = std::max(compressed_max, static_cast<int>(f.static_gamma_compressed));
-    lambda_min = std::min(lambda_min, f.static_gamma_lambda_min);
+    if (std::isfinite(f.static_gamma_lambda_min)) lambda_min = std::min(lambda_min, f.static_gamma_lambda_min);
     stretch_min = std::min(stretch_min, f.static_gamma_min_stretch);
   }
   auto finite_or_null = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
