@@ -72,7 +72,7 @@ struct StaticEquilibrium::Impl {
     return r;
   }
 
-  // H = -df/dx at x from (12) (clamped: the PSD coefficient) and the table, split by kind
+  // H = -df/dx at x from (12) (clamped: each spring's S projected, SpringS (S2)) and the table, split by kind
   void Assemble(const Eigen::Matrix3Xd& x, bool clamp) {
     std::vector<Eigen::Triplet<double>> t;
     t.reserve(static_cast<size_t>(model.num_springs) * 36 + 3 * num_free);
