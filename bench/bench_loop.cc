@@ -2,7 +2,9 @@
 // PA, default coarse model (7103 nodes), oracle or camera sensing, a 4000- or
 // 20000-node truth. Each iteration builds the experiment (not timed: meshing from the
 // cache, the truth's settling), then runs 90 frames (3 s of simulated time; the first static gamma solves are cold) of the loop:
-// truth, render, perception, correction, static gamma, propagation, control.
+// truth, render, perception, correction, static gamma, propagation, control; delay 1
+// (/loop/command_delay_frames) runs the truth's advance and the next render beside the
+// controller on two threads.
 //   ms_per_frame      wall time per frame (the loop's own stages only)
 //   realtime_factor   simulated time / wall time (>= 1: as fast as real time)
 //   <stage>_ms        the loop's per-stage profile (summary.json's profile_ms)
@@ -31,10 +33,12 @@ double Now() {
 void BM_ClosedLoopFrame(benchmark::State& state) {
   const bool camera = state.range(0) != 0;
   const int truth_nodes = static_cast<int>(state.range(1));
+  const int delay = static_cast<int>(state.range(2));
   const std::string file = std::string(SOFTSERVO_SOURCE_DIR) + "/scenarios/paper/L-F-pa.json";
   nlohmann::json doc = io::LoadJsonWithBase(file);
   io::ApplyOverrides(doc, {"/sensing=" + std::string(camera ? "camera" : "oracle"),
                            "/truth/nodes=" + std::to_string(truth_nodes), "/loop/duration_s=3",
+                           "/loop/command_delay_frames=" + std::to_string(delay),
                            "/loop/stop_when_converged=false"});
   Scenario scenario = ParseScenario(doc, file, nullptr);
   scenario.loop.threads = AvailableCpus();  // as `softservo run` (taskset -c 1: one)
@@ -66,11 +70,15 @@ void BM_ClosedLoopFrame(benchmark::State& state) {
   state.SetItemsProcessed(frames);
 }
 BENCHMARK(BM_ClosedLoopFrame)
-    ->ArgNames({"camera", "truth_nodes"})
-    ->Args({0, 4000})
-    ->Args({0, 20000})
-    ->Args({1, 4000})
-    ->Args({1, 20000})
+    ->ArgNames({"camera", "truth_nodes", "delay"})
+    ->Args({0, 4000, 0})
+    ->Args({0, 4000, 1})
+    ->Args({0, 20000, 0})
+    ->Args({0, 20000, 1})
+    ->Args({1, 4000, 0})
+    ->Args({1, 4000, 1})
+    ->Args({1, 20000, 0})
+    ->Args({1, 20000, 1})
     ->Iterations(2)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();

@@ -86,6 +86,11 @@ class SimWorld final : public Backend {
   // camera (rig/virtual_rig.h), whose arm has made `delta` itself.
   void MoveTool(const Eigen::Vector3d& delta, double frame_dt);
   Eigen::Vector3d ToolTip() const { return state_.x.col(tip_); }  // [m] world frame
+  // The truth, its camera and its force sensor share nothing with the loop's stages; a
+  // caller that reads the camera between frames (a video of what it saw) turns it off:
+  // beside the controller the camera has already seen the next frame by then.
+  bool RunsBesideController() const override { return beside_controller_; }
+  void SetRunsBesideController(bool beside) { beside_controller_ = beside; }
   std::string Fault() const override { return fault_; }
   std::vector<std::pair<std::string, double>> StageTimes() const override { return stage_times_; }
   // the truth's advance: 1 or 2 threads (the second one is started here, not in a frame)
@@ -116,6 +121,7 @@ class SimWorld final : public Backend {
   std::unique_ptr<ImplicitTruth> implicit_;
   OracleFilter oracle_filter_;
   int threads_ = 1;
+  bool beside_controller_ = true;
   Eigen::Matrix3Xd delta_ = Eigen::Matrix3Xd::Zero(3, 1);  // [m] the tip's displacement of a frame
 };
 

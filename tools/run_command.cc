@@ -176,7 +176,10 @@ int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out
       ControllerName(scenario.loop.controller) + " for up to " + std::to_string(scenario.loop.duration) + " s");
   std::unique_ptr<RunVideo> video;
   std::error_code ec;
-  if (opt.video) video = OpenVideo(exp, scenario, out, log);
+  if (opt.video) {
+    video = OpenVideo(exp, scenario, out, log);
+    exp.world->SetRunsBesideController(false);  // each frame's image read after the frame
+  }
   else if (opt.overwrite) fs::remove(out / "video.mp4", ec);  // not from an earlier run
   std::unique_ptr<RunRecording> recording;
   if (!opt.record.empty()) recording = StartRunRecording(opt.record, scenario, exp, config_text);

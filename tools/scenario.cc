@@ -150,6 +150,7 @@ void ReadLoop(KeyReader& k, Scenario& s) {
   s.frame_rate = k.Number("/frame_rate_hz");
   loop.frame_dt = 1.0 / s.frame_rate;
   loop.duration = k.Number("/loop/duration_s");
+  loop.command_delay_frames = k.Integer("/loop/command_delay_frames");
   loop.profile = k.Choice<ManipulationProfile>("/loop/profile");
   loop.correction = k.Bool("/loop/correction");
   loop.correction_gain = s.coarse_stiffness * k.Number("/loop/correction_gain_scale");

@@ -224,6 +224,12 @@ std::vector<ScenarioKey> MakeTable() {
       {.pointer = "/loop/profile", .type = K::kString,
        .default_value = ProfileNames()[static_cast<int>(kLoop.profile)], .choices = ProfileNames(),
        .doc = "how Δ_m enters the coarse model over a frame: at once (the paper's γ_m = I) or at constant speed"},
+      {.pointer = "/loop/command_delay_frames", .type = K::kInteger, .default_value = kLoop.command_delay_frames,
+       .lo = 0, .hi = 1,
+       .doc = "frames between the image a command comes from and the frame the tool executes it over: 0, at once "
+              "(the paper's loop); 1, over the next frame (frame 0 executes zero), as on a rig, where the "
+              "controller's frame and the camera's delivery put the command about a frame after its image; with "
+              "1 and two threads the truth's advance and the next render run beside the controller"},
       {.pointer = "/loop/correction", .type = K::kBool, .default_value = kLoop.correction,
        .doc = "apply the correction forces f_c of IV-B"},
       {.pointer = "/loop/correction_gain_scale", .type = K::kNumber, .default_value = 1.0, .lo = 0, .hi = 1e3,

@@ -1,6 +1,7 @@
 #include "core/loop/closed_loop.h"
 
 #include "core/model/static_gamma.h"
+#include "core/util/two_threads.h"
 
 #include <Eigen/SVD>
 #include <algorithm>
@@ -88,8 +89,9 @@ double LawVMax(const LoopConfig& cfg) {
 void CountStallCauses(const LoopConfig& cfg, const FrameRecord& rec, StallWatch& w) {
   const LoopConfig::Stall& st = cfg.stall;
   const double speed = rec.velocity.norm(), v_max = LawVMax(cfg);
+  const double executed = rec.executed_velocity.norm();
   w.at_floor += rec.tool_at_floor;
-  w.blocked += speed > 0 && rec.tool_displacement.norm() < st.blocked * speed * cfg.frame_dt;
+  w.blocked += executed > 0 && rec.tool_displacement.norm() < st.blocked * executed * cfg.frame_dt;
   w.idle += speed < st.idle * v_max;
   if (v_max <= 0 || speed < st.saturated * v_max || !rec.gamma_f.allFinite()) return;
   const Eigen::JacobiSVD<Eigen::Matrix3d> svd(rec.gamma_f, Eigen::ComputeFullV);
@@ -315,13 +317,19 @@ struct LoopState {
   BroydenState broyden;
   StaticLawState static_law;
   StallWatch stall;         // rule 10's
+  // command delay of one frame: the last frame's command, executed over this one
+  Eigen::Vector3d delayed_velocity = Eigen::Vector3d::Zero();  // [m/s]
+  // the backend beside the controller: this frame's observation, sensed during the last
+  std::optional<Observation> next_observation;
 };
 
 // Step 1: the backend's observation, recorded with the error e = x_f - x_f^des (an
 // invalid frame keeps the last frame's); the run's sensing clock advanced.
+// With the backend beside the controller the observation was sensed during the last frame.
 Observation Sense(Backend& backend, StageTimer& timer, const Eigen::Vector3d& desired, double frame_dt,
                   const std::vector<FrameRecord>& frames, LoopState& s, FrameRecord& rec, FrameFacts& facts) {
-  Observation obs = backend.Sense();
+  Observation obs = s.next_observation ? std::move(*s.next_observation) : backend.Sense();
+  s.next_observation.reset();
   timer.Lap(LoopStage::kSense);
   timer.AddBackendTimes(backend);
   rec.sensing_valid = obs.valid;
@@ -434,16 +442,16 @@ Eigen::Vector3d Control(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& 
   return Eigen::Vector3d::Zero();
 }
 
-// Step 5: the backend executes the command for one frame; what the tool really did is
-// recorded and counted (the tool's position, the static law's remaining move).
-Eigen::Vector3d Act(const LoopConfig& cfg, const Eigen::Vector3d& velocity, Backend& backend, StageTimer& timer,
-                    LoopState& s, FrameRecord& rec) {
-  rec.velocity = velocity;
-  rec.tool_displacement = backend.Act(velocity, cfg.frame_dt);
-  timer.Lap(LoopStage::kAct);
-  s.tool_position += rec.tool_displacement;
-  if (cfg.controller == ControllerKind::kStatic) StaticLawMoved(s.static_law, rec.tool_displacement);
-  return rec.tool_displacement;
+// Step 5's record: the command computed this frame, the one executed over it (the same
+// without a command delay) and what the tool really did, counted (the tool's position,
+// the static law's remaining move).
+void Acted(const LoopConfig& cfg, const Eigen::Vector3d& commanded, const Eigen::Vector3d& executed,
+           const Eigen::Vector3d& moved, LoopState& s, FrameRecord& rec) {
+  rec.velocity = commanded;
+  rec.executed_velocity = executed;
+  rec.tool_displacement = moved;
+  s.tool_position += moved;
+  if (cfg.controller == ControllerKind::kStatic) StaticLawMoved(s.static_law, moved);
 }
 
 struct LoopRun {  // what one frame needs besides the config and its index
@@ -453,7 +461,53 @@ struct LoopRun {  // what one frame needs besides the config and its index
   StageTimer& timer;
   const FrameCallback& on_frame;
   std::vector<FrameRecord>& frames;
+  WorkerPair* beside = nullptr;  // the second thread of the controller's stages (RunsBeside)
 };
+
+// Steps 2-4 on a valid frame: correct, propagate, then (unless a stop rule already holds)
+// the law's command; zero on an invalid or stopping frame.
+Eigen::Vector3d Decide(const LoopConfig& cfg, int b, LoopRun& run, Observation& obs, FrameRecord& rec,
+                       FrameFacts& facts) {
+  CoarseLink& c = run.coarse;
+  Correct(cfg, c, run.timer, obs, rec);
+  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
+  if (obs.valid) {
+    const Propagation p = Propagate(cfg, b, c, run.state, obs, run.timer, rec);
+    facts.prediction_fault = p.fault;
+    if (!StopRule(facts, cfg)) velocity = Control(cfg, b, c, run.state, p, obs, rec);
+    run.timer.Lap(LoopStage::kControl);
+  }
+  return velocity;
+}
+
+// Steps 2-5 with a command delay of one frame: the backend executes the last frame's
+// command while the controller computes this frame's. Beside (two threads): the backend
+// acts, then senses the next frame, on this thread; the controller's stages run on the
+// second (the backend's own threads stay on this one, e.g. a renderer's context). The
+// halves share nothing, so the bits are those of the stages one after the other.
+Eigen::Vector3d DecideAndActDelayed(const LoopConfig& cfg, int b, LoopRun& run, Observation& obs, FrameRecord& rec,
+                                    FrameFacts& facts) {
+  LoopState& s = run.state;
+  const Eigen::Vector3d executed = s.delayed_velocity;
+  Eigen::Vector3d commanded = Eigen::Vector3d::Zero(), moved = Eigen::Vector3d::Zero();
+  if (run.beside) {
+    run.beside->Run([&](int half) {
+      if (half == 1) {
+        commanded = Decide(cfg, b, run, obs, rec, facts);
+        return;
+      }
+      moved = run.backend.Act(executed, cfg.frame_dt);
+      s.next_observation = run.backend.Sense();
+    });
+  } else {
+    commanded = Decide(cfg, b, run, obs, rec, facts);
+    moved = run.backend.Act(executed, cfg.frame_dt);
+  }
+  run.timer.Lap(LoopStage::kAct);
+  Acted(cfg, commanded, executed, moved, s, rec);
+  s.delayed_velocity = commanded;
+  return moved;
+}
 
 // The frame's end: its last facts (the backend's fault, e, |F|, the band streak), its
 // record kept and shown to the callback, then all the stop rules.
@@ -484,15 +538,15 @@ std::optional<LoopStop> RunFrame(const LoopConfig& cfg, int b, LoopRun& run) {
   facts.t = rec.t;
   run.timer.Start();
   Observation obs = Sense(run.backend, run.timer, c.desired, cfg.frame_dt, run.frames, run.state, rec, facts);
-  Correct(cfg, c, run.timer, obs, rec);
-  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
-  if (obs.valid) {
-    const Propagation p = Propagate(cfg, b, c, run.state, obs, run.timer, rec);
-    facts.prediction_fault = p.fault;
-    if (!StopRule(facts, cfg)) velocity = Control(cfg, b, c, run.state, p, obs, rec);
-    run.timer.Lap(LoopStage::kControl);
+  Eigen::Vector3d moved;
+  if (cfg.command_delay_frames == 0) {
+    const Eigen::Vector3d velocity = Decide(cfg, b, run, obs, rec, facts);
+    moved = run.backend.Act(velocity, cfg.frame_dt);
+    run.timer.Lap(LoopStage::kAct);
+    Acted(cfg, velocity, velocity, moved, run.state, rec);
+  } else {
+    moved = DecideAndActDelayed(cfg, b, run, obs, rec, facts);
   }
-  const Eigen::Vector3d moved = Act(cfg, velocity, run.backend, run.timer, run.state, rec);
   if (!StopRule(facts, cfg)) facts.model_fault = AdvanceCoarseModel(c, moved);
   run.timer.Lap(LoopStage::kModel);
   run.timer.EndFrame();
@@ -534,15 +588,24 @@ void Summarize(const LoopConfig& cfg, const std::optional<LoopStop>& stop, LoopR
 
 }  // namespace
 
-LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup setup, Backend& backend, const Clock& clock,
+LoopResult RunClosedLoop(const LoopConfig& config, CoarseSetup setup, Backend& backend, const Clock& clock,
                          const FrameCallback& on_frame) {
+  if (config.command_delay_frames < 0 || config.command_delay_frames > 1)
+    throw std::invalid_argument("closed loop: command_delay_frames = " + std::to_string(config.command_delay_frames) +
+                                " must be 0 or 1");
+  // the backend beside the controller: each side's stages on one thread
+  const bool beside = config.command_delay_frames == 1 && config.threads >= 2 && backend.RunsBesideController();
+  LoopConfig cfg = config;
+  if (beside) cfg.threads = 1;
   const int substeps = SubstepsPerFrame(cfg, *setup.model);
   backend.SetThreads(cfg.threads);
   CoarseLink coarse(cfg, setup, substeps);
   LoopState state;
   StageTimer timer(clock);
   LoopResult result;
-  LoopRun run{coarse, state, backend, timer, on_frame, result.frames};
+  std::optional<WorkerPair> pair;
+  if (beside) pair.emplace().Start();  // the second thread starts here, not in a frame
+  LoopRun run{coarse, state, backend, timer, on_frame, result.frames, pair ? &*pair : nullptr};
   if (SpreadsStaticGamma(cfg)) state.static_gamma_f = FeatureStaticGamma(coarse, cfg);  // frame 0's, before it
   const int max_frames = static_cast<int>(std::ceil(cfg.duration / cfg.frame_dt - LoopConfig::kTimeSlack));
   std::optional<LoopStop> stop;

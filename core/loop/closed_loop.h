@@ -7,8 +7,9 @@
 //      held constant over the frame;
 //   3. propagate (III-B): ^ind x, gamma_f, ^ind r_f over the frame with Delta_m = 0;
 //   4. control: velocity of the manipulated point from the chosen law;
-//   5. act: the backend executes the velocity for one frame (with its own limits) and
-//      reports the displacement its tool really made;
+//   5. act: the backend executes a velocity for one frame (with its own limits) and
+//      reports the displacement its tool really made: this frame's, or with a command
+//      delay of one frame (LoopConfig::command_delay_frames) the previous frame's;
 //   6. advance the coarse model over the frame with that displacement (exact steps).
 // The loop stops on convergence (optional), divergence, force limit, a model fault,
 // lost sensing, or the time limit; its result always says which (StopRule below).
@@ -58,6 +59,12 @@ class Backend {
   // Executes the manipulated point's commanded velocity [m/s] for one frame of
   // frame_dt [s]; returns the tool's actual displacement [m] over that frame.
   virtual Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) = 0;
+  // True if Sense and Act touch nothing of the loop's own stages (the coarse model, the
+  // correspondence hook) and their results do not depend on when, between frames, they
+  // run: with a command delay (LoopConfig::command_delay_frames = 1) and two threads the
+  // loop then calls them on its own thread while the controller's stages run on a second
+  // one (RunClosedLoop).
+  virtual bool RunsBesideController() const { return false; }
   // Non-empty if the backend itself failed (e.g. the truth model went unstable).
   virtual std::string Fault() const { return {}; }
   // True if Fault() is a safety stop (the rig's safety layer, rig/safety.h): the run
@@ -107,8 +114,16 @@ struct LoopConfig {
   } static_gamma_cg;
   // worker threads inside a frame's steps (the static gamma solve, the truth's and the
   // coarse model's advance, the correction's queries); a run's results are
-  // bit-identical whatever the count
+  // bit-identical whatever the count. With command_delay_frames = 1, two threads and a
+  // backend that runs beside the controller (Backend::RunsBesideController), the second
+  // thread runs the controller's stages while the first runs the backend's, each stage
+  // on one thread.
   int threads = 1;
+  // Frames between the frame whose observation a command comes from and the frame the
+  // backend executes it over: 0, frame b's command moves the tool over frame b (the
+  // paper's loop); 1, over frame b + 1 (frame 0 executes zero), so the backend's advance
+  // over frame b and its sensing of frame b + 1 need nothing of frame b's controller.
+  int command_delay_frames = 0;
   bool correction = true;            // apply f_c from the observations
   Eigen::Vector3d correction_gain = Eigen::Vector3d(30, 10, 30);  // [N/m] K of f_c = K (p - x)
   double band = 1e-3;                // [m] convergence band (and the static law's: no move inside it)
@@ -157,8 +172,10 @@ struct FrameRecord {
   double t = 0;                        // [s] at frame start
   Eigen::Vector3d error = Eigen::Vector3d::Zero();  // e = x_f - x_f^des [m]
   double force_n = 0;
-  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();  // commanded [m/s]
-  Eigen::Vector3d tool_displacement = Eigen::Vector3d::Zero();  // [m] actually made
+  // [m/s] commanded this frame (executed over it, or over the next one with a command delay)
+  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
+  Eigen::Vector3d executed_velocity = Eigen::Vector3d::Zero();  // [m/s] the command executed over this frame
+  Eigen::Vector3d tool_displacement = Eigen::Vector3d::Zero();  // [m] actually made over this frame
   double model_drift = 0;              // [m] RMS |p_hat - x_s| over observed nodes
   double model_feature_error = 0;      // [m] |coarse x_f - measured x_f|
   Eigen::Matrix3d gamma_f = Eigen::Matrix3d::Zero();

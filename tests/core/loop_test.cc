@@ -11,6 +11,7 @@
 #include <limits>
 #include <set>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "core/model/propagation.h"
@@ -37,15 +38,20 @@ class ScriptedBackend final : public Backend {
   std::vector<Eigen::Vector3d> commands;    // velocities given to Act [m/s]
   int threads = 0;
   std::vector<int> thread_counts;  // the process's threads at each Sense (a frame's start)
+  bool beside = false;             // RunsBesideController
+  std::vector<std::thread::id> calling_threads;  // of each Sense and Act
 
+  bool RunsBesideController() const override { return beside; }
   Observation Sense() override {
     Log("sense");
+    calling_threads.push_back(std::this_thread::get_id());
     const std::filesystem::directory_iterator tasks("/proc/self/task");
     thread_counts.push_back(static_cast<int>(std::distance(begin(tasks), end(tasks))));
     return Current().obs;
   }
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override {
     Log("act");
+    calling_threads.push_back(std::this_thread::get_id());
     commands.push_back(velocity);
     const ScriptedFrame& f = Current();
     ++acted_;
@@ -507,6 +513,94 @@ TEST(ClosedLoop, OrderOfSenseCorrectPropagateActAdvance) {
   for (const auto& [name, ms] : r.profile_ms) {
     if (name == "truth") continue;
     EXPECT_NEAR(ms, 1.0, 1e-9) << name;  // one clock tick each
+  }
+}
+
+// A command delay of one frame: frame b's command is executed over frame b + 1 (frame 0
+// executes zero); each record keeps the command it computed and the one executed over it.
+// One thread: sense, the controller's stages, then act, frame after frame.
+TEST(ClosedLoop, CommandDelayExecutesTheLastFramesCommand) {
+  TinyModel m;
+  std::vector<std::string> log;
+  ScriptedBackend backend;
+  backend.log = &log;
+  for (int b = 0; b < 8; ++b)
+    backend.script.push_back(ScriptedFrame{b == 4 ? Unseen("stale") : Seen(m.feature_at_rest + (1 + 0.1 * b) * kOff)});
+  m.setup.correspond = [&](const Eigen::Matrix3Xd&, Observation&, int, std::string*) { return true; };
+  for (auto controller : {ControllerKind::kPa, ControllerKind::kPid, ControllerKind::kJacobian}) {
+    SCOPED_TRACE(ControllerName(controller));
+    ScriptedBackend run = backend;
+    log.clear();
+    LoopConfig cfg = Config(controller, 8 * kFrameDt);
+    cfg.command_delay_frames = 1;
+    const LoopResult r = RunClosedLoop(cfg, m.setup, run);
+    ASSERT_EQ(r.frames.size(), 8u);
+    ASSERT_EQ(run.commands.size(), 8u);
+    EXPECT_TRUE(run.commands[0].isZero());
+    for (int b = 0; b < 8; ++b) {
+      if (b > 0) {
+        EXPECT_EQ(run.commands[b], r.frames[b - 1].velocity) << "frame " << b;
+      }
+      EXPECT_EQ(r.frames[b].executed_velocity, run.commands[b]) << "frame " << b;
+      EXPECT_EQ(r.frames[b].tool_displacement, run.commands[b] * kFrameDt) << "frame " << b;
+      EXPECT_EQ(r.frames[b].velocity.isZero(), b == 4) << "frame " << b;  // the invalid frame commands zero
+    }
+    std::vector<std::string> expected;
+    for (int b = 0; b < 8; ++b) expected.insert(expected.end(), {"sense", "act"});
+    EXPECT_EQ(log, expected);
+  }
+  LoopConfig bad = Config(ControllerKind::kPid);
+  bad.command_delay_frames = 2;
+  ScriptedBackend run = backend;
+  EXPECT_THROW(
+      {
+        try {
+          RunClosedLoop(bad, m.setup, run);
+        } catch (const std::invalid_argument& e) {
+          EXPECT_STREQ(e.what(), "closed loop: command_delay_frames = 2 must be 0 or 1");
+          throw;
+        }
+      },
+      std::invalid_argument);
+}
+
+// With a command delay, two threads and a backend that runs beside the controller, the
+// backend acts and then senses the next frame on the caller's thread while the
+// controller's stages run on the loop's second thread: the same frames as one thread,
+// one sense more (the frame after the last), every stage inside on one thread.
+TEST(ClosedLoop, TheBackendBesideTheControllerGivesTheSameFrames) {
+  for (auto controller : {ControllerKind::kPa, ControllerKind::kPid, ControllerKind::kStatic}) {
+    SCOPED_TRACE(ControllerName(controller));
+    TinyModel m;
+    std::thread::id hook_thread;
+    m.setup.correspond = [&](const Eigen::Matrix3Xd&, Observation&, int threads, std::string*) {
+      hook_thread = std::this_thread::get_id();
+      EXPECT_EQ(threads, 1);
+      return true;
+    };
+    ScriptedBackend backend;
+    for (int b = 0; b < 10; ++b) backend.script.push_back(ScriptedFrame{Seen(m.feature_at_rest + (1 - 0.05 * b) * kOff)});
+    backend.script[6].obs.cloud = Eigen::Matrix3Xd::Zero(3, 1);  // the hook runs on frame 6
+    LoopConfig cfg = Config(controller, 10 * kFrameDt);
+    cfg.gamma_mode = LoopConfig::GammaMode::kStatic;
+    cfg.command_delay_frames = 1;
+    ScriptedBackend one = backend, two = backend;
+    two.beside = true;
+    const LoopResult r1 = RunClosedLoop(cfg, m.setup, one);
+    cfg.threads = 2;
+    const LoopResult r2 = RunClosedLoop(cfg, m.setup, two);
+    EXPECT_EQ(two.threads, 1);  // the backend's own stages on one thread
+    EXPECT_NE(hook_thread, std::this_thread::get_id());
+    for (const std::thread::id& id : two.calling_threads) EXPECT_EQ(id, std::this_thread::get_id());
+    ASSERT_EQ(r2.frames.size(), r1.frames.size());
+    for (size_t b = 0; b < r1.frames.size(); ++b) {
+      EXPECT_EQ(r2.frames[b].velocity, r1.frames[b].velocity) << "frame " << b;
+      EXPECT_EQ(r2.frames[b].gamma_f, r1.frames[b].gamma_f) << "frame " << b;
+      EXPECT_EQ(r2.frames[b].error, r1.frames[b].error) << "frame " << b;
+    }
+    EXPECT_EQ(r2.final_coarse_x, r1.final_coarse_x);
+    EXPECT_EQ(two.commands, one.commands);
+    EXPECT_EQ(two.thread_counts.size(), one.thread_counts.size() + 1);
   }
 }
 

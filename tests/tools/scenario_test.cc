@@ -234,10 +234,12 @@ TEST(Experiment, OracleVisibleCorrectsOnlyWhatTheCameraWouldSee) {
   EXPECT_EQ(seen.info["camera"]["visibility"], "VisibleSurfaceNodes from the camera's true pose");
 }
 
-std::string RunAndHash(int threads = 1, const std::string& gamma = "frame", const std::string& sensing = "oracle") {
+std::string RunAndHash(int threads = 1, const std::string& gamma = "frame", const std::string& sensing = "oracle",
+                       int command_delay_frames = 0) {
   Experiment e = BuildExperiment(SmallScenario(gamma, sensing), ::testing::TempDir() + "/cache");
   LoopConfig cfg = SmallScenario(gamma, sensing).loop;
   cfg.threads = threads;
+  cfg.command_delay_frames = command_delay_frames;
   const LoopResult r = RunClosedLoop(cfg, e.setup, *e.world);
   std::string bytes;
   auto add = [&bytes](const double* p, size_t n) { bytes.append(reinterpret_cast<const char*>(p), n * sizeof(double)); };
@@ -277,6 +279,19 @@ TEST(Determinism, ThreadCountDoesNotChangeARun) {
   EXPECT_NE(visible, RunAndHash(1, "static", "oracle")) << "fewer corrected nodes, another run";
   const std::string camera = RunAndHash(1, "static", "camera");
   EXPECT_EQ(RunAndHash(2, "static", "camera"), camera) << "camera";
+}
+
+// A command delay of one frame on two threads runs the truth's advance and the next
+// frame's sensing beside the controller's stages; on one thread the same stages run one
+// after the other, the reference: the same bits, with the oracle and through the camera.
+TEST(Determinism, TheTruthBesideTheControllerChangesNoBit) {
+  for (const std::string sensing : {"oracle", "camera"}) {
+    const std::string one = RunAndHash(1, "static", sensing, 1);
+    EXPECT_EQ(RunAndHash(2, "static", sensing, 1), one) << sensing;
+    EXPECT_NE(one, RunAndHash(1, "static", sensing, 0)) << sensing << ": the delay moves the run";
+  }
+  const std::string frame = RunAndHash(1, "frame", "oracle", 1);
+  EXPECT_EQ(RunAndHash(2, "frame", "oracle", 1), frame) << "gamma = frame";
 }
 
 // Golden regression: the hash of a fixed small closed-loop run (truth state + |e| per
