@@ -753,5 +753,63 @@ TEST(Correction, LostIcpTrackRecoversFromScratch) {
   EXPECT_TRUE(back.icp.matrix() == reference.icp.matrix());
 }
 
+// The warm start refused within a frame and the frame redone from icp.initial: a first
+// frame aligned 250 mm away (the cloud moved there, icp.initial placing ICP on it, the
+// motion limit raised for that frame) leaves that T as the track; on the next frame the
+// cloud is back on the model, the warm start from 250 mm away finds no pair within
+// max_correspondence_distance (0 iterations), and the frame must give exactly the bits
+// of a fresh workspace (ICP from the identity). Then the same with a warm start that
+// finds pairs (correspondences up to 0.5 m) but ends beyond max_icp_translation: refused
+// by the motion check, redone from the identity, the same bits again.
+TEST(Correction, RefusedWarmStartRedoesTheFrameFromIcpInitial) {
+  const Scene& s = SharedScene();
+  const Eigen::Matrix3Xd cloud = RayCast(s.mesh, s.truth.x, s.camera, s.K, 2);
+  const Eigen::Vector3d shift(0.25, 0, 0);
+  const Eigen::Matrix3Xd far = cloud.colwise() + shift;
+  for (const double max_pair : {0.02, 0.5}) {
+    CorrectionParams away;
+    away.icp.initial = Eigen::Translation3d(shift) * Eigen::Isometry3d::Identity();
+    away.max_icp_translation = 0.3;
+    CorrectionParams p;
+    p.icp.max_correspondence_distance = max_pair;
+    CorrectionWorkspace ws;
+    const CorrectionTargets first = ComputeCorrectionTargets(s.mesh, s.coarse.x, far, s.camera, s.K, away, ws);
+    ASSERT_TRUE(first.ok) << first.reason;
+    ASSERT_GT(first.icp.translation().x(), 0.24) << "the track must be left 250 mm away";
+    // the warm start alone, from that track: refused
+    IcpParams warm = p.icp;
+    warm.initial = first.icp;
+    warm.max_iterations = p.warm_max_iterations;
+    warm.translation_tolerance = warm.rotation_tolerance = p.warm_tolerance;
+    std::vector<int32_t> visible = VisibleSurfaceNodes(s.mesh, s.coarse.x, s.camera, s.K, p.depth_tolerance, p.downsample,
+                                                       p.min_facing_cos);
+    Eigen::Matrix3Xd source(3, static_cast<Eigen::Index>(visible.size()));
+    for (size_t k = 0; k < visible.size(); ++k) source.col(static_cast<Eigen::Index>(k)) = s.coarse.x.col(visible[k]);
+    const IcpResult alone = RigidIcp(source, cloud, warm);
+    const Eigen::Vector3d centroid = source.rowwise().mean();
+    const bool refused = alone.iterations == 0 || (alone.T * centroid - centroid).norm() > p.max_icp_translation;
+    ASSERT_TRUE(refused) << "max pair " << max_pair << ": the warm start moved " << alone.iterations << " iterations to "
+                         << 1e3 * (alone.T * centroid - centroid).norm() << " mm";
+    if (max_pair < 0.1) {
+      EXPECT_EQ(alone.iterations, 0);
+    } else {
+      EXPECT_GT(alone.iterations, 0);
+    }
+    const CorrectionTargets redone = ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, p, ws);
+    CorrectionWorkspace fresh;
+    const CorrectionTargets reference = ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, p, fresh);
+    ASSERT_TRUE(reference.ok) << reference.reason;
+    ASSERT_TRUE(redone.ok) << "max pair " << max_pair << ": " << redone.reason;
+    EXPECT_FALSE(redone.icp_warm);
+    EXPECT_EQ(redone.icp_iterations, reference.icp_iterations);
+    EXPECT_EQ(redone.icp_rms, reference.icp_rms);
+    EXPECT_EQ(redone.nodes, reference.nodes);
+    EXPECT_EQ(redone.targets, reference.targets);
+    EXPECT_TRUE(redone.icp.matrix() == reference.icp.matrix());
+    // and the track now continues from the redone frame
+    EXPECT_TRUE(ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, p, ws).icp_warm);
+  }
+}
+
 }  // namespace
 }  // namespace softservo
