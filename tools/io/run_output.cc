@@ -23,7 +23,7 @@ std::string TimeseriesCsv(const LoopResult& r) {
       "t_s,err_x_mm,err_y_mm,err_z_mm,err_norm_mm,force_n,vel_x_mps,vel_y_mps,vel_z_mps,"
       "tool_dx_mm,tool_dy_mm,tool_dz_mm,model_drift_mm,model_feature_error_mm,sensing_valid,gamma_rank,static_gamma_ok,"
       "gamma_f_00,gamma_f_01,gamma_f_02,gamma_f_10,gamma_f_11,gamma_f_12,gamma_f_20,gamma_f_21,gamma_f_22,"
-      "ind_r_f_x_mm,ind_r_f_y_mm,ind_r_f_z_mm,true_err_norm_mm,observed_nodes,tool_at_floor,sensing_note\n";
+      "ind_r_f_x_mm,ind_r_f_y_mm,ind_r_f_z_mm,true_err_x_mm,true_err_y_mm,true_err_z_mm,true_err_norm_mm,observed_nodes,tool_at_floor,sensing_note\n";
   char buf[64];
   auto put = [&](double v, bool last = false) {
     std::snprintf(buf, sizeof buf, last ? "%.9g\n" : "%.9g,", v);
@@ -44,6 +44,7 @@ std::string TimeseriesCsv(const LoopResult& r) {
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) put(f.gamma_f(i, j));
     for (int c = 0; c < 3; ++c) put(1e3 * f.ind_r_f[c]);
+    for (int c = 0; c < 3; ++c) put(1e3 * f.true_error[c]);
     put(1e3 * f.true_error.norm());
     put(f.observed_nodes);
     put(f.tool_at_floor ? 1 : 0);
