@@ -81,6 +81,9 @@ struct Scenario {
   // scanned by the virtual camera from coarse_scan_views views and meshed (tools/scan.h)
   CoarseSource coarse_source = CoarseSource::kGeometry;
   int coarse_scan_views = 0;
+  // /coarse/mesh_file as resolved ("" none): the coarse mesh is read from this file (a
+  // scan of the real object, `softservo scan --camera SESSION`) instead of coarse_source
+  std::string coarse_mesh_file;
   // truth
   int truth_nodes = 0;
   // the truth's K is that of a reference MSM of kTruthReferenceNodes nodes [N/m],

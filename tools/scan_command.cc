@@ -9,12 +9,15 @@
 #include <string>
 #include <vector>
 
+#include "rig/session.h"
+#include "tools/io/calibration_file.h"
 #include "tools/io/gmsh_io.h"
 #include "tools/io/json_file.h"
 #include "tools/io/json_reader.h"
 #include "tools/io/vtu_writer.h"
 #include "tools/run_command.h"
 #include "tools/scan.h"
+#include "tools/scan_session.h"
 #include "tools/scenario.h"
 
 namespace softservo {
@@ -27,14 +30,87 @@ struct ScanCommandOptions {
   std::vector<std::string> overrides;
   std::string cache_dir;
   std::string surface;  // optional .stl of the closed surface
+  std::string camera, calibration;  // --camera SESSION: recorded frames, their camera pose X_bc
+  int frames = 3;                   // --camera SESSION: its first frames
+  int nodes = 0;                    // 0 = the scenario's /coarse/nodes
   bool quiet = false;
 };
+
+void WriteMesh(const TetMesh& mesh, const std::string& out) {
+  if (std::filesystem::path(out).extension() == ".msh") io::SaveGmshMesh(mesh, out, 4.1);
+  else io::WriteVtu(out, mesh);
+}
+
+// --camera SESSION: the scenario (the positional one, else the session's config.json)
+// gives only the node count.
+int RunSessionScan(const ScanCommandOptions& opt) {
+  std::unique_ptr<rig::SessionReader> session;
+  Eigen::Isometry3d X_bc;
+  int nodes = opt.nodes;
+  try {
+    session = std::make_unique<rig::SessionReader>(opt.camera);
+    X_bc = io::ReadCalibrationFile(opt.calibration);
+    if (nodes == 0) {
+      const std::string file = opt.scenario.empty() ? session->ConfigPath() : opt.scenario;
+      nlohmann::json doc = io::LoadJsonWithBase(file);
+      io::ApplyOverrides(doc, opt.overrides);
+      const nlohmann::json::json_pointer p("/coarse/nodes");
+      if (!doc.contains(p) || !doc[p].is_number_integer() || doc[p].get<int64_t>() < 50 || doc[p].get<int64_t>() > 2000000)
+        throw std::runtime_error(file + ": /coarse/nodes: expected an integer in [50, 2000000], got " +
+                                 (doc.contains(p) ? doc[p].dump() : "nothing") + " (or give --nodes N)");
+      nodes = doc[p].get<int>();
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "softservo scan: " << e.what() << " (nothing written)\n";
+    return 2;
+  }
+  auto log = [&](const std::string& line) {
+    if (!opt.quiet) std::cerr << "[scan] " << line << "\n";
+  };
+  try {
+    ScanOptions options;
+    options.target_nodes = nodes;
+    const SessionScanResult r = ScanSession(*session, X_bc, opt.frames, options, log);
+    for (const std::string& why : r.skipped) log(why + " (frame skipped)");
+    if (!opt.surface.empty()) io::WriteStl(opt.surface, r.surface);
+    if (!opt.quiet) std::fputs(r.mesh_log.c_str(), stderr);
+    WriteMesh(r.mesh, opt.out);
+    std::printf("frames          %d of %d showed the object (%s)\n", r.frames_used, r.frames_read, opt.camera.c_str());
+    std::printf("surface volume  %.3f cm^3, footprint %.2f cm^2, height %.2f mm\n", r.height_field.volume_m3 * 1e6,
+                r.height_field.footprint_area_m2 * 1e4, r.height_field.max_height_m * 1e3);
+    std::printf("mesh volume     %.3f cm^3\n", r.mesh.volume() * 1e6);
+    std::printf("nodes           %d (target %d, %+.2f%%)\n", r.mesh.num_nodes(), nodes,
+                100.0 * (r.mesh.num_nodes() / static_cast<double>(nodes) - 1.0));
+    std::printf("tets            %d\n", r.mesh.num_tets());
+    std::printf("wrote %s\n", opt.out.c_str());
+    return 0;
+  } catch (const rig::SessionError& e) {
+    std::cerr << "softservo scan: bad session: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::fflush(stdout);
+    std::cerr << "softservo scan: error: " << e.what() << std::endl;
+    return 3;
+  }
+}
 
 int RunScan(const ScanCommandOptions& opt) {
   const std::string ext = std::filesystem::path(opt.out).extension().string();
   if (ext != ".msh" && ext != ".vtu") {
     std::cerr << "softservo scan: --out '" << opt.out << "': unsupported extension '" << ext
               << "', expected .msh (Gmsh MSH 4.1) or .vtu (VTK XML)\n";
+    return 2;
+  }
+  if (!opt.camera.empty() || !opt.calibration.empty()) {
+    if (opt.camera.empty() || opt.calibration.empty()) {
+      std::cerr << "softservo scan: --camera SESSION and --calibration FILE go together (the frames and their camera "
+                   "pose)\n";
+      return 2;
+    }
+    return RunSessionScan(opt);
+  }
+  if (opt.scenario.empty()) {
+    std::cerr << "softservo scan: give a scenario (the virtual scan) or --camera SESSION --calibration FILE\n";
     return 2;
   }
   Scenario scenario;
@@ -57,6 +133,7 @@ int RunScan(const ScanCommandOptions& opt) {
     const auto t0 = std::chrono::steady_clock::now();
     ScanOptions options;
     options.views = opt.views;
+    options.target_nodes = opt.nodes;
     const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
     ScanResult r;
     io::ClosedSurface surface;  // kept when the meshing fails, for --surface
@@ -71,11 +148,7 @@ int RunScan(const ScanCommandOptions& opt) {
     }
     if (!opt.surface.empty()) io::WriteStl(opt.surface, r.surface);
     if (!opt.quiet) std::fputs(r.mesh_log.c_str(), stderr);
-    if (ext == ".msh") {
-      io::SaveGmshMesh(r.mesh, opt.out, 4.1);
-    } else {
-      io::WriteVtu(opt.out, r.mesh);
-    }
+    WriteMesh(r.mesh, opt.out);
     const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const double truth = r.truth_volume_m3;
     int seen = 0;
@@ -108,8 +181,17 @@ int RunScan(const ScanCommandOptions& opt) {
 void AddScanCommand(CLI::App& app) {
   auto opt = std::make_shared<ScanCommandOptions>();
   CLI::App* cmd = app.add_subcommand(
-      "scan", "Scan the scenario's settled truth with the virtual RGB-D camera and mesh it at /coarse/nodes");
-  cmd->add_option("scenario", opt->scenario, "Scenario file (JSON)")->required()->check(CLI::ExistingFile);
+      "scan", "The coarse mesh from RGB-D views: the scenario's settled truth seen by the virtual camera, or the "
+              "frames of a recorded session (--camera SESSION --calibration FILE), meshed at /coarse/nodes");
+  cmd->add_option("scenario", opt->scenario, "Scenario file (JSON); with --camera SESSION only its /coarse/nodes "
+                                             "(default: the session's config.json)")
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--camera", opt->camera, "A recorded session's folder (rig/run --record): scan its first --frames frames")
+      ->check(CLI::ExistingDirectory);
+  cmd->add_option("--calibration", opt->calibration, "With --camera: the calibration file (X_bc, softservo calibrate)")
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--frames", opt->frames, "With --camera: the session's frames to merge")->check(CLI::Range(1, 100000));
+  cmd->add_option("--nodes", opt->nodes, "Target node count (default /coarse/nodes)")->check(CLI::Range(50, 2000000));
   cmd->add_option("--out,-o", opt->out, "Output mesh: .msh (MSH 4.1) or .vtu")->required();
   cmd->add_option("--views", opt->views, "Camera poses around the object (the scenario's first)")
       ->check(CLI::Range(1, 64))

@@ -85,6 +85,19 @@ void ReadObject(KeyReader& k, Scenario& s) {
   s.fixed_below_x = 1e-3 * k.Number("/object/fixed_below_x_mm");
 }
 
+// /coarse/mesh_file: resolved relative to the scenario file's folder (read when the
+// experiment is built).
+void ReadCoarseMeshFile(KeyReader& k, Scenario& s) {
+  const std::string name = k.String("/coarse/mesh_file");
+  if (name.empty()) return;
+  std::filesystem::path path(name);
+  if (path.is_relative()) path = std::filesystem::path(k.json().file()).parent_path() / path;
+  s.coarse_mesh_file = path.lexically_normal().string();
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(s.coarse_mesh_file, ec))
+    k.json().Error("/coarse/mesh_file", "expected a mesh file, got '" + s.coarse_mesh_file + "' (no such file)");
+}
+
 void ReadModels(KeyReader& k, Scenario& s) {
   s.coarse_nodes = k.Integer("/coarse/nodes");
   s.coarse_stiffness = k.Vector("/coarse/stiffness_n_per_m");
@@ -94,6 +107,7 @@ void ReadModels(KeyReader& k, Scenario& s) {
   s.coarse_weight_density = k.Number("/coarse/weight_density_kg_per_m3");
   s.coarse_source = k.Choice<CoarseSource>("/coarse/source");  // tools/scan.h
   s.coarse_scan_views = k.Integer("/coarse/scan_views");
+  ReadCoarseMeshFile(k, s);
   s.truth_nodes = k.Integer("/truth/nodes");
   s.truth_reference_stiffness = k.Vector("/truth/reference_stiffness_n_per_m");
   s.truth_stiffness_scale = k.Number("/truth/stiffness_scale");
@@ -295,7 +309,10 @@ ExperimentMeshes MeshesThroughCache(const Scenario& s, const std::string& cache_
   spec.shape = ObjectShapeName(s.shape);
   spec.size = s.size;
   spec.target_nodes = s.coarse_nodes;
-  if (s.coarse_source == CoarseSource::kScan) {
+  if (!s.coarse_mesh_file.empty()) {
+    log("coarse model from " + s.coarse_mesh_file);
+    meshes.coarse = io::LoadGmshMesh(s.coarse_mesh_file);
+  } else if (s.coarse_source == CoarseSource::kScan) {
     log("coarse model from the scan of the settled truth (" + std::to_string(s.coarse_nodes) + " nodes, " +
         std::to_string(s.coarse_scan_views) + " views)");
     meshes.coarse = ScanCoarseMeshCached(s, cache_dir, log);

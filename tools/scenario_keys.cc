@@ -138,6 +138,10 @@ std::vector<ScenarioKey> MakeTable() {
               "seed, camera, views, node count)"},
       {.pointer = "/coarse/scan_views", .type = K::kInteger, .default_value = 4, .lo = 1, .hi = 64,
        .doc = "with `source = scan`: number of camera poses of the scan"},
+      {.pointer = "/coarse/mesh_file", .type = K::kString, .default_value = "",
+       .doc = "a coarse mesh file (Gmsh MSH, e.g. `softservo scan --camera SESSION` of the real object), relative to "
+              "the scenario file given to the command: the coarse model is built on its tetrahedra as they are "
+              "(`/coarse/nodes` and `/coarse/source` unused); \"\": the mesh comes from `/coarse/source`"},
       // truth
       {.pointer = "/truth/nodes", .type = K::kInteger, .default_value = 20000, .lo = 50, .hi = 5000000,
        .doc = "node count of the finer \"truth\" MSM (its own Gmsh mesh)"},
