@@ -130,3 +130,4 @@ add_test(NAME compare_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/co
 set_tests_properties(compare_cli_test PROPERTIES LABELS "unit" TIMEOUT 120)
 add_test(NAME rig_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(rig_cli_test PROPERTIES LABELS "camera" TIMEOUT 900)
+softservo_test(plan_test SOURCES core/plan_test.cc LIBS softservo::plan softservo::test_support)
