@@ -128,6 +128,12 @@ endif()
 # `softservo compare`: figures and differences of two run folders with known curves, bad folders
 add_test(NAME compare_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/compare_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(compare_cli_test PROPERTIES LABELS "unit" TIMEOUT 120)
+# the lab's procedure end to end with stand-ins (kinematic arm, virtual camera, recorded
+# session, fake Net F/T): capture -> calibration -> scan -> rig (30 s) -> replay -> compare
+if(TARGET softservo::rig_calibration AND TARGET softservo_rig_visp)
+  add_test(NAME rehearsal_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rehearsal_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(rehearsal_test PROPERTIES LABELS "regression" TIMEOUT 1500)
+endif()
 add_test(NAME rig_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(rig_cli_test PROPERTIES LABELS "camera" TIMEOUT 900)
 softservo_test(plan_test SOURCES core/plan_test.cc LIBS softservo::plan softservo::test_support)

@@ -49,7 +49,7 @@ int RunSessionScan(const ScanCommandOptions& opt) {
   int nodes = opt.nodes;
   try {
     session = std::make_unique<rig::SessionReader>(opt.camera);
-    X_bc = io::ReadCalibrationFile(opt.calibration);
+    X_bc = io::ReadCalibrationFile(opt.calibration).CameraInTable();  // the points in the table frame
     if (nodes == 0) {
       const std::string file = opt.scenario.empty() ? session->ConfigPath() : opt.scenario;
       nlohmann::json doc = io::LoadJsonWithBase(file);

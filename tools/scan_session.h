@@ -4,7 +4,7 @@
 // instead of renders of the simulated truth. Each frame's object points (table plane by
 // RANSAC, points above it inside its hull, the stick removed with the frame's tool tip and
 // the session's stick direction) are mapped to the table frame with the calibration's
-// X_bc, merged into one height field closed by the table plane and filled with Gmsh
+// camera pose in the table frame (io::Calibration::CameraInTable), merged into one height field closed by the table plane and filled with Gmsh
 // tetrahedra. The camera of an eye-to-hand rig does not move: the frames are one view,
 // their noise averaged by the height field's quantile per cell.
 #pragma once
