@@ -31,6 +31,28 @@ TEST(KinematicArm, FollowsTheCommandedVelocity) {
   EXPECT_THROW(arm->SetTipVelocity(v), ArmError);
 }
 
+// The tool's twist about the tip (the calibration's poses): the tip moves by v t, the
+// stick turns by w t about it (Euler substeps of 1 ms: the tip within 20 um, the
+// rotation within 0.05 deg after 1 s); the reported pose is at the tip.
+TEST(KinematicArm, TurnsAboutTheTip) {
+  auto arm = MakeKinematicArm(PlaceViper850(kTip, kStick, 0.25));
+  const Eigen::Isometry3d start = arm->TipPose();
+  EXPECT_LT((start.translation() - kTip).norm(), 1e-12);
+  const Eigen::Vector3d v(0.01, 0.0, -0.005), w(0.0, 0.15, 0.1);  // [m/s], [rad/s]
+  arm->SetTipTwist(v, w);
+  for (int k = 0; k < 30; ++k) arm->Wait(1.0 / 30);
+  const Eigen::Isometry3d end = arm->TipPose();
+  EXPECT_LT((end.translation() - (kTip + v)).norm(), 2e-5);
+  const Eigen::AngleAxisd turned(end.linear() * start.linear().transpose());
+  const Eigen::AngleAxisd wanted(w.norm(), w.normalized());
+  EXPECT_LT(Eigen::AngleAxisd(turned.toRotationMatrix() * wanted.toRotationMatrix().transpose()).angle(),
+            0.05 * M_PI / 180);
+  EXPECT_LT((arm->TipPosition() - end.translation()).norm(), 1e-12);
+  // a zero turn rate is the linear command
+  arm->SetTipTwist(v, Eigen::Vector3d::Zero());
+  EXPECT_EQ(arm->LastCommand(), v);
+}
+
 TEST(KinematicArm, Deterministic) {
   Eigen::Vector3d end[2];
   for (auto& e : end) {
