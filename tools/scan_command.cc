@@ -160,7 +160,7 @@ int RunScan(const ScanCommandOptions& opt) {
                 r.height_field.footprint_area_m2 * 1e4, r.height_field.max_height_m * 1e3);
     std::printf("mesh volume     %.3f cm^3 (%+.2f%% of the settled truth)\n", r.mesh.volume() * 1e6,
                 100.0 * (r.mesh.volume() / truth - 1.0));
-    const int target = scenario.coarse_nodes;
+    const int target = opt.nodes > 0 ? opt.nodes : scenario.coarse_nodes;
     std::printf("nodes           %d (target %d, %+.2f%%)\n", r.mesh.num_nodes(), target,
                 100.0 * (r.mesh.num_nodes() / static_cast<double>(target) - 1.0));
     std::printf("tets            %d\n", r.mesh.num_tets());

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """A stand-in for an ATI Net F/T on 127.0.0.1: RDT over UDP and netftapi2.xml over HTTP.
 
-    fake_netft.py --ready FILE [--rdt-port P] [--http-port Q] [--force FX,FY,FZ] [--log FILE]
+    fake_netft.py --port-file FILE [--rdt-port P] [--http-port Q] [--force FX,FY,FZ] [--log FILE]
 
 RDT (Net F/T manual, 9.1): a request is 8 bytes, big-endian: header 0x1234, command, sample
 count. Command 0x0002 streams that many records (0: until stopped) at --rate Hz to the
@@ -10,7 +10,7 @@ becomes zero). A record is 36 bytes, big-endian: rdt_sequence, ft_sequence, stat
 (uint32), then Fx, Fy, Fz, Tx, Ty, Tz in counts (int32): the force --force [N] times
 --counts-per-force, the torque zero. HTTP: GET /netftapi2.xml gives cfgcpf and cfgcpt
 (the counts per unit) as the sensor's web server does. Port 0 picks a free one; when both
-listen, "RDT_PORT HTTP_PORT" is written to --ready. --log gets one line per request: the
+listen, "RDT_PORT HTTP_PORT" is written to --port-file. --log gets one line per request: the
 client, the bytes in hex, and the fields decoded. Standard library only; stops on SIGTERM.
 """
 
@@ -107,7 +107,7 @@ def http_handler(sensor):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--ready", required=True, help="file to write 'RDT_PORT HTTP_PORT' to once listening")
+    p.add_argument("--port-file", required=True, help="file to write 'RDT_PORT HTTP_PORT' to once listening")
     p.add_argument("--rdt-port", type=int, default=0)
     p.add_argument("--http-port", type=int, default=0)
     p.add_argument("--force", default="0,0,0", help="Fx,Fy,Fz [N] every record reports")
@@ -122,10 +122,10 @@ def main():
     httpd = http.server.ThreadingHTTPServer(("127.0.0.1", a.http_port), http_handler(sensor))
     threading.Thread(target=serve_rdt, args=(sensor, rdt), daemon=True).start()
     threading.Thread(target=httpd.serve_forever, daemon=True).start()
-    tmp = a.ready + ".tmp"
+    tmp = a.port_file + ".tmp"
     with open(tmp, "w") as f:
         f.write(f"{rdt.getsockname()[1]} {httpd.server_address[1]}\n")
-    os.replace(tmp, a.ready)
+    os.replace(tmp, a.port_file)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     while True:
         time.sleep(3600)

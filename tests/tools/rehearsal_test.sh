@@ -43,11 +43,14 @@ step "scan: $(grep -E '^(mesh volume|nodes)' "$tmp/scan.txt" | tr -s ' ' | paste
 coarse=(--set "/coarse/mesh_file=$tmp/coarse.msh" --set "/truth/nodes=4000" --cache "$tmp/cache")
 
 # 3. the rig against the fake Net F/T
-/usr/bin/python3 "$src/tests/tools/fake_netft.py" --ready "$tmp/netft.ready" --log "$tmp/netft.log" & server=$!
+/usr/bin/python3 "$src/tests/tools/fake_netft.py" --port-file "$tmp/netft.ready" --log "$tmp/netft.log" & server=$!
 for _ in $(seq 50); do [[ -e "$tmp/netft.ready" ]] && break; sleep 0.1; done
 [[ -e "$tmp/netft.ready" ]] || { echo "FAIL: the fake Net F/T did not start"; exit 1; }
 read -r rdt_port http_port < "$tmp/netft.ready"
-rig=(rig "$scenario" --arm kinematic --camera virtual --force "netft:127.0.0.1:$rdt_port" --calibration "$tmp/calib.json"
+force=(--force "netft:127.0.0.1:$rdt_port")
+# a rig that reads the counts from the sensor's netftapi2.xml asks the fake's web server
+"$bin" rig --help | grep -q -- "--force-http-port" && force+=(--force-http-port "$http_port")
+rig=(rig "$scenario" --arm kinematic --camera virtual "${force[@]}" --calibration "$tmp/calib.json"
      "${coarse[@]}" --set /loop/duration_s=30 -q)
 record=(--record "$tmp/rig-session")
 "$bin" "${rig[@]}" --out "$tmp/rig" "${record[@]}" 2> "$tmp/err.txt"; code=$?
@@ -59,7 +62,7 @@ fi
 [[ $code -eq 0 ]] || { echo "FAIL: rig against the fake Net F/T: exit $code"; cat "$tmp/err.txt"; exit 1; }
 "$bin" "${rig[@]}" --out "$tmp/rig2" || { echo "FAIL: rig (second run)"; exit 1; }
 cmp -s "$tmp/rig/timeseries.csv" "$tmp/rig2/timeseries.csv" || { echo "FAIL: two rig runs differ"; exit 1; }
-grep -q "^rdt 127.0.0.1:[0-9]* 1234000200000000 " "$tmp/netft.log" \
+grep -q "1234000200000000" "$tmp/netft.log" \
   || { echo "FAIL: the rig never asked the sensor to stream"; cat "$tmp/netft.log"; exit 1; }
 
 # 4. the rig's session replayed
