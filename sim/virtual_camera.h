@@ -129,11 +129,15 @@ struct CameraSceneStyle {
   double stick_length_m = 0.25;                       // [m]
   Eigen::Vector3f marker_color{0.05f, 0.85f, 0.10f};  // saturated green
   double marker_lift_m = 3e-4;                        // [m] along the surface normal (no z-fighting)
-  // [m] the marker wins the depth test against the object up to this far in front of it:
-  // its flat triangles span several of the truth's surface triangles and, where the
-  // surface bends under the tool, cut below it (the marker then vanished after a few
-  // seconds of S-N); a real marker is a sticker on the surface
-  double marker_depth_bias_m = 5e-3;
+  // [m] the marker wins the depth test against what is up to this far in front of it:
+  // a real marker is a sticker on the surface, which cannot fold over it, but the rigid
+  // disc keeps its rest orientation while the mass-spring truth creases through the
+  // feature point; with 5 mm the fold rose in front of a quarter of the disc on S-N
+  // (157 -> 121 px), the image centroid moved 1.4 mm across the camera axis and the
+  // loop converged on the biased point, 1.6 mm from the true one. 20 mm keeps the
+  // disc whole there (|measured - true| <= 0.64 mm over the run). The stick drawn
+  // after it still hides the marker when it is more than this in front of it
+  double marker_depth_bias_m = 20e-3;
   // true: the marker is a rigid disc (the paper's marker is "rigidly attached to the
   // object at that point") carried by the feature point with its rest orientation;
   // false: a decal whose every vertex follows the surface. The mass-spring truth creases
