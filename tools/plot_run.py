@@ -200,14 +200,15 @@ def fmt(v, digits):
 
 
 def table(runs):
-    head = ["scenario", "controller", "status", "final ‖e‖ (mm)", "time to 1 mm (s)",
+    head = ["scenario", "controller", "status", "final ‖e‖ (mm)", "true final ‖e‖ (mm)", "time to 1 mm (s)",
             "max ‖F‖ (N)", "realtime factor"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * 4) + "|"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * 5) + "|"]
     for r in runs:
         s = r.summary
         status = str(s.get("status", "?"))
         cells = [r.name, str(s.get("controller", "?")), status,
                  fmt(s.get("final_error_mm"), 3),
+                 "–" if s.get("final_true_error_mm") is None else fmt(s["final_true_error_mm"], 3),
                  "never" if "time_to_1mm_s" in s and s["time_to_1mm_s"] is None
                  else fmt(s.get("time_to_1mm_s", "?"), 2),
                  fmt(s.get("max_force_n", "?"), 3), fmt(s.get("realtime_factor", "?"), 2)]

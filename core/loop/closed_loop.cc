@@ -518,8 +518,13 @@ void Summarize(const LoopConfig& cfg, const std::optional<LoopStop>& stop, LoopR
   const int n = static_cast<int>(result.frames.size());
   double sum = 0;
   int count = 0;
-  for (int i = std::max(0, n - window); i < n; ++i, ++count) sum += result.frames[i].error.norm();
+  double true_sum = 0;
+  for (int i = std::max(0, n - window); i < n; ++i, ++count) {
+    sum += result.frames[i].error.norm();
+    true_sum += result.frames[i].true_error.norm();
+  }
   result.final_error = count ? sum / count : 0.0;
+  result.final_true_error = count ? true_sum / count : std::numeric_limits<double>::quiet_NaN();
   result.time_to_band = TimeToBand(result.frames, cfg.band, cfg.hold);
   for (const FrameRecord& rec : result.frames) result.max_force_n = std::max(result.max_force_n, rec.force_n);
   if (stop) {

@@ -188,6 +188,8 @@ struct LoopResult {
   std::string reason;                  // human-readable detail
   std::vector<FrameRecord> frames;
   double final_error = 0;              // [m] mean |e| over the final window
+  // [m] the same over the true error (FrameRecord::true_error); NaN on the rig
+  double final_true_error = std::numeric_limits<double>::quiet_NaN();
   double time_to_band = -1;            // [s] first time |e| < band and stays for hold; -1 none
   double max_force_n = 0;
   std::vector<std::pair<std::string, double>> profile_ms;  // mean per frame [ms], by name

@@ -32,10 +32,12 @@ std::string Read(const fs::path& path) {
 
 // A summary.json as `softservo run` writes it (the keys the report reads).
 std::string Summary(const std::string& status, double final_mm, double force_n, const std::string& t1mm,
-                    int frames, const std::string& reason = "") {
+                    int frames, const std::string& reason = "", double true_mm = -1) {
   std::ostringstream s;
   s.precision(17);
-  s << "{\"status\": \"" << status << "\", \"final_error_mm\": " << final_mm << ", \"max_force_n\": " << force_n
+  s << "{\"status\": \"" << status << "\", \"final_error_mm\": " << final_mm << ", \"max_force_n\": " << force_n;
+  if (true_mm >= 0) s << ", \"final_true_error_mm\": " << true_mm;
+  s
     << ", \"time_to_1mm_s\": " << t1mm << ", \"frames\": " << frames
     << ", \"wall_s\": 1.5, \"seed\": 1, \"config_sha256\": \"abc\", \"version\": \"0.1.0+test\", \"reason\": \"" << reason
     << "\"}\n";
@@ -81,9 +83,9 @@ class ReportTest : public ::testing::Test {
       if (series) Write(f / "timeseries.csv", Timeseries(final_mm, force));
     };
     // S-N PA: three seeds, two converged
-    run("S-N-pa-s1", RunJson("S-N-pa-s1", "S-N", "pa"), Summary("converged", 0.5, 2.0, "8.0", 300), true, 0.5, 2.0);
-    run("S-N-pa-s2", RunJson("S-N-pa-s2", "S-N", "pa"), Summary("converged", 0.7, 3.0, "10.0", 300), true, 0.7, 3.0);
-    run("S-N-pa-s3", RunJson("S-N-pa-s3", "S-N", "pa"), Summary("timeout", 1.5, 4.0, "null", 900, "time limit"), true,
+    run("S-N-pa-s1", RunJson("S-N-pa-s1", "S-N", "pa"), Summary("converged", 0.5, 2.0, "8.0", 300, "", 0.6), true, 0.5, 2.0);
+    run("S-N-pa-s2", RunJson("S-N-pa-s2", "S-N", "pa"), Summary("converged", 0.7, 3.0, "10.0", 300, "", 0.8), true, 0.7, 3.0);
+    run("S-N-pa-s3", RunJson("S-N-pa-s3", "S-N", "pa"), Summary("timeout", 1.5, 4.0, "null", 900, "time limit", 1.6), true,
         1.5, 4.0);
     // S-N PID: one run
     run("S-N-pid-s1", RunJson("S-N-pid-s1", "S-N", "pid"), Summary("converged", 0.8, 4.0, "12.0", 400));
@@ -236,21 +238,27 @@ TEST_F(ReportTest, MarkdownHasTableIBesideThePaperAndIsDeterministic) {
   EXPECT_EQ(md, ReportMarkdown(ComputeReport(CollectRuns(d.string())), ctx));
   EXPECT_THAT(md, HasSubstr("`softservo report sweep`"));
   EXPECT_THAT(md, HasSubstr("`0.1.0+test`"));
-  // S-N PA row: n, rate, 0.90 ± 0.53 mm, 3.0 ± 1.0 N, max 4.0, 9.0 ± 1.4 s, 2/3 reached; paper 0.7, 2
-  EXPECT_THAT(md, HasSubstr("| S-N | PA | 3 | 2/3 (67 %) | 0.90 ± 0.53 | 3.0 ± 1.0 | 4.0 | 9.0 ± 1.4 | 2/3 | 0.7 | 2 |"));
-  EXPECT_THAT(md, HasSubstr("| S-F | PID | 0 | no runs | | | | | | Diverged | > 33 |"));
-  EXPECT_THAT(md, HasSubstr("| L-N | Jacobian (model-free) | 0 | no runs | | | | | | not in the paper |"));
+  // S-N PA row: n, rate, 0.90 ± 0.53 mm measured, 1.00 ± 0.53 mm true, 3.0 ± 1.0 N, max 4.0, 9.0 ± 1.4 s,
+  // 2/3 reached; paper 0.7, 2
+  EXPECT_THAT(md, HasSubstr("| S-N | PA | 3 | 2/3 (67 %) | 0.90 ± 0.53 | 1.00 ± 0.53 | 3.0 ± 1.0 | 4.0 | 9.0 ± 1.4 | 2/3 | "
+                            "0.7 | 2 |"));
+  // a cell without the truth's error (S-N PID's summary has none): "–"
+  EXPECT_THAT(md, HasSubstr("| S-N | PID | 1 | 1/1 (100 %) | 0.80 | – | 4.0 |"));
+  EXPECT_THAT(md, HasSubstr("| S-F | PID | 0 | no runs | | | | | | | Diverged | > 33 |"));
+  EXPECT_THAT(md, HasSubstr("| L-N | Jacobian (model-free) | 0 | no runs | | | | | | | not in the paper |"));
   EXPECT_THAT(md, HasSubstr("## Fig. 7"));
   EXPECT_THAT(md, HasSubstr("the system failed in a local minimum"));
   // failed runs with their reasons
-  EXPECT_THAT(md, HasSubstr("| L-F-pid-s1 | L-F | PID | diverged | 30.00 | 35.0 | error grew |"));
-  EXPECT_THAT(md, HasSubstr("| L-F-pid-s2 | L-F | PID | crashed | – | – | no summary.json; runs.csv says crashed (exit signal 9) |"));
+  EXPECT_THAT(md, HasSubstr("| L-F-pid-s1 | L-F | PID | diverged | 30.00 | – | 35.0 | error grew |"));
+  EXPECT_THAT(md, HasSubstr("| L-F-pid-s2 | L-F | PID | crashed | – | – | – | no summary.json; runs.csv says crashed (exit signal 9) |"));
   EXPECT_THAT(md, HasSubstr("![error_vs_time](plots/error_vs_time.png)"));
   EXPECT_THAT(md, Not(HasSubstr(root_.string())));  // no absolute paths
   const nlohmann::json j = ReportJson(r, ctx);
   EXPECT_EQ(j["table1"][0]["case"], "S-N");
   EXPECT_EQ(j["table1"][0]["controller"], "pa");
   EXPECT_NEAR(j["table1"][0]["final_error_mm"]["std"].get<double>(), std::sqrt(0.28), 1e-12);
+  EXPECT_NEAR(j["table1"][0]["final_true_error_mm"]["mean"].get<double>(), 1.0, 1e-12);
+  EXPECT_EQ(j["table1"][0]["final_true_error_mm"]["n"], 3);
   EXPECT_EQ(j["table1"][0]["paper"]["max_force_text"], "2");
   EXPECT_TRUE(j["table1"][2]["final_error_mm"]["mean"].is_null());  // S-N Jacobian: no runs
 }
@@ -424,7 +432,7 @@ TEST_F(ReportTest, SummaryOfARunThatNeverRanMayLackResults) {
   EXPECT_EQ(sn.status_counts.at("crashed"), 1);
   EXPECT_EQ(sn.status_counts.at("killed"), 1);
   EXPECT_THAT(ReportMarkdown(r, {"softservo report sweep", {}, ""}),
-              HasSubstr("| S-N-pa-s1 | S-N | PA | crashed | – | – | killed by signal 9 |"));
+              HasSubstr("| S-N-pa-s1 | S-N | PA | crashed | – | – | – | killed by signal 9 |"));
 }
 
 TEST_F(ReportTest, SummaryOfAnotherConfigurationThanSweepJsonIsPending) {

@@ -61,6 +61,8 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
   return {{"status", RunStatusName(r.status)},
           {"reason", r.reason},
           {"final_error_mm", 1e3 * r.final_error},
+          {"final_true_error_mm",
+           std::isfinite(r.final_true_error) ? nlohmann::json(1e3 * r.final_true_error) : nlohmann::json(nullptr)},
           {"time_to_1mm_s", r.time_to_band >= 0 ? nlohmann::json(r.time_to_band) : nlohmann::json(nullptr)},
           {"max_force_n", r.max_force_n},
           {"frames", r.frames.size()},

@@ -139,6 +139,9 @@ bool ApplySummary(const json& s, const std::string& rel, RunRecord& r, std::vect
   const auto fe = number("final_error_mm", false);
   const auto mf = number("max_force_n", false);
   const auto tt = number("time_to_1mm_s", true);
+  // the truth's final error: simulation only (null on the rig, absent in older summaries)
+  std::optional<double> fte;
+  if (s.contains("final_true_error_mm") && !s["final_true_error_mm"].is_null()) fte = number("final_true_error_mm", true);
   const bool frames_absent = !s.contains("frames") || (s["frames"].is_null() && !loop_ran);
   if (frames_absent ? loop_ran : !s["frames"].is_number_integer() || s["frames"].get<int64_t>() < 0)
     bad.push_back("frames: expected an integer >= 0, got " + (s.contains("frames") ? s["frames"].dump() : "nothing"));
@@ -152,6 +155,7 @@ bool ApplySummary(const json& s, const std::string& rel, RunRecord& r, std::vect
   r.status = status;
   r.run_status = run_status;
   r.final_error_mm = fe.value_or(kNaN);
+  r.final_true_error_mm = fte.value_or(kNaN);
   r.max_force_n = mf.value_or(kNaN);
   r.time_to_1mm_s = tt;
   r.frames = frames_absent ? 0 : static_cast<int>(s["frames"].get<int64_t>());

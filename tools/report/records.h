@@ -41,6 +41,7 @@ struct RunRecord {
   std::optional<RunStatus> run_status;
   std::string reason;        // summary's reason (why it stopped), or why there is no summary
   double final_error_mm = kNaN;        // [mm] mean |e| over the final window
+  double final_true_error_mm = kNaN;   // [mm] the same over the true error (simulation only; NaN: none)
   double max_force_n = kNaN;           // [N] largest |F|
   std::optional<double> time_to_1mm_s;  // [s] first time in the band for good; none if never
   int frames = 0;                       // camera frames run (0: the run never started, e.g. unstable)
@@ -79,6 +80,7 @@ struct CellStats {
   int converged = 0;  // status == "converged"
   double convergence_rate = kNaN;  // converged / n
   Stats final_error_mm;  // over the runs that ran
+  Stats final_true_error_mm;  // over the runs that ran and have it (simulation)
   Stats max_force_n;     // over the runs that ran
   Stats time_to_1mm_s;   // over the runs that reached the band (n = how many did)
   std::map<std::string, int> status_counts;

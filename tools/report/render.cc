@@ -58,6 +58,7 @@ json CellJson(const CellStats& c) {
             {"converged", c.converged},
             {"convergence_rate", std::isfinite(c.convergence_rate) ? json(c.convergence_rate) : json(nullptr)},
             {"final_error_mm", StatsJson(c.final_error_mm)},
+            {"final_true_error_mm", StatsJson(c.final_true_error_mm)},
             {"max_force_n", StatsJson(c.max_force_n)},
             {"time_to_1mm_s", StatsJson(c.time_to_1mm_s)},
             {"status_counts", c.status_counts},
@@ -70,19 +71,19 @@ json CellJson(const CellStats& c) {
 
 void Table1Rows(std::ostringstream& md, const std::vector<CellStats>& cells, bool with_variant) {
   md << "| case | controller |" << (with_variant ? " other labels |" : "")
-     << " n | converged | final ‖e‖ (mm) | max ‖F‖ (N) | max of max ‖F‖ (N) | time to 1 mm (s) | reached 1 mm |"
+     << " n | converged | final ‖e‖ (mm) | true final ‖e‖ (mm) | max ‖F‖ (N) | max of max ‖F‖ (N) | time to 1 mm (s) | reached 1 mm |"
      << (with_variant ? "" : " paper ‖ē‖ (mm) | paper max ‖F‖ (N) |") << "\n";
-  md << "|---|---|" << (with_variant ? "---|" : "") << "---:|---:|---:|---:|---:|---:|---:|"
+  md << "|---|---|" << (with_variant ? "---|" : "") << "---:|---:|---:|---:|---:|---:|---:|---:|"
      << (with_variant ? "" : "---:|---:|") << "\n";
   for (const auto& c : cells) {
     const PaperEntry* p = FindPaperEntry(c.case_name, c.controller);
     md << "| " << Cellify(c.case_name) << " | " << Cellify(ControllerTitle(c.controller)) << " |";
     if (with_variant) md << " " << Cellify(c.variant.empty() ? "–" : c.variant) << " |";
     if (c.n == 0) {
-      md << " 0 | no runs | | | | | |";
+      md << " 0 | no runs | | | | | | |";
     } else {
       md << " " << c.n << " | " << Percent(c.converged, c.n) << " | " << MeanStd(c.final_error_mm, 2) << " | "
-         << MeanStd(c.max_force_n, 1) << " | " << Fmt(c.max_force_n.max, 1) << " | " << MeanStd(c.time_to_1mm_s, 1)
+         << MeanStd(c.final_true_error_mm, 2) << " | " << MeanStd(c.max_force_n, 1) << " | " << Fmt(c.max_force_n.max, 1) << " | " << MeanStd(c.time_to_1mm_s, 1)
          << " | " << c.time_to_1mm_s.n << "/" << c.n << " |";
     }
     if (!with_variant) {
@@ -194,17 +195,18 @@ void FigSevenSection(std::ostringstream& md, const Report& rep) {
   md << "The paper gives Fig. 7 as curves only (no numbers); its words for each curve (Section IV) are in "
         "the last column.\n\n";
   SensingSentence(md, rep.fig7);
-  md << "| configuration | paper colour | n | status | final ‖e‖ (mm) | time to 1 mm (s) | max ‖F‖ (N) | "
+  md << "| configuration | paper colour | n | status | final ‖e‖ (mm) | true final ‖e‖ (mm) | time to 1 mm (s) | "
+        "max ‖F‖ (N) | "
         "the paper says |\n";
-  md << "|---|---|---:|---|---:|---:|---:|---|\n";
+  md << "|---|---|---:|---|---:|---:|---:|---:|---|\n";
   for (const auto& c : rep.fig7) {
     const Fig7Paper* p = FindFig7(c.fig7_config);
     md << "| " << Cellify(c.fig7_config) << (p ? std::string(" (") + p->what + ")" : "") << " | "
        << (p ? p->colour : "–") << " | " << c.n << " | ";
-    if (c.n == 0) md << "no runs | | | |";
+    if (c.n == 0) md << "no runs | | | | |";
     else
       md << Cellify(StatusSummary(c)) << " | " << MeanStd(c.final_error_mm, 2) << " | "
-         << MeanStd(c.time_to_1mm_s, 1) << " (" << c.time_to_1mm_s.n << "/" << c.n << ") | "
+         << MeanStd(c.final_true_error_mm, 2) << " | " << MeanStd(c.time_to_1mm_s, 1) << " (" << c.time_to_1mm_s.n << "/" << c.n << ") | "
          << MeanStd(c.max_force_n, 1) << " |";
     md << " " << (p ? std::string("\"") + p->paper_says + "\"" : "not in the paper") << " |\n";
   }
@@ -220,13 +222,14 @@ void FailedSection(std::ostringstream& md, const Report& rep) {
     md << "None: every run converged.\n\n";
     return;
   }
-  md << "| run | case | controller | status | final ‖e‖ (mm) | max ‖F‖ (N) | reason |\n";
-  md << "|---|---|---|---|---:|---:|---|\n";
+  md << "| run | case | controller | status | final ‖e‖ (mm) | true final ‖e‖ (mm) | max ‖F‖ (N) | reason |\n";
+  md << "|---|---|---|---|---:|---:|---:|---|\n";
   for (const RunRecord* r : failed) {
     const bool ran = r->has_summary && r->frames > 0;
     md << "| " << Cellify(r->run_id) << " | " << Cellify(r->case_name) << " | "
        << Cellify(r->fig7_config.empty() ? ControllerTitle(r->controller) : "Fig. 7 " + r->fig7_config) << " | "
        << Cellify(r->status) << " | " << (ran ? Fmt(r->final_error_mm, 2) : "–") << " | "
+       << (ran && std::isfinite(r->final_true_error_mm) ? Fmt(r->final_true_error_mm, 2) : "–") << " | "
        << (ran ? Fmt(r->max_force_n, 1) : "–") << " | " << Cellify(r->reason.empty() ? "–" : r->reason) << " |\n";
   }
   md << "\n";
@@ -286,6 +289,7 @@ json RunJson(const RunRecord& r) {
              {"status", r.status},
              {"reason", r.reason},
              {"final_error_mm", r.has_summary ? num(r.final_error_mm) : json(nullptr)},
+             {"final_true_error_mm", r.has_summary ? num(r.final_true_error_mm) : json(nullptr)},
              {"max_force_n", r.has_summary ? num(r.max_force_n) : json(nullptr)},
              {"time_to_1mm_s", r.time_to_1mm_s ? json(*r.time_to_1mm_s) : json(nullptr)},
              {"frames", r.frames}};

@@ -29,7 +29,7 @@ namespace {
 
 CellStats Cell(const std::vector<const RunRecord*>& runs) {
   CellStats c;
-  std::vector<double> fe, mf, tt;
+  std::vector<double> fe, fte, mf, tt;
   for (const RunRecord* r : runs) {
     ++c.n;
     c.run_keys.push_back(r->key);
@@ -39,12 +39,14 @@ CellStats Cell(const std::vector<const RunRecord*>& runs) {
     if (r->has_summary && r->frames > 0 && std::isfinite(r->final_error_mm) && std::isfinite(r->max_force_n)) {
       ++c.ran;
       fe.push_back(r->final_error_mm);
+      if (std::isfinite(r->final_true_error_mm)) fte.push_back(r->final_true_error_mm);
       mf.push_back(r->max_force_n);
     }
     if (r->time_to_1mm_s) tt.push_back(*r->time_to_1mm_s);
   }
   if (c.n > 0) c.convergence_rate = static_cast<double>(c.converged) / c.n;
   c.final_error_mm = ComputeStats(fe);
+  c.final_true_error_mm = ComputeStats(fte);
   c.max_force_n = ComputeStats(mf);
   c.time_to_1mm_s = ComputeStats(tt);
   return c;
