@@ -99,10 +99,8 @@ struct LoopConfig {
     int max_iterations = 1500;
     // PA with gamma = static: > 0 spreads each solve over frames, this many CG iterations
     // a frame (the worst frame bounded; RunClosedLoop's UpdateStaticGamma); 0 solves it
-    // whole in its frame. Default 0 (main's bits): 20 bounds the worst frame but moves every
-    // PA gamma = static result, and becomes the default once Table I is re-run with it
-    // (docs/performance.md#controller-frame)
-    int iterations_per_frame = 0;
+    // whole in its frame. 20: chosen by measurement (docs/performance.md#gamma-projection)
+    int iterations_per_frame = 20;
   } static_gamma_cg;
   // worker threads inside a frame's steps (the static gamma solve, the truth's and the
   // coarse model's advance, the correction's queries); a run's results are
