@@ -7,6 +7,7 @@
 #include <thread>
 #include <visp3/core/vpConfig.h>
 #include <visp3/core/vpException.h>
+#include <visp3/core/vpThetaUVector.h>
 #include <visp3/robot/vpSimulatorViper850.h>
 #include <visp3/robot/vpViper850.h>
 #ifdef VISP_HAVE_VIPER850
@@ -103,7 +104,9 @@ class ViperKinematics {
 
 class KinematicArm final : public Arm {
  public:
-  explicit KinematicArm(const ArmMount& mount) : kin_(mount, vpViper850()), q_(ToVisp(mount.q_home)) {}
+  explicit KinematicArm(const ArmMount& mount) : kin_(mount, vpViper850()), q_(ToVisp(mount.q_home)) {
+    kin_.model().get_fMe(q_, target_);
+  }
   std::string Name() const override { return "kinematic"; }
   void SetTipVelocity(const Eigen::Vector3d& v_b) override {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -117,6 +120,11 @@ class KinematicArm final : public Arm {
     v_ = v_b;
     w_ = w_b;
   }
+  // Without a turn, the flange's pose follows its target (the orientation where the last
+  // turn left it, the position moved by the commanded velocity): Euler substeps of h <= 1 ms along J+ [v; 0], then Newton
+  // steps onto the target, so that the tip makes the commanded motion to round-off
+  // (Euler alone misses it by ~3e-5 of the motion and turns the stick). A target the
+  // joint limits make unreachable is moved to the pose reached.
   void Wait(double dt) override {
     std::lock_guard<std::mutex> lock(mutex_);
     if (v_.isZero() && w_.isZero()) return;
@@ -127,15 +135,31 @@ class KinematicArm final : public Arm {
         q_ += h * kin_.JointVelocity(q_, v_, w_);
         kin_.Clamp(q_);
       }
+      kin_.model().get_fMe(q_, target_);  // the pose reached is the next target
       return;
     }
     const vpColVector twist = kin_.Twist(v_);
+    for (int i = 0; i < 3; ++i) target_[i][3] += dt * twist[i];
     vpMatrix J;
     for (int k = 0; k < n; ++k) {
       kin_.model().get_fJe(q_, J);
       q_ += h * (J.pseudoInverse() * twist);
       kin_.Clamp(q_);
     }
+    vpHomogeneousMatrix fMe;
+    bool reached = false;
+    for (int k = 0; k < kNewtonSteps && !reached; ++k) {
+      kin_.model().get_fMe(q_, fMe);
+      const vpThetaUVector turn(target_.getRotationMatrix() * fMe.getRotationMatrix().inverse());
+      vpColVector error(6);
+      for (int i = 0; i < 3; ++i) error[i] = target_[i][3] - fMe[i][3], error[3 + i] = turn[i];
+      reached = error.frobeniusNorm() < kReached;
+      if (reached) break;
+      kin_.model().get_fJe(q_, J);
+      q_ += J.pseudoInverse() * error;
+      kin_.Clamp(q_);
+    }
+    if (!reached) kin_.model().get_fMe(q_, target_);
   }
   bool RealTime() const override { return false; }
   Eigen::Vector3d TipPosition() override {
@@ -167,9 +191,12 @@ class KinematicArm final : public Arm {
 
  private:
   static constexpr double kMaxSubstep = 1e-3;  // [s]
+  static constexpr int kNewtonSteps = 8;
+  static constexpr double kReached = 1e-13;  // [m, rad] the pose error a Newton step ends
   ViperKinematics kin_;
   mutable std::mutex mutex_;
   vpColVector q_;
+  vpHomogeneousMatrix target_;  // the flange's, in the arm's reference frame
   Eigen::Vector3d v_ = Eigen::Vector3d::Zero();
   Eigen::Vector3d w_ = Eigen::Vector3d::Zero();  // [rad/s] b
   bool stopped_ = false;

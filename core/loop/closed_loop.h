@@ -104,7 +104,6 @@ struct LoopConfig {
   struct StaticGammaCg {
     double tolerance = 1e-4;                 // [-] relative residual
     int max_iterations = 1500;
-    bool clamp_on_negative_curvature = true;  // retry on the clamped (PSD) operator
     // PA with gamma = static: > 0 spreads each solve over frames, this many CG iterations
     // a frame (the worst frame bounded; RunClosedLoop's UpdateStaticGamma); 0 solves it
     // whole in its frame. Default 0 (main's bits): 20 bounds the worst frame but moves every
@@ -181,7 +180,13 @@ struct FrameRecord {
   Eigen::Matrix3d gamma_f = Eigen::Matrix3d::Zero();
   Eigen::Vector3d ind_r_f = Eigen::Vector3d::Zero();  // [m]
   int gamma_rank = 0;
-  int static_gamma_ok = -1;  // gamma^inf solve this frame: 1 ok, 2 ok with clamped compression, 0 failed (previous kept), -1 none
+  int static_gamma_ok = -1;  // gamma^inf solve ended this frame: 1 ok, 0 failed (previous kept), -1 none
+  // of the solve that ended this frame (NaN when none): its iterations, lambda_min, the
+  // compressed springs and the smallest |d| / l0 at its state (StaticGammaSolver::last_*)
+  double static_gamma_iterations = std::numeric_limits<double>::quiet_NaN();
+  double static_gamma_lambda_min = std::numeric_limits<double>::quiet_NaN();
+  double static_gamma_compressed = std::numeric_limits<double>::quiet_NaN();
+  double static_gamma_min_stretch = std::numeric_limits<double>::quiet_NaN();
   bool sensing_valid = true;
   std::string sensing_note;  // why the frame was invalid, or why it corrected nothing
   int observed_nodes = 0;    // surface nodes with a correction target this frame
@@ -205,6 +210,8 @@ struct LoopResult {
   std::string reason;                  // human-readable detail
   std::vector<FrameRecord> frames;
   double final_error = 0;              // [m] mean |e| over the final window
+  // [m] the same over the true error (FrameRecord::true_error); NaN on the rig
+  double final_true_error = std::numeric_limits<double>::quiet_NaN();
   double time_to_band = -1;            // [s] first time |e| < band and stays for hold; -1 none
   double max_force_n = 0;
   std::vector<std::pair<std::string, double>> profile_ms;  // mean per frame [ms], by name
