@@ -2,12 +2,10 @@
 # `softservo rig --arm kinematic --camera virtual` the whole 30 s on L-F (coarse 2059,
 # truth 4000 nodes), beside `softservo run --set /sensing=camera` on the same scenario
 # and seed: the rig converges (inside the 1 mm band, no safety stop), so does the run,
-# and the two runs are the same computation until the loop's sensitivity parts them: the
-# first 8 frames' records agree to 1e-6 mm (the error, the command, the tool's motion,
-# the model's drift, gamma_f). After that the two are two samples of the same loop: its
-# gamma^inf re-solve and gamma_f^+ (smallest singular value near the rank tolerance)
-# turn a 1e-12 relative difference of the tool's motion into a different history within
-# a second (docs/commands.md#rig).
+# and the two runs are the same computation: their records (the error, the command,
+# the tool's motion, the model's drift, gamma_f) agree to 1e-6 mm at least over the
+# first 8 frames (the whole run, today); the frame where they part is printed, since the
+# loop's gamma^inf re-solves and gamma_f^+ amplify round-off (docs/commands.md#rig).
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT

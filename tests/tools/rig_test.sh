@@ -68,9 +68,8 @@ cmp -s "$tmp/t1/timeseries.csv" "$tmp/t2/timeseries.csv" || { echo "FAIL: rig ru
 # the same computation as `softservo run` with the camera (same model, law, perception,
 # correction; the kinematic arm makes the commanded motion to round-off): the first 8
 # frames' records (0.27 s: the error, the command, the tool's motion, the model's drift,
-# gamma_f) agree to 1e-6 mm. Later the loop's own sensitivity parts the two (at frame 11
-# here; a 1e-12 relative change of the run's tool motion parts it from itself at frame
-# 12); the whole 30 s of both: rig_convergence_test.sh.
+# gamma_f) agree to 1e-6 mm (an arm missing its command by 3e-5 of the motion parts
+# them at frame 0); the whole 30 s of both: rig_convergence_test.sh.
 conv=(--set /coarse/nodes=2059 --set /truth/nodes=4000 --cache "$tmp/cache" -q --set /loop/duration_s=0.5)
 "$bin" rig "$scn" --out "$tmp/rig" "${conv[@]}" || fail=1
 "$bin" run "$scn" --out "$tmp/run" "${conv[@]}" --set /sensing=camera || fail=1
