@@ -1,12 +1,13 @@
 # rig/ (issue 14): the loop on a rig. Layers, each built when what it needs is there:
 #   softservo_rig       the interfaces (arm, force source, frame source), the safety layer,
-#                       the signals and RigBackend: Eigen + core only, always built;
+#                       RigBackend, the timed arm and the ATI Net F/T (POSIX sockets):
+#                       Eigen + core only, always built;
 #   softservo_rig_sim   --camera virtual: the rig's sources on the simulated world (sim/);
 #   softservo_rig_visp  the ViSP adapters (kinematic arm on vpViper850, vpSimulatorViper850,
-#                       vpRobotViper850 under VISP_HAVE_VIPER850, the ATI Net F/T), when
+#                       vpRobotViper850 under VISP_HAVE_VIPER850), when
 #                       find_package(VISP) succeeds; ViSP's headers only in its .cc files;
 #   softservo_rig_realsense  librealsense2 frames, when find_package(realsense2) succeeds.
-add_library(softservo_rig signals.cc safety.cc rig_backend.cc)
+add_library(softservo_rig safety.cc rig_backend.cc timed_arm.cc netft_force.cc)
 add_library(softservo::rig ALIAS softservo_rig)
 target_include_directories(softservo_rig PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(softservo_rig PUBLIC softservo::camera_sensing softservo::control Threads::Threads)
@@ -20,7 +21,7 @@ set(SOFTSERVO_HAVE_REALSENSE OFF PARENT_SCOPE)
 if(SOFTSERVO_WITH_RIG)
   find_package(VISP QUIET COMPONENTS visp_core visp_robot visp_sensor)
   if(VISP_FOUND)
-    add_library(softservo_rig_visp visp_arms.cc netft_force.cc)
+    add_library(softservo_rig_visp visp_arms.cc)
     add_library(softservo::rig_visp ALIAS softservo_rig_visp)
     target_link_libraries(softservo_rig_visp PUBLIC softservo::rig PRIVATE ${VISP_LIBRARIES})
     target_include_directories(softservo_rig_visp SYSTEM PRIVATE ${VISP_INCLUDE_DIRS})

@@ -13,9 +13,10 @@
 //     (rig/safety.h) exists for that;
 //   * the orientation of the stick is held (zero angular velocity is commanded);
 //   * Stop() commands zero velocity and puts the arm in its stopped state (ViSP's
-//     STATE_STOP); it never throws, may be called from another thread (the watchdog, a
-//     signal's aftermath) and more than once; after it SetTipVelocity is refused
-//     (throws ArmError) until the arm is made again;
+//     STATE_STOP); it never throws, may be called from another thread (the watchdog, the
+//     force sensor's reader, a signal's hook) and more than once, and never waits on a
+//     lock another call may hold (a driver read that hangs does not delay it); after it
+//     SetTipVelocity is refused (throws ArmError) until the arm is made again;
 //   * driver failures are thrown as ArmError (or whatever the driver throws: the
 //     RigBackend catches every exception at its edge).
 #pragma once
@@ -59,7 +60,8 @@ class Arm {
   virtual Eigen::Vector3d StickDirection() = 0;
   virtual ArmJoints Joints() = 0;
 
-  // Zero velocity, then the stopped state. Never throws; idempotent; thread-safe.
+  // Zero velocity, then the stopped state. Never throws; idempotent; thread-safe; waits
+  // on no other call.
   virtual void Stop() noexcept = 0;
   // The last velocity commanded to the driver [m/s], b (zero after Stop).
   virtual Eigen::Vector3d LastCommand() const = 0;

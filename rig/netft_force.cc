@@ -1,60 +1,120 @@
-// The ATI Net F/T of rig/netft_force.h. ViSP's headers stay in this file.
 #include "rig/netft_force.h"
 
 #include <arpa/inet.h>
-#include <dirent.h>
 #include <netdb.h>
 #include <poll.h>
 #include <sys/socket.h>
-#include <sys/stat.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <condition_variable>
 #include <cstring>
 #include <mutex>
-#include <set>
 #include <stdexcept>
 #include <thread>
-#include <visp3/core/vpException.h>
-#include <visp3/sensor/vpForceTorqueAtiNetFTSensor.h>
 
 namespace softservo::rig {
 namespace {
 
 using SteadyClock = std::chrono::steady_clock;
 
-// The process's socket descriptors (to find the one ViSP's client opens).
-std::set<int> SocketFds() {
-  std::set<int> fds;
-  DIR* dir = opendir("/proc/self/fd");
-  if (!dir) return fds;
-  while (const dirent* e = readdir(dir)) {
-    const int fd = std::atoi(e->d_name);
-    struct stat st;
-    if (e->d_name[0] != '.' && fstat(fd, &st) == 0 && S_ISSOCK(st.st_mode)) fds.insert(fd);
-  }
-  closedir(dir);
-  return fds;
-}
+constexpr uint16_t kCommandStop = 0x0000, kCommandRealtime = 0x0002;
+constexpr size_t kRecordBytes = 36;
+constexpr int kPollMs = 10;
 
-sockaddr_in Resolve(const std::string& host, int port) {
+sockaddr_in Resolve(const std::string& host, int port, const std::string& name) {
   sockaddr_in addr = {};
   addr.sin_family = AF_INET;
   addr.sin_port = htons(static_cast<uint16_t>(port));
   if (inet_pton(AF_INET, host.c_str(), &addr.sin_addr) == 1) return addr;
   addrinfo hints = {}, *found = nullptr;
   hints.ai_family = AF_INET;
-  hints.ai_socktype = SOCK_DGRAM;
   if (getaddrinfo(host.c_str(), nullptr, &hints, &found) != 0 || !found)
-    throw std::runtime_error("netft: cannot resolve host '" + host + "'");
+    throw std::runtime_error(name + ": cannot resolve host '" + host + "'");
   addr.sin_addr = reinterpret_cast<const sockaddr_in*>(found->ai_addr)->sin_addr;
   freeaddrinfo(found);
   return addr;
 }
 
-// An RDT request: header 0x1234, command, sample count (Net F/T manual, 9.1).
-void RdtRequest(uint8_t out[8], uint16_t command, uint32_t samples) {
+double Remaining(SteadyClock::time_point deadline) {
+  return std::chrono::duration<double>(deadline - SteadyClock::now()).count();
+}
+
+// Waits for fd to be ready for `events` until the deadline: false on timeout.
+bool WaitFor(int fd, short events, SteadyClock::time_point deadline) {
+  for (;;) {
+    const double left = Remaining(deadline);
+    if (left <= 0) return false;
+    pollfd p = {fd, events, 0};
+    const int r = poll(&p, 1, std::max(1, static_cast<int>(std::ceil(1e3 * left))));
+    if (r > 0) return true;
+    if (r < 0 && errno != EINTR) return false;
+  }
+}
+
+// GET /netftapi2.xml from host:port, within timeout_s; the body, or throws.
+std::string HttpGet(const sockaddr_in& addr, const std::string& host, const std::string& path, double timeout_s,
+                    const std::string& url) {
+  const auto deadline = SteadyClock::now() + std::chrono::duration_cast<SteadyClock::duration>(
+                                                 std::chrono::duration<double>(timeout_s));
+  const int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+  if (fd < 0) throw std::runtime_error(url + ": socket: " + std::strerror(errno));
+  auto fail = [&](const std::string& what) {
+    close(fd);
+    throw std::runtime_error(url + ": " + what);
+  };
+  if (connect(fd, reinterpret_cast<const sockaddr*>(&addr), sizeof addr) != 0 && errno != EINPROGRESS)
+    fail(std::string("connect: ") + std::strerror(errno));
+  if (!WaitFor(fd, POLLOUT, deadline)) fail("no connection within " + std::to_string(timeout_s) + " s");
+  int err = 0;
+  socklen_t len = sizeof err;
+  getsockopt(fd, SOL_SOCKET, SO_ERROR, &err, &len);
+  if (err != 0) fail(std::string("connect: ") + std::strerror(err));
+  const std::string request = "GET " + path + " HTTP/1.0\r\nHost: " + host + "\r\nConnection: close\r\n\r\n";
+  if (send(fd, request.data(), request.size(), MSG_NOSIGNAL) != static_cast<ssize_t>(request.size()))
+    fail(std::string("send: ") + std::strerror(errno));
+  std::string response;
+  for (;;) {
+    if (!WaitFor(fd, POLLIN, deadline)) fail("no complete answer within " + std::to_string(timeout_s) + " s");
+    char buf[4096];
+    const ssize_t n = recv(fd, buf, sizeof buf, 0);
+    if (n == 0) break;
+    if (n < 0) {
+      if (errno == EINTR || errno == EAGAIN) continue;
+      fail(std::string("recv: ") + std::strerror(errno));
+    }
+    response.append(buf, static_cast<size_t>(n));
+  }
+  close(fd);
+  const size_t line_end = response.find("\r\n");
+  const std::string status = response.substr(0, line_end);
+  if (status.find(" 200") == std::string::npos) throw std::runtime_error(url + ": answered '" + status + "'");
+  const size_t body = response.find("\r\n\r\n");
+  return body == std::string::npos ? "" : response.substr(body + 4);
+}
+
+// The number inside <tag>...</tag>, or NaN.
+double XmlNumber(const std::string& xml, const std::string& tag) {
+  const std::string open = "<" + tag + ">";
+  const size_t at = xml.find(open);
+  if (at == std::string::npos) return std::nan("");
+  const size_t from = at + open.size(), to = xml.find("</" + tag + ">", from);
+  if (to == std::string::npos) return std::nan("");
+  try {
+    size_t used = 0;
+    const std::string text = xml.substr(from, to - from);
+    const double v = std::stod(text, &used);
+    return used == text.size() ? v : std::nan("");
+  } catch (const std::exception&) {
+    return std::nan("");
+  }
+}
+
+}  // namespace
+
+void NetFtRequest(uint8_t out[8], uint16_t command, uint32_t samples) {
   const uint16_t header = htons(0x1234), cmd = htons(command);
   const uint32_t n = htonl(samples);
   std::memcpy(out, &header, 2);
@@ -62,168 +122,245 @@ void RdtRequest(uint8_t out[8], uint16_t command, uint32_t samples) {
   std::memcpy(out + 4, &n, 4);
 }
 
-// One record asked for on a socket of our own, answered within timeout_s.
-void Probe(const sockaddr_in& addr, double timeout_s, const std::string& name) {
-  const int fd = socket(AF_INET, SOCK_DGRAM, 0);
-  if (fd < 0) throw std::runtime_error(name + ": socket: " + std::strerror(errno));
-  uint8_t request[8];
-  RdtRequest(request, 0x0002, 1);
-  sendto(fd, request, sizeof request, 0, reinterpret_cast<const sockaddr*>(&addr), sizeof addr);
-  pollfd p = {fd, POLLIN, 0};
-  const int ready = poll(&p, 1, static_cast<int>(1e3 * timeout_s));
-  uint8_t record[36];
-  const ssize_t got = ready > 0 ? recv(fd, record, sizeof record, 0) : -1;
-  close(fd);
-  if (got != static_cast<ssize_t>(sizeof record))
-    throw std::runtime_error(name + ": no RDT record within " + std::to_string(timeout_s) +
-                             " s (is the sensor on, and its address right?)");
+bool ParseNetFtXmlCounts(const std::string& xml, double* cpf, double* cpt, std::string* why) {
+  *cpf = XmlNumber(xml, "cfgcpf");
+  *cpt = XmlNumber(xml, "cfgcpt");
+  std::string problem;
+  if (!(*cpf > 0)) problem = "no positive <cfgcpf> (counts per force)";
+  else if (!(*cpt > 0)) problem = "no positive <cfgcpt> (counts per torque)";
+  if (!problem.empty() && why) *why = problem;
+  return problem.empty();
 }
 
-// Wakes a reader blocked in ViSP's receive on `fd`: a record with an error status sent to
-// that socket's own port (ViSP throws on it).
-void Wake(int fd) {
-  sockaddr_in local = {};
-  socklen_t len = sizeof local;
-  if (getsockname(fd, reinterpret_cast<sockaddr*>(&local), &len) != 0 || local.sin_port == 0) return;
-  local.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  uint8_t record[36] = {};
-  const uint32_t status = htonl(0xFFFFFFFFu);
-  std::memcpy(record + 8, &status, 4);
-  const int out = socket(AF_INET, SOCK_DGRAM, 0);
-  if (out < 0) return;
-  sendto(out, record, sizeof record, 0, reinterpret_cast<const sockaddr*>(&local), sizeof local);
-  close(out);
+std::optional<NetFtOptions> ParseNetFtSpec(const std::string& spec, std::string* why) {
+  auto bad = [&](const std::string& what) -> std::optional<NetFtOptions> {
+    if (why) *why = "expected netft:HOST[:PORT] (PORT 1-65535), got '" + spec + "': " + what;
+    return std::nullopt;
+  };
+  const std::string prefix = "netft:";
+  if (spec.rfind(prefix, 0) != 0) return bad("no netft: prefix");
+  NetFtOptions o;
+  o.host = spec.substr(prefix.size());
+  if (const size_t colon = o.host.rfind(':'); colon != std::string::npos) {
+    const std::string port = o.host.substr(colon + 1);
+    if (port.empty() || port.find_first_not_of("0123456789") != std::string::npos || port.size() > 5)
+      return bad("the port is not a number");
+    o.port = std::stoi(port);
+    if (o.port < 1 || o.port > 65535) return bad("the port is out of range");
+    o.host.resize(colon);
+  }
+  if (o.host.empty()) return bad("no host");
+  if (o.host.find_first_of(" /:@") != std::string::npos) return bad("the host is not an address or a name");
+  return o;
 }
 
-}  // namespace
+bool ParseNetFtCounts(const std::string& spec, NetFtOptions& options, std::string* why) {
+  const size_t colon = spec.find(':');
+  try {
+    size_t a = 0, b = 0;
+    const std::string f = spec.substr(0, colon), t = colon == std::string::npos ? "" : spec.substr(colon + 1);
+    const double cpf = std::stod(f, &a), cpt = std::stod(t, &b);
+    if (a == f.size() && b == t.size() && cpf > 0 && cpt > 0 && std::isfinite(cpf) && std::isfinite(cpt)) {
+      options.counts_per_force = cpf;
+      options.counts_per_torque = cpt;
+      return true;
+    }
+  } catch (const std::exception&) {
+  }
+  if (why) *why = "--force-counts: expected CPF:CPT (counts per N and per N m, both > 0), got '" + spec + "'";
+  return false;
+}
 
 struct NetFtForce::Reader {
-  std::mutex mutex;
+  int fd = -1;
+  double cpf = 1, cpt = 1;
+  std::mutex mutex;  // everything below
   std::condition_variable changed;
-  ForceReading latest;
+  ForceReading latest;          // biased
   SteadyClock::time_point stamp;
   std::string error;
-  bool quit = false, finished = false, bias_requested = false;
+  bool quit = false, finished = false;
+  bool have_sequence = false;
+  uint32_t last_sequence = 0;
+  Eigen::Matrix<double, 6, 1> bias = Eigen::Matrix<double, 6, 1>::Zero(), bias_sum = Eigen::Matrix<double, 6, 1>::Zero();
+  unsigned bias_wanted = 0, bias_have = 0;
   int bias_generation = 0;
-  std::unique_ptr<vpForceTorqueAtiNetFTSensor> sensor;
-  int visp_fd = -1;
+  std::mutex monitor_mutex;  // held while the monitor runs
+  Monitor monitor;
 
-  void Run(unsigned bias_samples);
-  void Publish(const vpColVector& ft);
+  ForceReading Snapshot() {  // (mutex held)
+    ForceReading r = latest;
+    if (!error.empty()) {
+      r.valid = false;
+      r.error = error;
+    } else if (r.count == 0) {
+      r.valid = false;
+      r.error = "no reading yet";
+    } else {
+      r.valid = true;
+      r.age_s = std::chrono::duration<double>(SteadyClock::now() - stamp).count();
+    }
+    return r;
+  }
+  void Record(const uint8_t* rec);
+  void Run();
 };
 
-void NetFtForce::Reader::Publish(const vpColVector& ft) {
+void NetFtForce::Reader::Record(const uint8_t* rec) {
+  uint32_t word[3];
+  int32_t counts[6];
+  std::memcpy(word, rec, 12);
+  std::memcpy(counts, rec + 12, 24);
+  const uint32_t sequence = ntohl(word[0]), status = ntohl(word[2]);
+  Eigen::Matrix<double, 6, 1> ft;
+  for (int i = 0; i < 6; ++i)
+    ft[i] = static_cast<int32_t>(ntohl(static_cast<uint32_t>(counts[i]))) / (i < 3 ? cpf : cpt);
   std::lock_guard<std::mutex> lock(mutex);
-  latest.force_n = {ft[0], ft[1], ft[2]};
-  latest.torque_nm = {ft[3], ft[4], ft[5]};
+  if (have_sequence && sequence != last_sequence + 1) {
+    const uint32_t gap = sequence - last_sequence - 1;  // (modulo 2^32; a record from the past is no gap)
+    if (gap < (1u << 31)) latest.lost += gap;
+  }
+  if (!have_sequence || sequence - last_sequence < (1u << 31)) last_sequence = sequence;
+  have_sequence = true;
+  if (status != 0) {
+    char s[96];
+    std::snprintf(s, sizeof s, "the sensor reports status 0x%08x (a fault: its web page tells which)", status);
+    error = s;
+  }
+  if (bias_have < bias_wanted) {
+    bias_sum += ft;
+    if (++bias_have == bias_wanted) {
+      bias = bias_sum / bias_wanted;
+      bias_wanted = 0;
+      ++bias_generation;
+      changed.notify_all();
+    }
+  }
+  const Eigen::Matrix<double, 6, 1> b = ft - bias;
+  latest.force_n = b.head<3>();
+  latest.torque_nm = b.tail<3>();
   ++latest.count;
   stamp = SteadyClock::now();
 }
 
-void NetFtForce::Reader::Run(unsigned bias_samples) {
-  try {
-    if (!sensor->startStreaming()) throw std::runtime_error("streaming did not start");
-    Publish(sensor->getForceTorque());
-    for (;;) {
-      bool bias = false;
-      {
-        std::lock_guard<std::mutex> lock(mutex);
-        if (quit) break;
-        std::swap(bias, bias_requested);
-      }
-      if (!sensor->waitForNewData(50)) continue;
-      if (bias) {
-        sensor->bias(bias_samples);
-        std::lock_guard<std::mutex> lock(mutex);
-        ++bias_generation;
-        changed.notify_all();
-        continue;
-      }
-      Publish(sensor->getForceTorque());
+void NetFtForce::Reader::Run() {
+  for (;;) {
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      if (quit) break;
     }
-  } catch (const std::exception& e) {
-    std::lock_guard<std::mutex> lock(mutex);
-    if (!quit) error = e.what();
+    pollfd p = {fd, POLLIN, 0};
+    const int ready = poll(&p, 1, kPollMs);
+    if (ready > 0) {
+      uint8_t rec[64];
+      const ssize_t got = recv(fd, rec, sizeof rec, 0);
+      if (got == static_cast<ssize_t>(kRecordBytes)) {
+        Record(rec);
+      } else if (got < 0 && errno != EINTR && errno != EAGAIN) {
+        std::lock_guard<std::mutex> lock(mutex);
+        if (error.empty()) error = std::string("receive: ") + std::strerror(errno);
+      }
+    }
+    ForceReading r;
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      r = Snapshot();
+    }
+    std::lock_guard<std::mutex> lock(monitor_mutex);
+    if (monitor) monitor(r);
   }
   std::lock_guard<std::mutex> lock(mutex);
   finished = true;
   changed.notify_all();
 }
 
-std::optional<NetFtOptions> ParseNetFtSpec(const std::string& spec) {
-  const std::string prefix = "netft:";
-  if (spec.rfind(prefix, 0) != 0 || spec.size() == prefix.size()) return std::nullopt;
-  NetFtOptions o;
-  o.host = spec.substr(prefix.size());
-  if (const size_t colon = o.host.rfind(':'); colon != std::string::npos) {
-    try {
-      size_t used = 0;
-      o.port = std::stoi(o.host.substr(colon + 1), &used);
-      if (used != o.host.size() - colon - 1 || o.port <= 0 || o.port > 65535) return std::nullopt;
-    } catch (const std::exception&) {
-      return std::nullopt;
-    }
-    o.host.resize(colon);
-  }
-  if (o.host.empty()) return std::nullopt;
-  return o;
-}
-
 NetFtForce::NetFtForce(NetFtOptions options) : options_(std::move(options)), reader_(std::make_shared<Reader>()) {
-  Probe(Resolve(options_.host, options_.port), options_.timeout_s, Name());
-  const std::set<int> before = SocketFds();
-  try {
-    reader_->sensor = std::make_unique<vpForceTorqueAtiNetFTSensor>(options_.host, options_.port);
-  } catch (const vpException& e) {
-    throw std::runtime_error(Name() + ": " + e.what());
+  const std::string name = Name();
+  if (!(options_.counts_per_force > 0) || !(options_.counts_per_torque > 0)) {
+    const std::string url = "http://" + options_.host + ":" + std::to_string(options_.http_port) + "/netftapi2.xml";
+    std::string xml;
+    try {
+      xml = HttpGet(Resolve(options_.host, options_.http_port, name), options_.host, "/netftapi2.xml",
+                    options_.timeout_s, url);
+    } catch (const std::exception& e) {
+      throw std::runtime_error(name + ": cannot read the counts per force and torque: " + e.what() +
+                               " (give them with --force-counts CPF:CPT)");
+    }
+    std::string why;
+    if (!ParseNetFtXmlCounts(xml, &options_.counts_per_force, &options_.counts_per_torque, &why))
+      throw std::runtime_error(name + ": " + url + ": " + why);
   }
-  reader_->sensor->setCountsPerForce(options_.counts_per_force);
-  reader_->sensor->setCountsPerTorque(options_.counts_per_torque);
-  std::set<int> opened;
-  for (int fd : SocketFds())
-    if (!before.count(fd)) opened.insert(fd);
-  if (opened.size() == 1) reader_->visp_fd = *opened.begin();
-  std::thread([reader = reader_, n = options_.bias_samples] { reader->Run(n); }).detach();
+  reader_->cpf = options_.counts_per_force;
+  reader_->cpt = options_.counts_per_torque;
+  const sockaddr_in addr = Resolve(options_.host, options_.port, name);
+  reader_->fd = socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+  if (reader_->fd < 0) throw std::runtime_error(name + ": socket: " + std::strerror(errno));
+  auto fail = [&](const std::string& what) {
+    close(reader_->fd);
+    reader_->fd = -1;
+    throw std::runtime_error(name + ": " + what);
+  };
+  if (connect(reader_->fd, reinterpret_cast<const sockaddr*>(&addr), sizeof addr) != 0)
+    fail(std::string("connect: ") + std::strerror(errno));
+  // one record asked for, answered within the timeout
+  uint8_t request[8];
+  NetFtRequest(request, kCommandRealtime, 1);
+  send(reader_->fd, request, sizeof request, MSG_NOSIGNAL);
+  const auto deadline = SteadyClock::now() + std::chrono::duration_cast<SteadyClock::duration>(
+                                                 std::chrono::duration<double>(options_.timeout_s));
+  uint8_t record[64];
+  ssize_t got = -1;
+  while (got != static_cast<ssize_t>(kRecordBytes) && WaitFor(reader_->fd, POLLIN, deadline))
+    got = recv(reader_->fd, record, sizeof record, 0);  // (a refused port shows here as ECONNREFUSED)
+  if (got != static_cast<ssize_t>(kRecordBytes))
+    fail("no RDT record within " + std::to_string(options_.timeout_s) + " s (is the sensor on, and its address right?)");
+  reader_->Record(record);
+  reader_->have_sequence = false;  // (a sensor may number a new stream afresh)
+  NetFtRequest(request, kCommandRealtime, 0);
+  send(reader_->fd, request, sizeof request, MSG_NOSIGNAL);
+  std::thread([reader = reader_] { reader->Run(); }).detach();
 }
 
 NetFtForce::~NetFtForce() {
-  std::unique_lock<std::mutex> lock(reader_->mutex);
-  reader_->quit = true;
-  if (reader_->visp_fd >= 0 && !reader_->finished) Wake(reader_->visp_fd);
-  // a reader that cannot be woken keeps its state (shared) until the process ends
-  reader_->changed.wait_for(lock, std::chrono::seconds(1), [this] { return reader_->finished; });
+  {
+    std::unique_lock<std::mutex> lock(reader_->mutex);
+    reader_->quit = true;
+    reader_->changed.wait_for(lock, std::chrono::seconds(1), [this] { return reader_->finished; });
+  }
+  uint8_t request[8];
+  NetFtRequest(request, kCommandStop, 0);
+  send(reader_->fd, request, sizeof request, MSG_NOSIGNAL);
+  std::lock_guard<std::mutex> lock(reader_->mutex);
+  if (reader_->finished) close(reader_->fd);  // (else the reader still polls it: it stays open)
 }
 
 std::string NetFtForce::Name() const { return "netft:" + options_.host + ":" + std::to_string(options_.port); }
 
 ForceReading NetFtForce::Latest() {
   std::lock_guard<std::mutex> lock(reader_->mutex);
-  ForceReading r = reader_->latest;
-  if (!reader_->error.empty()) {
-    r.valid = false;
-    r.error = reader_->error;
-  } else if (r.count == 0) {
-    r.valid = false;
-    r.error = "no reading yet";
-  } else {
-    r.valid = true;
-    r.age_s = std::chrono::duration<double>(SteadyClock::now() - reader_->stamp).count();
-  }
-  return r;
+  return reader_->Snapshot();
+}
+
+void NetFtForce::SetMonitor(Monitor monitor) {
+  std::lock_guard<std::mutex> lock(reader_->monitor_mutex);
+  reader_->monitor = std::move(monitor);
 }
 
 bool NetFtForce::Bias(std::string* why) {
   std::unique_lock<std::mutex> lock(reader_->mutex);
   const int generation = reader_->bias_generation;
-  reader_->bias_requested = true;
-  // ViSP's bias(n) waits ~5 ms between its n samples
-  const double limit_s = options_.timeout_s + 0.01 * options_.bias_samples;
+  reader_->bias_sum.setZero();
+  reader_->bias_have = 0;
+  reader_->bias_wanted = std::max(1u, options_.bias_samples);
+  const double limit_s = options_.timeout_s + 0.005 * options_.bias_samples;
   const bool done = reader_->changed.wait_for(lock, std::chrono::duration<double>(limit_s), [&] {
     return reader_->bias_generation != generation || reader_->finished;
   });
   if (done && reader_->bias_generation != generation) return true;
+  reader_->bias_wanted = 0;
   if (why)
-    *why = Name() + ": bias not done within " + std::to_string(limit_s) + " s" +
+    *why = Name() + ": bias not done within " + std::to_string(limit_s) + " s (" +
+           std::to_string(reader_->bias_have) + " of " + std::to_string(options_.bias_samples) + " samples)" +
            (reader_->error.empty() ? "" : " (" + reader_->error + ")");
   return false;
 }

@@ -2,7 +2,10 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <limits>
+
+#include "rig/timed_arm.h"
 
 namespace softservo::rig {
 namespace {
@@ -15,6 +18,10 @@ SafetyStop DriverStop(const char* what, const std::string& message) {
   return {SafetyStopKind::kDriverError, std::string(what) + ": " + message};
 }
 
+// a frame longer than this many frame_dt is an overrun (the pacer's and the OS's jitter
+// stay well below)
+constexpr double kOverrunFactor = 1.1;
+
 }  // namespace
 
 double WatchdogPeriod(const SafetyLimits& limits, const Arm& arm, double frame_dt) {
@@ -24,23 +31,39 @@ double WatchdogPeriod(const SafetyLimits& limits, const Arm& arm, double frame_d
 
 RigBackend::RigBackend(RigParts parts, SafetyLimits limits, double frame_dt, RigHooks hooks, double grab_timeout_s)
     : parts_(parts), safety_(std::move(limits)), hooks_(std::move(hooks)), grab_timeout_s_(grab_timeout_s) {
-  tip_at_act_ = parts_.arm->TipPosition();
-  watchdog_ = std::make_unique<Watchdog>(*parts_.arm, WatchdogPeriod(safety_.limits(), *parts_.arm, frame_dt),
-                                         [this](const SafetyStop& s) { Latch(s); });
+  watchdog_s_ = WatchdogPeriod(safety_.limits(), *parts_.arm, frame_dt);
+  hold_s_ = parts_.arm->RealTime() ? watchdog_s_ + kWatchdogPoll : frame_dt;
+  // a driver call that hangs is an error after the watchdog's period (the watchdog has
+  // stopped the arm by then)
+  timed_arm_ = std::make_unique<TimedArm>(*parts_.arm, watchdog_s_);
+  arm_ = timed_arm_.get();
+  tip_at_act_ = arm_->TipPosition();
+  // the force rules on every sample, from the sensor's reader thread
+  parts_.force->SetMonitor([this](const ForceReading& r) {
+    if (stopped_.load()) return;
+    if (SafetyStop s = safety_.CheckForce(r)) Latch(s);
+  });
+  watchdog_ = std::make_unique<Watchdog>(*parts_.arm, watchdog_s_, [this](const SafetyStop& s) { Latch(s); });
 }
 
 RigBackend::~RigBackend() { Shutdown(); }
 
 void RigBackend::Shutdown() noexcept {
+  parts_.force->SetMonitor(nullptr);
   watchdog_.reset();
   parts_.arm->Stop();
 }
 
 void RigBackend::Latch(const SafetyStop& stop) noexcept {
-  parts_.arm->Stop();
-  safety_.Stopped();
-  std::lock_guard<std::mutex> lock(stop_mutex_);
-  if (!stop_) stop_ = stop;
+  parts_.arm->Stop();  // (first: it waits on nothing)
+  const double now = NowS();
+  try {
+    std::lock_guard<std::mutex> lock(stop_mutex_);
+    if (!stop_) stop_ = stop;
+  } catch (...) {  // (the arm is stopped; only the record of why is lost)
+  }
+  if (!stopped_.exchange(true) && last_command_wall_.load() >= 0)
+    stop_after_command_s_.store(now - last_command_wall_.load());
 }
 
 SafetyStop RigBackend::stop() const {
@@ -49,7 +72,7 @@ SafetyStop RigBackend::stop() const {
 }
 
 std::string RigBackend::Fault() const { return stop().reason; }
-bool RigBackend::SafetyStopped() const { return static_cast<bool>(stop()); }
+bool RigBackend::SafetyStopped() const { return stopped_.load(); }
 
 Observation RigBackend::Sense() {
   Observation obs;
@@ -66,11 +89,11 @@ Observation RigBackend::Sense() {
     } else {
       ++stats_.frames_grabbed;
       const PerceptionClock clock = NowS;
-      obs = parts_.sensing->Observe(frame_, parts_.arm->TipPosition(), parts_.arm->StickDirection(), clock);
+      obs = parts_.sensing->Observe(frame_, arm_->TipPosition(), arm_->StickDirection(), clock);
     }
     const ForceReading force = parts_.force->Latest();
     if (force.valid) obs.force_n = force.force_n.norm();
-    obs.tool_at_floor = parts_.arm->TipPosition().z() <= safety_.limits().tool.min_tip_z + 1e-9;
+    obs.tool_at_floor = arm_->TipPosition().z() <= safety_.limits().tool.min_tip_z + 1e-9;
     if (hooks_.truth_feature) obs.truth_feature = hooks_.truth_feature();
   } catch (const std::exception& e) {
     Latch(DriverStop("sense", e.what()));
@@ -84,21 +107,47 @@ Observation RigBackend::Sense() {
   return obs;
 }
 
+void RigBackend::CountOverrun(double frame_dt) {
+  const double now = NowS();
+  const double frame_wall = last_act_wall_ < 0 ? 0 : now - last_act_wall_;
+  last_act_wall_ = now;
+  if (!parts_.arm->RealTime() || frame_wall == 0) return;
+  stats_.max_frame_wall_s = std::max(stats_.max_frame_wall_s, frame_wall);
+  if (frame_wall <= kOverrunFactor * frame_dt) {
+    overruns_in_row_ = 0;
+    return;
+  }
+  ++stats_.overruns;
+  stats_.max_overruns_in_row = std::max(stats_.max_overruns_in_row, ++overruns_in_row_);
+  if (overruns_in_row_ >= safety_.limits().overrun_frames && !stopped_.load()) {
+    char s[200];
+    std::snprintf(s, sizeof s, "frame overrun: %d frames in a row took longer than %.1f ms (the last %.1f ms)",
+                  overruns_in_row_, 1e3 * frame_dt, 1e3 * frame_wall);
+    Latch({SafetyStopKind::kOverrun, s});
+  }
+}
+
 Eigen::Vector3d RigBackend::ActSafely(const Eigen::Vector3d& velocity, double frame_dt) {
-  Arm& arm = *parts_.arm;
+  Arm& arm = *arm_;
+  CountOverrun(frame_dt);
   if (!SafetyStopped()) {
     const Eigen::Vector3d tip = arm.TipPosition();
     SafetyStop stop = safety_.Check(tip, arm.Joints(), parts_.force->Latest());
     Eigen::Vector3d sent = Eigen::Vector3d::Zero();
-    if (!stop) sent = safety_.Command(velocity, tip, frame_dt, &stop);
+    if (!stop) sent = safety_.Command(velocity, tip, frame_dt, hold_s_, &stop);
     if (stop) {
       Latch(stop);
     } else {
       arm.SetTipVelocity(sent);
       watchdog_->Kick();
+      last_command_wall_.store(NowS());
       ++stats_.commands_sent;
       stats_.max_speed_sent = std::max(stats_.max_speed_sent, sent.norm());
     }
+  }
+  if (SafetyStopped() && !safety_reset_) {  // (the layer's state, on this thread only)
+    safety_.Stopped();
+    safety_reset_ = true;
   }
   // time passes under the held command (the kinematic arm integrates it; a real-time
   // arm is paced here unless the camera paces the loop)
@@ -116,7 +165,7 @@ Eigen::Vector3d RigBackend::Act(const Eigen::Vector3d& velocity, double frame_dt
   } catch (const std::exception& e) {
     Latch(DriverStop("arm", e.what()));
     try {  // what the tool really made, if the arm still answers
-      const Eigen::Vector3d tip = parts_.arm->TipPosition();
+      const Eigen::Vector3d tip = arm_->TipPosition();
       delta = tip - tip_at_act_;
       tip_at_act_ = tip;
     } catch (...) {

@@ -4,11 +4,15 @@
 // Act passes the command through the SafetyLayer to the Arm and returns the tip's
 // MEASURED displacement over the frame. Every exception of a driver (arm, camera,
 // sensor) is caught here: the arm is stopped and the run ends `safety_stop`
-// (driver_error). Eigen and core only; the devices come in through rig/arm.h,
-// rig/frame_source.h and rig/force_source.h.
+// (driver_error). The arm's driver calls run on a thread of their own with the
+// watchdog's period as their timeout (rig/timed_arm.h); the force sensor's monitor and
+// the watchdog stop the arm from their threads; an arm that moves in wall time counts
+// the frames whose controller overran frame_dt. Eigen and core only; the devices come in
+// through rig/arm.h, rig/frame_source.h and rig/force_source.h.
 #pragma once
 
 #include <Eigen/Core>
+#include <atomic>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -41,7 +45,10 @@ struct RigHooks {
 // The rig's own counts, for summary.json.
 struct RigStats {
   int64_t frames_grabbed = 0, grab_timeouts = 0, commands_sent = 0;
+  int64_t overruns = 0;       // frames whose controller took longer than frame_dt (wall-time arms)
+  int max_overruns_in_row = 0;
   double max_speed_sent = 0;  // [m/s]
+  double max_frame_wall_s = 0;  // [s] the longest frame, Act to Act (wall-time arms)
 };
 
 // The watchdog's period [s]: k frames, at least limits.watchdog_floor_simulated_s for an
@@ -60,23 +67,46 @@ class RigBackend final : public Backend {
   bool SafetyStopped() const override;
   std::vector<std::pair<std::string, double>> StageTimes() const override { return stage_times_; }
 
-  // The run's end, whatever its status: the watchdog ends, the arm is stopped (zero
-  // velocity, STATE_STOP). Never throws; idempotent.
+  // The run's end, whatever its status: the watchdog and the force monitor end, the arm
+  // is stopped (zero velocity, STATE_STOP). Never throws; idempotent.
   void Shutdown() noexcept;
+  // Stops the arm now and latches `stop` (the first wins), from any thread (a signal's
+  // hook). Never throws.
+  void StopNow(const SafetyStop& stop) noexcept { Latch(stop); }
+  // The arm's Stop alone, for a fatal signal's handler (no allocation, no lock).
+  void EmergencyStop() noexcept { parts_.arm->Stop(); }
   SafetyStop stop() const;  // the first stop, if any
   const RigStats& stats() const { return stats_; }
+  // The longest the arm may hold a command [s]: one frame on an arm that does not move in
+  // wall time, the watchdog's period (and its poll) on one that does.
+  double hold_s() const { return hold_s_; }
+  double watchdog_s() const { return watchdog_s_; }
+  // [s] wall time from the last command sent to the first stop (-1: no stop, or none sent)
+  double stop_after_last_command_s() const { return stop_after_command_s_.load(); }
+  // The arm as the loop calls it (each driver call with its timeout), for the run's
+  // records after the loop.
+  Arm& timed_arm() { return *arm_; }
 
  private:
   void Latch(const SafetyStop& stop) noexcept;  // the first stop wins; stops the arm
   Eigen::Vector3d ActSafely(const Eigen::Vector3d& velocity, double frame_dt);
+  void CountOverrun(double frame_dt);
 
   RigParts parts_;
   SafetyLayer safety_;
   RigHooks hooks_;
   double grab_timeout_s_;
+  double watchdog_s_ = 0, hold_s_ = 0;
+  std::unique_ptr<Arm> timed_arm_;  // parts_.arm's driver calls, each with a timeout
+  Arm* arm_ = nullptr;              // what the loop calls: timed_arm_
   mutable std::mutex stop_mutex_;
   SafetyStop stop_;
+  std::atomic<bool> stopped_{false};
+  std::atomic<double> last_command_wall_{-1}, stop_after_command_s_{-1};  // [s]
+  bool safety_reset_ = false;       // the SafetyLayer saw the stop (the loop's thread)
   std::unique_ptr<Watchdog> watchdog_;
+  double last_act_wall_ = -1;       // [s] steady clock at the previous Act
+  int overruns_in_row_ = 0;
   RgbdFrame frame_;
   Eigen::Vector3d tip_at_act_ = Eigen::Vector3d::Zero();  // [m] measured at the last Act's end
   RigStats stats_;

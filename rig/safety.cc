@@ -3,8 +3,6 @@
 #include <cmath>
 #include <cstdio>
 
-#include "rig/signals.h"
-
 namespace softservo::rig {
 namespace {
 
@@ -30,20 +28,31 @@ const char* SafetyStopName(SafetyStopKind kind) {
     case SafetyStopKind::kWatchdog: return "watchdog";
     case SafetyStopKind::kDriverError: return "driver_error";
     case SafetyStopKind::kSignal: return "signal";
+    case SafetyStopKind::kOverrun: return "overrun";
   }
   return "?";
 }
 
-SafetyStop SafetyLayer::Check(const Eigen::Vector3d& tip, const ArmJoints& joints, const ForceReading& force) const {
+SafetyStop SafetyLayer::CheckForce(const ForceReading& force) const {
   using K = SafetyStopKind;
   const SafetyLimits& l = limits_;
   if (!force.valid) return {K::kForceSensor, "force sensor: " + force.error};
   if (force.age_s > l.force_timeout_s)
     return {K::kForceSensor, "force sensor silent for " + std::to_string(force.age_s) + " s (timeout " +
                                  std::to_string(l.force_timeout_s) + " s)"};
-  if (force.force_n.norm() > l.force_cutoff_n)
-    return {K::kForceCutoff, "force " + std::to_string(force.force_n.norm()) + " N > cutoff " +
-                                 std::to_string(l.force_cutoff_n) + " N"};
+  if (force.force_n.norm() > l.force_cutoff_n) {
+    char s[160];
+    std::snprintf(s, sizeof s, "force %.3f N (%.3f, %.3f, %.3f) > cutoff %.3f N", force.force_n.norm(),
+                  force.force_n.x(), force.force_n.y(), force.force_n.z(), l.force_cutoff_n);
+    return {K::kForceCutoff, s};
+  }
+  return {};
+}
+
+SafetyStop SafetyLayer::Check(const Eigen::Vector3d& tip, const ArmJoints& joints, const ForceReading& force) const {
+  using K = SafetyStopKind;
+  const SafetyLimits& l = limits_;
+  if (SafetyStop f = CheckForce(force)) return f;
   if (!InBox(tip, l))
     return {K::kWorkspace, "tip at " + Mm(tip) + " outside the workspace box " + Mm(l.box_min) + " - " + Mm(l.box_max)};
   for (int j = 0; j < joints.q.size(); ++j) {
@@ -60,19 +69,30 @@ SafetyStop SafetyLayer::Check(const Eigen::Vector3d& tip, const ArmJoints& joint
 }
 
 Eigen::Vector3d SafetyLayer::Command(const Eigen::Vector3d& wanted, const Eigen::Vector3d& tip, double dt,
-                                     SafetyStop* stop) {
+                                     double hold_s, SafetyStop* stop) {
   const Eigen::Vector3d command = limits_.dry_run ? Eigen::Vector3d::Zero() : wanted;
   const ToolMotion motion = LimitToolMotion(command, sent_, tip.z(), limits_.tool, dt);
-  if (!InBox(tip + motion.delta, limits_)) {
-    *stop = {SafetyStopKind::kWorkspace, "the frame's motion would take the tip from " + Mm(tip) + " to " +
-                                             Mm(tip + motion.delta) + ", outside the workspace box " +
-                                             Mm(limits_.box_min) + " - " + Mm(limits_.box_max)};
+  // reaching the floor: the velocity that ends the frame on it
+  Eigen::Vector3d velocity = motion.reaches_floor ? Eigen::Vector3d(motion.delta / dt) : motion.velocity;
+  Eigen::Vector3d held = motion.delta;  // [m] the motion until the arm gets its next command or its stop
+  if (hold_s > dt) {
+    // the floor over the hold: the downward part that ends the hold on it
+    const double floor_z = std::min(tip.z(), limits_.tool.min_tip_z);
+    if (tip.z() + velocity.z() * hold_s < floor_z) velocity.z() = (floor_z - tip.z()) / hold_s;
+    held = velocity * hold_s;
+  }
+  if (!InBox(tip + held, limits_)) {
+    char over[64];
+    std::snprintf(over, sizeof over, "within %.0f ms (the longest the arm holds a command)", 1e3 * std::max(dt, hold_s));
+    *stop = {SafetyStopKind::kWorkspace, "the command would take the tip from " + Mm(tip) + " to " + Mm(tip + held) +
+                                             " " + over + ", outside the workspace box " + Mm(limits_.box_min) +
+                                             " - " + Mm(limits_.box_max)};
     sent_.setZero();
     return Eigen::Vector3d::Zero();
   }
-  // reaching the floor: the velocity that ends the frame on it
   sent_ = motion.velocity;
-  return motion.reaches_floor ? Eigen::Vector3d(motion.delta / dt) : motion.velocity;
+  if (hold_s > dt && !motion.reaches_floor) sent_.z() = velocity.z();  // (what the hold's floor left of it)
+  return velocity;
 }
 
 Watchdog::Watchdog(Arm& arm, double period_s, std::function<void(const SafetyStop&)> on_stop)
@@ -94,16 +114,14 @@ void Watchdog::Kick() {
 }
 
 void Watchdog::Run() {
-  // polls every 2 ms: a pending signal, then the time since the last command
-  const auto poll = std::chrono::milliseconds(2);
+  // polls the time since the last command
+  const auto poll = std::chrono::duration<double>(kWatchdogPoll);
   std::unique_lock<std::mutex> lock(mutex_);
   while (!quit_) {
     wake_.wait_for(lock, poll);
     if (quit_) return;
     SafetyStop stop;
-    if (const int sig = PendingStopSignal(); sig != 0) {
-      stop = {SafetyStopKind::kSignal, std::string("stopped by ") + StopSignalName(sig)};
-    } else if (armed_) {
+    if (armed_) {
       const double quiet = std::chrono::duration<double>(std::chrono::steady_clock::now() - last_kick_).count();
       if (quiet > period_s_)
         stop = {SafetyStopKind::kWatchdog, "watchdog: no command for " + std::to_string(quiet) + " s (limit " +

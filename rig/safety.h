@@ -5,12 +5,19 @@
 //     (core/control/tool_limits.h, the simulated robot's own), zero in a dry run;
 //   * stops, checked before a command is sent (the first that holds wins): the force
 //     sensor's reading too old or missing, the force above the cutoff, the tip leaving
-//     its workspace box (now or within the frame), a joint within its margin of a limit
-//     of the kinematic model;
+//     its workspace box (now, or within the time the arm may hold the command: until the
+//     next command on the kinematic arm, one frame; until the watchdog's stop on an arm
+//     that moves in wall time, its period), a joint within its margin of a limit of the
+//     kinematic model; the floor is kept over that same time (the command's downward
+//     part ends the hold on it);
+//   * the force rules again on every sample of a sensor with a reader thread, from that
+//     thread (ForceSource::SetMonitor): the arm stops within a sample, not a frame;
 //   * the Watchdog (a thread): no command within k frames (ViSP holds the last velocity,
-//     so a stalled loop would keep the arm moving), or SIGINT / SIGTERM (rig/signals.h):
-//     the arm is stopped at once, from that thread;
-//   * the RigBackend adds the driver's exceptions (caught at its edge).
+//     so a stalled loop would keep the arm moving): the arm is stopped at once, from that
+//     thread; the program's stop signals reach the RigBackend through its hook
+//     (tools/signals.h, RigBackend::StopNow);
+//   * the RigBackend adds the driver's exceptions (caught at its edge), driver calls
+//     that hang (rig/timed_arm.h) and frame overruns.
 // A stop is latched: the arm is stopped (zero velocity, STATE_STOP) and stays so; the
 // run ends `safety_stop` with the stop's kind and reason (summary.json).
 #pragma once
@@ -21,7 +28,6 @@
 #include <condition_variable>
 #include <functional>
 #include <mutex>
-#include <optional>
 #include <string>
 #include <thread>
 
@@ -38,10 +44,11 @@ enum class SafetyStopKind {
   kWorkspace,     // the tip left (or was about to leave) its box
   kJointLimit,    // a joint within its margin of a limit
   kWatchdog,      // no command within k frames
-  kDriverError,   // the arm's, the camera's or the sensor's driver threw
-  kSignal,        // SIGINT or SIGTERM
+  kDriverError,   // the arm's, the camera's or the sensor's driver threw, or a call hung
+  kSignal,        // a stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT, ...)
+  kOverrun,       // frames slower than frame_dt, overrun_frames in a row
 };
-const char* SafetyStopName(SafetyStopKind kind);  // "force_cutoff", ..., "signal"
+const char* SafetyStopName(SafetyStopKind kind);  // "force_cutoff", ..., "signal", "overrun"
 
 struct SafetyStop {
   SafetyStopKind kind = SafetyStopKind::kNone;
@@ -61,6 +68,10 @@ struct SafetyLimits {
   // Arm::Wait) has a watchdog of at least this: it guards against a hung loop, not
   // against a loop slower than real time (a loaded machine, a debugger)
   double watchdog_floor_simulated_s = 10;
+  // an arm that moves in wall time: a frame whose controller took longer than frame_dt
+  // (the arm held its command longer than the model integrated) is an overrun; this many
+  // in a row stop the arm (`overrun`)
+  int overrun_frames = 5;
   bool dry_run = false;               // every command is zero
 };
 
@@ -70,12 +81,16 @@ class SafetyLayer {
 
   // The stop rules on what the rig measures now, before a command is sent.
   SafetyStop Check(const Eigen::Vector3d& tip, const ArmJoints& joints, const ForceReading& force) const;
-  // The velocity to send for a frame of dt from `wanted` (the controller's) at `tip`:
-  // the tool limits from the last velocity sent (reaching the floor: the part of the
-  // frame's motion down to it), zero in a dry run. A stop when the frame's motion would
-  // leave the box (then nothing is sent).
-  Eigen::Vector3d Command(const Eigen::Vector3d& wanted, const Eigen::Vector3d& tip, double dt, SafetyStop* stop);
-  // The arm was stopped: the next command starts from rest.
+  // The force rules alone (a missing or old reading, |F| above the cutoff), for every
+  // sample. Thread-safe (reads only the limits).
+  SafetyStop CheckForce(const ForceReading& force) const;
+  // The velocity to send for a frame of dt from `wanted` (the controller's) at `tip`,
+  // held by the arm for up to hold_s >= dt: the tool limits from the last velocity sent
+  // (reaching the floor within the hold: the velocity that ends it there), zero in a dry
+  // run. A stop when the motion over the hold would leave the box (then nothing is sent).
+  Eigen::Vector3d Command(const Eigen::Vector3d& wanted, const Eigen::Vector3d& tip, double dt, double hold_s,
+                          SafetyStop* stop);
+  // The arm was stopped: the next command starts from rest. (The caller's thread only.)
   void Stopped() { sent_.setZero(); }
 
   const SafetyLimits& limits() const { return limits_; }
@@ -86,8 +101,9 @@ class SafetyLayer {
 };
 
 // A thread that stops the arm when no command arrives within `period` of the previous one
-// (armed by the first Kick) or when a stop signal is pending (rig/signals.h). It calls
-// arm.Stop() and then `on_stop` (from its thread) once, and then ends.
+// (armed by the first Kick), polled every kWatchdogPoll. It calls arm.Stop() (which waits
+// on no driver call, rig/arm.h) and then `on_stop` (from its thread) once, and then ends.
+inline constexpr double kWatchdogPoll = 0.002;  // [s]
 class Watchdog {
  public:
   Watchdog(Arm& arm, double period_s, std::function<void(const SafetyStop&)> on_stop);

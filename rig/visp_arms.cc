@@ -1,6 +1,7 @@
 // The ViSP arms of rig/visp_arms.h. ViSP's headers stay in this file.
 #include "rig/visp_arms.h"
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <mutex>
@@ -11,8 +12,6 @@
 #include <visp3/robot/vpViper850.h>
 #ifdef VISP_HAVE_VIPER850
 #include <visp3/robot/vpRobotViper850.h>
-
-#include "rig/signals.h"
 #endif
 
 namespace softservo::rig {
@@ -85,17 +84,17 @@ class KinematicArm final : public Arm {
   std::string Name() const override { return "kinematic"; }
   void SetTipVelocity(const Eigen::Vector3d& v_b) override {
     std::lock_guard<std::mutex> lock(mutex_);
-    if (stopped_) throw ArmError("kinematic arm: stopped");
+    if (stopped_.load()) throw ArmError("kinematic arm: stopped");
     v_ = v_b;
   }
   void Wait(double dt) override {
     std::lock_guard<std::mutex> lock(mutex_);
-    if (v_.isZero()) return;
+    if (v_.isZero() || stopped_.load()) return;
     const int n = std::max(1, static_cast<int>(std::ceil(dt / kMaxSubstep - 1e-9)));
     const double h = dt / n;
     const vpColVector twist = kin_.Twist(v_);
     vpMatrix J;
-    for (int k = 0; k < n; ++k) {
+    for (int k = 0; k < n && !stopped_.load(); ++k) {  // (a stop ends the motion at its substep)
       kin_.model().get_fJe(q_, J);
       q_ += h * (J.pseudoInverse() * twist);
       kin_.Clamp(q_);
@@ -114,12 +113,10 @@ class KinematicArm final : public Arm {
     std::lock_guard<std::mutex> lock(mutex_);
     return kin_.Joints(q_);
   }
-  void Stop() noexcept override {
-    std::lock_guard<std::mutex> lock(mutex_);
-    v_.setZero();
-    stopped_ = true;
-  }
+  // lock-free: the flag alone stops the motion (Wait integrates nothing after it)
+  void Stop() noexcept override { stopped_.store(true); }
   Eigen::Vector3d LastCommand() const override {
+    if (stopped_.load()) return Eigen::Vector3d::Zero();
     std::lock_guard<std::mutex> lock(mutex_);
     return v_;
   }
@@ -127,10 +124,10 @@ class KinematicArm final : public Arm {
  private:
   static constexpr double kMaxSubstep = 1e-3;  // [s]
   ViperKinematics kin_;
-  mutable std::mutex mutex_;
+  mutable std::mutex mutex_;  // q_, v_
   vpColVector q_;
   Eigen::Vector3d v_ = Eigen::Vector3d::Zero();
-  bool stopped_ = false;
+  std::atomic<bool> stopped_{false};
 };
 
 // vpSimulatorViper850 without a display, its joints set directly (positioning never
@@ -159,6 +156,12 @@ class WallPacer {
 
 // What the simulator and the real robot share: velocity in REFERENCE_FRAME, joints read
 // back, STATE_STOP. `Robot` is vpSimulatorViper850 or vpRobotViper850.
+//
+// Reads (getPosition) and commands (setVelocity, setRobotState) take different locks, so
+// a read that hangs delays no stop. Stop() waits on nothing: it raises the flag and sends
+// the stop if the command lock is free; if a command is in flight, that command's caller
+// sends it as soon as its call returns (each side checks the flag after the other may
+// have set it).
 template <class Robot>
 class ViperRobotArm final : public Arm {
  public:
@@ -166,49 +169,69 @@ class ViperRobotArm final : public Arm {
       : robot_(std::move(robot)), kin_(mount, *robot_), name_(std::move(name)) {
     robot_->setRobotState(vpRobot::STATE_VELOCITY_CONTROL);
   }
-  ~ViperRobotArm() override { Stop(); }
+  ~ViperRobotArm() override {
+    Stop();
+    std::lock_guard<std::mutex> lock(command_mutex_);  // (a stop left to a command in flight is sent)
+    SendStopLocked();
+  }
   std::string Name() const override { return name_; }
   void SetTipVelocity(const Eigen::Vector3d& v_b) override {
-    std::lock_guard<std::mutex> lock(mutex_);
-    if (stopped_) throw ArmError(name_ + ": stopped");
-    robot_->setVelocity(vpRobot::REFERENCE_FRAME, kin_.Twist(v_b));
-    v_ = v_b;
+    {
+      std::lock_guard<std::mutex> lock(command_mutex_);
+      if (stop_requested_.load()) {
+        SendStopLocked();
+        throw ArmError(name_ + ": stopped");
+      }
+      robot_->setVelocity(vpRobot::REFERENCE_FRAME, kin_.Twist(v_b));
+      std::lock_guard<std::mutex> v_lock(v_mutex_);
+      v_ = v_b;
+    }
+    TrySendStop();  // a Stop() that came during the call
   }
   void Wait(double dt) override { pacer_.Wait(dt); }
   bool RealTime() const override { return true; }
-  Eigen::Vector3d TipPosition() override { return kin_.Tip(Joints_()); }
-  Eigen::Vector3d StickDirection() override { return kin_.Stick(Joints_()); }
-  ArmJoints Joints() override { return kin_.Joints(Joints_()); }
+  Eigen::Vector3d TipPosition() override { return kin_.Tip(ReadJoints()); }
+  Eigen::Vector3d StickDirection() override { return kin_.Stick(ReadJoints()); }
+  ArmJoints Joints() override { return kin_.Joints(ReadJoints()); }
   void Stop() noexcept override {
-    std::lock_guard<std::mutex> lock(mutex_);
-    v_.setZero();
-    if (stopped_) return;
-    stopped_ = true;
+    stop_requested_.store(true);
+    TrySendStop();
+  }
+  Eigen::Vector3d LastCommand() const override {
+    if (stop_requested_.load()) return Eigen::Vector3d::Zero();
+    std::lock_guard<std::mutex> lock(v_mutex_);
+    return v_;
+  }
+
+ private:
+  vpColVector ReadJoints() {
+    std::lock_guard<std::mutex> lock(read_mutex_);
+    vpColVector q;
+    robot_->getPosition(vpRobot::ARTICULAR_FRAME, q);
+    return q;
+  }
+  void TrySendStop() noexcept {
+    if (!stop_requested_.load() || stop_sent_.load()) return;
+    std::unique_lock<std::mutex> lock(command_mutex_, std::try_to_lock);
+    if (lock.owns_lock()) SendStopLocked();
+  }
+  void SendStopLocked() noexcept {  // (command_mutex_ held)
+    if (stop_sent_.exchange(true)) return;
     try {
       robot_->setVelocity(vpRobot::REFERENCE_FRAME, vpColVector(6, 0.0));
       robot_->setRobotState(vpRobot::STATE_STOP);
     } catch (...) {  // the driver's own stop is all that is left
     }
   }
-  Eigen::Vector3d LastCommand() const override {
-    std::lock_guard<std::mutex> lock(mutex_);
-    return v_;
-  }
-
- private:
-  vpColVector Joints_() {
-    std::lock_guard<std::mutex> lock(mutex_);
-    vpColVector q;
-    robot_->getPosition(vpRobot::ARTICULAR_FRAME, q);
-    return q;
-  }
 
   std::unique_ptr<Robot> robot_;
   ViperKinematics kin_;
   std::string name_;
-  mutable std::mutex mutex_;
+  std::mutex command_mutex_;   // setVelocity, setRobotState
+  std::mutex read_mutex_;      // getPosition
+  mutable std::mutex v_mutex_;  // v_
   Eigen::Vector3d v_ = Eigen::Vector3d::Zero();
-  bool stopped_ = false;
+  std::atomic<bool> stop_requested_{false}, stop_sent_{false};
   WallPacer pacer_;
 };
 
@@ -270,8 +293,9 @@ bool Viper850DriverBuilt() {
 std::unique_ptr<Arm> MakeViper850Arm(const ArmMount& mount) {
 #ifdef VISP_HAVE_VIPER850
   try {
+    // (vpRobotViper850 installs its own signal handlers, which SIGKILL the process: the
+    // caller installs the program's again, tools/signals.h)
     auto robot = std::make_unique<vpRobotViper850>();
-    InstallStopSignals();  // vpRobotViper850 installed its own (they SIGKILL the process)
     robot->init(vpViper850::TOOL_CUSTOM, ToVisp(mount.eMc));
     return std::make_unique<ViperRobotArm<vpRobotViper850>>(std::move(robot), mount, "viper850");
   } catch (const vpException& e) {

@@ -1,14 +1,24 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# Every GoogleTest case gets a CTest TIMEOUT (gtest_discover_tests sets none: a hang
+# would wait CTest's 1500 s): TIMEOUT seconds; unless given, 300 for a `unit` case, 900
+# for the others (regression, gmsh, render: meshing and settling on a loaded machine).
 function(softservo_test name)
-  cmake_parse_arguments(T "" "LABEL" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "" "LABEL;TIMEOUT" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gmock GTest::gtest_main)
   if(NOT T_LABEL)
     set(T_LABEL unit)
   endif()
-  gtest_discover_tests(${name} PROPERTIES LABELS ${T_LABEL} DISCOVERY_TIMEOUT 60)
+  if(NOT T_TIMEOUT)
+    if(T_LABEL STREQUAL "unit")
+      set(T_TIMEOUT 300)
+    else()
+      set(T_TIMEOUT 900)
+    endif()
+  endif()
+  gtest_discover_tests(${name} PROPERTIES LABELS ${T_LABEL} TIMEOUT ${T_TIMEOUT} DISCOVERY_TIMEOUT 60)
 endfunction()
 
 softservo_test(msm_test SOURCES core/msm_test.cc LIBS softservo::test_support)
@@ -25,6 +35,8 @@ target_include_directories(two_threads_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(scenario_test SOURCES tools/scenario_test.cc LIBS softservo::experiment LABEL regression)
 softservo_test(json_file_test SOURCES tools/json_file_test.cc LIBS softservo::io)
 target_compile_definitions(scenario_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_test(NAME signals_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/signals_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(signals_test PROPERTIES LABELS "unit" TIMEOUT 600)
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(cli_test PROPERTIES LABELS "unit" TIMEOUT 300)
 add_test(NAME outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
@@ -116,13 +128,16 @@ endif()
 # issue 14, item 6: record a camera run, replay it bit for bit, reject broken sessions
 add_test(NAME record_replay_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/record_replay_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(record_replay_test PROPERTIES LABELS "camera" TIMEOUT 600)
-# rig/ (issue 14): the safety layer and RigBackend on scripted parts; the ViSP arms and the
-# Net F/T adapter (fake RDT server on 127.0.0.1) where ViSP was found. Label `rig` is for
-# real hardware only (none here).
+# rig/: the safety layer and RigBackend on scripted parts; the Net F/T adapter against the
+# fake sensor (tests/tools/fake_netft.py on 127.0.0.1); the ViSP arms where ViSP was
+# found. Label `rig` is for real hardware only (none here).
 softservo_test(rig_safety_test SOURCES rig/safety_test.cc LIBS softservo::rig)
 target_include_directories(rig_safety_test PRIVATE ${PROJECT_SOURCE_DIR})
+softservo_test(rig_netft_test SOURCES rig/netft_test.cc LIBS softservo::rig)
+target_include_directories(rig_netft_test PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(rig_netft_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 if(TARGET softservo_rig_visp)
-  softservo_test(rig_visp_test SOURCES rig/visp_arm_test.cc rig/netft_test.cc LIBS softservo::rig_visp)
+  softservo_test(rig_visp_test SOURCES rig/visp_arm_test.cc LIBS softservo::rig_visp)
   target_include_directories(rig_visp_test PRIVATE ${PROJECT_SOURCE_DIR})
 endif()
 add_test(NAME rig_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})

@@ -16,6 +16,7 @@
 #include "tools/io/output_folder.h"
 #include "tools/io/run_output.h"
 #include "tools/scenario.h"
+#include "tools/signals.h"
 #include "tools/version.h"
 
 namespace softservo {
@@ -84,8 +85,12 @@ int Replay(const ReplayOptions& opt, const rig::SessionReader& reader) {
   rig::ReplayBackend backend(reader, CameraPerceptionConfig());
   log("replaying " + std::to_string(info.frames) + " frames of " + reader.dir());
   const double loop_start = Now();
-  const LoopResult result = RunClosedLoop(scenario.loop, setup, backend, Now);
+  signals::ClearStopAction();  // from here a stop signal ends the loop after its frame (killed)
+  LoopResult result = RunClosedLoop(scenario.loop, setup, backend, Now,
+                                    [](const FrameRecord&) { return signals::StopSignal() == 0; });
   const double loop_wall = Now() - loop_start;
+  const int sig = signals::StopSignal();
+  if (sig != 0) result.reason = std::string("interrupted by ") + signals::StopSignalName(sig);
   std::string csv;
   const double max_diff = CommandsCsv(reader, backend.commands(), csv);
   nlohmann::json summary = io::SummaryJson(result, loop_wall, result.frames.size() * scenario.loop.frame_dt,
@@ -102,7 +107,7 @@ int Replay(const ReplayOptions& opt, const rig::SessionReader& reader) {
   if (!opt.quiet)
     std::printf("replay: %zu of %d frames, %s, max |command difference| %.17g m/s -> %s\n", result.frames.size(),
                 info.frames, RunStatusName(result.status), max_diff, opt.out.c_str());
-  return 0;
+  return sig != 0 ? 128 + sig : 0;
 }
 
 int RunReplay(const ReplayOptions& opt) {
@@ -116,15 +121,31 @@ int RunReplay(const ReplayOptions& opt) {
   }
   const io::OutputFolder folder{"softservo replay", "result", "use --overwrite", {"commands.csv", "timeseries.csv"}};
   if (const int code = io::PrepareOutputFolder(folder, opt.out, opt.overwrite); code != 0) return code;
+  const double t0 = Now();
+  signals::SetStopAction([&](int sig) {  // during setup: the summary says so, the process ends
+    LoopResult r;
+    r.status = RunStatus::kKilled;
+    r.reason = std::string("interrupted by ") + signals::StopSignalName(sig) + " during setup";
+    try {
+      nlohmann::json s = io::SummaryJson(r, Now() - t0, 0.0, 0, "", SoftservoVersion());
+      io::WriteFileAtomic((fs::path(opt.out) / "summary.json").string(), s.dump(2) + "\n");
+    } catch (const std::exception& e) {
+      std::cerr << "softservo replay: " << e.what() << "\n";
+    }
+    std::cerr << "\nsoftservo replay: " << r.reason << "\n";
+  });
+  int code = 0;
   try {
-    return Replay(opt, *reader);
+    code = Replay(opt, *reader);
   } catch (const rig::SessionError& e) {
     std::cerr << "softservo replay: bad session: " << e.what() << "\n";
-    return 2;
+    code = 2;
   } catch (const std::exception& e) {
     std::cerr << "softservo replay: " << e.what() << "\n";
-    return 3;
+    code = 3;
   }
+  signals::ClearStopAction();
+  return code;
 }
 
 }  // namespace

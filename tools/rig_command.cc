@@ -3,14 +3,15 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <memory>
 #include <optional>
 
+#include "rig/netft_force.h"
 #include "rig/rig_backend.h"
-#include "rig/signals.h"
 #include "rig/virtual_rig.h"
 #include "sim/experiment.h"
 #include "sim/virtual_camera.h"
@@ -19,10 +20,10 @@
 #include "tools/io/output_folder.h"
 #include "tools/io/run_output.h"
 #include "tools/scenario.h"
+#include "tools/signals.h"
 #include "tools/test_seams.h"
 #include "tools/version.h"
 #ifdef SOFTSERVO_HAVE_VISP
-#include "rig/netft_force.h"
 #include "rig/visp_arms.h"
 #endif
 #ifdef SOFTSERVO_HAVE_REALSENSE
@@ -59,6 +60,10 @@ int CheckOptions(const RigOptions& o) {
     return bad("--arm viper850 moves a real robot: it needs --calibration FILE and --confirm-limits (check the "
                "workspace box, speed and force limits first; --dry-run sends zero velocity)",
                kRefused);
+  const bool virtual_force = o.force.empty() || o.force == "virtual";
+  if (RealArm(o) && virtual_force)
+    return bad("--arm viper850 with --force virtual: a real arm needs a real force sensor (the virtual one reads the "
+               "simulated object); give --force netft:ADDR");
 #ifdef SOFTSERVO_HAVE_VISP
   if (RealArm(o) && !rig::Viper850DriverBuilt())
     return bad("--arm viper850: this build has no vpRobotViper850 (ViSP without VISP_HAVE_VIPER850; README.md, \"On "
@@ -76,8 +81,16 @@ int CheckOptions(const RigOptions& o) {
   if (o.camera != "virtual" && (o.force.empty() || o.force == "virtual"))
     return bad("--force virtual needs --camera virtual (the virtual sensor reads the simulated object); give "
                "--force netft:ADDR");
-  if (!o.force.empty() && o.force != "virtual" && o.force.rfind("netft:", 0) != 0)
-    return bad("--force: expected virtual or netft:HOST[:PORT], got '" + o.force + "'");
+  if (!virtual_force) {
+    std::string why;
+    if (o.force.rfind("netft:", 0) != 0)
+      return bad("--force: expected virtual or netft:HOST[:PORT], got '" + o.force + "'");
+    std::optional<rig::NetFtOptions> netft = rig::ParseNetFtSpec(o.force, &why);
+    if (!netft) return bad("--force: " + why);
+    if (!o.force_counts.empty() && !rig::ParseNetFtCounts(o.force_counts, *netft, &why)) return bad(why);
+  } else if (!o.force_counts.empty()) {
+    return bad("--force-counts needs --force netft:ADDR");
+  }
   if (!o.record.empty())
     return bad("--record " + o.record + ": recording sessions is issue 14, item 6; not in this build");
   if (!o.workspace.empty() && o.workspace.size() != 6)
@@ -170,11 +183,26 @@ std::unique_ptr<rig::Arm> MakeArm(const RigOptions& opt, const Rig& rig, const E
 }
 #endif
 
+// The force sensor: the virtual one on the simulated object, or the Net F/T (its counts
+// read or given, biased); throws when the sensor does not answer (exit 3, before the arm
+// is made).
+std::unique_ptr<rig::ForceSource> MakeForce(const RigOptions& opt, Experiment& exp) {
+  if (opt.force.empty() || opt.force == "virtual") return std::make_unique<rig::VirtualForce>(*exp.world);
+  rig::NetFtOptions o = *rig::ParseNetFtSpec(opt.force);  // (checked by CheckOptions)
+  if (!opt.force_counts.empty()) rig::ParseNetFtCounts(opt.force_counts, o, nullptr);
+  o.http_port = opt.force_http_port;
+  auto force = std::make_unique<rig::NetFtForce>(o);
+  std::string why;
+  if (!force->Bias(&why)) throw std::runtime_error(why);
+  return force;
+}
+
 // The arm, the camera, the force sensor and the sensing of a run (exp: the experiment
 // built for the scenario; its world is the simulated object of --camera virtual).
 Rig MakeRig(const RigOptions& opt, const Scenario& scenario, Experiment& exp) {
   Rig rig;
   if (!opt.calibration.empty()) rig.calibration = LoadCalibration(opt.calibration);
+  rig.force = MakeForce(opt, exp);
   const sim::CameraSceneStyle style;
   sim::SimCamera* camera = opt.camera == "virtual" ? &rig::WorldSimCamera(*exp.world) : nullptr;
   const Eigen::Vector3d stick = camera ? camera->stick_direction() : Eigen::Vector3d::UnitZ();
@@ -195,15 +223,6 @@ Rig MakeRig(const RigOptions& opt, const Scenario& scenario, Experiment& exp) {
   intrinsics = rig.frames->Intrinsics();
   rig.sensing = std::make_unique<CameraSensing>(intrinsics, X_bc_est, CameraPerceptionConfig(), style.stick_radius_m);
   if (rig.calibration) exp.setup.correspond = MakeCameraCorrection(exp.coarse_mesh, X_bc_est, intrinsics, {});
-  if (opt.force.empty() || opt.force == "virtual") {
-    rig.force = std::make_unique<rig::VirtualForce>(*exp.world);
-  } else {
-#ifdef SOFTSERVO_HAVE_VISP
-    rig.force = std::make_unique<rig::NetFtForce>(*rig::ParseNetFtSpec(opt.force));
-    std::string why;
-    if (!rig.force->Bias(&why)) throw std::runtime_error(why);
-#endif
-  }
   return rig;
 }
 
@@ -224,6 +243,7 @@ rig::SafetyLimits Limits(const RigOptions& opt, const Scenario& scenario, const 
   l.force_timeout_s = opt.force_timeout_s;
   l.watchdog_frames = opt.watchdog_frames;
   l.watchdog_floor_simulated_s = opt.watchdog_floor_s;
+  l.overrun_frames = opt.overrun_frames;
   l.dry_run = opt.dry_run;
   return l;
 }
@@ -231,10 +251,20 @@ rig::SafetyLimits Limits(const RigOptions& opt, const Scenario& scenario, const 
 nlohmann::json Vec(const Eigen::Vector3d& v, double scale = 1.0) { return {scale * v.x(), scale * v.y(), scale * v.z()}; }
 
 // summary.json's "rig": the parts, the limits, the stop and what was commanded last.
-nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, const rig::RigBackend& backend,
-                          const rig::SafetyLimits& l, double watchdog_s) {
+nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend& backend,
+                          const rig::SafetyLimits& l) {
   const rig::SafetyStop stop = backend.stop();
   const rig::RigStats& st = backend.stats();
+  nlohmann::json end_tip = nullptr;  // (null when the arm no longer answers)
+  try {
+    end_tip = Vec(backend.timed_arm().TipPosition(), 1e3);
+  } catch (const std::exception&) {
+  }
+  const rig::ForceReading force = rig.force->Latest();
+  nlohmann::json netft = nullptr;
+  if (const auto* n = dynamic_cast<const rig::NetFtForce*>(rig.force.get()))
+    netft = {{"counts_per_force", n->options().counts_per_force},
+             {"counts_per_torque", n->options().counts_per_torque}};
   return {{"arm", rig.arm->Name()},
           {"camera", rig.frames->Name()},
           {"force", rig.force->Name()},
@@ -243,11 +273,20 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, const rig::RigB
           {"safety_reason", stop.reason},
           {"last_command_mm_per_s", Vec(rig.arm->LastCommand(), 1e3)},
           {"start_tip_mm", Vec(rig.start_tip, 1e3)},
-          {"end_tip_mm", Vec(rig.arm->TipPosition(), 1e3)},
+          {"end_tip_mm", end_tip},
           {"frames_grabbed", st.frames_grabbed},
           {"grab_timeouts", st.grab_timeouts},
           {"commands_sent", st.commands_sent},
           {"max_speed_sent_mm_per_s", 1e3 * st.max_speed_sent},
+          {"stop_after_last_command_ms", backend.stop_after_last_command_s() < 0
+                                             ? nlohmann::json(nullptr)
+                                             : nlohmann::json(1e3 * backend.stop_after_last_command_s())},
+          {"overruns", st.overruns},
+          {"max_overruns_in_row", st.max_overruns_in_row},
+          {"max_frame_wall_ms", 1e3 * st.max_frame_wall_s},
+          {"force_samples", force.count},
+          {"force_lost_packets", force.lost},
+          {"netft", netft},
           {"limits",
            {{"v_max_mm_per_s", 1e3 * l.tool.v_max},
             {"a_max_mm_per_s2", 1e3 * l.tool.a_max},
@@ -258,7 +297,9 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, const rig::RigB
             {"force_cutoff_n", l.force_cutoff_n},
             {"force_timeout_s", l.force_timeout_s},
             {"watchdog_frames", l.watchdog_frames},
-            {"watchdog_s", watchdog_s}}}};
+            {"watchdog_s", backend.watchdog_s()},
+            {"command_hold_s", backend.hold_s()},
+            {"overrun_frames", l.overrun_frames}}}};
 }
 
 LoopResult RunRigLoop(const RigOptions& opt, const Scenario& scenario, Experiment& exp, rig::RigBackend& backend) {
@@ -274,12 +315,20 @@ LoopResult RunRigLoop(const RigOptions& opt, const Scenario& scenario, Experimen
       if (tty) std::cerr << "\r" << line << std::flush;
       else std::cerr << "[" << scenario.name << " rig] " << line << "\n";
     }
-    test_seams::RigFrameTestFault(frames);
+    test_seams::RigFrameTestFault(frames, scenario.loop.frame_dt);
     return true;  // a signal stops the arm and the run through the backend (safety_stop)
   };
   LoopResult result = RunClosedLoop(scenario.loop, exp.setup, backend, Now, on_frame);
   if (tty && !opt.quiet) std::cerr << "\n";
   return result;
+}
+
+// The rig's stop hook (tools/signals.h): a stop signal stops the arm and ends the run; a
+// fatal one only stops the arm (the process dies of it).
+void StopRigOnSignal(void* backend, int sig) {
+  auto* b = static_cast<rig::RigBackend*>(backend);
+  if (sig == SIGABRT || sig == SIGSEGV || sig == SIGBUS) return b->EmergencyStop();
+  b->StopNow({rig::SafetyStopKind::kSignal, std::string("stopped by ") + signals::StopSignalName(sig)});
 }
 
 // Builds the experiment and the rig, runs the loop, stops the arm, writes the files.
@@ -291,20 +340,27 @@ int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const fs::path& 
   scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
   Experiment exp = BuildExperiment(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
   exp.world->SetThreads(scenario.loop.threads);
-  rig::ClearStopSignal();
-  rig::InstallStopSignals();
   Rig rig = MakeRig(opt, scenario, exp);
+  signals::InstallFatalHandlers();  // (a driver may have installed its own: vpRobotViper850 does)
   const rig::SafetyLimits limits = Limits(opt, scenario, rig);
   rig::RigBackend backend({rig.arm.get(), rig.frames.get(), rig.force.get(), rig.sensing.get()}, limits,
                           scenario.loop.frame_dt, rig.hooks);
+  // from here a stop signal stops the arm at once (the hook) and ends the loop (safety stop)
+  const int hook = signals::AddStopHook(StopRigOnSignal, &backend);
+  signals::ClearStopAction();
   log("arm " + rig.arm->Name() + ", camera " + rig.frames->Name() + ", force " + rig.force->Name() +
       (opt.dry_run ? " (dry run: zero velocity)" : ""));
   const double loop_start = Now();
   LoopResult result = RunRigLoop(opt, scenario, exp, backend);
   backend.Shutdown();  // zero velocity and STATE_STOP before anything is written
+  signals::RemoveStopHook(hook);
   const double loop_wall = Now() - loop_start;
-  const int signal = rig::PendingStopSignal();
-  rig::RestoreStopSignals();
+  const int signal = signals::StopSignal();
+  if (signal != 0) {
+    result.status = RunStatus::kKilled;
+    result.reason = backend.stop().reason.empty() ? std::string("stopped by ") + signals::StopSignalName(signal)
+                                                  : backend.stop().reason;
+  }
   const double simulated = result.frames.size() * scenario.loop.frame_dt;
   nlohmann::json summary = io::SummaryJson(result, loop_wall, simulated, scenario.seed, io::Sha256Hex(resolved.dump()),
                                            SoftservoVersion());
@@ -313,7 +369,7 @@ int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const fs::path& 
   summary["setup_wall_s"] = loop_start - wall_start;
   summary["threads"] = scenario.loop.threads;
   summary["model"] = exp.info;
-  summary["rig"] = RigSummary(opt, rig, backend, limits, rig::WatchdogPeriod(limits, *rig.arm, scenario.loop.frame_dt));
+  summary["rig"] = RigSummary(opt, rig, backend, limits);
   io::WriteFileAtomic((out / "timeseries.csv").string(), io::TimeseriesCsv(result));
   io::WriteFileAtomic((out / "summary.json").string(), summary.dump(2) + "\n");
   if (!opt.quiet)
@@ -334,22 +390,41 @@ int RunRig(const RigOptions& opt) {
   const io::OutputFolder folder{"softservo rig", "run", "use --overwrite", {"timeseries.csv", "config.json"}};
   if (const int code = io::PrepareOutputFolder(folder, out, opt.overwrite); code != 0) return code;
   const double wall_start = Now();
-  try {
-    io::WriteFileAtomic((out / "config.json").string(), resolved.dump(2) + "\n");
-    return RunRigExperiment(opt, *loaded, out, resolved, wall_start);
-  } catch (const io::ScenarioError& e) {
-    std::cerr << "softservo rig: invalid calibration:\n" << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {
+  // a summary of a run that ends before its loop (an error, a signal during setup)
+  auto end_summary = [&](RunStatus status, const std::string& reason) {
     LoopResult r;
-    r.reason = e.what();
+    r.status = status;
+    r.reason = reason;
     nlohmann::json s = io::SummaryJson(r, Now() - wall_start, 0.0, loaded->seed, io::Sha256Hex(resolved.dump()),
                                        SoftservoVersion());
     s["scenario"] = loaded->name;
     io::WriteFileAtomic((out / "summary.json").string(), s.dump(2) + "\n");
+  };
+  signals::SetStopAction([&](int sig) {  // (until the loop starts; the arm has not moved)
+    const std::string reason = std::string("interrupted by ") + signals::StopSignalName(sig) + " during setup";
+    end_summary(RunStatus::kKilled, reason);
+    std::cerr << "\nsoftservo rig: " << reason << "\n";
+  });
+  int code = 0;
+  try {
+    io::WriteFileAtomic((out / "config.json").string(), resolved.dump(2) + "\n");
+    code = RunRigExperiment(opt, *loaded, out, resolved, wall_start);
+  } catch (const io::ScenarioError& e) {
+    signals::ClearStopAction();
+    std::cerr << "softservo rig: invalid calibration:\n" << e.what() << "\n";
+    code = 2;
+  } catch (const std::exception& e) {
+    signals::ClearStopAction();
+    try {
+      end_summary(RunStatus::kError, e.what());
+    } catch (const std::exception& w) {
+      std::cerr << "softservo rig: " << w.what() << "\n";
+    }
     std::cerr << "softservo rig: " << e.what() << "\n";
-    return 3;
+    code = 3;
   }
+  signals::ClearStopAction();
+  return code;
 }
 
 void AddRigCommand(CLI::App& app) {
@@ -362,7 +437,12 @@ void AddRigCommand(CLI::App& app) {
                                    "real time) or viper850 (the robot)");
   c->add_option("--camera", opt->camera, "virtual (renders the simulated object at the arm's tip), realsense, or a "
                                          "recorded session's folder");
-  c->add_option("--force", opt->force, "virtual (with --camera virtual: the default) or netft:HOST[:PORT]");
+  c->add_option("--force", opt->force, "virtual (with --camera virtual: the default) or netft:HOST[:PORT] (an ATI "
+                                       "Net F/T, RDT port 49152 by default)");
+  c->add_option("--force-counts", opt->force_counts, "The Net F/T's counts per N and per N m, CPF:CPT (default: read "
+                                                     "from the sensor's netftapi2.xml)");
+  c->add_option("--force-http-port", opt->force_http_port, "The Net F/T's web server port (netftapi2.xml)")
+      ->check(CLI::Range(1, 65535));
   c->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
   c->add_option("--calibration", opt->calibration, "Calibration file (rMc; required with --arm viper850)");
   c->add_option("--record", opt->record, "Store every frame in this session folder (issue 14, item 6)");
@@ -382,6 +462,9 @@ void AddRigCommand(CLI::App& app) {
       ->check(CLI::Range(0.0, 3600.0));
   c->add_option("--force-cutoff", opt->force_cutoff_n, "Stop the arm above this force [N] (0: /loop/force_limit_n)")
       ->check(CLI::Range(0.0, 1e4));
+  c->add_option("--overrun-frames", opt->overrun_frames, "With an arm that moves in wall time: stop the arm after "
+                                                         "this many frames in a row slower than the frame period")
+      ->check(CLI::Range(1, 100000));
   c->add_option("--force-timeout", opt->force_timeout_s, "Stop the arm when the force reading is older [s]")
       ->check(CLI::Range(0.001, 60.0));
   c->add_option("--joint-margin", opt->joint_margin_deg, "Stop a joint this close to its limits [deg]")

@@ -19,7 +19,9 @@ struct RigOptions {
   std::string cache_dir;
   std::string arm = "kinematic";     // kinematic | viper850-sim | viper850
   std::string camera = "virtual";    // virtual | realsense | a recorded session's folder
-  std::string force;                 // netft:ADDR | virtual; empty: virtual with --camera virtual
+  std::string force;                 // netft:ADDR[:PORT] | virtual; empty: virtual with --camera virtual
+  std::string force_counts;          // CPF:CPT of the Net F/T; empty: read from its netftapi2.xml
+  int force_http_port = 80;          // the Net F/T's web server
   std::string calibration;           // calibration file (required with a real arm)
   std::string record;                // --record SESSION: store every frame (issue 14 item 6)
   bool dry_run = false;              // everything runs, zero velocity is sent
@@ -32,13 +34,15 @@ struct RigOptions {
   double watchdog_floor_s = 10;      // [s] ... but not sooner than this with an arm that does not move in wall time
   double force_cutoff_n = 0;         // [N] hard stop above this; 0: the scenario's /loop/force_limit_n
   double force_timeout_s = 0.25;     // [s] a force reading older than this stops the arm
+  int overrun_frames = 5;            // wall-time arms: this many frames in a row slower than frame_dt stop the arm
   double joint_margin_deg = 5;       // [deg] a joint this close to a limit stops the arm
   std::vector<std::string> joint_limits;  // J:MIN:MAX [deg]: narrower limits (the operator's)
   std::vector<double> workspace;     // [m] x0 y0 z0 x1 y1 z1 of the tip's box in b; empty: around the start
   double workspace_margin_m = 0.15;  // [m] without --workspace: the box is the start +- this (z: down to the floor)
 };
 
-// Exit codes as `softservo run` (0, 2 bad input, 3 setup failed, 130 interrupted),
+// Exit codes as `softservo run` (0, 2 bad input, 3 setup failed, 128 + the signal when
+// stopped by one: the summary says `killed`),
 // and 4 when the rig refuses to start (a real arm without --calibration / --confirm-limits).
 int RunRig(const RigOptions& options);
 

@@ -122,7 +122,8 @@ void CloseVideo(RunVideo& video, const fs::path& out, nlohmann::json& summary) {
 }
 
 // The loop with the progress line (every 3 frames on a terminal, else every 150) and
-// the video frames; SIGINT or SIGTERM stops it after the frame (tools/signals.h).
+// the video frames; a stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT) ends it after the
+// frame, status killed (tools/signals.h).
 LoopResult RunLoop(const RunOptions& opt, const Scenario& scenario, Experiment& exp, Backend& backend, RunVideo* video) {
   const bool tty = isatty(STDERR_FILENO);
   int frame_count = 0;
@@ -226,7 +227,7 @@ void WriteEndSummary(const fs::path& out, const Scenario& scenario, const RunIde
 }  // namespace
 
 int RunScenario(const RunOptions& opt) {
-  signals::StartStopWatcher();  // before any thread starts
+  signals::StartStopWatcher();  // (main started it: before any thread)
   nlohmann::json resolved;
   std::optional<Scenario> loaded = LoadScenario(opt, resolved);
   if (!loaded) return 2;
@@ -241,7 +242,7 @@ int RunScenario(const RunOptions& opt) {
   // a signal during setup (meshing, settling): the summary says so, the process ends
   signals::SetStopAction([&](int sig) {
     const std::string reason = std::string("interrupted by ") + signals::StopSignalName(sig) + " during setup";
-    WriteEndSummary(out, scenario, id, RunStatus::kError, reason);
+    WriteEndSummary(out, scenario, id, RunStatus::kKilled, reason);
     std::cerr << "\nsoftservo run: " << reason << "\n";
   });
   int code = 0;

@@ -2,7 +2,6 @@
 #include <malloc.h>
 
 #include <CLI/CLI.hpp>
-#include <csignal>
 #include <iostream>
 
 #include "tools/calibrate_command.h"
@@ -13,6 +12,7 @@
 #include "tools/run_command.h"
 #include "tools/scan_command.h"
 #include "tools/scenario_keys_command.h"
+#include "tools/signals.h"
 #include "tools/sweep_command.h"
 #include "tools/version.h"
 
@@ -21,9 +21,8 @@ int main(int argc, char** argv) {
   // keep freed memory in the process (large per-frame buffers; OSMesa later)
   mallopt(M_MMAP_THRESHOLD, 256 * 1024 * 1024);
   mallopt(M_TRIM_THRESHOLD, 512 * 1024 * 1024);
-  // a write over a file size limit (ulimit -f) fails with EFBIG (exit 3, naming the file)
-  // instead of killing the process
-  std::signal(SIGXFSZ, SIG_IGN);
+  // the signals of every command (tools/signals.h): before any thread starts
+  softservo::signals::StartStopWatcher();
   CLI::App app{"softservo: indirect positioning of a point on a soft object (MSM + visual servoing)"};
   app.set_version_flag("--version", softservo::SoftservoVersion());
   app.require_subcommand(1);

@@ -9,6 +9,7 @@
 #include <map>
 
 #include "tools/io/json_reader.h"
+#include "tools/io/output_folder.h"
 #include "tools/scenario.h"
 #include "tools/sweep_runner.h"
 #include "tools/sweep_slurm.h"
@@ -92,6 +93,10 @@ int RunSweep(const SweepOptions& opt) {
     PrintDryRun(ctx, sweep, opt, slurm);
     return 0;
   }
+  std::error_code ec;
+  fs::create_directories(out, ec);  // (WriteSweepLayout reports a failure to make it)
+  if (!ec)
+    if (const int code = io::LockOutputFolder("softservo sweep", out); code != 0) return code;
   try {
     WriteSweepLayout(ctx.out, sweep);
   } catch (const std::exception& e) {

@@ -17,6 +17,7 @@
 
 #include "tools/io/csv.h"
 #include "tools/io/run_output.h"
+#include "tools/signals.h"
 #include "tools/version.h"
 
 
@@ -32,7 +33,7 @@ constexpr const char* kWrittenBy = "softservo sweep";
 // Signals a process gets from outside to end it (a user, the sweep, Slurm, the OOM
 // killer): "killed"; any other signal: "crashed".
 bool IsKillSignal(int sig) {
-  return sig == SIGKILL || sig == SIGTERM || sig == SIGINT || sig == SIGHUP || sig == SIGXCPU;
+  return sig == SIGKILL || sig == SIGTERM || sig == SIGINT || sig == SIGHUP || sig == SIGQUIT || sig == SIGXCPU;
 }
 
 bool ReadJson(const fs::path& path, json& out) {
@@ -60,9 +61,6 @@ std::string Duration(double s) {
   return buf;
 }
 
-volatile std::sig_atomic_t g_stop_signal = 0;
-extern "C" void OnStopSignal(int sig) { g_stop_signal = sig; }
-struct sigaction g_old_int, g_old_term;
 
 }  // namespace
 
@@ -93,8 +91,8 @@ bool RunRecord::Complete() const { return has_exit && exit_code == 0 && has_summ
 std::string RunRecord::Status() const {
   if (!has_summary) return "pending";
   if (!by_sweep && has_exit && signal != 0) return IsKillSignal(signal) ? "killed" : "crashed";
-  if (!by_sweep && has_exit && (exit_code == 128 + SIGINT || exit_code == 128 + SIGTERM))
-    return "killed";  // the run caught SIGINT / SIGTERM
+  if (!by_sweep && has_exit && exit_code > 128 && exit_code < 128 + 32 && IsKillSignal(exit_code - 128))
+    return "killed";  // the run caught a stop signal (tools/signals.h)
   return summary.value("status", "unknown");
 }
 
@@ -183,6 +181,7 @@ pid_t LaunchRun(const RunContext& ctx, const SweepRun& run) {
   const pid_t pid = fork();
   if (pid < 0) throw std::runtime_error(std::string("cannot start a run (fork): ") + std::strerror(errno));
   if (pid == 0) {
+    signals::PrepareChildProcess();
     setpgid(0, 0);
     prctl(PR_SET_PDEATHSIG, SIGKILL);
     if (getppid() != parent) _exit(127);  // the sweep died in between
@@ -262,19 +261,13 @@ void WriteRunsCsv(const std::string& out, const Sweep& sweep) {
 }
 
 StopSignals::StopSignals() {
-  g_stop_signal = 0;
-  struct sigaction sa {};
-  sa.sa_handler = OnStopSignal;
-  sigemptyset(&sa.sa_mask);
-  sa.sa_flags = 0;  // no SA_RESTART
-  sigaction(SIGINT, &sa, &g_old_int);
-  sigaction(SIGTERM, &sa, &g_old_term);
+  signals::StartStopWatcher();
+  signals::ClearStopAction();  // polled: the sweep stops its children, then ends
 }
 StopSignals::~StopSignals() {
-  sigaction(SIGINT, &g_old_int, nullptr);
-  sigaction(SIGTERM, &g_old_term, nullptr);
+  signals::SetStopAction([](int) {});
 }
-int StopSignals::caught() const { return g_stop_signal; }
+int StopSignals::caught() const { return signals::StopSignal(); }
 
 Progress::Progress(int total, int already_complete, bool tty)
     : total_(total), complete_(already_complete), tty_(tty), start_(NowSeconds()) {}
@@ -370,7 +363,7 @@ int RunLocal(const RunContext& ctx, const Sweep& sweep, const std::vector<int>& 
     }
     if (stop.caught()) break;
     progress.Tick();
-    usleep(50000);  // (a signal cuts it short)
+    usleep(50000);
   }
   if (!running.empty()) {
     // stopped: terminate the children, then record them as killed

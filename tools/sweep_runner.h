@@ -70,7 +70,9 @@ void WriteSweepSummary(const RunContext& ctx, const SweepRun& run, const std::st
 // DIR/runs.csv from the run folders, one row per run in run order; written atomically.
 void WriteRunsCsv(const std::string& out, const Sweep& sweep);
 
-// SIGINT / SIGTERM caught while alive (no SA_RESTART: blocking calls return EINTR).
+// A stop signal (tools/signals.h: SIGINT, SIGTERM, SIGHUP, SIGQUIT) recorded while alive,
+// for the sweep to poll (it never blocks longer than a poll's period); afterwards a stop
+// signal ends the process again.
 class StopSignals {
  public:
   StopSignals();

@@ -16,6 +16,7 @@
 #include <sstream>
 
 #include "tools/io/run_output.h"
+#include "tools/signals.h"
 
 namespace softservo {
 namespace {
@@ -43,6 +44,7 @@ Captured Capture(const std::vector<std::string>& args) {
   argv.push_back(nullptr);
   const pid_t pid = fork();
   if (pid == 0) {
+    signals::PrepareChildProcess();
     dup2(out_pipe[1], STDOUT_FILENO);
     dup2(err_pipe[1], STDERR_FILENO);
     close(out_pipe[0]);
@@ -386,13 +388,15 @@ int RunSweepTask(const std::string& dir, const std::string& tasks_file, int inde
     const pid_t pid = LaunchRun(ctx, run);
     int status = 0;
     bool forwarded = false;
-    while (waitpid(pid, &status, 0) < 0) {
-      if (errno != EINTR) break;
+    for (;;) {  // (polled: a stop signal is taken by the watcher, it interrupts no call)
+      const pid_t done = waitpid(pid, &status, WNOHANG);
+      if (done == pid || (done < 0 && errno != EINTR)) break;
       if (stop.caught() && !forwarded) {
         kill(-pid, SIGTERM);
         kill(pid, SIGTERM);
         forwarded = true;
       }
+      usleep(20000);
     }
     RecordExit(ctx, run, status);
     const RunRecord r = ReadRunFolder(RunDir(ctx.out, run), run);

@@ -1,7 +1,12 @@
 #include "tools/test_seams.h"
 
+#include <unistd.h>
+
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <csignal>
+#include <mutex>
 #include <cstdlib>
 #include <string>
 #include <thread>
@@ -33,18 +38,29 @@ RigFault RigFaultRequested() {
   return f;
 }
 
-// An arm whose driver fails from the Nth command on.
+std::atomic<bool> g_hang{false};  // hang@N: set after frame N
+
+// An arm whose driver fails from the Nth command on (driver), or whose position read
+// never returns once g_hang is set (hang); its stop path stays the arm's own.
 class FailingArm final : public rig::Arm {
  public:
   FailingArm(std::unique_ptr<rig::Arm> arm, int from) : arm_(std::move(arm)), from_(from) {}
   std::string Name() const override { return arm_->Name(); }
   void SetTipVelocity(const Eigen::Vector3d& v) override {
-    if (++commands_ > from_) throw rig::ArmError("test seam: the arm's driver lost its link");
+    if (from_ >= 0 && ++commands_ > from_) throw rig::ArmError("test seam: the arm's driver lost its link");
     arm_->SetTipVelocity(v);
   }
   void Wait(double dt) override { arm_->Wait(dt); }
   bool RealTime() const override { return arm_->RealTime(); }
-  Eigen::Vector3d TipPosition() override { return arm_->TipPosition(); }
+  Eigen::Vector3d TipPosition() override {
+    if (g_hang.load()) {  // as a driver whose read never answers
+      std::mutex m;
+      std::condition_variable never;
+      std::unique_lock<std::mutex> lock(m);
+      never.wait(lock, [] { return false; });
+    }
+    return arm_->TipPosition();
+  }
   Eigen::Vector3d StickDirection() override { return arm_->StickDirection(); }
   rig::ArmJoints Joints() override { return arm_->Joints(); }
   void Stop() noexcept override { arm_->Stop(); }
@@ -59,16 +75,21 @@ class FailingArm final : public rig::Arm {
 
 std::unique_ptr<rig::Arm> WrapArmForRigTestFault(std::unique_ptr<rig::Arm> arm) {
   const RigFault f = RigFaultRequested();
-  if (f.kind != "driver") return arm;
-  return std::make_unique<FailingArm>(std::move(arm), f.frame);
+  if (f.kind != "driver" && f.kind != "hang") return arm;
+  return std::make_unique<FailingArm>(std::move(arm), f.kind == "driver" ? f.frame : -1);
 }
 
-void RigFrameTestFault(int frames_done) {
+void RigFrameTestFault(int frames_done, double frame_dt) {
   const RigFault f = RigFaultRequested();
+  if (f.kind == "slow" && frames_done >= f.frame)
+    std::this_thread::sleep_for(std::chrono::duration<double>(2 * frame_dt));
   if (f.frame != frames_done) return;
   if (f.kind == "stall") std::this_thread::sleep_for(std::chrono::seconds(4));
-  if (f.kind == "sigint") std::raise(SIGINT);
-  if (f.kind == "sigterm") std::raise(SIGTERM);
+  if (f.kind == "hang") g_hang.store(true);
+  // (to the process, as from outside: the watcher thread takes it)
+  if (f.kind == "sigint") kill(getpid(), SIGINT);
+  if (f.kind == "sigterm") kill(getpid(), SIGTERM);
+  if (f.kind == "sighup") kill(getpid(), SIGHUP);
 }
 
 }  // namespace softservo::test_seams

@@ -18,10 +18,12 @@ void CrashRunIfRequested(const std::filesystem::path& run_out);
 // $SOFTSERVO_TEST_RIG_FAULT=<kind>@<frame> (`softservo rig` only; tests/tools/rig_test.sh):
 //   stall@N    the loop stalls for 4 s after frame N (the watchdog must stop the arm);
 //   driver@N   the arm's driver throws from frame N on (SetTipVelocity, as a lost link);
-//   sigint@N, sigterm@N   the process sends itself that signal after frame N.
-// WrapArmForRigTestFault wraps the arm for `driver`; RigFrameTestFault is called after
-// every frame with its count.
+//   hang@N     the arm's position read never returns after frame N (its stop still works);
+//   slow@N     every frame from frame N on takes 2 frame_dt longer (a frame overrun);
+//   sigint@N, sigterm@N, sighup@N   the process sends itself that signal after frame N.
+// WrapArmForRigTestFault wraps the arm for `driver` and `hang`; RigFrameTestFault is
+// called after every frame with its count.
 std::unique_ptr<rig::Arm> WrapArmForRigTestFault(std::unique_ptr<rig::Arm> arm);
-void RigFrameTestFault(int frames_done);
+void RigFrameTestFault(int frames_done, double frame_dt);
 
 }  // namespace softservo::test_seams

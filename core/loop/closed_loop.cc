@@ -41,6 +41,7 @@ const char* RunStatusName(RunStatus status) {
     case RunStatus::kError: return "error";
     case RunStatus::kStalled: return "stalled";
     case RunStatus::kSafetyStop: return "safety_stop";
+    case RunStatus::kKilled: return "killed";
   }
   return "?";
 }
@@ -152,7 +153,7 @@ void UpdateStallWatch(const LoopConfig& cfg, const FrameRecord& rec, StallWatch&
 
 std::optional<LoopStop> StopRule(const FrameFacts& f, const LoopConfig& cfg) {
   using S = RunStatus;
-  if (f.interrupted) return LoopStop{S::kError, "interrupted"};
+  if (f.interrupted) return LoopStop{S::kKilled, "interrupted"};
   if (!f.sensing_valid && f.invalid_time > cfg.max_invalid_time)
     return LoopStop{S::kSensingLost,
                     "no valid observation for " + std::to_string(f.invalid_time) + " s: " + f.invalid_reason};

@@ -173,7 +173,7 @@ struct FrameRecord {
   Eigen::Vector3d true_error = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
 };
 
-enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError, kStalled, kSafetyStop };
+enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError, kStalled, kSafetyStop, kKilled };
 const char* RunStatusName(RunStatus status);
 
 // The loop's own stages, in frame order; LoopStageName gives the keys of
@@ -239,7 +239,7 @@ struct LoopStop {
 };
 
 // The stop rules, the first that holds wins:
-//   1. interrupted (the frame callback)          -> error
+//   1. interrupted (the frame callback)          -> killed
 //   2. sensing lost: invalid for > max_invalid_time -> sensing_lost
 //   3. the coarse model's prediction faulted      -> unstable
 //   4. the coarse model's advance faulted         -> unstable

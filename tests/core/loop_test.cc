@@ -257,14 +257,14 @@ TEST(ClosedLoop, SensingLostAfterMaxInvalidTime) {
   }
 }
 
-TEST(ClosedLoop, ErrorWhenTheCallbackStopsItEvenOnAStoppingFrame) {
+TEST(ClosedLoop, KilledWhenTheCallbackStopsItEvenOnAStoppingFrame) {
   TinyModel m;
   ScriptedBackend backend;
   backend.fallback.obs = Seen(m.feature_at_rest + kOff);
   int calls = 0;
   const LoopResult r = RunClosedLoop(Config(ControllerKind::kPid), m.setup, backend, {},
                                      [&](const FrameRecord&) { return ++calls < 3; });
-  EXPECT_EQ(r.status, RunStatus::kError);
+  EXPECT_EQ(r.status, RunStatus::kKilled);
   EXPECT_EQ(r.reason, "interrupted");
   EXPECT_EQ(r.frames.size(), 3u);
   // the callback sees every frame, a stopping one too, and its stop comes first
@@ -274,7 +274,7 @@ TEST(ClosedLoop, ErrorWhenTheCallbackStopsItEvenOnAStoppingFrame) {
   const LoopResult d = RunClosedLoop(Config(ControllerKind::kPid), m.setup, diverging, {},
                                      [&](const FrameRecord&) { return ++calls > 1; });
   EXPECT_EQ(calls, 1);
-  EXPECT_EQ(d.status, RunStatus::kError);
+  EXPECT_EQ(d.status, RunStatus::kKilled);
 }
 
 TEST(StopRule, OrderOfTheRules) {
@@ -300,7 +300,7 @@ TEST(StopRule, OrderOfTheRules) {
   f.invalid_time = 2;
   EXPECT_EQ(StopRule(f, cfg)->status, RunStatus::kSensingLost);
   f.interrupted = true;
-  EXPECT_EQ(StopRule(f, cfg)->status, RunStatus::kError);
+  EXPECT_EQ(StopRule(f, cfg)->status, RunStatus::kKilled);
   // mid-frame (before the frame's end) only the rules known by then are asked
   FrameFacts mid;
   mid.error = Eigen::Vector3d(1, 0, 0);

@@ -1,8 +1,11 @@
 // Scripted rig parts for the rig's tests: an arm that moves exactly as commanded (or
-// throws), a frame source of blank frames, a force source with a settable reading.
+// throws, or whose position read hangs), a frame source of blank frames, a force source
+// with a settable reading, one whose samples come from the test's thread.
 #pragma once
 
 #include <atomic>
+#include <chrono>
+#include <condition_variable>
 #include <mutex>
 
 #include "rig/arm.h"
@@ -27,8 +30,17 @@ class ExactArm final : public Arm {
   }
   bool RealTime() const override { return real_time; }  // (the watchdog then has no floor)
   Eigen::Vector3d TipPosition() override {
+    {  // a read that hangs until released (the stop path must not wait for it)
+      std::unique_lock<std::mutex> lock(hang_mutex);
+      hang_changed.wait(lock, [&] { return !hang_reads; });
+    }
     std::lock_guard<std::mutex> lock(mutex);
     return tip;
+  }
+  void HangReads(bool hang) {
+    std::lock_guard<std::mutex> lock(hang_mutex);
+    hang_reads = hang;
+    hang_changed.notify_all();
   }
   Eigen::Vector3d StickDirection() override { return Eigen::Vector3d::UnitZ(); }
   ArmJoints Joints() override {
@@ -39,6 +51,7 @@ class ExactArm final : public Arm {
     std::lock_guard<std::mutex> lock(mutex);
     velocity.setZero();
     stopped = true;
+    stop_time = std::chrono::steady_clock::now();
   }
   Eigen::Vector3d LastCommand() const override {
     std::lock_guard<std::mutex> lock(mutex);
@@ -49,6 +62,10 @@ class ExactArm final : public Arm {
   Eigen::Vector3d tip = Eigen::Vector3d::Zero(), velocity = Eigen::Vector3d::Zero();
   Eigen::VectorXd q = Eigen::Vector3d::Zero();
   bool stopped = false, throw_on_command = false, real_time = true;
+  std::chrono::steady_clock::time_point stop_time;  // of the last Stop
+  std::mutex hang_mutex;
+  std::condition_variable hang_changed;
+  bool hang_reads = false;
 };
 
 class ScriptedForce final : public ForceSource {
@@ -62,6 +79,37 @@ class ScriptedForce final : public ForceSource {
     r.count = 1;
     return r;
   }();
+};
+
+// A force source whose samples the test hands over (Sample), as a sensor's reader thread
+// would: each goes to the monitor at once, on the caller's thread.
+class PushedForce final : public ForceSource {
+ public:
+  std::string Name() const override { return "pushed"; }
+  ForceReading Latest() override {
+    std::lock_guard<std::mutex> lock(mutex);
+    return reading;
+  }
+  bool Bias(std::string*) override { return true; }
+  void SetMonitor(Monitor m) override {
+    std::lock_guard<std::mutex> lock(mutex);
+    monitor = std::move(m);
+  }
+  void Sample(const Eigen::Vector3d& force_n) {
+    std::lock_guard<std::mutex> lock(mutex);
+    reading.valid = true;
+    reading.force_n = force_n;
+    ++reading.count;
+    if (monitor) monitor(reading);
+  }
+  std::mutex mutex;
+  ForceReading reading = [] {
+    ForceReading r;
+    r.valid = true;
+    r.count = 1;
+    return r;
+  }();
+  Monitor monitor;
 };
 
 // Frames of nothing (perception then reports an invalid observation): enough for the

@@ -1,161 +1,286 @@
-// The ATI Net F/T adapter (rig/netft_force.h) against a fake RDT server on 127.0.0.1:
-// readings in N, bias, a sensor that falls silent (a growing age, no hang) and an absent
-// one (the constructor fails within its timeout).
-#include <arpa/inet.h>
+// The ATI Net F/T adapter (rig/netft_force.h) against the fake sensor of
+// tests/tools/fake_netft.py (RDT over UDP and netftapi2.xml over HTTP on 127.0.0.1, every
+// request's bytes recorded and checked): the counts read from the XML, readings in N,
+// the exact request bytes (the probe, the streaming, the stop), bias, lost packets
+// counted from the sequence gaps, a sensor that falls silent (a growing age, the monitor
+// told, no hang; a RigBackend on it stops the arm within the force timeout), an absent
+// one (the constructor fails within its timeout), the address parsing.
 #include <gtest/gtest.h>
-#include <poll.h>
-#include <sys/socket.h>
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <chrono>
-#include <cstring>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
 #include <thread>
+#include <vector>
 
 #include "rig/netft_force.h"
+#include "rig/rig_backend.h"
+#include "tests/rig/fake_rig.h"
 
 namespace softservo::rig {
 namespace {
 
-using std::chrono::steady_clock;
+using Clock = std::chrono::steady_clock;
+namespace fs = std::filesystem;
 
-double Seconds(steady_clock::time_point since) {
-  return std::chrono::duration<double>(steady_clock::now() - since).count();
-}
+double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
-// Answers RDT requests on 127.0.0.1: a start (command 2) streams records of `force_n`
-// (1e6 counts per N, as ViSP's default) every millisecond until a stop (command 0), the
-// sample count is reached, or `silent` is set.
+// tests/tools/fake_netft.py, started with `args`, stopped (SIGTERM) by the destructor
 class FakeNetFt {
  public:
-  FakeNetFt() {
-    fd_ = socket(AF_INET, SOCK_DGRAM, 0);
-    sockaddr_in addr = {};
-    addr.sin_family = AF_INET;
-    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    bind(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr);
-    socklen_t len = sizeof addr;
-    getsockname(fd_, reinterpret_cast<sockaddr*>(&addr), &len);
-    port_ = ntohs(addr.sin_port);
-    thread_ = std::thread([this] { Run(); });
+  explicit FakeNetFt(std::vector<std::string> args) {
+    dir_ = fs::temp_directory_path() / ("netft_test_" + std::to_string(getpid()) + "_" + std::to_string(next_++));
+    fs::create_directories(dir_);
+    std::vector<std::string> argv = {"/usr/bin/python3", SOFTSERVO_SOURCE_DIR "/tests/tools/fake_netft.py",
+                                     "--port-file", (dir_ / "ports").string(), "--log", log().string()};
+    argv.insert(argv.end(), args.begin(), args.end());
+    std::vector<char*> c;
+    for (auto& a : argv) c.push_back(a.data());
+    c.push_back(nullptr);
+    pid_ = fork();
+    if (pid_ == 0) {
+      prctl(PR_SET_PDEATHSIG, SIGTERM);  // (the test died: so does its server)
+      const int null = open("/dev/null", O_WRONLY);
+      dup2(null, STDOUT_FILENO);  // (no pipe of the test's kept open by the server)
+      execv(c[0], c.data());
+      _exit(127);
+    }
+    for (int i = 0; i < 400 && !fs::exists(dir_ / "ports"); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    std::ifstream in(dir_ / "ports");
+    in >> rdt_port_ >> http_port_;
   }
   ~FakeNetFt() {
-    quit_ = true;
-    thread_.join();
-    close(fd_);
+    Stop();
+    fs::remove_all(dir_);
   }
-  int port() const { return port_; }
-  std::atomic<double> fz{2.0};
-  std::atomic<bool> silent{false};
+  // SIGTERM, then the exit code (0: every request well formed)
+  int Stop() {
+    if (pid_ > 0) {
+      kill(pid_, SIGTERM);
+      int status = 0;
+      waitpid(pid_, &status, 0);
+      code_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+      pid_ = -1;
+    }
+    return code_;
+  }
+  int rdt_port() const { return rdt_port_; }
+  int http_port() const { return http_port_; }
+  fs::path log() const { return dir_ / "log.jsonl"; }
+  // the "hex" of every RDT request, in order
+  std::vector<std::string> RdtRequests() const {
+    std::vector<std::string> hex;
+    std::ifstream in(log());
+    for (std::string line; std::getline(in, line);) {
+      if (line.find("\"kind\": \"rdt\"") == std::string::npos) continue;
+      const size_t at = line.find("\"hex\": \"") + 8;
+      hex.push_back(line.substr(at, line.find('"', at) - at));
+    }
+    return hex;
+  }
+  std::string LogText() const {
+    std::ifstream in(log());
+    std::stringstream s;
+    s << in.rdbuf();
+    return s.str();
+  }
 
  private:
-  void Run() {
-    sockaddr_in client = {};
-    int64_t remaining = 0;
-    bool streaming = false;
-    uint32_t seq = 0;
-    while (!quit_) {
-      pollfd p = {fd_, POLLIN, 0};
-      if (poll(&p, 1, 1) > 0) {
-        uint8_t req[8];
-        socklen_t len = sizeof client;
-        if (recvfrom(fd_, req, sizeof req, 0, reinterpret_cast<sockaddr*>(&client), &len) == 8) {
-          uint16_t cmd;
-          uint32_t n;
-          std::memcpy(&cmd, req + 2, 2);
-          std::memcpy(&n, req + 4, 4);
-          streaming = ntohs(cmd) == 2;
-          remaining = ntohl(n) == 0 ? -1 : ntohl(n);
-        }
-      }
-      if (!streaming || silent || remaining == 0) continue;
-      if (remaining > 0) --remaining;
-      uint8_t rec[36] = {};
-      const uint32_t s = htonl(++seq);
-      std::memcpy(rec, &s, 4);
-      const int32_t counts[6] = {static_cast<int32_t>(htonl(static_cast<uint32_t>(500000))), 0,
-                                 static_cast<int32_t>(htonl(static_cast<uint32_t>(fz * 1e6))), 0, 0, 0};
-      std::memcpy(rec + 12, counts, sizeof counts);
-      sendto(fd_, rec, sizeof rec, 0, reinterpret_cast<sockaddr*>(&client), sizeof client);
-    }
-  }
-
-  int fd_ = -1, port_ = 0;
-  std::atomic<bool> quit_{false};
-  std::thread thread_;
+  static inline int next_ = 0;
+  fs::path dir_;
+  pid_t pid_ = -1;
+  int rdt_port_ = 0, http_port_ = 0, code_ = -1;
 };
 
-NetFtOptions Local(int port) {
+NetFtOptions Local(const FakeNetFt& s) {
   NetFtOptions o;
   o.host = "127.0.0.1";
-  o.port = port;
-  o.timeout_s = 0.3;
+  o.port = s.rdt_port();
+  o.http_port = s.http_port();
+  o.timeout_s = 1.0;
   o.bias_samples = 10;
   return o;
 }
 
 ForceReading WaitForCount(NetFtForce& s, int64_t count) {
   ForceReading r = s.Latest();
-  for (int i = 0; i < 2000 && r.count < count; ++i) {
+  for (int i = 0; i < 3000 && r.count < count; ++i) {
     std::this_thread::sleep_for(std::chrono::milliseconds(1));
     r = s.Latest();
   }
   return r;
 }
 
-TEST(NetFt, ParsesItsAddress) {
+TEST(NetFt, ParsesItsAddressAndCounts) {
   EXPECT_EQ(ParseNetFtSpec("netft:192.168.1.1")->port, 49152);
   EXPECT_EQ(ParseNetFtSpec("netft:192.168.1.1:5000")->port, 5000);
   EXPECT_EQ(ParseNetFtSpec("netft:host:5000")->host, "host");
-  EXPECT_FALSE(ParseNetFtSpec("netft:"));
-  EXPECT_FALSE(ParseNetFtSpec("netft:h:99999"));
-  EXPECT_FALSE(ParseNetFtSpec("virtual"));
+  std::string why;
+  for (const char* bad : {"netft:", "netft:h:99999", "netft:h:0", "netft:h:", "netft:h:12x", "netft::5000",
+                          "netft:h:-1", "netft:a b", "virtual"}) {
+    why.clear();
+    EXPECT_FALSE(ParseNetFtSpec(bad, &why)) << bad;
+    EXPECT_NE(why.find(std::string("got '") + bad + "'"), std::string::npos) << why;
+  }
+  NetFtOptions o;
+  EXPECT_TRUE(ParseNetFtCounts("1000000:1000", o, &why));
+  EXPECT_EQ(o.counts_per_force, 1e6);
+  EXPECT_EQ(o.counts_per_torque, 1e3);
+  for (const char* bad : {"1000000", "0:1", "1:-2", "a:b", "1:2:3"}) EXPECT_FALSE(ParseNetFtCounts(bad, o, &why)) << bad;
+  double cpf = 0, cpt = 0;
+  EXPECT_TRUE(ParseNetFtXmlCounts("<netft><cfgcpf>123456</cfgcpf><cfgcpt>654</cfgcpt></netft>", &cpf, &cpt, &why));
+  EXPECT_EQ(cpf, 123456);
+  EXPECT_EQ(cpt, 654);
+  EXPECT_FALSE(ParseNetFtXmlCounts("<netft><cfgcpf>1</cfgcpf></netft>", &cpf, &cpt, &why));
+  EXPECT_NE(why.find("cfgcpt"), std::string::npos) << why;
 }
 
-TEST(NetFt, ReadingsAndBias) {
-  FakeNetFt server;
-  NetFtForce sensor(Local(server.port()));
-  ForceReading r = WaitForCount(sensor, 5);
-  ASSERT_TRUE(r.valid) << r.error;
-  EXPECT_NEAR(r.force_n.x(), 0.5, 1e-9);
-  EXPECT_NEAR(r.force_n.z(), 2.0, 1e-9);
-  EXPECT_LT(r.age_s, 0.25);
+// the request's bytes: header 0x1234, command, sample count, all big-endian
+TEST(NetFt, RequestBytes) {
+  uint8_t b[8];
+  NetFtRequest(b, 0x0002, 1);
+  const uint8_t probe[8] = {0x12, 0x34, 0x00, 0x02, 0x00, 0x00, 0x00, 0x01};
+  EXPECT_EQ(0, std::memcmp(b, probe, 8));
+  NetFtRequest(b, 0x0000, 0);
+  const uint8_t stop[8] = {0x12, 0x34, 0, 0, 0, 0, 0, 0};
+  EXPECT_EQ(0, std::memcmp(b, stop, 8));
+}
+
+// counts from netftapi2.xml (not 1e6: a wrong count would scale every reading), the
+// requests the sensor saw, byte for byte: the probe (one record), the streaming (until
+// stopped), the RDT stop at the end; the fake found nothing malformed
+TEST(NetFt, CountsFromTheSensorAndEveryRequestChecked) {
+  FakeNetFt server({"--cpf", "250000", "--cpt", "4000", "--force", "0.5,-1.5,2", "--torque", "0.1,0,-0.2"});
+  ASSERT_GT(server.rdt_port(), 0);
+  {
+    NetFtForce sensor(Local(server));
+    EXPECT_EQ(sensor.options().counts_per_force, 250000);
+    EXPECT_EQ(sensor.options().counts_per_torque, 4000);
+    const ForceReading r = WaitForCount(sensor, 5);
+    ASSERT_TRUE(r.valid) << r.error;
+    EXPECT_NEAR(r.force_n.x(), 0.5, 1e-9);
+    EXPECT_NEAR(r.force_n.y(), -1.5, 1e-9);
+    EXPECT_NEAR(r.force_n.z(), 2.0, 1e-9);
+    EXPECT_NEAR(r.torque_nm.x(), 0.1, 1e-9);
+    EXPECT_NEAR(r.torque_nm.z(), -0.2, 1e-9);
+    EXPECT_LT(r.age_s, 0.25);
+    EXPECT_EQ(r.lost, 0);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  EXPECT_EQ(server.Stop(), 0) << server.LogText();
+  const std::vector<std::string> requests = server.RdtRequests();
+  const std::vector<std::string> expected = {"1234000200000001", "1234000200000000", "1234000000000000"};
+  EXPECT_EQ(requests, expected) << server.LogText();
+  EXPECT_NE(server.LogText().find("\"path\": \"/netftapi2.xml\""), std::string::npos);
+}
+
+TEST(NetFt, GivenCountsSkipTheXml) {
+  FakeNetFt server({"--no-http", "--cpf", "1000", "--force", "0,0,3"});
+  NetFtOptions o = Local(server);
+  std::string why;
+  ASSERT_TRUE(ParseNetFtCounts("1000:1000", o, &why));
+  NetFtForce sensor(o);
+  EXPECT_NEAR(WaitForCount(sensor, 3).force_n.z(), 3.0, 1e-9);
+  // without them, a sensor without its web page is an error naming the way out
+  try {
+    NetFtForce no_counts(Local(server));
+    ADD_FAILURE() << "no error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("netftapi2.xml"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("--force-counts"), std::string::npos) << e.what();
+  }
+}
+
+TEST(NetFt, Bias) {
+  FakeNetFt server({"--force-after", "200:0,0,3"});
+  NetFtForce sensor(Local(server));
+  ASSERT_TRUE(WaitForCount(sensor, 5).valid);
   std::string why;
   ASSERT_TRUE(sensor.Bias(&why)) << why;
-  server.fz = 3.0;
-  const int64_t after = sensor.Latest().count + 20;
-  r = WaitForCount(sensor, after);
-  EXPECT_NEAR(r.force_n.x(), 0.0, 1e-9);
+  const ForceReading r = WaitForCount(sensor, 260);
   EXPECT_NEAR(r.force_n.z(), 1.0, 1e-9);  // 3 N minus the 2 N bias
 }
 
-TEST(NetFt, SilentSensorAgesAndDoesNotHang) {
-  FakeNetFt server;
-  auto sensor = std::make_unique<NetFtForce>(Local(server.port()));
-  ASSERT_TRUE(WaitForCount(*sensor, 3).valid);
-  server.silent = true;
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
-  const ForceReading r = sensor->Latest();
-  EXPECT_GT(r.age_s, 0.2);
+// every 10th sequence number skipped: the gaps are counted
+TEST(NetFt, LostPacketsCounted) {
+  FakeNetFt server({"--drop-every", "10"});
+  NetFtForce sensor(Local(server));
+  const ForceReading r = WaitForCount(sensor, 200);
+  ASSERT_GE(r.count, 200);
+  // records 2..S of the stream, every 10th missing: lost = received / 9, within one
+  EXPECT_NEAR(static_cast<double>(r.lost), r.count / 9.0, 1.5) << r.count << " received, " << r.lost << " lost";
+  EXPECT_GT(r.lost, 0);
+}
+
+// a sensor that falls silent: a growing age (no hang), the monitor told while nothing
+// arrives; a RigBackend on it stops the arm within the force timeout (+ the reader's
+// 10 ms poll), shown against that figure
+TEST(NetFt, SilentSensorStopsTheArmWithinTheForceTimeout) {
+  FakeNetFt server({"--silent-after", "300"});
+  auto sensor = std::make_unique<NetFtForce>(Local(server));
+  testing::ExactArm arm;
+  testing::BlankFrames frames;
+  CameraSensing sensing{CameraIntrinsics{}, Eigen::Isometry3d::Identity(), PerceptionConfig{}};
+  SafetyLimits l;
+  l.force_timeout_s = 0.1;
+  l.force_cutoff_n = 40;
+  l.watchdog_frames = 1000;  // (the watchdog out of the way)
+  auto backend = std::make_unique<RigBackend>(RigParts{&arm, &frames, sensor.get(), &sensing}, l, 0.01);
+  RigBackend& b = *backend;
+  b.Act(Eigen::Vector3d(0.001, 0, 0), 0.01);
+  ForceReading r = WaitForCount(*sensor, 300);
+  ASSERT_EQ(r.count, 300);
+  const Clock::time_point last_sample = Clock::now();  // (within a ms of it)
+  for (int i = 0; i < 1000 && !arm.stopped; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  ASSERT_TRUE(arm.stopped);
+  const double detect_s = std::chrono::duration<double>(arm.stop_time - last_sample).count();
+  std::printf("silent sensor: arm stopped %.3f s after the last sample (timeout %.3f s + poll 0.010 s)\n", detect_s,
+              l.force_timeout_s);
+  EXPECT_LE(detect_s, l.force_timeout_s + 0.01 + 0.05);  // (+ 50 ms: a loaded machine's scheduler)
+  EXPECT_EQ(b.stop().kind, SafetyStopKind::kForceSensor) << b.Fault();
+  EXPECT_TRUE(arm.LastCommand().isZero());
+  backend.reset();  // (before the sensor it monitors)
+  r = sensor->Latest();
+  EXPECT_GT(r.age_s, 0.1);
   std::string why;
-  const auto t0 = steady_clock::now();
+  const auto t0 = Clock::now();
   EXPECT_FALSE(sensor->Bias(&why));
   EXPECT_NE(why.find("bias not done"), std::string::npos) << why;
-  EXPECT_LT(Seconds(t0), 2.0);
-  const auto t1 = steady_clock::now();
-  sensor.reset();  // the reader is blocked in ViSP's receive: woken, joined
-  EXPECT_LT(Seconds(t1), 1.5);
+  EXPECT_LT(Since(t0), 3.0);
+  const auto t1 = Clock::now();
+  sensor.reset();
+  EXPECT_LT(Since(t1), 1.5);
 }
 
 TEST(NetFt, AbsentSensorTimesOut) {
-  int port = 0;
+  int port = 0, http = 0;
   {
-    FakeNetFt closed;  // a port that was free a moment ago, now with nobody behind it
-    port = closed.port();
+    FakeNetFt closed({});  // ports that were free a moment ago, now with nobody behind them
+    port = closed.rdt_port();
+    http = closed.http_port();
   }
-  const auto t0 = steady_clock::now();
-  EXPECT_THROW(NetFtForce sensor(Local(port)), std::runtime_error);
-  EXPECT_LT(Seconds(t0), 1.5);
+  NetFtOptions o;
+  o.host = "127.0.0.1";
+  o.port = port;
+  o.http_port = http;
+  o.timeout_s = 0.3;
+  o.counts_per_force = o.counts_per_torque = 1e6;
+  const auto t0 = Clock::now();
+  try {
+    NetFtForce sensor(o);
+    ADD_FAILURE() << "no error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("no RDT record within"), std::string::npos) << e.what();
+  }
+  EXPECT_LT(Since(t0), 1.5);
 }
 
 }  // namespace

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# Record and replay (issue 14, item 6): `softservo run --record` of a camera run does not
-# change the run; `softservo replay` of the session reproduces its commands bit for bit
-# (max_command_diff_mps = 0); truncated or corrupted sessions are rejected (exit 2, nothing
-# written) with a message naming the frame and the file; runs that cannot be recorded
-# losslessly are refused.
+# Record and replay: `softservo run --record` of a camera run does not change the run;
+# `softservo replay` of the session reproduces its commands bit for bit
+# (max_command_diff_mps = 0) and its force: the replay's force column and max_force_n equal
+# the recorded run's, and a recorded force-limit stop replays at the same frame;
+# truncated or corrupted sessions are rejected (exit 2, nothing written) with a message
+# naming the frame and the file; runs that cannot be recorded losslessly are refused.
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
@@ -30,6 +31,27 @@ assert len(rows) == 30 and all(float(r["diff_mps"]) == 0.0 for r in rows)
 assert any(float(r["replayed_vx_mps"]) != 0.0 for r in rows), "the replay commanded nothing"
 print("record_replay_test: %d frames recorded (%.2f s writing), replayed: max_command_diff_mps = %r" % (
     run["record"]["frames"], run["record"]["write_s"], s["max_command_diff_mps"]))
+# the force, frame by frame and its maximum, as the recorded run measured it
+force = [[r["force_n"] for r in csv.DictReader(open(d + f + "/timeseries.csv"))] for f in ("/recorded", "/replay")]
+assert len(force[0]) == len(force[1]) == 30, [len(f) for f in force]
+assert force[0] == force[1], [(k, a, b) for k, (a, b) in enumerate(zip(*force)) if a != b][:3]
+assert any(float(f) > 0 for f in force[0]), "the recorded run measured no force"
+assert s["max_force_n"] == run["max_force_n"] > 0, (s["max_force_n"], run["max_force_n"])
+print("record_replay_test: force column equal over %d frames, max_force_n %.4f N in both" % (len(force[0]), s["max_force_n"]))
+PY
+# a run stopped by its force limit (half the force the plain run reached) replays to the
+# same stop at the same frame
+limit=$(/usr/bin/python3 -c 'import json,sys; print(0.5 * json.load(open(sys.argv[1]))["max_force_n"])' "$tmp/plain/summary.json")
+"$bin" run "$scenario" --out "$tmp/forced" "${small[@]}" --set /loop/force_limit_n="$limit" --record "$tmp/s-forced" \
+  || { echo "FAIL: force-limited recorded run"; exit 1; }
+"$bin" replay "$tmp/s-forced" --out "$tmp/r-forced" --cache "$tmp/cache" -q || { echo "FAIL: replay of the force stop"; exit 1; }
+/usr/bin/python3 - "$tmp/forced" "$tmp/r-forced" <<'PY' || exit 1
+import json, sys
+run, rep = (json.load(open(d + "/summary.json")) for d in sys.argv[1:3])
+assert run["status"] == "force_limit", (run["status"], run["reason"])
+assert rep["status"] == "force_limit" and rep["frames"] == run["frames"], (rep["status"], rep["frames"], run["frames"])
+assert rep["max_force_n"] == run["max_force_n"], (rep["max_force_n"], run["max_force_n"])
+print("record_replay_test: force-limit stop at frame %d (%s) replayed at frame %d" % (run["frames"], run["reason"], rep["frames"]))
 PY
 # corrupted sessions: each is a copy of the good one with one thing broken
 broken() {  # name, then a command run inside the copy; expects exit 2, the words given after --

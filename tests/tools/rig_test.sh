@@ -1,9 +1,17 @@
 #!/usr/bin/env bash
-# `softservo rig` with the kinematic arm and the virtual camera (issue 14): the rig path
-# converges on L-F like `softservo run` with the camera; each safety stop (force,
-# workspace, joint limit, watchdog on a stalled loop, divergence, driver exception,
-# SIGINT) ends the run with its own status/reason and zero velocity commanded; a dry run
-# sends zero; a real arm is refused without --calibration and --confirm-limits.
+# `softservo rig` with the kinematic arm and the virtual camera: the rig path converges on
+# L-F like `softservo run` with the camera; each safety stop (force, workspace, joint
+# limit, watchdog on a stalled loop, divergence, driver exception, SIGINT, SIGHUP) ends
+# the run with its own status/reason and zero velocity commanded; a dry run sends zero; a
+# real arm is refused without --calibration and --confirm-limits, and with a virtual
+# force sensor; a malformed --force netft: is refused before any setup (exit 2), an
+# unreachable sensor before the arm is made (exit 3). With ViSP's simulated Viper 850
+# (it moves in wall time) and the fake Net F/T (tests/tools/fake_netft.py): a sensor
+# that falls silent, a lateral force past the cutoff, a position read that hangs,
+# SIGHUP and frame overruns each end with zero velocity and STATE_STOP within the stated
+# detection time (the force timeout, the watchdog's period, overrun_frames frames) plus
+# one frame, the figure printed; the sensor saw only well-formed requests, lost packets
+# are counted.
 # Reduced models (coarse 2059, truth 2059 nodes; 4000 for the convergence).
 set -u
 bin="$1"; src="$2"
@@ -49,7 +57,98 @@ check "$tmp/driver" safety_stop driver_error
 SOFTSERVO_TEST_RIG_FAULT=sigint@5 "$bin" rig "$scn" --out "$tmp/sigint" "${short[@]}"
 code=$?
 [[ $code -eq 130 ]] || { echo "FAIL: SIGINT must exit 130, got $code"; fail=1; }
-check "$tmp/sigint" safety_stop signal
+check "$tmp/sigint" killed signal
+SOFTSERVO_TEST_RIG_FAULT=sighup@5 "$bin" rig "$scn" --out "$tmp/sighup" "${short[@]}"
+code=$?
+[[ $code -eq 129 ]] || { echo "FAIL: SIGHUP must exit 129, got $code"; fail=1; }
+check "$tmp/sighup" killed signal
+[[ $(($(wc -l < "$tmp/sighup/timeseries.csv") - 1)) -ge 5 ]] || { echo "FAIL: SIGHUP: the time series is lost"; fail=1; }
+
+# refusals of the force sensor: a malformed address before any setup (nothing written),
+# a real arm with the virtual sensor, an unreachable sensor before the arm is made
+for spec in netft:127.0.0.1:99999 netft:127.0.0.1:x netft: "netft:a b"; do
+  "$bin" rig "$scn" --out "$tmp/badft" "${short[@]}" --force "$spec" 2>"$tmp/badft.err"; code=$?
+  [[ $code -eq 2 && ! -e "$tmp/badft" ]] && grep -q "expected netft:HOST\[:PORT\]" "$tmp/badft.err" \
+    || { echo "FAIL: --force $spec: exit $code, $(cat "$tmp/badft.err")"; fail=1; }
+done
+echo '{}' > "$tmp/calib.json"
+"$bin" rig "$scn" --arm viper850 --camera virtual --calibration "$tmp/calib.json" --confirm-limits --out "$tmp/realv" \
+  -q 2>"$tmp/realv.err"; code=$?
+[[ $code -eq 2 && ! -e "$tmp/realv" ]] && grep -q "a real arm needs a real force sensor" "$tmp/realv.err" \
+  || { echo "FAIL: a real arm with the virtual force sensor: exit $code, $(cat "$tmp/realv.err")"; fail=1; }
+"$bin" rig "$scn" --out "$tmp/noft" "${short[@]}" --force netft:127.0.0.1:9 --force-counts 1000000:1000000 \
+  2>"$tmp/noft.err"; code=$?
+[[ $code -eq 3 ]] && grep -q "no RDT record within" "$tmp/noft/summary.json" \
+  || { echo "FAIL: an unreachable sensor: exit $code, $(cat "$tmp/noft.err")"; fail=1; }
+
+# --- the simulated Viper 850 (wall time) and the fake Net F/T
+fake() {  # NAME ARGS...: starts the fake sensor; sets rdt, http, srv
+  local name="$1"; shift
+  rm -f "$tmp/$name.ports"
+  /usr/bin/python3 "$src/tests/tools/fake_netft.py" --port-file "$tmp/$name.ports" --log "$tmp/$name.netft" "$@" &
+  srv=$!
+  for i in $(seq 200); do [[ -s "$tmp/$name.ports" ]] && break; sleep 0.05; done
+  read -r rdt http < "$tmp/$name.ports"
+}
+sim=("${short[@]}" --arm viper850-sim --overrun-frames 100000)
+timed() {  # DIR STATUS STOP LIMIT_MS: check, then the stop's latency after the last command <= LIMIT_MS
+  check "$1" "$2" "$3"
+  /usr/bin/python3 - "$@" <<'PY' || { echo "FAIL: $1: latency"; fail=1; }
+import json, sys
+d, limit = sys.argv[1], float(sys.argv[4])
+r = json.load(open(d + "/summary.json"))["rig"]
+ms = r["stop_after_last_command_ms"]
+print("rig_test: %-10s stopped %.0f ms after the last command (stated: %.0f ms + one frame)" % (d.split("/")[-1], ms, limit - 33.3))
+assert ms is not None and ms <= limit + 60, (ms, limit)  # (+ 60 ms: a loaded machine's scheduler)
+PY
+}
+# a sensor that falls silent: stopped within the force timeout (250 ms) + the reader's
+# poll (10 ms) + one frame
+fake silent --force 0,0,0 --silent-after 600
+"$bin" rig "$scn" --out "$tmp/silent" "${sim[@]}" --force "netft:127.0.0.1:$rdt" --force-http-port "$http" || fail=1
+kill -TERM $srv; wait $srv || { echo "FAIL: silent: the sensor saw a malformed request"; cat "$tmp/silent.netft"; fail=1; }
+check "$tmp/silent" safety_stop force_sensor
+/usr/bin/python3 - "$tmp/silent" <<'PY' || { echo "FAIL: silent sensor: detection"; fail=1; }
+import json, re, sys
+r = json.load(open(sys.argv[1] + "/summary.json"))["rig"]
+age = float(re.search(r"silent for ([0-9.]+) s", r["safety_reason"]).group(1))
+print("rig_test: silent     stopped when the last reading was %.0f ms old (stated: 250 ms + 10 ms poll + one frame)" % (1e3 * age))
+assert age <= 0.25 + 0.01 + 0.0333 + 0.06, age
+assert r["force_samples"] >= 500 and r["netft"]["counts_per_force"] == 1000000, r
+PY
+# a lateral force past the cutoff, from the sensor's thread; lost packets counted
+fake lateral --force 0,0,0 --force-after 500:0,3,0 --drop-every 50
+"$bin" rig "$scn" --out "$tmp/lateral" "${sim[@]}" --force "netft:127.0.0.1:$rdt" --force-http-port "$http" \
+  --force-cutoff 2 --set /loop/force_limit_n=100 || fail=1
+kill -TERM $srv; wait $srv || { echo "FAIL: lateral: the sensor saw a malformed request"; cat "$tmp/lateral.netft"; fail=1; }
+check "$tmp/lateral" safety_stop force_cutoff
+/usr/bin/python3 - "$tmp/lateral" <<'PY' || { echo "FAIL: lateral force"; fail=1; }
+import json, sys
+r = json.load(open(sys.argv[1] + "/summary.json"))["rig"]
+assert "(0.000, 3.000, 0.000)" in r["safety_reason"], r["safety_reason"]
+assert r["force_lost_packets"] >= 1 and abs(r["force_lost_packets"] * 49 - r["force_samples"]) <= 60, r
+print("rig_test: lateral    %s; %d samples, %d lost" % (r["safety_reason"], r["force_samples"], r["force_lost_packets"]))
+PY
+# a position read that hangs: the watchdog's period (10 frames, 333 ms) + one frame
+SOFTSERVO_TEST_RIG_FAULT=hang@10 "$bin" rig "$scn" --out "$tmp/hang" "${sim[@]}" || fail=1
+timed "$tmp/hang" safety_stop watchdog 366.7
+# SIGHUP: the arm stopped from the signal's hook, within one frame
+SOFTSERVO_TEST_RIG_FAULT=sighup@10 "$bin" rig "$scn" --out "$tmp/simhup" "${sim[@]}"
+code=$?
+[[ $code -eq 129 ]] || { echo "FAIL: viper850-sim, SIGHUP: exit $code"; fail=1; }
+timed "$tmp/simhup" killed signal 33.3
+# overruns: every frame from the 10th 2 frames too long; 5 in a row stop the arm
+SOFTSERVO_TEST_RIG_FAULT=slow@10 "$bin" rig "$scn" --out "$tmp/overrun" "${short[@]}" --arm viper850-sim \
+  --overrun-frames 5 || fail=1
+check "$tmp/overrun" safety_stop overrun
+/usr/bin/python3 - "$tmp/overrun" <<'PY' || { echo "FAIL: overrun"; fail=1; }
+import json, sys
+s = json.load(open(sys.argv[1] + "/summary.json"))
+r = s["rig"]
+print("rig_test: overrun    %s (frame %d; %d overruns, longest frame %.0f ms)" % (
+    r["safety_reason"], s["frames"], r["overruns"], r["max_frame_wall_ms"]))
+assert r["max_overruns_in_row"] == 5 and s["frames"] <= 10 + 5 + 1, (r, s["frames"])
+PY
 
 # a dry run commands nothing: the tip stays where it started
 "$bin" rig "$scn" --out "$tmp/dry" "${short[@]}" --set /loop/duration_s=0.5 --dry-run || fail=1

@@ -10,7 +10,7 @@ namespace {
 constexpr RunStatus kRunStatuses[] = {RunStatus::kConverged, RunStatus::kTimeout,     RunStatus::kStalled,
                                       RunStatus::kForceLimit,
                                       RunStatus::kDiverged,  RunStatus::kUnstable,    RunStatus::kSensingLost,
-                                      RunStatus::kError,     RunStatus::kSafetyStop};
+                                      RunStatus::kError,     RunStatus::kSafetyStop,  RunStatus::kKilled};
 
 }  // namespace
 
@@ -19,7 +19,6 @@ const std::vector<std::string>& KnownStatuses() {
     std::vector<std::string> names;
     for (const RunStatus s : kRunStatuses) names.push_back(RunStatusName(s));
     names.push_back("crashed");  // the sweep's records (docs/sweep.md)
-    names.push_back("killed");
     return names;
   }();
   return kStatuses;
