@@ -91,6 +91,12 @@ Eigen::Vector3d TimedArm::TipPosition() {
 Eigen::Vector3d TimedArm::StickDirection() {
   return Call("StickDirection", timeout_s_, [a = &arm_] { return a->StickDirection(); });
 }
+void TimedArm::SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) {
+  Call("SetTipTwist", timeout_s_, [a = &arm_, v_b, w_b] { a->SetTipTwist(v_b, w_b); });
+}
+Eigen::Isometry3d TimedArm::TipPose() {
+  return Call("TipPose", timeout_s_, [a = &arm_] { return a->TipPose(); });
+}
 ArmJoints TimedArm::Joints() {
   return Call("Joints", timeout_s_, [a = &arm_] { return a->Joints(); });
 }

@@ -27,6 +27,8 @@ class TimedArm final : public Arm {
   Eigen::Vector3d TipPosition() override;
   Eigen::Vector3d StickDirection() override;
   ArmJoints Joints() override;
+  void SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) override;
+  Eigen::Isometry3d TipPose() override;
   void Stop() noexcept override { arm_.Stop(); }
   Eigen::Vector3d LastCommand() const override { return arm_.LastCommand(); }
 
