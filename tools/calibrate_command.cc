@@ -20,11 +20,11 @@
 #include "tools/io/json_reader.h"
 #include "tools/io/run_output.h"
 #include "tools/scenario.h"
+#include "tools/signals.h"
 #include "tools/tag_image.h"
 #ifdef SOFTSERVO_HAVE_VISP
 #include "rig/calibration.h"
 #include "rig/frame_source.h"
-#include "rig/signals.h"
 #include "rig/visp_arms.h"
 #endif
 #ifdef SOFTSERVO_HAVE_REALSENSE
@@ -363,7 +363,7 @@ std::vector<Eigen::Isometry3d> CapturePoses(const Eigen::Isometry3d& start, cons
 // Why the arm must stop now ("" if it may go on): a signal, the tip out of the box, a joint
 // at its limit.
 std::string CaptureFault(rig::Arm& arm, const Eigen::Vector3d& tip, const Eigen::Vector3d& start, double box_m) {
-  if (const int sig = rig::PendingStopSignal(); sig != 0) return std::string("interrupted by ") + rig::StopSignalName(sig);
+  if (const int sig = signals::StopSignal(); sig != 0) return std::string("interrupted by ") + signals::StopSignalName(sig);
   const Eigen::Vector3d d = tip - start;
   if (d.cwiseAbs().maxCoeff() > box_m) {
     char line[200];
@@ -522,8 +522,9 @@ int RunCaptureCalibration(const CalibrateOptions& opt) {
   CaptureCamera cam;
   std::unique_ptr<rig::Arm> arm;
   if (const int code = MakeCapture(opt, cam, arm); code != 0) return code;
-  rig::ClearStopSignal();
-  rig::InstallStopSignals();
+  // a stop signal stops the arm at once (the hook) and ends the capture (polled per step)
+  const int hook = signals::AddStopHook([](void* a, int) { static_cast<rig::Arm*>(a)->Stop(); }, arm.get());
+  signals::ClearStopAction();
   const Eigen::Isometry3d start = arm->TipPose();
   const std::vector<Eigen::Isometry3d> targets = CapturePoses(start, opt);
   std::filesystem::create_directories(opt.out);
@@ -549,7 +550,7 @@ int RunCaptureCalibration(const CalibrateOptions& opt) {
     why = e.what();
   }
   arm->Stop();
-  rig::RestoreStopSignals();
+  signals::RemoveStopHook(hook);
   if (!why.empty()) {
     std::cerr << "softservo calibrate --capture: arm stopped after " << saved.list.size() << " of " << opt.poses
               << " poses: " << why << "; views.json not written\n";
