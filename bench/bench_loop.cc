@@ -43,14 +43,14 @@ void BM_ClosedLoopFrame(benchmark::State& state) {
   LoopResult last;
   for (auto _ : state) {
     state.PauseTiming();
-    Experiment exp = BuildExperiment(scenario, DefaultCacheDir());
+    SimulatedRun exp = BuildSimulatedRun(scenario, DefaultCacheDir());
     state.ResumeTiming();
     const double t0 = Now();
-    last = RunClosedLoop(scenario.loop, exp.setup, *exp.world, Now, {});
+    last = RunClosedLoop(scenario.loop, exp.coarse.setup, *exp.world, Now, {});
     wall += Now() - t0;
     frames += static_cast<int>(last.frames.size());
     state.PauseTiming();  // the experiment's destruction is not a frame either
-    exp = Experiment{};
+    exp = SimulatedRun{};
     state.ResumeTiming();
   }
   if (frames == 0) {
@@ -87,7 +87,7 @@ void BM_TruthFrame(benchmark::State& state) {
                            "/truth/implicit_tolerance=1e-" + std::to_string(state.range(2))});
   Scenario scenario = ParseScenario(doc, file, nullptr);
   scenario.loop.threads = AvailableCpus();
-  Experiment exp = BuildExperiment(scenario, DefaultCacheDir());
+  SimulatedRun exp = BuildSimulatedRun(scenario, DefaultCacheDir());
   exp.world->SetThreads(scenario.loop.threads);
   const Eigen::Vector3d dirs[3] = {{0.03, 0, 0}, {0, 0.03, 0}, {-0.02, 0, -0.02}};
   int frames = 0;

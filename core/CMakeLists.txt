@@ -5,3 +5,9 @@ add_subdirectory(control)
 add_subdirectory(perception)
 add_subdirectory(correction)
 add_subdirectory(loop)
+
+# the device interfaces of the loop's edge (arm, frame source, force source): headers only
+add_library(softservo_devices INTERFACE)
+add_library(softservo::devices ALIAS softservo_devices)
+target_include_directories(softservo_devices INTERFACE ${PROJECT_SOURCE_DIR})
+target_link_libraries(softservo_devices INTERFACE softservo::perception)

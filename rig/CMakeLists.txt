@@ -1,7 +1,7 @@
 # rig/ (issue 14): the loop on a rig. Layers, each built when what it needs is there:
-#   softservo_rig       the interfaces (arm, force source, frame source), the safety layer,
-#                       the signals and RigBackend: Eigen + core only, always built;
-#   softservo_rig_sim   --camera virtual: the rig's sources on the simulated world (sim/);
+#   softservo_rig       the safety layer, the signals and RigBackend on the device interfaces
+#                       (core/devices/): Eigen + core only, always built; nothing of sim/
+#                       (--camera virtual is sim/virtual_lab.h, composed by tools/);
 #   softservo_rig_visp  the ViSP adapters (kinematic arm on vpViper850, vpSimulatorViper850,
 #                       vpRobotViper850 under VISP_HAVE_VIPER850, the ATI Net F/T), when
 #                       find_package(VISP) succeeds; ViSP's headers only in its .cc files;
@@ -9,11 +9,7 @@
 add_library(softservo_rig signals.cc safety.cc rig_backend.cc)
 add_library(softservo::rig ALIAS softservo_rig)
 target_include_directories(softservo_rig PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(softservo_rig PUBLIC softservo::camera_sensing softservo::control Threads::Threads)
-
-add_library(softservo_rig_sim virtual_rig.cc)
-add_library(softservo::rig_sim ALIAS softservo_rig_sim)
-target_link_libraries(softservo_rig_sim PUBLIC softservo::rig softservo::sim)
+target_link_libraries(softservo_rig PUBLIC softservo::camera_sensing softservo::control softservo::devices Threads::Threads)
 
 set(SOFTSERVO_HAVE_VISP OFF PARENT_SCOPE)
 set(SOFTSERVO_HAVE_REALSENSE OFF PARENT_SCOPE)

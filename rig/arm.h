@@ -1,68 +1,10 @@
-// The rig's arm, as the loop needs it: command the stick tip's linear velocity in the
-// control frame, read where the tip really is, stop. Eigen only (the ViSP adapters are
-// in rig/visp_arm.cc).
-//
-// Frames. b: the control frame of the loop (the scenario's table frame, z up). An arm's
-// own reference frame (ViSP's REFERENCE_FRAME, the robot base) is fixed in b by its
-// adapter (ArmMount); everything this interface takes and returns is in b [m, m/s].
-// The stick is the arm's tool: a rigid rod whose tip is the manipulated point.
-//
-// Semantics every implementation keeps:
-//   * SetTipVelocity holds the velocity until the next call (as ViSP's robots do);
-//     a stalled caller therefore keeps the arm moving — the safety layer's watchdog
-//     (rig/safety.h) exists for that;
-//   * the orientation of the stick is held (zero angular velocity is commanded);
-//   * Stop() commands zero velocity and puts the arm in its stopped state (ViSP's
-//     STATE_STOP); it never throws, may be called from another thread (the watchdog, a
-//     signal's aftermath) and more than once; after it SetTipVelocity is refused
-//     (throws ArmError) until the arm is made again;
-//   * driver failures are thrown as ArmError (or whatever the driver throws: the
-//     RigBackend catches every exception at its edge).
+// The arm interface (core/devices/arm.h) under the rig's namespace, for rig/ code.
 #pragma once
 
-#include <Eigen/Core>
-#include <Eigen/Geometry>
-#include <stdexcept>
-#include <string>
+#include "core/devices/arm.h"
 
 namespace softservo::rig {
-
-class ArmError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
-
-// Joint positions and the limits of the arm's kinematic model [rad] (revolute joints).
-struct ArmJoints {
-  Eigen::VectorXd q, q_min, q_max;
-};
-
-class Arm {
- public:
-  virtual ~Arm() = default;
-  virtual std::string Name() const = 0;  // "kinematic", "viper850-sim", "viper850"
-
-  // The stick tip's linear velocity [m/s] in b, held until the next call.
-  virtual void SetTipVelocity(const Eigen::Vector3d& v_b) = 0;
-  // Lets dt [s] of the arm's time pass under the held velocity. A kinematic arm
-  // integrates dt at once (no wall time passes); an arm that moves in real time (the ViSP
-  // simulator, the robot) sleeps until dt has passed since the previous Wait returned
-  // (at once if the caller was slower).
-  virtual void Wait(double dt) = 0;
-  // True if the arm moves in wall-clock time (Wait sleeps).
-  virtual bool RealTime() const = 0;
-
-  // Where the tip is, measured (the robot's encoders through its kinematics) [m], b.
-  virtual Eigen::Vector3d TipPosition() = 0;
-  // Unit vector along the stick from the tip toward the arm, b (perception removes the
-  // stick from the cloud with it).
-  virtual Eigen::Vector3d StickDirection() = 0;
-  virtual ArmJoints Joints() = 0;
-
-  // Zero velocity, then the stopped state. Never throws; idempotent; thread-safe.
-  virtual void Stop() noexcept = 0;
-  // The last velocity commanded to the driver [m/s], b (zero after Stop).
-  virtual Eigen::Vector3d LastCommand() const = 0;
-};
-
+using softservo::Arm;
+using softservo::ArmError;
+using softservo::ArmJoints;
 }  // namespace softservo::rig

@@ -1,36 +1,9 @@
-// The rig's force/torque sensor, as the loop needs it: the latest reading and its age.
-// Eigen only (the ATI Net F/T adapter is rig/netft_force.cc).
-//
-// A source reads on its own (a reader thread, a socket with a timeout): Latest() never
-// blocks. A sensor that falls silent shows as a growing age; one that never answered
-// as no reading at all (valid = false with the reason) — never as a hang.
+// The force-source interface (core/devices/force_source.h) under the rig's namespace.
 #pragma once
 
-#include <Eigen/Core>
-#include <cstdint>
-#include <string>
+#include "core/devices/force_source.h"
 
 namespace softservo::rig {
-
-struct ForceReading {
-  bool valid = false;        // false: no reading yet, or the sensor failed (see error)
-  std::string error;         // why (when !valid)
-  Eigen::Vector3d force_n = Eigen::Vector3d::Zero();    // [N], biased (tared); the sensor's frame (the loop and
-                                                        // the safety layer use its norm)
-  Eigen::Vector3d torque_nm = Eigen::Vector3d::Zero();  // [N m], biased, sensor frame
-  double age_s = 0;          // [s] since the reading arrived (wall clock; 0 for a simulated source)
-  int64_t count = 0;         // readings received so far
-};
-
-class ForceSource {
- public:
-  virtual ~ForceSource() = default;
-  virtual std::string Name() const = 0;  // "netft:ADDR", "virtual"
-  // The latest reading. Never blocks, never throws.
-  virtual ForceReading Latest() = 0;
-  // Tares the sensor on its current readings (the tool in contact at rest). Returns
-  // false with the reason when the sensor does not answer within its timeout.
-  virtual bool Bias(std::string* why) = 0;
-};
-
+using softservo::ForceReading;
+using softservo::ForceSource;
 }  // namespace softservo::rig

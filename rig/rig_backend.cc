@@ -57,6 +57,7 @@ Observation RigBackend::Sense() {
   double t1 = t0;
   try {
     std::string why;
+    last_grab_ok_ = false;
     const GrabStatus status = parts_.frames->Grab(frame_, grab_timeout_s_, &why);
     t1 = NowS();
     if (status == GrabStatus::kTimeout) ++stats_.grab_timeouts;
@@ -65,8 +66,10 @@ Observation RigBackend::Sense() {
       if (status == GrabStatus::kError) Latch(DriverStop("camera", why));
     } else {
       ++stats_.frames_grabbed;
+      last_grab_ok_ = true;
+      sensed_tip_ = parts_.arm->TipPosition();
       const PerceptionClock clock = NowS;
-      obs = parts_.sensing->Observe(frame_, parts_.arm->TipPosition(), parts_.arm->StickDirection(), clock);
+      obs = parts_.sensing->Observe(frame_, sensed_tip_, parts_.arm->StickDirection(), clock);
     }
     const ForceReading force = parts_.force->Latest();
     if (force.valid) obs.force_n = force.force_n.norm();

@@ -65,6 +65,10 @@ class RigBackend final : public Backend {
   void Shutdown() noexcept;
   SafetyStop stop() const;  // the first stop, if any
   const RigStats& stats() const { return stats_; }
+  // The last Sense's frame and the tip it was perceived with (null frame: no frame grabbed
+  // then); for a recording (rig/session.h's RecordingBackend).
+  const RgbdFrame* last_frame() const { return last_grab_ok_ ? &frame_ : nullptr; }
+  const Eigen::Vector3d& last_sensed_tip() const { return sensed_tip_; }
 
  private:
   void Latch(const SafetyStop& stop) noexcept;  // the first stop wins; stops the arm
@@ -78,6 +82,8 @@ class RigBackend final : public Backend {
   SafetyStop stop_;
   std::unique_ptr<Watchdog> watchdog_;
   RgbdFrame frame_;
+  bool last_grab_ok_ = false;
+  Eigen::Vector3d sensed_tip_ = Eigen::Vector3d::Zero();  // [m] the tip at the last grab
   Eigen::Vector3d tip_at_act_ = Eigen::Vector3d::Zero();  // [m] measured at the last Act's end
   RigStats stats_;
   std::vector<std::pair<std::string, double>> stage_times_;

@@ -314,6 +314,24 @@ GrabStatus SessionFrameSource::Grab(RgbdFrame& frame, double /*timeout_s*/, std:
   return GrabStatus::kOk;
 }
 
+ForceReading SessionForceSource::Latest() {
+  ForceReading r;
+  const int frame = frames_.next() - 1;
+  if (frame < 0) {
+    r.error = "no frame of the session delivered yet";
+    return r;
+  }
+  try {
+    r.force_n = Eigen::Vector3d(0, 0, reader_.Meta(frame).force_n);
+  } catch (const SessionError& e) {
+    r.error = e.what();
+    return r;
+  }
+  r.valid = true;
+  r.count = frame + 1;
+  return r;
+}
+
 RecordingBackend::RecordingBackend(Backend& inner, std::function<SensedFrame()> probe, SessionWriter& writer,
                                    double frame_dt)
     : inner_(inner), probe_(std::move(probe)), writer_(writer), frame_dt_(frame_dt) {}

@@ -34,6 +34,7 @@
 #include "core/loop/camera_sensing.h"
 #include "core/loop/closed_loop.h"
 #include "core/perception/rgbd.h"
+#include "rig/force_source.h"
 #include "rig/frame_source.h"
 
 namespace softservo::rig {
@@ -81,6 +82,9 @@ class SessionWriter {
   // Writes frame `meta.frame`'s images and record. Throws (naming the frame) when the
   // frame's depth_m is not its depth_mm * 0.001 (see the header comment).
   void Add(const RgbdFrame& frame, const SessionFrameMeta& meta);
+  // The desired point, when it is known only once the run has seen the feature (a rig's
+  // task); written by Finish.
+  void SetDesired(const Eigen::Vector3d& desired) { info_.desired = desired; }
   // session.json with the frame count (call once, at the run's end).
   void Finish();
   int frames() const { return frames_; }
@@ -126,6 +130,21 @@ class SessionFrameSource final : public FrameSource {
   int next_ = 0;
 };
 
+// The forces of a session, in step with its frames (`--camera SESSION` without a live
+// sensor): the |F| recorded with the frame `frames` delivered last, along z (a session
+// keeps the magnitude only); no reading before the first frame.
+class SessionForceSource final : public ForceSource {
+ public:
+  SessionForceSource(const SessionReader& reader, const SessionFrameSource& frames) : reader_(reader), frames_(frames) {}
+  std::string Name() const override { return "session"; }
+  ForceReading Latest() override;
+  bool Bias(std::string*) override { return true; }  // recorded tared
+
+ private:
+  const SessionReader& reader_;
+  const SessionFrameSource& frames_;
+};
+
 // What a recording backend asks of the one it wraps after each Sense: the frame
 // perception saw (valid until the next Sense) and the tool tip it was perceived with.
 struct SensedFrame {
@@ -141,6 +160,7 @@ class RecordingBackend final : public Backend {
   Observation Sense() override;
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
   std::string Fault() const override { return inner_.Fault(); }
+  bool SafetyStopped() const override { return inner_.SafetyStopped(); }
   std::vector<std::pair<std::string, double>> StageTimes() const override;
   void SetThreads(int threads) override { inner_.SetThreads(threads); }
 

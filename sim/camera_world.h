@@ -34,7 +34,7 @@ class SimCamera final : public WorldCamera {
   Observation Observe(const Eigen::Matrix3Xd& truth_x, const Eigen::Vector3d& tool_tip, double t_s) override;
   // The first half of Observe: renders the truth (scripted faults applied) and returns
   // the frame perception would see (valid until the next call); the rig's virtual camera
-  // (rig/virtual_rig.h) grabs its frames here. `stick_direction` zero: this camera's own.
+  // (sim/virtual_lab.h) grabs its frames here. `stick_direction` zero: this camera's own.
   const RgbdFrame& Capture(const Eigen::Matrix3Xd& truth_x, const Eigen::Vector3d& tool_tip, double t_s,
                            const Eigen::Vector3d& stick_direction = Eigen::Vector3d::Zero());
   // Where perception would see the truth's feature if it were perfect (control frame).

@@ -2,6 +2,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <random>
 #include <stdexcept>
@@ -15,24 +16,6 @@ namespace softservo {
 namespace {
 
 constexpr double kTableClearance = 1e-3;  // [m] surface above this is "seen" (not on the table)
-
-// The coarse model: the controller's, with the paper's numerical mass; no weight by default
-// (its rest shape is the object as seen lying on the table, already carrying its weight).
-// Returns the manipulated node.
-int BuildCoarseModel(const Scenario& s, const Eigen::Vector3d& manip_point, Experiment& e) {
-  MsmParams cp;
-  cp.stiffness = s.coarse_stiffness;
-  cp.damping = s.coarse_damping;
-  cp.node_mass = s.coarse_node_mass;
-  cp.weight_density = s.coarse_weight_density;
-  cp.dt = 1.0 / s.coarse_rate;
-  const std::vector<int32_t> coarse_fixed = NodesBelow(e.coarse_mesh.nodes, 0, s.fixed_below_x);
-  const int coarse_manip = sim::NearestBoundaryNode(e.coarse_mesh, e.coarse_mesh.nodes, manip_point);
-  if (e.coarse_mesh.nodes(0, coarse_manip) < s.fixed_below_x)
-    throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
-  e.coarse = std::make_unique<MsmModel>(BuildMsmModel(e.coarse_mesh, cp, coarse_fixed, {coarse_manip}));
-  return coarse_manip;
-}
 
 // The truth's parameters but its time step: the continuum equivalent on its own mesh of a
 // reference MSM (the paper's identified K on 7103 nodes; an MSM's effective Young's
@@ -65,44 +48,6 @@ MsmParams TruthParams(const Scenario& s, const TetMesh& truth_mesh) {
   return tp;
 }
 
-// The truth, settled under gravity: its model (tp.dt set to the largest frame_dt / n
-// within 80 % of its stability limit) and its settled state.
-struct SettledTruth {
-  MsmParams params;
-  int substeps = 1;
-  int64_t settle_steps = 0;
-  MsmState state;
-};
-
-SettledTruth BuildAndSettleTruth(const Scenario& s, const Eigen::Vector3d& manip_point, Experiment& e,
-                                 const ExperimentLog& log) {
-  SettledTruth t;
-  t.params = TruthParams(s, e.truth_mesh);
-  MsmParams& tp = t.params;
-  const double frame_dt = s.loop.frame_dt;
-  const std::vector<int32_t> truth_fixed = NodesBelow(e.truth_mesh.nodes, 0, s.fixed_below_x);
-  const int truth_tip = sim::NearestBoundaryNode(e.truth_mesh, e.truth_mesh.nodes, manip_point);
-  tp.dt = frame_dt;
-  const StabilityReport probe = BuildMsmModel(e.truth_mesh, tp, truth_fixed, {}, true).stability;
-  t.substeps = std::max(1, static_cast<int>(std::ceil(frame_dt / (0.8 * probe.max_stable_dt))));
-  tp.dt = frame_dt / t.substeps;
-  const MsmModel settling = BuildMsmModel(e.truth_mesh, tp, truth_fixed, {});
-  e.truth = std::make_unique<MsmModel>(BuildMsmModel(e.truth_mesh, tp, truth_fixed, {truth_tip}));
-  log("settling truth under gravity (" + std::to_string(e.truth_mesh.num_nodes()) + " nodes, " +
-      std::to_string(t.substeps) + " substeps per frame)");
-  t.state = MakeRestState(settling);
-  PropagationState settle_scratch(settling);  // the packed path: the StepMsm loop's bits
-  t.settle_steps = Settle(settling, t.state, s.truth_settle_speed, static_cast<int64_t>(60.0 / tp.dt), settle_scratch,
-                          s.loop.threads);
-  if (t.settle_steps < 0)
-    throw std::runtime_error("truth model did not settle under gravity within 60 s (" + t.state.fault.Describe() +
-                             "); stiffen it (/truth/stiffness_scale) or lower /truth/density_kg_per_m3");
-  t.state.v.setZero();
-  t.state.t = 0;
-  t.state.step = 0;
-  return t;
-}
-
 // The eye-to-hand calibration error E: rotation about the camera's own axes, then
 // translation in them.
 Eigen::Isometry3d CalibrationError(const CameraScenario& cam) {
@@ -115,38 +60,24 @@ Eigen::Isometry3d CalibrationError(const CameraScenario& cam) {
   return E;
 }
 
-// Camera sensing (IV-B): the virtual camera renders the truth from the true pose;
-// perception and the correction use the calibrated pose X_bc_est = X_bc E. Returns what
-// the run's info says about the camera.
-nlohmann::json AttachCamera(const Scenario& s, const MsmState& truth_state, const EmbeddedPoint& truth_feature,
-                            const Eigen::Vector3d& feature_point, Experiment& e) {
+// Camera sensing (IV-B): the world's virtual camera on the truth; the correction on the
+// coarse model through the calibrated pose, and the desired point mapped like the
+// feature. Returns what the run's info says about the camera.
+nlohmann::json AttachCamera(const Scenario& s, SimulatedRun& e) {
   const CameraScenario& cam = s.camera;
-  const Eigen::Isometry3d X_bc = sim::CameraLookAt(cam.eye, cam.target);
-  const Eigen::Isometry3d X_bc_est = cam.calibrated_pose.value_or(X_bc) * CalibrationError(cam);
-  const Eigen::Isometry3d world_to_control = X_bc_est * X_bc.inverse();
-  sim::SensorNoise noise = CameraImageNoise(cam);
-  noise.drop_probability = cam.drop_probability;
-  noise.latency_frames = cam.latency_frames;
-  e.camera_truth_mesh = std::make_unique<TetMesh>(e.truth_mesh);
-  sim::CameraSceneStyle style;
-  auto virtual_camera = std::make_unique<sim::VirtualCamera>(
-      cam.intrinsics, X_bc, noise, s.seed * 0x9E3779B97F4A7C15ull + 101, *e.camera_truth_mesh, truth_state.x,
-      truth_feature.Position(truth_state.x), cam.marker_radius, style);
-  auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, CameraPerceptionConfig(), style.stick_radius_m);
-  // the stick comes down to the tip from the robot, which stands beyond the object on
-  // the +x side, away from the camera (y < 0): leaning toward the camera, the stick
-  // crossed the object in the image and hid the marker on L-F
-  const Eigen::Vector3d stick_direction = Eigen::Vector3d(0.2, 0.4, 1.0).normalized();
-  e.world->SetCamera(std::make_unique<sim::SimCamera>(std::move(virtual_camera), std::move(sensing), truth_feature,
-                                                      world_to_control, stick_direction, cam.faults));
-  e.setup.correspond = MakeCameraCorrection(e.coarse_mesh, X_bc_est, cam.intrinsics, CorrectionParams{});
+  e.camera_truth_mesh = std::make_unique<TetMesh>(e.truth.mesh);
+  std::unique_ptr<sim::SimCamera> camera = MakeSimCamera(s, e.truth, *e.camera_truth_mesh);
+  const Eigen::Isometry3d X_bc_est = camera->sensing().X_bc_est();
+  const Eigen::Isometry3d world_to_control = X_bc_est * sim::CameraLookAt(cam.eye, cam.target).inverse();
+  e.world->SetCamera(std::move(camera));
+  e.coarse.setup.correspond = MakeCameraCorrection(e.coarse.mesh, X_bc_est, cam.intrinsics, CorrectionParams{});
   // the desired point is where the camera should see the feature: mapped like it
-  e.setup.desired = world_to_control * e.setup.desired;
+  e.coarse.setup.desired = world_to_control * e.coarse.setup.desired;
   const Eigen::Vector3d eye_est = X_bc_est.translation();
   return {{"eye_mm", {1e3 * cam.eye.x(), 1e3 * cam.eye.y(), 1e3 * cam.eye.z()}},
           {"calibrated_eye_mm", {1e3 * eye_est.x(), 1e3 * eye_est.y(), 1e3 * eye_est.z()}},
           {"calibration_file", cam.calibration_file},
-          {"distance_to_feature_mm", 1e3 * (cam.eye - feature_point).norm()}};
+          {"distance_to_feature_mm", 1e3 * (cam.eye - FeaturePoint(s)).norm()}};
 }
 
 // Oracle sensing of what the camera would see (sensing = oracle_visible): each frame, the
@@ -154,8 +85,8 @@ nlohmann::json AttachCamera(const Scenario& s, const MsmState& truth_state, cons
 // correction's visibility test (VisibleSurfaceNodes with CorrectionParams' tolerance,
 // raster and facing test) finds them visible from the camera's true pose. The stick's
 // occlusion is not modelled. Returns the run's info about it.
-nlohmann::json AttachOracleVisibility(const Scenario& s, Experiment& e) {
-  auto mesh = std::make_shared<const TetMesh>(e.coarse_mesh);  // e (and its mesh) may move
+nlohmann::json AttachOracleVisibility(const Scenario& s, SimulatedRun& e) {
+  auto mesh = std::make_shared<const TetMesh>(e.coarse.mesh);  // e (and its mesh) may move
   const Eigen::Isometry3d X_bc = sim::CameraLookAt(s.camera.eye, s.camera.target);
   const CameraIntrinsics K = s.camera.intrinsics;
   const CorrectionParams cp;
@@ -187,48 +118,7 @@ nlohmann::json StabilityJson(const StabilityReport& r) {
           {"paper_criterion_ok", r.paper_criterion_ok}};
 }
 
-// What was built (the run's info): node counts, stability, the truth's dt and sag, ...
-struct BuiltFacts {
-  size_t observed = 0;  // coarse surface nodes the oracle observes
-  int coarse_manip = 0;
-  double height_rest = 0, height_settled = 0;  // [m] the truth's top before and after settling
-  nlohmann::json camera = nullptr;
-};
-
-nlohmann::json ExperimentInfo(const Scenario& s, const Experiment& e, const SettledTruth& t, const BuiltFacts& f,
-                              const Eigen::Vector3d& manip_point, const Eigen::Vector3d& feature_point) {
-  const MsmParams& tp = t.params;
-  return {{"coarse",
-           {{"nodes", e.coarse_mesh.num_nodes()},
-            {"tets", e.coarse_mesh.num_tets()},
-            {"springs", e.coarse_mesh.num_edges()},
-            {"node_mass_g", 1e3 * e.coarse->mass[0]},
-            {"damping_ns_per_m", e.coarse->damping[0]},
-            {"dt_s", e.coarse->dt},
-            {"fixed_nodes", e.coarse->fixed.size()},
-            {"observed_surface_nodes", f.observed},
-            {"manipulated_node", f.coarse_manip},
-            {"stability", StabilityJson(e.coarse->stability)}}},
-          {"truth",
-           {{"nodes", e.truth_mesh.num_nodes()},
-            {"tets", e.truth_mesh.num_tets()},
-            {"springs", e.truth_mesh.num_edges()},
-            {"stiffness_n_per_m", {tp.stiffness[0], tp.stiffness[1], tp.stiffness[2]}},
-            {"node_mass_g", 1e3 * tp.node_mass},
-            {"damping_ns_per_m", tp.damping},
-            {"dt_s", tp.dt},
-            {"substeps_per_frame", t.substeps},  // explicit (the settling's, and the run's if explicit)
-            {"integrator", s.truth_integrator == TruthIntegrator::kImplicit ? "implicit" : "explicit"},
-            {"implicit_substeps_per_frame", s.truth_implicit_substeps},
-            {"fixed_nodes", e.truth->fixed.size()},
-            {"settle_steps", t.settle_steps},
-            {"sag_mm", 1e3 * (f.height_rest - f.height_settled)},
-            {"sag_percent", 100.0 * (f.height_rest - f.height_settled) / f.height_rest},
-            {"stability", StabilityJson(e.truth->stability)}}},
-          {"camera", f.camera},
-          {"feature_distance_mm", 1e3 * (manip_point - feature_point).norm()},
-          {"initial_error_mm", 1e3 * s.initial_error.norm()}};
-}
+std::atomic<int> truth_builds{0};
 
 }  // namespace
 
@@ -241,37 +131,139 @@ PerceptionConfig CameraPerceptionConfig() {
   return pc;
 }
 
-Experiment BuildExperiment(const Scenario& s, ExperimentMeshes meshes, const ExperimentLog& log_fn) {
+Eigen::Vector3d ManipulatedPoint(const Scenario& s) { return SurfacePoint(s, s.manipulated_xy); }
+Eigen::Vector3d FeaturePoint(const Scenario& s) { return SurfacePoint(s, s.feature_xy); }
+int TruthBuildCount() { return truth_builds.load(); }
+
+// (a): the coarse model, the controller's, with the paper's numerical mass; no weight by
+// default (its rest shape is the object as seen lying on the table, already carrying
+// its weight).
+CoarseTask BuildCoarseTask(const Scenario& s, TetMesh mesh, const Eigen::Vector3d& manipulated_point) {
+  CoarseTask c;
+  c.mesh = std::move(mesh);
+  MsmParams cp;
+  cp.stiffness = s.coarse_stiffness;
+  cp.damping = s.coarse_damping;
+  cp.node_mass = s.coarse_node_mass;
+  cp.weight_density = s.coarse_weight_density;
+  cp.dt = 1.0 / s.coarse_rate;
+  const std::vector<int32_t> fixed = NodesBelow(c.mesh.nodes, 0, s.fixed_below_x);
+  c.manipulated_node = sim::NearestBoundaryNode(c.mesh, c.mesh.nodes, manipulated_point);
+  if (c.mesh.nodes(0, c.manipulated_node) < s.fixed_below_x)
+    throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
+  c.model = std::make_unique<MsmModel>(BuildMsmModel(c.mesh, cp, fixed, {c.manipulated_node}));
+  c.setup.model = c.model.get();
+  c.setup.state = MakeRestState(*c.model);
+  // the feature: its image in the model, a point of its surface
+  c.setup.feature = sim::EmbedOnSurface(c.mesh, c.mesh.nodes, FeaturePoint(s), kTableClearance);
+  c.info = {{"nodes", c.mesh.num_nodes()},
+            {"tets", c.mesh.num_tets()},
+            {"springs", c.mesh.num_edges()},
+            {"node_mass_g", 1e3 * c.model->mass[0]},
+            {"damping_ns_per_m", c.model->damping[0]},
+            {"dt_s", c.model->dt},
+            {"fixed_nodes", c.model->fixed.size()},
+            {"manipulated_node", c.manipulated_node},
+            {"stability", StabilityJson(c.model->stability)}};
+  return c;
+}
+
+// (b): the truth, its dt the largest frame_dt / n within 80 % of its stability limit,
+// settled under gravity from rest.
+SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& log_fn) {
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
-  Experiment e;
-  e.coarse_mesh = std::move(meshes.coarse);
-  e.truth_mesh = std::move(meshes.truth);
-  const Eigen::Vector3d manip_point = SurfacePoint(s, s.manipulated_xy);
-  const Eigen::Vector3d feature_point = SurfacePoint(s, s.feature_xy);
-  BuiltFacts facts;
-  facts.coarse_manip = BuildCoarseModel(s, manip_point, e);
-  SettledTruth truth = BuildAndSettleTruth(s, manip_point, e, log);
-  facts.height_rest = e.truth_mesh.nodes.row(2).maxCoeff();
-  facts.height_settled = truth.state.x.row(2).maxCoeff();
+  ++truth_builds;
+  SettledTruth t;
+  t.mesh = std::move(mesh);
+  t.params = TruthParams(s, t.mesh);
+  MsmParams& tp = t.params;
+  const double frame_dt = s.loop.frame_dt;
+  const std::vector<int32_t> truth_fixed = NodesBelow(t.mesh.nodes, 0, s.fixed_below_x);
+  const int truth_tip = sim::NearestBoundaryNode(t.mesh, t.mesh.nodes, ManipulatedPoint(s));
+  tp.dt = frame_dt;
+  const StabilityReport probe = BuildMsmModel(t.mesh, tp, truth_fixed, {}, true).stability;
+  t.substeps = std::max(1, static_cast<int>(std::ceil(frame_dt / (0.8 * probe.max_stable_dt))));
+  tp.dt = frame_dt / t.substeps;
+  const MsmModel settling = BuildMsmModel(t.mesh, tp, truth_fixed, {});
+  t.model = std::make_unique<MsmModel>(BuildMsmModel(t.mesh, tp, truth_fixed, {truth_tip}));
+  log("settling truth under gravity (" + std::to_string(t.mesh.num_nodes()) + " nodes, " +
+      std::to_string(t.substeps) + " substeps per frame)");
+  t.state = MakeRestState(settling);
+  PropagationState settle_scratch(settling);  // the packed path: the StepMsm loop's bits
+  t.settle_steps = Settle(settling, t.state, s.truth_settle_speed, static_cast<int64_t>(60.0 / tp.dt), settle_scratch,
+                          s.loop.threads);
+  if (t.settle_steps < 0)
+    throw std::runtime_error("truth model did not settle under gravity within 60 s (" + t.state.fault.Describe() +
+                             "); stiffen it (/truth/stiffness_scale) or lower /truth/density_kg_per_m3");
+  t.state.v.setZero();
+  t.state.t = 0;
+  t.state.step = 0;
+  t.height_rest = t.mesh.nodes.row(2).maxCoeff();
+  t.height_settled = t.state.x.row(2).maxCoeff();
+  // the feature: the marker, a point of the truth's surface
+  t.feature = sim::EmbedOnSurface(t.mesh, t.mesh.nodes, FeaturePoint(s), kTableClearance);
+  t.info = {{"nodes", t.mesh.num_nodes()},
+            {"tets", t.mesh.num_tets()},
+            {"springs", t.mesh.num_edges()},
+            {"stiffness_n_per_m", {tp.stiffness[0], tp.stiffness[1], tp.stiffness[2]}},
+            {"node_mass_g", 1e3 * tp.node_mass},
+            {"damping_ns_per_m", tp.damping},
+            {"dt_s", tp.dt},
+            {"substeps_per_frame", t.substeps},  // explicit (the settling's, and the run's if explicit)
+            {"integrator", s.truth_integrator == TruthIntegrator::kImplicit ? "implicit" : "explicit"},
+            {"implicit_substeps_per_frame", s.truth_implicit_substeps},
+            {"fixed_nodes", t.model->fixed.size()},
+            {"settle_steps", t.settle_steps},
+            {"sag_mm", 1e3 * (t.height_rest - t.height_settled)},
+            {"sag_percent", 100.0 * (t.height_rest - t.height_settled) / t.height_rest},
+            {"stability", StabilityJson(t.model->stability)}};
+  return t;
+}
 
-  // feature: a point of each surface (the marker on the truth; its image in the model)
-  const EmbeddedPoint truth_feature =
-      sim::EmbedOnSurface(e.truth_mesh, e.truth_mesh.nodes, feature_point, kTableClearance);
-  e.setup.model = e.coarse.get();
-  e.setup.state = MakeRestState(*e.coarse);
-  e.setup.feature = sim::EmbedOnSurface(e.coarse_mesh, e.coarse_mesh.nodes, feature_point, kTableClearance);
-  e.setup.desired = truth_feature.Position(truth.state.x) - s.initial_error;
-  sim::OracleMap oracle = sim::BuildOracleMap(e.coarse_mesh, e.truth_mesh, e.truth_mesh.nodes, kTableClearance);
-  facts.observed = oracle.coarse_nodes.size();
-  e.world = std::make_unique<sim::SimWorld>(*e.truth, truth.state, truth_feature, std::move(oracle), s.robot,
+std::unique_ptr<sim::SimCamera> MakeSimCamera(const Scenario& s, const SettledTruth& truth, const TetMesh& mesh) {
+  const CameraScenario& cam = s.camera;
+  const Eigen::Isometry3d X_bc = sim::CameraLookAt(cam.eye, cam.target);
+  const Eigen::Isometry3d X_bc_est = cam.calibrated_pose.value_or(X_bc) * CalibrationError(cam);
+  const Eigen::Isometry3d world_to_control = X_bc_est * X_bc.inverse();
+  sim::SensorNoise noise = CameraImageNoise(cam);
+  noise.drop_probability = cam.drop_probability;
+  noise.latency_frames = cam.latency_frames;
+  sim::CameraSceneStyle style;
+  auto virtual_camera = std::make_unique<sim::VirtualCamera>(
+      cam.intrinsics, X_bc, noise, s.seed * 0x9E3779B97F4A7C15ull + 101, mesh, truth.state.x,
+      truth.feature.Position(truth.state.x), cam.marker_radius, style);
+  auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, CameraPerceptionConfig(), style.stick_radius_m);
+  // the stick comes down to the tip from the robot, which stands beyond the object on
+  // the +x side, away from the camera (y < 0): leaning toward the camera, the stick
+  // crossed the object in the image and hid the marker on L-F
+  const Eigen::Vector3d stick_direction = Eigen::Vector3d(0.2, 0.4, 1.0).normalized();
+  return std::make_unique<sim::SimCamera>(std::move(virtual_camera), std::move(sensing), truth.feature,
+                                          world_to_control, stick_direction, cam.faults);
+}
+
+SimulatedRun AttachSimulatedWorld(const Scenario& s, CoarseTask coarse, SettledTruth truth) {
+  SimulatedRun e;
+  e.coarse = std::move(coarse);
+  e.truth = std::move(truth);
+  e.coarse.setup.desired = e.truth.feature.Position(e.truth.state.x) - s.initial_error;
+  sim::OracleMap oracle = sim::BuildOracleMap(e.coarse.mesh, e.truth.mesh, e.truth.mesh.nodes, kTableClearance);
+  const size_t observed = oracle.coarse_nodes.size();
+  e.world = std::make_unique<sim::SimWorld>(*e.truth.model, e.truth.state, e.truth.feature, std::move(oracle), s.robot,
                                             s.force_sensor, s.seed);
   if (s.truth_integrator == TruthIntegrator::kImplicit)
     e.world->SetImplicitTruth({.substeps = s.truth_implicit_substeps, .tolerance = s.truth_implicit_tolerance});
-  if (s.sensing == Sensing::kCamera) facts.camera = AttachCamera(s, truth.state, truth_feature, feature_point, e);
-  if (s.sensing == Sensing::kOracleVisible) facts.camera = AttachOracleVisibility(s, e);
-  e.info = ExperimentInfo(s, e, truth, facts, manip_point, feature_point);
+  nlohmann::json camera = nullptr;
+  if (s.sensing == Sensing::kCamera) camera = AttachCamera(s, e);
+  if (s.sensing == Sensing::kOracleVisible) camera = AttachOracleVisibility(s, e);
+  nlohmann::json coarse_info = e.coarse.info;
+  coarse_info["observed_surface_nodes"] = observed;
+  e.info = {{"coarse", coarse_info},
+            {"truth", e.truth.info},
+            {"camera", camera},
+            {"feature_distance_mm", 1e3 * (ManipulatedPoint(s) - FeaturePoint(s)).norm()},
+            {"initial_error_mm", 1e3 * s.initial_error.norm()}};
   return e;
 }
 

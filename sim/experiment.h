@@ -1,7 +1,14 @@
-// The wiring of one simulated experiment (Fig. 1's right-hand side): from a Scenario and
-// its two meshes, the controller's coarse MSM, the truth MSM settled under gravity, the
-// simulated world (robot, force sensor, oracle or virtual-camera sensing) and the loop's
-// CoarseSetup (model, rest state, feature, desired point, correction).
+// The wiring of a simulated experiment (Fig. 1's right-hand side), in stages that each
+// command composes as it needs:
+//   (a) CoarseTask: the controller's coarse MSM from a mesh: model, rest state, feature
+//       (what the loop, `rig` and `replay` need; no truth);
+//   (b) SettledTruth: the truth MSM from its mesh, settled under gravity (what `scan`,
+//       `calibrate --simulate` and the simulated world need);
+//   (c) the sensing attached to either: the simulated world on (b) with oracle or
+//       virtual-camera sensing, the camera's correction on (a) — AttachSimulatedWorld,
+//       which `run` calls; the virtual lab (sim/virtual_lab.h) for `rig --camera virtual`.
+// `run` composes all three into a SimulatedRun; the desired point of a run is defined
+// by the truth (its feature - e(0)): the run's true error is the simulator's score.
 //
 // The meshes come from the caller (tools/ meshes the shape with Gmsh through its cache,
 // or scans the settled truth): sim/ does no file I/O.
@@ -14,36 +21,77 @@
 
 #include "core/loop/closed_loop.h"
 #include "core/mesh/tet_mesh.h"
-#include "core/perception/perception.h"
 #include "core/model/msm.h"
+#include "core/perception/perception.h"
 #include "sim/scenario.h"
 #include "sim/world.h"
 
 namespace softservo {
 
-// The two meshes of an experiment: the controller's (coarse) and the truth's.
-struct ExperimentMeshes {
-  TetMesh coarse, truth;
+namespace sim {
+class SimCamera;  // sim/camera_world.h
+}
+
+using ExperimentLog = std::function<void(const std::string&)>;
+
+// (a) The controller's coarse model and its part of the loop's setup. `setup.desired`
+// and `setup.correspond` are the composer's (the truth's or the rig's task, the sensing).
+struct CoarseTask {
+  TetMesh mesh;
+  std::unique_ptr<MsmModel> model;  // (setup.model points here)
+  CoarseSetup setup;
+  int manipulated_node = -1;
+  nlohmann::json info;  // nodes, tets, springs, mass, damping, stability, ...
 };
 
-// A built experiment: meshes, both models, the world and the controller's setup.
-struct Experiment {
-  TetMesh coarse_mesh, truth_mesh;
-  std::unique_ptr<MsmModel> coarse, truth;
-  std::unique_ptr<sim::SimWorld> world;
-  CoarseSetup setup;
-  std::unique_ptr<TetMesh> camera_truth_mesh;  // the mesh the virtual camera draws (stable address)
-  nlohmann::json info;  // what was built: node counts, stability, truth dt, sag, ...
+// Builds (a) on `mesh` with the node nearest `manipulated_point` [m] on its boundary as
+// the manipulated node and the scenario's feature point embedded on its surface. Throws
+// std::runtime_error when that node lies in the fixed region.
+CoarseTask BuildCoarseTask(const Scenario& s, TetMesh mesh, const Eigen::Vector3d& manipulated_point);
+
+// (b) The truth settled under gravity on the table.
+struct SettledTruth {
+  TetMesh mesh;
+  std::unique_ptr<MsmModel> model;  // the truth's model with the tool's node manipulated
+  MsmParams params;                 // its parameters (dt = frame_dt / substeps)
+  int substeps = 1;                 // explicit substeps per frame
+  int64_t settle_steps = 0;
+  MsmState state;                   // settled, v = 0, t = 0
+  EmbeddedPoint feature;            // the marker's point on the truth's surface
+  double height_rest = 0, height_settled = 0;  // [m] the top before and after settling
+  nlohmann::json info;              // nodes, stiffness, dt, sag, stability, ...
 };
+
+// Builds and settles (b) on `mesh`; throws std::runtime_error when the truth does not
+// settle within 60 s. `log` receives progress lines.
+SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& log = {});
+
+// (c) for `run`: the simulated world on the truth with the scenario's sensing, the
+// camera's correction on the coarse model, and the truth-defined desired point.
+struct SimulatedRun {
+  CoarseTask coarse;
+  SettledTruth truth;
+  std::unique_ptr<sim::SimWorld> world;
+  std::unique_ptr<TetMesh> camera_truth_mesh;  // the mesh the virtual camera draws (stable address)
+  nlohmann::json info;  // what was built: {"coarse", "truth", "camera", ...}
+};
+
+SimulatedRun AttachSimulatedWorld(const Scenario& s, CoarseTask coarse, SettledTruth truth);
+
+// The scenario's virtual camera on a truth (drawn from `mesh`, which must outlive it):
+// rendering from the true pose, perceiving through the calibrated one (the scenario's
+// calibration file and error).
+std::unique_ptr<sim::SimCamera> MakeSimCamera(const Scenario& s, const SettledTruth& truth, const TetMesh& mesh);
 
 // Perception's settings for camera sensing (the simulated camera's and the rig's).
 PerceptionConfig CameraPerceptionConfig();
 
-using ExperimentLog = std::function<void(const std::string&)>;
+// The scenario's manipulated and feature points on the object at rest [m].
+Eigen::Vector3d ManipulatedPoint(const Scenario& s);
+Eigen::Vector3d FeaturePoint(const Scenario& s);
 
-// Builds the experiment of s on the given meshes. `log` receives progress lines. Throws
-// std::runtime_error when the manipulated point lies in the fixed region or the truth
-// does not settle within 60 s.
-Experiment BuildExperiment(const Scenario& s, ExperimentMeshes meshes, const ExperimentLog& log = {});
+// Truth builds in this process so far (SettleTruth calls): a test's proof that a
+// command's setup builds none.
+int TruthBuildCount();
 
 }  // namespace softservo

@@ -83,7 +83,7 @@ class SimWorld final : public Backend {
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
   // Moves the tool by `delta` [m] over one frame of frame_dt (a ramp over the truth's
   // substeps) without the robot's limits: Act after its limits, and the rig's virtual
-  // camera (rig/virtual_rig.h), whose arm has made `delta` itself.
+  // lab (sim/virtual_lab.h), whose arm has made `delta` itself.
   void MoveTool(const Eigen::Vector3d& delta, double frame_dt);
   Eigen::Vector3d ToolTip() const { return state_.x.col(tip_); }  // [m] world frame
   std::string Fault() const override { return fault_; }

@@ -57,7 +57,7 @@ endif()
 # issue 14, item 6: record (run_recording.cc) and replay (replay_command.cc) sessions (rig/session.h)
 target_link_libraries(softservo PRIVATE softservo::rig_session)
 # `softservo rig` (rig/): the ViSP adapters and librealsense2 frames where they were built
-target_link_libraries(softservo PRIVATE softservo::rig_sim)
+target_link_libraries(softservo PRIVATE softservo::rig)
 foreach(part softservo_rig_visp softservo_rig_realsense)
   if(TARGET ${part})
     target_link_libraries(softservo PRIVATE ${part})

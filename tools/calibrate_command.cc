@@ -90,11 +90,11 @@ Eigen::Isometry3d Reported(const Eigen::Isometry3d& X_be, const CalibrateOptions
 
 // The virtual camera's image of the scene with the tool at X_be and its tag drawn before
 // the sensor model (so the tag gets the scenario's colour noise).
-const RgbdFrame& RenderView(sim::VirtualCamera& camera, const sim::SensorModel& sensor, const Experiment& exp,
+const RgbdFrame& RenderView(sim::VirtualCamera& camera, const sim::SensorModel& sensor, const SettledTruth& truth,
                             const Eigen::Isometry3d& X_be, const Eigen::Isometry3d& X_ct, double tag_size_m,
                             int tag_id, uint64_t frame_seed, RgbdFrame& out) {
   const Eigen::Vector3d stick = X_be.linear() * Eigen::Vector3d::UnitZ();
-  camera.Capture(exp.world->truth_state().x, X_be.translation(), stick, 0.0);
+  camera.Capture(truth.state.x, X_be.translation(), stick, 0.0);
   RgbdFrame ideal = camera.ideal_frame();
   DrawAprilTag(ideal, camera.intrinsics(), X_ct, tag_size_m, tag_id);
   sensor.Apply(ideal, camera.view_cosine(), frame_seed, out);
@@ -257,13 +257,13 @@ int RunSimulatedCalibration(const CalibrateOptions& opt) {
     if (!opt.quiet) std::cerr << "[calibrate] " << line << "\n";
   };
   const auto t0 = std::chrono::steady_clock::now();
-  scenario.sensing = Sensing::kOracle;  // the scene only: the calibration has its own camera
-  const Experiment exp = BuildExperiment(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
+  // the scene only (the settled truth): the calibration has its own camera
+  const SettledTruth truth = BuildSettledTruth(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
   const CameraScenario& cam = scenario.camera;
   const Eigen::Isometry3d X_bc = sim::CameraLookAt(cam.eye, cam.target);
   const sim::SensorNoise noise = CameraImageNoise(cam);
-  sim::VirtualCamera camera(cam.intrinsics, X_bc, sim::SensorNoise::None(), opt.seed, exp.truth_mesh,
-                            exp.world->truth_state().x, SurfacePoint(scenario, scenario.feature_xy), cam.marker_radius);
+  sim::VirtualCamera camera(cam.intrinsics, X_bc, sim::SensorNoise::None(), opt.seed, truth.mesh,
+                            truth.state.x, SurfacePoint(scenario, scenario.feature_xy), cam.marker_radius);
   const sim::SensorModel sensor(noise);
   std::mt19937_64 rng(opt.seed * 0x9E3779B97F4A7C15ull + 7);
   const double tag_size = 1e-3 * opt.tag_size_mm;
@@ -275,7 +275,7 @@ int RunSimulatedCalibration(const CalibrateOptions& opt) {
   if (!opt.save_views.empty()) std::filesystem::create_directories(opt.save_views);
   for (size_t i = 0; i < X_bt.size(); ++i) {
     const Eigen::Isometry3d X_be = X_bt[i] * X_et.inverse();
-    RenderView(camera, sensor, exp, X_be, X_bc.inverse() * X_bt[i], tag_size, opt.tag_id, rng(), image);
+    RenderView(camera, sensor, truth, X_be, X_bc.inverse() * X_bt[i], tag_size, opt.tag_id, rng(), image);
     const rig::TagDetection d = rig::DetectTag(image, cam.intrinsics, {opt.tag_id, tag_size});
     const Eigen::Isometry3d reported = Reported(X_be, opt, rng);
     saved.Add(image, reported);

@@ -75,12 +75,20 @@ int Replay(const ReplayOptions& opt, const rig::SessionReader& reader) {
     if (!opt.quiet) std::cerr << "[replay] " << line << "\n";
   };
   scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
-  scenario.sensing = Sensing::kOracle;  // the models only: the frames come from the session
-  Experiment exp = BuildExperiment(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
+  // the coarse model only (no truth): the frames come from the session; its manipulated
+  // node as the recording chose it (a rig's: nearest the arm's start tip)
   const rig::SessionInfo& info = reader.info();
-  CoarseSetup setup = exp.setup;
+  const Eigen::Vector3d manipulated =
+      info.source == "rig" && info.frames > 0 ? reader.Meta(0).tool_tip : ManipulatedPoint(scenario);
+  auto no_truth = []() -> const SettledTruth& {
+    throw std::runtime_error("/coarse/source = scan: the scan is not in the cache (replay builds no truth); run "
+                             "softservo scan on the scenario first");
+  };
+  const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
+  CoarseTask task = BuildCoarseTask(scenario, CoarseMesh(scenario, cache, no_truth, log), manipulated);
+  CoarseSetup setup = task.setup;
   setup.desired = info.desired;
-  setup.correspond = MakeCameraCorrection(exp.coarse_mesh, info.X_bc_est, info.intrinsics, CorrectionParams{});
+  setup.correspond = MakeCameraCorrection(task.mesh, info.X_bc_est, info.intrinsics, CorrectionParams{});
   rig::ReplayBackend backend(reader, CameraPerceptionConfig());
   log("replaying " + std::to_string(info.frames) + " frames of " + reader.dir());
   const double loop_start = Now();

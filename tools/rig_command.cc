@@ -10,15 +10,17 @@
 #include <optional>
 
 #include "rig/rig_backend.h"
+#include "rig/session.h"
 #include "rig/signals.h"
-#include "rig/virtual_rig.h"
 #include "sim/experiment.h"
 #include "sim/virtual_camera.h"
+#include "sim/virtual_lab.h"
 #include "tools/io/calibration_file.h"
 #include "tools/io/digest.h"
 #include "tools/io/json_reader.h"
 #include "tools/io/output_folder.h"
 #include "tools/io/run_output.h"
+#include "tools/run_recording.h"
 #include "tools/scenario.h"
 #include "tools/test_seams.h"
 #include "tools/version.h"
@@ -60,29 +62,63 @@ int CheckOptions(const RigOptions& o) {
     return bad("--arm viper850 moves a real robot: it needs --calibration FILE and --confirm-limits (check the "
                "workspace box, speed and force limits first; --dry-run sends zero velocity)",
                kRefused);
-#ifdef SOFTSERVO_HAVE_VISP
-  if (RealArm(o) && !rig::Viper850DriverBuilt())
-    return bad("--arm viper850: this build has no vpRobotViper850 (ViSP without VISP_HAVE_VIPER850; README.md, \"On "
-               "a real rig\")",
-               kRefused);
-#endif
   const bool session = o.camera != "virtual" && o.camera != "realsense";
-  if (session)
-    return bad("--camera " + o.camera + ": recorded sessions are replayed by `softservo replay` (issue 14, item 6); "
-               "not in this build");
+  const bool netft = o.force.rfind("netft:", 0) == 0;
+  if (!o.force.empty() && o.force != "virtual" && !netft)
+    return bad("--force: expected virtual or netft:HOST[:PORT], got '" + o.force + "'");
+  if (RealArm(o) && o.camera == "virtual")
+    return bad("--arm viper850 --camera virtual: a real arm is not driven by the simulated object's camera (give "
+               "--camera realsense, or rehearse with --arm kinematic or viper850-sim)",
+               kRefused);
+  if (RealArm(o) && !netft)
+    return bad("--arm viper850 needs a real force sensor (--force netft:HOST[:PORT]): a virtual or recorded force "
+               "cannot stop a real arm",
+               kRefused);
 #ifndef SOFTSERVO_HAVE_REALSENSE
   if (o.camera == "realsense")
     return bad("--camera realsense: this build has no librealsense2 (README.md, \"On a real rig\")");
 #endif
-  if (o.camera != "virtual" && (o.force.empty() || o.force == "virtual"))
+  if (o.camera == "realsense" && o.calibration.empty())
+    return bad("--camera realsense needs --calibration FILE (the camera's pose: softservo calibrate)", kRefused);
+  if (o.force == "virtual" && o.camera != "virtual")
     return bad("--force virtual needs --camera virtual (the virtual sensor reads the simulated object); give "
                "--force netft:ADDR");
-  if (!o.force.empty() && o.force != "virtual" && o.force.rfind("netft:", 0) != 0)
-    return bad("--force: expected virtual or netft:HOST[:PORT], got '" + o.force + "'");
-  if (!o.record.empty())
-    return bad("--record " + o.record + ": recording sessions is issue 14, item 6; not in this build");
+  if (o.camera == "realsense" && !netft)
+    return bad("--camera realsense needs --force netft:HOST[:PORT] (there is no simulated object to read a force on)");
+  if (session && !fs::is_regular_file(fs::path(o.camera) / "session.json"))
+    return bad("--camera: expected virtual, realsense or a recorded session's folder (with session.json), got '" +
+               o.camera + "'");
+  if (!o.record.empty() && fs::exists(fs::path(o.record) / "session.json"))
+    return bad("--record: " + o.record + " already holds a session (session.json); choose another folder");
   if (!o.workspace.empty() && o.workspace.size() != 6)
     return bad("--workspace: expected 6 numbers x0 y0 z0 x1 y1 z1 [m], got " + std::to_string(o.workspace.size()));
+  return 0;
+}
+
+// A real arm has no simulated defaults: the calibration must say where the table is in
+// the robot's base and where the stick's tip is on the flange. 0, or kRefused (printed).
+int CheckRealArmCalibration(const RigOptions& o, const std::optional<io::Calibration>& c) {
+  if (!RealArm(o) || !c) return 0;
+  std::string missing;
+  if (!c->X_b_table)
+    missing += "\n  X_b_table: the table frame in the robot base (4 x 4, m): touch three table points with the "
+               "stick's tip (origin, +x, a point with y > 0) and write the frame they span, or fit the camera's "
+               "table plane and map it through X_bc";
+  if (!c->X_e_tip)
+    missing += "\n  X_e_tip: the stick's tip in the flange frame (ViSP's eMc, 4 x 4, m): measure the stick, or "
+               "pivot the tip about a fixed point and solve for it";
+  if (!missing.empty()) {
+    std::cerr << "softservo rig: --arm viper850: " << c->path << " lacks what a real arm needs (no simulated default "
+              << "is used):" << missing << "\nnothing written\n";
+    return kRefused;
+  }
+#ifdef SOFTSERVO_HAVE_VISP
+  if (!rig::Viper850DriverBuilt()) {
+    std::cerr << "softservo rig: --arm viper850: this build has no vpRobotViper850 (ViSP without VISP_HAVE_VIPER850; "
+                 "README.md, \"On a real rig\"); nothing written\n";
+    return kRefused;
+  }
+#endif
   return 0;
 }
 
@@ -98,9 +134,23 @@ std::optional<Scenario> LoadRigScenario(const RigOptions& opt, nlohmann::json& r
   }
 }
 
-// The parts of one rig run and what owns them.
+// A refusal found once the parts are made (exit 4, before the arm moves).
+class RigRefusal : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// The start tip's largest distance to the coarse model's nearest surface node [m]: the
+// model's manipulated node is that node; farther, the tool does not hold the object
+// where the model says.
+constexpr double kStartTipTolerance = 0.010;
+
+// The parts of one rig run and what owns them. The task's side (coarse model, desired
+// point, correction) sees the devices only: the virtual lab is one of their sources.
 struct Rig {
   std::optional<io::Calibration> calibration;
+  std::unique_ptr<sim::VirtualLab> lab;             // --camera virtual: the simulated object
+  std::unique_ptr<rig::SessionReader> session;      // --camera SESSION
   std::unique_ptr<rig::Arm> arm;
   std::unique_ptr<rig::FrameSource> frames;
   std::unique_ptr<rig::ForceSource> force;
@@ -124,10 +174,12 @@ std::vector<rig::JointRange> JointRanges(const RigOptions& opt) {
   return ranges;
 }
 
+// The arm: a simulated one placed with its tip at `tip` and its stick along `stick`; on
+// a rig, the robot where the calibration puts it with its own stick.
 std::unique_ptr<rig::Arm> MakeArm(const RigOptions& opt, const Rig& rig, const Eigen::Vector3d& tip,
                                   const Eigen::Vector3d& stick) {
   rig::ArmMount mount = rig::PlaceViper850(tip, stick, kStickLength);
-  if (rig.calibration) {  // on a rig: the robot where the calibration puts it, its own stick
+  if (rig.calibration) {
     if (rig.calibration->X_b_table) mount.X_b_ref = rig.calibration->X_b_table->inverse();
     if (rig.calibration->X_e_tip) mount.eMc = *rig.calibration->X_e_tip;
   }
@@ -139,34 +191,51 @@ std::unique_ptr<rig::Arm> MakeArm(const RigOptions& opt, const Rig& rig, const E
 }
 #endif
 
-// The arm, the camera, the force sensor and the sensing of a run (exp: the experiment
-// built for the scenario; its world is the simulated object of --camera virtual).
-Rig MakeRig(const RigOptions& opt, const Scenario& scenario, Experiment& exp,
-            const std::optional<io::Calibration>& calibration) {
+// Where a simulated arm starts: the lab's tool tip, the session's first recorded tip, or
+// (a real arm, which is where it is) the scenario's manipulated point.
+void SimulatedArmStart(const Scenario& scenario, const Rig& rig, Eigen::Vector3d& tip, Eigen::Vector3d& stick) {
+  tip = ManipulatedPoint(scenario);
+  stick = Eigen::Vector3d::UnitZ();
+  if (rig.lab) {
+    tip = rig.lab->ToolTip();
+    stick = rig.lab->StickDirection();
+  } else if (rig.session) {
+    if (rig.session->info().frames > 0) tip = rig.session->Meta(0).tool_tip;
+    stick = rig.session->info().stick_direction;
+  }
+}
+
+// The devices of a run: the virtual lab (--camera virtual; the only place the simulated
+// truth lives), a recorded session or the real camera; the arm; the force sensor.
+Rig MakeDevices(const RigOptions& opt, const Scenario& scenario, const std::optional<io::Calibration>& calibration,
+                std::unique_ptr<rig::SessionReader> session, const std::string& cache, const ExperimentLog& log) {
   Rig rig;
   rig.calibration = calibration;
-  const sim::CameraSceneStyle style;
-  sim::SimCamera* camera = opt.camera == "virtual" ? &rig::WorldSimCamera(*exp.world) : nullptr;
-  const Eigen::Vector3d stick = camera ? camera->stick_direction() : Eigen::Vector3d::UnitZ();
+  rig.session = std::move(session);
+  if (opt.camera == "virtual")
+    rig.lab = std::make_unique<sim::VirtualLab>(scenario, BuildSettledTruth(scenario, cache, log), scenario.loop.threads);
+  Eigen::Vector3d tip, stick;
+  SimulatedArmStart(scenario, rig, tip, stick);
 #ifdef SOFTSERVO_HAVE_VISP
-  rig.arm = MakeArm(opt, rig, exp.world->ToolTip(), stick);
+  rig.arm = MakeArm(opt, rig, tip, stick);
 #endif
   rig.start_tip = rig.arm->TipPosition();
-  CameraIntrinsics intrinsics = scenario.camera.intrinsics;
-  Eigen::Isometry3d X_bc_est = camera ? camera->sensing().X_bc_est() : Eigen::Isometry3d::Identity();
-  if (rig.calibration) X_bc_est = rig.calibration->CameraInTable();
-  if (camera) {
-    rig.frames = std::make_unique<rig::VirtualFrames>(*exp.world, *camera, *rig.arm);
-    rig.hooks = rig::VirtualRigHooks(*exp.world, *camera);
+  if (rig.lab) {
+    rig.frames = rig.lab->MakeFrames(*rig.arm);
+    sim::VirtualLab* lab = rig.lab.get();
+    rig.hooks.on_moved = [lab](const Eigen::Vector3d& delta, double dt) { lab->Moved(delta, dt); };
+    rig.hooks.truth_feature = [lab] { return lab->TruthFeature(); };
+  } else if (rig.session) {
+    rig.frames = std::make_unique<rig::SessionFrameSource>(*rig.session);
   }
 #ifdef SOFTSERVO_HAVE_REALSENSE
   if (opt.camera == "realsense") rig.frames = rig::MakeRealSenseFrames({});
 #endif
-  intrinsics = rig.frames->Intrinsics();
-  rig.sensing = std::make_unique<CameraSensing>(intrinsics, X_bc_est, CameraPerceptionConfig(), style.stick_radius_m);
-  if (rig.calibration) exp.setup.correspond = MakeCameraCorrection(exp.coarse_mesh, X_bc_est, intrinsics, {});
-  if (opt.force.empty() || opt.force == "virtual") {
-    rig.force = std::make_unique<rig::VirtualForce>(*exp.world);
+  if (rig.lab && (opt.force.empty() || opt.force == "virtual")) {
+    rig.force = rig.lab->MakeForce();
+  } else if (rig.session && opt.force.empty()) {
+    rig.force = std::make_unique<rig::SessionForceSource>(
+        *rig.session, static_cast<const rig::SessionFrameSource&>(*rig.frames));
   } else {
 #ifdef SOFTSERVO_HAVE_VISP
     rig.force = std::make_unique<rig::NetFtForce>(*rig::ParseNetFtSpec(opt.force));
@@ -175,6 +244,47 @@ Rig MakeRig(const RigOptions& opt, const Scenario& scenario, Experiment& exp,
 #endif
   }
   return rig;
+}
+
+// The camera pose perception uses (control frame): the calibration's, else the lab's
+// calibrated one (the scenario's calibration error), else the session's.
+Eigen::Isometry3d CameraPose(const Rig& rig) {
+  if (rig.calibration) return rig.calibration->CameraInTable();
+  if (rig.lab) return rig.lab->CameraPoseUsed();
+  return rig.session->info().X_bc_est;
+}
+
+// The task from what the rig sees: the coarse model's manipulated node is its surface
+// node nearest the arm's measured start tip (refused beyond kStartTipTolerance); the
+// desired point is the first valid observed feature - e(0); the correction through the
+// camera pose perception uses. Nothing of the simulated object reaches it.
+CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& cache, const ExperimentLog& log) {
+  auto truth = [&rig]() -> const SettledTruth& {
+    if (!rig.lab)
+      throw RigRefusal("/coarse/source = scan: the scan is not in the cache and this rig has no simulated object to "
+                       "scan; scan it first (softservo scan) or give the coarse model from the shape");
+    return rig.lab->truth();
+  };
+  CoarseTask task = BuildCoarseTask(scenario, CoarseMesh(scenario, cache, truth, log), rig.start_tip);
+  const double gap = (task.mesh.nodes.col(task.manipulated_node) - rig.start_tip).norm();
+  task.info["start_tip_to_node_mm"] = 1e3 * gap;
+  if (gap > kStartTipTolerance) {
+    char why[300];
+    std::snprintf(why, sizeof why,
+                  "the arm's start tip (%.1f, %.1f, %.1f) mm is %.1f mm from the coarse model's nearest surface node "
+                  "(at most %.0f mm): the tool does not hold the object where the model says; move the tip onto the "
+                  "object or check the calibration's X_b_table",
+                  1e3 * rig.start_tip.x(), 1e3 * rig.start_tip.y(), 1e3 * rig.start_tip.z(), 1e3 * gap,
+                  1e3 * kStartTipTolerance);
+    throw RigRefusal(why);
+  }
+  task.setup.initial_error = scenario.initial_error;
+  const Eigen::Isometry3d X_bc_est = CameraPose(rig);
+  const CameraIntrinsics intrinsics = rig.frames->Intrinsics();
+  rig.sensing = std::make_unique<CameraSensing>(intrinsics, X_bc_est, CameraPerceptionConfig(),
+                                                sim::CameraSceneStyle{}.stick_radius_m);
+  task.setup.correspond = MakeCameraCorrection(task.mesh, X_bc_est, intrinsics, {});
+  return task;
 }
 
 rig::SafetyLimits Limits(const RigOptions& opt, const Scenario& scenario, const Rig& rig) {
@@ -233,7 +343,7 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, const rig::RigB
             {"watchdog_s", watchdog_s}}}};
 }
 
-LoopResult RunRigLoop(const RigOptions& opt, const Scenario& scenario, Experiment& exp, rig::RigBackend& backend) {
+LoopResult RunRigLoop(const RigOptions& opt, const Scenario& scenario, const CoarseSetup& setup, Backend& backend) {
   const bool tty = isatty(STDERR_FILENO);
   int frames = 0;
   auto on_frame = [&](const FrameRecord& f) {
@@ -249,30 +359,53 @@ LoopResult RunRigLoop(const RigOptions& opt, const Scenario& scenario, Experimen
     test_seams::RigFrameTestFault(frames);
     return true;  // a signal stops the arm and the run through the backend (safety_stop)
   };
-  LoopResult result = RunClosedLoop(scenario.loop, exp.setup, backend, Now, on_frame);
+  LoopResult result = RunClosedLoop(scenario.loop, setup, backend, Now, on_frame);
   if (tty && !opt.quiet) std::cerr << "\n";
   return result;
 }
 
-// Builds the experiment and the rig, runs the loop, stops the arm, writes the files.
+// --record SESSION: every frame the rig grabbed, with the tip it was perceived with.
+std::unique_ptr<rig::SessionWriter> StartRigRecording(const RigOptions& opt, const Scenario& scenario, const Rig& rig,
+                                                      const nlohmann::json& resolved) {
+  rig::SessionInfo info;
+  info.source = "rig";
+  info.intrinsics = rig.frames->Intrinsics();
+  info.X_bc_est = rig.sensing->X_bc_est();
+  info.desired = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // set at the end
+  info.stick_direction = rig.arm->StickDirection();
+  info.stick_radius_m = sim::CameraSceneStyle{}.stick_radius_m;
+  info.frame_dt = scenario.loop.frame_dt;
+  return std::make_unique<rig::SessionWriter>(opt.record, info, resolved.dump(2) + "\n", opt.calibration);
+}
+
+// Builds the devices and the task, runs the loop, stops the arm, writes the files.
 int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const std::optional<io::Calibration>& calibration,
-                     const fs::path& out, const nlohmann::json& resolved, double wall_start) {
+                     std::unique_ptr<rig::SessionReader> session, const fs::path& out, const nlohmann::json& resolved,
+                     double wall_start) {
   auto log = [&](const std::string& line) {
     if (!opt.quiet) std::cerr << "[" << scenario.name << " rig] " << line << "\n";
   };
   scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
-  Experiment exp = BuildExperiment(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
-  exp.world->SetThreads(scenario.loop.threads);
+  const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
   rig::ClearStopSignal();
   rig::InstallStopSignals();
-  Rig rig = MakeRig(opt, scenario, exp, calibration);
+  Rig rig = MakeDevices(opt, scenario, calibration, std::move(session), cache, log);
+  CoarseTask task = BuildRigTask(scenario, rig, cache, log);
   const rig::SafetyLimits limits = Limits(opt, scenario, rig);
   rig::RigBackend backend({rig.arm.get(), rig.frames.get(), rig.force.get(), rig.sensing.get()}, limits,
                           scenario.loop.frame_dt, rig.hooks);
+  std::unique_ptr<rig::SessionWriter> writer;
+  std::unique_ptr<rig::RecordingBackend> recording;
+  if (!opt.record.empty()) {
+    writer = StartRigRecording(opt, scenario, rig, resolved);
+    auto probe = [&backend] { return rig::SensedFrame{backend.last_frame(), backend.last_sensed_tip()}; };
+    recording = std::make_unique<rig::RecordingBackend>(backend, probe, *writer, scenario.loop.frame_dt);
+  }
   log("arm " + rig.arm->Name() + ", camera " + rig.frames->Name() + ", force " + rig.force->Name() +
-      (opt.dry_run ? " (dry run: zero velocity)" : ""));
+      (opt.dry_run ? " (dry run: zero velocity)" : "") + (recording ? ", recording into " + opt.record : ""));
   const double loop_start = Now();
-  LoopResult result = RunRigLoop(opt, scenario, exp, backend);
+  LoopResult result =
+      RunRigLoop(opt, scenario, task.setup, recording ? static_cast<Backend&>(*recording) : static_cast<Backend&>(backend));
   backend.Shutdown();  // zero velocity and STATE_STOP before anything is written
   const double loop_wall = Now() - loop_start;
   const int signal = rig::PendingStopSignal();
@@ -284,8 +417,15 @@ int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const std::optio
   summary["controller"] = ControllerName(scenario.loop.controller);
   summary["setup_wall_s"] = loop_start - wall_start;
   summary["threads"] = scenario.loop.threads;
-  summary["model"] = exp.info;
+  summary["model"] = {{"coarse", task.info}, {"truth", rig.lab ? rig.lab->truth().info : nlohmann::json(nullptr)}};
   summary["rig"] = RigSummary(opt, rig, backend, limits, rig::WatchdogPeriod(limits, *rig.arm, scenario.loop.frame_dt));
+  summary["rig"]["desired_mm"] = Vec(result.desired, 1e3);
+  summary["rig"]["truth_builds"] = TruthBuildCount();
+  if (writer) {
+    writer->SetDesired(result.desired);
+    writer->Finish();
+    summary["record"] = {{"session", opt.record}, {"frames", writer->frames()}, {"write_s", writer->seconds()}};
+  }
   io::WriteFileAtomic((out / "timeseries.csv").string(), io::TimeseriesCsv(result));
   io::WriteFileAtomic((out / "summary.json").string(), summary.dump(2) + "\n");
   if (!opt.quiet)
@@ -311,22 +451,40 @@ int RunRig(const RigOptions& opt) {
       return 2;
     }
   }
+  if (const int code = CheckRealArmCalibration(opt, calibration); code != 0) return code;
+  if (!opt.record.empty() && opt.camera == "virtual") {
+    if (const std::string why = RecordRefusal(*loaded, opt.record); !why.empty()) {
+      std::cerr << "softservo rig: " << why << "; nothing written\n";
+      return 2;
+    }
+  }
+  std::unique_ptr<rig::SessionReader> session;
+  if (opt.camera != "virtual" && opt.camera != "realsense") {
+    try {
+      session = std::make_unique<rig::SessionReader>(opt.camera);
+      session->Validate();
+    } catch (const rig::SessionError& e) {
+      std::cerr << "softservo rig: --camera: bad session (nothing written): " << e.what() << "\n";
+      return 2;
+    }
+  }
   const fs::path out(opt.out);
   const io::OutputFolder folder{"softservo rig", "run", "use --overwrite", {"timeseries.csv", "config.json"}};
   if (const int code = io::PrepareOutputFolder(folder, out, opt.overwrite); code != 0) return code;
   const double wall_start = Now();
   try {
     io::WriteFileAtomic((out / "config.json").string(), resolved.dump(2) + "\n");
-    return RunRigExperiment(opt, *loaded, calibration, out, resolved, wall_start);
+    return RunRigExperiment(opt, *loaded, calibration, std::move(session), out, resolved, wall_start);
   } catch (const std::exception& e) {
+    const bool refused = dynamic_cast<const RigRefusal*>(&e) != nullptr;
     LoopResult r;
-    r.reason = e.what();
+    r.reason = std::string(refused ? "refused: " : "") + e.what();
     nlohmann::json s = io::SummaryJson(r, Now() - wall_start, 0.0, loaded->seed, io::Sha256Hex(resolved.dump()),
                                        SoftservoVersion());
     s["scenario"] = loaded->name;
     io::WriteFileAtomic((out / "summary.json").string(), s.dump(2) + "\n");
-    std::cerr << "softservo rig: " << e.what() << "\n";
-    return 3;
+    std::cerr << "softservo rig: " << (refused ? "refused: " : "") << e.what() << "\n";
+    return refused ? kRefused : 3;
   }
 }
 
@@ -339,11 +497,11 @@ void AddRigCommand(CLI::App& app) {
   c->add_option("--arm", opt->arm, "kinematic (vpViper850 model, deterministic), viper850-sim (ViSP's simulator, "
                                    "real time) or viper850 (the robot)");
   c->add_option("--camera", opt->camera, "virtual (renders the simulated object at the arm's tip), realsense, or a "
-                                         "recorded session's folder");
-  c->add_option("--force", opt->force, "virtual (with --camera virtual: the default) or netft:HOST[:PORT]");
+                                         "recorded session's folder (its frames and forces, open loop)");
+  c->add_option("--force", opt->force, "virtual (with --camera virtual: the default), netft:HOST[:PORT]; with --camera SESSION the default is the recorded force");
   c->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
   c->add_option("--calibration", opt->calibration, "Calibration file (softservo calibrate's X_bc, with X_b_table and X_e_tip on a real arm; required with --arm viper850)");
-  c->add_option("--record", opt->record, "Store every frame in this session folder (issue 14, item 6)");
+  c->add_option("--record", opt->record, "Store every frame the rig grabs, with its tip, force and command, in this session folder (softservo replay and rig --camera SESSION read it)");
   c->add_flag("--dry-run", opt->dry_run, "Run everything but send zero velocity");
   c->add_flag("--confirm-limits", opt->confirm_limits, "Confirm the safety limits (required with --arm viper850)");
   c->add_option("--workspace", opt->workspace, "The tip's box in the table frame: x0 y0 z0 x1 y1 z1 [m] "

@@ -2,8 +2,10 @@
 //                 --camera realsense|virtual|SESSION --force netft:ADDR|virtual --out DIR
 //                 [--set /pointer=value ...] [--dry-run] [--confirm-limits]
 //                 [--calibration FILE] [--record SESSION]`
-// The real-rig validation mode (issue 14): the loop of `softservo run` against the rig's
-// arm, camera and force sensor (rig/), through the safety layer (rig/safety.h).
+// The real-rig validation mode: the loop of `softservo run` against the rig's arm, camera
+// and force sensor (the device interfaces of core/devices/: rig/'s drivers, a recorded
+// session, or the virtual lab of sim/virtual_lab.h), through the safety layer
+// (rig/safety.h). The task comes from what the rig sees (tools/rig_command.cc).
 #pragma once
 
 #include <CLI/CLI.hpp>
@@ -19,9 +21,10 @@ struct RigOptions {
   std::string cache_dir;
   std::string arm = "kinematic";     // kinematic | viper850-sim | viper850
   std::string camera = "virtual";    // virtual | realsense | a recorded session's folder
-  std::string force;                 // netft:ADDR | virtual; empty: virtual with --camera virtual
+  std::string force;                 // netft:ADDR | virtual; empty: virtual with --camera virtual, the
+                                     // session's recorded force with --camera SESSION
   std::string calibration;           // calibration file (required with a real arm)
-  std::string record;                // --record SESSION: store every frame (issue 14 item 6)
+  std::string record;                // --record SESSION: store every frame grabbed
   bool dry_run = false;              // everything runs, zero velocity is sent
   bool confirm_limits = false;       // required with a real arm
   bool overwrite = false;
@@ -39,7 +42,9 @@ struct RigOptions {
 };
 
 // Exit codes as `softservo run` (0, 2 bad input, 3 setup failed, 130 interrupted),
-// and 4 when the rig refuses to start (a real arm without --calibration / --confirm-limits).
+// and 4 when the rig refuses to start (a real arm without --calibration / --confirm-limits
+// or with a virtual camera or force, a calibration without X_b_table / X_e_tip for a real
+// arm, the arm's start tip farther than 10 mm from the coarse model's surface).
 int RunRig(const RigOptions& options);
 
 void AddRigCommand(CLI::App& app);

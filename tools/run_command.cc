@@ -76,7 +76,7 @@ struct RunVideo {
   double seconds = 0;  // [s] wall time spent composing and encoding
 };
 
-std::unique_ptr<RunVideo> OpenVideo(const Experiment& exp, const Scenario& scenario, const fs::path& out,
+std::unique_ptr<RunVideo> OpenVideo(const SimulatedRun& exp, const Scenario& scenario, const fs::path& out,
                                     const Log& log) {
   auto video = std::make_unique<RunVideo>();
   video->camera = dynamic_cast<const sim::SimCamera*>(exp.world->camera());
@@ -84,7 +84,7 @@ std::unique_ptr<RunVideo> OpenVideo(const Experiment& exp, const Scenario& scena
   const CameraIntrinsics& in = video->camera->camera().intrinsics();
   video->writer = std::make_unique<VideoWriter>((out / "video.mp4").string(), in.width, in.height,
                                                 1.0 / scenario.loop.frame_dt);
-  video->desired_px = ProjectToPixel(in, video->camera->sensing().X_bc_est(), exp.setup.desired);
+  video->desired_px = ProjectToPixel(in, video->camera->sensing().X_bc_est(), exp.coarse.setup.desired);
   VideoWriter& w = *video->writer;
   log("video.mp4: " + w.codec() + ", " + std::to_string(w.video_width()) + " x " + std::to_string(w.video_height()));
   if (!w.h264()) std::cerr << "softservo run: no H.264 (avc1) encoder available; video.mp4 is " << w.codec() << "\n";
@@ -123,7 +123,7 @@ void CloseVideo(RunVideo& video, const fs::path& out, nlohmann::json& summary) {
 
 // The loop with the progress line (every 3 frames on a terminal, else every 150) and
 // the video frames; SIGINT or SIGTERM stops it after the frame (tools/signals.h).
-LoopResult RunLoop(const RunOptions& opt, const Scenario& scenario, Experiment& exp, Backend& backend, RunVideo* video) {
+LoopResult RunLoop(const RunOptions& opt, const Scenario& scenario, SimulatedRun& exp, Backend& backend, RunVideo* video) {
   const bool tty = isatty(STDERR_FILENO);
   int frame_count = 0;
   auto on_frame = [&](const FrameRecord& f) {
@@ -140,7 +140,7 @@ LoopResult RunLoop(const RunOptions& opt, const Scenario& scenario, Experiment& 
     return signals::StopSignal() == 0;
   };
   signals::ClearStopAction();  // from here a signal ends the loop after its frame
-  LoopResult result = RunClosedLoop(scenario.loop, exp.setup, backend, Now, on_frame);
+  LoopResult result = RunClosedLoop(scenario.loop, exp.coarse.setup, backend, Now, on_frame);
   if (tty && !opt.quiet) std::cerr << "\n";
   if (const int sig = signals::StopSignal(); sig != 0)
     result.reason = std::string("interrupted by ") + signals::StopSignalName(sig);
@@ -169,9 +169,9 @@ int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out
   const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
   // the worker threads (no result depends on them): the truth's settling, then the loop
   scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
-  Experiment exp = BuildExperiment(scenario, cache, log);
-  log("coarse " + std::to_string(exp.coarse_mesh.num_nodes()) + " nodes, truth " +
-      std::to_string(exp.truth_mesh.num_nodes()) + " nodes (sag " +
+  SimulatedRun exp = BuildSimulatedRun(scenario, cache, log);
+  log("coarse " + std::to_string(exp.coarse.mesh.num_nodes()) + " nodes, truth " +
+      std::to_string(exp.truth.mesh.num_nodes()) + " nodes (sag " +
       std::to_string(exp.info["truth"]["sag_percent"].get<double>()) + " % of height), running " +
       ControllerName(scenario.loop.controller) + " for up to " + std::to_string(scenario.loop.duration) + " s");
   std::unique_ptr<RunVideo> video;
@@ -198,9 +198,9 @@ int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out
   }
   io::WriteFileAtomic((out / "timeseries.csv").string(), io::TimeseriesCsv(result));
   if (opt.vtu) {  // for ParaView: both models at the start and at the end
-    io::WriteVtu((out / "coarse_start.vtu").string(), exp.coarse_mesh, &exp.setup.state.x);
-    io::WriteVtu((out / "coarse_end.vtu").string(), exp.coarse_mesh, &result.final_coarse_x);
-    io::WriteVtu((out / "truth_end.vtu").string(), exp.truth_mesh, &exp.world->truth_state().x);
+    io::WriteVtu((out / "coarse_start.vtu").string(), exp.coarse.mesh, &exp.coarse.setup.state.x);
+    io::WriteVtu((out / "coarse_end.vtu").string(), exp.coarse.mesh, &result.final_coarse_x);
+    io::WriteVtu((out / "truth_end.vtu").string(), exp.truth.mesh, &exp.world->truth_state().x);
   }
   io::WriteFileAtomic((out / "summary.json").string(), summary.dump(2) + "\n");
   if (!opt.quiet) PrintResult(scenario, result, simulated, loop_wall);

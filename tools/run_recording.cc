@@ -18,7 +18,7 @@ std::string RecordRefusal(const Scenario& s, const std::string& dir) {
   return {};
 }
 
-std::unique_ptr<RunRecording> StartRunRecording(const std::string& dir, const Scenario& scenario, Experiment& exp,
+std::unique_ptr<RunRecording> StartRunRecording(const std::string& dir, const Scenario& scenario, SimulatedRun& exp,
                                                 const std::string& config_text) {
   auto* camera = dynamic_cast<const sim::SimCamera*>(exp.world->camera());
   if (!camera) throw std::runtime_error("--record: the world has no simulated camera");
@@ -26,7 +26,7 @@ std::unique_ptr<RunRecording> StartRunRecording(const std::string& dir, const Sc
   info.source = "run";
   info.intrinsics = camera->camera().intrinsics();
   info.X_bc_est = camera->sensing().X_bc_est();
-  info.desired = exp.setup.desired;
+  info.desired = exp.coarse.setup.desired;
   info.stick_direction = camera->stick_direction();
   info.stick_radius_m = sim::CameraSceneStyle{}.stick_radius_m;
   info.frame_dt = scenario.loop.frame_dt;
@@ -34,7 +34,7 @@ std::unique_ptr<RunRecording> StartRunRecording(const std::string& dir, const Sc
   rec->dir = dir;
   rec->writer = std::make_unique<rig::SessionWriter>(dir, info, config_text, scenario.camera.calibration_file);
   const sim::SimWorld* world = exp.world.get();
-  const int tip = exp.truth->manipulated.at(0);
+  const int tip = exp.truth.model->manipulated.at(0);
   auto probe = [camera, world, tip] {
     return rig::SensedFrame{&camera->last_frame(), world->truth_state().x.col(tip)};
   };

@@ -27,7 +27,7 @@ struct RunRecording {
 };
 
 // Starts the recording of `exp` (camera sensing) into `dir`: session.json, config.json.
-std::unique_ptr<RunRecording> StartRunRecording(const std::string& dir, const Scenario& scenario, Experiment& exp,
+std::unique_ptr<RunRecording> StartRunRecording(const std::string& dir, const Scenario& scenario, SimulatedRun& exp,
                                                 const std::string& config_text);
 
 }  // namespace softservo

@@ -48,30 +48,23 @@ std::vector<Eigen::Isometry3d> ScanViewPoses(const CameraScenario& camera, int v
 
 namespace {
 
-// 1. The settled truth: the experiment as built from the shape's geometry, with oracle
-// sensing (no camera of its own); only its truth is used. Records its volumes.
-Experiment SettleTruth(const Scenario& s, const std::string& cache_dir,
-                       const std::function<void(const std::string&)>& log, ScanResult& result) {
-  const auto t0 = std::chrono::steady_clock::now();
-  Experiment e = BuildExperiment(s, cache_dir, log);
-  const Eigen::Matrix3Xd& x = e.world->truth_state().x;
-  for (const auto& tet : e.truth_mesh.tets) {
-    result.truth_volume_m3 += TetSignedVolume(x, tet);
-    result.truth_rest_volume_m3 += TetSignedVolume(e.truth_mesh.nodes, tet);
+// 1. The settled truth's volumes, at rest and settled.
+void TruthVolumes(const SettledTruth& truth, ScanResult& result) {
+  for (const auto& tet : truth.mesh.tets) {
+    result.truth_volume_m3 += TetSignedVolume(truth.state.x, tet);
+    result.truth_rest_volume_m3 += TetSignedVolume(truth.mesh.nodes, tet);
   }
-  result.settle_s = Seconds(t0);
-  return e;
 }
 
 // One view k: render (stick hidden), perceive with a fresh perception (no plane from
 // another view), measure the table; the object's points in the world into `cloud`.
-ScanView ScanOneView(const Scenario& s, const ScanOptions& options, const Experiment& e, const Eigen::Vector3d& feature,
-                     const Eigen::Isometry3d& pose, size_t k, Eigen::Matrix3Xd& cloud) {
-  const Eigen::Matrix3Xd& x = e.world->truth_state().x;
+ScanView ScanOneView(const Scenario& s, const ScanOptions& options, const SettledTruth& truth,
+                     const Eigen::Vector3d& feature, const Eigen::Isometry3d& pose, size_t k, Eigen::Matrix3Xd& cloud) {
+  const Eigen::Matrix3Xd& x = truth.state.x;
   ScanView view;
   view.T_world_cam = pose;
   sim::VirtualCamera camera(s.camera.intrinsics, pose, CameraImageNoise(s.camera) /* no drops or latency: the object is at rest, every view is kept */,
-                            s.seed * 0x9E3779B97F4A7C15ull + 211 + k, e.truth_mesh, x, feature, s.camera.marker_radius);
+                            s.seed * 0x9E3779B97F4A7C15ull + 211 + k, truth.mesh, x, feature, s.camera.marker_radius);
   const RgbdFrame& frame = camera.Capture(x, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), 0.0);
   Perception perception(s.camera.intrinsics, options.perception);
   const PerceptionResult seen = perception.Process(frame);
@@ -116,27 +109,35 @@ std::string SurfaceLine(const ScanResult& result) {
 
 }  // namespace
 
-ScanResult ScanSettledTruth(const Scenario& s_in, const std::string& cache_dir, const ScanOptions& options,
+ScanResult ScanSettledTruth(const Scenario& s, const std::string& cache_dir, const ScanOptions& options,
+                            const std::function<void(const std::string&)>& log, io::ClosedSurface* surface_out) {
+  ScanViewPoses(s.camera, options.views);  // (bad views refused before the truth is settled)
+  const auto t0 = std::chrono::steady_clock::now();
+  const SettledTruth truth = BuildSettledTruth(s, cache_dir, log);
+  const double settle_s = Seconds(t0);
+  ScanResult result = ScanSettledTruth(s, truth, options, log, surface_out);
+  result.settle_s = settle_s;
+  return result;
+}
+
+ScanResult ScanSettledTruth(const Scenario& s, const SettledTruth& truth, const ScanOptions& options,
                             const std::function<void(const std::string&)>& log_fn, io::ClosedSurface* surface_out) {
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
-  const std::vector<Eigen::Isometry3d> poses = ScanViewPoses(s_in.camera, options.views);
+  const std::vector<Eigen::Isometry3d> poses = ScanViewPoses(s.camera, options.views);
   ScanResult result;
-  Scenario s = s_in;
-  s.coarse_source = CoarseSource::kGeometry;
-  s.sensing = Sensing::kOracle;
-  const Experiment e = SettleTruth(s, cache_dir, log, result);
+  TruthVolumes(truth, result);
 
   // 2. views: render (stick hidden), perceive, map the object's points to the world
   auto t0 = std::chrono::steady_clock::now();
-  const Eigen::Matrix3Xd& x = e.world->truth_state().x;
-  const Eigen::Vector3d feature = sim::EmbedOnSurface(e.truth_mesh, x, SurfacePoint(s, s.feature_xy), 1e-3).Position(x);
+  const Eigen::Matrix3Xd& x = truth.state.x;
+  const Eigen::Vector3d feature = sim::EmbedOnSurface(truth.mesh, x, SurfacePoint(s, s.feature_xy), 1e-3).Position(x);
   std::vector<Eigen::Matrix3Xd> clouds;
   std::string failures;
   for (size_t k = 0; k < poses.size(); ++k) {
     Eigen::Matrix3Xd cloud;
-    const ScanView view = ScanOneView(s, options, e, feature, poses[k], k, cloud);
+    const ScanView view = ScanOneView(s, options, truth, feature, poses[k], k, cloud);
     if (view.object_found) clouds.push_back(std::move(cloud));
     else failures += "\n  view " + std::to_string(k) + ": " + view.reason;
     log(ViewLine(view, k));
@@ -163,7 +164,7 @@ std::string ScanCacheFileName(const Scenario& s, const ScanOptions& o) {
   const CameraIntrinsics& in = c.intrinsics;
   const io::HeightFieldParams& h = o.height_field;
   const PerceptionConfig& p = o.perception;
-  // everything that reaches the scanned mesh (the truth as BuildExperiment settles it)
+  // everything that reaches the scanned mesh (the truth as SettleTruth settles it)
   const nlohmann::json key = {
       {"version", kScanVersion},
       {"seed", s.seed},
@@ -205,18 +206,19 @@ std::string ScanCacheFileName(const Scenario& s, const ScanOptions& o) {
 }
 
 TetMesh ScanCoarseMeshCached(const Scenario& s, const std::string& cache_dir,
+                             const std::function<const SettledTruth&()>& truth,
                              const std::function<void(const std::string&)>& log) {
   namespace fs = std::filesystem;
   ScanOptions options;
   options.views = s.coarse_scan_views;
-  if (cache_dir.empty()) return ScanSettledTruth(s, cache_dir, options, log).mesh;
+  if (cache_dir.empty()) return ScanSettledTruth(s, truth(), options, log).mesh;
   const fs::path file = fs::path(cache_dir) / ScanCacheFileName(s, options);
   bool made = false;
   TetMesh mesh = io::CachedMesh(
       file.string(),
       [&] {
         made = true;
-        return ScanSettledTruth(s, cache_dir, options, log).mesh;
+        return ScanSettledTruth(s, truth(), options, log).mesh;
       },
       {}, log);
   if (!made && log) log("scanned coarse mesh from the cache: " + file.string());

@@ -58,11 +58,14 @@ struct ScanResult {
 // views outside [1, 64].
 std::vector<Eigen::Isometry3d> ScanViewPoses(const CameraScenario& camera, int views);
 
-// Settles the scenario's truth (BuildExperiment with the shape's geometry and oracle
-// sensing), scans and meshes it as above. Throws std::runtime_error when no view sees
-// the object or the reconstruction/meshing fails (the message says which). `log`
+// Scans and meshes the settled truth as above. Throws std::runtime_error when no view
+// sees the object or the reconstruction/meshing fails (the message says which). `log`
 // receives progress lines; `surface_out`, if given, the closed surface as soon as it
 // is built (also when the meshing then fails).
+ScanResult ScanSettledTruth(const Scenario& s, const SettledTruth& truth, const ScanOptions& options = {},
+                            const std::function<void(const std::string&)>& log = {},
+                            io::ClosedSurface* surface_out = nullptr);
+// The same on the scenario's truth, meshed through the cache in cache_dir and settled here.
 ScanResult ScanSettledTruth(const Scenario& s, const std::string& cache_dir, const ScanOptions& options = {},
                             const std::function<void(const std::string&)>& log = {},
                             io::ClosedSurface* surface_out = nullptr);
@@ -72,10 +75,12 @@ ScanResult ScanSettledTruth(const Scenario& s, const std::string& cache_dir, con
 // views, target nodes, reconstruction parameters, a version of this code).
 std::string ScanCacheFileName(const Scenario& s, const ScanOptions& options = {});
 
-// ScanSettledTruth(s, {views = /coarse/scan_views}).mesh through a file cache like
-// GenerateMeshCached: reads <cache_dir>/ScanCacheFileName if it loads, else scans and
-// writes it (binary MSH 4.1, atomically). Empty cache_dir = no cache.
+// ScanSettledTruth(s, truth(), {views = /coarse/scan_views}).mesh through a file cache
+// like GenerateMeshCached: reads <cache_dir>/ScanCacheFileName if it loads, else asks
+// `truth` for the settled truth, scans it and writes the mesh (binary MSH 4.1,
+// atomically). Empty cache_dir = no cache.
 TetMesh ScanCoarseMeshCached(const Scenario& s, const std::string& cache_dir,
+                             const std::function<const SettledTruth&()>& truth,
                              const std::function<void(const std::string&)>& log = {});
 
 }  // namespace softservo

@@ -287,28 +287,6 @@ void PhysicalChecks(io::JsonReader& r, const Scenario& s) {
   }
 }
 
-// The meshes through the cache: the coarse one from the shape's geometry or the scan.
-ExperimentMeshes MeshesThroughCache(const Scenario& s, const std::string& cache_dir,
-                                    const std::function<void(const std::string&)>& log) {
-  ExperimentMeshes meshes;
-  io::ShapeSpec spec;
-  spec.shape = ObjectShapeName(s.shape);
-  spec.size = s.size;
-  spec.target_nodes = s.coarse_nodes;
-  if (s.coarse_source == CoarseSource::kScan) {
-    log("coarse model from the scan of the settled truth (" + std::to_string(s.coarse_nodes) + " nodes, " +
-        std::to_string(s.coarse_scan_views) + " views)");
-    meshes.coarse = ScanCoarseMeshCached(s, cache_dir, log);
-  } else {
-    log("meshing coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
-    meshes.coarse = io::GenerateMeshCached(spec, cache_dir, log);
-  }
-  spec.target_nodes = s.truth_nodes;
-  log("meshing truth model (" + std::to_string(s.truth_nodes) + " nodes)");
-  meshes.truth = io::GenerateMeshCached(spec, cache_dir, log);
-  return meshes;
-}
-
 }  // namespace
 
 Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohmann::json* resolved,
@@ -351,12 +329,45 @@ int AvailableCpus() {
   return n > 0 ? static_cast<int>(n) : 1;
 }
 
-Experiment BuildExperiment(const Scenario& s, const std::string& cache_dir,
-                           const std::function<void(const std::string&)>& log_fn) {
+TetMesh TruthMesh(const Scenario& s, const std::string& cache_dir, const MeshLog& log_fn) {
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
-  return BuildExperiment(s, MeshesThroughCache(s, cache_dir, log), log_fn);
+  io::ShapeSpec spec;
+  spec.shape = ObjectShapeName(s.shape);
+  spec.size = s.size;
+  spec.target_nodes = s.truth_nodes;
+  log("meshing truth model (" + std::to_string(s.truth_nodes) + " nodes)");
+  return io::GenerateMeshCached(spec, cache_dir, log);
+}
+
+TetMesh CoarseMesh(const Scenario& s, const std::string& cache_dir, const std::function<const SettledTruth&()>& truth,
+                   const MeshLog& log_fn) {
+  auto log = [&](const std::string& line) {
+    if (log_fn) log_fn(line);
+  };
+  if (s.coarse_source == CoarseSource::kScan) {
+    log("coarse model from the scan of the settled truth (" + std::to_string(s.coarse_nodes) + " nodes, " +
+        std::to_string(s.coarse_scan_views) + " views)");
+    return ScanCoarseMeshCached(s, cache_dir, truth, log);
+  }
+  io::ShapeSpec spec;
+  spec.shape = ObjectShapeName(s.shape);
+  spec.size = s.size;
+  spec.target_nodes = s.coarse_nodes;
+  log("meshing coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
+  return io::GenerateMeshCached(spec, cache_dir, log);
+}
+
+SettledTruth BuildSettledTruth(const Scenario& s, const std::string& cache_dir, const MeshLog& log) {
+  return SettleTruth(s, TruthMesh(s, cache_dir, log), log);
+}
+
+SimulatedRun BuildSimulatedRun(const Scenario& s, const std::string& cache_dir, const MeshLog& log) {
+  SettledTruth truth = BuildSettledTruth(s, cache_dir, log);
+  TetMesh coarse_mesh = CoarseMesh(s, cache_dir, [&truth]() -> const SettledTruth& { return truth; }, log);
+  CoarseTask coarse = BuildCoarseTask(s, std::move(coarse_mesh), ManipulatedPoint(s));
+  return AttachSimulatedWorld(s, std::move(coarse), std::move(truth));
 }
 
 }  // namespace softservo

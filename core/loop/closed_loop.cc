@@ -254,7 +254,7 @@ class StageTimer {
 struct CoarseLink {
   CoarseLink(const LoopConfig& cfg, CoarseSetup& setup, int substeps)
       : model(*setup.model), state(std::move(setup.state)), feature(setup.feature),
-        desired(setup.desired), correspond(std::move(setup.correspond)), propagation(model, cfg.threads),
+        desired(setup.desired), initial_error(setup.initial_error), correspond(std::move(setup.correspond)), propagation(model, cfg.threads),
         fc(Eigen::Matrix3Xd::Zero(3, model.num_nodes)), no_force(Eigen::Matrix3Xd::Zero(3, model.num_nodes)),
         delta(3, 1) {
     frame.substeps = substeps;
@@ -269,6 +269,7 @@ struct CoarseLink {
   MsmState state;
   EmbeddedPoint feature;
   Eigen::Vector3d desired;
+  std::optional<Eigen::Vector3d> initial_error;  // until the first valid frame (CoarseSetup's)
   decltype(CoarseSetup::correspond) correspond;
   PropagationState propagation;   // the prediction's and the advance's (incl. the accumulated gamma)
   StaticGammaSolver solver;       // gamma^inf, warm-started from frame to frame
@@ -319,11 +320,17 @@ struct LoopState {
 
 // Step 1: the backend's observation, recorded with the error e = x_f - x_f^des (an
 // invalid frame keeps the last frame's); the run's sensing clock advanced.
-Observation Sense(Backend& backend, StageTimer& timer, const Eigen::Vector3d& desired, double frame_dt,
+// With a task from what is seen, the first valid frame sets the desired point.
+Observation Sense(Backend& backend, StageTimer& timer, CoarseLink& c, double frame_dt,
                   const std::vector<FrameRecord>& frames, LoopState& s, FrameRecord& rec, FrameFacts& facts) {
   Observation obs = backend.Sense();
   timer.Lap(LoopStage::kSense);
   timer.AddBackendTimes(backend);
+  if (obs.valid && c.initial_error) {
+    c.desired = obs.feature - *c.initial_error;
+    c.initial_error.reset();
+  }
+  const Eigen::Vector3d& desired = c.desired;
   rec.sensing_valid = obs.valid;
   if (!obs.valid) rec.sensing_note = obs.invalid_reason;
   if (obs.valid) rec.error = obs.feature - desired;
@@ -483,7 +490,7 @@ std::optional<LoopStop> RunFrame(const LoopConfig& cfg, int b, LoopRun& run) {
   FrameFacts facts;
   facts.t = rec.t;
   run.timer.Start();
-  Observation obs = Sense(run.backend, run.timer, c.desired, cfg.frame_dt, run.frames, run.state, rec, facts);
+  Observation obs = Sense(run.backend, run.timer, c, cfg.frame_dt, run.frames, run.state, rec, facts);
   Correct(cfg, c, run.timer, obs, rec);
   Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
   if (obs.valid) {
@@ -551,6 +558,7 @@ LoopResult RunClosedLoop(const LoopConfig& cfg, CoarseSetup setup, Backend& back
   result.profile_ms = timer.Mean(result.frames.size());
   result.controller_frame_ms = timer.ControllerFrame();
   result.final_coarse_x = coarse.state.x;
+  if (!coarse.initial_error) result.desired = coarse.desired;
   return result;
 }
 

@@ -26,12 +26,25 @@ print("rig_test: %-10s %-12s %-13s %s" % (d.split("/")[-1], s["status"], stop or
 PY
 }
 
-# refusals before anything runs
+# refusals before anything runs (a real arm: never with the simulated object's camera or
+# force, never with a calibration lacking the table's pose or the stick)
 "$bin" rig "$scn" --arm viper850 --camera virtual --out "$tmp/real" -q 2>"$tmp/real.err"
 [[ $? -eq 4 && ! -e "$tmp/real/summary.json" ]] && grep -q "confirm-limits" "$tmp/real.err" \
   || { echo "FAIL: a real arm without --calibration/--confirm-limits must be refused (exit 4)"; cat "$tmp/real.err"; fail=1; }
 "$bin" rig "$scn" --arm kinematic --camera virtual --force bogus --out "$tmp/bad" -q 2>/dev/null
 [[ $? -eq 2 ]] || { echo "FAIL: --force bogus must be bad input (exit 2)"; fail=1; }
+echo '{"format": "softservo-calibration", "version": 1, "X_bc": [[1,0,0,0],[0,1,0,0],[0,0,1,0.5],[0,0,0,1]]}' > "$tmp/c.json"
+refuse() {  # refuse WHAT TEXT ARGS...: exit 4, nothing written, the message holds TEXT
+  local what="$1" text="$2"; shift 2
+  rm -rf "$tmp/refused"
+  "$bin" rig "$scn" --out "$tmp/refused" -q "$@" 2>"$tmp/refused.err"; local code=$?
+  [[ $code -eq 4 && ! -e "$tmp/refused/summary.json" ]] && grep -qF -- "$text" "$tmp/refused.err" \
+    || { echo "FAIL: $what: exit $code (expected 4 and '$text')"; cat "$tmp/refused.err"; fail=1; }
+}
+real=(--arm viper850 --calibration "$tmp/c.json" --confirm-limits)
+refuse "real arm, virtual camera" "a real arm is not driven by the simulated object's camera" "${real[@]}" --camera virtual
+refuse "real arm, virtual force" "needs a real force sensor" "${real[@]}" --camera realsense --force virtual
+
 
 # the safety stops
 "$bin" rig "$scn" --out "$tmp/force" "${short[@]}" --force-cutoff 0.02 || fail=1
@@ -64,6 +77,49 @@ PY
 "$bin" rig "$scn" --out "$tmp/t1" "${small[@]}" --set /loop/duration_s=0.5 --threads 1 || fail=1
 "$bin" rig "$scn" --out "$tmp/t2" "${small[@]}" --set /loop/duration_s=0.5 --threads 2 || fail=1
 cmp -s "$tmp/t1/timeseries.csv" "$tmp/t2/timeseries.csv" || { echo "FAIL: rig runs differ between 1 and 2 threads"; fail=1; }
+
+# the task from what the rig sees, recorded; the recording played into the kinematic arm
+# open loop (--camera SESSION) builds no truth, sees the same errors and forces and
+# commands the same velocities within 1e-6 m/s (the arm mounted anew at the recorded tip
+# and stick follows them as it did, to rounding: 4e-8 m/s measured); the replay agrees; a session whose start tip is
+# 30 mm above the object is refused
+"$bin" rig "$scn" --out "$tmp/rec" "${small[@]}" --set /loop/duration_s=1 --record "$tmp/session" || fail=1
+"$bin" rig "$scn" --out "$tmp/play" "${small[@]}" --set /loop/duration_s=1 --camera "$tmp/session" || fail=1
+"$bin" replay "$tmp/session" --out "$tmp/replay" --cache "$tmp/cache" -q >/dev/null || fail=1
+refuse "real arm, no table pose" "X_b_table: the table frame in the robot base" "${real[@]}" \
+  --camera "$tmp/session" --force netft:127.0.0.1:1
+refuse "real arm, no stick" "X_e_tip: the stick's tip in the flange frame" "${real[@]}" \
+  --camera "$tmp/session" --force netft:127.0.0.1:1
+cp -r "$tmp/session" "$tmp/lifted"
+/usr/bin/python3 - "$tmp/lifted/frames/000000.json" <<'PY'
+import json, sys
+f = json.load(open(sys.argv[1])); f["tool_tip_m"][2] += 0.03; json.dump(f, open(sys.argv[1], "w"))
+PY
+"$bin" rig "$scn" --out "$tmp/lifted-run" "${small[@]}" --camera "$tmp/lifted" 2>"$tmp/lifted.err"; code=$?
+[[ $code -eq 4 ]] && grep -q "mm from the coarse model's nearest surface node (at most 10 mm)" "$tmp/lifted.err" \
+  || { echo "FAIL: a start tip off the model: exit $code"; cat "$tmp/lifted.err"; fail=1; }
+/usr/bin/python3 - "$tmp" <<'PY' || { echo "FAIL: rig --record / --camera SESSION"; fail=1; }
+import csv, json, math, sys
+d = sys.argv[1]
+rec, play, rep = (json.load(open(d + "/%s/summary.json" % n)) for n in ("rec", "play", "replay"))
+assert rec["rig"]["truth_builds"] == 1 and play["rig"]["truth_builds"] == 0, (rec["rig"]["truth_builds"], play["rig"]["truth_builds"])
+assert play["model"]["truth"] is None and play["rig"]["camera"].endswith("session"), play["rig"]["camera"]
+assert play["rig"]["force"] == "session", play["rig"]["force"]
+assert rec["record"]["frames"] == rec["frames"] == play["frames"], (rec["record"], rec["frames"], play["frames"])
+assert rec["rig"]["desired_mm"] == play["rig"]["desired_mm"] and not any(map(math.isnan, rec["rig"]["desired_mm"]))
+assert rec["model"]["coarse"]["start_tip_to_node_mm"] < 10, rec["model"]["coarse"]
+session = json.load(open(d + "/session/session.json"))
+assert session["source"] == "rig" and session["frames"] == rec["frames"], session
+a, b = (list(csv.DictReader(open(d + "/%s/timeseries.csv" % n))) for n in ("rec", "play"))
+for c in ("err_norm_mm", "force_n", "sensing_note"):
+    assert [r[c] for r in a] == [r[c] for r in b], c
+dv = max(abs(float(x[c]) - float(y[c])) for x, y in zip(a, b) for c in ("vel_x_mps", "vel_y_mps", "vel_z_mps"))
+assert dv < 1e-6, dv
+assert rep["max_command_diff_mps"] == 0, rep["max_command_diff_mps"]
+print("rig_test: --record %d frames; --camera SESSION: the same |e| and |F|, commands within %.1e m/s, no truth "
+      "built; replay diff 0; start tip %.2f mm from the model's node; desired %s mm" % (
+      rec["frames"], dv, rec["model"]["coarse"]["start_tip_to_node_mm"], [round(v, 2) for v in rec["rig"]["desired_mm"]]))
+PY
 
 # converges like `softservo run` with the camera (same model, law, perception): the same
 # error history within a few mm (6.2 mm at most, at 2.6 s in the fast approach, where the

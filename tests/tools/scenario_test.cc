@@ -183,14 +183,14 @@ Scenario SmallScenario(const std::string& gamma = "frame", const std::string& se
 TEST(Experiment, TruthSettlesUnderGravityWithLessThanFivePercentSag) {
   Scenario s = SmallScenario();
   s.truth_nodes = 7103;  // the paper's resolution; the default truth (20000) is finer still
-  const Experiment e = BuildExperiment(s, ::testing::TempDir() + "/cache");
+  const SimulatedRun e = BuildSimulatedRun(s, ::testing::TempDir() + "/cache");
   const double sag = e.info["truth"]["sag_percent"];
   EXPECT_GT(sag, 0.1) << "gravity must act on the truth";
   EXPECT_LT(sag, 5.0);
-  EXPECT_TRUE(e.coarse->stability.ok);
-  EXPECT_TRUE(e.truth->stability.ok);
+  EXPECT_TRUE(e.coarse.model->stability.ok);
+  EXPECT_TRUE(e.truth.model->stability.ok);
   // the truth is finer than the coarse model and has its own mesh
-  EXPECT_GT(e.truth_mesh.num_nodes(), e.coarse_mesh.num_nodes());
+  EXPECT_GT(e.truth.mesh.num_nodes(), e.coarse.mesh.num_nodes());
 }
 
 // SHA-256 of the run's bytes: the truth's final state (t, x, v) and every frame's t, e and
@@ -202,8 +202,8 @@ TEST(Experiment, TruthSettlesUnderGravityWithLessThanFivePercentSag) {
 // side's lower belt is not;
 // the kept targets are the oracle's own.
 TEST(Experiment, OracleVisibleCorrectsOnlyWhatTheCameraWouldSee) {
-  Experiment all = BuildExperiment(SmallScenario("frame", "oracle"), ::testing::TempDir() + "/cache");
-  Experiment seen = BuildExperiment(SmallScenario("frame", "oracle_visible"), ::testing::TempDir() + "/cache");
+  SimulatedRun all = BuildSimulatedRun(SmallScenario("frame", "oracle"), ::testing::TempDir() + "/cache");
+  SimulatedRun seen = BuildSimulatedRun(SmallScenario("frame", "oracle_visible"), ::testing::TempDir() + "/cache");
   EXPECT_STREQ(SensingName(SmallScenario("frame", "oracle_visible").sensing), "oracle_visible");
   const Observation a = all.world->Sense(), v = seen.world->Sense();
   ASSERT_TRUE(v.valid);
@@ -219,7 +219,7 @@ TEST(Experiment, OracleVisibleCorrectsOnlyWhatTheCameraWouldSee) {
     EXPECT_EQ(v.targets.col(k), oracle[v.observed_nodes[k]]);
   }
   const std::set<int32_t> kept(v.observed_nodes.begin(), v.observed_nodes.end());
-  const Eigen::Matrix3Xd& x = seen.coarse_mesh.nodes;
+  const Eigen::Matrix3Xd& x = seen.coarse.mesh.nodes;
   int top = a.observed_nodes[0], far_low = 0, far_low_kept = 0;
   for (int32_t i : a.observed_nodes) {
     if (x(2, i) > x(2, top)) top = i;
@@ -235,10 +235,10 @@ TEST(Experiment, OracleVisibleCorrectsOnlyWhatTheCameraWouldSee) {
 }
 
 std::string RunAndHash(int threads = 1, const std::string& gamma = "frame", const std::string& sensing = "oracle") {
-  Experiment e = BuildExperiment(SmallScenario(gamma, sensing), ::testing::TempDir() + "/cache");
+  SimulatedRun e = BuildSimulatedRun(SmallScenario(gamma, sensing), ::testing::TempDir() + "/cache");
   LoopConfig cfg = SmallScenario(gamma, sensing).loop;
   cfg.threads = threads;
-  const LoopResult r = RunClosedLoop(cfg, e.setup, *e.world);
+  const LoopResult r = RunClosedLoop(cfg, e.coarse.setup, *e.world);
   std::string bytes;
   auto add = [&bytes](const double* p, size_t n) { bytes.append(reinterpret_cast<const char*>(p), n * sizeof(double)); };
   const MsmState& truth = e.world->truth_state();

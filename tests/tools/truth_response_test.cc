@@ -41,7 +41,7 @@ StepResponse MeasureStep(int truth_nodes, const std::vector<std::string>& dampin
   sets.insert(sets.end(), damping.begin(), damping.end());
   io::ApplyOverrides(doc, sets);
   const Scenario s = ParseScenario(doc, file, nullptr);
-  Experiment e = BuildExperiment(s, cache);
+  SimulatedRun e = BuildSimulatedRun(s, cache);
   const double dt = s.loop.frame_dt;
   const double y0 = e.world->Sense().feature.y();
   for (int b = 0; b < 3; ++b) e.world->Act(Eigen::Vector3d(0, 0.05, 0), dt);  // ~5 mm at 50 mm/s, limited by a_max
