@@ -256,9 +256,9 @@ Eigen::Isometry3d CameraPose(const Rig& rig) {
 
 // The task from what the rig sees: the coarse model's manipulated node is its surface
 // node nearest the arm's measured start tip (refused beyond kStartTipTolerance); the
-// desired point is the first valid observed feature - e(0); the correction through the
+// desired point is the first valid observed feature - e(0) (or --desired-mm); the correction through the
 // camera pose perception uses. Nothing of the simulated object reaches it.
-CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& cache, const ExperimentLog& log) {
+CoarseTask BuildRigTask(const RigOptions& opt, const Scenario& scenario, Rig& rig, const std::string& cache, const ExperimentLog& log) {
   auto truth = [&rig]() -> const SettledTruth& {
     if (!rig.lab)
       throw RigRefusal("/coarse/source = scan: the scan is not in the cache and this rig has no simulated object to "
@@ -278,7 +278,9 @@ CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& c
                   1e3 * kStartTipTolerance);
     throw RigRefusal(why);
   }
-  task.setup.initial_error = scenario.initial_error;
+  if (opt.desired_mm.size() == 3) task.setup.desired = 1e-3 * Eigen::Vector3d(opt.desired_mm[0], opt.desired_mm[1],
+                                                                                opt.desired_mm[2]);
+  else task.setup.initial_error = scenario.initial_error;
   const Eigen::Isometry3d X_bc_est = CameraPose(rig);
   const CameraIntrinsics intrinsics = rig.frames->Intrinsics();
   rig.sensing = std::make_unique<CameraSensing>(intrinsics, X_bc_est, CameraPerceptionConfig(),
@@ -390,7 +392,7 @@ int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const std::optio
   rig::ClearStopSignal();
   rig::InstallStopSignals();
   Rig rig = MakeDevices(opt, scenario, calibration, std::move(session), cache, log);
-  CoarseTask task = BuildRigTask(scenario, rig, cache, log);
+  CoarseTask task = BuildRigTask(opt, scenario, rig, cache, log);
   const rig::SafetyLimits limits = Limits(opt, scenario, rig);
   rig::RigBackend backend({rig.arm.get(), rig.frames.get(), rig.force.get(), rig.sensing.get()}, limits,
                           scenario.loop.frame_dt, rig.hooks);
@@ -502,6 +504,9 @@ void AddRigCommand(CLI::App& app) {
   c->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
   c->add_option("--calibration", opt->calibration, "Calibration file (softservo calibrate's X_bc, with X_b_table and X_e_tip on a real arm; required with --arm viper850)");
   c->add_option("--record", opt->record, "Store every frame the rig grabs, with its tip, force and command, in this session folder (softservo replay and rig --camera SESSION read it)");
+  c->add_option("--desired-mm", opt->desired_mm, "An absolute desired point X Y Z [mm] in the table frame (default: "
+                                                 "the first valid observed feature - /task/initial_error_mm)")
+      ->expected(3);
   c->add_flag("--dry-run", opt->dry_run, "Run everything but send zero velocity");
   c->add_flag("--confirm-limits", opt->confirm_limits, "Confirm the safety limits (required with --arm viper850)");
   c->add_option("--workspace", opt->workspace, "The tip's box in the table frame: x0 y0 z0 x1 y1 z1 [m] "

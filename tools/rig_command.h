@@ -25,6 +25,8 @@ struct RigOptions {
                                      // session's recorded force with --camera SESSION
   std::string calibration;           // calibration file (required with a real arm)
   std::string record;                // --record SESSION: store every frame grabbed
+  std::vector<double> desired_mm;    // [mm] an absolute desired point (table frame); empty: the first
+                                     // valid observed feature - /task/initial_error_mm
   bool dry_run = false;              // everything runs, zero velocity is sent
   bool confirm_limits = false;       // required with a real arm
   bool overwrite = false;
