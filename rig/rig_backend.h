@@ -86,6 +86,10 @@ class RigBackend final : public Backend {
   // The arm as the loop calls it (each driver call with its timeout), for the run's
   // records after the loop.
   Arm& timed_arm() { return *arm_; }
+  // The last Sense's frame and the tip it was perceived with (null frame: no frame grabbed
+  // then); for a recording (rig/session.h's RecordingBackend).
+  const RgbdFrame* last_frame() const { return last_grab_ok_ ? &frame_ : nullptr; }
+  const Eigen::Vector3d& last_sensed_tip() const { return sensed_tip_; }
 
  private:
   void Latch(const SafetyStop& stop) noexcept;  // the first stop wins; stops the arm
@@ -108,6 +112,8 @@ class RigBackend final : public Backend {
   double last_act_wall_ = -1;       // [s] steady clock at the previous Act
   int overruns_in_row_ = 0;
   RgbdFrame frame_;
+  bool last_grab_ok_ = false;
+  Eigen::Vector3d sensed_tip_ = Eigen::Vector3d::Zero();  // [m] the tip at the last grab
   Eigen::Vector3d tip_at_act_ = Eigen::Vector3d::Zero();  // [m] measured at the last Act's end
   RigStats stats_;
   std::vector<std::pair<std::string, double>> stage_times_;

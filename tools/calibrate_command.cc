@@ -101,11 +101,11 @@ Eigen::Isometry3d Reported(const Eigen::Isometry3d& X_be, const CalibrateOptions
 
 // The virtual camera's image of the scene with the tool at X_be and its tag drawn before
 // the sensor model (so the tag gets the scenario's colour noise).
-const RgbdFrame& RenderView(sim::VirtualCamera& camera, const sim::SensorModel& sensor, const Experiment& exp,
+const RgbdFrame& RenderView(sim::VirtualCamera& camera, const sim::SensorModel& sensor, const SettledTruth& truth,
                             const Eigen::Isometry3d& X_be, const Eigen::Isometry3d& X_ct, double tag_size_m,
                             int tag_id, uint64_t frame_seed, RgbdFrame& out) {
   const Eigen::Vector3d stick = X_be.linear() * Eigen::Vector3d::UnitZ();
-  camera.Capture(exp.world->truth_state().x, X_be.translation(), stick, 0.0);
+  camera.Capture(truth.state.x, X_be.translation(), stick, 0.0);
   RgbdFrame ideal = camera.ideal_frame();
   DrawAprilTag(ideal, camera.intrinsics(), X_ct, tag_size_m, tag_id);
   sensor.Apply(ideal, camera.view_cosine(), frame_seed, out);
@@ -284,13 +284,13 @@ int RunSimulatedCalibration(const CalibrateOptions& opt) {
     if (!opt.quiet) std::cerr << "[calibrate] " << line << "\n";
   };
   const auto t0 = std::chrono::steady_clock::now();
-  scenario.sensing = Sensing::kOracle;  // the scene only: the calibration has its own camera
-  const Experiment exp = BuildExperiment(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
+  // the scene only (the settled truth): the calibration has its own camera
+  const SettledTruth truth = BuildSettledTruth(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
   const CameraScenario& cam = scenario.camera;
   const Eigen::Isometry3d X_bc = sim::CameraLookAt(cam.eye, cam.target);
   const sim::SensorNoise noise = CameraImageNoise(cam);
-  sim::VirtualCamera camera(cam.intrinsics, X_bc, sim::SensorNoise::None(), opt.seed, exp.truth_mesh,
-                            exp.world->truth_state().x, SurfacePoint(scenario, scenario.feature_xy), cam.marker_radius);
+  sim::VirtualCamera camera(cam.intrinsics, X_bc, sim::SensorNoise::None(), opt.seed, truth.mesh,
+                            truth.state.x, SurfacePoint(scenario, scenario.feature_xy), cam.marker_radius);
   const sim::SensorModel sensor(noise);
   std::mt19937_64 rng(opt.seed * 0x9E3779B97F4A7C15ull + 7);
   const double tag_size = 1e-3 * opt.tag_size_mm;
@@ -302,7 +302,7 @@ int RunSimulatedCalibration(const CalibrateOptions& opt) {
   if (!opt.save_views.empty()) std::filesystem::create_directories(opt.save_views);
   for (size_t i = 0; i < X_bt.size(); ++i) {
     const Eigen::Isometry3d X_be = X_bt[i] * X_et.inverse();
-    RenderView(camera, sensor, exp, X_be, X_bc.inverse() * X_bt[i], tag_size, opt.tag_id, rng(), image);
+    RenderView(camera, sensor, truth, X_be, X_bc.inverse() * X_bt[i], tag_size, opt.tag_id, rng(), image);
     const rig::TagDetection d = rig::DetectTag(image, cam.intrinsics, {opt.tag_id, tag_size});
     const Eigen::Isometry3d reported = Reported(X_be, opt, rng);
     saved.Add(image, reported);
@@ -335,7 +335,7 @@ constexpr double kJointMarginRad = 2 * M_PI / 180;
 // What the capture renders or grabs: the virtual camera on the scenario's scene, or a
 // RealSense.
 struct CaptureCamera {
-  std::optional<Experiment> exp;                 // the scene (virtual)
+  std::optional<SettledTruth> truth;             // the scene (virtual)
   std::unique_ptr<sim::VirtualCamera> camera;
   std::unique_ptr<sim::SensorModel> sensor;
   Eigen::Isometry3d X_bc_true = Eigen::Isometry3d::Identity();
@@ -415,7 +415,7 @@ void CaptureImage(CaptureCamera& cam, rig::Arm& arm, const Eigen::Isometry3d& X_
     return;
   }
   const Eigen::Vector3d tip = X_be.translation(), stick = arm.StickDirection();
-  cam.camera->Capture(cam.exp->world->truth_state().x, tip, stick, 0.0);
+  cam.camera->Capture(cam.truth->state.x, tip, stick, 0.0);
   RgbdFrame ideal = cam.camera->ideal_frame();
   DrawAprilTag(ideal, cam.intrinsics, cam.X_bc_true.inverse() * X_be * cam.X_et, 1e-3 * opt.tag_size_mm, opt.tag_id);
   cam.sensor->Apply(ideal, cam.camera->view_cosine(), frame_seed, image);
@@ -432,16 +432,17 @@ std::unique_ptr<rig::Arm> VirtualCapture(const CalibrateOptions& opt, CaptureCam
   auto log = [&](const std::string& line) {
     if (!opt.quiet) std::cerr << "[calibrate] " << line << "\n";
   };
-  cam.exp.emplace(BuildExperiment(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log));
+  cam.truth.emplace(BuildSettledTruth(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log));
   const CameraScenario& c = scenario.camera;
   cam.intrinsics = c.intrinsics;
   cam.X_bc_true = sim::CameraLookAt(c.eye, c.target);
   cam.camera = std::make_unique<sim::VirtualCamera>(c.intrinsics, cam.X_bc_true, sim::SensorNoise::None(), opt.seed,
-                                                    cam.exp->truth_mesh, cam.exp->world->truth_state().x,
+                                                    cam.truth->mesh, cam.truth->state.x,
                                                     SurfacePoint(scenario, scenario.feature_xy), c.marker_radius);
   cam.sensor = std::make_unique<sim::SensorModel>(CameraImageNoise(c));
   const Eigen::Vector3d stick = Eigen::Vector3d(0.2, 0.4, 1.0).normalized();  // the virtual scene's stick
-  const Eigen::Vector3d tip = cam.exp->world->ToolTip() + Eigen::Vector3d(0, 0, kCaptureLift);
+  const Eigen::Vector3d tool = cam.truth->state.x.col(cam.truth->model->manipulated.at(0));  // the truth's tool node
+  const Eigen::Vector3d tip = tool + Eigen::Vector3d(0, 0, kCaptureLift);
   const rig::ArmMount mount = rig::PlaceViper850(tip, stick, kCaptureStick);
   std::unique_ptr<rig::Arm> arm = opt.arm == "kinematic" ? rig::MakeKinematicArm(mount) : rig::MakeViperSimArm(mount);
   const Eigen::Isometry3d X_be = arm->TipPose();
@@ -511,7 +512,7 @@ nlohmann::json CaptureJson(const CalibrateOptions& opt, const CaptureCamera& cam
                       {"tilt_deg", opt.tilt_deg},
                       {"seed", opt.seed},
                       {"start_tip_mm", {p.x(), p.y(), p.z()}}};
-  if (cam.exp) {
+  if (cam.truth) {
     j["scenario"] = opt.scenario;
     j["X_bc_true"] = Rows(cam.X_bc_true);
   }
