@@ -173,9 +173,10 @@ void SimWorld::AdvanceExplicit(const Eigen::Vector3d& delta, double frame_dt) {
 }
 
 Eigen::Vector3d SimWorld::Act(const Eigen::Vector3d& velocity, double frame_dt) {
-  // robot: speed limit, workspace floor, then acceleration limit; constant velocity over
-  // the frame (core/control/tool_limits.h)
-  const ToolMotion motion = LimitToolMotion(velocity, tool_velocity_, state_.x(2, tip_), robot_, frame_dt);
+  // robot: speed limit, workspace floor, then acceleration limit, then the workspace box;
+  // constant velocity over the frame (core/control/tool_limits.h)
+  const ToolMotion motion = StopAtWorkspaceBox(
+      LimitToolMotion(velocity, tool_velocity_, state_.x(2, tip_), robot_, frame_dt), state_.x.col(tip_), robot_);
   tool_velocity_ = motion.velocity;
   MoveTool(motion.delta, frame_dt);
   return motion.delta;

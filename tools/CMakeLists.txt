@@ -31,10 +31,10 @@ target_link_libraries(softservo_report PUBLIC nlohmann_json::nlohmann_json CLI11
 
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
                          scenario_keys_command.cc signals.cc test_seams.cc rig_command.cc
-                         version.cc calibrate_command.cc run_recording.cc replay_command.cc)
+                         version.cc calibrate_command.cc run_recording.cc replay_command.cc plan_command.cc)
 add_dependencies(softservo softservo_version)
 target_include_directories(softservo PRIVATE ${PROJECT_BINARY_DIR}/generated)
-target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::video CLI11::CLI11)
+target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::video softservo::plan CLI11::CLI11)
 
 # issue 14, item 5: `softservo calibrate` (the tag drawn by libapriltag + OpenCV in
 # tag_image.cc; the solver in rig/calibration.cc when ViSP is found)

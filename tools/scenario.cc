@@ -164,6 +164,8 @@ void ReadLoop(KeyReader& k, Scenario& s) {
   s.robot.v_max = 1e-3 * k.Number("/robot/v_max_mm_per_s");
   s.robot.a_max = 1e-3 * k.Number("/robot/a_max_mm_per_s2");
   s.robot.min_tip_z = 1e-3 * k.Number("/robot/min_tip_height_mm");
+  s.robot.box_min = 1e-3 * k.Vector("/robot/workspace_min_mm").head<3>();
+  s.robot.box_max = 1e-3 * k.Vector("/robot/workspace_max_mm").head<3>();
   s.force_sensor.noise_n = k.Number("/sensors/force_noise_n");
   s.sensing = k.Choice<Sensing>("/sensing");
 }
@@ -247,6 +249,13 @@ void CrossChecks(io::JsonReader& r, const Scenario& s) {
                                    std::to_string(s.coarse_rate));
   if ((s.feature_xy - s.manipulated_xy).norm() < 1e-3)
     r.Error("/task/manipulated_xy_mm", "the manipulated point must differ from the feature point");
+  for (int i = 0; i < 3; ++i)
+    if (!(s.robot.box_min[i] < s.robot.box_max[i])) {
+      char buf[200];
+      std::snprintf(buf, sizeof buf, "expected below /robot/workspace_max_mm on every axis, got %g >= %g mm on %c",
+                    1e3 * s.robot.box_min[i], 1e3 * s.robot.box_max[i], "xyz"[i]);
+      r.Error("/robot/workspace_min_mm", buf);
+    }
 }
 
 // Where a task's point is: "" on the object's top and outside the fixed region, else why not.
@@ -274,6 +283,15 @@ std::string PointProblem(const Scenario& s, const Eigen::Vector2d& xy) {
 void PhysicalChecks(io::JsonReader& r, const Scenario& s) {
   if (const std::string p = PointProblem(s, s.feature_xy); !p.empty()) r.Error("/task/feature_xy_mm", p);
   if (const std::string p = PointProblem(s, s.manipulated_xy); !p.empty()) r.Error("/task/manipulated_xy_mm", p);
+  const Eigen::Vector3d tool = SurfacePoint(s, s.manipulated_xy);
+  if ((tool.array() < s.robot.box_min.array()).any() || (tool.array() > s.robot.box_max.array()).any()) {
+    char buf[260];
+    std::snprintf(buf, sizeof buf, "expected the tool's start (%.4g, %.4g, %.4g) mm inside the box [%.4g, %.4g] x [%.4g, %.4g] x "
+                  "[%.4g, %.4g] mm, got it outside",
+                  1e3 * tool.x(), 1e3 * tool.y(), 1e3 * tool.z(), 1e3 * s.robot.box_min.x(), 1e3 * s.robot.box_max.x(),
+                  1e3 * s.robot.box_min.y(), 1e3 * s.robot.box_max.y(), 1e3 * s.robot.box_min.z(), 1e3 * s.robot.box_max.z());
+    r.Error("/robot/workspace_min_mm", buf);
+  }
   // the desired point, from the feature's rest position (the settled one is a little lower)
   const double desired_z = SurfacePoint(s, s.feature_xy).z() - s.initial_error.z();
   char buf[260];

@@ -256,6 +256,13 @@ std::vector<ScenarioKey> MakeTable() {
        .hi = 1e4,
        .doc = "workspace floor: the tool tip never goes below this height above the table (a stick cannot pass "
               "through it); a very negative value turns it off"},
+      {.pointer = "/robot/workspace_min_mm", .type = K::kVector, .unit = "mm", .default_value = {-1e4, -1e4, -1e4},
+       .lo = -1e5, .hi = 1e5, .size = 3,
+       .doc = "workspace box, lower corner (x, y, z; table frame): the tool tip stays inside the box (the virtual "
+              "robot stops at its faces, `plan` keeps the tool in it, `rig` takes it as its safety box); the default "
+              "(±10 m) leaves the tool unbounded"},
+      {.pointer = "/robot/workspace_max_mm", .type = K::kVector, .unit = "mm", .default_value = {1e4, 1e4, 1e4},
+       .lo = -1e5, .hi = 1e5, .size = 3, .doc = "workspace box, upper corner"},
       {.pointer = "/sensors/force_noise_n", .type = K::kNumber, .unit = "N", .default_value = sim::ForceSensor{}.noise_n,
        .lo = 0, .hi = 1e3, .doc = "white noise per axis on the force sensor"},
       {.pointer = "/sensing", .type = K::kString, .default_value = "oracle",

@@ -7,6 +7,7 @@
 
 #include "tools/calibrate_command.h"
 #include "tools/mesh_command.h"
+#include "tools/plan_command.h"
 #include "tools/replay_command.h"
 #include "tools/report_command.h"
 #include "tools/rig_command.h"
@@ -29,6 +30,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   softservo::AddMeshCommand(app);
   softservo::AddRunCommand(app);
+  softservo::AddPlanCommand(app);
   softservo::AddScanCommand(app);
   softservo::AddSweepCommand(app);
   softservo::AddReportCommand(app);

@@ -27,4 +27,16 @@ ToolMotion LimitToolMotion(const Eigen::Vector3d& command, const Eigen::Vector3d
   return m;
 }
 
+ToolMotion StopAtWorkspaceBox(ToolMotion m, const Eigen::Vector3d& tip, const ToolLimits& limits) {
+  for (int i = 0; i < 3; ++i) {
+    const double hi = std::max(tip[i], limits.box_max[i]), lo = std::min(tip[i], limits.box_min[i]);
+    const double to = tip[i] + m.delta[i];
+    if (to > hi || to < lo) {
+      m.delta[i] = (to > hi ? hi : lo) - tip[i];
+      m.velocity[i] = 0;
+    }
+  }
+  return m;
+}
+
 }  // namespace softservo

@@ -15,6 +15,9 @@ struct ToolLimits {
   // A rigid stick cannot pass through the table; without it a near-singular gamma can
   // command the tip 100 mm below the table top (S-F, docs/findings.md#f8). -inf: no floor.
   double min_tip_z = -std::numeric_limits<double>::infinity();
+  // [m] workspace box of the tip (table frame): the tool stops at its faces. +-inf: none.
+  Eigen::Vector3d box_min = Eigen::Vector3d::Constant(-std::numeric_limits<double>::infinity());
+  Eigen::Vector3d box_max = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
 };
 
 struct ToolMotion {
@@ -26,8 +29,13 @@ struct ToolMotion {
 // One frame of dt [s] at constant velocity: the command saturated to v_max (direction
 // kept), its downward part dropped on the floor, then the change from `velocity` limited
 // to a_max dt; the displacement stops at the floor (a tip already below it is not pushed
-// up).
+// up). The box is StopAtWorkspaceBox's.
 ToolMotion LimitToolMotion(const Eigen::Vector3d& command, const Eigen::Vector3d& velocity, double tip_z,
                            const ToolLimits& limits, double dt);
+
+// The motion of a tip at `tip` cut where it would leave the box: on each axis the
+// displacement stops at the face and that velocity component is zeroed (a tip already
+// outside on an axis is not pulled in). No box (infinite faces): `motion` unchanged.
+ToolMotion StopAtWorkspaceBox(ToolMotion motion, const Eigen::Vector3d& tip, const ToolLimits& limits);
 
 }  // namespace softservo

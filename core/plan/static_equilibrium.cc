@@ -32,6 +32,7 @@ struct StaticEquilibrium::Impl {
   Eigen::SimplicialLDLT<SparseMatrix> ldlt;
   Eigen::SparseLU<SparseMatrix> lu;
   bool analyzed = false;
+  double diag_scale = 1;             // mean |diagonal| of h_uu at rest (the regularisation's scale)
 
   explicit Impl(const MsmModel& m) : model(m) {
     if (m.manipulated.size() != 1)
@@ -48,6 +49,10 @@ struct StaticEquilibrium::Impl {
     if (uniform_k) inv_k = m.spring_k.col(0).cwiseInverse();
     zero_v = Eigen::Matrix3Xd::Zero(3, m.num_nodes);
     force.resize(3, m.num_nodes);
+    if (num_free > 0) {
+      Assemble(m.rest_position, true);
+      diag_scale = std::max(1e-300, h_uu.diagonal().cwiseAbs().mean());
+    }
   }
 
   // the forces on every node at x (springs (2), weight, table)
@@ -73,7 +78,8 @@ struct StaticEquilibrium::Impl {
   }
 
   // H = -df/dx at x from (12) (clamped: the PSD coefficient) and the table, split by kind
-  void Assemble(const Eigen::Matrix3Xd& x, bool clamp) {
+  // lambda: added to the diagonal (the regularised step of Newton())
+  void Assemble(const Eigen::Matrix3Xd& x, bool clamp, double lambda = 0) {
     std::vector<Eigen::Triplet<double>> t;
     t.reserve(static_cast<size_t>(model.num_springs) * 36 + 3 * num_free);
     h_um.setZero(3 * num_free, 3);
@@ -100,11 +106,13 @@ struct StaticEquilibrium::Impl {
       add(a, b, -ks);
       add(b, a, -ks);
     }
-    // the table: k_t on z of nodes below it; every free node's zz entry is in the pattern
+    // the table: k_t on z of nodes below it; lambda on the diagonal (in the pattern always)
     for (int i = 0; i < model.num_nodes; ++i) {
       if (dof[i] < 0) continue;
       const bool pressing = model.table && model.table_z - x(2, i) > 0;
-      t.emplace_back(3 * dof[i] + 2, 3 * dof[i] + 2, pressing ? inv_k[2] * model.table_stiffness : 0.0);
+      t.emplace_back(3 * dof[i], 3 * dof[i], lambda);
+      t.emplace_back(3 * dof[i] + 1, 3 * dof[i] + 1, lambda);
+      t.emplace_back(3 * dof[i] + 2, 3 * dof[i] + 2, lambda + (pressing ? inv_k[2] * model.table_stiffness : 0.0));
     }
     h_uu.resize(3 * num_free, 3 * num_free);
     h_uu.setFromTriplets(t.begin(), t.end());
@@ -139,8 +147,8 @@ struct StaticEquilibrium::Impl {
   }
 
   // one Newton step with a backtracking line search on |f_u|; false if it does not descend
-  bool NewtonStep(Eigen::Matrix3Xd& x, double f_norm, bool clamp) {
-    Assemble(x, clamp);
+  bool NewtonStep(Eigen::Matrix3Xd& x, double f_norm, bool clamp, double lambda = 0) {
+    Assemble(x, clamp, lambda);
     if (!Factorize(nullptr)) return false;
     const Eigen::VectorXd dx = SolveWith(FreeVector(force));  // H dx = f: f(x + dx) ~ f - H dx = 0
     if (!dx.allFinite()) return false;
@@ -175,7 +183,12 @@ struct StaticEquilibrium::Impl {
       ++r.newton_iterations;
       if (NewtonStep(x, f_norm, false)) continue;
       ++r.clamped_steps;
-      if (!NewtonStep(x, f_norm, true)) return false;
+      if (NewtonStep(x, f_norm, true)) continue;
+      // regularised: (H + lambda I) dx = f, lambda from 1e-3 to 10 x the stiffness scale
+      bool moved = false;
+      for (double lambda = 1e-3 * diag_scale; lambda <= 10 * diag_scale && !moved; lambda *= 10)
+        moved = NewtonStep(x, f_norm, true, lambda);
+      if (!moved) return false;
     }
     return false;
   }

@@ -42,7 +42,7 @@ struct PlanTask {
 
 struct PlanOptions {
   int max_iterations = 80;      // Gauss-Newton steps tried (accepted or not)
-  double max_step = 0.02;       // [m] longest tool step
+  double max_step = 0.005;      // [m] longest tool step
   double residual_tolerance = 1e-6;  // [m] stop below this residual
   double step_tolerance = 1e-8;      // [m] stop when the step is shorter
   EquilibriumOptions equilibrium;

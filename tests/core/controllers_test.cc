@@ -1,4 +1,5 @@
 #include "core/control/controllers.h"
+#include "core/control/tool_limits.h"
 
 #include <gtest/gtest.h>
 
@@ -180,6 +181,25 @@ TEST(Broyden, LearnsALinearMapAndConverges) {
     x_m += v / 30;
   }
   EXPECT_LT((A * x_m - desired).norm(), 1e-9);
+}
+
+// the box stops the tip at its faces, per axis; a tip outside is not pulled in, nor let further out
+TEST(ToolLimits, WorkspaceBoxStopsTheTipAtItsFaces) {
+  ToolLimits l;
+  l.box_min = Eigen::Vector3d(-0.1, -0.1, 0.0);
+  l.box_max = Eigen::Vector3d(0.1, 0.05, 0.2);
+  ToolMotion m;
+  m.velocity = Eigen::Vector3d(0.3, 0.3, -0.3);
+  m.delta = Eigen::Vector3d(0.01, 0.01, -0.01);
+  const ToolMotion cut = StopAtWorkspaceBox(m, Eigen::Vector3d(0.0, 0.045, 0.1), l);
+  EXPECT_EQ(cut.delta, Eigen::Vector3d(0.01, 0.05 - 0.045, -0.01));
+  EXPECT_EQ(cut.velocity, Eigen::Vector3d(0.3, 0.0, -0.3));
+  // beyond x_max already: not pulled in, not let further out
+  const ToolMotion outside = StopAtWorkspaceBox(m, Eigen::Vector3d(0.2, 0.0, 0.1), l);
+  EXPECT_EQ(outside.delta, Eigen::Vector3d(0.0, 0.01, -0.01));
+  const ToolMotion none = StopAtWorkspaceBox(m, Eigen::Vector3d(5.0, 5.0, 5.0), ToolLimits{});
+  EXPECT_EQ(none.delta, m.delta);
+  EXPECT_EQ(none.velocity, m.velocity);
 }
 
 }  // namespace

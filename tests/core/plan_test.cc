@@ -47,7 +47,7 @@ TEST(StaticEquilibrium, ChainHasItsClosedFormEquilibriumTangentAndForce) {
   ASSERT_TRUE(r.ok) << r.why;
   EXPECT_GT(r.load_steps, 1);  // 27 mm in steps of at most 5 mm
   for (int i = 0; i <= n; ++i)
-    EXPECT_LT((x.col(i) - (x0 + (static_cast<double>(i) / n) * (p - x0))).norm(), 1e-12) << "node " << i;
+    EXPECT_LT((x.col(i) - (x0 + (static_cast<double>(i) / n) * (p - x0))).norm(), 1e-11) << "node " << i;
   const EquilibriumTangent t = eq.Tangent(x);
   EXPECT_FALSE(t.clamped);
   for (int i = 1; i < n; ++i) {
@@ -57,8 +57,9 @@ TEST(StaticEquilibrium, ChainHasItsClosedFormEquilibriumTangentAndForce) {
   const Eigen::Vector3d d = (p - x0) / n;
   const double alpha = (d.norm() - l0) / d.norm();
   const Eigen::Vector3d F = m.spring_k.col(0).cwiseProduct(-alpha * d);
-  EXPECT_LT((eq.ToolForce(x) - F).norm(), 1e-12);
-  EXPECT_NEAR(MaxSpringStrain(m, x), (d.norm() - l0) / l0, 1e-12);
+  // (the solve stops at max |f| < 1e-10 N: positions within ~1e-11 m)
+  EXPECT_LT((eq.ToolForce(x) - F).norm(), 1e-9);
+  EXPECT_NEAR(MaxSpringStrain(m, x), (d.norm() - l0) / l0, 1e-9);
 }
 
 TEST(StaticEquilibrium, RefusesAModelWithoutExactlyOneTool) {
@@ -202,14 +203,14 @@ TEST(ToolPlan, ATargetBelowTheTableTopIsInfeasibleWithTheFloorBinding) {
   const Block b = MakeBlock();
   Eigen::Matrix3Xd x0 = b.model.rest_position;
   PlanTask task = TaskFor(b, b.feature.Position(x0) + Eigen::Vector3d(0, 0, -0.04));  // 20 mm below the table top
-  task.workspace.floor_z = 0.005;
+  task.workspace.floor_z = 0.012;
   const ToolPlan plan = PlanToolDisplacement(b.model, x0, task);
   ASSERT_TRUE(plan.solved) << plan.reason;
   EXPECT_FALSE(plan.feasible);
   EXPECT_THAT(plan.binding, Contains("floor"));
-  EXPECT_NEAR(plan.tool_end.z(), 0.005, 1e-9);
+  EXPECT_NEAR(plan.tool_end.z(), 0.012, 1e-9);
   EXPECT_GT(plan.residual, 0.01);
-  EXPECT_THAT(plan.reason, HasSubstr("> the 1.000 mm band: the tool on its floor (z = 5.000 mm)"));
+  EXPECT_THAT(plan.reason, HasSubstr("> the 1.000 mm band: the tool on its floor (z = 12.000 mm)"));
 }
 
 TEST(ToolPlan, ATargetNeedingMoreThanTheForceLimitIsInfeasibleWithTheForceBinding) {

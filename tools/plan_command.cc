@@ -1,0 +1,219 @@
+#include "tools/plan_command.h"
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <optional>
+
+#include "core/model/msm.h"
+#include "sim/world.h"
+#include "tools/io/atomic_file.h"
+#include "tools/io/gmsh_io.h"
+#include "tools/io/json_file.h"
+#include "tools/io/json_reader.h"
+#include "tools/io/vtu_writer.h"
+#include "tools/scan.h"
+#include "tools/scenario.h"
+#include "tools/version.h"
+
+namespace softservo {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr double kTableClearance = 1e-3;  // [m] as the experiment embeds the feature (sim/experiment.cc)
+
+double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+nlohmann::json Mm(const Eigen::Vector3d& v) { return {1e3 * v.x(), 1e3 * v.y(), 1e3 * v.z()}; }
+
+// the coarse model exactly as the experiment builds it (sim/experiment.cc), without the truth
+MsmModel BuildCoarse(const Scenario& s, const TetMesh& mesh, int* manip) {
+  MsmParams cp;
+  cp.stiffness = s.coarse_stiffness;
+  cp.damping = s.coarse_damping;
+  cp.node_mass = s.coarse_node_mass;
+  cp.weight_density = s.coarse_weight_density;
+  cp.dt = 1.0 / s.coarse_rate;
+  const std::vector<int32_t> fixed = NodesBelow(mesh.nodes, 0, s.fixed_below_x);
+  *manip = sim::NearestBoundaryNode(mesh, mesh.nodes, SurfacePoint(s, s.manipulated_xy));
+  if (mesh.nodes(0, *manip) < s.fixed_below_x)
+    throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
+  return BuildMsmModel(mesh, cp, fixed, {*manip});
+}
+
+std::optional<Scenario> LoadScenario(const PlanCommandOptions& opt) {
+  try {
+    io::LoadedJson loaded = io::LoadJsonChain(opt.scenario);
+    io::ApplyOverrides(loaded, opt.overrides);
+    return ParseScenario(loaded.doc, opt.scenario, nullptr, &loaded.origins);
+  } catch (const io::ScenarioError& e) {
+    std::cerr << "softservo plan: invalid scenario (nothing written):\n" << e.what() << "\n";
+    return std::nullopt;
+  }
+}
+
+}  // namespace
+
+ScenarioPlan PlanScenario(const Scenario& s, const std::string& cache_dir,
+                          const std::function<void(const std::string&)>& log_fn) {
+  auto log = [&](const std::string& line) {
+    if (log_fn) log_fn(line);
+  };
+  ScenarioPlan p;
+  const double t0 = Now();
+  if (s.coarse_source == CoarseSource::kScan) {
+    log("coarse model from the scan of the settled truth (" + std::to_string(s.coarse_nodes) + " nodes)");
+    p.mesh = ScanCoarseMeshCached(s, cache_dir, log);
+  } else {
+    io::ShapeSpec spec;
+    spec.shape = ObjectShapeName(s.shape);
+    spec.size = s.size;
+    spec.target_nodes = s.coarse_nodes;
+    log("meshing coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
+    p.mesh = io::GenerateMeshCached(spec, cache_dir, log);
+  }
+  int manip = -1;
+  const MsmModel model = BuildCoarse(s, p.mesh, &manip);
+  p.task.feature = sim::EmbedOnSurface(p.mesh, p.mesh.nodes, SurfacePoint(s, s.feature_xy), kTableClearance);
+  p.task.desired = p.task.feature.Position(model.rest_position) - s.initial_error;
+  p.task.workspace.box_min = s.robot.box_min;
+  p.task.workspace.box_max = s.robot.box_max;
+  p.task.workspace.floor_z = s.robot.min_tip_z;
+  p.task.force_limit = s.loop.force_limit;
+  p.task.band = s.loop.band;
+  const double t1 = Now();
+  p.build_seconds = t1 - t0;
+  log("planning on " + std::to_string(model.num_nodes) + " nodes");
+  p.plan = PlanToolDisplacement(model, model.rest_position, p.task);
+  p.seconds = Now() - t1;
+  return p;
+}
+
+nlohmann::json PlanJson(const Scenario& s, const ScenarioPlan& sp) {
+  const ToolPlan& p = sp.plan;
+  const PlanTask& t = sp.task;
+  nlohmann::json path = nlohmann::json::array();
+  for (const Eigen::Vector3d& q : p.path) path.push_back(Mm(q));
+  auto finite_or_null = [](double v) -> nlohmann::json { return std::isfinite(v) ? nlohmann::json(v) : nullptr; };
+  return {{"scenario", s.name},
+          {"version", SoftservoVersion()},
+          {"solved", p.solved},
+          {"feasible", p.feasible},
+          {"reason", p.reason},
+          {"band_mm", 1e3 * t.band},
+          {"predicted_residual_mm", 1e3 * p.residual},
+          {"initial_error_mm", 1e3 * p.initial_error},
+          {"desired_mm", Mm(p.desired)},
+          {"feature_start_mm", Mm(p.feature_start)},
+          {"feature_end_mm", Mm(p.feature_end)},
+          {"tool_start_mm", Mm(p.tool_start)},
+          {"tool_end_mm", Mm(p.tool_end)},
+          {"tool_displacement_mm", Mm(p.tool_end - p.tool_start)},
+          {"tool_displacement_norm_mm", 1e3 * (p.tool_end - p.tool_start).norm()},
+          {"path_length_mm", 1e3 * p.path_length},
+          {"path_mm", path},
+          {"tool_force_n", {p.tool_force.x(), p.tool_force.y(), p.tool_force.z()}},
+          {"tool_force_norm_n", p.tool_force.norm()},
+          {"force_limit_n", finite_or_null(t.force_limit)},
+          {"max_spring_strain", p.max_spring_strain},
+          {"max_strain_spring", p.max_strain_spring},
+          {"binding", p.binding},
+          {"gamma_sigma_min", p.sigma_min},
+          {"gamma_sigma_max", p.sigma_max},
+          {"gamma_sigma_ratio", p.sigma_max > 0 ? p.sigma_min / p.sigma_max : 0.0},
+          {"weak_direction", {p.weak_direction.x(), p.weak_direction.y(), p.weak_direction.z()}},
+          {"clamped_tangent", p.clamped_tangent},
+          {"workspace",
+           {{"floor_mm", finite_or_null(1e3 * t.workspace.floor_z)},
+            {"box_min_mm", Mm(t.workspace.box_min)},
+            {"box_max_mm", Mm(t.workspace.box_max)}}},
+          {"iterations", p.iterations},
+          {"accepted_steps", p.accepted},
+          {"newton_iterations", p.newton_iterations},
+          {"load_steps", p.load_steps},
+          {"nodes", sp.mesh.num_nodes()},
+          {"time_s", sp.seconds},
+          {"build_time_s", sp.build_seconds}};
+}
+
+std::string PlanSummaryText(const Scenario& s, const ScenarioPlan& sp) {
+  const ToolPlan& p = sp.plan;
+  const Eigen::Vector3d d = 1e3 * (p.tool_end - p.tool_start);
+  std::string binding;
+  for (const std::string& b : p.binding) binding += (binding.empty() ? "" : ",") + b;
+  char buf[600];
+  std::snprintf(buf, sizeof buf,
+                "%-22s %-10s residual %7.3f mm (from %.3f)  tool (%.2f, %.2f, %.2f) mm, path %.2f mm  |F| %6.2f N  "
+                "strain %.3f  sigma %.3g/%.3g  binds %s  (%.2f s)\n  %s\n",
+                s.name.c_str(), p.feasible ? "feasible" : "infeasible", 1e3 * p.residual, 1e3 * p.initial_error, d.x(),
+                d.y(), d.z(), 1e3 * p.path_length, p.tool_force.norm(), p.max_spring_strain, p.sigma_min, p.sigma_max,
+                binding.empty() ? "-" : binding.c_str(), sp.seconds, p.reason.c_str());
+  return buf;
+}
+
+int PlanCommand(const PlanCommandOptions& opt) {
+  const std::optional<Scenario> loaded = LoadScenario(opt);
+  if (!loaded) return 2;
+  const Scenario& s = *loaded;
+  const fs::path out(opt.out);
+  if (out.extension() != ".json") {
+    std::cerr << "softservo plan: --out: expected a .json file name, got \"" << opt.out << "\"; nothing written\n";
+    return 2;
+  }
+  const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
+  auto log = [&](const std::string& line) {
+    if (!opt.quiet) std::cerr << "[" << s.name << "] " << line << "\n";
+  };
+  ScenarioPlan sp;
+  try {
+    sp = PlanScenario(s, cache, log);
+  } catch (const std::exception& e) {
+    std::cerr << "softservo plan: " << e.what() << "\n";
+    return 3;
+  }
+  try {
+    if (out.has_parent_path()) fs::create_directories(out.parent_path());
+    nlohmann::json j = PlanJson(s, sp);
+    fs::path vtu = out;
+    vtu.replace_extension(".vtu");
+    if (sp.plan.x.cols() == sp.mesh.num_nodes()) {
+      io::WriteVtu(vtu.string(), sp.mesh, &sp.plan.x);
+      j["deformation_vtu"] = vtu.filename().string();
+    }
+    io::WriteFileAtomic(out.string(), j.dump(2) + "\n");
+  } catch (const std::exception& e) {
+    std::cerr << "softservo plan: " << e.what() << "\n";
+    return 3;
+  }
+  std::cout << PlanSummaryText(s, sp);
+  if (!sp.plan.solved) {
+    std::cerr << "softservo plan: no plan: " << sp.plan.reason << "\n";
+    return 3;
+  }
+  return 0;
+}
+
+void AddPlanCommand(CLI::App& app) {
+  auto opt = std::make_shared<PlanCommandOptions>();
+  CLI::App* c = app.add_subcommand(
+      "plan",
+      "Predict from the coarse model alone, before anything moves, whether the task is feasible: the quasi-static "
+      "tool displacement that brings the feature closest to the desired point within the workspace (floor, box) and "
+      "the force limit; writes plan.json and the predicted deformation (.vtu beside it)");
+  c->add_option("scenario", opt->scenario, "Scenario file (JSON)")->required()->check(CLI::ExistingFile);
+  c->add_option("--out,-o", opt->out, "plan.json to write (default ./plan.json); the .vtu goes beside it");
+  c->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
+  c->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
+  c->add_flag("--quiet,-q", opt->quiet, "No progress output");
+  c->callback([opt] {
+    const int code = PlanCommand(*opt);
+    if (code != 0) throw CLI::RuntimeError(code);
+  });
+}
+
+}  // namespace softservo
