@@ -32,6 +32,7 @@ struct StaticEquilibrium::Impl {
   Eigen::SimplicialLDLT<SparseMatrix> ldlt;
   Eigen::SparseLU<SparseMatrix> lu;
   bool analyzed = false;
+  bool factor_ok = false;            // the held factorisation is usable (of H at some recent x)
   double diag_scale = 1;             // mean |diagonal| of h_uu at rest (the regularisation's scale)
 
   explicit Impl(const MsmModel& m) : model(m) {
@@ -146,10 +147,9 @@ struct StaticEquilibrium::Impl {
       if (dof[i] >= 0) x.col(i) += step * dx.segment<3>(3 * dof[i]);
   }
 
-  // one Newton step with a backtracking line search on |f_u|; false if it does not descend
-  bool NewtonStep(Eigen::Matrix3Xd& x, double f_norm, bool clamp, double lambda = 0) {
-    Assemble(x, clamp, lambda);
-    if (!Factorize(nullptr)) return false;
+  // the step dx = A^-1 f with the factorisation held (A: H at some x, perhaps clamped or
+  // regularised), with a backtracking line search on |f_u|; false if it does not descend
+  bool LineSearchStep(Eigen::Matrix3Xd& x, double f_norm, double* new_norm) {
     const Eigen::VectorXd dx = SolveWith(FreeVector(force));  // H dx = f: f(x + dx) ~ f - H dx = 0
     if (!dx.allFinite()) return false;
     const Eigen::Matrix3Xd x0 = x;
@@ -157,11 +157,21 @@ struct StaticEquilibrium::Impl {
       x = x0;
       AddToFree(x, dx, step);
       const double trial = FreeNorm(Forces(x));
-      if (std::isfinite(trial) && trial < (1.0 - 1e-4 * step) * f_norm) return true;
+      if (std::isfinite(trial) && trial < (1.0 - 1e-4 * step) * f_norm) {
+        *new_norm = trial;
+        return true;
+      }
     }
     x = x0;
     Forces(x);
     return false;
+  }
+
+  // H at x factorised (clamped, + lambda I), then a line-search step
+  bool NewtonStep(Eigen::Matrix3Xd& x, double f_norm, bool clamp, double lambda, double* new_norm) {
+    Assemble(x, clamp, lambda);
+    factor_ok = Factorize(nullptr);
+    return factor_ok && LineSearchStep(x, f_norm, new_norm);
   }
 
   double FreeNorm(const Eigen::Matrix3Xd& f) const {
@@ -171,7 +181,10 @@ struct StaticEquilibrium::Impl {
     return std::sqrt(sum);
   }
 
-  // Newton at the tool position held in x
+  // Newton at the tool position held in x. The factorisation held (the last one made, at
+  // a nearby x) is used while it converges fast (|f| at least halved a step); else H is
+  // factorised anew at x: exact, clamped, then regularised (H + lambda I) dx = f with
+  // lambda from 1e-3 to 10 x the stiffness scale, until a step descends.
   bool Newton(Eigen::Matrix3Xd& x, const EquilibriumOptions& o, EquilibriumResult& r) {
     for (int it = 0; it <= o.max_newton_iterations; ++it) {
       Forces(x);
@@ -181,13 +194,16 @@ struct StaticEquilibrium::Impl {
       if (it == o.max_newton_iterations) return false;
       const double f_norm = FreeNorm(force);
       ++r.newton_iterations;
-      if (NewtonStep(x, f_norm, false)) continue;
+      double new_norm = f_norm;
+      if (factor_ok && LineSearchStep(x, f_norm, &new_norm) && new_norm < 0.5 * f_norm) continue;
+      if (new_norm < f_norm) Forces(x);  // the held factorisation's step descended a little: keep it
+      const double norm_here = FreeNorm(force);
+      if (NewtonStep(x, norm_here, false, 0, &new_norm)) continue;
       ++r.clamped_steps;
-      if (NewtonStep(x, f_norm, true)) continue;
-      // regularised: (H + lambda I) dx = f, lambda from 1e-3 to 10 x the stiffness scale
+      if (NewtonStep(x, norm_here, true, 0, &new_norm)) continue;
       bool moved = false;
       for (double lambda = 1e-3 * diag_scale; lambda <= 10 * diag_scale && !moved; lambda *= 10)
-        moved = NewtonStep(x, f_norm, true, lambda);
+        moved = NewtonStep(x, norm_here, true, lambda, &new_norm);
       if (!moved) return false;
     }
     return false;
@@ -255,6 +271,7 @@ EquilibriumTangent StaticEquilibrium::Tangent(const Eigen::Matrix3Xd& x) {
   }
   t.gamma = GammaField::Zero(9, p.model.num_nodes);
   Eigen::Map<Eigen::Matrix3d>(t.gamma.col(p.tool).data()).setIdentity();
+  p.factor_ok = factored;
   if (!factored) throw std::runtime_error("StaticEquilibrium: the static problem is singular (is any node fixed?)");
   const Eigen::MatrixXd dxu = -p.SolveWith(p.h_um);  // H_uu dx_u = -H_um dp
   for (int i = 0; i < p.model.num_nodes; ++i)

@@ -32,7 +32,7 @@ namespace softservo {
 
 struct EquilibriumOptions {
   double force_tolerance = 1e-10;  // [N] converged when max |f_i| over free nodes is below this
-  int max_newton_iterations = 15;  // per load step
+  int max_newton_iterations = 30;  // per load step
   double max_load_step = 2.5e-3;   // [m] the tool moves at most this far per load step
   int max_subdivisions = 1;        // a load step that fails is halved at most this many times
 };
