@@ -7,6 +7,7 @@
 #include <thread>
 #include <visp3/core/vpConfig.h>
 #include <visp3/core/vpException.h>
+#include <visp3/core/vpThetaUVector.h>
 #include <visp3/robot/vpSimulatorViper850.h>
 #include <visp3/robot/vpViper850.h>
 #ifdef VISP_HAVE_VIPER850
@@ -61,6 +62,28 @@ class ViperKinematics {
     return (mount_.X_b_ref.linear() * d).normalized();
   }
   ArmJoints Joints(const vpColVector& q) const { return {FromVisp(q), q_min_, q_max_}; }
+  // the tip frame in b
+  Eigen::Isometry3d TipPose(const vpColVector& q) const {
+    const vpHomogeneousMatrix fMc = model_.get_fMc(q);
+    Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 4; ++j) X.matrix()(i, j) = fMc[i][j];
+    return mount_.X_b_ref * X;
+  }
+  // The joint velocities that give the tip the twist (v_b, w_b): the flange moves with
+  // v_e = v - w x (tip - flange) (in the reference frame), q' = fJe+ [v_e; w].
+  vpColVector JointVelocity(const vpColVector& q, const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) const {
+    const Eigen::Matrix3d R = mount_.X_b_ref.linear().transpose();
+    const Eigen::Vector3d w = R * w_b;
+    vpHomogeneousMatrix fMe;
+    model_.get_fMe(q, fMe);
+    const Eigen::Vector3d v_e = R * v_b - w.cross(Translation(model_.get_fMc(q)) - Translation(fMe));
+    vpColVector t(6, 0.0);
+    for (int i = 0; i < 3; ++i) t[i] = v_e[i], t[3 + i] = w[i];
+    vpMatrix J;
+    model_.get_fJe(q, J);
+    return J.pseudoInverse() * t;
+  }
   // [v; 0] in the arm's reference frame
   vpColVector Twist(const Eigen::Vector3d& v_b) const {
     const Eigen::Vector3d v = mount_.X_b_ref.linear().transpose() * v_b;
@@ -81,25 +104,62 @@ class ViperKinematics {
 
 class KinematicArm final : public Arm {
  public:
-  explicit KinematicArm(const ArmMount& mount) : kin_(mount, vpViper850()), q_(ToVisp(mount.q_home)) {}
+  explicit KinematicArm(const ArmMount& mount) : kin_(mount, vpViper850()), q_(ToVisp(mount.q_home)) {
+    kin_.model().get_fMe(q_, target_);
+  }
   std::string Name() const override { return "kinematic"; }
   void SetTipVelocity(const Eigen::Vector3d& v_b) override {
     std::lock_guard<std::mutex> lock(mutex_);
     if (stopped_) throw ArmError("kinematic arm: stopped");
     v_ = v_b;
+    w_.setZero();
   }
+  void SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) throw ArmError("kinematic arm: stopped");
+    v_ = v_b;
+    w_ = w_b;
+  }
+  // Without a turn, the flange's pose follows its target (the orientation where the last
+  // turn left it, the position moved by the commanded velocity): Euler substeps of h <= 1 ms along J+ [v; 0], then Newton
+  // steps onto the target, so that the tip makes the commanded motion to round-off
+  // (Euler alone misses it by ~3e-5 of the motion and turns the stick). A target the
+  // joint limits make unreachable is moved to the pose reached.
   void Wait(double dt) override {
     std::lock_guard<std::mutex> lock(mutex_);
-    if (v_.isZero()) return;
+    if (v_.isZero() && w_.isZero()) return;
     const int n = std::max(1, static_cast<int>(std::ceil(dt / kMaxSubstep - 1e-9)));
     const double h = dt / n;
+    if (!w_.isZero()) {  // turning: the tip's twist, the joints' velocity anew each substep
+      for (int k = 0; k < n; ++k) {
+        q_ += h * kin_.JointVelocity(q_, v_, w_);
+        kin_.Clamp(q_);
+      }
+      kin_.model().get_fMe(q_, target_);  // the pose reached is the next target
+      return;
+    }
     const vpColVector twist = kin_.Twist(v_);
+    for (int i = 0; i < 3; ++i) target_[i][3] += dt * twist[i];
     vpMatrix J;
     for (int k = 0; k < n; ++k) {
       kin_.model().get_fJe(q_, J);
       q_ += h * (J.pseudoInverse() * twist);
       kin_.Clamp(q_);
     }
+    vpHomogeneousMatrix fMe;
+    bool reached = false;
+    for (int k = 0; k < kNewtonSteps && !reached; ++k) {
+      kin_.model().get_fMe(q_, fMe);
+      const vpThetaUVector turn(target_.getRotationMatrix() * fMe.getRotationMatrix().inverse());
+      vpColVector error(6);
+      for (int i = 0; i < 3; ++i) error[i] = target_[i][3] - fMe[i][3], error[3 + i] = turn[i];
+      reached = error.frobeniusNorm() < kReached;
+      if (reached) break;
+      kin_.model().get_fJe(q_, J);
+      q_ += J.pseudoInverse() * error;
+      kin_.Clamp(q_);
+    }
+    if (!reached) kin_.model().get_fMe(q_, target_);
   }
   bool RealTime() const override { return false; }
   Eigen::Vector3d TipPosition() override {
@@ -114,9 +174,14 @@ class KinematicArm final : public Arm {
     std::lock_guard<std::mutex> lock(mutex_);
     return kin_.Joints(q_);
   }
+  Eigen::Isometry3d TipPose() override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return kin_.TipPose(q_);
+  }
   void Stop() noexcept override {
     std::lock_guard<std::mutex> lock(mutex_);
     v_.setZero();
+    w_.setZero();
     stopped_ = true;
   }
   Eigen::Vector3d LastCommand() const override {
@@ -126,10 +191,14 @@ class KinematicArm final : public Arm {
 
  private:
   static constexpr double kMaxSubstep = 1e-3;  // [s]
+  static constexpr int kNewtonSteps = 8;
+  static constexpr double kReached = 1e-13;  // [m, rad] the pose error a Newton step ends
   ViperKinematics kin_;
   mutable std::mutex mutex_;
   vpColVector q_;
+  vpHomogeneousMatrix target_;  // the flange's, in the arm's reference frame
   Eigen::Vector3d v_ = Eigen::Vector3d::Zero();
+  Eigen::Vector3d w_ = Eigen::Vector3d::Zero();  // [rad/s] b
   bool stopped_ = false;
 };
 
@@ -174,6 +243,17 @@ class ViperRobotArm final : public Arm {
     robot_->setVelocity(vpRobot::REFERENCE_FRAME, kin_.Twist(v_b));
     v_ = v_b;
   }
+  // turning: joint velocities from the Jacobian at the measured joints (held until the
+  // next command, as the linear command is)
+  void SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) override {
+    if (w_b.isZero()) return SetTipVelocity(v_b);
+    const vpColVector q = Joints_();
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (stopped_) throw ArmError(name_ + ": stopped");
+    robot_->setVelocity(vpRobot::ARTICULAR_FRAME, kin_.JointVelocity(q, v_b, w_b));
+    v_ = v_b;
+  }
+  Eigen::Isometry3d TipPose() override { return kin_.TipPose(Joints_()); }
   void Wait(double dt) override { pacer_.Wait(dt); }
   bool RealTime() const override { return true; }
   Eigen::Vector3d TipPosition() override { return kin_.Tip(Joints_()); }

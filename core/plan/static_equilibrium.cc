@@ -78,8 +78,8 @@ struct StaticEquilibrium::Impl {
     return r;
   }
 
-  // H = -df/dx at x from (12) (clamped: the PSD coefficient) and the table, split by kind
-  // lambda: added to the diagonal (the regularised step of Newton())
+  // H = -df/dx at x from (12) (clamped: each spring's S projected, SpringS (S2)) and the table, split by kind;
+  // lambda added to the diagonal (the regularised step of Newton())
   void Assemble(const Eigen::Matrix3Xd& x, bool clamp, double lambda = 0) {
     std::vector<Eigen::Triplet<double>> t;
     t.reserve(static_cast<size_t>(model.num_springs) * 36 + 3 * num_free);
