@@ -7,9 +7,10 @@
 // with the stiffness H = -df/dx assembled from the spring tangent (12) (per spring
 // H_aa = H_bb = K S, H_ab = H_ba = -K S) and the table's k_t e_z e_z^T on nodes below it;
 // a backtracking line search on |f_u|; continuation in load steps (the tool moved to p in
-// increments, each solved from the last). A Newton step on the exact tangent that does
-// not descend is retried on the clamped one (each spring's S replaced by its positive
-// semi-definite projection P(S), SpringS (S2) in core/model/spring_kernel.h).
+// increments, each solved from the last). The factorisation held is reused while |f| at
+// least halves a step; else H is factorised anew: exact, then clamped (each spring's S
+// replaced by its positive semi-definite projection P(S), SpringS (S2) in
+// core/model/spring_kernel.h), then regularised (H + lambda I), until a step descends.
 //
 // Derivative: at equilibrium, H_uu dx_u = -H_um dp, so the 3 x 3 block of every node,
 // gamma^inf_i = dx_i/dp, is -(H_uu^-1 H_um)_i (the manipulated node's: I, fixed: 0); the
