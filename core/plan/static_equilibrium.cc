@@ -32,6 +32,8 @@ struct StaticEquilibrium::Impl {
   Eigen::SimplicialLDLT<SparseMatrix> ldlt;
   Eigen::SparseLU<SparseMatrix> lu;
   bool analyzed = false;
+  bool factor_ok = false;            // the held factorisation is usable (of H at some recent x)
+  double diag_scale = 1;             // mean |diagonal| of h_uu at rest (the regularisation's scale)
 
   explicit Impl(const MsmModel& m) : model(m) {
     if (m.manipulated.size() != 1)
@@ -48,6 +50,10 @@ struct StaticEquilibrium::Impl {
     if (uniform_k) inv_k = m.spring_k.col(0).cwiseInverse();
     zero_v = Eigen::Matrix3Xd::Zero(3, m.num_nodes);
     force.resize(3, m.num_nodes);
+    if (num_free > 0) {
+      Assemble(m.rest_position, true);
+      diag_scale = std::max(1e-300, h_uu.diagonal().cwiseAbs().mean());
+    }
   }
 
   // the forces on every node at x (springs (2), weight, table)
@@ -72,8 +78,9 @@ struct StaticEquilibrium::Impl {
     return r;
   }
 
-  // H = -df/dx at x from (12) (clamped: each spring's S projected, SpringS (S2)) and the table, split by kind
-  void Assemble(const Eigen::Matrix3Xd& x, bool clamp) {
+  // H = -df/dx at x from (12) (clamped: each spring's S projected, SpringS (S2)) and the table, split by kind;
+  // lambda added to the diagonal (the regularised step of Newton())
+  void Assemble(const Eigen::Matrix3Xd& x, bool clamp, double lambda = 0) {
     std::vector<Eigen::Triplet<double>> t;
     t.reserve(static_cast<size_t>(model.num_springs) * 36 + 3 * num_free);
     h_um.setZero(3 * num_free, 3);
@@ -100,11 +107,13 @@ struct StaticEquilibrium::Impl {
       add(a, b, -ks);
       add(b, a, -ks);
     }
-    // the table: k_t on z of nodes below it; every free node's zz entry is in the pattern
+    // the table: k_t on z of nodes below it; lambda on the diagonal (in the pattern always)
     for (int i = 0; i < model.num_nodes; ++i) {
       if (dof[i] < 0) continue;
       const bool pressing = model.table && model.table_z - x(2, i) > 0;
-      t.emplace_back(3 * dof[i] + 2, 3 * dof[i] + 2, pressing ? inv_k[2] * model.table_stiffness : 0.0);
+      t.emplace_back(3 * dof[i], 3 * dof[i], lambda);
+      t.emplace_back(3 * dof[i] + 1, 3 * dof[i] + 1, lambda);
+      t.emplace_back(3 * dof[i] + 2, 3 * dof[i] + 2, lambda + (pressing ? inv_k[2] * model.table_stiffness : 0.0));
     }
     h_uu.resize(3 * num_free, 3 * num_free);
     h_uu.setFromTriplets(t.begin(), t.end());
@@ -138,10 +147,9 @@ struct StaticEquilibrium::Impl {
       if (dof[i] >= 0) x.col(i) += step * dx.segment<3>(3 * dof[i]);
   }
 
-  // one Newton step with a backtracking line search on |f_u|; false if it does not descend
-  bool NewtonStep(Eigen::Matrix3Xd& x, double f_norm, bool clamp) {
-    Assemble(x, clamp);
-    if (!Factorize(nullptr)) return false;
+  // the step dx = A^-1 f with the factorisation held (A: H at some x, perhaps clamped or
+  // regularised), with a backtracking line search on |f_u|; false if it does not descend
+  bool LineSearchStep(Eigen::Matrix3Xd& x, double f_norm, double* new_norm) {
     const Eigen::VectorXd dx = SolveWith(FreeVector(force));  // H dx = f: f(x + dx) ~ f - H dx = 0
     if (!dx.allFinite()) return false;
     const Eigen::Matrix3Xd x0 = x;
@@ -149,11 +157,21 @@ struct StaticEquilibrium::Impl {
       x = x0;
       AddToFree(x, dx, step);
       const double trial = FreeNorm(Forces(x));
-      if (std::isfinite(trial) && trial < (1.0 - 1e-4 * step) * f_norm) return true;
+      if (std::isfinite(trial) && trial < (1.0 - 1e-4 * step) * f_norm) {
+        *new_norm = trial;
+        return true;
+      }
     }
     x = x0;
     Forces(x);
     return false;
+  }
+
+  // H at x factorised (clamped, + lambda I), then a line-search step
+  bool NewtonStep(Eigen::Matrix3Xd& x, double f_norm, bool clamp, double lambda, double* new_norm) {
+    Assemble(x, clamp, lambda);
+    factor_ok = Factorize(nullptr);
+    return factor_ok && LineSearchStep(x, f_norm, new_norm);
   }
 
   double FreeNorm(const Eigen::Matrix3Xd& f) const {
@@ -163,7 +181,10 @@ struct StaticEquilibrium::Impl {
     return std::sqrt(sum);
   }
 
-  // Newton at the tool position held in x
+  // Newton at the tool position held in x. The factorisation held (the last one made, at
+  // a nearby x) is used while it converges fast (|f| at least halved a step); else H is
+  // factorised anew at x: exact, clamped, then regularised (H + lambda I) dx = f with
+  // lambda from 1e-3 to 10 x the stiffness scale, until a step descends.
   bool Newton(Eigen::Matrix3Xd& x, const EquilibriumOptions& o, EquilibriumResult& r) {
     for (int it = 0; it <= o.max_newton_iterations; ++it) {
       Forces(x);
@@ -173,9 +194,17 @@ struct StaticEquilibrium::Impl {
       if (it == o.max_newton_iterations) return false;
       const double f_norm = FreeNorm(force);
       ++r.newton_iterations;
-      if (NewtonStep(x, f_norm, false)) continue;
+      double new_norm = f_norm;
+      if (factor_ok && LineSearchStep(x, f_norm, &new_norm) && new_norm < 0.5 * f_norm) continue;
+      if (new_norm < f_norm) Forces(x);  // the held factorisation's step descended a little: keep it
+      const double norm_here = FreeNorm(force);
+      if (NewtonStep(x, norm_here, false, 0, &new_norm)) continue;
       ++r.clamped_steps;
-      if (!NewtonStep(x, f_norm, true)) return false;
+      if (NewtonStep(x, norm_here, true, 0, &new_norm)) continue;
+      bool moved = false;
+      for (double lambda = 1e-3 * diag_scale; lambda <= 10 * diag_scale && !moved; lambda *= 10)
+        moved = NewtonStep(x, norm_here, true, lambda, &new_norm);
+      if (!moved) return false;
     }
     return false;
   }
@@ -242,6 +271,7 @@ EquilibriumTangent StaticEquilibrium::Tangent(const Eigen::Matrix3Xd& x) {
   }
   t.gamma = GammaField::Zero(9, p.model.num_nodes);
   Eigen::Map<Eigen::Matrix3d>(t.gamma.col(p.tool).data()).setIdentity();
+  p.factor_ok = factored;
   if (!factored) throw std::runtime_error("StaticEquilibrium: the static problem is singular (is any node fixed?)");
   const Eigen::MatrixXd dxu = -p.SolveWith(p.h_um);  // H_uu dx_u = -H_um dp
   for (int i = 0; i < p.model.num_nodes; ++i)
