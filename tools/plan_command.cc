@@ -8,6 +8,7 @@
 #include <optional>
 
 #include "core/model/msm.h"
+#include "sim/experiment.h"
 #include "sim/world.h"
 #include "tools/io/atomic_file.h"
 #include "tools/io/gmsh_io.h"
@@ -23,28 +24,12 @@ namespace {
 
 namespace fs = std::filesystem;
 
-constexpr double kTableClearance = 1e-3;  // [m] as the experiment embeds the feature (sim/experiment.cc)
 
 double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
 nlohmann::json Mm(const Eigen::Vector3d& v) { return {1e3 * v.x(), 1e3 * v.y(), 1e3 * v.z()}; }
-
-// the coarse model exactly as the experiment builds it (sim/experiment.cc), without the truth
-MsmModel BuildCoarse(const Scenario& s, const TetMesh& mesh, int* manip) {
-  MsmParams cp;
-  cp.stiffness = s.coarse_stiffness;
-  cp.damping = s.coarse_damping;
-  cp.node_mass = s.coarse_node_mass;
-  cp.weight_density = s.coarse_weight_density;
-  cp.dt = 1.0 / s.coarse_rate;
-  const std::vector<int32_t> fixed = NodesBelow(mesh.nodes, 0, s.fixed_below_x);
-  *manip = sim::NearestBoundaryNode(mesh, mesh.nodes, SurfacePoint(s, s.manipulated_xy));
-  if (mesh.nodes(0, *manip) < s.fixed_below_x)
-    throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
-  return BuildMsmModel(mesh, cp, fixed, {*manip});
-}
 
 std::optional<Scenario> LoadScenario(const PlanCommandOptions& opt) {
   try {
@@ -66,20 +51,18 @@ ScenarioPlan PlanScenario(const Scenario& s, const std::string& cache_dir,
   };
   ScenarioPlan p;
   const double t0 = Now();
-  if (s.coarse_source == CoarseSource::kScan) {
-    log("coarse model from the scan of the settled truth (" + std::to_string(s.coarse_nodes) + " nodes)");
-    p.mesh = ScanCoarseMeshCached(s, cache_dir, log);
-  } else {
-    io::ShapeSpec spec;
-    spec.shape = ObjectShapeName(s.shape);
-    spec.size = s.size;
-    spec.target_nodes = s.coarse_nodes;
-    log("meshing coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
-    p.mesh = io::GenerateMeshCached(spec, cache_dir, log);
-  }
-  int manip = -1;
-  const MsmModel model = BuildCoarse(s, p.mesh, &manip);
-  p.task.feature = sim::EmbedOnSurface(p.mesh, p.mesh.nodes, SurfacePoint(s, s.feature_xy), kTableClearance);
+  // the coarse model as run and rig build it (sim/experiment.h's stage (a)); a scan
+  // source settles the truth only when the scan is not cached
+  std::optional<SettledTruth> truth;
+  auto settled = [&]() -> const SettledTruth& {
+    if (!truth) truth.emplace(BuildSettledTruth(s, cache_dir, log));
+    return *truth;
+  };
+  log("coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
+  CoarseTask coarse = BuildCoarseTask(s, CoarseMesh(s, cache_dir, settled, log), ManipulatedPoint(s));
+  p.mesh = coarse.mesh;
+  const MsmModel& model = *coarse.model;
+  p.task.feature = coarse.setup.feature;
   p.task.desired = p.task.feature.Position(model.rest_position) - s.initial_error;
   p.task.workspace.box_min = s.robot.box_min;
   p.task.workspace.box_max = s.robot.box_max;
