@@ -264,8 +264,10 @@ StopSignals::StopSignals() {
   signals::StartStopWatcher();
   signals::ClearStopAction();  // polled: the sweep stops its children, then ends
 }
+// A signal that came during the runs is the caller's to report (caught(), then the sweep's
+// summary and exit 128 + the signal); without one, a later signal ends the process.
 StopSignals::~StopSignals() {
-  signals::SetStopAction([](int) {});
+  if (signals::StopSignal() == 0) signals::SetStopAction([](int) {});
 }
 int StopSignals::caught() const { return signals::StopSignal(); }
 

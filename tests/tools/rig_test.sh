@@ -85,9 +85,9 @@ for spec in netft:127.0.0.1:99999 netft:127.0.0.1:x netft: "netft:a b"; do
     || { echo "FAIL: --force $spec: exit $code, $(cat "$tmp/badft.err")"; fail=1; }
 done
 echo '{}' > "$tmp/calib.json"
-"$bin" rig "$scn" --arm viper850 --camera virtual --calibration "$tmp/calib.json" --confirm-limits --out "$tmp/realv" \
-  -q 2>"$tmp/realv.err"; code=$?
-[[ $code -eq 2 && ! -e "$tmp/realv" ]] && grep -q "a real arm needs a real force sensor" "$tmp/realv.err" \
+"$bin" rig "$scn" --arm viper850 --camera realsense --force virtual --calibration "$tmp/calib.json" --confirm-limits \
+  --out "$tmp/realv" -q 2>"$tmp/realv.err"; code=$?
+[[ $code -eq 4 && ! -e "$tmp/realv" ]] && grep -q "needs a real force sensor" "$tmp/realv.err" \
   || { echo "FAIL: a real arm with the virtual force sensor: exit $code, $(cat "$tmp/realv.err")"; fail=1; }
 "$bin" rig "$scn" --out "$tmp/noft" "${short[@]}" --force netft:127.0.0.1:9 --force-counts 1000000:1000000 \
   2>"$tmp/noft.err"; code=$?

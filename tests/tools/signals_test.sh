@@ -40,7 +40,7 @@ done
 
 # stopped during setup (meshing a model not in the cache)
 out="$tmp/setup"
-"${run[@]}" --out "$out" --set /truth/nodes=20000 --cache "$tmp/cache2" >/dev/null 2>"$tmp/setup.err" &
+"$bin" run "$tmp/tiny.json" --cache "$tmp/cache2" --out "$out" --set /truth/nodes=20000 >/dev/null 2>"$tmp/setup.err" &
 pid=$!
 for i in $(seq 300); do [[ -e "$out/config.json" ]] && break; sleep 0.05; done
 sleep 0.3; kill -HUP $pid; wait $pid; code=$?
@@ -54,9 +54,13 @@ out="$tmp/pipe"
 "${run[@]}" --out "$out" --set /loop/duration_s=12 2>&1 | head -2 >/dev/null
 code=${PIPESTATUS[0]}
 [[ $code -eq 0 ]] || fail "run | head -2: exit $code"
-[[ "$(summary "$out" status)" == timeout && "$(summary "$out" frames)" == 360 ]] \
-  || fail "run | head -2: $(summary "$out" status), $(summary "$out" frames) frames"
-echo "signals_test: run 2>&1 | head -2: exit 0, 360 frames, summary written"
+# the same run with its console intact ends the same way, frame for frame
+"${run[@]}" --out "$tmp/pipe-ref" --set /loop/duration_s=12 >/dev/null 2>&1 || fail "reference run"
+st="$(summary "$out" status)"; frames="$(summary "$out" frames)"
+[[ "$st" != killed && "$st" == "$(summary "$tmp/pipe-ref" status)" && "$frames" == "$(summary "$tmp/pipe-ref" frames)" ]] \
+  && cmp -s "$out/timeseries.csv" "$tmp/pipe-ref/timeseries.csv" \
+  || fail "run | head -2: $st, $frames frames; unpiped: $(summary "$tmp/pipe-ref" status), $(summary "$tmp/pipe-ref" frames) frames"
+echo "signals_test: run 2>&1 | head -2: exit 0, $st after $frames frames as without the pipe, summary written"
 
 # two commands on one --out: the second is refused while the first holds the folder
 out="$tmp/shared"
@@ -67,7 +71,10 @@ for i in $(seq 300); do [[ -e "$out/config.json" ]] && break; sleep 0.05; done
 [[ $code -eq 3 ]] || { kill $pid; fail "a second run into a folder in use: exit $code: $(cat "$tmp/second.err")"; }
 grep -q "is being written by another softservo command" "$tmp/second.err" || fail "second run: $(cat "$tmp/second.err")"
 wait $pid || fail "the first run failed"
-[[ "$(summary "$out" status)" == timeout && "$(summary "$out" frames)" == 900 ]] || fail "first run: $(summary "$out" frames) frames"
+# (unharmed: it ends as the same scenario did above, before its 30 s: the stall rule, or the time limit)
+st="$(summary "$out" status)"; rows=$(($(wc -l < "$out/timeseries.csv") - 1))
+[[ "$st" != killed && "$st" != error && $rows -eq $(summary "$out" frames) && $rows -ge 300 ]] \
+  || fail "first run: $st, $(summary "$out" frames) frames, $rows rows"
 echo "signals_test: a second command on the same --out: exit 3 ($(head -c 120 "$tmp/second.err"))"
 
 # a replay stopped by SIGHUP keeps its summary and time series
