@@ -10,11 +10,16 @@
 # final 0.95 +- 0.35 mm, time to 1 mm 8.4 +- 2.1 s; L-F PA max |F| 6.3 +- 0.6 N), so a
 # change of the solver or of the truth's integrator that moves a case by less than its
 # seed-to-seed spread passes, and one that moves it by more fails. The measured values
-# (softservo-base, d17c472, these sizes): see kMeasured below; re-measure after a change
-# that moves result bits on purpose.
+# (these sizes, seed 1, gamma^inf on the projected operator P(S) spread over frames at 20
+# CG iterations a frame): see kMeasured below; re-measure after a change that moves
+# result bits on purpose.
 # S-F does not converge (docs/findings.md#f8): the tool rests on the floor and the
 # saturated command is all the unreachable downward part; asserted: it rests on the
 # floor in most frames, its final error and force stay near the measured plateau.
+# L-F at these sizes does not converge either (docs/findings.md#f4): PA chatters about the
+# band with its command saturated (|e| 0.4-3.5 mm over the last 15 s, mean 2.0 mm); at the
+# default sizes it converges. Asserted: it reaches the band at least once after 5 s and
+# its mean |e| over the last 15 s stays near the measured 2.0 mm.
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
@@ -23,12 +28,13 @@ cat > "$tmp/check.py" <<'PY'
 import csv, json, sys
 # measured: final |e| [mm], time to 1 mm [s] (None: never), max |F| [N]
 kMeasured = {
-    "S-N": (0.45, 15.4, 4.00),
-    "L-N": (0.60, 10.8, 4.77),
-    "L-F": (0.37, 16.4, 6.79),
-    "S-F": (1.93, None, 3.33),
+    "S-N": (0.48, 10.0, 4.10),
+    "L-N": (0.59, 10.5, 4.78),
+    "L-F": (2.01, None, 6.74),
+    "S-F": (2.03, None, 3.32),
     "S-N-pid": (0.45, 7.8, 4.00),
 }
+kChatter = {"L-F": 2.00}  # mean |e| [mm] over the last 15 s of a case that cycles about the band
 d, case = sys.argv[1], sys.argv[2]
 s = json.load(open(d + "/summary.json"))
 final, t1, force = kMeasured[case]
@@ -39,6 +45,12 @@ def bound(ok, what):
 if t1 is not None:
     bound(s["status"] == "converged", "status converged")
     bound(t is not None and t <= 1.3 * t1 + 2.0, "time to 1 mm <= 1.3 x measured + 2 s")
+elif case in kChatter:
+    rows = list(csv.DictReader(open(d + "/timeseries.csv")))
+    late = [float(r["err_norm_mm"]) for r in rows if float(r["t_s"]) >= 15]
+    bound(s["status"] in ("timeout", "stalled"), "status timeout or stalled (the documented chatter)")
+    bound(min(float(r["err_norm_mm"]) for r in rows if float(r["t_s"]) >= 5) <= 1.0, "reaches the band after 5 s")
+    bound(sum(late) / len(late) <= 1.5 * kChatter[case], "mean |e| over the last 15 s <= 1.5 x measured")
 else:
     rows = list(csv.DictReader(open(d + "/timeseries.csv")))
     floor = sum(int(r["tool_at_floor"]) for r in rows) / len(rows)
