@@ -26,17 +26,10 @@ step() { echo "rehearsal_test: $*"; }
 step "calibration: $(/usr/bin/python3 -c 'import json,sys; c=json.load(open(sys.argv[1])); print("%d views, X_bc %.3f mm / %.3f deg from the true pose" % (c["views"], c["translation_error_mm"], c["rotation_error_deg"]))' "$tmp/calib.json")"
 
 # 2. the object recorded before a model exists, then scanned
-if "$bin" rig "$scenario" --arm kinematic --camera virtual --dry-run --out "$tmp/scan-run" --record "$tmp/scan-session" \
-     "${models[@]}" --set /loop/duration_s=0.1 --calibration "$tmp/calib.json" -q 2> "$tmp/err.txt"; then
-  step "scan session: rig --dry-run --record"
-elif grep -q "not in this build" "$tmp/err.txt"; then
-  # rig cannot record here: the same frames from the simulator's camera run
-  "$bin" run "$scenario" --out "$tmp/scan-run" --record "$tmp/scan-session" "${models[@]}" --set /sensing=camera \
-    --set /loop/duration_s=0.1 -q || { echo "FAIL: run --record (scan session)"; exit 1; }
-  step "scan session: run --record (rig --record: $(head -c 120 "$tmp/err.txt"))"
-else
-  echo "FAIL: rig --record (scan session)"; cat "$tmp/err.txt"; exit 1
-fi
+"$bin" rig "$scenario" --arm kinematic --camera virtual --dry-run --out "$tmp/scan-run" --record "$tmp/scan-session" \
+  "${models[@]}" --set /loop/duration_s=0.1 --calibration "$tmp/calib.json" -q 2> "$tmp/err.txt" \
+  || { echo "FAIL: rig --dry-run --record (scan session)"; cat "$tmp/err.txt"; exit 1; }
+step "scan session: rig --dry-run --record"
 "$bin" scan --camera "$tmp/scan-session" --calibration "$tmp/calib.json" --out "$tmp/coarse.msh" -q > "$tmp/scan.txt" \
   || { echo "FAIL: scan --camera SESSION"; cat "$tmp/scan.txt"; exit 1; }
 step "scan: $(grep -E '^(mesh volume|nodes)' "$tmp/scan.txt" | tr -s ' ' | paste -sd';')"
@@ -52,13 +45,7 @@ force=(--force "netft:127.0.0.1:$rdt_port")
 "$bin" rig --help | grep -q -- "--force-http-port" && force+=(--force-http-port "$http_port")
 rig=(rig "$scenario" --arm kinematic --camera virtual "${force[@]}" --calibration "$tmp/calib.json"
      "${coarse[@]}" --set /loop/duration_s=30 -q)
-record=(--record "$tmp/rig-session")
-"$bin" "${rig[@]}" --out "$tmp/rig" "${record[@]}" 2> "$tmp/err.txt"; code=$?
-if [[ $code -ne 0 ]] && grep -q "not in this build" "$tmp/err.txt"; then
-  step "rig --record: $(head -c 120 "$tmp/err.txt"); the rig runs without it, its replay is not checked"
-  record=()
-  "$bin" "${rig[@]}" --out "$tmp/rig" 2> "$tmp/err.txt"; code=$?
-fi
+"$bin" "${rig[@]}" --out "$tmp/rig" --record "$tmp/rig-session" 2> "$tmp/err.txt"; code=$?
 [[ $code -eq 0 ]] || { echo "FAIL: rig against the fake Net F/T: exit $code"; cat "$tmp/err.txt"; exit 1; }
 "$bin" "${rig[@]}" --out "$tmp/rig2" || { echo "FAIL: rig (second run)"; exit 1; }
 cmp -s "$tmp/rig/timeseries.csv" "$tmp/rig2/timeseries.csv" || { echo "FAIL: two rig runs differ"; exit 1; }
@@ -66,9 +53,7 @@ grep -q "1234000200000000" "$tmp/netft.log" \
   || { echo "FAIL: the rig never asked the sensor to stream"; cat "$tmp/netft.log"; exit 1; }
 
 # 4. the rig's session replayed
-if [[ ${#record[@]} -gt 0 ]]; then
-  "$bin" replay "$tmp/rig-session" --out "$tmp/replay" --cache "$tmp/cache" -q || { echo "FAIL: replay"; exit 1; }
-fi
+"$bin" replay "$tmp/rig-session" --out "$tmp/replay" --cache "$tmp/cache" -q || { echo "FAIL: replay"; exit 1; }
 
 # 5. the simulator's prediction of the same task, and the comparison
 "$bin" run "$scenario" --out "$tmp/sim" "${coarse[@]}" --set /sensing=camera --set /loop/duration_s=30 \
@@ -91,10 +76,10 @@ assert rig["rig"]["safety_stop"] == "", rig["rig"]
 assert rig["rig"]["last_command_mm_per_s"] == [0, 0, 0], rig["rig"]
 assert rig["status"] == "converged", ("the rig did not converge on L-F", rig["status"], rig["reason"])
 assert c["plot"] == "compare.png" and os.path.getsize(d + "/compare/compare.png") > 20000
-if os.path.exists(d + "/replay/summary.json"):
-    rep = json.load(open(d + "/replay/summary.json"))
-    print("rehearsal_test: replay: %d frames, max_command_diff_mps = %r" % (rep["replay"]["frames_replayed"],
-                                                                            rep["max_command_diff_mps"]))
-    assert rep["max_command_diff_mps"] == 0.0, rep["max_command_diff_mps"]
+rep = json.load(open(d + "/replay/summary.json"))
+print("rehearsal_test: replay: %d frames, max_command_diff_mps = %r" % (rep["replay"]["frames_replayed"],
+                                                                        rep["max_command_diff_mps"]))
+assert rep["replay"]["frames_replayed"] == len(open(d + "/rig/timeseries.csv").readlines()) - 1, rep["replay"]
+assert rep["max_command_diff_mps"] == 0.0, rep["max_command_diff_mps"]
 PY
 echo "rehearsal_test: OK"
