@@ -1,6 +1,5 @@
 #include "tools/calibrate_command.h"
 
-#include <chrono>
 #include <functional>
 #include <cmath>
 #include <cstdio>
@@ -283,7 +282,6 @@ int RunSimulatedCalibration(const CalibrateOptions& opt) {
   auto log = [&](const std::string& line) {
     if (!opt.quiet) std::cerr << "[calibrate] " << line << "\n";
   };
-  const auto t0 = std::chrono::steady_clock::now();
   // the scene only (the settled truth): the calibration has its own camera
   const SettledTruth truth = BuildSettledTruth(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
   const CameraScenario& cam = scenario.camera;
