@@ -17,7 +17,6 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 
 import softservo_csv  # tools/softservo_csv.py: the timeseries.csv reader
 
@@ -71,19 +70,8 @@ def plot(runs, out):
     fig.suptitle("rig run beside the simulator's prediction", fontsize=12)
     fig.tight_layout()
 
-    out_dir = os.path.dirname(os.path.abspath(out))
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(out) + ".", suffix=".tmp", dir=out_dir)
     try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=110)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+        softservo_csv.save_png(fig, out, dpi=110)
     finally:
         plt.close(fig)
 

@@ -21,7 +21,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 
 import softservo_csv  # tools/softservo_csv.py: the timeseries.csv reader
 
@@ -171,20 +170,8 @@ def plot(runs, out, title, logy):
         fig.suptitle(title, fontsize=12)
     fig.tight_layout()
 
-    out_dir = os.path.dirname(os.path.abspath(out))
-    os.makedirs(out_dir, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(out) + ".", suffix=".tmp", dir=out_dir)
     try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=120)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+        softservo_csv.save_png(fig, out, dpi=120)
     finally:
         plt.close(fig)
 

@@ -27,7 +27,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 
 import softservo_csv  # tools/softservo_csv.py: the timeseries.csv reader
 
@@ -60,23 +59,6 @@ def load_series(base, rel_folder, column):
         warn(f"{path}: no rows (run left out of the plot)")
         return None
     return d["t_s"], d[column]
-
-
-def save(fig, out, dpi):
-    out_dir = os.path.dirname(os.path.abspath(out))
-    os.makedirs(out_dir, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(out) + ".", suffix=".tmp", dir=out_dir)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=dpi)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def log_limits(values, band):
@@ -332,7 +314,7 @@ def main(argv=None):
             return 2
         out = os.path.join(base, p["file"])
         try:
-            save(fig, out, dpi)
+            softservo_csv.save_png(fig, out, dpi)
         finally:
             plt.close(fig)
         if not a.quiet:

@@ -1,10 +1,13 @@
-"""The one Python reader of a run's timeseries.csv (docs/outputs.md), shared by
-tools/plot_run.py and tools/report_plots.py (both import it from their own folder).
+"""The one Python reader of a run's timeseries.csv (docs/outputs.md), and the one PNG
+writer, shared by tools/plot_run.py, tools/report_plots.py and tools/compare_plot.py
+(each imports it from its own folder).
 
 Standard library only.
 """
 
 import csv
+import os
+import tempfile
 
 # time-series columns that hold text (why a frame was invalid), never parsed as numbers
 TEXT_COLUMNS = {"sensing_note"}
@@ -65,3 +68,22 @@ def read_timeseries(path, required, columns=None, show_header=False):
         except csv.Error as e:
             raise TimeseriesError(f"{path}:{reader.line_num}: malformed CSV: {e}") from None
     return data, rows
+
+
+def save_png(fig, out, dpi):
+    """Writes a matplotlib figure to `out` as PNG through a temporary file renamed into
+    place (its folder made if needed): a reader never sees half a file."""
+    out_dir = os.path.dirname(os.path.abspath(out))
+    os.makedirs(out_dir, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(out) + ".", suffix=".tmp", dir=out_dir)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            fig.savefig(f, format="png", dpi=dpi)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, out)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
