@@ -85,14 +85,20 @@ void ReadObject(KeyReader& k, Scenario& s) {
   s.fixed_below_x = 1e-3 * k.Number("/object/fixed_below_x_mm");
 }
 
+// A file key's path, relative to the scenario file's folder; empty when the key is.
+std::string ScenarioRelativePath(KeyReader& k, const char* pointer) {
+  const std::string name = k.String(pointer);
+  if (name.empty()) return name;
+  std::filesystem::path path(name);
+  if (path.is_relative()) path = std::filesystem::path(k.json().file()).parent_path() / path;
+  return path.lexically_normal().string();
+}
+
 // /coarse/mesh_file: resolved relative to the scenario file's folder (read when the
 // experiment is built).
 void ReadCoarseMeshFile(KeyReader& k, Scenario& s) {
-  const std::string name = k.String("/coarse/mesh_file");
-  if (name.empty()) return;
-  std::filesystem::path path(name);
-  if (path.is_relative()) path = std::filesystem::path(k.json().file()).parent_path() / path;
-  s.coarse_mesh_file = path.lexically_normal().string();
+  s.coarse_mesh_file = ScenarioRelativePath(k, "/coarse/mesh_file");
+  if (s.coarse_mesh_file.empty()) return;
   std::error_code ec;
   if (!std::filesystem::is_regular_file(s.coarse_mesh_file, ec))
     k.json().Error("/coarse/mesh_file", "expected a mesh file, got '" + s.coarse_mesh_file + "' (no such file)");
@@ -188,11 +194,8 @@ void ReadLoop(KeyReader& k, Scenario& s) {
 // /camera/calibration_file: the file is read here (sim/ reads no files), relative to the
 // scenario file's folder.
 void ReadCalibrationFile(KeyReader& k, CameraScenario& cam) {
-  const std::string name = k.String("/camera/calibration_file");
-  if (name.empty()) return;
-  std::filesystem::path path(name);
-  if (path.is_relative()) path = std::filesystem::path(k.json().file()).parent_path() / path;
-  cam.calibration_file = path.lexically_normal().string();
+  cam.calibration_file = ScenarioRelativePath(k, "/camera/calibration_file");
+  if (cam.calibration_file.empty()) return;
   try {
     cam.calibrated_pose = io::ReadCalibrationFile(cam.calibration_file).CameraInTable();
   } catch (const std::exception& e) {
