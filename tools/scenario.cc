@@ -181,6 +181,12 @@ void ReadController(KeyReader& k, LoopConfig& loop) {
   if (loop.pa.law == PaLaw::kQuasiStatic && controller == "pa" && loop.gamma_mode != LoopConfig::GammaMode::kStatic)
     k.json().Error("/controller/law", "\"quasi-static\" is the law consistent with γ^∞: it needs /controller/gamma "
                                       "\"static\", got \"" + FindScenarioKey("/controller/gamma").choices[static_cast<int>(loop.gamma_mode)] + "\"");
+  loop.pa.saturation =
+      ParsePaSaturation(FindScenarioKey("/controller/saturation").choices[k.ChoiceIndex("/controller/saturation")]);
+  if (loop.pa.saturation != PaSaturation::kNorm && controller != "pa")
+    k.json().Error("/controller/saturation", "only the PA controller uses it; expected \"norm\" (or no key) with "
+                                             "/controller/type \"" + controller + "\", got \"" +
+                                                 PaSaturationName(loop.pa.saturation) + "\"");
   loop.static_gamma_every = k.Integer("/controller/static_gamma_every");
   loop.static_gamma_cg.iterations_per_frame = k.Integer("/controller/static_gamma_iterations_per_frame");
   loop.jacobian.alpha = k.Number("/controller/broyden_alpha");

@@ -222,6 +222,13 @@ std::vector<ScenarioKey> MakeTable() {
        .doc = "PA's form of law (9): the paper's, −γ_f^+ (G_p e + ^ind r_f/Δt); or the law consistent with "
               "γ^∞ (needs `gamma = static`): no one-frame drift term, the command in flight counted with a command "
               "delay, and an inverse damped where σ_min is below γ^∞'s own estimated error (docs/findings.md#law)"},
+      {.pointer = "/controller/saturation", .type = K::kString,
+       .default_value = PaSaturationName(kLoop.pa.saturation),
+       .choices = {PaSaturationName(PaSaturation::kNorm), PaSaturationName(PaSaturation::kSelective)},
+       .doc = "PA's saturation at v_max: the whole command scaled by its norm (direction kept), or selectively "
+              "damped least squares (Buss & Kim): each singular direction's part clamped at its own limit, then "
+              "the sum by its norm (docs/findings.md#selective-saturation); \"selective\" with another controller "
+              "is an error"},
       {.pointer = "/controller/feedforward", .type = K::kBool, .default_value = kLoop.pa.feedforward,
        .doc = "PA: include the drift term ^ind r_f/Δt of (9); false keeps the feedback term only (an ablation)"},
       {.pointer = "/controller/static_gamma_every", .type = K::kInteger, .default_value = kLoop.static_gamma_every,

@@ -59,6 +59,21 @@ PaLaw ParsePaLaw(const std::string& name) {
   throw std::invalid_argument("PA law: expected one of " + choices + ", got '" + name + "'");
 }
 
+const char* PaSaturationName(PaSaturation saturation) {
+  for (const auto& [value, name] : kPaSaturationNames)
+    if (value == saturation) return name;
+  return "?";
+}
+
+PaSaturation ParsePaSaturation(const std::string& name) {
+  std::string choices;
+  for (const auto& [value, n] : kPaSaturationNames) {
+    if (name == n) return value;
+    choices += (choices.empty() ? "" : ", ") + std::string(n);
+  }
+  throw std::invalid_argument("PA saturation: expected one of " + choices + ", got '" + name + "'");
+}
+
 double ErrorSizedDampingSquared(double sigma_min, double eps) {
   if (!(eps > 0) || !(sigma_min < eps)) return 0.0;
   const double r = std::max(sigma_min, 0.0) / eps;
@@ -87,21 +102,42 @@ PaCommand ComputePaCommand(const PaInputs& in, const PaGains& gains) {
   const Eigen::Matrix3d inv = c.rank > 0 ? Eigen::Matrix3d(svd.matrixV() * c.gain.asDiagonal() * svd.matrixU().transpose())
                                          : Eigen::Matrix3d::Zero();
   Eigen::Vector3d raw;
+  Eigen::Vector3d b;  // raw = -inv b
   if (gains.law == PaLaw::kPaper) {
     // (9): inv is DampedPseudoInverse's matrix (the same SVD, gains and product), so raw
     // has ComputePaVelocity's bits; its parts for the record
     const Eigen::Vector3d drift = gains.feedforward ? Eigen::Vector3d(in.ind_r_f / in.frame_dt) : Eigen::Vector3d::Zero();
-    raw = -inv * (gains.gp * in.error + drift);
+    b = gains.gp * in.error + drift;
+    raw = -inv * b;
     c.feedback = -inv * (gains.gp * in.error);
     c.feedforward = -inv * drift;
   } else {
     // (Q2), (Q4)
     const Eigen::Vector3d predicted = in.error + in.gamma_f * (in.frame_dt * in.in_flight);
-    c.feedback = -inv * (gains.gp * predicted);
+    b = gains.gp * predicted;
+    c.feedback = -inv * b;
     raw = c.feedback;
   }
-  c.saturated = gains.v_max > 0 && raw.norm() > gains.v_max;
-  c.velocity = SaturateNorm(raw, gains.v_max);
+  if (gains.saturation == PaSaturation::kNorm || !(gains.v_max > 0)) {
+    c.saturated = gains.v_max > 0 && raw.norm() > gains.v_max;
+    c.velocity = SaturateNorm(raw, gains.v_max);
+    return c;
+  }
+  // kSelective (Buss & Kim): each direction's part clamped at its own limit, then the sum
+  Eigen::Vector3d rho;
+  for (int j = 0; j < 3; ++j) rho[j] = in.gamma_f.col(j).norm();
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  for (int i = 0; i < 3; ++i) {
+    if (c.gain[i] == 0) continue;
+    const Eigen::Vector3d phi = -c.gain[i] * svd.matrixU().col(i).dot(b) * svd.matrixV().col(i);
+    const double m = c.gain[i] * svd.matrixV().col(i).cwiseAbs().dot(rho);
+    const double limit = std::min(1.0, 1.0 / m) * gains.v_max;
+    const double n = phi.norm();
+    if (n > limit) c.saturated = true;
+    sum += n > limit ? Eigen::Vector3d(phi * (limit / n)) : phi;
+  }
+  if (sum.norm() > gains.v_max) c.saturated = true;
+  c.velocity = SaturateNorm(sum, gains.v_max);
   return c;
 }
 

@@ -41,6 +41,30 @@ const char* PaLawName(PaLaw law);
 // "paper" or "quasi-static"; throws std::invalid_argument naming the choices otherwise.
 PaLaw ParsePaLaw(const std::string& name);
 
+// How PA's command is saturated at v_max (docs/findings.md#selective-saturation):
+//   kNorm: the whole command scaled down by its norm (direction kept), (Q4);
+//   kSelective: selectively damped least squares (Buss & Kim 2005) — each singular
+//     direction's part phi_i = -g_i (u_i . b) v_i of the command (b the vector the inverse
+//     is applied to, g_i the inverse's gain) clamped at its own limit
+//     gamma_i = min(1, 1 / M_i) v_max, M_i = g_i sum_j |V_ji| rho_j (rho_j = |column j of
+//     gamma_f|: M_i bounds the feature speed a unit of direction i's demand makes; N_i = 1
+//     for one feature point), then the sum clamped by its norm at v_max. B&K clamp by the
+//     max-abs norm of the joint vector; here the tool's speed limit is a 2-norm, so both
+//     clamps are 2-norms.
+enum class PaSaturation { kNorm, kSelective };
+struct PaSaturationName {
+  PaSaturation saturation;
+  const char* name;
+};
+inline constexpr PaSaturationName kPaSaturationNames[] = {{PaSaturation::kNorm, "norm"},
+                                                          {PaSaturation::kSelective, "selective"}};
+static_assert(std::size(kPaSaturationNames) == 2 && kPaSaturationNames[0].saturation == PaSaturation::kNorm &&
+                  kPaSaturationNames[1].saturation == PaSaturation::kSelective,
+              "every PaSaturation has its name, in declaration order");
+const char* PaSaturationName(PaSaturation saturation);
+// "norm" or "selective"; throws std::invalid_argument naming the choices otherwise.
+PaSaturation ParsePaSaturation(const std::string& name);
+
 struct PaGains {
   double gp = 0.7;          // [1/s] G_p of (9)
   double rank_tol = 1e-3;   // relative singular-value tolerance of gamma_f^+
@@ -48,6 +72,7 @@ struct PaGains {
   bool feedforward = true;  // include ^ind r_f / Delta t (false: the feedback term only); kPaper only
   double damping = 0.0;     // lambda / sigma_max of the damped inverse (0: the paper's gamma_f^+)
   PaLaw law = PaLaw::kPaper;
+  PaSaturation saturation = PaSaturation::kNorm;
 };
 
 // Law (9) made consistent with gamma^inf (kQuasiStatic; derivation in
@@ -61,7 +86,8 @@ struct PaGains {
 //        lambda^2 = (1 - (sigma_min / eps)^2) eps^2 when sigma_min < eps, else 0, with eps
 //        the estimated error of gamma_f itself (PaInputs::gamma_error); combined with the
 //        user's damping as lambda^2 = max(lambda_user^2, lambda_eps^2);
-//   (Q4) xdot_m = -gamma_f^{#lambda} G_p e_hat, saturated by its norm at v_max.
+//   (Q4) xdot_m = -gamma_f^{#lambda} G_p e_hat, saturated by its norm at v_max
+//        (PaGains::saturation: or per singular direction, kSelective).
 struct PaInputs {
   Eigen::Matrix3d gamma_f = Eigen::Matrix3d::Zero();
   Eigen::Vector3d ind_r_f = Eigen::Vector3d::Zero();   // [m] the one-frame drift
@@ -79,7 +105,7 @@ struct PaCommand {
   Eigen::Vector3d feedback = Eigen::Vector3d::Zero();     // -inv G_p e (kQuasiStatic: G_p e_hat), unsaturated
   Eigen::Vector3d feedforward = Eigen::Vector3d::Zero();  // -inv ^ind r_f / Delta t (kPaper with it), unsaturated
   double lambda = 0;       // [-] the damping used (absolute, in gamma's units)
-  bool saturated = false;  // |unsaturated command| > v_max
+  bool saturated = false;  // kNorm: |unsaturated command| > v_max; kSelective: any clamp acted
   int rank = 0;            // singular values kept
 };
 // Either law of PaGains::law. kPaper's velocity is ComputePaVelocity's, bit for bit.

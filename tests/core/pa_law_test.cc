@@ -133,6 +133,62 @@ TEST(PaLaw, QuasiStaticCommandClosedForm) {
   EXPECT_NEAR(s.velocity.norm(), 0.005, 1e-15);
 }
 
+TEST(PaLaw, SaturationNamesParseAndPrint) {
+  for (const auto& [saturation, name] : kPaSaturationNames) {
+    EXPECT_EQ(ParsePaSaturation(name), saturation);
+    EXPECT_STREQ(PaSaturationName(saturation), name);
+  }
+  EXPECT_THROW(ParsePaSaturation("sdls"), std::invalid_argument);
+}
+
+// Selective saturation (Buss & Kim) on gamma = U diag(s) V^T with a known SVD:
+// below every limit it is the unsaturated command (the norm clamp's too); a demand along
+// the weak direction is clamped at that direction's own limit min(1, 1/M_3) v_max,
+// M_3 = (1/s_3) sum_j |V_j3| |gamma col j|, while the strong direction's part is left
+// whole — where the norm clamp shrinks both.
+TEST(PaLaw, SelectiveSaturationClampsEachDirectionAtItsOwnLimit) {
+  std::mt19937 rng(5);
+  const Eigen::Matrix3d u = RandomRotation(rng), v = RandomRotation(rng);
+  const Eigen::Vector3d s(0.9, 0.5, 0.05);
+  const Eigen::Matrix3d gamma = u * s.asDiagonal() * v.transpose();
+  PaGains g;
+  g.law = PaLaw::kQuasiStatic;
+  g.v_max = 0.05;
+  PaInputs in;
+  in.gamma_f = gamma;
+  // small: no clamp acts, both saturations give the unsaturated command
+  in.error = 1e-4 * u.col(0) + 1e-5 * u.col(2);
+  g.saturation = PaSaturation::kSelective;
+  const PaCommand small = ComputePaCommand(in, g);
+  EXPECT_FALSE(small.saturated);
+  const Eigen::Vector3d exact = -g.gp * gamma.inverse() * in.error;
+  EXPECT_LT((small.velocity - exact).norm(), 1e-15);
+  g.saturation = PaSaturation::kNorm;
+  EXPECT_LT((ComputePaCommand(in, g).velocity - exact).norm(), 1e-15);
+  // a large demand along the weak direction, a small one along the strong one
+  const double a1 = 0.01, a3 = 0.02;  // |phi_1| = gp a1 / s1 = 7.8 mm/s, |phi_3| = gp a3 / s3 = 280 mm/s
+  in.error = a1 * u.col(0) + a3 * u.col(2);
+  g.saturation = PaSaturation::kSelective;
+  const PaCommand sel = ComputePaCommand(in, g);
+  EXPECT_TRUE(sel.saturated);
+  double m3 = 0;
+  for (int j = 0; j < 3; ++j) m3 += std::abs(v(j, 2)) * gamma.col(j).norm() / s[2];
+  ASSERT_GT(m3, 1.0);  // the triangle inequality: M_i >= 1 for the undamped inverse
+  const double limit3 = g.v_max / m3;
+  const Eigen::Vector3d phi1 = -g.gp * a1 / s[0] * v.col(0);
+  const Eigen::Vector3d phi3 = -limit3 * v.col(2);  // the sign of -g_3 (u_3 . b) v_3
+  Eigen::Vector3d expected = phi1 + phi3;
+  if (expected.norm() > g.v_max) expected *= g.v_max / expected.norm();
+  EXPECT_LT((sel.velocity - expected).norm(), 1e-15);
+  // the norm clamp: the same direction as the raw command, so the strong part shrinks by
+  // the same factor as the weak one (280 mm/s → 50: a factor ~5.6)
+  g.saturation = PaSaturation::kNorm;
+  const PaCommand nrm = ComputePaCommand(in, g);
+  EXPECT_NEAR(nrm.velocity.norm(), g.v_max, 1e-15);
+  EXPECT_LT(std::abs(nrm.velocity.dot(v.col(0))), 0.25 * std::abs(sel.velocity.dot(v.col(0))));
+  EXPECT_GT((nrm.velocity - sel.velocity).norm(), 1e-3);
+}
+
 // The paper's law through ComputePaCommand is ComputePaVelocity bit for bit, and its
 // parts add up to the unsaturated command.
 TEST(PaLaw, PaperLawIsComputePaVelocityBitForBit) {

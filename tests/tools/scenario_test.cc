@@ -98,6 +98,18 @@ TEST(Scenario, QuasiStaticLawOnlyWithStaticGamma) {
   EXPECT_EQ(ErrorsOf(doc), "bad.json: /controller/law: expected one of \"paper\", \"quasi-static\", got \"consistent\"");
 }
 
+TEST(Scenario, SelectiveSaturationOnlyWithPa) {
+  nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}},
+                        {"controller", {{"type", "pid"}, {"saturation", "selective"}}}};
+  EXPECT_EQ(ErrorsOf(doc), "bad.json: /controller/saturation: only the PA controller uses it; expected \"norm\" (or "
+                           "no key) with /controller/type \"pid\", got \"selective\"");
+  doc["controller"]["type"] = "pa";
+  EXPECT_EQ(ErrorsOf(doc), "");
+  EXPECT_EQ(ParseScenario(doc, "bad.json", nullptr).loop.pa.saturation, PaSaturation::kSelective);
+  doc["controller"]["saturation"] = "sdls";
+  EXPECT_EQ(ErrorsOf(doc), "bad.json: /controller/saturation: expected one of \"norm\", \"selective\", got \"sdls\"");
+}
+
 TEST(Scenario, NonFiniteIsRejected) {
   nlohmann::json doc;
   // nlohmann cannot hold NaN from text; overrides can: "--set /loop/duration_s=NaN" is a string
