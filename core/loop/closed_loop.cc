@@ -444,8 +444,15 @@ Propagation Propagate(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& s,
   p.x_f_start = c.feature.Position(c.state.x);
   if (cfg.controller == ControllerKind::kPa) {
     const bool static_gamma = cfg.gamma_mode == LoopConfig::GammaMode::kStatic;
-    p = Predict(c, cfg.gamma_mode);
-    timer.Lap(LoopStage::kPropagation);
+    // with gamma = static the prediction is the drift ^ind r_f alone, which only the
+    // paper's law with its drift term uses ((Q1): the quasi-static law has none); not
+    // computed otherwise (~2.3 ms a frame at 7103 nodes; the record's ind_r_f stays 0, and
+    // a model fault is found by the frame's advance instead of by the prediction)
+    const bool drift_used = cfg.pa.law == PaLaw::kPaper && cfg.pa.feedforward;
+    if (!static_gamma || drift_used) {
+      p = Predict(c, cfg.gamma_mode);
+      timer.Lap(LoopStage::kPropagation);
+    }
     if (static_gamma) {
       UpdateStaticGamma(cfg, b, c, s, rec);
       p.gamma_f = s.static_gamma_f;
