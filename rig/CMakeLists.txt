@@ -8,7 +8,7 @@
 #                       vpRobotViper850 under VISP_HAVE_VIPER850), when
 #                       find_package(VISP) succeeds; ViSP's headers only in its .cc files;
 #   softservo_rig_realsense  librealsense2 frames, when find_package(realsense2) succeeds.
-add_library(softservo_rig safety.cc rig_backend.cc timed_arm.cc netft_force.cc depth_units.cc)
+add_library(softservo_rig safety.cc arm_guard.cc rig_backend.cc timed_arm.cc netft_force.cc depth_units.cc)
 add_library(softservo::rig ALIAS softservo_rig)
 target_include_directories(softservo_rig PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(softservo_rig PUBLIC softservo::camera_sensing softservo::control softservo::devices Threads::Threads)
@@ -22,7 +22,8 @@ if(SOFTSERVO_WITH_RIG)
     add_library(softservo::rig_visp ALIAS softservo_rig_visp)
     target_link_libraries(softservo_rig_visp PUBLIC softservo::rig PRIVATE ${VISP_LIBRARIES})
     target_include_directories(softservo_rig_visp SYSTEM PRIVATE ${VISP_INCLUDE_DIRS})
-    target_compile_definitions(softservo_rig_visp PUBLIC SOFTSERVO_HAVE_VISP=1)
+    # (SOFTSERVO_HAVE_VISP_ARMS: the arms' factories exist; tools/devices.cc registers them)
+    target_compile_definitions(softservo_rig_visp PUBLIC SOFTSERVO_HAVE_VISP=1 SOFTSERVO_HAVE_VISP_ARMS=1)
     set(SOFTSERVO_HAVE_VISP ON PARENT_SCOPE)
     if(VISP_HAVE_VIPER850)
       message(STATUS "softservo: rig with ViSP ${VISP_VERSION} and the Viper 850 driver")

@@ -24,55 +24,24 @@ constexpr double kOverrunFactor = 1.1;
 
 }  // namespace
 
-double WatchdogPeriod(const SafetyLimits& limits, const Arm& arm, double frame_dt) {
-  const double k = limits.watchdog_frames * frame_dt;
-  return arm.RealTime() ? k : std::max(k, limits.watchdog_floor_simulated_s);
-}
-
 RigBackend::RigBackend(RigParts parts, SafetyLimits limits, double frame_dt, RigHooks hooks, double grab_timeout_s)
-    : parts_(parts), safety_(std::move(limits)), hooks_(std::move(hooks)), grab_timeout_s_(grab_timeout_s) {
-  watchdog_s_ = WatchdogPeriod(safety_.limits(), *parts_.arm, frame_dt);
-  hold_s_ = parts_.arm->RealTime() ? watchdog_s_ + kWatchdogPoll : frame_dt;
-  // a driver call that hangs is an error after the watchdog's period (the watchdog has
-  // stopped the arm by then)
-  timed_arm_ = std::make_unique<TimedArm>(*parts_.arm, watchdog_s_);
-  arm_ = timed_arm_.get();
+    : parts_(parts), safety_(limits), hooks_(std::move(hooks)), grab_timeout_s_(grab_timeout_s) {
+  // the guards every moving command shares (rig/arm_guard.h): a driver call that hangs is
+  // an error after the watchdog's period, the force rules on every sample from the
+  // sensor's reader thread, the watchdog
+  guard_ = std::make_unique<ArmGuard>(*parts_.arm, *parts_.force, std::move(limits), frame_dt);
+  arm_ = &guard_->timed_arm();
   tip_at_act_ = arm_->TipPosition();
-  // the force rules on every sample, from the sensor's reader thread
-  parts_.force->SetMonitor([this](const ForceReading& r) {
-    if (stopped_.load()) return;
-    if (SafetyStop s = safety_.CheckForce(r)) Latch(s);
-  });
-  watchdog_ = std::make_unique<Watchdog>(*parts_.arm, watchdog_s_, [this](const SafetyStop& s) { Latch(s); });
 }
 
 RigBackend::~RigBackend() { Shutdown(); }
 
-void RigBackend::Shutdown() noexcept {
-  parts_.force->SetMonitor(nullptr);
-  watchdog_.reset();
-  parts_.arm->Stop();
-}
+void RigBackend::Shutdown() noexcept { guard_->Shutdown(); }
 
-void RigBackend::Latch(const SafetyStop& stop) noexcept {
-  parts_.arm->Stop();  // (first: it waits on nothing)
-  const double now = NowS();
-  try {
-    std::lock_guard<std::mutex> lock(stop_mutex_);
-    if (!stop_) stop_ = stop;
-  } catch (...) {  // (the arm is stopped; only the record of why is lost)
-  }
-  if (!stopped_.exchange(true) && last_command_wall_.load() >= 0)
-    stop_after_command_s_.store(now - last_command_wall_.load());
-}
-
-SafetyStop RigBackend::stop() const {
-  std::lock_guard<std::mutex> lock(stop_mutex_);
-  return stop_;
-}
+SafetyStop RigBackend::stop() const { return guard_->stop(); }
 
 std::string RigBackend::Fault() const { return stop().reason; }
-bool RigBackend::SafetyStopped() const { return stopped_.load(); }
+bool RigBackend::SafetyStopped() const { return guard_->stopped(); }
 
 Observation RigBackend::Sense() {
   Observation obs;
@@ -122,7 +91,7 @@ void RigBackend::CountOverrun(double frame_dt) {
   }
   ++stats_.overruns;
   stats_.max_overruns_in_row = std::max(stats_.max_overruns_in_row, ++overruns_in_row_);
-  if (overruns_in_row_ >= safety_.limits().overrun_frames && !stopped_.load()) {
+  if (overruns_in_row_ >= safety_.limits().overrun_frames && !SafetyStopped()) {
     char s[200];
     std::snprintf(s, sizeof s, "frame overrun: %d frames in a row took longer than %.1f ms (the last %.1f ms)",
                   overruns_in_row_, 1e3 * frame_dt, 1e3 * frame_wall);
@@ -137,13 +106,12 @@ Eigen::Vector3d RigBackend::ActSafely(const Eigen::Vector3d& velocity, double fr
     const Eigen::Vector3d tip = arm.TipPosition();
     SafetyStop stop = safety_.Check(tip, arm.Joints(), parts_.force->Latest());
     Eigen::Vector3d sent = Eigen::Vector3d::Zero();
-    if (!stop) sent = safety_.Command(velocity, tip, frame_dt, hold_s_, &stop);
+    if (!stop) sent = safety_.Command(velocity, tip, frame_dt, guard_->hold_s(), &stop);
     if (stop) {
       Latch(stop);
     } else {
       arm.SetTipVelocity(sent);
-      watchdog_->Kick();
-      last_command_wall_.store(NowS());
+      guard_->Sent();
       ++stats_.commands_sent;
       stats_.max_speed_sent = std::max(stats_.max_speed_sent, sent.norm());
     }

@@ -22,6 +22,7 @@
 #include "core/loop/camera_sensing.h"
 #include "core/loop/closed_loop.h"
 #include "rig/arm.h"
+#include "rig/arm_guard.h"
 #include "rig/force_source.h"
 #include "rig/frame_source.h"
 #include "rig/safety.h"
@@ -51,10 +52,6 @@ struct RigStats {
   double max_frame_wall_s = 0;  // [s] the longest frame, Act to Act (wall-time arms)
 };
 
-// The watchdog's period [s]: k frames, at least limits.watchdog_floor_simulated_s for an
-// arm that does not move in wall time.
-double WatchdogPeriod(const SafetyLimits& limits, const Arm& arm, double frame_dt);
-
 class RigBackend final : public Backend {
  public:
   // Starts the watchdog (armed by the first command). `frame_dt`: the loop's.
@@ -72,27 +69,27 @@ class RigBackend final : public Backend {
   void Shutdown() noexcept;
   // Stops the arm now and latches `stop` (the first wins), from any thread (a signal's
   // hook). Never throws.
-  void StopNow(const SafetyStop& stop) noexcept { Latch(stop); }
+  void StopNow(const SafetyStop& stop) noexcept { guard_->Latch(stop); }
   // The arm's Stop alone, for a fatal signal's handler (no allocation, no lock).
   void EmergencyStop() noexcept { parts_.arm->Stop(); }
   SafetyStop stop() const;  // the first stop, if any
   const RigStats& stats() const { return stats_; }
   // The longest the arm may hold a command [s]: one frame on an arm that does not move in
   // wall time, the watchdog's period (and its poll) on one that does.
-  double hold_s() const { return hold_s_; }
-  double watchdog_s() const { return watchdog_s_; }
+  double hold_s() const { return guard_->hold_s(); }
+  double watchdog_s() const { return guard_->watchdog_s(); }
   // [s] wall time from the last command sent to the first stop (-1: no stop, or none sent)
-  double stop_after_last_command_s() const { return stop_after_command_s_.load(); }
+  double stop_after_last_command_s() const { return guard_->stop_after_last_command_s(); }
   // The arm as the loop calls it (each driver call with its timeout), for the run's
   // records after the loop.
-  Arm& timed_arm() { return *arm_; }
+  Arm& timed_arm() { return guard_->timed_arm(); }
   // The last Sense's frame and the tip it was perceived with (null frame: no frame grabbed
   // then); for a recording (rig/session.h's RecordingBackend).
   const RgbdFrame* last_frame() const { return last_grab_ok_ ? &frame_ : nullptr; }
   const Eigen::Vector3d& last_sensed_tip() const { return sensed_tip_; }
 
  private:
-  void Latch(const SafetyStop& stop) noexcept;  // the first stop wins; stops the arm
+  void Latch(const SafetyStop& stop) noexcept { guard_->Latch(stop); }  // the first stop wins; stops the arm
   Eigen::Vector3d ActSafely(const Eigen::Vector3d& velocity, double frame_dt);
   void CountOverrun(double frame_dt);
 
@@ -100,15 +97,11 @@ class RigBackend final : public Backend {
   SafetyLayer safety_;
   RigHooks hooks_;
   double grab_timeout_s_;
-  double watchdog_s_ = 0, hold_s_ = 0;
-  std::unique_ptr<Arm> timed_arm_;  // parts_.arm's driver calls, each with a timeout
-  Arm* arm_ = nullptr;              // what the loop calls: timed_arm_
-  mutable std::mutex stop_mutex_;
-  SafetyStop stop_;
-  std::atomic<bool> stopped_{false};
-  std::atomic<double> last_command_wall_{-1}, stop_after_command_s_{-1};  // [s]
+  // the arm's guards (rig/arm_guard.h): the timed driver calls, the watchdog, the force
+  // monitor, the latched stop
+  std::unique_ptr<ArmGuard> guard_;
+  Arm* arm_ = nullptr;              // what the loop calls: the guard's timed arm
   bool safety_reset_ = false;       // the SafetyLayer saw the stop (the loop's thread)
-  std::unique_ptr<Watchdog> watchdog_;
   double last_act_wall_ = -1;       // [s] steady clock at the previous Act
   int overruns_in_row_ = 0;
   RgbdFrame frame_;

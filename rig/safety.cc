@@ -113,6 +113,11 @@ void Watchdog::Kick() {
   last_kick_ = std::chrono::steady_clock::now();
 }
 
+void Watchdog::Disarm() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  armed_ = false;
+}
+
 void Watchdog::Run() {
   // polls the time since the last command
   const auto poll = std::chrono::duration<double>(kWatchdogPoll);

@@ -112,6 +112,7 @@ class Watchdog {
   Watchdog& operator=(const Watchdog&) = delete;
 
   void Kick();  // a command was sent now
+  void Disarm();  // the arm holds zero velocity: no stop until the next Kick
   double period_s() const { return period_s_; }
 
  private:

@@ -145,6 +145,9 @@ target_compile_definitions(rig_netft_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJEC
 if(TARGET softservo_rig_visp)
   softservo_test(rig_visp_test SOURCES rig/visp_arm_test.cc LIBS softservo::rig_visp)
   target_include_directories(rig_visp_test PRIVATE ${PROJECT_SOURCE_DIR})
+  # the guarded arm of a command that moves the arm itself (calibrate --capture)
+  softservo_test(rig_arm_guard_test SOURCES rig/arm_guard_test.cc LIBS softservo::rig_visp softservo::rig)
+  target_include_directories(rig_arm_guard_test PRIVATE ${PROJECT_SOURCE_DIR})
 endif()
 # `softservo compare`: figures and differences of two run folders with known curves, bad folders
 add_test(NAME compare_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/compare_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})

@@ -1,0 +1,113 @@
+// The guards an arm moves under, for every command that moves one (`softservo rig`'s
+// RigBackend, `softservo calibrate --capture`'s GuardedArm): built in one place, here.
+//
+//   * the driver's calls through a TimedArm (rig/timed_arm.h) whose timeout is the
+//     watchdog's period: a hung call is an ArmError, not a hung command;
+//   * the Watchdog (rig/safety.h): no command within its period stops the arm;
+//   * the force rules (SafetyLayer::CheckForce) on every sample, from the sensor's reader
+//     thread (ForceSource::SetMonitor);
+//   * a latched stop: the first SafetyStop wins, the arm is stopped at once (Arm::Stop,
+//     which waits on no other call) from whichever thread saw it — the watchdog's, the
+//     sensor's, a signal's hook (Latch) — and stays stopped.
+// RigBackend adds the loop's per-frame rules (SafetyLayer::Check and Command); GuardedArm
+// adds the same stop rules to every twist it is given.
+#pragma once
+
+#include <Eigen/Core>
+#include <atomic>
+#include <memory>
+#include <mutex>
+
+#include "core/devices/arm.h"
+#include "core/devices/force_source.h"
+#include "rig/safety.h"
+
+namespace softservo::rig {
+
+// The watchdog's period [s]: k command periods, at least limits.watchdog_floor_simulated_s
+// for an arm that does not move in wall time.
+double WatchdogPeriod(const SafetyLimits& limits, const Arm& arm, double command_dt);
+
+class ArmGuard {
+ public:
+  // Starts the force monitor and the watchdog (armed by the first Sent). `arm` and `force`
+  // must outlive the guard; `command_dt` [s]: the period the caller commands the arm at.
+  ArmGuard(Arm& arm, ForceSource& force, SafetyLimits limits, double command_dt);
+  ~ArmGuard();  // Shutdown()
+  ArmGuard(const ArmGuard&) = delete;
+  ArmGuard& operator=(const ArmGuard&) = delete;
+
+  // The arm as a guarded caller calls it: each driver call with the watchdog's period as
+  // its timeout.
+  Arm& timed_arm() { return *timed_arm_; }
+  Arm& raw_arm() const { return arm_; }
+  ForceSource& force() { return force_; }
+  const SafetyLayer& rules() const { return rules_; }
+
+  // A command was sent now: the watchdog restarts its period (and is armed).
+  void Sent();
+  // The arm holds zero velocity now: nothing moves until the next command, so the
+  // watchdog waits for it (calibrate --capture holds the arm still while it grabs).
+  void Holding();
+  // Stops the arm now and latches `stop` (the first wins). Any thread; never throws.
+  void Latch(const SafetyStop& stop) noexcept;
+  bool stopped() const { return stopped_.load(); }
+  SafetyStop stop() const;  // the first stop, if any
+  // The monitor and the watchdog end, the arm is stopped. Never throws; idempotent.
+  void Shutdown() noexcept;
+
+  double watchdog_s() const { return watchdog_s_; }
+  // The longest the arm may hold a command [s]: one command period on an arm that does
+  // not move in wall time, the watchdog's period (and its poll) on one that does.
+  double hold_s() const { return hold_s_; }
+  // [s] wall time from the last command sent to the first stop (-1: no stop, or none sent)
+  double stop_after_last_command_s() const { return stop_after_command_s_.load(); }
+
+ private:
+  Arm& arm_;
+  ForceSource& force_;
+  SafetyLayer rules_;  // (const use only: CheckForce from the sensor's thread)
+  double watchdog_s_ = 0, hold_s_ = 0;
+  std::unique_ptr<Arm> timed_arm_;
+  mutable std::mutex stop_mutex_;
+  SafetyStop stop_;
+  std::atomic<bool> stopped_{false};
+  std::atomic<double> last_command_wall_{-1}, stop_after_command_s_{-1};  // [s]
+  std::unique_ptr<Watchdog> watchdog_;
+};
+
+// An Arm under an ArmGuard, for a command that moves the arm itself (not through the
+// loop's RigBackend): every twist passes the stop rules first — a stop latched by the
+// guard's threads, the force (SafetyLayer::CheckForce), the tip inside the workspace box
+// now and over the longest it may hold the twist (hold_s), the joints off their limits
+// (SafetyLayer::Check) — and a stop is latched (the arm stopped) and thrown as ArmError
+// with its reason (every later call of a command or a Wait throws it again), so the caller
+// stops with it. The box is the limits' box at the arm's
+// tip (TipPosition: the stick's tip, through the mount's eMc). A zero twist tells the
+// guard the arm holds still (ArmGuard::Holding). Driver exceptions latch `driver_error`.
+class GuardedArm final : public Arm {
+ public:
+  GuardedArm(Arm& arm, ForceSource& force, SafetyLimits limits, double command_dt);
+
+  std::string Name() const override { return guard_.raw_arm().Name(); }
+  void SetTipVelocity(const Eigen::Vector3d& v_b) override { SetTipTwist(v_b, Eigen::Vector3d::Zero()); }
+  void SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) override;
+  void Wait(double dt) override;
+  bool RealTime() const override { return guard_.raw_arm().RealTime(); }
+  Eigen::Vector3d TipPosition() override;
+  Eigen::Vector3d StickDirection() override;
+  ArmJoints Joints() override;
+  Eigen::Isometry3d TipPose() override;
+  void Stop() noexcept override { guard_.raw_arm().Stop(); }
+  Eigen::Vector3d LastCommand() const override { return guard_.raw_arm().LastCommand(); }
+
+  ArmGuard& guard() { return guard_; }
+
+ private:
+  template <class F>
+  auto Guarded(F&& f) -> decltype(f());
+
+  ArmGuard guard_;
+};
+
+}  // namespace softservo::rig
