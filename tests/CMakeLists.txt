@@ -149,6 +149,13 @@ if(TARGET softservo_rig_visp)
   softservo_test(rig_arm_guard_test SOURCES rig/arm_guard_test.cc LIBS softservo::rig_visp softservo::rig)
   target_include_directories(rig_arm_guard_test PRIVATE ${PROJECT_SOURCE_DIR})
 endif()
+# the device registry (arms, cameras, force sensors by name) and the fault seam it confines
+softservo_test(devices_test SOURCES tools/devices_test.cc LIBS softservo::device_registry)
+foreach(part softservo_rig_visp softservo_rig_realsense)
+  if(TARGET ${part})
+    target_link_libraries(devices_test PRIVATE ${part})
+  endif()
+endforeach()
 # `softservo compare`: figures and differences of two run folders with known curves, bad folders
 add_test(NAME compare_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/compare_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(compare_cli_test PROPERTIES LABELS "unit" TIMEOUT 120)

@@ -37,12 +37,30 @@ target_include_directories(softservo_compare PUBLIC ${PROJECT_SOURCE_DIR})
 target_compile_definitions(softservo_compare PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(softservo_compare PUBLIC nlohmann_json::nlohmann_json CLI11::CLI11 PRIVATE softservo::report softservo::io)
 
+# the device registry (devices.h: arms, cameras, force sensors by name, the virtual lab's
+# among them; `rig` and `calibrate` choose from it) and the tests' fault seam it confines to
+# the simulated arms (test_seams.h)
+add_library(softservo_device_registry devices.cc test_seams.cc)
+add_library(softservo::device_registry ALIAS softservo_device_registry)
+target_include_directories(softservo_device_registry PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(softservo_device_registry PUBLIC softservo::rig softservo::devices
+                      PRIVATE softservo::sim softservo::rig_session)
+# the arms' and the RealSense's factories where their libraries are built; those libraries
+# are linked by the executable (below, after OSMesa: ViSP's libOpenGL before libOSMesa would
+# take the renderer's gl* calls) and by the tests that make devices
+if(TARGET softservo_rig_visp)
+  target_compile_definitions(softservo_device_registry PRIVATE SOFTSERVO_HAVE_VISP_ARMS=1)
+endif()
+if(TARGET softservo_rig_realsense)
+  target_compile_definitions(softservo_device_registry PRIVATE SOFTSERVO_HAVE_REALSENSE=1)
+endif()
+
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
-                         scenario_keys_command.cc signals.cc test_seams.cc rig_command.cc probe_command.cc
+                         scenario_keys_command.cc signals.cc rig_command.cc probe_command.cc
                          version.cc calibrate_command.cc run_recording.cc replay_command.cc scan_session.cc plan_command.cc)
 add_dependencies(softservo softservo_version)
 target_include_directories(softservo PRIVATE ${PROJECT_BINARY_DIR}/generated)
-target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::compare softservo::video softservo::plan CLI11::CLI11)
+target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::compare softservo::video softservo::plan softservo::device_registry CLI11::CLI11)
 
 # issue 14, item 5: `softservo calibrate` (the tag drawn by libapriltag + OpenCV in
 # tag_image.cc; the solver in rig/calibration.cc when ViSP is found)

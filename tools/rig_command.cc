@@ -22,6 +22,7 @@
 #include "sim/experiment.h"
 #include "sim/virtual_camera.h"
 #include "sim/virtual_lab.h"
+#include "tools/devices.h"
 #include "tools/io/calibration_file.h"
 #include "tools/io/digest.h"
 #include "tools/io/json_file.h"
@@ -33,12 +34,6 @@
 #include "tools/signals.h"
 #include "tools/test_seams.h"
 #include "tools/version.h"
-#ifdef SOFTSERVO_HAVE_VISP
-#include "rig/visp_arms.h"
-#endif
-#ifdef SOFTSERVO_HAVE_REALSENSE
-#include "rig/realsense_frames.h"
-#endif
 
 namespace softservo {
 namespace {
@@ -52,66 +47,83 @@ double Now() {
 constexpr int kRefused = 4;
 constexpr double kStickLength = 0.25;  // [m] the simulated arms' stick (the virtual camera draws 0.25 m)
 
-bool RealArm(const RigOptions& o) { return o.arm == "viper850"; }
+using devices::Source;
+
+// The devices the options name, from the registry (tools/devices.h).
+struct RigChoices {
+  devices::Choice<Arm> arm;
+  devices::Choice<FrameSource> camera;
+  devices::Choice<ForceSource> force;  // given, or the camera's own: the lab's sensor, the session's force
+};
+
+bool RealArm(const RigChoices& c) { return c.arm.real(); }
 
 int Refuse(const std::string& message, int code) {
   std::cerr << "softservo rig: " << message << "; nothing written\n";
   return code;
 }
 
-// The combinations that make sense, before anything is read (the scenario, the
-// calibration) and before any device is opened: 0, or the exit code (message printed).
-int CheckOptions(const RigOptions& o) {
+// The devices the options name and the combinations that make sense, before anything is
+// read (the scenario, the calibration) and before any device is opened: 0, or the exit
+// code (message printed).
+int CheckOptions(const RigOptions& o, RigChoices& c) {
   auto bad = [](const std::string& message, int code = 2) { return Refuse(message, code); };
-  if (o.arm != "kinematic" && o.arm != "viper850-sim" && o.arm != "viper850")
-    return bad("--arm: expected kinematic, viper850-sim or viper850, got '" + o.arm + "'");
-  if (RealArm(o) && !test_seams::RigTestFaultSpec().empty())
-    return bad("--arm viper850 with $SOFTSERVO_TEST_RIG_FAULT=" + test_seams::RigTestFaultSpec() + ": the tests' fault "
-               "injection is for the simulated arms only (unset it)",
-               kRefused);
-  if (RealArm(o) && o.calibration.empty())
-    return bad("--arm viper850 moves a real robot: it needs --calibration FILE (and, without a terminal to confirm "
+  try {
+    c.arm = devices::Find(devices::Arms(), "--arm", o.arm);
+  } catch (const devices::DeviceError& e) {
+    return bad(e.what());
+  }
+  const std::string arm = "--arm " + std::string(c.arm.entry->name);
+  if (const std::string why = devices::TestFaultRefusal(c.arm); !why.empty()) return bad(why, kRefused);
+  if (RealArm(c) && o.calibration.empty())
+    return bad(arm + " moves a real robot: it needs --calibration FILE (and, without a terminal to confirm "
                "the limits on, --confirm-limits; --dry-run sends zero velocity)",
                kRefused);
-  if (RealArm(o) && !o.confirm_limits && !isatty(STDIN_FILENO))
-    return bad("--arm viper850 moves a real robot: without a terminal to confirm its limits on (stdin is not one), "
+  if (RealArm(c) && !o.confirm_limits && !isatty(STDIN_FILENO))
+    return bad(arm + " moves a real robot: without a terminal to confirm its limits on (stdin is not one), "
                "expected --confirm-limits (the limits are printed before motion; check them in a dry run first: "
                "--dry-run sends zero velocity)",
                kRefused);
-  const bool session = o.camera != "virtual" && o.camera != "realsense";
-  if (RealArm(o) && session)
-    return bad("--arm viper850 --camera " + o.camera + ": a recorded session's frames do not see the arm move, so "
-               "they would drive a real robot open loop; expected --camera realsense (a session plays into --arm "
-               "kinematic or viper850-sim)",
+  try {
+    c.camera = devices::Find(devices::Cameras(), "--camera", o.camera);
+    if (!o.force.empty()) c.force = devices::Find(devices::Forces(), "--force", o.force);
+  } catch (const devices::DeviceError& e) {
+    return bad(e.what());
+  }
+  if (RealArm(c) && c.camera.from(Source::kRecorded))
+    return bad(arm + " --camera " + o.camera + ": a recorded session's frames do not see the arm move, so "
+               "they would drive a real robot open loop; expected a real camera (a session plays into a simulated "
+               "arm: " + devices::Choices(devices::Arms(), [](const devices::ArmEntry& e) { return !e.real(); }) + ")",
                kRefused);
-  const bool netft = o.force.rfind("netft:", 0) == 0;
-  if (!o.force.empty() && o.force != "virtual" && !netft)
-    return bad("--force: expected virtual or netft:HOST[:PORT], got '" + o.force + "'");
-  if (RealArm(o) && o.camera == "virtual")
-    return bad("--arm viper850 --camera virtual: a real arm is not driven by the simulated object's camera (give "
-               "--camera realsense, or rehearse with --arm kinematic or viper850-sim)",
+  if (RealArm(c) && c.camera.from(Source::kLab))
+    return bad(arm + " --camera " + o.camera + ": a real arm is not driven by the simulated object's camera (give "
+               "a real camera, or rehearse with a simulated arm)",
                kRefused);
-  if (RealArm(o) && !netft)
-    return bad("--arm viper850 needs a real force sensor (--force netft:HOST[:PORT]): a virtual or recorded force "
+  if (RealArm(c) && !c.force.real())
+    return bad(arm + " needs a real force sensor (--force netft:HOST[:PORT]): a virtual or recorded force "
                "cannot stop a real arm",
                kRefused);
-  if (o.camera == "realsense" && o.calibration.empty())
-    return bad("--camera realsense needs --calibration FILE (the camera's pose: softservo calibrate)", kRefused);
-  if (o.force == "virtual" && o.camera != "virtual")
-    return bad("--force virtual needs --camera virtual (the virtual sensor reads the simulated object); give "
+  const std::string camera = "--camera " + std::string(c.camera.entry->name);
+  if (c.camera.real() && o.calibration.empty())
+    return bad(camera + " needs --calibration FILE (the camera's pose: softservo calibrate)", kRefused);
+  if (c.force.from(Source::kLab) && !c.camera.from(Source::kLab))
+    return bad("--force " + o.force + " needs --camera virtual (the virtual sensor reads the simulated object); give "
                "--force netft:ADDR");
-  if (o.camera == "realsense" && !netft)
-    return bad("--camera realsense needs --force netft:HOST[:PORT] (there is no simulated object to read a force on)");
-  if (session && !fs::is_regular_file(fs::path(o.camera) / "session.json"))
-    return bad("--camera: expected virtual, realsense or a recorded session's folder (with session.json), got '" +
-               o.camera + "'");
+  if (c.force.from(Source::kRecorded) && !c.camera.from(Source::kRecorded))
+    return bad("--force " + o.force + " needs --camera SESSION (the force recorded with its frames)");
+  if (c.camera.real() && !c.force.real())
+    return bad(camera + " needs --force netft:HOST[:PORT] (there is no simulated object to read a force on)");
+  if (!c.force) {  // the camera's own sensor: the lab's, or the session's recorded force
+    const Source own = c.camera.entry->source;
+    for (const devices::ForceEntry& e : devices::Forces())
+      if (e.source == own) c.force = {&e, ""};
+  }
   if (!o.record.empty() && fs::exists(fs::path(o.record) / "session.json"))
     return bad("--record: " + o.record + " already holds a session (session.json); choose another folder");
-  if (netft) {
+  if (c.force.real()) {
     std::string why;
-    std::optional<rig::NetFtOptions> spec = rig::ParseNetFtSpec(o.force, &why);
-    if (!spec) return bad("--force: " + why);
-    if (!o.force_counts.empty() && !rig::ParseNetFtCounts(o.force_counts, *spec, &why)) return bad(why);
+    rig::NetFtOptions counts;
+    if (!o.force_counts.empty() && !rig::ParseNetFtCounts(o.force_counts, counts, &why)) return bad(why);
   } else if (!o.force_counts.empty()) {
     return bad("--force-counts needs --force netft:ADDR");
   }
@@ -120,27 +132,17 @@ int CheckOptions(const RigOptions& o) {
 
 // What this build lacks, once the options, the scenario and the calibration are known
 // good (each mistake is reported before the build's limits): 0, or the exit code.
-int CheckBuild(const RigOptions& o) {
-#ifndef SOFTSERVO_HAVE_VISP
-  return Refuse("--arm " + o.arm + ": this build has no ViSP (install libvisp-dev and reconfigure)", 2);
-#endif
-#ifndef SOFTSERVO_HAVE_REALSENSE
-  if (o.camera == "realsense")
-    return Refuse("--camera realsense: this build has no librealsense2 (README.md, \"On a real rig\")", 2);
-#endif
-#ifdef SOFTSERVO_HAVE_VISP
-  if (RealArm(o) && !rig::Viper850DriverBuilt())
-    return Refuse("--arm viper850: this build has no vpRobotViper850 (ViSP without VISP_HAVE_VIPER850; README.md, "
-                  "\"On a real rig\")",
-                  kRefused);
-#endif
+int CheckBuild(const RigChoices& c) {
+  if (std::string why = devices::BuildRefusal(c.arm, "--arm"); !why.empty()) return Refuse(why, RealArm(c) ? kRefused : 2);
+  if (std::string why = devices::BuildRefusal(c.camera, "--camera"); !why.empty()) return Refuse(why, 2);
+  if (std::string why = devices::BuildRefusal(c.force, "--force"); !why.empty()) return Refuse(why, 2);
   return 0;
 }
 
 // A real arm has no simulated defaults: the calibration must say where the table is in
 // the robot's base and where the stick's tip is on the flange. 0, or kRefused (printed).
-int CheckRealArmCalibration(const RigOptions& o, const std::optional<io::Calibration>& c) {
-  if (!RealArm(o) || !c) return 0;
+int CheckRealArmCalibration(const RigChoices& choices, const std::optional<io::Calibration>& c) {
+  if (!RealArm(choices) || !c) return 0;
   std::string missing;
   if (!c->X_b_table)
     missing += "\n  X_b_table: the table frame in the robot base (4 x 4, m): touch three table points with the "
@@ -150,7 +152,7 @@ int CheckRealArmCalibration(const RigOptions& o, const std::optional<io::Calibra
     missing += "\n  X_e_tip: the stick's tip in the flange frame (ViSP's eMc, 4 x 4, m): measure the stick, or "
                "pivot the tip about a fixed point and solve for it";
   if (!missing.empty()) {
-    std::cerr << "softservo rig: --arm viper850: " << c->path << " lacks what a real arm needs (no simulated default "
+    std::cerr << "softservo rig: --arm " << choices.arm.entry->name << ": " << c->path << " lacks what a real arm needs (no simulated default "
               << "is used):" << missing << "\nnothing written\n";
     return kRefused;
   }
@@ -158,11 +160,12 @@ int CheckRealArmCalibration(const RigOptions& o, const std::optional<io::Calibra
 }
 
 // The scenario with its overrides; box_given: it states the workspace box (either corner).
-std::optional<Scenario> LoadRigScenario(const RigOptions& opt, nlohmann::json& resolved, bool& box_given) {
+std::optional<Scenario> LoadRigScenario(const RigOptions& opt, const RigChoices& choices, nlohmann::json& resolved,
+                                        bool& box_given) {
   try {
     io::LoadedJson loaded = io::LoadJsonChain(opt.scenario);
     io::ApplyOverrides(loaded, opt.overrides);
-    if (opt.camera == "virtual") io::ApplyOverrides(loaded, {"/sensing=camera"});
+    if (choices.camera.from(Source::kLab)) io::ApplyOverrides(loaded, {"/sensing=camera"});
     if (opt.desired_mm.size() == 3) {  // --desired-mm X Y Z: /task/desired_mm, checked as the key is
       const nlohmann::json value = {opt.desired_mm[0], opt.desired_mm[1], opt.desired_mm[2]};
       loaded.doc[nlohmann::json::json_pointer("/task/desired_mm")] = value;
@@ -194,6 +197,7 @@ constexpr double kStartTipTolerance = 0.010;
 // The parts of one rig run and what owns them. The task's side (coarse model, desired
 // point, correction) sees the devices only: the virtual lab is one of their sources.
 struct Rig {
+  RigChoices choices;
   std::optional<io::Calibration> calibration;
   std::unique_ptr<sim::VirtualLab> lab;             // --camera virtual: the simulated object
   std::unique_ptr<rig::SessionReader> session;      // --camera SESSION
@@ -250,7 +254,6 @@ void CheckStartInBox(const Rig& rig) {
                    "or correct the box");
 }
 
-#ifdef SOFTSERVO_HAVE_VISP
 std::vector<rig::JointRange> JointRanges(const RigOptions& opt) {
   std::vector<rig::JointRange> ranges;
   for (const std::string& spec : opt.joint_limits) {
@@ -265,27 +268,25 @@ std::vector<rig::JointRange> JointRanges(const RigOptions& opt) {
   return ranges;
 }
 
-// The arm: a simulated one placed with its tip at `tip` and its stick along `stick`; on
-// a rig, the robot where the calibration puts it with its own stick. A box the scenario
-// gives is checked against the arm's reach before the arm is made.
-std::unique_ptr<rig::Arm> MakeArm(const RigOptions& opt, Rig& rig, const Eigen::Vector3d& tip,
-                                  const Eigen::Vector3d& stick) {
-  rig::ArmMount mount = rig::PlaceViper850(tip, stick, kStickLength);
+// The arm (the registry's: tools/devices.h): a simulated one placed with its tip at `tip`
+// and its stick along `stick`; on a rig, the robot where the calibration puts it with its
+// own stick. A box the scenario gives is checked against the arm's reach before the arm
+// is made.
+std::unique_ptr<Arm> MakeArm(const RigOptions& opt, Rig& rig, const Eigen::Vector3d& tip, const Eigen::Vector3d& stick) {
+  devices::Parts parts;
+  rig::ArmMount& mount = parts.mount;
+  mount = devices::PlaceArm(tip, stick, kStickLength);
   if (rig.calibration) {
     if (rig.calibration->X_b_table) mount.X_b_ref = rig.calibration->X_b_table->inverse();
     if (rig.calibration->X_e_tip) mount.eMc = *rig.calibration->X_e_tip;
   }
   mount.joint_limits = JointRanges(opt);
-  const rig::ArmReach reach = rig::Viper850Reach(mount);
+  const rig::ArmReach reach = devices::ArmReach(mount);
   rig.shoulder = reach.shoulder_b;
   rig.reach_m = reach.radius_m;
   if (!rig.box_source.empty()) CheckBoxReach(rig);
-  std::unique_ptr<rig::Arm> arm = opt.arm == "kinematic"      ? rig::MakeKinematicArm(mount)
-                                  : opt.arm == "viper850-sim" ? rig::MakeViperSimArm(mount)
-                                                              : rig::MakeViper850Arm(mount);
-  return test_seams::WrapArmForRigTestFault(std::move(arm), RealArm(opt));
+  return devices::MakeArm(rig.choices.arm, parts);
 }
-#endif
 
 // Where a simulated arm starts: the lab's tool tip, the session's first recorded tip, or
 // (a real arm, which is where it is) the scenario's manipulated point.
@@ -301,17 +302,23 @@ void SimulatedArmStart(const Scenario& scenario, const Rig& rig, Eigen::Vector3d
   }
 }
 
-// The Net F/T (its counts read or given, biased); throws when the sensor does not answer
-// (exit 3, before the arm is made).
-std::unique_ptr<rig::ForceSource> MakeNetFt(const RigOptions& opt) {
-  rig::NetFtOptions o = *rig::ParseNetFtSpec(opt.force);  // (checked by CheckOptions)
-  if (!opt.force_counts.empty()) rig::ParseNetFtCounts(opt.force_counts, o, nullptr);
+// The Net F/T's settings from the flags (its address is the registry's argument).
+rig::NetFtOptions NetFtSettings(const RigOptions& opt) {
+  rig::NetFtOptions o;
+  if (!opt.force_counts.empty()) rig::ParseNetFtCounts(opt.force_counts, o, nullptr);  // (checked by CheckOptions)
   o.http_port = opt.force_http_port;
   o.max_preload_n = opt.max_preload_n;
-  auto force = std::make_unique<rig::NetFtForce>(o);
+  return o;
+}
+
+// A real force sensor (its counts read or given, biased); throws when it does not answer
+// (exit 3, before the arm is made), RigRefusal on a preload at the tare.
+std::unique_ptr<ForceSource> MakeRealForce(const RigOptions& opt, const RigChoices& c, const devices::Parts& parts) {
+  std::unique_ptr<ForceSource> force = devices::MakeForce(c.force, parts);
   std::string why;
   if (!force->Bias(&why)) {
-    if (force->last_tare_refused()) {
+    const auto* netft = dynamic_cast<const rig::NetFtForce*>(force.get());
+    if (netft && netft->last_tare_refused()) {
       char limit[64];
       std::snprintf(limit, sizeof limit, " (--max-preload, now %g N)", opt.max_preload_n);
       throw RigRefusal(why + limit);
@@ -338,12 +345,14 @@ void SetWorkspaceBox(const RigOptions& opt, const Scenario& scenario, bool box_g
   CheckStartInBox(rig);
 }
 
-// The devices of a run: the virtual lab (--camera virtual; the only place the simulated
-// truth lives), a recorded session or the real camera; the arm; the force sensor.
-Rig MakeDevices(const RigOptions& opt, const Scenario& scenario, const std::optional<io::Calibration>& calibration,
-                bool box_given, std::unique_ptr<rig::SessionReader> session, const std::string& cache,
-                const ExperimentLog& log) {
+// The devices of a run, from the registry (tools/devices.h): the virtual lab (its camera
+// or force chosen; the only place the simulated truth lives), a recorded session or the
+// real camera; the arm; the force sensor.
+Rig MakeDevices(const RigOptions& opt, const RigChoices& choices, const Scenario& scenario,
+                const std::optional<io::Calibration>& calibration, bool box_given,
+                std::unique_ptr<rig::SessionReader> session, const std::string& cache, const ExperimentLog& log) {
   Rig rig;
+  rig.choices = choices;
   rig.calibration = calibration;
   if (box_given) {
     rig.box_min = scenario.robot.box_min;
@@ -351,34 +360,27 @@ Rig MakeDevices(const RigOptions& opt, const Scenario& scenario, const std::opti
     rig.box_source = "the scenario's /robot/workspace_min_mm, workspace_max_mm";
   }
   rig.session = std::move(session);
-  if (opt.force.rfind("netft:", 0) == 0) rig.force = MakeNetFt(opt);  // (a sensor that does not answer: before the arm)
-  if (opt.camera == "virtual")
+  devices::Parts parts;
+  parts.netft = NetFtSettings(opt);
+  parts.session = rig.session.get();
+  if (choices.force.real()) rig.force = MakeRealForce(opt, choices, parts);  // (one that does not answer: before the arm)
+  if (choices.camera.from(Source::kLab) || choices.force.from(Source::kLab))
     rig.lab = std::make_unique<sim::VirtualLab>(scenario, BuildSettledTruth(scenario, cache, log), scenario.loop.threads);
+  parts.lab = rig.lab.get();
   Eigen::Vector3d tip, stick;
   SimulatedArmStart(scenario, rig, tip, stick);
-#ifdef SOFTSERVO_HAVE_VISP
   rig.arm = MakeArm(opt, rig, tip, stick);
-#endif
+  parts.arm = rig.arm.get();
   rig.start_tip = rig.arm->TipPosition();
   SetWorkspaceBox(opt, scenario, box_given, rig);
+  rig.frames = devices::MakeCamera(choices.camera, parts);
+  parts.frames = rig.frames.get();
   if (rig.lab) {
-    rig.frames = rig.lab->MakeFrames(*rig.arm);
     sim::VirtualLab* lab = rig.lab.get();
     rig.hooks.on_moved = [lab](const Eigen::Vector3d& delta, double dt) { lab->Moved(delta, dt); };
     rig.hooks.truth_feature = [lab] { return lab->TruthFeature(); };
-  } else if (rig.session) {
-    rig.frames = std::make_unique<rig::SessionFrameSource>(*rig.session);
   }
-#ifdef SOFTSERVO_HAVE_REALSENSE
-  if (opt.camera == "realsense") rig.frames = rig::MakeRealSenseFrames({});
-#endif
-  if (rig.force) {
-  } else if (rig.lab && (opt.force.empty() || opt.force == "virtual")) {
-    rig.force = rig.lab->MakeForce();
-  } else if (rig.session && opt.force.empty()) {
-    rig.force = std::make_unique<rig::SessionForceSource>(
-        *rig.session, static_cast<const rig::SessionFrameSource&>(*rig.frames));
-  }
+  if (!rig.force) rig.force = devices::MakeForce(choices.force, parts);
   return rig;
 }
 
@@ -429,7 +431,7 @@ CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& c
 // anything but y / yes refuses the run (exit 4) before the arm moves; without a terminal
 // --confirm-limits is the confirmation (a real arm needs it: CheckOptions).
 void ConfirmLimits(const RigOptions& opt, const Rig& rig, const rig::SafetyLimits& l, double frame_dt) {
-  if (!RealArm(opt) && !opt.confirm_limits) return;
+  if (!RealArm(rig.choices) && !opt.confirm_limits) return;
   const double watchdog_s = rig::WatchdogPeriod(l, *rig.arm, frame_dt);
   char text[1400];
   std::snprintf(text, sizeof text,
@@ -622,7 +624,8 @@ std::unique_ptr<rig::SessionWriter> StartRigRecording(const RigOptions& opt, con
 }
 
 // Builds the devices and the task, runs the loop, stops the arm, writes the files.
-int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const std::optional<io::Calibration>& calibration,
+int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario& scenario,
+                     const std::optional<io::Calibration>& calibration,
                      bool box_given, std::unique_ptr<rig::SessionReader> session, const fs::path& out, const nlohmann::json& resolved,
                      double wall_start) {
   auto log = [&](const std::string& line) {
@@ -630,7 +633,7 @@ int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const std::optio
   };
   scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
   const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
-  Rig rig = MakeDevices(opt, scenario, calibration, box_given, std::move(session), cache, log);
+  Rig rig = MakeDevices(opt, choices, scenario, calibration, box_given, std::move(session), cache, log);
   signals::InstallFatalHandlers();  // (a driver may have installed its own: vpRobotViper850 does)
   CoarseTask task = BuildRigTask(scenario, rig, cache, log);
   const rig::SafetyLimits limits = Limits(opt, scenario, rig);
@@ -699,10 +702,11 @@ int RunRigExperiment(const RigOptions& opt, Scenario& scenario, const std::optio
 }  // namespace
 
 int RunRig(const RigOptions& opt) {
-  if (const int code = CheckOptions(opt); code != 0) return code;
+  RigChoices choices;
+  if (const int code = CheckOptions(opt, choices); code != 0) return code;
   nlohmann::json resolved;
   bool box_given = false;
-  std::optional<Scenario> loaded = LoadRigScenario(opt, resolved, box_given);
+  std::optional<Scenario> loaded = LoadRigScenario(opt, choices, resolved, box_given);
   if (!loaded) return 2;
 
   std::optional<io::Calibration> calibration;
@@ -714,23 +718,23 @@ int RunRig(const RigOptions& opt) {
       return 2;
     }
   }
-  if (const int code = CheckRealArmCalibration(opt, calibration); code != 0) return code;
-  if (RealArm(opt) && !box_given)
-    return Refuse("--arm viper850: the scenario states no workspace box (expected /robot/workspace_min_mm and "
+  if (const int code = CheckRealArmCalibration(choices, calibration); code != 0) return code;
+  if (RealArm(choices) && !box_given)
+    return Refuse("--arm " + std::string(choices.arm.entry->name) + ": the scenario states no workspace box (expected /robot/workspace_min_mm and "
                   "/robot/workspace_max_mm [mm, table frame] around the object, got the unbounded default): a real arm "
                   "moves only inside a box the lab chose",
                   kRefused);
-  if (const int code = CheckBuild(opt); code != 0) return code;
-  if (!opt.record.empty() && opt.camera == "virtual") {
+  if (const int code = CheckBuild(choices); code != 0) return code;
+  if (!opt.record.empty() && choices.camera.from(Source::kLab)) {
     if (const std::string why = RecordRefusal(*loaded, opt.record); !why.empty()) {
       std::cerr << "softservo rig: " << why << "; nothing written\n";
       return 2;
     }
   }
   std::unique_ptr<rig::SessionReader> session;
-  if (opt.camera != "virtual" && opt.camera != "realsense") {
+  if (choices.camera.from(Source::kRecorded)) {
     try {
-      session = std::make_unique<rig::SessionReader>(opt.camera);
+      session = std::make_unique<rig::SessionReader>(choices.camera.argument);
       session->Validate();
     } catch (const rig::SessionError& e) {
       std::cerr << "softservo rig: --camera: bad session (nothing written): " << e.what() << "\n";
@@ -759,7 +763,7 @@ int RunRig(const RigOptions& opt) {
   int code = 0;
   try {
     io::WriteFileAtomic((out / "config.json").string(), resolved.dump(2) + "\n");
-    code = RunRigExperiment(opt, *loaded, calibration, box_given, std::move(session), out, resolved, wall_start);
+    code = RunRigExperiment(opt, choices, *loaded, calibration, box_given, std::move(session), out, resolved, wall_start);
   } catch (const std::exception& e) {
     signals::ClearStopAction();
     const bool refused = dynamic_cast<const RigRefusal*>(&e) != nullptr;
@@ -782,13 +786,10 @@ void AddRigCommand(CLI::App& app) {
                                           "safety layer; --camera virtual closes the loop on the simulated object");
   c->add_option("scenario", opt->scenario, "Scenario file (JSON)")->required()->check(CLI::ExistingFile);
   c->add_option("--out,-o", opt->out, "Output folder")->required();
-  c->add_option("--arm", opt->arm, "kinematic (vpViper850 model, deterministic), viper850-sim (ViSP's simulator, "
-                                   "real time) or viper850 (the robot)");
-  c->add_option("--camera", opt->camera, "virtual (renders the simulated object at the arm's tip), realsense, or a "
-                                         "recorded session's folder (its frames and forces, open loop)");
-  c->add_option("--force", opt->force, "virtual (with --camera virtual: the default) or netft:HOST[:PORT] (an ATI "
-                                       "Net F/T, RDT port 49152 by default); with --camera SESSION the default is the "
-                                       "recorded force");
+  c->add_option("--arm", opt->arm, "The arm: " + devices::Help(devices::Arms()));
+  c->add_option("--camera", opt->camera, "The camera: " + devices::Help(devices::Cameras()));
+  c->add_option("--force", opt->force, "The force sensor: " + devices::Help(devices::Forces()) +
+                                           " (default: the camera's own, virtual or the session's)");
   c->add_option("--force-counts", opt->force_counts, "The Net F/T's counts per N and per N m, CPF:CPT (default: read "
                                                      "from the sensor's netftapi2.xml)");
   c->add_option("--max-preload", opt->max_preload_n, "Refuse to start when the Net F/T's start tare finds more "

@@ -42,32 +42,47 @@ std::atomic<bool> g_hang{false};  // hang@N: set after frame N
 
 // An arm whose driver fails from the Nth command on (driver), or whose position read
 // never returns once g_hang is set (hang); its stop path stays the arm's own.
-class FailingArm final : public rig::Arm {
+class FailingArm final : public Arm {
  public:
-  FailingArm(std::unique_ptr<rig::Arm> arm, int from) : arm_(std::move(arm)), from_(from) {}
+  FailingArm(std::unique_ptr<Arm> arm, int from) : arm_(std::move(arm)), from_(from) {}
   std::string Name() const override { return arm_->Name(); }
   void SetTipVelocity(const Eigen::Vector3d& v) override {
-    if (from_ >= 0 && ++commands_ > from_) throw rig::ArmError("test seam: the arm's driver lost its link");
+    Command();
     arm_->SetTipVelocity(v);
+  }
+  void SetTipTwist(const Eigen::Vector3d& v, const Eigen::Vector3d& w) override {
+    Command();
+    arm_->SetTipTwist(v, w);
   }
   void Wait(double dt) override { arm_->Wait(dt); }
   bool RealTime() const override { return arm_->RealTime(); }
   Eigen::Vector3d TipPosition() override {
-    if (g_hang.load()) {  // as a driver whose read never answers
-      std::mutex m;
-      std::condition_variable never;
-      std::unique_lock<std::mutex> lock(m);
-      never.wait(lock, [] { return false; });
-    }
+    HangIfAsked();
     return arm_->TipPosition();
   }
+  Eigen::Isometry3d TipPose() override {
+    HangIfAsked();
+    return arm_->TipPose();
+  }
   Eigen::Vector3d StickDirection() override { return arm_->StickDirection(); }
-  rig::ArmJoints Joints() override { return arm_->Joints(); }
+  ArmJoints Joints() override { return arm_->Joints(); }
   void Stop() noexcept override { arm_->Stop(); }
   Eigen::Vector3d LastCommand() const override { return arm_->LastCommand(); }
 
  private:
-  std::unique_ptr<rig::Arm> arm_;
+  void Command() {
+    if (from_ >= 0 && ++commands_ > from_) throw ArmError("test seam: the arm's driver lost its link");
+  }
+  static void HangIfAsked() {
+    if (!g_hang.load()) return;
+    // as a driver whose read never answers
+    std::mutex m;
+    std::condition_variable never;
+    std::unique_lock<std::mutex> lock(m);
+    never.wait(lock, [] { return false; });
+  }
+
+  std::unique_ptr<Arm> arm_;
   int from_, commands_ = 0;
 };
 
@@ -78,15 +93,13 @@ std::string RigTestFaultSpec() {
   return spec ? spec : "";
 }
 
-std::unique_ptr<rig::Arm> WrapArmForRigTestFault(std::unique_ptr<rig::Arm> arm, bool real_arm) {
-  if (real_arm && !RigTestFaultSpec().empty())
-    throw rig::ArmError("$SOFTSERVO_TEST_RIG_FAULT is set: the tests' fault injection never wraps a real arm");
+std::unique_ptr<Arm> WrapSimulatedArmForTestFault(std::unique_ptr<Arm> arm) {
   const RigFault f = RigFaultRequested();
   if (f.kind != "driver" && f.kind != "hang") return arm;
   return std::make_unique<FailingArm>(std::move(arm), f.kind == "driver" ? f.frame : -1);
 }
 
-void RigFrameTestFault(int frames_done, double frame_dt) {
+void RigFrameTestFault(int frames_done, double frame_dt) {  // (a frame: a step)
   const RigFault f = RigFaultRequested();
   if (f.kind == "slow" && frames_done >= f.frame)
     std::this_thread::sleep_for(std::chrono::duration<double>(2 * frame_dt));

@@ -6,7 +6,7 @@
 #include <memory>
 #include <string>
 
-#include "rig/arm.h"
+#include "core/devices/arm.h"
 
 namespace softservo::test_seams {
 
@@ -16,19 +16,20 @@ namespace softservo::test_seams {
 // that a sweep records a crashed run as such and goes on (docs/sweep.md, "Test hook").
 void CrashRunIfRequested(const std::filesystem::path& run_out);
 
-// $SOFTSERVO_TEST_RIG_FAULT=<kind>@<frame> (`softservo rig` only; tests/tools/rig_test.sh):
-//   stall@N    the loop stalls for 4 s after frame N (the watchdog must stop the arm);
-//   driver@N   the arm's driver throws from frame N on (SetTipVelocity, as a lost link);
-//   hang@N     the arm's position read never returns after frame N (its stop still works);
-//   slow@N     every frame from frame N on takes 2 frame_dt longer (a frame overrun);
+// $SOFTSERVO_TEST_RIG_FAULT=<kind>@<step> (`softservo rig`, after each frame;
+// `softservo calibrate --capture`, after each command of its motion; tests/tools/rig_test.sh,
+// calibrate_guards_test.sh):
+//   stall@N    the caller stalls for 4 s after step N (the watchdog must stop the arm);
+//   driver@N   the arm's driver throws from its Nth command on (a lost link);
+//   hang@N     the arm's position reads never return after step N (its stop still works);
+//   slow@N     every step from step N on takes 2 dt longer (a frame overrun);
 //   sigint@N, sigterm@N, sighup@N, sigtstp@N   the process sends itself that signal after
-//              frame N.
-// WrapArmForRigTestFault wraps the arm for `driver` and `hang`; RigFrameTestFault is
-// called after every frame with its count.
-// The seams are refused on a real arm: `rig` refuses --arm viper850 while the variable
-// is set, and WrapArmForRigTestFault throws rig::ArmError for a real arm then.
+//              step N.
+// Confined to the simulated arms: the one place arms are made (tools/devices.h, MakeArm)
+// wraps an arm with WrapSimulatedArmForTestFault only when its registry entry is not real
+// hardware, and refuses a real arm while the variable is set.
 std::string RigTestFaultSpec();  // the variable's value ("" when unset)
-std::unique_ptr<rig::Arm> WrapArmForRigTestFault(std::unique_ptr<rig::Arm> arm, bool real_arm);
-void RigFrameTestFault(int frames_done, double frame_dt);
+std::unique_ptr<Arm> WrapSimulatedArmForTestFault(std::unique_ptr<Arm> arm);
+void RigFrameTestFault(int steps_done, double dt);
 
 }  // namespace softservo::test_seams
