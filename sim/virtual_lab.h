@@ -10,6 +10,7 @@
 // scripted faults); the force sensor reads the truth's tool force.
 #pragma once
 
+#include <functional>
 #include <memory>
 
 #include "core/devices/arm.h"
@@ -42,6 +43,16 @@ class VirtualLab {
   // The lab's camera, rendering at the arm's stick, and its force sensor.
   std::unique_ptr<FrameSource> MakeFrames(Arm& arm);
   std::unique_ptr<ForceSource> MakeForce() const;
+  // The lab's camera for a calibration's still views (`calibrate --capture`): the truth
+  // as the lab holds it (nothing is moved: the tool need not touch the object), the stick
+  // at the arm's measured tip pose X_be (Arm::TipPose), `overlay` drawn into the
+  // noise-free image before the scenario's image noise (the tag the tool carries), each
+  // grab's noise seeded by one draw of a generator seeded with `seed`; the scenario's
+  // scripted faults, drops and latency off (still views, not a stream).
+  using IdealOverlay = std::function<void(RgbdFrame& ideal, const Eigen::Isometry3d& X_be)>;
+  std::unique_ptr<FrameSource> MakeViewFrames(Arm& arm, IdealOverlay overlay, uint64_t seed);
+  // The camera's true pose in the table frame (the world's).
+  const Eigen::Isometry3d& CameraPoseTrue() const { return camera_->camera().pose(); }
   // After the arm moved by delta [m] over dt [s]: the truth follows.
   void Moved(const Eigen::Vector3d& delta, double dt) { world_->MoveTool(delta, dt); }
   // Where the marker really is, as a perfect perception would see it (control frame).

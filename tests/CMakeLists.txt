@@ -128,6 +128,12 @@ if(TARGET softservo::rig_calibration)
   softservo_test(calibration_test SOURCES rig/calibration_test.cc LIBS softservo::rig_calibration softservo::tag_image)
   add_test(NAME calibrate_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
   set_tests_properties(calibrate_cli_test PROPERTIES LABELS "camera" TIMEOUT 300)
+  # the rig's guards on calibrate --capture's motion (the box before motion, the force
+  # cutoff with the fake Net F/T, a hung driver call, the watchdog, the real arm refused)
+  if(TARGET softservo_rig_visp)
+    add_test(NAME calibrate_guards_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_guards_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+    set_tests_properties(calibrate_guards_test PROPERTIES LABELS "camera" TIMEOUT 600)
+  endif()
 endif()
 # issue 14, item 6: record a camera run, replay it bit for bit, reject broken sessions
 add_test(NAME record_replay_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/record_replay_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})

@@ -1,5 +1,6 @@
 #include "tools/calibrate_command.h"
 
+#include <algorithm>
 #include <functional>
 #include <cmath>
 #include <cstdio>
@@ -21,13 +22,13 @@
 #include "tools/scenario.h"
 #include "tools/signals.h"
 #include "tools/tag_image.h"
+#include "tools/devices.h"
+#include "tools/test_seams.h"
 #ifdef SOFTSERVO_HAVE_VISP
+#include "core/devices/frame_source.h"
+#include "rig/arm_guard.h"
 #include "rig/calibration.h"
-#include "rig/frame_source.h"
-#include "rig/visp_arms.h"
-#endif
-#ifdef SOFTSERVO_HAVE_REALSENSE
-#include "rig/realsense_frames.h"
+#include "sim/virtual_lab.h"
 #endif
 
 namespace softservo {
@@ -38,6 +39,11 @@ struct CalibrateOptions {
   // --capture: the arm moves the tag through `poses` poses in a box around its start
   bool capture = false, confirm_limits = false;
   std::string arm = "kinematic", camera = "virtual", scenario;
+  // the force sensor whose rules guard the motion (empty: the virtual lab's with --camera
+  // virtual), its web port, the cutoff [N]; the file with the stick's tip X_e_tip (real arm)
+  std::string force, calibration;
+  int force_http_port = 80;
+  double force_cutoff_n = 10;
   double box_mm = 50, speed_mm_s = 20, turn_deg_s = 10, tilt_deg = 20;
   std::vector<std::string> overrides;
   int poses = 12;
@@ -317,7 +323,10 @@ int RunSimulatedCalibration(const CalibrateOptions& opt) {
 }
 
 // --capture: the arm carries the tag through N poses around its start, each image stored
-// with the tip pose the robot reports (views.json, as --views reads it).
+// with the tip pose the robot reports (views.json, as --views reads it). The devices come
+// from the registry (tools/devices.h); the arm moves under the rig's guards
+// (rig/arm_guard.h: timed driver calls, the watchdog, the force rules on every sample, the
+// workspace box at the stick's tip, joints off their limits, the stop on a signal).
 
 constexpr double kCaptureDt = 1.0 / 30;   // [s] the motion's command period
 constexpr double kReachedMm = 1.0;        // a pose is reached within this [mm] ...
@@ -327,17 +336,23 @@ constexpr double kCaptureGain = 2.5;      // [1/s] proportional approach
 constexpr double kCaptureLift = 0.08;     // [m] a simulated arm starts this far above the manipulated point
 constexpr double kCaptureStick = 0.25;    // [m] the simulated arms' stick
 constexpr double kJointMarginRad = 2 * M_PI / 180;
+constexpr int kRefusedCapture = 4;
 
-// What the capture renders or grabs: the virtual camera on the scenario's scene, or a
-// RealSense.
-struct CaptureCamera {
-  std::optional<SettledTruth> truth;             // the scene (virtual)
-  std::unique_ptr<sim::VirtualCamera> camera;
-  std::unique_ptr<sim::SensorModel> sensor;
-  Eigen::Isometry3d X_bc_true = Eigen::Isometry3d::Identity();
-  Eigen::Isometry3d X_et = Eigen::Isometry3d::Identity();  // the tag on the tool (virtual)
-  std::unique_ptr<rig::FrameSource> device;     // realsense
+// What a capture moves and sees. Destroyed in reverse: the frames (which read the guarded
+// arm), the guards, then the devices.
+struct Capture {
+  devices::Choice<Arm> arm_choice;
+  devices::Choice<FrameSource> camera_choice;
+  devices::Choice<ForceSource> force_choice;
+  std::unique_ptr<sim::VirtualLab> lab;           // --camera virtual: the scene
+  std::unique_ptr<Arm> device;                    // the registry's arm
+  std::unique_ptr<ForceSource> force;
+  std::unique_ptr<rig::GuardedArm> arm;           // what the capture commands
+  std::unique_ptr<FrameSource> frames;
   CameraIntrinsics intrinsics;
+  Eigen::Isometry3d X_bc_true = Eigen::Isometry3d::Identity();  // (virtual) the camera's true pose
+  Eigen::Isometry3d X_et = Eigen::Isometry3d::Identity();       // (virtual) the tag on the tool
+  rig::SafetyLimits limits;
 };
 
 // The capture's target poses: the start moved by up to 0.6 x the box per axis and turned
@@ -356,32 +371,15 @@ std::vector<Eigen::Isometry3d> CapturePoses(const Eigen::Isometry3d& start, cons
   return poses;
 }
 
-// Why the arm must stop now ("" if it may go on): a signal, the tip out of the box, a joint
-// at its limit.
-std::string CaptureFault(rig::Arm& arm, const Eigen::Vector3d& tip, const Eigen::Vector3d& start, double box_m) {
-  if (const int sig = signals::StopSignal(); sig != 0) return std::string("interrupted by ") + signals::StopSignalName(sig);
-  const Eigen::Vector3d d = tip - start;
-  if (d.cwiseAbs().maxCoeff() > box_m) {
-    char line[200];
-    std::snprintf(line, sizeof line, "the tip left the box of +-%.1f mm around the start (at %+.1f, %+.1f, %+.1f mm)",
-                  1e3 * box_m, 1e3 * d.x(), 1e3 * d.y(), 1e3 * d.z());
-    return line;
-  }
-  const rig::ArmJoints j = arm.Joints();
-  for (Eigen::Index i = 0; i < j.q.size(); ++i)
-    if (j.q[i] < j.q_min[i] + kJointMarginRad || j.q[i] > j.q_max[i] - kJointMarginRad)
-      return "joint " + std::to_string(i + 1) + " within 2 deg of its limit";
-  return "";
-}
-
 // Moves the tip to `target` (speed and turn rate limited), then holds still. "" or why the
-// arm was stopped.
-std::string MoveTo(rig::Arm& arm, const Eigen::Isometry3d& target, const Eigen::Vector3d& start,
-                   const CalibrateOptions& opt) {
-  const double v_max = 1e-3 * opt.speed_mm_s, w_max = opt.turn_deg_s * M_PI / 180, box = 1e-3 * opt.box_mm;
+// motion ended; a guard's stop is thrown by the guarded arm (ArmError with its reason).
+// `steps`: the commands sent so far (the tests' fault seam counts them).
+std::string MoveTo(Arm& arm, const Eigen::Isometry3d& target, const CalibrateOptions& opt, int& steps) {
+  const double v_max = 1e-3 * opt.speed_mm_s, w_max = opt.turn_deg_s * M_PI / 180;
   for (double t = 0; t < kPoseTimeout; t += kCaptureDt) {
+    if (const int sig = signals::StopSignal(); sig != 0)
+      return std::string("interrupted by ") + signals::StopSignalName(sig);
     const Eigen::Isometry3d X = arm.TipPose();
-    if (std::string why = CaptureFault(arm, X.translation(), start, box); !why.empty()) return why;
     const Eigen::Vector3d e_p = target.translation() - X.translation();
     const Eigen::AngleAxisd e_r(target.linear() * X.linear().transpose());
     if (1e3 * e_p.norm() < kReachedMm && e_r.angle() * 180 / M_PI < kReachedDeg) {
@@ -391,60 +389,11 @@ std::string MoveTo(rig::Arm& arm, const Eigen::Isometry3d& target, const Eigen::
     Eigen::Vector3d v = kCaptureGain * e_p, w = kCaptureGain * e_r.angle() * e_r.axis();
     if (v.norm() > v_max) v *= v_max / v.norm();
     if (w.norm() > w_max) w *= w_max / w.norm();
-    // the command is held until the next one (or the arm's stop): the tip must stay inside over it
-    if ((X.translation() + v * kCaptureDt - start).cwiseAbs().maxCoeff() > box)
-      return "the next command would take the tip out of the box";
-    arm.SetTipTwist(v, w);
+    arm.SetTipTwist(v, w);  // (the guards: the box over the time the arm may hold it, the force, the joints)
     arm.Wait(kCaptureDt);
+    test_seams::RigFrameTestFault(++steps, kCaptureDt);
   }
   return "pose not reached within " + std::to_string(static_cast<int>(kPoseTimeout)) + " s";
-}
-
-// The image at the arm's pose X_be: rendered with the tag (virtual), or grabbed.
-void CaptureImage(CaptureCamera& cam, rig::Arm& arm, const Eigen::Isometry3d& X_be, const CalibrateOptions& opt,
-                  uint64_t frame_seed, RgbdFrame& image) {
-  if (cam.device) {
-    std::string why;
-    const rig::GrabStatus status = cam.device->Grab(image, 1.0, &why);
-    if (status != rig::GrabStatus::kOk)
-      throw std::runtime_error(cam.device->Name() + ": grab " + rig::GrabStatusName(status) + (why.empty() ? "" : ": " + why));
-    return;
-  }
-  const Eigen::Vector3d tip = X_be.translation(), stick = arm.StickDirection();
-  cam.camera->Capture(cam.truth->state.x, tip, stick, 0.0);
-  RgbdFrame ideal = cam.camera->ideal_frame();
-  DrawAprilTag(ideal, cam.intrinsics, cam.X_bc_true.inverse() * X_be * cam.X_et, 1e-3 * opt.tag_size_mm, opt.tag_id);
-  cam.sensor->Apply(ideal, cam.camera->view_cosine(), frame_seed, image);
-}
-
-// The virtual camera on the scenario's scene, and a simulated arm above the manipulated
-// point; the tag on a bracket of the tool, facing the camera at the start 0.35 m along its
-// optical axis (in full view, as --simulate's tags are).
-std::unique_ptr<rig::Arm> VirtualCapture(const CalibrateOptions& opt, CaptureCamera& cam) {
-  Scenario scenario = LoadScenarioFile(opt.scenario, opt.overrides, nullptr);
-  scenario.sensing = Sensing::kOracle;  // the scene only: the capture has its own camera
-  auto log = [&](const std::string& line) {
-    if (!opt.quiet) std::cerr << "[calibrate] " << line << "\n";
-  };
-  cam.truth.emplace(BuildSettledTruth(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log));
-  const CameraScenario& c = scenario.camera;
-  cam.intrinsics = c.intrinsics;
-  cam.X_bc_true = sim::CameraLookAt(c.eye, c.target);
-  cam.camera = std::make_unique<sim::VirtualCamera>(c.intrinsics, cam.X_bc_true, sim::SensorNoise::None(), opt.seed,
-                                                    cam.truth->mesh, cam.truth->state.x,
-                                                    SurfacePoint(scenario, scenario.feature_xy), c.marker_radius);
-  cam.sensor = std::make_unique<sim::SensorModel>(CameraImageNoise(c));
-  const Eigen::Vector3d stick = Eigen::Vector3d(0.2, 0.4, 1.0).normalized();  // the virtual scene's stick
-  const Eigen::Vector3d tool = cam.truth->state.x.col(cam.truth->model->manipulated.at(0));  // the truth's tool node
-  const Eigen::Vector3d tip = tool + Eigen::Vector3d(0, 0, kCaptureLift);
-  const rig::ArmMount mount = rig::PlaceViper850(tip, stick, kCaptureStick);
-  std::unique_ptr<rig::Arm> arm = opt.arm == "kinematic" ? rig::MakeKinematicArm(mount) : rig::MakeViperSimArm(mount);
-  const Eigen::Isometry3d X_be = arm->TipPose();
-  Eigen::Isometry3d X_bt = Eigen::Isometry3d::Identity();
-  X_bt.linear() = cam.X_bc_true.linear() * Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()).toRotationMatrix();
-  X_bt.translation() = cam.X_bc_true * Eigen::Vector3d(0, 0, 0.35);
-  cam.X_et = X_be.inverse() * X_bt;
-  return arm;
 }
 
 nlohmann::json Rows(const Eigen::Isometry3d& X) {
@@ -458,46 +407,138 @@ int CaptureRefused(const std::string& message, int code = 2) {
   return code;
 }
 
-// The arm and camera for the options, or the exit code (message printed).
-int MakeCapture(const CalibrateOptions& opt, CaptureCamera& cam, std::unique_ptr<rig::Arm>& arm) {
-  if (opt.arm != "kinematic" && opt.arm != "viper850-sim" && opt.arm != "viper850")
-    return CaptureRefused("--arm: expected kinematic, viper850-sim or viper850, got '" + opt.arm + "'");
-  if (opt.camera != "virtual" && opt.camera != "realsense")
-    return CaptureRefused("--camera: expected virtual or realsense, got '" + opt.camera + "'");
-  if (opt.camera == "virtual" && opt.arm == "viper850")
-    return CaptureRefused("--camera virtual renders a simulated scene: it needs a simulated arm (kinematic, viper850-sim)");
-  if (opt.camera == "virtual" && opt.scenario.empty())
-    return CaptureRefused("--camera virtual needs --scenario FILE (the scene and the camera it renders)");
-  if (opt.camera == "realsense" && opt.arm != "viper850")
-    return CaptureRefused("--camera realsense sees the real tag: it needs --arm viper850");
-  if (opt.arm == "viper850" && !opt.confirm_limits)
-    return CaptureRefused("--arm viper850 moves a real robot: check --box-mm, --speed-mm, --turn-deg and --tilt-deg, then "
-                          "give --confirm-limits", 4);
-#ifndef SOFTSERVO_HAVE_REALSENSE
-  if (opt.camera == "realsense") return CaptureRefused("--camera realsense: this build has no librealsense2");
-#endif
-  if (opt.camera == "virtual") {
-    try {
-      arm = VirtualCapture(opt, cam);
-    } catch (const io::ScenarioError& e) {
-      std::cerr << "softservo calibrate --capture: invalid scenario (nothing written):\n" << e.what() << "\n";
-      return 2;
-    }
-    return 0;
+// The devices the options name (the registry; a capture sees the tag live: no recorded
+// session) and the combinations that make sense: 0, or the exit code (message printed).
+int ChooseCaptureDevices(const CalibrateOptions& opt, Capture& cap) {
+  using devices::Source;
+  try {
+    cap.arm_choice = devices::Find(devices::Arms(), "--arm", opt.arm);
+    cap.camera_choice = devices::Find(devices::Cameras(), "--camera", opt.camera,
+                                      [](const devices::CameraEntry& e) { return e.source != Source::kRecorded; });
+    devices::Filter<ForceSource> live = [](const devices::ForceEntry& e) { return e.source != Source::kRecorded; };
+    if (!opt.force.empty()) cap.force_choice = devices::Find(devices::Forces(), "--force", opt.force, live);
+  } catch (const devices::DeviceError& e) {
+    return CaptureRefused(e.what());
   }
-#ifdef SOFTSERVO_HAVE_REALSENSE
-  cam.device = rig::MakeRealSenseFrames({});
-  cam.intrinsics = cam.device->Intrinsics();
-#endif
-  arm = rig::MakeViper850Arm(rig::ArmMount{});  // poses in the robot's base frame, the flange as the tool
+  const bool real_arm = cap.arm_choice.real();
+  const devices::Choice<FrameSource>& camera = cap.camera_choice;
+  const std::string arm = "--arm " + std::string(cap.arm_choice.entry->name);
+  if (const std::string why = devices::TestFaultRefusal(cap.arm_choice); !why.empty())
+    return CaptureRefused(why, kRefusedCapture);
+  if (camera.from(Source::kLab) && real_arm)
+    return CaptureRefused("--camera virtual renders a simulated scene: it needs a simulated arm (" +
+                          devices::Choices(devices::Arms(), [](const devices::ArmEntry& e) { return !e.real(); }) +
+                          ")");
+  if (camera.from(Source::kLab) && opt.scenario.empty())
+    return CaptureRefused("--camera virtual needs --scenario FILE (the scene and the camera it renders)");
+  if (camera.real() && !real_arm)
+    return CaptureRefused("--camera " + std::string(camera.entry->name) + " sees the real tag: it needs a real arm");
+  if (cap.force_choice.from(Source::kLab) && !camera.from(Source::kLab))
+    return CaptureRefused("--force virtual needs --camera virtual (the virtual sensor reads the simulated object)");
+  if (!cap.force_choice && camera.from(Source::kLab))  // the lab's own sensor
+    cap.force_choice = devices::Find(devices::Forces(), "--force", "virtual");
+  if (real_arm && !opt.confirm_limits)
+    return CaptureRefused(arm + " moves a real robot: check --box-mm, --speed-mm, --turn-deg, --tilt-deg and "
+                          "--force-cutoff, then give --confirm-limits", kRefusedCapture);
+  if (real_arm && !cap.force_choice.real())
+    return CaptureRefused(arm + " needs a real force sensor (--force netft:HOST[:PORT]): its force rules stop the "
+                          "arm on a collision", kRefusedCapture);
+  if (real_arm && opt.calibration.empty())
+    return CaptureRefused(arm + " needs --calibration FILE with X_e_tip (the stick's tip on the flange): the "
+                          "workspace box is kept at the tip", kRefusedCapture);
+  if (std::string why = devices::BuildRefusal(cap.arm_choice, "--arm"); !why.empty())
+    return CaptureRefused(why, real_arm ? kRefusedCapture : 2);
+  if (std::string why = devices::BuildRefusal(camera, "--camera"); !why.empty()) return CaptureRefused(why);
   return 0;
 }
 
+// The tip's box [m]: +- --box-mm around the start, within the scenario's workspace box
+// (/robot/workspace_*_mm, table frame = the simulated arms' frame) and above its floor.
+void CaptureBox(const CalibrateOptions& opt, const Eigen::Vector3d& start, const Scenario* scenario,
+                rig::SafetyLimits& l) {
+  l.box_min = start - Eigen::Vector3d::Constant(1e-3 * opt.box_mm);
+  l.box_max = start + Eigen::Vector3d::Constant(1e-3 * opt.box_mm);
+  if (!scenario) return;
+  l.box_min = l.box_min.cwiseMax(scenario->robot.box_min);
+  l.box_max = l.box_max.cwiseMin(scenario->robot.box_max);
+  if (std::isfinite(scenario->robot.min_tip_z)) l.box_min.z() = std::max(l.box_min.z(), scenario->robot.min_tip_z);
+}
+
+// The devices, made (the registry's factories) and guarded (rig/arm_guard.h), or throws.
+void MakeCaptureDevices(const CalibrateOptions& opt, Capture& cap) {
+  devices::Parts parts;
+  parts.netft.http_port = opt.force_http_port;
+  std::optional<Scenario> scenario;
+  if (cap.camera_choice.from(devices::Source::kLab)) {
+    scenario = LoadScenarioFile(opt.scenario, opt.overrides, nullptr);
+    auto log = [&](const std::string& line) {
+      if (!opt.quiet) std::cerr << "[calibrate] " << line << "\n";
+    };
+    SettledTruth truth = BuildSettledTruth(*scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
+    cap.lab = std::make_unique<sim::VirtualLab>(*scenario, std::move(truth), 1);
+    parts.lab = cap.lab.get();
+    // a simulated arm above the manipulated point, holding the scene's stick
+    const Eigen::Vector3d tip = cap.lab->ToolTip() + Eigen::Vector3d(0, 0, kCaptureLift);
+    parts.mount = devices::PlaceArm(tip, cap.lab->StickDirection(), kCaptureStick);
+  } else {
+    // the robot in its base frame, the stick's tip as its tool (the box is kept there)
+    const nlohmann::json doc = io::LoadJsonWithBase(opt.calibration);
+    parts.mount.eMc = io::ReadPose(doc, opt.calibration, "/X_e_tip");
+  }
+  // a real sensor answers (and is tared) before the arm is made
+  cap.force = devices::MakeForce(cap.force_choice, parts);
+  if (cap.force_choice.real()) {
+    std::string why;
+    if (!cap.force->Bias(&why)) throw std::runtime_error(why);
+  }
+  cap.device = devices::MakeArm(cap.arm_choice, parts);
+  const Eigen::Vector3d start = cap.device->TipPose().translation();
+  rig::SafetyLimits& l = cap.limits;
+  CaptureBox(opt, start, scenario ? &*scenario : nullptr, l);
+  l.force_cutoff_n = opt.force_cutoff_n;
+  l.joint_margin_rad = kJointMarginRad;
+  cap.arm = std::make_unique<rig::GuardedArm>(*cap.device, *cap.force, l, kCaptureDt);
+  if (cap.lab) {
+    // the tag on a bracket of the tool, facing the camera at the start 0.35 m along its
+    // optical axis (in full view, as --simulate's tags are)
+    cap.X_bc_true = cap.lab->CameraPoseTrue();
+    cap.intrinsics = cap.lab->Intrinsics();
+    Eigen::Isometry3d X_bt = Eigen::Isometry3d::Identity();
+    X_bt.linear() = cap.X_bc_true.linear() * Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()).toRotationMatrix();
+    X_bt.translation() = cap.X_bc_true * Eigen::Vector3d(0, 0, 0.35);
+    cap.X_et = cap.arm->TipPose().inverse() * X_bt;
+    const double size = 1e-3 * opt.tag_size_mm;
+    auto draw = [&cap, size, id = opt.tag_id](RgbdFrame& ideal, const Eigen::Isometry3d& X_be) {
+      DrawAprilTag(ideal, cap.intrinsics, cap.X_bc_true.inverse() * X_be * cap.X_et, size, id);
+    };
+    cap.frames = cap.lab->MakeViewFrames(*cap.arm, draw, opt.seed * 0x9E3779B97F4A7C15ull + 17);
+  } else {
+    parts.arm = cap.arm.get();
+    cap.frames = devices::MakeCamera(cap.camera_choice, parts);
+    cap.intrinsics = cap.frames->Intrinsics();
+  }
+}
+
+// Every target's tip inside the box, before the arm moves: "" or the first one outside.
+std::string TargetsOutsideBox(const std::vector<Eigen::Isometry3d>& targets, const rig::SafetyLimits& l) {
+  for (size_t k = 0; k < targets.size(); ++k) {
+    const Eigen::Vector3d p = targets[k].translation();
+    if ((p.array() >= l.box_min.array()).all() && (p.array() <= l.box_max.array()).all()) continue;
+    char s[400];
+    std::snprintf(s, sizeof s, "capture pose %zu's tip (%.1f, %.1f, %.1f) mm is outside the workspace box "
+                  "[%.1f, %.1f] x [%.1f, %.1f] x [%.1f, %.1f] mm (--box-mm around the start, within the scenario's "
+                  "/robot/workspace_*_mm and floor); expected every pose inside it: the arm did not move",
+                  k, 1e3 * p.x(), 1e3 * p.y(), 1e3 * p.z(), 1e3 * l.box_min.x(), 1e3 * l.box_max.x(),
+                  1e3 * l.box_min.y(), 1e3 * l.box_max.y(), 1e3 * l.box_min.z(), 1e3 * l.box_max.z());
+    return s;
+  }
+  return "";
+}
+
 // The capture's record in views.json (and, virtual, the camera's true pose for the error).
-nlohmann::json CaptureJson(const CalibrateOptions& opt, const CaptureCamera& cam, rig::Arm& arm,
-                           const Eigen::Isometry3d& start) {
+nlohmann::json CaptureJson(const CalibrateOptions& opt, const Capture& cap, const Eigen::Isometry3d& start) {
   const Eigen::Vector3d p = 1e3 * start.translation();
-  nlohmann::json j = {{"arm", arm.Name()},
+  nlohmann::json j = {{"arm", cap.arm->Name()},
                       {"camera", opt.camera},
                       {"poses", opt.poses},
                       {"box_mm", opt.box_mm},
@@ -506,34 +547,55 @@ nlohmann::json CaptureJson(const CalibrateOptions& opt, const CaptureCamera& cam
                       {"tilt_deg", opt.tilt_deg},
                       {"seed", opt.seed},
                       {"start_tip_mm", {p.x(), p.y(), p.z()}}};
-  if (cam.truth) {
+  if (cap.lab) {
     j["scenario"] = opt.scenario;
-    j["X_bc_true"] = Rows(cam.X_bc_true);
+    j["X_bc_true"] = Rows(cap.X_bc_true);
   }
   return j;
 }
 
+// The stop hook (tools/signals.h): a stop signal stops the arm at once and latches.
+void StopCaptureOnSignal(void* guard, int sig) {
+  static_cast<rig::ArmGuard*>(guard)->Latch(
+      {rig::SafetyStopKind::kSignal, std::string("interrupted by ") + signals::StopSignalName(sig)});
+}
+
 int RunCaptureCalibration(const CalibrateOptions& opt) {
-  CaptureCamera cam;
-  std::unique_ptr<rig::Arm> arm;
-  if (const int code = MakeCapture(opt, cam, arm); code != 0) return code;
-  // a stop signal stops the arm at once (the hook) and ends the capture (polled per step)
-  const int hook = signals::AddStopHook([](void* a, int) { static_cast<rig::Arm*>(a)->Stop(); }, arm.get());
+  Capture cap;
+  if (const int code = ChooseCaptureDevices(opt, cap); code != 0) return code;
+  try {
+    MakeCaptureDevices(opt, cap);
+  } catch (const io::ScenarioError& e) {
+    std::cerr << "softservo calibrate --capture: invalid scenario (nothing written):\n" << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    return CaptureRefused(e.what(), 3);
+  }
+  // from here a stop signal stops the arm at once (the hook) and ends the capture
+  const int hook = signals::AddStopHook(StopCaptureOnSignal, &cap.arm->guard());
   signals::ClearStopAction();
-  const Eigen::Isometry3d start = arm->TipPose();
+  const Eigen::Isometry3d start = cap.arm->TipPose();
   const std::vector<Eigen::Isometry3d> targets = CapturePoses(start, opt);
+  if (const std::string why = TargetsOutsideBox(targets, cap.limits); !why.empty()) {
+    signals::RemoveStopHook(hook);
+    return CaptureRefused(why, kRefusedCapture);
+  }
   std::filesystem::create_directories(opt.out);
   SavedViews saved{opt.out};
-  std::mt19937_64 rng(opt.seed * 0x9E3779B97F4A7C15ull + 17);
   RgbdFrame image;
   std::string why;
+  int steps = 0;
   try {
     for (size_t k = 0; k < targets.size() && why.empty(); ++k) {
-      why = MoveTo(*arm, targets[k], start.translation(), opt);
+      why = MoveTo(*cap.arm, targets[k], opt, steps);
       if (!why.empty()) break;
-      arm->Wait(0.1);  // settle
-      const Eigen::Isometry3d reported = arm->TipPose();
-      CaptureImage(cam, *arm, reported, opt, rng(), image);
+      cap.arm->Wait(0.1);  // settle
+      const Eigen::Isometry3d reported = cap.arm->TipPose();
+      std::string grab_why;
+      const GrabStatus status = cap.frames->Grab(image, 1.0, &grab_why);
+      if (status != GrabStatus::kOk)
+        throw std::runtime_error(cap.frames->Name() + ": grab " + GrabStatusName(status) +
+                                 (grab_why.empty() ? "" : ": " + grab_why));
       saved.Add(image, reported);
       if (!opt.quiet) {
         const Eigen::Vector3d d = 1e3 * (reported.translation() - start.translation());
@@ -544,17 +606,20 @@ int RunCaptureCalibration(const CalibrateOptions& opt) {
   } catch (const std::exception& e) {
     why = e.what();
   }
-  arm->Stop();
+  cap.arm->guard().Shutdown();  // zero velocity, the stopped state; the watchdog and the monitor end
   signals::RemoveStopHook(hook);
+  const rig::SafetyStop stop = cap.arm->guard().stop();
   if (!why.empty()) {
     std::cerr << "softservo calibrate --capture: arm stopped after " << saved.list.size() << " of " << opt.poses
-              << " poses: " << why << "; views.json not written\n";
+              << " poses: " << why;
+    if (stop) std::cerr << " (stop: " << rig::SafetyStopName(stop.kind) << ")";
+    std::cerr << "; views.json not written\n";
     return 3;
   }
-  saved.Finish(cam.intrinsics, {opt.tag_id, 1e-3 * opt.tag_size_mm}, CaptureJson(opt, cam, *arm, start));
+  saved.Finish(cap.intrinsics, {opt.tag_id, 1e-3 * opt.tag_size_mm}, CaptureJson(opt, cap, start));
   if (!opt.quiet)
-    std::printf("calibrate --capture: %zu views (arm %s, camera %s) -> %s/views.json\n", saved.list.size(),
-                arm->Name().c_str(), opt.camera.c_str(), opt.out.c_str());
+    std::printf("calibrate --capture: %zu views (arm %s, camera %s, force %s) -> %s/views.json\n", saved.list.size(),
+                cap.arm->Name().c_str(), opt.camera.c_str(), cap.force->Name().c_str(), opt.out.c_str());
   return 0;
 }
 
@@ -596,8 +661,27 @@ void AddCalibrateCommand(CLI::App& app) {
                                 "the tool pose the robot reports in --out DIR (views.json, as --views reads it)");
   capture->excludes(simulate)->excludes(views);
   cmd->add_option("--out,-o", opt->out, "Calibration file to write (JSON); with --capture the views' folder")->required();
-  cmd->add_option("--arm", opt->arm, "With --capture: kinematic, viper850-sim or viper850")->needs(capture);
-  cmd->add_option("--camera", opt->camera, "With --capture: virtual (renders --scenario's scene) or realsense")
+  cmd->add_option("--arm", opt->arm, "With --capture, the arm: " + devices::Help(devices::Arms()))->needs(capture);
+  const devices::Filter<FrameSource> live = [](const devices::CameraEntry& e) {
+    return e.source != devices::Source::kRecorded;
+  };
+  cmd->add_option("--camera", opt->camera, "With --capture, the camera: " + devices::Help(devices::Cameras(), live) +
+                                               " (virtual renders --scenario's scene)")
+      ->needs(capture);
+  cmd->add_option("--force", opt->force, "With --capture, the force sensor whose rules stop the arm: virtual (the "
+                                         "default with --camera virtual) or netft:HOST[:PORT] (needed by a real arm)")
+      ->needs(capture);
+  cmd->add_option("--force-http-port", opt->force_http_port, "With --capture: the Net F/T's web server port "
+                                                             "(netftapi2.xml)")
+      ->check(CLI::Range(1, 65535))
+      ->needs(capture);
+  cmd->add_option("--force-cutoff", opt->force_cutoff_n, "With --capture: stop the arm above this force [N] (the tag "
+                                                         "touches nothing)")
+      ->check(CLI::Range(0.1, 1e3))
+      ->needs(capture);
+  cmd->add_option("--calibration", opt->calibration, "With --capture --arm viper850: the file whose X_e_tip (the "
+                                                     "stick's tip on the flange) the workspace box is kept at")
+      ->check(CLI::ExistingFile)
       ->needs(capture);
   cmd->add_option("--scenario", opt->scenario, "With --capture --camera virtual: the scene and camera (JSON)")
       ->check(CLI::ExistingFile)

@@ -55,14 +55,14 @@ struct Parts {
 
 template <class Device>
 struct Entry {
-  std::string_view name;    // as typed; an entry with an argument is typed NAME:ARGUMENT
-  std::string_view syntax;  // as the choices list it ("netft:HOST[:PORT]")
-  Source source;
-  std::string_view help;
+  std::string_view name = {};    // as typed; an entry with an argument is typed NAME:ARGUMENT
+  std::string_view syntax = {};  // as the choices list it ("netft:HOST[:PORT]")
+  Source source = Source::kModel;
+  std::string_view help = {};
   // null: this build cannot make it, `missing` says why; `argument`: what followed NAME:
   // (or the folder)
   std::unique_ptr<Device> (*make)(const Parts& parts, const std::string& argument) = nullptr;
-  std::string_view missing;
+  std::string_view missing = {};
   bool takes_argument = false;  // NAME:ARGUMENT
   bool takes_folder = false;    // any other value is a folder this entry reads (a session's)
   // the typed value's form (NAME:ARGUMENT), checked when it is chosen: false with why
