@@ -15,7 +15,7 @@
 //     most `timeout_s`: an absent sensor is an error, not a hang; then it starts the
 //     streaming (command 2, sample count 0: until stopped);
 //   * a reader thread polls the socket (10 ms): each record is published with its arrival
-//     time and handed to the monitor (rig/force_source.h), the monitor hears the latest
+//     time and handed to the monitor (core/devices/force_source.h), the monitor hears the latest
 //     reading again after every silent poll; gaps in the records' RDT sequence numbers
 //     are counted as lost; a record with a non-zero status word is a sensor failure (the
 //     reading invalid from then on, naming the status: the monitor stops the arm); a
@@ -33,7 +33,7 @@
 #include <optional>
 #include <string>
 
-#include "rig/force_source.h"
+#include "core/devices/force_source.h"
 
 namespace softservo::rig {
 

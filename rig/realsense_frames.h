@@ -8,7 +8,7 @@
 
 #include <memory>
 
-#include "rig/frame_source.h"
+#include "core/devices/frame_source.h"
 
 namespace softservo::rig {
 

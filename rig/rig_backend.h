@@ -8,7 +8,7 @@
 // watchdog's period as their timeout (rig/timed_arm.h); the force sensor's monitor and
 // the watchdog stop the arm from their threads; an arm that moves in wall time counts
 // the frames whose controller overran frame_dt. Eigen and core only; the devices come in
-// through rig/arm.h, rig/frame_source.h and rig/force_source.h.
+// through core/devices/arm.h, frame_source.h and force_source.h.
 #pragma once
 
 #include <Eigen/Core>
@@ -21,10 +21,10 @@
 
 #include "core/loop/camera_sensing.h"
 #include "core/loop/closed_loop.h"
-#include "rig/arm.h"
+#include "core/devices/arm.h"
 #include "rig/arm_guard.h"
-#include "rig/force_source.h"
-#include "rig/frame_source.h"
+#include "core/devices/force_source.h"
+#include "core/devices/frame_source.h"
 #include "rig/safety.h"
 
 namespace softservo::rig {

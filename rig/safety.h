@@ -32,8 +32,8 @@
 #include <thread>
 
 #include "core/control/tool_limits.h"
-#include "rig/arm.h"
-#include "rig/force_source.h"
+#include "core/devices/arm.h"
+#include "core/devices/force_source.h"
 
 namespace softservo::rig {
 
@@ -102,7 +102,7 @@ class SafetyLayer {
 
 // A thread that stops the arm when no command arrives within `period` of the previous one
 // (armed by the first Kick), polled every kWatchdogPoll. It calls arm.Stop() (which waits
-// on no driver call, rig/arm.h) and then `on_stop` (from its thread) once, and then ends.
+// on no driver call, core/devices/arm.h) and then `on_stop` (from its thread) once, and then ends.
 inline constexpr double kWatchdogPoll = 0.002;  // [s]
 class Watchdog {
  public:

@@ -40,8 +40,8 @@
 #include "core/loop/camera_sensing.h"
 #include "core/loop/closed_loop.h"
 #include "core/perception/rgbd.h"
-#include "rig/force_source.h"
-#include "rig/frame_source.h"
+#include "core/devices/force_source.h"
+#include "core/devices/frame_source.h"
 
 namespace softservo::rig {
 

@@ -2,13 +2,13 @@
 // timeout: a driver call that hangs (a lost link, a controller that stopped answering)
 // becomes an ArmError in the caller after the timeout, not a hung loop. Stop() and
 // LastCommand() go straight to the arm (its Stop never waits on another call,
-// rig/arm.h), so the stop path stays free while a call hangs. After a call timed out
+// core/devices/arm.h), so the stop path stays free while a call hangs. After a call timed out
 // every later call throws at once (the hung one may still hold the driver).
 #pragma once
 
 #include <memory>
 
-#include "rig/arm.h"
+#include "core/devices/arm.h"
 
 namespace softservo::rig {
 

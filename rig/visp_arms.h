@@ -16,7 +16,7 @@
 #include <memory>
 #include <vector>
 
-#include "rig/arm.h"
+#include "core/devices/arm.h"
 
 namespace softservo::rig {
 

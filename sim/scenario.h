@@ -31,10 +31,6 @@ const char* ObjectShapeName(ObjectShape shape);
 const char* CoarseSourceName(CoarseSource source);
 const char* SensingName(Sensing sensing);
 
-// A window of simulated sensing faults (camera sensing), for robustness tests: kind
-// "occlude_marker" | "no_object" | "nan_depth" | "repeat_frame", from_s <= t < to_s [s].
-using SensingFault = sim::SensingFaultWindow;
-
 // Every field below is set by ParseScenario (tools/scenario.h) from the scenario file,
 // with the defaults of the key table (tools/scenario_keys.cc, docs/scenario.md): the
 // initialisers here are zeros, not defaults.
@@ -60,7 +56,7 @@ struct CameraScenario {
   double drop_probability = 0;         // per frame: the previous frame is delivered again
   int latency_frames = 0;              // frames between acquisition and delivery
   double marker_radius = 0;            // [m] the green marker disc at the feature point
-  std::vector<SensingFault> faults;
+  std::vector<sim::SensingFaultWindow> faults;
 };
 
 struct Scenario {
@@ -109,7 +105,7 @@ struct Scenario {
   std::optional<Eigen::Vector3d> desired;
   // loop
   LoopConfig loop;
-  sim::RobotLimits robot;
+  ToolLimits robot;
   sim::ForceSensor force_sensor;
   Sensing sensing = Sensing::kOracle;
   CameraScenario camera;

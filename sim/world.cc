@@ -96,7 +96,7 @@ void SimWorld::SetImplicitTruth(ImplicitTruthOptions options) {
 }
 
 SimWorld::SimWorld(const MsmModel& truth, MsmState state, const EmbeddedPoint& feature, OracleMap oracle,
-                   RobotLimits robot, ForceSensor force_sensor, uint64_t seed)
+                   ToolLimits robot, ForceSensor force_sensor, uint64_t seed)
     : truth_(truth),
       state_(std::move(state)),
       scratch_(truth),

@@ -39,7 +39,6 @@ OracleMap BuildOracleMap(const TetMesh& coarse, const TetMesh& truth, const Eige
                          double min_z);
 
 // the virtual robot's limits: the tool's (one home with the rig's safety layer)
-using RobotLimits = ToolLimits;
 
 struct ForceSensor {
   double noise_n = 0.0;  // [N] std of white noise per axis, from the run's generator
@@ -62,7 +61,7 @@ class SimWorld final : public Backend {
   // `truth` must have exactly one manipulated node (the tool tip); `state` is its
   // settled initial state; truth.dt must divide the frame time.
   SimWorld(const MsmModel& truth, MsmState state, const EmbeddedPoint& feature, OracleMap oracle,
-           RobotLimits robot, ForceSensor force_sensor, uint64_t seed);
+           ToolLimits robot, ForceSensor force_sensor, uint64_t seed);
 
   // Camera sensing instead of the oracle from now on (the camera reports positions in
   // the control frame, i.e. through its own calibrated pose, truth_feature included).
@@ -108,7 +107,7 @@ class SimWorld final : public Backend {
   PropagationState scratch_;  // for AdvanceFrame (the packed layout of the truth, its second thread)
   EmbeddedPoint feature_;
   OracleMap oracle_;
-  RobotLimits robot_;
+  ToolLimits robot_;
   ForceSensor force_sensor_;
   std::mt19937_64 rng_;
   int tip_;

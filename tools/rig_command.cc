@@ -201,9 +201,9 @@ struct Rig {
   std::optional<io::Calibration> calibration;
   std::unique_ptr<sim::VirtualLab> lab;             // --camera virtual: the simulated object
   std::unique_ptr<rig::SessionReader> session;      // --camera SESSION
-  std::unique_ptr<rig::Arm> arm;
-  std::unique_ptr<rig::FrameSource> frames;
-  std::unique_ptr<rig::ForceSource> force;
+  std::unique_ptr<Arm> arm;
+  std::unique_ptr<FrameSource> frames;
+  std::unique_ptr<ForceSource> force;
   std::unique_ptr<CameraSensing> sensing;
   rig::RigHooks hooks;
   Eigen::Vector3d start_tip = Eigen::Vector3d::Zero();
@@ -524,7 +524,7 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
     end_tip = Vec(backend.timed_arm().TipPosition(), 1e3);
   } catch (const std::exception&) {
   }
-  const rig::ForceReading force = rig.force->Latest();
+  const ForceReading force = rig.force->Latest();
   nlohmann::json netft = nullptr;
   if (const auto* n = dynamic_cast<const rig::NetFtForce*>(rig.force.get()))
   {

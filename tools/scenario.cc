@@ -284,7 +284,7 @@ void ReadFaults(KeyReader& k, const nlohmann::json& doc, CameraScenario& cam) {
     else if (!(std::isfinite(from_s) && std::isfinite(to_s) && from_s >= 0 && to_s > from_s))
       r.Error(at, "expected 0 <= from_s < to_s (seconds), got " + f.dump());
     else
-      cam.faults.push_back({static_cast<SensingFault::Kind>(it - kinds.begin()), from_s, to_s});
+      cam.faults.push_back({static_cast<sim::SensingFaultWindow::Kind>(it - kinds.begin()), from_s, to_s});
   }
 }
 
@@ -422,7 +422,7 @@ int AvailableCpus() {
   return n > 0 ? static_cast<int>(n) : 1;
 }
 
-TetMesh TruthMesh(const Scenario& s, const std::string& cache_dir, const MeshLog& log_fn) {
+TetMesh TruthMesh(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log_fn) {
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
@@ -435,7 +435,7 @@ TetMesh TruthMesh(const Scenario& s, const std::string& cache_dir, const MeshLog
 }
 
 TetMesh CoarseMesh(const Scenario& s, const std::string& cache_dir, const std::function<const SettledTruth&()>& truth,
-                   const MeshLog& log_fn) {
+                   const ExperimentLog& log_fn) {
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
@@ -456,11 +456,11 @@ TetMesh CoarseMesh(const Scenario& s, const std::string& cache_dir, const std::f
   return io::GenerateMeshCached(spec, cache_dir, log);
 }
 
-SettledTruth BuildSettledTruth(const Scenario& s, const std::string& cache_dir, const MeshLog& log) {
+SettledTruth BuildSettledTruth(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log) {
   return SettleTruth(s, TruthMesh(s, cache_dir, log), log);
 }
 
-SimulatedRun BuildSimulatedRun(const Scenario& s, const std::string& cache_dir, const MeshLog& log) {
+SimulatedRun BuildSimulatedRun(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log) {
   SettledTruth truth = BuildSettledTruth(s, cache_dir, log);
   TetMesh coarse_mesh = CoarseMesh(s, cache_dir, [&truth]() -> const SettledTruth& { return truth; }, log);
   CoarseTask coarse = BuildCoarseTask(s, std::move(coarse_mesh), ManipulatedPoint(s));

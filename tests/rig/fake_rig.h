@@ -8,9 +8,9 @@
 #include <condition_variable>
 #include <mutex>
 
-#include "rig/arm.h"
-#include "rig/force_source.h"
-#include "rig/frame_source.h"
+#include "core/devices/arm.h"
+#include "core/devices/force_source.h"
+#include "core/devices/frame_source.h"
 
 namespace softservo::rig::testing {
 

@@ -1,4 +1,4 @@
-// SimWorld's virtual robot: the workspace floor (RobotLimits::min_tip_z) keeps the tool
+// SimWorld's virtual robot: the workspace floor (ToolLimits::min_tip_z) keeps the tool
 // tip from passing through the table, whatever the controller commands.
 #include "sim/world.h"
 
@@ -27,7 +27,7 @@ struct Rig {
     model = BuildMsmModel(mesh, p, NodesBelow(mesh.nodes, 0, -0.035), {tip});
   }
   SimWorld World(double min_tip_z) const {
-    RobotLimits limits;
+    ToolLimits limits;
     limits.v_max = 0.05;
     limits.a_max = 1.0;  // a_max dt = 33 mm/s per frame
     limits.min_tip_z = min_tip_z;
@@ -170,7 +170,7 @@ TEST(SimWorldToolForce, BalancesTheSupportsTheTableAndGravityAtRest) {
   ASSERT_GT(pressing, 0) << "the table must carry part of the weight";
   EmbeddedPoint feature;
   feature.nodes = {tip, tip, tip};
-  RobotLimits limits;
+  ToolLimits limits;
   SimWorld world(model, rest, feature, {}, limits, {}, 1);
   EXPECT_EQ(world.ToolForce(), Eigen::Vector3d::Zero()) << "tared at its start";
   // press 6 mm down and 4 mm sideways (10 frames at 30 mm/s and 20 mm/s), then hold

@@ -245,7 +245,7 @@ TEST(ScenarioKeys, EnumsAfterParsing) {
   EXPECT_EQ(s.coarse_source, CoarseSource::kScan);
   EXPECT_EQ(s.sensing, Sensing::kCamera);
   ASSERT_EQ(s.camera.faults.size(), 1u);
-  EXPECT_EQ(s.camera.faults[0].kind, SensingFault::Kind::kNanDepth);
+  EXPECT_EQ(s.camera.faults[0].kind, sim::SensingFaultWindow::Kind::kNanDepth);
   EXPECT_STREQ(ObjectShapeName(s.shape), "slab");
   EXPECT_STREQ(CoarseSourceName(s.coarse_source), "scan");
   EXPECT_STREQ(SensingName(s.sensing), "camera");
