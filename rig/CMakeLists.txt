@@ -1,14 +1,15 @@
 # rig/ (issue 14): the loop on a rig. Layers, each built when what it needs is there:
 #   softservo_rig       the safety layer, RigBackend, the timed arm, the ATI Net F/T (POSIX
 #                       sockets) and the depth units' conversion (depth_units.h: the RealSense
-#                       source's and the session's) on the device interfaces (core/devices/): Eigen + core only,
+#                       source's and the session's) on the device interfaces (core/devices/), the
+#                       table-points and pivot calibrations (tool_calibration.h): Eigen + core only,
 #                       always built; nothing of sim/ (--camera virtual is sim/virtual_lab.h,
 #                       composed by tools/);
 #   softservo_rig_visp  the ViSP adapters (kinematic arm on vpViper850, vpSimulatorViper850,
 #                       vpRobotViper850 under VISP_HAVE_VIPER850), when
 #                       find_package(VISP) succeeds; ViSP's headers only in its .cc files;
 #   softservo_rig_realsense  librealsense2 frames, when find_package(realsense2) succeeds.
-add_library(softservo_rig safety.cc rig_backend.cc timed_arm.cc netft_force.cc depth_units.cc)
+add_library(softservo_rig safety.cc rig_backend.cc timed_arm.cc netft_force.cc depth_units.cc tool_calibration.cc)
 add_library(softservo::rig ALIAS softservo_rig)
 target_include_directories(softservo_rig PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(softservo_rig PUBLIC softservo::camera_sensing softservo::control softservo::devices Threads::Threads)

@@ -39,7 +39,7 @@ target_link_libraries(softservo_compare PUBLIC nlohmann_json::nlohmann_json CLI1
 
 add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
                          scenario_keys_command.cc signals.cc test_seams.cc rig_command.cc probe_command.cc
-                         version.cc calibrate_command.cc run_recording.cc replay_command.cc scan_session.cc plan_command.cc)
+                         version.cc calibrate_command.cc calibrate_points.cc run_recording.cc replay_command.cc scan_session.cc plan_command.cc)
 add_dependencies(softservo softservo_version)
 target_include_directories(softservo PRIVATE ${PROJECT_BINARY_DIR}/generated)
 target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::compare softservo::video softservo::plan CLI11::CLI11)

@@ -15,6 +15,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "tools/calibrate_points.h"
 #include "tools/io/calibration_file.h"
 #include "tools/io/json_reader.h"
 #include "tools/io/run_output.h"
@@ -182,7 +183,15 @@ int SolveAndWrite(const std::vector<Eigen::Isometry3d>& X_be, const std::vector<
   }
   nlohmann::json doc = CalibrationJson(r, in, tag);
   if (extra) extra(doc, r);
-  io::WriteFileAtomic(opt.out, doc.dump(2) + "\n");
+  // merged: X_b_table, X_e_tip and any other step's entries already in the file stay
+  try {
+    io::MergeCalibrationFile(opt.out, doc, io::kEyeToHandEntries);
+  } catch (const io::IoError&) {
+    throw;
+  } catch (const std::runtime_error& e) {
+    std::cerr << "softservo calibrate: " << e.what() << "\n";
+    return 2;
+  }
   if (!opt.quiet) {
     std::printf("calibrate: %d of %d views, residual %.3f mm / %.3f deg RMS", r.views, views_total,
                 r.residual_translation_mm, r.residual_rotation_deg);
@@ -595,7 +604,12 @@ void AddCalibrateCommand(CLI::App& app) {
                                 "Move the arm through --poses poses in a box around its start and store each image with "
                                 "the tool pose the robot reports in --out DIR (views.json, as --views reads it)");
   capture->excludes(simulate)->excludes(views);
-  cmd->add_option("--out,-o", opt->out, "Calibration file to write (JSON); with --capture the views' folder")->required();
+  cmd->add_option("--out,-o", opt->out,
+                  "Calibration file to write, merged into when it exists (JSON); with --capture the views' folder")
+      ->required();
+  // the arm-only steps, X_b_table and X_e_tip (tools/calibrate_points.h)
+  const std::shared_ptr<CalibratePointsOptions> points = AddCalibratePointsOptions(*cmd);
+  for (CLI::Option* step : {points->table_option, points->pivot_option}) step->excludes(simulate)->excludes(views)->excludes(capture);
   cmd->add_option("--arm", opt->arm, "With --capture: kinematic, viper850-sim or viper850")->needs(capture);
   cmd->add_option("--camera", opt->camera, "With --capture: virtual (renders --scenario's scene) or realsense")
       ->needs(capture);
@@ -621,12 +635,12 @@ void AddCalibrateCommand(CLI::App& app) {
   cmd->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
   cmd->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
   cmd->add_flag("--quiet,-q", opt->quiet, "No progress output");
-  cmd->callback([opt] {
-    if (opt->simulate.empty() && opt->views.empty() && !opt->capture) {
-      std::cerr << "softservo calibrate: give --simulate SCENARIO, --views DIR or --capture\n";
+  cmd->callback([opt, points] {
+    if (opt->simulate.empty() && opt->views.empty() && !opt->capture && !points->Given()) {
+      std::cerr << "softservo calibrate: give --simulate SCENARIO, --views DIR, --capture, --table-points FILE or --pivot FILE\n";
       throw CLI::RuntimeError(2);
     }
-    const int code = RunCalibrate(*opt);
+    const int code = points->Given() ? RunCalibratePoints(*points, opt->out, opt->quiet) : RunCalibrate(*opt);
     if (code != 0) throw CLI::RuntimeError(code);
   });
 }

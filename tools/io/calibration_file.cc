@@ -1,9 +1,12 @@
 #include "tools/io/calibration_file.h"
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
+
+#include "tools/io/atomic_file.h"
 
 namespace softservo::io {
 namespace {
@@ -20,11 +23,47 @@ std::string Got(const nlohmann::json& v) {
 
 }  // namespace
 
-nlohmann::json CalibrationDocument(const Eigen::Isometry3d& X_bc) {
+nlohmann::json PoseRows(const Eigen::Isometry3d& X) {
   nlohmann::json rows = nlohmann::json::array();
-  const Eigen::Matrix4d M = X_bc.matrix();
+  const Eigen::Matrix4d M = X.matrix();
   for (int r = 0; r < 4; ++r) rows.push_back({M(r, 0), M(r, 1), M(r, 2), M(r, 3)});
-  return {{"format", "softservo-calibration"}, {"version", 1}, {"kind", "eye-to-hand"}, {"X_bc", rows}};
+  return rows;
+}
+
+nlohmann::json CalibrationDocument(const Eigen::Isometry3d& X_bc) {
+  return {{"format", "softservo-calibration"}, {"version", 1}, {"X_bc", PoseRows(X_bc)}};
+}
+
+// calibrate_command.cc's CalibrationJson, AddSimulated and RunViewsCalibration write these
+const std::vector<std::string> kEyeToHandEntries = {
+    "kind", "X_bc", "camera_position_mm", "views", "residual_translation_mm", "residual_rotation_deg",
+    "max_residual_translation_mm", "max_residual_rotation_deg", "tag", "intrinsics", "source", "simulated",
+    "translation_error_mm", "rotation_error_deg", "note"};
+const std::vector<std::string> kTablePointsEntries = {"X_b_table", "table_points"};
+const std::vector<std::string> kPivotEntries = {"X_e_tip", "pivot"};
+
+void MergeCalibrationFile(const std::string& path, const nlohmann::json& entries, const std::vector<std::string>& owned) {
+  nlohmann::json doc = nlohmann::json::object();
+  std::error_code ec;
+  if (std::filesystem::exists(path, ec)) {
+    std::ifstream in(path);
+    if (!in) Fail(path, "", "cannot read the calibration file to merge into (nothing written)");
+    std::stringstream text;
+    text << in.rdbuf();
+    try {
+      doc = nlohmann::json::parse(text.str());
+    } catch (const nlohmann::json::parse_error& e) {
+      Fail(path, "", std::string("not valid JSON (nothing written; remove it or choose another --out): ") + e.what());
+    }
+    if (!doc.is_object() || doc.value("format", nlohmann::json()) != "softservo-calibration" ||
+        doc.value("version", nlohmann::json()) != 1)
+      Fail(path, "", "not a softservo-calibration file of version 1 (nothing written; remove it or choose another --out)");
+  }
+  for (const std::string& key : owned) doc.erase(key);
+  for (const auto& [key, value] : entries.items()) doc[key] = value;
+  doc["format"] = "softservo-calibration";
+  doc["version"] = 1;
+  WriteFileAtomic(path, doc.dump(2) + "\n");
 }
 
 Eigen::Isometry3d ReadPose(const nlohmann::json& doc, const std::string& path, const std::string& pointer) {

@@ -9,14 +9,17 @@
 // X_bc: the camera's pose in the robot base frame b (p_b = X_bc p_c). Translations in
 // metres, numbers written with 17 significant digits (they round-trip). Only "format",
 // "version", "X_bc", "X_b_table" and "X_e_tip" are read; the other keys document how the
-// file was obtained (docs/commands.md#calibrate). `softservo calibrate` writes X_bc; the
-// table's pose and the stick are measured on the rig (docs/commands.md#rig) and added.
+// file was obtained (docs/commands.md#calibrate). Each calibration step of `softservo
+// calibrate` owns its entries and merges them into the file (MergeCalibrationFile): the
+// hand-eye step X_bc (kEyeToHandEntries), --table-points X_b_table, --pivot X_e_tip; a
+// step never drops another's.
 #pragma once
 
 #include <Eigen/Geometry>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <vector>
 
 namespace softservo::io {
 
@@ -33,6 +36,23 @@ struct Calibration {
 
 // The file's required part for X_bc; callers add their own keys.
 nlohmann::json CalibrationDocument(const Eigen::Isometry3d& X_bc);
+
+// A pose as the file writes it: 4 rows of 4 numbers.
+nlohmann::json PoseRows(const Eigen::Isometry3d& X);
+
+// The entries each step owns: what it writes, and what an earlier run of it may have
+// written (removed before the new ones go in, so no stale residual survives its pose).
+extern const std::vector<std::string> kEyeToHandEntries;  // X_bc and how it was obtained
+extern const std::vector<std::string> kTablePointsEntries;  // X_b_table, table_points
+extern const std::vector<std::string> kPivotEntries;        // X_e_tip, pivot
+
+// Writes `entries` (a JSON object) into the calibration file at `path`: an existing file is
+// read (it must be a softservo-calibration, version 1, else nothing is written), the keys
+// in `owned` are removed from it, `entries` are set, and the whole is written atomically
+// (every other key kept as it was: doubles round-trip). A missing file is created with
+// "format" and "version". Throws std::runtime_error naming the file and what is wrong
+// (io::IoError when the write fails).
+void MergeCalibrationFile(const std::string& path, const nlohmann::json& entries, const std::vector<std::string>& owned);
 
 // A rigid transform at `pointer` of `doc` (4 rows of 4 numbers; checks as below). Throws
 // std::runtime_error "path: pointer: expected ..., got ...".
