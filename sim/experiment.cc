@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstdio>
 #include <random>
 #include <stdexcept>
 
@@ -68,16 +69,18 @@ nlohmann::json AttachCamera(const Scenario& s, SimulatedRun& e) {
   e.camera_truth_mesh = std::make_unique<TetMesh>(e.truth.mesh);
   std::unique_ptr<sim::SimCamera> camera = MakeSimCamera(s, e.truth, *e.camera_truth_mesh);
   const Eigen::Isometry3d X_bc_est = camera->sensing().X_bc_est();
-  const Eigen::Isometry3d world_to_control = X_bc_est * sim::CameraLookAt(cam.eye, cam.target).inverse();
+  const Eigen::Isometry3d X_bc = camera->camera().pose();
+  const Eigen::Isometry3d world_to_control = X_bc_est * X_bc.inverse();
   e.world->SetCamera(std::move(camera));
   e.coarse.setup.correspond = MakeCameraCorrection(e.coarse.mesh, X_bc_est, cam.intrinsics, CorrectionParams{});
   // the desired point is where the camera should see the feature: mapped like it
   e.coarse.setup.desired = world_to_control * e.coarse.setup.desired;
-  const Eigen::Vector3d eye_est = X_bc_est.translation();
-  return {{"eye_mm", {1e3 * cam.eye.x(), 1e3 * cam.eye.y(), 1e3 * cam.eye.z()}},
+  const Eigen::Vector3d eye = X_bc.translation(), eye_est = X_bc_est.translation();
+  return {{"eye_mm", {1e3 * eye.x(), 1e3 * eye.y(), 1e3 * eye.z()}},
           {"calibrated_eye_mm", {1e3 * eye_est.x(), 1e3 * eye_est.y(), 1e3 * eye_est.z()}},
           {"calibration_file", cam.calibration_file},
-          {"distance_to_feature_mm", 1e3 * (cam.eye - FeaturePoint(s)).norm()}};
+          {"pose_source", cam.calibrated_pose ? "calibration_file" : "eye_mm, target_mm"},
+          {"distance_to_feature_mm", 1e3 * (eye - FeaturePoint(s)).norm()}};
 }
 
 // Oracle sensing of what the camera would see (sensing = oracle_visible): each frame, the
@@ -87,7 +90,7 @@ nlohmann::json AttachCamera(const Scenario& s, SimulatedRun& e) {
 // occlusion is not modelled. Returns the run's info about it.
 nlohmann::json AttachOracleVisibility(const Scenario& s, SimulatedRun& e) {
   auto mesh = std::make_shared<const TetMesh>(e.coarse.mesh);  // e (and its mesh) may move
-  const Eigen::Isometry3d X_bc = sim::CameraLookAt(s.camera.eye, s.camera.target);
+  const Eigen::Isometry3d X_bc = SimCameraPose(s.camera);
   const CameraIntrinsics K = s.camera.intrinsics;
   const CorrectionParams cp;
   e.world->SetOracleFilter([mesh, X_bc, K, cp, shape = mesh->nodes](Observation& obs) mutable {
@@ -104,7 +107,7 @@ nlohmann::json AttachOracleVisibility(const Scenario& s, SimulatedRun& e) {
     obs.targets.conservativeResize(3, static_cast<Eigen::Index>(kept));
   });
   return {{"visibility", "VisibleSurfaceNodes from the camera's true pose"},
-          {"eye_mm", {1e3 * s.camera.eye.x(), 1e3 * s.camera.eye.y(), 1e3 * s.camera.eye.z()}}};
+          {"eye_mm", {1e3 * X_bc.translation().x(), 1e3 * X_bc.translation().y(), 1e3 * X_bc.translation().z()}}};
 }
 
 nlohmann::json StabilityJson(const StabilityReport& r) {
@@ -119,6 +122,12 @@ nlohmann::json StabilityJson(const StabilityReport& r) {
 }
 
 std::atomic<int> truth_builds{0};
+
+std::string RestHash(const MsmState& rest) {
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(HashState(rest)));
+  return hex;
+}
 
 }  // namespace
 
@@ -156,6 +165,7 @@ CoarseTask BuildCoarseTask(const Scenario& s, TetMesh mesh, const Eigen::Vector3
   c.setup.state = MakeRestState(*c.model);
   // the feature: its image in the model, a point of its surface
   c.setup.feature = sim::EmbedOnSurface(c.mesh, c.mesh.nodes, FeaturePoint(s), kTableClearance);
+  const EmbeddedPoint& f = c.setup.feature;
   c.info = {{"nodes", c.mesh.num_nodes()},
             {"tets", c.mesh.num_tets()},
             {"springs", c.mesh.num_edges()},
@@ -164,6 +174,10 @@ CoarseTask BuildCoarseTask(const Scenario& s, TetMesh mesh, const Eigen::Vector3
             {"dt_s", c.model->dt},
             {"fixed_nodes", c.model->fixed.size()},
             {"manipulated_node", c.manipulated_node},
+            // the task's identity (softservo compare checks two runs share it): the feature's
+            // embedding and the rest shape's hash (HashState: every node's position)
+            {"feature", {{"nodes", {f.nodes[0], f.nodes[1], f.nodes[2]}}, {"weights", {f.weights[0], f.weights[1], f.weights[2]}}}},
+            {"rest_state_hash", RestHash(c.setup.state)},
             {"stability", StabilityJson(c.model->stability)}};
   return c;
 }
@@ -222,10 +236,14 @@ SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& l
   return t;
 }
 
+Eigen::Isometry3d SimCameraPose(const CameraScenario& cam) {
+  return cam.calibrated_pose ? *cam.calibrated_pose : sim::CameraLookAt(cam.eye, cam.target);
+}
+
 std::unique_ptr<sim::SimCamera> MakeSimCamera(const Scenario& s, const SettledTruth& truth, const TetMesh& mesh) {
   const CameraScenario& cam = s.camera;
-  const Eigen::Isometry3d X_bc = sim::CameraLookAt(cam.eye, cam.target);
-  const Eigen::Isometry3d X_bc_est = cam.calibrated_pose.value_or(X_bc) * CalibrationError(cam);
+  const Eigen::Isometry3d X_bc = SimCameraPose(cam);
+  const Eigen::Isometry3d X_bc_est = X_bc * CalibrationError(cam);
   const Eigen::Isometry3d world_to_control = X_bc_est * X_bc.inverse();
   sim::SensorNoise noise = CameraImageNoise(cam);
   noise.drop_probability = cam.drop_probability;

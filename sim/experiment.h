@@ -78,9 +78,15 @@ struct SimulatedRun {
 
 SimulatedRun AttachSimulatedWorld(const Scenario& s, CoarseTask coarse, SettledTruth truth);
 
+// Where the scenario's virtual camera renders from (world = table frame): with
+// /camera/calibration_file, the file's camera pose (a run that predicts a rig's puts its
+// camera where the lab's calibration says the real one is); without, the look from
+// /camera/eye_mm at /camera/target_mm.
+Eigen::Isometry3d SimCameraPose(const CameraScenario& cam);
+
 // The scenario's virtual camera on a truth (drawn from `mesh`, which must outlive it):
-// rendering from the true pose, perceiving through the calibrated one (the scenario's
-// calibration file and error).
+// rendering from SimCameraPose, perceiving through it times the scenario's calibration
+// error (/camera/calibration_*_deg, _mm; none: perception's pose is the render's).
 std::unique_ptr<sim::SimCamera> MakeSimCamera(const Scenario& s, const SettledTruth& truth, const TetMesh& mesh);
 
 // Perception's settings for camera sensing (the simulated camera's and the rig's).

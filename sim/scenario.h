@@ -48,8 +48,9 @@ struct CameraScenario {
   // this error (rotation about the camera's own axes, then translation in them)
   Eigen::Vector3d calibration_rotation_deg = Eigen::Vector3d::Zero();  // [deg] (x, y, z)
   Eigen::Vector3d calibration_translation = Eigen::Vector3d::Zero();   // [m]
-  // /camera/calibration_file (the path as resolved; "" none) and its X_bc: the pose
-  // perception then starts from in place of the true one
+  // /camera/calibration_file (the path as resolved; "" none) and its camera pose in the
+  // table frame: the virtual camera then renders from it, in place of eye -> target
+  // (SimCameraPose, sim/experiment.h), and perception starts from it
   std::string calibration_file;
   std::optional<Eigen::Isometry3d> calibrated_pose;
   bool noise = false;                  // false: a perfect depth and colour sensor

@@ -325,8 +325,10 @@ std::vector<ScenarioKey> MakeTable() {
        .default_value = {0, 0, 0}, .lo = -200, .hi = 200, .size = 3, .doc = "... and its translation, in the camera frame"},
       {.pointer = "/camera/calibration_file", .type = K::kString, .default_value = "",
        .doc = "eye-to-hand calibration file (`softservo calibrate`), a relative path resolved as "
-              "`/coarse/mesh_file`'s: perception and the correction use its camera pose X_bc (times "
-              "`/camera/calibration_error`) instead of the true one; \"\": the true pose"},
+              "`/coarse/mesh_file`'s: the virtual camera renders from its camera pose (X_b_table⁻¹ X_bc: the "
+              "prediction of a rig run sees from where the lab's camera is) in place of `/camera/eye_mm` → "
+              "`/camera/target_mm`, and perception uses that pose (times `/camera/calibration_error`); \"\": "
+              "none"},
       {.pointer = "/camera/noise/enabled", .type = K::kBool, .default_value = true,
        .doc = "false: perfect depth and colour"},
       {.pointer = "/camera/noise/depth_std_mm_at_0_5m", .type = K::kNumber, .unit = "mm", .default_value = 1.5,

@@ -11,6 +11,9 @@
 #include <sstream>
 #include <thread>
 
+#include "sim/camera_world.h"
+#include "sim/virtual_camera.h"
+#include "tools/io/calibration_file.h"
 #include "tools/io/digest.h"
 #include "tools/io/json_reader.h"
 #include "tools/scenario_keys.h"
@@ -254,6 +257,47 @@ Scenario SmallScenario(const std::string& gamma = "frame", const std::string& se
                         {"controller", {{"gamma", gamma}}},
                         {"loop", {{"duration_s", 1.0}}}};
   return ParseScenario(doc, "small", nullptr);
+}
+
+// The prediction of a rig run renders from where the lab's calibration puts the camera:
+// with /camera/calibration_file the virtual camera sits at the file's X_b_table^-1 X_bc
+// (not at /camera/eye_mm looking at /camera/target_mm) and perception uses that pose too;
+// without one, the look-at pose.
+TEST(Experiment, VirtualCameraSitsWhereTheCalibrationFileSays) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::absolute(fs::path(::testing::TempDir()) / "camera_from_calibration");
+  fs::create_directories(dir);
+  Eigen::Isometry3d X_b_table = Eigen::Isometry3d::Identity();
+  X_b_table.linear() = Eigen::AngleAxisd(0.5, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  X_b_table.translation() = Eigen::Vector3d(0.4, 0.1, -0.02);
+  const Eigen::Isometry3d X_tc = sim::CameraLookAt({0.12, -0.3, 0.5}, {0.01, 0.0, 0.02});  // the lab's camera
+  const std::string path = (dir / "calib.json").string();
+  nlohmann::json calib = io::CalibrationDocument(X_b_table * X_tc);
+  calib["X_b_table"] = io::PoseRows(X_b_table);
+  std::ofstream(path) << calib.dump(2);
+  const Eigen::Isometry3d expected = io::ReadCalibrationFile(path).CameraInTable();
+  ASSERT_LT((expected.matrix() - X_tc.matrix()).cwiseAbs().maxCoeff(), 1e-12);
+  const nlohmann::json doc = {{"sensing", "camera"},
+                              {"coarse", {{"nodes", 2059}}},
+                              {"truth", {{"nodes", 2059}}},
+                              {"camera", {{"calibration_file", path}}},
+                              {"loop", {{"duration_s", 0.1}}}};
+  const Scenario s = ParseScenario(doc, "small", nullptr);
+  ASSERT_TRUE(s.camera.calibrated_pose.has_value());
+  EXPECT_TRUE(SimCameraPose(s.camera).isApprox(expected, 0)) << SimCameraPose(s.camera).matrix();
+  const SimulatedRun e = BuildSimulatedRun(s, ::testing::TempDir() + "/cache");
+  const std::unique_ptr<sim::SimCamera> camera = MakeSimCamera(s, e.truth, e.truth.mesh);
+  EXPECT_EQ(camera->camera().pose().matrix(), expected.matrix());     // the render's pose
+  EXPECT_EQ(camera->sensing().X_bc_est().matrix(), expected.matrix());  // perception's
+  EXPECT_EQ(e.info["camera"]["pose_source"], "calibration_file");
+  for (int c = 0; c < 3; ++c) EXPECT_EQ(e.info["camera"]["eye_mm"][c].get<double>(), 1e3 * expected.translation()[c]);
+  // no file: the look from /camera/eye_mm at /camera/target_mm
+  Scenario plain = s;
+  plain.camera.calibrated_pose.reset();
+  plain.camera.calibration_file.clear();
+  EXPECT_EQ(SimCameraPose(plain.camera).matrix(), sim::CameraLookAt(s.camera.eye, s.camera.target).matrix());
+  EXPECT_EQ(MakeSimCamera(plain, e.truth, e.truth.mesh)->camera().pose().matrix(),
+            sim::CameraLookAt(s.camera.eye, s.camera.target).matrix());
 }
 
 TEST(Experiment, TruthSettlesUnderGravityWithLessThanFivePercentSag) {
