@@ -135,6 +135,7 @@ Observation SimWorld::Sense() {
     for (const auto& st : camera_->StageTimes()) stage_times_.push_back(st);
   } else {
     obs.valid = true;
+    obs.stamp_s = state_.t;
     obs.feature = feature_.Position(state_.x);
     obs.truth_feature = obs.feature;
     obs.observed_nodes = oracle_.coarse_nodes;

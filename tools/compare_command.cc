@@ -35,6 +35,9 @@ std::string ReadText(const fs::path& path) {
   return text.str();
 }
 
+// summary.json's /model/coarse keys that say which coarse model and feature a run used
+constexpr const char* kModelIdentity[] = {"nodes", "tets", "springs", "manipulated_node", "feature", "rest_state_hash"};
+
 double SummaryNumber(const json& s, const std::string& key, const std::string& path) {
   if (!s.contains(key) || !s[key].is_number())
     throw CompareError(path + ": /" + key + ": expected a number, got " + (s.contains(key) ? s[key].dump() : "nothing"));
@@ -63,6 +66,18 @@ void ReadSummary(const fs::path& folder, RunFigures& r) {
   r.max_force_n = SummaryNumber(s, "max_force_n", path);
   if (!s.contains("time_to_1mm_s")) throw CompareError(path + ": /time_to_1mm_s: missing (a number or null)");
   if (!s["time_to_1mm_s"].is_null()) r.time_to_1mm_s = SummaryNumber(s, "time_to_1mm_s", path);
+  // the task: the rig's desired point, or a run's
+  const json::json_pointer rig_desired("/rig/desired_mm"), run_desired("/desired_mm");
+  const json::json_pointer at = s.contains(rig_desired) ? rig_desired : run_desired;
+  if (s.contains(at)) {
+    const json& d = s[at];
+    if (!d.is_array() || d.size() != 3) throw CompareError(path + ": " + at.to_string() + ": expected [x, y, z] (mm), got " + d.dump());
+    for (int c = 0; c < 3; ++c) r.desired_mm[c] = d[c].is_number() ? d[c].get<double>() : std::nan("");
+  }
+  const json::json_pointer model("/model/coarse");
+  if (s.contains(model) && s[model].is_object())
+    for (const char* key : kModelIdentity)
+      if (s[model].contains(key)) r.model[key] = s[model][key];
 }
 
 void ReadFinalWindow(const fs::path& folder, RunFigures& r) {
@@ -84,17 +99,17 @@ void ReadTimeseries(const fs::path& folder, RunFigures& r) {
   if (rows.empty()) throw CompareError(path.string() + ":1: empty file (expected a header line)");
   const std::vector<std::string>& header = rows[0];
   std::vector<int> col;
-  for (const char* name : {"t_s", "err_norm_mm", "force_n", "model_drift_mm"}) {
+  for (const char* name : {"t_s", "err_norm_mm", "force_n", "model_drift_mm", "stamp_s"}) {
     const auto it = std::find(header.begin(), header.end(), name);
     if (it == header.end()) throw CompareError(path.string() + ":1: header lacks column " + name);
     col.push_back(static_cast<int>(it - header.begin()));
   }
-  std::vector<double>* series[] = {&r.t_s, &r.error_mm, &r.force_n, &r.drift_mm};
+  std::vector<double>* series[] = {&r.t_s, &r.error_mm, &r.force_n, &r.drift_mm, &r.stamp_s};
   for (size_t k = 1; k < rows.size(); ++k) {
     if (rows[k].size() != header.size())
       throw CompareError(path.string() + ":" + std::to_string(k + 1) + ": expected " + std::to_string(header.size()) +
                          " fields, got " + std::to_string(rows[k].size()));
-    for (int c = 0; c < 4; ++c) {
+    for (int c = 0; c < 5; ++c) {
       const std::string& field = rows[k][col[c]];
       char* end = nullptr;
       const double v = std::strtod(field.c_str(), &end);
@@ -107,6 +122,21 @@ void ReadTimeseries(const fs::path& folder, RunFigures& r) {
       throw CompareError(path.string() + ":" + std::to_string(k + 1) + ": t_s goes backwards");
   }
   r.frames = static_cast<int>(r.t_s.size());
+  // the stamps from the first one (the writer's own origin; a hand-made file's may differ)
+  double first = std::nan(""), last = -std::numeric_limits<double>::infinity();
+  for (int k = 0; k < r.frames; ++k) {
+    double& s = r.stamp_s[k];
+    if (!std::isfinite(s)) {
+      s = std::nan("");
+      continue;
+    }
+    if (std::isnan(first)) first = s;
+    s -= first;
+    if (s < last) throw CompareError(path.string() + ":" + std::to_string(k + 2) + ": stamp_s goes backwards");
+    last = s;
+  }
+  if (r.frames > 0 && std::isnan(first))
+    throw CompareError(path.string() + ": no frame has a stamp (column stamp_s all nan)");
 }
 
 // The drift's final (mean over the final window, as final_error_mm is) and largest values,
@@ -142,6 +172,13 @@ json CompareJson(const RunFigures& rig, const RunFigures& sim, const CurveDiffer
   return {{"format", "softservo-compare"},
           {"version", 1},
           {"same_scenario", rig.scenario == sim.scenario},
+          {"task",
+           {{"note", "checked before comparing: the coarse model (/model/coarse) and the desired point"},
+            {"model", rig.model},
+            {"desired_mm_rig", {rig.desired_mm.x(), rig.desired_mm.y(), rig.desired_mm.z()}},
+            {"desired_mm_sim", {sim.desired_mm.x(), sim.desired_mm.y(), sim.desired_mm.z()}},
+            {"desired_gap_mm", (rig.desired_mm - sim.desired_mm).norm()}}},
+          {"aligned_by", "stamp_s (each run's frame stamps from its first)"},
           {"rig", RunJson(rig)},
           {"sim", RunJson(sim)},
           {"difference",
@@ -184,9 +221,11 @@ std::string CompareMarkdown(const RunFigures& rig, const RunFigures& sim, const 
      << "| model drift, max (mm) | " << Fmt(rig.drift_max_mm, 3) << " | " << Fmt(sim.drift_max_mm, 3) << " | "
      << Signed(rig.drift_max_mm - sim.drift_max_mm, 3) << " |\n"
      << "| frames | " << rig.frames << " | " << sim.frames << " | |\n\n";
+  md << "One task: the same coarse model (`/model/coarse`), desired points " << Fmt((rig.desired_mm - sim.desired_mm).norm(), 3)
+     << " mm apart.\n\n";
   if (d.frames > 0)
-    md << "Error curves over the " << d.frames << " rig frames both runs cover: |e_rig − e_sim| " << Fmt(d.rms_mm, 3)
-       << " mm RMS, " << Fmt(d.max_mm, 3) << " mm at most.\n\n";
+    md << "Error curves over the " << d.frames << " rig frames both runs cover, aligned by the frames' stamps "
+       << "(`stamp_s`): |e_rig − e_sim| " << Fmt(d.rms_mm, 3) << " mm RMS, " << Fmt(d.max_mm, 3) << " mm at most.\n\n";
   md << "Final \\|e\\| and the drift's final value: means over the last `/loop/final_window_s`; the drift is "
         "`model_drift_mm` (RMS |p̂ − x_s| over the observed surface nodes).\n\n";
   if (!plot.empty()) md << "![error, force and drift](" << plot << ")\n";
@@ -217,17 +256,21 @@ RunFigures ReadRunFigures(const std::string& folder, const std::string& what) {
 
 CurveDifference ErrorCurveDifference(const RunFigures& rig, const RunFigures& sim) {
   CurveDifference d;
-  if (sim.frames == 0) return d;
+  // the simulator's curve over its stamped frames
+  std::vector<double> ts, es;
+  for (int k = 0; k < sim.frames; ++k)
+    if (std::isfinite(sim.stamp_s[k])) ts.push_back(sim.stamp_s[k]), es.push_back(sim.error_mm[k]);
+  if (ts.empty()) return d;
   double sum = 0;
   size_t j = 0;
   for (int k = 0; k < rig.frames; ++k) {
-    const double t = rig.t_s[k];
-    if (t < sim.t_s.front() - 1e-9 || t > sim.t_s.back() + 1e-9) continue;
-    while (j + 1 < sim.t_s.size() && sim.t_s[j + 1] < t) ++j;
-    double e = sim.error_mm[j];
-    if (j + 1 < sim.t_s.size() && sim.t_s[j + 1] > sim.t_s[j]) {
-      const double a = std::clamp((t - sim.t_s[j]) / (sim.t_s[j + 1] - sim.t_s[j]), 0.0, 1.0);
-      e = (1 - a) * sim.error_mm[j] + a * sim.error_mm[j + 1];
+    const double t = rig.stamp_s[k];
+    if (!std::isfinite(t) || t < ts.front() - 1e-9 || t > ts.back() + 1e-9) continue;
+    while (j + 1 < ts.size() && ts[j + 1] < t) ++j;
+    double e = es[j];
+    if (j + 1 < ts.size() && ts[j + 1] > ts[j]) {
+      const double a = std::clamp((t - ts[j]) / (ts[j + 1] - ts[j]), 0.0, 1.0);
+      e = (1 - a) * es[j] + a * es[j + 1];
     }
     const double diff = std::abs(rig.error_mm[k] - e);
     if (!std::isfinite(diff)) continue;
@@ -239,6 +282,38 @@ CurveDifference ErrorCurveDifference(const RunFigures& rig, const RunFigures& si
   return d;
 }
 
+std::string TaskMismatch(const RunFigures& rig, const RunFigures& sim, double desired_tolerance_mm) {
+  const std::string both = " (RIG_RUN " + rig.folder + ", SIM_RUN " + sim.folder + ")";
+  for (const RunFigures* r : {&rig, &sim})
+    for (const char* key : kModelIdentity)
+      if (!r->model.contains(key))
+        return "cannot tell whether the runs are of one task: " + r->folder + "/summary.json: /model/coarse/" + key +
+               ": missing (a run folder of an older softservo?)";
+  for (const char* key : kModelIdentity)
+    if (rig.model[key] != sim.model[key])
+      return std::string("not the same task: the coarse models differ in /model/coarse/") + key + ": rig " +
+             rig.model[key].dump() + ", sim " + sim.model[key].dump() + both +
+             "; run the prediction on the rig's coarse mesh (--set /coarse/mesh_file=...) and scenario";
+  for (const RunFigures* r : {&rig, &sim})
+    if (!r->desired_mm.allFinite())
+      return "cannot tell whether the runs are of one task: " + r->folder +
+             "/summary.json: no finite desired point (/rig/desired_mm or /desired_mm)";
+  const double gap = (rig.desired_mm - sim.desired_mm).norm();
+  if (!(gap <= desired_tolerance_mm)) {
+    char line[400];
+    std::snprintf(line, sizeof line,
+                  "not the same task: the desired points are %.3f mm apart (rig %.3f %.3f %.3f mm, sim %.3f %.3f %.3f "
+                  "mm; at most %g mm, --desired-tolerance-mm)",
+                  gap, rig.desired_mm.x(), rig.desired_mm.y(), rig.desired_mm.z(), sim.desired_mm.x(),
+                  sim.desired_mm.y(), sim.desired_mm.z(), desired_tolerance_mm);
+    char hint[200];
+    std::snprintf(hint, sizeof hint, "; run the prediction with --set '/task/desired_mm=[%.17g, %.17g, %.17g]'",
+                  rig.desired_mm.x(), rig.desired_mm.y(), rig.desired_mm.z());
+    return line + both + hint;
+  }
+  return "";
+}
+
 int RunCompare(const CompareOptions& opt) {
   RunFigures rig, sim;
   try {
@@ -246,6 +321,10 @@ int RunCompare(const CompareOptions& opt) {
     sim = ReadRunFigures(opt.sim, "SIM_RUN");
   } catch (const CompareError& e) {
     std::cerr << "softservo compare: " << e.what() << "; nothing written\n";
+    return 2;
+  }
+  if (const std::string why = TaskMismatch(rig, sim, opt.desired_tolerance_mm); !why.empty()) {
+    std::cerr << "softservo compare: " << why << "; nothing written\n";
     return 2;
   }
   const CurveDifference d = ErrorCurveDifference(rig, sim);
@@ -298,6 +377,9 @@ void AddCompareCommand(CLI::App& app) {
   cmd->add_flag("--no-plot", opt->no_plot, "Do not draw compare.png");
   cmd->add_option("--plot-script", opt->plot_script, "Plotting script (default: the source tree's tools/compare_plot.py)");
   cmd->add_option("--python", opt->python, "Python interpreter with matplotlib (default /usr/bin/python3)");
+  cmd->add_option("--desired-tolerance-mm", opt->desired_tolerance_mm,
+                  "Refuse when the two runs' desired points are farther apart [mm]")
+      ->check(CLI::Range(0.0, 100.0));
   cmd->add_flag("--quiet,-q", opt->quiet, "No summary line");
   cmd->callback([opt] {
     const int code = compare::RunCompare(*opt);

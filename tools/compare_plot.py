@@ -5,7 +5,9 @@
 
 `softservo compare` runs it (the numbers of compare.md / compare.json are computed there).
 Each run folder's timeseries.csv is read with tools/softservo_csv.py. Three panels, the
-rig in red and the simulator in blue over the same time axis:
+rig in red and the simulator in blue over the same time axis, the frames' recorded stamps
+(stamp_s, each run's from its first frame; frames without a stamp left out), as
+`softservo compare` aligns them:
   (a) feature error norm |e| (mm), log scale, the 1 mm band shaded;
   (b) force magnitude |F| (N);
   (c) the coarse model's drift model_drift_mm (mm).
@@ -20,13 +22,18 @@ import sys
 
 import softservo_csv  # tools/softservo_csv.py: the timeseries.csv reader
 
-COLUMNS = ("t_s", "err_norm_mm", "force_n", "model_drift_mm")
+COLUMNS = ("stamp_s", "err_norm_mm", "force_n", "model_drift_mm")
 BAND_MM = 1.0
 
 
 def load(folder):
     path = os.path.join(folder, "timeseries.csv")
     data, rows = softservo_csv.read_timeseries(path, COLUMNS, columns=COLUMNS)
+    # the stamped frames, their time from the first stamp
+    keep = [k for k, s in enumerate(data["stamp_s"]) if math.isfinite(s)]
+    t0 = data["stamp_s"][keep[0]] if keep else 0.0
+    data = {c: [v[k] for k in keep] for c, v in data.items()}
+    data["t_s"] = [s - t0 for s in data["stamp_s"]]
     return data, rows
 
 

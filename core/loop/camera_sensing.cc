@@ -9,6 +9,7 @@ CameraSensing::CameraSensing(const CameraIntrinsics& intrinsics, const Eigen::Is
 Observation CameraSensing::Observe(const RgbdFrame& frame, const Eigen::Vector3d& tool_tip_b,
                                    const Eigen::Vector3d& stick_direction_b, const PerceptionClock& clock) {
   Observation obs;
+  obs.stamp_s = frame.stamp_s;
   // a frame seen before carries no new information: never act on it
   if (frame.index >= 0 && frame.index == last_index_) {
     obs.invalid_reason = "stale frame (index " + std::to_string(frame.index) + " repeated)";

@@ -352,6 +352,7 @@ Observation Sense(Backend& backend, StageTimer& timer, CoarseLink& c, double fra
   rec.true_error = obs.truth_feature - desired;
   rec.force_n = obs.force_n;
   rec.tool_at_floor = obs.tool_at_floor;
+  rec.stamp_s = obs.stamp_s;
   s.invalid_time = obs.valid ? 0.0 : s.invalid_time + frame_dt;
   facts.sensing_valid = obs.valid;
   facts.invalid_time = s.invalid_time;

@@ -49,6 +49,9 @@ struct Observation {
   // The tool rests on its workspace floor (the table, robot limits): it cannot move in
   // -z this frame (recorded; the controllers do not use it).
   bool tool_at_floor = false;
+  // When the frame sensed was acquired [s]: the camera's stamp (RgbdFrame::stamp_s; the
+  // simulation time for the oracle); NaN when no frame was sensed (a grab that failed).
+  double stamp_s = std::numeric_limits<double>::quiet_NaN();
 };
 
 // A backend: the simulated world (sim/) or the rig (rig/). One virtual call per frame.
@@ -176,7 +179,8 @@ struct CoarseSetup {
 };
 
 struct FrameRecord {
-  double t = 0;                        // [s] at frame start
+  double t = 0;                        // [s] at frame start (frame index x frame_dt)
+  double stamp_s = std::numeric_limits<double>::quiet_NaN();  // [s] Observation::stamp_s
   Eigen::Vector3d error = Eigen::Vector3d::Zero();  // e = x_f - x_f^des [m]
   double force_n = 0;
   // [m/s] commanded this frame (executed over it, or over the next one with a command delay)

@@ -33,7 +33,7 @@ nlohmann::json CommandJson(const LoopResult& r) {
 
 std::string TimeseriesCsv(const LoopResult& r) {
   std::string out =
-      "t_s,err_x_mm,err_y_mm,err_z_mm,err_norm_mm,force_n,vel_x_mps,vel_y_mps,vel_z_mps,"
+      "t_s,stamp_s,err_x_mm,err_y_mm,err_z_mm,err_norm_mm,force_n,vel_x_mps,vel_y_mps,vel_z_mps,"
       "tool_dx_mm,tool_dy_mm,tool_dz_mm,model_drift_mm,model_feature_error_mm,sensing_valid,gamma_rank,static_gamma_ok,"
       "static_gamma_iterations,static_gamma_lambda_min,static_gamma_compressed,static_gamma_min_stretch,"
       "gamma_f_00,gamma_f_01,gamma_f_02,gamma_f_10,gamma_f_11,gamma_f_12,gamma_f_20,gamma_f_21,gamma_f_22,"
@@ -46,8 +46,17 @@ std::string TimeseriesCsv(const LoopResult& r) {
     std::snprintf(buf, sizeof buf, last ? "%.9g\n" : "%.9g,", v);
     out += buf;
   };
+  // stamp_s from the first frame's stamp (a camera's clock may start anywhere: 9 digits
+  // of an epoch time would lose the milliseconds)
+  double stamp0 = std::numeric_limits<double>::quiet_NaN();
+  for (const FrameRecord& f : r.frames)
+    if (std::isfinite(f.stamp_s)) {
+      stamp0 = f.stamp_s;
+      break;
+    }
   for (const FrameRecord& f : r.frames) {
     put(f.t);
+    put(f.stamp_s - stamp0);
     for (int c = 0; c < 3; ++c) put(1e3 * f.error[c]);
     put(1e3 * f.error.norm());
     put(f.force_n);
