@@ -2,7 +2,9 @@
 # `softservo calibrate --simulate` end to end (issue 14, item 5): the virtual camera renders
 # a tag36h11 carried by the tool at N poses, the camera's pose is recovered within 2 mm
 # and 0.5 deg without pose noise; with pose noise the residual is reported (and larger);
-# a run reads the file through /camera/calibration_file; `--capture` with the kinematic arm and
+# a run reads the file through /camera/calibration_file (its virtual camera where the file
+# says); `--pivot` and `--table-points` merge X_e_tip and X_b_table into the file, and the
+# hand-eye step run again keeps both bit for bit; `--capture` with the kinematic arm and
 # the virtual camera, then `--views`, recovers it as well; a capture stops cleanly on a signal.
 set -u
 bin="$1"; src="$2"
@@ -50,9 +52,91 @@ cam = s["model"]["camera"]
 assert cam["calibration_file"].endswith("exact.json"), cam
 err = max(abs(a - b) for a, b in zip(cam["calibrated_eye_mm"], c["camera_position_mm"]))
 assert err < 1e-9, (cam["calibrated_eye_mm"], c["camera_position_mm"])
+# the virtual camera itself sits where the file says (the prediction of a rig run)
+assert cam["pose_source"] == "calibration_file", cam
+err = max(abs(a - b) for a, b in zip(cam["eye_mm"], c["camera_position_mm"]))
+assert err < 1e-9, (cam["eye_mm"], c["camera_position_mm"])
 print("calibrate_cli_test: run with the calibration: calibrated eye %s mm (true %s)" % (
     [round(v, 2) for v in cam["calibrated_eye_mm"]], cam["eye_mm"]))
 PY
+# the arm-only steps: X_e_tip from a pivot, X_b_table from three touched points, each merged
+# into the file calibrate --views wrote; the hand-eye step again keeps both, bit for bit
+/usr/bin/python3 - "$tmp" <<'PY' || exit 1
+import json, math, sys
+d = sys.argv[1]
+def rot(axis, deg):
+    n = math.sqrt(sum(a * a for a in axis)); x, y, z = (a / n for a in axis)
+    c, s, C = math.cos(math.radians(deg)), math.sin(math.radians(deg)), 1 - math.cos(math.radians(deg))
+    return [[c + x * x * C, x * y * C - z * s, x * z * C + y * s], [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+            [z * x * C - y * s, z * y * C + x * s, c + z * z * C]]
+mul = lambda A, B: [[sum(A[i][k] * B[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+app = lambda A, v: [sum(A[i][k] * v[k] for k in range(3)) for i in range(3)]
+tip, point = [0.002, -0.001, 0.1016 + 0.25], [0.5, 0.1, 0.02]  # past the Viper 850's 101.6 mm tool changer
+poses = []
+for i, (axis, deg) in enumerate([((1, 0, 0), 15), ((0, 1, 0), 15), ((-1, 0, 0), 20), ((0, -1, 0), 20), ((1, 1, 0), 10),
+                                 ((1, -1, 0), 25)]):
+    R = mul(rot(axis, deg), mul(rot((0, 0, 1), 30 * i), rot((1, 0, 0), 180)))
+    t = [p - q for p, q in zip(point, app(R, tip))]
+    poses.append([R[0] + [t[0]], R[1] + [t[1]], R[2] + [t[2]], [0, 0, 0, 1]])
+json.dump({"X_be": poses}, open(d + "/pivot.json", "w"))
+json.dump({"X_be": [poses[0]] * 5}, open(d + "/pivot-same.json", "w"))
+table = [[400, 0, -20], [700, 0, -20], [500, 250, -20]]
+json.dump({"points_mm": table}, open(d + "/table.json", "w"))
+# the same points touched: the flange poses of three of the pivot's orientations, moved onto them
+moved = []
+for P, p in zip(poses[:3], table):
+    R = [row[:3] for row in P[:3]]
+    t = [1e-3 * a - b for a, b in zip(p, app(R, tip))]
+    moved.append([R[0] + [t[0]], R[1] + [t[1]], R[2] + [t[2]], [0, 0, 0, 1]])
+json.dump({"X_be": moved}, open(d + "/table-poses.json", "w"))
+json.dump({"points_mm": [[400, 0, -20], [700, 0, -20], [1000, 1, -20]]}, open(d + "/table-line.json", "w"))
+json.dump({"points_mm": [[400, 0, -20], [700, 0, -20]], "origin": 1}, open(d + "/table-bad.json", "w"))
+PY
+cp "$tmp/from-views.json" "$tmp/merged.json"
+"$bin" calibrate --pivot "$tmp/pivot.json" --out "$tmp/merged.json" -q || { echo "FAIL: calibrate --pivot"; exit 1; }
+"$bin" calibrate --table-points "$tmp/table.json" --out "$tmp/merged.json" -q || { echo "FAIL: calibrate --table-points"; exit 1; }
+cp "$tmp/merged.json" "$tmp/merged-before.json"
+"$bin" calibrate --views "$tmp/views" --out "$tmp/merged.json" -q || { echo "FAIL: calibrate --views into a merged file"; exit 1; }
+/usr/bin/python3 - "$tmp" <<'PY' || exit 1
+import json, sys
+d = sys.argv[1]
+before, after, views = (json.load(open(d + "/%s.json" % n)) for n in ("merged-before", "merged", "from-views"))
+for key in ("X_b_table", "X_e_tip", "pivot", "table_points"):
+    assert after[key] == before[key], (key, before[key], after[key])  # the doubles exactly
+assert after["X_bc"] == views["X_bc"], "the hand-eye step's own X_bc"
+tip = [after["X_e_tip"][r][3] for r in range(3)]
+assert max(abs(a - b) for a, b in zip(tip, [0.002, -0.001, 0.1016 + 0.25])) < 1e-9, tip
+assert after["pivot"]["rms_residual_mm"] < 1e-6, after["pivot"]
+T = after["X_b_table"]
+want = [[1, 0, 0, 0.4], [0, 1, 0, 0.0], [0, 0, 1, -0.02], [0, 0, 0, 1]]
+assert max(abs(a - b) for r, w in zip(T, want) for a, b in zip(r, w)) < 1e-12, T
+print("calibrate_cli_test: --pivot tip %s mm, --table-points, then --views again: X_b_table, X_e_tip kept bit for bit" %
+      [round(1e3 * v, 3) for v in tip])
+PY
+# ... the same points as flange poses through the file's X_e_tip give the same frame
+cp "$tmp/merged.json" "$tmp/merged-points.json"
+"$bin" calibrate --table-points "$tmp/table-poses.json" --out "$tmp/merged.json" -q || { echo "FAIL: --table-points X_be"; exit 1; }
+/usr/bin/python3 - "$tmp" <<'PY' || exit 1
+import json, sys
+d = sys.argv[1]
+a, b = json.load(open(d + "/merged-points.json")), json.load(open(d + "/merged.json"))
+diff = max(abs(x - y) for r, s in zip(a["X_b_table"], b["X_b_table"]) for x, y in zip(r, s))
+assert diff < 1e-8 and b["table_points"]["source"].startswith("X_be through"), (diff, b["table_points"])
+assert b["X_e_tip"] == a["X_e_tip"] and b["X_bc"] == a["X_bc"], "the table step wrote another step's entries"
+print("calibrate_cli_test: --table-points from flange poses through X_e_tip: X_b_table within %.1g" % diff)
+PY
+# refused, the file unchanged
+cp "$tmp/merged.json" "$tmp/merged-kept.json"
+"$bin" calibrate --table-points "$tmp/table-line.json" --out "$tmp/merged.json" 2> "$tmp/err.txt"; code=$?
+[[ $code -eq 3 ]] && grep -q "nearly collinear: the triangle's smallest angle is 0.10 deg, expected at least 15 deg" "$tmp/err.txt" \
+  && cmp -s "$tmp/merged.json" "$tmp/merged-kept.json" || { echo "FAIL: collinear table points: exit $code"; cat "$tmp/err.txt"; exit 1; }
+"$bin" calibrate --pivot "$tmp/pivot-same.json" --out "$tmp/merged.json" 2> "$tmp/err.txt"; code=$?
+[[ $code -eq 3 ]] && grep -q "the flange rotations do not span two axes" "$tmp/err.txt" && cmp -s "$tmp/merged.json" "$tmp/merged-kept.json" \
+  || { echo "FAIL: pivot on one rotation: exit $code"; cat "$tmp/err.txt"; exit 1; }
+"$bin" calibrate --table-points "$tmp/table-bad.json" --out "$tmp/merged.json" 2> "$tmp/err.txt"; code=$?
+[[ $code -eq 2 ]] && grep -q "table-bad.json: /origin: unknown key" "$tmp/err.txt" && cmp -s "$tmp/merged.json" "$tmp/merged-kept.json" \
+  || { echo "FAIL: a bad table-points file: exit $code"; cat "$tmp/err.txt"; exit 1; }
+echo "calibrate_cli_test: refused: $(head -c 150 "$tmp/err.txt")"
 # a bad calibration file: exit 2 naming the key, the file and the pointer
 echo '{"format": "softservo-calibration", "version": 1, "X_bc": [[1, 0, 0, 0], [0, 2, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}' > "$tmp/bad-calib.json"
 "$bin" run "$src/scenarios/paper/L-F-pa.json" --out "$tmp/run-bad" "${small[@]}" --set /sensing=camera \

@@ -7,7 +7,8 @@
 #   2. a recorded session of the object -> scan --camera SESSION --calibration calib.json -> coarse.msh
 #   3. rig --arm kinematic --camera virtual --force netft:127.0.0.1:PORT on coarse.msh (30 s)
 #   4. its session replayed: max_command_diff_mps = 0
-#   5. run (the simulator's prediction, same scenario and coarse mesh), compare -> compare.md
+#   5. run (the simulator's prediction: same scenario, coarse mesh and the rig's desired point,
+#      the camera where calib.json says), compare (one task checked, curves by the stamps) -> compare.md
 # Deterministic: the rig run twice gives the same timeseries.csv.
 set -u
 bin="$1"; src="$2"
@@ -55,9 +56,10 @@ grep -q "1234000200000000" "$tmp/netft.log" \
 # 4. the rig's session replayed
 "$bin" replay "$tmp/rig-session" --out "$tmp/replay" --cache "$tmp/cache" -q || { echo "FAIL: replay"; exit 1; }
 
-# 5. the simulator's prediction of the same task, and the comparison
+# 5. the simulator's prediction of the same task (the rig's desired point), and the comparison
+desired=$(/usr/bin/python3 -c 'import json, sys; print(json.dumps(json.load(open(sys.argv[1]))["rig"]["desired_mm"]))' "$tmp/rig/summary.json")
 "$bin" run "$scenario" --out "$tmp/sim" "${coarse[@]}" --set /sensing=camera --set /loop/duration_s=30 \
-  --set "/camera/calibration_file=$tmp/calib.json" -q || { echo "FAIL: run (prediction)"; exit 1; }
+  --set "/camera/calibration_file=$tmp/calib.json" --set "/task/desired_mm=$desired" -q || { echo "FAIL: run (prediction)"; exit 1; }
 "$bin" compare "$tmp/rig" "$tmp/sim" --out "$tmp/compare" -q || { echo "FAIL: compare"; exit 1; }
 /usr/bin/python3 - "$tmp" <<'PY' || exit 1
 import json, os, sys
@@ -76,6 +78,11 @@ assert rig["rig"]["safety_stop"] == "", rig["rig"]
 assert rig["rig"]["last_command_mm_per_s"] == [0, 0, 0], rig["rig"]
 assert rig["status"] == "converged", ("the rig did not converge on L-F", rig["status"], rig["reason"])
 assert c["plot"] == "compare.png" and os.path.getsize(d + "/compare/compare.png") > 20000
+assert c["task"]["desired_gap_mm"] < 1e-9, c["task"]  # the prediction took the rig's desired point
+sim = json.load(open(d + "/sim/summary.json"))
+assert sim["model"]["camera"]["pose_source"] == "calibration_file", sim["model"]["camera"]
+calib = json.load(open(d + "/calib.json"))
+assert max(abs(a - b) for a, b in zip(sim["model"]["camera"]["eye_mm"], calib["camera_position_mm"])) < 1e-9
 rep = json.load(open(d + "/replay/summary.json"))
 print("rehearsal_test: replay: %d frames, max_command_diff_mps = %r" % (rep["replay"]["frames_replayed"],
                                                                         rep["max_command_diff_mps"]))
