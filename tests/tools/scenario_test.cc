@@ -281,6 +281,7 @@ TEST(Experiment, VirtualCameraSitsWhereTheCalibrationFileSays) {
                               {"coarse", {{"nodes", 2059}}},
                               {"truth", {{"nodes", 2059}}},
                               {"camera", {{"calibration_file", path}}},
+                              {"task", {{"initial_error_mm", {15, 10, -5}}}},
                               {"loop", {{"duration_s", 0.1}}}};
   const Scenario s = ParseScenario(doc, "small", nullptr);
   ASSERT_TRUE(s.camera.calibrated_pose.has_value());
