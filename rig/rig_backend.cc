@@ -33,17 +33,24 @@ RigBackend::RigBackend(RigParts parts, SafetyLimits limits, double frame_dt, Rig
     : parts_(parts), safety_(std::move(limits)), hooks_(std::move(hooks)), grab_timeout_s_(grab_timeout_s) {
   watchdog_s_ = WatchdogPeriod(safety_.limits(), *parts_.arm, frame_dt);
   hold_s_ = parts_.arm->RealTime() ? watchdog_s_ + kWatchdogPoll : frame_dt;
-  // a driver call that hangs is an error after the watchdog's period (the watchdog has
-  // stopped the arm by then)
-  timed_arm_ = std::make_unique<TimedArm>(*parts_.arm, watchdog_s_);
-  arm_ = timed_arm_.get();
+  // every driver call on the arm's driver thread (its own, if it comes with one), each an
+  // error after the watchdog's period; the stops too, served before any queued call
+  timed_ = dynamic_cast<TimedArm*>(parts_.arm);
+  if (!timed_) {
+    timed_arm_ = std::make_unique<TimedArm>(*parts_.arm, watchdog_s_);
+    timed_ = timed_arm_.get();
+  }
+  timed_->set_timeout_s(watchdog_s_);
+  arm_ = timed_;
   tip_at_act_ = arm_->TipPosition();
+  // a start too near the wrist singularity: refused before any command
+  if (SafetyStop s = safety_.CheckStart(arm_->Joints())) Latch(s);
   // the force rules on every sample, from the sensor's reader thread
   parts_.force->SetMonitor([this](const ForceReading& r) {
     if (stopped_.load()) return;
     if (SafetyStop s = safety_.CheckForce(r)) Latch(s);
   });
-  watchdog_ = std::make_unique<Watchdog>(*parts_.arm, watchdog_s_, [this](const SafetyStop& s) { Latch(s); });
+  watchdog_ = std::make_unique<Watchdog>(*arm_, watchdog_s_, [this](const SafetyStop& s) { Latch(s); });
 }
 
 RigBackend::~RigBackend() { Shutdown(); }
@@ -51,19 +58,29 @@ RigBackend::~RigBackend() { Shutdown(); }
 void RigBackend::Shutdown() noexcept {
   parts_.force->SetMonitor(nullptr);
   watchdog_.reset();
-  parts_.arm->Stop();
+  arm_->Stop();
 }
 
+// The stop is recorded first (the first wins, whichever thread then waits longer for the
+// driver), then sent; one that could not reach the driver says so in the reason.
 void RigBackend::Latch(const SafetyStop& stop) noexcept {
-  parts_.arm->Stop();  // (first: it waits on nothing)
   const double now = NowS();
+  bool first = false;
   try {
     std::lock_guard<std::mutex> lock(stop_mutex_);
-    if (!stop_) stop_ = stop;
-  } catch (...) {  // (the arm is stopped; only the record of why is lost)
+    if (!stop_) stop_ = stop, first = true;
+  } catch (...) {  // (the arm is stopped below; only the record of why is lost)
   }
   if (!stopped_.exchange(true) && last_command_wall_.load() >= 0)
     stop_after_command_s_.store(now - last_command_wall_.load());
+  arm_->Stop();  // (served before any queued driver call; waits at most the timeout)
+  if (!first || timed_->StopReached()) return;
+  try {
+    const std::string problem = timed_->StopProblem();
+    std::lock_guard<std::mutex> lock(stop_mutex_);
+    stop_.reason += "; " + problem + ": only the hardware E-stop stops the arm now (docs/commands.md#estop)";
+  } catch (...) {
+  }
 }
 
 SafetyStop RigBackend::stop() const {
@@ -135,9 +152,10 @@ Eigen::Vector3d RigBackend::ActSafely(const Eigen::Vector3d& velocity, double fr
   CountOverrun(frame_dt);
   if (!SafetyStopped()) {
     const Eigen::Vector3d tip = arm.TipPosition();
-    SafetyStop stop = safety_.Check(tip, arm.Joints(), parts_.force->Latest());
+    const ArmJoints joints = arm.Joints();
+    SafetyStop stop = safety_.Check(tip, joints, parts_.force->Latest());
     Eigen::Vector3d sent = Eigen::Vector3d::Zero();
-    if (!stop) sent = safety_.Command(velocity, tip, frame_dt, hold_s_, &stop);
+    if (!stop) sent = safety_.Command(velocity, tip, frame_dt, hold_s_, &stop, safety_.WristSpeedScale(joints));
     if (stop) {
       Latch(stop);
     } else {

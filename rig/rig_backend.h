@@ -4,9 +4,12 @@
 // Act passes the command through the SafetyLayer to the Arm and returns the tip's
 // MEASURED displacement over the frame. Every exception of a driver (arm, camera,
 // sensor) is caught here: the arm is stopped and the run ends `safety_stop`
-// (driver_error). The arm's driver calls run on a thread of their own with the
-// watchdog's period as their timeout (rig/timed_arm.h); the force sensor's monitor and
-// the watchdog stop the arm from their threads; an arm that moves in wall time counts
+// (driver_error). The arm's driver calls run on its driver thread (its own TimedArm, or
+// one made here) with the watchdog's period as their timeout (rig/timed_arm.h); the
+// force sensor's monitor, the watchdog and a signal's hook stop the arm through it (the
+// stop served before any queued call; one that cannot reach a hung driver is named in
+// the stop's reason); a start pose near the wrist singularity is refused before any
+// command (SafetyLayer::CheckStart); an arm that moves in wall time counts
 // the frames whose controller overran frame_dt. Eigen and core only; the devices come in
 // through rig/arm.h, rig/frame_source.h and rig/force_source.h.
 #pragma once
@@ -25,6 +28,7 @@
 #include "rig/force_source.h"
 #include "rig/frame_source.h"
 #include "rig/safety.h"
+#include "rig/timed_arm.h"
 
 namespace softservo::rig {
 
@@ -73,8 +77,9 @@ class RigBackend final : public Backend {
   // Stops the arm now and latches `stop` (the first wins), from any thread (a signal's
   // hook). Never throws.
   void StopNow(const SafetyStop& stop) noexcept { Latch(stop); }
-  // The arm's Stop alone, for a fatal signal's handler (no allocation, no lock).
-  void EmergencyStop() noexcept { parts_.arm->Stop(); }
+  // The arm's Stop alone, for a fatal signal's handler (no allocation, no lock:
+  // rig/timed_arm.h's Stop is async-signal-safe).
+  void EmergencyStop() noexcept { arm_->Stop(); }
   SafetyStop stop() const;  // the first stop, if any
   const RigStats& stats() const { return stats_; }
   // The longest the arm may hold a command [s]: one frame on an arm that does not move in
@@ -101,8 +106,9 @@ class RigBackend final : public Backend {
   RigHooks hooks_;
   double grab_timeout_s_;
   double watchdog_s_ = 0, hold_s_ = 0;
-  std::unique_ptr<Arm> timed_arm_;  // parts_.arm's driver calls, each with a timeout
-  Arm* arm_ = nullptr;              // what the loop calls: timed_arm_
+  std::unique_ptr<Arm> timed_arm_;  // parts_.arm's driver thread, when it has none of its own
+  TimedArm* timed_ = nullptr;       // the arm's driver thread (parts_.arm's own, or timed_arm_)
+  Arm* arm_ = nullptr;              // what the loop, the watchdog and the stops call: timed_
   mutable std::mutex stop_mutex_;
   SafetyStop stop_;
   std::atomic<bool> stopped_{false};

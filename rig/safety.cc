@@ -1,6 +1,8 @@
 #include "rig/safety.h"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <cstdio>
 
 namespace softservo::rig {
@@ -16,6 +18,27 @@ bool InBox(const Eigen::Vector3d& p, const SafetyLimits& l) {
   return (p.array() >= l.box_min.array()).all() && (p.array() <= l.box_max.array()).all();
 }
 
+// [rad] the wrist joint's angle from its singularity (0 or 180 deg), in [0, 90 deg];
+// infinite when the arm has none
+double WristDistance(const ArmJoints& joints) {
+  if (joints.wrist_joint < 0 || joints.wrist_joint >= joints.q.size()) return std::numeric_limits<double>::infinity();
+  return std::abs(std::remainder(joints.q[joints.wrist_joint], M_PI));
+}
+
+SafetyStop WristStop(const ArmJoints& joints, double margin_rad, const char* what) {
+  const double d = WristDistance(joints);
+  if (!(d >= margin_rad)) {  // (NaN stops too)
+    char s[300];
+    std::snprintf(s, sizeof s,
+                  "joint %d at %.2f deg, %.2f deg from the wrist singularity (joint %d at 0 or 180 deg: the axes of "
+                  "joints %d and %d aligned), within the %s %.1f deg",
+                  joints.wrist_joint + 1, joints.q[joints.wrist_joint] * 180 / M_PI, d * 180 / M_PI,
+                  joints.wrist_joint + 1, joints.wrist_joint, joints.wrist_joint + 2, what, margin_rad * 180 / M_PI);
+    return {SafetyStopKind::kWristSingularity, s};
+  }
+  return {};
+}
+
 }  // namespace
 
 const char* SafetyStopName(SafetyStopKind kind) {
@@ -25,6 +48,7 @@ const char* SafetyStopName(SafetyStopKind kind) {
     case SafetyStopKind::kForceSensor: return "force_sensor";
     case SafetyStopKind::kWorkspace: return "workspace";
     case SafetyStopKind::kJointLimit: return "joint_limit";
+    case SafetyStopKind::kWristSingularity: return "wrist_singularity";
     case SafetyStopKind::kWatchdog: return "watchdog";
     case SafetyStopKind::kDriverError: return "driver_error";
     case SafetyStopKind::kSignal: return "signal";
@@ -65,13 +89,28 @@ SafetyStop SafetyLayer::Check(const Eigen::Vector3d& tip, const ArmJoints& joint
       return {K::kJointLimit, s};
     }
   }
-  return {};
+  return WristStop(joints, l.wrist_stop_rad, "stop margin");
+}
+
+SafetyStop SafetyLayer::CheckStart(const ArmJoints& joints) const {
+  SafetyStop s = WristStop(joints, limits_.wrist_slow_rad, "start margin");
+  if (s) s.reason = "start pose refused: " + s.reason + " (move the wrist away from it before the run)";
+  return s;
+}
+
+double SafetyLayer::WristSpeedScale(const ArmJoints& joints) const {
+  const double d = WristDistance(joints), stop = limits_.wrist_stop_rad, slow = limits_.wrist_slow_rad;
+  if (d >= slow) return 1;
+  if (!(d > stop) || !(slow > stop)) return 0;
+  return kWristSlowestScale + (1 - kWristSlowestScale) * (d - stop) / (slow - stop);
 }
 
 Eigen::Vector3d SafetyLayer::Command(const Eigen::Vector3d& wanted, const Eigen::Vector3d& tip, double dt,
-                                     double hold_s, SafetyStop* stop) {
+                                     double hold_s, SafetyStop* stop, double speed_scale) {
   const Eigen::Vector3d command = limits_.dry_run ? Eigen::Vector3d::Zero() : wanted;
-  const ToolMotion motion = LimitToolMotion(command, sent_, tip.z(), limits_.tool, dt);
+  ToolLimits tool = limits_.tool;
+  tool.v_max *= std::clamp(speed_scale, 0.0, 1.0);
+  const ToolMotion motion = LimitToolMotion(command, sent_, tip.z(), tool, dt);
   // reaching the floor: the velocity that ends the frame on it
   Eigen::Vector3d velocity = motion.reaches_floor ? Eigen::Vector3d(motion.delta / dt) : motion.velocity;
   Eigen::Vector3d held = motion.delta;  // [m] the motion until the arm gets its next command or its stop

@@ -8,8 +8,15 @@
 //     its workspace box (now, or within the time the arm may hold the command: until the
 //     next command on the kinematic arm, one frame; until the watchdog's stop on an arm
 //     that moves in wall time, its period), a joint within its margin of a limit of the
-//     kinematic model; the floor is kept over that same time (the command's downward
-//     part ends the hold on it);
+//     kinematic model, the wrist within its stop margin of its singularity (below); the
+//     floor is kept over that same time (the command's downward part ends the hold on it);
+//   * the wrist singularity (ArmJoints::wrist_joint: the Viper 850's q5; at 0 or 180 deg
+//     joints 4 and 6 align and holding the tool's orientation asks unbounded joint rates):
+//     a start pose closer than wrist_slow_rad is refused (RigBackend: before any
+//     command); in motion the speed limit falls linearly from v_max at wrist_slow_rad to
+//     a tenth of it at wrist_stop_rad (kWristSlowestScale: it reaches the margin rather
+//     than creeping toward it), where the arm stops (`wrist_singularity`, the joint and
+//     its angle named);
 //   * the force rules again on every sample of a sensor with a reader thread, from that
 //     thread (ForceSource::SetMonitor): the arm stops within a sample, not a frame;
 //   * the Watchdog (a thread): no command within k frames (ViSP holds the last velocity,
@@ -43,6 +50,7 @@ enum class SafetyStopKind {
   kForceSensor,   // no reading, a failed sensor or one silent for longer than its timeout
   kWorkspace,     // the tip left (or was about to leave) its box
   kJointLimit,    // a joint within its margin of a limit
+  kWristSingularity,  // the wrist joint within its margin of 0 or 180 deg (or a start within the slow margin)
   kWatchdog,      // no command within k frames
   kDriverError,   // the arm's, the camera's or the sensor's driver threw, or a call hung
   kSignal,        // a stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT, ...)
@@ -61,6 +69,11 @@ struct SafetyLimits {
   Eigen::Vector3d box_min = Eigen::Vector3d::Constant(-1e9);  // [m] the tip's workspace box, b
   Eigen::Vector3d box_max = Eigen::Vector3d::Constant(1e9);
   double joint_margin_rad = 5.0 * 3.14159265358979323846 / 180;  // [rad]
+  // [rad] the wrist joint's angle d from its singularity (0 or 180 deg): the arm stops
+  // closer than wrist_stop_rad; closer than wrist_slow_rad it slows (speed limit v_max *
+  // (0.1 + 0.9 (d - stop) / (slow - stop))), and a start closer than that is refused
+  double wrist_stop_rad = 5.0 * 3.14159265358979323846 / 180;
+  double wrist_slow_rad = 15.0 * 3.14159265358979323846 / 180;
   double force_cutoff_n = 40;         // [N]
   double force_timeout_s = 0.25;      // [s] a reading older than this stops the arm
   int watchdog_frames = 10;           // k
@@ -75,12 +88,20 @@ struct SafetyLimits {
   bool dry_run = false;               // every command is zero
 };
 
+// the speed limit's factor at the wrist's stop margin (1 at its slow margin)
+inline constexpr double kWristSlowestScale = 0.1;
+
 class SafetyLayer {
  public:
   explicit SafetyLayer(SafetyLimits limits) : limits_(std::move(limits)) {}
 
   // The stop rules on what the rig measures now, before a command is sent.
   SafetyStop Check(const Eigen::Vector3d& tip, const ArmJoints& joints, const ForceReading& force) const;
+  // The start pose: refused when the wrist is within wrist_slow_rad of its singularity.
+  SafetyStop CheckStart(const ArmJoints& joints) const;
+  // The speed limit's factor near the wrist singularity, in [0, 1] (1: no wrist joint,
+  // or farther than wrist_slow_rad).
+  double WristSpeedScale(const ArmJoints& joints) const;
   // The force rules alone (a missing or old reading, |F| above the cutoff), for every
   // sample. Thread-safe (reads only the limits).
   SafetyStop CheckForce(const ForceReading& force) const;
@@ -88,8 +109,9 @@ class SafetyLayer {
   // held by the arm for up to hold_s >= dt: the tool limits from the last velocity sent
   // (reaching the floor within the hold: the velocity that ends it there), zero in a dry
   // run. A stop when the motion over the hold would leave the box (then nothing is sent).
+  // speed_scale in [0, 1] scales the speed limit (WristSpeedScale).
   Eigen::Vector3d Command(const Eigen::Vector3d& wanted, const Eigen::Vector3d& tip, double dt, double hold_s,
-                          SafetyStop* stop);
+                          SafetyStop* stop, double speed_scale = 1);
   // The arm was stopped: the next command starts from rest. (The caller's thread only.)
   void Stopped() { sent_.setZero(); }
 
@@ -101,8 +123,9 @@ class SafetyLayer {
 };
 
 // A thread that stops the arm when no command arrives within `period` of the previous one
-// (armed by the first Kick), polled every kWatchdogPoll. It calls arm.Stop() (which waits
-// on no driver call, rig/arm.h) and then `on_stop` (from its thread) once, and then ends.
+// (armed by the first Kick), polled every kWatchdogPoll. It calls arm.Stop() (served
+// before any queued driver call, rig/timed_arm.h) and then `on_stop` (from its thread)
+// once, and then ends.
 inline constexpr double kWatchdogPoll = 0.002;  // [s]
 class Watchdog {
  public:

@@ -1,6 +1,8 @@
 // The ViSP arms of rig/visp_arms.h. ViSP's headers stay in this file.
 #include "rig/visp_arms.h"
 
+#include "rig/timed_arm.h"
+
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -39,6 +41,10 @@ Eigen::VectorXd FromVisp(const vpColVector& c) {
 
 Eigen::Vector3d Translation(const vpHomogeneousMatrix& M) { return {M[0][3], M[1][3], M[2][3]}; }
 
+// q5: the spherical wrist's middle joint (s5 = 0 is the singularity vpViper's inverse
+// kinematics handles apart, joints 4 and 6 aligned)
+constexpr int kViperWristJoint = 4;
+
 // The kinematics the three arms share: the model (with the stick as eMc), the mount in
 // b, the joint limits (the model's, narrowed by the mount's).
 class ViperKinematics {
@@ -60,7 +66,7 @@ class ViperKinematics {
     const Eigen::Vector3d d = Translation(fMe) - Translation(model_.get_fMc(q));
     return (mount_.X_b_ref.linear() * d).normalized();
   }
-  ArmJoints Joints(const vpColVector& q) const { return {FromVisp(q), q_min_, q_max_}; }
+  ArmJoints Joints(const vpColVector& q) const { return {FromVisp(q), q_min_, q_max_, kViperWristJoint}; }
   // the tip frame in b
   Eigen::Isometry3d TipPose(const vpColVector& q) const {
     const vpHomogeneousMatrix fMc = model_.get_fMc(q);
@@ -225,11 +231,10 @@ class WallPacer {
 // What the simulator and the real robot share: velocity in REFERENCE_FRAME, joints read
 // back, STATE_STOP. `Robot` is vpSimulatorViper850 or vpRobotViper850.
 //
-// Reads (getPosition) and commands (setVelocity, setRobotState) take different locks, so
-// a read that hangs delays no stop. Stop() waits on nothing: it raises the flag and sends
-// the stop if the command lock is free; if a command is in flight, that command's caller
-// sends it as soon as its call returns (each side checks the flag after the other may
-// have set it).
+// Single-threaded: every call that reaches the robot (setVelocity, getPosition,
+// setRobotState) comes from the arm's driver thread (the TimedArm its factory wraps it
+// in, rig/timed_arm.h), the stop too, so no two driver calls overlap. Wait (the pacer)
+// and LastCommand, which make no driver call, come from the caller's thread.
 template <class Robot>
 class ViperRobotArm final : public Arm {
  public:
@@ -237,41 +242,22 @@ class ViperRobotArm final : public Arm {
       : robot_(std::move(robot)), kin_(mount, *robot_), name_(std::move(name)) {
     robot_->setRobotState(vpRobot::STATE_VELOCITY_CONTROL);
   }
-  ~ViperRobotArm() override {
-    Stop();
-    std::lock_guard<std::mutex> lock(command_mutex_);  // (a stop left to a command in flight is sent)
-    SendStopLocked();
-  }
+  ~ViperRobotArm() override { Stop(); }
   std::string Name() const override { return name_; }
   void SetTipVelocity(const Eigen::Vector3d& v_b) override {
-    {
-      std::lock_guard<std::mutex> lock(command_mutex_);
-      if (stop_requested_.load()) {
-        SendStopLocked();
-        throw ArmError(name_ + ": stopped");
-      }
-      robot_->setVelocity(vpRobot::REFERENCE_FRAME, kin_.Twist(v_b));
-      std::lock_guard<std::mutex> v_lock(v_mutex_);
-      v_ = v_b;
-    }
-    TrySendStop();  // a Stop() that came during the call
+    if (stopped_.load()) throw ArmError(name_ + ": stopped");
+    robot_->setVelocity(vpRobot::REFERENCE_FRAME, kin_.Twist(v_b));
+    std::lock_guard<std::mutex> lock(v_mutex_);
+    v_ = v_b;
   }
   // turning: joint velocities from the Jacobian at the measured joints (held until the
   // next command, as the linear command is)
   void SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) override {
     if (w_b.isZero()) return SetTipVelocity(v_b);
-    const vpColVector q = ReadJoints();
-    {
-      std::lock_guard<std::mutex> lock(command_mutex_);
-      if (stop_requested_.load()) {
-        SendStopLocked();
-        throw ArmError(name_ + ": stopped");
-      }
-      robot_->setVelocity(vpRobot::ARTICULAR_FRAME, kin_.JointVelocity(q, v_b, w_b));
-      std::lock_guard<std::mutex> v_lock(v_mutex_);
-      v_ = v_b;
-    }
-    TrySendStop();  // a Stop() that came during the call
+    if (stopped_.load()) throw ArmError(name_ + ": stopped");
+    robot_->setVelocity(vpRobot::ARTICULAR_FRAME, kin_.JointVelocity(ReadJoints(), v_b, w_b));
+    std::lock_guard<std::mutex> lock(v_mutex_);
+    v_ = v_b;
   }
   Eigen::Isometry3d TipPose() override { return kin_.TipPose(ReadJoints()); }
   void Wait(double dt) override { pacer_.Wait(dt); }
@@ -280,46 +266,42 @@ class ViperRobotArm final : public Arm {
   Eigen::Vector3d StickDirection() override { return kin_.Stick(ReadJoints()); }
   ArmJoints Joints() override { return kin_.Joints(ReadJoints()); }
   void Stop() noexcept override {
-    stop_requested_.store(true);
-    TrySendStop();
+    stopped_.store(true);
+    try {
+      robot_->setVelocity(vpRobot::REFERENCE_FRAME, vpColVector(6, 0.0));
+      robot_->setRobotState(vpRobot::STATE_STOP);
+    } catch (...) {  // the driver's own stop is all that is left
+    }
+    std::lock_guard<std::mutex> lock(v_mutex_);
+    v_.setZero();
   }
   Eigen::Vector3d LastCommand() const override {
-    if (stop_requested_.load()) return Eigen::Vector3d::Zero();
     std::lock_guard<std::mutex> lock(v_mutex_);
     return v_;
   }
 
  private:
   vpColVector ReadJoints() {
-    std::lock_guard<std::mutex> lock(read_mutex_);
     vpColVector q;
     robot_->getPosition(vpRobot::ARTICULAR_FRAME, q);
     return q;
-  }
-  void TrySendStop() noexcept {
-    if (!stop_requested_.load() || stop_sent_.load()) return;
-    std::unique_lock<std::mutex> lock(command_mutex_, std::try_to_lock);
-    if (lock.owns_lock()) SendStopLocked();
-  }
-  void SendStopLocked() noexcept {  // (command_mutex_ held)
-    if (stop_sent_.exchange(true)) return;
-    try {
-      robot_->setVelocity(vpRobot::REFERENCE_FRAME, vpColVector(6, 0.0));
-      robot_->setRobotState(vpRobot::STATE_STOP);
-    } catch (...) {  // the driver's own stop is all that is left
-    }
   }
 
   std::unique_ptr<Robot> robot_;
   ViperKinematics kin_;
   std::string name_;
-  std::mutex command_mutex_;   // setVelocity, setRobotState
-  std::mutex read_mutex_;      // getPosition
-  mutable std::mutex v_mutex_;  // v_
-  Eigen::Vector3d v_ = Eigen::Vector3d::Zero();
-  std::atomic<bool> stop_requested_{false}, stop_sent_{false};
+  mutable std::mutex v_mutex_;  // v_ (LastCommand comes from any thread)
+  Eigen::Vector3d v_ = Eigen::Vector3d::Zero();  // [m/s] b, the velocity the robot holds
+  std::atomic<bool> stopped_{false};
   WallPacer pacer_;
 };
+
+// The arm behind its driver thread.
+template <class Robot>
+std::unique_ptr<Arm> Driven(std::unique_ptr<Robot> robot, const ArmMount& mount, const char* name) {
+  return std::make_unique<TimedArm>(std::make_unique<ViperRobotArm<Robot>>(std::move(robot), mount, name),
+                                    kDriverCallTimeoutS);
+}
 
 }  // namespace
 
@@ -381,7 +363,7 @@ std::unique_ptr<Arm> MakeViperSimArm(const ArmMount& mount) {
     robot->setVerbose(false);
     robot->set_eMc(ToVisp(mount.eMc));
     robot->set_artCoord(ToVisp(mount.q_home));
-    return std::make_unique<ViperRobotArm<HeadlessViper850>>(std::move(robot), mount, "viper850-sim");
+    return Driven(std::move(robot), mount, "viper850-sim");
   } catch (const vpException& e) {
     throw ArmError(std::string("viper850-sim: ") + e.what());
   }
@@ -402,7 +384,7 @@ std::unique_ptr<Arm> MakeViper850Arm(const ArmMount& mount) {
     // caller installs the program's again, tools/signals.h)
     auto robot = std::make_unique<vpRobotViper850>();
     robot->init(vpViper850::TOOL_CUSTOM, ToVisp(mount.eMc));
-    return std::make_unique<ViperRobotArm<vpRobotViper850>>(std::move(robot), mount, "viper850");
+    return Driven(std::move(robot), mount, "viper850");
   } catch (const vpException& e) {
     throw ArmError(std::string("viper850: ") + e.what());
   }

@@ -9,6 +9,10 @@
 //     controller library); elsewhere MakeViper850Arm throws ArmError saying so.
 // All three command the stick tip in ViSP's REFERENCE_FRAME with the stick as eMc
 // (END_EFFECTOR_FRAME velocity is not implemented in ViSP) and zero angular velocity.
+// viper850-sim and viper850 come behind their driver thread (a TimedArm, rig/timed_arm.h,
+// its timeout kDriverCallTimeoutS until the RigBackend sets the watchdog's): every call
+// that reaches the robot, the stop too, runs on that one thread, the stop before any
+// queued call. Their Joints name q5 as the wrist joint (ArmJoints::wrist_joint).
 #pragma once
 
 #include <Eigen/Core>
@@ -57,6 +61,10 @@ struct ArmReach {
   double wrist_reach_m = 0;                              // [m] the wrist centre's alone
 };
 ArmReach Viper850Reach(const ArmMount& mount);
+
+// [s] a driver call of viper850-sim / viper850 that does not return within this is an
+// error (rig/timed_arm.h), until the user of the arm sets its own timeout
+inline constexpr double kDriverCallTimeoutS = 1.0;
 
 std::unique_ptr<Arm> MakeKinematicArm(const ArmMount& mount);
 std::unique_ptr<Arm> MakeViperSimArm(const ArmMount& mount);

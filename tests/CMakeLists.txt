@@ -138,6 +138,9 @@ set_tests_properties(record_replay_test PROPERTIES LABELS "camera" TIMEOUT 600)
 # found. Label `rig` is for real hardware only (none here).
 softservo_test(rig_safety_test SOURCES rig/safety_test.cc LIBS softservo::rig)
 target_include_directories(rig_safety_test PRIVATE ${PROJECT_SOURCE_DIR})
+# the arm's driver thread: calls serialised, the stop first, a hung call
+softservo_test(rig_timed_arm_test SOURCES rig/timed_arm_test.cc LIBS softservo::rig)
+target_include_directories(rig_timed_arm_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(rig_session_test SOURCES rig/session_test.cc LIBS softservo::rig_session softservo::rig)
 softservo_test(rig_netft_test SOURCES rig/netft_test.cc LIBS softservo::rig)
 target_include_directories(rig_netft_test PRIVATE ${PROJECT_SOURCE_DIR})
@@ -145,6 +148,10 @@ target_compile_definitions(rig_netft_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJEC
 if(TARGET softservo_rig_visp)
   softservo_test(rig_visp_test SOURCES rig/visp_arm_test.cc LIBS softservo::rig_visp)
   target_include_directories(rig_visp_test PRIVATE ${PROJECT_SOURCE_DIR})
+  # vpSimulatorViper850 moves in wall time (~4 s, bounds generous for a loaded machine):
+  # label `walltime`, which a loaded CI may leave out (-LE walltime)
+  softservo_test(rig_viper_sim_test SOURCES rig/viper_sim_test.cc LIBS softservo::rig_visp LABEL walltime TIMEOUT 300)
+  target_include_directories(rig_viper_sim_test PRIVATE ${PROJECT_SOURCE_DIR})
 endif()
 # `softservo compare`: figures and differences of two run folders with known curves, bad folders
 add_test(NAME compare_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/compare_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})

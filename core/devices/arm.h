@@ -16,8 +16,10 @@
 //   * Stop() commands zero velocity and puts the arm in its stopped state (ViSP's
 //     STATE_STOP); it never throws, may be called from another thread (the watchdog, the
 //     force sensor's reader, a signal's hook) and more than once, and never waits on a
-//     lock another call may hold (a driver read that hangs does not delay it); after it
-//     SetTipVelocity is refused (throws ArmError) until the arm is made again;
+//     lock another call may hold; an arm over a driver serves it on its driver thread
+//     before any queued call (rig/timed_arm.h: it waits at most for the call in flight,
+//     at most a timeout); after it SetTipVelocity is refused (throws ArmError) until the
+//     arm is made again;
 //   * driver failures are thrown as ArmError (or whatever the driver throws: the
 //     RigBackend catches every exception at its edge).
 #pragma once
@@ -37,6 +39,10 @@ class ArmError : public std::runtime_error {
 // Joint positions and the limits of the arm's kinematic model [rad] (revolute joints).
 struct ArmJoints {
   Eigen::VectorXd q, q_min, q_max;
+  // 0-based index of a spherical wrist's middle joint, whose sine 0 is the wrist
+  // singularity (the joints before and after it aligned: the Viper 850's q5, as ViSP's
+  // vpViper::getInverseKinematicsWrist treats s5 = 0); -1: none (rig/safety.h's wrist rule)
+  int wrist_joint = -1;
 };
 
 class Arm {

@@ -1,5 +1,5 @@
 // Scripted rig parts for the rig's tests: an arm that moves exactly as commanded (or
-// throws, or whose position read hangs), a frame source of blank frames, a force source
+// throws, or whose position read or command hangs), a frame source of blank frames, a force source
 // with a settable reading, one whose samples come from the test's thread.
 #pragma once
 
@@ -18,6 +18,10 @@ class ExactArm final : public Arm {
  public:
   std::string Name() const override { return "exact"; }
   void SetTipVelocity(const Eigen::Vector3d& v) override {
+    {  // a command that hangs until released
+      std::unique_lock<std::mutex> lock(hang_mutex);
+      hang_changed.wait(lock, [&] { return !hang_commands; });
+    }
     std::lock_guard<std::mutex> lock(mutex);
     if (throw_on_command) throw ArmError("scripted driver failure");
     if (stopped) throw ArmError("stopped");
@@ -40,6 +44,11 @@ class ExactArm final : public Arm {
   void HangReads(bool hang) {
     std::lock_guard<std::mutex> lock(hang_mutex);
     hang_reads = hang;
+    hang_changed.notify_all();
+  }
+  void HangCommands(bool hang) {
+    std::lock_guard<std::mutex> lock(hang_mutex);
+    hang_commands = hang;
     hang_changed.notify_all();
   }
   Eigen::Vector3d StickDirection() override { return Eigen::Vector3d::UnitZ(); }
@@ -65,7 +74,7 @@ class ExactArm final : public Arm {
   std::chrono::steady_clock::time_point stop_time;  // of the last Stop
   std::mutex hang_mutex;
   std::condition_variable hang_changed;
-  bool hang_reads = false;
+  bool hang_reads = false, hang_commands = false;
 };
 
 class ScriptedForce final : public ForceSource {

@@ -3,8 +3,11 @@
 // limits and its box and floor over the time the arm holds it, the watchdog on a
 // stalled caller, a stop from another thread (a signal's hook), a force sample that
 // stops the arm from the sensor's thread, a position read that hangs, frame overruns,
-// a driver exception caught at the backend's edge; every stop leaves zero velocity, and
-// each timed one is shown against its stated detection time.
+// a driver exception caught at the backend's edge, the wrist singularity's start
+// refusal, slow-down and stop, the box over the hold of an arm in wall time, a command
+// that hangs on an arm behind its own driver thread (the stop reported as not reaching
+// it); every stop leaves zero velocity, and each timed one is shown against its stated
+// detection time.
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -13,6 +16,7 @@
 
 #include "rig/rig_backend.h"
 #include "rig/safety.h"
+#include "rig/timed_arm.h"
 #include "tests/rig/fake_rig.h"
 
 namespace softservo::rig {
@@ -155,6 +159,52 @@ TEST(SafetyLayer, BoxAndFloorOverTheHold) {
   SafetyLayer g(fl);  // one frame: the full 50 mm/s (0.5 mm in the frame)
   EXPECT_NEAR(g.Command(Eigen::Vector3d(0, 0, -0.05), Eigen::Vector3d(0, 0, 0.01), 0.01, 0.01, &none).z(), -0.05,
               1e-12);
+}
+
+// the wrist joint (here joint 2 of 3) near 0 or 180 deg: a start within the slow margin
+// (15 deg) refused; in motion the speed limit falls linearly to a tenth at the stop
+// margin (5 deg), where the arm stops, the joint and its angle named; an arm without a wrist
+// joint never
+TEST(SafetyLayer, WristSingularity) {
+  const SafetyLayer s(Box(0.1));  // v_max 0.05 m/s
+  auto wrist = [](double deg) {
+    ArmJoints j{Eigen::Vector3d(0, deg * M_PI / 180, 0), Eigen::Vector3d::Constant(-4), Eigen::Vector3d::Constant(4)};
+    j.wrist_joint = 1;
+    return j;
+  };
+  const Eigen::Vector3d tip = Eigen::Vector3d::Zero();
+  const SafetyStop start = s.CheckStart(wrist(10));
+  EXPECT_EQ(start.kind, SafetyStopKind::kWristSingularity);
+  EXPECT_NE(start.reason.find("start pose refused: joint 2 at 10.00 deg, 10.00 deg from the wrist singularity"),
+            std::string::npos)
+      << start.reason;
+  EXPECT_NE(start.reason.find("within the start margin 15.0 deg"), std::string::npos) << start.reason;
+  EXPECT_FALSE(s.CheckStart(wrist(16)));
+  EXPECT_EQ(s.CheckStart(wrist(-170)).kind, SafetyStopKind::kWristSingularity);  // 10 deg from 180
+  EXPECT_FALSE(s.Check(tip, wrist(10), Force(0)));  // in motion: slowed, not stopped
+  for (const double deg : {4.0, -4.0, 176.0, 0.0}) {
+    const SafetyStop stop = s.Check(tip, wrist(deg), Force(0));
+    EXPECT_EQ(stop.kind, SafetyStopKind::kWristSingularity) << deg;
+    EXPECT_NE(stop.reason.find("joint 2 at"), std::string::npos) << stop.reason;
+    EXPECT_NE(stop.reason.find("within the stop margin 5.0 deg"), std::string::npos) << stop.reason;
+  }
+  EXPECT_EQ(s.WristSpeedScale(wrist(30)), 1);
+  EXPECT_NEAR(s.WristSpeedScale(wrist(10)), 0.55, 1e-12);  // 0.1 + 0.9 * 5 / 10
+  EXPECT_NEAR(s.WristSpeedScale(wrist(-172.5)), 0.325, 1e-12);  // 7.5 deg from 180
+  EXPECT_EQ(s.WristSpeedScale(wrist(5)), 0);
+  ArmJoints none = wrist(0);
+  none.wrist_joint = -1;
+  EXPECT_FALSE(s.CheckStart(none));
+  EXPECT_FALSE(s.Check(tip, none, Force(0)));
+  EXPECT_EQ(s.WristSpeedScale(none), 1);
+  // the scale caps the speed the command is limited to
+  SafetyLimits fast = Box(0.1);
+  fast.tool.a_max = 1e3;
+  SafetyLayer c(fast);
+  SafetyStop stop;
+  EXPECT_NEAR(c.Command(Eigen::Vector3d(1, 0, 0), tip, 0.01, 0.01, &stop, s.WristSpeedScale(wrist(10))).norm(), 0.0275,
+              1e-12);
+  EXPECT_FALSE(stop);
 }
 
 TEST(SafetyLayer, CommandLimitsAndBox) {
@@ -313,6 +363,65 @@ TEST(RigBackend, HungDriverReadStopsTheArmWithinTheWatchdogPeriod) {
   b.reset();
   p.arm.HangReads(false);  // (the hung call ends; its worker with it)
   std::this_thread::sleep_for(std::chrono::milliseconds(20));
+}
+
+// An arm that moves in wall time holds a command until the next or the watchdog's stop
+// (10 frames of 10 ms + its poll = 102 ms): 20 mm/s from 1 mm inside the box's face
+// would leave it within the hold (2 mm) though not within the frame (0.2 mm): stopped,
+// nothing sent, the tip where it was. The same on an arm that does not move in wall
+// time (the hold one frame) is sent.
+TEST(RigBackend, BoxPredictedOverTheHoldOfAnArmInWallTime) {
+  Parts p;
+  p.arm.tip = Eigen::Vector3d(0.099, 0, 0);
+  RigBackend b(p.rig(), Box(0.1), 0.01);
+  EXPECT_NEAR(b.hold_s(), b.watchdog_s() + kWatchdogPoll, 1e-15);
+  EXPECT_TRUE(b.Act(Eigen::Vector3d(0.02, 0, 0), 0.01).isZero());
+  EXPECT_EQ(b.stop().kind, SafetyStopKind::kWorkspace) << b.Fault();
+  EXPECT_NE(b.Fault().find("within 102 ms"), std::string::npos) << b.Fault();
+  EXPECT_EQ(b.stats().commands_sent, 0);
+  EXPECT_EQ(p.arm.tip, Eigen::Vector3d(0.099, 0, 0));
+  Parts q;
+  q.arm.real_time = false;
+  q.arm.tip = Eigen::Vector3d(0.099, 0, 0);
+  RigBackend k(q.rig(), Box(0.1), 0.01);
+  EXPECT_EQ(k.hold_s(), 0.01);
+  k.Act(Eigen::Vector3d(0.02, 0, 0), 0.01);
+  EXPECT_FALSE(k.SafetyStopped()) << k.Fault();
+  EXPECT_EQ(k.stats().commands_sent, 1);
+}
+
+// A command that hangs on an arm behind its own driver thread (a TimedArm owning it, as
+// the ViSP robots come): the loop's call returns after the timeout, the run stops, and
+// the stop's reason says the stop could not reach the driver (the hardware E-stop is the
+// guard); nothing deadlocks: the backend and the arm are destroyed while the call hangs.
+TEST(RigBackend, HungCommandOnADriverThreadReportsTheStopUndeliverable) {
+  Parts p;
+  auto driver = std::make_unique<ExactArm>();
+  ExactArm& exact = *driver;
+  auto arm = std::make_unique<TimedArm>(std::move(driver), 5.0);
+  RigParts parts = p.rig();
+  parts.arm = arm.get();
+  auto b = std::make_unique<RigBackend>(parts, Box(0.1), 0.01);  // (the arm's timeout: the watchdog's 0.1 s)
+  EXPECT_EQ(arm->timeout_s(), b->watchdog_s());
+  b->Act(Eigen::Vector3d(0.01, 0, 0), 0.01);
+  exact.HangCommands(true);
+  const Clock::time_point t0 = Clock::now();
+  EXPECT_NO_THROW(b->Act(Eigen::Vector3d(0.01, 0, 0), 0.01));
+  std::printf("hung command: the loop's call returned after %.3f s (timeout %.3f s)
+", Since(t0), b->watchdog_s());
+  EXPECT_TRUE(b->SafetyStopped());
+  const SafetyStopKind kind = b->stop().kind;
+  EXPECT_TRUE(kind == SafetyStopKind::kWatchdog || kind == SafetyStopKind::kDriverError) << b->Fault();
+  EXPECT_NE(b->Fault().find("the stop has not reached the driver: its driver thread is inside SetTipVelocity"),
+            std::string::npos)
+      << b->Fault();
+  EXPECT_NE(b->Fault().find("only the hardware E-stop stops the arm now"), std::string::npos) << b->Fault();
+  EXPECT_FALSE(exact.stopped);  // (nothing called it beside the hung call)
+  EXPECT_FALSE(arm->LastCommand().isZero());  // what the driver still holds
+  b.reset();
+  arm.reset();  // (returns at once: the thread is left to its call, the arm with it)
+  exact.HangCommands(false);  // released: the thread serves the stop, ends, destroys the arm
+  std::this_thread::sleep_for(std::chrono::milliseconds(50));
 }
 
 // frames slower than frame_dt on an arm that moves in wall time: counted; overrun_frames

@@ -1,12 +1,16 @@
 // The ViSP arms (rig/visp_arms.h): the kinematic arm follows commanded tip velocities
 // (to round-off, its stick's orientation held, deterministically, joints clamped at their
-// limits); ViSP's simulator arm
-// follows them within 2 % over 1 s (real time: the test takes ~1.5 s).
+// limits); the wrist-singularity guard on the kinematic arm placed near q5 = 0 (the start
+// refused) and driven toward it (slowed, then stopped before the stop margin). ViSP's
+// simulator arm, in wall time, is tested in viper_sim_test.cc.
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cstdio>
 
+#include "rig/rig_backend.h"
 #include "rig/visp_arms.h"
+#include "tests/rig/fake_rig.h"
 
 namespace softservo::rig {
 namespace {
@@ -95,22 +99,78 @@ TEST(KinematicArm, JointsStayWithinTheirLimits) {
   EXPECT_NEAR(std::abs(j.q[0]), 0.01, 1e-12);  // it went to the limit and stayed there
 }
 
-TEST(ViperSimArm, FollowsTheCommandedVelocityWithinTwoPercent) {
-  auto arm = MakeViperSimArm(PlaceViper850(kTip, kStick, 0.25));
-  EXPECT_TRUE(arm->RealTime());
-  const Eigen::Vector3d start = arm->TipPosition();
-  EXPECT_LT((start - kTip).norm(), 1e-6);
-  const Eigen::Vector3d v(0.02, 0, -0.01);
-  const auto t0 = std::chrono::steady_clock::now();
-  arm->SetTipVelocity(v);
-  for (int k = 0; k < 10; ++k) arm->Wait(0.1);  // 1 s of wall time
-  const Eigen::Vector3d moved = arm->TipPosition() - start;
-  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  arm->Stop();
-  EXPECT_TRUE(arm->LastCommand().isZero());
-  EXPECT_GE(elapsed, 1.0);
-  EXPECT_LT((moved - v * elapsed).norm(), 0.02 * (v * elapsed).norm())
-      << moved.transpose() * 1e3 << " mm in " << elapsed << " s";
+// The Viper 850's wrist: q5 named as the wrist joint; placed 3 deg from q5 = 0 the
+// start is refused before any command (the tip does not move), the message naming joint 5
+// and its angle.
+TEST(KinematicArm, StartNearTheWristSingularityRefused) {
+  Eigen::VectorXd q = Viper850HomeJoints();
+  q[4] = 3.0 * M_PI / 180;
+  auto arm = MakeKinematicArm(PlaceViper850(kTip, kStick, 0.25, q));
+  EXPECT_EQ(arm->Joints().wrist_joint, 4);
+  testing::BlankFrames frames;
+  testing::ScriptedForce force;
+  CameraSensing sensing{CameraIntrinsics{}, Eigen::Isometry3d::Identity(), PerceptionConfig{}};
+  RigBackend b({arm.get(), &frames, &force, &sensing}, SafetyLimits{}, 1.0 / 30);
+  EXPECT_TRUE(b.SafetyStopped());
+  EXPECT_EQ(b.stop().kind, SafetyStopKind::kWristSingularity);
+  EXPECT_NE(b.Fault().find("start pose refused: joint 5 at 3.00 deg"), std::string::npos) << b.Fault();
+  EXPECT_TRUE(b.Act(Eigen::Vector3d(0.02, 0, 0), 1.0 / 30).isZero());
+  EXPECT_EQ(b.stats().commands_sent, 0);
+  EXPECT_LT((arm->TipPosition() - kTip).norm(), 1e-12);
+}
+
+// Driven toward q5 = 0 (the tip direction that lowers q5 fastest, from 25 deg, the tool's
+// orientation held): full speed beyond the slow margin (15 deg), slower inside it, and
+// stopped (`wrist_singularity`, joint 5 named) before q5 passes the stop margin (5 deg)
+// by more than a frame's motion (1 deg allowed).
+TEST(KinematicArm, SlowedAndStoppedNearTheWristSingularity) {
+  Eigen::VectorXd q = Viper850HomeJoints();
+  q[4] = 25.0 * M_PI / 180;
+  const ArmMount mount = PlaceViper850(kTip, kStick, 0.25, q);
+  // the direction: dq5 over 0.1 s at 10 mm/s along each axis
+  Eigen::Vector3d toward = Eigen::Vector3d::Zero();
+  double best = 0;
+  for (int axis = 0; axis < 3; ++axis)
+    for (const double sign : {-1.0, 1.0}) {
+      auto probe = MakeKinematicArm(mount);
+      const Eigen::Vector3d d = sign * Eigen::Vector3d::Unit(axis);
+      probe->SetTipVelocity(0.01 * d);
+      probe->Wait(0.1);
+      const double dq5 = probe->Joints().q[4] - q[4];
+      if (dq5 < best) best = dq5, toward = d;
+    }
+  ASSERT_LT(best, 0) << "no direction lowers q5";
+  auto arm = MakeKinematicArm(mount);
+  testing::BlankFrames frames;
+  testing::ScriptedForce force;
+  CameraSensing sensing{CameraIntrinsics{}, Eigen::Isometry3d::Identity(), PerceptionConfig{}};
+  SafetyLimits limits;
+  limits.tool.v_max = 0.05;
+  limits.joint_margin_rad = 0;
+  const double dt = 1.0 / 30;
+  RigBackend b({arm.get(), &frames, &force, &sensing}, limits, dt);
+  ASSERT_FALSE(b.SafetyStopped()) << b.Fault();
+  double slowest_outside = 1, fastest_inside = 0, last_q5 = q[4];
+  int frames_run = 0;
+  for (; frames_run < 3000 && !b.SafetyStopped(); ++frames_run) {
+    const double q5 = arm->Joints().q[4];
+    b.Act(0.05 * toward, dt);
+    const double speed = arm->LastCommand().norm();
+    if (b.SafetyStopped()) break;
+    if (frames_run >= 5 && q5 > limits.wrist_slow_rad) slowest_outside = std::min(slowest_outside, speed);
+    else fastest_inside = std::max(fastest_inside, speed);
+    last_q5 = arm->Joints().q[4];
+  }
+  std::printf("wrist: stopped after %d frames at q5 = %.2f deg
+", frames_run, last_q5 * 180 / M_PI);
+  ASSERT_TRUE(b.SafetyStopped()) << "q5 = " << last_q5 * 180 / M_PI << " deg";
+  EXPECT_EQ(b.stop().kind, SafetyStopKind::kWristSingularity) << b.Fault();
+  EXPECT_NE(b.Fault().find("joint 5 at"), std::string::npos) << b.Fault();
+  EXPECT_NEAR(slowest_outside, 0.05, 1e-9);  // full speed beyond the slow margin (after the ramp-up)
+  EXPECT_LT(fastest_inside, 0.05);            // slowed inside it
+  const double q5 = arm->Joints().q[4];
+  EXPECT_GT(q5, limits.wrist_stop_rad - 1.0 * M_PI / 180) << q5 * 180 / M_PI << " deg";  // (one frame past it)
+  EXPECT_LT(q5, limits.wrist_stop_rad + 0.5 * M_PI / 180) << q5 * 180 / M_PI << " deg";
 }
 
 TEST(Viper850, RefusedWithoutTheDriver) {
