@@ -106,7 +106,7 @@ class RigBackend final : public Backend {
   RigHooks hooks_;
   double grab_timeout_s_;
   double watchdog_s_ = 0, hold_s_ = 0;
-  std::unique_ptr<Arm> timed_arm_;  // parts_.arm's driver thread, when it has none of its own
+  std::unique_ptr<TimedArm> timed_arm_;  // parts_.arm's driver thread, when it has none of its own
   TimedArm* timed_ = nullptr;       // the arm's driver thread (parts_.arm's own, or timed_arm_)
   Arm* arm_ = nullptr;              // what the loop, the watchdog and the stops call: timed_
   mutable std::mutex stop_mutex_;

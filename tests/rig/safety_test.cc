@@ -407,8 +407,7 @@ TEST(RigBackend, HungCommandOnADriverThreadReportsTheStopUndeliverable) {
   exact.HangCommands(true);
   const Clock::time_point t0 = Clock::now();
   EXPECT_NO_THROW(b->Act(Eigen::Vector3d(0.01, 0, 0), 0.01));
-  std::printf("hung command: the loop's call returned after %.3f s (timeout %.3f s)
-", Since(t0), b->watchdog_s());
+  std::printf("hung command: the loop's call returned after %.3f s (timeout %.3f s)\n", Since(t0), b->watchdog_s());
   EXPECT_TRUE(b->SafetyStopped());
   const SafetyStopKind kind = b->stop().kind;
   EXPECT_TRUE(kind == SafetyStopKind::kWatchdog || kind == SafetyStopKind::kDriverError) << b->Fault();

@@ -150,24 +150,36 @@ TEST(KinematicArm, SlowedAndStoppedNearTheWristSingularity) {
   const double dt = 1.0 / 30;
   RigBackend b({arm.get(), &frames, &force, &sensing}, limits, dt);
   ASSERT_FALSE(b.SafetyStopped()) << b.Fault();
-  double slowest_outside = 1, fastest_inside = 0, last_q5 = q[4];
-  int frames_run = 0;
+  // the speed limit inside the slow margin, as documented (rig/safety.h): v_max (0.1 +
+  // 0.9 (q5 - 5 deg) / (15 deg - 5 deg))
+  auto limit = [&](double q5) {
+    return 0.05 * (0.1 + 0.9 * (q5 - limits.wrist_stop_rad) / (limits.wrist_slow_rad - limits.wrist_stop_rad));
+  };
+  double slowest_outside = 1, last_q5 = q[4], near_stop_speed = 0;
+  int frames_run = 0, frames_inside = 0;
   for (; frames_run < 3000 && !b.SafetyStopped(); ++frames_run) {
     const double q5 = arm->Joints().q[4];
     b.Act(0.05 * toward, dt);
     const double speed = arm->LastCommand().norm();
     if (b.SafetyStopped()) break;
     if (frames_run >= 5 && q5 > limits.wrist_slow_rad) slowest_outside = std::min(slowest_outside, speed);
-    else fastest_inside = std::max(fastest_inside, speed);
+    if (q5 < limits.wrist_slow_rad) {
+      ++frames_inside;
+      EXPECT_LE(speed, limit(q5) + 1e-12) << "q5 = " << q5 * 180 / M_PI << " deg";
+    }
+    if (q5 < limits.wrist_stop_rad + M_PI / 180) near_stop_speed = std::max(near_stop_speed, speed);
     last_q5 = arm->Joints().q[4];
   }
-  std::printf("wrist: stopped after %d frames at q5 = %.2f deg
-", frames_run, last_q5 * 180 / M_PI);
+  std::printf("wrist: stopped after %d frames (%d inside the slow margin) at q5 = %.2f deg; %.1f mm/s within 1 deg "
+              "of the stop margin\n",
+              frames_run, frames_inside, last_q5 * 180 / M_PI, 1e3 * near_stop_speed);
   ASSERT_TRUE(b.SafetyStopped()) << "q5 = " << last_q5 * 180 / M_PI << " deg";
   EXPECT_EQ(b.stop().kind, SafetyStopKind::kWristSingularity) << b.Fault();
   EXPECT_NE(b.Fault().find("joint 5 at"), std::string::npos) << b.Fault();
   EXPECT_NEAR(slowest_outside, 0.05, 1e-9);  // full speed beyond the slow margin (after the ramp-up)
-  EXPECT_LT(fastest_inside, 0.05);            // slowed inside it
+  EXPECT_GT(frames_inside, 10);
+  EXPECT_GT(near_stop_speed, 0);
+  EXPECT_LE(near_stop_speed, limit(limits.wrist_stop_rad + M_PI / 180) + 1e-12);  // a tenth and a bit
   const double q5 = arm->Joints().q[4];
   EXPECT_GT(q5, limits.wrist_stop_rad - 1.0 * M_PI / 180) << q5 * 180 / M_PI << " deg";  // (one frame past it)
   EXPECT_LT(q5, limits.wrist_stop_rad + 0.5 * M_PI / 180) << q5 * 180 / M_PI << " deg";
