@@ -168,8 +168,8 @@ void Watchdog::Run() {
     }
     if (!stop) continue;
     lock.unlock();
+    on_stop_(stop);  // (first: the RigBackend records the stop, then stops the arm, which may wait on a call in flight)
     arm_.Stop();
-    on_stop_(stop);
     return;
   }
 }

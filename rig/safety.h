@@ -123,9 +123,10 @@ class SafetyLayer {
 };
 
 // A thread that stops the arm when no command arrives within `period` of the previous one
-// (armed by the first Kick), polled every kWatchdogPoll. It calls arm.Stop() (served
-// before any queued driver call, rig/timed_arm.h) and then `on_stop` (from its thread)
-// once, and then ends.
+// (armed by the first Kick), polled every kWatchdogPoll. It calls `on_stop` (from its
+// thread: the RigBackend records the stop first, so that a stop waiting on a driver call
+// in flight is still the first) and then arm.Stop() (served before any queued driver
+// call, rig/timed_arm.h) once, and then ends.
 inline constexpr double kWatchdogPoll = 0.002;  // [s]
 class Watchdog {
  public:
