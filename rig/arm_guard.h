@@ -1,14 +1,19 @@
 // The guards an arm moves under, for every command that moves one (`softservo rig`'s
 // RigBackend, `softservo calibrate --capture`'s GuardedArm): built in one place, here.
 //
-//   * the driver's calls through a TimedArm (rig/timed_arm.h) whose timeout is the
-//     watchdog's period: a hung call is an ArmError, not a hung command;
+//   * the driver's calls on the arm's driver thread, a TimedArm (rig/timed_arm.h): the
+//     arm's own when it comes behind one (the ViSP robots, rig/visp_arms.h), else one made
+//     here; its timeout is the watchdog's period: a hung call is an ArmError, not a hung
+//     command;
 //   * the Watchdog (rig/safety.h): no command within its period stops the arm;
 //   * the force rules (SafetyLayer::CheckForce) on every sample, from the sensor's reader
 //     thread (ForceSource::SetMonitor);
-//   * a latched stop: the first SafetyStop wins, the arm is stopped at once (Arm::Stop,
-//     which waits on no other call) from whichever thread saw it — the watchdog's, the
-//     sensor's, a signal's hook (Latch) — and stays stopped.
+//   * a latched stop: the first SafetyStop wins, recorded first and then sent through the
+//     driver thread (TimedArm::Stop: served before any queued call, it may wait at most
+//     the timeout for a call in flight, so a later stop cannot overtake the record) from
+//     whichever thread saw it — the watchdog's, the sensor's, a signal's hook (Latch) —
+//     and the arm stays stopped; a stop that could not reach a hung driver says so in the
+//     first stop's reason (TimedArm::StopProblem: only the hardware E-stop stops it).
 // RigBackend adds the loop's per-frame rules (SafetyLayer::Check and Command); GuardedArm
 // adds the same stop rules to every twist it is given.
 #pragma once
@@ -21,6 +26,7 @@
 #include "core/devices/arm.h"
 #include "core/devices/force_source.h"
 #include "rig/safety.h"
+#include "rig/timed_arm.h"
 
 namespace softservo::rig {
 
@@ -37,9 +43,9 @@ class ArmGuard {
   ArmGuard(const ArmGuard&) = delete;
   ArmGuard& operator=(const ArmGuard&) = delete;
 
-  // The arm as a guarded caller calls it: each driver call with the watchdog's period as
-  // its timeout.
-  Arm& timed_arm() { return *timed_arm_; }
+  // The arm as a guarded caller calls it: its driver thread, each driver call with the
+  // watchdog's period as its timeout.
+  Arm& timed_arm() { return *timed_; }
   Arm& raw_arm() const { return arm_; }
   ForceSource& force() { return force_; }
   const SafetyLayer& rules() const { return rules_; }
@@ -68,7 +74,8 @@ class ArmGuard {
   ForceSource& force_;
   SafetyLayer rules_;  // (const use only: CheckForce from the sensor's thread)
   double watchdog_s_ = 0, hold_s_ = 0;
-  std::unique_ptr<Arm> timed_arm_;
+  std::unique_ptr<TimedArm> own_timed_;  // arm_'s driver thread, when it has none of its own
+  TimedArm* timed_ = nullptr;             // the arm's driver thread (arm_ itself, or own_timed_)
   mutable std::mutex stop_mutex_;
   SafetyStop stop_;
   std::atomic<bool> stopped_{false};
@@ -98,7 +105,7 @@ class GuardedArm final : public Arm {
   Eigen::Vector3d StickDirection() override;
   ArmJoints Joints() override;
   Eigen::Isometry3d TipPose() override;
-  void Stop() noexcept override { guard_.raw_arm().Stop(); }
+  void Stop() noexcept override { guard_.timed_arm().Stop(); }
   Eigen::Vector3d LastCommand() const override { return guard_.raw_arm().LastCommand(); }
 
   ArmGuard& guard() { return guard_; }

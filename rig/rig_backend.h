@@ -4,9 +4,12 @@
 // Act passes the command through the SafetyLayer to the Arm and returns the tip's
 // MEASURED displacement over the frame. Every exception of a driver (arm, camera,
 // sensor) is caught here: the arm is stopped and the run ends `safety_stop`
-// (driver_error). The arm's driver calls run on a thread of their own with the
-// watchdog's period as their timeout (rig/timed_arm.h); the force sensor's monitor and
-// the watchdog stop the arm from their threads; an arm that moves in wall time counts
+// (driver_error). The arm's driver calls run on its driver thread (its own TimedArm, or
+// one made here) with the watchdog's period as their timeout (rig/timed_arm.h); the
+// force sensor's monitor, the watchdog and a signal's hook stop the arm through it (the
+// stop served before any queued call; one that cannot reach a hung driver is named in
+// the stop's reason); a start pose near the wrist singularity is refused before any
+// command (SafetyLayer::CheckStart); an arm that moves in wall time counts
 // the frames whose controller overran frame_dt. Eigen and core only; the devices come in
 // through core/devices/arm.h, frame_source.h and force_source.h.
 #pragma once
@@ -26,6 +29,7 @@
 #include "core/devices/force_source.h"
 #include "core/devices/frame_source.h"
 #include "rig/safety.h"
+#include "rig/timed_arm.h"
 
 namespace softservo::rig {
 
@@ -70,8 +74,9 @@ class RigBackend final : public Backend {
   // Stops the arm now and latches `stop` (the first wins), from any thread (a signal's
   // hook). Never throws.
   void StopNow(const SafetyStop& stop) noexcept { guard_->Latch(stop); }
-  // The arm's Stop alone, for a fatal signal's handler (no allocation, no lock).
-  void EmergencyStop() noexcept { parts_.arm->Stop(); }
+  // The arm's Stop alone, for a fatal signal's handler (no allocation, no lock:
+  // rig/timed_arm.h's Stop is async-signal-safe).
+  void EmergencyStop() noexcept { arm_->Stop(); }
   SafetyStop stop() const;  // the first stop, if any
   const RigStats& stats() const { return stats_; }
   // The longest the arm may hold a command [s]: one frame on an arm that does not move in
@@ -97,10 +102,10 @@ class RigBackend final : public Backend {
   SafetyLayer safety_;
   RigHooks hooks_;
   double grab_timeout_s_;
-  // the arm's guards (rig/arm_guard.h): the timed driver calls, the watchdog, the force
+  // the arm's guards (rig/arm_guard.h): the arm's driver thread, the watchdog, the force
   // monitor, the latched stop
   std::unique_ptr<ArmGuard> guard_;
-  Arm* arm_ = nullptr;              // what the loop calls: the guard's timed arm
+  Arm* arm_ = nullptr;              // what the loop calls: the guard's driver thread (ArmGuard::timed_arm)
   bool safety_reset_ = false;       // the SafetyLayer saw the stop (the loop's thread)
   double last_act_wall_ = -1;       // [s] steady clock at the previous Act
   int overruns_in_row_ = 0;

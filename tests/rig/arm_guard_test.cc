@@ -3,7 +3,8 @@
 // the stick's tip out of the box within the time the arm may hold it is refused before it
 // is sent; a force sample over the cutoff from the sensor's thread stops the arm, and the
 // next command is refused with its reason; a joint near its limit refuses the twist; the
-// stop latches (every later command throws). The CLI's guards on the calibrate path:
+// stop latches (every later command throws); an arm behind its own driver thread is
+// guarded through that thread. The CLI's guards on the calibrate path:
 // tests/tools/calibrate_guards_test.sh.
 #include <gtest/gtest.h>
 #include <gmock/gmock.h>
@@ -11,6 +12,7 @@
 #include <thread>
 
 #include "rig/arm_guard.h"
+#include "rig/timed_arm.h"
 #include "rig/visp_arms.h"
 #include "tests/rig/fake_rig.h"
 
@@ -104,6 +106,22 @@ TEST(GuardedArm, AJointNearItsLimitRefusesTheTwist) {
   EXPECT_THAT(Thrown([&] { arm.SetTipTwist(Eigen::Vector3d(0.01, 0, 0), Eigen::Vector3d::Zero()); }),
               HasSubstr("joint 1 at"));
   EXPECT_EQ(arm.guard().stop().kind, SafetyStopKind::kJointLimit);
+}
+
+// An arm behind its own driver thread (a TimedArm owning it, as the ViSP robots come,
+// rig/visp_arms.h): the guard calls through that thread (no second one over it), timed at
+// the watchdog's period, and its stop goes through it (served, the arm stopped).
+TEST(GuardedArm, UsesTheArmsOwnDriverThread) {
+  auto device = std::make_unique<TimedArm>(MakeKinematicArm(PlaceViper850(kTip, kStick, 0.25)), 5.0);
+  PushedForce force;
+  GuardedArm arm(*device, force, BoxAround(kTip, 0.01), kDt);
+  EXPECT_EQ(&arm.guard().timed_arm(), device.get());
+  EXPECT_EQ(device->timeout_s(), arm.guard().watchdog_s());
+  arm.SetTipTwist(Eigen::Vector3d(0.02, 0, 0), Eigen::Vector3d::Zero());
+  arm.guard().Latch({SafetyStopKind::kSignal, "test stop"});
+  EXPECT_TRUE(device->StopReached());
+  EXPECT_EQ(arm.guard().stop().reason, "test stop");  // (reached: nothing added)
+  EXPECT_TRUE(device->LastCommand().isZero());
 }
 
 }  // namespace
