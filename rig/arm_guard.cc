@@ -24,15 +24,21 @@ ArmGuard::ArmGuard(Arm& arm, ForceSource& force, SafetyLimits limits, double com
     : arm_(arm), force_(force), rules_(std::move(limits)) {
   watchdog_s_ = WatchdogPeriod(rules_.limits(), arm_, command_dt);
   hold_s_ = arm_.RealTime() ? watchdog_s_ + kWatchdogPoll : command_dt;
-  // a driver call that hangs is an error after the watchdog's period (the watchdog has
-  // stopped the arm by then)
-  timed_arm_ = std::make_unique<TimedArm>(arm_, watchdog_s_);
+  // every driver call on the arm's driver thread (its own, if it comes with one), each an
+  // error after the watchdog's period (the watchdog has stopped the arm by then); the
+  // stops too, served before any queued call
+  timed_ = dynamic_cast<TimedArm*>(&arm_);
+  if (!timed_) {
+    own_timed_ = std::make_unique<TimedArm>(arm_, watchdog_s_);
+    timed_ = own_timed_.get();
+  }
+  timed_->set_timeout_s(watchdog_s_);
   // the force rules on every sample, from the sensor's reader thread
   force_.SetMonitor([this](const ForceReading& r) {
     if (stopped_.load()) return;
     if (SafetyStop s = rules_.CheckForce(r)) Latch(s);
   });
-  watchdog_ = std::make_unique<Watchdog>(arm_, watchdog_s_, [this](const SafetyStop& s) { Latch(s); });
+  watchdog_ = std::make_unique<Watchdog>(*timed_, watchdog_s_, [this](const SafetyStop& s) { Latch(s); });
 }
 
 ArmGuard::~ArmGuard() { Shutdown(); }
@@ -40,7 +46,7 @@ ArmGuard::~ArmGuard() { Shutdown(); }
 void ArmGuard::Shutdown() noexcept {
   force_.SetMonitor(nullptr);
   watchdog_.reset();
-  arm_.Stop();
+  timed_->Stop();
 }
 
 void ArmGuard::Sent() {
@@ -52,16 +58,26 @@ void ArmGuard::Holding() {
   if (watchdog_) watchdog_->Disarm();
 }
 
+// The stop is recorded first (the first wins, whichever thread then waits longer for the
+// driver), then sent; one that could not reach the driver says so in the reason.
 void ArmGuard::Latch(const SafetyStop& stop) noexcept {
-  arm_.Stop();  // (first: it waits on nothing)
   const double now = NowS();
+  bool first = false;
   try {
     std::lock_guard<std::mutex> lock(stop_mutex_);
-    if (!stop_) stop_ = stop;
-  } catch (...) {  // (the arm is stopped; only the record of why is lost)
+    if (!stop_) stop_ = stop, first = true;
+  } catch (...) {  // (the arm is stopped below; only the record of why is lost)
   }
   if (!stopped_.exchange(true) && last_command_wall_.load() >= 0)
     stop_after_command_s_.store(now - last_command_wall_.load());
+  timed_->Stop();  // (served before any queued driver call; waits at most the timeout)
+  if (!first || timed_->StopReached()) return;
+  try {
+    const std::string problem = timed_->StopProblem();
+    std::lock_guard<std::mutex> lock(stop_mutex_);
+    stop_.reason += "; " + problem + ": only the hardware E-stop stops the arm now (docs/commands.md#estop)";
+  } catch (...) {
+  }
 }
 
 SafetyStop ArmGuard::stop() const {

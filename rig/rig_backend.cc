@@ -26,12 +26,15 @@ constexpr double kOverrunFactor = 1.1;
 
 RigBackend::RigBackend(RigParts parts, SafetyLimits limits, double frame_dt, RigHooks hooks, double grab_timeout_s)
     : parts_(parts), safety_(limits), hooks_(std::move(hooks)), grab_timeout_s_(grab_timeout_s) {
-  // the guards every moving command shares (rig/arm_guard.h): a driver call that hangs is
-  // an error after the watchdog's period, the force rules on every sample from the
-  // sensor's reader thread, the watchdog
+  // the guards every moving command shares (rig/arm_guard.h): every driver call on the
+  // arm's driver thread (its own, if it comes with one), each an error after the
+  // watchdog's period; the force rules on every sample from the sensor's reader thread;
+  // the watchdog
   guard_ = std::make_unique<ArmGuard>(*parts_.arm, *parts_.force, std::move(limits), frame_dt);
   arm_ = &guard_->timed_arm();
   tip_at_act_ = arm_->TipPosition();
+  // a start too near the wrist singularity: refused before any command
+  if (SafetyStop s = safety_.CheckStart(arm_->Joints())) Latch(s);
 }
 
 RigBackend::~RigBackend() { Shutdown(); }
@@ -104,9 +107,10 @@ Eigen::Vector3d RigBackend::ActSafely(const Eigen::Vector3d& velocity, double fr
   CountOverrun(frame_dt);
   if (!SafetyStopped()) {
     const Eigen::Vector3d tip = arm.TipPosition();
-    SafetyStop stop = safety_.Check(tip, arm.Joints(), parts_.force->Latest());
+    const ArmJoints joints = arm.Joints();
+    SafetyStop stop = safety_.Check(tip, joints, parts_.force->Latest());
     Eigen::Vector3d sent = Eigen::Vector3d::Zero();
-    if (!stop) sent = safety_.Command(velocity, tip, frame_dt, guard_->hold_s(), &stop);
+    if (!stop) sent = safety_.Command(velocity, tip, frame_dt, guard_->hold_s(), &stop, safety_.WristSpeedScale(joints));
     if (stop) {
       Latch(stop);
     } else {

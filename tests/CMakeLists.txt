@@ -146,6 +146,9 @@ set_tests_properties(record_replay_test PROPERTIES LABELS "camera" TIMEOUT 600)
 # found. Label `rig` is for real hardware only (none here).
 softservo_test(rig_safety_test SOURCES rig/safety_test.cc LIBS softservo::rig)
 target_include_directories(rig_safety_test PRIVATE ${PROJECT_SOURCE_DIR})
+# the arm's driver thread: calls serialised, the stop first, a hung call
+softservo_test(rig_timed_arm_test SOURCES rig/timed_arm_test.cc LIBS softservo::rig)
+target_include_directories(rig_timed_arm_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(rig_session_test SOURCES rig/session_test.cc LIBS softservo::rig_session softservo::rig)
 softservo_test(rig_netft_test SOURCES rig/netft_test.cc LIBS softservo::rig)
 # X_b_table from three touched points, X_e_tip from a pivot (closed form, noise, degenerate)
@@ -158,6 +161,10 @@ if(TARGET softservo_rig_visp)
   # the guarded arm of a command that moves the arm itself (calibrate --capture)
   softservo_test(rig_arm_guard_test SOURCES rig/arm_guard_test.cc LIBS softservo::rig_visp softservo::rig)
   target_include_directories(rig_arm_guard_test PRIVATE ${PROJECT_SOURCE_DIR})
+  # vpSimulatorViper850 moves in wall time (~4 s, bounds generous for a loaded machine):
+  # label `walltime`, which a loaded CI may leave out (-LE walltime)
+  softservo_test(rig_viper_sim_test SOURCES rig/viper_sim_test.cc LIBS softservo::rig_visp LABEL walltime TIMEOUT 300)
+  target_include_directories(rig_viper_sim_test PRIVATE ${PROJECT_SOURCE_DIR})
 endif()
 # the device registry (arms, cameras, force sensors by name) and the fault seam it confines
 softservo_test(devices_test SOURCES tools/devices_test.cc LIBS softservo::device_registry)
