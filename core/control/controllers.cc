@@ -44,35 +44,34 @@ Eigen::Vector3d ComputePaVelocity(const Eigen::Matrix3d& gamma_f, const Eigen::V
   return SaturateNorm(v, gains.v_max);
 }
 
-const char* PaLawName(PaLaw law) {
-  for (const auto& [value, name] : kPaLawNames)
-    if (value == law) return name;
+namespace {
+
+// The name of `value` in a {value, name} table (kPaLawNames, kPaSaturationNames); "?" if absent.
+template <class Table, class Enum>
+const char* NameIn(const Table& table, Enum value) {
+  for (const auto& [v, name] : table)
+    if (v == value) return name;
   return "?";
 }
 
-PaLaw ParsePaLaw(const std::string& name) {
+// The value named `name` in a {value, name} table; throws std::invalid_argument
+// "<what>: expected one of <names>, got '<name>'" otherwise.
+template <class Table>
+auto ParseIn(const Table& table, const std::string& name, const char* what) {
   std::string choices;
-  for (const auto& [value, n] : kPaLawNames) {
-    if (name == n) return value;
+  for (const auto& [v, n] : table) {
+    if (name == n) return v;
     choices += (choices.empty() ? "" : ", ") + std::string(n);
   }
-  throw std::invalid_argument("PA law: expected one of " + choices + ", got '" + name + "'");
+  throw std::invalid_argument(std::string(what) + ": expected one of " + choices + ", got '" + name + "'");
 }
 
-const char* PaSaturationName(PaSaturation saturation) {
-  for (const auto& [value, name] : kPaSaturationNames)
-    if (value == saturation) return name;
-  return "?";
-}
+}  // namespace
 
-PaSaturation ParsePaSaturation(const std::string& name) {
-  std::string choices;
-  for (const auto& [value, n] : kPaSaturationNames) {
-    if (name == n) return value;
-    choices += (choices.empty() ? "" : ", ") + std::string(n);
-  }
-  throw std::invalid_argument("PA saturation: expected one of " + choices + ", got '" + name + "'");
-}
+const char* PaLawName(PaLaw law) { return NameIn(kPaLawNames, law); }
+PaLaw ParsePaLaw(const std::string& name) { return ParseIn(kPaLawNames, name, "PA law"); }
+const char* PaSaturationName(PaSaturation saturation) { return NameIn(kPaSaturationNames, saturation); }
+PaSaturation ParsePaSaturation(const std::string& name) { return ParseIn(kPaSaturationNames, name, "PA saturation"); }
 
 double ErrorSizedDampingSquared(double sigma_min, double eps) {
   if (!(eps > 0) || !(sigma_min < eps)) return 0.0;
