@@ -6,7 +6,7 @@
 // Model: the mesh at rest moved by 3 mm and 2 deg (so ICP has work to do). Cloud: the
 // ellipsoid's dome z = c sqrt(1 - (x/a)^2 - (y/b)^2) on a 2.1 mm x-y grid, ~5000 points
 // (what a camera above sees, evenly spread in the image). Arg = target node count;
-// 20000 gives ~3000 visible nodes (the "3k onto 5k").
+// 20000 gives ~3000 visible nodes (a "3k onto 5k" correction).
 //
 // Counters: visible (model nodes seen), cloud (points), pairs (nodes with a target).
 // Run single-core: taskset -c 1 build/bench/bench_correction

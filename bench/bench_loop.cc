@@ -1,4 +1,4 @@
-// The whole simulated closed-loop frame (issue 4's benchmark): the paper's L-F case with
+// The whole simulated closed-loop frame (docs/performance.md#frame): the paper's L-F case with
 // PA, default coarse model (7103 nodes), oracle or camera sensing, a 4000- or
 // 20000-node truth. Each iteration builds the experiment (not timed: meshing from the
 // cache, the truth's settling), then runs 90 frames (3 s of simulated time; the first static gamma solves are cold) of the loop:

@@ -1,4 +1,4 @@
-# render/: the OSMesa off-screen RGB-D renderer of the virtual camera (issue 4).
+# render/: the OSMesa off-screen RGB-D renderer of the virtual camera (docs/commands.md#camera).
 # libOSMesa (Debian: libosmesa6-dev) exports the GL entry points itself; no libGL.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(OSMESA IMPORTED_TARGET osmesa)

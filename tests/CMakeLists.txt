@@ -110,7 +110,7 @@ set_tests_properties(video_test PROPERTIES LABELS "camera" TIMEOUT 600)
 add_test(NAME paper_regress_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/paper_regress_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(paper_regress_test PROPERTIES LABELS "regression" TIMEOUT 900)
 
-# the coarse model from the camera (issue 4 item 5): height field + Gmsh on synthetic
+# the coarse model from the camera (docs/commands.md#scan): height field + Gmsh on synthetic
 # clouds, and the whole scan of a settled truth through the virtual camera
 softservo_test(scan_mesh_test SOURCES tools/scan_mesh_test.cc LIBS softservo::io LABEL gmsh)
 softservo_test(scan_test SOURCES tools/scan_test.cc LIBS softservo::experiment LABEL camera)
@@ -118,14 +118,14 @@ target_compile_definitions(scan_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOU
 softservo_test(truth_response_test SOURCES tools/truth_response_test.cc LIBS softservo::experiment LABEL gmsh)
 target_compile_definitions(truth_response_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
-# issue 15's battery of bad inputs and faults, a CTest per category (tests/tools/reliability_battery.sh;
+# the battery of bad inputs and faults (docs/commands.md#exit), a CTest per category (tests/tools/reliability_battery.sh;
 # the full-disk cases mount small tmpfs and the unwritable-folder case runs as nobody: as root only, else skipped)
 foreach(category syntax numbers ranges bases sizes paths disk cache signals)
   add_test(NAME reliability_${category}
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/reliability_battery.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR} ${category})
   set_tests_properties(reliability_${category} PROPERTIES LABELS "unit" TIMEOUT 600)
 endforeach()
-# issue 14, item 5: eye-to-hand calibration (ViSP), the drawn tag; the command end to end
+# docs/commands.md#calibrate: eye-to-hand calibration (ViSP), the drawn tag; the command end to end
 if(TARGET softservo::rig_calibration)
   softservo_test(calibration_test SOURCES rig/calibration_test.cc LIBS softservo::rig_calibration softservo::tag_image)
   add_test(NAME calibrate_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
@@ -137,7 +137,7 @@ if(TARGET softservo::rig_calibration)
     set_tests_properties(calibrate_guards_test PROPERTIES LABELS "camera" TIMEOUT 600)
   endif()
 endif()
-# issue 14, item 6: record a camera run, replay it bit for bit, reject broken sessions
+# docs/commands.md#record: record a camera run, replay it bit for bit, reject broken sessions
 add_test(NAME record_replay_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/record_replay_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(record_replay_test PROPERTIES LABELS "camera" TIMEOUT 600)
 # rig/: the safety layer and RigBackend on scripted parts; sessions of driver-made depth

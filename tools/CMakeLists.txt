@@ -62,7 +62,7 @@ add_dependencies(softservo softservo_version)
 target_include_directories(softservo PRIVATE ${PROJECT_BINARY_DIR}/generated)
 target_link_libraries(softservo PRIVATE softservo::experiment softservo::sweep softservo::io softservo::report softservo::compare softservo::video softservo::plan softservo::device_registry CLI11::CLI11)
 
-# issue 14, item 5: `softservo calibrate` (the tag drawn by libapriltag + OpenCV in
+# docs/commands.md#calibrate: `softservo calibrate` (the tag drawn by libapriltag + OpenCV in
 # tag_image.cc; the solver in rig/calibration.cc when ViSP is found)
 find_path(APRILTAG_INCLUDE_DIR apriltag/tag36h11.h)
 find_library(APRILTAG_LIB apriltag)
@@ -80,7 +80,7 @@ if(TARGET softservo::rig_calibration)
   target_link_libraries(softservo PRIVATE softservo::rig_calibration)
   target_compile_definitions(softservo PRIVATE SOFTSERVO_HAVE_VISP=1)
 endif()
-# issue 14, item 6: record (run_recording.cc) and replay (replay_command.cc) sessions (rig/session.h)
+# docs/commands.md#record: record (run_recording.cc) and replay (replay_command.cc) sessions (rig/session.h)
 target_link_libraries(softservo PRIVATE softservo::rig_session)
 # `softservo rig` (rig/): the ViSP adapters and librealsense2 frames where they were built
 target_link_libraries(softservo PRIVATE softservo::rig)

@@ -1,5 +1,5 @@
 // `softservo calibrate --views DIR | --simulate SCENARIO --poses N --out calib.json [...]`:
-// eye-to-hand calibration (issue 14, item 5; rig/calibration.h) from saved views, or end to
+// eye-to-hand calibration (docs/commands.md#calibrate; rig/calibration.h) from saved views, or end to
 // end on the virtual camera.
 #pragma once
 

@@ -1,4 +1,4 @@
-// `softservo replay SESSION --out DIR`: a recorded session run offline (issue 14, item 6).
+// `softservo replay SESSION --out DIR`: a recorded session run offline (docs/commands.md#record).
 #pragma once
 
 #include <CLI/CLI.hpp>

@@ -1,4 +1,4 @@
-// `softservo run ... --record SESSION` (issue 14, item 6): the simulated camera's frames,
+// `softservo run ... --record SESSION` (docs/commands.md#record): the simulated camera's frames,
 // as perception saw them, with the tool pose, force and command of each frame, written
 // into a session folder (rig/session.h) that `softservo replay` runs offline.
 #pragma once

@@ -1,4 +1,4 @@
-// The coarse model from the camera (paper IV-B, first paragraph; issue 4 item 5): the
+// The coarse model from the camera (paper IV-B, first paragraph; docs/commands.md#scan): the
 // scenario's truth is settled on the table, the virtual RGB-D camera views it from the
 // scenario's pose and from views-1 more poses around it, perception extracts the
 // object's points in each view (table plane by RANSAC, points above it inside its hull;

@@ -1,4 +1,4 @@
-// A printed AprilTag in a rendered image, for the simulated calibration (issue 14, item 5):
+// A printed AprilTag in a rendered image, for the simulated calibration (docs/commands.md#calibrate):
 // the tag (libapriltag's own bitmap of tag36h11 #id, with its white border) is a flat
 // square at a pose in the camera frame, drawn by projecting its corners with the pinhole
 // intrinsics and warping the bitmap (OpenCV, bilinear, coverage-weighted edges) over the

@@ -60,7 +60,7 @@ struct MsmParams {
 // b + 2a < 4. Two bounds on lambda are checked:
 //  1. per node (sufficient): lambda_i <= Gershgorin row bound of M^-1 dF/dx at rest,
 //     (sum_j k_max,ij [2 if j free else 1] + k_table) / m_i; with D = 0 this is the
-//     issue's dt^2 2 sum_j k_ij / m_i < 4.
+//     the bound dt^2 2 sum_j k_ij / m_i < 4.
 //  2. spectral: lambda_max of M^-1 dF/dx at rest by power iteration (deterministic
 //     start), +5 % safety margin, + k_table / m. Gershgorin is very pessimistic on
 //     tetrahedral meshes (nodes with ~20 springs, most of them nearly orthogonal to any

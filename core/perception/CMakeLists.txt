@@ -1,4 +1,4 @@
-# Perception of one RGB-D frame: table plane, object cloud, marker (issue 4, item 3).
+# Perception of one RGB-D frame: table plane, object cloud, marker (docs/architecture.md, core/perception).
 # PCL and OpenCV are PRIVATE: only the .cc files include them, the public header
 # perception.h needs Eigen and std only.
 # PCL's config looks for VTK (optional for the components used here), and Debian's VTK

@@ -1,4 +1,4 @@
-// Perception of one RGB-D frame (paper IV-B, issue 4 item 3): the table plane, the
+// Perception of one RGB-D frame (paper IV-B; docs/architecture.md, core/perception): the table plane, the
 // object's points and the marker that stands for the feature point x_f.
 //
 // Pipeline of Perception::Process (each stage in perception.cc / marker.cc):

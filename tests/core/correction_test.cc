@@ -1,7 +1,7 @@
 // Tests of core/correction: visibility from the camera, rigid ICP (against a known
 // transform and against pcl::IterativeClosestPoint), the two-way correspondences, and
 // the correction of an offset, undeformed coarse MSM onto a pressed truth through its
-// camera-visible surface (issue 4).
+// camera-visible surface (docs/architecture.md, core/correction).
 #include "core/correction/correction.h"
 
 #include <gmock/gmock.h>

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# `softservo calibrate --simulate` end to end (issue 14, item 5): the virtual camera renders
+# `softservo calibrate --simulate` end to end (docs/commands.md#calibrate): the virtual camera renders
 # a tag36h11 carried by the tool at N poses, the camera's pose is recovered within 2 mm
 # and 0.5 deg without pose noise; with pose noise the residual is reported (and larger);
 # a run reads the file through /camera/calibration_file (its virtual camera where the file

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Closed loop through the virtual RGB-D camera (issue 4): PA converges with
+# Closed loop through the virtual RGB-D camera (docs/findings.md#camera): PA converges with
 # final_error_mm <= 1.1 (the paper's worst case) on S-N, L-N and L-F. Reduced models as
 # in outcome_test.sh (coarse 2059 nodes, truth 4000); camera noise on (1.5 mm at 0.5 m,
 # 1 mm quantisation). Outcomes, not floats, and the measured feature's bias against the

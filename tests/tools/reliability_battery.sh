@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 15's battery: bad inputs and faults, each of which must end with its exit code
+# The battery (docs/commands.md#exit): bad inputs and faults, each of which must end with its exit code
 # (2 bad input, 3 I/O failure, 128 + signal when stopped), a message naming the file and
 # key, and nothing half-written under a final name. Prints, per category and in all:
 # tried / rejected cleanly / crashed / hung / junk written; fails unless every case was

@@ -59,7 +59,7 @@ void ExpectGoodScan(const ScanResult& r, int target) {
     EXPECT_LT(v.plane_tilt_deg, 1.0);
     EXPECT_LT(std::abs(v.plane_offset_m), 1e-3);
   }
-  // the requirements: volume within 10 % of the settled truth's, nodes within 3 %
+  // docs/commands.md#scan: volume within 10 % of the settled truth's, nodes within 3 %
   EXPECT_NEAR(r.mesh.volume() / r.truth_volume_m3, 1.0, 0.10);
   EXPECT_NEAR(r.height_field.volume_m3 / r.truth_volume_m3, 1.0, 0.10);
   EXPECT_NEAR(r.mesh.num_nodes() / static_cast<double>(target), 1.0, 0.03);

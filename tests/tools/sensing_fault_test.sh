@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Bad sensing through the virtual camera (issue 4, item 8): scripted faults — marker
+# Bad sensing through the virtual camera (docs/scenario.md, /camera/faults): scripted faults — marker
 # occluded, no object in view, all-NaN depth, a repeated (stale) frame — each give
 # frames with no command (velocity 0), sensing_valid = 0 and a reason in the time
 # series; a fault longer than /loop/max_invalid_s stops the run with sensing_lost.

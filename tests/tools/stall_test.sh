@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs that cannot make progress (issue 15, item 5) stop early as `stalled`, with the
+# Runs that cannot make progress (docs/commands.md#exit) stop early as `stalled`, with the
 # cause in the reason and on the console's last line; reduced models, /loop/stall_time_s
 # shortened to 4 s so that each run stops within ~8 s of simulated time:
 #  - a desired point out of reach at the table top (S-F, 55 mm down: 2 mm above the table,

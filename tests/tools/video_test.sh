@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# `softservo run ... --video` (issue 4, item 7): a short camera run writes video.mp4 that
+# `softservo run ... --video` (docs/outputs.md): a short camera run writes video.mp4 that
 # reads back (cv::VideoCapture through tests/tools/video_probe) with one frame per loop
 # frame, 1280 x 480 (colour | depth), the marker drawn green where the camera sees it;
 # the same run writes the same bytes and --video does not change the results;

@@ -1,5 +1,5 @@
 // The coarse volumetric model from RGB-D scans of an object lying on the table (paper
-// IV-B, first paragraph; issue 4 item 5): object point clouds (world frame, table top
+// IV-B, first paragraph; docs/commands.md#scan): object point clouds (world frame, table top
 // z = 0) from one or more views -> a closed surface closed by the table plane. Meshing
 // the surface into tetrahedra is GenerateMeshFromSurface (tools/io/gmsh_io.h).
 //
