@@ -92,7 +92,7 @@ add_test(NAME slurm_cluster_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/
 set_tests_properties(slurm_cluster_test PROPERTIES LABELS "cluster" TIMEOUT 600)
 
 # softservo report: Table I numbers from fake run folders; the command on a fixture (with plots)
-softservo_test(report_test SOURCES tools/report_test.cc LIBS softservo::report)
+softservo_test(report_test SOURCES tools/report_test.cc LIBS softservo::report softservo::io)
 add_test(NAME report_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/report_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(report_cli_test PROPERTIES LABELS "unit" TIMEOUT 120)
 add_test(NAME camera_outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/camera_outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})

@@ -68,6 +68,8 @@ echo '{"name": "L-F-pa", "controller": {"type": "pa"}}' > "$tmp/quick/L-F-pa/con
 echo '{"name": "L-F-pid", "controller": {"type": "pid"}}' > "$tmp/quick/L-F-pid/config.json"
 "$bin" report "$tmp/quick" -q >"$tmp/out" 2>&1 || fail "quickstart-like report failed: $(cat "$tmp/out")"
 grep -q "| L-F | PID | 1 | 0/1 (0 %) |" "$tmp/quick/report.md" || fail "quickstart-like: L-F PID row"
+# only the case that ran: no row of another case in Table I
+if grep -qE '^\| (S-N|S-F|L-N) \|' "$tmp/quick/report.md"; then fail "quickstart-like: rows of cases not run: $(grep -E '^\| (S-N|S-F|L-N) \|' "$tmp/quick/report.md")"; fi
 [[ -s "$tmp/quick/plots/error_vs_time.png" ]] || fail "quickstart-like: no error plot"
 
 # an empty folder: exit 2, a clear message, nothing written

@@ -1,6 +1,8 @@
 // `softservo report`: the Table I numbers from a fixed set of fake run folders, checked
 // against values computed by hand; label fallbacks; empty and corrupt inputs.
 #include "tools/report_command.h"
+#include "tools/io/run_output.h"
+#include "tools/report/statistics.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -129,6 +131,42 @@ TEST(ReportStats, MeanSampleStdMinMax) {
   EXPECT_TRUE(std::isnan(ComputeStats({}).mean));
 }
 
+TEST(ReportStats, WilsonIntervalMatchesItsClosedForm) {
+  // (p + z^2/2n +- z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n), z = 1.96: values by hand
+  auto [lo, hi] = WilsonInterval(9, 9);
+  EXPECT_NEAR(lo, 9.0 / (9.0 + 1.959963984540054 * 1.959963984540054), 1e-12);  // k = n: n / (n + z^2)
+  EXPECT_DOUBLE_EQ(hi, 1.0);
+  std::tie(lo, hi) = WilsonInterval(0, 9);
+  EXPECT_NEAR(lo, 0.0, 1e-15);
+  EXPECT_NEAR(hi, 1.0 - 9.0 / (9.0 + 1.959963984540054 * 1.959963984540054), 1e-12);  // mirror of 9/9
+  std::tie(lo, hi) = WilsonInterval(5, 10);
+  EXPECT_NEAR(lo, 0.236593, 1e-6);
+  EXPECT_NEAR(hi, 0.763407, 1e-6);
+  std::tie(lo, hi) = WilsonInterval(8, 9);
+  EXPECT_NEAR(lo, 0.565000, 1e-6);
+  EXPECT_NEAR(hi, 0.980109, 1e-6);
+  EXPECT_TRUE(std::isnan(WilsonInterval(0, 0).first));
+}
+
+TEST(ReportStats, MeanOverTheLastTwoSeconds) {
+  // 100 frames at 10 Hz, value = frame index: the last 2 s are frames 80..99, mean 89.5
+  std::vector<double> t, v;
+  for (int i = 0; i < 100; ++i) {
+    t.push_back(0.1 * i);
+    v.push_back(i);
+  }
+  EXPECT_DOUBLE_EQ(io::MeanOverLastSeconds(t, v, 2.0), 89.5);
+  EXPECT_DOUBLE_EQ(io::MeanOverLastSeconds(t, v, 0.1), 99.0);  // one frame
+  // fewer frames than the window: all of them; one frame: it
+  EXPECT_DOUBLE_EQ(io::MeanOverLastSeconds({0.0, 0.1, 0.2}, {1.0, 2.0, 6.0}, 2.0), 3.0);
+  EXPECT_DOUBLE_EQ(io::MeanOverLastSeconds({0.0}, {4.0}, 2.0), 4.0);
+  EXPECT_TRUE(std::isnan(io::MeanOverLastSeconds({}, {}, 2.0)));
+  // a NaN inside the window (the true error on a rig) gives NaN; outside it, nothing
+  v[90] = std::nan("");
+  EXPECT_TRUE(std::isnan(io::MeanOverLastSeconds(t, v, 2.0)));
+  EXPECT_DOUBLE_EQ(io::MeanOverLastSeconds(t, v, 0.5), (95.0 + 96 + 97 + 98 + 99) / 5);
+}
+
 TEST(ReportPaper, Table1TranscribedFromThePaper) {
   // Table I of the paper, as printed
   ASSERT_EQ(PaperTable1().size(), 8u);
@@ -238,14 +276,23 @@ TEST_F(ReportTest, MarkdownHasTableIBesideThePaperAndIsDeterministic) {
   EXPECT_EQ(md, ReportMarkdown(ComputeReport(CollectRuns(d.string())), ctx));
   EXPECT_THAT(md, HasSubstr("`softservo report sweep`"));
   EXPECT_THAT(md, HasSubstr("`0.1.0+test`"));
-  // S-N PA row: n, rate, 0.90 ± 0.53 mm measured, 1.00 ± 0.53 mm true, 3.0 ± 1.0 N, max 4.0, 9.0 ± 1.4 s,
-  // 2/3 reached; paper 0.7, 2
-  EXPECT_THAT(md, HasSubstr("| S-N | PA | 3 | 2/3 (67 %) | 0.90 ± 0.53 | 1.00 ± 0.53 | 3.0 ± 1.0 | 4.0 | 9.0 ± 1.4 | 2/3 | "
-                            "0.7 | 2 |"));
-  // a cell without the truth's error (S-N PID's summary has none): "–"
-  EXPECT_THAT(md, HasSubstr("| S-N | PID | 1 | 1/1 (100 %) | 0.80 | – | 4.0 |"));
-  EXPECT_THAT(md, HasSubstr("| S-F | PID | 0 | no runs | | | | | | | Diverged | > 33 |"));
-  EXPECT_THAT(md, HasSubstr("| L-N | Jacobian (model-free) | 0 | no runs | | | | | | | not in the paper |"));
+  // S-N PA row: n, rate, Wilson's 95 % interval of 2/3 (0.208–0.938), the final average
+  // error from the time series (summaries without the key; two frames, both in the last
+  // 2 s: (10 + 0.5) / 2, (10 + 0.7) / 2, (10 + 1.5) / 2 = 5.25, 5.35, 5.75: 5.45 ± sqrt(0.07)),
+  // no true column there: "–", 3.0 ± 1.0 N, max 4.0, 9.0 ± 1.4 s, 2/3 reached; paper 0.7, 2; differs
+  EXPECT_THAT(md, HasSubstr("| S-N | PA | 3 | 2/3 (67 %) | 21–94 % | 5.45 ± 0.26 | – | 3.0 ± 1.0 | 4.0 | 9.0 ± 1.4 | "
+                            "2/3 | 0.7 | 2 | differs: 2/3 converged (< 8/9), ‖ē‖ 5.45 > 0.7 mm "
+                            "(docs/findings.md#table1) |"));
+  // the by-labels table keeps the loop's final error (measured 0.90 ± 0.53, true 1.00 ± 0.53) -- not here,
+  // these runs have no other label; a cell without the truth's error: "–"
+  EXPECT_THAT(md, HasSubstr("| S-N | PID | 1 | 1/1 (100 %) | 21–100 % | 5.50 | – | 4.0 |"));
+  // L-F PID: 0 of 1 converged where the paper's diverged: agrees
+  EXPECT_THAT(md, HasSubstr("agrees: none converged (the paper's diverged) |"));
+  // L-F PA's only run stopped at the force limit: it ran; a cell whose runs have no results yet says so
+  EXPECT_THAT(md, HasSubstr("| 1.1 | 13 | differs: 0/1 converged (< 8/9), ‖ē‖ 5.50 > 1.1 mm"));
+  // cells without runs are left out (a quick start that runs one case shows only its rows)
+  EXPECT_THAT(md, Not(HasSubstr("| S-F | PID |")));
+  EXPECT_THAT(md, Not(HasSubstr("| L-N | Jacobian (model-free) |")));
   EXPECT_THAT(md, HasSubstr("## Fig. 7"));
   EXPECT_THAT(md, HasSubstr("the system failed in a local minimum"));
   // failed runs with their reasons
@@ -261,6 +308,56 @@ TEST_F(ReportTest, MarkdownHasTableIBesideThePaperAndIsDeterministic) {
   EXPECT_EQ(j["table1"][0]["final_true_error_mm"]["n"], 3);
   EXPECT_EQ(j["table1"][0]["paper"]["max_force_text"], "2");
   EXPECT_TRUE(j["table1"][2]["final_error_mm"]["mean"].is_null());  // S-N Jacobian: no runs
+  EXPECT_FALSE(j["table1"][2].contains("against_paper"));
+  EXPECT_NEAR(j["table1"][0]["final_average_error_mm"]["mean"].get<double>(), 5.45, 1e-12);
+  EXPECT_NEAR(j["table1"][0]["converged_interval_95"][0].get<double>(), 0.20765, 1e-4);
+  EXPECT_NEAR(j["table1"][0]["converged_interval_95"][1].get<double>(), 0.93851, 1e-4);
+  EXPECT_EQ(j["table1"][0]["controller_type"], "pa");
+}
+
+TEST_F(ReportTest, AgainstThePaperCellByCell) {
+  // S-F with a controller label beside the paper's ("pa-paper"): the paper's PA entry by
+  // config.json's /controller/type; the final average error from the summary's key (the
+  // time series, whose last 2 s average 5.5, is not read then)
+  const fs::path d = root_ / "against";
+  auto summary = [](const std::string& status, double average_mm) {
+    return "{\"status\": \"" + status + "\", \"final_error_mm\": 0.4, \"max_force_n\": 3.0, \"time_to_1mm_s\": " +
+           std::string(status == "converged" ? "5.0" : "null") + ", \"frames\": 300, \"final_average_error_mm\": " +
+           std::to_string(average_mm) + ", \"final_average_true_error_mm\": 0.6}\n";
+  };
+  for (int s = 1; s <= 9; ++s) {
+    const std::string id = "pa-paper-s" + std::to_string(s);
+    Write(d / "runs" / id / "run.json", RunJson(id, "S-F", "pa-paper"));
+    Write(d / "runs" / id / "config.json", "{\"controller\": {\"type\": \"pa\"}}");
+    Write(d / "runs" / id / "summary.json", summary(s == 9 ? "timeout" : "converged", 0.5));
+    Write(d / "runs" / id / "timeseries.csv", Timeseries(1.0, 3.0));
+  }
+  // the PID converges where the paper's diverged
+  Write(d / "runs" / "pid" / "run.json", RunJson("pid", "S-F", "pid"));
+  Write(d / "runs" / "pid" / "summary.json", summary("converged", 0.8));
+  // L-N PA: 9 of 9 converged but above the paper's 0.9 mm
+  for (int s = 1; s <= 9; ++s) {
+    const std::string id = "ln-s" + std::to_string(s);
+    Write(d / "runs" / id / "run.json", RunJson(id, "L-N", "pa"));
+    Write(d / "runs" / id / "summary.json", summary("converged", 1.2));
+  }
+  // L-F PA not run yet (run.json only, as a sweep leaves a pending run)
+  Write(d / "runs" / "lf" / "run.json", RunJson("lf", "L-F", "pa"));
+  const Report r = ComputeReport(CollectRuns(d.string()));
+  const CellStats& sf = CellOf(r, "S-F", "pa-paper");
+  EXPECT_EQ(sf.controller_type, "pa");
+  EXPECT_EQ(sf.converged, 8);
+  EXPECT_DOUBLE_EQ(sf.final_average_error_mm.mean, 0.5);
+  EXPECT_DOUBLE_EQ(sf.final_average_true_error_mm.mean, 0.6);
+  MarkdownContext ctx;
+  ctx.command = "softservo report against";
+  const std::string md = ReportMarkdown(r, ctx);
+  EXPECT_THAT(md, HasSubstr("| S-F | pa-paper | 9 | 8/9 (89 %) | 57–98 % | 0.50 ± 0.00 | 0.60 ± 0.00 |"));
+  EXPECT_THAT(md, HasSubstr("| 0.9 | 5 | agrees: 8/9 converged, ‖ē‖ 0.50 ≤ 0.9 mm |"));
+  EXPECT_THAT(md, HasSubstr("| Diverged | > 33 | differs: 1/1 converged where the paper's diverged "
+                            "(docs/findings.md#table1) |"));
+  EXPECT_THAT(md, HasSubstr("| 0.9 | 10 | differs: ‖ē‖ 1.20 > 0.9 mm (docs/findings.md#table1) |"));
+  EXPECT_THAT(md, HasSubstr("| 1.1 | 13 | no run has results yet |"));
 }
 
 TEST_F(ReportTest, WithoutRunJsonLabelsComeFromConfigAndNames) {

@@ -95,6 +95,20 @@ std::string TimeseriesCsv(const LoopResult& r) {
   return out;
 }
 
+double MeanOverLastSeconds(const std::vector<double>& t, const std::vector<double>& values, double window_s) {
+  const size_t n = std::min(t.size(), values.size());
+  if (n == 0) return std::numeric_limits<double>::quiet_NaN();
+  size_t count = 1;
+  if (n >= 2) {
+    const double dt = t[1] - t[0];
+    const long frames = dt > 0 ? std::lround(window_s / dt) : static_cast<long>(n);
+    count = static_cast<size_t>(std::clamp<long>(frames, 1, static_cast<long>(n)));
+  }
+  double sum = 0;
+  for (size_t i = n - count; i < n; ++i) sum += values[i];
+  return sum / static_cast<double>(count);
+}
+
 nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_s, uint64_t seed,
                            const std::string& config_sha256, const std::string& version) {
   nlohmann::json profile = nlohmann::json::object();
@@ -121,11 +135,20 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
                                        {"lambda_min", finite_or_null(lambda_min)},
                                        {"compressed_max", compressed_max},
                                        {"min_stretch", finite_or_null(stretch_min)}};
+  // Table I's final average error, measured and true (kFinalAverageWindowS)
+  std::vector<double> t, e, te;
+  for (const FrameRecord& f : r.frames) {
+    t.push_back(f.t);
+    e.push_back(1e3 * f.error.norm());
+    te.push_back(1e3 * f.true_error.norm());
+  }
   return {{"status", RunStatusName(r.status)},
           {"reason", r.reason},
           {"final_error_mm", 1e3 * r.final_error},
           {"final_true_error_mm",
            std::isfinite(r.final_true_error) ? nlohmann::json(1e3 * r.final_true_error) : nlohmann::json(nullptr)},
+          {"final_average_error_mm", finite_or_null(MeanOverLastSeconds(t, e, kFinalAverageWindowS))},
+          {"final_average_true_error_mm", finite_or_null(MeanOverLastSeconds(t, te, kFinalAverageWindowS))},
           {"time_to_1mm_s", r.time_to_band >= 0 ? nlohmann::json(r.time_to_band) : nlohmann::json(nullptr)},
           {"max_force_n", r.max_force_n},
           {"frames", r.frames.size()},

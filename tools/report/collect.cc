@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "tools/io/csv.h"
+#include "tools/io/run_output.h"
 
 namespace softservo::report {
 namespace {
@@ -142,6 +143,12 @@ bool ApplySummary(const json& s, const std::string& rel, RunRecord& r, std::vect
   // the truth's final error: simulation only (null on the rig, absent in older summaries)
   std::optional<double> fte;
   if (s.contains("final_true_error_mm") && !s["final_true_error_mm"].is_null()) fte = number("final_true_error_mm", true);
+  // Table I's final average error (newer summaries; else taken from timeseries.csv)
+  std::optional<double> fae, fate;
+  if (s.contains("final_average_error_mm") && !s["final_average_error_mm"].is_null())
+    fae = number("final_average_error_mm", true);
+  if (s.contains("final_average_true_error_mm") && !s["final_average_true_error_mm"].is_null())
+    fate = number("final_average_true_error_mm", true);
   const bool frames_absent = !s.contains("frames") || (s["frames"].is_null() && !loop_ran);
   if (frames_absent ? loop_ran : !s["frames"].is_number_integer() || s["frames"].get<int64_t>() < 0)
     bad.push_back("frames: expected an integer >= 0, got " + (s.contains("frames") ? s["frames"].dump() : "nothing"));
@@ -157,6 +164,8 @@ bool ApplySummary(const json& s, const std::string& rel, RunRecord& r, std::vect
   r.final_error_mm = fe.value_or(kNaN);
   r.final_true_error_mm = fte.value_or(kNaN);
   r.max_force_n = mf.value_or(kNaN);
+  r.final_average_error_mm = fae.value_or(kNaN);
+  r.final_average_true_error_mm = fate.value_or(kNaN);
   r.time_to_1mm_s = tt;
   r.frames = frames_absent ? 0 : static_cast<int>(s["frames"].get<int64_t>());
   return true;
@@ -249,6 +258,50 @@ void DeriveLabels(const NameSources& n, RunRecord& r) {
       r.variant += (r.variant.empty() ? "" : ", ") + k + "=" + v;
 }
 
+std::string ConfigControllerType(const json& config) {
+  return config.contains("controller") && config["controller"].is_object() ? StringAt(config["controller"], "type")
+                                                                             : std::string();
+}
+
+// A summary older than final_average_error_mm: the mean over the last 2 s from the
+// time series (t_s, err_norm_mm, true_err_norm_mm), as io::SummaryJson computes it.
+void FinalAverageFromTimeseries(const fs::path& path, const std::string& rel, RunRecord& r,
+                                std::vector<Problem>& problems) {
+  std::vector<std::vector<std::string>> rows;
+  try {
+    rows = io::ParseCsv(ReadText(path));
+  } catch (const std::exception& e) {
+    problems.push_back({rel, std::string(e.what()) + " (final average error not computed)"});
+    return;
+  }
+  if (rows.empty()) return;
+  auto column = [&](const char* name) -> std::optional<size_t> {
+    for (size_t i = 0; i < rows[0].size(); ++i)
+      if (rows[0][i] == name) return i;
+    return std::nullopt;
+  };
+  const auto ct = column("t_s"), ce = column("err_norm_mm"), cte = column("true_err_norm_mm");
+  if (!ct || !ce) {
+    problems.push_back({rel, "expected columns t_s and err_norm_mm (final average error not computed)"});
+    return;
+  }
+  std::vector<double> t, e, te;
+  for (size_t k = 1; k < rows.size(); ++k) {
+    const auto& row = rows[k];
+    auto value = [&](std::optional<size_t> c) {
+      if (!c || *c >= row.size()) return kNaN;
+      char* end = nullptr;
+      const double v = std::strtod(row[*c].c_str(), &end);
+      return end && *end == '\0' && end != row[*c].c_str() ? v : kNaN;
+    };
+    t.push_back(value(ct));
+    e.push_back(value(ce));
+    te.push_back(value(cte));
+  }
+  r.final_average_error_mm = io::MeanOverLastSeconds(t, e, io::kFinalAverageWindowS);
+  r.final_average_true_error_mm = io::MeanOverLastSeconds(t, te, io::kFinalAverageWindowS);
+}
+
 // Reads one run folder; returns nullopt (with a problem) if its summary is unusable.
 std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, std::vector<Problem>& problems) {
   RunRecord r;
@@ -280,8 +333,12 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
   DeriveLabels(ReadNameSources(config, summary), r);
   r.sensing = config ? StringAt(*config, "sensing") : std::string();
   if (r.sensing.empty()) r.sensing = "unknown";
+  r.controller_type = config ? ConfigControllerType(*config) : std::string();
+  if (r.controller_type.empty()) r.controller_type = r.controller;
   const fs::path ts = folder / "timeseries.csv";
   r.has_timeseries = fs::is_regular_file(ts, ec) && fs::file_size(ts, ec) > 0;
+  if (r.has_summary && r.frames > 0 && r.has_timeseries && std::isnan(r.final_average_error_mm))
+    FinalAverageFromTimeseries(ts, rel("timeseries.csv"), r, problems);
   return r;
 }
 

@@ -32,6 +32,8 @@ struct RunRecord {
   bool labels_from_run_json = false;          // false: case/controller derived (config.json, names)
   std::string case_name;    // "S-N", "S-F", "L-N", "L-F" or "unknown"
   std::string controller;   // "pa", "pid", "jacobian", another controller type, or "unknown"
+  // config.json's /controller/type ("pa" for a run labelled pa-paper), else the controller
+  std::string controller_type;
   std::string fig7_config;  // Fig. 7 configuration ("pid", "pa", "pa-2k-halfD", "pa-6k", "pa-2059", ...) or ""
   std::string variant;      // the other labels (not case/controller/config/run), "name=value, ..." by name; or ""
   bool has_summary = false;  // summary.json was read
@@ -43,6 +45,10 @@ struct RunRecord {
   double final_error_mm = kNaN;        // [mm] mean |e| over the final window
   double final_true_error_mm = kNaN;   // [mm] the same over the true error (simulation only; NaN: none)
   double max_force_n = kNaN;           // [N] largest |F|
+  // [mm] Table I's final average error: mean |e| over the last 2 s (io::kFinalAverageWindowS),
+  // measured and true; from the summary, else from timeseries.csv (summaries older than the key)
+  double final_average_error_mm = kNaN;
+  double final_average_true_error_mm = kNaN;
   std::optional<double> time_to_1mm_s;  // [s] first time in the band for good; none if never
   int frames = 0;                       // camera frames run (0: the run never started, e.g. unstable)
   double wall_s = kNaN;                 // [s] loop wall time
@@ -82,6 +88,10 @@ struct CellStats {
   Stats final_error_mm;  // over the runs that ran
   Stats final_true_error_mm;  // over the runs that ran and have it (simulation)
   Stats max_force_n;     // over the runs that ran
+  Stats final_average_error_mm;       // over the runs that ran and have it
+  Stats final_average_true_error_mm;  // over the runs that ran and have it (simulation)
+  double converged_lo = kNaN, converged_hi = kNaN;  // 95 % Wilson score interval of the convergence rate
+  std::string controller_type;  // the runs' /controller/type when they share one, else the controller
   Stats time_to_1mm_s;   // over the runs that reached the band (n = how many did)
   std::map<std::string, int> status_counts;
   std::map<std::string, int> sensing_counts;  // runs per RunRecord::sensing

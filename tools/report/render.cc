@@ -60,6 +60,11 @@ json CellJson(const CellStats& c) {
             {"final_error_mm", StatsJson(c.final_error_mm)},
             {"final_true_error_mm", StatsJson(c.final_true_error_mm)},
             {"max_force_n", StatsJson(c.max_force_n)},
+            {"final_average_error_mm", StatsJson(c.final_average_error_mm)},
+            {"final_average_true_error_mm", StatsJson(c.final_average_true_error_mm)},
+            {"converged_interval_95", {std::isfinite(c.converged_lo) ? json(c.converged_lo) : json(nullptr),
+                                       std::isfinite(c.converged_hi) ? json(c.converged_hi) : json(nullptr)}},
+            {"controller_type", c.controller_type},
             {"time_to_1mm_s", StatsJson(c.time_to_1mm_s)},
             {"status_counts", c.status_counts},
             {"sensing_counts", c.sensing_counts},
@@ -69,28 +74,68 @@ json CellJson(const CellStats& c) {
   return j;
 }
 
-void Table1Rows(std::ostringstream& md, const std::vector<CellStats>& cells, bool with_variant) {
-  md << "| case | controller |" << (with_variant ? " other labels |" : "")
-     << " n | converged | final ‖e‖ (mm) | true final ‖e‖ (mm) | max ‖F‖ (N) | max of max ‖F‖ (N) | time to 1 mm (s) | reached 1 mm |"
-     << (with_variant ? "" : " paper ‖ē‖ (mm) | paper max ‖F‖ (N) |") << "\n";
-  md << "|---|---|" << (with_variant ? "---|" : "") << "---:|---:|---:|---:|---:|---:|---:|---:|"
-     << (with_variant ? "" : "---:|---:|") << "\n";
+// "agrees" / "differs" with the paper's entry, cell by cell (docs/report.md#final-average):
+// a converged entry is matched by at least 8 of 9 runs converged (the rate kAgreeRate)
+// and a final average error at most the paper's; a "Diverged" entry by no run converged.
+constexpr double kAgreeRate = 8.0 / 9.0;
+
+std::string AgainstPaper(const CellStats& c, const PaperEntry* p) {
+  if (!p) return "not in the paper";
+  if (c.ran == 0) return "no run has results yet";
+  const std::string runs = std::to_string(c.converged) + "/" + std::to_string(c.n) + " converged";
+  if (!p->final_error_mm) {
+    if (c.converged == 0) return "agrees: none converged (the paper's diverged)";
+    return "differs: " + runs + " where the paper's diverged (docs/findings.md#table1)";
+  }
+  const double err = c.final_average_error_mm.mean;
+  const bool rate_ok = c.n > 0 && c.converged >= kAgreeRate * c.n - 1e-9;
+  const bool err_ok = std::isfinite(err) && err <= *p->final_error_mm;
+  if (rate_ok && err_ok) return "agrees: " + runs + ", ‖ē‖ " + Fmt(err, 2) + " ≤ " + p->final_error_text + " mm";
+  std::string why;
+  if (!rate_ok) why = runs + " (< 8/9)";
+  if (!std::isfinite(err)) why += std::string(why.empty() ? "" : ", ") + "no final average error";
+  else if (!err_ok) why += std::string(why.empty() ? "" : ", ") + "‖ē‖ " + Fmt(err, 2) + " > " + p->final_error_text + " mm";
+  return "differs: " + why + " (docs/findings.md#table1)";
+}
+
+std::string Interval(const CellStats& c) {
+  if (c.n == 0 || !std::isfinite(c.converged_lo)) return "–";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.0f–%.0f %%", 100.0 * c.converged_lo, 100.0 * c.converged_hi);
+  return buf;
+}
+
+// Table I beside the paper: one row per cell that has runs.
+void Table1PaperRows(std::ostringstream& md, const std::vector<CellStats>& cells) {
+  md << "| case | controller | n | converged | 95 % interval | final average ‖e‖, last 2 s (mm) | true (mm) | max ‖F‖ (N) "
+        "| max of max ‖F‖ (N) | time to 1 mm (s) | reached 1 mm | paper ‖ē‖ (mm) | paper max ‖F‖ (N) | against the paper |\n";
+  md << "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
   for (const auto& c : cells) {
-    const PaperEntry* p = FindPaperEntry(c.case_name, c.controller);
-    md << "| " << Cellify(c.case_name) << " | " << Cellify(ControllerTitle(c.controller)) << " |";
-    if (with_variant) md << " " << Cellify(c.variant.empty() ? "–" : c.variant) << " |";
-    if (c.n == 0) {
-      md << " 0 | no runs | | | | | | |";
-    } else {
-      md << " " << c.n << " | " << Percent(c.converged, c.n) << " | " << MeanStd(c.final_error_mm, 2) << " | "
-         << MeanStd(c.final_true_error_mm, 2) << " | " << MeanStd(c.max_force_n, 1) << " | " << Fmt(c.max_force_n.max, 1) << " | " << MeanStd(c.time_to_1mm_s, 1)
-         << " | " << c.time_to_1mm_s.n << "/" << c.n << " |";
-    }
-    if (!with_variant) {
-      if (p) md << " " << p->final_error_text << " | " << Cellify(p->max_force_text) << " |";
-      else md << " not in the paper | not in the paper |";
-    }
-    md << "\n";
+    if (c.n == 0) continue;
+    const PaperEntry* p = FindPaperEntry(c.case_name, c.controller_type);
+    md << "| " << Cellify(c.case_name) << " | " << Cellify(ControllerTitle(c.controller)) << " | " << c.n << " | "
+       << Percent(c.converged, c.n) << " | " << Interval(c) << " | " << MeanStd(c.final_average_error_mm, 2) << " | "
+       << MeanStd(c.final_average_true_error_mm, 2) << " | " << MeanStd(c.max_force_n, 1) << " | "
+       << Fmt(c.max_force_n.max, 1) << " | " << MeanStd(c.time_to_1mm_s, 1) << " | " << c.time_to_1mm_s.n << "/" << c.n
+       << " |";
+    if (p) md << " " << p->final_error_text << " | " << Cellify(p->max_force_text) << " |";
+    else md << " not in the paper | not in the paper |";
+    md << " " << Cellify(AgainstPaper(c, p)) << " |\n";
+  }
+}
+
+// The cells split by their other labels (seeds pooled).
+void Table1VariantRows(std::ostringstream& md, const std::vector<CellStats>& cells) {
+  md << "| case | controller | other labels | n | converged | final ‖e‖ (mm) | true final ‖e‖ (mm) | max ‖F‖ (N) | "
+        "max of max ‖F‖ (N) | time to 1 mm (s) | reached 1 mm |\n";
+  md << "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+  for (const auto& c : cells) {
+    if (c.n == 0) continue;
+    md << "| " << Cellify(c.case_name) << " | " << Cellify(ControllerTitle(c.controller)) << " | "
+       << Cellify(c.variant.empty() ? "–" : c.variant) << " | " << c.n << " | " << Percent(c.converged, c.n) << " | "
+       << MeanStd(c.final_error_mm, 2) << " | " << MeanStd(c.final_true_error_mm, 2) << " | "
+       << MeanStd(c.max_force_n, 1) << " | " << Fmt(c.max_force_n.max, 1) << " | " << MeanStd(c.time_to_1mm_s, 1)
+       << " | " << c.time_to_1mm_s.n << "/" << c.n << " |\n";
   }
 }
 
@@ -139,7 +184,13 @@ void TableOneSection(std::ostringstream& md, const Report& rep) {
   md << "Per case and controller, all runs of the cell pooled (seeds, manipulated points and any other "
         "label); Fig. 7 runs are not included.\n\n";
   SensingSentence(md, rep.table1);
-  Table1Rows(md, rep.table1, false);
+  md << "Only the cells with runs are shown. *Final average ‖e‖* is the paper's measure as read here: the "
+        "mean ‖e‖ over each run's last 2 s, averaged over the cell's runs, as sensing measured it, and the "
+        "same of the true error beside it (simulation only). The 95 % interval is Wilson's for the "
+        "converged fraction. *Against the paper*: agrees when at least 8 of 9 runs converged and the final "
+        "average error is at most the paper's (for the paper's \"Diverged\": when none converged); the "
+        "differences are explained in docs/findings.md#table1 (docs/report.md#final-average).\n\n";
+  Table1PaperRows(md, rep.table1);
   md << "\n**What the paper reports.** " << PaperTable1Text() << "\n\n";
   md << "Initial errors of Table I (mm): ";
   std::string last;
@@ -154,10 +205,7 @@ void TableOneSection(std::ostringstream& md, const Report& rep) {
   if (!rep.table1_by_variant.empty()) {
     md << "### By other labels\n\nThe cells above split by the runs' other labels (manipulated point, "
           "variant, ...), seeds pooled.\n\n";
-    std::vector<CellStats> nonempty;
-    for (const auto& c : rep.table1_by_variant)
-      if (c.n > 0) nonempty.push_back(c);
-    Table1Rows(md, nonempty, true);
+    Table1VariantRows(md, rep.table1_by_variant);
     md << "\n";
   }
 }
@@ -291,6 +339,8 @@ json RunJson(const RunRecord& r) {
              {"final_error_mm", r.has_summary ? num(r.final_error_mm) : json(nullptr)},
              {"final_true_error_mm", r.has_summary ? num(r.final_true_error_mm) : json(nullptr)},
              {"max_force_n", r.has_summary ? num(r.max_force_n) : json(nullptr)},
+             {"final_average_error_mm", num(r.final_average_error_mm)},
+             {"final_average_true_error_mm", num(r.final_average_true_error_mm)},
              {"time_to_1mm_s", r.time_to_1mm_s ? json(*r.time_to_1mm_s) : json(nullptr)},
              {"frames", r.frames}};
   if (!r.fig7_config.empty()) rj["fig7_config"] = r.fig7_config;
@@ -328,7 +378,9 @@ json ReportJson(const Report& rep, const MarkdownContext& ctx) {
   j["table1"] = json::array();
   for (const auto& c : rep.table1) {
     json cj = CellJson(c);
-    if (const PaperEntry* p = FindPaperEntry(c.case_name, c.controller)) cj["paper"] = PaperEntryJson(*p);
+    const PaperEntry* p = FindPaperEntry(c.case_name, c.controller_type);
+    if (p) cj["paper"] = PaperEntryJson(*p);
+    if (c.n > 0) cj["against_paper"] = AgainstPaper(c, p);
     j["table1"].push_back(cj);
   }
   j["table1_by_variant"] = json::array();

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <set>
+#include <tuple>
 
 #include "tools/report/paper.h"
 
@@ -25,13 +26,24 @@ Stats ComputeStats(const std::vector<double>& v) {
   return s;
 }
 
+std::pair<double, double> WilsonInterval(int k, int n) {
+  if (n <= 0) return {kNaN, kNaN};
+  constexpr double z = 1.959963984540054;  // the standard normal's 97.5 % quantile
+  const double p = static_cast<double>(k) / n, z2n = z * z / n;
+  const double centre = (p + z2n / 2) / (1 + z2n);
+  const double half = z / (1 + z2n) * std::sqrt(p * (1 - p) / n + z2n / (4.0 * n));
+  return {std::max(0.0, centre - half), std::min(1.0, centre + half)};
+}
+
 namespace {
 
 CellStats Cell(const std::vector<const RunRecord*>& runs) {
   CellStats c;
-  std::vector<double> fe, fte, mf, tt;
+  std::vector<double> fe, fte, mf, tt, fae, fate;
+  std::set<std::string> types;
   for (const RunRecord* r : runs) {
     ++c.n;
+    types.insert(r->controller_type);
     c.run_keys.push_back(r->key);
     ++c.status_counts[r->status];
     ++c.sensing_counts[r->sensing];
@@ -41,6 +53,8 @@ CellStats Cell(const std::vector<const RunRecord*>& runs) {
       fe.push_back(r->final_error_mm);
       if (std::isfinite(r->final_true_error_mm)) fte.push_back(r->final_true_error_mm);
       mf.push_back(r->max_force_n);
+      if (std::isfinite(r->final_average_error_mm)) fae.push_back(r->final_average_error_mm);
+      if (std::isfinite(r->final_average_true_error_mm)) fate.push_back(r->final_average_true_error_mm);
     }
     if (r->time_to_1mm_s) tt.push_back(*r->time_to_1mm_s);
   }
@@ -49,6 +63,10 @@ CellStats Cell(const std::vector<const RunRecord*>& runs) {
   c.final_true_error_mm = ComputeStats(fte);
   c.max_force_n = ComputeStats(mf);
   c.time_to_1mm_s = ComputeStats(tt);
+  c.final_average_error_mm = ComputeStats(fae);
+  c.final_average_true_error_mm = ComputeStats(fate);
+  std::tie(c.converged_lo, c.converged_hi) = WilsonInterval(c.converged, c.n);
+  if (types.size() == 1) c.controller_type = *types.begin();
   return c;
 }
 
@@ -84,6 +102,7 @@ void TableOne(const std::set<std::string>& cases, const std::set<std::string>& c
       CellStats c = Cell(in);
       c.case_name = cs;
       c.controller = ct;
+      if (c.controller_type.empty()) c.controller_type = ct;
       rep.table1.push_back(std::move(c));
       if (variants.size() > 1) any_multi_variant = true;
     }
@@ -97,6 +116,7 @@ void TableOne(const std::set<std::string>& cases, const std::set<std::string>& c
         CellStats c = Cell(in);
         c.case_name = cs;
         c.controller = ct;
+        if (c.controller_type.empty()) c.controller_type = ct;
         c.variant = v;
         rep.table1_by_variant.push_back(std::move(c));
       }

@@ -2,6 +2,7 @@
 // Fig. 7's (one per configuration) from the collected runs, in the paper's order.
 #pragma once
 
+#include <utility>
 #include <vector>
 
 #include "tools/report/records.h"
@@ -9,6 +10,11 @@
 namespace softservo::report {
 
 Stats ComputeStats(const std::vector<double>& values);
+
+// The 95 % Wilson score interval of a proportion k/n (Wilson 1927; Agresti & Coull 1998:
+// it keeps its coverage near 95 % for small n where the normal interval does not, and
+// stays inside [0, 1]); NaN for n = 0.
+std::pair<double, double> WilsonInterval(int k, int n);
 
 Report ComputeReport(RunSet set);
 
