@@ -153,6 +153,16 @@ void UpdateStallWatch(const LoopConfig& cfg, const FrameRecord& rec, StallWatch&
   CountStallCauses(cfg, rec, w);
 }
 
+double LongestNoProgress(const LoopConfig& cfg, const std::vector<FrameRecord>& frames) {
+  StallWatch w;
+  double longest = 0;
+  for (const FrameRecord& rec : frames) {
+    UpdateStallWatch(cfg, rec, w);
+    longest = std::max(longest, w.time);
+  }
+  return longest;
+}
+
 std::optional<LoopStop> StopRule(const FrameFacts& f, const LoopConfig& cfg) {
   using S = RunStatus;
   if (f.interrupted) return LoopStop{S::kKilled, "interrupted"};
@@ -649,6 +659,7 @@ void Summarize(const LoopConfig& cfg, const std::optional<LoopStop>& stop, LoopR
   result.final_true_error = count ? true_sum / count : std::numeric_limits<double>::quiet_NaN();
   result.time_to_band = TimeToBand(result.frames, cfg.band, cfg.hold);
   for (const FrameRecord& rec : result.frames) result.max_force_n = std::max(result.max_force_n, rec.force_n);
+  result.longest_no_progress = LongestNoProgress(cfg, result.frames);
   if (stop) {
     result.status = stop->status;
     result.reason = stop->reason;

@@ -258,6 +258,7 @@ struct LoopResult {
   double final_true_error = std::numeric_limits<double>::quiet_NaN();
   double time_to_band = -1;            // [s] first time |e| < band and stays for hold; -1 none
   double max_force_n = 0;
+  double longest_no_progress = 0;      // [s] LongestNoProgress over the frames
   std::vector<std::pair<std::string, double>> profile_ms;  // mean per frame [ms], by name
   // [ms] wall time of the controller's share of a frame (what a rig runs: perception,
   // correction, propagation, static_gamma, control, model; not the truth nor the render)
@@ -327,6 +328,11 @@ std::optional<LoopStop> StopRule(const FrameFacts& facts, const LoopConfig& conf
 
 // Rule 10's watch after one more frame (valid or not).
 void UpdateStallWatch(const LoopConfig& config, const FrameRecord& frame, StallWatch& watch);
+
+// The longest time the frames went without progress of |e| as rule 10 sees it
+// (UpdateStallWatch replayed from the first frame; the largest StallWatch::time): a run's
+// margin to the rule is Stall::time / this. 0 without frames.
+double LongestNoProgress(const LoopConfig& config, const std::vector<FrameRecord>& frames);
 
 using Clock = std::function<double()>;  // seconds, monotonic; may be empty
 using FrameCallback = std::function<bool(const FrameRecord&)>;  // return false to stop

@@ -342,6 +342,7 @@ TEST(ClosedLoop, StalledWhenTheToolIsHeldAtTheFloor) {
             std::string::npos) << r.reason;
   EXPECT_EQ(r.reason.find("weak direction in"), std::string::npos) << "PID records no gamma_f: " << r.reason;
   EXPECT_EQ(std::string(RunStatusName(r.status)), "stalled");
+  EXPECT_NEAR(r.longest_no_progress, 0.5, 1e-12);  // what the rule stopped at
   // 0 turns the rule off: the same run goes to the time limit
   cfg.stall.time = 0;
   EXPECT_EQ(RunClosedLoop(cfg, m.setup, backend).status, RunStatus::kTimeout);
@@ -426,6 +427,33 @@ TEST(StallWatch, ProgressResetsIt) {
     UpdateStallWatch(cfg, rec, w);
     EXPECT_EQ(w.time, 0.0);
   }
+}
+
+// The longest stretch without progress, the watch replayed: 1.5 s (t = 0 to 1.5), reset by
+// the 10 % decrease at t = 2, then 0.7 s; an invalid frame lets time pass.
+TEST(StallWatch, LongestNoProgressIsTheWatchsLargestTime) {
+  LoopConfig cfg;
+  std::vector<FrameRecord> frames;
+  auto add = [&](double t, double scale, bool valid = true) {
+    FrameRecord rec;
+    rec.t = t;
+    rec.error = scale * kFar;
+    rec.sensing_valid = valid;
+    frames.push_back(rec);
+  };
+  add(0.0, 1.0);
+  add(0.5, 0.95);
+  add(1.0, 0.95, false);
+  add(1.5, 0.92);
+  add(2.0, 0.8);  // 20 % below the reference: progress
+  add(2.5, 0.79);
+  add(2.7, 0.78);
+  EXPECT_DOUBLE_EQ(LongestNoProgress(cfg, frames), 1.5);
+  frames.resize(4);
+  EXPECT_DOUBLE_EQ(LongestNoProgress(cfg, frames), 1.5);
+  frames.resize(1);
+  EXPECT_DOUBLE_EQ(LongestNoProgress(cfg, frames), 0.0);
+  EXPECT_DOUBLE_EQ(LongestNoProgress(cfg, {}), 0.0);
 }
 
 // Rule 10 comes last: any other stop, convergence included, wins over it.

@@ -360,6 +360,48 @@ TEST_F(ReportTest, AgainstThePaperCellByCell) {
   EXPECT_THAT(md, HasSubstr("| 1.1 | 13 | no run has results yet |"));
 }
 
+TEST_F(ReportTest, StallMarginOverTheConvergedRuns) {
+  const fs::path d = root_ / "stall";
+  const std::string config = "{\"controller\": {\"type\": \"pa\"}, \"loop\": {\"band_mm\": 1.0, \"stall_time_s\": 10.0}}";
+  // replayed from the time series: 20 mm, then 19 mm for 1.5 s (5 %: no progress), 10 mm at t = 2 (progress)
+  Write(d / "a" / "run.json", RunJson("a", "L-F", "pa"));
+  Write(d / "a" / "config.json", config);
+  Write(d / "a" / "summary.json", Summary("converged", 0.5, 3.0, "5.0", 7));
+  Write(d / "a" / "timeseries.csv",
+        "t_s,err_norm_mm,sensing_valid\n0,20,1\n0.5,19,1\n1,19,0\n1.5,19,1\n2,10,1\n2.5,0.5,1\n3,0.5,1\n");
+  // from the summary's key: 2.5 s of 10 s, the smallest margin
+  Write(d / "b" / "run.json", RunJson("b", "L-F", "pa"));
+  Write(d / "b" / "config.json", config);
+  Write(d / "b" / "summary.json",
+        "{\"status\": \"converged\", \"final_error_mm\": 0.4, \"max_force_n\": 3.0, \"time_to_1mm_s\": 5.0, "
+        "\"frames\": 300, \"longest_no_progress_s\": 2.5}\n");
+  // a run that did not converge is not in the margin
+  Write(d / "c" / "run.json", RunJson("c", "L-F", "pa"));
+  Write(d / "c" / "config.json", config);
+  Write(d / "c" / "summary.json",
+        "{\"status\": \"timeout\", \"final_error_mm\": 4.0, \"max_force_n\": 3.0, \"time_to_1mm_s\": null, "
+        "\"frames\": 300, \"longest_no_progress_s\": 9.0}\n");
+  const Report r = ComputeReport(CollectRuns(d.string()));
+  std::map<std::string, const RunRecord*> by;
+  for (const auto& run : r.set.runs) by[run.run_id] = &run;
+  EXPECT_DOUBLE_EQ(by.at("a")->longest_no_progress_s, 1.5);
+  EXPECT_DOUBLE_EQ(by.at("a")->stall_time_s, 10.0);
+  EXPECT_DOUBLE_EQ(StallMargin(*by.at("a")), 10.0 / 1.5);
+  EXPECT_EQ(r.stall_margin_runs, 2);
+  EXPECT_DOUBLE_EQ(r.min_stall_margin, 4.0);
+  EXPECT_EQ(r.min_stall_margin_run, "b");
+  const CellStats& lf = CellOf(r, "L-F", "pa");
+  EXPECT_EQ(lf.converged_longest_no_progress_s.n, 2);
+  EXPECT_DOUBLE_EQ(lf.converged_longest_no_progress_s.max, 2.5);
+  EXPECT_DOUBLE_EQ(lf.min_stall_margin, 4.0);
+  MarkdownContext ctx;
+  ctx.command = "softservo report stall";
+  const std::string md = ReportMarkdown(r, ctx);
+  EXPECT_THAT(md, HasSubstr("**Smallest margin: 4.0×** (b: 2.50 s of 10.0 s)"));
+  EXPECT_THAT(md, HasSubstr("| L-F | PA | 2 | 2.00 ± 0.71 | 2.50 | 4.0× | b |"));
+  EXPECT_DOUBLE_EQ(ReportJson(r, ctx)["stall_margin"]["min"].get<double>(), 4.0);
+}
+
 TEST_F(ReportTest, WithoutRunJsonLabelsComeFromConfigAndNames) {
   // a folder of run folders as `softservo run` leaves them (e.g. results/quickstart)
   const fs::path d = root_ / "quick";

@@ -151,6 +151,7 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
           {"final_average_true_error_mm", finite_or_null(MeanOverLastSeconds(t, te, kFinalAverageWindowS))},
           {"time_to_1mm_s", r.time_to_band >= 0 ? nlohmann::json(r.time_to_band) : nlohmann::json(nullptr)},
           {"max_force_n", r.max_force_n},
+          {"longest_no_progress_s", r.longest_no_progress},
           {"frames", r.frames.size()},
           {"simulated_s", simulated_s},
           {"wall_s", wall_s},

@@ -149,6 +149,9 @@ bool ApplySummary(const json& s, const std::string& rel, RunRecord& r, std::vect
     fae = number("final_average_error_mm", true);
   if (s.contains("final_average_true_error_mm") && !s["final_average_true_error_mm"].is_null())
     fate = number("final_average_true_error_mm", true);
+  std::optional<double> lnp;
+  if (s.contains("longest_no_progress_s") && !s["longest_no_progress_s"].is_null())
+    lnp = number("longest_no_progress_s", true);
   const bool frames_absent = !s.contains("frames") || (s["frames"].is_null() && !loop_ran);
   if (frames_absent ? loop_ran : !s["frames"].is_number_integer() || s["frames"].get<int64_t>() < 0)
     bad.push_back("frames: expected an integer >= 0, got " + (s.contains("frames") ? s["frames"].dump() : "nothing"));
@@ -166,6 +169,7 @@ bool ApplySummary(const json& s, const std::string& rel, RunRecord& r, std::vect
   r.max_force_n = mf.value_or(kNaN);
   r.final_average_error_mm = fae.value_or(kNaN);
   r.final_average_true_error_mm = fate.value_or(kNaN);
+  r.longest_no_progress_s = lnp.value_or(kNaN);
   r.time_to_1mm_s = tt;
   r.frames = frames_absent ? 0 : static_cast<int>(s["frames"].get<int64_t>());
   return true;
@@ -263,15 +267,18 @@ std::string ConfigControllerType(const json& config) {
                                                                              : std::string();
 }
 
-// A summary older than final_average_error_mm: the mean over the last 2 s from the
-// time series (t_s, err_norm_mm, true_err_norm_mm), as io::SummaryJson computes it.
-void FinalAverageFromTimeseries(const fs::path& path, const std::string& rel, RunRecord& r,
-                                std::vector<Problem>& problems) {
+// A summary older than final_average_error_mm or longest_no_progress_s: both from the
+// time series (t_s, err_norm_mm, true_err_norm_mm, sensing_valid) as the loop and
+// io::SummaryJson compute them: the mean over the last 2 s, and the stall rule's watch
+// replayed (LongestNoProgress) with the run's band and stall time (config.json) and the
+// rule's other constants at their defaults.
+void FromTimeseries(const fs::path& path, const std::string& rel, const std::optional<json>& config, RunRecord& r,
+                    std::vector<Problem>& problems) {
   std::vector<std::vector<std::string>> rows;
   try {
     rows = io::ParseCsv(ReadText(path));
   } catch (const std::exception& e) {
-    problems.push_back({rel, std::string(e.what()) + " (final average error not computed)"});
+    problems.push_back({rel, std::string(e.what()) + " (final average error and stall margin not computed)"});
     return;
   }
   if (rows.empty()) return;
@@ -281,11 +288,13 @@ void FinalAverageFromTimeseries(const fs::path& path, const std::string& rel, Ru
     return std::nullopt;
   };
   const auto ct = column("t_s"), ce = column("err_norm_mm"), cte = column("true_err_norm_mm");
+  const auto cv = column("sensing_valid");
   if (!ct || !ce) {
-    problems.push_back({rel, "expected columns t_s and err_norm_mm (final average error not computed)"});
+    problems.push_back({rel, "expected columns t_s and err_norm_mm (final average error and stall margin not computed)"});
     return;
   }
   std::vector<double> t, e, te;
+  std::vector<FrameRecord> frames;
   for (size_t k = 1; k < rows.size(); ++k) {
     const auto& row = rows[k];
     auto value = [&](std::optional<size_t> c) {
@@ -297,9 +306,24 @@ void FinalAverageFromTimeseries(const fs::path& path, const std::string& rel, Ru
     t.push_back(value(ct));
     e.push_back(value(ce));
     te.push_back(value(cte));
+    FrameRecord rec;
+    rec.t = t.back();
+    rec.error = Eigen::Vector3d(1e-3 * e.back(), 0, 0);
+    rec.sensing_valid = !cv || value(cv) != 0;
+    frames.push_back(rec);
   }
-  r.final_average_error_mm = io::MeanOverLastSeconds(t, e, io::kFinalAverageWindowS);
-  r.final_average_true_error_mm = io::MeanOverLastSeconds(t, te, io::kFinalAverageWindowS);
+  if (std::isnan(r.final_average_error_mm)) {
+    r.final_average_error_mm = io::MeanOverLastSeconds(t, e, io::kFinalAverageWindowS);
+    r.final_average_true_error_mm = io::MeanOverLastSeconds(t, te, io::kFinalAverageWindowS);
+  }
+  if (std::isnan(r.longest_no_progress_s)) {
+    LoopConfig cfg;
+    if (config && config->contains("loop") && (*config)["loop"].is_object()) {
+      const json& loop = (*config)["loop"];
+      if (loop.contains("band_mm") && loop["band_mm"].is_number()) cfg.band = 1e-3 * loop["band_mm"].get<double>();
+    }
+    r.longest_no_progress_s = LongestNoProgress(cfg, frames);
+  }
 }
 
 // Reads one run folder; returns nullopt (with a problem) if its summary is unusable.
@@ -337,8 +361,12 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
   if (r.controller_type.empty()) r.controller_type = r.controller;
   const fs::path ts = folder / "timeseries.csv";
   r.has_timeseries = fs::is_regular_file(ts, ec) && fs::file_size(ts, ec) > 0;
-  if (r.has_summary && r.frames > 0 && r.has_timeseries && std::isnan(r.final_average_error_mm))
-    FinalAverageFromTimeseries(ts, rel("timeseries.csv"), r, problems);
+  if (config && (*config).contains("loop") && (*config)["loop"].is_object() &&
+      (*config)["loop"].contains("stall_time_s") && (*config)["loop"]["stall_time_s"].is_number())
+    r.stall_time_s = (*config)["loop"]["stall_time_s"].get<double>();
+  if (r.has_summary && r.frames > 0 && r.has_timeseries &&
+      (std::isnan(r.final_average_error_mm) || std::isnan(r.longest_no_progress_s)))
+    FromTimeseries(ts, rel("timeseries.csv"), config, r, problems);
   return r;
 }
 

@@ -49,6 +49,11 @@ struct RunRecord {
   // measured and true; from the summary, else from timeseries.csv (summaries older than the key)
   double final_average_error_mm = kNaN;
   double final_average_true_error_mm = kNaN;
+  // [s] the longest stretch without progress of |e| as the stall rule sees it (summary's
+  // longest_no_progress_s, else replayed from timeseries.csv), and the run's
+  // /loop/stall_time_s (config.json; NaN when unknown): its margin to a stall is their ratio
+  double longest_no_progress_s = kNaN;
+  double stall_time_s = kNaN;
   std::optional<double> time_to_1mm_s;  // [s] first time in the band for good; none if never
   int frames = 0;                       // camera frames run (0: the run never started, e.g. unstable)
   double wall_s = kNaN;                 // [s] loop wall time
@@ -92,6 +97,10 @@ struct CellStats {
   Stats final_average_true_error_mm;  // over the runs that ran and have it (simulation)
   double converged_lo = kNaN, converged_hi = kNaN;  // 95 % Wilson score interval of the convergence rate
   std::string controller_type;  // the runs' /controller/type when they share one, else the controller
+  // the stall rule's margin over the converged runs that have it (RunRecord::longest_no_progress_s)
+  Stats converged_longest_no_progress_s;
+  double min_stall_margin = kNaN;  // smallest stall_time_s / longest_no_progress_s
+  std::string min_stall_margin_run;
   Stats time_to_1mm_s;   // over the runs that reached the band (n = how many did)
   std::map<std::string, int> status_counts;
   std::map<std::string, int> sensing_counts;  // runs per RunRecord::sensing
@@ -100,6 +109,11 @@ struct CellStats {
 
 struct Report {
   RunSet set;
+  // the stall rule's smallest margin over every converged run (Table I and Fig. 7 alike)
+  int stall_margin_runs = 0;
+  double min_stall_margin = kNaN;
+  std::string min_stall_margin_run;  // its run id
+  double min_stall_margin_longest_s = kNaN, min_stall_margin_stall_time_s = kNaN;
   std::vector<CellStats> table1;             // (case, controller), Fig. 7 runs excluded; paper order
   std::vector<CellStats> table1_by_variant;  // (case, controller, other labels); empty if no cell has > 1 such value
   std::vector<CellStats> fig7;               // per Fig. 7 configuration, paper order

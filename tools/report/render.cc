@@ -237,6 +237,34 @@ void StatusSection(std::ostringstream& md, const Report& rep) {
   md << "\n";
 }
 
+// The stall rule's margin (docs/report.md#stall-margin): over the converged runs, the
+// longest stretch without progress against /loop/stall_time_s.
+void StallMarginSection(std::ostringstream& md, const Report& rep) {
+  if (rep.stall_margin_runs == 0) return;
+  md << "## The stall rule's margin\n\n";
+  md << "Over the " << rep.stall_margin_runs << " converged run" << (rep.stall_margin_runs == 1 ? "" : "s")
+     << " with a time series or the summary's key: the longest stretch without progress of ‖e‖ (the stall "
+        "rule's watch: ‖e‖ above 2 × the band and not 10 % below its value at the last progress) against "
+        "`/loop/stall_time_s`. A converged run that comes close to the rule's time could have been stopped "
+        "as `stalled`. **Smallest margin: ";
+  if (std::isinf(rep.min_stall_margin)) md << "no converged run ever went a frame without progress";
+  else
+    md << Fmt(rep.min_stall_margin, 1) << "×** (" << Cellify(rep.min_stall_margin_run) << ": "
+       << Fmt(rep.min_stall_margin_longest_s, 2) << " s of " << Fmt(rep.min_stall_margin_stall_time_s, 1) << " s)";
+  md << ".\n\n";
+  md << "| case | controller | converged runs | longest without progress (s) | max (s) | smallest margin | its run |\n";
+  md << "|---|---|---:|---:|---:|---:|---|\n";
+  for (const auto& c : rep.table1) {
+    if (c.converged_longest_no_progress_s.n == 0) continue;
+    md << "| " << Cellify(c.case_name) << " | " << Cellify(ControllerTitle(c.controller)) << " | "
+       << c.converged_longest_no_progress_s.n << " | " << MeanStd(c.converged_longest_no_progress_s, 2) << " | "
+       << Fmt(c.converged_longest_no_progress_s.max, 2) << " | "
+       << (std::isinf(c.min_stall_margin) ? std::string("∞") : Fmt(c.min_stall_margin, 1) + "×") << " | "
+       << Cellify(c.min_stall_margin_run.empty() ? "–" : c.min_stall_margin_run) << " |\n";
+  }
+  md << "\n";
+}
+
 void FigSevenSection(std::ostringstream& md, const Report& rep) {
   if (rep.fig7.empty()) return;
   md << "## Fig. 7: five controller configurations on L-F\n\n";
@@ -341,6 +369,8 @@ json RunJson(const RunRecord& r) {
              {"max_force_n", r.has_summary ? num(r.max_force_n) : json(nullptr)},
              {"final_average_error_mm", num(r.final_average_error_mm)},
              {"final_average_true_error_mm", num(r.final_average_true_error_mm)},
+             {"longest_no_progress_s", num(r.longest_no_progress_s)},
+             {"stall_time_s", num(r.stall_time_s)},
              {"time_to_1mm_s", r.time_to_1mm_s ? json(*r.time_to_1mm_s) : json(nullptr)},
              {"frames", r.frames}};
   if (!r.fig7_config.empty()) rj["fig7_config"] = r.fig7_config;
@@ -361,6 +391,7 @@ std::string ReportMarkdown(const Report& rep, const MarkdownContext& ctx) {
   Preamble(md, rep, ctx);
   TableOneSection(md, rep);
   StatusSection(md, rep);
+  StallMarginSection(md, rep);
   FigSevenSection(md, rep);
   FailedSection(md, rep);
   ProblemsSection(md, rep);
@@ -375,6 +406,12 @@ json ReportJson(const Report& rep, const MarkdownContext& ctx) {
   j["versions"] = rep.versions;
   j["num_runs"] = rep.set.runs.size();
   j["status_counts"] = rep.status_counts;
+  auto num = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
+  j["stall_margin"] = {{"converged_runs", rep.stall_margin_runs},
+                       {"min", std::isinf(rep.min_stall_margin) ? json("inf") : num(rep.min_stall_margin)},
+                       {"run", rep.min_stall_margin_run},
+                       {"longest_no_progress_s", num(rep.min_stall_margin_longest_s)},
+                       {"stall_time_s", num(rep.min_stall_margin_stall_time_s)}};
   j["table1"] = json::array();
   for (const auto& c : rep.table1) {
     json cj = CellJson(c);

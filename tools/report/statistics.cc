@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <set>
 #include <tuple>
 
@@ -35,11 +36,17 @@ std::pair<double, double> WilsonInterval(int k, int n) {
   return {std::max(0.0, centre - half), std::min(1.0, centre + half)};
 }
 
+double StallMargin(const RunRecord& r) {
+  if (!std::isfinite(r.longest_no_progress_s) || !std::isfinite(r.stall_time_s) || r.stall_time_s <= 0) return kNaN;
+  return r.longest_no_progress_s > 0 ? r.stall_time_s / r.longest_no_progress_s
+                                     : std::numeric_limits<double>::infinity();
+}
+
 namespace {
 
 CellStats Cell(const std::vector<const RunRecord*>& runs) {
   CellStats c;
-  std::vector<double> fe, fte, mf, tt, fae, fate;
+  std::vector<double> fe, fte, mf, tt, fae, fate, lnp;
   std::set<std::string> types;
   for (const RunRecord* r : runs) {
     ++c.n;
@@ -57,7 +64,16 @@ CellStats Cell(const std::vector<const RunRecord*>& runs) {
       if (std::isfinite(r->final_average_true_error_mm)) fate.push_back(r->final_average_true_error_mm);
     }
     if (r->time_to_1mm_s) tt.push_back(*r->time_to_1mm_s);
+    if (r->run_status == RunStatus::kConverged && std::isfinite(r->longest_no_progress_s)) {
+      lnp.push_back(r->longest_no_progress_s);
+      const double margin = StallMargin(*r);
+      if (!std::isnan(margin) && !(margin >= c.min_stall_margin)) {
+        c.min_stall_margin = margin;
+        c.min_stall_margin_run = r->run_id;
+      }
+    }
   }
+  c.converged_longest_no_progress_s = ComputeStats(lnp);
   if (c.n > 0) c.convergence_rate = static_cast<double>(c.converged) / c.n;
   c.final_error_mm = ComputeStats(fe);
   c.final_true_error_mm = ComputeStats(fte);
@@ -159,6 +175,16 @@ Report ComputeReport(RunSet set) {
     ++rep.status_counts[r.status];
     if (RankIn(statuses, r.status) == statuses.size()) extra_statuses.insert(r.status);
     if (!r.version.empty()) versions.insert(r.version);
+    const double margin = StallMargin(r);
+    if (r.run_status == RunStatus::kConverged && !std::isnan(margin)) {
+      ++rep.stall_margin_runs;
+      if (!(margin >= rep.min_stall_margin)) {
+        rep.min_stall_margin = margin;
+        rep.min_stall_margin_run = r.run_id;
+        rep.min_stall_margin_longest_s = r.longest_no_progress_s;
+        rep.min_stall_margin_stall_time_s = r.stall_time_s;
+      }
+    }
     if (r.fig7_config.empty()) {
       any_table = true;
       cases.insert(r.case_name);

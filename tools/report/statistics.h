@@ -16,6 +16,10 @@ Stats ComputeStats(const std::vector<double>& values);
 // stays inside [0, 1]); NaN for n = 0.
 std::pair<double, double> WilsonInterval(int k, int n);
 
+// A run's margin to the stall rule: /loop/stall_time_s over its longest stretch without
+// progress (infinite for none); NaN when either is unknown.
+double StallMargin(const RunRecord& run);
+
 Report ComputeReport(RunSet set);
 
 }  // namespace softservo::report
