@@ -4,7 +4,7 @@
 # results/paper/NAME/, keep each run's summary.json and run.json there, then the report
 # over Table I and Fig. 7 together (results/paper/report.md).
 #
-#   tools/paper_results.sh                     # table1 table1-camera fig7
+#   tools/paper_results.sh                     # table1 table1-camera fig7 fig7-camera
 #   tools/paper_results.sh table1-camera       # one sweep (any scenarios/paper/NAME.json)
 #   tools/paper_results.sh --dry-run           # the commands only
 #
@@ -15,7 +15,7 @@
 #   PAPER_JOBS           runs at a time (default: the number of cores)
 #
 # Times on this machine (2 cores): table1 (108 oracle runs) 11 min, table1-camera (144
-# runs through the camera) ~80 min, fig7 (5 runs) 4 min.
+# runs through the camera) ~60 min, fig7 and fig7-camera (15 runs each) ~6 and ~8 min.
 set -euo pipefail
 
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -34,7 +34,7 @@ for a in "$@"; do
     *) sweeps+=("$a") ;;
   esac
 done
-[[ ${#sweeps[@]} -gt 0 ]] || sweeps=(table1 table1-camera fig7)
+[[ ${#sweeps[@]} -gt 0 ]] || sweeps=(table1 table1-camera fig7 fig7-camera)
 
 die() { echo "paper_results: ERROR: $*" >&2; exit 1; }
 run() {

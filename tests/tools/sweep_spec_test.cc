@@ -257,12 +257,22 @@ TEST(PaperSweeps, Table1AndFig7MatchTheSingleCaseScenarioFiles) {
     for (const std::string ctrl : {"pa", "pid", "jacobian"})
       EXPECT_EQ(RunScenario(t1, c + "_m1_" + ctrl + "_s1"), Resolved(io::LoadJsonWithBase(dir + c + "-" + ctrl + ".json")))
           << c << " " << ctrl;
+  // Fig. 7 over 3 seeds, through the oracle and the camera: each seed-1 run is its
+  // single-case file (with /sensing = camera for the camera's), each other seed the same
+  // but its /seed
   const Sweep f7 = LoadSweep(dir + "fig7.json");
-  ASSERT_EQ(f7.runs.size(), 5u);
-  for (const SweepRun& r : f7.runs) {
+  const Sweep f7c = LoadSweep(dir + "fig7-camera.json");
+  ASSERT_EQ(f7.runs.size(), 15u);
+  ASSERT_EQ(f7c.runs.size(), 15u);
+  for (size_t i = 0; i < f7.runs.size(); ++i) {
+    const SweepRun& r = f7.runs[i];
     EXPECT_EQ(Label(r, "case"), "L-F");
-    EXPECT_EQ(RunScenario(f7, r.run_id), Resolved(io::LoadJsonWithBase(dir + "fig7-" + Label(r, "config") + ".json")))
-        << r.run_id;
+    json single = io::LoadJsonWithBase(dir + "fig7-" + Label(r, "config") + ".json");
+    single["seed"] = r.seed;
+    EXPECT_EQ(RunScenario(f7, r.run_id), Resolved(single)) << r.run_id;
+    ASSERT_EQ(f7c.runs[i].run_id, r.run_id);
+    single["sensing"] = "camera";
+    EXPECT_EQ(RunScenario(f7c, r.run_id), Resolved(single)) << r.run_id;
   }
 }
 
