@@ -77,11 +77,6 @@ double JsonReader::Number(const std::string& pointer, double fallback, double lo
   return value;
 }
 
-double JsonReader::RequiredNumber(const std::string& pointer, double lo, double hi, const std::string& unit) {
-  if (!Has(pointer)) Error(pointer, "required key missing (expected a number [" + unit + "])");
-  return Number(pointer, 0.0, lo, hi, unit);
-}
-
 int JsonReader::Integer(const std::string& pointer, int fallback, int lo, int hi) {
   const nlohmann::json* v = Find(pointer);
   int value = fallback;

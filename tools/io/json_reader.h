@@ -31,9 +31,8 @@ class JsonReader {
   void SetOrigins(const JsonOrigins* origins) { origins_ = origins; }
 
   bool Has(const std::string& pointer) const;
-  // Numbers: optional (default) or required; range inclusive [lo, hi]; unit for messages.
+  // Numbers: the fallback when absent; range inclusive [lo, hi]; unit for messages.
   double Number(const std::string& pointer, double fallback, double lo, double hi, const std::string& unit);
-  double RequiredNumber(const std::string& pointer, double lo, double hi, const std::string& unit);
   int Integer(const std::string& pointer, int fallback, int lo, int hi);
   bool Bool(const std::string& pointer, bool fallback);
   std::string String(const std::string& pointer, const std::string& fallback,
