@@ -16,3 +16,7 @@ target_link_libraries(bench_video PRIVATE softservo::video benchmark::benchmark_
 add_executable(bench_loop bench_loop.cc)
 target_link_libraries(bench_loop PRIVATE softservo::experiment benchmark::benchmark)
 target_compile_definitions(bench_loop PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# `softservo plan` on L-F (docs/plan.md; the work counts beside the time)
+add_executable(bench_plan bench_plan.cc)
+target_link_libraries(bench_plan PRIVATE softservo::experiment benchmark::benchmark_main)
+target_compile_definitions(bench_plan PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

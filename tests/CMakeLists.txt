@@ -192,3 +192,9 @@ set_tests_properties(rig_guards_test PROPERTIES LABELS "camera" TIMEOUT 600)
 add_test(NAME rig_convergence_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_convergence_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(rig_convergence_test PROPERTIES LABELS "camera;regression" TIMEOUT 1500)
 softservo_test(plan_test SOURCES core/plan_test.cc LIBS softservo::plan softservo::test_support)
+# `softservo plan` as a user meets it: exit codes, plan.json's work counts, progress, budget
+add_test(NAME plan_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/plan_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(plan_cli_test PROPERTIES LABELS "gmsh" TIMEOUT 600)
+# the plan of L-F at 2059 coarse nodes: the fast path against the direct one
+softservo_test(plan_scenario_test SOURCES tools/plan_scenario_test.cc LIBS softservo::experiment softservo::test_support LABEL regression)
+target_compile_definitions(plan_scenario_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -7,15 +7,11 @@
 #include <memory>
 #include <optional>
 
-#include "core/model/msm.h"
-#include "sim/experiment.h"
-#include "sim/world.h"
 #include "tools/io/atomic_file.h"
 #include "tools/io/gmsh_io.h"
 #include "tools/io/json_file.h"
 #include "tools/io/json_reader.h"
 #include "tools/io/vtu_writer.h"
-#include "tools/scan.h"
 #include "tools/scenario.h"
 #include "tools/version.h"
 
@@ -43,39 +39,6 @@ std::optional<Scenario> LoadScenario(const PlanCommandOptions& opt) {
 }
 
 }  // namespace
-
-ScenarioPlan PlanScenario(const Scenario& s, const std::string& cache_dir,
-                          const std::function<void(const std::string&)>& log_fn) {
-  auto log = [&](const std::string& line) {
-    if (log_fn) log_fn(line);
-  };
-  ScenarioPlan p;
-  const double t0 = Now();
-  // the coarse model as run and rig build it (sim/experiment.h's stage (a)); a scan
-  // source settles the truth only when the scan is not cached
-  std::optional<SettledTruth> truth;
-  auto settled = [&]() -> const SettledTruth& {
-    if (!truth) truth.emplace(BuildSettledTruth(s, cache_dir, log));
-    return *truth;
-  };
-  log("coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
-  CoarseTask coarse = BuildCoarseTask(s, CoarseMesh(s, cache_dir, settled, log), ManipulatedPoint(s));
-  p.mesh = coarse.mesh;
-  const MsmModel& model = *coarse.model;
-  p.task.feature = coarse.setup.feature;
-  p.task.desired = p.task.feature.Position(model.rest_position) - s.initial_error;
-  p.task.workspace.box_min = s.robot.box_min;
-  p.task.workspace.box_max = s.robot.box_max;
-  p.task.workspace.floor_z = s.robot.min_tip_z;
-  p.task.force_limit = s.loop.force_limit;
-  p.task.band = s.loop.band;
-  const double t1 = Now();
-  p.build_seconds = t1 - t0;
-  log("planning on " + std::to_string(model.num_nodes) + " nodes");
-  p.plan = PlanToolDisplacement(model, model.rest_position, p.task);
-  p.seconds = Now() - t1;
-  return p;
-}
 
 nlohmann::json PlanJson(const Scenario& s, const ScenarioPlan& sp) {
   const ToolPlan& p = sp.plan;
@@ -115,10 +78,26 @@ nlohmann::json PlanJson(const Scenario& s, const ScenarioPlan& sp) {
            {{"floor_mm", finite_or_null(1e3 * t.workspace.floor_z)},
             {"box_min_mm", Mm(t.workspace.box_min)},
             {"box_max_mm", Mm(t.workspace.box_max)}}},
+          {"converged", p.converged},
+          {"stopped_by", p.stopped_by},
+          {"solver", PlanSolverName(p.solver)},
           {"iterations", p.iterations},
           {"accepted_steps", p.accepted},
           {"newton_iterations", p.newton_iterations},
           {"load_steps", p.load_steps},
+          {"work",
+           {{"trials", p.iterations},
+            {"accepted", p.accepted},
+            {"failed_trials", p.failed_trials},
+            {"subdivided_trials", p.subdivisions},
+            {"newton_steps", p.newton_iterations},
+            {"cg_iterations", p.cg_iterations},
+            {"tangents", p.tangents},
+            {"tangent_cg_iterations", p.tangent_cg_iterations},
+            {"factorisations", p.factorisations},
+            {"load_steps", p.load_steps}}},
+          {"largest_increment_mm", 1e3 * p.largest_increment},
+          {"force_residual_n", p.force_residual},
           {"nodes", sp.mesh.num_nodes()},
           {"time_s", sp.seconds},
           {"build_time_s", sp.build_seconds}};
@@ -132,10 +111,20 @@ std::string PlanSummaryText(const Scenario& s, const ScenarioPlan& sp) {
   char buf[600];
   std::snprintf(buf, sizeof buf,
                 "%-22s %-10s residual %7.3f mm (from %.3f)  tool (%.2f, %.2f, %.2f) mm, path %.2f mm  |F| %6.2f N  "
-                "strain %.3f  sigma %.3g/%.3g  binds %s  (%.2f s)\n  %s\n",
+                "strain %.3f  sigma %.3g/%.3g  binds %s  (%.2f s, %d trials)\n  %s\n",
                 s.name.c_str(), p.feasible ? "feasible" : "infeasible", 1e3 * p.residual, 1e3 * p.initial_error, d.x(),
                 d.y(), d.z(), 1e3 * p.path_length, p.tool_force.norm(), p.max_spring_strain, p.sigma_min, p.sigma_max,
-                binding.empty() ? "-" : binding.c_str(), sp.seconds, p.reason.c_str());
+                binding.empty() ? "-" : binding.c_str(), sp.seconds, p.iterations, p.reason.c_str());
+  return buf;
+}
+
+std::string PlanProgressLine(const PlanProgress& p, double elapsed_s) {
+  char buf[300];
+  std::snprintf(buf, sizeof buf,
+                "trial %d %s: feature %.4f mm from the target, force residual %.2g N, radius %.3f mm, "
+                "%d Newton steps, %d CG iterations, %d factorisations, %.2f s",
+                p.trial, p.accepted ? "accepted" : "rejected", 1e3 * p.feature_distance, p.force_residual,
+                1e3 * p.radius, p.newton_iterations, p.cg_iterations, p.factorisations, elapsed_s);
   return buf;
 }
 
@@ -152,9 +141,29 @@ int PlanCommand(const PlanCommandOptions& opt) {
   auto log = [&](const std::string& line) {
     if (!opt.quiet) std::cerr << "[" << s.name << "] " << line << "\n";
   };
+  PlanOptions po;
+  bool solver_known = false;
+  for (PlanSolver k : {PlanSolver::kAuto, PlanSolver::kNewtonCg, PlanSolver::kDirect})
+    if (opt.solver == PlanSolverName(k)) po.solver = k, solver_known = true;
+  if (!solver_known) {
+    std::cerr << "softservo plan: --solver: expected auto, newton-cg or direct, got \"" << opt.solver
+              << "\"; nothing written\n";
+    return 2;
+  }
+  // the budget and the progress line (the clock is here, not in core/)
+  double start = 0;
+  bool started = false;
+  auto elapsed = [&] { return Now() - start; };
+  po.stop = [&] {
+    if (!started) start = Now(), started = true;
+    return opt.max_seconds > 0 && elapsed() > opt.max_seconds;
+  };
+  po.progress = [&](const PlanProgress& p) {
+    if (!opt.quiet) std::cerr << "[" << s.name << "] " << PlanProgressLine(p, elapsed()) << "\n";
+  };
   ScenarioPlan sp;
   try {
-    sp = PlanScenario(s, cache, log);
+    sp = PlanScenario(s, cache, log, po);
   } catch (const std::exception& e) {
     std::cerr << "softservo plan: " << e.what() << "\n";
     return 3;
@@ -178,6 +187,11 @@ int PlanCommand(const PlanCommandOptions& opt) {
     std::cerr << "softservo plan: no plan: " << sp.plan.reason << "\n";
     return 3;
   }
+  if (!sp.plan.converged) {
+    std::cerr << "softservo plan: not converged (" << sp.plan.stopped_by << "): " << out.string()
+              << " holds the best plan so far\n";
+    return 3;
+  }
   return 0;
 }
 
@@ -193,6 +207,12 @@ void AddPlanCommand(CLI::App& app) {
   c->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
   c->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
   c->add_flag("--quiet,-q", opt->quiet, "No progress output");
+  c->add_option("--max-seconds", opt->max_seconds,
+                "The plan's time budget in seconds (default 60; 0: none); when it runs out the best plan so far is "
+                "written, marked not converged, and the exit code is 3");
+  c->add_option("--solver", opt->solver,
+                "Equilibrium solver: auto (newton-cg when every spring shares K, else direct), newton-cg (Newton on "
+                "the energy with CG), direct (sparse LDL^T / LU Newton with load steps: the reference)");
   c->callback([opt] {
     const int code = PlanCommand(*opt);
     if (code != 0) throw CLI::RuntimeError(code);

@@ -1,8 +1,9 @@
-// `softservo plan SCENARIO.json [--set /pointer=value ...] [--out plan.json]`: feasibility
-// predicted from the coarse model alone, before anything moves (core/plan/tool_plan.h):
-// the quasi-static tool position that brings the feature closest to the desired point
-// within the workspace (floor, box) and the force limit. Writes plan.json and the
-// predicted deformation (plan.vtu beside it).
+// `softservo plan SCENARIO.json [--set /pointer=value ...] [--out plan.json] [--max-seconds S]
+// [--solver auto|newton-cg|direct] [-q]`: feasibility predicted from the coarse model alone,
+// before anything moves (core/plan/tool_plan.h): the quasi-static tool position that brings
+// the feature closest to the desired point within the workspace (floor, box) and the force
+// limit. Writes plan.json and the predicted deformation (plan.vtu beside it); a progress
+// line per trial on stderr unless -q.
 #pragma once
 
 #include <CLI/CLI.hpp>
@@ -11,9 +12,9 @@
 #include <string>
 #include <vector>
 
-#include "core/mesh/tet_mesh.h"
 #include "core/plan/tool_plan.h"
 #include "sim/scenario.h"
+#include "tools/plan_scenario.h"
 
 namespace softservo {
 
@@ -23,22 +24,9 @@ struct PlanCommandOptions {
   std::vector<std::string> overrides;
   std::string cache_dir;
   bool quiet = false;
+  double max_seconds = 60;      // [s] the plan's budget (model build excluded); <= 0: none
+  std::string solver = "auto";  // PlanSolverName of one
 };
-
-// A scenario's plan: the task as the plan sees it, its result and what it cost.
-struct ScenarioPlan {
-  PlanTask task;
-  ToolPlan plan;
-  TetMesh mesh;         // the coarse mesh (for the .vtu)
-  double seconds = 0;   // [s] wall time of the plan (model build excluded)
-  double build_seconds = 0;  // [s] wall time of the coarse mesh and model
-};
-
-// The plan of scenario s on its coarse model, meshed through the cache in cache_dir. The
-// desired point is the coarse feature at rest minus e(0). Throws std::runtime_error
-// (MsmBuildError for an unstable model) when the model cannot be built.
-ScenarioPlan PlanScenario(const Scenario& s, const std::string& cache_dir,
-                          const std::function<void(const std::string&)>& log = {});
 
 // plan.json's content (docs/outputs.md#planjson).
 nlohmann::json PlanJson(const Scenario& s, const ScenarioPlan& p);
@@ -46,8 +34,14 @@ nlohmann::json PlanJson(const Scenario& s, const ScenarioPlan& p);
 // The plan's lines for a terminal.
 std::string PlanSummaryText(const Scenario& s, const ScenarioPlan& p);
 
+// The progress line of a trial (stderr unless -q): trial, accepted or not, the feature's
+// distance to the target, the equilibrium's force residual, the trust radius, elapsed.
+std::string PlanProgressLine(const PlanProgress& p, double elapsed_s);
+
 // Exit codes: 0 planned (feasible or not: plan.json says which), 2 bad input (nothing
-// written), 3 no plan (the model could not be built or has no equilibrium at the start).
+// written), 3 no plan (the model could not be built or has no equilibrium at the start)
+// or not converged (the budget --max-seconds or the trial cap ran out: plan.json holds the
+// best plan so far with "converged": false).
 int PlanCommand(const PlanCommandOptions& options);
 
 void AddPlanCommand(CLI::App& app);

@@ -34,6 +34,7 @@ struct StaticEquilibrium::Impl {
   bool analyzed = false;
   bool factor_ok = false;            // the held factorisation is usable (of H at some recent x)
   double diag_scale = 1;             // mean |diagonal| of h_uu at rest (the regularisation's scale)
+  int factorisations = 0;            // made so far
 
   explicit Impl(const MsmModel& m) : model(m) {
     if (m.manipulated.size() != 1)
@@ -121,6 +122,7 @@ struct StaticEquilibrium::Impl {
 
   // factorises h_uu; false if singular. negative_pivots: of LDL^T (-1 with LU)
   bool Factorize(int* negative_pivots) {
+    ++factorisations;
     if (uniform_k) {
       if (!analyzed) ldlt.analyzePattern(h_uu);
       analyzed = true;
@@ -192,6 +194,10 @@ struct StaticEquilibrium::Impl {
       if (!std::isfinite(r.max_force_n)) return false;
       if (r.max_force_n < o.force_tolerance) return true;
       if (it == o.max_newton_iterations) return false;
+      if (o.stop && o.stop()) {
+        r.stopped = true;
+        return false;
+      }
       const double f_norm = FreeNorm(force);
       ++r.newton_iterations;
       double new_norm = f_norm;
@@ -219,7 +225,7 @@ struct StaticEquilibrium::Impl {
       return true;
     }
     x = x0;
-    if (depth >= o.max_subdivisions) return false;
+    if (r.stopped || depth >= o.max_subdivisions) return false;
     const Eigen::Vector3d mid = 0.5 * (p_from + p_to);
     return Segment(p_from, mid, x, o, r, depth + 1) && Segment(mid, p_to, x, o, r, depth + 1);
   }
@@ -240,6 +246,7 @@ EquilibriumResult StaticEquilibrium::Solve(const Eigen::Vector3d& tool, Eigen::M
     r.why = "x has " + std::to_string(x.cols()) + " columns, the model " + std::to_string(p.model.num_nodes) + " nodes";
     return r;
   }
+  const int factorisations_before = p.factorisations;
   const Eigen::Vector3d start = x.col(p.tool);
   const Eigen::Vector3d delta = tool - start;
   const int steps = std::max(1, static_cast<int>(std::ceil(delta.norm() / o.max_load_step)));
@@ -247,6 +254,11 @@ EquilibriumResult StaticEquilibrium::Solve(const Eigen::Vector3d& tool, Eigen::M
   for (int k = 1; k <= steps; ++k) {
     const Eigen::Vector3d to = start + (static_cast<double>(k) / steps) * delta;
     if (!p.Segment(from, to, x, o, r, 0)) {
+      r.factorisations = p.factorisations - factorisations_before;
+      if (r.stopped) {
+        r.why = "stopped (budget)";
+        return r;
+      }
       char buf[200];
       std::snprintf(buf, sizeof buf, "no equilibrium found with the tool at (%.3f, %.3f, %.3f) mm (max |f| %.3g N)",
                     1e3 * to.x(), 1e3 * to.y(), 1e3 * to.z(), r.max_force_n);
@@ -255,16 +267,21 @@ EquilibriumResult StaticEquilibrium::Solve(const Eigen::Vector3d& tool, Eigen::M
     }
     from = to;
   }
+  r.factorisations = p.factorisations - factorisations_before;
   r.ok = true;
   return r;
 }
 
-EquilibriumTangent StaticEquilibrium::Tangent(const Eigen::Matrix3Xd& x) {
+int StaticEquilibrium::factorisations() const { return impl_->factorisations; }
+
+EquilibriumTangent StaticEquilibrium::Tangent(const Eigen::Matrix3Xd& x, Operator op) {
   Impl& p = *impl_;
   EquilibriumTangent t;
-  p.Assemble(x, false);
+  const bool projected = op == Operator::kProjected;
+  p.Assemble(x, projected);
   bool factored = p.Factorize(&t.negative_pivots);
-  if (!factored || t.negative_pivots > 0) {
+  t.clamped = projected;
+  if (!projected && (!factored || t.negative_pivots > 0)) {
     t.clamped = true;
     p.Assemble(x, true);
     factored = p.Factorize(nullptr);

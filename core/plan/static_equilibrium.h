@@ -24,6 +24,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <functional>
 #include <memory>
 #include <string>
 
@@ -37,6 +38,7 @@ struct EquilibriumOptions {
   int max_newton_iterations = 30;  // per load step
   double max_load_step = 2.5e-3;   // [m] the tool moves at most this far per load step
   int max_subdivisions = 1;        // a load step that fails is halved at most this many times
+  std::function<bool()> stop;      // asked before every Newton step (may be empty): true ends the solve, not ok
 };
 
 struct EquilibriumResult {
@@ -44,6 +46,8 @@ struct EquilibriumResult {
   int load_steps = 0;           // load steps solved
   int newton_iterations = 0;    // over all load steps
   int clamped_steps = 0;        // Newton steps taken on the clamped tangent
+  int factorisations = 0;       // of H, over all load steps
+  bool stopped = false;         // ended by options.stop
   double max_force_n = 0;       // [N] max |f_i| over free nodes at the end
   std::string why;              // when !ok
 };
@@ -70,8 +74,14 @@ class StaticEquilibrium {
   // On failure x is left at the last equilibrium reached.
   EquilibriumResult Solve(const Eigen::Vector3d& tool, Eigen::Matrix3Xd& x, const EquilibriumOptions& options = {});
 
-  // gamma^inf and dF/dp at x (an equilibrium).
-  EquilibriumTangent Tangent(const Eigen::Matrix3Xd& x);
+  // gamma^inf and dF/dp at x (an equilibrium). kExact: the exact tangent, the projected
+  // one only where it is indefinite (`clamped` then set); kProjected: every S replaced by
+  // P(S) (S2), the operator of the loop's gamma^inf (docs/plan.md#tangent, (P9)-(P10)).
+  enum class Operator { kExact, kProjected };
+  EquilibriumTangent Tangent(const Eigen::Matrix3Xd& x, Operator op = Operator::kExact);
+
+  // Factorisations of H made so far (solves and tangents).
+  int factorisations() const;
 
   // The force the springs exert on the tool node at x [N] (the force sensor's reading).
   Eigen::Vector3d ToolForce(const Eigen::Matrix3Xd& x) const;

@@ -5,6 +5,11 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <optional>
+#include <stdexcept>
+
+#include "core/model/spring_kernel.h"  // SpringS: P(S) of (P10)
+#include "core/model/static_gamma.h"
 
 namespace softservo {
 namespace {
@@ -144,23 +149,205 @@ Eigen::Vector3d ConstrainedStep(const Eigen::Matrix3d& A, const Eigen::Vector3d&
   return best;
 }
 
+const char* PlanSolverName(PlanSolver solver) {
+  switch (solver) {
+    case PlanSolver::kAuto: return "auto";
+    case PlanSolver::kNewtonCg: return "newton-cg";
+    case PlanSolver::kDirect: return "direct";
+  }
+  return "?";
+}
+
+namespace {
+
+// The equilibria and tangents of one plan, on the solver chosen, with its work counted
+// into the plan.
+class PlanEquilibria {
+ public:
+  PlanEquilibria(const MsmModel& m, PlanSolver solver, const PlanOptions& o, ToolPlan& plan)
+      : m_(m), solver_(solver), o_(o), plan_(plan), direct_(m) {
+    if (solver_ == PlanSolver::kNewtonCg) energy_.emplace(m);
+    newton_ = o.newton;
+    direct_options_ = o.equilibrium;
+    if (o.stop) newton_.stop = direct_options_.stop = o.stop;
+    tool_ = direct_.tool_node();
+  }
+
+  bool stopped() const { return stopped_; }
+  int tool() const { return tool_; }
+
+  // The start: the equilibrium with the tool where x holds it; with the energy, the weight
+  // ramped (1/4, 1/2, ... then in 16ths) only when the direct solve fails.
+  bool Start(Eigen::Matrix3Xd& x, std::string* why) {
+    if (solver_ == PlanSolver::kDirect) {
+      const EquilibriumResult r = direct_.Solve(x.col(tool_), x, direct_options_);
+      Account(r);
+      if (!r.ok) *why = r.why;
+      return r.ok;
+    }
+    const Eigen::Matrix3Xd x0 = x;
+    for (int pieces : {1, 4, 16}) {
+      x = x0;
+      bool ok = true;
+      for (int j = 1; j <= pieces && ok; ++j) {
+        NewtonCgOptions o = newton_;
+        o.weight_scale = static_cast<double>(j) / pieces;
+        const NewtonCgResult r = energy_->Solve(x, o);
+        Account(r);
+        ok = r.ok;
+        if (!ok) *why = r.why;
+      }
+      if (ok || stopped_) return ok;
+    }
+    return false;
+  }
+
+  // The equilibrium with the tool moved from x_from's to p (x_from an equilibrium, gamma its
+  // tangent) into x_out; false when none was found.
+  bool Move(const Eigen::Matrix3Xd& x_from, const GammaField& gamma, const Eigen::Vector3d& p, Eigen::Matrix3Xd& x_out,
+            std::string* why) {
+    if (solver_ == PlanSolver::kDirect) {
+      x_out = x_from;
+      const EquilibriumResult r = direct_.Solve(p, x_out, direct_options_);
+      Account(r);
+      if (!r.ok) *why = r.why;
+      return r.ok;
+    }
+    return MoveByEnergy(x_from, gamma, p, x_out, 0, why);
+  }
+
+  // gamma^inf and dF/dp at the equilibrium x, from the projected operator (P9)-(P10)
+  EquilibriumTangent Tangent(const Eigen::Matrix3Xd& x) {
+    ++plan_.tangents;
+    if (solver_ == PlanSolver::kDirect) {
+      const int before = direct_.factorisations();
+      EquilibriumTangent t = direct_.Tangent(x, StaticEquilibrium::Operator::kProjected);
+      plan_.factorisations += direct_.factorisations() - before;
+      return t;
+    }
+    bool ok = SolveStaticGammaCg(m_, x, gamma_solver_, o_.gamma_tolerance, o_.gamma_max_iterations, 1);
+    plan_.tangent_cg_iterations += gamma_solver_.last_iterations;
+    if (!ok) {  // from a cold start once
+      gamma_solver_.has_solution = false;
+      ok = SolveStaticGammaCg(m_, x, gamma_solver_, o_.gamma_tolerance, o_.gamma_max_iterations, 1);
+      plan_.tangent_cg_iterations += gamma_solver_.last_iterations;
+    }
+    if (!ok) {
+      char buf[200];
+      std::snprintf(buf, sizeof buf, "the tangent's CG (P9) did not converge: relative residual %.3g after %d iterations",
+                    gamma_solver_.last_residual, gamma_solver_.last_iterations);
+      throw std::runtime_error(buf);
+    }
+    EquilibriumTangent t;
+    t.gamma = gamma_solver_.gamma;
+    t.clamped = true;
+    // (P10): dF/dp = sum over the tool's springs of K P(S) (gamma_j - I)
+    for (int s = 0; s < m_.num_springs; ++s) {
+      const int a = m_.spring_a[s], b = m_.spring_b[s];
+      if (a != tool_ && b != tool_) continue;
+      const int j = a == tool_ ? b : a;
+      const Eigen::Matrix3d gj = Eigen::Map<const Eigen::Matrix3d>(t.gamma.col(j).data());
+      t.force_gradient += m_.spring_k.col(s).asDiagonal() * detail::SpringS(m_, x, s, true) *
+                          (gj - Eigen::Matrix3d::Identity());
+    }
+    return t;
+  }
+
+  Eigen::Vector3d ToolForce(const Eigen::Matrix3Xd& x) const { return direct_.ToolForce(x); }
+  double MaxForce(const Eigen::Matrix3Xd& x) const { return direct_.MaxFreeForce(x); }
+
+ private:
+  void Account(const EquilibriumResult& r) {
+    plan_.newton_iterations += r.newton_iterations;
+    plan_.load_steps += r.load_steps;
+    plan_.factorisations += r.factorisations;
+    stopped_ = stopped_ || r.stopped;
+  }
+  void Account(const NewtonCgResult& r) {
+    plan_.newton_iterations += r.newton_iterations;
+    plan_.cg_iterations += r.cg_iterations;
+    stopped_ = stopped_ || r.stopped;
+  }
+
+  // one equilibrium from the prediction x_u += gamma_u (p - p_from); on failure the move
+  // in halves, each from the last equilibrium, up to max_subdivisions levels
+  bool MoveByEnergy(const Eigen::Matrix3Xd& x_from, const GammaField& gamma, const Eigen::Vector3d& p,
+                    Eigen::Matrix3Xd& x_out, int depth, std::string* why) {
+    const Eigen::Vector3d from = x_from.col(tool_);
+    const Eigen::Vector3d dp = p - from;
+    x_out = x_from;
+    for (int i = 0; i < m_.num_nodes; ++i)
+      if (m_.kind[i] == NodeKind::kFree) x_out.col(i) += Eigen::Map<const Eigen::Matrix3d>(gamma.col(i).data()) * dp;
+    x_out.col(tool_) = p;
+    const NewtonCgResult r = energy_->Solve(x_out, newton_);
+    Account(r);
+    if (r.ok) {
+      plan_.largest_increment = std::max(plan_.largest_increment, dp.norm());
+      return true;
+    }
+    *why = r.why;
+    if (stopped_ || depth >= o_.max_subdivisions) return false;
+    if (depth == 0) ++plan_.subdivisions;
+    const Eigen::Vector3d mid = from + 0.5 * dp;
+    Eigen::Matrix3Xd x_mid;
+    return MoveByEnergy(x_from, gamma, mid, x_mid, depth + 1, why) &&
+           MoveByEnergy(x_mid, gamma, p, x_out, depth + 1, why);
+  }
+
+  const MsmModel& m_;
+  const PlanSolver solver_;
+  const PlanOptions& o_;
+  ToolPlan& plan_;
+  StaticEquilibrium direct_;  // kDirect's solver; the tool force and the force residual on both
+  std::optional<EnergyEquilibrium> energy_;
+  StaticGammaSolver gamma_solver_;
+  NewtonCgOptions newton_;
+  EquilibriumOptions direct_options_;
+  int tool_ = -1;
+  bool stopped_ = false;
+};
+
+// (P11): the constrained step within the trust region: mu_floor inside, else the mu with
+// |dp(mu)| = radius by bisection on log mu (|dp(mu)| <= 2 |J^T r| / mu bounds the search)
+Eigen::Vector3d TrustRegionStep(const Eigen::Matrix3d& J, const Eigen::Vector3d& r, double mu_floor,
+                                const Constraints& c, double radius) {
+  Eigen::Vector3d dp = ConstrainedStep(J, r, mu_floor, c.C, c.d);
+  if (dp.norm() <= radius) return dp;
+  double lo = std::max(mu_floor, 1e-300), hi = std::max(2.0 * (J.transpose() * r).norm() / radius, 2.0 * lo);
+  Eigen::Vector3d best = ConstrainedStep(J, r, hi, c.C, c.d);
+  for (int k = 0; k < 60 && hi > lo * (1 + 1e-6); ++k) {
+    const double mid = std::sqrt(lo * hi);
+    const Eigen::Vector3d step = ConstrainedStep(J, r, mid, c.C, c.d);
+    if (step.norm() > radius) {
+      lo = mid;
+    } else {
+      hi = mid;
+      best = step;
+    }
+  }
+  if (best.norm() > radius) best *= radius / best.norm();
+  return best;
+}
+
+}  // namespace
+
 ToolPlan PlanToolDisplacement(const MsmModel& model, const Eigen::Matrix3Xd& x_start, const PlanTask& task,
                               const PlanOptions& o) {
   ToolPlan plan;
-  StaticEquilibrium eq(model);
-  const int tool = eq.tool_node();
+  plan.solver = o.solver;
+  if (plan.solver == PlanSolver::kAuto)
+    plan.solver = EnergyEquilibrium::Applies(model) ? PlanSolver::kNewtonCg : PlanSolver::kDirect;
+  PlanEquilibria eq(model, plan.solver, o, plan);
+  const int tool = eq.tool();
   plan.x = x_start;
   plan.desired = task.desired;
   plan.tool_start = plan.tool_end = x_start.col(tool);
   plan.path.push_back(plan.tool_start);
-  auto account = [&](const EquilibriumResult& r) {
-    plan.newton_iterations += r.newton_iterations;
-    plan.load_steps += r.load_steps;
-  };
-  const EquilibriumResult start = eq.Solve(plan.tool_start, plan.x, o.equilibrium);
-  account(start);
-  if (!start.ok) {
-    plan.reason = "the start state has no equilibrium: " + start.why;
+  std::string why;
+  if (!eq.Start(plan.x, &why)) {
+    plan.stopped_by = eq.stopped() ? "budget" : "no equilibrium";
+    plan.reason = eq.stopped() ? "stopped (budget) before the start state's equilibrium"
+                               : "the start state has no equilibrium: " + why;
     return plan;
   }
   Eigen::Vector3d p = plan.tool_start;
@@ -173,25 +360,76 @@ ToolPlan PlanToolDisplacement(const MsmModel& model, const Eigen::Matrix3Xd& x_s
   Eigen::Matrix3d J = task.feature.Gamma(t.gamma);
   const double sigma0 = Eigen::JacobiSVD<Eigen::Matrix3d>(J).singularValues()[0];
   const double mu_floor = 1e-12 * sigma0 * sigma0;
-  double mu = 1e-3 * sigma0 * sigma0;
+  double radius = o.initial_radius;
   plan.solved = true;
   Eigen::Matrix3Xd x_trial;
-  for (; plan.iterations < o.max_iterations && r.norm() > o.residual_tolerance; ++plan.iterations) {
+  double trial_force = eq.MaxForce(plan.x);
+  plan.force_residual = trial_force;
+  auto report = [&](bool accepted) {
+    if (!o.progress) return;
+    PlanProgress pr;
+    pr.trial = plan.iterations;
+    pr.accepted = accepted;
+    pr.feature_distance = r.norm();
+    pr.force_residual = trial_force;
+    pr.radius = radius;
+    pr.newton_iterations = plan.newton_iterations;
+    pr.cg_iterations = plan.cg_iterations;
+    pr.factorisations = plan.factorisations;
+    o.progress(pr);
+  };
+  auto stop = [&](const char* by, bool converged) {
+    plan.stopped_by = by;
+    plan.converged = converged;
+  };
+  for (;;) {
+    if (r.norm() <= o.residual_tolerance) {
+      stop("residual", true);
+      break;
+    }
+    if (plan.iterations >= o.max_iterations) {
+      stop("iterations", false);
+      break;
+    }
+    if (o.stop && o.stop()) {
+      stop("budget", false);
+      break;
+    }
+    if (radius < o.step_tolerance) {
+      stop("radius", true);
+      break;
+    }
     const Constraints c = StepConstraints(task, p, F, t.force_gradient);
-    Eigen::Vector3d dp = ConstrainedStep(J, r, mu, c.C, c.d);
-    if (dp.norm() > o.max_step) dp *= o.max_step / dp.norm();
-    if (dp.norm() < o.step_tolerance) break;
+    const Eigen::Vector3d dp = TrustRegionStep(J, r, mu_floor, c, radius);
+    if (dp.norm() < o.step_tolerance) {
+      stop("step", true);
+      break;
+    }
     const double predicted = r.squaredNorm() - (J * dp + r).squaredNorm();
-    x_trial = plan.x;
-    const EquilibriumResult e = eq.Solve(p + dp, x_trial, o.equilibrium);
-    account(e);
+    if (!(predicted > o.decrease_tolerance)) {
+      stop("decrease", true);
+      break;
+    }
+    ++plan.iterations;
+    const bool found = eq.Move(plan.x, t.gamma, p + dp, x_trial, &why);
+    if (eq.stopped()) {
+      stop("budget", false);
+      break;
+    }
+    if (!found) {
+      ++plan.failed_trials;
+      radius = 0.25 * dp.norm();
+      report(false);
+      continue;
+    }
+    trial_force = eq.MaxForce(x_trial);
     const Eigen::Vector3d r_trial = task.feature.Position(x_trial) - task.desired;
     const Eigen::Vector3d F_trial = eq.ToolForce(x_trial);
-    const double actual = r.squaredNorm() - r_trial.squaredNorm();
+    const double rho = (r.squaredNorm() - r_trial.squaredNorm()) / predicted;
     const bool within_force = !(F_trial.norm() > task.force_limit * (1.0 + kForceActiveShare));
-    if (!e.ok || !within_force || !(actual > 1e-4 * predicted) || !(actual > 0)) {
-      mu = std::max(10.0 * mu, mu_floor);
-      if (mu > 1e8 * sigma0 * sigma0) break;
+    if (!within_force || !(rho > 1e-4)) {  // (P12): rejected
+      radius = 0.25 * dp.norm();
+      report(false);
       continue;
     }
     ++plan.accepted;
@@ -199,14 +437,18 @@ ToolPlan PlanToolDisplacement(const MsmModel& model, const Eigen::Matrix3Xd& x_s
     plan.path_length += dp.norm();
     plan.path.push_back(p);
     plan.x = x_trial;
+    plan.force_residual = trial_force;
     r = r_trial;
     F = F_trial;
     t = eq.Tangent(plan.x);
     plan.clamped_tangent = plan.clamped_tangent || t.clamped;
     J = task.feature.Gamma(t.gamma);
-    mu = std::max(mu / 3.0, mu_floor);
+    if (rho < 0.25) radius = 0.25 * dp.norm();  // (P12)
+    else if (rho > 0.75 && dp.norm() >= 0.99 * radius) radius = std::min(2.0 * radius, o.max_radius);
+    report(true);
   }
   plan.tool_end = p;
+  plan.gamma = t.gamma;
   plan.feature_end = task.feature.Position(plan.x);
   plan.residual = r.norm();
   plan.tool_force = F;
@@ -218,6 +460,7 @@ ToolPlan PlanToolDisplacement(const MsmModel& model, const Eigen::Matrix3Xd& x_s
   plan.binding = Binding(task, p, F);
   plan.feasible = plan.residual <= task.band;
   plan.reason = Describe(plan, task);
+  if (!plan.converged) plan.reason += " (not converged: " + plan.stopped_by + ")";
   return plan;
 }
 

@@ -1,4 +1,6 @@
-// The static equilibrium with the tool held, its derivative, and the plan on it.
+// The static equilibrium with the tool held, its derivative, and the plan on it; the
+// energy path (docs/plan.md) against finite differences and against the direct LDL^T path.
+#include "core/plan/energy_equilibrium.h"
 #include "core/plan/static_equilibrium.h"
 #include "core/plan/tool_plan.h"
 
@@ -246,5 +248,355 @@ TEST(ToolPlan, AFeatureBesideTheClampIsInfeasibleWithTheBoxBinding) {
   EXPECT_THAT(plan.reason, HasSubstr("the tool on its workspace box (box_max_y)"));
 }
 
+// ---------------------------------------------------------------- the energy (docs/plan.md)
+
+// The block off equilibrium: every free node moved (bottom nodes into the table), the tool
+// pressed down and sideways: stretched and compressed springs, the table's penalty active.
+Eigen::Matrix3Xd Disturbed(const Block& b) {
+  Eigen::Matrix3Xd x = b.model.rest_position;
+  for (int i = 0; i < b.model.num_nodes; ++i) {
+    if (b.model.kind[i] != NodeKind::kFree) continue;
+    const Eigen::Vector3d r = b.model.rest_position.col(i);
+    x.col(i) += Eigen::Vector3d(0.002 * std::sin(97 * r.x() + 13 * r.z()), 0.0015 * std::cos(71 * r.y() + 7 * r.x()),
+                                -0.001 - 0.002 * std::sin(53 * r.y() + 0.3));
+  }
+  x.col(b.model.manipulated[0]) += Eigen::Vector3d(-0.006, 0.004, -0.008);
+  return x;
+}
+
+Eigen::Matrix3Xd SomeDirection(const MsmModel& m) {
+  Eigen::Matrix3Xd v = Eigen::Matrix3Xd::Zero(3, m.num_nodes);
+  for (int i = 0; i < m.num_nodes; ++i)
+    if (m.kind[i] == NodeKind::kFree) v.col(i) = Eigen::Vector3d(std::sin(1.0 + i), std::cos(2.0 * i), std::sin(0.5 * i));
+  return v;
+}
+
+// (P2)-(P3): the gradient is -K^-1 times the force residual, and the derivative of (P1)
+TEST(EnergyEquilibrium, GradientIsTheScaledForceResidualAndTheEnergysDerivative) {
+  const Block b = MakeBlock();
+  EnergyEquilibrium energy(b.model);
+  const Eigen::Matrix3Xd x = Disturbed(b);
+  int pressing = 0;
+  for (int i = 0; i < b.model.num_nodes; ++i) pressing += b.model.kind[i] == NodeKind::kFree && x(2, i) < 0;
+  ASSERT_GT(pressing, 5);  // the table's penalty is in the test
+  for (double weight_scale : {1.0, 0.5}) {
+    Eigen::Matrix3Xd g, f(3, b.model.num_nodes);
+    energy.Gradient(x, g, weight_scale);
+    ComputeForces(b.model, x, Eigen::Matrix3Xd::Zero(3, b.model.num_nodes), nullptr, f);
+    double worst_force = 0;
+    for (int i = 0; i < b.model.num_nodes; ++i) {
+      if (b.model.kind[i] != NodeKind::kFree) {
+        EXPECT_EQ(g.col(i), Eigen::Vector3d::Zero());
+        continue;
+      }
+      const Eigen::Vector3d fi = f.col(i) + (weight_scale - 1) * b.model.weight.col(i);
+      worst_force = std::max(worst_force, fi.cwiseAbs().maxCoeff());
+      EXPECT_LT((g.col(i) + fi.cwiseQuotient(b.model.spring_k.col(0))).norm(), 1e-15) << "node " << i;
+    }
+    EXPECT_EQ(energy.MaxFreeForce(x, weight_scale), worst_force);
+    const double h = 1e-7;
+    for (int i = 0; i < b.model.num_nodes; i += 5) {
+      if (b.model.kind[i] != NodeKind::kFree) continue;
+      for (int c = 0; c < 3; ++c) {
+        Eigen::Matrix3Xd xp = x, xm = x;
+        xp(c, i) += h;
+        xm(c, i) -= h;
+        const double fd = (energy.Energy(xp, weight_scale) - energy.Energy(xm, weight_scale)) / (2 * h);
+        EXPECT_NEAR(fd, g(c, i), 1e-8 * g.cwiseAbs().maxCoeff()) << "node " << i << " axis " << c;
+      }
+    }
+  }
+}
+
+// (P8): the change of E summed term by term is the difference of energies where that is
+// accurate, and still the first-order change g.delta where the difference is only rounding
+TEST(EnergyEquilibrium, EnergyChangeIsExactWhereTheDifferenceOfEnergiesIsNot) {
+  const Block b = MakeBlock();
+  EnergyEquilibrium energy(b.model);
+  const Eigen::Matrix3Xd x = Disturbed(b);
+  const Eigen::Matrix3Xd v = 1e-3 * SomeDirection(b.model);
+  for (double t : {1.0, 0.3}) {
+    const double change = energy.EnergyChange(x, v, t);
+    const double difference = energy.Energy(x + t * v) - energy.Energy(x);
+    EXPECT_NEAR(change, difference, 1e-10 * std::abs(difference)) << "t " << t;
+  }
+  Eigen::Matrix3Xd g;
+  energy.Gradient(x, g);
+  const double t = 1e-10;  // a step of 1e-13 m: second-order terms ~1e-26, rounding of E ~1e-21
+  const double first_order = t * (g.array() * v.array()).sum();
+  EXPECT_NEAR(energy.EnergyChange(x, v, t), first_order, 1e-6 * std::abs(first_order));
+}
+
+// (P4): Hessian-vector products against central differences of the gradient
+TEST(EnergyEquilibrium, HessianProductsMatchDifferencesOfGradients) {
+  const Block b = MakeBlock();
+  EnergyEquilibrium energy(b.model);
+  const Eigen::Matrix3Xd x = Disturbed(b);
+  const Eigen::Matrix3Xd v = SomeDirection(b.model);
+  Eigen::Matrix3Xd hv, gp, gm;
+  energy.HessianProduct(x, v, hv);
+  const double h = 1e-7;
+  energy.Gradient(x + h * v, gp);
+  energy.Gradient(x - h * v, gm);
+  const Eigen::Matrix3Xd fd = (gp - gm) / (2 * h);
+  EXPECT_LT((hv - fd).norm(), 1e-6 * hv.norm()) << (hv - fd).cwiseAbs().maxCoeff();
+  for (int i = 0; i < b.model.num_nodes; ++i)
+    if (b.model.kind[i] != NodeKind::kFree) EXPECT_EQ(hv.col(i), Eigen::Vector3d::Zero());
+}
+
+TEST(EnergyEquilibrium, RefusesAModelWithoutAnEnergy) {
+  Block b = MakeBlock();
+  b.model.spring_k.col(3) *= 2;
+  EXPECT_FALSE(EnergyEquilibrium::Applies(b.model));
+  try {
+    EnergyEquilibrium e(b.model);
+    FAIL() << "no throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("spring 3's K differs from spring 0's"));
+  }
+}
+
+TEST(EnergyEquilibrium, ChainHasItsClosedFormEquilibrium) {
+  const int n = 5;
+  const double l0 = 0.01;
+  const MsmModel m = MakeChain(n, l0);
+  EnergyEquilibrium energy(m);
+  Eigen::Matrix3Xd x = m.rest_position;
+  const Eigen::Vector3d x0 = m.rest_position.col(0);
+  for (int i = 0; i <= n; ++i) x.col(i) = x0 + 1.2 * (m.rest_position.col(i) - x0);
+  const Eigen::Vector3d p = x.col(n) + Eigen::Vector3d(0.012, 0.02, -0.015);
+  x.col(n) = p;
+  const NewtonCgResult r = energy.Solve(x);
+  ASSERT_TRUE(r.ok) << r.why;
+  EXPECT_LT(r.max_force_n, 1e-10);
+  for (int i = 0; i <= n; ++i)
+    EXPECT_LT((x.col(i) - (x0 + (static_cast<double>(i) / n) * (p - x0))).norm(), 1e-11) << "node " << i;
+}
+
+// Two springs end to end, the tool pushed to half their length: the straight line is an
+// equilibrium (unstable: both springs compressed to half, S indefinite across them) and
+// the stable ones are the bent states with both springs at rest length. Newton on E with
+// its line search leaves the straight line from a start 0.1 mm off it; Newton on |f| = 0
+// with the exact tangent goes to the straight line, the nearest stationary point.
+TEST(EnergyEquilibrium, NewtonOnTheEnergyLeavesAnUnstableEquilibrium) {
+  const double l0 = 0.01;
+  Eigen::Matrix3Xd nodes(3, 3);
+  nodes << 0, l0, 2 * l0, 0, 0, 0, 0.05, 0.05, 0.05;
+  MsmParams params;
+  params.table = false;
+  const MsmModel m =
+      BuildMsmModelFromSprings(nodes, {{0, 1}, {1, 2}}, Eigen::VectorXd::Constant(3, 1e-6), params, {0}, {2}, true);
+  Eigen::Matrix3Xd start = nodes;
+  start.col(1) = Eigen::Vector3d(0.5 * l0, 1e-4, 0.05);
+  start.col(2) = Eigen::Vector3d(l0, 0, 0.05);
+  Eigen::Matrix3Xd x = start;
+  EnergyEquilibrium energy(m);
+  const NewtonCgResult r = energy.Solve(x);
+  ASSERT_TRUE(r.ok) << r.why;
+  EXPECT_NEAR((x.col(1) - x.col(0)).norm(), l0, 1e-11);
+  EXPECT_NEAR((x.col(2) - x.col(1)).norm(), l0, 1e-11);
+  EXPECT_GT(r.energy_decrease, 0);
+  EXPECT_LT(energy.Energy(x), 1e-20);
+  Eigen::Matrix3Xd x_direct = start;
+  StaticEquilibrium direct(m);
+  ASSERT_TRUE(direct.Solve(start.col(2), x_direct).ok);
+  EXPECT_LT(std::abs(x_direct(1, 1)), 1e-9) << "the direct path's Newton found the bent state";
+}
+
+// the same equilibria as the direct path (LDL^T Newton with load steps), to the force tolerance
+TEST(EnergyEquilibrium, SolvesTheDirectPathsEquilibria) {
+  const Block b = MakeBlock();
+  EnergyEquilibrium energy(b.model);
+  StaticEquilibrium direct(b.model);
+  const int tool = direct.tool_node();
+  const Eigen::Vector3d rest_tool = b.model.rest_position.col(tool);
+  for (const Eigen::Vector3d& move : {Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(-0.006, 0.004, -0.008),
+                                      Eigen::Vector3d(0.004, -0.003, 0.012)}) {
+    Eigen::Matrix3Xd x_direct = b.model.rest_position, x_energy = b.model.rest_position;
+    ASSERT_TRUE(direct.Solve(rest_tool + move, x_direct).ok);
+    x_energy.col(tool) = rest_tool + move;
+    const NewtonCgResult r = energy.Solve(x_energy);
+    ASSERT_TRUE(r.ok) << r.why;
+    EXPECT_LT(r.max_force_n, 1e-10);
+    EXPECT_LT(direct.MaxFreeForce(x_energy), 1e-10);
+    EXPECT_LT((x_energy - x_direct).cwiseAbs().maxCoeff(), 1e-9) << "move " << move.transpose();
+    EXPECT_GT(r.cg_iterations, r.newton_iterations);  // the CG ran
+  }
+}
+
+// ---------------------------------------------------------------- the plan: fast path against the direct one
+
+PlanOptions WithSolver(PlanSolver solver) {
+  PlanOptions o;
+  o.solver = solver;
+  return o;
+}
+
+// the two paths' plans: the same answer (docs/plan.md), gamma of both within 1e-9 of the
+// sparse-LU oracle of the projected operator
+void ExpectSamePlan(const MsmModel& m, const ToolPlan& direct, const ToolPlan& fast) {
+  ASSERT_EQ(direct.solver, PlanSolver::kDirect);
+  ASSERT_EQ(fast.solver, PlanSolver::kNewtonCg);
+  EXPECT_TRUE(direct.solved && fast.solved) << direct.reason << " | " << fast.reason;
+  EXPECT_TRUE(direct.converged && fast.converged) << direct.stopped_by << " | " << fast.stopped_by;
+  EXPECT_EQ(fast.feasible, direct.feasible);
+  EXPECT_EQ(fast.binding, direct.binding);
+  EXPECT_LT((fast.tool_end - direct.tool_end).norm(), 1e-6);
+  EXPECT_NEAR(fast.residual, direct.residual, 1e-6);
+  EXPECT_NEAR(fast.tool_force.norm(), direct.tool_force.norm(), 1e-4 * direct.tool_force.norm());
+  EXPECT_NEAR(fast.sigma_min / fast.sigma_max, direct.sigma_min / direct.sigma_max,
+              1e-4 * direct.sigma_min / direct.sigma_max);
+  EXPECT_LT(fast.force_residual, 1e-10);
+  EXPECT_LT(direct.force_residual, 1e-10);
+  const GammaField oracle = testing::StaticGamma(m, fast.x, testing::SpringOperator::kPsdProjection);
+  EXPECT_LT((fast.gamma - oracle).cwiseAbs().maxCoeff(), 1e-9);
+  const GammaField oracle_direct = testing::StaticGamma(m, direct.x, testing::SpringOperator::kPsdProjection);
+  EXPECT_LT((direct.gamma - oracle_direct).cwiseAbs().maxCoeff(), 1e-9);
+  // the work each path counts
+  EXPECT_EQ(fast.factorisations, 0);
+  EXPECT_EQ(direct.cg_iterations, 0);
+  EXPECT_GT(fast.cg_iterations, 0);
+  EXPECT_GT(direct.factorisations, 0);
+  EXPECT_EQ(fast.tangents, fast.accepted + 1);
+  std::printf("work: %d/%d trials, Newton %d/%d, CG %d (tangent %d), factorisations %d, subdivided %d, largest %.2f mm\n",
+              fast.iterations, direct.iterations, fast.newton_iterations, direct.newton_iterations, fast.cg_iterations,
+              fast.tangent_cg_iterations, direct.factorisations, fast.subdivisions, 1e3 * fast.largest_increment);
+}
+
+struct PlanPair {
+  ToolPlan direct, fast;
+};
+PlanPair BothPaths(const MsmModel& m, const Eigen::Matrix3Xd& x0, const PlanTask& task, PlanOptions o = {}) {
+  PlanPair p;
+  o.solver = PlanSolver::kDirect;
+  p.direct = PlanToolDisplacement(m, x0, task, o);
+  o.solver = PlanSolver::kNewtonCg;
+  p.fast = PlanToolDisplacement(m, x0, task, o);
+  return p;
+}
+
+TEST(PlanPaths, AgreeOnAReachableTarget) {
+  const Block b = MakeBlock();
+  StaticEquilibrium eq(b.model);
+  Eigen::Matrix3Xd x0 = b.model.rest_position;
+  ASSERT_TRUE(eq.Solve(x0.col(eq.tool_node()), x0).ok);
+  const Eigen::Vector3d desired = FeatureAt(b, eq, x0, x0.col(eq.tool_node()) + Eigen::Vector3d(-0.008, 0.006, 0.01));
+  const PlanPair p = BothPaths(b.model, b.model.rest_position, TaskFor(b, desired));
+  ExpectSamePlan(b.model, p.direct, p.fast);
+  EXPECT_TRUE(p.fast.feasible);
+  EXPECT_EQ(p.fast.solver, PlanToolDisplacement(b.model, x0, TaskFor(b, desired)).solver);  // kAuto: the fast path
+  // one equilibrium per trial: the first trial's whole 5 mm step solved in one jump, none subdivided
+  EXPECT_EQ(p.fast.subdivisions, 0);
+  EXPECT_GE(p.fast.largest_increment, 0.005 - 1e-12);
+  EXPECT_LE(p.fast.iterations, 12);
+  EXPECT_LE(p.fast.newton_iterations, 6 * (p.fast.iterations + 1));
+}
+
+TEST(PlanPaths, AgreeWithTheFloorBinding) {
+  const Block b = MakeBlock();
+  PlanTask task = TaskFor(b, b.feature.Position(b.model.rest_position) + Eigen::Vector3d(0, 0, -0.04));
+  task.workspace.floor_z = 0.012;
+  const PlanPair p = BothPaths(b.model, b.model.rest_position, task);
+  ExpectSamePlan(b.model, p.direct, p.fast);
+  EXPECT_THAT(p.fast.binding, Contains("floor"));
+  EXPECT_EQ(p.fast.stopped_by, "decrease");
+}
+
+TEST(PlanPaths, AgreeWithTheForceLimitBinding) {
+  const Block b = MakeBlock();
+  PlanTask task = TaskFor(b, b.feature.Position(b.model.rest_position) + Eigen::Vector3d(0.01, 0, 0));
+  const ToolPlan free_plan = PlanToolDisplacement(b.model, b.model.rest_position, task);
+  ASSERT_TRUE(free_plan.feasible);
+  task.force_limit = 0.3 * free_plan.tool_force.norm();
+  const PlanPair p = BothPaths(b.model, b.model.rest_position, task);
+  ExpectSamePlan(b.model, p.direct, p.fast);
+  EXPECT_THAT(p.fast.binding, Contains("force_limit"));
+}
+
+TEST(PlanPaths, AgreeWithTheBoxBinding) {
+  Block b = MakeBlock();
+  b.feature.nodes = {b.l.Index(1, 1, 2), b.l.Index(1, 2, 2), b.l.Index(1, 1, 1)};
+  PlanTask task = TaskFor(b, b.feature.Position(b.model.rest_position) + Eigen::Vector3d(0, 0.02, 0));
+  task.workspace.box_min = Eigen::Vector3d(-0.01, -0.01, 0.0);
+  task.workspace.box_max = Eigen::Vector3d(0.06, 0.04, 0.04);
+  const PlanPair p = BothPaths(b.model, b.model.rest_position, task);
+  ExpectSamePlan(b.model, p.direct, p.fast);
+  EXPECT_THAT(p.fast.binding, Contains("box_max_y"));
+}
+
+// a larger lattice (14 x 8 x 5, 560 nodes), weighted, on the table, a target 12 mm off
+TEST(PlanPaths, AgreeOnALattice) {
+  const testing::Lattice l = testing::MakeLattice(14, 8, 5, 0.008);
+  MsmParams params;
+  params.table = true;
+  params.weight_density = 150;
+  const MsmModel m = BuildMsmModelFromSprings(l.nodes, l.springs, l.volume, params, NodesBelow(l.nodes, 0, 1e-9),
+                                              {l.Index(13, 4, 4)});
+  PlanTask task;
+  task.feature.nodes = {l.Index(8, 3, 4), l.Index(8, 4, 4), l.Index(7, 4, 3)};
+  task.feature.weights = Eigen::Vector3d(0.4, 0.4, 0.2);
+  task.desired = task.feature.Position(m.rest_position) + Eigen::Vector3d(-0.004, 0.008, 0.006);
+  const PlanPair p = BothPaths(m, m.rest_position, task);
+  ExpectSamePlan(m, p.direct, p.fast);
+  EXPECT_TRUE(p.fast.feasible) << p.fast.reason;
+}
+
+// a move whose single jump fails (Newton capped at 2 steps, a 20 mm first radius): the
+// trial is subdivided, each half predicted from the last equilibrium, and the plan is the
+// direct path's
+TEST(PlanPaths, AMoveWhoseSingleJumpFailsIsSubdivided) {
+  const Block b = MakeBlock();
+  StaticEquilibrium eq(b.model);
+  Eigen::Matrix3Xd x0 = b.model.rest_position;
+  ASSERT_TRUE(eq.Solve(x0.col(eq.tool_node()), x0).ok);
+  const Eigen::Vector3d desired = FeatureAt(b, eq, x0, x0.col(eq.tool_node()) + Eigen::Vector3d(-0.008, 0.006, 0.01));
+  PlanOptions o;
+  o.initial_radius = 0.02;
+  o.newton.max_newton_iterations = 2;
+  const PlanPair p = BothPaths(b.model, x0, TaskFor(b, desired), o);
+  ExpectSamePlan(b.model, p.direct, p.fast);
+  EXPECT_GT(p.fast.subdivisions, 0);
+  EXPECT_LT(p.fast.largest_increment, (p.fast.path[1] - p.fast.path[0]).norm());
+  // without the cap the same first step is one equilibrium
+  o.newton.max_newton_iterations = 60;
+  o.solver = PlanSolver::kNewtonCg;
+  const ToolPlan uncapped = PlanToolDisplacement(b.model, x0, TaskFor(b, desired), o);
+  EXPECT_EQ(uncapped.subdivisions, 0);
+  EXPECT_GE(uncapped.largest_increment, (uncapped.path[1] - uncapped.path[0]).norm());
+}
+
+// the budget: the caller's stop ends the plan with the best point so far, not converged
+TEST(PlanPaths, TheBudgetEndsThePlanNotConvergedWithTheBestPointSoFar) {
+  const Block b = MakeBlock();
+  const PlanTask task = TaskFor(b, b.feature.Position(b.model.rest_position) + Eigen::Vector3d(0.01, 0, 0));
+  const ToolPlan full = PlanToolDisplacement(b.model, b.model.rest_position, task);
+  ASSERT_TRUE(full.converged);
+  ASSERT_GT(full.accepted, 2);
+  for (PlanSolver solver : {PlanSolver::kNewtonCg, PlanSolver::kDirect}) {
+    int calls = 0, trials = 0;
+    PlanOptions o = WithSolver(solver);
+    int stop_after = -1;
+    o.progress = [&](const PlanProgress& pr) {
+      ++trials;
+      EXPECT_EQ(pr.trial, trials);
+      if (pr.trial == 2) stop_after = calls;  // stop at the next question after the second trial
+    };
+    o.stop = [&] {
+      ++calls;
+      return stop_after >= 0 && calls > stop_after;
+    };
+    const ToolPlan plan = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
+    EXPECT_TRUE(plan.solved);
+    EXPECT_FALSE(plan.converged);
+    EXPECT_EQ(plan.stopped_by, "budget");
+    EXPECT_EQ(plan.iterations, 2);
+    EXPECT_THAT(plan.reason, HasSubstr("(not converged: budget)"));
+    EXPECT_EQ(plan.tool_end, plan.path.back());
+    EXPECT_LT(plan.residual, plan.initial_error);
+    EXPECT_GT(plan.residual, full.residual);
+  }
+}
+
 }  // namespace
 }  // namespace softservo
+
