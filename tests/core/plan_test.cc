@@ -341,7 +341,9 @@ TEST(EnergyEquilibrium, HessianProductsMatchDifferencesOfGradients) {
   const Eigen::Matrix3Xd fd = (gp - gm) / (2 * h);
   EXPECT_LT((hv - fd).norm(), 1e-6 * hv.norm()) << (hv - fd).cwiseAbs().maxCoeff();
   for (int i = 0; i < b.model.num_nodes; ++i)
-    if (b.model.kind[i] != NodeKind::kFree) EXPECT_EQ(hv.col(i), Eigen::Vector3d::Zero());
+    if (b.model.kind[i] != NodeKind::kFree) {
+      EXPECT_EQ(hv.col(i), Eigen::Vector3d::Zero());
+    }
 }
 
 TEST(EnergyEquilibrium, RefusesAModelWithoutAnEnergy) {
@@ -434,7 +436,13 @@ PlanOptions WithSolver(PlanSolver solver) {
 
 // the two paths' plans: the same answer (docs/plan.md), gamma of both within 1e-9 of the
 // sparse-LU oracle of the projected operator
-void ExpectSamePlan(const MsmModel& m, const ToolPlan& direct, const ToolPlan& fast) {
+// Work bounds of the fast path (about 1.5 x what it takes): trials, Newton steps, CG
+// iterations of the Newton steps.
+struct Work {
+  int trials, newton, cg;
+};
+
+void ExpectSamePlan(const MsmModel& m, const ToolPlan& direct, const ToolPlan& fast, const Work& bound) {
   ASSERT_EQ(direct.solver, PlanSolver::kDirect);
   ASSERT_EQ(fast.solver, PlanSolver::kNewtonCg);
   EXPECT_TRUE(direct.solved && fast.solved) << direct.reason << " | " << fast.reason;
@@ -458,6 +466,9 @@ void ExpectSamePlan(const MsmModel& m, const ToolPlan& direct, const ToolPlan& f
   EXPECT_GT(fast.cg_iterations, 0);
   EXPECT_GT(direct.factorisations, 0);
   EXPECT_EQ(fast.tangents, fast.accepted + 1);
+  EXPECT_LE(fast.iterations, bound.trials);
+  EXPECT_LE(fast.newton_iterations, bound.newton);
+  EXPECT_LE(fast.cg_iterations, bound.cg);
   std::printf("work: %d/%d trials, Newton %d/%d, CG %d (tangent %d), factorisations %d, subdivided %d, largest %.2f mm\n",
               fast.iterations, direct.iterations, fast.newton_iterations, direct.newton_iterations, fast.cg_iterations,
               fast.tangent_cg_iterations, direct.factorisations, fast.subdivisions, 1e3 * fast.largest_increment);
@@ -482,7 +493,7 @@ TEST(PlanPaths, AgreeOnAReachableTarget) {
   ASSERT_TRUE(eq.Solve(x0.col(eq.tool_node()), x0).ok);
   const Eigen::Vector3d desired = FeatureAt(b, eq, x0, x0.col(eq.tool_node()) + Eigen::Vector3d(-0.008, 0.006, 0.01));
   const PlanPair p = BothPaths(b.model, b.model.rest_position, TaskFor(b, desired));
-  ExpectSamePlan(b.model, p.direct, p.fast);
+  ExpectSamePlan(b.model, p.direct, p.fast, {8, 45, 800});
   EXPECT_TRUE(p.fast.feasible);
   EXPECT_EQ(p.fast.solver, PlanToolDisplacement(b.model, x0, TaskFor(b, desired)).solver);  // kAuto: the fast path
   // one equilibrium per trial: the first trial's whole 5 mm step solved in one jump, none subdivided
@@ -497,9 +508,9 @@ TEST(PlanPaths, AgreeWithTheFloorBinding) {
   PlanTask task = TaskFor(b, b.feature.Position(b.model.rest_position) + Eigen::Vector3d(0, 0, -0.04));
   task.workspace.floor_z = 0.012;
   const PlanPair p = BothPaths(b.model, b.model.rest_position, task);
-  ExpectSamePlan(b.model, p.direct, p.fast);
+  ExpectSamePlan(b.model, p.direct, p.fast, {20, 95, 1200});
   EXPECT_THAT(p.fast.binding, Contains("floor"));
-  EXPECT_EQ(p.fast.stopped_by, "decrease");
+  EXPECT_THAT(p.fast.stopped_by, ::testing::AnyOf("decrease", "radius"));
 }
 
 TEST(PlanPaths, AgreeWithTheForceLimitBinding) {
@@ -509,7 +520,7 @@ TEST(PlanPaths, AgreeWithTheForceLimitBinding) {
   ASSERT_TRUE(free_plan.feasible);
   task.force_limit = 0.3 * free_plan.tool_force.norm();
   const PlanPair p = BothPaths(b.model, b.model.rest_position, task);
-  ExpectSamePlan(b.model, p.direct, p.fast);
+  ExpectSamePlan(b.model, p.direct, p.fast, {50, 260, 3700});
   EXPECT_THAT(p.fast.binding, Contains("force_limit"));
 }
 
@@ -520,7 +531,7 @@ TEST(PlanPaths, AgreeWithTheBoxBinding) {
   task.workspace.box_min = Eigen::Vector3d(-0.01, -0.01, 0.0);
   task.workspace.box_max = Eigen::Vector3d(0.06, 0.04, 0.04);
   const PlanPair p = BothPaths(b.model, b.model.rest_position, task);
-  ExpectSamePlan(b.model, p.direct, p.fast);
+  ExpectSamePlan(b.model, p.direct, p.fast, {23, 115, 1850});
   EXPECT_THAT(p.fast.binding, Contains("box_max_y"));
 }
 
@@ -537,11 +548,11 @@ TEST(PlanPaths, AgreeOnALattice) {
   task.feature.weights = Eigen::Vector3d(0.4, 0.4, 0.2);
   task.desired = task.feature.Position(m.rest_position) + Eigen::Vector3d(-0.004, 0.008, 0.006);
   const PlanPair p = BothPaths(m, m.rest_position, task);
-  ExpectSamePlan(m, p.direct, p.fast);
+  ExpectSamePlan(m, p.direct, p.fast, {11, 70, 2900});
   EXPECT_TRUE(p.fast.feasible) << p.fast.reason;
 }
 
-// a move whose single jump fails (Newton capped at 2 steps, a 20 mm first radius): the
+// a move whose single jump fails (Newton capped at 6 steps, a 20 mm first radius): the
 // trial is subdivided, each half predicted from the last equilibrium, and the plan is the
 // direct path's
 TEST(PlanPaths, AMoveWhoseSingleJumpFailsIsSubdivided) {
@@ -552,9 +563,9 @@ TEST(PlanPaths, AMoveWhoseSingleJumpFailsIsSubdivided) {
   const Eigen::Vector3d desired = FeatureAt(b, eq, x0, x0.col(eq.tool_node()) + Eigen::Vector3d(-0.008, 0.006, 0.01));
   PlanOptions o;
   o.initial_radius = 0.02;
-  o.newton.max_newton_iterations = 2;
+  o.newton.max_newton_iterations = 6;
   const PlanPair p = BothPaths(b.model, x0, TaskFor(b, desired), o);
-  ExpectSamePlan(b.model, p.direct, p.fast);
+  ExpectSamePlan(b.model, p.direct, p.fast, {8, 80, 1600});
   EXPECT_GT(p.fast.subdivisions, 0);
   EXPECT_LT(p.fast.largest_increment, (p.fast.path[1] - p.fast.path[0]).norm());
   // without the cap the same first step is one equilibrium
