@@ -1,6 +1,7 @@
 // `softservo plan`'s work (docs/plan.md): the plan of the paper's L-F case on its coarse
 // model, at 2059 coarse nodes and at the default 7103, on the fast path (Newton on the
-// energy with CG) or the direct one (sparse LDL^T Newton with load steps, the oracle).
+// energy with CG); Args({2059, 1}) would run the direct one (sparse LDL^T Newton with load
+// steps, the oracle: ~9 min at 2059 nodes, so not registered).
 // The model is built outside the timing (meshing through the cache of `softservo run`).
 //   trials, newton_steps, cg_iterations, tangent_cg_iterations, factorisations: the plan's
 //   work counts (plan.json's "work"), which the tests bound; the time is the benchmark's.
@@ -45,7 +46,6 @@ BENCHMARK(BM_PlanLF)
     ->ArgNames({"coarse_nodes", "direct"})
     ->Args({2059, 0})
     ->Args({7103, 0})
-    ->Args({2059, 1})
     ->UseManualTime()
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
