@@ -608,6 +608,41 @@ TEST(PlanPaths, TheBudgetEndsThePlanNotConvergedWithTheBestPointSoFar) {
   }
 }
 
+// the start solve ramps the weight only when the direct solve fails: with Newton capped at
+// 3 steps the weighted block does not settle from rest in one solve, but does in quarters
+// of its weight, at the direct path's equilibrium
+TEST(PlanPaths, TheStartSolveRampsTheWeightOnlyWhenItMust) {
+  const Block b = MakeBlock(400);
+  PlanTask task = TaskFor(b, b.feature.Position(b.model.rest_position));
+  PlanOptions o = WithSolver(PlanSolver::kDirect);
+  o.max_iterations = 0;  // no trial: the start alone
+  const ToolPlan direct = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
+  o.solver = PlanSolver::kNewtonCg;
+  const ToolPlan whole = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
+  o.newton.max_newton_iterations = 3;
+  const ToolPlan ramped = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
+  std::printf("start: whole %d Newton steps, ramped %d\n", whole.newton_iterations, ramped.newton_iterations);
+  ASSERT_TRUE(direct.solved && whole.solved && ramped.solved) << ramped.reason;
+  EXPECT_GT(whole.newton_iterations, 3);                        // one solve from rest takes more than 3 steps
+  EXPECT_GT(ramped.newton_iterations, 3);                       // the failed whole solve's 3, then the ramp's
+  EXPECT_LE(ramped.newton_iterations, 3 + 4 * 3);               // the ramp in quarters sufficed
+  EXPECT_LT((ramped.feature_start - direct.feature_start).norm(), 1e-9);
+  EXPECT_LT((whole.feature_start - direct.feature_start).norm(), 1e-9);
+}
+
+// springs with different K have no energy: the plan takes the direct path
+TEST(PlanPaths, NonUniformStiffnessTakesTheDirectPath) {
+  Block b = MakeBlock();
+  b.model.spring_k.col(0) *= 1.5;
+  const ToolPlan plan =
+      PlanToolDisplacement(b.model, b.model.rest_position, TaskFor(b, b.feature.Position(b.model.rest_position)));
+  EXPECT_EQ(plan.solver, PlanSolver::kDirect);
+  EXPECT_TRUE(plan.solved) << plan.reason;
+  EXPECT_EQ(plan.cg_iterations, 0);
+  EXPECT_THROW(PlanToolDisplacement(b.model, b.model.rest_position, TaskFor(b, Eigen::Vector3d::Zero()),
+                                    WithSolver(PlanSolver::kNewtonCg)),
+               std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace softservo
-
