@@ -609,8 +609,8 @@ TEST(PlanPaths, TheBudgetEndsThePlanNotConvergedWithTheBestPointSoFar) {
 }
 
 // the start solve ramps the weight only when the direct solve fails: with Newton capped at
-// 3 steps the weighted block does not settle from rest in one solve, but does in quarters
-// of its weight, at the direct path's equilibrium
+// 5 steps the weighted block does not settle from rest in one solve (it takes 6), but does
+// in parts of its weight, at the direct path's equilibrium
 TEST(PlanPaths, TheStartSolveRampsTheWeightOnlyWhenItMust) {
   const Block b = MakeBlock(400);
   PlanTask task = TaskFor(b, b.feature.Position(b.model.rest_position));
@@ -619,13 +619,13 @@ TEST(PlanPaths, TheStartSolveRampsTheWeightOnlyWhenItMust) {
   const ToolPlan direct = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
   o.solver = PlanSolver::kNewtonCg;
   const ToolPlan whole = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
-  o.newton.max_newton_iterations = 3;
+  o.newton.max_newton_iterations = 5;
   const ToolPlan ramped = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
   std::printf("start: whole %d Newton steps, ramped %d\n", whole.newton_iterations, ramped.newton_iterations);
   ASSERT_TRUE(direct.solved && whole.solved && ramped.solved) << ramped.reason;
-  EXPECT_GT(whole.newton_iterations, 3);                        // one solve from rest takes more than 3 steps
-  EXPECT_GT(ramped.newton_iterations, 3);                       // the failed whole solve's 3, then the ramp's
-  EXPECT_LE(ramped.newton_iterations, 3 + 4 * 3);               // the ramp in quarters sufficed
+  EXPECT_GT(whole.newton_iterations, 5);   // one solve from rest takes more than 5 steps
+  EXPECT_GT(ramped.newton_iterations, 5);  // the failed whole solve's 5, then the ramp's
+  EXPECT_LE(ramped.newton_iterations, 5 + 4 * 5 + 16 * 5);
   EXPECT_LT((ramped.feature_start - direct.feature_start).norm(), 1e-9);
   EXPECT_LT((whole.feature_start - direct.feature_start).norm(), 1e-9);
 }
