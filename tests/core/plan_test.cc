@@ -608,9 +608,13 @@ TEST(PlanPaths, TheBudgetEndsThePlanNotConvergedWithTheBestPointSoFar) {
   }
 }
 
-// the start solve ramps the weight only when the direct solve fails: with Newton capped at
-// 5 steps the weighted block does not settle from rest in one solve (it takes 6), but does
-// in parts of its weight, at the direct path's equilibrium
+// the start solve ramps the weight only when the whole solve fails: uncapped, one solve
+// from rest settles the weighted block (6 Newton steps here) at the direct path's
+// equilibrium, with no ramp; with Newton capped at 5 the whole solve fails and the start
+// tries the weight in 4 and then 16 parts (each first part from rest needs 6 steps too, so
+// each stops at its first part: 5 + 5 + 5 steps) before it reports the failure.
+// (Newton's quadratic convergence makes its step count nearly independent of the weight:
+// no cap lets the parts succeed where the whole fails on this block.)
 TEST(PlanPaths, TheStartSolveRampsTheWeightOnlyWhenItMust) {
   const Block b = MakeBlock(400);
   PlanTask task = TaskFor(b, b.feature.Position(b.model.rest_position));
@@ -619,15 +623,14 @@ TEST(PlanPaths, TheStartSolveRampsTheWeightOnlyWhenItMust) {
   const ToolPlan direct = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
   o.solver = PlanSolver::kNewtonCg;
   const ToolPlan whole = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
-  o.newton.max_newton_iterations = 5;
-  const ToolPlan ramped = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
-  std::printf("start: whole %d Newton steps, ramped %d\n", whole.newton_iterations, ramped.newton_iterations);
-  ASSERT_TRUE(direct.solved && whole.solved && ramped.solved) << ramped.reason;
-  EXPECT_GT(whole.newton_iterations, 5);   // one solve from rest takes more than 5 steps
-  EXPECT_GT(ramped.newton_iterations, 5);  // the failed whole solve's 5, then the ramp's
-  EXPECT_LE(ramped.newton_iterations, 5 + 4 * 5 + 16 * 5);
-  EXPECT_LT((ramped.feature_start - direct.feature_start).norm(), 1e-9);
+  ASSERT_TRUE(direct.solved && whole.solved) << whole.reason;
+  EXPECT_EQ(whole.newton_iterations, 6);  // one solve, no ramp
   EXPECT_LT((whole.feature_start - direct.feature_start).norm(), 1e-9);
+  o.newton.max_newton_iterations = 5;
+  const ToolPlan capped = PlanToolDisplacement(b.model, b.model.rest_position, task, o);
+  EXPECT_FALSE(capped.solved);
+  EXPECT_EQ(capped.newton_iterations, 3 * 5);  // the whole, then the first of 4 parts, then the first of 16
+  EXPECT_THAT(capped.reason, HasSubstr("Newton did not converge in 5 steps"));
 }
 
 // springs with different K have no energy: the plan takes the direct path
