@@ -131,8 +131,11 @@ std::string RestHash(const MsmState& rest) {
 
 }  // namespace
 
-PerceptionConfig CameraPerceptionConfig() {
+PerceptionConfig CameraPerceptionConfig(const Scenario& s) {
   PerceptionConfig pc;
+  pc.stick_length_m = s.stick_length + kStickRemovalAbove;  // (the default 0.25 m stick: 0.5 m, exactly)
+  pc.crop_min_m = s.camera.crop_min;
+  pc.crop_max_m = s.camera.crop_max;
   pc.voxel_leaf_m = 0.003;  // ~5k object points: the correction's ICP and matching stay cheap
   // the half ball covers ~40k pixels at 0.5 m; a few hundred points above the table are
   // the far table's depth-noise tail (std ~3 mm at 0.7 m), not an object
@@ -249,10 +252,12 @@ std::unique_ptr<sim::SimCamera> MakeSimCamera(const Scenario& s, const SettledTr
   noise.drop_probability = cam.drop_probability;
   noise.latency_frames = cam.latency_frames;
   sim::CameraSceneStyle style;
+  style.stick_radius_m = s.stick_radius;
+  style.stick_length_m = s.stick_length;
   auto virtual_camera = std::make_unique<sim::VirtualCamera>(
       cam.intrinsics, X_bc, noise, s.seed * 0x9E3779B97F4A7C15ull + 101, mesh, truth.state.x,
       truth.feature.Position(truth.state.x), cam.marker_radius, style);
-  auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, CameraPerceptionConfig(), style.stick_radius_m);
+  auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, CameraPerceptionConfig(s), s.stick_radius);
   // the stick comes down to the tip from the robot, which stands beyond the object on
   // the +x side, away from the camera (y < 0): leaning toward the camera, the stick
   // crossed the object in the image and hid the marker on L-F

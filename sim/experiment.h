@@ -89,8 +89,13 @@ Eigen::Isometry3d SimCameraPose(const CameraScenario& cam);
 // error (/camera/calibration_*_deg, _mm; none: perception's pose is the render's).
 std::unique_ptr<sim::SimCamera> MakeSimCamera(const Scenario& s, const SettledTruth& truth, const TetMesh& mesh);
 
-// Perception's settings for camera sensing (the simulated camera's and the rig's).
-PerceptionConfig CameraPerceptionConfig();
+// Perception's settings for camera sensing (the simulated camera's, the rig's, the
+// replay's): the scenario's crop box (table frame: CameraSensing places it) and the
+// stick's removal over its length + kStickRemovalAbove.
+PerceptionConfig CameraPerceptionConfig(const Scenario& s);
+// [m] perception removes the stick's points this far above the stick's top: the flange
+// and the force sensor on the stick's axis
+inline constexpr double kStickRemovalAbove = 0.25;
 
 // The scenario's manipulated and feature points on the object at rest [m].
 Eigen::Vector3d ManipulatedPoint(const Scenario& s);

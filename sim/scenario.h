@@ -57,6 +57,8 @@ struct CameraScenario {
   double drop_probability = 0;         // per frame: the previous frame is delivered again
   int latency_frames = 0;              // frames between acquisition and delivery
   double marker_radius = 0;            // [m] the green marker disc at the feature point
+  // [m] perception's crop box, table frame (/camera/crop_*_mm): the object's points only inside it
+  Eigen::Vector3d crop_min = Eigen::Vector3d::Zero(), crop_max = Eigen::Vector3d::Zero();
   std::vector<sim::SensingFaultWindow> faults;
 };
 
@@ -107,6 +109,8 @@ struct Scenario {
   // loop
   LoopConfig loop;
   ToolLimits robot;
+  // [m] the tool's stick (/robot/stick_radius_mm, stick_length_mm): a rod from the tip
+  double stick_radius = 0, stick_length = 0;
   sim::ForceSensor force_sensor;
   Sensing sensing = Sensing::kOracle;
   CameraScenario camera;

@@ -343,7 +343,6 @@ constexpr double kReachedDeg = 0.3;       // ... and this [deg] (the reported po
 constexpr double kPoseTimeout = 60;       // [s] of arm time to reach one pose
 constexpr double kCaptureGain = 2.5;      // [1/s] proportional approach
 constexpr double kCaptureLift = 0.08;     // [m] a simulated arm starts this far above the manipulated point
-constexpr double kCaptureStick = 0.25;    // [m] the simulated arms' stick
 constexpr double kJointMarginRad = 2 * M_PI / 180;
 constexpr int kRefusedCapture = 4;
 
@@ -486,9 +485,9 @@ void MakeCaptureDevices(const CalibrateOptions& opt, Capture& cap) {
     SettledTruth truth = BuildSettledTruth(*scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, log);
     cap.lab = std::make_unique<sim::VirtualLab>(*scenario, std::move(truth), 1);
     parts.lab = cap.lab.get();
-    // a simulated arm above the manipulated point, holding the scene's stick
+    // a simulated arm above the manipulated point, holding the scene's stick (/robot/stick_length_mm)
     const Eigen::Vector3d tip = cap.lab->ToolTip() + Eigen::Vector3d(0, 0, kCaptureLift);
-    parts.mount = devices::PlaceArm(tip, cap.lab->StickDirection(), kCaptureStick);
+    parts.mount = devices::PlaceArm(tip, cap.lab->StickDirection(), scenario->stick_length);
   } else {
     // the robot in its base frame, the stick's tip as its tool (the box is kept there)
     const nlohmann::json doc = io::LoadJsonWithBase(opt.calibration);

@@ -90,7 +90,7 @@ int Replay(const ReplayOptions& opt, const rig::SessionReader& reader) {
   CoarseSetup setup = task.setup;
   setup.desired = info.desired;
   setup.correspond = MakeCameraCorrection(task.mesh, info.X_bc_est, info.intrinsics, CorrectionParams{});
-  rig::ReplayBackend backend(reader, CameraPerceptionConfig());
+  rig::ReplayBackend backend(reader, CameraPerceptionConfig(scenario));
   log("replaying " + std::to_string(info.frames) + " frames of " + reader.dir());
   const double loop_start = Now();
   signals::ClearStopAction();  // from here a stop signal ends the loop after its frame (killed)

@@ -45,7 +45,6 @@ double Now() {
 }
 
 constexpr int kRefused = 4;
-constexpr double kStickLength = 0.25;  // [m] the simulated arms' stick (the virtual camera draws 0.25 m)
 
 using devices::Source;
 
@@ -272,10 +271,11 @@ std::vector<rig::JointRange> JointRanges(const RigOptions& opt) {
 // and its stick along `stick`; on a rig, the robot where the calibration puts it with its
 // own stick. A box the scenario gives is checked against the arm's reach before the arm
 // is made.
-std::unique_ptr<Arm> MakeArm(const RigOptions& opt, Rig& rig, const Eigen::Vector3d& tip, const Eigen::Vector3d& stick) {
+std::unique_ptr<Arm> MakeArm(const RigOptions& opt, Rig& rig, const Eigen::Vector3d& tip, const Eigen::Vector3d& stick,
+                             double stick_length_m) {
   devices::Parts parts;
   rig::ArmMount& mount = parts.mount;
-  mount = devices::PlaceArm(tip, stick, kStickLength);
+  mount = devices::PlaceArm(tip, stick, stick_length_m);
   if (rig.calibration) {
     if (rig.calibration->X_b_table) mount.X_b_ref = rig.calibration->X_b_table->inverse();
     if (rig.calibration->X_e_tip) mount.eMc = *rig.calibration->X_e_tip;
@@ -369,7 +369,7 @@ Rig MakeDevices(const RigOptions& opt, const RigChoices& choices, const Scenario
   parts.lab = rig.lab.get();
   Eigen::Vector3d tip, stick;
   SimulatedArmStart(scenario, rig, tip, stick);
-  rig.arm = MakeArm(opt, rig, tip, stick);
+  rig.arm = MakeArm(opt, rig, tip, stick, scenario.stick_length);  // (the stick the virtual camera draws)
   parts.arm = rig.arm.get();
   rig.start_tip = rig.arm->TipPosition();
   SetWorkspaceBox(opt, scenario, box_given, rig);
@@ -420,8 +420,8 @@ CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& c
   else task.setup.initial_error = scenario.initial_error;
   const Eigen::Isometry3d X_bc_est = CameraPose(rig);
   const CameraIntrinsics intrinsics = rig.frames->Intrinsics();
-  rig.sensing = std::make_unique<CameraSensing>(intrinsics, X_bc_est, CameraPerceptionConfig(),
-                                                sim::CameraSceneStyle{}.stick_radius_m);
+  rig.sensing = std::make_unique<CameraSensing>(intrinsics, X_bc_est, CameraPerceptionConfig(scenario),
+                                                scenario.stick_radius);
   task.setup.correspond = MakeCameraCorrection(task.mesh, X_bc_est, intrinsics, {});
   return task;
 }
@@ -618,7 +618,7 @@ std::unique_ptr<rig::SessionWriter> StartRigRecording(const RigOptions& opt, con
   info.X_bc_est = rig.sensing->X_bc_est();
   info.desired = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // set at the end
   info.stick_direction = rig.arm->StickDirection();
-  info.stick_radius_m = sim::CameraSceneStyle{}.stick_radius_m;
+  info.stick_radius_m = scenario.stick_radius;
   info.frame_dt = scenario.loop.frame_dt;
   return std::make_unique<rig::SessionWriter>(opt.record, info, resolved.dump(2) + "\n", opt.calibration);
 }

@@ -28,7 +28,7 @@ std::unique_ptr<RunRecording> StartRunRecording(const std::string& dir, const Sc
   info.X_bc_est = camera->sensing().X_bc_est();
   info.desired = exp.coarse.setup.desired;
   info.stick_direction = camera->stick_direction();
-  info.stick_radius_m = sim::CameraSceneStyle{}.stick_radius_m;
+  info.stick_radius_m = scenario.stick_radius;
   info.frame_dt = scenario.loop.frame_dt;
   auto rec = std::make_unique<RunRecording>();
   rec->dir = dir;

@@ -215,6 +215,8 @@ void ReadLoop(KeyReader& k, Scenario& s) {
   s.robot.min_tip_z = 1e-3 * k.Number("/robot/min_tip_height_mm");
   s.robot.box_min = 1e-3 * k.Vector("/robot/workspace_min_mm").head<3>();
   s.robot.box_max = 1e-3 * k.Vector("/robot/workspace_max_mm").head<3>();
+  s.stick_radius = 1e-3 * k.Number("/robot/stick_radius_mm");
+  s.stick_length = 1e-3 * k.Number("/robot/stick_length_mm");
   s.force_sensor.noise_n = k.Number("/sensors/force_noise_n");
   s.sensing = k.Choice<Sensing>("/sensing");
 }
@@ -254,6 +256,8 @@ void ReadCamera(KeyReader& k, CameraScenario& cam) {
   cam.drop_probability = k.Number("/camera/noise/drop_probability");
   cam.latency_frames = k.Integer("/camera/noise/latency_frames");
   cam.marker_radius = 1e-3 * k.Number("/camera/marker_radius_mm");
+  cam.crop_min = 1e-3 * k.Vector("/camera/crop_min_mm").head<3>();
+  cam.crop_max = 1e-3 * k.Vector("/camera/crop_max_mm").head<3>();
 }
 
 // /camera/faults: an array of {"kind", "from_s", "to_s"} windows.
@@ -301,6 +305,13 @@ void CrossChecks(io::JsonReader& r, const Scenario& s) {
       std::snprintf(buf, sizeof buf, "expected below /robot/workspace_max_mm on every axis, got %g >= %g mm on %c",
                     1e3 * s.robot.box_min[i], 1e3 * s.robot.box_max[i], "xyz"[i]);
       r.Error("/robot/workspace_min_mm", buf);
+    }
+  for (int i = 0; i < 3; ++i)
+    if (!(s.camera.crop_min[i] < s.camera.crop_max[i])) {
+      char buf[200];
+      std::snprintf(buf, sizeof buf, "expected below /camera/crop_max_mm on every axis, got %g >= %g mm on %c",
+                    1e3 * s.camera.crop_min[i], 1e3 * s.camera.crop_max[i], "xyz"[i]);
+      r.Error("/camera/crop_min_mm", buf);
     }
 }
 

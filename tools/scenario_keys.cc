@@ -296,6 +296,15 @@ std::vector<ScenarioKey> MakeTable() {
               "(±10 m) leaves the tool unbounded"},
       {.pointer = "/robot/workspace_max_mm", .type = K::kVector, .unit = "mm", .default_value = {1e4, 1e4, 1e4},
        .lo = -1e5, .hi = 1e5, .size = 3, .doc = "workspace box, upper corner"},
+      {.pointer = "/robot/stick_radius_mm", .type = K::kNumber, .unit = "mm", .default_value = 4, .lo = 0.5,
+       .hi = 50,
+       .doc = "the tool's stick, a rod ending at the manipulated point: its radius (the virtual camera draws it; "
+              "perception removes the points within it + 3 mm of the stick's axis, from the arm's kinematics)"},
+      {.pointer = "/robot/stick_length_mm", .type = K::kNumber, .unit = "mm", .default_value = 250, .lo = 10,
+       .hi = 2000,
+       .doc = "the stick's length from its tip to the flange (the virtual camera draws it, the simulated arms "
+              "hold it; a real arm's is the calibration's `X_e_tip`); perception removes the stick's points up to "
+              "this + 250 mm above the tip (the flange and the force sensor above it)"},
       {.pointer = "/sensors/force_noise_n", .type = K::kNumber, .unit = "N", .default_value = sim::ForceSensor{}.noise_n,
        .lo = 0, .hi = 1e3, .doc = "white noise per axis on the force sensor"},
       {.pointer = "/sensing", .type = K::kString, .default_value = "oracle",
@@ -350,6 +359,14 @@ std::vector<ScenarioKey> MakeTable() {
        .doc = "probability per frame that the previous frame is delivered again (same index: stale, no command)"},
       {.pointer = "/camera/noise/latency_frames", .type = K::kInteger, .default_value = 0, .lo = 0, .hi = 100,
        .doc = "delay between acquisition and delivery, in frames"},
+      {.pointer = "/camera/crop_min_mm", .type = K::kVector, .unit = "mm", .default_value = {-1e4, -1e4, -1e4},
+       .lo = -1e5, .hi = 1e5, .size = 3,
+       .doc = "crop box, lower corner (x, y, z; table frame, as the object's geometry and the workspace box): "
+              "perception keeps as the object's only the points above the table inside the box, before the "
+              "segmentation (what the lab knows is not the object — the wrist, the force sensor, a cable — left out "
+              "by place; the table plane is still fitted on the whole image); the default (±10 m) crops nothing"},
+      {.pointer = "/camera/crop_max_mm", .type = K::kVector, .unit = "mm", .default_value = {1e4, 1e4, 1e4},
+       .lo = -1e5, .hi = 1e5, .size = 3, .doc = "crop box, upper corner"},
       {.pointer = "/camera/marker_radius_mm", .type = K::kNumber, .unit = "mm", .default_value = 6, .lo = 0.5,
        .hi = 100, .doc = "radius of the green marker disc at the feature point"},
       {.pointer = "/camera/faults", .type = K::kFaults,

@@ -1,10 +1,23 @@
 #include "core/loop/camera_sensing.h"
 
+#include <utility>
+
 namespace softservo {
+
+namespace {
+// the crop box is in the control frame: the camera's pose in it is X_bc_est
+PerceptionConfig CropInControlFrame(PerceptionConfig config, const Eigen::Isometry3d& X_bc_est) {
+  config.crop_R_box_cam = X_bc_est.linear();
+  config.crop_t_box_cam = X_bc_est.translation();
+  return config;
+}
+}  // namespace
 
 CameraSensing::CameraSensing(const CameraIntrinsics& intrinsics, const Eigen::Isometry3d& X_bc_est,
                              PerceptionConfig config, double stick_radius)
-    : perception_(intrinsics, config), X_bc_est_(X_bc_est), stick_radius_(stick_radius) {}
+    : perception_(intrinsics, CropInControlFrame(std::move(config), X_bc_est)),
+      X_bc_est_(X_bc_est),
+      stick_radius_(stick_radius) {}
 
 Observation CameraSensing::Observe(const RgbdFrame& frame, const Eigen::Vector3d& tool_tip_b,
                                    const Eigen::Vector3d& stick_direction_b, const PerceptionClock& clock) {

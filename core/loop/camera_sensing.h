@@ -34,7 +34,9 @@ namespace softservo {
 
 class CameraSensing {
  public:
-  // X_bc_est: the camera's pose in the control frame as calibrated.
+  // X_bc_est: the camera's pose in the control frame as calibrated. config's crop box
+  // (crop_min_m, crop_max_m) is taken in the control frame (its pose fields are set
+  // from X_bc_est); stick_radius [m]: the stick's, for its removal.
   CameraSensing(const CameraIntrinsics& intrinsics, const Eigen::Isometry3d& X_bc_est, PerceptionConfig config,
                 double stick_radius = 0.004);
 

@@ -73,6 +73,13 @@ std::string ValidateConfig(const CameraIntrinsics& K, const PerceptionConfig& c)
   check(c.object_min_points >= 1,
         Fmt("object_min_points: expected >= 1, got %.0f", c.object_min_points));
   check(c.voxel_leaf_m >= 0, Fmt("voxel_leaf_m: expected >= 0 m, got %g", c.voxel_leaf_m));
+  for (int i = 0; i < 3; ++i)
+    check(c.crop_min_m[i] < c.crop_max_m[i] && !std::isnan(c.crop_min_m[i]) && !std::isnan(c.crop_max_m[i]),
+          Fmt("crop_min_m, crop_max_m: expected min < max on every axis, got %g, %g", c.crop_min_m[i], c.crop_max_m[i]));
+  check(c.crop_R_box_cam.allFinite() && c.crop_t_box_cam.allFinite() &&
+            (c.crop_R_box_cam.transpose() * c.crop_R_box_cam - Eigen::Matrix3d::Identity()).norm() < 1e-6,
+        Fmt("crop_R_box_cam, crop_t_box_cam: expected a rotation and a finite translation, got |R^T R - I| = %g",
+            (c.crop_R_box_cam.transpose() * c.crop_R_box_cam - Eigen::Matrix3d::Identity()).norm()));
   check(c.stick_margin_m >= 0 && c.stick_tip_margin_m >= 0 && c.stick_length_m > 0,
         Fmt("stick_margin_m, stick_tip_margin_m >= 0 and stick_length_m > 0 expected, got %g, %g, %g",
             c.stick_margin_m, c.stick_tip_margin_m, c.stick_length_m));
@@ -197,7 +204,7 @@ struct Perception::Impl {
   std::string PlaneJump(const Eigen::Vector4d& plane) const;
   void VoxelCentroids(const pcl::Indices& object, Eigen::Matrix3Xd& centroids);
   bool FindCandidatesAndHull(PerceptionResult& result);
-  void RunPrism(pcl::Indices& object);
+  void RunPrism(pcl::Indices& object, int& cropped);
   bool RemoveStick(const StickHint& stick, pcl::Indices& object, PerceptionResult& result);
 };
 
@@ -429,13 +436,23 @@ bool Perception::Impl::FindCandidatesAndHull(PerceptionResult& result) {
 }
 
 // Stage 3b: the prism over the candidates (whose heights are in (h_min, h_max)): those
-// whose projection onto the plane falls inside the table hull (on or left of every
-// counter-clockwise edge).
-void Perception::Impl::RunPrism(pcl::Indices& object) {
+// inside the crop box (when there is one; `cropped` counts the others) whose projection
+// onto the plane falls inside the table hull (on or left of every counter-clockwise edge).
+void Perception::Impl::RunPrism(pcl::Indices& object, int& cropped) {
   object.clear();
+  cropped = 0;
   const Eigen::Index m = hull_flat.cols();
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  const bool crop = (config.crop_min_m.array() > -kInf).any() || (config.crop_max_m.array() < kInf).any();
   for (const int index : *candidates) {
     const Eigen::Vector3d p = (*cloud)[index].getVector3fMap().cast<double>();
+    if (crop) {
+      const Eigen::Vector3d q = config.crop_R_box_cam * p + config.crop_t_box_cam;
+      if ((q.array() < config.crop_min_m.array()).any() || (q.array() > config.crop_max_m.array()).any()) {
+        ++cropped;
+        continue;
+      }
+    }
     const double a = hull_e1.dot(p), b = hull_e2.dot(p);  // e1, e2 _|_ n: the projection's coordinates
     bool inside = true;
     for (Eigen::Index k = 0; k < m && inside; ++k) {
@@ -562,7 +579,7 @@ PerceptionResult Perception::Impl::Process(const RgbdFrame& frame, const StickHi
       lap("heights");
     }
     if (ok) {
-      RunPrism(object);
+      RunPrism(object, result.crop_points_removed);
       lap("prism");
     }
     if (ok) {
@@ -573,6 +590,8 @@ PerceptionResult Perception::Impl::Process(const RgbdFrame& frame, const StickHi
       AddReason(result.reason,
                 Fmt("no object: %.0f points above the table inside its hull (need >= %.0f)",
                     object.size(), config.object_min_points));
+      if (result.crop_points_removed > 0)
+        AddReason(result.reason, Fmt("%.0f points above the table outside the crop box", result.crop_points_removed));
       ok = false;
     }
   }

@@ -29,6 +29,12 @@
 //              the plane falls inside that hull (the test of pcl::ExtractPolygonalPrismData,
 //              done here on the candidates: ~20x cheaper): what stands on the table, not
 //              what is beside it (floor, walls, the robot's base off the table).
+//      crop    with a crop box (crop_min_m / crop_max_m, in the box's frame: the camera's
+//              pose in it is crop_R_box_cam, crop_t_box_cam; CameraSensing puts it in the
+//              control frame), only the candidates inside it are the object's, before the
+//              prism's test: what the lab knows is not the object (the wrist, the force
+//              sensor, a cable, a hand) is left out by place. The table plane is fitted on
+//              the whole image: it needs the table around the object.
 //   4. stick   geometric removal with the StickHint: points within stick radius +
 //              stick_margin_m of the stick's axis, from stick_tip_margin_m below the tip
 //              to stick_length_m above it. Geometry rather than colour because the tool
@@ -72,6 +78,7 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <string>
 #include <utility>
@@ -110,6 +117,12 @@ struct PerceptionConfig {
   double hull_simplify_m = 0.002;      // [m] table-hull vertices this close to their neighbours'
                                        // chord are dropped (the hull shrinks by at most this)
   double voxel_leaf_m = 0.0;           // [m] VoxelGrid leaf; 0: off (then object_pixel is filled)
+  // the crop box (stage 3): [m] corners in the box's frame (infinite: no bound on that side;
+  // all infinite: no crop), and the camera's pose in that frame (p_box = R p_cam + t)
+  Eigen::Vector3d crop_min_m = Eigen::Vector3d::Constant(-std::numeric_limits<double>::infinity());
+  Eigen::Vector3d crop_max_m = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Matrix3d crop_R_box_cam = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d crop_t_box_cam = Eigen::Vector3d::Zero();  // [m]
 
   // --- robot stick (geometric removal with StickHint)
   double stick_margin_m = 0.003;       // [m] removed radius = hint radius + margin
@@ -157,6 +170,7 @@ struct PerceptionResult {
   std::vector<int32_t> object_pixel;  // (num_object) pixel index v * width + u of each point;
                                       // empty when the voxel filter is on
   int stick_points_removed = 0;       // object points removed as the stick's
+  int crop_points_removed = 0;        // points above the table left out by the crop box
 
   bool marker_found = false;
   std::string marker_reason;                          // why not found (also in reason)

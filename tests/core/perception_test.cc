@@ -146,6 +146,46 @@ TEST(Perception, ObjectCloudIsTheEllipsoidWithoutTableStickOrNeighbours) {
   EXPECT_GT(distractor_pixels, 100);
 }
 
+// The crop box (stage 3, in the world frame here through the camera's pose): x >= 0 keeps
+// the ellipsoid's +x half and nothing of the -x half; a box away from the object leaves
+// no object, the reason naming the crop; without a box nothing is cropped.
+TEST(Perception, CropBoxKeepsOnlyThePointsInsideIt) {
+  const SyntheticScene s = Scene();
+  const RgbdFrame& frame = CleanFrame();
+  Perception whole(s.intrinsics, {});
+  const PerceptionResult all = whole.Process(frame, HintFor(s));
+  ASSERT_TRUE(all.object_found) << all.reason;
+  EXPECT_EQ(all.crop_points_removed, 0);
+  PerceptionConfig c;
+  c.crop_R_box_cam = s.T_world_cam.linear();
+  c.crop_t_box_cam = s.T_world_cam.translation();
+  c.crop_min_m.x() = 0.0;
+  Perception cropped(s.intrinsics, c);
+  const PerceptionResult half = cropped.Process(frame, HintFor(s));
+  ASSERT_TRUE(half.object_found) << half.reason;
+  const Eigen::Index n = half.object_cam.cols(), n_all = all.object_cam.cols();
+  int negative_x = 0;
+  for (Eigen::Index k = 0; k < n; ++k)
+    if ((s.T_world_cam * Eigen::Vector3d(half.object_cam.col(k))).x() < 0) ++negative_x;
+  EXPECT_EQ(negative_x, 0);
+  EXPECT_GT(n, 0.25 * n_all);
+  EXPECT_LT(n, 0.75 * n_all);
+  EXPECT_GT(half.crop_points_removed, 0.25 * n_all);
+  EXPECT_GE(n + half.crop_points_removed, n_all) << "the crop removes candidates, the hull the rest";
+  // a box beside the object: no object, and the crop said
+  c.crop_min_m = Eigen::Vector3d(0.5, 0.5, 0.0);
+  Perception away(s.intrinsics, c);
+  const PerceptionResult none = away.Process(frame, HintFor(s));
+  EXPECT_FALSE(none.object_found);
+  EXPECT_FALSE(none.valid);
+  EXPECT_THAT(none.reason, HasSubstr("no object"));
+  EXPECT_THAT(none.reason, HasSubstr("points above the table outside the crop box"));
+  // an inverted box is a bad config
+  c.crop_min_m = Eigen::Vector3d(0.1, 0, 0);
+  c.crop_max_m = Eigen::Vector3d(0.0, 1, 1);
+  EXPECT_THROW(Perception(s.intrinsics, c), std::invalid_argument);
+}
+
 TEST(Perception, MarkerWithin1mmWithoutNoise) {
   const SyntheticScene s = Scene();
   Perception perception(s.intrinsics, {});

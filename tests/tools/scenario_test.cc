@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "sim/camera_world.h"
+#include "sim/experiment.h"
 #include "sim/virtual_camera.h"
 #include "tools/io/calibration_file.h"
 #include "tools/io/digest.h"
@@ -196,6 +197,38 @@ TEST(Scenario, DesiredPointKey) {
                                        "= 150 mm of the feature's rest position"));
   doc["task"]["desired_mm"] = {1, 2};
   EXPECT_THAT(ErrorsOf(doc), HasSubstr("bad.json: /task/desired_mm: expected an array of 3 numbers [mm]"));
+}
+
+// The stick's geometry and the crop box: their defaults are what the virtual camera and
+// perception used before they were keys (4 mm, 0.25 m, removal to 0.5 m above the tip,
+// no crop); an inverted box is refused naming both keys; the box reaches perception in
+// metres.
+TEST(Scenario, StickAndCropKeys) {
+  nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}}};
+  const Scenario d = ParseScenario(doc, "d.json", nullptr);
+  EXPECT_EQ(d.stick_radius, 0.004);
+  EXPECT_EQ(d.stick_length, 0.25);
+  EXPECT_EQ(d.stick_radius, sim::CameraSceneStyle{}.stick_radius_m);
+  EXPECT_EQ(d.stick_length, sim::CameraSceneStyle{}.stick_length_m);
+  const PerceptionConfig dc = CameraPerceptionConfig(d);
+  EXPECT_EQ(dc.stick_length_m, 0.5);
+  EXPECT_EQ(dc.crop_min_m, Eigen::Vector3d::Constant(-10.0));
+  EXPECT_EQ(dc.crop_max_m, Eigen::Vector3d::Constant(10.0));
+  doc["robot"] = {{"stick_radius_mm", 6}, {"stick_length_mm", 180}};
+  doc["camera"] = {{"crop_min_mm", {-80, -60, 2}}, {"crop_max_mm", {90, 60, 120}}};
+  const Scenario s = ParseScenario(doc, "s.json", nullptr);
+  EXPECT_EQ(s.stick_radius, 0.006);
+  EXPECT_EQ(s.stick_length, 0.18);
+  const PerceptionConfig c = CameraPerceptionConfig(s);
+  EXPECT_EQ(c.stick_length_m, 0.18 + 0.25);
+  EXPECT_EQ(c.crop_min_m, Eigen::Vector3d(-0.08, -0.06, 0.002));
+  EXPECT_EQ(c.crop_max_m, Eigen::Vector3d(0.09, 0.06, 0.12));
+  doc["camera"]["crop_min_mm"] = {100, -60, 2};
+  doc["robot"]["stick_radius_mm"] = 0.1;
+  const std::string text = ErrorsOf(doc);
+  EXPECT_THAT(text, HasSubstr("bad.json: /camera/crop_min_mm: expected below /camera/crop_max_mm on every axis, got "
+                              "100 >= 90 mm on x"));
+  EXPECT_THAT(text, HasSubstr("bad.json: /robot/stick_radius_mm: expected a value in [0.5, 50] mm, got 0.1"));
 }
 
 TEST(ScenarioDocs, EveryKeyIsDocumented) {
