@@ -20,8 +20,8 @@ double WatchdogPeriod(const SafetyLimits& limits, const Arm& arm, double command
   return arm.RealTime() ? k : std::max(k, limits.watchdog_floor_simulated_s);
 }
 
-ArmGuard::ArmGuard(Arm& arm, ForceSource& force, SafetyLimits limits, double command_dt)
-    : arm_(arm), force_(force), rules_(std::move(limits)) {
+ArmGuard::ArmGuard(Arm& arm, ForceSource& force, SafetyLimits limits, double command_dt, StopHook on_stop)
+    : arm_(arm), force_(force), rules_(std::move(limits)), on_stop_(std::move(on_stop)) {
   watchdog_s_ = WatchdogPeriod(rules_.limits(), arm_, command_dt);
   hold_s_ = arm_.RealTime() ? watchdog_s_ + kWatchdogPoll : command_dt;
   // every driver call on the arm's driver thread (its own, if it comes with one), each an
@@ -59,7 +59,8 @@ void ArmGuard::Holding() {
 }
 
 // The stop is recorded first (the first wins, whichever thread then waits longer for the
-// driver), then sent; one that could not reach the driver says so in the reason.
+// driver), then sent; one that could not reach the driver says so in the reason; then
+// the hook hears of it (after the arm's Stop: logging never delays a stop).
 void ArmGuard::Latch(const SafetyStop& stop) noexcept {
   const double now = NowS();
   bool first = false;
@@ -71,12 +72,18 @@ void ArmGuard::Latch(const SafetyStop& stop) noexcept {
   if (!stopped_.exchange(true) && last_command_wall_.load() >= 0)
     stop_after_command_s_.store(now - last_command_wall_.load());
   timed_->Stop();  // (served before any queued driver call; waits at most the timeout)
-  if (!first || timed_->StopReached()) return;
+  if (first && !timed_->StopReached()) {
+    try {
+      const std::string problem = timed_->StopProblem();
+      std::lock_guard<std::mutex> lock(stop_mutex_);
+      stop_.reason += "; " + problem + ": only the hardware E-stop stops the arm now (docs/commands.md#estop)";
+    } catch (...) {
+    }
+  }
+  if (!on_stop_) return;
   try {
-    const std::string problem = timed_->StopProblem();
-    std::lock_guard<std::mutex> lock(stop_mutex_);
-    stop_.reason += "; " + problem + ": only the hardware E-stop stops the arm now (docs/commands.md#estop)";
-  } catch (...) {
+    on_stop_(first ? this->stop() : stop, first);
+  } catch (...) {  // (the arm is stopped; only the hook's work, a log line, is lost)
   }
 }
 
@@ -85,8 +92,8 @@ SafetyStop ArmGuard::stop() const {
   return stop_;
 }
 
-GuardedArm::GuardedArm(Arm& arm, ForceSource& force, SafetyLimits limits, double command_dt)
-    : guard_(arm, force, std::move(limits), command_dt) {}
+GuardedArm::GuardedArm(Arm& arm, ForceSource& force, SafetyLimits limits, double command_dt, StopHook on_stop)
+    : guard_(arm, force, std::move(limits), command_dt, std::move(on_stop)) {}
 
 template <class F>
 auto GuardedArm::Guarded(F&& f) -> decltype(f()) {
@@ -108,7 +115,7 @@ void GuardedArm::SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& 
     guard_.Latch(s);
     throw ArmError(guard_.stop().reason);
   };
-  if (guard_.stopped()) refuse(guard_.stop());
+  if (guard_.stopped()) throw ArmError(guard_.stop().reason);  // (latched before: the arm stopped then)
   Arm& arm = guard_.timed_arm();
   const Eigen::Vector3d tip = TipPosition();
   SafetyStop stop = guard_.rules().Check(tip, Joints(), guard_.force().Latest());
@@ -129,8 +136,12 @@ void GuardedArm::SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& 
   } else {
     guard_.Sent();
   }
-  // a stop latched while the command was sent (the sensor's, the watchdog's thread)
-  if (guard_.stopped()) refuse(guard_.stop());
+  // a stop latched while the command was sent (the sensor's, the watchdog's thread): the
+  // arm stopped again, after the command (the stop is already latched and handed on)
+  if (guard_.stopped()) {
+    arm.Stop();
+    throw ArmError(guard_.stop().reason);
+  }
 }
 
 void GuardedArm::Wait(double dt) {

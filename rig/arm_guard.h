@@ -13,13 +13,17 @@
 //     the timeout for a call in flight, so a later stop cannot overtake the record) from
 //     whichever thread saw it — the watchdog's, the sensor's, a signal's hook (Latch) —
 //     and the arm stays stopped; a stop that could not reach a hung driver says so in the
-//     first stop's reason (TimedArm::StopProblem: only the hardware E-stop stops it).
+//     first stop's reason (TimedArm::StopProblem: only the hardware E-stop stops it);
+//     every stop latched, the first and any later one, is then handed to the guard's
+//     on_stop hook (the rig's lab log, rig/lab_log.h) from the thread that latched it:
+//     one place every stop goes through.
 // RigBackend adds the loop's per-frame rules (SafetyLayer::Check and Command); GuardedArm
 // adds the same stop rules to every twist it is given.
 #pragma once
 
 #include <Eigen/Core>
 #include <atomic>
+#include <functional>
 #include <memory>
 #include <mutex>
 
@@ -34,11 +38,18 @@ namespace softservo::rig {
 // for an arm that does not move in wall time.
 double WatchdogPeriod(const SafetyLimits& limits, const Arm& arm, double command_dt);
 
+// Called for every stop latched, after the arm's Stop, from the thread that latched it
+// (the caller's, the force sensor's, the watchdog's, a signal's hook): `stop` as recorded
+// (the first's reason with what kept it from a hung driver), `first`: the run's stop.
+// Its exceptions are swallowed (the arm is stopped; only the hook's work is lost).
+using StopHook = std::function<void(const SafetyStop& stop, bool first)>;
+
 class ArmGuard {
  public:
   // Starts the force monitor and the watchdog (armed by the first Sent). `arm` and `force`
-  // must outlive the guard; `command_dt` [s]: the period the caller commands the arm at.
-  ArmGuard(Arm& arm, ForceSource& force, SafetyLimits limits, double command_dt);
+  // must outlive the guard; `command_dt` [s]: the period the caller commands the arm at;
+  // `on_stop` (may be empty) is called for every stop latched from here on.
+  ArmGuard(Arm& arm, ForceSource& force, SafetyLimits limits, double command_dt, StopHook on_stop = nullptr);
   ~ArmGuard();  // Shutdown()
   ArmGuard(const ArmGuard&) = delete;
   ArmGuard& operator=(const ArmGuard&) = delete;
@@ -55,7 +66,8 @@ class ArmGuard {
   // The arm holds zero velocity now: nothing moves until the next command, so the
   // watchdog waits for it (calibrate --capture holds the arm still while it grabs).
   void Holding();
-  // Stops the arm now and latches `stop` (the first wins). Any thread; never throws.
+  // Stops the arm now and latches `stop` (the first wins), then calls on_stop. Any
+  // thread; never throws.
   void Latch(const SafetyStop& stop) noexcept;
   bool stopped() const { return stopped_.load(); }
   SafetyStop stop() const;  // the first stop, if any
@@ -73,6 +85,7 @@ class ArmGuard {
   Arm& arm_;
   ForceSource& force_;
   SafetyLayer rules_;  // (const use only: CheckForce from the sensor's thread)
+  StopHook on_stop_;   // (set before the threads start; const after)
   double watchdog_s_ = 0, hold_s_ = 0;
   std::unique_ptr<TimedArm> own_timed_;  // arm_'s driver thread, when it has none of its own
   TimedArm* timed_ = nullptr;             // the arm's driver thread (arm_ itself, or own_timed_)
@@ -94,7 +107,7 @@ class ArmGuard {
 // guard the arm holds still (ArmGuard::Holding). Driver exceptions latch `driver_error`.
 class GuardedArm final : public Arm {
  public:
-  GuardedArm(Arm& arm, ForceSource& force, SafetyLimits limits, double command_dt);
+  GuardedArm(Arm& arm, ForceSource& force, SafetyLimits limits, double command_dt, StopHook on_stop = nullptr);
 
   std::string Name() const override { return guard_.raw_arm().Name(); }
   void SetTipVelocity(const Eigen::Vector3d& v_b) override { SetTipTwist(v_b, Eigen::Vector3d::Zero()); }

@@ -9,14 +9,15 @@
 #include <memory>
 
 #include "core/devices/frame_source.h"
+#include "rig/realsense_options.h"
 
 namespace softservo::rig {
 
-struct RealSenseOptions {
-  int width = 640, height = 480, fps = 30;
-};
-
-// Throws std::runtime_error when no device can be started.
+// The device `options.serial` (else the first found) streaming colour and depth at
+// options' size and rate (checked first: CheckRealSenseOptions), its depth sensor set to
+// options.preset (when given and the sensor supports RS2_OPTION_VISUAL_PRESET; else an
+// error), options.warmup_frames framesets discarded before it returns. Throws
+// std::runtime_error when the options are bad or no device can be started.
 std::unique_ptr<FrameSource> MakeRealSenseFrames(const RealSenseOptions& options);
 
 }  // namespace softservo::rig

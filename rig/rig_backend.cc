@@ -29,8 +29,8 @@ RigBackend::RigBackend(RigParts parts, SafetyLimits limits, double frame_dt, Rig
   // the guards every moving command shares (rig/arm_guard.h): every driver call on the
   // arm's driver thread (its own, if it comes with one), each an error after the
   // watchdog's period; the force rules on every sample from the sensor's reader thread;
-  // the watchdog
-  guard_ = std::make_unique<ArmGuard>(*parts_.arm, *parts_.force, std::move(limits), frame_dt);
+  // the watchdog; every stop latched handed to hooks_.on_stop
+  guard_ = std::make_unique<ArmGuard>(*parts_.arm, *parts_.force, std::move(limits), frame_dt, hooks_.on_stop);
   arm_ = &guard_->timed_arm();
   tip_at_act_ = arm_->TipPosition();
   // a start too near the wrist singularity: refused before any command

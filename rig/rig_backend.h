@@ -45,6 +45,11 @@ struct RigParts {
 struct RigHooks {
   std::function<void(const Eigen::Vector3d& delta, double dt)> on_moved;
   std::function<Eigen::Vector3d()> truth_feature;
+  // Every stop latched (the first and any later one): the ArmGuard's hook (rig/arm_guard.h,
+  // ArmGuard::Latch), called after the arm's Stop from the thread that latched it (the
+  // loop, the force monitor, the watchdog, a signal's hook, the start check): the lab log
+  // (rig/lab_log.h). Its exceptions are swallowed.
+  StopHook on_stop;
 };
 
 // The rig's own counts, for summary.json.

@@ -31,8 +31,11 @@ std::unique_ptr<FrameSource> MakeSessionFrames(const Parts& p, const std::string
   if (!p.session) throw DeviceError("--camera SESSION: the session is read first");
   return std::make_unique<rig::SessionFrameSource>(*p.session);
 }
+std::string CheckRealSense(const Parts& p) { return rig::CheckRealSenseOptions(p.realsense); }
 #ifdef SOFTSERVO_HAVE_REALSENSE
-std::unique_ptr<FrameSource> MakeRealSense(const Parts&, const std::string&) { return rig::MakeRealSenseFrames({}); }
+std::unique_ptr<FrameSource> MakeRealSense(const Parts& p, const std::string&) {
+  return rig::MakeRealSenseFrames(p.realsense);
+}
 #endif
 
 std::unique_ptr<ForceSource> MakeLabForce(const Parts& p, const std::string&) {
@@ -81,7 +84,8 @@ std::vector<CameraEntry> MakeCameraTable() {
        .help = "the virtual lab's camera: the simulated object rendered at the arm's tip", .make = MakeLabFrames},
       {.name = "realsense", .syntax = "realsense", .source = Source::kHardware,
        .help = "an Intel RealSense (librealsense2): colour + aligned depth",
-       .missing = "this build has no librealsense2 (README.md, \"On a real rig\")"},
+       .missing = "this build has no librealsense2 (README.md, \"On a real rig\")", .reads_realsense = true,
+       .check_parts = CheckRealSense},
       {.name = "SESSION", .syntax = "a recorded session's folder (with session.json)", .source = Source::kRecorded,
        .help = "a recorded session's frames, open loop", .make = MakeSessionFrames, .takes_folder = true},
   };

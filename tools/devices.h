@@ -23,6 +23,7 @@
 #include "core/devices/force_source.h"
 #include "core/devices/frame_source.h"
 #include "rig/netft_force.h"
+#include "rig/realsense_options.h"
 #include "rig/visp_arms.h"  // (ArmMount, ArmReach: declarations only; the arms are made here)
 
 namespace softservo::sim {
@@ -47,6 +48,7 @@ const char* SourceName(Source source);  // "hardware", "model", "lab", "recorded
 struct Parts {
   rig::ArmMount mount;                    // an arm's
   rig::NetFtOptions netft;                // the Net F/T's settings (its address comes from netft:HOST[:PORT])
+  rig::RealSenseOptions realsense;        // a RealSense's: the device, its streams' size and rate, preset, warm-up
   sim::VirtualLab* lab = nullptr;         // the lab's camera and force sensor
   rig::SessionReader* session = nullptr;  // a session's
   Arm* arm = nullptr;                     // the arm a camera renders at (the lab's)
@@ -67,6 +69,11 @@ struct Entry {
   bool takes_folder = false;    // any other value is a folder this entry reads (a session's)
   // the typed value's form (NAME:ARGUMENT), checked when it is chosen: false with why
   bool (*check)(const std::string& value, std::string* why) = nullptr;
+  // reads Parts::realsense (`rig --realsense-*` reach only such an entry)
+  bool reads_realsense = false;
+  // what it reads of the Parts, checked before any device is made (also in a build that
+  // cannot make it): "" or every problem; null: nothing to check
+  std::string (*check_parts)(const Parts& parts) = nullptr;
   bool real() const { return source == Source::kHardware; }
   bool built() const { return make != nullptr; }
 };
@@ -117,6 +124,13 @@ template <class Device>
 std::string BuildRefusal(const Choice<Device>& choice, const std::string& flag) {
   if (choice.entry->built()) return "";
   return flag + " " + std::string(choice.entry->name) + ": " + std::string(choice.entry->missing);
+}
+
+// "" or every problem with what the chosen entry reads of `parts` (a RealSense's options
+// against the D435's streams: rig/realsense_options.h), before anything is made.
+template <class Device>
+std::string CheckParts(const Choice<Device>& choice, const Parts& parts) {
+  return choice.entry->check_parts ? choice.entry->check_parts(parts) : "";
 }
 
 // "" or why the tests' fault injection refuses this arm: $SOFTSERVO_TEST_RIG_FAULT set

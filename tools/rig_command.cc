@@ -16,7 +16,9 @@
 #include <memory>
 #include <optional>
 
+#include "rig/lab_log.h"
 #include "rig/netft_force.h"
+#include "rig/realsense_options.h"
 #include "rig/rig_backend.h"
 #include "rig/session.h"
 #include "sim/experiment.h"
@@ -60,6 +62,19 @@ bool RealArm(const RigChoices& c) { return c.arm.real(); }
 int Refuse(const std::string& message, int code) {
   std::cerr << "softservo rig: " << message << "; nothing written\n";
   return code;
+}
+
+// The --realsense-* flags reach only a camera whose registry entry reads them
+// (devices::Entry::reads_realsense, through devices::Parts::realsense): 0, or exit 2.
+int CheckRealSenseFlags(const RigOptions& o, const RigChoices& c) {
+  const bool given = !o.realsense_serial.empty() || !o.realsense_preset.empty() ||
+                     o.realsense_warmup != rig::RealSenseOptions{}.warmup_frames;
+  if (!given || c.camera.entry->reads_realsense) return 0;
+  const std::string readers =
+      devices::Choices(devices::Cameras(), [](const devices::CameraEntry& e) { return e.reads_realsense; });
+  return Refuse("--realsense-serial, --realsense-preset, --realsense-warmup: expected --camera " + readers +
+                    " (the camera they set), got --camera " + o.camera,
+                2);
 }
 
 // The devices the options name and the combinations that make sense, before anything is
@@ -119,6 +134,7 @@ int CheckOptions(const RigOptions& o, RigChoices& c) {
   }
   if (!o.record.empty() && fs::exists(fs::path(o.record) / "session.json"))
     return bad("--record: " + o.record + " already holds a session (session.json); choose another folder");
+  if (const int code = CheckRealSenseFlags(o, c); code != 0) return code;
   if (c.force.real()) {
     std::string why;
     rig::NetFtOptions counts;
@@ -127,6 +143,23 @@ int CheckOptions(const RigOptions& o, RigChoices& c) {
     return bad("--force-counts needs --force netft:ADDR");
   }
   return 0;
+}
+
+// A RealSense's options, as the registry's Parts carry them to its entry (tools/devices.h):
+// the flags' device, preset and warm-up; the stream's size and rate are the scenario's
+// (the intrinsics perception uses are the device's own, read once it streams).
+rig::RealSenseOptions RealSenseOptionsOf(const RigOptions& o, const Scenario& scenario) {
+  rig::RealSenseOptions r;
+  r.serial = o.realsense_serial;
+  r.preset = o.realsense_preset;
+  r.warmup_frames = o.realsense_warmup;
+  r.width = scenario.camera.intrinsics.width;
+  r.height = scenario.camera.intrinsics.height;
+  r.fps = rig::WholeRateHz(scenario.frame_rate);
+  char source[64];
+  std::snprintf(source, sizeof source, "/frame_rate_hz = %g", scenario.frame_rate);
+  r.rate_source = source;
+  return r;
 }
 
 // What this build lacks, once the options, the scenario and the calibration are known
@@ -362,6 +395,7 @@ Rig MakeDevices(const RigOptions& opt, const RigChoices& choices, const Scenario
   rig.session = std::move(session);
   devices::Parts parts;
   parts.netft = NetFtSettings(opt);
+  parts.realsense = RealSenseOptionsOf(opt, scenario);
   parts.session = rig.session.get();
   if (choices.force.real()) rig.force = MakeRealForce(opt, choices, parts);  // (one that does not answer: before the arm)
   if (choices.camera.from(Source::kLab) || choices.force.from(Source::kLab))
@@ -578,11 +612,13 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
             {"overrun_frames", l.overrun_frames}}}};
 }
 
-LoopResult RunRigLoop(const RigOptions& opt, const Scenario& scenario, const CoarseSetup& setup, Backend& backend) {
+LoopResult RunRigLoop(const RigOptions& opt, const Scenario& scenario, const CoarseSetup& setup, Backend& backend,
+                      const std::function<void(const FrameRecord&)>& each_frame) {
   const bool tty = isatty(STDERR_FILENO);
   int frames = 0;
   auto on_frame = [&](const FrameRecord& f) {
     ++frames;
+    each_frame(f);
     const int every = tty ? 3 : 150;
     if (!opt.quiet && frames % every == 0) {
       char line[160];
@@ -623,6 +659,88 @@ std::unique_ptr<rig::SessionWriter> StartRigRecording(const RigOptions& opt, con
   return std::make_unique<rig::SessionWriter>(opt.record, info, resolved.dump(2) + "\n", opt.calibration);
 }
 
+// The lab log's "start" line (rig/lab_log.h): the parts, the limits, the start tip and
+// the force sensor's bias and units.
+std::string LabStartLine(const RigOptions& opt, const Scenario& scenario, const Rig& rig,
+                         const rig::SafetyLimits& l, double watchdog_s) {
+  const double wall = rig::WallClockS();
+  rig::JsonLine line("start");
+  line.Number("wall_s", wall).Text("utc", rig::UtcText(wall)).Text("scenario", scenario.name);
+  line.Text("arm", rig.arm->Name()).Text("camera", rig.frames->Name()).Text("force", rig.force->Name());
+  line.Bool("dry_run", opt.dry_run).Number("frame_dt_s", scenario.loop.frame_dt);
+  line.Vector("start_tip_mm", rig.start_tip, 1e3).Vector("box_min_mm", l.box_min, 1e3).Vector("box_max_mm", l.box_max, 1e3);
+  line.Number("v_max_mm_per_s", 1e3 * l.tool.v_max).Number("a_max_mm_per_s2", 1e3 * l.tool.a_max);
+  line.Number("force_cutoff_n", l.force_cutoff_n).Number("watchdog_s", watchdog_s);
+  if (const auto* n = dynamic_cast<const rig::NetFtForce*>(rig.force.get())) {
+    const Eigen::Matrix<double, 6, 1> b = n->bias();
+    line.Numbers("force_bias_n", b.data(), 3).Numbers("torque_bias_nm", b.data() + 3, 3);
+    line.Text("force_unit", n->options().force_unit).Text("torque_unit", n->options().torque_unit);
+  } else {
+    line.Null("force_bias_n").Null("torque_bias_nm");  // (a simulated or recorded force: no tare)
+  }
+  return line.Finish();
+}
+
+// A "frame" line: after the loop's frame, the arm read again (joints, tip pose; null
+// when it does not answer) and the force sensor's latest 6-axis reading, as biased.
+std::string LabFrameLine(long long frame, const FrameRecord& f, rig::RigBackend& backend, ForceSource& force) {
+  rig::JsonLine line("frame");
+  line.Integer("frame", frame).Number("t_s", f.t).Number("wall_s", rig::WallClockS());
+  if (const RgbdFrame* grabbed = backend.last_frame()) {
+    line.Integer("camera_index", grabbed->index).Number("stamp_s", grabbed->stamp_s);
+  } else {
+    line.Null("camera_index").Null("stamp_s");
+  }
+  try {
+    const ArmJoints j = backend.timed_arm().Joints();
+    line.Numbers("q_rad", j.q.data(), static_cast<int>(j.q.size()));
+  } catch (const std::exception&) {
+    line.Null("q_rad");
+  }
+  try {
+    const Eigen::Isometry3d X_b_tip = backend.timed_arm().TipPose();
+    const Eigen::Matrix3d rows = X_b_tip.linear().transpose();  // (row-major in the file)
+    line.Vector("tip_mm", X_b_tip.translation(), 1e3).Numbers("tip_rotation", rows.data(), 9);
+  } catch (const std::exception&) {
+    line.Null("tip_mm").Null("tip_rotation");
+  }
+  const ForceReading r = force.Latest();
+  line.Bool("force_valid", r.valid).Vector("force_n", r.force_n).Vector("torque_nm", r.torque_nm);
+  line.Number("force_age_ms", 1e3 * r.age_s);
+  line.Vector("error_mm", f.error, 1e3).Vector("command_mm_per_s", f.velocity, 1e3);
+  line.Bool("sensing_valid", f.sensing_valid).Text("sensing_note", f.sensing_note);
+  line.Bool("stopped", backend.SafetyStopped());
+  return line.Finish();
+}
+
+// A "stop" line, for every stop latched (the ArmGuard's on_stop); `first`: the run's stop.
+std::string LabStopLine(const rig::SafetyStop& stop, bool first) {
+  return rig::JsonLine("stop")
+      .Number("wall_s", rig::WallClockS())
+      .Text("kind", rig::SafetyStopName(stop.kind))
+      .Text("reason", stop.reason)
+      .Bool("first", first)
+      .Finish();
+}
+
+// The "end" line, also when the loop ends by an exception (then: status error).
+struct LabEnd {
+  rig::LabLog& log;
+  std::string status = "error", reason = "the run ended by an exception (summary.json: its reason)";
+  long long frames = 0;
+  ~LabEnd() {
+    try {
+      log.WriteSynced(rig::JsonLine("end")
+                          .Number("wall_s", rig::WallClockS())
+                          .Text("status", status)
+                          .Text("reason", reason)
+                          .Integer("frames", frames)
+                          .Finish());
+    } catch (...) {
+    }
+  }
+};
+
 // Builds the devices and the task, runs the loop, stops the arm, writes the files.
 int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario& scenario,
                      const std::optional<io::Calibration>& calibration,
@@ -639,6 +757,13 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   const rig::SafetyLimits limits = Limits(opt, scenario, rig);
   ConfirmLimits(opt, rig, limits, scenario.loop.frame_dt);
   const nlohmann::json memory = rig.arm->RealTime() ? LowerMemoryRisks(log) : nlohmann::json(nullptr);
+  // the lab log, line by line from here (it outlives the backend, whose threads log stops)
+  rig::LabLog lab((out / "lab_log.jsonl").string());
+  lab.WriteSynced(LabStartLine(opt, scenario, rig, limits, rig::WatchdogPeriod(limits, *rig.arm, scenario.loop.frame_dt)));
+  // (the backend's ArmGuard calls it for every stop latched: rig/arm_guard.h)
+  rig.hooks.on_stop = [&lab](const rig::SafetyStop& stop, bool first) { lab.WriteSynced(LabStopLine(stop, first)); };
+  LabEnd lab_end{lab};
+  rig::FrameTiming timing(scenario.frame_rate);
   rig::RigBackend backend({rig.arm.get(), rig.frames.get(), rig.force.get(), rig.sensing.get()}, limits,
                           scenario.loop.frame_dt, rig.hooks);
   // from here a stop signal stops the arm at once (the hook) and ends the loop (safety stop)
@@ -662,8 +787,13 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   log("arm " + rig.arm->Name() + ", camera " + rig.frames->Name() + ", force " + rig.force->Name() +
       (opt.dry_run ? " (dry run: zero velocity)" : "") + (recording ? ", recording into " + opt.record : ""));
   const double loop_start = Now();
-  LoopResult result =
-      RunRigLoop(opt, scenario, task.setup, recording ? static_cast<Backend&>(*recording) : static_cast<Backend&>(backend));
+  long long lab_frames = 0;
+  auto each_frame = [&](const FrameRecord& f) {
+    if (const RgbdFrame* grabbed = backend.last_frame()) timing.Add(grabbed->stamp_s);
+    lab.Write(LabFrameLine(++lab_frames, f, backend, *rig.force));
+  };
+  LoopResult result = RunRigLoop(opt, scenario, task.setup,
+                                 recording ? static_cast<Backend&>(*recording) : static_cast<Backend&>(backend), each_frame);
   backend.Shutdown();  // zero velocity and STATE_STOP before anything is written
   signals::RemoveStopHook(hook);
   const double loop_wall = Now() - loop_start;
@@ -685,6 +815,19 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   summary["rig"]["memory"] = memory;
   summary["rig"]["desired_mm"] = Vec(result.desired, 1e3);
   summary["rig"]["truth_builds"] = TruthBuildCount();
+  const rig::FrameTimingCounts& tc = timing.counts();
+  summary["rig"]["frame_timing"] = {{"fps", scenario.frame_rate},
+                                    {"tolerance_of_period", timing.tolerance()},
+                                    {"frames", tc.frames},
+                                    {"early", tc.early},
+                                    {"late", tc.late},
+                                    {"missed", tc.missed},
+                                    {"min_interval_ms", 1e3 * tc.min_interval_s},
+                                    {"max_interval_ms", 1e3 * tc.max_interval_s}};
+  summary["rig"]["lab_log"] = {{"file", "lab_log.jsonl"}, {"lines", lab.lines() + 1}, {"failed_writes", lab.failed_writes()}};
+  lab_end.status = RunStatusName(result.status);
+  lab_end.reason = result.reason;
+  lab_end.frames = static_cast<long long>(result.frames.size());
   if (writer) {
     writer->SetDesired(result.desired);
     writer->Finish();
@@ -719,6 +862,10 @@ int RunRig(const RigOptions& opt) {
     }
   }
   if (const int code = CheckRealArmCalibration(choices, calibration); code != 0) return code;
+  // what the chosen camera reads of the parts (a RealSense's options and the scenario's size and rate)
+  devices::Parts camera_parts;
+  camera_parts.realsense = RealSenseOptionsOf(opt, *loaded);
+  if (const std::string why = devices::CheckParts(choices.camera, camera_parts); !why.empty()) return Refuse(why, 2);
   if (RealArm(choices) && !box_given)
     return Refuse("--arm " + std::string(choices.arm.entry->name) + ": the scenario states no workspace box (expected /robot/workspace_min_mm and "
                   "/robot/workspace_max_mm [mm, table frame] around the object, got the unbounded default): a real arm "
@@ -804,6 +951,13 @@ void AddRigCommand(CLI::App& app) {
                                                  "/task/desired_mm, checked as that key is (default: the scenario's, "
                                                  "else the first valid observed feature - /task/initial_error_mm)")
       ->expected(3);
+  c->add_option("--realsense-serial", opt->realsense_serial, "--camera realsense: the device's serial number "
+                                                             "(default: the first found)");
+  c->add_option("--realsense-preset", opt->realsense_preset, "--camera realsense: the depth sensor's visual preset: "
+                                                             "custom, default, hand, high-accuracy, high-density, "
+                                                             "medium-density or remove-ir-pattern (default: as set)");
+  c->add_option("--realsense-warmup", opt->realsense_warmup, "--camera realsense: framesets discarded after start "
+                                                             "(auto-exposure settling)");
   c->add_flag("--dry-run", opt->dry_run, "Run everything but send zero velocity");
   c->add_flag("--confirm-limits", opt->confirm_limits,
               "Print the limits before motion and ask on a terminal (always with --arm viper850); without a terminal "

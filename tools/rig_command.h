@@ -12,6 +12,8 @@
 #include <string>
 #include <vector>
 
+#include "rig/realsense_options.h"
+
 namespace softservo {
 
 struct RigOptions {
@@ -28,6 +30,11 @@ struct RigOptions {
   double max_preload_n = 2;          // [N] refuse to start when the Net F/T's start tare finds a larger |F|
   std::string calibration;           // calibration file (required with a real arm)
   std::string record;                // --record SESSION: store every frame grabbed
+  // --camera realsense (rig/realsense_options.h; its size and rate are the scenario's
+  // /camera/width_px, height_px and /frame_rate_hz)
+  std::string realsense_serial;      // the device's serial number; "": the first found
+  std::string realsense_preset;      // a D400 visual preset; "": the device's own
+  int realsense_warmup = rig::RealSenseOptions{}.warmup_frames;  // framesets discarded after start
   std::vector<double> desired_mm;    // [mm] an absolute desired point (table frame): sets /task/desired_mm;
                                      // empty: the scenario's (else the first valid observed feature - e(0))
   bool dry_run = false;              // everything runs, zero velocity is sent

@@ -4,12 +4,15 @@
 // is sent; a force sample over the cutoff from the sensor's thread stops the arm, and the
 // next command is refused with its reason; a joint near its limit refuses the twist; the
 // stop latches (every later command throws); an arm behind its own driver thread is
-// guarded through that thread. The CLI's guards on the calibrate path:
+// guarded through that thread; every stop latched, from whichever thread, is handed to
+// the guard's on_stop hook once, after the arm's Stop. The CLI's guards on the calibrate path:
 // tests/tools/calibrate_guards_test.sh.
 #include <gtest/gtest.h>
 #include <gmock/gmock.h>
 
+#include <mutex>
 #include <thread>
+#include <vector>
 
 #include "rig/arm_guard.h"
 #include "rig/timed_arm.h"
@@ -106,6 +109,55 @@ TEST(GuardedArm, AJointNearItsLimitRefusesTheTwist) {
   EXPECT_THAT(Thrown([&] { arm.SetTipTwist(Eigen::Vector3d(0.01, 0, 0), Eigen::Vector3d::Zero()); }),
               HasSubstr("joint 1 at"));
   EXPECT_EQ(arm.guard().stop().kind, SafetyStopKind::kJointLimit);
+}
+
+// The one place every stop goes through (the rig's lab log hangs there): the force
+// sample's stop from the sensor's thread, then a signal's latch from another, each handed
+// to on_stop once, on the thread that latched it, with the arm already stopped; the
+// first marked first; a refused twist after them adds nothing (nothing new latched).
+TEST(ArmGuard, EveryStopIsHandedToOnStopOnceAfterTheArmStopped) {
+  auto device = MakeKinematicArm(PlaceViper850(kTip, kStick, 0.25));
+  PushedForce force;
+  struct Heard {
+    SafetyStop stop;
+    bool first;
+    bool arm_stopped;
+    std::thread::id thread;
+  };
+  std::mutex mutex;
+  std::vector<Heard> heard;
+  Arm* raw = device.get();
+  GuardedArm arm(*device, force, BoxAround(kTip, 0.05), kDt, [&](const SafetyStop& s, bool first) {
+    std::lock_guard<std::mutex> lock(mutex);
+    heard.push_back({s, first, raw->LastCommand().isZero(), std::this_thread::get_id()});
+  });
+  arm.SetTipTwist(Eigen::Vector3d(0.01, 0, 0), Eigen::Vector3d::Zero());
+  ASSERT_FALSE(device->LastCommand().isZero());
+  std::thread::id sensor_thread, signal_thread;
+  std::thread sensor([&] {
+    sensor_thread = std::this_thread::get_id();
+    force.Sample({0, 11, 0});
+  });
+  sensor.join();
+  std::thread signal([&] {
+    signal_thread = std::this_thread::get_id();
+    arm.guard().Latch({SafetyStopKind::kSignal, "stopped by SIGTERM"});
+  });
+  signal.join();
+  EXPECT_THAT(Thrown([&] { arm.SetTipTwist(Eigen::Vector3d(0.01, 0, 0), Eigen::Vector3d::Zero()); }),
+              HasSubstr("> cutoff"));
+  arm.guard().Shutdown();
+  ASSERT_EQ(heard.size(), 2u);
+  EXPECT_EQ(heard[0].stop.kind, SafetyStopKind::kForceCutoff);
+  EXPECT_THAT(heard[0].stop.reason, HasSubstr("> cutoff 10.000 N"));
+  EXPECT_TRUE(heard[0].first);
+  EXPECT_TRUE(heard[0].arm_stopped);
+  EXPECT_EQ(heard[0].thread, sensor_thread);
+  EXPECT_EQ(heard[1].stop.kind, SafetyStopKind::kSignal);
+  EXPECT_FALSE(heard[1].first);
+  EXPECT_TRUE(heard[1].arm_stopped);
+  EXPECT_EQ(heard[1].thread, signal_thread);
+  EXPECT_EQ(arm.guard().stop().kind, SafetyStopKind::kForceCutoff) << "the first stop is the run's";
 }
 
 // An arm behind its own driver thread (a TimedArm owning it, as the ViSP robots come,
