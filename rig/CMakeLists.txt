@@ -10,7 +10,7 @@
 #                       find_package(VISP) succeeds; ViSP's headers only in its .cc files;
 #   softservo_rig_realsense  librealsense2 frames, when find_package(realsense2) succeeds.
 add_library(softservo_rig safety.cc arm_guard.cc rig_backend.cc timed_arm.cc netft_force.cc depth_units.cc tool_calibration.cc
-            lab_log.cc realsense_options.cc)
+            lab_log.cc realsense_options.cc sight_check.cc)
 add_library(softservo::rig ALIAS softservo_rig)
 target_include_directories(softservo_rig PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(softservo_rig PUBLIC softservo::camera_sensing softservo::control softservo::devices Threads::Threads)

@@ -65,6 +65,16 @@ Observation RigBackend::Sense() {
       sensed_tip_ = arm_->TipPosition();
       const PerceptionClock clock = NowS;
       obs = parts_.sensing->Observe(frame_, sensed_tip_, arm_->StickDirection(), clock);
+      if (obs.valid && !first_sight_done_) {
+        first_sight_done_ = true;
+        if (hooks_.first_sight) {
+          if (const std::string why = hooks_.first_sight(obs); !why.empty()) {
+            Latch({SafetyStopKind::kSightCheck, "first sight: " + why});
+            obs.valid = false;
+            obs.invalid_reason = "first sight: " + why;
+          }
+        }
+      }
     }
     const ForceReading force = parts_.force->Latest();
     if (force.valid) obs.force_n = force.force_n.norm();

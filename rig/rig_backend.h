@@ -50,6 +50,10 @@ struct RigHooks {
   // loop, the force monitor, the watchdog, a signal's hook, the start check): the lab log
   // (rig/lab_log.h). Its exceptions are swallowed.
   StopHook on_stop;
+  // Called on the first valid observation, before the loop may command anything: a
+  // non-empty reason stops the arm (SafetyStopKind::kSightCheck) and the observation is
+  // made invalid (rig/sight_check.h).
+  std::function<std::string(const Observation& first)> first_sight;
 };
 
 // The rig's own counts, for summary.json.
@@ -116,6 +120,7 @@ class RigBackend final : public Backend {
   int overruns_in_row_ = 0;
   RgbdFrame frame_;
   bool last_grab_ok_ = false;
+  bool first_sight_done_ = false;
   Eigen::Vector3d sensed_tip_ = Eigen::Vector3d::Zero();  // [m] the tip at the last grab
   Eigen::Vector3d tip_at_act_ = Eigen::Vector3d::Zero();  // [m] measured at the last Act's end
   RigStats stats_;

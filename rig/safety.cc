@@ -53,6 +53,7 @@ const char* SafetyStopName(SafetyStopKind kind) {
     case SafetyStopKind::kDriverError: return "driver_error";
     case SafetyStopKind::kSignal: return "signal";
     case SafetyStopKind::kOverrun: return "overrun";
+    case SafetyStopKind::kSightCheck: return "sight_check";
   }
   return "?";
 }

@@ -55,8 +55,9 @@ enum class SafetyStopKind {
   kDriverError,   // the arm's, the camera's or the sensor's driver threw, or a call hung
   kSignal,        // a stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT, ...)
   kOverrun,       // frames slower than frame_dt, overrun_frames in a row
+  kSightCheck,    // the first frame seen disagrees with the task (rig/sight_check.h): before any command
 };
-const char* SafetyStopName(SafetyStopKind kind);  // "force_cutoff", ..., "signal", "overrun"
+const char* SafetyStopName(SafetyStopKind kind);  // "force_cutoff", ..., "signal", "overrun", "sight_check"
 
 struct SafetyStop {
   SafetyStopKind kind = SafetyStopKind::kNone;

@@ -153,6 +153,7 @@ softservo_test(rig_session_test SOURCES rig/session_test.cc LIBS softservo::rig_
 softservo_test(rig_lab_log_test SOURCES rig/lab_log_test.cc LIBS softservo::rig nlohmann_json::nlohmann_json)
 target_include_directories(rig_lab_log_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(rig_realsense_options_test SOURCES rig/realsense_options_test.cc LIBS softservo::rig)
+softservo_test(rig_sight_check_test SOURCES rig/sight_check_test.cc LIBS softservo::rig)
 softservo_test(rig_netft_test SOURCES rig/netft_test.cc LIBS softservo::rig)
 # X_b_table from three touched points, X_e_tip from a pivot (closed form, noise, degenerate)
 softservo_test(rig_tool_calibration_test SOURCES rig/tool_calibration_test.cc LIBS softservo::rig)

@@ -21,6 +21,7 @@
 #include "rig/realsense_options.h"
 #include "rig/rig_backend.h"
 #include "rig/session.h"
+#include "rig/sight_check.h"
 #include "sim/experiment.h"
 #include "sim/virtual_camera.h"
 #include "sim/virtual_lab.h"
@@ -764,6 +765,14 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   rig.hooks.on_stop = [&lab](const rig::SafetyStop& stop, bool first) { lab.WriteSynced(LabStopLine(stop, first)); };
   LabEnd lab_end{lab};
   rig::FrameTiming timing(scenario.frame_rate);
+  // the first valid frame against the task, before any command (rig/sight_check.h)
+  std::optional<rig::FirstSightFigures> first_sight;
+  rig.hooks.first_sight = [&first_sight, &rig, feature = task.setup.feature.Position(task.mesh.nodes)](
+                              const Observation& obs) {
+    const rig::FirstSight sight{obs.feature, feature, rig.sensing->last().plane_cam, rig.sensing->X_bc_est()};
+    first_sight = rig::MeasureFirstSight(sight);
+    return rig::CheckFirstSight(sight);
+  };
   rig::RigBackend backend({rig.arm.get(), rig.frames.get(), rig.force.get(), rig.sensing.get()}, limits,
                           scenario.loop.frame_dt, rig.hooks);
   // from here a stop signal stops the arm at once (the hook) and ends the loop (safety stop)
@@ -815,6 +824,16 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   summary["rig"]["memory"] = memory;
   summary["rig"]["desired_mm"] = Vec(result.desired, 1e3);
   summary["rig"]["truth_builds"] = TruthBuildCount();
+  summary["rig"]["first_sight"] = nullptr;
+  if (first_sight)
+    summary["rig"]["first_sight"] = {{"feature_offset_mm", 1e3 * first_sight->feature_offset_m},
+                                     {"table_tilt_deg", first_sight->table_tilt_deg},
+                                     {"table_offset_mm", 1e3 * first_sight->table_offset_m},
+                                     {"feature_tolerance_mm", 1e3 * rig::kFeatureToleranceM},
+                                     {"table_tilt_tolerance_deg", rig::kTableTiltToleranceDeg},
+                                     {"table_offset_tolerance_mm", 1e3 * rig::kTableOffsetToleranceM}};
+  const bool refused = backend.stop().kind == rig::SafetyStopKind::kSightCheck;
+  if (refused) summary["reason"] = result.reason = "refused: " + backend.stop().reason;
   const rig::FrameTimingCounts& tc = timing.counts();
   summary["rig"]["frame_timing"] = {{"fps", scenario.frame_rate},
                                     {"tolerance_of_period", timing.tolerance()},
@@ -839,7 +858,8 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
     std::printf("%-22s %-11s final |e| %7.3f mm  max |F| %6.2f N  (%zu frames)\n  %s\n", scenario.name.c_str(),
                 RunStatusName(result.status), 1e3 * result.final_error, result.max_force_n, result.frames.size(),
                 result.reason.c_str());
-  return signal != 0 ? 128 + signal : 0;
+  if (refused) std::cerr << "softservo rig: refused: " << backend.stop().reason << "\n";
+  return signal != 0 ? 128 + signal : refused ? kRefused : 0;
 }
 
 }  // namespace

@@ -62,7 +62,8 @@ struct RigOptions {
 // frames or $SOFTSERVO_TEST_RIG_FAULT, a calibration without X_b_table / X_e_tip or a
 // scenario without a workspace box for a real arm; a box beyond the arm's reach or
 // without the start tip; limits not confirmed on a terminal; the arm's start tip farther
-// than 10 mm from the coarse model's surface).
+// than 10 mm from the coarse model's surface; the first valid frame's marker or table
+// beyond their tolerances of the model's feature and the table frame, rig/sight_check.h).
 int RunRig(const RigOptions& options);
 
 void AddRigCommand(CLI::App& app);

@@ -12,6 +12,9 @@
 #     (status, frames as summary.json);
 #   * frames early or late by their stamps are counted in summary.json (none on the
 #     recorded frames' exact stamps);
+#   * the first valid frame is checked against the task before any command: a camera
+#     pose 15 mm off puts the marker beyond 10 mm of the model's feature and the table
+#     beyond 5 mm of z = 0: refused (exit 4, safety stop sight_check, nothing sent);
 #   * --camera realsense refuses, before any device, a /frame_rate_hz the D435 does not
 #     offer at the scenario's size (listing those it does), an unknown preset; the
 #     RealSense options without --camera realsense.
@@ -111,6 +114,32 @@ t = r["frame_timing"]
 assert t["fps"] == 30 and abs(t["frames"] - r["frames_grabbed"]) <= 1 and t["early"] == 0 and t["late"] == 0, t
 print("rig_lab_test: force cutoff: logged at line %d of %d (%s), %d frames after it; frame timing %s" %
       (at + 1, len(lines), stops[0]["reason"][:60], len(after), t))
+PY
+
+# --- the first sight: the camera's pose 15 mm off along its axis (a calibration error)
+# puts the marker 15 mm from the model's feature and the table 13 mm from z = 0: refused
+# before any command (exit 4); the run above saw both within their tolerances
+out="$tmp/sight"
+"$bin" rig "$scn" --out "$out" "${small[@]}" --set /loop/duration_s=1 \
+  --set '/camera/calibration_error/translation_mm=[0, 0, 15]' 2>"$tmp/sight.err"; code=$?
+[[ $code -eq 4 ]] && grep -q "refused: first sight: the marker seen at" "$tmp/sight.err" \
+  || { echo "FAIL: the first sight: exit $code (expected 4)"; cat "$tmp/sight.err"; fail=1; }
+/usr/bin/python3 - "$out" "$tmp/stopped" <<'PY' || { echo "FAIL: the first sight's records"; fail=1; }
+import json, sys
+s = json.load(open(sys.argv[1] + "/summary.json"))
+r = s["rig"]
+assert s["status"] == "safety_stop" and r["safety_stop"] == "sight_check", (s["status"], r["safety_stop"])
+assert s["reason"].startswith("refused: first sight: the marker seen at"), s["reason"]
+assert "the table the camera sees is tilted" in s["reason"], s["reason"]
+assert r["commands_sent"] == 0 and r["last_command_mm_per_s"] == [0, 0, 0], r
+f = r["first_sight"]
+assert f["feature_offset_mm"] > 10 and f["table_offset_mm"] > 5, f
+stops = [json.loads(l) for l in open(sys.argv[1] + "/lab_log.jsonl") if '"stop"' in l]
+assert stops and stops[0]["kind"] == "sight_check", stops
+good = json.load(open(sys.argv[2] + "/summary.json"))["rig"]["first_sight"]
+assert good["feature_offset_mm"] < 10 and abs(good["table_offset_mm"]) < 5 and good["table_tilt_deg"] < 3, good
+print("rig_lab_test: first sight: refused at %.1f mm from the feature, the table at %.1f mm (the good run: %.2f mm, %.2f mm, %.2f deg)"
+      % (f["feature_offset_mm"], f["table_offset_mm"], good["feature_offset_mm"], good["table_offset_mm"], good["table_tilt_deg"]))
 PY
 
 # --- the RealSense options, refused before any device (exit 2)
