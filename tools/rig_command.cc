@@ -765,13 +765,17 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   rig.hooks.on_stop = [&lab](const rig::SafetyStop& stop, bool first) { lab.WriteSynced(LabStopLine(stop, first)); };
   LabEnd lab_end{lab};
   rig::FrameTiming timing(scenario.frame_rate);
-  // the first valid frame against the task, before any command (rig/sight_check.h)
+  // the first valid frame against the task, before any command (rig/sight_check.h); a
+  // dry run, which moves nothing, only reports a disagreement
   std::optional<rig::FirstSightFigures> first_sight;
-  rig.hooks.first_sight = [&first_sight, &rig, feature = task.setup.feature.Position(task.mesh.nodes)](
-                              const Observation& obs) {
+  std::string first_sight_disagrees;
+  rig.hooks.first_sight = [&, feature = task.setup.feature.Position(task.mesh.nodes)](const Observation& obs) {
     const rig::FirstSight sight{obs.feature, feature, rig.sensing->last().plane_cam, rig.sensing->X_bc_est()};
     first_sight = rig::MeasureFirstSight(sight);
-    return rig::CheckFirstSight(sight);
+    first_sight_disagrees = rig::CheckFirstSight(sight);
+    if (first_sight_disagrees.empty() || !opt.dry_run) return first_sight_disagrees;
+    log("first sight (a dry run: not refused): " + first_sight_disagrees);
+    return std::string();
   };
   rig::RigBackend backend({rig.arm.get(), rig.frames.get(), rig.force.get(), rig.sensing.get()}, limits,
                           scenario.loop.frame_dt, rig.hooks);
@@ -831,7 +835,8 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
                                      {"table_offset_mm", 1e3 * first_sight->table_offset_m},
                                      {"feature_tolerance_mm", 1e3 * rig::kFeatureToleranceM},
                                      {"table_tilt_tolerance_deg", rig::kTableTiltToleranceDeg},
-                                     {"table_offset_tolerance_mm", 1e3 * rig::kTableOffsetToleranceM}};
+                                     {"table_offset_tolerance_mm", 1e3 * rig::kTableOffsetToleranceM},
+                                     {"disagreement", first_sight_disagrees}};
   const bool refused = backend.stop().kind == rig::SafetyStopKind::kSightCheck;
   if (refused) summary["reason"] = result.reason = "refused: " + backend.stop().reason;
   const rig::FrameTimingCounts& tc = timing.counts();

@@ -217,12 +217,12 @@ TEST(Scenario, StickAndCropKeys) {
   doc["robot"] = {{"stick_radius_mm", 6}, {"stick_length_mm", 180}};
   doc["camera"] = {{"crop_min_mm", {-80, -60, 2}}, {"crop_max_mm", {90, 60, 120}}};
   const Scenario s = ParseScenario(doc, "s.json", nullptr);
-  EXPECT_EQ(s.stick_radius, 0.006);
-  EXPECT_EQ(s.stick_length, 0.18);
+  EXPECT_DOUBLE_EQ(s.stick_radius, 0.006);
+  EXPECT_DOUBLE_EQ(s.stick_length, 0.18);
   const PerceptionConfig c = CameraPerceptionConfig(s);
-  EXPECT_EQ(c.stick_length_m, 0.18 + 0.25);
-  EXPECT_EQ(c.crop_min_m, Eigen::Vector3d(-0.08, -0.06, 0.002));
-  EXPECT_EQ(c.crop_max_m, Eigen::Vector3d(0.09, 0.06, 0.12));
+  EXPECT_EQ(c.stick_length_m, s.stick_length + 0.25);
+  EXPECT_TRUE(c.crop_min_m.isApprox(Eigen::Vector3d(-0.08, -0.06, 0.002), 1e-15)) << c.crop_min_m.transpose();
+  EXPECT_TRUE(c.crop_max_m.isApprox(Eigen::Vector3d(0.09, 0.06, 0.12), 1e-15)) << c.crop_max_m.transpose();
   doc["camera"]["crop_min_mm"] = {100, -60, 2};
   doc["robot"]["stick_radius_mm"] = 0.1;
   const std::string text = ErrorsOf(doc);
