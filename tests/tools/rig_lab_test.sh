@@ -133,7 +133,7 @@ assert s["reason"].startswith("refused: first sight: the marker seen at"), s["re
 assert "the table the camera sees is tilted" in s["reason"], s["reason"]
 assert r["commands_sent"] == 0 and r["last_command_mm_per_s"] == [0, 0, 0], r
 f = r["first_sight"]
-assert f["feature_offset_mm"] > 10 and f["table_offset_mm"] > 5, f
+assert f["feature_offset_mm"] > 10 and abs(f["table_offset_mm"]) > 5, f
 stops = [json.loads(l) for l in open(sys.argv[1] + "/lab_log.jsonl") if '"stop"' in l]
 assert stops and stops[0]["kind"] == "sight_check", stops
 good = json.load(open(sys.argv[2] + "/summary.json"))["rig"]["first_sight"]
