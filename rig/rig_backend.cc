@@ -68,10 +68,10 @@ Observation RigBackend::Sense() {
       if (obs.valid && !first_sight_done_) {
         first_sight_done_ = true;
         if (hooks_.first_sight) {
-          if (const std::string why = hooks_.first_sight(obs); !why.empty()) {
-            Latch({SafetyStopKind::kSightCheck, "first sight: " + why});
+          if (const std::string disagrees = hooks_.first_sight(obs); !disagrees.empty()) {
+            Latch({SafetyStopKind::kSightCheck, "first sight: " + disagrees});
             obs.valid = false;
-            obs.invalid_reason = "first sight: " + why;
+            obs.invalid_reason = "first sight: " + disagrees;
           }
         }
       }
