@@ -124,7 +124,7 @@ TEST(RigBackend, EveryStopIsHandedToOnStopAfterTheArmStopped) {
   limits.box_min = Eigen::Vector3d::Constant(-0.1);
   limits.box_max = Eigen::Vector3d::Constant(0.1);
   limits.force_cutoff_n = 5;
-  limits.watchdog_frames = 1000;  // (10 s: no watchdog stop within the test)
+  arm.real_time = false;  // (the box predicted over one frame; the watchdog waits its 10 s floor: no stop of its own)
   force.reading.valid = true;
   force.reading.count = 1;
   const std::string path = TempPath("stops.jsonl");
