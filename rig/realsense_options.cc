@@ -14,7 +14,8 @@ struct StreamRates {
   std::vector<int> rates;  // [Hz] ascending
 };
 
-// The D435's depth (Z16) and RGB sensor's (RGB8) formats, D400 series datasheet 337029.
+// The D435's depth (Z16) and RGB camera's (RGB8) modes: rig/realsense_options.h's
+// D435Rates says where they come from.
 const std::vector<StreamRates>& DepthModes() {
   static const std::vector<StreamRates> modes = {
       {1280, 720, {6, 15, 30}},         {848, 480, {6, 15, 30, 60, 90}}, {640, 480, {6, 15, 30, 60, 90}},
@@ -65,6 +66,11 @@ int RealSensePresetValue(const std::string& name) {
   return it == names.end() ? -1 : static_cast<int>(it - names.begin());
 }
 
+bool D435TakesPreset(const std::string& name) {
+  const int value = RealSensePresetValue(name);
+  return value >= 0 && name != "remove-ir-pattern";
+}
+
 int WholeRateHz(double frame_rate_hz) {
   const double r = std::round(frame_rate_hz);
   return std::isfinite(frame_rate_hz) && std::abs(frame_rate_hz - r) <= 1e-9 && r >= 1 && r <= 1000
@@ -88,10 +94,12 @@ std::string CheckRealSenseOptions(const RealSenseOptions& o) {
         std::to_string(o.height) + " px at " + Join(rates, " Hz") + ", got " +
         (o.fps > 0 ? std::to_string(o.fps) + " Hz" : std::string("a rate that is not a whole number of Hz")));
   }
-  if (!o.preset.empty() && RealSensePresetValue(o.preset) < 0) {
+  if (!o.preset.empty() && !D435TakesPreset(o.preset)) {
     std::string names;
-    for (const std::string& n : RealSensePresetNames()) names += (names.empty() ? "" : ", ") + n;
-    add("realsense: --realsense-preset: expected one of " + names + ", got '" + o.preset + "'");
+    for (const std::string& n : RealSensePresetNames())
+      if (D435TakesPreset(n)) names += (names.empty() ? "" : ", ") + n;
+    add("realsense: --realsense-preset: expected one of " + names + " (a D435's: librealsense applies remove-ir-pattern on a D415 or D460 only), got '" +
+        o.preset + "'");
   }
   if (o.warmup_frames < 0 || o.warmup_frames > 300)
     add("realsense: --realsense-warmup: expected 0 to 300 frames, got " + std::to_string(o.warmup_frames));

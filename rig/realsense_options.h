@@ -19,22 +19,32 @@ struct RealSenseOptions {
 };
 
 // The rates [Hz] at which a D435 streams depth (Z16) and colour (RGB8) together at
-// width x height, ascending; empty when it has no such pair of streams. From the D400
-// series datasheet (337029, the D435's depth and RGB format tables): both streams at
+// width x height, ascending; empty when it has no such pair of streams: both streams at
 // 1280x720 (6, 15, 30); 848x480, 640x480, 640x360, 424x240 (6, 15, 30, 60) — depth alone
-// would go to 90 Hz at these, the colour sensor stops at 60.
+// would go to 90 Hz at these, the colour sensor stops at 60; 480x270 is depth's only,
+// 1920x1080, 960x540, 320x240, 320x180 colour's only. The modes are the ones the device
+// reports, as librealsense's unit-tests/dds/d435i.py lists them (depth_stream_profiles,
+// color_stream_profiles: the D435i's stereo module and RGB camera, the D435's own; its
+// RGB8 is converted from the colour sensor's YUYV at the same size and rate,
+// src/ds5/ds5-color.cpp), and the D400 series datasheet's image format tables (337029,
+// USB 3; USB 2 offers fewer).
 std::vector<int> D435Rates(int width, int height);
 
-// The D400 visual presets (RS2_OPTION_VISUAL_PRESET, rs2_rs400_visual_preset) by name, in
-// the enum's order (index = the option's value): custom, default, hand, high-accuracy,
-// high-density, medium-density, remove-ir-pattern.
+// The D400 visual presets (RS2_OPTION_VISUAL_PRESET, rs2_rs400_visual_preset in
+// librealsense's rs_option.h) by name, in the enum's order (index = the option's value):
+// custom, default, hand, high-accuracy, high-density, medium-density, remove-ir-pattern.
 const std::vector<std::string>& RealSensePresetNames();
 // The preset's value, or -1 when `name` is none of them.
 int RealSensePresetValue(const std::string& name);
+// The presets a D435 takes: all but remove-ir-pattern, which librealsense applies only on
+// the D400, D410, D415 and D460 (ds_advanced_mode_base::apply_preset throws "doesn't
+// support Remove IR Pattern Preset" on others; a D435i reports the option's range as 0-5).
+bool D435TakesPreset(const std::string& name);
 
 // Every problem with the options, "; "-separated ("" when none), each naming what was
 // expected and what came: a rate the D435 does not offer at the size (with the ones it
-// does), a size it has no streams for, an unknown preset (with the names), warm-up
+// does), a size it has no streams for, a preset a D435 does not take (with those it
+// does), warm-up
 // frames outside [0, 300], a serial number that is not 1-32 letters or digits.
 // The rate is named by options.rate_source.
 std::string CheckRealSenseOptions(const RealSenseOptions& options);

@@ -979,8 +979,8 @@ void AddRigCommand(CLI::App& app) {
   c->add_option("--realsense-serial", opt->realsense_serial, "--camera realsense: the device's serial number "
                                                              "(default: the first found)");
   c->add_option("--realsense-preset", opt->realsense_preset, "--camera realsense: the depth sensor's visual preset: "
-                                                             "custom, default, hand, high-accuracy, high-density, "
-                                                             "medium-density or remove-ir-pattern (default: as set)");
+                                                             "custom, default, hand, high-accuracy, high-density or "
+                                                             "medium-density (a D435's; default: as set)");
   c->add_option("--realsense-warmup", opt->realsense_warmup, "--camera realsense: framesets discarded after start "
                                                              "(auto-exposure settling)");
   c->add_flag("--dry-run", opt->dry_run, "Run everything but send zero velocity");

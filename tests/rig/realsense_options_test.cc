@@ -23,6 +23,8 @@ TEST(D435Rates, DepthAndColourTogether) {
   EXPECT_TRUE(D435Rates(1920, 1080).empty()) << "colour only";
   EXPECT_TRUE(D435Rates(480, 270).empty()) << "depth only";
   EXPECT_TRUE(D435Rates(641, 480).empty());
+  EXPECT_TRUE(D435Rates(960, 540).empty()) << "colour only";
+  EXPECT_TRUE(D435Rates(320, 240).empty()) << "colour only";
 }
 
 TEST(CheckRealSenseOptions, TheDefaultsPass) { EXPECT_EQ(CheckRealSenseOptions(RealSenseOptions{}), ""); }
@@ -51,7 +53,7 @@ TEST(CheckRealSenseOptions, EveryProblemAtOnce) {
   EXPECT_THAT(e, HasSubstr("a D435 streams depth and colour together at 1280x720, 848x480, 640x480, 640x360, 424x240 "
                            "px, got 800x600"));
   EXPECT_THAT(e, HasSubstr("--realsense-preset: expected one of custom, default, hand, high-accuracy, high-density, "
-                           "medium-density, remove-ir-pattern, got 'High Accuracy'"));
+                           "medium-density (a D435's: librealsense applies remove-ir-pattern on a D415 or D460 only), got 'High Accuracy'"));
   EXPECT_THAT(e, HasSubstr("--realsense-warmup: expected 0 to 300 frames, got -1"));
   EXPECT_THAT(e, HasSubstr("--realsense-serial: expected the device's serial number"));
   EXPECT_THAT(e, HasSubstr("got '84;rm'"));
@@ -60,6 +62,8 @@ TEST(CheckRealSenseOptions, EveryProblemAtOnce) {
   o.preset = "high-accuracy";
   o.warmup_frames = 0;
   EXPECT_EQ(CheckRealSenseOptions(o), "");
+  o.preset = "remove-ir-pattern";  // (librealsense refuses it on a D435)
+  EXPECT_THAT(CheckRealSenseOptions(o), HasSubstr("got 'remove-ir-pattern'"));
 }
 
 TEST(RealSensePresets, InTheEnumsOrder) {
@@ -69,6 +73,9 @@ TEST(RealSensePresets, InTheEnumsOrder) {
   EXPECT_EQ(RealSensePresetValue("remove-ir-pattern"), 6);
   EXPECT_EQ(RealSensePresetValue("short-range"), -1);  // (an SR300 preset)
   EXPECT_EQ(RealSensePresetNames().size(), 7u);
+  EXPECT_TRUE(D435TakesPreset("medium-density"));
+  EXPECT_FALSE(D435TakesPreset("remove-ir-pattern"));
+  EXPECT_FALSE(D435TakesPreset("short-range"));
 }
 
 TEST(WholeRateHz, OnlyWholeRates) {

@@ -2,7 +2,8 @@
 // hardware; an unknown name, an ill-formed argument and a folder without a session
 // refused with the registered choices; the tests' fault seam confined to the simulated
 // arms (a real arm refused while $SOFTSERVO_TEST_RIG_FAULT is set, before its driver is
-// looked for; a simulated one wrapped by it).
+// looked for; a simulated one wrapped by it); the RealSense's options read and checked by
+// its entry alone.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -78,6 +79,29 @@ TEST(Devices, ASessionIsAFolderWithSessionJson) {
 
 // The seam is linked into every build; the registry is where arms are made, and it lets
 // the seam wrap none but the simulated ones.
+// The RealSense's options reach its entry through Parts, and only it reads them: its
+// check_parts refuses what a D435 does not offer (in any build: the check needs no
+// librealsense2), every other entry checks nothing.
+TEST(Devices, OnlyTheRealSenseEntryReadsAndChecksItsOptions) {
+  std::set<std::string> readers;
+  for (const CameraEntry& e : Cameras())
+    if (e.reads_realsense) readers.insert(std::string(e.name));
+  EXPECT_EQ(readers, std::set<std::string>({"realsense"}));
+  for (const ArmEntry& e : Arms()) EXPECT_FALSE(e.reads_realsense) << e.name;
+  for (const ForceEntry& e : Forces()) EXPECT_FALSE(e.reads_realsense) << e.name;
+  Parts parts;
+  const Choice<FrameSource> realsense = Find(Cameras(), "--camera", "realsense");
+  EXPECT_EQ(CheckParts(realsense, parts), "");
+  parts.realsense.fps = 25;
+  parts.realsense.rate_source = "/frame_rate_hz = 25";
+  parts.realsense.preset = "remove-ir-pattern";
+  const std::string why = CheckParts(realsense, parts);
+  EXPECT_THAT(why, HasSubstr("realsense: /frame_rate_hz = 25: a D435 streams depth and colour at 640x480 px at 6, 15, "
+                             "30, 60 Hz, got 25 Hz"));
+  EXPECT_THAT(why, HasSubstr("got 'remove-ir-pattern'"));
+  EXPECT_EQ(CheckParts(Find(Cameras(), "--camera", "virtual"), parts), "");
+}
+
 TEST(Devices, TheTestFaultSeamNeverReachesARealArm) {
   ::setenv("SOFTSERVO_TEST_RIG_FAULT", "driver@0", 1);
   Parts parts;

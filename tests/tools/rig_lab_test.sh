@@ -17,7 +17,7 @@
 #     beyond 5 mm of z = 0: refused (exit 4, safety stop sight_check, nothing sent);
 #   * --camera realsense refuses, before any device, a /frame_rate_hz the D435 does not
 #     offer at the scenario's size (listing those it does), an unknown preset; the
-#     RealSense options without --camera realsense.
+#     RealSense options with a camera the registry's entry says does not read them.
 # Reduced models (coarse 2059, truth 2059 nodes).
 set -u
 bin="$1"; src="$2"
@@ -163,8 +163,12 @@ expect "90 Hz at 848x480" "/frame_rate_hz = 90: a D435 streams depth and colour 
   "${rs[@]}" --set /frame_rate_hz=90 --set /coarse/rate_hz=630 --set /camera/width_px=848
 expect "an unknown preset" "--realsense-preset: expected one of custom, default, hand, high-accuracy" \
   "${rs[@]}" --realsense-preset shiny
-expect "a serial without --camera realsense" "need --camera realsense, got --camera virtual" \
+expect "remove-ir-pattern on a D435" "librealsense applies remove-ir-pattern on a D415 or D460 only), got 'remove-ir-pattern'" \
+  "${rs[@]}" --realsense-preset remove-ir-pattern
+expect "a serial without --camera realsense" "--realsense-warmup: expected --camera realsense (the camera they set), got --camera virtual" \
   --realsense-serial 819612070593
+expect "a warm-up with a session's frames" "expected --camera realsense (the camera they set), got --camera $tmp/session" \
+  --camera "$tmp/session" --realsense-warmup 5
 
 [[ $fail -eq 0 ]] && echo "rig_lab_test: OK"
 exit $fail
