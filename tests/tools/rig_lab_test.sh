@@ -101,6 +101,7 @@ stops = [l for l in lines if l["event"] == "stop"]
 frames = [l for l in lines if l["event"] == "frame"]
 assert lines[0]["event"] == "start" and lines[-1]["event"] == "end", (lines[0]["event"], lines[-1]["event"])
 assert stops and stops[0]["kind"] == "force_cutoff" and stops[0]["reason"] == r["safety_reason"], (stops, r["safety_reason"])
+assert [l["first"] for l in stops] == [True] + [False] * (len(stops) - 1), stops  # (the run's stop marked first)
 assert lines[-1]["status"] == "safety_stop" and lines[-1]["frames"] == s["frames"] == len(frames), (lines[-1], s["frames"], len(frames))
 assert r["lab_log"]["lines"] == len(lines) and r["lab_log"]["failed_writes"] == 0, r["lab_log"]
 # the stop is logged when it happens (from the sensor's thread): no frame before it is
