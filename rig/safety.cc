@@ -18,15 +18,8 @@ bool InBox(const Eigen::Vector3d& p, const SafetyLimits& l) {
   return (p.array() >= l.box_min.array()).all() && (p.array() <= l.box_max.array()).all();
 }
 
-// [rad] the wrist joint's angle from its singularity (0 or 180 deg), in [0, 90 deg];
-// infinite when the arm has none
-double WristDistance(const ArmJoints& joints) {
-  if (joints.wrist_joint < 0 || joints.wrist_joint >= joints.q.size()) return std::numeric_limits<double>::infinity();
-  return std::abs(std::remainder(joints.q[joints.wrist_joint], M_PI));
-}
-
 SafetyStop WristStop(const ArmJoints& joints, double margin_rad, const char* what) {
-  const double d = WristDistance(joints);
+  const double d = WristFromSingularity(joints);
   if (!(d >= margin_rad)) {  // (NaN stops too)
     char s[300];
     std::snprintf(s, sizeof s,
@@ -40,6 +33,11 @@ SafetyStop WristStop(const ArmJoints& joints, double margin_rad, const char* wha
 }
 
 }  // namespace
+
+double WristFromSingularity(const ArmJoints& joints) {
+  if (joints.wrist_joint < 0 || joints.wrist_joint >= joints.q.size()) return std::numeric_limits<double>::infinity();
+  return std::abs(std::remainder(joints.q[joints.wrist_joint], M_PI));
+}
 
 const char* SafetyStopName(SafetyStopKind kind) {
   switch (kind) {
@@ -100,7 +98,7 @@ SafetyStop SafetyLayer::CheckStart(const ArmJoints& joints) const {
 }
 
 double SafetyLayer::WristSpeedScale(const ArmJoints& joints) const {
-  const double d = WristDistance(joints), stop = limits_.wrist_stop_rad, slow = limits_.wrist_slow_rad;
+  const double d = WristFromSingularity(joints), stop = limits_.wrist_stop_rad, slow = limits_.wrist_slow_rad;
   if (d >= slow) return 1;
   if (!(d > stop) || !(slow > stop)) return 0;
   return kWristSlowestScale + (1 - kWristSlowestScale) * (d - stop) / (slow - stop);

@@ -65,6 +65,10 @@ struct SafetyStop {
   explicit operator bool() const { return kind != SafetyStopKind::kNone; }
 };
 
+// [deg] the wrist margins' defaults (SafetyLimits::wrist_stop_rad, wrist_slow_rad; `rig
+// --wrist-stop-deg`, `--wrist-slow-deg`)
+inline constexpr double kWristStopDegDefault = 5, kWristSlowDegDefault = 15;
+
 struct SafetyLimits {
   ToolLimits tool;                    // speed, acceleration, floor (the scenario's /robot)
   Eigen::Vector3d box_min = Eigen::Vector3d::Constant(-1e9);  // [m] the tip's workspace box, b
@@ -73,8 +77,8 @@ struct SafetyLimits {
   // [rad] the wrist joint's angle d from its singularity (0 or 180 deg): the arm stops
   // closer than wrist_stop_rad; closer than wrist_slow_rad it slows (speed limit v_max *
   // (0.1 + 0.9 (d - stop) / (slow - stop))), and a start closer than that is refused
-  double wrist_stop_rad = 5.0 * 3.14159265358979323846 / 180;
-  double wrist_slow_rad = 15.0 * 3.14159265358979323846 / 180;
+  double wrist_stop_rad = kWristStopDegDefault * 3.14159265358979323846 / 180;
+  double wrist_slow_rad = kWristSlowDegDefault * 3.14159265358979323846 / 180;
   double force_cutoff_n = 40;         // [N]
   double force_timeout_s = 0.25;      // [s] a reading older than this stops the arm
   int watchdog_frames = 10;           // k
@@ -91,6 +95,10 @@ struct SafetyLimits {
 
 // the speed limit's factor at the wrist's stop margin (1 at its slow margin)
 inline constexpr double kWristSlowestScale = 0.1;
+
+// [rad] the wrist joint's angle from its singularity (0 or 180 deg), in [0, 90 deg];
+// infinite when the arm has no wrist joint (ArmJoints::wrist_joint < 0)
+double WristFromSingularity(const ArmJoints& joints);
 
 class SafetyLayer {
  public:

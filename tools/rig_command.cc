@@ -136,6 +136,12 @@ int CheckOptions(const RigOptions& o, RigChoices& c) {
   if (!o.record.empty() && fs::exists(fs::path(o.record) / "session.json"))
     return bad("--record: " + o.record + " already holds a session (session.json); choose another folder");
   if (const int code = CheckRealSenseFlags(o, c); code != 0) return code;
+  if (!(o.wrist_stop_deg < o.wrist_slow_deg)) {
+    char why[200];
+    std::snprintf(why, sizeof why, "--wrist-stop-deg: expected below --wrist-slow-deg (%g deg: the arm slows before it "
+                  "stops), got %g deg", o.wrist_slow_deg, o.wrist_stop_deg);
+    return bad(why);
+  }
   if (c.force.real()) {
     std::string why;
     rig::NetFtOptions counts;
@@ -240,6 +246,7 @@ struct Rig {
   std::unique_ptr<CameraSensing> sensing;
   rig::RigHooks hooks;
   Eigen::Vector3d start_tip = Eigen::Vector3d::Zero();
+  ArmJoints start_joints;  // the arm's joints at the start
   // the tip's workspace box [m], table frame, and where it comes from
   Eigen::Vector3d box_min = Eigen::Vector3d::Zero(), box_max = Eigen::Vector3d::Zero();
   std::string box_source;
@@ -407,6 +414,7 @@ Rig MakeDevices(const RigOptions& opt, const RigChoices& choices, const Scenario
   rig.arm = MakeArm(opt, rig, tip, stick, scenario.stick_length);  // (the stick the virtual camera draws)
   parts.arm = rig.arm.get();
   rig.start_tip = rig.arm->TipPosition();
+  rig.start_joints = rig.arm->Joints();
   SetWorkspaceBox(opt, scenario, box_given, rig);
   rig.frames = devices::MakeCamera(choices.camera, parts);
   parts.frames = rig.frames.get();
@@ -468,7 +476,12 @@ CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& c
 void ConfirmLimits(const RigOptions& opt, const Rig& rig, const rig::SafetyLimits& l, double frame_dt) {
   if (!RealArm(rig.choices) && !opt.confirm_limits) return;
   const double watchdog_s = rig::WatchdogPeriod(l, *rig.arm, frame_dt);
-  char text[1400];
+  char wrist[300] = "no wrist joint";
+  const ArmJoints& j = rig.start_joints;
+  if (std::isfinite(rig::WristFromSingularity(j)))
+    std::snprintf(wrist, sizeof wrist, "joint %d at %.1f deg, %.1f deg from its singularity (0 or 180 deg)",
+                  j.wrist_joint + 1, j.q[j.wrist_joint] * 180 / M_PI, rig::WristFromSingularity(j) * 180 / M_PI);
+  char text[1800];
   std::snprintf(text, sizeof text,
                 "softservo rig: the limits of this run (arm %s, camera %s, force %s%s):\n"
                 "  workspace box  %s (%s; the tip is stopped at its faces)\n"
@@ -476,12 +489,14 @@ void ConfirmLimits(const RigOptions& opt, const Rig& rig, const rig::SafetyLimit
                 "  speed          %.1f mm/s, acceleration %.1f mm/s^2, floor %.1f mm above the table\n"
                 "  force cutoff   %.2f N on |F| (every sample); a reading older than %.3f s stops the arm\n"
                 "  watchdog       %d frames, %.3f s without a command stops the arm\n"
-                "  joints         stopped %.1f deg from their limits\n",
+                "  joints         stopped %.1f deg from their limits\n"
+                "  wrist          %s: slowed within %.1f deg of it (a start there refused), stopped within %.1f deg\n",
                 rig.arm->Name().c_str(), rig.frames->Name().c_str(), rig.force->Name().c_str(),
                 l.dry_run ? "; dry run: zero velocity" : "", BoxText(l.box_min, l.box_max).c_str(),
                 rig.box_source.c_str(), MmText(rig.start_tip).c_str(), MmText(rig.shoulder).c_str(), rig.reach_m,
                 1e3 * l.tool.v_max, 1e3 * l.tool.a_max, 1e3 * l.tool.min_tip_z, l.force_cutoff_n, l.force_timeout_s,
-                l.watchdog_frames, watchdog_s, l.joint_margin_rad * 180 / M_PI);
+                l.watchdog_frames, watchdog_s, l.joint_margin_rad * 180 / M_PI, wrist, l.wrist_slow_rad * 180 / M_PI,
+                l.wrist_stop_rad * 180 / M_PI);
   std::cerr << text << std::flush;
   if (!isatty(STDIN_FILENO)) {
     std::cerr << "softservo rig: limits confirmed by --confirm-limits (stdin is not a terminal)\n";
@@ -538,6 +553,8 @@ rig::SafetyLimits Limits(const RigOptions& opt, const Scenario& scenario, const 
   l.box_min = rig.box_min;
   l.box_max = rig.box_max;
   l.joint_margin_rad = opt.joint_margin_deg * M_PI / 180;
+  l.wrist_stop_rad = opt.wrist_stop_deg * M_PI / 180;
+  l.wrist_slow_rad = opt.wrist_slow_deg * M_PI / 180;
   l.force_cutoff_n = opt.force_cutoff_n > 0 ? opt.force_cutoff_n : scenario.loop.force_limit;
   l.force_timeout_s = opt.force_timeout_s;
   l.watchdog_frames = opt.watchdog_frames;
@@ -582,6 +599,9 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
           {"safety_reason", stop.reason},
           {"last_command_mm_per_s", Vec(rig.arm->LastCommand(), 1e3)},
           {"start_tip_mm", Vec(rig.start_tip, 1e3)},
+          {"start_wrist_deg", std::isfinite(rig::WristFromSingularity(rig.start_joints))
+                                  ? nlohmann::json(rig::WristFromSingularity(rig.start_joints) * 180 / M_PI)
+                                  : nlohmann::json(nullptr)},
           {"end_tip_mm", end_tip},
           {"frames_grabbed", st.frames_grabbed},
           {"grab_timeouts", st.grab_timeouts},
@@ -605,6 +625,8 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
             {"box_source", rig.box_source},
             {"reach_m", rig.reach_m},
             {"joint_margin_deg", l.joint_margin_rad * 180 / M_PI},
+            {"wrist_slow_deg", l.wrist_slow_rad * 180 / M_PI},
+            {"wrist_stop_deg", l.wrist_stop_rad * 180 / M_PI},
             {"force_cutoff_n", l.force_cutoff_n},
             {"force_timeout_s", l.force_timeout_s},
             {"watchdog_frames", l.watchdog_frames},
@@ -672,6 +694,8 @@ std::string LabStartLine(const RigOptions& opt, const Scenario& scenario, const 
   line.Vector("start_tip_mm", rig.start_tip, 1e3).Vector("box_min_mm", l.box_min, 1e3).Vector("box_max_mm", l.box_max, 1e3);
   line.Number("v_max_mm_per_s", 1e3 * l.tool.v_max).Number("a_max_mm_per_s2", 1e3 * l.tool.a_max);
   line.Number("force_cutoff_n", l.force_cutoff_n).Number("watchdog_s", watchdog_s);
+  line.Number("wrist_slow_deg", l.wrist_slow_rad * 180 / M_PI).Number("wrist_stop_deg", l.wrist_stop_rad * 180 / M_PI);
+  line.Number("start_wrist_deg", rig::WristFromSingularity(rig.start_joints) * 180 / M_PI);  // (null: no wrist joint)
   if (const auto* n = dynamic_cast<const rig::NetFtForce*>(rig.force.get())) {
     const Eigen::Matrix<double, 6, 1> b = n->bias();
     line.Numbers("force_bias_n", b.data(), 3).Numbers("torque_bias_nm", b.data() + 3, 3);
@@ -756,6 +780,10 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   signals::InstallFatalHandlers();  // (a driver may have installed its own: vpRobotViper850 does)
   CoarseTask task = BuildRigTask(scenario, rig, cache, log);
   const rig::SafetyLimits limits = Limits(opt, scenario, rig);
+  // a start near the wrist singularity: refused before motion (exit 4), as a start tip off
+  // the model or outside the box is, before the limits are confirmed (the backend checks
+  // it again before any command)
+  if (const rig::SafetyStop s = rig::SafetyLayer(limits).CheckStart(rig.start_joints)) throw RigRefusal(s.reason);
   ConfirmLimits(opt, rig, limits, scenario.loop.frame_dt);
   const nlohmann::json memory = rig.arm->RealTime() ? LowerMemoryRisks(log) : nlohmann::json(nullptr);
   // the lab log, line by line from here (it outlives the backend, whose threads log stops)
@@ -1006,6 +1034,13 @@ void AddRigCommand(CLI::App& app) {
       ->check(CLI::Range(0.001, 60.0));
   c->add_option("--joint-margin", opt->joint_margin_deg, "Stop a joint this close to its limits [deg]")
       ->check(CLI::Range(0.0, 90.0));
+  c->add_option("--wrist-slow-deg", opt->wrist_slow_deg, "Slow the arm when the wrist joint (the Viper 850's q5) comes "
+                                                         "within this of its singularity, 0 or 180 deg [deg]; a start "
+                                                         "within it is refused")
+      ->check(CLI::Range(0.5, 90.0));
+  c->add_option("--wrist-stop-deg", opt->wrist_stop_deg, "Stop the arm when the wrist joint comes within this of its "
+                                                         "singularity [deg] (below --wrist-slow-deg)")
+      ->check(CLI::Range(0.5, 90.0));
   c->add_option("--joint-limit", opt->joint_limits, "Narrow a joint's limits: J:MIN:MAX (joint 1-6, degrees; "
                                                     "repeatable)");
   c->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");

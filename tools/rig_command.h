@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "rig/realsense_options.h"
+#include "rig/safety.h"
 
 namespace softservo {
 
@@ -49,6 +50,9 @@ struct RigOptions {
   double force_timeout_s = 0.25;     // [s] a force reading older than this stops the arm
   int overrun_frames = 5;            // wall-time arms: this many frames in a row slower than frame_dt stop the arm
   double joint_margin_deg = 5;       // [deg] a joint this close to a limit stops the arm
+  // [deg] the wrist joint's margins from its singularity (rig/safety.h): slowed within
+  // wrist_slow_deg (a start within it refused), stopped within wrist_stop_deg (< slow)
+  double wrist_slow_deg = rig::kWristSlowDegDefault, wrist_stop_deg = rig::kWristStopDegDefault;
   std::vector<std::string> joint_limits;  // J:MIN:MAX [deg]: narrower limits (the operator's)
   // the tip's box is the scenario's /robot/workspace_min_mm, workspace_max_mm; a scenario
   // without them (a simulated arm only): the start +- this [mm] (z: down to the floor)

@@ -12,6 +12,8 @@
 # suspended: resumed after 2 s, the run ends `killed` (exit 148) with the stop's latency
 # after the last command well under the suspension. An arm that moves in wall time
 # lowers the process's OOM and paging risks where it may (summary.json rig.memory).
+# The wrist's margins (--wrist-slow-deg, --wrist-stop-deg) are shown by --confirm-limits
+# and summary.json; a start within the slow margin is refused before motion (exit 4).
 # /task/desired_mm is the desired point of `rig` and `run` (`rig --desired-mm` sets it);
 # a non-finite or absurd one is refused when the scenario is read (exit 2), naming it.
 # Reduced models (coarse 2059, truth 2059 nodes).
@@ -90,14 +92,34 @@ expect_on "$tmp/broken.json" "the broken scenario itself" 2 "/objcet: unknown ke
 
 # --- --confirm-limits: the limits printed before motion (no terminal: the flag confirms)
 "$bin" rig "$scn" --out "$tmp/confirm" "${small[@]}" --set /loop/duration_s=0.1 --confirm-limits --force-cutoff 12.5 \
-  --watchdog-frames 7 </dev/null 2>"$tmp/confirm.err" || { echo "FAIL: --confirm-limits"; cat "$tmp/confirm.err"; fail=1; }
+  --watchdog-frames 7 --wrist-slow-deg 12.5 --wrist-stop-deg 4 </dev/null 2>"$tmp/confirm.err" \
+  || { echo "FAIL: --confirm-limits"; cat "$tmp/confirm.err"; fail=1; }
+wrist=$(json "$tmp/dry/summary.json" '"%.1f" % d["rig"]["start_wrist_deg"]')
 for text in "workspace box  [$(/usr/bin/python3 -c "print('%.1f' % ($x - 150))")," "start tip      ($(/usr/bin/python3 -c "print('%.1f' % $x)")," \
     "speed          50.0 mm/s, acceleration 1000.0 mm/s^2, floor 5.0 mm" "force cutoff   12.50 N" \
-    "watchdog       7 frames, 10.000 s" "limits confirmed by --confirm-limits (stdin is not a terminal)"; do
+    "watchdog       7 frames, 10.000 s" "limits confirmed by --confirm-limits (stdin is not a terminal)" \
+    "wrist          joint 5 at " ", $wrist deg from its singularity (0 or 180 deg): slowed within 12.5 deg of it (a start there refused), stopped within 4.0 deg"; do
   grep -qF -- "$text" "$tmp/confirm.err" || { echo "FAIL: --confirm-limits does not print '$text'"; cat "$tmp/confirm.err"; fail=1; }
 done
 [[ $(json "$tmp/confirm/summary.json" 'd["status"]') != error ]] || { echo "FAIL: --confirm-limits run"; fail=1; }
-echo "rig_guards_test: --confirm-limits printed:"; sed -n '/the limits of this run/,/joints/p' "$tmp/confirm.err"
+[[ $(json "$tmp/confirm/summary.json" '(d["rig"]["limits"]["wrist_slow_deg"], d["rig"]["limits"]["wrist_stop_deg"])') == "(12.5, 4.0)" ]] \
+  || { echo "FAIL: the wrist margins in summary.json"; fail=1; }
+echo "rig_guards_test: --confirm-limits printed:"; sed -n '/the limits of this run/,/wrist/p' "$tmp/confirm.err"
+
+# --- the wrist's start check: a start within --wrist-slow-deg of the singularity is refused
+# before motion (exit 4) as the other start checks are; the start itself passes a slow
+# margin just below its angle; a stop margin at or above the slow one is refused (exit 2)
+slow=$(/usr/bin/python3 -c "print(min(90.0, $wrist + 1))"); below=$(/usr/bin/python3 -c "print(max(0.6, $wrist - 1))")
+stop=$(/usr/bin/python3 -c "print(min($below, 5) - 0.1)")
+expect "a start within the wrist's slow margin ($slow deg)" 4 "refused: start pose refused: joint 5 at" \
+  --set /loop/duration_s=0.1 --wrist-slow-deg "$slow"
+[[ $(json "$tmp/o/summary.json" 'd["reason"].startswith("refused: start pose refused:") and d["frames"] == 0') == True ]] \
+  || { echo "FAIL: the wrist's refusal in summary.json"; fail=1; }
+rm -rf "$tmp/o"
+"$bin" rig "$scn" --out "$tmp/o" "${small[@]}" --set /loop/duration_s=0.1 --wrist-slow-deg "$below" --wrist-stop-deg "$stop" \
+  --dry-run 2>"$tmp/err" || { echo "FAIL: the start $wrist deg from the singularity refused at a slow margin of $below deg"; cat "$tmp/err"; fail=1; }
+expect "a wrist stop margin above the slow one" 2 "--wrist-stop-deg: expected below --wrist-slow-deg (15 deg: the arm slows before it stops), got 20 deg" \
+  --wrist-stop-deg 20
 # on a terminal: asked; "n" (or anything but y / yes) refuses before motion, "y" runs
 if command -v script >/dev/null; then
   for answer in n y; do
