@@ -16,9 +16,12 @@
 #include <memory>
 #include <optional>
 
+#include "rig/lab_log.h"
 #include "rig/netft_force.h"
+#include "rig/realsense_options.h"
 #include "rig/rig_backend.h"
 #include "rig/session.h"
+#include "rig/sight_check.h"
 #include "sim/experiment.h"
 #include "sim/virtual_camera.h"
 #include "sim/virtual_lab.h"
@@ -45,7 +48,6 @@ double Now() {
 }
 
 constexpr int kRefused = 4;
-constexpr double kStickLength = 0.25;  // [m] the simulated arms' stick (the virtual camera draws 0.25 m)
 
 using devices::Source;
 
@@ -61,6 +63,19 @@ bool RealArm(const RigChoices& c) { return c.arm.real(); }
 int Refuse(const std::string& message, int code) {
   std::cerr << "softservo rig: " << message << "; nothing written\n";
   return code;
+}
+
+// The --realsense-* flags reach only a camera whose registry entry reads them
+// (devices::Entry::reads_realsense, through devices::Parts::realsense): 0, or exit 2.
+int CheckRealSenseFlags(const RigOptions& o, const RigChoices& c) {
+  const bool given = !o.realsense_serial.empty() || !o.realsense_preset.empty() ||
+                     o.realsense_warmup != rig::RealSenseOptions{}.warmup_frames;
+  if (!given || c.camera.entry->reads_realsense) return 0;
+  const std::string readers =
+      devices::Choices(devices::Cameras(), [](const devices::CameraEntry& e) { return e.reads_realsense; });
+  return Refuse("--realsense-serial, --realsense-preset, --realsense-warmup: expected --camera " + readers +
+                    " (the camera they set), got --camera " + o.camera,
+                2);
 }
 
 // The devices the options name and the combinations that make sense, before anything is
@@ -120,6 +135,13 @@ int CheckOptions(const RigOptions& o, RigChoices& c) {
   }
   if (!o.record.empty() && fs::exists(fs::path(o.record) / "session.json"))
     return bad("--record: " + o.record + " already holds a session (session.json); choose another folder");
+  if (const int code = CheckRealSenseFlags(o, c); code != 0) return code;
+  if (!(o.wrist_stop_deg < o.wrist_slow_deg)) {
+    char why[200];
+    std::snprintf(why, sizeof why, "--wrist-stop-deg: expected below --wrist-slow-deg (%g deg: the arm slows before it "
+                  "stops), got %g deg", o.wrist_slow_deg, o.wrist_stop_deg);
+    return bad(why);
+  }
   if (c.force.real()) {
     std::string why;
     rig::NetFtOptions counts;
@@ -128,6 +150,23 @@ int CheckOptions(const RigOptions& o, RigChoices& c) {
     return bad("--force-counts needs --force netft:ADDR");
   }
   return 0;
+}
+
+// A RealSense's options, as the registry's Parts carry them to its entry (tools/devices.h):
+// the flags' device, preset and warm-up; the stream's size and rate are the scenario's
+// (the intrinsics perception uses are the device's own, read once it streams).
+rig::RealSenseOptions RealSenseOptionsOf(const RigOptions& o, const Scenario& scenario) {
+  rig::RealSenseOptions r;
+  r.serial = o.realsense_serial;
+  r.preset = o.realsense_preset;
+  r.warmup_frames = o.realsense_warmup;
+  r.width = scenario.camera.intrinsics.width;
+  r.height = scenario.camera.intrinsics.height;
+  r.fps = rig::WholeRateHz(scenario.frame_rate);
+  char source[64];
+  std::snprintf(source, sizeof source, "/frame_rate_hz = %g", scenario.frame_rate);
+  r.rate_source = source;
+  return r;
 }
 
 // What this build lacks, once the options, the scenario and the calibration are known
@@ -207,6 +246,7 @@ struct Rig {
   std::unique_ptr<CameraSensing> sensing;
   rig::RigHooks hooks;
   Eigen::Vector3d start_tip = Eigen::Vector3d::Zero();
+  ArmJoints start_joints;  // the arm's joints at the start
   // the tip's workspace box [m], table frame, and where it comes from
   Eigen::Vector3d box_min = Eigen::Vector3d::Zero(), box_max = Eigen::Vector3d::Zero();
   std::string box_source;
@@ -272,10 +312,11 @@ std::vector<rig::JointRange> JointRanges(const RigOptions& opt) {
 // and its stick along `stick`; on a rig, the robot where the calibration puts it with its
 // own stick. A box the scenario gives is checked against the arm's reach before the arm
 // is made.
-std::unique_ptr<Arm> MakeArm(const RigOptions& opt, Rig& rig, const Eigen::Vector3d& tip, const Eigen::Vector3d& stick) {
+std::unique_ptr<Arm> MakeArm(const RigOptions& opt, Rig& rig, const Eigen::Vector3d& tip, const Eigen::Vector3d& stick,
+                             double stick_length_m) {
   devices::Parts parts;
   rig::ArmMount& mount = parts.mount;
-  mount = devices::PlaceArm(tip, stick, kStickLength);
+  mount = devices::PlaceArm(tip, stick, stick_length_m);
   if (rig.calibration) {
     if (rig.calibration->X_b_table) mount.X_b_ref = rig.calibration->X_b_table->inverse();
     if (rig.calibration->X_e_tip) mount.eMc = *rig.calibration->X_e_tip;
@@ -362,6 +403,7 @@ Rig MakeDevices(const RigOptions& opt, const RigChoices& choices, const Scenario
   rig.session = std::move(session);
   devices::Parts parts;
   parts.netft = NetFtSettings(opt);
+  parts.realsense = RealSenseOptionsOf(opt, scenario);
   parts.session = rig.session.get();
   if (choices.force.real()) rig.force = MakeRealForce(opt, choices, parts);  // (one that does not answer: before the arm)
   if (choices.camera.from(Source::kLab) || choices.force.from(Source::kLab))
@@ -369,9 +411,10 @@ Rig MakeDevices(const RigOptions& opt, const RigChoices& choices, const Scenario
   parts.lab = rig.lab.get();
   Eigen::Vector3d tip, stick;
   SimulatedArmStart(scenario, rig, tip, stick);
-  rig.arm = MakeArm(opt, rig, tip, stick);
+  rig.arm = MakeArm(opt, rig, tip, stick, scenario.stick_length);  // (the stick the virtual camera draws)
   parts.arm = rig.arm.get();
   rig.start_tip = rig.arm->TipPosition();
+  rig.start_joints = rig.arm->Joints();
   SetWorkspaceBox(opt, scenario, box_given, rig);
   rig.frames = devices::MakeCamera(choices.camera, parts);
   parts.frames = rig.frames.get();
@@ -420,8 +463,8 @@ CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& c
   else task.setup.initial_error = scenario.initial_error;
   const Eigen::Isometry3d X_bc_est = CameraPose(rig);
   const CameraIntrinsics intrinsics = rig.frames->Intrinsics();
-  rig.sensing = std::make_unique<CameraSensing>(intrinsics, X_bc_est, CameraPerceptionConfig(),
-                                                sim::CameraSceneStyle{}.stick_radius_m);
+  rig.sensing = std::make_unique<CameraSensing>(intrinsics, X_bc_est, CameraPerceptionConfig(scenario),
+                                                scenario.stick_radius);
   task.setup.correspond = MakeCameraCorrection(task.mesh, X_bc_est, intrinsics, {});
   return task;
 }
@@ -433,7 +476,12 @@ CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& c
 void ConfirmLimits(const RigOptions& opt, const Rig& rig, const rig::SafetyLimits& l, double frame_dt) {
   if (!RealArm(rig.choices) && !opt.confirm_limits) return;
   const double watchdog_s = rig::WatchdogPeriod(l, *rig.arm, frame_dt);
-  char text[1400];
+  char wrist[300] = "no wrist joint";
+  const ArmJoints& j = rig.start_joints;
+  if (std::isfinite(rig::WristFromSingularity(j)))
+    std::snprintf(wrist, sizeof wrist, "joint %d at %.1f deg, %.1f deg from its singularity (0 or 180 deg)",
+                  j.wrist_joint + 1, j.q[j.wrist_joint] * 180 / M_PI, rig::WristFromSingularity(j) * 180 / M_PI);
+  char text[1800];
   std::snprintf(text, sizeof text,
                 "softservo rig: the limits of this run (arm %s, camera %s, force %s%s):\n"
                 "  workspace box  %s (%s; the tip is stopped at its faces)\n"
@@ -441,12 +489,14 @@ void ConfirmLimits(const RigOptions& opt, const Rig& rig, const rig::SafetyLimit
                 "  speed          %.1f mm/s, acceleration %.1f mm/s^2, floor %.1f mm above the table\n"
                 "  force cutoff   %.2f N on |F| (every sample); a reading older than %.3f s stops the arm\n"
                 "  watchdog       %d frames, %.3f s without a command stops the arm\n"
-                "  joints         stopped %.1f deg from their limits\n",
+                "  joints         stopped %.1f deg from their limits\n"
+                "  wrist          %s: slowed within %.1f deg of it (a start there refused), stopped within %.1f deg\n",
                 rig.arm->Name().c_str(), rig.frames->Name().c_str(), rig.force->Name().c_str(),
                 l.dry_run ? "; dry run: zero velocity" : "", BoxText(l.box_min, l.box_max).c_str(),
                 rig.box_source.c_str(), MmText(rig.start_tip).c_str(), MmText(rig.shoulder).c_str(), rig.reach_m,
                 1e3 * l.tool.v_max, 1e3 * l.tool.a_max, 1e3 * l.tool.min_tip_z, l.force_cutoff_n, l.force_timeout_s,
-                l.watchdog_frames, watchdog_s, l.joint_margin_rad * 180 / M_PI);
+                l.watchdog_frames, watchdog_s, l.joint_margin_rad * 180 / M_PI, wrist, l.wrist_slow_rad * 180 / M_PI,
+                l.wrist_stop_rad * 180 / M_PI);
   std::cerr << text << std::flush;
   if (!isatty(STDIN_FILENO)) {
     std::cerr << "softservo rig: limits confirmed by --confirm-limits (stdin is not a terminal)\n";
@@ -503,6 +553,8 @@ rig::SafetyLimits Limits(const RigOptions& opt, const Scenario& scenario, const 
   l.box_min = rig.box_min;
   l.box_max = rig.box_max;
   l.joint_margin_rad = opt.joint_margin_deg * M_PI / 180;
+  l.wrist_stop_rad = opt.wrist_stop_deg * M_PI / 180;
+  l.wrist_slow_rad = opt.wrist_slow_deg * M_PI / 180;
   l.force_cutoff_n = opt.force_cutoff_n > 0 ? opt.force_cutoff_n : scenario.loop.force_limit;
   l.force_timeout_s = opt.force_timeout_s;
   l.watchdog_frames = opt.watchdog_frames;
@@ -547,6 +599,9 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
           {"safety_reason", stop.reason},
           {"last_command_mm_per_s", Vec(rig.arm->LastCommand(), 1e3)},
           {"start_tip_mm", Vec(rig.start_tip, 1e3)},
+          {"start_wrist_deg", std::isfinite(rig::WristFromSingularity(rig.start_joints))
+                                  ? nlohmann::json(rig::WristFromSingularity(rig.start_joints) * 180 / M_PI)
+                                  : nlohmann::json(nullptr)},
           {"end_tip_mm", end_tip},
           {"frames_grabbed", st.frames_grabbed},
           {"grab_timeouts", st.grab_timeouts},
@@ -570,6 +625,8 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
             {"box_source", rig.box_source},
             {"reach_m", rig.reach_m},
             {"joint_margin_deg", l.joint_margin_rad * 180 / M_PI},
+            {"wrist_slow_deg", l.wrist_slow_rad * 180 / M_PI},
+            {"wrist_stop_deg", l.wrist_stop_rad * 180 / M_PI},
             {"force_cutoff_n", l.force_cutoff_n},
             {"force_timeout_s", l.force_timeout_s},
             {"watchdog_frames", l.watchdog_frames},
@@ -578,11 +635,13 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
             {"overrun_frames", l.overrun_frames}}}};
 }
 
-LoopResult RunRigLoop(const RigOptions& opt, const Scenario& scenario, const CoarseSetup& setup, Backend& backend) {
+LoopResult RunRigLoop(const RigOptions& opt, const Scenario& scenario, const CoarseSetup& setup, Backend& backend,
+                      const std::function<void(const FrameRecord&)>& each_frame) {
   const bool tty = isatty(STDERR_FILENO);
   int frames = 0;
   auto on_frame = [&](const FrameRecord& f) {
     ++frames;
+    each_frame(f);
     const int every = tty ? 3 : 150;
     if (!opt.quiet && frames % every == 0) {
       char line[160];
@@ -618,10 +677,94 @@ std::unique_ptr<rig::SessionWriter> StartRigRecording(const RigOptions& opt, con
   info.X_bc_est = rig.sensing->X_bc_est();
   info.desired = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // set at the end
   info.stick_direction = rig.arm->StickDirection();
-  info.stick_radius_m = sim::CameraSceneStyle{}.stick_radius_m;
+  info.stick_radius_m = scenario.stick_radius;
   info.frame_dt = scenario.loop.frame_dt;
   return std::make_unique<rig::SessionWriter>(opt.record, info, resolved.dump(2) + "\n", opt.calibration);
 }
+
+// The lab log's "start" line (rig/lab_log.h): the parts, the limits, the start tip and
+// the force sensor's bias and units.
+std::string LabStartLine(const RigOptions& opt, const Scenario& scenario, const Rig& rig,
+                         const rig::SafetyLimits& l, double watchdog_s) {
+  const double wall = rig::WallClockS();
+  rig::JsonLine line("start");
+  line.Number("wall_s", wall).Text("utc", rig::UtcText(wall)).Text("scenario", scenario.name);
+  line.Text("arm", rig.arm->Name()).Text("camera", rig.frames->Name()).Text("force", rig.force->Name());
+  line.Bool("dry_run", opt.dry_run).Number("frame_dt_s", scenario.loop.frame_dt);
+  line.Vector("start_tip_mm", rig.start_tip, 1e3).Vector("box_min_mm", l.box_min, 1e3).Vector("box_max_mm", l.box_max, 1e3);
+  line.Number("v_max_mm_per_s", 1e3 * l.tool.v_max).Number("a_max_mm_per_s2", 1e3 * l.tool.a_max);
+  line.Number("force_cutoff_n", l.force_cutoff_n).Number("watchdog_s", watchdog_s);
+  line.Number("wrist_slow_deg", l.wrist_slow_rad * 180 / M_PI).Number("wrist_stop_deg", l.wrist_stop_rad * 180 / M_PI);
+  line.Number("start_wrist_deg", rig::WristFromSingularity(rig.start_joints) * 180 / M_PI);  // (null: no wrist joint)
+  if (const auto* n = dynamic_cast<const rig::NetFtForce*>(rig.force.get())) {
+    const Eigen::Matrix<double, 6, 1> b = n->bias();
+    line.Numbers("force_bias_n", b.data(), 3).Numbers("torque_bias_nm", b.data() + 3, 3);
+    line.Text("force_unit", n->options().force_unit).Text("torque_unit", n->options().torque_unit);
+  } else {
+    line.Null("force_bias_n").Null("torque_bias_nm");  // (a simulated or recorded force: no tare)
+  }
+  return line.Finish();
+}
+
+// A "frame" line: after the loop's frame, the arm read again (joints, tip pose; null
+// when it does not answer) and the force sensor's latest 6-axis reading, as biased.
+std::string LabFrameLine(long long frame, const FrameRecord& f, rig::RigBackend& backend, ForceSource& force) {
+  rig::JsonLine line("frame");
+  line.Integer("frame", frame).Number("t_s", f.t).Number("wall_s", rig::WallClockS());
+  if (const RgbdFrame* grabbed = backend.last_frame()) {
+    line.Integer("camera_index", grabbed->index).Number("stamp_s", grabbed->stamp_s);
+  } else {
+    line.Null("camera_index").Null("stamp_s");
+  }
+  try {
+    const ArmJoints j = backend.timed_arm().Joints();
+    line.Numbers("q_rad", j.q.data(), static_cast<int>(j.q.size()));
+  } catch (const std::exception&) {
+    line.Null("q_rad");
+  }
+  try {
+    const Eigen::Isometry3d X_b_tip = backend.timed_arm().TipPose();
+    const Eigen::Matrix3d rows = X_b_tip.linear().transpose();  // (row-major in the file)
+    line.Vector("tip_mm", X_b_tip.translation(), 1e3).Numbers("tip_rotation", rows.data(), 9);
+  } catch (const std::exception&) {
+    line.Null("tip_mm").Null("tip_rotation");
+  }
+  const ForceReading r = force.Latest();
+  line.Bool("force_valid", r.valid).Vector("force_n", r.force_n).Vector("torque_nm", r.torque_nm);
+  line.Number("force_age_ms", 1e3 * r.age_s);
+  line.Vector("error_mm", f.error, 1e3).Vector("command_mm_per_s", f.velocity, 1e3);
+  line.Bool("sensing_valid", f.sensing_valid).Text("sensing_note", f.sensing_note);
+  line.Bool("stopped", backend.SafetyStopped());
+  return line.Finish();
+}
+
+// A "stop" line, for every stop latched (the ArmGuard's on_stop); `first`: the run's stop.
+std::string LabStopLine(const rig::SafetyStop& stop, bool first) {
+  return rig::JsonLine("stop")
+      .Number("wall_s", rig::WallClockS())
+      .Text("kind", rig::SafetyStopName(stop.kind))
+      .Text("reason", stop.reason)
+      .Bool("first", first)
+      .Finish();
+}
+
+// The "end" line, also when the loop ends by an exception (then: status error).
+struct LabEnd {
+  rig::LabLog& log;
+  std::string status = "error", reason = "the run ended by an exception (summary.json: its reason)";
+  long long frames = 0;
+  ~LabEnd() {
+    try {
+      log.WriteSynced(rig::JsonLine("end")
+                          .Number("wall_s", rig::WallClockS())
+                          .Text("status", status)
+                          .Text("reason", reason)
+                          .Integer("frames", frames)
+                          .Finish());
+    } catch (...) {
+    }
+  }
+};
 
 // Builds the devices and the task, runs the loop, stops the arm, writes the files.
 int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario& scenario,
@@ -637,8 +780,31 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   signals::InstallFatalHandlers();  // (a driver may have installed its own: vpRobotViper850 does)
   CoarseTask task = BuildRigTask(scenario, rig, cache, log);
   const rig::SafetyLimits limits = Limits(opt, scenario, rig);
+  // a start near the wrist singularity: refused before motion (exit 4), as a start tip off
+  // the model or outside the box is, before the limits are confirmed (the backend checks
+  // it again before any command)
+  if (const rig::SafetyStop s = rig::SafetyLayer(limits).CheckStart(rig.start_joints)) throw RigRefusal(s.reason);
   ConfirmLimits(opt, rig, limits, scenario.loop.frame_dt);
   const nlohmann::json memory = rig.arm->RealTime() ? LowerMemoryRisks(log) : nlohmann::json(nullptr);
+  // the lab log, line by line from here (it outlives the backend, whose threads log stops)
+  rig::LabLog lab((out / "lab_log.jsonl").string());
+  lab.WriteSynced(LabStartLine(opt, scenario, rig, limits, rig::WatchdogPeriod(limits, *rig.arm, scenario.loop.frame_dt)));
+  // (the backend's ArmGuard calls it for every stop latched: rig/arm_guard.h)
+  rig.hooks.on_stop = [&lab](const rig::SafetyStop& stop, bool first) { lab.WriteSynced(LabStopLine(stop, first)); };
+  LabEnd lab_end{lab};
+  rig::FrameTiming timing(scenario.frame_rate);
+  // the first valid frame against the task, before any command (rig/sight_check.h); a
+  // dry run, which moves nothing, only reports a disagreement
+  std::optional<rig::FirstSightFigures> first_sight;
+  std::string first_sight_disagrees;
+  rig.hooks.first_sight = [&, feature = task.setup.feature.Position(task.mesh.nodes)](const Observation& obs) {
+    const rig::FirstSight sight{obs.feature, feature, rig.sensing->last().plane_cam, rig.sensing->X_bc_est()};
+    first_sight = rig::MeasureFirstSight(sight);
+    first_sight_disagrees = rig::CheckFirstSight(sight);
+    if (first_sight_disagrees.empty() || !opt.dry_run) return first_sight_disagrees;
+    log("first sight (a dry run: not refused): " + first_sight_disagrees);
+    return std::string();
+  };
   rig::RigBackend backend({rig.arm.get(), rig.frames.get(), rig.force.get(), rig.sensing.get()}, limits,
                           scenario.loop.frame_dt, rig.hooks);
   // from here a stop signal stops the arm at once (the hook) and ends the loop (safety stop)
@@ -662,8 +828,13 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   log("arm " + rig.arm->Name() + ", camera " + rig.frames->Name() + ", force " + rig.force->Name() +
       (opt.dry_run ? " (dry run: zero velocity)" : "") + (recording ? ", recording into " + opt.record : ""));
   const double loop_start = Now();
-  LoopResult result =
-      RunRigLoop(opt, scenario, task.setup, recording ? static_cast<Backend&>(*recording) : static_cast<Backend&>(backend));
+  long long lab_frames = 0;
+  auto each_frame = [&](const FrameRecord& f) {
+    if (const RgbdFrame* grabbed = backend.last_frame()) timing.Add(grabbed->stamp_s);
+    lab.Write(LabFrameLine(++lab_frames, f, backend, *rig.force));
+  };
+  LoopResult result = RunRigLoop(opt, scenario, task.setup,
+                                 recording ? static_cast<Backend&>(*recording) : static_cast<Backend&>(backend), each_frame);
   backend.Shutdown();  // zero velocity and STATE_STOP before anything is written
   signals::RemoveStopHook(hook);
   const double loop_wall = Now() - loop_start;
@@ -685,6 +856,30 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   summary["rig"]["memory"] = memory;
   summary["rig"]["desired_mm"] = Vec(result.desired, 1e3);
   summary["rig"]["truth_builds"] = TruthBuildCount();
+  summary["rig"]["first_sight"] = nullptr;
+  if (first_sight)
+    summary["rig"]["first_sight"] = {{"feature_offset_mm", 1e3 * first_sight->feature_offset_m},
+                                     {"table_tilt_deg", first_sight->table_tilt_deg},
+                                     {"table_offset_mm", 1e3 * first_sight->table_offset_m},
+                                     {"feature_tolerance_mm", 1e3 * rig::kFeatureToleranceM},
+                                     {"table_tilt_tolerance_deg", rig::kTableTiltToleranceDeg},
+                                     {"table_offset_tolerance_mm", 1e3 * rig::kTableOffsetToleranceM},
+                                     {"disagreement", first_sight_disagrees}};
+  const bool refused = backend.stop().kind == rig::SafetyStopKind::kSightCheck;
+  if (refused) summary["reason"] = result.reason = "refused: " + backend.stop().reason;
+  const rig::FrameTimingCounts& tc = timing.counts();
+  summary["rig"]["frame_timing"] = {{"fps", scenario.frame_rate},
+                                    {"tolerance_of_period", timing.tolerance()},
+                                    {"frames", tc.frames},
+                                    {"early", tc.early},
+                                    {"late", tc.late},
+                                    {"missed", tc.missed},
+                                    {"min_interval_ms", 1e3 * tc.min_interval_s},
+                                    {"max_interval_ms", 1e3 * tc.max_interval_s}};
+  summary["rig"]["lab_log"] = {{"file", "lab_log.jsonl"}, {"lines", lab.lines() + 1}, {"failed_writes", lab.failed_writes()}};
+  lab_end.status = RunStatusName(result.status);
+  lab_end.reason = result.reason;
+  lab_end.frames = static_cast<long long>(result.frames.size());
   if (writer) {
     writer->SetDesired(result.desired);
     writer->Finish();
@@ -696,7 +891,8 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
     std::printf("%-22s %-11s final |e| %7.3f mm  max |F| %6.2f N  (%zu frames)\n  %s\n", scenario.name.c_str(),
                 RunStatusName(result.status), 1e3 * result.final_error, result.max_force_n, result.frames.size(),
                 result.reason.c_str());
-  return signal != 0 ? 128 + signal : 0;
+  if (refused) std::cerr << "softservo rig: refused: " << backend.stop().reason << "\n";
+  return signal != 0 ? 128 + signal : refused ? kRefused : 0;
 }
 
 }  // namespace
@@ -719,6 +915,10 @@ int RunRig(const RigOptions& opt) {
     }
   }
   if (const int code = CheckRealArmCalibration(choices, calibration); code != 0) return code;
+  // what the chosen camera reads of the parts (a RealSense's options and the scenario's size and rate)
+  devices::Parts camera_parts;
+  camera_parts.realsense = RealSenseOptionsOf(opt, *loaded);
+  if (const std::string why = devices::CheckParts(choices.camera, camera_parts); !why.empty()) return Refuse(why, 2);
   if (RealArm(choices) && !box_given)
     return Refuse("--arm " + std::string(choices.arm.entry->name) + ": the scenario states no workspace box (expected /robot/workspace_min_mm and "
                   "/robot/workspace_max_mm [mm, table frame] around the object, got the unbounded default): a real arm "
@@ -804,6 +1004,13 @@ void AddRigCommand(CLI::App& app) {
                                                  "/task/desired_mm, checked as that key is (default: the scenario's, "
                                                  "else the first valid observed feature - /task/initial_error_mm)")
       ->expected(3);
+  c->add_option("--realsense-serial", opt->realsense_serial, "--camera realsense: the device's serial number "
+                                                             "(default: the first found)");
+  c->add_option("--realsense-preset", opt->realsense_preset, "--camera realsense: the depth sensor's visual preset: "
+                                                             "custom, default, hand, high-accuracy, high-density or "
+                                                             "medium-density (a D435's; default: as set)");
+  c->add_option("--realsense-warmup", opt->realsense_warmup, "--camera realsense: framesets discarded after start "
+                                                             "(auto-exposure settling)");
   c->add_flag("--dry-run", opt->dry_run, "Run everything but send zero velocity");
   c->add_flag("--confirm-limits", opt->confirm_limits,
               "Print the limits before motion and ask on a terminal (always with --arm viper850); without a terminal "
@@ -827,6 +1034,13 @@ void AddRigCommand(CLI::App& app) {
       ->check(CLI::Range(0.001, 60.0));
   c->add_option("--joint-margin", opt->joint_margin_deg, "Stop a joint this close to its limits [deg]")
       ->check(CLI::Range(0.0, 90.0));
+  c->add_option("--wrist-slow-deg", opt->wrist_slow_deg, "Slow the arm when the wrist joint (the Viper 850's q5) comes "
+                                                         "within this of its singularity, 0 or 180 deg [deg]; a start "
+                                                         "within it is refused")
+      ->check(CLI::Range(0.5, 90.0));
+  c->add_option("--wrist-stop-deg", opt->wrist_stop_deg, "Stop the arm when the wrist joint comes within this of its "
+                                                         "singularity [deg] (below --wrist-slow-deg)")
+      ->check(CLI::Range(0.5, 90.0));
   c->add_option("--joint-limit", opt->joint_limits, "Narrow a joint's limits: J:MIN:MAX (joint 1-6, degrees; "
                                                     "repeatable)");
   c->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
