@@ -1,4 +1,4 @@
-# rig/ (issue 14): the loop on a rig. Layers, each built when what it needs is there:
+# rig/ (docs/architecture.md#rig): the loop on a rig. Layers, each built when what it needs is there:
 #   softservo_rig       the safety layer, RigBackend, the timed arm, the ATI Net F/T (POSIX
 #                       sockets) and the depth units' conversion (depth_units.h: the RealSense
 #                       source's and the session's) on the device interfaces (core/devices/), the
@@ -47,7 +47,7 @@ if(SOFTSERVO_WITH_RIG)
   endif()
 endif()
 
-# --- eye-to-hand calibration (issue 14, item 5): AprilTag poses + ViSP's hand-eye solver.
+# --- eye-to-hand calibration (docs/commands.md#calibrate): AprilTag poses + ViSP's hand-eye solver.
 # ViSP only in rig/calibration.cc; built whenever ViSP is found (Debian: libvisp-dev).
 find_package(VISP QUIET COMPONENTS visp_core visp_vision visp_detection)
 if(VISP_FOUND)
@@ -61,7 +61,7 @@ else()
   message(STATUS "softservo: no ViSP: `softservo calibrate` is built without its solver (libvisp-dev)")
 endif()
 
-# --- recorded sessions (issue 14, item 6): the recorder, the reader, the session's frame
+# --- recorded sessions (docs/commands.md#record): the recorder, the reader, the session's frame
 # source and the replay backend; OpenCV (PNG) only in session.cc
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
 add_library(softservo_rig_session session.cc)

@@ -1,4 +1,4 @@
-// Eye-to-hand calibration (issue 14, item 5): a camera fixed in the robot's base frame b
+// Eye-to-hand calibration (docs/commands.md#calibrate): a camera fixed in the robot's base frame b
 // sees an AprilTag (tag36h11) carried by the tool; from N views (the tool's pose X_be
 // from the robot's kinematics, the tag's pose X_ct from the image) it finds the camera's
 // pose X_bc in the base frame.

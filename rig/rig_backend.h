@@ -1,4 +1,4 @@
-// The loop's Backend on a rig (issue 14): Sense grabs a frame from the FrameSource and
+// The loop's Backend on a rig (docs/architecture.md#rig): Sense grabs a frame from the FrameSource and
 // runs the same camera sensing as the simulated camera (core/loop/camera_sensing.h) with
 // the stick where the arm's kinematics put it, and the force source's latest reading;
 // Act passes the command through the SafetyLayer to the Arm and returns the tip's

@@ -1,4 +1,4 @@
-// Recorded sessions (issue 14, item 6): every camera frame of a run — what perception saw
+// Recorded sessions (docs/commands.md#record): every camera frame of a run — what perception saw
 // — with what the loop needs to replay it offline, and the replay itself.
 //
 // A session folder:

@@ -40,6 +40,9 @@ softservo_test(calibration_file_test SOURCES tools/calibration_file_test.cc LIBS
 target_compile_definitions(scenario_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_test(NAME signals_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/signals_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(signals_test PROPERTIES LABELS "unit" TIMEOUT 600)
+# comments cite code or docs anchors, never tracker numbers
+add_test(NAME no_tracker_refs_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/no_tracker_refs_test.sh ${PROJECT_SOURCE_DIR})
+set_tests_properties(no_tracker_refs_test PROPERTIES LABELS "unit")
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(cli_test PROPERTIES LABELS "unit" TIMEOUT 300)
 add_test(NAME outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})

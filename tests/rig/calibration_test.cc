@@ -1,4 +1,4 @@
-// Eye-to-hand calibration pieces (issue 14, item 5): the tag drawn into an image is
+// Eye-to-hand calibration pieces (docs/commands.md#calibrate): the tag drawn into an image is
 // detected at the pose it was drawn at; the solver is exact on exact poses and reports
 // its residual on perturbed ones.
 #include "rig/calibration.h"
