@@ -299,20 +299,18 @@ void CrossChecks(io::JsonReader& r, const Scenario& s) {
                                    std::to_string(s.coarse_rate));
   if ((s.feature_xy - s.manipulated_xy).norm() < 1e-3)
     r.Error("/task/manipulated_xy_mm", "the manipulated point must differ from the feature point");
-  for (int i = 0; i < 3; ++i)
-    if (!(s.robot.box_min[i] < s.robot.box_max[i])) {
-      char buf[200];
-      std::snprintf(buf, sizeof buf, "expected below /robot/workspace_max_mm on every axis, got %g >= %g mm on %c",
-                    1e3 * s.robot.box_min[i], 1e3 * s.robot.box_max[i], "xyz"[i]);
-      r.Error("/robot/workspace_min_mm", buf);
-    }
-  for (int i = 0; i < 3; ++i)
-    if (!(s.camera.crop_min[i] < s.camera.crop_max[i])) {
-      char buf[200];
-      std::snprintf(buf, sizeof buf, "expected below /camera/crop_max_mm on every axis, got %g >= %g mm on %c",
-                    1e3 * s.camera.crop_min[i], 1e3 * s.camera.crop_max[i], "xyz"[i]);
-      r.Error("/camera/crop_min_mm", buf);
-    }
+  // a box [min, max] (m) given by two keys (mm): min below max on every axis
+  auto check_box = [&r](const Eigen::Vector3d& lo, const Eigen::Vector3d& hi, const char* lo_key, const char* hi_key) {
+    for (int i = 0; i < 3; ++i)
+      if (!(lo[i] < hi[i])) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf, "expected below %s on every axis, got %g >= %g mm on %c", hi_key, 1e3 * lo[i],
+                      1e3 * hi[i], "xyz"[i]);
+        r.Error(lo_key, buf);
+      }
+  };
+  check_box(s.robot.box_min, s.robot.box_max, "/robot/workspace_min_mm", "/robot/workspace_max_mm");
+  check_box(s.camera.crop_min, s.camera.crop_max, "/camera/crop_min_mm", "/camera/crop_max_mm");
 }
 
 // Where a task's point is: "" on the object's top and outside the fixed region, else why not.

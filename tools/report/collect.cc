@@ -262,9 +262,12 @@ void DeriveLabels(const NameSources& n, RunRecord& r) {
       r.variant += (r.variant.empty() ? "" : ", ") + k + "=" + v;
 }
 
-std::string ConfigControllerType(const json& config) {
-  return config.contains("controller") && config["controller"].is_object() ? StringAt(config["controller"], "type")
-                                                                             : std::string();
+// config.json's /loop/<key> when it is a number.
+std::optional<double> ConfigLoopNumber(const std::optional<json>& config, const char* key) {
+  if (!config || !config->contains("loop") || !(*config)["loop"].is_object()) return std::nullopt;
+  const json& loop = (*config)["loop"];
+  if (!loop.contains(key) || !loop[key].is_number()) return std::nullopt;
+  return loop[key].get<double>();
 }
 
 // A summary older than final_average_error_mm or longest_no_progress_s: both from the
@@ -318,10 +321,7 @@ void FromTimeseries(const fs::path& path, const std::string& rel, const std::opt
   }
   if (std::isnan(r.longest_no_progress_s)) {
     LoopConfig cfg;
-    if (config && config->contains("loop") && (*config)["loop"].is_object()) {
-      const json& loop = (*config)["loop"];
-      if (loop.contains("band_mm") && loop["band_mm"].is_number()) cfg.band = 1e-3 * loop["band_mm"].get<double>();
-    }
+    if (const auto band_mm = ConfigLoopNumber(config, "band_mm")) cfg.band = 1e-3 * *band_mm;
     r.longest_no_progress_s = LongestNoProgress(cfg, frames);
   }
 }
@@ -354,16 +354,14 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
   std::optional<json> config;
   if (fs::is_regular_file(folder / "config.json", ec))
     config = ReadJsonObject(folder / "config.json", rel("config.json"), problems);
-  DeriveLabels(ReadNameSources(config, summary), r);
+  const NameSources names = ReadNameSources(config, summary);
+  DeriveLabels(names, r);
   r.sensing = config ? StringAt(*config, "sensing") : std::string();
   if (r.sensing.empty()) r.sensing = "unknown";
-  r.controller_type = config ? ConfigControllerType(*config) : std::string();
-  if (r.controller_type.empty()) r.controller_type = r.controller;
+  r.controller_type = names.config_controller.empty() ? r.controller : names.config_controller;
   const fs::path ts = folder / "timeseries.csv";
   r.has_timeseries = fs::is_regular_file(ts, ec) && fs::file_size(ts, ec) > 0;
-  if (config && (*config).contains("loop") && (*config)["loop"].is_object() &&
-      (*config)["loop"].contains("stall_time_s") && (*config)["loop"]["stall_time_s"].is_number())
-    r.stall_time_s = (*config)["loop"]["stall_time_s"].get<double>();
+  r.stall_time_s = ConfigLoopNumber(config, "stall_time_s").value_or(kNaN);
   if (r.has_summary && r.frames > 0 && r.has_timeseries &&
       (std::isnan(r.final_average_error_mm) || std::isnan(r.longest_no_progress_s)))
     FromTimeseries(ts, rel("timeseries.csv"), config, r, problems);
