@@ -66,6 +66,11 @@ json CellJson(const CellStats& c) {
                                        std::isfinite(c.converged_hi) ? json(c.converged_hi) : json(nullptr)}},
             {"controller_type", c.controller_type},
             {"time_to_1mm_s", StatsJson(c.time_to_1mm_s)},
+            {"converged_longest_no_progress_s", StatsJson(c.converged_longest_no_progress_s)},
+            {"min_stall_margin", std::isinf(c.min_stall_margin)   ? json("inf")
+                                 : std::isnan(c.min_stall_margin) ? json(nullptr)
+                                                                  : json(c.min_stall_margin)},
+            {"min_stall_margin_run", c.min_stall_margin_run},
             {"status_counts", c.status_counts},
             {"sensing_counts", c.sensing_counts},
             {"runs", c.run_keys}};
