@@ -185,11 +185,12 @@ int CheckRealArmCalibration(const RigChoices& choices, const std::optional<io::C
   std::string missing;
   if (!c->X_b_table)
     missing += "\n  X_b_table: the table frame in the robot base (4 x 4, m): touch three table points with the "
-               "stick's tip (origin, +x, a point with y > 0) and write the frame they span, or fit the camera's "
-               "table plane and map it through X_bc";
+               "stick's tip (origin, +x, a point with y > 0), then `softservo calibrate --table-points "
+               "table.json --out " + c->path + "` (docs/commands.md#calibrate)";
   if (!c->X_e_tip)
-    missing += "\n  X_e_tip: the stick's tip in the flange frame (ViSP's eMc, 4 x 4, m): measure the stick, or "
-               "pivot the tip about a fixed point and solve for it";
+    missing += "\n  X_e_tip: the stick's tip in the flange frame (ViSP's eMc, 4 x 4, m): hold the tip on one "
+               "point under 4 or more orientations, then `softservo calibrate --pivot pivot.json --out " + c->path +
+               "` (run it before --table-points when the touches are given as flange poses)";
   if (!missing.empty()) {
     std::cerr << "softservo rig: --arm " << choices.arm.entry->name << ": " << c->path << " lacks what a real arm needs (no simulated default "
               << "is used):" << missing << "\nnothing written\n";

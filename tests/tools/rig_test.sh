@@ -208,9 +208,9 @@ cmp -s "$tmp/t1/timeseries.csv" "$tmp/t2/timeseries.csv" || { echo "FAIL: rig ru
 "$bin" rig "$scn" --out "$tmp/rec" "${small[@]}" --set /loop/duration_s=1 --record "$tmp/session" || fail=1
 "$bin" rig "$scn" --out "$tmp/play" "${small[@]}" --set /loop/duration_s=1 --camera "$tmp/session" || fail=1
 "$bin" replay "$tmp/session" --out "$tmp/replay" --cache "$tmp/cache" -q >/dev/null || fail=1
-refuse "real arm, no table pose" "X_b_table: the table frame in the robot base" "${real[@]}" \
+refuse "real arm, no table pose" "then \`softservo calibrate --table-points table.json --out" "${real[@]}" \
   --camera realsense --force netft:127.0.0.1:1
-refuse "real arm, no stick" "X_e_tip: the stick's tip in the flange frame" "${real[@]}" \
+refuse "real arm, no stick" "then \`softservo calibrate --pivot pivot.json --out" "${real[@]}" \
   --camera realsense --force netft:127.0.0.1:1
 cp -r "$tmp/session" "$tmp/lifted"
 /usr/bin/python3 - "$tmp/lifted/frames/000000.json" <<'PY'
