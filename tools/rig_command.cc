@@ -470,6 +470,18 @@ CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& c
   return task;
 }
 
+// A line read from the operator (stdin, a terminal) after `question` on stderr, trimmed
+// and in lower case; "" at the end of the input.
+std::string AskOperator(const char* question) {
+  std::cerr << question << std::flush;
+  std::string answer;
+  if (!std::getline(std::cin, answer)) answer.clear();
+  const size_t b = answer.find_first_not_of(" \t\r"), e = answer.find_last_not_of(" \t\r");
+  answer = b == std::string::npos ? "" : answer.substr(b, e - b + 1);
+  for (char& c : answer) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return answer;
+}
+
 // The limits the arm moves under, printed before motion (to stderr): on a real arm, and
 // on any with --confirm-limits. On a terminal (stdin) the operator is then asked, and
 // anything but y / yes refuses the run (exit 4) before the arm moves; without a terminal
@@ -503,14 +515,38 @@ void ConfirmLimits(const RigOptions& opt, const Rig& rig, const rig::SafetyLimit
     std::cerr << "softservo rig: limits confirmed by --confirm-limits (stdin is not a terminal)\n";
     return;
   }
-  std::cerr << "Move the arm within these limits? [y/N] " << std::flush;
-  std::string answer;
-  if (!std::getline(std::cin, answer)) answer.clear();
-  const size_t b = answer.find_first_not_of(" \t\r"), e = answer.find_last_not_of(" \t\r");
-  answer = b == std::string::npos ? "" : answer.substr(b, e - b + 1);
-  for (char& c : answer) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  const std::string answer = AskOperator("Move the arm within these limits? [y/N] ");
   if (answer != "y" && answer != "yes")
     throw RigRefusal("the limits were not confirmed (answered '" + answer + "'; expected y or yes); the arm did not move");
+}
+
+// The desired point, shown at the first sight (the first valid frame, after the camera's
+// warm-up, before any command) on a real arm and on any with --confirm-limits, and
+// confirmed as the limits are: on a terminal y / yes, else --confirm-limits. Returns ""
+// (confirmed, or not asked) or why not; `how` says how it was confirmed.
+std::string ConfirmDesired(const RigOptions& opt, const Rig& rig, const Observation& first,
+                           const CoarseSetup& setup, std::string& how) {
+  if (!RealArm(rig.choices) && !opt.confirm_limits) return "";
+  const Eigen::Vector3d desired = setup.initial_error ? Eigen::Vector3d(first.feature - *setup.initial_error) : setup.desired;
+  std::string from = setup.initial_error
+                         ? "the feature seen at " + MmText(first.feature) + " minus e(0) = " + MmText(*setup.initial_error)
+                         : std::string("/task/desired_mm");
+  char text[600];
+  std::snprintf(text, sizeof text,
+                "softservo rig: the desired point %s (%s); %.1f mm from the feature seen, the tip at %s\n",
+                MmText(desired).c_str(), from.c_str(), 1e3 * (desired - first.feature).norm(),
+                MmText(rig.start_tip).c_str());
+  std::cerr << text << std::flush;
+  if (!isatty(STDIN_FILENO)) {
+    std::cerr << "softservo rig: desired point confirmed by --confirm-limits (stdin is not a terminal)\n";
+    how = "--confirm-limits";
+    return "";
+  }
+  const std::string answer = AskOperator("Drive the feature to this point? [y/N] ");
+  if (answer != "y" && answer != "yes")
+    return "the desired point was not confirmed (answered '" + answer + "'; expected y or yes); the arm did not move";
+  how = "terminal";
+  return "";
 }
 
 // An arm that moves in wall time keeps its last command while the process cannot run
@@ -798,13 +834,14 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   // dry run, which moves nothing, only reports a disagreement
   std::optional<rig::FirstSightFigures> first_sight;
   std::string first_sight_disagrees;
+  std::string desired_confirmed;  // ConfirmDesired's how ("" : not asked)
   rig.hooks.first_sight = [&, feature = task.setup.feature.Position(task.mesh.nodes)](const Observation& obs) {
     const rig::FirstSight sight{obs.feature, feature, rig.sensing->last().plane_cam, rig.sensing->X_bc_est()};
     first_sight = rig::MeasureFirstSight(sight);
     first_sight_disagrees = rig::CheckFirstSight(sight);
-    if (first_sight_disagrees.empty() || !opt.dry_run) return first_sight_disagrees;
-    log("first sight (a dry run: not refused): " + first_sight_disagrees);
-    return std::string();
+    if (!first_sight_disagrees.empty() && !opt.dry_run) return first_sight_disagrees;
+    if (!first_sight_disagrees.empty()) log("first sight (a dry run: not refused): " + first_sight_disagrees);
+    return ConfirmDesired(opt, rig, obs, task.setup, desired_confirmed);
   };
   rig::RigBackend backend({rig.arm.get(), rig.frames.get(), rig.force.get(), rig.sensing.get()}, limits,
                           scenario.loop.frame_dt, rig.hooks);
@@ -856,6 +893,7 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   summary["rig"] = RigSummary(opt, rig, backend, limits);
   summary["rig"]["memory"] = memory;
   summary["rig"]["desired_mm"] = Vec(result.desired, 1e3);
+  summary["rig"]["desired_confirmed"] = desired_confirmed.empty() ? nlohmann::json(nullptr) : nlohmann::json(desired_confirmed);
   summary["rig"]["truth_builds"] = TruthBuildCount();
   summary["rig"]["first_sight"] = nullptr;
   if (first_sight)

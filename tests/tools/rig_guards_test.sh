@@ -102,6 +102,12 @@ for text in "workspace box  [$(/usr/bin/python3 -c "print('%.1f' % ($x - 150))")
   grep -qF -- "$text" "$tmp/confirm.err" || { echo "FAIL: --confirm-limits does not print '$text'"; cat "$tmp/confirm.err"; fail=1; }
 done
 [[ $(json "$tmp/confirm/summary.json" 'd["status"]') != error ]] || { echo "FAIL: --confirm-limits run"; fail=1; }
+# the desired point shown at the first sight is the one the run drove to, confirmed by the flag
+grep -qF "desired point confirmed by --confirm-limits (stdin is not a terminal)" "$tmp/confirm.err" \
+  || { echo "FAIL: --confirm-limits: the desired point not confirmed"; cat "$tmp/confirm.err"; fail=1; }
+shown=$(sed -n 's/^softservo rig: the desired point (\([^)]*\)).*/\1/p' "$tmp/confirm.err")
+[[ $(json "$tmp/confirm/summary.json" 'd["rig"]["desired_confirmed"] == "--confirm-limits" and max(abs(a - float(b)) for a, b in zip(d["rig"]["desired_mm"], "'"$shown"'".split(","))) < 0.051') == True ]] \
+  || { echo "FAIL: the desired point shown ($shown) is not summary.json's"; fail=1; }
 [[ $(json "$tmp/confirm/summary.json" '(d["rig"]["limits"]["wrist_slow_deg"], d["rig"]["limits"]["wrist_stop_deg"])') == "(12.5, 4.0)" ]] \
   || { echo "FAIL: the wrist margins in summary.json"; fail=1; }
 echo "rig_guards_test: --confirm-limits printed:"; sed -n '/the limits of this run/,/wrist/p' "$tmp/confirm.err"
@@ -120,22 +126,27 @@ rm -rf "$tmp/o"
   --dry-run 2>"$tmp/err" || { echo "FAIL: the start $wrist deg from the singularity refused at a slow margin of $below deg"; cat "$tmp/err"; fail=1; }
 expect "a wrist stop margin above the slow one" 2 "--wrist-stop-deg: expected below --wrist-slow-deg (15 deg: the arm slows before it stops), got 20 deg" \
   --wrist-stop-deg 20
-# on a terminal: asked; "n" (or anything but y / yes) refuses before motion, "y" runs
+# on a terminal: asked the limits, then at the first sight the desired point; "n" (or
+# anything but y / yes) to either refuses before motion, "y" to both runs
 if command -v script >/dev/null; then
-  for answer in n y; do
+  for answer in n yn yy; do
     rm -rf "$tmp/tty-$answer"
-    printf '%s\n' "$answer" | script -qec "$(printf '%q ' "$bin" rig "$scn" --out "$tmp/tty-$answer" "${small[@]}" \
+    printf '%s\n' $(echo "$answer" | sed 's/./& /g') | script -qec "$(printf '%q ' "$bin" rig "$scn" --out "$tmp/tty-$answer" "${small[@]}" \
       --set /loop/duration_s=0.1 --confirm-limits)" /dev/null >"$tmp/tty-$answer.txt" 2>&1; code=$?
     grep -qF "Move the arm within these limits? [y/N]" "$tmp/tty-$answer.txt" \
       || { echo "FAIL: on a terminal: no question"; cat "$tmp/tty-$answer.txt"; fail=1; }
-    if [[ $answer == n ]]; then
-      [[ $code -eq 4 ]] && [[ $(json "$tmp/tty-n/summary.json" 'd["frames"]') == 0 ]] \
-        && grep -qF "the limits were not confirmed (answered 'n'" "$tmp/tty-n.txt" \
-        || { echo "FAIL: answered n: exit $code"; cat "$tmp/tty-n.txt"; fail=1; }
-    else
-      [[ $code -eq 0 && $(json "$tmp/tty-y/summary.json" 'd["frames"]') -gt 0 ]] \
-        || { echo "FAIL: answered y: exit $code"; cat "$tmp/tty-y.txt"; fail=1; }
-    fi
+    case $answer in
+      n) [[ $code -eq 4 ]] && [[ $(json "$tmp/tty-n/summary.json" 'd["frames"]') == 0 ]] \
+           && grep -qF "the limits were not confirmed (answered 'n'" "$tmp/tty-n.txt" \
+           && ! grep -qF "Drive the feature to this point?" "$tmp/tty-n.txt" \
+           || { echo "FAIL: answered n: exit $code"; cat "$tmp/tty-n.txt"; fail=1; } ;;
+      yn) [[ $code -eq 4 ]] && grep -qF "softservo rig: the desired point (" "$tmp/tty-yn.txt" \
+           && grep -qF "Drive the feature to this point? [y/N]" "$tmp/tty-yn.txt" \
+           && [[ $(json "$tmp/tty-yn/summary.json" '"the desired point was not confirmed (answered '"'"'n'"'"'" in d["reason"] and d["rig"]["desired_confirmed"] is None') == True ]] \
+           || { echo "FAIL: answered y then n: exit $code"; cat "$tmp/tty-yn.txt"; fail=1; } ;;
+      yy) [[ $code -eq 0 && $(json "$tmp/tty-yy/summary.json" 'd["frames"] > 0 and d["rig"]["desired_confirmed"] == "terminal"') == True ]] \
+           || { echo "FAIL: answered y, y: exit $code"; cat "$tmp/tty-yy.txt"; fail=1; } ;;
+    esac
     echo "rig_guards_test: on a terminal, answered $answer: exit $code"
   done
 else
