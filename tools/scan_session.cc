@@ -24,41 +24,81 @@ StickHint SessionStick(const rig::SessionInfo& info, const rig::SessionFrameMeta
 
 }  // namespace
 
-SessionScanResult ScanSession(const rig::SessionReader& session, const Eigen::Isometry3d& X_bc, int frames,
-                              const ScanOptions& options, const std::function<void(const std::string&)>& log_fn) {
+void SetTableCrop(PerceptionConfig& perception, const Eigen::Vector3d& min_m, const Eigen::Vector3d& max_m,
+                  const Eigen::Isometry3d& X_bc) {
+  perception.crop_min_m = min_m;
+  perception.crop_max_m = max_m;
+  perception.crop_R_box_cam = X_bc.linear();  // p_table = R p_cam + t
+  perception.crop_t_box_cam = X_bc.translation();
+}
+
+SessionScanResult ScanCaptures(const std::vector<ScanCapture>& captures, const ScanOptions& options,
+                               const std::optional<TableCrop>& crop,
+                               const std::function<void(const std::string&)>& log_fn) {
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
-  const rig::SessionInfo& info = session.info();
   SessionScanResult result;
-  result.frames_read = std::min(frames, info.frames);
   std::vector<Eigen::Matrix3Xd> clouds;
   RgbdFrame frame;
-  for (int k = 0; k < result.frames_read; ++k) {
-    session.LoadFrame(k, frame);
-    const rig::SessionFrameMeta meta = session.Meta(k);
-    Perception perception(info.intrinsics, options.perception);  // each frame on its own: no plane tracked
-    const PerceptionResult seen = perception.Process(frame, SessionStick(info, meta, X_bc));
-    if (!(seen.plane_found && seen.object_found)) {
-      result.skipped.push_back("frame " + std::to_string(k) + ": " + seen.reason);
-      continue;
+  for (const ScanCapture& c : captures) {
+    PerceptionConfig config = options.perception;
+    if (crop) SetTableCrop(config, crop->min_m, crop->max_m, c.X_bc);
+    const CameraIntrinsics intrinsics = c.session ? c.session->info().intrinsics : c.live->Intrinsics();
+    const int n = c.session ? std::min(c.frames, c.session->info().frames) : c.frames;
+    int used = 0;
+    for (int k = 0; k < n; ++k) {
+      StickHint stick;
+      if (c.session) {
+        c.session->LoadFrame(k, frame);
+        stick = SessionStick(c.session->info(), c.session->Meta(k), c.X_bc);
+      } else {
+        std::string why;
+        const GrabStatus s = c.live->Grab(frame, c.timeout_s, &why);
+        if (s != GrabStatus::kOk)
+          throw std::runtime_error("scan: " + c.name + " frame " + std::to_string(k) + ": " + GrabStatusName(s) +
+                                   (why.empty() ? "" : " (" + why + ")"));
+      }
+      ++result.frames_read;
+      Perception perception(intrinsics, config);  // each frame on its own: no plane tracked
+      const PerceptionResult seen = perception.Process(frame, stick);
+      if (!(seen.plane_found && seen.object_found)) {
+        result.skipped.push_back(c.name + " frame " + std::to_string(k) + ": " + seen.reason);
+        continue;
+      }
+      clouds.push_back(c.X_bc * seen.object_cam);
+      result.crop_points_removed += seen.crop_points_removed;
+      ++used;
+      char line[240];
+      std::snprintf(line, sizeof line, "scan %s frame %d: %d object points (%d of the stick removed, %d outside the crop box)",
+                    c.name.c_str(), k, static_cast<int>(seen.object_cam.cols()), seen.stick_points_removed,
+                    seen.crop_points_removed);
+      log(line);
     }
-    clouds.push_back(X_bc * seen.object_cam);
-    char line[160];
-    std::snprintf(line, sizeof line, "scan frame %d: %d object points (%d of the stick removed)", k,
-                  static_cast<int>(seen.object_cam.cols()), seen.stick_points_removed);
-    log(line);
+    result.frames_used_per_capture.push_back(used);
   }
   result.frames_used = static_cast<int>(clouds.size());
   if (clouds.empty()) {
     std::string why;
     for (const std::string& s : result.skipped) why += "\n  " + s;
-    throw std::runtime_error("scan: no frame of " + session.dir() + " showed the object (" +
-                             std::to_string(result.frames_read) + " frames):" + why);
+    std::string names;
+    for (const ScanCapture& c : captures) names += (names.empty() ? "" : ", ") + c.name;
+    throw std::runtime_error("scan: no frame of " + names + " showed the object (" + std::to_string(result.frames_read) +
+                             " frames):" + why);
   }
   result.surface = io::ReconstructHeightField(clouds, options.height_field, &result.height_field);
   result.mesh = io::GenerateMeshFromSurface(result.surface, options.target_nodes, &result.mesh_log);
   return result;
+}
+
+SessionScanResult ScanSession(const rig::SessionReader& session, const Eigen::Isometry3d& X_bc, int frames,
+                              const ScanOptions& options, const std::function<void(const std::string&)>& log) {
+  ScanCapture c;
+  c.name = session.dir();
+  c.session = &session;
+  c.X_bc = X_bc;
+  c.frames = frames;
+  return ScanCaptures({c}, options, std::nullopt, log);
 }
 
 }  // namespace softservo
