@@ -275,6 +275,24 @@ std::vector<ScenarioKey> MakeTable() {
        .doc = "stop with `diverged` when \\|e\\| exceeds this"},
       {.pointer = "/loop/max_invalid_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.max_invalid_time,
        .lo = 0, .hi = 1e4, .doc = "stop with `sensing_lost` after this long without a valid observation"},
+      {.pointer = "/loop/feature_model/enabled", .type = K::kBool, .default_value = kLoop.feature_model.enabled,
+       .doc = "camera sensing: on a frame whose marker is hidden or lost (perception's rules: no component of "
+              "`marker_min_area_px`, area below half the tracked one, a jump), carry the feature on the corrected "
+              "coarse model's feature node, from where the marker last put it (`feature_source` = model in the "
+              "time series); false: such a frame is invalid (docs/findings.md#hidden-marker)"},
+      {.pointer = "/loop/feature_model/radius_mm", .type = K::kNumber, .unit = "mm",
+       .default_value = 1e3 * kLoop.feature_model.radius, .lo = 0.1, .hi = 1e3,
+       .doc = "the feature's neighbourhood on the model whose correction residual decides whether it is trusted"},
+      {.pointer = "/loop/feature_model/min_nodes", .type = K::kInteger, .default_value = kLoop.feature_model.min_nodes,
+       .lo = 1, .hi = 100000, .doc = "observed (corrected) nodes needed in that neighbourhood, else the frame is invalid"},
+      {.pointer = "/loop/feature_model/max_residual_mm", .type = K::kNumber, .unit = "mm",
+       .default_value = 1e3 * kLoop.feature_model.max_residual, .lo = 0, .hi = 1e3,
+       .doc = "RMS gap \\|p̂ − x\\| between those nodes and their observed points above which the model is not "
+              "trusted: the frame is invalid (no command; `sensing_lost` after `/loop/max_invalid_s`)"},
+      {.pointer = "/loop/feature_model/handback_step_mm", .type = K::kNumber, .unit = "mm",
+       .default_value = 1e3 * kLoop.feature_model.handback_step, .lo = 1e-6, .hi = 1e3,
+       .doc = "when the marker is seen again, the loop's feature moves from the carried one to the marker's by at "
+              "most this much a frame beyond the marker's own motion (below the marker's noise floor)"},
       {.pointer = "/loop/stall_time_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.stall.time, .lo = 0,
        .hi = 1e5,
        .doc = "stop with `stalled` when \\|e\\| has stayed above twice the band and not fallen by 10 % for this "

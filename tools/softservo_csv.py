@@ -9,8 +9,9 @@ import csv
 import os
 import tempfile
 
-# time-series columns that hold text (why a frame was invalid), never parsed as numbers
-TEXT_COLUMNS = {"sensing_note"}
+# time-series columns that hold text (why a frame was invalid, where the feature came
+# from), never parsed as numbers
+TEXT_COLUMNS = {"sensing_note", "feature_source"}
 
 
 class TimeseriesError(Exception):

@@ -26,12 +26,17 @@ Observation CameraSensing::Observe(const RgbdFrame& frame, const Eigen::Vector3d
     stick.radius = stick_radius_;
   }
   last_ = perception_.Process(frame, stick, clock);
-  if (!last_.valid) {
+  // the table and the object seen, the marker not (hidden, lost, jumped): the cloud is
+  // still good for the correction; the loop carries the feature on the model
+  const bool only_marker_missing = !last_.valid && last_.object_found && !last_.marker_found;
+  if (!last_.valid && !only_marker_missing) {
     obs.invalid_reason = last_.reason.empty() ? "perception failed" : last_.reason;
     return obs;
   }
   obs.valid = true;
-  obs.feature = X_bc_est_ * last_.marker_cam;
+  obs.feature_seen = last_.marker_found;
+  if (obs.feature_seen) obs.feature = X_bc_est_ * last_.marker_cam;
+  else obs.invalid_reason = last_.marker_reason.empty() ? "marker not found" : last_.marker_reason;
   obs.cloud = X_bc_est_ * last_.object_cam;  // (3 x n), applied column-wise
   return obs;
 }

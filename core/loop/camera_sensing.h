@@ -14,8 +14,11 @@
 // built in the base frame.
 //
 // A stale frame (same index as the previous one: dropped or repeated), an invalid
-// perception (no plane, no object, marker lost, no depth) or a size mismatch gives
-// valid = false with the reason: the loop then holds the robot still.
+// perception (no plane, no object, no depth) or a size mismatch gives valid = false with
+// the reason: the loop then holds the robot still. A frame whose only failure is the
+// marker (hidden, lost, jumped: perception.h stage 6's rules) is valid with
+// feature_seen = false, the marker's reason in invalid_reason and the object's cloud:
+// the loop carries the feature on the coarse model (LoopConfig::FeatureModel).
 #pragma once
 
 #include <Eigen/Geometry>

@@ -47,6 +47,14 @@ const char* RunStatusName(RunStatus status) {
   return "?";
 }
 
+const char* FeatureSourceName(FrameRecord::FeatureSource source) {
+  switch (source) {
+    case FrameRecord::FeatureSource::kMarker: return "marker";
+    case FrameRecord::FeatureSource::kModel: return "model";
+  }
+  return "?";
+}
+
 double CorrectionForces(const MsmModel& model, const MsmState& state, const Observation& obs,
                         const Eigen::Vector3d& gain, Eigen::Matrix3Xd& force) {
   force.setZero(3, model.num_nodes);
@@ -328,41 +336,132 @@ struct LoopState {
   Eigen::Vector3d delayed_velocity = Eigen::Vector3d::Zero();  // [m/s]
   // the backend beside the controller: this frame's observation, sensed during the last
   std::optional<Observation> next_observation;
+  // the feature carried on the model (LoopConfig::FeatureModel)
+  bool feature_measured = false;  // a frame's feature came from the marker
+  bool carried = false;           // a frame without the marker since the last marker frame
+  // [m] o = x_f - x_f,model at the last frame whose feature came from the marker
+  Eigen::Vector3d model_offset = Eigen::Vector3d::Zero();
+  bool handing_back = false;      // the hand-back offset is non-zero
+  Eigen::Vector3d handback = Eigen::Vector3d::Zero();  // [m] added to the marker's feature
 };
 
-// Step 1: the backend's observation, recorded with the error e = x_f - x_f^des (an
-// invalid frame keeps the last frame's); the run's sensing clock advanced.
-// With the backend beside the controller the observation was sensed during the last frame.
-// With a task from what is seen, the first valid frame sets the desired point.
-Observation Sense(Backend& backend, StageTimer& timer, CoarseLink& c, double frame_dt,
+// A marker frame with the model's carry on (LoopConfig::FeatureModel): after frames
+// carried on the model, the offset d = carried - marker starts shortened by
+// handback_step; it shrinks by handback_step a frame after that; the loop's feature is
+// the marker's plus it. The offset o of a later carry is taken from that feature. A run
+// whose marker is never hidden leaves the marker's feature untouched (the same bits).
+void HandBack(const LoopConfig& cfg, const CoarseLink& c, LoopState& s, Observation& obs, FrameRecord& rec) {
+  const double step = cfg.feature_model.handback_step;
+  const Eigen::Vector3d x_model = c.feature.Position(c.state.x);
+  auto shorten = [step](const Eigen::Vector3d& d) {
+    const double n = d.norm();
+    return n > step ? Eigen::Vector3d(d * (1 - step / n)) : Eigen::Vector3d::Zero();
+  };
+  if (s.carried) {
+    s.handback = shorten(x_model + s.model_offset - obs.feature);
+    s.handing_back = true;
+    s.carried = false;
+  } else if (s.handing_back) {
+    s.handback = shorten(s.handback);
+  }
+  if (s.handing_back) {
+    obs.feature += s.handback;
+    rec.handback_offset = s.handback.norm();
+    s.handing_back = rec.handback_offset > 0;
+  }
+  s.model_offset = obs.feature - x_model;
+  s.feature_measured = true;
+}
+
+// The frame's sensing settled (at sense, or for a frame carried on the model once the
+// carry is decided): its validity and error e = x_f - x_f^des (an invalid frame keeps
+// the last frame's), the run's sensing clock advanced.
+void SettleSensing(const CoarseLink& c, double frame_dt, const std::vector<FrameRecord>& frames, LoopState& s,
+                   const Observation& obs, FrameRecord& rec, FrameFacts& facts) {
+  rec.sensing_valid = obs.valid;
+  if (!obs.valid) rec.sensing_note = obs.invalid_reason;
+  if (obs.valid) rec.error = obs.feature - c.desired;
+  else if (!frames.empty()) rec.error = frames.back().error;
+  s.invalid_time = obs.valid ? 0.0 : s.invalid_time + frame_dt;
+  facts.sensing_valid = obs.valid;
+  facts.invalid_time = s.invalid_time;
+  if (!obs.valid) facts.invalid_reason = obs.invalid_reason;
+}
+
+// Step 1: the backend's observation, recorded (SettleSensing); a frame without the
+// marker is settled after the correction (CarryFeature), or invalid with the model's
+// carry off. With the backend beside the controller the observation was sensed during
+// the last frame. With a task from what is seen, the first frame with the marker sets
+// the desired point.
+Observation Sense(const LoopConfig& cfg, Backend& backend, StageTimer& timer, CoarseLink& c,
                   const std::vector<FrameRecord>& frames, LoopState& s, FrameRecord& rec, FrameFacts& facts) {
   Observation obs = s.next_observation ? std::move(*s.next_observation) : backend.Sense();
   s.next_observation.reset();
   timer.Lap(LoopStage::kSense);
   timer.AddBackendTimes(backend);
-  if (obs.valid && c.initial_error) {
+  if (obs.valid && !obs.feature_seen && !cfg.feature_model.enabled) obs.valid = false;
+  if (obs.valid && obs.feature_seen && cfg.feature_model.enabled) HandBack(cfg, c, s, obs, rec);
+  if (obs.valid && obs.feature_seen && c.initial_error) {
     c.desired = obs.feature - *c.initial_error;
     c.initial_error.reset();
   }
-  const Eigen::Vector3d& desired = c.desired;
-  rec.sensing_valid = obs.valid;
-  if (!obs.valid) rec.sensing_note = obs.invalid_reason;
-  if (obs.valid) rec.error = obs.feature - desired;
-  else if (!frames.empty()) rec.error = frames.back().error;
-  rec.true_error = obs.truth_feature - desired;
+  rec.true_error = obs.truth_feature - c.desired;
   rec.force_n = obs.force_n;
   rec.tool_at_floor = obs.tool_at_floor;
   rec.stamp_s = obs.stamp_s;
-  s.invalid_time = obs.valid ? 0.0 : s.invalid_time + frame_dt;
-  facts.sensing_valid = obs.valid;
-  facts.invalid_time = s.invalid_time;
-  if (!obs.valid) facts.invalid_reason = obs.invalid_reason;
+  if (obs.valid && !obs.feature_seen) {
+    rec.feature_source = FrameRecord::FeatureSource::kModel;
+    return obs;
+  }
+  SettleSensing(c, cfg.frame_dt, frames, s, obs, rec, facts);
   return obs;
+}
+
+// A frame without the marker, after its correction: x_f = x_f,model + o when the model is
+// on the observed surface near its feature (LoopConfig::FeatureModel), else the frame is
+// invalid; then settled. Its f_c stays applied either way: the cloud was seen.
+void CarryFeature(const LoopConfig& cfg, const CoarseLink& c, const std::vector<FrameRecord>& frames, LoopState& s,
+                  Observation& obs, FrameRecord& rec, FrameFacts& facts) {
+  const LoopConfig::FeatureModel& fm = cfg.feature_model;
+  const Eigen::Vector3d x_model = c.feature.Position(c.state.x);
+  // the correction's residual around the feature: this frame's targets near x_f,model
+  double sum2 = 0;
+  int n = 0;
+  for (size_t k = 0; k < obs.observed_nodes.size(); ++k) {
+    const Eigen::Vector3d x_i = c.state.x.col(obs.observed_nodes[k]);
+    if ((x_i - x_model).norm() > fm.radius) continue;
+    sum2 += (obs.targets.col(static_cast<Eigen::Index>(k)) - x_i).squaredNorm();
+    ++n;
+  }
+  rec.feature_nodes = n;
+  if (n > 0) rec.feature_residual = std::sqrt(sum2 / n);
+  char why[200] = "";
+  if (!s.feature_measured) {
+    std::snprintf(why, sizeof why, "no marker seen yet, no feature to carry on the model");
+  } else if (n < fm.min_nodes) {
+    std::snprintf(why, sizeof why, "the model is not observed near its feature (%d nodes within %.1f mm, need >= %d)",
+                  n, 1e3 * fm.radius, fm.min_nodes);
+  } else if (rec.feature_residual > fm.max_residual) {
+    std::snprintf(why, sizeof why,
+                  "the model is off the observed surface near its feature (RMS gap %.2f mm over %d nodes > %.2f mm)",
+                  1e3 * rec.feature_residual, n, 1e3 * fm.max_residual);
+  }
+  if (s.feature_measured) s.carried = true;
+  const std::string marker = obs.invalid_reason;
+  if (why[0] == 0) {
+    obs.feature = x_model + s.model_offset;
+    rec.sensing_note = "feature on the model: " + marker;
+  } else {
+    obs.valid = false;
+    obs.invalid_reason = marker + "; " + why;
+  }
+  SettleSensing(c, cfg.frame_dt, frames, s, obs, rec, facts);
 }
 
 // Step 2 (IV-B): correspondences from a camera cloud (when the observation has no
 // targets), then f_c = K (p_hat_s - x_s) on the observed nodes, held over the frame.
-// An invalid frame (obs.valid false) corrects nothing: f_c = 0.
+// An invalid frame (obs.valid false) corrects nothing: f_c = 0; a frame without the
+// marker (valid, feature_seen false) corrects as any other.
 void Correct(const LoopConfig& cfg, CoarseLink& c, StageTimer& timer, Observation& obs, FrameRecord& rec) {
   c.frame.constraint_force = &c.no_force;
   if (!obs.valid) return;
@@ -530,12 +629,14 @@ struct LoopRun {  // what one frame needs besides the config and its index
   WorkerPair* beside = nullptr;  // the second thread of the controller's stages (RunsBeside)
 };
 
-// Steps 2-4 on a valid frame: correct, propagate, then (unless a stop rule already holds)
-// the law's command; zero on an invalid or stopping frame.
+// Steps 2-4 on a valid frame: correct, the feature carried on the model when the marker
+// is hidden (CarryFeature), propagate, then (unless a stop rule already holds) the law's
+// command; zero on an invalid or stopping frame.
 Eigen::Vector3d Decide(const LoopConfig& cfg, int b, LoopRun& run, Observation& obs, FrameRecord& rec,
                        FrameFacts& facts) {
   CoarseLink& c = run.coarse;
   Correct(cfg, c, run.timer, obs, rec);
+  if (obs.valid && !obs.feature_seen) CarryFeature(cfg, c, run.frames, run.state, obs, rec, facts);
   Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
   if (obs.valid) {
     const Propagation p = Propagate(cfg, b, c, run.state, obs, run.timer, rec);
@@ -605,7 +706,7 @@ std::optional<LoopStop> RunFrame(const LoopConfig& cfg, int b, LoopRun& run) {
   FrameFacts facts;
   facts.t = rec.t;
   run.timer.Start();
-  Observation obs = Sense(run.backend, run.timer, c, cfg.frame_dt, run.frames, run.state, rec, facts);
+  Observation obs = Sense(cfg, run.backend, run.timer, c, run.frames, run.state, rec, facts);
   Eigen::Vector3d moved;
   if (cfg.command_delay_frames == 0) {
     const Eigen::Vector3d velocity = Decide(cfg, b, run, obs, rec, facts);

@@ -13,6 +13,8 @@
 //   6. advance the coarse model over the frame with that displacement (exact steps).
 // The loop stops on convergence (optional), divergence, force limit, a model fault,
 // lost sensing, or the time limit; its result always says which (StopRule below).
+// With camera sensing, a frame whose marker is hidden takes x_f from the coarse model
+// while the model stays on the observed surface near it (LoopConfig::FeatureModel).
 // In closed_loop.cc, RunFrame is this list, one named call per step: Sense, Correct,
 // Propagate, Control, Act, AdvanceCoarseModel, then the stop rules.
 //
@@ -35,8 +37,12 @@ namespace softservo {
 // What a backend sees at the start of a frame. Positions in the control frame [m].
 struct Observation {
   bool valid = false;                 // false: no usable measurement this frame
-  std::string invalid_reason;         // why (when !valid)
-  Eigen::Vector3d feature = Eigen::Vector3d::Zero();  // measured x_f
+  std::string invalid_reason;         // why (when !valid); when !feature_seen, why the marker was not
+  // false (camera sensing): the frame is valid (its cloud usable) but the feature was not
+  // measured (the marker hidden or lost); the loop then carries x_f on the coarse model
+  // (LoopConfig::FeatureModel) or, with that off, treats the frame as invalid
+  bool feature_seen = true;
+  Eigen::Vector3d feature = Eigen::Vector3d::Zero();  // measured x_f (when feature_seen)
   std::vector<int32_t> observed_nodes;                // coarse surface nodes with a target
   Eigen::Matrix3Xd targets;                           // p_hat (3 x observed_nodes)
   // Camera sensing: the object's points as seen (stick and table removed), control frame
@@ -136,6 +142,27 @@ struct LoopConfig {
   double force_limit = 40.0;         // [N] stop (force_limit) above this
   double divergence_error = 0.15;    // [m] stop (diverged) when |e| exceeds this
   double max_invalid_time = 1.0;     // [s] stop (sensing_lost) after this long without data
+  // The feature while the marker is hidden (an observation with feature_seen = false:
+  // a valid cloud, no marker). The coarse model's feature node, kept on the observed
+  // surface by f_c, carries x_f: x_f = x_f,model + o, with o = x_f - x_f,model at the
+  // last frame whose feature was measured (so the carried feature starts where the
+  // marker was, and moves as the model's feature node moves). It is trusted while the
+  // model is on the observed surface around the feature: at least min_nodes observed
+  // nodes (this frame's correction targets) within `radius` of x_f,model, and the RMS of
+  // their gaps |p_hat - x| at most max_residual; else the frame is invalid (no command;
+  // sensing_lost after max_invalid_time). When the marker is seen again and its
+  // feature differs from the carried one by d, the loop's feature is the marker's plus
+  // an offset started at d shortened by handback_step and shortened by handback_step a
+  // frame after that (0 once |d| <= handback_step): no step of the loop's feature above
+  // handback_step beyond the marker's own motion, chosen below the marker's noise floor
+  // (docs/findings.md#hidden-marker).
+  struct FeatureModel {
+    bool enabled = true;            // false: a frame without the marker is invalid
+    double radius = 0.015;          // [m] the feature's neighbourhood on the model
+    int min_nodes = 5;              // observed nodes needed in it
+    double max_residual = 0.003;    // [m] RMS |p_hat - x| over them, above: not trusted
+    double handback_step = 1e-4;    // [m] per frame, the hand-back offset's decrease
+  } feature_model;
   // Stall (no progress): |e| has stayed above near_band x band and has not fallen below
   // (1 - progress) times its value at the last progress for `time` seconds -> stalled,
   // with the causes that held over that time (StallWatch). time = 0 turns the rule off.
@@ -201,6 +228,15 @@ struct FrameRecord {
   double static_gamma_min_stretch = std::numeric_limits<double>::quiet_NaN();
   bool sensing_valid = true;
   std::string sensing_note;  // why the frame was invalid, or why it corrected nothing
+  // where x_f came from (LoopConfig::FeatureModel): the marker (its measurement, plus
+  // the hand-back offset while it decays) or the coarse model (the marker hidden)
+  enum class FeatureSource { kMarker, kModel } feature_source = FeatureSource::kMarker;
+  // [m] on a frame without the marker: the RMS gap |p_hat - x| over the observed nodes near
+  // the model's feature (NaN when none, or when the marker was seen)
+  double feature_residual = std::numeric_limits<double>::quiet_NaN();
+  int feature_nodes = 0;     // ... and how many nodes that was (0 when the marker was seen)
+  // [m] |loop's feature - marker's| on a marker frame (the hand-back offset still applied)
+  double handback_offset = 0;
   int observed_nodes = 0;    // surface nodes with a correction target this frame
   bool tool_at_floor = false;  // the tool rested on its workspace floor when commanded
   // simulation only: x_f(true) - x_f^des [m], NaN on the rig (measurement error = error - true_error)
@@ -241,6 +277,7 @@ CommandStats ComputeCommandStats(const std::vector<FrameRecord>& frames, double 
 
 enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError, kStalled, kSafetyStop, kKilled };
 const char* RunStatusName(RunStatus status);
+const char* FeatureSourceName(FrameRecord::FeatureSource source);  // "marker", "model" (timeseries.csv)
 
 // The loop's own stages, in frame order; LoopStageName gives the keys of
 // LoopResult::profile_ms (and of summary.json's profile_ms). A backend adds its own

@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <iterator>
@@ -85,11 +86,14 @@ struct TinyModel {
     feature_at_rest = setup.feature.Position(setup.state.x);
     setup.desired = feature_at_rest;
     top_node = l.Index(1, 1, 2);
+    for (int j = 0; j < 3; ++j)
+      for (int i = 0; i < 4; ++i) top_nodes.push_back(l.Index(i, j, 2));
   }
   MsmModel model;
   CoarseSetup setup;
   Eigen::Vector3d feature_at_rest;
   int top_node = 0;
+  std::vector<int32_t> top_nodes;  // the top face, ascending
 };
 
 Observation Seen(const Eigen::Vector3d& feature) {
@@ -261,6 +265,174 @@ TEST(ClosedLoop, SensingLostAfterMaxInvalidTime) {
     EXPECT_FALSE(r.frames[b].sensing_valid);
     EXPECT_EQ(r.frames[b].sensing_note, "marker not found");
   }
+}
+
+// ---- the feature carried on the model while the marker is hidden -------------------
+
+// A camera frame whose marker is hidden: valid, no feature, the top face observed at its
+// rest positions + `gap` (the correction's targets).
+Observation Hidden(const TinyModel& m, const Eigen::Vector3d& gap = Eigen::Vector3d::Zero()) {
+  Observation obs;
+  obs.valid = true;
+  obs.feature_seen = false;
+  obs.invalid_reason = "marker not found";
+  obs.observed_nodes = m.top_nodes;
+  obs.targets.resize(3, static_cast<Eigen::Index>(m.top_nodes.size()));
+  for (size_t k = 0; k < m.top_nodes.size(); ++k)
+    obs.targets.col(static_cast<Eigen::Index>(k)) = m.setup.state.x.col(m.top_nodes[k]) + gap;
+  return obs;
+}
+
+// The coarse feature at each frame's start (from the end-of-frame hook; frame 0's: rest).
+void ModelFeatureAtFrameStarts(TinyModel& m, std::vector<Eigen::Vector3d>& out) {
+  out = {m.setup.feature.Position(m.setup.state.x)};
+  const EmbeddedPoint feature = m.setup.feature;
+  m.setup.on_frame_end = [feature, &out](const MsmState& state) { out.push_back(feature.Position(state.x)); };
+}
+
+// Frames 0-2 see the marker (5 mm off the model's feature), 3-9 do not: those take
+// x_f = x_f,model + (marker - x_f,model at frame 2), flagged `model`, and command; the
+// robot moves, so the model's feature moves and the carried one with it.
+TEST(ClosedLoop, CarriesTheFeatureOnTheModelWhileTheMarkerIsHidden) {
+  TinyModel m;
+  std::vector<Eigen::Vector3d> model_x;
+  ModelFeatureAtFrameStarts(m, model_x);
+  ScriptedBackend backend;
+  backend.script.assign(3, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+  backend.fallback.obs = Hidden(m);
+  LoopConfig cfg = Config(ControllerKind::kPid, 10 * kFrameDt);
+  cfg.feature_model.min_nodes = 3;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  ASSERT_EQ(r.frames.size(), 10u) << r.reason;
+  const Eigen::Vector3d offset = (m.feature_at_rest + kOff) - model_x[2];
+  for (int b = 0; b < 10; ++b) {
+    const FrameRecord& f = r.frames[b];
+    EXPECT_TRUE(f.sensing_valid) << b;
+    if (b < 3) {
+      EXPECT_EQ(f.feature_source, FrameRecord::FeatureSource::kMarker) << b;
+      EXPECT_TRUE(std::isnan(f.feature_residual)) << b;
+      continue;
+    }
+    EXPECT_EQ(f.feature_source, FrameRecord::FeatureSource::kModel) << b;
+    EXPECT_EQ(f.error, model_x[b] + offset - m.setup.desired) << b;
+    EXPECT_EQ(f.sensing_note, "feature on the model: marker not found") << b;
+    EXPECT_GE(f.feature_nodes, 3) << b;
+    EXPECT_LT(f.feature_residual, 1e-3) << b;
+    EXPECT_FALSE(backend.commands[b].isZero()) << b;
+  }
+  EXPECT_GT((model_x[9] - model_x[3]).norm(), 1e-5);  // the model's feature moved meanwhile
+  // with the carry off the same frames are invalid and command nothing
+  TinyModel off;
+  ScriptedBackend backend_off;
+  backend_off.script.assign(3, ScriptedFrame{Seen(off.feature_at_rest + kOff)});
+  backend_off.fallback.obs = Hidden(off);
+  cfg.feature_model.enabled = false;
+  const LoopResult o = RunClosedLoop(cfg, off.setup, backend_off);
+  ASSERT_EQ(o.frames.size(), 10u);
+  for (int b = 3; b < 10; ++b) {
+    EXPECT_FALSE(o.frames[b].sensing_valid) << b;
+    EXPECT_EQ(o.frames[b].sensing_note, "marker not found") << b;
+    EXPECT_TRUE(backend_off.commands[b].isZero()) << b;
+  }
+}
+
+// The model is not trusted when the surface near its feature is observed too far from it
+// (RMS gap > max_residual), when too few nodes near it are observed, or before any marker
+// was seen: invalid frames, sensing_lost after max_invalid_time, the reason saying which.
+TEST(ClosedLoop, SensingLostWhenTheModelIsOffTheObservedSurface) {
+  {
+    TinyModel m;
+    ScriptedBackend backend;
+    backend.script.assign(2, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+    backend.fallback.obs = Hidden(m, Eigen::Vector3d(0, 0, 0.004));  // 4 mm off > 3 mm
+    LoopConfig cfg = Config(ControllerKind::kPid);
+    cfg.feature_model.min_nodes = 3;
+    cfg.max_invalid_time = 0.12;  // 4 invalid frames
+    const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+    EXPECT_EQ(r.status, RunStatus::kSensingLost);
+    EXPECT_NE(r.reason.find("the model is off the observed surface near its feature (RMS gap 4.00 mm"),
+              std::string::npos) << r.reason;
+    ASSERT_EQ(r.frames.size(), 6u);
+    for (int b = 2; b < 6; ++b) {
+      EXPECT_FALSE(r.frames[b].sensing_valid) << b;
+      EXPECT_EQ(r.frames[b].feature_source, FrameRecord::FeatureSource::kModel) << b;
+      EXPECT_NEAR(r.frames[b].feature_residual, 0.004, 1e-4) << b;
+      EXPECT_TRUE(backend.commands[b].isZero()) << b;
+    }
+    // 2 mm off is within the bound: carried
+    TinyModel near;
+    ScriptedBackend ok;
+    ok.script = {ScriptedFrame{Seen(near.feature_at_rest + kOff)}};
+    ok.fallback.obs = Hidden(near, Eigen::Vector3d(0, 0, 0.002));
+    const LoopResult carried = RunClosedLoop(cfg, near.setup, ok);
+    EXPECT_NE(carried.status, RunStatus::kSensingLost) << carried.reason;
+    EXPECT_TRUE(carried.frames.back().sensing_valid);
+  }
+  {
+    TinyModel m;
+    ScriptedBackend backend;
+    backend.script.assign(2, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+    backend.fallback.obs = Hidden(m);
+    backend.fallback.obs.observed_nodes = {m.top_nodes.front(), m.top_nodes.back()};  // a far corner or two
+    backend.fallback.obs.targets = backend.fallback.obs.targets.leftCols(2).eval();
+    LoopConfig cfg = Config(ControllerKind::kPid);
+    cfg.feature_model.min_nodes = 3;
+    cfg.max_invalid_time = 0.12;
+    const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+    EXPECT_EQ(r.status, RunStatus::kSensingLost);
+    EXPECT_NE(r.reason.find("the model is not observed near its feature"), std::string::npos) << r.reason;
+  }
+  {
+    TinyModel m;
+    ScriptedBackend backend;
+    backend.fallback.obs = Hidden(m);
+    LoopConfig cfg = Config(ControllerKind::kPid);
+    cfg.feature_model.min_nodes = 3;
+    cfg.max_invalid_time = 0.12;
+    const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+    EXPECT_EQ(r.status, RunStatus::kSensingLost);
+    EXPECT_NE(r.reason.find("no marker seen yet"), std::string::npos) << r.reason;
+  }
+}
+
+// The marker seen again ~1 mm from the carried feature: the loop's feature is the
+// marker's + an offset that starts at the disagreement shortened by handback_step and
+// shrinks by handback_step a frame, so the loop's feature steps by handback_step from the
+// carried one at the hand-back, and it is the marker's once the offset is gone.
+TEST(ClosedLoop, HandsBackToTheMarkerWithoutAJump) {
+  TinyModel m;
+  std::vector<Eigen::Vector3d> model_x;
+  ModelFeatureAtFrameStarts(m, model_x);
+  const Eigen::Vector3d first = m.feature_at_rest + kOff;
+  const Eigen::Vector3d marker = first + Eigen::Vector3d(0, 0.001, 0);  // seen again from frame 5
+  ScriptedBackend backend;
+  backend.script.assign(2, ScriptedFrame{Seen(first)});
+  for (int b = 2; b < 5; ++b) backend.script.push_back(ScriptedFrame{Hidden(m)});
+  backend.fallback.obs = Seen(marker);
+  LoopConfig cfg = Config(ControllerKind::kPid, 30 * kFrameDt);
+  cfg.feature_model.min_nodes = 3;
+  cfg.feature_model.handback_step = 1e-4;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  ASSERT_EQ(r.frames.size(), 30u) << r.reason;
+  const Eigen::Vector3d offset = first - model_x[1];
+  auto feature = [&](int b) { return Eigen::Vector3d(r.frames[b].error + m.setup.desired); };
+  EXPECT_EQ(r.frames[4].feature_source, FrameRecord::FeatureSource::kModel);
+  EXPECT_EQ(r.frames[5].feature_source, FrameRecord::FeatureSource::kMarker);
+  const Eigen::Vector3d carried_5 = model_x[5] + offset;
+  const double d = (carried_5 - marker).norm();
+  ASSERT_GT(d, 0.0008);
+  EXPECT_NEAR((feature(5) - carried_5).norm(), 1e-4, 1e-12);  // one step from the carried one
+  EXPECT_NEAR(r.frames[5].handback_offset, d - 1e-4, 1e-12);
+  int gone = -1;
+  for (int b = 6; b < 30; ++b) {
+    const double expected = std::max(0.0, d - (b - 4) * 1e-4);
+    EXPECT_NEAR(r.frames[b].handback_offset, expected, 1e-12) << b;
+    EXPECT_NEAR((feature(b) - marker).norm(), expected, 1e-12) << b;
+    EXPECT_LE((feature(b) - feature(b - 1)).norm(), 1e-4 + 1e-12) << b;  // the marker is still
+    if (expected == 0 && gone < 0) gone = b;
+  }
+  ASSERT_GT(gone, 0);
+  EXPECT_EQ(r.frames[gone].error, marker - m.setup.desired);  // the marker's own, exactly
 }
 
 TEST(ClosedLoop, KilledWhenTheCallbackStopsItEvenOnAStoppingFrame) {

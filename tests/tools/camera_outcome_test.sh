@@ -45,7 +45,7 @@ assert sum(true_final) / len(true_final) <= 2.0, (case, "true error", sum(true_f
 # run <= 0.67 mm, final 0.30-0.36 mm; with the object's fold over the marker (a 5 mm
 # marker depth bias) S-N reached 2.34 mm and ended at 1.40 mm
 bias = [sum((float(r["err_%s_mm" % a]) - float(r["true_err_%s_mm" % a])) ** 2 for a in "xyz") ** 0.5
-        for r in rows if r["sensing_valid"] == "1"]
+        for r in rows if r["sensing_valid"] == "1" and r["feature_source"] == "marker"]
 print("camera_outcome_test: %s |measured - true feature|: at rest <= %.2f mm, run <= %.2f mm, final %.2f mm"
       % (case, max(bias[:10]), max(bias), sum(bias[-30:]) / 30))
 assert max(bias[:10]) <= 0.8, (case, "bias at rest", max(bias[:10]))

@@ -27,7 +27,7 @@ for name, s, t in (("rig", rig, ts[0]), ("run", run, ts[1])):
     print("rig_convergence_test: %s %-9s final |e| %.3f mm, time to 1 mm %s s, max |F| %.2f N, %d frames, "
           "max |e| after 10 s %.2f mm" % (name, s["status"], s["final_error_mm"], s["time_to_1mm_s"],
                                           s["max_force_n"], s["frames"], max(e[300:] or [0])))
-cols = [c for c in ts[0][0] if c not in ("t_s", "sensing_note")]
+cols = [c for c in ts[0][0] if c not in ("t_s", "sensing_note", "feature_source")]
 part = next((i for i, (a, b) in enumerate(zip(*ts))
              if any(abs(float(a[c]) - float(b[c])) > 1e-6 for c in cols)), None)
 print("rig_convergence_test: the records part at frame %s" % part)

@@ -259,7 +259,7 @@ rig, run = (json.load(open(d + "/summary.json")) for d in sys.argv[1:3])
 ts = [list(csv.DictReader(open(d + "/timeseries.csv"))) for d in sys.argv[1:3]]
 assert rig["frames"] == run["frames"] == len(ts[0]) == len(ts[1]) == 15, (rig["frames"], run["frames"])
 assert rig["rig"]["safety_stop"] == "", rig["reason"]
-cols = [c for c in ts[0][0] if c not in ("t_s", "sensing_note")]
+cols = [c for c in ts[0][0] if c not in ("t_s", "sensing_note", "feature_source")]
 bad = lambda a, b: [(c, a[c], b[c]) for c in cols if abs(float(a[c]) - float(b[c])) > 1e-6]
 part = next((i for i, (a, b) in enumerate(zip(*ts)) if bad(a, b)), None)
 print("rig_test: rig and run agree to 1e-6 mm up to frame %s" % ("14 (all)" if part is None else part - 1))

@@ -40,7 +40,8 @@ std::string TimeseriesCsv(const LoopResult& r) {
       "ind_r_f_x_mm,ind_r_f_y_mm,ind_r_f_z_mm,true_err_x_mm,true_err_y_mm,true_err_z_mm,true_err_norm_mm,observed_nodes,tool_at_floor,"
       "gamma_sigma_1,gamma_sigma_2,gamma_sigma_3,inverse_gain_1,inverse_gain_2,inverse_gain_3,weak_x,weak_y,weak_z,"
       "vel_fb_x_mps,vel_fb_y_mps,vel_fb_z_mps,vel_ff_x_mps,vel_ff_y_mps,vel_ff_z_mps,vel_fb_weak_mps,vel_ff_weak_mps,"
-      "vel_weak_mps,saturated,damping_lambda,gamma_error,sensing_note\n";
+      "vel_weak_mps,saturated,damping_lambda,gamma_error,feature_source,feature_residual_mm,feature_nodes,"
+      "handback_offset_mm,sensing_note\n";
   char buf[64];
   auto put = [&](double v, bool last = false) {
     std::snprintf(buf, sizeof buf, last ? "%.9g\n" : "%.9g,", v);
@@ -89,6 +90,11 @@ std::string TimeseriesCsv(const LoopResult& r) {
     put(f.command_saturated ? 1 : 0);
     put(f.command_lambda);
     put(f.gamma_error);
+    out += FeatureSourceName(f.feature_source);
+    out += ',';
+    put(1e3 * f.feature_residual);
+    put(f.feature_nodes);
+    put(1e3 * f.handback_offset);
     out += CsvQuote(f.sensing_note);
     out += '\n';
   }
@@ -114,6 +120,14 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
     stretch_min = std::min(stretch_min, f.static_gamma_min_stretch);
   }
   auto finite_or_null = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  // the frames whose feature the model carried (FrameRecord::feature_source), and those
+  // of them whose model was not trusted
+  int model_frames = 0, model_untrusted = 0;
+  for (const FrameRecord& f : r.frames) {
+    if (f.feature_source != FrameRecord::FeatureSource::kModel) continue;
+    ++model_frames;
+    model_untrusted += !f.sensing_valid;
+  }
   const nlohmann::json static_gamma = {{"solves", solves},
                                        {"failed", failed},
                                        {"iterations_mean", solves > 0 ? iterations / solves : 0.0},
@@ -138,6 +152,7 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
           {"profile_ms", profile},
           {"controller_frame_ms", {{"mean", r.controller_frame_ms.mean}, {"max", r.controller_frame_ms.max}}},
           {"static_gamma", static_gamma},
+          {"feature_model", {{"frames", model_frames}, {"untrusted", model_untrusted}}},
           {"command", CommandJson(r)}};
 }
 
