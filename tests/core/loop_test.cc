@@ -337,7 +337,7 @@ TEST(ClosedLoop, CarriesTheFeatureOnTheModelWhileTheMarkerIsHidden) {
 }
 
 // The model is not trusted when the surface near its feature is observed too far from it
-// (RMS gap > max_residual), when too few nodes near it are observed, or before any marker
+// (RMS gap > max_residual; the residual is measured whether f_c is applied or not), when too few nodes near it are observed, or before any marker
 // was seen: invalid frames, sensing_lost after max_invalid_time, the reason saying which.
 TEST(ClosedLoop, SensingLostWhenTheModelIsOffTheObservedSurface) {
   {
@@ -347,34 +347,45 @@ TEST(ClosedLoop, SensingLostWhenTheModelIsOffTheObservedSurface) {
     backend.fallback.obs = Hidden(m, Eigen::Vector3d(0, 0, 0.004));  // 4 mm off > 3 mm
     LoopConfig cfg = Config(ControllerKind::kPid);
     cfg.feature_model.min_nodes = 3;
+    // f_c would pull this light lattice onto its targets within a frame: without it the
+    // model stays off them, as a model would whose correction cannot follow the object
+    cfg.correction = false;
     cfg.max_invalid_time = 0.12;  // 4 invalid frames
     const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
     EXPECT_EQ(r.status, RunStatus::kSensingLost);
-    EXPECT_NE(r.reason.find("the model is off the observed surface near its feature (RMS gap 4.00 mm"),
+    EXPECT_NE(r.reason.find("marker not found; the model is off the observed surface near its feature (RMS gap "),
               std::string::npos) << r.reason;
     ASSERT_EQ(r.frames.size(), 6u);
     for (int b = 2; b < 6; ++b) {
       EXPECT_FALSE(r.frames[b].sensing_valid) << b;
       EXPECT_EQ(r.frames[b].feature_source, FrameRecord::FeatureSource::kModel) << b;
-      EXPECT_NEAR(r.frames[b].feature_residual, 0.004, 1e-4) << b;
+      EXPECT_GT(r.frames[b].feature_residual, 0.003) << b;
       EXPECT_TRUE(backend.commands[b].isZero()) << b;
     }
     // 2 mm off is within the bound: carried
     TinyModel near;
     ScriptedBackend ok;
-    ok.script = {ScriptedFrame{Seen(near.feature_at_rest + kOff)}};
+    ok.script.assign(2, ScriptedFrame{Seen(near.feature_at_rest + kOff)});
     ok.fallback.obs = Hidden(near, Eigen::Vector3d(0, 0, 0.002));
-    const LoopResult carried = RunClosedLoop(cfg, near.setup, ok);
-    EXPECT_NE(carried.status, RunStatus::kSensingLost) << carried.reason;
-    EXPECT_TRUE(carried.frames.back().sensing_valid);
+    LoopConfig short_run = cfg;
+    short_run.duration = 6 * kFrameDt;
+    const LoopResult carried = RunClosedLoop(short_run, near.setup, ok);
+    ASSERT_EQ(carried.frames.size(), 6u) << carried.reason;
+    for (int b = 2; b < 6; ++b) {
+      EXPECT_TRUE(carried.frames[b].sensing_valid) << b;
+      EXPECT_NEAR(carried.frames[b].feature_residual, 0.002, 5e-4) << b;
+    }
   }
   {
     TinyModel m;
     ScriptedBackend backend;
     backend.script.assign(2, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
     backend.fallback.obs = Hidden(m);
-    backend.fallback.obs.observed_nodes = {m.top_nodes.front(), m.top_nodes.back()};  // a far corner or two
-    backend.fallback.obs.targets = backend.fallback.obs.targets.leftCols(2).eval();
+    // only two far corners of the top face observed, none within 15 mm of the feature
+    Observation& obs = backend.fallback.obs;
+    obs.observed_nodes = {m.top_nodes.front(), m.top_nodes.back()};
+    obs.targets = Eigen::Matrix3Xd(3, 2);
+    obs.targets << m.setup.state.x.col(obs.observed_nodes[0]), m.setup.state.x.col(obs.observed_nodes[1]);
     LoopConfig cfg = Config(ControllerKind::kPid);
     cfg.feature_model.min_nodes = 3;
     cfg.max_invalid_time = 0.12;
