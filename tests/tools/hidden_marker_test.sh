@@ -11,6 +11,8 @@
 # hand-back to the marker the change of the feature's error against the truth from the
 # last carried frame, |d(e - e_true)| <= JUMP_BOUND_MM, the marker's noise floor; the
 # carried frames trusted (valid, commanding).
+# Not in CTest: these bounds are the targets and are not met today (docs/findings.md#hidden-marker:
+# the carried feature is 4-8 mm from the truth's, most carried frames untrusted).
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT

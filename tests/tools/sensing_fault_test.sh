@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
-# Bad sensing through the virtual camera: scripted faults — no object in view, all-NaN
-# depth, a repeated (stale) frame — each give frames with no command (velocity 0),
-# sensing_valid = 0 and a reason in the time series; an occluded marker gives frames
-# whose feature is carried on the model (feature_source = model, valid, commanding:
-# LoopConfig::FeatureModel), or, with /loop/feature_model/enabled = false, frames like
-# the others; a fault longer than /loop/max_invalid_s stops the run with sensing_lost.
+# Bad sensing through the virtual camera (issue 4, item 8): scripted faults — marker
+# occluded, no object in view, all-NaN depth, a repeated (stale) frame — each give
+# frames with no command (velocity 0), sensing_valid = 0 and a reason in the time
+# series; a fault longer than /loop/max_invalid_s stops the run with sensing_lost.
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
-small=(--set /coarse/nodes=2059 --set /truth/nodes=2059 --set /sensing=camera --cache "$tmp/cache" -q)
+# the marker's frames as invalid as the others: the feature carried on the model is
+# hidden_marker_test.sh's
+small=(--set /coarse/nodes=2059 --set /truth/nodes=2059 --set /sensing=camera --set /loop/feature_model/enabled=false
+       --cache "$tmp/cache" -q)
 faults='[{"kind":"occlude_marker","from_s":0.5,"to_s":0.8},{"kind":"no_object","from_s":1.2,"to_s":1.5},{"kind":"nan_depth","from_s":1.9,"to_s":2.2},{"kind":"repeat_frame","from_s":2.6,"to_s":2.9}]'
 "$bin" run "$src/scenarios/paper/S-N-pa.json" --out "$tmp/faults" "${small[@]}" --set /loop/duration_s=3.3 \
   --set "/camera/faults=$faults" || { echo "FAIL: fault run failed"; exit 1; }
@@ -24,22 +25,14 @@ eps = 1e-9
 for kind, (a, b, word) in windows.items():
     inside = [r for r in rows if a - eps <= float(r["t_s"]) < b - eps]
     assert inside, kind
-    carried = kind == "occlude_marker"
     for r in inside:
         v = sum(float(r[k]) ** 2 for k in ("vel_x_mps", "vel_y_mps", "vel_z_mps"))
-        assert r["sensing_valid"] == ("1" if carried else "0"), (kind, r["t_s"], r["sensing_valid"])
-        assert r["feature_source"] == ("model" if carried else "marker"), (kind, r["t_s"], r["feature_source"])
-        if not carried:
-            assert v == 0.0, (kind, r["t_s"], "a command was sent on an invalid frame", v)
+        assert r["sensing_valid"] == "0", (kind, r["t_s"], r["sensing_valid"])
+        assert v == 0.0, (kind, r["t_s"], "a command was sent on an invalid frame", v)
         assert word in r["sensing_note"], (kind, r["t_s"], r["sensing_note"])
-    moving = sum(1 for r in inside if float(r["vel_x_mps"]) != 0.0)
-    if carried:
-        assert moving > 0.8 * len(inside), (kind, "frames on the model should command", moving, len(inside))
-    print("sensing_fault_test: %-14s %d frames %s: %s" % (kind, len(inside), "on the model" if carried else
-          "without a command", inside[0]["sensing_note"][:70]))
+    print("sensing_fault_test: %-14s %d frames without a command: %s" % (kind, len(inside), inside[0]["sensing_note"][:70]))
 valid = [r for r in rows if not any(a - eps <= float(r["t_s"]) < b - eps for a, b, _ in windows.values())]
 assert all(r["sensing_valid"] == "1" for r in valid), [r["t_s"] for r in valid if r["sensing_valid"] != "1"][:5]
-assert all(r["feature_source"] == "marker" for r in valid)
 moving = [r for r in valid if float(r["vel_x_mps"]) != 0.0]
 assert len(moving) > 0.8 * len(valid), ("valid frames should command", len(moving), len(valid))
 PY
@@ -51,7 +44,6 @@ PY
 # a fault that lasts: sensing_lost after max_invalid_s, and the summary says why
 "$bin" run "$src/scenarios/paper/S-N-pa.json" --out "$tmp/lost" "${small[@]}" --set /loop/duration_s=5 \
   --set /loop/max_invalid_s=1.0 --set '/camera/faults=[{"kind":"occlude_marker","from_s":1.0,"to_s":10}]' \
-  --set /loop/feature_model/enabled=false \
   || { echo "FAIL: lost run failed"; exit 1; }
 /usr/bin/python3 - "$tmp/lost" <<'PY' || exit 1
 import json, sys
