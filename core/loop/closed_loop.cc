@@ -409,6 +409,8 @@ Observation Sense(const LoopConfig& cfg, Backend& backend, StageTimer& timer, Co
   rec.force_n = obs.force_n;
   rec.tool_at_floor = obs.tool_at_floor;
   rec.stamp_s = obs.stamp_s;
+  rec.model_feature = c.feature.Position(c.state.x);
+  rec.marker_area_px = obs.marker_area_px;
   if (obs.valid && !obs.feature_seen) {
     rec.feature_source = FrameRecord::FeatureSource::kModel;
     return obs;
