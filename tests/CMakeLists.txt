@@ -84,6 +84,8 @@ softservo_test(correction_test SOURCES core/correction_test.cc
 target_include_directories(correction_test SYSTEM PRIVATE ${PCL_REGISTRATION_INCLUDE_DIR})
 add_test(NAME sensing_fault_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/sensing_fault_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(sensing_fault_test PROPERTIES LABELS "camera" TIMEOUT 600)
+add_test(NAME hidden_marker_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/hidden_marker_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(hidden_marker_test PROPERTIES LABELS "camera" TIMEOUT 900)
 softservo_test(sweep_spec_test SOURCES tools/sweep_spec_test.cc LIBS softservo::sweep)
 target_compile_definitions(sweep_spec_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_test(NAME sweep_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/sweep_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})

@@ -210,10 +210,13 @@ void ReadLoop(KeyReader& k, Scenario& s) {
   loop.divergence_error = 1e-3 * k.Number("/loop/divergence_mm");
   loop.max_invalid_time = k.Number("/loop/max_invalid_s");
   loop.feature_model.enabled = k.Bool("/loop/feature_model/enabled");
+  loop.feature_model.carry = k.Choice<LoopConfig::FeatureModel::Carry>("/loop/feature_model/carry");
   loop.feature_model.radius = 1e-3 * k.Number("/loop/feature_model/radius_mm");
   loop.feature_model.min_nodes = k.Integer("/loop/feature_model/min_nodes");
   loop.feature_model.max_residual = 1e-3 * k.Number("/loop/feature_model/max_residual_mm");
   loop.feature_model.handback_step = 1e-3 * k.Number("/loop/feature_model/handback_step_mm");
+  loop.feature_model.max_path = 1e-3 * k.Number("/loop/feature_model/max_path_mm");
+  loop.feature_model.clean_area_ratio = k.Number("/loop/feature_model/clean_area_ratio");
   loop.stall.time = k.Number("/loop/stall_time_s");
   s.robot.v_max = 1e-3 * k.Number("/robot/v_max_mm_per_s");
   s.robot.a_max = 1e-3 * k.Number("/robot/a_max_mm_per_s2");

@@ -32,6 +32,9 @@ std::vector<std::string> GammaModeNames() { return {"frame", "accumulated", "sta
 // /loop/profile's values, in the order of ManipulationProfile.
 std::vector<std::string> ProfileNames() { return {"step", "ramp"}; }
 
+// /loop/feature_model/carry's values, in the order of LoopConfig::FeatureModel::Carry.
+std::vector<std::string> CarryNames() { return {"static", "model"}; }
+
 // A number as the docs print it: integers below 1e7 in full, others in the shortest
 // form that reads back exactly, exponents plain (1e9, 1e-6).
 std::string NumberText(double v) {
@@ -280,6 +283,11 @@ std::vector<ScenarioKey> MakeTable() {
               "`marker_min_area_px`, area below half the tracked one, a jump), carry the feature on the corrected "
               "coarse model's feature node, from where the marker last put it (`feature_source` = model in the "
               "time series); false: such a frame is invalid (docs/findings.md#hidden-marker)"},
+      {.pointer = "/loop/feature_model/carry", .type = K::kString,
+       .default_value = CarryNames()[static_cast<int>(kLoop.feature_model.carry)], .choices = CarryNames(),
+       .doc = "how the carried feature moves from where the marker last put it: `static`, by the model's static "
+              "response, Σ γ^∞_f Δ_m over the frames since (what the law predicts); `model`, with the corrected "
+              "coarse model's feature node (its dynamics lag the object's: docs/findings.md#hidden-marker)"},
       {.pointer = "/loop/feature_model/radius_mm", .type = K::kNumber, .unit = "mm",
        .default_value = 1e3 * kLoop.feature_model.radius, .lo = 0.1, .hi = 1e3,
        .doc = "the feature's neighbourhood on the model whose correction residual decides whether it is trusted"},
@@ -293,6 +301,15 @@ std::vector<ScenarioKey> MakeTable() {
        .default_value = 1e3 * kLoop.feature_model.handback_step, .lo = 1e-6, .hi = 1e3,
        .doc = "when the marker is seen again, the loop's feature moves from the carried one to the marker's by at "
               "most this much a frame beyond the marker's own motion (below the marker's noise floor)"},
+      {.pointer = "/loop/feature_model/max_path_mm", .type = K::kNumber, .unit = "mm",
+       .default_value = 1e3 * kLoop.feature_model.max_path, .lo = 0, .hi = 1e4,
+       .doc = "the tool's path since the marker was last seen beyond which the carried feature is not trusted "
+              "(invalid frames: no command, `sensing_lost` after `/loop/max_invalid_s`); the carry's error grows "
+              "with it (docs/findings.md#hidden-marker); 0: no limit"},
+      {.pointer = "/loop/feature_model/clean_area_ratio", .type = K::kNumber,
+       .default_value = kLoop.feature_model.clean_area_ratio, .lo = 0, .hi = 1,
+       .doc = "the carry starts from the last marker frame whose marker area is at least this times the largest seen "
+              "in the run (a marker partly covered by the stick has a biased centre)"},
       {.pointer = "/loop/stall_time_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.stall.time, .lo = 0,
        .hi = 1e5,
        .doc = "stop with `stalled` when \\|e\\| has stayed above twice the band and not fallen by 10 % for this "

@@ -343,14 +343,44 @@ struct LoopState {
   Eigen::Vector3d model_offset = Eigen::Vector3d::Zero();
   bool handing_back = false;      // the hand-back offset is non-zero
   Eigen::Vector3d handback = Eigen::Vector3d::Zero();  // [m] added to the marker's feature
+  // Carry::kStatic: the loop's feature at the last marker frame [m], the tool's motion
+  // since [m], and sum gamma^inf_f dx_m over it [m]; without a law that holds gamma^inf_f,
+  // the one solved at the carry's first frame
+  Eigen::Vector3d carry_base = Eigen::Vector3d::Zero();
+  Eigen::Vector3d carry_tool = Eigen::Vector3d::Zero();
+  Eigen::Vector3d carry_sum = Eigen::Vector3d::Zero();
+  double carry_path = 0;  // [m] sum |dx_m| since the last whole-marker frame
+  int marker_area_max = 0;  // [px] the largest marker area seen (FeatureModel::clean_area_ratio)
+  bool carry_gamma_solved = false;
+  Eigen::Matrix3d carry_gamma = Eigen::Matrix3d::Zero();
 };
 
-// A marker frame with the model's carry on (LoopConfig::FeatureModel): after frames
-// carried on the model, the offset d = carried - marker starts shortened by
+// The law holds gamma^inf_f frame by frame (PA with gamma = static): the static carry uses it.
+bool HoldsStaticGamma(const LoopConfig& cfg) {
+  return cfg.controller == ControllerKind::kPa && cfg.gamma_mode == LoopConfig::GammaMode::kStatic;
+}
+
+// The feature carried to this frame (LoopConfig::FeatureModel::carry): the static
+// prediction x_f,marker + sum gamma^inf_f dx_m, or the model's node plus the offset o.
+Eigen::Vector3d CarriedFeature(const LoopConfig& cfg, CoarseLink& c, LoopState& s) {
+  if (cfg.feature_model.carry == LoopConfig::FeatureModel::Carry::kModel) {
+    return c.feature.Position(c.state.x) + s.model_offset;
+  }
+  if (!HoldsStaticGamma(cfg) && !s.carry_gamma_solved) {
+    s.carry_gamma = FeatureStaticGamma(c, cfg);
+    s.carry_gamma_solved = true;
+    s.carry_sum = s.carry_gamma * s.carry_tool;
+  }
+  return s.carry_base + s.carry_sum;
+}
+
+// A marker frame with the model's carry on (LoopConfig::FeatureModel): right after a
+// trusted carried frame, the offset d = carried - marker starts shortened by
 // handback_step; it shrinks by handback_step a frame after that; the loop's feature is
-// the marker's plus it. The offset o of a later carry is taken from that feature. A run
-// whose marker is never hidden leaves the marker's feature untouched (the same bits).
-void HandBack(const LoopConfig& cfg, const CoarseLink& c, LoopState& s, Observation& obs, FrameRecord& rec) {
+// the marker's plus it. A later carry starts from that feature when the marker is whole
+// (FeatureModel::clean_area_ratio), else from the last frame where it was. A run whose
+// marker is never hidden leaves the marker's feature untouched (the same bits).
+void HandBack(const LoopConfig& cfg, CoarseLink& c, LoopState& s, Observation& obs, FrameRecord& rec) {
   const double step = cfg.feature_model.handback_step;
   const Eigen::Vector3d x_model = c.feature.Position(c.state.x);
   auto shorten = [step](const Eigen::Vector3d& d) {
@@ -358,7 +388,7 @@ void HandBack(const LoopConfig& cfg, const CoarseLink& c, LoopState& s, Observat
     return n > step ? Eigen::Vector3d(d * (1 - step / n)) : Eigen::Vector3d::Zero();
   };
   if (s.carried) {
-    s.handback = shorten(x_model + s.model_offset - obs.feature);
+    s.handback = shorten(CarriedFeature(cfg, c, s) - obs.feature);
     s.handing_back = true;
     s.carried = false;
   } else if (s.handing_back) {
@@ -369,8 +399,15 @@ void HandBack(const LoopConfig& cfg, const CoarseLink& c, LoopState& s, Observat
     rec.handback_offset = s.handback.norm();
     s.handing_back = rec.handback_offset > 0;
   }
-  s.model_offset = obs.feature - x_model;
   s.feature_measured = true;
+  s.marker_area_max = std::max(s.marker_area_max, obs.marker_area_px);
+  if (obs.marker_area_px < cfg.feature_model.clean_area_ratio * s.marker_area_max) return;  // partly covered
+  s.model_offset = obs.feature - x_model;
+  s.carry_base = obs.feature;
+  s.carry_tool.setZero();
+  s.carry_sum.setZero();
+  s.carry_path = 0;
+  s.carry_gamma_solved = false;
 }
 
 // The frame's sensing settled (at sense, or for a frame carried on the model once the
@@ -422,7 +459,7 @@ Observation Sense(const LoopConfig& cfg, Backend& backend, StageTimer& timer, Co
 // A frame without the marker, after its correction: x_f = x_f,model + o when the model is
 // on the observed surface near its feature (LoopConfig::FeatureModel), else the frame is
 // invalid; then settled. Its f_c stays applied either way: the cloud was seen.
-void CarryFeature(const LoopConfig& cfg, const CoarseLink& c, const std::vector<FrameRecord>& frames, LoopState& s,
+void CarryFeature(const LoopConfig& cfg, CoarseLink& c, const std::vector<FrameRecord>& frames, LoopState& s,
                   Observation& obs, FrameRecord& rec, FrameFacts& facts) {
   const LoopConfig::FeatureModel& fm = cfg.feature_model;
   const Eigen::Vector3d x_model = c.feature.Position(c.state.x);
@@ -447,11 +484,17 @@ void CarryFeature(const LoopConfig& cfg, const CoarseLink& c, const std::vector<
     std::snprintf(why, sizeof why,
                   "the model is off the observed surface near its feature (RMS gap %.2f mm over %d nodes > %.2f mm)",
                   1e3 * rec.feature_residual, n, 1e3 * fm.max_residual);
+  } else if (fm.max_path > 0 && s.carry_path > fm.max_path) {
+    std::snprintf(why, sizeof why, "the tool moved %.1f mm since the marker was last seen (carried up to %.1f mm)",
+                  1e3 * s.carry_path, 1e3 * fm.max_path);
   }
-  if (s.feature_measured) s.carried = true;
+  // the hand-back's offset only after a trusted carry (the law acting on it); after
+  // untrusted frames the law was idle and the marker is taken as it is, as after any
+  // invalid frame
+  s.carried = s.feature_measured && why[0] == 0;
   const std::string marker = obs.invalid_reason;
   if (why[0] == 0) {
-    obs.feature = x_model + s.model_offset;
+    obs.feature = CarriedFeature(cfg, c, s);
     rec.sensing_note = "feature on the model: " + marker;
   } else {
     obs.valid = false;
@@ -619,6 +662,11 @@ void Acted(const LoopConfig& cfg, const Eigen::Vector3d& commanded, const Eigen:
   rec.tool_displacement = moved;
   s.tool_position += moved;
   if (cfg.controller == ControllerKind::kStatic) StaticLawMoved(s.static_law, moved);
+  // the static carry's prediction of the feature's motion (CarriedFeature)
+  s.carry_tool += moved;
+  s.carry_path += moved.norm();
+  if (HoldsStaticGamma(cfg)) s.carry_sum += s.static_gamma_f * moved;
+  else if (s.carry_gamma_solved) s.carry_sum += s.carry_gamma * moved;
 }
 
 struct LoopRun {  // what one frame needs besides the config and its index

@@ -159,10 +159,24 @@ struct LoopConfig {
   // (docs/findings.md#hidden-marker).
   struct FeatureModel {
     bool enabled = true;            // false: a frame without the marker is invalid
+    // how the carried feature moves from where the marker last put it: kStatic by the
+    // model's static response, x_f = x_f,marker + sum over the frames since of
+    // gamma^inf_f dx_m (III-A: what the law itself predicts the feature to do), kModel
+    // with the model's feature node, x_f = x_f,model + o (the dynamic coarse model)
+    enum class Carry { kStatic, kModel } carry = Carry::kStatic;
     double radius = 0.015;          // [m] the feature's neighbourhood on the model
     int min_nodes = 5;              // observed nodes needed in it
     double max_residual = 0.003;    // [m] RMS |p_hat - x| over them, above: not trusted
     double handback_step = 1e-4;    // [m] per frame, the hand-back offset's decrease
+    // [m] the tool's path since the last marker frame beyond which the carried feature is
+    // not trusted (frames invalid: no command, so the tool stops and the path with it);
+    // the carry's error grows with that path (docs/findings.md#hidden-marker); 0: no limit
+    double max_path = 0.004;
+    // the carry starts from the last marker frame whose marker is whole: its area at
+    // least clean_area_ratio x the largest seen in the run (a marker partly covered by
+    // the stick keeps a biased centroid, docs/findings.md#hidden-marker); frames without
+    // an area (Observation::marker_area_px = 0: not a camera) count as whole
+    double clean_area_ratio = 0.9;
   } feature_model;
   // Stall (no progress): |e| has stayed above near_band x band and has not fallen below
   // (1 - progress) times its value at the last progress for `time` seconds -> stalled,

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "core/model/propagation.h"
+#include "core/model/static_gamma.h"
 #include "tests/support/lattice.h"
 
 namespace softservo {
@@ -290,9 +291,10 @@ void ModelFeatureAtFrameStarts(TinyModel& m, std::vector<Eigen::Vector3d>& out) 
   m.setup.on_frame_end = [feature, &out](const MsmState& state) { out.push_back(feature.Position(state.x)); };
 }
 
-// Frames 0-2 see the marker (5 mm off the model's feature), 3-9 do not: those take
-// x_f = x_f,model + (marker - x_f,model at frame 2), flagged `model`, and command; the
-// robot moves, so the model's feature moves and the carried one with it.
+// Frames 0-2 see the marker (5 mm off the model's feature), 3-9 do not: with
+// Carry::kModel those take x_f = x_f,model + (marker - x_f,model at frame 2), flagged
+// `model`, and command; the robot moves, so the model's feature moves and the carried
+// one with it.
 TEST(ClosedLoop, CarriesTheFeatureOnTheModelWhileTheMarkerIsHidden) {
   TinyModel m;
   std::vector<Eigen::Vector3d> model_x;
@@ -302,6 +304,7 @@ TEST(ClosedLoop, CarriesTheFeatureOnTheModelWhileTheMarkerIsHidden) {
   backend.fallback.obs = Hidden(m);
   LoopConfig cfg = Config(ControllerKind::kPid, 10 * kFrameDt);
   cfg.feature_model.min_nodes = 3;
+  cfg.feature_model.carry = LoopConfig::FeatureModel::Carry::kModel;
   const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
   ASSERT_EQ(r.frames.size(), 10u) << r.reason;
   const Eigen::Vector3d offset = (m.feature_at_rest + kOff) - model_x[2];
@@ -334,6 +337,81 @@ TEST(ClosedLoop, CarriesTheFeatureOnTheModelWhileTheMarkerIsHidden) {
     EXPECT_EQ(o.frames[b].sensing_note, "marker not found") << b;
     EXPECT_TRUE(backend_off.commands[b].isZero()) << b;
   }
+}
+
+// Carry::kStatic (the default): the carried feature is the marker's at the last marker
+// frame plus sum gamma^inf_f dx_m over the frames since, with PA (gamma = static) the
+// gamma^inf_f the law holds on each frame (its record's gamma_f) and with the PID one
+// gamma^inf_f solved at the carry's first frame (a fresh tight solve's within the loop's CG
+// tolerance); the robot moves, and the carried feature with it.
+TEST(ClosedLoop, CarriesTheFeatureByTheStaticResponseWhileTheMarkerIsHidden) {
+  for (const ControllerKind law : {ControllerKind::kPa, ControllerKind::kPid}) {
+    TinyModel m;
+    MsmState at_carry;  // the coarse model at frame 3's start (the carry's first frame)
+    int ended = 0;
+    m.setup.on_frame_end = [&](const MsmState& state) {
+      if (++ended == 3) at_carry = state;
+    };
+    const Eigen::Vector3d first = m.feature_at_rest + kOff;
+    ScriptedBackend backend;
+    backend.script.assign(3, ScriptedFrame{Seen(first)});
+    backend.fallback.obs = Hidden(m);
+    LoopConfig cfg = Config(law, 10 * kFrameDt);
+    cfg.gamma_mode = LoopConfig::GammaMode::kStatic;
+    cfg.feature_model.min_nodes = 3;
+    cfg.feature_model.max_path = 0;  // no path limit (its own test below)
+    ASSERT_EQ(cfg.feature_model.carry, LoopConfig::FeatureModel::Carry::kStatic);
+    const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+    ASSERT_EQ(r.frames.size(), 10u) << r.reason;
+    StaticGammaSolver fresh;  // no warm start: gamma^inf at the carry's first state, tightly
+    ASSERT_TRUE(SolveStaticGammaCg(m.model, at_carry.x, fresh, 1e-12, 100000, 1));
+    const Eigen::Matrix3d gamma_lu = m.setup.feature.Gamma(fresh.gamma);
+    Eigen::Vector3d tool = Eigen::Vector3d::Zero(), predicted = first;
+    for (int b = 3; b < 10; ++b) {
+      const FrameRecord& f = r.frames[b];
+      const FrameRecord& prev = r.frames[b - 1];
+      tool += prev.tool_displacement;
+      if (law == ControllerKind::kPa) predicted += prev.gamma_f * prev.tool_displacement;
+      EXPECT_EQ(f.feature_source, FrameRecord::FeatureSource::kModel) << b;
+      EXPECT_TRUE(f.sensing_valid) << b;
+      EXPECT_FALSE(backend.commands[b].isZero()) << b;
+      const Eigen::Vector3d carried = f.error + m.setup.desired;
+      if (law == ControllerKind::kPa) {
+        EXPECT_LT((carried - predicted).norm(), 1e-15) << b;
+      } else {
+        EXPECT_LT((carried - (first + gamma_lu * tool)).norm(), 1e-4 * (gamma_lu * tool).norm() + 1e-12) << b;
+      }
+    }
+    EXPECT_GT(tool.norm(), 1e-4);  // the tool moved while the marker was hidden
+    EXPECT_GT((r.frames[9].error - r.frames[3].error).norm(), 1e-5);
+  }
+}
+
+// Beyond max_path of tool path since the last marker frame the carry is not trusted: that
+// frame and the later ones are invalid (no command), the reason saying so; the frames
+// before carry and command.
+TEST(ClosedLoop, TheCarryEndsBeyondItsToolPath) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.script.assign(3, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+  backend.fallback.obs = Hidden(m);
+  LoopConfig cfg = Config(ControllerKind::kPid, 12 * kFrameDt);
+  cfg.feature_model.min_nodes = 3;
+  cfg.feature_model.max_path = 0.002;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  ASSERT_EQ(r.frames.size(), 12u) << r.reason;
+  double path = 0;
+  int ended = -1;
+  for (int b = 3; b < 12; ++b) {
+    path += r.frames[b - 1].tool_displacement.norm();
+    const bool within = path <= cfg.feature_model.max_path;
+    EXPECT_EQ(r.frames[b].sensing_valid, within) << b << " path " << path;
+    EXPECT_EQ(backend.commands[b].isZero(), !within) << b;
+    if (!within && ended < 0) ended = b;
+  }
+  ASSERT_GT(ended, 3);  // some frames carried first
+  EXPECT_NE(r.frames[ended].sensing_note.find("since the marker was last seen (carried up to 2.0 mm)"), std::string::npos)
+      << r.frames[ended].sensing_note;
 }
 
 // The model is not trusted when the surface near its feature is observed too far from it
@@ -423,6 +501,7 @@ TEST(ClosedLoop, HandsBackToTheMarkerWithoutAJump) {
   LoopConfig cfg = Config(ControllerKind::kPid, 30 * kFrameDt);
   cfg.feature_model.min_nodes = 3;
   cfg.feature_model.handback_step = 1e-4;
+  cfg.feature_model.carry = LoopConfig::FeatureModel::Carry::kModel;
   const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
   ASSERT_EQ(r.frames.size(), 30u) << r.reason;
   const Eigen::Vector3d offset = first - model_x[1];
