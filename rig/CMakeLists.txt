@@ -1,4 +1,4 @@
-# rig/ (issue 14): the loop on a rig. Layers, each built when what it needs is there:
+# rig/ (docs/architecture.md#rig): the loop on a rig. Layers, each built when what it needs is there:
 #   softservo_rig       the safety layer, RigBackend, the timed arm, the ATI Net F/T (POSIX
 #                       sockets) and the depth units' conversion (depth_units.h: the RealSense
 #                       source's and the session's) on the device interfaces (core/devices/), the
@@ -9,7 +9,8 @@
 #                       vpRobotViper850 under VISP_HAVE_VIPER850), when
 #                       find_package(VISP) succeeds; ViSP's headers only in its .cc files;
 #   softservo_rig_realsense  librealsense2 frames, when find_package(realsense2) succeeds.
-add_library(softservo_rig safety.cc arm_guard.cc rig_backend.cc timed_arm.cc netft_force.cc depth_units.cc tool_calibration.cc)
+add_library(softservo_rig safety.cc arm_guard.cc rig_backend.cc timed_arm.cc netft_force.cc depth_units.cc tool_calibration.cc
+            lab_log.cc realsense_options.cc sight_check.cc)
 add_library(softservo::rig ALIAS softservo_rig)
 target_include_directories(softservo_rig PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(softservo_rig PUBLIC softservo::camera_sensing softservo::control softservo::devices Threads::Threads)
@@ -46,7 +47,7 @@ if(SOFTSERVO_WITH_RIG)
   endif()
 endif()
 
-# --- eye-to-hand calibration (issue 14, item 5): AprilTag poses + ViSP's hand-eye solver.
+# --- eye-to-hand calibration (docs/commands.md#calibrate): AprilTag poses + ViSP's hand-eye solver.
 # ViSP only in rig/calibration.cc; built whenever ViSP is found (Debian: libvisp-dev).
 find_package(VISP QUIET COMPONENTS visp_core visp_vision visp_detection)
 if(VISP_FOUND)
@@ -60,7 +61,7 @@ else()
   message(STATUS "softservo: no ViSP: `softservo calibrate` is built without its solver (libvisp-dev)")
 endif()
 
-# --- recorded sessions (issue 14, item 6): the recorder, the reader, the session's frame
+# --- recorded sessions (docs/commands.md#record): the recorder, the reader, the session's frame
 # source and the replay backend; OpenCV (PNG) only in session.cc
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
 add_library(softservo_rig_session session.cc)

@@ -40,6 +40,9 @@ softservo_test(calibration_file_test SOURCES tools/calibration_file_test.cc LIBS
 target_compile_definitions(scenario_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_test(NAME signals_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/signals_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(signals_test PROPERTIES LABELS "unit" TIMEOUT 600)
+# comments cite code or docs anchors, never tracker numbers
+add_test(NAME no_tracker_refs_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/no_tracker_refs_test.sh ${PROJECT_SOURCE_DIR})
+set_tests_properties(no_tracker_refs_test PROPERTIES LABELS "unit")
 add_test(NAME cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(cli_test PROPERTIES LABELS "unit" TIMEOUT 300)
 add_test(NAME outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
@@ -94,7 +97,7 @@ add_test(NAME slurm_cluster_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/
 set_tests_properties(slurm_cluster_test PROPERTIES LABELS "cluster" TIMEOUT 600)
 
 # softservo report: Table I numbers from fake run folders; the command on a fixture (with plots)
-softservo_test(report_test SOURCES tools/report_test.cc LIBS softservo::report)
+softservo_test(report_test SOURCES tools/report_test.cc LIBS softservo::report softservo::io)
 add_test(NAME report_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/report_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(report_cli_test PROPERTIES LABELS "unit" TIMEOUT 120)
 add_test(NAME camera_outcome_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/camera_outcome_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
@@ -112,7 +115,7 @@ set_tests_properties(video_test PROPERTIES LABELS "camera" TIMEOUT 600)
 add_test(NAME paper_regress_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/paper_regress_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(paper_regress_test PROPERTIES LABELS "regression" TIMEOUT 900)
 
-# the coarse model from the camera (issue 4 item 5): height field + Gmsh on synthetic
+# the coarse model from the camera (docs/commands.md#scan): height field + Gmsh on synthetic
 # clouds, and the whole scan of a settled truth through the virtual camera
 softservo_test(scan_mesh_test SOURCES tools/scan_mesh_test.cc LIBS softservo::io LABEL gmsh)
 softservo_test(scan_test SOURCES tools/scan_test.cc LIBS softservo::experiment LABEL camera)
@@ -120,14 +123,14 @@ target_compile_definitions(scan_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOU
 softservo_test(truth_response_test SOURCES tools/truth_response_test.cc LIBS softservo::experiment LABEL gmsh)
 target_compile_definitions(truth_response_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
-# issue 15's battery of bad inputs and faults, a CTest per category (tests/tools/reliability_battery.sh;
+# the battery of bad inputs and faults (docs/commands.md#exit), a CTest per category (tests/tools/reliability_battery.sh;
 # the full-disk cases mount small tmpfs and the unwritable-folder case runs as nobody: as root only, else skipped)
 foreach(category syntax numbers ranges bases sizes paths disk cache signals)
   add_test(NAME reliability_${category}
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/reliability_battery.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR} ${category})
   set_tests_properties(reliability_${category} PROPERTIES LABELS "unit" TIMEOUT 600)
 endforeach()
-# issue 14, item 5: eye-to-hand calibration (ViSP), the drawn tag; the command end to end
+# docs/commands.md#calibrate: eye-to-hand calibration (ViSP), the drawn tag; the command end to end
 if(TARGET softservo::rig_calibration)
   softservo_test(calibration_test SOURCES rig/calibration_test.cc LIBS softservo::rig_calibration softservo::tag_image)
   add_test(NAME calibrate_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
@@ -139,7 +142,7 @@ if(TARGET softservo::rig_calibration)
     set_tests_properties(calibrate_guards_test PROPERTIES LABELS "camera" TIMEOUT 600)
   endif()
 endif()
-# issue 14, item 6: record a camera run, replay it bit for bit, reject broken sessions
+# docs/commands.md#record: record a camera run, replay it bit for bit, reject broken sessions
 add_test(NAME record_replay_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/record_replay_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(record_replay_test PROPERTIES LABELS "camera" TIMEOUT 600)
 # rig/: the safety layer and RigBackend on scripted parts; sessions of driver-made depth
@@ -152,6 +155,10 @@ target_include_directories(rig_safety_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(rig_timed_arm_test SOURCES rig/timed_arm_test.cc LIBS softservo::rig)
 target_include_directories(rig_timed_arm_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(rig_session_test SOURCES rig/session_test.cc LIBS softservo::rig_session softservo::rig)
+softservo_test(rig_lab_log_test SOURCES rig/lab_log_test.cc LIBS softservo::rig nlohmann_json::nlohmann_json)
+target_include_directories(rig_lab_log_test PRIVATE ${PROJECT_SOURCE_DIR})
+softservo_test(rig_realsense_options_test SOURCES rig/realsense_options_test.cc LIBS softservo::rig)
+softservo_test(rig_sight_check_test SOURCES rig/sight_check_test.cc LIBS softservo::rig)
 softservo_test(rig_netft_test SOURCES rig/netft_test.cc LIBS softservo::rig)
 # X_b_table from three touched points, X_e_tip from a pivot (closed form, noise, degenerate)
 softservo_test(rig_tool_calibration_test SOURCES rig/tool_calibration_test.cc LIBS softservo::rig)
@@ -186,6 +193,12 @@ if(TARGET softservo::rig_calibration AND TARGET softservo_rig_visp)
 endif()
 add_test(NAME rig_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(rig_cli_test PROPERTIES LABELS "camera" TIMEOUT 900)
+# what a lab keeps: the lab log (whole lines after a SIGKILL mid-run, every stop), frame
+# timing, the RealSense options refused before any device
+if(TARGET softservo_rig_visp)
+  add_test(NAME rig_lab_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_lab_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(rig_lab_test PROPERTIES LABELS "camera" TIMEOUT 600)
+endif()
 # the rig's guards around motion: the workspace box, the refusals, the confirmation, SIGTSTP
 add_test(NAME rig_guards_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_guards_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(rig_guards_test PROPERTIES LABELS "camera" TIMEOUT 600)
@@ -194,3 +207,9 @@ set_tests_properties(rig_guards_test PROPERTIES LABELS "camera" TIMEOUT 600)
 add_test(NAME rig_convergence_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_convergence_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(rig_convergence_test PROPERTIES LABELS "camera;regression" TIMEOUT 1500)
 softservo_test(plan_test SOURCES core/plan_test.cc LIBS softservo::plan softservo::test_support)
+# `softservo plan` as a user meets it: exit codes, plan.json's work counts, progress, budget
+add_test(NAME plan_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/plan_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(plan_cli_test PROPERTIES LABELS "gmsh" TIMEOUT 600)
+# the plan of L-F at 2059 coarse nodes: the fast path against the direct one
+softservo_test(plan_scenario_test SOURCES tools/plan_scenario_test.cc LIBS softservo::experiment softservo::test_support LABEL regression)
+target_compile_definitions(plan_scenario_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

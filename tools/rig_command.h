@@ -12,6 +12,9 @@
 #include <string>
 #include <vector>
 
+#include "rig/realsense_options.h"
+#include "rig/safety.h"
+
 namespace softservo {
 
 struct RigOptions {
@@ -28,6 +31,11 @@ struct RigOptions {
   double max_preload_n = 2;          // [N] refuse to start when the Net F/T's start tare finds a larger |F|
   std::string calibration;           // calibration file (required with a real arm)
   std::string record;                // --record SESSION: store every frame grabbed
+  // --camera realsense (rig/realsense_options.h; its size and rate are the scenario's
+  // /camera/width_px, height_px and /frame_rate_hz)
+  std::string realsense_serial;      // the device's serial number; "": the first found
+  std::string realsense_preset;      // a D400 visual preset; "": the device's own
+  int realsense_warmup = rig::RealSenseOptions{}.warmup_frames;  // framesets discarded after start
   std::vector<double> desired_mm;    // [mm] an absolute desired point (table frame): sets /task/desired_mm;
                                      // empty: the scenario's (else the first valid observed feature - e(0))
   bool dry_run = false;              // everything runs, zero velocity is sent
@@ -42,6 +50,9 @@ struct RigOptions {
   double force_timeout_s = 0.25;     // [s] a force reading older than this stops the arm
   int overrun_frames = 5;            // wall-time arms: this many frames in a row slower than frame_dt stop the arm
   double joint_margin_deg = 5;       // [deg] a joint this close to a limit stops the arm
+  // [deg] the wrist joint's margins from its singularity (rig/safety.h): slowed within
+  // wrist_slow_deg (a start within it refused), stopped within wrist_stop_deg (< slow)
+  double wrist_slow_deg = rig::kWristSlowDegDefault, wrist_stop_deg = rig::kWristStopDegDefault;
   std::vector<std::string> joint_limits;  // J:MIN:MAX [deg]: narrower limits (the operator's)
   // the tip's box is the scenario's /robot/workspace_min_mm, workspace_max_mm; a scenario
   // without them (a simulated arm only): the start +- this [mm] (z: down to the floor)
@@ -55,7 +66,8 @@ struct RigOptions {
 // frames or $SOFTSERVO_TEST_RIG_FAULT, a calibration without X_b_table / X_e_tip or a
 // scenario without a workspace box for a real arm; a box beyond the arm's reach or
 // without the start tip; limits not confirmed on a terminal; the arm's start tip farther
-// than 10 mm from the coarse model's surface).
+// than 10 mm from the coarse model's surface; the first valid frame's marker or table
+// beyond their tolerances of the model's feature and the table frame, rig/sight_check.h).
 int RunRig(const RigOptions& options);
 
 void AddRigCommand(CLI::App& app);

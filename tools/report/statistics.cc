@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <set>
+#include <tuple>
 
 #include "tools/report/paper.h"
 
@@ -25,13 +27,30 @@ Stats ComputeStats(const std::vector<double>& v) {
   return s;
 }
 
+std::pair<double, double> WilsonInterval(int k, int n) {
+  if (n <= 0) return {kNaN, kNaN};
+  constexpr double z = 1.959963984540054;  // the standard normal's 97.5 % quantile
+  const double p = static_cast<double>(k) / n, z2n = z * z / n;
+  const double centre = (p + z2n / 2) / (1 + z2n);
+  const double half = z / (1 + z2n) * std::sqrt(p * (1 - p) / n + z2n / (4.0 * n));
+  return {std::max(0.0, centre - half), std::min(1.0, centre + half)};
+}
+
+double StallMargin(const RunRecord& r) {
+  if (!std::isfinite(r.longest_no_progress_s) || !std::isfinite(r.stall_time_s) || r.stall_time_s <= 0) return kNaN;
+  return r.longest_no_progress_s > 0 ? r.stall_time_s / r.longest_no_progress_s
+                                     : std::numeric_limits<double>::infinity();
+}
+
 namespace {
 
 CellStats Cell(const std::vector<const RunRecord*>& runs) {
   CellStats c;
-  std::vector<double> fe, fte, mf, tt;
+  std::vector<double> fe, fte, mf, tt, fae, fate, lnp;
+  std::set<std::string> types;
   for (const RunRecord* r : runs) {
     ++c.n;
+    types.insert(r->controller_type);
     c.run_keys.push_back(r->key);
     ++c.status_counts[r->status];
     ++c.sensing_counts[r->sensing];
@@ -41,14 +60,29 @@ CellStats Cell(const std::vector<const RunRecord*>& runs) {
       fe.push_back(r->final_error_mm);
       if (std::isfinite(r->final_true_error_mm)) fte.push_back(r->final_true_error_mm);
       mf.push_back(r->max_force_n);
+      if (std::isfinite(r->final_average_error_mm)) fae.push_back(r->final_average_error_mm);
+      if (std::isfinite(r->final_average_true_error_mm)) fate.push_back(r->final_average_true_error_mm);
     }
     if (r->time_to_1mm_s) tt.push_back(*r->time_to_1mm_s);
+    if (r->run_status == RunStatus::kConverged && std::isfinite(r->longest_no_progress_s)) {
+      lnp.push_back(r->longest_no_progress_s);
+      const double margin = StallMargin(*r);
+      if (!std::isnan(margin) && !(margin >= c.min_stall_margin)) {
+        c.min_stall_margin = margin;
+        c.min_stall_margin_run = r->run_id;
+      }
+    }
   }
+  c.converged_longest_no_progress_s = ComputeStats(lnp);
   if (c.n > 0) c.convergence_rate = static_cast<double>(c.converged) / c.n;
   c.final_error_mm = ComputeStats(fe);
   c.final_true_error_mm = ComputeStats(fte);
   c.max_force_n = ComputeStats(mf);
   c.time_to_1mm_s = ComputeStats(tt);
+  c.final_average_error_mm = ComputeStats(fae);
+  c.final_average_true_error_mm = ComputeStats(fate);
+  std::tie(c.converged_lo, c.converged_hi) = WilsonInterval(c.converged, c.n);
+  if (types.size() == 1) c.controller_type = *types.begin();
   return c;
 }
 
@@ -84,6 +118,7 @@ void TableOne(const std::set<std::string>& cases, const std::set<std::string>& c
       CellStats c = Cell(in);
       c.case_name = cs;
       c.controller = ct;
+      if (c.controller_type.empty()) c.controller_type = ct;
       rep.table1.push_back(std::move(c));
       if (variants.size() > 1) any_multi_variant = true;
     }
@@ -97,6 +132,7 @@ void TableOne(const std::set<std::string>& cases, const std::set<std::string>& c
         CellStats c = Cell(in);
         c.case_name = cs;
         c.controller = ct;
+        if (c.controller_type.empty()) c.controller_type = ct;
         c.variant = v;
         rep.table1_by_variant.push_back(std::move(c));
       }
@@ -139,6 +175,16 @@ Report ComputeReport(RunSet set) {
     ++rep.status_counts[r.status];
     if (RankIn(statuses, r.status) == statuses.size()) extra_statuses.insert(r.status);
     if (!r.version.empty()) versions.insert(r.version);
+    const double margin = StallMargin(r);
+    if (r.run_status == RunStatus::kConverged && !std::isnan(margin)) {
+      ++rep.stall_margin_runs;
+      if (!(margin >= rep.min_stall_margin)) {
+        rep.min_stall_margin = margin;
+        rep.min_stall_margin_run = r.run_id;
+        rep.min_stall_margin_longest_s = r.longest_no_progress_s;
+        rep.min_stall_margin_stall_time_s = r.stall_time_s;
+      }
+    }
     if (r.fig7_config.empty()) {
       any_table = true;
       cases.insert(r.case_name);
