@@ -296,7 +296,8 @@ std::vector<ScenarioKey> MakeTable() {
       {.pointer = "/loop/feature_model/max_residual_mm", .type = K::kNumber, .unit = "mm",
        .default_value = 1e3 * kLoop.feature_model.max_residual, .lo = 0, .hi = 1e3,
        .doc = "RMS gap \\|p̂ − x\\| between those nodes and their observed points above which the model is not "
-              "trusted: the frame is invalid (no command; `sensing_lost` after `/loop/max_invalid_s`)"},
+              "trusted: the frame is invalid (no command; `sensing_lost` after `/loop/max_invalid_s`); above the "
+              "largest gap measured while the marker is seen (9.5 mm, docs/findings.md#hidden-marker)"},
       {.pointer = "/loop/feature_model/handback_step_mm", .type = K::kNumber, .unit = "mm",
        .default_value = 1e3 * kLoop.feature_model.handback_step, .lo = 1e-6, .hi = 1e3,
        .doc = "when the marker is seen again, the loop's feature moves from the carried one to the marker's by at "

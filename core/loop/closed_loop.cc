@@ -466,24 +466,30 @@ Observation Sense(const LoopConfig& cfg, Backend& backend, StageTimer& timer, Co
   return obs;
 }
 
+// The correction's residual around the model's feature: the RMS gap |p_hat - x| over this
+// frame's targets within FeatureModel::radius of x_f,model, and how many (rec.feature_*).
+void FeatureResidual(const LoopConfig& cfg, const CoarseLink& c, const Observation& obs, FrameRecord& rec) {
+  const Eigen::Vector3d x_model = c.feature.Position(c.state.x);
+  double sum2 = 0;
+  int n = 0;
+  for (size_t k = 0; k < obs.observed_nodes.size(); ++k) {
+    const Eigen::Vector3d x_i = c.state.x.col(obs.observed_nodes[k]);
+    if ((x_i - x_model).norm() > cfg.feature_model.radius) continue;
+    sum2 += (obs.targets.col(static_cast<Eigen::Index>(k)) - x_i).squaredNorm();
+    ++n;
+  }
+  rec.feature_nodes = n;
+  if (n > 0) rec.feature_residual = std::sqrt(sum2 / n);
+}
+
 // A frame without the marker, after its correction: x_f = x_f,model + o when the model is
 // on the observed surface near its feature (LoopConfig::FeatureModel), else the frame is
 // invalid; then settled. Its f_c stays applied either way: the cloud was seen.
 void CarryFeature(const LoopConfig& cfg, CoarseLink& c, const std::vector<FrameRecord>& frames, LoopState& s,
                   Observation& obs, FrameRecord& rec, FrameFacts& facts) {
   const LoopConfig::FeatureModel& fm = cfg.feature_model;
-  const Eigen::Vector3d x_model = c.feature.Position(c.state.x);
-  // the correction's residual around the feature: this frame's targets near x_f,model
-  double sum2 = 0;
-  int n = 0;
-  for (size_t k = 0; k < obs.observed_nodes.size(); ++k) {
-    const Eigen::Vector3d x_i = c.state.x.col(obs.observed_nodes[k]);
-    if ((x_i - x_model).norm() > fm.radius) continue;
-    sum2 += (obs.targets.col(static_cast<Eigen::Index>(k)) - x_i).squaredNorm();
-    ++n;
-  }
-  rec.feature_nodes = n;
-  if (n > 0) rec.feature_residual = std::sqrt(sum2 / n);
+  FeatureResidual(cfg, c, obs, rec);
+  const int n = rec.feature_nodes;
   char why[200] = "";
   if (!s.feature_measured) {
     std::snprintf(why, sizeof why, "no marker seen yet, no feature to carry on the model");
@@ -696,7 +702,9 @@ Eigen::Vector3d Decide(const LoopConfig& cfg, int b, LoopRun& run, Observation& 
                        FrameFacts& facts) {
   CoarseLink& c = run.coarse;
   Correct(cfg, c, run.timer, obs, rec);
+  // on a marker frame the carry's trust measure is recorded only (its margin), nothing reads it
   if (obs.valid && !obs.feature_seen) CarryFeature(cfg, c, run.frames, run.state, obs, rec, facts);
+  else if (obs.valid && cfg.feature_model.enabled) FeatureResidual(cfg, c, obs, rec);
   Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
   if (obs.valid) {
     const Propagation p = Propagate(cfg, b, c, run.state, obs, run.timer, rec);

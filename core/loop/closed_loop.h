@@ -144,13 +144,14 @@ struct LoopConfig {
   double divergence_error = 0.15;    // [m] stop (diverged) when |e| exceeds this
   double max_invalid_time = 1.0;     // [s] stop (sensing_lost) after this long without data
   // The feature while the marker is hidden (an observation with feature_seen = false:
-  // a valid cloud, no marker). The coarse model's feature node, kept on the observed
-  // surface by f_c, carries x_f: x_f = x_f,model + o, with o = x_f - x_f,model at the
-  // last frame whose feature was measured (so the carried feature starts where the
-  // marker was, and moves as the model's feature node moves). It is trusted while the
+  // a valid cloud, no marker). The coarse model carries x_f from where the marker last put
+  // it, at the last frame whose marker was whole (clean_area_ratio): by its static
+  // response (carry = kStatic) or by its feature node, kept on the observed surface by
+  // f_c (kModel: x_f = x_f,model + o, o = x_f - x_f,model then). It is trusted while the
   // model is on the observed surface around the feature: at least min_nodes observed
   // nodes (this frame's correction targets) within `radius` of x_f,model, and the RMS of
-  // their gaps |p_hat - x| at most max_residual; else the frame is invalid (no command;
+  // their gaps |p_hat - x| at most max_residual; and while the tool's path since is at
+  // most max_path; else the frame is invalid (no command;
   // sensing_lost after max_invalid_time). When the marker is seen again and its
   // feature differs from the carried one by d, the loop's feature is the marker's plus
   // an offset started at d shortened by handback_step and shortened by handback_step a
@@ -166,7 +167,12 @@ struct LoopConfig {
     enum class Carry { kStatic, kModel } carry = Carry::kStatic;
     double radius = 0.015;          // [m] the feature's neighbourhood on the model
     int min_nodes = 5;              // observed nodes needed in it
-    double max_residual = 0.003;    // [m] RMS |p_hat - x| over them, above: not trusted
+    // [m] RMS |p_hat - x| over them, above: not trusted. Above the largest gap of the
+    // model the law runs on while the marker is seen (9.5 mm on L-F/L-N at default sizes,
+    // 7.1 mm on reduced models: the coarse model lags the object by several mm on the
+    // approach, docs/findings.md#hidden-marker): only a model off the surface beyond that
+    // is refused, not the one every marker frame commands from
+    double max_residual = 0.012;
     double handback_step = 1e-4;    // [m] per frame, the hand-back offset's decrease
     // [m] the tool's path since the last marker frame beyond which the carried feature is
     // not trusted (frames invalid: no command, so the tool stops and the path with it);
@@ -246,10 +252,12 @@ struct FrameRecord {
   // where x_f came from (LoopConfig::FeatureModel): the marker (its measurement, plus
   // the hand-back offset while it decays) or the coarse model (the marker hidden)
   enum class FeatureSource { kMarker, kModel } feature_source = FeatureSource::kMarker;
-  // [m] on a frame without the marker: the RMS gap |p_hat - x| over the observed nodes near
-  // the model's feature (NaN when none, or when the marker was seen)
+  // [m] on a valid frame with FeatureModel::enabled, after its correspondences: the RMS gap
+  // |p_hat - x| over the observed nodes within FeatureModel::radius of the model's feature
+  // (the carry's trust measure on a frame without the marker; on a marker frame the same
+  // measure, the margin of max_residual); NaN when no node near it was observed
   double feature_residual = std::numeric_limits<double>::quiet_NaN();
-  int feature_nodes = 0;     // ... and how many nodes that was (0 when the marker was seen)
+  int feature_nodes = 0;     // ... and how many nodes that was
   // [m] |loop's feature - marker's| on a marker frame (the hand-back offset still applied)
   double handback_offset = 0;
   int observed_nodes = 0;    // surface nodes with a correction target this frame

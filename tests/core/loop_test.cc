@@ -313,7 +313,7 @@ TEST(ClosedLoop, CarriesTheFeatureOnTheModelWhileTheMarkerIsHidden) {
     EXPECT_TRUE(f.sensing_valid) << b;
     if (b < 3) {
       EXPECT_EQ(f.feature_source, FrameRecord::FeatureSource::kMarker) << b;
-      EXPECT_TRUE(std::isnan(f.feature_residual)) << b;
+      EXPECT_TRUE(std::isnan(f.feature_residual)) << b;  // no node observed on these frames
       continue;
     }
     EXPECT_EQ(f.feature_source, FrameRecord::FeatureSource::kModel) << b;
@@ -389,7 +389,8 @@ TEST(ClosedLoop, CarriesTheFeatureByTheStaticResponseWhileTheMarkerIsHidden) {
 
 // Beyond max_path of tool path since the last marker frame the carry is not trusted: that
 // frame and the later ones are invalid (no command), the reason saying so; the frames
-// before carry and command.
+// before carry and command. The PID moves this tool ~0.11 mm a frame from a 5 mm error,
+// so a 0.5 mm limit is passed within the run (at frame 7), after four carried frames.
 TEST(ClosedLoop, TheCarryEndsBeyondItsToolPath) {
   TinyModel m;
   ScriptedBackend backend;
@@ -397,7 +398,7 @@ TEST(ClosedLoop, TheCarryEndsBeyondItsToolPath) {
   backend.fallback.obs = Hidden(m);
   LoopConfig cfg = Config(ControllerKind::kPid, 12 * kFrameDt);
   cfg.feature_model.min_nodes = 3;
-  cfg.feature_model.max_path = 0.002;
+  cfg.feature_model.max_path = 0.0005;
   const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
   ASSERT_EQ(r.frames.size(), 12u) << r.reason;
   double path = 0;
@@ -409,14 +410,17 @@ TEST(ClosedLoop, TheCarryEndsBeyondItsToolPath) {
     EXPECT_EQ(backend.commands[b].isZero(), !within) << b;
     if (!within && ended < 0) ended = b;
   }
-  ASSERT_GT(ended, 3);  // some frames carried first
-  EXPECT_NE(r.frames[ended].sensing_note.find("since the marker was last seen (carried up to 2.0 mm)"), std::string::npos)
+  ASSERT_GT(ended, 3);  // the limit passed within the run, some frames carried first
+  EXPECT_LT(ended, 11);  // and some frames after it held
+  EXPECT_NE(r.frames[ended].sensing_note.find("since the marker was last seen (carried up to 0.5 mm)"), std::string::npos)
       << r.frames[ended].sensing_note;
 }
 
 // The model is not trusted when the surface near its feature is observed too far from it
-// (RMS gap > max_residual; the residual is measured whether f_c is applied or not), when too few nodes near it are observed, or before any marker
-// was seen: invalid frames, sensing_lost after max_invalid_time, the reason saying which.
+// (RMS gap > max_residual, here set to 3 mm; the residual is measured whether f_c is
+// applied or not, and recorded on marker frames too), when too few nodes near it are
+// observed, or before any marker was seen: invalid frames, sensing_lost after
+// max_invalid_time, the reason saying which.
 TEST(ClosedLoop, SensingLostWhenTheModelIsOffTheObservedSurface) {
   {
     TinyModel m;
@@ -425,6 +429,7 @@ TEST(ClosedLoop, SensingLostWhenTheModelIsOffTheObservedSurface) {
     backend.fallback.obs = Hidden(m, Eigen::Vector3d(0, 0, 0.004));  // 4 mm off > 3 mm
     LoopConfig cfg = Config(ControllerKind::kPid);
     cfg.feature_model.min_nodes = 3;
+    cfg.feature_model.max_residual = 0.003;
     // f_c would pull this light lattice onto its targets within a frame: without it the
     // model stays off them, as a model would whose correction cannot follow the object
     cfg.correction = false;
@@ -440,17 +445,25 @@ TEST(ClosedLoop, SensingLostWhenTheModelIsOffTheObservedSurface) {
       EXPECT_GT(r.frames[b].feature_residual, 0.003) << b;
       EXPECT_TRUE(backend.commands[b].isZero()) << b;
     }
-    // 2 mm off is within the bound: carried
+    // 2 mm off is within the bound: carried; the marker frames before, observed as far
+    // off, record the same residual
     TinyModel near;
     ScriptedBackend ok;
-    ok.script.assign(2, ScriptedFrame{Seen(near.feature_at_rest + kOff)});
+    Observation seen = Hidden(near, Eigen::Vector3d(0, 0, 0.002));
+    seen.feature_seen = true;
+    seen.feature = near.feature_at_rest + kOff;
+    seen.invalid_reason.clear();
+    ok.script.assign(2, ScriptedFrame{seen});
     ok.fallback.obs = Hidden(near, Eigen::Vector3d(0, 0, 0.002));
     LoopConfig short_run = cfg;
     short_run.duration = 6 * kFrameDt;
     const LoopResult carried = RunClosedLoop(short_run, near.setup, ok);
     ASSERT_EQ(carried.frames.size(), 6u) << carried.reason;
-    for (int b = 2; b < 6; ++b) {
+    for (int b = 0; b < 6; ++b) {
       EXPECT_TRUE(carried.frames[b].sensing_valid) << b;
+      EXPECT_EQ(carried.frames[b].feature_source,
+                b < 2 ? FrameRecord::FeatureSource::kMarker : FrameRecord::FeatureSource::kModel) << b;
+      EXPECT_GE(carried.frames[b].feature_nodes, 3) << b;
       EXPECT_NEAR(carried.frames[b].feature_residual, 0.002, 5e-4) << b;
     }
   }

@@ -14,7 +14,10 @@
 # 95th percentile within the 4 mm path, 1.55 mm: ~2.2 mm); at a hand-back right after a
 # trusted carried frame, |d(e - e_true)| within the marker's own 95th-percentile
 # frame-to-frame change in the same run (its noise floor); untrusted frames command
-# nothing, trusted ones command. The control: the same occlusion with the dynamic model's
+# nothing, trusted ones command; on the marker frames the model's gap near its feature
+# (feature_residual_mm, the carry's trust measure) stays within
+# /loop/feature_model/max_residual_mm, so that the trust rule refuses only a model worse
+# than the one the law commands from while the marker is seen. The control: the same occlusion with the dynamic model's
 # carry and no path limit (`carry = model`, `max_path_mm = 0`, seed 1, the mechanism
 # before) must break HIDDEN_BOUND_MM (it drifted 4-8 mm): the bound catches that drift.
 set -u
@@ -66,11 +69,18 @@ def check(name, window):
                               len(trusted), max(hidden or [0]), sum(hidden) / max(1, len(hidden)),
                               ["%.3f" % j for j in jumps], steady[len(steady) // 2], steady[int(0.95 * len(steady))]))
     floor = steady[int(0.95 * len(steady))]  # the marker's own 95th-percentile frame-to-frame change
+    cfg = json.load(open(d + "/config.json"))["loop"]["feature_model"]
+    gaps = [float(r["feature_residual_mm"]) for r in rows if r["feature_source"] == "marker" and r["sensing_valid"] == "1"]
+    gaps = [g for g in gaps if g == g]
+    print("hidden_marker_test: %-12s marker frames: the model's gap near its feature <= %.2f mm over %d frames "
+          "(max_residual_mm %.1f)" % (name, max(gaps or [0]), len(gaps), cfg["max_residual_mm"]))
     untrusted_still = all(float(r["vel_%s_mps" % a]) == 0 for r in model if r["sensing_valid"] == "0" for a in "xyz")
     checks = [(max(hidden or [0]) <= HIDDEN_BOUND_MM, "carried feature within %.2f mm of the truth's" % HIDDEN_BOUND_MM),
               (all(j <= floor for j in jumps), "hand-back steps within the marker's noise floor, %.3f mm" % floor),
               (all(float(r["vel_x_mps"]) != 0 or float(r["vel_y_mps"]) != 0 for r in trusted), "carried frames command"),
-              (untrusted_still, "untrusted frames command nothing")]
+              (untrusted_still, "untrusted frames command nothing"),
+              (len(gaps) > 0 and max(gaps) <= cfg["max_residual_mm"],
+               "the model's gap on marker frames within max_residual_mm (the law's model trusted)")]
     if window:
         a, b = window
         inside = [r for r in rows if a - 1e-9 <= float(r["t_s"]) < b - 1e-9]
