@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <iterator>
@@ -15,6 +16,7 @@
 #include <vector>
 
 #include "core/model/propagation.h"
+#include "core/model/static_gamma.h"
 #include "tests/support/lattice.h"
 
 namespace softservo {
@@ -85,11 +87,14 @@ struct TinyModel {
     feature_at_rest = setup.feature.Position(setup.state.x);
     setup.desired = feature_at_rest;
     top_node = l.Index(1, 1, 2);
+    for (int j = 0; j < 3; ++j)
+      for (int i = 0; i < 4; ++i) top_nodes.push_back(l.Index(i, j, 2));
   }
   MsmModel model;
   CoarseSetup setup;
   Eigen::Vector3d feature_at_rest;
   int top_node = 0;
+  std::vector<int32_t> top_nodes;  // the top face, ascending
 };
 
 Observation Seen(const Eigen::Vector3d& feature) {
@@ -261,6 +266,276 @@ TEST(ClosedLoop, SensingLostAfterMaxInvalidTime) {
     EXPECT_FALSE(r.frames[b].sensing_valid);
     EXPECT_EQ(r.frames[b].sensing_note, "marker not found");
   }
+}
+
+// ---- the feature carried on the model while the marker is hidden -------------------
+
+// A camera frame whose marker is hidden: valid, no feature, the top face observed at its
+// rest positions + `gap` (the correction's targets).
+Observation Hidden(const TinyModel& m, const Eigen::Vector3d& gap = Eigen::Vector3d::Zero()) {
+  Observation obs;
+  obs.valid = true;
+  obs.feature_seen = false;
+  obs.invalid_reason = "marker not found";
+  obs.observed_nodes = m.top_nodes;
+  obs.targets.resize(3, static_cast<Eigen::Index>(m.top_nodes.size()));
+  for (size_t k = 0; k < m.top_nodes.size(); ++k)
+    obs.targets.col(static_cast<Eigen::Index>(k)) = m.setup.state.x.col(m.top_nodes[k]) + gap;
+  return obs;
+}
+
+// The coarse feature at each frame's start (from the end-of-frame hook; frame 0's: rest).
+void ModelFeatureAtFrameStarts(TinyModel& m, std::vector<Eigen::Vector3d>& out) {
+  out = {m.setup.feature.Position(m.setup.state.x)};
+  const EmbeddedPoint feature = m.setup.feature;
+  m.setup.on_frame_end = [feature, &out](const MsmState& state) { out.push_back(feature.Position(state.x)); };
+}
+
+// Frames 0-2 see the marker (5 mm off the model's feature), 3-9 do not: with
+// Carry::kModel those take x_f = x_f,model + (marker - x_f,model at frame 2), flagged
+// `model`, and command; the robot moves, so the model's feature moves and the carried
+// one with it.
+TEST(ClosedLoop, CarriesTheFeatureOnTheModelWhileTheMarkerIsHidden) {
+  TinyModel m;
+  std::vector<Eigen::Vector3d> model_x;
+  ModelFeatureAtFrameStarts(m, model_x);
+  ScriptedBackend backend;
+  backend.script.assign(3, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+  backend.fallback.obs = Hidden(m);
+  LoopConfig cfg = Config(ControllerKind::kPid, 10 * kFrameDt);
+  cfg.feature_model.min_nodes = 3;
+  cfg.feature_model.carry = LoopConfig::FeatureModel::Carry::kModel;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  ASSERT_EQ(r.frames.size(), 10u) << r.reason;
+  const Eigen::Vector3d offset = (m.feature_at_rest + kOff) - model_x[2];
+  for (int b = 0; b < 10; ++b) {
+    const FrameRecord& f = r.frames[b];
+    EXPECT_TRUE(f.sensing_valid) << b;
+    if (b < 3) {
+      EXPECT_EQ(f.feature_source, FrameRecord::FeatureSource::kMarker) << b;
+      EXPECT_TRUE(std::isnan(f.feature_residual)) << b;  // no node observed on these frames
+      continue;
+    }
+    EXPECT_EQ(f.feature_source, FrameRecord::FeatureSource::kModel) << b;
+    EXPECT_EQ(f.error, model_x[b] + offset - m.setup.desired) << b;
+    EXPECT_EQ(f.sensing_note, "feature on the model: marker not found") << b;
+    EXPECT_GE(f.feature_nodes, 3) << b;
+    EXPECT_LT(f.feature_residual, 1e-3) << b;
+    EXPECT_FALSE(backend.commands[b].isZero()) << b;
+  }
+  EXPECT_GT((model_x[9] - model_x[3]).norm(), 1e-5);  // the model's feature moved meanwhile
+  // with the carry off the same frames are invalid and command nothing
+  TinyModel off;
+  ScriptedBackend backend_off;
+  backend_off.script.assign(3, ScriptedFrame{Seen(off.feature_at_rest + kOff)});
+  backend_off.fallback.obs = Hidden(off);
+  cfg.feature_model.enabled = false;
+  const LoopResult o = RunClosedLoop(cfg, off.setup, backend_off);
+  ASSERT_EQ(o.frames.size(), 10u);
+  for (int b = 3; b < 10; ++b) {
+    EXPECT_FALSE(o.frames[b].sensing_valid) << b;
+    EXPECT_EQ(o.frames[b].sensing_note, "marker not found") << b;
+    EXPECT_TRUE(backend_off.commands[b].isZero()) << b;
+  }
+}
+
+// Carry::kStatic (the default): the carried feature is the marker's at the last marker
+// frame plus sum gamma^inf_f dx_m over the frames since, with PA (gamma = static) the
+// gamma^inf_f the law holds on each frame (its record's gamma_f) and with the PID one
+// gamma^inf_f solved at the carry's first frame (a fresh tight solve's within the loop's CG
+// tolerance); the robot moves, and the carried feature with it.
+TEST(ClosedLoop, CarriesTheFeatureByTheStaticResponseWhileTheMarkerIsHidden) {
+  for (const ControllerKind law : {ControllerKind::kPa, ControllerKind::kPid}) {
+    TinyModel m;
+    MsmState at_carry;  // the coarse model at frame 3's start (the carry's first frame)
+    int ended = 0;
+    m.setup.on_frame_end = [&](const MsmState& state) {
+      if (++ended == 3) at_carry = state;
+    };
+    const Eigen::Vector3d first = m.feature_at_rest + kOff;
+    ScriptedBackend backend;
+    backend.script.assign(3, ScriptedFrame{Seen(first)});
+    backend.fallback.obs = Hidden(m);
+    LoopConfig cfg = Config(law, 10 * kFrameDt);
+    cfg.gamma_mode = LoopConfig::GammaMode::kStatic;
+    cfg.feature_model.min_nodes = 3;
+    cfg.feature_model.max_path = 0;  // no path limit (its own test below)
+    ASSERT_EQ(cfg.feature_model.carry, LoopConfig::FeatureModel::Carry::kStatic);
+    const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+    ASSERT_EQ(r.frames.size(), 10u) << r.reason;
+    StaticGammaSolver fresh;  // no warm start: gamma^inf at the carry's first state, tightly
+    ASSERT_TRUE(SolveStaticGammaCg(m.model, at_carry.x, fresh, 1e-12, 100000, 1));
+    const Eigen::Matrix3d gamma_lu = m.setup.feature.Gamma(fresh.gamma);
+    Eigen::Vector3d tool = Eigen::Vector3d::Zero(), predicted = first;
+    for (int b = 3; b < 10; ++b) {
+      const FrameRecord& f = r.frames[b];
+      const FrameRecord& prev = r.frames[b - 1];
+      tool += prev.tool_displacement;
+      if (law == ControllerKind::kPa) predicted += prev.gamma_f * prev.tool_displacement;
+      EXPECT_EQ(f.feature_source, FrameRecord::FeatureSource::kModel) << b;
+      EXPECT_TRUE(f.sensing_valid) << b;
+      EXPECT_FALSE(backend.commands[b].isZero()) << b;
+      const Eigen::Vector3d carried = f.error + m.setup.desired;
+      if (law == ControllerKind::kPa) {
+        EXPECT_LT((carried - predicted).norm(), 1e-15) << b;
+      } else {
+        EXPECT_LT((carried - (first + gamma_lu * tool)).norm(), 1e-4 * (gamma_lu * tool).norm() + 1e-12) << b;
+      }
+    }
+    EXPECT_GT(tool.norm(), 1e-4);  // the tool moved while the marker was hidden
+    EXPECT_GT((r.frames[9].error - r.frames[3].error).norm(), 1e-5);
+  }
+}
+
+// Beyond max_path of tool path since the last marker frame the carry is not trusted: that
+// frame and the later ones are invalid (no command), the reason saying so; the frames
+// before carry and command. The PID moves this tool ~0.11 mm a frame from a 5 mm error,
+// so a 0.5 mm limit is passed within the run (at frame 7), after four carried frames.
+TEST(ClosedLoop, TheCarryEndsBeyondItsToolPath) {
+  TinyModel m;
+  ScriptedBackend backend;
+  backend.script.assign(3, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+  backend.fallback.obs = Hidden(m);
+  LoopConfig cfg = Config(ControllerKind::kPid, 12 * kFrameDt);
+  cfg.feature_model.min_nodes = 3;
+  cfg.feature_model.max_path = 0.0005;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  ASSERT_EQ(r.frames.size(), 12u) << r.reason;
+  double path = 0;
+  int ended = -1;
+  for (int b = 3; b < 12; ++b) {
+    path += r.frames[b - 1].tool_displacement.norm();
+    const bool within = path <= cfg.feature_model.max_path;
+    EXPECT_EQ(r.frames[b].sensing_valid, within) << b << " path " << path;
+    EXPECT_EQ(backend.commands[b].isZero(), !within) << b;
+    if (!within && ended < 0) ended = b;
+  }
+  ASSERT_GT(ended, 3);  // the limit passed within the run, some frames carried first
+  EXPECT_LT(ended, 11);  // and some frames after it held
+  EXPECT_NE(r.frames[ended].sensing_note.find("since the marker was last seen (carried up to 0.5 mm)"), std::string::npos)
+      << r.frames[ended].sensing_note;
+}
+
+// The model is not trusted when the surface near its feature is observed too far from it
+// (RMS gap > max_residual, here set to 3 mm; the residual is measured whether f_c is
+// applied or not, and recorded on marker frames too), when too few nodes near it are
+// observed, or before any marker was seen: invalid frames, sensing_lost after
+// max_invalid_time, the reason saying which.
+TEST(ClosedLoop, SensingLostWhenTheModelIsOffTheObservedSurface) {
+  {
+    TinyModel m;
+    ScriptedBackend backend;
+    backend.script.assign(2, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+    backend.fallback.obs = Hidden(m, Eigen::Vector3d(0, 0, 0.004));  // 4 mm off > 3 mm
+    LoopConfig cfg = Config(ControllerKind::kPid);
+    cfg.feature_model.min_nodes = 3;
+    cfg.feature_model.max_residual = 0.003;
+    // f_c would pull this light lattice onto its targets within a frame: without it the
+    // model stays off them, as a model would whose correction cannot follow the object
+    cfg.correction = false;
+    cfg.max_invalid_time = 0.12;  // 4 invalid frames
+    const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+    EXPECT_EQ(r.status, RunStatus::kSensingLost);
+    EXPECT_NE(r.reason.find("marker not found; the model is off the observed surface near its feature (RMS gap "),
+              std::string::npos) << r.reason;
+    ASSERT_EQ(r.frames.size(), 6u);
+    for (int b = 2; b < 6; ++b) {
+      EXPECT_FALSE(r.frames[b].sensing_valid) << b;
+      EXPECT_EQ(r.frames[b].feature_source, FrameRecord::FeatureSource::kModel) << b;
+      EXPECT_GT(r.frames[b].feature_residual, 0.003) << b;
+      EXPECT_TRUE(backend.commands[b].isZero()) << b;
+    }
+    // 2 mm off is within the bound: carried; the marker frames before, observed as far
+    // off, record the same residual
+    TinyModel near;
+    ScriptedBackend ok;
+    Observation seen = Hidden(near, Eigen::Vector3d(0, 0, 0.002));
+    seen.feature_seen = true;
+    seen.feature = near.feature_at_rest + kOff;
+    seen.invalid_reason.clear();
+    ok.script.assign(2, ScriptedFrame{seen});
+    ok.fallback.obs = Hidden(near, Eigen::Vector3d(0, 0, 0.002));
+    LoopConfig short_run = cfg;
+    short_run.duration = 6 * kFrameDt;
+    const LoopResult carried = RunClosedLoop(short_run, near.setup, ok);
+    ASSERT_EQ(carried.frames.size(), 6u) << carried.reason;
+    for (int b = 0; b < 6; ++b) {
+      EXPECT_TRUE(carried.frames[b].sensing_valid) << b;
+      EXPECT_EQ(carried.frames[b].feature_source,
+                b < 2 ? FrameRecord::FeatureSource::kMarker : FrameRecord::FeatureSource::kModel) << b;
+      EXPECT_GE(carried.frames[b].feature_nodes, 3) << b;
+      EXPECT_NEAR(carried.frames[b].feature_residual, 0.002, 5e-4) << b;
+    }
+  }
+  {
+    TinyModel m;
+    ScriptedBackend backend;
+    backend.script.assign(2, ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+    backend.fallback.obs = Hidden(m);
+    // only two far corners of the top face observed, none within 15 mm of the feature
+    Observation& obs = backend.fallback.obs;
+    obs.observed_nodes = {m.top_nodes.front(), m.top_nodes.back()};
+    obs.targets = Eigen::Matrix3Xd(3, 2);
+    obs.targets << m.setup.state.x.col(obs.observed_nodes[0]), m.setup.state.x.col(obs.observed_nodes[1]);
+    LoopConfig cfg = Config(ControllerKind::kPid);
+    cfg.feature_model.min_nodes = 3;
+    cfg.max_invalid_time = 0.12;
+    const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+    EXPECT_EQ(r.status, RunStatus::kSensingLost);
+    EXPECT_NE(r.reason.find("the model is not observed near its feature"), std::string::npos) << r.reason;
+  }
+  {
+    TinyModel m;
+    ScriptedBackend backend;
+    backend.fallback.obs = Hidden(m);
+    LoopConfig cfg = Config(ControllerKind::kPid);
+    cfg.feature_model.min_nodes = 3;
+    cfg.max_invalid_time = 0.12;
+    const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+    EXPECT_EQ(r.status, RunStatus::kSensingLost);
+    EXPECT_NE(r.reason.find("no marker seen yet"), std::string::npos) << r.reason;
+  }
+}
+
+// The marker seen again ~1 mm from the carried feature: the loop's feature is the
+// marker's + an offset that starts at the disagreement shortened by handback_step and
+// shrinks by handback_step a frame, so the loop's feature steps by handback_step from the
+// carried one at the hand-back, and it is the marker's once the offset is gone.
+TEST(ClosedLoop, HandsBackToTheMarkerWithoutAJump) {
+  TinyModel m;
+  std::vector<Eigen::Vector3d> model_x;
+  ModelFeatureAtFrameStarts(m, model_x);
+  const Eigen::Vector3d first = m.feature_at_rest + kOff;
+  const Eigen::Vector3d marker = first + Eigen::Vector3d(0, 0.001, 0);  // seen again from frame 5
+  ScriptedBackend backend;
+  backend.script.assign(2, ScriptedFrame{Seen(first)});
+  for (int b = 2; b < 5; ++b) backend.script.push_back(ScriptedFrame{Hidden(m)});
+  backend.fallback.obs = Seen(marker);
+  LoopConfig cfg = Config(ControllerKind::kPid, 30 * kFrameDt);
+  cfg.feature_model.min_nodes = 3;
+  cfg.feature_model.handback_step = 1e-4;
+  cfg.feature_model.carry = LoopConfig::FeatureModel::Carry::kModel;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  ASSERT_EQ(r.frames.size(), 30u) << r.reason;
+  const Eigen::Vector3d offset = first - model_x[1];
+  auto feature = [&](int b) { return Eigen::Vector3d(r.frames[b].error + m.setup.desired); };
+  EXPECT_EQ(r.frames[4].feature_source, FrameRecord::FeatureSource::kModel);
+  EXPECT_EQ(r.frames[5].feature_source, FrameRecord::FeatureSource::kMarker);
+  const Eigen::Vector3d carried_5 = model_x[5] + offset;
+  const double d = (carried_5 - marker).norm();
+  ASSERT_GT(d, 0.0008);
+  EXPECT_NEAR((feature(5) - carried_5).norm(), 1e-4, 1e-12);  // one step from the carried one
+  EXPECT_NEAR(r.frames[5].handback_offset, d - 1e-4, 1e-12);
+  int gone = -1;
+  for (int b = 6; b < 30; ++b) {
+    const double expected = std::max(0.0, d - (b - 4) * 1e-4);
+    EXPECT_NEAR(r.frames[b].handback_offset, expected, 1e-12) << b;
+    EXPECT_NEAR((feature(b) - marker).norm(), expected, 1e-12) << b;
+    EXPECT_LE((feature(b) - feature(b - 1)).norm(), 1e-4 + 1e-12) << b;  // the marker is still
+    if (expected == 0 && gone < 0) gone = b;
+  }
+  ASSERT_GT(gone, 0);
+  EXPECT_EQ(r.frames[gone].error, marker - m.setup.desired);  // the marker's own, exactly
 }
 
 TEST(ClosedLoop, KilledWhenTheCallbackStopsItEvenOnAStoppingFrame) {

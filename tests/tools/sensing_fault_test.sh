@@ -6,7 +6,10 @@
 set -u
 bin="$1"; src="$2"
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
-small=(--set /coarse/nodes=2059 --set /truth/nodes=2059 --set /sensing=camera --cache "$tmp/cache" -q)
+# the marker's frames as invalid as the others: the feature carried on the model is
+# hidden_marker_test.sh's
+small=(--set /coarse/nodes=2059 --set /truth/nodes=2059 --set /sensing=camera --set /loop/feature_model/enabled=false
+       --cache "$tmp/cache" -q)
 faults='[{"kind":"occlude_marker","from_s":0.5,"to_s":0.8},{"kind":"no_object","from_s":1.2,"to_s":1.5},{"kind":"nan_depth","from_s":1.9,"to_s":2.2},{"kind":"repeat_frame","from_s":2.6,"to_s":2.9}]'
 "$bin" run "$src/scenarios/paper/S-N-pa.json" --out "$tmp/faults" "${small[@]}" --set /loop/duration_s=3.3 \
   --set "/camera/faults=$faults" || { echo "FAIL: fault run failed"; exit 1; }
