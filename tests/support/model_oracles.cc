@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <limits>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "core/model/propagation_detail.h"
@@ -107,7 +108,14 @@ Propagation PropagateFrameReference(const MsmModel& model, const MsmState& start
 }
 
 StaticSystem StaticGammaSystem(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op) {
-  const int m = SingleManipulated(model);
+  SingleManipulated(model);
+  return StaticGammaSystemForTool(model, x, op, 0);
+}
+
+StaticSystem StaticGammaSystemForTool(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op, int tool) {
+  if (tool < 0 || tool >= static_cast<int>(model.manipulated.size()))
+    throw std::invalid_argument("oracle: tool " + std::to_string(tool) + " out of range");
+  const int m = model.manipulated[static_cast<size_t>(tool)];
   StaticSystem sys;
   sys.index.assign(model.num_nodes, -1);
   int num_free = 0;
@@ -150,8 +158,13 @@ StaticSystem StaticGammaSystem(const MsmModel& model, const Eigen::Matrix3Xd& x,
 }
 
 GammaField StaticGamma(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op) {
-  const int m = SingleManipulated(model);
-  const StaticSystem sys = StaticGammaSystem(model, x, op);
+  SingleManipulated(model);
+  return StaticGammaForTool(model, x, op, 0);
+}
+
+GammaField StaticGammaForTool(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op, int tool) {
+  const StaticSystem sys = StaticGammaSystemForTool(model, x, op, tool);
+  const int m = model.manipulated[static_cast<size_t>(tool)];
   Eigen::SparseLU<Eigen::SparseMatrix<double>> lu;
   lu.compute(sys.a);
   if (lu.info() != Eigen::Success)

@@ -46,6 +46,12 @@ struct StaticSystem {
 };
 StaticSystem StaticGammaSystem(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op);
 
+// The same for one tool of a model with several manipulated nodes: B from the springs to
+// manipulated node `tool` alone, every other manipulated node held (gamma 0, like a fixed
+// node). With one tool, StaticGamma and StaticGammaSystem are these with tool 0.
+StaticSystem StaticGammaSystemForTool(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op, int tool);
+GammaField StaticGammaForTool(const MsmModel& model, const Eigen::Matrix3Xd& x, SpringOperator op, int tool);
+
 // Static case by running the tangent recursion with a step profile until it converges
 // (max change < tol) or max_substeps; model held still. Returns gamma of every node.
 GammaField StaticGammaByRecursion(const MsmModel& model, const MsmState& state, double tol,
