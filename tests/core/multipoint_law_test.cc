@@ -217,6 +217,30 @@ TEST(MultiPointLaw, WeightedLeastSquaresSolvesTheNormalEquations) {
   }
 }
 
+// (M13): on a linear plant with Gamma fixed, the quasi-static law (no delay, unsaturated)
+// drives the stacked error to the weighted least-squares residual of the initial error,
+// at the rate (1 - G_p dt) in Gamma's range; with F < M to zero.
+TEST(MultiPointLaw, ClosedLoopOnALinearPlantEndsAtTheWeightedResidual) {
+  for (const auto& [f, m] : {std::pair{2, 1}, std::pair{3, 2}, std::pair{1, 2}}) {
+    const Eigen::MatrixXd g = Gamma(f, m, 1.7);
+    const Eigen::VectorXd e0 = Vec(3 * f, 0.5, 0.02);
+    const Eigen::VectorXd w = Vec(f, 0.9, 1).cwiseAbs() + Eigen::VectorXd::Constant(f, 0.2);
+    const Eigen::VectorXd r = WeightedLeastSquaresResidual(g, e0, w);
+    MultiPaInputs in;
+    in.gamma = g;
+    in.weights = w;
+    in.error = e0;
+    const PaGains qs = Gains(PaLaw::kQuasiStatic);
+    for (int b = 0; b < 2000; ++b) in.error += g * (in.frame_dt * ComputeMultiPaCommand(in, qs).velocity);
+    EXPECT_LT((in.error - r).norm(), 1e-12 * e0.norm()) << f << " " << m;
+    if (f > m) {
+      EXPECT_GT(r.norm(), 0.05 * e0.norm());
+    } else {
+      EXPECT_LT(r.norm(), 1e-13 * e0.norm());
+    }
+  }
+}
+
 // F < M: the minimum-norm command, which meets the stacked equation exactly; with
 // Gamma = [I I] both tools take half the move; the weights drop out; a command in flight
 // enters through E^ = E + Gamma dt v_in-flight (Q2).

@@ -292,6 +292,28 @@ TEST(StackedStaticGamma, EveryColumnIsTheSettledMapsDerivativeAndTheLuOracles) {
   }
 }
 
+// The one-frame recursion never reset (kAccumulated), run frame after frame at rest with
+// every tool held, tends to the static solve's stacked gamma^inf (III-A: the settled
+// response), tool by tool: the two stacked paths agree with each other.
+TEST(StackedStaticGamma, AccumulatedPropagationTendsToTheStaticSolve) {
+  const MultiSetup s = MakeMultiSetup(2);
+  const ToolViews views(s.model);
+  const MsmState rest = MakeRestState(s.model);
+  StackedStaticGammaSolver cg(2);
+  ASSERT_TRUE(SolveStaticGammaCgStacked(views, rest.x, cg, 1e-12, 5000));
+  const Eigen::MatrixXd stat = StackedStaticGamma(s.features, cg);
+  StackedPropagationState state(views);
+  FrameSpec frame;
+  StackedPropagation p;
+  double early = 0;
+  for (int f = 0; f < 900; ++f) {
+    p = PropagateFrameStacked(views, rest, s.features, frame, PropagationMode::kAccumulated, state);
+    if (f == 30) early = (p.gamma_f - stat).norm();
+  }
+  EXPECT_GT(early, 1e-3 * stat.norm()) << "one second in, the response has not settled yet";
+  EXPECT_LT((p.gamma_f - stat).norm(), 1e-8 * stat.norm()) << p.gamma_f << "\nstatic\n" << stat;
+}
+
 // F = M = 1 (and F = 2): the stacked solve is SolveStaticGammaCg on the model itself, bit
 // for bit (warm start and the next solve included).
 TEST(StackedStaticGamma, OneToolIsSolveStaticGammaCgBitForBit) {
