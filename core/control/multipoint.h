@@ -1,6 +1,6 @@
 // The laws of controllers.h for F feature points and M manipulated points (the tools),
 // on the stacked gamma (3F x 3M) of core/model/propagation_multi.h and
-// static_gamma_multi.h. Derivation: docs/multipoint.md (M6)-(M12).
+// static_gamma_multi.h. Derivation: docs/multipoint.md (M6)-(M13).
 //
 // Per-point weights w_p > 0 are normalised by the largest, w^_p = w_p / max_q w_q (the
 // heaviest point weighs 1; with one point w^ = 1 exactly), Omega = diag(sqrt(w^_p) I_3).

@@ -1,5 +1,5 @@
 // Several feature points and several manipulated points: the propagation matrix stacked
-// to 3F x 3M and the drift of every feature over one frame (docs/multipoint.md (M1)-(M4)).
+// to 3F x 3M and the drift of every feature over one frame (docs/multipoint.md (M1)-(M3)).
 //
 // With M manipulated nodes m_1..m_M (the tools) the one-frame map is, to first order,
 //   x_i^S = ^ind x_i^S + sum_k gamma_i^(k) Delta_k                                   (M1)

@@ -1,9 +1,9 @@
 // The static propagation matrix gamma^inf (III-A) stacked to 3F x 3M: several feature
-// points, several manipulated points (docs/multipoint.md (M5)).
+// points, several manipulated points (docs/multipoint.md (M4)-(M5)).
 //
 // At x with every tool held, tool k's columns solve (G1) of static_gamma.h with
 // gamma_(m_k) = I and gamma = 0 on the other tools and the fixed nodes:
-//   A u^(k)_c = b^(k)_c,   b^(k)_(c,i) = P(S_(i m_k)) e_c  (i a free neighbour of m_k),
+//   (M4) A u^(k)_c = b^(k)_c,   b^(k)_(c,i) = P(S_(i m_k)) e_c  (i a free neighbour of m_k),
 // one operator A for all k (its free set excludes every tool), M right-hand-side sets. Set k
 // is SolveStaticGammaCg on tool k's view (propagation_multi.h: the other tools fixed where
 // they stand), whose operator is A and whose right-hand side is b^(k). By superposition
