@@ -277,6 +277,7 @@ struct NetFtForce::Reader {
   int bias_generation = 0;
   std::mutex monitor_mutex;  // held while the monitor runs
   Monitor monitor;
+  double max_check_gap_s = 0;  // (mutex) NetFtForce::max_check_gap_s
 
   ForceReading Snapshot() {  // (mutex held)
     ForceReading r = latest;
@@ -338,6 +339,7 @@ void NetFtForce::Reader::Record(const uint8_t* rec) {
 }
 
 void NetFtForce::Reader::Run() {
+  SteadyClock::time_point last_check = SteadyClock::now();
   for (;;) {
     {
       std::lock_guard<std::mutex> lock(mutex);
@@ -359,6 +361,9 @@ void NetFtForce::Reader::Run() {
     {
       std::lock_guard<std::mutex> lock(mutex);
       r = Snapshot();
+      const SteadyClock::time_point now = SteadyClock::now();
+      max_check_gap_s = std::max(max_check_gap_s, std::chrono::duration<double>(now - last_check).count());
+      last_check = now;
     }
     std::lock_guard<std::mutex> lock(monitor_mutex);
     if (monitor) monitor(r);
@@ -439,6 +444,11 @@ std::string NetFtForce::Name() const { return "netft:" + options_.host + ":" + s
 ForceReading NetFtForce::Latest() {
   std::lock_guard<std::mutex> lock(reader_->mutex);
   return reader_->Snapshot();
+}
+
+double NetFtForce::max_check_gap_s() const {
+  std::lock_guard<std::mutex> lock(reader_->mutex);
+  return reader_->max_check_gap_s;
 }
 
 Eigen::Matrix<double, 6, 1> NetFtForce::bias() const {

@@ -108,6 +108,11 @@ class NetFtForce final : public ForceSource {
   Eigen::Matrix<double, 6, 1> bias() const;
   // Whether the last Bias() measured a force above max_preload_n (and so applied nothing).
   bool last_tare_refused() const;
+  // The longest wall time [s] between two of the reader's checks (each runs the monitor on
+  // the latest reading: its age against the timeout), nominally the 10 ms poll; longer
+  // when the reader thread could not run (a loaded machine). A silent sensor is stopped
+  // within the timeout plus this.
+  double max_check_gap_s() const;
   struct Reader;  // the thread's state (rig/netft_force.cc)
 
  private:

@@ -624,7 +624,8 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
              {"torque_unit", n->options().torque_unit},
              {"bias_force_n", {b[0], b[1], b[2]}},
              {"bias_torque_nm", {b[3], b[4], b[5]}},
-             {"max_preload_n", n->options().max_preload_n}};
+             {"max_preload_n", n->options().max_preload_n},
+             {"max_check_gap_ms", 1e3 * n->max_check_gap_s()}};
   }
   return {{"arm", rig.arm->Name()},
           {"camera", rig.frames->Name()},

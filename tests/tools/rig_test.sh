@@ -125,8 +125,10 @@ check "$tmp/silent" safety_stop force_sensor
 import json, re, sys
 r = json.load(open(sys.argv[1] + "/summary.json"))["rig"]
 age = float(re.search(r"silent for ([0-9.]+) s", r["safety_reason"]).group(1))
-print("rig_test: silent     stopped when the last reading was %.0f ms old (stated: 250 ms + 10 ms poll + one frame)" % (1e3 * age))
-assert age <= 0.25 + 0.01 + 0.0333 + 0.06, age
+gap = r["netft"]["max_check_gap_ms"] / 1e3  # the reader's longest wait between checks (10 ms poll, longer under load)
+print("rig_test: silent     stopped when the last reading was %.0f ms old (stated: 250 ms + the reader's check gap, "
+      "%.0f ms measured, + one frame)" % (1e3 * age, 1e3 * gap))
+assert 0.25 <= age <= 0.25 + max(0.01, gap) + 0.0333 + 0.06, (age, gap)
 assert r["force_samples"] >= 500 and r["netft"]["counts_per_force"] == 1000000, r
 PY
 # a contact preload at the start tare (3 N, served in lbf): refused before motion (exit 4,
