@@ -208,6 +208,10 @@ softservo_test(plan_test SOURCES core/plan_test.cc LIBS softservo::plan softserv
 # `softservo plan` as a user meets it: exit codes, plan.json's work counts, progress, budget
 add_test(NAME plan_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/plan_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(plan_cli_test PROPERTIES LABELS "gmsh" TIMEOUT 600)
+# the plan beside the run: `run --plan`, `run --require-feasible` (exit 5 before any frame),
+# `rig` refusing an infeasible task, a sweep file's /plan
+add_test(NAME predict_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/predict_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(predict_cli_test PROPERTIES LABELS "gmsh" TIMEOUT 600)
 # the plan of L-F at 2059 coarse nodes: the fast path against the direct one
 softservo_test(plan_scenario_test SOURCES tools/plan_scenario_test.cc LIBS softservo::experiment softservo::test_support LABEL regression)
 target_compile_definitions(plan_scenario_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

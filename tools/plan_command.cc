@@ -128,6 +128,43 @@ std::string PlanProgressLine(const PlanProgress& p, double elapsed_s) {
   return buf;
 }
 
+PlanOptions CommandPlanOptions(PlanSolver solver, double max_seconds,
+                               const std::function<void(const std::string&)>& progress) {
+  PlanOptions po;
+  po.solver = solver;
+  // the budget's clock starts at the first question (the model build excluded)
+  auto start = std::make_shared<std::optional<double>>();
+  auto elapsed = [start] {
+    if (!*start) *start = Now();
+    return Now() - **start;
+  };
+  po.stop = [elapsed, max_seconds] {
+    const double t = elapsed();
+    return max_seconds > 0 && t > max_seconds;
+  };
+  if (progress) po.progress = [elapsed, progress](const PlanProgress& p) { progress(PlanProgressLine(p, elapsed())); };
+  return po;
+}
+
+PlanGate PlanBeforeMotion(const Scenario& s, const std::string& cache_dir, double max_seconds,
+                          const std::function<void(const std::string&)>& log) {
+  auto line = [&](const std::string& text) {
+    if (log) log("plan: " + text);
+  };
+  const PlanOptions po = CommandPlanOptions(PlanSolver::kAuto, max_seconds, line);
+  const ScenarioPlan sp = PlanScenario(s, cache_dir, line, po);
+  PlanGate g;
+  g.plan = PlanJson(s, sp);
+  g.feasible = sp.plan.solved && sp.plan.feasible;
+  const std::string why = sp.plan.solved ? sp.plan.reason : "no plan: " + sp.plan.reason;
+  if (!g.feasible) g.refusal = "refused: the plan predicts the task infeasible: " + why;
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "%s in %.2f s (%d trials): ", g.feasible ? "feasible" : "infeasible", sp.seconds,
+                sp.plan.iterations);
+  line(buf + why);
+  return g;
+}
+
 int PlanCommand(const PlanCommandOptions& opt) {
   const std::optional<Scenario> loaded = LoadScenario(opt);
   if (!loaded) return 2;
@@ -150,17 +187,9 @@ int PlanCommand(const PlanCommandOptions& opt) {
               << "\"; nothing written\n";
     return 2;
   }
-  // the budget and the progress line (the clock is here, not in core/)
-  double start = 0;
-  bool started = false;
-  auto elapsed = [&] { return Now() - start; };
-  po.stop = [&] {
-    if (!started) start = Now(), started = true;
-    return opt.max_seconds > 0 && elapsed() > opt.max_seconds;
-  };
-  po.progress = [&](const PlanProgress& p) {
-    if (!opt.quiet) std::cerr << "[" << s.name << "] " << PlanProgressLine(p, elapsed()) << "\n";
-  };
+  po = CommandPlanOptions(po.solver, opt.max_seconds, [&](const std::string& line) {
+    if (!opt.quiet) std::cerr << "[" << s.name << "] " << line << "\n";
+  });
   ScenarioPlan sp;
   try {
     sp = PlanScenario(s, cache, log, po);

@@ -38,6 +38,35 @@ std::string PlanSummaryText(const Scenario& s, const ScenarioPlan& p);
 // distance to the target, the equilibrium's force residual, the trust radius, elapsed.
 std::string PlanProgressLine(const PlanProgress& p, double elapsed_s);
 
+// The plan's options as `softservo plan` sets them: `solver`, the budget `max_seconds` of
+// wall time from the first trial (<= 0: none; the clock is here, not in core/) and each
+// trial's PlanProgressLine handed to `progress` (may be empty).
+PlanOptions CommandPlanOptions(PlanSolver solver, double max_seconds,
+                               const std::function<void(const std::string&)>& progress);
+
+// The exit code of a command that refused a task the plan predicts infeasible, before any
+// motion (`run --require-feasible`, `rig` on a real arm): docs/commands.md#exit.
+inline constexpr int kInfeasibleExit = 5;
+
+// Whether a command refuses a task the plan predicts infeasible: always with
+// --require-feasible; on real hardware unless --allow-infeasible.
+inline bool RefusesInfeasible(bool real_hardware, bool allow_infeasible, bool require_feasible) {
+  return require_feasible || (real_hardware && !allow_infeasible);
+}
+
+// The plan before a run (`run --plan`, `run --require-feasible`, `rig` on a real arm):
+// the scenario's plan exactly as `softservo plan` computes it (PlanScenario, the auto
+// solver, the budget max_seconds), for summary.json's "plan" (plan.json's object).
+struct PlanGate {
+  nlohmann::json plan;   // PlanJson
+  bool feasible = false;  // planned, and the predicted residual within the band (converged or not)
+  std::string refusal;    // when not feasible: "refused: the plan predicts the task infeasible: <its reason>"
+};
+// Throws as PlanScenario does (std::runtime_error, MsmBuildError) when the coarse model
+// cannot be built. `log` gets the plan's lines ("plan: ..."), progress included.
+PlanGate PlanBeforeMotion(const Scenario& s, const std::string& cache_dir, double max_seconds,
+                          const std::function<void(const std::string&)>& log);
+
 // Exit codes: 0 planned (feasible or not: plan.json says which), 2 bad input (nothing
 // written), 3 no plan (the model could not be built or has no equilibrium at the start)
 // or not converged (the budget --max-seconds or the trial cap ran out: plan.json holds the

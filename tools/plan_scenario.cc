@@ -35,7 +35,9 @@ ScenarioPlan PlanScenario(const Scenario& s, const std::string& cache_dir,
   p.mesh = coarse.mesh;
   const MsmModel& model = *coarse.model;
   p.task.feature = coarse.setup.feature;
-  p.task.desired = p.task.feature.Position(model.rest_position) - s.initial_error;
+  // the desired point: /task/desired_mm when given, as run and rig take it; else the
+  // coarse feature at rest - e(0) (run: the settled truth's; rig: the first observed)
+  p.task.desired = s.desired ? *s.desired : p.task.feature.Position(model.rest_position) - s.initial_error;
   p.task.workspace.box_min = s.robot.box_min;
   p.task.workspace.box_max = s.robot.box_max;
   p.task.workspace.floor_z = s.robot.min_tip_z;

@@ -21,7 +21,8 @@ struct ScenarioPlan {
 };
 
 // The plan of scenario s on its coarse model, meshed through the cache in cache_dir. The
-// desired point is the coarse feature at rest minus e(0). Throws std::runtime_error
+// desired point is /task/desired_mm when the scenario gives it, else the coarse feature at
+// rest minus e(0). Throws std::runtime_error
 // (MsmBuildError for an unstable model) when the model cannot be built.
 ScenarioPlan PlanScenario(const Scenario& s, const std::string& cache_dir,
                           const std::function<void(const std::string&)>& log = {}, const PlanOptions& options = {});

@@ -32,6 +32,7 @@
 #include "tools/io/json_reader.h"
 #include "tools/io/output_folder.h"
 #include "tools/io/run_output.h"
+#include "tools/plan_command.h"
 #include "tools/run_recording.h"
 #include "tools/scenario.h"
 #include "tools/signals.h"
@@ -897,6 +898,47 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
 
 }  // namespace
 
+// The plan before motion (tools/plan_command.h): for a real arm unless --allow-infeasible,
+// for any with --require-feasible; after the scenario's and the calibration's checks and
+// before the build's limits and any device. A task the plan predicts infeasible is refused:
+// the folder gets config.json and summary.json (status "refused", the plan), exit 5.
+// -1 to go on (the plan feasible, or not asked for), else the exit code (message printed).
+int RefuseInfeasible(const RigOptions& opt, const RigChoices& c, const Scenario& scenario,
+                     const nlohmann::json& resolved) {
+  if (!RefusesInfeasible(RealArm(c), opt.allow_infeasible, opt.require_feasible)) return -1;
+  const double wall_start = Now();
+  PlanGate plan;
+  try {
+    plan = PlanBeforeMotion(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir, opt.plan_max_seconds,
+                            [&](const std::string& line) {
+                              if (!opt.quiet) std::cerr << "[" << scenario.name << "] " << line << "\n";
+                            });
+  } catch (const std::exception& e) {
+    return Refuse(std::string("the plan before motion failed: ") + e.what(), 3);
+  }
+  if (plan.feasible) return -1;
+  const std::string why = plan.refusal + (RealArm(c) ? " (a real arm; --allow-infeasible to run it anyway)"
+                                                     : " (--require-feasible)");
+  const fs::path out(opt.out);
+  const io::OutputFolder folder{"softservo rig", "run", "use --overwrite", {"timeseries.csv", "config.json"}};
+  if (const int code = io::PrepareOutputFolder(folder, out, opt.overwrite); code != 0) return code;
+  try {
+    LoopResult r;
+    r.status = RunStatus::kRefused;
+    r.reason = why;
+    nlohmann::json s = io::SummaryJson(r, Now() - wall_start, 0.0, scenario.seed, io::Sha256Hex(resolved.dump()),
+                                       SoftservoVersion());
+    s["scenario"] = scenario.name;
+    s["plan"] = plan.plan;
+    io::WriteFileAtomic((out / "config.json").string(), resolved.dump(2) + "\n");
+    io::WriteFileAtomic((out / "summary.json").string(), s.dump(2) + "\n");
+  } catch (const std::exception& e) {
+    std::cerr << "softservo rig: " << e.what() << "\n";
+  }
+  std::cerr << "softservo rig: " << why << "; the arm was not moved\n";
+  return kInfeasibleExit;
+}
+
 int RunRig(const RigOptions& opt) {
   RigChoices choices;
   if (const int code = CheckOptions(opt, choices); code != 0) return code;
@@ -924,6 +966,7 @@ int RunRig(const RigOptions& opt) {
                   "/robot/workspace_max_mm [mm, table frame] around the object, got the unbounded default): a real arm "
                   "moves only inside a box the lab chose",
                   kRefused);
+  if (const int code = RefuseInfeasible(opt, choices, *loaded, resolved); code >= 0) return code;
   if (const int code = CheckBuild(choices); code != 0) return code;
   if (!opt.record.empty() && choices.camera.from(Source::kLab)) {
     if (const std::string why = RecordRefusal(*loaded, opt.record); !why.empty()) {
@@ -1046,6 +1089,16 @@ void AddRigCommand(CLI::App& app) {
   c->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
   c->add_option("--threads", opt->threads, "Worker threads inside a frame (0 = the CPUs this process may use)")
       ->check(CLI::Range(0, 256));
+  CLI::Option* allow = c->add_flag("--allow-infeasible", opt->allow_infeasible,
+                                   "A real arm: run a task the plan predicts infeasible (by default refused before "
+                                   "motion, exit 5)");
+  c->add_flag("--require-feasible", opt->require_feasible,
+              "Any arm: plan the task first and refuse it, before motion, when the plan predicts it infeasible (exit "
+              "5; a real arm does so by default)")
+      ->excludes(allow);
+  c->add_option("--plan-max-seconds", opt->plan_max_seconds,
+                "The plan's time budget in seconds (as `softservo plan --max-seconds`; default 60, 0: none)")
+      ->check(CLI::Range(0.0, 1e6));
   c->add_flag("--overwrite", opt->overwrite, "Replace a run already in --out");
   c->add_flag("--quiet,-q", opt->quiet, "No progress output");
   c->callback([opt] {

@@ -57,6 +57,11 @@ struct RigOptions {
   // the tip's box is the scenario's /robot/workspace_min_mm, workspace_max_mm; a scenario
   // without them (a simulated arm only): the start +- this [mm] (z: down to the floor)
   double workspace_margin_mm = 150;
+  // the plan before motion (tools/plan_command.h): a real arm refuses a task the plan
+  // predicts infeasible unless allow_infeasible; require_feasible asks it of any arm
+  bool allow_infeasible = false;
+  bool require_feasible = false;
+  double plan_max_seconds = 60;  // [s] the plan's budget; <= 0: none
 };
 
 // Exit codes as `softservo run` (0, 2 bad input, 3 setup failed, 128 + the signal when
@@ -67,7 +72,10 @@ struct RigOptions {
 // scenario without a workspace box for a real arm; a box beyond the arm's reach or
 // without the start tip; limits not confirmed on a terminal; the arm's start tip farther
 // than 10 mm from the coarse model's surface; the first valid frame's marker or table
-// beyond their tolerances of the model's feature and the table frame, rig/sight_check.h).
+// beyond their tolerances of the model's feature and the table frame, rig/sight_check.h);
+// 5 (kInfeasibleExit) when the plan predicts the task infeasible (a real arm unless
+// --allow-infeasible, any arm with --require-feasible): summary.json status "refused",
+// before any device is opened.
 int RunRig(const RigOptions& options);
 
 void AddRigCommand(CLI::App& app);

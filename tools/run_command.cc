@@ -18,6 +18,7 @@
 #include "tools/io/digest.h"
 #include "tools/io/run_output.h"
 #include "tools/io/vtu_writer.h"
+#include "tools/plan_command.h"
 #include "tools/run_recording.h"
 #include "tools/scenario.h"
 #include "tools/signals.h"
@@ -181,7 +182,7 @@ struct RunIdentity {
 // Builds the experiment, runs the loop, writes timeseries.csv, the .vtu files and
 // summary.json. Returns the exit code (0, or 128 + the signal when interrupted).
 int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out, const RunIdentity& id,
-                  const Log& log, const std::string& config_text) {
+                  const Log& log, const std::string& config_text, const nlohmann::json* plan) {
   const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
   // the worker threads (no result depends on them): the truth's settling, then the loop
   scenario.loop.threads = opt.threads > 0 ? opt.threads : AvailableCpus();
@@ -211,6 +212,7 @@ int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out
   summary["threads"] = scenario.loop.threads;
   summary["model"] = exp.info;
   summary["desired_mm"] = {1e3 * result.desired.x(), 1e3 * result.desired.y(), 1e3 * result.desired.z()};
+  if (plan) summary["plan"] = *plan;
   if (video) CloseVideo(*video, out, summary);
   if (recording) {
     recording->writer->Finish();
@@ -230,13 +232,15 @@ int RunExperiment(const RunOptions& opt, Scenario& scenario, const fs::path& out
 // summary.json of a run that ends without its loop's result (an error, a signal during
 // setup); never throws (a failure to write it is printed).
 void WriteEndSummary(const fs::path& out, const Scenario& scenario, const RunIdentity& id, RunStatus status,
-                     const std::string& reason) {
+                     const std::string& reason, const nlohmann::json* plan = nullptr) {
   LoopResult r;
   r.status = status;
   r.reason = reason;
   try {
     nlohmann::json s = io::SummaryJson(r, Now() - id.wall_start, 0.0, scenario.seed, id.config_sha, id.version);
     s["scenario"] = scenario.name;
+    s["controller"] = ControllerName(scenario.loop.controller);
+    if (plan) s["plan"] = *plan;
     io::WriteFileAtomic((out / "summary.json").string(), s.dump(2) + "\n");
   } catch (const std::exception& e) {
     std::cerr << "softservo run: " << e.what() << "\n";
@@ -265,18 +269,32 @@ int RunScenario(const RunOptions& opt) {
     std::cerr << "\nsoftservo run: " << reason << "\n";
   });
   int code = 0;
+  std::optional<PlanGate> plan;  // --plan, --require-feasible
+  const nlohmann::json* plan_json = nullptr;
   try {
     io::WriteFileAtomic((out / "config.json").string(), config_text);
     test_seams::CrashRunIfRequested(out);
-    code = RunExperiment(opt, scenario, out, id, log, config_text);
+    if (opt.plan || opt.require_feasible) {
+      // the plan, before the truth is built and before any frame (docs/commands.md#run-plan)
+      plan = PlanBeforeMotion(scenario, opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir,
+                              opt.plan_max_seconds, log);
+      plan_json = &plan->plan;
+      if (opt.require_feasible && !plan->feasible) {
+        signals::ClearStopAction();
+        WriteEndSummary(out, scenario, id, RunStatus::kRefused, plan->refusal + " (--require-feasible)", plan_json);
+        std::cerr << "softservo run: " << plan->refusal << " (--require-feasible; no frame was run)\n";
+        return kInfeasibleExit;
+      }
+    }
+    code = RunExperiment(opt, scenario, out, id, log, config_text, plan_json);
   } catch (const MsmBuildError& e) {
     // a model refused by its stability check: the run is "unstable", not an error
     signals::ClearStopAction();
-    WriteEndSummary(out, scenario, id, RunStatus::kUnstable, e.what());
+    WriteEndSummary(out, scenario, id, RunStatus::kUnstable, e.what(), plan_json);
     std::cerr << "softservo run: " << e.what() << "\n";
   } catch (const std::exception& e) {
     signals::ClearStopAction();
-    WriteEndSummary(out, scenario, id, RunStatus::kError, e.what());
+    WriteEndSummary(out, scenario, id, RunStatus::kError, e.what(), plan_json);
     std::cerr << "softservo run: " << e.what() << "\n";
     code = 3;
   }
@@ -304,6 +322,17 @@ void AddRunCommand(CLI::App& app) {
   run->add_option("--record", opt->record,
                   "Record every camera frame (colour, 16-bit mm depth, tool pose, force, command) into this session "
                   "folder for `softservo replay` (needs /sensing = camera)");
+  run->add_flag("--plan", opt->plan,
+                "Plan the task first, as `softservo plan` does (from the coarse model alone, before anything moves), "
+                "and store the plan in summary.json (\"plan\"): predicted feasible or not, why, the tool's end, the "
+                "residual, |F|, gamma's singular values, the work and time");
+  run->add_flag("--require-feasible", opt->require_feasible,
+                "Plan the task first (implies --plan) and refuse it, before any motion, when the plan predicts it "
+                "infeasible: exit 5, summary.json with status \"refused\" and the plan's reason, no frame run");
+  run->add_option("--plan-max-seconds", opt->plan_max_seconds,
+                  "The plan's time budget in seconds (as `softservo plan --max-seconds`; default 60, 0: none); a plan "
+                  "that runs out is the best point so far, not converged")
+      ->check(CLI::Range(0.0, 1e6));
   run->callback([opt] {
     const int code = RunScenario(*opt);
     if (code != 0) throw CLI::RuntimeError(code);

@@ -24,11 +24,16 @@ struct RunOptions {
   bool video = false;  // also write video.mp4 of the camera's view (needs /sensing = camera)
   int threads = 0;     // worker threads of the loop (0: the CPUs this process may use)
   std::string record;  // --record SESSION: store every camera frame for `softservo replay` (tools/run_recording.h)
+  bool plan = false;              // --plan: the plan before the run, in summary.json's "plan"
+  bool require_feasible = false;  // --require-feasible: the plan, and a task it predicts infeasible refused
+  double plan_max_seconds = 60;   // [s] the plan's budget (as `softservo plan --max-seconds`); <= 0: none
 };
 
 // Exit codes: 0 run done (whatever its status), 2 bad input (nothing written),
 // 3 the run could not be set up or written (a summary with status "error" is left
-// when the folder could be made), 130 interrupted (summary written).
+// when the folder could be made), 5 refused by --require-feasible (kInfeasibleExit: the
+// plan predicts the task infeasible; summary.json says so with status "refused", no
+// frame run, no timeseries.csv), 130 interrupted (summary written).
 int RunScenario(const RunOptions& options);
 
 void AddRunCommand(CLI::App& app);

@@ -85,6 +85,7 @@ int RunSweep(const SweepOptions& opt) {
   }
   RunContext ctx{SelfExecutable(), out.string(), sweep.base,
                  opt.cache.empty() ? "" : fs::absolute(opt.cache).lexically_normal().string()};
+  ctx.plan = sweep.plan;
   const int jobs = opt.jobs > 0 ? opt.jobs : AvailableCpus();
   // local runs share the CPUs: each gets its part of them (Slurm runs use their allocation)
   if (!slurm_backend) ctx.threads = std::max(1, AvailableCpus() / jobs);

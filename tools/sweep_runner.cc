@@ -133,6 +133,7 @@ std::vector<std::string> RunArguments(const RunContext& ctx, const SweepRun& run
     argv.push_back("--threads");
     argv.push_back(std::to_string(ctx.threads));
   }
+  if (ctx.plan) argv.push_back("--plan");
   for (const std::string& a : SetArguments(run)) argv.push_back(a);
   return argv;
 }

@@ -41,6 +41,7 @@ struct RunContext {
   std::string base;   // the base scenario, absolute
   std::string cache;  // mesh cache passed to the runs with --cache; "" = their default
   int threads = 0;    // --threads of each run; 0 = not passed (the run's default)
+  bool plan = false;  // --plan to each run (the sweep file's /plan)
 };
 
 // The argument vector of `softservo run` for a run (argv[0] = ctx.exe).

@@ -370,6 +370,7 @@ int RunSweepTask(const std::string& dir, const std::string& tasks_file, int inde
   std::map<std::string, int> by_id;
   for (const SweepRun& run : sweep.runs) by_id[run.run_id] = run.index;
   RunContext ctx{SelfExecutable(), fs::absolute(dir).lexically_normal().string(), sweep.base, cache};
+  ctx.plan = sweep.plan;
   StopSignals stop;
   bool all = true;
   for (const std::string& id : tasks[index]) {

@@ -21,7 +21,7 @@ using json = nlohmann::json;
 // The keys of each object of a sweep file (SweepKeys() and the unknown-key check use
 // the same lists).
 const std::vector<std::string> kTopKeys = {"name", "description", "notes", "base", "set",
-                                           "axes", "variants",    "runs",  "seeds"};
+                                           "axes", "variants",    "runs",  "seeds", "plan"};
 const std::vector<std::string> kAxisKeys = {"name", "path", "values", "labels", "description"};
 const std::vector<std::string> kValueKeys = {"label", "set", "axes", "description"};
 const std::vector<std::string> kVariantKeys = {"name", "set", "description"};
@@ -575,6 +575,10 @@ Sweep LoadSweep(const std::string& path, const std::vector<std::string>& overrid
   if (doc.contains("set")) src.defaults = p.Sets(doc["set"], "/set");
   ReadCombos(p, doc, src);
   if (doc.contains("seeds")) src.seeds = p.Seeds(doc["seeds"]);
+  if (doc.contains("plan")) {
+    if (doc["plan"].is_boolean()) sweep.plan = doc["plan"].get<bool>();
+    else p.Error("/plan", "expected true or false (every run with `softservo run --plan`), got " + Describe(doc["plan"]));
+  }
   if (!p.errors().empty()) throw io::ScenarioError(p.errors());
 
   src.base_path = (fs::path(path).parent_path() / base).lexically_normal();
@@ -605,6 +609,7 @@ nlohmann::ordered_json SweepJson(const Sweep& sweep) {
   j["name"] = sweep.name;
   j["base"] = sweep.base;
   j["label_names"] = sweep.label_names;
+  if (sweep.plan) j["plan"] = true;
   j["runs"] = nlohmann::ordered_json::array();
   for (const SweepRun& run : sweep.runs) {
     nlohmann::ordered_json r = RunJson(run);
@@ -624,6 +629,7 @@ Sweep SweepFromJson(const nlohmann::ordered_json& j) {
     sweep.name = j.at("name").get<std::string>();
     sweep.base = j.at("base").get<std::string>();
     sweep.label_names = j.at("label_names").get<std::vector<std::string>>();
+    sweep.plan = j.value("plan", false);
     for (const auto& r : j.at("runs")) {
       SweepRun run;
       run.index = r.at("index").get<int>();

@@ -38,6 +38,7 @@ struct Sweep {
   std::string base;   // the base scenario, absolute (as given: relative to the sweep file)
   std::vector<std::string> label_names;  // every label name, in first-appearance order (runs.csv columns)
   std::vector<SweepRun> runs;
+  bool plan = false;  // /plan: every run with `softservo run --plan` (the plan in its summary.json)
 };
 
 // Reads, expands and validates a sweep file and every run's scenario; throws

@@ -43,6 +43,7 @@ const char* RunStatusName(RunStatus status) {
     case RunStatus::kStalled: return "stalled";
     case RunStatus::kSafetyStop: return "safety_stop";
     case RunStatus::kKilled: return "killed";
+    case RunStatus::kRefused: return "refused";
   }
   return "?";
 }

@@ -239,7 +239,9 @@ struct CommandStats {
 };
 CommandStats ComputeCommandStats(const std::vector<FrameRecord>& frames, double window_s);
 
-enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError, kStalled, kSafetyStop, kKilled };
+// kRefused: never by the loop; `run --require-feasible` and `rig` write it for a task the
+// plan predicts infeasible, refused before any motion (tools/plan_gate.h).
+enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError, kStalled, kSafetyStop, kKilled, kRefused };
 const char* RunStatusName(RunStatus status);
 
 // The loop's own stages, in frame order; LoopStageName gives the keys of

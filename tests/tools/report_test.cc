@@ -687,5 +687,80 @@ TEST_F(ReportTest, PlotManifestGivesAVariantControllerItsOwnGroup) {
   EXPECT_EQ(dls, 1);
 }
 
+// The plans beside the outcomes (docs/report.md#prediction): a tiny sweep whose summaries
+// carry `run --plan`'s plan; the confusion table per controller counted by hand, a run
+// without a plan left out, an ill-typed plan reported and its run counted without it.
+TEST_F(ReportTest, PredictionBesideOutcomeCountsTheConfusionTable) {
+  const fs::path d = root_ / "planned";
+  auto run = [&](const std::string& id, const std::string& ctl, const std::string& summary, const std::string& plan) {
+    Write(d / "runs" / id / "run.json", RunJson(id, "L-F", ctl));
+    std::string s = summary;
+    if (!plan.empty()) s.insert(s.rfind('}'), ", \"plan\": " + plan);
+    Write(d / "runs" / id / "summary.json", s);
+  };
+  auto plan = [](bool feasible, double residual_mm, double force_n, const std::string& binding) {
+    std::ostringstream p;
+    p << "{\"feasible\": " << (feasible ? "true" : "false") << ", \"converged\": true, \"predicted_residual_mm\": "
+      << residual_mm << ", \"tool_force_norm_n\": " << force_n << ", \"binding\": [" << binding
+      << "], \"reason\": \"why\"}";
+    return p.str();
+  };
+  // PA: predicted feasible -> 2 converged, 1 timeout; infeasible -> 1 force_limit, 1 converged, 1 refused
+  run("a1", "pa", Summary("converged", 0.5, 10.0, "8.0", 300), plan(true, 0.01, 9.5, ""));
+  run("a2", "pa", Summary("converged", 0.6, 11.0, "9.0", 300), plan(true, 0.02, 10.5, ""));
+  run("a3", "pa", Summary("timeout", 3.0, 12.0, "null", 900), plan(true, 0.5, 11.0, ""));
+  run("a4", "pa", Summary("force_limit", 9.0, 40.2, "null", 200), plan(false, 8.25, 40.0, "\"force_limit\""));
+  run("a5", "pa", Summary("converged", 0.9, 20.0, "12.0", 400), plan(false, 1.5, 20.0, "\"floor\""));
+  run("a6", "pa",
+      "{\"status\": \"refused\", \"reason\": \"refused: the plan predicts the task infeasible\", \"frames\": 0, "
+      "\"final_error_mm\": 0, \"max_force_n\": 0, \"time_to_1mm_s\": null}",
+      plan(false, 30.0, 40.0, "\"force_limit\", \"floor\""));
+  // PID: one predicted feasible that diverged
+  run("b1", "pid", Summary("diverged", 40.0, 30.0, "null", 100), plan(true, 0.1, 5.0, ""));
+  // no plan: not in the table; an ill-typed plan: a problem, the run counted without it
+  run("c1", "pa", Summary("converged", 0.5, 10.0, "8.0", 300), "");
+  run("c2", "pa", Summary("converged", 0.5, 10.0, "8.0", 300), "\"yes\"");
+  const RunSet set = CollectRuns(d.string());
+  ASSERT_EQ(set.problems.size(), 1u);
+  EXPECT_EQ(set.problems[0].path, "runs/c2/summary.json");
+  EXPECT_THAT(set.problems[0].message, HasSubstr("plan: expected an object with a boolean \"feasible\""));
+  const Report r = ComputeReport(set);
+  EXPECT_EQ(r.set.runs.size(), 9u);
+  EXPECT_EQ(r.planned_runs, 7);
+  ASSERT_EQ(r.prediction.size(), 3u);  // PA, PID, all
+  const PredictionTable& pa = r.prediction[0];
+  EXPECT_EQ(pa.controller, "pa");
+  EXPECT_EQ(pa.feasible.converged, 2);
+  EXPECT_EQ(pa.feasible.not_converged, 1);
+  EXPECT_EQ(pa.feasible.no_outcome, 0);
+  EXPECT_EQ(pa.infeasible.converged, 1);
+  EXPECT_EQ(pa.infeasible.not_converged, 1);
+  EXPECT_EQ(pa.infeasible.no_outcome, 1);
+  EXPECT_EQ(pa.agree(), 3);
+  EXPECT_EQ(pa.with_outcome(), 5);
+  EXPECT_EQ(r.prediction[1].controller, "pid");
+  EXPECT_EQ(r.prediction[1].feasible.not_converged, 1);
+  EXPECT_EQ(r.prediction[2].controller, "all");
+  EXPECT_EQ(r.prediction[2].feasible.total(), 4);
+  EXPECT_EQ(r.prediction[2].infeasible.total(), 3);
+  const std::string md = ReportMarkdown(r, {"softservo report sweep", {}, ""});
+  EXPECT_THAT(md, HasSubstr("## Prediction beside outcome"));
+  EXPECT_THAT(md, HasSubstr("| PA | feasible | 2 | 1 | 0 | 3 |"));
+  EXPECT_THAT(md, HasSubstr("| PA | infeasible | 1 | 1 | 1 | 3 |"));
+  EXPECT_THAT(md, HasSubstr("| PID | feasible | 0 | 1 | 0 | 1 |"));
+  EXPECT_THAT(md, HasSubstr("| all | infeasible | 1 | 1 | 1 | 3 |"));
+  EXPECT_THAT(md, HasSubstr("PA: the prediction named the outcome of 3 of 5 runs with an outcome"));
+  EXPECT_THAT(md, HasSubstr("| a4 | L-F | PA | infeasible | 8.25 | 40.0 | force_limit | force_limit | 9.00 | 40.2 |"));
+  EXPECT_THAT(md, HasSubstr("| a6 | L-F | PA | infeasible | 30.00 | 40.0 | force_limit, floor | refused | – | – |"));
+  EXPECT_THAT(md, Not(HasSubstr("| c1 | L-F | PA | ")));
+  const nlohmann::json j = ReportJson(r, {"softservo report sweep", {}, ""});
+  EXPECT_EQ(j["prediction"]["planned_runs"], 7);
+  EXPECT_EQ(j["prediction"]["tables"][0]["infeasible"]["no_outcome"], 1);
+  EXPECT_EQ(j["prediction"]["tables"][0]["agree"], 3);
+  // a sweep without plans has no such section
+  EXPECT_THAT(ReportMarkdown(ComputeReport(CollectRuns(MakeSweep().string())), {"softservo report sweep", {}, ""}),
+              Not(HasSubstr("Prediction beside outcome")));
+}
+
 }  // namespace
 }  // namespace softservo::report

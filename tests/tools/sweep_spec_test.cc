@@ -227,6 +227,23 @@ nlohmann::json RunScenario(const Sweep& s, const std::string& run_id) {
   return Resolved(doc);
 }
 
+TEST(SweepSpec, PlanKeyReachesTheResolvedSweepAndIsChecked) {
+  const std::string path = Write("plan", R"({"base": "base.json", "plan": true,
+    "axes": [{"name": "controller", "path": "/controller/type", "values": ["pa", "pid"]}]})");
+  const Sweep s = LoadSweep(path);
+  EXPECT_TRUE(s.plan);
+  const nlohmann::ordered_json j = SweepJson(s);
+  EXPECT_EQ(j["plan"], true);
+  EXPECT_TRUE(SweepFromJson(j).plan);  // the Slurm tasks read it back
+  // without the key: false, and sweep.json as before (no "plan")
+  const Sweep plain = LoadSweep(Write("noplan", R"({"base": "base.json", "runs": [{"name": "a"}]})"));
+  EXPECT_FALSE(plain.plan);
+  EXPECT_FALSE(SweepJson(plain).contains("plan"));
+  EXPECT_FALSE(SweepFromJson(SweepJson(plain)).plan);
+  EXPECT_THAT(ErrorsOf(Write("badplan", R"({"base": "base.json", "plan": 1, "runs": [{"name": "a"}]})")),
+              HasSubstr("sweep.json: /plan: expected true or false (every run with `softservo run --plan`), got number 1"));
+}
+
 TEST(SweepSpec, RunIdsAreSanitisedLabelsAndRunWhenThereAreNone) {
   // no axes, variants, runs or seeds: one run, id "run", named so
   const Sweep one = LoadSweep(Write("single", R"({"base": "base.json", "set": {"/controller/gp": 0.5}})"));

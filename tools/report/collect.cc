@@ -185,6 +185,33 @@ void ApplySummaryIdentity(const json& s, RunRecord& r) {
   if (s.contains("seed") && s["seed"].is_number_unsigned()) r.seed = s["seed"].get<uint64_t>();
 }
 
+// The summary's plan (`softservo run --plan`): an object with a boolean "feasible"; the
+// numbers where typed. Anything else is a problem naming the file (the run is kept, without
+// its plan).
+void ApplySummaryPlan(const json& s, const std::string& rel, RunRecord& r, std::vector<Problem>& problems) {
+  if (!s.contains("plan")) return;
+  const json& p = s["plan"];
+  if (!p.is_object() || !p.contains("feasible") || !p["feasible"].is_boolean()) {
+    problems.push_back({rel, "plan: expected an object with a boolean \"feasible\" (softservo run --plan), got " +
+                                 std::string(p.is_object() ? "an object without it" : p.type_name()) +
+                                 " (the run is counted without its plan)"});
+    return;
+  }
+  PlanPrediction plan;
+  plan.feasible = p["feasible"].get<bool>();
+  if (p.contains("converged") && p["converged"].is_boolean()) plan.converged = p["converged"].get<bool>();
+  auto number = [&](const char* key) {
+    return p.contains(key) && p[key].is_number() ? p[key].get<double>() : kNaN;
+  };
+  plan.residual_mm = number("predicted_residual_mm");
+  plan.force_n = number("tool_force_norm_n");
+  if (p.contains("binding") && p["binding"].is_array())
+    for (const json& b : p["binding"])
+      if (b.is_string()) plan.binding += (plan.binding.empty() ? "" : ", ") + b.get<std::string>();
+  if (p.contains("reason") && p["reason"].is_string()) plan.reason = p["reason"].get<std::string>();
+  r.plan = plan;
+}
+
 // run.json: the run id, labels and seed from the sweep.
 void ApplyRunJson(const json& j, const std::string& rel, RunRecord& r, std::vector<Problem>& problems) {
   if (j.contains("run_id") && j["run_id"].is_string() && !j["run_id"].get<std::string>().empty())
@@ -344,6 +371,7 @@ std::optional<RunRecord> ReadRun(const fs::path& root, const fs::path& folder, s
     }
     if (!ApplySummary(*summary, rel("summary.json"), r, problems)) return std::nullopt;
     ApplySummaryIdentity(*summary, r);
+    ApplySummaryPlan(*summary, rel("summary.json"), r, problems);
   } else {
     r.status = "missing";
     r.reason = "no summary.json (the run did not finish: not run yet, killed or crashed)";
@@ -434,6 +462,7 @@ void MarkStaleSummaries(const fs::path& root, const SweepIndexes& idx, RunSet& s
       r.final_error_mm = r.max_force_n = kNaN;
       r.time_to_1mm_s.reset();
       r.frames = 0;
+      r.plan.reset();
     }
 }
 

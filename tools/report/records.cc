@@ -10,7 +10,8 @@ namespace {
 constexpr RunStatus kRunStatuses[] = {RunStatus::kConverged, RunStatus::kTimeout,     RunStatus::kStalled,
                                       RunStatus::kForceLimit,
                                       RunStatus::kDiverged,  RunStatus::kUnstable,    RunStatus::kSensingLost,
-                                      RunStatus::kError,     RunStatus::kSafetyStop,  RunStatus::kKilled};
+                                      RunStatus::kError,     RunStatus::kSafetyStop,  RunStatus::kKilled,
+                                      RunStatus::kRefused};
 
 }  // namespace
 

@@ -23,6 +23,17 @@ class ReportError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// The plan made before a run (summary.json's "plan": `softservo run --plan`,
+// docs/outputs.md#planjson): what it predicted.
+struct PlanPrediction {
+  bool feasible = false;   // predicted feasible (the residual within the band)
+  bool converged = false;  // the plan itself converged (not ended by its budget)
+  double residual_mm = kNaN;  // [mm] predicted_residual_mm
+  double force_n = kNaN;      // [N] tool_force_norm_n: the predicted |F| at the plan's end
+  std::string binding;        // the constraints binding at its end, "floor, force_limit" (or "")
+  std::string reason;         // its reason
+};
+
 // One run as the report sees it.
 struct RunRecord {
   std::string key;     // folder path relative to DIR ("." for DIR itself); unique, the sort key
@@ -62,6 +73,7 @@ struct RunRecord {
   std::optional<uint64_t> seed;
   bool has_timeseries = false;  // timeseries.csv exists and is not empty
   std::string sensing;          // config.json's /sensing ("oracle", "oracle_visible", "camera"), or "unknown"
+  std::optional<PlanPrediction> plan;  // the summary's plan; none without one
 };
 
 // A file that could not be used, with its path and what was wrong.
@@ -107,8 +119,30 @@ struct CellStats {
   std::vector<std::string> run_keys;  // the runs, in key order
 };
 
+// Predicted feasible / infeasible against the outcome, over the runs of one controller
+// that carry a plan: converged; not converged (the loop ran and ended otherwise: LoopRan);
+// no outcome (refused before motion, or the loop never ran: unstable, error, killed, ...).
+struct PredictionCounts {
+  int converged = 0, not_converged = 0, no_outcome = 0;
+  int total() const { return converged + not_converged + no_outcome; }
+};
+struct PredictionTable {
+  std::string controller;  // a controller label, or "all"
+  PredictionCounts feasible, infeasible;
+  // runs with an outcome whose outcome the prediction named: feasible and converged, or
+  // infeasible and not converged
+  int agree() const { return feasible.converged + infeasible.not_converged; }
+  int with_outcome() const {
+    return feasible.converged + feasible.not_converged + infeasible.converged + infeasible.not_converged;
+  }
+};
+
 struct Report {
   RunSet set;
+  // the plans beside the outcomes: one table per controller (the known order), then "all"
+  // when there is more than one; empty when no run carries a plan
+  std::vector<PredictionTable> prediction;
+  int planned_runs = 0;
   // the stall rule's smallest margin over every converged run (Table I and Fig. 7 alike)
   int stall_margin_runs = 0;
   double min_stall_margin = kNaN;

@@ -237,6 +237,47 @@ void StatusSection(std::ostringstream& md, const Report& rep) {
   md << "\n";
 }
 
+// The plans beside the outcomes (docs/report.md#prediction): the confusion table per
+// controller, then each planned run's prediction beside what it did.
+void PredictionSection(std::ostringstream& md, const Report& rep) {
+  if (rep.planned_runs == 0) return;
+  md << "## Prediction beside outcome\n\n";
+  md << rep.planned_runs << " run" << (rep.planned_runs == 1 ? "" : "s")
+     << " carry the plan made before them from the coarse model alone (`softservo run --plan`, summary.json "
+        "`plan`): predicted feasible (the predicted residual within the band) or infeasible, against what the run "
+        "did: converged; not converged (the loop ran and ended otherwise); no outcome (refused before motion, or "
+        "the loop never ran).\n\n";
+  md << "| controller | predicted | converged | not converged | no outcome | runs |\n";
+  md << "|---|---|---:|---:|---:|---:|\n";
+  for (const auto& t : rep.prediction) {
+    const std::string title = t.controller == "all" ? "all" : ControllerTitle(t.controller);
+    for (const auto& [name, c] : {std::pair<const char*, const PredictionCounts&>{"feasible", t.feasible},
+                                  std::pair<const char*, const PredictionCounts&>{"infeasible", t.infeasible}})
+      md << "| " << Cellify(title) << " | " << name << " | " << c.converged << " | " << c.not_converged << " | "
+         << c.no_outcome << " | " << c.total() << " |\n";
+  }
+  md << "\n";
+  for (const auto& t : rep.prediction)
+    md << "- " << Cellify(t.controller == "all" ? "all" : ControllerTitle(t.controller)) << ": the prediction named "
+       << "the outcome of " << t.agree() << " of " << t.with_outcome() << " runs with an outcome ("
+       << t.feasible.converged << " feasible and converged, " << t.infeasible.not_converged
+       << " infeasible and not converged; " << t.feasible.not_converged << " predicted feasible did not converge, "
+       << t.infeasible.converged << " predicted infeasible converged).\n";
+  md << "\n| run | case | controller | predicted | residual (mm) | ‖F‖ (N) | binds | status | final ‖e‖ (mm) | "
+        "max ‖F‖ (N) |\n";
+  md << "|---|---|---|---|---:|---:|---|---|---:|---:|\n";
+  for (const auto& r : rep.set.runs) {
+    if (!r.plan) continue;
+    const bool ran = r.has_summary && r.frames > 0;
+    md << "| " << Cellify(r.run_id) << " | " << Cellify(r.case_name) << " | " << Cellify(ControllerTitle(r.controller))
+       << " | " << (r.plan->feasible ? "feasible" : "infeasible") << (r.plan->converged ? "" : " (not converged)")
+       << " | " << Fmt(r.plan->residual_mm, 2) << " | " << Fmt(r.plan->force_n, 1) << " | "
+       << Cellify(r.plan->binding.empty() ? "–" : r.plan->binding) << " | " << Cellify(r.status) << " | "
+       << (ran ? Fmt(r.final_error_mm, 2) : "–") << " | " << (ran ? Fmt(r.max_force_n, 1) : "–") << " |\n";
+  }
+  md << "\n";
+}
+
 // The stall rule's margin (docs/report.md#stall-margin): over the converged runs, the
 // longest stretch without progress against /loop/stall_time_s.
 void StallMarginSection(std::ostringstream& md, const Report& rep) {
@@ -375,6 +416,10 @@ json RunJson(const RunRecord& r) {
              {"frames", r.frames}};
   if (!r.fig7_config.empty()) rj["fig7_config"] = r.fig7_config;
   if (!r.variant.empty()) rj["variant"] = r.variant;
+  if (r.plan)
+    rj["plan"] = {{"feasible", r.plan->feasible},     {"converged", r.plan->converged},
+                  {"residual_mm", num(r.plan->residual_mm)}, {"force_n", num(r.plan->force_n)},
+                  {"binding", r.plan->binding},       {"reason", r.plan->reason}};
   return rj;
 }
 
@@ -391,6 +436,7 @@ std::string ReportMarkdown(const Report& rep, const MarkdownContext& ctx) {
   Preamble(md, rep, ctx);
   TableOneSection(md, rep);
   StatusSection(md, rep);
+  PredictionSection(md, rep);
   StallMarginSection(md, rep);
   FigSevenSection(md, rep);
   FailedSection(md, rep);
@@ -412,6 +458,16 @@ json ReportJson(const Report& rep, const MarkdownContext& ctx) {
                        {"run", rep.min_stall_margin_run},
                        {"longest_no_progress_s", num(rep.min_stall_margin_longest_s)},
                        {"stall_time_s", num(rep.min_stall_margin_stall_time_s)}};
+  auto counts = [](const PredictionCounts& c) {
+    return json{{"converged", c.converged}, {"not_converged", c.not_converged}, {"no_outcome", c.no_outcome}};
+  };
+  j["prediction"] = {{"planned_runs", rep.planned_runs}, {"tables", json::array()}};
+  for (const auto& t : rep.prediction)
+    j["prediction"]["tables"].push_back({{"controller", t.controller},
+                                         {"feasible", counts(t.feasible)},
+                                         {"infeasible", counts(t.infeasible)},
+                                         {"agree", t.agree()},
+                                         {"with_outcome", t.with_outcome()}});
   j["table1"] = json::array();
   for (const auto& c : rep.table1) {
     json cj = CellJson(c);

@@ -162,6 +162,29 @@ void FigSeven(const std::set<std::string>& fig7_configs, Report& rep) {
   }
 }
 
+// The plans beside the outcomes (Report::prediction), per controller in the given order.
+void Prediction(const std::vector<std::string>& controllers, Report& rep) {
+  std::map<std::string, PredictionTable> by;
+  PredictionTable all{"all", {}, {}};
+  for (const auto& r : rep.set.runs) {
+    if (!r.plan) continue;
+    ++rep.planned_runs;
+    for (PredictionTable* t : {&by[r.controller], &all}) {
+      PredictionCounts& c = r.plan->feasible ? t->feasible : t->infeasible;
+      if (r.run_status == RunStatus::kConverged) ++c.converged;
+      else if (LoopRan(r.run_status)) ++c.not_converged;
+      else ++c.no_outcome;
+    }
+  }
+  for (const auto& ct : controllers) {
+    const auto it = by.find(ct);
+    if (it == by.end()) continue;
+    it->second.controller = ct;
+    rep.prediction.push_back(it->second);
+  }
+  if (rep.prediction.size() > 1) rep.prediction.push_back(all);
+}
+
 }  // namespace
 
 Report ComputeReport(RunSet set) {
@@ -198,6 +221,10 @@ Report ComputeReport(RunSet set) {
   rep.statuses.insert(rep.statuses.end(), extra_statuses.begin(), extra_statuses.end());
   if (any_table) TableOne(cases, controllers, rep);
   if (!fig7_configs.empty()) FigSeven(fig7_configs, rep);
+  std::set<std::string> planned_controllers;
+  for (const auto& r : rep.set.runs)
+    if (r.plan) planned_controllers.insert(r.controller);
+  Prediction(PaperOrderPlus(PaperControllers(), planned_controllers), rep);
   return rep;
 }
 
