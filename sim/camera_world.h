@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "core/loop/camera_sensing.h"
+#include "core/util/enum_names.h"
 #include "sim/virtual_camera.h"
 #include "sim/world.h"
 
@@ -18,6 +19,13 @@ struct SensingFaultWindow {
   enum class Kind { kOccludeMarker, kNoObject, kNanDepth, kRepeatFrame } kind;
   double from_s = 0, to_s = 0;  // [s] active for from_s <= t < to_s
 };
+// /camera/faults' kinds
+inline constexpr EnumName<SensingFaultWindow::Kind> kSensingFaultKindNames[] = {
+    {SensingFaultWindow::Kind::kOccludeMarker, "occlude_marker"},
+    {SensingFaultWindow::Kind::kNoObject, "no_object"},
+    {SensingFaultWindow::Kind::kNanDepth, "nan_depth"},
+    {SensingFaultWindow::Kind::kRepeatFrame, "repeat_frame"}};
+static_assert(NamesEveryValue(kSensingFaultKindNames));
 
 class SimCamera final : public WorldCamera {
  public:

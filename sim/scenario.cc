@@ -5,21 +5,6 @@
 
 namespace softservo {
 
-const char* ObjectShapeName(ObjectShape shape) {
-  return shape == ObjectShape::kSlab ? "slab" : "half-ellipsoid";
-}
-
-const char* CoarseSourceName(CoarseSource source) { return source == CoarseSource::kScan ? "scan" : "geometry"; }
-
-const char* SensingName(Sensing sensing) {
-  switch (sensing) {
-    case Sensing::kOracle: return "oracle";
-    case Sensing::kCamera: return "camera";
-    case Sensing::kOracleVisible: return "oracle_visible";
-  }
-  return "?";
-}
-
 sim::SensorNoise CameraImageNoise(const CameraScenario& cam) {
   if (!cam.noise) return sim::SensorNoise::None();
   sim::SensorNoise noise;

@@ -14,22 +14,39 @@
 
 #include "core/loop/closed_loop.h"
 #include "core/perception/rgbd.h"
+#include "core/util/enum_names.h"
 #include "sim/camera_world.h"
 #include "sim/virtual_camera.h"
 #include "sim/world.h"
 
 namespace softservo {
 
-// The scenario's choices, as enums once parsed (their names in files: the *Name functions).
-enum class ObjectShape { kHalfEllipsoid, kSlab };  // "half-ellipsoid" | "slab"
-enum class CoarseSource { kGeometry, kScan };      // "geometry" | "scan"
-enum class TruthIntegrator { kExplicit, kImplicit };  // "explicit" | "implicit" (sim/truth_implicit.h)
+// The scenario's choices, as enums once parsed; their names in files (and the key table's
+// choices, tools/scenario_keys.cc) are the tables beside them (core/util/enum_names.h).
+enum class ObjectShape { kHalfEllipsoid, kSlab };
+inline constexpr EnumName<ObjectShape> kObjectShapeNames[] = {{ObjectShape::kHalfEllipsoid, "half-ellipsoid"},
+                                                              {ObjectShape::kSlab, "slab"}};
+static_assert(NamesEveryValue(kObjectShapeNames));
+constexpr const char* ObjectShapeName(ObjectShape shape) { return NameOf(kObjectShapeNames, shape); }
+
+enum class CoarseSource { kGeometry, kScan };
+inline constexpr EnumName<CoarseSource> kCoarseSourceNames[] = {{CoarseSource::kGeometry, "geometry"},
+                                                                {CoarseSource::kScan, "scan"}};
+static_assert(NamesEveryValue(kCoarseSourceNames));
+constexpr const char* CoarseSourceName(CoarseSource source) { return NameOf(kCoarseSourceNames, source); }
+
+enum class TruthIntegrator { kExplicit, kImplicit };  // (sim/truth_implicit.h)
+inline constexpr EnumName<TruthIntegrator> kTruthIntegratorNames[] = {{TruthIntegrator::kExplicit, "explicit"},
+                                                                      {TruthIntegrator::kImplicit, "implicit"}};
+static_assert(NamesEveryValue(kTruthIntegratorNames));
+
 // oracle: every coarse surface node above the table corrected from the truth;
 // oracle_visible: only those the camera would see (its visibility test, true pose)
-enum class Sensing { kOracle, kCamera, kOracleVisible };  // "oracle" | "camera" | "oracle_visible"
-const char* ObjectShapeName(ObjectShape shape);
-const char* CoarseSourceName(CoarseSource source);
-const char* SensingName(Sensing sensing);
+enum class Sensing { kOracle, kCamera, kOracleVisible };
+inline constexpr EnumName<Sensing> kSensingNames[] = {
+    {Sensing::kOracle, "oracle"}, {Sensing::kCamera, "camera"}, {Sensing::kOracleVisible, "oracle_visible"}};
+static_assert(NamesEveryValue(kSensingNames));
+constexpr const char* SensingName(Sensing sensing) { return NameOf(kSensingNames, sensing); }
 
 // Every field below is set by ParseScenario (tools/scenario.h) from the scenario file,
 // with the defaults of the key table (tools/scenario_keys.cc, docs/scenario.md): the

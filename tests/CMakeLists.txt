@@ -31,6 +31,8 @@ softservo_test(gmsh_io_test SOURCES tools/gmsh_io_test.cc LIBS softservo::io LAB
 softservo_test(msm_fast_test SOURCES core/msm_fast_test.cc LIBS softservo::test_support)
 # core/model allocates nothing inside a frame (counts operator new after a warm-up call)
 softservo_test(model_allocation_test SOURCES core/model_allocation_test.cc support/count_allocations.cc LIBS softservo::test_support)
+softservo_test(enum_names_test SOURCES core/enum_names_test.cc)
+target_include_directories(enum_names_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(two_threads_test SOURCES core/two_threads_test.cc LIBS Threads::Threads)
 target_include_directories(two_threads_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(scenario_test SOURCES tools/scenario_test.cc LIBS softservo::experiment LABEL regression)

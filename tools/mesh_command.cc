@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "core/mesh/tet_mesh.h"
+#include "sim/scenario.h"
 #include "tools/io/gmsh_io.h"
 #include "tools/io/atomic_file.h"
 #include "tools/io/vtu_writer.h"
@@ -107,7 +108,7 @@ void AddMeshCommand(CLI::App& app) {
   CLI::App* cmd = app.add_subcommand("mesh", "Generate a tet mesh with Gmsh, or convert/validate a .msh file");
   auto options = std::make_shared<MeshOptions>();
   CLI::Option* shape = cmd->add_option("--shape", options->shape, "half-ellipsoid or slab")
-                           ->check(CLI::IsMember({"half-ellipsoid", "slab"}))
+                           ->check(CLI::IsMember(NamesOf(kObjectShapeNames)))
                            ->capture_default_str();
   CLI::Option* nodes = cmd->add_option("--nodes", options->nodes, "Target node count (within 1.5%)");
   CLI::Option* size = cmd->add_option("--size", options->size_mm,

@@ -142,14 +142,13 @@ int PlanCommand(const PlanCommandOptions& opt) {
     if (!opt.quiet) std::cerr << "[" << s.name << "] " << line << "\n";
   };
   PlanOptions po;
-  bool solver_known = false;
-  for (PlanSolver k : {PlanSolver::kAuto, PlanSolver::kNewtonCg, PlanSolver::kDirect})
-    if (opt.solver == PlanSolverName(k)) po.solver = k, solver_known = true;
-  if (!solver_known) {
-    std::cerr << "softservo plan: --solver: expected auto, newton-cg or direct, got \"" << opt.solver
+  const std::optional<PlanSolver> solver = ValueNamed(kPlanSolverNames, opt.solver);
+  if (!solver) {
+    std::cerr << "softservo plan: --solver: expected " << NameList(kPlanSolverNames, " or ") << ", got \"" << opt.solver
               << "\"; nothing written\n";
     return 2;
   }
+  po.solver = *solver;
   // the budget and the progress line (the clock is here, not in core/)
   double start = 0;
   bool started = false;

@@ -40,20 +40,17 @@ class KeyReader {
     const ScenarioKey& k = Key(p);
     return r_.String(p, k.default_value.get<std::string>(), k.choices);
   }
-  // The index of the value in the key's choices (an invalid value, already recorded as
-  // an error, stands in as the default meanwhile).
-  size_t ChoiceIndex(const char* p) {
-    const ScenarioKey& k = Key(p);
-    const std::string value = String(p);
-    const auto it = std::find(k.choices.begin(), k.choices.end(), value);
-    if (it != k.choices.end()) return static_cast<size_t>(it - k.choices.begin());
-    return static_cast<size_t>(std::find(k.choices.begin(), k.choices.end(), k.default_value.get<std::string>()) -
-                               k.choices.begin());
+  // The key's value as the enum its name table names (the key's choices come from the
+  // same table; an invalid name, already recorded as an error, stands in as the default
+  // meanwhile).
+  template <class Enum, size_t N>
+  Enum Choice(const char* p, const EnumName<Enum> (&names)[N]) {
+    return Named(p, String(p), names);
   }
-  // For enums whose enumerators are in the order of the key's choices.
-  template <typename Enum>
-  Enum Choice(const char* p) {
-    return static_cast<Enum>(ChoiceIndex(p));
+  // `value`, already read from key p, the same way.
+  template <class Enum, size_t N>
+  static Enum Named(const char* p, const std::string& value, const EnumName<Enum> (&names)[N]) {
+    return ValueNamed(names, value).value_or(*ValueNamed(names, Key(p).default_value.get<std::string>()));
   }
   Eigen::VectorXd Vector(const char* p) {
     const ScenarioKey& k = Key(p);
@@ -80,7 +77,7 @@ void ReadObject(KeyReader& k, Scenario& s) {
   k.json().Ignore("/description");
   k.json().Ignore("/notes");
   s.seed = static_cast<uint64_t>(k.Integer("/seed"));
-  s.shape = k.Choice<ObjectShape>("/object/shape");
+  s.shape = k.Choice("/object/shape", kObjectShapeNames);
   s.size = 1e-3 * (s.shape == ObjectShape::kSlab ? k.Vector("/object/size_mm", SlabSizeMm())
                                                  : k.Vector("/object/size_mm"));
   s.fixed_below_x = 1e-3 * k.Number("/object/fixed_below_x_mm");
@@ -124,7 +121,7 @@ void ReadModels(KeyReader& k, Scenario& s) {
   s.coarse_node_mass = 1e-3 * k.Number("/coarse/node_mass_g");
   s.coarse_rate = k.Number("/coarse/rate_hz");
   s.coarse_weight_density = k.Number("/coarse/weight_density_kg_per_m3");
-  s.coarse_source = k.Choice<CoarseSource>("/coarse/source");  // tools/scan.h
+  s.coarse_source = k.Choice("/coarse/source", kCoarseSourceNames);  // tools/scan.h
   s.coarse_scan_views = k.Integer("/coarse/scan_views");
   ReadCoarseMeshFile(k, s);
   s.truth_nodes = k.Integer("/truth/nodes");
@@ -135,7 +132,7 @@ void ReadModels(KeyReader& k, Scenario& s) {
   s.truth_damping_scale = k.Number("/truth/damping_scale");
   s.truth_density = k.Number("/truth/density_kg_per_m3");
   s.truth_settle_speed = 1e-3 * k.Number("/truth/settle_speed_mm_per_s");
-  s.truth_integrator = k.Choice<TruthIntegrator>("/truth/integrator");
+  s.truth_integrator = k.Choice("/truth/integrator", kTruthIntegratorNames);
   s.truth_implicit_substeps = k.Integer("/truth/implicit_substeps");
   s.truth_implicit_tolerance = k.Number("/truth/implicit_tolerance");
 }
@@ -155,11 +152,10 @@ void ReadTask(KeyReader& k, Scenario& s) {
 }
 
 void ReadController(KeyReader& k, LoopConfig& loop) {
-  const ScenarioKey& type = FindScenarioKey("/controller/type");
   const std::string controller = k.String("/controller/type");
-  // (an invalid name is already recorded as an error; parse a valid stand-in meanwhile)
-  const bool known = std::find(type.choices.begin(), type.choices.end(), controller) != type.choices.end();
-  loop.controller = ParseControllerKind(known ? controller : type.default_value.get<std::string>());
+  loop.controller = KeyReader::Named("/controller/type", controller, kControllerNames);
+  // (by the name as given: an unknown one, already an error, is not PA's)
+  const bool pa = controller == ControllerName(ControllerKind::kPa);
   const double gp = k.Number("/controller/gp");
   loop.pa.gp = loop.pid.gp = loop.jacobian.gp = gp;
   loop.pid.gi = k.Number("/controller/gi");
@@ -168,22 +164,20 @@ void ReadController(KeyReader& k, LoopConfig& loop) {
   const double rank_tol = k.Number("/controller/rank_tol");
   loop.pa.rank_tol = loop.jacobian.rank_tol = rank_tol;
   loop.pa.damping = k.Number("/controller/dls_damping");
-  if (loop.pa.damping != 0 && controller != "pa")
+  if (loop.pa.damping != 0 && !pa)
     k.json().Error("/controller/dls_damping", "only the PA controller uses it; expected 0 (or no key) with "
                                               "/controller/type \"" + controller + "\", got " +
                                                   nlohmann::json(loop.pa.damping).dump());
   const double v_max = 1e-3 * k.Number("/controller/v_max_mm_per_s");
   loop.pa.v_max = loop.pid.v_max = loop.jacobian.v_max = v_max;
-  loop.gamma_mode = k.Choice<LoopConfig::GammaMode>("/controller/gamma");
+  loop.gamma_mode = k.Choice("/controller/gamma", kGammaModeNames);
   loop.pa.feedforward = k.Bool("/controller/feedforward");
-  // by name through kPaLawNames (ChoiceIndex: an unknown name is recorded, the default stands in)
-  loop.pa.law = ParsePaLaw(FindScenarioKey("/controller/law").choices[k.ChoiceIndex("/controller/law")]);
-  if (loop.pa.law == PaLaw::kQuasiStatic && controller == "pa" && loop.gamma_mode != LoopConfig::GammaMode::kStatic)
+  loop.pa.law = k.Choice("/controller/law", kPaLawNames);
+  if (loop.pa.law == PaLaw::kQuasiStatic && pa && loop.gamma_mode != LoopConfig::GammaMode::kStatic)
     k.json().Error("/controller/law", "\"quasi-static\" is the law consistent with γ^∞: it needs /controller/gamma "
-                                      "\"static\", got \"" + FindScenarioKey("/controller/gamma").choices[static_cast<int>(loop.gamma_mode)] + "\"");
-  loop.pa.saturation =
-      ParsePaSaturation(FindScenarioKey("/controller/saturation").choices[k.ChoiceIndex("/controller/saturation")]);
-  if (loop.pa.saturation != PaSaturation::kNorm && controller != "pa")
+                                      "\"static\", got \"" + std::string(NameOf(kGammaModeNames, loop.gamma_mode)) + "\"");
+  loop.pa.saturation = k.Choice("/controller/saturation", kPaSaturationNames);
+  if (loop.pa.saturation != PaSaturation::kNorm && !pa)
     k.json().Error("/controller/saturation", "only the PA controller uses it; expected \"norm\" (or no key) with "
                                              "/controller/type \"" + controller + "\", got \"" +
                                                  PaSaturationName(loop.pa.saturation) + "\"");
@@ -199,7 +193,7 @@ void ReadLoop(KeyReader& k, Scenario& s) {
   loop.duration = k.Number("/loop/duration_s");
   loop.command_delay_frames = k.Integer("/loop/command_delay_frames");
   loop.command_perturbation = k.Number("/loop/command_perturbation");
-  loop.profile = k.Choice<ManipulationProfile>("/loop/profile");
+  loop.profile = k.Choice("/loop/profile", kManipulationProfileNames);
   loop.correction = k.Bool("/loop/correction");
   loop.correction_gain = s.coarse_stiffness * k.Number("/loop/correction_gain_scale");
   loop.band = 1e-3 * k.Number("/loop/band_mm");
@@ -218,7 +212,7 @@ void ReadLoop(KeyReader& k, Scenario& s) {
   s.stick_radius = 1e-3 * k.Number("/robot/stick_radius_mm");
   s.stick_length = 1e-3 * k.Number("/robot/stick_length_mm");
   s.force_sensor.noise_n = k.Number("/sensors/force_noise_n");
-  s.sensing = k.Choice<Sensing>("/sensing");
+  s.sensing = k.Choice("/sensing", kSensingNames);
 }
 
 // /camera/calibration_file: the file is read here (sim/ reads no files), its path
@@ -266,7 +260,6 @@ void ReadFaults(KeyReader& k, const nlohmann::json& doc, CameraScenario& cam) {
   r.Ignore("/camera/faults");
   if (!doc.contains("camera") || !doc["camera"].is_object() || !doc["camera"].contains("faults")) return;
   const nlohmann::json& faults = doc["camera"]["faults"];
-  const std::vector<std::string>& kinds = FindScenarioKey("/camera/faults").choices;  // in the order of Kind
   if (!faults.is_array()) {
     r.Error("/camera/faults", "expected an array of {\"kind\", \"from_s\", \"to_s\"}, got " + faults.dump());
     return;
@@ -282,13 +275,13 @@ void ReadFaults(KeyReader& k, const nlohmann::json& doc, CameraScenario& cam) {
     }
     const std::string kind = f["kind"].get<std::string>();
     const double from_s = f["from_s"].get<double>(), to_s = f["to_s"].get<double>();
-    const auto it = std::find(kinds.begin(), kinds.end(), kind);
-    if (it == kinds.end())
-      r.Error(at + "/kind", "expected one of occlude_marker, no_object, nan_depth, repeat_frame, got \"" + kind + "\"");
+    const auto named = ValueNamed(sim::kSensingFaultKindNames, kind);
+    if (!named)
+      r.Error(at + "/kind", "expected one of " + NameList(sim::kSensingFaultKindNames) + ", got \"" + kind + "\"");
     else if (!(std::isfinite(from_s) && std::isfinite(to_s) && from_s >= 0 && to_s > from_s))
       r.Error(at, "expected 0 <= from_s < to_s (seconds), got " + f.dump());
     else
-      cam.faults.push_back({static_cast<sim::SensingFaultWindow::Kind>(it - kinds.begin()), from_s, to_s});
+      cam.faults.push_back({*named, from_s, to_s});
   }
 }
 

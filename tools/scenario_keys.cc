@@ -7,6 +7,7 @@
 
 #include "core/loop/closed_loop.h"
 #include "core/perception/rgbd.h"
+#include "sim/scenario.h"
 #include "sim/world.h"
 #include "tools/io/gmsh_io.h"
 
@@ -25,12 +26,6 @@ json VectorJson(const Eigen::VectorXd& v) {
   for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v[i]);
   return a;
 }
-
-// /controller/gamma's values, in the order of LoopConfig::GammaMode.
-std::vector<std::string> GammaModeNames() { return {"frame", "accumulated", "static"}; }
-
-// /loop/profile's values, in the order of ManipulationProfile.
-std::vector<std::string> ProfileNames() { return {"step", "ramp"}; }
 
 // A number as the docs print it: integers below 1e7 in full, others in the shortest
 // form that reads back exactly, exponents plain (1e9, 1e-6).
@@ -88,6 +83,16 @@ std::string DefaultText(const ScenarioKey& k) {
   return text;
 }
 
+// The meaning; a faults key's names its kinds (its choices).
+std::string DocText(const ScenarioKey& k) {
+  std::string text = k.doc;
+  if (k.type != K::kFaults) return text;
+  text += "; kind ";
+  for (size_t i = 0; i < k.choices.size(); ++i)
+    text.append(i == 0 ? "" : i + 1 == k.choices.size() ? " or " : ", ").append("`" + k.choices[i] + "`");
+  return text;
+}
+
 std::string RangeText(const ScenarioKey& k) {
   if (k.type != K::kInteger && k.type != K::kNumber && k.type != K::kVector) return "";
   return std::string("[").append(NumberText(k.lo)).append(", ").append(NumberText(k.hi)).append("]").append(
@@ -103,10 +108,10 @@ std::vector<ScenarioKey> MakeTable() {
       {.pointer = "/seed", .type = K::kInteger, .default_value = 1, .lo = 0, .hi = 2147483647,
        .doc = "seed of every random choice of the run (truth stiffness variation, sensor noise)"},
       // object
-      {.pointer = "/object/shape", .type = K::kString, .default_value = "half-ellipsoid",
-       .choices = {"half-ellipsoid", "slab"}, .doc = "object geometry, meshed with Gmsh"},
+      {.pointer = "/object/shape", .type = K::kString, .default_value = ObjectShapeName(ObjectShape::kHalfEllipsoid),
+       .choices = NamesOf(kObjectShapeNames), .doc = "object geometry, meshed with Gmsh"},
       {.pointer = "/object/size_mm", .type = K::kVector, .unit = "mm",
-       .default_value = VectorJson(io::DefaultShapeSizeMm("half-ellipsoid")), .lo = 5, .hi = 2000, .size = 3,
+       .default_value = VectorJson(io::DefaultShapeSizeMm(ObjectShapeName(ObjectShape::kHalfEllipsoid))), .lo = 5, .hi = 2000, .size = 3,
        .default_note = std::string("(slab: ").append(ValueText(VectorJson(io::DefaultShapeSizeMm("slab")))).append(")"),
        .doc = "half-ellipsoid semi-axes (flat face on the table), or slab extents"},
       {.pointer = "/object/fixed_below_x_mm", .type = K::kNumber, .unit = "mm", .default_value = -85, .lo = -2000,
@@ -127,7 +132,8 @@ std::vector<ScenarioKey> MakeTable() {
        .lo = 0, .hi = 1e5,
        .doc = "weight of the coarse model; 0 = none (its rest shape is the object as seen on the table, already "
               "carrying its weight)"},
-      {.pointer = "/coarse/source", .type = K::kString, .default_value = "geometry", .choices = {"geometry", "scan"},
+      {.pointer = "/coarse/source", .type = K::kString, .default_value = CoarseSourceName(CoarseSource::kGeometry),
+       .choices = NamesOf(kCoarseSourceNames),
        .doc = "where the coarse mesh comes from. geometry: `/object/shape` meshed by Gmsh at `/coarse/nodes`. scan: "
               "the paper's IV-B — the truth is settled on the table, the virtual RGB-D camera (`/camera/*` pose, "
               "intrinsics and noise) views it from `/coarse/scan_views` poses (the scenario's camera and the others "
@@ -165,8 +171,8 @@ std::vector<ScenarioKey> MakeTable() {
        .hi = 1e5, .doc = "physical density: the truth's inertia and weight"},
       {.pointer = "/truth/settle_speed_mm_per_s", .type = K::kNumber, .unit = "mm/s", .default_value = 0.2,
        .lo = 1e-6, .hi = 1e3, .doc = "the truth is settled under gravity until every node is slower than this"},
-      {.pointer = "/truth/integrator", .type = K::kString, .default_value = "explicit",
-       .choices = {"explicit", "implicit"},
+      {.pointer = "/truth/integrator", .type = K::kString, .default_value = NameOf(kTruthIntegratorNames, TruthIntegrator::kExplicit),
+       .choices = NamesOf(kTruthIntegratorNames),
        .doc = "how the truth is advanced over a frame: explicit (semi-implicit Euler substeps held to its stability "
               "limit, the reference) or implicit (backward Euler, /truth/implicit_substeps steps a frame, "
               "warm-started CG; [findings](findings.md#truth)); the settling under gravity is explicit either way"},
@@ -195,7 +201,7 @@ std::vector<ScenarioKey> MakeTable() {
               "diag(1, −1, −1)); the paper does not say which"},
       // controller
       {.pointer = "/controller/type", .type = K::kString, .default_value = ControllerName(kLoop.controller),
-       .choices = {"pa", "static", "pid", "jacobian"},
+       .choices = NamesOf(kControllerNames),
        .doc = "law (9), law (6), the PID of Wada/Shibata, the Broyden Jacobian baseline"},
       {.pointer = "/controller/gp", .type = K::kNumber, .unit = "1/s", .default_value = kLoop.pa.gp, .lo = 0,
        .hi = 100, .doc = "G_p (all controllers)"},
@@ -214,17 +220,17 @@ std::vector<ScenarioKey> MakeTable() {
       {.pointer = "/controller/v_max_mm_per_s", .type = K::kNumber, .unit = "mm/s", .default_value = 50, .lo = 0,
        .hi = 1e4, .doc = "controller velocity saturation"},
       {.pointer = "/controller/gamma", .type = K::kString,
-       .default_value = GammaModeNames()[static_cast<int>(kLoop.gamma_mode)], .choices = GammaModeNames(),
+       .default_value = NameOf(kGammaModeNames, kLoop.gamma_mode), .choices = NamesOf(kGammaModeNames),
        .doc = "PA's γ_f: the paper's one-frame γ (Appendix), the same recursion never reset, or γ^∞ of III-A "
               "(warm-started CG)"},
       {.pointer = "/controller/law", .type = K::kString, .default_value = PaLawName(kLoop.pa.law),
-       .choices = {PaLawName(PaLaw::kPaper), PaLawName(PaLaw::kQuasiStatic)},
+       .choices = NamesOf(kPaLawNames),
        .doc = "PA's form of law (9): the paper's, −γ_f^+ (G_p e + ^ind r_f/Δt); or the law consistent with "
               "γ^∞ (needs `gamma = static`): no one-frame drift term, the command in flight counted with a command "
               "delay, and an inverse damped where σ_min is below γ^∞'s own estimated error (docs/findings.md#law)"},
       {.pointer = "/controller/saturation", .type = K::kString,
        .default_value = PaSaturationName(kLoop.pa.saturation),
-       .choices = {PaSaturationName(PaSaturation::kNorm), PaSaturationName(PaSaturation::kSelective)},
+       .choices = NamesOf(kPaSaturationNames),
        .doc = "PA's saturation at v_max: the whole command scaled by its norm (direction kept), or selectively "
               "damped least squares (Buss & Kim): each singular direction's part clamped at its own limit, then "
               "the sum by its norm (docs/findings.md#selective-saturation); \"selective\" with another controller "
@@ -245,7 +251,7 @@ std::vector<ScenarioKey> MakeTable() {
       {.pointer = "/loop/duration_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.duration, .lo = 0.01,
        .hi = 1e5, .doc = "time limit"},
       {.pointer = "/loop/profile", .type = K::kString,
-       .default_value = ProfileNames()[static_cast<int>(kLoop.profile)], .choices = ProfileNames(),
+       .default_value = NameOf(kManipulationProfileNames, kLoop.profile), .choices = NamesOf(kManipulationProfileNames),
        .doc = "how Δ_m enters the coarse model over a frame: at once (the paper's γ_m = I) or at constant speed"},
       {.pointer = "/loop/command_perturbation", .type = K::kNumber, .default_value = kLoop.command_perturbation,
        .lo = -1e-3, .hi = 1e-3,
@@ -307,8 +313,8 @@ std::vector<ScenarioKey> MakeTable() {
               "this + 250 mm above the tip (the flange and the force sensor above it)"},
       {.pointer = "/sensors/force_noise_n", .type = K::kNumber, .unit = "N", .default_value = sim::ForceSensor{}.noise_n,
        .lo = 0, .hi = 1e3, .doc = "white noise per axis on the force sensor"},
-      {.pointer = "/sensing", .type = K::kString, .default_value = "oracle",
-       .choices = {"oracle", "camera", "oracle_visible"},
+      {.pointer = "/sensing", .type = K::kString, .default_value = SensingName(Sensing::kOracle),
+       .choices = NamesOf(kSensingNames),
        .doc = "oracle: feature and surface read from the truth (noise-free), every coarse surface node above the "
               "table corrected through its material correspondence; camera: the virtual RGB-D camera renders the "
               "truth, perception measures the marker and the object's cloud, the correction matches the model to "
@@ -370,9 +376,8 @@ std::vector<ScenarioKey> MakeTable() {
       {.pointer = "/camera/marker_radius_mm", .type = K::kNumber, .unit = "mm", .default_value = 6, .lo = 0.5,
        .hi = 100, .doc = "radius of the green marker disc at the feature point"},
       {.pointer = "/camera/faults", .type = K::kFaults,
-       .choices = {"occlude_marker", "no_object", "nan_depth", "repeat_frame"}, .default_note = "[]",
-       .doc = "simulated sensing faults, each `{\"kind\", \"from_s\", \"to_s\"}`; kind `occlude_marker`, "
-              "`no_object`, `nan_depth` or `repeat_frame`"},
+       .choices = NamesOf(sim::kSensingFaultKindNames), .default_note = "[]",
+       .doc = "simulated sensing faults, each `{\"kind\", \"from_s\", \"to_s\"}`"},
   };
 }
 
@@ -400,7 +405,7 @@ std::string ScenarioKeysMarkdown() {
   std::string md = "| key | type | unit | default | range | meaning |\n|---|---|---|---|---|---|\n";
   for (const auto& k : ScenarioKeyTable())
     md += std::string("| `") + k.pointer + "` | " + TypeText(k) + " | " + (*k.unit ? k.unit : "–") + " | " +
-          DefaultText(k) + " | " + RangeText(k) + " | " + k.doc + " |\n";
+          DefaultText(k) + " | " + RangeText(k) + " | " + DocText(k) + " |\n";
   return md;
 }
 

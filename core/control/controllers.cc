@@ -46,31 +46,17 @@ Eigen::Vector3d ComputePaVelocity(const Eigen::Matrix3d& gamma_f, const Eigen::V
 
 namespace {
 
-// The name of `value` in a {value, name} table (kPaLawNames, kPaSaturationNames); "?" if absent.
-template <class Table, class Enum>
-const char* NameIn(const Table& table, Enum value) {
-  for (const auto& [v, name] : table)
-    if (v == value) return name;
-  return "?";
-}
-
 // The value named `name` in a {value, name} table; throws std::invalid_argument
 // "<what>: expected one of <names>, got '<name>'" otherwise.
-template <class Table>
-auto ParseIn(const Table& table, const std::string& name, const char* what) {
-  std::string choices;
-  for (const auto& [v, n] : table) {
-    if (name == n) return v;
-    choices += (choices.empty() ? "" : ", ") + std::string(n);
-  }
-  throw std::invalid_argument(std::string(what) + ": expected one of " + choices + ", got '" + name + "'");
+template <class Enum, size_t N>
+Enum ParseIn(const EnumName<Enum> (&table)[N], const std::string& name, const char* what) {
+  if (const auto value = ValueNamed(table, name)) return *value;
+  throw std::invalid_argument(std::string(what) + ": expected one of " + NameList(table) + ", got '" + name + "'");
 }
 
 }  // namespace
 
-const char* PaLawName(PaLaw law) { return NameIn(kPaLawNames, law); }
 PaLaw ParsePaLaw(const std::string& name) { return ParseIn(kPaLawNames, name, "PA law"); }
-const char* PaSaturationName(PaSaturation saturation) { return NameIn(kPaSaturationNames, saturation); }
 PaSaturation ParsePaSaturation(const std::string& name) { return ParseIn(kPaSaturationNames, name, "PA saturation"); }
 
 double ErrorSizedDampingSquared(double sigma_min, double eps) {

@@ -8,6 +8,8 @@
 #include <iterator>
 #include <string>
 
+#include "core/util/enum_names.h"
+
 namespace softservo {
 
 // SVD pseudo-inverse; singular values below rel_tol * sigma_max (or below abs 1e-300)
@@ -29,15 +31,9 @@ Eigen::Vector3d SaturateNorm(const Eigen::Vector3d& v, double v_max);
 //     with the options feedforward (the drift term) and damping (gamma^#);
 //   kQuasiStatic: the law consistent with gamma_f = gamma^inf_f (Q1)-(Q4) below.
 enum class PaLaw { kPaper, kQuasiStatic };
-struct PaLawName {
-  PaLaw law;
-  const char* name;
-};
-inline constexpr PaLawName kPaLawNames[] = {{PaLaw::kPaper, "paper"}, {PaLaw::kQuasiStatic, "quasi-static"}};
-static_assert(std::size(kPaLawNames) == 2 && kPaLawNames[0].law == PaLaw::kPaper &&
-                  kPaLawNames[1].law == PaLaw::kQuasiStatic,
-              "every PaLaw has its name, in declaration order");
-const char* PaLawName(PaLaw law);
+inline constexpr EnumName<PaLaw> kPaLawNames[] = {{PaLaw::kPaper, "paper"}, {PaLaw::kQuasiStatic, "quasi-static"}};
+static_assert(NamesEveryValue(kPaLawNames));
+constexpr const char* PaLawName(PaLaw law) { return NameOf(kPaLawNames, law); }
 // "paper" or "quasi-static"; throws std::invalid_argument naming the choices otherwise.
 PaLaw ParsePaLaw(const std::string& name);
 
@@ -52,16 +48,12 @@ PaLaw ParsePaLaw(const std::string& name);
 //     max-abs norm of the joint vector; here the tool's speed limit is a 2-norm, so both
 //     clamps are 2-norms.
 enum class PaSaturation { kNorm, kSelective };
-struct PaSaturationName {
-  PaSaturation saturation;
-  const char* name;
-};
-inline constexpr PaSaturationName kPaSaturationNames[] = {{PaSaturation::kNorm, "norm"},
-                                                          {PaSaturation::kSelective, "selective"}};
-static_assert(std::size(kPaSaturationNames) == 2 && kPaSaturationNames[0].saturation == PaSaturation::kNorm &&
-                  kPaSaturationNames[1].saturation == PaSaturation::kSelective,
-              "every PaSaturation has its name, in declaration order");
-const char* PaSaturationName(PaSaturation saturation);
+inline constexpr EnumName<PaSaturation> kPaSaturationNames[] = {{PaSaturation::kNorm, "norm"},
+                                                                {PaSaturation::kSelective, "selective"}};
+static_assert(NamesEveryValue(kPaSaturationNames));
+constexpr const char* PaSaturationName(PaSaturation saturation) {
+  return NameOf(kPaSaturationNames, saturation);
+}
 // "norm" or "selective"; throws std::invalid_argument naming the choices otherwise.
 PaSaturation ParsePaSaturation(const std::string& name);
 

@@ -16,6 +16,7 @@
 #include <string>
 
 #include "core/perception/rgbd.h"
+#include "core/util/enum_names.h"
 
 namespace softservo {
 
@@ -39,14 +40,9 @@ class FrameSource {
   virtual GrabStatus Grab(RgbdFrame& frame, double timeout_s, std::string* why) = 0;
 };
 
-inline const char* GrabStatusName(GrabStatus status) {
-  switch (status) {
-    case GrabStatus::kOk: return "ok";
-    case GrabStatus::kTimeout: return "timeout";
-    case GrabStatus::kEnd: return "end";
-    case GrabStatus::kError: return "error";
-  }
-  return "?";
-}
+inline constexpr EnumName<GrabStatus> kGrabStatusNames[] = {
+    {GrabStatus::kOk, "ok"}, {GrabStatus::kTimeout, "timeout"}, {GrabStatus::kEnd, "end"}, {GrabStatus::kError, "error"}};
+static_assert(NamesEveryValue(kGrabStatusNames));
+constexpr const char* GrabStatusName(GrabStatus status) { return NameOf(kGrabStatusNames, status); }
 
 }  // namespace softservo

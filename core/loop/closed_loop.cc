@@ -14,37 +14,8 @@
 namespace softservo {
 
 ControllerKind ParseControllerKind(const std::string& name) {
-  if (name == "pa") return ControllerKind::kPa;
-  if (name == "static") return ControllerKind::kStatic;
-  if (name == "pid") return ControllerKind::kPid;
-  if (name == "jacobian") return ControllerKind::kJacobian;
-  throw std::invalid_argument("unknown controller '" + name + "' (expected pa, static, pid or jacobian)");
-}
-
-const char* ControllerName(ControllerKind kind) {
-  switch (kind) {
-    case ControllerKind::kPa: return "pa";
-    case ControllerKind::kStatic: return "static";
-    case ControllerKind::kPid: return "pid";
-    case ControllerKind::kJacobian: return "jacobian";
-  }
-  return "?";
-}
-
-const char* RunStatusName(RunStatus status) {
-  switch (status) {
-    case RunStatus::kConverged: return "converged";
-    case RunStatus::kTimeout: return "timeout";
-    case RunStatus::kDiverged: return "diverged";
-    case RunStatus::kForceLimit: return "force_limit";
-    case RunStatus::kUnstable: return "unstable";
-    case RunStatus::kSensingLost: return "sensing_lost";
-    case RunStatus::kError: return "error";
-    case RunStatus::kStalled: return "stalled";
-    case RunStatus::kSafetyStop: return "safety_stop";
-    case RunStatus::kKilled: return "killed";
-  }
-  return "?";
+  if (const auto kind = ValueNamed(kControllerNames, name)) return *kind;
+  throw std::invalid_argument("unknown controller '" + name + "' (expected " + NameList(kControllerNames, " or ") + ")");
 }
 
 double CorrectionForces(const MsmModel& model, const MsmState& state, const Observation& obs,
@@ -58,13 +29,6 @@ double CorrectionForces(const MsmModel& model, const MsmState& state, const Obse
     if (model.kind[i] == NodeKind::kFree) force.col(i) = gain.cwiseProduct(gap);
   }
   return obs.observed_nodes.empty() ? 0.0 : std::sqrt(sum2 / obs.observed_nodes.size());
-}
-
-const char* LoopStageName(LoopStage stage) {
-  // one name table: the profile_ms keys of summary.json
-  static constexpr std::array<const char*, kNumLoopStages> kNames = {
-      "sense", "correction", "propagation", "static_gamma", "control", "act", "model"};
-  return kNames[static_cast<int>(stage)];
 }
 
 namespace {

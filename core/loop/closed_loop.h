@@ -29,6 +29,7 @@
 #include "core/control/controllers.h"
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
+#include "core/util/enum_names.h"
 
 namespace softservo {
 
@@ -81,8 +82,14 @@ class Backend {
 };
 
 enum class ControllerKind { kPa, kStatic, kPid, kJacobian };
-ControllerKind ParseControllerKind(const std::string& name);  // "pa", "static", "pid", "jacobian"
-const char* ControllerName(ControllerKind kind);
+inline constexpr EnumName<ControllerKind> kControllerNames[] = {{ControllerKind::kPa, "pa"},
+                                                                {ControllerKind::kStatic, "static"},
+                                                                {ControllerKind::kPid, "pid"},
+                                                                {ControllerKind::kJacobian, "jacobian"}};
+static_assert(NamesEveryValue(kControllerNames));
+// A name of kControllerNames; throws std::invalid_argument naming the choices otherwise.
+ControllerKind ParseControllerKind(const std::string& name);
+constexpr const char* ControllerName(ControllerKind kind) { return NameOf(kControllerNames, kind); }
 
 struct LoopConfig {
   double frame_dt = 1.0 / 30;       // [s] Delta t
@@ -155,6 +162,11 @@ struct LoopConfig {
   // convergence stop needs streak >= hold + final_window + it
   static constexpr double kTimeSlack = 1e-9;
 };
+// /controller/gamma's values
+inline constexpr EnumName<LoopConfig::GammaMode> kGammaModeNames[] = {{LoopConfig::GammaMode::kFrame, "frame"},
+                                                                      {LoopConfig::GammaMode::kAccumulated, "accumulated"},
+                                                                      {LoopConfig::GammaMode::kStatic, "static"}};
+static_assert(NamesEveryValue(kGammaModeNames));
 
 // The coarse model the controller uses, and where the task lives on it.
 struct CoarseSetup {
@@ -240,14 +252,27 @@ struct CommandStats {
 CommandStats ComputeCommandStats(const std::vector<FrameRecord>& frames, double window_s);
 
 enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError, kStalled, kSafetyStop, kKilled };
-const char* RunStatusName(RunStatus status);
+// the `status` of summary.json
+inline constexpr EnumName<RunStatus> kRunStatusNames[] = {
+    {RunStatus::kConverged, "converged"},   {RunStatus::kTimeout, "timeout"},
+    {RunStatus::kDiverged, "diverged"},     {RunStatus::kForceLimit, "force_limit"},
+    {RunStatus::kUnstable, "unstable"},     {RunStatus::kSensingLost, "sensing_lost"},
+    {RunStatus::kError, "error"},           {RunStatus::kStalled, "stalled"},
+    {RunStatus::kSafetyStop, "safety_stop"}, {RunStatus::kKilled, "killed"}};
+static_assert(NamesEveryValue(kRunStatusNames));
+constexpr const char* RunStatusName(RunStatus status) { return NameOf(kRunStatusNames, status); }
 
 // The loop's own stages, in frame order; LoopStageName gives the keys of
 // LoopResult::profile_ms (and of summary.json's profile_ms). A backend adds its own
 // (Backend::StageTimes: "truth", "render", "perception").
 enum class LoopStage { kSense, kCorrection, kPropagation, kStaticGamma, kControl, kAct, kModel };
-inline constexpr int kNumLoopStages = 7;
-const char* LoopStageName(LoopStage stage);
+inline constexpr EnumName<LoopStage> kLoopStageNames[] = {
+    {LoopStage::kSense, "sense"},     {LoopStage::kCorrection, "correction"}, {LoopStage::kPropagation, "propagation"},
+    {LoopStage::kStaticGamma, "static_gamma"}, {LoopStage::kControl, "control"}, {LoopStage::kAct, "act"},
+    {LoopStage::kModel, "model"}};
+static_assert(NamesEveryValue(kLoopStageNames));
+inline constexpr int kNumLoopStages = static_cast<int>(std::size(kLoopStageNames));
+constexpr const char* LoopStageName(LoopStage stage) { return NameOf(kLoopStageNames, stage); }
 
 struct LoopResult {
   RunStatus status = RunStatus::kError;

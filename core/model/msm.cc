@@ -33,16 +33,6 @@ std::string StabilityReport::Describe() const {
   return out.str();
 }
 
-const char* FaultKindName(FaultKind kind) {
-  switch (kind) {
-    case FaultKind::kNone: return "none";
-    case FaultKind::kNonFinite: return "non-finite";
-    case FaultKind::kDivergence: return "divergence";
-    case FaultKind::kDegenerateSpring: return "degenerate-spring";
-  }
-  return "unknown";
-}
-
 std::string Fault::Describe() const {
   if (kind == FaultKind::kNone) return "no fault";
   std::ostringstream out;

@@ -31,6 +31,7 @@
 #include <vector>
 
 #include "core/mesh/tet_mesh.h"
+#include "core/util/enum_names.h"
 
 namespace softservo {
 
@@ -132,7 +133,12 @@ StabilityReport CheckStability(const MsmModel& model);
 std::vector<int32_t> NodesBelow(const Eigen::Matrix3Xd& rest_position, int axis, double threshold);
 
 enum class FaultKind : uint8_t { kNone = 0, kNonFinite, kDivergence, kDegenerateSpring };
-const char* FaultKindName(FaultKind kind);
+inline constexpr EnumName<FaultKind> kFaultKindNames[] = {{FaultKind::kNone, "none"},
+                                                          {FaultKind::kNonFinite, "non-finite"},
+                                                          {FaultKind::kDivergence, "divergence"},
+                                                          {FaultKind::kDegenerateSpring, "degenerate-spring"}};
+static_assert(NamesEveryValue(kFaultKindNames));
+constexpr const char* FaultKindName(FaultKind kind) { return NameOf(kFaultKindNames, kind); }
 
 struct Fault {
   FaultKind kind = FaultKind::kNone;

@@ -38,10 +38,15 @@
 #include <memory>
 
 #include "core/model/msm.h"
+#include "core/util/enum_names.h"
 
 namespace softservo {
 
 enum class ManipulationProfile { kStep, kRamp };
+// /loop/profile's values
+inline constexpr EnumName<ManipulationProfile> kManipulationProfileNames[] = {{ManipulationProfile::kStep, "step"},
+                                                                              {ManipulationProfile::kRamp, "ramp"}};
+static_assert(NamesEveryValue(kManipulationProfileNames));
 
 using GammaField = Eigen::Matrix<double, 9, Eigen::Dynamic>;  // column i = vec(gamma_i)
 

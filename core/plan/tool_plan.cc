@@ -149,15 +149,6 @@ Eigen::Vector3d ConstrainedStep(const Eigen::Matrix3d& A, const Eigen::Vector3d&
   return best;
 }
 
-const char* PlanSolverName(PlanSolver solver) {
-  switch (solver) {
-    case PlanSolver::kAuto: return "auto";
-    case PlanSolver::kNewtonCg: return "newton-cg";
-    case PlanSolver::kDirect: return "direct";
-  }
-  return "?";
-}
-
 namespace {
 
 // The equilibria and tangents of one plan, on the solver chosen, with its work counted

@@ -31,6 +31,7 @@
 #include "core/model/propagation.h"
 #include "core/plan/energy_equilibrium.h"
 #include "core/plan/static_equilibrium.h"
+#include "core/util/enum_names.h"
 
 namespace softservo {
 
@@ -55,7 +56,10 @@ enum class PlanSolver {
   kNewtonCg,  // Newton on the energy, CG inner solves; the tangent by SolveStaticGammaCg
   kDirect,    // StaticEquilibrium: LDL^T (uniform K) / LU Newton with load steps; the tangent by LDL^T
 };
-const char* PlanSolverName(PlanSolver solver);
+inline constexpr EnumName<PlanSolver> kPlanSolverNames[] = {
+    {PlanSolver::kAuto, "auto"}, {PlanSolver::kNewtonCg, "newton-cg"}, {PlanSolver::kDirect, "direct"}};
+static_assert(NamesEveryValue(kPlanSolverNames));
+constexpr const char* PlanSolverName(PlanSolver solver) { return NameOf(kPlanSolverNames, solver); }
 
 // What the plan reports after each trial (a progress line; core has no clock).
 struct PlanProgress {

@@ -289,6 +289,46 @@ TEST(ScenarioKeys, EnumsAfterParsing) {
   EXPECT_DOUBLE_EQ(s.initial_error.z(), 0.003);
 }
 
+// Every enum-valued key: its choices are the enum's name table, and each name parses to
+// the value the table gives it (no key's choices matched to the enum by position).
+template <class Enum, size_t N, class Field>
+void ExpectEveryNameParses(const char* pointer, const EnumName<Enum> (&names)[N], Field field) {
+  EXPECT_EQ(FindScenarioKey(pointer).choices, NamesOf(names)) << pointer;
+  for (const auto& [value, name] : names) {
+    nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}}, {"controller", {{"gamma", "static"}}}};
+    doc[nlohmann::json::json_pointer(pointer)] = name;
+    EXPECT_EQ(field(ParseScenario(doc, "enums.json", nullptr)), value) << pointer << " = " << name;
+  }
+}
+
+TEST(ScenarioKeys, EveryEnumNameParsesToItsValue) {
+  ExpectEveryNameParses("/object/shape", kObjectShapeNames, [](const Scenario& s) { return s.shape; });
+  ExpectEveryNameParses("/coarse/source", kCoarseSourceNames, [](const Scenario& s) { return s.coarse_source; });
+  ExpectEveryNameParses("/truth/integrator", kTruthIntegratorNames, [](const Scenario& s) { return s.truth_integrator; });
+  ExpectEveryNameParses("/controller/type", kControllerNames, [](const Scenario& s) { return s.loop.controller; });
+  ExpectEveryNameParses("/controller/law", kPaLawNames, [](const Scenario& s) { return s.loop.pa.law; });
+  ExpectEveryNameParses("/loop/profile", kManipulationProfileNames, [](const Scenario& s) { return s.loop.profile; });
+  ExpectEveryNameParses("/sensing", kSensingNames, [](const Scenario& s) { return s.sensing; });
+  EXPECT_EQ(FindScenarioKey("/controller/gamma").choices, NamesOf(kGammaModeNames));
+  for (const auto& [value, name] : kGammaModeNames) {
+    const nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}}, {"controller", {{"gamma", name}}}};
+    EXPECT_EQ(ParseScenario(doc, "enums.json", nullptr).loop.gamma_mode, value) << name;
+  }
+  EXPECT_EQ(FindScenarioKey("/controller/saturation").choices, NamesOf(kPaSaturationNames));
+  for (const auto& [value, name] : kPaSaturationNames) {
+    const nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}}, {"controller", {{"saturation", name}}}};
+    EXPECT_EQ(ParseScenario(doc, "enums.json", nullptr).loop.pa.saturation, value) << name;
+  }
+  EXPECT_EQ(FindScenarioKey("/camera/faults").choices, NamesOf(sim::kSensingFaultKindNames));
+  for (const auto& [value, name] : sim::kSensingFaultKindNames) {
+    const nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}},
+                                {"camera", {{"faults", {{{"kind", name}, {"from_s", 1}, {"to_s", 2}}}}}}};
+    const Scenario s = ParseScenario(doc, "enums.json", nullptr);
+    ASSERT_EQ(s.camera.faults.size(), 1u);
+    EXPECT_EQ(s.camera.faults[0].kind, value) << name;
+  }
+}
+
 TEST(Sha256, KnownVectors) {
   EXPECT_EQ(io::Sha256Hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
   EXPECT_EQ(io::Sha256Hex(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");

@@ -24,11 +24,7 @@ const std::vector<std::string>& KnownStatuses() {
   return kStatuses;
 }
 
-std::optional<RunStatus> ParseRunStatus(const std::string& name) {
-  for (const RunStatus s : kRunStatuses)
-    if (name == RunStatusName(s)) return s;
-  return std::nullopt;
-}
+std::optional<RunStatus> ParseRunStatus(const std::string& name) { return ValueNamed(kRunStatusNames, name); }
 
 bool LoopRan(std::optional<RunStatus> s) {
   return s == RunStatus::kConverged || s == RunStatus::kTimeout || s == RunStatus::kDiverged ||
