@@ -132,6 +132,11 @@ struct Scenario {
   Sensing sensing = Sensing::kOracle;
   CameraScenario camera;
   double frame_rate = 0;  // [Hz]
+  // The resolved values of the scenario keys that reach the scanned coarse mesh, as JSON
+  // text (tools/scenario_keys.h ScanInputs, set by ParseScenario): the scan's cache key
+  // is made of these, not of the fields above, so a scenario changed after parsing must
+  // be parsed again (with --set) for its scan to be looked up anew.
+  std::string scan_inputs;
 };
 
 // The per-image sensor noise of the scenario's camera (/camera/noise/...), without

@@ -160,49 +160,32 @@ ScanResult ScanSettledTruth(const Scenario& s, const SettledTruth& truth, const 
 }
 
 std::string ScanCacheFileName(const Scenario& s, const ScanOptions& o) {
-  const CameraScenario& c = s.camera;
-  const CameraIntrinsics& in = c.intrinsics;
+  if (s.scan_inputs.empty())
+    throw std::logic_error("ScanCacheFileName: the scenario has no scan inputs (it was not made by ParseScenario)");
+  const CameraIntrinsics& in = s.camera.intrinsics;
   const io::HeightFieldParams& h = o.height_field;
   const PerceptionConfig& p = o.perception;
-  // everything that reaches the scanned mesh (the truth as SettleTruth settles it)
+  // everything that reaches the scanned mesh: the scenario keys that do (the key table's
+  // reaches_scan, as resolved), and the scan's own options, which are not scenario keys
   const nlohmann::json key = {
       {"version", kScanVersion},
-      {"seed", s.seed},
-      {"object", {{"shape", ObjectShapeName(s.shape)}, {"size", Vec(s.size)}, {"fixed_below_x", s.fixed_below_x}}},
-      {"truth",
-       {{"nodes", s.truth_nodes},
-        {"reference_stiffness", Vec(s.truth_reference_stiffness)},
-        {"stiffness_scale", s.truth_stiffness_scale},
-        {"stiffness_variation", s.truth_stiffness_variation},
-        {"damping_per_s", s.truth_damping_per_s},
-        {"damping_scale", s.truth_damping_scale},
-        {"density", s.truth_density},
-        {"settle_speed", s.truth_settle_speed},
-        {"frame_dt", s.loop.frame_dt}}},
-      {"feature_xy", Vec(s.feature_xy)},
-      {"manipulated_xy", Vec(s.manipulated_xy)},
-      {"camera",
-       {{"intrinsics", {in.width, in.height, in.fx, in.fy, in.cx, in.cy, in.z_near, in.z_far}},
-        {"eye", Vec(c.eye)},
-        {"target", Vec(c.target)},
-        {"noise", c.noise},
-        {"depth_std", c.depth_std_at_half_m},
-        {"quantisation", c.depth_quantisation},
-        {"grazing", c.grazing_deg},
-        {"color_std", c.color_std},
-        {"marker_radius", c.marker_radius}}},
+      {"scenario", nlohmann::json::parse(s.scan_inputs)},
       {"views", o.views},
       {"target_nodes", TargetNodes(s, o)},
+      {"clip_m", {in.z_near, in.z_far}},
       {"height_field",
        {h.cell_m, h.height_quantile, h.min_points_per_cell, h.min_height_m, h.max_height_m, h.closing_cells, h.opening_cells,
         h.smooth_iterations, h.boundary_smooth_iterations, h.outline_inset_cells, h.wall_rows, h.max_cells}},
+      // the object's cloud (the marker's settings do not reach it)
       {"perception",
        {p.min_depth_m, p.max_depth_m, p.plane_subsample, p.plane_threshold_m, p.plane_max_iterations,
         p.plane_probability, p.plane_refine_iterations, p.plane_refine_sigma, p.plane_refine_min_gate_m,
-        p.plane_min_inlier_fraction, p.plane_min_inliers, p.object_min_height_m, p.object_max_height_m,
-        p.object_min_points, p.voxel_leaf_m}}};
-  return std::string("scan-") + ObjectShapeName(s.shape) + "-" + std::to_string(TargetNodes(s, o)) + "-" + io::Sha256Hex(key.dump()).substr(0, 16) +
-         ".msh";
+        p.plane_min_inlier_fraction, p.plane_min_inliers, p.max_plane_jump_deg, p.max_plane_jump_m, p.plane_tracking,
+        p.object_min_height_m, p.object_max_height_m, p.object_min_points, p.hull_simplify_m, p.voxel_leaf_m,
+        Vec(p.crop_min_m), Vec(p.crop_max_m), Vec(Eigen::Map<const Eigen::VectorXd>(p.crop_R_box_cam.data(), 9)),
+        Vec(p.crop_t_box_cam), p.stick_margin_m, p.stick_tip_margin_m, p.stick_length_m}}};
+  return std::string("scan-") + ObjectShapeName(s.shape) + "-" + std::to_string(TargetNodes(s, o)) + "-" +
+         io::Sha256Hex(key.dump()).substr(0, 16) + ".msh";
 }
 
 TetMesh ScanCoarseMeshCached(const Scenario& s, const std::string& cache_dir,

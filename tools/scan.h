@@ -71,8 +71,11 @@ ScanResult ScanSettledTruth(const Scenario& s, const std::string& cache_dir, con
                             io::ClosedSurface* surface_out = nullptr);
 
 // The cache file name of a scan: "scan-<shape>-<N>-<16 hex digits>.msh", the digits a
-// SHA-256 over everything that determines the scanned mesh (object, truth, seed, camera,
-// views, target nodes, reconstruction parameters, a version of this code).
+// SHA-256 over everything that determines the scanned mesh: the resolved values of the
+// scenario keys that reach it (Scenario::scan_inputs, the key table's reaches_scan: object,
+// truth, seed, frame rate, task points, camera, views, node count), the options (views,
+// target nodes, reconstruction and perception parameters) and a version of this code.
+// Throws std::logic_error for a scenario not made by ParseScenario (no scan inputs).
 std::string ScanCacheFileName(const Scenario& s, const ScanOptions& options = {});
 
 // ScanSettledTruth(s, truth(), {views = /coarse/scan_views}).mesh through a file cache

@@ -392,6 +392,7 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   ReadFaults(k, doc, s.camera);
   CrossChecks(r, s);
   if (r.ErrorCount() == 0) PhysicalChecks(r, s);  // (on values that are each valid)
+  s.scan_inputs = ScanInputs(r.resolved()).dump();
   r.Finish();
   if (resolved) *resolved = r.resolved();
   return s;

@@ -34,6 +34,11 @@ struct ScenarioKey {
   bool optional = false;         // no default: read (and resolved) only when given
   std::string default_note = "";  // what the docs add to the default (a computed or other default)
   const char* doc = "";          // what it means
+  // The key's value shapes the scanned coarse mesh (tools/scan.h), so it is part of the
+  // scan's cache key (ScanInputs). True unless the table says otherwise: a new key
+  // changes the key (a cache miss) until it is marked as not reaching the scan, never
+  // leaves it unchanged (a stale mesh served).
+  bool reaches_scan = true;
 };
 
 // Every key, in the order of docs/scenario.md.
@@ -41,6 +46,10 @@ const std::vector<ScenarioKey>& ScenarioKeyTable();
 
 // The table's entry for pointer; throws std::out_of_range for a pointer not in the table.
 const ScenarioKey& FindScenarioKey(const std::string& pointer);
+
+// The resolved values (ParseScenario's `resolved`) of every key that reaches the scan, as
+// {pointer: value} (null for a key the resolved scenario does not hold).
+nlohmann::json ScanInputs(const nlohmann::json& resolved);
 
 // /object/size_mm of a slab (the table's default is the half-ellipsoid's) [mm]:
 // io::DefaultShapeSizeMm("slab").

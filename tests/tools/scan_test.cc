@@ -16,6 +16,7 @@
 
 #include "tools/io/gmsh_io.h"
 #include "tools/io/json_reader.h"
+#include "tools/scenario_keys.h"
 
 namespace softservo {
 namespace {
@@ -110,24 +111,90 @@ TEST(Scan, CacheKeyFollowsEverythingThatShapesTheScan) {
   const Scenario s = PaperBall(2059);
   const std::string key = ScanCacheFileName(s);
   EXPECT_THAT(key, HasSubstr("scan-half-ellipsoid-2059-"));
-  EXPECT_EQ(ScanCacheFileName(s), key);
-  Scenario other = s;
-  other.seed = 2;
-  EXPECT_NE(ScanCacheFileName(other), key);
-  other = s;
-  other.truth_density = 900;
-  EXPECT_NE(ScanCacheFileName(other), key);
-  other = s;
-  other.camera.eye.x() += 0.01;
-  EXPECT_NE(ScanCacheFileName(other), key);
+  EXPECT_EQ(ScanCacheFileName(PaperBall(2059)), key);
+  EXPECT_NE(ScanCacheFileName(PaperBall(2060)), key);
   ScanOptions views;
   views.views = 3;
   EXPECT_NE(ScanCacheFileName(s, views), key);
-  // the controller's settings do not change the scan
-  other = s;
-  other.loop.pa.gp = 0.1;
-  other.coarse_stiffness *= 2;
-  EXPECT_EQ(ScanCacheFileName(other), key);
+  ScanOptions nodes;
+  nodes.target_nodes = 3000;
+  EXPECT_NE(ScanCacheFileName(s, nodes), key);
+  ScanOptions cells;
+  cells.height_field.cell_m *= 2;
+  EXPECT_NE(ScanCacheFileName(s, cells), key);
+  ScanOptions hull;
+  hull.perception.hull_simplify_m *= 2;
+  EXPECT_NE(ScanCacheFileName(s, hull), key);
+  // a scenario not made by ParseScenario has no scan inputs: refused, not keyed on nothing
+  EXPECT_THROW(ScanCacheFileName(Scenario{}), std::logic_error);
+}
+
+// A value of key k other than `v` that the parser accepts in the scenario of the test
+// below (files for the two file keys in `dir`).
+nlohmann::json ChangedValue(const ScenarioKey& k, const nlohmann::json& v, const std::filesystem::path& dir) {
+  const std::string p = k.pointer;
+  if (p == "/frame_rate_hz") return 20;  // (/coarse/rate_hz stays a multiple)
+  if (p == "/task/desired_mm") return {-20, 0, 50};
+  if (p == "/coarse/mesh_file") return (dir / "coarse.msh").string();
+  if (p == "/camera/calibration_file") return (dir / "calib.json").string();
+  auto nudge = [&k](double x) {
+    const double y = x != 0 ? 1.1 * x : 1e-3;
+    return y <= k.hi ? y : 0.9 * x;
+  };
+  switch (k.type) {
+    case KeyType::kString:
+      for (const std::string& c : k.choices)
+        if (c != v) return c;
+      return v.get<std::string>() + "-changed";
+    case KeyType::kBool: return !v.get<bool>();
+    case KeyType::kInteger: return v.get<int>() + 1 <= k.hi ? v.get<int>() + 1 : v.get<int>() - 1;
+    case KeyType::kNumber: return nudge(v.get<double>());
+    case KeyType::kVector: {
+      nlohmann::json changed = v;
+      changed[0] = nudge(v[0].get<double>());
+      return changed;
+    }
+    case KeyType::kAny: return "changed";
+    case KeyType::kFaults: return {{{"kind", "nan_depth"}, {"from_s", 1}, {"to_s", 2}}};
+  }
+  return nullptr;
+}
+
+// The scan's cache key is made of the keys the key table says reach the scan: changing
+// any of them changes it, changing any other key leaves it.
+TEST(Scan, CacheKeyChangesWithEveryKeyThatReachesTheScanAndNoOther) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::absolute(fs::path(::testing::TempDir()) / "scan_key_files");
+  fs::create_directories(dir);
+  std::ofstream(dir / "coarse.msh") << "";
+  std::ofstream(dir / "calib.json")
+      << R"({"format": "softservo-calibration", "version": 1, "X_bc": [[1,0,0,0],[0,1,0,0],[0,0,1,0.5],[0,0,0,1]]})";
+  const nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}}, {"controller", {{"gamma", "static"}}}};
+  nlohmann::json resolved;
+  const std::string key = ScanCacheFileName(ParseScenario(doc, "keys.json", &resolved));
+  int reaching = 0, others = 0;
+  for (const ScenarioKey& k : ScenarioKeyTable()) {
+    if (std::string(k.pointer) == "/base") continue;  // the chain, merged before parsing
+    const nlohmann::json::json_pointer at(k.pointer);
+    nlohmann::json changed = doc;
+    changed[at] = ChangedValue(k, resolved.contains(at) ? resolved.at(at) : nlohmann::json(nullptr), dir);
+    std::string changed_key;
+    try {
+      changed_key = ScanCacheFileName(ParseScenario(changed, "keys.json", nullptr));
+    } catch (const io::ScenarioError& e) {
+      ADD_FAILURE() << k.pointer << " = " << changed[at].dump() << ": " << e.what();
+      continue;
+    }
+    if (k.reaches_scan) {
+      ++reaching;
+      EXPECT_NE(changed_key, key) << k.pointer << " reaches the scan, its change must change the key";
+    } else {
+      ++others;
+      EXPECT_EQ(changed_key, key) << k.pointer << " does not reach the scan, its change must leave the key";
+    }
+  }
+  EXPECT_GE(reaching, 25);
+  EXPECT_GE(others, 50);
 }
 
 TEST(Scan, ScenarioOptionIsValidated) {
