@@ -45,6 +45,9 @@ if(SOFTSERVO_WITH_RIG)
   else()
     message(STATUS "softservo: rig without librealsense2 (--camera realsense refused)")
   endif()
+else()
+  message(STATUS "softservo: SOFTSERVO_WITH_RIG=OFF: no arm adapters and no RealSense (every --arm and --camera "
+                 "realsense refused; the tests that move an arm left out)")
 endif()
 
 # --- eye-to-hand calibration (docs/commands.md#calibrate): AprilTag poses + ViSP's hand-eye solver.

@@ -131,9 +131,17 @@ foreach(category syntax numbers ranges bases sizes paths disk cache signals)
   set_tests_properties(reliability_${category} PROPERTIES LABELS "unit" TIMEOUT 600)
 endforeach()
 # docs/commands.md#calibrate: eye-to-hand calibration (ViSP), the drawn tag; the command end to end
+# (its rig and --capture steps need ViSP's arms, softservo_rig_visp: not built with
+# -DSOFTSERVO_WITH_RIG=OFF, and then left out: the script's third argument)
 if(TARGET softservo::rig_calibration)
   softservo_test(calibration_test SOURCES rig/calibration_test.cc LIBS softservo::rig_calibration softservo::tag_image)
-  add_test(NAME calibrate_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+  if(TARGET softservo_rig_visp)
+    set(calibrate_arms arms)
+  else()
+    set(calibrate_arms no-arms)
+  endif()
+  add_test(NAME calibrate_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR}
+                                          ${calibrate_arms})
   set_tests_properties(calibrate_cli_test PROPERTIES LABELS "camera" TIMEOUT 300)
   # the rig's guards on calibrate --capture's motion (the box before motion, the force
   # cutoff with the fake Net F/T, a hung driver call, the watchdog, the real arm refused)
@@ -191,21 +199,24 @@ if(TARGET softservo::rig_calibration AND TARGET softservo_rig_visp)
   add_test(NAME rehearsal_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rehearsal_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
   set_tests_properties(rehearsal_test PROPERTIES LABELS "regression" TIMEOUT 1500)
 endif()
-add_test(NAME rig_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
-set_tests_properties(rig_cli_test PROPERTIES LABELS "camera" TIMEOUT 900)
-# what a lab keeps: the lab log (whole lines after a SIGKILL mid-run, every stop), frame
-# timing, the RealSense options refused before any device
+# `softservo rig` end to end on the kinematic arm (ViSP's vpViper850 model) or
+# viper850-sim: registered where ViSP's arms are built (softservo_rig_visp; not with
+# -DSOFTSERVO_WITH_RIG=OFF, where every --arm is refused)
 if(TARGET softservo_rig_visp)
+  add_test(NAME rig_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(rig_cli_test PROPERTIES LABELS "camera" TIMEOUT 900)
+  # what a lab keeps: the lab log (whole lines after a SIGKILL mid-run, every stop), frame
+  # timing, the RealSense options refused before any device
   add_test(NAME rig_lab_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_lab_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
   set_tests_properties(rig_lab_test PROPERTIES LABELS "camera" TIMEOUT 600)
+  # the rig's guards around motion: the workspace box, the refusals, the confirmation, SIGTSTP
+  add_test(NAME rig_guards_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_guards_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(rig_guards_test PROPERTIES LABELS "camera" TIMEOUT 600)
+  # the rig path the whole 30 s on L-F (reduced models) beside `run` with the camera: 45 s of
+  # CPU (10 min of wall time at a load of 25)
+  add_test(NAME rig_convergence_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_convergence_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+  set_tests_properties(rig_convergence_test PROPERTIES LABELS "camera;regression" TIMEOUT 1500)
 endif()
-# the rig's guards around motion: the workspace box, the refusals, the confirmation, SIGTSTP
-add_test(NAME rig_guards_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_guards_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
-set_tests_properties(rig_guards_test PROPERTIES LABELS "camera" TIMEOUT 600)
-# the rig path the whole 30 s on L-F (reduced models) beside `run` with the camera: 45 s of
-# CPU (10 min of wall time at a load of 25)
-add_test(NAME rig_convergence_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/rig_convergence_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
-set_tests_properties(rig_convergence_test PROPERTIES LABELS "camera;regression" TIMEOUT 1500)
 softservo_test(plan_test SOURCES core/plan_test.cc LIBS softservo::plan softservo::test_support)
 # `softservo plan` as a user meets it: exit codes, plan.json's work counts, progress, budget
 add_test(NAME plan_cli_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/plan_cli_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})

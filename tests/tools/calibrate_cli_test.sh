@@ -8,6 +8,7 @@
 # the virtual camera, then `--views`, recovers it as well; a capture stops cleanly on a signal.
 set -u
 bin="$1"; src="$2"
+arms="${3:-arms}"  # "no-arms": this build has no ViSP arms (tests/CMakeLists.txt), the steps that move one not run
 tmp="$(mktemp -d)"; trap 'rm -rf "$tmp"' EXIT
 small=(--set /coarse/nodes=2059 --set /truth/nodes=2059 --cache "$tmp/cache" -q)
 "$bin" calibrate --simulate "$src/scenarios/paper/L-F-pa.json" --poses 12 --out "$tmp/exact.json" "${small[@]}" \
@@ -143,6 +144,10 @@ echo '{"format": "softservo-calibration", "version": 1, "X_bc": [[1, 0, 0, 0], [
   --set "/camera/calibration_file=$tmp/bad-calib.json" 2> "$tmp/err.txt"; code=$?
 [[ $code -eq 2 && ! -e "$tmp/run-bad" ]] && grep -q "/camera/calibration_file: .*bad-calib.json: /X_bc: expected a rotation" "$tmp/err.txt" \
   || { echo "FAIL: bad calibration file: exit $code"; cat "$tmp/err.txt"; exit 1; }
+if [[ "$arms" == "no-arms" ]]; then
+  echo "calibrate_cli_test: OK (this build has no ViSP arms: the rig and --capture steps not run)"
+  exit 0
+fi
 # the rig reads the file calibrate wrote: its camera pose is the file's
 "$bin" rig "$src/scenarios/paper/L-F-pa.json" --arm kinematic --camera virtual --calibration "$tmp/exact.json" \
   --out "$tmp/rig" "${small[@]}" --set /loop/duration_s=0.3 || { echo "FAIL: rig with calibrate's file"; exit 1; }
