@@ -229,7 +229,7 @@ SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& l
             {"damping_ns_per_m", tp.damping},
             {"dt_s", tp.dt},
             {"substeps_per_frame", t.substeps},  // explicit (the settling's, and the run's if explicit)
-            {"integrator", s.truth_integrator == TruthIntegrator::kImplicit ? "implicit" : "explicit"},
+            {"integrator", NameOf(kTruthIntegratorNames, s.truth_integrator)},
             {"implicit_substeps_per_frame", s.truth_implicit_substeps},
             {"fixed_nodes", t.model->fixed.size()},
             {"settle_steps", t.settle_steps},
