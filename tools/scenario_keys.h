@@ -7,6 +7,7 @@
 
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -41,8 +42,8 @@ struct ScenarioKey {
   bool reaches_scan = true;
 };
 
-// Every key, in the order of docs/scenario.md.
-const std::vector<ScenarioKey>& ScenarioKeyTable();
+// Every key, in the order of docs/scenario.md (a static array of entries, scenario_keys.cc).
+std::span<const ScenarioKey> ScenarioKeyTable();
 
 // The table's entry for pointer; throws std::out_of_range for a pointer not in the table.
 const ScenarioKey& FindScenarioKey(const std::string& pointer);
