@@ -208,9 +208,9 @@ cmp -s "$tmp/t1/timeseries.csv" "$tmp/t2/timeseries.csv" || { echo "FAIL: rig ru
 "$bin" rig "$scn" --out "$tmp/rec" "${small[@]}" --set /loop/duration_s=1 --record "$tmp/session" || fail=1
 "$bin" rig "$scn" --out "$tmp/play" "${small[@]}" --set /loop/duration_s=1 --camera "$tmp/session" || fail=1
 "$bin" replay "$tmp/session" --out "$tmp/replay" --cache "$tmp/cache" -q >/dev/null || fail=1
-refuse "real arm, no table pose" "X_b_table: the table frame in the robot base" "${real[@]}" \
+refuse "real arm, no table pose" "then \`softservo calibrate --table-points table.json --out" "${real[@]}" \
   --camera realsense --force netft:127.0.0.1:1
-refuse "real arm, no stick" "X_e_tip: the stick's tip in the flange frame" "${real[@]}" \
+refuse "real arm, no stick" "then \`softservo calibrate --pivot pivot.json --out" "${real[@]}" \
   --camera realsense --force netft:127.0.0.1:1
 cp -r "$tmp/session" "$tmp/lifted"
 /usr/bin/python3 - "$tmp/lifted/frames/000000.json" <<'PY'
@@ -259,7 +259,7 @@ rig, run = (json.load(open(d + "/summary.json")) for d in sys.argv[1:3])
 ts = [list(csv.DictReader(open(d + "/timeseries.csv"))) for d in sys.argv[1:3]]
 assert rig["frames"] == run["frames"] == len(ts[0]) == len(ts[1]) == 15, (rig["frames"], run["frames"])
 assert rig["rig"]["safety_stop"] == "", rig["reason"]
-cols = [c for c in ts[0][0] if c not in ("t_s", "sensing_note")]
+cols = [c for c in ts[0][0] if c not in ("t_s", "sensing_note", "feature_source")]
 bad = lambda a, b: [(c, a[c], b[c]) for c in cols if abs(float(a[c]) - float(b[c])) > 1e-6]
 part = next((i for i, (a, b) in enumerate(zip(*ts)) if bad(a, b)), None)
 print("rig_test: rig and run agree to 1e-6 mm up to frame %s" % ("14 (all)" if part is None else part - 1))
