@@ -309,6 +309,8 @@ TEST(ScenarioKeys, EveryEnumNameParsesToItsValue) {
   ExpectEveryNameParses("/controller/law", kPaLawNames, [](const Scenario& s) { return s.loop.pa.law; });
   ExpectEveryNameParses("/loop/profile", kManipulationProfileNames, [](const Scenario& s) { return s.loop.profile; });
   ExpectEveryNameParses("/sensing", kSensingNames, [](const Scenario& s) { return s.sensing; });
+  ExpectEveryNameParses("/loop/feature_model/carry", kFeatureModelCarryNames,
+                        [](const Scenario& s) { return s.loop.feature_model.carry; });
   EXPECT_EQ(FindScenarioKey("/controller/gamma").choices, NamesOf(kGammaModeNames));
   for (const auto& [value, name] : kGammaModeNames) {
     const nlohmann::json doc = {{"task", {{"initial_error_mm", {1, 2, 3}}}}, {"controller", {{"gamma", name}}}};
