@@ -31,6 +31,7 @@
 #include "core/control/controllers.h"
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
+#include "core/util/enum_names.h"
 
 namespace softservo {
 
@@ -88,8 +89,14 @@ class Backend {
 };
 
 enum class ControllerKind { kPa, kStatic, kPid, kJacobian };
-ControllerKind ParseControllerKind(const std::string& name);  // "pa", "static", "pid", "jacobian"
-const char* ControllerName(ControllerKind kind);
+inline constexpr EnumName<ControllerKind> kControllerNames[] = {{ControllerKind::kPa, "pa"},
+                                                                {ControllerKind::kStatic, "static"},
+                                                                {ControllerKind::kPid, "pid"},
+                                                                {ControllerKind::kJacobian, "jacobian"}};
+static_assert(NamesEveryValue(kControllerNames));
+// A name of kControllerNames; throws std::invalid_argument naming the choices otherwise.
+ControllerKind ParseControllerKind(const std::string& name);
+constexpr const char* ControllerName(ControllerKind kind) { return NameOf(kControllerNames, kind); }
 
 struct LoopConfig {
   double frame_dt = 1.0 / 30;       // [s] Delta t
@@ -203,6 +210,15 @@ struct LoopConfig {
   // convergence stop needs streak >= hold + final_window + it
   static constexpr double kTimeSlack = 1e-9;
 };
+// /controller/gamma's values
+inline constexpr EnumName<LoopConfig::GammaMode> kGammaModeNames[] = {{LoopConfig::GammaMode::kFrame, "frame"},
+                                                                      {LoopConfig::GammaMode::kAccumulated, "accumulated"},
+                                                                      {LoopConfig::GammaMode::kStatic, "static"}};
+static_assert(NamesEveryValue(kGammaModeNames));
+// /loop/feature_model/carry's values
+inline constexpr EnumName<LoopConfig::FeatureModel::Carry> kFeatureModelCarryNames[] = {
+    {LoopConfig::FeatureModel::Carry::kStatic, "static"}, {LoopConfig::FeatureModel::Carry::kModel, "model"}};
+static_assert(NamesEveryValue(kFeatureModelCarryNames));
 
 // The coarse model the controller uses, and where the task lives on it.
 struct CoarseSetup {
@@ -302,17 +318,35 @@ struct CommandStats {
 CommandStats ComputeCommandStats(const std::vector<FrameRecord>& frames, double window_s);
 
 // kRefused: never by the loop; `run --require-feasible` and `rig` write it for a task the
-// plan predicts infeasible, refused before any motion (tools/plan_gate.h).
+// plan predicts infeasible, refused before any motion (tools/plan_command.h, PlanGate).
 enum class RunStatus { kConverged, kTimeout, kDiverged, kForceLimit, kUnstable, kSensingLost, kError, kStalled, kSafetyStop, kKilled, kRefused };
-const char* RunStatusName(RunStatus status);
-const char* FeatureSourceName(FrameRecord::FeatureSource source);  // "marker", "model" (timeseries.csv)
+// the `status` of summary.json
+inline constexpr EnumName<RunStatus> kRunStatusNames[] = {
+    {RunStatus::kConverged, "converged"},   {RunStatus::kTimeout, "timeout"},
+    {RunStatus::kDiverged, "diverged"},     {RunStatus::kForceLimit, "force_limit"},
+    {RunStatus::kUnstable, "unstable"},     {RunStatus::kSensingLost, "sensing_lost"},
+    {RunStatus::kError, "error"},           {RunStatus::kStalled, "stalled"},
+    {RunStatus::kSafetyStop, "safety_stop"}, {RunStatus::kKilled, "killed"},
+    {RunStatus::kRefused, "refused"}};
+static_assert(NamesEveryValue(kRunStatusNames));
+constexpr const char* RunStatusName(RunStatus status) { return NameOf(kRunStatusNames, status); }
+// the `feature_source` column of timeseries.csv
+inline constexpr EnumName<FrameRecord::FeatureSource> kFeatureSourceNames[] = {
+    {FrameRecord::FeatureSource::kMarker, "marker"}, {FrameRecord::FeatureSource::kModel, "model"}};
+static_assert(NamesEveryValue(kFeatureSourceNames));
+constexpr const char* FeatureSourceName(FrameRecord::FeatureSource source) { return NameOf(kFeatureSourceNames, source); }
 
 // The loop's own stages, in frame order; LoopStageName gives the keys of
 // LoopResult::profile_ms (and of summary.json's profile_ms). A backend adds its own
 // (Backend::StageTimes: "truth", "render", "perception").
 enum class LoopStage { kSense, kCorrection, kPropagation, kStaticGamma, kControl, kAct, kModel };
-inline constexpr int kNumLoopStages = 7;
-const char* LoopStageName(LoopStage stage);
+inline constexpr EnumName<LoopStage> kLoopStageNames[] = {
+    {LoopStage::kSense, "sense"},     {LoopStage::kCorrection, "correction"}, {LoopStage::kPropagation, "propagation"},
+    {LoopStage::kStaticGamma, "static_gamma"}, {LoopStage::kControl, "control"}, {LoopStage::kAct, "act"},
+    {LoopStage::kModel, "model"}};
+static_assert(NamesEveryValue(kLoopStageNames));
+inline constexpr int kNumLoopStages = static_cast<int>(std::size(kLoopStageNames));
+constexpr const char* LoopStageName(LoopStage stage) { return NameOf(kLoopStageNames, stage); }
 
 struct LoopResult {
   RunStatus status = RunStatus::kError;
