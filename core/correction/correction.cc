@@ -8,6 +8,7 @@
 #include <limits>
 #include <numbers>
 #include <nanoflann.hpp>
+#include <atomic>
 #include <functional>
 #include <stdexcept>
 
@@ -53,14 +54,78 @@ class PointTree {
     tree_->knnSearch(q.data(), 1, &index, &dist2);
   }
 
+  // The answer of one earlier query of the same slot (a source point's index): where it
+  // was asked, its nearest point and the distances to the nearest and the second nearest.
+  struct Slot {
+    uint64_t build = 0;  // the tree's build it belongs to (0: none)
+    double q[3] = {0, 0, 0};
+    uint32_t index = 0;
+    double first = 0, second = 0;  // [m] |q - nearest|, |q - second nearest| (+inf: none)
+  };
+
+  // Nearest with the same answer, bit for bit, as Nearest(q), re-using `slot` when that
+  // answer is certain. The triangle inequality: if q moved by delta from the slot's query,
+  // the slot's nearest p is within first + delta of q and every other point at least
+  // second - delta away; second - delta > first + delta + margin makes p q's unique
+  // nearest point, by a margin far above the rounding of nanoflann's pruning bounds
+  // (relative ~1e-16), so nanoflann's search would find p too (an exact tie, or a gap
+  // within the margin, goes to the search: its traversal order decides ties). dist2 is
+  // then computed as nanoflann's L2_Simple_Adaptor::evalMetric does (0 + d0^2 + d1^2 +
+  // d2^2 in that order). Otherwise a 2-nearest search: its first is the 1-nearest answer
+  // when the two are apart by the margin (the same argument), else the 1-nearest search
+  // answers and the slot is left empty. Returns true if the slot answered.
+  bool NearestReusing(const Eigen::Vector3d& q, Slot& slot, uint32_t& index, double& dist2) const {
+    if (slot.build == build_) {
+      const double d0 = q[0] - slot.q[0], d1 = q[1] - slot.q[1], d2 = q[2] - slot.q[2];
+      const double delta = std::sqrt(d0 * d0 + d1 * d1 + d2 * d2);
+      if (slot.second - slot.first > 2 * delta + Margin(slot.second)) {  // false on NaN
+        index = slot.index;
+        dist2 = Dist2(q, index);
+        return true;
+      }
+    }
+    uint32_t idx[2];
+    double dd[2];
+    const size_t found = tree_->knnSearch(q.data(), 2, idx, dd);
+    slot.build = 0;
+    const double first = std::sqrt(dd[0]);
+    const double second = found >= 2 ? std::sqrt(dd[1]) : std::numeric_limits<double>::infinity();
+    if (found >= 1 && second - first > Margin(second)) {
+      index = idx[0];
+      dist2 = dd[0];
+      slot.build = build_;
+      slot.q[0] = q[0], slot.q[1] = q[1], slot.q[2] = q[2];
+      slot.index = index;
+      slot.first = first;
+      slot.second = second;
+      return false;
+    }
+    Nearest(q, index, dist2);
+    return false;
+  }
+
  private:
+  // [m] the certainty margin of NearestReusing: 1e-12 m + 1e-9 of the distance, far above
+  // the rounding of distances of O(1e-3) m (~1e-19 m) and far below any gap that matters
+  static double Margin(double second) { return 1e-12 + 1e-9 * second; }
+  double Dist2(const Eigen::Vector3d& q, uint32_t i) const {
+    double r = 0;
+    for (int d = 0; d < 3; ++d) {
+      const double diff = q[d] - points_(d, i);
+      r += diff * diff;
+    }
+    return r;
+  }
   void Rebuild() {
     adaptor_.points = &points_;
     tree_ = std::make_unique<KdTree>(3, adaptor_, nanoflann::KDTreeSingleIndexAdaptorParams(10));
+    build_ = ++builds_;
   }
   Eigen::Matrix3Xd points_;
   PointMatrixAdaptor adaptor_;
   std::unique_ptr<KdTree> tree_;
+  uint64_t build_ = 0;
+  static inline std::atomic<uint64_t> builds_{0};  // every tree's build has its own number
 };
 
 // fn(begin, end) over [0, n): on this thread, or in two halves, the second on `pair`.
@@ -84,7 +149,20 @@ struct IcpScratch {
   std::vector<uint32_t> nearest;  // per source point
   std::vector<double> dist2;      // per source point [m^2]
   std::vector<double> sorted;     // for the median
+  // per source point, its last query of the target tree (PointTree::NearestReusing), when
+  // CorrectionParams::reuse_nearest; empty: every query searches the tree
+  std::vector<PointTree::Slot> slots;
+  std::atomic<int64_t> reused{0};  // queries the slots answered
 };
+
+// Nearest of source point i (query q) on `tree`: through s.slots[i] when there are slots.
+inline bool SourceNearest(const PointTree& tree, IcpScratch& s, Eigen::Index i, const Eigen::Vector3d& q) {
+  if (s.slots.empty()) {
+    tree.Nearest(q, s.nearest[i], s.dist2[i]);
+    return false;
+  }
+  return tree.NearestReusing(q, s.slots[i], s.nearest[i], s.dist2[i]);
+}
 
 IcpResult RigidIcpOnTree(const Eigen::Matrix3Xd& source, const PointTree& target, const IcpParams& p,
                          IcpScratch& s, WorkerPair* pair) {
@@ -106,7 +184,9 @@ IcpResult RigidIcpOnTree(const Eigen::Matrix3Xd& source, const PointTree& target
   for (int it = 0; it < p.max_iterations; ++it) {
     // correspondences under the current T
     SplitQueries(pair, n, [&](Eigen::Index begin, Eigen::Index end) {
-      for (Eigen::Index i = begin; i < end; ++i) target.Nearest(r.T * source.col(i), s.nearest[i], s.dist2[i]);
+      int64_t reused = 0;
+      for (Eigen::Index i = begin; i < end; ++i) reused += SourceNearest(target, s, i, r.T * source.col(i));
+      s.reused += reused;
     });
     double limit2 = max2;
     if (p.median_factor > 0) {
@@ -194,7 +274,9 @@ void TwoWayOnTree(const Eigen::Matrix3Xd& model, const PointTree& cloud, double 
   }
   // (a) model -> cloud, and the trade-off
   SplitQueries(pair, n, [&](Eigen::Index begin, Eigen::Index end) {
-    for (Eigen::Index i = begin; i < end; ++i) cloud.Nearest(model.col(i), q.nearest[i], q.dist2[i]);
+    int64_t reused = 0;
+    for (Eigen::Index i = begin; i < end; ++i) reused += SourceNearest(cloud, q, i, model.col(i));
+    q.reused += reused;
   });
   for (Eigen::Index i = 0; i < n; ++i) {
     const uint32_t j = q.nearest[i];
@@ -495,8 +577,13 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
   // how far the model (as it is) is from the cloud
   ws.icp.nearest.resize(nv);
   ws.icp.dist2.resize(nv);
+  ws.icp.reused = 0;
+  if (p.reuse_nearest) ws.icp.slots.assign(nv, PointTree::Slot{});
+  else ws.icp.slots.clear();
   SplitQueries(pair, nv, [&](Eigen::Index begin, Eigen::Index end) {
-    for (Eigen::Index k = begin; k < end; ++k) ws.cloud_tree.Nearest(ws.source.col(k), ws.icp.nearest[k], ws.icp.dist2[k]);
+    int64_t reused = 0;
+    for (Eigen::Index k = begin; k < end; ++k) reused += SourceNearest(ws.cloud_tree, ws.icp, k, ws.source.col(k));
+    ws.icp.reused += reused;
   });
   double sum2 = 0;
   for (Eigen::Index k = 0; k < nv; ++k) sum2 += ws.icp.dist2[k];
@@ -527,6 +614,7 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
                  " mm after alignment";
     return out;
   }
+  out.nearest_reused = ws.icp.reused;
   out.nodes.resize(ws.kept.size());
   for (size_t k = 0; k < ws.kept.size(); ++k) out.nodes[k] = ws.visible[ws.kept[k]];
   out.targets = ws.p_hat;

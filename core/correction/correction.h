@@ -160,6 +160,13 @@ struct CorrectionParams {
   // second thread the workspace keeps); every result is the same bit for bit, since each
   // query writes its own slot and every sum runs on one thread in index order
   int threads = 1;
+  // The cloud-tree queries of a visible node (the RMS to the cloud, every ICP iteration,
+  // the model -> cloud matches) answered from that node's last query when its nearest
+  // point provably stays the same (the triangle inequality with the distances to the
+  // nearest and second-nearest points, see PointTree::NearestReusing in the .cc): the
+  // same answers bit for bit as searching the tree every time (false, the reference;
+  // tests/core/correction_test.cc holds the two to the same bits).
+  bool reuse_nearest = true;
 };
 
 struct CorrectionTargets {
@@ -176,6 +183,7 @@ struct CorrectionTargets {
   double rms_model_to_cloud = 0.0;
   size_t num_visible = 0;           // visible boundary nodes
   size_t num_cloud_points = 0;      // finite cloud points used
+  int64_t nearest_reused = 0;       // cloud-tree queries answered without a search (reuse_nearest)
   bool ok = false;                  // false: apply no correction this frame (nodes empty)
   std::string reason;               // why not ok
 };

@@ -669,6 +669,97 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
   }
 }
 
+// The cloud-tree queries answered from each node's last query (CorrectionParams::
+// reuse_nearest, PointTree::NearestReusing) against a tree search for every query (false,
+// the reference), frame after frame of a correction run on the noisy cloud, on one and two
+// threads: the same bits, and most queries after the first of each node answered without
+// a search (so the reuse is exercised: measured ~0.6 of all the frame's cloud-tree queries).
+TEST(Correction, ReusedNearestPointsGiveTheSearchesBits) {
+  Scene ref = SharedScene(), one = SharedScene(), two = SharedScene();
+  Eigen::Matrix3Xd cloud = RayCast(ref.mesh, ref.truth.x, ref.camera, ref.K, 2);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, 0.0015);
+  for (Eigen::Index j = 0; j < cloud.cols(); ++j) cloud.col(j) += noise(rng) * (cloud.col(j) - ref.camera.translation()).normalized();
+  CorrectionParams pr, p1, p2;
+  pr.reuse_nearest = false;
+  p2.threads = 2;
+  CorrectionWorkspace wr, w1, w2;
+  MsmScratch scratch(ref.coarse_model);
+  const Eigen::Vector3d gain = 0.3 * Eigen::Vector3d(30, 10, 30);
+  Eigen::Matrix3Xd fc;
+  FrameSpec frame;
+  frame.substeps = 20;
+  frame.profile = ManipulationProfile::kStep;
+  frame.constraint_force = &fc;
+  auto bits = [](const auto& a, const auto& b) {
+    return a.size() == b.size() && 0 == std::memcmp(a.data(), b.data(), sizeof(*a.data()) * a.size());
+  };
+  int64_t reused = 0, queries = 0;
+  for (int f = 0; f < 12; ++f) {
+    const CorrectionTargets r = ComputeCorrectionTargets(ref.mesh, ref.coarse.x, cloud, ref.camera, ref.K, pr, wr);
+    ASSERT_TRUE(r.ok) << r.reason;
+    EXPECT_EQ(r.nearest_reused, 0);
+    for (const auto& [params, ws] : {std::pair{&p1, &w1}, std::pair{&p2, &w2}}) {
+      const CorrectionTargets a = ComputeCorrectionTargets(ref.mesh, ref.coarse.x, cloud, ref.camera, ref.K, *params, *ws);
+      ASSERT_TRUE(a.ok) << a.reason;
+      EXPECT_EQ(a.nodes, r.nodes) << "frame " << f << ", threads " << params->threads;
+      EXPECT_TRUE(bits(a.targets, r.targets)) << "frame " << f << ", threads " << params->threads;
+      EXPECT_TRUE(bits(a.icp.matrix(), r.icp.matrix())) << "frame " << f << ", threads " << params->threads;
+      EXPECT_EQ(a.icp_iterations, r.icp_iterations);
+      EXPECT_EQ(a.icp_warm, r.icp_warm);
+      EXPECT_EQ(a.icp_rms, r.icp_rms);
+      EXPECT_EQ(a.rms_model_to_cloud, r.rms_model_to_cloud);
+      if (params == &p1) {
+        reused += a.nearest_reused;
+        // the RMS query, one per ICP iteration, the model -> cloud matches
+        queries += static_cast<int64_t>(a.num_visible) * (a.icp_iterations + 2);
+      }
+    }
+    Observation obs;
+    obs.valid = true;
+    obs.observed_nodes = r.nodes;
+    obs.targets = r.targets;
+    CorrectionForces(ref.coarse_model, ref.coarse, obs, gain, fc);
+    ASSERT_TRUE(testing::AdvanceFrameByStepMsm(ref.coarse_model, ref.coarse, Eigen::Matrix3Xd(3, 0), frame, scratch));
+  }
+  std::printf("reused %lld of %lld cloud-tree queries\n", static_cast<long long>(reused), static_cast<long long>(queries));
+  EXPECT_GT(reused, queries / 2);
+}
+
+// Exact ties: a box whose top nodes (every 2^-6 m) sit at the centres of a cloud grid
+// (every 2^-8 m, offset by half a step, 2^-9 m above the top): every top node has four
+// nearest cloud points at exactly the same distance, where only the tree's traversal
+// order decides. Reused queries must leave that choice to the search: the same bits as
+// searching every time, on the frame and on the next (warm-started) one.
+TEST(ComputeCorrectionTargets, ReusedNearestPointsKeepTheSearchesTies) {
+  const double h = std::ldexp(1.0, -6), step = std::ldexp(1.0, -8);
+  const TetMesh box = CubeSolid(6, 4, 2, h, Eigen::Vector3d(-3 * h, -2 * h, 0), [](int, int, int) { return true; });
+  const CameraIntrinsics K;
+  const Eigen::Isometry3d cam = TopDownCamera(0.5);
+  std::vector<Eigen::Vector3d> pts;
+  for (int j = -8 * 4; j < 8 * 4; ++j)
+    for (int i = -12 * 4; i < 12 * 4; ++i) pts.emplace_back((i + 0.5) * step, (j + 0.5) * step, 2 * h + step / 2);
+  Eigen::Matrix3Xd cloud(3, static_cast<Eigen::Index>(pts.size()));
+  for (size_t k = 0; k < pts.size(); ++k) cloud.col(static_cast<Eigen::Index>(k)) = pts[k];
+  // the tie is exact: the four distances of a top node are the same double
+  const Eigen::Vector3d node(h, h, 2 * h);
+  const double d = (node - Eigen::Vector3d(h - step / 2, h - step / 2, 2 * h + step / 2)).squaredNorm();
+  ASSERT_EQ(d, (node - Eigen::Vector3d(h + step / 2, h + step / 2, 2 * h + step / 2)).squaredNorm());
+  CorrectionParams reference;
+  reference.reuse_nearest = false;
+  CorrectionWorkspace wr, wa;
+  for (int f = 0; f < 2; ++f) {
+    const CorrectionTargets r = ComputeCorrectionTargets(box, box.nodes, cloud, cam, K, reference, wr);
+    const CorrectionTargets a = ComputeCorrectionTargets(box, box.nodes, cloud, cam, K, CorrectionParams{}, wa);
+    ASSERT_TRUE(r.ok && a.ok) << r.reason << " / " << a.reason;
+    EXPECT_EQ(a.num_visible, 35u);
+    EXPECT_EQ(a.nodes, r.nodes) << "frame " << f;
+    EXPECT_EQ(a.targets, r.targets) << "frame " << f;
+    EXPECT_TRUE(a.icp.matrix() == r.icp.matrix()) << "frame " << f;
+    EXPECT_EQ(a.rms_model_to_cloud, r.rms_model_to_cloud);
+  }
+}
+
 // ICP warm-started from the last frame's T (CorrectionParams::warm_start, at most 5
 // iterations, early stop at 1e-5) against ICP from the identity with up to 30 iterations
 // (warm_start = false, the reference), frame after frame of a correction run on the
