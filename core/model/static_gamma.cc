@@ -165,8 +165,53 @@ SOFTSERVO_TARGET_AVX2 void LanePassPart(const LanePass::Part& part, const double
     _mm256_store_pd(yb + 8, _mm256_sub_pd(_mm256_load_pd(yb + 8), r2));
   }
 }
+
+// Iterate's vector updates of one column in the lane mode, four doubles at a time, each
+// element with the operations of the Eigen expressions of the plain mode in their order
+// (no FMA): u + (alpha p), r - (alpha q), then z = D^-1 r node by node as Eigen's 3x3 * 3
+// product in this build computes it (the order LanePassPart documents: (B_r0 r0 + B_r1 r1)
+// + B_r2 r2 for rows 0 and 1, B_20 r0 + (B_21 r1 + B_22 r2) for row 2); the tests of the
+// lane solve against the reference (tests/core/propagation_test.cc) hold the bits.
+SOFTSERVO_TARGET_AVX2 void StepAndPreconditionAvx2(double alpha, const double* p, const double* q,
+                                                   const Eigen::Matrix3d* block_inverse, int n, double* u,
+                                                   double* r, double* z) {
+  const int m = 3 * n;
+  const __m256d a = _mm256_set1_pd(alpha);
+  int j = 0;
+  for (; j + 4 <= m; j += 4) {
+    _mm256_storeu_pd(u + j, _mm256_add_pd(_mm256_loadu_pd(u + j), _mm256_mul_pd(_mm256_loadu_pd(p + j), a)));
+    _mm256_storeu_pd(r + j, _mm256_sub_pd(_mm256_loadu_pd(r + j), _mm256_mul_pd(_mm256_loadu_pd(q + j), a)));
+  }
+  for (; j < m; ++j) {
+    u[j] += alpha * p[j];
+    r[j] -= alpha * q[j];
+  }
+  const __m256i three = _mm256_set_epi64x(0, -1, -1, -1);
+  for (int i = 0; i < n; ++i) {
+    const double* B = block_inverse[i].data();  // column-major
+    const __m256d c0 = _mm256_loadu_pd(B), c1 = _mm256_loadu_pd(B + 3), c2 = _mm256_maskload_pd(B + 6, three);
+    const __m256d t0 = _mm256_mul_pd(c0, _mm256_broadcast_sd(r + 3 * i));
+    const __m256d t1 = _mm256_mul_pd(c1, _mm256_broadcast_sd(r + 3 * i + 1));
+    const __m256d t2 = _mm256_mul_pd(c2, _mm256_broadcast_sd(r + 3 * i + 2));
+    const __m256d rows01 = _mm256_add_pd(_mm256_add_pd(t0, t1), t2);
+    const __m256d row2 = _mm256_add_pd(t0, _mm256_add_pd(t1, t2));
+    _mm256_maskstore_pd(z + 3 * i, three, _mm256_blend_pd(rows01, row2, 0x4));
+  }
+}
+
+// p = z + beta p (3n doubles), as the plain mode's Eigen expression.
+SOFTSERVO_TARGET_AVX2 void DirectionAvx2(double beta, const double* z, int m, double* p) {
+  const __m256d b = _mm256_set1_pd(beta);
+  int j = 0;
+  for (; j + 4 <= m; j += 4)
+    _mm256_storeu_pd(p + j, _mm256_add_pd(_mm256_loadu_pd(z + j), _mm256_mul_pd(_mm256_loadu_pd(p + j), b)));
+  for (; j < m; ++j) p[j] = z[j] + beta * p[j];
+}
 #else
 void LanePassPart(const LanePass::Part&, const double*, double*) {}
+void StepAndPreconditionAvx2(double, const double*, const double*, const Eigen::Matrix3d*, int, double*, double*,
+                             double*) {}
+void DirectionAvx2(double, const double*, int, double*) {}
 #endif
 
 // A list of up to three columns (no allocation).
@@ -355,12 +400,18 @@ class ColumnSolve {
         continue;
       }
       const double alpha = k->rz / pq;
-      k->u += alpha * k->p;
-      k->r -= alpha * k->q;
-      Precondition(block_inverse_, k->r, k->z);
+      if (lanes_.pass) {
+        StepAndPreconditionAvx2(alpha, k->p.data(), k->q.data(), block_inverse_.data(), m_.num_nodes, k->u.data(),
+                                k->r.data(), k->z.data());
+      } else {
+        k->u += alpha * k->p;
+        k->r -= alpha * k->q;
+        Precondition(block_inverse_, k->r, k->z);
+      }
       const double rz_new = (k->r.array() * k->z.array()).sum();
       const double beta = rz_new / k->rz;
-      k->p = k->z + beta * k->p;
+      if (lanes_.pass) DirectionAvx2(beta, k->z.data(), static_cast<int>(k->p.size()), k->p.data());
+      else k->p = k->z + beta * k->p;
       k->rz = rz_new;
       k->alpha[k->it] = alpha;  // (it < max_iter: sized by StartColumn)
       k->beta[k->it] = beta;
