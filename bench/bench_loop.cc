@@ -30,14 +30,11 @@ double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-void BM_ClosedLoopFrame(benchmark::State& state) {
-  const bool camera = state.range(0) != 0;
-  const int truth_nodes = static_cast<int>(state.range(1));
-  const int delay = static_cast<int>(state.range(2));
+void RunLoopFrames(benchmark::State& state, bool camera, int truth_nodes, int delay, int seconds) {
   const std::string file = std::string(SOFTSERVO_SOURCE_DIR) + "/scenarios/paper/L-F-pa.json";
   nlohmann::json doc = io::LoadJsonWithBase(file);
   io::ApplyOverrides(doc, {"/sensing=" + std::string(camera ? "camera" : "oracle"),
-                           "/truth/nodes=" + std::to_string(truth_nodes), "/loop/duration_s=3",
+                           "/truth/nodes=" + std::to_string(truth_nodes), "/loop/duration_s=" + std::to_string(seconds),
                            "/loop/command_delay_frames=" + std::to_string(delay),
                            "/loop/stop_when_converged=false"});
   Scenario scenario = ParseScenario(doc, file, nullptr);
@@ -69,6 +66,10 @@ void BM_ClosedLoopFrame(benchmark::State& state) {
   state.counters["controller_max_ms"] = last.controller_frame_ms.max;
   state.SetItemsProcessed(frames);
 }
+
+void BM_ClosedLoopFrame(benchmark::State& state) {
+  RunLoopFrames(state, state.range(0) != 0, static_cast<int>(state.range(1)), static_cast<int>(state.range(2)), 3);
+}
 BENCHMARK(BM_ClosedLoopFrame)
     ->ArgNames({"camera", "truth_nodes", "delay"})
     ->Args({0, 4000, 0})
@@ -82,6 +83,14 @@ BENCHMARK(BM_ClosedLoopFrame)
     ->Iterations(2)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
+
+// The same loop for instruction counts (valgrind --tool=callgrind, ~50x slower): L-F
+// through the camera, truth 4000 nodes, delay 0, one iteration of 30 frames (1 s). The
+// controller's stages per frame are the inclusive counts of CameraSensing::Observe,
+// ComputeCorrectionTargets, ContinueStaticGammaCg + BeginStaticGammaCg and AdvanceFrame
+// (its calls from RunFrame), divided by the frames (docs/performance.md#frame-ir).
+void BM_ClosedLoopFrameShort(benchmark::State& state) { RunLoopFrames(state, true, 4000, 0, 1); }
+BENCHMARK(BM_ClosedLoopFrameShort)->Iterations(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // The truth alone (SimWorld::Act): 60 frames of a tool moving at 30 mm/s, turning every
 // 20 frames, from the settled L-F truth; integrator 0 = explicit (the reference), 1 =
