@@ -199,6 +199,26 @@ SOFTSERVO_TARGET_AVX2 void StepAndPreconditionAvx2(double alpha, const double* p
   }
 }
 
+// sum_j a_j b_j as Eigen 3.4's linear vectorized redux sums it in this build (SSE2 packets
+// of two, two accumulators: Redux.h's redux_impl<..., LinearVectorizedTraversal,
+// NoUnrolling> on 16-byte aligned data): one 4-lane accumulator holds both (lanes 0-1 the
+// first, 2-3 the second) over the whole chunks of 4, then (lane 0 + lane 2, lane 1 +
+// lane 3), plus the pair after the last whole chunk if there is one, the two lanes added,
+// then the odd last element. size >= 4 (the caller uses Eigen below 8).
+SOFTSERVO_TARGET_AVX2 double DotEigenOrderAvx2(const double* a, const double* b, int size) {
+  __m256d acc = _mm256_mul_pd(_mm256_loadu_pd(a), _mm256_loadu_pd(b));
+  int j = 4;
+  for (; j + 4 <= size; j += 4) acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_loadu_pd(a + j), _mm256_loadu_pd(b + j)));
+  __m128d pair = _mm_add_pd(_mm256_castpd256_pd128(acc), _mm256_extractf128_pd(acc, 1));
+  if (j + 2 <= size) {
+    pair = _mm_add_pd(pair, _mm_mul_pd(_mm_loadu_pd(a + j), _mm_loadu_pd(b + j)));
+    j += 2;
+  }
+  double res = _mm_cvtsd_f64(pair) + _mm_cvtsd_f64(_mm_unpackhi_pd(pair, pair));
+  for (; j < size; ++j) res += a[j] * b[j];
+  return res;
+}
+
 // p = z + beta p (3n doubles), as the plain mode's Eigen expression.
 SOFTSERVO_TARGET_AVX2 void DirectionAvx2(double beta, const double* z, int m, double* p) {
   const __m256d b = _mm256_set1_pd(beta);
@@ -212,7 +232,15 @@ void LanePassPart(const LanePass::Part&, const double*, double*) {}
 void StepAndPreconditionAvx2(double, const double*, const double*, const Eigen::Matrix3d*, int, double*, double*,
                              double*) {}
 void DirectionAvx2(double, const double*, int, double*) {}
+double DotEigenOrderAvx2(const double*, const double*, int) { return 0; }
 #endif
+
+// (a.array() * b.array()).sum() of two 3 x n matrices: in the lane mode (AVX2) with
+// Eigen's own summation order (DotEigenOrderAvx2), else Eigen's expression.
+double ColumnDot(bool lanes, const Eigen::Matrix3Xd& a, const Eigen::Matrix3Xd& b) {
+  if (lanes && a.size() >= 8) return DotEigenOrderAvx2(a.data(), b.data(), static_cast<int>(a.size()));
+  return (a.array() * b.array()).sum();
+}
 
 // A list of up to three columns (no allocation).
 struct ColumnList {
@@ -392,7 +420,8 @@ class ColumnSolve {
   void Iterate() {
     ApplyLive(true);
     for (ColumnCg* k : live_) {
-      const double pq = (k->p.array() * k->q.array()).sum();
+      const bool lanes = lanes_.pass != nullptr;
+      const double pq = ColumnDot(lanes, k->p, k->q);
       if (!(pq > 0)) {  // negative curvature: A is not positive definite (a node not held)
         k->negative_curvature = true;
         k->running = false;
@@ -408,14 +437,15 @@ class ColumnSolve {
         k->r -= alpha * k->q;
         Precondition(block_inverse_, k->r, k->z);
       }
-      const double rz_new = (k->r.array() * k->z.array()).sum();
+      const double rz_new = ColumnDot(lanes, k->r, k->z);
       const double beta = rz_new / k->rz;
       if (lanes_.pass) DirectionAvx2(beta, k->z.data(), static_cast<int>(k->p.size()), k->p.data());
       else k->p = k->z + beta * k->p;
       k->rz = rz_new;
       k->alpha[k->it] = alpha;  // (it < max_iter: sized by StartColumn)
       k->beta[k->it] = beta;
-      k->res = k->r.norm() / k->bnorm;
+      // Eigen's norm() is sqrt(squaredNorm()), the same redux of r_j r_j
+      k->res = (lanes ? std::sqrt(ColumnDot(true, k->r, k->r)) : k->r.norm()) / k->bnorm;
       ++k->it;
       k->running = k->it < max_iter_ && k->res > tol_;
       if (!k->running && k->res > tol_) Fail(k);
