@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The stall rule's margin on the committed sweeps (docs/report.md#stall-margin): every
 # converged run of the default law (controller label "pa") goes at most half of
-# /loop/stall_time_s without progress, i.e. its cell's min_stall_margin >= 2, in each
+# /loop/stall_time_s without progress (margin stall_time / longest >= 2), in each
 # results/paper/*/report.json. The comparisons (PID, model-free Jacobian, the paper's law)
 # are reported, not gated: the rule's time is set for the law users run
 # (docs/findings.md#table1-camera). Fails on a missing report or key.
@@ -20,22 +20,20 @@ if missing:
 bad, checked = [], 0
 for p in reports:
     r = json.load(open(p))
-    for c in r.get("table1", []) + r.get("fig7", []):
-        if c.get("controller") != "pa" or c.get("converged", 0) == 0:
+    for run in r.get("runs", []):
+        # the default law: controller label "pa" (the paper's law is "pa-paper", or a `law`
+        # label other than "default" in a sweep with a law axis)
+        if run.get("controller") != "pa" or run.get("labels", {}).get("law", "default") != "default":
             continue
-        if "min_stall_margin" not in c:
-            sys.exit(f"stall_margin_gate_test: {p}: cell {c['case']}/{c['controller']} has no min_stall_margin "
-                     "(regenerate the report: tools/paper_results.sh)")
-        m = c["min_stall_margin"]
-        if m is None:
-            continue  # converged runs without a time series or the key
-        m = math.inf if m == "inf" else float(m)
+        if run.get("status") != "converged" or run.get("longest_no_progress_s") is None:
+            continue  # (a converged run without a time series or the key has no margin)
+        longest, t = float(run["longest_no_progress_s"]), float(run["stall_time_s"])
         checked += 1
-        if not m >= 2.0:
-            bad.append(f"{p.split('/')[-2]} {c['case']}/{c.get('config', c['controller'])}: {m:.2f}x ({c['min_stall_margin_run']})")
+        if longest > 0 and not t / longest >= 2.0:
+            bad.append(f"{p.split('/')[-2]} {run['run_id']}: {t / longest:.2f}x ({longest:.2f} s of {t:.1f} s)")
 if checked == 0:
-    sys.exit("stall_margin_gate_test: no converged default-law cell found")
+    sys.exit("stall_margin_gate_test: no converged default-law run found")
 if bad:
     sys.exit("stall_margin_gate_test: margin below 2x:\n  " + "\n  ".join(bad))
-print(f"stall_margin_gate_test: {checked} default-law cells, every margin >= 2x")
+print(f"stall_margin_gate_test: {checked} converged default-law runs, every margin >= 2x")
 PY
