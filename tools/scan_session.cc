@@ -91,14 +91,4 @@ SessionScanResult ScanCaptures(const std::vector<ScanCapture>& captures, const S
   return result;
 }
 
-SessionScanResult ScanSession(const rig::SessionReader& session, const Eigen::Isometry3d& X_bc, int frames,
-                              const ScanOptions& options, const std::function<void(const std::string&)>& log) {
-  ScanCapture c;
-  c.name = session.dir();
-  c.session = &session;
-  c.X_bc = X_bc;
-  c.frames = frames;
-  return ScanCaptures({c}, options, std::nullopt, log);
-}
-
 }  // namespace softservo

@@ -69,8 +69,4 @@ SessionScanResult ScanCaptures(const std::vector<ScanCapture>& captures, const S
                                const std::optional<TableCrop>& crop = std::nullopt,
                                const std::function<void(const std::string&)>& log = {});
 
-// One session, as before: ScanCaptures over {session, X_bc, frames}.
-SessionScanResult ScanSession(const rig::SessionReader& session, const Eigen::Isometry3d& X_bc, int frames,
-                              const ScanOptions& options, const std::function<void(const std::string&)>& log = {});
-
 }  // namespace softservo

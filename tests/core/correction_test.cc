@@ -558,6 +558,23 @@ const Scene& SharedScene() {
   return scene;
 }
 
+// The scene's cloud with depth noise: sigma 1.5 mm along each viewing ray (the D435 at
+// ~0.5 m), from std::mt19937(seed).
+Eigen::Matrix3Xd NoisyCloud(const Scene& s, unsigned seed) {
+  Eigen::Matrix3Xd cloud = RayCast(s.mesh, s.truth.x, s.camera, s.K, 2);
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> noise(0.0, 0.0015);
+  const Eigen::Vector3d eye = s.camera.translation();
+  for (Eigen::Index j = 0; j < cloud.cols(); ++j) cloud.col(j) += noise(rng) * (cloud.col(j) - eye).normalized();
+  return cloud;
+}
+
+// The same size and the same bytes.
+template <class A, class B>
+bool SameBits(const A& a, const B& b) {
+  return a.size() == b.size() && 0 == std::memcmp(a.data(), b.data(), sizeof(*a.data()) * a.size());
+}
+
 // Runs the coarse model under the correction: each 1/30 s frame, targets from the
 // truth's ray-cast cloud, f_c = K_c (p_hat - x_s) held over the 20 substeps
 // (CorrectionForces + AdvanceFrame, as core/loop does), K_c = 0.3 diag(30, 10, 30) N/m
@@ -614,14 +631,7 @@ TEST(Correction, BringsAnOffsetModelWithin2MmOfThePressedTruthSurface) {
 // Same with depth noise: sigma 1.5 mm along the viewing ray (the D435 at ~0.5 m), seeded.
 TEST(Correction, BringsTheModelWithin2MmWithDepthNoise) {
   Scene s = SharedScene();
-  Eigen::Matrix3Xd cloud = RayCast(s.mesh, s.truth.x, s.camera, s.K, 2);
-  std::mt19937 rng(11);
-  std::normal_distribution<double> noise(0.0, 0.0015);
-  const Eigen::Vector3d eye = s.camera.translation();
-  for (Eigen::Index j = 0; j < cloud.cols(); ++j) {
-    const Eigen::Vector3d ray = (cloud.col(j) - eye).normalized();
-    cloud.col(j) += noise(rng) * ray;
-  }
+  const Eigen::Matrix3Xd cloud = NoisyCloud(s, 11);
   ExpectConverges(RunCorrection(s, cloud, 150), "noisy");
 }
 
@@ -630,10 +640,7 @@ TEST(Correction, BringsTheModelWithin2MmWithDepthNoise) {
 // targets, the ICP's T, iterations and residuals.
 TEST(Correction, SameBitsOnOneOrTwoThreads) {
   Scene one = SharedScene(), two = SharedScene();
-  Eigen::Matrix3Xd cloud = RayCast(one.mesh, one.truth.x, one.camera, one.K, 2);
-  std::mt19937 rng(5);
-  std::normal_distribution<double> noise(0.0, 0.0015);
-  for (Eigen::Index j = 0; j < cloud.cols(); ++j) cloud.col(j) += noise(rng) * (cloud.col(j) - one.camera.translation()).normalized();
+  const Eigen::Matrix3Xd cloud = NoisyCloud(one, 5);
   CorrectionParams p1, p2;
   p2.threads = 2;
   CorrectionWorkspace w1, w2;
@@ -644,9 +651,6 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
   frame.substeps = 20;
   frame.profile = ManipulationProfile::kRamp;
   frame.constraint_force = &fc;
-  auto bits = [](const auto& a, const auto& b) {
-    return a.size() == b.size() && 0 == std::memcmp(a.data(), b.data(), sizeof(*a.data()) * a.size());
-  };
   for (int f = 0; f < 8; ++f) {
     const CorrectionTargets a = ComputeCorrectionTargets(one.mesh, one.coarse.x, cloud, one.camera, one.K, p1, w1);
     const CorrectionTargets b = ComputeCorrectionTargets(two.mesh, two.coarse.x, cloud, two.camera, two.K, p2, w2);
@@ -654,8 +658,8 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
     ASSERT_TRUE(b.ok) << b.reason;
     ASSERT_GE(a.num_visible, 256u) << "the model -> cloud queries must be split too";
     EXPECT_EQ(a.nodes, b.nodes) << "frame " << f;
-    EXPECT_TRUE(bits(a.targets, b.targets)) << "frame " << f;
-    EXPECT_TRUE(bits(a.icp.matrix(), b.icp.matrix())) << "frame " << f;
+    EXPECT_TRUE(SameBits(a.targets, b.targets)) << "frame " << f;
+    EXPECT_TRUE(SameBits(a.icp.matrix(), b.icp.matrix())) << "frame " << f;
     EXPECT_EQ(a.icp_iterations, b.icp_iterations);
     EXPECT_EQ(a.icp_rms, b.icp_rms);
     EXPECT_EQ(a.rms_model_to_cloud, b.rms_model_to_cloud);
@@ -676,10 +680,7 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
 // a search (so the reuse is exercised: measured ~0.6 of all the frame's cloud-tree queries).
 TEST(Correction, ReusedNearestPointsGiveTheSearchesBits) {
   Scene ref = SharedScene(), one = SharedScene(), two = SharedScene();
-  Eigen::Matrix3Xd cloud = RayCast(ref.mesh, ref.truth.x, ref.camera, ref.K, 2);
-  std::mt19937 rng(7);
-  std::normal_distribution<double> noise(0.0, 0.0015);
-  for (Eigen::Index j = 0; j < cloud.cols(); ++j) cloud.col(j) += noise(rng) * (cloud.col(j) - ref.camera.translation()).normalized();
+  const Eigen::Matrix3Xd cloud = NoisyCloud(ref, 7);
   CorrectionParams pr, p1, p2;
   pr.reuse_nearest = false;
   p2.threads = 2;
@@ -691,9 +692,6 @@ TEST(Correction, ReusedNearestPointsGiveTheSearchesBits) {
   frame.substeps = 20;
   frame.profile = ManipulationProfile::kStep;
   frame.constraint_force = &fc;
-  auto bits = [](const auto& a, const auto& b) {
-    return a.size() == b.size() && 0 == std::memcmp(a.data(), b.data(), sizeof(*a.data()) * a.size());
-  };
   int64_t reused = 0, queries = 0;
   for (int f = 0; f < 12; ++f) {
     const CorrectionTargets r = ComputeCorrectionTargets(ref.mesh, ref.coarse.x, cloud, ref.camera, ref.K, pr, wr);
@@ -703,8 +701,8 @@ TEST(Correction, ReusedNearestPointsGiveTheSearchesBits) {
       const CorrectionTargets a = ComputeCorrectionTargets(ref.mesh, ref.coarse.x, cloud, ref.camera, ref.K, *params, *ws);
       ASSERT_TRUE(a.ok) << a.reason;
       EXPECT_EQ(a.nodes, r.nodes) << "frame " << f << ", threads " << params->threads;
-      EXPECT_TRUE(bits(a.targets, r.targets)) << "frame " << f << ", threads " << params->threads;
-      EXPECT_TRUE(bits(a.icp.matrix(), r.icp.matrix())) << "frame " << f << ", threads " << params->threads;
+      EXPECT_TRUE(SameBits(a.targets, r.targets)) << "frame " << f << ", threads " << params->threads;
+      EXPECT_TRUE(SameBits(a.icp.matrix(), r.icp.matrix())) << "frame " << f << ", threads " << params->threads;
       EXPECT_EQ(a.icp_iterations, r.icp_iterations);
       EXPECT_EQ(a.icp_warm, r.icp_warm);
       EXPECT_EQ(a.icp_rms, r.icp_rms);
@@ -770,10 +768,7 @@ TEST(ComputeCorrectionTargets, ReusedNearestPointsKeepTheSearchesTies) {
 // are cloud points 1.5 mm noisy).
 TEST(Correction, WarmStartedIcpAgreesWithIcpFromScratch) {
   Scene s = SharedScene();
-  Eigen::Matrix3Xd cloud = RayCast(s.mesh, s.truth.x, s.camera, s.K, 2);
-  std::mt19937 rng(5);
-  std::normal_distribution<double> noise(0.0, 0.0015);
-  for (Eigen::Index j = 0; j < cloud.cols(); ++j) cloud.col(j) += noise(rng) * (cloud.col(j) - s.camera.translation()).normalized();
+  const Eigen::Matrix3Xd cloud = NoisyCloud(s, 5);
   CorrectionParams warm, scratch;
   scratch.warm_start = false;
   CorrectionWorkspace ws_warm, ws_scratch;

@@ -50,6 +50,13 @@ json StatsJson(const Stats& s) {
   return {{"n", s.n}, {"mean", num(s.mean)}, {"std", num(s.std)}, {"min", num(s.min)}, {"max", num(s.max)}};
 }
 
+// A stall margin: "inf" (no converged run ever went a frame without progress), null
+// (no converged run has one), else the number.
+json MarginJson(double margin) {
+  if (std::isinf(margin)) return "inf";
+  return std::isnan(margin) ? json(nullptr) : json(margin);
+}
+
 json CellJson(const CellStats& c) {
   json j = {{"case", c.case_name},
             {"controller", c.controller},
@@ -67,9 +74,7 @@ json CellJson(const CellStats& c) {
             {"controller_type", c.controller_type},
             {"time_to_1mm_s", StatsJson(c.time_to_1mm_s)},
             {"converged_longest_no_progress_s", StatsJson(c.converged_longest_no_progress_s)},
-            {"min_stall_margin", std::isinf(c.min_stall_margin)   ? json("inf")
-                                 : std::isnan(c.min_stall_margin) ? json(nullptr)
-                                                                  : json(c.min_stall_margin)},
+            {"min_stall_margin", MarginJson(c.min_stall_margin)},
             {"min_stall_margin_run", c.min_stall_margin_run},
             {"status_counts", c.status_counts},
             {"sensing_counts", c.sensing_counts},
@@ -459,7 +464,7 @@ json ReportJson(const Report& rep, const MarkdownContext& ctx) {
   j["status_counts"] = rep.status_counts;
   auto num = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
   j["stall_margin"] = {{"converged_runs", rep.stall_margin_runs},
-                       {"min", std::isinf(rep.min_stall_margin) ? json("inf") : num(rep.min_stall_margin)},
+                       {"min", MarginJson(rep.min_stall_margin)},
                        {"run", rep.min_stall_margin_run},
                        {"longest_no_progress_s", num(rep.min_stall_margin_longest_s)},
                        {"stall_time_s", num(rep.min_stall_margin_stall_time_s)}};
