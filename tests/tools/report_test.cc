@@ -17,8 +17,10 @@ namespace softservo::report {
 namespace {
 
 namespace fs = std::filesystem;
+using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 using ::testing::Not;
+using ::testing::UnorderedElementsAre;
 
 void Write(const fs::path& path, const std::string& text) {
   fs::create_directories(path.parent_path());
@@ -585,11 +587,57 @@ TEST_F(ReportTest, SummaryOfAnotherConfigurationThanSweepJsonIsPending) {
         "{\"run_id\": \"S-N-pa-s2\", \"config_sha256\": \"0123456789abcdef\"}]}");
   const Report r = ComputeReport(CollectRuns(d.string()));
   const CellStats& sn = CellOf(r, "S-N", "pa");
-  EXPECT_EQ(sn.n, 2);
+  // the stale run is pending: set aside, not a failed run of the cell
+  EXPECT_EQ(sn.n, 1);
   EXPECT_EQ(sn.ran, 1);
+  EXPECT_EQ(sn.converged, 1);
   EXPECT_DOUBLE_EQ(sn.final_error_mm.mean, 0.5);
-  EXPECT_EQ(sn.status_counts.at("pending"), 1);
-  EXPECT_THAT(r.set.runs[1].reason, HasSubstr("another configuration"));
+  EXPECT_EQ(sn.status_counts.count("pending"), 0u);
+  EXPECT_THAT(r.set.pending, ElementsAre("S-N-pa-s2"));
+  EXPECT_THAT(ReportMarkdown(r, {"softservo report sweep", {}, ""}),
+              HasSubstr("from 1 run (sweep); 1 more pending (not run yet, or a summary of another configuration): "
+                        "not counted anywhere below."));
+  EXPECT_EQ(ReportJson(r, {"softservo report sweep", {}, ""})["pending_runs"], 1);
+}
+
+// A sweep in progress: runs.csv's pending rows (no folder, or a folder without a summary)
+// are not failures of their cells, and a sweep where nothing has finished says so.
+TEST_F(ReportTest, ASweepInProgressCountsOnlyTheRunsThatFinished) {
+  const fs::path d = root_ / "sweep";
+  Write(d / "runs" / "S-N-pa-s1" / "run.json", RunJson("S-N-pa-s1", "S-N", "pa"));
+  Write(d / "runs" / "S-N-pa-s1" / "summary.json", Summary("converged", 0.5, 2.0, "8.0", 300));
+  Write(d / "runs" / "S-N-pa-s2" / "run.json", RunJson("S-N-pa-s2", "S-N", "pa"));  // interrupted: no summary
+  Write(d / "runs.csv",
+        "run_id,case,status,final_error_mm,exit\n"
+        "S-N-pa-s1,S-N,converged,0.5,0\n"
+        "S-N-pa-s2,S-N,pending,,\n"
+        "S-N-pa-s3,S-N,pending,,\n");
+  const Report r = ComputeReport(CollectRuns(d.string()));
+  const CellStats& sn = CellOf(r, "S-N", "pa");
+  EXPECT_EQ(sn.n, 1);
+  EXPECT_EQ(sn.converged, 1);
+  EXPECT_EQ(r.set.runs.size(), 1u);
+  EXPECT_THAT(r.set.pending, UnorderedElementsAre("S-N-pa-s2", "S-N-pa-s3"));
+  for (const auto& row : r.table1)
+    EXPECT_NE(row.controller, "unknown") << "a pending row of runs.csv became a cell of its own";
+  // a crashed run is a run that ran: it stays in its cell
+  Write(d / "runs.csv",
+        "run_id,case,status,final_error_mm,exit\n"
+        "S-N-pa-s1,S-N,converged,0.5,0\n"
+        "S-N-pa-s2,S-N,crashed,,134\n"
+        "S-N-pa-s3,S-N,pending,,\n");
+  const Report r2 = ComputeReport(CollectRuns(d.string()));
+  EXPECT_EQ(CellOf(r2, "S-N", "pa").n, 2);
+  EXPECT_THAT(r2.set.pending, ElementsAre("S-N-pa-s3"));
+  // nothing finished yet
+  const fs::path e = root_ / "fresh";
+  Write(e / "runs.csv", "run_id,case,status,final_error_mm,exit\nS-N-pa-s1,S-N,pending,,\n");
+  try {
+    CollectRuns(e.string());
+    ADD_FAILURE() << "a sweep with no finished run gave a report";
+  } catch (const ReportError& err) {
+    EXPECT_THAT(err.what(), HasSubstr("no run has finished yet (1 pending"));
+  }
 }
 
 TEST_F(ReportTest, OtherLabelsSplitTheCellsInASecondTable) {

@@ -496,6 +496,14 @@ void MergeRunsCsv(const fs::path& root, const SweepIndexes& idx, RunSet& set) {
   }
 }
 
+// Runs not run yet leave the cells: a report of a sweep in progress counts only what ran.
+void SetPendingAside(RunSet& set) {
+  auto pending = [](const RunRecord& r) { return !r.has_summary && r.status == "pending"; };
+  for (const auto& r : set.runs)
+    if (pending(r)) set.pending.push_back(r.run_id);
+  set.runs.erase(std::remove_if(set.runs.begin(), set.runs.end(), pending), set.runs.end());
+}
+
 // The sweeps' run order (sweep.json), then the others by folder.
 void SortRuns(const SweepIndexes& idx, RunSet& set) {
   auto rank = [&](const RunRecord& r) {
@@ -520,10 +528,14 @@ RunSet CollectRuns(const std::string& dir) {
   Walk(root, root, 0, set, idx);
   MarkStaleSummaries(root, idx, set);
   MergeRunsCsv(root, idx, set);
+  SetPendingAside(set);
   SortRuns(idx, set);
   if (set.runs.empty()) {
-    std::string msg = dir + ": no run found (expected run folders holding summary.json or run.json: a sweep's "
-                            "runs/<run_id>/, a folder of run folders, or one run folder)";
+    std::string msg = set.pending.empty()
+                          ? dir + ": no run found (expected run folders holding summary.json or run.json: a sweep's "
+                                  "runs/<run_id>/, a folder of run folders, or one run folder)"
+                          : dir + ": no run has finished yet (" + std::to_string(set.pending.size()) +
+                                " pending; finish the sweep with `softservo sweep ... --resume`)";
     if (!set.problems.empty()) {
       msg += "; unusable files:";
       for (const auto& p : set.problems) msg += "\n  " + p.path + ": " + p.message;

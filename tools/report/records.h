@@ -86,6 +86,9 @@ struct RunSet {
   std::vector<RunRecord> runs;  // in sweep.json's run order where there is one, else by key
   std::vector<Problem> problems;
   std::string layout;  // "single run", "sweep" (runs/ + runs.csv or sweep.json) or "folder of runs"
+  // a sweep's runs not run yet (runs.csv says `pending`, or a summary of another
+  // configuration): listed, never counted in a cell (a sweep in progress is not a result)
+  std::vector<std::string> pending;
 };
 
 // Sample statistics: std with n - 1 (NaN for n < 2); all NaN for n == 0.
