@@ -285,7 +285,7 @@ const ScenarioKey kScenarioKeys[] = {
     {.pointer = "/loop/band_mm", .type = K::kNumber, .unit = "mm", .default_value = 1.0, .lo = 1e-6, .hi = 1e3,
      .doc = "convergence band", .reaches_scan = false},
     {.pointer = "/loop/hold_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.hold, .lo = 0, .hi = 1e4,
-     .doc = "time inside the band that counts as converged (`time_to_1mm_s`)", .reaches_scan = false},
+     .doc = "time inside the band that counts as converged (`time_to_1mm_s`); a frame without a valid observation (dropped, marker unseen) neither extends nor breaks it", .reaches_scan = false},
     {.pointer = "/loop/final_window_s", .type = K::kNumber, .unit = "s", .default_value = kLoop.final_window,
      .lo = 0.01, .hi = 1e4, .doc = "`final_error_mm` = mean \\|e\\| over the last this-many seconds",
      .reaches_scan = false},

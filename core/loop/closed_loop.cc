@@ -155,9 +155,11 @@ std::optional<LoopStop> StopRule(const FrameFacts& f, const LoopConfig& cfg) {
 namespace {
 
 // Post-hoc: first frame from which |e| stays below the band for `hold` seconds.
+// Frames without a valid observation neither start nor break a streak (as the stop rule's).
 double TimeToBand(const std::vector<FrameRecord>& frames, double band, double hold) {
   int streak_start = -1;
   for (size_t i = 0; i < frames.size(); ++i) {
+    if (!frames[i].sensing_valid) continue;
     if (frames[i].error.norm() < band) {
       if (streak_start < 0) streak_start = static_cast<int>(i);
       if (frames[i].t - frames[streak_start].t >= hold) return frames[streak_start].t;
@@ -710,7 +712,11 @@ std::optional<LoopStop> EndFrame(const LoopConfig& cfg, const Observation& obs, 
   facts.backend_safety_stop = run.backend.SafetyStopped();
   facts.error = rec.error;
   facts.force_n = obs.force_n;
-  run.state.streak = (obs.valid && rec.error.norm() < cfg.band) ? run.state.streak + cfg.frame_dt : 0.0;
+  // A frame without a valid observation (dropped, the marker unseen) says nothing of the
+  // band: it neither extends nor breaks the streak; /loop/max_invalid_s bounds how long
+  // that lasts (docs/scenario.md). Resetting it made a 10 % frame drop rate hide every
+  // convergence until the time limit (docs/findings.md#robustness).
+  if (obs.valid) run.state.streak = rec.error.norm() < cfg.band ? run.state.streak + cfg.frame_dt : 0.0;
   facts.streak = run.state.streak;
   UpdateStallWatch(cfg, rec, run.state.stall);
   facts.stall = run.state.stall;

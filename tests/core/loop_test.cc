@@ -140,6 +140,34 @@ TEST(ClosedLoop, ConvergedOnceTheStreakCoversHoldAndFinalWindow) {
   EXPECT_EQ(backend.threads, 2);  // the loop passes its threads on
 }
 
+// Dropped frames inside the band hold the streak: every third frame unseen, the run still
+// converges once the valid frames cover hold + final window (a reset on each drop would run
+// to the time limit); and leading unseen frames do not start time to band.
+TEST(ClosedLoop, DroppedFramesNeitherBreakNorExtendTheStreak) {
+  TinyModel m;
+  ScriptedBackend backend;
+  for (int b = 0; b < 30; ++b)
+    backend.script.push_back(ScriptedFrame{b % 3 == 1 ? Unseen("dropped") : Seen(m.feature_at_rest)});
+  LoopConfig cfg = Config(ControllerKind::kPid);
+  cfg.hold = 0.1;
+  cfg.final_window = 0.1;
+  const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
+  EXPECT_EQ(r.status, RunStatus::kConverged);
+  EXPECT_EQ(r.reason.rfind("inside the band for", 0), 0u) << r.reason;
+  // 7 valid frames as in ConvergedOnceTheStreakCoversHoldAndFinalWindow: frames 0, 2, 3, 5, 6, 8, 9
+  EXPECT_EQ(r.frames.size(), 10u);
+  // unseen first, then outside the band, then inside: time to band is the first inside frame's
+  ScriptedBackend late;
+  for (int b = 0; b < 3; ++b) late.script.push_back(ScriptedFrame{Unseen("warming up")});
+  for (int b = 0; b < 3; ++b) late.script.push_back(ScriptedFrame{Seen(m.feature_at_rest + kOff)});
+  late.fallback.obs = Seen(m.feature_at_rest);
+  LoopConfig lc = Config(ControllerKind::kPid);
+  lc.hold = 0.05;
+  const LoopResult t = RunClosedLoop(lc, m.setup, late);
+  EXPECT_EQ(t.status, RunStatus::kConverged);
+  EXPECT_NEAR(t.time_to_band, 6 * kFrameDt, 1e-12);
+}
+
 TEST(ClosedLoop, TimeoutOrConvergedAtTheTimeLimit) {
   TinyModel m;
   ScriptedBackend backend;
