@@ -6,7 +6,8 @@
 Each cell: converged / runs finished (over the manipulated points and seeds), then the mean
 final true error (mm) of those runs, as the findings' #robustness table shows it. Reads
 each run's run.json (its labels: law, condition, case) and summary.json; a run without a
-summary (pending, killed) is counted in the last column, never as a failure of its cell.
+summary, or killed (an interrupted run, which `sweep --resume` runs again), is counted in the
+last column, never as a failure of its cell.
 """
 import argparse
 import json
@@ -40,6 +41,9 @@ def main():
             pending[(law, cond)] = pending.get((law, cond), 0) + 1
             continue
         s = json.loads(summary.read_text())
+        if s.get("status") == "killed":  # interrupted: `sweep --resume` runs it again
+            pending[(law, cond)] = pending.get((law, cond), 0) + 1
+            continue
         c = cells.setdefault((law, cond, case), [0, 0, []])
         c[0] += s.get("status") == "converged"
         c[1] += 1
