@@ -333,7 +333,11 @@ class ColumnSolve {
 
   // The running columns into their lanes (each thread: its part's nodes), the pass (y
   // from 0), A u out of the lanes (each thread: its own columns); lanes of columns that do
-  // not run keep stale values, which no running column reads.
+  // not run keep stale values, which no running column reads. y's lanes are zeroed as
+  // they are read out (FillLanePass zeroes all at a solve's start), so the next pass
+  // finds every running column's lane at 0 without a separate pass over y (0.7 MB at 7103
+  // nodes, each CG iteration); the lanes of columns that stopped, and lane 3, are no
+  // longer zeroed and are never read.
   void LaneApply(bool to_q) {
     LanePass& pass = *lanes_.pass;
     const LanePass::Part& part = pass.parts[lanes_.part];
@@ -348,17 +352,17 @@ class ColumnSolve {
       }
     }
     Sync();
-    std::fill(pass.y.begin() + 12 * part.begin, pass.y.begin() + 12 * part.end, 0.0);
     LanePassPart(part, pass.w.data(), pass.y.data());
     Sync();
     const int n = m_.num_nodes;
     for (ColumnCg* k : live_) {
       double* y = (to_q ? k->q : k->r).data();  // 3 x n (StartColumn)
-      const double* yy = pass.y.data() + k->c;
+      double* yy = pass.y.data() + k->c;
       for (int i = 0; i < n; ++i) {
         y[3 * i] = yy[12 * i];
         y[3 * i + 1] = yy[12 * i + 4];
         y[3 * i + 2] = yy[12 * i + 8];
+        yy[12 * i] = yy[12 * i + 4] = yy[12 * i + 8] = 0.0;
       }
     }
   }
