@@ -4,6 +4,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -49,9 +50,18 @@ class PointTree {
   }
   const Eigen::Matrix3Xd& points() const { return points_; }
   Eigen::Index size() const { return points_.cols(); }
+  // true: queries run KnnSearch below on the tree's nodes; false: nanoflann's own
+  // knnSearch (the reference). Either way the same answers, bit for bit.
+  void set_own_search(bool own) { own_search_ = own; }
   // Nearest point to q: its index and squared distance [m^2]. The tree must be non-empty.
   void Nearest(const Eigen::Vector3d& q, uint32_t& index, double& dist2) const {
-    tree_->knnSearch(q.data(), 1, &index, &dist2);
+    if (own_search_) KnnSearch<1>(q.data(), &index, &dist2);
+    else tree_->knnSearch(q.data(), 1, &index, &dist2);
+  }
+  // The k nearest (k = 1 or 2) as tree_->knnSearch(q, k, ...) finds them; returns how many.
+  size_t Knn(const Eigen::Vector3d& q, int k, uint32_t* index, double* dist2) const {
+    if (!own_search_) return tree_->knnSearch(q.data(), k, index, dist2);
+    return k == 1 ? KnnSearch<1>(q.data(), index, dist2) : KnnSearch<2>(q.data(), index, dist2);
   }
 
   // The answer of one earlier query of the same slot (a source point's index): where it
@@ -86,7 +96,7 @@ class PointTree {
     }
     uint32_t idx[2];
     double dd[2];
-    const size_t found = tree_->knnSearch(q.data(), 2, idx, dd);
+    const size_t found = Knn(q, 2, idx, dd);
     slot.build = 0;
     const double first = std::sqrt(dd[0]);
     const double second = found >= 2 ? std::sqrt(dd[1]) : std::numeric_limits<double>::infinity();
@@ -120,8 +130,104 @@ class PointTree {
     adaptor_.points = &points_;
     tree_ = std::make_unique<KdTree>(3, adaptor_, nanoflann::KDTreeSingleIndexAdaptorParams(10));
     build_ = ++builds_;
+    // the points in the tree's order (a leaf's points are vAcc[left, right)), for KnnSearch
+    const size_t n = tree_->vAcc.size();
+    ordered_.resize(3 * n);
+    for (size_t k = 0; k < n; ++k)
+      for (int d = 0; d < 3; ++d) ordered_[3 * k + d] = points_(d, tree_->vAcc[k]);
   }
+
+  // nanoflann's KDTreeSingleIndexAdaptor::knnSearch(q, K, ...) (nanoflann 1.4.2:
+  // findNeighbors, computeInitialDistances, searchLevel, KNNResultSet with eps = 0) on the
+  // same tree, its operations in the same order with the same arithmetic, so the same
+  // answers bit for bit, ties included (tests/core/correction_test.cc holds the two to the
+  // same bits): only cheaper to run, the leaf's points read in a row from ordered_
+  // instead of through vAcc and the adaptor, and the result set without its loop.
+  template <int K>
+  struct Knn_ {
+    double d[K];
+    uint32_t i[K];
+    int count = 0;
+    Knn_() { d[K - 1] = std::numeric_limits<double>::max(); }  // KNNResultSet::init
+    double worst() const { return d[K - 1]; }
+    void Add(double dist, uint32_t index) {  // KNNResultSet::addPoint (no FIRST_MATCH)
+      int at = count;
+      for (; at > 0; --at) {
+        if (d[at - 1] > dist) {
+          if (at < K) d[at] = d[at - 1], i[at] = i[at - 1];
+        } else {
+          break;
+        }
+      }
+      if (at < K) d[at] = dist, i[at] = index;
+      if (count < K) ++count;
+    }
+  };
+  using Node = KdTree::Node;
+  template <int K>
+  void SearchLevel(Knn_<K>& result, const double* q, const Node* node, double mindistsq,
+                   std::array<double, 3>& dists) const {
+    if (node->child1 == nullptr && node->child2 == nullptr) {
+      const double worst = result.worst();
+      const size_t right = node->node_type.lr.right;
+      for (size_t k = node->node_type.lr.left; k < right; ++k) {
+        const double* p = &ordered_[3 * k];
+        double dist = 0;  // L2_Simple_Adaptor::evalMetric
+        for (int d = 0; d < 3; ++d) {
+          const double diff = q[d] - p[d];
+          dist += diff * diff;
+        }
+        if (dist < worst) result.Add(dist, tree_->vAcc[k]);
+      }
+      return;
+    }
+    const int idx = static_cast<int>(node->node_type.sub.divfeat);
+    const double val = q[idx];
+    const double diff1 = val - node->node_type.sub.divlow;
+    const double diff2 = val - node->node_type.sub.divhigh;
+    const Node* best;
+    const Node* other;
+    double cut_dist;
+    if ((diff1 + diff2) < 0) {
+      best = node->child1;
+      other = node->child2;
+      cut_dist = (val - node->node_type.sub.divhigh) * (val - node->node_type.sub.divhigh);
+    } else {
+      best = node->child2;
+      other = node->child1;
+      cut_dist = (val - node->node_type.sub.divlow) * (val - node->node_type.sub.divlow);
+    }
+    SearchLevel(result, q, best, mindistsq, dists);
+    const double dst = dists[idx];
+    mindistsq = mindistsq + cut_dist - dst;
+    dists[idx] = cut_dist;
+    if (mindistsq * 1.0f <= result.worst()) SearchLevel(result, q, other, mindistsq, dists);  // epsError = 1 + 0
+    dists[idx] = dst;
+  }
+  template <int K>
+  size_t KnnSearch(const double* q, uint32_t* index, double* dist2) const {
+    if (ordered_.empty()) return 0;
+    std::array<double, 3> dists = {0, 0, 0};
+    double distsq = 0;  // computeInitialDistances
+    for (int d = 0; d < 3; ++d) {
+      if (q[d] < tree_->root_bbox[d].low) {
+        dists[d] = (q[d] - tree_->root_bbox[d].low) * (q[d] - tree_->root_bbox[d].low);
+        distsq += dists[d];
+      }
+      if (q[d] > tree_->root_bbox[d].high) {
+        dists[d] = (q[d] - tree_->root_bbox[d].high) * (q[d] - tree_->root_bbox[d].high);
+        distsq += dists[d];
+      }
+    }
+    Knn_<K> result;
+    SearchLevel(result, q, tree_->root_node, distsq, dists);
+    for (int k = 0; k < result.count; ++k) index[k] = result.i[k], dist2[k] = result.d[k];
+    return static_cast<size_t>(result.count);
+  }
+
   Eigen::Matrix3Xd points_;
+  std::vector<double> ordered_;  // 3 per point, in the tree's order (tree_->vAcc)
+  bool own_search_ = false;
   PointMatrixAdaptor adaptor_;
   std::unique_ptr<KdTree> tree_;
   uint64_t build_ = 0;
@@ -549,6 +655,8 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
   out.targets.resize(3, 0);
 
   // the cloud (finite points only) and its kd-tree, built once for ICP and matching
+  ws.cloud_tree.set_own_search(p.own_kd_search);
+  ws.model_tree.set_own_search(p.own_kd_search);
   ws.cloud_tree.BuildFinite(cloud_world);
   out.num_cloud_points = static_cast<size_t>(ws.cloud_tree.size());
   if (ws.cloud_tree.size() < std::max(1, p.min_cloud_points)) {
@@ -622,6 +730,20 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
   ws.has_last_icp = true;
   ws.last_icp = icp.T;
   return out;
+}
+
+void detail::KnnForTesting(const Eigen::Matrix3Xd& points, const Eigen::Matrix3Xd& queries, int k, bool own_search,
+                           std::vector<uint32_t>& index, std::vector<double>& dist2, std::vector<size_t>& found) {
+  if (k != 1 && k != 2) throw std::invalid_argument("KnnForTesting: k must be 1 or 2, got " + std::to_string(k));
+  PointTree tree;
+  tree.set_own_search(own_search);
+  tree.Build(points);
+  const size_t nq = static_cast<size_t>(queries.cols());
+  index.assign(k * nq, 0xFFFFFFFFu);
+  dist2.assign(k * nq, -1.0);
+  found.assign(nq, 0);
+  for (size_t q = 0; q < nq; ++q)
+    found[q] = tree.Knn(queries.col(static_cast<Eigen::Index>(q)), k, &index[k * q], &dist2[k * q]);
 }
 
 CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Matrix3Xd& x,

@@ -167,7 +167,23 @@ struct CorrectionParams {
   // same answers bit for bit as searching the tree every time (false, the reference;
   // tests/core/correction_test.cc holds the two to the same bits).
   bool reuse_nearest = true;
+  // Every kd-tree query (both trees) by the correction's own copy of nanoflann's k-nearest
+  // search on nanoflann's tree (PointTree::KnnSearch in the .cc: the same traversal and
+  // arithmetic, the leaf's points read in a row): the same answers bit for bit as
+  // nanoflann's knnSearch (false, the reference; tests/core/correction_test.cc holds the
+  // two to the same bits), in fewer instructions.
+  bool own_kd_search = true;
 };
+
+namespace detail {
+// For tests: the k (1 or 2) nearest points of `points` (all finite) to each column of
+// `queries`, on one kd-tree (the one the correction builds), by nanoflann's knnSearch
+// (own_search false) or by the correction's own copy of it (true; CorrectionParams::
+// own_kd_search). Per query: found[q] points, their indices index[k q + j] and squared
+// distances dist2[k q + j] (j < found[q]; what the other slots hold is unspecified).
+void KnnForTesting(const Eigen::Matrix3Xd& points, const Eigen::Matrix3Xd& queries, int k, bool own_search,
+                   std::vector<uint32_t>& index, std::vector<double>& dist2, std::vector<size_t>& found);
+}  // namespace detail
 
 struct CorrectionTargets {
   std::vector<int32_t> nodes;    // mesh node indices with a target, ascending (-> Observation::observed_nodes)

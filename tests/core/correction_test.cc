@@ -678,13 +678,18 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
 // the reference), frame after frame of a correction run on the noisy cloud, on one and two
 // threads: the same bits, and most queries after the first of each node answered without
 // a search (so the reuse is exercised: measured ~0.6 of all the frame's cloud-tree queries).
+// The same with the correction's own kd-tree search (CorrectionParams::own_kd_search) on
+// and off: the reference runs nanoflann's knnSearch without reuse; `own` the own search
+// without reuse, so each of the two fast paths is held to the reference alone and together.
 TEST(Correction, ReusedNearestPointsGiveTheSearchesBits) {
   Scene ref = SharedScene(), one = SharedScene(), two = SharedScene();
   const Eigen::Matrix3Xd cloud = NoisyCloud(ref, 7);
-  CorrectionParams pr, p1, p2;
+  CorrectionParams pr, p1, p2, own;
   pr.reuse_nearest = false;
+  pr.own_kd_search = false;
+  own.reuse_nearest = false;
   p2.threads = 2;
-  CorrectionWorkspace wr, w1, w2;
+  CorrectionWorkspace wr, w1, w2, wo;
   MsmScratch scratch(ref.coarse_model);
   const Eigen::Vector3d gain = 0.3 * Eigen::Vector3d(30, 10, 30);
   Eigen::Matrix3Xd fc;
@@ -697,7 +702,7 @@ TEST(Correction, ReusedNearestPointsGiveTheSearchesBits) {
     const CorrectionTargets r = ComputeCorrectionTargets(ref.mesh, ref.coarse.x, cloud, ref.camera, ref.K, pr, wr);
     ASSERT_TRUE(r.ok) << r.reason;
     EXPECT_EQ(r.nearest_reused, 0);
-    for (const auto& [params, ws] : {std::pair{&p1, &w1}, std::pair{&p2, &w2}}) {
+    for (const auto& [params, ws] : {std::pair{&p1, &w1}, std::pair{&p2, &w2}, std::pair{&own, &wo}}) {
       const CorrectionTargets a = ComputeCorrectionTargets(ref.mesh, ref.coarse.x, cloud, ref.camera, ref.K, *params, *ws);
       ASSERT_TRUE(a.ok) << a.reason;
       EXPECT_EQ(a.nodes, r.nodes) << "frame " << f << ", threads " << params->threads;
@@ -743,19 +748,86 @@ TEST(ComputeCorrectionTargets, ReusedNearestPointsKeepTheSearchesTies) {
   const Eigen::Vector3d node(h, h, 2 * h);
   const double d = (node - Eigen::Vector3d(h - step / 2, h - step / 2, 2 * h + step / 2)).squaredNorm();
   ASSERT_EQ(d, (node - Eigen::Vector3d(h + step / 2, h + step / 2, 2 * h + step / 2)).squaredNorm());
-  CorrectionParams reference;
+  CorrectionParams reference, own;
   reference.reuse_nearest = false;
-  CorrectionWorkspace wr, wa;
+  reference.own_kd_search = false;  // nanoflann's knnSearch
+  own.reuse_nearest = false;        // the own search alone
+  CorrectionWorkspace wr, wa, wo;
   for (int f = 0; f < 2; ++f) {
     const CorrectionTargets r = ComputeCorrectionTargets(box, box.nodes, cloud, cam, K, reference, wr);
-    const CorrectionTargets a = ComputeCorrectionTargets(box, box.nodes, cloud, cam, K, CorrectionParams{}, wa);
-    ASSERT_TRUE(r.ok && a.ok) << r.reason << " / " << a.reason;
-    EXPECT_EQ(a.num_visible, 35u);
-    EXPECT_EQ(a.nodes, r.nodes) << "frame " << f;
-    EXPECT_EQ(a.targets, r.targets) << "frame " << f;
-    EXPECT_TRUE(a.icp.matrix() == r.icp.matrix()) << "frame " << f;
-    EXPECT_EQ(a.rms_model_to_cloud, r.rms_model_to_cloud);
+    for (const auto& [params, ws] : {std::pair{CorrectionParams{}, &wa}, std::pair{own, &wo}}) {
+      const CorrectionTargets a = ComputeCorrectionTargets(box, box.nodes, cloud, cam, K, params, *ws);
+      ASSERT_TRUE(r.ok && a.ok) << r.reason << " / " << a.reason;
+      EXPECT_EQ(a.num_visible, 35u);
+      EXPECT_EQ(a.nodes, r.nodes) << "frame " << f;
+      EXPECT_EQ(a.targets, r.targets) << "frame " << f;
+      EXPECT_TRUE(a.icp.matrix() == r.icp.matrix()) << "frame " << f;
+      EXPECT_EQ(a.rms_model_to_cloud, r.rms_model_to_cloud);
+    }
   }
+}
+
+// The correction's own kd-tree search (detail::KnnForTesting with own_search) against
+// nanoflann's knnSearch on the same tree, 1 and 2 nearest: the same count, indices and
+// squared distances bit for bit, on random points and on a grid with duplicated points
+// queried at its cell centres, edge midpoints and points (exact ties at many distances
+// and on the splitting planes, where only the traversal order and the result set's
+// strict comparisons decide), and from outside the points' bounding box.
+TEST(ComputeCorrectionTargets, OwnKdSearchGivesNanoflannsAnswers) {
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-0.05, 0.05);
+  const double step = std::ldexp(1.0, -7);
+  std::vector<Eigen::Vector3d> pts, qs;
+  for (int i = 0; i < 3000; ++i) pts.emplace_back(u(rng), u(rng), 0.3 * u(rng));
+  for (int k = 0; k < 9; ++k)
+    for (int j = 0; j < 9; ++j)
+      for (int i = 0; i < 12; ++i) {
+        const Eigen::Vector3d g(i * step, j * step, 0.2 + k * step);
+        pts.push_back(g);
+        if ((i + j + k) % 7 == 0) pts.push_back(g);  // duplicates: distance ties at 0
+        qs.push_back(g);
+        qs.push_back(g + Eigen::Vector3d(step / 2, step / 2, step / 2));
+        qs.push_back(g + Eigen::Vector3d(step / 2, 0, 0));
+      }
+  for (int i = 0; i < 2000; ++i) qs.emplace_back(u(rng), u(rng), 0.3 * u(rng));
+  for (int i = 0; i < 200; ++i) qs.emplace_back(3 * u(rng), 3 * u(rng), 3 * u(rng));  // mostly outside
+  Eigen::Matrix3Xd points(3, static_cast<Eigen::Index>(pts.size())), queries(3, static_cast<Eigen::Index>(qs.size()));
+  for (size_t k = 0; k < pts.size(); ++k) points.col(static_cast<Eigen::Index>(k)) = pts[k];
+  for (size_t k = 0; k < qs.size(); ++k) queries.col(static_cast<Eigen::Index>(k)) = qs[k];
+  for (int k : {1, 2}) {
+    std::vector<uint32_t> ia, ib;
+    std::vector<double> da, db;
+    std::vector<size_t> fa, fb;
+    detail::KnnForTesting(points, queries, k, false, ia, da, fa);
+    detail::KnnForTesting(points, queries, k, true, ib, db, fb);
+    int ties = 0;
+    for (size_t q = 0; q < qs.size(); ++q) {
+      ASSERT_EQ(fa[q], static_cast<size_t>(k)) << q;
+      ASSERT_EQ(fb[q], fa[q]) << "query " << q << ", k " << k;
+      for (int j = 0; j < k; ++j) {
+        EXPECT_EQ(ib[k * q + j], ia[k * q + j]) << "query " << q << ", k " << k << ", " << j;
+        EXPECT_TRUE(SameBits(std::vector<double>{db[k * q + j]}, std::vector<double>{da[k * q + j]})) << q;
+      }
+      // how many of the answers had another point at exactly their distance
+      const Eigen::Vector3d qv = queries.col(static_cast<Eigen::Index>(q));
+      if (q < 3 * 9 * 9 * 12) {
+        int at = 0;
+        for (Eigen::Index c = 0; c < points.cols(); ++c) {
+          double dd = 0;
+          for (int d = 0; d < 3; ++d) dd += (qv[d] - points(d, c)) * (qv[d] - points(d, c));
+          at += dd == da[k * q];
+        }
+        ties += at > 1;
+      }
+    }
+    EXPECT_GT(ties, 500) << "k " << k << ": the grid's queries must exercise exact ties";
+  }
+  // an empty tree finds nothing either way
+  std::vector<uint32_t> ie;
+  std::vector<double> de;
+  std::vector<size_t> fe;
+  detail::KnnForTesting(Eigen::Matrix3Xd(3, 0), queries.leftCols(3), 2, true, ie, de, fe);
+  EXPECT_EQ(fe, std::vector<size_t>(3, 0));
 }
 
 // ICP warm-started from the last frame's T (CorrectionParams::warm_start, at most 5
