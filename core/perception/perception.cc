@@ -19,6 +19,12 @@
 #include <stdexcept>
 
 #include "core/perception/marker.h"
+#include "core/util/cpu.h"
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#define SOFTSERVO_TARGET_AVX2 __attribute__((target("avx2")))
+#endif
 
 namespace softservo {
 
@@ -114,6 +120,72 @@ void PlaneBasis(const Eigen::Vector3d& n, Eigen::Vector3d& e1, Eigen::Vector3d& 
   e1 = n.cross(Eigen::Vector3d::Unit(axis)).normalized();
   e2 = n.cross(e1);
 }
+
+#if defined(__x86_64__)
+static_assert(sizeof(pcl::PointXYZ) == 4 * sizeof(float), "PointXYZ: x, y, z and the padding float");
+
+// BuildCloud's loop over pixels [0, w) of one row, eight at a time (w % 8 left to the
+// caller): z = depth, valid if min_z <= z <= max_z (false for NaN), p = (rx z, ry z, z, 1)
+// and depth_z = z, else both NaN. The same float operations per pixel as the scalar loop;
+// the point's fourth float is written 1, which PointXYZ's constructor put there and the
+// scalar loop leaves. Returns the valid count and how many pixels it did.
+SOFTSERVO_TARGET_AVX2 int CloudRowAvx2(const float* depth, const float* ray_x, float ray_y, float min_z,
+                                       float max_z, int w, pcl::PointXYZ* points, float* depth_z, int& done) {
+  const __m256 nan = _mm256_set1_ps(std::numeric_limits<float>::quiet_NaN());
+  const __m256 lo = _mm256_set1_ps(min_z), hi = _mm256_set1_ps(max_z), ry = _mm256_set1_ps(ray_y);
+  const __m256 one = _mm256_set1_ps(1.0f);
+  int valid = 0, u = 0;
+  for (; u + 8 <= w; u += 8) {
+    const __m256 z = _mm256_loadu_ps(depth + u);
+    const __m256 ok = _mm256_and_ps(_mm256_cmp_ps(z, lo, _CMP_GE_OQ), _mm256_cmp_ps(z, hi, _CMP_LE_OQ));
+    valid += std::popcount(static_cast<unsigned>(_mm256_movemask_ps(ok)));
+    const __m256 x = _mm256_blendv_ps(nan, _mm256_mul_ps(_mm256_loadu_ps(ray_x + u), z), ok);
+    const __m256 y = _mm256_blendv_ps(nan, _mm256_mul_ps(ry, z), ok);
+    const __m256 zz = _mm256_blendv_ps(nan, z, ok);
+    _mm256_storeu_ps(depth_z + u, zz);
+    // (x, y, z, 1) per pixel: a 4 x 4 transpose in each 128-bit half
+    const __m256 t0 = _mm256_unpacklo_ps(x, y), t1 = _mm256_unpackhi_ps(x, y);
+    const __m256 t2 = _mm256_unpacklo_ps(zz, one), t3 = _mm256_unpackhi_ps(zz, one);
+    const __m256 p0 = _mm256_shuffle_ps(t0, t2, 0x44), p1 = _mm256_shuffle_ps(t0, t2, 0xEE);
+    const __m256 p2 = _mm256_shuffle_ps(t1, t3, 0x44), p3 = _mm256_shuffle_ps(t1, t3, 0xEE);
+    float* out = reinterpret_cast<float*>(points + u);
+    _mm256_storeu_ps(out, _mm256_permute2f128_ps(p0, p1, 0x20));       // pixels 0, 1
+    _mm256_storeu_ps(out + 8, _mm256_permute2f128_ps(p2, p3, 0x20));   // 2, 3
+    _mm256_storeu_ps(out + 16, _mm256_permute2f128_ps(p0, p1, 0x31));  // 4, 5
+    _mm256_storeu_ps(out + 24, _mm256_permute2f128_ps(p2, p3, 0x31));  // 6, 7
+  }
+  done = u;
+  return valid;
+}
+
+// FindCandidatesAndHull's loop over pixels [0, w) of one row, eight at a time (w % 8 left
+// to the caller): height = z (nx rx + row_term) + df in the scalar loop's order; the first
+// and last u with |height| < thr, and the candidates (h_min < height < h_max) in
+// ascending u. Returns how many pixels it did.
+SOFTSERVO_TARGET_AVX2 int HeightsRowAvx2(const float* row, const float* ray_x, float nx, float row_term, float df,
+                                         float thr, float h_min, float h_max, int w, int base, int& first, int& last,
+                                         pcl::Indices& candidates) {
+  const __m256 vnx = _mm256_set1_ps(nx), vrt = _mm256_set1_ps(row_term), vdf = _mm256_set1_ps(df);
+  const __m256 vthr = _mm256_set1_ps(thr), vnthr = _mm256_set1_ps(-thr);
+  const __m256 vmin = _mm256_set1_ps(h_min), vmax = _mm256_set1_ps(h_max);
+  int u = 0;
+  for (; u + 8 <= w; u += 8) {
+    const __m256 height = _mm256_add_ps(
+        _mm256_mul_ps(_mm256_loadu_ps(row + u), _mm256_add_ps(_mm256_mul_ps(vnx, _mm256_loadu_ps(ray_x + u)), vrt)),
+        vdf);
+    const unsigned table = static_cast<unsigned>(_mm256_movemask_ps(
+        _mm256_and_ps(_mm256_cmp_ps(height, vthr, _CMP_LT_OQ), _mm256_cmp_ps(height, vnthr, _CMP_GT_OQ))));
+    unsigned above = static_cast<unsigned>(_mm256_movemask_ps(
+        _mm256_and_ps(_mm256_cmp_ps(height, vmin, _CMP_GT_OQ), _mm256_cmp_ps(height, vmax, _CMP_LT_OQ))));
+    if (table) {
+      if (first < 0) first = u + std::countr_zero(table);
+      last = u + 31 - std::countl_zero(table);
+    }
+    for (; above; above &= above - 1) candidates.push_back(base + u + std::countr_zero(above));
+  }
+  return u;
+}
+#endif
 
 }  // namespace
 
@@ -216,8 +288,19 @@ int Perception::Impl::BuildCloud(const RgbdFrame& frame) {
   const float max_z = static_cast<float>(config.max_depth_m);
   constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
   int valid = 0;
+#if defined(__x86_64__)
+  const bool simd = config.simd_pixels && metres && CpuHasAvx2();
+#endif
   for (int v = 0; v < h; ++v) {
-    for (int u = 0; u < w; ++u) {
+    int u0 = 0;
+#if defined(__x86_64__)
+    if (simd) {
+      const size_t row = static_cast<size_t>(v) * w;
+      valid += CloudRowAvx2(frame.depth_m.data() + row, ray_x.data(), ray_y[v], min_z, max_z, w,
+                            &(*cloud)[row], depth_z.data() + row, u0);
+    }
+#endif
+    for (int u = u0; u < w; ++u) {
       const size_t i = static_cast<size_t>(v) * w + u;
       const float z = metres ? frame.depth_m[i]
                              : (frame.depth_mm[i] == 0 ? kNaN : 0.001f * frame.depth_mm[i]);
@@ -375,11 +458,20 @@ bool Perception::Impl::FindCandidatesAndHull(PerceptionResult& result) {
               h_max_f = static_cast<float>(h_max);
   // height = n . (z ray(u, v)) + d = z (nx rx(u) + ny ry(v) + nz) + d, from the depth
   // image (a quarter of the cloud's bytes)
+#if defined(__x86_64__)
+  const bool simd = config.simd_pixels && CpuHasAvx2();
+#endif
   for (int v = 0; v < h; ++v) {
     const float* row = &depth_z[static_cast<size_t>(v) * w];
     const float row_term = ny * ray_y[v] + nz;
     int first = -1, last = -1;
-    for (int u = 0; u < w; ++u) {
+    int u0 = 0;
+#if defined(__x86_64__)
+    if (simd)
+      u0 = HeightsRowAvx2(row, ray_x.data(), nx, row_term, df, thr_f, h_min_f, h_max_f, w, v * w, first, last,
+                          *candidates);
+#endif
+    for (int u = u0; u < w; ++u) {
       const float height = row[u] * (nx * ray_x[u] + row_term) + df;  // toward the camera
       if (height < thr_f && height > -thr_f) {
         if (first < 0) first = u;

@@ -352,6 +352,53 @@ TEST(Perception, FreshInstancesGiveBitIdenticalResults) {
   EXPECT_EQ(ra.object_pixel, ra2.object_pixel);
 }
 
+// The per-pixel loops in AVX2 (PerceptionConfig::simd_pixels, the default) against the
+// scalar loops (false, the reference), frame after frame of noisy frames with tracking, at
+// full resolution and with the camera loop's 3 mm voxels, and with a depth range that cuts
+// the far table (pixels invalid by range as well as by NaN): every output the same bits.
+TEST(Perception, SimdPixelLoopsGiveTheScalarLoopsBits) {
+  SyntheticScene s = Scene();
+  s.depth_noise_k = 0.006;
+  s.quantize_mm = true;
+  s.colour_noise = 4.0;
+  std::mt19937_64 rng(11);
+  for (const double voxel : {0.0, 0.003}) {
+    for (const double max_depth : {3.0, 0.62}) {
+      PerceptionConfig fast, reference;
+      fast.voxel_leaf_m = reference.voxel_leaf_m = voxel;
+      fast.max_depth_m = reference.max_depth_m = max_depth;
+      reference.simd_pixels = false;
+      Perception a(s.intrinsics, fast), b(s.intrinsics, reference);
+      for (int k = 0; k < 4; ++k) {
+        const RgbdFrame frame = RenderScene(s, &rng);
+        const PerceptionResult ra = a.Process(frame, HintFor(s));
+        const PerceptionResult rb = b.Process(frame, HintFor(s));
+        const std::string at = "voxel " + std::to_string(voxel) + ", max depth " + std::to_string(max_depth) +
+                               ", frame " + std::to_string(k);
+        ASSERT_TRUE(rb.object_found) << at << ": " << rb.reason;
+        EXPECT_EQ(ra.valid, rb.valid) << at;
+        EXPECT_EQ(ra.reason, rb.reason) << at;
+        EXPECT_EQ(std::memcmp(ra.plane_cam.data(), rb.plane_cam.data(), sizeof(double) * 4), 0) << at;
+        EXPECT_EQ(ra.plane_inliers, rb.plane_inliers) << at;
+        EXPECT_EQ(ra.plane_tracked, rb.plane_tracked) << at;
+        EXPECT_EQ(ra.table_hull_vertices, rb.table_hull_vertices) << at;
+        EXPECT_EQ(ra.crop_points_removed, rb.crop_points_removed) << at;
+        EXPECT_EQ(ra.stick_points_removed, rb.stick_points_removed) << at;
+        ASSERT_EQ(ra.object_cam.cols(), rb.object_cam.cols()) << at;
+        EXPECT_EQ(std::memcmp(ra.object_cam.data(), rb.object_cam.data(), sizeof(double) * 3 * ra.object_cam.cols()),
+                  0) << at;
+        EXPECT_EQ(ra.object_pixel, rb.object_pixel) << at;
+        EXPECT_EQ(ra.marker_found, rb.marker_found) << at;
+        EXPECT_EQ(std::memcmp(ra.marker_cam.data(), rb.marker_cam.data(), sizeof(double) * 3), 0) << at;
+        EXPECT_EQ(ra.marker_depth_points, rb.marker_depth_points) << at;
+        if (voxel == 0) {
+          EXPECT_GT(ra.object_pixel.size(), 1000u) << at;
+        }
+      }
+    }
+  }
+}
+
 // The plane tracked from frame to frame (the default) against every frame from scratch
 // (RANSAC + refits, plane_tracking = false) on a sequence of noisy frames: the planes
 // agree within 0.02 deg and 0.2 mm (both are least-squares refits on the same pixels,
