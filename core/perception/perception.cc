@@ -185,6 +185,22 @@ SOFTSERVO_TARGET_AVX2 int HeightsRowAvx2(const float* row, const float* ray_x, f
   }
   return u;
 }
+
+// RunPrism's point-in-hull test of the projection (a, b), four edges at a time: edge k
+// starts at (x0[k], y0[k]) and runs by (dx[k], dy[k]) (the scalar test's p1 - p0), padded
+// to a multiple of 4 with zero edges (0 >= 0: inside). The scalar test's expression per
+// edge, (dx (b - y0) - dy (a - x0)) >= 0, in the same order; inside if it holds on every
+// edge (the scalar loop stops at the first that fails: the same answer).
+SOFTSERVO_TARGET_AVX2 bool InsideHullAvx2(double a, double b, const double* x0, const double* y0, const double* dx,
+                                          const double* dy, int padded) {
+  const __m256d va = _mm256_set1_pd(a), vb = _mm256_set1_pd(b), zero = _mm256_setzero_pd();
+  for (int k = 0; k < padded; k += 4) {
+    const __m256d t = _mm256_sub_pd(_mm256_mul_pd(_mm256_loadu_pd(dx + k), _mm256_sub_pd(vb, _mm256_loadu_pd(y0 + k))),
+                                    _mm256_mul_pd(_mm256_loadu_pd(dy + k), _mm256_sub_pd(va, _mm256_loadu_pd(x0 + k))));
+    if (_mm256_movemask_pd(_mm256_cmp_pd(t, zero, _CMP_GE_OQ)) != 0xF) return false;
+  }
+  return true;
+}
 #endif
 
 }  // namespace
@@ -259,6 +275,7 @@ struct Perception::Impl {
   Eigen::Matrix3Xd refit_points;     // plane refit inliers
   Eigen::Vector3d hull_e1, hull_e2;  // the plane's basis of the hull's coordinates
   Eigen::Matrix2Xd hull_flat;        // table hull, counter-clockwise, plane coordinates
+  std::vector<double> edge_x0, edge_y0, edge_dx, edge_dy;  // its edges for InsideHullAvx2
   std::vector<uint64_t> voxel_keys;  // open-addressing table of the voxel filter (kEmpty: free)
   std::vector<int32_t> voxel_slot;   // voxel index of each used key
   std::vector<size_t> voxel_used;    // table positions used this frame
@@ -536,6 +553,20 @@ void Perception::Impl::RunPrism(pcl::Indices& object, int& cropped) {
   const Eigen::Index m = hull_flat.cols();
   constexpr double kInf = std::numeric_limits<double>::infinity();
   const bool crop = (config.crop_min_m.array() > -kInf).any() || (config.crop_max_m.array() < kInf).any();
+#if defined(__x86_64__)
+  const bool simd = config.simd_pixels && CpuHasAvx2();
+  const int padded = static_cast<int>((m + 3) / 4 * 4);
+  if (simd) {
+    for (std::vector<double>* e : {&edge_x0, &edge_y0, &edge_dx, &edge_dy}) e->assign(padded, 0.0);
+    for (Eigen::Index k = 0; k < m; ++k) {
+      const Eigen::Vector2d p0 = hull_flat.col(k), p1 = hull_flat.col((k + 1) % m);
+      edge_x0[k] = p0.x();
+      edge_y0[k] = p0.y();
+      edge_dx[k] = p1.x() - p0.x();
+      edge_dy[k] = p1.y() - p0.y();
+    }
+  }
+#endif
   for (const int index : *candidates) {
     const Eigen::Vector3d p = (*cloud)[index].getVector3fMap().cast<double>();
     if (crop) {
@@ -546,6 +577,13 @@ void Perception::Impl::RunPrism(pcl::Indices& object, int& cropped) {
       }
     }
     const double a = hull_e1.dot(p), b = hull_e2.dot(p);  // e1, e2 _|_ n: the projection's coordinates
+#if defined(__x86_64__)
+    if (simd) {
+      if (InsideHullAvx2(a, b, edge_x0.data(), edge_y0.data(), edge_dx.data(), edge_dy.data(), padded))
+        object.push_back(index);
+      continue;
+    }
+#endif
     bool inside = true;
     for (Eigen::Index k = 0; k < m && inside; ++k) {
       const Eigen::Vector2d p0 = hull_flat.col(k), p1 = hull_flat.col((k + 1) % m);

@@ -93,10 +93,11 @@ struct PerceptionConfig {
   // --- cloud
   double min_depth_m = 0.1;   // [m] depths outside [min, max] are treated as missing
   double max_depth_m = 3.0;   // [m]
-  // The per-pixel loops (the cloud, the heights above the plane) eight pixels at a time in
-  // AVX2 where the CPU has it: each pixel's float operations the same, in the same order,
-  // so the same bits (tests/core/perception_test.cc holds the two to the same bits);
-  // false: the scalar loops (the reference).
+  // The per-pixel loops (the cloud, the heights above the plane) eight pixels at a time,
+  // and the prism's point-in-hull test four hull edges at a time, in AVX2 where the CPU
+  // has it: each pixel's and edge's operations the same, in the same order, so the same
+  // bits (tests/core/perception_test.cc holds the two to the same bits); false: the
+  // scalar loops (the reference).
   bool simd_pixels = true;
 
   // --- table plane
