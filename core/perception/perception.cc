@@ -19,6 +19,12 @@
 #include <stdexcept>
 
 #include "core/perception/marker.h"
+#include "core/util/cpu.h"
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#define SOFTSERVO_TARGET_AVX2 __attribute__((target("avx2")))
+#endif
 
 namespace softservo {
 
@@ -115,6 +121,88 @@ void PlaneBasis(const Eigen::Vector3d& n, Eigen::Vector3d& e1, Eigen::Vector3d& 
   e2 = n.cross(e1);
 }
 
+#if defined(__x86_64__)
+static_assert(sizeof(pcl::PointXYZ) == 4 * sizeof(float), "PointXYZ: x, y, z and the padding float");
+
+// BuildCloud's loop over pixels [0, w) of one row, eight at a time (w % 8 left to the
+// caller): z = depth, valid if min_z <= z <= max_z (false for NaN), p = (rx z, ry z, z, 1)
+// and depth_z = z, else both NaN. The same float operations per pixel as the scalar loop;
+// the point's fourth float is written 1, which PointXYZ's constructor put there and the
+// scalar loop leaves. Returns the valid count and how many pixels it did.
+SOFTSERVO_TARGET_AVX2 int CloudRowAvx2(const float* depth, const float* ray_x, float ray_y, float min_z,
+                                       float max_z, int w, pcl::PointXYZ* points, float* depth_z, int& done) {
+  const __m256 nan = _mm256_set1_ps(std::numeric_limits<float>::quiet_NaN());
+  const __m256 lo = _mm256_set1_ps(min_z), hi = _mm256_set1_ps(max_z), ry = _mm256_set1_ps(ray_y);
+  const __m256 one = _mm256_set1_ps(1.0f);
+  int valid = 0, u = 0;
+  for (; u + 8 <= w; u += 8) {
+    const __m256 z = _mm256_loadu_ps(depth + u);
+    const __m256 ok = _mm256_and_ps(_mm256_cmp_ps(z, lo, _CMP_GE_OQ), _mm256_cmp_ps(z, hi, _CMP_LE_OQ));
+    valid += std::popcount(static_cast<unsigned>(_mm256_movemask_ps(ok)));
+    const __m256 x = _mm256_blendv_ps(nan, _mm256_mul_ps(_mm256_loadu_ps(ray_x + u), z), ok);
+    const __m256 y = _mm256_blendv_ps(nan, _mm256_mul_ps(ry, z), ok);
+    const __m256 zz = _mm256_blendv_ps(nan, z, ok);
+    _mm256_storeu_ps(depth_z + u, zz);
+    // (x, y, z, 1) per pixel: a 4 x 4 transpose in each 128-bit half
+    const __m256 t0 = _mm256_unpacklo_ps(x, y), t1 = _mm256_unpackhi_ps(x, y);
+    const __m256 t2 = _mm256_unpacklo_ps(zz, one), t3 = _mm256_unpackhi_ps(zz, one);
+    const __m256 p0 = _mm256_shuffle_ps(t0, t2, 0x44), p1 = _mm256_shuffle_ps(t0, t2, 0xEE);
+    const __m256 p2 = _mm256_shuffle_ps(t1, t3, 0x44), p3 = _mm256_shuffle_ps(t1, t3, 0xEE);
+    float* out = reinterpret_cast<float*>(points + u);
+    _mm256_storeu_ps(out, _mm256_permute2f128_ps(p0, p1, 0x20));       // pixels 0, 1
+    _mm256_storeu_ps(out + 8, _mm256_permute2f128_ps(p2, p3, 0x20));   // 2, 3
+    _mm256_storeu_ps(out + 16, _mm256_permute2f128_ps(p0, p1, 0x31));  // 4, 5
+    _mm256_storeu_ps(out + 24, _mm256_permute2f128_ps(p2, p3, 0x31));  // 6, 7
+  }
+  done = u;
+  return valid;
+}
+
+// FindCandidatesAndHull's loop over pixels [0, w) of one row, eight at a time (w % 8 left
+// to the caller): height = z (nx rx + row_term) + df in the scalar loop's order; the first
+// and last u with |height| < thr, and the candidates (h_min < height < h_max) in
+// ascending u. Returns how many pixels it did.
+SOFTSERVO_TARGET_AVX2 int HeightsRowAvx2(const float* row, const float* ray_x, float nx, float row_term, float df,
+                                         float thr, float h_min, float h_max, int w, int base, int& first, int& last,
+                                         pcl::Indices& candidates) {
+  const __m256 vnx = _mm256_set1_ps(nx), vrt = _mm256_set1_ps(row_term), vdf = _mm256_set1_ps(df);
+  const __m256 vthr = _mm256_set1_ps(thr), vnthr = _mm256_set1_ps(-thr);
+  const __m256 vmin = _mm256_set1_ps(h_min), vmax = _mm256_set1_ps(h_max);
+  int u = 0;
+  for (; u + 8 <= w; u += 8) {
+    const __m256 height = _mm256_add_ps(
+        _mm256_mul_ps(_mm256_loadu_ps(row + u), _mm256_add_ps(_mm256_mul_ps(vnx, _mm256_loadu_ps(ray_x + u)), vrt)),
+        vdf);
+    const unsigned table = static_cast<unsigned>(_mm256_movemask_ps(
+        _mm256_and_ps(_mm256_cmp_ps(height, vthr, _CMP_LT_OQ), _mm256_cmp_ps(height, vnthr, _CMP_GT_OQ))));
+    unsigned above = static_cast<unsigned>(_mm256_movemask_ps(
+        _mm256_and_ps(_mm256_cmp_ps(height, vmin, _CMP_GT_OQ), _mm256_cmp_ps(height, vmax, _CMP_LT_OQ))));
+    if (table) {
+      if (first < 0) first = u + std::countr_zero(table);
+      last = u + 31 - std::countl_zero(table);
+    }
+    for (; above; above &= above - 1) candidates.push_back(base + u + std::countr_zero(above));
+  }
+  return u;
+}
+
+// RunPrism's point-in-hull test of the projection (a, b), four edges at a time: edge k
+// starts at (x0[k], y0[k]) and runs by (dx[k], dy[k]) (the scalar test's p1 - p0), padded
+// to a multiple of 4 with zero edges (0 >= 0: inside). The scalar test's expression per
+// edge, (dx (b - y0) - dy (a - x0)) >= 0, in the same order; inside if it holds on every
+// edge (the scalar loop stops at the first that fails: the same answer).
+SOFTSERVO_TARGET_AVX2 bool InsideHullAvx2(double a, double b, const double* x0, const double* y0, const double* dx,
+                                          const double* dy, int padded) {
+  const __m256d va = _mm256_set1_pd(a), vb = _mm256_set1_pd(b), zero = _mm256_setzero_pd();
+  for (int k = 0; k < padded; k += 4) {
+    const __m256d t = _mm256_sub_pd(_mm256_mul_pd(_mm256_loadu_pd(dx + k), _mm256_sub_pd(vb, _mm256_loadu_pd(y0 + k))),
+                                    _mm256_mul_pd(_mm256_loadu_pd(dy + k), _mm256_sub_pd(va, _mm256_loadu_pd(x0 + k))));
+    if (_mm256_movemask_pd(_mm256_cmp_pd(t, zero, _CMP_GE_OQ)) != 0xF) return false;
+  }
+  return true;
+}
+#endif
+
 }  // namespace
 
 Eigen::Vector4d FitPlaneLeastSquares(const Eigen::Matrix3Xd& points) {
@@ -187,6 +275,7 @@ struct Perception::Impl {
   Eigen::Matrix3Xd refit_points;     // plane refit inliers
   Eigen::Vector3d hull_e1, hull_e2;  // the plane's basis of the hull's coordinates
   Eigen::Matrix2Xd hull_flat;        // table hull, counter-clockwise, plane coordinates
+  std::vector<double> edge_x0, edge_y0, edge_dx, edge_dy;  // its edges for InsideHullAvx2
   std::vector<uint64_t> voxel_keys;  // open-addressing table of the voxel filter (kEmpty: free)
   std::vector<int32_t> voxel_slot;   // voxel index of each used key
   std::vector<size_t> voxel_used;    // table positions used this frame
@@ -216,8 +305,19 @@ int Perception::Impl::BuildCloud(const RgbdFrame& frame) {
   const float max_z = static_cast<float>(config.max_depth_m);
   constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
   int valid = 0;
+#if defined(__x86_64__)
+  const bool simd = config.simd_pixels && metres && CpuHasAvx2();
+#endif
   for (int v = 0; v < h; ++v) {
-    for (int u = 0; u < w; ++u) {
+    int u0 = 0;
+#if defined(__x86_64__)
+    if (simd) {
+      const size_t row = static_cast<size_t>(v) * w;
+      valid += CloudRowAvx2(frame.depth_m.data() + row, ray_x.data(), ray_y[v], min_z, max_z, w,
+                            &(*cloud)[row], depth_z.data() + row, u0);
+    }
+#endif
+    for (int u = u0; u < w; ++u) {
       const size_t i = static_cast<size_t>(v) * w + u;
       const float z = metres ? frame.depth_m[i]
                              : (frame.depth_mm[i] == 0 ? kNaN : 0.001f * frame.depth_mm[i]);
@@ -375,11 +475,20 @@ bool Perception::Impl::FindCandidatesAndHull(PerceptionResult& result) {
               h_max_f = static_cast<float>(h_max);
   // height = n . (z ray(u, v)) + d = z (nx rx(u) + ny ry(v) + nz) + d, from the depth
   // image (a quarter of the cloud's bytes)
+#if defined(__x86_64__)
+  const bool simd = config.simd_pixels && CpuHasAvx2();
+#endif
   for (int v = 0; v < h; ++v) {
     const float* row = &depth_z[static_cast<size_t>(v) * w];
     const float row_term = ny * ray_y[v] + nz;
     int first = -1, last = -1;
-    for (int u = 0; u < w; ++u) {
+    int u0 = 0;
+#if defined(__x86_64__)
+    if (simd)
+      u0 = HeightsRowAvx2(row, ray_x.data(), nx, row_term, df, thr_f, h_min_f, h_max_f, w, v * w, first, last,
+                          *candidates);
+#endif
+    for (int u = u0; u < w; ++u) {
       const float height = row[u] * (nx * ray_x[u] + row_term) + df;  // toward the camera
       if (height < thr_f && height > -thr_f) {
         if (first < 0) first = u;
@@ -444,6 +553,20 @@ void Perception::Impl::RunPrism(pcl::Indices& object, int& cropped) {
   const Eigen::Index m = hull_flat.cols();
   constexpr double kInf = std::numeric_limits<double>::infinity();
   const bool crop = (config.crop_min_m.array() > -kInf).any() || (config.crop_max_m.array() < kInf).any();
+#if defined(__x86_64__)
+  const bool simd = config.simd_pixels && CpuHasAvx2();
+  const int padded = static_cast<int>((m + 3) / 4 * 4);
+  if (simd) {
+    for (std::vector<double>* e : {&edge_x0, &edge_y0, &edge_dx, &edge_dy}) e->assign(padded, 0.0);
+    for (Eigen::Index k = 0; k < m; ++k) {
+      const Eigen::Vector2d p0 = hull_flat.col(k), p1 = hull_flat.col((k + 1) % m);
+      edge_x0[k] = p0.x();
+      edge_y0[k] = p0.y();
+      edge_dx[k] = p1.x() - p0.x();
+      edge_dy[k] = p1.y() - p0.y();
+    }
+  }
+#endif
   for (const int index : *candidates) {
     const Eigen::Vector3d p = (*cloud)[index].getVector3fMap().cast<double>();
     if (crop) {
@@ -454,6 +577,13 @@ void Perception::Impl::RunPrism(pcl::Indices& object, int& cropped) {
       }
     }
     const double a = hull_e1.dot(p), b = hull_e2.dot(p);  // e1, e2 _|_ n: the projection's coordinates
+#if defined(__x86_64__)
+    if (simd) {
+      if (InsideHullAvx2(a, b, edge_x0.data(), edge_y0.data(), edge_dx.data(), edge_dy.data(), padded))
+        object.push_back(index);
+      continue;
+    }
+#endif
     bool inside = true;
     for (Eigen::Index k = 0; k < m && inside; ++k) {
       const Eigen::Vector2d p0 = hull_flat.col(k), p1 = hull_flat.col((k + 1) % m);
