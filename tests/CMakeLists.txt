@@ -125,7 +125,7 @@ set_tests_properties(paper_regress_test PROPERTIES LABELS "regression" TIMEOUT 9
 
 # the coarse model from the camera (docs/commands.md#scan): height field + Gmsh on synthetic
 # clouds, and the whole scan of a settled truth through the virtual camera
-softservo_test(scan_mesh_test SOURCES tools/scan_mesh_test.cc LIBS softservo::io LABEL gmsh)
+softservo_test(scan_mesh_test SOURCES tools/scan_mesh_test.cc LIBS softservo::io softservo::perception LABEL gmsh)
 softservo_test(scan_test SOURCES tools/scan_test.cc LIBS softservo::experiment LABEL camera)
 target_compile_definitions(scan_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 softservo_test(truth_response_test SOURCES tools/truth_response_test.cc LIBS softservo::experiment LABEL gmsh)

@@ -96,7 +96,7 @@ std::string ViewLine(const ScanView& view, size_t k) {
 }
 
 std::string SurfaceLine(const ScanResult& result) {
-  const io::HeightFieldStats& h = result.height_field;
+  const HeightFieldStats& h = result.height_field;
   char line[400];
   std::snprintf(line, sizeof line, "scan surface: %d points, footprint %d cells (%d added, %d removed, %d dropped), "
                 "%.1f cm^2, height %.1f mm, outline smoothed %d passes, inset %.2f mm, volume %.2f cm^3 (settled "
@@ -110,7 +110,7 @@ std::string SurfaceLine(const ScanResult& result) {
 }  // namespace
 
 ScanResult ScanSettledTruth(const Scenario& s, const std::string& cache_dir, const ScanOptions& options,
-                            const std::function<void(const std::string&)>& log, io::ClosedSurface* surface_out) {
+                            const std::function<void(const std::string&)>& log, ClosedSurface* surface_out) {
   ScanViewPoses(s.camera, options.views);  // (bad views refused before the truth is settled)
   const auto t0 = std::chrono::steady_clock::now();
   const SettledTruth truth = BuildSettledTruth(s, cache_dir, log);
@@ -121,7 +121,7 @@ ScanResult ScanSettledTruth(const Scenario& s, const std::string& cache_dir, con
 }
 
 ScanResult ScanSettledTruth(const Scenario& s, const SettledTruth& truth, const ScanOptions& options,
-                            const std::function<void(const std::string&)>& log_fn, io::ClosedSurface* surface_out) {
+                            const std::function<void(const std::string&)>& log_fn, ClosedSurface* surface_out) {
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
@@ -149,7 +149,7 @@ ScanResult ScanSettledTruth(const Scenario& s, const SettledTruth& truth, const 
 
   // 3. the closed surface and its tetrahedra
   t0 = std::chrono::steady_clock::now();
-  result.surface = io::ReconstructHeightField(clouds, options.height_field, &result.height_field);
+  result.surface = ReconstructHeightField(clouds, options.height_field, &result.height_field);
   result.reconstruct_s = Seconds(t0);
   if (surface_out) *surface_out = result.surface;
   log(SurfaceLine(result));
@@ -163,7 +163,7 @@ std::string ScanCacheFileName(const Scenario& s, const ScanOptions& o) {
   if (s.scan_inputs.empty())
     throw std::logic_error("ScanCacheFileName: the scenario has no scan inputs (it was not made by ParseScenario)");
   const CameraIntrinsics& in = s.camera.intrinsics;
-  const io::HeightFieldParams& h = o.height_field;
+  const HeightFieldParams& h = o.height_field;
   const PerceptionConfig& p = o.perception;
   // everything that reaches the scanned mesh: the scenario keys that do (the key table's
   // reaches_scan, as resolved), and the scan's own options, which are not scenario keys

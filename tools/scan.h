@@ -3,7 +3,7 @@
 // scenario's pose and from views-1 more poses around it, perception extracts the
 // object's points in each view (table plane by RANSAC, points above it inside its hull;
 // the stick is hidden), the points are mapped into the world frame with each view's
-// pose, merged into a height field closed by the table plane (tools/io/scan_mesh.h) and
+// pose, merged into a height field closed by the table plane (core/perception/height_field.h) and
 // filled with Gmsh tetrahedra at /coarse/nodes (GenerateMeshFromSurface).
 //
 // Views: view 0 is the scenario's camera (/camera/eye_mm looking at /camera/target_mm);
@@ -21,7 +21,7 @@
 
 #include "core/mesh/tet_mesh.h"
 #include "core/perception/perception.h"
-#include "tools/io/scan_mesh.h"
+#include "core/perception/height_field.h"
 #include "tools/scenario.h"
 
 namespace softservo {
@@ -29,7 +29,7 @@ namespace softservo {
 struct ScanOptions {
   int views = 4;                    // camera poses around the object, in [1, 64]
   int target_nodes = 0;             // 0 = the scenario's /coarse/nodes
-  io::HeightFieldParams height_field;
+  HeightFieldParams height_field;
   PerceptionConfig perception;      // defaults; voxel filter off (every pixel counts)
 };
 
@@ -45,8 +45,8 @@ struct ScanView {
 
 struct ScanResult {
   TetMesh mesh;                      // the coarse mesh (reordered, validated)
-  io::ClosedSurface surface;         // the closed surface it fills
-  io::HeightFieldStats height_field;
+  ClosedSurface surface;         // the closed surface it fills
+  HeightFieldStats height_field;
   std::vector<ScanView> views;
   double truth_volume_m3 = 0;        // [m^3] of the settled truth (its tets at the settled positions)
   double truth_rest_volume_m3 = 0;   // [m^3] of the truth mesh at rest
@@ -64,11 +64,11 @@ std::vector<Eigen::Isometry3d> ScanViewPoses(const CameraScenario& camera, int v
 // is built (also when the meshing then fails).
 ScanResult ScanSettledTruth(const Scenario& s, const SettledTruth& truth, const ScanOptions& options = {},
                             const std::function<void(const std::string&)>& log = {},
-                            io::ClosedSurface* surface_out = nullptr);
+                            ClosedSurface* surface_out = nullptr);
 // The same on the scenario's truth, meshed through the cache in cache_dir and settled here.
 ScanResult ScanSettledTruth(const Scenario& s, const std::string& cache_dir, const ScanOptions& options = {},
                             const std::function<void(const std::string&)>& log = {},
-                            io::ClosedSurface* surface_out = nullptr);
+                            ClosedSurface* surface_out = nullptr);
 
 // The cache file name of a scan: "scan-<shape>-<N>-<16 hex digits>.msh", the digits a
 // SHA-256 over everything that determines the scanned mesh: the resolved values of the

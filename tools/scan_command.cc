@@ -16,6 +16,7 @@
 #include "tools/io/gmsh_io.h"
 #include "tools/io/json_file.h"
 #include "tools/io/json_reader.h"
+#include "tools/io/stl_file.h"
 #include "tools/io/vtu_writer.h"
 #include "tools/run_command.h"
 #include "tools/scan.h"
@@ -197,7 +198,7 @@ int RunScan(const ScanCommandOptions& opt) {
     options.target_nodes = opt.nodes;
     const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
     ScanResult r;
-    io::ClosedSurface surface;  // kept when the meshing fails, for --surface
+    ClosedSurface surface;  // kept when the meshing fails, for --surface
     try {
       r = ScanSettledTruth(scenario, cache, options, log, &surface);
     } catch (...) {

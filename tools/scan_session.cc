@@ -86,7 +86,7 @@ SessionScanResult ScanCaptures(const std::vector<ScanCapture>& captures, const S
     throw std::runtime_error("scan: no frame of " + names + " showed the object (" + std::to_string(result.frames_read) +
                              " frames):" + why);
   }
-  result.surface = io::ReconstructHeightField(clouds, options.height_field, &result.height_field);
+  result.surface = ReconstructHeightField(clouds, options.height_field, &result.height_field);
   result.mesh = io::GenerateMeshFromSurface(result.surface, options.target_nodes, &result.mesh_log);
   return result;
 }

@@ -23,7 +23,7 @@
 #include "core/devices/frame_source.h"
 #include "core/mesh/tet_mesh.h"
 #include "rig/session.h"
-#include "tools/io/scan_mesh.h"
+#include "core/perception/height_field.h"
 #include "tools/scan.h"
 
 namespace softservo {
@@ -42,8 +42,8 @@ struct ScanCapture {
 
 struct SessionScanResult {
   TetMesh mesh;                       // the coarse mesh (validated)
-  io::ClosedSurface surface;          // the closed surface it fills
-  io::HeightFieldStats height_field;
+  ClosedSurface surface;          // the closed surface it fills
+  HeightFieldStats height_field;
   int frames_used = 0;                // frames whose object was found, over every capture
   int frames_read = 0;
   std::vector<int> frames_used_per_capture;

@@ -1,7 +1,7 @@
-// The height-field reconstruction and the meshing of closed surfaces (tools/io/scan_mesh.h,
+// The height-field reconstruction and the meshing of closed surfaces (core/perception/height_field.h,
 // GenerateMeshFromSurface in tools/io/gmsh_io.h), on synthetic clouds of an analytic half
 // ellipsoid: no camera, exact reference volumes.
-#include "tools/io/scan_mesh.h"
+#include "core/perception/height_field.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -12,7 +12,7 @@
 
 #include "tools/io/gmsh_io.h"
 
-namespace softservo::io {
+namespace softservo {
 namespace {
 
 using ::testing::HasSubstr;
@@ -169,7 +169,7 @@ TEST(ClosedSurface, ValidationNamesTheProblem) {
 TEST(GenerateMeshFromSurface, HitsTheTargetAndKeepsTheVolume) {
   const ClosedSurface surface = ReconstructHeightField({DomeCloud(0.0, 1)});
   std::string log;
-  const TetMesh mesh = GenerateMeshFromSurface(surface, 2059, &log);
+  const TetMesh mesh = io::GenerateMeshFromSurface(surface, 2059, &log);
   std::printf("%s", log.c_str());
   EXPECT_NEAR(mesh.num_nodes() / 2059.0, 1.0, 0.03);
   // the remeshed surface's chords cut the curved dome: well under 1 % at h ~ 8 mm
@@ -181,8 +181,8 @@ TEST(GenerateMeshFromSurface, HitsTheTargetAndKeepsTheVolume) {
 
 TEST(GenerateMeshFromSurface, Deterministic) {
   const ClosedSurface surface = ReconstructHeightField({DomeCloud(0.0015, 5)});
-  const TetMesh a = GenerateMeshFromSurface(surface, 800);
-  const TetMesh b = GenerateMeshFromSurface(surface, 800);
+  const TetMesh a = io::GenerateMeshFromSurface(surface, 800);
+  const TetMesh b = io::GenerateMeshFromSurface(surface, 800);
   EXPECT_NEAR(a.num_nodes() / 800.0, 1.0, 0.03);
   ASSERT_EQ(a.num_nodes(), b.num_nodes());
   EXPECT_TRUE((a.nodes.array() == b.nodes.array()).all());
@@ -191,12 +191,12 @@ TEST(GenerateMeshFromSurface, Deterministic) {
 
 TEST(GenerateMeshFromSurface, RejectsBadInput) {
   const ClosedSurface surface = ReconstructHeightField({DomeCloud(0.0, 1)});
-  EXPECT_THROW(GenerateMeshFromSurface(surface, 10), std::invalid_argument);
-  EXPECT_THROW(GenerateMeshFromSurface(surface, 2059, nullptr, 0.0), std::invalid_argument);
+  EXPECT_THROW(io::GenerateMeshFromSurface(surface, 10), std::invalid_argument);
+  EXPECT_THROW(io::GenerateMeshFromSurface(surface, 2059, nullptr, 0.0), std::invalid_argument);
   ClosedSurface open = surface;
   open.triangles.resize(open.triangles.size() / 2);
-  EXPECT_THROW(GenerateMeshFromSurface(open, 2059), std::invalid_argument);
+  EXPECT_THROW(io::GenerateMeshFromSurface(open, 2059), std::invalid_argument);
 }
 
 }  // namespace
-}  // namespace softservo::io
+}  // namespace softservo

@@ -6,7 +6,7 @@ if(NOT GMSH_INCLUDE_DIR OR NOT GMSH_LIB)
                       "On Debian/Ubuntu install the package libgmsh-dev.")
 endif()
 
-add_library(softservo_io gmsh_io.cc vtu_writer.cc scan_mesh.cc)
+add_library(softservo_io gmsh_io.cc vtu_writer.cc stl_file.cc)
 add_library(softservo::io ALIAS softservo_io)
 target_include_directories(softservo_io PUBLIC ${PROJECT_SOURCE_DIR})
 target_include_directories(softservo_io SYSTEM PRIVATE ${GMSH_INCLUDE_DIR})

@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "core/mesh/closed_surface.h"
 #include "core/mesh/tet_mesh.h"
 
 namespace softservo::io {
@@ -59,26 +60,6 @@ TetMesh LoadGmshMesh(const std::string& path);
 // same mesh bit for bit. The result is renumbered with ReorderNodesForLocality.
 // If `log` is given, one line per meshing attempt plus Gmsh warnings are appended.
 TetMesh GenerateMesh(const ShapeSpec& spec, std::string* log = nullptr);
-
-// A closed triangulated surface [m]: every edge shared by exactly two triangles that
-// traverse it in opposite directions (2-manifold, consistently oriented), right-hand
-// normals pointing out of the enclosed volume. E.g. a scan closed by the table plane
-// (tools/io/scan_mesh.h).
-struct ClosedSurface {
-  Eigen::Matrix3Xd vertices;                      // [m] (3 x num_vertices)
-  std::vector<std::array<int32_t, 3>> triangles;  // vertex indices (num_triangles), outward
-};
-
-// Enclosed volume [m^3] (divergence theorem: sum of det(a, b, c) / 6 over triangles)
-// and area [m^2] of a closed surface.
-double ClosedSurfaceVolume(const ClosedSurface& surface);
-double ClosedSurfaceArea(const ClosedSurface& surface);
-
-// Throws std::invalid_argument naming the first problem: an index out of range, a
-// repeated index in a triangle, a non-finite vertex, an edge used by other than two
-// triangles or twice in the same direction (open, non-manifold or inconsistently
-// oriented), a non-positive enclosed volume (inward normals).
-void ValidateClosedSurface(const ClosedSurface& surface);
 
 // Tetrahedralises the volume inside a closed surface at a target node count: the
 // surface is handed to Gmsh as one discrete surface, split into patches at creases

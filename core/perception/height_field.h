@@ -53,9 +53,9 @@
 #include <string>
 #include <vector>
 
-#include "tools/io/gmsh_io.h"
+#include "core/mesh/closed_surface.h"
 
-namespace softservo::io {
+namespace softservo {
 
 struct HeightFieldParams {
   double cell_m = 0.0025;              // [m] grid cell side, in [0.2 mm, 50 mm]
@@ -102,8 +102,4 @@ struct HeightFieldStats {
 ClosedSurface ReconstructHeightField(const std::vector<Eigen::Matrix3Xd>& clouds_world,
                                      const HeightFieldParams& params = {}, HeightFieldStats* stats = nullptr);
 
-// Writes the surface as binary STL [m] (for viewing; temp file + rename). Throws
-// std::runtime_error naming the path if it cannot be written.
-void WriteStl(const std::string& path, const ClosedSurface& surface);
-
-}  // namespace softservo::io
+}  // namespace softservo
