@@ -17,7 +17,7 @@ target_include_directories(softservo_video SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS}
 target_link_libraries(softservo_video PUBLIC Eigen3::Eigen PRIVATE opencv_core opencv_imgproc opencv_videoio)
 
 # sweep files: expansion + validation of every run (used by the command and its tests)
-add_library(softservo_sweep sweep_spec.cc)
+add_library(softservo_sweep sweep/spec.cc)
 add_library(softservo::sweep ALIAS softservo_sweep)
 target_link_libraries(softservo_sweep PUBLIC softservo::experiment softservo::io)
 
@@ -55,7 +55,7 @@ if(TARGET softservo_rig_realsense)
   target_compile_definitions(softservo_device_registry PRIVATE SOFTSERVO_HAVE_REALSENSE=1)
 endif()
 
-add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep_runner.cc sweep_slurm.cc scan_command.cc
+add_executable(softservo softservo_main.cc mesh_command.cc run_command.cc sweep_command.cc sweep/runner.cc sweep/slurm.cc scan_command.cc
                          scenario_keys_command.cc signals.cc rig_command.cc probe_command.cc
                          version.cc calibrate_command.cc calibrate_points.cc run_recording.cc replay_command.cc scan_session.cc plan_command.cc)
 add_dependencies(softservo softservo_version)

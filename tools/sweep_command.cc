@@ -11,9 +11,9 @@
 #include "tools/io/json_reader.h"
 #include "tools/io/output_folder.h"
 #include "tools/scenario.h"
-#include "tools/sweep_runner.h"
-#include "tools/sweep_slurm.h"
-#include "tools/sweep_spec.h"
+#include "tools/sweep/runner.h"
+#include "tools/sweep/slurm.h"
+#include "tools/sweep/spec.h"
 
 namespace softservo {
 namespace {

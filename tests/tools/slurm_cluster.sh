@@ -24,7 +24,7 @@ stop_all() {
   for p in "${daemons[@]}"; do wait "$p" 2>/dev/null; done
   rm -rf "$tmp"
 }
-source "$src/tools/slurm-local.sh"
+source "$src/tools/sweep/slurm-local.sh"
 trap stop_all EXIT
 fail() { echo "FAIL: $*"; logs; exit 1; }
 

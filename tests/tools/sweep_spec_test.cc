@@ -1,4 +1,4 @@
-#include "tools/sweep_spec.h"
+#include "tools/sweep/spec.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>

@@ -1,5 +1,5 @@
 // CSV (RFC 4180) as softservo writes it: the one C++ reader and field quoting. The
-// run index runs.csv is written with CsvField (tools/sweep_runner.cc) and read back with
+// run index runs.csv is written with CsvField (tools/sweep/runner.cc) and read back with
 // ParseCsv (tools/report/collect.cc); timeseries.csv is written by io::TimeseriesCsv and
 // read, in C++, nowhere (Python: tools/softservo_csv.py).
 #pragma once

@@ -1,4 +1,4 @@
-#include "tools/sweep_spec.h"
+#include "tools/sweep/spec.h"
 
 #include <algorithm>
 #include <filesystem>

@@ -1,4 +1,4 @@
-#include "tools/sweep_runner.h"
+#include "tools/sweep/runner.h"
 
 #include <fcntl.h>
 #include <sys/prctl.h>

@@ -6,8 +6,8 @@
 #include <string>
 #include <vector>
 
-#include "tools/sweep_runner.h"
-#include "tools/sweep_spec.h"
+#include "tools/sweep/runner.h"
+#include "tools/sweep/spec.h"
 
 namespace softservo {
 

@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "tools/sweep_spec.h"
+#include "tools/sweep/spec.h"
 
 namespace softservo {
 

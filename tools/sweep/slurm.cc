@@ -1,4 +1,4 @@
-#include "tools/sweep_slurm.h"
+#include "tools/sweep/slurm.h"
 
 #include <poll.h>
 #include <sys/wait.h>

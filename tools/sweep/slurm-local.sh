@@ -4,9 +4,9 @@
 # own, free ports. Used by the cluster test (tests/tools/slurm_cluster.sh, sourced) and
 # by hand for sweeps (`softservo sweep ... --backend slurm`):
 #
-#   tools/slurm-local.sh start DIR    # starts the daemons in the background, prints the
+#   tools/sweep/slurm-local.sh start DIR    # starts the daemons in the background, prints the
 #                                     # `export SLURM_CONF=...` line to use
-#   tools/slurm-local.sh stop DIR     # stops them by PID (SIGTERM, then SIGKILL)
+#   tools/sweep/slurm-local.sh stop DIR     # stops them by PID (SIGTERM, then SIGKILL)
 #
 # Needs root and the packages slurm-wlm and munge (tools/install-deps.sh). The
 # settings are those that worked here (docs: ../shared/notes/slurm-on-localhost.md).
