@@ -94,7 +94,7 @@ struct Scenario {
   double coarse_rate = 0;          // [Hz]
   double coarse_weight_density = 0;  // [kg/m^3]; 0: the rest shape already carries the weight
   // where the coarse mesh comes from: the shape meshed by Gmsh, or the settled truth
-  // scanned by the virtual camera from coarse_scan_views views and meshed (tools/scan.h)
+  // scanned by the virtual camera from coarse_scan_views views (sim/scan.h) and meshed (tools/scan.h)
   CoarseSource coarse_source = CoarseSource::kGeometry;
   int coarse_scan_views = 0;
   // /coarse/mesh_file as resolved ("" none): the coarse mesh is read from this file (a

@@ -161,6 +161,17 @@ endif()
 # docs/commands.md#record: record a camera run, replay it bit for bit, reject broken sessions
 add_test(NAME record_replay_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/record_replay_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(record_replay_test PROPERTIES LABELS "camera" TIMEOUT 600)
+# docs/commands.md#exit, docs/scenario.md: one scenario loader with origins; a bad value by --set names the --set,
+# one in a file names the file and key, for rig, calibrate, replay and run (rig and calibrate where
+# ViSP's arms and calibration are built)
+if(TARGET softservo_rig_visp AND TARGET softservo::rig_calibration)
+  set(origins_arms arms)
+else()
+  set(origins_arms no-arms)
+endif()
+add_test(NAME scenario_origins_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/scenario_origins_test.sh $<TARGET_FILE:softservo>
+                                            ${PROJECT_SOURCE_DIR} ${origins_arms})
+set_tests_properties(scenario_origins_test PROPERTIES LABELS "camera" TIMEOUT 300)
 # rig/: the safety layer and RigBackend on scripted parts; sessions of driver-made depth
 # recorded and replayed bit for bit; the Net F/T adapter against the
 # fake sensor (tests/tools/fake_netft.py on 127.0.0.1); the ViSP arms where ViSP was

@@ -287,7 +287,7 @@ int RunViewsCalibration(const CalibrateOptions& opt) {
 int RunSimulatedCalibration(const CalibrateOptions& opt) {
   Scenario scenario;
   try {
-    scenario = LoadScenarioFile(opt.simulate, opt.overrides, nullptr);
+    scenario = LoadScenario(opt.simulate, opt.overrides);
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo calibrate: invalid scenario (nothing written):\n" << e.what() << "\n";
     return 2;
@@ -478,7 +478,7 @@ void MakeCaptureDevices(const CalibrateOptions& opt, Capture& cap) {
   parts.netft.http_port = opt.force_http_port;
   std::optional<Scenario> scenario;
   if (cap.camera_choice.from(devices::Source::kLab)) {
-    scenario = LoadScenarioFile(opt.scenario, opt.overrides, nullptr);
+    scenario = LoadScenario(opt.scenario, opt.overrides);
     auto log = [&](const std::string& line) {
       if (!opt.quiet) std::cerr << "[calibrate] " << line << "\n";
     };

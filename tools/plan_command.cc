@@ -27,11 +27,9 @@ double Now() {
 
 nlohmann::json Mm(const Eigen::Vector3d& v) { return {1e3 * v.x(), 1e3 * v.y(), 1e3 * v.z()}; }
 
-std::optional<Scenario> LoadScenario(const PlanCommandOptions& opt) {
+std::optional<Scenario> LoadPlanScenario(const PlanCommandOptions& opt) {
   try {
-    io::LoadedJson loaded = io::LoadJsonChain(opt.scenario);
-    io::ApplyOverrides(loaded, opt.overrides);
-    return ParseScenario(loaded.doc, opt.scenario, nullptr, &loaded.origins);
+    return LoadScenario(opt.scenario, opt.overrides);
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo plan: invalid scenario (nothing written):\n" << e.what() << "\n";
     return std::nullopt;
@@ -166,7 +164,7 @@ PlanGate PlanBeforeMotion(const Scenario& s, const std::string& cache_dir, doubl
 }
 
 int PlanCommand(const PlanCommandOptions& opt) {
-  const std::optional<Scenario> loaded = LoadScenario(opt);
+  const std::optional<Scenario> loaded = LoadPlanScenario(opt);
   if (!loaded) return 2;
   const Scenario& s = *loaded;
   const fs::path out(opt.out);

@@ -8,10 +8,12 @@
 #include <memory>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "core/loop/camera_sensing.h"
 #include "rig/session.h"
 #include "tools/io/digest.h"
+#include "tools/io/json_file.h"
 #include "tools/io/json_reader.h"
 #include "tools/io/output_folder.h"
 #include "tools/io/run_output.h"
@@ -26,6 +28,7 @@ namespace fs = std::filesystem;
 
 struct ReplayOptions {
   std::string session, out, cache_dir;
+  std::vector<std::string> overrides;  // --set on the session's scenario
   int threads = 0;
   bool overwrite = false, quiet = false;
 };
@@ -64,12 +67,14 @@ int Replay(const ReplayOptions& opt, const rig::SessionReader& reader) {
   Scenario scenario;
   nlohmann::json resolved;
   try {
-    // the camera pose comes from session.json (a copy of the calibration is calibration.json)
-    nlohmann::json config = io::LoadJsonWithBase(reader.ConfigPath());
-    if (config.contains("camera") && config["camera"].is_object()) config["camera"].erase("calibration_file");
-    scenario = ParseScenario(config, reader.ConfigPath(), &resolved);
+    scenario = LoadScenario(reader.ConfigPath(), opt.overrides, &resolved, [](io::LoadedJson& loaded) {
+      // the camera pose comes from session.json (a copy of the calibration is calibration.json)
+      nlohmann::json& config = loaded.doc;
+      if (config.contains("camera") && config["camera"].is_object()) config["camera"].erase("calibration_file");
+    });
   } catch (const io::ScenarioError& e) {
-    std::cerr << "softservo replay: the session's config.json is not a valid scenario:\n" << e.what() << "\n";
+    std::cerr << "softservo replay: the session's scenario (its config.json" << (opt.overrides.empty() ? "" : " with --set")
+              << ") is not valid:\n" << e.what() << "\n";
     return 2;
   }
   auto log = [&](const std::string& line) {
@@ -165,6 +170,9 @@ void AddReplayCommand(CLI::App& app) {
       ->required()
       ->check(CLI::ExistingDirectory);
   cmd->add_option("--out,-o", opt->out, "Output folder: commands.csv, timeseries.csv, summary.json")->required();
+  cmd->add_option("--set", opt->overrides,
+                  "Override a key of the session's scenario: /json/pointer=value (repeatable; the frames, camera pose and "
+                  "desired point stay the session's)");
   cmd->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
   cmd->add_option("--threads", opt->threads, "Worker threads inside a frame (0 = the CPUs this process may use)")
       ->check(CLI::Range(0, 256));

@@ -204,20 +204,19 @@ int CheckRealArmCalibration(const RigChoices& choices, const std::optional<io::C
 std::optional<Scenario> LoadRigScenario(const RigOptions& opt, const RigChoices& choices, nlohmann::json& resolved,
                                         bool& box_given) {
   try {
-    io::LoadedJson loaded = io::LoadJsonChain(opt.scenario);
-    io::ApplyOverrides(loaded, opt.overrides);
-    if (choices.camera.from(Source::kLab)) io::ApplyOverrides(loaded, {"/sensing=camera"});
-    if (opt.desired_mm.size() == 3) {  // --desired-mm X Y Z: /task/desired_mm, checked as the key is
-      const nlohmann::json value = {opt.desired_mm[0], opt.desired_mm[1], opt.desired_mm[2]};
-      loaded.doc[nlohmann::json::json_pointer("/task/desired_mm")] = value;
-      char source[160];
-      std::snprintf(source, sizeof source, "--desired-mm %g %g %g", opt.desired_mm[0], opt.desired_mm[1],
-                    opt.desired_mm[2]);
-      loaded.origins.Record(value, "/task/desired_mm", source);
-    }
-    const auto given = [&](const char* p) { return loaded.doc.is_object() && loaded.doc.contains(nlohmann::json::json_pointer(p)); };
-    box_given = given("/robot/workspace_min_mm") || given("/robot/workspace_max_mm");
-    return ParseScenario(loaded.doc, opt.scenario, &resolved, &loaded.origins);
+    return LoadScenario(opt.scenario, opt.overrides, &resolved, [&](io::LoadedJson& loaded) {
+      if (choices.camera.from(Source::kLab)) io::ApplyOverrides(loaded, {"/sensing=camera"});
+      if (opt.desired_mm.size() == 3) {  // --desired-mm X Y Z: /task/desired_mm, checked as the key is
+        const nlohmann::json value = {opt.desired_mm[0], opt.desired_mm[1], opt.desired_mm[2]};
+        loaded.doc[nlohmann::json::json_pointer("/task/desired_mm")] = value;
+        char source[160];
+        std::snprintf(source, sizeof source, "--desired-mm %g %g %g", opt.desired_mm[0], opt.desired_mm[1],
+                      opt.desired_mm[2]);
+        loaded.origins.Record(value, "/task/desired_mm", source);
+      }
+      const auto given = [&](const char* p) { return loaded.doc.is_object() && loaded.doc.contains(nlohmann::json::json_pointer(p)); };
+      box_given = given("/robot/workspace_min_mm") || given("/robot/workspace_max_mm");
+    });
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo rig: invalid scenario or calibration (nothing written):\n" << e.what() << "\n";
     return std::nullopt;

@@ -42,9 +42,7 @@ using Log = std::function<void(const std::string&)>;
 std::optional<Scenario> LoadRunScenario(const std::string& command, const std::string& file,
                                         const std::vector<std::string>& overrides, nlohmann::json& resolved) {
   try {
-    io::LoadedJson loaded = io::LoadJsonChain(file);
-    io::ApplyOverrides(loaded, overrides);
-    return ParseScenario(loaded.doc, file, &resolved, &loaded.origins);
+    return LoadScenario(file, overrides, &resolved);
   } catch (const io::ScenarioError& e) {
     std::cerr << command << ": invalid scenario (nothing written):\n" << e.what() << "\n";
     return std::nullopt;

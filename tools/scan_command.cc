@@ -99,11 +99,12 @@ int RunSessionScan(const ScanCommandOptions& opt) {
     if (nodes == 0) {
       const std::string file = opt.scenario.empty() ? config_path : opt.scenario;
       if (file.empty()) throw std::runtime_error("--nodes: expected a node count (or a scenario) for a live camera's scan");
-      nlohmann::json doc = io::LoadJsonWithBase(file);
-      io::ApplyOverrides(doc, opt.overrides);
+      io::LoadedJson loaded = io::LoadJsonChain(file);
+      io::ApplyOverrides(loaded, opt.overrides);
+      const nlohmann::json& doc = loaded.doc;
       const nlohmann::json::json_pointer p("/coarse/nodes");
       if (!doc.contains(p) || !doc[p].is_number_integer() || doc[p].get<int64_t>() < 50 || doc[p].get<int64_t>() > 2000000)
-        throw std::runtime_error(file + ": /coarse/nodes: expected an integer in [50, 2000000], got " +
+        throw std::runtime_error(loaded.origins.Of(p.to_string()) + ": /coarse/nodes: expected an integer in [50, 2000000], got " +
                                  (doc.contains(p) ? doc[p].dump() : "nothing") + " (or give --nodes N)");
       nodes = doc[p].get<int>();
     }
@@ -177,13 +178,12 @@ int RunScan(const ScanCommandOptions& opt) {
   }
   Scenario scenario;
   try {
-    io::LoadedJson loaded = io::LoadJsonChain(opt.scenario);
-    io::ApplyOverrides(loaded, opt.overrides);
-    nlohmann::json& doc = loaded.doc;
-    // the task does not reach the scan: a base scenario without one can be scanned
-    if (doc.is_object() && !(doc.contains("task") && doc["task"].is_object() && doc["task"].contains("initial_error_mm")))
-      doc["task"]["initial_error_mm"] = {0, 0, 0};
-    scenario = ParseScenario(doc, opt.scenario, nullptr, &loaded.origins);
+    scenario = LoadScenario(opt.scenario, opt.overrides, nullptr, [](io::LoadedJson& loaded) {
+      nlohmann::json& doc = loaded.doc;
+      // the task does not reach the scan: a base scenario without one can be scanned
+      if (doc.is_object() && !(doc.contains("task") && doc["task"].is_object() && doc["task"].contains("initial_error_mm")))
+        doc["task"]["initial_error_mm"] = {0, 0, 0};
+    });
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo scan: invalid scenario (nothing written):\n" << e.what() << "\n";
     return 2;

@@ -406,10 +406,11 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   return s;
 }
 
-Scenario LoadScenarioFile(const std::string& path, const std::vector<std::string>& overrides,
-                          nlohmann::json* resolved) {
+Scenario LoadScenario(const std::string& path, const std::vector<std::string>& overrides, nlohmann::json* resolved,
+                      const std::function<void(io::LoadedJson&)>& adjust) {
   io::LoadedJson loaded = io::LoadJsonChain(path);
   io::ApplyOverrides(loaded, overrides);
+  if (adjust) adjust(loaded);
   return ParseScenario(loaded.doc, path, resolved, &loaded.origins);
 }
 

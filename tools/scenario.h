@@ -14,19 +14,27 @@
 
 namespace softservo {
 namespace io {
-class JsonOrigins;  // tools/io/json_file.h
+class JsonOrigins;   // tools/io/json_file.h
+struct LoadedJson;   // tools/io/json_file.h
 }
 
-// Parses and validates; throws io::ScenarioError listing every problem. `resolved`
-// receives the complete scenario with every default filled in. With `origins`
-// (io::LoadJsonChain), each message names the file or --set that holds the value.
+// Parses and validates a document in memory (tests, a sweep's runs); throws
+// io::ScenarioError listing every problem. `resolved` receives the complete scenario with
+// every default filled in. With `origins` (io::LoadJsonChain), each message names the
+// file or --set that holds the value. A command loads a scenario file by LoadScenario.
 Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohmann::json* resolved,
                        const io::JsonOrigins* origins = nullptr);
 
-// A scenario file (its "base" chain, tools/io/json_file.h) with the --set overrides,
-// parsed with the origins of its values (ParseScenario). Throws io::ScenarioError.
-Scenario LoadScenarioFile(const std::string& path, const std::vector<std::string>& overrides,
-                          nlohmann::json* resolved);
+// The one loader of every command's scenario: a scenario file (its "base" chain,
+// tools/io/json_file.h) with the --set overrides, parsed with the origins of its values,
+// so each message names the file (and key) or the --set that holds a bad value. `adjust`,
+// if given, edits the loaded document after the overrides and before the parse (a
+// command's own settings: what it sets it records as their origin, io::JsonOrigins::Record,
+// or sets through io::ApplyOverrides). `resolved` receives the complete scenario. Throws
+// io::ScenarioError.
+Scenario LoadScenario(const std::string& path, const std::vector<std::string>& overrides,
+                      nlohmann::json* resolved = nullptr,
+                      const std::function<void(io::LoadedJson&)>& adjust = {});
 
 // Every key a scenario may hold, as JSON pointers (for the docs check).
 std::vector<std::string> ScenarioKeys();

@@ -16,6 +16,7 @@
 #include "sim/virtual_camera.h"
 #include "tools/io/calibration_file.h"
 #include "tools/io/digest.h"
+#include "tools/io/json_file.h"
 #include "tools/io/json_reader.h"
 #include "tools/scenario_keys.h"
 
@@ -23,6 +24,7 @@ namespace softservo {
 namespace {
 
 using ::testing::HasSubstr;
+using ::testing::Not;
 
 std::string ErrorsOf(const nlohmann::json& doc) {
   try {
@@ -159,24 +161,54 @@ TEST(ScenarioPaths, FromAFileRelativeToThatFileFromSetToTheWorkingDirectory) {
   const fs::path cwd = fs::current_path();
   fs::current_path(dir / "cwd");
   nlohmann::json resolved;
-  const Scenario from_files = LoadScenarioFile("../scn/s.json", {}, &resolved);
+  const Scenario from_files = LoadScenario("../scn/s.json", {}, &resolved);
   EXPECT_EQ(from_files.coarse_mesh_file, (dir / "scn" / "coarse.msh").string());
   EXPECT_EQ(from_files.camera.calibration_file, (dir / "base" / "calib.json").string());
   EXPECT_EQ(resolved["coarse"]["mesh_file"], (dir / "scn" / "coarse.msh").string());
   const Scenario from_set =
-      LoadScenarioFile("../scn/s.json", {"/coarse/mesh_file=coarse.msh", "/camera/calibration_file=calib.json"}, &resolved);
+      LoadScenario("../scn/s.json", {"/coarse/mesh_file=coarse.msh", "/camera/calibration_file=calib.json"}, &resolved);
   EXPECT_EQ(from_set.coarse_mesh_file, (dir / "cwd" / "coarse.msh").string());
   EXPECT_EQ(from_set.camera.calibration_file, (dir / "cwd" / "calib.json").string());
   EXPECT_EQ(resolved["camera"]["calibration_file"], (dir / "cwd" / "calib.json").string());
   // a --set path that is not in the working directory is refused, naming both paths
   try {
-    LoadScenarioFile("../scn/s.json", {"/coarse/mesh_file=nope.msh"}, nullptr);
+    LoadScenario("../scn/s.json", {"/coarse/mesh_file=nope.msh"}, nullptr);
     ADD_FAILURE() << "a missing mesh file was accepted";
   } catch (const io::ScenarioError& e) {
     EXPECT_THAT(e.what(), HasSubstr("--set /coarse/mesh_file=nope.msh: /coarse/mesh_file: expected a mesh file, got "
                                     "'nope.msh' (" + (dir / "cwd" / "nope.msh").string() + ": no such file"));
   }
   fs::current_path(cwd);
+  fs::remove_all(dir);
+}
+
+// LoadScenario, every command's loader: a bad value names the file and key, a base as
+// "B (base of F)", a --set the --set, and a command's own setting (the `adjust` hook,
+// after the overrides) the origin the command records for it.
+TEST(LoadScenario, EveryMessageNamesWhereTheValueCameFrom) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::absolute(fs::path(::testing::TempDir()) / "load_scenario");
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string base = (dir / "base.json").string(), child = (dir / "child.json").string();
+  std::ofstream(base) << R"({"task": {"initial_error_mm": [1, 2, 3]}, "loop": {"duration_s": -1}})";
+  std::ofstream(child) << R"({"base": "base.json", "seed": 2})";
+  auto message = [&](const std::vector<std::string>& sets, const std::function<void(io::LoadedJson&)>& adjust) {
+    try {
+      LoadScenario(child, sets, nullptr, adjust);
+    } catch (const io::ScenarioError& e) {
+      return std::string(e.what());
+    }
+    return std::string("(accepted)");
+  };
+  EXPECT_THAT(message({}, {}), HasSubstr(base + " (base of " + child + "): /loop/duration_s: "));
+  EXPECT_THAT(message({"/loop/duration_s=-2"}, {}), HasSubstr("--set /loop/duration_s=-2: /loop/duration_s: "));
+  const std::string adjusted = message({"/loop/duration_s=5"}, [](io::LoadedJson& loaded) {
+    loaded.doc["controller"]["gp"] = -1;
+    loaded.origins.Record(-1, "/controller/gp", "--gain -1");
+  });
+  EXPECT_THAT(adjusted, HasSubstr("--gain -1: /controller/gp: "));
+  EXPECT_THAT(adjusted, Not(HasSubstr("/loop/duration_s")));  // the --set came first, the adjustment after
   fs::remove_all(dir);
 }
 
