@@ -10,6 +10,7 @@
 #include "rig/tool_calibration.h"
 #include "tools/io/atomic_file.h"
 #include "tools/io/calibration_file.h"
+#include "tools/io/eigen_json.h"
 #include "tools/io/json_file.h"
 
 namespace softservo {
@@ -65,7 +66,6 @@ Eigen::Vector3d ReadPointMm(const json& v, const std::string& where) {
   return p;
 }
 
-json Mm(const Eigen::Vector3d& p) { return {1e3 * p.x(), 1e3 * p.y(), 1e3 * p.z()}; }
 
 // The tip positions of --table-points: given in mm, or the flange poses through X_e_tip.
 std::vector<Eigen::Vector3d> TablePoints(const json& doc, const std::string& path, const std::string& out,
@@ -126,7 +126,7 @@ int RunTablePoints(const CalibratePointsOptions& opt, const std::string& out, bo
     return 3;
   }
   json points = json::array();
-  for (const Eigen::Vector3d& q : p) points.push_back(Mm(q));
+  for (const Eigen::Vector3d& q : p) points.push_back(io::JsonArray(q, 1e3));
   const json entries = {
       {"X_b_table", io::PoseRows(r.X_b_table)},
       {"table_points",
@@ -161,8 +161,8 @@ int RunPivot(const CalibratePointsOptions& opt, const std::string& out, bool qui
                         {"pivot",
                          {{"file", path},
                           {"poses", r.poses},
-                          {"tip_in_flange_mm", Mm(r.p_e)},
-                          {"pivot_point_mm", Mm(r.p_b)},
+                          {"tip_in_flange_mm", io::JsonArray(r.p_e, 1e3)},
+                          {"pivot_point_mm", io::JsonArray(r.p_b, 1e3)},
                           {"rms_residual_mm", r.rms_residual_mm},
                           {"max_residual_mm", r.max_residual_mm},
                           {"max_rms_mm", opt.max_rms_mm},

@@ -14,6 +14,7 @@
 #include "sim/camera_world.h"
 #include "sim/truth_probe.h"
 #include "tools/io/atomic_file.h"
+#include "tools/io/eigen_json.h"
 #include "tools/io/output_folder.h"
 #include "tools/run_command.h"
 #include "tools/scenario.h"
@@ -23,24 +24,16 @@ namespace {
 
 namespace fs = std::filesystem;
 
-nlohmann::json MatrixJson(const Eigen::Matrix3d& m, double scale = 1) {
-  nlohmann::json rows = nlohmann::json::array();
-  for (int i = 0; i < 3; ++i) rows.push_back({scale * m(i, 0), scale * m(i, 1), scale * m(i, 2)});
-  return rows;
-}
-nlohmann::json VectorJson(const Eigen::Vector3d& v, double scale = 1) {
-  return {scale * v.x(), scale * v.y(), scale * v.z()};
-}
 nlohmann::json EigJson(const Eigen::Vector3cd& mu) {  // [[re, im], ...]
   nlohmann::json out = nlohmann::json::array();
   for (int i = 0; i < 3; ++i) out.push_back({mu[i].real(), mu[i].imag()});
   return out;
 }
 nlohmann::json ComparisonJson(const sim::ResponseComparison& c) {
-  return {{"sigma", VectorJson(c.sigma_gamma)},
+  return {{"sigma", io::JsonArray(c.sigma_gamma)},
           {"error_norm", c.error_norm},
           {"kappa", c.kappa},
-          {"m", MatrixJson(c.m)},
+          {"m", io::JsonRows(c.m)},
           {"eig_m", EigJson(c.eig_m)}};
 }
 
@@ -111,28 +104,28 @@ FrameProbe ProbeFrame(const Scenario& scenario, const SimulatedRun& exp, const E
   FrameProbe p;
   p.json = {{"frame", snap.frame},
             {"t_s", rec.t},
-            {"error_mm", VectorJson(rec.error, 1e3)},
+            {"error_mm", io::JsonArray(rec.error, 1e3)},
             {"error_norm_mm", 1e3 * rec.error.norm()},
-            {"true_error_mm", VectorJson(rec.true_error, 1e3)},
+            {"true_error_mm", io::JsonArray(rec.true_error, 1e3)},
             {"force_n", rec.force_n},
             {"truth",
              {{"ok", truth.ok},
               {"why", truth.why},
-              {"feature_mm", VectorJson(truth.feature, 1e3)},
-              {"J", MatrixJson(truth.jacobian)},
-              {"J_forward", MatrixJson(truth.jacobian_forward)},
-              {"J_backward", MatrixJson(truth.jacobian_backward)},
-              {"sigma", VectorJson(inf.sigma_truth)},
+              {"feature_mm", io::JsonArray(truth.feature, 1e3)},
+              {"J", io::JsonRows(truth.jacobian)},
+              {"J_forward", io::JsonRows(truth.jacobian_forward)},
+              {"J_backward", io::JsonRows(truth.jacobian_backward)},
+              {"sigma", io::JsonArray(inf.sigma_truth)},
               {"one_sided_spread", spread},
-              {"drift_mm", VectorJson(truth.drift, 1e3)},
+              {"drift_mm", io::JsonArray(truth.drift, 1e3)},
               {"drift_norm_mm", 1e3 * truth.drift.norm()},
               {"max_settle_s", truth.max_settle_s},
               {"second_difference", JumpJson(exp, snap, truth)}}},
             {"gamma_inf",
              {{"ok", whole.ok}, {"cg_iterations", whole.iterations}, {"cg_residual", whole.residual},
-              {"gamma_f", MatrixJson(whole.gamma_f)}, {"vs_truth", ComparisonJson(inf)}}},
+              {"gamma_f", io::JsonRows(whole.gamma_f)}, {"vs_truth", ComparisonJson(inf)}}},
             {"gamma_loop",
-             {{"gamma_f", MatrixJson(g_loop)},
+             {{"gamma_f", io::JsonRows(g_loop)},
               {"gamma_error", std::isfinite(rec.gamma_error) ? nlohmann::json(rec.gamma_error) : nlohmann::json()},
               {"vs_truth", ComparisonJson(loop)},
               {"law_lambda", rec.command_lambda},

@@ -6,6 +6,7 @@
 
 #include "tools/io/gmsh_io.h"
 #include "tools/io/digest.h"
+#include "tools/io/eigen_json.h"
 
 namespace softservo {
 namespace {
@@ -17,12 +18,6 @@ constexpr const char* kScanVersion = "scan-v2";
 
 double Seconds(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
-}
-
-nlohmann::json Vec(const Eigen::VectorXd& v) {
-  nlohmann::json j = nlohmann::json::array();
-  for (Eigen::Index i = 0; i < v.size(); ++i) j.push_back(v[i]);
-  return j;
 }
 
 int TargetNodes(const Scenario& s, const ScanOptions& o) { return o.target_nodes > 0 ? o.target_nodes : s.coarse_nodes; }
@@ -72,8 +67,9 @@ std::string ScanCacheFileName(const Scenario& s, const ScanOptions& o) {
         p.plane_probability, p.plane_refine_iterations, p.plane_refine_sigma, p.plane_refine_min_gate_m,
         p.plane_min_inlier_fraction, p.plane_min_inliers, p.max_plane_jump_deg, p.max_plane_jump_m, p.plane_tracking,
         p.object_min_height_m, p.object_max_height_m, p.object_min_points, p.hull_simplify_m, p.voxel_leaf_m,
-        Vec(p.crop_min_m), Vec(p.crop_max_m), Vec(Eigen::Map<const Eigen::VectorXd>(p.crop_R_box_cam.data(), 9)),
-        Vec(p.crop_t_box_cam), p.stick_margin_m, p.stick_tip_margin_m, p.stick_length_m}}};
+        io::JsonArray(p.crop_min_m), io::JsonArray(p.crop_max_m),
+        io::JsonArray(Eigen::Map<const Eigen::VectorXd>(p.crop_R_box_cam.data(), 9)), io::JsonArray(p.crop_t_box_cam),
+        p.stick_margin_m, p.stick_tip_margin_m, p.stick_length_m}}};
   return std::string("scan-") + ObjectShapeName(s.shape) + "-" + std::to_string(TargetNodes(s, o)) + "-" +
          io::Sha256Hex(key.dump()).substr(0, 16) + ".msh";
 }

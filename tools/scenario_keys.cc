@@ -9,6 +9,7 @@
 #include "core/perception/rgbd.h"
 #include "sim/scenario.h"
 #include "sim/world.h"
+#include "tools/io/eigen_json.h"
 #include "tools/io/gmsh_io.h"
 
 namespace softservo {
@@ -20,12 +21,6 @@ using K = KeyType;
 // Defaults that are also a core struct's (same quantity, same unit) are taken from it.
 const LoopConfig kLoop{};
 const CameraIntrinsics kIntrinsics{};
-
-json VectorJson(const Eigen::VectorXd& v) {
-  json a = json::array();
-  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v[i]);
-  return a;
-}
 
 // A number as the docs print it: integers below 1e7 in full, others in the shortest
 // form that reads back exactly, exponents plain (1e9, 1e-6).
@@ -114,8 +109,8 @@ const ScenarioKey kScenarioKeys[] = {
     {.pointer = "/object/shape", .type = K::kString, .default_value = ObjectShapeName(ObjectShape::kHalfEllipsoid),
      .choices = NamesOf(kObjectShapeNames), .doc = "object geometry, meshed with Gmsh"},
     {.pointer = "/object/size_mm", .type = K::kVector, .unit = "mm",
-     .default_value = VectorJson(io::DefaultShapeSizeMm(ObjectShapeName(ObjectShape::kHalfEllipsoid))), .lo = 5, .hi = 2000, .size = 3,
-     .default_note = std::string("(slab: ").append(ValueText(VectorJson(io::DefaultShapeSizeMm("slab")))).append(")"),
+     .default_value = io::JsonArray(io::DefaultShapeSizeMm(ObjectShapeName(ObjectShape::kHalfEllipsoid))), .lo = 5, .hi = 2000, .size = 3,
+     .default_note = std::string("(slab: ").append(ValueText(io::JsonArray(io::DefaultShapeSizeMm("slab")))).append(")"),
      .doc = "half-ellipsoid semi-axes (flat face on the table), or slab extents"},
     {.pointer = "/object/fixed_below_x_mm", .type = K::kNumber, .unit = "mm", .default_value = -85, .lo = -2000,
      .hi = 2000, .doc = "nodes with x below this are fixed: the \"restricted side\" of the paper"},

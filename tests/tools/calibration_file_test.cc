@@ -2,6 +2,7 @@
 // own entries and keeps every other one bit for bit; a file that is not a calibration is
 // left alone.
 #include "tools/io/calibration_file.h"
+#include "tools/io/eigen_json.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>

@@ -16,6 +16,7 @@
 #include "sim/virtual_camera.h"
 #include "tools/io/calibration_file.h"
 #include "tools/io/digest.h"
+#include "tools/io/eigen_json.h"
 #include "tools/io/json_file.h"
 #include "tools/io/json_reader.h"
 #include "tools/scenario_keys.h"

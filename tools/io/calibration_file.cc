@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "tools/io/atomic_file.h"
+#include "tools/io/eigen_json.h"
 
 namespace softservo::io {
 namespace {
@@ -22,13 +23,6 @@ std::string Got(const nlohmann::json& v) {
 }
 
 }  // namespace
-
-nlohmann::json PoseRows(const Eigen::Isometry3d& X) {
-  nlohmann::json rows = nlohmann::json::array();
-  const Eigen::Matrix4d M = X.matrix();
-  for (int r = 0; r < 4; ++r) rows.push_back({M(r, 0), M(r, 1), M(r, 2), M(r, 3)});
-  return rows;
-}
 
 nlohmann::json CalibrationDocument(const Eigen::Isometry3d& X_bc) {
   return {{"format", "softservo-calibration"}, {"version", 1}, {"X_bc", PoseRows(X_bc)}};

@@ -37,9 +37,6 @@ struct Calibration {
 // The file's required part for X_bc; callers add their own keys.
 nlohmann::json CalibrationDocument(const Eigen::Isometry3d& X_bc);
 
-// A pose as the file writes it: 4 rows of 4 numbers.
-nlohmann::json PoseRows(const Eigen::Isometry3d& X);
-
 // The entries each step owns: what it writes, and what an earlier run of it may have
 // written (removed before the new ones go in, so no stale residual survives its pose).
 extern const std::vector<std::string> kEyeToHandEntries;  // X_bc and how it was obtained
