@@ -6,6 +6,7 @@ add_subdirectory(control)
 add_subdirectory(perception)
 add_subdirectory(correction)
 add_subdirectory(loop)
+add_subdirectory(task)
 
 # the device interfaces of the loop's edge (arm, frame source, force source): headers only
 add_library(softservo_devices INTERFACE)

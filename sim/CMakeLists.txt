@@ -5,5 +5,5 @@ add_library(softservo_sim world.cc truth_probe.cc truth_implicit.cc virtual_came
                          virtual_lab.cc)
 add_library(softservo::sim ALIAS softservo_sim)
 target_include_directories(softservo_sim PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(softservo_sim PUBLIC softservo::loop softservo::camera_sensing softservo::devices softservo::mesh softservo::render
+target_link_libraries(softservo_sim PUBLIC softservo::loop softservo::task softservo::camera_sensing softservo::devices softservo::mesh softservo::render
                                           nlohmann_json::nlohmann_json)

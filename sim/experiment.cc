@@ -10,13 +10,13 @@
 
 #include "core/correction/correction.h"
 #include "core/loop/camera_sensing.h"
+#include "core/model/embedding.h"
+#include "core/task/task_info.h"
 #include "sim/camera_world.h"
 #include "sim/virtual_camera.h"
 
 namespace softservo {
 namespace {
-
-constexpr double kTableClearance = 1e-3;  // [m] surface above this is "seen" (not on the table)
 
 // The truth's parameters but its time step: the continuum equivalent on its own mesh of a
 // reference MSM (the paper's identified K on 7103 nodes; an MSM's effective Young's
@@ -62,19 +62,18 @@ Eigen::Isometry3d CalibrationError(const CameraScenario& cam) {
 }
 
 // Camera sensing (IV-B): the world's virtual camera on the truth; the correction on the
-// coarse model through the calibrated pose, and the desired point mapped like the
-// feature. Returns what the run's info says about the camera.
-nlohmann::json AttachCamera(const Scenario& s, SimulatedRun& e) {
+// coarse model through the calibrated pose; `desired` [m], the table frame's, mapped
+// like the feature (where the camera should see it). Returns what the run's info says
+// about the camera.
+nlohmann::json AttachCamera(const Scenario& s, SimulatedRun& e, Eigen::Vector3d& desired) {
   const CameraScenario& cam = s.camera;
   e.camera_truth_mesh = std::make_unique<TetMesh>(e.truth.mesh);
   std::unique_ptr<sim::SimCamera> camera = MakeSimCamera(s, e.truth, *e.camera_truth_mesh);
   const Eigen::Isometry3d X_bc_est = camera->sensing().X_bc_est();
   const Eigen::Isometry3d X_bc = camera->camera().pose();
-  const Eigen::Isometry3d world_to_control = X_bc_est * X_bc.inverse();
+  desired = camera->world_to_control() * desired;
   e.world->SetCamera(std::move(camera));
   e.coarse.setup.correspond = MakeCameraCorrection(e.coarse.mesh, X_bc_est, cam.intrinsics, CorrectionParams{});
-  // the desired point is where the camera should see the feature: mapped like it
-  e.coarse.setup.desired = world_to_control * e.coarse.setup.desired;
   const Eigen::Vector3d eye = X_bc.translation(), eye_est = X_bc_est.translation();
   return {{"eye_mm", {1e3 * eye.x(), 1e3 * eye.y(), 1e3 * eye.z()}},
           {"calibrated_eye_mm", {1e3 * eye_est.x(), 1e3 * eye_est.y(), 1e3 * eye_est.z()}},
@@ -110,80 +109,13 @@ nlohmann::json AttachOracleVisibility(const Scenario& s, SimulatedRun& e) {
           {"eye_mm", {1e3 * X_bc.translation().x(), 1e3 * X_bc.translation().y(), 1e3 * X_bc.translation().z()}}};
 }
 
-nlohmann::json StabilityJson(const StabilityReport& r) {
-  return {{"ok", r.ok},
-          {"per_node_margin", r.worst_margin},
-          {"per_node_ok", r.per_node_ok},
-          {"spectral_margin", r.spectral_margin},
-          {"spectral_ok", r.spectral_ok},
-          {"max_stable_dt_s", r.max_stable_dt},
-          {"paper_k_limit_n_per_m", r.paper_k_limit},
-          {"paper_criterion_ok", r.paper_criterion_ok}};
-}
-
 std::atomic<int> truth_builds{0};
 
-std::string RestHash(const MsmState& rest) {
-  char hex[17];
-  std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(HashState(rest)));
-  return hex;
-}
-
 }  // namespace
-
-PerceptionConfig CameraPerceptionConfig(const Scenario& s) {
-  PerceptionConfig pc;
-  pc.stick_length_m = s.stick_length + kStickRemovalAbove;  // (the default 0.25 m stick: 0.5 m, exactly)
-  pc.crop_min_m = s.camera.crop_min;
-  pc.crop_max_m = s.camera.crop_max;
-  pc.voxel_leaf_m = 0.003;  // ~5k object points: the correction's ICP and matching stay cheap
-  // the half ball covers ~40k pixels at 0.5 m; a few hundred points above the table are
-  // the far table's depth-noise tail (std ~3 mm at 0.7 m), not an object
-  pc.object_min_points = 1000;
-  return pc;
-}
 
 Eigen::Vector3d ManipulatedPoint(const Scenario& s) { return SurfacePoint(s, s.manipulated_xy); }
 Eigen::Vector3d FeaturePoint(const Scenario& s) { return SurfacePoint(s, s.feature_xy); }
 int TruthBuildCount() { return truth_builds.load(); }
-
-// (a): the coarse model, the controller's, with the paper's numerical mass; no weight by
-// default (its rest shape is the object as seen lying on the table, already carrying
-// its weight).
-CoarseTask BuildCoarseTask(const Scenario& s, TetMesh mesh, const Eigen::Vector3d& manipulated_point) {
-  CoarseTask c;
-  c.mesh = std::move(mesh);
-  MsmParams cp;
-  cp.stiffness = s.coarse_stiffness;
-  cp.damping = s.coarse_damping;
-  cp.node_mass = s.coarse_node_mass;
-  cp.weight_density = s.coarse_weight_density;
-  cp.dt = 1.0 / s.coarse_rate;
-  const std::vector<int32_t> fixed = NodesBelow(c.mesh.nodes, 0, s.fixed_below_x);
-  c.manipulated_node = sim::NearestBoundaryNode(c.mesh, c.mesh.nodes, manipulated_point);
-  if (c.mesh.nodes(0, c.manipulated_node) < s.fixed_below_x)
-    throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
-  c.model = std::make_unique<MsmModel>(BuildMsmModel(c.mesh, cp, fixed, {c.manipulated_node}));
-  c.setup.model = c.model.get();
-  c.setup.state = MakeRestState(*c.model);
-  // the feature: its image in the model, a point of its surface
-  c.setup.feature = sim::EmbedOnSurface(c.mesh, c.mesh.nodes, FeaturePoint(s), kTableClearance);
-  const EmbeddedPoint& f = c.setup.feature;
-  c.info = {{"nodes", c.mesh.num_nodes()},
-            {"tets", c.mesh.num_tets()},
-            {"springs", c.mesh.num_edges()},
-            {"node_mass_g", 1e3 * c.model->mass[0]},
-            {"damping_ns_per_m", c.model->damping[0]},
-            {"dt_s", c.model->dt},
-            {"fixed_nodes", c.model->fixed.size()},
-            {"manipulated_node", c.manipulated_node},
-            // the task's identity (softservo compare checks two runs share it): the feature's
-            // embedding and the rest shape's hash (HashState: every node's position)
-            {"feature", {{"nodes", {f.nodes[0], f.nodes[1], f.nodes[2]}}, {"weights", {f.weights[0], f.weights[1], f.weights[2]}}}},
-            {"rest_state_hash", RestHash(c.setup.state)},
-            {"stability", StabilityJson(c.model->stability)}};
-  return c;
-}
 
 // (b): the truth, its dt the largest frame_dt / n within 80 % of its stability limit,
 // settled under gravity from rest.
@@ -198,7 +130,7 @@ SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& l
   MsmParams& tp = t.params;
   const double frame_dt = s.loop.frame_dt;
   const std::vector<int32_t> truth_fixed = NodesBelow(t.mesh.nodes, 0, s.fixed_below_x);
-  const int truth_tip = sim::NearestBoundaryNode(t.mesh, t.mesh.nodes, ManipulatedPoint(s));
+  const int truth_tip = NearestBoundaryNode(t.mesh, t.mesh.nodes, ManipulatedPoint(s));
   tp.dt = frame_dt;
   const StabilityReport probe = BuildMsmModel(t.mesh, tp, truth_fixed, {}, true).stability;
   t.substeps = std::max(1, static_cast<int>(std::ceil(frame_dt / (0.8 * probe.max_stable_dt))));
@@ -220,7 +152,7 @@ SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& l
   t.height_rest = t.mesh.nodes.row(2).maxCoeff();
   t.height_settled = t.state.x.row(2).maxCoeff();
   // the feature: the marker, a point of the truth's surface
-  t.feature = sim::EmbedOnSurface(t.mesh, t.mesh.nodes, FeaturePoint(s), kTableClearance);
+  t.feature = EmbedOnSurface(t.mesh, t.mesh.nodes, FeaturePoint(s), kTableClearance);
   t.info = {{"nodes", t.mesh.num_nodes()},
             {"tets", t.mesh.num_tets()},
             {"springs", t.mesh.num_edges()},
@@ -235,7 +167,7 @@ SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& l
             {"settle_steps", t.settle_steps},
             {"sag_mm", 1e3 * (t.height_rest - t.height_settled)},
             {"sag_percent", 100.0 * (t.height_rest - t.height_settled) / t.height_rest},
-            {"stability", StabilityJson(t.model->stability)}};
+            {"stability", StabilityInfo(t.model->stability)}};
   return t;
 }
 
@@ -257,7 +189,9 @@ std::unique_ptr<sim::SimCamera> MakeSimCamera(const Scenario& s, const SettledTr
   auto virtual_camera = std::make_unique<sim::VirtualCamera>(
       cam.intrinsics, X_bc, noise, s.seed * 0x9E3779B97F4A7C15ull + 101, mesh, truth.state.x,
       truth.feature.Position(truth.state.x), cam.marker_radius, style);
-  auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, CameraPerceptionConfig(s), s.stick_radius);
+  const StickGeometry stick{.radius = s.stick_radius, .length = s.stick_length};
+  const PerceptionConfig perception = CameraPerception(cam.crop_min, cam.crop_max, stick);
+  auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, perception, stick.radius);
   // the stick comes down to the tip from the robot, which stands beyond the object on
   // the +x side, away from the camera (y < 0): leaning toward the camera, the stick
   // crossed the object in the image and hid the marker on L-F
@@ -270,7 +204,9 @@ SimulatedRun AttachSimulatedWorld(const Scenario& s, CoarseTask coarse, SettledT
   SimulatedRun e;
   e.coarse = std::move(coarse);
   e.truth = std::move(truth);
-  e.coarse.setup.desired = s.desired ? *s.desired : e.truth.feature.Position(e.truth.state.x) - s.initial_error;
+  // the run's desired point: the task's target on the truth's settled feature (table
+  // frame); with the camera, mapped like the feature (AttachCamera)
+  Eigen::Vector3d desired = ResolveTarget(e.coarse.setup.target, e.truth.feature.Position(e.truth.state.x)).point;
   sim::OracleMap oracle = sim::BuildOracleMap(e.coarse.mesh, e.truth.mesh, e.truth.mesh.nodes, kTableClearance);
   const size_t observed = oracle.coarse_nodes.size();
   e.world = std::make_unique<sim::SimWorld>(*e.truth.model, e.truth.state, e.truth.feature, std::move(oracle), s.robot,
@@ -278,9 +214,10 @@ SimulatedRun AttachSimulatedWorld(const Scenario& s, CoarseTask coarse, SettledT
   if (s.truth_integrator == TruthIntegrator::kImplicit)
     e.world->SetImplicitTruth({.substeps = s.truth_implicit_substeps, .tolerance = s.truth_implicit_tolerance});
   nlohmann::json camera = nullptr;
-  if (s.sensing == Sensing::kCamera) camera = AttachCamera(s, e);
+  if (s.sensing == Sensing::kCamera) camera = AttachCamera(s, e, desired);
   if (s.sensing == Sensing::kOracleVisible) camera = AttachOracleVisibility(s, e);
-  nlohmann::json coarse_info = e.coarse.info;
+  e.coarse.setup.target = FixedDesired{desired};
+  nlohmann::json coarse_info = CoarseTaskInfo(e.coarse);
   coarse_info["observed_surface_nodes"] = observed;
   e.info = {{"coarse", coarse_info},
             {"truth", e.truth.info},

@@ -1,14 +1,16 @@
 // The wiring of a simulated experiment (Fig. 1's right-hand side), in stages that each
 // command composes as it needs:
-//   (a) CoarseTask: the controller's coarse MSM from a mesh: model, rest state, feature
-//       (what the loop, `rig` and `replay` need; no truth);
+//   (a) the coarse task (core/task/coarse_task.h): the controller's coarse MSM from a
+//       mesh — model, rest state, feature, target — what the loop, `rig`, `plan` and
+//       `replay` need; no truth;
 //   (b) SettledTruth: the truth MSM from its mesh, settled under gravity (what `scan`,
 //       `calibrate --simulate` and the simulated world need);
 //   (c) the sensing attached to either: the simulated world on (b) with oracle or
 //       virtual-camera sensing, the camera's correction on (a) — AttachSimulatedWorld,
 //       which `run` calls; the virtual lab (sim/virtual_lab.h) for `rig --camera virtual`.
 // `run` composes all three into a SimulatedRun; the desired point of a run is defined
-// by the truth (its feature - e(0)): the run's true error is the simulator's score.
+// by the truth (the task's target resolved on the truth's settled feature): the run's
+// true error is the simulator's score.
 //
 // The meshes come from the caller (tools/ meshes the shape with Gmsh through its cache,
 // or scans the settled truth): sim/ does no file I/O.
@@ -23,6 +25,7 @@
 #include "core/mesh/tet_mesh.h"
 #include "core/model/msm.h"
 #include "core/perception/perception.h"
+#include "core/task/coarse_task.h"
 #include "sim/scenario.h"
 #include "sim/world.h"
 
@@ -33,21 +36,6 @@ class SimCamera;  // sim/camera_world.h
 }
 
 using ExperimentLog = std::function<void(const std::string&)>;
-
-// (a) The controller's coarse model and its part of the loop's setup. `setup.desired`
-// and `setup.correspond` are the composer's (the truth's or the rig's task, the sensing).
-struct CoarseTask {
-  TetMesh mesh;
-  std::unique_ptr<MsmModel> model;  // (setup.model points here)
-  CoarseSetup setup;
-  int manipulated_node = -1;
-  nlohmann::json info;  // nodes, tets, springs, mass, damping, stability, ...
-};
-
-// Builds (a) on `mesh` with the node nearest `manipulated_point` [m] on its boundary as
-// the manipulated node and the scenario's feature point embedded on its surface. Throws
-// std::runtime_error when that node lies in the fixed region.
-CoarseTask BuildCoarseTask(const Scenario& s, TetMesh mesh, const Eigen::Vector3d& manipulated_point);
 
 // (b) The truth settled under gravity on the table.
 struct SettledTruth {
@@ -67,13 +55,18 @@ struct SettledTruth {
 SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& log = {});
 
 // (c) for `run`: the simulated world on the truth with the scenario's sensing, the
-// camera's correction on the coarse model, and the truth-defined desired point.
+// camera's correction on the coarse model, and the truth-defined desired point: the
+// coarse task's target resolved on the truth's settled feature (table frame), then, with
+// the camera, where the camera should see it (mapped like the feature, by its
+// SimCamera::world_to_control): the task's target is a FixedDesired from here on.
 struct SimulatedRun {
   CoarseTask coarse;
   SettledTruth truth;
   std::unique_ptr<sim::SimWorld> world;
   std::unique_ptr<TetMesh> camera_truth_mesh;  // the mesh the virtual camera draws (stable address)
   nlohmann::json info;  // what was built: {"coarse", "truth", "camera", ...}
+  // [m] x_f^des, control frame (the coarse task's target, resolved)
+  Eigen::Vector3d Desired() const { return *KnownDesired(coarse.setup.target); }
 };
 
 SimulatedRun AttachSimulatedWorld(const Scenario& s, CoarseTask coarse, SettledTruth truth);
@@ -86,16 +79,9 @@ Eigen::Isometry3d SimCameraPose(const CameraScenario& cam);
 
 // The scenario's virtual camera on a truth (drawn from `mesh`, which must outlive it):
 // rendering from SimCameraPose, perceiving through it times the scenario's calibration
-// error (/camera/calibration_*_deg, _mm; none: perception's pose is the render's).
+// error (/camera/calibration_*_deg, _mm; none: perception's pose is the render's), with
+// perception's settings for the crop box and the stick (core/task's CameraPerception).
 std::unique_ptr<sim::SimCamera> MakeSimCamera(const Scenario& s, const SettledTruth& truth, const TetMesh& mesh);
-
-// Perception's settings for camera sensing (the simulated camera's, the rig's, the
-// replay's): the scenario's crop box (table frame: CameraSensing places it) and the
-// stick's removal over its length + kStickRemovalAbove.
-PerceptionConfig CameraPerceptionConfig(const Scenario& s);
-// [m] perception removes the stick's points this far above the stick's top: the flange
-// and the force sensor on the stick's axis
-inline constexpr double kStickRemovalAbove = 0.25;
 
 // The scenario's manipulated and feature points on the object at rest [m].
 Eigen::Vector3d ManipulatedPoint(const Scenario& s);

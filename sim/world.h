@@ -14,23 +14,16 @@
 #include "core/control/tool_limits.h"
 #include "core/loop/closed_loop.h"
 #include "core/mesh/tet_mesh.h"
+#include "core/model/embedding.h"
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
 #include "sim/truth_implicit.h"
 
 namespace softservo::sim {
 
-// Closest point of the mesh's boundary surface (at positions x) to p, as barycentric
-// weights on one boundary triangle. `min_z` excludes triangles whose three nodes lie
-// below it (e.g. the face on the table). Brute force over triangles.
-EmbeddedPoint EmbedOnSurface(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eigen::Vector3d& p,
-                             double min_z = -1e300);
-
-// Boundary node of `mesh` nearest to p.
-int NearestBoundaryNode(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eigen::Vector3d& p);
-
 // Oracle correspondences: every coarse boundary node above `min_z` (at rest) gets the
-// closest point of the truth's rest surface; p_hat is that point on the moving truth.
+// closest point of the truth's rest surface (EmbedOnSurface, core/model/embedding.h); p_hat
+// is that point on the moving truth.
 struct OracleMap {
   std::vector<int32_t> coarse_nodes;
   std::vector<EmbeddedPoint> truth_points;

@@ -4,7 +4,6 @@
 #include <optional>
 
 #include "core/model/msm.h"
-#include "sim/experiment.h"
 #include "tools/scenario.h"
 
 namespace softservo {
@@ -23,7 +22,7 @@ ScenarioPlan PlanScenario(const Scenario& s, const std::string& cache_dir,
   };
   ScenarioPlan p;
   const double t0 = Now();
-  // the coarse model as run and rig build it (sim/experiment.h's stage (a)); a scan
+  // the coarse task as run and rig build it (ScenarioTask, BuildCoarseTask); a scan
   // source settles the truth only when the scan is not cached
   std::optional<SettledTruth> truth;
   auto settled = [&]() -> const SettledTruth& {
@@ -31,13 +30,14 @@ ScenarioPlan PlanScenario(const Scenario& s, const std::string& cache_dir,
     return *truth;
   };
   log("coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
-  CoarseTask coarse = BuildCoarseTask(s, CoarseMesh(s, cache_dir, settled, log), ManipulatedPoint(s));
+  CoarseTask coarse = BuildCoarseTask(ScenarioTask(s), CoarseMesh(s, cache_dir, settled, log));
   p.mesh = coarse.mesh;
   const MsmModel& model = *coarse.model;
   p.task.feature = coarse.setup.feature;
-  // the desired point: /task/desired_mm when given, as run and rig take it; else the
-  // coarse feature at rest - e(0) (run: the settled truth's; rig: the first observed)
-  p.task.desired = s.desired ? *s.desired : p.task.feature.Position(model.rest_position) - s.initial_error;
+  // the desired point: the task's target on the coarse feature at rest (/task/desired_mm
+  // when given, as run and rig take it; else that feature - e(0), where run takes the
+  // settled truth's and rig the first observed)
+  p.task.desired = ResolveTarget(coarse.setup.target, p.task.feature.Position(model.rest_position)).point;
   p.task.workspace.box_min = s.robot.box_min;
   p.task.workspace.box_max = s.robot.box_max;
   p.task.workspace.floor_z = s.robot.min_tip_z;

@@ -79,18 +79,19 @@ int Replay(const ReplayOptions& opt, const rig::SessionReader& reader) {
   // the coarse model only (no truth): the frames come from the session; its manipulated
   // node as the recording chose it (a rig's: nearest the arm's start tip)
   const rig::SessionInfo& info = reader.info();
-  const Eigen::Vector3d manipulated =
-      info.source == "rig" && info.frames > 0 ? reader.Meta(0).tool_tip : ManipulatedPoint(scenario);
+  CoarseTaskSpec spec = ScenarioTask(scenario);
+  if (info.source == "rig" && info.frames > 0) spec.manipulated_point = reader.Meta(0).tool_tip;
+  // the desired point the recording used (a rig's: set at its first sight)
+  spec.target = FixedDesired{info.desired};
   auto no_truth = []() -> const SettledTruth& {
     throw std::runtime_error("/coarse/source = scan: the scan is not in the cache (replay builds no truth); run "
                              "softservo scan on the scenario first");
   };
   const std::string cache = opt.cache_dir.empty() ? DefaultCacheDir() : opt.cache_dir;
-  CoarseTask task = BuildCoarseTask(scenario, CoarseMesh(scenario, cache, no_truth, log), manipulated);
+  CoarseTask task = BuildCoarseTask(spec, CoarseMesh(scenario, cache, no_truth, log));
   CoarseSetup setup = task.setup;
-  setup.desired = info.desired;
   setup.correspond = MakeCameraCorrection(task.mesh, info.X_bc_est, info.intrinsics, CorrectionParams{});
-  rig::ReplayBackend backend(reader, CameraPerceptionConfig(scenario));
+  rig::ReplayBackend backend(reader, task.spec.perception);
   log("replaying " + std::to_string(info.frames) + " frames of " + reader.dir());
   const double loop_start = Now();
   signals::ClearStopAction();  // from here a stop signal ends the loop after its frame (killed)

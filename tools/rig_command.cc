@@ -15,15 +15,16 @@
 #include <iostream>
 #include <memory>
 #include <optional>
+#include <variant>
 
+#include "core/task/coarse_task.h"
+#include "core/task/task_info.h"
 #include "rig/lab_log.h"
 #include "rig/netft_force.h"
 #include "rig/realsense_options.h"
 #include "rig/rig_backend.h"
 #include "rig/session.h"
 #include "rig/sight_check.h"
-#include "sim/experiment.h"
-#include "sim/virtual_camera.h"
 #include "sim/virtual_lab.h"
 #include "tools/devices.h"
 #include "tools/io/calibration_file.h"
@@ -334,7 +335,7 @@ std::unique_ptr<Arm> MakeArm(const RigOptions& opt, Rig& rig, const Eigen::Vecto
 // Where a simulated arm starts: the lab's tool tip, the session's first recorded tip, or
 // (a real arm, which is where it is) the scenario's manipulated point.
 void SimulatedArmStart(const Scenario& scenario, const Rig& rig, Eigen::Vector3d& tip, Eigen::Vector3d& stick) {
-  tip = ManipulatedPoint(scenario);
+  tip = ScenarioTask(scenario).manipulated_point;
   stick = Eigen::Vector3d::UnitZ();
   if (rig.lab) {
     tip = rig.lab->ToolTip();
@@ -437,10 +438,17 @@ Eigen::Isometry3d CameraPose(const Rig& rig) {
   return rig.session->info().X_bc_est;
 }
 
-// The task from what the rig sees: the coarse model's manipulated node is its surface
-// node nearest the arm's measured start tip (refused beyond kStartTipTolerance); the
-// desired point is the first valid observed feature - e(0) (or --desired-mm); the correction through the
-// camera pose perception uses. Nothing of the simulated object reaches it.
+// [m] the arm's start tip to the coarse model's manipulated node (its nearest surface node)
+double StartTipGap(const CoarseTask& task, const Rig& rig) {
+  return (task.mesh.nodes.col(task.manipulated_node) - rig.start_tip).norm();
+}
+
+// The task from what the rig sees, built as every command builds it (ScenarioTask,
+// BuildCoarseTask: core/task/coarse_task.h): the coarse model's manipulated node is its
+// surface node nearest the arm's measured start tip (refused beyond kStartTipTolerance);
+// the target is the scenario's (/task/desired_mm, or --desired-mm; else the first valid
+// observed feature - e(0)); the sensing and the correction through the camera pose
+// perception uses. Nothing of the simulated object reaches it.
 CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& cache, const ExperimentLog& log) {
   auto truth = [&rig]() -> const SettledTruth& {
     if (!rig.lab)
@@ -448,9 +456,10 @@ CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& c
                        "scan; scan it first (softservo scan) or give the coarse model from the shape");
     return rig.lab->truth();
   };
-  CoarseTask task = BuildCoarseTask(scenario, CoarseMesh(scenario, cache, truth, log), rig.start_tip);
-  const double gap = (task.mesh.nodes.col(task.manipulated_node) - rig.start_tip).norm();
-  task.info["start_tip_to_node_mm"] = 1e3 * gap;
+  CoarseTaskSpec spec = ScenarioTask(scenario);
+  spec.manipulated_point = rig.start_tip;
+  CoarseTask task = BuildCoarseTask(spec, CoarseMesh(scenario, cache, truth, log));
+  const double gap = StartTipGap(task, rig);
   if (gap > kStartTipTolerance) {
     char why[300];
     std::snprintf(why, sizeof why,
@@ -461,12 +470,9 @@ CoarseTask BuildRigTask(const Scenario& scenario, Rig& rig, const std::string& c
                   1e3 * kStartTipTolerance);
     throw RigRefusal(why);
   }
-  if (scenario.desired) task.setup.desired = *scenario.desired;  // (/task/desired_mm, or --desired-mm)
-  else task.setup.initial_error = scenario.initial_error;
   const Eigen::Isometry3d X_bc_est = CameraPose(rig);
   const CameraIntrinsics intrinsics = rig.frames->Intrinsics();
-  rig.sensing = std::make_unique<CameraSensing>(intrinsics, X_bc_est, CameraPerceptionConfig(scenario),
-                                                scenario.stick_radius);
+  rig.sensing = std::make_unique<CameraSensing>(intrinsics, X_bc_est, task.spec.perception, task.spec.stick.radius);
   task.setup.correspond = MakeCameraCorrection(task.mesh, X_bc_est, intrinsics, {});
   return task;
 }
@@ -528,10 +534,11 @@ void ConfirmLimits(const RigOptions& opt, const Rig& rig, const rig::SafetyLimit
 std::string ConfirmDesired(const RigOptions& opt, const Rig& rig, const Observation& first,
                            const CoarseSetup& setup, std::string& how) {
   if (!RealArm(rig.choices) && !opt.confirm_limits) return "";
-  const Eigen::Vector3d desired = setup.initial_error ? Eigen::Vector3d(first.feature - *setup.initial_error) : setup.desired;
-  std::string from = setup.initial_error
-                         ? "the feature seen at " + MmText(first.feature) + " minus e(0) = " + MmText(*setup.initial_error)
-                         : std::string("/task/desired_mm");
+  const Eigen::Vector3d desired = DesiredAt(setup.target, first.feature);
+  const auto* seen = std::get_if<DesiredFromFirstObservation>(&setup.target);
+  const std::string from = seen ? "the feature seen at " + MmText(first.feature) + " minus e(0) = " +
+                                      MmText(seen->initial_error)
+                                : std::string("/task/desired_mm");
   char text[600];
   std::snprintf(text, sizeof text,
                 "softservo rig: the desired point %s (%s); %.1f mm from the feature seen, the tip at %s\n",
@@ -891,7 +898,9 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   summary["controller"] = ControllerName(scenario.loop.controller);
   summary["setup_wall_s"] = loop_start - wall_start;
   summary["threads"] = scenario.loop.threads;
-  summary["model"] = {{"coarse", task.info}, {"truth", rig.lab ? rig.lab->truth().info : nlohmann::json(nullptr)}};
+  nlohmann::json coarse = CoarseTaskInfo(task);
+  coarse["start_tip_to_node_mm"] = 1e3 * StartTipGap(task, rig);
+  summary["model"] = {{"coarse", coarse}, {"truth", rig.lab ? rig.lab->truth().info : nlohmann::json(nullptr)}};
   summary["rig"] = RigSummary(opt, rig, backend, limits);
   summary["rig"]["memory"] = memory;
   summary["rig"]["desired_mm"] = Vec(result.desired, 1e3);

@@ -88,7 +88,7 @@ std::unique_ptr<RunVideo> OpenVideo(const SimulatedRun& exp, const Scenario& sce
   const CameraIntrinsics& in = video->camera->camera().intrinsics();
   video->writer = std::make_unique<VideoWriter>((out / "video.mp4").string(), in.width, in.height,
                                                 1.0 / scenario.loop.frame_dt);
-  video->desired_px = ProjectToPixel(in, video->camera->sensing().X_bc_est(), exp.coarse.setup.desired);
+  video->desired_px = ProjectToPixel(in, video->camera->sensing().X_bc_est(), exp.Desired());
   VideoWriter& w = *video->writer;
   log("video.mp4: " + w.codec() + ", " + std::to_string(w.video_width()) + " x " + std::to_string(w.video_height()));
   if (!w.h264()) std::cerr << "softservo run: no H.264 (avc1) encoder available; video.mp4 is " << w.codec() << "\n";

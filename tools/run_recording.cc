@@ -26,7 +26,7 @@ std::unique_ptr<RunRecording> StartRunRecording(const std::string& dir, const Sc
   info.source = "run";
   info.intrinsics = camera->camera().intrinsics();
   info.X_bc_est = camera->sensing().X_bc_est();
-  info.desired = exp.coarse.setup.desired;
+  info.desired = exp.Desired();
   info.stick_direction = camera->stick_direction();
   info.stick_radius_m = scenario.stick_radius;
   info.frame_dt = scenario.loop.frame_dt;

@@ -132,7 +132,7 @@ ScanResult ScanSettledTruth(const Scenario& s, const SettledTruth& truth, const 
   // 2. views: render (stick hidden), perceive, map the object's points to the world
   auto t0 = std::chrono::steady_clock::now();
   const Eigen::Matrix3Xd& x = truth.state.x;
-  const Eigen::Vector3d feature = sim::EmbedOnSurface(truth.mesh, x, SurfacePoint(s, s.feature_xy), 1e-3).Position(x);
+  const Eigen::Vector3d feature = EmbedOnSurface(truth.mesh, x, SurfacePoint(s, s.feature_xy), 1e-3).Position(x);
   std::vector<Eigen::Matrix3Xd> clouds;
   std::string failures;
   for (size_t k = 0; k < poses.size(); ++k) {

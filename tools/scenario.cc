@@ -467,6 +467,23 @@ TetMesh CoarseMesh(const Scenario& s, const std::string& cache_dir, const std::f
   return io::GenerateMeshCached(spec, cache_dir, log);
 }
 
+CoarseTaskSpec ScenarioTask(const Scenario& s) {
+  CoarseTaskSpec t;
+  t.params.stiffness = s.coarse_stiffness;
+  t.params.damping = s.coarse_damping;
+  t.params.node_mass = s.coarse_node_mass;
+  t.params.weight_density = s.coarse_weight_density;
+  t.params.dt = 1.0 / s.coarse_rate;
+  t.fixed_below_x = s.fixed_below_x;
+  t.manipulated_point = ManipulatedPoint(s);
+  t.feature_point = FeaturePoint(s);
+  if (s.desired) t.target = FixedDesired{*s.desired};
+  else t.target = DesiredFromFirstObservation{s.initial_error};
+  t.stick = {.radius = s.stick_radius, .length = s.stick_length};
+  t.perception = CameraPerception(s.camera.crop_min, s.camera.crop_max, t.stick);
+  return t;
+}
+
 SettledTruth BuildSettledTruth(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log) {
   return SettleTruth(s, TruthMesh(s, cache_dir, log), log);
 }
@@ -474,7 +491,7 @@ SettledTruth BuildSettledTruth(const Scenario& s, const std::string& cache_dir, 
 SimulatedRun BuildSimulatedRun(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log) {
   SettledTruth truth = BuildSettledTruth(s, cache_dir, log);
   TetMesh coarse_mesh = CoarseMesh(s, cache_dir, [&truth]() -> const SettledTruth& { return truth; }, log);
-  CoarseTask coarse = BuildCoarseTask(s, std::move(coarse_mesh), ManipulatedPoint(s));
+  CoarseTask coarse = BuildCoarseTask(ScenarioTask(s), std::move(coarse_mesh));
   return AttachSimulatedWorld(s, std::move(coarse), std::move(truth));
 }
 

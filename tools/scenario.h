@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "core/task/coarse_task.h"
 #include "sim/experiment.h"
 #include "sim/scenario.h"
 
@@ -38,6 +39,16 @@ std::string DefaultCacheDir();
 // The CPUs this process may run on (its affinity mask: taskset, a Slurm allocation).
 int AvailableCpus();
 
+
+// The coarse task as the scenario states it (core/task/coarse_task.h), the one way `run`,
+// `rig`, `plan` and `replay` build it: /coarse/* (the MSM), /object/fixed_below_x_mm, the
+// manipulated and feature points on the object at rest (/task/*_xy_mm), the target —
+// /task/desired_mm when given, else from the first observation with e(0) =
+// /task/initial_error_mm (in the control frame, /task/error_frame applied) —, the stick
+// (/robot/stick_*_mm) and perception's settings (/camera/crop_*_mm, the stick). A command
+// that knows better where the tool holds the object (the rig: the arm's start tip; a
+// replay: the recorded one) sets manipulated_point before BuildCoarseTask.
+CoarseTaskSpec ScenarioTask(const Scenario& s);
 
 // The truth's mesh: the shape meshed by Gmsh at /truth/nodes through the cache in
 // cache_dir.

@@ -231,7 +231,7 @@ class StageTimer {
 struct CoarseLink {
   CoarseLink(const LoopConfig& cfg, CoarseSetup& setup, int substeps)
       : model(*setup.model), state(std::move(setup.state)), feature(setup.feature),
-        desired(setup.desired), initial_error(setup.initial_error), correspond(std::move(setup.correspond)),
+        target(setup.target), desired(KnownDesired(setup.target)), correspond(std::move(setup.correspond)),
         on_frame_end(std::move(setup.on_frame_end)), propagation(model, cfg.threads),
         fc(Eigen::Matrix3Xd::Zero(3, model.num_nodes)), no_force(Eigen::Matrix3Xd::Zero(3, model.num_nodes)),
         delta(3, 1) {
@@ -246,8 +246,8 @@ struct CoarseLink {
   const MsmModel& model;
   MsmState state;
   EmbeddedPoint feature;
-  Eigen::Vector3d desired;
-  std::optional<Eigen::Vector3d> initial_error;  // until the first valid frame (CoarseSetup's)
+  TaskTarget target;                      // CoarseSetup's
+  std::optional<Eigen::Vector3d> desired;  // x_f^des: the fixed one, else from the first frame with the marker
   decltype(CoarseSetup::correspond) correspond;
   decltype(CoarseSetup::on_frame_end) on_frame_end;  // CoarseSetup's probe hook
   PropagationState propagation;   // the prediction's and the advance's (incl. the accumulated gamma)
@@ -383,7 +383,7 @@ void SettleSensing(const CoarseLink& c, double frame_dt, const std::vector<Frame
                    const Observation& obs, FrameRecord& rec, FrameFacts& facts) {
   rec.sensing_valid = obs.valid;
   if (!obs.valid) rec.sensing_note = obs.invalid_reason;
-  if (obs.valid) rec.error = obs.feature - c.desired;
+  if (obs.valid) rec.error = obs.feature - *c.desired;  // (known: a valid frame follows one with the marker)
   else if (!frames.empty()) rec.error = frames.back().error;
   s.invalid_time = obs.valid ? 0.0 : s.invalid_time + frame_dt;
   facts.sensing_valid = obs.valid;
@@ -404,11 +404,8 @@ Observation Sense(const LoopConfig& cfg, Backend& backend, StageTimer& timer, Co
   timer.AddBackendTimes(backend);
   if (obs.valid && !obs.feature_seen && !cfg.feature_model.enabled) obs.valid = false;
   if (obs.valid && obs.feature_seen && cfg.feature_model.enabled) HandBack(cfg, c, s, obs, rec);
-  if (obs.valid && obs.feature_seen && c.initial_error) {
-    c.desired = obs.feature - *c.initial_error;
-    c.initial_error.reset();
-  }
-  rec.true_error = obs.truth_feature - c.desired;
+  if (obs.valid && obs.feature_seen && !c.desired) c.desired = DesiredAt(c.target, obs.feature);
+  if (c.desired) rec.true_error = obs.truth_feature - *c.desired;
   rec.force_n = obs.force_n;
   rec.tool_at_floor = obs.tool_at_floor;
   rec.stamp_s = obs.stamp_s;
@@ -838,7 +835,7 @@ LoopResult RunClosedLoop(const LoopConfig& config, CoarseSetup setup, Backend& b
   result.profile_ms = timer.Mean(result.frames.size());
   result.controller_frame_ms = timer.ControllerFrame();
   result.final_coarse_x = coarse.state.x;
-  if (!coarse.initial_error) result.desired = coarse.desired;
+  if (coarse.desired) result.desired = *coarse.desired;
   return result;
 }
 

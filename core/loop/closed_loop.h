@@ -31,6 +31,7 @@
 #include "core/control/controllers.h"
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
+#include "core/task/target.h"
 #include "core/util/enum_names.h"
 
 namespace softservo {
@@ -225,10 +226,9 @@ struct CoarseSetup {
   const MsmModel* model = nullptr;
   MsmState state;                 // initial state (settled)
   EmbeddedPoint feature;          // the feature point on the coarse model
-  Eigen::Vector3d desired = Eigen::Vector3d::Zero();  // x_f^des [m]
-  // The task from what is seen (a rig): when set, x_f^des = the first valid observation's
-  // feature - e(0) [m] (`desired` is not used); the frames before it have no error.
-  std::optional<Eigen::Vector3d> initial_error;
+  // x_f^des (core/task/target.h): a fixed point, or from what is seen (a rig): the first
+  // valid observation's feature - e(0); the frames before that one have no error.
+  TaskTarget target;
   // Camera sensing (IV-B): fills obs.observed_nodes / obs.targets from obs.cloud at the
   // model's positions x (rigid ICP of the visible model surface, then two-way nearest
   // neighbours). Returns false with a reason when no correspondence can be made (the
@@ -366,7 +366,7 @@ struct LoopResult {
   } controller_frame_ms;
   Eigen::Matrix3Xd final_coarse_x;     // [m] the coarse model's positions at the end
   Eigen::Vector3d desired = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // [m] x_f^des
-                                       // used (NaN: CoarseSetup::initial_error with no valid frame)
+                                       // used (NaN: a target from the first observation, none made)
 };
 
 // The stall rule's watch (LoopConfig::Stall): since the last progress of |e| (or the last

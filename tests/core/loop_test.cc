@@ -85,7 +85,7 @@ struct TinyModel {
     setup.state = MakeRestState(model);
     setup.feature = EmbeddedPoint{{l.Index(1, 1, 2), l.Index(2, 1, 2), l.Index(1, 2, 2)}, {0.5, 0.3, 0.2}};
     feature_at_rest = setup.feature.Position(setup.state.x);
-    setup.desired = feature_at_rest;
+    setup.target = FixedDesired{feature_at_rest};
     top_node = l.Index(1, 1, 2);
     for (int j = 0; j < 3; ++j)
       for (int i = 0; i < 4; ++i) top_nodes.push_back(l.Index(i, j, 2));
@@ -317,7 +317,7 @@ TEST(ClosedLoop, CarriesTheFeatureOnTheModelWhileTheMarkerIsHidden) {
       continue;
     }
     EXPECT_EQ(f.feature_source, FrameRecord::FeatureSource::kModel) << b;
-    EXPECT_EQ(f.error, model_x[b] + offset - m.setup.desired) << b;
+    EXPECT_EQ(f.error, model_x[b] + offset - m.feature_at_rest) << b;
     EXPECT_EQ(f.sensing_note, "feature on the model: marker not found") << b;
     EXPECT_GE(f.feature_nodes, 3) << b;
     EXPECT_LT(f.feature_residual, 1e-3) << b;
@@ -375,7 +375,7 @@ TEST(ClosedLoop, CarriesTheFeatureByTheStaticResponseWhileTheMarkerIsHidden) {
       EXPECT_EQ(f.feature_source, FrameRecord::FeatureSource::kModel) << b;
       EXPECT_TRUE(f.sensing_valid) << b;
       EXPECT_FALSE(backend.commands[b].isZero()) << b;
-      const Eigen::Vector3d carried = f.error + m.setup.desired;
+      const Eigen::Vector3d carried = f.error + m.feature_at_rest;
       if (law == ControllerKind::kPa) {
         EXPECT_LT((carried - predicted).norm(), 1e-15) << b;
       } else {
@@ -518,7 +518,7 @@ TEST(ClosedLoop, HandsBackToTheMarkerWithoutAJump) {
   const LoopResult r = RunClosedLoop(cfg, m.setup, backend);
   ASSERT_EQ(r.frames.size(), 30u) << r.reason;
   const Eigen::Vector3d offset = first - model_x[1];
-  auto feature = [&](int b) { return Eigen::Vector3d(r.frames[b].error + m.setup.desired); };
+  auto feature = [&](int b) { return Eigen::Vector3d(r.frames[b].error + m.feature_at_rest); };
   EXPECT_EQ(r.frames[4].feature_source, FrameRecord::FeatureSource::kModel);
   EXPECT_EQ(r.frames[5].feature_source, FrameRecord::FeatureSource::kMarker);
   const Eigen::Vector3d carried_5 = model_x[5] + offset;
@@ -535,7 +535,7 @@ TEST(ClosedLoop, HandsBackToTheMarkerWithoutAJump) {
     if (expected == 0 && gone < 0) gone = b;
   }
   ASSERT_GT(gone, 0);
-  EXPECT_EQ(r.frames[gone].error, marker - m.setup.desired);  // the marker's own, exactly
+  EXPECT_EQ(r.frames[gone].error, marker - m.feature_at_rest);  // the marker's own, exactly
 }
 
 TEST(ClosedLoop, KilledWhenTheCallbackStopsItEvenOnAStoppingFrame) {
@@ -780,8 +780,7 @@ TEST(ClosedLoop, InvalidFramesSendNoCommand) {
 TEST(ClosedLoop, TheFirstValidObservationSetsTheDesiredPoint) {
   TinyModel m;
   const Eigen::Vector3d e0(0.003, -0.002, 0.001);
-  m.setup.initial_error = e0;
-  m.setup.desired = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // (not used)
+  m.setup.target = DesiredFromFirstObservation{e0};
   const Eigen::Vector3d first = m.feature_at_rest + Eigen::Vector3d(0.0004, 0.0002, -0.0001);
   const Eigen::Vector3d later = first + Eigen::Vector3d(-0.0005, 0.0001, 0.0003);
   ScriptedBackend backend;
@@ -798,6 +797,39 @@ TEST(ClosedLoop, TheFirstValidObservationSetsTheDesiredPoint) {
   EXPECT_LT((r.frames[2].error - e0).norm(), 1e-15) << r.frames[2].error.transpose();
   EXPECT_LT((r.frames[3].error - (later - (first - e0))).norm(), 1e-15) << r.frames[3].error.transpose();
   EXPECT_FALSE(backend.commands[2].isZero());
+}
+
+// A fixed desired point is the target whatever is seen first: the first valid frame's
+// error is measured from it (a rule that took the first observation for a fixed target
+// would give e = 0 there), and the result reports it; the true error (simulation) is
+// measured from it from frame 0. With a target from the first observation, the frames
+// before that one have no desired point: their true error is NaN.
+TEST(ClosedLoop, AFixedDesiredPointIgnoresTheFirstObservation) {
+  TinyModel m;
+  const Eigen::Vector3d desired = m.feature_at_rest + Eigen::Vector3d(-0.002, 0.001, 0.0005);
+  const Eigen::Vector3d first = m.feature_at_rest + Eigen::Vector3d(0.0004, 0.0002, -0.0001);
+  const Eigen::Vector3d truth = first + Eigen::Vector3d(0.0001, 0, 0);
+  Observation hidden = Unseen("no marker"), seen = Seen(first);
+  hidden.truth_feature = seen.truth_feature = truth;
+  ScriptedBackend backend;
+  backend.script = {ScriptedFrame{hidden}, ScriptedFrame{seen}};
+  backend.fallback = ScriptedFrame{seen};
+  m.setup.target = FixedDesired{desired};
+  const LoopResult r = RunClosedLoop(Config(ControllerKind::kPa, 3 * kFrameDt), m.setup, backend);
+  ASSERT_EQ(r.frames.size(), 3u);
+  EXPECT_EQ(r.desired, desired);
+  EXPECT_EQ(r.frames[1].error, first - desired);
+  EXPECT_EQ(r.frames[0].true_error, truth - desired);
+
+  const Eigen::Vector3d e0(0.003, -0.002, 0.001);
+  m.setup.target = DesiredFromFirstObservation{e0};
+  ScriptedBackend seeing;
+  seeing.script = backend.script;
+  seeing.fallback = backend.fallback;
+  const LoopResult s = RunClosedLoop(Config(ControllerKind::kPa, 3 * kFrameDt), m.setup, seeing);
+  ASSERT_EQ(s.frames.size(), 3u);
+  EXPECT_TRUE(s.frames[0].true_error.array().isNaN().all()) << s.frames[0].true_error.transpose();
+  EXPECT_EQ(s.frames[1].true_error, truth - (first - e0));
 }
 
 // Per frame: sense, then correct (the correspond hook, on the model before this frame's

@@ -36,7 +36,7 @@ Scenario LfAt2059() {
 // gamma of a plan's end against the sparse-LU oracle of the same operator (the model
 // rebuilt as PlanScenario builds it)
 double GammaErrorAgainstTheOracle(const Scenario& s, const ToolPlan& plan) {
-  const CoarseTask coarse = BuildCoarseTask(s, CoarseMesh(s, DefaultCacheDir(), nullptr, {}), ManipulatedPoint(s));
+  const CoarseTask coarse = BuildCoarseTask(ScenarioTask(s), CoarseMesh(s, DefaultCacheDir(), nullptr, {}));
   const GammaField oracle = testing::StaticGamma(*coarse.model, plan.x, testing::SpringOperator::kPsdProjection);
   return (plan.gamma - oracle).cwiseAbs().maxCoeff();
 }

@@ -210,7 +210,7 @@ TEST(Scenario, StickAndCropKeys) {
   EXPECT_EQ(d.stick_length, 0.25);
   EXPECT_EQ(d.stick_radius, sim::CameraSceneStyle{}.stick_radius_m);
   EXPECT_EQ(d.stick_length, sim::CameraSceneStyle{}.stick_length_m);
-  const PerceptionConfig dc = CameraPerceptionConfig(d);
+  const PerceptionConfig dc = ScenarioTask(d).perception;
   EXPECT_EQ(dc.stick_length_m, 0.5);
   EXPECT_EQ(dc.crop_min_m, Eigen::Vector3d::Constant(-10.0));
   EXPECT_EQ(dc.crop_max_m, Eigen::Vector3d::Constant(10.0));
@@ -219,7 +219,7 @@ TEST(Scenario, StickAndCropKeys) {
   const Scenario s = ParseScenario(doc, "s.json", nullptr);
   EXPECT_DOUBLE_EQ(s.stick_radius, 0.006);
   EXPECT_DOUBLE_EQ(s.stick_length, 0.18);
-  const PerceptionConfig c = CameraPerceptionConfig(s);
+  const PerceptionConfig c = ScenarioTask(s).perception;
   EXPECT_EQ(c.stick_length_m, s.stick_length + 0.25);
   EXPECT_TRUE(c.crop_min_m.isApprox(Eigen::Vector3d(-0.08, -0.06, 0.002), 1e-15)) << c.crop_min_m.transpose();
   EXPECT_TRUE(c.crop_max_m.isApprox(Eigen::Vector3d(0.09, 0.06, 0.12), 1e-15)) << c.crop_max_m.transpose();

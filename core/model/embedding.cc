@@ -1,0 +1,75 @@
+#include "core/model/embedding.h"
+
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+namespace softservo {
+namespace {
+
+// Closest point on triangle abc to p (Ericson, Real-Time Collision Detection 5.1.5),
+// returned as barycentric weights (u, v, w) with point = u a + v b + w c.
+Eigen::Vector3d ClosestOnTriangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                                  const Eigen::Vector3d& c) {
+  const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return {1, 0, 0};
+  const Eigen::Vector3d bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return {0, 1, 0};
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+    const double v = d1 / (d1 - d3);
+    return {1 - v, v, 0};
+  }
+  const Eigen::Vector3d cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return {0, 0, 1};
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+    const double w = d2 / (d2 - d6);
+    return {1 - w, 0, w};
+  }
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
+    const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+    return {0, 1 - w, w};
+  }
+  const double denom = 1.0 / (va + vb + vc);
+  const double v = vb * denom, w = vc * denom;
+  return {1 - v - w, v, w};
+}
+
+}  // namespace
+
+EmbeddedPoint EmbedOnSurface(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eigen::Vector3d& p,
+                             double min_z) {
+  EmbeddedPoint best;
+  double best_d2 = std::numeric_limits<double>::infinity();
+  for (const auto& tri : mesh.boundary_triangles) {
+    const Eigen::Vector3d a = x.col(tri[0]), b = x.col(tri[1]), c = x.col(tri[2]);
+    if (a.z() < min_z && b.z() < min_z && c.z() < min_z) continue;
+    const Eigen::Vector3d w = ClosestOnTriangle(p, a, b, c);
+    const double d2 = (w[0] * a + w[1] * b + w[2] * c - p).squaredNorm();
+    if (d2 < best_d2) {
+      best_d2 = d2;
+      best.nodes = {tri[0], tri[1], tri[2]};
+      best.weights = w;
+    }
+  }
+  if (!std::isfinite(best_d2)) throw std::runtime_error("EmbedOnSurface: no boundary triangle above min_z");
+  return best;
+}
+
+int NearestBoundaryNode(const TetMesh& mesh, const Eigen::Matrix3Xd& x, const Eigen::Vector3d& p) {
+  int best = -1;
+  double best_d2 = std::numeric_limits<double>::infinity();
+  for (int i : mesh.boundary_nodes) {
+    const double d2 = (x.col(i) - p).squaredNorm();
+    if (d2 < best_d2) best_d2 = d2, best = i;
+  }
+  if (best < 0) throw std::runtime_error("NearestBoundaryNode: mesh has no boundary nodes");
+  return best;
+}
+
+}  // namespace softservo

@@ -1,0 +1,43 @@
+#include "core/task/coarse_task.h"
+
+#include <stdexcept>
+#include <utility>
+#include <vector>
+
+#include "core/model/embedding.h"
+
+namespace softservo {
+
+PerceptionConfig CameraPerception(const Eigen::Vector3d& crop_min, const Eigen::Vector3d& crop_max,
+                                  const StickGeometry& stick) {
+  PerceptionConfig pc;
+  pc.stick_length_m = stick.length + kStickRemovalAbove;  // (the default 0.25 m stick: 0.5 m, exactly)
+  pc.crop_min_m = crop_min;
+  pc.crop_max_m = crop_max;
+  pc.voxel_leaf_m = 0.003;  // ~5k object points: the correction's ICP and matching stay cheap
+  // the half ball covers ~40k pixels at 0.5 m; a few hundred points above the table are
+  // the far table's depth-noise tail (std ~3 mm at 0.7 m), not an object
+  pc.object_min_points = 1000;
+  return pc;
+}
+
+// The controller's model, with the paper's numerical mass; no weight by default (its
+// rest shape is the object as seen lying on the table, already carrying its weight).
+CoarseTask BuildCoarseTask(const CoarseTaskSpec& spec, TetMesh mesh) {
+  CoarseTask c;
+  c.spec = spec;
+  c.mesh = std::move(mesh);
+  const std::vector<int32_t> fixed = NodesBelow(c.mesh.nodes, 0, spec.fixed_below_x);
+  c.manipulated_node = NearestBoundaryNode(c.mesh, c.mesh.nodes, spec.manipulated_point);
+  if (c.mesh.nodes(0, c.manipulated_node) < spec.fixed_below_x)
+    throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
+  c.model = std::make_unique<MsmModel>(BuildMsmModel(c.mesh, spec.params, fixed, {c.manipulated_node}));
+  c.setup.model = c.model.get();
+  c.setup.state = MakeRestState(*c.model);
+  // the feature: its image in the model, a point of its surface
+  c.setup.feature = EmbedOnSurface(c.mesh, c.mesh.nodes, spec.feature_point, kTableClearance);
+  c.setup.target = spec.target;
+  return c;
+}
+
+}  // namespace softservo
