@@ -121,7 +121,9 @@ struct Scenario {
   // [m] e(0) = x_f - x_des; required (/task/initial_error_mm): NaN until set
   Eigen::Vector3d initial_error = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   // [m] x_f^des, absolute, table frame (/task/desired_mm); empty: from e(0) (run: the
-  // settled truth's feature - e(0); rig: the first valid observed feature - e(0))
+  // settled truth's feature - e(0); rig: the first valid observed feature - e(0)). The
+  // two keys as the file gives them: the task's target, one value, is made of them by
+  // ScenarioTask (tools/scenario.h; core/task/target.h)
   std::optional<Eigen::Vector3d> desired;
   // loop
   LoopConfig loop;
