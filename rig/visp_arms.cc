@@ -109,18 +109,21 @@ class ViperKinematics {
 
 class KinematicArm final : public Arm {
  public:
-  explicit KinematicArm(const ArmMount& mount) : kin_(mount, vpViper850()), q_(ToVisp(mount.q_home)) {
+  explicit KinematicArm(const ArmMount& mount)
+      : kin_(mount, vpViper850()), q_(ToVisp(mount.q_home)), read_only_(mount.read_only) {
     kin_.model().get_fMe(q_, target_);
   }
   std::string Name() const override { return "kinematic"; }
   void SetTipVelocity(const Eigen::Vector3d& v_b) override {
     std::lock_guard<std::mutex> lock(mutex_);
+    if (read_only_) throw ArmError(kReadOnly);
     if (stopped_.load()) throw ArmError("kinematic arm: stopped");
     v_ = v_b;
     w_.setZero();
   }
   void SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) override {
     std::lock_guard<std::mutex> lock(mutex_);
+    if (read_only_) throw ArmError(kReadOnly);
     if (stopped_.load()) throw ArmError("kinematic arm: stopped");
     v_ = v_b;
     w_ = w_b;
@@ -195,9 +198,11 @@ class KinematicArm final : public Arm {
   static constexpr double kMaxSubstep = 1e-3;  // [s]
   static constexpr int kNewtonSteps = 8;
   static constexpr double kReached = 1e-13;  // [m, rad] the pose error a Newton step ends
+  static constexpr const char* kReadOnly = "kinematic: made to read poses only (ArmMount::read_only): not moved";
   ViperKinematics kin_;
   mutable std::mutex mutex_;  // q_, v_, w_
   vpColVector q_;
+  const bool read_only_;
   vpHomogeneousMatrix target_;  // the flange's, in the arm's reference frame
   Eigen::Vector3d v_ = Eigen::Vector3d::Zero();
   Eigen::Vector3d w_ = Eigen::Vector3d::Zero();  // [rad/s] b
@@ -239,12 +244,15 @@ template <class Robot>
 class ViperRobotArm final : public Arm {
  public:
   ViperRobotArm(std::unique_ptr<Robot> robot, const ArmMount& mount, std::string name)
-      : robot_(std::move(robot)), kin_(mount, *robot_), name_(std::move(name)) {
-    robot_->setRobotState(vpRobot::STATE_VELOCITY_CONTROL);
+      : robot_(std::move(robot)), kin_(mount, *robot_), name_(std::move(name)), read_only_(mount.read_only) {
+    // (read only: left in the state the driver starts in, STATE_STOP; its joints are read
+    // while the operator jogs the arm)
+    if (!read_only_) robot_->setRobotState(vpRobot::STATE_VELOCITY_CONTROL);
   }
   ~ViperRobotArm() override { Stop(); }
   std::string Name() const override { return name_; }
   void SetTipVelocity(const Eigen::Vector3d& v_b) override {
+    RefuseIfReadOnly();
     if (stopped_.load()) throw ArmError(name_ + ": stopped");
     robot_->setVelocity(vpRobot::REFERENCE_FRAME, kin_.Twist(v_b));
     std::lock_guard<std::mutex> lock(v_mutex_);
@@ -254,6 +262,7 @@ class ViperRobotArm final : public Arm {
   // next command, as the linear command is)
   void SetTipTwist(const Eigen::Vector3d& v_b, const Eigen::Vector3d& w_b) override {
     if (w_b.isZero()) return SetTipVelocity(v_b);
+    RefuseIfReadOnly();
     if (stopped_.load()) throw ArmError(name_ + ": stopped");
     robot_->setVelocity(vpRobot::ARTICULAR_FRAME, kin_.JointVelocity(ReadJoints(), v_b, w_b));
     std::lock_guard<std::mutex> lock(v_mutex_);
@@ -267,6 +276,7 @@ class ViperRobotArm final : public Arm {
   ArmJoints Joints() override { return kin_.Joints(ReadJoints()); }
   void Stop() noexcept override {
     stopped_.store(true);
+    if (read_only_) return;  // (never moved: nothing to stop, and the operator's jog is left alone)
     try {
       robot_->setVelocity(vpRobot::REFERENCE_FRAME, vpColVector(6, 0.0));
       robot_->setRobotState(vpRobot::STATE_STOP);
@@ -281,6 +291,9 @@ class ViperRobotArm final : public Arm {
   }
 
  private:
+  void RefuseIfReadOnly() const {
+    if (read_only_) throw ArmError(name_ + ": made to read poses only (ArmMount::read_only): not moved");
+  }
   vpColVector ReadJoints() {
     vpColVector q;
     robot_->getPosition(vpRobot::ARTICULAR_FRAME, q);
@@ -293,6 +306,7 @@ class ViperRobotArm final : public Arm {
   mutable std::mutex v_mutex_;  // v_ (LastCommand comes from any thread)
   Eigen::Vector3d v_ = Eigen::Vector3d::Zero();  // [m/s] b, the velocity the robot holds
   std::atomic<bool> stopped_{false};
+  const bool read_only_;
   WallPacer pacer_;
 };
 

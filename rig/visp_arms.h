@@ -35,6 +35,10 @@ struct ArmMount {
   Eigen::Isometry3d eMc = Eigen::Isometry3d::Identity();      // the stick tip's frame on the flange
   Eigen::VectorXd q_home;  // (6) [rad] the start of the kinematic arm and of the simulator
   std::vector<JointRange> joint_limits;  // narrower limits than the kinematic model's (the operator's)
+  // poses only: the arm is read (TipPose, Joints), never moved — the driver is never put in
+  // a motion state (an operator jogs the arm: calibrate --table-points / --pivot on the arm);
+  // SetTipVelocity / SetTipTwist throw ArmError, Stop() sends nothing to the driver
+  bool read_only = false;
 };
 
 // The home joints of a simulated Viper 850 holding a stick: the flange 0.49 m ahead of the

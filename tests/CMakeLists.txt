@@ -157,6 +157,10 @@ if(TARGET softservo::rig_calibration)
   if(TARGET softservo_rig_visp)
     add_test(NAME calibrate_guards_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_guards_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
     set_tests_properties(calibrate_guards_test PROPERTIES LABELS "camera" TIMEOUT 600)
+    # --pivot / --table-points with the poses read from a simulated arm the tests jog, on a
+    # pseudo-terminal; the refusals (no terminal, too few poses, collinear, one axis)
+    add_test(NAME calibrate_poses_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/calibrate_poses_test.sh $<TARGET_FILE:softservo>)
+    set_tests_properties(calibrate_poses_test PROPERTIES LABELS "unit" TIMEOUT 300)
   endif()
 endif()
 # docs/commands.md#record: record a camera run, replay it bit for bit, reject broken sessions

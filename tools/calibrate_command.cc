@@ -674,7 +674,10 @@ void AddCalibrateCommand(CLI::App& app) {
   // the arm-only steps, X_b_table and X_e_tip (tools/calibrate_points.h)
   const std::shared_ptr<CalibratePointsOptions> points = AddCalibratePointsOptions(*cmd);
   for (CLI::Option* step : {points->table_option, points->pivot_option}) step->excludes(simulate)->excludes(views)->excludes(capture);
-  cmd->add_option("--arm", opt->arm, "With --capture, the arm: " + devices::Help(devices::Arms()))->needs(capture);
+  // (--arm also names the arm --table-points / --pivot read their poses from: checked there)
+  CLI::Option* arm = cmd->add_option("--arm", opt->arm, "With --capture (which moves it) or --table-points / --pivot "
+                                                        "without a FILE (which only read its poses), the arm: " +
+                                                            devices::Help(devices::Arms()));
   const devices::Filter<FrameSource> live = [](const devices::CameraEntry& e) {
     return e.source != devices::Source::kRecorded;
   };
@@ -718,12 +721,19 @@ void AddCalibrateCommand(CLI::App& app) {
   cmd->add_option("--set", opt->overrides, "Override a scenario key: /json/pointer=value (repeatable)");
   cmd->add_option("--cache", opt->cache_dir, "Mesh cache folder (default $SOFTSERVO_CACHE or ~/.cache/softservo)");
   cmd->add_flag("--quiet,-q", opt->quiet, "No progress output");
-  cmd->callback([opt, points] {
+  cmd->callback([opt, points, arm] {
     if (opt->simulate.empty() && opt->views.empty() && !opt->capture && !points->Given()) {
-      std::cerr << "softservo calibrate: give --simulate SCENARIO, --views DIR, --capture, --table-points FILE or --pivot FILE\n";
+      std::cerr << "softservo calibrate: give --simulate SCENARIO, --views DIR, --capture, --table-points [FILE] or "
+                   "--pivot [FILE]\n";
       throw CLI::RuntimeError(2);
     }
-    const int code = points->Given() ? RunCalibratePoints(*points, opt->out, opt->quiet) : RunCalibrate(*opt);
+    if (arm->count() > 0 && !opt->capture && !points->Given()) {
+      std::cerr << "softservo calibrate: --arm: expected with --capture, or with --table-points / --pivot (the poses "
+                   "read from the arm)\n";
+      throw CLI::RuntimeError(2);
+    }
+    const int code = points->Given() ? RunCalibratePoints(*points, opt->out, arm->count() > 0 ? opt->arm : "", opt->quiet)
+                                     : RunCalibrate(*opt);
     if (code != 0) throw CLI::RuntimeError(code);
   });
 }

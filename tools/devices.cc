@@ -192,9 +192,14 @@ template Choice<ForceSource> Find<ForceSource>(const std::vector<ForceEntry>&, c
                                   const Filter<ForceSource>&);
 
 std::string TestFaultRefusal(const Choice<Arm>& arm) {
-  if (!arm.real() || test_seams::RigTestFaultSpec().empty()) return "";
-  return "--arm " + std::string(arm.entry->name) + " with $SOFTSERVO_TEST_RIG_FAULT=" + test_seams::RigTestFaultSpec() +
-         ": the tests' fault injection is for the simulated arms only (unset it)";
+  if (!arm.real()) return "";
+  if (!test_seams::RigTestFaultSpec().empty())
+    return "--arm " + std::string(arm.entry->name) + " with $SOFTSERVO_TEST_RIG_FAULT=" + test_seams::RigTestFaultSpec() +
+           ": the tests' fault injection is for the simulated arms only (unset it)";
+  if (!test_seams::TestJogSpec().empty())
+    return "--arm " + std::string(arm.entry->name) + " with $SOFTSERVO_TEST_JOG=" + test_seams::TestJogSpec() +
+           ": the tests' jog is for the simulated arms only (unset it)";
+  return "";
 }
 
 std::unique_ptr<Arm> MakeArm(const Choice<Arm>& choice, const Parts& parts) {
@@ -202,8 +207,13 @@ std::unique_ptr<Arm> MakeArm(const Choice<Arm>& choice, const Parts& parts) {
   // the tests' faults never reach a real arm: refused before its driver is looked for
   if (const std::string why = TestFaultRefusal(choice); !why.empty()) throw DeviceError(why);
   if (!e.built()) throw DeviceError(BuildRefusal(choice, "--arm"));
-  std::unique_ptr<Arm> arm = e.make(parts, choice.argument);
+  // the tests' jog of a simulated arm that reads poses only: made movable, wrapped read-only
+  const bool jog = !e.real() && parts.mount.read_only && !test_seams::TestJogSpec().empty();
+  Parts movable;
+  if (jog) movable = parts, movable.mount.read_only = false;
+  std::unique_ptr<Arm> arm = e.make(jog ? movable : parts, choice.argument);
   if (e.real()) return arm;
+  if (jog) arm = test_seams::WrapSimulatedArmForTestJog(std::move(arm));
   return test_seams::WrapSimulatedArmForTestFault(std::move(arm));
 }
 
@@ -222,6 +232,18 @@ rig::ArmMount PlaceArm(const Eigen::Vector3d& tip_b, const Eigen::Vector3d& stic
   return rig::PlaceViper850(tip_b, stick_b, stick_length_m);
 #else
   (void)tip_b, (void)stick_b, (void)stick_length_m;
+  throw DeviceError("--arm: " + std::string(kNoVispArms));
+#endif
+}
+
+rig::ArmMount FlangeMount(bool read_only) {
+#ifdef SOFTSERVO_HAVE_VISP_ARMS
+  rig::ArmMount mount;
+  mount.q_home = rig::Viper850HomeJoints();
+  mount.read_only = read_only;
+  return mount;
+#else
+  (void)read_only;
   throw DeviceError("--arm: " + std::string(kNoVispArms));
 #endif
 }

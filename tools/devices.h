@@ -133,8 +133,8 @@ std::string CheckParts(const Choice<Device>& choice, const Parts& parts) {
   return choice.entry->check_parts ? choice.entry->check_parts(parts) : "";
 }
 
-// "" or why the tests' fault injection refuses this arm: $SOFTSERVO_TEST_RIG_FAULT set
-// and the arm real hardware.
+// "" or why the tests' seams refuse this arm: $SOFTSERVO_TEST_RIG_FAULT (the fault
+// injection) or $SOFTSERVO_TEST_JOG (the jog of a simulated arm) set and the arm real hardware.
 std::string TestFaultRefusal(const Choice<Arm>& arm);
 
 // "kinematic: vpViper850 model ...; viper850-sim: ...": the choices for --help.
@@ -144,7 +144,8 @@ std::string Help(const std::vector<Entry<Device>>& table, const FilterArg<Device
 // The device, from its entry. DeviceError if this build cannot make it. An arm goes
 // through the tests' fault seam (tools/test_seams.h) only when it is not real hardware:
 // with $SOFTSERVO_TEST_RIG_FAULT set a real arm is refused here, before its driver is
-// opened, whatever the command.
+// opened, whatever the command. A simulated arm asked to read poses only
+// (ArmMount::read_only) goes through the tests' jog seam when $SOFTSERVO_TEST_JOG is set.
 std::unique_ptr<Arm> MakeArm(const Choice<Arm>& choice, const Parts& parts);
 std::unique_ptr<FrameSource> MakeCamera(const Choice<FrameSource>& choice, const Parts& parts);
 std::unique_ptr<ForceSource> MakeForce(const Choice<ForceSource>& choice, const Parts& parts);
@@ -153,6 +154,10 @@ std::unique_ptr<ForceSource> MakeForce(const Choice<ForceSource>& choice, const 
 // simulated one stands to hold its stick's tip at `tip_b` along `stick_b`, and the ball its
 // tip can reach (rig/visp_arms.h). DeviceError without ViSP's arms in this build.
 rig::ArmMount PlaceArm(const Eigen::Vector3d& tip_b, const Eigen::Vector3d& stick_b, double stick_length_m);
+// The arm in its own base frame with the flange as its tool (eMc the identity: TipPose is
+// the flange's pose, X_be), a simulated one at its home joints; `read_only`:
+// ArmMount::read_only. DeviceError without ViSP's arms in this build.
+rig::ArmMount FlangeMount(bool read_only);
 rig::ArmReach ArmReach(const rig::ArmMount& mount);
 
 }  // namespace softservo::devices

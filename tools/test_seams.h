@@ -32,4 +32,21 @@ std::string RigTestFaultSpec();  // the variable's value ("" when unset)
 std::unique_ptr<Arm> WrapSimulatedArmForTestFault(std::unique_ptr<Arm> arm);
 void RigFrameTestFault(int steps_done, double dt);
 
+// $SOFTSERVO_TEST_JOG=FILE (`softservo calibrate --table-points` / `--pivot` on an arm,
+// tests/tools/calibrate_poses_test.sh): the operator's jog of a simulated arm between the
+// poses the command reads. FILE is {"moves": [{"move_mm": [x, y, z], "turn_deg": [x, y, z],
+// "about_mm": [x, y, z]}, ...]} (each key optional, default zeros): before the command
+// asks for pose k, the arm is driven to its start pose X0 turned by the rotation vector
+// turn_deg (base frame) about the point about_mm of X0's frame (the flange: a stick's tip
+// held on a pivot) and moved by move_mm (base frame) — by the seam's own velocity commands
+// on the arm, as a pendant would; the command itself only reads poses. Confined as the
+// faults are: MakeArm (tools/devices.h) gives an arm made to read poses only
+// (ArmMount::read_only) the motion back only when it is simulated, wrapped so that the
+// command still cannot move it; a real arm is refused while the variable is set.
+std::string TestJogSpec();  // the variable's value ("" when unset)
+std::unique_ptr<Arm> WrapSimulatedArmForTestJog(std::unique_ptr<Arm> arm);
+// Drives a wrapped arm to the move for pose `pose_index` (0-based), if FILE has one; does
+// nothing to any other arm. Throws ArmError (a bad FILE, a pose not reached).
+void JogBeforePose(Arm& arm, int pose_index);
+
 }  // namespace softservo::test_seams

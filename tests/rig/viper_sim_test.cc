@@ -5,6 +5,8 @@
 //   * it follows a commanded tip velocity within 2 % over 1 s;
 //   * Stop() halts it: 20 mm/s for 0.5 s, Stop(), then the tip moves < 0.1 mm over the
 //     0.5 s after a settling time of 0.1 s (ten of its periods);
+//   * made to read poses only (ArmMount::read_only), it is never put in velocity control:
+//     a velocity is refused and the tip stays where it stood;
 //   * the workspace box is predicted over the hold of a command (until the watchdog's stop,
 //     10 frames + its poll), not one frame: 20 mm/s from 1 mm inside a face is refused and
 //     the tip stays put.
@@ -43,6 +45,19 @@ TEST(ViperSimArm, FollowsTheCommandedVelocityWithinTwoPercent) {
   EXPECT_GE(elapsed, 1.0);
   EXPECT_LT((moved - v * elapsed).norm(), 0.02 * (v * elapsed).norm())
       << moved.transpose() * 1e3 << " mm in " << elapsed << " s";
+}
+
+TEST(ViperSimArm, ReadOnlyRefusesMotionAndStaysPut) {
+  ArmMount mount = PlaceViper850(kTip, kStick, 0.25);
+  mount.read_only = true;
+  auto arm = MakeViperSimArm(mount);
+  const Eigen::Isometry3d start = arm->TipPose();
+  EXPECT_LT((start.translation() - kTip).norm(), 1e-6);
+  EXPECT_THROW(arm->SetTipVelocity(Eigen::Vector3d(0.02, 0, 0)), ArmError);
+  EXPECT_THROW(arm->SetTipTwist(Eigen::Vector3d::Zero(), Eigen::Vector3d(0, 0, 0.1)), ArmError);
+  Sleep(0.3);  // thirty of the simulator's periods
+  EXPECT_LT((arm->TipPose().translation() - start.translation()).norm(), 1e-9);
+  arm->Stop();
 }
 
 // The arm comes behind its driver thread (rig/timed_arm.h), the stop served on it.

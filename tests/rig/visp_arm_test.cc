@@ -24,6 +24,27 @@ TEST(KinematicArm, PlacedAtTheTipWithTheStick) {
   EXPECT_LT((arm->StickDirection() - kStick).norm(), 1e-12);
 }
 
+// An arm made to read poses only (ArmMount::read_only: calibrate --table-points / --pivot
+// on the arm): its poses are the arm's, every motion command is refused, nothing moves it.
+TEST(KinematicArm, ReadOnlyReadsPosesAndRefusesMotion) {
+  ArmMount mount = PlaceViper850(kTip, kStick, 0.25);
+  auto movable = MakeKinematicArm(mount);
+  mount.read_only = true;
+  auto arm = MakeKinematicArm(mount);
+  EXPECT_EQ(arm->TipPose().matrix(), movable->TipPose().matrix());
+  try {
+    arm->SetTipVelocity(Eigen::Vector3d(0.01, 0, 0));
+    ADD_FAILURE() << "a read-only arm took a velocity";
+  } catch (const ArmError& e) {
+    EXPECT_NE(std::string(e.what()).find("made to read poses only"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(arm->SetTipTwist(Eigen::Vector3d::Zero(), Eigen::Vector3d(0, 0, 0.1)), ArmError);
+  arm->Wait(1.0);
+  arm->Stop();
+  EXPECT_EQ(arm->TipPose().matrix(), movable->TipPose().matrix());
+  EXPECT_TRUE(arm->LastCommand().isZero());
+}
+
 TEST(KinematicArm, FollowsTheCommandedVelocity) {
   auto arm = MakeKinematicArm(PlaceViper850(kTip, kStick, 0.25));
   const Eigen::Vector3d v(0.02, -0.01, 0.015);

@@ -2,8 +2,8 @@
 // hardware; an unknown name, an ill-formed argument and a folder without a session
 // refused with the registered choices; the tests' fault seam confined to the simulated
 // arms (a real arm refused while $SOFTSERVO_TEST_RIG_FAULT is set, before its driver is
-// looked for; a simulated one wrapped by it); the RealSense's options read and checked by
-// its entry alone.
+// looked for; a simulated one wrapped by it), and the tests' jog to the simulated arms
+// made to read poses only; the RealSense's options read and checked by its entry alone.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -13,6 +13,7 @@
 #include <set>
 
 #include "tools/devices.h"
+#include "tools/test_seams.h"
 
 namespace softservo::devices {
 namespace {
@@ -123,6 +124,44 @@ TEST(Devices, TheTestFaultSeamNeverReachesARealArm) {
     EXPECT_NO_THROW(plain->SetTipVelocity(Eigen::Vector3d(0.01, 0, 0)));
   }
   ::unsetenv("SOFTSERVO_TEST_RIG_FAULT");
+}
+
+// The tests' jog ($SOFTSERVO_TEST_JOG, tools/test_seams.h) moves only a simulated arm made
+// to read poses only, which the command still cannot move; a real arm is refused.
+TEST(Devices, TheTestJogMovesOnlyASimulatedReadOnlyArm) {
+  const std::string jog = ::testing::TempDir() + "/devices_test.jog";
+  {
+    std::ofstream f(jog);
+    f << R"({"moves": [{}, {"move_mm": [10, 0, 0]}]})";
+  }
+  ::setenv("SOFTSERVO_TEST_JOG", jog.c_str(), 1);
+  Parts parts;
+  EXPECT_THAT(TestFaultRefusal(Find(Arms(), "--arm", "viper850")), HasSubstr("the tests' jog is for the simulated arms only"));
+  EXPECT_THROW(MakeArm(Find(Arms(), "--arm", "viper850"), parts), DeviceError);
+  const Choice<Arm> kinematic = Find(Arms(), "--arm", "kinematic");
+  if (kinematic.entry->built()) {
+    parts.mount = FlangeMount(/*read_only=*/true);
+    std::unique_ptr<Arm> arm = MakeArm(kinematic, parts);
+    const Eigen::Vector3d start = arm->TipPose().translation();
+    EXPECT_THROW(arm->SetTipVelocity(Eigen::Vector3d(0.01, 0, 0)), ArmError);  // (not by the command)
+    test_seams::JogBeforePose(*arm, 0);
+    EXPECT_LT((arm->TipPose().translation() - start).norm(), 1e-9);
+    test_seams::JogBeforePose(*arm, 1);
+    EXPECT_LT((arm->TipPose().translation() - start - Eigen::Vector3d(0.01, 0, 0)).norm(), 1e-9);
+    // a movable arm is not the jog's, nor is a read-only one without the variable
+    parts.mount.read_only = false;
+    std::unique_ptr<Arm> movable = MakeArm(kinematic, parts);
+    const Eigen::Vector3d at = movable->TipPose().translation();
+    test_seams::JogBeforePose(*movable, 1);
+    EXPECT_EQ(movable->TipPose().translation(), at);
+    ::unsetenv("SOFTSERVO_TEST_JOG");
+    parts.mount.read_only = true;
+    std::unique_ptr<Arm> still = MakeArm(kinematic, parts);
+    test_seams::JogBeforePose(*still, 1);
+    EXPECT_EQ(still->TipPose().translation(), start);
+    EXPECT_THROW(still->SetTipVelocity(Eigen::Vector3d(0.01, 0, 0)), ArmError);
+  }
+  ::unsetenv("SOFTSERVO_TEST_JOG");
 }
 
 }  // namespace

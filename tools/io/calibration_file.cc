@@ -36,7 +36,7 @@ const std::vector<std::string> kEyeToHandEntries = {
 const std::vector<std::string> kTablePointsEntries = {"X_b_table", "table_points"};
 const std::vector<std::string> kPivotEntries = {"X_e_tip", "pivot"};
 
-void MergeCalibrationFile(const std::string& path, const nlohmann::json& entries, const std::vector<std::string>& owned) {
+nlohmann::json ReadCalibrationToMerge(const std::string& path) {
   nlohmann::json doc = nlohmann::json::object();
   std::error_code ec;
   if (std::filesystem::exists(path, ec)) {
@@ -53,6 +53,11 @@ void MergeCalibrationFile(const std::string& path, const nlohmann::json& entries
         doc.value("version", nlohmann::json()) != 1)
       Fail(path, "", "not a softservo-calibration file of version 1 (nothing written; remove it or choose another --out)");
   }
+  return doc;
+}
+
+void MergeCalibrationFile(const std::string& path, const nlohmann::json& entries, const std::vector<std::string>& owned) {
+  nlohmann::json doc = ReadCalibrationToMerge(path);
   for (const std::string& key : owned) doc.erase(key);
   for (const auto& [key, value] : entries.items()) doc[key] = value;
   doc["format"] = "softservo-calibration";

@@ -50,6 +50,9 @@ extern const std::vector<std::string> kPivotEntries;        // X_e_tip, pivot
 // "format" and "version". Throws std::runtime_error naming the file and what is wrong
 // (io::IoError when the write fails).
 void MergeCalibrationFile(const std::string& path, const nlohmann::json& entries, const std::vector<std::string>& owned);
+// The file MergeCalibrationFile would merge into: its JSON (an empty object when it does
+// not exist), or the same error (a step that takes poses from an arm checks it first).
+nlohmann::json ReadCalibrationToMerge(const std::string& path);
 
 // A rigid transform at `pointer` of `doc` (4 rows of 4 numbers; checks as below). Throws
 // std::runtime_error "path: pointer: expected ..., got ...".
