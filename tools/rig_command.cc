@@ -815,7 +815,7 @@ struct LabEnd {
 int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario& scenario,
                      const std::optional<io::Calibration>& calibration,
                      bool box_given, std::unique_ptr<rig::SessionReader> session, const fs::path& out, const nlohmann::json& resolved,
-                     double wall_start) {
+                     double wall_start, const nlohmann::json* plan) {
   auto log = [&](const std::string& line) {
     if (!opt.quiet) std::cerr << "[" << scenario.name << " rig] " << line << "\n";
   };
@@ -894,6 +894,7 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   nlohmann::json summary = io::SummaryJson(result, loop_wall, simulated, scenario.seed, io::Sha256Hex(resolved.dump()),
                                            SoftservoVersion());
   summary["scenario"] = scenario.name;
+  if (plan) summary["plan"] = *plan;  // (the plan before motion, as `run --plan` stores it)
   summary["controller"] = ControllerName(scenario.loop.controller);
   summary["setup_wall_s"] = loop_start - wall_start;
   summary["threads"] = scenario.loop.threads;
@@ -950,9 +951,10 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
 // for any with --require-feasible; after the scenario's and the calibration's checks and
 // before the build's limits and any device. A task the plan predicts infeasible is refused:
 // the folder gets config.json and summary.json (status "refused", the plan), exit 5.
-// -1 to go on (the plan feasible, or not asked for), else the exit code (message printed).
+// -1 to go on (the plan feasible, kept in `kept` for the run's summary, or not asked for),
+// else the exit code (message printed).
 int RefuseInfeasible(const RigOptions& opt, const RigChoices& c, const Scenario& scenario,
-                     const nlohmann::json& resolved) {
+                     const nlohmann::json& resolved, std::optional<nlohmann::json>& kept) {
   if (!RefusesInfeasible(RealArm(c), opt.allow_infeasible, opt.require_feasible)) return -1;
   const double wall_start = Now();
   PlanGate plan;
@@ -964,7 +966,10 @@ int RefuseInfeasible(const RigOptions& opt, const RigChoices& c, const Scenario&
   } catch (const std::exception& e) {
     return Refuse(std::string("the plan before motion failed: ") + e.what(), 3);
   }
-  if (plan.feasible) return -1;
+  if (plan.feasible) {
+    kept = std::move(plan.plan);
+    return -1;
+  }
   const std::string why = plan.refusal + (RealArm(c) ? " (a real arm; --allow-infeasible to run it anyway)"
                                                      : " (--require-feasible)");
   const fs::path out(opt.out);
@@ -1014,7 +1019,8 @@ int RunRig(const RigOptions& opt) {
                   "/robot/workspace_max_mm [mm, table frame] around the object, got the unbounded default): a real arm "
                   "moves only inside a box the lab chose",
                   kRefused);
-  if (const int code = RefuseInfeasible(opt, choices, *loaded, resolved); code >= 0) return code;
+  std::optional<nlohmann::json> plan;  // the plan before motion, when one was made
+  if (const int code = RefuseInfeasible(opt, choices, *loaded, resolved, plan); code >= 0) return code;
   if (const int code = CheckBuild(choices); code != 0) return code;
   if (!opt.record.empty() && choices.camera.from(Source::kLab)) {
     if (const std::string why = RecordRefusal(*loaded, opt.record); !why.empty()) {
@@ -1044,6 +1050,7 @@ int RunRig(const RigOptions& opt) {
     nlohmann::json s = io::SummaryJson(r, Now() - wall_start, 0.0, loaded->seed, io::Sha256Hex(resolved.dump()),
                                        SoftservoVersion());
     s["scenario"] = loaded->name;
+    if (plan) s["plan"] = *plan;
     io::WriteFileAtomic((out / "summary.json").string(), s.dump(2) + "\n");
   };
   signals::SetStopAction([&](int sig) {  // (until the loop starts; the arm has not moved)
@@ -1054,7 +1061,8 @@ int RunRig(const RigOptions& opt) {
   int code = 0;
   try {
     io::WriteFileAtomic((out / "config.json").string(), resolved.dump(2) + "\n");
-    code = RunRigExperiment(opt, choices, *loaded, calibration, box_given, std::move(session), out, resolved, wall_start);
+    code = RunRigExperiment(opt, choices, *loaded, calibration, box_given, std::move(session), out, resolved, wall_start,
+                            plan ? &*plan : nullptr);
   } catch (const std::exception& e) {
     signals::ClearStopAction();
     const bool refused = dynamic_cast<const RigRefusal*>(&e) != nullptr;

@@ -5,7 +5,8 @@
 # have to be flattened) with exit 5 and a summary saying so (status "refused", the plan's
 # reason, zero frames, no timeseries.csv) before the truth is built or a frame run, and
 # runs a feasible one; `rig` refuses it likewise with --require-feasible on a simulated arm
-# and by default on a real one (before any device is opened); a sweep file's /plan passes
+# and by default on a real one (before any device is opened), and a rig run that goes
+# ahead stores the plan `softservo plan` gives (its wall times and the plan.vtu it names aside); a sweep file's /plan passes
 # --plan to every run. Small models (coarse 600, truth 1500 nodes).
 set -u
 bin="$1"; src="$2"
@@ -88,6 +89,25 @@ grep -q "softservo rig: refused: the plan predicts the task infeasible" "$tmp/er
 [[ "$(field "$tmp/rig/summary.json" status)" == '"refused"' && "$(field "$tmp/rig/summary.json" frames)" -eq 0 ]] \
   || fail "rig refused: summary $(cat "$tmp/rig/summary.json")"
 [[ "$(field "$tmp/rig/summary.json" plan/feasible)" == "false" ]] || fail "rig refused: the plan not in the summary"
+# a rig run that goes ahead stores its plan in summary.json, as `run --plan` does: the
+# plan `softservo plan` gives for the same scenario (wall times aside, and the
+# deformation_vtu plan.json names beside it: only `plan` writes that file)
+"$bin" rig "$tmp/tiny.json" --out "$tmp/rig-ok" "${cache[@]}" --arm kinematic --camera virtual --require-feasible -q \
+  >"$tmp/out" 2>"$tmp/err" </dev/null || fail "rig --require-feasible, feasible: $(cat "$tmp/err")"
+"$bin" plan "$tmp/tiny.json" --out "$tmp/tiny-plan.json" "${cache[@]}" -q >"$tmp/out" 2>"$tmp/err" \
+  || fail "plan tiny.json: $(cat "$tmp/err")"
+/usr/bin/python3 - "$tmp/rig-ok/summary.json" "$tmp/tiny-plan.json" <<'PY' || fail "rig's stored plan: $(cat "$tmp/rig-ok/summary.json")"
+import json, sys
+s, plan = json.load(open(sys.argv[1])), json.load(open(sys.argv[2]))
+assert s["frames"] > 0 and s["status"] != "refused", (s["frames"], s["status"])
+stored = dict(s["plan"])
+assert plan.pop("deformation_vtu") == "tiny-plan.vtu" and "deformation_vtu" not in stored
+for p in (stored, plan):
+    for k in ("time_s", "build_time_s"):  # wall times
+        del p[k]
+assert stored == plan, {k: (stored.get(k), plan.get(k)) for k in set(stored) | set(plan) if stored.get(k) != plan.get(k)}
+print("predict_cli_test: rig went ahead after %d frames with the plan of softservo plan (%s)" % (s["frames"], plan["reason"]))
+PY
 I='[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]'
 echo "{\"format\": \"softservo-calibration\", \"version\": 1, \"X_bc\": [[1,0,0,0],[0,1,0,0],[0,0,1,0.5],[0,0,0,1]],
   \"X_b_table\": $I, \"X_e_tip\": $I}" > "$tmp/c.json"
