@@ -20,6 +20,7 @@ class ExactArm final : public Arm {
   void SetTipVelocity(const Eigen::Vector3d& v) override {
     {  // a command that hangs until released
       std::unique_lock<std::mutex> lock(hang_mutex);
+      if (hang_commands) ++hung_commands;
       hang_changed.wait(lock, [&] { return !hang_commands; });
     }
     std::lock_guard<std::mutex> lock(mutex);
@@ -57,6 +58,7 @@ class ExactArm final : public Arm {
     return {q, Eigen::Vector3d::Constant(-1), Eigen::Vector3d::Constant(1)};
   }
   void Stop() noexcept override {
+    hung_commands_at_stop.store(hung_commands.load());
     std::lock_guard<std::mutex> lock(mutex);
     velocity.setZero();
     stopped = true;
@@ -75,6 +77,8 @@ class ExactArm final : public Arm {
   std::mutex hang_mutex;
   std::condition_variable hang_changed;
   bool hang_reads = false, hang_commands = false;
+  std::atomic<int> hung_commands{0};           // commands that entered a hang
+  std::atomic<int> hung_commands_at_stop{-1};  // hung_commands when Stop last came (-1: never)
 };
 
 class ScriptedForce final : public ForceSource {

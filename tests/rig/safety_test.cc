@@ -394,33 +394,53 @@ TEST(RigBackend, BoxPredictedOverTheHoldOfAnArmInWallTime) {
 // the ViSP robots come): the loop's call returns after the timeout, the run stops, and
 // the stop's reason says the stop could not reach the driver (the hardware E-stop is the
 // guard); nothing deadlocks: the backend and the arm are destroyed while the call hangs.
+// What it checks needs the stop to come while the command hangs. A loaded machine may
+// stall the test longer than the watchdog's period between its two commands (or a read on
+// the driver thread past its timeout): the watchdog then stops the arm before the second
+// command reaches the driver. The driver records which came first (hung_commands_at_stop:
+// no command had hung when its Stop came); only that case is tried again, up to
+// kAttempts times, each printed. A stop delivered beside the hung call (the bug this
+// catches) has a hung command before it and fails at once.
 TEST(RigBackend, HungCommandOnADriverThreadReportsTheStopUndeliverable) {
-  Parts p;
-  auto driver = std::make_unique<ExactArm>();
-  ExactArm& exact = *driver;
-  auto arm = std::make_unique<TimedArm>(std::move(driver), 5.0);
-  RigParts parts = p.rig();
-  parts.arm = arm.get();
-  auto b = std::make_unique<RigBackend>(parts, Box(0.1), 0.01);  // (the arm's timeout: the watchdog's 0.1 s)
-  EXPECT_EQ(arm->timeout_s(), b->watchdog_s());
-  b->Act(Eigen::Vector3d(0.01, 0, 0), 0.01);
-  exact.HangCommands(true);
-  const Clock::time_point t0 = Clock::now();
-  EXPECT_NO_THROW(b->Act(Eigen::Vector3d(0.01, 0, 0), 0.01));
-  std::printf("hung command: the loop's call returned after %.3f s (timeout %.3f s)\n", Since(t0), b->watchdog_s());
-  EXPECT_TRUE(b->SafetyStopped());
-  const SafetyStopKind kind = b->stop().kind;
-  EXPECT_TRUE(kind == SafetyStopKind::kWatchdog || kind == SafetyStopKind::kDriverError) << b->Fault();
-  EXPECT_NE(b->Fault().find("the stop has not reached the driver: its driver thread is inside SetTipVelocity"),
-            std::string::npos)
-      << b->Fault();
-  EXPECT_NE(b->Fault().find("only the hardware E-stop stops the arm now"), std::string::npos) << b->Fault();
-  EXPECT_FALSE(exact.stopped);  // (nothing called it beside the hung call)
-  EXPECT_FALSE(arm->LastCommand().isZero());  // what the driver still holds
-  b.reset();
-  arm.reset();  // (returns at once: the thread is left to its call, the arm with it)
-  exact.HangCommands(false);  // released: the thread serves the stop, ends, destroys the arm
-  std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  constexpr int kAttempts = 5;
+  SafetyLimits limits = Box(0.1);
+  limits.watchdog_frames = 50;  // 0.5 s at 10 ms frames: the arm's timeout too
+  for (int attempt = 1;; ++attempt) {
+    Parts p;
+    auto driver = std::make_unique<ExactArm>();
+    ExactArm& exact = *driver;
+    auto arm = std::make_unique<TimedArm>(std::move(driver), 5.0);
+    RigParts parts = p.rig();
+    parts.arm = arm.get();
+    auto b = std::make_unique<RigBackend>(parts, limits, 0.01);  // (the arm's timeout: the watchdog's)
+    EXPECT_EQ(arm->timeout_s(), b->watchdog_s());
+    b->Act(Eigen::Vector3d(0.01, 0, 0), 0.01);
+    exact.HangCommands(true);
+    const Clock::time_point t0 = Clock::now();
+    EXPECT_NO_THROW(b->Act(Eigen::Vector3d(0.01, 0, 0), 0.01));
+    std::printf("hung command: the loop's call returned after %.3f s (timeout %.3f s)\n", Since(t0), b->watchdog_s());
+    if (exact.stopped && exact.hung_commands_at_stop.load() == 0 && attempt < kAttempts) {
+      std::printf("attempt %d: the arm was stopped before the command hung (%s): the machine stalled; again\n",
+                  attempt, b->Fault().c_str());
+      exact.HangCommands(false);
+      continue;
+    }
+    EXPECT_TRUE(b->SafetyStopped());
+    const SafetyStopKind kind = b->stop().kind;
+    EXPECT_TRUE(kind == SafetyStopKind::kWatchdog || kind == SafetyStopKind::kDriverError) << b->Fault();
+    EXPECT_NE(b->Fault().find("the stop has not reached the driver: its driver thread is inside SetTipVelocity"),
+              std::string::npos)
+        << b->Fault();
+    EXPECT_NE(b->Fault().find("only the hardware E-stop stops the arm now"), std::string::npos) << b->Fault();
+    EXPECT_EQ(exact.hung_commands.load(), 1);
+    EXPECT_FALSE(exact.stopped);  // (nothing called it beside the hung call)
+    EXPECT_FALSE(arm->LastCommand().isZero());  // what the driver still holds
+    b.reset();
+    arm.reset();  // (returns at once: the thread is left to its call, the arm with it)
+    exact.HangCommands(false);  // released: the thread serves the stop, ends, destroys the arm
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    break;
+  }
 }
 
 // frames slower than frame_dt on an arm that moves in wall time: counted; overrun_frames
