@@ -6,7 +6,9 @@
 #     whole JSON — the start (its bias and units), then frames 1..n in order, each with
 #     its wall time, 6 joints, the tip's pose, the 6-axis force/torque — at least the
 #     lines there were just before the kill, and no end (the run never ended); nothing
-#     else of the run is there (timeseries.csv is written at the end);
+#     else of the run is there (timeseries.csv is written at the end); killed when the
+#     40th frame is logged, however long that takes under load (a run a guard of wall
+#     time stopped under load, as its log records, is tried again);
 #   * a run stopped by a force past the cutoff logs the stop (kind, cause: as
 #     summary.json says) when it happens, frames marked stopped after it, and its end
 #     (status, frames as summary.json);
@@ -37,21 +39,50 @@ fake() {  # NAME ARGS...: starts the fake sensor; sets rdt, http, srv
   for i in $(seq 200); do [[ -s "$tmp/$name.ports" ]] && break; sleep 0.05; done
   read -r rdt http < "$tmp/$name.ports"
 }
-sim=("${small[@]}" --arm viper850-sim --camera "$tmp/session" --overrun-frames 100000 --set /loop/duration_s=4)
+# The guards that bound wall time stop a run on a loaded machine for what these runs do
+# not test (each has its own test, rig_test.sh): overruns off, a stale force after 60 s,
+# the watchdog at 45 frames (1.5 s: as long as the default box, the start +- 150 mm, holds
+# a command at the 50 mm/s limit). A run one of them still stopped is tried again (up to 3
+# attempts, each printed), told by what the run recorded: the kind of its first stop.
+sim=("${small[@]}" --arm viper850-sim --camera "$tmp/session" --overrun-frames 100000 --watchdog-frames 45
+     --force-timeout 60 --set /loop/duration_s=4)
+alive() { local st; st=$(awk '{print $3}' "/proc/$1/stat" 2>/dev/null) && [[ $st != Z ]]; }  # (a zombie has ended)
+stalled() {  # LOG ATTEMPT: the run's first stop (lab log) is a guard of wall time, and another attempt is left
+  local kind
+  kind=$(/usr/bin/python3 -c 'import json, sys
+stops = [json.loads(l) for l in open(sys.argv[1]) if "\"event\": \"stop\"" in l]
+print(stops[0]["kind"] + ": " + stops[0]["reason"][:150] if stops else "none")' "$1" 2>/dev/null)
+  [[ $2 -lt 3 && $kind =~ ^(watchdog|overrun|force_sensor|driver_error): ]] || return 1
+  echo "rig_lab_test: attempt $2 stopped by a guard of wall time (the machine stalled), again: $kind"
+}
 
 # --- SIGKILL mid-run: the log's lines are whole up to the kill
-fake killed --force 0.1,-0.2,0.5
 out="$tmp/killed"
-"$bin" rig "$scn" --out "$out" "${sim[@]}" --force "netft:127.0.0.1:$rdt" --force-http-port "$http" 2>"$tmp/killed.err" &
-pid=$!
-frames_seen=0
-for i in $(seq 1200); do
-  frames_seen=$(grep -c '"event": "frame"' "$out/lab_log.jsonl" 2>/dev/null); frames_seen=${frames_seen:-0}
-  [[ $frames_seen -ge 40 ]] && break
-  sleep 0.05
+for attempt in 1 2 3; do
+  fake killed --force 0.1,-0.2,0.5
+  rm -rf "$out"
+  "$bin" rig "$scn" --out "$out" "${sim[@]}" --force "netft:127.0.0.1:$rdt" --force-http-port "$http" 2>"$tmp/killed.err" &
+  pid=$!
+  # killed once 40 frames are logged, however long they take (the run has 120; CTest's
+  # timeout bounds a hang), not after a time
+  frames_seen=0
+  while alive $pid; do
+    frames_seen=$(grep -c '"event": "frame"' "$out/lab_log.jsonl" 2>/dev/null); frames_seen=${frames_seen:-0}
+    [[ $frames_seen -ge 40 ]] && break
+    sleep 0.05
+  done
+  if alive $pid; then
+    kill -KILL $pid; wait $pid; code=$?
+    kill -TERM $srv; wait $srv
+    break
+  fi
+  wait $pid; code=$?
+  kill -TERM $srv; wait $srv
+  stalled "$out/lab_log.jsonl" $attempt && continue
+  echo "FAIL: SIGKILL: the run ended (exit $code) after $frames_seen frames, before the kill: $(tail -2 "$out/lab_log.jsonl")"
+  fail=1
+  break
 done
-kill -KILL $pid; wait $pid; code=$?
-kill -TERM $srv; wait $srv
 [[ $code -eq 137 ]] || { echo "FAIL: SIGKILL: exit $code: $(tail -3 "$tmp/killed.err")"; fail=1; }
 [[ $frames_seen -ge 40 ]] || { echo "FAIL: SIGKILL: only $frames_seen frames logged before the kill"; cat "$tmp/killed.err"; fail=1; }
 /usr/bin/python3 - "$out" "$frames_seen" <<'PY' || { echo "FAIL: the log after SIGKILL"; fail=1; }
@@ -85,11 +116,17 @@ print("rig_lab_test: SIGKILL after %d frames: %d whole lines kept (start, %d fra
 PY
 
 # --- a force past the cutoff: the stop, the frames after it, the end
-fake lateral --force 0,0,0 --force-after 700:0,3,0
 out="$tmp/stopped"
-"$bin" rig "$scn" --out "$out" "${sim[@]}" --force "netft:127.0.0.1:$rdt" --force-http-port "$http" \
-  --force-cutoff 2 --set /loop/force_limit_n=100 2>"$tmp/stopped.err" || { echo "FAIL: the stopped run"; cat "$tmp/stopped.err"; fail=1; }
-kill -TERM $srv; wait $srv
+for attempt in 1 2 3; do
+  fake lateral --force 0,0,0 --force-after 700:0,3,0
+  rm -rf "$out"
+  "$bin" rig "$scn" --out "$out" "${sim[@]}" --force "netft:127.0.0.1:$rdt" --force-http-port "$http" \
+    --force-cutoff 2 --set /loop/force_limit_n=100 2>"$tmp/stopped.err"; code=$?
+  kill -TERM $srv; wait $srv
+  stalled "$out/lab_log.jsonl" $attempt && continue
+  [[ $code -eq 0 ]] || { echo "FAIL: the stopped run: exit $code"; cat "$tmp/stopped.err"; fail=1; }
+  break
+done
 /usr/bin/python3 - "$out" <<'PY' || { echo "FAIL: the log of a stopped run"; fail=1; }
 import json, sys
 out = sys.argv[1]
