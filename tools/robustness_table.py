@@ -29,6 +29,7 @@ def main():
     order = {}  # (law, condition) in the sweep's order
     cells = {}  # (law, condition, case) -> [converged, finished, [true errors]]
     pending = {}
+    row_of = {}  # run id -> (law, condition)
     for run in sorted(runs_dir.iterdir()):
         try:
             labels = json.loads((run / "run.json").read_text())["labels"]
@@ -36,6 +37,7 @@ def main():
             sys.exit(f"robustness_table: {run / 'run.json'}: cannot read its labels ({e})")
         law, cond, case = labels.get("law", "?"), labels.get("condition", "?"), labels.get("case", "?")
         order.setdefault((law, cond), len(order))
+        row_of[run.name] = (law, cond)
         summary = run / "summary.json"
         if not summary.is_file():
             pending[(law, cond)] = pending.get((law, cond), 0) + 1
@@ -49,17 +51,14 @@ def main():
         c[1] += 1
         if isinstance(s.get("final_true_error_mm"), (int, float)):
             c[2].append(s["final_true_error_mm"])
-    # run.json of a sweep holds the order of sweep.json only through the ids: use it
+    # the rows in sweep.json's run order (its ids, mapped by the labels read above)
     sweep_json = root / "sweep.json"
     if sweep_json.is_file():
         ids = [r["run_id"] for r in json.loads(sweep_json.read_text()).get("runs", [])]
         rank = {}
         for i, rid in enumerate(ids):
-            try:
-                lab = json.loads((runs_dir / rid / "run.json").read_text())["labels"]
-            except (OSError, KeyError, json.JSONDecodeError):
-                continue
-            rank.setdefault((lab.get("law"), lab.get("condition")), i)
+            if rid in row_of:
+                rank.setdefault(row_of[rid], i)
         order = {k: rank.get(k, len(ids) + v) for k, v in order.items()}
     laws = []
     for law, _ in sorted(order, key=order.get):
