@@ -575,24 +575,45 @@ bool SameBits(const A& a, const B& b) {
   return a.size() == b.size() && 0 == std::memcmp(a.data(), b.data(), sizeof(*a.data()) * a.size());
 }
 
+// One 1/30 s frame of the coarse model under the correction, the tool still: f_c =
+// K_c (p_hat - x_s) from the frame's targets, held over the 20 substeps (CorrectionForces +
+// AdvanceFrame, as core/loop does), K_c = 0.3 diag(30, 10, 30) N/m (scenarios/paper/base.json).
+// Not copyable: the frame spec points at its own force.
+class CorrectedFrame {
+ public:
+  CorrectedFrame(const MsmModel& model, ManipulationProfile profile) : scratch_(model) {
+    frame_.substeps = 20;
+    frame_.profile = profile;
+    frame_.constraint_force = &fc_;
+  }
+  CorrectedFrame(const CorrectedFrame&) = delete;
+  CorrectedFrame& operator=(const CorrectedFrame&) = delete;
+  // false if the frame faults (state.fault says why)
+  bool Advance(const MsmModel& model, MsmState& state, const CorrectionTargets& t) {
+    Observation obs;
+    obs.valid = true;
+    obs.observed_nodes = t.nodes;
+    obs.targets = t.targets;
+    CorrectionForces(model, state, obs, gain_, fc_);
+    return testing::AdvanceFrameByStepMsm(model, state, Eigen::Matrix3Xd(3, 0), frame_, scratch_);
+  }
+
+ private:
+  const Eigen::Vector3d gain_ = 0.3 * Eigen::Vector3d(30, 10, 30);
+  Eigen::Matrix3Xd fc_;
+  FrameSpec frame_;
+  MsmScratch scratch_;
+};
+
 // Runs the coarse model under the correction: each 1/30 s frame, targets from the
-// truth's ray-cast cloud, f_c = K_c (p_hat - x_s) held over the 20 substeps
-// (CorrectionForces + AdvanceFrame, as core/loop does), K_c = 0.3 diag(30, 10, 30) N/m
-// (scenarios/paper/base.json). Returns the RMS distance of the coarse model's visible
+// truth's ray-cast cloud and one CorrectedFrame. Returns the RMS distance of the coarse model's visible
 // nodes to the truth surface the camera sees, every 5 frames (index 0 = before correction).
 std::vector<double> RunCorrection(Scene& s, const Eigen::Matrix3Xd& cloud, int frames) {
   std::set<int> seen;
   RayCast(s.mesh, s.truth.x, s.camera, s.K, 1, &seen);
-  const Eigen::Vector3d gain = 0.3 * Eigen::Vector3d(30, 10, 30);
   CorrectionParams params;
   CorrectionWorkspace ws;
-  MsmScratch scratch(s.coarse_model);
-  Eigen::Matrix3Xd fc;
-  FrameSpec frame;
-  frame.substeps = 20;
-  frame.profile = ManipulationProfile::kStep;
-  frame.constraint_force = &fc;
-  const Eigen::Matrix3Xd no_motion(3, 0);
+  CorrectedFrame corrected(s.coarse_model, ManipulationProfile::kStep);
   std::vector<double> rms;
   for (int f = 0; f <= frames; ++f) {
     if (f % 5 == 0) {
@@ -603,12 +624,7 @@ std::vector<double> RunCorrection(Scene& s, const Eigen::Matrix3Xd& cloud, int f
     if (f == frames) break;
     const CorrectionTargets c = ComputeCorrectionTargets(s.mesh, s.coarse.x, cloud, s.camera, s.K, params, ws);
     EXPECT_TRUE(c.ok) << "frame " << f << ": " << c.reason;
-    Observation obs;
-    obs.valid = true;
-    obs.observed_nodes = c.nodes;
-    obs.targets = c.targets;
-    CorrectionForces(s.coarse_model, s.coarse, obs, gain, fc);
-    EXPECT_TRUE(testing::AdvanceFrameByStepMsm(s.coarse_model, s.coarse, no_motion, frame, scratch)) << s.coarse.fault.Describe();
+    EXPECT_TRUE(corrected.Advance(s.coarse_model, s.coarse, c)) << s.coarse.fault.Describe();
   }
   return rms;
 }
@@ -644,13 +660,7 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
   CorrectionParams p1, p2;
   p2.threads = 2;
   CorrectionWorkspace w1, w2;
-  MsmScratch scratch(one.coarse_model);
-  const Eigen::Vector3d gain = 0.3 * Eigen::Vector3d(30, 10, 30);
-  Eigen::Matrix3Xd fc;
-  FrameSpec frame;
-  frame.substeps = 20;
-  frame.profile = ManipulationProfile::kRamp;
-  frame.constraint_force = &fc;
+  CorrectedFrame corrected(one.coarse_model, ManipulationProfile::kRamp);
   for (int f = 0; f < 8; ++f) {
     const CorrectionTargets a = ComputeCorrectionTargets(one.mesh, one.coarse.x, cloud, one.camera, one.K, p1, w1);
     const CorrectionTargets b = ComputeCorrectionTargets(two.mesh, two.coarse.x, cloud, two.camera, two.K, p2, w2);
@@ -663,12 +673,7 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
     EXPECT_EQ(a.icp_iterations, b.icp_iterations);
     EXPECT_EQ(a.icp_rms, b.icp_rms);
     EXPECT_EQ(a.rms_model_to_cloud, b.rms_model_to_cloud);
-    Observation obs;
-    obs.valid = true;
-    obs.observed_nodes = a.nodes;
-    obs.targets = a.targets;
-    CorrectionForces(one.coarse_model, one.coarse, obs, gain, fc);
-    ASSERT_TRUE(testing::AdvanceFrameByStepMsm(one.coarse_model, one.coarse, Eigen::Matrix3Xd(3, 0), frame, scratch));
+    ASSERT_TRUE(corrected.Advance(one.coarse_model, one.coarse, a));
     two.coarse = one.coarse;
   }
 }
@@ -690,13 +695,7 @@ TEST(Correction, ReusedNearestPointsGiveTheSearchesBits) {
   own.reuse_nearest = false;
   p2.threads = 2;
   CorrectionWorkspace wr, w1, w2, wo;
-  MsmScratch scratch(ref.coarse_model);
-  const Eigen::Vector3d gain = 0.3 * Eigen::Vector3d(30, 10, 30);
-  Eigen::Matrix3Xd fc;
-  FrameSpec frame;
-  frame.substeps = 20;
-  frame.profile = ManipulationProfile::kStep;
-  frame.constraint_force = &fc;
+  CorrectedFrame corrected(ref.coarse_model, ManipulationProfile::kStep);
   int64_t reused = 0, queries = 0;
   for (int f = 0; f < 12; ++f) {
     const CorrectionTargets r = ComputeCorrectionTargets(ref.mesh, ref.coarse.x, cloud, ref.camera, ref.K, pr, wr);
@@ -718,12 +717,7 @@ TEST(Correction, ReusedNearestPointsGiveTheSearchesBits) {
         queries += static_cast<int64_t>(a.num_visible) * (a.icp_iterations + 2);
       }
     }
-    Observation obs;
-    obs.valid = true;
-    obs.observed_nodes = r.nodes;
-    obs.targets = r.targets;
-    CorrectionForces(ref.coarse_model, ref.coarse, obs, gain, fc);
-    ASSERT_TRUE(testing::AdvanceFrameByStepMsm(ref.coarse_model, ref.coarse, Eigen::Matrix3Xd(3, 0), frame, scratch));
+    ASSERT_TRUE(corrected.Advance(ref.coarse_model, ref.coarse, r));
   }
   std::printf("reused %lld of %lld cloud-tree queries\n", static_cast<long long>(reused), static_cast<long long>(queries));
   EXPECT_GT(reused, queries / 2);
@@ -844,13 +838,7 @@ TEST(Correction, WarmStartedIcpAgreesWithIcpFromScratch) {
   CorrectionParams warm, scratch;
   scratch.warm_start = false;
   CorrectionWorkspace ws_warm, ws_scratch;
-  MsmScratch msm(s.coarse_model);
-  const Eigen::Vector3d gain = 0.3 * Eigen::Vector3d(30, 10, 30);
-  Eigen::Matrix3Xd fc;
-  FrameSpec frame;
-  frame.substeps = 20;
-  frame.profile = ManipulationProfile::kStep;
-  frame.constraint_force = &fc;
+  CorrectedFrame corrected(s.coarse_model, ManipulationProfile::kStep);
   int warm_frames = 0;
   double worst_t = 0, worst_rms = 0;
   for (int f = 0; f < 30; ++f) {
@@ -875,12 +863,7 @@ TEST(Correction, WarmStartedIcpAgreesWithIcpFromScratch) {
     EXPECT_GT(common, 0.95 * b.nodes.size()) << "frame " << f;
     EXPECT_LT(std::sqrt(sum2 / common), 1.5e-3) << "frame " << f;
     worst_rms = std::max(worst_rms, std::sqrt(sum2 / common));
-    Observation obs;
-    obs.valid = true;
-    obs.observed_nodes = a.nodes;
-    obs.targets = a.targets;
-    CorrectionForces(s.coarse_model, s.coarse, obs, gain, fc);
-    ASSERT_TRUE(testing::AdvanceFrameByStepMsm(s.coarse_model, s.coarse, Eigen::Matrix3Xd(3, 0), frame, msm));
+    ASSERT_TRUE(corrected.Advance(s.coarse_model, s.coarse, a));
   }
   EXPECT_EQ(warm_frames, 29) << "every frame after the first continues the track";
   std::printf("warm vs scratch: T within %.3f mm, targets %.3f mm RMS\n", 1e3 * worst_t, 1e3 * worst_rms);
