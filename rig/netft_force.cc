@@ -278,6 +278,7 @@ struct NetFtForce::Reader {
   std::mutex monitor_mutex;  // held while the monitor runs
   Monitor monitor;
   double max_check_gap_s = 0;  // (mutex) NetFtForce::max_check_gap_s
+  SteadyClock::time_point last_check = SteadyClock::now();  // (mutex) the reader's last check
 
   ForceReading Snapshot() {  // (mutex held)
     ForceReading r = latest;
@@ -339,7 +340,10 @@ void NetFtForce::Reader::Record(const uint8_t* rec) {
 }
 
 void NetFtForce::Reader::Run() {
-  SteadyClock::time_point last_check = SteadyClock::now();
+  {
+    std::lock_guard<std::mutex> lock(mutex);
+    last_check = SteadyClock::now();
+  }
   for (;;) {
     {
       std::lock_guard<std::mutex> lock(mutex);
@@ -448,7 +452,10 @@ ForceReading NetFtForce::Latest() {
 
 double NetFtForce::max_check_gap_s() const {
   std::lock_guard<std::mutex> lock(reader_->mutex);
-  return reader_->max_check_gap_s;
+  // the gap still open counts too: a reader starved right now has not recorded it yet
+  const double open = reader_->finished ? 0.0
+                                        : std::chrono::duration<double>(SteadyClock::now() - reader_->last_check).count();
+  return std::max(reader_->max_check_gap_s, open);
 }
 
 Eigen::Matrix<double, 6, 1> NetFtForce::bias() const {

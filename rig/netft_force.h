@@ -109,9 +109,10 @@ class NetFtForce final : public ForceSource {
   // Whether the last Bias() measured a force above max_preload_n (and so applied nothing).
   bool last_tare_refused() const;
   // The longest wall time [s] between two of the reader's checks (each runs the monitor on
-  // the latest reading: its age against the timeout), nominally the 10 ms poll; longer
-  // when the reader thread could not run (a loaded machine). A silent sensor is stopped
-  // within the timeout plus this.
+  // the latest reading: its age against the timeout), the gap still open included,
+  // nominally the 10 ms poll; longer when the reader thread could not run (a loaded
+  // machine). A silent sensor is stopped within the timeout plus this (or, by the frame's
+  // own check, plus one frame).
   double max_check_gap_s() const;
   struct Reader;  // the thread's state (rig/netft_force.cc)
 
