@@ -190,7 +190,7 @@ std::unique_ptr<sim::SimCamera> MakeSimCamera(const Scenario& s, const SettledTr
       cam.intrinsics, X_bc, noise, s.seed * 0x9E3779B97F4A7C15ull + 101, mesh, truth.state.x,
       truth.feature.Position(truth.state.x), cam.marker_radius, style);
   const StickGeometry stick{.radius = s.stick_radius, .length = s.stick_length};
-  const PerceptionConfig perception = CameraPerception(cam.crop_min, cam.crop_max, stick);
+  const PerceptionConfig perception = CameraPerception(cam.crop_min, cam.crop_max, stick, cam.marker_radius);
   auto sensing = std::make_unique<CameraSensing>(cam.intrinsics, X_bc_est, perception, stick.radius);
   // the stick comes down to the tip from the robot, which stands beyond the object on
   // the +x side, away from the camera (y < 0): leaning toward the camera, the stick

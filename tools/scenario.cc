@@ -481,7 +481,7 @@ CoarseTaskSpec ScenarioTask(const Scenario& s) {
   if (s.desired) t.target = FixedDesired{*s.desired};
   else t.target = DesiredFromFirstObservation{s.initial_error};
   t.stick = {.radius = s.stick_radius, .length = s.stick_length};
-  t.perception = CameraPerception(s.camera.crop_min, s.camera.crop_max, t.stick);
+  t.perception = CameraPerception(s.camera.crop_min, s.camera.crop_max, t.stick, s.camera.marker_radius);
   return t;
 }
 

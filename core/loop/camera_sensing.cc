@@ -49,6 +49,7 @@ Observation CameraSensing::Observe(const RgbdFrame& frame, const Eigen::Vector3d
   obs.valid = true;
   obs.feature_seen = last_.marker_found;
   obs.marker_area_px = last_.marker_area_px;
+  obs.marker_expected_area_px = last_.marker_expected_area_px;
   if (obs.feature_seen) obs.feature = X_bc_est_ * last_.marker_cam;
   else obs.invalid_reason = last_.marker_reason.empty() ? "marker not found" : last_.marker_reason;
   obs.cloud = X_bc_est_ * last_.object_cam;  // (3 x n), applied column-wise

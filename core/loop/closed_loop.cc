@@ -413,6 +413,7 @@ Observation Sense(const LoopConfig& cfg, Backend& backend, StageTimer& timer, Co
   rec.stamp_s = obs.stamp_s;
   rec.model_feature = c.feature.Position(c.state.x);
   rec.marker_area_px = obs.marker_area_px;
+  rec.marker_expected_area_px = obs.marker_expected_area_px;
   if (obs.valid && !obs.feature_seen) {
     rec.feature_source = FrameRecord::FeatureSource::kModel;
     return obs;

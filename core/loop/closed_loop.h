@@ -46,6 +46,7 @@ struct Observation {
   bool feature_seen = true;
   Eigen::Vector3d feature = Eigen::Vector3d::Zero();  // measured x_f (when feature_seen)
   int marker_area_px = 0;  // camera sensing: the marker's component [px] (0: none found, or not a camera)
+  double marker_expected_area_px = 0;  // camera sensing: a whole marker disc on its fitted plane [px] (0: unknown)
   std::vector<int32_t> observed_nodes;                // coarse surface nodes with a target
   Eigen::Matrix3Xd targets;                           // p_hat (3 x observed_nodes)
   // Camera sensing: the object's points as seen (stick and table removed), control frame
@@ -280,6 +281,7 @@ struct FrameRecord {
   // [m] the coarse model's feature node x_f,model at the frame's start (before its correction)
   Eigen::Vector3d model_feature = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   int marker_area_px = 0;    // Observation::marker_area_px
+  double marker_expected_area_px = 0;  // Observation::marker_expected_area_px
   bool tool_at_floor = false;  // the tool rested on its workspace floor when commanded
   // simulation only: x_f(true) - x_f^des [m], NaN on the rig (measurement error = error - true_error)
   Eigen::Vector3d true_error = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());

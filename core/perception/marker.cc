@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <numbers>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 #include <vector>
@@ -160,15 +161,33 @@ struct MarkerDetector::Scratch {
     const Eigen::LDLT<Eigen::Matrix3d> ldlt(normal);
     // a well-spread disc has a full-rank normal matrix; a degenerate one (a line of
     // pixels) keeps the mean
+    Eigen::Vector3d fit = Eigen::Vector3d::Zero();  // (a, b, c) of 1/z = a + b du + c dv
+    bool plane = false;
     if (ldlt.info() == Eigen::Success && ldlt.isPositive() &&
         normal(1, 1) * normal(2, 2) - normal(1, 2) * normal(1, 2) > 1e-6 * kept * kept) {
-      inv_z_centre = ldlt.solve(rhs)(0);
+      fit = ldlt.solve(rhs);
+      inv_z_centre = fit(0);
+      plane = true;
     }
     if (!(inv_z_centre > 0) || !std::isfinite(inv_z_centre)) {
       out.reason = "marker: depth fit failed";
       return false;
     }
     out.cam = K.Unproject(comp.centre.x(), comp.centre.y(), 1.0 / inv_z_centre);
+    // The area a whole disc of radius r would have on the fitted plane, seen from here.
+    // With the ray d = ((u - cx)/fx, (v - cy)/fy, 1), a plane n.X = delta has
+    // 1/z = m.d, m = n/delta; matching 1/z = a + b du + c dv (du = u - u_c) gives
+    // m = (b fx, c fy, a - b (u_c - cx) - c (v_c - cy)). A small patch dA at the centre
+    // P = z_c d_c images to dA |n.P| / z_c^3 in normalised coordinates, |n.P| = 1/|m|:
+    //   A = pi r^2 fx fy / (|m| z_c^3)   (fronto-parallel: pi r^2 fx fy / z^2).
+    out.expected_area_px = 0;
+    if (plane && c.marker_radius_m > 0) {
+      const Eigen::Vector3d m(fit(1) * K.fx, fit(2) * K.fy,
+                              fit(0) - fit(1) * (comp.centre.x() - K.cx) - fit(2) * (comp.centre.y() - K.cy));
+      const double z_c = 1.0 / inv_z_centre;
+      const double a = std::numbers::pi * c.marker_radius_m * c.marker_radius_m * K.fx * K.fy / (m.norm() * z_c * z_c * z_c);
+      if (std::isfinite(a)) out.expected_area_px = a;
+    }
     return true;
   }
 };
@@ -261,6 +280,14 @@ MarkerDetection MarkerDetector::Detect(const RgbdFrame& frame, const float* dept
     return out;
   }
   if (!s.Lift(*chosen, depth_z, depth_stride, frame.width, K, c, out)) return out;
+  if (c.marker_min_expected_area_ratio > 0 && out.expected_area_px > 0 &&
+      chosen->area < c.marker_min_expected_area_ratio * out.expected_area_px) {
+    // hidden a little more each frame (the stick, a dent's rim) passes the test above,
+    // which compares with the last frame only (docs/findings.md#robustness)
+    out.reason = Fmt("marker partly hidden (area %.0f px < %.2f x %.0f px, a whole disc on its fitted plane)",
+                     chosen->area, c.marker_min_expected_area_ratio, out.expected_area_px);
+    return out;
+  }
   out.found = true;
   track.tracking = true;
   track.px = chosen->centre;

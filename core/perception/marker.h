@@ -28,6 +28,7 @@ struct MarkerDetection {
   Eigen::Vector2d px = Eigen::Vector2d::Zero();   // [px] sub-pixel centre
   Eigen::Vector3d cam = Eigen::Vector3d::Zero();  // [m] camera frame
   int area_px = 0;
+  double expected_area_px = 0;  // a whole disc of marker_radius_m on the fitted plane (0: unknown)
   int depth_points = 0;
 };
 

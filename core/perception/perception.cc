@@ -102,6 +102,9 @@ std::string ValidateConfig(const CameraIntrinsics& K, const PerceptionConfig& c)
         Fmt("marker_min_area_px: expected >= 1, got %.0f", c.marker_min_area_px));
   check(c.marker_min_area_ratio >= 0 && c.marker_min_area_ratio <= 1,
         Fmt("marker_min_area_ratio: expected in [0, 1], got %g", c.marker_min_area_ratio));
+  check(c.marker_radius_m > 0, Fmt("marker_radius_m: expected > 0 m, got %g", c.marker_radius_m));
+  check(c.marker_min_expected_area_ratio >= 0 && c.marker_min_expected_area_ratio <= 1,
+        Fmt("marker_min_expected_area_ratio: expected in [0, 1], got %g", c.marker_min_expected_area_ratio));
   check(c.marker_max_jump_px > 0,
         Fmt("marker_max_jump_px: expected > 0 px, got %g", c.marker_max_jump_px));
   check(c.marker_reacquire_frames >= 1,
@@ -749,6 +752,7 @@ PerceptionResult Perception::Impl::Process(const RgbdFrame& frame, const StickHi
   result.marker_px = marker.px;
   result.marker_cam = marker.cam;
   result.marker_area_px = marker.area_px;
+  result.marker_expected_area_px = marker.expected_area_px;
   result.marker_depth_points = marker.depth_points;
   if (!marker.found) AddReason(result.reason, marker.reason);
 

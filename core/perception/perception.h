@@ -59,7 +59,9 @@
 //              of micrometres at 0.5 m).
 //      tracking: found -> track updated. Lost (reason given) when no component, the
 //              area is below marker_min_area_px or below marker_min_area_ratio times the
-//              tracked area (partly occluded: its centroid would be biased), the nearest
+//              tracked area (partly occluded: its centroid would be biased), or (with
+//              marker_min_expected_area_ratio > 0) below that ratio times the area a whole
+//              disc of marker_radius_m would have on the fitted plane, the nearest
 //              component jumped more than marker_max_jump_px, or too few valid depths. A
 //              jumped component is accepted as the new track only after it has been seen
 //              at the same place (within marker_max_jump_px) in marker_reacquire_frames
@@ -142,6 +144,11 @@ struct PerceptionConfig {
   int marker_open_px = 3;              // side of the opening's square kernel; <= 1: off
   int marker_min_area_px = 15;         // smaller components are not the marker
   double marker_min_area_ratio = 0.5;  // area / tracked area below this -> "partly occluded"
+  double marker_radius_m = 0.006;      // [m] the marker disc's radius (its expected area)
+  // area / the area a whole disc of marker_radius_m would have on the marker's fitted
+  // plane below this -> "partly hidden"; 0: off (the default: measured first, its results
+  // in docs/findings.md#robustness)
+  double marker_min_expected_area_ratio = 0;
   double marker_max_jump_px = 25.0;    // [px] farther from the track -> "jumped"
   int marker_search_radius_px = 80;    // [px] half side of the window searched around the track;
                                        // <= 0: whole image every frame
@@ -183,6 +190,7 @@ struct PerceptionResult {
   Eigen::Vector2d marker_px = Eigen::Vector2d::Zero();   // [px] sub-pixel centre (u, v)
   Eigen::Vector3d marker_cam = Eigen::Vector3d::Zero();  // [m] 3-D centre, camera frame
   int marker_area_px = 0;        // pixels of the chosen component (0 if none)
+  double marker_expected_area_px = 0;  // a whole disc on the fitted plane (0: not lifted, no plane)
   int marker_depth_points = 0;   // valid depths kept for the marker's depth
 
   // [ms] per stage (cloud, plane, heights, prism, stick, voxel, marker, total), in order; filled

@@ -9,8 +9,9 @@
 namespace softservo {
 
 PerceptionConfig CameraPerception(const Eigen::Vector3d& crop_min, const Eigen::Vector3d& crop_max,
-                                  const StickGeometry& stick) {
+                                  const StickGeometry& stick, double marker_radius) {
   PerceptionConfig pc;
+  pc.marker_radius_m = marker_radius;
   pc.stick_length_m = stick.length + kStickRemovalAbove;  // (the default 0.25 m stick: 0.5 m, exactly)
   pc.crop_min_m = crop_min;
   pc.crop_max_m = crop_max;

@@ -51,9 +51,9 @@ struct CoarseTaskSpec {
 // Perception's settings for camera sensing of the task (the simulated camera's, the rig's,
 // the replay's): the crop box [m] (table frame: CameraSensing places it), the stick
 // removed over its length + kStickRemovalAbove, a 3 mm voxel filter, at least 1000 object
-// points.
+// points, the marker's radius [m] (its expected area).
 PerceptionConfig CameraPerception(const Eigen::Vector3d& crop_min, const Eigen::Vector3d& crop_max,
-                                  const StickGeometry& stick);
+                                  const StickGeometry& stick, double marker_radius);
 
 // The coarse task built: its model, and the loop's part of the setup on it.
 struct CoarseTask {

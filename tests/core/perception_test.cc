@@ -324,6 +324,84 @@ TEST_P(PerceptionTracking, DetectsOcclusionAndJumpsAndReacquires) {
 
 INSTANTIATE_TEST_SUITE_P(SearchRadius, PerceptionTracking, ::testing::Values(80, 0));
 
+// The area a whole disc would have on the marker's fitted plane (marker.cc Lift):
+// pi r^2 fx fy |n.P| / P_z^3 at the disc's centre P with the surface's normal n — here
+// from the ellipsoid's own normal at the marker, beside the fit's plane.
+TEST(Perception, ExpectedMarkerAreaIsAWholeDiscsOnTheSurfacesPlane) {
+  const SyntheticScene s = Scene();
+  Perception perception(s.intrinsics, {});
+  const PerceptionResult r = perception.Process(CleanFrame(), HintFor(s));
+  ASSERT_TRUE(r.marker_found) << r.reason;
+  const Eigen::Vector3d q = s.marker_world.cwiseQuotient(s.semi_axes);
+  const Eigen::Vector3d n_world = q.cwiseQuotient(s.semi_axes).normalized();  // grad of |p / a|^2
+  const Eigen::Vector3d n = s.T_world_cam.linear().transpose() * n_world;
+  const Eigen::Vector3d P = MarkerCam(s);
+  const double r_m = PerceptionConfig{}.marker_radius_m;
+  ASSERT_EQ(r_m, s.marker_radius);
+  const double analytic = M_PI * r_m * r_m * s.intrinsics.fx * s.intrinsics.fy * std::abs(n.dot(P)) / std::pow(P.z(), 3);
+  // the fit's plane sees the disc's chord plane (its sagitta): a few per cent
+  EXPECT_NEAR(r.marker_expected_area_px, analytic, 0.05 * analytic);
+  // the whole disc's component: its pixels, the opening's edge and the surface's curvature
+  EXPECT_NEAR(r.marker_area_px / r.marker_expected_area_px, 1.0, 0.1)
+      << r.marker_area_px << " px against " << r.marker_expected_area_px << " px expected";
+  RecordProperty("area_over_expected_x1000", static_cast<int>(1000 * r.marker_area_px / r.marker_expected_area_px));
+}
+
+// A marker hidden a little more each frame (2 % of its radius a frame, as beside the tip
+// at a dent's rim): the test against the last frame's area never trips, and the centroid
+// walks off (a disc cut at -0.2 r keeps 37 % of its area, its centroid 0.53 r = 3.2 mm
+// away); against the whole disc's area on its plane, at 0.7, it refuses every frame from
+// a cut at ~0.32 r (69 % kept, the centroid 0.26 r = 1.5 mm off) on.
+TEST(Perception, AMarkerHiddenALittleMoreEachFrameIsRefusedAgainstItsExpectedArea) {
+  const SyntheticScene s = Scene();
+  const StickHint hint = HintFor(s);
+  const Eigen::Vector3d truth = MarkerCam(s);
+  for (const double ratio : {0.0, 0.7}) {
+    PerceptionConfig config;
+    config.marker_min_expected_area_ratio = ratio;
+    Perception perception(s.intrinsics, config);
+    int accepted = 0, refused = 0, hidden = 0;
+    double worst_accepted_m = 0;
+    for (int k = 0; k <= 60; ++k) {
+      SyntheticScene partly = s;
+      partly.marker_cut = 1.0 - 0.02 * k;  // whole at k = 0, 0.2 of the radius past the centre's cut at k = 60
+      const PerceptionResult r = perception.Process(RenderScene(partly), hint);
+      if (r.marker_found) {
+        ++accepted;
+        worst_accepted_m = std::max(worst_accepted_m, (r.marker_cam - truth).norm());
+        if (ratio > 0) EXPECT_GE(r.marker_area_px, ratio * r.marker_expected_area_px) << "frame " << k;
+      } else {
+        ++refused;
+        // against the expected area first; once far below the last accepted frame's, the
+        // last-frame test says so too
+        EXPECT_THAT(r.marker_reason, HasSubstr(ratio > 0 ? "partly" : "?")) << "frame " << k;
+        if (r.marker_reason.find("partly hidden") != std::string::npos) ++hidden;
+        EXPECT_TRUE(r.object_found);
+      }
+    }
+    if (ratio == 0) {
+      EXPECT_EQ(refused, 0) << "the last-frame test trips: the scene does not test what it says";
+      EXPECT_GT(worst_accepted_m, 2.5e-3) << "the centroid must walk off without the expected-area test";
+    } else {
+      EXPECT_GT(hidden, 10) << "refused by the expected area";
+      EXPECT_GT(accepted, 10);
+      EXPECT_LT(worst_accepted_m, 2e-3);
+    }
+    RecordProperty(ratio > 0 ? "worst_accepted_um_ratio_0_7" : "worst_accepted_um_off",
+                   static_cast<int>(1e6 * worst_accepted_m));
+  }
+}
+
+TEST(Perception, ExpectedAreaSettingsAreChecked) {
+  const SyntheticScene s = Scene();
+  PerceptionConfig c;
+  c.marker_min_expected_area_ratio = 1.5;
+  EXPECT_THROW(Perception(s.intrinsics, c), std::invalid_argument);
+  c.marker_min_expected_area_ratio = 0.7;
+  c.marker_radius_m = 0;
+  EXPECT_THROW(Perception(s.intrinsics, c), std::invalid_argument);
+}
+
 TEST(Perception, FreshInstancesGiveBitIdenticalResults) {
   SyntheticScene s = Scene();
   s.depth_noise_k = 0.006;

@@ -103,15 +103,17 @@ TEST(CoarseTask, AManipulatedPointInTheFixedRegionIsRefused) {
 }
 
 // Perception's settings for camera sensing: the stick removed over its length plus
-// kStickRemovalAbove (the default 0.25 m stick: 0.5 m), the crop box as given.
+// kStickRemovalAbove (the default 0.25 m stick: 0.5 m), the crop box and the marker's
+// radius as given.
 TEST(CoarseTask, CameraPerceptionFromTheCropBoxAndTheStick) {
   const PerceptionConfig c = CameraPerception(Eigen::Vector3d(-0.08, -0.06, 0.002), Eigen::Vector3d(0.09, 0.06, 0.12),
-                                              StickGeometry{.radius = 0.006, .length = 0.18});
+                                              StickGeometry{.radius = 0.006, .length = 0.18}, 0.005);
   EXPECT_EQ(c.stick_length_m, 0.18 + kStickRemovalAbove);
+  EXPECT_EQ(c.marker_radius_m, 0.005);
   EXPECT_EQ(c.crop_min_m, Eigen::Vector3d(-0.08, -0.06, 0.002));
   EXPECT_EQ(c.crop_max_m, Eigen::Vector3d(0.09, 0.06, 0.12));
   const Eigen::Vector3d zero = Eigen::Vector3d::Zero();
-  EXPECT_EQ(CameraPerception(zero, zero, StickGeometry{.radius = 0.004, .length = 0.25}).stick_length_m, 0.5);
+  EXPECT_EQ(CameraPerception(zero, zero, StickGeometry{.radius = 0.004, .length = 0.25}, 0.006).stick_length_m, 0.5);
 }
 
 }  // namespace

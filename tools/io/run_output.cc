@@ -41,7 +41,7 @@ std::string TimeseriesCsv(const LoopResult& r) {
       "gamma_sigma_1,gamma_sigma_2,gamma_sigma_3,inverse_gain_1,inverse_gain_2,inverse_gain_3,weak_x,weak_y,weak_z,"
       "vel_fb_x_mps,vel_fb_y_mps,vel_fb_z_mps,vel_ff_x_mps,vel_ff_y_mps,vel_ff_z_mps,vel_fb_weak_mps,vel_ff_weak_mps,"
       "vel_weak_mps,saturated,damping_lambda,gamma_error,feature_source,feature_residual_mm,feature_nodes,"
-      "handback_offset_mm,model_feature_x_mm,model_feature_y_mm,model_feature_z_mm,marker_area_px,sensing_note\n";
+      "handback_offset_mm,model_feature_x_mm,model_feature_y_mm,model_feature_z_mm,marker_area_px,marker_expected_area_px,sensing_note\n";
   char buf[64];
   auto put = [&](double v, bool last = false) {
     std::snprintf(buf, sizeof buf, last ? "%.9g\n" : "%.9g,", v);
@@ -97,6 +97,7 @@ std::string TimeseriesCsv(const LoopResult& r) {
     put(1e3 * f.handback_offset);
     for (int a = 0; a < 3; ++a) put(1e3 * f.model_feature(a));
     put(f.marker_area_px);
+    put(f.marker_expected_area_px);
     out += CsvQuote(f.sensing_note);
     out += '\n';
   }
