@@ -41,9 +41,11 @@ add_custom_target(softservo_version
                   VERBATIM)
 
 add_subdirectory(core)
+add_subdirectory(io)
 add_subdirectory(sim)
 add_subdirectory(render)
 add_subdirectory(rig)
+add_subdirectory(scenario)
 add_subdirectory(tools)
 
 # the oracles and helpers that only tests and benches link (tests/support)

@@ -18,7 +18,7 @@
 #include <vector>
 
 #include "core/correction/correction.h"
-#include "tools/io/gmsh_io.h"
+#include "io/gmsh_io.h"
 
 namespace softservo {
 namespace {

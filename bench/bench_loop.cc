@@ -20,8 +20,9 @@
 #include <string>
 
 #include "bench/bench_main.h"
-#include "tools/io/json_reader.h"
-#include "tools/scenario.h"
+#include "io/json_reader.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 
 namespace softservo {
 namespace {

@@ -34,7 +34,7 @@
 #include "core/model/propagation_detail.h"
 #include "core/model/static_gamma.h"
 #include "tests/support/model_oracles.h"
-#include "tools/io/gmsh_io.h"
+#include "io/gmsh_io.h"
 
 namespace softservo {
 namespace {

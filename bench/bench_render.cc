@@ -19,7 +19,7 @@
 #include "bench/bench_main.h"
 #include "render/offscreen_renderer.h"
 #include "sim/virtual_camera.h"
-#include "tools/io/gmsh_io.h"
+#include "io/gmsh_io.h"
 
 namespace softservo {
 namespace {

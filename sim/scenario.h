@@ -1,6 +1,6 @@
 // The description of one simulated experiment: the object, both models, the task, the
 // loop, the robot, the sensors and the virtual camera, in SI units. Filled from a scenario
-// file by tools/scenario.h (ParseScenario, the key table: docs/scenario.md); built into
+// file by scenario/scenario_file.h (ParseScenario, the key table: docs/scenario.md); built into
 // models and a world by sim/experiment.h.
 #pragma once
 
@@ -22,7 +22,7 @@
 namespace softservo {
 
 // The scenario's choices, as enums once parsed; their names in files (and the key table's
-// choices, tools/scenario_keys.cc) are the tables beside them (core/util/enum_names.h).
+// choices, scenario/scenario_keys.cc) are the tables beside them (core/util/enum_names.h).
 enum class ObjectShape { kHalfEllipsoid, kSlab };
 inline constexpr EnumName<ObjectShape> kObjectShapeNames[] = {{ObjectShape::kHalfEllipsoid, "half-ellipsoid"},
                                                               {ObjectShape::kSlab, "slab"}};
@@ -48,8 +48,8 @@ inline constexpr EnumName<Sensing> kSensingNames[] = {
 static_assert(NamesEveryValue(kSensingNames));
 constexpr const char* SensingName(Sensing sensing) { return NameOf(kSensingNames, sensing); }
 
-// Every field below is set by ParseScenario (tools/scenario.h) from the scenario file,
-// with the defaults of the key table (tools/scenario_keys.cc, docs/scenario.md): the
+// Every field below is set by ParseScenario (scenario/scenario_file.h) from the scenario file,
+// with the defaults of the key table (scenario/scenario_keys.cc, docs/scenario.md): the
 // initialisers here are zeros, not defaults.
 
 // The virtual RGB-D camera (sensing = camera); all in the world (table) frame.
@@ -123,7 +123,7 @@ struct Scenario {
   // [m] x_f^des, absolute, table frame (/task/desired_mm); empty: from e(0) (run: the
   // settled truth's feature - e(0); rig: the first valid observed feature - e(0)). The
   // two keys as the file gives them: the task's target, one value, is made of them by
-  // ScenarioTask (tools/scenario.h; core/task/target.h)
+  // ScenarioTask (scenario/scenario_file.h; core/task/target.h)
   std::optional<Eigen::Vector3d> desired;
   // loop
   LoopConfig loop;
@@ -135,7 +135,7 @@ struct Scenario {
   CameraScenario camera;
   double frame_rate = 0;  // [Hz]
   // The resolved values of the scenario keys that reach the scanned coarse mesh, as JSON
-  // text (tools/scenario_keys.h ScanInputs, set by ParseScenario): the scan's cache key
+  // text (scenario/scenario_keys.h ScanInputs, set by ParseScenario): the scan's cache key
   // is made of these, not of the fields above, so a scenario changed after parsing must
   // be parsed again (with --set) for its scan to be looked up anew.
   std::string scan_inputs;

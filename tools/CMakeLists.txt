@@ -1,12 +1,11 @@
-# tools/: adapters at the edge (file formats, scenarios, the softservo command).
-add_subdirectory(io)
+# tools/: the softservo command (file formats: io/; scenario files: scenario/).
 
-# scenario files (the key table, the parser) and the experiment's meshes through the cache;
-# the wiring of the experiment itself is sim/experiment.h
-add_library(softservo_experiment scenario_keys.cc scenario.cc scan.cc plan_scenario.cc)
+# the experiment's meshes through the cache (tools/simulated_run.h, tools/scan.h) and the
+# plan of a scenario; the wiring of the experiment itself is sim/experiment.h
+add_library(softservo_experiment simulated_run.cc scan.cc plan_scenario.cc)
 add_library(softservo::experiment ALIAS softservo_experiment)
 target_include_directories(softservo_experiment PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(softservo_experiment PUBLIC softservo::sim softservo::io softservo::plan)
+target_link_libraries(softservo_experiment PUBLIC softservo::scenario softservo::sim softservo::io softservo::plan)
 
 # video.mp4 of camera runs (OpenCV only inside video_writer.cc)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc videoio)

@@ -17,10 +17,11 @@
 #include <opencv2/imgproc.hpp>
 
 #include "tools/calibrate_points.h"
-#include "tools/io/calibration_file.h"
-#include "tools/io/json_reader.h"
-#include "tools/io/run_output.h"
-#include "tools/scenario.h"
+#include "io/calibration_file.h"
+#include "io/json_reader.h"
+#include "io/run_output.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 #include "tools/signals.h"
 #include "tools/tag_image.h"
 #include "tools/devices.h"

@@ -13,10 +13,10 @@
 
 #include "rig/tool_calibration.h"
 #include "tools/devices.h"
-#include "tools/io/atomic_file.h"
-#include "tools/io/calibration_file.h"
-#include "tools/io/eigen_json.h"
-#include "tools/io/json_file.h"
+#include "io/atomic_file.h"
+#include "io/calibration_file.h"
+#include "io/eigen_json.h"
+#include "io/json_file.h"
 #include "tools/signals.h"
 #include "tools/test_seams.h"
 

@@ -11,10 +11,10 @@
 
 #include <nlohmann/json.hpp>
 
-#include "tools/io/atomic_file.h"
-#include "tools/io/csv.h"
-#include "tools/io/json_file.h"
-#include "tools/io/json_reader.h"
+#include "io/atomic_file.h"
+#include "io/csv.h"
+#include "io/json_file.h"
+#include "io/json_reader.h"
 #include "tools/report/plots.h"
 
 #ifndef SOFTSERVO_SOURCE_DIR

@@ -16,8 +16,8 @@ PACKAGES=(
   ninja-build           # optional faster generator (cmake -G Ninja)
   git                   # `git describe` version string recorded in run summaries
   libeigen3-dev         # Eigen 3.4: all linear algebra (models, controllers, FEM)
-  libgmsh-dev           # Gmsh C++ API: meshing + .msh I/O (tools/io, `softservo mesh`)
-  libssl-dev            # OpenSSL libcrypto: SHA-256 of resolved scenarios (tools/io/digest.cc)
+  libgmsh-dev           # Gmsh C++ API: meshing + .msh I/O (io/, `softservo mesh`)
+  libssl-dev            # OpenSSL libcrypto: SHA-256 of resolved scenarios (io/digest.cc)
   libcli11-dev          # CLI11: the softservo command-line parser
   nlohmann-json3-dev    # nlohmann/json: scenarios, config.json, summary.json
   libgtest-dev          # GoogleTest: the CTest suite (tests/)

@@ -11,10 +11,10 @@
 
 #include "core/mesh/tet_mesh.h"
 #include "sim/scenario.h"
-#include "tools/io/gmsh_io.h"
-#include "tools/io/atomic_file.h"
-#include "tools/io/vtu_writer.h"
-#include "tools/scenario_keys.h"
+#include "io/gmsh_io.h"
+#include "io/atomic_file.h"
+#include "io/vtu_writer.h"
+#include "scenario/scenario_keys.h"
 #include "tools/signals.h"
 
 namespace softservo {

@@ -7,12 +7,13 @@
 #include <memory>
 #include <optional>
 
-#include "tools/io/atomic_file.h"
-#include "tools/io/gmsh_io.h"
-#include "tools/io/json_file.h"
-#include "tools/io/json_reader.h"
-#include "tools/io/vtu_writer.h"
-#include "tools/scenario.h"
+#include "io/atomic_file.h"
+#include "io/gmsh_io.h"
+#include "io/json_file.h"
+#include "io/json_reader.h"
+#include "io/vtu_writer.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 #include "tools/version.h"
 
 namespace softservo {

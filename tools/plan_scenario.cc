@@ -4,7 +4,8 @@
 #include <optional>
 
 #include "core/model/msm.h"
-#include "tools/scenario.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 
 namespace softservo {
 namespace {

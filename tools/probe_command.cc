@@ -13,11 +13,12 @@
 #include "core/control/controllers.h"
 #include "sim/camera_world.h"
 #include "sim/truth_probe.h"
-#include "tools/io/atomic_file.h"
-#include "tools/io/eigen_json.h"
-#include "tools/io/output_folder.h"
+#include "io/atomic_file.h"
+#include "io/eigen_json.h"
+#include "io/output_folder.h"
 #include "tools/run_command.h"
-#include "tools/scenario.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 
 namespace softservo {
 namespace {

@@ -6,7 +6,7 @@
 #include <iostream>
 #include <optional>
 
-#include "tools/io/run_output.h"
+#include "io/run_output.h"
 
 namespace softservo::report {
 namespace {

@@ -4,9 +4,10 @@
 #include <filesystem>
 #include <stdexcept>
 
-#include "tools/io/gmsh_io.h"
-#include "tools/io/digest.h"
-#include "tools/io/eigen_json.h"
+#include "io/gmsh_io.h"
+#include "io/digest.h"
+#include "io/eigen_json.h"
+#include "tools/simulated_run.h"
 
 namespace softservo {
 namespace {

@@ -1,6 +1,6 @@
 // The coarse model from the camera (paper IV-B, first paragraph; docs/commands.md#scan):
 // sim/scan.h's views of the settled truth and their closed surface, filled with Gmsh
-// tetrahedra at /coarse/nodes (GenerateMeshFromSurface, tools/io/gmsh_io.h), and the scan
+// tetrahedra at /coarse/nodes (GenerateMeshFromSurface, io/gmsh_io.h), and the scan
 // cache.
 #pragma once
 
@@ -10,7 +10,7 @@
 
 #include "core/mesh/tet_mesh.h"
 #include "sim/scan.h"
-#include "tools/scenario.h"
+#include "sim/experiment.h"
 
 namespace softservo {
 

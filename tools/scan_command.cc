@@ -12,16 +12,17 @@
 
 #include "rig/session.h"
 #include "tools/devices.h"
-#include "tools/io/calibration_file.h"
-#include "tools/io/gmsh_io.h"
-#include "tools/io/json_file.h"
-#include "tools/io/json_reader.h"
-#include "tools/io/stl_file.h"
-#include "tools/io/vtu_writer.h"
+#include "io/calibration_file.h"
+#include "io/gmsh_io.h"
+#include "io/json_file.h"
+#include "io/json_reader.h"
+#include "io/stl_file.h"
+#include "io/vtu_writer.h"
 #include "tools/run_command.h"
 #include "tools/scan.h"
 #include "tools/scan_session.h"
-#include "tools/scenario.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 
 namespace softservo {
 namespace {

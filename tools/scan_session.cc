@@ -5,7 +5,7 @@
 #include <stdexcept>
 
 #include "core/perception/perception.h"
-#include "tools/io/gmsh_io.h"
+#include "io/gmsh_io.h"
 
 namespace softservo {
 namespace {

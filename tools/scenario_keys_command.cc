@@ -5,8 +5,8 @@
 #include <memory>
 #include <sstream>
 
-#include "tools/io/run_output.h"
-#include "tools/scenario_keys.h"
+#include "io/run_output.h"
+#include "scenario/scenario_keys.h"
 
 namespace softservo {
 namespace {

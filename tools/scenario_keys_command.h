@@ -1,4 +1,4 @@
-// `softservo scenario-keys [--docs FILE]`: the scenario key table (tools/scenario_keys.h)
+// `softservo scenario-keys [--docs FILE]`: the scenario key table (scenario/scenario_keys.h)
 // as Markdown on stdout, or written into FILE (docs/scenario.md) between its markers.
 #pragma once
 

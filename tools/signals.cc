@@ -9,7 +9,7 @@
 #include <mutex>
 #include <thread>
 
-#include "tools/io/atomic_file.h"
+#include "io/atomic_file.h"
 
 namespace softservo::signals {
 namespace {

@@ -5,7 +5,7 @@
 //     watcher first runs the stop hooks (the rig's: stop the arm, at once), then, during
 //     setup (meshing, settling: long calls that cannot be interrupted), the stop action
 //     (e.g. write summary.json), removes the temporary files in progress
-//     (tools/io/atomic_file.h) and ends the process with 128 + the signal (the default,
+//     (io/atomic_file.h) and ends the process with 128 + the signal (the default,
 //     with an empty action, until a command sets its own); after ClearStopAction (a loop
 //     polls StopSignal() after each frame) it only records the signal.
 //   * SIGTSTP (Ctrl-Z), SIGTTIN, SIGTTOU (the terminal's suspend signals) are taken by the

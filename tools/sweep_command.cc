@@ -8,9 +8,10 @@
 #include <iostream>
 #include <map>
 
-#include "tools/io/json_reader.h"
-#include "tools/io/output_folder.h"
-#include "tools/scenario.h"
+#include "io/json_reader.h"
+#include "io/output_folder.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 #include "tools/sweep/runner.h"
 #include "tools/sweep/slurm.h"
 #include "tools/sweep/spec.h"

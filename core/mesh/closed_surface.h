@@ -1,6 +1,6 @@
 // Closed triangulated surfaces: pure data, volume, area and validation; no file I/O (an
-// STL of one: tools/io/stl_file.h; its tetrahedra by Gmsh: GenerateMeshFromSurface,
-// tools/io/gmsh_io.h).
+// STL of one: io/stl_file.h; its tetrahedra by Gmsh: GenerateMeshFromSurface,
+// io/gmsh_io.h).
 #pragma once
 
 #include <Eigen/Core>

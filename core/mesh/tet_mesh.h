@@ -1,5 +1,5 @@
 // Tetrahedral mesh: nodes, tets, unique edges (the springs of the MSM), boundary
-// triangles and boundary nodes. Pure data + validation; no file I/O (see tools/io).
+// triangles and boundary nodes. Pure data + validation; no file I/O (see io/).
 #pragma once
 
 #include <Eigen/Core>

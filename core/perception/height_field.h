@@ -1,7 +1,7 @@
 // The coarse volumetric model from RGB-D scans of an object lying on the table (paper
 // IV-B, first paragraph; docs/commands.md#scan): object point clouds (world frame, table top
 // z = 0) from one or more views -> a closed surface closed by the table plane. Meshing
-// the surface into tetrahedra is GenerateMeshFromSurface (tools/io/gmsh_io.h).
+// the surface into tetrahedra is GenerateMeshFromSurface (io/gmsh_io.h).
 //
 // Method: a 2.5-D height field over the table. An object resting on a table and seen
 // from above is, to the camera, a height function z = H(x, y) over its footprint: the

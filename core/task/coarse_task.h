@@ -3,7 +3,7 @@
 // feature point embedded on its surface, the manipulated node, the target (one value:
 // core/task/target.h), and what camera sensing of the task needs — perception's
 // settings and the stick's geometry. `run`, `rig`, `plan` and `replay` build it the same
-// way: a CoarseTaskSpec from the scenario (tools/scenario.h, ScenarioTask), then
+// way: a CoarseTaskSpec from the scenario (scenario/scenario_file.h, ScenarioTask), then
 // BuildCoarseTask on the coarse mesh. Nothing of the simulated world reaches it: the
 // world (sim/) or the rig's devices attach the sensing afterwards.
 //

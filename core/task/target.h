@@ -7,7 +7,7 @@
 // Frames: the control frame, the one the loop's observations are in (the table frame as
 // the camera's calibration sees it). e(0) = x_f - x_f^des is taken as given there: it is
 // not rotated, nor mirrored (/task/error_frame's mirror is applied once, when the
-// scenario is read: tools/scenario.cc).
+// scenario is read: scenario/scenario_file.cc).
 #pragma once
 
 #include <Eigen/Core>

@@ -1,6 +1,6 @@
 // One name table per enum (docs/architecture.md#names): an enum's names are written once,
 // as a constexpr array of {value, name} beside the enum, in declaration order; parsing,
-// printing, the scenario key table's choices (tools/scenario_keys.cc) and the docs' lists
+// printing, the scenario key table's choices (scenario/scenario_keys.cc) and the docs' lists
 // all read it. Beside each table:
 //   static_assert(NamesEveryValue(kThingNames));
 // fails to compile when a value has no name (or two), when the table is out of the enum's

@@ -24,7 +24,7 @@
 #include "tests/support/model_oracles.h"
 #include "core/model/msm.h"
 #include "core/model/propagation.h"
-#include "tools/io/gmsh_io.h"
+#include "io/gmsh_io.h"
 
 namespace softservo {
 namespace {

@@ -9,7 +9,7 @@
 #include <string>
 
 #include "sim/virtual_camera.h"
-#include "tools/io/gmsh_io.h"
+#include "io/gmsh_io.h"
 
 namespace softservo::sim {
 namespace {

@@ -1,8 +1,8 @@
-// calib.json is merged, never overwritten (tools/io/calibration_file.h): a step writes its
+// calib.json is merged, never overwritten (io/calibration_file.h): a step writes its
 // own entries and keeps every other one bit for bit; a file that is not a calibration is
 // left alone.
-#include "tools/io/calibration_file.h"
-#include "tools/io/eigen_json.h"
+#include "io/calibration_file.h"
+#include "io/eigen_json.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>

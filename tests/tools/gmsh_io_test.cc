@@ -1,4 +1,4 @@
-#include "tools/io/gmsh_io.h"
+#include "io/gmsh_io.h"
 
 #include <gmock/gmock.h>
 #include <unistd.h>
@@ -13,7 +13,7 @@
 #include <sstream>
 #include <string>
 
-#include "tools/io/vtu_writer.h"
+#include "io/vtu_writer.h"
 
 namespace softservo::io {
 namespace {

@@ -1,6 +1,6 @@
-// tools/io/json_file.h and tools/io/atomic_file.h: the strict reader's limits, the
+// io/json_file.h and io/atomic_file.h: the strict reader's limits, the
 // origins of values in a base chain, and writes that leave nothing half-written.
-#include "tools/io/json_file.h"
+#include "io/json_file.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -8,8 +8,8 @@
 #include <filesystem>
 #include <fstream>
 
-#include "tools/io/atomic_file.h"
-#include "tools/io/json_reader.h"
+#include "io/atomic_file.h"
+#include "io/json_reader.h"
 
 namespace softservo::io {
 namespace {

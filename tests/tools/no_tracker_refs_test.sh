@@ -7,7 +7,7 @@ repo="$1"
 cd "$repo"
 pattern='\bissues? ?#?[0-9]'
 hits="$(grep -rniE "$pattern" --include='*.cc' --include='*.h' --include='*.sh' --include='*.py' \
-  --include='CMakeLists.txt' --include='*.cmake' core sim render rig tools tests bench CMakeLists.txt .ci 2>/dev/null || true)"
+  --include='CMakeLists.txt' --include='*.cmake' core io scenario sim render rig tools tests bench CMakeLists.txt .ci 2>/dev/null || true)"
 if [[ -n "$hits" ]]; then
   echo "FAIL: comments cite tracker numbers; cite the code or a docs anchor instead:" >&2
   echo "$hits" >&2

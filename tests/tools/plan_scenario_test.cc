@@ -19,9 +19,10 @@
 #include <string>
 
 #include "tests/support/model_oracles.h"
-#include "tools/io/json_reader.h"
+#include "io/json_reader.h"
 #include "tools/plan_scenario.h"
-#include "tools/scenario.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 
 namespace softservo {
 namespace {

@@ -1,7 +1,7 @@
 // `softservo report`: the Table I numbers from a fixed set of fake run folders, checked
 // against values computed by hand; label fallbacks; empty and corrupt inputs.
 #include "tools/report_command.h"
-#include "tools/io/run_output.h"
+#include "io/run_output.h"
 #include "tools/report/statistics.h"
 
 #include <gmock/gmock.h>

@@ -1,5 +1,5 @@
 // The height-field reconstruction and the meshing of closed surfaces (core/perception/height_field.h,
-// GenerateMeshFromSurface in tools/io/gmsh_io.h), on synthetic clouds of an analytic half
+// GenerateMeshFromSurface in io/gmsh_io.h), on synthetic clouds of an analytic half
 // ellipsoid: no camera, exact reference volumes.
 #include "core/perception/height_field.h"
 
@@ -10,7 +10,7 @@
 #include <numbers>
 #include <random>
 
-#include "tools/io/gmsh_io.h"
+#include "io/gmsh_io.h"
 
 namespace softservo {
 namespace {

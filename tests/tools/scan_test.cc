@@ -2,6 +2,8 @@
 // virtual RGB-D camera (with its noise) from 4 views, reconstructed and meshed; and a
 // closed loop on a coarse model taken from the scan (/coarse/source = scan).
 #include "tools/scan.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -14,9 +16,9 @@
 #include <map>
 #include <sstream>
 
-#include "tools/io/gmsh_io.h"
-#include "tools/io/json_reader.h"
-#include "tools/scenario_keys.h"
+#include "io/gmsh_io.h"
+#include "io/json_reader.h"
+#include "scenario/scenario_keys.h"
 
 namespace softservo {
 namespace {

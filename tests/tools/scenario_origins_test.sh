@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every command loads its scenario through one loader (LoadScenario, tools/scenario.h),
+# Every command loads its scenario through one loader (LoadScenario, scenario/scenario_file.h),
 # which carries where each value came from: a bad value given by --set names the --set, one
 # in a file names the file (a base file as "B (base of F)") and the key, for `rig`,
 # `calibrate` and `replay` (a recorded session's config.json) as for `run`. Each refusal is

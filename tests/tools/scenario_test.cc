@@ -1,4 +1,5 @@
-#include "tools/scenario.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -14,12 +15,12 @@
 #include "sim/camera_world.h"
 #include "sim/experiment.h"
 #include "sim/virtual_camera.h"
-#include "tools/io/calibration_file.h"
-#include "tools/io/digest.h"
-#include "tools/io/eigen_json.h"
-#include "tools/io/json_file.h"
-#include "tools/io/json_reader.h"
-#include "tools/scenario_keys.h"
+#include "io/calibration_file.h"
+#include "io/digest.h"
+#include "io/eigen_json.h"
+#include "io/json_file.h"
+#include "io/json_reader.h"
+#include "scenario/scenario_keys.h"
 
 namespace softservo {
 namespace {
@@ -278,7 +279,7 @@ TEST(ScenarioDocs, KeyTableIsTheGeneratedOne) {
   std::stringstream text;
   text << in.rdbuf();
   EXPECT_EQ(text.str(), WithScenarioKeysTable(text.str()))
-      << "docs/scenario.md's key table is not tools/scenario_keys.cc's: run softservo scenario-keys --docs docs/scenario.md";
+      << "docs/scenario.md's key table is not scenario/scenario_keys.cc's: run softservo scenario-keys --docs docs/scenario.md";
 }
 
 TEST(ScenarioKeys, TheTableIsWhatTheParserReads) {

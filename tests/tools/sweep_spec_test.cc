@@ -7,8 +7,8 @@
 #include <fstream>
 #include <sstream>
 
-#include "tools/io/json_reader.h"
-#include "tools/scenario.h"
+#include "io/json_reader.h"
+#include "scenario/scenario_file.h"
 
 namespace softservo {
 namespace {

@@ -21,8 +21,9 @@
 #include <string>
 #include <vector>
 
-#include "tools/io/json_reader.h"
-#include "tools/scenario.h"
+#include "io/json_reader.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 
 namespace softservo {
 namespace {

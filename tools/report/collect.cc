@@ -7,8 +7,8 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "tools/io/csv.h"
-#include "tools/io/run_output.h"
+#include "io/csv.h"
+#include "io/run_output.h"
 
 namespace softservo::report {
 namespace {

@@ -12,7 +12,7 @@
 #include <map>
 #include <set>
 
-#include "tools/io/run_output.h"
+#include "io/run_output.h"
 #include "tools/report/paper.h"
 #include "tools/report/render.h"
 

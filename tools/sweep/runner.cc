@@ -15,8 +15,8 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "tools/io/csv.h"
-#include "tools/io/run_output.h"
+#include "io/csv.h"
+#include "io/run_output.h"
 #include "tools/signals.h"
 #include "tools/version.h"
 

@@ -15,7 +15,7 @@
 #include <set>
 #include <sstream>
 
-#include "tools/io/run_output.h"
+#include "io/run_output.h"
 #include "tools/signals.h"
 
 namespace softservo {

@@ -7,10 +7,10 @@
 #include <set>
 #include <stdexcept>
 
-#include "tools/io/json_file.h"
-#include "tools/io/json_reader.h"
-#include "tools/io/digest.h"
-#include "tools/scenario.h"
+#include "io/json_file.h"
+#include "io/json_reader.h"
+#include "io/digest.h"
+#include "scenario/scenario_file.h"
 
 namespace softservo {
 namespace {

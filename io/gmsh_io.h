@@ -77,7 +77,7 @@ TetMesh GenerateMeshFromSurface(const ClosedSurface& surface, int target_nodes, 
 // change the last bit of a coordinate); binary = true round-trips exactly. The file is
 // written to a temporary name in the same directory, read back (Gmsh does not check its
 // writes: a full disk would give a truncated file), then renamed over `path`; a failure
-// throws IoError (tools/io/atomic_file.h) naming `path`.
+// throws IoError (io/atomic_file.h) naming `path`.
 void SaveGmshMesh(const TetMesh& mesh, const std::string& path, double version,
                   bool binary = false);
 

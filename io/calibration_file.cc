@@ -1,4 +1,4 @@
-#include "tools/io/calibration_file.h"
+#include "io/calibration_file.h"
 
 #include <cmath>
 #include <filesystem>
@@ -6,8 +6,8 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "tools/io/atomic_file.h"
-#include "tools/io/eigen_json.h"
+#include "io/atomic_file.h"
+#include "io/eigen_json.h"
 
 namespace softservo::io {
 namespace {

@@ -1,4 +1,4 @@
-#include "tools/scenario_keys.h"
+#include "scenario/scenario_keys.h"
 
 #include <cmath>
 #include <cstdio>
@@ -9,8 +9,8 @@
 #include "core/perception/rgbd.h"
 #include "sim/scenario.h"
 #include "sim/world.h"
-#include "tools/io/eigen_json.h"
-#include "tools/io/gmsh_io.h"
+#include "io/eigen_json.h"
+#include "io/gmsh_io.h"
 
 namespace softservo {
 namespace {
@@ -437,7 +437,7 @@ const ScenarioKey kScenarioKeys[] = {
 };
 
 constexpr const char* kBeginMarker =
-    "<!-- scenario keys: generated from tools/scenario_keys.cc by `softservo scenario-keys --docs docs/scenario.md`; "
+    "<!-- scenario keys: generated from scenario/scenario_keys.cc by `softservo scenario-keys --docs docs/scenario.md`; "
     "do not edit by hand -->\n";
 constexpr const char* kEndMarker = "<!-- end of scenario keys -->\n";
 

@@ -1,4 +1,4 @@
-#include "tools/io/gmsh_io.h"
+#include "io/gmsh_io.h"
 
 #include <gmsh.h>
 #include <Eigen/Geometry>
@@ -25,8 +25,8 @@
 #include <utility>
 #include <vector>
 
-#include "tools/io/atomic_file.h"
-#include "tools/io/digest.h"
+#include "io/atomic_file.h"
+#include "io/digest.h"
 
 namespace softservo::io {
 namespace {

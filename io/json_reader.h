@@ -21,7 +21,7 @@ class ScenarioError : public std::runtime_error {
   std::vector<std::string> errors_;
 };
 
-class JsonOrigins;  // tools/io/json_file.h
+class JsonOrigins;  // io/json_file.h
 
 class JsonReader {
  public:
@@ -72,10 +72,10 @@ class JsonReader {
 
 // Loads a JSON file with includes: "base": "other.json" (relative to the file) is
 // loaded first and this file is merged over it (RFC 7386 merge patch): LoadJsonChain
-// (tools/io/json_file.h) without the origins. Throws ScenarioError.
+// (io/json_file.h) without the origins. Throws ScenarioError.
 nlohmann::json LoadJsonWithBase(const std::string& path);
 
-// Applies "--set /json/pointer=value" overrides (tools/io/json_file.h's ApplyOverrides
+// Applies "--set /json/pointer=value" overrides (io/json_file.h's ApplyOverrides
 // without the origins). Throws ScenarioError naming the override.
 void ApplyOverrides(nlohmann::json& doc, const std::vector<std::string>& overrides);
 

@@ -1,4 +1,4 @@
-#include "tools/io/csv.h"
+#include "io/csv.h"
 
 namespace softservo::io {
 

@@ -44,7 +44,7 @@ class JsonOrigins {
 
 // Parses text strictly: at most kMaxJsonDepth levels, no key twice in an object, no
 // number that overflows a double (1e400) or underflows it to 0 or a subnormal (1e-400).
-// Throws ScenarioError (tools/io/json_reader.h) "source: /pointer: ..." or "source:
+// Throws ScenarioError (io/json_reader.h) "source: /pointer: ..." or "source:
 // invalid JSON: ... line L, column C ...".
 nlohmann::json ParseJsonText(const std::string& text, const std::string& source);
 

@@ -1,4 +1,4 @@
-#include "tools/io/run_output.h"
+#include "io/run_output.h"
 
 #include <algorithm>
 #include <cmath>

@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "core/loop/closed_loop.h"
-#include "tools/io/atomic_file.h"  // WriteFileAtomic
+#include "io/atomic_file.h"  // WriteFileAtomic
 
 namespace softservo::io {
 

@@ -1,7 +1,7 @@
 // Scenario files: every setting of one run (sim/scenario.h), read through the key table
-// (tools/scenario_keys.h) and validated strictly (tools/io/json_reader.h); and the
-// meshes of the experiment they describe, through the mesh cache (the wiring itself is
-// sim/experiment.h). Field reference: docs/scenario.md, generated from the key table.
+// (scenario/scenario_keys.h) and validated strictly (io/json_reader.h), and the coarse
+// task it states (ScenarioTask). The meshes of the experiment it describes are
+// tools/simulated_run.h's. Field reference: docs/scenario.md, generated from the key table.
 #pragma once
 
 #include <functional>
@@ -10,13 +10,12 @@
 #include <vector>
 
 #include "core/task/coarse_task.h"
-#include "sim/experiment.h"
 #include "sim/scenario.h"
 
 namespace softservo {
 namespace io {
-class JsonOrigins;   // tools/io/json_file.h
-struct LoadedJson;   // tools/io/json_file.h
+class JsonOrigins;   // io/json_file.h
+struct LoadedJson;   // io/json_file.h
 }
 
 // Parses and validates a document in memory (tests, a sweep's runs); throws
@@ -27,7 +26,7 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
                        const io::JsonOrigins* origins = nullptr);
 
 // The one loader of every command's scenario: a scenario file (its "base" chain,
-// tools/io/json_file.h) with the --set overrides, parsed with the origins of its values,
+// io/json_file.h) with the --set overrides, parsed with the origins of its values,
 // so each message names the file (and key) or the --set that holds a bad value. `adjust`,
 // if given, edits the loaded document after the overrides and before the parse (a
 // command's own settings: what it sets it records as their origin, io::JsonOrigins::Record,
@@ -40,14 +39,6 @@ Scenario LoadScenario(const std::string& path, const std::vector<std::string>& o
 // Every key a scenario may hold, as JSON pointers (for the docs check).
 std::vector<std::string> ScenarioKeys();
 
-// The default mesh cache: $SOFTSERVO_CACHE, else $XDG_CACHE_HOME/softservo, else
-// ~/.cache/softservo.
-std::string DefaultCacheDir();
-
-// The CPUs this process may run on (its affinity mask: taskset, a Slurm allocation).
-int AvailableCpus();
-
-
 // The coarse task as the scenario states it (core/task/coarse_task.h), the one way `run`,
 // `rig`, `plan` and `replay` build it: /coarse/* (the MSM), /object/fixed_below_x_mm, the
 // manipulated and feature points on the object at rest (/task/*_xy_mm), the target —
@@ -57,23 +48,5 @@ int AvailableCpus();
 // that knows better where the tool holds the object (the rig: the arm's start tip; a
 // replay: the recorded one) sets manipulated_point before BuildCoarseTask.
 CoarseTaskSpec ScenarioTask(const Scenario& s);
-
-// The truth's mesh: the shape meshed by Gmsh at /truth/nodes through the cache in
-// cache_dir.
-TetMesh TruthMesh(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log = {});
-
-// The coarse model's mesh: the shape meshed by Gmsh at /coarse/nodes, or (/coarse/source
-// = scan) the scan of the settled truth (tools/scan.h) through the scan cache; `truth`
-// is asked for the settled truth only when the scan is not cached.
-TetMesh CoarseMesh(const Scenario& s, const std::string& cache_dir, const std::function<const SettledTruth&()>& truth,
-                   const ExperimentLog& log = {});
-
-// `run`'s composition of sim/experiment.h's stages on meshes through the cache: the truth
-// settled once, the coarse model (from the shape or the scan of that truth), the world
-// with the scenario's sensing.
-SimulatedRun BuildSimulatedRun(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log = {});
-
-// The settled truth alone (scan, calibrate --simulate).
-SettledTruth BuildSettledTruth(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log = {});
 
 }  // namespace softservo

@@ -1,4 +1,4 @@
-#include "tools/io/digest.h"
+#include "io/digest.h"
 
 #include <openssl/evp.h>
 

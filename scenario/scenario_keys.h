@@ -1,5 +1,5 @@
 // The scenario keys in one table: JSON pointer, type, unit, default, range and meaning of
-// every key a scenario file may hold. The parser (tools/scenario.cc reads each key with
+// every key a scenario file may hold. The parser (scenario/scenario_file.cc reads each key with
 // the table's default, range and unit), `--set` (validated by that parser) and the key
 // table of docs/scenario.md (ScenarioKeysMarkdown, `softservo scenario-keys`; a test
 // checks that the committed file holds it) all come from here.

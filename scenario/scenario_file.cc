@@ -1,21 +1,16 @@
-#include "tools/scenario.h"
-
-#include <sched.h>
-#include <unistd.h>
+#include "scenario/scenario_file.h"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
-
 #include <filesystem>
 
-#include "tools/io/calibration_file.h"
-#include "tools/io/gmsh_io.h"
-#include "tools/io/json_file.h"
-#include "tools/io/json_reader.h"
-#include "tools/scan.h"
-#include "tools/scenario_keys.h"
+#include "io/calibration_file.h"
+#include "io/json_file.h"
+#include "io/json_reader.h"
+#include "scenario/scenario_keys.h"
+#include "sim/experiment.h"
 
 namespace softservo {
 namespace {
@@ -420,54 +415,6 @@ std::vector<std::string> ScenarioKeys() {
   return keys;
 }
 
-std::string DefaultCacheDir() {
-  if (const char* c = std::getenv("SOFTSERVO_CACHE"); c && *c) return c;
-  if (const char* x = std::getenv("XDG_CACHE_HOME"); x && *x) return std::string(x) + "/softservo";
-  if (const char* h = std::getenv("HOME"); h && *h) return std::string(h) + "/.cache/softservo";
-  return ".softservo-cache";
-}
-
-int AvailableCpus() {
-  cpu_set_t set;
-  if (sched_getaffinity(0, sizeof set, &set) == 0 && CPU_COUNT(&set) > 0) return CPU_COUNT(&set);
-  const long n = sysconf(_SC_NPROCESSORS_ONLN);
-  return n > 0 ? static_cast<int>(n) : 1;
-}
-
-TetMesh TruthMesh(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log_fn) {
-  auto log = [&](const std::string& line) {
-    if (log_fn) log_fn(line);
-  };
-  io::ShapeSpec spec;
-  spec.shape = ObjectShapeName(s.shape);
-  spec.size = s.size;
-  spec.target_nodes = s.truth_nodes;
-  log("meshing truth model (" + std::to_string(s.truth_nodes) + " nodes)");
-  return io::GenerateMeshCached(spec, cache_dir, log);
-}
-
-TetMesh CoarseMesh(const Scenario& s, const std::string& cache_dir, const std::function<const SettledTruth&()>& truth,
-                   const ExperimentLog& log_fn) {
-  auto log = [&](const std::string& line) {
-    if (log_fn) log_fn(line);
-  };
-  if (!s.coarse_mesh_file.empty()) {
-    log("coarse model from " + s.coarse_mesh_file);
-    return io::LoadGmshMesh(s.coarse_mesh_file);
-  }
-  if (s.coarse_source == CoarseSource::kScan) {
-    log("coarse model from the scan of the settled truth (" + std::to_string(s.coarse_nodes) + " nodes, " +
-        std::to_string(s.coarse_scan_views) + " views)");
-    return ScanCoarseMeshCached(s, cache_dir, truth, log);
-  }
-  io::ShapeSpec spec;
-  spec.shape = ObjectShapeName(s.shape);
-  spec.size = s.size;
-  spec.target_nodes = s.coarse_nodes;
-  log("meshing coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
-  return io::GenerateMeshCached(spec, cache_dir, log);
-}
-
 CoarseTaskSpec ScenarioTask(const Scenario& s) {
   CoarseTaskSpec t;
   t.params.stiffness = s.coarse_stiffness;
@@ -483,17 +430,6 @@ CoarseTaskSpec ScenarioTask(const Scenario& s) {
   t.stick = {.radius = s.stick_radius, .length = s.stick_length};
   t.perception = CameraPerception(s.camera.crop_min, s.camera.crop_max, t.stick);
   return t;
-}
-
-SettledTruth BuildSettledTruth(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log) {
-  return SettleTruth(s, TruthMesh(s, cache_dir, log), log);
-}
-
-SimulatedRun BuildSimulatedRun(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log) {
-  SettledTruth truth = BuildSettledTruth(s, cache_dir, log);
-  TetMesh coarse_mesh = CoarseMesh(s, cache_dir, [&truth]() -> const SettledTruth& { return truth; }, log);
-  CoarseTask coarse = BuildCoarseTask(ScenarioTask(s), std::move(coarse_mesh));
-  return AttachSimulatedWorld(s, std::move(coarse), std::move(truth));
 }
 
 }  // namespace softservo

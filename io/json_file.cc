@@ -1,4 +1,4 @@
-#include "tools/io/json_file.h"
+#include "io/json_file.h"
 
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -9,7 +9,7 @@
 #include <cstring>
 #include <filesystem>
 
-#include "tools/io/json_reader.h"
+#include "io/json_reader.h"
 
 namespace softservo::io {
 namespace {

@@ -1,4 +1,4 @@
-#include "tools/io/stl_file.h"
+#include "io/stl_file.h"
 
 #include <Eigen/Geometry>
 

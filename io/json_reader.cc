@@ -1,6 +1,6 @@
-#include "tools/io/json_reader.h"
+#include "io/json_reader.h"
 
-#include "tools/io/json_file.h"
+#include "io/json_file.h"
 
 #include <algorithm>
 #include <cmath>

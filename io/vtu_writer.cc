@@ -1,6 +1,6 @@
-#include "tools/io/vtu_writer.h"
+#include "io/vtu_writer.h"
 
-#include "tools/io/atomic_file.h"
+#include "io/atomic_file.h"
 
 #include <charconv>
 #include <cmath>
