@@ -2,7 +2,6 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -109,13 +108,10 @@ nlohmann::json AttachOracleVisibility(const Scenario& s, SimulatedRun& e) {
           {"eye_mm", {1e3 * X_bc.translation().x(), 1e3 * X_bc.translation().y(), 1e3 * X_bc.translation().z()}}};
 }
 
-std::atomic<int> truth_builds{0};
-
 }  // namespace
 
 Eigen::Vector3d ManipulatedPoint(const Scenario& s) { return SurfacePoint(s, s.manipulated_xy); }
 Eigen::Vector3d FeaturePoint(const Scenario& s) { return SurfacePoint(s, s.feature_xy); }
-int TruthBuildCount() { return truth_builds.load(); }
 
 // (b): the truth, its dt the largest frame_dt / n within 80 % of its stability limit,
 // settled under gravity from rest.
@@ -123,7 +119,6 @@ SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& l
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
-  ++truth_builds;
   SettledTruth t;
   t.mesh = std::move(mesh);
   t.params = TruthParams(s, t.mesh);

@@ -87,8 +87,4 @@ std::unique_ptr<sim::SimCamera> MakeSimCamera(const Scenario& s, const SettledTr
 Eigen::Vector3d ManipulatedPoint(const Scenario& s);
 Eigen::Vector3d FeaturePoint(const Scenario& s);
 
-// Truth builds in this process so far (SettleTruth calls): a test's proof that a
-// command's setup builds none.
-int TruthBuildCount();
-
 }  // namespace softservo

@@ -42,8 +42,8 @@ target_link_libraries(softservo_compare PUBLIC nlohmann_json::nlohmann_json CLI1
 add_library(softservo_device_registry devices.cc test_seams.cc)
 add_library(softservo::device_registry ALIAS softservo_device_registry)
 target_include_directories(softservo_device_registry PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(softservo_device_registry PUBLIC softservo::rig softservo::devices
-                      PRIVATE softservo::sim softservo::rig_session)
+target_link_libraries(softservo_device_registry PUBLIC softservo::rig softservo::devices softservo::sim
+                      PRIVATE softservo::experiment softservo::rig_session)
 # the arms' and the RealSense's factories where their libraries are built; those libraries
 # are linked by the executable (below, after OSMesa: ViSP's libOpenGL before libOSMesa would
 # take the renderer's gl* calls) and by the tests that make devices

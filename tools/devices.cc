@@ -6,6 +6,7 @@
 
 #include "rig/session.h"
 #include "sim/virtual_lab.h"
+#include "tools/simulated_run.h"
 #include "tools/test_seams.h"
 #ifdef SOFTSERVO_HAVE_REALSENSE
 #include "rig/realsense_frames.h"
@@ -108,6 +109,16 @@ std::vector<ForceEntry> MakeForceTable() {
 }
 
 }  // namespace
+
+Lab::Lab(const Scenario& s, const std::string& cache_dir, int threads, const ExperimentLog& log)
+    : lab_(std::make_unique<sim::VirtualLab>(s, BuildSettledTruth(s, cache_dir, log), threads)), truth_builds_(1) {}
+Lab::~Lab() = default;
+Eigen::Vector3d Lab::ToolTip() const { return lab_->ToolTip(); }
+Eigen::Vector3d Lab::StickDirection() const { return lab_->StickDirection(); }
+Eigen::Isometry3d Lab::CameraPoseUsed() const { return lab_->CameraPoseUsed(); }
+void Lab::Moved(const Eigen::Vector3d& delta, double dt) { lab_->Moved(delta, dt); }
+Eigen::Vector3d Lab::TruthFeature() const { return lab_->TruthFeature(); }
+const SettledTruth& Lab::truth() const { return lab_->truth(); }
 
 const char* SourceName(Source source) {
   switch (source) {

@@ -7,7 +7,7 @@
 // set: its camera and its force sensor, made on the lab the command built.
 //
 // The tables live in tools/ because the lab's entries reach sim/; rig/ (the drivers) stays
-// free of sim/ (docs/architecture.md#rig).
+// free of sim/ (docs/architecture.md#rig), and a command reaches the lab through `Lab`.
 #pragma once
 
 #include <Eigen/Core>
@@ -22,9 +22,11 @@
 #include "core/devices/arm.h"
 #include "core/devices/force_source.h"
 #include "core/devices/frame_source.h"
+#include "core/perception/rgbd.h"
 #include "rig/netft_force.h"
 #include "rig/realsense_options.h"
 #include "rig/visp_arms.h"  // (ArmMount, ArmReach: declarations only; the arms are made here)
+#include "sim/experiment.h"  // (ExperimentLog, SettledTruth, Scenario)
 
 namespace softservo::sim {
 class VirtualLab;
@@ -43,6 +45,39 @@ enum class Source {
   kRecorded,   // a recorded session (rig/session.h): its frames and forces, open loop
 };
 const char* SourceName(Source source);  // "hardware", "model", "lab", "recorded"
+
+// The virtual lab (sim/virtual_lab.h) as a command meets it: the simulated object, its
+// truth settled once when the lab is made (its mesh through the cache in cache_dir), and
+// what a command may ask of it beside its camera and force sensor (Parts::lab) — where a
+// simulated arm starts, the truth moved by the arm, the truth's feature. The command sees
+// this, never the simulated object itself.
+class Lab {
+ public:
+  Lab(const Scenario& s, const std::string& cache_dir, int threads, const ExperimentLog& log = {});
+  ~Lab();
+  Lab(const Lab&) = delete;
+  Lab& operator=(const Lab&) = delete;
+
+  // Where the simulated arm's tip starts (the truth's manipulated node, settled) [m] and
+  // the stick's direction the scene is drawn with (tip -> robot), table frame.
+  Eigen::Vector3d ToolTip() const;
+  Eigen::Vector3d StickDirection() const;
+  // The camera pose a perception of this lab uses without a calibration file (control frame).
+  Eigen::Isometry3d CameraPoseUsed() const;
+  // After the arm moved by delta [m] over dt [s]: the truth follows.
+  void Moved(const Eigen::Vector3d& delta, double dt);
+  // Where the marker really is, as a perfect perception would see it (control frame).
+  Eigen::Vector3d TruthFeature() const;
+  const SettledTruth& truth() const;
+  // Truths this lab settled: 1 (summary.json's rig.truth_builds: a command without a lab
+  // settles none).
+  int truth_builds() const { return truth_builds_; }
+  sim::VirtualLab* devices() const { return lab_.get(); }  // for Parts::lab
+
+ private:
+  std::unique_ptr<sim::VirtualLab> lab_;
+  int truth_builds_ = 0;
+};
 
 // What a factory is given: the command fills what its chosen devices need.
 struct Parts {

@@ -25,7 +25,6 @@
 #include "rig/rig_backend.h"
 #include "rig/session.h"
 #include "rig/sight_check.h"
-#include "sim/virtual_lab.h"
 #include "tools/devices.h"
 #include "io/calibration_file.h"
 #include "io/digest.h"
@@ -241,7 +240,7 @@ constexpr double kStartTipTolerance = 0.010;
 struct Rig {
   RigChoices choices;
   std::optional<io::Calibration> calibration;
-  std::unique_ptr<sim::VirtualLab> lab;             // --camera virtual: the simulated object
+  std::unique_ptr<devices::Lab> lab;                // --camera virtual: the simulated object
   std::unique_ptr<rig::SessionReader> session;      // --camera SESSION
   std::unique_ptr<Arm> arm;
   std::unique_ptr<FrameSource> frames;
@@ -410,8 +409,8 @@ Rig MakeDevices(const RigOptions& opt, const RigChoices& choices, const Scenario
   parts.session = rig.session.get();
   if (choices.force.real()) rig.force = MakeRealForce(opt, choices, parts);  // (one that does not answer: before the arm)
   if (choices.camera.from(Source::kLab) || choices.force.from(Source::kLab))
-    rig.lab = std::make_unique<sim::VirtualLab>(scenario, BuildSettledTruth(scenario, cache, log), scenario.loop.threads);
-  parts.lab = rig.lab.get();
+    rig.lab = std::make_unique<devices::Lab>(scenario, cache, scenario.loop.threads, log);
+  parts.lab = rig.lab ? rig.lab->devices() : nullptr;
   Eigen::Vector3d tip, stick;
   SimulatedArmStart(scenario, rig, tip, stick);
   rig.arm = MakeArm(opt, rig, tip, stick, scenario.stick_length);  // (the stick the virtual camera draws)
@@ -422,7 +421,7 @@ Rig MakeDevices(const RigOptions& opt, const RigChoices& choices, const Scenario
   rig.frames = devices::MakeCamera(choices.camera, parts);
   parts.frames = rig.frames.get();
   if (rig.lab) {
-    sim::VirtualLab* lab = rig.lab.get();
+    devices::Lab* lab = rig.lab.get();
     rig.hooks.on_moved = [lab](const Eigen::Vector3d& delta, double dt) { lab->Moved(delta, dt); };
     rig.hooks.truth_feature = [lab] { return lab->TruthFeature(); };
   }
@@ -906,7 +905,7 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   summary["rig"]["memory"] = memory;
   summary["rig"]["desired_mm"] = Vec(result.desired, 1e3);
   summary["rig"]["desired_confirmed"] = desired_confirmed.empty() ? nlohmann::json(nullptr) : nlohmann::json(desired_confirmed);
-  summary["rig"]["truth_builds"] = TruthBuildCount();
+  summary["rig"]["truth_builds"] = rig.lab ? rig.lab->truth_builds() : 0;
   summary["rig"]["first_sight"] = nullptr;
   if (first_sight)
     summary["rig"]["first_sight"] = {{"feature_offset_mm", 1e3 * first_sight->feature_offset_m},
