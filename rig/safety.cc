@@ -39,23 +39,6 @@ double WristFromSingularity(const ArmJoints& joints) {
   return std::abs(std::remainder(joints.q[joints.wrist_joint], M_PI));
 }
 
-const char* SafetyStopName(SafetyStopKind kind) {
-  switch (kind) {
-    case SafetyStopKind::kNone: return "none";
-    case SafetyStopKind::kForceCutoff: return "force_cutoff";
-    case SafetyStopKind::kForceSensor: return "force_sensor";
-    case SafetyStopKind::kWorkspace: return "workspace";
-    case SafetyStopKind::kJointLimit: return "joint_limit";
-    case SafetyStopKind::kWristSingularity: return "wrist_singularity";
-    case SafetyStopKind::kWatchdog: return "watchdog";
-    case SafetyStopKind::kDriverError: return "driver_error";
-    case SafetyStopKind::kSignal: return "signal";
-    case SafetyStopKind::kOverrun: return "overrun";
-    case SafetyStopKind::kSightCheck: return "sight_check";
-  }
-  return "?";
-}
-
 SafetyStop SafetyLayer::CheckForce(const ForceReading& force) const {
   using K = SafetyStopKind;
   const SafetyLimits& l = limits_;

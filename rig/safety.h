@@ -40,6 +40,7 @@
 
 #include "core/control/tool_limits.h"
 #include "core/devices/arm.h"
+#include "core/util/enum_names.h"
 #include "core/devices/force_source.h"
 
 namespace softservo::rig {
@@ -57,7 +58,21 @@ enum class SafetyStopKind {
   kOverrun,       // frames slower than frame_dt, overrun_frames in a row
   kSightCheck,    // the first frame seen disagrees with the task (rig/sight_check.h): before any command
 };
-const char* SafetyStopName(SafetyStopKind kind);  // "force_cutoff", ..., "signal", "overrun", "sight_check"
+// summary.json's rig.safety_stop, the lab log's stops (docs/architecture.md#names)
+inline constexpr EnumName<SafetyStopKind> kSafetyStopNames[] = {
+    {SafetyStopKind::kNone, "none"},
+    {SafetyStopKind::kForceCutoff, "force_cutoff"},
+    {SafetyStopKind::kForceSensor, "force_sensor"},
+    {SafetyStopKind::kWorkspace, "workspace"},
+    {SafetyStopKind::kJointLimit, "joint_limit"},
+    {SafetyStopKind::kWristSingularity, "wrist_singularity"},
+    {SafetyStopKind::kWatchdog, "watchdog"},
+    {SafetyStopKind::kDriverError, "driver_error"},
+    {SafetyStopKind::kSignal, "signal"},
+    {SafetyStopKind::kOverrun, "overrun"},
+    {SafetyStopKind::kSightCheck, "sight_check"}};
+static_assert(NamesEveryValue(kSafetyStopNames));
+constexpr const char* SafetyStopName(SafetyStopKind kind) { return NameOf(kSafetyStopNames, kind); }
 
 struct SafetyStop {
   SafetyStopKind kind = SafetyStopKind::kNone;

@@ -18,6 +18,7 @@
 
 #include "tools/calibrate_points.h"
 #include "io/calibration_file.h"
+#include "io/eigen_json.h"
 #include "io/json_reader.h"
 #include "io/run_output.h"
 #include "scenario/scenario_file.h"
@@ -128,7 +129,7 @@ nlohmann::json IntrinsicsJson(const CameraIntrinsics& in) {
 nlohmann::json CalibrationJson(const rig::EyeToHandResult& r, const CameraIntrinsics& in, const rig::TagSpec& tag) {
   nlohmann::json doc = io::CalibrationDocument(r.X_bc);
   const Eigen::Vector3d eye = r.X_bc.translation();
-  doc["camera_position_mm"] = {1e3 * eye.x(), 1e3 * eye.y(), 1e3 * eye.z()};
+  doc["camera_position_mm"] = io::JsonArray(eye, 1e3);
   doc["views"] = r.views;
   doc["residual_translation_mm"] = r.residual_translation_mm;
   doc["residual_rotation_deg"] = r.residual_rotation_deg;
@@ -163,10 +164,7 @@ struct SavedViews {
     cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
     if (!cv::imwrite((std::filesystem::path(dir) / name).string(), bgr))
       throw std::runtime_error("--save-views: cannot write " + dir + "/" + name);
-    nlohmann::json rows = nlohmann::json::array();
-    for (int r = 0; r < 4; ++r)
-      rows.push_back({X_be.matrix()(r, 0), X_be.matrix()(r, 1), X_be.matrix()(r, 2), X_be.matrix()(r, 3)});
-    list.push_back({{"image", name}, {"X_be", rows}});
+    list.push_back({{"image", name}, {"X_be", io::PoseRows(X_be)}});
   }
   void Finish(const CameraIntrinsics& in, const rig::TagSpec& tag, const nlohmann::json& capture = nullptr) const {
     if (dir.empty()) return;
@@ -405,12 +403,6 @@ std::string MoveTo(Arm& arm, const Eigen::Isometry3d& target, const CalibrateOpt
   return "pose not reached within " + std::to_string(static_cast<int>(kPoseTimeout)) + " s";
 }
 
-nlohmann::json Rows(const Eigen::Isometry3d& X) {
-  nlohmann::json rows = nlohmann::json::array();
-  for (int r = 0; r < 4; ++r) rows.push_back({X.matrix()(r, 0), X.matrix()(r, 1), X.matrix()(r, 2), X.matrix()(r, 3)});
-  return rows;
-}
-
 int CaptureRefused(const std::string& message, int code = 2) {
   std::cerr << "softservo calibrate --capture: " << message << "; nothing written\n";
   return code;
@@ -555,10 +547,10 @@ nlohmann::json CaptureJson(const CalibrateOptions& opt, const Capture& cap, cons
                       {"turn_deg_per_s", opt.turn_deg_s},
                       {"tilt_deg", opt.tilt_deg},
                       {"seed", opt.seed},
-                      {"start_tip_mm", {p.x(), p.y(), p.z()}}};
+                      {"start_tip_mm", io::JsonArray(p)}};
   if (cap.lab) {
     j["scenario"] = opt.scenario;
-    j["X_bc_true"] = Rows(cap.X_bc_true);
+    j["X_bc_true"] = io::PoseRows(cap.X_bc_true);
   }
   return j;
 }

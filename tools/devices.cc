@@ -120,16 +120,6 @@ void Lab::Moved(const Eigen::Vector3d& delta, double dt) { lab_->Moved(delta, dt
 Eigen::Vector3d Lab::TruthFeature() const { return lab_->TruthFeature(); }
 const SettledTruth& Lab::truth() const { return lab_->truth(); }
 
-const char* SourceName(Source source) {
-  switch (source) {
-    case Source::kHardware: return "hardware";
-    case Source::kModel: return "model";
-    case Source::kLab: return "lab";
-    case Source::kRecorded: return "recorded";
-  }
-  return "?";
-}
-
 const std::vector<ArmEntry>& Arms() {
   static const std::vector<ArmEntry> table = MakeArmTable();
   return table;

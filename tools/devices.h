@@ -22,6 +22,7 @@
 #include "core/devices/arm.h"
 #include "core/devices/force_source.h"
 #include "core/devices/frame_source.h"
+#include "core/util/enum_names.h"
 #include "core/perception/rgbd.h"
 #include "rig/netft_force.h"
 #include "rig/realsense_options.h"
@@ -44,7 +45,10 @@ enum class Source {
   kLab,        // the virtual lab: the simulated object's camera and force sensor
   kRecorded,   // a recorded session (rig/session.h): its frames and forces, open loop
 };
-const char* SourceName(Source source);  // "hardware", "model", "lab", "recorded"
+inline constexpr EnumName<Source> kSourceNames[] = {
+    {Source::kHardware, "hardware"}, {Source::kModel, "model"}, {Source::kLab, "lab"}, {Source::kRecorded, "recorded"}};
+static_assert(NamesEveryValue(kSourceNames));
+constexpr const char* SourceName(Source source) { return NameOf(kSourceNames, source); }
 
 // The virtual lab (sim/virtual_lab.h) as a command meets it: the simulated object, its
 // truth settled once when the lab is made (its mesh through the cache in cache_dir), and

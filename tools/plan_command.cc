@@ -8,6 +8,7 @@
 #include <optional>
 
 #include "io/atomic_file.h"
+#include "io/eigen_json.h"
 #include "io/gmsh_io.h"
 #include "io/json_file.h"
 #include "io/json_reader.h"
@@ -26,7 +27,6 @@ double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-nlohmann::json Mm(const Eigen::Vector3d& v) { return {1e3 * v.x(), 1e3 * v.y(), 1e3 * v.z()}; }
 
 std::optional<Scenario> LoadPlanScenario(const PlanCommandOptions& opt) {
   try {
@@ -43,7 +43,7 @@ nlohmann::json PlanJson(const Scenario& s, const ScenarioPlan& sp) {
   const ToolPlan& p = sp.plan;
   const PlanTask& t = sp.task;
   nlohmann::json path = nlohmann::json::array();
-  for (const Eigen::Vector3d& q : p.path) path.push_back(Mm(q));
+  for (const Eigen::Vector3d& q : p.path) path.push_back(io::JsonArray(q, 1e3));
   auto finite_or_null = [](double v) -> nlohmann::json { return std::isfinite(v) ? nlohmann::json(v) : nullptr; };
   return {{"scenario", s.name},
           {"version", SoftservoVersion()},
@@ -53,16 +53,16 @@ nlohmann::json PlanJson(const Scenario& s, const ScenarioPlan& sp) {
           {"band_mm", 1e3 * t.band},
           {"predicted_residual_mm", 1e3 * p.residual},
           {"initial_error_mm", 1e3 * p.initial_error},
-          {"desired_mm", Mm(p.desired)},
-          {"feature_start_mm", Mm(p.feature_start)},
-          {"feature_end_mm", Mm(p.feature_end)},
-          {"tool_start_mm", Mm(p.tool_start)},
-          {"tool_end_mm", Mm(p.tool_end)},
-          {"tool_displacement_mm", Mm(p.tool_end - p.tool_start)},
+          {"desired_mm", io::JsonArray(p.desired, 1e3)},
+          {"feature_start_mm", io::JsonArray(p.feature_start, 1e3)},
+          {"feature_end_mm", io::JsonArray(p.feature_end, 1e3)},
+          {"tool_start_mm", io::JsonArray(p.tool_start, 1e3)},
+          {"tool_end_mm", io::JsonArray(p.tool_end, 1e3)},
+          {"tool_displacement_mm", io::JsonArray(p.tool_end - p.tool_start, 1e3)},
           {"tool_displacement_norm_mm", 1e3 * (p.tool_end - p.tool_start).norm()},
           {"path_length_mm", 1e3 * p.path_length},
           {"path_mm", path},
-          {"tool_force_n", {p.tool_force.x(), p.tool_force.y(), p.tool_force.z()}},
+          {"tool_force_n", io::JsonArray(p.tool_force)},
           {"tool_force_norm_n", p.tool_force.norm()},
           {"force_limit_n", finite_or_null(t.force_limit)},
           {"max_spring_strain", p.max_spring_strain},
@@ -71,12 +71,12 @@ nlohmann::json PlanJson(const Scenario& s, const ScenarioPlan& sp) {
           {"gamma_sigma_min", p.sigma_min},
           {"gamma_sigma_max", p.sigma_max},
           {"gamma_sigma_ratio", p.sigma_max > 0 ? p.sigma_min / p.sigma_max : 0.0},
-          {"weak_direction", {p.weak_direction.x(), p.weak_direction.y(), p.weak_direction.z()}},
+          {"weak_direction", io::JsonArray(p.weak_direction)},
           {"clamped_tangent", p.clamped_tangent},
           {"workspace",
            {{"floor_mm", finite_or_null(1e3 * t.workspace.floor_z)},
-            {"box_min_mm", Mm(t.workspace.box_min)},
-            {"box_max_mm", Mm(t.workspace.box_max)}}},
+            {"box_min_mm", io::JsonArray(t.workspace.box_min, 1e3)},
+            {"box_max_mm", io::JsonArray(t.workspace.box_max, 1e3)}}},
           {"converged", p.converged},
           {"stopped_by", p.stopped_by},
           {"solver", PlanSolverName(p.solver)},

@@ -28,6 +28,7 @@
 #include "tools/devices.h"
 #include "io/calibration_file.h"
 #include "io/digest.h"
+#include "io/eigen_json.h"
 #include "io/json_file.h"
 #include "io/json_reader.h"
 #include "io/output_folder.h"
@@ -608,7 +609,6 @@ rig::SafetyLimits Limits(const RigOptions& opt, const Scenario& scenario, const 
   return l;
 }
 
-nlohmann::json Vec(const Eigen::Vector3d& v, double scale = 1.0) { return {scale * v.x(), scale * v.y(), scale * v.z()}; }
 
 // summary.json's "rig": the parts, the limits, the stop and what was commanded last.
 nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend& backend,
@@ -617,7 +617,7 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
   const rig::RigStats& st = backend.stats();
   nlohmann::json end_tip = nullptr;  // (null when the arm no longer answers)
   try {
-    end_tip = Vec(backend.timed_arm().TipPosition(), 1e3);
+    end_tip = io::JsonArray(backend.timed_arm().TipPosition(), 1e3);
   } catch (const std::exception&) {
   }
   const ForceReading force = rig.force->Latest();
@@ -639,11 +639,11 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
           {"force", rig.force->Name()},
           {"dry_run", opt.dry_run},
           {"calibration_file", rig.calibration ? rig.calibration->path : ""},
-          {"camera_eye_mm", Vec(rig.sensing->X_bc_est().translation(), 1e3)},
+          {"camera_eye_mm", io::JsonArray(rig.sensing->X_bc_est().translation(), 1e3)},
           {"safety_stop", stop ? rig::SafetyStopName(stop.kind) : ""},
           {"safety_reason", stop.reason},
-          {"last_command_mm_per_s", Vec(rig.arm->LastCommand(), 1e3)},
-          {"start_tip_mm", Vec(rig.start_tip, 1e3)},
+          {"last_command_mm_per_s", io::JsonArray(rig.arm->LastCommand(), 1e3)},
+          {"start_tip_mm", io::JsonArray(rig.start_tip, 1e3)},
           {"start_wrist_deg", std::isfinite(rig::WristFromSingularity(rig.start_joints))
                                   ? nlohmann::json(rig::WristFromSingularity(rig.start_joints) * 180 / M_PI)
                                   : nlohmann::json(nullptr)},
@@ -665,8 +665,8 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
            {{"v_max_mm_per_s", 1e3 * l.tool.v_max},
             {"a_max_mm_per_s2", 1e3 * l.tool.a_max},
             {"min_tip_height_mm", 1e3 * l.tool.min_tip_z},
-            {"box_min_mm", Vec(l.box_min, 1e3)},
-            {"box_max_mm", Vec(l.box_max, 1e3)},
+            {"box_min_mm", io::JsonArray(l.box_min, 1e3)},
+            {"box_max_mm", io::JsonArray(l.box_max, 1e3)},
             {"box_source", rig.box_source},
             {"reach_m", rig.reach_m},
             {"joint_margin_deg", l.joint_margin_rad * 180 / M_PI},
@@ -903,7 +903,7 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   summary["model"] = {{"coarse", coarse}, {"truth", rig.lab ? rig.lab->truth().info : nlohmann::json(nullptr)}};
   summary["rig"] = RigSummary(opt, rig, backend, limits);
   summary["rig"]["memory"] = memory;
-  summary["rig"]["desired_mm"] = Vec(result.desired, 1e3);
+  summary["rig"]["desired_mm"] = io::JsonArray(result.desired, 1e3);
   summary["rig"]["desired_confirmed"] = desired_confirmed.empty() ? nlohmann::json(nullptr) : nlohmann::json(desired_confirmed);
   summary["rig"]["truth_builds"] = rig.lab ? rig.lab->truth_builds() : 0;
   summary["rig"]["first_sight"] = nullptr;

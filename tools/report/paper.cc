@@ -1,5 +1,7 @@
 #include "tools/report/paper.h"
 
+#include "core/loop/closed_loop.h"
+
 namespace softservo::report {
 namespace {
 
@@ -50,7 +52,9 @@ const std::vector<Fig7Paper> kFig7Paper = {
 };
 
 const std::vector<std::string> kCases = {"S-N", "S-F", "L-N", "L-F"};
-const std::vector<std::string> kControllers = {"pa", "pid", "jacobian"};
+// the loop's names of these laws (core/loop/closed_loop.h's kControllerNames)
+const std::vector<std::string> kControllers = {ControllerName(ControllerKind::kPa), ControllerName(ControllerKind::kPid),
+                                               ControllerName(ControllerKind::kJacobian)};
 
 }  // namespace
 
