@@ -25,17 +25,18 @@
 #include "rig/rig_backend.h"
 #include "rig/session.h"
 #include "rig/sight_check.h"
-#include "sim/virtual_lab.h"
 #include "tools/devices.h"
-#include "tools/io/calibration_file.h"
-#include "tools/io/digest.h"
-#include "tools/io/json_file.h"
-#include "tools/io/json_reader.h"
-#include "tools/io/output_folder.h"
-#include "tools/io/run_output.h"
+#include "io/calibration_file.h"
+#include "io/digest.h"
+#include "io/eigen_json.h"
+#include "io/json_file.h"
+#include "io/json_reader.h"
+#include "io/output_folder.h"
+#include "io/run_output.h"
 #include "tools/plan_command.h"
 #include "tools/run_recording.h"
-#include "tools/scenario.h"
+#include "scenario/scenario_file.h"
+#include "tools/simulated_run.h"
 #include "tools/signals.h"
 #include "tools/test_seams.h"
 #include "tools/version.h"
@@ -240,7 +241,7 @@ constexpr double kStartTipTolerance = 0.010;
 struct Rig {
   RigChoices choices;
   std::optional<io::Calibration> calibration;
-  std::unique_ptr<sim::VirtualLab> lab;             // --camera virtual: the simulated object
+  std::unique_ptr<devices::Lab> lab;                // --camera virtual: the simulated object
   std::unique_ptr<rig::SessionReader> session;      // --camera SESSION
   std::unique_ptr<Arm> arm;
   std::unique_ptr<FrameSource> frames;
@@ -409,8 +410,8 @@ Rig MakeDevices(const RigOptions& opt, const RigChoices& choices, const Scenario
   parts.session = rig.session.get();
   if (choices.force.real()) rig.force = MakeRealForce(opt, choices, parts);  // (one that does not answer: before the arm)
   if (choices.camera.from(Source::kLab) || choices.force.from(Source::kLab))
-    rig.lab = std::make_unique<sim::VirtualLab>(scenario, BuildSettledTruth(scenario, cache, log), scenario.loop.threads);
-  parts.lab = rig.lab.get();
+    rig.lab = std::make_unique<devices::Lab>(scenario, cache, scenario.loop.threads, log);
+  parts.lab = rig.lab ? rig.lab->devices() : nullptr;
   Eigen::Vector3d tip, stick;
   SimulatedArmStart(scenario, rig, tip, stick);
   rig.arm = MakeArm(opt, rig, tip, stick, scenario.stick_length);  // (the stick the virtual camera draws)
@@ -421,7 +422,7 @@ Rig MakeDevices(const RigOptions& opt, const RigChoices& choices, const Scenario
   rig.frames = devices::MakeCamera(choices.camera, parts);
   parts.frames = rig.frames.get();
   if (rig.lab) {
-    sim::VirtualLab* lab = rig.lab.get();
+    devices::Lab* lab = rig.lab.get();
     rig.hooks.on_moved = [lab](const Eigen::Vector3d& delta, double dt) { lab->Moved(delta, dt); };
     rig.hooks.truth_feature = [lab] { return lab->TruthFeature(); };
   }
@@ -608,7 +609,6 @@ rig::SafetyLimits Limits(const RigOptions& opt, const Scenario& scenario, const 
   return l;
 }
 
-nlohmann::json Vec(const Eigen::Vector3d& v, double scale = 1.0) { return {scale * v.x(), scale * v.y(), scale * v.z()}; }
 
 // summary.json's "rig": the parts, the limits, the stop and what was commanded last.
 nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend& backend,
@@ -617,7 +617,7 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
   const rig::RigStats& st = backend.stats();
   nlohmann::json end_tip = nullptr;  // (null when the arm no longer answers)
   try {
-    end_tip = Vec(backend.timed_arm().TipPosition(), 1e3);
+    end_tip = io::JsonArray(backend.timed_arm().TipPosition(), 1e3);
   } catch (const std::exception&) {
   }
   const ForceReading force = rig.force->Latest();
@@ -639,11 +639,11 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
           {"force", rig.force->Name()},
           {"dry_run", opt.dry_run},
           {"calibration_file", rig.calibration ? rig.calibration->path : ""},
-          {"camera_eye_mm", Vec(rig.sensing->X_bc_est().translation(), 1e3)},
+          {"camera_eye_mm", io::JsonArray(rig.sensing->X_bc_est().translation(), 1e3)},
           {"safety_stop", stop ? rig::SafetyStopName(stop.kind) : ""},
           {"safety_reason", stop.reason},
-          {"last_command_mm_per_s", Vec(rig.arm->LastCommand(), 1e3)},
-          {"start_tip_mm", Vec(rig.start_tip, 1e3)},
+          {"last_command_mm_per_s", io::JsonArray(rig.arm->LastCommand(), 1e3)},
+          {"start_tip_mm", io::JsonArray(rig.start_tip, 1e3)},
           {"start_wrist_deg", std::isfinite(rig::WristFromSingularity(rig.start_joints))
                                   ? nlohmann::json(rig::WristFromSingularity(rig.start_joints) * 180 / M_PI)
                                   : nlohmann::json(nullptr)},
@@ -665,8 +665,8 @@ nlohmann::json RigSummary(const RigOptions& opt, const Rig& rig, rig::RigBackend
            {{"v_max_mm_per_s", 1e3 * l.tool.v_max},
             {"a_max_mm_per_s2", 1e3 * l.tool.a_max},
             {"min_tip_height_mm", 1e3 * l.tool.min_tip_z},
-            {"box_min_mm", Vec(l.box_min, 1e3)},
-            {"box_max_mm", Vec(l.box_max, 1e3)},
+            {"box_min_mm", io::JsonArray(l.box_min, 1e3)},
+            {"box_max_mm", io::JsonArray(l.box_max, 1e3)},
             {"box_source", rig.box_source},
             {"reach_m", rig.reach_m},
             {"joint_margin_deg", l.joint_margin_rad * 180 / M_PI},
@@ -903,9 +903,9 @@ int RunRigExperiment(const RigOptions& opt, const RigChoices& choices, Scenario&
   summary["model"] = {{"coarse", coarse}, {"truth", rig.lab ? rig.lab->truth().info : nlohmann::json(nullptr)}};
   summary["rig"] = RigSummary(opt, rig, backend, limits);
   summary["rig"]["memory"] = memory;
-  summary["rig"]["desired_mm"] = Vec(result.desired, 1e3);
+  summary["rig"]["desired_mm"] = io::JsonArray(result.desired, 1e3);
   summary["rig"]["desired_confirmed"] = desired_confirmed.empty() ? nlohmann::json(nullptr) : nlohmann::json(desired_confirmed);
-  summary["rig"]["truth_builds"] = TruthBuildCount();
+  summary["rig"]["truth_builds"] = rig.lab ? rig.lab->truth_builds() : 0;
   summary["rig"]["first_sight"] = nullptr;
   if (first_sight)
     summary["rig"]["first_sight"] = {{"feature_offset_mm", 1e3 * first_sight->feature_offset_m},
