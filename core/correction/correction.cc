@@ -53,6 +53,9 @@ class PointTree {
   // true: queries run KnnSearch below on the tree's nodes; false: nanoflann's own
   // knnSearch (the reference). Either way the same answers, bit for bit.
   void set_own_search(bool own) { own_search_ = own; }
+  // true (with own_search): the tree built by OwnBuild below, the same tree as nanoflann's
+  // buildIndex builds; false: nanoflann's build (the reference).
+  void set_own_build(bool own) { own_build_ = own; }
   // Nearest point to q: its index and squared distance [m^2]. The tree must be non-empty.
   void Nearest(const Eigen::Vector3d& q, uint32_t& index, double& dist2) const {
     if (own_search_) KnnSearch<1>(q.data(), &index, &dist2);
@@ -127,22 +130,243 @@ class PointTree {
     return r;
   }
   void Rebuild() {
-    adaptor_.points = &points_;
-    tree_ = std::make_unique<KdTree>(3, adaptor_, nanoflann::KDTreeSingleIndexAdaptorParams(10));
     build_ = ++builds_;
-    // the points in the tree's order (a leaf's points are vAcc[left, right)), for KnnSearch
+    if (own_search_ && own_build_) {
+      tree_.reset();
+      OwnBuild();
+      return;
+    }
+    adaptor_.points = &points_;
+    tree_ = std::make_unique<KdTree>(3, adaptor_, nanoflann::KDTreeSingleIndexAdaptorParams(kLeafMaxSize));
+    if (own_search_) CopyNanoflannTree();
+  }
+
+ public:
+  // The tree as built, for tests: the index order, then per node in pre-order (root first;
+  // a node's first child follows it) a leaf's (-1, left, right) or an inner node's
+  // (divfeat, divlow, divhigh, index of its second child), then the root box (low, high
+  // per dimension). The same numbers for nanoflann's tree and the own build.
+  std::vector<double> Describe() const {
+    std::vector<double> out;
+    if (tree_) {  // nanoflann's own nodes
+      for (uint32_t i : tree_->vAcc) out.push_back(i);
+      if (tree_->vAcc.empty()) return out;
+      size_t count = 0;
+      std::function<void(const KdTree::Node*)> walk = [&](const KdTree::Node* node) {
+        ++count;
+        if (node->child1 == nullptr && node->child2 == nullptr) {
+          out.insert(out.end(), {-1.0, double(node->node_type.lr.left), double(node->node_type.lr.right)});
+          return;
+        }
+        out.insert(out.end(), {double(node->node_type.sub.divfeat), node->node_type.sub.divlow,
+                               node->node_type.sub.divhigh, 0.0});
+        const size_t slot = out.size() - 1;
+        walk(node->child1);
+        out[slot] = double(count);
+        walk(node->child2);
+      };
+      walk(tree_->root_node);
+      for (int d = 0; d < 3; ++d) out.insert(out.end(), {tree_->root_bbox[d].low, tree_->root_bbox[d].high});
+      return out;
+    }
+    for (const Pt& p : pts_) out.push_back(p.index);
+    for (const OwnNode& node : nodes_) {
+      if (node.child2 < 0) out.insert(out.end(), {-1.0, double(node.left), double(node.right)});
+      else out.insert(out.end(), {double(node.divfeat), node.divlow, node.divhigh, double(node.child2)});
+    }
+    if (!nodes_.empty())
+      for (int d = 0; d < 3; ++d) out.insert(out.end(), {root_bbox_[d].low, root_bbox_[d].high});
+    return out;
+  }
+
+ private:
+  // The own tree: nodes in pre-order (root first, a node's first child right after it),
+  // the points in the tree's index order (a leaf's points are pts_[left, right)) with
+  // their indices, the root's bounding box.
+  struct Interval {
+    double low, high;
+  };
+  struct OwnNode {
+    int32_t child2 = -1;  // -1: a leaf of points [left, right); else the first child is this + 1
+    int32_t divfeat = 0;
+    uint32_t left = 0, right = 0;
+    double divlow = 0, divhigh = 0;
+  };
+  struct Pt {
+    double c[3];
+    uint32_t index;
+  };
+  static constexpr size_t kLeafMaxSize = 10;
+
+  // nanoflann's tree (built by its buildIndex) as own nodes, for the own search on it
+  void CopyNanoflannTree() {
+    nodes_.clear();
     const size_t n = tree_->vAcc.size();
-    ordered_.resize(3 * n);
-    for (size_t k = 0; k < n; ++k)
-      for (int d = 0; d < 3; ++d) ordered_[3 * k + d] = points_(d, tree_->vAcc[k]);
+    pts_.resize(n);
+    for (size_t k = 0; k < n; ++k) {
+      const uint32_t i = tree_->vAcc[k];
+      pts_[k] = {{points_(0, i), points_(1, i), points_(2, i)}, i};
+    }
+    if (n == 0) return;
+    for (int d = 0; d < 3; ++d) root_bbox_[d] = {tree_->root_bbox[d].low, tree_->root_bbox[d].high};
+    std::function<void(const KdTree::Node*)> copy = [&](const KdTree::Node* node) {
+      const size_t at = nodes_.size();
+      nodes_.emplace_back();
+      if (node->child1 == nullptr && node->child2 == nullptr) {
+        nodes_[at].left = static_cast<uint32_t>(node->node_type.lr.left);
+        nodes_[at].right = static_cast<uint32_t>(node->node_type.lr.right);
+        return;
+      }
+      nodes_[at].divfeat = static_cast<int32_t>(node->node_type.sub.divfeat);
+      nodes_[at].divlow = node->node_type.sub.divlow;
+      nodes_[at].divhigh = node->node_type.sub.divhigh;
+      copy(node->child1);
+      nodes_[at].child2 = static_cast<int32_t>(nodes_.size());
+      copy(node->child2);
+    };
+    copy(tree_->root_node);
+  }
+
+  // nanoflann 1.4.2's KDTreeSingleIndexAdaptor::buildIndex (init_vind,
+  // computeBoundingBox, divideTree, middleSplit_, planeSplit, computeMinMax; leaf size
+  // kLeafMaxSize) with the same comparisons in the same order, so the same tree: the same
+  // index order (vAcc), splits, leaves and root box (tests/core/correction_test.cc holds
+  // the two to the same numbers). Cheaper to run: each point's coordinates travel with its
+  // index (read in a row, not through vAcc and the adaptor), the cut dimension's min and
+  // max, which middleSplit_ computes twice over the same range, are computed once (the
+  // same values), and the nodes go into a reused array instead of a new pool.
+  void OwnBuild() {
+    const size_t n = static_cast<size_t>(points_.cols());
+    pts_.resize(n);
+    for (size_t k = 0; k < n; ++k) {
+      const Eigen::Index j = static_cast<Eigen::Index>(k);
+      pts_[k] = {{points_(0, j), points_(1, j), points_(2, j)}, static_cast<uint32_t>(k)};
+    }
+    nodes_.clear();
+    if (n == 0) return;
+    for (int d = 0; d < 3; ++d) root_bbox_[d].low = root_bbox_[d].high = pts_[0].c[d];  // computeBoundingBox
+    for (size_t k = 1; k < n; ++k) {
+      for (int d = 0; d < 3; ++d) {
+        const double v = pts_[k].c[d];
+        if (v < root_bbox_[d].low) root_bbox_[d].low = v;
+        if (v > root_bbox_[d].high) root_bbox_[d].high = v;
+      }
+    }
+    DivideTree(0, n, root_bbox_);  // which, as nanoflann's, leaves the points' tight box in it
+  }
+  void MinMax(size_t ind, size_t count, int d, double& lo, double& hi) const {  // computeMinMax
+    const Pt* p = &pts_[ind];
+    lo = hi = p[0].c[d];
+    for (size_t i = 1; i < count; ++i) {
+      const double v = p[i].c[d];
+      if (v < lo) lo = v;
+      if (v > hi) hi = v;
+    }
+  }
+  void PlaneSplit(size_t ind, size_t count, int cutfeat, double cutval, size_t& lim1, size_t& lim2) {
+    Pt* p = &pts_[ind];
+    size_t left = 0, right = count - 1;
+    for (;;) {
+      while (left <= right && p[left].c[cutfeat] < cutval) ++left;
+      while (right && left <= right && p[right].c[cutfeat] >= cutval) --right;
+      if (left > right || !right) break;
+      std::swap(p[left], p[right]);
+      ++left;
+      --right;
+    }
+    lim1 = left;
+    right = count - 1;
+    for (;;) {
+      while (left <= right && p[left].c[cutfeat] <= cutval) ++left;
+      while (right && left <= right && p[right].c[cutfeat] > cutval) --right;
+      if (left > right || !right) break;
+      std::swap(p[left], p[right]);
+      ++left;
+      --right;
+    }
+    lim2 = left;
+  }
+  void MiddleSplit(size_t ind, size_t count, size_t& index, int& cutfeat, double& cutval,
+                   const std::array<Interval, 3>& bbox) {
+    const double EPS = 0.00001;
+    double max_span = bbox[0].high - bbox[0].low;
+    for (int i = 1; i < 3; ++i) {
+      const double span = bbox[i].high - bbox[i].low;
+      if (span > max_span) max_span = span;
+    }
+    double max_spread = -1;
+    cutfeat = 0;
+    double lo[3], hi[3];
+    bool have[3] = {false, false, false};
+    for (int i = 0; i < 3; ++i) {
+      const double span = bbox[i].high - bbox[i].low;
+      if (span > (1 - EPS) * max_span) {
+        MinMax(ind, count, i, lo[i], hi[i]);
+        have[i] = true;
+        const double spread = hi[i] - lo[i];
+        if (spread > max_spread) {
+          cutfeat = i;
+          max_spread = spread;
+        }
+      }
+    }
+    const double split_val = (bbox[cutfeat].low + bbox[cutfeat].high) / 2;
+    if (!have[cutfeat]) MinMax(ind, count, cutfeat, lo[cutfeat], hi[cutfeat]);
+    const double min_elem = lo[cutfeat], max_elem = hi[cutfeat];
+    if (split_val < min_elem) cutval = min_elem;
+    else if (split_val > max_elem) cutval = max_elem;
+    else cutval = split_val;
+    size_t lim1, lim2;
+    PlaneSplit(ind, count, cutfeat, cutval, lim1, lim2);
+    if (lim1 > count / 2) index = lim1;
+    else if (lim2 < count / 2) index = lim2;
+    else index = count / 2;
+  }
+  void DivideTree(size_t left, size_t right, std::array<Interval, 3>& bbox) {  // divideTree
+    const size_t at = nodes_.size();
+    nodes_.emplace_back();
+    if (right - left <= kLeafMaxSize) {
+      nodes_[at].left = static_cast<uint32_t>(left);
+      nodes_[at].right = static_cast<uint32_t>(right);
+      for (int i = 0; i < 3; ++i) bbox[i].low = bbox[i].high = pts_[left].c[i];
+      for (size_t k = left + 1; k < right; ++k) {
+        for (int i = 0; i < 3; ++i) {
+          const double v = pts_[k].c[i];
+          if (bbox[i].low > v) bbox[i].low = v;
+          if (bbox[i].high < v) bbox[i].high = v;
+        }
+      }
+      return;
+    }
+    size_t idx;
+    int cutfeat;
+    double cutval;
+    MiddleSplit(left, right - left, idx, cutfeat, cutval, bbox);
+    std::array<Interval, 3> left_bbox = bbox;
+    left_bbox[cutfeat].high = cutval;
+    DivideTree(left, left + idx, left_bbox);
+    const int32_t second = static_cast<int32_t>(nodes_.size());
+    std::array<Interval, 3> right_bbox = bbox;
+    right_bbox[cutfeat].low = cutval;
+    DivideTree(left + idx, right, right_bbox);
+    OwnNode& node = nodes_[at];
+    node.divfeat = cutfeat;
+    node.child2 = second;
+    node.divlow = left_bbox[cutfeat].high;
+    node.divhigh = right_bbox[cutfeat].low;
+    for (int i = 0; i < 3; ++i) {
+      bbox[i].low = std::min(left_bbox[i].low, right_bbox[i].low);
+      bbox[i].high = std::max(left_bbox[i].high, right_bbox[i].high);
+    }
   }
 
   // nanoflann's KDTreeSingleIndexAdaptor::knnSearch(q, K, ...) (nanoflann 1.4.2:
   // findNeighbors, computeInitialDistances, searchLevel, KNNResultSet with eps = 0) on the
-  // same tree, its operations in the same order with the same arithmetic, so the same
-  // answers bit for bit, ties included (tests/core/correction_test.cc holds the two to the
-  // same bits): only cheaper to run, the leaf's points read in a row from ordered_
-  // instead of through vAcc and the adaptor, and the result set without its loop.
+  // same tree (the own build's, or nanoflann's copied into nodes_), its operations in the
+  // same order with the same arithmetic, so the same answers bit for bit, ties included
+  // (tests/core/correction_test.cc holds the two to the same bits): only cheaper to run,
+  // the leaf's points read in a row from pts_ instead of through vAcc and the adaptor,
+  // and the result set without its loop.
   template <int K>
   struct Knn_ {
     double d[K];
@@ -163,39 +387,38 @@ class PointTree {
       if (count < K) ++count;
     }
   };
-  using Node = KdTree::Node;
   template <int K>
-  void SearchLevel(Knn_<K>& result, const double* q, const Node* node, double mindistsq,
+  void SearchLevel(Knn_<K>& result, const double* q, const OwnNode* node, double mindistsq,
                    std::array<double, 3>& dists) const {
-    if (node->child1 == nullptr && node->child2 == nullptr) {
+    if (node->child2 < 0) {
       const double worst = result.worst();
-      const size_t right = node->node_type.lr.right;
-      for (size_t k = node->node_type.lr.left; k < right; ++k) {
-        const double* p = &ordered_[3 * k];
+      const size_t right = node->right;
+      for (size_t k = node->left; k < right; ++k) {
+        const double* p = pts_[k].c;
         double dist = 0;  // L2_Simple_Adaptor::evalMetric
         for (int d = 0; d < 3; ++d) {
           const double diff = q[d] - p[d];
           dist += diff * diff;
         }
-        if (dist < worst) result.Add(dist, tree_->vAcc[k]);
+        if (dist < worst) result.Add(dist, pts_[k].index);
       }
       return;
     }
-    const int idx = static_cast<int>(node->node_type.sub.divfeat);
+    const int idx = node->divfeat;
     const double val = q[idx];
-    const double diff1 = val - node->node_type.sub.divlow;
-    const double diff2 = val - node->node_type.sub.divhigh;
-    const Node* best;
-    const Node* other;
+    const double diff1 = val - node->divlow;
+    const double diff2 = val - node->divhigh;
+    const OwnNode* best;
+    const OwnNode* other;
     double cut_dist;
     if ((diff1 + diff2) < 0) {
-      best = node->child1;
-      other = node->child2;
-      cut_dist = (val - node->node_type.sub.divhigh) * (val - node->node_type.sub.divhigh);
+      best = node + 1;
+      other = &nodes_[node->child2];
+      cut_dist = (val - node->divhigh) * (val - node->divhigh);
     } else {
-      best = node->child2;
-      other = node->child1;
-      cut_dist = (val - node->node_type.sub.divlow) * (val - node->node_type.sub.divlow);
+      best = &nodes_[node->child2];
+      other = node + 1;
+      cut_dist = (val - node->divlow) * (val - node->divlow);
     }
     SearchLevel(result, q, best, mindistsq, dists);
     const double dst = dists[idx];
@@ -206,28 +429,32 @@ class PointTree {
   }
   template <int K>
   size_t KnnSearch(const double* q, uint32_t* index, double* dist2) const {
-    if (ordered_.empty()) return 0;
+    if (nodes_.empty()) return 0;
     std::array<double, 3> dists = {0, 0, 0};
     double distsq = 0;  // computeInitialDistances
     for (int d = 0; d < 3; ++d) {
-      if (q[d] < tree_->root_bbox[d].low) {
-        dists[d] = (q[d] - tree_->root_bbox[d].low) * (q[d] - tree_->root_bbox[d].low);
+      if (q[d] < root_bbox_[d].low) {
+        dists[d] = (q[d] - root_bbox_[d].low) * (q[d] - root_bbox_[d].low);
         distsq += dists[d];
       }
-      if (q[d] > tree_->root_bbox[d].high) {
-        dists[d] = (q[d] - tree_->root_bbox[d].high) * (q[d] - tree_->root_bbox[d].high);
+      if (q[d] > root_bbox_[d].high) {
+        dists[d] = (q[d] - root_bbox_[d].high) * (q[d] - root_bbox_[d].high);
         distsq += dists[d];
       }
     }
     Knn_<K> result;
-    SearchLevel(result, q, tree_->root_node, distsq, dists);
+    SearchLevel(result, q, &nodes_[0], distsq, dists);
     for (int k = 0; k < result.count; ++k) index[k] = result.i[k], dist2[k] = result.d[k];
     return static_cast<size_t>(result.count);
   }
 
   Eigen::Matrix3Xd points_;
-  std::vector<double> ordered_;  // 3 per point, in the tree's order (tree_->vAcc)
+  // the own search's tree (own_search_): the own build's, or nanoflann's copied
+  std::vector<OwnNode> nodes_;
+  std::vector<Pt> pts_;
+  std::array<Interval, 3> root_bbox_{};
   bool own_search_ = false;
+  bool own_build_ = false;
   PointMatrixAdaptor adaptor_;
   std::unique_ptr<KdTree> tree_;
   uint64_t build_ = 0;
@@ -657,6 +884,8 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
   // the cloud (finite points only) and its kd-tree, built once for ICP and matching
   ws.cloud_tree.set_own_search(p.own_kd_search);
   ws.model_tree.set_own_search(p.own_kd_search);
+  ws.cloud_tree.set_own_build(p.own_kd_build);
+  ws.model_tree.set_own_build(p.own_kd_build);
   ws.cloud_tree.BuildFinite(cloud_world);
   out.num_cloud_points = static_cast<size_t>(ws.cloud_tree.size());
   if (ws.cloud_tree.size() < std::max(1, p.min_cloud_points)) {
@@ -733,11 +962,14 @@ CorrectionTargets ComputeCorrectionTargets(const TetMesh& mesh, const Eigen::Mat
 }
 
 void detail::KnnForTesting(const Eigen::Matrix3Xd& points, const Eigen::Matrix3Xd& queries, int k, bool own_search,
-                           std::vector<uint32_t>& index, std::vector<double>& dist2, std::vector<size_t>& found) {
+                           bool own_build, std::vector<uint32_t>& index, std::vector<double>& dist2,
+                           std::vector<size_t>& found, std::vector<double>* tree_description) {
   if (k != 1 && k != 2) throw std::invalid_argument("KnnForTesting: k must be 1 or 2, got " + std::to_string(k));
   PointTree tree;
   tree.set_own_search(own_search);
+  tree.set_own_build(own_build);
   tree.Build(points);
+  if (tree_description) *tree_description = tree.Describe();
   const size_t nq = static_cast<size_t>(queries.cols());
   index.assign(k * nq, 0xFFFFFFFFu);
   dist2.assign(k * nq, -1.0);

@@ -173,16 +173,29 @@ struct CorrectionParams {
   // nanoflann's knnSearch (false, the reference; tests/core/correction_test.cc holds the
   // two to the same bits), in fewer instructions.
   bool own_kd_search = true;
+  // With own_kd_search: both kd-trees built by the correction's own copy of nanoflann's
+  // buildIndex (PointTree::OwnBuild in the .cc: the same comparisons in the same order,
+  // each point's coordinates moved with its index, the nodes in a reused array), so the
+  // same tree — index order, splits, leaves, root box — as nanoflann's build (false, the
+  // reference; tests/core/correction_test.cc holds the two to the same numbers and
+  // answers), in fewer instructions. Ignored without own_kd_search.
+  bool own_kd_build = true;
 };
 
 namespace detail {
 // For tests: the k (1 or 2) nearest points of `points` (all finite) to each column of
 // `queries`, on one kd-tree (the one the correction builds), by nanoflann's knnSearch
 // (own_search false) or by the correction's own copy of it (true; CorrectionParams::
-// own_kd_search). Per query: found[q] points, their indices index[k q + j] and squared
-// distances dist2[k q + j] (j < found[q]; what the other slots hold is unspecified).
+// own_kd_search), on nanoflann's tree or (own_build, with own_search) the own build's
+// (CorrectionParams::own_kd_build). Per query: found[q] points, their indices
+// index[k q + j] and squared distances dist2[k q + j] (j < found[q]; what the other slots
+// hold is unspecified). `tree_description` (if given): the tree as built, as numbers —
+// the index order, the nodes in pre-order (a leaf: -1, left, right; an inner node:
+// divfeat, divlow, divhigh, its second child's pre-order index), the root box — the
+// same layout for either build.
 void KnnForTesting(const Eigen::Matrix3Xd& points, const Eigen::Matrix3Xd& queries, int k, bool own_search,
-                   std::vector<uint32_t>& index, std::vector<double>& dist2, std::vector<size_t>& found);
+                   bool own_build, std::vector<uint32_t>& index, std::vector<double>& dist2,
+                   std::vector<size_t>& found, std::vector<double>* tree_description = nullptr);
 }  // namespace detail
 
 struct CorrectionTargets {

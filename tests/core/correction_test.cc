@@ -683,25 +683,29 @@ TEST(Correction, SameBitsOnOneOrTwoThreads) {
 // the reference), frame after frame of a correction run on the noisy cloud, on one and two
 // threads: the same bits, and most queries after the first of each node answered without
 // a search (so the reuse is exercised: measured ~0.6 of all the frame's cloud-tree queries).
-// The same with the correction's own kd-tree search (CorrectionParams::own_kd_search) on
-// and off: the reference runs nanoflann's knnSearch without reuse; `own` the own search
-// without reuse, so each of the two fast paths is held to the reference alone and together.
+// The same with the correction's own kd-tree search and build (CorrectionParams::
+// own_kd_search, own_kd_build) on and off: the reference runs nanoflann's build and
+// knnSearch without reuse; `own` the own build and search without reuse, `own_search` the
+// own search on nanoflann's tree with reuse, so each fast path is held to the reference
+// alone and together.
 TEST(Correction, ReusedNearestPointsGiveTheSearchesBits) {
   Scene ref = SharedScene(), one = SharedScene(), two = SharedScene();
   const Eigen::Matrix3Xd cloud = NoisyCloud(ref, 7);
-  CorrectionParams pr, p1, p2, own;
+  CorrectionParams pr, p1, p2, own, own_search;
   pr.reuse_nearest = false;
   pr.own_kd_search = false;
   own.reuse_nearest = false;
+  own_search.own_kd_build = false;
   p2.threads = 2;
-  CorrectionWorkspace wr, w1, w2, wo;
+  CorrectionWorkspace wr, w1, w2, wo, ws_own_search;
   CorrectedFrame corrected(ref.coarse_model, ManipulationProfile::kStep);
   int64_t reused = 0, queries = 0;
   for (int f = 0; f < 12; ++f) {
     const CorrectionTargets r = ComputeCorrectionTargets(ref.mesh, ref.coarse.x, cloud, ref.camera, ref.K, pr, wr);
     ASSERT_TRUE(r.ok) << r.reason;
     EXPECT_EQ(r.nearest_reused, 0);
-    for (const auto& [params, ws] : {std::pair{&p1, &w1}, std::pair{&p2, &w2}, std::pair{&own, &wo}}) {
+    for (const auto& [params, ws] : {std::pair{&p1, &w1}, std::pair{&p2, &w2}, std::pair{&own, &wo},
+                                     std::pair{&own_search, &ws_own_search}}) {
       const CorrectionTargets a = ComputeCorrectionTargets(ref.mesh, ref.coarse.x, cloud, ref.camera, ref.K, *params, *ws);
       ASSERT_TRUE(a.ok) << a.reason;
       EXPECT_EQ(a.nodes, r.nodes) << "frame " << f << ", threads " << params->threads;
@@ -742,14 +746,17 @@ TEST(ComputeCorrectionTargets, ReusedNearestPointsKeepTheSearchesTies) {
   const Eigen::Vector3d node(h, h, 2 * h);
   const double d = (node - Eigen::Vector3d(h - step / 2, h - step / 2, 2 * h + step / 2)).squaredNorm();
   ASSERT_EQ(d, (node - Eigen::Vector3d(h + step / 2, h + step / 2, 2 * h + step / 2)).squaredNorm());
-  CorrectionParams reference, own;
+  CorrectionParams reference, own, own_search;
   reference.reuse_nearest = false;
-  reference.own_kd_search = false;  // nanoflann's knnSearch
-  own.reuse_nearest = false;        // the own search alone
-  CorrectionWorkspace wr, wa, wo;
+  reference.own_kd_search = false;  // nanoflann's build and knnSearch
+  own.reuse_nearest = false;        // the own build and search alone
+  own_search.reuse_nearest = false;
+  own_search.own_kd_build = false;  // the own search on nanoflann's tree
+  CorrectionWorkspace wr, wa, wo, ws_own_search;
   for (int f = 0; f < 2; ++f) {
     const CorrectionTargets r = ComputeCorrectionTargets(box, box.nodes, cloud, cam, K, reference, wr);
-    for (const auto& [params, ws] : {std::pair{CorrectionParams{}, &wa}, std::pair{own, &wo}}) {
+    for (const auto& [params, ws] :
+         {std::pair{CorrectionParams{}, &wa}, std::pair{own, &wo}, std::pair{own_search, &ws_own_search}}) {
       const CorrectionTargets a = ComputeCorrectionTargets(box, box.nodes, cloud, cam, K, params, *ws);
       ASSERT_TRUE(r.ok && a.ok) << r.reason << " / " << a.reason;
       EXPECT_EQ(a.num_visible, 35u);
@@ -761,12 +768,15 @@ TEST(ComputeCorrectionTargets, ReusedNearestPointsKeepTheSearchesTies) {
   }
 }
 
-// The correction's own kd-tree search (detail::KnnForTesting with own_search) against
-// nanoflann's knnSearch on the same tree, 1 and 2 nearest: the same count, indices and
-// squared distances bit for bit, on random points and on a grid with duplicated points
-// queried at its cell centres, edge midpoints and points (exact ties at many distances
-// and on the splitting planes, where only the traversal order and the result set's
-// strict comparisons decide), and from outside the points' bounding box.
+// The correction's own kd-tree search and build (detail::KnnForTesting with own_search,
+// and own_build) against nanoflann's buildIndex and knnSearch, 1 and 2 nearest: the own
+// build's tree is nanoflann's (the same index order, nodes, splits and root box, number
+// for number), and on either tree the own search gives per query the same count, indices
+// and squared distances bit for bit as nanoflann's knnSearch, on random points and on a
+// grid with duplicated points queried at its cell centres, edge midpoints and points
+// (exact ties at many distances and on the splitting planes, where only the traversal
+// order and the result set's strict comparisons decide), and from outside the points'
+// bounding box.
 TEST(ComputeCorrectionTargets, OwnKdSearchGivesNanoflannsAnswers) {
   std::mt19937 rng(3);
   std::uniform_real_distribution<double> u(-0.05, 0.05);
@@ -789,18 +799,24 @@ TEST(ComputeCorrectionTargets, OwnKdSearchGivesNanoflannsAnswers) {
   for (size_t k = 0; k < pts.size(); ++k) points.col(static_cast<Eigen::Index>(k)) = pts[k];
   for (size_t k = 0; k < qs.size(); ++k) queries.col(static_cast<Eigen::Index>(k)) = qs[k];
   for (int k : {1, 2}) {
-    std::vector<uint32_t> ia, ib;
-    std::vector<double> da, db;
-    std::vector<size_t> fa, fb;
-    detail::KnnForTesting(points, queries, k, false, ia, da, fa);
-    detail::KnnForTesting(points, queries, k, true, ib, db, fb);
+    std::vector<uint32_t> ia, ib, ic;
+    std::vector<double> da, db, dc, tree_a, tree_c;
+    std::vector<size_t> fa, fb, fc;
+    detail::KnnForTesting(points, queries, k, false, false, ia, da, fa, &tree_a);  // nanoflann's
+    detail::KnnForTesting(points, queries, k, true, false, ib, db, fb);  // the own search on nanoflann's tree
+    detail::KnnForTesting(points, queries, k, true, true, ic, dc, fc, &tree_c);  // the own build and search
+    ASSERT_GT(tree_a.size(), pts.size() + 100);
+    EXPECT_TRUE(SameBits(tree_c, tree_a)) << "the own build's tree is nanoflann's";
     int ties = 0;
     for (size_t q = 0; q < qs.size(); ++q) {
       ASSERT_EQ(fa[q], static_cast<size_t>(k)) << q;
       ASSERT_EQ(fb[q], fa[q]) << "query " << q << ", k " << k;
+      ASSERT_EQ(fc[q], fa[q]) << "query " << q << ", k " << k;
       for (int j = 0; j < k; ++j) {
         EXPECT_EQ(ib[k * q + j], ia[k * q + j]) << "query " << q << ", k " << k << ", " << j;
+        EXPECT_EQ(ic[k * q + j], ia[k * q + j]) << "query " << q << ", k " << k << ", " << j;
         EXPECT_TRUE(SameBits(std::vector<double>{db[k * q + j]}, std::vector<double>{da[k * q + j]})) << q;
+        EXPECT_TRUE(SameBits(std::vector<double>{dc[k * q + j]}, std::vector<double>{da[k * q + j]})) << q;
       }
       // how many of the answers had another point at exactly their distance
       const Eigen::Vector3d qv = queries.col(static_cast<Eigen::Index>(q));
@@ -817,11 +833,70 @@ TEST(ComputeCorrectionTargets, OwnKdSearchGivesNanoflannsAnswers) {
     EXPECT_GT(ties, 500) << "k " << k << ": the grid's queries must exercise exact ties";
   }
   // an empty tree finds nothing either way
-  std::vector<uint32_t> ie;
-  std::vector<double> de;
-  std::vector<size_t> fe;
-  detail::KnnForTesting(Eigen::Matrix3Xd(3, 0), queries.leftCols(3), 2, true, ie, de, fe);
-  EXPECT_EQ(fe, std::vector<size_t>(3, 0));
+  for (bool own_build : {false, true}) {
+    std::vector<uint32_t> ie;
+    std::vector<double> de;
+    std::vector<size_t> fe;
+    detail::KnnForTesting(Eigen::Matrix3Xd(3, 0), queries.leftCols(3), 2, true, own_build, ie, de, fe);
+    EXPECT_EQ(fe, std::vector<size_t>(3, 0));
+  }
+}
+
+// The own build (CorrectionParams::own_kd_build) on the point sets where nanoflann's
+// split rules take their other branches: all points equal (planeSplit's empty sides, the
+// split at count / 2), points on a line and on a plane (spans of zero: the (1 - EPS)
+// span test, the cut dimension's min and max reused), a grid (cut values on points, equal
+// spans in two and three dimensions), a depth-like cloud (a plane with few depth
+// levels), and 1, 10, 11 and 21 points (a leaf root, the leaf size's edges): the tree's
+// numbers (index order, nodes, root box) and the 2-nearest answers as nanoflann's.
+TEST(ComputeCorrectionTargets, OwnKdBuildGivesNanoflannsTree) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-0.05, 0.05);
+  std::vector<std::pair<std::string, Eigen::Matrix3Xd>> sets;
+  auto add = [&](const std::string& name, const std::vector<Eigen::Vector3d>& v) {
+    Eigen::Matrix3Xd m(3, static_cast<Eigen::Index>(v.size()));
+    for (size_t k = 0; k < v.size(); ++k) m.col(static_cast<Eigen::Index>(k)) = v[k];
+    sets.emplace_back(name, m);
+  };
+  std::vector<Eigen::Vector3d> v;
+  v.assign(200, Eigen::Vector3d(0.01, -0.02, 0.3));
+  add("all equal", v);
+  v.clear();
+  for (int i = 0; i < 500; ++i) v.emplace_back(0.001 * (i % 37), 0.002, 0.3);
+  add("a line with repeats", v);
+  v.clear();
+  for (int i = 0; i < 800; ++i) v.emplace_back(u(rng), u(rng), 0.3);
+  add("a plane", v);
+  v.clear();
+  for (int k = 0; k < 8; ++k)
+    for (int j = 0; j < 8; ++j)
+      for (int i = 0; i < 8; ++i) v.emplace_back(i * 0.001, j * 0.001, k * 0.001);
+  add("a cubic grid", v);
+  v.clear();
+  for (int i = 0; i < 1500; ++i) v.emplace_back(u(rng), u(rng), 0.3 + 0.001 * std::floor(10 * (u(rng) + 0.05)));
+  add("depth levels", v);
+  for (int n : {1, 10, 11, 21}) {
+    v.clear();
+    for (int i = 0; i < n; ++i) v.emplace_back(u(rng), u(rng), u(rng));
+    add(std::to_string(n) + " points", v);
+  }
+  Eigen::Matrix3Xd queries(3, 300);
+  for (Eigen::Index q = 0; q < queries.cols(); ++q) queries.col(q) = Eigen::Vector3d(u(rng), u(rng), 0.3 + u(rng));
+  for (const auto& [name, points] : sets) {
+    std::vector<uint32_t> ia, ic;
+    std::vector<double> da, dc, tree_a, tree_c;
+    std::vector<size_t> fa, fc;
+    detail::KnnForTesting(points, queries, 2, false, false, ia, da, fa, &tree_a);
+    detail::KnnForTesting(points, queries, 2, true, true, ic, dc, fc, &tree_c);
+    ASSERT_GE(tree_a.size(), static_cast<size_t>(points.cols()) + 3 + 6) << name;
+    EXPECT_TRUE(SameBits(tree_c, tree_a)) << name << ": the own build's tree is nanoflann's";
+    EXPECT_EQ(fc, fa) << name;
+    for (size_t q = 0; q < fa.size(); ++q)
+      for (size_t j = 0; j < fa[q]; ++j) {
+        EXPECT_EQ(ic[2 * q + j], ia[2 * q + j]) << name << ", query " << q;
+        EXPECT_TRUE(SameBits(std::vector<double>{dc[2 * q + j]}, std::vector<double>{da[2 * q + j]})) << name;
+      }
+  }
 }
 
 // ICP warm-started from the last frame's T (CorrectionParams::warm_start, at most 5
