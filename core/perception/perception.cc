@@ -608,13 +608,23 @@ void Perception::Impl::VoxelCentroids(const pcl::Indices& object, Eigen::Matrix3
   const size_t mask = voxel_keys.size() - 1;
   const int shift = 64 - std::countr_zero(voxel_keys.size());
   const float inverse_leaf = 1.0f / static_cast<float>(config.voxel_leaf_m);
+  // floor(v) as an integer: std::floor (the reference, simd_pixels false), or the
+  // truncation corrected by one below a negative non-integer (fast): the same integer for
+  // every finite v within +-2^63 (a float of magnitude >= 2^24 is an integer, so the
+  // truncation is exact there; below it the truncated integer converts back exactly)
+  const bool fast_floor = config.simd_pixels;
+  auto floor_int = [fast_floor](float v) -> int64_t {
+    if (!fast_floor) return static_cast<int64_t>(std::floor(v));
+    const int64_t t = static_cast<int64_t>(v);
+    return t - static_cast<int64_t>(static_cast<float>(t) > v);
+  };
   voxel_sum.clear();
   voxel_used.clear();
   for (const int index : object) {
     const pcl::PointXYZ& q = (*cloud)[index];
     uint64_t key = 0;
     for (const float c : {q.x, q.y, q.z}) {  // 21 bits per axis: +-2^20 voxels
-      key = (key << 21) | static_cast<uint64_t>(static_cast<int64_t>(std::floor(c * inverse_leaf)) + (1 << 20));
+      key = (key << 21) | static_cast<uint64_t>(floor_int(c * inverse_leaf) + (1 << 20));
     }
     size_t at = static_cast<size_t>((key * 0x9E3779B97F4A7C15ull) >> shift);
     while (voxel_keys[at] != kEmpty && voxel_keys[at] != key) at = (at + 1) & mask;

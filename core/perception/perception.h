@@ -96,8 +96,9 @@ struct PerceptionConfig {
   // The per-pixel loops (the cloud, the heights above the plane) eight pixels at a time,
   // and the prism's point-in-hull test four hull edges at a time, in AVX2 where the CPU
   // has it: each pixel's and edge's operations the same, in the same order, so the same
-  // bits (tests/core/perception_test.cc holds the two to the same bits); false: the
-  // scalar loops (the reference).
+  // bits (tests/core/perception_test.cc holds the two to the same bits); and the voxel
+  // keys' floor by a corrected truncation (the same integers for finite coordinates);
+  // false: the scalar loops and std::floor (the reference).
   bool simd_pixels = true;
 
   // --- table plane
