@@ -109,6 +109,67 @@ nlohmann::json AttachOracleVisibility(const Scenario& s, SimulatedRun& e) {
           {"eye_mm", {1e3 * X_bc.translation().x(), 1e3 * X_bc.translation().y(), 1e3 * X_bc.translation().z()}}};
 }
 
+// Several points and tools (docs/multipoint.md#wiring): points 2..F's targets resolved on
+// the truth's settled features (as point 1's), the world reading them, tools 2..M's
+// limits; the loop's per-tool force limits and speed limits. Returns what the run's info
+// says of them (null with one point and one tool).
+nlohmann::json AttachMorePoints(const Scenario& s, SimulatedRun& e) {
+  if (s.num_features() == 1 && s.num_tools() == 1) return nullptr;
+  std::vector<TaskTarget>& targets = e.coarse.setup.more_targets;
+  nlohmann::json points = nlohmann::json::array();
+  auto mm = [](const Eigen::Vector3d& v) { return nlohmann::json{1e3 * v.x(), 1e3 * v.y(), 1e3 * v.z()}; };
+  points.push_back({{"weight", s.feature_weight}, {"rest_mm", mm(FeaturePoint(s))}});
+  for (size_t p = 0; p < targets.size(); ++p) {
+    const Eigen::Vector3d settled = e.truth.more_features[p].Position(e.truth.state.x);
+    const Eigen::Vector3d desired = ResolveTarget(targets[p], settled).point;
+    targets[p] = FixedDesired{desired};
+    points.push_back({{"weight", s.more_features[p].weight}, {"rest_mm", mm(SurfacePoint(s, s.more_features[p].xy))},
+                      {"desired_mm", mm(desired)}});
+  }
+  e.world->SetMoreFeatures(e.truth.more_features);
+  std::vector<ToolLimits> limits;
+  nlohmann::json tools = nlohmann::json::array();
+  tools.push_back({{"rest_mm", mm(ManipulatedPoint(s))}, {"coarse_node", e.coarse.manipulated_node},
+                   {"force_limit_n", s.loop.force_limit}});
+  for (size_t k = 0; k < s.more_tools.size(); ++k) {
+    limits.push_back(s.more_tools[k].limits);
+    tools.push_back({{"rest_mm", mm(SurfacePoint(s, s.more_tools[k].xy))},
+                     {"coarse_node", e.coarse.more_manipulated_nodes[k]},
+                     {"force_limit_n", s.more_tools[k].force_limit}});
+  }
+  e.world->SetMoreTools(limits);
+  return {{"features", s.num_features()}, {"tools", s.num_tools()},
+          {"stop_rule", s.num_features() > s.num_tools() ? "weighted residual" : "worst point"},
+          {"points", points}, {"manipulated", tools}};
+}
+
+// /task/manipulated's reach_mm: every feature where the settled truth puts it with each tool
+// moved by its column of s.reach (3 x M) over 1 s at constant speed and the object settled
+// again (tools held): targets every tool motion reaches, by construction. Returns the
+// features' positions (3 x F: point 1, then 2..F) [m], table frame.
+Eigen::Matrix3Xd ReachedFeatures(const Scenario& s, const SettledTruth& truth) {
+  const MsmModel& model = *truth.model;
+  if (s.reach.cols() != static_cast<Eigen::Index>(model.manipulated.size()))
+    throw std::invalid_argument("reach_mm: expected one displacement per tool");
+  MsmState state = truth.state;
+  PropagationState scratch(model, s.loop.threads);
+  FrameSpec frame;
+  frame.substeps = truth.substeps;
+  frame.profile = ManipulationProfile::kRamp;
+  frame.threads = s.loop.threads;
+  const int frames = std::max(1, static_cast<int>(std::lround(1.0 / s.loop.frame_dt)));
+  const Eigen::Matrix3Xd step = s.reach / frames;
+  for (int b = 0; b < frames; ++b)
+    if (!AdvanceFrame(model, state, step, frame, scratch))
+      throw std::runtime_error("reach_mm: the truth faulted moving the tools (" + state.fault.Describe() + ")");
+  if (Settle(model, state, s.truth_settle_speed, static_cast<int64_t>(60.0 / model.dt), scratch, s.loop.threads) < 0)
+    throw std::runtime_error("reach_mm: the truth did not settle with the tools moved (" + state.fault.Describe() + ")");
+  Eigen::Matrix3Xd x(3, 1 + static_cast<Eigen::Index>(truth.more_features.size()));
+  x.col(0) = truth.feature.Position(state.x);
+  for (size_t p = 0; p < truth.more_features.size(); ++p) x.col(static_cast<Eigen::Index>(p + 1)) = truth.more_features[p].Position(state.x);
+  return x;
+}
+
 std::atomic<int> truth_builds{0};
 
 }  // namespace
@@ -131,12 +192,20 @@ SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& l
   const double frame_dt = s.loop.frame_dt;
   const std::vector<int32_t> truth_fixed = NodesBelow(t.mesh.nodes, 0, s.fixed_below_x);
   const int truth_tip = NearestBoundaryNode(t.mesh, t.mesh.nodes, ManipulatedPoint(s));
+  std::vector<int32_t> truth_tips{truth_tip};  // tool 1, then tools 2..M (/task/manipulated)
+  for (size_t k = 0; k < s.more_tools.size(); ++k) {
+    const int tip = NearestBoundaryNode(t.mesh, t.mesh.nodes, SurfacePoint(s, s.more_tools[k].xy));
+    if (std::find(truth_tips.begin(), truth_tips.end(), tip) != truth_tips.end())
+      throw std::runtime_error("/task/manipulated/" + std::to_string(k + 1) + ": the tool's nearest truth node " +
+                               std::to_string(tip) + " is another tool's; expected tools on distinct nodes");
+    truth_tips.push_back(tip);
+  }
   tp.dt = frame_dt;
   const StabilityReport probe = BuildMsmModel(t.mesh, tp, truth_fixed, {}, true).stability;
   t.substeps = std::max(1, static_cast<int>(std::ceil(frame_dt / (0.8 * probe.max_stable_dt))));
   tp.dt = frame_dt / t.substeps;
   const MsmModel settling = BuildMsmModel(t.mesh, tp, truth_fixed, {});
-  t.model = std::make_unique<MsmModel>(BuildMsmModel(t.mesh, tp, truth_fixed, {truth_tip}));
+  t.model = std::make_unique<MsmModel>(BuildMsmModel(t.mesh, tp, truth_fixed, truth_tips));
   log("settling truth under gravity (" + std::to_string(t.mesh.num_nodes()) + " nodes, " +
       std::to_string(t.substeps) + " substeps per frame)");
   t.state = MakeRestState(settling);
@@ -153,6 +222,8 @@ SettledTruth SettleTruth(const Scenario& s, TetMesh mesh, const ExperimentLog& l
   t.height_settled = t.state.x.row(2).maxCoeff();
   // the feature: the marker, a point of the truth's surface
   t.feature = EmbedOnSurface(t.mesh, t.mesh.nodes, FeaturePoint(s), kTableClearance);
+  for (const Scenario::FeaturePoint& f : s.more_features)
+    t.more_features.push_back(EmbedOnSurface(t.mesh, t.mesh.nodes, SurfacePoint(s, f.xy), kTableClearance));
   t.info = {{"nodes", t.mesh.num_nodes()},
             {"tets", t.mesh.num_tets()},
             {"springs", t.mesh.num_edges()},
@@ -207,6 +278,12 @@ SimulatedRun AttachSimulatedWorld(const Scenario& s, CoarseTask coarse, SettledT
   // the run's desired point: the task's target on the truth's settled feature (table
   // frame); with the camera, mapped like the feature (AttachCamera)
   Eigen::Vector3d desired = ResolveTarget(e.coarse.setup.target, e.truth.feature.Position(e.truth.state.x)).point;
+  if (s.reach.cols() > 0) {  // the targets from the truth moved by reach_mm (ReachedFeatures)
+    const Eigen::Matrix3Xd reached = ReachedFeatures(s, e.truth);
+    desired = reached.col(0);
+    for (size_t p = 0; p < e.coarse.setup.more_targets.size(); ++p)
+      e.coarse.setup.more_targets[p] = FixedDesired{reached.col(static_cast<Eigen::Index>(p + 1))};
+  }
   sim::OracleMap oracle = sim::BuildOracleMap(e.coarse.mesh, e.truth.mesh, e.truth.mesh.nodes, kTableClearance);
   const size_t observed = oracle.coarse_nodes.size();
   e.world = std::make_unique<sim::SimWorld>(*e.truth.model, e.truth.state, e.truth.feature, std::move(oracle), s.robot,
@@ -217,6 +294,7 @@ SimulatedRun AttachSimulatedWorld(const Scenario& s, CoarseTask coarse, SettledT
   if (s.sensing == Sensing::kCamera) camera = AttachCamera(s, e, desired);
   if (s.sensing == Sensing::kOracleVisible) camera = AttachOracleVisibility(s, e);
   e.coarse.setup.target = FixedDesired{desired};
+  nlohmann::json multipoint = AttachMorePoints(s, e);
   nlohmann::json coarse_info = CoarseTaskInfo(e.coarse);
   coarse_info["observed_surface_nodes"] = observed;
   e.info = {{"coarse", coarse_info},
@@ -224,6 +302,7 @@ SimulatedRun AttachSimulatedWorld(const Scenario& s, CoarseTask coarse, SettledT
             {"camera", camera},
             {"feature_distance_mm", 1e3 * (ManipulatedPoint(s) - FeaturePoint(s)).norm()},
             {"initial_error_mm", 1e3 * s.initial_error.norm()}};
+  if (!multipoint.is_null()) e.info["multipoint"] = multipoint;
   return e;
 }
 

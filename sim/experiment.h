@@ -20,6 +20,7 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
 
 #include "core/loop/closed_loop.h"
 #include "core/mesh/tet_mesh.h"
@@ -46,6 +47,7 @@ struct SettledTruth {
   int64_t settle_steps = 0;
   MsmState state;                   // settled, v = 0, t = 0
   EmbeddedPoint feature;            // the marker's point on the truth's surface
+  std::vector<EmbeddedPoint> more_features;  // points 2..F on it (/task/features; empty: one)
   double height_rest = 0, height_settled = 0;  // [m] the top before and after settling
   nlohmann::json info;              // nodes, stiffness, dt, sag, stability, ...
 };

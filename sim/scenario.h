@@ -125,6 +125,30 @@ struct Scenario {
   // two keys as the file gives them: the task's target, one value, is made of them by
   // ScenarioTask (tools/scenario.h; core/task/target.h)
   std::optional<Eigen::Vector3d> desired;
+  // Several feature points and tools (/task/features, /task/manipulated;
+  // docs/multipoint.md#wiring): point 1 and tool 1 are the fields above (the arrays' first
+  // entries replace them); these are points 2..F and tools 2..M (empty: one each).
+  struct FeaturePoint {
+    Eigen::Vector2d xy = Eigen::Vector2d::Zero();  // [m] on the top surface
+    // [m] e_p(0) (control frame, /task/error_frame applied), or the desired point (table frame)
+    Eigen::Vector3d initial_error = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
+    std::optional<Eigen::Vector3d> desired;
+    double weight = 1;  // [-] w_p > 0 (relative, (M6))
+  };
+  struct Tool {
+    Eigen::Vector2d xy = Eigen::Vector2d::Zero();  // [m] on the top surface
+    ToolLimits limits;                             // the virtual robot's limits of this tool
+    double force_limit = 0;                        // [N] stop (force_limit) above this force on it
+  };
+  double feature_weight = 1;  // [-] point 1's w_1
+  std::vector<FeaturePoint> more_features;
+  std::vector<Tool> more_tools;
+  // [m] (3 x M) /task/manipulated/k/reach_mm: the targets of every feature are where the
+  // settled truth puts it with tool k moved by column k (reachable by construction:
+  // AttachSimulatedWorld); empty: none given (each feature's own error or desired point)
+  Eigen::Matrix3Xd reach;
+  int num_features() const { return 1 + static_cast<int>(more_features.size()); }
+  int num_tools() const { return 1 + static_cast<int>(more_tools.size()); }
   // loop
   LoopConfig loop;
   ToolLimits robot;

@@ -51,8 +51,9 @@ class WorldCamera {
 
 class SimWorld final : public Backend {
  public:
-  // `truth` must have exactly one manipulated node (the tool tip); `state` is its
-  // settled initial state; truth.dt must divide the frame time.
+  // `truth`'s manipulated nodes are the tool tips (tool 1 first; every tool with the
+  // limits `robot` until SetMoreTools); `state` is its settled initial state; truth.dt
+  // must divide the frame time.
   SimWorld(const MsmModel& truth, MsmState state, const EmbeddedPoint& feature, OracleMap oracle,
            ToolLimits robot, ForceSensor force_sensor, uint64_t seed);
 
@@ -71,8 +72,17 @@ class SimWorld final : public Backend {
   using OracleFilter = std::function<void(Observation& obs)>;
   void SetOracleFilter(OracleFilter filter) { oracle_filter_ = std::move(filter); }
 
+  // Several points and tools (docs/multipoint.md#wiring): points 2..F read by the oracle
+  // (Observation::more_features), and tools 2..M's limits (one per tool after the first).
+  void SetMoreFeatures(std::vector<EmbeddedPoint> features) { more_features_ = std::move(features); }
+  void SetMoreTools(std::vector<ToolLimits> limits);
+  int num_tools() const { return 1 + static_cast<int>(more_tips_.size()); }
+
   Observation Sense() override;
   Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) override;
+  // Every tool through its own limits (LimitToolMotion, StopAtWorkspaceBox), then one
+  // frame of the truth with all of them moving.
+  Eigen::Matrix3Xd ActTools(const Eigen::Matrix3Xd& velocities, double frame_dt) override;
   // Moves the tool by `delta` [m] over one frame of frame_dt (a ramp over the truth's
   // substeps) without the robot's limits: Act after its limits, and the rig's virtual
   // lab (sim/virtual_lab.h), whose arm has made `delta` itself.
@@ -90,10 +100,12 @@ class SimWorld final : public Backend {
 
   const MsmState& truth_state() const { return state_; }
   Eigen::Vector3d ToolForce() const;  // [N] force the tool applies to the object, tared
+  Eigen::Vector3d ToolForce(int tool) const;  // [N] the same for tool `tool` (0: ToolForce())
 
  private:
   Eigen::Vector3d SpringForceOnTip() const;
   void AdvanceExplicit(const Eigen::Vector3d& delta, double frame_dt);
+  void AdvanceExplicitTools(const Eigen::Matrix3Xd& deltas, double frame_dt);
 
   const MsmModel& truth_;
   MsmState state_;
@@ -115,6 +127,12 @@ class SimWorld final : public Backend {
   int threads_ = 1;
   bool beside_controller_ = true;
   Eigen::Matrix3Xd delta_ = Eigen::Matrix3Xd::Zero(3, 1);  // [m] the tip's displacement of a frame
+  // tools 2..M (empty with one tool): tips, their springs, tares, velocities and limits
+  std::vector<int> more_tips_;
+  std::vector<std::vector<int32_t>> more_tip_springs_;
+  std::vector<Eigen::Vector3d> more_force_tare_, more_tool_velocity_;
+  std::vector<ToolLimits> more_robots_;
+  std::vector<EmbeddedPoint> more_features_;  // points 2..F
 };
 
 }  // namespace softservo::sim

@@ -41,6 +41,7 @@ softservo_test(two_threads_test SOURCES core/two_threads_test.cc LIBS Threads::T
 target_include_directories(two_threads_test PRIVATE ${PROJECT_SOURCE_DIR})
 softservo_test(scenario_test SOURCES tools/scenario_test.cc LIBS softservo::experiment LABEL regression)
 softservo_test(json_file_test SOURCES tools/json_file_test.cc LIBS softservo::io)
+softservo_test(multipoint_scenario_test SOURCES tools/multipoint_scenario_test.cc LIBS softservo::experiment)
 # calib.json merged by each calibration step, never overwritten
 softservo_test(calibration_file_test SOURCES tools/calibration_file_test.cc LIBS softservo::io)
 target_compile_definitions(scenario_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
@@ -60,6 +61,8 @@ add_test(NAME probe_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/probe_te
 set_tests_properties(probe_test PROPERTIES LABELS "regression" TIMEOUT 900)
 add_test(NAME stall_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/stall_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
 set_tests_properties(stall_test PROPERTIES LABELS "regression" TIMEOUT 600)
+add_test(NAME multipoint_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tools/multipoint_test.sh $<TARGET_FILE:softservo> ${PROJECT_SOURCE_DIR})
+set_tests_properties(multipoint_test PROPERTIES LABELS "regression" TIMEOUT 900)
 softservo_test(offscreen_renderer_test SOURCES render/offscreen_renderer_test.cc LIBS softservo::render LABEL render)
 target_compile_definitions(offscreen_renderer_test PRIVATE SOFTSERVO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 softservo_test(fast_random_test SOURCES sim/fast_random_test.cc LIBS softservo::sim)

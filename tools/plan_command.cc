@@ -29,7 +29,12 @@ nlohmann::json Mm(const Eigen::Vector3d& v) { return {1e3 * v.x(), 1e3 * v.y(), 
 
 std::optional<Scenario> LoadPlanScenario(const PlanCommandOptions& opt) {
   try {
-    return LoadScenario(opt.scenario, opt.overrides);
+    Scenario s = LoadScenario(opt.scenario, opt.overrides);
+    if (const std::string why = MultipointPlanRefusal(s); !why.empty()) {
+      std::cerr << "softservo plan: " << opt.scenario << ": " << why << " (nothing written)\n";
+      return std::nullopt;
+    }
+    return s;
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo plan: invalid scenario (nothing written):\n" << e.what() << "\n";
     return std::nullopt;
@@ -144,8 +149,16 @@ PlanOptions CommandPlanOptions(PlanSolver solver, double max_seconds,
   return po;
 }
 
+std::string MultipointPlanRefusal(const Scenario& s) {
+  if (s.num_features() == 1 && s.num_tools() == 1) return "";
+  return "/task/features, /task/manipulated: the plan moves one tool toward one feature point; expected one entry "
+         "each, got " + std::to_string(s.num_features()) + " feature point(s) and " + std::to_string(s.num_tools()) +
+         " tool(s) (docs/multipoint.md#wiring)";
+}
+
 PlanGate PlanBeforeMotion(const Scenario& s, const std::string& cache_dir, double max_seconds,
                           const std::function<void(const std::string&)>& log) {
+  if (const std::string why = MultipointPlanRefusal(s); !why.empty()) throw std::invalid_argument("--plan: " + why);
   auto line = [&](const std::string& text) {
     if (log) log("plan: " + text);
   };

@@ -54,6 +54,10 @@ inline bool RefusesInfeasible(bool real_hardware, bool allow_infeasible, bool re
   return require_feasible || (real_hardware && !allow_infeasible);
 }
 
+// Why the plan cannot take the scenario ("" if it can): it plans one tool toward one
+// feature point (/task/features, /task/manipulated with more than one entry refused).
+std::string MultipointPlanRefusal(const Scenario& s);
+
 // The plan before a run (`run --plan`, `run --require-feasible`, `rig` on a real arm):
 // the scenario's plan exactly as `softservo plan` computes it (PlanScenario, the auto
 // solver, the budget max_seconds), for summary.json's "plan" (plan.json's object).

@@ -5,10 +5,11 @@
 
 Each RUN_DIR is what `softservo run ... --out RUN_DIR` wrote: timeseries.csv
 (one row per camera frame) and summary.json. The figure has three panels:
-  (a) feature error norm |e| (mm) vs time for every run, with the 1 mm band
+  (a) feature error norm |e| (mm) vs time for every run (several feature points: one
+      line per point, point 1 solid, the others dashed, dotted), with the 1 mm band
       shaded and dashed magenta lines at 0 and 1 mm (as the paper's Fig. 5c);
   (b) the error components of the first run (x red, y green, z blue);
-  (c) force magnitude (N) vs time for every run.
+  (c) force magnitude (N) vs time for every run (several tools: one line per tool).
 Runs are labelled by summary.json's "scenario" (else the folder name).
 --table prints a markdown table of the runs' summaries to stdout.
 The PNG is written atomically (temporary file in the same folder + rename).
@@ -120,11 +121,15 @@ def plot(runs, out, title, logy):
         t = r.columns["t_s"]
         t_max = max(t_max, t[-1])
         c = colors[i % len(colors)]
-        e = r.columns["err_norm_mm"]
-        if logy:  # a zero error cannot be drawn on a log axis
-            e = [v if v > 0 else float("nan") for v in e]
-        ax_e.plot(t, e, color=c, lw=1.5, label=r.name)
-        ax_f.plot(t, [abs(v) for v in r.columns["force_n"]], color=c, lw=1.3, label=r.name)
+        # several points or tools: point/tool 1 solid, the others dashed, dotted, ... in the run's colour
+        styles = ["-", "--", ":", "-."]
+        for n, e in softservo_csv.numbered(r.columns, "err_norm_mm"):
+            if logy:  # a zero error cannot be drawn on a log axis
+                e = [v if v > 0 else float("nan") for v in e]
+            ax_e.plot(t, e, color=c, lw=1.5, ls=styles[(n - 1) % 4], label=r.name if n == 1 else f"{r.name} point {n}")
+        for n, f in softservo_csv.numbered(r.columns, "force_n"):
+            ax_f.plot(t, [abs(v) for v in f], color=c, lw=1.3, ls=styles[(n - 1) % 4],
+                      label=r.name if n == 1 else f"{r.name} tool {n}")
 
     # (a) error norm, the 1 mm band as in Fig. 5c
     band_lo = 0.0

@@ -217,6 +217,14 @@ std::optional<Scenario> LoadRigScenario(const RigOptions& opt, const RigChoices&
       }
       const auto given = [&](const char* p) { return loaded.doc.is_object() && loaded.doc.contains(nlohmann::json::json_pointer(p)); };
       box_given = given("/robot/workspace_min_mm") || given("/robot/workspace_max_mm");
+      // one arm, one marker: refused before the parse (whose camera sensing would name /sensing)
+      for (const auto& [p, what] : {std::pair{"/task/manipulated", "the rig drives one arm; expected one tool"},
+                                    std::pair{"/task/features", "the rig's camera tracks one marker; expected one feature point"}}) {
+        if (!given(p)) continue;
+        const nlohmann::json& a = loaded.doc.at(nlohmann::json::json_pointer(p));
+        if (a.is_array() && a.size() > 1)
+          throw io::ScenarioError({loaded.origins.Of(p) + ": " + p + ": " + what + ", got " + std::to_string(a.size())});
+      }
     });
   } catch (const io::ScenarioError& e) {
     std::cerr << "softservo rig: invalid scenario or calibration (nothing written):\n" << e.what() << "\n";

@@ -254,6 +254,12 @@ int RunScenario(const RunOptions& opt) {
   if (!loaded) return 2;
   Scenario& scenario = *loaded;
   const fs::path out(opt.out);
+  if (opt.plan || opt.require_feasible) {
+    if (const std::string why = MultipointPlanRefusal(scenario); !why.empty()) {
+      std::cerr << "softservo run: --plan: " << why << "; nothing written\n";
+      return 2;
+    }
+  }
   if (const int code = PrepareOut(opt, scenario, out); code != 0) return code;
   const std::string config_text = resolved.dump(2) + "\n";
   const RunIdentity id{io::Sha256Hex(resolved.dump()), SoftservoVersion(), Now()};

@@ -223,6 +223,242 @@ void ReadLoop(KeyReader& k, Scenario& s) {
   s.sensing = k.Choice("/sensing", kSensingNames);
 }
 
+// ---- /task/features, /task/manipulated (docs/multipoint.md#wiring) -------------------
+
+constexpr int kMaxPoints = 8;  // F and M at most
+
+// An array of objects at `pointer` (nullptr when absent or not one: an error recorded);
+// marks it known (its entries' keys are checked here) and checks each entry's keys.
+const nlohmann::json* ObjectArray(io::JsonReader& r, const nlohmann::json& doc, const char* pointer,
+                                  const std::vector<std::string>& fields) {
+  const nlohmann::json::json_pointer at(pointer);
+  if (!doc.is_object() || !doc.contains(at)) return nullptr;
+  r.Ignore(pointer);
+  const nlohmann::json& a = doc.at(at);
+  std::string expected = "{";
+  for (const auto& f : fields) expected += (expected.size() > 1 ? ", \"" : "\"") + f + "\"";
+  expected += "}";
+  if (!a.is_array() || a.empty() || a.size() > kMaxPoints) {
+    r.Error(pointer, "expected an array of 1 to " + std::to_string(kMaxPoints) + " objects " + expected + ", got " +
+                         a.dump().substr(0, 80));
+    return nullptr;
+  }
+  bool ok = true;
+  for (size_t i = 0; i < a.size(); ++i) {
+    const std::string entry = std::string(pointer) + "/" + std::to_string(i);
+    if (!a[i].is_object()) {
+      r.Error(entry, "expected an object " + expected + ", got " + a[i].dump().substr(0, 80));
+      ok = false;
+      continue;
+    }
+    for (const auto& [key, value] : a[i].items())
+      if (std::find(fields.begin(), fields.end(), key) == fields.end()) {
+        r.Error(entry + "/" + key, "unknown key (expected one of " + expected + ")");
+        ok = false;
+      }
+  }
+  return ok ? &a : nullptr;
+}
+
+// A field of an entry read with the range and unit of the single key it stands for.
+Eigen::VectorXd EntryVector(io::JsonReader& r, const std::string& at, const char* like, const Eigen::VectorXd& fallback,
+                            bool required = false) {
+  const ScenarioKey& k = FindScenarioKey(like);
+  return r.Vector(at, fallback, k.lo, k.hi, k.unit, required);
+}
+double EntryNumber(io::JsonReader& r, const std::string& at, const char* like, double fallback) {
+  const ScenarioKey& k = FindScenarioKey(like);
+  return r.Number(at, fallback, k.lo, k.hi, k.unit);
+}
+
+nlohmann::json Json(const Eigen::VectorXd& v) {
+  nlohmann::json a = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v[i]);
+  return a;
+}
+
+// A single key's resolved value (already read) as numbers, in the file's units.
+Eigen::VectorXd ResolvedVector(const io::JsonReader& r, const char* pointer) {
+  const nlohmann::json& a = r.resolved().at(nlohmann::json::json_pointer(pointer));
+  Eigen::VectorXd v(a.size());
+  for (size_t i = 0; i < a.size(); ++i) v[static_cast<Eigen::Index>(i)] = a[i].get<double>();
+  return v;
+}
+double ResolvedNumber(const io::JsonReader& r, const char* pointer) {
+  return r.resolved().at(nlohmann::json::json_pointer(pointer)).get<double>();
+}
+
+// /task/features: point 1's fields replace the /task keys (resolved as used: the scan's
+// cache key reads /task/feature_xy_mm); points 2..F into more_features.
+void ReadFeatures(io::JsonReader& r, const nlohmann::json& doc, Scenario& s, bool camera_down) {
+  const char* p = "/task/features";
+  const nlohmann::json* a = ObjectArray(r, doc, p, {"xy_mm", "initial_error_mm", "desired_mm", "weight"});
+  if (!a) return;
+  auto error_in_control = [camera_down](const Eigen::Vector3d& e) {
+    return camera_down ? Eigen::Vector3d(e.x(), -e.y(), -e.z()) : e;
+  };
+  const Eigen::VectorXd xy_1 = ResolvedVector(r, "/task/feature_xy_mm");
+  nlohmann::json resolved = nlohmann::json::array();
+  for (size_t i = 0; i < a->size(); ++i) {
+    const std::string at = std::string(p) + "/" + std::to_string(i);
+    const nlohmann::json& e = (*a)[i];
+    const bool first = i == 0;
+    Scenario::FeaturePoint f;
+    const Eigen::VectorXd xy_mm = EntryVector(r, at + "/xy_mm", "/task/feature_xy_mm", xy_1, !first);
+    f.xy = 1e-3 * xy_mm.head<2>();
+    nlohmann::json entry = {{"xy_mm", Json(xy_mm)}};
+    const bool has_error = e.contains("initial_error_mm"), has_desired = e.contains("desired_mm");
+    if (has_error && has_desired)
+      r.Error(at, "expected one of \"initial_error_mm\" and \"desired_mm\", got both");
+    // (neither: MultipointChecks, once /task/manipulated's reach_mm is known)
+    if (has_error) {
+      const Eigen::VectorXd mm = EntryVector(r, at + "/initial_error_mm", "/task/initial_error_mm", Eigen::VectorXd::Zero(3));
+      f.initial_error = error_in_control(1e-3 * mm.head<3>());
+      entry["initial_error_mm"] = Json(mm);
+      if (first) r.SetResolved("/task/initial_error_mm", Json(mm));
+    }
+    if (has_desired) {
+      const Eigen::VectorXd mm = EntryVector(r, at + "/desired_mm", "/task/desired_mm", Eigen::VectorXd::Zero(3));
+      f.desired = Eigen::Vector3d(1e-3 * mm.head<3>());
+      entry["desired_mm"] = Json(mm);
+      if (first) r.SetResolved("/task/desired_mm", Json(mm));
+    }
+    f.weight = 1;
+    if (e.contains("weight")) {
+      f.weight = r.Number(at + "/weight", 1.0, 0, 1e6, "");
+      if (!(f.weight > 0)) r.Error(at + "/weight", "expected a weight > 0, got " + nlohmann::json(f.weight).dump());
+    }
+    entry["weight"] = f.weight;
+    if (first) {
+      s.feature_xy = f.xy;
+      r.SetResolved("/task/feature_xy_mm", Json(xy_mm));
+      if (has_error) {
+        s.initial_error = f.initial_error;
+        s.desired.reset();
+      }
+      if (has_desired) s.desired = f.desired;
+      s.feature_weight = f.weight;
+    } else {
+      s.more_features.push_back(f);
+    }
+    resolved.push_back(entry);
+  }
+  r.SetResolved(p, resolved);
+}
+
+// /task/manipulated: tool 1's fields replace /task/manipulated_xy_mm, /robot/* and
+// /loop/force_limit_n (resolved as used); tools 2..M into more_tools (their defaults:
+// those keys' values).
+void ReadTools(io::JsonReader& r, const nlohmann::json& doc, Scenario& s) {
+  const char* p = "/task/manipulated";
+  const nlohmann::json* a = ObjectArray(r, doc, p,
+                                        {"xy_mm", "v_max_mm_per_s", "a_max_mm_per_s2", "min_tip_height_mm",
+                                         "workspace_min_mm", "workspace_max_mm", "force_limit_n", "reach_mm"});
+  if (!a) return;
+  bool any_reach = false;
+  for (const auto& e : *a) any_reach = any_reach || e.contains("reach_mm");
+  if (any_reach) s.reach.setZero(3, static_cast<Eigen::Index>(a->size()));
+  // the single keys (tool 1's and every tool's default), in the file's units
+  const char* vectors[] = {"/task/manipulated_xy_mm", "/robot/workspace_min_mm", "/robot/workspace_max_mm"};
+  const char* numbers[] = {"/robot/v_max_mm_per_s", "/robot/a_max_mm_per_s2", "/robot/min_tip_height_mm",
+                           "/loop/force_limit_n"};
+  const char* vector_fields[] = {"xy_mm", "workspace_min_mm", "workspace_max_mm"};
+  const char* number_fields[] = {"v_max_mm_per_s", "a_max_mm_per_s2", "min_tip_height_mm", "force_limit_n"};
+  Eigen::VectorXd vector_default[3];
+  double number_default[4];
+  for (int j = 0; j < 3; ++j) vector_default[j] = ResolvedVector(r, vectors[j]);
+  for (int j = 0; j < 4; ++j) number_default[j] = ResolvedNumber(r, numbers[j]);
+  nlohmann::json resolved = nlohmann::json::array();
+  for (size_t i = 0; i < a->size(); ++i) {
+    const std::string at = std::string(p) + "/" + std::to_string(i);
+    const bool first = i == 0;
+    Eigen::VectorXd v[3];
+    double n[4];
+    nlohmann::json entry = nlohmann::json::object();
+    for (int j = 0; j < 3; ++j) {
+      v[j] = EntryVector(r, at + "/" + vector_fields[j], vectors[j], vector_default[j], j == 0 && !first);
+      entry[vector_fields[j]] = Json(v[j]);
+      if (first) r.SetResolved(vectors[j], Json(v[j]));
+    }
+    for (int j = 0; j < 4; ++j) {
+      n[j] = EntryNumber(r, at + "/" + number_fields[j], numbers[j], number_default[j]);
+      entry[number_fields[j]] = n[j];
+      if (first) r.SetResolved(numbers[j], n[j]);
+    }
+    Scenario::Tool t;
+    t.xy = 1e-3 * v[0].head<2>();
+    t.limits.box_min = 1e-3 * v[1].head<3>();
+    t.limits.box_max = 1e-3 * v[2].head<3>();
+    t.limits.v_max = 1e-3 * n[0];
+    t.limits.a_max = 1e-3 * n[1];
+    t.limits.min_tip_z = 1e-3 * n[2];
+    t.force_limit = n[3];
+    if (any_reach) {
+      const Eigen::VectorXd mm = r.Vector(at + "/reach_mm", Eigen::VectorXd::Zero(3), -100, 100, "mm");
+      s.reach.col(static_cast<Eigen::Index>(i)) = 1e-3 * mm.head<3>();
+      entry["reach_mm"] = Json(mm);
+    }
+    if (first) {
+      s.manipulated_xy = t.xy;
+      s.robot = t.limits;
+      s.loop.force_limit = t.force_limit;
+    } else {
+      s.more_tools.push_back(t);
+    }
+    resolved.push_back(entry);
+  }
+  r.SetResolved(p, resolved);
+}
+
+// What several points or tools need: PA (norm saturation), oracle sensing, the explicit
+// truth; the tools apart from each other and from every feature.
+void MultipointChecks(io::JsonReader& r, Scenario& s) {
+  const int F = s.num_features(), M = s.num_tools();
+  for (size_t p = 0; p < s.more_features.size(); ++p)
+    if (s.reach.cols() == 0 && !s.more_features[p].desired && !s.more_features[p].initial_error.allFinite())
+      r.Error("/task/features/" + std::to_string(p + 1), "expected one of \"initial_error_mm\" (e(0), in "
+              "/task/error_frame) and \"desired_mm\" (or /task/manipulated's reach_mm), got neither");
+  if (F == 1 && M == 1) return;
+  // the loop's per-tool limits: tools 2..M's force limits; each tool's speed limit of the
+  // stacked law's common saturation (M12), the lower of the law's and the tool's (<= 0: none)
+  auto lower = [](double a, double b) { return a > 0 && b > 0 ? std::min(a, b) : std::max(a, b); };
+  s.loop.more_force_limits.clear();
+  s.loop.tool_v_max.resize(M);
+  s.loop.tool_v_max[0] = lower(s.loop.pa.v_max, s.robot.v_max);
+  for (int k = 1; k < M; ++k) {
+    s.loop.more_force_limits.push_back(s.more_tools[k - 1].force_limit);
+    s.loop.tool_v_max[k] = lower(s.loop.pa.v_max, s.more_tools[k - 1].limits.v_max);
+  }
+  const std::string counts = "with " + std::to_string(F) + " feature point(s) (/task/features) and " +
+                             std::to_string(M) + " tool(s) (/task/manipulated)";
+  if (s.loop.controller != ControllerKind::kPa)
+    r.Error("/controller/type", std::string("\"") + ControllerName(s.loop.controller) + "\" drives one tool from one "
+            "feature point; " + counts + " expected \"pa\" (the stacked laws of docs/multipoint.md), got \"" +
+            ControllerName(s.loop.controller) + "\"");
+  if (s.loop.pa.saturation != PaSaturation::kNorm)
+    r.Error("/controller/saturation", "the selective saturation is not generalised to several points; " + counts +
+                                          " expected \"norm\", got \"" + PaSaturationName(s.loop.pa.saturation) + "\"");
+  if (s.sensing == Sensing::kCamera)
+    r.Error("/sensing", "the camera tracks one marker; " + counts + " expected \"oracle\" or \"oracle_visible\", got "
+                        "\"camera\"");
+  if (M > 1 && s.truth_integrator != TruthIntegrator::kExplicit)
+    r.Error("/truth/integrator", "the implicit truth moves one tool; " + counts + " expected \"explicit\", got \"" +
+                                     std::string(NameOf(kTruthIntegratorNames, s.truth_integrator)) + "\"");
+  std::vector<Eigen::Vector2d> tools{s.manipulated_xy}, features{s.feature_xy};
+  for (const auto& t : s.more_tools) tools.push_back(t.xy);
+  for (const auto& f : s.more_features) features.push_back(f.xy);
+  for (int k = 0; k < M; ++k) {
+    const std::string at = "/task/manipulated/" + std::to_string(k) + "/xy_mm";
+    for (int j = 0; j < k; ++j)
+      if ((tools[k] - tools[j]).norm() < 1e-3)
+        r.Error(at, "expected a tool at least 1 mm from tool " + std::to_string(j + 1) + ", got it at the same place");
+    for (int p = 0; p < F; ++p)
+      if ((tools[k] - features[p]).norm() < 1e-3)
+        r.Error(at, "expected a tool at least 1 mm from feature point " + std::to_string(p + 1) +
+                        ", got it at the same place");
+  }
+}
+
 // /camera/calibration_file: the file is read here (sim/ reads no files), its path
 // resolved by ScenarioRelativePath.
 void ReadCalibrationFile(KeyReader& k, CameraScenario& cam) {
@@ -357,7 +593,46 @@ void DesiredPointChecks(io::JsonReader& r, const Scenario& s) {
 
 // Physical sense, where the values are read (the model builder checks again): the
 // points on the object, the desired point above the table and within reach.
+// Points 2..F and tools 2..M: on the object, each tool's start in its box, each desired
+// point above the table and within /loop/divergence_mm of its feature.
+void MorePointChecks(io::JsonReader& r, const Scenario& s) {
+  char buf[300];
+  for (size_t i = 0; i < s.more_features.size(); ++i) {
+    const Scenario::FeaturePoint& f = s.more_features[i];
+    const std::string at = "/task/features/" + std::to_string(i + 1);
+    if (const std::string p = PointProblem(s, f.xy); !p.empty()) r.Error(at + "/xy_mm", p);
+    if (s.reach.cols() > 0) continue;  // (the targets come from the truth: AttachSimulatedWorld)
+    const Eigen::Vector3d x_f = SurfacePoint(s, f.xy);
+    const Eigen::Vector3d d = f.desired ? *f.desired : Eigen::Vector3d(x_f - f.initial_error);
+    if (d.z() <= 0) {
+      std::snprintf(buf, sizeof buf, "expected a desired point above the table (z > 0 mm, table frame), got z = %.4g mm", 1e3 * d.z());
+      r.Error(at + (f.desired ? "/desired_mm" : "/initial_error_mm"), buf);
+    }
+    if ((d - x_f).norm() >= s.loop.divergence_error) {
+      std::snprintf(buf, sizeof buf, "expected a desired point within /loop/divergence_mm = %.4g mm of the feature's rest "
+                    "position, got %.4g mm from it (the run would stop `diverged` at once)", 1e3 * s.loop.divergence_error,
+                    1e3 * (d - x_f).norm());
+      r.Error(at + (f.desired ? "/desired_mm" : "/initial_error_mm"), buf);
+    }
+  }
+  for (size_t i = 0; i < s.more_tools.size(); ++i) {
+    const Scenario::Tool& t = s.more_tools[i];
+    const std::string at = "/task/manipulated/" + std::to_string(i + 1);
+    if (const std::string p = PointProblem(s, t.xy); !p.empty()) r.Error(at + "/xy_mm", p);
+    const Eigen::Vector3d tip = SurfacePoint(s, t.xy);
+    if ((tip.array() < t.limits.box_min.array()).any() || (tip.array() > t.limits.box_max.array()).any()) {
+      std::snprintf(buf, sizeof buf, "expected the tool's start (%.4g, %.4g, %.4g) mm inside its workspace box, got it outside",
+                    1e3 * tip.x(), 1e3 * tip.y(), 1e3 * tip.z());
+      r.Error(at + "/workspace_min_mm", buf);
+    }
+    for (int c = 0; c < 3; ++c)
+      if (!(t.limits.box_min[c] < t.limits.box_max[c]))
+        r.Error(at + "/workspace_min_mm", std::string("expected below workspace_max_mm on every axis, got not on ") + "xyz"[c]);
+  }
+}
+
 void PhysicalChecks(io::JsonReader& r, const Scenario& s) {
+  MorePointChecks(r, s);
   if (const std::string p = PointProblem(s, s.feature_xy); !p.empty()) r.Error("/task/feature_xy_mm", p);
   if (const std::string p = PointProblem(s, s.manipulated_xy); !p.empty()) r.Error("/task/manipulated_xy_mm", p);
   const Eigen::Vector3d tool = SurfacePoint(s, s.manipulated_xy);
@@ -396,9 +671,12 @@ Scenario ParseScenario(const nlohmann::json& doc, const std::string& file, nlohm
   ReadTask(k, s);
   ReadController(k, s.loop);
   ReadLoop(k, s);
+  ReadFeatures(r, doc, s, r.resolved().value(nlohmann::json::json_pointer("/task/error_frame"), "") == "camera-down");
+  ReadTools(r, doc, s);
   ReadCamera(k, s.camera);
   ReadFaults(k, doc, s.camera);
   CrossChecks(r, s);
+  MultipointChecks(r, s);
   if (r.ErrorCount() == 0) PhysicalChecks(r, s);  // (on values that are each valid)
   s.scan_inputs = ScanInputs(r.resolved()).dump();
   r.Finish();
@@ -480,6 +758,17 @@ CoarseTaskSpec ScenarioTask(const Scenario& s) {
   t.feature_point = FeaturePoint(s);
   if (s.desired) t.target = FixedDesired{*s.desired};
   else t.target = DesiredFromFirstObservation{s.initial_error};
+  for (const Scenario::FeaturePoint& f : s.more_features) {
+    t.more_feature_points.push_back(SurfacePoint(s, f.xy));
+    if (f.desired) t.more_targets.push_back(FixedDesired{*f.desired});
+    else t.more_targets.push_back(DesiredFromFirstObservation{f.initial_error});
+  }
+  for (const Scenario::Tool& tool : s.more_tools) t.more_manipulated_points.push_back(SurfacePoint(s, tool.xy));
+  if (s.num_features() > 1) {
+    t.feature_weights.resize(s.num_features());
+    t.feature_weights[0] = s.feature_weight;
+    for (size_t p = 0; p < s.more_features.size(); ++p) t.feature_weights[static_cast<Eigen::Index>(p + 1)] = s.more_features[p].weight;
+  }
   t.stick = {.radius = s.stick_radius, .length = s.stick_length};
   t.perception = CameraPerception(s.camera.crop_min, s.camera.crop_max, t.stick);
   return t;

@@ -66,6 +66,7 @@ std::string TypeText(const ScenarioKey& k) {
     case K::kVector: return std::string("[").append(std::to_string(k.size)).append("] numbers");
     case K::kAny: return "any";
     case K::kFaults: return "array";
+    case K::kObjects: return "array of objects";
   }
   return "";
 }
@@ -203,6 +204,26 @@ const ScenarioKey kScenarioKeys[] = {
      .choices = {"table", "camera-down"},
      .doc = "frame of the initial error: the table's (z up), or a camera above the table looking down (R = "
             "diag(1, −1, −1)); the paper does not say which", .reaches_scan = false},
+    {.pointer = "/task/features", .type = K::kObjects, .optional = true,
+     .default_note = "one: the keys above",
+     .doc = "several feature points (docs/multipoint.md): one object per point, `{\"xy_mm\": [x, y], "
+            "\"initial_error_mm\": [3] or \"desired_mm\": [3], \"weight\": w}` with the ranges and frames of "
+            "`/task/feature_xy_mm`, `/task/initial_error_mm` (in `/task/error_frame`), `/task/desired_mm`; weight "
+            "w > 0 (default 1) is relative (the heaviest counts 1). The first entry is point 1: the fields it gives "
+            "replace those keys; later entries need `xy_mm` and one of the two errors. 1 to 8 points; with more "
+            "than one: PA only, oracle sensing (`oracle`, `oracle_visible`)", .reaches_scan = false},
+    {.pointer = "/task/manipulated", .type = K::kObjects, .optional = true,
+     .default_note = "one: the keys above",
+     .doc = "several manipulated points (tools), one object per tool, `{\"xy_mm\", \"v_max_mm_per_s\", "
+            "\"a_max_mm_per_s2\", \"min_tip_height_mm\", \"workspace_min_mm\", \"workspace_max_mm\", "
+            "\"force_limit_n\", \"reach_mm\"}`, each field with the range of `/task/manipulated_xy_mm`, "
+            "`/robot/*`, `/loop/force_limit_n` and their values as default; the first entry is tool 1 (the fields it "
+            "gives replace those keys), later entries need `xy_mm`. `reach_mm` [3] (±100 mm; a tool without it: 0): "
+            "when any tool gives it, every feature's target is where the settled truth puts that feature with each "
+            "tool moved by its `reach_mm` (reachable by construction; the features' own errors are then unused). "
+            "1 to 8 tools, each on its own node away from every feature; with more than one: PA only, oracle "
+            "sensing, explicit truth, not on `rig` (one arm)",
+     .reaches_scan = false},
     // controller
     {.pointer = "/controller/type", .type = K::kString, .default_value = ControllerName(kLoop.controller),
      .choices = NamesOf(kControllerNames),

@@ -21,6 +21,7 @@ enum class KeyType {
   kVector,   // `size` numbers, each in [lo, hi] `unit`
   kAny,      // free-form JSON, copied to config.json
   kFaults,   // the array of sensing-fault windows (/camera/faults)
+  kObjects,  // an array of objects whose fields the doc names (/task/features, /task/manipulated)
 };
 
 struct ScenarioKey {

@@ -71,6 +71,19 @@ def read_timeseries(path, required, columns=None, show_header=False):
     return data, rows
 
 
+def numbered(data, column):
+    """Several feature points or tools (docs/outputs.md#multipoint): point (or tool) 1's
+    column, then those of points 2, 3, ... (the same name with the suffix _2, _3, ...) that
+    `data` holds, as [(1, values), (2, values), ...]; [(1, values)] for a run of one point
+    and one tool."""
+    out = [(1, data[column])] if column in data else []
+    n = 2
+    while f"{column}_{n}" in data:
+        out.append((n, data[f"{column}_{n}"]))
+        n += 1
+    return out
+
+
 def save_png(fig, out, dpi):
     """Writes a matplotlib figure to `out` as PNG through a temporary file renamed into
     place (its folder made if needed): a reader never sees half a file."""

@@ -1,6 +1,9 @@
 #include "core/loop/closed_loop.h"
 
+#include "core/control/multipoint.h"
+#include "core/model/propagation_multi.h"
 #include "core/model/static_gamma.h"
+#include "core/model/static_gamma_multi.h"
 #include "core/util/two_threads.h"
 
 #include <Eigen/SVD>
@@ -9,6 +12,7 @@
 #include <array>
 #include <cstdio>
 #include <map>
+#include <memory>
 #include <stdexcept>
 
 namespace softservo {
@@ -16,6 +20,15 @@ namespace softservo {
 ControllerKind ParseControllerKind(const std::string& name) {
   if (const auto kind = ValueNamed(kControllerNames, name)) return *kind;
   throw std::invalid_argument("unknown controller '" + name + "' (expected " + NameList(kControllerNames, " or ") + ")");
+}
+
+Eigen::Matrix3Xd Backend::ActTools(const Eigen::Matrix3Xd& velocities, double frame_dt) {
+  if (velocities.cols() != 1)
+    throw std::invalid_argument("this backend drives one tool; expected 1 tool's command, got " +
+                                std::to_string(velocities.cols()));
+  Eigen::Matrix3Xd moved(3, 1);
+  moved.col(0) = Act(velocities.col(0), frame_dt);
+  return moved;
 }
 
 double CorrectionForces(const MsmModel& model, const MsmState& state, const Observation& obs,
@@ -103,7 +116,7 @@ std::string StallReason(const StallWatch& w, const LoopConfig& cfg) {
 
 void UpdateStallWatch(const LoopConfig& cfg, const FrameRecord& rec, StallWatch& w) {
   const LoopConfig::Stall& st = cfg.stall;
-  const double e = rec.error.norm();
+  const double e = Distance(rec);
   const bool progress = w.error_ref < 0 || e < st.near_band * cfg.band || e <= (1 - st.progress) * w.error_ref;
   if (rec.sensing_valid && progress) {
     w = StallWatch{};
@@ -138,12 +151,22 @@ std::optional<LoopStop> StopRule(const FrameFacts& f, const LoopConfig& cfg) {
   if (!f.at_frame_end) return std::nullopt;
   if (!f.backend_fault.empty())
     return LoopStop{f.backend_safety_stop ? S::kSafetyStop : S::kUnstable, f.backend_fault};
-  if (!f.error.allFinite()) return LoopStop{S::kUnstable, "non-finite error at t = " + std::to_string(f.t)};
+  if (!f.error.allFinite() || std::isinf(f.distance) || std::isinf(f.worst_error))
+    return LoopStop{S::kUnstable, "non-finite error at t = " + std::to_string(f.t)};
   if (f.force_n > cfg.force_limit)
     return LoopStop{S::kForceLimit, "force " + std::to_string(f.force_n) + " N > limit " +
                                         std::to_string(cfg.force_limit) + " N"};
-  if (f.error.norm() > cfg.divergence_error)
-    return LoopStop{S::kDiverged, "|e| = " + std::to_string(1e3 * f.error.norm()) + " mm > " +
+  // several tools: each its own limit (tool 1's above)
+  for (size_t k = 0; k < f.more_force_n.size() && k < cfg.more_force_limits.size(); ++k)
+    if (f.more_force_n[k] > cfg.more_force_limits[k])
+      return LoopStop{S::kForceLimit, "force " + std::to_string(f.more_force_n[k]) + " N on tool " +
+                                          std::to_string(k + 2) + " > limit " +
+                                          std::to_string(cfg.more_force_limits[k]) + " N"};
+  // several points: the worst point's |e_p|
+  const double worst = std::isnan(f.worst_error) ? f.error.norm() : f.worst_error;
+  if (worst > cfg.divergence_error)
+    return LoopStop{S::kDiverged, std::string(std::isnan(f.worst_error) ? "|e|" : "max_p |e_p|") + " = " +
+                                      std::to_string(1e3 * worst) + " mm > " +
                                       std::to_string(1e3 * cfg.divergence_error) + " mm"};
   if (cfg.stop_when_converged && f.streak >= cfg.hold + cfg.final_window + LoopConfig::kTimeSlack)
     return LoopStop{S::kConverged, "inside the band for " + std::to_string(f.streak) + " s"};
@@ -160,7 +183,7 @@ double TimeToBand(const std::vector<FrameRecord>& frames, double band, double ho
   int streak_start = -1;
   for (size_t i = 0; i < frames.size(); ++i) {
     if (!frames[i].sensing_valid) continue;
-    if (frames[i].error.norm() < band) {
+    if (Distance(frames[i]) < band) {
       if (streak_start < 0) streak_start = static_cast<int>(i);
       if (frames[i].t - frames[streak_start].t >= hold) return frames[streak_start].t;
     } else {
@@ -228,6 +251,46 @@ class StageTimer {
 
 // ---- The coarse model's side of the loop: the only calls into core/model -----------
 
+// Several feature points or tools (docs/multipoint.md#wiring): every tool's view of the
+// coarse model, the stacked propagation's and gamma^inf's objects, every feature (point 1
+// first) with its target and weight.
+struct MultiLink {
+  MultiLink(const LoopConfig& cfg, const MsmModel& model, const CoarseSetup& setup)
+      : views(model), propagation(views, cfg.threads), solver(views.num_tools()),
+        num_features(1 + static_cast<int>(setup.more_features.size())), num_tools(views.num_tools()),
+        delta(Eigen::Matrix3Xd::Zero(3, views.num_tools())) {
+    features.push_back(setup.feature);
+    for (const EmbeddedPoint& f : setup.more_features) features.push_back(f);
+    targets = setup.more_targets;
+    if (targets.size() != setup.more_features.size())
+      throw std::invalid_argument("closed loop: " + std::to_string(setup.more_features.size()) +
+                                  " more features but " + std::to_string(targets.size()) + " targets");
+    for (const TaskTarget& t : targets) desired.push_back(KnownDesired(t));
+    weights = setup.feature_weights.size() > 0 ? setup.feature_weights : Eigen::VectorXd::Ones(num_features);
+    omega = NormalisedWeights(weights, num_features).cwiseSqrt();  // (M6): sqrt(w^_p), per point
+    if (cfg.controller != ControllerKind::kPa)
+      throw std::invalid_argument(std::string("closed loop: \"") + ControllerName(cfg.controller) +
+                                  "\" drives one tool from one feature point; several points or tools need \"pa\"");
+    const bool uses_static_gamma = cfg.gamma_mode == LoopConfig::GammaMode::kStatic;
+    if (uses_static_gamma) solver.Reserve(views, cfg.threads);
+  }
+  ToolViews views;
+  StackedPropagationState propagation;
+  StackedStaticGammaSolver solver;
+  int num_features, num_tools;
+  std::vector<EmbeddedPoint> features;               // (F) point 1 first
+  std::vector<TaskTarget> targets;                   // (F - 1) points 2..F's
+  std::vector<std::optional<Eigen::Vector3d>> desired;  // (F - 1) their x^des, once known
+  Eigen::VectorXd weights, omega;                    // (F) w_p as given; sqrt(w^_p)
+  Eigen::Matrix3Xd delta;                            // [m] the advance's tool displacements (3 x M)
+  // Omega E and Omega Gamma: every row of point p times sqrt(w^_p)
+  Eigen::MatrixXd Weighted(const Eigen::MatrixXd& a) const {
+    Eigen::MatrixXd out = a;
+    for (int p = 0; p < num_features; ++p) out.middleRows(3 * p, 3) *= omega[p];
+    return out;
+  }
+};
+
 // The coarse model as the loop drives it: its state, the feature on it, and the
 // propagation's and the gamma^inf solver's objects kept between frames.
 struct CoarseLink {
@@ -241,6 +304,10 @@ struct CoarseLink {
     frame.profile = cfg.profile;
     frame.threads = cfg.threads;  // the coarse model's advance and drift (same bits whatever the count)
     // the second threads start here, not in a frame (propagation's: its constructor)
+    if (model.manipulated.size() > 1 || !setup.more_features.empty()) {
+      multi = std::make_unique<MultiLink>(cfg, model, setup);
+      return;
+    }
     const bool uses_static_gamma = cfg.controller == ControllerKind::kStatic ||
                                    (cfg.controller == ControllerKind::kPa && cfg.gamma_mode == LoopConfig::GammaMode::kStatic);
     if (uses_static_gamma) solver.Reserve(model, cfg.threads);
@@ -257,6 +324,7 @@ struct CoarseLink {
   FrameSpec frame;                // constraint_force: fc or no_force, set by the correct step
   Eigen::Matrix3Xd fc, no_force;  // [N] f_c (IV-B)
   Eigen::Matrix3Xd delta;         // [m] the advance's displacement of the manipulated node (3 x 1)
+  std::unique_ptr<MultiLink> multi;  // several points or tools (docs/multipoint.md#wiring); null: one each
 };
 
 // Step 3 (III-B): the one-frame Delta_m = 0 prediction: gamma_f and ^ind r_f (the
@@ -321,6 +389,10 @@ struct LoopState {
   int marker_area_max = 0;  // [px] the largest marker area seen (FeatureModel::clean_area_ratio)
   bool carry_gamma_solved = false;
   Eigen::Matrix3d carry_gamma = Eigen::Matrix3d::Zero();
+  // several points or tools (MultiLink): the held stacked gamma^inf (3F x 3M) and the
+  // command in flight (3M) [m/s]
+  Eigen::MatrixXd multi_static_gamma;
+  Eigen::VectorXd multi_delayed;
 };
 
 // The law holds gamma^inf_f frame by frame (PA with gamma = static): the static carry uses it.
@@ -709,11 +781,14 @@ std::optional<LoopStop> EndFrame(const LoopConfig& cfg, const Observation& obs, 
   facts.backend_safety_stop = run.backend.SafetyStopped();
   facts.error = rec.error;
   facts.force_n = obs.force_n;
+  facts.distance = rec.distance;
+  facts.worst_error = rec.worst_error;
+  facts.more_force_n = rec.more_force_n;
   // A frame without a valid observation (dropped, the marker unseen) says nothing of the
   // band: it neither extends nor breaks the streak; /loop/max_invalid_s bounds how long
   // that lasts (docs/scenario.md). Resetting it made a 10 % frame drop rate hide every
   // convergence until the time limit (docs/findings.md#robustness).
-  if (obs.valid) run.state.streak = rec.error.norm() < cfg.band ? run.state.streak + cfg.frame_dt : 0.0;
+  if (obs.valid) run.state.streak = Distance(rec) < cfg.band ? run.state.streak + cfg.frame_dt : 0.0;
   facts.streak = run.state.streak;
   UpdateStallWatch(cfg, rec, run.state.stall);
   facts.stall = run.state.stall;
@@ -749,16 +824,258 @@ std::optional<LoopStop> RunFrame(const LoopConfig& cfg, int b, LoopRun& run) {
   return EndFrame(cfg, obs, run, rec, facts);
 }
 
+
+// ---- Several feature points or tools: Fig. 1 on the stacked gamma ------------------
+// (docs/multipoint.md#wiring). The same steps as RunFrame with 3F errors and 3M commands:
+// Sense (point 1 as RunFrame, points 2..F beside it), Correct, the stacked propagation
+// (PropagateFrameStacked) or the held stacked gamma^inf, the stacked law
+// (ComputeMultiPaCommand), Backend::ActTools, the advance with every tool's displacement.
+// The controller's stages and the backend's run one after the other.
+
+// Points 2..F's errors after Sense: each x^des known (fixed, or from its first valid
+// observation), e_p = x_(f_p) - x_(f_p)^des; an invalid frame keeps the last frame's.
+void SenseMore(MultiLink& m, const std::vector<FrameRecord>& frames, const Observation& obs, FrameRecord& rec) {
+  const int more = m.num_features - 1;
+  rec.more_error.setZero(3, more);
+  rec.more_true_error.setConstant(3, more, std::numeric_limits<double>::quiet_NaN());
+  rec.more_force_n = obs.more_force_n;
+  if (!obs.valid || obs.more_features.cols() != more) {
+    if (!frames.empty()) {
+      rec.more_error = frames.back().more_error;
+      rec.distance = frames.back().distance;
+      rec.worst_error = frames.back().worst_error;
+    }
+    return;
+  }
+  for (int p = 0; p < more; ++p) {
+    if (!m.desired[p]) m.desired[p] = DesiredAt(m.targets[p], obs.more_features.col(p));
+    rec.more_error.col(p) = obs.more_features.col(p) - *m.desired[p];
+    if (obs.more_truth_features.cols() == more) rec.more_true_error.col(p) = obs.more_truth_features.col(p) - *m.desired[p];
+  }
+}
+
+// E (3F): point 1's error, then points 2..F's.
+Eigen::VectorXd StackedError(const MultiLink& m, const FrameRecord& rec) {
+  Eigen::VectorXd e(3 * m.num_features);
+  e.head<3>() = rec.error;
+  for (int p = 1; p < m.num_features; ++p) e.segment<3>(3 * p) = rec.more_error.col(p - 1);
+  return e;
+}
+
+// The stop rules' distance of a valid frame: the worst point's |e_p| when F <= M (every
+// target reachable to first order); with F > M the weighted error beyond the least-squares
+// residual the law settles on with this frame's gamma, |Omega E| - |Omega r| (M13), so
+// that `converged` means the law is within the band of its own optimum.
+void SetDistance(const LoopConfig& cfg, const MultiLink& m, const Eigen::MatrixXd& gamma, FrameRecord& rec) {
+  const Eigen::VectorXd e = StackedError(m, rec);
+  double worst = 0;
+  for (int p = 0; p < m.num_features; ++p) worst = std::max(worst, e.segment<3>(3 * p).norm());
+  rec.worst_error = worst;
+  if (m.num_features <= m.num_tools || !gamma.allFinite() || gamma.cwiseAbs().maxCoeff() == 0) {
+    rec.distance = m.num_features <= m.num_tools ? worst : m.Weighted(e).norm();
+    return;
+  }
+  const Eigen::VectorXd r = WeightedLeastSquaresResidual(gamma, e, m.weights, cfg.pa.rank_tol);
+  rec.distance = std::max(0.0, m.Weighted(e).norm() - m.Weighted(r).norm());
+}
+
+void RecordStaticGammaMulti(const StackedStaticGammaSolver& solver, FrameRecord& rec) {
+  RecordStaticGamma(solver.per_tool[0], rec);  // (tool 1's iterations and state)
+  rec.static_gamma_ok = solver.last_ok() ? 1 : 0;
+}
+
+// A new stacked gamma^inf taken; (Q3)'s eps is |Omega (Gamma_new - Gamma_old)|_2, the
+// largest over the last kGammaErrorSolves solves (as TakeStaticGamma).
+void TakeStaticGammaMulti(const MultiLink& m, const Eigen::MatrixXd& gamma, LoopState& s) {
+  if (s.gamma_solves > 0) {
+    const double change = Eigen::JacobiSVD<Eigen::MatrixXd>(m.Weighted(gamma - s.multi_static_gamma)).singularValues()[0];
+    s.gamma_changes[(s.gamma_solves - 1) % kGammaErrorSolves] = change;
+    const int n = std::min(s.gamma_solves, kGammaErrorSolves);
+    s.gamma_error = *std::max_element(s.gamma_changes.begin(), s.gamma_changes.begin() + n);
+  }
+  ++s.gamma_solves;
+  s.multi_static_gamma = gamma;
+}
+
+// UpdateStaticGamma on the stacked solver: whole, or spread over frames (one tool per
+// call, ContinueStaticGammaCgStacked), taken on the frame it ends.
+void UpdateStaticGammaMulti(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& s, FrameRecord& rec) {
+  MultiLink& m = *c.multi;
+  const LoopConfig::StaticGammaCg& cg = cfg.static_gamma_cg;
+  const bool due = b % std::max(1, cfg.static_gamma_every) == 0;
+  if (!SpreadsStaticGamma(cfg)) {
+    if (!due) return;
+    SolveStaticGammaCgStacked(m.views, c.state.x, m.solver, cg.tolerance, cg.max_iterations, cfg.threads);
+    TakeStaticGammaMulti(m, StackedStaticGamma(m.features, m.solver), s);
+    RecordStaticGammaMulti(m.solver, rec);
+    return;
+  }
+  if (b == 0) {
+    RecordStaticGammaMulti(m.solver, rec);
+    return;
+  }
+  if (due && !m.solver.solving())
+    BeginStaticGammaCgStacked(m.views, c.state.x, m.solver, cg.tolerance, cg.max_iterations, cfg.threads);
+  if (m.solver.solving() && ContinueStaticGammaCgStacked(m.views, m.solver, cg.iterations_per_frame)) {
+    TakeStaticGammaMulti(m, StackedStaticGamma(m.features, m.solver), s);
+    RecordStaticGammaMulti(m.solver, rec);
+  }
+}
+
+// Step 3 stacked: Gamma (3F x 3M: the one-frame, accumulated or held gamma^inf) and the
+// drift (3F; empty when the law does not use it), as Propagate.
+StackedPropagation PropagateMulti(const LoopConfig& cfg, int b, CoarseLink& c, LoopState& s, StageTimer& timer,
+                                  FrameRecord& rec) {
+  MultiLink& m = *c.multi;
+  StackedPropagation p;
+  const bool static_gamma = cfg.gamma_mode == LoopConfig::GammaMode::kStatic;
+  const bool drift_used = cfg.pa.law == PaLaw::kPaper && cfg.pa.feedforward;
+  if (!static_gamma || drift_used) {
+    const PropagationMode mode = static_gamma                                             ? PropagationMode::kDrift
+                                 : cfg.gamma_mode == LoopConfig::GammaMode::kAccumulated ? PropagationMode::kAccumulated
+                                                                                          : PropagationMode::kFrame;
+    p = PropagateFrameStacked(m.views, c.state, m.features, c.frame, mode, m.propagation);
+    timer.Lap(LoopStage::kPropagation);
+  }
+  if (!drift_used) p.ind_r_f.resize(0);
+  if (static_gamma) {
+    UpdateStaticGammaMulti(cfg, b, c, s, rec);
+    p.gamma_f = s.multi_static_gamma;
+    rec.gamma_error = s.gamma_error;
+    timer.Lap(LoopStage::kStaticGamma);
+  }
+  rec.gamma_f = p.gamma_f.topLeftCorner<3, 3>();
+  if (p.ind_r_f.size() > 0) rec.ind_r_f = p.ind_r_f.head<3>();
+  return p;
+}
+
+// The first three of a vector (zeros beyond its end): point 1's / tool 1's columns.
+Eigen::Vector3d Head3(const Eigen::VectorXd& v) {
+  Eigen::Vector3d out = Eigen::Vector3d::Zero();
+  for (int i = 0; i < 3 && i < v.size(); ++i) out[i] = v[i];
+  return out;
+}
+
+// Step 4 stacked: (M8)-(M10), (M12), every tool's command (3M) [m/s].
+Eigen::VectorXd ControlMulti(const LoopConfig& cfg, const MultiLink& m, const LoopState& s,
+                             const StackedPropagation& p, FrameRecord& rec) {
+  MultiPaInputs in;
+  in.gamma = p.gamma_f;
+  in.ind_r = p.ind_r_f;
+  in.error = StackedError(m, rec);
+  in.weights = m.weights;
+  in.frame_dt = cfg.frame_dt;
+  in.gamma_error = std::isfinite(s.gamma_error) ? s.gamma_error : 0.0;
+  if (cfg.command_delay_frames == 1) in.in_flight = s.multi_delayed;
+  if (cfg.tool_v_max.size() == m.num_tools) in.v_max = cfg.tool_v_max;
+  const MultiPaCommand command = ComputeMultiPaCommand(in, cfg.pa);
+  rec.gamma_rank = command.rank;
+  rec.gamma_sigma = Head3(command.sigma);
+  rec.inverse_gain = Head3(command.gain);
+  rec.weak_direction = Head3(command.weak);
+  rec.command_feedback = Head3(command.feedback);
+  rec.command_feedforward = Head3(command.feedforward);
+  rec.command_lambda = command.lambda;
+  rec.command_saturated = command.saturated;
+  rec.command_scale = command.scale;
+  return command.velocity;
+}
+
+// (3M) -> (3 x M): tool k's velocity is column k.
+Eigen::Matrix3Xd PerTool(const Eigen::VectorXd& v, int num_tools) {
+  return Eigen::Map<const Eigen::Matrix3Xd>(v.data(), 3, num_tools);
+}
+
+std::optional<LoopStop> RunFrameMulti(const LoopConfig& cfg, int b, LoopRun& run) {
+  CoarseLink& c = run.coarse;
+  MultiLink& m = *c.multi;
+  LoopState& s = run.state;
+  FrameRecord rec;
+  rec.t = b * cfg.frame_dt;
+  FrameFacts facts;
+  facts.t = rec.t;
+  run.timer.Start();
+  Observation obs = Sense(cfg, run.backend, run.timer, c, run.frames, s, rec, facts);
+  SenseMore(m, run.frames, obs, rec);
+  Correct(cfg, c, run.timer, obs, rec);
+  if (obs.valid && cfg.feature_model.enabled) FeatureResidual(cfg, c, obs, rec);
+  const int n_cmd = 3 * m.num_tools;
+  if (s.multi_delayed.size() != n_cmd) s.multi_delayed = Eigen::VectorXd::Zero(n_cmd);
+  Eigen::VectorXd commanded = Eigen::VectorXd::Zero(n_cmd);
+  if (obs.valid) {
+    const StackedPropagation p = PropagateMulti(cfg, b, c, s, run.timer, rec);
+    rec.model_feature_error = (c.feature.Position(c.state.x) - obs.feature).norm();
+    SetDistance(cfg, m, p.gamma_f, rec);
+    facts.prediction_fault = p.fault;
+    if (!StopRule(facts, cfg)) commanded = ControlMulti(cfg, m, s, p, rec);
+    if (cfg.command_perturbation != 0) commanded *= 1 + cfg.command_perturbation;
+    run.timer.Lap(LoopStage::kControl);
+  }
+  const Eigen::VectorXd executed = cfg.command_delay_frames == 1 ? s.multi_delayed : commanded;
+  const Eigen::Matrix3Xd moved = run.backend.ActTools(PerTool(executed, m.num_tools), cfg.frame_dt);
+  run.timer.Lap(LoopStage::kAct);
+  rec.velocity = commanded.head<3>();
+  rec.executed_velocity = executed.head<3>();
+  rec.tool_displacement = moved.col(0);
+  rec.more_velocity = PerTool(commanded, m.num_tools).rightCols(m.num_tools - 1);
+  rec.more_tool_displacement = moved.rightCols(m.num_tools - 1);
+  s.tool_position += moved.col(0);
+  s.multi_delayed = commanded;
+  if (!StopRule(facts, cfg)) {
+    m.delta = moved;
+    facts.model_fault = AdvanceFrame(c.model, c.state, m.delta, c.frame, c.propagation) ? Fault{} : c.state.fault;
+  }
+  run.timer.Lap(LoopStage::kModel);
+  run.timer.EndFrame();
+  return EndFrame(cfg, obs, run, rec, facts);
+}
+
 // frame_dt / model dt substeps per frame, which must be a positive integer.
 int SubstepsPerFrame(const LoopConfig& cfg, const MsmModel& model) {
-  if (model.manipulated.size() != 1)
-    throw std::invalid_argument("closed loop: the coarse model needs exactly one manipulated node");
+  if (model.manipulated.empty())
+    throw std::invalid_argument("closed loop: the coarse model needs a manipulated node");
   const double model_frame = cfg.frame_dt / model.dt;
   const int substeps = static_cast<int>(std::lround(model_frame));
   if (substeps < 1 || std::abs(model_frame - substeps) > LoopConfig::kTimeSlack)
     throw std::invalid_argument("closed loop: frame_dt / model dt = " + std::to_string(model_frame) +
                                 " must be a positive integer");
   return substeps;
+}
+
+// Several points or tools: each point's final |e_p| and true |e_p| (means over the final
+// window), each tool's max |F|.
+void SummarizeMulti(const LoopConfig& cfg, int window, LoopResult& result) {
+  (void)cfg;
+  const int n = static_cast<int>(result.frames.size());
+  if (n == 0 || (result.frames[0].more_error.cols() == 0 && result.frames[0].more_velocity.cols() == 0 &&
+                 result.frames[0].more_force_n.empty()))
+    return;
+  const int more = static_cast<int>(result.frames[0].more_error.cols());
+  result.point_final_error.assign(1 + more, 0.0);
+  result.point_final_true_error.assign(1 + more, 0.0);
+  int count = 0;
+  for (int i = std::max(0, n - window); i < n; ++i, ++count) {
+    const FrameRecord& f = result.frames[i];
+    result.point_final_error[0] += f.error.norm();
+    result.point_final_true_error[0] += f.true_error.norm();
+    for (int p = 0; p < more && p < f.more_error.cols(); ++p) {
+      result.point_final_error[p + 1] += f.more_error.col(p).norm();
+      result.point_final_true_error[p + 1] += f.more_true_error.col(p).norm();
+    }
+  }
+  for (int p = 0; p <= more; ++p) {
+    result.point_final_error[p] /= count;
+    result.point_final_true_error[p] /= count;
+  }
+  const size_t tools = 1 + result.frames[0].more_velocity.cols();
+  result.tool_max_force_n.assign(tools, 0.0);
+  for (const FrameRecord& f : result.frames) {
+    result.tool_max_force_n[0] = std::max(result.tool_max_force_n[0], f.force_n);
+    for (size_t k = 0; k < f.more_force_n.size() && k + 1 < tools; ++k)
+      result.tool_max_force_n[k + 1] = std::max(result.tool_max_force_n[k + 1], f.more_force_n[k]);
+  }
+  result.stop_rule = static_cast<int>(result.point_final_error.size()) > static_cast<int>(tools) ? "weighted residual"
+                                                                                                 : "worst point";
 }
 
 // The run's numbers from its frames; a run that ran to the time limit is converged when
@@ -770,13 +1087,17 @@ void Summarize(const LoopConfig& cfg, const std::optional<LoopStop>& stop, LoopR
   int count = 0;
   double true_sum = 0;
   for (int i = std::max(0, n - window); i < n; ++i, ++count) {
-    sum += result.frames[i].error.norm();
-    true_sum += result.frames[i].true_error.norm();
+    const FrameRecord& f = result.frames[i];
+    sum += Distance(f);
+    double true_error = f.true_error.norm();  // (several points: the worst point's)
+    for (int p = 0; p < f.more_true_error.cols(); ++p) true_error = std::max(true_error, f.more_true_error.col(p).norm());
+    true_sum += true_error;
   }
   result.final_error = count ? sum / count : 0.0;
   result.final_true_error = count ? true_sum / count : std::numeric_limits<double>::quiet_NaN();
   result.time_to_band = TimeToBand(result.frames, cfg.band, cfg.hold);
   for (const FrameRecord& rec : result.frames) result.max_force_n = std::max(result.max_force_n, rec.force_n);
+  SummarizeMulti(cfg, window, result);
   result.longest_no_progress = LongestNoProgress(cfg, result.frames);
   if (stop) {
     result.status = stop->status;
@@ -821,7 +1142,9 @@ LoopResult RunClosedLoop(const LoopConfig& config, CoarseSetup setup, Backend& b
     throw std::invalid_argument("closed loop: command_delay_frames = " + std::to_string(config.command_delay_frames) +
                                 " must be 0 or 1");
   // the backend beside the controller: each side's stages on one thread
-  const bool beside = config.command_delay_frames == 1 && config.threads >= 2 && backend.RunsBesideController();
+  const bool multi = setup.model->manipulated.size() > 1 || !setup.more_features.empty();
+  const bool beside =
+      !multi && config.command_delay_frames == 1 && config.threads >= 2 && backend.RunsBesideController();
   LoopConfig cfg = config;
   if (beside) cfg.threads = 1;
   const int substeps = SubstepsPerFrame(cfg, *setup.model);
@@ -833,15 +1156,30 @@ LoopResult RunClosedLoop(const LoopConfig& config, CoarseSetup setup, Backend& b
   std::optional<WorkerPair> pair;
   if (beside) pair.emplace().Start();  // the second thread starts here, not in a frame
   LoopRun run{coarse, state, backend, timer, on_frame, result.frames, pair ? &*pair : nullptr};
-  if (SpreadsStaticGamma(cfg)) TakeStaticGamma(FeatureStaticGamma(coarse, cfg), state);  // frame 0's, before it
+  if (coarse.multi) {
+    MultiLink& m = *coarse.multi;
+    if (SpreadsStaticGamma(cfg)) {  // frame 0's, before it
+      SolveStaticGammaCgStacked(m.views, coarse.state.x, m.solver, cfg.static_gamma_cg.tolerance,
+                                cfg.static_gamma_cg.max_iterations, cfg.threads);
+      TakeStaticGammaMulti(m, StackedStaticGamma(m.features, m.solver), state);
+    }
+  } else if (SpreadsStaticGamma(cfg)) {
+    TakeStaticGamma(FeatureStaticGamma(coarse, cfg), state);  // frame 0's, before it
+  }
   const int max_frames = static_cast<int>(std::ceil(cfg.duration / cfg.frame_dt - LoopConfig::kTimeSlack));
   std::optional<LoopStop> stop;
-  for (int b = 0; b < max_frames && !stop; ++b) stop = RunFrame(cfg, b, run);
+  for (int b = 0; b < max_frames && !stop; ++b) stop = coarse.multi ? RunFrameMulti(cfg, b, run) : RunFrame(cfg, b, run);
   Summarize(cfg, stop, result);
   result.profile_ms = timer.Mean(result.frames.size());
   result.controller_frame_ms = timer.ControllerFrame();
   result.final_coarse_x = coarse.state.x;
   if (coarse.desired) result.desired = *coarse.desired;
+  if (coarse.multi) {
+    const MultiLink& m = *coarse.multi;
+    result.more_desired.setConstant(3, m.num_features - 1, std::numeric_limits<double>::quiet_NaN());
+    for (int p = 0; p + 1 < m.num_features; ++p)
+      if (m.desired[p]) result.more_desired.col(p) = *m.desired[p];
+  }
   return result;
 }
 

@@ -22,6 +22,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cmath>
 #include <functional>
 #include <limits>
 #include <optional>
@@ -61,6 +62,12 @@ struct Observation {
   // When the frame sensed was acquired [s]: the camera's stamp (RgbdFrame::stamp_s; the
   // simulation time for the oracle); NaN when no frame was sensed (a grab that failed).
   double stamp_s = std::numeric_limits<double>::quiet_NaN();
+  // Several points and tools (docs/multipoint.md#wiring; empty with one each): the
+  // features 2..F measured (3 x (F-1)) [m] and where they really are (simulation; NaN on
+  // a rig), and |F| at tools 2..M [N]. Point 1 and tool 1 are the fields above.
+  Eigen::Matrix3Xd more_features;
+  Eigen::Matrix3Xd more_truth_features;
+  std::vector<double> more_force_n;
 };
 
 // A backend: the simulated world (sim/) or the rig (rig/). One virtual call per frame.
@@ -71,6 +78,10 @@ class Backend {
   // Executes the manipulated point's commanded velocity [m/s] for one frame of
   // frame_dt [s]; returns the tool's actual displacement [m] over that frame.
   virtual Eigen::Vector3d Act(const Eigen::Vector3d& velocity, double frame_dt) = 0;
+  // Several tools: executes each tool's velocity (3 x M) [m/s] for one frame, each through
+  // its own limits; returns each tool's displacement (3 x M) [m]. The default drives one
+  // tool (Act) and throws std::invalid_argument for more.
+  virtual Eigen::Matrix3Xd ActTools(const Eigen::Matrix3Xd& velocities, double frame_dt);
   // True if Sense and Act touch nothing of the loop's own stages (the coarse model, the
   // correspondence hook) and their results do not depend on when, between frames, they
   // run: with a command delay (LoopConfig::command_delay_frames = 1) and two threads the
@@ -210,6 +221,11 @@ struct LoopConfig {
   // integer, the frame count is ceil(duration / frame_dt - it), and the
   // convergence stop needs streak >= hold + final_window + it
   static constexpr double kTimeSlack = 1e-9;
+  // Several tools (docs/multipoint.md#wiring; empty with one): the force limits of tools
+  // 2..M [N] (tool 1's is force_limit), and every tool's speed limit of the stacked law's
+  // common saturation (M12) [m/s] (M; empty: pa.v_max for each)
+  std::vector<double> more_force_limits;
+  Eigen::VectorXd tool_v_max;
 };
 // /controller/gamma's values
 inline constexpr EnumName<LoopConfig::GammaMode> kGammaModeNames[] = {{LoopConfig::GammaMode::kFrame, "frame"},
@@ -229,6 +245,12 @@ struct CoarseSetup {
   // x_f^des (core/task/target.h): a fixed point, or from what is seen (a rig): the first
   // valid observation's feature - e(0); the frames before that one have no error.
   TaskTarget target;
+  // Several feature points (docs/multipoint.md#wiring; empty: one): points 2..F on the
+  // coarse model, their targets, and every point's weight w_p (F; empty: all 1). Several
+  // tools: the model's manipulated nodes (MsmModel::manipulated, tool k = its k-th).
+  std::vector<EmbeddedPoint> more_features;
+  std::vector<TaskTarget> more_targets;
+  Eigen::VectorXd feature_weights;
   // Camera sensing (IV-B): fills obs.observed_nodes / obs.targets from obs.cloud at the
   // model's positions x (rigid ICP of the visible model surface, then two-way nearest
   // neighbours). Returns false with a reason when no correspondence can be made (the
@@ -299,7 +321,22 @@ struct FrameRecord {
   // largest change of gamma^inf_f between consecutive solves over the last
   // kGammaErrorSolves solves; NaN when not estimated (not PA with gamma = static)
   double gamma_error = std::numeric_limits<double>::quiet_NaN();
+  // Several points and tools (docs/multipoint.md#wiring; empty with one each): points
+  // 2..F's errors and true errors (3 x (F-1)) [m], tools 2..M's commands [m/s], executed
+  // displacements [m] (3 x (M-1)) and |F| [N]; `distance` [m], what the stop rules and the
+  // summary take for |e| (Distance: the worst point's |e_p| with F <= M, the weighted
+  // error beyond its least-squares residual with F > M; NaN with one point: |e|); the
+  // stacked command's common saturation factor (M12)
+  Eigen::Matrix3Xd more_error, more_true_error, more_velocity, more_tool_displacement;
+  std::vector<double> more_force_n;
+  double distance = std::numeric_limits<double>::quiet_NaN();
+  double worst_error = std::numeric_limits<double>::quiet_NaN();  // [m] max_p |e_p| (NaN: one point)
+  double command_scale = std::numeric_limits<double>::quiet_NaN();
 };
+
+// The distance the stop rules, the band and the summary use for a frame: |e| with one
+// point, else FrameRecord::distance.
+inline double Distance(const FrameRecord& rec) { return std::isnan(rec.distance) ? rec.error.norm() : rec.distance; }
 
 // Solves over which FrameRecord::gamma_error takes its largest change.
 inline constexpr int kGammaErrorSolves = 4;
@@ -367,6 +404,12 @@ struct LoopResult {
   Eigen::Matrix3Xd final_coarse_x;     // [m] the coarse model's positions at the end
   Eigen::Vector3d desired = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // [m] x_f^des
                                        // used (NaN: a target from the first observation, none made)
+  // Several points and tools (empty with one each): each point's mean |e_p| and true
+  // |e_p| over the final window [m] (F), points 2..F's desired points [m], each tool's
+  // max |F| [N] (M); the stop rule's name ("worst point" or "weighted residual")
+  std::vector<double> point_final_error, point_final_true_error, tool_max_force_n;
+  Eigen::Matrix3Xd more_desired;
+  std::string stop_rule;
 };
 
 // The stall rule's watch (LoopConfig::Stall): since the last progress of |e| (or the last
@@ -402,6 +445,11 @@ struct FrameFacts {
   double streak = 0;                   // [s] |e| inside the band on valid frames, in a row
   bool interrupted = false;            // the frame callback returned false
   StallWatch stall;                    // the stall rule's watch, this frame included
+  // Several points and tools: the band's distance and the worst |e_p| [m] (NaN: one point,
+  // |e|), |F| at tools 2..M [N]
+  double distance = std::numeric_limits<double>::quiet_NaN();
+  double worst_error = std::numeric_limits<double>::quiet_NaN();
+  std::vector<double> more_force_n;
 };
 struct LoopStop {
   RunStatus status = RunStatus::kError;

@@ -1,6 +1,8 @@
 #include "core/task/coarse_task.h"
 
+#include <algorithm>
 #include <stdexcept>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -31,12 +33,28 @@ CoarseTask BuildCoarseTask(const CoarseTaskSpec& spec, TetMesh mesh) {
   c.manipulated_node = NearestBoundaryNode(c.mesh, c.mesh.nodes, spec.manipulated_point);
   if (c.mesh.nodes(0, c.manipulated_node) < spec.fixed_below_x)
     throw std::runtime_error("/task/manipulated_xy_mm: the manipulated point lies in the fixed region");
-  c.model = std::make_unique<MsmModel>(BuildMsmModel(c.mesh, spec.params, fixed, {c.manipulated_node}));
+  std::vector<int32_t> tools{c.manipulated_node};
+  for (size_t k = 0; k < spec.more_manipulated_points.size(); ++k) {
+    const int node = NearestBoundaryNode(c.mesh, c.mesh.nodes, spec.more_manipulated_points[k]);
+    const std::string at = "/task/manipulated/" + std::to_string(k + 1);
+    if (c.mesh.nodes(0, node) < spec.fixed_below_x)
+      throw std::runtime_error(at + ": the manipulated point lies in the fixed region");
+    if (std::find(tools.begin(), tools.end(), node) != tools.end())
+      throw std::runtime_error(at + ": the tool's nearest coarse node " + std::to_string(node) +
+                               " is another tool's; expected tools on distinct nodes (move them apart)");
+    tools.push_back(node);
+    c.more_manipulated_nodes.push_back(node);
+  }
+  c.model = std::make_unique<MsmModel>(BuildMsmModel(c.mesh, spec.params, fixed, tools));
   c.setup.model = c.model.get();
   c.setup.state = MakeRestState(*c.model);
   // the feature: its image in the model, a point of its surface
   c.setup.feature = EmbedOnSurface(c.mesh, c.mesh.nodes, spec.feature_point, kTableClearance);
   c.setup.target = spec.target;
+  for (const Eigen::Vector3d& p : spec.more_feature_points)
+    c.setup.more_features.push_back(EmbedOnSurface(c.mesh, c.mesh.nodes, p, kTableClearance));
+  c.setup.more_targets = spec.more_targets;
+  c.setup.feature_weights = spec.feature_weights;
   return c;
 }
 

@@ -12,6 +12,7 @@
 
 #include <Eigen/Core>
 #include <memory>
+#include <vector>
 
 #include "core/loop/closed_loop.h"
 #include "core/mesh/tet_mesh.h"
@@ -44,6 +45,13 @@ struct CoarseTaskSpec {
   Eigen::Vector3d manipulated_point = Eigen::Vector3d::Zero();
   Eigen::Vector3d feature_point = Eigen::Vector3d::Zero();  // [m] the feature on the object at rest
   TaskTarget target;               // x_f^des, fixed or from the first observation
+  // Several points (docs/multipoint.md#wiring): features 2..F with their targets, tools
+  // 2..M (each its boundary node nearest the point), and every feature's weight; empty:
+  // one feature, one tool
+  std::vector<Eigen::Vector3d> more_feature_points;  // [m] (F - 1)
+  std::vector<TaskTarget> more_targets;              // (F - 1)
+  std::vector<Eigen::Vector3d> more_manipulated_points;  // [m] (M - 1)
+  Eigen::VectorXd feature_weights;                   // [-] (F) w_p > 0; empty: all 1
   StickGeometry stick;
   PerceptionConfig perception;     // camera sensing's settings (CameraPerception)
 };
@@ -64,6 +72,7 @@ struct CoarseTask {
   // set by whoever attaches it (camera sensing: MakeCameraCorrection)
   CoarseSetup setup;
   int manipulated_node = -1;
+  std::vector<int> more_manipulated_nodes;  // tools 2..M
 };
 
 // Builds the task on `mesh`: the nodes below spec.fixed_below_x fixed, the boundary node

@@ -760,6 +760,36 @@ TEST(StallWatch, LongestNoProgressIsTheWatchsLargestTime) {
 }
 
 // Rule 10 comes last: any other stop, convergence included, wins over it.
+// Several points and tools (docs/multipoint.md#wiring): each tool's own force limit, the
+// worst point's |e_p| for divergence, the band's distance as FrameRecord::distance says.
+TEST(StopRule, SeveralToolsAndPointsEachAgainstTheirOwnLimit) {
+  LoopConfig cfg;
+  cfg.more_force_limits = {5.0, 8.0};
+  FrameFacts f;
+  f.at_frame_end = true;
+  f.force_n = 1;                  // tool 1 within its 40 N
+  f.more_force_n = {4.0, 9.0};    // tool 3 above its 8 N
+  auto stop = StopRule(f, cfg);
+  ASSERT_TRUE(stop);
+  EXPECT_EQ(stop->status, RunStatus::kForceLimit);
+  EXPECT_NE(stop->reason.find("on tool 3 > limit 8"), std::string::npos) << stop->reason;
+  f.more_force_n = {4.0, 7.0};
+  EXPECT_FALSE(StopRule(f, cfg));
+  // point 1 near, another point beyond /loop/divergence_mm: diverged on the worst one
+  f.error = Eigen::Vector3d(0.001, 0, 0);
+  f.worst_error = 0.2;
+  stop = StopRule(f, cfg);
+  ASSERT_TRUE(stop);
+  EXPECT_EQ(stop->status, RunStatus::kDiverged);
+  EXPECT_EQ(stop->reason.rfind("max_p |e_p| = 200", 0), 0u) << stop->reason;
+  // the distance: |e| with one point, the record's with several
+  FrameRecord rec;
+  rec.error = Eigen::Vector3d(3, 4, 0);
+  EXPECT_EQ(Distance(rec), 5.0);
+  rec.distance = 0.25;
+  EXPECT_EQ(Distance(rec), 0.25);
+}
+
 TEST(StopRule, StalledComesLast) {
   LoopConfig cfg;
   FrameFacts f;

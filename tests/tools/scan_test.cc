@@ -156,6 +156,7 @@ nlohmann::json ChangedValue(const ScenarioKey& k, const nlohmann::json& v, const
     }
     case KeyType::kAny: return "changed";
     case KeyType::kFaults: return {{{"kind", "nan_depth"}, {"from_s", 1}, {"to_s", 2}}};
+    case KeyType::kObjects: return nlohmann::json::array({nlohmann::json::object()});  // (one entry: point 1 / tool 1)
   }
   return nullptr;
 }

@@ -19,6 +19,64 @@ std::string CsvQuote(const std::string& text) {
   return q + "\"";
 }
 
+// Several points and tools (docs/outputs.md#multipoint): point p's columns are point 1's
+// names with the suffix _p (p = 2..F), tool k's tool 1's with _k (k = 2..M), then the
+// stop rules' distance, the worst point's |e_p| and the command's common saturation factor.
+std::string MorePointsHeader(const FrameRecord& f) {
+  std::string h;
+  for (int p = 2; p <= f.more_error.cols() + 1; ++p) {
+    const std::string n = "_" + std::to_string(p);
+    for (const char* c : {"err_x_mm", "err_y_mm", "err_z_mm", "err_norm_mm", "true_err_x_mm", "true_err_y_mm",
+                          "true_err_z_mm", "true_err_norm_mm"})
+      h += std::string(",") + c + n;
+  }
+  for (int k = 2; k <= f.more_velocity.cols() + 1; ++k) {
+    const std::string n = "_" + std::to_string(k);
+    for (const char* c : {"vel_x_mps", "vel_y_mps", "vel_z_mps", "tool_dx_mm", "tool_dy_mm", "tool_dz_mm", "force_n"})
+      h += std::string(",") + c + n;
+  }
+  return h + ",distance_mm,worst_err_mm,command_scale";
+}
+
+void PutMorePoints(const FrameRecord& f, std::string& out) {
+  char buf[64];
+  auto put = [&](double v) {
+    std::snprintf(buf, sizeof buf, ",%.9g", v);
+    out += buf;
+  };
+  for (int p = 0; p < f.more_error.cols(); ++p) {
+    for (int c = 0; c < 3; ++c) put(1e3 * f.more_error(c, p));
+    put(1e3 * f.more_error.col(p).norm());
+    for (int c = 0; c < 3; ++c) put(1e3 * f.more_true_error(c, p));
+    put(1e3 * f.more_true_error.col(p).norm());
+  }
+  for (int k = 0; k < f.more_velocity.cols(); ++k) {
+    for (int c = 0; c < 3; ++c) put(f.more_velocity(c, k));
+    for (int c = 0; c < 3; ++c) put(1e3 * f.more_tool_displacement(c, k));
+    put(k < static_cast<int>(f.more_force_n.size()) ? f.more_force_n[k] : std::numeric_limits<double>::quiet_NaN());
+  }
+  put(1e3 * Distance(f));
+  put(1e3 * f.worst_error);
+  put(f.command_scale);
+}
+
+// summary.json's "multipoint": each point's final |e_p| (measured, true) and desired
+// point, each tool's max |F|, the stop rule (null with one point and one tool).
+nlohmann::json MultipointJson(const LoopResult& r) {
+  if (r.point_final_error.empty()) return nullptr;
+  nlohmann::json points = nlohmann::json::array(), tools = nlohmann::json::array();
+  for (size_t p = 0; p < r.point_final_error.size(); ++p) {
+    const Eigen::Vector3d d = p == 0 ? r.desired : Eigen::Vector3d(r.more_desired.col(static_cast<Eigen::Index>(p - 1)));
+    points.push_back({{"final_error_mm", 1e3 * r.point_final_error[p]},
+                      {"final_true_error_mm", std::isfinite(r.point_final_true_error[p])
+                                                  ? nlohmann::json(1e3 * r.point_final_true_error[p])
+                                                  : nlohmann::json(nullptr)},
+                      {"desired_mm", {1e3 * d.x(), 1e3 * d.y(), 1e3 * d.z()}}});
+  }
+  for (double f : r.tool_max_force_n) tools.push_back({{"max_force_n", f}});
+  return {{"stop_rule", r.stop_rule}, {"points", points}, {"tools", tools}};
+}
+
 // PA's command over the last 15 s (ComputeCommandStats), with the window it covers.
 nlohmann::json CommandJson(const LoopResult& r) {
   constexpr double kWindow = 15.0;  // [s]
@@ -41,7 +99,11 @@ std::string TimeseriesCsv(const LoopResult& r) {
       "gamma_sigma_1,gamma_sigma_2,gamma_sigma_3,inverse_gain_1,inverse_gain_2,inverse_gain_3,weak_x,weak_y,weak_z,"
       "vel_fb_x_mps,vel_fb_y_mps,vel_fb_z_mps,vel_ff_x_mps,vel_ff_y_mps,vel_ff_z_mps,vel_fb_weak_mps,vel_ff_weak_mps,"
       "vel_weak_mps,saturated,damping_lambda,gamma_error,feature_source,feature_residual_mm,feature_nodes,"
-      "handback_offset_mm,model_feature_x_mm,model_feature_y_mm,model_feature_z_mm,marker_area_px,sensing_note\n";
+      "handback_offset_mm,model_feature_x_mm,model_feature_y_mm,model_feature_z_mm,marker_area_px,sensing_note";
+  // several points or tools: their columns after today's (docs/outputs.md#multipoint)
+  const bool multi = !r.frames.empty() && (r.frames[0].more_error.cols() > 0 || r.frames[0].more_velocity.cols() > 0);
+  if (multi) out += MorePointsHeader(r.frames[0]);
+  out += '\n';
   char buf[64];
   auto put = [&](double v, bool last = false) {
     std::snprintf(buf, sizeof buf, last ? "%.9g\n" : "%.9g,", v);
@@ -98,6 +160,7 @@ std::string TimeseriesCsv(const LoopResult& r) {
     for (int a = 0; a < 3; ++a) put(1e3 * f.model_feature(a));
     put(f.marker_area_px);
     out += CsvQuote(f.sensing_note);
+    if (multi) PutMorePoints(f, out);
     out += '\n';
   }
   return out;
@@ -155,10 +218,12 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
   std::vector<double> t, e, te;
   for (const FrameRecord& f : r.frames) {
     t.push_back(f.t);
-    e.push_back(1e3 * f.error.norm());
-    te.push_back(1e3 * f.true_error.norm());
+    e.push_back(1e3 * Distance(f));
+    double true_error = f.true_error.norm();  // (several points: the worst point's)
+    for (int p = 0; p < f.more_true_error.cols(); ++p) true_error = std::max(true_error, f.more_true_error.col(p).norm());
+    te.push_back(1e3 * true_error);
   }
-  return {{"status", RunStatusName(r.status)},
+  nlohmann::json summary = {{"status", RunStatusName(r.status)},
           {"reason", r.reason},
           {"final_error_mm", 1e3 * r.final_error},
           {"final_true_error_mm",
@@ -180,6 +245,8 @@ nlohmann::json SummaryJson(const LoopResult& r, double wall_s, double simulated_
           {"static_gamma", static_gamma},
           {"feature_model", {{"frames", model_frames}, {"untrusted", model_untrusted}}},
           {"command", CommandJson(r)}};
+  if (const nlohmann::json multi = MultipointJson(r); !multi.is_null()) summary["multipoint"] = multi;
+  return summary;
 }
 
 }  // namespace softservo::io
