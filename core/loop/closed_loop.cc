@@ -863,9 +863,10 @@ Eigen::VectorXd StackedError(const MultiLink& m, const FrameRecord& rec) {
 }
 
 // The stop rules' distance of a valid frame: the worst point's |e_p| when F <= M (every
-// target reachable to first order); with F > M the weighted error beyond the least-squares
-// residual the law settles on with this frame's gamma, |Omega E| - |Omega r| (M13), so
-// that `converged` means the law is within the band of its own optimum.
+// target reachable to first order); with F > M the part of the weighted error the tools
+// can still remove with this frame's gamma, |Omega (E - r)| with r the least-squares
+// residual (M13) (Omega r is orthogonal to it: |Omega E|^2 = |Omega r|^2 + |Omega (E - r)|^2),
+// so that `converged` means the law is within the band of its own optimum.
 void SetDistance(const LoopConfig& cfg, const MultiLink& m, const Eigen::MatrixXd& gamma, FrameRecord& rec) {
   const Eigen::VectorXd e = StackedError(m, rec);
   double worst = 0;
@@ -876,7 +877,7 @@ void SetDistance(const LoopConfig& cfg, const MultiLink& m, const Eigen::MatrixX
     return;
   }
   const Eigen::VectorXd r = WeightedLeastSquaresResidual(gamma, e, m.weights, cfg.pa.rank_tol);
-  rec.distance = std::max(0.0, m.Weighted(e).norm() - m.Weighted(r).norm());
+  rec.distance = m.Weighted(e - r).norm();
 }
 
 void RecordStaticGammaMulti(const StackedStaticGammaSolver& solver, FrameRecord& rec) {

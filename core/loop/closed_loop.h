@@ -324,8 +324,8 @@ struct FrameRecord {
   // Several points and tools (docs/multipoint.md#wiring; empty with one each): points
   // 2..F's errors and true errors (3 x (F-1)) [m], tools 2..M's commands [m/s], executed
   // displacements [m] (3 x (M-1)) and |F| [N]; `distance` [m], what the stop rules and the
-  // summary take for |e| (Distance: the worst point's |e_p| with F <= M, the weighted
-  // error beyond its least-squares residual with F > M; NaN with one point: |e|); the
+  // summary take for |e| (Distance: the worst point's |e_p| with F <= M, with F > M the weighted
+  // error the tools can still remove, |Omega (E - r)| (M13); NaN with one point: |e|); the
   // stacked command's common saturation factor (M12)
   Eigen::Matrix3Xd more_error, more_true_error, more_velocity, more_tool_displacement;
   std::vector<double> more_force_n;
