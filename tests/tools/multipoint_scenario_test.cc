@@ -5,8 +5,8 @@
 #include <gtest/gtest.h>
 
 #include "sim/experiment.h"
-#include "tools/io/json_reader.h"
-#include "tools/scenario.h"
+#include "io/json_reader.h"
+#include "scenario/scenario_file.h"
 
 namespace softservo {
 namespace {
