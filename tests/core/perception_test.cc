@@ -369,12 +369,14 @@ TEST(Perception, AMarkerHiddenALittleMoreEachFrameIsRefusedAgainstItsExpectedAre
       if (r.marker_found) {
         ++accepted;
         worst_accepted_m = std::max(worst_accepted_m, (r.marker_cam - truth).norm());
-        if (ratio > 0) EXPECT_GE(r.marker_area_px, ratio * r.marker_expected_area_px) << "frame " << k;
+        if (ratio > 0) {
+          EXPECT_GE(r.marker_area_px, ratio * r.marker_expected_area_px) << "frame " << k;
+        }
       } else {
         ++refused;
         // against the expected area first; once far below the last accepted frame's, the
-        // last-frame test says so too
-        EXPECT_THAT(r.marker_reason, HasSubstr(ratio > 0 ? "partly" : "?")) << "frame " << k;
+        // last-frame test says so too (with the test off no frame is refused: below)
+        EXPECT_THAT(r.marker_reason, HasSubstr("partly")) << "frame " << k;
         if (r.marker_reason.find("partly hidden") != std::string::npos) ++hidden;
         EXPECT_TRUE(r.object_found);
       }
