@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <cstdlib>
+#include <functional>
 #include <utility>
 
 #include "core/task/coarse_task.h"
@@ -27,16 +28,26 @@ int AvailableCpus() {
   return n > 0 ? static_cast<int>(n) : 1;
 }
 
+namespace {
+
+// The scenario's object meshed by Gmsh at `nodes` nodes (from the cache when it holds it).
+TetMesh MeshedObject(const Scenario& s, int nodes, const char* which, const std::string& cache_dir,
+                     const std::function<void(const std::string&)>& log) {
+  io::ShapeSpec spec;
+  spec.shape = ObjectShapeName(s.shape);
+  spec.size = s.size;
+  spec.target_nodes = nodes;
+  log(std::string("meshing ") + which + " model (" + std::to_string(nodes) + " nodes)");
+  return io::GenerateMeshCached(spec, cache_dir, log);
+}
+
+}  // namespace
+
 TetMesh TruthMesh(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log_fn) {
   auto log = [&](const std::string& line) {
     if (log_fn) log_fn(line);
   };
-  io::ShapeSpec spec;
-  spec.shape = ObjectShapeName(s.shape);
-  spec.size = s.size;
-  spec.target_nodes = s.truth_nodes;
-  log("meshing truth model (" + std::to_string(s.truth_nodes) + " nodes)");
-  return io::GenerateMeshCached(spec, cache_dir, log);
+  return MeshedObject(s, s.truth_nodes, "truth", cache_dir, log);
 }
 
 TetMesh CoarseMesh(const Scenario& s, const std::string& cache_dir, const std::function<const SettledTruth&()>& truth,
@@ -53,12 +64,7 @@ TetMesh CoarseMesh(const Scenario& s, const std::string& cache_dir, const std::f
         std::to_string(s.coarse_scan_views) + " views)");
     return ScanCoarseMeshCached(s, cache_dir, truth, log);
   }
-  io::ShapeSpec spec;
-  spec.shape = ObjectShapeName(s.shape);
-  spec.size = s.size;
-  spec.target_nodes = s.coarse_nodes;
-  log("meshing coarse model (" + std::to_string(s.coarse_nodes) + " nodes)");
-  return io::GenerateMeshCached(spec, cache_dir, log);
+  return MeshedObject(s, s.coarse_nodes, "coarse", cache_dir, log);
 }
 
 SettledTruth BuildSettledTruth(const Scenario& s, const std::string& cache_dir, const ExperimentLog& log) {
